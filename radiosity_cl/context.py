@@ -1,0 +1,59 @@
+"""The engine's entry object: one OpenCL context over the selected device(s).
+
+Why: everything that touches a device goes through one :class:`Context` so that program
+builds share one cache, every launch is recorded by one :class:`Launcher` (the ``profile``
+table), and multi-device work (``--device cpu:split=2``) sees one list of queues.
+"""
+from __future__ import annotations
+
+import pyopencl as cl
+
+from .device import devices as _devices
+from .device.launch import Launcher
+from .device.programs import ProgramCache, feature_defines, scene_features
+
+
+class Context:
+    """``Context(device=None)``: *device* is anything :func:`radiosity_cl.device.devices.select`
+    understands (index, name substring, ``cpu:split=2``), a :class:`pyopencl.Device`, or a list
+    of them."""
+
+    def __init__(self, device=None):
+        if isinstance(device, cl.Device):
+            devs = [device]
+        elif isinstance(device, (list, tuple)) and device and all(isinstance(d, cl.Device) for d in device):
+            devs = list(device)
+        else:
+            devs = _devices.select(device)
+        self.devices = devs
+        self.cl = cl.Context(devs)
+        props = cl.command_queue_properties.PROFILING_ENABLE
+        self.queues = [cl.CommandQueue(self.cl, d, properties=props) for d in devs]
+        self.queue = self.queues[0]
+        self.programs = ProgramCache(self.cl)
+        self.launcher = Launcher()
+
+    # {{{ building and launching
+
+    def program(self, name: str, scene=None, defines: dict | None = None, options=()) -> cl.Program:
+        """Build kernel file *name* for the variant *scene* needs (plus explicit *defines*)."""
+        d = feature_defines(scene_features(scene)) if scene is not None else {}
+        d.update(defines or {})
+        return self.programs.build(name, d, tuple(options))
+
+    def launch(self, name, kernel, global_size, local_size=None, *args, queue=None, rays=0, wait_for=None):
+        return self.launcher.launch(name, queue or self.queue, kernel, global_size, local_size, *args,
+                                    rays=rays, wait_for=wait_for)
+
+    def finish(self):
+        for q in self.queues:
+            q.finish()
+
+    # }}}
+
+    def describe(self):
+        return [_devices.describe(d, i) for i, d in enumerate(self.devices)]
+
+    def __repr__(self):
+        names = ", ".join(d.name.strip() for d in self.devices)
+        return f"Context({names})"

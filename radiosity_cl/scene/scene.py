@@ -1,0 +1,203 @@
+"""The loaded scene: flat float32 triangle arrays plus shapes, materials, emitters and camera.
+
+Why: every later stage (BVH, element mesh, form factors, render kernels) wants plain numpy
+arrays, not a plugin tree. The loader (``loader.py``) turns XML or a dict into this object and
+validates it; nothing downstream re-validates.
+
+Conventions
+- World space, recentred: ``vertices`` are stored relative to ``offset`` (the bounding-box
+  centre of the input), so float32 keeps precision far from the origin; the camera is moved
+  to match. A point's input-space position is ``vertices + offset``.
+- ``triangles[i]`` indexes ``vertices``; ``tri_shape[i]`` is the index into ``shapes``.
+  Triangle winding gives the geometric normal (after ``flip_normals``).
+- Colours are linear RGB float32 (3,).
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+from pathlib import Path
+
+import numpy as np
+
+
+@dataclasses.dataclass
+class Texture:
+    path: str
+    image: np.ndarray            # float32 H x W x 3, linear RGB
+    mean: np.ndarray             # float32 (3,), mean over the image (radiosity albedo)
+    filter_type: str = "bilinear"
+    wrap_mode: str = "repeat"
+
+
+@dataclasses.dataclass
+class BSDF:
+    """One material. ``type`` is the Mitsuba plugin name of the innermost BSDF."""
+    type: str                                   # diffuse|plastic|roughplastic|conductor|roughconductor|dielectric|thindielectric
+    id: str = ""
+    twosided: bool = False
+    reflectance: np.ndarray = dataclasses.field(default_factory=lambda: np.full(3, 0.5, np.float32))  # diffuse reflectance
+    texture: int = -1                           # index into Scene.textures for the diffuse reflectance, or -1
+    specular_reflectance: np.ndarray = dataclasses.field(default_factory=lambda: np.ones(3, np.float32))
+    specular_transmittance: np.ndarray = dataclasses.field(default_factory=lambda: np.ones(3, np.float32))
+    alpha: float = 0.0                          # microfacet roughness (0 for smooth)
+    distribution: str = "beckmann"              # beckmann|ggx
+    int_ior: float = 1.5046
+    ext_ior: float = 1.000277
+    eta: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3, np.float32))  # conductor (0,0 = perfect mirror)
+    k: np.ndarray = dataclasses.field(default_factory=lambda: np.ones(3, np.float32))
+    nonlinear: bool = False                     # plastic option
+
+    def diffuse_albedo(self, textures: list[Texture] | None = None) -> np.ndarray:
+        """Albedo the radiosity pass uses: the diffuse part only (0 for pure specular)."""
+        if self.type in ("conductor", "roughconductor", "dielectric", "thindielectric"):
+            return np.zeros(3, np.float32)
+        if self.texture >= 0 and textures is not None:
+            return textures[self.texture].mean.astype(np.float32)
+        return np.asarray(self.reflectance, np.float32)
+
+
+@dataclasses.dataclass
+class Shape:
+    id: str
+    kind: str                         # obj|ply|rectangle|cube|sphere|disk
+    bsdf: int                         # index into Scene.bsdfs
+    first_tri: int                    # triangles[first_tri : first_tri + tri_count] belong to this shape
+    tri_count: int
+    emission: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3, np.float32))  # area emitter radiance
+    quads: np.ndarray | None = None   # (Q, 4) int32 vertex indices, counter-clockwise, for rectangle/cube sources
+    source: str = ""                  # "file:line" of the shape's element (for error messages)
+    moving: bool = False              # has a to_world at shutter close (see Scene.vertices_close)
+
+    @property
+    def is_emitter(self) -> bool:
+        return bool(np.any(self.emission > 0))
+
+
+@dataclasses.dataclass
+class Camera:
+    kind: str = "perspective"         # perspective|thinlens
+    to_world: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(4))  # float64 4x4, recentred
+    fov: float = 39.3077
+    fov_axis: str = "x"               # x|y|diagonal|smaller|larger
+    near_clip: float = 1e-2
+    far_clip: float = 1e4
+    aperture_radius: float = 0.0
+    focus_distance: float = 0.0
+    width: int = 768
+    height: int = 576
+    rfilter: str = "gaussian"         # box|tent|gaussian (Mitsuba's hdrfilm default is gaussian)
+    rfilter_radius: float = 1.0       # tent radius; box radius is 0.5 implied
+    rfilter_stddev: float = 0.5       # gaussian
+    sampler: str = "independent"      # independent|stratified
+    spp: int = 4
+    shutter_open: float = 0.0
+    shutter_close: float = 0.0
+
+    def fov_x_degrees(self) -> float:
+        """Horizontal field of view in degrees, whatever ``fov_axis`` says."""
+        aspect = self.width / self.height
+        t = np.tan(np.radians(self.fov) / 2)
+        axis = self.fov_axis
+        if axis == "smaller":
+            axis = "x" if self.width <= self.height else "y"
+        elif axis == "larger":
+            axis = "x" if self.width >= self.height else "y"
+        if axis == "x":
+            tx = t
+        elif axis == "y":
+            tx = t * aspect
+        else:  # diagonal
+            tx = t * aspect / np.sqrt(1 + aspect * aspect)
+        return float(np.degrees(2 * np.arctan(tx)))
+
+
+@dataclasses.dataclass
+class Scene:
+    vertices: np.ndarray                          # float32 (V, 3), recentred
+    triangles: np.ndarray                         # int32 (T, 3)
+    tri_shape: np.ndarray                         # int32 (T,)
+    shapes: list[Shape]
+    bsdfs: list[BSDF]
+    textures: list[Texture] = dataclasses.field(default_factory=list)
+    normals: np.ndarray | None = None             # float32 (V, 3) shading normals, or None (flat)
+    uvs: np.ndarray | None = None                 # float32 (V, 2), or None
+    vertices_close: np.ndarray | None = None      # float32 (V, 3) positions at shutter close, or None (static)
+    camera: Camera | None = None
+    offset: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))  # float64: input = stored + offset
+    path: Path | None = None
+    dropped_triangles: int = 0
+    warnings: list[str] = dataclasses.field(default_factory=list)
+
+    # {{{ derived
+
+    @property
+    def emitter_shapes(self) -> list[int]:
+        return [i for i, s in enumerate(self.shapes) if s.is_emitter]
+
+    def tri_emission(self) -> np.ndarray:
+        """float32 (T, 3) emitted radiance per triangle."""
+        em = np.stack([s.emission for s in self.shapes]).astype(np.float32) if self.shapes else np.zeros((0, 3), np.float32)
+        return em[self.tri_shape]
+
+    def tri_bsdf(self) -> np.ndarray:
+        """int32 (T,) material index per triangle."""
+        b = np.array([s.bsdf for s in self.shapes], np.int32)
+        return b[self.tri_shape]
+
+    def tri_areas(self) -> np.ndarray:
+        v = self.vertices.astype(np.float64)
+        a, b, c = v[self.triangles[:, 0]], v[self.triangles[:, 1]], v[self.triangles[:, 2]]
+        return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+
+    def tri_normals(self) -> np.ndarray:
+        v = self.vertices.astype(np.float64)
+        a, b, c = v[self.triangles[:, 0]], v[self.triangles[:, 1]], v[self.triangles[:, 2]]
+        n = np.cross(b - a, c - a)
+        return (n / np.linalg.norm(n, axis=1, keepdims=True)).astype(np.float32)
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.vertices.min(axis=0), self.vertices.max(axis=0)
+
+    def features(self) -> frozenset[str]:
+        """Kernel features this scene needs (see device.programs.FEATURES)."""
+        f = set()
+        types = {b.type for b in self.bsdfs}
+        if any(b.texture >= 0 for b in self.bsdfs):
+            f.add("textures")
+        if types & {"roughplastic", "roughconductor"}:
+            f.add("glossy")
+        if types & {"conductor", "dielectric", "thindielectric", "plastic"}:
+            f.add("specular")
+        if self.vertices_close is not None:
+            f.add("motion")
+        if self.camera is not None and self.camera.kind == "thinlens" and self.camera.aperture_radius > 0:
+            f.add("thinlens")
+        return frozenset(f)
+
+    def content_hash(self) -> str:
+        """sha256 over geometry, materials and emission (what a radiosity solution depends on)."""
+        h = hashlib.sha256()
+        for arr in (self.vertices, self.triangles, self.tri_shape):
+            h.update(np.ascontiguousarray(arr).tobytes())
+        for s in self.shapes:
+            h.update(f"{s.kind}|{s.bsdf}|{s.first_tri}|{s.tri_count}".encode())
+            h.update(np.asarray(s.emission, np.float32).tobytes())
+        for b in self.bsdfs:
+            h.update(b.type.encode())
+            h.update(np.asarray(b.diffuse_albedo(self.textures), np.float32).tobytes())
+        return h.hexdigest()
+
+    # }}}
+
+    @classmethod
+    def from_triangles(cls, vertices, triangles, reflectance=0.5, emission=None, kind="obj", recentre=False):
+        """A one-shape scene from raw arrays (tests, benchmarks). *emission* per shape (3,) or None."""
+        v = np.asarray(vertices, np.float64)
+        off = (v.min(0) + v.max(0)) / 2 if recentre and len(v) else np.zeros(3)
+        v = (v - off).astype(np.float32)
+        t = np.asarray(triangles, np.int32).reshape(-1, 3)
+        bsdf = BSDF("diffuse", reflectance=np.broadcast_to(np.asarray(reflectance, np.float32), (3,)).copy())
+        shape = Shape("mesh", kind, 0, 0, len(t),
+                      emission=np.zeros(3, np.float32) if emission is None else np.asarray(emission, np.float32))
+        return cls(v, t, np.zeros(len(t), np.int32), [shape], [bsdf], offset=off)
