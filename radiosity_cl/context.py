@@ -51,6 +51,30 @@ class Context:
 
     # }}}
 
+    # {{{ engine API (thin: the work lives in the modules named)
+
+    def intersect(self, scene, origins, directions, tmax=None, time=None):
+        """Closest hits of a batch of rays: dict of numpy arrays t (inf on miss), prim (-1), u, v."""
+        from .geometry import raycast
+        return raycast.intersect(self, scene, origins, directions, tmax=tmax, time=time)
+
+    def occluded(self, scene, origins, directions, tmax, time=None):
+        """Any-hit test of a batch of rays up to *tmax*: bool numpy array."""
+        from .geometry import raycast
+        return raycast.occluded(self, scene, origins, directions, tmax, time=time)
+
+    def solve(self, scene, **kwargs):
+        """The radiosity pass: see :func:`radiosity_cl.radiosity.api.solve`."""
+        from .radiosity import api
+        return api.solve(self, scene, **kwargs)
+
+    def render(self, scene, **kwargs):
+        """Render *scene*: see :func:`radiosity_cl.render.api.render`; returns (image, aovs)."""
+        from .render import api
+        return api.render(self, scene, **kwargs)
+
+    # }}}
+
     def describe(self):
         return [_devices.describe(d, i) for i, d in enumerate(self.devices)]
 
