@@ -76,19 +76,24 @@ def run(args) -> int:
 # }}}
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The parser; only *command*'s module is imported (so one subcommand's import cost or
+    missing optional dependency never affects another)."""
     from . import __version__
     parser = argparse.ArgumentParser(prog="radiosity-cl", description=__doc__.split("\n")[0])
     parser.add_argument("--version", action="version", version=f"radiosity-cl {__version__}")
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-vv for debug)")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module, help_text) in SUBCOMMANDS.items():
+        if name != command:
+            sub.add_parser(name, help=help_text, add_help=False)
+            continue
         try:
             mod = importlib.import_module(module)
         except ModuleNotFoundError as exc:
-            if exc.name != module:  # a real bug inside an existing module must surface
+            if not module.startswith(str(exc.name)):  # a real bug inside an existing module must surface
                 raise
-            sp = sub.add_parser(name, help=f"{help_text} [unavailable: {exc}]")
+            sp = sub.add_parser(name, help=help_text)
             sp.set_defaults(_run=lambda a, _e=exc, _n=name: _unavailable(_n, _e))
             continue
         sp = sub.add_parser(name, help=help_text, description=help_text)
@@ -103,7 +108,9 @@ def _unavailable(name, exc) -> int:
 
 
 def main(argv=None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    command = next((a for a in argv if not a.startswith("-")), None)
+    parser = build_parser(command if command in SUBCOMMANDS else None)
     args = parser.parse_args(argv)
     logging.basicConfig(level=[logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose, 2)],
                         format="%(levelname)s %(name)s: %(message)s")
