@@ -1,0 +1,118 @@
+/* formfactor.cl — Monte Carlo form-factor rays: one work-item per (element, ray).
+ *
+ * Why: F_ij is estimated as (rays from i that first hit j) / K with K rays per element, from
+ * stratified origins over the WHOLE element (not its centroid: adjacent elements would be badly
+ * wrong) in cosine-distributed directions. Randomness is Philox keyed by (seed, element) with
+ * the ray index as counter, so a ray does not depend on the launch size or device split.
+ * Each work-item writes the id of the element its ray hit (or a code) into its own slot:
+ * integer outputs, no atomics, so the host's count assembly is deterministic and row sums
+ * are exactly K.
+ *
+ * Output codes: j >= 0 front hit on element j; -1 escaped; -(j + 2) back-face hit on element j.
+ *
+ * Element kinds: quad (corners.w >= 0; parallelogram c0 + s (c1 - c0) + t (c3 - c0)), triangle
+ * (one refined triangle; square-to-triangle warp keeps the strata), cluster (several triangles:
+ * 1-D strata over the cumulative area, the remainder reused for the point in the triangle).
+ */
+#include "bvh.h"
+#include <pyopencl-random123/philox.cl>
+
+#define FF_PARAMS \
+    global const float4* ff_verts, global const int4* ff_corners, global const float4* ff_enormal, \
+    global const int* ff_elem_tri_start, global const int* ff_elem_tris, global const float* ff_tri_cdf, \
+    global const int4* ff_tris, global const float4* ff_tri_normal
+#define FF_ARGS ff_verts, ff_corners, ff_enormal, ff_elem_tri_start, ff_elem_tris, ff_tri_cdf, ff_tris, ff_tri_normal
+
+inline float ff_u01(uint x) { return (float)(x >> 8) * (1.0f / 16777216.0f); }
+
+/* The ray r of element e: origin on the element (already offset off the surface), direction,
+ * and the geometric normal of the point's triangle. */
+inline void ff_make_ray(FF_PARAMS, int e, int r, int K, int strata, uint seed,
+                        float3* org, float3* dir)
+{
+    philox4x32_key_t key = {{seed, (uint)e}};
+    philox4x32_ctr_t ctr = {{(uint)r, 0x46464652u, 0u, 0u}};
+    philox4x32_ctr_t x = philox4x32(ctr, key);
+    float u0 = ff_u01(x.v[0]), u1 = ff_u01(x.v[1]), u2 = ff_u01(x.v[2]), u3 = ff_u01(x.v[3]);
+    float sx, sy;
+    if (r < strata * strata) {
+        sx = ((float)(r % strata) + u0) / (float)strata;
+        sy = ((float)(r / strata) + u1) / (float)strata;
+    } else {
+        sx = u0; sy = u1;
+    }
+    const int4 c = ff_corners[e];
+    float3 p, n;
+    if (c.w >= 0) {
+        const float3 p0 = ff_verts[c.x].xyz, p1 = ff_verts[c.y].xyz, p3 = ff_verts[c.w].xyz;
+        p = p0 + sx * (p1 - p0) + sy * (p3 - p0);
+        n = ff_enormal[e].xyz;
+    } else {
+        const int s = ff_elem_tri_start[e], end = ff_elem_tri_start[e + 1];
+        int t = s;
+        if (end - s > 1) {
+            /* cluster: 1-D strata over cumulative triangle area */
+            const float u = ((float)r + u0) / (float)K;
+            int lo = s, hi = end - 1;                 /* first k with cdf[k] > u */
+            while (lo < hi) {
+                const int mid = (lo + hi) >> 1;
+                if (ff_tri_cdf[mid] > u) hi = mid; else lo = mid + 1;
+            }
+            t = lo;
+            const float prev = t > s ? ff_tri_cdf[t - 1] : 0.0f;
+            const float w = ff_tri_cdf[t] - prev;
+            sx = w > 0.0f ? clamp((u - prev) / w, 0.0f, 0x1.fffffep-1f) : u0;
+            sy = u1;
+        }
+        const int tri = ff_elem_tris[t];
+        const int4 v = ff_tris[tri];
+        const float3 a = ff_verts[v.x].xyz, b = ff_verts[v.y].xyz, cc = ff_verts[v.z].xyz;
+        const float su = sqrt(sx);
+        p = a * (1.0f - su) + b * (su * (1.0f - sy)) + cc * (su * sy);
+        n = ff_tri_normal[tri].xyz;
+    }
+    /* cosine-distributed direction about n (Duff et al. 2017 orthonormal basis) */
+    const float sgn = n.z >= 0.0f ? 1.0f : -1.0f;
+    const float ia = -1.0f / (sgn + n.z);
+    const float bb = n.x * n.y * ia;
+    const float3 tx = (float3)(1.0f + sgn * n.x * n.x * ia, sgn * bb, -sgn * n.x);
+    const float3 ty = (float3)(bb, sgn + n.y * n.y * ia, -n.y);
+    const float rr = sqrt(u2), phi = 6.28318530717958647692f * u3;
+    const float cz = sqrt(fmax(0.0f, 1.0f - u2));
+    *dir = normalize(tx * (rr * cos(phi)) + ty * (rr * sin(phi)) + n * cz);
+    *org = offset_ray(p, n);
+}
+
+/* Trace rays [first_ray, first_ray + get_global_size) of the flattened (element, ray) range
+ * starting at element first_element; target[gid] gets the hit code. */
+kernel void formfactor_trace(BVH_PARAMS, FF_PARAMS, global const int* ff_tri_element,
+                             const int first_element, const int rays_per_element, const int strata,
+                             const uint seed, global int* target)
+{
+    const int gid = get_global_id(0);
+    const int e = first_element + gid / rays_per_element;
+    const int r = gid % rays_per_element;
+    float3 org, dir;
+    ff_make_ray(FF_ARGS, e, r, rays_per_element, strata, seed, &org, &dir);
+    Hit hit;
+    int code = -1;
+    if (bvh_intersect(BVH_ARGS, org, dir, INFINITY, 0.0f, &hit) && hit.prim >= 0) {
+        const int j = ff_tri_element[hit.prim];
+        const float3 nj = ff_tri_normal[hit.prim].xyz;
+        code = dot(dir, nj) < 0.0f ? j : -(j + 2);
+    }
+    target[gid] = code;
+}
+
+/* The same rays, written out (benchmarks against other tracers, tests of the distribution). */
+kernel void formfactor_rays(FF_PARAMS, const int first_element, const int rays_per_element, const int strata,
+                            const uint seed, global float4* org_out, global float4* dir_out)
+{
+    const int gid = get_global_id(0);
+    const int e = first_element + gid / rays_per_element;
+    const int r = gid % rays_per_element;
+    float3 org, dir;
+    ff_make_ray(FF_ARGS, e, r, rays_per_element, strata, seed, &org, &dir);
+    org_out[gid] = (float4)(org, 0.0f);
+    dir_out[gid] = (float4)(dir, 0.0f);
+}

@@ -1,0 +1,394 @@
+"""The radiosity element mesh: every surface cut into patches of a target size.
+
+Why: the radiosity pass solves for one radiosity value per element, so the element mesh fixes
+what the first pass can resolve. The renderer also needs the refined geometry (its BVH is built
+over ``mesh.scene`` when a solution is used, so a ray hit names its element directly) and
+per-vertex values for smooth interpolation, so vertices are shared within a surface and there
+are no T-junctions inside a surface.
+
+How a shape is cut
+- Rectangles and cubes (``Shape.quads``): each source quad becomes an ``nu x nv`` grid of quad
+  elements (each quad element is two triangles of the refined scene). The count along an edge
+  depends only on that edge's length, so quads sharing an edge (by vertex index) agree on it.
+- Spheres, disks and meshes: each triangle is cut into ``n^2`` triangles by a uniform barycentric
+  grid, with one ``n`` per shape (so shared edges always match).
+- Large fine meshes, whose triangle count exceeds the shape's element target by more than 2x, are
+  NOT subdivided: their triangles are grouped into clusters (one element = many triangles,
+  contiguous runs in (dominant normal axis, Morton order of the centroid), of about equal area).
+  ``tri_element`` then maps many triangles to one element, and the element has no polygon:
+  ``corners`` is all -1 for it (the renderer must treat such an element as a point/cluster).
+
+Element target: ``elements=N`` asks for about N elements in total (target element area
+``A_total / N``); ``element_size=L`` asks for elements of about ``L x L`` (area ``L^2``). Without
+either, :data:`DEFAULT_ELEMENTS`.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from ..errors import RadiosityError
+from ..scene.scene import Scene
+
+DEFAULT_ELEMENTS = 1000
+
+#: element kinds (ElementMesh.kind)
+KIND_QUAD, KIND_TRIANGLE, KIND_CLUSTER = 0, 1, 2
+
+
+@dataclasses.dataclass
+class ElementMesh:
+    """Elements over a refined copy of the scene. All per-element arrays have length ``n_elements``."""
+    scene: Scene                 # refined render geometry (same shapes/bsdfs/textures/camera/offset)
+    source_scene: Scene          # the scene it was built from (its content_hash keys a solution)
+    tri_element: np.ndarray      # int32 (T',): element of each refined triangle
+    area: np.ndarray             # float32 (N,)
+    normal: np.ndarray           # float32 (N, 3)
+    centroid: np.ndarray         # float32 (N, 3)
+    shape: np.ndarray            # int32 (N,)
+    bsdf: np.ndarray             # int32 (N,)
+    rho: np.ndarray              # float32 (N, 3): diffuse albedo (texture mean where textured)
+    emission: np.ndarray         # float32 (N, 3): emitted EXITANCE E = pi * radiance
+    corners: np.ndarray          # int32 (N, 4): CCW vertex indices into scene.vertices; [3] = -1 for triangles;
+    #                              all -1 for clusters
+    kind: np.ndarray             # int8 (N,): KIND_QUAD | KIND_TRIANGLE | KIND_CLUSTER
+    elem_tri_start: np.ndarray   # int32 (N+1,): elem_tris[start[e]:start[e+1]] are element e's triangles
+    elem_tris: np.ndarray        # int32 (T',): refined triangles grouped by element
+    target_area: float = 0.0     # the target element area used
+
+    @property
+    def n_elements(self) -> int:
+        return int(len(self.area))
+
+    def nbytes(self) -> int:
+        """Host bytes of the per-element and refined-geometry arrays."""
+        arrays = [self.tri_element, self.area, self.normal, self.centroid, self.shape, self.bsdf, self.rho,
+                  self.emission, self.corners, self.kind, self.elem_tri_start, self.elem_tris,
+                  self.scene.vertices, self.scene.triangles, self.scene.tri_shape]
+        return int(sum(a.nbytes for a in arrays))
+
+    def tri_normals(self) -> np.ndarray:
+        return self.scene.tri_normals()
+
+
+# {{{ subdivision helpers
+
+def _quad_grid(q, nu, nv, qid):
+    """Key rows, source indices and weights for an nu x nv grid on quad q (4 vertex indices)."""
+    i, j = np.meshgrid(np.arange(nu + 1), np.arange(nv + 1), indexing="ij")
+    i, j = i.ravel(), j.ravel()
+    s, t = i / nu, j / nv
+    w = np.stack([(1 - s) * (1 - t), s * (1 - t), s * t, (1 - s) * t], 1)
+    keys = np.zeros((len(i), 4), np.int64)
+    keys[:, 0] = 2
+    keys[:, 1] = qid
+    keys[:, 2] = i
+    keys[:, 3] = j
+    # corners
+    corner_ij = {(0, 0): 0, (nu, 0): 1, (nu, nv): 2, (0, nv): 3}
+    for (ci, cj), c in corner_ij.items():
+        m = (i == ci) & (j == cj)
+        keys[m] = (0, q[c], 0, 0)
+    # edges: (a, b, steps, position-along-edge from a)
+    edges = [((i > 0) & (i < nu) & (j == 0), 0, 1, i, nu),
+             ((j > 0) & (j < nv) & (i == nu), 1, 2, j, nv),
+             ((i > 0) & (i < nu) & (j == nv), 3, 2, i, nu),
+             ((j > 0) & (j < nv) & (i == 0), 0, 3, j, nv)]
+    for m, a, b, pos, n in edges:
+        va, vb = q[a], q[b]
+        lo, hi = min(va, vb), max(va, vb)
+        p = pos[m] if va == lo else n - pos[m]
+        keys[m, 0] = 1
+        keys[m, 1] = lo
+        keys[m, 2] = hi
+        keys[m, 3] = p * 100000 + n  # the count is part of the key: a mismatch would not silently merge
+    src = np.broadcast_to(np.asarray(q, np.int64), (len(i), 4))
+    local = (i * (nv + 1) + j).reshape(nu + 1, nv + 1)
+    cells = np.stack([local[:-1, :-1], local[1:, :-1], local[1:, 1:], local[:-1, 1:]], -1).reshape(-1, 4)
+    return keys, src, w, cells
+
+
+def _tri_template(n):
+    """Barycentric template of a uniform n-subdivision: (i, j) points and sub-triangles (local ids)."""
+    pts = [(i, j) for j in range(n + 1) for i in range(n + 1 - j)]
+    index = {p: k for k, p in enumerate(pts)}
+    tris = []
+    for j in range(n):
+        for i in range(n - j):
+            tris.append((index[(i, j)], index[(i + 1, j)], index[(i, j + 1)]))
+            if i + j < n - 1:
+                tris.append((index[(i + 1, j)], index[(i + 1, j + 1)], index[(i, j + 1)]))
+    return np.array(pts, np.int64), np.array(tris, np.int64)
+
+
+def _tri_grid(tris, n, first_id):
+    """Key rows, sources and weights for a uniform n-subdivision of every triangle in *tris* (T, 3)."""
+    pts, sub = _tri_template(n)
+    T, P = len(tris), len(pts)
+    bi, bj = pts[:, 0], pts[:, 1]
+    bk = n - bi - bj                                   # weights (bk, bi, bj)/n on vertices (a, b, c)
+    wts = np.stack([bk, bi, bj], 1)                     # (P, 3) integers
+    keys = np.zeros((T, P, 4), np.int64)
+    keys[:, :, 0] = 2
+    keys[:, :, 1] = (first_id + np.arange(T))[:, None]
+    keys[:, :, 2] = np.arange(P)[None, :]
+    nz = wts > 0
+    cnt = nz.sum(1)
+    for p in range(P):
+        if cnt[p] == 1:
+            c = int(np.argmax(wts[p]))
+            keys[:, p, 0] = 0
+            keys[:, p, 1] = tris[:, c]
+            keys[:, p, 2] = 0
+        elif cnt[p] == 2:
+            a, b = np.flatnonzero(nz[p])
+            va, vb = tris[:, a], tris[:, b]
+            lo, hi = np.minimum(va, vb), np.maximum(va, vb)
+            pos_b = wts[p, b]                              # steps from a towards b
+            pos = np.where(va == lo, pos_b, n - pos_b)
+            keys[:, p, 0] = 1
+            keys[:, p, 1] = lo
+            keys[:, p, 2] = hi
+            keys[:, p, 3] = pos * 100000 + n
+    src = np.zeros((T, P, 4), np.int64)
+    src[:, :, :3] = tris[:, None, :]
+    w = np.zeros((T, P, 4))
+    w[:, :, :3] = (wts / n)[None]
+    cells = (np.arange(T)[:, None, None] * P + sub[None]).reshape(-1, 3)
+    return keys.reshape(-1, 4), src.reshape(-1, 4), w.reshape(-1, 4), cells
+
+
+def _morton(p):
+    lo, hi = p.min(0), p.max(0)
+    q = ((p - lo) / np.maximum(hi - lo, 1e-30) * 1023).astype(np.uint64)
+
+    def spread(x):
+        x = (x | (x << 16)) & 0x030000FF
+        x = (x | (x << 8)) & 0x0300F00F
+        x = (x | (x << 4)) & 0x030C30C3
+        x = (x | (x << 2)) & 0x09249249
+        return x
+    return spread(q[:, 0]) | (spread(q[:, 1]) << np.uint64(1)) | (spread(q[:, 2]) << np.uint64(2))
+
+# }}}
+
+
+def _target_area(scene, elements, element_size):
+    total = float(scene.tri_areas().sum())
+    if element_size is not None:
+        if not element_size > 0:
+            raise RadiosityError(f"--element-size must be > 0 (got {element_size})")
+        return float(element_size) ** 2
+    n = DEFAULT_ELEMENTS if elements is None else elements
+    if not n >= 1:
+        raise RadiosityError(f"--elements must be >= 1 (got {elements})")
+    if total <= 0:
+        raise RadiosityError("the scene has no surface area to mesh")
+    return total / float(n)
+
+
+def build_elements(scene: Scene, elements: int | None = None, element_size: float | None = None) -> ElementMesh:
+    """Cut *scene* into radiosity elements (see the module docstring for how).
+
+    Returns an :class:`ElementMesh` whose ``scene`` is the refined render geometry: vertices
+    (and uvs, shading normals, shutter-close positions) interpolated from the source, shapes'
+    ``first_tri``/``tri_count`` updated (``quads`` of rectangle/cube shapes become the quad
+    elements), and ``tri_element`` mapping each refined triangle to its element.
+    """
+    if elements is not None and element_size is not None:
+        raise RadiosityError("give --elements or --element-size, not both")
+    a_target = _target_area(scene, elements, element_size)
+    V0 = scene.vertices.astype(np.float64)
+    tri_area0 = scene.tri_areas()
+
+    new_src, new_w = [], []          # per new vertex: 4 source indices and weights
+    new_tris, tri_elem = [], []
+    el_kind, el_shape, el_corners = [], [], []
+    elem_tris_lists = []             # per element: list of refined triangle ids (local to the arrays we build)
+    shapes_out = []
+    nv_total = 0
+    nt_total = 0
+    ne_total = 0
+
+    for si, sh in enumerate(scene.shapes):
+        tris = scene.triangles[sh.first_tri:sh.first_tri + sh.tri_count].astype(np.int64)
+        first_tri = nt_total
+        if sh.quads is not None and len(sh.quads):
+            rows, srcs, ws, cells_all = [], [], [], []
+            base = 0
+            for qi, q in enumerate(np.asarray(sh.quads, np.int64)):
+                p = V0[q]
+                lu = max(np.linalg.norm(p[1] - p[0]), np.linalg.norm(p[2] - p[3]))
+                lv = max(np.linalg.norm(p[3] - p[0]), np.linalg.norm(p[2] - p[1]))
+                # per-edge counts from lengths (opposite edges of a parallelogram agree)
+                side = np.sqrt(a_target)
+                nu = max(1, int(np.ceil(lu / side - 1e-6)))
+                nv = max(1, int(np.ceil(lv / side - 1e-6)))
+                k, s_, w_, cells = _quad_grid(q, nu, nv, qi)
+                rows.append(k)
+                srcs.append(s_)
+                ws.append(w_)
+                cells_all.append(cells + base)
+                base += len(k)
+            keys = np.concatenate(rows)
+            uniq, first, inv = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+            inv = inv.ravel()
+            order = np.argsort(first, kind="stable")          # keep vertices in generation order
+            rank = np.empty_like(order)
+            rank[order] = np.arange(len(order))
+            src = np.concatenate(srcs)[first[order]]
+            w = np.concatenate(ws)[first[order]]
+            cells = rank[inv[np.concatenate(cells_all)]] + nv_total
+            new_src.append(src)
+            new_w.append(w)
+            quads_new = cells.astype(np.int32)
+            t = np.concatenate([quads_new[:, [0, 1, 2]], quads_new[:, [0, 2, 3]]], 1).reshape(-1, 3)
+            new_tris.append(t)
+            ne = len(cells)
+            tri_elem.append(np.repeat(np.arange(ne) + ne_total, 2))
+            el_kind.append(np.full(ne, KIND_QUAD, np.int8))
+            el_shape.append(np.full(ne, si, np.int32))
+            el_corners.append(quads_new)
+            elem_tris_lists.append(np.arange(2 * ne).reshape(ne, 2) + nt_total)
+            nv_total += len(src)
+            nt_total += len(t)
+            ne_total += ne
+            sh_new = dataclasses.replace(sh, first_tri=first_tri, tri_count=len(t), quads=quads_new)
+        elif len(tris):
+            area_s = float(tri_area0[sh.first_tri:sh.first_tri + sh.tri_count].sum())
+            n_target = area_s / a_target
+            used = np.unique(tris)
+            if len(tris) > 2 * max(n_target, 1.0):
+                # cluster: group the source triangles, keep them as they are
+                n_cl = max(1, int(round(n_target)))
+                remap = np.full(len(V0), -1, np.int64)
+                remap[used] = np.arange(len(used)) + nv_total
+                src = np.zeros((len(used), 4), np.int64)
+                src[:, 0] = used
+                w = np.zeros((len(used), 4))
+                w[:, 0] = 1
+                t = remap[tris].astype(np.int32)
+                p = V0[tris]
+                nrm = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+                ax = np.argmax(np.abs(nrm), 1)
+                sign = np.take_along_axis(nrm, ax[:, None], 1)[:, 0] < 0
+                bin_ = (ax * 2 + sign).astype(np.uint64)
+                code = (bin_ << np.uint64(32)) | _morton(p.mean(1))
+                order = np.argsort(code, kind="stable")
+                ar = tri_area0[sh.first_tri:sh.first_tri + sh.tri_count][order]
+                bins_sorted = bin_[order].astype(np.int64)
+                cl_sorted = np.zeros(len(order), np.int64)
+                next_id = 0
+                for b in np.unique(bins_sorted):              # clusters never straddle normal bins
+                    m = bins_sorted == b
+                    ab = ar[m]
+                    nb = max(1, int(round(n_cl * ab.sum() / ar.sum())))
+                    cum = np.cumsum(ab)
+                    local = np.minimum((cum - ab / 2) / cum[-1] * nb, nb - 1).astype(np.int64)
+                    local = np.cumsum(np.r_[True, np.diff(local) != 0]) - 1
+                    cl_sorted[m] = local + next_id
+                    next_id += int(local[-1]) + 1
+                t = t[order]                                   # refined triangles grouped by cluster
+                ne = int(cl_sorted[-1]) + 1
+                new_src.append(src)
+                new_w.append(w)
+                new_tris.append(t)
+                tri_elem.append(cl_sorted + ne_total)
+                el_kind.append(np.full(ne, KIND_CLUSTER, np.int8))
+                el_shape.append(np.full(ne, si, np.int32))
+                el_corners.append(np.full((ne, 4), -1, np.int32))
+                starts = np.searchsorted(cl_sorted, np.arange(ne + 1))
+                elem_tris_lists.append([np.arange(starts[e], starts[e + 1]) + nt_total for e in range(ne)])
+            else:
+                n = max(1, int(round(np.sqrt(n_target / len(tris)))))
+                keys, srcs, ws, cells = _tri_grid(tris, n, 0)
+                uniq, first, inv = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+                inv = inv.ravel()
+                order = np.argsort(first, kind="stable")
+                rank = np.empty_like(order)
+                rank[order] = np.arange(len(order))
+                src = srcs[first[order]]
+                w = ws[first[order]]
+                t = (rank[inv[cells]] + nv_total).astype(np.int32)
+                ne = len(t)
+                new_src.append(src)
+                new_w.append(w)
+                new_tris.append(t)
+                tri_elem.append(np.arange(ne) + ne_total)
+                el_kind.append(np.full(ne, KIND_TRIANGLE, np.int8))
+                el_shape.append(np.full(ne, si, np.int32))
+                c = np.full((ne, 4), -1, np.int32)
+                c[:, :3] = t
+                el_corners.append(c)
+                elem_tris_lists.append((np.arange(ne) + nt_total)[:, None])
+            nv_total += len(new_src[-1])
+            nt_total += len(new_tris[-1])
+            ne_total += ne
+            sh_new = dataclasses.replace(sh, first_tri=first_tri, tri_count=len(new_tris[-1]))
+        else:
+            sh_new = dataclasses.replace(sh, first_tri=first_tri, tri_count=0)
+        shapes_out.append(sh_new)
+
+    if ne_total == 0:
+        raise RadiosityError("the scene has no surfaces to mesh into elements")
+    src = np.concatenate(new_src)
+    w = np.concatenate(new_w)
+
+    def interp(attr):
+        if attr is None:
+            return None
+        a = attr.astype(np.float64)
+        return np.einsum("vk,vkc->vc", w, a[src])
+
+    verts = interp(scene.vertices).astype(np.float32)
+    normals = interp(scene.normals)
+    if normals is not None:
+        normals = (normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-30)).astype(np.float32)
+    uvs = interp(scene.uvs)
+    uvs = None if uvs is None else uvs.astype(np.float32)
+    vclose = interp(scene.vertices_close)
+    vclose = None if vclose is None else vclose.astype(np.float32)
+    triangles = np.concatenate(new_tris).astype(np.int32)
+    tri_element = np.concatenate(tri_elem).astype(np.int32)
+    tri_shape = np.concatenate([np.full(s.tri_count, i, np.int32) for i, s in enumerate(shapes_out)])
+
+    refined = dataclasses.replace(scene, vertices=verts, triangles=triangles, tri_shape=tri_shape,
+                                  shapes=shapes_out, normals=normals, uvs=uvs, vertices_close=vclose,
+                                  dropped_triangles=scene.dropped_triangles, warnings=list(scene.warnings))
+
+    # per-element geometry from the refined triangles (float64, then float32)
+    ta = refined.tri_areas()
+    vv = verts.astype(np.float64)
+    p = vv[triangles]
+    tn = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])          # 2 * area * normal
+    tc = p.mean(1)
+    N = ne_total
+    area = np.bincount(tri_element, ta, N)
+    nsum = np.stack([np.bincount(tri_element, tn[:, k], N) for k in range(3)], 1)
+    csum = np.stack([np.bincount(tri_element, tc[:, k] * ta, N) for k in range(3)], 1)
+    normal = nsum / np.maximum(np.linalg.norm(nsum, axis=1, keepdims=True), 1e-300)
+    centroid = csum / np.maximum(area, 1e-300)[:, None]
+
+    shape = np.concatenate(el_shape).astype(np.int32)
+    bsdf_of_shape = np.array([s.bsdf for s in scene.shapes], np.int32)
+    bsdf = bsdf_of_shape[shape]
+    alb = np.stack([np.asarray(b.diffuse_albedo(scene.textures), np.float32) for b in scene.bsdfs]) \
+        if scene.bsdfs else np.zeros((1, 3), np.float32)
+    rho = alb[bsdf].astype(np.float32)
+    em_shape = np.stack([np.asarray(s.emission, np.float32) for s in scene.shapes])
+    emission = (np.pi * em_shape[shape]).astype(np.float32)
+
+    lists = []
+    for L in elem_tris_lists:
+        lists.extend(list(L))
+    counts = np.array([len(x) for x in lists], np.int64)
+    elem_tri_start = np.r_[0, np.cumsum(counts)].astype(np.int32)
+    elem_tris = np.concatenate(lists).astype(np.int32)
+
+    return ElementMesh(scene=refined, source_scene=scene, tri_element=tri_element,
+                       area=area.astype(np.float32), normal=normal.astype(np.float32),
+                       centroid=centroid.astype(np.float32), shape=shape, bsdf=bsdf, rho=rho,
+                       emission=emission, corners=np.concatenate(el_corners).astype(np.int32),
+                       kind=np.concatenate(el_kind), elem_tri_start=elem_tri_start, elem_tris=elem_tris,
+                       target_area=a_target)

@@ -1,0 +1,166 @@
+"""The radiosity pass end to end: mesh -> form factors -> solve -> Solution.
+
+Why: one function (also ``Context.solve``) that the CLI, the renderer and the benchmarks call,
+which also decides the default number of rays per element from a target relative error and
+reports the estimated error of what it computed.
+
+Default rays per element: a pilot pass (``PILOT_RAYS`` rays per element) is solved, and the
+coefficient of variation of the reflected exitance (B - E) seen by each element's rays gives
+the K for which the relative standard error of the gathered indirect irradiance,
+``sqrt(CV^2 / K)``, meets *target_error* for the median element (clamped to
+[``MIN_RAYS``, ``MAX_RAYS``]). The indirect part is what the two-pass renderer uses; the direct
+part it recomputes with shadow rays.
+
+Estimated relative error (stats ``rel_error_indirect``, ``rel_error_total``): per element the
+standard error of the K-ray estimate of H_indirect (or of H_direct + H_indirect), from the
+sample variance of the hit targets' values, divided by the estimate; the area-weighted RMS over
+elements is reported (first order: the propagation through later bounces is not included).
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from ..errors import RadiosityError
+from ..geometry.elements import build_elements
+from . import solvers
+from .formfactors import DeviceMesh, compute_form_factors
+from .solution import Solution
+
+DEFAULT_TARGET_ERROR = 0.05
+PILOT_RAYS = 64
+MIN_RAYS = 64
+MAX_RAYS = 4096
+FALLBACK_RAYS = 256
+
+
+def check_scene_reflectance(scene):
+    for i, b in enumerate(scene.bsdfs):
+        rho = np.asarray(b.diffuse_albedo(scene.textures), np.float64)
+        if not np.all(np.isfinite(rho)) or np.any(rho >= 1.0) or np.any(rho < 0):
+            name = f"bsdf {b.id!r}" if b.id else f"bsdf #{i}"
+            raise RadiosityError(f"{scene.path or '<scene>'}: {name}: diffuse reflectance {rho.tolist()} must be in "
+                                 f"[0, 1) in every channel for the radiosity pass (rho >= 1 does not converge)")
+
+
+def _row_moments(F, X, K):
+    """Per row i: (sum_j c_ij X_j / K, sum_j c_ij X_j^2 / K) for per-element scalars X."""
+    rows = np.repeat(np.arange(F.n), np.diff(F.row_ptr))
+    w = F.vals.astype(np.float64)
+    x = np.asarray(X, np.float64)[F.cols]
+    return np.bincount(rows, w * x, F.n), np.bincount(rows, w * x * x, F.n)
+
+
+def relative_errors(F, X, K, area):
+    """Per-element relative standard error of the K-ray estimate of sum_j F_ij X_j (X scalar per element),
+    and its area-weighted RMS over the elements where the estimate is > 0."""
+    m1, m2 = _row_moments(F, X, K)
+    var = np.maximum(m2 - m1 * m1, 0.0) / K
+    ok = m1 > 0
+    rel = np.full(F.n, np.nan)
+    rel[ok] = np.sqrt(var[ok]) / m1[ok]
+    a = np.asarray(area, np.float64)
+    rms = float(np.sqrt((a[ok] * rel[ok] ** 2).sum() / a[ok].sum())) if ok.any() else 0.0
+    return rel, rms
+
+
+def _luminance(rgb):
+    return np.asarray(rgb, np.float64) @ np.array([0.2126, 0.7152, 0.0722])
+
+
+def choose_rays_per_element(ctx, mesh, dm, seed, target_error, tol):
+    """The default K (see the module docstring) and the pilot's numbers."""
+    ff = compute_form_factors(ctx, mesh, PILOT_RAYS, seed=seed ^ 0x5EED, device_mesh=dm)
+    B, _ = solvers.jacobi(ctx, ff.F, mesh.emission, mesh.rho, tol=max(tol, 1e-3))
+    X = _luminance(B - mesh.emission)
+    m1, m2 = _row_moments(ff.F, X, PILOT_RAYS)
+    ok = m1 > 0
+    if not ok.any():
+        return FALLBACK_RAYS, dict(pilot_rays=PILOT_RAYS, pilot_cv=None)
+    cv2 = np.maximum(m2[ok] - m1[ok] ** 2, 0) / m1[ok] ** 2
+    cv2_med = float(np.median(cv2))
+    K = int(np.clip(math.ceil(cv2_med / target_error ** 2), MIN_RAYS, MAX_RAYS))
+    return K, dict(pilot_rays=PILOT_RAYS, pilot_cv=math.sqrt(cv2_med))
+
+
+def solve(ctx, scene, elements=None, element_size=None, rays_per_element=None, solver="jacobi", seed=0,
+          tol=solvers.DEFAULT_TOLERANCE, max_iterations=solvers.DEFAULT_MAX_ITERATIONS,
+          shoot_fraction=solvers.DEFAULT_SHOOT_FRACTION, target_error=DEFAULT_TARGET_ERROR,
+          mesh=None) -> Solution:
+    """Run the radiosity pass on *scene* and return a :class:`Solution`.
+
+    *elements* / *element_size*: the element target (see ``geometry.elements``); *rays_per_element*:
+    K (default from *target_error*); *solver*: ``"jacobi"`` (device, to relative tolerance *tol*)
+    or ``"shooting"`` (Southwell, until *shoot_fraction* of the energy is distributed, plus the
+    ambient term); *seed* keys the Philox streams (same seed, same device => identical result).
+    """
+    if solver not in ("jacobi", "shooting"):
+        raise RadiosityError(f"unknown solver {solver!r} (choose jacobi or shooting)")
+    check_scene_reflectance(scene)
+    t_all = time.perf_counter()
+    timings = {}
+    launcher = ctx.launcher
+    t0 = time.perf_counter()
+    with launcher.host_phase("radiosity: meshing"):
+        if mesh is None:
+            mesh = build_elements(scene, elements=elements, element_size=element_size)
+    timings["meshing"] = time.perf_counter() - t0
+    N = mesh.n_elements
+    t0 = time.perf_counter()
+    with launcher.host_phase("radiosity: BVH + upload"):
+        dm = DeviceMesh(ctx, mesh)
+    timings["bvh_upload"] = time.perf_counter() - t0
+    pilot = {}
+    if rays_per_element is None:
+        t0 = time.perf_counter()
+        with launcher.host_phase("radiosity: pilot"):
+            K, pilot = choose_rays_per_element(ctx, mesh, dm, seed, target_error, tol)
+        timings["pilot"] = time.perf_counter() - t0
+    else:
+        K = int(rays_per_element)
+    ff = compute_form_factors(ctx, mesh, K, seed=seed, device_mesh=dm)
+    timings["form_factor_trace"] = ff.seconds_trace
+    timings["form_factor_assembly"] = ff.seconds_assemble
+    E = mesh.emission
+    t0 = time.perf_counter()
+    dmat = solvers.DeviceMatrix(ctx, ff.F)
+    if solver == "jacobi":
+        B, info = solvers.jacobi(ctx, ff.F, E, mesh.rho, tol=tol, max_iterations=max_iterations, device_matrix=dmat)
+    else:
+        B, info = solvers.shooting(ff.F, E, mesh.rho, mesh.area, fraction=shoot_fraction)
+    timings["solve"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    H_direct = dmat.gather(E)
+    H_indirect = dmat.gather(B - E)
+    timings["gather"] = time.perf_counter() - t0
+    _, err_ind = relative_errors(ff.F, _luminance(B - E), K, mesh.area)
+    _, err_tot = relative_errors(ff.F, _luminance(B), K, mesh.area)
+    timings["total"] = time.perf_counter() - t_all
+    rays = ff.rays
+    stats = dict(
+        solver=solver, seed=int(seed), n_elements=N, n_triangles=int(len(mesh.scene.triangles)),
+        rays_per_element=K, rays=int(rays), escaped_rays=int(ff.escaped.sum()),
+        absorbed_rays=int(ff.absorbed.sum()), escaped_fraction=float(ff.escaped.sum() / max(rays, 1)),
+        nnz=ff.F.nnz, timings=timings,
+        rays_per_second=float(rays / ff.seconds_trace) if ff.seconds_trace > 0 else None,
+        rel_error_indirect=err_ind, rel_error_total=err_tot, target_error=target_error,
+        pilot=pilot,
+    )
+    if solver == "jacobi":
+        stats.update(iterations=info["iterations"], residuals=[float(r) for r in info["residuals"]],
+                     error_bound=float(info["error_bound"]), relative_error_bound=float(info["relative_error_bound"]),
+                     converged=bool(info["converged"]), tolerance=tol)
+    else:
+        stats.update(iterations=info["shots"], residuals=[float(r) for r in info["residuals"]],
+                     distributed=float(info["distributed"]), ambient=info["ambient"],
+                     converged=bool(info["converged"]), shoot_fraction=shoot_fraction)
+    sol = Solution.from_arrays(mesh, E, B, H_direct, H_indirect, stats, form_factors=ff)
+    solution_bytes = sum(a.nbytes for a in (sol.E, sol.B, sol.H_direct, sol.H_indirect,
+                                             sol.vertex_H_indirect, sol.vertex_B_reflected))
+    total = ff.F.nbytes() + ff.counts.nbytes + mesh.nbytes() + solution_bytes
+    stats["memory"] = dict(bytes_per_element=total / max(N, 1), total_bytes=int(total),
+                           form_factor_bytes=int(ff.F.nbytes()), mesh_bytes=int(mesh.nbytes()),
+                           solution_bytes=int(solution_bytes))
+    return sol

@@ -1,0 +1,247 @@
+"""Radiosity solvers over a sparse form-factor matrix: Jacobi on the device, Southwell shooting.
+
+Why: the radiosity system B = E + rho * (F B) (RGB, per element) is solved two ways.
+- :func:`jacobi` sweeps on the device (``kernels/solve.cl``), float32, fixed-order row sums
+  (bit-reproducible), and stops on the a-posteriori bound
+  ``||B_k - B*|| <= q/(1-q) ||B_k - B_{k-1}||`` in the max norm, with ``q = max rho``
+  (``||rho F||_inf <= q`` because every row of F sums to at most 1). It keeps the residual of
+  every sweep and warns when it reaches the iteration cap.
+- :func:`shooting` is progressive refinement in Southwell order (always shoot the element with
+  the most unshot power), on the host: shooting element i spreads its unshot power
+  ``A_i dB_i`` over its own row of F (the rays that left i), which conserves energy exactly
+  even though a Monte Carlo F is only approximately reciprocal. It stops when the fraction of
+  energy distributed ``1 - (unshot power)/(emitted power)`` reaches *fraction* (the seed used 80%),
+  then adds the ambient term for what is left (Cohen et al. 1988):
+  ``B += rho * R * sum(A dB)/sum(A)`` with ``R = 1/(1 - area-weighted mean rho)``.
+
+Reflectance >= 1 in any channel is rejected (the iteration would not converge).
+"""
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+import warnings
+
+import numpy as np
+import pyopencl as cl
+
+from ..errors import RadiosityError
+
+log = logging.getLogger(__name__)
+
+DEFAULT_TOLERANCE = 1e-4
+DEFAULT_MAX_ITERATIONS = 20000
+DEFAULT_SHOOT_FRACTION = 0.8
+
+
+@dataclasses.dataclass
+class SparseRows:
+    """A row-compressed matrix (CSR): row i's entries are ``vals[row_ptr[i]:row_ptr[i+1]]`` at
+    columns ``cols[...]`` (ascending)."""
+    row_ptr: np.ndarray   # int32 (n+1,)
+    cols: np.ndarray      # int32 (nnz,)
+    vals: np.ndarray      # float32 (nnz,)
+
+    @property
+    def n(self) -> int:
+        return len(self.row_ptr) - 1
+
+    @property
+    def nnz(self) -> int:
+        return int(self.row_ptr[-1])
+
+    def nbytes(self) -> int:
+        return int(self.row_ptr.nbytes + self.cols.nbytes + self.vals.nbytes)
+
+    def to_dense(self, dtype=np.float64) -> np.ndarray:
+        out = np.zeros((self.n, self.n), dtype)
+        rows = np.repeat(np.arange(self.n), np.diff(self.row_ptr))
+        out[rows, self.cols] = self.vals
+        return out
+
+    def matvec(self, x: np.ndarray) -> np.ndarray:
+        """float64 host product (tests, shooting)."""
+        rows = np.repeat(np.arange(self.n), np.diff(self.row_ptr))
+        prod = self.vals.astype(np.float64)[:, None] * np.asarray(x, np.float64)[self.cols]
+        out = np.zeros((self.n,) + prod.shape[1:])
+        np.add.at(out, rows, prod)
+        return out
+
+    @classmethod
+    def from_dense(cls, F) -> "SparseRows":
+        F = np.asarray(F)
+        r, c = np.nonzero(F)
+        row_ptr = np.r_[0, np.cumsum(np.bincount(r, minlength=F.shape[0]))].astype(np.int32)
+        return cls(row_ptr, c.astype(np.int32), F[r, c].astype(np.float32))
+
+
+def check_reflectance(rho, what="element"):
+    """Reject rho >= 1 (or negative, or not finite) in any channel with a clear message."""
+    rho = np.asarray(rho)
+    bad = ~np.isfinite(rho) | (rho >= 1.0) | (rho < 0.0)
+    if np.any(bad):
+        i = int(np.flatnonzero(bad.any(axis=1) if rho.ndim == 2 else bad)[0])
+        raise RadiosityError(f"{what} {i}: diffuse reflectance {np.asarray(rho[i]).tolist()} must be in [0, 1) in "
+                             f"every channel (rho >= 1 makes the radiosity iteration diverge)")
+
+
+def _rgb4(a):
+    a = np.asarray(a, np.float32)
+    out = np.zeros((len(a), 4), np.float32)
+    out[:, :3] = a
+    return out
+
+
+class DeviceMatrix:
+    """F uploaded once to the device, for repeated sweeps and gathers."""
+
+    def __init__(self, ctx, F: SparseRows):
+        self.ctx, self.F = ctx, F
+        mf = cl.mem_flags
+        c = ctx.cl
+        self.n = F.n
+        # empty buffers are not allowed in OpenCL: pad to one entry
+        cols = F.cols if F.nnz else np.zeros(1, np.int32)
+        vals = F.vals if F.nnz else np.zeros(1, np.float32)
+        self.row_ptr = cl.Buffer(c, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(F.row_ptr, np.int32))
+        self.cols = cl.Buffer(c, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(cols, np.int32))
+        self.vals = cl.Buffer(c, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(vals, np.float32))
+        self.program = ctx.program("solve.cl")
+        self.k_gather = cl.Kernel(self.program, "csr_gather_rgb")
+        self.k_jacobi = cl.Kernel(self.program, "jacobi_step_rgb")
+
+    def buffer(self, rgb=None):
+        mf = cl.mem_flags
+        if rgb is None:
+            return cl.Buffer(self.ctx.cl, mf.READ_WRITE, max(16 * self.n, 16))
+        return cl.Buffer(self.ctx.cl, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=_rgb4(rgb))
+
+    def gather(self, X) -> np.ndarray:
+        """F X on the device (float32, fixed order)."""
+        xb = self.buffer(X)
+        yb = self.buffer()
+        self.ctx.launch("csr_gather_rgb", self.k_gather, (max(self.n, 1),), None,
+                        self.row_ptr, self.cols, self.vals, xb, yb, np.int32(self.n))
+        out = np.empty((self.n, 4), np.float32)
+        cl.enqueue_copy(self.ctx.queue, out, yb)
+        return out[:, :3].copy()
+
+
+def jacobi(ctx, F: SparseRows, E, rho, tol: float = DEFAULT_TOLERANCE,
+           max_iterations: int = DEFAULT_MAX_ITERATIONS, device_matrix: DeviceMatrix | None = None):
+    """Solve B = E + rho * (F B) by Jacobi sweeps on the device from B_0 = E.
+
+    Stops at the first k with ``q/(1-q) * ||B_k - B_{k-1}||_inf <= tol * ||B_k||_inf``
+    (q = max rho): then the relative max-norm error against the exact solution of this F is
+    at most *tol* (up to float32 rounding). Returns ``(B float32 (N,3), info)`` where info has
+    ``iterations``, ``residuals`` (``||B_k - B_{k-1}||_inf`` per sweep), ``error_bound``,
+    ``converged``, ``seconds``.
+    """
+    E = np.asarray(E, np.float32)
+    rho = np.asarray(rho, np.float32)
+    check_reflectance(rho)
+    if not np.all(np.isfinite(E)) or np.any(E < 0):
+        raise RadiosityError("emission must be finite and >= 0 in every element")
+    n = len(E)
+    q = float(rho.max()) if n else 0.0
+    dm = device_matrix or DeviceMatrix(ctx, F)
+    eb, rb = dm.buffer(E), dm.buffer(rho)
+    b_in, b_out = dm.buffer(E), dm.buffer()
+    change_buf = cl.Buffer(ctx.cl, cl.mem_flags.READ_WRITE, max(8 * n, 8))
+    change = np.empty((n, 2), np.float32)
+    residuals = []
+    factor = q / (1.0 - q)
+    converged = False
+    bound = float("inf")
+    t0 = time.perf_counter()
+    it = 0
+    for it in range(1, max_iterations + 1):
+        ctx.launch("jacobi_step_rgb", dm.k_jacobi, (max(n, 1),), None,
+                   dm.row_ptr, dm.cols, dm.vals, eb, rb, b_in, b_out, change_buf, np.int32(n))
+        cl.enqueue_copy(ctx.queue, change, change_buf)
+        d = float(change[:, 0].max()) if n else 0.0
+        bmax = float(change[:, 1].max()) if n else 0.0
+        if not (np.isfinite(d) and np.isfinite(bmax)):
+            raise RadiosityError(f"Jacobi iteration produced a non-finite radiosity at sweep {it}")
+        residuals.append(d)
+        b_in, b_out = b_out, b_in
+        bound = factor * d
+        if bound <= tol * bmax or d == 0.0:
+            converged = True
+            break
+    seconds = time.perf_counter() - t0
+    B = np.empty((n, 4), np.float32)
+    cl.enqueue_copy(ctx.queue, B, b_in)
+    if not converged:
+        msg = (f"Jacobi stopped at the iteration cap ({max_iterations}) with error bound {bound:.3g} "
+               f"> tol {tol:g} x max B (max rho = {q:.4g})")
+        warnings.warn(msg, RuntimeWarning, stacklevel=2)
+        log.warning(msg)
+    info = dict(iterations=it, residuals=residuals, error_bound=bound,
+                relative_error_bound=bound / max(float(np.abs(B[:, :3]).max()) if n else 1.0, 1e-300),
+                converged=converged, seconds=seconds, q=q)
+    return B[:, :3].copy(), info
+
+
+def shooting(F: SparseRows, E, rho, area, fraction: float = DEFAULT_SHOOT_FRACTION,
+             max_shots: int | None = None, ambient: bool = True):
+    """Progressive refinement (Southwell order) on the host; see the module docstring.
+
+    Returns ``(B float32 (N,3), info)``; info has ``shots``, ``distributed`` (fraction of
+    energy distributed at the stop), ``ambient`` (the RGB ambient exitance added, times rho),
+    ``unshot_power``, ``residuals`` (unshot power fraction after each shot), ``seconds``.
+    """
+    E = np.asarray(E, np.float64)
+    rho = np.asarray(rho, np.float64)
+    check_reflectance(rho)
+    area = np.asarray(area, np.float64)
+    n = len(E)
+    if not 0.0 < fraction <= 1.0:
+        raise RadiosityError(f"shooting fraction must be in (0, 1] (got {fraction})")
+    B = E.copy()
+    dB = E.copy()
+    emitted = float((area[:, None] * E).sum())
+    t0 = time.perf_counter()
+    shots = 0
+    residuals = []
+    if max_shots is None:
+        max_shots = max(100 * n, 10000)
+    row_ptr, cols, vals = F.row_ptr, F.cols, F.vals.astype(np.float64)
+    power = area * dB.sum(1)
+    unshot = float(power.sum())
+    distributed = 1.0 if emitted <= 0 else 1.0 - unshot / emitted
+    while emitted > 0 and distributed < fraction and shots < max_shots:
+        i = int(np.argmax(power))
+        if power[i] <= 0:
+            break
+        s, e = row_ptr[i], row_ptr[i + 1]
+        j = cols[s:e]
+        # power landing on j: A_i dB_i F_ij; its radiosity grows by rho_j * that / A_j
+        inc = (area[i] * vals[s:e] / area[j])[:, None] * dB[i][None, :] * rho[j]
+        shot = dB[i].copy()
+        dB[i] = 0.0
+        B[j] += inc                                 # columns of a row are unique
+        dB[j] += inc
+        power[i] = 0.0
+        power[j] = area[j] * dB[j].sum(1)
+        unshot += float(area[j] @ inc.sum(1)) - area[i] * float(shot.sum())
+        shots += 1
+        distributed = 1.0 - unshot / emitted
+        residuals.append(1.0 - distributed)
+        if shots % 4096 == 0:                      # re-sum to keep the running total honest
+            unshot = float(power.sum())
+    unshot_rgb = (area[:, None] * dB).sum(0)
+    amb = np.zeros(3)
+    if ambient and area.sum() > 0:
+        rho_avg = (area[:, None] * rho).sum(0) / area.sum()
+        amb = unshot_rgb / area.sum() / (1.0 - rho_avg)
+        B = B + rho * amb[None, :]
+    info = dict(shots=shots, distributed=distributed, ambient=amb.tolist(), unshot_power=unshot_rgb.tolist(),
+                residuals=residuals, seconds=time.perf_counter() - t0,
+                converged=distributed >= fraction or emitted <= 0)
+    if not info["converged"]:
+        msg = f"shooting stopped at {shots} shots having distributed {distributed:.3%} < {fraction:.0%}"
+        warnings.warn(msg, RuntimeWarning, stacklevel=2)
+        log.warning(msg)
+    return B.astype(np.float32), info
