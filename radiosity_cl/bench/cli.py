@@ -1,0 +1,138 @@
+"""``radiosity-cl bench``: speed against error across scenes x methods x settings x devices.
+
+Why: the command a user runs to learn which method gives the least error for the time they
+have, on their scene and device; and the gate (``--compare``) that says what got slower or
+less accurate than a baseline. Writes ``OUT/bench.json`` (rows, see :mod:`.schema`),
+``OUT/summary.md`` and ``OUT/plots/*.png``. Exit codes: 0 ok, 1 ``--compare`` found a
+regression, 2 bad input (one line on stderr).
+"""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from ..errors import RadiosityError
+
+DEFAULT_METHODS = "direct,two-pass,rushmeier,reichert,path"
+
+
+def _int_list(text: str, what: str) -> list[int]:
+    try:
+        vals = [int(v) for v in str(text).split(",") if v.strip()]
+    except ValueError:
+        raise RadiosityError(f"--{what} {text!r}: expected a comma-separated list of integers") from None
+    if not vals or any(v < 1 for v in vals):
+        raise RadiosityError(f"--{what} {text!r}: expected positive integers")
+    return vals
+
+
+def add_arguments(p):
+    from ..cli import add_define_argument, add_device_argument
+    p.add_argument("scenes", nargs="*", metavar="SCENE",
+                   help="scene XML files or names under scenes/ (default: the Cornell box)")
+    p.add_argument("--methods", default=DEFAULT_METHODS, help=f"comma-separated (default {DEFAULT_METHODS})")
+    p.add_argument("--spp", default="1,4,16", help="samples per pixel, comma-separated (default 1,4,16)")
+    p.add_argument("--elements", default="256,1024",
+                   help="radiosity element counts for two-pass/rushmeier/reichert (default 256,1024)")
+    p.add_argument("--devices", default=None,
+                   help="'all' or a comma-separated list of anything --device accepts; 'cpu:split=2' is one "
+                        "configuration (default: --device)")
+    add_device_argument(p)
+    p.add_argument("--width", type=int, default=64)
+    p.add_argument("--height", type=int, default=64)
+    p.add_argument("--shadow-rays", type=int, default=1)
+    p.add_argument("--rays-per-element", type=int, default=None, help="form-factor rays per element (engine default)")
+    p.add_argument("--solver", default="jacobi")
+    p.add_argument("--repeat", type=int, default=1,
+                   help="repeats of every configuration, seeds SEED..SEED+N-1: their spread is the noise "
+                        "--compare measures against (default 1)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--mitsuba-spp", default="1,4,16,64", help="spp levels of the Mitsuba 3 peer curve")
+    p.add_argument("--no-mitsuba", action="store_true", help="no Mitsuba peer curve")
+    p.add_argument("--reference", default=None, help="reference EXR (one scene); default: tests/data/references, "
+                                                      "benchmarks/references, else Mitsuba (cached)")
+    p.add_argument("--reference-spp", type=int, default=1024, help="spp of a Mitsuba-made reference (default 1024)")
+    add_define_argument(p)
+    p.add_argument("--quick", action="store_true",
+                   help="tiny preset for a smoke run: 32x32, spp 1,4, elements 64,256, Mitsuba 1,4, reference 256 spp")
+    p.add_argument("-o", "--output", default="bench_results", help="output folder (default bench_results)")
+    p.add_argument("--from-json", default=None, metavar="FILE",
+                   help="do not run: report (and --compare) the rows of an earlier bench.json")
+    p.add_argument("--compare", default=None, metavar="BASELINE.json",
+                   help="print what got slower or less accurate than BASELINE beyond noise; exit 1 if anything did")
+    p.add_argument("--k", type=float, default=3.0, help="--compare: multiples of the pooled per-run std (default 3)")
+    p.add_argument("--time-floor", type=float, default=0.10, help="--compare: relative time floor (default 0.10)")
+    p.add_argument("--time-abs", type=float, default=0.005, help="--compare: absolute time floor, s (default 0.005)")
+    p.add_argument("--error-floor", type=float, default=0.05, help="--compare: relative relMSE floor (default 0.05)")
+    p.add_argument("--no-plots", action="store_true")
+    p.add_argument("--no-warmup", action="store_true", help="skip the warm-up (builds then land in the first rows)")
+    p.add_argument("--no-flip", action="store_true", help="skip FLIP even when flip-evaluator is installed")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+
+
+def resolve_scene(arg: str) -> str:
+    from .runner import default_scene
+    p = Path(arg)
+    if p.is_file():
+        return str(p)
+    named = Path(default_scene()).parent.parent / arg / "scene.xml"
+    if named.is_file():
+        return str(named)
+    raise RadiosityError(f"scene {arg!r}: no such file, and no scenes/{arg}/scene.xml")
+
+
+def config_from_args(args):
+    from ..cli import parse_defines
+    from .runner import ALL_METHODS, BenchConfig, default_scene, parse_devices
+    methods = [m.strip() for m in args.methods.split(",") if m.strip()]
+    unknown = [m for m in methods if m not in ALL_METHODS]
+    if unknown or not methods:
+        raise RadiosityError(f"--methods: unknown {unknown} (choose from {', '.join(ALL_METHODS)})")
+    if args.width < 1 or args.height < 1 or args.repeat < 1 or args.shadow_rays < 0:
+        raise RadiosityError("--width/--height/--repeat must be >= 1 and --shadow-rays >= 0")
+    scenes = [resolve_scene(s) for s in args.scenes] or [default_scene()]
+    devices = parse_devices(args.devices if args.devices is not None else args.device)
+    cfg = BenchConfig(
+        scenes=scenes, methods=methods, spp=_int_list(args.spp, "spp"), elements=_int_list(args.elements, "elements"),
+        devices=devices, width=args.width, height=args.height, shadow_rays=args.shadow_rays,
+        rays_per_element=args.rays_per_element, solver=args.solver, repeat=args.repeat, seed=args.seed,
+        mitsuba_spp=[] if args.no_mitsuba else _int_list(args.mitsuba_spp, "mitsuba-spp"),
+        reference_spp=args.reference_spp, reference=args.reference, defines=parse_defines(args.define),
+        warmup=not args.no_warmup, flip=not args.no_flip)
+    if args.quick:
+        cfg.width, cfg.height, cfg.spp, cfg.elements = 32, 32, [1, 4], [64, 256]
+        cfg.mitsuba_spp = [] if args.no_mitsuba else [1, 4]
+        cfg.reference_spp = 256
+    return cfg
+
+
+def run(args, engine=None, reference_fn=None, peer=None) -> int:
+    """The subcommand; *engine*, *reference_fn*, *peer* are for tests (see :func:`runner.run_bench`)."""
+    from ..output import atomic_path
+    from .compare import Thresholds, compare, format_findings, load_document
+    from .report import write_report
+    from .schema import validate_document
+
+    outdir = Path(args.output)
+    if args.from_json:
+        doc = load_document(args.from_json)
+    else:
+        from .runner import run_bench
+        cfg = config_from_args(args)
+        doc = run_bench(cfg, engine=engine, reference_fn=reference_fn, peer=peer, quiet=args.quiet)
+        validate_document(doc, "this run")
+        outdir.mkdir(parents=True, exist_ok=True)
+        with atomic_path(outdir / "bench.json") as tmp:
+            tmp.write_text(json.dumps(doc, indent=1) + "\n")
+    if not args.no_plots:
+        summary, plots = write_report(doc, outdir)
+        if not args.quiet:
+            print(f"[bench] wrote {summary} and {len(plots)} plot(s)", file=sys.stderr)
+    if args.compare:
+        base = load_document(args.compare)
+        th = Thresholds(k=args.k, time_floor=args.time_floor, time_abs=args.time_abs, error_floor=args.error_floor)
+        findings = compare(base["rows"], doc["rows"], th)
+        print(format_findings(findings, th))
+        return 1 if any(f["regression"] for f in findings) else 0
+    return 0

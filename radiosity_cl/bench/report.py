@@ -1,0 +1,241 @@
+"""Markdown summary and matplotlib PNG plots of a benchmark document.
+
+Why: the question the benchmark answers ("which method gives the least error for the time I
+have, on my scene and device?") is read off a log-log error/time plot and a Pareto table,
+not off raw JSON. Everything here is computed from the rows alone, so a committed JSON can
+be re-reported (``radiosity-cl bench --from-json FILE``).
+
+Per scene and device: ``error_vs_time_<scene>_<device>.png`` (relMSE against wall seconds,
+one curve per method, radiosity methods one curve per element count, Mitsuba 3 as the peer
+curve) and, when radiosity methods ran at several element counts,
+``error_vs_elements_<scene>_<device>.png`` (relMSE against element count at the largest spp).
+"""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+from .compare import group_rows, mean_std
+
+METHOD_COLORS = {"direct": "tab:gray", "two-pass": "tab:blue", "rushmeier": "tab:orange",
+                 "reichert": "tab:green", "path": "tab:red", "mitsuba-path": "black"}
+_LINESTYLES = ("-", "--", ":", "-.")
+
+
+def slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9._-]+", "_", str(text)).strip("_") or "x"
+
+
+def aggregate(rows) -> list[dict]:
+    """One entry per configuration: means (and std) over its repeats."""
+    out = []
+    for key, group in group_rows(rows).items():
+        r0 = group[0]
+        t = mean_std(r["seconds"]["total"] for r in group)
+        e = mean_std(r["error"]["relmse"] for r in group)
+        out.append(dict(
+            kind=r0["kind"], scene=r0["scene"]["name"], device=r0["device"]["spec"], device_name=r0["device"]["name"],
+            method=r0["method"], spp=r0["params"]["spp"], elements=r0["params"].get("elements"),
+            shadow_rays=r0["params"].get("shadow_rays"), n=len(group),
+            time=t[0], time_std=t[1], relmse=e[0], relmse_std=e[1],
+            mare=mean_std(r["error"]["mare"] for r in group)[0],
+            flip=mean_std(r["error"].get("flip") for r in group)[0],
+            floor=mean_std(r["error"].get("reference_floor") for r in group)[0],
+            solve=mean_std(r["seconds"]["meshing"] + r["seconds"]["form_factors"] + r["seconds"]["solve"]
+                           for r in group)[0],
+            render=mean_std(r["seconds"]["render"] for r in group)[0],
+            build=mean_std(r["seconds"]["build"] for r in group)[0],
+            rays_per_s=mean_std(r["rays_per_s"] for r in group)[0],
+            memory=max((r["memory"]["device_bytes_peak"] or 0 for r in group), default=0) or None,
+            elements_actual=r0.get("elements_actual"),
+        ))
+    out.sort(key=lambda a: (a["scene"], a["device"], a["method"], a["elements"] or 0, a["spp"]))
+    return out
+
+
+def pareto(entries) -> list[dict]:
+    """Entries that no other entry beats on both time and error (sorted by time)."""
+    pts = sorted((a for a in entries if a["relmse"] is not None and a["time"] is not None),
+                 key=lambda a: (a["time"], a["relmse"]))
+    front, best = [], float("inf")
+    for a in pts:
+        if a["relmse"] < best:
+            front.append(a)
+            best = a["relmse"]
+    return front
+
+
+def _label(a) -> str:
+    s = a["method"]
+    if a["elements"] is not None:
+        s += f" (E={a['elements']})"
+    return s
+
+
+def _fmt(v, spec=".3g", none="–"):
+    return none if v is None else format(v, spec)
+
+
+def _sections(entries):
+    """(scene, device spec, device name) -> engine entries, plus the scene's Mitsuba entries."""
+    peers = {}
+    for a in entries:
+        if a["kind"] == "mitsuba":
+            peers.setdefault(a["scene"], []).append(a)
+    sections = {}
+    for a in entries:
+        if a["kind"] != "mitsuba":
+            sections.setdefault((a["scene"], a["device"], a["device_name"]), []).append(a)
+    if not sections:  # only the peer ran: still report it
+        for scene, ps in peers.items():
+            sections[(scene, "mitsuba:scalar_rgb", ps[0]["device_name"])] = []
+    return sections, peers
+
+
+def write_plots(doc: dict, outdir) -> list[Path]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    outdir = Path(outdir)
+    outdir.mkdir(parents=True, exist_ok=True)
+    entries = aggregate(doc["rows"])
+    sections, peers = _sections(entries)
+    files = []
+    for (scene, spec, dev_name), ents in sections.items():
+        fig, ax = plt.subplots(figsize=(7, 5))
+        curves = {}
+        for a in ents + peers.get(scene, []):
+            curves.setdefault((a["method"], a["elements"]), []).append(a)
+        elem_order = sorted({a["elements"] for a in ents if a["elements"] is not None})
+        for (method, elements), pts in sorted(curves.items(), key=lambda kv: (kv[0][0], kv[0][1] or 0)):
+            pts = [p for p in sorted(pts, key=lambda p: p["spp"]) if p["relmse"] and p["time"]]
+            if not pts:
+                continue
+            style = _LINESTYLES[elem_order.index(elements) % len(_LINESTYLES)] if elements is not None else "-"
+            ax.plot([p["time"] for p in pts], [p["relmse"] for p in pts], style, marker="o", ms=4,
+                    color=METHOD_COLORS.get(method), label=_label(pts[0]) + (" [peer]" if method == "mitsuba-path" else ""))
+            for p in (pts[0], pts[-1]):
+                ax.annotate(f"{p['spp']}", (p["time"], p["relmse"]), fontsize=6, xytext=(2, 2), textcoords="offset points")
+        floors = [a["floor"] for a in ents if a["floor"]]
+        errs = [a["relmse"] for a in ents + peers.get(scene, []) if a["relmse"]]
+        if floors and errs and min(floors) > min(errs) / 100:  # only where it is in the plotted range
+            ax.axhline(min(floors), color="0.6", lw=0.8, ls=":", label="reference noise floor")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("wall time per image, seconds (solve + render; builds excluded)")
+        ax.set_ylabel("relMSE against reference")
+        ax.set_title(f"{scene} on {dev_name}\n(labels: spp)", fontsize=9)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        path = outdir / f"error_vs_time_{slug(scene)}_{slug(spec)}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        files.append(path)
+
+        rad = [a for a in ents if a["elements"] is not None and a["relmse"]]
+        if len({a["elements"] for a in rad}) >= 2:
+            fig, ax = plt.subplots(figsize=(6, 4.5))
+            top_spp = max(a["spp"] for a in rad)
+            by_method = {}
+            for a in rad:
+                if a["spp"] == top_spp:
+                    by_method.setdefault(a["method"], []).append(a)
+            for method, pts in sorted(by_method.items()):
+                pts.sort(key=lambda p: p["elements"])
+                ax.plot([p["elements_actual"] or p["elements"] for p in pts], [p["relmse"] for p in pts], "-o",
+                        color=METHOD_COLORS.get(method), label=method)
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            ax.set_xlabel("radiosity elements")
+            ax.set_ylabel(f"relMSE at {top_spp} spp")
+            ax.set_title(f"{scene} on {dev_name}: error against element count", fontsize=9)
+            ax.grid(True, which="both", alpha=0.3)
+            ax.legend(fontsize=7)
+            fig.tight_layout()
+            path = outdir / f"error_vs_elements_{slug(scene)}_{slug(spec)}.png"
+            fig.savefig(path, dpi=110)
+            plt.close(fig)
+            files.append(path)
+    return files
+
+
+def summary_markdown(doc: dict, plots=(), plot_dir_rel: str = "") -> str:
+    entries = aggregate(doc["rows"])
+    sections, peers = _sections(entries)
+    m = doc.get("machine", {})
+    cfg = doc.get("config", {})
+    lines = [f"# radiosity-cl bench: {doc.get('created', '')}", "",
+             f"Machine: {m.get('cpu') or m.get('processor', '?')}, {m.get('cpu_count', '?')} cores, "
+             f"{m.get('system', '')}; Python {m.get('python', '')}; radiosity-cl {doc.get('project_version', '')}.", ""]
+    devices = {}
+    for r in doc["rows"]:
+        devices.setdefault(r["device"]["spec"], r["device"])
+    lines += ["| device config | name | platform | driver | compute units | sub-devices |",
+              "|---|---|---|---|---|---|"]
+    for spec, d in devices.items():
+        lines.append(f"| `{spec}` | {d['name']} | {d['platform']} | {d['driver']} | {d.get('compute_units')} | "
+                     f"{d.get('sub_devices')} |")
+    lines += ["", f"Settings: {cfg.get('width')}x{cfg.get('height')} pixels, spp {cfg.get('spp')}, "
+              f"elements {cfg.get('elements')}, shadow rays {cfg.get('shadow_rays')}, "
+              f"rays/element {cfg.get('rays_per_element') or 'engine default'}, solver {cfg.get('solver')}, "
+              f"repeats {cfg.get('repeat')} (seeds {cfg.get('seed')}..{(cfg.get('seed') or 0) + (cfg.get('repeat') or 1) - 1}), "
+              f"Mitsuba spp {cfg.get('mitsuba_spp')}.", "",
+              "Time = wall seconds of the timed solve + render calls, queues finished (the solve is charged to every "
+              "image that uses it; kernel builds are measured apart in a warm-up and excluded). relMSE = "
+              "mean((x−r)²/(r²+0.01)), MARE = mean(|x−r|/(|r|+0.01)), per channel, against the reference named below; "
+              "± is the standard deviation over repeats. Memory = peak live bytes of OpenCL buffers allocated by the "
+              "row (pyopencl.Buffer accounting) unless the engine reports its own.", ""]
+    refs = {}
+    for r in doc["rows"]:
+        refs.setdefault(r["scene"]["name"], r["reference"])
+    for scene, ref in refs.items():
+        lines.append(f"Reference for {scene}: {ref['source']}"
+                     + (f", {ref['spp']} spp" if ref.get("spp") else "")
+                     + (f" (`{Path(ref['path']).name}`)" if ref.get("path") else ""))
+    lines.append("")
+    head = ("| method | elements | spp | time s | solve s | render s | relMSE | MARE | FLIP | Mrays/s | peak MiB |\n"
+            "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+    plot_names = {Path(p).name for p in plots}
+    for (scene, spec, dev_name), ents in sections.items():
+        lines += [f"## {scene} on `{spec}` ({dev_name})", "", head]
+        for a in ents + sorted(peers.get(scene, []), key=lambda a: a["spp"]):
+            t = _fmt(a["time"], ".4f") + (f" ± {a['time_std']:.4f}" if a["n"] > 1 else "")
+            e = _fmt(a["relmse"], ".4g") + (f" ± {a['relmse_std']:.2g}" if a["n"] > 1 and a["relmse"] is not None else "")
+            lines.append(
+                f"| {a['method']}{' (peer)' if a['kind'] == 'mitsuba' else ''} | {_fmt(a['elements'], 'd')} | {a['spp']} | {t} | "
+                f"{_fmt(a['solve'] if a['elements'] is not None else None, '.4f')} | {_fmt(a['render'], '.4f')} | {e} | "
+                f"{_fmt(a['mare'], '.4g')} | {_fmt(a['flip'], '.4f')} | "
+                f"{_fmt(a['rays_per_s'] / 1e6 if a['rays_per_s'] else None, '.2f')} | "
+                f"{_fmt(a['memory'] / 2**20 if a['memory'] else None, '.2f')} |")
+        front = pareto(ents + peers.get(scene, []))
+        if front:
+            lines += ["", "Least error for the time you have (Pareto front: each line is the most accurate "
+                      "configuration that runs within that time):", "",
+                      "| time ≤ s | method | elements | spp | relMSE |", "|---:|---|---:|---:|---:|"]
+            for a in front:
+                lines.append(f"| {a['time']:.4f} | {a['method']} | {_fmt(a['elements'], 'd')} | {a['spp']} | "
+                             f"{a['relmse']:.4g} |")
+        builds = {a["method"]: a["build"] for a in ents if a["build"]}
+        if builds:
+            lines += ["", "Kernel builds in the warm-up (cold, s): " +
+                      ", ".join(f"{k} {v:.2f}" for k, v in sorted(builds.items()))]
+        for kind in ("error_vs_time", "error_vs_elements"):
+            name = f"{kind}_{slug(scene)}_{slug(spec)}.png"
+            if name in plot_names:
+                lines += ["", f"![{kind.replace('_', ' ')}: {scene} on {spec}]({plot_dir_rel}{name})"]
+        lines.append("")
+    return "\n".join(lines).rstrip() + "\n"
+
+
+def write_report(doc: dict, outdir, plots_subdir: str = "plots") -> tuple[Path, list[Path]]:
+    """Write ``summary.md`` and the PNG plots under *outdir*; return their paths."""
+    from ..output import atomic_path
+    outdir = Path(outdir)
+    plots = write_plots(doc, outdir / plots_subdir)
+    md = summary_markdown(doc, plots, plot_dir_rel=f"{plots_subdir}/")
+    path = outdir / "summary.md"
+    with atomic_path(path) as tmp:
+        tmp.write_text(md)
+    return path, plots

@@ -1,0 +1,538 @@
+"""The benchmark runner: scenes x devices x methods x settings, fixed work, one JSON row per run.
+
+Why: speed-against-error numbers are only comparable when every run does a fixed amount of
+work (no adaptive stops, no time budgets) and when every second is attributed to a phase
+from the same records the ``profile`` command reads (the launch wrapper's events, the host
+phases, the program cache's build records). The engine is reached through :class:`Engine`
+so tests can inject a stand-in, and so the runner does not care which module owns a stage.
+
+Order of work (per device configuration, per scene):
+1. load the scene (timed: ``seconds.load``) and find its reference image;
+2. warm-up: one untimed solve and one render per method at the smallest setting, whose
+   cold kernel builds are the rows' ``seconds.build`` (builds are not part of ``total``);
+3. for each repeat r (seed = base seed + r): one solve per element count, shared by every
+   radiosity-based method and spp of that repeat (its seconds are charged to each row that
+   uses it), then one render per method x spp (x element count for radiosity methods).
+Mitsuba 3 then renders the same XML file at each ``mitsuba_spp`` on the same machine.
+"""
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import logging
+import os
+import platform
+import sys
+import time
+import weakref
+from pathlib import Path
+
+import numpy as np
+
+from . import metrics
+from .references import MitsubaPeer, Reference, find_reference_file, mitsuba_reference, scene_name
+from .schema import FORMAT_VERSION, PHASES, validate_row
+
+log = logging.getLogger(__name__)
+
+ALL_METHODS = ("direct", "two-pass", "rushmeier", "reichert", "path")
+#: Methods that read a radiosity solution (they get an ``elements`` axis and a solve per count).
+RADIOSITY_METHODS = frozenset({"two-pass", "rushmeier", "reichert"})
+
+
+@dataclasses.dataclass
+class BenchConfig:
+    scenes: list[str]
+    methods: list[str] = dataclasses.field(default_factory=lambda: list(ALL_METHODS))
+    spp: list[int] = dataclasses.field(default_factory=lambda: [1, 4, 16])
+    elements: list[int] = dataclasses.field(default_factory=lambda: [256, 1024])
+    devices: list[str] = dataclasses.field(default_factory=lambda: ["cpu"])
+    width: int = 64
+    height: int = 64
+    shadow_rays: int = 1
+    rays_per_element: int | None = None
+    solver: str = "jacobi"
+    repeat: int = 1
+    seed: int = 0
+    mitsuba_spp: list[int] = dataclasses.field(default_factory=lambda: [1, 4, 16, 64])
+    reference_spp: int = 1024
+    reference: str | None = None     # an explicit reference EXR (one scene only)
+    defines: dict = dataclasses.field(default_factory=dict)
+    warmup: bool = True
+    flip: bool = True
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+# {{{ the engine as the runner sees it
+
+class Engine:
+    """The real engine. A stand-in for tests implements the same methods."""
+
+    def context(self, spec: str):
+        from ..context import Context
+        return Context(spec)
+
+    def describe(self, ctx, spec: str) -> dict:
+        from ..device.devices import describe
+        infos = [describe(d, i) for i, d in enumerate(ctx.devices)]
+        first = infos[0]
+        return dict(spec=str(spec), name=" + ".join(i.name for i in infos), platform=first.platform,
+                    driver=first.driver_version, compute_units=sum(i.compute_units for i in infos),
+                    sub_devices=len(infos), opencl_version=first.opencl_version, device_type=first.device_type)
+
+    def load(self, path: str, width: int, height: int, spp: int, defines: dict):
+        import radiosity_cl
+        return radiosity_cl.load_file(path, width=width, height=height, spp=spp, **defines)
+
+    def solve(self, ctx, scene, elements, rays_per_element, solver, seed):
+        from ..radiosity import api
+        return api.solve(ctx, scene, elements=elements, rays_per_element=rays_per_element, solver=solver, seed=seed)
+
+    def render(self, ctx, scene, method, spp, shadow_rays, width, height, solution, elements, seed):
+        from ..render import api
+        image, _aovs = api.render(ctx, scene, method=method, spp=spp, shadow_rays=shadow_rays, width=width,
+                                  height=height, solution=solution, elements=elements, seed=seed)
+        return image
+
+
+def engine_available() -> tuple[bool, str]:
+    """Whether the real loader, solver and renderer are importable (and why not)."""
+    import importlib
+    for mod in ("radiosity_cl.scene.loader", "radiosity_cl.radiosity.api", "radiosity_cl.render.api"):
+        try:
+            importlib.import_module(mod)
+        except ImportError as exc:
+            return False, f"{mod}: {exc}"
+    return True, ""
+
+# }}}
+
+
+# {{{ memory accounting
+
+class BufferTracker:
+    """Live and peak bytes of every ``pyopencl.Buffer`` created while active.
+
+    Why: PoCL reports no per-process device memory use, so the benchmark counts what the engine
+    allocates: ``pyopencl.Buffer`` is replaced by a subclass that adds each buffer's size on
+    creation and subtracts it when the Python object is freed (``pyopencl.array`` allocates
+    through it too). Buffers created before :meth:`__enter__` are not seen; images and other
+    non-buffer memory objects are not counted. Reported as source ``"pyopencl.Buffer accounting"``.
+    """
+
+    source = "pyopencl.Buffer accounting (peak live bytes of buffers allocated during the row)"
+
+    def __init__(self):
+        self.live = 0
+        self.peak = 0
+        self._orig = None
+
+    def reset_peak(self):
+        self.peak = self.live
+
+    def _freed(self, n):
+        self.live -= n
+
+    def __enter__(self):
+        try:
+            import pyopencl as cl
+        except ImportError:
+            return self
+        self._orig = orig = cl.Buffer
+        tracker = self
+
+        class TrackedBuffer(orig):
+            def __init__(self, *args, **kwargs):
+                super().__init__(*args, **kwargs)
+                n = int(self.size)
+                tracker.live += n
+                tracker.peak = max(tracker.peak, tracker.live)
+                weakref.finalize(self, tracker._freed, n)
+
+        TrackedBuffer.__name__ = TrackedBuffer.__qualname__ = "Buffer"
+        cl.Buffer = TrackedBuffer
+        return self
+
+    def __exit__(self, *exc):
+        if self._orig is not None:
+            import pyopencl as cl
+            cl.Buffer = self._orig
+            self._orig = None
+        return False
+
+# }}}
+
+
+# {{{ attributing records to phases
+
+_PHASE_WORDS = (
+    ("bvh", ("bvh", "refit")),
+    ("meshing", ("mesh", "element", "subdiv")),
+    ("form_factors", ("formfactor", "form_factor", "form factor", "form-factor", "hemicube")),
+    ("solve", ("jacobi", "solve", "gauss", "shoot", "southwell", "iterat", "residual")),
+    ("load", ("load", "pars")),
+)
+
+
+def phase_of(name: str, default: str) -> str:
+    """The benchmark phase of a launch or host-phase record named *name*."""
+    low = name.lower().replace("[host]", "").strip()
+    for phase, words in _PHASE_WORDS:
+        if any(w in low for w in words):
+            return phase
+    return default
+
+
+def _ctx_records(ctx):
+    launcher = getattr(ctx, "launcher", None)
+    return launcher.records if launcher is not None else []
+
+
+def _ctx_builds(ctx):
+    programs = getattr(ctx, "programs", None)
+    return programs.records if programs is not None else []
+
+
+class Span:
+    """What the engine recorded between :meth:`start` and :meth:`stop` on one context."""
+
+    def __init__(self, ctx, default_phase: str):
+        self.ctx = ctx
+        self.default = default_phase
+        self.phases = {p: 0.0 for p in PHASES}
+        self.rays = 0
+        self.ray_seconds = 0.0
+        self.build = 0.0
+        self.wall = 0.0
+
+    def __enter__(self):
+        self._r0 = len(_ctx_records(self.ctx))
+        self._b0 = len(_ctx_builds(self.ctx))
+        self._t0 = time.perf_counter()
+        return self
+
+    def __exit__(self, exc_type, *rest):
+        finish = getattr(self.ctx, "finish", None)
+        if exc_type is None and finish is not None:
+            finish()
+        self.wall = time.perf_counter() - self._t0
+        if exc_type is not None:
+            return False
+        for rec in _ctx_records(self.ctx)[self._r0:]:
+            secs = rec.seconds()
+            self.phases[phase_of(rec.name, self.default)] += secs
+            if rec.rays:
+                self.rays += int(rec.rays)
+                self.ray_seconds += secs
+        self.build = sum(b.seconds for b in _ctx_builds(self.ctx)[self._b0:] if not getattr(b, "cached", False))
+        return False
+
+
+_STAT_PHASES = {"bvh": "bvh", "bvh_build": "bvh", "meshing": "meshing", "mesh": "meshing",
+                "form_factors": "form_factors", "formfactors": "form_factors", "solve": "solve", "jacobi": "solve"}
+
+
+def stats_phases(stats) -> dict[str, float]:
+    """Phase seconds an engine reports in ``solution.stats`` (keys like 'meshing_s' or {'seconds': {...}})."""
+    if not isinstance(stats, dict):
+        return {}
+    src = stats.get("seconds") if isinstance(stats.get("seconds"), dict) else stats
+    out = {}
+    for key, val in src.items():
+        k = str(key).lower()
+        for suffix in ("_seconds", "_s", "_time"):
+            if k.endswith(suffix):
+                k = k[: -len(suffix)]
+        if k in _STAT_PHASES and isinstance(val, (int, float)) and not isinstance(val, bool):
+            out[_STAT_PHASES[k]] = float(val)
+    return out
+
+
+def _jsonable(obj, depth=0):
+    if isinstance(obj, (bool, int, str)) or obj is None:
+        return obj
+    if isinstance(obj, float):
+        return obj if np.isfinite(obj) else None
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (np.floating,)):
+        return float(obj) if np.isfinite(obj) else None
+    if isinstance(obj, dict) and depth < 3:
+        return {str(k): _jsonable(v, depth + 1) for k, v in obj.items()
+                if not isinstance(v, (np.ndarray, bytes)) and not callable(v)}
+    if isinstance(obj, (list, tuple)) and depth < 3 and len(obj) <= 64:
+        return [_jsonable(v, depth + 1) for v in obj]
+    return None
+
+
+def _solution_stats(solution) -> dict:
+    stats = getattr(solution, "stats", None)
+    if dataclasses.is_dataclass(stats) and not isinstance(stats, type):
+        stats = dataclasses.asdict(stats)
+    return stats if isinstance(stats, dict) else {}
+
+
+def _element_count(solution) -> int | None:
+    for attr in ("n_elements", "num_elements", "element_count"):
+        v = getattr(solution, attr, None)
+        if isinstance(v, (int, np.integer)):
+            return int(v)
+    for attr in ("B", "radiosity"):
+        v = getattr(solution, attr, None)
+        if isinstance(v, np.ndarray) and v.ndim >= 1:
+            return int(v.shape[0])
+    return None
+
+
+def _engine_memory(stats: dict) -> int | None:
+    for key in ("device_bytes_peak", "device_bytes", "memory_bytes", "peak_device_bytes"):
+        v = stats.get(key)
+        if isinstance(v, (int, np.integer)) and not isinstance(v, bool):
+            return int(v)
+    return None
+
+# }}}
+
+
+def machine_info() -> dict:
+    info = dict(hostname=platform.node(), system=platform.platform(), python=sys.version.split()[0],
+                cpu_count=os.cpu_count(), processor=platform.processor() or platform.machine())
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    info["cpu"] = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return info
+
+
+def _project_version() -> str:
+    from .. import __version__
+    return __version__
+
+
+def _progress(msg: str, quiet: bool):
+    if not quiet:
+        print(f"[bench] {msg}", file=sys.stderr, flush=True)
+
+
+def get_reference(config: BenchConfig, scene_path: str, quiet=True) -> Reference:
+    if config.reference:
+        from .references import read_exr
+        chans = read_exr(config.reference)
+        return Reference(chans["RGB"], None, "given", str(config.reference), None)
+    ref = find_reference_file(scene_path, config.width, config.height)
+    if ref is None:
+        _progress(f"no reference file for {scene_name(scene_path)} at {config.width}x{config.height}: "
+                  f"rendering one with Mitsuba ({config.reference_spp} spp, cached)", quiet)
+        ref = mitsuba_reference(scene_path, config.width, config.height, config.reference_spp, config.defines)
+    return ref
+
+
+def run_bench(config: BenchConfig, engine=None, reference_fn=None, peer=None, quiet: bool = True) -> dict:
+    """Run the suite described by *config*; return the benchmark document (rows validated).
+
+    *engine*: the :class:`Engine` (default: the real one); *reference_fn(config, scene_path)*
+    returns a :class:`Reference` (default: :func:`get_reference`); *peer*: the Mitsuba peer
+    (default :class:`MitsubaPeer`; ``None`` is replaced by it, pass ``False`` for none).
+    """
+    engine = engine or Engine()
+    reference_fn = reference_fn or (lambda cfg, path: get_reference(cfg, path, quiet))
+    if peer is None:
+        peer = MitsubaPeer() if config.mitsuba_spp else False
+    version = _project_version()
+    rows: list[dict] = []
+    if config.reference and len(config.scenes) != 1:
+        from ..errors import RadiosityError
+        raise RadiosityError("--reference names one image: use it with exactly one scene")
+
+    references = {}
+    for scene_path in config.scenes:
+        references[scene_path] = reference_fn(config, scene_path)
+
+    for spec in config.devices:
+        ctx = engine.context(spec)
+        device = engine.describe(ctx, spec)
+        _progress(f"device {spec}: {device['name']}", quiet)
+        for scene_path in config.scenes:
+            rows.extend(_bench_scene(config, engine, ctx, device, scene_path, references[scene_path], version, quiet))
+
+    if peer:
+        for scene_path in config.scenes:
+            rows.extend(_bench_peer(config, peer, scene_path, references[scene_path], version, quiet))
+
+    for row in rows:
+        validate_row(row)
+    return dict(format_version=FORMAT_VERSION, tool="radiosity-cl bench", project_version=version,
+                created=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+                machine=machine_info(), config=config.as_dict(), rows=rows)
+
+
+def _scene_info(scene, scene_path) -> dict:
+    tris = getattr(scene, "triangles", None)
+    return dict(name=scene_name(scene_path), path=str(scene_path),
+                triangles=int(len(tris)) if tris is not None else None)
+
+
+def _bench_scene(config, engine, ctx, device, scene_path, ref: Reference, version, quiet) -> list[dict]:
+    name = scene_name(scene_path)
+    methods = list(config.methods)
+    uses_solution = [m for m in methods if m in RADIOSITY_METHODS]
+    with BufferTracker() as tracker:
+        with Span(ctx, "load") as load_span:
+            scene = engine.load(scene_path, config.width, config.height, min(config.spp), config.defines)
+        load_seconds = load_span.wall
+        scene_info = _scene_info(scene, scene_path)
+
+        build = {m: 0.0 for m in methods}
+        if config.warmup:
+            _progress(f"{name}: warm-up (kernel builds)", quiet)
+            warm_solution = None
+            solve_build = 0.0
+            if uses_solution:
+                with Span(ctx, "solve") as s:
+                    warm_solution = engine.solve(ctx, scene, min(config.elements), config.rays_per_element,
+                                                 config.solver, config.seed)
+                solve_build = s.build
+            for m in methods:
+                with Span(ctx, "render") as s:
+                    engine.render(ctx, scene, m, min(config.spp), config.shadow_rays, config.width, config.height,
+                                  warm_solution if m in RADIOSITY_METHODS else None,
+                                  min(config.elements) if m in RADIOSITY_METHODS else None, config.seed)
+                build[m] = s.build + (solve_build if m in RADIOSITY_METHODS else 0.0)
+            del warm_solution
+
+        rows = []
+        for rep in range(config.repeat):
+            seed = config.seed + rep
+            solutions = {}
+            if uses_solution:
+                for n in config.elements:
+                    _progress(f"{name}: solve, {n} elements, seed {seed}", quiet)
+                    tracker.reset_peak()
+                    with Span(ctx, "solve") as s:
+                        sol = engine.solve(ctx, scene, n, config.rays_per_element, config.solver, seed)
+                    stats = _solution_stats(sol)
+                    phases = dict(s.phases)
+                    phases.update(stats_phases(stats))
+                    solutions[n] = dict(solution=sol, span=s, phases=phases, stats=stats, peak=tracker.peak)
+            for m in methods:
+                for n in (config.elements if m in RADIOSITY_METHODS else [None]):
+                    for spp in config.spp:
+                        solved = solutions.get(n) if n is not None else None
+                        tracker.reset_peak()
+                        with Span(ctx, "render") as s:
+                            image = engine.render(ctx, scene, m, spp, config.shadow_rays, config.width, config.height,
+                                                  solved["solution"] if solved else None, n, seed)
+                        rows.append(_row(config, version, device, scene_info, m, spp, n, seed, rep, s, solved,
+                                         image, ref, load_seconds, build[m], tracker))
+                        e = rows[-1]["error"]["relmse"]
+                        _progress(f"{name} {m} spp={spp}" + (f" elements={n}" if n else "") +
+                                  f": {rows[-1]['seconds']['total']:.3f} s, relMSE "
+                                  + (f"{e:.4g}" if e is not None else "non-finite"), quiet)
+            solutions.clear()
+    return rows
+
+
+def _row(config, version, device, scene_info, method, spp, elements, seed, rep, span, solved, image, ref,
+         load_seconds, build_seconds, tracker) -> dict:
+    seconds = {p: 0.0 for p in PHASES}
+    for p, v in span.phases.items():
+        seconds[p] += v
+    rays, ray_seconds, total = span.rays, span.ray_seconds, span.wall
+    engine_stats = {}
+    peak = tracker.peak
+    if solved:
+        for p, v in solved["phases"].items():
+            seconds[p] += v
+        rays += solved["span"].rays
+        ray_seconds += solved["span"].ray_seconds
+        total += solved["span"].wall
+        engine_stats = _jsonable(solved["stats"]) or {}
+        peak = max(peak, solved["peak"])
+    seconds["build"] = build_seconds
+    seconds["load"] = load_seconds
+    seconds["total"] = total
+    covered = sum(seconds[p] for p in ("bvh", "meshing", "form_factors", "solve", "render"))
+    seconds["other"] = max(0.0, total - covered)
+    engine_peak = _engine_memory(engine_stats)
+    memory = (dict(device_bytes_peak=engine_peak, source="engine (solution.stats)") if engine_peak is not None
+              else dict(device_bytes_peak=int(peak) if tracker._orig is not None or peak else None, source=tracker.source))
+    image = np.asarray(image, dtype=np.float32)
+    if image.shape != ref.mean.shape:
+        from ..errors import RadiosityError
+        raise RadiosityError(f"{scene_info['path']}: {method} rendered an image of shape {image.shape}, but the "
+                             f"reference ({ref.path or ref.source}) has shape {ref.mean.shape}")
+    errors = metrics.image_errors(image, ref.mean, ref.variance, with_flip=config.flip)
+    return dict(
+        format_version=FORMAT_VERSION, project_version=version, kind="engine", scene=dict(scene_info),
+        method=method, device=dict(device),
+        params=dict(width=config.width, height=config.height, spp=int(spp),
+                    shadow_rays=int(config.shadow_rays) if method != "path" else None,
+                    elements=int(elements) if elements is not None else None,
+                    rays_per_element=config.rays_per_element if elements is not None else None,
+                    solver=config.solver if elements is not None else None,
+                    seed=int(seed), repeat=int(rep), defines=dict(config.defines)),
+        seconds=seconds, rays=int(rays), rays_per_s=(rays / ray_seconds) if rays and ray_seconds > 0 else None,
+        memory=memory, error=errors, reference=ref.describe(),
+        elements_actual=_element_count(solved["solution"]) if solved else None,
+        engine_stats=engine_stats,
+    )
+
+
+def _bench_peer(config, peer, scene_path, ref: Reference, version, quiet) -> list[dict]:
+    if not peer.available():
+        _progress("Mitsuba 3 is not installed: no peer curve", quiet)
+        return []
+    load_seconds = peer.load(scene_path, config.width, config.height, config.defines)
+    device = peer.describe()
+    rows = []
+    for rep in range(config.repeat):
+        seed = config.seed + rep
+        for spp in config.mitsuba_spp:
+            image, secs = peer.render(scene_path, config.width, config.height, spp, seed)
+            seconds = {p: 0.0 for p in PHASES}
+            seconds.update(load=load_seconds, render=secs, total=secs)
+            rows.append(dict(
+                format_version=FORMAT_VERSION, project_version=version, kind="mitsuba",
+                scene=dict(name=scene_name(scene_path), path=str(scene_path), triangles=None),
+                method=peer.name, device=device,
+                params=dict(width=config.width, height=config.height, spp=int(spp), shadow_rays=None, elements=None,
+                            rays_per_element=None, solver=None, seed=int(seed), repeat=int(rep),
+                            defines=dict(config.defines)),
+                seconds=seconds, rays=0, rays_per_s=None,
+                memory=dict(device_bytes_peak=None, source="not measured (Mitsuba)"),
+                error=metrics.image_errors(image, ref.mean, ref.variance, with_flip=config.flip),
+                reference=ref.describe(), elements_actual=None, engine_stats={}))
+            _progress(f"{scene_name(scene_path)} mitsuba spp={spp}: {secs:.3f} s, relMSE "
+                      f"{rows[-1]['error']['relmse']:.4g}", quiet)
+    return rows
+
+
+def parse_devices(value: str | None) -> list[str]:
+    """``all`` -> every discovered device index; else a comma-separated list of ``--device`` specs.
+
+    ``cpu:split=2`` is one device configuration (a context over two sub-devices)."""
+    if value is None or value.strip() == "":
+        return ["cpu"]
+    if value.strip().lower() == "all":
+        from ..device.devices import discover
+        n = len(discover())
+        if n == 0:
+            from ..errors import DeviceError
+            raise DeviceError("--devices all: no OpenCL device found")
+        return [str(i) for i in range(n)]
+    out = []
+    for part in value.split(","):
+        part = part.strip()
+        if part:
+            out.append(part)
+    return out
+
+
+def default_scene() -> str:
+    return str(Path(__file__).resolve().parents[2] / "scenes" / "cornell_box" / "scene.xml")

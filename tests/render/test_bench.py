@@ -1,0 +1,364 @@
+"""``radiosity-cl bench``: rows match the schema, a plot and a summary are written, and
+``--compare`` flags a slowed or perturbed configuration but not an identical one.
+
+Most tests drive the runner with a stand-in engine (so they do not depend on the solver and
+renderer, and take well under a second of work); one test runs the real engine on the Cornell
+box at a tiny size when it is importable, and one runs the Mitsuba 3 peer.
+"""
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import time
+import types
+
+import numpy as np
+import pytest
+
+from radiosity_cl.bench import cli as bench_cli
+from radiosity_cl.bench import compare as cmp
+from radiosity_cl.bench import schema
+from radiosity_cl.bench.references import Reference
+from radiosity_cl.bench.runner import BenchConfig, engine_available, phase_of, run_bench
+from radiosity_cl.device.launch import LaunchRecord, Launcher
+from radiosity_cl.device.programs import BuildRecord
+
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+
+CORNELL = str(ROOT / "scenes" / "cornell_box" / "scene.xml")
+W, H = 8, 6
+
+
+def _reference_image(w=W, h=H):
+    yy, xx = np.mgrid[0:h, 0:w]
+    base = 0.2 + 0.5 * (xx / w)[..., None] * np.array([1.0, 0.8, 0.6]) + 0.1 * (yy / h)[..., None]
+    return base.astype(np.float32)
+
+
+REF = Reference(_reference_image(), np.full((H, W, 3), 1e-6, np.float32), "given", None, 4096)
+
+
+class StandInContext:
+    def __init__(self):
+        self.launcher = Launcher()
+        self.programs = types.SimpleNamespace(records=[])
+        self.devices = []
+
+    def finish(self):
+        pass
+
+
+class StandInEngine:
+    """Images = reference + N(0, (0.2/sqrt(spp))^2) + a bias 0.5/sqrt(elements); each phase sleeps."""
+
+    def __init__(self, slow: float = 1.0, sleep: float = 0.002, bias: float = 0.5):
+        self.slow, self.sleep, self.bias = slow, sleep, bias
+        self.built = set()
+        self.calls = []
+
+    def context(self, spec):
+        return StandInContext()
+
+    def describe(self, ctx, spec):
+        return dict(spec=str(spec), name=f"stand-in {spec}", platform="test", driver="0", compute_units=1,
+                    sub_devices=2 if "split" in str(spec) else 1)
+
+    def load(self, path, width, height, spp, defines):
+        return types.SimpleNamespace(triangles=np.zeros((36, 3), np.int32))
+
+    def _work(self, ctx, name, units=1.0, rays=0):
+        t0 = time.perf_counter()
+        time.sleep(self.sleep * self.slow * units)
+        ctx.launcher.records.append(LaunchRecord(name, None, (), rays, time.perf_counter() - t0))
+
+    def solve(self, ctx, scene, elements, rays_per_element, solver, seed):
+        self.calls.append(("solve", elements, seed))
+        self._work(ctx, "[host] meshing")
+        self._work(ctx, "formfactor_rays", elements / 256, rays=elements * 100)
+        self._work(ctx, "jacobi_step")
+        return types.SimpleNamespace(n_elements=elements, stats={"iterations": 12, "device_bytes": elements * 1000})
+
+    def render(self, ctx, scene, method, spp, shadow_rays, width, height, solution, elements, seed):
+        self.calls.append(("render", method, spp, elements, seed))
+        if method not in self.built:
+            self.built.add(method)
+            ctx.programs.records.append(BuildRecord(f"render_{method}.cl", "", "", 0.25, False))
+        self._work(ctx, f"render_{method}", spp / 4, rays=width * height * spp)
+        rng = np.random.default_rng([seed, spp, elements or 0, len(method)])
+        mean = _reference_image(width, height)
+        img = mean + rng.normal(0, 0.2 / np.sqrt(spp), mean.shape)
+        if elements:
+            img = img + self.bias / np.sqrt(elements)
+        return img.astype(np.float32)
+
+
+def _config(**kw):
+    base = dict(scenes=[CORNELL], methods=["direct", "two-pass", "path"], spp=[1, 4], elements=[16, 64],
+                devices=["0", "cpu:split=2"], width=W, height=H, repeat=2, mitsuba_spp=[], flip=False)
+    base.update(kw)
+    return BenchConfig(**base)
+
+
+def _args(*argv):
+    p = argparse.ArgumentParser()
+    bench_cli.add_arguments(p)
+    return p.parse_args(list(argv))
+
+
+@pytest.fixture(scope="module")
+def standin_doc():
+    return run_bench(_config(), engine=StandInEngine(), reference_fn=lambda cfg, path: REF, peer=False)
+
+
+# {{{ the runner's rows
+
+def test_rows_cover_the_grid_and_match_the_schema(standin_doc):
+    schema.validate_document(standin_doc)
+    rows = standin_doc["rows"]
+    # per device config x repeat: direct 2 spp + path 2 spp + two-pass 2 spp x 2 element counts = 8
+    assert len(rows) == 2 * 2 * 8
+    assert {r["device"]["spec"] for r in rows} == {"0", "cpu:split=2"}
+    assert {r["params"]["seed"] for r in rows} == {0, 1}
+    tp = [r for r in rows if r["method"] == "two-pass"]
+    assert {r["params"]["elements"] for r in tp} == {16, 64}
+    assert all(r["params"]["elements"] is None for r in rows if r["method"] != "two-pass")
+    for r in rows:
+        assert r["format_version"] == schema.FORMAT_VERSION and r["project_version"]
+        assert r["scene"]["name"] == "cornell_box" and r["scene"]["triangles"] == 36
+
+
+def test_phases_and_rays_are_attributed(standin_doc):
+    tp = [r for r in standin_doc["rows"] if r["method"] == "two-pass"][0]
+    s = tp["seconds"]
+    for phase in ("meshing", "form_factors", "solve", "render"):
+        assert s[phase] > 0, phase
+    assert s["build"] == pytest.approx(0.25)  # the warm-up's cold build, not part of total
+    assert s["total"] >= s["meshing"] + s["form_factors"] + s["solve"] + s["render"] - 1e-9
+    assert tp["rays"] == tp["params"]["elements"] * 100 + W * H * tp["params"]["spp"]
+    assert tp["rays_per_s"] > 0
+    assert tp["elements_actual"] == tp["params"]["elements"]
+    # the engine reported its memory: that figure wins over the buffer accounting
+    assert tp["memory"] == dict(device_bytes_peak=tp["params"]["elements"] * 1000, source="engine (solution.stats)")
+    direct = [r for r in standin_doc["rows"] if r["method"] == "direct"][0]
+    assert direct["seconds"]["solve"] == 0 and direct["seconds"]["render"] > 0
+    assert direct["memory"]["source"].startswith("pyopencl.Buffer accounting")
+
+
+def test_errors_follow_the_stand_in_noise(standin_doc):
+    # relMSE of reference + N(0, s^2) is s^2 * mean(1/(r^2+0.01)) (within ~25% at 144 values)
+    r = REF.mean.astype(np.float64)
+    for row in standin_doc["rows"]:
+        if row["method"] == "direct":
+            s = 0.2 / np.sqrt(row["params"]["spp"])
+            assert row["error"]["relmse"] == pytest.approx(s * s * np.mean(1 / (r * r + 0.01)), rel=0.4)
+            assert row["error"]["reference_floor"] == pytest.approx(np.mean(1e-6 / (r * r + 0.01)), rel=1e-4)
+            assert row["reference"] == dict(source="given", path=None, spp=4096)
+
+
+def test_solution_is_shared_across_methods_and_spp():
+    eng = StandInEngine()
+    run_bench(_config(methods=["two-pass", "direct"], devices=["0"], repeat=1), engine=eng,
+              reference_fn=lambda c, p: REF, peer=False)
+    solves = [c for c in eng.calls if c[0] == "solve"]
+    assert solves == [("solve", 16, 0), ("solve", 16, 0), ("solve", 64, 0)]  # warm-up, then one per count
+
+
+def test_phase_names():
+    assert phase_of("[host] BVH build", "render") == "bvh"
+    assert phase_of("formfactor_cosine_rays", "solve") == "form_factors"
+    assert phase_of("jacobi_rgb", "render") == "solve"
+    assert phase_of("[host] meshing", "solve") == "meshing"
+    assert phase_of("render_two_pass", "render") == "render"
+
+# }}}
+
+
+# {{{ schema
+
+def test_schema_rejects_broken_rows(standin_doc):
+    row = standin_doc["rows"][0]
+    schema.validate_row(row)
+    broken = []
+    r = copy.deepcopy(row); del r["seconds"]["render"]; broken.append(r)
+    r = copy.deepcopy(row); r["error"]["relmse"] = "small"; broken.append(r)
+    r = copy.deepcopy(row); r["format_version"] = 99; broken.append(r)
+    r = copy.deepcopy(row); r["params"]["spp"] = 0; broken.append(r)
+    r = copy.deepcopy(row); r["kind"] = "other"; broken.append(r)
+    r = copy.deepcopy(row); r["seconds"]["total"] = float("nan"); broken.append(r)
+    for r in broken:
+        with pytest.raises(schema.SchemaError):
+            schema.validate_row(r)
+    doc = copy.deepcopy(standin_doc)
+    doc["format_version"] = 2
+    with pytest.raises(schema.SchemaError, match="format_version"):
+        schema.validate_document(doc)
+
+
+def test_schema_agrees_with_jsonschema(standin_doc):
+    jsonschema = pytest.importorskip("jsonschema")
+    doc = json.loads(json.dumps(standin_doc))
+    jsonschema.validate(doc, schema.DOCUMENT_SCHEMA)
+    bad = copy.deepcopy(doc["rows"][0])
+    bad["memory"]["device_bytes_peak"] = -1
+    with pytest.raises(jsonschema.ValidationError):
+        jsonschema.validate(bad, schema.ROW_SCHEMA)
+    assert schema.errors(bad, schema.ROW_SCHEMA)
+
+# }}}
+
+
+# {{{ compare
+
+def _rows_with(base_row, totals, relmses, spp=4):
+    rows = []
+    for i, (t, e) in enumerate(zip(totals, relmses)):
+        r = copy.deepcopy(base_row)
+        r["params"].update(spp=spp, seed=i, repeat=i)
+        r["seconds"]["total"] = t
+        r["error"]["relmse"] = e
+        rows.append(r)
+    return rows
+
+
+def test_compare_thresholds_by_hand(standin_doc):
+    row = [r for r in standin_doc["rows"] if r["method"] == "direct"][0]
+    base = _rows_with(row, [1.0, 1.2, 0.8], [0.10, 0.10, 0.10])  # time std 0.2, error std 0
+    th = cmp.Thresholds()
+    # time: delta 0.3 < 3 * pooled std (0.2) = 0.6 -> noise; error +4% < 5% floor -> noise
+    assert cmp.compare(base, _rows_with(row, [1.3, 1.5, 1.1], [0.104] * 3), th) == []
+    # time: delta 1.0 > 0.6 -> slower; error +20% > 5% -> less accurate
+    found = cmp.compare(base, _rows_with(row, [2.0, 2.2, 1.8], [0.12] * 3), th)
+    assert sorted(f["verdict"] for f in found) == ["less accurate", "slower"]
+    assert all(f["regression"] for f in found)
+    assert [f["threshold"] for f in found if f["metric"] == "time"][0] == pytest.approx(0.6)
+    # single repeats: only the floors apply (10% of 1.0 s)
+    assert cmp.compare(_rows_with(row, [1.0], [0.1]), _rows_with(row, [1.09], [0.1]), th) == []
+    assert [f["verdict"] for f in cmp.compare(_rows_with(row, [1.0], [0.1]), _rows_with(row, [1.11], [0.1]), th)] == ["slower"]
+    # faster is reported but is not a regression; non-finite images are
+    found = cmp.compare(base, _rows_with(row, [0.2, 0.2, 0.2], [0.1, None, 0.1]), th)
+    verdicts = {f["verdict"]: f["regression"] for f in found}
+    assert verdicts == {"faster": False, "non-finite pixels": True}
+
+
+def test_compare_identical_document_flags_nothing(standin_doc, tmp_path):
+    path = tmp_path / "base.json"
+    path.write_text(json.dumps(standin_doc))
+    out = tmp_path / "out"
+    assert bench_cli.run(_args("--from-json", str(path), "--compare", str(path), "-o", str(out), "--no-plots",
+                               "--quiet")) == 0
+    assert cmp.compare(standin_doc["rows"], standin_doc["rows"]) == []
+
+
+def test_compare_flags_a_perturbed_row(standin_doc, tmp_path, capsys):
+    base = tmp_path / "base.json"
+    base.write_text(json.dumps(standin_doc))
+    doc = copy.deepcopy(standin_doc)
+    slowed = perturbed = None
+    for r in doc["rows"]:
+        p = r["params"]
+        if r["method"] == "path" and p["spp"] == 4 and r["device"]["spec"] == "0":
+            r["seconds"]["total"] += 0.2  # the stand-in rows take ~5 ms: +0.2 s is far beyond their noise
+            slowed = cmp.row_key(r)
+        if r["method"] == "two-pass" and p["spp"] == 4 and p["elements"] == 64 and r["device"]["spec"] == "0":
+            r["error"]["relmse"] *= 3.0
+            perturbed = cmp.row_key(r)
+    new = tmp_path / "new.json"
+    new.write_text(json.dumps(doc))
+    rc = bench_cli.run(_args("--from-json", str(new), "--compare", str(base), "-o", str(tmp_path / "o"),
+                             "--no-plots", "--quiet"))
+    assert rc == 1
+    out = capsys.readouterr().out
+    assert "REGRESSED" in out and "slower" in out and "less accurate" in out
+    found = cmp.compare(standin_doc["rows"], doc["rows"])
+    assert {(f["key"], f["verdict"]) for f in found} == {(slowed, "slower"), (perturbed, "less accurate")}
+
+
+def test_compare_flags_a_slowed_engine_end_to_end(tmp_path):
+    cfg = _config(methods=["direct"], devices=["0"], spp=[4], repeat=3)
+    base = run_bench(cfg, engine=StandInEngine(sleep=0.01), reference_fn=lambda c, p: REF, peer=False)
+    slow = run_bench(cfg, engine=StandInEngine(sleep=0.01, slow=5.0), reference_fn=lambda c, p: REF, peer=False)
+    found = cmp.compare(base["rows"], slow["rows"])
+    assert [f["verdict"] for f in found] == ["slower"]
+
+
+def test_compare_refuses_a_bad_baseline(tmp_path, standin_doc):
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    good = tmp_path / "good.json"
+    good.write_text(json.dumps(standin_doc))
+    with pytest.raises(schema.SchemaError, match="not valid JSON"):
+        bench_cli.run(_args("--from-json", str(good), "--compare", str(bad), "--no-plots", "-o", str(tmp_path)))
+
+# }}}
+
+
+# {{{ the command: JSON, summary, plots
+
+def test_cli_writes_json_summary_and_plots(tmp_path):
+    out = tmp_path / "res"
+    args = _args(CORNELL, "--methods", "direct,two-pass,path", "--spp", "1,4", "--elements", "16,64",
+                 "--devices", "0,cpu:split=2", "--width", str(W), "--height", str(H), "--no-mitsuba",
+                 "--repeat", "2", "--no-flip", "-o", str(out), "--quiet")
+    assert bench_cli.run(args, engine=StandInEngine(), reference_fn=lambda c, p: REF) == 0
+    doc = json.loads((out / "bench.json").read_text())
+    schema.validate_document(doc)
+    assert len(doc["rows"]) == 32
+    pngs = sorted(p.name for p in (out / "plots").glob("*.png"))
+    assert "error_vs_time_cornell_box_0.png" in pngs and "error_vs_time_cornell_box_cpu_split_2.png" in pngs
+    assert "error_vs_elements_cornell_box_0.png" in pngs
+    for p in (out / "plots").glob("*.png"):
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and p.stat().st_size > 5000
+    md = (out / "summary.md").read_text()
+    assert "## cornell_box on `0`" in md and "## cornell_box on `cpu:split=2`" in md
+    assert "| method | elements | spp |" in md and "Pareto" in md
+    for m in ("direct", "two-pass", "path"):
+        assert f"| {m} |" in md
+    assert "(plots/error_vs_time_cornell_box_0.png)" in md
+
+
+def test_cli_rejects_bad_input(tmp_path):
+    from radiosity_cl.errors import RadiosityError
+    with pytest.raises(RadiosityError, match="methods"):
+        bench_cli.run(_args("--methods", "direct,nope", "-o", str(tmp_path)))
+    with pytest.raises(RadiosityError, match="spp"):
+        bench_cli.run(_args("--spp", "1,x", "-o", str(tmp_path)))
+    with pytest.raises(RadiosityError, match="no such file"):
+        bench_cli.run(_args(str(tmp_path / "missing.xml"), "-o", str(tmp_path)))
+
+
+def test_mitsuba_peer_rows(tmp_path):
+    pytest.importorskip("mitsuba")
+    cfg = _config(methods=["direct"], devices=["0"], spp=[1], repeat=1, mitsuba_spp=[1, 4], width=16, height=12)
+    ref = Reference(np.full((12, 16, 3), 0.1, np.float32), None, "given", None, None)
+    doc = run_bench(cfg, engine=StandInEngine(), reference_fn=lambda c, p: ref, peer=None)
+    peer = [r for r in doc["rows"] if r["kind"] == "mitsuba"]
+    assert [r["params"]["spp"] for r in peer] == [1, 4]
+    assert all(r["seconds"]["total"] > 0 and r["error"]["relmse"] is not None for r in peer)
+    assert peer[0]["device"]["spec"] == "mitsuba:scalar_rgb"
+
+# }}}
+
+
+# {{{ the real engine on the Cornell box (tiny)
+
+@pytest.mark.skipif(not engine_available()[0], reason=f"engine not importable yet: {engine_available()[1]}")
+def test_real_engine_tiny_cornell_bench(tmp_path, monkeypatch):
+    pytest.importorskip("mitsuba")
+    from radiosity_cl.bench import references
+    monkeypatch.setattr(references, "cache_root", lambda: tmp_path / "refs")
+    out = tmp_path / "res"
+    args = _args(CORNELL, "--spp", "1,2", "--elements", "32,128", "--width", "16", "--height", "16",
+                 "--mitsuba-spp", "1,4", "--reference-spp", "64", "-o", str(out), "--quiet")
+    assert bench_cli.run(args) == 0
+    doc = json.loads((out / "bench.json").read_text())
+    schema.validate_document(doc)
+    methods = {r["method"] for r in doc["rows"]}
+    assert methods == {"direct", "two-pass", "rushmeier", "reichert", "path", "mitsuba-path"}
+    for r in doc["rows"]:
+        assert r["error"]["relmse"] is not None and r["seconds"]["total"] > 0
+    assert (out / "summary.md").is_file() and list((out / "plots").glob("error_vs_time_*.png"))
+
+# }}}
