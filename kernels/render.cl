@@ -1,0 +1,517 @@
+/* render.cl — the render pass: one work-item per (pixel, sample); film gather; normals debug.
+ *
+ * Why one file with a method define: the methods share camera, light sampling, materials and
+ * the specular chain; they differ only in how indirect diffuse light enters (see the seed):
+ *   RCL_METHOD_NORMALS   debug: shading normal (0.5 n + 0.5) of the first hit
+ *   RCL_METHOD_DIRECT    emitted + shadow-ray direct light + specular/glossy chains
+ *   RCL_METHOD_TWOPASS   direct + rho/pi * H_indirect interpolated from the radiosity mesh
+ *   RCL_METHOD_RUSHMEIER direct + one cos*BRDF secondary ray returning (B - E)/pi where it lands
+ *   RCL_METHOD_REICHERT  direct; writes the first diffuse hit so the host can add rho/pi * gather
+ *   RCL_METHOD_PATH      unbiased path tracer: NEE + BSDF sampling (power-heuristic MIS), RR
+ * Direct light is never taken from the mesh (seed method 1); non-path methods trace only the
+ * non-diffuse lobes onwards, so indirect diffuse light is counted exactly once.
+ * Film: samples land in a buffer; film_gather sums, for each pixel, the filter-weighted samples
+ * of its neighbours (splat-free, deterministic; equal to Mitsuba's splatting).
+ */
+#include "types.h"
+#include "bvh.h"
+#include "sampling.h"
+#include "camera.h"
+#include "materials.h"
+
+/* AOV channels after the radiance channel (render/buffers.py AOV_NAMES has the same order). */
+#define AOV_DIRECT   1
+#define AOV_INDIRECT 2
+#define AOV_SPECULAR 3
+#define AOV_ALBEDO   4
+#define AOV_NORMAL   5
+#define AOV_ELEMENT  6
+#define AOV_DEPTH    7
+#ifdef RCL_AOVS
+#define NCH 8
+#else
+#define NCH 1
+#endif
+
+#define SCENE_PARAMS global const float4* verts, global const float4* verts_close, global const float4* vnormals, \
+    global const float2* uvs, global const int4* tris, global const Material* mats, global const float4* tri_emit, \
+    global const int* light_tris, global const float* light_cdf, const int n_lights, \
+    global const float4* tex_data, global const int4* tex_info, global const float4* vtx_rad, \
+    global const int* tri_element, const int flags
+#define SCENE_ARGS verts, verts_close, vnormals, uvs, tris, mats, tri_emit, light_tris, light_cdf, n_lights, \
+    tex_data, tex_info, vtx_rad, tri_element, flags
+
+#define FLAG_NORMALS 1
+#define FLAG_UVS     2
+#define FLAG_VTX_RAD 4
+
+/* A surface point: everything shading needs. */
+typedef struct {
+    float3 p, ng, ns;   /* position, geometric normal (winding), shading normal */
+    float2 uv;
+    float b1, b2;       /* barycentrics of vertices 1, 2 */
+    int prim, mat;
+} Surf;
+
+inline Surf surf_at(SCENE_PARAMS, const Hit* h, float time)
+{
+    Surf s;
+    int4 t = tris[h->prim];
+    float3 a = verts[t.x].xyz, b = verts[t.y].xyz, c = verts[t.z].xyz;
+#ifdef RCL_HAS_MOTION
+    a = (1.0f - time) * a + time * verts_close[t.x].xyz;
+    b = (1.0f - time) * b + time * verts_close[t.y].xyz;
+    c = (1.0f - time) * c + time * verts_close[t.z].xyz;
+#endif
+    float b0 = 1.0f - h->u - h->v;
+    s.b1 = h->u; s.b2 = h->v;
+    s.p = b0 * a + h->u * b + h->v * c;
+    s.ng = normalize(cross(b - a, c - a));
+    s.ns = s.ng;
+    if (flags & FLAG_NORMALS) {
+        float3 n = b0 * vnormals[t.x].xyz + h->u * vnormals[t.y].xyz + h->v * vnormals[t.z].xyz;
+        float l = length(n);
+        if (l > 0.0f) s.ns = n / l;
+    }
+    s.uv = (float2)(0.0f, 0.0f);
+    if (flags & FLAG_UVS) s.uv = b0 * uvs[t.x] + h->u * uvs[t.y] + h->v * uvs[t.z];
+    s.prim = h->prim;
+    s.mat = t.w;
+    return s;
+}
+
+/* Per-vertex radiosity quantity (H_indirect or B - E) interpolated at the hit. */
+inline float3 vertex_interp(SCENE_PARAMS, const Surf* s)
+{
+    int4 t = tris[s->prim];
+    float b0 = 1.0f - s->b1 - s->b2;
+    return b0 * vtx_rad[t.x].xyz + s->b1 * vtx_rad[t.y].xyz + s->b2 * vtx_rad[t.z].xyz;
+}
+
+/* Diffuse reflectance at the point (bitmap texture, bilinear, repeat; Mitsuba's uv convention). */
+inline float3 mat_rho(SCENE_PARAMS, const Material* m, const Surf* s)
+{
+#ifdef RCL_HAS_TEXTURES
+    if (m->info.w >= 0) {
+        int4 ti = tex_info[m->info.w];   /* offset, width, height, 0 */
+        float x = (s->uv.x - floor(s->uv.x)) * ti.y - 0.5f;
+        float y = (s->uv.y - floor(s->uv.y)) * ti.z - 0.5f;
+        float fx = floor(x), fy = floor(y);
+        float ax = x - fx, ay = y - fy;
+        int x0 = (int)fx, y0 = (int)fy;
+        int x1 = x0 + 1, y1 = y0 + 1;
+        x0 = (x0 % ti.y + ti.y) % ti.y; x1 = (x1 % ti.y + ti.y) % ti.y;
+        y0 = (y0 % ti.z + ti.z) % ti.z; y1 = (y1 % ti.z + ti.z) % ti.z;
+        global const float4* im = tex_data + ti.x;
+        float3 c00 = im[y0 * ti.y + x0].xyz, c10 = im[y0 * ti.y + x1].xyz;
+        float3 c01 = im[y1 * ti.y + x0].xyz, c11 = im[y1 * ti.y + x1].xyz;
+        return (1.0f - ay) * ((1.0f - ax) * c00 + ax * c10) + ay * ((1.0f - ax) * c01 + ax * c11);
+    }
+#endif
+    return m->diffuse.xyz;
+}
+
+/* {{{ emitters */
+
+/* Radiance leaving emitter triangle `prim` towards -dir (front side only, as Mitsuba's area). */
+inline float3 emitted(SCENE_PARAMS, const Surf* s, float3 dir)
+{
+    float4 e = tri_emit[s->prim];
+    if (dot(s->ng, dir) >= 0.0f) return (float3)(0.0f);
+    return e.xyz;
+}
+
+/* Solid-angle pdf with which sample_light would have produced the point s seen from x. */
+inline float light_pdf(SCENE_PARAMS, const Surf* s, float3 x)
+{
+    float3 d = s->p - x;
+    float d2 = dot(d, d);
+    float cos_l = fabs(dot(s->ng, d)) * rsqrt(d2);
+    return cos_l > 0.0f ? tri_emit[s->prim].w * d2 / cos_l : 0.0f;
+}
+
+/* Area sampling of the emitters: triangle by the power CDF, then uniform on it.
+ * Returns the radiance; *wo the unit direction, *dist the distance, *pdf solid-angle pdf. */
+inline float3 sample_light(SCENE_PARAMS, float3 x, float u0, float2 u, float time,
+                           float3* wo, float* dist, float* pdf, float3* lp, float3* ln)
+{
+    *pdf = 0.0f;
+    if (n_lights <= 0) return (float3)(0.0f);
+    int lo = 0, hi = n_lights - 1;
+    while (lo < hi) {
+        int mid = (lo + hi) >> 1;
+        if (light_cdf[mid] > u0) hi = mid; else lo = mid + 1;
+    }
+    int tri = light_tris[lo];
+    int4 t = tris[tri];
+    float3 a = verts[t.x].xyz, b = verts[t.y].xyz, c = verts[t.z].xyz;
+#ifdef RCL_HAS_MOTION
+    a = (1.0f - time) * a + time * verts_close[t.x].xyz;
+    b = (1.0f - time) * b + time * verts_close[t.y].xyz;
+    c = (1.0f - time) * c + time * verts_close[t.z].xyz;
+#endif
+    float2 bc = square_to_triangle(u);
+    float3 p = (1.0f - bc.x - bc.y) * a + bc.x * b + bc.y * c;
+    float3 n = normalize(cross(b - a, c - a));
+    float3 d = p - x;
+    float d2 = dot(d, d);
+    float l = sqrt(d2);
+    float3 w = d / l;
+    float cos_l = -dot(n, w);
+    if (!(cos_l > 0.0f) || !(d2 > 0.0f)) return (float3)(0.0f);
+    *wo = w; *dist = l; *lp = p; *ln = n;
+    float4 e = tri_emit[tri];
+    *pdf = e.w * d2 / cos_l;
+    return e.xyz;
+}
+
+/* Visibility of the segment x -> y: 1 (clear), 0 (blocked) or, with thin dielectrics in the
+ * scene, the product of their transmittances along the way (windows let shadow rays through). */
+inline float3 transmittance(BVH_PARAMS, SCENE_PARAMS, float3 x, float3 ngx, float3 y, float3 ngy, float time, int* rays)
+{
+    float3 dxy = y - x;
+    float3 o = offset_ray(x, dot(ngx, dxy) > 0.0f ? ngx : -ngx);
+    float3 e = offset_ray(y, dot(ngy, dxy) < 0.0f ? ngy : -ngy);
+#ifdef RCL_HAS_SPECULAR
+    float3 T = (float3)(1.0f);
+    for (int i = 0; i < 16; ++i) {
+        float3 d = e - o;
+        Hit h;
+        *rays += 1;
+        if (!bvh_intersect(BVH_ARGS, o, d, 1.0f, time, &h)) return T;
+        int4 t = tris[h.prim];
+        Material m = mats[t.w];
+        if (m.info.x != MAT_THINDIELECTRIC) return (float3)(0.0f);
+        Surf s = surf_at(SCENE_ARGS, &h, time);
+        float3 dn = normalize(d);
+        float r = fresnel_r(fabs(dot(dn, s.ng)), m.transmit.w);
+        float tt = 1.0f - r;
+        if (r < 1.0f) r += tt * tt * r / (1.0f - r * r);
+        T *= m.transmit.xyz * (1.0f - r);
+        o = offset_ray(s.p, dot(s.ng, d) > 0.0f ? s.ng : -s.ng);
+    }
+    return (float3)(0.0f);
+#else
+    *rays += 1;
+    return bvh_occluded(BVH_ARGS, o, e - o, 1.0f, time) ? (float3)(0.0f) : (float3)(1.0f);
+#endif
+}
+
+/* }}} */
+
+/* Film position of sample `s` of pixel `pixel` in [0,1)^2 of the pixel (shared by the render
+ * and film kernels, so the film never needs a position buffer). Stratified: a jittered
+ * sqrt(spp) x sqrt(spp) grid for the first n*n samples. */
+inline float2 film_offset(uint seed, uint pixel, uint s, int strata)
+{
+    Rng r = rng_make(seed, pixel, s, 0u);
+    float2 u = rng_2d(&r);
+    if (strata > 1 && s < (uint)(strata * strata)) {
+        /* permute strata per pixel so that chunks of samples cover the pixel evenly */
+        uint k = s;
+        u = ((float2)((float)(k % strata), (float)(k / strata)) + u) / (float)strata;
+    }
+    return u;
+}
+
+typedef struct {
+    float3 L;
+    float3 aov_direct, aov_indirect, aov_specular, albedo, normal;
+    float element, depth;
+    float4 gather_p, gather_n, gather_w;
+    int rays;
+} PathResult;
+
+/* The shading frame for an incoming direction: flips for twosided/transmissive materials,
+ * returns false where a one-sided material is seen from behind (black). */
+inline bool shading_frame(const Material* m, Surf* s, float3 dir)
+{
+    bool back = dot(s->ns, dir) > 0.0f;
+    int type = m->info.x;
+    if (back) {
+        if (type == MAT_DIELECTRIC) return true;   /* local frame handles the inside */
+        if (m->info.y || type == MAT_THINDIELECTRIC) { s->ns = -s->ns; return true; }
+        return false;
+    }
+    return true;
+}
+
+inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float tmax, float time,
+                       Rng* rng, int max_depth, int shadow_rays, PathResult* res)
+{
+    float3 T = (float3)(1.0f);
+    float3 L = (float3)(0.0f);
+    bool prev_delta = true;
+    float prev_pdf = 0.0f;
+    float3 prev_p = org;
+    int first_lobe = 0;     /* lobe sampled at the first vertex: sorts later light into AOVs */
+    float eta_prod = 1.0f;
+    bool gathered = false;
+    int nl = shadow_rays > 0 ? shadow_rays : 1;
+    float inv_nl = 1.0f / (float)nl;
+    res->rays = 0;
+    if (max_depth < 0) max_depth = 1 << 20;
+
+    for (int depth = 0;; ++depth) {
+        Hit h;
+        res->rays += 1;
+        if (!bvh_intersect(BVH_ARGS, org, dir, tmax, time, &h)) break;
+        Surf s = surf_at(SCENE_ARGS, &h, time);
+        Material m = mats[s.mat];
+        if (depth == 0) {
+            res->normal = s.ns;
+            res->depth = h.t;
+            res->element = (float)tri_element[s.prim];
+            res->albedo = mat_rho(SCENE_ARGS, &m, &s);
+        }
+#ifdef RCL_METHOD_NORMALS
+        L = 0.5f * s.ns + 0.5f;
+        break;
+#endif
+        /* {{{ emission seen by this ray */
+        float4 em = tri_emit[s.prim];
+        if (em.w > 0.0f) {
+            float3 le = emitted(SCENE_ARGS, &s, dir);
+            float w = 1.0f;
+            if (!prev_delta) w = mis_power(prev_pdf, (float)nl * light_pdf(SCENE_ARGS, &s, prev_p));
+            float3 c = T * le * w;
+            L += c;
+            if (depth == 0) res->aov_direct += c;
+            else if (first_lobe == LOBE_DIFFUSE) res->aov_indirect += c;
+            else res->aov_specular += c;
+        }
+        /* }}} */
+        if (depth + 1 >= max_depth) break;
+
+        if (!shading_frame(&m, &s, dir)) break;    /* back of a one-sided surface: black */
+        float3 fs, ft;
+        make_frame(s.ns, &fs, &ft);
+        float3 wi = to_local_frame(-dir, fs, ft, s.ns);
+        int type = m.info.x;
+        int lobes = mat_lobes(type);
+        float3 rho = mat_rho(SCENE_ARGS, &m, &s);
+        /* geometric normal on the side the ray came from */
+        float3 ng_in = dot(s.ng, dir) < 0.0f ? s.ng : -s.ng;
+
+        /* {{{ direct light by shadow rays (next-event estimation) */
+        if (lobes & (LOBE_DIFFUSE | LOBE_GLOSSY)) {
+            float3 Ld = (float3)(0.0f);
+            for (int k = 0; k < nl; ++k) {
+                float u0 = rng_1d(rng);
+                float2 u = rng_2d(rng);
+                float3 wo, lp, ln;
+                float dist, pdf;
+                float3 le = sample_light(SCENE_ARGS, s.p, u0, u, time, &wo, &dist, &pdf, &lp, &ln);
+                if (!(pdf > 0.0f)) continue;
+                float3 wol = to_local_frame(wo, fs, ft, s.ns);
+                if (wol.z <= 0.0f) continue;
+                float3 f;
+#if defined(RCL_METHOD_PATH)
+                f = bsdf_eval(&m, rho, wi, wol, LOBE_ALL);
+                f *= mis_power((float)nl * pdf, bsdf_pdf(&m, wi, wol, LOBE_ALL));
+#elif defined(RCL_METHOD_RUSHMEIER)
+                f = bsdf_eval(&m, rho, wi, wol, LOBE_ALL);   /* secondary rays never see emitters */
+#else
+                f = bsdf_eval(&m, rho, wi, wol, LOBE_DIFFUSE);
+                if (lobes & LOBE_GLOSSY)
+                    f += bsdf_eval(&m, rho, wi, wol, LOBE_GLOSSY) *
+                         mis_power((float)nl * pdf, bsdf_pdf(&m, wi, wol, LOBE_GLOSSY));
+#endif
+                if (f.x <= 0.0f && f.y <= 0.0f && f.z <= 0.0f) continue;
+                float3 vis = transmittance(BVH_ARGS, SCENE_ARGS, s.p, s.ng, lp, ln, time, &res->rays);
+                Ld += f * le * vis / pdf;
+            }
+            float3 c = T * Ld * inv_nl;
+            L += c;
+            if (depth == 0) res->aov_direct += c;
+            else if (first_lobe == LOBE_DIFFUSE) res->aov_indirect += c;
+            else res->aov_specular += c;
+        }
+        /* }}} */
+
+        int cont = lobes;   /* lobes the path continues through */
+#if !defined(RCL_METHOD_PATH)
+        cont &= ~LOBE_DIFFUSE;
+#endif
+#if defined(RCL_METHOD_TWOPASS)
+        /* {{{ indirect diffuse light from the radiosity mesh, at every diffuse vertex */
+        if ((lobes & LOBE_DIFFUSE) && (flags & FLAG_VTX_RAD)) {
+            float3 c = T * rho * RCL_INV_PI * fmax(vertex_interp(SCENE_ARGS, &s), 0.0f);
+            L += c;
+            if (depth == 0 || first_lobe == LOBE_DIFFUSE) res->aov_indirect += c; else res->aov_specular += c;
+        }
+        /* }}} */
+#endif
+#if defined(RCL_METHOD_REICHERT)
+        if ((lobes & LOBE_DIFFUSE) && !gathered) {
+            float3 wgt = T * rho * RCL_INV_PI;
+            res->gather_p = (float4)(s.p, 1.0f);
+            res->gather_n = (float4)(dot(s.ns, ng_in) >= 0.0f ? s.ns : -s.ns, 0.0f);
+            res->gather_w = (float4)(wgt, (depth == 0 || first_lobe == LOBE_DIFFUSE) ? 0.0f : 1.0f);
+            gathered = true;
+        }
+#endif
+#if defined(RCL_METHOD_RUSHMEIER)
+        /* {{{ one secondary ray ~ cos * BRDF over the non-delta lobes; radiance (B - E)/pi there */
+        if ((lobes & (LOBE_DIFFUSE | LOBE_GLOSSY)) && (flags & FLAG_VTX_RAD)) {
+            float3 wol;
+            float pdf, eta;
+            int sampled;
+            float u1 = rng_1d(rng);
+            float2 u2 = rng_2d(rng);
+            float3 wgt = bsdf_sample(&m, rho, wi, u1, u2, LOBE_DIFFUSE | LOBE_GLOSSY, &wol, &pdf, &sampled, &eta);
+            if (pdf > 0.0f && (wgt.x > 0.0f || wgt.y > 0.0f || wgt.z > 0.0f)) {
+                float3 d2 = to_world_frame(wol, fs, ft, s.ns);
+                float3 o2 = offset_ray(s.p, dot(d2, s.ng) > 0.0f ? s.ng : -s.ng);
+                Hit h2;
+                res->rays += 1;
+                if (bvh_intersect(BVH_ARGS, o2, d2, INFINITY, time, &h2)) {
+                    Surf s2 = surf_at(SCENE_ARGS, &h2, time);
+                    if (tri_emit[s2.prim].w <= 0.0f && dot(s2.ng, d2) < 0.0f) {
+                        float3 c = T * wgt * fmax(vertex_interp(SCENE_ARGS, &s2), 0.0f) * RCL_INV_PI;
+                        L += c;
+                        if (depth == 0 || first_lobe == LOBE_DIFFUSE) res->aov_indirect += c; else res->aov_specular += c;
+                    }
+                }
+            }
+        }
+        cont &= ~LOBE_GLOSSY;
+        /* }}} */
+#endif
+        if (!cont) break;
+
+        /* {{{ continue the path by sampling the BSDF */
+        float3 wol;
+        float pdf, eta;
+        int sampled;
+        float u1 = rng_1d(rng);
+        float2 u2 = rng_2d(rng);
+        float3 wgt = bsdf_sample(&m, rho, wi, u1, u2, cont, &wol, &pdf, &sampled, &eta);
+        if (!(pdf > 0.0f) || !(wgt.x > 0.0f || wgt.y > 0.0f || wgt.z > 0.0f)) break;
+        float3 nd = to_world_frame(wol, fs, ft, s.ns);
+        /* geometric sidedness: reflection must stay on the incoming side (shading-normal leaks) */
+        bool transmit = dot(nd, s.ng) * dot(-dir, s.ng) < 0.0f;
+        if (transmit != (type == MAT_DIELECTRIC || type == MAT_THINDIELECTRIC) && transmit) break;
+        T *= wgt;
+        eta_prod *= eta;
+        if (depth == 0) first_lobe = sampled;
+        bool null_step = type == MAT_THINDIELECTRIC && transmit;   /* straight through a window */
+        if (!null_step) {
+            prev_delta = sampled == LOBE_DELTA;
+            prev_pdf = pdf;
+            prev_p = s.p;
+        }
+        org = offset_ray(s.p, dot(nd, s.ng) > 0.0f ? s.ng : -s.ng);
+        dir = nd;
+        tmax = INFINITY;
+#if defined(RCL_METHOD_PATH)
+        /* Russian roulette after 5 bounces (Mitsuba's rr_depth = 5) */
+        if (depth + 1 >= 5) {
+            float tm = fmax(T.x, fmax(T.y, T.z));
+            float q = fmin(tm * eta_prod * eta_prod, 0.95f);
+            if (rng_1d(rng) >= q) break;
+            T /= q;
+        }
+#endif
+        /* }}} */
+    }
+    res->L = L;
+}
+
+kernel void render_samples(BVH_PARAMS, SCENE_PARAMS, global const CameraData* camera,
+                           const uint seed, const uint sample0, const int chunk, const int strata,
+                           const int max_depth, const int shadow_rays, const int pixel0, const int n_items,
+                           global float4* out, global float4* gather, global uint* ray_count)
+{
+    int gid = get_global_id(0);
+    if (gid >= n_items) return;
+    CameraData cam = *camera;
+    int pixel = pixel0 + gid / chunk;
+    uint s = sample0 + (uint)(gid % chunk);
+    int W = cam.size.x;
+    int px = pixel % W, py = pixel / W;
+    float2 off = film_offset(seed, (uint)pixel, s, strata);
+    Rng lens = rng_make(seed, (uint)pixel, s, 1u);
+    float2 ap = rng_2d(&lens);
+    float time = rng_1d(&lens);
+#ifndef RCL_HAS_MOTION
+    time = 0.0f;
+#endif
+    float2 film = (float2)(((float)px + off.x) / (float)W, ((float)py + off.y) / (float)cam.size.y);
+    float3 org, tmax_dummy;
+    float tmax;
+    float3 dir = camera_ray(&cam, film, ap, &org, &tmax);
+    Rng rng = rng_make(seed, (uint)pixel, s, 2u);
+    PathResult res;
+    res.aov_direct = res.aov_indirect = res.aov_specular = res.albedo = res.normal = (float3)(0.0f);
+    res.element = -1.0f; res.depth = 0.0f;
+    res.gather_p = res.gather_n = res.gather_w = (float4)(0.0f);
+    trace_path(BVH_ARGS, SCENE_ARGS, org, dir, tmax, time, &rng, max_depth, shadow_rays, &res);
+    if (!isfinite(res.L.x) || !isfinite(res.L.y) || !isfinite(res.L.z)) res.L = (float3)(0.0f);
+    size_t base = (size_t)gid * NCH;
+    out[base] = (float4)(res.L, 1.0f);
+#ifdef RCL_AOVS
+    out[base + AOV_DIRECT] = (float4)(res.aov_direct, 0.0f);
+    out[base + AOV_INDIRECT] = (float4)(res.aov_indirect, 0.0f);
+    out[base + AOV_SPECULAR] = (float4)(res.aov_specular, 0.0f);
+    out[base + AOV_ALBEDO] = (float4)(res.albedo, 0.0f);
+    out[base + AOV_NORMAL] = (float4)(res.normal, 0.0f);
+    out[base + AOV_ELEMENT] = (float4)(res.element, res.element, res.element, 0.0f);
+    out[base + AOV_DEPTH] = (float4)(res.depth, res.depth, res.depth, 0.0f);
+#endif
+#ifdef RCL_METHOD_REICHERT
+    gather[3 * (size_t)gid + 0] = res.gather_p;
+    gather[3 * (size_t)gid + 1] = res.gather_n;
+    gather[3 * (size_t)gid + 2] = res.gather_w;
+#endif
+    ray_count[gid] = (uint)res.rays;
+}
+
+/* {{{ film */
+
+inline float filter_eval(int type, float x, float radius, float stddev)
+{
+    x = fabs(x);
+    if (type == 0) return x <= 0.5f ? 1.0f : 0.0f;                 /* box */
+    if (type == 1) return fmax(0.0f, 1.0f - x / radius);             /* tent */
+    float a = -1.0f / (2.0f * stddev * stddev);                      /* gaussian, Mitsuba's */
+    return fmax(0.0f, exp(a * x * x) - exp(a * radius * radius));
+}
+
+/* accum[pixel * NCH + c].xyz += sum_w w * sample_c, accum[pixel * NCH].w += sum_w w over the
+ * samples [sample0, sample0 + chunk) of pixels within the filter radius (box: own pixel). */
+kernel void film_gather(const uint seed, const uint sample0, const int chunk, const int strata,
+                        const int W, const int H, const int pixel0, const int n_pixels,
+                        const int filter_type, const float radius, const float stddev,
+                        global const float4* samples, global float4* accum)
+{
+    int gid = get_global_id(0);
+    int pixel = gid;
+    if (pixel >= W * H) return;
+    int x = pixel % W, y = pixel / W;
+    int R = filter_type == 0 ? 0 : (int)ceil(radius - 0.5f);
+    float4 sum[NCH];
+    for (int c = 0; c < NCH; ++c) sum[c] = (float4)(0.0f);
+    float wsum = 0.0f;
+    for (int qy = max(y - R, 0); qy <= min(y + R, H - 1); ++qy)
+        for (int qx = max(x - R, 0); qx <= min(x + R, W - 1); ++qx) {
+            int q = qy * W + qx;
+            if (q < pixel0 || q >= pixel0 + n_pixels) continue;
+            for (int k = 0; k < chunk; ++k) {
+                uint s = sample0 + (uint)k;
+                float w = 1.0f;
+                if (filter_type != 0) {
+                    float2 off = film_offset(seed, (uint)q, s, strata);
+                    w = filter_eval(filter_type, (float)(qx - x) + off.x - 0.5f, radius, stddev) *
+                        filter_eval(filter_type, (float)(qy - y) + off.y - 0.5f, radius, stddev);
+                    if (w <= 0.0f) continue;
+                }
+                size_t base = ((size_t)(q - pixel0) * chunk + k) * NCH;
+                for (int c = 0; c < NCH; ++c) sum[c] += w * samples[base + c];
+                wsum += w;
+            }
+        }
+    for (int c = 0; c < NCH; ++c) accum[(size_t)pixel * NCH + c] += (float4)(sum[c].xyz, c == 0 ? wsum : 0.0f);
+}
+
+/* }}} */

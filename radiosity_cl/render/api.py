@@ -1,0 +1,249 @@
+"""``render(ctx, scene, method=...)``: the render pass from scene (+ radiosity solution) to image.
+
+Why: one function drives every method the same way — camera samples in chunks of whole
+sample passes, one method kernel (kernels/render.cl, variant chosen by method and scene
+features), Reichert's host-side gather where needed, then the splat-free film gather — so
+progress, Ctrl-C (a complete image of the finished passes), stats and AOVs work alike for all.
+"""
+from __future__ import annotations
+
+import dataclasses
+import logging
+import sys
+import time
+
+import numpy as np
+import pyopencl as cl
+
+from ..errors import RadiosityError
+from . import buffers
+from .buffers import AOV_NAMES, FILTERS
+
+log = logging.getLogger(__name__)
+
+#: method -> (kernel define, needs a radiosity solution, per-vertex value it interpolates)
+METHODS = {
+    "normals": ("RCL_METHOD_NORMALS", False, None),
+    "direct": ("RCL_METHOD_DIRECT", False, None),
+    "two-pass": ("RCL_METHOD_TWOPASS", True, "vertex_H_indirect"),
+    "rushmeier": ("RCL_METHOD_RUSHMEIER", True, "vertex_B_reflected"),
+    "reichert": ("RCL_METHOD_REICHERT", True, None),
+    "path": ("RCL_METHOD_PATH", False, None),
+}
+
+#: defaults per method: (spp, shadow rays) — the seed's "16 samples per pixel and 4 shadow rays"
+DEFAULT_SPP = {"normals": 4, "direct": 16, "two-pass": 16, "rushmeier": 16, "reichert": 4, "path": 64}
+DEFAULT_SHADOW_RAYS = {"normals": 1, "direct": 4, "two-pass": 4, "rushmeier": 4, "reichert": 4, "path": 1}
+DEFAULT_MAX_DEPTH = {"path": -1}
+SPECULAR_DEPTH = 8            # longest path for the non-path methods (specular/glossy chains)
+SAMPLES_PER_LAUNCH = 1 << 18  # work-items per render launch
+
+
+@dataclasses.dataclass
+class RenderInfo:
+    """What happened: filled by :func:`render` into ``aovs['_info']`` when asked."""
+    method: str
+    width: int
+    height: int
+    spp: int
+    spp_done: int
+    shadow_rays: int
+    max_depth: int
+    seed: int
+    partial: bool
+    rays: int
+    seconds: float
+    phases: dict
+    n_elements: int | None
+    device_bytes: int
+
+
+def _resolve_solution(ctx, scene, method, solution, elements, seed, phases):
+    need = METHODS[method][1]
+    if not need:
+        return None
+    if solution is None:
+        from ..radiosity import api as rapi
+        t0 = time.perf_counter()
+        with ctx.launcher.host_phase("radiosity pass"):
+            solution = rapi.solve(ctx, scene, elements=elements, seed=seed)
+        phases["radiosity"] = time.perf_counter() - t0
+    return solution
+
+
+def render(ctx, scene, method="two-pass", spp=None, shadow_rays=None, width=None, height=None, solution=None,
+           elements=None, seed=0, max_depth=None, aovs=(), progress=False, info=False, rfilter=None,
+           on_pass=None):
+    """Render *scene* with *method*; returns ``(image float32 HxWx3, aovs dict name -> HxWx3)``.
+
+    *solution*: a radiosity :class:`~radiosity_cl.radiosity.solution.Solution` (solved here with
+    *elements* if a method needs one and none is given). *max_depth*: Mitsuba's semantics
+    (longest path, -1 = unbounded; 1 = only emitters seen directly). *aovs*: names from
+    ``AOV_NAMES``. *rfilter*: ``(name, radius, stddev)`` overriding the scene's film filter.
+    With *info*, ``aovs["_info"]`` holds a :class:`RenderInfo`. Ctrl-C after at least one
+    sample pass returns the image of the finished passes (``info.partial`` = True).
+    """
+    if method not in METHODS:
+        raise RadiosityError(f"unknown render method {method!r} (choose from {', '.join(METHODS)})")
+    if scene.camera is None:
+        raise RadiosityError(f"scene {scene.path or ''} has no sensor (camera) to render from")
+    bad = [a for a in aovs if a not in AOV_NAMES]
+    if bad:
+        raise RadiosityError(f"unknown AOV(s) {', '.join(bad)} (choose from {', '.join(AOV_NAMES)})")
+    t_start = time.perf_counter()
+    phases = {}
+    cam = scene.camera
+    W = int(width or cam.width)
+    H = int(height or cam.height)
+    if W <= 0 or H <= 0:
+        raise RadiosityError(f"image size {W}x{H} must be positive")
+    spp = int(spp if spp is not None else DEFAULT_SPP[method])
+    if spp <= 0:
+        raise RadiosityError("--spp must be at least 1")
+    shadow_rays = int(shadow_rays if shadow_rays is not None else DEFAULT_SHADOW_RAYS[method])
+    if shadow_rays <= 0:
+        raise RadiosityError("--shadow-rays must be at least 1")
+    if max_depth is None:
+        max_depth = DEFAULT_MAX_DEPTH.get(method, SPECULAR_DEPTH)
+    max_depth = int(max_depth)
+    if max_depth == 0 or max_depth < -1:
+        raise RadiosityError("--max-depth must be -1 (unbounded) or at least 1")
+
+    solution = _resolve_solution(ctx, scene, method, solution, elements, seed, phases)
+    define, _, vertex_key = METHODS[method]
+    geo = scene
+    tri_element = None
+    vertex_values = None
+    if solution is not None:
+        geo = solution.mesh.scene
+        if geo.camera is None:
+            geo.camera = scene.camera
+        tri_element = solution.mesh.tri_element
+        if vertex_key:
+            vertex_values = getattr(solution, vertex_key)
+
+    from ..geometry import raycast
+    t0 = time.perf_counter()
+    with ctx.launcher.host_phase("render: BVH + scene upload"):
+        bvh = raycast.device_bvh(ctx, geo)
+        sb = buffers.scene_buffers(ctx, geo, vertex_values=vertex_values, tri_element=tri_element)
+    phases["bvh_upload"] = time.perf_counter() - t0
+
+    want_aovs = bool(aovs)
+    defines = {define: 1}
+    if want_aovs:
+        defines["RCL_AOVS"] = 1
+    feats = scene.features() | geo.features()
+    from ..device.programs import feature_defines
+    defines.update(feature_defines(feats))
+    t0 = time.perf_counter()
+    prog = ctx.program("render.cl", defines=defines)
+    phases["build"] = time.perf_counter() - t0
+    k_render = cl.Kernel(prog, "render_samples")
+    k_film = cl.Kernel(prog, "film_gather")
+    nch = 1 + len(AOV_NAMES) if want_aovs else 1
+
+    fname, fradius, fstddev = rfilter or (cam.rfilter, cam.rfilter_radius, cam.rfilter_stddev)
+    if fname not in FILTERS:
+        raise RadiosityError(f"unknown reconstruction filter {fname!r} (box, tent or gaussian)")
+    if fname == "gaussian":
+        fradius = 4.0 * float(fstddev)
+    elif fname == "box":
+        fradius = 0.5
+    strata = int(np.floor(np.sqrt(spp))) if cam.sampler == "stratified" else 0
+
+    npix = W * H
+    chunk = max(1, min(spp, SAMPLES_PER_LAUNCH // max(npix, 1)))
+    mf = cl.mem_flags
+    camera = buffers.pack_camera(cam, W, H)
+    b_cam = cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=camera)
+    n_items_max = npix * chunk
+    b_samples = cl.Buffer(ctx.cl, mf.READ_WRITE, n_items_max * nch * 16)
+    b_gather = cl.Buffer(ctx.cl, mf.READ_WRITE, (n_items_max * 3 * 16) if method == "reichert" else 16)
+    b_rays = cl.Buffer(ctx.cl, mf.READ_WRITE, n_items_max * 4)
+    accum = np.zeros((npix * nch, 4), np.float32)
+    b_accum = cl.Buffer(ctx.cl, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=accum)
+    device_bytes = bvh.nbytes + sb.nbytes + n_items_max * (nch * 16 + 4) + accum.nbytes
+    rays_total = 0
+    spp_done = 0
+    partial = False
+    q = ctx.queue
+    bar = None
+    if progress:
+        try:
+            from tqdm import tqdm
+            bar = tqdm(total=spp, unit="spp", desc=f"render {method}", file=sys.stderr, leave=False,
+                       disable=None)
+        except ImportError:  # pragma: no cover
+            bar = None
+    t_render = time.perf_counter()
+    try:
+        s0 = 0
+        while s0 < spp:
+            c = min(chunk, spp - s0)
+            n_items = npix * c
+            ev = ctx.launch(f"render {method}", k_render, (n_items,), None, *bvh.args, *sb.args, b_cam,
+                            np.uint32(seed), np.uint32(s0), np.int32(c), np.int32(strata), np.int32(max_depth),
+                            np.int32(shadow_rays), np.int32(0), np.int32(n_items), b_samples, b_gather, b_rays)
+            rc = np.empty(n_items, np.uint32)
+            cl.enqueue_copy(q, rc, b_rays, wait_for=[ev])
+            if method == "reichert":
+                _reichert_pass(ctx, solution, b_samples, b_gather, n_items, nch, seed + 7919 * (s0 + 1), q)
+            ctx.launch("film gather", k_film, (npix,), None, np.uint32(seed), np.uint32(s0), np.int32(c),
+                       np.int32(strata), np.int32(W), np.int32(H), np.int32(0), np.int32(npix),
+                       np.int32(FILTERS[fname]), np.float32(fradius), np.float32(fstddev), b_samples, b_accum)
+            q.finish()
+            rays_total += int(rc.sum(dtype=np.int64))
+            s0 += c
+            spp_done = s0
+            if bar is not None:
+                bar.update(c)
+            if on_pass is not None:
+                on_pass(spp_done)
+    except KeyboardInterrupt:
+        if spp_done == 0:
+            raise
+        partial = True
+        q.finish()
+        log.warning("interrupted: returning the image of %d of %d samples per pixel", spp_done, spp)
+    finally:
+        if bar is not None:
+            bar.close()
+    phases["render"] = time.perf_counter() - t_render
+    cl.enqueue_copy(q, accum, b_accum)
+    q.finish()
+    acc = accum.reshape(H, W, nch, 4)
+    wsum = acc[:, :, 0, 3:4]
+    inv = np.where(wsum > 0, 1.0 / np.maximum(wsum, 1e-30), 0.0)
+    image = (acc[:, :, 0, :3] * inv).astype(np.float32)
+    out = {}
+    for name in aovs:
+        out[name] = (acc[:, :, 1 + AOV_NAMES.index(name), :3] * inv).astype(np.float32)
+    if info:
+        out["_info"] = RenderInfo(method, W, H, spp, spp_done, shadow_rays, max_depth, int(seed), partial,
+                                  rays_total, time.perf_counter() - t_start, phases,
+                                  solution.n_elements if solution is not None else None, int(device_bytes))
+    return image, out
+
+
+def _reichert_pass(ctx, solution, b_samples, b_gather, n_items, nch, seed, q):
+    """Seed method 3: add rho/pi * sum_j (B_j - E_j) F(x->j) V(x,j) at each sample's gather point."""
+    from . import gather as _gather
+    g = np.empty((n_items, 3, 4), np.float32)
+    cl.enqueue_copy(q, g, b_gather)
+    samples = np.empty((n_items, nch, 4), np.float32)
+    cl.enqueue_copy(q, samples, b_samples)
+    q.finish()
+    valid = g[:, 0, 3] > 0
+    if np.any(valid):
+        idx = np.flatnonzero(valid)
+        with ctx.launcher.host_phase("reichert gather"):
+            Hg = _gather.gather_indirect(ctx, solution, g[idx, 0, :3], g[idx, 1, :3], seed=int(seed) & 0x7FFFFFFF)
+        add = g[idx, 2, :3] * np.asarray(Hg, np.float32)
+        add[~np.isfinite(add)] = 0
+        samples[idx, 0, :3] += add
+        if nch > 1:
+            spec = g[idx, 2, 3] > 0.5
+            samples[idx[~spec], 2, :3] += add[~spec]   # AOV_INDIRECT
+            samples[idx[spec], 3, :3] += add[spec]     # AOV_SPECULAR
+        cl.enqueue_copy(q, b_samples, samples)

@@ -1,0 +1,139 @@
+"""``radiosity-cl render SCENE ... -o OUT.exr|OUT.png``: load, (solve), render, write.
+
+Why: the command line is a thin shell around :func:`radiosity_cl.render.api.render`; it turns
+options into arguments, shows a progress bar on stderr, writes the image atomically (a
+partial image of the finished passes on Ctrl-C, marked in its metadata) and the stats JSON.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+from ..errors import RadiosityError
+from .api import DEFAULT_SHADOW_RAYS, DEFAULT_SPP, METHODS
+from .buffers import AOV_NAMES
+
+
+def add_render_options(p):
+    """Options shared by ``render`` and ``profile``."""
+    from ..cli import add_define_argument, add_device_argument
+    p.add_argument("scene", help="scene file (Mitsuba XML subset, OBJ, PLY, glTF)")
+    p.add_argument("--method", default="two-pass", choices=list(METHODS),
+                   help="render method (default two-pass; 'normals' is a ray-cast debug view)")
+    p.add_argument("--spp", type=int, default=None,
+                   help="samples per pixel (default per method: " +
+                        ", ".join(f"{k} {v}" for k, v in DEFAULT_SPP.items()) + ")")
+    p.add_argument("--shadow-rays", type=int, default=None,
+                   help="shadow rays per shading point (default 4; path 1)")
+    p.add_argument("--width", type=int, default=None, help="image width (default: the scene's film)")
+    p.add_argument("--height", type=int, default=None, help="image height (default: the scene's film)")
+    p.add_argument("--elements", type=int, default=None, help="radiosity element target (when solving here)")
+    p.add_argument("--solution", default=None, help="radiosity solution file from `radiosity-cl solve`")
+    p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same image)")
+    p.add_argument("--max-depth", type=int, default=None,
+                   help="longest path, Mitsuba's meaning (-1 unbounded; default: path -1, others 8)")
+    p.add_argument("--aov", default="", help=f"comma-separated EXR layers: {','.join(AOV_NAMES)}")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_device_argument(p)
+    add_define_argument(p)
+
+
+def add_arguments(p):
+    add_render_options(p)
+    p.add_argument("-o", "--output", required=True, help="output image: .exr (linear float) or .png (sRGB)")
+    p.add_argument("--exposure", type=float, default=0.0, help="PNG exposure in stops (image x 2^exposure)")
+    p.add_argument("--stats", default=None, help="write timings, rays, elements and memory to this JSON file")
+
+
+def parse_aovs(text):
+    aovs = tuple(a.strip() for a in (text or "").split(",") if a.strip())
+    bad = [a for a in aovs if a not in AOV_NAMES]
+    if bad:
+        raise RadiosityError(f"--aov: unknown layer(s) {', '.join(bad)} (choose from {', '.join(AOV_NAMES)})")
+    return aovs
+
+
+def prepare(args):
+    """Context, scene and (optional) solution from parsed options."""
+    from .. import Context
+    from ..cli import parse_defines
+    from ..scene import loader
+    path = Path(args.scene)
+    if not path.is_file():
+        raise RadiosityError(f"{path}: no such scene file")
+    defines = parse_defines(args.define)
+    ctx = Context(args.device)
+    with ctx.launcher.host_phase("load scene"):
+        scene = loader.load_file(str(path), **defines)
+    solution = None
+    if args.solution:
+        if args.method not in ("two-pass", "rushmeier", "reichert"):
+            print(f"radiosity-cl: note: --solution is not used by method {args.method}", file=sys.stderr)
+        from ..radiosity.solution import Solution
+        with ctx.launcher.host_phase("load solution"):
+            solution = Solution.load(args.solution, scene)
+    return ctx, scene, solution
+
+
+def do_render(args, ctx, scene, solution, aovs):
+    from . import api
+    return api.render(ctx, scene, method=args.method, spp=args.spp, shadow_rays=args.shadow_rays,
+                      width=args.width, height=args.height, solution=solution, elements=args.elements,
+                      seed=args.seed, max_depth=args.max_depth, aovs=aovs, progress=not args.quiet,
+                      info=True)
+
+
+def stats_dict(ctx, info, scene, solution=None):
+    rows = ctx.launcher.table()
+    d = dict(method=info.method, width=info.width, height=info.height, spp=info.spp, spp_done=info.spp_done,
+             shadow_rays=info.shadow_rays, max_depth=info.max_depth, seed=info.seed, partial=info.partial,
+             rays=info.rays, seconds=info.seconds, rays_per_second=info.rays / info.seconds if info.seconds else None,
+             phases=info.phases, n_elements=info.n_elements, n_triangles=int(len(scene.triangles)),
+             device_bytes=info.device_bytes, devices=[d.name.strip() for d in ctx.devices], kernels=rows,
+             builds=[dict(file=r.file, seconds=r.seconds, cached=r.cached) for r in ctx.programs.records])
+    try:
+        import resource
+        d["peak_host_rss_bytes"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    except Exception:  # pragma: no cover
+        pass
+    if solution is not None and getattr(solution, "stats", None):
+        d["radiosity"] = {k: v for k, v in solution.stats.items() if k not in ("residuals",)}
+    return d
+
+
+def run(args) -> int:
+    from .film import write_image
+    aovs = parse_aovs(args.aov)
+    out = Path(args.output)
+    if out.suffix.lower() not in (".exr", ".png"):
+        raise RadiosityError(f"output {out}: unsupported image type {out.suffix!r} (use .exr or .png)")
+    ctx, scene, solution = prepare(args)
+    t0 = time.perf_counter()
+    image, layers = do_render(args, ctx, scene, solution, aovs)
+    info = layers.pop("_info")
+    meta = dict(method=info.method, spp=info.spp_done, shadow_rays=info.shadow_rays, seed=info.seed,
+                scene=str(args.scene), partial="1" if info.partial else "0")
+    write_image(out, image, layers, meta, exposure=args.exposure)
+    if args.stats:
+        from ..output import atomic_path
+        d = stats_dict(ctx, info, scene, solution)
+        d["wall_seconds"] = time.perf_counter() - t0
+        with atomic_path(args.stats) as tmp:
+            Path(tmp).write_text(json.dumps(d, indent=2, default=_json_default))
+    if not args.quiet:
+        state = " (partial: interrupted)" if info.partial else ""
+        print(f"wrote {out} ({info.width}x{info.height}, {info.method}, {info.spp_done} spp, "
+              f"{info.seconds:.2f} s, {info.rays / max(info.seconds, 1e-9) / 1e6:.1f} Mrays/s){state}",
+              file=sys.stderr)
+    return 130 if info.partial else 0
+
+
+def _json_default(x):
+    import numpy as np
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    return str(x)
