@@ -1,0 +1,150 @@
+/* bvh.h — closest-hit and any-hit traversal of the 8-wide BVH built by radiosity_cl/geometry/bvh.py.
+ *
+ * Why this shape: PoCL runs one work-item's loop as scalar code (traversal loops are not
+ * vectorised across work-items), so the SIMD comes from inside the work-item: the 8 children of a
+ * node are slab-tested with float8 ops, and leaf triangles are tested 4 at a time (float4 packets,
+ * watertight, intersect.h). Children are visited nearest-first (a short insertion sort onto the
+ * stack) and skipped when their entry distance is beyond the closest hit so far.
+ *
+ * Slab test: near/far planes are picked per axis from the sign of the (safe) inverse direction,
+ * so empty lanes (lo = +inf, hi = -inf) can never hit and no min/max swap is needed; the exit
+ * distance is scaled by 1 + 2*gamma(3) (Ize 2013, pbrt-v3) so that rounding never culls a box a
+ * ray really crosses.
+ *
+ * API (a contract other kernels code against):
+ *   BVH_PARAMS / BVH_ARGS: kernel parameters / argument names of the BVH buffers
+ *     (host: radiosity_cl.geometry.raycast.device_bvh(ctx, scene).args, same order);
+ *   bool bvh_intersect(BVH_PARAMS, float3 org, float3 dir, float tmax, float time, Hit* hit):
+ *     closest hit with 0 < t < tmax; hit->prim = index into scene.triangles, hit->u/v = weights of
+ *     vertices 1 and 2. Back faces are hits. On a miss returns false with hit->t = INFINITY, prim = -1.
+ *   bool bvh_occluded(BVH_PARAMS, float3 org, float3 dir, float tmax, float time): any hit with t < tmax.
+ *   time in [0, 1] is the shutter time; used only when compiled with -DRCL_HAS_MOTION.
+ * dir need not be normalised (t is in units of |dir|).
+ */
+#ifndef RCL_BVH_H
+#define RCL_BVH_H
+
+#include "types.h"
+#include "intersect.h"
+
+/* One wide node (256 bytes). Lane i: box [lo, hi]; count == 0 -> internal child node `child`;
+ * count > 0 -> leaf of `count` 4-triangle packets starting at packet `child`. */
+typedef struct {
+    float8 lo_x, hi_x, lo_y, hi_y, lo_z, hi_z;
+    int8 child;
+    int8 count;
+} BVHNode8;
+
+#define BVH_STACK_SIZE 128          /* = bvh.STACK_SIZE on the host, which checks the tree fits */
+#ifdef RCL_HAS_MOTION
+#define BVH_PACKET_FLOAT4 19        /* v0,v1,v2 xyz at open, prim ids, v0,v1,v2 xyz at close */
+#else
+#define BVH_PACKET_FLOAT4 10        /* v0,v1,v2 xyz (float4 = 4 lanes each), prim ids */
+#endif
+#define BVH_TFAR_SCALE 1.0000003576278687f   /* 1 + 2 gamma(3), gamma(n) = n eps / (1 - n eps) */
+
+#define BVH_PARAMS global const BVHNode8* bvh_nodes, global const float4* bvh_tris
+#define BVH_ARGS bvh_nodes, bvh_tris
+
+/* Closest hit in one packet; updates t/u/v/prim on a hit closer than *t. */
+inline bool bvh_packet(const WatertightRay* wr, global const float4* pk, float time,
+                       float* t, float* u, float* v, int* prim)
+{
+#ifdef RCL_HAS_MOTION
+    float4 q[10];
+    float t0 = 1.0f - time;
+    for (int i = 0; i < 9; ++i) q[i] = t0 * pk[i] + time * pk[10 + i];
+    q[9] = pk[9];
+    int lane = watertight4_private(wr, q, t, u, v);
+#else
+    int lane = watertight4(wr, pk, t, u, v);
+#endif
+    if (lane < 0) return false;
+    *prim = ((global const int*)(pk + 9))[lane];
+    return true;
+}
+
+inline bool bvh_traverse(BVH_PARAMS, float3 org, float3 dir, float tmax, float time, Hit* hit, const bool any_hit)
+{
+    WatertightRay wr = watertight_setup(org, dir);
+    float3 inv;
+    inv.x = fabs(dir.x) > 1e-30f ? 1.0f / dir.x : copysign(1e30f, dir.x);
+    inv.y = fabs(dir.y) > 1e-30f ? 1.0f / dir.y : copysign(1e30f, dir.y);
+    inv.z = fabs(dir.z) > 1e-30f ? 1.0f / dir.z : copysign(1e30f, dir.z);
+    const int sx = inv.x < 0.0f, sy = inv.y < 0.0f, sz = inv.z < 0.0f;
+
+    float t_best = tmax, hu = 0.0f, hv = 0.0f;
+    int hprim = -1;
+    int stack_node[BVH_STACK_SIZE];
+    float stack_t[BVH_STACK_SIZE];
+    int sp = 0;
+    int node = 0;
+    for (;;) {
+        global const float8* nb = (global const float8*)(bvh_nodes + node);
+        float8 tnx = (nb[sx] - org.x) * inv.x, tfx = (nb[1 - sx] - org.x) * inv.x;
+        float8 tny = (nb[2 + sy] - org.y) * inv.y, tfy = (nb[3 - sy] - org.y) * inv.y;
+        float8 tnz = (nb[4 + sz] - org.z) * inv.z, tfz = (nb[5 - sz] - org.z) * inv.z;
+        float8 tn = fmax(fmax(tnx, tny), fmax(tnz, (float8)(0.0f)));
+        float8 tf = fmin(fmin(tfx, tfy), tfz) * BVH_TFAR_SCALE;
+        int8 m = (tn <= tf) & (tn <= t_best);
+        if (any(m)) {
+            int ma[8], ca[8], na[8];
+            float ta[8];
+            vstore8(m, 0, ma);
+            vstore8(tn, 0, ta);
+            vstore8(bvh_nodes[node].child, 0, ca);
+            vstore8(bvh_nodes[node].count, 0, na);
+            const int base = sp;
+            for (int i = 0; i < 8; ++i) {
+                if (!ma[i]) continue;
+                if (na[i] > 0) {
+                    for (int k = 0; k < na[i]; ++k) {
+                        global const float4* pk = bvh_tris + (size_t)(ca[i] + k) * BVH_PACKET_FLOAT4;
+                        if (bvh_packet(&wr, pk, time, &t_best, &hu, &hv, &hprim) && any_hit) {
+                            hit->t = t_best; hit->prim = hprim; hit->u = hu; hit->v = hv;
+                            return true;
+                        }
+                    }
+                } else if (any_hit) {
+                    stack_t[sp] = ta[i];
+                    stack_node[sp++] = ca[i];
+                } else {   /* keep [base, sp) sorted by decreasing entry distance: nearest on top */
+                    int j = sp++;
+                    while (j > base && stack_t[j - 1] < ta[i]) {
+                        stack_t[j] = stack_t[j - 1];
+                        stack_node[j] = stack_node[j - 1];
+                        --j;
+                    }
+                    stack_t[j] = ta[i];
+                    stack_node[j] = ca[i];
+                }
+            }
+        }
+        for (;;) {
+            if (sp == 0) goto done;
+            --sp;
+            if (stack_t[sp] <= t_best) break;
+        }
+        node = stack_node[sp];
+    }
+done:
+    if (hprim < 0) {
+        hit->t = INFINITY; hit->prim = -1; hit->u = 0.0f; hit->v = 0.0f;
+        return false;
+    }
+    hit->t = t_best; hit->prim = hprim; hit->u = hu; hit->v = hv;
+    return true;
+}
+
+inline bool bvh_intersect(BVH_PARAMS, float3 org, float3 dir, float tmax, float time, Hit* hit)
+{
+    return bvh_traverse(BVH_ARGS, org, dir, tmax, time, hit, false);
+}
+
+inline bool bvh_occluded(BVH_PARAMS, float3 org, float3 dir, float tmax, float time)
+{
+    Hit h;
+    return bvh_traverse(BVH_ARGS, org, dir, tmax, time, &h, true);
+}
+
+#endif

@@ -1,0 +1,359 @@
+"""Host-side BVH build with numpy: binned SAH, level by level, collapsed to 8-wide nodes.
+
+Why this algorithm
+- **Binned SAH** (Wald 2007, 16 bins per axis) rather than an LBVH: an LBVH (Morton order) builds
+  faster but its trees cost noticeably more rays/s on scenes with very uneven triangle sizes
+  (the bathroom: big walls next to tiny fittings), and ray throughput is what the engine spends
+  its time on. Binned SAH is within a few percent of full-sweep SAH quality.
+- **Level-synchronous**: a recursive per-node build would make one Python call per node
+  (~10^5-10^6 for 600k triangles: minutes). Instead every node of one tree level is processed
+  in the same numpy pass: bins of all nodes at once (1-D ``np.minimum.at`` on a key
+  ``node*bins + bin``), prefix/suffix sweeps over the (nodes, bins) array, then a stable
+  partition by ``2*node + side`` in O(n) with cumulative sums. ~20-30 passes build 600k
+  triangles in a few seconds.
+- **8-wide nodes**: PoCL does not vectorise a kernel with an inner loop across work-items, so
+  the SIMD of the traversal comes from testing the 8 children of a node with ``float8`` ops in
+  one work-item. The binary tree is collapsed greedily (expand the child with the largest
+  surface area until 8 children; Wald et al. 2008 / Ylitie et al. 2017 use the same idea).
+- **Leaves as 4-triangle packets** (structure of arrays, ``float4`` per coordinate), tested
+  with the watertight test on four triangles at once.
+
+Device layout (``kernels/bvh.h`` declares it; ``raycast.py`` registers the numpy mirror):
+``BVHNode8 {float8 lo_x, hi_x, lo_y, hi_y, lo_z, hi_z; int8 child; int8 count;}``: per lane,
+``count == 0`` -> internal child (``child`` = node index), ``count > 0`` -> leaf of ``count``
+packets starting at packet ``child``; empty lanes have the empty box (lo=+inf, hi=-inf), which
+the sign-selected slab test can never hit. Packets: ``PACKET_FLOAT4`` float4 each:
+v0.xyz, v1.xyz, v2.xyz (each a float4 over the four lanes), the prim ids (int4 bits), and with
+motion v0.xyz, v1.xyz, v2.xyz at shutter close. Padding lanes have prim = -1.
+"""
+from __future__ import annotations
+
+import dataclasses
+import heapq
+import time
+
+import numpy as np
+
+WIDTH = 8          # children per wide node (float8 lanes)
+PACKET = 4         # triangles per leaf packet (float4 lanes)
+STACK_SIZE = 128   # traversal stack entries in kernels/bvh.h (BVH_STACK_SIZE)
+
+
+@dataclasses.dataclass
+class BinaryBVH:
+    """Binary tree in breadth-first order. Node i: bounds lo[i], hi[i]; leaf iff count[i] > 0
+    (triangles order[first[i] : first[i]+count[i]]); else children left[i], left[i]+1."""
+    lo: np.ndarray        # float32 (n, 3)
+    hi: np.ndarray
+    left: np.ndarray      # int64 (n,), -1 for leaves
+    first: np.ndarray     # int64 (n,)
+    count: np.ndarray     # int64 (n,), 0 for internal nodes
+    order: np.ndarray     # int64 (T,) original triangle index of each leaf slot
+
+
+@dataclasses.dataclass
+class WideBVH:
+    """Flattened 8-wide BVH ready for the device."""
+    nodes: np.ndarray     # structured array, dtype BVHNode8 (see raycast.BVH_NODE8)
+    packets: np.ndarray   # float32 (P, PACKET_FLOAT4, 4)
+    binary: BinaryBVH
+    stack_bound: int      # worst-case traversal stack occupancy
+    depth: int            # wide-tree depth (root = 1)
+    build_seconds: float
+    motion: bool
+
+
+def triangle_bounds(vertices, triangles, vertices_close=None):
+    """float32 (T, 3) lo, hi of each triangle; with motion the union over open and close
+    positions, widened by a few ulps because float lerp may round just outside that box."""
+    v = vertices[triangles]                   # (T, 3, 3)
+    lo, hi = v.min(axis=1), v.max(axis=1)
+    if vertices_close is not None:
+        vc = vertices_close[triangles]
+        lo = np.minimum(lo, vc.min(axis=1))
+        hi = np.maximum(hi, vc.max(axis=1))
+        pad = (np.maximum(np.abs(lo), np.abs(hi)) * np.float32(4 * 2.0 ** -23)).astype(np.float32) + np.float32(1e-30)
+        lo = lo - pad
+        hi = hi + pad
+    return lo.astype(np.float32), hi.astype(np.float32)
+
+
+def _area(lo, hi):
+    d = np.maximum(hi.astype(np.float64) - lo, 0.0)
+    return d[..., 0] * d[..., 1] + d[..., 1] * d[..., 2] + d[..., 2] * d[..., 0]
+
+
+def _segmented_minmax(x_lo, x_hi, starts):
+    return np.minimum.reduceat(x_lo, starts, axis=0), np.maximum.reduceat(x_hi, starts, axis=0)
+
+
+def build_binary(lo, hi, max_leaf=4, bins=16, c_trav=1.0, c_tri=1.0, max_depth=64):
+    """Binned-SAH binary BVH over boxes (lo, hi), built level by level (see module docstring)."""
+    lo = np.ascontiguousarray(lo, np.float32)
+    hi = np.ascontiguousarray(hi, np.float32)
+    n = len(lo)
+    cent = (lo + hi) * np.float32(0.5)
+    order = np.empty(n, np.int64)
+    out_pos = 0
+    levels = []   # per level: (lo, hi, left, first, count) arrays
+    if n == 0:
+        return BinaryBVH(np.full((1, 3), np.inf, np.float32), np.full((1, 3), -np.inf, np.float32),
+                         np.array([-1]), np.array([0]), np.array([0]), order)
+    tri = np.arange(n, dtype=np.int64)        # active triangles, grouped by segment
+    seg_count = np.array([n], np.int64)
+    node_base = 0
+    depth = 0
+    while len(seg_count):
+        k = len(seg_count)
+        starts = np.concatenate([[0], np.cumsum(seg_count)[:-1]])
+        sid = np.repeat(np.arange(k), seg_count)
+        tlo, thi, tc = lo[tri], hi[tri], cent[tri]
+        nlo, nhi = _segmented_minmax(tlo, thi, starts)
+        clo, chi = _segmented_minmax(tc, tc, starts)
+        # binning of every node along every axis
+        best_cost = np.full(k, np.inf)
+        best_axis = np.zeros(k, np.int64)
+        best_bin = np.zeros(k, np.int64)
+        elem_bin = np.empty((3, len(tri)), np.int64)
+        for a in range(3):
+            ext = (chi[:, a] - clo[:, a]).astype(np.float64)
+            scale = np.where(ext > 0, bins * (1 - 1e-6) / np.where(ext > 0, ext, 1), 0.0)
+            b = ((tc[:, a] - clo[sid, a]) * scale[sid]).astype(np.int64)
+            np.clip(b, 0, bins - 1, out=b)
+            elem_bin[a] = b
+            key = sid * bins + b
+            cnt = np.bincount(key, minlength=k * bins).reshape(k, bins)
+            blo = np.empty((3, k * bins), np.float32)
+            bhi = np.empty((3, k * bins), np.float32)
+            for c in range(3):
+                blo[c].fill(np.inf)
+                bhi[c].fill(-np.inf)
+                np.minimum.at(blo[c], key, tlo[:, c])
+                np.maximum.at(bhi[c], key, thi[:, c])
+            blo = blo.T.reshape(k, bins, 3)
+            bhi = bhi.T.reshape(k, bins, 3)
+            llo = np.minimum.accumulate(blo, axis=1)[:, :-1]
+            lhi = np.maximum.accumulate(bhi, axis=1)[:, :-1]
+            rlo = np.minimum.accumulate(blo[:, ::-1], axis=1)[:, ::-1][:, 1:]
+            rhi = np.maximum.accumulate(bhi[:, ::-1], axis=1)[:, ::-1][:, 1:]
+            lc = np.cumsum(cnt, axis=1)[:, :-1]
+            rc = seg_count[:, None] - lc
+            ok = (lc > 0) & (rc > 0)
+            with np.errstate(invalid="ignore"):
+                cost = np.where(ok, _area(llo, lhi) * lc + _area(rlo, rhi) * rc, np.inf)
+            i = np.argmin(cost, axis=1)
+            cbest = cost[np.arange(k), i]
+            better = cbest < best_cost
+            best_cost = np.where(better, cbest, best_cost)
+            best_axis = np.where(better, a, best_axis)
+            best_bin = np.where(better, i, best_bin)
+        parea = _area(nlo, nhi)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            split_cost = c_trav + c_tri * best_cost / np.where(parea > 0, parea, 1.0)
+        leaf_cost = c_tri * seg_count
+        force_depth = depth >= max_depth - int(np.ceil(np.log2(max(n, 2)))) - 1
+        no_split = ~np.isfinite(best_cost)
+        is_leaf = (seg_count <= 1) | ((seg_count <= max_leaf) & ((leaf_cost <= split_cost) | no_split))
+        median = ~is_leaf & (no_split | force_depth)
+        is_split = ~is_leaf
+        # record this level's nodes
+        left = np.full(k, -1, np.int64)
+        nsplit = int(is_split.sum())
+        child_base = node_base + k
+        left[is_split] = child_base + 2 * np.arange(nsplit)
+        first = np.zeros(k, np.int64)
+        count = np.where(is_leaf, seg_count, 0)
+        lc_ = np.cumsum(count)
+        first[is_leaf] = out_pos + (lc_ - count)[is_leaf]
+        levels.append((nlo, nhi, left, first, count))
+        # leaves: write their triangles to the output order
+        eleaf = is_leaf[sid]
+        if eleaf.any():
+            m = int(count.sum())
+            order[out_pos:out_pos + m] = tri[eleaf]   # grouped by segment, same order as `first`
+            out_pos += m
+        # split the others: side 0 (left) / 1 (right)
+        esplit = ~eleaf
+        if not esplit.any():
+            break
+        s_sid = sid[esplit]
+        s_tri = tri[esplit]
+        ax = best_axis[s_sid]
+        eb = elem_bin[:, esplit][ax, np.arange(len(s_sid))]
+        side = (eb > best_bin[s_sid]).astype(np.int64)
+        med = median[s_sid]
+        if med.any():
+            rank = np.arange(len(s_sid)) - starts_of(s_sid)
+            side = np.where(med, (rank >= (seg_count[s_sid] // 2)).astype(np.int64), side)
+        split_rank = np.cumsum(is_split) - 1          # index of each split segment among splits
+        newseg = 2 * split_rank[s_sid] + side
+        new_count = np.bincount(newseg, minlength=2 * nsplit)
+        new_start = np.concatenate([[0], np.cumsum(new_count)[:-1]])
+        # stable rank of each element inside its new segment (O(n), no sort)
+        rank_in = np.empty(len(newseg), np.int64)
+        for sd in (0, 1):
+            msk = side == sd
+            cs = np.cumsum(msk)
+            seg_first = starts_of(s_sid)
+            before = np.where(seg_first > 0, cs[np.maximum(seg_first - 1, 0)], 0)
+            rank_in[msk] = (cs - 1 - before)[msk]
+        new_tri = np.empty_like(s_tri)
+        new_tri[new_start[newseg] + rank_in] = s_tri
+        tri = new_tri
+        seg_count = new_count
+        node_base = child_base
+        depth += 1
+    lo_all = np.concatenate([lv[0] for lv in levels])
+    hi_all = np.concatenate([lv[1] for lv in levels])
+    return BinaryBVH(lo_all, hi_all, np.concatenate([lv[2] for lv in levels]),
+                     np.concatenate([lv[3] for lv in levels]), np.concatenate([lv[4] for lv in levels]), order)
+
+
+def starts_of(sorted_ids):
+    """For a grouped (non-decreasing) id array, the index where each element's group starts."""
+    n = len(sorted_ids)
+    if n == 0:
+        return np.zeros(0, np.int64)
+    change = np.ones(n, bool)
+    change[1:] = sorted_ids[1:] != sorted_ids[:-1]
+    idx = np.where(change, np.arange(n), 0)
+    return np.maximum.accumulate(idx)
+
+
+def collapse(binary: BinaryBVH, width=WIDTH):
+    """Greedy collapse of the binary tree: each wide node takes a binary node and repeatedly
+    opens its internal child of largest surface area until it has *width* children.
+    Returns (children per wide node as lists of binary node ids, wide child index or -1)."""
+    area = _area(binary.lo, binary.hi)
+    left = binary.left
+    wide = []          # list of lists of binary node ids
+    queue = [0]
+    wide_of = {}       # binary node id -> wide node index (for internal children)
+    head = 0
+    while head < len(queue):
+        b = queue[head]
+        head += 1
+        if left[b] < 0:                      # a leaf as root: one-child wide node
+            kids = [b]
+        else:
+            heap = [(-area[left[b]], int(left[b])), (-area[left[b] + 1], int(left[b] + 1))]
+            leaves = []
+            while heap and len(heap) + len(leaves) < width:
+                na, c = heapq.heappop(heap)
+                if left[c] < 0:
+                    leaves.append(c)
+                    continue
+                l = int(left[c])
+                heapq.heappush(heap, (-area[l], l))
+                heapq.heappush(heap, (-area[l + 1], l + 1))
+            kids = leaves + [c for _, c in heap]
+        wide.append(kids)
+        for c in kids:
+            if left[c] >= 0:
+                wide_of[c] = len(queue)
+                queue.append(c)
+    return wide, wide_of
+
+
+def pack(binary: BinaryBVH, wide, wide_of, vertices, triangles, vertices_close=None, node_dtype=None):
+    """Flatten to device arrays: BVHNode8 records and 4-triangle SoA packets."""
+    motion = vertices_close is not None
+    nf4 = 19 if motion else 10
+    leaf_ids = np.flatnonzero(binary.count > 0)
+    npk = (binary.count[leaf_ids] + PACKET - 1) // PACKET
+    pk_start = np.concatenate([[0], np.cumsum(npk)[:-1]]).astype(np.int64)
+    packet_of_leaf = np.full(len(binary.count), -1, np.int64)
+    packet_of_leaf[leaf_ids] = pk_start
+    total_pk = int(npk.sum())
+    packets = np.zeros((total_pk, nf4, 4), np.float32)
+    prim = np.full((total_pk, PACKET), -1, np.int32)
+    # every triangle slot -> (packet, lane)
+    leaf_rep = np.repeat(leaf_ids, binary.count[leaf_ids])
+    firsts = binary.first[leaf_rep]
+    order_idx = np.concatenate([[0], np.cumsum(binary.count[leaf_ids])[:-1]])
+    local = np.arange(len(leaf_rep)) - np.repeat(order_idx, binary.count[leaf_ids])
+    slots = firsts + local
+    tri_ids = binary.order[slots]
+    pk = packet_of_leaf[leaf_rep] + local // PACKET
+    lane = local % PACKET
+    prim[pk, lane] = tri_ids.astype(np.int32)
+    v = vertices[triangles[tri_ids]]          # (m, 3 verts, 3 coords)
+    packets[pk, 0:9, lane] = v.reshape(-1, 9)
+    if motion:
+        vc = vertices_close[triangles[tri_ids]]
+        packets[pk, 10:19, lane] = vc.reshape(-1, 9)
+    packets[:, 9, :] = prim.view(np.float32)
+
+    nodes = np.zeros(len(wide), dtype=node_dtype)
+    lo8 = np.full((len(wide), 3, WIDTH), np.inf, np.float32)
+    hi8 = np.full((len(wide), 3, WIDTH), -np.inf, np.float32)
+    child = np.full((len(wide), WIDTH), -1, np.int32)
+    count = np.zeros((len(wide), WIDTH), np.int32)
+    for w, kids in enumerate(wide):
+        for j, c in enumerate(kids):
+            lo8[w, :, j] = binary.lo[c]
+            hi8[w, :, j] = binary.hi[c]
+            if binary.count[c] > 0:
+                child[w, j] = packet_of_leaf[c]
+                count[w, j] = (binary.count[c] + PACKET - 1) // PACKET
+            else:
+                child[w, j] = wide_of[c]
+    for a, ax in enumerate("xyz"):
+        nodes["lo_" + ax] = lo8[:, a]
+        nodes["hi_" + ax] = hi8[:, a]
+    nodes["child"] = child
+    nodes["count"] = count
+    return nodes, packets
+
+
+def _wide_stats(nodes):
+    """(depth, worst-case stack occupancy) of a packed wide tree."""
+    n = len(nodes)
+    depth = np.zeros(n, np.int64)
+    stack = np.zeros(n, np.int64)
+    depth[0], stack[0] = 1, 0
+    internal = nodes["count"] == 0
+    valid = np.isfinite(nodes["lo_x"])
+    for w in range(n):   # children always have larger indices (breadth-first)
+        kids = nodes["child"][w][internal[w] & valid[w]]
+        k = len(kids)
+        for c in kids:
+            depth[c] = depth[w] + 1
+            stack[c] = stack[w] + k - 1   # siblings left on the stack while c's subtree runs
+    return int(depth.max()), int(stack.max()) + WIDTH
+
+
+def build(vertices, triangles, vertices_close=None, max_leaf=4, bins=16, node_dtype=None) -> WideBVH:
+    """Build the device BVH of a triangle mesh (float32 vertices, int triangles)."""
+    if node_dtype is None:
+        from .raycast import BVH_NODE8 as node_dtype
+    t0 = time.perf_counter()
+    vertices = np.ascontiguousarray(vertices, np.float32)
+    triangles = np.ascontiguousarray(triangles, np.int64).reshape(-1, 3)
+    vc = None if vertices_close is None else np.ascontiguousarray(vertices_close, np.float32)
+    if len(triangles) == 0:   # empty scene: a root with no children (every ray misses)
+        nodes = np.zeros(1, dtype=node_dtype)
+        for ax in "xyz":
+            nodes["lo_" + ax] = np.inf
+            nodes["hi_" + ax] = -np.inf
+        nodes["child"] = -1
+        binary = build_binary(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.float32))
+        return WideBVH(nodes, np.zeros((0, 19 if vc is not None else 10, 4), np.float32), binary, WIDTH, 1,
+                       time.perf_counter() - t0, vc is not None)
+    lo, hi = triangle_bounds(vertices, triangles, vc)
+    binary = build_binary(lo, hi, max_leaf=max_leaf, bins=bins)
+    wide, wide_of = collapse(binary)
+    nodes, packets = pack(binary, wide, wide_of, vertices, triangles, vc, node_dtype)
+    depth, stack = _wide_stats(nodes)
+    if stack > STACK_SIZE:
+        from ..errors import RadiosityError
+        raise RadiosityError(f"BVH too deep for the traversal stack ({stack} > {STACK_SIZE} entries)")
+    return WideBVH(nodes, packets, binary, stack, depth, time.perf_counter() - t0, vc is not None)
+
+
+def sah_cost(binary: BinaryBVH, c_trav=1.0, c_tri=1.0) -> float:
+    """SAH cost of a binary tree relative to its root's surface area."""
+    area = _area(binary.lo, binary.hi)
+    root = area[0] if area[0] > 0 else 1.0
+    internal = binary.count == 0
+    return float((c_trav * area[internal].sum() + c_tri * (area * binary.count).sum()) / root)

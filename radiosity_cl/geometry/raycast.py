@@ -1,0 +1,157 @@
+"""Ray casting on the device: the BVH's device buffers and batch intersect/occluded.
+
+Why: every ray kernel of the engine (form factors, shadow rays, camera rays) traverses the same
+BVH through ``kernels/bvh.h``; this module builds it once per (context, scene), uploads it, and
+hands other kernels its buffers in ``BVH_ARGS`` order::
+
+    bvh = device_bvh(ctx, scene)
+    prog = ctx.program("formfactor.cl", scene=scene)
+    ctx.launch("formfactor", prog.formfactor, (n,), None, *bvh.args, my_buf, ..., rays=n)
+
+``intersect`` / ``occluded`` are the numpy-in, numpy-out batch API (``Context.intersect`` and
+``Context.occluded`` call them).
+"""
+from __future__ import annotations
+
+import dataclasses
+import weakref
+
+import numpy as np
+import pyopencl as cl
+
+from ..device import layout
+from . import bvh as _bvh
+
+#: numpy mirror of ``BVHNode8`` in kernels/bvh.h
+BVH_NODE8 = layout.struct("BVHNode8", "bvh.h", [
+    ("lo_x", "f4", (8,)), ("hi_x", "f4", (8,)), ("lo_y", "f4", (8,)), ("hi_y", "f4", (8,)),
+    ("lo_z", "f4", (8,)), ("hi_z", "f4", (8,)), ("child", "i4", (8,)), ("count", "i4", (8,))])
+
+CHUNK = 1 << 20   # rays per launch
+
+
+@dataclasses.dataclass
+class DeviceBVH:
+    args: tuple                 # pyopencl Buffers in BVH_ARGS order (bvh_nodes, bvh_tris)
+    build_seconds: float        # host build time
+    nbytes: int                 # device memory of the buffers
+    host: _bvh.WideBVH
+    motion: bool
+
+
+def host_bvh(scene) -> _bvh.WideBVH:
+    """The scene's host BVH, built once per scene object (cached on the scene)."""
+    key = (id(scene.vertices), id(scene.triangles), id(scene.vertices_close), len(scene.triangles))
+    cached = scene.__dict__.get("_rcl_bvh")
+    if cached is not None and cached[0] == key:
+        return cached[1]
+    wide = _bvh.build(scene.vertices, scene.triangles, scene.vertices_close)
+    scene.__dict__["_rcl_bvh"] = (key, wide)
+    scene.__dict__.pop("_rcl_device_bvh", None)
+    return wide
+
+
+def device_bvh(ctx, scene) -> DeviceBVH:
+    """The scene's BVH on *ctx*'s device(s): built and uploaded once per (context, scene)."""
+    wide = host_bvh(scene)
+    per_ctx = scene.__dict__.setdefault("_rcl_device_bvh", weakref.WeakKeyDictionary())
+    dev = per_ctx.get(ctx)
+    if dev is not None:
+        return dev
+    mf = cl.mem_flags
+    nodes = np.ascontiguousarray(wide.nodes)
+    tris = np.ascontiguousarray(wide.packets.reshape(-1, 4))
+    if len(tris) == 0:
+        tris = np.zeros((1, 4), np.float32)
+    with ctx.launcher.host_phase("bvh upload"):
+        b_nodes = cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=nodes)
+        b_tris = cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=tris)
+    dev = DeviceBVH((b_nodes, b_tris), wide.build_seconds, nodes.nbytes + tris.nbytes, wide, wide.motion)
+    per_ctx[ctx] = dev
+    return dev
+
+
+def _pack_rays(origins, directions, tmax, time):
+    o = np.asarray(origins, np.float32).reshape(-1, 3)
+    d = np.asarray(directions, np.float32).reshape(-1, 3)
+    if o.shape != d.shape:
+        raise ValueError(f"origins {o.shape} and directions {d.shape} differ")
+    n = len(o)
+    ro = np.empty((n, 4), np.float32)
+    rd = np.empty((n, 4), np.float32)
+    ro[:, :3] = o
+    rd[:, :3] = d
+    ro[:, 3] = np.inf if tmax is None else np.broadcast_to(np.asarray(tmax, np.float32), (n,))
+    rd[:, 3] = 0.0 if time is None else np.broadcast_to(np.asarray(time, np.float32), (n,))
+    return ro, rd
+
+
+_KERNELS: dict = {}
+
+
+def _kernel(prog, name):
+    """One pyopencl Kernel per (program, name): retrieving it again costs a driver call."""
+    key = (prog.int_ptr, name)
+    k = _KERNELS.get(key)
+    if k is None:
+        k = _KERNELS[key] = cl.Kernel(prog, name)
+    return k
+
+
+def _run(ctx, scene, kernel_name, out_dtype, origins, directions, tmax, time):
+    ro, rd = _pack_rays(origins, directions, tmax, time)
+    n = len(ro)
+    out = np.empty(n, out_dtype)
+    if n == 0:
+        return out
+    dev = device_bvh(ctx, scene)
+    kernel = _kernel(ctx.program("raycast.cl", scene=scene), kernel_name)
+    mf = cl.mem_flags
+    m = min(n, CHUNK)
+    b_o = cl.Buffer(ctx.cl, mf.READ_ONLY, m * 16)
+    b_d = cl.Buffer(ctx.cl, mf.READ_ONLY, m * 16)
+    b_out = cl.Buffer(ctx.cl, mf.WRITE_ONLY, m * out.itemsize)
+    q = ctx.queue
+    for s in range(0, n, CHUNK):
+        e = min(n, s + CHUNK)
+        k = e - s
+        cl.enqueue_copy(q, b_o, ro[s:e])
+        cl.enqueue_copy(q, b_d, rd[s:e])
+        ctx.launch(kernel_name, kernel, (k,), None, *dev.args, b_o, b_d, b_out, np.int32(k), rays=k)
+        cl.enqueue_copy(q, out[s:e], b_out)
+    q.finish()
+    return out
+
+
+def intersect(ctx, scene, origins, directions, tmax=None, time=None) -> dict:
+    """Closest hits (0 < t < tmax) of a batch of rays.
+
+    Returns dict of numpy arrays: t (float32, inf on miss), prim (int32 index into
+    scene.triangles, -1 on miss), u, v (barycentric weights of vertices 1 and 2)."""
+    h = _run(ctx, scene, "intersect_rays", layout.HIT, origins, directions, tmax, time)
+    return dict(t=h["t"].copy(), prim=h["prim"].copy(), u=h["u"].copy(), v=h["v"].copy())
+
+
+def occluded(ctx, scene, origins, directions, tmax, time=None) -> np.ndarray:
+    """Any hit with 0 < t < tmax per ray: bool numpy array."""
+    return _run(ctx, scene, "occluded_rays", np.uint8, origins, directions, tmax, time).astype(bool)
+
+
+def offset_points(ctx, points, normals) -> np.ndarray:
+    """``offset_ray(p, ng)`` of kernels/intersect.h for arrays of points (tests, host tools)."""
+    p = np.zeros((len(points), 4), np.float32)
+    nrm = np.zeros((len(points), 4), np.float32)
+    p[:, :3] = points
+    nrm[:, :3] = normals
+    out = np.empty_like(p)
+    if len(p) == 0:
+        return out[:, :3]
+    prog = ctx.program("raycast.cl")
+    mf = cl.mem_flags
+    b_p = cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=p)
+    b_n = cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=nrm)
+    b_out = cl.Buffer(ctx.cl, mf.WRITE_ONLY, out.nbytes)
+    ctx.launch("offset_points", _kernel(prog, "offset_points"), (len(p),), None, b_p, b_n, b_out, np.int32(len(p)))
+    cl.enqueue_copy(ctx.queue, out, b_out)
+    ctx.queue.finish()
+    return out[:, :3]

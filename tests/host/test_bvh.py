@@ -1,0 +1,139 @@
+"""Host BVH build (radiosity_cl.geometry.bvh), no OpenCL: structure, bounds and SAH quality.
+
+Oracles: set equality (every triangle in exactly one leaf), containment of the float32 boxes
+(exact comparisons), a lower bound on the SAH cost (each triangle's own box must be paid for in
+some leaf), and a tree built by splitting at the median of the input order (no SAH) as the
+cost to beat.
+"""
+import numpy as np
+import pytest
+
+from radiosity_cl.geometry import bvh
+from radiosity_cl.geometry.raycast import BVH_NODE8
+
+
+def soup(rng, n, clustered=True):
+    if clustered:   # uneven sizes and density, as real scenes have
+        centres = np.concatenate([rng.normal(0, 0.05, (n // 2, 3)), rng.uniform(-3, 3, (n - n // 2, 3))])
+        size = np.exp(rng.uniform(np.log(1e-3), np.log(0.5), n))[:, None, None]
+    else:
+        centres = rng.uniform(-1, 1, (n, 3))
+        size = np.full((n, 1, 1), 0.05)
+    v = (centres[:, None, :] + rng.normal(size=(n, 3, 3)) * size).reshape(-1, 3).astype(np.float32)
+    return v, np.arange(3 * n).reshape(-1, 3)
+
+
+def subtree_tris(wide, w):
+    """Triangles (prim ids) below lane ``j`` of wide node ``w``: dict lane -> set."""
+    out = {}
+    nodes, packets = wide.nodes, wide.packets
+    prims = packets[:, 9, :].view(np.int32)
+    for j in range(bvh.WIDTH):
+        if not np.isfinite(nodes["lo_x"][w, j]):
+            continue
+        stack, got = [(nodes["child"][w, j], nodes["count"][w, j])], []
+        while stack:
+            c, k = stack.pop()
+            if k > 0:
+                p = prims[c:c + k].ravel()
+                got.extend(p[p >= 0].tolist())
+            else:
+                for jj in range(bvh.WIDTH):
+                    if np.isfinite(nodes["lo_x"][c, jj]):
+                        stack.append((nodes["child"][c, jj], nodes["count"][c, jj]))
+        out[j] = got
+    return out
+
+
+@pytest.mark.parametrize("n", [1, 3, 4, 5, 37, 2000])
+def test_every_triangle_in_exactly_one_leaf(rng, n):
+    v, f = soup(rng, n)
+    wide = bvh.build(v, f)
+    prims = wide.packets[:, 9, :].view(np.int32).ravel()
+    prims = prims[prims >= 0]
+    assert np.array_equal(np.sort(prims), np.arange(n))
+    # and reachable from the root
+    reach = sum(subtree_tris(wide, 0).values(), [])
+    assert sorted(reach) == list(range(n))
+    # packet vertices are the triangles' vertices
+    pk = wide.packets.reshape(len(wide.packets), -1, 4)
+    lanes = wide.packets[:, 9, :].view(np.int32)
+    for p, lane in zip(*np.nonzero(lanes >= 0)):
+        t = lanes[p, lane]
+        np.testing.assert_array_equal(pk[p, 0:9, lane], v[f[t]].ravel())
+
+
+def test_node_boxes_contain_their_triangles_and_children(rng):
+    v, f = soup(rng, 3000)
+    wide = bvh.build(v, f)
+    nodes = wide.nodes
+    tri_lo, tri_hi = v[f].min(1), v[f].max(1)
+    for w in range(len(nodes)):
+        for j, tris in subtree_tris(wide, w).items():
+            lo = np.array([nodes["lo_" + a][w, j] for a in "xyz"])
+            hi = np.array([nodes["hi_" + a][w, j] for a in "xyz"])
+            assert np.all(tri_lo[tris] >= lo) and np.all(tri_hi[tris] <= hi)
+            # tight: the box is exactly the union of its triangles' boxes
+            np.testing.assert_array_equal(lo, tri_lo[tris].min(0))
+            np.testing.assert_array_equal(hi, tri_hi[tris].max(0))
+    b = wide.binary
+    internal = np.flatnonzero(b.count == 0)
+    for c in (b.left[internal], b.left[internal] + 1):
+        assert np.all(b.lo[c] >= b.lo[internal]) and np.all(b.hi[c] <= b.hi[internal])
+
+
+def test_motion_boxes_cover_open_and_close(rng):
+    v, f = soup(rng, 500)
+    vc = v + rng.normal(0, 0.2, v.shape).astype(np.float32)
+    wide = bvh.build(v, f, vc)
+    assert wide.motion and wide.packets.shape[1] == 19
+    for w in range(len(wide.nodes)):
+        for j, tris in subtree_tris(wide, w).items():
+            lo = np.array([wide.nodes["lo_" + a][w, j] for a in "xyz"])
+            hi = np.array([wide.nodes["hi_" + a][w, j] for a in "xyz"])
+            for vv in (v, vc):
+                assert np.all(vv[f[tris]].min(1) >= lo) and np.all(vv[f[tris]].max(1) <= hi)
+
+
+def test_wide_nodes_are_full_and_stack_fits(rng):
+    v, f = soup(rng, 20000)
+    wide = bvh.build(v, f)
+    valid = np.isfinite(wide.nodes["lo_x"]).sum(1)
+    assert valid[0] == 8
+    assert valid.mean() > 4.0, "the collapse fills most lanes (small subtrees leave the last levels part-full)"
+    assert len(wide.nodes) < (wide.binary.count == 0).sum() / 3, "the collapse removes most binary levels"
+    assert wide.stack_bound <= bvh.STACK_SIZE
+    assert np.all(wide.binary.count <= 4)
+    assert wide.nodes.dtype == BVH_NODE8
+
+
+def test_sah_cost_between_lower_bound_and_median_split(rng):
+    v, f = soup(rng, 20000)
+    lo, hi = bvh.triangle_bounds(v, f)
+    b = bvh.build_binary(lo, hi)
+    cost = bvh.sah_cost(b)
+    root_area = bvh._area(b.lo[:1], b.hi[:1])[0]
+    lower = bvh._area(lo, hi).sum() / root_area        # every triangle's box is paid for in some leaf
+    # "bins=1" leaves no SAH choice: every node splits at the median of the (random) input order
+    median = bvh.sah_cost(bvh.build_binary(lo, hi, bins=1))
+    assert lower < cost < median / 3, (lower, cost, median)
+    assert cost < 20 * lower
+
+
+def test_degenerate_inputs_build(rng):
+    # many identical triangles (no valid SAH split: median fallback), and zero-area ones
+    v = np.tile(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32), (100, 1))
+    f = np.arange(300).reshape(-1, 3)
+    wide = bvh.build(v, f)
+    prims = wide.packets[:, 9, :].view(np.int32).ravel()
+    assert np.array_equal(np.sort(prims[prims >= 0]), np.arange(100))
+    assert wide.stack_bound <= bvh.STACK_SIZE
+    v2 = np.zeros((30, 3), np.float32)
+    wide = bvh.build(v2, np.arange(30).reshape(-1, 3))
+    prims = wide.packets[:, 9, :].view(np.int32).ravel()
+    assert np.array_equal(np.sort(prims[prims >= 0]), np.arange(10))
+
+
+def test_empty_mesh():
+    wide = bvh.build(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int64))
+    assert len(wide.nodes) == 1 and not np.isfinite(wide.nodes["lo_x"]).any()
