@@ -11,6 +11,16 @@ Conventions
 - ``triangles[i]`` indexes ``vertices``; ``tri_shape[i]`` is the index into ``shapes``.
   Triangle winding gives the geometric normal (after ``flip_normals``).
 - Colours are linear RGB float32 (3,).
+- ``normals`` (when not None) are per-vertex shading normals after to_world and flip_normals;
+  a zero row means "no shading normal: use the geometric normal" (meshes loaded with
+  ``face_normals``). ``None`` when no shape has smooth normals (e.g. only rectangles/cubes).
+- ``uvs`` (when not None) follow Mitsuba: v = 0 addresses the first (top) row of
+  ``Texture.image``; shapes without texture coordinates have zero rows.
+- ``Shape.quads`` index ``vertices`` (scene-global indices), like ``triangles``; quad q of a
+  shape is its triangles 2q, 2q+1 = (a, b, c), (a, c, d) when none were dropped.
+- ``vertices_close`` (when not None) holds every vertex at shutter close, recentred with the
+  same ``offset``; rows of static shapes equal ``vertices``.
+- The loader (``loader.py``) documents the file format in ``scenes/FORMAT.md``.
 """
 from __future__ import annotations
 
@@ -68,6 +78,8 @@ class Shape:
     quads: np.ndarray | None = None   # (Q, 4) int32 vertex indices, counter-clockwise, for rectangle/cube sources
     source: str = ""                  # "file:line" of the shape's element (for error messages)
     moving: bool = False              # has a to_world at shutter close (see Scene.vertices_close)
+    first_vertex: int = 0             # vertices[first_vertex : first_vertex + vertex_count] belong to this shape
+    vertex_count: int = 0             # (filled by the loader; from_triangles leaves 0, 0)
 
     @property
     def is_emitter(self) -> bool:
@@ -76,6 +88,28 @@ class Shape:
 
 @dataclasses.dataclass
 class Camera:
+    """Mitsuba's ``perspective`` / ``thinlens`` sensor with its film and sampler.
+
+    ``to_world`` (float64 4x4, rigid: rotation + translation, recentred like the vertices) maps
+    camera-local coordinates to world: column 3 is the eye, column 2 (local +z) the viewing
+    direction, column 1 (local +y) the image's UP, and column 0 (local +x) the image's LEFT
+    (Mitsuba's convention: ``lookat`` builds columns (normalize(cross(up, dir)), up', dir, eye)).
+    A continuous pixel position (px, py) in [0, W) x [0, H), row 0 at the top of the image and
+    pixel (i, j)'s centre at (i + 0.5, j + 0.5), looks along the local direction
+
+        d_local = ((1 - 2 px / W) * tan(fx / 2),  (1 - 2 py / H) * tan(fx / 2) * H / W,  1)
+
+    where fx = ``fov_x_degrees()``; the world direction is ``to_world[:3, :3] @ d_local``
+    (normalised). Mitsuba starts the ray at ``eye + d * near_clip / d_local_z`` (unit d) and ends
+    it at ``far_clip / d_local_z``. :meth:`generate_ray` is the reference implementation, checked
+    against ``mitsuba.Sensor.sample_ray`` (scalar_rgb) in tests/host/test_scene_mitsuba.py.
+
+    Time: a shutter interval [shutter_open, shutter_close] (``shutter_close = shutter_open +
+    shutter_open_time``); motion blur interpolates ``Scene.vertices`` -> ``Scene.vertices_close``
+    linearly over it. ``rfilter_radius`` is the filter's support radius in pixels for every filter
+    (box 0.5, tent ``radius``, gaussian 4 * ``rfilter_stddev``, as Mitsuba). ``spp`` is Mitsuba's
+    ``sample_count`` after the stratified sampler's rounding up to a square.
+    """
     kind: str = "perspective"         # perspective|thinlens
     to_world: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(4))  # float64 4x4, recentred
     fov: float = 39.3077
@@ -93,6 +127,53 @@ class Camera:
     spp: int = 4
     shutter_open: float = 0.0
     shutter_close: float = 0.0
+    seed: int = 0                     # sampler seed
+    jitter: bool = True               # stratified sampler: jitter inside strata
+
+    def local_directions(self, px, py) -> np.ndarray:
+        """Unnormalised camera-local directions (..., 3) with z = 1 for pixel positions (px, py)."""
+        px = np.asarray(px, np.float64)
+        py = np.asarray(py, np.float64)
+        tx = np.tan(np.radians(self.fov_x_degrees()) / 2)
+        ty = tx * self.height / self.width
+        x = (1 - 2 * px / self.width) * tx
+        y = (1 - 2 * py / self.height) * ty
+        return np.stack(np.broadcast_arrays(x, y, np.ones_like(x)), axis=-1)
+
+    def generate_ray(self, px, py, aperture_sample=None):
+        """Reference camera rays (numpy float64): ``(origin, direction)``, each (..., 3), recentred world space.
+
+        *px*, *py*: continuous pixel coordinates in [0, W) x [0, H) (scalars or arrays; the centre
+        of pixel (i, j) is (i + 0.5, j + 0.5)). Pinhole unless this is a thin lens with
+        ``aperture_radius > 0`` and *aperture_sample* (..., 2) in [0, 1)^2 is given: then the origin
+        lies on the lens (Mitsuba's concentric disk mapping) and the ray passes through the point at
+        ``focus_distance`` along the optical axis. ``origin`` is the eye (or lens point); Mitsuba's
+        own ray starts ``near_clip / d_local_z`` further along ``direction`` (see the class doc).
+        """
+        d = self.local_directions(px, py)
+        m = np.asarray(self.to_world, np.float64)
+        o_local = np.zeros_like(d)
+        if aperture_sample is not None and self.kind == "thinlens" and self.aperture_radius > 0:
+            a = np.asarray(aperture_sample, np.float64)
+            r1, r2 = 2 * a[..., 0] - 1, 2 * a[..., 1] - 1
+            q13 = np.abs(r1) < np.abs(r2)
+            r = np.where(q13, r2, r1)
+            rp = np.where(q13, r1, r2)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                phi = 0.25 * np.pi * rp / r
+            phi = np.where(q13, 0.5 * np.pi - phi, phi)
+            phi = np.where((r1 == 0) & (r2 == 0), 0.0, phi)
+            o_local = np.stack(np.broadcast_arrays(r * np.cos(phi) * self.aperture_radius,
+                                                   r * np.sin(phi) * self.aperture_radius,
+                                                   np.zeros_like(r)), axis=-1)
+            d = d / np.linalg.norm(d, axis=-1, keepdims=True)
+            focus = d * (self.focus_distance / d[..., 2:3])
+            d = focus - o_local
+        d = d / np.linalg.norm(d, axis=-1, keepdims=True)
+        direction = d @ m[:3, :3].T
+        direction /= np.linalg.norm(direction, axis=-1, keepdims=True)
+        origin = o_local @ m[:3, :3].T + m[:3, 3]
+        return origin, direction
 
     def fov_x_degrees(self) -> float:
         """Horizontal field of view in degrees, whatever ``fov_axis`` says."""
@@ -128,6 +209,7 @@ class Scene:
     path: Path | None = None
     dropped_triangles: int = 0
     warnings: list[str] = dataclasses.field(default_factory=list)
+    integrator: dict | None = None                # Mitsuba <integrator> as read, e.g. {"type": "path", "max_depth": -1, ...}
 
     # {{{ derived
 

@@ -1,0 +1,377 @@
+"""Mesh sources: tessellated primitives and OBJ/PLY files, validated, in local (object) space.
+
+Why: every shape becomes a triangle mesh before the scene is assembled; this module owns the
+geometry that comes out of each plugin and the file formats' failure modes (numerics.md,
+"trimesh behaviour on bad inputs"): trimesh misreads relative OBJ indices, accepts ``f 0 1 2``,
+returns a PointCloud for points without faces, reads a truncated PLY silently short and raises
+a bare IndexError for out-of-range indices. So OBJ is parsed here (small, exact, with line
+numbers) and PLY goes through trimesh (``process=False``) behind a header check that bounds
+every count by the file size before anything is allocated.
+
+Primitive conventions follow Mitsuba 3 (checked against it in tests/host/test_scene_mitsuba.py):
+rectangle [-1,1]^2 at z=0 facing +z, cube [-1,1]^3 (Mitsuba's 24-vertex layout), sphere of
+radius 1 at the origin, disk of radius 1 at z=0 facing +z, with Mitsuba's uv parameterisations.
+"""
+from __future__ import annotations
+
+import dataclasses
+import re
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import SceneError
+
+#: Tessellation of the analytic shapes (not Mitsuba parameters, so not in the file).
+SPHERE_SEGMENTS = 64     # around the z axis
+SPHERE_RINGS = 32        # pole to pole
+DISK_SEGMENTS = 64
+#: Hard bounds on counts read from files (int32 indices on the device).
+MAX_ELEMENTS = 2**31 - 1
+MAX_PLY_HEADER = 1 << 16
+
+
+@dataclasses.dataclass
+class LocalMesh:
+    vertices: np.ndarray                 # float64 (N, 3), object space
+    triangles: np.ndarray                # int64 (T, 3), counter-clockwise around the outward normal
+    normals: np.ndarray | None = None    # float64 (N, 3) shading normals, or None (flat)
+    uvs: np.ndarray | None = None        # float64 (N, 2), Mitsuba's convention (v = 0 at the image's first row)
+    quads: np.ndarray | None = None      # int64 (Q, 4), counter-clockwise, triangles 2q, 2q+1 = (a,b,c), (a,c,d)
+    smooth: bool = False                 # normals are interpolated (sphere, meshes) rather than per face
+
+
+# {{{ primitives
+
+def rectangle() -> LocalMesh:
+    v = np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], np.float64)
+    quads = np.array([[0, 1, 2, 3]], np.int64)
+    return LocalMesh(v, quads_to_triangles(quads), np.tile([0.0, 0.0, 1.0], (4, 1)),
+                     (v[:, :2] + 1) / 2, quads)
+
+
+_CUBE_V = np.array([[1, -1, -1], [1, -1, 1], [-1, -1, 1], [-1, -1, -1], [1, 1, -1], [-1, 1, -1],
+                    [-1, 1, 1], [1, 1, 1], [1, -1, -1], [1, 1, -1], [1, 1, 1], [1, -1, 1],
+                    [1, -1, 1], [1, 1, 1], [-1, 1, 1], [-1, -1, 1], [-1, -1, 1], [-1, 1, 1],
+                    [-1, 1, -1], [-1, -1, -1], [1, 1, -1], [1, -1, -1], [-1, -1, -1], [-1, 1, -1]], np.float64)
+
+
+def cube() -> LocalMesh:
+    """Mitsuba 3's cube: 6 faces x 4 vertices, faces (4f, 4f+1, 4f+2, 4f+3) wound outwards."""
+    quads = np.arange(24, dtype=np.int64).reshape(6, 4)
+    tri = quads_to_triangles(quads)
+    v = _CUBE_V.copy()
+    n = np.cross(v[tri[:, 1]] - v[tri[:, 0]], v[tri[:, 2]] - v[tri[:, 0]])
+    normals = np.repeat(n[::2] / np.linalg.norm(n[::2], axis=1, keepdims=True), 4, axis=0)
+    uvs = np.tile([[0, 1], [1, 1], [1, 0], [0, 0]], (6, 1)).astype(np.float64)
+    return LocalMesh(v, tri, normals, uvs, quads)
+
+
+def sphere(segments: int = SPHERE_SEGMENTS, rings: int = SPHERE_RINGS) -> LocalMesh:
+    """Unit UV sphere, poles on +-z; uv = (phi / 2pi, theta / pi) as Mitsuba's sphere."""
+    theta = np.linspace(0, np.pi, rings + 1)
+    phi = np.linspace(0, 2 * np.pi, segments + 1)
+    th, ph = np.meshgrid(theta, phi, indexing="ij")              # (rings+1, segments+1)
+    v = np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], -1).reshape(-1, 3)
+    v[np.abs(v) < 1e-15] = 0.0
+    uvs = np.stack([ph / (2 * np.pi), th / np.pi], -1).reshape(-1, 2)
+    idx = np.arange((rings + 1) * (segments + 1)).reshape(rings + 1, segments + 1)
+    a, b = idx[:-1, :-1], idx[1:, :-1]            # (i, j), (i+1, j)
+    c, d = idx[1:, 1:], idx[:-1, 1:]              # (i+1, j+1), (i, j+1)
+    t1 = np.stack([a, b, c], -1)[:-1].reshape(-1, 3)     # (b, c) collapse at the south pole row
+    t2 = np.stack([a, c, d], -1)[1:].reshape(-1, 3)      # (a, d) collapse at the north pole row
+    tri = np.concatenate([t1, t2]).astype(np.int64)
+    return LocalMesh(v, tri, v.copy(), uvs, None, smooth=True)
+
+
+def disk(segments: int = DISK_SEGMENTS) -> LocalMesh:
+    """Unit disk at z=0 facing +z, as a fan; uv = (r, phi / 2pi) as Mitsuba's disk."""
+    phi = np.linspace(0, 2 * np.pi, segments + 1)
+    ring = np.stack([np.cos(phi), np.sin(phi), np.zeros_like(phi)], -1)
+    ring[np.abs(ring) < 1e-15] = 0.0
+    v = np.concatenate([[[0.0, 0.0, 0.0]], ring])
+    uvs = np.concatenate([[[0.0, 0.0]], np.stack([np.ones_like(phi), phi / (2 * np.pi)], -1)])
+    k = np.arange(segments)
+    tri = np.stack([np.zeros_like(k), k + 1, k + 2], -1).astype(np.int64)
+    return LocalMesh(v, tri, np.tile([0.0, 0.0, 1.0], (len(v), 1)), uvs, None)
+
+
+def quads_to_triangles(quads: np.ndarray) -> np.ndarray:
+    q = np.asarray(quads, np.int64)
+    return np.stack([q[:, [0, 1, 2]], q[:, [0, 2, 3]]], 1).reshape(-1, 3)
+
+# }}}
+
+# {{{ normals
+
+
+def vertex_normals(v: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """Angle-weighted vertex normals (Thuermer & Wuethrich; what Mitsuba's meshes compute when a file has none)."""
+    n = np.zeros_like(v)
+    p = [v[tri[:, i]] for i in range(3)]
+    fn = np.cross(p[1] - p[0], p[2] - p[0])
+    fl = np.linalg.norm(fn, axis=1, keepdims=True)
+    fn = np.divide(fn, fl, out=np.zeros_like(fn), where=fl > 0)
+    for i in range(3):
+        e1 = p[(i + 1) % 3] - p[i]
+        e2 = p[(i + 2) % 3] - p[i]
+        l1 = np.linalg.norm(e1, axis=1)
+        l2 = np.linalg.norm(e2, axis=1)
+        ok = (l1 > 0) & (l2 > 0)
+        cosang = np.zeros(len(tri))
+        cosang[ok] = np.einsum("ij,ij->i", e1[ok], e2[ok]) / (l1[ok] * l2[ok])
+        ang = np.arccos(np.clip(cosang, -1, 1)) * ok
+        np.add.at(n, tri[:, i], fn * ang[:, None])
+    ln = np.linalg.norm(n, axis=1, keepdims=True)
+    return np.divide(n, ln, out=np.zeros_like(n), where=ln > 0)
+
+# }}}
+
+# {{{ OBJ
+
+
+def load_obj(path: Path, flip_tex_coords: bool = True) -> LocalMesh:
+    """Wavefront OBJ: v / vt / vn / f (absolute and relative indices, polygons as fans).
+
+    Vertices are unique per (v, vt, vn) index triple, as in Mitsuba's loader; o/g/s/usemtl/mtllib
+    and other statements are ignored (Mitsuba ignores materials in OBJ files).
+    """
+    try:
+        text = Path(path).read_text(encoding="utf-8", errors="replace")
+    except OSError as exc:
+        raise SceneError(path, f"cannot read mesh file: {exc.strerror or exc}") from None
+    pos, tex, nor = [], [], []
+    pos_lines = []
+    faces = []            # per polygon: list of (vi, ti, ni) 0-based (-1 absent)
+    face_lines = []
+    for lineno, raw in enumerate(text.splitlines(), 1):
+        line = raw.strip()
+        if not line or line[0] == "#":
+            continue
+        head, _, rest = line.partition(" ")
+        if head == "v":
+            parts = rest.split()
+            if len(parts) < 3:
+                raise SceneError(path, f"vertex with {len(parts)} coordinates (need 3)", line=lineno)
+            pos.append(parts[:3])
+            pos_lines.append(lineno)
+        elif head == "vt":
+            parts = rest.split()
+            if len(parts) < 2:
+                parts = (parts + ["0", "0"])[:2]
+            tex.append(parts[:2])
+        elif head == "vn":
+            parts = rest.split()
+            if len(parts) < 3:
+                raise SceneError(path, f"normal with {len(parts)} components (need 3)", line=lineno)
+            nor.append(parts[:3])
+        elif head == "f":
+            toks = rest.split()
+            if len(toks) < 3:
+                raise SceneError(path, f"face with {len(toks)} vertices (need at least 3)", line=lineno)
+            corner = []
+            for tok in toks:
+                fields = tok.split("/")
+                if len(fields) > 3:
+                    raise SceneError(path, f"bad face vertex {tok!r}", line=lineno)
+                ids = []
+                for k, (f, count) in enumerate(zip(fields + ["", ""], (len(pos), len(tex), len(nor)))):
+                    if k >= 3:
+                        break
+                    if f == "":
+                        if k == 0:
+                            raise SceneError(path, f"bad face vertex {tok!r}: missing position index", line=lineno)
+                        ids.append(-1)
+                        continue
+                    try:
+                        i = int(f)
+                    except ValueError:
+                        raise SceneError(path, f"bad face index {f!r} in {tok!r}", line=lineno) from None
+                    if i == 0:
+                        raise SceneError(path, f"face index 0 in {tok!r}: OBJ indices start at 1", line=lineno)
+                    if i < 0:           # relative: -1 is the last one defined so far
+                        i = count + i
+                        if i < 0:
+                            raise SceneError(path, f"relative face index {f} in {tok!r} points before the first "
+                                                   f"element ({count} defined so far)", line=lineno)
+                    else:
+                        i -= 1
+                    ids.append(i)
+                corner.append(tuple(ids))
+            faces.append(corner)
+            face_lines.append(lineno)
+    try:
+        P = np.array(pos, dtype=np.float64).reshape(-1, 3)
+        T = np.array(tex, dtype=np.float64).reshape(-1, 2)
+        N = np.array(nor, dtype=np.float64).reshape(-1, 3)
+    except ValueError:
+        for lineno, parts in zip(pos_lines, pos):
+            try:
+                [float(x) for x in parts]
+            except ValueError:
+                raise SceneError(path, f"could not parse vertex {' '.join(parts)!r}", line=lineno) from None
+        raise SceneError(path, "could not parse a texture coordinate or normal") from None
+    check_finite_f32(path, P, pos_lines)
+    if not faces:
+        what = f"{len(P)} vertices but no faces" if len(P) else "no vertices and no faces"
+        raise SceneError(path, f"the mesh yields no triangles ({what})")
+    # range checks, with the line of the first offender
+    for corner, lineno in zip(faces, face_lines):
+        for vi, ti, ni in corner:
+            if vi >= len(P):
+                raise SceneError(path, f"face refers to vertex {vi + 1} but the file has {len(P)} vertices", line=lineno)
+            if ti >= len(T):
+                raise SceneError(path, f"face refers to texture coordinate {ti + 1} but the file has {len(T)}", line=lineno)
+            if ni >= len(N):
+                raise SceneError(path, f"face refers to normal {ni + 1} but the file has {len(N)}", line=lineno)
+    keys: dict[tuple, int] = {}
+    tris = []
+    for corner in faces:
+        ids = []
+        for key in corner:
+            j = keys.get(key)
+            if j is None:
+                j = keys[key] = len(keys)
+            ids.append(j)
+        for k in range(1, len(ids) - 1):
+            tris.append((ids[0], ids[k], ids[k + 1]))
+    K = np.array(list(keys), np.int64).reshape(-1, 3)
+    V = P[K[:, 0]]
+    uvs = None
+    if len(T) and np.all(K[:, 1] >= 0):
+        uvs = T[K[:, 1]].copy()
+        if flip_tex_coords:
+            uvs[:, 1] = 1 - uvs[:, 1]
+    normals = N[K[:, 2]] if len(N) and np.all(K[:, 2] >= 0) else None
+    return LocalMesh(V, np.array(tris, np.int64).reshape(-1, 3), normals, uvs, None, smooth=True)
+
+# }}}
+
+# {{{ PLY
+
+_PLY_SIZES = {"char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort": 2, "int16": 2, "uint16": 2,
+              "int": 4, "uint": 4, "int32": 4, "uint32": 4, "float": 4, "float32": 4, "double": 8, "float64": 8}
+
+
+def ply_header(path: Path, data_size: int, head: bytes):
+    """Parse and bound a PLY header. Returns (format, {element: (count, [props])}, header_bytes)."""
+    end = head.find(b"end_header")
+    if not head.startswith(b"ply") or end < 0:
+        raise SceneError(path, "not a PLY file (no 'ply' magic or no 'end_header' in the first 64 KiB)")
+    nl = head.find(b"\n", end)
+    if nl < 0:
+        raise SceneError(path, "truncated PLY header")
+    header_len = nl + 1
+    fmt = None
+    elements: dict[str, list] = {}
+    order = []
+    current = None
+    for lineno, raw in enumerate(head[:end].decode("ascii", "replace").splitlines(), 1):
+        parts = raw.split()
+        if not parts or parts[0] in ("ply", "comment", "obj_info"):
+            continue
+        if parts[0] == "format":
+            if len(parts) < 2 or parts[1] not in ("ascii", "binary_little_endian", "binary_big_endian"):
+                raise SceneError(path, f"unknown PLY format {raw!r}", line=lineno)
+            fmt = parts[1]
+        elif parts[0] == "element":
+            if len(parts) != 3 or not re.fullmatch(r"\d+", parts[2]):
+                raise SceneError(path, f"bad element line {raw!r}", line=lineno)
+            count = int(parts[2])
+            if count > MAX_ELEMENTS:
+                raise SceneError(path, f"PLY header claims {count} {parts[1]} elements (more than {MAX_ELEMENTS})", line=lineno)
+            current = [count, []]
+            elements[parts[1]] = current
+            order.append(parts[1])
+        elif parts[0] == "property":
+            if current is None:
+                raise SceneError(path, "property before any element", line=lineno)
+            if len(parts) >= 5 and parts[1] == "list":
+                if parts[2] not in _PLY_SIZES or parts[3] not in _PLY_SIZES:
+                    raise SceneError(path, f"unknown PLY type in {raw!r}", line=lineno)
+                current[1].append(("list", parts[4], _PLY_SIZES[parts[2]], _PLY_SIZES[parts[3]]))
+            elif len(parts) == 3 and parts[1] in _PLY_SIZES:
+                current[1].append(("scalar", parts[2], _PLY_SIZES[parts[1]], 0))
+            else:
+                raise SceneError(path, f"bad property line {raw!r}", line=lineno)
+        else:
+            raise SceneError(path, f"unknown PLY header line {raw!r}", line=lineno)
+    if fmt is None:
+        raise SceneError(path, "PLY header has no format line")
+    body = data_size - header_len
+    need = 0
+    for name in order:
+        count, props = elements[name]
+        if fmt == "ascii":
+            per = 2 * max(1, len(props))             # at least "0 " per value
+            if name == "face":
+                per = 8                                 # "3 0 1 2\n"
+        else:
+            per = 0
+            for kind, _, a, b in props:
+                per += a if kind == "scalar" else a + (3 * b if name == "face" else 0)
+        need += count * per
+    if need > body:
+        claims = ", ".join(f"{elements[n][0]} {n}" for n in order)
+        raise SceneError(path, f"truncated PLY: the header claims {claims}, which needs at least {need} bytes, "
+                               f"but the file has {body} bytes after the header")
+    return fmt, {n: (elements[n][0], [p[1] for p in elements[n][1]]) for n in order}, header_len
+
+
+def load_ply(path: Path) -> LocalMesh:
+    import trimesh
+    path = Path(path)
+    try:
+        size = path.stat().st_size
+        with open(path, "rb") as fh:
+            head = fh.read(MAX_PLY_HEADER)
+    except OSError as exc:
+        raise SceneError(path, f"cannot read mesh file: {exc.strerror or exc}") from None
+    fmt, elements, _ = ply_header(path, size, head)
+    if "vertex" not in elements:
+        raise SceneError(path, "PLY file has no 'vertex' element")
+    nv, vprops = elements["vertex"]
+    nf = elements.get("face", (0, []))[0]
+    if nv == 0 and nf == 0:
+        raise SceneError(path, "the mesh yields no triangles (empty PLY: 0 vertices, 0 faces)")
+    if nf == 0:
+        raise SceneError(path, f"the mesh yields no triangles ({nv} vertices but no faces)")
+    try:
+        mesh = trimesh.load(str(path), file_type="ply", process=False, force=None)
+    except Exception as exc:  # trimesh raises many kinds; all mean "bad file"
+        raise SceneError(path, f"cannot read PLY: {type(exc).__name__}: {exc}") from None
+    faces = getattr(mesh, "faces", None)
+    if faces is None or len(faces) == 0:
+        raise SceneError(path, f"the mesh yields no triangles ({len(getattr(mesh, 'vertices', []))} vertices but no faces)")
+    V = np.asarray(mesh.vertices, np.float64).reshape(-1, 3)
+    F = np.asarray(faces, np.int64).reshape(-1, 3)
+    if len(V) != nv:
+        raise SceneError(path, f"truncated PLY: the header claims {nv} vertices but {len(V)} were read")
+    if len(F) < nf:
+        raise SceneError(path, f"truncated PLY: the header claims {nf} faces but {len(F)} were read")
+    check_finite_f32(path, V)
+    bad = (F < 0) | (F >= len(V))
+    if bad.any():
+        i = int(np.argmax(bad.any(axis=1)))
+        raise SceneError(path, f"face {i} refers to vertex {int(F[i][bad[i]][0])} but the file has {len(V)} vertices")
+    normals = None
+    if {"nx", "ny", "nz"} <= set(vprops):
+        normals = np.asarray(mesh.vertex_normals, np.float64).reshape(-1, 3)
+    uvs = None
+    uv = getattr(getattr(mesh, "visual", None), "uv", None)
+    if uv is not None and len(uv) == len(V):
+        uvs = np.asarray(uv, np.float64).reshape(-1, 2)
+    return LocalMesh(V, F, normals, uvs, None, smooth=True)
+
+# }}}
+
+
+def check_finite_f32(path, P: np.ndarray, lines=None):
+    """Coordinates must be finite after the float32 cast (1e39 overflows to inf)."""
+    with np.errstate(over="ignore", invalid="ignore"):
+        ok = np.isfinite(P.astype(np.float32)).all(axis=1)
+    if not ok.all():
+        i = int(np.argmin(ok))
+        line = lines[i] if lines is not None else None
+        raise SceneError(path, f"vertex {i + 1} has a non-finite coordinate after the float32 cast: "
+                               f"{P[i].tolist()} (|x| must stay below 3.4e38)", line=line)
