@@ -87,8 +87,10 @@ def _segmented_minmax(x_lo, x_hi, starts):
     return np.minimum.reduceat(x_lo, starts, axis=0), np.maximum.reduceat(x_hi, starts, axis=0)
 
 
-def build_binary(lo, hi, max_leaf=4, bins=16, c_trav=1.0, c_tri=1.0, max_depth=64):
-    """Binned-SAH binary BVH over boxes (lo, hi), built level by level (see module docstring)."""
+def build_binary(lo, hi, max_leaf=4, bins=16, c_trav=1.0, c_tri=1.0, max_depth=64, split="sah"):
+    """Binned-SAH binary BVH over boxes (lo, hi), built level by level (see module docstring).
+    ``split="median"`` splits every node at the median of the input order instead (a reference
+    tree for tests)."""
     lo = np.ascontiguousarray(lo, np.float32)
     hi = np.ascontiguousarray(hi, np.float32)
     n = len(lo)
@@ -114,8 +116,8 @@ def build_binary(lo, hi, max_leaf=4, bins=16, c_trav=1.0, c_tri=1.0, max_depth=6
         best_cost = np.full(k, np.inf)
         best_axis = np.zeros(k, np.int64)
         best_bin = np.zeros(k, np.int64)
-        elem_bin = np.empty((3, len(tri)), np.int64)
-        for a in range(3):
+        elem_bin = np.empty((3, len(tri)), np.int64) if split == "sah" else None
+        for a in range(3 if split == "sah" else 0):
             ext = (chi[:, a] - clo[:, a]).astype(np.float64)
             scale = np.where(ext > 0, bins * (1 - 1e-6) / np.where(ext > 0, ext, 1), 0.0)
             b = ((tc[:, a] - clo[sid, a]) * scale[sid]).astype(np.int64)
@@ -178,9 +180,12 @@ def build_binary(lo, hi, max_leaf=4, bins=16, c_trav=1.0, c_tri=1.0, max_depth=6
             break
         s_sid = sid[esplit]
         s_tri = tri[esplit]
-        ax = best_axis[s_sid]
-        eb = elem_bin[:, esplit][ax, np.arange(len(s_sid))]
-        side = (eb > best_bin[s_sid]).astype(np.int64)
+        if split == "sah":
+            ax = best_axis[s_sid]
+            eb = elem_bin[:, esplit][ax, np.arange(len(s_sid))]
+            side = (eb > best_bin[s_sid]).astype(np.int64)
+        else:
+            side = np.zeros(len(s_sid), np.int64)
         med = median[s_sid]
         if med.any():
             rank = np.arange(len(s_sid)) - starts_of(s_sid)

@@ -114,8 +114,8 @@ def test_sah_cost_between_lower_bound_and_median_split(rng):
     cost = bvh.sah_cost(b)
     root_area = bvh._area(b.lo[:1], b.hi[:1])[0]
     lower = bvh._area(lo, hi).sum() / root_area        # every triangle's box is paid for in some leaf
-    # "bins=1" leaves no SAH choice: every node splits at the median of the (random) input order
-    median = bvh.sah_cost(bvh.build_binary(lo, hi, bins=1))
+    # no SAH: every node splits at the median of the (random) input order
+    median = bvh.sah_cost(bvh.build_binary(lo, hi, split="median"))
     assert lower < cost < median / 3, (lower, cost, median)
     assert cost < 20 * lower
 
