@@ -1,0 +1,140 @@
+"""The element mesh (geometry/elements.py): counts, areas, orientation, sharing, no T-junctions.
+
+Oracles: exact areas of the source geometry (subdivision of planar pieces preserves area),
+closed surfaces stay closed (every edge, by position, bounds exactly two triangles: a T-junction
+or a crack would leave an edge with one), interpolation of uv/normal attributes along the grid.
+"""
+import numpy as np
+import pytest
+
+from radiosity_cl.errors import RadiosityError
+from radiosity_cl.geometry.elements import KIND_CLUSTER, KIND_QUAD, KIND_TRIANGLE, build_elements
+from radiosity_cl.radiosity import testscenes
+from radiosity_cl.scene.scene import BSDF, Scene, Shape, Texture
+
+
+def _edge_multiplicity_by_position(scene):
+    """How many triangles bound each geometric edge (vertices matched by position)."""
+    v = np.round(scene.vertices.astype(np.float64), 5)
+    _, vid = np.unique(v, axis=0, return_inverse=True)
+    vid = vid.ravel()
+    t = vid[scene.triangles]
+    e = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), 1)
+    _, counts = np.unique(e, axis=0, return_counts=True)
+    return counts
+
+
+def test_rectangle_grid():
+    v = np.array([[0, 0, 0], [2, 0, 0], [2, 1, 0], [0, 1, 0]], np.float32)
+    uv = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], np.float32)
+    sc = Scene(v, np.array([[0, 1, 2], [0, 2, 3]], np.int32), np.zeros(2, np.int32),
+               [Shape("r", "rectangle", 0, 0, 2, emission=np.array([1, 2, 3], np.float32),
+                      quads=np.array([[0, 1, 2, 3]], np.int32))],
+               [BSDF("diffuse", reflectance=np.array([0.1, 0.2, 0.3], np.float32))], uvs=uv)
+    m = build_elements(sc, element_size=0.25)
+    assert m.n_elements == 8 * 4
+    assert np.all(m.kind == KIND_QUAD)
+    assert len(m.scene.vertices) == 9 * 5                    # grid vertices shared inside the surface
+    assert len(m.scene.triangles) == 2 * m.n_elements
+    assert np.allclose(m.area, 0.0625)
+    assert np.allclose(m.normal, [0, 0, 1])
+    assert np.allclose(m.scene.tri_normals(), [0, 0, 1])      # winding kept
+    assert np.allclose(m.emission, np.pi * np.array([1, 2, 3]))
+    assert np.allclose(m.rho, [0.1, 0.2, 0.3])
+    # uv interpolated bilinearly: u = x / 2, v = y
+    assert np.allclose(m.scene.uvs[:, 0], m.scene.vertices[:, 0] / 2, atol=1e-6)
+    assert np.allclose(m.scene.uvs[:, 1], m.scene.vertices[:, 1], atol=1e-6)
+    # corners CCW around the element, and centroid = their mean
+    c = m.scene.vertices[m.corners]
+    n = np.cross(c[:, 1] - c[:, 0], c[:, 3] - c[:, 0])
+    assert np.all(n[:, 2] > 0)
+    assert np.allclose(c.mean(1), m.centroid, atol=1e-6)
+    # triangles map to their element; the element's triangles cover its corners
+    for e in (0, 17, 31):
+        tris = m.scene.triangles[m.tri_element == e]
+        assert set(tris.ravel()) == set(m.corners[e])
+    sh = m.scene.shapes[0]
+    assert (sh.first_tri, sh.tri_count) == (0, 64) and sh.quads.shape == (32, 4)
+
+
+def test_element_count_target():
+    scene = testscenes.cornell_like()
+    for n in (100, 1000, 4000):
+        m = build_elements(scene, elements=n)
+        assert 0.7 * n <= m.n_elements <= 1.6 * n, (n, m.n_elements)
+        assert np.isclose(m.area.sum(), scene.tri_areas().sum(), rtol=1e-5)
+        assert np.array_equal(np.bincount(m.tri_element, minlength=m.n_elements) > 0, np.ones(m.n_elements, bool))
+    with pytest.raises(RadiosityError):
+        build_elements(scene, elements=0)
+    with pytest.raises(RadiosityError):
+        build_elements(scene, elements=10, element_size=0.1)
+
+
+@pytest.mark.parametrize("make", [lambda: testscenes.closed_box(rotation=None),
+                                  lambda: testscenes.cube_shape_box()], ids=["six rectangles", "cube shape"])
+def test_closed_box_stays_closed(make):
+    scene = make()
+    m = build_elements(scene, element_size=0.3)            # 1 / 0.3 -> 4 x 4 per face
+    assert m.n_elements == 6 * 16
+    counts = _edge_multiplicity_by_position(m.scene)
+    assert set(counts.tolist()) == {2}                      # no cracks, no T-junctions
+    assert np.isclose(m.area.sum(), 6.0, rtol=1e-6)
+    assert np.all(np.einsum("ij,ij->i", m.normal, m.centroid) < 0)
+
+
+def test_sphere_triangles_subdivided_closed():
+    scene = testscenes.sphere_inside(subdivisions=1)          # 80 triangles
+    m = build_elements(scene, elements=80 * 9)
+    assert m.n_elements == 720 and np.all(m.kind == KIND_TRIANGLE)
+    tri = m.scene.triangles
+    e = np.sort(np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]]), 1)
+    _, c = np.unique(e, axis=0, return_counts=True)
+    assert set(c.tolist()) == {2}                           # shared by index: a closed 2-manifold
+    assert np.isclose(m.area.sum(), scene.tri_areas().sum(), rtol=1e-5)
+    assert np.all(np.einsum("ij,ij->i", m.normal, m.centroid) < 0)   # inward, as the source
+    assert np.all(m.corners[:, 3] == -1)
+
+
+def test_fine_mesh_clustered():
+    scene = testscenes.sphere_inside(subdivisions=4)          # 5120 triangles
+    m = build_elements(scene, elements=100)
+    assert 70 <= m.n_elements <= 140 and np.all(m.kind == KIND_CLUSTER)
+    assert np.array_equal(m.scene.triangles.shape, scene.triangles.shape)    # not subdivided
+    sizes = np.bincount(m.tri_element)
+    assert sizes.min() > 1
+    assert m.area.max() / m.area.min() < 3
+    assert np.all(m.corners == -1)
+    # every cluster's triangles face the same way as the cluster normal
+    tn = m.scene.tri_normals()
+    assert np.all(np.einsum("ij,ij->i", tn, m.normal[m.tri_element]) > 0.3)
+    assert np.isclose(m.area.sum(), scene.tri_areas().sum(), rtol=1e-5)
+
+
+def test_texture_mean_albedo_and_shading_normals():
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32)
+    nrm = np.array([[0, 0, 1], [0, 0.6, 0.8], [0.6, 0, 0.8]], np.float32)
+    img = np.zeros((2, 2, 3), np.float32)
+    img[0, 0] = [0.8, 0.4, 0.0]
+    tex = Texture("t.png", img, img.reshape(-1, 3).mean(0))
+    sc = Scene(v, np.array([[0, 1, 2]], np.int32), np.zeros(1, np.int32), [Shape("m", "obj", 0, 0, 1)],
+               [BSDF("diffuse", texture=0)], textures=[tex], normals=nrm)
+    m = build_elements(sc, elements=16)
+    assert m.n_elements == 16
+    assert np.allclose(m.rho, [0.2, 0.1, 0.0])
+    assert np.allclose(np.linalg.norm(m.scene.normals, axis=1), 1, atol=1e-6)
+    # the source vertices keep their normals exactly
+    for p, n in zip(v, nrm):
+        k = np.flatnonzero(np.all(np.isclose(m.scene.vertices, p), axis=1))
+        assert len(k) == 1 and np.allclose(m.scene.normals[k[0]], n, atol=1e-6)
+
+
+def test_shapes_do_not_share_vertices():
+    scene = testscenes.cornell_like()
+    m = build_elements(scene, elements=300)
+    owner = np.full(len(m.scene.vertices), -1)
+    for si, sh in enumerate(m.scene.shapes):
+        vs = np.unique(m.scene.triangles[sh.first_tri:sh.first_tri + sh.tri_count])
+        assert np.all(owner[vs] == -1)
+        owner[vs] = si
+        assert np.all(m.scene.tri_shape[sh.first_tri:sh.first_tri + sh.tri_count] == si)
+        assert np.all(m.shape[m.tri_element[sh.first_tri:sh.first_tri + sh.tri_count]] == si)

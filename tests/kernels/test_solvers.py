@@ -1,0 +1,179 @@
+"""Radiosity solvers (kernels/solve.cl, radiosity/solvers.py) and the whole pass (radiosity/api.py).
+
+Oracles: the furnace (closed box, uniform rho and E => B = E / (1 - rho) exactly, whatever the
+Monte Carlo F, because every row of counts sums to K); a float64 numpy solve of the same F;
+exact energy conservation of shooting with the ambient term in a closed box of uniform rho;
+energy balance of the Jacobi solution within 5 sigma of its Monte Carlo error.
+"""
+import numpy as np
+import pytest
+
+from radiosity_cl.errors import RadiosityError
+from radiosity_cl.geometry.elements import build_elements
+from radiosity_cl.radiosity import api, solvers, testscenes
+from radiosity_cl.radiosity.formfactors import compute_form_factors
+from tests.conftest import ROOT
+
+
+@pytest.fixture(scope="module")
+def box_ff():
+    from tests.conftest import DEVICE_SPECS, get_context
+    if not DEVICE_SPECS:
+        pytest.skip("no OpenCL device available")
+    ctx = get_context(DEVICE_SPECS[0])
+    mesh = build_elements(testscenes.closed_box(size=2.0), elements=6 * 16)
+    return mesh, compute_form_factors(ctx, mesh, 1000, seed=1)
+
+
+def _solve64(F, E, rho):
+    n = F.shape[0]
+    return np.stack([np.linalg.solve(np.eye(n) - rho[:, c:c + 1] * F, E[:, c]) for c in range(3)], 1)
+
+
+@pytest.mark.parametrize("rho", [0.5, 0.9, 0.99])
+def test_furnace(ctx, box_ff, rho):
+    mesh, ff = box_ff
+    assert np.all(ff.row_sums() == 1000)
+    N = mesh.n_elements
+    E = np.full((N, 3), [1.0, 2.0, 0.5], np.float32)
+    B, info = solvers.jacobi(ctx, ff.F, E, np.full((N, 3), rho, np.float32))
+    assert info["converged"]
+    assert np.abs(B / (E / (1 - rho)) - 1).max() <= 1e-4
+    assert info["relative_error_bound"] <= 1e-4
+    assert len(info["residuals"]) == info["iterations"]
+    # residuals of a furnace from B0 = E shrink geometrically by rho
+    r = np.array(info["residuals"][:5])
+    assert np.allclose(r[1:] / r[:-1], rho, rtol=1e-3)
+
+
+def test_jacobi_equals_float64_solve(ctx):
+    mesh = build_elements(testscenes.cornell_like(), elements=300)
+    ff = compute_form_factors(ctx, mesh, 512, seed=2)
+    assert ff.escaped.sum() > 0
+    E, rho = mesh.emission, mesh.rho
+    tol = 1e-5
+    B, info = solvers.jacobi(ctx, ff.F, E, rho, tol=tol)
+    ref = _solve64(ff.F.to_dense(), E.astype(np.float64), rho.astype(np.float64))
+    # the a-posteriori bound guarantees tol x max|B| (plus float32 rounding, ~1e-6 relative)
+    assert np.abs(B - ref).max() <= (tol + 2e-6) * np.abs(ref).max()
+
+
+def test_jacobi_iteration_cap_warns(ctx, box_ff):
+    mesh, ff = box_ff
+    N = mesh.n_elements
+    with pytest.warns(RuntimeWarning, match="iteration cap"):
+        B, info = solvers.jacobi(ctx, ff.F, np.ones((N, 3)), np.full((N, 3), 0.99), max_iterations=10)
+    assert not info["converged"] and info["iterations"] == 10 and len(info["residuals"]) == 10
+
+
+@pytest.mark.parametrize("bad", [1.0, 1.02, np.nan])
+def test_reflectance_one_or_more_rejected(ctx, box_ff, bad):
+    mesh, ff = box_ff
+    N = mesh.n_elements
+    rho = np.full((N, 3), 0.5)
+    rho[7, 2] = bad
+    with pytest.raises(RadiosityError, match="reflectance"):
+        solvers.jacobi(ctx, ff.F, np.ones((N, 3)), rho)
+    with pytest.raises(RadiosityError, match="reflectance"):
+        solvers.shooting(ff.F, np.ones((N, 3)), rho, mesh.area)
+    scene = testscenes.cornell_like()
+    scene.bsdfs[2].reflectance = np.array([0.5, bad, 0.5], np.float32)
+    with pytest.raises(RadiosityError, match="m2"):
+        api.solve(ctx, scene, elements=50, rays_per_element=16)
+
+
+def test_shooting_matches_its_float64_system(ctx):
+    """Shooting spreads A_i dB_i over row i, so it converges to B = E + rho (A^-1 F^T A) B."""
+    mesh = build_elements(testscenes.cornell_like(), elements=200)
+    ff = compute_form_factors(ctx, mesh, 256, seed=4)
+    A = mesh.area.astype(np.float64)
+    Ft = (ff.F.to_dense().T * A[None, :]) / A[:, None]
+    ref = _solve64(Ft, mesh.emission.astype(np.float64), mesh.rho.astype(np.float64))
+    B, info = solvers.shooting(ff.F, mesh.emission, mesh.rho, mesh.area, fraction=1 - 1e-9, ambient=False)
+    assert info["converged"]
+    assert np.abs(B - ref).max() <= 1e-6 * np.abs(ref).max()
+
+
+def test_shooting_stops_at_fraction_and_ambient_conserves_energy(ctx, box_ff):
+    """Closed box, uniform rho, emission on one face: emitted power Phi satisfies
+    sum_i A_i B_i = Phi / (1 - rho) exactly for the converged answer; after shooting 80 % plus the
+    ambient term the same total holds exactly (the ambient term adds rho/(1-rho) x unshot power)."""
+    mesh, ff = box_ff
+    N = mesh.n_elements
+    A = mesh.area.astype(np.float64)
+    E = np.zeros((N, 3))
+    E[mesh.shape == 0] = [3.0, 1.0, 2.0]
+    rho = 0.8
+    B, info = solvers.shooting(ff.F, E, np.full((N, 3), rho), A, fraction=0.8)
+    assert 0.8 <= info["distributed"] < 0.95
+    phi = (A[:, None] * E).sum(0)
+    total = (A[:, None] * B).sum(0)
+    assert np.allclose(total, phi / (1 - rho), rtol=1e-5)
+    B0, info0 = solvers.shooting(ff.F, E, np.full((N, 3), rho), A, fraction=0.8, ambient=False)
+    assert np.all((A[:, None] * B0).sum(0) < 0.99 * phi / (1 - rho))     # without it, energy is missing
+
+
+def test_jacobi_energy_balance(ctx, box_ff):
+    """Closed box: emitted = absorbed, i.e. sum A B = sum A H, up to the Monte Carlo error of F
+    (sigma from the per-row sample variance of the gathered values)."""
+    mesh, ff = box_ff
+    N = mesh.n_elements
+    A = mesh.area.astype(np.float64)
+    E = np.zeros((N, 3), np.float32)
+    E[mesh.shape == 2] = 1.0
+    rho = np.full((N, 3), 0.6, np.float32)
+    B, _ = solvers.jacobi(ctx, ff.F, E, rho, tol=1e-6)
+    H = solvers.DeviceMatrix(ctx, ff.F).gather(B)
+    emitted = (A * E[:, 0]).sum()                      # channel 0 (all channels are equal here)
+    absorbed = (A * (1 - rho[:, 0]) * H[:, 0]).sum()
+    # emitted - absorbed = sum A B - sum A H; the K-ray estimate of H_i has variance (m2 - m1^2)/K
+    m1, m2 = api._row_moments(ff.F, B[:, 0], ff.rays_per_element)
+    sigma = np.sqrt((A ** 2 * np.maximum(m2 - m1 ** 2, 0) / ff.rays_per_element).sum())
+    assert abs(emitted - absorbed) < 5 * sigma + 1e-5 * emitted
+    assert sigma < 0.05 * emitted          # the test is not vacuous
+
+
+def test_solve_api_deterministic_and_stats(ctx):
+    scene = testscenes.cornell_like()
+    a = api.solve(ctx, scene, elements=200, rays_per_element=128, seed=9)
+    b = api.solve(ctx, scene, elements=200, rays_per_element=128, seed=9)
+    for name in ("B", "H_direct", "H_indirect", "vertex_H_indirect"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    assert np.array_equal(a.form_factors.counts, b.form_factors.counts)
+    s = a.stats
+    assert s["rays"] == 128 * a.n_elements and s["escaped_rays"] > 0
+    assert s["converged"] and s["iterations"] == len(s["residuals"])
+    assert 0 < s["rel_error_indirect"] < 1 and s["memory"]["bytes_per_element"] > 0
+    # the solution's parts are consistent: B = E + rho (H_direct + H_indirect)
+    assert np.allclose(a.B, a.E + a.mesh.rho * (a.H_direct + a.H_indirect), rtol=0, atol=2e-4 * a.B.max())  # bound: tol x max B
+    sh = api.solve(ctx, scene, elements=200, rays_per_element=128, seed=9, solver="shooting")
+    assert sh.stats["distributed"] >= 0.8
+    # shooting (80 % + ambient) is near the Jacobi answer in total reflected power
+    A = a.mesh.area[:, None]
+    ratio = (A * (sh.B - sh.E)).sum() / (A * (a.B - a.E)).sum()
+    assert 0.85 < ratio < 1.15
+
+
+def test_default_rays_from_target_error(ctx):
+    scene = testscenes.cornell_like()
+    loose = api.solve(ctx, scene, elements=100, target_error=0.2, seed=1)
+    tight = api.solve(ctx, scene, elements=100, target_error=0.05, seed=1)
+    assert api.MIN_RAYS <= loose.stats["rays_per_element"] <= tight.stats["rays_per_element"] <= api.MAX_RAYS
+    assert tight.stats["rel_error_indirect"] < loose.stats["rel_error_indirect"]
+
+
+def test_solve_cli(tmp_path):
+    pytest.importorskip("radiosity_cl.scene.loader")
+    from radiosity_cl import load_file
+    from radiosity_cl.cli import main
+    from radiosity_cl.radiosity.solution import Solution
+    scene_path = ROOT / "scenes" / "cornell_box" / "scene.xml"
+    if not scene_path.is_file():
+        pytest.skip("Cornell box scene missing")
+    out = tmp_path / "sol.npz"
+    rc = main(["solve", str(scene_path), "-o", str(out), "--elements", "200", "--rays-per-element", "64",
+               "--seed", "3"])
+    assert rc == 0 and out.is_file()
+    sol = Solution.load(out, load_file(scene_path))
+    assert sol.n_elements > 100 and sol.stats["rays_per_element"] == 64
+    assert main(["solve", str(scene_path), "-o", str(tmp_path / "x.npz"), "--rays-per-element", "0"]) == 2
