@@ -8,6 +8,10 @@
  * integer outputs, no atomics, so the host's count assembly is deterministic and row sums
  * are exactly K.
  *
+ * Launched with a fixed work-group size (global size padded, n_rays guards the tail): PoCL
+ * compiles a work-group function per local size, so letting it pick one per launch size would
+ * recompile (~0.5 s) whenever the batch size changes.
+ *
  * Output codes: j >= 0 front hit on element j; -1 escaped; -(j + 2) back-face hit on element j.
  *
  * Element kinds: quad (corners.w >= 0; parallelogram c0 + s (c1 - c0) + t (c3 - c0)), triangle
@@ -87,9 +91,10 @@ inline void ff_make_ray(FF_PARAMS, int e, int r, int K, int strata, uint seed,
  * starting at element first_element; target[gid] gets the hit code. */
 kernel void formfactor_trace(BVH_PARAMS, FF_PARAMS, global const int* ff_tri_element,
                              const int first_element, const int rays_per_element, const int strata,
-                             const uint seed, global int* target)
+                             const uint seed, const int n_rays, global int* target)
 {
     const int gid = get_global_id(0);
+    if (gid >= n_rays) return;
     const int e = first_element + gid / rays_per_element;
     const int r = gid % rays_per_element;
     float3 org, dir;
@@ -106,9 +111,10 @@ kernel void formfactor_trace(BVH_PARAMS, FF_PARAMS, global const int* ff_tri_ele
 
 /* The same rays, written out (benchmarks against other tracers, tests of the distribution). */
 kernel void formfactor_rays(FF_PARAMS, const int first_element, const int rays_per_element, const int strata,
-                            const uint seed, global float4* org_out, global float4* dir_out)
+                            const uint seed, const int n_rays, global float4* org_out, global float4* dir_out)
 {
     const int gid = get_global_id(0);
+    if (gid >= n_rays) return;
     const int e = first_element + gid / rays_per_element;
     const int r = gid % rays_per_element;
     float3 org, dir;

@@ -24,6 +24,12 @@ from .solvers import SparseRows
 
 #: rays in flight per launch (the code buffer is 4 bytes per ray)
 BATCH_RAYS = 1 << 21
+#: fixed work-group size (see kernels/formfactor.cl)
+LOCAL_SIZE = 64
+
+
+def _padded(n):
+    return ((n + LOCAL_SIZE - 1) // LOCAL_SIZE) * LOCAL_SIZE
 
 
 @dataclasses.dataclass
@@ -144,9 +150,9 @@ def compute_form_factors(ctx, mesh, rays_per_element: int, seed: int = 0, device
     t_trace = t_asm = 0.0
     for first, nb in _batches(N, K, batch_rays):
         t0 = time.perf_counter()
-        ctx.launch("formfactor_trace", dm.k_trace, (nb * K,), None, *dm.bvh.args, *dm.ff_args, dm.tri_element,
-                   np.int32(first), np.int32(K), np.int32(strata), np.uint32(seed & 0xFFFFFFFF), out_buf,
-                   rays=nb * K)
+        ctx.launch("formfactor_trace", dm.k_trace, (_padded(nb * K),), (LOCAL_SIZE,), *dm.bvh.args, *dm.ff_args,
+                   dm.tri_element, np.int32(first), np.int32(K), np.int32(strata), np.uint32(seed & 0xFFFFFFFF),
+                   np.int32(nb * K), out_buf, rays=nb * K)
         codes = np.empty((nb, K), np.int32)
         cl.enqueue_copy(ctx.queue, codes, out_buf)
         t1 = time.perf_counter()
@@ -174,8 +180,8 @@ def generate_rays(ctx, mesh, rays_per_element: int, seed: int = 0, first_element
     R = n * K
     ob = cl.Buffer(ctx.cl, cl.mem_flags.WRITE_ONLY, 16 * R)
     db = cl.Buffer(ctx.cl, cl.mem_flags.WRITE_ONLY, 16 * R)
-    ctx.launch("formfactor_rays", dm.k_rays, (R,), None, *dm.ff_args, np.int32(first_element), np.int32(K),
-               np.int32(default_strata(K)), np.uint32(seed & 0xFFFFFFFF), ob, db)
+    ctx.launch("formfactor_rays", dm.k_rays, (_padded(R),), (LOCAL_SIZE,), *dm.ff_args, np.int32(first_element),
+               np.int32(K), np.int32(default_strata(K)), np.uint32(seed & 0xFFFFFFFF), np.int32(R), ob, db)
     org = np.empty((R, 4), np.float32)
     dr = np.empty((R, 4), np.float32)
     cl.enqueue_copy(ctx.queue, org, ob)

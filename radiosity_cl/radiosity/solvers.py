@@ -86,6 +86,15 @@ def check_reflectance(rho, what="element"):
                              f"every channel (rho >= 1 makes the radiosity iteration diverge)")
 
 
+#: fixed work-group size: PoCL compiles a work-group function per local size, so a size picked per
+#: launch (per element count) would recompile for every new N
+LOCAL_SIZE = 64
+
+
+def _padded(n):
+    return max(LOCAL_SIZE, ((n + LOCAL_SIZE - 1) // LOCAL_SIZE) * LOCAL_SIZE)
+
+
 def _rgb4(a):
     a = np.asarray(a, np.float32)
     out = np.zeros((len(a), 4), np.float32)
@@ -121,7 +130,7 @@ class DeviceMatrix:
         """F X on the device (float32, fixed order)."""
         xb = self.buffer(X)
         yb = self.buffer()
-        self.ctx.launch("csr_gather_rgb", self.k_gather, (max(self.n, 1),), None,
+        self.ctx.launch("csr_gather_rgb", self.k_gather, (_padded(self.n),), (LOCAL_SIZE,),
                         self.row_ptr, self.cols, self.vals, xb, yb, np.int32(self.n))
         out = np.empty((self.n, 4), np.float32)
         cl.enqueue_copy(self.ctx.queue, out, yb)
@@ -157,7 +166,7 @@ def jacobi(ctx, F: SparseRows, E, rho, tol: float = DEFAULT_TOLERANCE,
     t0 = time.perf_counter()
     it = 0
     for it in range(1, max_iterations + 1):
-        ctx.launch("jacobi_step_rgb", dm.k_jacobi, (max(n, 1),), None,
+        ctx.launch("jacobi_step_rgb", dm.k_jacobi, (_padded(n),), (LOCAL_SIZE,),
                    dm.row_ptr, dm.cols, dm.vals, eb, rb, b_in, b_out, change_buf, np.int32(n))
         cl.enqueue_copy(ctx.queue, change, change_buf)
         d = float(change[:, 0].max()) if n else 0.0
