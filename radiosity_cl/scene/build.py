@@ -308,8 +308,10 @@ class Builder:
             p = base / name
             if p.is_file():
                 return p
-        raise params.err(f"file {name!r} not found (looked in {here}"
-                         + (f" and {self.base_dir}" if here != self.base_dir else "") + ")", key)
+        looked = [str((here / name).absolute())]
+        if here != self.base_dir:
+            looked.append(str((self.base_dir / name).absolute()))
+        raise params.err(f"file {name!r} not found (looked for {' and '.join(looked)})", key)
 
     # }}}
 

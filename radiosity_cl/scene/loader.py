@@ -16,8 +16,14 @@ from .xml import read_xml
 __all__ = ["load_file", "load_string", "load_dict", "SceneWarning"]
 
 
-def load_file(path, **defines) -> Scene:
-    """Load a Mitsuba 3 XML scene. *defines* override ``<default>`` parameters (``--define``)."""
+def load_file(path, _defines=None, /, **defines) -> Scene:
+    """Load a Mitsuba 3 XML scene. *defines* override ``<default>`` parameters (``--define``).
+
+    The overrides may also be passed as one positional mapping (``load_file(path, {"spp": 4})``).
+    As in Mitsuba, an override that no attribute of the scene refers to is an error.
+    """
+    if _defines:
+        defines = {**dict(_defines), **defines}
     path = Path(path)
     if not path.is_file():
         raise SceneError(path, "scene file not found")

@@ -1,0 +1,6 @@
+<scene version="3.0.0">
+  <shape type="rectangle"><emitter type="area"><rgb name="radiance" value="1"/></emitter></shape>
+  <sensor type="perspective">
+    <float name="fov" value="$fov"/>
+  </sensor>
+</scene>
