@@ -35,6 +35,9 @@ NOTES = """
 ## Known differences from the original
 
 - **coateddiffuse** (pbrt's layered coat) becomes Mitsuba `roughplastic` with GGX, IOR 1.5 and `nonlinear`.
+- **SpotHolder** has reflectance 1.0 in the original; radiosity-cl rejects reflectance >= 1 (it creates energy), so
+  it is clamped to 0.99.
+- 2432 zero-area triangles of **Wall** (collinear duplicates) are dropped by the converter.
 - 13 area emitters: 5 disks (32 triangles each) and 8 quads (2 triangles each), radiance from materials.json.
 - The Tungsten reference render (1024², ../shared/scenes/modern_hall/reference/) is for qualitative comparison.
 """

@@ -29,7 +29,7 @@
 
     <bsdf type="twosided" id="bsdf_SpotHolder">
         <bsdf type="diffuse">
-            <rgb name="reflectance" value="1, 1, 1"/>
+            <rgb name="reflectance" value="0.99, 0.99, 0.99"/>
         </bsdf>
     </bsdf>
     <bsdf type="twosided" id="bsdf_Wall">

@@ -20,6 +20,8 @@ Material mapping (pbrt-v4 -> Mitsuba), every decision is recorded per group in t
 - dielectric (eta)                      -> dielectric, int_ior = eta (default 1.5)
 - displacement / bump maps              -> dropped (not supported)
 - area light L                          -> area emitter radiance L on a black diffuse surface
+- rgb reflectance >= 1                  -> clamped to 0.99 (radiosity-cl rejects reflectance >= 1)
+Zero-area (sliver) triangles are dropped here so that both renderers see the same triangles.
 pbrt materials are two-sided, Mitsuba's are not: every opaque BSDF is wrapped in twosided. pbrt orients a
 triangle's geometric normal towards its shading normal; Mitsuba uses the winding. Triangles whose winding
 disagrees with their vertex normals are re-wound so that both renderers see the same orientation (this
@@ -41,6 +43,8 @@ NAMED_SPECTRA = {
     "metal-Ag-k": (4.82835, 3.12222, 2.1469),
 }
 SMOOTH_COAT_ROUGHNESS = 0.001   # coateddiffuse at or below this roughness becomes smooth plastic
+MAX_REFLECTANCE = 0.99          # radiosity-cl rejects reflectance >= 1 (it would create energy): clamp to this
+DEGENERATE_REL = 1e-6           # drop triangles with |cross| <= this * longest edge^2 (the loader drops at 1e-7)
 
 _COMPONENTS = {5126: np.float32, 5125: np.uint32, 5123: np.uint16, 5121: np.uint8}
 _WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}
@@ -159,7 +163,7 @@ def _spectrum(value, what: str):
     return value
 
 
-def _texture_or_rgb(name: str, value, textures: list[str], indent: str) -> list[str]:
+def _texture_or_rgb(name: str, value, textures: list[str], indent: str, notes: list[str]) -> list[str]:
     if isinstance(value, dict) and "texture" in value:
         tex = value["texture"]
         if not tex.get("file"):
@@ -168,7 +172,11 @@ def _texture_or_rgb(name: str, value, textures: list[str], indent: str) -> list[
         return [f'{indent}<texture type="bitmap" name="{name}">',
                 f'{indent}    <string name="filename" value="{tex["file"]}"/>',
                 f"{indent}</texture>"]
-    return [f'{indent}<rgb name="{name}" value="{_rgb(_spectrum(value, name))}"/>']
+    rgb = np.asarray(_spectrum(value, name), float)
+    if np.any(rgb >= 1.0):
+        notes.append(f"{name} ({_rgb(rgb)}) clamped to {MAX_REFLECTANCE:g} (reflectance must be < 1)")
+        rgb = np.minimum(rgb, MAX_REFLECTANCE)
+    return [f'{indent}<rgb name="{name}" value="{_rgb(rgb)}"/>']
 
 
 def _describe_value(value) -> str:
@@ -206,7 +214,7 @@ def map_material(bsdf_id: str, group: dict, override: dict | None = None) -> Map
             f"area emitter radiance ({_rgb(group['emission_L_rgb'])}), twosided diffuse 0"
     elif kind == "diffuse":
         refl = p.get("reflectance", 0.5)
-        inner = [f'{ind}<bsdf type="diffuse">'] + _texture_or_rgb("reflectance", refl, textures, ind + "    ") + \
+        inner = [f'{ind}<bsdf type="diffuse">'] + _texture_or_rgb("reflectance", refl, textures, ind + "    ", notes) + \
             [f"{ind}</bsdf>"]
         summary, mitsuba = f"diffuse reflectance {_describe_value(refl)}", "twosided diffuse"
     elif kind == "coateddiffuse":
@@ -216,7 +224,7 @@ def map_material(bsdf_id: str, group: dict, override: dict | None = None) -> Map
         for k in ("thickness", "albedo", "g", "maxdepth", "nsamples"):
             if k in p:
                 notes.append(f"coat parameter {k} = {p[k]} ignored")
-        body = _texture_or_rgb("diffuse_reflectance", refl, textures, ind + "    ")
+        body = _texture_or_rgb("diffuse_reflectance", refl, textures, ind + "    ", notes)
         if r <= SMOOTH_COAT_ROUGHNESS:
             inner = [f'{ind}<bsdf type="plastic">', f'{ind}    <float name="int_ior" value="{eta:g}"/>',
                      f'{ind}    <boolean name="nonlinear" value="true"/>'] + body + [f"{ind}</bsdf>"]
@@ -275,6 +283,16 @@ def orient_to_normals(positions: np.ndarray, faces: np.ndarray, normals: np.ndar
     return faces, int(flip.sum())
 
 
+def drop_degenerate(positions: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, int]:
+    """Remove zero-area (sliver) triangles so Mitsuba and radiosity-cl see the same triangle list."""
+    p = positions.astype(np.float64)
+    p0, p1, p2 = p[faces[:, 0]], p[faces[:, 1]], p[faces[:, 2]]
+    cross = np.linalg.norm(np.cross(p1 - p0, p2 - p0), axis=1)
+    l2 = np.max(np.stack([((p1 - p0) ** 2).sum(1), ((p2 - p1) ** 2).sum(1), ((p0 - p2) ** 2).sum(1)]), axis=0)
+    ok = cross > DEGENERATE_REL * l2
+    return faces[ok], int((~ok).sum())
+
+
 def safe_id(name: str) -> str:
     return "".join(c if c.isalnum() or c in "_-" else "_" for c in name)
 
@@ -302,10 +320,18 @@ def convert(src: Path, out: Path, *, title: str, header_comment: str, attributio
         bid = f"bsdf_{sid}"
         m = map_material(bid, group, overrides.get(name))
         mesh = meshes[name]
-        faces, flipped = orient_to_normals(mesh["positions"], mesh["faces"], mesh["normals"])
+        faces, dropped = drop_degenerate(mesh["positions"], mesh["faces"])
+        if dropped:
+            m.notes.append(f"{dropped} zero-area triangles dropped")
+        faces, flipped = orient_to_normals(mesh["positions"], faces, mesh["normals"])
         if flipped:
             m.notes.append(f"{flipped} of {len(faces)} triangles re-wound to agree with their vertex normals")
-        write_ply(mesh_dir / f"{sid}.ply", mesh["positions"], faces, mesh["normals"], mesh["uvs"],
+        used = np.unique(faces)          # drop vertices no triangle uses (readers such as trimesh drop them too)
+        remap = np.full(len(mesh["positions"]), -1, np.int64)
+        remap[used] = np.arange(len(used))
+        faces = remap[faces]
+        pick = (lambda a: None if a is None else a[used])
+        write_ply(mesh_dir / f"{sid}.ply", mesh["positions"][used], faces, pick(mesh["normals"]), pick(mesh["uvs"]),
                   comment=f"{out.name}: group {name}")
         used_textures += [t for t in m.textures if t not in used_textures]
         bsdf_lines += m.xml
