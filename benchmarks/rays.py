@@ -1,0 +1,251 @@
+#!/usr/bin/env python
+"""Ray-casting throughput: radiosity-cl's BVH kernels (PoCL) vs embreex, same rays, same run.
+
+Why: every stage of the engine is bound by ray casting (form factors: incoherent cosine rays;
+direct light: shadow rays; rendering: camera rays). This measures Mrays/s of the device kernels
+(``kernels/raycast.cl`` -> ``bvh.h``) and of embreex (Embree 2/3 via Python, batched, split over
+all cores in threads: it releases the GIL), prints both and their ratio, plus the BVH build time.
+
+Scenes: the Cornell box (``scenes/cornell_box/scene.xml``, else the shared OBJ via trimesh) and
+the bathroom (~592k triangles: ``scenes/bathroom/scene.xml``, else the shared ``scene.glb``).
+Ray sets (1M rays each by default):
+  camera   - pinhole rays through jittered pixel centres of the scene camera (closest hit)
+  shadow   - from the camera rays' hit points to random points on the emitters (any hit, tmax)
+  cosine   - from area-uniform random surface points, spawned with offset_ray, cosine-distributed
+             about the geometric normal, as form factors cast them (closest hit)
+Device rates come from the kernels' OpenCL profiling events (what an engine kernel would see);
+"api" rates time the whole numpy-in/numpy-out call (packing and copies included).
+
+    python benchmarks/rays.py [--rays 1000000] [--repeat 3] [--scenes cornell,bathroom] [--json out.json]
+"""
+from __future__ import annotations
+
+import argparse
+import concurrent.futures as cf
+import json
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+SHARED = ROOT.parent / "shared"
+sys.path.insert(0, str(ROOT))
+
+from radiosity_cl import Context  # noqa: E402
+from radiosity_cl.geometry import bvh as bvh_mod, raycast  # noqa: E402
+from radiosity_cl.scene.scene import Scene  # noqa: E402
+
+
+# {{{ scenes
+
+def load_scene(name):
+    import radiosity_cl
+    xml = ROOT / "scenes" / ("cornell_box" if name == "cornell" else name) / "scene.xml"
+    if xml.is_file():
+        import warnings
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return radiosity_cl.load_file(str(xml)), str(xml.relative_to(ROOT))
+    import trimesh
+    src = (SHARED / "scenes/cornell_original/CornellBox-Original.absidx.obj" if name == "cornell"
+           else SHARED / "scenes/bathroom/scene.glb")
+    sc = trimesh.load(str(src), process=False, force="scene")
+    meshes = sc.dump()
+    verts, faces, emit, off = [], [], [], 0
+    for m in meshes:
+        verts.append(np.asarray(m.vertices))
+        faces.append(np.asarray(m.faces) + off)
+        off += len(m.vertices)
+        nm = str(m.metadata.get("name", "")).lower()
+        emit.append(np.full(len(m.faces), "light" in nm and (name == "cornell" or "emitter" in nm)))
+    s = Scene.from_triangles(np.concatenate(verts), np.concatenate(faces), recentre=True)
+    s.__dict__["_bench_emitters"] = np.flatnonzero(np.concatenate(emit))
+    return s, str(src)
+
+
+def emitter_triangles(scene):
+    if "_bench_emitters" in scene.__dict__:
+        return scene.__dict__["_bench_emitters"]
+    em = scene.tri_emission().max(axis=1) > 0
+    return np.flatnonzero(em)
+
+# }}}
+
+
+# {{{ ray sets
+
+def sample_on_triangles(scene, tris, n, rng):
+    v = scene.vertices.astype(np.float64)
+    t = scene.triangles[tris]
+    area = 0.5 * np.linalg.norm(np.cross(v[t[:, 1]] - v[t[:, 0]], v[t[:, 2]] - v[t[:, 0]]), axis=1)
+    pick = rng.choice(len(tris), n, p=area / area.sum())
+    r1, r2 = rng.random(n), rng.random(n)
+    s = np.sqrt(r1)
+    tt = t[pick]
+    p = (1 - s)[:, None] * v[tt[:, 0]] + (s * (1 - r2))[:, None] * v[tt[:, 1]] + (s * r2)[:, None] * v[tt[:, 2]]
+    ng = np.cross(v[tt[:, 1]] - v[tt[:, 0]], v[tt[:, 2]] - v[tt[:, 0]])
+    ng /= np.linalg.norm(ng, axis=1, keepdims=True)
+    return p, ng, tris[pick]
+
+
+def cosine_about(n, rng):
+    m = len(n)
+    r1, r2 = rng.random(m), rng.random(m)
+    phi = 2 * np.pi * r1
+    x, y, z = np.sqrt(r2) * np.cos(phi), np.sqrt(r2) * np.sin(phi), np.sqrt(1 - r2)
+    a = np.where(np.abs(n[:, :1]) > 0.9, np.array([[0.0, 1, 0]]), np.array([[1.0, 0, 0]]))
+    t = np.cross(n, a)
+    t /= np.linalg.norm(t, axis=1, keepdims=True)
+    b = np.cross(n, t)
+    return x[:, None] * t + y[:, None] * b + z[:, None] * n
+
+
+def make_rays(ctx, scene, n, rng):
+    valid = np.flatnonzero(scene.tri_areas() > 0)
+    cam = scene.camera
+    if cam is not None:
+        side = int(np.sqrt(n))
+        px = (np.arange(n) % side + rng.random(n)) * cam.width / side
+        py = (np.arange(n) // side % side + rng.random(n)) * cam.height / side
+        o, d = cam.generate_ray(px, py)
+        o = np.broadcast_to(o, d.shape)
+    else:   # look at the scene from the front
+        lo, hi = scene.bounds()
+        c = (lo + hi) / 2
+        o = np.broadcast_to(c + np.array([0, 0, 2.5 * (hi - lo).max()]), (n, 3))
+        tgt = c + (rng.random((n, 3)) - 0.5) * (hi - lo)
+        d = tgt - o
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+    camera = (o.astype(np.float32), d.astype(np.float32))
+    hit = raycast.intersect(ctx, scene, *camera)
+    # shadow rays from camera hits to the emitters (or to random surface points when there are none)
+    h = hit["prim"] >= 0
+    idx = np.flatnonzero(h)
+    idx = idx[rng.integers(0, len(idx), n)]
+    p = camera[0][idx].astype(np.float64) + camera[1][idx] * hit["t"][idx, None]
+    ng = scene.tri_normals()[hit["prim"][idx]].astype(np.float64)
+    ng = np.where(((ng * camera[1][idx]).sum(1) > 0)[:, None], -ng, ng)   # towards the camera side
+    so = raycast.offset_points(ctx, p.astype(np.float32), ng.astype(np.float32))
+    em = emitter_triangles(scene)
+    tp, _, _ = sample_on_triangles(scene, em if len(em) else valid, n, rng)
+    sd = (tp - so).astype(np.float32)
+    shadow = (so, sd, np.full(n, 1 - 1e-3, np.float32))
+    # cosine rays from surface points
+    cp, cn, _ = sample_on_triangles(scene, valid, n, rng)
+    co = raycast.offset_points(ctx, cp.astype(np.float32), cn.astype(np.float32))
+    cd = cosine_about(cn, rng).astype(np.float32)
+    return {"camera": camera, "shadow": shadow, "cosine": (co, cd)}
+
+# }}}
+
+
+# {{{ runners
+
+def run_device(ctx, scene, rays, kind):
+    ctx.launcher.clear()
+    t0 = time.perf_counter()
+    if kind == "shadow":
+        raycast.occluded(ctx, scene, rays[0], rays[1], rays[2])
+        name = "occluded_rays"
+    else:
+        raycast.intersect(ctx, scene, rays[0], rays[1])
+        name = "intersect_rays"
+    wall = time.perf_counter() - t0
+    recs = [r for r in ctx.launcher.records if r.name == name]
+    return sum(r.seconds() for r in recs), wall
+
+
+def embree_scene(scene):
+    from embreex import rtcore_scene, mesh_construction
+    es = rtcore_scene.EmbreeScene()
+    mesh_construction.TriangleMesh(es, scene.vertices.astype(np.float32), scene.triangles.astype(np.int32))
+    return es
+
+
+def run_embree(es, rays, kind, pool, threads):
+    n = len(rays[0])
+    bounds = np.linspace(0, n, threads * 4 + 1).astype(int)
+
+    def work(i):
+        s, e = bounds[i], bounds[i + 1]
+        if kind == "shadow":
+            return es.run(rays[0][s:e], rays[1][s:e], dists=rays[2][s:e].copy(), query="OCCLUDED")
+        return es.run(rays[0][s:e], rays[1][s:e], output=True)
+
+    t0 = time.perf_counter()
+    list(pool.map(work, range(len(bounds) - 1)))
+    return time.perf_counter() - t0
+
+# }}}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--rays", type=int, default=1 << 20)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--scenes", default="cornell,bathroom")
+    ap.add_argument("--device", default=None)
+    ap.add_argument("--threads", type=int, default=os.cpu_count())
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args(argv)
+    rng = np.random.default_rng(1)
+    ctx = Context(args.device)
+    dev = ctx.devices[0]
+    info = dict(date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), machine=platform.processor() or platform.machine(),
+                cpu=_cpu_name(), cores=os.cpu_count(), device=f"{dev.platform.name} / {dev.name.strip()}",
+                rays=args.rays, repeat=args.repeat, threads=args.threads)
+    print(f"# rays benchmark {info['date']}: {info['cpu']} ({info['cores']} cores), device {info['device']}, "
+          f"{args.rays} rays per set, best of {args.repeat}, embreex on {args.threads} threads")
+    results = []
+    pool = cf.ThreadPoolExecutor(args.threads)
+    for name in args.scenes.split(","):
+        t0 = time.perf_counter()
+        scene, src = load_scene(name)
+        t_load = time.perf_counter() - t0
+        wide = bvh_mod.build(scene.vertices, scene.triangles, scene.vertices_close)   # timed build
+        t0 = time.perf_counter()
+        es = embree_scene(scene)
+        es.run(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32))   # embree builds lazily
+        t_embree_build = time.perf_counter() - t0
+        dbvh = raycast.device_bvh(ctx, scene)
+        print(f"\n## {name}: {len(scene.triangles)} triangles from {src} (load {t_load:.2f} s)")
+        print(f"BVH build {wide.build_seconds:.2f} s ({len(wide.nodes)} wide nodes, {len(wide.packets)} packets, "
+              f"depth {wide.depth}, {dbvh.nbytes / 2**20:.1f} MiB); embreex build {t_embree_build:.2f} s")
+        rays = make_rays(ctx, scene, args.rays, rng)
+        print(f"{'rays':<8} {'PoCL Mrays/s':>12} {'(api)':>8} {'embreex':>9} {'ratio':>6}")
+        for kind in ("camera", "shadow", "cosine"):
+            r = rays[kind]
+            run_device(ctx, scene, r, kind)          # warm-up (program build, first touch)
+            dev_s, api_s = zip(*[run_device(ctx, scene, r, kind) for _ in range(args.repeat)])
+            run_embree(es, r, kind, pool, args.threads)
+            emb_s = [run_embree(es, r, kind, pool, args.threads) for _ in range(args.repeat)]
+            n = len(r[0])
+            row = dict(scene=name, triangles=int(len(scene.triangles)), rays=kind, n=n,
+                       device_mrays=n / min(dev_s) / 1e6, api_mrays=n / min(api_s) / 1e6,
+                       embreex_mrays=n / min(emb_s) / 1e6, bvh_build_s=wide.build_seconds,
+                       embreex_build_s=t_embree_build)
+            row["ratio"] = row["device_mrays"] / row["embreex_mrays"]
+            results.append(row)
+            print(f"{kind:<8} {row['device_mrays']:>12.2f} {row['api_mrays']:>8.2f} {row['embreex_mrays']:>9.2f} "
+                  f"{row['ratio']:>5.2f}x", flush=True)
+    if args.json:
+        Path(args.json).write_text(json.dumps(dict(info=info, results=results), indent=1))
+    return 0
+
+
+def _cpu_name():
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
