@@ -27,6 +27,12 @@ def _int_list(text: str, what: str) -> list[int]:
     return vals
 
 
+def _rays_per_element(text):
+    if str(text).lower() == "auto":
+        return None
+    return _int_list(text, "rays-per-element")[0]
+
+
 def add_arguments(p):
     from ..cli import add_define_argument, add_device_argument
     p.add_argument("scenes", nargs="*", metavar="SCENE",
@@ -42,7 +48,12 @@ def add_arguments(p):
     p.add_argument("--width", type=int, default=64)
     p.add_argument("--height", type=int, default=64)
     p.add_argument("--shadow-rays", type=int, default=1)
-    p.add_argument("--rays-per-element", type=int, default=None, help="form-factor rays per element (engine default)")
+    p.add_argument("--rays-per-element", default="256",
+                   help="form-factor rays per element (default 256: fixed work); 'auto' lets the engine pick "
+                        "by a pilot pass")
+    p.add_argument("--iterations", type=int, default=None,
+                   help="fixed Jacobi sweeps (default: sweep to the solver's tolerance, the same work for the "
+                        "same scene and seed)")
     p.add_argument("--solver", default="jacobi")
     p.add_argument("--repeat", type=int, default=1,
                    help="repeats of every configuration, seeds SEED..SEED+N-1: their spread is the noise "
@@ -96,7 +107,7 @@ def config_from_args(args):
     cfg = BenchConfig(
         scenes=scenes, methods=methods, spp=_int_list(args.spp, "spp"), elements=_int_list(args.elements, "elements"),
         devices=devices, width=args.width, height=args.height, shadow_rays=args.shadow_rays,
-        rays_per_element=args.rays_per_element, solver=args.solver, repeat=args.repeat, seed=args.seed,
+        rays_per_element=_rays_per_element(args.rays_per_element), iterations=args.iterations, solver=args.solver, repeat=args.repeat, seed=args.seed,
         mitsuba_spp=[] if args.no_mitsuba else _int_list(args.mitsuba_spp, "mitsuba-spp"),
         reference_spp=args.reference_spp, reference=args.reference, defines=parse_defines(args.define),
         warmup=not args.no_warmup, flip=not args.no_flip)

@@ -49,7 +49,9 @@ def aggregate(rows) -> list[dict]:
             memory=max((r["memory"]["device_bytes_peak"] or 0 for r in group), default=0) or None,
             elements_actual=r0.get("elements_actual"),
         ))
-    out.sort(key=lambda a: (a["scene"], a["device"], a["method"], a["elements"] or 0, a["spp"]))
+    order = {m: i for i, m in enumerate(("direct", "two-pass", "rushmeier", "reichert", "path", "mitsuba-path"))}
+    out.sort(key=lambda a: (a["scene"], a["device"], order.get(a["method"], 99), a["method"], a["elements"] or 0,
+                            a["spp"]))
     return out
 
 

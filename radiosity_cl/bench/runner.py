@@ -8,8 +8,9 @@ so tests can inject a stand-in, and so the runner does not care which module own
 
 Order of work (per device configuration, per scene):
 1. load the scene (timed: ``seconds.load``) and find its reference image;
-2. warm-up: one untimed solve and one render per method at the smallest setting, whose
-   cold kernel builds are the rows' ``seconds.build`` (builds are not part of ``total``);
+2. warm-up: one untimed solve (smallest element count) and one untimed render per method and
+   spp level, whose cold kernel builds are the rows' ``seconds.build`` (builds are not part of
+   ``total``; drivers such as PoCL also compile per launch size, so every size is warmed);
 3. for each repeat r (seed = base seed + r): one solve per element count, shared by every
    radiosity-based method and spp of that repeat (its seconds are charged to each row that
    uses it), then one render per method x spp (x element count for radiosity methods).
@@ -50,11 +51,12 @@ class BenchConfig:
     width: int = 64
     height: int = 64
     shadow_rays: int = 1
-    rays_per_element: int | None = None
+    rays_per_element: int | None = 256  # fixed work: None lets the engine pick K by a pilot pass
     solver: str = "jacobi"
     repeat: int = 1
     seed: int = 0
     mitsuba_spp: list[int] = dataclasses.field(default_factory=lambda: [1, 4, 16, 64])
+    iterations: int | None = None    # fixed Jacobi sweeps (default: the solver's tolerance)
     reference_spp: int = 1024
     reference: str | None = None     # an explicit reference EXR (one scene only)
     defines: dict = dataclasses.field(default_factory=dict)
@@ -70,9 +72,17 @@ class BenchConfig:
 class Engine:
     """The real engine. A stand-in for tests implements the same methods."""
 
+    #: One Context per device spec for the process: program builds stay cached across runs, and a
+    #: PoCL context is never released while LLVM still holds IR of another (PoCL aborts the process).
+    _contexts: dict = {}
+
     def context(self, spec: str):
         from ..context import Context
-        return Context(spec)
+        if spec not in Engine._contexts:
+            Engine._contexts[spec] = Context(spec)
+        ctx = Engine._contexts[spec]
+        ctx.launcher.clear()
+        return ctx
 
     def describe(self, ctx, spec: str) -> dict:
         from ..device.devices import describe
@@ -86,15 +96,26 @@ class Engine:
         import radiosity_cl
         return radiosity_cl.load_file(path, width=width, height=height, spp=spp, **defines)
 
-    def solve(self, ctx, scene, elements, rays_per_element, solver, seed):
+    def solve(self, ctx, scene, elements, rays_per_element, solver, seed, iterations=None):
         from ..radiosity import api
-        return api.solve(ctx, scene, elements=elements, rays_per_element=rays_per_element, solver=solver, seed=seed)
+        kw = {}
+        if iterations:  # fixed sweep count: tolerance 0 never stops early
+            kw.update(tol=0.0, max_iterations=int(iterations))
+        return api.solve(ctx, scene, elements=elements, rays_per_element=rays_per_element, solver=solver, seed=seed,
+                         **kw)
 
     def render(self, ctx, scene, method, spp, shadow_rays, width, height, solution, elements, seed):
+        """The image, and what the renderer reports about itself (rays traced, its buffer bytes)."""
         from ..render import api
-        image, _aovs = api.render(ctx, scene, method=method, spp=spp, shadow_rays=shadow_rays, width=width,
-                                  height=height, solution=solution, elements=elements, seed=seed)
-        return image
+        image, aovs = api.render(ctx, scene, method=method, spp=spp, shadow_rays=shadow_rays, width=width,
+                                 height=height, solution=solution, elements=elements, seed=seed, info=True)
+        info = aovs.get("_info")
+        if info is None:
+            return image
+        if getattr(info, "partial", False):
+            from ..errors import RadiosityError
+            raise RadiosityError(f"{method}: the render stopped after {info.spp_done} of {spp} spp")
+        return image, dict(rays=int(info.rays), device_bytes=int(info.device_bytes))
 
 
 def engine_available() -> tuple[bool, str]:
@@ -230,23 +251,27 @@ class Span:
         return False
 
 
-_STAT_PHASES = {"bvh": "bvh", "bvh_build": "bvh", "meshing": "meshing", "mesh": "meshing",
-                "form_factors": "form_factors", "formfactors": "form_factors", "solve": "solve", "jacobi": "solve"}
+#: ``solution.stats["timings"]`` keys of the radiosity pass -> benchmark phase (summed per phase).
+#: ``pilot`` (the pass that picks rays per element when none is given) counts as form factors.
+_STAT_PHASES = {"bvh": "bvh", "bvh_build": "bvh", "bvh_upload": "bvh", "meshing": "meshing", "mesh": "meshing",
+                "form_factors": "form_factors", "formfactors": "form_factors", "form_factor_trace": "form_factors",
+                "form_factor_assembly": "form_factors", "pilot": "form_factors",
+                "solve": "solve", "jacobi": "solve", "gather": "solve"}
 
 
 def stats_phases(stats) -> dict[str, float]:
-    """Phase seconds an engine reports in ``solution.stats`` (keys like 'meshing_s' or {'seconds': {...}})."""
+    """Phase seconds the radiosity pass reports in ``solution.stats['timings']`` (or 'seconds')."""
     if not isinstance(stats, dict):
         return {}
-    src = stats.get("seconds") if isinstance(stats.get("seconds"), dict) else stats
-    out = {}
+    src = next((stats[k] for k in ("timings", "seconds") if isinstance(stats.get(k), dict)), stats)
+    out: dict[str, float] = {}
     for key, val in src.items():
         k = str(key).lower()
         for suffix in ("_seconds", "_s", "_time"):
             if k.endswith(suffix):
                 k = k[: -len(suffix)]
         if k in _STAT_PHASES and isinstance(val, (int, float)) and not isinstance(val, bool):
-            out[_STAT_PHASES[k]] = float(val)
+            out[_STAT_PHASES[k]] = out.get(_STAT_PHASES[k], 0.0) + float(val)
     return out
 
 
@@ -396,14 +421,18 @@ def _bench_scene(config, engine, ctx, device, scene_path, ref: Reference, versio
             if uses_solution:
                 with Span(ctx, "solve") as s:
                     warm_solution = engine.solve(ctx, scene, min(config.elements), config.rays_per_element,
-                                                 config.solver, config.seed)
+                                                 config.solver, config.seed, config.iterations)
                 solve_build = s.build
             for m in methods:
-                with Span(ctx, "render") as s:
-                    engine.render(ctx, scene, m, min(config.spp), config.shadow_rays, config.width, config.height,
-                                  warm_solution if m in RADIOSITY_METHODS else None,
-                                  min(config.elements) if m in RADIOSITY_METHODS else None, config.seed)
-                build[m] = s.build + (solve_build if m in RADIOSITY_METHODS else 0.0)
+                build[m] = solve_build if m in RADIOSITY_METHODS else 0.0
+                # every spp level: a launch of a new global size may be compiled anew by the driver
+                # (PoCL specialises per work-group size), which must not land in a timed row
+                for spp in config.spp:
+                    with Span(ctx, "render") as s:
+                        engine.render(ctx, scene, m, spp, config.shadow_rays, config.width, config.height,
+                                      warm_solution if m in RADIOSITY_METHODS else None,
+                                      min(config.elements) if m in RADIOSITY_METHODS else None, config.seed)
+                    build[m] += s.build
             del warm_solution
 
         rows = []
@@ -415,10 +444,14 @@ def _bench_scene(config, engine, ctx, device, scene_path, ref: Reference, versio
                     _progress(f"{name}: solve, {n} elements, seed {seed}", quiet)
                     tracker.reset_peak()
                     with Span(ctx, "solve") as s:
-                        sol = engine.solve(ctx, scene, n, config.rays_per_element, config.solver, seed)
+                        sol = engine.solve(ctx, scene, n, config.rays_per_element, config.solver, seed,
+                                           config.iterations)
                     stats = _solution_stats(sol)
                     phases = dict(s.phases)
-                    phases.update(stats_phases(stats))
+                    reported = stats_phases(stats)
+                    if reported:  # the pass's own timings replace the guess from record names
+                        for p in ("bvh", "meshing", "form_factors", "solve"):
+                            phases[p] = reported.get(p, 0.0)
                     solutions[n] = dict(solution=sol, span=s, phases=phases, stats=stats, peak=tracker.peak)
             for m in methods:
                 for n in (config.elements if m in RADIOSITY_METHODS else [None]):
@@ -428,8 +461,11 @@ def _bench_scene(config, engine, ctx, device, scene_path, ref: Reference, versio
                         with Span(ctx, "render") as s:
                             image = engine.render(ctx, scene, m, spp, config.shadow_rays, config.width, config.height,
                                                   solved["solution"] if solved else None, n, seed)
+                        image, extra = image if isinstance(image, tuple) else (image, {})
+                        if extra.get("rays") and not s.rays:  # rays the renderer counted itself
+                            s.rays, s.ray_seconds = int(extra["rays"]), s.phases["render"]
                         rows.append(_row(config, version, device, scene_info, m, spp, n, seed, rep, s, solved,
-                                         image, ref, load_seconds, build[m], tracker))
+                                         image, ref, load_seconds, build[m], tracker, extra))
                         e = rows[-1]["error"]["relmse"]
                         _progress(f"{name} {m} spp={spp}" + (f" elements={n}" if n else "") +
                                   f": {rows[-1]['seconds']['total']:.3f} s, relMSE "
@@ -439,7 +475,7 @@ def _bench_scene(config, engine, ctx, device, scene_path, ref: Reference, versio
 
 
 def _row(config, version, device, scene_info, method, spp, elements, seed, rep, span, solved, image, ref,
-         load_seconds, build_seconds, tracker) -> dict:
+         load_seconds, build_seconds, tracker, extra=None) -> dict:
     seconds = {p: 0.0 for p in PHASES}
     for p, v in span.phases.items():
         seconds[p] += v
@@ -462,6 +498,10 @@ def _row(config, version, device, scene_info, method, spp, elements, seed, rep, 
     engine_peak = _engine_memory(engine_stats)
     memory = (dict(device_bytes_peak=engine_peak, source="engine (solution.stats)") if engine_peak is not None
               else dict(device_bytes_peak=int(peak) if tracker._orig is not None or peak else None, source=tracker.source))
+    if extra and extra.get("device_bytes") is not None:
+        memory["render_reported_bytes"] = int(extra["device_bytes"])  # the renderer's own count of its buffers
+    if engine_stats.get("memory", {}).get("total_bytes") if isinstance(engine_stats.get("memory"), dict) else None:
+        memory["solution_reported_bytes"] = int(engine_stats["memory"]["total_bytes"])  # F + mesh + solution arrays
     image = np.asarray(image, dtype=np.float32)
     if image.shape != ref.mean.shape:
         from ..errors import RadiosityError

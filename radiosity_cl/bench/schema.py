@@ -50,7 +50,7 @@ ROW_SCHEMA = _obj({
     "seconds": _obj({p: _num0 for p in PHASES}),
     "rays": {"type": "integer", "minimum": 0},
     "rays_per_s": _opt_num0,
-    "memory": _obj({"device_bytes_peak": _opt_int0, "source": _str}),
+    "memory": _obj({"device_bytes_peak": _opt_int0, "source": _str}, extra=True),
     "error": _obj({"relmse": _opt_num0, "mare": _opt_num0, "flip": _opt_num0, "nonfinite": _num0,
                    "reference_floor": _opt_num0}),
     "reference": _obj({"source": _str, "path": {"type": ["string", "null"]}, "spp": _opt_int0}, extra=True),

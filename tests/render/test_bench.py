@@ -74,7 +74,7 @@ class StandInEngine:
         time.sleep(self.sleep * self.slow * units)
         ctx.launcher.records.append(LaunchRecord(name, None, (), rays, time.perf_counter() - t0))
 
-    def solve(self, ctx, scene, elements, rays_per_element, solver, seed):
+    def solve(self, ctx, scene, elements, rays_per_element, solver, seed, iterations=None):
         self.calls.append(("solve", elements, seed))
         self._work(ctx, "[host] meshing")
         self._work(ctx, "formfactor_rays", elements / 256, rays=elements * 100)
@@ -92,7 +92,7 @@ class StandInEngine:
         img = mean + rng.normal(0, 0.2 / np.sqrt(spp), mean.shape)
         if elements:
             img = img + self.bias / np.sqrt(elements)
-        return img.astype(np.float32)
+        return img.astype(np.float32), dict(device_bytes=4096)
 
 
 def _config(**kw):
@@ -141,10 +141,12 @@ def test_phases_and_rays_are_attributed(standin_doc):
     assert tp["rays_per_s"] > 0
     assert tp["elements_actual"] == tp["params"]["elements"]
     # the engine reported its memory: that figure wins over the buffer accounting
-    assert tp["memory"] == dict(device_bytes_peak=tp["params"]["elements"] * 1000, source="engine (solution.stats)")
+    assert tp["memory"]["device_bytes_peak"] == tp["params"]["elements"] * 1000
+    assert tp["memory"]["source"] == "engine (solution.stats)"
     direct = [r for r in standin_doc["rows"] if r["method"] == "direct"][0]
     assert direct["seconds"]["solve"] == 0 and direct["seconds"]["render"] > 0
     assert direct["memory"]["source"].startswith("pyopencl.Buffer accounting")
+    assert direct["memory"]["render_reported_bytes"] == 4096
 
 
 def test_errors_follow_the_stand_in_noise(standin_doc):
@@ -164,6 +166,35 @@ def test_solution_is_shared_across_methods_and_spp():
               reference_fn=lambda c, p: REF, peer=False)
     solves = [c for c in eng.calls if c[0] == "solve"]
     assert solves == [("solve", 16, 0), ("solve", 16, 0), ("solve", 64, 0)]  # warm-up, then one per count
+
+
+def test_solve_timings_map_to_phases():
+    from radiosity_cl.bench.runner import stats_phases
+    timings = dict(meshing=0.1, bvh_upload=0.2, pilot=0.3, form_factor_trace=0.4, form_factor_assembly=0.5,
+                   solve=0.6, gather=0.7, total=9.0)
+    got = stats_phases({"timings": timings, "n_elements": 5})
+    assert got == pytest.approx(dict(meshing=0.1, bvh=0.2, form_factors=1.2, solve=1.3))
+
+
+def test_buffer_accounting_counts_live_and_peak_bytes():
+    cl = pytest.importorskip("pyopencl")
+    from radiosity_cl.bench.runner import BufferTracker
+    from radiosity_cl.device.devices import discover
+    if not discover():
+        pytest.skip("no OpenCL device")
+    ctx = cl.Context([discover()[0]])
+    with BufferTracker() as t:
+        a = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, 1000)
+        b = cl.Buffer(ctx, cl.mem_flags.READ_WRITE, 3000)
+        assert (t.live, t.peak) == (4000, 4000) and isinstance(a, cl.Buffer)
+        del b
+        import gc
+        gc.collect()
+        assert (t.live, t.peak) == (1000, 4000)
+        t.reset_peak()
+        assert t.peak == 1000
+        del a
+    assert cl.Buffer is not type(None) and cl.Buffer.__name__ == "Buffer" and not hasattr(t, "_orig") or t._orig is None
 
 
 def test_phase_names():
