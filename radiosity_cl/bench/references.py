@@ -84,7 +84,8 @@ def _variance_from(chans: dict, exr_path: Path, meta: dict) -> np.ndarray | None
     for key in ("variance.RGB", "var.RGB", "variance", "var"):
         if key in chans and chans[key].ndim == 3 and chans[key].shape[-1] == 3:
             return chans[key]
-    names = [meta.get("variance")] if isinstance(meta.get("variance"), str) else []
+    files = meta.get("files") if isinstance(meta.get("files"), dict) else {}
+    names = [files["variance_of_mean"]] if isinstance(files.get("variance_of_mean"), str) else []
     names += [exr_path.stem + "_var.exr", exr_path.stem + ".var.exr", exr_path.stem + "_variance.exr"]
     for name in names:
         cand = exr_path.parent / name
@@ -97,8 +98,15 @@ def _variance_from(chans: dict, exr_path: Path, meta: dict) -> np.ndarray | None
 # }}}
 
 
-def find_reference_file(scene_path, width: int, height: int, dirs=SEARCH_DIRS) -> Reference | None:
-    """The highest-spp reference EXR in *dirs* for this scene at exactly width x height."""
+def find_reference_file(scene_path, width: int, height: int, dirs=None, max_depth: int = -1) -> Reference | None:
+    """The highest-spp reference EXR in *dirs* for this scene at exactly width x height.
+
+    The metadata JSON (``benchmarks/make_references.py``'s format: scene, width, height, spp per run,
+    runs, max_depth, files) must not say another max_depth than *max_depth* (-1: full transport), so
+    a direct-lighting-only reference is never taken for the full one.
+    """
+    if dirs is None:
+        dirs = SEARCH_DIRS + (Path(os.environ.get("RADIOSITY_CL_REFERENCES") or cache_root()),)
     name = scene_name(scene_path)
     best = None
     for d in dirs:
@@ -121,6 +129,8 @@ def find_reference_file(scene_path, width: int, height: int, dirs=SEARCH_DIRS) -
                 continue
             if "width" in meta and "height" in meta and (int(meta["width"]), int(meta["height"])) != (width, height):
                 continue
+            if meta.get("max_depth") is not None and int(meta["max_depth"]) != int(max_depth):
+                continue
             try:
                 chans = read_exr(exr)
             except Exception as exc:  # a broken file must not stop the benchmark; say so
@@ -130,7 +140,7 @@ def find_reference_file(scene_path, width: int, height: int, dirs=SEARCH_DIRS) -
             if rgb is None or rgb.shape != (height, width, 3):
                 continue
             spp = meta.get("spp")
-            spp = int(spp) if isinstance(spp, (int, float)) else None
+            spp = int(spp) * int(meta.get("runs", 1)) if isinstance(spp, (int, float)) else None
             if best is None or (spp or 0) > (best.spp or 0):
                 best = Reference(rgb, _variance_from(chans, exr, meta), "file", str(exr), spp)
     return best

@@ -125,6 +125,8 @@ def write_plots(doc: dict, outdir) -> list[Path]:
             ax.axhline(min(floors), color="0.6", lw=0.8, ls=":", label="reference noise floor")
         ax.set_xscale("log")
         ax.set_yscale("log")
+        from matplotlib.ticker import NullFormatter
+        ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set_xlabel("wall time per image, seconds (solve + render; builds excluded)")
         ax.set_ylabel("relMSE against reference")
         ax.set_title(f"{scene} on {dev_name}\n(labels: spp)", fontsize=9)

@@ -350,7 +350,8 @@ def get_reference(config: BenchConfig, scene_path: str, quiet=True) -> Reference
         from .references import read_exr
         chans = read_exr(config.reference)
         return Reference(chans["RGB"], None, "given", str(config.reference), None)
-    ref = find_reference_file(scene_path, config.width, config.height)
+    ref = find_reference_file(scene_path, config.width, config.height,
+                              max_depth=int(config.defines.get("max_depth", -1)))
     if ref is None:
         _progress(f"no reference file for {scene_name(scene_path)} at {config.width}x{config.height}: "
                   f"rendering one with Mitsuba ({config.reference_spp} spp, cached)", quiet)

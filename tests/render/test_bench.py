@@ -393,3 +393,37 @@ def test_real_engine_tiny_cornell_bench(tmp_path, monkeypatch):
     assert (out / "summary.md").is_file() and list((out / "plots").glob("error_vs_time_*.png"))
 
 # }}}
+
+
+# {{{ references
+
+def _write_reference(folder, name, mean, var, **meta):
+    import OpenEXR
+    hdr = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    OpenEXR.File(hdr, {"RGB": mean.astype(np.float32)}).write(str(folder / f"{name}.exr"))
+    OpenEXR.File(hdr, {"RGB": var.astype(np.float32)}).write(str(folder / f"{name}.var.exr"))
+    meta.update(files={"mean": f"{name}.exr", "variance_of_mean": f"{name}.var.exr"})
+    (folder / f"{name}.json").write_text(json.dumps(meta))
+
+
+def test_reference_files_are_matched_by_scene_size_and_depth(tmp_path):
+    from radiosity_cl.bench.references import find_reference_file
+    full, direct, other = np.full((H, W, 3), 0.5), np.full((H, W, 3), 0.25), np.full((H, W, 3), 0.9)
+    var = np.full((H, W, 3), 1e-4)
+    _write_reference(tmp_path, "cornell_box_full", full, var, scene="scenes/cornell_box/scene.xml", width=W,
+                     height=H, spp=64, runs=4, max_depth=-1)
+    # more samples, but direct lighting only: must never be taken for the full reference
+    _write_reference(tmp_path, "cornell_box_direct", direct, var, scene="scenes/cornell_box/scene.xml", width=W,
+                     height=H, spp=1024, runs=16, max_depth=2)
+    _write_reference(tmp_path, "cornell_box_big", other, var, scene="scenes/cornell_box/scene.xml", width=2 * W,
+                     height=2 * H, spp=4096, runs=16, max_depth=-1)
+    _write_reference(tmp_path, "glossy", other, var, scene="scenes/cornell_glossy/scene.xml", width=W, height=H,
+                     spp=4096, runs=16, max_depth=-1)
+    ref = find_reference_file(CORNELL, W, H, dirs=[tmp_path])
+    assert ref.spp == 256 and ref.source == "file" and ref.path.endswith("cornell_box_full.exr")
+    np.testing.assert_array_equal(ref.mean, full.astype(np.float32))
+    np.testing.assert_array_equal(ref.variance, var.astype(np.float32))
+    assert find_reference_file(CORNELL, W, H, dirs=[tmp_path], max_depth=2).path.endswith("cornell_box_direct.exr")
+    assert find_reference_file(CORNELL, W + 1, H, dirs=[tmp_path]) is None
+
+# }}}
