@@ -244,6 +244,7 @@ class Builder:
         self.path = str(path) if path is not None else "<dict>"
         self.base_dir = Path(base_dir)
         self.ids: dict[str, dict] = {}
+        self.id_of: dict[int, str] = {}      # id(plugin dict) -> its id (an 'id' entry or its top-level key)
         self.bsdfs: list[BSDF] = []
         self.bsdf_of: dict[int, int] = {}
         self.textures: list[Texture] = []
@@ -284,6 +285,7 @@ class Builder:
             if oid is None and top and not key.startswith("_"):
                 oid = key
             if oid is not None:
+                self.id_of[id(v)] = oid
                 if not isinstance(oid, str):
                     raise SceneError(self.path, f"id {oid!r} must be a string")
                 if oid in self.ids and self.ids[oid] is not v:
@@ -351,6 +353,7 @@ class Builder:
     def texture_index(self, d) -> int:
         if id(d) in self.texture_of:
             return self.texture_of[id(d)]
+        self.class_of(d)
         p = _Params(self, d, "texture")
         path = self.file_path(p, "filename")
         filter_type = p.string("filter_type", "bilinear", ("bilinear", "nearest"))
@@ -386,7 +389,7 @@ class Builder:
     def make_bsdf(self, d) -> BSDF:
         p = _Params(self, d, "bsdf")
         t = p.type
-        b = BSDF(t, id=d.get("id") or "")
+        b = BSDF(t, id=self.id_of.get(id(d), ""))
         if t == "twosided":
             kids = p.children(("bsdf",))
             p.finish()
@@ -398,7 +401,7 @@ class Builder:
                 raise p.err("twosided cannot wrap another twosided")
             b = self.make_bsdf(inner)
             b.twosided = True
-            b.id = d.get("id") or b.id
+            b.id = self.id_of.get(id(d)) or b.id
             return b
         if t == "diffuse":
             b.reflectance, b.texture = self.reflectance(p, "reflectance", 0.5)
@@ -530,7 +533,7 @@ class Builder:
                 ok = np.isfinite(arr).all() and np.isfinite(arr.astype(np.float32)).all()
             if not ok:
                 raise p.err(f"vertex positions are not finite in float32 after {what}", what)
-        shape = Shape(d.get("id") or "", t, bsdf, 0, 0, emission=emission, source=source, moving=close is not None)
+        shape = Shape(self.id_of.get(id(d), ""), t, bsdf, 0, 0, emission=emission, source=source, moving=close is not None)
         self.pieces.append((shape, v, tri, normals if local.smooth or t in ("rectangle", "cube", "disk") else None,
                             local.uvs, quads, vclose, local.smooth and normals is not None))
 

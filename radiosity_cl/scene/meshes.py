@@ -238,10 +238,12 @@ def load_obj(path: Path, flip_tex_coords: bool = True) -> LocalMesh:
     K = np.array(list(keys), np.int64).reshape(-1, 3)
     V = P[K[:, 0]]
     uvs = None
-    if len(T) and np.all(K[:, 1] >= 0):
-        uvs = T[K[:, 1]].copy()
+    if len(T) and np.any(K[:, 1] >= 0):        # corners without a vt get uv (0, 0)
+        has = K[:, 1] >= 0
+        uvs = np.zeros((len(K), 2))
+        uvs[has] = T[K[has, 1]]
         if flip_tex_coords:
-            uvs[:, 1] = 1 - uvs[:, 1]
+            uvs[has, 1] = 1 - uvs[has, 1]
     normals = N[K[:, 2]] if len(N) and np.all(K[:, 2] >= 0) else None
     return LocalMesh(V, np.array(tris, np.int64).reshape(-1, 3), normals, uvs, None, smooth=True)
 

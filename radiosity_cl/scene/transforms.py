@@ -105,7 +105,11 @@ def apply_points(m: np.ndarray, p: np.ndarray) -> np.ndarray:
 
 def apply_normals(m: np.ndarray, n: np.ndarray) -> np.ndarray:
     """Transform (N, 3) normals by the inverse transpose of the linear part, renormalised."""
-    inv_t = np.linalg.inv(m[:3, :3]).T
+    a = m[:3, :3]
+    # cofactor matrix = det(A) * inverse(A)^T, defined for singular A too; keep the inverse-transpose's sign
+    cof = np.stack([np.cross(a[:, 1], a[:, 2]), np.cross(a[:, 2], a[:, 0]), np.cross(a[:, 0], a[:, 1])], axis=1)
+    det = np.linalg.det(a)
+    inv_t = cof * (-1.0 if det < 0 else 1.0)
     out = np.asarray(n, np.float64) @ inv_t.T
     length = np.linalg.norm(out, axis=1, keepdims=True)
     return np.divide(out, length, out=np.zeros_like(out), where=length > 0)
