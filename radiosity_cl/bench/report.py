@@ -181,10 +181,13 @@ def summary_markdown(doc: dict, plots=(), plot_dir_rel: str = "") -> str:
     for spec, d in devices.items():
         lines.append(f"| `{spec}` | {d['name']} | {d['platform']} | {d['driver']} | {d.get('compute_units')} | "
                      f"{d.get('sub_devices')} |")
-    lines += ["", f"Settings: {cfg.get('width')}x{cfg.get('height')} pixels, spp {cfg.get('spp')}, "
+    overrides = "".join(f" ({m}: {v})" for m, v in (cfg.get("method_spp") or {}).items())
+    seed0, reps = cfg.get("seed") or 0, cfg.get("repeat") or 1
+    lines += ["", f"Settings: {cfg.get('width')}x{cfg.get('height')} pixels, spp {cfg.get('spp')}{overrides}, "
               f"elements {cfg.get('elements')}, shadow rays {cfg.get('shadow_rays')}, "
-              f"rays/element {cfg.get('rays_per_element') or 'engine default'}, solver {cfg.get('solver')}, "
-              f"repeats {cfg.get('repeat')} (seeds {cfg.get('seed')}..{(cfg.get('seed') or 0) + (cfg.get('repeat') or 1) - 1}), "
+              f"rays/element {cfg.get('rays_per_element') or 'engine default'}, solver {cfg.get('solver')}"
+              + (f" ({cfg['iterations']} sweeps)" if cfg.get("iterations") else "") + ", "
+              f"repeats {reps} (seeds {seed0}..{seed0 + reps - 1}), "
               f"Mitsuba spp {cfg.get('mitsuba_spp')}.", "",
               "Time = wall seconds of the timed solve + render calls, queues finished (the solve is charged to every "
               "image that uses it; kernel builds are measured apart in a warm-up and excluded). relMSE = "

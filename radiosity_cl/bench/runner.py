@@ -62,6 +62,10 @@ class BenchConfig:
     defines: dict = dataclasses.field(default_factory=dict)
     warmup: bool = True
     flip: bool = True
+    method_spp: dict = dataclasses.field(default_factory=dict)  # method -> spp list overriding ``spp``
+
+    def spp_for(self, method: str) -> list[int]:
+        return list(self.method_spp.get(method) or self.spp)
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -428,7 +432,7 @@ def _bench_scene(config, engine, ctx, device, scene_path, ref: Reference, versio
                 build[m] = solve_build if m in RADIOSITY_METHODS else 0.0
                 # every spp level: a launch of a new global size may be compiled anew by the driver
                 # (PoCL specialises per work-group size), which must not land in a timed row
-                for spp in config.spp:
+                for spp in config.spp_for(m):
                     with Span(ctx, "render") as s:
                         engine.render(ctx, scene, m, spp, config.shadow_rays, config.width, config.height,
                                       warm_solution if m in RADIOSITY_METHODS else None,
@@ -456,7 +460,7 @@ def _bench_scene(config, engine, ctx, device, scene_path, ref: Reference, versio
                     solutions[n] = dict(solution=sol, span=s, phases=phases, stats=stats, peak=tracker.peak)
             for m in methods:
                 for n in (config.elements if m in RADIOSITY_METHODS else [None]):
-                    for spp in config.spp:
+                    for spp in config.spp_for(m):
                         solved = solutions.get(n) if n is not None else None
                         tracker.reset_peak()
                         with Span(ctx, "render") as s:

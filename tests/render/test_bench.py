@@ -332,11 +332,13 @@ def test_cli_writes_json_summary_and_plots(tmp_path):
     out = tmp_path / "res"
     args = _args(CORNELL, "--methods", "direct,two-pass,path", "--spp", "1,4", "--elements", "16,64",
                  "--devices", "0,cpu:split=2", "--width", str(W), "--height", str(H), "--no-mitsuba",
-                 "--repeat", "2", "--no-flip", "-o", str(out), "--quiet")
+                 "--repeat", "2", "--no-flip", "-o", str(out), "--quiet", "--method-spp", "path=1")
     assert bench_cli.run(args, engine=StandInEngine(), reference_fn=lambda c, p: REF) == 0
     doc = json.loads((out / "bench.json").read_text())
     schema.validate_document(doc)
-    assert len(doc["rows"]) == 32
+    # per device config and repeat: direct 2 spp + path 1 spp (--method-spp) + two-pass 2 spp x 2 element counts
+    assert len(doc["rows"]) == 2 * 2 * 7
+    assert {r["params"]["spp"] for r in doc["rows"] if r["method"] == "path"} == {1}
     pngs = sorted(p.name for p in (out / "plots").glob("*.png"))
     assert "error_vs_time_cornell_box_0.png" in pngs and "error_vs_time_cornell_box_cpu_split_2.png" in pngs
     assert "error_vs_elements_cornell_box_0.png" in pngs
