@@ -534,6 +534,8 @@ def _bench_peer(config, peer, scene_path, ref: Reference, version, quiet) -> lis
         _progress("Mitsuba 3 is not installed: no peer curve", quiet)
         return []
     load_seconds = peer.load(scene_path, config.width, config.height, config.defines)
+    if config.warmup:  # untimed: thread pool and first-use costs must not land in a row
+        peer.render(scene_path, config.width, config.height, 1, config.seed + 7777)
     device = peer.describe()
     rows = []
     for rep in range(config.repeat):

@@ -197,6 +197,16 @@ def test_buffer_accounting_counts_live_and_peak_bytes():
     assert cl.Buffer is not type(None) and cl.Buffer.__name__ == "Buffer" and not hasattr(t, "_orig") or t._orig is None
 
 
+def test_device_lists():
+    from radiosity_cl.bench.runner import parse_devices
+    from radiosity_cl.device.devices import discover
+    assert parse_devices("0, cpu:split=2") == ["0", "cpu:split=2"]
+    assert parse_devices(None) == ["cpu"]
+    n = len(discover())
+    if n:
+        assert parse_devices("all") == [str(i) for i in range(n)]
+
+
 def test_phase_names():
     assert phase_of("[host] BVH build", "render") == "bvh"
     assert phase_of("formfactor_cosine_rays", "solve") == "form_factors"
