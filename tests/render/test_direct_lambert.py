@@ -1,0 +1,124 @@
+"""Direct lighting from shadow rays equals Lambert's polygon formula (with horizon clipping).
+
+Oracle: Lambert's closed form F(dA -> P) = 1/(2 pi) sum_i Theta_i (n . Gamma_i) for the light
+polygon clipped to the receiver's upper half-space (numpy, written here), reflected radiance
+L = rho * L_e * F. With a parallel occluder inside the light's silhouette the visible part is
+the light minus the occluder's central projection onto the light plane. Each chosen point is
+rendered as a 1x1 image with a 0.001 degree field of view aimed at it (the pixel footprint is
+~1e-5 wide, so the irradiance is constant over it); the tolerance is 4 standard errors from
+independent seeds (plus 1e-4 relative for float32).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from radiosity_cl.render import api
+from scenes import Builder, lookat
+from radiosity_cl.scene.scene import Camera
+
+RHO = 0.6
+LE = 5.0
+
+
+def clip_polygon(poly, x, n):
+    """Sutherland-Hodgman clip of polygon (k,3) to {p : n.(p - x) >= 0}."""
+    out = []
+    k = len(poly)
+    for i in range(k):
+        a, b = poly[i], poly[(i + 1) % k]
+        da, db = np.dot(n, a - x), np.dot(n, b - x)
+        if da >= 0:
+            out.append(a)
+        if (da >= 0) != (db >= 0):
+            t = da / (da - db)
+            out.append(a + t * (b - a))
+    return np.array(out)
+
+
+def lambert_form_factor(x, n, poly):
+    """Point-to-polygon form factor (absolute value; the polygon faces the point)."""
+    poly = clip_polygon(np.asarray(poly, np.float64), x, n)
+    if len(poly) < 3:
+        return 0.0
+    v = poly - x
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    total = 0.0
+    for i in range(len(v)):
+        a, b = v[i], v[(i + 1) % len(v)]
+        c = np.cross(a, b)
+        s = np.linalg.norm(c)
+        if s == 0:
+            continue
+        theta = np.arctan2(s, np.dot(a, b))
+        total += theta * np.dot(n, c / s)
+    return abs(total) / (2 * np.pi)
+
+
+LIGHT = np.array([[0.05, 1.0, -0.15], [0.05, 1.0, 0.35], [0.55, 1.0, 0.35], [0.55, 1.0, -0.15]])  # reversed in make_scene: normal -y
+WALL_LIGHT = np.array([[1.5, -0.3, -0.4], [1.5, 0.6, -0.4], [1.5, 0.6, 0.4], [1.5, -0.3, 0.4]])     # reversed: normal -x
+OCC_Y = 0.6
+OCC = np.array([[0.25, OCC_Y, 0.05], [0.25, OCC_Y, 0.15], [0.35, OCC_Y, 0.15], [0.35, OCC_Y, 0.05]])
+
+
+def make_scene(light, occluder=False):
+    b = Builder()
+    m = b.bsdf(RHO)
+    b.quad("floor", [-2, 0, -2], [-2, 0, 2], [1.2, 0, 2], [1.2, 0, -2], m)
+    b.quad("light", *light[::-1], b.bsdf(0.0), emission=LE)   # listed with normal +y/+x: reverse
+    if occluder:
+        b.quad("occluder", *OCC[::-1], b.bsdf(0.0))
+    return b.scene()
+
+
+def render_point(ctx, scene, x, eye, seeds=16, spp=1024, shadow_rays=4):
+    scene.camera = Camera(to_world=lookat(eye, x, [0, 0, 1] if abs(eye[1] - x[1]) > 0.9 * np.linalg.norm(np.subtract(eye, x)) else [0, 1, 0]),
+                          fov=0.001, width=1, height=1, rfilter="box")
+    vals = [api.render(ctx, scene, method="direct", spp=spp, shadow_rays=shadow_rays, seed=s)[0][0, 0, 0]
+            for s in range(seeds)]
+    return float(np.mean(vals)), float(np.std(vals, ddof=1) / np.sqrt(seeds))
+
+
+CASES = [
+    # (light polygon, receiver point, eye)
+    ("overhead", LIGHT, [0.3, 0.0, 0.1], [-0.6, 0.8, -0.9]),
+    ("overhead_offaxis", LIGHT, [-0.8, 0.0, -0.9], [-1.2, 0.5, -1.6]),
+    ("straddles_horizon", WALL_LIGHT, [0.9, 0.0, 0.1], [0.0, 0.7, -0.5]),
+    ("straddles_far", WALL_LIGHT, [-0.5, 0.0, 0.3], [-1.0, 0.6, -0.3]),
+]
+
+
+@pytest.mark.parametrize("name,light,x,eye", CASES, ids=[c[0] for c in CASES])
+def test_direct_equals_lambert(ctx, name, light, x, eye):
+    x = np.array(x, np.float64)
+    exact = RHO * LE * lambert_form_factor(x, np.array([0, 1.0, 0]), light)
+    if name.startswith("straddles"):
+        # the clipping matters: the unclipped polygon gives a different number
+        assert abs(lambert_form_factor(x, np.array([0, 1.0, 0]), light) -
+                   _unclipped(x, np.array([0, 1.0, 0]), light)) > 0.01 * exact / (RHO * LE)
+    mean, se = render_point(ctx, make_scene(light), x, eye)
+    assert abs(mean - exact) <= 4 * se + 1e-4 * exact, (mean, exact, se)
+
+
+def _unclipped(x, n, poly):
+    v = np.asarray(poly, np.float64) - x
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    tot = 0.0
+    for i in range(len(v)):
+        a, b = v[i], v[(i + 1) % len(v)]
+        c = np.cross(a, b)
+        tot += np.arctan2(np.linalg.norm(c), np.dot(a, b)) * np.dot(n, c / np.linalg.norm(c))
+    return abs(tot) / (2 * np.pi)
+
+
+def test_direct_with_occluder(ctx):
+    x = np.array([0.3, 0.0, 0.1])
+    n = np.array([0, 1.0, 0])
+    # central projection of the occluder from x onto the light plane y = 1
+    s = (1.0 - x[1]) / (OCC_Y - x[1])
+    shadow = x + (OCC - x) * s
+    f_light, f_shadow = lambert_form_factor(x, n, LIGHT), lambert_form_factor(x, n, shadow)
+    assert f_shadow > 0.05 * f_light   # the occluder matters
+    exact = RHO * LE * (f_light - f_shadow)
+    mean, se = render_point(ctx, make_scene(LIGHT, occluder=True), x, [-0.6, 0.8, -0.9])
+    assert abs(mean - exact) <= 4 * se + 1e-4 * exact, (mean, exact, se)
