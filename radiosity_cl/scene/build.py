@@ -303,16 +303,18 @@ class Builder:
         return self.ids[rid]
 
     def file_path(self, params: _Params, key):
+        """Mitsuba resolves relative names against the main scene's folder; so do we, and then
+        (an extension) against the folder of the included file that holds the element."""
         name = params.string(key)
         src = params.d.get("__source__")
         here = Path(src[0]).parent if src and src[0] not in ("<string>", "<dict>") else self.base_dir
-        for base in (here, self.base_dir):
+        for base in (self.base_dir, here):
             p = base / name
             if p.is_file():
                 return p
-        looked = [str((here / name).absolute())]
+        looked = [str((self.base_dir / name).absolute())]
         if here != self.base_dir:
-            looked.append(str((self.base_dir / name).absolute()))
+            looked.append(str((here / name).absolute()))
         raise params.err(f"file {name!r} not found (looked for {' and '.join(looked)})", key)
 
     # }}}
@@ -320,6 +322,8 @@ class Builder:
     def build(self, d: dict) -> Scene:
         if not isinstance(d, dict) or d.get("type") != "scene":
             raise SceneError(self.path, "the top-level dict must have 'type': 'scene'")
+        for w in d.get("__warnings__", ()):
+            self.warn(w)
         self.collect_ids(d, top=True)
         for key, v in d.items():
             if key in ("type",) or key.startswith("__"):
@@ -517,8 +521,14 @@ class Builder:
         tri = local.triangles.copy()
         quads = None if local.quads is None else local.quads.copy()
         normals = None if local.normals is None else tf.apply_normals(to_world, local.normals)
-        if t == "sphere" and np.linalg.det(to_world[:3, :3]) < 0:
-            normals = -normals           # Mitsuba's sphere normal follows the (mirrored) parameterisation
+        if np.linalg.det(to_world[:3, :3]) < 0:
+            # Under a mirroring to_world, Mitsuba's normals differ by plugin: meshes, rectangle and sphere
+            # follow the mirrored parameterisation (= our winding); the disk keeps the inverse-transpose
+            # normal of +z. Match each (checked in test_scene_mitsuba.py).
+            if t == "sphere":
+                normals = -normals
+            elif t == "disk":
+                tri = tri[:, ::-1].copy()
         if flip:
             tri = tri[:, ::-1].copy()
             if quads is not None:
@@ -636,9 +646,7 @@ class Builder:
         cam.seed = p.int("seed", 0, minimum=0)
         if p.type == "stratified":
             cam.jitter = p.bool("jitter", True)
-            r = max(2, math.isqrt(cam.spp - 1) + 1) if cam.spp > 1 else 2
-            while (r - 1) * (r - 1) >= cam.spp and r > 2:
-                r -= 1
+            r = math.isqrt(cam.spp - 1) + 1          # ceil(sqrt(spp)), as Mitsuba rounds
             if r * r != cam.spp:
                 self.warn(f"stratified sample_count {cam.spp} is not a square: rounded up to {r * r} (as Mitsuba)")
             cam.spp = r * r

@@ -22,12 +22,16 @@ def scale(v) -> np.ndarray:
 
 
 def rotate(axis, angle_deg: float) -> np.ndarray:
-    """Right-handed rotation by *angle_deg* degrees about *axis* (Rodrigues; as Mitsuba)."""
+    """Right-handed rotation by *angle_deg* degrees about the unit *axis* (Rodrigues).
+
+    Exactly Mitsuba 3's formula, which does NOT normalise the axis: a non-unit axis gives a
+    matrix that is not a rotation (the XML reader warns about it).
+    """
     a = np.asarray(axis, np.float64)
     n = np.linalg.norm(a)
     if not np.isfinite(n) or n == 0:
         raise ValueError("rotation axis must be a non-zero vector")
-    x, y, z = a / n
+    x, y, z = a
     t = np.radians(angle_deg)
     s, c = np.sin(t), np.cos(t)
     C = 1 - c

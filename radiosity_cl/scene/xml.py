@@ -90,6 +90,7 @@ class _XMLReader:
         self.used: set[str] = set()
         self.counter = 0
         self.include_stack: list[Path] = []
+        self.warnings: list[str] = []
 
     # {{{ helpers
 
@@ -307,6 +308,9 @@ class _XMLReader:
                     except ValueError:
                         raise self.err(path, op, f"could not parse angle {angle!r}") from None
                     step = tf.rotate(axis, angle)
+                    if abs(np.linalg.norm(axis) - 1) > 1e-6:
+                        self.warnings.append(f"{path}:{op.line}: <rotate> axis {axis} is not a unit vector: like "
+                                             "Mitsuba, the axis is used as given, which scales and shears")
                 elif op.tag == "matrix":
                     self.check_attrs(path, op, ("value",))
                     step = tf.as_matrix(self.floats(path, op, self.attr(path, op, "value"), "matrix", (9, 16)))
@@ -342,4 +346,6 @@ def read_xml(source, defines: dict | None = None, is_text=False, path_hint=None)
         raise SceneError(where, "unused parameter(s) given by --define / keyword: "
                          + ", ".join(f"${k}={reader.params[k]}" for k in unused)
                          + " (no attribute in the scene refers to them)")
+    if reader.warnings:
+        d["__warnings__"] = reader.warnings
     return d

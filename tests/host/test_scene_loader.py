@@ -756,3 +756,23 @@ def test_dict_errors(d, match):
     assert "<dict>" in str(info.value)
 
 # }}}
+
+
+def test_relative_and_absolute_obj_indices_agree():
+    a = load('<shape type="obj"><string name="filename" value="strip.obj"/></shape>')
+    b = load('<shape type="obj"><string name="filename" value="strip_abs.obj"/></shape>')
+    for f in ("vertices", "triangles", "normals", "uvs"):
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
+
+
+def test_file_names_fall_back_to_the_included_files_folder(tmp_path):
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "sub" / "m.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    (tmp_path / "sub" / "part.xml").write_text(xml('<shape type="obj"><string name="filename" value="m.obj"/></shape>', light=False))
+    (tmp_path / "main.xml").write_text(xml('<include filename="sub/part.xml"/>'))
+    s = load_file(tmp_path / "main.xml")
+    assert s.shapes[1].tri_count == 1
+    # the main scene's folder comes first (Mitsuba's rule)
+    (tmp_path / "m.obj").write_text("v 0 0 0\nv 2 0 0\nv 0 2 0\nf 1 2 3\n")
+    s = load_file(tmp_path / "main.xml")
+    assert s.tri_areas()[-1] == pytest.approx(2.0)
