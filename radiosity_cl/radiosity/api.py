@@ -6,8 +6,8 @@ reports the estimated error of what it computed.
 
 Default rays per element: a pilot pass (``PILOT_RAYS`` rays per element) is solved, and the
 coefficient of variation of the reflected exitance (B - E) seen by each element's rays gives
-the K for which the relative standard error of the gathered indirect irradiance,
-``sqrt(CV^2 / K)``, meets *target_error* for the median element (clamped to
+the K for which the area-weighted RMS over elements of the relative standard error of the
+gathered indirect irradiance, ``sqrt(CV^2 / K)``, meets *target_error* (clamped to
 [``MIN_RAYS``, ``MAX_RAYS``]). The indirect part is what the two-pass renderer uses; the direct
 part it recomputes with shadow rays.
 
@@ -78,11 +78,12 @@ def choose_rays_per_element(ctx, mesh, dm, seed, target_error, tol):
     m1, m2 = _row_moments(ff.F, X, PILOT_RAYS)
     ok = m1 > 0
     if not ok.any():
-        return FALLBACK_RAYS, dict(pilot_rays=PILOT_RAYS, pilot_cv=None)
+        return FALLBACK_RAYS, dict(pilot_rays=PILOT_RAYS, pilot_cv_rms=None)
     cv2 = np.maximum(m2[ok] - m1[ok] ** 2, 0) / m1[ok] ** 2
-    cv2_med = float(np.median(cv2))
-    K = int(np.clip(math.ceil(cv2_med / target_error ** 2), MIN_RAYS, MAX_RAYS))
-    return K, dict(pilot_rays=PILOT_RAYS, pilot_cv=math.sqrt(cv2_med))
+    a = mesh.area[ok].astype(np.float64)
+    cv2_mean = float((a * cv2).sum() / a.sum())          # the reported error is the area-weighted RMS
+    K = int(np.clip(math.ceil(cv2_mean / target_error ** 2), MIN_RAYS, MAX_RAYS))
+    return K, dict(pilot_rays=PILOT_RAYS, pilot_cv_rms=math.sqrt(cv2_mean))
 
 
 def solve(ctx, scene, elements=None, element_size=None, rays_per_element=None, solver="jacobi", seed=0,
