@@ -66,9 +66,9 @@ class Spec:
 
 # Small references committed for tests: 64 px wide, 16 runs (variance estimate with 15 degrees of freedom).
 TEST_SPECS = (
-    Spec("cornell_box_64_full", "cornell_box", 64, 64, 512, 16, -1),
-    Spec("cornell_box_64_direct", "cornell_box", 64, 64, 256, 16, 2),
-    Spec("cornell_glossy_64_full", "cornell_glossy", 64, 52, 512, 16, -1),
+    Spec("cornell_box_64_full", "cornell_box", 64, 64, 256, 16, -1),
+    Spec("cornell_box_64_direct", "cornell_box", 64, 64, 128, 16, 2),
+    Spec("cornell_glossy_64_full", "cornell_glossy", 64, 52, 256, 16, -1),
 )
 
 # Large references, on demand into the cache folder, at each scene's default film size.
