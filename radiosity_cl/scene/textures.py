@@ -39,7 +39,11 @@ def load_bitmap(path: Path, raw: bool = False) -> np.ndarray:
                 a = np.asarray(im, np.float64) / 65535.0
                 a = np.repeat(a[..., None], 3, axis=2)
             else:
-                a = np.asarray(im.convert("RGB"), np.float64) / 255.0
+                # 8-bit: decode through a 256-entry table (exactly the curve below, much faster)
+                u8 = np.asarray(im.convert("RGB"), np.uint8)
+                lut = np.arange(256) / 255.0
+                lut = (lut if raw else srgb_to_linear(lut)).astype(np.float32)
+                return np.ascontiguousarray(lut[u8])
     except SceneError:
         raise
     except Exception as exc:
