@@ -207,6 +207,7 @@ def build_elements(scene: Scene, elements: int | None = None, element_size: floa
     el_kind, el_shape, el_corners = [], [], []
     elem_tris_lists = []             # per element: list of refined triangle ids (local to the arrays we build)
     shapes_out = []
+    carry = 0.0                      # elements wanted but not yet made (subdivided triangle shapes)
     nv_total = 0
     nt_total = 0
     ne_total = 0
@@ -301,7 +302,13 @@ def build_elements(scene: Scene, elements: int | None = None, element_size: floa
                 starts = np.searchsorted(cl_sorted, np.arange(ne + 1))
                 elem_tris_lists.append([np.arange(starts[e], starts[e + 1]) + nt_total for e in range(ne)])
             else:
-                n = max(1, int(round(np.sqrt(n_target / len(tris)))))
+                # wanted n^2 = r, rounded in log space; the rounding error is carried over to the
+                # next subdivided shape so that the total stays near the target
+                r = max(n_target + carry, 0.0) / len(tris)
+                n = max(1, int(np.floor(np.sqrt(r))))
+                if r > n * (n + 1):
+                    n += 1
+                carry += n_target - len(tris) * n * n
                 keys, srcs, ws, cells = _tri_grid(tris, n, 0)
                 uniq, first, inv = np.unique(keys, axis=0, return_index=True, return_inverse=True)
                 inv = inv.ravel()
