@@ -177,3 +177,5 @@ def test_solve_cli(tmp_path):
     sol = Solution.load(out, load_file(scene_path))
     assert sol.n_elements > 100 and sol.stats["rays_per_element"] == 64
     assert main(["solve", str(scene_path), "-o", str(tmp_path / "x.npz"), "--rays-per-element", "0"]) == 2
+    assert main(["solve", str(tmp_path / "missing.xml"), "-o", str(tmp_path / "y.npz")]) == 2
+    assert not (tmp_path / "x.npz").exists() and not (tmp_path / "y.npz").exists()
