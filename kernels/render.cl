@@ -121,17 +121,72 @@ inline float3 emitted(SCENE_PARAMS, const Surf* s, float3 dir)
     return e.xyz;
 }
 
-/* Solid-angle pdf with which sample_light would have produced the point s seen from x. */
-inline float light_pdf(SCENE_PARAMS, const Surf* s, float3 x)
+/* Vertices of triangle `tri` at shutter time `time`. */
+inline void tri_vertices(SCENE_PARAMS, int tri, float time, float3* a, float3* b, float3* c)
 {
+    int4 t = tris[tri];
+    *a = verts[t.x].xyz; *b = verts[t.y].xyz; *c = verts[t.z].xyz;
+#ifdef RCL_HAS_MOTION
+    *a = (1.0f - time) * *a + time * verts_close[t.x].xyz;
+    *b = (1.0f - time) * *b + time * verts_close[t.y].xyz;
+    *c = (1.0f - time) * *c + time * verts_close[t.z].xyz;
+#endif
+}
+
+/* Solid angle of triangle (a, b, c) seen from x (Van Oosterom & Strackee 1983). */
+inline float solid_angle(float3 x, float3 a, float3 b, float3 c, float3* ua, float3* ub, float3* uc)
+{
+    *ua = normalize(a - x); *ub = normalize(b - x); *uc = normalize(c - x);
+    float det = fabs(dot(*ua, cross(*ub, *uc)));
+    float den = 1.0f + dot(*ua, *ub) + dot(*ub, *uc) + dot(*uc, *ua);
+    return 2.0f * atan2(det, den);
+}
+
+/* Spherical triangles smaller than this (steradians) are sampled by area: Arvo's warp loses
+ * float32 precision on tiny ones, and area sampling is near-optimal there anyway. */
+#define SPHERICAL_MIN_SOLID_ANGLE 1e-2f
+
+/* Arvo (1995), "Stratified sampling of spherical triangles": a unit direction uniform in the
+ * solid angle of the spherical triangle (A, B, C) of area `area`. */
+inline float3 sample_spherical_triangle(float3 A, float3 B, float3 C, float area, float2 u)
+{
+    float3 nab = normalize(cross(A, B)), nac = normalize(cross(A, C));
+    float cos_alpha = clamp(dot(nab, nac), -1.0f, 1.0f);
+    float sin_alpha = sqrt(fmax(0.0f, 1.0f - cos_alpha * cos_alpha));
+    float cos_c = dot(A, B);
+    float ah = u.x * area;
+    float alpha = acos(cos_alpha);
+    float s = sin(ah - alpha), t = cos(ah - alpha);
+    float uu = t - cos_alpha;
+    float vv = s + sin_alpha * cos_c;
+    float q = ((vv * t - uu * s) * cos_alpha - vv) / ((vv * s + uu * t) * sin_alpha);
+    q = clamp(q, -1.0f, 1.0f);
+    float3 ca = C - dot(C, A) * A;
+    float l = length(ca);
+    float3 Ch = q * A + sqrt(fmax(0.0f, 1.0f - q * q)) * (l > 0.0f ? ca / l : ca);
+    float z = 1.0f - u.y * (1.0f - dot(Ch, B));
+    float3 cb = Ch - dot(Ch, B) * B;
+    float lb = length(cb);
+    return z * B + sqrt(fmax(0.0f, 1.0f - z * z)) * (lb > 0.0f ? cb / lb : cb);
+}
+
+/* Solid-angle pdf with which sample_light would have produced the point s seen from x. */
+inline float light_pdf(SCENE_PARAMS, const Surf* s, float3 x, float time)
+{
+    float3 a, b, c, ua, ub, uc;
+    tri_vertices(SCENE_ARGS, s->prim, time, &a, &b, &c);
+    float omega = solid_angle(x, a, b, c, &ua, &ub, &uc);
+    float pick = tri_emit[s->prim].w * (0.5f * length(cross(b - a, c - a)));
+    if (omega > SPHERICAL_MIN_SOLID_ANGLE) return pick / omega;
     float3 d = s->p - x;
     float d2 = dot(d, d);
     float cos_l = fabs(dot(s->ng, d)) * rsqrt(d2);
     return cos_l > 0.0f ? tri_emit[s->prim].w * d2 / cos_l : 0.0f;
 }
 
-/* Area sampling of the emitters: triangle by the power CDF, then uniform on it.
- * Returns the radiance; *wo the unit direction, *dist the distance, *pdf solid-angle pdf. */
+/* Emitter sampling: triangle by the power CDF, then uniform in its solid angle (Arvo) or, for
+ * small solid angles, uniform on its area. Returns the radiance; *wo the unit direction,
+ * *dist the distance, *pdf the solid-angle pdf, *lp / *ln the light point and normal. */
 inline float3 sample_light(SCENE_PARAMS, float3 x, float u0, float2 u, float time,
                            float3* wo, float* dist, float* pdf, float3* lp, float3* ln)
 {
@@ -143,25 +198,35 @@ inline float3 sample_light(SCENE_PARAMS, float3 x, float u0, float2 u, float tim
         if (light_cdf[mid] > u0) hi = mid; else lo = mid + 1;
     }
     int tri = light_tris[lo];
-    int4 t = tris[tri];
-    float3 a = verts[t.x].xyz, b = verts[t.y].xyz, c = verts[t.z].xyz;
-#ifdef RCL_HAS_MOTION
-    a = (1.0f - time) * a + time * verts_close[t.x].xyz;
-    b = (1.0f - time) * b + time * verts_close[t.y].xyz;
-    c = (1.0f - time) * c + time * verts_close[t.z].xyz;
-#endif
-    float2 bc = square_to_triangle(u);
-    float3 p = (1.0f - bc.x - bc.y) * a + bc.x * b + bc.y * c;
-    float3 n = normalize(cross(b - a, c - a));
-    float3 d = p - x;
-    float d2 = dot(d, d);
-    float l = sqrt(d2);
-    float3 w = d / l;
-    float cos_l = -dot(n, w);
-    if (!(cos_l > 0.0f) || !(d2 > 0.0f)) return (float3)(0.0f);
-    *wo = w; *dist = l; *lp = p; *ln = n;
+    float3 a, b, c, ua, ub, uc;
+    tri_vertices(SCENE_ARGS, tri, time, &a, &b, &c);
+    float3 nc = cross(b - a, c - a);
+    float3 n = normalize(nc);
     float4 e = tri_emit[tri];
-    *pdf = e.w * d2 / cos_l;
+    if (dot(n, x - a) <= 0.0f) return (float3)(0.0f);      /* behind the (one-sided) emitter */
+    float omega = solid_angle(x, a, b, c, &ua, &ub, &uc);
+    float3 p, w;
+    float l;
+    if (omega > SPHERICAL_MIN_SOLID_ANGLE) {
+        w = sample_spherical_triangle(ua, ub, uc, omega, u);
+        float denom = dot(n, w);
+        if (!(denom < 0.0f)) return (float3)(0.0f);
+        l = dot(n, a - x) / denom;
+        if (!(l > 0.0f)) return (float3)(0.0f);
+        p = x + l * w;
+        *pdf = e.w * (0.5f * length(nc)) / omega;
+    } else {
+        float2 bc = square_to_triangle(u);
+        p = (1.0f - bc.x - bc.y) * a + bc.x * b + bc.y * c;
+        float3 d = p - x;
+        float d2 = dot(d, d);
+        l = sqrt(d2);
+        w = d / l;
+        float cos_l = -dot(n, w);
+        if (!(cos_l > 0.0f) || !(d2 > 0.0f)) return (float3)(0.0f);
+        *pdf = e.w * d2 / cos_l;
+    }
+    *wo = w; *dist = l; *lp = p; *ln = n;
     return e.xyz;
 }
 
@@ -273,7 +338,7 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
         if (em.w > 0.0f) {
             float3 le = emitted(SCENE_ARGS, &s, dir);
             float w = 1.0f;
-            if (!prev_delta) w = mis_power(prev_pdf, (float)nl * light_pdf(SCENE_ARGS, &s, prev_p));
+            if (!prev_delta) w = mis_power(prev_pdf, (float)nl * light_pdf(SCENE_ARGS, &s, prev_p, time));
             float3 c = T * le * w;
             L += c;
             if (depth == 0) res->aov_direct += c;
@@ -367,7 +432,9 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
                 res->rays += 1;
                 if (bvh_intersect(BVH_ARGS, o2, d2, INFINITY, time, &h2)) {
                     Surf s2 = surf_at(SCENE_ARGS, &h2, time);
-                    if (tri_emit[s2.prim].w <= 0.0f && dot(s2.ng, d2) < 0.0f) {
+                    /* an emitter's emitted part is the shadow rays' job (counts nothing here);
+                     * its reflected part B - E is indirect light like any other surface's */
+                    if (dot(s2.ng, d2) < 0.0f) {
                         float3 c = T * wgt * fmax(vertex_interp(SCENE_ARGS, &s2), 0.0f) * RCL_INV_PI;
                         L += c;
                         if (depth == 0 || first_lobe == LOBE_DIFFUSE) res->aov_indirect += c; else res->aov_specular += c;
