@@ -145,23 +145,29 @@ def compute_form_factors(ctx, mesh, rays_per_element: int, seed: int = 0, device
     back_ok = back_counts_as_hit(mesh)
     strata = default_strata(K)
     per = max(1, batch_rays // K)
-    out_buf = cl.Buffer(ctx.cl, cl.mem_flags.WRITE_ONLY, 4 * per * K)
+    queues = list(getattr(ctx, "queues", None) or [ctx.queue])
+    # one output buffer per queue: on a split device the sub-devices trace batches side by side
+    out_bufs = [cl.Buffer(ctx.cl, cl.mem_flags.WRITE_ONLY, 4 * per * K) for _ in queues]
     nnz_rows, cols_l, counts_l, esc_l, abs_l = [], [], [], [], []
-    t_trace = t_asm = 0.0
-    for first, nb in _batches(N, K, batch_rays):
-        t0 = time.perf_counter()
-        ctx.launch("formfactor_trace", dm.k_trace, (_padded(nb * K),), (LOCAL_SIZE,), *dm.bvh.args, *dm.ff_args,
-                   dm.tri_element, np.int32(first), np.int32(K), np.int32(strata), np.uint32(seed & 0xFFFFFFFF),
-                   np.int32(nb * K), out_buf, rays=nb * K)
-        codes = np.empty((nb, K), np.int32)
-        cl.enqueue_copy(ctx.queue, codes, out_buf)
-        t1 = time.perf_counter()
-        r = assemble(codes, first, N, back_ok)
-        t2 = time.perf_counter()
-        t_trace += t1 - t0
-        t_asm += t2 - t1
-        for lst, x in zip((nnz_rows, cols_l, counts_l, esc_l, abs_l), r):
-            lst.append(x)
+    t_asm = 0.0
+    t_start = time.perf_counter()
+    batches = list(_batches(N, K, batch_rays))
+    for r0 in range(0, len(batches), len(queues)):
+        group = batches[r0:r0 + len(queues)]
+        for (first, nb), q, ob in zip(group, queues, out_bufs):
+            ctx.launch("formfactor_trace", dm.k_trace, (_padded(nb * K),), (LOCAL_SIZE,), *dm.bvh.args, *dm.ff_args,
+                       dm.tri_element, np.int32(first), np.int32(K), np.int32(strata),
+                       np.uint32(seed & 0xFFFFFFFF), np.int32(nb * K), ob, queue=q, rays=nb * K)
+            q.flush()
+        for (first, nb), q, ob in zip(group, queues, out_bufs):
+            codes = np.empty((nb, K), np.int32)
+            cl.enqueue_copy(q, codes, ob)
+            t1 = time.perf_counter()
+            r = assemble(codes, first, N, back_ok)
+            t_asm += time.perf_counter() - t1
+            for lst, x in zip((nnz_rows, cols_l, counts_l, esc_l, abs_l), r):
+                lst.append(x)
+    t_trace = time.perf_counter() - t_start - t_asm
     nnz_row = np.concatenate(nnz_rows)
     row_ptr = np.r_[0, np.cumsum(nnz_row)].astype(np.int32)
     cols = np.concatenate(cols_l).astype(np.int32)

@@ -119,3 +119,14 @@ def test_rays_stratified_over_element_and_cosine(ctx):
     assert abs(cos.mean() - 2 / 3) < 5 * np.sqrt(1 / 18 / len(cos))
     # azimuth uniform: mean of x and y directions is 0
     assert abs(d[:, 0].mean()) < 5 * np.sqrt(0.25 / len(cos))
+
+
+def test_split_device_gives_identical_counts(ctx, split_ctx):
+    """Rays are keyed by (seed, element, ray), so batches traced side by side on two sub-devices
+    give exactly the counts of one device."""
+    mesh = build_elements(testscenes.cornell_like(), elements=200)
+    a = compute_form_factors(ctx, mesh, 128, seed=5)
+    b = compute_form_factors(split_ctx, mesh, 128, seed=5, batch_rays=128 * 17)
+    assert len(split_ctx.queues) == 2
+    assert np.array_equal(a.F.row_ptr, b.F.row_ptr) and np.array_equal(a.F.cols, b.F.cols)
+    assert np.array_equal(a.counts, b.counts) and np.array_equal(a.escaped, b.escaped)
