@@ -43,6 +43,10 @@ typedef struct {
 #endif
 #define BVH_TFAR_SCALE 1.0000003576278687f   /* 1 + 2 gamma(3), gamma(n) = n eps / (1 - n eps) */
 
+#ifndef BVH_SORT_ANY
+#define BVH_SORT_ANY 0              /* occlusion rays: visit children nearest-first too */
+#endif
+
 #define BVH_PARAMS global const BVHNode8* bvh_nodes, global const float4* bvh_tris
 #define BVH_ARGS bvh_nodes, bvh_tris
 
@@ -79,7 +83,14 @@ inline bool bvh_traverse(BVH_PARAMS, float3 org, float3 dir, float tmax, float t
     float stack_t[BVH_STACK_SIZE];
     int sp = 0;
     int node = 0;
+#ifdef BVH_STATS   /* tuning only: counts node visits and packet tests, returned in hit->u / hit->v */
+    int st_nodes = 0, st_packets = 0;
+#define BVH_COUNT(x) (++(x))
+#else
+#define BVH_COUNT(x)
+#endif
     for (;;) {
+        BVH_COUNT(st_nodes);
         global const float8* nb = (global const float8*)(bvh_nodes + node);
         float8 tnx = (nb[sx] - org.x) * inv.x, tfx = (nb[1 - sx] - org.x) * inv.x;
         float8 tny = (nb[2 + sy] - org.y) * inv.y, tfy = (nb[3 - sy] - org.y) * inv.y;
@@ -100,12 +111,13 @@ inline bool bvh_traverse(BVH_PARAMS, float3 org, float3 dir, float tmax, float t
                 if (na[i] > 0) {
                     for (int k = 0; k < na[i]; ++k) {
                         global const float4* pk = bvh_tris + (size_t)(ca[i] + k) * BVH_PACKET_FLOAT4;
+                        BVH_COUNT(st_packets);
                         if (bvh_packet(&wr, pk, time, &t_best, &hu, &hv, &hprim) && any_hit) {
                             hit->t = t_best; hit->prim = hprim; hit->u = hu; hit->v = hv;
                             return true;
                         }
                     }
-                } else if (any_hit) {
+                } else if (any_hit && !BVH_SORT_ANY) {
                     stack_t[sp] = ta[i];
                     stack_node[sp++] = ca[i];
                 } else {   /* keep [base, sp) sorted by decreasing entry distance: nearest on top */
@@ -118,6 +130,9 @@ inline bool bvh_traverse(BVH_PARAMS, float3 org, float3 dir, float tmax, float t
                     stack_t[j] = ta[i];
                     stack_node[j] = ca[i];
                 }
+#ifdef BVH_PREFETCH
+                prefetch((global const float8*)(bvh_nodes + ca[i]), 8);
+#endif
             }
         }
         for (;;) {
@@ -128,6 +143,10 @@ inline bool bvh_traverse(BVH_PARAMS, float3 org, float3 dir, float tmax, float t
         node = stack_node[sp];
     }
 done:
+#ifdef BVH_STATS
+    hit->t = t_best; hit->prim = hprim; hit->u = (float)st_nodes; hit->v = (float)st_packets;
+    return hprim >= 0;
+#endif
     if (hprim < 0) {
         hit->t = INFINITY; hit->prim = -1; hit->u = 0.0f; hit->v = 0.0f;
         return false;

@@ -83,11 +83,27 @@ def _area(lo, hi):
     return d[..., 0] * d[..., 1] + d[..., 1] * d[..., 2] + d[..., 2] * d[..., 0]
 
 
+def _sweep(op, x):
+    """Prefix ``op`` along axis 0 of a (bins, nodes) array, one vector op per row (numpy's
+    ``ufunc.accumulate(axis=0)`` runs column by column here: ~10x slower)."""
+    out = np.empty_like(x)
+    out[0] = x[0]
+    for i in range(1, len(x)):
+        op(out[i - 1], x[i], out=out[i])
+    return out
+
+
+def _area_c(lo, hi):
+    """Surface area from per-component arrays (lists of 3 equal-shape float32 arrays)."""
+    dx, dy, dz = (np.maximum(h - l, 0).astype(np.float64) for l, h in zip(lo, hi))
+    return dx * dy + dy * dz + dz * dx
+
+
 def _segmented_minmax(x_lo, x_hi, starts):
     return np.minimum.reduceat(x_lo, starts, axis=0), np.maximum.reduceat(x_hi, starts, axis=0)
 
 
-def build_binary(lo, hi, max_leaf=4, bins=16, c_trav=1.0, c_tri=1.0, max_depth=64, split="sah"):
+def build_binary(lo, hi, max_leaf=8, bins=16, c_trav=2.0, c_tri=1.0, max_depth=64, split="sah"):
     """Binned-SAH binary BVH over boxes (lo, hi), built level by level (see module docstring).
     ``split="median"`` splits every node at the median of the input order instead (a reference
     tree for tests)."""
@@ -117,34 +133,38 @@ def build_binary(lo, hi, max_leaf=4, bins=16, c_trav=1.0, c_tri=1.0, max_depth=6
         best_axis = np.zeros(k, np.int64)
         best_bin = np.zeros(k, np.int64)
         elem_bin = np.empty((3, len(tri)), np.int64) if split == "sah" else None
+        # fewer bins when the nodes of this level are small (the (bins, nodes) arrays would
+        # otherwise outgrow the triangle arrays at the deep levels)
+        nb = int(min(bins, max(4, 2 * np.ceil(len(tri) / k))))
+        tlo_c = [np.ascontiguousarray(tlo[:, c]) for c in range(3)]
+        thi_c = [np.ascontiguousarray(thi[:, c]) for c in range(3)]
         for a in range(3 if split == "sah" else 0):
             ext = (chi[:, a] - clo[:, a]).astype(np.float64)
-            scale = np.where(ext > 0, bins * (1 - 1e-6) / np.where(ext > 0, ext, 1), 0.0)
+            scale = np.where(ext > 0, nb * (1 - 1e-6) / np.where(ext > 0, ext, 1), 0.0)
             b = ((tc[:, a] - clo[sid, a]) * scale[sid]).astype(np.int64)
-            np.clip(b, 0, bins - 1, out=b)
+            np.clip(b, 0, nb - 1, out=b)
             elem_bin[a] = b
-            key = sid * bins + b
-            cnt = np.bincount(key, minlength=k * bins).reshape(k, bins)
-            blo = np.empty((3, k * bins), np.float32)
-            bhi = np.empty((3, k * bins), np.float32)
+            key = b * k + sid                     # bin-major: (bins, nodes) arrays, sweeps along axis 0
+            cnt = np.bincount(key, minlength=k * nb).reshape(nb, k)
+            llo, lhi, rlo, rhi = [], [], [], []
             for c in range(3):
-                blo[c].fill(np.inf)
-                bhi[c].fill(-np.inf)
-                np.minimum.at(blo[c], key, tlo[:, c])
-                np.maximum.at(bhi[c], key, thi[:, c])
-            blo = blo.T.reshape(k, bins, 3)
-            bhi = bhi.T.reshape(k, bins, 3)
-            llo = np.minimum.accumulate(blo, axis=1)[:, :-1]
-            lhi = np.maximum.accumulate(bhi, axis=1)[:, :-1]
-            rlo = np.minimum.accumulate(blo[:, ::-1], axis=1)[:, ::-1][:, 1:]
-            rhi = np.maximum.accumulate(bhi[:, ::-1], axis=1)[:, ::-1][:, 1:]
-            lc = np.cumsum(cnt, axis=1)[:, :-1]
-            rc = seg_count[:, None] - lc
+                blo = np.full(k * nb, np.inf, np.float32)
+                bhi = np.full(k * nb, -np.inf, np.float32)
+                np.minimum.at(blo, key, tlo_c[c])
+                np.maximum.at(bhi, key, thi_c[c])
+                blo = blo.reshape(nb, k)
+                bhi = bhi.reshape(nb, k)
+                llo.append(_sweep(np.minimum, blo)[:-1])
+                lhi.append(_sweep(np.maximum, bhi)[:-1])
+                rlo.append(_sweep(np.minimum, blo[::-1])[::-1][1:])
+                rhi.append(_sweep(np.maximum, bhi[::-1])[::-1][1:])
+            lc = _sweep(np.add, cnt)[:-1]
+            rc = seg_count[None, :] - lc
             ok = (lc > 0) & (rc > 0)
             with np.errstate(invalid="ignore"):
-                cost = np.where(ok, _area(llo, lhi) * lc + _area(rlo, rhi) * rc, np.inf)
-            i = np.argmin(cost, axis=1)
-            cbest = cost[np.arange(k), i]
+                cost = np.where(ok, _area_c(llo, lhi) * lc + _area_c(rlo, rhi) * rc, np.inf)
+            i = np.argmin(cost, axis=0)
+            cbest = cost[i, np.arange(k)]
             better = cbest < best_cost
             best_cost = np.where(better, cbest, best_cost)
             best_axis = np.where(better, a, best_axis)
@@ -328,7 +348,7 @@ def _wide_stats(nodes):
     return int(depth.max()), int(stack.max()) + WIDTH
 
 
-def build(vertices, triangles, vertices_close=None, max_leaf=4, bins=16, node_dtype=None) -> WideBVH:
+def build(vertices, triangles, vertices_close=None, max_leaf=8, bins=16, node_dtype=None, **sah) -> WideBVH:
     """Build the device BVH of a triangle mesh (float32 vertices, int triangles)."""
     if node_dtype is None:
         from .raycast import BVH_NODE8 as node_dtype
@@ -346,7 +366,7 @@ def build(vertices, triangles, vertices_close=None, max_leaf=4, bins=16, node_dt
         return WideBVH(nodes, np.zeros((0, 19 if vc is not None else 10, 4), np.float32), binary, WIDTH, 1,
                        time.perf_counter() - t0, vc is not None)
     lo, hi = triangle_bounds(vertices, triangles, vc)
-    binary = build_binary(lo, hi, max_leaf=max_leaf, bins=bins)
+    binary = build_binary(lo, hi, max_leaf=max_leaf, bins=bins, **sah)
     wide, wide_of = collapse(binary)
     nodes, packets = pack(binary, wide, wide_of, vertices, triangles, vc, node_dtype)
     depth, stack = _wide_stats(nodes)

@@ -103,7 +103,7 @@ def test_wide_nodes_are_full_and_stack_fits(rng):
     assert valid.mean() > 4.0, "the collapse fills most lanes (small subtrees leave the last levels part-full)"
     assert len(wide.nodes) < (wide.binary.count == 0).sum() / 3, "the collapse removes most binary levels"
     assert wide.stack_bound <= bvh.STACK_SIZE
-    assert np.all(wide.binary.count <= 4)
+    assert np.all(wide.binary.count <= 8)
     assert wide.nodes.dtype == BVH_NODE8
 
 
