@@ -1,0 +1,70 @@
+"""Methods against each other on the diffuse Cornell box (tests/data/render/cornell_small.xml).
+
+1. No double counting: `two-pass` and `path` agree on the image mean within a bias bound.
+   Justification of the bound: the two differ only in the indirect term (direct light is
+   recomputed by the same shadow-ray code in both, checked against Lambert's formula in
+   test_direct_lambert.py), so |two-pass - path| <= f_ind * e_ind, where f_ind = (path - direct)
+   / path is the indirect share of the image (measured here, ~0.2) and e_ind the relative error
+   of the radiosity pass's indirect irradiance. We allow e_ind = 10%: at ~450 elements constant
+   elements and MC form factors (the pass reports ~6% per-element indirect error, which mostly
+   averages out over an image) measured -0.5%, and the seed's images carry a few percent.
+   Double counting fails this by far: direct light counted twice gives +80%, H_direct added to
+   the ambient +80%, B instead of B - E +80%, no ambient at all -20%.
+2. `rushmeier` and `reichert` converge to `two-pass` on the same solution: their per-pixel error
+   against a 512-spp two-pass reference falls like 1/sqrt(spp) (a factor ~2 per 4x samples; we
+   require 1.5 over 4 -> 16 -> 64 spp) until the bias they share with two-pass (interpolation vs
+   point evaluation of the same mesh solution): at 256 spp the image means agree within 2%.
+   The error statistic is the median absolute pixel error: the RMS is dominated by the few
+   pixels that partly cover the light (radiance 17 against ~0.3), whose noise is the same in
+   every method and would hide the indirect term's convergence.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import DATA
+from radiosity_cl.render import api
+
+SCENE = DATA / "render" / "cornell_small.xml"
+_CACHE = {}
+
+
+def scene_and_solution(ctx):
+    key = id(ctx)
+    if key not in _CACHE:
+        import radiosity_cl
+        s = radiosity_cl.load_file(str(SCENE))
+        _CACHE[key] = (s, ctx.solve(s, elements=400, seed=1))
+    return _CACHE[key]
+
+
+def test_two_pass_energy_matches_path(ctx):
+    s, sol = scene_and_solution(ctx)
+    K = 4
+    path = np.array([api.render(ctx, s, method="path", spp=64, seed=k)[0].mean() for k in range(K)])
+    direct = api.render(ctx, s, method="direct", spp=64, seed=9)[0].mean()
+    two = np.array([api.render(ctx, s, method="two-pass", spp=16, solution=sol, seed=k)[0].mean() for k in range(K)])
+    P, T = path.mean(), two.mean()
+    se = np.sqrt(path.var(ddof=1) / K + two.var(ddof=1) / K)
+    f_ind = (P - direct) / P
+    assert 0.1 < f_ind < 0.4, f_ind          # the scene has a real indirect share
+    bound = f_ind * 0.10 * P + 4 * se
+    assert abs(T - P) <= bound, (T, P, bound)
+    # what double counting would look like is far outside: adding the direct light again
+    assert abs(T + direct - P) > 10 * bound
+
+
+@pytest.mark.parametrize("method", ["rushmeier", "reichert"])
+def test_converges_to_two_pass(ctx, method):
+    s, sol = scene_and_solution(ctx)
+    W = H = 24
+    ref = api.render(ctx, s, method="two-pass", spp=512, solution=sol, width=W, height=H, seed=77)[0]
+    err = []
+    for n in (4, 16, 64):
+        im = api.render(ctx, s, method=method, spp=n, solution=sol, width=W, height=H, seed=5)[0]
+        err.append(float(np.median(np.abs(im - ref))))
+    assert err[1] < err[0] / 1.5 and err[2] < err[1] / 1.5, err
+    im = api.render(ctx, s, method=method, spp=256 if method == "rushmeier" else 64, solution=sol,
+                    width=W, height=H, seed=6)[0]
+    assert abs(im.mean() / ref.mean() - 1) < 0.02
