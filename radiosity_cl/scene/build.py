@@ -530,9 +530,11 @@ class Builder:
             elif t == "disk":
                 tri = tri[:, ::-1].copy()
         if flip:
-            tri = tri[:, ::-1].copy()
-            if quads is not None:
-                quads = quads[:, ::-1].copy()
+            if quads is not None:        # keep "quad q = triangles 2q, 2q+1 = (a,b,c), (a,c,d)"
+                quads = quads[:, [0, 3, 2, 1]].copy()
+                tri = meshes.quads_to_triangles(quads)
+            else:
+                tri = tri[:, ::-1].copy()
             if normals is not None:
                 normals = -normals
         vclose = None if close is None else tf.apply_points(close, local.vertices)

@@ -245,7 +245,44 @@ def load_obj(path: Path, flip_tex_coords: bool = True) -> LocalMesh:
         if flip_tex_coords:
             uvs[has, 1] = 1 - uvs[has, 1]
     normals = N[K[:, 2]] if len(N) and np.all(K[:, 2] >= 0) else None
-    return LocalMesh(V, np.array(tris, np.int64).reshape(-1, 3), normals, uvs, None, smooth=True)
+    tri = np.array(tris, np.int64).reshape(-1, 3)
+    quads = recover_quads(V, tri) if all(len(c) == 4 for c in faces) else None
+    return LocalMesh(V, tri, normals, uvs, quads, smooth=True)
+
+
+def recover_quads(v: np.ndarray, tri: np.ndarray) -> np.ndarray | None:
+    """Quads (Q, 4) when EVERY consecutive triangle pair (2q, 2q+1) is a fan (a, b, c), (a, c, d) of a
+    planar, strictly convex quad; else None. Used for OBJ files whose faces are all quads (a quad
+    written as two triangles stays two triangles)."""
+    if len(tri) == 0 or len(tri) % 2:
+        return None
+    t0, t1 = tri[0::2], tri[1::2]
+    if not (np.array_equal(t0[:, 0], t1[:, 0]) and np.array_equal(t0[:, 2], t1[:, 1])):
+        return None
+    q = np.stack([t0[:, 0], t0[:, 1], t0[:, 2], t1[:, 2]], 1)
+    if np.any([len(set(r)) < 4 for r in q.tolist()]):
+        return None
+    return q if planar_convex_quads(v, q) else None
+
+
+def planar_convex_quads(v: np.ndarray, q: np.ndarray, tol: float = 1e-6) -> bool:
+    """True when every quad (a, b, c, d) is planar (within *tol* of its size) and strictly convex."""
+    p = v[q]                                                     # (Q, 4, 3)
+    n = np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1])           # diagonal cross: the quad's normal
+    ln = np.linalg.norm(n, axis=1)
+    if np.any(ln == 0):
+        return False
+    n = n / ln[:, None]
+    size = np.sqrt(ln)
+    off = np.abs(np.einsum("qkj,qj->qk", p - p[:, :1], n)).max(axis=1)
+    if np.any(off > tol * size):
+        return False
+    for k in range(4):                                           # every corner turns the same way
+        e1 = p[:, (k + 1) % 4] - p[:, k]
+        e2 = p[:, (k + 2) % 4] - p[:, (k + 1) % 4]
+        if np.any(np.einsum("qj,qj->q", np.cross(e1, e2), n) <= 0):
+            return False
+    return True
 
 # }}}
 

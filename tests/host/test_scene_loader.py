@@ -138,7 +138,11 @@ def test_flip_normals_reverses_winding_and_quads(kind):
     if a.normals is not None:
         np.testing.assert_allclose(b.normals, -a.normals, atol=1e-7)
     if a.shapes[0].quads is not None:
-        np.testing.assert_array_equal(b.shapes[0].quads, a.shapes[0].quads[:, ::-1])
+        q = b.shapes[0].quads
+        np.testing.assert_array_equal(q, a.shapes[0].quads[:, [0, 3, 2, 1]])
+        t = b.triangles[b.shapes[0].first_tri:b.shapes[0].first_tri + b.shapes[0].tri_count]
+        np.testing.assert_array_equal(t[0::2], q[:, [0, 1, 2]])
+        np.testing.assert_array_equal(t[1::2], q[:, [0, 2, 3]])
 
 
 def test_sphere_center_radius_normals_and_area():
@@ -776,3 +780,28 @@ def test_file_names_fall_back_to_the_included_files_folder(tmp_path):
     (tmp_path / "m.obj").write_text("v 0 0 0\nv 2 0 0\nv 0 2 0\nf 1 2 3\n")
     s = load_file(tmp_path / "main.xml")
     assert s.tri_areas()[-1] == pytest.approx(2.0)
+
+
+@pytest.mark.parametrize("text, expect", [
+    ("v 0 0 0\nv 2 0 0\nv 2 1 0\nv 0 1 0\nv 3 0 0\nv 3 1 0\nf 1 2 3 4\nf 2 5 6 3\n", [[0, 1, 2, 3], [1, 4, 5, 2]]),
+    ("v 0 0 0\nv 2 0 0\nv 2.5 1 0\nv 0 1 0\nf 1 2 3 4\n", [[0, 1, 2, 3]]),            # planar, convex, not a parallelogram
+    ("v 0 0 0\nv 2 0 0\nv 2.5 1 0\nv 0 1 0\nf 1 2 3\nf 1 3 4\n", None),               # two triangles stay triangles
+    ("v 0 0 0\nv 2 0 0\nv 2 1 0.5\nv 0 1 0\nf 1 2 3 4\n", None),                      # not planar
+    ("v 0 0 0\nv 2 0 0\nv 0.5 0.5 0\nv 0 2 0\nf 1 2 3 4\n", None),                    # not convex
+    ("v 0 0 0\nv 2 0 0\nv 2 1 0\nv 0 1 0\nf 1 2 3\nf 1 2 4\n", None),                 # not a fan pair
+    ("v 0 0 0\nv 2 0 0\nv 2 1 0\nv 0 1 0\nv 3 0 0\nf 1 2 3 4\nf 2 5 3\n", None),       # mixed
+])
+def test_obj_quads_are_recovered_when_exact(tmp_path, text, expect):
+    (tmp_path / "m.obj").write_text(text)
+    s = load_string(xml('<shape type="obj"><string name="filename" value="m.obj"/></shape>'), base_dir=tmp_path)
+    sh = s.shapes[1]
+    if expect is None:
+        assert sh.quads is None
+        return
+    np.testing.assert_array_equal(sh.quads, np.array(expect) + sh.first_vertex)
+    t = s.triangles[sh.first_tri:sh.first_tri + sh.tri_count]
+    np.testing.assert_array_equal(t[0::2], sh.quads[:, [0, 1, 2]])
+    np.testing.assert_array_equal(t[1::2], sh.quads[:, [0, 2, 3]])
+    f = load_string(xml('<shape type="obj"><string name="filename" value="m.obj"/><boolean name="flip_normals" value="true"/>'
+                        '</shape>'), base_dir=tmp_path).shapes[1]
+    np.testing.assert_array_equal(f.quads, sh.quads[:, [0, 3, 2, 1]])
