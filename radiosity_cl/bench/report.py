@@ -32,6 +32,7 @@ def aggregate(rows) -> list[dict]:
     for key, group in group_rows(rows).items():
         r0 = group[0]
         t = mean_std(r["seconds"]["total"] for r in group)
+        t = (median(r["seconds"]["total"] for r in group), t[1], t[2])  # median: robust to a stalled repeat
         e = mean_std(r["error"]["relmse"] for r in group)
         out.append(dict(
             kind=r0["kind"], scene=r0["scene"]["name"], device=r0["device"]["spec"], device_name=r0["device"]["name"],
@@ -53,6 +54,14 @@ def aggregate(rows) -> list[dict]:
     out.sort(key=lambda a: (a["scene"], a["device"], order.get(a["method"], 99), a["method"], a["elements"] or 0,
                             a["spp"]))
     return out
+
+
+def median(values):
+    vals = sorted(float(v) for v in values if v is not None)
+    if not vals:
+        return None
+    mid = len(vals) // 2
+    return vals[mid] if len(vals) % 2 else 0.5 * (vals[mid - 1] + vals[mid])
 
 
 def pareto(entries) -> list[dict]:
@@ -172,7 +181,10 @@ def summary_markdown(doc: dict, plots=(), plot_dir_rel: str = "") -> str:
     cfg = doc.get("config", {})
     lines = [f"# radiosity-cl bench: {doc.get('created', '')}", "",
              f"Machine: {m.get('cpu') or m.get('processor', '?')}, {m.get('cpu_count', '?')} cores, "
-             f"{m.get('system', '')}; Python {m.get('python', '')}; radiosity-cl {doc.get('project_version', '')}.", ""]
+             f"{m.get('system', '')}; Python {m.get('python', '')}; radiosity-cl {doc.get('project_version', '')}"
+             + (f"; load average {m['loadavg_start'][0]:.2f} at the start, {m['loadavg_end'][0]:.2f} at the end "
+                f"(1-minute; other work on the machine inflates times)" if m.get("loadavg_start") and m.get("loadavg_end")
+                else "") + ".", ""]
     devices = {}
     for r in doc["rows"]:
         devices.setdefault(r["device"]["spec"], r["device"])
@@ -189,7 +201,7 @@ def summary_markdown(doc: dict, plots=(), plot_dir_rel: str = "") -> str:
               + (f" ({cfg['iterations']} sweeps)" if cfg.get("iterations") else "") + ", "
               f"repeats {reps} (seeds {seed0}..{seed0 + reps - 1}), "
               f"Mitsuba spp {cfg.get('mitsuba_spp')}.", "",
-              "Time = wall seconds of the timed solve + render calls, queues finished (the solve is charged to every "
+              "Time = median over repeats of the wall seconds of the timed solve + render calls, queues finished (the solve is charged to every "
               "image that uses it; kernel builds are measured apart in a warm-up and excluded). relMSE = "
               "mean((x−r)²/(r²+0.01)), MARE = mean(|x−r|/(|r|+0.01)), per channel, against the reference named below; "
               "± is the standard deviation over repeats. Memory = peak live bytes of OpenCL buffers allocated by the "

@@ -375,6 +375,7 @@ def run_bench(config: BenchConfig, engine=None, reference_fn=None, peer=None, qu
     if peer is None:
         peer = MitsubaPeer() if config.mitsuba_spp else False
     version = _project_version()
+    load_start = _loadavg()
     rows: list[dict] = []
     if config.reference and len(config.scenes) != 1:
         from ..errors import RadiosityError
@@ -397,9 +398,18 @@ def run_bench(config: BenchConfig, engine=None, reference_fn=None, peer=None, qu
 
     for row in rows:
         validate_row(row)
+    machine = machine_info()
+    machine.update(loadavg_start=load_start, loadavg_end=_loadavg())  # other work on the machine skews times
     return dict(format_version=FORMAT_VERSION, tool="radiosity-cl bench", project_version=version,
                 created=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-                machine=machine_info(), config=config.as_dict(), rows=rows)
+                machine=machine, config=config.as_dict(), rows=rows)
+
+
+def _loadavg():
+    try:
+        return [round(x, 2) for x in os.getloadavg()]
+    except OSError:
+        return None
 
 
 def _scene_info(scene, scene_path) -> dict:
