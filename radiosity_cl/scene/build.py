@@ -69,8 +69,8 @@ _MISSING = object()
 
 
 def _is_object(v) -> bool:
-    return isinstance(v, dict) and (v.get("type") in TYPE_CLASS or v.get("type") == "ref"
-                                    or "__tag__" in v)
+    """A nested plugin (or reference), as opposed to a value such as {"type": "rgb", ...}."""
+    return isinstance(v, dict) and "type" in v and v.get("type") not in VALUE_TYPES
 
 
 class _Params:
@@ -467,6 +467,7 @@ class Builder:
         flip = p.bool("flip_normals", False)
         src = p.where()
         source = f"{src[0]}:{src[1]}" if src[1] else src[0]
+        compute_normals = False
         if t == "rectangle":
             local = meshes.rectangle()
         elif t == "cube":
@@ -496,8 +497,7 @@ class Builder:
                                  line=exc.line) from None
             if face_normals:
                 local.normals, local.smooth = None, False
-            elif local.normals is None:
-                local.normals = meshes.vertex_normals(local.vertices, local.triangles)
+            compute_normals = not face_normals and local.normals is None
         bsdf = -1
         emission = np.zeros(3, np.float32)
         n_emit = 0
@@ -521,6 +521,10 @@ class Builder:
         tri = local.triangles.copy()
         quads = None if local.quads is None else local.quads.copy()
         normals = None if local.normals is None else tf.apply_normals(to_world, local.normals)
+        if t in ("obj", "ply") and compute_normals:
+            # as Mitsuba: angle-weighted normals of the transformed mesh (so a mirror or a
+            # non-uniform scale gives the normals of the shape as placed)
+            normals = meshes.vertex_normals(v, tri)
         if np.linalg.det(to_world[:3, :3]) < 0:
             # Under a mirroring to_world, Mitsuba's normals differ by plugin: meshes, rectangle and sphere
             # follow the mirrored parameterisation (= our winding); the disk keeps the inverse-transpose
@@ -546,8 +550,7 @@ class Builder:
             if not ok:
                 raise p.err(f"vertex positions are not finite in float32 after {what}", what)
         shape = Shape(self.id_of.get(id(d), ""), t, bsdf, 0, 0, emission=emission, source=source, moving=close is not None)
-        self.pieces.append((shape, v, tri, normals if local.smooth or t in ("rectangle", "cube", "disk") else None,
-                            local.uvs, quads, vclose, local.smooth and normals is not None))
+        self.pieces.append((shape, v, tri, normals, local.uvs, quads, vclose, local.smooth and normals is not None))
 
     def area_emitter(self, d) -> np.ndarray:
         p = _Params(self, d, "emitter")

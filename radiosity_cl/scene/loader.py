@@ -36,7 +36,7 @@ def load_file(path, _defines=None, /, **defines) -> Scene:
 def load_string(xml: str, base_dir=None, **defines) -> Scene:
     """Load a scene from XML text; relative file names resolve against *base_dir* (default: cwd)."""
     base = Path(base_dir) if base_dir is not None else Path.cwd()
-    d = read_xml(xml, _strs(defines), is_text=True)
+    d = read_xml(xml, _strs(defines), is_text=True, base_dir=base)
     return Builder("<string>", base).build(d)
 
 

@@ -84,7 +84,8 @@ def _parse_tree(text: bytes | str, path: str) -> _Node:
 class _XMLReader:
     """Turns parsed XML trees into one Mitsuba-style dict, following includes."""
 
-    def __init__(self, defines: dict[str, str]):
+    def __init__(self, defines: dict[str, str], base_dir: Path | None = None):
+        self.base_dir = Path(base_dir) if base_dir is not None else Path.cwd()
         self.params = {k: str(v) for k, v in defines.items()}
         self.defines = set(self.params)
         self.used: set[str] = set()
@@ -152,6 +153,8 @@ class _XMLReader:
     def read_file(self, path: Path):
         path = Path(path)
         try:
+            if path.stat().st_size > MAX_XML_BYTES:
+                raise SceneError(path, f"XML file is {path.stat().st_size} bytes; refusing more than {MAX_XML_BYTES}")
             text = path.read_bytes()
         except OSError as exc:
             raise SceneError(path, f"cannot read scene file: {exc.strerror or exc}") from None
@@ -177,8 +180,10 @@ class _XMLReader:
     def include(self, node, path: Path, scene: dict):
         self.check_attrs(path, node, ("filename",))
         name = self.attr(path, node, "filename")
-        base = Path(path).parent if str(path) != "<string>" else Path.cwd()
-        target = (base / name)
+        base = Path(path).parent if str(path) != "<string>" else self.base_dir
+        target = base / name
+        if not target.is_file() and (self.base_dir / name).is_file():
+            target = self.base_dir / name            # Mitsuba's rule: the main scene's folder
         if not target.is_file():
             raise self.err(path, node, f"included file {name!r} not found (looked for {target})")
         resolved = target.resolve()
@@ -332,9 +337,14 @@ class _XMLReader:
         return m
 
 
-def read_xml(source, defines: dict | None = None, is_text=False, path_hint=None) -> dict:
-    """Parse a scene (file path, or XML text when *is_text*) into a Mitsuba-style dict."""
-    reader = _XMLReader(defines or {})
+def read_xml(source, defines: dict | None = None, is_text=False, path_hint=None, base_dir=None) -> dict:
+    """Parse a scene (file path, or XML text when *is_text*) into a Mitsuba-style dict.
+
+    *base_dir*: the main scene's folder (default: the file's folder, or cwd for text).
+    """
+    if base_dir is None and not is_text:
+        base_dir = Path(source).parent
+    reader = _XMLReader(defines or {}, base_dir)
     if is_text:
         d = reader.read_text(source, Path(path_hint) if path_hint else "<string>")
         where = path_hint or "<string>"

@@ -276,3 +276,45 @@ def test_test_scenes_load_in_mitsuba():
     """Our own test scenes are valid Mitsuba (so the format claim is tested on real files)."""
     scene = mi.load_file(str(SCENES / "include_main.xml"))
     assert len(scene.shapes()) == 2
+
+
+@pytest.mark.parametrize("transform", [TRANSFORMS[0], TRANSFORMS[1], TRANSFORMS[5]])
+@pytest.mark.parametrize("shape", [
+    '<shape type="cube" id="s">{t}</shape>',
+    '<shape type="cube" id="s"><boolean name="flip_normals" value="true"/>{t}</shape>',
+    '<shape type="ply" id="s"><string name="filename" value="tetra_binary.ply"/>{t}</shape>',   # no normals: computed
+    '<shape type="ply" id="s"><string name="filename" value="square_ascii.ply"/>{t}</shape>',   # normals from the file
+    '<shape type="obj" id="s"><string name="filename" value="strip_abs.obj"/>{t}</shape>',
+])
+def test_mesh_shading_normals_match_mitsuba(shape, transform):
+    """Per-vertex shading normals: from the file, or angle-weighted when it has none, as Mitsuba's."""
+    ours, theirs = both(shape.format(t=transform))
+    (mshape,) = theirs.shapes()
+    p = mi.traverse(mshape)
+    mv = np.array(p["vertex_positions"], np.float64).reshape(-1, 3)
+    mn = np.array(p["vertex_normals"], np.float64).reshape(-1, 3)
+    sh = ours.shapes[0]
+    if ours.normals is None:
+        assert sh.kind == "cube"          # flat: the geometric normals, compared in test_mesh_triangles_match_mitsuba
+        return
+    ov = ours.vertices[sh.first_vertex:sh.first_vertex + sh.vertex_count].astype(np.float64) + ours.offset
+    on = ours.normals[sh.first_vertex:sh.first_vertex + sh.vertex_count].astype(np.float64)
+    if "flip_normals" in shape:
+        mn = -mn            # Mitsuba stores the unflipped normals and negates them at intersection time
+    for v, n in zip(ov, on):
+        same = np.linalg.norm(mv - v, axis=1) < 1e-4
+        assert same.any()
+        assert np.max(mn[same] @ n) > 1 - 1e-5, (v, n, mn[same])
+
+
+def test_sphere_shading_normals_match_mitsuba():
+    ours, theirs = both('<shape type="sphere" id="s"><point name="center" value="1, 0, -1"/><float name="radius" value="2"/>'
+                        '<transform name="to_world"><scale x="-1"/></transform></shape>')
+    sh = ours.shapes[0]
+    v = ours.vertices[sh.first_vertex:sh.first_vertex + sh.vertex_count].astype(np.float64) + ours.offset
+    n = ours.normals[sh.first_vertex:sh.first_vertex + sh.vertex_count].astype(np.float64)
+    centre = np.array([-1.0, 0, -1])
+    for k in range(0, len(v), 97):
+        radial = (v[k] - centre) / 2
+        si = theirs.ray_intersect(mi.Ray3f(mi.Point3f(*(centre + 5 * radial)), mi.Vector3f(*(-radial))))
+        assert np.dot(np.array(si.sh_frame.n), n[k]) > 1 - 1e-4
