@@ -501,11 +501,11 @@ kernel void render_samples(BVH_PARAMS, SCENE_PARAMS, global const CameraData* ca
     Rng lens = rng_make(seed, (uint)pixel, s, 1u);
     float2 ap = rng_2d(&lens);
     float time = rng_1d(&lens);
-#ifndef RCL_HAS_MOTION
-    time = 0.0f;
+#if !defined(RCL_HAS_MOTION) || defined(RCL_SHUTTER_CLOSED)
+    time = 0.0f;    /* no shutter interval: Mitsuba renders at shutter open */
 #endif
     float2 film = (float2)(((float)px + off.x) / (float)W, ((float)py + off.y) / (float)cam.size.y);
-    float3 org, tmax_dummy;
+    float3 org;
     float tmax;
     float3 dir = camera_ray(&cam, film, ap, &org, &tmax);
     Rng rng = rng_make(seed, (uint)pixel, s, 2u);
@@ -532,6 +532,22 @@ kernel void render_samples(BVH_PARAMS, SCENE_PARAMS, global const CameraData* ca
     gather[3 * (size_t)gid + 2] = res.gather_w;
 #endif
     ray_count[gid] = (uint)res.rays;
+}
+
+/* Camera rays for given film positions (in [0,1]^2) and aperture samples: the host tests the
+ * device camera against the numpy reference Camera.generate_ray. out: org (xyz, tmax), dir. */
+kernel void camera_rays(global const CameraData* camera, global const float4* samples, const int n,
+                        global float4* out)
+{
+    int i = get_global_id(0);
+    if (i >= n) return;
+    CameraData cam = *camera;
+    float4 sm = samples[i];
+    float3 org;
+    float tmax;
+    float3 dir = camera_ray(&cam, sm.xy, sm.zw, &org, &tmax);
+    out[2 * i] = (float4)(org, tmax);
+    out[2 * i + 1] = (float4)(dir, 0.0f);
 }
 
 /* {{{ film */

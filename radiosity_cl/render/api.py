@@ -133,6 +133,8 @@ def render(ctx, scene, method="two-pass", spp=None, shadow_rays=None, width=None
     defines = {define: 1}
     if want_aovs:
         defines["RCL_AOVS"] = 1
+    if cam.shutter_close <= cam.shutter_open:
+        defines["RCL_SHUTTER_CLOSED"] = 1
     feats = scene.features() | geo.features()
     from ..device.programs import feature_defines
     defines.update(feature_defines(feats))
@@ -224,6 +226,31 @@ def render(ctx, scene, method="two-pass", spp=None, shadow_rays=None, width=None
                                   rays_total, time.perf_counter() - t_start, phases,
                                   solution.n_elements if solution is not None else None, int(device_bytes))
     return image, out
+
+
+def camera_rays(ctx, camera, film, aperture=None, width=None, height=None):
+    """Device camera rays for film positions (N,2) in [0,1]^2 and aperture samples (N,2):
+    (origins (N,3), directions (N,3), tmax (N,)). For tests against Camera.generate_ray."""
+    film = np.asarray(film, np.float32).reshape(-1, 2)
+    n = len(film)
+    smp = np.zeros((n, 4), np.float32)
+    smp[:, :2] = film
+    if aperture is not None:
+        smp[:, 2:] = np.asarray(aperture, np.float32).reshape(-1, 2)
+    defines = {"RCL_METHOD_NORMALS": 1}
+    if camera.kind == "thinlens" and camera.aperture_radius > 0:
+        defines["RCL_HAS_THINLENS"] = 1
+    prog = ctx.program("render.cl", defines=defines)
+    mf = cl.mem_flags
+    cam = buffers.pack_camera(camera, int(width or camera.width), int(height or camera.height))
+    b_cam = cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=cam)
+    b_s = cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=smp)
+    out = np.empty((n, 2, 4), np.float32)
+    b_o = cl.Buffer(ctx.cl, mf.WRITE_ONLY, out.nbytes)
+    ctx.launch("camera rays", cl.Kernel(prog, "camera_rays"), (n,), None, b_cam, b_s, np.int32(n), b_o)
+    cl.enqueue_copy(ctx.queue, out, b_o)
+    ctx.queue.finish()
+    return out[:, 0, :3], out[:, 1, :3], out[:, 0, 3]
 
 
 def _reichert_pass(ctx, solution, b_samples, b_gather, n_items, nch, seed, q):
