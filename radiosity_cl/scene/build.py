@@ -495,6 +495,9 @@ class Builder:
             except SceneError as exc:
                 raise SceneError(exc.path, f"{exc.reason} (mesh of <shape type=\"{t}\"> at {source})",
                                  line=exc.line) from None
+            for arr, what in ((local.normals, "normals"), (local.uvs, "texture coordinates")):
+                if arr is not None and not np.isfinite(arr).all():
+                    raise SceneError(path, f"non-finite {what} (mesh of <shape type=\"{t}\"> at {source})")
             if face_normals:
                 local.normals, local.smooth = None, False
             compute_normals = not face_normals and local.normals is None

@@ -805,3 +805,43 @@ def test_obj_quads_are_recovered_when_exact(tmp_path, text, expect):
     f = load_string(xml('<shape type="obj"><string name="filename" value="m.obj"/><boolean name="flip_normals" value="true"/>'
                         '</shape>'), base_dir=tmp_path).shapes[1]
     np.testing.assert_array_equal(f.quads, sh.quads[:, [0, 3, 2, 1]])
+
+
+_PLY_HDR = ("ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\n"
+            "element face 2\nproperty list uchar int vertex_indices\nend_header\n")
+_PLY_V = "".join("%.6f %.6f %.6f\n" % v for v in [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)])
+
+
+@pytest.mark.parametrize("body, match", [
+    (_PLY_HDR + _PLY_V + "3 0 1 2\n", "header claims 2 faces but 1 were read"),
+    (_PLY_HDR + "0 0 0\n1 0 0\n", "truncated PLY"),
+    (_PLY_HDR + _PLY_V + "3 0 1 2\n3 0 -1 2\n", "refers to vertex -1"),
+    (_PLY_HDR.replace("element face 2", "element face 1") + _PLY_V.replace("1.000000 0.000000", "inf 0") + "3 0 1 2\n",
+     "non-finite coordinate"),
+    ("hello\n", "not a PLY file"),
+    (_PLY_HDR.replace("format ascii", "format binary_middle_endian"), "unknown PLY format"),
+    (_PLY_HDR.replace("property float z", "property quaternion z"), "bad property line"),
+])
+def test_ply_rejections(tmp_path, body, match):
+    (tmp_path / "m.ply").write_text(body)
+    with pytest.raises(SceneError, match=match) as info:
+        load_string(xml('<shape type="ply"><string name="filename" value="m.ply"/></shape>'), base_dir=tmp_path)
+    assert "m.ply" in str(info.value)
+
+
+def test_ply_big_endian_and_quads(tmp_path):
+    v = np.array([[0, 0, 0], [2, 0, 0], [2, 1, 0], [0, 1, 0]], ">f4")
+    hdr = (b"ply\nformat binary_big_endian 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\n"
+           b"element face 1\nproperty list uchar uint vertex_index\nend_header\n")
+    (tmp_path / "q.ply").write_bytes(hdr + v.tobytes() + bytes([4]) + np.array([0, 1, 2, 3], ">u4").tobytes())
+    s = load_string(xml('<shape type="ply"><string name="filename" value="q.ply"/></shape>'), base_dir=tmp_path)
+    sh = s.shapes[1]
+    assert sh.tri_count == 2
+    assert s.tri_areas()[sh.first_tri:].sum() == pytest.approx(2.0)
+    np.testing.assert_allclose(winding_normals(world(s, 1)), [[0, 0, 1]] * 2)
+
+
+def test_obj_non_finite_normal_is_refused(tmp_path):
+    (tmp_path / "m.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 nan\nf 1//1 2//1 3//1\n")
+    with pytest.raises(SceneError, match="non-finite normals"):
+        load_string(xml('<shape type="obj"><string name="filename" value="m.obj"/></shape>'), base_dir=tmp_path)
