@@ -27,6 +27,14 @@ def load_file(path, _defines=None, /, **defines) -> Scene:
     path = Path(path)
     if not path.is_file():
         raise SceneError(path, "scene file not found")
+    if path.suffix.lower() in (".obj", ".ply"):
+        # convenience (not Mitsuba): a bare mesh is a one-shape scene with the default material
+        if defines:
+            raise SceneError(path, f"--define has nothing to override in a bare mesh file ({', '.join(defines)})")
+        scene = Builder(path, path.parent).build({"type": "scene", path.stem: {
+            "type": path.suffix.lower()[1:], "filename": path.name, "__source__": (str(path), None)}})
+        scene.path = path
+        return scene
     d = read_xml(path, _strs(defines))
     scene = Builder(path, path.parent).build(d)
     scene.path = path

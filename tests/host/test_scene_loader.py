@@ -845,3 +845,13 @@ def test_obj_non_finite_normal_is_refused(tmp_path):
     (tmp_path / "m.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nvn 0 0 nan\nf 1//1 2//1 3//1\n")
     with pytest.raises(SceneError, match="non-finite normals"):
         load_string(xml('<shape type="obj"><string name="filename" value="m.obj"/></shape>'), base_dir=tmp_path)
+
+
+def test_bare_mesh_files_load_as_one_shape_scenes():
+    with pytest.warns(SceneWarning, match="no emitter"):
+        s = load_file(SCENES / "tetra_binary.ply")
+    assert len(s.shapes) == 1 and s.shapes[0].kind == "ply" and s.shapes[0].id == "tetra_binary"
+    with pytest.warns(SceneWarning):
+        assert load_file(SCENES / "strip.obj").shapes[0].tri_count == 5
+    with pytest.raises(SceneError, match="nothing to override"):
+        load_file(SCENES / "strip.obj", spp=4)
