@@ -27,12 +27,17 @@
 #include "types.h"
 #include "intersect.h"
 
-/* One wide node (256 bytes). Lane i: box [lo, hi]; count == 0 -> internal child node `child`;
- * count > 0 -> leaf of `count` 4-triangle packets starting at packet `child`. */
+/* One wide node (128 bytes = 2 cache lines). Lane i: box origin + q * scale per axis (8-bit q,
+ * power-of-two scale, rounded outwards on the host); count == 0 -> internal child node `child`;
+ * count > 0 -> leaf of `count` 4-triangle packets starting at packet `child`; empty lanes have
+ * q_lo = 255 > q_hi = 0 and child = -1 (never hit). */
 typedef struct {
-    float8 lo_x, hi_x, lo_y, hi_y, lo_z, hi_z;
+    float4 origin;
+    float4 scale;
     int8 child;
-    int8 count;
+    uchar8 qlo_x, qhi_x, qlo_y, qhi_y, qlo_z, qhi_z;
+    uchar8 count;
+    uchar8 pad;
 } BVHNode8;
 
 #define BVH_STACK_SIZE 128          /* = bvh.STACK_SIZE on the host, which checks the tree fits */
@@ -51,7 +56,7 @@ typedef struct {
 #define BVH_ARGS bvh_nodes, bvh_tris
 
 /* Closest hit in one packet; updates t/u/v/prim on a hit closer than *t. */
-inline bool bvh_packet(const WatertightRay* wr, global const float4* pk, float time,
+RCL_INLINE bool bvh_packet(const WatertightRay* wr, global const float4* pk, float time,
                        float* t, float* u, float* v, int* prim)
 {
 #ifdef RCL_HAS_MOTION
@@ -68,13 +73,13 @@ inline bool bvh_packet(const WatertightRay* wr, global const float4* pk, float t
     return true;
 }
 
-inline bool bvh_traverse(BVH_PARAMS, float3 org, float3 dir, float tmax, float time, Hit* hit, const bool any_hit)
+RCL_INLINE bool bvh_traverse(BVH_PARAMS, float3 org, float3 dir, float tmax, float time, Hit* hit, const bool any_hit)
 {
     WatertightRay wr = watertight_setup(org, dir);
     float3 inv;
-    inv.x = fabs(dir.x) > 1e-30f ? 1.0f / dir.x : copysign(1e30f, dir.x);
-    inv.y = fabs(dir.y) > 1e-30f ? 1.0f / dir.y : copysign(1e30f, dir.y);
-    inv.z = fabs(dir.z) > 1e-30f ? 1.0f / dir.z : copysign(1e30f, dir.z);
+    inv.x = rcl_fabs(dir.x) > 1e-30f ? 1.0f / dir.x : rcl_copysign(1e30f, dir.x);
+    inv.y = rcl_fabs(dir.y) > 1e-30f ? 1.0f / dir.y : rcl_copysign(1e30f, dir.y);
+    inv.z = rcl_fabs(dir.z) > 1e-30f ? 1.0f / dir.z : rcl_copysign(1e30f, dir.z);
     const int sx = inv.x < 0.0f, sy = inv.y < 0.0f, sz = inv.z < 0.0f;
 
     float t_best = tmax, hu = 0.0f, hv = 0.0f;
@@ -91,20 +96,26 @@ inline bool bvh_traverse(BVH_PARAMS, float3 org, float3 dir, float tmax, float t
 #endif
     for (;;) {
         BVH_COUNT(st_nodes);
-        global const float8* nb = (global const float8*)(bvh_nodes + node);
-        float8 tnx = (nb[sx] - org.x) * inv.x, tfx = (nb[1 - sx] - org.x) * inv.x;
-        float8 tny = (nb[2 + sy] - org.y) * inv.y, tfy = (nb[3 - sy] - org.y) * inv.y;
-        float8 tnz = (nb[4 + sz] - org.z) * inv.z, tfz = (nb[5 - sz] - org.z) * inv.z;
-        float8 tn = fmax(fmax(tnx, tny), fmax(tnz, (float8)(0.0f)));
-        float8 tf = fmin(fmin(tfx, tfy), tfz) * BVH_TFAR_SCALE;
-        int8 m = (tn <= tf) & (tn <= t_best);
-        if (any(m)) {
-            int ma[8], ca[8], na[8];
-            float ta[8];
-            vstore8(m, 0, ma);
-            vstore8(tn, 0, ta);
-            vstore8(bvh_nodes[node].child, 0, ca);
-            vstore8(bvh_nodes[node].count, 0, na);
+        global const BVHNode8* nd = bvh_nodes + node;
+        global const uchar8* q = &nd->qlo_x;
+        const float4 o4 = nd->origin, s4 = nd->scale;
+        /* decoded plane (exact product + one rounding, as on the host), then the slab distance */
+        float8 tnx = ((o4.x + convert_float8(q[sx]) * s4.x) - org.x) * inv.x;
+        float8 tfx = ((o4.x + convert_float8(q[1 - sx]) * s4.x) - org.x) * inv.x;
+        float8 tny = ((o4.y + convert_float8(q[2 + sy]) * s4.y) - org.y) * inv.y;
+        float8 tfy = ((o4.y + convert_float8(q[3 - sy]) * s4.y) - org.y) * inv.y;
+        float8 tnz = ((o4.z + convert_float8(q[4 + sz]) * s4.z) - org.z) * inv.z;
+        float8 tfz = ((o4.z + convert_float8(q[5 - sz]) * s4.z) - org.z) * inv.z;
+        float8 tn = RCL_MAX(RCL_MAX(tnx, tny), RCL_MAX(tnz, (float8)(0.0f)));
+        float8 tf = RCL_MIN(RCL_MIN(tfx, tfy), tfz) * BVH_TFAR_SCALE;
+        const int8 ch = nd->child;
+        int8 m = (tn <= tf) & (tn <= t_best) & (ch >= 0);   /* empty lanes: child -1 */
+        if (rcl_any8(m)) {
+            const int8 cnt = convert_int8(nd->count);
+            const int* ma = (const int*)&m;
+            const float* ta = (const float*)&tn;
+            const int* ca = (const int*)&ch;
+            const int* na = (const int*)&cnt;
             const int base = sp;
             for (int i = 0; i < 8; ++i) {
                 if (!ma[i]) continue;
@@ -131,7 +142,7 @@ inline bool bvh_traverse(BVH_PARAMS, float3 org, float3 dir, float tmax, float t
                     stack_node[j] = ca[i];
                 }
 #ifdef BVH_PREFETCH
-                prefetch((global const float8*)(bvh_nodes + ca[i]), 8);
+                prefetch((global const float8*)(bvh_nodes + ca[i]), 4);
 #endif
             }
         }
@@ -155,12 +166,12 @@ done:
     return true;
 }
 
-inline bool bvh_intersect(BVH_PARAMS, float3 org, float3 dir, float tmax, float time, Hit* hit)
+RCL_INLINE bool bvh_intersect(BVH_PARAMS, float3 org, float3 dir, float tmax, float time, Hit* hit)
 {
     return bvh_traverse(BVH_ARGS, org, dir, tmax, time, hit, false);
 }
 
-inline bool bvh_occluded(BVH_PARAMS, float3 org, float3 dir, float tmax, float time)
+RCL_INLINE bool bvh_occluded(BVH_PARAMS, float3 org, float3 dir, float tmax, float time)
 {
     Hit h;
     return bvh_traverse(BVH_ARGS, org, dir, tmax, time, &h, true);

@@ -22,6 +22,17 @@
 #define RCL_WT_DOUBLE 1
 #endif
 
+/* PoCL compiles most vector builtins (fmin/fmax/any/select/vstoreN/fabs/copysign) as out-of-line
+ * calls, and does not inline big functions: in the hot paths we use operators and bit tricks
+ * instead, and force inlining. */
+#define RCL_INLINE inline __attribute__((always_inline))
+#define RCL_MIN(a, b) ((a) < (b) ? (a) : (b))
+#define RCL_MAX(a, b) ((a) > (b) ? (a) : (b))
+RCL_INLINE bool rcl_any4(int4 m) { int2 a = m.lo | m.hi; return (a.x | a.y) < 0; }
+RCL_INLINE bool rcl_any8(int8 m) { int4 a = m.lo | m.hi; int2 b = a.lo | a.hi; return (b.x | b.y) < 0; }
+RCL_INLINE float rcl_fabs(float x) { return as_float(as_int(x) & 0x7fffffff); }
+RCL_INLINE float rcl_copysign(float m, float s) { return as_float((as_int(m) & 0x7fffffff) | (as_int(s) & (int)0x80000000)); }
+
 /* Per-ray constants of the watertight test. */
 typedef struct {
     int kx, ky, kz;        /* axis permutation: kz = dominant direction axis */
@@ -29,13 +40,13 @@ typedef struct {
     float ox, oy, oz;      /* origin, permuted (kx, ky, kz) */
 } WatertightRay;
 
-inline float rcl_comp(float3 v, int k) { return k == 0 ? v.x : (k == 1 ? v.y : v.z); }
+RCL_INLINE float rcl_comp(float3 v, int k) { return k == 0 ? v.x : (k == 1 ? v.y : v.z); }
 
-inline WatertightRay watertight_setup(float3 org, float3 dir)
+RCL_INLINE WatertightRay watertight_setup(float3 org, float3 dir)
 {
     #pragma OPENCL FP_CONTRACT OFF
     WatertightRay r;
-    float3 ad = fabs(dir);
+    float3 ad = (float3)(rcl_fabs(dir.x), rcl_fabs(dir.y), rcl_fabs(dir.z));
     int kz = (ad.x >= ad.y) ? ((ad.x >= ad.z) ? 0 : 2) : ((ad.y >= ad.z) ? 1 : 2);
     int kx = kz == 2 ? 0 : kz + 1;
     int ky = kx == 2 ? 0 : kx + 1;
@@ -51,7 +62,7 @@ inline WatertightRay watertight_setup(float3 org, float3 dir)
 
 /* Watertight test of one triangle given its permuted vertex coordinates (a[kx], a[ky], a[kz], ...).
  * On a hit with 0 < t < *t_best: updates *t_best, *u, *v (weights of vertices 1 and 2), returns true. */
-inline bool watertight_permuted(const WatertightRay* r,
+RCL_INLINE bool watertight_permuted(const WatertightRay* r,
                                 float a_x, float a_y, float a_z, float b_x, float b_y, float b_z,
                                 float c_x, float c_y, float c_z, float* t_best, float* u, float* v)
 {
@@ -85,7 +96,7 @@ inline bool watertight_permuted(const WatertightRay* r,
 /* Four triangles at once (a leaf packet). p points at the packet: p[0..2] = v0.xyz, p[3..5] = v1.xyz,
  * p[6..8] = v2.xyz (each float4 over the 4 lanes), p[9] = prim ids (int bits, -1 = empty lane).
  * Returns the lane of the closest hit with 0 < t < *t_best (updating *t_best, *u, *v), or -1. */
-inline int watertight4_core(const WatertightRay* r, float4 a_x, float4 a_y, float4 a_z,
+RCL_INLINE int watertight4_core(const WatertightRay* r, float4 a_x, float4 a_y, float4 a_z,
                             float4 b_x, float4 b_y, float4 b_z, float4 c_x, float4 c_y, float4 c_z,
                             int4 prim, float* t_best, float* u, float* v)
 {
@@ -100,42 +111,41 @@ inline int watertight4_core(const WatertightRay* r, float4 a_x, float4 a_y, floa
     int4 valid = prim >= 0;
 #ifdef RCL_WT_DOUBLE
     int4 zero = valid & ((U == 0.0f) | (V == 0.0f) | (W == 0.0f));
-    if (any(zero)) {
+    if (rcl_any4(zero)) {
         double4 dAx = convert_double4(Ax), dAy = convert_double4(Ay), dBx = convert_double4(Bx);
         double4 dBy = convert_double4(By), dCx = convert_double4(Cx), dCy = convert_double4(Cy);
-        U = select(U, convert_float4(dCx * dBy - dCy * dBx), zero);
-        V = select(V, convert_float4(dAx * dCy - dAy * dCx), zero);
-        W = select(W, convert_float4(dBx * dAy - dBy * dAx), zero);
+        U = zero ? convert_float4(dCx * dBy - dCy * dBx) : U;
+        V = zero ? convert_float4(dAx * dCy - dAy * dCx) : V;
+        W = zero ? convert_float4(dBx * dAy - dBy * dAx) : W;
     }
 #endif
     valid &= ~(((U < 0.0f) | (V < 0.0f) | (W < 0.0f)) & ((U > 0.0f) | (V > 0.0f) | (W > 0.0f)));
     float4 det = U + V + W;
     valid &= det != 0.0f;
-    if (!any(valid)) return -1;
+    if (!rcl_any4(valid)) return -1;
     float4 T = U * (r->Sz * Az) + V * (r->Sz * Bz) + W * (r->Sz * Cz);
     float4 t = T / det;
     valid &= (t > 0.0f) & (t < *t_best);
-    if (!any(valid)) return -1;
-    t = select((float4)(INFINITY), t, valid);
-    float tb = fmin(fmin(t.s0, t.s1), fmin(t.s2, t.s3));
+    if (!rcl_any4(valid)) return -1;
+    t = valid ? t : (float4)(INFINITY);
+    float tb = RCL_MIN(RCL_MIN(t.s0, t.s1), RCL_MIN(t.s2, t.s3));
     int lane = (t.s0 == tb) ? 0 : (t.s1 == tb) ? 1 : (t.s2 == tb) ? 2 : 3;
     float4 uu = V / det, vv = W / det;
-    float ua[4], va[4];
-    vstore4(uu, 0, ua);
-    vstore4(vv, 0, va);
+    const float* ua = (const float*)&uu;
+    const float* va = (const float*)&vv;
     *t_best = tb;
     *u = ua[lane];
     *v = va[lane];
     return lane;
 }
 
-inline int watertight4(const WatertightRay* r, global const float4* p, float* t_best, float* u, float* v)
+RCL_INLINE int watertight4(const WatertightRay* r, global const float4* p, float* t_best, float* u, float* v)
 {
     return watertight4_core(r, p[r->kx], p[r->ky], p[r->kz], p[3 + r->kx], p[3 + r->ky], p[3 + r->kz],
                             p[6 + r->kx], p[6 + r->ky], p[6 + r->kz], as_int4(p[9]), t_best, u, v);
 }
 
-inline int watertight4_private(const WatertightRay* r, const float4* p, float* t_best, float* u, float* v)
+RCL_INLINE int watertight4_private(const WatertightRay* r, const float4* p, float* t_best, float* u, float* v)
 {
     return watertight4_core(r, p[r->kx], p[r->ky], p[r->kz], p[3 + r->kx], p[3 + r->ky], p[3 + r->kz],
                             p[6 + r->kx], p[6 + r->ky], p[6 + r->kz], as_int4(p[9]), t_best, u, v);

@@ -19,10 +19,13 @@ Why this algorithm
   with the watertight test on four triangles at once.
 
 Device layout (``kernels/bvh.h`` declares it; ``raycast.py`` registers the numpy mirror):
-``BVHNode8 {float8 lo_x, hi_x, lo_y, hi_y, lo_z, hi_z; int8 child; int8 count;}``: per lane,
+``BVHNode8 {float4 origin, scale; int8 child; uchar8 qlo_x, qhi_x, qlo_y, qhi_y, qlo_z, qhi_z;
+uchar8 count; uchar8 pad;}`` = 128 bytes (two cache lines; float boxes took four, and incoherent
+rays on big scenes are bound by those misses). Child boxes are 8-bit, rounded outwards
+(:func:`quantize_nodes`, as in Ylitie et al. 2017's compressed wide BVH). Per lane,
 ``count == 0`` -> internal child (``child`` = node index), ``count > 0`` -> leaf of ``count``
-packets starting at packet ``child``; empty lanes have the empty box (lo=+inf, hi=-inf), which
-the sign-selected slab test can never hit. Packets: ``PACKET_FLOAT4`` float4 each:
+packets starting at packet ``child``; empty lanes have an inverted box, which the
+sign-selected slab test can never hit. Packets: ``PACKET_FLOAT4`` float4 each:
 v0.xyz, v1.xyz, v2.xyz (each a float4 over the four lanes), the prim ids (int4 bits), and with
 motion v0.xyz, v1.xyz, v2.xyz at shutter close. Padding lanes have prim = -1.
 """
@@ -323,12 +326,66 @@ def pack(binary: BinaryBVH, wide, wide_of, vertices, triangles, vertices_close=N
                 count[w, j] = (binary.count[c] + PACKET - 1) // PACKET
             else:
                 child[w, j] = wide_of[c]
-    for a, ax in enumerate("xyz"):
-        nodes["lo_" + ax] = lo8[:, a]
-        nodes["hi_" + ax] = hi8[:, a]
+    quantize_nodes(nodes, lo8, hi8)
     nodes["child"] = child
     nodes["count"] = count
     return nodes, packets
+
+
+def quantize_nodes(nodes, lo8, hi8):
+    """Store child boxes (n, 3, 8) as 8-bit offsets from the node's box corner in power-of-two
+    steps, rounded outwards: the box the device decodes, ``origin + q * scale`` in float32
+    (exact product, one rounding, so an FMA gives the same value), always contains the child's
+    float box. Empty lanes (lo = +inf) get q_lo = 255 > q_hi = 0: an inverted box never hits."""
+    valid = np.isfinite(lo8)
+    p = np.where(valid, lo8, np.inf).min(axis=2)                      # (n, 3) node corner
+    top = np.where(valid, hi8, -np.inf).max(axis=2)
+    p = np.where(np.isfinite(p), p, 0).astype(np.float32)
+    top = np.where(np.isfinite(top), top, 0).astype(np.float32)
+    ext = top.astype(np.float64) - p
+    with np.errstate(divide="ignore"):
+        e = np.exp2(np.ceil(np.log2(np.where(ext > 0, ext / 255.0, 1.0))))
+    e = np.maximum(e, 2.0 ** -100)
+    lo64 = np.where(valid, lo8, 0).astype(np.float64)
+    hi64 = np.where(valid, hi8, 0).astype(np.float64)
+    for _ in range(64):
+        e32 = e.astype(np.float32)[:, :, None]
+        qlo = np.clip(np.floor((lo64 - p[:, :, None]) / e[:, :, None]), 0, 255)
+        qhi = np.clip(np.ceil((hi64 - p[:, :, None]) / e[:, :, None]), 0, 255)
+        for _fix in range(4):     # undo float32 rounding of the decoded box, step by step outwards
+            dlo = p[:, :, None] + qlo.astype(np.float32) * e32
+            dhi = p[:, :, None] + qhi.astype(np.float32) * e32
+            bad_lo = valid & (dlo > lo8)
+            bad_hi = valid & (dhi < hi8)
+            if not (bad_lo.any() or bad_hi.any()):
+                break
+            qlo = np.where(bad_lo, np.maximum(qlo - 1, 0), qlo)
+            qhi = np.where(bad_hi, qhi + 1, qhi)
+        dlo = p[:, :, None] + np.minimum(qlo, 255).astype(np.float32) * e32
+        dhi = p[:, :, None] + np.minimum(qhi, 255).astype(np.float32) * e32
+        bad = (valid & ((dlo > lo8) | (dhi < hi8) | (qhi > 255))).any(axis=2)   # (n, 3)
+        if not bad.any():
+            break
+        e = np.where(bad, e * 2, e)
+    else:
+        raise AssertionError("BVH node quantisation did not converge")
+    qlo = np.where(valid, qlo, 255).astype(np.uint8)
+    qhi = np.where(valid, qhi, 0).astype(np.uint8)
+    nodes["origin"][:, :3] = p
+    nodes["scale"][:, :3] = e.astype(np.float32)
+    for a, ax in enumerate("xyz"):
+        nodes["qlo_" + ax] = qlo[:, a]
+        nodes["qhi_" + ax] = qhi[:, a]
+
+
+def node_boxes(nodes):
+    """Decoded child boxes lo, hi (n, 3, 8) float32 as the device sees them, and the lane mask."""
+    o = nodes["origin"][:, :3, None]
+    e = nodes["scale"][:, :3, None]
+    qlo = np.stack([nodes["qlo_" + ax] for ax in "xyz"], 1)
+    qhi = np.stack([nodes["qhi_" + ax] for ax in "xyz"], 1)
+    valid = (qlo <= qhi).all(axis=1)
+    return o + qlo.astype(np.float32) * e, o + qhi.astype(np.float32) * e, valid
 
 
 def _wide_stats(nodes):
@@ -338,7 +395,7 @@ def _wide_stats(nodes):
     stack = np.zeros(n, np.int64)
     depth[0], stack[0] = 1, 0
     internal = nodes["count"] == 0
-    valid = np.isfinite(nodes["lo_x"])
+    valid = node_boxes(nodes)[2]
     for w in range(n):   # children always have larger indices (breadth-first)
         kids = nodes["child"][w][internal[w] & valid[w]]
         k = len(kids)
@@ -358,9 +415,7 @@ def build(vertices, triangles, vertices_close=None, max_leaf=8, bins=16, node_dt
     vc = None if vertices_close is None else np.ascontiguousarray(vertices_close, np.float32)
     if len(triangles) == 0:   # empty scene: a root with no children (every ray misses)
         nodes = np.zeros(1, dtype=node_dtype)
-        for ax in "xyz":
-            nodes["lo_" + ax] = np.inf
-            nodes["hi_" + ax] = -np.inf
+        quantize_nodes(nodes, np.full((1, 3, WIDTH), np.inf, np.float32), np.full((1, 3, WIDTH), -np.inf, np.float32))
         nodes["child"] = -1
         binary = build_binary(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.float32))
         return WideBVH(nodes, np.zeros((0, 19 if vc is not None else 10, 4), np.float32), binary, WIDTH, 1,

@@ -24,8 +24,9 @@ from . import bvh as _bvh
 
 #: numpy mirror of ``BVHNode8`` in kernels/bvh.h
 BVH_NODE8 = layout.struct("BVHNode8", "bvh.h", [
-    ("lo_x", "f4", (8,)), ("hi_x", "f4", (8,)), ("lo_y", "f4", (8,)), ("hi_y", "f4", (8,)),
-    ("lo_z", "f4", (8,)), ("hi_z", "f4", (8,)), ("child", "i4", (8,)), ("count", "i4", (8,))])
+    ("origin", "f4", (4,)), ("scale", "f4", (4,)), ("child", "i4", (8,)),
+    ("qlo_x", "u1", (8,)), ("qhi_x", "u1", (8,)), ("qlo_y", "u1", (8,)), ("qhi_y", "u1", (8,)),
+    ("qlo_z", "u1", (8,)), ("qhi_z", "u1", (8,)), ("count", "u1", (8,)), ("pad", "u1", (8,))])
 
 CHUNK = 1 << 20   # rays per launch
 

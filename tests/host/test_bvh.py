@@ -28,8 +28,9 @@ def subtree_tris(wide, w):
     out = {}
     nodes, packets = wide.nodes, wide.packets
     prims = packets[:, 9, :].view(np.int32)
+    valid = bvh.node_boxes(nodes)[2]
     for j in range(bvh.WIDTH):
-        if not np.isfinite(nodes["lo_x"][w, j]):
+        if not valid[w, j]:
             continue
         stack, got = [(nodes["child"][w, j], nodes["count"][w, j])], []
         while stack:
@@ -39,7 +40,7 @@ def subtree_tris(wide, w):
                 got.extend(p[p >= 0].tolist())
             else:
                 for jj in range(bvh.WIDTH):
-                    if np.isfinite(nodes["lo_x"][c, jj]):
+                    if valid[c, jj]:
                         stack.append((nodes["child"][c, jj], nodes["count"][c, jj]))
         out[j] = got
     return out
@@ -67,15 +68,17 @@ def test_node_boxes_contain_their_triangles_and_children(rng):
     v, f = soup(rng, 3000)
     wide = bvh.build(v, f)
     nodes = wide.nodes
+    dlo, dhi, valid = bvh.node_boxes(nodes)
     tri_lo, tri_hi = v[f].min(1), v[f].max(1)
+    assert np.all(nodes["child"][~valid] == -1)
     for w in range(len(nodes)):
+        step = nodes["scale"][w, :3]
         for j, tris in subtree_tris(wide, w).items():
-            lo = np.array([nodes["lo_" + a][w, j] for a in "xyz"])
-            hi = np.array([nodes["hi_" + a][w, j] for a in "xyz"])
+            lo, hi = dlo[w, :, j], dhi[w, :, j]
             assert np.all(tri_lo[tris] >= lo) and np.all(tri_hi[tris] <= hi)
-            # tight: the box is exactly the union of its triangles' boxes
-            np.testing.assert_array_equal(lo, tri_lo[tris].min(0))
-            np.testing.assert_array_equal(hi, tri_hi[tris].max(0))
+            # nearly tight: the decoded (8-bit, rounded outwards) box is within ~one step of the union
+            assert np.all(tri_lo[tris].min(0) - lo <= 1.01 * step + 1e-30)
+            assert np.all(hi - tri_hi[tris].max(0) <= 1.01 * step + 1e-30)
     b = wide.binary
     internal = np.flatnonzero(b.count == 0)
     for c in (b.left[internal], b.left[internal] + 1):
@@ -87,10 +90,10 @@ def test_motion_boxes_cover_open_and_close(rng):
     vc = v + rng.normal(0, 0.2, v.shape).astype(np.float32)
     wide = bvh.build(v, f, vc)
     assert wide.motion and wide.packets.shape[1] == 19
+    dlo, dhi, _ = bvh.node_boxes(wide.nodes)
     for w in range(len(wide.nodes)):
         for j, tris in subtree_tris(wide, w).items():
-            lo = np.array([wide.nodes["lo_" + a][w, j] for a in "xyz"])
-            hi = np.array([wide.nodes["hi_" + a][w, j] for a in "xyz"])
+            lo, hi = dlo[w, :, j], dhi[w, :, j]
             for vv in (v, vc):
                 assert np.all(vv[f[tris]].min(1) >= lo) and np.all(vv[f[tris]].max(1) <= hi)
 
@@ -98,7 +101,7 @@ def test_motion_boxes_cover_open_and_close(rng):
 def test_wide_nodes_are_full_and_stack_fits(rng):
     v, f = soup(rng, 20000)
     wide = bvh.build(v, f)
-    valid = np.isfinite(wide.nodes["lo_x"]).sum(1)
+    valid = bvh.node_boxes(wide.nodes)[2].sum(1)
     assert valid[0] == 8
     assert valid.mean() > 4.0, "the collapse fills most lanes (small subtrees leave the last levels part-full)"
     assert len(wide.nodes) < (wide.binary.count == 0).sum() / 3, "the collapse removes most binary levels"
@@ -136,4 +139,27 @@ def test_degenerate_inputs_build(rng):
 
 def test_empty_mesh():
     wide = bvh.build(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int64))
-    assert len(wide.nodes) == 1 and not np.isfinite(wide.nodes["lo_x"]).any()
+    assert len(wide.nodes) == 1 and not bvh.node_boxes(wide.nodes)[2].any()
+
+
+def test_quantised_boxes_are_conservative_far_from_the_origin(rng):
+    """8-bit child boxes decoded in float32 contain the float boxes exactly, also where float32
+    spacing is coarse (|p| ~ 1e5) and for flat (zero-extent) and tiny children."""
+    n = 64
+    lo8 = np.full((n, 3, 8), np.inf, np.float32)
+    hi8 = np.full((n, 3, 8), -np.inf, np.float32)
+    for i in range(n):
+        k = rng.integers(1, 9)
+        c = rng.uniform(-1, 1, 3) * 10.0 ** rng.uniform(-3, 5)
+        size = 10.0 ** rng.uniform(-6, 3)
+        lo = (c + rng.uniform(-1, 1, (k, 3)) * size).astype(np.float32)
+        hi = (lo + rng.uniform(0, 1, (k, 3)) * size * (rng.random((k, 3)) < 0.8)).astype(np.float32)
+        lo8[i, :, :k] = lo.T
+        hi8[i, :, :k] = hi.T
+    nodes = np.zeros(n, BVH_NODE8)
+    nodes["child"] = np.where(np.isfinite(lo8[:, 0]), 0, -1)
+    bvh.quantize_nodes(nodes, lo8, hi8)
+    dlo, dhi, valid = bvh.node_boxes(nodes)
+    assert np.array_equal(valid, np.isfinite(lo8[:, 0]))
+    assert np.all(dlo[:, :, :][np.broadcast_to(valid[:, None], dlo.shape)] <= lo8[np.broadcast_to(valid[:, None], lo8.shape)])
+    assert np.all(dhi[np.broadcast_to(valid[:, None], dhi.shape)] >= hi8[np.broadcast_to(valid[:, None], hi8.shape)])
