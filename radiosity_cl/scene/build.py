@@ -377,8 +377,9 @@ class Builder:
 
     def reflectance(self, p: _Params, key, default):
         rgb, tex = p.color(key, default, allow_texture=True)
-        if tex is not None:
-            return np.full(3, 0.5, np.float32), self.texture_index(tex)
+        if tex is not None:            # reflectance = the texture's mean (what the radiosity pass uses)
+            i = self.texture_index(tex)
+            return self.textures[i].mean.astype(np.float32).copy(), i
         if np.any(rgb < 0) or np.any(rgb >= 1):
             raise p.err(f"'{key}' = {rgb.tolist()}: every channel must be in [0, 1) "
                         "(a reflectance of 1 or more creates energy and radiosity would not converge)", key)
