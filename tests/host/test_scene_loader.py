@@ -855,3 +855,25 @@ def test_bare_mesh_files_load_as_one_shape_scenes():
         assert load_file(SCENES / "strip.obj").shapes[0].tri_count == 5
     with pytest.raises(SceneError, match="nothing to override"):
         load_file(SCENES / "strip.obj", spp=4)
+
+
+def test_remaining_parameters():
+    s = load('''
+      <shape type="ply" id="p"><string name="filename" value="square_ascii.ply"/><boolean name="face_normals" value="true"/></shape>
+      <shape type="sphere" id="ball"/>
+      <bsdf type="roughconductor" id="rc"><boolean name="sample_visible" value="false"/><rgb name="eta" value="1.5"/>
+        <rgb name="k" value="2.5"/><rgb name="specular_reflectance" value="0.5"/></bsdf>
+      <bsdf type="thindielectric" id="tg"><float name="ext_ior" value="1.1"/><rgb name="specular_reflectance" value="0.7"/>
+        <rgb name="specular_transmittance" value="0.6"/></bsdf>
+      <sensor type="perspective"><sampler type="independent"><integer name="seed" value="42"/>
+        <integer name="sample_count" value="3"/></sampler></sensor>
+      <integrator type="direct"><integer name="shading_samples" value="5"/></integrator>''')
+    p = s.shapes[1]
+    assert not np.any(s.normals[p.first_vertex:p.first_vertex + p.vertex_count])      # face normals: zero rows
+    b = {x.id: x for x in s.bsdfs if x.id}
+    assert np.allclose(b["rc"].eta, 1.5) and np.allclose(b["rc"].k, 2.5) and np.allclose(b["rc"].specular_reflectance, 0.5)
+    assert b["tg"].ext_ior == pytest.approx(1.1) and np.allclose(b["tg"].specular_reflectance, 0.7)
+    assert np.allclose(b["tg"].specular_transmittance, 0.6) and b["tg"].int_ior == pytest.approx(1.5046)
+    assert (s.camera.seed, s.camera.spp, s.camera.sampler) == (42, 3, "independent")
+    assert s.integrator == {"type": "direct", "emitter_samples": 1, "bsdf_samples": 1, "shading_samples": 5,
+                            "hide_emitters": False}

@@ -318,3 +318,39 @@ def test_sphere_shading_normals_match_mitsuba():
         radial = (v[k] - centre) / 2
         si = theirs.ray_intersect(mi.Ray3f(mi.Point3f(*(centre + 5 * radial)), mi.Vector3f(*(-radial))))
         assert np.dot(np.array(si.sh_frame.n), n[k]) > 1 - 1e-4
+
+
+def _random_ops(rng, n):
+    ops = []
+    for _ in range(n):
+        k = rng.integers(5)
+        v = rng.uniform(-3, 3, 3)
+        if k == 0:
+            ops.append(f'<translate value="{v[0]:.6f}, {v[1]:.6f}, {v[2]:.6f}"/>')
+        elif k == 1:
+            a = v / np.linalg.norm(v)
+            ops.append(f'<rotate value="{a[0]:.9f}, {a[1]:.9f}, {a[2]:.9f}" angle="{rng.uniform(-180, 180):.6f}"/>')
+        elif k == 2:
+            s = rng.uniform(0.3, 2, 3) * rng.choice([-1, 1], 3)
+            ops.append(f'<scale x="{s[0]:.6f}" y="{s[1]:.6f}" z="{s[2]:.6f}"/>')
+        elif k == 3:
+            ops.append(f'<lookat origin="{v[0]:.6f}, {v[1]:.6f}, {v[2]:.6f}" target="0.1, 0.2, 0.3" up="0, 1, 0"/>')
+        else:
+            m = rng.uniform(-1, 1, 12)
+            ops.append('<matrix value="' + " ".join(f"{x:.6f}" for x in m) + ' 0 0 0 1"/>')
+    return "".join(ops)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_random_transform_chains_match_mitsuba(seed):
+    rng = np.random.default_rng(1000 + seed)
+    t = f'<transform name="to_world">{_random_ops(rng, 4)}</transform>'
+    ours, theirs = both(f'<shape type="cube" id="s">{t}</shape>')
+    a, b = our_triangles(ours), their_triangles(theirs.shapes()[0])
+    if ours.dropped_triangles:
+        pytest.skip("a random matrix was (nearly) singular")
+    ca, na = summary(a)
+    cb, nb = summary(b)
+    scale = 1 + np.abs(cb).max()
+    np.testing.assert_allclose(ca, cb, atol=1e-5 * scale)
+    np.testing.assert_allclose(na, nb, atol=1e-4 * scale ** 2)
