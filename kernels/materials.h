@@ -146,7 +146,8 @@ inline float3 reflect_local(float3 w) { return (float3)(-w.x, -w.y, w.z); }
 /* Probability of sampling the specular/glossy lobe of a plastic from wi. */
 inline float plastic_prob_specular(const Material* m, float cos_i, int lobes)
 {
-    int has_spec = (lobes & (LOBE_GLOSSY | LOBE_DELTA)) != 0, has_diff = (lobes & LOBE_DIFFUSE) != 0;
+    int spec_lobe = m->info.x == MAT_PLASTIC ? LOBE_DELTA : LOBE_GLOSSY;
+    int has_spec = (lobes & spec_lobe) != 0, has_diff = (lobes & LOBE_DIFFUSE) != 0;
     if (has_spec != has_diff) return has_spec ? 1.0f : 0.0f;
     float f_i = fresnel_r(cos_i, m->transmit.w);
     float ssw = m->diffuse.w;

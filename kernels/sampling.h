@@ -114,6 +114,43 @@ inline float3 to_local_frame(float3 v, float3 s, float3 t, float3 n) { return (f
 
 inline float rcl_luminance(float3 c) { return 0.212671f * c.x + 0.715160f * c.y + 0.072169f * c.z; }
 
+/* Solid angle of triangle (a, b, c) seen from x (Van Oosterom & Strackee 1983). */
+inline float solid_angle(float3 x, float3 a, float3 b, float3 c, float3* ua, float3* ub, float3* uc)
+{
+    *ua = normalize(a - x); *ub = normalize(b - x); *uc = normalize(c - x);
+    float det = fabs(dot(*ua, cross(*ub, *uc)));
+    float den = 1.0f + dot(*ua, *ub) + dot(*ub, *uc) + dot(*uc, *ua);
+    return 2.0f * atan2(det, den);
+}
+
+/* Spherical triangles smaller than this (steradians) are sampled by area: Arvo's warp loses
+ * float32 precision on tiny ones, and area sampling is near-optimal there anyway. */
+#define SPHERICAL_MIN_SOLID_ANGLE 1e-2f
+
+/* Arvo (1995), "Stratified sampling of spherical triangles": a unit direction uniform in the
+ * solid angle of the spherical triangle (A, B, C) of area `area`. */
+inline float3 sample_spherical_triangle(float3 A, float3 B, float3 C, float area, float2 u)
+{
+    float3 nab = normalize(cross(A, B)), nac = normalize(cross(A, C));
+    float cos_alpha = clamp(dot(nab, nac), -1.0f, 1.0f);
+    float sin_alpha = sqrt(fmax(0.0f, 1.0f - cos_alpha * cos_alpha));
+    float cos_c = dot(A, B);
+    float ah = u.x * area;
+    float alpha = acos(cos_alpha);
+    float s = sin(ah - alpha), t = cos(ah - alpha);
+    float uu = t - cos_alpha;
+    float vv = s + sin_alpha * cos_c;
+    float q = ((vv * t - uu * s) * cos_alpha - vv) / ((vv * s + uu * t) * sin_alpha);
+    q = clamp(q, -1.0f, 1.0f);
+    float3 ca = C - dot(C, A) * A;
+    float l = length(ca);
+    float3 Ch = q * A + sqrt(fmax(0.0f, 1.0f - q * q)) * (l > 0.0f ? ca / l : ca);
+    float z = 1.0f - u.y * (1.0f - dot(Ch, B));
+    float3 cb = Ch - dot(Ch, B) * B;
+    float lb = length(cb);
+    return z * B + sqrt(fmax(0.0f, 1.0f - z * z)) * (lb > 0.0f ? cb / lb : cb);
+}
+
 /* }}} */
 
 #endif

@@ -36,13 +36,13 @@ FLAG_NORMALS, FLAG_UVS, FLAG_VTX_RAD = 1, 2, 4
 
 
 def fresnel_diffuse_reflectance(eta: float) -> float:
-    """Mitsuba's fit (Egan & Hilgeman 1973) of the hemispherical Fresnel reflectance."""
+    """Hemispherical average of the dielectric Fresnel reflectance for relative index *eta*
+    (Mitsuba's fits: Egan & Hilgeman 1973 for eta < 1, d'Eon & Irving 2011 for eta > 1)."""
     if eta < 1:
-        ie = 1.0 / eta
-        return (0.919317 - 3.4793 * ie + 6.75335 * ie ** 2 - 7.80989 * ie ** 3
-                + 4.98554 * ie ** 4 - 1.36881 * ie ** 5)
-    return (-9.23372 + 22.2272 * eta - 20.9292 * eta ** 2 + 10.2291 * eta ** 3
-            - 2.54396 * eta ** 4 + 0.254913 * eta ** 5)
+        return -1.4399 * eta * eta + 0.7099 * eta + 0.6681 + 0.0636 / eta
+    ie = 1.0 / eta
+    return (0.919317 - 3.4793 * ie + 6.75335 * ie ** 2 - 7.80989 * ie ** 3
+            + 4.98554 * ie ** 4 - 1.36881 * ie ** 5)
 
 
 def pack_materials(scene) -> np.ndarray:

@@ -1,0 +1,88 @@
+"""Host wrappers of kernels/render_probe.cl: run the render pass's warps and BSDFs on a batch.
+
+Why: tests check the exact device code the render kernels inline (sampling.h, materials.h)
+against numpy closed forms and Mitsuba 3; this module hides the buffer plumbing.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pyopencl as cl
+
+from .buffers import MATERIAL, MAT_TYPES, fresnel_diffuse_reflectance
+
+LOBE_DIFFUSE, LOBE_GLOSSY, LOBE_DELTA, LOBE_ALL = 1, 2, 4, 7
+
+
+def _f4(a):
+    a = np.asarray(a, np.float32)
+    out = np.zeros((len(a), 4), np.float32)
+    out[:, : a.shape[1]] = a
+    return out
+
+
+def _run(ctx, kernel, n, out_shape, *args):
+    prog = ctx.program("render_probe.cl")
+    mf = cl.mem_flags
+    conv = []
+    for a in args:
+        if isinstance(a, np.ndarray) and a.ndim >= 1 and a.dtype != np.float32 or isinstance(a, np.ndarray) and a.ndim == 2:
+            conv.append(cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(a)))
+        else:
+            conv.append(a)
+    out = np.zeros(out_shape, np.float32)
+    b_out = cl.Buffer(ctx.cl, mf.WRITE_ONLY, max(out.nbytes, 16))
+    ctx.launch(kernel, cl.Kernel(prog, kernel), (max(n, 1),), None, *conv, b_out)
+    cl.enqueue_copy(ctx.queue, out, b_out)
+    ctx.queue.finish()
+    return out
+
+
+def warp(ctx, which: str, u):
+    u = _f4(u)
+    code = {"cosine_hemisphere": 0, "disk_concentric": 1, "triangle": 2}[which]
+    return _run(ctx, "probe_warp", len(u), (len(u), 4), np.int32(code), u, np.int32(len(u)))[:, :3]
+
+
+def spherical_triangle(ctx, x, a, b, c, u):
+    u = _f4(u)
+    v = [np.array([*p, 0], np.float32) for p in (x, a, b, c)]
+    out = _run(ctx, "probe_spherical_triangle", len(u), (len(u), 4), *v, u, np.int32(len(u)))
+    return out[:, :3], 1.0 / out[0, 3]
+
+
+def rng(ctx, seed, pixel, sample, stream):
+    return _run(ctx, "probe_rng", 1, (8,), np.uint32(seed), np.uint32(pixel), np.uint32(sample), np.uint32(stream))
+
+
+def material(type, reflectance=0.5, specular=1.0, transmit=1.0, alpha=0.1, ggx=False, int_ior=1.5046,
+             ext_ior=1.000277, eta=(0, 0, 0), k=(1, 1, 1), twosided=False, nonlinear=False):
+    """One packed Material (as buffers.pack_materials would make it)."""
+    m = np.zeros(1, MATERIAL)
+    rho = np.broadcast_to(np.asarray(reflectance, np.float32), (3,))
+    spec = np.broadcast_to(np.asarray(specular, np.float32), (3,))
+    e = int_ior / ext_ior
+    ssw = float(np.mean(spec)) / (float(np.mean(rho)) + float(np.mean(spec)))
+    m[0]["diffuse"] = [*rho, ssw]
+    m[0]["specular"] = [*spec, alpha]
+    m[0]["transmit"] = [*np.broadcast_to(np.asarray(transmit, np.float32), (3,)), e]
+    m[0]["eta"] = [*np.asarray(eta, np.float32), fresnel_diffuse_reflectance(1 / e)]
+    m[0]["k"] = [*np.asarray(k, np.float32), 1.0 if nonlinear else 0.0]
+    m[0]["info"] = [MAT_TYPES[type], int(twosided), int(ggx), -1]
+    return m
+
+
+def bsdf_eval(ctx, mat, wi, wo, lobes=LOBE_ALL, rho=(0.5, 0.5, 0.5)):
+    """(f cos (N,3), pdf (N,)) for local directions wi, wo (N,3)."""
+    wi, wo = _f4(wi), _f4(wo)
+    r = np.array([*rho, 0], np.float32)
+    out = _run(ctx, "probe_bsdf_eval", len(wi), (len(wi), 4), mat, r, wi, wo, np.int32(lobes), np.int32(len(wi)))
+    return out[:, :3], out[:, 3]
+
+
+def bsdf_sample(ctx, mat, wi, u, lobes=LOBE_ALL, rho=(0.5, 0.5, 0.5)):
+    """(wo (N,3), pdf (N,), weight (N,3), sampled lobe (N,), crossed eta != 1 (N,))."""
+    wi, u = _f4(wi), _f4(u)
+    r = np.array([*rho, 0], np.float32)
+    out = _run(ctx, "probe_bsdf_sample", len(wi), (len(wi), 2, 4), mat, r, wi, u, np.int32(lobes), np.int32(len(wi)))
+    code = out[:, 1, 3].astype(int)
+    return out[:, 0, :3], out[:, 0, 3], out[:, 1, :3], code % 8, code >= 8
