@@ -85,7 +85,9 @@ def test_closed_cube_rows_and_reciprocity(ctx, rotated):
     sig = np.sqrt(A[:, None] ** 2 * F * (1 - F) / K + A[None, :] ** 2 * F.T * (1 - F.T) / K)
     m = sig > 0
     assert np.abs((lhs - rhs)[m] / sig[m]).max() < 5
-    assert np.all((lhs == 0) == (rhs == 0)) or np.abs(lhs - rhs).max() < 5 * sig.max()
+    # elements on the same face never see each other, in either direction
+    same_face = mesh.shape[:, None] == mesh.shape[None, :]
+    assert np.all(F[same_face] == 0)
 
 
 def test_same_seed_bit_identical_any_batch(ctx):
