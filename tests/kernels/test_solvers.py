@@ -179,3 +179,25 @@ def test_solve_cli(tmp_path):
     assert main(["solve", str(scene_path), "-o", str(tmp_path / "x.npz"), "--rays-per-element", "0"]) == 2
     assert main(["solve", str(tmp_path / "missing.xml"), "-o", str(tmp_path / "y.npz")]) == 2
     assert not (tmp_path / "x.npz").exists() and not (tmp_path / "y.npz").exists()
+
+
+def test_sphere_interior_closed_form(ctx):
+    """Inside a sphere F_ij = A_j / A, so with uniform rho and any E: B_i = E_i + rho Ebar / (1 - rho)
+    (Ebar = area-weighted mean E). The Monte Carlo F gives B within 5 sigma per element, sigma the
+    K-ray standard error of the gathered term rho * sum_j F_ij B_j (the solver's own error estimate,
+    so this also checks that estimate is not optimistic)."""
+    mesh = build_elements(testscenes.sphere_inside(3), elements=100)
+    K = 4096
+    ff = compute_form_factors(ctx, mesh, K, seed=13)
+    N = mesh.n_elements
+    E = (np.random.default_rng(1).random((N, 3)) * 2).astype(np.float32)
+    rho = 0.7
+    B, _ = solvers.jacobi(ctx, ff.F, E, np.full((N, 3), rho, np.float32), tol=1e-6)
+    A = mesh.area.astype(np.float64)
+    exact = E + rho * (A[:, None] * E).sum(0) / A.sum() / (1 - rho)
+    for c in range(3):
+        m1, m2 = api._row_moments(ff.F, B[:, c], K)
+        sigma = rho * np.sqrt(np.maximum(m2 - m1 ** 2, 0) / K)
+        z = (B[:, c] - exact[:, c]) / sigma
+        assert np.abs(z).max() < 5
+        assert 0.5 < z.std() < 1.5          # the error estimate is calibrated, neither loose nor tight
