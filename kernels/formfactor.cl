@@ -14,7 +14,8 @@
  *
  * Output codes: j >= 0 front hit on element j; -1 escaped; -(j + 2) back-face hit on element j.
  *
- * Element kinds: quad (corners.w >= 0; parallelogram c0 + s (c1 - c0) + t (c3 - c0)), triangle
+ * Element kinds: quad (corners.w >= 0 in the kernel's copy of the corners, which the host sets to
+ * -1 for every non-quad element; parallelogram c0 + s (c1 - c0) + t (c3 - c0)), triangle
  * (one refined triangle; square-to-triangle warp keeps the strata), cluster (several triangles:
  * 1-D strata over the cumulative area, the remainder reused for the point in the triangle).
  */

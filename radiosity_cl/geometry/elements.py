@@ -15,8 +15,12 @@ How a shape is cut
 - Large fine meshes, whose triangle count exceeds the shape's element target by more than 2x, are
   NOT subdivided: their triangles are grouped into clusters (one element = many triangles,
   contiguous runs in (dominant normal axis, Morton order of the centroid), of about equal area).
-  ``tri_element`` then maps many triangles to one element, and the element has no polygon:
-  ``corners`` is all -1 for it (the renderer must treat such an element as a point/cluster).
+  ``tri_element`` then maps many triangles to one element. Such an element's ``corners`` name a
+  planar PROXY rectangle (same centroid, mean normal and area, long side along the principal
+  axis of its triangles), whose 4 vertices are appended to ``mesh.scene.vertices`` after the
+  surface vertices and are used by no triangle: polygon formulas (the renderer's Lambert form
+  factor) then treat the cluster as that rectangle. The form-factor kernel samples the cluster's
+  real triangles, never the proxy.
 
 Element target: ``elements=N`` asks for about N elements in total (target element area
 ``A_total / N``); ``element_size=L`` asks for elements of about ``L x L`` (area ``L^2``). Without
@@ -51,7 +55,7 @@ class ElementMesh:
     rho: np.ndarray              # float32 (N, 3): diffuse albedo (texture mean where textured)
     emission: np.ndarray         # float32 (N, 3): emitted EXITANCE E = pi * radiance
     corners: np.ndarray          # int32 (N, 4): CCW vertex indices into scene.vertices; [3] = -1 for triangles;
-    #                              all -1 for clusters
+    #                              clusters: a proxy rectangle (see the module docstring)
     kind: np.ndarray             # int8 (N,): KIND_QUAD | KIND_TRIANGLE | KIND_CLUSTER
     elem_tri_start: np.ndarray   # int32 (N+1,): elem_tris[start[e]:start[e+1]] are element e's triangles
     elem_tris: np.ndarray        # int32 (T',): refined triangles grouped by element
@@ -172,6 +176,35 @@ def _morton(p):
     return spread(q[:, 0]) | (spread(q[:, 1]) << np.uint64(1)) | (spread(q[:, 2]) << np.uint64(2))
 
 # }}}
+
+
+def _cluster_proxies(cl, tri_element, tc, ta, normal, centroid, area):
+    """A planar rectangle per cluster element: centred at its centroid, perpendicular to its mean
+    normal, of its area, its long side along the principal in-plane axis of its triangles."""
+    N = len(area)
+    n = normal.astype(np.float64)
+    helper = np.where(np.abs(n[:, :1]) < 0.9, [[1.0, 0, 0]], [[0, 1.0, 0]])
+    t1 = np.cross(n, helper)
+    t1 /= np.maximum(np.linalg.norm(t1, axis=1, keepdims=True), 1e-300)
+    t2 = np.cross(n, t1)
+    d = tc - centroid[tri_element]
+    x = np.einsum("ij,ij->i", d, t1[tri_element])
+    y = np.einsum("ij,ij->i", d, t2[tri_element])
+    w = np.maximum(area, 1e-300)
+    cxx = np.bincount(tri_element, ta * x * x, N) / w
+    cyy = np.bincount(tri_element, ta * y * y, N) / w
+    cxy = np.bincount(tri_element, ta * x * y, N) / w
+    cov = np.stack([np.stack([cxx, cxy], -1), np.stack([cxy, cyy], -1)], -2)[cl]
+    lam, vec = np.linalg.eigh(cov)                       # ascending: major axis = last column
+    major = vec[:, :, 1]
+    u = major[:, :1] * t1[cl] + major[:, 1:] * t2[cl]
+    v = np.cross(n[cl], u)
+    aspect = np.clip(np.sqrt(np.maximum(lam[:, 1], 0) / np.maximum(lam[:, 0], 1e-300)), 1.0, 10.0)
+    a = np.sqrt(area[cl] * aspect)
+    b = area[cl] / np.maximum(a, 1e-300)
+    c = centroid[cl]
+    hu, hv = (a / 2)[:, None] * u, (b / 2)[:, None] * v
+    return np.stack([c - hu - hv, c + hu - hv, c + hu + hv, c - hu + hv], 1)
 
 
 def _target_area(scene, elements, element_size):
@@ -377,6 +410,22 @@ def build_elements(scene: Scene, elements: int | None = None, element_size: floa
     normal = nsum / np.maximum(np.linalg.norm(nsum, axis=1, keepdims=True), 1e-300)
     centroid = csum / np.maximum(area, 1e-300)[:, None]
 
+    kind = np.concatenate(el_kind)
+    corners = np.concatenate(el_corners).astype(np.int32)
+    cl = np.flatnonzero(kind == KIND_CLUSTER)
+    if len(cl):
+        proxy = _cluster_proxies(cl, tri_element, tc, ta, normal, centroid, area)     # (M, 4, 3)
+        base = len(verts)
+        corners[cl] = base + np.arange(4 * len(cl), dtype=np.int32).reshape(-1, 4)
+        extra = proxy.reshape(-1, 3)
+        refined.vertices = np.concatenate([verts, extra.astype(np.float32)])
+        if refined.normals is not None:
+            refined.normals = np.concatenate([refined.normals, np.repeat(normal[cl], 4, 0).astype(np.float32)])
+        if refined.uvs is not None:
+            refined.uvs = np.concatenate([refined.uvs, np.zeros((len(extra), 2), np.float32)])
+        if refined.vertices_close is not None:
+            refined.vertices_close = np.concatenate([refined.vertices_close, extra.astype(np.float32)])
+
     shape = np.concatenate(el_shape).astype(np.int32)
     bsdf_of_shape = np.array([s.bsdf for s in scene.shapes], np.int32)
     bsdf = bsdf_of_shape[shape]
@@ -396,6 +445,5 @@ def build_elements(scene: Scene, elements: int | None = None, element_size: floa
     return ElementMesh(scene=refined, source_scene=scene, tri_element=tri_element,
                        area=area.astype(np.float32), normal=normal.astype(np.float32),
                        centroid=centroid.astype(np.float32), shape=shape, bsdf=bsdf, rho=rho,
-                       emission=emission, corners=np.concatenate(el_corners).astype(np.int32),
-                       kind=np.concatenate(el_kind), elem_tri_start=elem_tri_start, elem_tris=elem_tris,
+                       emission=emission, corners=corners, kind=kind, elem_tri_start=elem_tri_start, elem_tris=elem_tris,
                        target_area=a_target)

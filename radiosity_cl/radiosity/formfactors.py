@@ -86,7 +86,11 @@ class DeviceMesh:
         cdf = ((cum - base) / np.maximum(tot, 1e-300)).astype(np.float32)
         last = mesh.elem_tri_start[1:] - 1
         cdf[last] = 1.0
-        self.ff_args = (buf(v4), buf(mesh.corners.astype(np.int32)), buf(en), buf(mesh.elem_tri_start),
+        # the kernel samples a parallelogram only for quad elements (a cluster's corners are a proxy)
+        from ..geometry.elements import KIND_QUAD
+        corners = mesh.corners.astype(np.int32).copy()
+        corners[mesh.kind != KIND_QUAD, 3] = -1
+        self.ff_args = (buf(v4), buf(corners), buf(en), buf(mesh.elem_tri_start),
                         buf(mesh.elem_tris), buf(cdf), buf(t4), buf(tn))
         self.tri_element = buf(mesh.tri_element)
         self.bvh = raycast.device_bvh(ctx, sc)

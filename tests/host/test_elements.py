@@ -103,7 +103,15 @@ def test_fine_mesh_clustered():
     sizes = np.bincount(m.tri_element)
     assert sizes.min() > 1
     assert m.area.max() / m.area.min() < 3
-    assert np.all(m.corners == -1)
+    # each cluster has a planar proxy rectangle: its area, its normal, its centroid, CCW
+    c = m.scene.vertices[m.corners].astype(np.float64)
+    assert np.all(m.corners >= len(scene.vertices))                 # appended, used by no triangle
+    assert not np.isin(m.corners, m.scene.triangles).any()
+    n2 = np.cross(c[:, 1] - c[:, 0], c[:, 3] - c[:, 0])
+    assert np.allclose(np.linalg.norm(n2, axis=1), m.area, rtol=1e-4)
+    assert np.allclose(n2 / np.linalg.norm(n2, axis=1, keepdims=True), m.normal, atol=1e-5)
+    assert np.allclose(c.mean(1), m.centroid, atol=1e-5)
+    assert np.allclose(c[:, 2] - c[:, 1], c[:, 3] - c[:, 0], atol=1e-6)   # a parallelogram
     # every cluster's triangles face the same way as the cluster normal
     tn = m.scene.tri_normals()
     assert np.all(np.einsum("ij,ij->i", tn, m.normal[m.tri_element]) > 0.3)
