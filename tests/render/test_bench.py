@@ -393,13 +393,20 @@ def test_real_engine_tiny_cornell_bench(tmp_path, monkeypatch):
     from radiosity_cl.bench import references
     monkeypatch.setattr(references, "cache_root", lambda: tmp_path / "refs")
     out = tmp_path / "res"
-    args = _args(CORNELL, "--spp", "1,2", "--elements", "32,128", "--width", "16", "--height", "16",
-                 "--mitsuba-spp", "1,4", "--reference-spp", "64", "-o", str(out), "--quiet")
+    # the bench pipeline end to end (one method of each kind: no solution, shared solution, path; each
+    # method's own correctness is tested by the render tests)
+    args = _args(CORNELL, "--methods", "direct,two-pass,path", "--spp", "1,2", "--elements", "32,128",
+                 "--width", "16", "--height", "16", "--mitsuba-spp", "1,4", "--reference-spp", "64",
+                 "--rays-per-element", "64", "--no-flip", "-o", str(out), "--quiet")
     assert bench_cli.run(args) == 0
     doc = json.loads((out / "bench.json").read_text())
     schema.validate_document(doc)
     methods = {r["method"] for r in doc["rows"]}
-    assert methods == {"direct", "two-pass", "rushmeier", "reichert", "path", "mitsuba-path"}
+    assert methods == {"direct", "two-pass", "path", "mitsuba-path"}
+    tp = [r for r in doc["rows"] if r["method"] == "two-pass"]
+    assert all(r["seconds"]["form_factors"] > 0 and r["seconds"]["solve"] > 0 and r["rays_per_s"] for r in tp)
+    assert {r["elements_actual"] is not None for r in tp} == {True}
+    assert {r["reference"]["source"] for r in doc["rows"]} == {"mitsuba"}  # none at 16x16: made and cached
     for r in doc["rows"]:
         assert r["error"]["relmse"] is not None and r["seconds"]["total"] > 0
     assert (out / "summary.md").is_file() and list((out / "plots").glob("error_vs_time_*.png"))
