@@ -145,6 +145,10 @@ def compute_form_factors(ctx, mesh, rays_per_element: int, seed: int = 0, device
         from ..errors import RadiosityError
         raise RadiosityError(f"--rays-per-element must be >= 1 (got {rays_per_element})")
     N = mesh.n_elements
+    if N * K >= 2 ** 31:
+        from ..errors import RadiosityError
+        raise RadiosityError(f"{N} elements x {K} rays per element exceeds 2^31 rays (int32 counts and "
+                             f"indices): use fewer elements or rays per element")
     dm = device_mesh or DeviceMesh(ctx, mesh)
     back_ok = back_counts_as_hit(mesh)
     strata = default_strata(K)

@@ -132,3 +132,21 @@ def test_split_device_gives_identical_counts(ctx, split_ctx):
     assert len(split_ctx.queues) == 2
     assert np.array_equal(a.F.row_ptr, b.F.row_ptr) and np.array_equal(a.F.cols, b.F.cols)
     assert np.array_equal(a.counts, b.counts) and np.array_equal(a.escaped, b.escaped)
+
+
+@pytest.mark.parametrize("twosided", [False, True], ids=["one-sided", "twosided"])
+def test_back_face_hits(ctx, twosided):
+    """The upper square faces away (+z): rays from below hit its back. One-sided: absorbed (not in
+    F, counted); twosided diffuse: counted as a hit on it. Either way F_01 + absorbed = C-11."""
+    sc = testscenes.quads_scene([[[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]],
+                                 [[0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]]], twosided=twosided)
+    mesh = build_elements(sc, element_size=1.0)
+    K = 100_000
+    ff = compute_form_factors(ctx, mesh, K, seed=3)
+    F = ff.F.to_dense()
+    hits = F[0, 1] * K + ff.absorbed[0]
+    assert abs(_z(hits / K, 0.199825, K)) < 5
+    if twosided:
+        assert ff.absorbed[0] == 0 and F[0, 1] > 0
+    else:
+        assert F[0, 1] == 0 and ff.absorbed[0] > 0
