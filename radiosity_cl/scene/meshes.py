@@ -133,13 +133,129 @@ def vertex_normals(v: np.ndarray, tri: np.ndarray) -> np.ndarray:
 def load_obj(path: Path, flip_tex_coords: bool = True) -> LocalMesh:
     """Wavefront OBJ: v / vt / vn / f (absolute and relative indices, polygons as fans).
 
-    Vertices are unique per (v, vt, vn) index triple, as in Mitsuba's loader; o/g/s/usemtl/mtllib
-    and other statements are ignored (Mitsuba ignores materials in OBJ files).
+    Vertices are unique per (v, vt, vn) index triple (numbered in order of first use), as in
+    Mitsuba's loader; o/g/s/usemtl/mtllib and other statements are ignored (Mitsuba ignores
+    materials in OBJ files). A vectorised reader handles regular files; anything it does not
+    expect (and every error, for its line number) goes through the line-by-line reader.
     """
     try:
         text = Path(path).read_text(encoding="utf-8", errors="replace")
     except OSError as exc:
         raise SceneError(path, f"cannot read mesh file: {exc.strerror or exc}") from None
+    parsed = _obj_fast(text)
+    if parsed is None:
+        parsed = _obj_slow(path, text)
+    P, T, N, corners, sizes = parsed
+    with np.errstate(over="ignore", invalid="ignore"):
+        finite = np.isfinite(P.astype(np.float32)).all()
+    if not finite:
+        check_finite_f32(path, P, parsed_lines(text))
+    if len(sizes) == 0:
+        what = f"{len(P)} vertices but no faces" if len(P) else "no vertices and no faces"
+        raise SceneError(path, f"the mesh yields no triangles ({what})")
+    nt, nn = len(T) + 1, len(N) + 1
+    if (len(P) + 1) * nt * nn < 2**62:          # one int64 key per corner: a 1-D unique is much faster
+        code = (corners[:, 0] * nt + (corners[:, 1] + 1)) * nn + (corners[:, 2] + 1)
+        _, first, inv = np.unique(code, return_index=True, return_inverse=True)
+    else:
+        _, first, inv = np.unique(corners, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first, kind="stable")
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    K = corners[first[order]]
+    ids = rank[inv.ravel()]
+    starts = np.cumsum(sizes) - sizes
+    ntri = sizes - 2
+    f_of = np.repeat(np.arange(len(sizes)), ntri)
+    k = np.arange(int(ntri.sum())) - np.repeat(np.cumsum(ntri) - ntri, ntri)    # 0 .. size-3 within a face
+    base = starts[f_of]
+    tri = np.stack([ids[base], ids[base + k + 1], ids[base + k + 2]], 1).astype(np.int64)
+    V = P[K[:, 0]]
+    uvs = None
+    if len(T) and np.any(K[:, 1] >= 0):        # corners without a vt get uv (0, 0)
+        has = K[:, 1] >= 0
+        uvs = np.zeros((len(K), 2))
+        uvs[has] = T[K[has, 1]]
+        if flip_tex_coords:
+            uvs[has, 1] = 1 - uvs[has, 1]
+    normals = N[K[:, 2]] if len(N) and np.all(K[:, 2] >= 0) else None
+    quads = recover_quads(V, tri) if np.all(sizes == 4) else None
+    return LocalMesh(V, tri, normals, uvs, quads, smooth=True)
+
+
+def parsed_lines(text):
+    """Line numbers of the 'v' statements (for error messages)."""
+    return [i for i, line in enumerate(text.splitlines(), 1) if line.strip().startswith("v ")]
+
+
+_PATTERNS = {0: (1, False), 1: (2, False), 2: (3, None)}    # slashes per token -> (components, has '//')
+
+
+_STATEMENT = re.compile(r"^(v|vt|vn|f)[ \t]+([^\n]*)", re.M)
+
+
+def _obj_fast(text):
+    """Vectorised OBJ reader for regular files, or None when the file needs the careful reader."""
+    if re.search(r"^[ \t]+\S", text, re.M):
+        return None                                  # indented statements: careful reader
+    stmts = _STATEMENT.findall(text)                 # [(kind, rest of line)] in file order
+    v_rest = [r for k, r in stmts if k == "v"]
+    vt_rest = [r for k, r in stmts if k == "vt"]
+    vn_rest = [r for k, r in stmts if k == "vn"]
+    f_rest = [r for k, r in stmts if k == "f"]
+    if not f_rest:
+        return None
+    try:
+        def floats(rest, n):
+            if not rest:
+                return np.zeros((0, n))
+            parts = [r.split() for r in rest]
+            if any(len(p) != n for p in parts):
+                if any(len(p) < n for p in parts):
+                    raise ValueError
+                parts = [p[:n] for p in parts]
+            return np.array(" ".join(" ".join(p) for p in parts).split(), np.float64).reshape(-1, n)
+        P, T, N = floats(v_rest, 3), floats(vt_rest, 2), floats(vn_rest, 3)
+        sizes = np.fromiter((len(r.split()) for r in f_rest), np.int64, len(f_rest))
+        if np.any(sizes < 3):
+            return None
+        joined = " ".join(f_rest)
+        ntok = int(sizes.sum())
+        first = f_rest[0].split()[0]
+        slashes = first.count("/")
+        if slashes > 2 or joined.count("/") != slashes * ntok:
+            return None
+        double = "//" in first
+        if joined.count("//") != (ntok if double else 0):
+            return None
+        width = 2 if double else slashes + 1
+        nums = np.array(joined.replace("//", " ").replace("/", " ").split(), np.int64)
+        if len(nums) != ntok * width:
+            return None
+        nums = nums.reshape(ntok, width)
+    except (ValueError, OverflowError):
+        return None
+    if np.any(nums == 0):
+        return None
+    cols = [0, 2] if double else list(range(width))
+    corners = np.full((ntok, 3), -1, np.int64)
+    relative = bool(np.any(nums < 0))
+    if relative:                                  # counts of v / vt / vn defined before each face
+        code = {"v": 0, "vt": 1, "vn": 2, "f": 3}
+        kinds = np.array([code[k] for k, _ in stmts], np.int8)
+        is_face = kinds == 3
+        before = [np.repeat(np.cumsum(kinds == k)[is_face], sizes) for k in range(3)]
+    totals = (len(P), len(T), len(N))
+    for c, col in enumerate(cols):
+        idx = nums[:, c]
+        idx = np.where(idx < 0, before[col] + idx, idx - 1) if relative else idx - 1
+        if np.any(idx < 0) or np.any(idx >= totals[col]):
+            return None
+        corners[:, col] = idx
+    return P, T, N, corners, sizes
+
+
+def _obj_slow(path, text):
     pos, tex, nor = [], [], []
     pos_lines = []
     faces = []            # per polygon: list of (vi, ti, ni) 0-based (-1 absent)
@@ -148,7 +264,7 @@ def load_obj(path: Path, flip_tex_coords: bool = True) -> LocalMesh:
         line = raw.strip()
         if not line or line[0] == "#":
             continue
-        head, _, rest = line.partition(" ")
+        head, _, rest = line.replace("\t", " ").partition(" ")
         if head == "v":
             parts = rest.split()
             if len(parts) < 3:
@@ -212,10 +328,6 @@ def load_obj(path: Path, flip_tex_coords: bool = True) -> LocalMesh:
                 raise SceneError(path, f"could not parse vertex {' '.join(parts)!r}", line=lineno) from None
         raise SceneError(path, "could not parse a texture coordinate or normal") from None
     check_finite_f32(path, P, pos_lines)
-    if not faces:
-        what = f"{len(P)} vertices but no faces" if len(P) else "no vertices and no faces"
-        raise SceneError(path, f"the mesh yields no triangles ({what})")
-    # range checks, with the line of the first offender
     for corner, lineno in zip(faces, face_lines):
         for vi, ti, ni in corner:
             if vi >= len(P):
@@ -224,30 +336,9 @@ def load_obj(path: Path, flip_tex_coords: bool = True) -> LocalMesh:
                 raise SceneError(path, f"face refers to texture coordinate {ti + 1} but the file has {len(T)}", line=lineno)
             if ni >= len(N):
                 raise SceneError(path, f"face refers to normal {ni + 1} but the file has {len(N)}", line=lineno)
-    keys: dict[tuple, int] = {}
-    tris = []
-    for corner in faces:
-        ids = []
-        for key in corner:
-            j = keys.get(key)
-            if j is None:
-                j = keys[key] = len(keys)
-            ids.append(j)
-        for k in range(1, len(ids) - 1):
-            tris.append((ids[0], ids[k], ids[k + 1]))
-    K = np.array(list(keys), np.int64).reshape(-1, 3)
-    V = P[K[:, 0]]
-    uvs = None
-    if len(T) and np.any(K[:, 1] >= 0):        # corners without a vt get uv (0, 0)
-        has = K[:, 1] >= 0
-        uvs = np.zeros((len(K), 2))
-        uvs[has] = T[K[has, 1]]
-        if flip_tex_coords:
-            uvs[has, 1] = 1 - uvs[has, 1]
-    normals = N[K[:, 2]] if len(N) and np.all(K[:, 2] >= 0) else None
-    tri = np.array(tris, np.int64).reshape(-1, 3)
-    quads = recover_quads(V, tri) if all(len(c) == 4 for c in faces) else None
-    return LocalMesh(V, tri, normals, uvs, quads, smooth=True)
+    corners = np.array([c for f in faces for c in f], np.int64).reshape(-1, 3)
+    sizes = np.array([len(f) for f in faces], np.int64)
+    return P, T, N, corners, sizes
 
 
 def recover_quads(v: np.ndarray, tri: np.ndarray) -> np.ndarray | None:

@@ -877,3 +877,44 @@ def test_remaining_parameters():
     assert (s.camera.seed, s.camera.spp, s.camera.sampler) == (42, 3, "independent")
     assert s.integrator == {"type": "direct", "emitter_samples": 1, "bsdf_samples": 1, "shading_samples": 5,
                             "hide_emitters": False}
+
+
+_OBJ_VARIANTS = {
+    "tris": "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3\nf 1 3 4\n",
+    "quads_w": "v 0 0 0 1\nv 1 0 0 1\nv 1 1 0 1\nv 0 1 0 1\nv 2 0 0\nv 2 1 0\nf 1 2 3 4\nf 2 5 6 3\n",
+    "colors": "v 0 0 0 1 0 0\nv 1 0 0 0 1 0\nv 1 1 0 0 0 1\nf 1 2 3\n",
+    "vt": "v 0 0 0\nv 1 0 0\nv 1 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nf 1/1 2/2 3/3\nf 1/3 2/2 3/1\n",
+    "vn": "v 0 0 0\nv 1 0 0\nv 1 1 0\nvn 0 0 1\nvn 0 1 0\nf 1//1 2//1 3//2\n",
+    "vtvn_rel": "o a\nv 0 0 0\nv 1 0 0\nv 1 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nvn 0 0 1\nf -3/-3/-1 -2/-2/-1 -1/-1/-1\n"
+                "g b\nv 0 0 1\nv 1 0 1\nv 1 1 1\nvn 0 0 -1\nf -1/-1/-1 -2/-2/-1 -3/-3/-1\nf 4/1/1 5/2/1 6/3/2\n",
+    "pentagon_mixed": "v 0 0 0\nv 2 0 0\nv 3 1 0\nv 1 2 0\nv -1 1 0\nf 1 2 3 4 5\nf 1 2 3\n",
+    "crlf": "v 0 0 0\r\nv 1 0 0\r\nv 1 1 0\r\nf 1 2 3\r\n",
+    "indented": "  v 0 0 0\n  v 1 0 0\n\tv 1 1 0\nf 1 2 3\n",
+    "tabs": "v\t0 0 0\nv\t1 0 0\nv\t1 1 0\nf\t1 2 3\n",
+    "unused_vertices": "v 5 5 5\nv 0 0 0\nv 1 0 0\nv 1 1 0\nf 2 3 4\n",
+}
+
+
+@pytest.mark.parametrize("name", sorted(_OBJ_VARIANTS))
+def test_obj_fast_and_careful_readers_agree(tmp_path, name, monkeypatch):
+    from radiosity_cl.scene import meshes
+    path = tmp_path / "m.obj"
+    path.write_bytes(_OBJ_VARIANTS[name].encode())
+    assert (meshes._obj_fast(_OBJ_VARIANTS[name]) is None) == (name == "indented")   # the fast path is taken
+    fast = meshes.load_obj(path)
+    monkeypatch.setattr(meshes, "_obj_fast", lambda text: None)
+    slow = meshes.load_obj(path)
+    for f in ("vertices", "triangles", "normals", "uvs", "quads"):
+        a, b = getattr(fast, f), getattr(slow, f)
+        assert (a is None) == (b is None), f
+        if a is not None:
+            np.testing.assert_array_equal(a, b, err_msg=f)
+    assert len(fast.triangles) >= 1
+
+
+def test_obj_fast_reader_defers_errors_to_the_careful_reader(tmp_path):
+    """Errors found by the vectorised reader are reported with the careful reader's line numbers."""
+    (tmp_path / "m.obj").write_text("v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2 3\nf 1 2 9\n")
+    with pytest.raises(SceneError, match=r"m.obj:5: face refers to vertex 9"):
+        from radiosity_cl.scene import meshes
+        meshes.load_obj(tmp_path / "m.obj")
