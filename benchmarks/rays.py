@@ -14,7 +14,9 @@ Ray sets (1M rays each by default):
   cosine   - from area-uniform random surface points, spawned with offset_ray, cosine-distributed
              about the geometric normal, as form factors cast them (closest hit)
 Device rates come from the kernels' OpenCL profiling events (what an engine kernel would see);
-"api" rates time the whole numpy-in/numpy-out call (packing and copies included).
+"api" rates time the whole numpy-in/numpy-out call (packing and copies included). Device and
+embreex runs alternate (best of --repeat each). "per CPU-s" rates divide by the process CPU time
+(x cores): on a shared, loaded machine they compare the two codes more fairly than wall time.
 
     python benchmarks/rays.py [--rays 1000000] [--repeat 3] [--scenes cornell,bathroom] [--json out.json]
 """
@@ -124,8 +126,8 @@ def make_rays(ctx, scene, n, rng):
     hit = raycast.intersect(ctx, scene, *camera)
     # shadow rays from camera hits to the emitters (or to random surface points when there are none)
     h = hit["prim"] >= 0
-    idx = np.flatnonzero(h)
-    idx = idx[rng.integers(0, len(idx), n)]
+    idx = np.flatnonzero(h)           # in pixel order, as a renderer casts them
+    idx = idx[np.arange(n) % len(idx)]
     p = camera[0][idx].astype(np.float64) + camera[1][idx] * hit["t"][idx, None]
     ng = scene.tri_normals()[hit["prim"][idx]].astype(np.float64)
     ng = np.where(((ng * camera[1][idx]).sum(1) > 0)[:, None], -ng, ng)   # towards the camera side
@@ -145,18 +147,38 @@ def make_rays(ctx, scene, n, rng):
 
 # {{{ runners
 
-def run_device(ctx, scene, rays, kind):
-    ctx.launcher.clear()
+class DeviceRays:
+    """One ray set uploaded once; launches the raycast kernel directly (kernel time only)."""
+
+    def __init__(self, ctx, scene, rays, kind):
+        import pyopencl as cl
+        self.ctx, self.n = ctx, len(rays[0])
+        self.name = "occluded_rays" if kind == "shadow" else "intersect_rays"
+        ro, rd = raycast._pack_rays(rays[0], rays[1], rays[2] if kind == "shadow" else None, None)
+        mf = cl.mem_flags
+        self.bufs = (cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=ro),
+                     cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=rd),
+                     cl.Buffer(ctx.cl, mf.WRITE_ONLY, self.n * 16))
+        self.kernel = raycast._kernel(ctx.program("raycast.cl", scene=scene), self.name)
+        self.args = raycast.device_bvh(ctx, scene).args
+
+    def run(self):
+        """(kernel seconds from the profiling event, process CPU seconds)."""
+        ls = raycast.LOCAL_SIZE
+        g = (self.n + ls - 1) // ls * ls
+        c0 = time.process_time()
+        ev = self.ctx.launch(self.name, self.kernel, (g,), (ls,), *self.args, *self.bufs, np.int32(self.n), rays=self.n)
+        ev.wait()
+        return (ev.profile.end - ev.profile.start) * 1e-9, time.process_time() - c0
+
+
+def run_api(ctx, scene, rays, kind):
     t0 = time.perf_counter()
     if kind == "shadow":
         raycast.occluded(ctx, scene, rays[0], rays[1], rays[2])
-        name = "occluded_rays"
     else:
         raycast.intersect(ctx, scene, rays[0], rays[1])
-        name = "intersect_rays"
-    wall = time.perf_counter() - t0
-    recs = [r for r in ctx.launcher.records if r.name == name]
-    return sum(r.seconds() for r in recs), wall
+    return time.perf_counter() - t0
 
 
 def embree_scene(scene):
@@ -176,9 +198,9 @@ def run_embree(es, rays, kind, pool, threads):
             return es.run(rays[0][s:e], rays[1][s:e], dists=rays[2][s:e].copy(), query="OCCLUDED")
         return es.run(rays[0][s:e], rays[1][s:e], output=True)
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     list(pool.map(work, range(len(bounds) - 1)))
-    return time.perf_counter() - t0
+    return time.perf_counter() - t0, time.process_time() - c0
 
 # }}}
 
@@ -216,22 +238,32 @@ def main(argv=None):
         print(f"BVH build {wide.build_seconds:.2f} s ({len(wide.nodes)} wide nodes, {len(wide.packets)} packets, "
               f"depth {wide.depth}, {dbvh.nbytes / 2**20:.1f} MiB); embreex build {t_embree_build:.2f} s")
         rays = make_rays(ctx, scene, args.rays, rng)
-        print(f"{'rays':<8} {'PoCL Mrays/s':>12} {'(api)':>8} {'embreex':>9} {'ratio':>6}")
+        print(f"{'rays':<8} {'PoCL Mrays/s':>12} {'embreex':>8} {'ratio':>6} | {'per CPU-s: PoCL':>15} {'embreex':>8} "
+              f"{'ratio':>6} | {'api':>6}")
         for kind in ("camera", "shadow", "cosine"):
             r = rays[kind]
-            run_device(ctx, scene, r, kind)          # warm-up (program build, first touch)
-            dev_s, api_s = zip(*[run_device(ctx, scene, r, kind) for _ in range(args.repeat)])
+            dr = DeviceRays(ctx, scene, r, kind)
+            dr.run()                                   # warm-up (program build, first touch)
             run_embree(es, r, kind, pool, args.threads)
-            emb_s = [run_embree(es, r, kind, pool, args.threads) for _ in range(args.repeat)]
+            dev, emb = [], []
+            for _ in range(args.repeat):               # interleaved, so both see the same machine load
+                dev.append(dr.run())
+                emb.append(run_embree(es, r, kind, pool, args.threads))
+            api_s = min(run_api(ctx, scene, r, kind) for _ in range(2))
             n = len(r[0])
+            ncpu = os.cpu_count()
             row = dict(scene=name, triangles=int(len(scene.triangles)), rays=kind, n=n,
-                       device_mrays=n / min(dev_s) / 1e6, api_mrays=n / min(api_s) / 1e6,
-                       embreex_mrays=n / min(emb_s) / 1e6, bvh_build_s=wide.build_seconds,
-                       embreex_build_s=t_embree_build)
+                       device_mrays=n / min(d[0] for d in dev) / 1e6, embreex_mrays=n / min(e[0] for e in emb) / 1e6,
+                       device_mrays_per_cpu=ncpu * n / min(d[1] for d in dev) / 1e6,
+                       embreex_mrays_per_cpu=ncpu * n / min(e[1] for e in emb) / 1e6,
+                       api_mrays=n / api_s / 1e6, bvh_build_s=wide.build_seconds, embreex_build_s=t_embree_build,
+                       load_avg=os.getloadavg()[0])
             row["ratio"] = row["device_mrays"] / row["embreex_mrays"]
+            row["ratio_per_cpu"] = row["device_mrays_per_cpu"] / row["embreex_mrays_per_cpu"]
             results.append(row)
-            print(f"{kind:<8} {row['device_mrays']:>12.2f} {row['api_mrays']:>8.2f} {row['embreex_mrays']:>9.2f} "
-                  f"{row['ratio']:>5.2f}x", flush=True)
+            print(f"{kind:<8} {row['device_mrays']:>12.2f} {row['embreex_mrays']:>8.2f} {row['ratio']:>5.2f}x | "
+                  f"{row['device_mrays_per_cpu']:>15.2f} {row['embreex_mrays_per_cpu']:>8.2f} {row['ratio_per_cpu']:>5.2f}x | "
+                  f"{row['api_mrays']:>6.2f}   (load {row['load_avg']:.1f})", flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(dict(info=info, results=results), indent=1))
     return 0

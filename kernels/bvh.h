@@ -52,6 +52,10 @@ typedef struct {
 #define BVH_SORT_ANY 0              /* occlusion rays: visit children nearest-first too */
 #endif
 
+#ifndef BVH_PREFETCH
+#define BVH_PREFETCH 0              /* measured: no gain (PoCL CPU, 2026-12-13) */
+#endif
+
 #define BVH_PARAMS global const BVHNode8* bvh_nodes, global const float4* bvh_tris
 #define BVH_ARGS bvh_nodes, bvh_tris
 
@@ -117,6 +121,18 @@ RCL_INLINE bool bvh_traverse(BVH_PARAMS, float3 org, float3 dir, float tmax, flo
             const int* ca = (const int*)&ch;
             const int* na = (const int*)&cnt;
             const int base = sp;
+#if BVH_PREFETCH
+            /* start every hit child's cache misses at once (memory-level parallelism: incoherent rays
+             * are bound by these misses, one after another otherwise). PoCL's prefetch() is a no-op. */
+            for (int i = 0; i < 8; ++i) {
+                if (!ma[i]) continue;
+                global const char* c = na[i] > 0 ? (global const char*)(bvh_tris + (size_t)ca[i] * BVH_PACKET_FLOAT4)
+                                                 : (global const char*)(bvh_nodes + ca[i]);
+                __builtin_prefetch(c);
+                __builtin_prefetch(c + 64);
+                if (na[i] > 0) __builtin_prefetch(c + 128);
+            }
+#endif
             for (int i = 0; i < 8; ++i) {
                 if (!ma[i]) continue;
                 if (na[i] > 0) {
@@ -124,6 +140,9 @@ RCL_INLINE bool bvh_traverse(BVH_PARAMS, float3 org, float3 dir, float tmax, flo
                         global const float4* pk = bvh_tris + (size_t)(ca[i] + k) * BVH_PACKET_FLOAT4;
                         BVH_COUNT(st_packets);
                         if (bvh_packet(&wr, pk, time, &t_best, &hu, &hv, &hprim) && any_hit) {
+#ifdef BVH_STATS
+                            hu = (float)st_nodes; hv = (float)st_packets;
+#endif
                             hit->t = t_best; hit->prim = hprim; hit->u = hu; hit->v = hv;
                             return true;
                         }
@@ -141,9 +160,6 @@ RCL_INLINE bool bvh_traverse(BVH_PARAMS, float3 org, float3 dir, float tmax, flo
                     stack_t[j] = ta[i];
                     stack_node[j] = ca[i];
                 }
-#ifdef BVH_PREFETCH
-                prefetch((global const float8*)(bvh_nodes + ca[i]), 4);
-#endif
             }
         }
         for (;;) {

@@ -34,3 +34,17 @@ kernel void offset_points(global const float4* points, global const float4* norm
     if (i >= n) return;
     out[i] = (float4)(offset_ray(points[i].xyz, normals[i].xyz), 0.0f);
 }
+
+#ifdef BVH_STATS
+/* Tuning only: node visits (u) and packet tests (v) of occlusion rays. */
+kernel void occluded_stats(BVH_PARAMS, global const float4* origins, global const float4* directions,
+                           global Hit* hits, const int n)
+{
+    const int i = get_global_id(0);
+    if (i >= n) return;
+    float4 o = origins[i], d = directions[i];
+    Hit h;
+    bvh_traverse(BVH_ARGS, o.xyz, d.xyz, o.w, d.w, &h, true);
+    hits[i] = h;
+}
+#endif

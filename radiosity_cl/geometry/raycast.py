@@ -29,6 +29,10 @@ BVH_NODE8 = layout.struct("BVHNode8", "bvh.h", [
     ("qlo_z", "u1", (8,)), ("qhi_z", "u1", (8,)), ("count", "u1", (8,)), ("pad", "u1", (8,))])
 
 CHUNK = 1 << 20   # rays per launch
+#: work-group size of the ray kernels. PoCL keeps each work-item's private arrays (the traversal
+#: stack) in a per-work-group block: its default of thousands of work-items streams MiBs of stack
+#: through the cache; 64 keeps it in L2 (measured ~10% faster on camera rays).
+LOCAL_SIZE = 64
 
 
 @dataclasses.dataclass
@@ -118,7 +122,8 @@ def _run(ctx, scene, kernel_name, out_dtype, origins, directions, tmax, time):
         k = e - s
         cl.enqueue_copy(q, b_o, ro[s:e])
         cl.enqueue_copy(q, b_d, rd[s:e])
-        ctx.launch(kernel_name, kernel, (k,), None, *dev.args, b_o, b_d, b_out, np.int32(k), rays=k)
+        gsize = (k + LOCAL_SIZE - 1) // LOCAL_SIZE * LOCAL_SIZE
+        ctx.launch(kernel_name, kernel, (gsize,), (LOCAL_SIZE,), *dev.args, b_o, b_d, b_out, np.int32(k), rays=k)
         cl.enqueue_copy(q, out[s:e], b_out)
     q.finish()
     return out
