@@ -88,6 +88,9 @@ def add_arguments(p):
     p.add_argument("--time-floor", type=float, default=0.10, help="--compare: relative time floor (default 0.10)")
     p.add_argument("--time-abs", type=float, default=0.005, help="--compare: absolute time floor, s (default 0.005)")
     p.add_argument("--error-floor", type=float, default=0.05, help="--compare: relative relMSE floor (default 0.05)")
+    p.add_argument("--device-figures", action="store_true",
+                   help="also run the stage benchmarks that exist (benchmarks/rays.py, radiosity.py, gather.py; small "
+                        "settings) and report their engine/device ratios beside the rows")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--no-warmup", action="store_true", help="skip the warm-up (builds then land in the first rows)")
     p.add_argument("--no-flip", action="store_true", help="skip FLIP even when flip-evaluator is installed")
@@ -144,6 +147,11 @@ def run(args, engine=None, reference_fn=None, peer=None) -> int:
         from .runner import run_bench
         cfg = config_from_args(args)
         doc = run_bench(cfg, engine=engine, reference_fn=reference_fn, peer=peer, quiet=args.quiet)
+        if args.device_figures:
+            from .device_figures import run_scripts
+            if not args.quiet:
+                print("[bench] device figures: running benchmarks/*.py", file=sys.stderr)
+            doc["device_figures"] = run_scripts()
         validate_document(doc, "this run")
         outdir.mkdir(parents=True, exist_ok=True)
         with atomic_path(outdir / "bench.json") as tmp:

@@ -245,6 +245,8 @@ def summary_markdown(doc: dict, plots=(), plot_dir_rel: str = "") -> str:
             if name in plot_names:
                 lines += ["", f"![{kind.replace('_', ' ')}: {scene} on {spec}]({plot_dir_rel}{name})"]
         lines.append("")
+    from .device_figures import markdown as figures_markdown
+    lines += figures_markdown(doc.get("device_figures") or {})
     return "\n".join(lines).rstrip() + "\n"
 
 

@@ -446,3 +446,27 @@ def test_reference_files_are_matched_by_scene_size_and_depth(tmp_path):
     assert find_reference_file(CORNELL, W + 1, H, dirs=[tmp_path]) is None
 
 # }}}
+
+
+# {{{ device figures from the stage benchmarks
+
+def test_device_figures_are_collected_and_failures_recorded(tmp_path, monkeypatch):
+    from radiosity_cl.bench import device_figures as dfg
+    ok = tmp_path / "ok.py"
+    ok.write_text("import json, sys\n"
+                  "p = sys.argv[sys.argv.index('--json') + 1]\n"
+                  "json.dump({'bandwidth': {'jacobi_gbs': 2.0, 'triad_gbs': 8.0, 'ratio': 0.25, 'iterations': 9}},"
+                  " open(p, 'w'))\n")
+    bad = tmp_path / "bad.py"
+    bad.write_text("raise SystemExit('no device here')\n")
+    monkeypatch.setattr(dfg, "ROOT", tmp_path)
+    figs = dfg.run_scripts(scripts={"ok": ("ok.py", []), "bad": ("bad.py", []), "absent": ("absent.py", [])})
+    assert set(figs) == {"ok", "bad"}
+    assert figs["ok"]["result"]["bandwidth"]["ratio"] == 0.25
+    assert "no device here" in figs["bad"]["error"]
+    md = "\n".join(dfg.markdown(figs))
+    assert "| 0.25x |" in md and "jacobi_gbs 2" in md and "triad_gbs 8" in md
+    assert "9.00x" not in md  # 'iterations' is not a ratio
+    assert "not measured: exit 1: no device here" in md
+
+# }}}
