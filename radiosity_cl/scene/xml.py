@@ -162,6 +162,14 @@ class _XMLReader:
 
     def read_text(self, text, path: Path | str):
         root = _parse_tree(text, str(path))
+        self.check_root(root, path)
+        scene = {"type": "scene", "__source__": (str(path), root.line), "__lines__": {}}
+        self.include_stack.append(Path(path).resolve() if isinstance(path, Path) else Path(str(path)))
+        self.read_children(root, Path(path), scene, top=True)
+        self.include_stack.pop()
+        return scene
+
+    def check_root(self, root: _Node, path):
         if root.tag != "scene":
             raise SceneError(path, f"the root element must be <scene>, not <{root.tag}>", line=root.line, element=root.tag)
         version = root.attrs.get("version")
@@ -171,11 +179,6 @@ class _XMLReader:
             raise SceneError(path, f"unsupported scene version {version!r}: only Mitsuba 3 files (version=\"3.x\") are read",
                              line=root.line, element="scene")
         self.check_attrs(path, root, ("version",))
-        scene = {"type": "scene", "__source__": (str(path), root.line), "__lines__": {}}
-        self.include_stack.append(Path(path).resolve() if isinstance(path, Path) else Path(str(path)))
-        self.read_children(root, Path(path), scene, top=True)
-        self.include_stack.pop()
-        return scene
 
     def include(self, node, path: Path, scene: dict):
         self.check_attrs(path, node, ("filename",))
@@ -197,8 +200,7 @@ class _XMLReader:
         except OSError as exc:
             raise self.err(path, node, f"cannot read included file {name!r}: {exc.strerror or exc}") from None
         root = _parse_tree(text, str(target))
-        if root.tag != "scene":
-            raise SceneError(target, f"an included file's root must be <scene>, not <{root.tag}>", line=root.line, element=root.tag)
+        self.check_root(root, target)
         self.include_stack.append(resolved)
         self.read_children(root, target, scene, top=True)
         self.include_stack.pop()
