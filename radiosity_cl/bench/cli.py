@@ -93,7 +93,9 @@ def add_arguments(p):
                         "settings) and report their engine/device ratios beside the rows")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--no-warmup", action="store_true", help="skip the warm-up (builds then land in the first rows)")
-    p.add_argument("--no-flip", action="store_true", help="skip FLIP even when flip-evaluator is installed")
+    p.add_argument("--flip", action="store_true",
+                   help="also score images with HDR-FLIP (needs the optional flip-evaluator package; about 1 s "
+                        "per 64x64 image on a 2-core machine)")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
 
 
@@ -125,7 +127,7 @@ def config_from_args(args):
         rays_per_element=_rays_per_element(args.rays_per_element), iterations=args.iterations, solver=args.solver, repeat=args.repeat, seed=args.seed,
         mitsuba_spp=[] if args.no_mitsuba else _int_list(args.mitsuba_spp, "mitsuba-spp"),
         reference_spp=args.reference_spp, reference=args.reference, defines=parse_defines(args.define),
-        warmup=not args.no_warmup, flip=not args.no_flip, method_spp=_method_spp(args.method_spp, methods))
+        warmup=not args.no_warmup, flip=args.flip, method_spp=_method_spp(args.method_spp, methods))
     if args.quick:
         cfg.width, cfg.height, cfg.spp, cfg.elements = 32, 32, [1, 4], [64, 256]
         cfg.mitsuba_spp = [] if args.no_mitsuba else [1, 4]

@@ -61,7 +61,7 @@ class BenchConfig:
     reference: str | None = None     # an explicit reference EXR (one scene only)
     defines: dict = dataclasses.field(default_factory=dict)
     warmup: bool = True
-    flip: bool = True
+    flip: bool = False   # HDR-FLIP where flip-evaluator is installed (slow: ~1 s per 64x64 image)
     method_spp: dict = dataclasses.field(default_factory=dict)  # method -> spp list overriding ``spp``
 
     def spp_for(self, method: str) -> list[int]:

@@ -342,7 +342,7 @@ def test_cli_writes_json_summary_and_plots(tmp_path):
     out = tmp_path / "res"
     args = _args(CORNELL, "--methods", "direct,two-pass,path", "--spp", "1,4", "--elements", "16,64",
                  "--devices", "0,cpu:split=2", "--width", str(W), "--height", str(H), "--no-mitsuba",
-                 "--repeat", "2", "--no-flip", "-o", str(out), "--quiet", "--method-spp", "path=1")
+                 "--repeat", "2", "-o", str(out), "--quiet", "--method-spp", "path=1")
     assert bench_cli.run(args, engine=StandInEngine(), reference_fn=lambda c, p: REF) == 0
     doc = json.loads((out / "bench.json").read_text())
     schema.validate_document(doc)
@@ -397,7 +397,7 @@ def test_real_engine_tiny_cornell_bench(tmp_path, monkeypatch):
     # method's own correctness is tested by the render tests)
     args = _args(CORNELL, "--methods", "direct,two-pass,path", "--spp", "1,2", "--elements", "32,128",
                  "--width", "16", "--height", "16", "--mitsuba-spp", "1,4", "--reference-spp", "64",
-                 "--rays-per-element", "64", "--no-flip", "-o", str(out), "--quiet")
+                 "--rays-per-element", "64", "-o", str(out), "--quiet")
     assert bench_cli.run(args) == 0
     doc = json.loads((out / "bench.json").read_text())
     schema.validate_document(doc)
@@ -470,3 +470,14 @@ def test_device_figures_are_collected_and_failures_recorded(tmp_path, monkeypatc
     assert "not measured: exit 1: no device here" in md
 
 # }}}
+
+
+def test_flip_column_when_asked():
+    from radiosity_cl.bench import metrics
+    doc = run_bench(_config(methods=["direct"], devices=["0"], spp=[4], repeat=1, flip=True), engine=StandInEngine(),
+                    reference_fn=lambda c, p: REF, peer=False)
+    (row,) = doc["rows"]
+    if metrics.flip_available():
+        assert 0 < row["error"]["flip"] < 1
+    else:
+        assert row["error"]["flip"] is None
