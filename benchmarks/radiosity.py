@@ -62,6 +62,15 @@ def bench_rays(ctx, scene, elements, K, repeat):
         ff = compute_form_factors(ctx, mesh, K, seed=r, device_mesh=dm)
         dev.append(ff.rays / event_seconds(ctx, "formfactor_trace", n0))
     org, d = generate_rays(ctx, mesh, K, seed=0, device_mesh=dm)
+    # the BVH engineer's generic closest-hit kernel on the same rays: tells traversal cost from ours
+    from radiosity_cl.geometry import raycast
+    raycast.intersect(ctx, mesh.scene, org[:1024], d[:1024])
+    rc = []
+    for _ in range(repeat):
+        n0 = len(ctx.launcher.records)
+        raycast.intersect(ctx, mesh.scene, org, d)
+        recs = [r for r in ctx.launcher.records[n0:] if r.rays]
+        rc.append(sum(r.rays for r in recs) / sum(r.seconds() for r in recs))
     import embreex.mesh_construction as mc
     import embreex.rtcore_scene as rtcs
     es = rtcs.EmbreeScene()
@@ -87,7 +96,7 @@ def bench_rays(ctx, scene, elements, K, repeat):
     back = hit & (np.einsum("ij,ij->i", d, mesh.scene.tri_normals()[np.maximum(prim, 0)]) > 0)
     emb_elem[back & ~back_counts_as_hit(mesh)[np.maximum(emb_elem, 0)]] = -2
     return dict(elements=mesh.n_elements, triangles=int(len(mesh.scene.triangles)), rays=int(len(o32)),
-                device_mrays=float(np.median(dev)) / 1e6, embreex_mrays=float(np.median(emb)) / 1e6,
+                device_mrays=float(np.median(dev)) / 1e6, raycast_mrays=float(np.median(rc)) / 1e6, embreex_mrays=float(np.median(emb)) / 1e6,
                 embreex_threads=threads, escaped_device=int(ff.escaped.sum()), escaped_embreex=int((prim < 0).sum()),
                 element_hit_histograms_agree=float(_histogram_agreement(ff, emb_elem, mesh.n_elements)))
 
@@ -183,6 +192,7 @@ def main(argv=None):
     print(f"\n## 1. Form-factor rays, Cornell box, {r['elements']} elements ({r['triangles']} triangles), "
           f"{r['rays']} rays")
     print(f"formfactor_trace (device): {r['device_mrays']:.2f} Mrays/s")
+    print(f"raycast.intersect (device, same rays, generic closest-hit kernel): {r['raycast_mrays']:.2f} Mrays/s")
     print(f"embreex, same rays, {r['embreex_threads']} threads: {r['embreex_mrays']:.2f} Mrays/s")
     print(f"ratio device / embreex: {r['device_mrays'] / r['embreex_mrays']:.2f}x")
     print(f"escaped rays: device {r['escaped_device']}, embreex {r['escaped_embreex']}; "

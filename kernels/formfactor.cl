@@ -30,6 +30,25 @@
 
 inline float ff_u01(uint x) { return (float)(x >> 8) * (1.0f / 16777216.0f); }
 
+/* (cos 2 pi u, sin 2 pi u) for u in [0, 1) without libm: quadrant reduction, degree-9/10 Taylor
+ * polynomials on [-pi/4, pi/4] (abs. error ~1.4e-7), then a rotation by (q + 1/2) pi/2. PoCL's
+ * sin/cos are out-of-line calls, measured ~5x slower than this (and they dominated ray setup). */
+inline float2 ff_cos_sin_2pi(float u)
+{
+    const float x = u * 4.0f;
+    const float qf = floor(x);
+    const int q = (int)qf;
+    const float a = (x - qf - 0.5f) * 1.5707963267948966f;
+    const float a2 = a * a;
+    const float s = a * (1.0f + a2 * (-1.6666666667e-1f + a2 * (8.3333333333e-3f + a2 * (-1.9841269841e-4f
+                                                                                    + a2 * 2.7557319224e-6f))));
+    const float c = 1.0f + a2 * (-0.5f + a2 * (4.1666666667e-2f + a2 * (-1.3888888889e-3f + a2 * 2.4801587302e-5f)));
+    float2 r = (float2)(c - s, s + c) * 0.70710678118654752f;    /* angle pi/4 + a */
+    if (q & 1) r = (float2)(-r.y, r.x);                           /* + pi/2 */
+    if (q & 2) r = -r;                                            /* + pi */
+    return r;
+}
+
 /* The ray r of element e: origin on the element (already offset off the surface), direction,
  * and the geometric normal of the point's triangle. */
 inline void ff_make_ray(FF_PARAMS, int e, int r, int K, int strata, uint seed,
@@ -82,9 +101,10 @@ inline void ff_make_ray(FF_PARAMS, int e, int r, int K, int strata, uint seed,
     const float bb = n.x * n.y * ia;
     const float3 tx = (float3)(1.0f + sgn * n.x * n.x * ia, sgn * bb, -sgn * n.x);
     const float3 ty = (float3)(bb, sgn + n.y * n.y * ia, -n.y);
-    const float rr = sqrt(u2), phi = 6.28318530717958647692f * u3;
+    const float rr = sqrt(u2);
+    const float2 cs = ff_cos_sin_2pi(u3);
     const float cz = sqrt(fmax(0.0f, 1.0f - u2));
-    *dir = normalize(tx * (rr * cos(phi)) + ty * (rr * sin(phi)) + n * cz);
+    *dir = normalize(tx * (rr * cs.x) + ty * (rr * cs.y) + n * cz);
     *org = offset_ray(p, n);
 }
 
