@@ -14,6 +14,8 @@ import pytest
 from conftest import DATA
 
 SCENE = DATA / "render" / "cornell_small.xml"
+#: the same box with plastic floor, GGX gold and Beckmann walls, a glass cube and a mirror
+MATERIALS_SCENE = DATA / "render" / "materials_small.xml"
 K = 8          # seeds per renderer
 SPP = 128      # samples per pixel per seed
 
@@ -28,20 +30,20 @@ def _cached(who, max_depth, make):
     return _CACHE[key]
 
 
-def mitsuba_images(max_depth, spp=SPP, k=K, **params):
+def mitsuba_images(max_depth, spp=SPP, k=K, scene=None, **params):
     mi = pytest.importorskip("mitsuba")
     try:
         mi.set_variant("scalar_rgb")
     except Exception as exc:  # pragma: no cover
         pytest.skip(f"mitsuba scalar_rgb unavailable: {exc}")
-    sc = mi.load_file(str(SCENE), spp=spp, max_depth=max_depth, **params)
+    sc = mi.load_file(str(scene or SCENE), spp=spp, max_depth=max_depth, **params)
     return np.stack([np.array(mi.render(sc, seed=1000 + i), np.float64)[..., :3] for i in range(k)])
 
 
-def our_images(ctx, max_depth, spp=SPP, k=K, method="path", **kw):
+def our_images(ctx, max_depth, spp=SPP, k=K, method="path", scene=None, **kw):
     import radiosity_cl
     from radiosity_cl.render import api
-    scene = radiosity_cl.load_file(str(SCENE))
+    scene = radiosity_cl.load_file(str(scene or SCENE))
     return np.stack([api.render(ctx, scene, method=method, spp=spp, max_depth=max_depth, seed=i, **kw)[0]
                      for i in range(k)]).astype(np.float64)
 
@@ -80,3 +82,12 @@ def test_welch_detects_a_ten_percent_bias(ctx):
     ours = _cached(ctx, 2, lambda: our_images(ctx, 2))
     assert welch_pass_fraction(ref, ours) >= 0.99
     assert welch_pass_fraction(ref, ours * 1.10) < 0.99
+
+
+def test_path_matches_mitsuba_materials(ctx):
+    """Glossy (GGX, Beckmann conductors), smooth plastic, glass and mirror: same checks."""
+    ref = mitsuba_images(-1, scene=MATERIALS_SCENE)
+    ours = our_images(ctx, -1, scene=MATERIALS_SCENE)
+    assert abs(ours.mean() / ref.mean() - 1) < 0.01, (ours.mean(), ref.mean())
+    frac = welch_pass_fraction(ref, ours)
+    assert frac >= 0.99, f"per-pixel t-test passed on only {frac:.2%} of pixels"
