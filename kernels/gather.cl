@@ -1,0 +1,302 @@
+/* gather.cl — Reichert's per-pixel gather: the irradiance that every radiosity element sends
+ * to a receiver point, E(x) = sum_j (B_j - E_j) F(x -> j) V(x, j).
+ *
+ * Why this shape:
+ * - Pixels x elements is a dense product (65k pixels x 10k elements = 6.5e8 pairs), so the
+ *   elements stream through local memory tile by tile (GATHER_TILE elements, structure of
+ *   arrays) and each work-item (one receiver point) accumulates over the tile.
+ * - PoCL does not vectorise a loop inside a work-item across work-items, so the SIMD comes from
+ *   float16: the far-field point kernel cos*cos*A/(pi r^2) is evaluated for 16 elements at once.
+ *   Written as a*b+c, never fma()/mad() (an out-of-line call on PoCL, ~10x slower).
+ * - Near an element the point kernel is badly wrong (x0.05 / x1.67 beside a shared edge,
+ *   shared/notes/numerics.md), so elements closer than near_factor*sqrt(A_j) use Lambert's
+ *   polygon formula, clipped to the receiver's upper half-space (scalar, per lane, rare).
+ * - Sums over 2^18 elements in float32 lose ~2.4e-5 relative: each lane sums one tile (16
+ *   terms) plainly, then the tile sums are added with Kahan compensation (no multiplies in the
+ *   compensation, so FP contraction cannot fuse it away; gather_kahan_probe checks the built
+ *   code keeps it). Never build this with -cl-fast-relaxed-math.
+ * - Visibility (RCL_GATHER_VISIBILITY=1): S shadow rays per (point, element) pair with F > 0,
+ *   to stratified uniform points on the element, Philox keyed by (seed, point, element,
+ *   sample). V is the kernel-weighted visible fraction sum w_s v_s / sum w_s, w_s =
+ *   cos*cos/r^2 at the sample (exact when V is constant over the element; consistent).
+ *
+ * Element tile layout (host: radiosity_cl/render/gather.py): tile t holds GATHER_FIELDS arrays
+ * of GATHER_TILE floats, field-major (CX, CY, CZ, NX, NY, NZ, AREA, WR, WG, WB), W = B - E.
+ * Padding elements have AREA = 0 and W = 0. elem_poly holds 4 float4 corners per element
+ * (counter-clockwise seen from the front; a triangle repeats its 3rd corner).
+ */
+
+#if RCL_GATHER_VISIBILITY
+#include "bvh.h"
+#include <pyopencl-random123/philox.cl>
+#endif
+
+#ifndef GATHER_TILE
+#define GATHER_TILE 256
+#endif
+#define GATHER_FIELDS 10
+#define GATHER_GROUPS (GATHER_TILE / 16)
+#define FLD_CX 0
+#define FLD_CY 1
+#define FLD_CZ 2
+#define FLD_NX 3
+#define FLD_NY 4
+#define FLD_NZ 5
+#define FLD_AREA 6
+#define FLD_WR 7
+#define FLD_WG 8
+#define FLD_WB 9
+
+/* Kahan step: (sum, comp) += x, with comp the excess already added (true sum = sum - comp). */
+#define KAHAN_ADD(sum, comp, x, T)      \
+    do {                                \
+        T y_ = (x) - (comp);            \
+        T t_ = (sum) + y_;              \
+        (comp) = (t_ - (sum)) - y_;     \
+        (sum) = t_;                     \
+    } while (0)
+
+inline float hsum16(float16 v)
+{
+    float8 a = v.lo + v.hi;
+    float4 b = a.lo + a.hi;
+    float2 c = b.lo + b.hi;
+    return c.x + c.y;
+}
+
+inline int any_lane(int16 m)
+{
+    int8 a = m.lo | m.hi;
+    int4 b = a.lo | a.hi;
+    int2 c = b.lo | b.hi;
+    return (c.x | c.y) != 0;
+}
+
+/* pi * F(x -> polygon): Lambert's formula (1/2) sum_i Theta_i (n . Gamma_i) for the polygon
+ * v0..v3 clipped to the half-space n.(p - x) >= 0. Zero when x is not in front of the
+ * polygon's plane (one-sided elements; also the singular coplanar case, where the formula
+ * would give +-1 for a receiver inside its own element). */
+float lambert_polygon_pi(float3 x, float3 n, float3 v0, float3 v1, float3 v2, float3 v3,
+                         float3 nj, float area)
+{
+    float3 a[4] = {v0 - x, v1 - x, v2 - x, v3 - x};
+    /* front test against the plane, with a tolerance for a point lying on it (float32
+     * hit points carry ~1e-7 relative error) */
+    float s = -dot(nj, a[0]);
+    float tol = 1e-5f * (sqrt(area) + fast_length(a[0]));
+    if (!(s > tol))
+        return 0.0f;
+    float h[4];
+    for (int i = 0; i < 4; ++i)
+        h[i] = dot(n, a[i]);
+    /* Sutherland–Hodgman against h >= 0: a quad gives at most 5 vertices */
+    float3 c[5];
+    int m = 0;
+    for (int i = 0; i < 4; ++i) {
+        int j = (i + 1) & 3;
+        bool in_i = h[i] >= 0.0f, in_j = h[j] >= 0.0f;
+        if (in_i)
+            c[m++] = a[i];
+        if (in_i != in_j) {
+            float t = h[i] / (h[i] - h[j]);
+            c[m++] = a[i] + t * (a[j] - a[i]);
+        }
+    }
+    float sum = 0.0f;
+    for (int i = 0; i < m; ++i) {
+        int j = (i + 1 == m) ? 0 : i + 1;
+        float3 cr = cross(c[j], c[i]);   /* positive for a front-facing counter-clockwise polygon */
+        float len = length(cr);
+        if (len > 0.0f)
+            sum += atan2(len, dot(c[i], c[j])) * (dot(n, cr) / len);
+    }
+    return fmax(0.5f * sum, 0.0f);
+}
+
+#if RCL_GATHER_VISIBILITY
+inline float philox_unit(uint r) { return (float)(r >> 8) * (1.0f / 16777216.0f); }
+
+/* Kernel-weighted visible fraction of element (v0..v3, nj) from x, by S shadow rays to
+ * stratified uniform points on the element. */
+float visible_fraction(BVH_PARAMS, float3 x, float3 n, float3 v0, float3 v1, float3 v2, float3 v3,
+                       float3 nj, uint seed_lo, uint seed_hi, uint point, uint elem, int samples,
+                       float time, int *rays)
+{
+    float a1 = length(cross(v1 - v0, v2 - v0));
+    float a2 = length(cross(v2 - v0, v3 - v0));
+    float split = a1 / (a1 + a2);
+    float3 org = offset_ray(x, n);
+    int m = (int)sqrt((float)samples);
+    bool grid = m * m == samples;
+    float wsum = 0.0f, vsum = 0.0f;
+    for (int s = 0; s < samples; ++s) {
+        philox4x32_ctr_t ctr = {{point, elem, (uint)s, 0x52434c47u}};
+        philox4x32_key_t key = {{seed_lo, seed_hi}};
+        philox4x32_ctr_t r = philox4x32(ctr, key);
+        float u1 = philox_unit(r.v[0]), u2 = philox_unit(r.v[1]);
+        float u, v;
+        if (grid) {
+            u = ((float)(s % m) + u1) / (float)m;
+            v = ((float)(s / m) + u2) / (float)m;
+        } else {
+            u = ((float)s + u1) / (float)samples;
+            v = u2;
+        }
+        /* u picks the triangle (0,1,2) or (0,2,3) by area, then is reused inside it */
+        float3 p1, p2;
+        if (u < split) {
+            u = u / split;
+            p1 = v1; p2 = v2;
+        } else {
+            u = (u - split) / (1.0f - split);
+            p1 = v2; p2 = v3;
+        }
+        u = fmin(u, 1.0f);
+        float su = sqrt(u);
+        float3 y = (1.0f - su) * v0 + (su * (1.0f - v)) * p1 + (su * v) * p2;
+        float3 d = y - x;
+        float d2 = dot(d, d);
+        float w = dot(n, d) * -dot(nj, d);
+        if (!(dot(n, d) > 0.0f) || !(-dot(nj, d) > 0.0f) || !(d2 > 0.0f))
+            continue;
+        w = w / (d2 * d2);
+        float3 tgt = offset_ray(y, nj);
+        float3 dir = tgt - org;
+        float dist = length(dir);
+        dir = dir / dist;
+        *rays += 1;
+        bool occ = bvh_occluded(BVH_ARGS, org, dir, dist, time);
+        wsum += w;
+        if (!occ)
+            vsum += w;
+    }
+    return wsum > 0.0f ? vsum / wsum : 1.0f;
+}
+#endif
+
+/* One work-item per receiver point; work-groups share element tiles through local memory.
+ * out[i].xyz = sum_j W_j F(x_i -> j) [V(x_i, j)]; .w = 0. */
+__kernel void
+#if RCL_GATHER_VISIBILITY
+gather_visible(BVH_PARAMS,
+#else
+gather_unoccluded(
+#endif
+               const __global float16 *elem_soa,   /* n_tiles * GATHER_FIELDS * GATHER_GROUPS */
+               const __global float4 *elem_poly,   /* 4 per element */
+               const int n_tiles,
+               const int n_elements,
+               const __global float4 *points,
+               const __global float4 *normals,
+               const int n_points,
+               const float near2,                  /* near_factor^2 */
+#if RCL_GATHER_VISIBILITY
+               const __global int *elem_ids,       /* element index in the solution (Philox key) */
+               const uint seed_lo, const uint seed_hi,
+               const int samples,
+               const uint point_offset,            /* global index of points[0] (Philox key) */
+               const float time,
+               __global int *ray_counts,           /* per point: shadow rays cast */
+#endif
+               __global float4 *out)
+{
+    __local float16 tile[GATHER_FIELDS * GATHER_GROUPS];
+    __local const float *tile_f = (__local const float *)tile;
+
+    const int gid = get_global_id(0);
+    const bool live = gid < n_points;
+    const float3 x = live ? points[gid].xyz : (float3)(0.0f);
+    const float3 n = live ? normals[gid].xyz : (float3)(0.0f);
+    float16 sum_r = 0.0f, sum_g = 0.0f, sum_b = 0.0f;
+    float16 comp_r = 0.0f, comp_g = 0.0f, comp_b = 0.0f;
+#if RCL_GATHER_VISIBILITY
+    int rays = 0;
+#endif
+
+    for (int t = 0; t < n_tiles; ++t) {
+        barrier(CLK_LOCAL_MEM_FENCE);
+        event_t ev = async_work_group_copy(tile, elem_soa + (size_t)t * (GATHER_FIELDS * GATHER_GROUPS),
+                                           GATHER_FIELDS * GATHER_GROUPS, 0);
+        wait_group_events(1, &ev);
+        float16 part_r = 0.0f, part_g = 0.0f, part_b = 0.0f;
+        for (int g = 0; g < GATHER_GROUPS; ++g) {
+            float16 dx = tile[FLD_CX * GATHER_GROUPS + g] - x.x;
+            float16 dy = tile[FLD_CY * GATHER_GROUPS + g] - x.y;
+            float16 dz = tile[FLD_CZ * GATHER_GROUPS + g] - x.z;
+            float16 area = tile[FLD_AREA * GATHER_GROUPS + g];
+            float16 d2 = dx * dx + dy * dy + dz * dz;
+            float16 cos_r = n.x * dx + n.y * dy + n.z * dz;
+            float16 cos_e = -(tile[FLD_NX * GATHER_GROUPS + g] * dx + tile[FLD_NY * GATHER_GROUPS + g] * dy
+                              + tile[FLD_NZ * GATHER_GROUPS + g] * dz);
+            int16 near = d2 < near2 * area;
+            int16 far_ok = (cos_r > 0.0f) & (cos_e > 0.0f) & ~near;
+            /* vector ?: rather than select()/fmax()/any(): on this PoCL (znver3 target) 16-wide
+             * builtin calls crash or hang the LLVM backend */
+            float16 f = far_ok ? cos_r * cos_e * area / (d2 * d2) : (float16)0.0f;
+#if RCL_GATHER_VISIBILITY
+            const bool lanes = true;
+#else
+            const bool lanes = any_lane(near);
+#endif
+            if (lanes) {
+                union { float16 v; float a[16]; } fu;
+                union { int16 v; int a[16]; } nu;
+                fu.v = f;
+                nu.v = near;
+                float *fl = fu.a;
+                const int *nl = nu.a;
+                const int base = t * GATHER_TILE + g * 16;
+                for (int k = 0; k < 16 && base + k < n_elements; ++k) {
+                    float fk = fl[k];
+                    if (!nl[k] && !(fk > 0.0f))
+                        continue;
+                    const int e = base + k;
+                    const int li = g * 16 + k;
+                    float3 nj = (float3)(tile_f[FLD_NX * GATHER_TILE + li], tile_f[FLD_NY * GATHER_TILE + li],
+                                         tile_f[FLD_NZ * GATHER_TILE + li]);
+                    float3 v0 = elem_poly[4 * e].xyz, v1 = elem_poly[4 * e + 1].xyz;
+                    float3 v2 = elem_poly[4 * e + 2].xyz, v3 = elem_poly[4 * e + 3].xyz;
+                    if (nl[k])
+                        fk = lambert_polygon_pi(x, n, v0, v1, v2, v3, nj, tile_f[FLD_AREA * GATHER_TILE + li]);
+#if RCL_GATHER_VISIBILITY
+                    if (fk > 0.0f && live && samples > 0)
+                        fk *= visible_fraction(BVH_ARGS, x, n, v0, v1, v2, v3, nj, seed_lo, seed_hi,
+                                               point_offset + (uint)gid, (uint)elem_ids[e], samples, time,
+                                               &rays);
+#endif
+                    fl[k] = fk;
+                }
+                f = fu.v;
+            }
+            part_r += f * tile[FLD_WR * GATHER_GROUPS + g];
+            part_g += f * tile[FLD_WG * GATHER_GROUPS + g];
+            part_b += f * tile[FLD_WB * GATHER_GROUPS + g];
+        }
+        KAHAN_ADD(sum_r, comp_r, part_r, float16);
+        KAHAN_ADD(sum_g, comp_g, part_g, float16);
+        KAHAN_ADD(sum_b, comp_b, part_b, float16);
+    }
+    if (live) {
+        out[gid] = (float4)(hsum16(sum_r - comp_r), hsum16(sum_g - comp_g), hsum16(sum_b - comp_b), 0.0f)
+                   * M_1_PI_F;
+#if RCL_GATHER_VISIBILITY
+        ray_counts[gid] = rays;
+#endif
+    }
+}
+
+#if !RCL_GATHER_VISIBILITY
+/* Check that the compiler kept the Kahan compensation (built with the gather's options):
+ * out[0] = 1 + n*tiny summed with KAHAN_ADD, out[1] the same summed naively. With tiny below
+ * half an ulp of 1 the naive sum stays exactly 1. */
+__kernel void gather_kahan_probe(const int n, const float tiny, __global float *out)
+{
+    float16 s = 1.0f, c = 0.0f, naive = 1.0f;
+    for (int i = 0; i < n; ++i) {
+        KAHAN_ADD(s, c, (float16)tiny, float16);
+        naive += tiny;
+    }
+    out[0] = (s - c).s0;
+    out[1] = naive.s0;
+}
+#endif

@@ -1,0 +1,247 @@
+"""Reichert's per-pixel gather: indirect irradiance at receiver points from every radiosity element.
+
+Why: the ``reichert`` method (seed method 3) recomputes, at every pixel sample, the form factor to
+every element instead of interpolating the mesh, so it never misses a source and has no meshing
+artefacts beyond constant elements. This module packs the elements for ``kernels/gather.cl`` and
+launches it.
+
+What it computes, for receiver point x with unit normal n (on the side light arrives from)::
+
+    H(x) = sum over non-emitter elements j of (B_j - E_j) * F(x -> j) * V(x, j)      [irradiance]
+
+- F is the point-to-element form factor: cos*cos*A_j/(pi r^2) to the centroid, or, where the
+  element is close (centroid distance < near_factor * sqrt(A_j)), Lambert's polygon formula with
+  the polygon clipped to the receiver's upper half-space. Elements are one-sided: a receiver
+  behind (or in the plane of) element j gets nothing from it.
+- V is the visible fraction of the element by Monte Carlo shadow rays to stratified points on
+  it (Philox keyed by (seed, point index, element index, sample)), weighted by the point kernel
+  at the samples; ``visibility_samples=0`` means unoccluded (no rays at all).
+- Emitters are left out (their direct light is the renderer's shadow-ray job; B - E removes the
+  emitted part of everything else). The renderer adds ``rho / pi * H``.
+
+API
+---
+``gather_indirect(ctx, solution, points, normals, seed=0, visibility_samples=1, near_factor=2.0)``
+    host arrays in (``(P, 3)``), float32 ``(P, 3)`` out.
+``prepare_gather(ctx, solution) -> GatherElements``
+    packs and uploads the elements once (reuse it across many launches).
+``gather_indirect_device(ctx, solution_or_prepared, points_buf, normals_buf, n_points, out_buf,
+seed=0, visibility_samples=1, near_factor=2.0, point_offset=0, time=0.0, queue=None,
+wait_for=None) -> pyopencl.Event``
+    no host round trip: ``points_buf``/``normals_buf`` hold ``n_points`` float4 (xyz used),
+    ``out_buf`` receives ``n_points`` float4 (xyz = H, w = 0). ``point_offset`` is the global
+    index of ``points_buf[0]`` so that chunked launches draw the same random numbers as one big
+    launch (same seed -> bit-identical result however the points are chunked). With visibility
+    it reads back the per-point ray counts (4 bytes a point) to record the rays cast in the
+    launch's profile record, i.e. it waits for the launch.
+
+The ``solution`` contract (see radiosity_cl/radiosity/solution.py): ``solution.mesh`` with
+``n_elements``, ``area (N,)``, ``normal (N,3)``, ``centroid (N,3)``, ``emission (N,3)``,
+``corners (N,4)`` int32 into ``solution.mesh.scene.vertices`` (counter-clockwise, -1 as the 4th
+for triangles); ``solution.B``, ``solution.E`` (N,3). Visibility rays use the BVH of
+``solution.mesh.scene``.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pyopencl as cl
+
+from ..errors import RadiosityError, SolutionError
+
+#: elements per local-memory tile (a multiple of 16: the kernel works 16 elements at a time)
+TILE = 256
+#: fields per element in a tile (CX CY CZ NX NY NZ AREA WR WG WB), field-major
+FIELDS = 10
+#: work-group size (receiver points sharing one tile)
+LOCAL = 64
+#: flops of one far-field pair in the float16 loop, counted by hand from kernels/gather.cl:
+#: d (3), d2 (5), cos_r (5), cos_e (6), near2*area (1), compare (1), cos*cos*area (2), d2*d2 (1),
+#: divide (1), 3 channel multiply-adds (6)
+FLOPS_PER_PAIR = 31
+
+
+@dataclasses.dataclass
+class GatherElements:
+    """The packed, uploaded element set of one solution (see :func:`prepare_gather`)."""
+
+    n_elements: int          # elements kept (non-emitter, B - E != 0)
+    n_tiles: int
+    element_ids: np.ndarray  # int32 (n,), index of each kept element in the solution
+    soa: cl.Buffer           # float32 tiles, field-major (kernels/gather.cl)
+    poly: cl.Buffer          # float4 x 4 per kept element
+    ids: cl.Buffer           # int32 element ids
+    scene: object            # the scene whose BVH answers the visibility rays
+
+
+def _array(obj, name, shape, dtype=np.float32):
+    a = getattr(obj, name, None)
+    if a is None:
+        raise SolutionError(f"gather: solution lacks {name!r}")
+    a = np.asarray(a)
+    if a.shape != shape:
+        raise SolutionError(f"gather: solution {name} has shape {a.shape}, expected {shape}")
+    return a.astype(dtype, copy=False)
+
+
+def pack_elements(solution):
+    """Host side of :func:`prepare_gather`: (soa float32 (T, FIELDS, TILE), poly float32 (n, 4, 4),
+    element ids int32 (n,)). Separate so tests can inspect the layout."""
+    mesh = getattr(solution, "mesh", None)
+    if mesh is None:
+        raise SolutionError("gather: solution has no mesh")
+    n = int(getattr(mesh, "n_elements", len(np.asarray(mesh.area))))
+    area = _array(mesh, "area", (n,))
+    normal = _array(mesh, "normal", (n, 3))
+    centroid = _array(mesh, "centroid", (n, 3))
+    emission = _array(mesh, "emission", (n, 3))
+    corners = _array(mesh, "corners", (n, 4), np.int64)
+    B = _array(solution, "B", (n, 3))
+    E = _array(solution, "E", (n, 3))
+    verts = np.asarray(mesh.scene.vertices, np.float32)
+    for name, a in (("area", area), ("normal", normal), ("centroid", centroid), ("B", B), ("E", E)):
+        bad = np.flatnonzero(~np.isfinite(a).reshape(n, -1).all(axis=1)) if n else []
+        if len(bad):
+            raise SolutionError(f"gather: element {int(bad[0])} has a non-finite {name}")
+    if n and (corners[:, :3].min() < 0 or corners.max() >= len(verts)):
+        raise SolutionError(f"gather: element corners index outside the scene's {len(verts)} vertices")
+
+    W = B.astype(np.float64) - E
+    keep = ~(emission > 0).any(axis=1) & (W != 0).any(axis=1) & (area > 0)
+    ids = np.flatnonzero(keep).astype(np.int32)
+    m = len(ids)
+    n_tiles = max(1, -(-m // TILE))
+    soa = np.zeros((n_tiles * TILE, FIELDS), np.float32)
+    soa[:m, 0:3] = centroid[ids]
+    soa[:m, 3:6] = normal[ids]
+    soa[:m, 6] = area[ids]
+    soa[:m, 7:10] = W[ids]
+    soa = np.ascontiguousarray(soa.reshape(n_tiles, TILE, FIELDS).transpose(0, 2, 1))
+    c = corners[ids].copy()
+    tri = c[:, 3] < 0
+    c[tri, 3] = c[tri, 2]
+    poly = np.zeros((max(m, 1), 4, 4), np.float32)
+    poly[:m, :, :3] = verts[c]
+    return soa, poly, ids
+
+
+def prepare_gather(ctx, solution) -> GatherElements:
+    """Pack the elements of *solution* and upload them (once per solution)."""
+    if isinstance(solution, GatherElements):
+        return solution
+    soa, poly, ids = pack_elements(solution)
+    mf = cl.mem_flags
+    ro = mf.READ_ONLY | mf.COPY_HOST_PTR
+    return GatherElements(
+        n_elements=len(ids), n_tiles=soa.shape[0], element_ids=ids,
+        soa=cl.Buffer(ctx.cl, ro, hostbuf=soa),
+        poly=cl.Buffer(ctx.cl, ro, hostbuf=poly),
+        ids=cl.Buffer(ctx.cl, ro, hostbuf=ids if len(ids) else np.zeros(1, np.int32)),
+        scene=solution.mesh.scene)
+
+
+def _check_args(seed, visibility_samples, near_factor):
+    if int(visibility_samples) < 0:
+        raise RadiosityError(f"gather: visibility_samples must be >= 0, got {visibility_samples}")
+    if np.isnan(near_factor) or near_factor < 0:
+        raise RadiosityError(f"gather: near_factor must be >= 0, got {near_factor}")
+    if int(seed) < 0 or int(seed) >= 2 ** 64:
+        raise RadiosityError(f"gather: seed must be in [0, 2^64), got {seed}")
+
+
+_KERNELS: dict = {}
+
+
+def _kernel(prog, name):
+    """One cl.Kernel per (program, name): retrieving prog.<name> builds a new kernel object."""
+    key = (prog.int_ptr, name)
+    k = _KERNELS.get(key)
+    if k is None:
+        k = _KERNELS[key] = cl.Kernel(prog, name)
+    return k
+
+
+def _near2(near_factor):
+    return np.float32(min(float(near_factor) ** 2, 3.0e38))
+
+
+def gather_indirect_device(ctx, solution, points_buf, normals_buf, n_points, out_buf, seed=0,
+                           visibility_samples=1, near_factor=2.0, point_offset=0, time=0.0,
+                           queue=None, wait_for=None):
+    """Enqueue the gather for *n_points* float4 points/normals already on the device into
+    *out_buf* (float4). *solution* may be a :class:`GatherElements` from :func:`prepare_gather`
+    (recommended when called repeatedly). Returns the launch event."""
+    _check_args(seed, visibility_samples, near_factor)
+    el = prepare_gather(ctx, solution)
+    n_points = int(n_points)
+    if n_points <= 0:
+        return None
+    gsize = -(-n_points // LOCAL) * LOCAL
+    S = int(visibility_samples)
+    common = (el.soa, el.poly, np.int32(el.n_tiles), np.int32(el.n_elements), points_buf, normals_buf,
+              np.int32(n_points), _near2(near_factor))
+    if S == 0:
+        prog = ctx.program("gather.cl", defines={"GATHER_TILE": TILE})
+        return ctx.launch("gather_unoccluded", _kernel(prog, "gather_unoccluded"), (gsize,), (LOCAL,),
+                          *common, out_buf, queue=queue, wait_for=wait_for)
+    from ..geometry import raycast
+    bvh = raycast.device_bvh(ctx, el.scene)
+    prog = ctx.program("gather.cl", scene=el.scene, defines={"GATHER_TILE": TILE, "RCL_GATHER_VISIBILITY": 1})
+    counts = cl.Buffer(ctx.cl, cl.mem_flags.READ_WRITE, 4 * n_points)
+    seed = int(seed)
+    ev = ctx.launch("gather_visible", _kernel(prog, "gather_visible"), (gsize,), (LOCAL,), *bvh.args, *common,
+                    el.ids, np.uint32(seed & 0xFFFFFFFF), np.uint32(seed >> 32), np.int32(S),
+                    np.uint32(point_offset), np.float32(time), counts, out_buf,
+                    queue=queue, wait_for=wait_for)
+    record = ctx.launcher.records[-1]
+    host_counts = np.empty(n_points, np.int32)
+    cl.enqueue_copy(queue or ctx.queue, host_counts, counts, wait_for=[ev])
+    record.rays = int(host_counts.sum(dtype=np.int64))
+    return ev
+
+
+def _points_per_launch(n_elements, samples):
+    """Keep one launch to roughly a second of work (pairs, or shadow rays when visible)."""
+    cost = max(1, n_elements) * (1 if samples == 0 else 400 * samples)
+    return max(LOCAL, (2 ** 31 // cost) // LOCAL * LOCAL)
+
+
+def gather_indirect(ctx, solution, points, normals, seed=0, visibility_samples=1, near_factor=2.0):
+    """Indirect irradiance at host *points* (P, 3) with unit *normals* (P, 3): float32 (P, 3)."""
+    _check_args(seed, visibility_samples, near_factor)
+    points = np.asarray(points, np.float32).reshape(-1, 3)
+    normals = np.asarray(normals, np.float64).reshape(-1, 3)
+    if normals.shape != points.shape:
+        raise RadiosityError(f"gather: {len(points)} points but {len(normals)} normals")
+    if not (np.isfinite(points).all() and np.isfinite(normals).all()):
+        raise RadiosityError("gather: non-finite receiver point or normal")
+    length = np.linalg.norm(normals, axis=1)
+    if len(length) and length.min() <= 0:
+        raise RadiosityError(f"gather: receiver {int(np.argmin(length))} has a zero normal")
+    normals = normals / length[:, None]
+    P = len(points)
+    out = np.zeros((P, 3), np.float32)
+    if P == 0:
+        return out
+    el = prepare_gather(ctx, solution)
+    chunk = min(P, _points_per_launch(el.n_elements, int(visibility_samples)))
+    pts4 = np.zeros((chunk, 4), np.float32)
+    nrm4 = np.zeros((chunk, 4), np.float32)
+    res4 = np.empty((chunk, 4), np.float32)
+    mf = cl.mem_flags
+    pbuf = cl.Buffer(ctx.cl, mf.READ_ONLY, pts4.nbytes)
+    nbuf = cl.Buffer(ctx.cl, mf.READ_ONLY, nrm4.nbytes)
+    obuf = cl.Buffer(ctx.cl, mf.WRITE_ONLY, res4.nbytes)
+    for start in range(0, P, chunk):
+        k = min(chunk, P - start)
+        pts4[:k, :3] = points[start:start + k]
+        nrm4[:k, :3] = normals[start:start + k]
+        cl.enqueue_copy(ctx.queue, pbuf, pts4)
+        cl.enqueue_copy(ctx.queue, nbuf, nrm4)
+        ev = gather_indirect_device(ctx, el, pbuf, nbuf, k, obuf, seed=seed,
+                                    visibility_samples=visibility_samples, near_factor=near_factor,
+                                    point_offset=start)
+        cl.enqueue_copy(ctx.queue, res4, obuf, wait_for=[ev])
+        out[start:start + k] = res4[:k, :3]
+    return out
