@@ -120,43 +120,47 @@ def build_binary(lo, hi, max_leaf=8, bins=16, c_trav=2.0, c_tri=1.0, max_depth=6
     if n == 0:
         return BinaryBVH(np.full((1, 3), np.inf, np.float32), np.full((1, 3), -np.inf, np.float32),
                          np.array([-1]), np.array([0]), np.array([0]), order)
+    # per-triangle data, component-major (rows: lo xyz, hi xyz, centroid xyz): 1-D gathers are fast
+    data = np.concatenate([lo.T, hi.T, cent.T]).astype(np.float32)
     tri = np.arange(n, dtype=np.int64)        # active triangles, grouped by segment
+    E = data                                  # their data, in the same order (moved with them)
     seg_count = np.array([n], np.int64)
     node_base = 0
     depth = 0
     while len(seg_count):
         k = len(seg_count)
         starts = np.concatenate([[0], np.cumsum(seg_count)[:-1]])
-        sid = np.repeat(np.arange(k), seg_count)
-        tlo, thi, tc = lo[tri], hi[tri], cent[tri]
-        nlo, nhi = _segmented_minmax(tlo, thi, starts)
-        clo, chi = _segmented_minmax(tc, tc, starts)
+        sid = np.repeat(np.arange(k, dtype=np.int32), seg_count)
+        red = [np.minimum.reduceat(E[r], starts) for r in (0, 1, 2)] + \
+              [np.maximum.reduceat(E[r], starts) for r in (3, 4, 5)] + \
+              [np.minimum.reduceat(E[r], starts) for r in (6, 7, 8)] + \
+              [np.maximum.reduceat(E[r], starts) for r in (6, 7, 8)]
+        nlo, nhi = np.stack(red[0:3], 1), np.stack(red[3:6], 1)
+        clo, chi = np.stack(red[6:9], 1), np.stack(red[9:12], 1)
         # binning of every node along every axis
         best_cost = np.full(k, np.inf)
         best_axis = np.zeros(k, np.int64)
         best_bin = np.zeros(k, np.int64)
-        elem_bin = np.empty((3, len(tri)), np.int64) if split == "sah" else None
         # fewer bins when the nodes of this level are small (the (bins, nodes) arrays would
         # otherwise outgrow the triangle arrays at the deep levels)
         nb = int(min(bins, max(4, 2 * np.ceil(len(tri) / k))))
-        tlo_c = [np.ascontiguousarray(tlo[:, c]) for c in range(3)]
-        thi_c = [np.ascontiguousarray(thi[:, c]) for c in range(3)]
+        scales = []
         for a in range(3 if split == "sah" else 0):
             ext = (chi[:, a] - clo[:, a]).astype(np.float64)
-            scale = np.where(ext > 0, nb * (1 - 1e-6) / np.where(ext > 0, ext, 1), 0.0)
-            b = ((tc[:, a] - clo[sid, a]) * scale[sid]).astype(np.int64)
+            scale = np.where(ext > 0, nb * (1 - 1e-6) / np.where(ext > 0, ext, 1), 0.0).astype(np.float32)
+            scales.append(scale)
+            b = ((E[6 + a] - clo[sid, a]) * scale[sid]).astype(np.int32)
             np.clip(b, 0, nb - 1, out=b)
-            elem_bin[a] = b
-            key = b * k + sid                     # bin-major: (bins, nodes) arrays, sweeps along axis 0
-            cnt = np.bincount(key, minlength=k * nb).reshape(nb, k)
+            key = sid * np.int32(nb) + b          # node-major: the scatter stays local (grouped by node)
+            cnt = np.ascontiguousarray(np.bincount(key, minlength=k * nb).reshape(k, nb).T)
             llo, lhi, rlo, rhi = [], [], [], []
             for c in range(3):
                 blo = np.full(k * nb, np.inf, np.float32)
                 bhi = np.full(k * nb, -np.inf, np.float32)
-                np.minimum.at(blo, key, tlo_c[c])
-                np.maximum.at(bhi, key, thi_c[c])
-                blo = blo.reshape(nb, k)
-                bhi = bhi.reshape(nb, k)
+                np.minimum.at(blo, key, E[c])
+                np.maximum.at(bhi, key, E[3 + c])
+                blo = np.ascontiguousarray(blo.reshape(k, nb).T)   # (bins, nodes): sweeps along axis 0
+                bhi = np.ascontiguousarray(bhi.reshape(k, nb).T)
                 llo.append(_sweep(np.minimum, blo)[:-1])
                 lhi.append(_sweep(np.maximum, bhi)[:-1])
                 rlo.append(_sweep(np.minimum, blo[::-1])[::-1][1:])
@@ -203,31 +207,37 @@ def build_binary(lo, hi, max_leaf=8, bins=16, c_trav=2.0, c_tri=1.0, max_depth=6
             break
         s_sid = sid[esplit]
         s_tri = tri[esplit]
+        seg_first = starts_of(s_sid)
         if split == "sah":
             ax = best_axis[s_sid]
-            eb = elem_bin[:, esplit][ax, np.arange(len(s_sid))]
+            cen = E[6:9][:, esplit]
+            ar = np.arange(len(s_sid))
+            scale_sel = np.stack(scales)[ax, s_sid]
+            eb = ((cen[ax, ar] - clo[s_sid, ax]) * scale_sel).astype(np.int32)
+            np.clip(eb, 0, nb - 1, out=eb)
             side = (eb > best_bin[s_sid]).astype(np.int64)
         else:
             side = np.zeros(len(s_sid), np.int64)
         med = median[s_sid]
         if med.any():
-            rank = np.arange(len(s_sid)) - starts_of(s_sid)
+            rank = np.arange(len(s_sid)) - seg_first
             side = np.where(med, (rank >= (seg_count[s_sid] // 2)).astype(np.int64), side)
         split_rank = np.cumsum(is_split) - 1          # index of each split segment among splits
         newseg = 2 * split_rank[s_sid] + side
         new_count = np.bincount(newseg, minlength=2 * nsplit)
         new_start = np.concatenate([[0], np.cumsum(new_count)[:-1]])
         # stable rank of each element inside its new segment (O(n), no sort)
-        rank_in = np.empty(len(newseg), np.int64)
-        for sd in (0, 1):
-            msk = side == sd
-            cs = np.cumsum(msk)
-            seg_first = starts_of(s_sid)
-            before = np.where(seg_first > 0, cs[np.maximum(seg_first - 1, 0)], 0)
-            rank_in[msk] = (cs - 1 - before)[msk]
+        cs1 = np.cumsum(side)                         # right-side elements so far
+        before1 = np.where(seg_first > 0, cs1[np.maximum(seg_first - 1, 0)], 0)
+        right_rank = cs1 - 1 - before1
+        left_rank = (np.arange(len(side)) - seg_first) - (cs1 - before1 - side)
+        rank_in = np.where(side == 1, right_rank, left_rank)
+        dest = new_start[newseg] + rank_in            # a move inside each node's range: cache-friendly
         new_tri = np.empty_like(s_tri)
-        new_tri[new_start[newseg] + rank_in] = s_tri
-        tri = new_tri
+        new_tri[dest] = s_tri
+        new_E = np.empty((9, len(dest)), np.float32)
+        new_E[:, dest] = E[:, esplit]
+        tri, E = new_tri, new_E
         seg_count = new_count
         node_base = child_base
         depth += 1
@@ -317,15 +327,18 @@ def pack(binary: BinaryBVH, wide, wide_of, vertices, triangles, vertices_close=N
     hi8 = np.full((len(wide), 3, WIDTH), -np.inf, np.float32)
     child = np.full((len(wide), WIDTH), -1, np.int32)
     count = np.zeros((len(wide), WIDTH), np.int32)
-    for w, kids in enumerate(wide):
-        for j, c in enumerate(kids):
-            lo8[w, :, j] = binary.lo[c]
-            hi8[w, :, j] = binary.hi[c]
-            if binary.count[c] > 0:
-                child[w, j] = packet_of_leaf[c]
-                count[w, j] = (binary.count[c] + PACKET - 1) // PACKET
-            else:
-                child[w, j] = wide_of[c]
+    sizes = np.fromiter((len(k) for k in wide), np.int64, len(wide))
+    kids = np.fromiter((c for k in wide for c in k), np.int64, int(sizes.sum()))
+    w_of = np.repeat(np.arange(len(wide)), sizes)
+    lane = np.arange(len(kids)) - np.repeat(np.cumsum(sizes) - sizes, sizes)
+    lo8[w_of, :, lane] = binary.lo[kids]
+    hi8[w_of, :, lane] = binary.hi[kids]
+    is_leaf = binary.count[kids] > 0
+    wide_index = np.full(len(binary.count), -1, np.int64)
+    if wide_of:
+        wide_index[np.fromiter(wide_of.keys(), np.int64, len(wide_of))] = np.fromiter(wide_of.values(), np.int64, len(wide_of))
+    child[w_of, lane] = np.where(is_leaf, packet_of_leaf[kids], wide_index[kids])
+    count[w_of, lane] = np.where(is_leaf, (binary.count[kids] + PACKET - 1) // PACKET, 0)
     quantize_nodes(nodes, lo8, hi8)
     nodes["child"] = child
     nodes["count"] = count
