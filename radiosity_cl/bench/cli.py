@@ -162,10 +162,17 @@ def run(args, engine=None, reference_fn=None, peer=None) -> int:
         summary, plots = write_report(doc, outdir)
         if not args.quiet:
             print(f"[bench] wrote {summary} and {len(plots)} plot(s)", file=sys.stderr)
+    failures = doc.get("failures") or []
+    for f in failures:
+        print(f"radiosity-cl bench: {f['scene']} on {f['device']}: {f['what']} {f.get('method') or ''} "
+              f"spp={f.get('spp')} elements={f.get('elements')} failed: {f['error']}", file=sys.stderr)
     if args.compare:
         base = load_document(args.compare)
         th = Thresholds(k=args.k, time_floor=args.time_floor, time_abs=args.time_abs, error_floor=args.error_floor)
         findings = compare(base["rows"], doc["rows"], th)
         print(format_findings(findings, th))
-        return 1 if any(f["regression"] for f in findings) else 0
-    return 0
+        if any(f["regression"] for f in findings):
+            return 1
+    if doc.get("partial"):
+        return 130
+    return 2 if failures and not args.from_json else 0

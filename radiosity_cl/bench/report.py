@@ -161,6 +161,8 @@ def write_plots(doc: dict, outdir) -> list[Path]:
                         color=METHOD_COLORS.get(method), label=method)
             ax.set_xscale("log")
             ax.set_yscale("log")
+            from matplotlib.ticker import NullFormatter
+            ax.xaxis.set_minor_formatter(NullFormatter())
             ax.set_xlabel("radiosity elements")
             ax.set_ylabel(f"relMSE at {top_spp} spp")
             ax.set_title(f"{scene} on {dev_name}: error against element count", fontsize=9)
@@ -245,6 +247,15 @@ def summary_markdown(doc: dict, plots=(), plot_dir_rel: str = "") -> str:
             if name in plot_names:
                 lines += ["", f"![{kind.replace('_', ' ')}: {scene} on {spec}]({plot_dir_rel}{name})"]
         lines.append("")
+    if doc.get("failures"):
+        lines += ["## Failures", "", "| scene | device | what | method | spp | elements | error |", "|---|---|---|---|---|---|---|"]
+        for f in doc["failures"]:
+            lines.append(f"| {f['scene']} | `{f['device']}` | {f['what']} | {f.get('method') or ''} | "
+                         f"{_fmt(f.get('spp'), 'd')} | {_fmt(f.get('elements'), 'd')} | "
+                         f"{str(f['error']).replace('|', '/')[:200]} |")
+        lines.append("")
+    if doc.get("partial"):
+        lines += ["**This run was interrupted: the tables hold the rows measured before that.**", ""]
     from .device_figures import markdown as figures_markdown
     lines += figures_markdown(doc.get("device_figures") or {})
     return "\n".join(lines).rstrip() + "\n"

@@ -385,16 +385,22 @@ def run_bench(config: BenchConfig, engine=None, reference_fn=None, peer=None, qu
     for scene_path in config.scenes:
         references[scene_path] = reference_fn(config, scene_path)
 
-    for spec in config.devices:
-        ctx = engine.context(spec)
-        device = engine.describe(ctx, spec)
-        _progress(f"device {spec}: {device['name']}", quiet)
-        for scene_path in config.scenes:
-            rows.extend(_bench_scene(config, engine, ctx, device, scene_path, references[scene_path], version, quiet))
-
-    if peer:
-        for scene_path in config.scenes:
-            rows.extend(_bench_peer(config, peer, scene_path, references[scene_path], version, quiet))
+    failures: list[dict] = []
+    partial = False
+    try:
+        for spec in config.devices:
+            ctx = engine.context(spec)
+            device = engine.describe(ctx, spec)
+            _progress(f"device {spec}: {device['name']}", quiet)
+            for scene_path in config.scenes:
+                rows.extend(_bench_scene(config, engine, ctx, device, scene_path, references[scene_path], version,
+                                         quiet, failures))
+        if peer:
+            for scene_path in config.scenes:
+                rows.extend(_bench_peer(config, peer, scene_path, references[scene_path], version, quiet))
+    except KeyboardInterrupt:  # keep what was measured; the document says it is partial
+        partial = True
+        _progress(f"interrupted: keeping the {len(rows)} rows measured so far", quiet)
 
     for row in rows:
         validate_row(row)
@@ -402,7 +408,7 @@ def run_bench(config: BenchConfig, engine=None, reference_fn=None, peer=None, qu
     machine.update(loadavg_start=load_start, loadavg_end=_loadavg())  # other work on the machine skews times
     return dict(format_version=FORMAT_VERSION, tool="radiosity-cl bench", project_version=version,
                 created=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-                machine=machine, config=config.as_dict(), rows=rows)
+                machine=machine, config=config.as_dict(), rows=rows, failures=failures, partial=partial)
 
 
 def _loadavg():
@@ -418,10 +424,19 @@ def _scene_info(scene, scene_path) -> dict:
                 triangles=int(len(tris)) if tris is not None else None)
 
 
-def _bench_scene(config, engine, ctx, device, scene_path, ref: Reference, version, quiet) -> list[dict]:
+def _bench_scene(config, engine, ctx, device, scene_path, ref: Reference, version, quiet, failures) -> list[dict]:
+    """Rows of one scene on one device configuration. A method or solve that raises is recorded in
+    *failures* (and skipped from then on in this scene and device) instead of ending the run."""
     name = scene_name(scene_path)
     methods = list(config.methods)
-    uses_solution = [m for m in methods if m in RADIOSITY_METHODS]
+    broken: set = set()   # methods that failed, and ("solve", n) for element counts that failed
+
+    def fail(what, method, spp, elements, exc):
+        log.debug("bench failure", exc_info=exc)
+        failures.append(dict(scene=name, device=device["spec"], what=what, method=method, spp=spp,
+                             elements=elements, error=f"{type(exc).__name__}: {exc}"[:500]))
+        _progress(f"{name} {method or ''} {what} FAILED: {type(exc).__name__}: {str(exc)[:200]}", quiet)
+
     with BufferTracker() as tracker:
         with Span(ctx, "load") as load_span:
             scene = engine.load(scene_path, config.width, config.height, min(config.spp), config.defines)
@@ -433,20 +448,31 @@ def _bench_scene(config, engine, ctx, device, scene_path, ref: Reference, versio
             _progress(f"{name}: warm-up (kernel builds)", quiet)
             warm_solution = None
             solve_build = 0.0
-            if uses_solution:
-                with Span(ctx, "solve") as s:
-                    warm_solution = engine.solve(ctx, scene, min(config.elements), config.rays_per_element,
-                                                 config.solver, config.seed, config.iterations)
-                solve_build = s.build
+            if any(m in RADIOSITY_METHODS for m in methods):
+                try:
+                    with Span(ctx, "solve") as s:
+                        warm_solution = engine.solve(ctx, scene, min(config.elements), config.rays_per_element,
+                                                     config.solver, config.seed, config.iterations)
+                    solve_build = s.build
+                except Exception as exc:  # noqa: BLE001 - recorded, and the other methods still run
+                    fail("warm-up solve", None, None, min(config.elements), exc)
+                    broken.update(m for m in methods if m in RADIOSITY_METHODS)
             for m in methods:
+                if m in broken:
+                    continue
                 build[m] = solve_build if m in RADIOSITY_METHODS else 0.0
                 # every spp level: a launch of a new global size may be compiled anew by the driver
                 # (PoCL specialises per work-group size), which must not land in a timed row
                 for spp in config.spp_for(m):
-                    with Span(ctx, "render") as s:
-                        engine.render(ctx, scene, m, spp, config.shadow_rays, config.width, config.height,
-                                      warm_solution if m in RADIOSITY_METHODS else None,
-                                      min(config.elements) if m in RADIOSITY_METHODS else None, config.seed)
+                    try:
+                        with Span(ctx, "render") as s:
+                            engine.render(ctx, scene, m, spp, config.shadow_rays, config.width, config.height,
+                                          warm_solution if m in RADIOSITY_METHODS else None,
+                                          min(config.elements) if m in RADIOSITY_METHODS else None, config.seed)
+                    except Exception as exc:  # noqa: BLE001
+                        fail("warm-up render", m, spp, min(config.elements) if m in RADIOSITY_METHODS else None, exc)
+                        broken.add(m)
+                        break
                     build[m] += s.build
             del warm_solution
 
@@ -454,13 +480,20 @@ def _bench_scene(config, engine, ctx, device, scene_path, ref: Reference, versio
         for rep in range(config.repeat):
             seed = config.seed + rep
             solutions = {}
-            if uses_solution:
+            if any(m in RADIOSITY_METHODS and m not in broken for m in methods):
                 for n in config.elements:
+                    if ("solve", n) in broken:
+                        continue
                     _progress(f"{name}: solve, {n} elements, seed {seed}", quiet)
                     tracker.reset_peak()
-                    with Span(ctx, "solve") as s:
-                        sol = engine.solve(ctx, scene, n, config.rays_per_element, config.solver, seed,
-                                           config.iterations)
+                    try:
+                        with Span(ctx, "solve") as s:
+                            sol = engine.solve(ctx, scene, n, config.rays_per_element, config.solver, seed,
+                                               config.iterations)
+                    except Exception as exc:  # noqa: BLE001
+                        fail("solve", None, None, n, exc)
+                        broken.add(("solve", n))
+                        continue
                     stats = _solution_stats(sol)
                     phases = dict(s.phases)
                     reported = stats_phases(stats)
@@ -470,12 +503,21 @@ def _bench_scene(config, engine, ctx, device, scene_path, ref: Reference, versio
                     solutions[n] = dict(solution=sol, span=s, phases=phases, stats=stats, peak=tracker.peak)
             for m in methods:
                 for n in (config.elements if m in RADIOSITY_METHODS else [None]):
+                    if n is not None and n not in solutions:
+                        continue
                     for spp in config.spp_for(m):
+                        if m in broken:
+                            break
                         solved = solutions.get(n) if n is not None else None
                         tracker.reset_peak()
-                        with Span(ctx, "render") as s:
-                            image = engine.render(ctx, scene, m, spp, config.shadow_rays, config.width, config.height,
-                                                  solved["solution"] if solved else None, n, seed)
+                        try:
+                            with Span(ctx, "render") as s:
+                                image = engine.render(ctx, scene, m, spp, config.shadow_rays, config.width,
+                                                      config.height, solved["solution"] if solved else None, n, seed)
+                        except Exception as exc:  # noqa: BLE001
+                            fail("render", m, spp, n, exc)
+                            broken.add(m)
+                            break
                         image, extra = image if isinstance(image, tuple) else (image, {})
                         if extra.get("rays") and not s.rays:  # rays the renderer counted itself
                             s.rays, s.ray_seconds = int(extra["rays"]), s.phases["render"]

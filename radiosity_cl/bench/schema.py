@@ -66,7 +66,9 @@ DOCUMENT_SCHEMA = _obj({
     "machine": {"type": "object"},
     "config": {"type": "object"},
     "rows": {"type": "array", "items": ROW_SCHEMA},
-}, extra=True)
+    "failures": {"type": "array", "items": {"type": "object", "required": ["scene", "device", "what", "error"]}},
+    "partial": {"type": "boolean"},
+}, required=("format_version", "tool", "project_version", "created", "machine", "config", "rows"), extra=True)
 
 
 class SchemaError(RadiosityError):

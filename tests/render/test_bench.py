@@ -54,8 +54,9 @@ class StandInContext:
 class StandInEngine:
     """Images = reference + N(0, (0.2/sqrt(spp))^2) + a bias 0.5/sqrt(elements); each phase sleeps."""
 
-    def __init__(self, slow: float = 1.0, sleep: float = 0.002, bias: float = 0.5):
+    def __init__(self, slow: float = 1.0, sleep: float = 0.002, bias: float = 0.5, broken=(), broken_solve=()):
         self.slow, self.sleep, self.bias = slow, sleep, bias
+        self.broken, self.broken_solve = set(broken), set(broken_solve)
         self.built = set()
         self.calls = []
 
@@ -76,6 +77,8 @@ class StandInEngine:
 
     def solve(self, ctx, scene, elements, rays_per_element, solver, seed, iterations=None):
         self.calls.append(("solve", elements, seed))
+        if elements in self.broken_solve:
+            raise RuntimeError(f"solver exploded at {elements} elements")
         self._work(ctx, "[host] meshing")
         self._work(ctx, "formfactor_rays", elements / 256, rays=elements * 100)
         self._work(ctx, "jacobi_step")
@@ -83,6 +86,8 @@ class StandInEngine:
 
     def render(self, ctx, scene, method, spp, shadow_rays, width, height, solution, elements, seed):
         self.calls.append(("render", method, spp, elements, seed))
+        if method in self.broken and spp > 1:
+            raise AttributeError(f"kernel for {method} not found")
         if method not in self.built:
             self.built.add(method)
             ctx.programs.records.append(BuildRecord(f"render_{method}.cl", "", "", 0.25, False))
@@ -205,6 +210,27 @@ def test_device_lists():
     n = len(discover())
     if n:
         assert parse_devices("all") == [str(i) for i in range(n)]
+
+
+def test_a_failing_method_or_solve_is_recorded_and_the_rest_runs(tmp_path):
+    eng = StandInEngine(broken={"path"}, broken_solve={64})
+    doc = run_bench(_config(devices=["0"], repeat=1, elements=[16, 64]), engine=eng,
+                    reference_fn=lambda c, p: REF, peer=False)
+    schema.validate_document(doc)
+    got = {(f["what"], f["method"], f["elements"]) for f in doc["failures"]}
+    assert got == {("warm-up render", "path", None), ("solve", None, 64)}
+    assert "kernel for path not found" in [f for f in doc["failures"] if f["method"] == "path"][0]["error"]
+    methods = {(r["method"], r["params"]["elements"]) for r in doc["rows"]}
+    assert methods == {("direct", None), ("two-pass", 16)}
+    path = tmp_path / "bench.json"
+    path.write_text(json.dumps(doc))
+    from radiosity_cl.bench.report import summary_markdown
+    assert "## Failures" in summary_markdown(doc) and "solver exploded" in summary_markdown(doc)
+    # the command still writes its files, and says so with exit code 2
+    args = _args(CORNELL, "--methods", "direct,path", "--spp", "1,4", "--width", str(W), "--height", str(H),
+                 "--no-mitsuba", "-o", str(tmp_path / "res"), "--quiet")
+    assert bench_cli.run(args, engine=StandInEngine(broken={"path"}), reference_fn=lambda c, p: REF) == 2
+    assert (tmp_path / "res" / "bench.json").is_file() and (tmp_path / "res" / "summary.md").is_file()
 
 
 def test_phase_names():
