@@ -8,9 +8,9 @@
  * integer outputs, no atomics, so the host's count assembly is deterministic and row sums
  * are exactly K.
  *
- * Launched with a fixed work-group size (global size padded, n_rays guards the tail): PoCL
- * compiles a work-group function per local size, so letting it pick one per launch size would
- * recompile (~0.5 s) whenever the batch size changes.
+ * Launched over a 2-D range (rays padded to a fixed work-group size x elements), which spares
+ * two integer divisions per ray; the fixed work-group size matters because PoCL compiles a
+ * work-group function per local size (letting it pick one per launch size recompiles, ~0.5 s).
  *
  * Output codes: j >= 0 front hit on element j; -1 escaped; -(j + 2) back-face hit on element j.
  *
@@ -60,8 +60,13 @@ inline void ff_make_ray(FF_PARAMS, int e, int r, int K, int strata, uint seed,
     float u0 = ff_u01(x.v[0]), u1 = ff_u01(x.v[1]), u2 = ff_u01(x.v[2]), u3 = ff_u01(x.v[3]);
     float sx, sy;
     if (r < strata * strata) {
-        sx = ((float)(r % strata) + u0) / (float)strata;
-        sy = ((float)(r / strata) + u1) / (float)strata;
+        /* r / strata without an integer division: r + 0.5 is >= 0.5 away from a multiple of
+         * strata, far more than the rounding of the product (r < 2^24) */
+        const float inv = 1.0f / (float)strata;
+        const int iy = (int)(((float)r + 0.5f) * inv);
+        const int ix = r - iy * strata;
+        sx = ((float)ix + u0) * inv;
+        sy = ((float)iy + u1) * inv;
     } else {
         sx = u0; sy = u1;
     }
@@ -108,16 +113,18 @@ inline void ff_make_ray(FF_PARAMS, int e, int r, int K, int strata, uint seed,
     *org = offset_ray(p, n);
 }
 
-/* Trace rays [first_ray, first_ray + get_global_size) of the flattened (element, ray) range
- * starting at element first_element; target[gid] gets the hit code. */
+/* Trace the rays of elements [first_element, first_element + n_elements); target[le * K + r]
+ * gets the hit code of ray r of element first_element + le. */
 kernel void formfactor_trace(BVH_PARAMS, FF_PARAMS, global const int* ff_tri_element,
                              const int first_element, const int rays_per_element, const int strata,
-                             const uint seed, const int n_rays, global int* target)
+                             const uint seed, const int n_elements, global int* target)
 {
-    const int gid = get_global_id(0);
-    if (gid >= n_rays) return;
-    const int e = first_element + gid / rays_per_element;
-    const int r = gid % rays_per_element;
+    /* 2-D range: dimension 0 = ray (padded to the work-group size), dimension 1 = element */
+    const int r = get_global_id(0);
+    const int le = get_global_id(1);
+    if (r >= rays_per_element || le >= n_elements) return;
+    const int e = first_element + le;
+    const int gid = le * rays_per_element + r;
     float3 org, dir;
     ff_make_ray(FF_ARGS, e, r, rays_per_element, strata, seed, &org, &dir);
     Hit hit;
@@ -132,12 +139,14 @@ kernel void formfactor_trace(BVH_PARAMS, FF_PARAMS, global const int* ff_tri_ele
 
 /* The same rays, written out (benchmarks against other tracers, tests of the distribution). */
 kernel void formfactor_rays(FF_PARAMS, const int first_element, const int rays_per_element, const int strata,
-                            const uint seed, const int n_rays, global float4* org_out, global float4* dir_out)
+                            const uint seed, const int n_elements, global float4* org_out, global float4* dir_out)
 {
-    const int gid = get_global_id(0);
-    if (gid >= n_rays) return;
-    const int e = first_element + gid / rays_per_element;
-    const int r = gid % rays_per_element;
+    /* 2-D range: dimension 0 = ray (padded to the work-group size), dimension 1 = element */
+    const int r = get_global_id(0);
+    const int le = get_global_id(1);
+    if (r >= rays_per_element || le >= n_elements) return;
+    const int e = first_element + le;
+    const int gid = le * rays_per_element + r;
     float3 org, dir;
     ff_make_ray(FF_ARGS, e, r, rays_per_element, strata, seed, &org, &dir);
     org_out[gid] = (float4)(org, 0.0f);

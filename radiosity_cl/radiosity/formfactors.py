@@ -163,9 +163,9 @@ def compute_form_factors(ctx, mesh, rays_per_element: int, seed: int = 0, device
     for r0 in range(0, len(batches), len(queues)):
         group = batches[r0:r0 + len(queues)]
         for (first, nb), q, ob in zip(group, queues, out_bufs):
-            ctx.launch("formfactor_trace", dm.k_trace, (_padded(nb * K),), (LOCAL_SIZE,), *dm.bvh.args, *dm.ff_args,
+            ctx.launch("formfactor_trace", dm.k_trace, (_padded(K), nb), (LOCAL_SIZE, 1), *dm.bvh.args, *dm.ff_args,
                        dm.tri_element, np.int32(first), np.int32(K), np.int32(strata),
-                       np.uint32(seed & 0xFFFFFFFF), np.int32(nb * K), ob, queue=q, rays=nb * K)
+                       np.uint32(seed & 0xFFFFFFFF), np.int32(nb), ob, queue=q, rays=nb * K)
             q.flush()
         for (first, nb), q, ob in zip(group, queues, out_bufs):
             codes = np.empty((nb, K), np.int32)
@@ -194,8 +194,8 @@ def generate_rays(ctx, mesh, rays_per_element: int, seed: int = 0, first_element
     R = n * K
     ob = cl.Buffer(ctx.cl, cl.mem_flags.WRITE_ONLY, 16 * R)
     db = cl.Buffer(ctx.cl, cl.mem_flags.WRITE_ONLY, 16 * R)
-    ctx.launch("formfactor_rays", dm.k_rays, (_padded(R),), (LOCAL_SIZE,), *dm.ff_args, np.int32(first_element),
-               np.int32(K), np.int32(default_strata(K)), np.uint32(seed & 0xFFFFFFFF), np.int32(R), ob, db)
+    ctx.launch("formfactor_rays", dm.k_rays, (_padded(K), n), (LOCAL_SIZE, 1), *dm.ff_args, np.int32(first_element),
+               np.int32(K), np.int32(default_strata(K)), np.uint32(seed & 0xFFFFFFFF), np.int32(n), ob, db)
     org = np.empty((R, 4), np.float32)
     dr = np.empty((R, 4), np.float32)
     cl.enqueue_copy(ctx.queue, org, ob)
