@@ -53,26 +53,15 @@ def event_seconds(ctx, name, since):
 # {{{ 1. form-factor rays vs embreex
 
 def bench_rays(ctx, scene, elements, K, repeat):
+    """The three tracers take turns, once per repeat (medians), so load changes hit all alike."""
+    from radiosity_cl.geometry import raycast
+    import embreex.mesh_construction as mc
+    import embreex.rtcore_scene as rtcs
     mesh = build_elements(scene, elements=elements)
     dm = DeviceMesh(ctx, mesh)
     compute_form_factors(ctx, mesh, 16, seed=0, device_mesh=dm)          # warm-up (work-group compile)
-    dev = []
-    for r in range(repeat):
-        n0 = len(ctx.launcher.records)
-        ff = compute_form_factors(ctx, mesh, K, seed=r, device_mesh=dm)
-        dev.append(ff.rays / event_seconds(ctx, "formfactor_trace", n0))
     org, d = generate_rays(ctx, mesh, K, seed=0, device_mesh=dm)
-    # the BVH engineer's generic closest-hit kernel on the same rays: tells traversal cost from ours
-    from radiosity_cl.geometry import raycast
     raycast.intersect(ctx, mesh.scene, org[:1024], d[:1024])
-    rc = []
-    for _ in range(repeat):
-        n0 = len(ctx.launcher.records)
-        raycast.intersect(ctx, mesh.scene, org, d)
-        recs = [r for r in ctx.launcher.records[n0:] if r.rays]
-        rc.append(sum(r.rays for r in recs) / sum(r.seconds() for r in recs))
-    import embreex.mesh_construction as mc
-    import embreex.rtcore_scene as rtcs
     es = rtcs.EmbreeScene()
     mc.TriangleMesh(es, mesh.scene.vertices[mesh.scene.triangles].astype(np.float32))
     o32, d32 = np.ascontiguousarray(org, np.float32), np.ascontiguousarray(d, np.float32)
@@ -81,14 +70,22 @@ def bench_rays(ctx, scene, elements, K, repeat):
 
     def run(ix):
         return es.run(o32[ix[0]:ix[-1] + 1], d32[ix[0]:ix[-1] + 1])
-    emb = []
+    dev, rc, emb = [], [], []
     with cf.ThreadPoolExecutor(threads) as pool:
         for _ in range(repeat):
+            # ours: ray generation + closest hit + element id (seed 0: the rays embreex traces)
+            n0 = len(ctx.launcher.records)
+            ff = compute_form_factors(ctx, mesh, K, seed=0, device_mesh=dm)
+            dev.append(ff.rays / event_seconds(ctx, "formfactor_trace", n0))
+            # the BVH engineer's generic closest-hit kernel on the same rays (traversal alone)
+            n0 = len(ctx.launcher.records)
+            raycast.intersect(ctx, mesh.scene, org, d)
+            recs = [r for r in ctx.launcher.records[n0:] if r.rays]
+            rc.append(sum(r.rays for r in recs) / sum(r.seconds() for r in recs))
             t0 = time.perf_counter()
             prim = np.concatenate(list(pool.map(run, chunks)))
             emb.append(len(o32) / (time.perf_counter() - t0))
     # agreement: the element each tracer's first hit belongs to (codes: -1 escape; back hits kept as element)
-    ff = compute_form_factors(ctx, mesh, K, seed=0, device_mesh=dm)
     # embreex reports back-face hits too: drop those the engine absorbs (formfactors.back_counts_as_hit)
     from radiosity_cl.radiosity.formfactors import back_counts_as_hit
     hit = prim >= 0
