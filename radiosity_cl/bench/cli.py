@@ -33,13 +33,13 @@ def _rays_per_element(text):
     return _int_list(text, "rays-per-element")[0]
 
 
-def _method_spp(items, methods) -> dict:
+def _method_spp(items, methods, what="method-spp") -> dict:
     out = {}
     for item in items or ():
         name, sep, levels = item.partition("=")
         if not sep or name.strip() not in methods:
-            raise RadiosityError(f"--method-spp {item!r}: expected METHOD=LIST with METHOD one of {', '.join(methods)}")
-        out[name.strip()] = _int_list(levels, "method-spp")
+            raise RadiosityError(f"--{what} {item!r}: expected METHOD=LIST with METHOD one of {', '.join(methods)}")
+        out[name.strip()] = _int_list(levels, what)
     return out
 
 
@@ -51,6 +51,8 @@ def add_arguments(p):
     p.add_argument("--spp", default="1,4,16", help="samples per pixel, comma-separated (default 1,4,16)")
     p.add_argument("--method-spp", action="append", default=[], metavar="METHOD=LIST",
                    help="spp levels for one method instead of --spp (repeatable), e.g. reichert=1,4")
+    p.add_argument("--method-elements", action="append", default=[], metavar="METHOD=LIST",
+                   help="element counts for one radiosity method instead of --elements (repeatable)")
     p.add_argument("--elements", default="256,1024",
                    help="radiosity element counts for two-pass/rushmeier/reichert (default 256,1024)")
     p.add_argument("--devices", default=None,
@@ -127,7 +129,8 @@ def config_from_args(args):
         rays_per_element=_rays_per_element(args.rays_per_element), iterations=args.iterations, solver=args.solver, repeat=args.repeat, seed=args.seed,
         mitsuba_spp=[] if args.no_mitsuba else _int_list(args.mitsuba_spp, "mitsuba-spp"),
         reference_spp=args.reference_spp, reference=args.reference, defines=parse_defines(args.define),
-        warmup=not args.no_warmup, flip=args.flip, method_spp=_method_spp(args.method_spp, methods))
+        warmup=not args.no_warmup, flip=args.flip, method_spp=_method_spp(args.method_spp, methods),
+        method_elements=_method_spp(args.method_elements, methods, "method-elements"))
     if args.quick:
         cfg.width, cfg.height, cfg.spp, cfg.elements = 32, 32, [1, 4], [64, 256]
         cfg.mitsuba_spp = [] if args.no_mitsuba else [1, 4]

@@ -196,9 +196,10 @@ def summary_markdown(doc: dict, plots=(), plot_dir_rel: str = "") -> str:
         lines.append(f"| `{spec}` | {d['name']} | {d['platform']} | {d['driver']} | {d.get('compute_units')} | "
                      f"{d.get('sub_devices')} |")
     overrides = "".join(f" ({m}: {v})" for m, v in (cfg.get("method_spp") or {}).items())
+    el_overrides = "".join(f" ({m}: {v})" for m, v in (cfg.get("method_elements") or {}).items())
     seed0, reps = cfg.get("seed") or 0, cfg.get("repeat") or 1
     lines += ["", f"Settings: {cfg.get('width')}x{cfg.get('height')} pixels, spp {cfg.get('spp')}{overrides}, "
-              f"elements {cfg.get('elements')}, shadow rays {cfg.get('shadow_rays')}, "
+              f"elements {cfg.get('elements')}{el_overrides}, shadow rays {cfg.get('shadow_rays')}, "
               f"rays/element {cfg.get('rays_per_element') or 'engine default'}, solver {cfg.get('solver')}"
               + (f" ({cfg['iterations']} sweeps)" if cfg.get("iterations") else "") + ", "
               f"repeats {reps} (seeds {seed0}..{seed0 + reps - 1}), "

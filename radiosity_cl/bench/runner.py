@@ -64,8 +64,19 @@ class BenchConfig:
     flip: bool = False   # HDR-FLIP where flip-evaluator is installed (slow: ~1 s per 64x64 image)
     method_spp: dict = dataclasses.field(default_factory=dict)  # method -> spp list overriding ``spp``
 
+    method_elements: dict = dataclasses.field(default_factory=dict)  # method -> element counts overriding
+
     def spp_for(self, method: str) -> list[int]:
         return list(self.method_spp.get(method) or self.spp)
+
+    def elements_for(self, method: str) -> list:
+        if method not in RADIOSITY_METHODS:
+            return [None]
+        return list(self.method_elements.get(method) or self.elements)
+
+    def solve_elements(self) -> list[int]:
+        """Every element count some radiosity method of the run needs (one solve each per repeat)."""
+        return sorted({n for m in self.methods if m in RADIOSITY_METHODS for n in self.elements_for(m)})
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -451,11 +462,11 @@ def _bench_scene(config, engine, ctx, device, scene_path, ref: Reference, versio
             if any(m in RADIOSITY_METHODS for m in methods):
                 try:
                     with Span(ctx, "solve") as s:
-                        warm_solution = engine.solve(ctx, scene, min(config.elements), config.rays_per_element,
+                        warm_solution = engine.solve(ctx, scene, min(config.solve_elements()), config.rays_per_element,
                                                      config.solver, config.seed, config.iterations)
                     solve_build = s.build
                 except Exception as exc:  # noqa: BLE001 - recorded, and the other methods still run
-                    fail("warm-up solve", None, None, min(config.elements), exc)
+                    fail("warm-up solve", None, None, min(config.solve_elements()), exc)
                     broken.update(m for m in methods if m in RADIOSITY_METHODS)
             for m in methods:
                 if m in broken:
@@ -468,9 +479,9 @@ def _bench_scene(config, engine, ctx, device, scene_path, ref: Reference, versio
                         with Span(ctx, "render") as s:
                             engine.render(ctx, scene, m, spp, config.shadow_rays, config.width, config.height,
                                           warm_solution if m in RADIOSITY_METHODS else None,
-                                          min(config.elements) if m in RADIOSITY_METHODS else None, config.seed)
+                                          min(config.solve_elements()) if m in RADIOSITY_METHODS else None, config.seed)
                     except Exception as exc:  # noqa: BLE001
-                        fail("warm-up render", m, spp, min(config.elements) if m in RADIOSITY_METHODS else None, exc)
+                        fail("warm-up render", m, spp, min(config.solve_elements()) if m in RADIOSITY_METHODS else None, exc)
                         broken.add(m)
                         break
                     build[m] += s.build
@@ -481,7 +492,7 @@ def _bench_scene(config, engine, ctx, device, scene_path, ref: Reference, versio
             seed = config.seed + rep
             solutions = {}
             if any(m in RADIOSITY_METHODS and m not in broken for m in methods):
-                for n in config.elements:
+                for n in config.solve_elements():
                     if ("solve", n) in broken:
                         continue
                     _progress(f"{name}: solve, {n} elements, seed {seed}", quiet)
@@ -502,7 +513,7 @@ def _bench_scene(config, engine, ctx, device, scene_path, ref: Reference, versio
                             phases[p] = reported.get(p, 0.0)
                     solutions[n] = dict(solution=sol, span=s, phases=phases, stats=stats, peak=tracker.peak)
             for m in methods:
-                for n in (config.elements if m in RADIOSITY_METHODS else [None]):
+                for n in config.elements_for(m):
                     if n is not None and n not in solutions:
                         continue
                     for spp in config.spp_for(m):

@@ -171,6 +171,14 @@ def test_solution_is_shared_across_methods_and_spp():
               reference_fn=lambda c, p: REF, peer=False)
     solves = [c for c in eng.calls if c[0] == "solve"]
     assert solves == [("solve", 16, 0), ("solve", 16, 0), ("solve", 64, 0)]  # warm-up, then one per count
+    # per-method element counts: solves cover the union, each method renders only its own counts
+    eng = StandInEngine()
+    doc = run_bench(_config(methods=["two-pass", "rushmeier"], devices=["0"], repeat=1, spp=[1],
+                            method_elements={"rushmeier": [16]}, elements=[16, 64]),
+                    engine=eng, reference_fn=lambda c, p: REF, peer=False)
+    assert [c[1] for c in eng.calls if c[0] == "solve"] == [16, 16, 64]
+    assert sorted((r["method"], r["params"]["elements"]) for r in doc["rows"]) == [
+        ("rushmeier", 16), ("two-pass", 16), ("two-pass", 64)]
 
 
 def test_solve_timings_map_to_phases():
