@@ -133,7 +133,7 @@ RCL_INLINE bool bvh_traverse(BVH_PARAMS, float3 org, float3 dir, float tmax, flo
                 if (na[i] > 0) __builtin_prefetch(c + 128);
             }
 #endif
-            for (int i = 0; i < 8; ++i) {
+            for (int i = 0; i < 8; ++i) {   /* (a bit-scan loop over hit lanes measured 15% slower) */
                 if (!ma[i]) continue;
                 if (na[i] > 0) {
                     for (int k = 0; k < na[i]; ++k) {

@@ -13,7 +13,9 @@ hands other kernels its buffers in ``BVH_ARGS`` order::
 """
 from __future__ import annotations
 
+import ctypes
 import dataclasses
+import mmap
 import weakref
 
 import numpy as np
@@ -42,6 +44,31 @@ class DeviceBVH:
     nbytes: int                 # device memory of the buffers
     host: _bvh.WideBVH
     motion: bool
+    keep: tuple = ()            # host memory behind USE_HOST_PTR buffers (kept alive with them)
+
+
+_HUGE = 2 << 20
+
+
+def _read_only_buffer(ctx, arr):
+    """A read-only buffer holding *arr*. On CPU devices, large ones live in host memory advised
+    for transparent huge pages (this machine: THP "madvise" only): incoherent rays touch the BVH
+    at random and 4 KiB pages cost TLB misses (measured ~6% on cosine rays; Embree does the same)."""
+    mf = cl.mem_flags
+    arr = np.ascontiguousarray(arr)
+    cpu = all(d.type & cl.device_type.CPU for d in ctx.devices)
+    if cpu and arr.nbytes >= _HUGE and hasattr(mmap, "MADV_HUGEPAGE"):
+        try:
+            m = mmap.mmap(-1, arr.nbytes + 2 * _HUGE, flags=mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS)
+            addr = ctypes.addressof(ctypes.c_char.from_buffer(m))
+            off = (-addr) % _HUGE
+            m.madvise(mmap.MADV_HUGEPAGE)
+            view = np.frombuffer(m, np.uint8, count=arr.nbytes, offset=off)
+            view[:] = arr.view(np.uint8).reshape(-1)
+            return cl.Buffer(ctx.cl, mf.READ_ONLY | mf.USE_HOST_PTR, hostbuf=view), (m, view)
+        except (OSError, ValueError, cl.Error):
+            pass
+    return cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=arr), None
 
 
 def host_bvh(scene) -> _bvh.WideBVH:
@@ -63,15 +90,14 @@ def device_bvh(ctx, scene) -> DeviceBVH:
     dev = per_ctx.get(ctx)
     if dev is not None:
         return dev
-    mf = cl.mem_flags
     nodes = np.ascontiguousarray(wide.nodes)
     tris = np.ascontiguousarray(wide.packets.reshape(-1, 4))
     if len(tris) == 0:
         tris = np.zeros((1, 4), np.float32)
     with ctx.launcher.host_phase("bvh upload"):
-        b_nodes = cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=nodes)
-        b_tris = cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=tris)
-    dev = DeviceBVH((b_nodes, b_tris), wide.build_seconds, nodes.nbytes + tris.nbytes, wide, wide.motion)
+        b_nodes, k1 = _read_only_buffer(ctx, nodes)
+        b_tris, k2 = _read_only_buffer(ctx, tris)
+    dev = DeviceBVH((b_nodes, b_tris), wide.build_seconds, nodes.nbytes + tris.nbytes, wide, wide.motion, (k1, k2))
     per_ctx[ctx] = dev
     return dev
 
