@@ -187,6 +187,7 @@ def render(ctx, scene, method="two-pass", spp=None, shadow_rays=None, width=None
             ev = ctx.launch(f"render {method}", k_render, (n_items,), None, *bvh.args, *sb.args, b_cam,
                             np.uint32(seed), np.uint32(s0), np.int32(c), np.int32(strata), np.int32(max_depth),
                             np.int32(shadow_rays), np.int32(0), np.int32(n_items), b_samples, b_gather, b_rays)
+            record = ctx.launcher.records[-1]
             rc = np.empty(n_items, np.uint32)
             cl.enqueue_copy(q, rc, b_rays, wait_for=[ev])
             if method == "reichert":
@@ -195,7 +196,9 @@ def render(ctx, scene, method="two-pass", spp=None, shadow_rays=None, width=None
                        np.int32(strata), np.int32(W), np.int32(H), np.int32(0), np.int32(npix),
                        np.int32(FILTERS[fname]), np.float32(fradius), np.float32(fstddev), b_samples, b_accum)
             q.finish()
-            rays_total += int(rc.sum(dtype=np.int64))
+            n_rays = int(rc.sum(dtype=np.int64))
+            record.rays = n_rays           # the kernel counts its rays; the profile table shows Mrays/s
+            rays_total += n_rays
             s0 += c
             spp_done = s0
             if bar is not None:
