@@ -6,13 +6,14 @@
  *   elements stream through local memory tile by tile (GATHER_TILE elements, structure of
  *   arrays) and each work-item (one receiver point) accumulates over the tile.
  * - PoCL does not vectorise a loop inside a work-item across work-items, so the SIMD comes from
- *   float16: the far-field point kernel cos*cos*A/(pi r^2) is evaluated for 16 elements at once.
+ *   explicit vectors: the far-field point kernel cos*cos*A/(pi r^2) is evaluated for GATHER_W (16
+ *   by default, or 8) elements at once.
  *   Written as a*b+c, never fma()/mad() (an out-of-line call on PoCL, ~10x slower).
  * - Near an element the point kernel is badly wrong (x0.05 / x1.67 beside a shared edge,
  *   shared/notes/numerics.md), so elements closer than near_factor*sqrt(A_j) use Lambert's
  *   polygon formula, clipped to the receiver's upper half-space (scalar, per lane, rare).
- * - Sums over 2^18 elements in float32 lose ~2.4e-5 relative: each lane sums one tile (16
- *   terms) plainly, then the tile sums are added with Kahan compensation (no multiplies in the
+ * - Sums over 2^18 elements in float32 lose ~2.4e-5 relative: each lane sums one tile (GATHER_TILE /
+ *   GATHER_W terms) plainly, the lanes are summed pairwise, and the tile sums are added with Kahan compensation (no multiplies in the
  *   compensation, so FP contraction cannot fuse it away; gather_kahan_probe checks the built
  *   code keeps it). Never build this with -cl-fast-relaxed-math.
  * - Visibility (RCL_GATHER_VISIBILITY=1): S shadow rays per (point, element) pair with F > 0,
@@ -34,8 +35,20 @@
 #ifndef GATHER_TILE
 #define GATHER_TILE 256
 #endif
+#ifndef GATHER_W
+#define GATHER_W 16                 /* elements evaluated at once (vector width): 8 or 16 */
+#endif
+#if GATHER_W == 16
+#define floatW float16
+#define intW int16
+#elif GATHER_W == 8
+#define floatW float8
+#define intW int8
+#else
+#error "GATHER_W must be 8 or 16"
+#endif
 #define GATHER_FIELDS 10
-#define GATHER_GROUPS (GATHER_TILE / 16)
+#define GATHER_GROUPS (GATHER_TILE / GATHER_W)
 #define FLD_CX 0
 #define FLD_CY 1
 #define FLD_CZ 2
@@ -56,17 +69,28 @@
         (sum) = t_;                     \
     } while (0)
 
-inline float hsum16(float16 v)
+inline float hsum8(float8 v)
 {
-    float8 a = v.lo + v.hi;
-    float4 b = a.lo + a.hi;
+    float4 b = v.lo + v.hi;
     float2 c = b.lo + b.hi;
     return c.x + c.y;
 }
 
-inline int any_lane(int16 m)
+inline float hsum16(float16 v) { return hsum8(v.lo + v.hi); }
+
+#if GATHER_W == 16
+#define hsumW hsum16
+#else
+#define hsumW hsum8
+#endif
+
+inline int any_lane(intW m)
 {
+#if GATHER_W == 16
     int8 a = m.lo | m.hi;
+#else
+    int8 a = m;
+#endif
     int4 b = a.lo | a.hi;
     int2 c = b.lo | b.hi;
     return (c.x | c.y) != 0;
@@ -182,7 +206,7 @@ gather_visible(BVH_PARAMS,
 #else
 gather_unoccluded(
 #endif
-               const __global float16 *elem_soa,   /* n_tiles * GATHER_FIELDS * GATHER_GROUPS */
+               const __global floatW *elem_soa,   /* n_tiles * GATHER_FIELDS * GATHER_GROUPS */
                const __global float4 *elem_poly,   /* 4 per element */
                const int n_tiles,
                const int n_elements,
@@ -200,15 +224,17 @@ gather_unoccluded(
 #endif
                __global float4 *out)
 {
-    __local float16 tile[GATHER_FIELDS * GATHER_GROUPS];
+    __local floatW tile[GATHER_FIELDS * GATHER_GROUPS];
     __local const float *tile_f = (__local const float *)tile;
 
     const int gid = get_global_id(0);
     const bool live = gid < n_points;
     const float3 x = live ? points[gid].xyz : (float3)(0.0f);
     const float3 n = live ? normals[gid].xyz : (float3)(0.0f);
-    float16 sum_r = 0.0f, sum_g = 0.0f, sum_b = 0.0f;
-    float16 comp_r = 0.0f, comp_g = 0.0f, comp_b = 0.0f;
+    /* scalar Kahan sums over tiles: keeps only 3 vectors live in the inner loop (AVX2 has 16
+     * registers; 9 float16 accumulators spilled and cost 1.4x) */
+    float sum_r = 0.0f, sum_g = 0.0f, sum_b = 0.0f;
+    float comp_r = 0.0f, comp_g = 0.0f, comp_b = 0.0f;
 #if RCL_GATHER_VISIBILITY
     int rays = 0;
 #endif
@@ -218,40 +244,40 @@ gather_unoccluded(
         event_t ev = async_work_group_copy(tile, elem_soa + (size_t)t * (GATHER_FIELDS * GATHER_GROUPS),
                                            GATHER_FIELDS * GATHER_GROUPS, 0);
         wait_group_events(1, &ev);
-        float16 part_r = 0.0f, part_g = 0.0f, part_b = 0.0f;
+        floatW part_r = 0.0f, part_g = 0.0f, part_b = 0.0f;
         for (int g = 0; g < GATHER_GROUPS; ++g) {
-            float16 dx = tile[FLD_CX * GATHER_GROUPS + g] - x.x;
-            float16 dy = tile[FLD_CY * GATHER_GROUPS + g] - x.y;
-            float16 dz = tile[FLD_CZ * GATHER_GROUPS + g] - x.z;
-            float16 area = tile[FLD_AREA * GATHER_GROUPS + g];
-            float16 d2 = dx * dx + dy * dy + dz * dz;
-            float16 cos_r = n.x * dx + n.y * dy + n.z * dz;
-            float16 cos_e = -(tile[FLD_NX * GATHER_GROUPS + g] * dx + tile[FLD_NY * GATHER_GROUPS + g] * dy
+            floatW dx = tile[FLD_CX * GATHER_GROUPS + g] - x.x;
+            floatW dy = tile[FLD_CY * GATHER_GROUPS + g] - x.y;
+            floatW dz = tile[FLD_CZ * GATHER_GROUPS + g] - x.z;
+            floatW area = tile[FLD_AREA * GATHER_GROUPS + g];
+            floatW d2 = dx * dx + dy * dy + dz * dz;
+            floatW cos_r = n.x * dx + n.y * dy + n.z * dz;
+            floatW cos_e = -(tile[FLD_NX * GATHER_GROUPS + g] * dx + tile[FLD_NY * GATHER_GROUPS + g] * dy
                               + tile[FLD_NZ * GATHER_GROUPS + g] * dz);
-            int16 near = d2 < near2 * area;
-            int16 far_ok = (cos_r > 0.0f) & (cos_e > 0.0f) & ~near;
+            intW near = d2 < near2 * area;
+            intW far_ok = (cos_r > 0.0f) & (cos_e > 0.0f) & ~near;
             /* vector ?: rather than select()/fmax()/any(): on this PoCL (znver3 target) 16-wide
              * builtin calls crash or hang the LLVM backend */
-            float16 f = far_ok ? cos_r * cos_e * area / (d2 * d2) : (float16)0.0f;
+            floatW f = far_ok ? cos_r * cos_e * area / (d2 * d2) : (floatW)(0.0f);
 #if RCL_GATHER_VISIBILITY
             const bool lanes = true;
 #else
             const bool lanes = any_lane(near);
 #endif
             if (lanes) {
-                union { float16 v; float a[16]; } fu;
-                union { int16 v; int a[16]; } nu;
+                union { floatW v; float a[GATHER_W]; } fu;
+                union { intW v; int a[GATHER_W]; } nu;
                 fu.v = f;
                 nu.v = near;
                 float *fl = fu.a;
                 const int *nl = nu.a;
-                const int base = t * GATHER_TILE + g * 16;
-                for (int k = 0; k < 16 && base + k < n_elements; ++k) {
+                const int base = t * GATHER_TILE + g * GATHER_W;
+                for (int k = 0; k < GATHER_W && base + k < n_elements; ++k) {
                     float fk = fl[k];
                     if (!nl[k] && !(fk > 0.0f))
                         continue;
                     const int e = base + k;
-                    const int li = g * 16 + k;
+                    const int li = g * GATHER_W + k;
                     float3 nj = (float3)(tile_f[FLD_NX * GATHER_TILE + li], tile_f[FLD_NY * GATHER_TILE + li],
                                          tile_f[FLD_NZ * GATHER_TILE + li]);
                     float3 v0 = elem_poly[4 * e].xyz, v1 = elem_poly[4 * e + 1].xyz;
@@ -272,13 +298,12 @@ gather_unoccluded(
             part_g += f * tile[FLD_WG * GATHER_GROUPS + g];
             part_b += f * tile[FLD_WB * GATHER_GROUPS + g];
         }
-        KAHAN_ADD(sum_r, comp_r, part_r, float16);
-        KAHAN_ADD(sum_g, comp_g, part_g, float16);
-        KAHAN_ADD(sum_b, comp_b, part_b, float16);
+        KAHAN_ADD(sum_r, comp_r, hsumW(part_r), float);
+        KAHAN_ADD(sum_g, comp_g, hsumW(part_g), float);
+        KAHAN_ADD(sum_b, comp_b, hsumW(part_b), float);
     }
     if (live) {
-        out[gid] = (float4)(hsum16(sum_r - comp_r), hsum16(sum_g - comp_g), hsum16(sum_b - comp_b), 0.0f)
-                   * M_1_PI_F;
+        out[gid] = (float4)(sum_r - comp_r, sum_g - comp_g, sum_b - comp_b, 0.0f) * M_1_PI_F;
 #if RCL_GATHER_VISIBILITY
         ray_counts[gid] = rays;
 #endif
@@ -291,12 +316,36 @@ gather_unoccluded(
  * half an ulp of 1 the naive sum stays exactly 1. */
 __kernel void gather_kahan_probe(const int n, const float tiny, __global float *out)
 {
-    float16 s = 1.0f, c = 0.0f, naive = 1.0f;
+    floatW s = 1.0f, c = 0.0f, naive = 1.0f;
     for (int i = 0; i < n; ++i) {
-        KAHAN_ADD(s, c, (float16)tiny, float16);
+        KAHAN_ADD(s, c, (floatW)(tiny), floatW);
         naive += tiny;
     }
     out[0] = (s - c).s0;
     out[1] = naive.s0;
+}
+#endif
+
+#if !RCL_GATHER_VISIBILITY
+/* FMA peak probe for benchmarks/gather.py: GATHER_PEAK_CHAINS independent float16 chains of a*b+c
+ * per work-item (the instruction shape of the gather's inner loop): 2 * 16 * chains * n flops a
+ * work-item. The best chain count depends on the register file (AVX2: 4, AVX-512: 8). */
+#ifndef GATHER_PEAK_CHAINS
+#define GATHER_PEAK_CHAINS 4
+#endif
+__kernel void gather_fma_peak(const int n, const float b, const float c, __global float *out)
+{
+    float16 a[GATHER_PEAK_CHAINS];
+    for (int k = 0; k < GATHER_PEAK_CHAINS; ++k)
+        a[k] = (float)get_global_id(0) * 1e-9f + 0.1f * (float)k;
+    for (int i = 0; i < n; ++i) {
+#pragma unroll
+        for (int k = 0; k < GATHER_PEAK_CHAINS; ++k)
+            a[k] = a[k] * b + c;
+    }
+    float16 s = 0.0f;
+    for (int k = 0; k < GATHER_PEAK_CHAINS; ++k)
+        s += a[k];
+    out[get_global_id(0)] = hsum16(s);
 }
 #endif

@@ -54,6 +54,9 @@ from ..errors import RadiosityError, SolutionError
 TILE = 256
 #: fields per element in a tile (CX CY CZ NX NY NZ AREA WR WG WB), field-major
 FIELDS = 10
+#: elements evaluated at once per work-item (the kernel's vector width, 8 or 16): 8 measured 1.1-1.4x
+#: faster than 16 on this PoCL (znver3 target, AVX2: 16 ymm registers), see benchmarks/gather.py
+WIDTH = 8
 #: work-group size (receiver points sharing one tile)
 LOCAL = 64
 #: flops of one far-field pair in the float16 loop, counted by hand from kernels/gather.cl:
@@ -150,6 +153,11 @@ def _check_args(seed, visibility_samples, near_factor):
         raise RadiosityError(f"gather: seed must be in [0, 2^64), got {seed}")
 
 
+def program_defines(**extra):
+    """The -D defines of kernels/gather.cl as this module packs its tiles."""
+    return {"GATHER_TILE": TILE, "GATHER_W": WIDTH, **extra}
+
+
 _KERNELS: dict = {}
 
 
@@ -182,12 +190,12 @@ def gather_indirect_device(ctx, solution, points_buf, normals_buf, n_points, out
     common = (el.soa, el.poly, np.int32(el.n_tiles), np.int32(el.n_elements), points_buf, normals_buf,
               np.int32(n_points), _near2(near_factor))
     if S == 0:
-        prog = ctx.program("gather.cl", defines={"GATHER_TILE": TILE})
+        prog = ctx.program("gather.cl", defines=program_defines())
         return ctx.launch("gather_unoccluded", _kernel(prog, "gather_unoccluded"), (gsize,), (LOCAL,),
                           *common, out_buf, queue=queue, wait_for=wait_for)
     from ..geometry import raycast
     bvh = raycast.device_bvh(ctx, el.scene)
-    prog = ctx.program("gather.cl", scene=el.scene, defines={"GATHER_TILE": TILE, "RCL_GATHER_VISIBILITY": 1})
+    prog = ctx.program("gather.cl", scene=el.scene, defines=program_defines(RCL_GATHER_VISIBILITY=1))
     counts = cl.Buffer(ctx.cl, cl.mem_flags.READ_WRITE, 4 * n_points)
     seed = int(seed)
     ev = ctx.launch("gather_visible", _kernel(prog, "gather_visible"), (gsize,), (LOCAL,), *bvh.args, *common,

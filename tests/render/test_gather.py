@@ -64,7 +64,14 @@ def unit(v):
     return v / np.linalg.norm(v, axis=-1, keepdims=True)
 
 
-def test_unoccluded_point_kernel_matches_float64(ctx, rng):
+@pytest.fixture(params=[8, 16], ids=["w8", "w16"])
+def width(request, monkeypatch):
+    """Both vector widths of the kernel (GATHER_W)."""
+    monkeypatch.setattr(gather, "WIDTH", request.param)
+    return request.param
+
+
+def test_unoccluded_point_kernel_matches_float64(ctx, rng, width):
     M, P = 700, 300
     polys = random_squares(rng, M)
     sol = L.stand_in_solution(polys, W=rng.uniform(0, 1, (M, 3)))
@@ -82,7 +89,7 @@ def test_unoccluded_point_kernel_matches_float64(ctx, rng):
     np.testing.assert_allclose(got, ref, rtol=1e-5, atol=1e-7 * np.abs(ref).max())
 
 
-def test_unoccluded_mixed_near_far_matches_float64(ctx, rng):
+def test_unoccluded_mixed_near_far_matches_float64(ctx, rng, width):
     # larger elements, so that many pairs fall inside near_factor*sqrt(A): reference uses the
     # Lambert oracle there and the point kernel elsewhere
     M, P, nf = 120, 64, 2.0
@@ -250,7 +257,7 @@ def test_long_gather_matches_float64_sum(ctx, rng):
 def test_kahan_compensation_survives_the_build(ctx):
     # same build options as the gather: 1 + 2^20 * 2^-25 summed with KAHAN_ADD is exact, summed
     # plainly it never leaves 1 (each addend is below half an ulp of 1)
-    prog = ctx.program("gather.cl", defines={"GATHER_TILE": gather.TILE})
+    prog = ctx.program("gather.cl", defines=gather.program_defines())
     out = np.zeros(2, np.float32)
     buf = cl.Buffer(ctx.cl, cl.mem_flags.WRITE_ONLY, out.nbytes)
     ctx.launch("gather_kahan_probe", cl.Kernel(prog, "gather_kahan_probe"), (1,), (1,),
