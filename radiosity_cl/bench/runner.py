@@ -130,7 +130,8 @@ class Engine:
         if getattr(info, "partial", False):
             from ..errors import RadiosityError
             raise RadiosityError(f"{method}: the render stopped after {info.spp_done} of {spp} spp")
-        return image, dict(rays=int(info.rays), device_bytes=int(info.device_bytes))
+        return image, dict(rays=int(info.rays), device_bytes=int(info.device_bytes),
+                           phases={k: float(v) for k, v in (info.phases or {}).items()})
 
 
 def engine_available() -> tuple[bool, str]:
@@ -219,6 +220,20 @@ def phase_of(name: str, default: str) -> str:
         if any(w in low for w in words):
             return phase
     return default
+
+
+def _apply_render_report(span, extra: dict):
+    """Prefer what the renderer reports about itself: its sample loop's wall time as ``render``
+    (kernel event durations can add up to more than the wall time when launches overlap), its BVH
+    and scene upload as ``bvh``, and the rays it counted."""
+    phases = extra.get("phases") or {}
+    if isinstance(phases.get("render"), (int, float)):
+        span.phases["render"] = float(phases["render"])
+        span.phases["bvh"] = float(phases.get("bvh_upload", span.phases["bvh"]))
+        span.ray_seconds = span.phases["render"] if extra.get("rays") else span.ray_seconds
+    if extra.get("rays"):
+        span.rays = int(extra["rays"])
+        span.ray_seconds = span.ray_seconds or span.phases["render"]
 
 
 def _ctx_records(ctx):
@@ -530,8 +545,7 @@ def _bench_scene(config, engine, ctx, device, scene_path, ref: Reference, versio
                             broken.add(m)
                             break
                         image, extra = image if isinstance(image, tuple) else (image, {})
-                        if extra.get("rays") and not s.rays:  # rays the renderer counted itself
-                            s.rays, s.ray_seconds = int(extra["rays"]), s.phases["render"]
+                        _apply_render_report(s, extra)
                         rows.append(_row(config, version, device, scene_info, m, spp, n, seed, rep, s, solved,
                                          image, ref, load_seconds, build[m], tracker, extra))
                         e = rows[-1]["error"]["relmse"]
@@ -624,24 +638,26 @@ def _bench_peer(config, peer, scene_path, ref: Reference, version, quiet) -> lis
 
 
 def parse_devices(value: str | None) -> list[str]:
-    """``all`` -> every discovered device index; else a comma-separated list of ``--device`` specs.
-
-    ``cpu:split=2`` is one device configuration (a context over two sub-devices)."""
+    """A comma-separated list of anything ``--device`` accepts; ``all`` (alone or in the list) stands
+    for every discovered device index. ``cpu:split=2`` is one device configuration (a context over
+    two sub-devices). Duplicates are dropped, order kept."""
     if value is None or value.strip() == "":
         return ["cpu"]
-    if value.strip().lower() == "all":
-        from ..device.devices import discover
-        n = len(discover())
-        if n == 0:
-            from ..errors import DeviceError
-            raise DeviceError("--devices all: no OpenCL device found")
-        return [str(i) for i in range(n)]
     out = []
     for part in value.split(","):
         part = part.strip()
-        if part:
+        if not part:
+            continue
+        if part.lower() == "all":
+            from ..device.devices import discover
+            n = len(discover())
+            if n == 0:
+                from ..errors import DeviceError
+                raise DeviceError("--devices all: no OpenCL device found")
+            out.extend(str(i) for i in range(n))
+        else:
             out.append(part)
-    return out
+    return list(dict.fromkeys(out))
 
 
 def default_scene() -> str:

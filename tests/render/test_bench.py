@@ -218,6 +218,7 @@ def test_device_lists():
     n = len(discover())
     if n:
         assert parse_devices("all") == [str(i) for i in range(n)]
+        assert parse_devices("all,cpu:split=2,0") == [str(i) for i in range(n)] + ["cpu:split=2"]
 
 
 def test_a_failing_method_or_solve_is_recorded_and_the_rest_runs(tmp_path):
@@ -239,6 +240,17 @@ def test_a_failing_method_or_solve_is_recorded_and_the_rest_runs(tmp_path):
                  "--no-mitsuba", "-o", str(tmp_path / "res"), "--quiet")
     assert bench_cli.run(args, engine=StandInEngine(broken={"path"}), reference_fn=lambda c, p: REF) == 2
     assert (tmp_path / "res" / "bench.json").is_file() and (tmp_path / "res" / "summary.md").is_file()
+
+
+def test_the_renderers_own_report_wins():
+    from radiosity_cl.bench.runner import Span, _apply_render_report
+    ctx = StandInContext()
+    with Span(ctx, "render") as s:
+        ctx.launcher.records.append(LaunchRecord("render path", None, (), 10, 0.5))
+        ctx.launcher.records.append(LaunchRecord("render path", None, (), 10, 0.5))  # overlapping launches
+    assert s.phases["render"] == pytest.approx(1.0) and s.rays == 20
+    _apply_render_report(s, dict(rays=1000, phases=dict(render=0.6, bvh_upload=0.1, build=0.01)))
+    assert (s.phases["render"], s.phases["bvh"], s.rays, s.ray_seconds) == (0.6, 0.1, 1000, 0.6)
 
 
 def test_phase_names():
