@@ -96,6 +96,31 @@ inline int any_lane(intW m)
     return (c.x | c.y) != 0;
 }
 
+/* atan2(y, x) for y >= 0 (an angle in [0, pi]), Cephes atanf's reduction and polynomial (~2 ulp):
+ * PoCL's atan2 is an out-of-line libm call that made the near field ~250x a far-field pair. */
+inline float rcl_atan2_pos(float y, float x)
+{
+    float ax = fabs(x);
+    bool swap = y > ax;
+    float num = swap ? ax : y, den = swap ? y : ax;
+    if (!(den > 0.0f))
+        return 0.0f;
+    float a = num / den;                /* in [0, 1] */
+    float base = 0.0f;
+    if (a > 0.41421356237309503f) {     /* tan(pi/8) */
+        base = 0.78539816339744831f;
+        a = (a - 1.0f) / (a + 1.0f);
+    }
+    float z = a * a;
+    float r = base + ((((8.05374449538e-2f * z - 1.38776856032e-1f) * z + 1.99777106478e-1f) * z
+                       - 3.33329491539e-1f) * z * a + a);
+    if (swap)
+        r = 1.57079632679489662f - r;
+    if (x < 0.0f)
+        r = 3.14159265358979324f - r;
+    return r;
+}
+
 /* pi * F(x -> polygon): Lambert's formula (1/2) sum_i Theta_i (n . Gamma_i) for the polygon
  * v0..v3 clipped to the half-space n.(p - x) >= 0. Zero when x is not in front of the
  * polygon's plane (one-sided elements; also the singular coplanar case, where the formula
@@ -107,7 +132,7 @@ float lambert_polygon_pi(float3 x, float3 n, float3 v0, float3 v1, float3 v2, fl
     /* front test against the plane, with a tolerance for a point lying on it (float32
      * hit points carry ~1e-7 relative error) */
     float s = -dot(nj, a[0]);
-    float tol = 1e-5f * (sqrt(area) + fast_length(a[0]));
+    float tol = 1e-5f * (sqrt(area) + sqrt(dot(a[0], a[0])));
     if (!(s > tol))
         return 0.0f;
     float h[4];
@@ -130,9 +155,9 @@ float lambert_polygon_pi(float3 x, float3 n, float3 v0, float3 v1, float3 v2, fl
     for (int i = 0; i < m; ++i) {
         int j = (i + 1 == m) ? 0 : i + 1;
         float3 cr = cross(c[j], c[i]);   /* positive for a front-facing counter-clockwise polygon */
-        float len = length(cr);
+        float len = sqrt(dot(cr, cr));
         if (len > 0.0f)
-            sum += atan2(len, dot(c[i], c[j])) * (dot(n, cr) / len);
+            sum += rcl_atan2_pos(len, dot(c[i], c[j])) * (dot(n, cr) / len);
     }
     return fmax(0.5f * sum, 0.0f);
 }
@@ -331,21 +356,25 @@ __kernel void gather_kahan_probe(const int n, const float tiny, __global float *
  * per work-item (the instruction shape of the gather's inner loop): 2 * 16 * chains * n flops a
  * work-item. The best chain count depends on the register file (AVX2: 4, AVX-512: 8). */
 #ifndef GATHER_PEAK_CHAINS
-#define GATHER_PEAK_CHAINS 4
+#define GATHER_PEAK_CHAINS 4            /* 4 or 8 */
 #endif
 __kernel void gather_fma_peak(const int n, const float b, const float c, __global float *out)
 {
-    float16 a[GATHER_PEAK_CHAINS];
-    for (int k = 0; k < GATHER_PEAK_CHAINS; ++k)
-        a[k] = (float)get_global_id(0) * 1e-9f + 0.1f * (float)k;
+    const float16 a = (float)get_global_id(0) * 1e-9f;
+    float16 a0 = a, a1 = a + 0.1f, a2 = a + 0.2f, a3 = a + 0.3f;
+#if GATHER_PEAK_CHAINS == 8
+    float16 a4 = a + 0.4f, a5 = a + 0.5f, a6 = a + 0.6f, a7 = a + 0.7f;
+#endif
     for (int i = 0; i < n; ++i) {
-#pragma unroll
-        for (int k = 0; k < GATHER_PEAK_CHAINS; ++k)
-            a[k] = a[k] * b + c;
+        a0 = a0 * b + c; a1 = a1 * b + c; a2 = a2 * b + c; a3 = a3 * b + c;
+#if GATHER_PEAK_CHAINS == 8
+        a4 = a4 * b + c; a5 = a5 * b + c; a6 = a6 * b + c; a7 = a7 * b + c;
+#endif
     }
-    float16 s = 0.0f;
-    for (int k = 0; k < GATHER_PEAK_CHAINS; ++k)
-        s += a[k];
+    float16 s = (a0 + a1) + (a2 + a3);
+#if GATHER_PEAK_CHAINS == 8
+    s += (a4 + a5) + (a6 + a7);
+#endif
     out[get_global_id(0)] = hsum16(s);
 }
 #endif
