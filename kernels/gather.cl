@@ -121,6 +121,16 @@ inline float rcl_atan2_pos(float y, float x)
     return r;
 }
 
+/* One edge (p -> q, relative to the receiver) of Lambert's sum: Theta (n . Gamma), Gamma the unit
+ * normal of the plane through the receiver and the edge, positive for a front-facing
+ * counter-clockwise polygon. Degenerate edges (repeated corner, clip duplicates) give 0. */
+inline float lambert_edge(float3 p, float3 q, float3 n)
+{
+    float3 cr = cross(q, p);
+    float len = sqrt(dot(cr, cr));
+    return len > 0.0f ? rcl_atan2_pos(len, dot(p, q)) * (dot(n, cr) / len) : 0.0f;
+}
+
 /* pi * F(x -> polygon): Lambert's formula (1/2) sum_i Theta_i (n . Gamma_i) for the polygon
  * v0..v3 clipped to the half-space n.(p - x) >= 0. Zero when x is not in front of the
  * polygon's plane (one-sided elements; also the singular coplanar case, where the formula
@@ -138,6 +148,11 @@ float lambert_polygon_pi(float3 x, float3 n, float3 v0, float3 v1, float3 v2, fl
     float h[4];
     for (int i = 0; i < 4; ++i)
         h[i] = dot(n, a[i]);
+    if (h[0] < 0.0f && h[1] < 0.0f && h[2] < 0.0f && h[3] < 0.0f)
+        return 0.0f;                         /* wholly below the horizon */
+    if (h[0] >= 0.0f && h[1] >= 0.0f && h[2] >= 0.0f && h[3] >= 0.0f)   /* nothing to clip */
+        return fmax(0.5f * (lambert_edge(a[0], a[1], n) + lambert_edge(a[1], a[2], n)
+                            + lambert_edge(a[2], a[3], n) + lambert_edge(a[3], a[0], n)), 0.0f);
     /* Sutherland–Hodgman against h >= 0: a quad gives at most 5 vertices */
     float3 c[5];
     int m = 0;
@@ -152,13 +167,8 @@ float lambert_polygon_pi(float3 x, float3 n, float3 v0, float3 v1, float3 v2, fl
         }
     }
     float sum = 0.0f;
-    for (int i = 0; i < m; ++i) {
-        int j = (i + 1 == m) ? 0 : i + 1;
-        float3 cr = cross(c[j], c[i]);   /* positive for a front-facing counter-clockwise polygon */
-        float len = sqrt(dot(cr, cr));
-        if (len > 0.0f)
-            sum += rcl_atan2_pos(len, dot(c[i], c[j])) * (dot(n, cr) / len);
-    }
+    for (int i = 0; i < m; ++i)
+        sum += lambert_edge(c[i], c[(i + 1 == m) ? 0 : i + 1], n);
     return fmax(0.5f * sum, 0.0f);
 }
 
