@@ -138,6 +138,14 @@ def config_from_args(args):
     return cfg
 
 
+def dump_document(doc: dict) -> str:
+    """JSON with one row per line (readable, and diffs of a committed run stay small)."""
+    head = {k: v for k, v in doc.items() if k != "rows"}
+    text = json.dumps(head, indent=1)
+    rows = ",\n".join("  " + json.dumps(r, separators=(",", ":")) for r in doc["rows"])
+    return text[:-2] + ',\n "rows": [\n' + rows + "\n ]\n}\n"
+
+
 def run(args, engine=None, reference_fn=None, peer=None) -> int:
     """The subcommand; *engine*, *reference_fn*, *peer* are for tests (see :func:`runner.run_bench`)."""
     from ..output import atomic_path
@@ -160,7 +168,7 @@ def run(args, engine=None, reference_fn=None, peer=None) -> int:
         validate_document(doc, "this run")
         outdir.mkdir(parents=True, exist_ok=True)
         with atomic_path(outdir / "bench.json") as tmp:
-            tmp.write_text(json.dumps(doc, indent=1) + "\n")
+            tmp.write_text(dump_document(doc))
     if not args.no_plots:
         summary, plots = write_report(doc, outdir)
         if not args.quiet:
