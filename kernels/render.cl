@@ -151,9 +151,10 @@ inline float light_pdf(SCENE_PARAMS, const Surf* s, float3 x, float time)
  * small solid angles, uniform on its area. Returns the radiance; *wo the unit direction,
  * *dist the distance, *pdf the solid-angle pdf, *lp / *ln the light point and normal. */
 inline float3 sample_light(SCENE_PARAMS, float3 x, float u0, float2 u, float time,
-                           float3* wo, float* dist, float* pdf, float3* lp, float3* ln)
+                           float3* wo, float* dist, float* pdf, float3* lp, float3* ln, int* light_tri)
 {
     *pdf = 0.0f;
+    *light_tri = -1;
     if (n_lights <= 0) return (float3)(0.0f);
     int lo = 0, hi = n_lights - 1;
     while (lo < hi) {
@@ -189,8 +190,24 @@ inline float3 sample_light(SCENE_PARAMS, float3 x, float u0, float2 u, float tim
         if (!(cos_l > 0.0f) || !(d2 > 0.0f)) return (float3)(0.0f);
         *pdf = e.w * d2 / cos_l;
     }
-    *wo = w; *dist = l; *lp = p; *ln = n;
+    *wo = w; *dist = l; *lp = p; *ln = n; *light_tri = tri;
     return e.xyz;
+}
+
+/* (B - E)/pi of the radiosity solution at point p of triangle tri (per-vertex, interpolated). */
+inline float3 light_reflected(SCENE_PARAMS, float3 p, int tri, float time)
+{
+    float3 a, b, c;
+    tri_vertices(SCENE_ARGS, tri, time, &a, &b, &c);
+    float3 v0 = b - a, v1 = c - a, v2 = p - a;
+    float d00 = dot(v0, v0), d01 = dot(v0, v1), d11 = dot(v1, v1), d20 = dot(v2, v0), d21 = dot(v2, v1);
+    float den = d00 * d11 - d01 * d01;
+    if (!(den > 0.0f)) return (float3)(0.0f);
+    float b1 = clamp((d11 * d20 - d01 * d21) / den, 0.0f, 1.0f);
+    float b2 = clamp((d00 * d21 - d01 * d20) / den, 0.0f, 1.0f);
+    int4 t = tris[tri];
+    float3 v = (1.0f - b1 - b2) * vtx_rad[t.x].xyz + b1 * vtx_rad[t.y].xyz + b2 * vtx_rad[t.z].xyz;
+    return fmax(v, 0.0f) * RCL_INV_PI;
 }
 
 /* Visibility of the segment x -> y: 1 (clear), 0 (blocked) or, with thin dielectrics in the
@@ -324,12 +341,14 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
         /* {{{ direct light by shadow rays (next-event estimation) */
         if (lobes & (LOBE_DIFFUSE | LOBE_GLOSSY)) {
             float3 Ld = (float3)(0.0f);
+            float3 Lg = (float3)(0.0f);   /* reichert: emitters' reflected light */
             for (int k = 0; k < nl; ++k) {
                 float u0 = rng_1d(rng);
                 float2 u = rng_2d(rng);
                 float3 wo, lp, ln;
                 float dist, pdf;
-                float3 le = sample_light(SCENE_ARGS, s.p, u0, u, time, &wo, &dist, &pdf, &lp, &ln);
+                int light_tri;
+                float3 le = sample_light(SCENE_ARGS, s.p, u0, u, time, &wo, &dist, &pdf, &lp, &ln, &light_tri);
                 if (!(pdf > 0.0f)) continue;
                 float3 wol = to_local_frame(wo, fs, ft, s.ns);
                 if (wol.z <= 0.0f) continue;
@@ -348,12 +367,22 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
                 if (f.x <= 0.0f && f.y <= 0.0f && f.z <= 0.0f) continue;
                 float3 vis = transmittance(BVH_ARGS, SCENE_ARGS, s.p, s.ng, lp, ln, time, &res->rays);
                 Ld += f * le * vis / pdf;
+#if defined(RCL_METHOD_REICHERT)
+                /* the gather leaves emitter elements out: their reflected part (B - E)/pi arrives
+                 * through these shadow rays instead (vtx_rad holds B - E per vertex here) */
+                if ((flags & FLAG_VTX_RAD) && lobes & LOBE_DIFFUSE) {
+                    float3 refl = light_reflected(SCENE_ARGS, lp, light_tri, time);
+                    float3 c = T * f * refl * vis / pdf * inv_nl;
+                    Lg += c;
+                }
+#endif
             }
             float3 c = T * Ld * inv_nl;
-            L += c;
+            L += c + Lg;
             if (depth == 0) res->aov_direct += c;
             else if (first_lobe == LOBE_DIFFUSE) res->aov_indirect += c;
             else res->aov_specular += c;
+            if (depth == 0 || first_lobe == LOBE_DIFFUSE) res->aov_indirect += Lg; else res->aov_specular += Lg;
         }
         /* }}} */
 

@@ -27,7 +27,7 @@ METHODS = {
     "direct": ("RCL_METHOD_DIRECT", False, None),
     "two-pass": ("RCL_METHOD_TWOPASS", True, "vertex_H_indirect"),
     "rushmeier": ("RCL_METHOD_RUSHMEIER", True, "vertex_B_reflected"),
-    "reichert": ("RCL_METHOD_REICHERT", True, None),
+    "reichert": ("RCL_METHOD_REICHERT", True, "vertex_B_reflected"),   # (B - E) of emitters only
     "path": ("RCL_METHOD_PATH", False, None),
 }
 

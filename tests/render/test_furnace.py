@@ -35,9 +35,9 @@ METHODS = [
     pytest.param("direct", LE * (1 + RHO), dict(spp=64), id="direct"),
     pytest.param("two-pass", LE / (1 - RHO), dict(spp=64), id="two-pass"),
     pytest.param("rushmeier", LE / (1 - RHO), dict(spp=256), id="rushmeier"),
-    pytest.param("reichert", LE / (1 - RHO), dict(spp=16), id="reichert", marks=pytest.mark.xfail(
-        strict=True, reason="gather_indirect leaves emitter elements out, so an emitter's reflected "
-                            "part B - E is lost (all of the furnace's indirect light)")),
+    # the gather leaves emitter elements out; their reflected part (all of the furnace's indirect
+    # light) comes through the shadow rays (render.cl, RCL_METHOD_REICHERT)
+    pytest.param("reichert", LE / (1 - RHO), dict(spp=128), id="reichert"),
 ]
 
 
