@@ -24,7 +24,8 @@ API
 ``gather_indirect(ctx, solution, points, normals, seed=0, visibility_samples=1, near_factor=2.0)``
     host arrays in (``(P, 3)``), float32 ``(P, 3)`` out.
 ``prepare_gather(ctx, solution) -> GatherElements``
-    packs and uploads the elements once (reuse it across many launches).
+    packs and uploads the elements; cached on the solution per context, keyed by a hash of its
+    arrays (so calling ``gather_indirect`` once per render pass uploads once; a changed B re-packs).
 ``gather_indirect_device(ctx, solution_or_prepared, points_buf, normals_buf, n_points, out_buf,
 seed=0, visibility_samples=1, near_factor=2.0, point_offset=0, time=0.0, queue=None,
 wait_for=None) -> pyopencl.Event``
@@ -33,7 +34,9 @@ wait_for=None) -> pyopencl.Event``
     index of ``points_buf[0]`` so that chunked launches draw the same random numbers as one big
     launch (same seed -> bit-identical result however the points are chunked). With visibility
     it reads back the per-point ray counts (4 bytes a point) to record the rays cast in the
-    launch's profile record, i.e. it waits for the launch.
+    launch's profile record, i.e. it waits for the launch. ``time`` is the shutter time of the
+    shadow rays (motion-blurred scenes; one value per launch). The caller chunks: one launch
+    covers all ``n_points`` (keep P x M x S to about a second of work).
 
 The ``solution`` contract (see radiosity_cl/radiosity/solution.py): ``solution.mesh`` with
 ``n_elements``, ``area (N,)``, ``normal (N,3)``, ``centroid (N,3)``, ``emission (N,3)``,
@@ -44,6 +47,8 @@ for triangles); ``solution.B``, ``solution.E`` (N,3). Visibility rays use the BV
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import weakref
 
 import numpy as np
 import pyopencl as cl
@@ -129,10 +134,39 @@ def pack_elements(solution):
     return soa, poly, ids
 
 
+def _fingerprint(solution) -> str:
+    """sha256 of everything the packed elements depend on (a changed B re-packs)."""
+    m = solution.mesh
+    h = hashlib.sha256()
+    for a in (solution.B, solution.E, m.area, m.normal, m.centroid, m.emission, m.corners, m.scene.vertices):
+        a = np.ascontiguousarray(a)
+        h.update(str((a.dtype, a.shape)).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
 def prepare_gather(ctx, solution) -> GatherElements:
-    """Pack the elements of *solution* and upload them (once per solution)."""
+    """Pack the elements of *solution* and upload them. Cached on the solution per context and
+    keyed by a hash of its arrays, so repeated calls (one per render pass) upload once."""
     if isinstance(solution, GatherElements):
         return solution
+    cache = None
+    try:
+        cache = solution.__dict__.setdefault("_rcl_gather", weakref.WeakKeyDictionary())
+    except (AttributeError, TypeError):   # no __dict__ (slots, frozen): no cache
+        pass
+    key = _fingerprint(solution) if cache is not None else None
+    if cache is not None:
+        hit = cache.get(ctx)
+        if hit is not None and hit[0] == key:
+            return hit[1]
+    el = _upload(ctx, solution)
+    if cache is not None:
+        cache[ctx] = (key, el)
+    return el
+
+
+def _upload(ctx, solution) -> GatherElements:
     soa, poly, ids = pack_elements(solution)
     mf = cl.mem_flags
     ro = mf.READ_ONLY | mf.COPY_HOST_PTR
@@ -185,6 +219,9 @@ def gather_indirect_device(ctx, solution, points_buf, normals_buf, n_points, out
     n_points = int(n_points)
     if n_points <= 0:
         return None
+    if el.n_elements == 0:   # nothing to gather from (e.g. only emitters): no build, no rays
+        return cl.enqueue_fill_buffer(queue or ctx.queue, out_buf, np.float32(0), 0, 16 * n_points,
+                                      wait_for=wait_for)
     gsize = -(-n_points // LOCAL) * LOCAL
     S = int(visibility_samples)
     common = (el.soa, el.poly, np.int32(el.n_tiles), np.int32(el.n_elements), points_buf, normals_buf,

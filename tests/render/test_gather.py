@@ -280,3 +280,19 @@ def test_bad_arguments_are_refused(ctx, rng):
     sol.B[2, 1] = np.nan
     with pytest.raises(RadiosityError, match="element 2"):
         gather.gather_indirect(ctx, sol, [[0, 0, 0]], [[0, 0, 1]], visibility_samples=0)
+
+
+def test_emitters_only_and_repacking(ctx, rng):
+    # a solution whose only elements are emitters gathers nothing; changing B re-packs (the
+    # per-solution upload cache is keyed by the arrays' contents)
+    polys = random_squares(rng, 8, spread=0.3)
+    sol = L.stand_in_solution(polys)
+    x = np.zeros((4, 3), np.float32) + [0, 0, -2]
+    n = np.tile([0.0, 0.0, 1.0], (4, 1))
+    first = gather.gather_indirect(ctx, sol, x, n, visibility_samples=0)
+    assert np.all(first > 0)
+    sol.B *= 2
+    np.testing.assert_allclose(gather.gather_indirect(ctx, sol, x, n, visibility_samples=0), 2 * first, rtol=1e-6)
+    sol.mesh.emission[:] = 1.0
+    np.testing.assert_array_equal(gather.gather_indirect(ctx, sol, x, n, visibility_samples=0), 0.0)
+    np.testing.assert_array_equal(gather.gather_indirect(ctx, sol, x, n, visibility_samples=2), 0.0)
