@@ -91,3 +91,22 @@ def test_path_matches_mitsuba_materials(ctx):
     assert abs(ours.mean() / ref.mean() - 1) < 0.01, (ours.mean(), ref.mean())
     frac = welch_pass_fraction(ref, ours)
     assert frac >= 0.99, f"per-pixel t-test passed on only {frac:.2%} of pixels"
+
+
+def test_textured_direct_matches_mitsuba(ctx):
+    """Bitmap reflectance (sRGB PNG, bilinear, repeat) on the floor and back wall: the uv and
+    colour conventions agree with Mitsuba's (direct light only keeps it cheap)."""
+    scene = DATA / "render" / "textured_small.xml"
+    ref = mitsuba_images(2, scene=scene)
+    ours = our_images(ctx, 2, scene=scene)
+    assert abs(ours.mean() / ref.mean() - 1) < 0.01, (ours.mean(), ref.mean())
+    frac = welch_pass_fraction(ref, ours)
+    assert frac >= 0.99, f"per-pixel t-test passed on only {frac:.2%} of pixels"
+    # the test can fail: the texture flipped upside down is caught
+    import radiosity_cl
+    from radiosity_cl.render import api
+    s = radiosity_cl.load_file(str(scene))
+    for t in s.textures:
+        t.image = np.ascontiguousarray(t.image[::-1])
+    flipped = np.stack([api.render(ctx, s, method="path", spp=SPP, max_depth=2, seed=i)[0] for i in range(K)])
+    assert welch_pass_fraction(ref, flipped.astype(np.float64)) < 0.99
