@@ -347,17 +347,23 @@ gather_unoccluded(
 
 #if !RCL_GATHER_VISIBILITY
 /* Check that the compiler kept the Kahan compensation (built with the gather's options):
- * out[0] = 1 + n*tiny summed with KAHAN_ADD, out[1] the same summed naively. With tiny below
+ * out[0] = 1 + n*tiny summed with KAHAN_ADD, out[1] the same summed naively (vectors);
+ * out[2], out[3] the same in scalars. With tiny below
  * half an ulp of 1 the naive sum stays exactly 1. */
 __kernel void gather_kahan_probe(const int n, const float tiny, __global float *out)
 {
-    floatW s = 1.0f, c = 0.0f, naive = 1.0f;
+    floatW s = 1.0f, c = 0.0f, naive = 1.0f;       /* the vector form */
+    float s1 = 1.0f, c1 = 0.0f, naive1 = 1.0f;     /* the scalar form the tile sums use */
     for (int i = 0; i < n; ++i) {
         KAHAN_ADD(s, c, (floatW)(tiny), floatW);
         naive += tiny;
+        KAHAN_ADD(s1, c1, tiny, float);
+        naive1 += tiny;
     }
     out[0] = (s - c).s0;
     out[1] = naive.s0;
+    out[2] = s1 - c1;
+    out[3] = naive1;
 }
 #endif
 

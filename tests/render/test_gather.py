@@ -219,6 +219,32 @@ def test_visibility_deterministic_and_chunk_independent(ctx, rng):
     rec = [r for r in ctx.launcher.records if r.name == "gather_visible"]
     assert rec and all(r.rays > 0 for r in rec)
 
+def test_no_false_occlusion_at_a_shared_edge(ctx):
+    # floor and wall meeting at an edge, both split into 4 x 4 elements and nothing else in the
+    # scene: from receivers on the floor close to the wall, every shadow ray must get through
+    # (offset_ray at both ends), so V = 1 exactly and the gather equals the unoccluded one
+    k = 4
+    g, gz = np.linspace(-1, 1, k + 1), np.linspace(0, 2, k + 1)
+    polys = []
+    for i in range(k):
+        for j in range(k):
+            polys.append([[g[i], g[j], 0], [g[i + 1], g[j], 0], [g[i + 1], g[j + 1], 0], [g[i], g[j + 1], 0]])
+            polys.append([[g[i + 1], 1, gz[j]], [g[i + 1], 1, gz[j + 1]], [g[i], 1, gz[j + 1]], [g[i], 1, gz[j]]])
+    polys = np.array(polys, np.float64)
+    sol = L.stand_in_solution(polys)
+    assert np.allclose(sol.mesh.normal[1], [0, -1, 0])
+    c = np.arange(4 * len(polys)).reshape(-1, 4)
+    sol.mesh.scene = Scene.from_triangles(polys.reshape(-1, 3), np.concatenate([c[:, [0, 1, 2]], c[:, [0, 2, 3]]]))
+    for d in (0.1, 0.01, 0.001):
+        P = 128
+        x = np.stack([np.linspace(-0.9, 0.9, P), np.full(P, 1 - d), np.zeros(P)], 1).astype(np.float32)
+        n = np.tile([0.0, 0.0, 1.0], (P, 1))
+        free = gather.gather_indirect(ctx, sol, x, n, visibility_samples=0)
+        seen = gather.gather_indirect(ctx, sol, x, n, visibility_samples=16)
+        assert np.all(free > 0.3)
+        np.testing.assert_allclose(seen, free, rtol=1e-6)
+
+
 # }}}
 
 
@@ -258,13 +284,14 @@ def test_kahan_compensation_survives_the_build(ctx):
     # same build options as the gather: 1 + 2^20 * 2^-25 summed with KAHAN_ADD is exact, summed
     # plainly it never leaves 1 (each addend is below half an ulp of 1)
     prog = ctx.program("gather.cl", defines=gather.program_defines())
-    out = np.zeros(2, np.float32)
+    out = np.zeros(4, np.float32)
     buf = cl.Buffer(ctx.cl, cl.mem_flags.WRITE_ONLY, out.nbytes)
     ctx.launch("gather_kahan_probe", cl.Kernel(prog, "gather_kahan_probe"), (1,), (1,),
                np.int32(1 << 20), np.float32(2.0 ** -25), buf)
     cl.enqueue_copy(ctx.queue, out, buf)
-    assert out[1] == 1.0
+    assert out[1] == 1.0 and out[3] == 1.0
     assert out[0] == pytest.approx(1 + 2.0 ** -5, rel=1e-6)
+    assert out[2] == pytest.approx(1 + 2.0 ** -5, rel=1e-6)
 
 # }}}
 
