@@ -122,3 +122,49 @@ def test_direct_with_occluder(ctx):
     exact = RHO * LE * (f_light - f_shadow)
     mean, se = render_point(ctx, make_scene(LIGHT, occluder=True), x, [-0.6, 0.8, -0.9])
     assert abs(mean - exact) <= 4 * se + 1e-4 * exact, (mean, exact, se)
+
+
+def fresnel_np(c, eta=1.5):
+    s_t = np.sqrt(np.maximum(0, 1 - c * c)) / eta
+    c_t = np.sqrt(1 - s_t * s_t)
+    rs = (c - eta * c_t) / (c + eta * c_t)
+    rp = (eta * c - c_t) / (eta * c + c_t)
+    return 0.5 * (rs * rs + rp * rp)
+
+
+def test_direct_through_thin_dielectric_window(ctx, rng):
+    """Shadow rays pass a thindielectric pane with its transmittance 1 - R_slab(theta),
+    R_slab = r + (1-r)^2 r / (1 - r^2). Oracle: numpy Monte Carlo over the light's area (4M
+    samples, its own standard error added to the tolerance)."""
+    from radiosity_cl.scene.scene import BSDF
+    x = np.array([0.3, 0.0, 0.1])
+    pane = np.array([[0.1, OCC_Y, -0.1], [0.1, OCC_Y, 0.3], [0.5, OCC_Y, 0.3], [0.5, OCC_Y, -0.1]])
+    b = Builder()
+    m = b.bsdf(RHO)
+    b.quad("floor", [-2, 0, -2], [-2, 0, 2], [1.2, 0, 2], [1.2, 0, -2], m)
+    b.quad("light", *LIGHT[::-1], b.bsdf(0.0), emission=LE)
+    b.bsdfs.append(BSDF("thindielectric", int_ior=1.5, ext_ior=1.0))
+    b.quad("window", *pane, len(b.bsdfs) - 1)
+    scene = b.scene()
+    assert "specular" in scene.features()
+    # oracle
+    n = 4_000_000
+    u = rng.random((n, 2))
+    lo, hi = LIGHT.min(0), LIGHT.max(0)
+    p = np.stack([lo[0] + (hi[0] - lo[0]) * u[:, 0], np.full(n, 1.0), lo[2] + (hi[2] - lo[2]) * u[:, 1]], 1)
+    d = p - x
+    r2 = (d * d).sum(1)
+    r = np.sqrt(r2)
+    cos_x, cos_l = d[:, 1] / r, d[:, 1] / r
+    t = (OCC_Y - x[1]) / d[:, 1]
+    q = x + t[:, None] * d
+    inside = (q[:, 0] > 0.1) & (q[:, 0] < 0.5) & (q[:, 2] > -0.1) & (q[:, 2] < 0.3)
+    rr = fresnel_np(cos_x)
+    slab = rr + (1 - rr) ** 2 * rr / (1 - rr * rr)
+    tr = np.where(inside, 1 - slab, 1.0)
+    area = (hi[0] - lo[0]) * (hi[2] - lo[2])
+    g = RHO * LE / np.pi * cos_x * cos_l / r2 * tr * area
+    exact, se_np = g.mean(), g.std() / np.sqrt(n)
+    assert inside.mean() > 0.3 and exact < 0.97 * RHO * LE * lambert_form_factor(x, np.array([0, 1.0, 0]), LIGHT)
+    mean, se = render_point(ctx, scene, x, [-0.6, 0.8, -0.9])
+    assert abs(mean - exact) <= 4 * se + 4 * se_np + 1e-4 * exact, (mean, exact, se)
