@@ -55,16 +55,16 @@ import pyopencl as cl
 
 from ..errors import RadiosityError, SolutionError
 
-#: elements per local-memory tile (a multiple of 16: the kernel works 16 elements at a time)
+#: elements per local-memory tile (a multiple of WIDTH; 256 measured best of 64/256/1024)
 TILE = 256
 #: fields per element in a tile (CX CY CZ NX NY NZ AREA WR WG WB), field-major
 FIELDS = 10
-#: elements evaluated at once per work-item (the kernel's vector width, 8 or 16): 8 measured 1.1-1.4x
-#: faster than 16 on this PoCL (znver3 target, AVX2: 16 ymm registers), see benchmarks/gather.py
+#: elements evaluated at once per work-item (the kernel's vector width, 8 or 16). This PoCL compiles
+#: for znver3 (AVX2, 16 ymm registers): 8 is never slower than 16 there (benchmarks/gather.py)
 WIDTH = 8
-#: work-group size (receiver points sharing one tile)
+#: work-group size (receiver points sharing one tile; 64 measured best of 16/64/256)
 LOCAL = 64
-#: flops of one far-field pair in the float16 loop, counted by hand from kernels/gather.cl:
+#: flops of one far-field pair in the vector loop, counted by hand from kernels/gather.cl:
 #: d (3), d2 (5), cos_r (5), cos_e (6), near2*area (1), compare (1), cos*cos*area (2), d2*d2 (1),
 #: divide (1), 3 channel multiply-adds (6)
 FLOPS_PER_PAIR = 31
