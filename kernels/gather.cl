@@ -254,7 +254,7 @@ gather_unoccluded(
                const uint seed_lo, const uint seed_hi,
                const int samples,
                const uint point_offset,            /* global index of points[0] (Philox key) */
-               const float time,
+               const float time,                   /* shutter time of the rays; < 0: points[i].w */
                __global int *ray_counts,           /* per point: shadow rays cast */
 #endif
                __global float4 *out)
@@ -266,6 +266,9 @@ gather_unoccluded(
     const bool live = gid < n_points;
     const float3 x = live ? points[gid].xyz : (float3)(0.0f);
     const float3 n = live ? normals[gid].xyz : (float3)(0.0f);
+#if RCL_GATHER_VISIBILITY
+    const float ray_time = time >= 0.0f ? time : (live ? points[gid].w : 0.0f);
+#endif
     /* scalar Kahan sums over tiles: keeps only 3 vectors live in the inner loop (AVX2 has 16
      * registers; 9 float16 accumulators spilled and cost 1.4x) */
     float sum_r = 0.0f, sum_g = 0.0f, sum_b = 0.0f;
@@ -322,7 +325,7 @@ gather_unoccluded(
 #if RCL_GATHER_VISIBILITY
                     if (fk > 0.0f && live && samples > 0)
                         fk *= visible_fraction(BVH_ARGS, x, n, v0, v1, v2, v3, nj, seed_lo, seed_hi,
-                                               point_offset + (uint)gid, (uint)elem_ids[e], samples, time,
+                                               point_offset + (uint)gid, (uint)elem_ids[e], samples, ray_time,
                                                &rays);
 #endif
                     fl[k] = fk;

@@ -35,7 +35,8 @@ wait_for=None) -> pyopencl.Event``
     launch (same seed -> bit-identical result however the points are chunked). With visibility
     it reads back the per-point ray counts (4 bytes a point) to record the rays cast in the
     launch's profile record, i.e. it waits for the launch. ``time`` is the shutter time of the
-    shadow rays (motion-blurred scenes; one value per launch). The caller chunks: one launch
+    shadow rays (motion-blurred scenes): one value for the launch, or ``None`` to read each
+    point's time from ``points_buf[i].w``. The caller chunks: one launch
     covers all ``n_points`` (keep P x M x S to about a second of work).
 
 The ``solution`` contract (see radiosity_cl/radiosity/solution.py): ``solution.mesh`` with
@@ -237,7 +238,7 @@ def gather_indirect_device(ctx, solution, points_buf, normals_buf, n_points, out
     seed = int(seed)
     ev = ctx.launch("gather_visible", _kernel(prog, "gather_visible"), (gsize,), (LOCAL,), *bvh.args, *common,
                     el.ids, np.uint32(seed & 0xFFFFFFFF), np.uint32(seed >> 32), np.int32(S),
-                    np.uint32(point_offset), np.float32(time), counts, out_buf,
+                    np.uint32(point_offset), np.float32(-1.0 if time is None else max(float(time), 0.0)), counts, out_buf,
                     queue=queue, wait_for=wait_for)
     record = ctx.launcher.records[-1]
     host_counts = np.empty(n_points, np.int32)
@@ -252,8 +253,10 @@ def _points_per_launch(n_elements, samples):
     return max(LOCAL, (2 ** 31 // cost) // LOCAL * LOCAL)
 
 
-def gather_indirect(ctx, solution, points, normals, seed=0, visibility_samples=1, near_factor=2.0):
-    """Indirect irradiance at host *points* (P, 3) with unit *normals* (P, 3): float32 (P, 3)."""
+def gather_indirect(ctx, solution, points, normals, seed=0, visibility_samples=1, near_factor=2.0,
+                    times=None):
+    """Indirect irradiance at host *points* (P, 3) with unit *normals* (P, 3): float32 (P, 3).
+    *times* (P,) in [0, 1]: each point's shutter time for its shadow rays (motion blur); default 0."""
     _check_args(seed, visibility_samples, near_factor)
     points = np.asarray(points, np.float32).reshape(-1, 3)
     normals = np.asarray(normals, np.float64).reshape(-1, 3)
@@ -266,6 +269,10 @@ def gather_indirect(ctx, solution, points, normals, seed=0, visibility_samples=1
         raise RadiosityError(f"gather: receiver {int(np.argmin(length))} has a zero normal")
     normals = normals / length[:, None]
     P = len(points)
+    if times is not None:
+        times = np.asarray(times, np.float32).reshape(-1)
+        if times.shape != (P,) or not np.all((times >= 0) & (times <= 1)):
+            raise RadiosityError(f"gather: times must be {P} values in [0, 1]")
     out = np.zeros((P, 3), np.float32)
     if P == 0:
         return out
@@ -282,11 +289,13 @@ def gather_indirect(ctx, solution, points, normals, seed=0, visibility_samples=1
         k = min(chunk, P - start)
         pts4[:k, :3] = points[start:start + k]
         nrm4[:k, :3] = normals[start:start + k]
+        if times is not None:
+            pts4[:k, 3] = times[start:start + k]
         cl.enqueue_copy(ctx.queue, pbuf, pts4)
         cl.enqueue_copy(ctx.queue, nbuf, nrm4)
         ev = gather_indirect_device(ctx, el, pbuf, nbuf, k, obuf, seed=seed,
                                     visibility_samples=visibility_samples, near_factor=near_factor,
-                                    point_offset=start)
+                                    point_offset=start, time=None if times is not None else 0.0)
         cl.enqueue_copy(ctx.queue, res4, obuf, wait_for=[ev])
         out[start:start + k] = res4[:k, :3]
     return out

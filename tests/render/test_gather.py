@@ -245,6 +245,24 @@ def test_no_false_occlusion_at_a_shared_edge(ctx):
         np.testing.assert_allclose(seen, free, rtol=1e-6)
 
 
+def test_shadow_rays_use_each_points_shutter_time(ctx):
+    # the occluder slides out of the way over the shutter (Scene.vertices_close): receivers fully
+    # behind it see nothing at time 0 and the whole element at time 1
+    sol, elem, h = occluder_scene()
+    scene = sol.mesh.scene
+    close = scene.vertices.copy()
+    close[4:, 0] += 25.0
+    scene.vertices_close = close
+    P = 64
+    x = np.stack([np.full(P, -0.5), np.zeros(P), np.zeros(P)], 1).astype(np.float32)
+    n = np.tile([0.0, 0.0, 1.0], (P, 1))
+    free = gather.gather_indirect(ctx, sol, x, n, visibility_samples=0)
+    times = np.where(np.arange(P) % 2 == 0, 0.0, 1.0)
+    got = gather.gather_indirect(ctx, sol, x, n, visibility_samples=4, times=times)
+    np.testing.assert_array_equal(got[0::2], 0.0)
+    np.testing.assert_allclose(got[1::2], free[1::2], rtol=1e-6)
+
+
 # }}}
 
 
