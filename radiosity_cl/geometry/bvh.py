@@ -297,7 +297,10 @@ def pack(binary: BinaryBVH, wide, wide_of, vertices, triangles, vertices_close=N
     """Flatten to device arrays: BVHNode8 records and 4-triangle SoA packets."""
     motion = vertices_close is not None
     nf4 = 19 if motion else 10
-    leaf_ids = np.flatnonzero(binary.count > 0)
+    # packets in the order the wide nodes reference their leaves: one node's leaves sit together
+    sizes = np.fromiter((len(k) for k in wide), np.int64, len(wide))
+    kids = np.fromiter((c for k in wide for c in k), np.int64, int(sizes.sum()))
+    leaf_ids = kids[binary.count[kids] > 0]
     npk = (binary.count[leaf_ids] + PACKET - 1) // PACKET
     pk_start = np.concatenate([[0], np.cumsum(npk)[:-1]]).astype(np.int64)
     packet_of_leaf = np.full(len(binary.count), -1, np.int64)
@@ -327,8 +330,6 @@ def pack(binary: BinaryBVH, wide, wide_of, vertices, triangles, vertices_close=N
     hi8 = np.full((len(wide), 3, WIDTH), -np.inf, np.float32)
     child = np.full((len(wide), WIDTH), -1, np.int32)
     count = np.zeros((len(wide), WIDTH), np.int32)
-    sizes = np.fromiter((len(k) for k in wide), np.int64, len(wide))
-    kids = np.fromiter((c for k in wide for c in k), np.int64, int(sizes.sum()))
     w_of = np.repeat(np.arange(len(wide)), sizes)
     lane = np.arange(len(kids)) - np.repeat(np.cumsum(sizes) - sizes, sizes)
     lo8[w_of, :, lane] = binary.lo[kids]
