@@ -544,13 +544,23 @@ kernel void camera_rays(global const CameraData* camera, global const float4* sa
 
 /* {{{ film */
 
-inline float filter_eval(int type, float x, float radius, float stddev)
+inline float filter_eval_exact(int type, float x, float radius, float stddev)
 {
     x = fabs(x);
     if (type == 0) return x <= 0.5f ? 1.0f : 0.0f;                 /* box */
     if (type == 1) return fmax(0.0f, 1.0f - x / radius);             /* tent */
     float a = -1.0f / (2.0f * stddev * stddev);                      /* gaussian, Mitsuba's */
     return fmax(0.0f, exp(a * x * x) - exp(a * radius * radius));
+}
+
+/* Mitsuba's scalar variants splat with a 31-entry table of the filter (eval_discretized: the
+ * value at the bin's lower end, 0 beyond the radius); we use the same table so images agree. */
+#define FILTER_RESOLUTION 31
+inline float filter_eval(int type, float x, float radius, float stddev)
+{
+    int idx = min((int)(fabs(x) * ((float)FILTER_RESOLUTION / radius)), FILTER_RESOLUTION);
+    if (idx >= FILTER_RESOLUTION) return 0.0f;
+    return filter_eval_exact(type, (radius * (float)idx) / (float)FILTER_RESOLUTION, radius, stddev);
 }
 
 /* accum[pixel * NCH + c].xyz += sum_w w * sample_c, accum[pixel * NCH].w += sum_w w over the

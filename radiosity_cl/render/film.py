@@ -16,17 +16,28 @@ from ..errors import RadiosityError
 from ..output import atomic_path
 
 
-def filter_eval(name: str, x, radius: float = 1.0, stddev: float = 0.5):
-    """Mitsuba 3's 1-D reconstruction filters (box radius 0.5; gaussian radius 4 stddev)."""
+FILTER_RESOLUTION = 31   # Mitsuba's MI_FILTER_RESOLUTION
+
+
+def filter_eval(name: str, x, radius: float = 1.0, stddev: float = 0.5, discretized: bool = True):
+    """Mitsuba 3's 1-D reconstruction filters (box radius 0.5; gaussian radius 4 stddev).
+
+    *discretized*: the 31-entry table Mitsuba's scalar variants splat with (value at the bin's
+    lower end); the device film uses the same (kernels/render.cl filter_eval)."""
     x = np.abs(np.asarray(x, np.float64))
     if name == "box":
         return (x <= 0.5).astype(np.float64)
+    if name == "gaussian":
+        radius = 4 * stddev
+    if discretized:
+        idx = np.minimum(np.floor(x * FILTER_RESOLUTION / radius), FILTER_RESOLUTION)
+        v = filter_eval(name, radius * idx / FILTER_RESOLUTION, radius, stddev, discretized=False)
+        return np.where(idx >= FILTER_RESOLUTION, 0.0, v)
     if name == "tent":
         return np.maximum(0.0, 1.0 - x / radius)
     if name == "gaussian":
         a = -1.0 / (2 * stddev * stddev)
-        r = 4 * stddev
-        return np.maximum(0.0, np.exp(a * x * x) - np.exp(a * r * r))
+        return np.maximum(0.0, np.exp(a * x * x) - np.exp(a * radius * radius))
     raise RadiosityError(f"unknown reconstruction filter {name!r}")
 
 

@@ -110,3 +110,22 @@ def test_textured_direct_matches_mitsuba(ctx):
         t.image = np.ascontiguousarray(t.image[::-1])
     flipped = np.stack([api.render(ctx, s, method="path", spp=SPP, max_depth=2, seed=i)[0] for i in range(K)])
     assert welch_pass_fraction(ref, flipped.astype(np.float64)) < 0.99
+
+
+@pytest.mark.parametrize("rfilter", ["gaussian", "tent"])
+def test_reconstruction_filters_match_mitsuba(ctx, rfilter):
+    """Gaussian (stddev 0.5, radius 2) and tent (radius 1) film filters, splat-free on our side
+    (each pixel gathers its neighbours' samples), splatted on Mitsuba's: same images. The light's
+    filtered tail in the black ceiling pixels is what tells filters apart; the box-filtered image
+    fails the same test."""
+    import radiosity_cl
+    from radiosity_cl.render import api
+    ref = mitsuba_images(2, spp=64, rfilter=rfilter)
+    s = radiosity_cl.load_file(str(SCENE), rfilter=rfilter)
+    assert s.camera.rfilter == rfilter
+    ours = np.stack([api.render(ctx, s, method="path", spp=64, max_depth=2, seed=i)[0] for i in range(K)])
+    frac = welch_pass_fraction(ref, ours.astype(np.float64))
+    assert frac >= 0.99, f"per-pixel t-test passed on only {frac:.2%} of pixels"
+    box = np.stack([api.render(ctx, s, method="path", spp=64, max_depth=2, seed=i, rfilter=("box", 0.5, 0.5))[0]
+                    for i in range(K)])
+    assert welch_pass_fraction(ref, box.astype(np.float64)) < 0.99
