@@ -13,7 +13,8 @@ only, no transfers); each figure is the median of --repeat interleaved runs.
   2. the same with near-field Lambert on every pair (near_factor=inf): the scalar path's cost;
   3. with visibility: a closed box of k x k elements per wall (plus an occluding block), receivers
      on the floor, S shadow rays per pair with F > 0: time per pair, Mrays/s, and the cost ratio to
-     the unoccluded gather of the same pairs.
+     the unoccluded gather of the same pairs, and the BVH's raw shadow-ray rate on the same scene
+     (``raycast.occluded``, same number of rays) for scale.
 
     python benchmarks/gather.py [--points 65536] [--elements 4096] [--repeat 3] [--device D] [--json F]
 """
@@ -180,6 +181,19 @@ def main(argv=None):
         s, rays = run_gather(ctx, vel, vbufs, Pv, 8, visibility_samples=args.vis_samples)
         t["vis"].append(s)
         t["vis_free"].append(run_gather(ctx, vel, vbufs, Pv, 8, visibility_samples=0)[0])
+    # the BVH's raw shadow-ray rate on the same scene (raycast.occluded, kernel time only): floor
+    # receivers to random points on random elements, as many rays as the gather cast
+    from radiosity_cl.geometry import raycast
+    nr = max(rays, 1)
+    src = xv[rng.integers(0, Pv, nr)] + [0, 0, 1e-4]
+    ce = vsol.mesh.centroid[rng.integers(0, vsol.mesh.n_elements, nr)].astype(np.float64)
+    tgt = ce + rng.uniform(-0.5, 0.5, (nr, 3)) * (2.0 / args.box_k) * (np.abs(ce) < 0.999)   # in the wall
+    tgt = np.clip(tgt, -0.999, 0.999)
+    t["raw"] = []
+    for _ in range(args.repeat):
+        since = len(ctx.launcher.records)
+        raycast.occluded(ctx, vsol.mesh.scene, src, tgt - src, np.ones(nr, np.float32))
+        t["raw"].append(sum(r.seconds() for r in ctx.launcher.records[since:] if r.name == "occluded_rays"))
     med = {k: statistics.median(v) for k, v in t.items()}
     peak = med["peak"]
 
@@ -207,8 +221,11 @@ def main(argv=None):
           f"elements + block, {Pv} floor receivers): {sv * 1e3:.1f} ms, {rays} rays = "
           f"{rays / sv / 1e6:.2f} Mrays/s, {vpairs / sv / 1e6:.2f} M pairs/s; unoccluded same pairs "
           f"{sf * 1e3:.2f} ms: visibility costs {sv / sf:.0f} x")
+    raw = nr / med["raw"]
+    print(f"raw shadow rays on the same scene (raycast.occluded kernel, {nr} rays): {raw / 1e6:.2f} Mrays/s; "
+          f"the gather's visibility runs at {rays / sv / raw:.2f} x that ray rate")
     out["visibility"] = {"ms": sv * 1e3, "rays": rays, "mrays_per_s": rays / sv / 1e6,
-                         "unoccluded_ms": sf * 1e3, "cost_ratio": sv / sf}
+                         "unoccluded_ms": sf * 1e3, "cost_ratio": sv / sf, "raw_occluded_mrays_per_s": raw / 1e6}
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2))
     return 0
