@@ -60,7 +60,8 @@ def _ratios(obj, prefix=""):
         for k, v in obj.items():
             p = f"{prefix}.{k}" if prefix else str(k)
             key = str(k).lower()
-            is_ratio = key == "ratio" or key.startswith("ratio_") or key.endswith("_ratio")  # not "iterations"
+            is_ratio = (key == "ratio" or key.startswith("ratio_") or key.endswith("_ratio")  # not "iterations"
+                        or key == "of_peak")
             if is_ratio and isinstance(v, (int, float)) and not isinstance(v, bool):
                 sib = {kk: vv for kk, vv in obj.items() if isinstance(vv, (int, float, str)) and kk != k
                        and not isinstance(vv, bool)}
@@ -84,14 +85,19 @@ def markdown(figures: dict) -> list[str]:
         if "error" in fig:
             lines.append(f"| `{fig['script']}` | not measured: {fig['error']} | | | |")
             continue
+        top = fig["result"] if isinstance(fig["result"], dict) else {}
         for path, ratio, sib in _ratios(fig["result"]):
             if "per_cpu" in path:
                 continue
-            what = " ".join(str(sib[k]) for k in ("scene", "rays", "kernel", "name") if k in sib) or path
+            what = " ".join(str(sib[k]) for k in ("scene", "rays", "kernel", "name")
+                            if isinstance(sib.get(k), str)) or path
             eng = next((f"{k} {v:.3g}" for k, v in sib.items() if isinstance(v, float) and
                         any(w in k for w in ("device_mrays", "jacobi_gbs", "gflops", "engine"))), "")
             ref = next((f"{k} {v:.3g}" for k, v in sib.items() if isinstance(v, float) and
                         any(w in k for w in ("embreex_mrays", "triad_gbs", "peak", "reference"))), "")
+            if path.endswith("of_peak") and isinstance(top.get("peak_gflops"), (int, float)):
+                ref = f"FMA peak {top['peak_gflops']:.3g} GFLOP/s"
+                eng = f"gather {sib.get('gflops', 0):.3g} GFLOP/s"
             if not eng and "rays" in path and isinstance(fig["result"].get("rays"), dict):
                 r = fig["result"]["rays"]
                 eng, ref = f"device_mrays {r.get('device_mrays', 0):.3g}", f"embreex_mrays {r.get('embreex_mrays', 0):.3g}"

@@ -42,9 +42,9 @@ def aggregate(rows) -> list[dict]:
             mare=mean_std(r["error"]["mare"] for r in group)[0],
             flip=mean_std(r["error"].get("flip") for r in group)[0],
             floor=mean_std(r["error"].get("reference_floor") for r in group)[0],
-            solve=mean_std(r["seconds"]["meshing"] + r["seconds"]["form_factors"] + r["seconds"]["solve"]
-                           for r in group)[0],
-            render=mean_std(r["seconds"]["render"] for r in group)[0],
+            solve=median(r["seconds"]["meshing"] + r["seconds"]["form_factors"] + r["seconds"]["solve"]
+                         for r in group),
+            render=median(r["seconds"]["render"] for r in group),
             build=mean_std(r["seconds"]["build"] for r in group)[0],
             rays_per_s=mean_std(r["rays_per_s"] for r in group)[0],
             memory=max((r["memory"]["device_bytes_peak"] or 0 for r in group), default=0) or None,
@@ -204,7 +204,7 @@ def summary_markdown(doc: dict, plots=(), plot_dir_rel: str = "") -> str:
               + (f" ({cfg['iterations']} sweeps)" if cfg.get("iterations") else "") + ", "
               f"repeats {reps} (seeds {seed0}..{seed0 + reps - 1}), "
               f"Mitsuba spp {cfg.get('mitsuba_spp')}.", "",
-              "Time = median over repeats of the wall seconds of the timed solve + render calls, queues finished (the solve is charged to every "
+              "Times are medians over repeats. Time = wall seconds of the timed solve + render calls, queues finished (the solve is charged to every "
               "image that uses it; kernel builds are measured apart in a warm-up and excluded). relMSE = "
               "mean((x−r)²/(r²+0.01)), MARE = mean(|x−r|/(|r|+0.01)), per channel, against the reference named below; "
               "± is the standard deviation over repeats. Memory = peak live bytes of OpenCL buffers allocated by the "
