@@ -292,8 +292,12 @@ gather_unoccluded(
             floatW cos_r = n.x * dx + n.y * dy + n.z * dz;
             floatW cos_e = -(tile[FLD_NX * GATHER_GROUPS + g] * dx + tile[FLD_NY * GATHER_GROUPS + g] * dy
                               + tile[FLD_NZ * GATHER_GROUPS + g] * dz);
-            intW near = d2 < near2 * area;
-            intW far_ok = (cos_r > 0.0f) & (cos_e > 0.0f) & ~near;
+            /* near lanes that can contribute: receiver in front of the element by more than the
+             * scalar path's tolerance (tol^2 <= 2e-10 (A + d2)), so coplanar neighbours (most
+             * near elements) and elements behind the receiver never reach the scalar path */
+            intW near = (d2 < near2 * area) & (cos_e > 0.0f) & (cos_e * cos_e > 2e-10f * (area + d2));
+            intW far = d2 >= near2 * area;
+            intW far_ok = (cos_r > 0.0f) & (cos_e > 0.0f) & far;
             /* vector ?: rather than select()/fmax()/any(): on this PoCL (znver3 target) 16-wide
              * builtin calls crash or hang the LLVM backend */
             floatW f = far_ok ? cos_r * cos_e * area / (d2 * d2) : (floatW)(0.0f);
