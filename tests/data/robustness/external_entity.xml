@@ -1,0 +1,7 @@
+<?xml version="1.0"?>
+<!DOCTYPE scene [
+  <!ENTITY secret SYSTEM "file:///etc/passwd">
+]>
+<scene version="3.0.0">
+  <shape type="rectangle" id="&secret;"/>
+</scene>

@@ -1,0 +1,6 @@
+<?xml version="1.0"?>
+<scene version="3.0.0">
+    <shape type="ply">
+        <string name="filename" value="huge_vertices.ply"/>
+    </shape>
+</scene>
