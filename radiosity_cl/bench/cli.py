@@ -46,7 +46,8 @@ def _method_spp(items, methods, what="method-spp") -> dict:
 def add_arguments(p):
     from ..cli import add_define_argument, add_device_argument
     p.add_argument("scenes", nargs="*", metavar="SCENE",
-                   help="scene XML files or names under scenes/ (default: the Cornell box)")
+                   help="scene XML files or names under scenes/ (default: the Cornell box); SCENE@WxH gives "
+                        "that scene its own image size (e.g. cornell_glossy@64x52)")
     p.add_argument("--methods", default=DEFAULT_METHODS, help=f"comma-separated (default {DEFAULT_METHODS})")
     p.add_argument("--spp", default="1,4,16", help="samples per pixel, comma-separated (default 1,4,16)")
     p.add_argument("--method-spp", action="append", default=[], metavar="METHOD=LIST",
@@ -121,11 +122,23 @@ def config_from_args(args):
         raise RadiosityError(f"--methods: unknown {unknown} (choose from {', '.join(ALL_METHODS)})")
     if args.width < 1 or args.height < 1 or args.repeat < 1 or args.shadow_rays < 0:
         raise RadiosityError("--width/--height/--repeat must be >= 1 and --shadow-rays >= 0")
-    scenes = [resolve_scene(s) for s in args.scenes] or [default_scene()]
+    scenes, sizes = [], {}
+    for spec in args.scenes:
+        name, _, size = spec.rpartition("@") if "@" in spec else (spec, "", "")
+        path = resolve_scene(name)
+        scenes.append(path)
+        if size:
+            try:
+                w, h = (int(v) for v in size.lower().split("x"))
+                assert w > 0 and h > 0
+            except (ValueError, AssertionError):
+                raise RadiosityError(f"scene {spec!r}: expected SCENE@WIDTHxHEIGHT") from None
+            sizes[path] = [w, h]
+    scenes = scenes or [default_scene()]
     devices = parse_devices(args.devices if args.devices is not None else args.device)
     cfg = BenchConfig(
         scenes=scenes, methods=methods, spp=_int_list(args.spp, "spp"), elements=_int_list(args.elements, "elements"),
-        devices=devices, width=args.width, height=args.height, shadow_rays=args.shadow_rays,
+        devices=devices, sizes=sizes, width=args.width, height=args.height, shadow_rays=args.shadow_rays,
         rays_per_element=_rays_per_element(args.rays_per_element), iterations=args.iterations, solver=args.solver, repeat=args.repeat, seed=args.seed,
         mitsuba_spp=[] if args.no_mitsuba else _int_list(args.mitsuba_spp, "mitsuba-spp"),
         reference_spp=args.reference_spp, reference=args.reference, defines=parse_defines(args.define),

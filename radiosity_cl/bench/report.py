@@ -198,7 +198,9 @@ def summary_markdown(doc: dict, plots=(), plot_dir_rel: str = "") -> str:
     overrides = "".join(f" ({m}: {v})" for m, v in (cfg.get("method_spp") or {}).items())
     el_overrides = "".join(f" ({m}: {v})" for m, v in (cfg.get("method_elements") or {}).items())
     seed0, reps = cfg.get("seed") or 0, cfg.get("repeat") or 1
-    lines += ["", f"Settings: {cfg.get('width')}x{cfg.get('height')} pixels, spp {cfg.get('spp')}{overrides}, "
+    sizes = "".join(f" ({Path(k).parent.name if Path(k).stem == 'scene' else Path(k).stem}: {v[0]}x{v[1]})"
+                    for k, v in (cfg.get("sizes") or {}).items())
+    lines += ["", f"Settings: {cfg.get('width')}x{cfg.get('height')} pixels{sizes}, spp {cfg.get('spp')}{overrides}, "
               f"elements {cfg.get('elements')}{el_overrides}, shadow rays {cfg.get('shadow_rays')}, "
               f"rays/element {cfg.get('rays_per_element') or 'engine default'}, solver {cfg.get('solver')}"
               + (f" ({cfg['iterations']} sweeps)" if cfg.get("iterations") else "") + ", "

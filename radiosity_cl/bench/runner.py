@@ -66,6 +66,13 @@ class BenchConfig:
 
     method_elements: dict = dataclasses.field(default_factory=dict)  # method -> element counts overriding
 
+    sizes: dict = dataclasses.field(default_factory=dict)  # scene path -> [width, height] overriding
+
+    def for_scene(self, scene_path: str) -> "BenchConfig":
+        """This configuration with the scene's own image size, if it has one."""
+        size = self.sizes.get(scene_path)
+        return dataclasses.replace(self, width=int(size[0]), height=int(size[1])) if size else self
+
     def spp_for(self, method: str) -> list[int]:
         return list(self.method_spp.get(method) or self.spp)
 
@@ -409,7 +416,7 @@ def run_bench(config: BenchConfig, engine=None, reference_fn=None, peer=None, qu
 
     references = {}
     for scene_path in config.scenes:
-        references[scene_path] = reference_fn(config, scene_path)
+        references[scene_path] = reference_fn(config.for_scene(scene_path), scene_path)
 
     failures: list[dict] = []
     partial = False
@@ -419,11 +426,13 @@ def run_bench(config: BenchConfig, engine=None, reference_fn=None, peer=None, qu
             device = engine.describe(ctx, spec)
             _progress(f"device {spec}: {device['name']}", quiet)
             for scene_path in config.scenes:
-                rows.extend(_bench_scene(config, engine, ctx, device, scene_path, references[scene_path], version,
+                rows.extend(_bench_scene(config.for_scene(scene_path), engine, ctx, device, scene_path,
+                                         references[scene_path], version,
                                          quiet, failures))
         if peer:
             for scene_path in config.scenes:
-                rows.extend(_bench_peer(config, peer, scene_path, references[scene_path], version, quiet))
+                rows.extend(_bench_peer(config.for_scene(scene_path), peer, scene_path, references[scene_path],
+                                        version, quiet))
     except KeyboardInterrupt:  # keep what was measured; the document says it is partial
         partial = True
         _progress(f"interrupted: keeping the {len(rows)} rows measured so far", quiet)

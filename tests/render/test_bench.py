@@ -408,6 +408,26 @@ def test_cli_writes_json_summary_and_plots(tmp_path):
     assert "(plots/error_vs_time_cornell_box_0.png)" in md
 
 
+def test_scene_sizes(tmp_path):
+    glossy = str(ROOT / "scenes" / "cornell_glossy" / "scene.xml")
+    seen = {}
+
+    def ref(cfg, path):
+        seen[path] = (cfg.width, cfg.height)
+        return Reference(_reference_image(cfg.width, cfg.height), None, "given", None, None)
+
+    args = _args(CORNELL, "cornell_glossy@10x4", "--methods", "direct", "--spp", "1", "--width", str(W),
+                 "--height", str(H), "--no-mitsuba", "-o", str(tmp_path), "--quiet", "--no-plots")
+    assert bench_cli.run(args, engine=StandInEngine(), reference_fn=ref) == 0
+    assert seen == {CORNELL: (W, H), glossy: (10, 4)}
+    rows = json.loads((tmp_path / "bench.json").read_text())["rows"]
+    assert {(r["scene"]["name"], r["params"]["width"], r["params"]["height"]) for r in rows} == {
+        ("cornell_box", W, H), ("cornell_glossy", 10, 4)}
+    from radiosity_cl.errors import RadiosityError
+    with pytest.raises(RadiosityError, match="WIDTHxHEIGHT"):
+        bench_cli.run(_args("cornell_box@12", "-o", str(tmp_path)))
+
+
 def test_cli_rejects_bad_input(tmp_path):
     from radiosity_cl.errors import RadiosityError
     with pytest.raises(RadiosityError, match="methods"):
