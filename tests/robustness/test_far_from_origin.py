@@ -48,10 +48,10 @@ def closed_box_dict(M, size=2.0):
     return d
 
 
-@pytest.mark.parametrize("distance", [0.0] + FAR)
-def test_closed_box_far_away_no_ray_escapes(ctx, distance):
+@pytest.mark.parametrize("distance, size", [(0.0, 2.0), (1e4, 2.0), (1e5, 2.0), (1e5, 600.0)])
+def test_closed_box_far_away_no_ray_escapes(ctx, distance, size):
     M = affine(ARBITRARY_R, distance * DIRECTION)
-    scene = loader.load_dict(closed_box_dict(M))
+    scene = loader.load_dict(closed_box_dict(M, size=size))
     assert np.allclose(scene.offset, distance * DIRECTION, atol=1e-6 * max(distance, 1))
     K = 2048
     sol = rapi.solve(ctx, scene, elements=96, rays_per_element=K, seed=11)
