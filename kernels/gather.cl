@@ -316,8 +316,13 @@ gather_unoccluded(
                 const int base = t * GATHER_TILE + g * GATHER_W;
                 for (int k = 0; k < GATHER_W && base + k < n_elements; ++k) {
                     float fk = fl[k];
-                    if (!nl[k] && !(fk > 0.0f))
+#if RCL_GATHER_VISIBILITY
+                    if (!nl[k] && !(fk > 0.0f))   /* far lanes with F > 0 need their rays */
                         continue;
+#else
+                    if (!nl[k])
+                        continue;
+#endif
                     const int e = base + k;
                     const int li = g * GATHER_W + k;
                     float3 nj = (float3)(tile_f[FLD_NX * GATHER_TILE + li], tile_f[FLD_NY * GATHER_TILE + li],

@@ -65,10 +65,11 @@ FIELDS = 10
 WIDTH = 8
 #: work-group size (receiver points sharing one tile; 64 measured best of 16/64/256)
 LOCAL = 64
-#: flops of one far-field pair in the vector loop, counted by hand from kernels/gather.cl:
-#: d (3), d2 (5), cos_r (5), cos_e (6), near2*area (1), compare (1), cos*cos*area (2), d2*d2 (1),
-#: divide (1), 3 channel multiply-adds (6)
-FLOPS_PER_PAIR = 31
+#: flops of one far-field pair in the vector loop, counted by hand from kernels/gather.cl, arithmetic
+#: only (compares and masks not counted): d (3), d2 (5), cos_r (5), cos_e (6), near2*area (1), the
+#: in-front tolerance cos_e^2 > 2e-10 (A + d2) (3), cos*cos*area (2), d2*d2 (1), divide (1), 3 channel
+#: multiply-adds (6)
+FLOPS_PER_PAIR = 33
 
 
 @dataclasses.dataclass
