@@ -175,7 +175,7 @@ def render(ctx, scene, method="two-pass", spp=None, shadow_rays=None, width=None
         try:
             from tqdm import tqdm
             bar = tqdm(total=spp, unit="spp", desc=f"render {method}", file=sys.stderr, leave=False,
-                       disable=None)
+                       disable=None, delay=1.0)   # only for work that takes more than about a second
         except ImportError:  # pragma: no cover
             bar = None
     t_render = time.perf_counter()

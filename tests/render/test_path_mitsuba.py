@@ -129,3 +129,15 @@ def test_reconstruction_filters_match_mitsuba(ctx, rfilter):
     box = np.stack([api.render(ctx, s, method="path", spp=64, max_depth=2, seed=i, rfilter=("box", 0.5, 0.5))[0]
                     for i in range(K)])
     assert welch_pass_fraction(ref, box.astype(np.float64)) < 0.99
+
+
+def test_direct_method_matches_mitsuba_single_bounce(ctx):
+    """`direct` with max_depth 2 estimates exactly Mitsuba's path at max_depth 2 (emission plus
+    one bounce of direct light, glossy and delta lobes included), but by a different estimator:
+    shadow rays for the diffuse lobe without MIS, MIS only between shadow rays and the glossy
+    continuation, delta lobes by continuation alone. Agreement checks that split."""
+    ref = mitsuba_images(2, scene=MATERIALS_SCENE)
+    ours = our_images(ctx, 2, method="direct", scene=MATERIALS_SCENE, shadow_rays=2)
+    assert abs(ours.mean() / ref.mean() - 1) < 0.01, (ours.mean(), ref.mean())
+    frac = welch_pass_fraction(ref, ours)
+    assert frac >= 0.99, f"per-pixel t-test passed on only {frac:.2%} of pixels"
