@@ -55,4 +55,18 @@ inline float3 camera_ray(const CameraData* c, float2 film, float2 aperture, floa
     return dw;
 }
 
+/* Film position of sample `s` of pixel `pixel` in [0,1)^2 of the pixel (shared by the render
+ * and film kernels, so the film never needs a position buffer). Stratified: a jittered
+ * sqrt(spp) x sqrt(spp) grid for the first n*n samples. */
+inline float2 film_offset(uint seed, uint pixel, uint s, int strata)
+{
+    Rng r = rng_make(seed, pixel, s, 0u);
+    float2 u = rng_2d(&r);
+    if (strata > 1 && s < (uint)(strata * strata)) {
+        /* sample s jitters inside cell (s mod n, s div n) */
+        u = ((float2)((float)(s % (uint)strata), (float)(s / (uint)strata)) + u) / (float)strata;
+    }
+    return u;
+}
+
 #endif

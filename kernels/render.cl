@@ -244,21 +244,6 @@ inline float3 transmittance(BVH_PARAMS, SCENE_PARAMS, float3 x, float3 ngx, floa
 
 /* }}} */
 
-/* Film position of sample `s` of pixel `pixel` in [0,1)^2 of the pixel (shared by the render
- * and film kernels, so the film never needs a position buffer). Stratified: a jittered
- * sqrt(spp) x sqrt(spp) grid for the first n*n samples. */
-inline float2 film_offset(uint seed, uint pixel, uint s, int strata)
-{
-    Rng r = rng_make(seed, pixel, s, 0u);
-    float2 u = rng_2d(&r);
-    if (strata > 1 && s < (uint)(strata * strata)) {
-        /* permute strata per pixel so that chunks of samples cover the pixel evenly */
-        uint k = s;
-        u = ((float2)((float)(k % strata), (float)(k / strata)) + u) / (float)strata;
-    }
-    return u;
-}
-
 typedef struct {
     float3 L;
     float3 aov_direct, aov_indirect, aov_specular, albedo, normal;

@@ -6,6 +6,7 @@
  */
 #include "sampling.h"
 #include "materials.h"
+#include "camera.h"
 
 /* which: 0 cosine hemisphere, 1 concentric disk, 2 triangle barycentrics; in: u (xy); out xyz */
 kernel void probe_warp(const int which, global const float4* u, const int n, global float4* out)
@@ -63,4 +64,13 @@ kernel void probe_bsdf_sample(global const Material* mat, const float4 rho, glob
     float3 w = bsdf_sample(&m, rho.xyz, wi[i].xyz, u[i].x, u[i].yz, lobes, &wo, &pdf, &sampled, &eta);
     out[2 * i] = (float4)(wo, pdf);
     out[2 * i + 1] = (float4)(w, (float)sampled + (eta != 1.0f ? 8.0f : 0.0f));
+}
+
+/* film offsets of samples [0, spp) of pixels [0, n_pixels): out[pixel * spp + s] = (x, y) */
+kernel void probe_film_offsets(const uint seed, const int spp, const int strata, const int n_pixels,
+                               global float2* out)
+{
+    int i = get_global_id(0);
+    if (i >= n_pixels * spp) return;
+    out[i] = film_offset(seed, (uint)(i / spp), (uint)(i % spp), strata);
 }

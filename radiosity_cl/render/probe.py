@@ -86,3 +86,10 @@ def bsdf_sample(ctx, mat, wi, u, lobes=LOBE_ALL, rho=(0.5, 0.5, 0.5)):
     out = _run(ctx, "probe_bsdf_sample", len(wi), (len(wi), 2, 4), mat, r, wi, u, np.int32(lobes), np.int32(len(wi)))
     code = out[:, 1, 3].astype(int)
     return out[:, 0, :3], out[:, 0, 3], out[:, 1, :3], code % 8, code >= 8
+
+
+def film_offsets(ctx, seed, spp, strata, n_pixels):
+    """(n_pixels, spp, 2) film positions within the pixel, as the render and film kernels use."""
+    out = _run(ctx, "probe_film_offsets", n_pixels * spp, (n_pixels * spp, 2), np.uint32(seed), np.int32(spp),
+               np.int32(strata), np.int32(n_pixels))
+    return out.reshape(n_pixels, spp, 2)

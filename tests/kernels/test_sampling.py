@@ -92,3 +92,17 @@ def test_spherical_triangle_uniform_in_solid_angle(ctx, rng, x):
     which = np.where(bc[:, 0] >= 0.5, 1, np.where(bc[:, 1] >= 0.5, 2, np.where(l0 >= 0.5, 0, 3)))
     counts = np.bincount(which, minlength=4)
     assert stats.chisquare(counts, expected * N).pvalue > ALPHA
+
+
+def test_film_offsets_stratified_and_independent(ctx):
+    """Stratified pixel samples put exactly one of the first n*n samples in each cell of an
+    n x n grid (jittered inside it); independent ones are uniform (chi-square) and keyed."""
+    off = probe.film_offsets(ctx, 3, 16, 4, 64)
+    assert off.min() >= 0 and off.max() < 1
+    cells = np.floor(off * 4).astype(int)
+    ids = np.sort(cells[..., 0] + 4 * cells[..., 1], axis=1)
+    assert np.array_equal(ids, np.tile(np.arange(16), (64, 1)))
+    ind = probe.film_offsets(ctx, 3, 64, 0, 256).reshape(-1, 2)
+    assert chi2_uniform_2d(ind[:, 0], ind[:, 1]) > ALPHA
+    assert not np.array_equal(probe.film_offsets(ctx, 4, 4, 0, 8), probe.film_offsets(ctx, 3, 4, 0, 8))
+    assert np.array_equal(probe.film_offsets(ctx, 3, 4, 0, 8), probe.film_offsets(ctx, 3, 4, 0, 8))
