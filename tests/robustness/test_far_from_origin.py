@@ -90,10 +90,7 @@ def cornell_scenes():
     return scenes
 
 
-@pytest.mark.parametrize("method", [pytest.param(m, marks=pytest.mark.xfail(
-    reason="reichert gather is being written (kernels/gather.cl, render/gather.py uncommitted): "
-           "'gather_visible' kernel missing at the time of writing", strict=False)) if m == "reichert" else m
-    for m in METHODS])
+@pytest.mark.parametrize("method", list(METHODS))
 def test_cornell_box_far_renders_same_image(ctx, cornell_scenes, method):
     n = METHODS[method][1]
     # the normals view shows the rotated normals: its reference is the rotated box at the origin
