@@ -210,7 +210,8 @@ def summary_markdown(doc: dict, plots=(), plot_dir_rel: str = "") -> str:
               "image that uses it; kernel builds are measured apart in a warm-up and excluded). relMSE = "
               "mean((x−r)²/(r²+0.01)), MARE = mean(|x−r|/(|r|+0.01)), per channel, against the reference named below; "
               "± is the standard deviation over repeats. Memory = peak live bytes of OpenCL buffers allocated by the "
-              "row (pyopencl.Buffer accounting) unless the engine reports its own.", ""]
+              "row's own solve and render (pyopencl.Buffer accounting; max(solve peak, what the solution keeps + render "
+              "peak)) unless the engine reports its own.", ""]
     refs = {}
     for r in doc["rows"]:
         refs.setdefault(r["scene"]["name"], r["reference"])

@@ -62,11 +62,9 @@ class BenchConfig:
     defines: dict = dataclasses.field(default_factory=dict)
     warmup: bool = True
     flip: bool = False   # HDR-FLIP where flip-evaluator is installed (slow: ~1 s per 64x64 image)
-    method_spp: dict = dataclasses.field(default_factory=dict)  # method -> spp list overriding ``spp``
-
-    method_elements: dict = dataclasses.field(default_factory=dict)  # method -> element counts overriding
-
-    sizes: dict = dataclasses.field(default_factory=dict)  # scene path -> [width, height] overriding
+    method_spp: dict = dataclasses.field(default_factory=dict)       # method -> spp levels instead of ``spp``
+    method_elements: dict = dataclasses.field(default_factory=dict)  # method -> element counts instead
+    sizes: dict = dataclasses.field(default_factory=dict)            # scene path -> [width, height] instead
 
     def for_scene(self, scene_path: str) -> "BenchConfig":
         """This configuration with the scene's own image size, if it has one."""
@@ -166,15 +164,26 @@ class BufferTracker:
     non-buffer memory objects are not counted. Reported as source ``"pyopencl.Buffer accounting"``.
     """
 
-    source = "pyopencl.Buffer accounting (peak live bytes of buffers allocated during the row)"
+    source = ("pyopencl.Buffer accounting: peak bytes of the buffers the row's own solve and render "
+              "allocated (buffers that already existed, e.g. a BVH cached in the warm-up, not counted)")
 
     def __init__(self):
         self.live = 0
         self.peak = 0
+        self.base = 0
         self._orig = None
 
     def reset_peak(self):
-        self.peak = self.live
+        """Start a measurement: :attr:`peak_delta` counts from the bytes live now."""
+        self.peak = self.base = self.live
+
+    @property
+    def peak_delta(self) -> int:
+        return self.peak - self.base
+
+    @property
+    def live_delta(self) -> int:
+        return self.live - self.base
 
     def _freed(self, n):
         self.live -= n
@@ -535,7 +544,9 @@ def _bench_scene(config, engine, ctx, device, scene_path, ref: Reference, versio
                     if reported:  # the pass's own timings replace the guess from record names
                         for p in ("bvh", "meshing", "form_factors", "solve"):
                             phases[p] = reported.get(p, 0.0)
-                    solutions[n] = dict(solution=sol, span=s, phases=phases, stats=stats, peak=tracker.peak)
+                    # the solve's own peak, and what its Solution keeps alive into the renders
+                    solutions[n] = dict(solution=sol, span=s, phases=phases, stats=stats,
+                                        peak=tracker.peak_delta, retained=tracker.live_delta, live_peak=tracker.peak)
             for m in methods:
                 for n in config.elements_for(m):
                     if n is not None and n not in solutions:
@@ -572,7 +583,8 @@ def _row(config, version, device, scene_info, method, spp, elements, seed, rep, 
         seconds[p] += v
     rays, ray_seconds, total = span.rays, span.ray_seconds, span.wall
     engine_stats = {}
-    peak = tracker.peak
+    peak = tracker.peak_delta
+    live_peak = tracker.peak
     if solved:
         for p, v in solved["phases"].items():
             seconds[p] += v
@@ -580,7 +592,8 @@ def _row(config, version, device, scene_info, method, spp, elements, seed, rep, 
         ray_seconds += solved["span"].ray_seconds
         total += solved["span"].wall
         engine_stats = _jsonable(solved["stats"]) or {}
-        peak = max(peak, solved["peak"])
+        peak = max(solved["peak"], solved["retained"] + peak)
+        live_peak = max(live_peak, solved["live_peak"])
     seconds["build"] = build_seconds
     seconds["load"] = load_seconds
     seconds["total"] = total
@@ -589,6 +602,8 @@ def _row(config, version, device, scene_info, method, spp, elements, seed, rep, 
     engine_peak = _engine_memory(engine_stats)
     memory = (dict(device_bytes_peak=engine_peak, source="engine (solution.stats)") if engine_peak is not None
               else dict(device_bytes_peak=int(peak) if tracker._orig is not None or peak else None, source=tracker.source))
+    if tracker._orig is not None:
+        memory["live_bytes_peak"] = int(live_peak)  # every tracked buffer alive at the peak (other rows' too)
     if extra and extra.get("device_bytes") is not None:
         memory["render_reported_bytes"] = int(extra["device_bytes"])  # the renderer's own count of its buffers
     if engine_stats.get("memory", {}).get("total_bytes") if isinstance(engine_stats.get("memory"), dict) else None:

@@ -253,6 +253,36 @@ def test_the_renderers_own_report_wins():
     assert (s.phases["render"], s.phases["bvh"], s.rays, s.ray_seconds) == (0.6, 0.1, 1000, 0.6)
 
 
+def test_row_memory_is_the_rows_own_allocation():
+    cl = pytest.importorskip("pyopencl")
+    from radiosity_cl.device.devices import discover
+    if not discover():
+        pytest.skip("no OpenCL device")
+    clctx = cl.Context([discover()[0]])
+    mf = cl.mem_flags.READ_WRITE
+
+    class Allocating(StandInEngine):
+        def solve(self, ctx, scene, elements, *a, **k):
+            scratch = cl.Buffer(clctx, mf, 10_000)  # freed when the solve returns
+            kept = cl.Buffer(clctx, mf, elements * 100)  # kept alive by the solution
+            del scratch
+            return types.SimpleNamespace(n_elements=elements, stats={}, buf=kept)
+
+        def render(self, *a, **k):
+            film = cl.Buffer(clctx, mf, 5_000)  # noqa: F841 - freed when the render returns
+            return super().render(*a, **k)
+
+    doc = run_bench(_config(methods=["two-pass", "direct"], devices=["0"], repeat=1, spp=[1], elements=[16, 64]),
+                    engine=Allocating(), reference_fn=lambda c, p: REF, peer=False)
+    mem = {(r["method"], r["params"]["elements"]): r["memory"] for r in doc["rows"]}
+    # solve peak: scratch + kept = 10000 + 100 n; render: kept + film = 100 n + 5000 -> the solve's peak wins
+    assert mem[("two-pass", 16)]["device_bytes_peak"] == 10_000 + 1_600
+    assert mem[("two-pass", 64)]["device_bytes_peak"] == 10_000 + 6_400
+    assert mem[("direct", None)]["device_bytes_peak"] == 5_000
+    # everything alive at the peak: both solutions of the repeat are alive while the last renders run
+    assert mem[("direct", None)]["live_bytes_peak"] >= 1_600 + 6_400 + 5_000
+
+
 def test_phase_names():
     assert phase_of("[host] BVH build", "render") == "bvh"
     assert phase_of("formfactor_cosine_rays", "solve") == "form_factors"
