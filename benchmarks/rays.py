@@ -213,6 +213,7 @@ def main(argv=None):
     ap.add_argument("--device", default=None)
     ap.add_argument("--threads", type=int, default=os.cpu_count())
     ap.add_argument("--json", default=None)
+    ap.add_argument("--markdown", action="store_true", help="also print the results as a Markdown table")
     args = ap.parse_args(argv)
     rng = np.random.default_rng(1)
     ctx = Context(args.device)
@@ -266,7 +267,24 @@ def main(argv=None):
                   f"{row['api_mrays']:>6.2f}   (load {row['load_avg']:.1f})", flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(dict(info=info, results=results), indent=1))
+    if args.markdown:
+        print()
+        print(markdown_table(info, results))
     return 0
+
+
+def markdown_table(info, results):
+    lines = [f"{info['date']}, {info['cpu']} ({info['cores']} cores), {info['device']}, {info['rays']} rays per set, "
+             f"best of {info['repeat']}, embreex on {info['threads']} threads.", "",
+             "| scene | triangles | BVH build s (embreex) | rays | PoCL Mrays/s | embreex Mrays/s | ratio "
+             "| per CPU-s: PoCL | embreex | ratio | load avg |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in results:
+        lines.append(f"| {r['scene']} | {r['triangles']:,} | {r['bvh_build_s']:.2f} ({r['embreex_build_s']:.2f}) | {r['rays']} "
+                     f"| {r['device_mrays']:.2f} | {r['embreex_mrays']:.2f} | **{r['ratio']:.2f}x** "
+                     f"| {r['device_mrays_per_cpu']:.2f} | {r['embreex_mrays_per_cpu']:.2f} | **{r['ratio_per_cpu']:.2f}x** "
+                     f"| {r['load_avg']:.1f} |")
+    return "\n".join(lines)
 
 
 def _cpu_name():
