@@ -79,7 +79,8 @@ def render(ctx, scene, method="two-pass", spp=None, shadow_rays=None, width=None
     *solution*: a radiosity :class:`~radiosity_cl.radiosity.solution.Solution` (solved here with
     *elements* if a method needs one and none is given). *max_depth*: Mitsuba's semantics
     (longest path, -1 = unbounded; 1 = only emitters seen directly). *aovs*: names from
-    ``AOV_NAMES``. *rfilter*: ``(name, radius, stddev)`` overriding the scene's film filter.
+    ``AOV_NAMES`` (``element``: radiosity element id of the first hit, or its triangle id without
+    a solution; ``depth``: distance to it; all filtered like the image). *rfilter*: ``(name, radius, stddev)`` overriding the scene's film filter.
     With *info*, ``aovs["_info"]`` holds a :class:`RenderInfo`. Ctrl-C after at least one
     sample pass returns the image of the finished passes (``info.partial`` = True).
     """
@@ -93,6 +94,10 @@ def render(ctx, scene, method="two-pass", spp=None, shadow_rays=None, width=None
     t_start = time.perf_counter()
     phases = {}
     cam = scene.camera
+    if width and not height:          # one side given: keep the film's aspect ratio
+        height = max(1, round(int(width) * cam.height / cam.width))
+    elif height and not width:
+        width = max(1, round(int(height) * cam.width / cam.height))
     W = int(width or cam.width)
     H = int(height or cam.height)
     if W <= 0 or H <= 0:
