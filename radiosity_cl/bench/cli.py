@@ -167,6 +167,7 @@ def run(args, engine=None, reference_fn=None, peer=None) -> int:
     from .schema import validate_document
 
     outdir = Path(args.output)
+    base = load_document(args.compare) if args.compare else None  # a bad baseline fails before a long run
     if args.from_json:
         doc = load_document(args.from_json)
     else:
@@ -190,8 +191,7 @@ def run(args, engine=None, reference_fn=None, peer=None) -> int:
     for f in failures:
         print(f"radiosity-cl bench: {f['scene']} on {f['device']}: {f['what']} {f.get('method') or ''} "
               f"spp={f.get('spp')} elements={f.get('elements')} failed: {f['error']}", file=sys.stderr)
-    if args.compare:
-        base = load_document(args.compare)
+    if base is not None:
         th = Thresholds(k=args.k, time_floor=args.time_floor, time_abs=args.time_abs, error_floor=args.error_floor)
         findings = compare(base["rows"], doc["rows"], th)
         print(format_findings(findings, th))

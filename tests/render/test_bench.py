@@ -408,6 +408,11 @@ def test_compare_refuses_a_bad_baseline(tmp_path, standin_doc):
     good.write_text(json.dumps(standin_doc))
     with pytest.raises(schema.SchemaError, match="not valid JSON"):
         bench_cli.run(_args("--from-json", str(good), "--compare", str(bad), "--no-plots", "-o", str(tmp_path)))
+    eng = StandInEngine()  # a bad baseline is refused before the (long) run starts
+    with pytest.raises(schema.SchemaError, match="no such benchmark file"):
+        bench_cli.run(_args(CORNELL, "--compare", str(tmp_path / "absent.json"), "-o", str(tmp_path)),
+                      engine=eng, reference_fn=lambda c, p: REF)
+    assert eng.calls == []
 
 # }}}
 
