@@ -376,3 +376,35 @@ def test_empty_and_single_triangle_scenes(ctx):
     empty = Scene.from_triangles(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.int32))
     h = raycast.intersect(ctx, empty, np.zeros((3, 3), np.float32), np.ones((3, 3), np.float32))
     assert np.all(h["prim"] == -1)
+
+
+def test_host_memory_buffers_and_split_devices(split_ctx, rng, monkeypatch):
+    """The BVH in host memory (the huge-page path, forced on a small mesh) on a CPU split into two
+    sub-devices: the kernel on each sub-device's queue gives the brute-force hits."""
+    import pyopencl as cl
+    monkeypatch.setattr(raycast, "_HUGE", 1 << 12)
+    n = 600
+    v = (rng.uniform(-1, 1, (n, 1, 3)) + rng.normal(scale=0.1, size=(n, 3, 3))).reshape(-1, 3).astype(np.float32)
+    f = np.arange(3 * n, dtype=np.int32).reshape(-1, 3)
+    scene = Scene.from_triangles(v, f)
+    dev = raycast.device_bvh(split_ctx, scene)
+    assert all(k is not None for k in dev.keep), "host-memory (USE_HOST_PTR) buffers"
+    m = 4096
+    org = rng.uniform(-2, 2, (m, 3)).astype(np.float32)
+    dirs = rng.normal(size=(m, 3)).astype(np.float32)
+    t, prim, _, _, tall = brute_force(v, f, org, dirs)
+    ro, rd = raycast._pack_rays(org, dirs, None, None)
+    mf = cl.mem_flags
+    prog = split_ctx.program("raycast.cl", scene=scene)
+    kernel = cl.Kernel(prog, "intersect_rays")
+    for q in split_ctx.queues:
+        b_o = cl.Buffer(split_ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=ro)
+        b_d = cl.Buffer(split_ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=rd)
+        b_h = cl.Buffer(split_ctx.cl, mf.WRITE_ONLY, m * 16)
+        split_ctx.launch("intersect_rays", kernel, (m,), (raycast.LOCAL_SIZE,), *dev.args, b_o, b_d, b_h, np.int32(m),
+                         queue=q, rays=m)
+        out = np.empty(m, raycast.layout.HIT)
+        cl.enqueue_copy(q, out, b_h)
+        q.finish()
+        hit = dict(t=out["t"], prim=out["prim"])
+        assert_same_hits(hit, t, prim, tall, dirs, np.abs(v).max() + np.abs(org).max())
