@@ -84,10 +84,16 @@ def test_no_energy_through_a_closed_thin_wall(ctx, wall):
     assert lit_a > 0
     assert sol.B[in_b].max() == 0.0, (wall, float(sol.B[in_b].max()))
     assert sol.H_indirect[in_b].max() == 0.0 and sol.H_direct[in_b].max() == 0.0
-    for method in ("direct", "two-pass", "rushmeier", "path"):
+    for method in ("direct", "two-pass", "rushmeier", "reichert", "path"):
         img, _ = render_api.render(ctx, scene, method=method, spp=4, solution=sol, seed=2)
         assert np.all(np.isfinite(img))
-        assert img.max() == 0.0, (wall, method, float(img.max()))
+        # exact zero, except reichert with the coincident wall: there the receiver points on B's
+        # wall face lie in the plane of A's wall elements up to float32 rounding, and the point
+        # kernel's cosine of ~1e-8 leaves ~1e-17 (float noise, not transport): bounded by one
+        # float32 ulp of the brightest radiance in the scene
+        limit = 0.0 if (method, wall) != ("reichert", "coincident") else \
+            float(np.finfo(np.float32).eps) * float(sol.B.max()) / np.pi
+        assert img.max() <= limit, (wall, method, float(img.max()), limit)
 
 
 @pytest.mark.parametrize("wall", ["one-sided", "coincident", "twosided"])
@@ -97,6 +103,6 @@ def test_energy_through_an_opening(ctx, wall):
     in_b = _room_b_elements(sol.mesh)
     # the light (0.3 x 0.3 at y = 1) sees room B's floor through the hole: B receives energy
     assert sol.B[in_b].sum() > 0 and sol.H_direct[in_b].max() > 0
-    for method in ("direct", "two-pass", "path"):
+    for method in ("direct", "two-pass", "reichert", "path"):
         img, _ = render_api.render(ctx, scene, method=method, spp=4, solution=sol, seed=2)
         assert np.all(np.isfinite(img)) and img.max() > 0, (wall, method)
