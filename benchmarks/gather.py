@@ -116,7 +116,9 @@ def event_s(ev):
     return (ev.profile.end - ev.profile.start) * 1e-9
 
 
-def run_peak(ctx, chains, n_iter=4000, items=4096):
+def run_peak(ctx, chains, n_iter=20000, items=4096):
+    """float16 a*b+c FLOP/s; n_iter makes it run ~0.1-0.5 s, as long as a gather run, so both see
+    the same machine load."""
     prog = ctx.program("gather.cl", defines=gather.program_defines(GATHER_PEAK_CHAINS=chains))
     buf = cl.Buffer(ctx.cl, cl.mem_flags.WRITE_ONLY, 4 * items)
     ev = ctx.launch("gather_fma_peak", cl.Kernel(prog, "gather_fma_peak"), (items,), (64,),
