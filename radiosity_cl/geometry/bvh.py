@@ -2,15 +2,17 @@
 
 Why this algorithm
 - **Binned SAH** (Wald 2007, 16 bins per axis) rather than an LBVH: an LBVH (Morton order) builds
-  faster but its trees cost noticeably more rays/s on scenes with very uneven triangle sizes
-  (the bathroom: big walls next to tiny fittings), and ray throughput is what the engine spends
-  its time on. Binned SAH is within a few percent of full-sweep SAH quality.
+  faster, but Morton splits ignore triangle sizes, and scenes like the bathroom mix big walls with
+  tiny fittings, where the literature reports LBVH trees tracing markedly slower than SAH ones
+  (not measured here). The engine spends its time tracing rays, not building, and binned SAH is
+  within a few percent of full-sweep SAH quality.
 - **Level-synchronous**: a recursive per-node build would make one Python call per node
   (~10^5-10^6 for 600k triangles: minutes). Instead every node of one tree level is processed
   in the same numpy pass: bins of all nodes at once (1-D ``np.minimum.at`` on a key
   ``node*bins + bin``), prefix/suffix sweeps over the (nodes, bins) array, then a stable
-  partition by ``2*node + side`` in O(n) with cumulative sums. ~20-30 passes build 600k
-  triangles in a few seconds.
+  partition by ``2*node + side`` in O(n) with cumulative sums (the triangles' data moves with
+  them, so every pass streams memory). ~30 passes build the 592k-triangle bathroom in ~8 s on a
+  quiet core of this machine (longer when it is shared: see benchmarks/README.md).
 - **8-wide nodes**: PoCL does not vectorise a kernel with an inner loop across work-items, so
   the SIMD of the traversal comes from testing the 8 children of a node with ``float8`` ops in
   one work-item. The binary tree is collapsed greedily (expand the child with the largest
@@ -24,8 +26,7 @@ uchar8 count; uchar8 pad;}`` = 128 bytes (two cache lines; float boxes took four
 rays on big scenes are bound by those misses). Child boxes are 8-bit, rounded outwards
 (:func:`quantize_nodes`, as in Ylitie et al. 2017's compressed wide BVH). Per lane,
 ``count == 0`` -> internal child (``child`` = node index), ``count > 0`` -> leaf of ``count``
-packets starting at packet ``child``; empty lanes have an inverted box, which the
-sign-selected slab test can never hit. Packets: ``PACKET_FLOAT4`` float4 each:
+packets starting at packet ``child``; empty lanes have ``child = -1`` and an inverted box. Packets: ``PACKET_FLOAT4`` float4 each:
 v0.xyz, v1.xyz, v2.xyz (each a float4 over the four lanes), the prim ids (int4 bits), and with
 motion v0.xyz, v1.xyz, v2.xyz at shutter close. Padding lanes have prim = -1.
 """
