@@ -123,9 +123,11 @@ inline float solid_angle(float3 x, float3 a, float3 b, float3 c, float3* ua, flo
     return 2.0f * atan2(det, den);
 }
 
-/* Spherical triangles smaller than this (steradians) are sampled by area: Arvo's warp loses
- * float32 precision on tiny ones, and area sampling is near-optimal there anyway. */
-#define SPHERICAL_MIN_SOLID_ANGLE 1e-2f
+/* Spherical triangles smaller than this (steradians) are sampled by area: there the 1/r^2
+ * factor varies little over the triangle, so area sampling is nearly as good, and Arvo's warp
+ * (about as costly as the shadow ray itself on PoCL: acos, sin, cos, atan2) would halve the
+ * shadow-ray rate; it also loses float32 precision on tiny triangles. */
+#define SPHERICAL_MIN_SOLID_ANGLE 0.1f
 
 /* Arvo (1995), "Stratified sampling of spherical triangles": a unit direction uniform in the
  * solid angle of the spherical triangle (A, B, C) of area `area`. */
