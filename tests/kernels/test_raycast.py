@@ -408,3 +408,28 @@ def test_host_memory_buffers_and_split_devices(split_ctx, rng, monkeypatch):
         q.finish()
         hit = dict(t=out["t"], prim=out["prim"])
         assert_same_hits(hit, t, prim, tall, dirs, np.abs(v).max() + np.abs(org).max())
+
+
+def test_motion_soup_matches_brute_force_at_each_time(ctx, rng):
+    """Moving random triangles (each vertex on its own straight path): closest hits at random shutter
+    times equal a brute-force test of the triangles interpolated at that time."""
+    n = 200
+    v0 = (rng.uniform(-1, 1, (n, 1, 3)) + rng.normal(scale=0.15, size=(n, 3, 3))).reshape(-1, 3).astype(np.float32)
+    v1 = (v0 + rng.normal(scale=0.3, size=v0.shape)).astype(np.float32)
+    f = np.arange(3 * n, dtype=np.int32).reshape(-1, 3)
+    scene = Scene.from_triangles(v0, f)
+    scene.vertices_close = v1
+    m = 3000
+    org = rng.uniform(-2.5, 2.5, (m, 3)).astype(np.float32)
+    dirs = rng.normal(size=(m, 3)).astype(np.float32)
+    times = rng.choice(np.array([0.0, 1.0, 0.25, 0.5, 0.8], np.float32), m)
+    hit = raycast.intersect(ctx, scene, org, dirs, time=times)
+    for tm in np.unique(times):
+        sel = times == tm
+        vt = ((1 - tm) * v0.astype(np.float64) + tm * v1.astype(np.float64))
+        t, prim, _, _, tall = brute_force(vt, f, org[sel], dirs[sel])
+        assert (prim >= 0).sum() > 0
+        sub = {k: a[sel] for k, a in hit.items()}
+        assert_same_hits(sub, t, prim, tall, dirs[sel], np.abs(vt).max() + np.abs(org).max())
+    occ = raycast.occluded(ctx, scene, org, dirs, np.inf, time=times)
+    assert np.array_equal(occ, hit["prim"] >= 0)
