@@ -52,10 +52,9 @@ def _check_interrupted_output(out, rc, spp):
     return int(header["radiosity_cl.spp"])
 
 
-def test_sigint_during_render_leaves_partial_image(tmp_path):
-    out = tmp_path / "p.exr"
+def _interrupt_after(out, seconds):
+    """Start a render, wait until its kernel is built (debug log line) and *seconds* more, SIGINT it."""
     p = _start_render(out)
-    # wait until the render kernel is built (debug log line), then for a few passes
     t0 = time.time()
     seen = ""
     while time.time() - t0 < 120:
@@ -66,16 +65,28 @@ def test_sigint_during_render_leaves_partial_image(tmp_path):
         if "built render.cl" in line:
             break
     assert "built render.cl" in seen, seen[-2000:]
-    time.sleep(2.0)
+    time.sleep(seconds)
     p.send_signal(signal.SIGINT)
     try:
         _, err = p.communicate(timeout=60)
     except subprocess.TimeoutExpired:
         p.kill()
         raise
-    spp_done = _check_interrupted_output(out, p.returncode, 200000)
-    assert spp_done is not None, f"no partial image after 2 s of rendering (rc {p.returncode}): {err[-2000:]}"
-    assert "Traceback" not in err, err[-2000:]
+    return p.returncode, err
+
+
+def test_sigint_during_render_leaves_partial_image(tmp_path):
+    # "no file" is also a correct outcome (interrupted inside the first pass): then wait longer
+    for attempt, seconds in enumerate((2.0, 6.0, 15.0)):
+        out = tmp_path / f"p{attempt}" / "p.exr"
+        out.parent.mkdir()
+        rc, err = _interrupt_after(out, seconds)
+        assert "Traceback" not in err, err[-2000:]
+        spp_done = _check_interrupted_output(out, rc, 200000)
+        if spp_done is not None:
+            return
+        assert rc == 130, err[-2000:]
+    pytest.fail("no partial image after 15 s of rendering")
 
 
 def test_sigint_at_start_leaves_no_file(tmp_path):
