@@ -77,3 +77,22 @@ def test_converges_to_two_pass(ctx, method):
     # noise, the same in every method, would dominate the mean's standard error)
     dark = ref.max(-1) < 2.0
     assert abs(im[dark].mean() / ref[dark].mean() - 1) < 0.02
+
+
+@pytest.mark.parametrize("method", ["direct", "two-pass", "rushmeier", "reichert", "path"])
+def test_aov_components_sum_to_image(ctx, method):
+    """direct + indirect + specular AOVs partition the image (each contribution lands in exactly
+    one), on the materials scene where all three are non-zero for the methods that trace them."""
+    import radiosity_cl
+    s = radiosity_cl.load_file(str(DATA / "render" / "materials_small.xml"))
+    sol = ctx.solve(s, elements=100, seed=2) if method in ("two-pass", "rushmeier", "reichert") else None
+    img, aov = api.render(ctx, s, method=method, spp=4, width=16, height=16, solution=sol,
+                          aovs=("direct", "indirect", "specular", "albedo"))
+    total = aov["direct"] + aov["indirect"] + aov["specular"]
+    assert np.allclose(total, img, rtol=1e-4, atol=1e-5)
+    assert aov["direct"].mean() > 0 and aov["specular"].mean() > 0
+    if method != "direct":
+        assert aov["indirect"].mean() > 0
+    else:
+        assert aov["indirect"].max() == 0
+    assert aov["albedo"].max() <= 1.0
