@@ -89,11 +89,13 @@ def test_small_elements_estimate_within_binomial_error(ctx, name):
     "(radiosity/api.py relative_errors) is NaN, left out of the reported RMS; fix: reciprocity "
     "(F_ls = A_s F_sl / A_l) for pairs with A_s << A_l, or ray counts proportional to area"))
 def test_large_elements_estimate_within_its_stated_error(ctx, name):
-    mesh, ff, D, f_ls, f_sl = _two_elements(ctx, SCENES[name])
-    rel, rms = rapi.relative_errors(ff.F, np.array([0.0, 1.0]), K, mesh.area)
-    stated = rel[0] * D[0, 1]
-    assert np.isfinite(stated), "no error stated for the large element's estimate"
-    assert abs(D[0, 1] - f_ls) <= 5 * stated, (D[0, 1], f_ls, stated)
+    # over 8 seeds (a 5-sigma statement must hold for all of them)
+    for seed in range(21, 29):
+        mesh, ff, D, f_ls, f_sl = _two_elements(ctx, SCENES[name], seed=seed)
+        rel, rms = rapi.relative_errors(ff.F, np.array([0.0, 1.0]), K, mesh.area)
+        stated = rel[0] * D[0, 1]
+        assert np.isfinite(stated), f"seed {seed}: no error stated for the large element's estimate {D[0, 1]}"
+        assert abs(D[0, 1] - f_ls) <= 5 * stated, (seed, D[0, 1], f_ls, stated)
 
 
 @OFFSET_BUG
