@@ -1,0 +1,41 @@
+"""Every render-method kernel variant builds with every scene feature on (and AOVs), and renders.
+
+Why: variants are chosen by defines; a typo inside an #ifdef of a rarely used combination would
+otherwise only show when a user's scene needs it. Oracle: the build itself, plus finite,
+non-negative images of a scene that has every feature (textures, glossy, specular, motion,
+thin lens).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import DATA
+from radiosity_cl.device.programs import FEATURES, feature_defines
+from radiosity_cl.render import api
+
+
+@pytest.mark.parametrize("method", list(api.METHODS))
+def test_variant_builds_with_all_features(ctx, method):
+    defines = {api.METHODS[method][0]: 1, "RCL_AOVS": 1}
+    defines.update(feature_defines(FEATURES))
+    prog = ctx.program("render.cl", defines=defines)
+    assert "render_samples" in prog.get_info(__import__("pyopencl").program_info.KERNEL_NAMES)
+
+
+def test_render_scene_with_every_feature(ctx):
+    import radiosity_cl
+    s = radiosity_cl.load_file(str(DATA / "render" / "textured_small.xml"))
+    s.bsdfs[2].type = "roughplastic"          # glossy
+    s.bsdfs[2].alpha = 0.2
+    s.bsdfs[3].type = "dielectric"            # specular
+    s.vertices_close = s.vertices + np.float32(0.02)
+    s.camera.kind, s.camera.aperture_radius, s.camera.focus_distance = "thinlens", 0.05, 3.4
+    s.camera.shutter_open, s.camera.shutter_close = 0.0, 1.0
+    assert s.features() == frozenset(FEATURES)
+    sol = ctx.solve(s, elements=60, seed=1)
+    for method in api.METHODS:
+        img, aov = api.render(ctx, s, method=method, spp=2, width=8, height=8,
+                              solution=sol if api.METHODS[method][1] else None, aovs=("direct", "depth"))
+        assert img.shape == (8, 8, 3) and np.all(np.isfinite(img)) and img.min() >= 0, method
+        assert img.max() > 0, method
