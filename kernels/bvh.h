@@ -20,6 +20,12 @@
  *   bool bvh_occluded(BVH_PARAMS, float3 org, float3 dir, float tmax, float time): any hit with t < tmax.
  *   time in [0, 1] is the shutter time; used only when compiled with -DRCL_HAS_MOTION.
  * dir need not be normalised (t is in units of |dir|).
+ *
+ * Using it from another kernel: build the program with ctx.program(name, scene=scene) (so that
+ * -DRCL_HAS_MOTION matches the packet layout device_bvh uploaded for that scene), pass
+ * device_bvh(ctx, scene).args first, and launch with a small work-group (raycast.LOCAL_SIZE = 64):
+ * PoCL keeps every work-item's private traversal stack (1 KiB) in one block per work-group, and its
+ * default work-groups of thousands of items stream MiBs of stack through the cache.
  */
 #ifndef RCL_BVH_H
 #define RCL_BVH_H
