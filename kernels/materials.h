@@ -130,12 +130,34 @@ inline float3 mf_sample(int ggx, float alpha, float2 u)
     return (float3)(st * cos(phi), st * sin(phi), ct);
 }
 
-/* Glossy reflection lobe: value (f cos_o) and pdf of wo when sampled via mf_sample. */
+/* GGX: sample a normal from the distribution of normals visible from wi (Heitz 2018, JCGT
+ * 7(4)), as Mitsuba does by default (sample_visible); pdf_m = G1(wi, m) max(0, wi.m) D(m) / wi.z. */
+inline float3 mf_sample_visible_ggx(float alpha, float3 wi, float2 u)
+{
+    float3 vh = normalize((float3)(alpha * wi.x, alpha * wi.y, wi.z));
+    float lensq = vh.x * vh.x + vh.y * vh.y;
+    float3 t1 = lensq > 0.0f ? (float3)(-vh.y, vh.x, 0.0f) * rsqrt(lensq) : (float3)(1.0f, 0.0f, 0.0f);
+    float3 t2 = cross(vh, t1);
+    float r = sqrt(u.x), phi = 2.0f * RCL_PI * u.y;
+    float p1 = r * cos(phi), p2 = r * sin(phi);
+    float sw = 0.5f * (1.0f + vh.z);
+    p2 = (1.0f - sw) * sqrt(fmax(0.0f, 1.0f - p1 * p1)) + sw * p2;
+    float3 nh = p1 * t1 + p2 * t2 + sqrt(fmax(0.0f, 1.0f - p1 * p1 - p2 * p2)) * vh;
+    return normalize((float3)(alpha * nh.x, alpha * nh.y, fmax(1e-6f, nh.z)));
+}
+
+/* Glossy reflection lobe: pdf of wo when sampled via mf_sample (Beckmann: D cos; GGX: visible
+ * normals). */
 inline float mf_reflect_pdf(int ggx, float alpha, float3 wi, float3 wo)
 {
     float3 m = normalize(wi + wo);
     float dm = dot(wo, m);
     if (dm <= 0.0f || wo.z <= 0.0f) return 0.0f;
+    if (ggx) {
+        float di = dot(wi, m);
+        if (di <= 0.0f || wi.z <= 0.0f) return 0.0f;
+        return mf_G1(1, alpha, wi, m) * di * mf_D(1, alpha, m) / wi.z / (4.0f * dm);
+    }
     return mf_D(ggx, alpha, m) * m.z / (4.0f * dm);
 }
 
@@ -285,7 +307,7 @@ inline float3 bsdf_sample(const Material* m, float3 rho, float3 wi, float u1, fl
     if (!mask) return zero;
     float ps = type == MAT_ROUGHPLASTIC ? plastic_prob_specular(m, wi.z, mask) : 1.0f;
     if (u1 < ps) {
-        float3 h = mf_sample(m->info.z, m->specular.w, u2);
+        float3 h = m->info.z ? mf_sample_visible_ggx(m->specular.w, wi, u2) : mf_sample(0, m->specular.w, u2);
         *wo = 2.0f * dot(wi, h) * h - wi;
         *sampled = LOBE_GLOSSY;
     } else {

@@ -1,9 +1,9 @@
 """The render pass's BSDFs (kernels/materials.h) on the device.
 
 Oracles:
-- Mitsuba 3 (scalar_rgb) evaluates the same BSDFs (eval = f cos, pdf with sample_visible off)
-  for diffuse, smooth plastic (its diffuse lobe), rough conductors (GGX and Beckmann, complex
-  eta + ik); agreement to float32 rounding (1e-4 relative + 1e-6).
+- Mitsuba 3 (scalar_rgb) evaluates the same BSDFs (eval = f cos; pdf: GGX with visible-normal
+  sampling as Mitsuba's default, Beckmann with sample_visible off, D(m) cos) for diffuse, smooth
+  plastic (its diffuse lobe), rough conductors (complex eta + ik); agreement to float32 rounding.
 - Closed-form optics in numpy, written here: Fresnel equations for a dielectric (amplitudes
   from Snell's law) and a conductor (complex index), Snell's law for refraction, the thin
   slab's R + T^2 R / (1 - R^2).
@@ -40,7 +40,7 @@ CASES = {
     "plastic_nonlinear": (dict(type="plastic", diffuse_reflectance={"type": "rgb", "value": [0.3, 0.6, 0.2]},
                                nonlinear=True, int_ior=1.49),
                           dict(type="plastic", reflectance=(0.3, 0.6, 0.2), nonlinear=True, int_ior=1.49), (0.3, 0.6, 0.2)),
-    "roughconductor_ggx": (dict(type="roughconductor", distribution="ggx", alpha=0.3, sample_visible=False,
+    "roughconductor_ggx": (dict(type="roughconductor", distribution="ggx", alpha=0.3, sample_visible=True,
                                 eta={"type": "rgb", "value": list(GOLD_ETA)}, k={"type": "rgb", "value": list(GOLD_K)}),
                            dict(type="roughconductor", ggx=True, alpha=0.3, eta=GOLD_ETA, k=GOLD_K), (0.5,) * 3),
     "roughconductor_beckmann": (dict(type="roughconductor", distribution="beckmann", alpha=0.2, sample_visible=False,
