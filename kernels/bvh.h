@@ -6,10 +6,10 @@
  * watertight, intersect.h). Children are visited nearest-first (a short insertion sort onto the
  * stack) and skipped when their entry distance is beyond the closest hit so far.
  *
- * Slab test: near/far planes are picked per axis from the sign of the (safe) inverse direction,
- * so empty lanes (lo = +inf, hi = -inf) can never hit and no min/max swap is needed; the exit
- * distance is scaled by 1 + 2*gamma(3) (Ize 2013, pbrt-v3) so that rounding never culls a box a
- * ray really crosses.
+ * Slab test: near/far planes are picked per axis from the sign of the (safe) inverse direction
+ * (no min/max swap); the child boxes are decoded from 8-bit planes rounded outwards on the host
+ * (the decoded float box always contains the triangles), and the exit distance is scaled by
+ * 1 + 2*gamma(3) (Ize 2013, pbrt-v3), so rounding never culls a box a ray really crosses.
  *
  * API (a contract other kernels code against):
  *   BVH_PARAMS / BVH_ARGS: kernel parameters / argument names of the BVH buffers
@@ -55,11 +55,11 @@ typedef struct {
 #define BVH_TFAR_SCALE 1.0000003576278687f   /* 1 + 2 gamma(3), gamma(n) = n eps / (1 - n eps) */
 
 #ifndef BVH_SORT_ANY
-#define BVH_SORT_ANY 0              /* occlusion rays: visit children nearest-first too */
+#define BVH_SORT_ANY 0              /* occlusion rays: visit children nearest-first too (measured slower) */
 #endif
 
 #ifndef BVH_PREFETCH
-#define BVH_PREFETCH 0              /* measured: no gain (PoCL CPU, 2026-12-13) */
+#define BVH_PREFETCH 0              /* prefetch hit children: measured slower here (PoCL CPU, 2026-12-13) */
 #endif
 
 #define BVH_PARAMS global const BVHNode8* bvh_nodes, global const float4* bvh_tris
