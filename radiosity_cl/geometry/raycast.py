@@ -4,9 +4,9 @@ Why: every ray kernel of the engine (form factors, shadow rays, camera rays) tra
 BVH through ``kernels/bvh.h``; this module builds it once per (context, scene), uploads it, and
 hands other kernels its buffers in ``BVH_ARGS`` order::
 
-    bvh = device_bvh(ctx, scene)
-    prog = ctx.program("formfactor.cl", scene=scene)
-    ctx.launch("formfactor", prog.formfactor, (n,), None, *bvh.args, my_buf, ..., rays=n)
+    bvh = device_bvh(ctx, scene)                        # host build once per scene, upload once per ctx
+    prog = ctx.program("formfactor.cl", scene=scene)    # scene: -DRCL_HAS_MOTION matches the buffers
+    ctx.launch("formfactor", kernel, (n_padded,), (LOCAL_SIZE,), *bvh.args, my_buf, ..., rays=n)
 
 ``intersect`` / ``occluded`` are the numpy-in, numpy-out batch API (``Context.intersect`` and
 ``Context.occluded`` call them).
