@@ -446,6 +446,13 @@ def run_bench(config: BenchConfig, engine=None, reference_fn=None, peer=None, qu
         partial = True
         _progress(f"interrupted: keeping the {len(rows)} rows measured so far", quiet)
 
+    # FLIP after all timing: its worker threads must not compete with a timed run
+    pending = [r for r in rows if "_flip" in r]
+    if pending:
+        _progress(f"FLIP of {len(pending)} images", quiet)
+    for row in pending:
+        image, reference = row.pop("_flip")
+        row["error"]["flip"] = metrics.flip(image, reference) if np.all(np.isfinite(image)) else None
     for row in rows:
         validate_row(row)
     machine = machine_info()
@@ -613,7 +620,7 @@ def _row(config, version, device, scene_info, method, spp, elements, seed, rep, 
         from ..errors import RadiosityError
         raise RadiosityError(f"{scene_info['path']}: {method} rendered an image of shape {image.shape}, but the "
                              f"reference ({ref.path or ref.source}) has shape {ref.mean.shape}")
-    errors = metrics.image_errors(image, ref.mean, ref.variance, with_flip=config.flip)
+    errors = metrics.image_errors(image, ref.mean, ref.variance, with_flip=False)
     return dict(
         format_version=FORMAT_VERSION, project_version=version, kind="engine", scene=dict(scene_info),
         method=method, device=dict(device),
@@ -627,6 +634,7 @@ def _row(config, version, device, scene_info, method, spp, elements, seed, rep, 
         memory=memory, error=errors, reference=ref.describe(),
         elements_actual=_element_count(solved["solution"]) if solved else None,
         engine_stats=engine_stats,
+        **({"_flip": (image, ref.mean)} if config.flip and errors["nonfinite"] == 0 else {}),
     )
 
 
@@ -654,8 +662,9 @@ def _bench_peer(config, peer, scene_path, ref: Reference, version, quiet) -> lis
                             defines=dict(config.defines)),
                 seconds=seconds, rays=0, rays_per_s=None,
                 memory=dict(device_bytes_peak=None, source="not measured (Mitsuba)"),
-                error=metrics.image_errors(image, ref.mean, ref.variance, with_flip=config.flip),
-                reference=ref.describe(), elements_actual=None, engine_stats={}))
+                error=metrics.image_errors(image, ref.mean, ref.variance, with_flip=False),
+                reference=ref.describe(), elements_actual=None, engine_stats={},
+                **({"_flip": (image, ref.mean)} if config.flip else {})))
             _progress(f"{scene_name(scene_path)} mitsuba spp={spp}: {secs:.3f} s, relMSE "
                       f"{rows[-1]['error']['relmse']:.4g}", quiet)
     return rows
