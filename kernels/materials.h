@@ -165,28 +165,48 @@ inline float mf_reflect_pdf(int ggx, float alpha, float3 wi, float3 wo)
 
 inline float3 reflect_local(float3 w) { return (float3)(-w.x, -w.y, w.z); }
 
+/* Rough plastics: Mitsuba's tabulated external transmittance 1 - R(cos) of the rough
+ * dielectric interface (RCL_ROUGH_TABLE entries at cos = i / (n - 1), linear interpolation;
+ * computed on the host, radiosity_cl/render/buffers.py rough_transmittance_table). */
+#define RCL_ROUGH_TABLE 64
+inline float rough_transmittance(global const float* tab, float c)
+{
+    float x = c * (float)(RCL_ROUGH_TABLE - 1);
+    int i = min((int)x, RCL_ROUGH_TABLE - 2);
+    float w1 = x - (float)i;
+    return (1.0f - w1) * tab[i] + w1 * tab[i + 1];
+}
+
+/* Fresnel-like weight of a plastic's specular lobe seen from cos_i: smooth Fresnel for plastic,
+ * 1 - tabulated transmittance for roughplastic. */
+inline float plastic_spec_weight(const Material* m, global const float* tab, float cos_i)
+{
+    if (m->info.x == MAT_ROUGHPLASTIC) return 1.0f - rough_transmittance(tab, cos_i);
+    return fresnel_r(cos_i, m->transmit.w);
+}
+
 /* Probability of sampling the specular/glossy lobe of a plastic from wi. */
-inline float plastic_prob_specular(const Material* m, float cos_i, int lobes)
+inline float plastic_prob_specular(const Material* m, global const float* tab, float cos_i, int lobes)
 {
     int spec_lobe = m->info.x == MAT_PLASTIC ? LOBE_DELTA : LOBE_GLOSSY;
     int has_spec = (lobes & spec_lobe) != 0, has_diff = (lobes & LOBE_DIFFUSE) != 0;
     if (has_spec != has_diff) return has_spec ? 1.0f : 0.0f;
-    float f_i = fresnel_r(cos_i, m->transmit.w);
+    float f_i = plastic_spec_weight(m, tab, cos_i);
     float ssw = m->diffuse.w;
     float ps = f_i * ssw, pd = (1.0f - f_i) * (1.0f - ssw);
     return ps / (ps + pd);
 }
 
-inline float3 plastic_diffuse_eval(const Material* m, float3 rho, float3 wi, float3 wo)
+inline float3 plastic_diffuse_eval(const Material* m, global const float* tab, float3 rho, float3 wi, float3 wo)
 {
     float eta = m->transmit.w;
-    float f_i = fresnel_r(wi.z, eta), f_o = fresnel_r(wo.z, eta);
+    float f_i = plastic_spec_weight(m, tab, wi.z), f_o = plastic_spec_weight(m, tab, wo.z);
     float3 diff = rho / (1.0f - (m->k.w > 0.5f ? rho * m->eta.w : (float3)(m->eta.w)));
     return diff * (wo.z * RCL_INV_PI) * (1.0f / (eta * eta)) * (1.0f - f_i) * (1.0f - f_o);
 }
 
 /* f * cos(theta_o) for the non-delta lobes in *lobes*. wi.z > 0 expected for opaque types. */
-inline float3 bsdf_eval(const Material* m, float3 rho, float3 wi, float3 wo, int lobes)
+inline float3 bsdf_eval(const Material* m, global const float* tab, float3 rho, float3 wi, float3 wo, int lobes)
 {
     int type = m->info.x;
     float3 zero = (float3)(0.0f);
@@ -198,7 +218,7 @@ inline float3 bsdf_eval(const Material* m, float3 rho, float3 wi, float3 wo, int
         return v;
     }
     if (type == MAT_PLASTIC || type == MAT_ROUGHPLASTIC) {
-        if (lobes & LOBE_DIFFUSE) v += plastic_diffuse_eval(m, rho, wi, wo);
+        if (lobes & LOBE_DIFFUSE) v += plastic_diffuse_eval(m, tab, rho, wi, wo);
     }
     if ((type == MAT_ROUGHPLASTIC || type == MAT_ROUGHCONDUCTOR) && (lobes & LOBE_GLOSSY)) {
         int ggx = m->info.z;
@@ -214,17 +234,17 @@ inline float3 bsdf_eval(const Material* m, float3 rho, float3 wi, float3 wo, int
 }
 
 /* Solid-angle pdf of bsdf_sample(..., lobes) producing wo (0 for delta lobes). */
-inline float bsdf_pdf(const Material* m, float3 wi, float3 wo, int lobes)
+inline float bsdf_pdf(const Material* m, global const float* tab, float3 wi, float3 wo, int lobes)
 {
     int type = m->info.x;
     if (wi.z <= 0.0f || wo.z <= 0.0f) return 0.0f;
     if (type == MAT_DIFFUSE) return (lobes & LOBE_DIFFUSE) ? wo.z * RCL_INV_PI : 0.0f;
     if (type == MAT_PLASTIC) {
-        float ps = plastic_prob_specular(m, wi.z, lobes);
+        float ps = plastic_prob_specular(m, tab, wi.z, lobes);
         return (lobes & LOBE_DIFFUSE) ? (1.0f - ps) * wo.z * RCL_INV_PI : 0.0f;
     }
     if (type == MAT_ROUGHPLASTIC) {
-        float ps = plastic_prob_specular(m, wi.z, lobes);
+        float ps = plastic_prob_specular(m, tab, wi.z, lobes);
         float p = 0.0f;
         if (lobes & LOBE_DIFFUSE) p += (1.0f - ps) * wo.z * RCL_INV_PI;
         if (lobes & LOBE_GLOSSY) p += ps * mf_reflect_pdf(m->info.z, m->specular.w, wi, wo);
@@ -237,7 +257,7 @@ inline float bsdf_pdf(const Material* m, float3 wi, float3 wo, int lobes)
 /* Sample wo for the lobes in *lobes*. Returns the weight f cos / pdf (0: absorbed).
  * *pdf is the solid-angle pdf (for delta lobes: the discrete probability), *sampled the lobe
  * bit, *eta the relative index crossed (1 when reflecting). */
-inline float3 bsdf_sample(const Material* m, float3 rho, float3 wi, float u1, float2 u2, int lobes,
+inline float3 bsdf_sample(const Material* m, global const float* tab, float3 rho, float3 wi, float u1, float2 u2, int lobes,
                           float3* wo, float* pdf, int* sampled, float* eta_out)
 {
     int type = m->info.x;
@@ -288,7 +308,7 @@ inline float3 bsdf_sample(const Material* m, float3 rho, float3 wi, float u1, fl
         return wo->z > 0.0f ? rho : zero;
     }
     if (type == MAT_PLASTIC) {
-        float ps = plastic_prob_specular(m, wi.z, lobes);
+        float ps = plastic_prob_specular(m, tab, wi.z, lobes);
         if (u1 < ps) {
             *wo = reflect_local(wi);
             *pdf = ps;
@@ -300,12 +320,12 @@ inline float3 bsdf_sample(const Material* m, float3 rho, float3 wi, float u1, fl
         *sampled = LOBE_DIFFUSE;
         *pdf = (1.0f - ps) * wo->z * RCL_INV_PI;
         if (*pdf <= 0.0f) return zero;
-        return plastic_diffuse_eval(m, rho, wi, *wo) / *pdf;
+        return plastic_diffuse_eval(m, tab, rho, wi, *wo) / *pdf;
     }
     /* rough plastic / rough conductor: pick a lobe, then evaluate the mixture pdf */
     int mask = lobes & mat_lobes(type);
     if (!mask) return zero;
-    float ps = type == MAT_ROUGHPLASTIC ? plastic_prob_specular(m, wi.z, mask) : 1.0f;
+    float ps = type == MAT_ROUGHPLASTIC ? plastic_prob_specular(m, tab, wi.z, mask) : 1.0f;
     if (u1 < ps) {
         float3 h = m->info.z ? mf_sample_visible_ggx(m->specular.w, wi, u2) : mf_sample(0, m->specular.w, u2);
         *wo = 2.0f * dot(wi, h) * h - wi;
@@ -315,9 +335,9 @@ inline float3 bsdf_sample(const Material* m, float3 rho, float3 wi, float u1, fl
         *sampled = LOBE_DIFFUSE;
     }
     if (wo->z <= 0.0f) return zero;
-    *pdf = bsdf_pdf(m, wi, *wo, mask);
+    *pdf = bsdf_pdf(m, tab, wi, *wo, mask);
     if (!(*pdf > 0.0f)) return zero;
-    return bsdf_eval(m, rho, wi, *wo, mask) / *pdf;
+    return bsdf_eval(m, tab, rho, wi, *wo, mask) / *pdf;
 }
 
 #endif

@@ -37,9 +37,9 @@
     global const float2* uvs, global const int4* tris, global const Material* mats, global const float4* tri_emit, \
     global const int* light_tris, global const float* light_cdf, const int n_lights, \
     global const float4* tex_data, global const int4* tex_info, global const float4* vtx_rad, \
-    global const int* tri_element, const int flags
+    global const int* tri_element, global const float* rough_tables, const int flags
 #define SCENE_ARGS verts, verts_close, vnormals, uvs, tris, mats, tri_emit, light_tris, light_cdf, n_lights, \
-    tex_data, tex_info, vtx_rad, tri_element, flags
+    tex_data, tex_info, vtx_rad, tri_element, rough_tables, flags
 
 #define FLAG_NORMALS 1
 #define FLAG_UVS     2
@@ -320,6 +320,7 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
         int type = m.info.x;
         int lobes = mat_lobes(type);
         float3 rho = mat_rho(SCENE_ARGS, &m, &s);
+        global const float* mtab = rough_tables + (size_t)s.mat * RCL_ROUGH_TABLE;
         /* geometric normal on the side the ray came from */
         float3 ng_in = dot(s.ng, dir) < 0.0f ? s.ng : -s.ng;
 
@@ -339,15 +340,15 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
                 if (wol.z <= 0.0f) continue;
                 float3 f;
 #if defined(RCL_METHOD_PATH)
-                f = bsdf_eval(&m, rho, wi, wol, LOBE_ALL);
-                f *= mis_power((float)nl * pdf, bsdf_pdf(&m, wi, wol, LOBE_ALL));
+                f = bsdf_eval(&m, mtab, rho, wi, wol, LOBE_ALL);
+                f *= mis_power((float)nl * pdf, bsdf_pdf(&m, mtab, wi, wol, LOBE_ALL));
 #elif defined(RCL_METHOD_RUSHMEIER)
-                f = bsdf_eval(&m, rho, wi, wol, LOBE_ALL);   /* secondary rays never see emitters */
+                f = bsdf_eval(&m, mtab, rho, wi, wol, LOBE_ALL);   /* secondary rays never see emitters */
 #else
-                f = bsdf_eval(&m, rho, wi, wol, LOBE_DIFFUSE);
+                f = bsdf_eval(&m, mtab, rho, wi, wol, LOBE_DIFFUSE);
                 if (lobes & LOBE_GLOSSY)
-                    f += bsdf_eval(&m, rho, wi, wol, LOBE_GLOSSY) *
-                         mis_power((float)nl * pdf, bsdf_pdf(&m, wi, wol, LOBE_GLOSSY));
+                    f += bsdf_eval(&m, mtab, rho, wi, wol, LOBE_GLOSSY) *
+                         mis_power((float)nl * pdf, bsdf_pdf(&m, mtab, wi, wol, LOBE_GLOSSY));
 #endif
                 if (f.x <= 0.0f && f.y <= 0.0f && f.z <= 0.0f) continue;
                 float3 vis = transmittance(BVH_ARGS, SCENE_ARGS, s.p, s.ng, lp, ln, time, &res->rays);
@@ -401,7 +402,7 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
             int sampled;
             float u1 = rng_1d(rng);
             float2 u2 = rng_2d(rng);
-            float3 wgt = bsdf_sample(&m, rho, wi, u1, u2, LOBE_DIFFUSE | LOBE_GLOSSY, &wol, &pdf, &sampled, &eta);
+            float3 wgt = bsdf_sample(&m, mtab, rho, wi, u1, u2, LOBE_DIFFUSE | LOBE_GLOSSY, &wol, &pdf, &sampled, &eta);
             if (pdf > 0.0f && (wgt.x > 0.0f || wgt.y > 0.0f || wgt.z > 0.0f)) {
                 float3 d2 = to_world_frame(wol, fs, ft, s.ns);
                 float3 o2 = offset_ray(s.p, dot(d2, s.ng) > 0.0f ? s.ng : -s.ng);
@@ -430,7 +431,7 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
         int sampled;
         float u1 = rng_1d(rng);
         float2 u2 = rng_2d(rng);
-        float3 wgt = bsdf_sample(&m, rho, wi, u1, u2, cont, &wol, &pdf, &sampled, &eta);
+        float3 wgt = bsdf_sample(&m, mtab, rho, wi, u1, u2, cont, &wol, &pdf, &sampled, &eta);
         if (!(pdf > 0.0f) || !(wgt.x > 0.0f || wgt.y > 0.0f || wgt.z > 0.0f)) break;
         float3 nd = to_world_frame(wol, fs, ft, s.ns);
         /* geometric sidedness: reflection must stay on the incoming side (shading-normal leaks) */

@@ -41,18 +41,18 @@ kernel void probe_rng(const uint seed, const uint pixel, const uint sample, cons
 }
 
 /* eval and pdf: out[i] = (f cos rgb, pdf) */
-kernel void probe_bsdf_eval(global const Material* mat, const float4 rho, global const float4* wi,
+kernel void probe_bsdf_eval(global const Material* mat, global const float* tab, const float4 rho, global const float4* wi,
                             global const float4* wo, const int lobes, const int n, global float4* out)
 {
     int i = get_global_id(0);
     if (i >= n) return;
     Material m = *mat;
-    float3 v = bsdf_eval(&m, rho.xyz, wi[i].xyz, wo[i].xyz, lobes);
-    out[i] = (float4)(v, bsdf_pdf(&m, wi[i].xyz, wo[i].xyz, lobes));
+    float3 v = bsdf_eval(&m, tab, rho.xyz, wi[i].xyz, wo[i].xyz, lobes);
+    out[i] = (float4)(v, bsdf_pdf(&m, tab, wi[i].xyz, wo[i].xyz, lobes));
 }
 
 /* sample: u = (u1, u2.x, u2.y); out[2i] = (wo, pdf), out[2i+1] = (weight rgb, sampled lobe + 8 * (eta != 1)) */
-kernel void probe_bsdf_sample(global const Material* mat, const float4 rho, global const float4* wi,
+kernel void probe_bsdf_sample(global const Material* mat, global const float* tab, const float4 rho, global const float4* wi,
                               global const float4* u, const int lobes, const int n, global float4* out)
 {
     int i = get_global_id(0);
@@ -61,7 +61,7 @@ kernel void probe_bsdf_sample(global const Material* mat, const float4 rho, glob
     float3 wo = (float3)(0.0f);
     float pdf, eta;
     int sampled;
-    float3 w = bsdf_sample(&m, rho.xyz, wi[i].xyz, u[i].x, u[i].yz, lobes, &wo, &pdf, &sampled, &eta);
+    float3 w = bsdf_sample(&m, tab, rho.xyz, wi[i].xyz, u[i].x, u[i].yz, lobes, &wo, &pdf, &sampled, &eta);
     out[2 * i] = (float4)(wo, pdf);
     out[2 * i + 1] = (float4)(w, (float)sampled + (eta != 1.0f ? 8.0f : 0.0f));
 }

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pyopencl as cl
 
-from .buffers import MATERIAL, MAT_TYPES, fresnel_diffuse_reflectance
+from .buffers import MATERIAL, MAT_TYPES, ROUGH_TABLE, _rough_cached, fresnel_diffuse_reflectance
 
 LOBE_DIFFUSE, LOBE_GLOSSY, LOBE_DELTA, LOBE_ALL = 1, 2, 4, 7
 
@@ -65,17 +65,28 @@ def material(type, reflectance=0.5, specular=1.0, transmit=1.0, alpha=0.1, ggx=F
     m[0]["diffuse"] = [*rho, ssw]
     m[0]["specular"] = [*spec, alpha]
     m[0]["transmit"] = [*np.broadcast_to(np.asarray(transmit, np.float32), (3,)), e]
-    m[0]["eta"] = [*np.asarray(eta, np.float32), fresnel_diffuse_reflectance(1 / e)]
+    fdr = fresnel_diffuse_reflectance(1 / e)
+    if type == "roughplastic":
+        fdr = _rough_cached(e, alpha, ggx)[1]
+    m[0]["eta"] = [*np.asarray(eta, np.float32), fdr]
     m[0]["k"] = [*np.asarray(k, np.float32), 1.0 if nonlinear else 0.0]
     m[0]["info"] = [MAT_TYPES[type], int(twosided), int(ggx), -1]
     return m
+
+
+def _table(mat):
+    m = mat[0]
+    if m["info"][0] != MAT_TYPES["roughplastic"]:
+        return np.zeros(ROUGH_TABLE, np.float32)
+    return _rough_cached(float(m["transmit"][3]), float(m["specular"][3]), bool(m["info"][2]))[0]
 
 
 def bsdf_eval(ctx, mat, wi, wo, lobes=LOBE_ALL, rho=(0.5, 0.5, 0.5)):
     """(f cos (N,3), pdf (N,)) for local directions wi, wo (N,3)."""
     wi, wo = _f4(wi), _f4(wo)
     r = np.array([*rho, 0], np.float32)
-    out = _run(ctx, "probe_bsdf_eval", len(wi), (len(wi), 4), mat, r, wi, wo, np.int32(lobes), np.int32(len(wi)))
+    out = _run(ctx, "probe_bsdf_eval", len(wi), (len(wi), 4), mat, _table(mat).reshape(1, -1), r, wi, wo,
+               np.int32(lobes), np.int32(len(wi)))
     return out[:, :3], out[:, 3]
 
 
@@ -83,7 +94,8 @@ def bsdf_sample(ctx, mat, wi, u, lobes=LOBE_ALL, rho=(0.5, 0.5, 0.5)):
     """(wo (N,3), pdf (N,), weight (N,3), sampled lobe (N,), crossed eta != 1 (N,))."""
     wi, u = _f4(wi), _f4(u)
     r = np.array([*rho, 0], np.float32)
-    out = _run(ctx, "probe_bsdf_sample", len(wi), (len(wi), 2, 4), mat, r, wi, u, np.int32(lobes), np.int32(len(wi)))
+    out = _run(ctx, "probe_bsdf_sample", len(wi), (len(wi), 2, 4), mat, _table(mat).reshape(1, -1), r, wi, u,
+               np.int32(lobes), np.int32(len(wi)))
     code = out[:, 1, 3].astype(int)
     return out[:, 0, :3], out[:, 0, 3], out[:, 1, :3], code % 8, code >= 8
 

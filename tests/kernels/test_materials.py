@@ -46,7 +46,20 @@ CASES = {
     "roughconductor_beckmann": (dict(type="roughconductor", distribution="beckmann", alpha=0.2, sample_visible=False,
                                      eta={"type": "rgb", "value": list(GOLD_ETA)}, k={"type": "rgb", "value": list(GOLD_K)}),
                                 dict(type="roughconductor", ggx=False, alpha=0.2, eta=GOLD_ETA, k=GOLD_K), (0.5,) * 3),
+    # rough plastic: Mitsuba's tabulated rough-interface transmittance (we tabulate it by our own
+    # quadrature: agreement to the quadratures' accuracy, 0.2% GGX / 1% Beckmann at grazing);
+    # Beckmann pdfs differ by design (we sample D cos, Mitsuba visible normals)
+    "roughplastic_ggx": (dict(type="roughplastic", distribution="ggx", alpha=0.3, int_ior=1.5, ext_ior=1.0,
+                              diffuse_reflectance={"type": "rgb", "value": [0.3, 0.6, 0.2]}),
+                         dict(type="roughplastic", ggx=True, alpha=0.3, reflectance=(0.3, 0.6, 0.2), int_ior=1.5,
+                              ext_ior=1.0), (0.3, 0.6, 0.2)),
+    "roughplastic_beckmann": (dict(type="roughplastic", distribution="beckmann", alpha=0.1, int_ior=1.5, ext_ior=1.0,
+                                   diffuse_reflectance={"type": "rgb", "value": [0.3, 0.6, 0.2]}),
+                              dict(type="roughplastic", ggx=False, alpha=0.1, reflectance=(0.3, 0.6, 0.2), int_ior=1.5,
+                                   ext_ior=1.0), (0.3, 0.6, 0.2)),
 }
+RTOL = {"roughplastic_ggx": 2e-3, "roughplastic_beckmann": 1e-2}
+NO_PDF = ("plastic", "plastic_nonlinear", "roughplastic_beckmann")
 
 
 @pytest.mark.parametrize("case", list(CASES))
@@ -72,9 +85,10 @@ def test_eval_matches_mitsuba(ctx, rng, case):
         ref_v.append(np.array(bsdf.eval(bctx, si, mi.Vector3f(*b))))
         ref_p.append(float(bsdf.pdf(bctx, si, mi.Vector3f(*b))))
     ref_v, ref_p = np.array(ref_v), np.array(ref_p)
-    assert np.allclose(val, ref_v, rtol=2e-4, atol=1e-6), np.max(np.abs(val - ref_v) / (ref_v + 1e-6))
-    if not case.startswith("plastic"):   # Mitsuba's plastic pdf uses its specular weight per texture mean too
-        assert np.allclose(pdf, ref_p, rtol=2e-4, atol=1e-6)
+    rtol = RTOL.get(case, 2e-4)
+    assert np.allclose(val, ref_v, rtol=rtol, atol=1e-6), np.max(np.abs(val - ref_v) / (ref_v + 1e-6))
+    if case not in NO_PDF:   # smooth plastic: Mitsuba's pdf() covers the diffuse lobe only
+        assert np.allclose(pdf, ref_p, rtol=max(rtol, 2e-4), atol=1e-6)
 
 # }}}
 

@@ -1,5 +1,5 @@
 <?xml version="1.0" encoding="utf-8"?>
-<!-- A small Cornell-like box with glossy, mirror, glass and plastic materials for the render tests (radiosity-cl and Mitsuba 3 read this same file).
+<!-- A small Cornell-like box with glossy (GGX/Beckmann conductors, GGX rough plastic), mirror, glass and plastic materials for the render tests (radiosity-cl and Mitsuba 3 read this same file).
      Walls are rectangles ([-1,1]^2, normal +z, transformed); two cubes lifted 0.01 off the floor (a
      glass cube's bottom coplanar with the floor would make the result depend on tie-breaking); one light.
      Camera convention: Mitsuba's (+x of the world appears on the image's left here). -->
@@ -50,6 +50,11 @@
         <float name="ext_ior" value="1.0"/>
     </bsdf>
     <bsdf type="conductor" id="mirror"/>
+    <bsdf type="roughplastic" id="red_plastic">
+        <string name="distribution" value="ggx"/>
+        <float name="alpha" value="0.25"/>
+        <rgb name="diffuse_reflectance" value="0.63, 0.065, 0.05"/>
+    </bsdf>
     <bsdf type="diffuse" id="red"><rgb name="reflectance" value="0.63, 0.065, 0.05"/></bsdf>
     <bsdf type="diffuse" id="green"><rgb name="reflectance" value="0.14, 0.45, 0.091"/></bsdf>
     <bsdf type="diffuse" id="lightmat"><rgb name="reflectance" value="0.78, 0.78, 0.78"/></bsdf>
@@ -72,7 +77,7 @@
     <!-- x = 1 (image left), normal -x -->
     <shape type="rectangle" id="red_wall">
         <transform name="to_world"><rotate y="1" angle="-90"/><translate x="1"/></transform>
-        <ref id="red"/>
+        <ref id="red_plastic"/>
     </shape>
     <!-- x = -1 (image right), normal +x -->
     <shape type="rectangle" id="green_wall">
