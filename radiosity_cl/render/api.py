@@ -65,8 +65,7 @@ def _resolve_solution(ctx, scene, method, solution, elements, seed, phases):
     if solution is None:
         from ..radiosity import api as rapi
         t0 = time.perf_counter()
-        with ctx.launcher.host_phase("radiosity pass"):
-            solution = rapi.solve(ctx, scene, elements=elements, seed=seed)
+        solution = rapi.solve(ctx, scene, elements=elements, seed=seed)   # records its own phases
         phases["radiosity"] = time.perf_counter() - t0
     return solution
 
