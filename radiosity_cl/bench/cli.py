@@ -194,6 +194,10 @@ def run(args, engine=None, reference_fn=None, peer=None) -> int:
     if base is not None:
         th = Thresholds(k=args.k, time_floor=args.time_floor, time_abs=args.time_abs, error_floor=args.error_floor)
         findings = compare(base["rows"], doc["rows"], th)
+        lb, ln = (d.get("machine", {}).get("loadavg_start") for d in (base, doc))
+        if lb and ln:  # times from a busier machine are not comparable: say how busy each was
+            print(f"load average at the start: baseline {lb[0]:.2f}, this run {ln[0]:.2f} "
+                  f"({base.get('machine', {}).get('cpu_count')} vs {doc.get('machine', {}).get('cpu_count')} cores)")
         print(format_findings(findings, th))
         if any(f["regression"] for f in findings):
             return 1
