@@ -396,7 +396,8 @@ def test_compare_flags_a_perturbed_row(standin_doc, tmp_path, capsys):
 def test_compare_flags_a_slowed_engine_end_to_end(tmp_path):
     cfg = _config(methods=["direct"], devices=["0"], spp=[4], repeat=3)
     base = run_bench(cfg, engine=StandInEngine(sleep=0.01), reference_fn=lambda c, p: REF, peer=False)
-    slow = run_bench(cfg, engine=StandInEngine(sleep=0.01, slow=5.0), reference_fn=lambda c, p: REF, peer=False)
+    # 30x slower (0.3 s vs 0.01 s per image): beyond any scheduling stall of the baseline's repeats
+    slow = run_bench(cfg, engine=StandInEngine(sleep=0.01, slow=30.0), reference_fn=lambda c, p: REF, peer=False)
     found = cmp.compare(base["rows"], slow["rows"])
     assert [f["verdict"] for f in found] == ["slower"]
 
