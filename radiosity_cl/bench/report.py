@@ -37,6 +37,7 @@ def aggregate(rows) -> list[dict]:
         out.append(dict(
             kind=r0["kind"], scene=r0["scene"]["name"], device=r0["device"]["spec"], device_name=r0["device"]["name"],
             method=r0["method"], spp=r0["params"]["spp"], elements=r0["params"].get("elements"),
+            size=f"{r0['params']['width']}x{r0['params']['height']}",
             shadow_rays=r0["params"].get("shadow_rays"), n=len(group),
             time=t[0], time_std=t[1], relmse=e[0], relmse_std=e[1],
             mare=mean_std(r["error"]["mare"] for r in group)[0],
@@ -224,7 +225,8 @@ def summary_markdown(doc: dict, plots=(), plot_dir_rel: str = "") -> str:
             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     plot_names = {Path(p).name for p in plots}
     for (scene, spec, dev_name), ents in sections.items():
-        lines += [f"## {scene} on `{spec}` ({dev_name})", "", head]
+        sizes = sorted({a["size"] for a in ents + peers.get(scene, [])})
+        lines += [f"## {scene} on `{spec}` ({dev_name})", "", f"Image size {', '.join(sizes)}.", "", head]
         for a in ents + sorted(peers.get(scene, []), key=lambda a: a["spp"]):
             t = _fmt(a["time"], ".4f") + (f" ± {a['time_std']:.4f}" if a["n"] > 1 else "")
             e = _fmt(a["relmse"], ".4g") + (f" ± {a['relmse_std']:.2g}" if a["n"] > 1 and a["relmse"] is not None else "")
