@@ -448,6 +448,30 @@ def ply_header(path: Path, data_size: int, head: bytes):
     return fmt, {n: (elements[n][0], [p[1] for p in elements[n][1]]) for n in order}, header_len
 
 
+def check_ascii_ply_faces(path: Path, elements: dict, header_len: int):
+    """trimesh's ASCII reader takes a face line's first indices and ignores its list count
+    ('200 0 1 2' loads as a triangle): require each face line to hold exactly count indices.
+    Only for faces whose single property is the index list (what the subset documents)."""
+    if len(elements.get("face", (0, []))[1]) != 1:
+        return
+    with open(path, "rb") as fh:
+        header_lines = fh.read(header_len).count(b"\n")
+        lines = fh.read().decode("ascii", "replace").splitlines()
+    first = 0  # line of the first face: elements precede each other in header order
+    for name, (count, _) in elements.items():
+        if name == "face":
+            break
+        first += count
+    for i, raw in enumerate(lines[first:first + elements["face"][0]]):
+        tok = raw.split()
+        where = header_lines + first + i + 1
+        if not tok or not tok[0].isdigit():
+            raise SceneError(path, f"face {i}: expected a list count, got {raw.strip()[:40]!r}", line=where)
+        if int(tok[0]) != len(tok) - 1:
+            raise SceneError(path, f"face {i}: the list count says {tok[0]} indices but the line holds "
+                                   f"{len(tok) - 1}", line=where)
+
+
 def load_ply(path: Path) -> LocalMesh:
     import trimesh
     path = Path(path)
@@ -457,7 +481,9 @@ def load_ply(path: Path) -> LocalMesh:
             head = fh.read(MAX_PLY_HEADER)
     except OSError as exc:
         raise SceneError(path, f"cannot read mesh file: {exc.strerror or exc}") from None
-    fmt, elements, _ = ply_header(path, size, head)
+    fmt, elements, header_len = ply_header(path, size, head)
+    if fmt == "ascii":
+        check_ascii_ply_faces(path, elements, header_len)
     if "vertex" not in elements:
         raise SceneError(path, "PLY file has no 'vertex' element")
     nv, vprops = elements["vertex"]

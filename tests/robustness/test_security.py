@@ -130,9 +130,5 @@ def test_oversized_xml_refused_by_size_before_reading(tmp_path):
     _refused(big, "refusing more than")
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "engine bug: radiosity_cl/scene/meshes.py load_ply trusts trimesh's ASCII PLY reader, which reads the "
-    "face line '200 0 1 2' (list count 200, 3 indices) as a triangle; the count is not checked against "
-    "the tokens on the line; fix: parse ASCII face lines and require count == number of indices"))
 def test_ascii_ply_face_list_count_checked():
     _refused(HERE / "long_face_list.xml", "long_face_list.ply")
