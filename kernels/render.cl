@@ -207,7 +207,7 @@ inline float3 light_reflected(SCENE_PARAMS, float3 p, int tri, float time)
     float b2 = clamp((d00 * d21 - d01 * d20) / den, 0.0f, 1.0f);
     int4 t = tris[tri];
     float3 v = (1.0f - b1 - b2) * vtx_rad[t.x].xyz + b1 * vtx_rad[t.y].xyz + b2 * vtx_rad[t.z].xyz;
-    return fmax(v, 0.0f) * RCL_INV_PI;
+    return v * RCL_INV_PI;
 }
 
 /* Visibility of the segment x -> y: 1 (clear), 0 (blocked) or, with thin dielectrics in the
@@ -379,7 +379,7 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
 #if defined(RCL_METHOD_TWOPASS)
         /* {{{ indirect diffuse light from the radiosity mesh, at every diffuse vertex */
         if ((lobes & LOBE_DIFFUSE) && (flags & FLAG_VTX_RAD)) {
-            float3 c = T * rho * RCL_INV_PI * fmax(vertex_interp(SCENE_ARGS, &s), 0.0f);
+            float3 c = T * rho * RCL_INV_PI * vertex_interp(SCENE_ARGS, &s);
             L += c;
             if (depth == 0 || first_lobe == LOBE_DIFFUSE) res->aov_indirect += c; else res->aov_specular += c;
         }
@@ -413,7 +413,7 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
                     /* an emitter's emitted part is the shadow rays' job (counts nothing here);
                      * its reflected part B - E is indirect light like any other surface's */
                     if (dot(s2.ng, d2) < 0.0f) {
-                        float3 c = T * wgt * fmax(vertex_interp(SCENE_ARGS, &s2), 0.0f) * RCL_INV_PI;
+                        float3 c = T * wgt * vertex_interp(SCENE_ARGS, &s2) * RCL_INV_PI;
                         L += c;
                         if (depth == 0 || first_lobe == LOBE_DIFFUSE) res->aov_indirect += c; else res->aov_specular += c;
                     }
@@ -492,7 +492,9 @@ kernel void render_samples(BVH_PARAMS, SCENE_PARAMS, global const CameraData* ca
     res.element = -1.0f; res.depth = 0.0f;
     res.gather_p = res.gather_n = res.gather_w = (float4)(0.0f);
     trace_path(BVH_ARGS, SCENE_ARGS, org, dir, tmax, time, &rng, max_depth, shadow_rays, &res);
-    if (!isfinite(res.L.x) || !isfinite(res.L.y) || !isfinite(res.L.z)) res.L = (float3)(0.0f);
+    /* non-finite radiance is kept (the film shows it) and flagged in bit 31 of the ray count, so
+     * the host reports how many samples went wrong instead of hiding them */
+    uint bad = (!isfinite(res.L.x) || !isfinite(res.L.y) || !isfinite(res.L.z)) ? 0x80000000u : 0u;
     size_t base = (size_t)gid * NCH;
     out[base] = (float4)(res.L, 1.0f);
 #ifdef RCL_AOVS
@@ -509,7 +511,7 @@ kernel void render_samples(BVH_PARAMS, SCENE_PARAMS, global const CameraData* ca
     gather[3 * (size_t)gid + 1] = res.gather_n;
     gather[3 * (size_t)gid + 2] = res.gather_w;
 #endif
-    ray_count[gid] = (uint)res.rays;
+    ray_count[gid] = ((uint)res.rays & 0x7fffffffu) | bad;
 }
 
 /* Camera rays for given film positions (in [0,1]^2) and aperture samples: the host tests the

@@ -114,6 +114,12 @@ def render(ctx, scene, method="two-pass", spp=None, shadow_rays=None, width=None
         raise RadiosityError("--max-depth must be -1 (unbounded) or at least 1")
 
     solution = _resolve_solution(ctx, scene, method, solution, elements, seed, phases)
+    if solution is not None and vertex_key_for(method):
+        vals = getattr(solution, vertex_key_for(method))
+        if not np.all(np.isfinite(vals)):
+            from ..errors import SolutionError
+            raise SolutionError(f"the radiosity solution has non-finite (NaN/Inf) values in {vertex_key_for(method)} "
+                                f"({int(np.sum(~np.isfinite(vals)))} entries); re-run the radiosity pass")
     define, _, vertex_key = METHODS[method]
     geo = scene
     tri_element = None
@@ -160,6 +166,7 @@ def render(ctx, scene, method="two-pass", spp=None, shadow_rays=None, width=None
 
     npix = W * H
     chunk = max(1, min(spp, SAMPLES_PER_LAUNCH // max(npix, 1)))
+    _check_memory(ctx, W, H, npix * chunk, nch, method == "reichert")
     mf = cl.mem_flags
     camera = buffers.pack_camera(cam, W, H)
     b_cam = cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=camera)
@@ -171,6 +178,7 @@ def render(ctx, scene, method="two-pass", spp=None, shadow_rays=None, width=None
     b_accum = cl.Buffer(ctx.cl, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=accum)
     device_bytes = bvh.nbytes + sb.nbytes + n_items_max * (nch * 16 + 4) + accum.nbytes
     rays_total = 0
+    nonfinite = 0
     spp_done = 0
     partial = False
     q = ctx.queue
@@ -200,6 +208,10 @@ def render(ctx, scene, method="two-pass", spp=None, shadow_rays=None, width=None
                        np.int32(strata), np.int32(W), np.int32(H), np.int32(0), np.int32(npix),
                        np.int32(FILTERS[fname]), np.float32(fradius), np.float32(fstddev), b_samples, b_accum)
             q.finish()
+            bad = rc >> 31
+            if bad.any():
+                nonfinite += int(bad.sum())
+                rc &= np.uint32(0x7FFFFFFF)
             n_rays = int(rc.sum(dtype=np.int64))
             record.rays = n_rays           # the kernel counts its rays; the profile table shows Mrays/s
             rays_total += n_rays
@@ -219,12 +231,19 @@ def render(ctx, scene, method="two-pass", spp=None, shadow_rays=None, width=None
         if bar is not None:
             bar.close()
     phases["render"] = time.perf_counter() - t_render
+    if nonfinite:
+        log.warning("%d of %d samples had non-finite radiance (NaN/Inf); they are kept in the image "
+                    "(check emission magnitudes and the radiosity solution)", nonfinite, npix * spp_done)
     cl.enqueue_copy(q, accum, b_accum)
     q.finish()
     acc = accum.reshape(H, W, nch, 4)
     wsum = acc[:, :, 0, 3:4]
     inv = np.where(wsum > 0, 1.0 / np.maximum(wsum, 1e-30), 0.0)
     image = (acc[:, :, 0, :3] * inv).astype(np.float32)
+    bad_pixels = int(np.sum(~np.isfinite(image).all(-1)))
+    if bad_pixels and not nonfinite:   # finite samples whose filtered sum overflowed float32
+        log.warning("%d pixels are non-finite (NaN/Inf) after the film's filtered sum (float32 overflow: "
+                    "check emission magnitudes)", bad_pixels)
     out = {}
     for name in aovs:
         out[name] = (acc[:, :, 1 + AOV_NAMES.index(name), :3] * inv).astype(np.float32)
@@ -233,6 +252,24 @@ def render(ctx, scene, method="two-pass", spp=None, shadow_rays=None, width=None
                                   rays_total, time.perf_counter() - t_start, phases,
                                   solution.n_elements if solution is not None else None, int(device_bytes))
     return image, out
+
+
+def vertex_key_for(method):
+    return METHODS[method][2]
+
+
+def _check_memory(ctx, W, H, n_items, nch, reichert):
+    """Refuse a film that cannot fit the device (one clear error instead of a driver traceback)."""
+    dev = ctx.devices[0]
+    per_launch = n_items * nch * 16
+    film = W * H * nch * 16
+    total = per_launch + film + n_items * 4 + (n_items * 48 if reichert else 0)
+    limit_alloc, limit_total = int(dev.max_mem_alloc_size), int(dev.global_mem_size)
+    if max(per_launch, film) > limit_alloc or total > limit_total:
+        raise RadiosityError(
+            f"image {W}x{H} is too large for the device: the film needs {total / 2**30:.1f} GiB of device "
+            f"memory ({max(per_launch, film) / 2**30:.1f} GiB in one buffer) but {dev.name.strip()} allows "
+            f"{limit_alloc / 2**30:.1f} GiB per buffer and {limit_total / 2**30:.1f} GiB in all")
 
 
 def camera_rays(ctx, camera, film, aperture=None, width=None, height=None):

@@ -121,3 +121,33 @@ def test_profile_prints_table(capsys):
     assert main(["profile", SCENE, "--method", "direct", "--spp", "1", "--json", *SMALL]) == 0
     d = json.loads(capsys.readouterr().out)
     assert d["method"] == "direct" and d["kernels"]
+
+
+def test_film_too_large_for_the_device(tmp_path, capsys):
+    out = tmp_path / "big.exr"
+    assert main(["render", SCENE, "--method", "direct", "--width", "200000", "--height", "200000", "--spp", "1",
+                 "--quiet", "-o", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "200000x200000" in err[0] and "too large" in err[0]
+    assert not out.exists()
+
+
+def test_non_finite_solution_refused_and_overflow_reported(caplog):
+    import logging
+    import radiosity_cl
+    from radiosity_cl import Context
+    from radiosity_cl.errors import SolutionError
+    ctx = Context()
+    s = radiosity_cl.load_file(SCENE)
+    sol = ctx.solve(s, elements=40, seed=1)
+    sol.vertex_H_indirect[3] = np.nan
+    with pytest.raises(SolutionError, match="non-finite"):
+        api.render(ctx, s, method="two-pass", solution=sol, spp=1, width=8, height=8)
+    # overflowing radiance is kept in the image (not hidden) and reported
+    for sh in s.shapes:
+        if sh.is_emitter:
+            sh.emission[:] = 3e38
+    with caplog.at_level(logging.WARNING):
+        img, _ = api.render(ctx, s, method="direct", spp=2, width=8, height=8)
+    assert not np.all(np.isfinite(img))
+    assert "non-finite" in caplog.text
