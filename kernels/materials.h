@@ -205,6 +205,20 @@ inline float3 plastic_diffuse_eval(const Material* m, global const float* tab, f
     return diff * (wo.z * RCL_INV_PI) * (1.0f / (eta * eta)) * (1.0f - f_i) * (1.0f - f_o);
 }
 
+/* Albedo of the diffuse lobe seen from wi: int f_diffuse cos dw_o. What a diffuse vertex
+ * reflects of uniformly incident irradiance H is albedo * H / pi (two-pass ambient, Reichert).
+ * Plastics: rho_eff (1 - F_i) E_o / eta^2 with E_o = int (1 - F(mu)) 2 mu dmu (host: k.x). */
+inline float3 diffuse_albedo(const Material* m, global const float* tab, float3 rho, float3 wi)
+{
+    int type = m->info.x;
+    if (type == MAT_DIFFUSE) return rho;
+    if (type != MAT_PLASTIC && type != MAT_ROUGHPLASTIC) return (float3)(0.0f);
+    if (wi.z <= 0.0f) return (float3)(0.0f);
+    float eta = m->transmit.w;
+    float3 diff = rho / (1.0f - (m->k.w > 0.5f ? rho * m->eta.w : (float3)(m->eta.w)));
+    return diff * ((1.0f - plastic_spec_weight(m, tab, wi.z)) * m->k.x / (eta * eta));
+}
+
 /* f * cos(theta_o) for the non-delta lobes in *lobes*. wi.z > 0 expected for opaque types. */
 inline float3 bsdf_eval(const Material* m, global const float* tab, float3 rho, float3 wi, float3 wo, int lobes)
 {

@@ -4,7 +4,8 @@
  * the specular chain; they differ only in how indirect diffuse light enters (see the seed):
  *   RCL_METHOD_NORMALS   debug: shading normal (0.5 n + 0.5) of the first hit
  *   RCL_METHOD_DIRECT    emitted + shadow-ray direct light + specular/glossy chains
- *   RCL_METHOD_TWOPASS   direct + rho/pi * H_indirect interpolated from the radiosity mesh
+ *   RCL_METHOD_TWOPASS   direct + a/pi * H_indirect interpolated from the radiosity mesh (a: the
+ *                        diffuse lobe's albedo from wi, = rho for Lambertian; materials.h)
  *   RCL_METHOD_RUSHMEIER direct + one cos*BRDF secondary ray returning (B - E)/pi where it lands
  *   RCL_METHOD_REICHERT  direct; writes the first diffuse hit so the host can add rho/pi * gather
  *   RCL_METHOD_PATH      unbiased path tracer: NEE + BSDF sampling (power-heuristic MIS), RR
@@ -379,7 +380,7 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
 #if defined(RCL_METHOD_TWOPASS)
         /* {{{ indirect diffuse light from the radiosity mesh, at every diffuse vertex */
         if ((lobes & LOBE_DIFFUSE) && (flags & FLAG_VTX_RAD)) {
-            float3 c = T * rho * RCL_INV_PI * vertex_interp(SCENE_ARGS, &s);
+            float3 c = T * diffuse_albedo(&m, mtab, rho, wi) * RCL_INV_PI * vertex_interp(SCENE_ARGS, &s);
             L += c;
             if (depth == 0 || first_lobe == LOBE_DIFFUSE) res->aov_indirect += c; else res->aov_specular += c;
         }
@@ -387,7 +388,7 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
 #endif
 #if defined(RCL_METHOD_REICHERT)
         if ((lobes & LOBE_DIFFUSE) && !gathered) {
-            float3 wgt = T * rho * RCL_INV_PI;
+            float3 wgt = T * diffuse_albedo(&m, mtab, rho, wi) * RCL_INV_PI;
             res->gather_p = (float4)(s.p, 1.0f);
             res->gather_n = (float4)(dot(s.ns, ng_in) >= 0.0f ? s.ns : -s.ns, 0.0f);
             res->gather_w = (float4)(wgt, (depth == 0 || first_lobe == LOBE_DIFFUSE) ? 0.0f : 1.0f);

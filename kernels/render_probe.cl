@@ -74,3 +74,12 @@ kernel void probe_film_offsets(const uint seed, const int spp, const int strata,
     if (i >= n_pixels * spp) return;
     out[i] = film_offset(seed, (uint)(i / spp), (uint)(i % spp), strata);
 }
+
+kernel void probe_diffuse_albedo(global const Material* mat, global const float* tab, const float4 rho,
+                                 global const float4* wi, const int n, global float4* out)
+{
+    int i = get_global_id(0);
+    if (i >= n) return;
+    Material m = *mat;
+    out[i] = (float4)(diffuse_albedo(&m, tab, rho.xyz, wi[i].xyz), 0.0f);
+}

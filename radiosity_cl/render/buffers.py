@@ -169,6 +169,21 @@ def _rough_cached(eta, alpha, ggx):
     return _ROUGH_CACHE[key]
 
 
+def plastic_exit_albedo(type, eta, alpha=0.1, ggx=False) -> float:
+    """E_o = int w(mu) 2 mu dmu of a plastic's interface weight w: 1 - F (smooth) or the tabulated
+    rough transmittance (interpolated as the kernel does)."""
+    mu = (np.arange(4096) + 0.5) / 4096
+    if type == "plastic":
+        w = 1 - _fresnel_np(mu, eta)
+    else:
+        tab = _rough_cached(eta, alpha, ggx)[0].astype(np.float64)
+        x = mu * (ROUGH_TABLE - 1)
+        i = np.minimum(x.astype(int), ROUGH_TABLE - 2)
+        f = x - i
+        w = (1 - f) * tab[i] + f * tab[i + 1]
+    return float(np.mean(w * 2 * mu))
+
+
 def pack_materials(scene) -> np.ndarray:
     out = np.zeros(max(1, len(scene.bsdfs)), MATERIAL)
     for i, b in enumerate(scene.bsdfs):
@@ -189,7 +204,10 @@ def pack_materials(scene) -> np.ndarray:
         if b.type == "roughplastic":      # Mitsuba's internal reflectance of the rough interface
             fdr = _rough_cached(eta, max(float(b.alpha), 1e-4), b.distribution == "ggx")[1]
         out[i]["eta"] = [*np.asarray(b.eta, np.float32), fdr]
-        out[i]["k"] = [*np.asarray(b.k, np.float32), 1.0 if b.nonlinear else 0.0]
+        k = np.asarray(b.k, np.float32).copy()
+        if b.type in ("plastic", "roughplastic"):   # k is free: E_o of diffuse_albedo (materials.h)
+            k[0] = plastic_exit_albedo(b.type, eta, max(float(b.alpha), 1e-4), b.distribution == "ggx")
+        out[i]["k"] = [*k, 1.0 if b.nonlinear else 0.0]
         out[i]["info"] = [MAT_TYPES[b.type], int(bool(b.twosided)), 1 if b.distribution == "ggx" else 0,
                           int(b.texture)]
     return out

@@ -8,7 +8,8 @@ from __future__ import annotations
 import numpy as np
 import pyopencl as cl
 
-from .buffers import MATERIAL, MAT_TYPES, ROUGH_TABLE, _rough_cached, fresnel_diffuse_reflectance
+from .buffers import (MATERIAL, MAT_TYPES, ROUGH_TABLE, _rough_cached, fresnel_diffuse_reflectance,
+                      plastic_exit_albedo)
 
 LOBE_DIFFUSE, LOBE_GLOSSY, LOBE_DELTA, LOBE_ALL = 1, 2, 4, 7
 
@@ -69,7 +70,10 @@ def material(type, reflectance=0.5, specular=1.0, transmit=1.0, alpha=0.1, ggx=F
     if type == "roughplastic":
         fdr = _rough_cached(e, alpha, ggx)[1]
     m[0]["eta"] = [*np.asarray(eta, np.float32), fdr]
-    m[0]["k"] = [*np.asarray(k, np.float32), 1.0 if nonlinear else 0.0]
+    kk = np.asarray(k, np.float32).copy()
+    if type in ("plastic", "roughplastic"):
+        kk[0] = plastic_exit_albedo(type, e, alpha, ggx)
+    m[0]["k"] = [*kk, 1.0 if nonlinear else 0.0]
     m[0]["info"] = [MAT_TYPES[type], int(twosided), int(ggx), -1]
     return m
 
@@ -105,3 +109,12 @@ def film_offsets(ctx, seed, spp, strata, n_pixels):
     out = _run(ctx, "probe_film_offsets", n_pixels * spp, (n_pixels * spp, 2), np.uint32(seed), np.int32(spp),
                np.int32(strata), np.int32(n_pixels))
     return out.reshape(n_pixels, spp, 2)
+
+
+def diffuse_albedo(ctx, mat, wi, rho=(0.5, 0.5, 0.5)):
+    """(N,3) albedo of the diffuse lobe seen from wi (materials.h diffuse_albedo)."""
+    wi = _f4(wi)
+    r = np.array([*rho, 0], np.float32)
+    out = _run(ctx, "probe_diffuse_albedo", len(wi), (len(wi), 4), mat, _table(mat).reshape(1, -1), r, wi,
+               np.int32(len(wi)))
+    return out[:, :3]

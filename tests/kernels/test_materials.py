@@ -222,3 +222,24 @@ def test_sampling_matches_pdf(ctx, rng, case, theta):
     assert stats.chisquare(obs_k[m], exp_k[m]).pvalue > 1e-4
 
 # }}}
+
+
+@pytest.mark.parametrize("case", ["diffuse", "plastic", "plastic_nonlinear", "roughplastic_ggx", "roughplastic_beckmann"])
+@pytest.mark.parametrize("theta", [10.0, 50.0, 80.0])
+def test_diffuse_albedo_is_the_integral_of_the_diffuse_lobe(ctx, case, theta):
+    """diffuse_albedo(wi) (what two-pass multiplies H / pi by) equals int f_diffuse cos dw_o,
+    integrated here by a midpoint rule over (cos theta, phi) of bsdf_eval's diffuse lobe."""
+    _, ours, rho = CASES[case]
+    mat = probe.material(**ours)
+    t = np.radians(theta)
+    wi = np.array([[np.sin(t), 0.0, np.cos(t)]])
+    a = probe.diffuse_albedo(ctx, mat, wi, rho)[0]
+    nc, nphi = 256, 8          # the diffuse lobe does not depend on phi
+    c = (np.arange(nc) + 0.5) / nc
+    ph = (np.arange(nphi) + 0.5) / nphi * 2 * np.pi
+    C, P = np.meshgrid(c, ph, indexing="ij")
+    S = np.sqrt(1 - C ** 2)
+    dirs = np.stack([S * np.cos(P), S * np.sin(P), C], -1).reshape(-1, 3)
+    val, _ = probe.bsdf_eval(ctx, mat, np.tile(wi, (len(dirs), 1)), dirs, LOBE_DIFFUSE, rho)
+    integral = val.sum(0) * (1.0 / nc) * (2 * np.pi / nphi)
+    assert np.allclose(a, integral, rtol=2e-3), (a, integral)
