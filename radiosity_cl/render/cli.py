@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 from ..errors import RadiosityError
-from .api import DEFAULT_SHADOW_RAYS, DEFAULT_SPP, METHODS
+from .api import DEFAULT_SPP, METHODS
 from .buffers import AOV_NAMES
 
 
