@@ -78,8 +78,9 @@ def render(ctx, scene, method="two-pass", spp=None, shadow_rays=None, width=None
     *solution*: a radiosity :class:`~radiosity_cl.radiosity.solution.Solution` (solved here with
     *elements* if a method needs one and none is given). *max_depth*: Mitsuba's semantics
     (longest path, -1 = unbounded; 1 = only emitters seen directly). *aovs*: names from
-    ``AOV_NAMES`` (``element``: radiosity element id of the first hit, or its triangle id without
-    a solution; ``depth``: distance to it; all filtered like the image). *rfilter*: ``(name, radius, stddev)`` overriding the scene's film filter.
+    ``AOV_NAMES`` (``element``: radiosity element id of the first hit of each pixel's first sample,
+    or its triangle id without a solution, -1 for a miss, not filtered; ``depth``: distance to the
+    first hit; the others filtered like the image). *rfilter*: ``(name, radius, stddev)`` overriding the scene's film filter.
     With *info*, ``aovs["_info"]`` holds a :class:`RenderInfo`. Ctrl-C after at least one
     sample pass returns the image of the finished passes (``info.partial`` = True).
     """
@@ -179,6 +180,7 @@ def render(ctx, scene, method="two-pass", spp=None, shadow_rays=None, width=None
     device_bytes = bvh.nbytes + sb.nbytes + n_items_max * (nch * 16 + 4) + accum.nbytes
     rays_total = 0
     nonfinite = 0
+    element_ids = None
     spp_done = 0
     partial = False
     q = ctx.queue
@@ -204,6 +206,10 @@ def render(ctx, scene, method="two-pass", spp=None, shadow_rays=None, width=None
             cl.enqueue_copy(q, rc, b_rays, wait_for=[ev])
             if method == "reichert":
                 _reichert_pass(ctx, solution, b_samples, b_gather, n_items, nch, seed + 7919 * (s0 + 1), q)
+            if s0 == 0 and "element" in aovs:   # ids are not averaged: the first sample's element per pixel
+                first = np.empty((n_items, nch, 4), np.float32)
+                cl.enqueue_copy(q, first, b_samples)
+                element_ids = first.reshape(npix, c, nch, 4)[:, 0, 1 + AOV_NAMES.index("element"), :3].copy()
             ctx.launch("film gather", k_film, (npix,), None, np.uint32(seed), np.uint32(s0), np.int32(c),
                        np.int32(strata), np.int32(W), np.int32(H), np.int32(0), np.int32(npix),
                        np.int32(FILTERS[fname]), np.float32(fradius), np.float32(fstddev), b_samples, b_accum)
@@ -246,7 +252,10 @@ def render(ctx, scene, method="two-pass", spp=None, shadow_rays=None, width=None
                     "check emission magnitudes)", bad_pixels)
     out = {}
     for name in aovs:
-        out[name] = (acc[:, :, 1 + AOV_NAMES.index(name), :3] * inv).astype(np.float32)
+        if name == "element":
+            out[name] = element_ids.reshape(H, W, 3).astype(np.float32)
+        else:
+            out[name] = (acc[:, :, 1 + AOV_NAMES.index(name), :3] * inv).astype(np.float32)
     if info:
         out["_info"] = RenderInfo(method, W, H, spp, spp_done, shadow_rays, max_depth, int(seed), partial,
                                   rays_total, time.perf_counter() - t_start, phases,

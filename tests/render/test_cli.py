@@ -29,6 +29,8 @@ def test_render_exr_with_aovs_and_stats(tmp_path):
     rgb, layers, header = read_exr(out)
     assert rgb.shape == (12, 16, 3) and rgb.dtype == np.float32
     assert set(layers) >= {"direct", "albedo", "normal", "element", "depth"}
+    el = layers["element"][..., 0]               # ids, not filtered averages
+    assert np.array_equal(el, np.round(el)) and el.max() > el.min() >= -1
     assert header["radiosity_cl.partial"] == "0"
     # the CLI writes exactly what the API renders
     import radiosity_cl
