@@ -12,7 +12,13 @@
  * two integer divisions per ray; the fixed work-group size matters because PoCL compiles a
  * work-group function per local size (letting it pick one per launch size recompiles, ~0.5 s).
  *
- * Output codes: j >= 0 front hit on element j; -1 escaped; -(j + 2) back-face hit on element j.
+ * Ray origins: stratified points strictly inside the element, moved off it along its normal only
+ * (ff_spawn; not offset_ray, whose per-coordinate ulp steps slide origins sideways on rotated
+ * surfaces, see issue 7).
+ *
+ * Output codes: j >= 0 hit on element j (a back-face hit on a two-sided surface is a hit on its
+ * back element, ff_tri_element_back); -1 escaped; -(j + 2) back-face hit on the one-sided element j
+ * (absorbed). Back elements (ff_enormal[e].w < 0) shoot from the flipped normal.
  *
  * Element kinds: quad (corners.w >= 0 in the kernel's copy of the corners, which the host sets to
  * -1 for every non-quad element; parallelogram c0 + s (c1 - c0) + t (c3 - c0)), triangle
@@ -29,6 +35,22 @@
 #define FF_ARGS ff_verts, ff_corners, ff_enormal, ff_elem_tri_start, ff_elem_tris, ff_tri_cdf, ff_tris, ff_tri_normal
 
 inline float ff_u01(uint x) { return (float)(x >> 8) * (1.0f / 16777216.0f); }
+/* in (0, 1): the cell centre of a 2^-24 grid, so a stratified sample never lies on the element's edge */
+inline float ff_u01_open(uint x) { return ((float)(x >> 8) + 0.5f) * (1.0f / 16777216.0f); }
+
+/* Spawn point of a form-factor ray: p moved off its surface ALONG THE NORMAL n ONLY.
+ * offset_ray (Waechter-Binder, intersect.h) steps each coordinate by ulps of that coordinate, so
+ * on a rotated surface it also slides the origin along the surface by up to ~1.5e-5 |p|, which
+ * pushes origins of thin elements off their element (under a neighbour). Here the step is
+ * d = max(2^-16, 256 ulp(max_i |p_i|)) along n: at least the Waechter-Binder magnitude (so
+ * self-hits stay impossible: d exceeds the rounding of p and of the plane test by >100x) and
+ * exactly perpendicular to the element up to the rounding of p + d n (an ulp of p). */
+inline float3 ff_spawn(float3 p, float3 n)
+{
+    const float m = fmax(fmax(fabs(p.x), fabs(p.y)), fabs(p.z));
+    const float d = fmax(1.0f / 65536.0f, m * (256.0f / 8388608.0f));
+    return p + d * n;
+}
 
 /* (cos 2 pi u, sin 2 pi u) for u in [0, 1) without libm: quadrant reduction, degree-9/10 Taylor
  * polynomials on [-pi/4, pi/4] (abs. error ~1.4e-7), then a rotation by (q + 1/2) pi/2. PoCL's
@@ -57,7 +79,7 @@ inline void ff_make_ray(FF_PARAMS, int e, int r, int K, int strata, uint seed,
     philox4x32_key_t key = {{seed, (uint)e}};
     philox4x32_ctr_t ctr = {{(uint)r, 0x46464652u, 0u, 0u}};
     philox4x32_ctr_t x = philox4x32(ctr, key);
-    float u0 = ff_u01(x.v[0]), u1 = ff_u01(x.v[1]), u2 = ff_u01(x.v[2]), u3 = ff_u01(x.v[3]);
+    float u0 = ff_u01_open(x.v[0]), u1 = ff_u01_open(x.v[1]), u2 = ff_u01(x.v[2]), u3 = ff_u01(x.v[3]);
     float sx, sy;
     if (r < strata * strata) {
         /* r / strata without an integer division: r + 0.5 is >= 0.5 away from a multiple of
@@ -99,6 +121,7 @@ inline void ff_make_ray(FF_PARAMS, int e, int r, int K, int strata, uint seed,
         const float su = sqrt(sx);
         p = a * (1.0f - su) + b * (su * (1.0f - sy)) + cc * (su * sy);
         n = ff_tri_normal[tri].xyz;
+        if (ff_enormal[e].w < 0.0f) n = -n;       /* the back element of a two-sided surface */
     }
     /* cosine-distributed direction about n (Duff et al. 2017 orthonormal basis) */
     const float sgn = n.z >= 0.0f ? 1.0f : -1.0f;
@@ -110,12 +133,13 @@ inline void ff_make_ray(FF_PARAMS, int e, int r, int K, int strata, uint seed,
     const float2 cs = ff_cos_sin_2pi(u3);
     const float cz = sqrt(fmax(0.0f, 1.0f - u2));
     *dir = normalize(tx * (rr * cs.x) + ty * (rr * cs.y) + n * cz);
-    *org = offset_ray(p, n);
+    *org = ff_spawn(p, n);
 }
 
 /* Trace the rays of elements [first_element, first_element + n_elements); target[le * K + r]
  * gets the hit code of ray r of element first_element + le. */
 kernel void formfactor_trace(BVH_PARAMS, FF_PARAMS, global const int* ff_tri_element,
+                             global const int* ff_tri_element_back,
                              const int first_element, const int rays_per_element, const int strata,
                              const uint seed, const int n_elements, global int* target)
 {
@@ -132,7 +156,12 @@ kernel void formfactor_trace(BVH_PARAMS, FF_PARAMS, global const int* ff_tri_ele
     if (bvh_intersect(BVH_ARGS, org, dir, INFINITY, 0.0f, &hit) && hit.prim >= 0) {
         const int j = ff_tri_element[hit.prim];
         const float3 nj = ff_tri_normal[hit.prim].xyz;
-        code = dot(dir, nj) < 0.0f ? j : -(j + 2);
+        if (dot(dir, nj) < 0.0f) {
+            code = j;
+        } else {
+            const int jb = ff_tri_element_back[hit.prim];  /* two-sided: the back face is its own element */
+            code = jb >= 0 ? jb : -(j + 2);
+        }
     }
     target[gid] = code;
 }

@@ -22,6 +22,17 @@ How a shape is cut
   factor) then treat the cluster as that rectangle. The form-factor kernel samples the cluster's
   real triangles, never the proxy.
 
+Two-sided surfaces (a ``twosided`` BSDF): ONE ELEMENT PER SIDE. The front elements are made as
+above; then every element of a two-sided surface gets a BACK element, appended after all front
+elements (indices ``n_front .. n_elements-1``): the same triangles, area and centroid, the
+flipped normal, the corners in reverse order (counter-clockwise seen from the back), emission 0
+(emission is one-sided). Each side has its own radiosity, so a thin two-sided wall does not
+carry one room's light into the other. ``tri_element`` keeps naming the FRONT element of each
+triangle; ``tri_element_back`` names its back element (-1 on one-sided surfaces): a ray that
+hits a triangle's back face lands on ``tri_element_back`` where that is >= 0.
+``back_element[e]`` / ``front_element[e]`` link the two sides (-1 where there is none).
+One-sided surfaces are exactly as before.
+
 Element target: ``elements=N`` asks for about N elements in total (target element area
 ``A_total / N``); ``element_size=L`` asks for elements of about ``L x L`` (area ``L^2``). Without
 either, :data:`DEFAULT_ELEMENTS`.
@@ -60,6 +71,29 @@ class ElementMesh:
     elem_tri_start: np.ndarray   # int32 (N+1,): elem_tris[start[e]:start[e+1]] are element e's triangles
     elem_tris: np.ndarray        # int32 (T',): refined triangles grouped by element
     target_area: float = 0.0     # the target element area used
+    # two-sided surfaces (see the module docstring); None on meshes made before they existed means "no back elements"
+    tri_element_back: np.ndarray | None = None   # int32 (T',): back element of each triangle, -1 where one-sided
+    back_element: np.ndarray | None = None       # int32 (N,): e's back element (front elements of two-sided
+    #                                              surfaces), else -1
+    front_element: np.ndarray | None = None      # int32 (N,): e's front element (back elements), else -1
+
+    def __post_init__(self):
+        N, T = len(self.area), len(self.tri_element)
+        if self.tri_element_back is None:
+            self.tri_element_back = np.full(T, -1, np.int32)
+        if self.back_element is None:
+            self.back_element = np.full(N, -1, np.int32)
+        if self.front_element is None:
+            self.front_element = np.full(N, -1, np.int32)
+
+    @property
+    def n_back(self) -> int:
+        """Number of back elements (they are the last ``n_back`` elements)."""
+        return int((self.front_element >= 0).sum())
+
+    @property
+    def is_back(self) -> np.ndarray:
+        return self.front_element >= 0
 
     @property
     def n_elements(self) -> int:
@@ -69,7 +103,7 @@ class ElementMesh:
         """Host bytes of the per-element and refined-geometry arrays."""
         arrays = [self.tri_element, self.area, self.normal, self.centroid, self.shape, self.bsdf, self.rho,
                   self.emission, self.corners, self.kind, self.elem_tri_start, self.elem_tris,
-                  self.scene.vertices, self.scene.triangles, self.scene.tri_shape]
+                  self.tri_element_back, self.back_element, self.front_element, self.scene.vertices, self.scene.triangles, self.scene.tri_shape]
         return int(sum(a.nbytes for a in arrays))
 
     def tri_normals(self) -> np.ndarray:
@@ -219,6 +253,26 @@ def _target_area(scene, elements, element_size):
     if total <= 0:
         raise RadiosityError("the scene has no surface area to mesh")
     return total / float(n)
+
+
+#: host bytes per element while building (float64 and int64 temporaries of the grids, keys, sorts)
+#: and kept (the mesh's arrays and the refined geometry): a bound used to refuse requests up front
+BUILD_BYTES_PER_ELEMENT = 1024
+
+
+def estimate_element_count(scene: Scene, elements: int | None = None, element_size: float | None = None) -> int:
+    """About how many elements :func:`build_elements` makes for this target (before building):
+    total area / target area, plus the back sides of two-sided surfaces, at least one per
+    source triangle. Used to refuse requests beyond memory before allocating anything."""
+    a_target = _target_area(scene, elements, element_size)
+    ta = scene.tri_areas().astype(np.float64)
+    if len(ta) == 0:
+        return 0
+    twosided = np.array([bool(b.twosided) for b in scene.bsdfs], bool) if scene.bsdfs else np.zeros(1, bool)
+    bsdf_of_shape = np.array([s.bsdf for s in scene.shapes], np.int64)
+    sides = np.where(twosided[bsdf_of_shape[scene.tri_shape]], 2.0, 1.0) if len(scene.shapes) else 1.0
+    n = float((ta / a_target * sides).sum())
+    return int(min(max(n, float(len(ta))), 2.0 ** 62))
 
 
 def build_elements(scene: Scene, elements: int | None = None, element_size: float | None = None) -> ElementMesh:
@@ -442,8 +496,48 @@ def build_elements(scene: Scene, elements: int | None = None, element_size: floa
     elem_tri_start = np.r_[0, np.cumsum(counts)].astype(np.int32)
     elem_tris = np.concatenate(lists).astype(np.int32)
 
-    return ElementMesh(scene=refined, source_scene=scene, tri_element=tri_element,
+    mesh = ElementMesh(scene=refined, source_scene=scene, tri_element=tri_element,
                        area=area.astype(np.float32), normal=normal.astype(np.float32),
                        centroid=centroid.astype(np.float32), shape=shape, bsdf=bsdf, rho=rho,
                        emission=emission, corners=corners, kind=kind, elem_tri_start=elem_tri_start, elem_tris=elem_tris,
                        target_area=a_target)
+    return _add_back_elements(mesh)
+
+
+def _add_back_elements(mesh: ElementMesh) -> ElementMesh:
+    """Append one back element per element of a two-sided surface (see the module docstring)."""
+    bsdfs = mesh.scene.bsdfs
+    twosided = np.array([bool(b.twosided) for b in bsdfs], bool) if bsdfs else np.zeros(1, bool)
+    fronts = np.flatnonzero(twosided[mesh.bsdf]).astype(np.int32)
+    N = mesh.n_elements
+    if len(fronts) == 0:
+        return mesh
+    M = len(fronts)
+    backs = (N + np.arange(M)).astype(np.int32)
+    corners_b = mesh.corners[fronts].copy()
+    quadlike = corners_b[:, 3] >= 0
+    # reverse the winding: (c0, c1, c2, c3) -> (c0, c3, c2, c1); triangles (c0, c1, c2) -> (c0, c2, c1)
+    corners_b[quadlike] = corners_b[quadlike][:, [0, 3, 2, 1]]
+    tri = ~quadlike
+    corners_b[tri, 1], corners_b[tri, 2] = mesh.corners[fronts][tri, 2], mesh.corners[fronts][tri, 1]
+    starts, tris = mesh.elem_tri_start, mesh.elem_tris
+    cnt = np.diff(starts)
+    back_lists = np.concatenate([tris[starts[f]:starts[f + 1]] for f in fronts]) if M else np.zeros(0, np.int32)
+    elem_tri_start = np.r_[starts, starts[-1] + np.cumsum(cnt[fronts])].astype(np.int32)
+    elem_tris = np.r_[tris, back_lists].astype(np.int32)
+    back_element = np.full(N + M, -1, np.int32)
+    back_element[fronts] = backs
+    front_element = np.full(N + M, -1, np.int32)
+    front_element[backs] = fronts
+    tri_element_back = back_element[mesh.tri_element].astype(np.int32)
+
+    def cat(a, b):
+        return np.concatenate([a, b]).astype(a.dtype)
+    return dataclasses.replace(
+        mesh, area=cat(mesh.area, mesh.area[fronts]), normal=cat(mesh.normal, -mesh.normal[fronts]),
+        centroid=cat(mesh.centroid, mesh.centroid[fronts]), shape=cat(mesh.shape, mesh.shape[fronts]),
+        bsdf=cat(mesh.bsdf, mesh.bsdf[fronts]), rho=cat(mesh.rho, mesh.rho[fronts]),
+        emission=cat(mesh.emission, np.zeros((M, 3), mesh.emission.dtype)),
+        corners=cat(mesh.corners, corners_b), kind=cat(mesh.kind, mesh.kind[fronts]),
+        elem_tri_start=elem_tri_start, elem_tris=elem_tris, tri_element_back=tri_element_back,
+        back_element=back_element, front_element=front_element)

@@ -24,9 +24,10 @@ import time
 import numpy as np
 
 from ..errors import RadiosityError
-from ..geometry.elements import build_elements
+from ..geometry.elements import build_elements, estimate_element_count
 from . import solvers
 from .formfactors import DeviceMesh, compute_form_factors
+from .memory import check_request_fits
 from .solution import Solution
 
 DEFAULT_TARGET_ERROR = 0.05
@@ -54,10 +55,26 @@ def _row_moments(F, X, K):
 
 
 def relative_errors(F, X, K, area):
-    """Per-element relative standard error of the K-ray estimate of sum_j F_ij X_j (X scalar per element),
-    and its area-weighted RMS over the elements where the estimate is > 0."""
-    m1, m2 = _row_moments(F, X, K)
-    var = np.maximum(m2 - m1 * m1, 0.0) / K
+    """Per-element relative standard error of the estimate of sum_j F_ij X_j (X scalar per element),
+    and its area-weighted RMS over the elements where the estimate is > 0.
+
+    Row i's K rays each contribute ``w_ij X_j`` when they hit j (probability p_ij), so their part
+    has variance ``(sum_j w_ij^2 X_j^2 p_ij - (sum_j w_ij X_j p_ij)^2) / K``; entries combined by
+    reciprocity (``F.estimator``, see ``formfactors``) add the independent variance of the other
+    row's counts, ``sum_j other_var_ij X_j^2``. Without ``F.estimator``, w = 1 and p = F."""
+    rows = np.repeat(np.arange(F.n), np.diff(F.row_ptr))
+    x = np.asarray(X, np.float64)[F.cols]
+    f = F.vals.astype(np.float64)
+    m1 = np.bincount(rows, f * x, F.n)
+    est = getattr(F, "estimator", None)
+    if est is None:
+        w, p, ov = np.ones_like(f), f, np.zeros_like(f)
+    else:
+        w, p, ov = (est.direct_weight.astype(np.float64), est.hit_prob.astype(np.float64),
+                    np.asarray(est.other_var, np.float64))
+    e1 = np.bincount(rows, w * x * p, F.n)
+    e2 = np.bincount(rows, w * w * x * x * p, F.n)
+    var = np.maximum(e2 - e1 * e1, 0.0) / K + np.bincount(rows, ov * x * x, F.n)
     ok = m1 > 0
     rel = np.full(F.n, np.nan)
     rel[ok] = np.sqrt(var[ok]) / m1[ok]
@@ -103,10 +120,20 @@ def solve(ctx, scene, elements=None, element_size=None, rays_per_element=None, s
     t_all = time.perf_counter()
     timings = {}
     launcher = ctx.launcher
+    if elements is not None:
+        what = f"--elements {elements}"
+    elif element_size is not None:
+        what = f"--element-size {element_size}"
+    else:
+        what = "the radiosity pass"
+    K_check = MIN_RAYS if rays_per_element is None else max(int(rays_per_element), 1)
+    if mesh is None:
+        check_request_fits(ctx, what, estimate_element_count(scene, elements, element_size), K_check)
     t0 = time.perf_counter()
     with launcher.host_phase("radiosity: meshing"):
         if mesh is None:
             mesh = build_elements(scene, elements=elements, element_size=element_size)
+    check_request_fits(ctx, what, mesh.n_elements, K_check)
     timings["meshing"] = time.perf_counter() - t0
     N = mesh.n_elements
     t0 = time.perf_counter()
@@ -121,10 +148,12 @@ def solve(ctx, scene, elements=None, element_size=None, rays_per_element=None, s
         timings["pilot"] = time.perf_counter() - t0
     else:
         K = int(rays_per_element)
-    ff = compute_form_factors(ctx, mesh, K, seed=seed, device_mesh=dm)
+    check_request_fits(ctx, what, N, K)
+    ff = compute_form_factors(ctx, mesh, K, seed=seed, device_mesh=dm, memory_check=what)
     timings["form_factor_trace"] = ff.seconds_trace
     timings["form_factor_assembly"] = ff.seconds_assemble
     E = mesh.emission
+    check_request_fits(ctx, what, N, K, nnz=ff.F.nnz)
     t0 = time.perf_counter()
     dmat = solvers.DeviceMatrix(ctx, ff.F)
     if solver == "jacobi":
@@ -159,7 +188,8 @@ def solve(ctx, scene, elements=None, element_size=None, rays_per_element=None, s
                      converged=bool(info["converged"]), shoot_fraction=shoot_fraction)
     sol = Solution.from_arrays(mesh, E, B, H_direct, H_indirect, stats, form_factors=ff)
     solution_bytes = sum(a.nbytes for a in (sol.E, sol.B, sol.H_direct, sol.H_indirect,
-                                             sol.vertex_H_indirect, sol.vertex_B_reflected))
+                                             sol.vertex_H_indirect, sol.vertex_B_reflected)) + \
+        (sum(a.nbytes for a in (sol.vertex_H_indirect_back, sol.vertex_B_reflected_back)) if mesh.n_back else 0)
     total = ff.F.nbytes() + ff.counts.nbytes + mesh.nbytes() + solution_bytes
     stats["memory"] = dict(bytes_per_element=total / max(N, 1), total_bytes=int(total),
                            form_factor_bytes=int(ff.F.nbytes()), mesh_bytes=int(mesh.nbytes()),

@@ -7,9 +7,21 @@ so the result is bit-identical for a given seed and device, and every row sums t
 minus its escaped and absorbed rays.
 
 Back-face hits: the back of a one-sided surface (or of an emitter, whose emission is one-sided)
-absorbs the ray (counted in ``absorbed``, not in F); the back of a non-emitting surface with a
-``twosided`` BSDF counts as a hit on that element (elements are one-sided, so such an element's
-single radiosity stands for both sides).
+absorbs the ray (counted in ``absorbed``, not in F). A surface with a ``twosided`` BSDF has one
+element per side (``geometry.elements``: back elements with the flipped normal, which shoot
+their own rays), and a hit on its back face is a hit on its back element.
+
+Small next to large (reciprocity): every element shoots the same K rays, so an element i far
+larger than its neighbour j (``A_i >= RECIPROCITY_RATIO * A_j``) sees j with only a handful of
+hits (often 0). For such pairs F_ij is estimated from BOTH directions, ``c_ij / K`` and the
+reciprocal ``(A_j / A_i) c_ji / K``, combined with inverse-variance weights (both variances are
+~ F_ij / K times 1 and A_j/A_i), which gives ``F_ij = A_j (c_ij + c_ji) / (K (A_i + A_j))``: exactly
+reciprocal, unbiased, with the accuracy of the small element's K rays. The rest of row i is
+then scaled so that the row keeps its measured sum (the fraction of i's rays that hit
+something: closed scenes stay closed). The small element's own row is left as measured.
+``F.estimator`` (:class:`~.solvers.EstimatorTerms`) records, per entry, what the error estimate
+(``api.relative_errors``) needs: the weight of the row's own counts, the hit probability, and the
+variance contributed by the other row.
 """
 from __future__ import annotations
 
@@ -20,12 +32,14 @@ import time
 import numpy as np
 import pyopencl as cl
 
-from .solvers import SparseRows
+from .solvers import EstimatorTerms, SparseRows
 
 #: rays in flight per launch (the code buffer is 4 bytes per ray)
 BATCH_RAYS = 1 << 21
 #: fixed work-group size (see kernels/formfactor.cl)
 LOCAL_SIZE = 64
+#: pairs with A_i >= RECIPROCITY_RATIO * A_j get a reciprocity-combined F_ij (see the module doc)
+RECIPROCITY_RATIO = 16.0
 
 
 def _padded(n):
@@ -77,6 +91,7 @@ class DeviceMesh:
         tn[:, :3] = sc.tri_normals()
         en = np.zeros((mesh.n_elements, 4), np.float32)
         en[:, :3] = mesh.normal
+        en[mesh.is_back, 3] = -1.0          # back elements: triangle normals flipped in the kernel
         # per listed triangle: cumulative area fraction within its element
         ta = sc.tri_areas()[mesh.elem_tris]
         owner = np.repeat(np.arange(mesh.n_elements), np.diff(mesh.elem_tri_start))
@@ -93,6 +108,7 @@ class DeviceMesh:
         self.ff_args = (buf(v4), buf(corners), buf(en), buf(mesh.elem_tri_start),
                         buf(mesh.elem_tris), buf(cdf), buf(t4), buf(tn))
         self.tri_element = buf(mesh.tri_element)
+        self.tri_element_back = buf(mesh.tri_element_back)
         self.bvh = raycast.device_bvh(ctx, sc)
         self.program = ctx.program("formfactor.cl", scene=sc)
         self.k_trace = cl.Kernel(self.program, "formfactor_trace")
@@ -106,9 +122,10 @@ def _batches(n_elements, K, batch_rays):
 
 
 def back_counts_as_hit(mesh) -> np.ndarray:
-    """bool (N,): whether a back-face hit on element j counts as a hit on j (see module doc)."""
-    twosided = np.array([bool(b.twosided) for b in mesh.scene.bsdfs], bool)
-    return twosided[mesh.bsdf] & ~np.any(mesh.emission > 0, axis=1)
+    """bool (N,): whether a back-face hit on (front) element j counts as a hit on j: never since
+    two-sided surfaces have back elements (the kernel sends such a hit to the back element; every
+    remaining back-face hit is absorbed). Kept for callers of the old rule."""
+    return np.zeros(mesh.n_elements, bool)
 
 
 def assemble(codes: np.ndarray, first: int, n_elements: int, back_ok: np.ndarray):
@@ -138,8 +155,12 @@ def assemble(codes: np.ndarray, first: int, n_elements: int, back_ok: np.ndarray
 
 
 def compute_form_factors(ctx, mesh, rays_per_element: int, seed: int = 0, device_mesh: DeviceMesh | None = None,
-                         batch_rays: int = BATCH_RAYS) -> FormFactors:
-    """Trace *rays_per_element* rays from every element of *mesh* and assemble F (see module doc)."""
+                         batch_rays: int = BATCH_RAYS, memory_check: str | None = None) -> FormFactors:
+    """Trace *rays_per_element* rays from every element of *mesh* and assemble F (see module doc).
+
+    *memory_check*: the request's description; then, after each group of batches, F's nonzeros so
+    far are extrapolated to all elements and the pass is refused (RadiosityError) if F would not
+    fit in host or device memory (``memory.check_request_fits``)."""
     K = int(rays_per_element)
     if K < 1:
         from ..errors import RadiosityError
@@ -164,7 +185,7 @@ def compute_form_factors(ctx, mesh, rays_per_element: int, seed: int = 0, device
         group = batches[r0:r0 + len(queues)]
         for (first, nb), q, ob in zip(group, queues, out_bufs):
             ctx.launch("formfactor_trace", dm.k_trace, (_padded(K), nb), (LOCAL_SIZE, 1), *dm.bvh.args, *dm.ff_args,
-                       dm.tri_element, np.int32(first), np.int32(K), np.int32(strata),
+                       dm.tri_element, dm.tri_element_back, np.int32(first), np.int32(K), np.int32(strata),
                        np.uint32(seed & 0xFFFFFFFF), np.int32(nb), ob, queue=q, rays=nb * K)
             q.flush()
         for (first, nb), q, ob in zip(group, queues, out_bufs):
@@ -175,14 +196,79 @@ def compute_form_factors(ctx, mesh, rays_per_element: int, seed: int = 0, device
             t_asm += time.perf_counter() - t1
             for lst, x in zip((nnz_rows, cols_l, counts_l, esc_l, abs_l), r):
                 lst.append(x)
+        if memory_check is not None:
+            from .memory import check_request_fits
+            done = group[-1][0] + group[-1][1]
+            nnz_so_far = sum(len(c) for c in cols_l)
+            from .memory import F_HOST_BYTES_PER_NONZERO
+            check_request_fits(ctx, memory_check, N, K, nnz=int(nnz_so_far * N / max(done, 1)),
+                               host_held=mesh.nbytes() + nnz_so_far * F_HOST_BYTES_PER_NONZERO)
     t_trace = time.perf_counter() - t_start - t_asm
     nnz_row = np.concatenate(nnz_rows)
     row_ptr = np.r_[0, np.cumsum(nnz_row)].astype(np.int32)
     cols = np.concatenate(cols_l).astype(np.int32)
     counts = np.concatenate(counts_l).astype(np.int32)
-    F = SparseRows(row_ptr, cols, (counts / np.float64(K)).astype(np.float32))
+    F, counts = reciprocity_combined(row_ptr, cols, counts, K, mesh.area)
     return FormFactors(F=F, counts=counts, rays_per_element=K, escaped=np.concatenate(esc_l),
                        absorbed=np.concatenate(abs_l), seed=int(seed), seconds_trace=t_trace, seconds_assemble=t_asm)
+
+
+def reciprocity_combined(row_ptr, cols, counts, K, area, ratio=RECIPROCITY_RATIO):
+    """F from the counts c_ij of K rays per element, with the small-next-to-large pairs combined
+    from both directions (see the module doc). Returns ``(F, counts)`` where ``counts`` (int32,
+    aligned with ``F.cols``) are row i's own counts, 0 at entries only the reciprocal direction saw."""
+    n = len(row_ptr) - 1
+    K = np.float64(K)
+    a = np.asarray(area, np.float64)
+    rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(row_ptr))
+    cols64 = cols.astype(np.int64)
+    if n == 0 or len(cols) == 0 or not a.max() >= ratio * max(a.min(), 1e-300):
+        return SparseRows(row_ptr, cols, (counts / K).astype(np.float32)), counts
+    big = a[rows] >= ratio * a[cols64]                 # entries (i, j) of a large row towards a small column
+    small = a[cols64] >= ratio * a[rows]               # entries (j, i) of a small row towards a large column
+    # union of the pairs (i, j) seen from either side: keys i * n + j
+    key_direct = rows * n + cols64
+    key_recip = cols64[small] * n + rows[small]        # (large i, small j) from the small row's entries
+    new_keys = np.setdiff1d(key_recip, key_direct[big], assume_unique=False)
+    all_keys = np.concatenate([key_direct, new_keys])
+    all_counts = np.concatenate([counts.astype(np.int64), np.zeros(len(new_keys), np.int64)])
+    order = np.argsort(all_keys, kind="stable")
+    all_keys, all_counts = all_keys[order], all_counts[order]
+    r = all_keys // n
+    c = all_keys - r * n
+    comb = a[r] >= ratio * a[c]
+    # c_ji for the combined entries
+    c_ji = np.zeros(len(all_keys), np.int64)
+    pos = np.searchsorted(key_direct, c[comb] * n + r[comb])      # key_direct is sorted (CSR, ascending cols)
+    pos = np.minimum(pos, len(key_direct) - 1)
+    hit = key_direct[pos] == c[comb] * n + r[comb]
+    c_ji[np.flatnonzero(comb)[hit]] = counts[pos[hit]]
+    wsum = a[r] + a[c]
+    wd = np.where(comb, a[c] / wsum, 1.0)                          # weight of row i's own counts / K
+    vals = all_counts / K
+    vals_comb = a[c] * (all_counts + c_ji) / (K * wsum)
+    vals = np.where(comb, vals_comb, vals)
+    # keep each touched row's measured sum: scale its other entries
+    S = np.bincount(r, all_counts / K, n)
+    t_old = np.bincount(r, np.where(comb, all_counts / K, 0.0), n)
+    t_new = np.bincount(r, np.where(comb, vals_comb, 0.0), n)
+    rest_old = S - t_old
+    rest_new = S - t_new
+    scale = np.where((rest_old > 0) & (rest_new >= 0), rest_new / np.where(rest_old > 0, rest_old, 1.0), 1.0)
+    s_e = np.where(comb, 1.0, scale[r])
+    vals = np.where(comb, vals, vals * s_e)
+    wd = np.where(comb, wd, s_e)
+    # per-entry estimator terms (api.relative_errors)
+    p_hit = np.where(comb, vals_comb, all_counts / K)
+    p_ji = np.clip(a[r] * vals_comb / a[c], 0.0, 1.0)              # reciprocal hit probability of the small row
+    other_var = np.where(comb, (a[c] / wsum) ** 2 * p_ji * (1.0 - p_ji) / K, 0.0)
+    keep = (vals > 0) | (all_counts > 0)
+    r, c = r[keep], c[keep]
+    row_ptr2 = np.r_[0, np.cumsum(np.bincount(r, minlength=n))].astype(np.int32)
+    est = EstimatorTerms(direct_weight=wd[keep].astype(np.float32), hit_prob=p_hit[keep].astype(np.float32),
+                         other_var=other_var[keep])
+    F = SparseRows(row_ptr2, c.astype(np.int32), vals[keep].astype(np.float32), estimator=est)
+    return F, all_counts[keep].astype(np.int32)
 
 
 def generate_rays(ctx, mesh, rays_per_element: int, seed: int = 0, first_element: int = 0, n_elements=None,

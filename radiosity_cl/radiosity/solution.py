@@ -7,6 +7,12 @@ it needs and nothing is counted twice (two-pass recomputes direct light and uses
 indirect part). Per-vertex values (area-weighted over the adjacent elements of the same
 surface; vertices are never shared across surfaces) give smooth interpolation.
 
+Two-sided surfaces have one element per side (``geometry.elements``); the per-element arrays
+cover both (back elements last). ``vertex_H_indirect_back`` / ``vertex_B_reflected_back`` are the
+per-vertex values of the BACK side: averaged over ``mesh.tri_element_back`` where a triangle has a
+back element and equal to the front arrays where it is one-sided, so a renderer that hits a
+triangle's back face reads the ``*_back`` arrays and one-sided surfaces look exactly as before.
+
 The file is an ``.npz`` written atomically, with a format version, the source scene's
 ``content_hash()`` and a sha256 checksum over every array. :meth:`Solution.load` refuses a file
 of another version, a corrupt file, or one made for another scene, with :class:`SolutionError`.
@@ -24,18 +30,22 @@ from ..errors import SolutionError
 from ..geometry.elements import ElementMesh
 from ..output import atomic_path
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2     # 2: back elements of two-sided surfaces (tri_element_back, *_back vertex arrays)
 _MAGIC = "radiosity-cl solution"
 
 
-def vertex_average(mesh: ElementMesh, values: np.ndarray) -> np.ndarray:
+def vertex_average(mesh: ElementMesh, values: np.ndarray, back: bool = False) -> np.ndarray:
     """Per-vertex (V', C) average of per-element *values*, weighted by element area over the
-    distinct elements that use the vertex."""
+    distinct elements that use the vertex. *back*: the back side (each triangle's
+    ``tri_element_back`` where it has one, else its front element)."""
     values = np.asarray(values, np.float64)
     V = len(mesh.scene.vertices)
     N = mesh.n_elements
     tri = mesh.scene.triangles.astype(np.int64)
-    el = np.repeat(mesh.tri_element.astype(np.int64), 3)
+    tri_el = mesh.tri_element
+    if back:
+        tri_el = np.where(mesh.tri_element_back >= 0, mesh.tri_element_back, mesh.tri_element)
+    el = np.repeat(tri_el.astype(np.int64), 3)
     key = np.unique(tri.ravel() * N + el)                # (vertex, element) pairs, each once
     v, e = key // N, key % N
     w = mesh.area.astype(np.float64)[e]
@@ -56,15 +66,28 @@ class Solution:
     stats: dict
     scene_hash: str
     form_factors: object = None   # FormFactors (in memory only; not saved)
+    vertex_H_indirect_back: np.ndarray | None = None    # float32 (V', 3): back side (= front where one-sided)
+    vertex_B_reflected_back: np.ndarray | None = None   # float32 (V', 3): back side (= front where one-sided)
+
+    def __post_init__(self):
+        if self.vertex_H_indirect_back is None:
+            self.vertex_H_indirect_back = self.vertex_H_indirect
+        if self.vertex_B_reflected_back is None:
+            self.vertex_B_reflected_back = self.vertex_B_reflected
 
     @classmethod
     def from_arrays(cls, mesh, E, B, H_direct, H_indirect, stats, form_factors=None):
         E, B = np.asarray(E, np.float32), np.asarray(B, np.float32)
+        v_h, v_b = vertex_average(mesh, H_indirect), vertex_average(mesh, B - E)
+        if mesh.n_back:
+            v_hb, v_bb = vertex_average(mesh, H_indirect, back=True), vertex_average(mesh, B - E, back=True)
+        else:
+            v_hb, v_bb = v_h, v_b
         return cls(mesh=mesh, E=E, B=B, H_direct=np.asarray(H_direct, np.float32),
                    H_indirect=np.asarray(H_indirect, np.float32),
-                   vertex_H_indirect=vertex_average(mesh, H_indirect),
-                   vertex_B_reflected=vertex_average(mesh, B - E),
-                   stats=stats, scene_hash=mesh.source_scene.content_hash(), form_factors=form_factors)
+                   vertex_H_indirect=v_h, vertex_B_reflected=v_b,
+                   stats=stats, scene_hash=mesh.source_scene.content_hash(), form_factors=form_factors,
+                   vertex_H_indirect_back=v_hb, vertex_B_reflected_back=v_bb)
 
     @property
     def n_elements(self) -> int:
@@ -83,7 +106,9 @@ class Solution:
             elem_tri_start=m.elem_tri_start, elem_tris=m.elem_tris,
             target_area=np.array(m.target_area, np.float64),
             E=self.E, B=self.B, H_direct=self.H_direct, H_indirect=self.H_indirect,
-            vertex_H_indirect=self.vertex_H_indirect, vertex_B_reflected=self.vertex_B_reflected)
+            vertex_H_indirect=self.vertex_H_indirect, vertex_B_reflected=self.vertex_B_reflected,
+            tri_element_back=m.tri_element_back, back_element=m.back_element, front_element=m.front_element,
+            vertex_H_indirect_back=self.vertex_H_indirect_back, vertex_B_reflected_back=self.vertex_B_reflected_back)
         for name in ("normals", "uvs", "vertices_close"):
             val = getattr(sc, name)
             if val is not None:
@@ -149,7 +174,9 @@ class Solution:
         mesh = _mesh_from_arrays(scene, data)
         return cls(mesh=mesh, E=data["E"], B=data["B"], H_direct=data["H_direct"], H_indirect=data["H_indirect"],
                    vertex_H_indirect=data["vertex_H_indirect"], vertex_B_reflected=data["vertex_B_reflected"],
-                   stats=header.get("stats", {}), scene_hash=want)
+                   stats=header.get("stats", {}), scene_hash=want,
+                   vertex_H_indirect_back=data["vertex_H_indirect_back"],
+                   vertex_B_reflected_back=data["vertex_B_reflected_back"])
 
     # }}}
 
@@ -168,7 +195,8 @@ def _mesh_from_arrays(scene, d) -> ElementMesh:
                        normal=d["normal"], centroid=d["centroid"], shape=d["shape"], bsdf=d["bsdf"], rho=d["rho"],
                        emission=d["emission"], corners=d["corners"], kind=d["kind"],
                        elem_tri_start=d["elem_tri_start"], elem_tris=d["elem_tris"],
-                       target_area=float(d["target_area"]))
+                       target_area=float(d["target_area"]), tri_element_back=d["tri_element_back"],
+                       back_element=d["back_element"], front_element=d["front_element"])
 
 
 def _jsonable(x):

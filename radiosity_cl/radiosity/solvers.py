@@ -4,7 +4,8 @@ Why: the radiosity system B = E + rho * (F B) (RGB, per element) is solved two w
 - :func:`jacobi` sweeps on the device (``kernels/solve.cl``), float32, fixed-order row sums
   (bit-reproducible), and stops on the a-posteriori bound
   ``||B_k - B*|| <= q/(1-q) ||B_k - B_{k-1}||`` in the max norm, with ``q = max rho``
-  (``||rho F||_inf <= q`` because every row of F sums to at most 1). It keeps the residual of
+  (``||rho F||_inf <= q`` because every row of F sums to at most 1; where a row combined by
+  reciprocity sums to more, q = max_i rho_i * rowsum_i). It keeps the residual of
   every sweep and warns when it reaches the iteration cap.
 - :func:`shooting` is progressive refinement in Southwell order (always shoot the element with
   the most unshot power), on the host: shooting element i spreads its unshot power
@@ -36,12 +37,24 @@ DEFAULT_SHOOT_FRACTION = 0.8
 
 
 @dataclasses.dataclass
+class EstimatorTerms:
+    """How the Monte Carlo estimate of each entry of F was made (``formfactors.reciprocity_combined``):
+    ``F_ij = direct_weight_ij * c_ij / K + (a term from row j's rays)``, where c_ij counts row i's
+    K rays that hit j with probability ``hit_prob_ij``, and the other row's term has variance
+    ``other_var_ij``. Aligned with ``SparseRows.cols``."""
+    direct_weight: np.ndarray   # float32 (nnz,)
+    hit_prob: np.ndarray        # float32 (nnz,)
+    other_var: np.ndarray       # float64 (nnz,)
+
+
+@dataclasses.dataclass
 class SparseRows:
     """A row-compressed matrix (CSR): row i's entries are ``vals[row_ptr[i]:row_ptr[i+1]]`` at
     columns ``cols[...]`` (ascending)."""
     row_ptr: np.ndarray   # int32 (n+1,)
     cols: np.ndarray      # int32 (nnz,)
     vals: np.ndarray      # float32 (nnz,)
+    estimator: EstimatorTerms | None = None   # None: F_ij = c_ij / K from row i's own rays only
 
     @property
     def n(self) -> int:
@@ -153,7 +166,15 @@ def jacobi(ctx, F: SparseRows, E, rho, tol: float = DEFAULT_TOLERANCE,
     if not np.all(np.isfinite(E)) or np.any(E < 0):
         raise RadiosityError("emission must be finite and >= 0 in every element")
     n = len(E)
+    # q bounds ||rho F||_inf: max rho when every row of F sums to <= 1 (rays counted once); rows
+    # combined by reciprocity (formfactors) may exceed 1 by noise, then max_i rho_i * rowsum_i
+    rowsum = np.add.reduceat(F.vals.astype(np.float64), F.row_ptr[:-1]) if F.nnz else np.zeros(n)
+    rowsum[np.diff(F.row_ptr) == 0] = 0.0
     q = float(rho.max()) if n else 0.0
+    if n:
+        q = max(q, float((rho.max(axis=1) * rowsum).max()))
+    if q >= 1.0:
+        raise RadiosityError(f"the radiosity iteration cannot converge: max_i rho_i * (row sum of F)_i = {q:.6g} >= 1")
     dm = device_matrix or DeviceMatrix(ctx, F)
     eb, rb = dm.buffer(E), dm.buffer(rho)
     b_in, b_out = dm.buffer(E), dm.buffer()

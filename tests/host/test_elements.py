@@ -146,3 +146,45 @@ def test_shapes_do_not_share_vertices():
         owner[vs] = si
         assert np.all(m.scene.tri_shape[sh.first_tri:sh.first_tri + sh.tri_count] == si)
         assert np.all(m.shape[m.tri_element[sh.first_tri:sh.first_tri + sh.tri_count]] == si)
+
+
+def test_twosided_surface_gets_back_elements():
+    """One element per side of a two-sided surface: back elements appended after all front ones,
+    same triangles, area and centroid, flipped normal, reversed corners (their cross product is the
+    flipped normal), no emission; tri_element_back names them; one-sided surfaces have none."""
+    sc = testscenes.quads_scene([[[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]],
+                                 [[0, 0, 1], [0, 1, 1], [1, 1, 1], [1, 0, 1]]], emission=[[0, 0, 0], [2, 2, 2]])
+    sc.bsdfs[0].twosided = True
+    sc.bsdfs[1].twosided = True             # an emitter: its back reflects but does not emit
+    m = build_elements(sc, element_size=0.5)
+    assert m.n_elements == 16 and m.n_back == 8
+    fronts, backs = np.arange(8), np.arange(8, 16)
+    assert np.array_equal(m.back_element[fronts], backs) and np.array_equal(m.front_element[backs], fronts)
+    assert np.all(m.back_element[backs] == -1) and np.all(m.front_element[fronts] == -1)
+    assert np.array_equal(m.area[backs], m.area[fronts]) and np.array_equal(m.centroid[backs], m.centroid[fronts])
+    assert np.array_equal(m.normal[backs], -m.normal[fronts])
+    v = m.scene.vertices.astype(np.float64)
+    c = m.corners[backs]
+    cross = np.cross(v[c[:, 1]] - v[c[:, 0]], v[c[:, 3]] - v[c[:, 0]])
+    assert np.allclose(cross / np.linalg.norm(cross, axis=1, keepdims=True), m.normal[backs], atol=1e-6)
+    assert np.all(m.emission[backs] == 0) and np.all(m.emission[fronts][m.shape[fronts] == 1] > 0)
+    for f, b in zip(fronts, backs):
+        tf = m.elem_tris[m.elem_tri_start[f]:m.elem_tri_start[f + 1]]
+        tb = m.elem_tris[m.elem_tri_start[b]:m.elem_tri_start[b + 1]]
+        assert np.array_equal(tf, tb) and np.all(m.tri_element_back[tf] == b)
+    one = build_elements(testscenes.opposed_squares(), element_size=0.5)
+    assert one.n_back == 0 and np.all(one.tri_element_back == -1)
+
+
+def test_element_estimate_before_building():
+    """The up-front element estimate (memory checks) is area / target area; what is built differs by
+    the rounding of the grid: per-edge ceilings for quads (within 30% here) and n^2 sub-triangles
+    per triangle, n rounded in log space (a factor of at most 2 either way: r in [n^2, n(n+1)])."""
+    from radiosity_cl.geometry.elements import estimate_element_count
+    for make, kw, f in ((testscenes.cornell_like, dict(elements=500), 1.3),
+                        (testscenes.closed_box, dict(element_size=0.1), 1.3),
+                        (lambda: testscenes.sphere_inside(subdivisions=3), dict(elements=2000), 2.0)):
+        sc = make()
+        est = estimate_element_count(sc, **kw)
+        n = build_elements(sc, **kw).n_elements
+        assert n / f <= est <= f * n, (est, n, kw)

@@ -81,9 +81,10 @@ def test_refuses_other_version_corrupt_and_missing(tmp_path, rng, monkeypatch):
     scene = testscenes.cornell_like()
     sol = _solution(scene, rng)
     path = tmp_path / "s.npz"
+    current = solmod.FORMAT_VERSION
     monkeypatch.setattr(solmod, "FORMAT_VERSION", 99)
     sol.save(path)
-    monkeypatch.setattr(solmod, "FORMAT_VERSION", 1)
+    monkeypatch.setattr(solmod, "FORMAT_VERSION", current)
     with pytest.raises(SolutionError, match="version 99"):
         Solution.load(path, scene)
     # modified array -> checksum mismatch
@@ -102,3 +103,45 @@ def test_refuses_other_version_corrupt_and_missing(tmp_path, rng, monkeypatch):
     np.savez(tmp_path / "other.npz", header=np.array(json.dumps(dict(magic="x"))))
     with pytest.raises(SolutionError, match="not a radiosity-cl"):
         Solution.load(tmp_path / "other.npz", scene)
+
+
+def _twosided_wall_scene():
+    """A light square below (z = 0, facing +z) and a two-sided unit wall at z = 1 (front facing -z)."""
+    sc = testscenes.quads_scene([[[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]],
+                                 [[0, 0, 1], [0, 1, 1], [1, 1, 1], [1, 0, 1]]], emission=[[1, 1, 1], [0, 0, 0]])
+    sc.bsdfs[1].twosided = True
+    return sc
+
+
+def test_back_side_vertex_arrays(tmp_path, rng):
+    """The per-vertex back-side arrays average the BACK elements of a two-sided surface (here set to
+    known values) and equal the front arrays on one-sided surfaces; they survive the file."""
+    scene = _twosided_wall_scene()
+    mesh = build_elements(scene, element_size=0.5)          # 4 + 4 front elements, 4 back elements
+    assert mesh.n_elements == 12 and mesh.n_back == 4
+    N = mesh.n_elements
+    E = mesh.emission
+    H_i = rng.random((N, 3)).astype(np.float32)
+    H_i[mesh.is_back] = 7.0                                 # every back element: 7
+    sol = Solution.from_arrays(mesh, E, E + mesh.rho * H_i, np.zeros((N, 3), np.float32), H_i, {})
+    wall_vertices = np.unique(mesh.scene.triangles[mesh.tri_element_back >= 0])
+    light_vertices = np.unique(mesh.scene.triangles[mesh.tri_element_back < 0])
+    assert np.allclose(sol.vertex_H_indirect_back[wall_vertices], 7.0)
+    assert not np.allclose(sol.vertex_H_indirect[wall_vertices], 7.0)
+    assert np.array_equal(sol.vertex_H_indirect_back[light_vertices], sol.vertex_H_indirect[light_vertices])
+    assert np.array_equal(sol.vertex_B_reflected_back[light_vertices], sol.vertex_B_reflected[light_vertices])
+    assert np.allclose(sol.vertex_B_reflected_back[wall_vertices], 0.5 * 7.0)
+    path = tmp_path / "s.npz"
+    sol.save(path)
+    back = Solution.load(path, _twosided_wall_scene())
+    for name in ("vertex_H_indirect_back", "vertex_B_reflected_back"):
+        assert np.array_equal(getattr(back, name), getattr(sol, name)), name
+    for name in ("tri_element_back", "back_element", "front_element"):
+        assert np.array_equal(getattr(back.mesh, name), getattr(mesh, name)), name
+
+
+def test_one_sided_back_arrays_are_the_front_arrays(rng):
+    sol = _solution(testscenes.cornell_like(), rng)
+    assert sol.mesh.n_back == 0 and np.all(sol.mesh.tri_element_back == -1)
+    assert np.array_equal(sol.vertex_H_indirect_back, sol.vertex_H_indirect)
+    assert np.array_equal(sol.vertex_B_reflected_back, sol.vertex_B_reflected)

@@ -201,3 +201,67 @@ def test_sphere_interior_closed_form(ctx):
         z = (B[:, c] - exact[:, c]) / sigma
         assert np.abs(z).max() < 5
         assert 0.5 < z.std() < 1.5          # the error estimate is calibrated, neither loose nor tight
+
+
+def test_request_beyond_memory_refused_before_allocating(ctx, monkeypatch):
+    """Too many elements is refused with a RadiosityError naming the request, before meshing: by
+    the ray count (N K >= 2^31), and by memory when the device (or host) is made small."""
+    from radiosity_cl.radiosity import memory
+    scene = testscenes.cornell_like()
+    built = []
+    monkeypatch.setattr(api, "build_elements", lambda *a, **k: built.append(1))
+    with pytest.raises(RadiosityError, match=r"--elements 1000000000: .*too many rays"):
+        api.solve(ctx, scene, elements=1_000_000_000, rays_per_element=64)
+    monkeypatch.setattr(memory, "device_memory_bytes", lambda ctx: (64 << 20, 16 << 20))
+    with pytest.raises(RadiosityError, match=r"--elements 200000: .*device memory"):
+        api.solve(ctx, scene, elements=200_000, rays_per_element=8)
+    monkeypatch.setattr(memory, "host_memory_bytes", lambda: 32 << 20)
+    with pytest.raises(RadiosityError, match=r"--element-size 0.001: .*host memory"):
+        api.solve(ctx, scene, element_size=0.001, rays_per_element=8)
+    assert not built
+
+
+def test_form_factor_nonzeros_checked_while_tracing(ctx, monkeypatch):
+    """F's nonzeros, extrapolated from the batches traced so far, are checked against the device's
+    memory before F is complete (here a device of 1 MiB whose budget F's ~1e5 entries exceed)."""
+    from radiosity_cl.radiosity import memory
+    mesh = build_elements(testscenes.cornell_like(), elements=1000)
+    monkeypatch.setattr(memory, "device_memory_bytes", lambda ctx: (1 << 20, 1 << 20))
+    with pytest.raises(RadiosityError, match="form-factor entries"):
+        compute_form_factors(ctx, mesh, 256, seed=1, batch_rays=256 * 100, memory_check="test")
+
+
+def test_twosided_wall_keeps_the_rooms_apart(ctx):
+    """Two boxes sharing one two-sided wall, light in box A only: box B (and the wall's B side)
+    get exactly no energy (the oracle: no light path joins them); the wall's A side is lit."""
+    lo = testscenes.box_quads(1.0)
+    quads, names = [], []
+    for k, q in enumerate(lo):
+        q = np.asarray(q, np.float64)
+        if k == 1:                       # A's +x face is the shared wall (two-sided), facing A (-x)
+            quads.append(q + [1.0, 0, 0])
+            names.append("B")
+            continue
+        quads.append(q)
+        names.append("A")
+        quads.append(q + [1.0, 0, 0])
+        names.append("B")
+    wall = np.asarray(lo[1], np.float64)  # inward-facing +x face of A: normal -x
+    quads.append(wall)
+    names.append("wall")
+    # B's -x face would coincide with the wall: drop it (the wall's back side is B's -x side)
+    keep = [i for i, (q, nme) in enumerate(zip(quads, names)) if not (nme == "B" and np.allclose(q[:, 0], 0.5))]
+    quads = [quads[i] for i in keep]
+    names = [names[i] for i in keep]
+    em = np.zeros((len(quads), 3))
+    em[0] = 1.0                          # A's -x face emits
+    sc = testscenes.quads_scene(quads, rho=0.7, emission=em)
+    sc.bsdfs[names.index("wall")].twosided = True
+    sol = api.solve(ctx, sc, element_size=0.25, rays_per_element=256, seed=3)
+    m = sol.mesh
+    shape_name = np.array(names)[m.shape]
+    in_b = (shape_name == "B") | m.is_back
+    assert m.n_back == 16 and in_b.sum() == 5 * 16 + 16
+    assert sol.B[in_b].max() == 0.0 and sol.H_direct[in_b].max() == 0.0 and sol.H_indirect[in_b].max() == 0.0
+    wall_a = (shape_name == "wall") & ~m.is_back
+    assert sol.B[wall_a].min() > 0
