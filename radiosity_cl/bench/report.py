@@ -188,6 +188,12 @@ def summary_markdown(doc: dict, plots=(), plot_dir_rel: str = "") -> str:
              + (f"; load average {m['loadavg_start'][0]:.2f} at the start, {m['loadavg_end'][0]:.2f} at the end "
                 f"(1-minute; other work on the machine inflates times)" if m.get("loadavg_start") and m.get("loadavg_end")
                 else "") + ".", ""]
+    src = doc.get("source") or {}
+    if src.get("commit"):
+        lines += [f"Source: commit `{src['commit'][:12]}`" + (
+            f" plus uncommitted changes to {len(src['modified_files'])} tracked file(s) "
+            f"({', '.join(src['modified_files'][:6])}{', …' if len(src['modified_files']) > 6 else ''})"
+            if src.get("dirty") else "") + ".", ""]
     devices = {}
     for r in doc["rows"]:
         devices.setdefault(r["device"]["spec"], r["device"])

@@ -457,9 +457,27 @@ def run_bench(config: BenchConfig, engine=None, reference_fn=None, peer=None, qu
         validate_row(row)
     machine = machine_info()
     machine.update(loadavg_start=load_start, loadavg_end=_loadavg())  # other work on the machine skews times
+    source = source_info()
     return dict(format_version=FORMAT_VERSION, tool="radiosity-cl bench", project_version=version,
                 created=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-                machine=machine, config=config.as_dict(), rows=rows, failures=failures, partial=partial)
+                machine=machine, config=config.as_dict(), rows=rows, failures=failures, partial=partial,
+                source=source)
+
+
+def source_info() -> dict | None:
+    """The git commit of the source tree that ran, and whether tracked files differed from it."""
+    import subprocess
+    root = Path(__file__).resolve().parents[2]
+    try:
+        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10)
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    if head.returncode != 0:
+        return None
+    changed = [ln[3:] for ln in dirty.stdout.splitlines() if ln.strip()]
+    return dict(commit=head.stdout.strip(), modified_files=changed[:50], dirty=bool(changed))
 
 
 def _loadavg():

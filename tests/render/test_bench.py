@@ -130,6 +130,8 @@ def test_rows_cover_the_grid_and_match_the_schema(standin_doc):
     tp = [r for r in rows if r["method"] == "two-pass"]
     assert {r["params"]["elements"] for r in tp} == {16, 64}
     assert all(r["params"]["elements"] is None for r in rows if r["method"] != "two-pass")
+    src = standin_doc["source"]  # None outside a git checkout
+    assert src is None or (len(src["commit"]) == 40 and isinstance(src["dirty"], bool))
     for r in rows:
         assert r["format_version"] == schema.FORMAT_VERSION and r["project_version"]
         assert r["scene"]["name"] == "cornell_box" and r["scene"]["triangles"] == 36
