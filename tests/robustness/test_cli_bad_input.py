@@ -89,7 +89,6 @@ BEYOND_MEMORY = pytest.mark.xfail(strict=True, reason=(
     "count and compare with CL_DEVICE_MAX_MEM_ALLOC_SIZE / GLOBAL_MEM_SIZE first, raising RadiosityError"))
 
 
-@BEYOND_MEMORY
 def test_resolution_beyond_device_memory(tmp_path):
     out = tmp_path / "big.exr"
     p = run_cli(["render", str(CORNELL_SMALL), "--method", "direct", "--width", "200000", "--height", "200000",

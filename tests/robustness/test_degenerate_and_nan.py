@@ -88,13 +88,6 @@ def _render_reports_non_finite(ctx, caplog, **kw):
     return any(k in text for k in ("non-finite", "NaN", "Inf"))
 
 
-MISSING_CHECK = pytest.mark.xfail(strict=True, reason=(
-    "missing debug check: kernels/render.cl (render_samples, `if (!isfinite(res.L...)) res.L = 0`) zeroes "
-    "non-finite samples silently and fmax(vertex_interp(...), 0) hides NaN vertex values; "
-    "render/api.py never checks the film; nothing is counted or reported"))
-
-
-@MISSING_CHECK
 @pytest.mark.parametrize("method", ["two-pass", "rushmeier"])
 def test_render_reports_a_nan_in_the_solution(ctx, caplog, method):
     scene = cornell(width=8, height=8)
@@ -104,7 +97,6 @@ def test_render_reports_a_nan_in_the_solution(ctx, caplog, method):
     assert _render_reports_non_finite(ctx, caplog, scene=scene, method=method, spp=2, solution=sol, seed=1)
 
 
-@MISSING_CHECK
 def test_render_reports_overflow_to_inf(ctx, caplog):
     scene = cornell(width=8, height=8, light=(3e38, 3e38, 3e38))
     img, _ = render_api.render(ctx, scene, method="direct", spp=4, seed=1)
