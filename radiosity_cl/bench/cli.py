@@ -94,6 +94,9 @@ def add_arguments(p):
     p.add_argument("--device-figures", action="store_true",
                    help="also run the stage benchmarks that exist (benchmarks/rays.py, radiosity.py, gather.py; small "
                         "settings) and report their engine/device ratios beside the rows")
+    p.add_argument("--normalize-by-peer", action="store_true",
+                   help="--compare: divide the new run's engine times by how much slower the Mitsuba peer "
+                        "got on the same scene (machine load), see radiosity_cl/bench/compare.py")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--no-warmup", action="store_true", help="skip the warm-up (builds then land in the first rows)")
     p.add_argument("--flip", action="store_true",
@@ -193,7 +196,12 @@ def run(args, engine=None, reference_fn=None, peer=None) -> int:
               f"spp={f.get('spp')} elements={f.get('elements')} failed: {f['error']}", file=sys.stderr)
     if base is not None:
         th = Thresholds(k=args.k, time_floor=args.time_floor, time_abs=args.time_abs, error_floor=args.error_floor)
-        findings = compare(base["rows"], doc["rows"], th)
+        findings = compare(base["rows"], doc["rows"], th, normalize_by_peer=args.normalize_by_peer)
+        if args.normalize_by_peer:
+            from .compare import peer_factors
+            factors = peer_factors(base["rows"], doc["rows"])
+            print("machine slowdown from the Mitsuba peer (new/base, engine times divided by it): " +
+                  (", ".join(f"{k} {v:.2f}x" for k, v in sorted(factors.items())) or "no peer rows in both runs"))
         lb, ln = (d.get("machine", {}).get("loadavg_start") for d in (base, doc))
         if lb and ln:  # times from a busier machine are not comparable: say how busy each was
             print(f"load average at the start: baseline {lb[0]:.2f}, this run {ln[0]:.2f} "

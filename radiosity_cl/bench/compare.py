@@ -18,7 +18,15 @@ the mean, is used on purpose: timing noise on a shared machine comes from drift 
 more than from independent Gaussian scatter, and a gate that cries wolf gets ignored. A group
 whose new image has non-finite pixels (relMSE null) where the baseline's had none regressed.
 Improvements beyond the same thresholds are listed too, but are not failures. Groups present
-on only one side are listed and are not failures.
+on only one side are listed and are not failures. Changes of the Mitsuba peer's rows are listed
+apart and never fail a run: its code is not ours, so they describe the machine (a slower peer
+means a busier machine).
+
+``--normalize-by-peer``: the Mitsuba peer's code is the same in both runs, so the median of its
+new/base time ratios for a scene says how much slower the machine itself was; the new run's
+engine times for that scene are divided by it before the test above (the peer's own rows are
+compared as measured). On a shared machine this separates "the machine was busier" from "the
+engine got slower"; it assumes the load slowed both renderers alike, so it is off by default.
 """
 from __future__ import annotations
 
@@ -95,9 +103,45 @@ def _verdict(base, new, floor, k, abs_floor=0.0):
     return "same", threshold
 
 
-def compare(base_rows, new_rows, th: Thresholds | None = None) -> list[dict]:
-    """Findings, one per (group, metric) that changed beyond noise, plus missing/new groups."""
+def peer_factors(base_rows, new_rows) -> dict[str, float]:
+    """Per scene: the median over spp levels of the Mitsuba peer's new/base time ratio.
+
+    The peer's code did not change between the runs, so its ratio measures how much slower the
+    machine itself was (load, clocks); ``--normalize-by-peer`` divides engine times by it."""
+    base, new = group_rows(base_rows), group_rows(new_rows)
+    ratios: dict[str, list[float]] = {}
+    for key, rows in new.items():
+        if key[0] != "mitsuba" or key not in base:
+            continue
+        tb, tn = summarize(base[key])["time"][0], summarize(rows)["time"][0]
+        if tb and tn:
+            ratios.setdefault(key[1], []).append(tn / tb)
+    out = {}
+    for scene, vals in ratios.items():
+        vals.sort()
+        mid = len(vals) // 2
+        out[scene] = vals[mid] if len(vals) % 2 else 0.5 * (vals[mid - 1] + vals[mid])
+    return out
+
+
+def _scaled(rows, factor):
+    out = []
+    for r in rows:
+        r = dict(r, seconds=dict(r["seconds"], total=r["seconds"]["total"] / factor))
+        out.append(r)
+    return out
+
+
+def compare(base_rows, new_rows, th: Thresholds | None = None, normalize_by_peer: bool = False) -> list[dict]:
+    """Findings, one per (group, metric) that changed beyond noise, plus missing/new groups.
+
+    With *normalize_by_peer*, the new run's engine times of a scene are divided by that scene's
+    :func:`peer_factors` ratio before comparing (a machine twice as busy is not a regression)."""
     th = th or Thresholds()
+    if normalize_by_peer:
+        factors = peer_factors(base_rows, new_rows)
+        new_rows = [(_scaled([r], factors[r["scene"]["name"]])[0]
+                     if r["kind"] == "engine" and factors.get(r["scene"]["name"]) else r) for r in new_rows]
     base, new = group_rows(base_rows), group_rows(new_rows)
     findings = []
     for key in sorted(set(base) | set(new), key=lambda k: tuple(str(x) for x in k)):
@@ -108,7 +152,7 @@ def compare(base_rows, new_rows, th: Thresholds | None = None) -> list[dict]:
             findings.append(dict(key=key, metric="group", verdict="new", regression=False))
             continue
         sb, sn = summarize(base[key]), summarize(new[key])
-        if sn["nonfinite"] and not sb["nonfinite"]:
+        if sn["nonfinite"] and not sb["nonfinite"] and key[0] != "mitsuba":
             findings.append(dict(key=key, metric="error", verdict="non-finite pixels", regression=True,
                                  base=sb["error"], new=sn["error"], threshold=None))
         for metric, floor, abs_floor, worse, better in (
@@ -116,9 +160,10 @@ def compare(base_rows, new_rows, th: Thresholds | None = None) -> list[dict]:
                 ("error", th.error_floor, 0.0, "less accurate", "more accurate")):
             verdict, threshold = _verdict(sb[metric], sn[metric], floor, th.k, abs_floor)
             if verdict in ("worse", "better"):
+                # the peer is not our code: its changes describe the machine (or Mitsuba), never fail a run
                 findings.append(dict(key=key, metric=metric, verdict=worse if verdict == "worse" else better,
-                                     regression=verdict == "worse", base=sb[metric], new=sn[metric],
-                                     threshold=threshold))
+                                     regression=verdict == "worse" and key[0] != "mitsuba", base=sb[metric],
+                                     new=sn[metric], threshold=threshold))
     return findings
 
 
@@ -127,7 +172,10 @@ def format_findings(findings, th: Thresholds) -> str:
              f"(min {th.time_abs * 1e3:g} ms), error floor {th.error_floor:.0%}"]
     regress = [f for f in findings if f["regression"]]
     for title, items in (("REGRESSED", regress),
-                         ("improved", [f for f in findings if f["verdict"] in ("faster", "more accurate")]),
+                         ("the Mitsuba peer changed (the machine, not the engine; not a failure)",
+                          [f for f in findings if f["key"][0] == "mitsuba" and f["metric"] != "group"]),
+                         ("improved", [f for f in findings if f["verdict"] in ("faster", "more accurate")
+                                       and f["key"][0] != "mitsuba"]),
                          ("only in baseline", [f for f in findings if f["verdict"] == "missing"]),
                          ("only in new run", [f for f in findings if f["verdict"] == "new"])):
         if not items:

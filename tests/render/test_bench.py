@@ -362,6 +362,24 @@ def test_compare_thresholds_by_hand(standin_doc):
     assert verdicts == {"faster": False, "non-finite pixels": True}
 
 
+def test_compare_normalized_by_the_peer(standin_doc):
+    row = [r for r in standin_doc["rows"] if r["method"] == "direct"][0]
+    peer = copy.deepcopy(row)
+    peer.update(kind="mitsuba", method="mitsuba-path")
+    base = _rows_with(row, [1.0, 1.0, 1.0], [0.1] * 3) + _rows_with(peer, [2.0, 2.0, 2.0], [0.1] * 3)
+    # the whole machine 1.5x slower: the peer too
+    busy = _rows_with(row, [1.5, 1.5, 1.5], [0.1] * 3) + _rows_with(peer, [3.0, 3.0, 3.0], [0.1] * 3)
+    assert cmp.peer_factors(base, busy) == {"cornell_box": pytest.approx(1.5)}
+    plain = cmp.compare(base, busy)
+    assert sorted((f["key"][0], f["verdict"], f["regression"]) for f in plain) == [
+        ("engine", "slower", True), ("mitsuba", "slower", False)]  # the peer is listed, never a failure
+    normalized = cmp.compare(base, busy, normalize_by_peer=True)
+    assert [(f["key"][0], f["regression"]) for f in normalized] == [("mitsuba", False)]  # the engine: not slower
+    # the engine 2x slower on a 1.5x busier machine is still flagged after normalisation (1.33x > 10%)
+    worse = _rows_with(row, [3.0] * 3, [0.1] * 3) + _rows_with(peer, [3.0] * 3, [0.1] * 3)
+    assert ("engine", "slower") in [(f["key"][0], f["verdict"]) for f in cmp.compare(base, worse, normalize_by_peer=True)]
+
+
 def test_compare_identical_document_flags_nothing(standin_doc, tmp_path):
     path = tmp_path / "base.json"
     path.write_text(json.dumps(standin_doc))
