@@ -85,13 +85,14 @@ def bench_rays(ctx, scene, elements, K, repeat):
             t0 = time.perf_counter()
             prim = np.concatenate(list(pool.map(run, chunks)))
             emb.append(len(o32) / (time.perf_counter() - t0))
-    # agreement: the element each tracer's first hit belongs to (codes: -1 escape; back hits kept as element)
-    # embreex reports back-face hits too: drop those the engine absorbs (formfactors.back_counts_as_hit)
-    from radiosity_cl.radiosity.formfactors import back_counts_as_hit
+    # agreement: the element each tracer's first hit belongs to (codes: -1 escape, -2 absorbed)
+    # embreex reports back-face hits too: a back hit lands on the triangle's back element
+    # (two-sided surfaces, mesh.tri_element_back) or is absorbed (one-sided)
     hit = prim >= 0
-    emb_elem = np.where(hit, mesh.tri_element[np.maximum(prim, 0)], -1)
-    back = hit & (np.einsum("ij,ij->i", d, mesh.scene.tri_normals()[np.maximum(prim, 0)]) > 0)
-    emb_elem[back & ~back_counts_as_hit(mesh)[np.maximum(emb_elem, 0)]] = -2
+    p0 = np.maximum(prim, 0)
+    emb_elem = np.where(hit, mesh.tri_element[p0], -1)
+    back = hit & (np.einsum("ij,ij->i", d, mesh.scene.tri_normals()[p0]) > 0)
+    emb_elem[back] = np.where(mesh.tri_element_back[p0[back]] >= 0, mesh.tri_element_back[p0[back]], -2)
     return dict(elements=mesh.n_elements, triangles=int(len(mesh.scene.triangles)), rays=int(len(o32)),
                 device_mrays=float(np.median(dev)) / 1e6, raycast_mrays=float(np.median(rc)) / 1e6, embreex_mrays=float(np.median(emb)) / 1e6,
                 embreex_threads=threads, escaped_device=int(ff.escaped.sum()), escaped_embreex=int((prim < 0).sum()),

@@ -216,59 +216,66 @@ def compute_form_factors(ctx, mesh, rays_per_element: int, seed: int = 0, device
 def reciprocity_combined(row_ptr, cols, counts, K, area, ratio=RECIPROCITY_RATIO):
     """F from the counts c_ij of K rays per element, with the small-next-to-large pairs combined
     from both directions (see the module doc). Returns ``(F, counts)`` where ``counts`` (int32,
-    aligned with ``F.cols``) are row i's own counts, 0 at entries only the reciprocal direction saw."""
+    aligned with ``F.cols``) are row i's own counts, 0 at entries only the reciprocal direction saw.
+    Cost: O(nnz) vector work plus O(m log nnz) for the m combined entries (no sort of F)."""
     n = len(row_ptr) - 1
-    K = np.float64(K)
+    Kf = np.float64(K)
     a = np.asarray(area, np.float64)
+    if n == 0 or len(cols) == 0 or not a.max() >= ratio * max(a.min(), 1e-300):
+        return SparseRows(row_ptr, cols, (counts / Kf).astype(np.float32)), counts
     rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(row_ptr))
     cols64 = cols.astype(np.int64)
-    if n == 0 or len(cols) == 0 or not a.max() >= ratio * max(a.min(), 1e-300):
-        return SparseRows(row_ptr, cols, (counts / K).astype(np.float32)), counts
-    big = a[rows] >= ratio * a[cols64]                 # entries (i, j) of a large row towards a small column
-    small = a[cols64] >= ratio * a[rows]               # entries (j, i) of a small row towards a large column
-    # union of the pairs (i, j) seen from either side: keys i * n + j
-    key_direct = rows * n + cols64
-    key_recip = cols64[small] * n + rows[small]        # (large i, small j) from the small row's entries
-    new_keys = np.setdiff1d(key_recip, key_direct[big], assume_unique=False)
-    all_keys = np.concatenate([key_direct, new_keys])
-    all_counts = np.concatenate([counts.astype(np.int64), np.zeros(len(new_keys), np.int64)])
-    order = np.argsort(all_keys, kind="stable")
-    all_keys, all_counts = all_keys[order], all_counts[order]
-    r = all_keys // n
-    c = all_keys - r * n
-    comb = a[r] >= ratio * a[c]
-    # c_ji for the combined entries
-    c_ji = np.zeros(len(all_keys), np.int64)
-    pos = np.searchsorted(key_direct, c[comb] * n + r[comb])      # key_direct is sorted (CSR, ascending cols)
-    pos = np.minimum(pos, len(key_direct) - 1)
-    hit = key_direct[pos] == c[comb] * n + r[comb]
-    c_ji[np.flatnonzero(comb)[hit]] = counts[pos[hit]]
-    wsum = a[r] + a[c]
-    wd = np.where(comb, a[c] / wsum, 1.0)                          # weight of row i's own counts / K
-    vals = all_counts / K
-    vals_comb = a[c] * (all_counts + c_ji) / (K * wsum)
-    vals = np.where(comb, vals_comb, vals)
+    key = rows * n + cols64                            # ascending (CSR rows, ascending columns)
+    small = np.flatnonzero(a[cols64] >= ratio * a[rows])   # entries (j, i): small row j towards large i
+    if len(small) == 0 and not np.any(a[rows] >= ratio * a[cols64]):
+        return SparseRows(row_ptr, cols, (counts / Kf).astype(np.float32)), counts
+    # entries (i, j) of large rows seen only by the small row j: insert them (count 0)
+    rkey = cols64[small] * n + rows[small]
+    pos = np.searchsorted(key, rkey)
+    present = (pos < len(key)) & (key[np.minimum(pos, len(key) - 1)] == rkey)
+    ins_key = rkey[~present]
+    if len(ins_key):
+        order = np.argsort(ins_key, kind="stable")
+        ins_key = ins_key[order]
+        at = pos[~present][order]
+        key = np.insert(key, at, ins_key)
+        cnt = np.insert(counts.astype(np.int64), at, 0)
+    else:
+        cnt = counts.astype(np.int64)
+    r = key // n
+    c = key - r * n
+    comb = np.flatnonzero(a[r] >= ratio * a[c])      # the combined entries (large i, small j)
+    rc, cc = r[comb], c[comb]
+    tkey = cc * n + rc                               # (j, i) in the ORIGINAL counts (sorted keys, before insertion)
+    orig_key = rows * n + cols64
+    p2 = np.searchsorted(orig_key, tkey)
+    p2c = np.minimum(p2, len(orig_key) - 1)
+    c_ji = np.where((p2 < len(orig_key)) & (orig_key[p2c] == tkey), counts[p2c], 0).astype(np.int64)
+    wsum = a[rc] + a[cc]
+    w = a[cc] / wsum                                  # weight of each direction's counts / K
+    vals = cnt / Kf
+    vals_comb = w * (cnt[comb] + c_ji) / Kf
     # keep each touched row's measured sum: scale its other entries
-    S = np.bincount(r, all_counts / K, n)
-    t_old = np.bincount(r, np.where(comb, all_counts / K, 0.0), n)
-    t_new = np.bincount(r, np.where(comb, vals_comb, 0.0), n)
-    rest_old = S - t_old
-    rest_new = S - t_new
+    S = np.bincount(r, vals, n)
+    t_old = np.bincount(rc, vals[comb], n)
+    t_new = np.bincount(rc, vals_comb, n)
+    rest_old, rest_new = S - t_old, S - t_new
     scale = np.where((rest_old > 0) & (rest_new >= 0), rest_new / np.where(rest_old > 0, rest_old, 1.0), 1.0)
-    s_e = np.where(comb, 1.0, scale[r])
-    vals = np.where(comb, vals, vals * s_e)
-    wd = np.where(comb, wd, s_e)
-    # per-entry estimator terms (api.relative_errors)
-    p_hit = np.where(comb, vals_comb, all_counts / K)
-    p_ji = np.clip(a[r] * vals_comb / a[c], 0.0, 1.0)              # reciprocal hit probability of the small row
-    other_var = np.where(comb, (a[c] / wsum) ** 2 * p_ji * (1.0 - p_ji) / K, 0.0)
-    keep = (vals > 0) | (all_counts > 0)
-    r, c = r[keep], c[keep]
+    wd = scale[r]
+    vals = vals * wd
+    vals[comb] = vals_comb
+    wd[comb] = w
+    p_hit = cnt / Kf
+    p_hit[comb] = vals_comb
+    other_var = np.zeros(len(key))
+    p_ji = np.clip(a[rc] * vals_comb / a[cc], 0.0, 1.0)   # the small row's hit probability (reciprocity)
+    other_var[comb] = w * w * p_ji * (1.0 - p_ji) / Kf
+    keep = (vals > 0) | (cnt > 0)
+    if not keep.all():
+        r, c, vals, wd, p_hit, other_var, cnt = (x[keep] for x in (r, c, vals, wd, p_hit, other_var, cnt))
     row_ptr2 = np.r_[0, np.cumsum(np.bincount(r, minlength=n))].astype(np.int32)
-    est = EstimatorTerms(direct_weight=wd[keep].astype(np.float32), hit_prob=p_hit[keep].astype(np.float32),
-                         other_var=other_var[keep])
-    F = SparseRows(row_ptr2, c.astype(np.int32), vals[keep].astype(np.float32), estimator=est)
-    return F, all_counts[keep].astype(np.int32)
+    est = EstimatorTerms(direct_weight=wd.astype(np.float32), hit_prob=p_hit.astype(np.float32), other_var=other_var)
+    return SparseRows(row_ptr2, c.astype(np.int32), vals.astype(np.float32), estimator=est), cnt.astype(np.int32)
 
 
 def generate_rays(ctx, mesh, rays_per_element: int, seed: int = 0, first_element: int = 0, n_elements=None,

@@ -168,8 +168,7 @@ def jacobi(ctx, F: SparseRows, E, rho, tol: float = DEFAULT_TOLERANCE,
     n = len(E)
     # q bounds ||rho F||_inf: max rho when every row of F sums to <= 1 (rays counted once); rows
     # combined by reciprocity (formfactors) may exceed 1 by noise, then max_i rho_i * rowsum_i
-    rowsum = np.add.reduceat(F.vals.astype(np.float64), F.row_ptr[:-1]) if F.nnz else np.zeros(n)
-    rowsum[np.diff(F.row_ptr) == 0] = 0.0
+    rowsum = np.bincount(np.repeat(np.arange(F.n), np.diff(F.row_ptr)), F.vals.astype(np.float64), F.n)
     q = float(rho.max()) if n else 0.0
     if n:
         q = max(q, float((rho.max(axis=1) * rowsum).max()))

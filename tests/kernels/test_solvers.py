@@ -265,3 +265,13 @@ def test_twosided_wall_keeps_the_rooms_apart(ctx):
     assert sol.B[in_b].max() == 0.0 and sol.H_direct[in_b].max() == 0.0 and sol.H_indirect[in_b].max() == 0.0
     wall_a = (shape_name == "wall") & ~m.is_back
     assert sol.B[wall_a].min() > 0
+
+
+def test_jacobi_with_empty_trailing_rows(ctx):
+    """Rows with no entries (elements whose rays all escape) at the end of F are fine."""
+    F = solvers.SparseRows.from_dense(np.array([[0, 0.5, 0], [0.5, 0, 0], [0, 0, 0]]))
+    E = np.array([[1, 1, 1], [0, 0, 0], [2, 2, 2]], np.float32)
+    rho = np.full((3, 3), 0.5, np.float32)
+    B, info = solvers.jacobi(ctx, F, E, rho, tol=1e-6)
+    exact = np.linalg.solve(np.eye(3) - 0.5 * F.to_dense(), E.astype(np.float64))
+    assert info["converged"] and np.allclose(B, exact, rtol=1e-5)
