@@ -1,0 +1,53 @@
+"""Every bundled scene renders at a tiny size with every method (issue 5).
+
+Oracle: not the image values (those are checked against Mitsuba and closed forms elsewhere) but
+that each method runs end to end on each real scene, gives a finite, non-negative image of the
+requested size, and that emitters or lit surfaces make it non-black. One radiosity solution per
+scene is shared by the three methods that need one (the big scenes cost seconds to mesh).
+"""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import radiosity_cl as rc
+from radiosity_cl.render.api import METHODS
+
+ROOT = Path(__file__).resolve().parents[2]
+SCENES = sorted(p.parent.name for p in (ROOT / "scenes").glob("*/scene.xml"))
+W, H = 12, 10
+
+
+@pytest.fixture(scope="module")
+def context():
+    from conftest import get_context, DEVICE_SPECS
+    if not DEVICE_SPECS:
+        pytest.skip("no OpenCL device")
+    return get_context(DEVICE_SPECS[0])
+
+
+_CACHE = {}
+
+
+def _scene_and_solution(context, name):
+    if name not in _CACHE:
+        scene = rc.load_file(ROOT / "scenes" / name / "scene.xml")
+        solution = context.solve(scene, elements=300, rays_per_element=64, seed=1)
+        _CACHE[name] = (scene, solution)
+    return _CACHE[name]
+
+
+def test_every_bundled_scene_is_covered():
+    assert {"cornell_box", "cornell_glossy", "bathroom", "office"} <= set(SCENES)
+
+
+@pytest.mark.parametrize("method", list(METHODS))
+@pytest.mark.parametrize("name", SCENES)
+def test_scene_renders_with_method(context, name, method):
+    scene, solution = _scene_and_solution(context, name)
+    img, _ = context.render(scene, method=method, spp=1, shadow_rays=1, width=W, height=H, seed=2,
+                            solution=solution if METHODS[method][1] else None, max_depth=4)
+    assert img.shape == (H, W, 3) and img.dtype == np.float32
+    assert np.all(np.isfinite(img)), f"{name}/{method}: non-finite pixels"
+    assert img.min() >= 0, f"{name}/{method}: negative radiance"
+    assert img.max() > 0, f"{name}/{method}: black image"
