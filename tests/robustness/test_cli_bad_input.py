@@ -81,14 +81,6 @@ def test_corpus_file_through_the_entry_point(tmp_path, name):
     _no_output(out)
 
 
-BEYOND_MEMORY = pytest.mark.xfail(strict=True, reason=(
-    "engine bug: no size check before allocating; render/api.py render() allocates b_samples = "
-    "W*H*chunk*16 bytes with cl.Buffer (pyopencl LogicError INVALID_BUFFER_SIZE, traceback, exit 1) and "
-    "geometry/elements.py build_elements builds host arrays for 1e9 elements (MemoryError, traceback, "
-    "exit 1; without a memory limit it runs for minutes); fix: estimate bytes from W*H / element "
-    "count and compare with CL_DEVICE_MAX_MEM_ALLOC_SIZE / GLOBAL_MEM_SIZE first, raising RadiosityError"))
-
-
 def test_resolution_beyond_device_memory(tmp_path):
     out = tmp_path / "big.exr"
     p = run_cli(["render", str(CORNELL_SMALL), "--method", "direct", "--width", "200000", "--height", "200000",
@@ -100,7 +92,6 @@ def test_resolution_beyond_device_memory(tmp_path):
 
 
 @pytest.mark.slow
-@BEYOND_MEMORY
 def test_element_count_beyond_device_memory(tmp_path):
     out = tmp_path / "big.npz"
     p = run_cli(["solve", str(CORNELL_SMALL), "--elements", "1000000000", "--rays-per-element", "64",

@@ -62,14 +62,7 @@ def _two_elements(ctx, make, seed=21):
     return mesh, ff, ff.F.to_dense(), f_large_small, f_small_large
 
 
-OFFSET_BUG = pytest.mark.xfail(strict=True, reason=(
-    "engine bug: kernels/intersect.h offset_ray (Waechter-Binder) moves each coordinate by 256*n_i "
-    "ulps of that coordinate, so on a rotated surface the form-factor ray origin also moves "
-    "TANGENTIALLY by up to ~1.5e-5 |p|; origins of a 1e-4-high strip slip under the neighbouring plate "
-    "and 9% of its rays hit that plate's back (absorbed): F_sl = 0.46 instead of 0.4998"))
-
-
-@pytest.mark.parametrize("name", [pytest.param("strip on edge", marks=OFFSET_BUG), "square facing"])
+@pytest.mark.parametrize("name", ["strip on edge", "square facing"])
 def test_small_elements_estimate_within_binomial_error(ctx, name):
     mesh, ff, D, f_ls, f_sl = _two_elements(ctx, SCENES[name])
     sigma = math.sqrt(f_sl * (1 - f_sl) / K)
@@ -83,11 +76,6 @@ def test_small_elements_estimate_within_binomial_error(ctx, name):
 
 
 @pytest.mark.parametrize("name", list(SCENES))
-@pytest.mark.xfail(strict=True, reason=(
-    "engine limitation: the same K rays from every element, so the large element's estimate of F to "
-    "a 1e-4-area neighbour (expected K F ~ 0.2-1 hits) is 0 and its stated error "
-    "(radiosity/api.py relative_errors) is NaN, left out of the reported RMS; fix: reciprocity "
-    "(F_ls = A_s F_sl / A_l) for pairs with A_s << A_l, or ray counts proportional to area"))
 def test_large_elements_estimate_within_its_stated_error(ctx, name):
     # over 8 seeds (a 5-sigma statement must hold for all of them)
     for seed in range(21, 29):
@@ -98,7 +86,6 @@ def test_large_elements_estimate_within_its_stated_error(ctx, name):
         assert abs(D[0, 1] - f_ls) <= 5 * stated, (seed, D[0, 1], f_ls, stated)
 
 
-@OFFSET_BUG
 def test_form_factor_ray_origins_stay_over_their_element(ctx):
     """Minimal reproduction of the bias above: the rays of the strip (rotated, 1 x 1e-4) start at
     points whose projection onto the strip's plane lies on the strip (up to float32 rounding of the
