@@ -45,6 +45,10 @@
 #define FLAG_NORMALS 1
 #define FLAG_UVS     2
 #define FLAG_VTX_RAD 4
+#define FLAG_VTX_BACK 8   /* vtx_rad interleaves (front, back) per vertex: two-sided surfaces have back elements */
+
+/* Row of vertex i's radiosity value in vtx_rad, on the front (back = 0) or back (1) side. */
+#define VTX_ROW(i, back) ((flags & FLAG_VTX_BACK) ? 2 * (i) + (back) : (i))
 
 /* A surface point: everything shading needs. */
 typedef struct {
@@ -81,12 +85,16 @@ inline Surf surf_at(SCENE_PARAMS, const Hit* h, float time)
     return s;
 }
 
-/* Per-vertex radiosity quantity (H_indirect or B - E) interpolated at the hit. */
-inline float3 vertex_interp(SCENE_PARAMS, const Surf* s)
+/* Per-vertex radiosity quantity (H_indirect or B - E) interpolated at the hit, on the side the
+ * ray *dir* arrives from (a two-sided surface has separate back elements: radiosity never leaks
+ * through a thin two-sided wall). */
+inline float3 vertex_interp(SCENE_PARAMS, const Surf* s, float3 dir)
 {
     int4 t = tris[s->prim];
+    int back = dot(s->ng, dir) > 0.0f ? 1 : 0;
     float b0 = 1.0f - s->b1 - s->b2;
-    return b0 * vtx_rad[t.x].xyz + s->b1 * vtx_rad[t.y].xyz + s->b2 * vtx_rad[t.z].xyz;
+    return b0 * vtx_rad[VTX_ROW(t.x, back)].xyz + s->b1 * vtx_rad[VTX_ROW(t.y, back)].xyz
+         + s->b2 * vtx_rad[VTX_ROW(t.z, back)].xyz;
 }
 
 /* Diffuse reflectance at the point (bitmap texture, bilinear, repeat; Mitsuba's uv convention). */
@@ -207,7 +215,8 @@ inline float3 light_reflected(SCENE_PARAMS, float3 p, int tri, float time)
     float b1 = clamp((d11 * d20 - d01 * d21) / den, 0.0f, 1.0f);
     float b2 = clamp((d00 * d21 - d01 * d20) / den, 0.0f, 1.0f);
     int4 t = tris[tri];
-    float3 v = (1.0f - b1 - b2) * vtx_rad[t.x].xyz + b1 * vtx_rad[t.y].xyz + b2 * vtx_rad[t.z].xyz;
+    float3 v = (1.0f - b1 - b2) * vtx_rad[VTX_ROW(t.x, 0)].xyz + b1 * vtx_rad[VTX_ROW(t.y, 0)].xyz
+             + b2 * vtx_rad[VTX_ROW(t.z, 0)].xyz;
     return v * RCL_INV_PI;
 }
 
@@ -380,7 +389,7 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
 #if defined(RCL_METHOD_TWOPASS)
         /* {{{ indirect diffuse light from the radiosity mesh, at every diffuse vertex */
         if ((lobes & LOBE_DIFFUSE) && (flags & FLAG_VTX_RAD)) {
-            float3 c = T * diffuse_albedo(&m, mtab, rho, wi) * RCL_INV_PI * vertex_interp(SCENE_ARGS, &s);
+            float3 c = T * diffuse_albedo(&m, mtab, rho, wi) * RCL_INV_PI * vertex_interp(SCENE_ARGS, &s, dir);
             L += c;
             if (depth == 0 || first_lobe == LOBE_DIFFUSE) res->aov_indirect += c; else res->aov_specular += c;
         }
@@ -413,8 +422,9 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
                     Surf s2 = surf_at(SCENE_ARGS, &h2, time);
                     /* an emitter's emitted part is the shadow rays' job (counts nothing here);
                      * its reflected part B - E is indirect light like any other surface's */
-                    if (dot(s2.ng, d2) < 0.0f) {
-                        float3 c = T * wgt * vertex_interp(SCENE_ARGS, &s2) * RCL_INV_PI;
+                    /* the back of a one-sided surface is black; a two-sided one has back elements */
+                    if (dot(s2.ng, d2) < 0.0f || ((flags & FLAG_VTX_BACK) && mats[s2.mat].info.y)) {
+                        float3 c = T * wgt * vertex_interp(SCENE_ARGS, &s2, d2) * RCL_INV_PI;
                         L += c;
                         if (depth == 0 || first_lobe == LOBE_DIFFUSE) res->aov_indirect += c; else res->aov_specular += c;
                     }

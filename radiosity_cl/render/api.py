@@ -124,7 +124,7 @@ def render(ctx, scene, method="two-pass", spp=None, shadow_rays=None, width=None
     define, _, vertex_key = METHODS[method]
     geo = scene
     tri_element = None
-    vertex_values = None
+    vertex_values = vertex_values_back = None
     if solution is not None:
         geo = solution.mesh.scene
         if geo.camera is None:
@@ -132,12 +132,15 @@ def render(ctx, scene, method="two-pass", spp=None, shadow_rays=None, width=None
         tri_element = solution.mesh.tri_element
         if vertex_key:
             vertex_values = getattr(solution, vertex_key)
+            if getattr(solution.mesh, "n_back", 0):        # two-sided surfaces: their back elements
+                vertex_values_back = getattr(solution, vertex_key + "_back")
 
     from ..geometry import raycast
     t0 = time.perf_counter()
     with ctx.launcher.host_phase("render: BVH + scene upload"):
         bvh = raycast.device_bvh(ctx, geo)
-        sb = buffers.scene_buffers(ctx, geo, vertex_values=vertex_values, tri_element=tri_element)
+        sb = buffers.scene_buffers(ctx, geo, vertex_values=vertex_values, tri_element=tri_element,
+                                   vertex_values_back=vertex_values_back)
     phases["bvh_upload"] = time.perf_counter() - t0
 
     want_aovs = bool(aovs)

@@ -32,7 +32,7 @@ AOV_NAMES = ("direct", "indirect", "specular", "albedo", "normal", "element", "d
 
 FILTERS = {"box": 0, "tent": 1, "gaussian": 2}
 
-FLAG_NORMALS, FLAG_UVS, FLAG_VTX_RAD = 1, 2, 4
+FLAG_NORMALS, FLAG_UVS, FLAG_VTX_RAD, FLAG_VTX_BACK = 1, 2, 4, 8
 
 
 def fresnel_diffuse_reflectance(eta: float) -> float:
@@ -268,8 +268,11 @@ class SceneBuffers:
     n_lights: int
 
 
-def scene_buffers(ctx, scene, vertex_values=None, tri_element=None) -> SceneBuffers:
-    """Upload *scene* (and per-vertex radiosity values (V,3), per-triangle element ids)."""
+def scene_buffers(ctx, scene, vertex_values=None, tri_element=None, vertex_values_back=None) -> SceneBuffers:
+    """Upload *scene* (and per-vertex radiosity values (V,3), per-triangle element ids).
+
+    *vertex_values_back* (V,3): the values on the back side of two-sided surfaces (their back
+    elements); when given, the two are interleaved per vertex (kernels/render.cl VTX_ROW)."""
     mf = cl.mem_flags
     bufs = []
     total = 0
@@ -327,6 +330,12 @@ def scene_buffers(ctx, scene, vertex_values=None, tri_element=None) -> SceneBuff
         if vv.shape != (V, 3):
             raise RadiosityError(f"per-vertex radiosity values have shape {vv.shape}, expected ({V}, 3)")
         flags |= FLAG_VTX_RAD
+        if vertex_values_back is not None:
+            vb = np.asarray(vertex_values_back, np.float32)
+            if vb.shape != (V, 3):
+                raise RadiosityError(f"back-side per-vertex values have shape {vb.shape}, expected ({V}, 3)")
+            flags |= FLAG_VTX_BACK
+            vv = np.stack([vv, vb], axis=1).reshape(2 * V, 3)
         buf(_f4(vv))
     else:
         buf(np.zeros((1, 4), np.float32))

@@ -67,10 +67,7 @@ def _room_b_elements(mesh):
     return in_b | wall_b
 
 
-WALLS = ["one-sided", "coincident",
-         pytest.param("twosided", marks=pytest.mark.xfail(strict=True, reason=(
-             "engine bug: a twosided wall is ONE element whose single radiosity stands for both sides "
-             "(radiosity/formfactors.py back_counts_as_hit, module doc); room B sees room A's light on it")))]
+WALLS = ["one-sided", "coincident", "twosided"]
 
 
 @pytest.mark.parametrize("wall", WALLS)
@@ -87,11 +84,12 @@ def test_no_energy_through_a_closed_thin_wall(ctx, wall):
     for method in ("direct", "two-pass", "rushmeier", "reichert", "path"):
         img, _ = render_api.render(ctx, scene, method=method, spp=4, solution=sol, seed=2)
         assert np.all(np.isfinite(img))
-        # exact zero, except reichert with the coincident wall: there the receiver points on B's
-        # wall face lie in the plane of A's wall elements up to float32 rounding, and the point
-        # kernel's cosine of ~1e-8 leaves ~1e-17 (float noise, not transport): bounded by one
-        # float32 ulp of the brightest radiance in the scene
-        limit = 0.0 if (method, wall) != ("reichert", "coincident") else \
+        # exact zero, except reichert with the coincident wall or the two-sided wall (whose back
+        # elements are coplanar with its front ones): there the receiver points on B's wall face
+        # lie in the plane of A's wall elements up to float32 rounding, and the point kernel's
+        # cosine of ~1e-8 leaves ~1e-17 (float noise, not transport): bounded by one float32 ulp
+        # of the brightest radiance in the scene
+        limit = 0.0 if not (method == "reichert" and wall in ("coincident", "twosided")) else \
             float(np.finfo(np.float32).eps) * float(sol.B.max()) / np.pi
         assert img.max() <= limit, (wall, method, float(img.max()), limit)
 
