@@ -41,6 +41,10 @@ class Context:
         d.update(defines or {})
         return self.programs.build(name, d, tuple(options))
 
+    def kernel(self, program: cl.Program, name: str) -> cl.Kernel:
+        """The cached kernel *name* of *program* (see :meth:`ProgramCache.kernel`)."""
+        return self.programs.kernel(program, name)
+
     def launch(self, name, kernel, global_size, local_size=None, *args, queue=None, rays=0, wait_for=None):
         return self.launcher.launch(name, queue or self.queue, kernel, global_size, local_size, *args,
                                     rays=rays, wait_for=wait_for)

@@ -133,11 +133,21 @@ class ProgramCache:
     def __init__(self, context: cl.Context):
         self.context = context
         self._programs: dict[tuple, cl.Program] = {}
+        self._kernels: dict[tuple, cl.Kernel] = {}
         self.records: list[BuildRecord] = []
 
     def device_key(self) -> str:
         return "|".join(f"{d.platform.name}/{d.vendor}/{d.name}/{d.version}/{d.driver_version}"
                         for d in self.context.devices)
+
+    def kernel(self, program: cl.Program, name: str) -> cl.Kernel:
+        """One :class:`pyopencl.Kernel` per (program, name): ``program.<name>`` creates a new
+        kernel object (a driver call) on every access. The program is kept alive with it."""
+        key = (program.int_ptr, name)
+        hit = self._kernels.get(key)
+        if hit is None:
+            hit = self._kernels[key] = (program, cl.Kernel(program, name))
+        return hit[1]
 
     def build(self, name: str, defines: dict | None = None, options: tuple[str, ...] = ()) -> cl.Program:
         source = expand_source(name)

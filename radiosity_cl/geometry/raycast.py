@@ -117,18 +117,6 @@ def _pack_rays(origins, directions, tmax, time):
     return ro, rd
 
 
-_KERNELS: dict = {}
-
-
-def _kernel(prog, name):
-    """One pyopencl Kernel per (program, name): retrieving it again costs a driver call."""
-    key = (prog.int_ptr, name)
-    k = _KERNELS.get(key)
-    if k is None:
-        k = _KERNELS[key] = cl.Kernel(prog, name)
-    return k
-
-
 def _run(ctx, scene, kernel_name, out_dtype, origins, directions, tmax, time):
     ro, rd = _pack_rays(origins, directions, tmax, time)
     n = len(ro)
@@ -136,7 +124,7 @@ def _run(ctx, scene, kernel_name, out_dtype, origins, directions, tmax, time):
     if n == 0:
         return out
     dev = device_bvh(ctx, scene)
-    kernel = _kernel(ctx.program("raycast.cl", scene=scene), kernel_name)
+    kernel = ctx.kernel(ctx.program("raycast.cl", scene=scene), kernel_name)
     mf = cl.mem_flags
     m = min(n, CHUNK)
     b_o = cl.Buffer(ctx.cl, mf.READ_ONLY, m * 16)
@@ -183,7 +171,7 @@ def offset_points(ctx, points, normals) -> np.ndarray:
     b_p = cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=p)
     b_n = cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=nrm)
     b_out = cl.Buffer(ctx.cl, mf.WRITE_ONLY, out.nbytes)
-    ctx.launch("offset_points", _kernel(prog, "offset_points"), (len(p),), None, b_p, b_n, b_out, np.int32(len(p)))
+    ctx.launch("offset_points", ctx.kernel(prog, "offset_points"), (len(p),), None, b_p, b_n, b_out, np.int32(len(p)))
     cl.enqueue_copy(ctx.queue, out, b_out)
     ctx.queue.finish()
     return out[:, :3]

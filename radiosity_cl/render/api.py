@@ -155,8 +155,8 @@ def render(ctx, scene, method="two-pass", spp=None, shadow_rays=None, width=None
     t0 = time.perf_counter()
     prog = ctx.program("render.cl", defines=defines)
     phases["build"] = time.perf_counter() - t0
-    k_render = cl.Kernel(prog, "render_samples")
-    k_film = cl.Kernel(prog, "film_gather")
+    k_render = ctx.kernel(prog, "render_samples")
+    k_film = ctx.kernel(prog, "film_gather")
     nch = 1 + len(AOV_NAMES) if want_aovs else 1
 
     fname, fradius, fstddev = rfilter or (cam.rfilter, cam.rfilter_radius, cam.rfilter_stddev)
@@ -303,7 +303,7 @@ def camera_rays(ctx, camera, film, aperture=None, width=None, height=None):
     b_s = cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=smp)
     out = np.empty((n, 2, 4), np.float32)
     b_o = cl.Buffer(ctx.cl, mf.WRITE_ONLY, out.nbytes)
-    ctx.launch("camera rays", cl.Kernel(prog, "camera_rays"), (n,), None, b_cam, b_s, np.int32(n), b_o)
+    ctx.launch("camera rays", ctx.kernel(prog, "camera_rays"), (n,), None, b_cam, b_s, np.int32(n), b_o)
     cl.enqueue_copy(ctx.queue, out, b_o)
     ctx.queue.finish()
     return out[:, 0, :3], out[:, 1, :3], out[:, 0, 3]

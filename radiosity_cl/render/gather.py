@@ -194,18 +194,6 @@ def program_defines(**extra):
     return {"GATHER_TILE": TILE, "GATHER_W": WIDTH, **extra}
 
 
-_KERNELS: dict = {}
-
-
-def _kernel(prog, name):
-    """One cl.Kernel per (program, name): retrieving prog.<name> builds a new kernel object."""
-    key = (prog.int_ptr, name)
-    k = _KERNELS.get(key)
-    if k is None:
-        k = _KERNELS[key] = cl.Kernel(prog, name)
-    return k
-
-
 def _near2(near_factor):
     return np.float32(min(float(near_factor) ** 2, 3.0e38))
 
@@ -230,14 +218,14 @@ def gather_indirect_device(ctx, solution, points_buf, normals_buf, n_points, out
               np.int32(n_points), _near2(near_factor))
     if S == 0:
         prog = ctx.program("gather.cl", defines=program_defines())
-        return ctx.launch("gather_unoccluded", _kernel(prog, "gather_unoccluded"), (gsize,), (LOCAL,),
+        return ctx.launch("gather_unoccluded", ctx.kernel(prog, "gather_unoccluded"), (gsize,), (LOCAL,),
                           *common, out_buf, queue=queue, wait_for=wait_for)
     from ..geometry import raycast
     bvh = raycast.device_bvh(ctx, el.scene)
     prog = ctx.program("gather.cl", scene=el.scene, defines=program_defines(RCL_GATHER_VISIBILITY=1))
     counts = cl.Buffer(ctx.cl, cl.mem_flags.READ_WRITE, 4 * n_points)
     seed = int(seed)
-    ev = ctx.launch("gather_visible", _kernel(prog, "gather_visible"), (gsize,), (LOCAL,), *bvh.args, *common,
+    ev = ctx.launch("gather_visible", ctx.kernel(prog, "gather_visible"), (gsize,), (LOCAL,), *bvh.args, *common,
                     el.ids, np.uint32(seed & 0xFFFFFFFF), np.uint32(seed >> 32), np.int32(S),
                     np.uint32(point_offset), np.float32(-1.0 if time is None else max(float(time), 0.0)), counts, out_buf,
                     queue=queue, wait_for=wait_for)

@@ -32,7 +32,7 @@ def _run(ctx, kernel, n, out_shape, *args):
             conv.append(a)
     out = np.zeros(out_shape, np.float32)
     b_out = cl.Buffer(ctx.cl, mf.WRITE_ONLY, max(out.nbytes, 16))
-    ctx.launch(kernel, cl.Kernel(prog, kernel), (max(n, 1),), None, *conv, b_out)
+    ctx.launch(kernel, ctx.kernel(prog, kernel), (max(n, 1),), None, *conv, b_out)
     cl.enqueue_copy(ctx.queue, out, b_out)
     ctx.queue.finish()
     return out

@@ -149,3 +149,11 @@ def test_cli_bad_device_exit_2(tmp_path):
                         "try:\n Context('no-such-device-xyz')\nexcept Exception as e:\n print(type(e).__name__)"],
                        capture_output=True, text=True)
     assert "DeviceError" in r.stdout
+
+
+def test_kernel_objects_cached_per_program(ctx, kdir):
+    prog = ctx.programs.build("k.cl")
+    k1 = ctx.kernel(prog, "scale")
+    assert ctx.kernel(prog, "scale") is k1
+    other = ctx.programs.build("k.cl", {"RCL_OTHER": 1})
+    assert ctx.kernel(other, "scale") is not k1
