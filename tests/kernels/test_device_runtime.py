@@ -157,3 +157,32 @@ def test_kernel_objects_cached_per_program(ctx, kdir):
     assert ctx.kernel(prog, "scale") is k1
     other = ctx.programs.build("k.cl", {"RCL_OTHER": 1})
     assert ctx.kernel(other, "scale") is not k1
+
+
+def test_discovery_survives_broken_and_empty_platforms(monkeypatch):
+    real = cl.get_platforms()
+
+    class Broken:
+        name = "Broken ICD"
+
+        def get_devices(self):
+            raise cl.LogicError("clGetDeviceIDs", cl.status_code.INVALID_PLATFORM, "broken")
+
+    class Empty:
+        name = "Empty"
+
+        def get_devices(self):
+            return []
+
+    monkeypatch.setattr(cl, "get_platforms", lambda: [Broken(), Empty(), *real])
+    with pytest.warns(RuntimeWarning, match="Broken ICD"):
+        devs = devices.discover()
+    assert devs == [d for p in real for d in p.get_devices()]
+
+    def no_icd():
+        raise cl.LogicError("clGetPlatformIDs", cl.status_code.PLATFORM_NOT_FOUND_KHR, "no ICD")
+    monkeypatch.setattr(cl, "get_platforms", no_icd)
+    with pytest.warns(RuntimeWarning, match="no platforms"):
+        assert devices.discover() == []
+    with pytest.warns(RuntimeWarning), pytest.raises(DeviceError, match="no OpenCL device found"):
+        devices.select(None)
