@@ -19,7 +19,7 @@ from .buffers import AOV_NAMES
 def add_render_options(p):
     """Options shared by ``render`` and ``profile``."""
     from ..cli import add_define_argument, add_device_argument
-    p.add_argument("scene", help="scene file (Mitsuba XML subset, OBJ, PLY, glTF)")
+    p.add_argument("scene", help="scene file (Mitsuba XML subset; a bare OBJ or PLY loads as a one-shape scene)")
     p.add_argument("--method", default="two-pass", choices=list(METHODS),
                    help="render method (default two-pass; 'normals' is a ray-cast debug view)")
     p.add_argument("--spp", type=int, default=None,
