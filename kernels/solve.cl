@@ -3,36 +3,57 @@
  * Why: one Jacobi sweep B' = E + rho * (F B) is a sparse gather, bound by reading F. One
  * work-item per row sums its row in a FIXED order (no atomics, no reductions across
  * work-items), so the same F and B give bit-identical results on every run. PoCL does not
- * vectorise loops across work-items, so the row loop takes 8 entries per step (vload8) into
- * float16 accumulators (the colour channels share each read of F). Never build with -cl-fast-relaxed-math.
+ * vectorise loops across work-items, so each work-item's row loop is written for the CPU core:
+ * 8 entries per step, float4 (RGB) per entry, see row_gather. Never build with -cl-fast-relaxed-math.
  *
  * Buffers: row_ptr (n+1) int, cols (nnz) int, vals (nnz) float; colours are float4 (w unused).
  */
 
+/* the two columns of a 64-bit pair, in memory order, on either endianness */
+#ifdef __ENDIAN_LITTLE__
+#define PAIR_FIRST(p) ((uint)(p))
+#define PAIR_SECOND(p) ((uint)((p) >> 32))
+#else
+#define PAIR_FIRST(p) ((uint)((p) >> 32))
+#define PAIR_SECOND(p) ((uint)(p))
+#endif
+
 inline float4 row_gather(global const int* row_ptr, global const int* cols, global const float* vals,
                          global const float4* X, int i)
 {
-    int k = row_ptr[i];
-    const int end = row_ptr[i + 1];
-    /* 8 entries per step: two float16 accumulators hold 4 entries x RGBA each, so each step is
-     * two 16-wide multiply-adds (measured ~1.5-2x faster than float4 steps on PoCL/AVX-512) */
-    float16 acc0 = (float16)(0.0f), acc1 = (float16)(0.0f);
-    for (; k + 8 <= end; k += 8) {
-        const int8 c = vload8(0, cols + k);
-        const float8 f = vload8(0, vals + k);
-        const float16 x0 = (float16)(X[c.s0], X[c.s1], X[c.s2], X[c.s3]);
-        const float16 x1 = (float16)(X[c.s4], X[c.s5], X[c.s6], X[c.s7]);
-        const float16 f0 = (float16)(f.s0, f.s0, f.s0, f.s0, f.s1, f.s1, f.s1, f.s1,
-                                     f.s2, f.s2, f.s2, f.s2, f.s3, f.s3, f.s3, f.s3);
-        const float16 f1 = (float16)(f.s4, f.s4, f.s4, f.s4, f.s5, f.s5, f.s5, f.s5,
-                                     f.s6, f.s6, f.s6, f.s6, f.s7, f.s7, f.s7, f.s7);
-        acc0 += f0 * x0;
-        acc1 += f1 * x1;
+    /* Fixed order per row: an optional first entry (to reach an 8-byte aligned column), then 8 entries
+     * per step into 8 float4 accumulators (entry k of a step into accumulator k), summed as a tree,
+     * then the tail in order. Measured on PoCL/AVX-512 (2 cores): the sweep is bound by the loads
+     * per entry (column, value, X[c] from L2), not by DRAM. So: scalar column/value loads, with the
+     * columns read in pairs as one 64-bit load (one load instead of two, the index split by a shift),
+     * the value broadcast straight from memory, and 8 independent accumulators so the FMA chains
+     * never wait. About 1.3-1.5x faster than the earlier vload8 + float16 version, whose lane
+     * extractions of the indices and value broadcasts were shuffles. (Tried and slower here: float8 /
+     * float16 accumulators over these loads, vload8 values, column tiles with a per-tile loop over
+     * 16-64 rows in one work-item.) */
+    const size_t begin = (size_t)row_ptr[i];
+    global const int* c = cols + begin;
+    global const float* v = vals + begin;
+    global const int* const c_end = cols + (size_t)row_ptr[i + 1];
+    float4 acc = (float4)(0.0f);
+    if ((begin & 1) && c < c_end) { acc = v[0] * X[c[0]]; ++c; ++v; }
+    global const int* const c_end8 = c + ((size_t)(c_end - c) & ~(size_t)7);
+    float4 a0 = (float4)(0.0f), a1 = a0, a2 = a0, a3 = a0, a4 = a0, a5 = a0, a6 = a0, a7 = a0;
+    for (; c < c_end8; c += 8, v += 8) {
+        global const ulong* pairs = (global const ulong*)c;     /* aligned: c - cols is even here */
+        const ulong p0 = pairs[0], p1 = pairs[1], p2 = pairs[2], p3 = pairs[3];
+        a0 += v[0] * X[PAIR_FIRST(p0)];
+        a1 += v[1] * X[PAIR_SECOND(p0)];
+        a2 += v[2] * X[PAIR_FIRST(p1)];
+        a3 += v[3] * X[PAIR_SECOND(p1)];
+        a4 += v[4] * X[PAIR_FIRST(p2)];
+        a5 += v[5] * X[PAIR_SECOND(p2)];
+        a6 += v[6] * X[PAIR_FIRST(p3)];
+        a7 += v[7] * X[PAIR_SECOND(p3)];
     }
-    const float16 a = acc0 + acc1;
-    float4 acc = (a.s0123 + a.s4567) + (a.s89ab + a.scdef);
-    for (; k < end; ++k)
-        acc += vals[k] * X[cols[k]];
+    acc += ((a0 + a1) + (a2 + a3)) + ((a4 + a5) + (a6 + a7));
+    for (; c < c_end; ++c, ++v)
+        acc += v[0] * X[c[0]];
     return acc;
 }
 

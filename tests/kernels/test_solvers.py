@@ -275,3 +275,31 @@ def test_jacobi_with_empty_trailing_rows(ctx):
     B, info = solvers.jacobi(ctx, F, E, rho, tol=1e-6)
     exact = np.linalg.solve(np.eye(3) - 0.5 * F.to_dense(), E.astype(np.float64))
     assert info["converged"] and np.allclose(B, exact, rtol=1e-5)
+
+
+def test_row_gather_every_row_length_and_alignment(ctx, rng):
+    """The device row sum F X against a float64 product, for rows of every length 0..41 at odd and
+    even starts (the kernel peels one entry to reach 8-byte aligned column pairs, then takes 8 per
+    step, then the tail), with columns spread over a large index range. Bound: Higham's
+    gamma_m = m u / (1 - m u) times sum_j |F_ij| |X_j| (m = row length + a few for the tree sum),
+    u = 2^-24; and the same F and X give bit-identical sums twice."""
+    n = 5000
+    lengths = np.tile(np.arange(42), n // 42 + 1)[:n]
+    rng.shuffle(lengths)
+    row_ptr = np.r_[0, np.cumsum(lengths)].astype(np.int32)
+    cols = np.concatenate([np.sort(rng.choice(n, k, replace=False)) for k in lengths]).astype(np.int32)
+    vals = rng.random(len(cols)).astype(np.float32)
+    F = solvers.SparseRows(row_ptr, cols, vals)
+    X = rng.random((n, 3)).astype(np.float32) * np.array([1.0, 10.0, 0.1], np.float32)
+    dm = solvers.DeviceMatrix(ctx, F)
+    Y = dm.gather(X)
+    assert np.array_equal(Y, dm.gather(X))
+    exact = F.matvec(X)
+    rows = np.repeat(np.arange(n), lengths)
+    absum = np.zeros((n, 3))
+    np.add.at(absum, rows, np.abs(vals.astype(np.float64))[:, None] * np.abs(X[cols].astype(np.float64)))
+    m = (lengths + 4)[:, None]
+    u = 2.0 ** -24
+    bound = m * u / (1 - m * u) * absum
+    assert np.all(np.abs(Y - exact) <= bound + 1e-30)
+    assert np.all(Y[lengths == 0] == 0)
