@@ -9,10 +9,12 @@ same machine, because absolute times on a shared CPU mean little:
   2. one Jacobi sweep's achieved bandwidth over F (bytes of F and the per-element vectors read and
      written once; gathered B assumed cached) against a STREAM triad kernel's bandwidth
      (``kernels/solve.cl: triad``, 3 x 64 MiB), both from OpenCL profiling events; goal >= 0.8x;
+     also F read alone by the same row loop without the gathers (``csr_stream_only``), the layout's ceiling;
   3. the whole radiosity pass (meshing, BVH, pilot, form factors, Jacobi, gathers) on the Cornell
      box at about 1k, 4k and 16k elements, default rays per element (target error 5%).
 
     python benchmarks/radiosity.py [--elements 1000,4000,16000] [--repeat 3] [--json out.json]
+                                   [--sections rays,bandwidth,pass]
 """
 from __future__ import annotations
 
@@ -137,16 +139,30 @@ def bench_bandwidth(ctx, scene, elements, K, repeat):
         cl.enqueue_fill_buffer(ctx.queue, b, np.float32(1.0), 0, n4 * 16)
     ctx.finish()
     tri = []
-    for _ in range(max(5, repeat * 2)):
+    for _ in range(max(10, 5 * repeat) + 1):     # as many as the sweeps (the first one dropped)
         ev = ctx.launch("triad", k, (n4,), (64,), bufs[0], bufs[1], bufs[2], np.float32(0.5))
         ev.wait()
         tri.append((ev.profile.end - ev.profile.start) * 1e-9)
     t_triad = float(np.median(tri[1:]))
     bw_triad = 3 * n4 * 16 / t_triad
     bw_jacobi = bytes_sweep / t_sweep
+    # the ceiling of this layout: F read by the same one-row-per-work-item loop without the X[c]
+    # gathers (``csr_stream_only``), over the bytes of F alone (cols + vals + row_ptr)
+    ks = cl.Kernel(prog, "csr_stream_only")
+    y = cl.Buffer(ctx.cl, mf.READ_WRITE, 16 * max(N, 1))
+    pad = max(solvers.LOCAL_SIZE, -(-N // solvers.LOCAL_SIZE) * solvers.LOCAL_SIZE)
+    st = []
+    for _ in range(max(10, 5 * repeat) + 1):
+        ev = ctx.launch("csr_stream_only", ks, (pad,), (solvers.LOCAL_SIZE,), dmx.row_ptr, dmx.cols, dmx.vals, y,
+                        np.int32(N))
+        ev.wait()
+        st.append((ev.profile.end - ev.profile.start) * 1e-9)
+    t_stream = float(np.median(st[1:]))
+    bw_stream = (F.nnz * 8 + (N + 1) * 4) / t_stream
     return dict(elements=N, rays_per_element=K, nnz=F.nnz, f_bytes=int(F.nnz * 8), sweep_ms=t_sweep * 1e3,
                 jacobi_gbs=bw_jacobi / 1e9, triad_gbs=bw_triad / 1e9, ratio=bw_jacobi / bw_triad,
-                gnnz_per_s=F.nnz / t_sweep / 1e9)
+                gnnz_per_s=F.nnz / t_sweep / 1e9, stream_only_ms=t_stream * 1e3, stream_only_gbs=bw_stream / 1e9,
+                stream_only_ratio=bw_stream / bw_triad, load_average=list(os.getloadavg()))
 
 # }}}
 
@@ -177,6 +193,8 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--device", default=None)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--sections", default="rays,bandwidth,pass",
+                    help="comma-separated subset of rays,bandwidth,pass (default all three)")
     a = ap.parse_args(argv)
     import logging
     logging.getLogger("radiosity_cl.radiosity.solvers").setLevel(logging.ERROR)   # the capped sweeps below
@@ -186,6 +204,22 @@ def main(argv=None):
     print(f"# radiosity benchmarks — {dev.name.strip()} ({dev.max_compute_units} CUs), {platform.node()}, "
           f"{time.strftime('%Y-%m-%d %H:%M')}")
     out = {}
+    sections = set(a.sections.split(","))
+    if sections - {"rays", "bandwidth", "pass"}:
+        ap.error(f"unknown section(s) {sorted(sections - {'rays', 'bandwidth', 'pass'})}")
+    print(f"# load average at start: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    if "rays" in sections:
+        _print_rays(out, ctx, scene, a)
+    if "bandwidth" in sections:
+        _print_bandwidth(out, ctx, scene, a)
+    if "pass" in sections:
+        _print_pass(out, ctx, scene, a)
+    if a.json:
+        Path(a.json).write_text(json.dumps(out, indent=2, default=float))
+    return 0
+
+
+def _print_rays(out, ctx, scene, a):
     r = out["rays"] = bench_rays(ctx, scene, a.ray_elements, a.rays_per_element, a.repeat)
     print(f"\n## 1. Form-factor rays, Cornell box, {r['elements']} elements ({r['triangles']} triangles), "
           f"{r['rays']} rays")
@@ -195,12 +229,21 @@ def main(argv=None):
     print(f"ratio device / embreex: {r['device_mrays'] / r['embreex_mrays']:.2f}x")
     print(f"escaped rays: device {r['escaped_device']}, embreex {r['escaped_embreex']}; "
           f"hit-element histogram agreement {r['element_hit_histograms_agree']:.4f}")
+
+
+def _print_bandwidth(out, ctx, scene, a):
     b = out["bandwidth"] = bench_bandwidth(ctx, scene, a.bw_elements, a.bw_rays, a.repeat)
     print(f"\n## 2. One Jacobi sweep, {b['elements']} elements, {b['rays_per_element']} rays/element, "
           f"nnz {b['nnz']} ({b['f_bytes'] / 2**20:.1f} MiB of F)")
     print(f"jacobi_step_rgb: {b['sweep_ms']:.2f} ms = {b['jacobi_gbs']:.2f} GB/s ({b['gnnz_per_s']:.3f} Gnnz/s)")
     print(f"triad (3 x 64 MiB): {b['triad_gbs']:.2f} GB/s")
     print(f"ratio jacobi / triad: {b['ratio']:.2f}x (goal >= 0.8x)")
+    print(f"F streamed alone, same loop without the X[c] gathers (csr_stream_only): {b['stream_only_ms']:.2f} ms = "
+          f"{b['stream_only_gbs']:.2f} GB/s ({b['stream_only_ratio']:.2f}x triad: the layout's ceiling)")
+    print(f"load average during section 2: {' '.join(f'{x:.2f}' for x in b['load_average'])}")
+
+
+def _print_pass(out, ctx, scene, a):
     print("\n## 3. Whole radiosity pass, Cornell box (default rays per element: pilot, target error 5%)")
     print("| target | elements | K | rays | total s | pilot s | trace s | solve s | iters | err indirect "
           "| err total | bytes/elem |")
@@ -213,9 +256,6 @@ def main(argv=None):
         print(f"| {n} | {p['elements']} | {p['rays_per_element']} | {p['rays']} | {t['total']:.2f} | "
               f"{t.get('pilot', 0):.2f} | {t['form_factor_trace']:.2f} | {t['solve']:.3f} | {p['iterations']} | "
               f"{p['rel_error_indirect']:.2%} | {p['rel_error_total']:.2%} | {p['bytes_per_element']:.0f} |")
-    if a.json:
-        Path(a.json).write_text(json.dumps(out, indent=2, default=float))
-    return 0
 
 
 if __name__ == "__main__":

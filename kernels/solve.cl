@@ -84,6 +84,28 @@ kernel void jacobi_step_rgb(global const int* row_ptr, global const int* cols, g
     change[i] = (float2)(dm, am);
 }
 
+/* Reading F alone, with the sweep's layout (one work-item per row, 8 entries per step) but no
+ * gathers: the benchmark's ceiling for this layout (how fast the rows stream), not used by the solver.
+ * Y[i] = (sum of the row's values, xor of its columns as float bits, 0, 0) so nothing is optimised away. */
+kernel void csr_stream_only(global const int* row_ptr, global const int* cols, global const float* vals,
+                            global float4* Y, const int n)
+{
+    const int i = get_global_id(0);
+    if (i >= n) return;
+    int k = row_ptr[i];
+    const int end = row_ptr[i + 1];
+    float8 s = (float8)(0.0f);
+    int8 x = (int8)(0);
+    for (; k + 8 <= end; k += 8) {
+        s += vload8(0, vals + k);
+        x ^= vload8(0, cols + k);
+    }
+    float t = ((s.s0 + s.s1) + (s.s2 + s.s3)) + ((s.s4 + s.s5) + (s.s6 + s.s7));
+    int y = (x.s0 ^ x.s1 ^ x.s2 ^ x.s3) ^ (x.s4 ^ x.s5 ^ x.s6 ^ x.s7);
+    for (; k < end; ++k) { t += vals[k]; y ^= cols[k]; }
+    Y[i] = (float4)(t, as_float(y), 0.0f, 0.0f);
+}
+
 /* STREAM triad a = b + s * c over float4 (the device's streaming bandwidth, for the benchmark). */
 kernel void triad(global float4* a, global const float4* b, global const float4* c, const float s)
 {
