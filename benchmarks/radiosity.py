@@ -150,10 +150,12 @@ def bench_bandwidth(ctx, scene, elements, K, repeat):
     # gathers (``csr_stream_only``), over the bytes of F alone (cols + vals + row_ptr)
     ks = cl.Kernel(prog, "csr_stream_only")
     y = cl.Buffer(ctx.cl, mf.READ_WRITE, 16 * max(N, 1))
+    csr = [cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(a))
+           for a in (F.row_ptr, F.cols if F.nnz else np.zeros(1, np.int32), F.vals if F.nnz else np.zeros(1, np.float32))]
     pad = max(solvers.LOCAL_SIZE, -(-N // solvers.LOCAL_SIZE) * solvers.LOCAL_SIZE)
     st = []
     for _ in range(max(10, 5 * repeat) + 1):
-        ev = ctx.launch("csr_stream_only", ks, (pad,), (solvers.LOCAL_SIZE,), dmx.row_ptr, dmx.cols, dmx.vals, y,
+        ev = ctx.launch("csr_stream_only", ks, (pad,), (solvers.LOCAL_SIZE,), *csr, y,
                         np.int32(N))
         ev.wait()
         st.append((ev.profile.end - ev.profile.start) * 1e-9)
@@ -162,7 +164,8 @@ def bench_bandwidth(ctx, scene, elements, K, repeat):
     return dict(elements=N, rays_per_element=K, nnz=F.nnz, f_bytes=int(F.nnz * 8), sweep_ms=t_sweep * 1e3,
                 jacobi_gbs=bw_jacobi / 1e9, triad_gbs=bw_triad / 1e9, ratio=bw_jacobi / bw_triad,
                 gnnz_per_s=F.nnz / t_sweep / 1e9, stream_only_ms=t_stream * 1e3, stream_only_gbs=bw_stream / 1e9,
-                stream_only_ratio=bw_stream / bw_triad, load_average=list(os.getloadavg()))
+                stream_only_ratio=bw_stream / bw_triad, load_average=list(os.getloadavg()),
+                device_f_bytes=dmx.nbytes(), blocks=int(dmx.blocks))
 
 # }}}
 
@@ -235,7 +238,9 @@ def _print_bandwidth(out, ctx, scene, a):
     b = out["bandwidth"] = bench_bandwidth(ctx, scene, a.bw_elements, a.bw_rays, a.repeat)
     print(f"\n## 2. One Jacobi sweep, {b['elements']} elements, {b['rays_per_element']} rays/element, "
           f"nnz {b['nnz']} ({b['f_bytes'] / 2**20:.1f} MiB of F)")
-    print(f"jacobi_step_rgb: {b['sweep_ms']:.2f} ms = {b['jacobi_gbs']:.2f} GB/s ({b['gnnz_per_s']:.3f} Gnnz/s)")
+    print(f"jacobi_step_rgb: {b['sweep_ms']:.2f} ms = {b['jacobi_gbs']:.2f} GB/s ({b['gnnz_per_s']:.3f} Gnnz/s; GB/s over "
+          f"the CSR bytes of F, while the device reads F column-blocked in {b['blocks']} blocks, padded: "
+          f"{b['device_f_bytes'] / 2**20:.1f} MiB)")
     print(f"triad (3 x 64 MiB): {b['triad_gbs']:.2f} GB/s")
     print(f"ratio jacobi / triad: {b['ratio']:.2f}x (goal >= 0.8x)")
     print(f"F streamed alone, same loop without the X[c] gathers (csr_stream_only): {b['stream_only_ms']:.2f} ms = "

@@ -1,12 +1,19 @@
-/* solve.cl — radiosity iteration over a sparse (CSR) form-factor matrix, RGB in float4.
+/* solve.cl — radiosity iteration over a sparse form-factor matrix, RGB in float4.
  *
- * Why: one Jacobi sweep B' = E + rho * (F B) is a sparse gather, bound by reading F. One
- * work-item per row sums its row in a FIXED order (no atomics, no reductions across
- * work-items), so the same F and B give bit-identical results on every run. PoCL does not
- * vectorise loops across work-items, so each work-item's row loop is written for the CPU core:
- * 8 entries per step, float4 (RGB) per entry, see row_gather. Never build with -cl-fast-relaxed-math.
+ * Why: one Jacobi sweep B' = E + rho * (F B) is a sparse gather. One work-item per row sums its row
+ * in a FIXED order (no atomics, no reductions across work-items), so the same F and B give
+ * bit-identical results on every run. On PoCL/CPU the sweep is bound by the X[c] gathers (X lives in
+ * L2, so nearly every entry is an L1 miss), not by streaming F. So F is stored column-blocked
+ * (solvers.BlockedRows): row i is cut into segments, one per block of BLOCK_COLUMNS columns, each
+ * padded with zero values to a multiple of 8 entries, and stored (work-group, block, row): the
+ * segments of the rows of one work-group on one block lie together, so F still streams
+ * sequentially while the block of X stays in L1. PoCL does not vectorise loops across work-items,
+ * so each row loop is written for the CPU core: 8 entries per step, float4 (RGB) per entry, the
+ * columns read in pairs as one 64-bit load (one load instead of two), the value broadcast from
+ * memory, 8 independent accumulators. Never build with -cl-fast-relaxed-math.
  *
- * Buffers: row_ptr (n+1) int, cols (nnz) int, vals (nnz) float; colours are float4 (w unused).
+ * Buffers: seg (n x blocks) int2 = [start, end) of row i's segment in block b; cols, vals (padded
+ * entries) int / float; colours are float4 (w unused).
  */
 
 /* the two columns of a 64-bit pair, in memory order, on either endianness */
@@ -18,62 +25,61 @@
 #define PAIR_SECOND(p) ((uint)(p))
 #endif
 
-inline float4 row_gather(global const int* row_ptr, global const int* cols, global const float* vals,
-                         global const float4* X, int i)
+/* Row i's sum over its segments in F's column-blocked layout (see the header), in a fixed order:
+ * segment by segment (column blocks ascending), each 8 entries per step into 8 float4 accumulators
+ * (entry k of a step into accumulator k) summed as a tree. Segments are padded with zero values to
+ * multiples of 8 entries (a padding entry repeats a column of its segment), so there is no tail loop.
+ * The barrier after each block makes PoCL run all rows of the work-group on that block before the
+ * next, so the block of X stays in L1 while the work-group's rows gather from it. Every work-item
+ * must reach the barriers: rows past n redo row n-1 without writing. */
+inline float4 blocked_row_gather(global const int2* seg, global const int* cols, global const float* vals,
+                                 global const float4* X, const int i, const int blocks)
 {
-    /* Fixed order per row: an optional first entry (to reach an 8-byte aligned column), then 8 entries
-     * per step into 8 float4 accumulators (entry k of a step into accumulator k), summed as a tree,
-     * then the tail in order. Measured on PoCL/AVX-512 (2 cores): the sweep is bound by the loads
-     * per entry (column, value, X[c] from L2), not by DRAM. So: scalar column/value loads, with the
-     * columns read in pairs as one 64-bit load (one load instead of two, the index split by a shift),
-     * the value broadcast straight from memory, and 8 independent accumulators so the FMA chains
-     * never wait. About 1.3-1.5x faster than the earlier vload8 + float16 version, whose lane
-     * extractions of the indices and value broadcasts were shuffles. (Tried and slower here: float8 /
-     * float16 accumulators over these loads, vload8 values, column tiles with a per-tile loop over
-     * 16-64 rows in one work-item.) */
-    const size_t begin = (size_t)row_ptr[i];
-    global const int* c = cols + begin;
-    global const float* v = vals + begin;
-    global const int* const c_end = cols + (size_t)row_ptr[i + 1];
     float4 acc = (float4)(0.0f);
-    if ((begin & 1) && c < c_end) { acc = v[0] * X[c[0]]; ++c; ++v; }
-    global const int* const c_end8 = c + ((size_t)(c_end - c) & ~(size_t)7);
-    float4 a0 = (float4)(0.0f), a1 = a0, a2 = a0, a3 = a0, a4 = a0, a5 = a0, a6 = a0, a7 = a0;
-    for (; c < c_end8; c += 8, v += 8) {
-        global const ulong* pairs = (global const ulong*)c;     /* aligned: c - cols is even here */
-        const ulong p0 = pairs[0], p1 = pairs[1], p2 = pairs[2], p3 = pairs[3];
-        a0 += v[0] * X[PAIR_FIRST(p0)];
-        a1 += v[1] * X[PAIR_SECOND(p0)];
-        a2 += v[2] * X[PAIR_FIRST(p1)];
-        a3 += v[3] * X[PAIR_SECOND(p1)];
-        a4 += v[4] * X[PAIR_FIRST(p2)];
-        a5 += v[5] * X[PAIR_SECOND(p2)];
-        a6 += v[6] * X[PAIR_FIRST(p3)];
-        a7 += v[7] * X[PAIR_SECOND(p3)];
+    for (int blk = 0; blk < blocks; ++blk) {
+        const int2 se = seg[(size_t)i * blocks + blk];
+        global const ulong* pairs = (global const ulong*)(cols + (size_t)se.x);   /* 32-byte aligned */
+        global const ulong* const pairs_end = (global const ulong*)(cols + (size_t)se.y);
+        global const float* v = vals + (size_t)se.x;
+        float4 a0 = (float4)(0.0f), a1 = a0, a2 = a0, a3 = a0, a4 = a0, a5 = a0, a6 = a0, a7 = a0;
+        for (; pairs < pairs_end; pairs += 4, v += 8) {
+            const ulong p0 = pairs[0], p1 = pairs[1], p2 = pairs[2], p3 = pairs[3];
+            a0 += v[0] * X[PAIR_FIRST(p0)];
+            a1 += v[1] * X[PAIR_SECOND(p0)];
+            a2 += v[2] * X[PAIR_FIRST(p1)];
+            a3 += v[3] * X[PAIR_SECOND(p1)];
+            a4 += v[4] * X[PAIR_FIRST(p2)];
+            a5 += v[5] * X[PAIR_SECOND(p2)];
+            a6 += v[6] * X[PAIR_FIRST(p3)];
+            a7 += v[7] * X[PAIR_SECOND(p3)];
+        }
+        acc += ((a0 + a1) + (a2 + a3)) + ((a4 + a5) + (a6 + a7));
+        barrier(CLK_GLOBAL_MEM_FENCE);
     }
-    acc += ((a0 + a1) + (a2 + a3)) + ((a4 + a5) + (a6 + a7));
-    for (; c < c_end; ++c, ++v)
-        acc += v[0] * X[c[0]];
     return acc;
 }
 
 /* Y = F X (irradiance gathered from exitances X). */
-kernel void csr_gather_rgb(global const int* row_ptr, global const int* cols, global const float* vals,
-                           global const float4* X, global float4* Y, const int n)
+kernel void csr_gather_rgb(global const int2* seg, global const int* cols, global const float* vals,
+                           global const float4* X, global float4* Y, const int n, const int blocks)
 {
-    const int i = get_global_id(0);
-    if (i >= n) return;
-    Y[i] = row_gather(row_ptr, cols, vals, X, i);
+    if (n <= 0) return;
+    const int i = min((int)get_global_id(0), n - 1);
+    const float4 y = blocked_row_gather(seg, cols, vals, X, i, blocks);
+    if (get_global_id(0) < n) Y[i] = y;
 }
 
 /* One Jacobi sweep: B_out = E + rho * (F B_in). change[i] = (max_c |B_out - B_in|, max_c |B_out|). */
-kernel void jacobi_step_rgb(global const int* row_ptr, global const int* cols, global const float* vals,
+kernel void jacobi_step_rgb(global const int2* seg, global const int* cols, global const float* vals,
                             global const float4* E, global const float4* rho,
-                            global const float4* B_in, global float4* B_out, global float2* change, const int n)
+                            global const float4* B_in, global float4* B_out, global float2* change, const int n,
+                            const int blocks)
 {
-    const int i = get_global_id(0);
-    if (i >= n) return;
-    const float4 b = E[i] + rho[i] * row_gather(row_ptr, cols, vals, B_in, i);
+    if (n <= 0) return;
+    const int i = min((int)get_global_id(0), n - 1);
+    const float4 g = blocked_row_gather(seg, cols, vals, B_in, i, blocks);
+    if (get_global_id(0) >= n) return;
+    const float4 b = E[i] + rho[i] * g;
     const float4 d = fabs(b - B_in[i]);
     const float4 a = fabs(b);
     /* NaN must not be hidden by fmax: propagate it explicitly */

@@ -100,8 +100,11 @@ def check_reflectance(rho, what="element"):
 
 
 #: fixed work-group size: PoCL compiles a work-group function per local size, so a size picked per
-#: launch (per element count) would recompile for every new N
-LOCAL_SIZE = 64
+#: launch (per element count) would recompile for every new N. It is also the number of rows whose
+#: segments of one column block lie together in :class:`BlockedRows` (the kernels' barrier groups).
+LOCAL_SIZE = 128
+#: columns per block of :class:`BlockedRows`: 2048 float4 = 32 KiB of X, the L1 of one core here
+BLOCK_COLUMNS = 2048
 
 
 def _padded(n):
@@ -115,23 +118,72 @@ def _rgb4(a):
     return out
 
 
+@dataclasses.dataclass
+class BlockedRows:
+    """F laid out for ``kernels/solve.cl``: row i cut at every BLOCK_COLUMNS columns into segments
+    (entries in CSR order), each padded with zero values to a multiple of 8 (a padding entry repeats
+    the segment's first column, so it reads only what the row reads anyway), stored in the order
+    (group of LOCAL_SIZE rows, block, row). ``seg[i, b] = [start, end)`` of row i's segment b."""
+    seg: np.ndarray       # int32 (n, blocks, 2)
+    cols: np.ndarray      # int32 (padded entries,)
+    vals: np.ndarray      # float32 (padded entries,)
+    blocks: int
+
+    @classmethod
+    def from_rows(cls, F: "SparseRows", block_columns: int = None, group_rows: int = None) -> "BlockedRows":
+        W = int(block_columns or BLOCK_COLUMNS)
+        G = int(group_rows or LOCAL_SIZE)
+        n, nnz = F.n, F.nnz
+        nb = max(1, -(-n // W))
+        rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(F.row_ptr))
+        cols = np.asarray(F.cols, np.int64)
+        key = rows * nb + cols // W                         # segment of each entry (CSR order = key order)
+        cnt = np.bincount(key, minlength=n * nb)
+        pcnt = (cnt + 7) // 8 * 8
+        seg_id = np.arange(n * nb, dtype=np.int64)
+        seg_row, seg_blk = seg_id // nb, seg_id % nb
+        order = np.lexsort((seg_row, seg_blk, seg_row // G))
+        start_sorted = np.r_[0, np.cumsum(pcnt[order])]
+        start = np.empty(n * nb, np.int64)
+        start[order] = start_sorted[:-1]
+        total = int(start_sorted[-1])
+        first_of_seg = np.r_[0, np.cumsum(cnt)][:-1]        # CSR index of each segment's first entry
+        out_cols = np.zeros(max(total, 1), np.int32)
+        out_vals = np.zeros(max(total, 1), np.float32)
+        if total:
+            nonempty = np.flatnonzero(pcnt)
+            fill = np.repeat(cols[first_of_seg[nonempty]], pcnt[nonempty])
+            out_cols[np.repeat(start[nonempty], pcnt[nonempty]) +
+                     (np.arange(total) - np.repeat(np.r_[0, np.cumsum(pcnt[nonempty])][:-1], pcnt[nonempty]))] = fill
+        if nnz:
+            pos = start[key] + (np.arange(nnz) - first_of_seg[key])
+            out_cols[pos] = F.cols
+            out_vals[pos] = F.vals
+        seg = np.stack([start, start + pcnt], 1).astype(np.int32).reshape(n, nb, 2)
+        return cls(seg, out_cols, out_vals, nb)
+
+
 class DeviceMatrix:
-    """F uploaded once to the device, for repeated sweeps and gathers."""
+    """F uploaded once to the device (as :class:`BlockedRows`), for repeated sweeps and gathers."""
 
     def __init__(self, ctx, F: SparseRows):
         self.ctx, self.F = ctx, F
         mf = cl.mem_flags
         c = ctx.cl
         self.n = F.n
-        # empty buffers are not allowed in OpenCL: pad to one entry
-        cols = F.cols if F.nnz else np.zeros(1, np.int32)
-        vals = F.vals if F.nnz else np.zeros(1, np.float32)
-        self.row_ptr = cl.Buffer(c, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(F.row_ptr, np.int32))
-        self.cols = cl.Buffer(c, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(cols, np.int32))
-        self.vals = cl.Buffer(c, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(vals, np.float32))
+        self.layout = layout = BlockedRows.from_rows(F)
+        self.blocks = np.int32(layout.blocks)
+        seg = layout.seg if layout.seg.size else np.zeros((1, 1, 2), np.int32)   # no empty buffers in OpenCL
+        self.seg = cl.Buffer(c, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(seg))
+        self.cols = cl.Buffer(c, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=layout.cols)
+        self.vals = cl.Buffer(c, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=layout.vals)
         self.program = ctx.program("solve.cl")
         self.k_gather = cl.Kernel(self.program, "csr_gather_rgb")
         self.k_jacobi = cl.Kernel(self.program, "jacobi_step_rgb")
+
+    def nbytes(self) -> int:
+        """Bytes of F on the device (padded entries and segment table)."""
+        return int(self.layout.seg.nbytes + self.layout.cols.nbytes + self.layout.vals.nbytes)
 
     def buffer(self, rgb=None):
         mf = cl.mem_flags
@@ -144,7 +196,7 @@ class DeviceMatrix:
         xb = self.buffer(X)
         yb = self.buffer()
         self.ctx.launch("csr_gather_rgb", self.k_gather, (_padded(self.n),), (LOCAL_SIZE,),
-                        self.row_ptr, self.cols, self.vals, xb, yb, np.int32(self.n))
+                        self.seg, self.cols, self.vals, xb, yb, np.int32(self.n), self.blocks)
         out = np.empty((self.n, 4), np.float32)
         cl.enqueue_copy(self.ctx.queue, out, yb)
         return out[:, :3].copy()
@@ -187,7 +239,7 @@ def jacobi(ctx, F: SparseRows, E, rho, tol: float = DEFAULT_TOLERANCE,
     it = 0
     for it in range(1, max_iterations + 1):
         ctx.launch("jacobi_step_rgb", dm.k_jacobi, (_padded(n),), (LOCAL_SIZE,),
-                   dm.row_ptr, dm.cols, dm.vals, eb, rb, b_in, b_out, change_buf, np.int32(n))
+                   dm.seg, dm.cols, dm.vals, eb, rb, b_in, b_out, change_buf, np.int32(n), dm.blocks)
         cl.enqueue_copy(ctx.queue, change, change_buf)
         d = float(change[:, 0].max()) if n else 0.0
         bmax = float(change[:, 1].max()) if n else 0.0

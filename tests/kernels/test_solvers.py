@@ -279,8 +279,8 @@ def test_jacobi_with_empty_trailing_rows(ctx):
 
 def test_row_gather_every_row_length_and_alignment(ctx, rng):
     """The device row sum F X against a float64 product, for rows of every length 0..41 at odd and
-    even starts (the kernel peels one entry to reach 8-byte aligned column pairs, then takes 8 per
-    step, then the tail), with columns spread over a large index range. Bound: Higham's
+    even CSR starts, columns over 3 column blocks of the device layout (segments padded to 8 entries,
+    8 per step), n not a multiple of the work-group. Bound: Higham's
     gamma_m = m u / (1 - m u) times sum_j |F_ij| |X_j| (m = row length + a few for the tree sum),
     u = 2^-24; and the same F and X give bit-identical sums twice."""
     n = 5000
@@ -303,3 +303,36 @@ def test_row_gather_every_row_length_and_alignment(ctx, rng):
     bound = m * u / (1 - m * u) * absum
     assert np.all(np.abs(Y - exact) <= bound + 1e-30)
     assert np.all(Y[lengths == 0] == 0)
+
+
+def test_blocked_layout_holds_exactly_f(rng):
+    """BlockedRows (the device layout) against the CSR it came from, on the host: every segment is
+    8-aligned and a multiple of 8 long, lies inside its column block, holds exactly the row's entries
+    of that block in CSR order, and its padding has zero values at a column the segment already reads."""
+    n, W, G = 300, 37, 16
+    lengths = rng.integers(0, 60, n)
+    lengths[-5:] = 0
+    row_ptr = np.r_[0, np.cumsum(lengths)].astype(np.int32)
+    cols = np.concatenate([np.sort(rng.choice(n, k, replace=False)) for k in lengths]).astype(np.int32)
+    vals = (rng.random(len(cols)) + 0.1).astype(np.float32)
+    F = solvers.SparseRows(row_ptr, cols, vals)
+    L = solvers.BlockedRows.from_rows(F, block_columns=W, group_rows=G)
+    assert L.blocks == -(-n // W) and L.seg.shape == (n, L.blocks, 2)
+    covered = np.zeros(len(L.cols), int)
+    for i in range(n):
+        rc, rv = cols[row_ptr[i]:row_ptr[i + 1]], vals[row_ptr[i]:row_ptr[i + 1]]
+        for b in range(L.blocks):
+            s, e = L.seg[i, b]
+            assert s % 8 == 0 and (e - s) % 8 == 0
+            covered[s:e] += 1
+            sc, sv = L.cols[s:e], L.vals[s:e]
+            m = (rc >= b * W) & (rc < (b + 1) * W)
+            real = sv != 0
+            assert np.array_equal(sc[real], rc[m]) and np.array_equal(sv[real], rv[m])
+            assert np.all(np.isin(sc[~real], rc[m])) and e - s - m.sum() < 8
+    assert covered.max() <= 1
+    # segments of one group of G rows on one block are stored together, block after block
+    for g0 in range(0, n, G):
+        starts = L.seg[g0:g0 + G, :, 0].T.ravel()          # (block, row) order
+        ends = L.seg[g0:g0 + G, :, 1].T.ravel()
+        assert np.array_equal(starts[1:], ends[:-1])
