@@ -90,6 +90,43 @@ kernel void jacobi_step_rgb(global const int2* seg, global const int* cols, glob
     change[i] = (float2)(dm, am);
 }
 
+/* Building the blocked layout from CSR on the device (solvers.BlockedRows.on_device): one work-item
+ * per (row i, block b), b fastest. The segment is found by binary search in the row's ascending columns. */
+inline int2 csr_segment(global const int* row_ptr, global const int* cols, const int i, const int b, const int width)
+{
+    const int begin = row_ptr[i], end = row_ptr[i + 1];
+    int lo = begin, hi = end;                        /* first entry with column >= b * width */
+    const int c0 = b * width;
+    while (lo < hi) { const int m = lo + (hi - lo) / 2; if (cols[m] < c0) lo = m + 1; else hi = m; }
+    int lo2 = lo, hi2 = end;                         /* first entry with column >= (b + 1) * width */
+    const int c1 = c0 + width;
+    while (lo2 < hi2) { const int m = lo2 + (hi2 - lo2) / 2; if (cols[m] < c1) lo2 = m + 1; else hi2 = m; }
+    return (int2)(lo, lo2);
+}
+
+kernel void blocked_counts(global const int* row_ptr, global const int* cols, global int* count,
+                           const int n, const int blocks, const int width)
+{
+    const size_t g = get_global_id(0);
+    if (g >= (size_t)n * blocks) return;
+    const int2 r = csr_segment(row_ptr, cols, (int)(g / blocks), (int)(g % blocks), width);
+    count[g] = r.y - r.x;
+}
+
+kernel void blocked_fill(global const int* row_ptr, global const int* cols, global const float* vals,
+                         global const int2* seg, global int* out_cols, global float* out_vals,
+                         const int n, const int blocks, const int width)
+{
+    const size_t g = get_global_id(0);
+    if (g >= (size_t)n * blocks) return;
+    const int2 r = csr_segment(row_ptr, cols, (int)(g / blocks), (int)(g % blocks), width);
+    const int2 se = seg[g];
+    int o = se.x;
+    for (int k = r.x; k < r.y; ++k, ++o) { out_cols[o] = cols[k]; out_vals[o] = vals[k]; }
+    const int pad_col = r.y > r.x ? cols[r.x] : 0;   /* padding reads a column the segment reads */
+    for (; o < se.y; ++o) { out_cols[o] = pad_col; out_vals[o] = 0.0f; }
+}
+
 /* Reading F alone, with the sweep's layout (one work-item per row, 8 entries per step) but no
  * gathers: the benchmark's ceiling for this layout (how fast the rows stream), not used by the solver.
  * Y[i] = (sum of the row's values, xor of its columns as float bits, 0, 0) so nothing is optimised away. */

@@ -118,6 +118,19 @@ def _rgb4(a):
     return out
 
 
+def _segment_starts(cnt, n, nb, G):
+    """Where each (row, block) segment of :class:`BlockedRows` starts, given its entry count: padded
+    to a multiple of 8, stored in the order (group of G rows, block, row)."""
+    pcnt = (np.asarray(cnt, np.int64) + 7) // 8 * 8
+    seg_id = np.arange(n * nb, dtype=np.int64)
+    seg_row = seg_id // nb
+    order = np.lexsort((seg_row, seg_id % nb, seg_row // G))
+    start_sorted = np.r_[0, np.cumsum(pcnt[order])]
+    start = np.empty(n * nb, np.int64)
+    start[order] = start_sorted[:-1]
+    return start, pcnt, order, int(start_sorted[-1])
+
+
 @dataclasses.dataclass
 class BlockedRows:
     """F laid out for ``kernels/solve.cl``: row i cut at every BLOCK_COLUMNS columns into segments
@@ -135,28 +148,21 @@ class BlockedRows:
         G = int(group_rows or LOCAL_SIZE)
         n, nnz = F.n, F.nnz
         nb = max(1, -(-n // W))
-        rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(F.row_ptr))
-        cols = np.asarray(F.cols, np.int64)
-        key = rows * nb + cols // W                         # segment of each entry (CSR order = key order)
-        cnt = np.bincount(key, minlength=n * nb)
-        pcnt = (cnt + 7) // 8 * 8
-        seg_id = np.arange(n * nb, dtype=np.int64)
-        seg_row, seg_blk = seg_id // nb, seg_id % nb
-        order = np.lexsort((seg_row, seg_blk, seg_row // G))
-        start_sorted = np.r_[0, np.cumsum(pcnt[order])]
-        start = np.empty(n * nb, np.int64)
-        start[order] = start_sorted[:-1]
-        total = int(start_sorted[-1])
+        ktype = np.int32 if n * nb < 2 ** 31 else np.int64
+        # (int32 throughout and in place: fresh memory is slow to touch here, and int64 // is slow)
+        key = np.repeat(np.arange(n, dtype=ktype) * nb, np.diff(F.row_ptr))
+        key += (F.cols >> (W.bit_length() - 1)) if W & (W - 1) == 0 else F.cols // W
+        cnt = np.bincount(key, minlength=n * nb)           # entries per segment (CSR order = segment order)
+        start, pcnt, order, total = _segment_starts(cnt, n, nb, G)
         first_of_seg = np.r_[0, np.cumsum(cnt)][:-1]        # CSR index of each segment's first entry
-        out_cols = np.zeros(max(total, 1), np.int32)
+        # padding first (stored segments lie back to back): each entry its segment's first column
+        first_col = np.asarray(F.cols if nnz else np.zeros(1, np.int32), np.int32)[np.minimum(first_of_seg, max(nnz - 1, 0))]
+        out_cols = np.repeat(first_col[order], pcnt[order]) if total else np.zeros(1, np.int32)
         out_vals = np.zeros(max(total, 1), np.float32)
-        if total:
-            nonempty = np.flatnonzero(pcnt)
-            fill = np.repeat(cols[first_of_seg[nonempty]], pcnt[nonempty])
-            out_cols[np.repeat(start[nonempty], pcnt[nonempty]) +
-                     (np.arange(total) - np.repeat(np.r_[0, np.cumsum(pcnt[nonempty])][:-1], pcnt[nonempty]))] = fill
         if nnz:
-            pos = start[key] + (np.arange(nnz) - first_of_seg[key])
+            ptype = np.int32 if total < 2 ** 31 else np.int64
+            pos = np.repeat((start - first_of_seg).astype(ptype), cnt)
+            pos += np.arange(nnz, dtype=ptype)
             out_cols[pos] = F.cols
             out_vals[pos] = F.vals
         seg = np.stack([start, start + pcnt], 1).astype(np.int32).reshape(n, nb, 2)
@@ -171,19 +177,51 @@ class DeviceMatrix:
         mf = cl.mem_flags
         c = ctx.cl
         self.n = F.n
-        self.layout = layout = BlockedRows.from_rows(F)
-        self.blocks = np.int32(layout.blocks)
-        seg = layout.seg if layout.seg.size else np.zeros((1, 1, 2), np.int32)   # no empty buffers in OpenCL
-        self.seg = cl.Buffer(c, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(seg))
-        self.cols = cl.Buffer(c, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=layout.cols)
-        self.vals = cl.Buffer(c, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=layout.vals)
+        W, G = BLOCK_COLUMNS, LOCAL_SIZE
+        n, nnz = F.n, F.nnz
+        nb = max(1, -(-n // W))
+        self.blocks = np.int32(nb)
         self.program = ctx.program("solve.cl")
+        # the layout is built on the device from CSR (host BlockedRows.from_rows takes ~0.3 s at 10 M entries)
+        ro = mf.READ_ONLY | mf.COPY_HOST_PTR
+        row_ptr = cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(F.row_ptr, np.int32))
+        csr_cols = cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(F.cols if nnz else np.zeros(1, np.int32), np.int32))
+        csr_vals = cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(F.vals if nnz else np.zeros(1, np.float32), np.float32))
+        segs = n * nb
+        count = np.zeros(max(segs, 1), np.int32)
+        gsize = (max(segs, 1) + 63) // 64 * 64
+        if segs:
+            count_buf = cl.Buffer(c, mf.WRITE_ONLY, 4 * segs)
+            ctx.launch("blocked_counts", cl.Kernel(self.program, "blocked_counts"), (gsize,), (64,),
+                       row_ptr, csr_cols, count_buf, np.int32(n), np.int32(nb), np.int32(W))
+            cl.enqueue_copy(ctx.queue, count, count_buf)
+        start, pcnt, _, total = _segment_starts(count[:segs], n, nb, G)
+        seg = np.stack([start, start + pcnt], 1).astype(np.int32) if segs else np.zeros((1, 2), np.int32)
+        self.padded_entries = total
+        self.seg = cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(seg))
+        self.cols = cl.Buffer(c, mf.READ_WRITE, 4 * max(total, 1))
+        self.vals = cl.Buffer(c, mf.READ_WRITE, 4 * max(total, 1))
+        if segs:
+            ctx.launch("blocked_fill", cl.Kernel(self.program, "blocked_fill"), (gsize,), (64,),
+                       row_ptr, csr_cols, csr_vals, self.seg, self.cols, self.vals, np.int32(n), np.int32(nb),
+                       np.int32(W))
+        ctx.finish()
+        self._seg_bytes = seg.nbytes
         self.k_gather = cl.Kernel(self.program, "csr_gather_rgb")
         self.k_jacobi = cl.Kernel(self.program, "jacobi_step_rgb")
 
     def nbytes(self) -> int:
         """Bytes of F on the device (padded entries and segment table)."""
-        return int(self.layout.seg.nbytes + self.layout.cols.nbytes + self.layout.vals.nbytes)
+        return int(self._seg_bytes + 8 * max(self.padded_entries, 1))
+
+    def layout(self) -> "BlockedRows":
+        """The device layout, read back (tests)."""
+        n, nb, t = self.n, int(self.blocks), max(self.padded_entries, 1)
+        seg = np.empty((max(n * nb, 1), 2), np.int32)
+        cols, vals = np.empty(t, np.int32), np.empty(t, np.float32)
+        for host, dev in ((seg, self.seg), (cols, self.cols), (vals, self.vals)):
+            cl.enqueue_copy(self.ctx.queue, host, dev)
+        return BlockedRows(seg[:n * nb].reshape(n, nb, 2), cols, vals, nb)
 
     def buffer(self, rgb=None):
         mf = cl.mem_flags

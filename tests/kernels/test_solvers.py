@@ -292,6 +292,10 @@ def test_row_gather_every_row_length_and_alignment(ctx, rng):
     F = solvers.SparseRows(row_ptr, cols, vals)
     X = rng.random((n, 3)).astype(np.float32) * np.array([1.0, 10.0, 0.1], np.float32)
     dm = solvers.DeviceMatrix(ctx, F)
+    # the device builds its layout itself: it must be the host reference layout, exactly
+    host, dev = solvers.BlockedRows.from_rows(F), dm.layout()
+    assert dev.blocks == host.blocks == 3 and np.array_equal(dev.seg, host.seg)
+    assert np.array_equal(dev.cols, host.cols) and np.array_equal(dev.vals, host.vals)
     Y = dm.gather(X)
     assert np.array_equal(Y, dm.gather(X))
     exact = F.matvec(X)
