@@ -11,6 +11,7 @@ Tolerance: 4 binomial standard errors per column (each sample sees the emitter o
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from radiosity_cl.render import api
 from radiosity_cl.scene.scene import Camera
@@ -54,8 +55,12 @@ def edge_scene(camera, move=None):
     return s, Z
 
 
-def column_profile(ctx, scene, spp):
-    img = api.render(ctx, scene, method="direct", spp=spp, max_depth=1)[0]
+METHODS = ["direct", "two-pass", "rushmeier", "reichert", "path"]   # DOF and motion blur work in every method
+
+
+def column_profile(ctx, scene, spp, method="direct"):
+    kw = dict(elements=8) if api.METHODS[method][1] else {}
+    img = api.render(ctx, scene, method=method, spp=spp, max_depth=1, seed=3, **kw)[0]
     return img[..., 0].mean(0), img.shape[0] * spp
 
 
@@ -66,13 +71,14 @@ def predicted(W, tan_x, Z, frac_of_x):
     return frac_of_x(X).mean(1)
 
 
-def test_depth_of_field_edge_width(ctx):
+@pytest.mark.parametrize("method", METHODS)
+def test_depth_of_field_edge_width(ctx, method):
     W, H, spp = 64, 4, 256
     A, f = 0.05, 2.0
     cam = Camera(kind="thinlens", to_world=lookat([0, 0, 0], [0, 0, 1], [0, 1, 0]), fov=10.0, width=W, height=H,
                  aperture_radius=A, focus_distance=f, rfilter="box")
     scene, Z = edge_scene(cam)
-    prof, n = column_profile(ctx, scene, spp)
+    prof, n = column_profile(ctx, scene, spp, method)
     r = A * abs(1 - Z / f)
     tan_x = np.tan(np.radians(5.0))
     assert r / (2 * tan_x * Z / W) > 3      # the blur spans several pixels
@@ -84,20 +90,21 @@ def test_depth_of_field_edge_width(ctx):
     assert np.max(np.abs(sharp - pred)) > 0.3
 
 
-def test_motion_blur_edge_width(ctx):
+@pytest.mark.parametrize("method", METHODS)
+def test_motion_blur_edge_width(ctx, method):
     W, H, spp = 64, 4, 256
     D = 0.2
     cam = Camera(to_world=lookat([0, 0, 0], [0, 0, 1], [0, 1, 0]), fov=10.0, width=W, height=H, rfilter="box",
                  shutter_open=0.0, shutter_close=1.0)
     scene, Z = edge_scene(cam, move=[D, 0, 0])
     assert "motion" in scene.features()
-    prof, n = column_profile(ctx, scene, spp)
+    prof, n = column_profile(ctx, scene, spp, method)
     tan_x = np.tan(np.radians(5.0))
     pred = predicted(W, tan_x, Z, lambda X: np.clip(X / D, 0, 1))   # edge at x = t D, t in [0, 1)
     se = np.sqrt(np.maximum(pred * (1 - pred), 1e-4) / n)
     assert np.all(np.abs(prof - pred) <= 4 * se + 0.01), np.max(np.abs(prof - pred))
     # without a shutter interval the edge stays where it is at shutter open
     cam.shutter_close = 0.0
-    prof0, _ = column_profile(ctx, scene, 16)
+    prof0, _ = column_profile(ctx, scene, 16, method)
     sharp = predicted(W, tan_x, Z, lambda X: (X > 0).astype(float))
     assert np.max(np.abs(prof0 - sharp)) < 0.02 + 1e-6 and np.max(np.abs(sharp - pred)) > 0.3
