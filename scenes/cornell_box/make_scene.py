@@ -12,11 +12,14 @@ Run from anywhere: ``python scenes/cornell_box/make_scene.py`` (rewrites scene.x
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent / "tools"))
+from xml_blocks import sensor_lines  # noqa: E402
 LIGHT_Y = 548.7          # the data's light is coplanar with the ceiling (548.8): lower it 0.1 mm
 
 # RGB values derived from the measured spectra with Mitsuba 3.9 ``spectrum_list_to_srgb``
@@ -88,22 +91,9 @@ def main() -> None:
     w('        <integer name="max_depth" value="$max_depth"/>')
     w("    </integrator>")
     w("")
-    w('    <sensor type="perspective">')
-    w(f'        <float name="fov" value="{fmt(fov)}"/>')
-    w('        <string name="fov_axis" value="x"/>')
-    w("        <transform name=\"to_world\">")
-    w(f'            <lookat origin="{", ".join(map(fmt, pos))}" target="{", ".join(map(fmt, target))}" '
-      f'up="{", ".join(map(fmt, cam["up"]))}"/>')
-    w("        </transform>")
-    w('        <sampler type="independent">')
-    w('            <integer name="sample_count" value="$spp"/>')
-    w("        </sampler>")
-    w('        <film type="hdrfilm">')
-    w('            <integer name="width" value="$width"/>')
-    w('            <integer name="height" value="$height"/>')
-    w('            <rfilter type="box"/>')
-    w("        </film>")
-    w("    </sensor>")
+    for line in sensor_lines(fmt(fov), "x", ", ".join(map(fmt, pos)), ", ".join(map(fmt, target)),
+                             ", ".join(map(fmt, cam["up"]))):
+        w(line)
     w("")
     for name, rgb in REFLECTANCE.items():
         w(f'    <bsdf type="diffuse" id="{name}">')

@@ -37,6 +37,8 @@ from pathlib import Path
 
 import numpy as np
 
+from xml_blocks import sensor_lines
+
 # RGB eta/k that Mitsuba 3.9 (scalar_rgb) derives for its tabulated silver (conductor material="Ag").
 NAMED_SPECTRA = {
     "metal-Ag-eta": (0.155276, 0.116728, 0.138388),
@@ -364,16 +366,8 @@ def convert(src: Path, out: Path, *, title: str, header_comment: str, attributio
            f'    <default name="spp" value="{spp}"/>',
            '    <default name="max_depth" value="-1"/>', "",
            '    <integrator type="path">', '        <integer name="max_depth" value="$max_depth"/>', "    </integrator>", "",
-           '    <sensor type="perspective">',
-           f'        <float name="fov" value="{cam["fov_deg"]:g}"/>',
-           '        <string name="fov_axis" value="smaller"/>',
-           '        <transform name="to_world">',
-           f'            <lookat origin="{_rgb(origin)}" target="{_rgb(target)}" up="{_rgb(up)}"/>',
-           "        </transform>",
-           '        <sampler type="independent">', '            <integer name="sample_count" value="$spp"/>', "        </sampler>",
-           '        <film type="hdrfilm">', '            <integer name="width" value="$width"/>',
-           '            <integer name="height" value="$height"/>', '            <rfilter type="box"/>', "        </film>",
-           "    </sensor>", ""] + bsdf_lines + [""] + shape_lines + ["</scene>"]
+           *sensor_lines(f'{cam["fov_deg"]:g}', "smaller", _rgb(origin), _rgb(target), _rgb(up)),
+           ""] + bsdf_lines + [""] + shape_lines + ["</scene>"]
     (out / "scene.xml").write_text("\n".join(xml) + "\n")
 
     size = sum(f.stat().st_size for f in out.rglob("*") if f.is_file())
