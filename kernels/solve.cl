@@ -1,85 +1,83 @@
-/* solve.cl — radiosity iteration over a sparse form-factor matrix, RGB in float4.
+/* solve.cl — radiosity iteration over a sparse form-factor matrix, RGB.
  *
- * Why: one Jacobi sweep B' = E + rho * (F B) is a sparse gather. One work-item per row sums its row
- * in a FIXED order (no atomics, no reductions across work-items), so the same F and B give
- * bit-identical results on every run. On PoCL/CPU the sweep is bound by the X[c] gathers (X lives in
- * L2, so nearly every entry is an L1 miss), not by streaming F. So F is stored column-blocked
- * (solvers.BlockedRows): row i is cut into segments, one per block of BLOCK_COLUMNS columns, each
- * padded with zero values to a multiple of 8 entries, and stored (work-group, block, row): the
- * segments of the rows of one work-group on one block lie together, so F still streams
- * sequentially while the block of X stays in L1. PoCL does not vectorise loops across work-items,
- * so each row loop is written for the CPU core: 8 entries per step, float4 (RGB) per entry, the
- * columns read in pairs as one 64-bit load (one load instead of two), the value broadcast from
- * memory, 8 independent accumulators. Never build with -cl-fast-relaxed-math.
- *
- * Buffers: seg (n x blocks) int2 = [start, end) of row i's segment in block b; cols, vals (padded
- * entries) int / float; colours are float4 (w unused).
+ * Why: one Jacobi sweep B' = E + rho * (F B) is a sparse gather, bound on PoCL/CPU by the X[c]
+ * gathers and by instructions per entry, not by streaming F. F is stored for that
+ * (solvers.SellRows), following SELL-C-sigma (Kreutzer et al. 2014, "A unified sparse matrix data
+ * format for efficient general sparse matrix-vector multiplication on modern processors"):
+ *  - column blocks of BLOCK_COLUMNS elements, processed block after block over all rows (the
+ *    chunks of block 0 first), so the block of X being gathered stays in L1 while F streams past;
+ *  - in each block, chunks of 8 rows (sorted by length inside windows of rows, so a chunk's rows
+ *    are about equally long), entries stored "column-major": entry k of the 8 rows lie together,
+ *    padded with zero values to the chunk's longest row. One work-item sums one chunk with one
+ *    float4 accumulator per row: a loop with no row ends inside it, no stores, 8 independent
+ *    chains (PoCL does not vectorise loops across work-items, so the ILP must be in the loop);
+ *  - X is packed RGB, 12 bytes per element, 5 elements per 64-byte line (none straddles a line),
+ *    read as an unaligned float4 whose 4th lane is ignored: 20% less cache than float4 per element;
+ *    F's columns are stored as those byte offsets (no index arithmetic in the loop);
+ *  - each chunk writes its 8 block sums to a partial-sum array P[block][row]; a second kernel adds
+ *    a row's partials in block order. Every sum has a FIXED order (entries of a row in column
+ *    order within a block, blocks ascending): the same F and X give bit-identical results.
+ * Never build with -cl-fast-relaxed-math.
  */
 
-/* the two columns of a 64-bit pair, in memory order, on either endianness */
-#ifdef __ENDIAN_LITTLE__
-#define PAIR_FIRST(p) ((uint)(p))
-#define PAIR_SECOND(p) ((uint)((p) >> 32))
-#else
-#define PAIR_FIRST(p) ((uint)((p) >> 32))
-#define PAIR_SECOND(p) ((uint)(p))
-#endif
-
-/* Row i's sum over its segments in F's column-blocked layout (see the header), in a fixed order:
- * segment by segment (column blocks ascending), each 8 entries per step into 8 float4 accumulators
- * (entry k of a step into accumulator k) summed as a tree. Segments are padded with zero values to
- * multiples of 8 entries (a padding entry repeats a column of its segment), so there is no tail loop.
- * The barrier after each block makes PoCL run all rows of the work-group on that block before the
- * next, so the block of X stays in L1 while the work-group's rows gather from it. Every work-item
- * must reach the barriers: rows past n redo row n-1 without writing. */
-inline float4 blocked_row_gather(global const int2* seg, global const int* cols, global const float* vals,
-                                 global const float4* X, const int i, const int blocks)
+/* one packed RGB element: 3 floats at a 12-byte stride, 5 per 64-byte line (solvers.x_offsets) */
+typedef struct __attribute__((packed)) { float4 v; } unaligned_float4;
+#define X_AT(X, offset) (((global const unaligned_float4*)((global const char*)(X) + (offset)))->v)
+inline uint x_offset(const uint c) { return (c / 5u) * 64u + (c % 5u) * 12u; }
+inline void x_store(global float* X, const uint c, const float4 v)
 {
-    float4 acc = (float4)(0.0f);
-    for (int blk = 0; blk < blocks; ++blk) {
-        const int2 se = seg[(size_t)i * blocks + blk];
-        global const ulong* pairs = (global const ulong*)(cols + (size_t)se.x);   /* 32-byte aligned */
-        global const ulong* const pairs_end = (global const ulong*)(cols + (size_t)se.y);
-        global const float* v = vals + (size_t)se.x;
-        float4 a0 = (float4)(0.0f), a1 = a0, a2 = a0, a3 = a0, a4 = a0, a5 = a0, a6 = a0, a7 = a0;
-        for (; pairs < pairs_end; pairs += 4, v += 8) {
-            const ulong p0 = pairs[0], p1 = pairs[1], p2 = pairs[2], p3 = pairs[3];
-            a0 += v[0] * X[PAIR_FIRST(p0)];
-            a1 += v[1] * X[PAIR_SECOND(p0)];
-            a2 += v[2] * X[PAIR_FIRST(p1)];
-            a3 += v[3] * X[PAIR_SECOND(p1)];
-            a4 += v[4] * X[PAIR_FIRST(p2)];
-            a5 += v[5] * X[PAIR_SECOND(p2)];
-            a6 += v[6] * X[PAIR_FIRST(p3)];
-            a7 += v[7] * X[PAIR_SECOND(p3)];
-        }
-        acc += ((a0 + a1) + (a2 + a3)) + ((a4 + a5) + (a6 + a7));
-        barrier(CLK_GLOBAL_MEM_FENCE);
+    global float* p = (global float*)((global char*)X + x_offset(c));
+    p[0] = v.x; p[1] = v.y; p[2] = v.z;
+}
+
+/* Block sums of one chunk: chunk[w] = [start, end) of its entries (8 per step, entry k of row r at
+ * start + 8k + r), chunk_rows[w][r] = where row r's sum goes in P (block * n + row, or the spare
+ * slot P[blocks * n] for the rows that pad the last chunk of a block). */
+kernel void sell_gather(global const int2* chunk, global const int* chunk_rows, global const uint* cols,
+                        global const float* vals, global const float* X, global float4* P, const int chunks)
+{
+    const int w = get_global_id(0);
+    if (w >= chunks) return;
+    const int2 se = chunk[w];
+    global const uint* c = cols + (size_t)se.x;
+    global const uint* const c_end = cols + (size_t)se.y;
+    global const float* v = vals + (size_t)se.x;
+    float4 a0 = (float4)(0.0f), a1 = a0, a2 = a0, a3 = a0, a4 = a0, a5 = a0, a6 = a0, a7 = a0;
+    for (; c < c_end; c += 8, v += 8) {
+        const uint c0 = c[0], c1 = c[1], c2 = c[2], c3 = c[3], c4 = c[4], c5 = c[5], c6 = c[6], c7 = c[7];
+        a0 += v[0] * X_AT(X, c0); a1 += v[1] * X_AT(X, c1); a2 += v[2] * X_AT(X, c2); a3 += v[3] * X_AT(X, c3);
+        a4 += v[4] * X_AT(X, c4); a5 += v[5] * X_AT(X, c5); a6 += v[6] * X_AT(X, c6); a7 += v[7] * X_AT(X, c7);
     }
-    return acc;
+    global const int* rows = chunk_rows + 8 * (size_t)w;
+    P[rows[0]] = a0; P[rows[1]] = a1; P[rows[2]] = a2; P[rows[3]] = a3;
+    P[rows[4]] = a4; P[rows[5]] = a5; P[rows[6]] = a6; P[rows[7]] = a7;
 }
 
-/* Y = F X (irradiance gathered from exitances X). */
-kernel void csr_gather_rgb(global const int2* seg, global const int* cols, global const float* vals,
-                           global const float4* X, global float4* Y, const int n, const int blocks)
+/* row i's sum over its block partials, blocks ascending (the fixed order) */
+inline float4 partial_sum(global const float4* P, const int i, const int n, const int blocks)
 {
-    if (n <= 0) return;
-    const int i = min((int)get_global_id(0), n - 1);
-    const float4 y = blocked_row_gather(seg, cols, vals, X, i, blocks);
-    if (get_global_id(0) < n) Y[i] = y;
+    float4 g = P[i];
+    for (int b = 1; b < blocks; ++b) g += P[(size_t)b * n + i];
+    return g;
 }
 
-/* One Jacobi sweep: B_out = E + rho * (F B_in). change[i] = (max_c |B_out - B_in|, max_c |B_out|). */
-kernel void jacobi_step_rgb(global const int2* seg, global const int* cols, global const float* vals,
-                            global const float4* E, global const float4* rho,
-                            global const float4* B_in, global float4* B_out, global float2* change, const int n,
-                            const int blocks)
+/* Y = F X (irradiance gathered from exitances X), from the partials of sell_gather. */
+kernel void gather_finish(global const float4* P, global float4* Y, const int n, const int blocks)
 {
-    if (n <= 0) return;
-    const int i = min((int)get_global_id(0), n - 1);
-    const float4 g = blocked_row_gather(seg, cols, vals, B_in, i, blocks);
-    if (get_global_id(0) >= n) return;
-    const float4 b = E[i] + rho[i] * g;
+    const int i = get_global_id(0);
+    if (i >= n) return;
+    Y[i] = partial_sum(P, i, n, blocks);
+}
+
+/* The end of one Jacobi sweep: B_out = E + rho * (F B_in), also packed for the next sweep's
+ * gathers (X_out); change[i] = (max_c |B_out - B_in|, max_c |B_out|). */
+kernel void jacobi_finish(global const float4* P, global const float4* E, global const float4* rho,
+                          global const float4* B_in, global float4* B_out, global float* X_out,
+                          global float2* change, const int n, const int blocks)
+{
+    const int i = get_global_id(0);
+    if (i >= n) return;
+    const float4 b = E[i] + rho[i] * partial_sum(P, i, n, blocks);
     const float4 d = fabs(b - B_in[i]);
     const float4 a = fabs(b);
     /* NaN must not be hidden by fmax: propagate it explicitly */
@@ -87,11 +85,20 @@ kernel void jacobi_step_rgb(global const int2* seg, global const int* cols, glob
     float am = max(max(a.x, a.y), a.z);
     if (isnan(b.x) || isnan(b.y) || isnan(b.z)) { dm = NAN; am = NAN; }
     B_out[i] = b;
+    x_store(X_out, (uint)i, b);
     change[i] = (float2)(dm, am);
 }
 
-/* Building the blocked layout from CSR on the device (solvers.BlockedRows.on_device): one work-item
- * per (row i, block b), b fastest. The segment is found by binary search in the row's ascending columns. */
+/* X (float4 per element) packed for sell_gather. */
+kernel void pack_x(global const float4* X, global float* X_packed, const int n)
+{
+    const int i = get_global_id(0);
+    if (i < n) x_store(X_packed, (uint)i, X[i]);
+}
+
+/* Building the layout from CSR on the device (solvers.DeviceMatrix): one work-item per (row i,
+ * block b), b fastest. A segment (row i's entries in block b) is found by binary search in the row's
+ * ascending columns; the host plans the chunks from the segment lengths (solvers.sell_plan). */
 inline int2 csr_segment(global const int* row_ptr, global const int* cols, const int i, const int b, const int width)
 {
     const int begin = row_ptr[i], end = row_ptr[i + 1];
@@ -104,7 +111,7 @@ inline int2 csr_segment(global const int* row_ptr, global const int* cols, const
     return (int2)(lo, lo2);
 }
 
-kernel void blocked_counts(global const int* row_ptr, global const int* cols, global int* count,
+kernel void segment_counts(global const int* row_ptr, global const int* cols, global int* count,
                            const int n, const int blocks, const int width)
 {
     const size_t g = get_global_id(0);
@@ -113,18 +120,17 @@ kernel void blocked_counts(global const int* row_ptr, global const int* cols, gl
     count[g] = r.y - r.x;
 }
 
-kernel void blocked_fill(global const int* row_ptr, global const int* cols, global const float* vals,
-                         global const int2* seg, global int* out_cols, global float* out_vals,
-                         const int n, const int blocks, const int width)
+/* entry k of segment g goes to slot[g] + 8 k (the padding was zero-filled before: value 0 at X's
+ * first element) */
+kernel void sell_fill(global const int* row_ptr, global const int* cols, global const float* vals,
+                      global const int* slot, global uint* out_cols, global float* out_vals,
+                      const int n, const int blocks, const int width)
 {
     const size_t g = get_global_id(0);
     if (g >= (size_t)n * blocks) return;
     const int2 r = csr_segment(row_ptr, cols, (int)(g / blocks), (int)(g % blocks), width);
-    const int2 se = seg[g];
-    int o = se.x;
-    for (int k = r.x; k < r.y; ++k, ++o) { out_cols[o] = cols[k]; out_vals[o] = vals[k]; }
-    const int pad_col = r.y > r.x ? cols[r.x] : 0;   /* padding reads a column the segment reads */
-    for (; o < se.y; ++o) { out_cols[o] = pad_col; out_vals[o] = 0.0f; }
+    size_t o = (size_t)slot[g];
+    for (int k = r.x; k < r.y; ++k, o += 8) { out_cols[o] = x_offset((uint)cols[k]); out_vals[o] = vals[k]; }
 }
 
 /* Reading F alone, with the sweep's layout (one work-item per row, 8 entries per step) but no

@@ -99,142 +99,235 @@ def check_reflectance(rho, what="element"):
                              f"every channel (rho >= 1 makes the radiosity iteration diverge)")
 
 
-#: fixed work-group size: PoCL compiles a work-group function per local size, so a size picked per
-#: launch (per element count) would recompile for every new N. It is also the number of rows whose
-#: segments of one column block lie together in :class:`BlockedRows` (the kernels' barrier groups).
-LOCAL_SIZE = 128
-#: columns per block of :class:`BlockedRows`: 2048 float4 = 32 KiB of X, the L1 of one core here
-BLOCK_COLUMNS = 2048
+#: fixed work-group size (PoCL compiles a work-group function per local size, so a size picked per
+#: launch would recompile for every new N)
+LOCAL_SIZE = 64
+#: columns per block of :class:`SellRows`: 1024 packed RGB elements = 12.8 KiB of X, which stays in a
+#: 32 KiB L1 while F streams past (measured best of 512..2048 here, benchmarks/README.md)
+BLOCK_COLUMNS = 1024
+#: at most this many column blocks (beyond 16k elements the blocks widen): bounds the partial sums
+#: to MAX_BLOCKS float4 per element
+MAX_BLOCKS = 16
+#: rows per chunk (one work-item, one accumulator per row; the kernel is written for 8)
+CHUNK_ROWS = 8
+#: rows are sorted by segment length inside windows of this many rows before they are cut into
+#: chunks (SELL-C-sigma's sigma): padding to each chunk's longest row then costs ~1% (Cornell box)
+SORT_WINDOW = 1024
 
 
-def _padded(n):
-    return max(LOCAL_SIZE, ((n + LOCAL_SIZE - 1) // LOCAL_SIZE) * LOCAL_SIZE)
+def _padded(n, local=LOCAL_SIZE):
+    return max(local, ((n + local - 1) // local) * local)
 
 
 def _rgb4(a):
     a = np.asarray(a, np.float32)
     out = np.zeros((len(a), 4), np.float32)
-    out[:, :3] = a
+    out[:, :3] = a[:, :3]
     return out
 
 
-def _segment_starts(cnt, n, nb, G):
-    """Where each (row, block) segment of :class:`BlockedRows` starts, given its entry count: padded
-    to a multiple of 8, stored in the order (group of G rows, block, row)."""
-    pcnt = (np.asarray(cnt, np.int64) + 7) // 8 * 8
-    seg_id = np.arange(n * nb, dtype=np.int64)
-    seg_row = seg_id // nb
-    order = np.lexsort((seg_row, seg_id % nb, seg_row // G))
-    start_sorted = np.r_[0, np.cumsum(pcnt[order])]
-    start = np.empty(n * nb, np.int64)
-    start[order] = start_sorted[:-1]
-    return start, pcnt, order, int(start_sorted[-1])
+def block_geometry(n: int, block_columns: int | None = None):
+    """(blocks, width) of the column blocks for n elements."""
+    W = int(block_columns or BLOCK_COLUMNS)
+    nb = max(1, min(-(-n // W), MAX_BLOCKS))
+    return nb, max(1, -(-n // nb))
+
+
+def x_offsets(cols) -> np.ndarray:
+    """Byte offset of element c in the packed X (12 bytes per element, 5 per 64-byte line), as
+    ``kernels/solve.cl: x_offset``."""
+    c = np.asarray(cols, np.int64)
+    return ((c // 5) * 64 + (c % 5) * 12).astype(np.uint32)
+
+
+def packed_x_floats(n: int) -> int:
+    return 16 * max(1, -(-n // 5))
+
+
+def pack_x(X) -> np.ndarray:
+    """(n, 3+) float array packed as ``kernels/solve.cl`` gathers it."""
+    X = np.asarray(X, np.float32)
+    out = np.zeros(packed_x_floats(len(X)), np.float32)
+    idx = (x_offsets(np.arange(len(X))) // 4)[:, None] + np.arange(3)[None, :]
+    out[idx] = X[:, :3]
+    return out
 
 
 @dataclasses.dataclass
-class BlockedRows:
-    """F laid out for ``kernels/solve.cl``: row i cut at every BLOCK_COLUMNS columns into segments
-    (entries in CSR order), each padded with zero values to a multiple of 8 (a padding entry repeats
-    the segment's first column, so it reads only what the row reads anyway), stored in the order
-    (group of LOCAL_SIZE rows, block, row). ``seg[i, b] = [start, end)`` of row i's segment b."""
-    seg: np.ndarray       # int32 (n, blocks, 2)
-    cols: np.ndarray      # int32 (padded entries,)
-    vals: np.ndarray      # float32 (padded entries,)
+class SellPlan:
+    """Where every (row, block) segment of F goes in :class:`SellRows`: entry k of row i's segment
+    in block b is stored at ``slot[i, b] + 8 k``."""
+    chunk: np.ndarray        # int32 (chunks, 2): [start, end) of each chunk's entries
+    chunk_rows: np.ndarray   # int32 (chunks, 8): P index of each chunk row (b * n + i; spare: blocks * n)
+    slot: np.ndarray         # int32 (n, blocks)
+    entries: int             # stored entries (with padding)
+
+
+def sell_plan(count, window: int | None = None) -> SellPlan:
+    """Plan the chunks from the segment lengths ``count[i, b]`` (entries of row i in block b): per
+    block (blocks in order), rows sorted by descending length inside windows of *window* rows
+    (stable: ties keep row order), cut into chunks of 8, each padded to its longest row."""
+    count = np.asarray(count, np.int64)
+    n, nb = count.shape
+    S = int(window or SORT_WINDOW)
+    C = CHUNK_ROWS
+    npad = -(-n // C) * C
+    rows = np.arange(npad)
+    chunks, chunk_rows = [], []
+    slot = np.zeros((n, nb), np.int64)
+    pos = 0
+    for b in range(nb):
+        L = np.zeros(npad, np.int64)
+        L[:n] = count[:, b]
+        order = np.lexsort((rows, -L, rows // S))
+        r_sorted = rows[order].reshape(-1, C)
+        lmax = L[order].reshape(-1, C).max(axis=1)
+        start = pos + np.r_[0, np.cumsum(lmax * C)[:-1]]
+        chunks.append(np.stack([start, start + lmax * C], 1))
+        chunk_rows.append(np.where(r_sorted < n, b * n + r_sorted, nb * n))
+        real = r_sorted < n
+        slot[r_sorted[real], b] = (start[:, None] + np.arange(C)[None, :])[real]
+        pos += int((lmax * C).sum())
+    if pos >= 2 ** 31:
+        raise RadiosityError(f"form-factor matrix too large for the device layout ({pos} stored entries >= 2^31)")
+    return SellPlan(np.concatenate(chunks).astype(np.int32), np.concatenate(chunk_rows).astype(np.int32),
+                    slot.astype(np.int32), pos)
+
+
+def segment_counts(F: "SparseRows", nb: int, width: int) -> np.ndarray:
+    """Entries of row i in column block b (host reference of ``solve.cl: segment_counts``)."""
+    rows = np.repeat(np.arange(F.n, dtype=np.int64), np.diff(F.row_ptr))
+    return np.bincount(rows * nb + F.cols // width, minlength=F.n * nb).reshape(F.n, nb)
+
+
+@dataclasses.dataclass
+class SellRows:
+    """F laid out for ``kernels/solve.cl`` (see its header): column blocks of *width* columns; per
+    block, chunks of 8 rows whose entries are stored interleaved (entry k of the 8 rows together),
+    padded with zero values at X's first element. ``cols`` are byte offsets into the packed X
+    (:func:`x_offsets`)."""
+    chunk: np.ndarray
+    chunk_rows: np.ndarray
+    cols: np.ndarray       # uint32 (entries,)
+    vals: np.ndarray       # float32 (entries,)
     blocks: int
+    width: int
 
     @classmethod
-    def from_rows(cls, F: "SparseRows", block_columns: int = None, group_rows: int = None) -> "BlockedRows":
-        W = int(block_columns or BLOCK_COLUMNS)
-        G = int(group_rows or LOCAL_SIZE)
-        n, nnz = F.n, F.nnz
-        nb = max(1, -(-n // W))
-        ktype = np.int32 if n * nb < 2 ** 31 else np.int64
-        # (int32 throughout and in place: fresh memory is slow to touch here, and int64 // is slow)
-        key = np.repeat(np.arange(n, dtype=ktype) * nb, np.diff(F.row_ptr))
-        key += (F.cols >> (W.bit_length() - 1)) if W & (W - 1) == 0 else F.cols // W
-        cnt = np.bincount(key, minlength=n * nb)           # entries per segment (CSR order = segment order)
-        start, pcnt, order, total = _segment_starts(cnt, n, nb, G)
-        first_of_seg = np.r_[0, np.cumsum(cnt)][:-1]        # CSR index of each segment's first entry
-        # padding first (stored segments lie back to back): each entry its segment's first column
-        first_col = np.asarray(F.cols if nnz else np.zeros(1, np.int32), np.int32)[np.minimum(first_of_seg, max(nnz - 1, 0))]
-        out_cols = np.repeat(first_col[order], pcnt[order]) if total else np.zeros(1, np.int32)
-        out_vals = np.zeros(max(total, 1), np.float32)
-        if nnz:
-            ptype = np.int32 if total < 2 ** 31 else np.int64
-            pos = np.repeat((start - first_of_seg).astype(ptype), cnt)
-            pos += np.arange(nnz, dtype=ptype)
-            out_cols[pos] = F.cols
-            out_vals[pos] = F.vals
-        seg = np.stack([start, start + pcnt], 1).astype(np.int32).reshape(n, nb, 2)
-        return cls(seg, out_cols, out_vals, nb)
+    def from_rows(cls, F: "SparseRows", block_columns: int | None = None, window: int | None = None) -> "SellRows":
+        """The host reference of the layout :class:`DeviceMatrix` builds on the device."""
+        nb, W = block_geometry(F.n, block_columns)
+        plan = sell_plan(segment_counts(F, nb, W), window)
+        cols = np.zeros(max(plan.entries, 1), np.uint32)
+        vals = np.zeros(max(plan.entries, 1), np.float32)
+        if F.nnz:
+            rows = np.repeat(np.arange(F.n, dtype=np.int64), np.diff(F.row_ptr))
+            blk = F.cols.astype(np.int64) // W
+            # rank of each entry inside its (row, block) segment (CSR order is segment order)
+            seg = rows * nb + blk
+            first = np.r_[0, np.flatnonzero(np.diff(seg)) + 1]
+            rank = np.arange(F.nnz) - np.repeat(first, np.diff(np.r_[first, F.nnz]))
+            dst = plan.slot[rows, blk].astype(np.int64) + 8 * rank
+            cols[dst] = x_offsets(F.cols)
+            vals[dst] = F.vals
+        return cls(plan.chunk, plan.chunk_rows, cols, vals, nb, W)
 
 
 class DeviceMatrix:
-    """F uploaded once to the device (as :class:`BlockedRows`), for repeated sweeps and gathers."""
+    """F uploaded once to the device (as :class:`SellRows`, built there from CSR), for repeated
+    sweeps and gathers."""
 
-    def __init__(self, ctx, F: SparseRows):
+    def __init__(self, ctx, F: SparseRows, block_columns: int | None = None, window: int | None = None):
         self.ctx, self.F = ctx, F
         mf = cl.mem_flags
         c = ctx.cl
-        self.n = F.n
-        W, G = BLOCK_COLUMNS, LOCAL_SIZE
         n, nnz = F.n, F.nnz
-        nb = max(1, -(-n // W))
-        self.blocks = np.int32(nb)
+        self.n = n
+        nb, W = block_geometry(n, block_columns)
+        self.blocks, self.width = np.int32(nb), int(W)
         self.program = ctx.program("solve.cl")
-        # the layout is built on the device from CSR (host BlockedRows.from_rows takes ~0.3 s at 10 M entries)
         ro = mf.READ_ONLY | mf.COPY_HOST_PTR
-        row_ptr = cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(F.row_ptr, np.int32))
-        csr_cols = cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(F.cols if nnz else np.zeros(1, np.int32), np.int32))
-        csr_vals = cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(F.vals if nnz else np.zeros(1, np.float32), np.float32))
         segs = n * nb
-        count = np.zeros(max(segs, 1), np.int32)
-        gsize = (max(segs, 1) + 63) // 64 * 64
-        if segs:
-            count_buf = cl.Buffer(c, mf.WRITE_ONLY, 4 * segs)
-            ctx.launch("blocked_counts", cl.Kernel(self.program, "blocked_counts"), (gsize,), (64,),
+        gsize = _padded(segs)
+        if n and nnz:
+            row_ptr = cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(F.row_ptr, np.int32))
+            csr_cols = cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(F.cols, np.int32))
+            csr_vals = cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(F.vals, np.float32))
+            count_buf = cl.Buffer(c, mf.READ_WRITE, 4 * segs)
+            ctx.launch("segment_counts", ctx.kernel(self.program, "segment_counts"), (gsize,), (LOCAL_SIZE,),
                        row_ptr, csr_cols, count_buf, np.int32(n), np.int32(nb), np.int32(W))
+            count = np.empty(segs, np.int32)
             cl.enqueue_copy(ctx.queue, count, count_buf)
-        start, pcnt, _, total = _segment_starts(count[:segs], n, nb, G)
-        seg = np.stack([start, start + pcnt], 1).astype(np.int32) if segs else np.zeros((1, 2), np.int32)
-        self.padded_entries = total
-        self.seg = cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(seg))
-        self.cols = cl.Buffer(c, mf.READ_WRITE, 4 * max(total, 1))
-        self.vals = cl.Buffer(c, mf.READ_WRITE, 4 * max(total, 1))
-        if segs:
-            ctx.launch("blocked_fill", cl.Kernel(self.program, "blocked_fill"), (gsize,), (64,),
-                       row_ptr, csr_cols, csr_vals, self.seg, self.cols, self.vals, np.int32(n), np.int32(nb),
-                       np.int32(W))
+        else:
+            count = np.zeros(segs, np.int32)
+        plan = sell_plan(count.reshape(n, nb), window)
+        total = max(plan.entries, 1)
+        self.entries = plan.entries
+        self.chunks = len(plan.chunk)
+        self.chunk = cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(plan.chunk if self.chunks else np.zeros((1, 2), np.int32)))
+        self.chunk_rows = cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(plan.chunk_rows if self.chunks else np.zeros((1, 8), np.int32)))
+        self.cols = cl.Buffer(c, mf.READ_WRITE, 4 * total)
+        self.vals = cl.Buffer(c, mf.READ_WRITE, 4 * total)
+        cl.enqueue_fill_buffer(ctx.queue, self.cols, np.uint32(0), 0, 4 * total)
+        cl.enqueue_fill_buffer(ctx.queue, self.vals, np.float32(0), 0, 4 * total)
+        if n and nnz:
+            slot = cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(plan.slot.reshape(-1)))
+            ctx.launch("sell_fill", ctx.kernel(self.program, "sell_fill"), (gsize,), (LOCAL_SIZE,),
+                       row_ptr, csr_cols, csr_vals, slot, self.cols, self.vals, np.int32(n), np.int32(nb), np.int32(W))
+        self.partials = cl.Buffer(c, mf.READ_WRITE, 16 * (n * nb + 1))
         ctx.finish()
-        self._seg_bytes = seg.nbytes
-        self.k_gather = cl.Kernel(self.program, "csr_gather_rgb")
-        self.k_jacobi = cl.Kernel(self.program, "jacobi_step_rgb")
+        self._table_bytes = int(plan.chunk.nbytes + plan.chunk_rows.nbytes)
+        self.k_gather = ctx.kernel(self.program, "sell_gather")
+        self.k_gather_finish = ctx.kernel(self.program, "gather_finish")
+        self.k_jacobi_finish = ctx.kernel(self.program, "jacobi_finish")
+        self.k_pack = ctx.kernel(self.program, "pack_x")
 
     def nbytes(self) -> int:
-        """Bytes of F on the device (padded entries and segment table)."""
-        return int(self._seg_bytes + 8 * max(self.padded_entries, 1))
+        """Bytes of F on the device (padded entries and chunk tables; not the partial sums)."""
+        return int(self._table_bytes + 8 * max(self.entries, 1))
 
-    def layout(self) -> "BlockedRows":
+    def partial_bytes(self) -> int:
+        return int(16 * (self.n * int(self.blocks) + 1))
+
+    def layout(self) -> "SellRows":
         """The device layout, read back (tests)."""
-        n, nb, t = self.n, int(self.blocks), max(self.padded_entries, 1)
-        seg = np.empty((max(n * nb, 1), 2), np.int32)
-        cols, vals = np.empty(t, np.int32), np.empty(t, np.float32)
-        for host, dev in ((seg, self.seg), (cols, self.cols), (vals, self.vals)):
+        t = max(self.entries, 1)
+        ch, cr = np.empty((max(self.chunks, 1), 2), np.int32), np.empty((max(self.chunks, 1), 8), np.int32)
+        cols, vals = np.empty(t, np.uint32), np.empty(t, np.float32)
+        for host, dev in ((ch, self.chunk), (cr, self.chunk_rows), (cols, self.cols), (vals, self.vals)):
             cl.enqueue_copy(self.ctx.queue, host, dev)
-        return BlockedRows(seg[:n * nb].reshape(n, nb, 2), cols, vals, nb)
+        return SellRows(ch[:self.chunks], cr[:self.chunks], cols, vals, int(self.blocks), self.width)
 
     def buffer(self, rgb=None):
         mf = cl.mem_flags
         if rgb is None:
             return cl.Buffer(self.ctx.cl, mf.READ_WRITE, max(16 * self.n, 16))
-        return cl.Buffer(self.ctx.cl, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=_rgb4(rgb))
+        return cl.Buffer(self.ctx.cl, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=_rgb4(rgb) if self.n else np.zeros((1, 4), np.float32))
+
+    def packed(self, rgb=None):
+        """A packed X buffer (:func:`pack_x`), filled from *rgb* when given."""
+        mf = cl.mem_flags
+        if rgb is None:      # zero-filled: the 4 spare bytes of each line are read (lane w, ignored)
+            buf = cl.Buffer(self.ctx.cl, mf.READ_WRITE, 4 * packed_x_floats(self.n))
+            cl.enqueue_fill_buffer(self.ctx.queue, buf, np.float32(0), 0, 4 * packed_x_floats(self.n))
+            return buf
+        return cl.Buffer(self.ctx.cl, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=pack_x(rgb))
+
+    def launch_gather(self, x_packed):
+        """The block sums of F X into the partials (``sell_gather``)."""
+        return self.ctx.launch("sell_gather", self.k_gather, (_padded(self.chunks),), (LOCAL_SIZE,),
+                               self.chunk, self.chunk_rows, self.cols, self.vals, x_packed, self.partials,
+                               np.int32(self.chunks))
 
     def gather(self, X) -> np.ndarray:
         """F X on the device (float32, fixed order)."""
-        xb = self.buffer(X)
+        if self.n == 0:
+            return np.zeros((0, 3), np.float32)
+        xb = self.packed(X)
         yb = self.buffer()
-        self.ctx.launch("csr_gather_rgb", self.k_gather, (_padded(self.n),), (LOCAL_SIZE,),
-                        self.seg, self.cols, self.vals, xb, yb, np.int32(self.n), self.blocks)
+        self.launch_gather(xb)
+        self.ctx.launch("gather_finish", self.k_gather_finish, (_padded(self.n),), (LOCAL_SIZE,),
+                        self.partials, yb, np.int32(self.n), self.blocks)
         out = np.empty((self.n, 4), np.float32)
         cl.enqueue_copy(self.ctx.queue, out, yb)
         return out[:, :3].copy()
@@ -264,9 +357,13 @@ def jacobi(ctx, F: SparseRows, E, rho, tol: float = DEFAULT_TOLERANCE,
         q = max(q, float((rho.max(axis=1) * rowsum).max()))
     if q >= 1.0:
         raise RadiosityError(f"the radiosity iteration cannot converge: max_i rho_i * (row sum of F)_i = {q:.6g} >= 1")
+    if n == 0:
+        return np.zeros((0, 3), np.float32), dict(iterations=0, residuals=[], error_bound=0.0, relative_error_bound=0.0,
+                                                  converged=True, seconds=0.0, q=q)
     dm = device_matrix or DeviceMatrix(ctx, F)
     eb, rb = dm.buffer(E), dm.buffer(rho)
     b_in, b_out = dm.buffer(E), dm.buffer()
+    x_in, x_out = dm.packed(E), dm.packed()
     change_buf = cl.Buffer(ctx.cl, cl.mem_flags.READ_WRITE, max(8 * n, 8))
     change = np.empty((n, 2), np.float32)
     residuals = []
@@ -276,15 +373,17 @@ def jacobi(ctx, F: SparseRows, E, rho, tol: float = DEFAULT_TOLERANCE,
     t0 = time.perf_counter()
     it = 0
     for it in range(1, max_iterations + 1):
-        ctx.launch("jacobi_step_rgb", dm.k_jacobi, (_padded(n),), (LOCAL_SIZE,),
-                   dm.seg, dm.cols, dm.vals, eb, rb, b_in, b_out, change_buf, np.int32(n), dm.blocks)
+        dm.launch_gather(x_in)
+        ctx.launch("jacobi_finish", dm.k_jacobi_finish, (_padded(n),), (LOCAL_SIZE,),
+                   dm.partials, eb, rb, b_in, b_out, x_out, change_buf, np.int32(n), dm.blocks)
         cl.enqueue_copy(ctx.queue, change, change_buf)
-        d = float(change[:, 0].max()) if n else 0.0
-        bmax = float(change[:, 1].max()) if n else 0.0
+        d = float(change[:, 0].max())
+        bmax = float(change[:, 1].max())
         if not (np.isfinite(d) and np.isfinite(bmax)):
             raise RadiosityError(f"Jacobi iteration produced a non-finite radiosity at sweep {it}")
         residuals.append(d)
         b_in, b_out = b_out, b_in
+        x_in, x_out = x_out, x_in
         bound = factor * d
         if bound <= tol * bmax or d == 0.0:
             converged = True
@@ -298,7 +397,7 @@ def jacobi(ctx, F: SparseRows, E, rho, tol: float = DEFAULT_TOLERANCE,
         warnings.warn(msg, RuntimeWarning, stacklevel=2)
         log.warning(msg)
     info = dict(iterations=it, residuals=residuals, error_bound=bound,
-                relative_error_bound=bound / max(float(np.abs(B[:, :3]).max()) if n else 1.0, 1e-300),
+                relative_error_bound=bound / max(float(np.abs(B[:, :3]).max()), 1e-300),
                 converged=converged, seconds=seconds, q=q)
     return B[:, :3].copy(), info
 

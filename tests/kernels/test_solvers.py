@@ -277,13 +277,15 @@ def test_jacobi_with_empty_trailing_rows(ctx):
     assert info["converged"] and np.allclose(B, exact, rtol=1e-5)
 
 
-def test_row_gather_every_row_length_and_alignment(ctx, rng):
-    """The device row sum F X against a float64 product, for rows of every length 0..41 at odd and
-    even CSR starts, columns over 3 column blocks of the device layout (segments padded to 8 entries,
-    8 per step), n not a multiple of the work-group. Bound: Higham's
-    gamma_m = m u / (1 - m u) times sum_j |F_ij| |X_j| (m = row length + a few for the tree sum),
-    u = 2^-24; and the same F and X give bit-identical sums twice."""
-    n = 5000
+@pytest.mark.parametrize("block_columns, window", [(None, None), (700, 64), (97, 8)])
+def test_row_gather_every_row_length(ctx, rng, block_columns, window):
+    """The device row sum F X against a float64 product, for rows of every length 0..41, columns over
+    several column blocks of the device layout (1, 8 and 16 blocks: the default geometry, and narrow
+    blocks that leave many rows empty in a block), n not a multiple of the chunk or the work-group,
+    small and large sort windows. Bound: Higham's gamma_m = m u / (1 - m u) times
+    sum_j |F_ij| |X_j|, m = row length + blocks + 1 (one rounding per entry with FMA contraction,
+    then the block partials added), u = 2^-24; and the same F and X give bit-identical sums twice."""
+    n = 5003
     lengths = np.tile(np.arange(42), n // 42 + 1)[:n]
     rng.shuffle(lengths)
     row_ptr = np.r_[0, np.cumsum(lengths)].astype(np.int32)
@@ -291,52 +293,100 @@ def test_row_gather_every_row_length_and_alignment(ctx, rng):
     vals = rng.random(len(cols)).astype(np.float32)
     F = solvers.SparseRows(row_ptr, cols, vals)
     X = rng.random((n, 3)).astype(np.float32) * np.array([1.0, 10.0, 0.1], np.float32)
-    dm = solvers.DeviceMatrix(ctx, F)
+    dm = solvers.DeviceMatrix(ctx, F, block_columns=block_columns, window=window)
     # the device builds its layout itself: it must be the host reference layout, exactly
-    host, dev = solvers.BlockedRows.from_rows(F), dm.layout()
-    assert dev.blocks == host.blocks == 3 and np.array_equal(dev.seg, host.seg)
-    assert np.array_equal(dev.cols, host.cols) and np.array_equal(dev.vals, host.vals)
+    host, dev = solvers.SellRows.from_rows(F, block_columns=block_columns, window=window), dm.layout()
+    assert dev.blocks == host.blocks == solvers.block_geometry(n, block_columns)[0]
+    for k in ("chunk", "chunk_rows", "cols", "vals"):
+        assert np.array_equal(getattr(dev, k), getattr(host, k)), k
     Y = dm.gather(X)
     assert np.array_equal(Y, dm.gather(X))
     exact = F.matvec(X)
     rows = np.repeat(np.arange(n), lengths)
     absum = np.zeros((n, 3))
     np.add.at(absum, rows, np.abs(vals.astype(np.float64))[:, None] * np.abs(X[cols].astype(np.float64)))
-    m = (lengths + 4)[:, None]
+    m = (lengths + int(dm.blocks) + 1)[:, None]
     u = 2.0 ** -24
     bound = m * u / (1 - m * u) * absum
     assert np.all(np.abs(Y - exact) <= bound + 1e-30)
     assert np.all(Y[lengths == 0] == 0)
 
 
-def test_blocked_layout_holds_exactly_f(rng):
-    """BlockedRows (the device layout) against the CSR it came from, on the host: every segment is
-    8-aligned and a multiple of 8 long, lies inside its column block, holds exactly the row's entries
-    of that block in CSR order, and its padding has zero values at a column the segment already reads."""
-    n, W, G = 300, 37, 16
+def test_sell_layout_holds_exactly_f(rng):
+    """SellRows (the device layout) against the CSR it came from, on the host: chunks of one block
+    lie together, blocks in order; every real row of every block appears in exactly one chunk slot;
+    slot r of a chunk holds exactly that row's entries of that block, in column order, at stride 8,
+    as byte offsets into the packed X; the rest of the chunk is padding (value 0 at offset 0); a
+    chunk is as long as its longest row; rows are sorted by length inside each window (so padding
+    stays small); the spare P slot is used only by the rows that pad n to a multiple of 8."""
+    n, W, S = 301, 37, 16
     lengths = rng.integers(0, 60, n)
     lengths[-5:] = 0
     row_ptr = np.r_[0, np.cumsum(lengths)].astype(np.int32)
     cols = np.concatenate([np.sort(rng.choice(n, k, replace=False)) for k in lengths]).astype(np.int32)
     vals = (rng.random(len(cols)) + 0.1).astype(np.float32)
     F = solvers.SparseRows(row_ptr, cols, vals)
-    L = solvers.BlockedRows.from_rows(F, block_columns=W, group_rows=G)
-    assert L.blocks == -(-n // W) and L.seg.shape == (n, L.blocks, 2)
-    covered = np.zeros(len(L.cols), int)
-    for i in range(n):
-        rc, rv = cols[row_ptr[i]:row_ptr[i + 1]], vals[row_ptr[i]:row_ptr[i + 1]]
-        for b in range(L.blocks):
-            s, e = L.seg[i, b]
-            assert s % 8 == 0 and (e - s) % 8 == 0
-            covered[s:e] += 1
-            sc, sv = L.cols[s:e], L.vals[s:e]
-            m = (rc >= b * W) & (rc < (b + 1) * W)
-            real = sv != 0
-            assert np.array_equal(sc[real], rc[m]) and np.array_equal(sv[real], rv[m])
-            assert np.all(np.isin(sc[~real], rc[m])) and e - s - m.sum() < 8
-    assert covered.max() <= 1
-    # segments of one group of G rows on one block are stored together, block after block
-    for g0 in range(0, n, G):
-        starts = L.seg[g0:g0 + G, :, 0].T.ravel()          # (block, row) order
-        ends = L.seg[g0:g0 + G, :, 1].T.ravel()
-        assert np.array_equal(starts[1:], ends[:-1])
+    L = solvers.SellRows.from_rows(F, block_columns=W, window=S)
+    nb = L.blocks
+    assert nb == min(-(-n // W), solvers.MAX_BLOCKS) and L.width == -(-n // nb)
+    assert L.chunk[0, 0] == 0 and np.array_equal(L.chunk[1:, 0], L.chunk[:-1, 1])
+    assert np.all((L.chunk[:, 1] - L.chunk[:, 0]) % 8 == 0)
+    seen = np.zeros((n, nb), int)
+    used = np.zeros(len(L.cols), int)
+    chunks_per_block = -(-n // 8)
+    for w, ((s, e), dest) in enumerate(zip(L.chunk, L.chunk_rows)):
+        b = w // chunks_per_block
+        length = (e - s) // 8
+        for r, d in enumerate(dest):
+            if d == nb * n:                                   # the rows that pad n to 8 (none real)
+                assert np.all(L.vals[s + r:e:8] == 0)
+                continue
+            assert d // n == b
+            i = d % n
+            seen[i, b] += 1
+            rc, rv = cols[row_ptr[i]:row_ptr[i + 1]], vals[row_ptr[i]:row_ptr[i + 1]]
+            m = (rc >= b * L.width) & (rc < (b + 1) * L.width)
+            k = m.sum()
+            assert np.array_equal(L.cols[s + r:s + r + 8 * k:8], solvers.x_offsets(rc[m]))
+            assert np.array_equal(L.vals[s + r:s + r + 8 * k:8], rv[m])
+            pad = slice(s + r + 8 * k, e, 8)
+            assert np.all(L.vals[pad] == 0) and np.all(L.cols[pad] == 0)
+            used[s + r:e:8] += 1
+        real_rows = [d % n for d in dest if d != nb * n]
+        assert length == max((int(((cols[row_ptr[i]:row_ptr[i + 1]] // L.width) == b).sum()) for i in real_rows), default=0)
+    assert np.all(seen == 1) and used.max() <= 1
+    # inside every window of S rows the chunks' rows come longest first
+    counts = solvers.segment_counts(F, nb, L.width)
+    for b in range(nb):
+        dest = L.chunk_rows[b * chunks_per_block:(b + 1) * chunks_per_block].ravel()
+        real = dest != nb * n
+        rows_b = dest[real] % n
+        lens = counts[rows_b, b]
+        win = rows_b // S
+        for wdw in np.unique(win):
+            assert np.all(np.diff(lens[win == wdw]) <= 0)
+
+
+def test_packed_x_on_the_device(ctx, rng):
+    """pack_x (host) and the device's packing (pack_x kernel, jacobi_finish) agree with x_offsets:
+    5 elements per 64-byte line, none straddling a line."""
+    n = 23
+    X = rng.random((n, 3)).astype(np.float32)
+    off = solvers.x_offsets(np.arange(n))
+    assert np.all(off % 64 + 12 <= 64)
+    host = solvers.pack_x(X)
+    assert np.array_equal(host.view(np.uint8).reshape(-1)[off[:, None] + np.arange(12)].view(np.float32).reshape(n, 3), X)
+    F = solvers.SparseRows(np.zeros(n + 1, np.int32), np.zeros(0, np.int32), np.zeros(0, np.float32))
+    dm = solvers.DeviceMatrix(ctx, F)
+    xb, pb = dm.buffer(X), dm.packed()
+    ctx.launch("pack_x", dm.k_pack, (solvers._padded(n),), (solvers.LOCAL_SIZE,), xb, pb, np.int32(n))
+    dev = np.zeros_like(host)
+    import pyopencl as cl
+    cl.enqueue_copy(ctx.queue, dev, pb)
+    assert np.array_equal(dev, host)
+
+
+def test_jacobi_with_no_elements(ctx):
+    B, info = solvers.jacobi(ctx, solvers.SparseRows(np.zeros(1, np.int32), np.zeros(0, np.int32), np.zeros(0, np.float32)),
+                             np.zeros((0, 3)), np.zeros((0, 3)))
+    assert B.shape == (0, 3) and info["converged"] and info["iterations"] == 0
