@@ -133,8 +133,8 @@ kernel void sell_fill(global const int* row_ptr, global const int* cols, global 
     for (int k = r.x; k < r.y; ++k, o += 8) { out_cols[o] = x_offset((uint)cols[k]); out_vals[o] = vals[k]; }
 }
 
-/* Reading F alone, with the sweep's layout (one work-item per row, 8 entries per step) but no
- * gathers: the benchmark's ceiling for this layout (how fast the rows stream), not used by the solver.
+/* Reading F alone, in CSR, one row per work-item, 8 entries per step, without the X[c] gathers:
+ * the benchmark's ceiling of streaming F (how fast F can be read at all), not used by the solver.
  * Y[i] = (sum of the row's values, xor of its columns as float bits, 0, 0) so nothing is optimised away. */
 kernel void csr_stream_only(global const int* row_ptr, global const int* cols, global const float* vals,
                             global float4* Y, const int n)

@@ -1,8 +1,9 @@
 """Radiosity solvers over a sparse form-factor matrix: Jacobi on the device, Southwell shooting.
 
 Why: the radiosity system B = E + rho * (F B) (RGB, per element) is solved two ways.
-- :func:`jacobi` sweeps on the device (``kernels/solve.cl``), float32, fixed-order row sums
-  (bit-reproducible), and stops on the a-posteriori bound
+- :func:`jacobi` sweeps on the device (``kernels/solve.cl``: ``sell_gather`` then ``jacobi_finish``
+  over F in the :class:`SellRows` layout, which :class:`DeviceMatrix` builds on the device),
+  float32, fixed-order row sums (bit-reproducible), and stops on the a-posteriori bound
   ``||B_k - B*|| <= q/(1-q) ||B_k - B_{k-1}||`` in the max norm, with ``q = max rho``
   (``||rho F||_inf <= q`` because every row of F sums to at most 1; where a row combined by
   reciprocity sums to more, q = max_i rho_i * rowsum_i). It keeps the residual of
