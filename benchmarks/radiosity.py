@@ -172,6 +172,18 @@ def bench_bandwidth(ctx, scene, elements, K, repeat):
         ts = sweep_times(ctx.launcher.records[n0:])[0]
         pairs.append((bytes_sweep / ts) / (3 * n4 * 16 / tt))
     pairs = np.array(pairs[1:])
+    # the ceiling of this layout if no X[c] gather ever missed L1: the same sweep, every X read
+    # from X's first 64-byte line (offsets masked: RCL_X_OFFSET_MASK; wrong sums, timing only)
+    k_ceiling = cl.Kernel(ctx.program("solve.cl", defines={"RCL_X_OFFSET_MASK": "0x30u"}), "sell_gather")
+    ceil = []
+    for _ in range(reps + 1):
+        ev = ctx.launch("sell_gather (X in L1)", k_ceiling, (solvers._padded(dmx.chunks),), (solvers.LOCAL_SIZE,),
+                        dmx.chunk, dmx.chunk_rows, dmx.cols, dmx.vals, x_in, dmx.partials, np.int32(dmx.chunks))
+        ev2 = ctx.launch("jacobi_finish", dmx.k_jacobi_finish, (solvers._padded(N),), (solvers.LOCAL_SIZE,),
+                         dmx.partials, eb, rb, b_in, b_out, x_out, change, np.int32(N), dmx.blocks)
+        ev2.wait()
+        ceil.append(((ev.profile.end - ev.profile.start) + (ev2.profile.end - ev2.profile.start)) * 1e-9)
+    t_ceiling = float(np.median(ceil[1:]))
     # the ceiling of streaming F: CSR read by one row per work-item without the X[c] gathers
     # (``csr_stream_only``), over the bytes of F alone (cols + vals + row_ptr)
     ks = cl.Kernel(prog, "csr_stream_only")
@@ -192,6 +204,7 @@ def bench_bandwidth(ctx, scene, elements, K, repeat):
                 paired_ratio_q75=float(np.percentile(pairs, 75)), pairs=len(pairs),
                 gnnz_per_s=F.nnz / t_sweep / 1e9, stream_only_ms=t_stream * 1e3, stream_only_gbs=bw_stream / 1e9,
                 stream_only_ratio=bw_stream / bw_triad, load_average=list(os.getloadavg()),
+                x_in_l1_ms=t_ceiling * 1e3, x_in_l1_ratio=bytes_sweep / t_ceiling / bw_triad,
                 device_f_bytes=dmx.nbytes(), partial_bytes=dmx.partial_bytes(), blocks=int(dmx.blocks),
                 stored_entries=int(dmx.entries))
 
@@ -275,6 +288,8 @@ def _print_bandwidth(out, ctx, scene, a):
     print(f"ratio sweep / triad, back-to-back medians: {b['ratio']:.2f}x (goal >= 0.8x)")
     print(f"ratio sweep / triad, paired (triad then sweep, {b['pairs']} pairs): median {b['paired_ratio_median']:.2f}x "
           f"(quartiles {b['paired_ratio_q25']:.2f}-{b['paired_ratio_q75']:.2f}x)")
+    print(f"same sweep with every X[c] read from one cache line (the layout's ceiling if no gather missed L1): "
+          f"{b['x_in_l1_ms']:.2f} ms ({b['x_in_l1_ratio']:.2f}x triad)")
     print(f"F streamed alone in CSR without the X[c] gathers (csr_stream_only): {b['stream_only_ms']:.2f} ms = "
           f"{b['stream_only_gbs']:.2f} GB/s ({b['stream_only_ratio']:.2f}x triad: the ceiling of reading F)")
     print(f"load average during section 2: {' '.join(f'{x:.2f}' for x in b['load_average'])}")

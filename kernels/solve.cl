@@ -22,7 +22,11 @@
 
 /* one packed RGB element: 3 floats at a 12-byte stride, 5 per 64-byte line (solvers.x_offsets) */
 typedef struct __attribute__((packed)) { float4 v; } unaligned_float4;
+#ifdef RCL_X_OFFSET_MASK   /* benchmark only: every X read from X's first line (the layout's ceiling if gathers never missed) */
+#define X_AT(X, offset) (((global const unaligned_float4*)((global const char*)(X) + ((offset) & RCL_X_OFFSET_MASK)))->v)
+#else
 #define X_AT(X, offset) (((global const unaligned_float4*)((global const char*)(X) + (offset)))->v)
+#endif
 inline uint x_offset(const uint c) { return (c / 5u) * 64u + (c % 5u) * 12u; }
 inline void x_store(global float* X, const uint c, const float4 v)
 {
