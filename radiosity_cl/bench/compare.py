@@ -90,7 +90,7 @@ def summarize(rows) -> dict:
 
 
 def _verdict(base, new, floor, k, abs_floor=0.0):
-    (mb, sb, nb), (mn, sn, nn) = base, new
+    (mb, sb, _), (mn, sn, _) = base, new
     if mb is None or mn is None:
         return None, None
     pooled = math.sqrt((sb * sb + sn * sn) / 2)

@@ -693,7 +693,7 @@ class Builder:
             C32 = None if close is None else (close - offset).astype(np.float32)
         if not np.isfinite(V32).all() or (C32 is not None and not np.isfinite(C32).all()):
             raise SceneError(self.path, "the scene's extent does not fit float32 (|x| > 3.4e38 after recentring)")
-        tris, tri_shape, keep_quads = [], [], []
+        tris, tri_shape = [], []
         normals_needed = any(pc[7] for pc in self.pieces)
         uvs_needed = any(pc[4] is not None for pc in self.pieces)
         N = np.zeros((len(V), 3), np.float32) if normals_needed else None

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import warnings
 
-import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from radiosity_cl.errors import SceneError

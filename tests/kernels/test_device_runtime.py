@@ -1,6 +1,5 @@
 """Device discovery/selection, the cached build path and the launch wrapper."""
 import json
-import os
 import subprocess
 import sys
 
@@ -8,7 +7,6 @@ import numpy as np
 import pyopencl as cl
 import pytest
 
-from radiosity_cl import Context
 from radiosity_cl.device import devices, programs
 from radiosity_cl.device.launch import format_table
 from radiosity_cl.errors import DeviceError, KernelBuildError

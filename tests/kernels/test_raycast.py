@@ -207,7 +207,7 @@ def test_occluded_agrees_with_intersect(ctx, rng):
 
 
 def test_agrees_with_embreex_100k(ctx, rng):
-    embreex = pytest.importorskip("embreex")
+    pytest.importorskip("embreex")
     from embreex import rtcore_scene, mesh_construction
     # a bumpy closed-ish height field of 100k triangles (224 x 224 cells x 2), rotated
     k = 224

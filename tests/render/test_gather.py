@@ -9,7 +9,6 @@ shadow-ray estimate; a float64 sum over 2^18 elements (and a naive float32 sum t
 from __future__ import annotations
 
 import importlib.util
-import types
 from pathlib import Path
 
 import numpy as np

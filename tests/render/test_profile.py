@@ -6,7 +6,6 @@ launch that bypasses the launch wrapper is seen too. Then (1) the table's kernel
 the tally's, and (2) the table's kernel totals equal the device busy time — the union of the
 tallied events' [start, end] intervals on the profiling clock — within 5 %.
 """
-import numpy as np
 import pyopencl as cl
 import pyopencl._cl as _cl
 import pytest

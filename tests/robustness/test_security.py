@@ -16,7 +16,6 @@ Oracles (by construction of each file in tests/data/robustness):
 """
 from __future__ import annotations
 
-import os
 import time
 import warnings
 
