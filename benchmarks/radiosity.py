@@ -121,7 +121,10 @@ def bench_bandwidth(ctx, scene, elements, K, repeat):
     mesh = build_elements(scene, elements=elements)
     ff = compute_form_factors(ctx, mesh, K, seed=0)
     F = ff.F
+    solvers.DeviceMatrix(ctx, F)                        # warm-up (program build)
+    t0 = time.perf_counter()
     dmx = solvers.DeviceMatrix(ctx, F)
+    layout_s = time.perf_counter() - t0
     N = F.n
     reps = max(10, 5 * repeat)
     # the bytes one sweep must move at least: F in CSR (int32 column + float32 value per entry, the
@@ -206,7 +209,7 @@ def bench_bandwidth(ctx, scene, elements, K, repeat):
                 stream_only_ratio=bw_stream / bw_triad, load_average=list(os.getloadavg()),
                 x_in_l1_ms=t_ceiling * 1e3, x_in_l1_ratio=bytes_sweep / t_ceiling / bw_triad,
                 device_f_bytes=dmx.nbytes(), partial_bytes=dmx.partial_bytes(), blocks=int(dmx.blocks),
-                stored_entries=int(dmx.entries))
+                stored_entries=int(dmx.entries), layout_build_s=layout_s)
 
 # }}}
 
@@ -284,6 +287,7 @@ def _print_bandwidth(out, ctx, scene, a):
           f"while the device reads F as SELL-8 in {b['blocks']} column blocks, {b['stored_entries'] / b['nnz'] - 1:.1%} "
           f"padding: {b['device_f_bytes'] / 2**20:.1f} MiB, plus {b['partial_bytes'] / 2**20:.1f} MiB of partial sums "
           f"written and read)")
+    print(f"layout built on the device from CSR in {b['layout_build_s']:.3f} s")
     print(f"triad (3 x 64 MiB), back-to-back: {b['triad_gbs']:.2f} GB/s")
     print(f"ratio sweep / triad, back-to-back medians: {b['ratio']:.2f}x (goal >= 0.8x)")
     print(f"ratio sweep / triad, paired (triad then sweep, {b['pairs']} pairs): median {b['paired_ratio_median']:.2f}x "

@@ -17,11 +17,15 @@
  *  - each chunk writes its 8 block sums to a partial-sum array P[block][row]; a second kernel adds
  *    a row's partials in block order. Every sum has a FIXED order (entries of a row in column
  *    order within a block, blocks ascending): the same F and X give bit-identical results.
+ * The layout is tuned for CPUs (one work-item reads 8 consecutive entries); a GPU would want
+ * SELL-C with C = the warp width and one row per lane (coalesced F reads).
  * Never build with -cl-fast-relaxed-math.
  */
 
-/* one packed RGB element: 3 floats at a 12-byte stride, 5 per 64-byte line (solvers.x_offsets) */
-typedef struct __attribute__((packed)) { float4 v; } unaligned_float4;
+/* one packed RGB element: 3 floats at a 12-byte stride, 5 per 64-byte line (solvers.x_offsets);
+ * element n is always zero (what padding entries read). Aligned to 4 (not 1): one unaligned 16-byte
+ * load on CPUs, four 4-byte loads (not sixteen byte loads) where a compiler must split it. */
+typedef struct __attribute__((packed, aligned(4))) { float4 v; } unaligned_float4;
 #ifdef RCL_X_OFFSET_MASK   /* benchmark only: every X read from X's first line (the layout's ceiling if gathers never missed) */
 #define X_AT(X, offset) (((global const unaligned_float4*)((global const char*)(X) + ((offset) & RCL_X_OFFSET_MASK)))->v)
 #else
@@ -36,7 +40,8 @@ inline void x_store(global float* X, const uint c, const float4 v)
 
 /* Block sums of one chunk: chunk[w] = [start, end) of its entries (8 per step, entry k of row r at
  * start + 8k + r), chunk_rows[w][r] = where row r's sum goes in P (block * n + row, or the spare
- * slot P[blocks * n] for the rows that pad the last chunk of a block). */
+ * slot P[blocks * n] for the rows that pad the last chunk of a block: written by several chunks,
+ * never read). */
 kernel void sell_gather(global const int2* chunk, global const int* chunk_rows, global const uint* cols,
                         global const float* vals, global const float* X, global float4* P, const int chunks)
 {
@@ -124,8 +129,8 @@ kernel void segment_counts(global const int* row_ptr, global const int* cols, gl
     count[g] = r.y - r.x;
 }
 
-/* entry k of segment g goes to slot[g] + 8 k (the padding was zero-filled before: value 0 at X's
- * first element) */
+/* entry k of segment g goes to slot[g] + 8 k (the padding was filled before: value 0 at the
+ * packed X's zero element n) */
 kernel void sell_fill(global const int* row_ptr, global const int* cols, global const float* vals,
                       global const int* slot, global uint* out_cols, global float* out_vals,
                       const int n, const int blocks, const int width)

@@ -142,7 +142,14 @@ def x_offsets(cols) -> np.ndarray:
 
 
 def packed_x_floats(n: int) -> int:
-    return 16 * max(1, -(-n // 5))
+    """Floats of a packed X for n elements plus the always-zero element n that padding entries read."""
+    return 16 * (-(-(n + 1) // 5))
+
+
+def padding_offset(n: int) -> int:
+    """Byte offset padding entries read: element n of the packed X, always zero (a padding entry
+    must not read a real element: 0 * inf would poison its row)."""
+    return int(x_offsets([n])[0])
 
 
 def pack_x(X) -> np.ndarray:
@@ -183,14 +190,17 @@ def sell_plan(count, window: int | None = None) -> SellPlan:
         order = np.lexsort((rows, -L, rows // S))
         r_sorted = rows[order].reshape(-1, C)
         lmax = L[order].reshape(-1, C).max(axis=1)
-        start = pos + np.r_[0, np.cumsum(lmax * C)[:-1]]
+        start = pos + np.r_[0, np.cumsum(lmax * C)][:-1]
         chunks.append(np.stack([start, start + lmax * C], 1))
         chunk_rows.append(np.where(r_sorted < n, b * n + r_sorted, nb * n))
         real = r_sorted < n
         slot[r_sorted[real], b] = (start[:, None] + np.arange(C)[None, :])[real]
         pos += int((lmax * C).sum())
-    if pos >= 2 ** 31:
-        raise RadiosityError(f"form-factor matrix too large for the device layout ({pos} stored entries >= 2^31)")
+    if pos >= 2 ** 31 or n * nb + 1 >= 2 ** 31 or 4 * packed_x_floats(n) >= 2 ** 32:
+        raise RadiosityError(f"form-factor matrix too large for the device layout ({n} elements, {pos} stored "
+                             f"entries: int32 entry and partial indices, uint32 byte offsets)")
+    if not chunks:
+        return SellPlan(np.zeros((0, 2), np.int32), np.zeros((0, C), np.int32), slot.astype(np.int32), 0)
     return SellPlan(np.concatenate(chunks).astype(np.int32), np.concatenate(chunk_rows).astype(np.int32),
                     slot.astype(np.int32), pos)
 
@@ -205,8 +215,8 @@ def segment_counts(F: "SparseRows", nb: int, width: int) -> np.ndarray:
 class SellRows:
     """F laid out for ``kernels/solve.cl`` (see its header): column blocks of *width* columns; per
     block, chunks of 8 rows whose entries are stored interleaved (entry k of the 8 rows together),
-    padded with zero values at X's first element. ``cols`` are byte offsets into the packed X
-    (:func:`x_offsets`)."""
+    padded with zero values at the packed X's always-zero element n (:func:`padding_offset`).
+    ``cols`` are byte offsets into the packed X (:func:`x_offsets`)."""
     chunk: np.ndarray
     chunk_rows: np.ndarray
     cols: np.ndarray       # uint32 (entries,)
@@ -219,7 +229,7 @@ class SellRows:
         """The host reference of the layout :class:`DeviceMatrix` builds on the device."""
         nb, W = block_geometry(F.n, block_columns)
         plan = sell_plan(segment_counts(F, nb, W), window)
-        cols = np.zeros(max(plan.entries, 1), np.uint32)
+        cols = np.full(max(plan.entries, 1), padding_offset(F.n), np.uint32)
         vals = np.zeros(max(plan.entries, 1), np.float32)
         if F.nnz:
             rows = np.repeat(np.arange(F.n, dtype=np.int64), np.diff(F.row_ptr))
@@ -269,7 +279,7 @@ class DeviceMatrix:
         self.chunk_rows = cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(plan.chunk_rows if self.chunks else np.zeros((1, 8), np.int32)))
         self.cols = cl.Buffer(c, mf.READ_WRITE, 4 * total)
         self.vals = cl.Buffer(c, mf.READ_WRITE, 4 * total)
-        cl.enqueue_fill_buffer(ctx.queue, self.cols, np.uint32(0), 0, 4 * total)
+        cl.enqueue_fill_buffer(ctx.queue, self.cols, np.uint32(padding_offset(n)), 0, 4 * total)
         cl.enqueue_fill_buffer(ctx.queue, self.vals, np.float32(0), 0, 4 * total)
         if n and nnz:
             slot = cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(plan.slot.reshape(-1)))

@@ -46,13 +46,18 @@ def test_furnace(ctx, box_ff, rho):
     assert np.allclose(r[1:] / r[:-1], rho, rtol=1e-3)
 
 
-def test_jacobi_equals_float64_solve(ctx):
+@pytest.mark.parametrize("block_columns, window", [(None, None), (64, 32), (29, 8)])
+def test_jacobi_equals_float64_solve(ctx, block_columns, window):
+    """Against a float64 dense solve of the same F, in one column block (300 elements) and in 5 and
+    11 blocks with small sort windows (the partials of every block reach jacobi_finish)."""
     mesh = build_elements(testscenes.cornell_like(), elements=300)
     ff = compute_form_factors(ctx, mesh, 512, seed=2)
     assert ff.escaped.sum() > 0
     E, rho = mesh.emission, mesh.rho
     tol = 1e-5
-    B, info = solvers.jacobi(ctx, ff.F, E, rho, tol=tol)
+    dm = solvers.DeviceMatrix(ctx, ff.F, block_columns=block_columns, window=window)
+    assert int(dm.blocks) == solvers.block_geometry(ff.F.n, block_columns)[0]
+    B, info = solvers.jacobi(ctx, ff.F, E, rho, tol=tol, device_matrix=dm)
     ref = _solve64(ff.F.to_dense(), E.astype(np.float64), rho.astype(np.float64))
     # the a-posteriori bound guarantees tol x max|B| (plus float32 rounding, ~1e-6 relative)
     assert np.abs(B - ref).max() <= (tol + 2e-6) * np.abs(ref).max()
@@ -284,7 +289,8 @@ def test_row_gather_every_row_length(ctx, rng, block_columns, window):
     blocks that leave many rows empty in a block), n not a multiple of the chunk or the work-group,
     small and large sort windows. Bound: Higham's gamma_m = m u / (1 - m u) times
     sum_j |F_ij| |X_j|, m = row length + blocks + 1 (one rounding per entry with FMA contraction,
-    then the block partials added), u = 2^-24; and the same F and X give bit-identical sums twice."""
+    then the block partials added), u = 2^-24; and the same F and X give bit-identical sums twice
+    (repeatability; the order itself is fixed by construction, not checked here)."""
     n = 5003
     lengths = np.tile(np.arange(42), n // 42 + 1)[:n]
     rng.shuffle(lengths)
@@ -316,7 +322,7 @@ def test_sell_layout_holds_exactly_f(rng):
     """SellRows (the device layout) against the CSR it came from, on the host: chunks of one block
     lie together, blocks in order; every real row of every block appears in exactly one chunk slot;
     slot r of a chunk holds exactly that row's entries of that block, in column order, at stride 8,
-    as byte offsets into the packed X; the rest of the chunk is padding (value 0 at offset 0); a
+    as byte offsets into the packed X; the rest of the chunk is padding (value 0 at the zero element n); a
     chunk is as long as its longest row; rows are sorted by length inside each window (so padding
     stays small); the spare P slot is used only by the rows that pad n to a multiple of 8."""
     n, W, S = 301, 37, 16
@@ -350,7 +356,7 @@ def test_sell_layout_holds_exactly_f(rng):
             assert np.array_equal(L.cols[s + r:s + r + 8 * k:8], solvers.x_offsets(rc[m]))
             assert np.array_equal(L.vals[s + r:s + r + 8 * k:8], rv[m])
             pad = slice(s + r + 8 * k, e, 8)
-            assert np.all(L.vals[pad] == 0) and np.all(L.cols[pad] == 0)
+            assert np.all(L.vals[pad] == 0) and np.all(L.cols[pad] == solvers.padding_offset(n))
             used[s + r:e:8] += 1
         real_rows = [d % n for d in dest if d != nb * n]
         assert length == max((int(((cols[row_ptr[i]:row_ptr[i + 1]] // L.width) == b).sum()) for i in real_rows), default=0)
@@ -368,8 +374,8 @@ def test_sell_layout_holds_exactly_f(rng):
 
 
 def test_packed_x_on_the_device(ctx, rng):
-    """pack_x (host) and the device's packing (pack_x kernel, jacobi_finish) agree with x_offsets:
-    5 elements per 64-byte line, none straddling a line."""
+    """pack_x (host) and the pack_x kernel (which shares x_store with jacobi_finish) agree with
+    x_offsets: 5 elements per 64-byte line, none straddling a line; element n stays zero."""
     n = 23
     X = rng.random((n, 3)).astype(np.float32)
     off = solvers.x_offsets(np.arange(n))
@@ -384,6 +390,53 @@ def test_packed_x_on_the_device(ctx, rng):
     import pyopencl as cl
     cl.enqueue_copy(ctx.queue, dev, pb)
     assert np.array_equal(dev, host)
+    zero = solvers.padding_offset(n) // 4
+    assert len(host) >= zero + 4 and np.all(host[zero:zero + 4] == 0)
+
+
+def test_no_elements_device_matrix(ctx):
+    F = solvers.SparseRows(np.zeros(1, np.int32), np.zeros(0, np.int32), np.zeros(0, np.float32))
+    dm = solvers.DeviceMatrix(ctx, F)
+    assert dm.gather(np.zeros((0, 3), np.float32)).shape == (0, 3)
+
+
+def test_padding_never_reads_a_real_element(ctx):
+    """An infinite X[0] reaches only the rows that have element 0 (padding reads the zero element n,
+    so 0 * inf cannot poison other rows of its chunk)."""
+    n = 40
+    dense = np.zeros((n, n), np.float32)
+    dense[0, 0] = 0.5                              # only row 0 reads element 0
+    for i in range(1, n):
+        dense[i, 1:1 + (i % 7)] = 0.1                # rows of different lengths: chunks get padding
+    F = solvers.SparseRows.from_dense(dense)
+    dm = solvers.DeviceMatrix(ctx, F)
+    assert dm.entries > F.nnz                        # there is padding
+    X = np.ones((n, 3), np.float32)
+    X[0] = np.inf
+    Y = dm.gather(X)
+    assert np.all(np.isinf(Y[0]))
+    assert np.all(np.isfinite(Y[1:])) and np.allclose(Y[1:], dense[1:].sum(1, keepdims=True) * np.ones((1, 3)))
+
+
+def test_jacobi_finish_reports_nan_in_any_channel(ctx):
+    """OpenCL max() may drop a NaN: jacobi_finish must report a NaN of any single channel as a NaN
+    change (the solver then raises), not only one in x."""
+    import pyopencl as cl
+    n = 3
+    F = solvers.SparseRows.from_dense(np.eye(n, dtype=np.float32) * 0.5)
+    dm = solvers.DeviceMatrix(ctx, F)
+    P = np.zeros((int(dm.blocks) * n + 1, 4), np.float32)
+    P[1, 1] = np.nan                                  # row 1: NaN in y only
+    P[2, 2] = np.nan                                  # row 2: NaN in z only
+    cl.enqueue_copy(ctx.queue, dm.partials, P)
+    ones = np.ones((n, 3), np.float32)
+    eb, rb, bi, bo, xo = dm.buffer(ones), dm.buffer(ones * 0.5), dm.buffer(ones), dm.buffer(), dm.packed()
+    ch = cl.Buffer(ctx.cl, cl.mem_flags.READ_WRITE, 8 * n)
+    ctx.launch("jacobi_finish", dm.k_jacobi_finish, (solvers._padded(n),), (solvers.LOCAL_SIZE,),
+               dm.partials, eb, rb, bi, bo, xo, ch, np.int32(n), dm.blocks)
+    change = np.empty((n, 2), np.float32)
+    cl.enqueue_copy(ctx.queue, change, ch)
+    assert np.all(np.isfinite(change[0])) and np.all(np.isnan(change[1:]))
 
 
 def test_jacobi_with_no_elements(ctx):
