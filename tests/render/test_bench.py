@@ -603,3 +603,24 @@ def test_flip_column_when_asked():
         assert 0 < row["error"]["flip"] < 1
     else:
         assert row["error"]["flip"] is None
+
+
+def test_radiosity_bandwidth_benchmark_runs_and_its_json_matches_its_print(tmp_path):
+    """benchmarks/radiosity.py section 2 at a tiny size: exits 0, prints the ratio lines, and its JSON
+    holds the figures it printed (the README quotes both)."""
+    import json
+    import subprocess
+    import sys
+    from tests.conftest import ROOT
+    js = tmp_path / "bw.json"
+    r = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "radiosity.py"), "--sections", "bandwidth",
+                        "--bw-elements", "300", "--bw-rays", "64", "--repeat", "1", "--json", str(js)],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    b = json.loads(js.read_text())["bandwidth"]
+    for key in ("ratio", "paired_ratio_median", "x_in_l1_ratio", "stream_only_ratio", "sweep_ms", "triad_gbs"):
+        assert np.isfinite(b[key]) and b[key] > 0, key
+    assert b["paired_ratio_q25"] <= b["paired_ratio_median"] <= b["paired_ratio_q75"]
+    assert f"ratio sweep / triad, back-to-back medians: {b['ratio']:.2f}x" in r.stdout
+    assert f"median {b['paired_ratio_median']:.2f}x" in r.stdout
+    assert b["stored_entries"] >= b["nnz"] and b["device_f_bytes"] >= 8 * b["nnz"]
