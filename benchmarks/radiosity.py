@@ -133,9 +133,16 @@ def bench_bandwidth(ctx, scene, elements, K, repeat):
     bytes_sweep = F.nnz * 8 + (N + 1) * 4 + N * (16 * 4 + 8)
 
     def sweep_times(records):
-        g = [r.seconds() for r in records if r.name == "sell_gather"]
-        f = [r.seconds() for r in records if r.name == "jacobi_finish"]
-        return [a + b for a, b in zip(g, f)]
+        # a sweep: its sell_gather launches (one per device, in parallel: the longest counts), then
+        # its jacobi_finish
+        out, gathers = [], []
+        for r in records:
+            if r.name == "sell_gather":
+                gathers.append(r.seconds())
+            elif r.name == "jacobi_finish":
+                out.append(max(gathers, default=0.0) + r.seconds())
+                gathers = []
+        return out
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         solvers.jacobi(ctx, F, mesh.emission, mesh.rho, tol=0.0, max_iterations=2, device_matrix=dmx)   # warm-up
@@ -152,10 +159,17 @@ def bench_bandwidth(ctx, scene, elements, K, repeat):
         cl.enqueue_fill_buffer(ctx.queue, b, np.float32(1.0), 0, n4 * 16)
     ctx.finish()
 
+    # on a multi-device context the triad runs on every device at once, each on its share of the
+    # arrays (sub-buffers), as the sweep's gathers do; its time is the slowest device's
+    queues = list(ctx.queues)
+    cuts = [(n4 * i // len(queues)) // 1024 * 1024 for i in range(len(queues))] + [n4]
+    shares = [(q, [b.get_sub_region(16 * a, 16 * (e - a)) for b in bufs], e - a)
+              for q, a, e in zip(queues, cuts[:-1], cuts[1:])]
+
     def triad_once():
-        ev = ctx.launch("triad", k, (n4,), (64,), bufs[0], bufs[1], bufs[2], np.float32(0.5))
-        ev.wait()
-        return (ev.profile.end - ev.profile.start) * 1e-9
+        evs = [ctx.launch("triad", k, (m,), (64,), *sb, np.float32(0.5), queue=q) for q, sb, m in shares]
+        cl.wait_for_events(evs)
+        return max((ev.profile.end - ev.profile.start) * 1e-9 for ev in evs)
     tri = [triad_once() for _ in range(reps + 1)][1:]      # as many as the sweeps (the first one dropped)
     t_triad = float(np.median(tri))
     bw_triad = 3 * n4 * 16 / t_triad
@@ -169,9 +183,9 @@ def bench_bandwidth(ctx, scene, elements, K, repeat):
     for _ in range(2 * reps + 1):
         tt = triad_once()
         n0 = len(ctx.launcher.records)
-        dmx.launch_gather(x_in)
+        evs = dmx.launch_gather(x_in)
         ctx.launch("jacobi_finish", dmx.k_jacobi_finish, (solvers._padded(N),), (solvers.LOCAL_SIZE,),
-                   dmx.partials, eb, rb, b_in, b_out, x_out, change, np.int32(N), dmx.blocks).wait()
+                   dmx.partials, eb, rb, b_in, b_out, x_out, change, np.int32(N), dmx.blocks, wait_for=evs).wait()
         ts = sweep_times(ctx.launcher.records[n0:])[0]
         pairs.append((bytes_sweep / ts) / (3 * n4 * 16 / tt))
     pairs = np.array(pairs[1:])
@@ -181,7 +195,8 @@ def bench_bandwidth(ctx, scene, elements, K, repeat):
     ceil = []
     for _ in range(reps + 1):
         ev = ctx.launch("sell_gather (X in L1)", k_ceiling, (solvers._padded(dmx.chunks),), (solvers.LOCAL_SIZE,),
-                        dmx.chunk, dmx.chunk_rows, dmx.cols, dmx.vals, x_in, dmx.partials, np.int32(dmx.chunks))
+                        dmx.chunk, dmx.chunk_rows, dmx.cols, dmx.vals, x_in, dmx.partials, np.int32(0),
+                        np.int32(dmx.chunks))
         ev2 = ctx.launch("jacobi_finish", dmx.k_jacobi_finish, (solvers._padded(N),), (solvers.LOCAL_SIZE,),
                          dmx.partials, eb, rb, b_in, b_out, x_out, change, np.int32(N), dmx.blocks)
         ev2.wait()
@@ -209,7 +224,7 @@ def bench_bandwidth(ctx, scene, elements, K, repeat):
                 stream_only_ratio=bw_stream / bw_triad, load_average=list(os.getloadavg()),
                 x_in_l1_ms=t_ceiling * 1e3, x_in_l1_ratio=bytes_sweep / t_ceiling / bw_triad,
                 device_f_bytes=dmx.nbytes(), partial_bytes=dmx.partial_bytes(), blocks=int(dmx.blocks),
-                stored_entries=int(dmx.entries), layout_build_s=layout_s)
+                stored_entries=int(dmx.entries), layout_build_s=layout_s, devices=len(ctx.queues))
 
 # }}}
 
@@ -294,6 +309,8 @@ def _print_bandwidth(out, ctx, scene, a):
           f"(quartiles {b['paired_ratio_q25']:.2f}-{b['paired_ratio_q75']:.2f}x)")
     print(f"same sweep with every X[c] read from one cache line (the layout's ceiling if no gather missed L1): "
           f"{b['x_in_l1_ms']:.2f} ms ({b['x_in_l1_ratio']:.2f}x triad)")
+    if b.get("devices", 1) > 1:
+        print(f"({b['devices']} devices: sweep and triad split over all of them; the two ceilings below ran on the first)")
     print(f"F streamed alone in CSR without the X[c] gathers (csr_stream_only): {b['stream_only_ms']:.2f} ms = "
           f"{b['stream_only_gbs']:.2f} GB/s ({b['stream_only_ratio']:.2f}x triad: the ceiling of reading F)")
     print(f"load average during section 2: {' '.join(f'{x:.2f}' for x in b['load_average'])}")

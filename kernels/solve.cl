@@ -38,15 +38,17 @@ inline void x_store(global float* X, const uint c, const float4 v)
     p[0] = v.x; p[1] = v.y; p[2] = v.z;
 }
 
-/* Block sums of one chunk: chunk[w] = [start, end) of its entries (8 per step, entry k of row r at
+/* Block sums of one chunk (chunks first.. on this device: the chunks are split across the devices
+ * of a multi-device context, each writing its own partials): chunk[w] = [start, end) of its entries (8 per step, entry k of row r at
  * start + 8k + r), chunk_rows[w][r] = where row r's sum goes in P (block * n + row, or the spare
  * slot P[blocks * n] for the rows that pad the last chunk of a block: written by several chunks,
  * never read). */
 kernel void sell_gather(global const int2* chunk, global const int* chunk_rows, global const uint* cols,
-                        global const float* vals, global const float* X, global float4* P, const int chunks)
+                        global const float* vals, global const float* X, global float4* P, const int first,
+                        const int chunks)
 {
-    const int w = get_global_id(0);
-    if (w >= chunks) return;
+    if ((int)get_global_id(0) >= chunks) return;
+    const int w = first + (int)get_global_id(0);      /* chunks [first, first + chunks): one device's share */
     const int2 se = chunk[w];
     global const uint* c = cols + (size_t)se.x;
     global const uint* const c_end = cols + (size_t)se.y;

@@ -324,11 +324,20 @@ class DeviceMatrix:
             return buf
         return cl.Buffer(self.ctx.cl, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=pack_x(rgb))
 
-    def launch_gather(self, x_packed):
-        """The block sums of F X into the partials (``sell_gather``)."""
-        return self.ctx.launch("sell_gather", self.k_gather, (_padded(self.chunks),), (LOCAL_SIZE,),
-                               self.chunk, self.chunk_rows, self.cols, self.vals, x_packed, self.partials,
-                               np.int32(self.chunks))
+    def launch_gather(self, x_packed, wait_for=None):
+        """The block sums of F X into the partials (``sell_gather``), the chunks split in contiguous
+        shares over the context's queues (one per device; each chunk's sums are the same whichever
+        device computes them). Returns the launch events."""
+        queues = list(getattr(self.ctx, "queues", None) or [self.ctx.queue])
+        bounds = np.linspace(0, self.chunks, len(queues) + 1).round().astype(int)
+        events = []
+        for q, a, b in zip(queues, bounds[:-1], bounds[1:]):
+            if b > a:
+                events.append(self.ctx.launch("sell_gather", self.k_gather, (_padded(int(b - a)),), (LOCAL_SIZE,),
+                                              self.chunk, self.chunk_rows, self.cols, self.vals, x_packed,
+                                              self.partials, np.int32(a), np.int32(b - a), queue=q,
+                                              wait_for=wait_for))
+        return events
 
     def gather(self, X) -> np.ndarray:
         """F X on the device (float32, fixed order)."""
@@ -336,9 +345,10 @@ class DeviceMatrix:
             return np.zeros((0, 3), np.float32)
         xb = self.packed(X)
         yb = self.buffer()
-        self.launch_gather(xb)
+        self.ctx.finish()                   # the uploads (first queue) before any device reads them
+        events = self.launch_gather(xb)
         self.ctx.launch("gather_finish", self.k_gather_finish, (_padded(self.n),), (LOCAL_SIZE,),
-                        self.partials, yb, np.int32(self.n), self.blocks)
+                        self.partials, yb, np.int32(self.n), self.blocks, wait_for=events or None)
         out = np.empty((self.n, 4), np.float32)
         cl.enqueue_copy(self.ctx.queue, out, yb)
         return out[:, :3].copy()
@@ -383,10 +393,13 @@ def jacobi(ctx, F: SparseRows, E, rho, tol: float = DEFAULT_TOLERANCE,
     bound = float("inf")
     t0 = time.perf_counter()
     it = 0
+    ctx.finish()                            # the uploads (first queue) before any device reads them
     for it in range(1, max_iterations + 1):
-        dm.launch_gather(x_in)
+        # the gathers on every device, then the finish on the first (it waits for all of them); the
+        # blocking read of the change below orders the next sweep's gathers after this finish
+        events = dm.launch_gather(x_in)
         ctx.launch("jacobi_finish", dm.k_jacobi_finish, (_padded(n),), (LOCAL_SIZE,),
-                   dm.partials, eb, rb, b_in, b_out, x_out, change_buf, np.int32(n), dm.blocks)
+                   dm.partials, eb, rb, b_in, b_out, x_out, change_buf, np.int32(n), dm.blocks, wait_for=events or None)
         cl.enqueue_copy(ctx.queue, change, change_buf)
         d = float(change[:, 0].max())
         bmax = float(change[:, 1].max())

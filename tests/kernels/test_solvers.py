@@ -443,3 +443,27 @@ def test_jacobi_with_no_elements(ctx):
     B, info = solvers.jacobi(ctx, solvers.SparseRows(np.zeros(1, np.int32), np.zeros(0, np.int32), np.zeros(0, np.float32)),
                              np.zeros((0, 3)), np.zeros((0, 3)))
     assert B.shape == (0, 3) and info["converged"] and info["iterations"] == 0
+
+
+def test_split_context_gives_the_same_bits(ctx, split_ctx, rng):
+    """Jacobi and F X on a context of two sub-devices (the chunks split between them) give exactly
+    the bits of the one-device run: every chunk's sums are computed the same way wherever they run."""
+    n = 3001
+    lengths = rng.integers(0, 60, n)
+    row_ptr = np.r_[0, np.cumsum(lengths)].astype(np.int32)
+    cols = np.concatenate([np.sort(rng.choice(n, k, replace=False)) for k in lengths]).astype(np.int32)
+    vals = (rng.random(len(cols)) / 60).astype(np.float32)
+    F = solvers.SparseRows(row_ptr, cols, vals)
+    E = rng.random((n, 3)).astype(np.float32)
+    rho = np.full((n, 3), 0.8, np.float32)
+    X = rng.random((n, 3)).astype(np.float32)
+    assert len(split_ctx.queues) == 2
+    one, two = solvers.DeviceMatrix(ctx, F, block_columns=512), solvers.DeviceMatrix(split_ctx, F, block_columns=512)
+    assert np.array_equal(one.gather(X), two.gather(X))
+    B1, i1 = solvers.jacobi(ctx, F, E, rho, device_matrix=one)
+    n0 = len(split_ctx.launcher.records)
+    B2, i2 = solvers.jacobi(split_ctx, F, E, rho, device_matrix=two)
+    assert np.array_equal(B1, B2) and i1["iterations"] == i2["iterations"] > 1
+    # both sub-devices did gathers in every sweep
+    per_sweep = [r.name for r in split_ctx.launcher.records[n0:] if r.name in ("sell_gather", "jacobi_finish")]
+    assert per_sweep[:3] == ["sell_gather", "sell_gather", "jacobi_finish"]
