@@ -16,43 +16,15 @@ import pytest
 from radiosity_cl.render import api
 from scenes import Builder, lookat
 from radiosity_cl.scene.scene import Camera
+from tests.lambert_oracle import lambert_ff
 
 RHO = 0.6
 LE = 5.0
 
 
-def clip_polygon(poly, x, n):
-    """Sutherland-Hodgman clip of polygon (k,3) to {p : n.(p - x) >= 0}."""
-    out = []
-    k = len(poly)
-    for i in range(k):
-        a, b = poly[i], poly[(i + 1) % k]
-        da, db = np.dot(n, a - x), np.dot(n, b - x)
-        if da >= 0:
-            out.append(a)
-        if (da >= 0) != (db >= 0):
-            t = da / (da - db)
-            out.append(a + t * (b - a))
-    return np.array(out)
-
-
-def lambert_form_factor(x, n, poly):
-    """Point-to-polygon form factor (absolute value; the polygon faces the point)."""
-    poly = clip_polygon(np.asarray(poly, np.float64), x, n)
-    if len(poly) < 3:
-        return 0.0
-    v = poly - x
-    v /= np.linalg.norm(v, axis=1, keepdims=True)
-    total = 0.0
-    for i in range(len(v)):
-        a, b = v[i], v[(i + 1) % len(v)]
-        c = np.cross(a, b)
-        s = np.linalg.norm(c)
-        if s == 0:
-            continue
-        theta = np.arctan2(s, np.dot(a, b))
-        total += theta * np.dot(n, c / s)
-    return abs(total) / (2 * np.pi)
+def lambert_form_factor(x, n, poly, clip=True):
+    """Point-to-polygon form factor, whichever way the polygon winds (the shared numpy oracle)."""
+    return abs(lambert_ff(x, n, poly, clip=clip))
 
 
 LIGHT = np.array([[0.05, 1.0, -0.15], [0.05, 1.0, 0.35], [0.55, 1.0, 0.35], [0.55, 1.0, -0.15]])  # reversed in make_scene: normal -y
@@ -95,20 +67,9 @@ def test_direct_equals_lambert(ctx, name, light, x, eye):
     if name.startswith("straddles"):
         # the clipping matters: the unclipped polygon gives a different number
         assert abs(lambert_form_factor(x, np.array([0, 1.0, 0]), light) -
-                   _unclipped(x, np.array([0, 1.0, 0]), light)) > 0.01 * exact / (RHO * LE)
+                   lambert_form_factor(x, np.array([0, 1.0, 0]), light, clip=False)) > 0.01 * exact / (RHO * LE)
     mean, se = render_point(ctx, make_scene(light), x, eye)
     assert abs(mean - exact) <= 4 * se + 1e-4 * exact, (mean, exact, se)
-
-
-def _unclipped(x, n, poly):
-    v = np.asarray(poly, np.float64) - x
-    v /= np.linalg.norm(v, axis=1, keepdims=True)
-    tot = 0.0
-    for i in range(len(v)):
-        a, b = v[i], v[(i + 1) % len(v)]
-        c = np.cross(a, b)
-        tot += np.arctan2(np.linalg.norm(c), np.dot(a, b)) * np.dot(n, c / np.linalg.norm(c))
-    return abs(tot) / (2 * np.pi)
 
 
 def test_direct_with_occluder(ctx):
