@@ -47,6 +47,10 @@ def cornell():
         return radiosity_cl.load_file(str(ROOT / "scenes" / "cornell_box" / "scene.xml"))
 
 
+def ev_seconds(ev):
+    return (ev.profile.end - ev.profile.start) * 1e-9
+
+
 def event_seconds(ctx, name, since):
     recs = [r for r in ctx.launcher.records[since:] if r.name == name]
     return sum(r.seconds() for r in recs)
@@ -169,7 +173,7 @@ def bench_bandwidth(ctx, scene, elements, K, repeat):
     def triad_once():
         evs = [ctx.launch("triad", k, (m,), (64,), *sb, np.float32(0.5), queue=q) for q, sb, m in shares]
         cl.wait_for_events(evs)
-        return max((ev.profile.end - ev.profile.start) * 1e-9 for ev in evs)
+        return max(ev_seconds(ev) for ev in evs)
     tri = [triad_once() for _ in range(reps + 1)][1:]      # as many as the sweeps (the first one dropped)
     t_triad = float(np.median(tri))
     bw_triad = 3 * n4 * 16 / t_triad
@@ -179,28 +183,20 @@ def bench_bandwidth(ctx, scene, elements, K, repeat):
     b_in, b_out = dmx.buffer(mesh.emission), dmx.buffer()
     x_in, x_out = dmx.packed(mesh.emission), dmx.packed()
     change = cl.Buffer(ctx.cl, mf.READ_WRITE, 8 * max(N, 1))
+
+    def sweep_once(**kw):
+        gathers, finish = dmx.launch_sweep(eb, rb, b_in, b_out, x_in, x_out, change, **kw)
+        finish.wait()
+        return max(ev_seconds(e) for e in gathers) + ev_seconds(finish)
     pairs = []
     for _ in range(2 * reps + 1):
         tt = triad_once()
-        n0 = len(ctx.launcher.records)
-        evs = dmx.launch_gather(x_in)
-        ctx.launch("jacobi_finish", dmx.k_jacobi_finish, (solvers._padded(N),), (solvers.LOCAL_SIZE,),
-                   dmx.partials, eb, rb, b_in, b_out, x_out, change, np.int32(N), dmx.blocks, wait_for=evs).wait()
-        ts = sweep_times(ctx.launcher.records[n0:])[0]
-        pairs.append((bytes_sweep / ts) / (3 * n4 * 16 / tt))
+        pairs.append((bytes_sweep / sweep_once()) / (3 * n4 * 16 / tt))
     pairs = np.array(pairs[1:])
     # the ceiling of this layout if no X[c] gather ever missed L1: the same sweep, every X read
     # from X's first 64-byte line (offsets masked: RCL_X_OFFSET_MASK; wrong sums, timing only)
     k_ceiling = cl.Kernel(ctx.program("solve.cl", defines={"RCL_X_OFFSET_MASK": "0x30u"}), "sell_gather")
-    ceil = []
-    for _ in range(reps + 1):
-        ev = ctx.launch("sell_gather (X in L1)", k_ceiling, (solvers._padded(dmx.chunks),), (solvers.LOCAL_SIZE,),
-                        dmx.chunk, dmx.chunk_rows, dmx.cols, dmx.vals, x_in, dmx.partials, np.int32(0),
-                        np.int32(dmx.chunks))
-        ev2 = ctx.launch("jacobi_finish", dmx.k_jacobi_finish, (solvers._padded(N),), (solvers.LOCAL_SIZE,),
-                         dmx.partials, eb, rb, b_in, b_out, x_out, change, np.int32(N), dmx.blocks)
-        ev2.wait()
-        ceil.append(((ev.profile.end - ev.profile.start) + (ev2.profile.end - ev2.profile.start)) * 1e-9)
+    ceil = [sweep_once(gather_kernel=k_ceiling, gather_name="sell_gather (X in L1)") for _ in range(reps + 1)]
     t_ceiling = float(np.median(ceil[1:]))
     # the ceiling of streaming F: CSR read by one row per work-item without the X[c] gathers
     # (``csr_stream_only``), over the bytes of F alone (cols + vals + row_ptr)
@@ -213,7 +209,7 @@ def bench_bandwidth(ctx, scene, elements, K, repeat):
         ev = ctx.launch("csr_stream_only", ks, (solvers._padded(N),), (solvers.LOCAL_SIZE,), *csr, y,
                         np.int32(N))
         ev.wait()
-        st.append((ev.profile.end - ev.profile.start) * 1e-9)
+        st.append(ev_seconds(ev))
     t_stream = float(np.median(st[1:]))
     bw_stream = (F.nnz * 8 + (N + 1) * 4) / t_stream
     return dict(elements=N, rays_per_element=K, nnz=F.nnz, f_bytes=int(F.nnz * 8), sweep_ms=t_sweep * 1e3,
@@ -310,7 +306,7 @@ def _print_bandwidth(out, ctx, scene, a):
     print(f"same sweep with every X[c] read from one cache line (the layout's ceiling if no gather missed L1): "
           f"{b['x_in_l1_ms']:.2f} ms ({b['x_in_l1_ratio']:.2f}x triad)")
     if b.get("devices", 1) > 1:
-        print(f"({b['devices']} devices: sweep and triad split over all of them; the two ceilings below ran on the first)")
+        print(f"({b['devices']} devices: sweep, triad and the L1 ceiling split over all of them; F streamed alone on the first)")
     print(f"F streamed alone in CSR without the X[c] gathers (csr_stream_only): {b['stream_only_ms']:.2f} ms = "
           f"{b['stream_only_gbs']:.2f} GB/s ({b['stream_only_ratio']:.2f}x triad: the ceiling of reading F)")
     print(f"load average during section 2: {' '.join(f'{x:.2f}' for x in b['load_average'])}")

@@ -324,20 +324,29 @@ class DeviceMatrix:
             return buf
         return cl.Buffer(self.ctx.cl, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=pack_x(rgb))
 
-    def launch_gather(self, x_packed, wait_for=None):
-        """The block sums of F X into the partials (``sell_gather``), the chunks split in contiguous
-        shares over the context's queues (one per device; each chunk's sums are the same whichever
-        device computes them). Returns the launch events."""
+    def launch_gather(self, x_packed, wait_for=None, kernel=None, name="sell_gather"):
+        """The block sums of F X into the partials (``sell_gather``, or *kernel* with its arguments),
+        the chunks split in contiguous shares over the context's queues (one per device; each
+        chunk's sums are the same whichever device computes them). Returns the launch events."""
         queues = list(getattr(self.ctx, "queues", None) or [self.ctx.queue])
         bounds = np.linspace(0, self.chunks, len(queues) + 1).round().astype(int)
         events = []
         for q, a, b in zip(queues, bounds[:-1], bounds[1:]):
             if b > a:
-                events.append(self.ctx.launch("sell_gather", self.k_gather, (_padded(int(b - a)),), (LOCAL_SIZE,),
+                events.append(self.ctx.launch(name, kernel or self.k_gather, (_padded(int(b - a)),), (LOCAL_SIZE,),
                                               self.chunk, self.chunk_rows, self.cols, self.vals, x_packed,
                                               self.partials, np.int32(a), np.int32(b - a), queue=q,
                                               wait_for=wait_for))
         return events
+
+    def launch_sweep(self, E, rho, b_in, b_out, x_in, x_out, change, gather_kernel=None, gather_name="sell_gather"):
+        """One Jacobi sweep: the gathers on every device, then ``jacobi_finish`` on the first (it
+        waits for all of them). Returns (gather events, finish event)."""
+        events = self.launch_gather(x_in, kernel=gather_kernel, name=gather_name)
+        finish = self.ctx.launch("jacobi_finish", self.k_jacobi_finish, (_padded(self.n),), (LOCAL_SIZE,),
+                                 self.partials, E, rho, b_in, b_out, x_out, change, np.int32(self.n), self.blocks,
+                                 wait_for=events or None)
+        return events, finish
 
     def gather(self, X) -> np.ndarray:
         """F X on the device (float32, fixed order)."""
@@ -395,11 +404,8 @@ def jacobi(ctx, F: SparseRows, E, rho, tol: float = DEFAULT_TOLERANCE,
     it = 0
     ctx.finish()                            # the uploads (first queue) before any device reads them
     for it in range(1, max_iterations + 1):
-        # the gathers on every device, then the finish on the first (it waits for all of them); the
-        # blocking read of the change below orders the next sweep's gathers after this finish
-        events = dm.launch_gather(x_in)
-        ctx.launch("jacobi_finish", dm.k_jacobi_finish, (_padded(n),), (LOCAL_SIZE,),
-                   dm.partials, eb, rb, b_in, b_out, x_out, change_buf, np.int32(n), dm.blocks, wait_for=events or None)
+        # the blocking read of the change below orders the next sweep's gathers after this finish
+        dm.launch_sweep(eb, rb, b_in, b_out, x_in, x_out, change_buf)
         cl.enqueue_copy(ctx.queue, change, change_buf)
         d = float(change[:, 0].max())
         bmax = float(change[:, 1].max())
