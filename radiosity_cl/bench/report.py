@@ -104,6 +104,23 @@ def _sections(entries):
     return sections, peers
 
 
+def _save_loglog(plt, fig, ax, xlabel, ylabel, title, path) -> Path:
+    """Log-log axes, labels, grid and legend of a benchmark plot; saved to *path* and closed."""
+    from matplotlib.ticker import NullFormatter
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.xaxis.set_minor_formatter(NullFormatter())
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title, fontsize=9)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def write_plots(doc: dict, outdir) -> list[Path]:
     import matplotlib
     matplotlib.use("Agg")
@@ -133,20 +150,9 @@ def write_plots(doc: dict, outdir) -> list[Path]:
         errs = [a["relmse"] for a in ents + peers.get(scene, []) if a["relmse"]]
         if floors and errs and min(floors) > min(errs) / 100:  # only where it is in the plotted range
             ax.axhline(min(floors), color="0.6", lw=0.8, ls=":", label="reference noise floor")
-        ax.set_xscale("log")
-        ax.set_yscale("log")
-        from matplotlib.ticker import NullFormatter
-        ax.xaxis.set_minor_formatter(NullFormatter())
-        ax.set_xlabel("wall time per image, seconds (solve + render; builds excluded)")
-        ax.set_ylabel("relMSE against reference")
-        ax.set_title(f"{scene} on {dev_name}\n(labels: spp)", fontsize=9)
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7)
-        fig.tight_layout()
-        path = outdir / f"error_vs_time_{slug(scene)}_{slug(spec)}.png"
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        files.append(path)
+        files.append(_save_loglog(plt, fig, ax, "wall time per image, seconds (solve + render; builds excluded)",
+                                  "relMSE against reference", f"{scene} on {dev_name}\n(labels: spp)",
+                                  outdir / f"error_vs_time_{slug(scene)}_{slug(spec)}.png"))
 
         rad = [a for a in ents if a["elements"] is not None and a["relmse"]]
         if len({a["elements"] for a in rad}) >= 2:
@@ -160,20 +166,9 @@ def write_plots(doc: dict, outdir) -> list[Path]:
                 pts.sort(key=lambda p: p["elements"])
                 ax.plot([p["elements_actual"] or p["elements"] for p in pts], [p["relmse"] for p in pts], "-o",
                         color=METHOD_COLORS.get(method), label=method)
-            ax.set_xscale("log")
-            ax.set_yscale("log")
-            from matplotlib.ticker import NullFormatter
-            ax.xaxis.set_minor_formatter(NullFormatter())
-            ax.set_xlabel("radiosity elements")
-            ax.set_ylabel(f"relMSE at {top_spp} spp")
-            ax.set_title(f"{scene} on {dev_name}: error against element count", fontsize=9)
-            ax.grid(True, which="both", alpha=0.3)
-            ax.legend(fontsize=7)
-            fig.tight_layout()
-            path = outdir / f"error_vs_elements_{slug(scene)}_{slug(spec)}.png"
-            fig.savefig(path, dpi=110)
-            plt.close(fig)
-            files.append(path)
+            files.append(_save_loglog(plt, fig, ax, "radiosity elements", f"relMSE at {top_spp} spp",
+                                      f"{scene} on {dev_name}: error against element count",
+                                      outdir / f"error_vs_elements_{slug(scene)}_{slug(spec)}.png"))
     return files
 
 
