@@ -136,6 +136,17 @@ inline void ff_make_ray(FF_PARAMS, int e, int r, int K, int strata, uint seed,
     *org = ff_spawn(p, n);
 }
 
+/* The work-item's ray (both kernels below): a 2-D range, dimension 0 = ray (padded to the
+ * work-group size), dimension 1 = element; gid = its slot in the output. Returns from the kernel
+ * for the padding work-items. */
+#define FF_RAY_OF_WORK_ITEM(org, dir, gid)                                                          \
+    const int r = get_global_id(0);                                                             \
+    const int le = get_global_id(1);                                                            \
+    if (r >= rays_per_element || le >= n_elements) return;                                      \
+    const int gid = le * rays_per_element + r;                                                  \
+    float3 org, dir;                                                                            \
+    ff_make_ray(FF_ARGS, first_element + le, r, rays_per_element, strata, seed, &org, &dir)
+
 /* Trace the rays of elements [first_element, first_element + n_elements); target[le * K + r]
  * gets the hit code of ray r of element first_element + le. */
 kernel void formfactor_trace(BVH_PARAMS, FF_PARAMS, global const int* ff_tri_element,
@@ -143,14 +154,7 @@ kernel void formfactor_trace(BVH_PARAMS, FF_PARAMS, global const int* ff_tri_ele
                              const int first_element, const int rays_per_element, const int strata,
                              const uint seed, const int n_elements, global int* target)
 {
-    /* 2-D range: dimension 0 = ray (padded to the work-group size), dimension 1 = element */
-    const int r = get_global_id(0);
-    const int le = get_global_id(1);
-    if (r >= rays_per_element || le >= n_elements) return;
-    const int e = first_element + le;
-    const int gid = le * rays_per_element + r;
-    float3 org, dir;
-    ff_make_ray(FF_ARGS, e, r, rays_per_element, strata, seed, &org, &dir);
+    FF_RAY_OF_WORK_ITEM(org, dir, gid);
     Hit hit;
     int code = -1;
     if (bvh_intersect(BVH_ARGS, org, dir, INFINITY, 0.0f, &hit) && hit.prim >= 0) {
@@ -170,14 +174,7 @@ kernel void formfactor_trace(BVH_PARAMS, FF_PARAMS, global const int* ff_tri_ele
 kernel void formfactor_rays(FF_PARAMS, const int first_element, const int rays_per_element, const int strata,
                             const uint seed, const int n_elements, global float4* org_out, global float4* dir_out)
 {
-    /* 2-D range: dimension 0 = ray (padded to the work-group size), dimension 1 = element */
-    const int r = get_global_id(0);
-    const int le = get_global_id(1);
-    if (r >= rays_per_element || le >= n_elements) return;
-    const int e = first_element + le;
-    const int gid = le * rays_per_element + r;
-    float3 org, dir;
-    ff_make_ray(FF_ARGS, e, r, rays_per_element, strata, seed, &org, &dir);
+    FF_RAY_OF_WORK_ITEM(org, dir, gid);
     org_out[gid] = (float4)(org, 0.0f);
     dir_out[gid] = (float4)(dir, 0.0f);
 }
