@@ -131,10 +131,15 @@ def bench_bandwidth(ctx, scene, elements, K, repeat):
     layout_s = time.perf_counter() - t0
     N = F.n
     reps = max(10, 5 * repeat)
-    # the bytes one sweep must move at least: F in CSR (int32 column + float32 value per entry, the
-    # row pointers) and the per-element vectors (E, rho, B_in read, B_out written, the change
-    # pair); not counted: the layout's padding, the partial sums, the packed copy of B
+    # the figure the goal is stated in: F's size as a CSR matrix (int32 column + float32 value per
+    # entry, the row pointers) and the per-element vectors (E, rho, B_in read, B_out written, the
+    # change pair). The device stores F in fewer bytes (16-bit columns, 6 per entry + 1% padding),
+    # so this is an effective bandwidth; what the two kernels really move is counted apart:
     bytes_sweep = F.nnz * 8 + (N + 1) * 4 + N * (16 * 4 + 8)
+    # F as stored (columns, values, padding, chunk tables), the partial sums written then read, the
+    # packed X read once and written once, and the same vectors (not counted: lines read for ownership)
+    packed_x_bytes = 4 * solvers.packed_x_floats(N, dmx.width)
+    bytes_moved = dmx.nbytes() + 2 * dmx.partial_bytes() + 2 * packed_x_bytes + N * (16 * 4 + 8)
 
     def sweep_times(records):
         # a sweep: its sell_gather launches (one per device, in parallel: the longest counts), then
@@ -195,7 +200,8 @@ def bench_bandwidth(ctx, scene, elements, K, repeat):
     pairs = np.array(pairs[1:])
     # the ceiling of this layout if no X[c] gather ever missed L1: the same sweep, every X read
     # from X's first 64-byte line (offsets masked: RCL_X_OFFSET_MASK; wrong sums, timing only)
-    k_ceiling = cl.Kernel(ctx.program("solve.cl", defines={"RCL_X_OFFSET_MASK": "0x30u"}), "sell_gather")
+    k_ceiling = cl.Kernel(ctx.program("solve.cl", defines={**solvers.layout_defines(dmx.width),
+                                                           "RCL_X_OFFSET_MASK": "0x30u"}), "sell_gather")
     ceil = [sweep_once(gather_kernel=k_ceiling, gather_name="sell_gather (X in L1)") for _ in range(reps + 1)]
     t_ceiling = float(np.median(ceil[1:]))
     # the ceiling of streaming F: CSR read by one row per work-item without the X[c] gathers
@@ -214,6 +220,10 @@ def bench_bandwidth(ctx, scene, elements, K, repeat):
     bw_stream = (F.nnz * 8 + (N + 1) * 4) / t_stream
     return dict(elements=N, rays_per_element=K, nnz=F.nnz, f_bytes=int(F.nnz * 8), sweep_ms=t_sweep * 1e3,
                 jacobi_gbs=bw_jacobi / 1e9, triad_gbs=bw_triad / 1e9, ratio=bw_jacobi / bw_triad,
+                moved_bytes=int(bytes_moved), moved_gbs=bytes_moved / t_sweep / 1e9,
+                moved_ratio=bytes_moved / t_sweep / bw_triad,
+                paired_moved_ratio_median=float(np.median(pairs)) * bytes_moved / bytes_sweep,
+                column_bytes=int(np.dtype(dmx.column_dtype).itemsize),
                 paired_ratio_median=float(np.median(pairs)), paired_ratio_q25=float(np.percentile(pairs, 25)),
                 paired_ratio_q75=float(np.percentile(pairs, 75)), pairs=len(pairs),
                 gnnz_per_s=F.nnz / t_sweep / 1e9, stream_only_ms=t_stream * 1e3, stream_only_gbs=bw_stream / 1e9,
@@ -295,14 +305,17 @@ def _print_bandwidth(out, ctx, scene, a):
           f"nnz {b['nnz']} ({b['f_bytes'] / 2**20:.1f} MiB of F in CSR)")
     print(f"sweep (sell_gather + jacobi_finish), back-to-back in the solver: {b['sweep_ms']:.2f} ms = "
           f"{b['jacobi_gbs']:.2f} GB/s ({b['gnnz_per_s']:.3f} Gnnz/s; GB/s over the CSR bytes of F and the vectors, "
-          f"while the device reads F as SELL-8 in {b['blocks']} column blocks, {b['stored_entries'] / b['nnz'] - 1:.1%} "
-          f"padding: {b['device_f_bytes'] / 2**20:.1f} MiB, plus {b['partial_bytes'] / 2**20:.1f} MiB of partial sums "
-          f"written and read)")
+          f"while the device reads F as SELL-8 in {b['blocks']} column blocks, {b['column_bytes']}-byte columns, "
+          f"{b['stored_entries'] / b['nnz'] - 1:.1%} padding: {b['device_f_bytes'] / 2**20:.1f} MiB, plus "
+          f"{b['partial_bytes'] / 2**20:.1f} MiB of partial sums written and read)")
     print(f"layout built on the device from CSR in {b['layout_build_s']:.3f} s")
     print(f"triad (3 x 64 MiB), back-to-back: {b['triad_gbs']:.2f} GB/s")
     print(f"ratio sweep / triad, back-to-back medians: {b['ratio']:.2f}x (goal >= 0.8x)")
     print(f"ratio sweep / triad, paired (triad then sweep, {b['pairs']} pairs): median {b['paired_ratio_median']:.2f}x "
           f"(quartiles {b['paired_ratio_q25']:.2f}-{b['paired_ratio_q75']:.2f}x)")
+    print(f"bytes the two kernels really move (F as stored, partials written and read, packed X, vectors): "
+          f"{b['moved_bytes'] / 2**20:.1f} MiB = {b['moved_gbs']:.2f} GB/s back-to-back, {b['moved_ratio']:.2f}x triad "
+          f"(paired median {b['paired_moved_ratio_median']:.2f}x)")
     print(f"same sweep with every X[c] read from one cache line (the layout's ceiling if no gather missed L1): "
           f"{b['x_in_l1_ms']:.2f} ms ({b['x_in_l1_ratio']:.2f}x triad)")
     if b.get("devices", 1) > 1:

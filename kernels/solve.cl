@@ -12,8 +12,11 @@
  *    float4 accumulator per row: a loop with no row ends inside it, no stores, 8 independent
  *    chains (PoCL does not vectorise loops across work-items, so the ILP must be in the loop);
  *  - X is packed RGB, 12 bytes per element, 5 elements per 64-byte line (none straddles a line),
- *    read as an unaligned float4 whose 4th lane is ignored: 20% less cache than float4 per element;
- *    F's columns are stored as those byte offsets (no index arithmetic in the loop);
+ *    read as an unaligned float4 whose 4th lane is ignored: 20% less cache than float4 per element.
+ *    Each column block of X starts a line with an always-zero slot (what padding entries read), so
+ *    F's columns are stored as byte offsets from their block's start: 16 bits wide while a block
+ *    spans < 64 KiB (BLOCK_COLUMNS up to 5119; RCL_WIDE_COLUMNS selects 32 bits beyond), which cuts
+ *    the bytes streamed per entry from 8 to 6 (no index arithmetic in the loop);
  *  - each chunk writes its 8 block sums to a partial-sum array P[block][row]; a second kernel adds
  *    a row's partials in block order. Every sum has a FIXED order (entries of a row in column
  *    order within a block, blocks ascending): the same F and X give bit-identical results.
@@ -22,42 +25,55 @@
  * Never build with -cl-fast-relaxed-math.
  */
 
-/* one packed RGB element: 3 floats at a 12-byte stride, 5 per 64-byte line (solvers.x_offsets);
- * element n is always zero (what padding entries read). Aligned to 4 (not 1): one unaligned 16-byte
- * load on CPUs, four 4-byte loads (not sixteen byte loads) where a compiler must split it. */
+/* one packed RGB element: 3 floats at a 12-byte stride, 5 per 64-byte line. Aligned to 4 (not 1):
+ * one unaligned 16-byte load on CPUs, four 4-byte loads (not sixteen byte loads) where a compiler
+ * must split it. */
 typedef struct __attribute__((packed, aligned(4))) { float4 v; } unaligned_float4;
 #ifdef RCL_X_OFFSET_MASK   /* benchmark only: every X read from X's first line (the layout's ceiling if gathers never missed) */
 #define X_AT(X, offset) (((global const unaligned_float4*)((global const char*)(X) + ((offset) & RCL_X_OFFSET_MASK)))->v)
 #else
 #define X_AT(X, offset) (((global const unaligned_float4*)((global const char*)(X) + (offset)))->v)
 #endif
-inline uint x_offset(const uint c) { return (c / 5u) * 64u + (c % 5u) * 12u; }
-inline void x_store(global float* X, const uint c, const float4 v)
+#ifdef RCL_WIDE_COLUMNS     /* column blocks spanning >= 64 KiB of X (solvers.layout_defines) */
+typedef uint column_offset;
+#else
+typedef ushort column_offset;
+#endif
+/* The packed X (solvers.x_offsets): column block b (elements b*width..) takes block_bytes(width)
+ * bytes from b * block_bytes, slot 0 always zero, element b*width + s in slot s + 1. width + 1 is a
+ * multiple of 5, so every block starts a line. */
+inline uint block_bytes(const uint width) { return (width + 1u) / 5u * 64u; }
+inline uint slot_offset(const uint s) { return (s / 5u) * 64u + (s % 5u) * 12u; }
+inline uint column_in_block(const uint c, const uint width) { return slot_offset(c % width + 1u); }
+inline uint x_offset(const uint c, const uint width) { return (c / width) * block_bytes(width) + column_in_block(c, width); }
+inline void x_store(global float* X, const uint c, const uint width, const float4 v)
 {
-    global float* p = (global float*)((global char*)X + x_offset(c));
+    global float* p = (global float*)((global char*)X + x_offset(c, width));
     p[0] = v.x; p[1] = v.y; p[2] = v.z;
 }
 
 /* Block sums of one chunk (chunks first.. on this device: the chunks are split across the devices
- * of a multi-device context, each writing its own partials): chunk[w] = [start, end) of its entries (8 per step, entry k of row r at
- * start + 8k + r), chunk_rows[w][r] = where row r's sum goes in P (block * n + row, or the spare
- * slot P[blocks * n] for the rows that pad the last chunk of a block: written by several chunks,
- * never read). */
-kernel void sell_gather(global const int2* chunk, global const int* chunk_rows, global const uint* cols,
+ * of a multi-device context, each writing its own partials): chunk[w] = [start, end) of its entries
+ * (8 per step, entry k of row r at start + 8k + r), in block w / chunks_per_block (cols are byte
+ * offsets from that block's start in X); chunk_rows[w][r] = where row r's sum goes in P (block * n
+ * + row, or the spare slot P[blocks * n] for the rows that pad the last chunk of a block: written by
+ * several chunks, never read). */
+kernel void sell_gather(global const int2* chunk, global const int* chunk_rows, global const column_offset* cols,
                         global const float* vals, global const float* X, global float4* P, const int first,
-                        const int chunks)
+                        const int chunks, const int chunks_per_block, const int width)
 {
     if ((int)get_global_id(0) >= chunks) return;
     const int w = first + (int)get_global_id(0);      /* chunks [first, first + chunks): one device's share */
     const int2 se = chunk[w];
-    global const uint* c = cols + (size_t)se.x;
-    global const uint* const c_end = cols + (size_t)se.y;
+    global const float* const Xb = (global const float*)((global const char*)X + (size_t)(w / chunks_per_block) * block_bytes((uint)width));
+    global const column_offset* c = cols + (size_t)se.x;
+    global const column_offset* const c_end = cols + (size_t)se.y;
     global const float* v = vals + (size_t)se.x;
     float4 a0 = (float4)(0.0f), a1 = a0, a2 = a0, a3 = a0, a4 = a0, a5 = a0, a6 = a0, a7 = a0;
     for (; c < c_end; c += 8, v += 8) {
         const uint c0 = c[0], c1 = c[1], c2 = c[2], c3 = c[3], c4 = c[4], c5 = c[5], c6 = c[6], c7 = c[7];
-        a0 += v[0] * X_AT(X, c0); a1 += v[1] * X_AT(X, c1); a2 += v[2] * X_AT(X, c2); a3 += v[3] * X_AT(X, c3);
-        a4 += v[4] * X_AT(X, c4); a5 += v[5] * X_AT(X, c5); a6 += v[6] * X_AT(X, c6); a7 += v[7] * X_AT(X, c7);
+        a0 += v[0] * X_AT(Xb, c0); a1 += v[1] * X_AT(Xb, c1); a2 += v[2] * X_AT(Xb, c2); a3 += v[3] * X_AT(Xb, c3);
+        a4 += v[4] * X_AT(Xb, c4); a5 += v[5] * X_AT(Xb, c5); a6 += v[6] * X_AT(Xb, c6); a7 += v[7] * X_AT(Xb, c7);
     }
     global const int* rows = chunk_rows + 8 * (size_t)w;
     P[rows[0]] = a0; P[rows[1]] = a1; P[rows[2]] = a2; P[rows[3]] = a3;
@@ -84,7 +100,7 @@ kernel void gather_finish(global const float4* P, global float4* Y, const int n,
  * gathers (X_out); change[i] = (max_c |B_out - B_in|, max_c |B_out|). */
 kernel void jacobi_finish(global const float4* P, global const float4* E, global const float4* rho,
                           global const float4* B_in, global float4* B_out, global float* X_out,
-                          global float2* change, const int n, const int blocks)
+                          global float2* change, const int n, const int blocks, const int width)
 {
     const int i = get_global_id(0);
     if (i >= n) return;
@@ -96,15 +112,15 @@ kernel void jacobi_finish(global const float4* P, global const float4* E, global
     float am = max(max(a.x, a.y), a.z);
     if (isnan(b.x) || isnan(b.y) || isnan(b.z)) { dm = NAN; am = NAN; }
     B_out[i] = b;
-    x_store(X_out, (uint)i, b);
+    x_store(X_out, (uint)i, (uint)width, b);
     change[i] = (float2)(dm, am);
 }
 
 /* X (float4 per element) packed for sell_gather. */
-kernel void pack_x(global const float4* X, global float* X_packed, const int n)
+kernel void pack_x(global const float4* X, global float* X_packed, const int n, const int width)
 {
     const int i = get_global_id(0);
-    if (i < n) x_store(X_packed, (uint)i, X[i]);
+    if (i < n) x_store(X_packed, (uint)i, (uint)width, X[i]);
 }
 
 /* Building the layout from CSR on the device (solvers.DeviceMatrix): one work-item per (row i,
@@ -131,17 +147,17 @@ kernel void segment_counts(global const int* row_ptr, global const int* cols, gl
     count[g] = r.y - r.x;
 }
 
-/* entry k of segment g goes to slot[g] + 8 k (the padding was filled before: value 0 at the
- * packed X's zero element n) */
+/* entry k of segment g goes to slot[g] + 8 k (the padding was filled before: value 0 at offset 0,
+ * the block's zero slot) */
 kernel void sell_fill(global const int* row_ptr, global const int* cols, global const float* vals,
-                      global const int* slot, global uint* out_cols, global float* out_vals,
+                      global const int* slot, global column_offset* out_cols, global float* out_vals,
                       const int n, const int blocks, const int width)
 {
     const size_t g = get_global_id(0);
     if (g >= (size_t)n * blocks) return;
     const int2 r = csr_segment(row_ptr, cols, (int)(g / blocks), (int)(g % blocks), width);
     size_t o = (size_t)slot[g];
-    for (int k = r.x; k < r.y; ++k, o += 8) { out_cols[o] = x_offset((uint)cols[k]); out_vals[o] = vals[k]; }
+    for (int k = r.x; k < r.y; ++k, o += 8) { out_cols[o] = (column_offset)column_in_block((uint)cols[k], (uint)width); out_vals[o] = vals[k]; }
 }
 
 /* Reading F alone, in CSR, one row per work-item, 8 entries per step, without the X[c] gathers:

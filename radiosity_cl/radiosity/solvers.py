@@ -106,6 +106,9 @@ LOCAL_SIZE = 64
 #: columns per block of :class:`SellRows`: 1024 packed RGB elements = 12.8 KiB of X, which stays in a
 #: 32 KiB L1 while F streams past (measured best of 512..2048 here, benchmarks/README.md)
 BLOCK_COLUMNS = 1024
+#: the widest column block whose packed X spans at most 64 KiB, so that F's columns fit 16 bits
+#: (wider blocks, beyond MAX_BLOCKS * 5119 elements, store 32-bit columns: RCL_WIDE_COLUMNS)
+NARROW_MAX_WIDTH = 5119
 #: at most this many column blocks (beyond 16k elements the blocks widen): bounds the partial sums
 #: to MAX_BLOCKS float4 per element
 MAX_BLOCKS = 16
@@ -128,35 +131,55 @@ def _rgb4(a):
 
 
 def block_geometry(n: int, block_columns: int | None = None):
-    """(blocks, width) of the column blocks for n elements."""
+    """(blocks, width) of the column blocks for n elements: about *block_columns* wide, at most
+    MAX_BLOCKS of them, and width + 1 a multiple of 5 (each block of the packed X then starts a
+    64-byte line with its zero slot, :func:`x_offsets`)."""
     W = int(block_columns or BLOCK_COLUMNS)
     nb = max(1, min(-(-n // W), MAX_BLOCKS))
-    return nb, max(1, -(-n // nb))
+    W = -(-(max(1, -(-n // nb)) + 1) // 5) * 5 - 1
+    return max(1, -(-n // W)), W
 
 
-def x_offsets(cols) -> np.ndarray:
-    """Byte offset of element c in the packed X (12 bytes per element, 5 per 64-byte line), as
-    ``kernels/solve.cl: x_offset``."""
+def block_bytes(width: int) -> int:
+    """Bytes of one column block of the packed X: width elements + the zero slot, 5 per line."""
+    return (int(width) + 1) // 5 * 64
+
+
+def column_dtype(width: int):
+    """How F's columns are stored: byte offsets from their block's start, 16 bits while a block
+    spans at most 64 KiB."""
+    return np.uint16 if block_bytes(width) <= 1 << 16 else np.uint32
+
+
+def layout_defines(width: int) -> dict:
+    """The ``kernels/solve.cl`` variant for blocks of *width* columns (the one place that chooses it)."""
+    return {} if column_dtype(width) == np.uint16 else {"RCL_WIDE_COLUMNS": "1"}
+
+
+def column_offsets(cols, width: int) -> np.ndarray:
+    """Byte offset of element c from the start of its block in the packed X (slot 0 of a block is
+    its zero; element b * width + s is in slot s + 1), as ``kernels/solve.cl: column_in_block``."""
+    s = np.asarray(cols, np.int64) % int(width) + 1
+    return ((s // 5) * 64 + (s % 5) * 12).astype(np.uint32)
+
+
+def x_offsets(cols, width: int) -> np.ndarray:
+    """Byte offset of element c in the packed X (12 bytes per element, 5 per 64-byte line, blocks
+    of :func:`block_bytes`), as ``kernels/solve.cl: x_offset``."""
     c = np.asarray(cols, np.int64)
-    return ((c // 5) * 64 + (c % 5) * 12).astype(np.uint32)
+    return ((c // int(width)) * block_bytes(width) + column_offsets(c, width)).astype(np.uint32)
 
 
-def packed_x_floats(n: int) -> int:
-    """Floats of a packed X for n elements plus the always-zero element n that padding entries read."""
-    return 16 * (-(-(n + 1) // 5))
+def packed_x_floats(n: int, width: int) -> int:
+    """Floats of a packed X for n elements in blocks of *width* (with every block's zero slot)."""
+    return max(1, -(-int(n) // int(width))) * block_bytes(width) // 4
 
 
-def padding_offset(n: int) -> int:
-    """Byte offset padding entries read: element n of the packed X, always zero (a padding entry
-    must not read a real element: 0 * inf would poison its row)."""
-    return int(x_offsets([n])[0])
-
-
-def pack_x(X) -> np.ndarray:
+def pack_x(X, width: int) -> np.ndarray:
     """(n, 3+) float array packed as ``kernels/solve.cl`` gathers it."""
     X = np.asarray(X, np.float32)
-    out = np.zeros(packed_x_floats(len(X)), np.float32)
-    idx = (x_offsets(np.arange(len(X))) // 4)[:, None] + np.arange(3)[None, :]
+    out = np.zeros(packed_x_floats(len(X), width), np.float32)
+    idx = (x_offsets(np.arange(len(X)), width) // 4)[:, None] + np.arange(3)[None, :]
     out[idx] = X[:, :3]
     return out
 
@@ -196,9 +219,11 @@ def sell_plan(count, window: int | None = None) -> SellPlan:
         real = r_sorted < n
         slot[r_sorted[real], b] = (start[:, None] + np.arange(C)[None, :])[real]
         pos += int((lmax * C).sum())
-    if pos >= 2 ** 31 or n * nb + 1 >= 2 ** 31 or 4 * packed_x_floats(n) >= 2 ** 32:
+    # (n * nb < 2^31 with nb = MAX_BLOCKS beyond 16k elements also keeps the packed X, 12.8 bytes per
+    # element, under the 4 GiB of the kernels' uint32 byte offsets)
+    if pos >= 2 ** 31 or n * nb + 1 >= 2 ** 31:
         raise RadiosityError(f"form-factor matrix too large for the device layout ({n} elements, {pos} stored "
-                             f"entries: int32 entry and partial indices, uint32 byte offsets)")
+                             f"entries: int32 entry and partial indices)")
     if not chunks:
         return SellPlan(np.zeros((0, 2), np.int32), np.zeros((0, C), np.int32), slot.astype(np.int32), 0)
     return SellPlan(np.concatenate(chunks).astype(np.int32), np.concatenate(chunk_rows).astype(np.int32),
@@ -215,11 +240,12 @@ def segment_counts(F: "SparseRows", nb: int, width: int) -> np.ndarray:
 class SellRows:
     """F laid out for ``kernels/solve.cl`` (see its header): column blocks of *width* columns; per
     block, chunks of 8 rows whose entries are stored interleaved (entry k of the 8 rows together),
-    padded with zero values at the packed X's always-zero element n (:func:`padding_offset`).
-    ``cols`` are byte offsets into the packed X (:func:`x_offsets`)."""
+    padded with value 0 at offset 0 (the block's zero slot). ``cols`` are byte offsets from the
+    block's start in the packed X (:func:`column_offsets`), :func:`column_dtype` wide. Each block
+    has the same number of chunks (``chunks_per_block``: n rows padded to 8)."""
     chunk: np.ndarray
     chunk_rows: np.ndarray
-    cols: np.ndarray       # uint32 (entries,)
+    cols: np.ndarray       # uint16 or uint32 (entries,)
     vals: np.ndarray       # float32 (entries,)
     blocks: int
     width: int
@@ -229,7 +255,7 @@ class SellRows:
         """The host reference of the layout :class:`DeviceMatrix` builds on the device."""
         nb, W = block_geometry(F.n, block_columns)
         plan = sell_plan(segment_counts(F, nb, W), window)
-        cols = np.full(max(plan.entries, 1), padding_offset(F.n), np.uint32)
+        cols = np.zeros(max(plan.entries, 1), column_dtype(W))
         vals = np.zeros(max(plan.entries, 1), np.float32)
         if F.nnz:
             rows = np.repeat(np.arange(F.n, dtype=np.int64), np.diff(F.row_ptr))
@@ -239,7 +265,7 @@ class SellRows:
             first = np.r_[0, np.flatnonzero(np.diff(seg)) + 1]
             rank = np.arange(F.nnz) - np.repeat(first, np.diff(np.r_[first, F.nnz]))
             dst = plan.slot[rows, blk].astype(np.int64) + 8 * rank
-            cols[dst] = x_offsets(F.cols)
+            cols[dst] = column_offsets(F.cols, W)
             vals[dst] = F.vals
         return cls(plan.chunk, plan.chunk_rows, cols, vals, nb, W)
 
@@ -256,7 +282,8 @@ class DeviceMatrix:
         self.n = n
         nb, W = block_geometry(n, block_columns)
         self.blocks, self.width = np.int32(nb), int(W)
-        self.program = ctx.program("solve.cl")
+        self.program = ctx.program("solve.cl", defines=layout_defines(W))
+        self.column_dtype = column_dtype(W)
         ro = mf.READ_ONLY | mf.COPY_HOST_PTR
         segs = n * nb
         gsize = _padded(segs)
@@ -277,9 +304,11 @@ class DeviceMatrix:
         self.chunks = len(plan.chunk)
         self.chunk = cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(plan.chunk if self.chunks else np.zeros((1, 2), np.int32)))
         self.chunk_rows = cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(plan.chunk_rows if self.chunks else np.zeros((1, 8), np.int32)))
-        self.cols = cl.Buffer(c, mf.READ_WRITE, 4 * total)
+        col_bytes = np.dtype(self.column_dtype).itemsize
+        self.chunks_per_block = np.int32(max(1, self.chunks // nb))
+        self.cols = cl.Buffer(c, mf.READ_WRITE, col_bytes * total)
         self.vals = cl.Buffer(c, mf.READ_WRITE, 4 * total)
-        cl.enqueue_fill_buffer(ctx.queue, self.cols, np.uint32(padding_offset(n)), 0, 4 * total)
+        cl.enqueue_fill_buffer(ctx.queue, self.cols, np.uint8(0), 0, col_bytes * total)
         cl.enqueue_fill_buffer(ctx.queue, self.vals, np.float32(0), 0, 4 * total)
         if n and nnz:
             slot = cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(plan.slot.reshape(-1)))
@@ -295,7 +324,7 @@ class DeviceMatrix:
 
     def nbytes(self) -> int:
         """Bytes of F on the device (padded entries and chunk tables; not the partial sums)."""
-        return int(self._table_bytes + 8 * max(self.entries, 1))
+        return int(self._table_bytes + (np.dtype(self.column_dtype).itemsize + 4) * max(self.entries, 1))
 
     def partial_bytes(self) -> int:
         return int(16 * (self.n * int(self.blocks) + 1))
@@ -304,7 +333,7 @@ class DeviceMatrix:
         """The device layout, read back (tests)."""
         t = max(self.entries, 1)
         ch, cr = np.empty((max(self.chunks, 1), 2), np.int32), np.empty((max(self.chunks, 1), 8), np.int32)
-        cols, vals = np.empty(t, np.uint32), np.empty(t, np.float32)
+        cols, vals = np.empty(t, self.column_dtype), np.empty(t, np.float32)
         for host, dev in ((ch, self.chunk), (cr, self.chunk_rows), (cols, self.cols), (vals, self.vals)):
             cl.enqueue_copy(self.ctx.queue, host, dev)
         return SellRows(ch[:self.chunks], cr[:self.chunks], cols, vals, int(self.blocks), self.width)
@@ -319,10 +348,11 @@ class DeviceMatrix:
         """A packed X buffer (:func:`pack_x`), filled from *rgb* when given."""
         mf = cl.mem_flags
         if rgb is None:      # zero-filled: the 4 spare bytes of each line are read (lane w, ignored)
-            buf = cl.Buffer(self.ctx.cl, mf.READ_WRITE, 4 * packed_x_floats(self.n))
-            cl.enqueue_fill_buffer(self.ctx.queue, buf, np.float32(0), 0, 4 * packed_x_floats(self.n))
+            size = 4 * packed_x_floats(self.n, self.width)
+            buf = cl.Buffer(self.ctx.cl, mf.READ_WRITE, size)
+            cl.enqueue_fill_buffer(self.ctx.queue, buf, np.float32(0), 0, size)
             return buf
-        return cl.Buffer(self.ctx.cl, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=pack_x(rgb))
+        return cl.Buffer(self.ctx.cl, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=pack_x(rgb, self.width))
 
     def launch_gather(self, x_packed, wait_for=None, kernel=None, name="sell_gather"):
         """The block sums of F X into the partials (``sell_gather``, or *kernel* with its arguments),
@@ -335,7 +365,8 @@ class DeviceMatrix:
             if b > a:
                 events.append(self.ctx.launch(name, kernel or self.k_gather, (_padded(int(b - a)),), (LOCAL_SIZE,),
                                               self.chunk, self.chunk_rows, self.cols, self.vals, x_packed,
-                                              self.partials, np.int32(a), np.int32(b - a), queue=q,
+                                              self.partials, np.int32(a), np.int32(b - a), self.chunks_per_block,
+                                              np.int32(self.width), queue=q,
                                               wait_for=wait_for))
         return events
 
@@ -345,6 +376,7 @@ class DeviceMatrix:
         events = self.launch_gather(x_in, kernel=gather_kernel, name=gather_name)
         finish = self.ctx.launch("jacobi_finish", self.k_jacobi_finish, (_padded(self.n),), (LOCAL_SIZE,),
                                  self.partials, E, rho, b_in, b_out, x_out, change, np.int32(self.n), self.blocks,
+                                 np.int32(self.width),
                                  wait_for=events or None)
         return events, finish
 

@@ -282,16 +282,17 @@ def test_jacobi_with_empty_trailing_rows(ctx):
     assert info["converged"] and np.allclose(B, exact, rtol=1e-5)
 
 
-@pytest.mark.parametrize("block_columns, window", [(None, None), (700, 64), (97, 8)])
-def test_row_gather_every_row_length(ctx, rng, block_columns, window):
+@pytest.mark.parametrize("n, block_columns, window", [(5003, None, None), (5003, 700, 64), (5003, 97, 8),
+                                                      (12007, 7000, 1024)])
+def test_row_gather_every_row_length(ctx, rng, n, block_columns, window):
     """The device row sum F X against a float64 product, for rows of every length 0..41, columns over
     several column blocks of the device layout (1, 8 and 16 blocks: the default geometry, and narrow
     blocks that leave many rows empty in a block), n not a multiple of the chunk or the work-group,
-    small and large sort windows. Bound: Higham's gamma_m = m u / (1 - m u) times
+    small and large sort windows; and blocks too wide for 16-bit column offsets (2 blocks of 6004 columns
+    span 75 KiB of packed X each: the 32-bit variant). Bound: Higham's gamma_m = m u / (1 - m u) times
     sum_j |F_ij| |X_j|, m = row length + blocks + 1 (one rounding per entry with FMA contraction,
     then the block partials added), u = 2^-24; and the same F and X give bit-identical sums twice
     (repeatability; the order itself is fixed by construction, not checked here)."""
-    n = 5003
     lengths = np.tile(np.arange(42), n // 42 + 1)[:n]
     rng.shuffle(lengths)
     row_ptr = np.r_[0, np.cumsum(lengths)].astype(np.int32)
@@ -303,6 +304,10 @@ def test_row_gather_every_row_length(ctx, rng, block_columns, window):
     # the device builds its layout itself: it must be the host reference layout, exactly
     host, dev = solvers.SellRows.from_rows(F, block_columns=block_columns, window=window), dm.layout()
     assert dev.blocks == host.blocks == solvers.block_geometry(n, block_columns)[0]
+    # 16-bit columns exactly while a block's packed X (12 bytes per slot, 5 slots per 64-byte line,
+    # width + 1 slots) spans at most 64 KiB
+    assert dm.column_dtype == (np.uint16 if (dm.width + 1) // 5 * 64 <= 65536 else np.uint32)
+    assert (dm.column_dtype == np.uint32) == (block_columns == 7000)
     for k in ("chunk", "chunk_rows", "cols", "vals"):
         assert np.array_equal(getattr(dev, k), getattr(host, k)), k
     Y = dm.gather(X)
@@ -322,7 +327,8 @@ def test_sell_layout_holds_exactly_f(rng):
     """SellRows (the device layout) against the CSR it came from, on the host: chunks of one block
     lie together, blocks in order; every real row of every block appears in exactly one chunk slot;
     slot r of a chunk holds exactly that row's entries of that block, in column order, at stride 8,
-    as byte offsets into the packed X; the rest of the chunk is padding (value 0 at the zero element n); a
+    as byte offsets from the block's start in the packed X (12-byte slots, 5 per 64-byte line, slot 0
+    of a block zero); the rest of the chunk is padding (value 0 at offset 0, the zero slot); a
     chunk is as long as its longest row; rows are sorted by length inside each window (so padding
     stays small); the spare P slot is used only by the rows that pad n to a multiple of 8."""
     n, W, S = 301, 37, 16
@@ -333,8 +339,10 @@ def test_sell_layout_holds_exactly_f(rng):
     vals = (rng.random(len(cols)) + 0.1).astype(np.float32)
     F = solvers.SparseRows(row_ptr, cols, vals)
     L = solvers.SellRows.from_rows(F, block_columns=W, window=S)
-    nb = L.blocks
-    assert nb == min(-(-n // W), solvers.MAX_BLOCKS) and L.width == -(-n // nb)
+    nb, width = L.blocks, L.width
+    # about W columns per block, at most MAX_BLOCKS blocks, width + 1 a multiple of 5, none empty
+    assert (width + 1) % 5 == 0 and width >= -(-n // min(-(-n // W), solvers.MAX_BLOCKS)) and width < W + 5
+    assert nb == -(-n // width) and nb <= solvers.MAX_BLOCKS
     assert L.chunk[0, 0] == 0 and np.array_equal(L.chunk[1:, 0], L.chunk[:-1, 1])
     assert np.all((L.chunk[:, 1] - L.chunk[:, 0]) % 8 == 0)
     seen = np.zeros((n, nb), int)
@@ -353,10 +361,11 @@ def test_sell_layout_holds_exactly_f(rng):
             rc, rv = cols[row_ptr[i]:row_ptr[i + 1]], vals[row_ptr[i]:row_ptr[i + 1]]
             m = (rc >= b * L.width) & (rc < (b + 1) * L.width)
             k = m.sum()
-            assert np.array_equal(L.cols[s + r:s + r + 8 * k:8], solvers.x_offsets(rc[m]))
+            slot = rc[m] - b * L.width + 1
+            assert np.array_equal(L.cols[s + r:s + r + 8 * k:8], (slot // 5) * 64 + (slot % 5) * 12)
             assert np.array_equal(L.vals[s + r:s + r + 8 * k:8], rv[m])
             pad = slice(s + r + 8 * k, e, 8)
-            assert np.all(L.vals[pad] == 0) and np.all(L.cols[pad] == solvers.padding_offset(n))
+            assert np.all(L.vals[pad] == 0) and np.all(L.cols[pad] == 0)
             used[s + r:e:8] += 1
         real_rows = [d % n for d in dest if d != nb * n]
         assert length == max((int(((cols[row_ptr[i]:row_ptr[i + 1]] // L.width) == b).sum()) for i in real_rows), default=0)
@@ -375,23 +384,28 @@ def test_sell_layout_holds_exactly_f(rng):
 
 def test_packed_x_on_the_device(ctx, rng):
     """pack_x (host) and the pack_x kernel (which shares x_store with jacobi_finish) agree with
-    x_offsets: 5 elements per 64-byte line, none straddling a line; element n stays zero."""
+    x_offsets: 5 elements per 64-byte line, none straddling a line, distinct; every column block
+    starts a line with its zero slot (what padding reads), which stays zero."""
     n = 23
-    X = rng.random((n, 3)).astype(np.float32)
-    off = solvers.x_offsets(np.arange(n))
-    assert np.all(off % 64 + 12 <= 64)
-    host = solvers.pack_x(X)
-    assert np.array_equal(host.view(np.uint8).reshape(-1)[off[:, None] + np.arange(12)].view(np.float32).reshape(n, 3), X)
+    X = rng.random((n, 3)).astype(np.float32) + 1
     F = solvers.SparseRows(np.zeros(n + 1, np.int32), np.zeros(0, np.int32), np.zeros(0, np.float32))
-    dm = solvers.DeviceMatrix(ctx, F)
+    dm = solvers.DeviceMatrix(ctx, F, block_columns=9)
+    W, nb = dm.width, int(dm.blocks)
+    assert nb == 3 and W == 9
+    off = solvers.x_offsets(np.arange(n), W)
+    assert np.all(off % 64 + 12 <= 64) and np.all(np.diff(off) >= 12)
+    host = solvers.pack_x(X, W)
+    assert np.array_equal(host.view(np.uint8).reshape(-1)[off[:, None] + np.arange(12)].view(np.float32).reshape(n, 3), X)
+    line = 64 // 4
+    starts = np.arange(nb) * ((W + 1) // 5) * line
+    assert np.all(host[starts[:, None] + np.arange(3)] == 0)             # each block's slot 0
+    assert np.all(off[np.arange(nb) * W] // 4 == starts + 3)            # its first element right after
     xb, pb = dm.buffer(X), dm.packed()
-    ctx.launch("pack_x", dm.k_pack, (solvers._padded(n),), (solvers.LOCAL_SIZE,), xb, pb, np.int32(n))
+    ctx.launch("pack_x", dm.k_pack, (solvers._padded(n),), (solvers.LOCAL_SIZE,), xb, pb, np.int32(n), np.int32(W))
     dev = np.zeros_like(host)
     import pyopencl as cl
     cl.enqueue_copy(ctx.queue, dev, pb)
     assert np.array_equal(dev, host)
-    zero = solvers.padding_offset(n) // 4
-    assert len(host) >= zero + 4 and np.all(host[zero:zero + 4] == 0)
 
 
 def test_no_elements_device_matrix(ctx):
@@ -401,8 +415,8 @@ def test_no_elements_device_matrix(ctx):
 
 
 def test_padding_never_reads_a_real_element(ctx):
-    """An infinite X[0] reaches only the rows that have element 0 (padding reads the zero element n,
-    so 0 * inf cannot poison other rows of its chunk)."""
+    """An infinite X[0] reaches only the rows that have element 0 (padding reads its block's zero
+    slot, so 0 * inf cannot poison other rows of its chunk)."""
     n = 40
     dense = np.zeros((n, n), np.float32)
     dense[0, 0] = 0.5                              # only row 0 reads element 0
@@ -433,7 +447,7 @@ def test_jacobi_finish_reports_nan_in_any_channel(ctx):
     eb, rb, bi, bo, xo = dm.buffer(ones), dm.buffer(ones * 0.5), dm.buffer(ones), dm.buffer(), dm.packed()
     ch = cl.Buffer(ctx.cl, cl.mem_flags.READ_WRITE, 8 * n)
     ctx.launch("jacobi_finish", dm.k_jacobi_finish, (solvers._padded(n),), (solvers.LOCAL_SIZE,),
-               dm.partials, eb, rb, bi, bo, xo, ch, np.int32(n), dm.blocks)
+               dm.partials, eb, rb, bi, bo, xo, ch, np.int32(n), dm.blocks, np.int32(dm.width))
     change = np.empty((n, 2), np.float32)
     cl.enqueue_copy(ctx.queue, change, ch)
     assert np.all(np.isfinite(change[0])) and np.all(np.isnan(change[1:]))
