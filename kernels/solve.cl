@@ -17,7 +17,8 @@
  *    F's columns are stored as byte offsets from their block's start: 16 bits wide while a block
  *    spans < 64 KiB (BLOCK_COLUMNS up to 5119; RCL_WIDE_COLUMNS selects 32 bits beyond), which cuts
  *    the bytes streamed per entry from 8 to 6 (no index arithmetic in the loop);
- *  - each chunk writes its 8 block sums to a partial-sum array P[block][row]; a second kernel adds
+ *  - each chunk writes its 8 block sums to a partial-sum array P[block][row] (packed RGB, 12 bytes:
+ *    the partials are ~6% of a sweep's traffic, and 16-byte ones measured ~5% slower); a second kernel adds
  *    a row's partials in block order. Every sum has a FIXED order (entries of a row in column
  *    order within a block, blocks ascending): the same F and X give bit-identical results.
  * The layout is tuned for CPUs (one work-item reads 8 consecutive entries); a GPU would want
@@ -52,6 +53,18 @@ inline void x_store(global float* X, const uint c, const uint width, const float
     p[0] = v.x; p[1] = v.y; p[2] = v.z;
 }
 
+/* partial sum k (block * n + row) of P: packed RGB, 12 bytes each (solvers.partial_floats; P has 4
+ * spare bytes at its end, so the unaligned 16-byte read of the last one stays inside) */
+inline void partial_store(global float* P, const int k, const float4 a)
+{
+    global float* p = P + 3 * (size_t)k;
+    p[0] = a.x; p[1] = a.y; p[2] = a.z;
+}
+inline float4 partial_load(global const float* P, const size_t k)
+{
+    return ((global const unaligned_float4*)(P + 3 * k))->v;
+}
+
 /* Block sums of one chunk (chunks first.. on this device: the chunks are split across the devices
  * of a multi-device context, each writing its own partials): chunk[w] = [start, end) of its entries
  * (8 per step, entry k of row r at start + 8k + r), in block w / chunks_per_block (cols are byte
@@ -59,7 +72,7 @@ inline void x_store(global float* X, const uint c, const uint width, const float
  * + row, or the spare slot P[blocks * n] for the rows that pad the last chunk of a block: written by
  * several chunks, never read). */
 kernel void sell_gather(global const int2* chunk, global const int* chunk_rows, global const column_offset* cols,
-                        global const float* vals, global const float* X, global float4* P, const int first,
+                        global const float* vals, global const float* X, global float* P, const int first,
                         const int chunks, const int chunks_per_block, const int width)
 {
     if ((int)get_global_id(0) >= chunks) return;
@@ -76,20 +89,21 @@ kernel void sell_gather(global const int2* chunk, global const int* chunk_rows, 
         a4 += v[4] * X_AT(Xb, c4); a5 += v[5] * X_AT(Xb, c5); a6 += v[6] * X_AT(Xb, c6); a7 += v[7] * X_AT(Xb, c7);
     }
     global const int* rows = chunk_rows + 8 * (size_t)w;
-    P[rows[0]] = a0; P[rows[1]] = a1; P[rows[2]] = a2; P[rows[3]] = a3;
-    P[rows[4]] = a4; P[rows[5]] = a5; P[rows[6]] = a6; P[rows[7]] = a7;
+    partial_store(P, rows[0], a0); partial_store(P, rows[1], a1); partial_store(P, rows[2], a2); partial_store(P, rows[3], a3);
+    partial_store(P, rows[4], a4); partial_store(P, rows[5], a5); partial_store(P, rows[6], a6); partial_store(P, rows[7], a7);
 }
 
 /* row i's sum over its block partials, blocks ascending (the fixed order) */
-inline float4 partial_sum(global const float4* P, const int i, const int n, const int blocks)
+inline float4 partial_sum(global const float* P, const int i, const int n, const int blocks)
 {
-    float4 g = P[i];
-    for (int b = 1; b < blocks; ++b) g += P[(size_t)b * n + i];
+    float4 g = partial_load(P, (size_t)i);
+    for (int b = 1; b < blocks; ++b) g += partial_load(P, (size_t)b * n + i);
+    g.w = 0.0f;                     /* lane w read the next partial's first channel */
     return g;
 }
 
 /* Y = F X (irradiance gathered from exitances X), from the partials of sell_gather. */
-kernel void gather_finish(global const float4* P, global float4* Y, const int n, const int blocks)
+kernel void gather_finish(global const float* P, global float4* Y, const int n, const int blocks)
 {
     const int i = get_global_id(0);
     if (i >= n) return;
@@ -98,7 +112,7 @@ kernel void gather_finish(global const float4* P, global float4* Y, const int n,
 
 /* The end of one Jacobi sweep: B_out = E + rho * (F B_in), also packed for the next sweep's
  * gathers (X_out); change[i] = (max_c |B_out - B_in|, max_c |B_out|). */
-kernel void jacobi_finish(global const float4* P, global const float4* E, global const float4* rho,
+kernel void jacobi_finish(global const float* P, global const float4* E, global const float4* rho,
                           global const float4* B_in, global float4* B_out, global float* X_out,
                           global float2* change, const int n, const int blocks, const int width)
 {

@@ -20,12 +20,12 @@ from .solvers import MAX_BLOCKS
 #: elements: meshing temporaries, BVH build, solution)
 HOST_BYTES_PER_ELEMENT = 2048
 #: device bytes per element: refined geometry, BVH, the form-factor inputs, the solver's vectors
-#: (float4 E, rho, B x2, packed B x2, change), the partial sums (up to solvers.MAX_BLOCKS float4)
+#: (float4 E, rho, B x2, packed B x2, change), the partial sums (up to solvers.MAX_BLOCKS packed RGB)
 #: and the layout's chunk tables (40 bytes per 8 rows per block)
 DEVICE_BYTES_PER_ELEMENT = 1024
 #: device bytes per nonzero of F while the solver's layout is built: the CSR staged (int32 column +
-#: float32 value) and the SELL layout (the same, with ~1-5% padding); + int32 count and float64
-#: error terms on the host
+#: float32 value) and the SELL layout (16-bit columns, or 32-bit past MAX_BLOCKS * 5119 elements, +
+#: float32 value, with ~1-5% padding): an upper bound; + int32 count and float64 error terms on the host
 F_BYTES_PER_NONZERO = 17
 F_HOST_BYTES_PER_NONZERO = 24
 
@@ -82,7 +82,7 @@ def check_request_fits(ctx, what, n_elements, rays_per_element, nnz=None, host_h
     glob, max_alloc = device_memory_bytes(ctx)
     dev = N * DEVICE_BYTES_PER_ELEMENT + nz * F_BYTES_PER_NONZERO
     # F's column array (with padding); the refined triangles (int4, ~2 per element); the partial sums
-    biggest = max(nz * 4 * 11 // 10, N * 2 * 16, N * 16 * MAX_BLOCKS)
+    biggest = max(nz * 4 * 11 // 10, N * 2 * 16, N * 12 * MAX_BLOCKS)
     if dev > glob or biggest > max_alloc:
         raise RadiosityError(f"{what}: {N} elements{'' if nnz is None else f' ({nz} form-factor entries)'} need "
                              f"about {_gib(dev)} of device memory (largest buffer {_gib(biggest)}), beyond the "

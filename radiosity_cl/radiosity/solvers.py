@@ -184,6 +184,12 @@ def pack_x(X, width: int) -> np.ndarray:
     return out
 
 
+def partial_floats(n: int, blocks: int) -> int:
+    """Floats of the partial sums P: packed RGB per (block, row) and the spare slot (blocks * n),
+    plus one float so that the last partial's unaligned 16-byte read stays inside."""
+    return 3 * (int(n) * int(blocks) + 1) + 1
+
+
 @dataclasses.dataclass
 class SellPlan:
     """Where every (row, block) segment of F goes in :class:`SellRows`: entry k of row i's segment
@@ -314,7 +320,7 @@ class DeviceMatrix:
             slot = cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(plan.slot.reshape(-1)))
             ctx.launch("sell_fill", ctx.kernel(self.program, "sell_fill"), (gsize,), (LOCAL_SIZE,),
                        row_ptr, csr_cols, csr_vals, slot, self.cols, self.vals, np.int32(n), np.int32(nb), np.int32(W))
-        self.partials = cl.Buffer(c, mf.READ_WRITE, 16 * (n * nb + 1))
+        self.partials = cl.Buffer(c, mf.READ_WRITE, 4 * partial_floats(n, nb))
         ctx.finish()
         self._table_bytes = int(plan.chunk.nbytes + plan.chunk_rows.nbytes)
         self.k_gather = ctx.kernel(self.program, "sell_gather")
@@ -327,7 +333,7 @@ class DeviceMatrix:
         return int(self._table_bytes + (np.dtype(self.column_dtype).itemsize + 4) * max(self.entries, 1))
 
     def partial_bytes(self) -> int:
-        return int(16 * (self.n * int(self.blocks) + 1))
+        return 4 * partial_floats(self.n, int(self.blocks))
 
     def layout(self) -> "SellRows":
         """The device layout, read back (tests)."""

@@ -439,9 +439,9 @@ def test_jacobi_finish_reports_nan_in_any_channel(ctx):
     n = 3
     F = solvers.SparseRows.from_dense(np.eye(n, dtype=np.float32) * 0.5)
     dm = solvers.DeviceMatrix(ctx, F)
-    P = np.zeros((int(dm.blocks) * n + 1, 4), np.float32)
-    P[1, 1] = np.nan                                  # row 1: NaN in y only
-    P[2, 2] = np.nan                                  # row 2: NaN in z only
+    P = np.zeros(solvers.partial_floats(n, int(dm.blocks)), np.float32)   # packed RGB per (block, row)
+    P[3 * 1 + 1] = np.nan                             # row 1: NaN in y only
+    P[3 * 2 + 2] = np.nan                             # row 2: NaN in z only
     cl.enqueue_copy(ctx.queue, dm.partials, P)
     ones = np.ones((n, 3), np.float32)
     eb, rb, bi, bo, xo = dm.buffer(ones), dm.buffer(ones * 0.5), dm.buffer(ones), dm.buffer(), dm.packed()
