@@ -13,12 +13,13 @@
  *    chains (PoCL does not vectorise loops across work-items, so the ILP must be in the loop);
  *  - X is packed RGB, 12 bytes per element, 5 elements per 64-byte line (none straddles a line),
  *    read as an unaligned float4 whose 4th lane is ignored: 20% less cache than float4 per element.
- *    Each column block of X starts a line with an always-zero slot (what padding entries read), so
- *    F's columns are stored as byte offsets from their block's start: 16 bits wide while a block
- *    spans < 64 KiB (BLOCK_COLUMNS up to 5119; RCL_WIDE_COLUMNS selects 32 bits beyond), which cuts
- *    the bytes streamed per entry from 8 to 6 (no index arithmetic in the loop);
+ *    F's columns are stored as byte offsets from their column block's start in X (each block starts
+ *    a line with an always-zero slot, what padding entries read): 16 bits wide while a block spans
+ *    <= 64 KiB (up to 5119 columns; RCL_WIDE_COLUMNS selects 32 bits beyond), which cuts the bytes
+ *    streamed per entry from 8 to 6, and no index arithmetic in the loop;
  *  - each chunk writes its 8 block sums to a partial-sum array P[block][row] (packed RGB, 12 bytes:
- *    the partials are ~6% of a sweep's traffic, and 16-byte ones measured ~5% slower); a second kernel adds
+ *    written, read for ownership and read again, the partials are ~12% of a sweep's traffic at 16
+ *    blocks, and float4 ones measured ~5% slower); a second kernel adds
  *    a row's partials in block order. Every sum has a FIXED order (entries of a row in column
  *    order within a block, blocks ascending): the same F and X give bit-identical results.
  * The layout is tuned for CPUs (one work-item reads 8 consecutive entries); a GPU would want

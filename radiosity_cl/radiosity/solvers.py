@@ -110,7 +110,7 @@ BLOCK_COLUMNS = 1024
 #: (wider blocks, beyond MAX_BLOCKS * 5119 elements, store 32-bit columns: RCL_WIDE_COLUMNS)
 NARROW_MAX_WIDTH = 5119
 #: at most this many column blocks (beyond 16k elements the blocks widen): bounds the partial sums
-#: to MAX_BLOCKS float4 per element
+#: to MAX_BLOCKS packed RGB sums (12 bytes) per element
 MAX_BLOCKS = 16
 #: rows per chunk (one work-item, one accumulator per row; the kernel is written for 8)
 CHUNK_ROWS = 8
