@@ -106,9 +106,6 @@ LOCAL_SIZE = 64
 #: columns per block of :class:`SellRows`: 1024 packed RGB elements = 12.8 KiB of X, which stays in a
 #: 32 KiB L1 while F streams past (measured best of 512..2048 here, benchmarks/README.md)
 BLOCK_COLUMNS = 1024
-#: the widest column block whose packed X spans at most 64 KiB, so that F's columns fit 16 bits
-#: (wider blocks, beyond MAX_BLOCKS * 5119 elements, store 32-bit columns: RCL_WIDE_COLUMNS)
-NARROW_MAX_WIDTH = 5119
 #: at most this many column blocks (beyond 16k elements the blocks widen): bounds the partial sums
 #: to MAX_BLOCKS packed RGB sums (12 bytes) per element
 MAX_BLOCKS = 16
@@ -147,7 +144,8 @@ def block_bytes(width: int) -> int:
 
 def column_dtype(width: int):
     """How F's columns are stored: byte offsets from their block's start, 16 bits while a block
-    spans at most 64 KiB."""
+    spans at most 64 KiB (up to 5119 columns; wider blocks, beyond MAX_BLOCKS * 5119 elements, store
+    32-bit columns: RCL_WIDE_COLUMNS)."""
     return np.uint16 if block_bytes(width) <= 1 << 16 else np.uint32
 
 
