@@ -133,8 +133,9 @@ def bench_bandwidth(ctx, scene, elements, K, repeat):
     reps = max(10, 5 * repeat)
     # the figure the goal is stated in: F's size as a CSR matrix (int32 column + float32 value per
     # entry, the row pointers) and the per-element vectors (E, rho, B_in read, B_out written, the
-    # change pair). The device stores F in fewer bytes (16-bit columns, 6 per entry + 1% padding),
-    # so this is an effective bandwidth; what the two kernels really move is counted apart:
+    # change pair). The device stores F in fewer bytes (16-bit columns up to 81904 elements: 6 bytes
+    # per entry + 1% padding), so this is an effective bandwidth; what the two kernels really move
+    # is counted apart:
     bytes_sweep = F.nnz * 8 + (N + 1) * 4 + N * (16 * 4 + 8)
     # F as stored (columns, values, padding, chunk tables), the partial sums written then read, the
     # packed X read once and written once, and the same vectors (not counted: lines read for ownership)

@@ -54,8 +54,8 @@ inline void x_store(global float* X, const uint c, const uint width, const float
     p[0] = v.x; p[1] = v.y; p[2] = v.z;
 }
 
-/* partial sum k (block * n + row) of P: packed RGB, 12 bytes each (solvers.partial_floats; P has 4
- * spare bytes at its end, so the unaligned 16-byte read of the last one stays inside) */
+/* partial sum k (block * n + row) of P: packed RGB, 12 bytes each (solvers.partial_floats: the spare
+ * slot at its end keeps the last real partial's unaligned 16-byte read inside P) */
 inline void partial_store(global float* P, const int k, const float4 a)
 {
     global float* p = P + 3 * (size_t)k;
@@ -99,8 +99,7 @@ inline float4 partial_sum(global const float* P, const int i, const int n, const
 {
     float4 g = partial_load(P, (size_t)i);
     for (int b = 1; b < blocks; ++b) g += partial_load(P, (size_t)b * n + i);
-    g.w = 0.0f;                     /* lane w read the next partial's first channel */
-    return g;
+    return g;                       /* lane w (the next partials' first channels) is never used */
 }
 
 /* Y = F X (irradiance gathered from exitances X), from the partials of sell_gather. */

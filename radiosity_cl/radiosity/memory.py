@@ -59,6 +59,14 @@ def _gib(b):
     return f"{b / 2**30:.3g} GiB"
 
 
+def largest_device_buffer(n_elements: int, nnz: int) -> int:
+    """Bytes of the largest single device buffer of a pass: F's value array (float32, with padding;
+    the staged CSR columns and the 16/32-bit layout columns are no larger), the refined triangles
+    (int4, ~2 per element) or the partial sums (solvers.partial_floats at MAX_BLOCKS)."""
+    N, nz = int(n_elements), int(nnz)
+    return max(nz * 4 * 11 // 10, N * 2 * 16, 12 * (N * MAX_BLOCKS + 1))
+
+
 def check_request_fits(ctx, what, n_elements, rays_per_element, nnz=None, host_held=0):
     """Refuse (RadiosityError) a pass whose arrays cannot fit, before anything is allocated.
 
@@ -81,8 +89,7 @@ def check_request_fits(ctx, what, n_elements, rays_per_element, nnz=None, host_h
                              f"{_gib(have_host)} available; use fewer elements")
     glob, max_alloc = device_memory_bytes(ctx)
     dev = N * DEVICE_BYTES_PER_ELEMENT + nz * F_BYTES_PER_NONZERO
-    # F's column array (with padding); the refined triangles (int4, ~2 per element); the partial sums
-    biggest = max(nz * 4 * 11 // 10, N * 2 * 16, N * 12 * MAX_BLOCKS)
+    biggest = largest_device_buffer(N, nz)
     if dev > glob or biggest > max_alloc:
         raise RadiosityError(f"{what}: {N} elements{'' if nnz is None else f' ({nz} form-factor entries)'} need "
                              f"about {_gib(dev)} of device memory (largest buffer {_gib(biggest)}), beyond the "

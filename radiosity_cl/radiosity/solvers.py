@@ -134,7 +134,11 @@ def block_geometry(n: int, block_columns: int | None = None):
     W = int(block_columns or BLOCK_COLUMNS)
     nb = max(1, min(-(-n // W), MAX_BLOCKS))
     W = -(-(max(1, -(-n // nb)) + 1) // 5) * 5 - 1
-    return max(1, -(-n // W)), W
+    nb = max(1, -(-n // W))
+    if nb * block_bytes(W) > 2 ** 32:
+        raise RadiosityError(f"{n} elements in column blocks of {W}: the packed X would exceed the 4 GiB of the "
+                             f"kernels' uint32 byte offsets")
+    return nb, W
 
 
 def block_bytes(width: int) -> int:
@@ -183,9 +187,10 @@ def pack_x(X, width: int) -> np.ndarray:
 
 
 def partial_floats(n: int, blocks: int) -> int:
-    """Floats of the partial sums P: packed RGB per (block, row) and the spare slot (blocks * n),
-    plus one float so that the last partial's unaligned 16-byte read stays inside."""
-    return 3 * (int(n) * int(blocks) + 1) + 1
+    """Floats of the partial sums P: packed RGB per (block, row) and the spare slot (blocks * n,
+    written by the rows that pad a block's last chunk, never read; it also holds the 4th lane of the
+    last real partial's unaligned 16-byte read)."""
+    return 3 * (int(n) * int(blocks) + 1)
 
 
 @dataclasses.dataclass
@@ -223,8 +228,6 @@ def sell_plan(count, window: int | None = None) -> SellPlan:
         real = r_sorted < n
         slot[r_sorted[real], b] = (start[:, None] + np.arange(C)[None, :])[real]
         pos += int((lmax * C).sum())
-    # (n * nb < 2^31 with nb = MAX_BLOCKS beyond 16k elements also keeps the packed X, 12.8 bytes per
-    # element, under the 4 GiB of the kernels' uint32 byte offsets)
     if pos >= 2 ** 31 or n * nb + 1 >= 2 ** 31:
         raise RadiosityError(f"form-factor matrix too large for the device layout ({n} elements, {pos} stored "
                              f"entries: int32 entry and partial indices)")

@@ -282,14 +282,16 @@ def test_jacobi_with_empty_trailing_rows(ctx):
     assert info["converged"] and np.allclose(B, exact, rtol=1e-5)
 
 
-@pytest.mark.parametrize("n, block_columns, window", [(5003, None, None), (5003, 700, 64), (5003, 97, 8),
-                                                      (12007, 7000, 1024)])
-def test_row_gather_every_row_length(ctx, rng, n, block_columns, window):
+@pytest.mark.parametrize("n, block_columns, window, wide", [(5003, None, None, False), (5003, 700, 64, False),
+                                                            (5003, 97, 8, False), (12007, 7000, 1024, True),
+                                                            (10238, 5119, 1024, False), (10248, 5124, 1024, True)])
+def test_row_gather_every_row_length(ctx, rng, n, block_columns, window, wide):
     """The device row sum F X against a float64 product, for rows of every length 0..41, columns over
     several column blocks of the device layout (1, 8 and 16 blocks: the default geometry, and narrow
     blocks that leave many rows empty in a block), n not a multiple of the chunk or the work-group,
     small and large sort windows; and blocks too wide for 16-bit column offsets (2 blocks of 6004 columns
-    span 75 KiB of packed X each: the 32-bit variant). Bound: Higham's gamma_m = m u / (1 - m u) times
+    span 75 KiB of packed X each: the 32-bit variant), with both sides of the limit (5119 columns span
+    exactly 64 KiB: 16 bits; 5124 span 64 KiB + 64: 32 bits). Bound: Higham's gamma_m = m u / (1 - m u) times
     sum_j |F_ij| |X_j|, m = row length + blocks + 1 (one rounding per entry with FMA contraction,
     then the block partials added), u = 2^-24; and the same F and X give bit-identical sums twice
     (repeatability; the order itself is fixed by construction, not checked here)."""
@@ -307,7 +309,9 @@ def test_row_gather_every_row_length(ctx, rng, n, block_columns, window):
     # 16-bit columns exactly while a block's packed X (12 bytes per slot, 5 slots per 64-byte line,
     # width + 1 slots) spans at most 64 KiB
     assert dm.column_dtype == (np.uint16 if (dm.width + 1) // 5 * 64 <= 65536 else np.uint32)
-    assert (dm.column_dtype == np.uint32) == (block_columns == 7000)
+    assert (dm.column_dtype == np.uint32) == wide
+    if block_columns in (5119, 5124):
+        assert dm.width == block_columns            # the limit itself is what is tested
     for k in ("chunk", "chunk_rows", "cols", "vals"):
         assert np.array_equal(getattr(dev, k), getattr(host, k)), k
     Y = dm.gather(X)
@@ -406,6 +410,57 @@ def test_packed_x_on_the_device(ctx, rng):
     import pyopencl as cl
     cl.enqueue_copy(ctx.queue, dev, pb)
     assert np.array_equal(dev, host)
+
+
+def test_gather_writes_nothing_past_its_buffers(ctx, rng):
+    """The partial sums P (packed RGB, the spare slot last) and the packed X written by
+    jacobi_finish are placed at the start of NaN-filled buffers twice their size: after a gather and a
+    sweep (padding rows present: n not a multiple of 8) every byte past them is still the canary."""
+    import pyopencl as cl
+    n = 1203
+    lengths = rng.integers(0, 30, n)
+    row_ptr = np.r_[0, np.cumsum(lengths)].astype(np.int32)
+    cols = np.concatenate([np.sort(rng.choice(n, k, replace=False)) for k in lengths]).astype(np.int32)
+    F = solvers.SparseRows(row_ptr, cols, rng.random(len(cols)).astype(np.float32) * 0.1)
+    dm = solvers.DeviceMatrix(ctx, F, block_columns=200)
+    assert int(dm.blocks) > 1 and dm.entries > F.nnz
+    mf = cl.mem_flags
+    canary = np.full(2 * dm.partial_bytes() // 4, np.nan, np.float32)
+    big_p = cl.Buffer(ctx.cl, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=canary)
+    dm.partials = big_p.get_sub_region(0, dm.partial_bytes())
+    xbytes = 4 * solvers.packed_x_floats(n, dm.width)
+    big_x = cl.Buffer(ctx.cl, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=np.full(2 * xbytes // 4, np.nan, np.float32))
+    X = rng.random((n, 3)).astype(np.float32)
+    assert np.allclose(dm.gather(X), F.matvec(X), rtol=1e-5, atol=1e-6)
+    ones = np.ones((n, 3), np.float32)
+    change = cl.Buffer(ctx.cl, mf.READ_WRITE, 8 * n)
+    _, fin = dm.launch_sweep(dm.buffer(ones), dm.buffer(ones * 0.5), dm.buffer(ones), dm.buffer(), dm.packed(X),
+                             big_x.get_sub_region(0, xbytes), change)
+    fin.wait()
+    for big, size in ((big_p, dm.partial_bytes()), (big_x, xbytes)):
+        host = np.empty(2 * size // 4, np.float32)
+        cl.enqueue_copy(ctx.queue, host, big)
+        assert np.all(np.isnan(host[size // 4:])), "written past the end"
+
+
+def test_memory_estimate_bounds_the_solver_buffers(ctx, rng):
+    """memory.check_request_fits' device figures are upper bounds of what DeviceMatrix allocates:
+    its largest single buffer (F's values, its columns, the partial sums) and the total (the staged
+    CSR, the layout, the partial sums, the solver's vectors), for a matrix whose partial sums dominate
+    (many elements, one entry per row: 16 column blocks) and for a dense-ish one."""
+    from radiosity_cl.radiosity import memory
+    for n, per_row in ((20000, 1), (3000, 200)):
+        cols = np.concatenate([np.sort(rng.choice(n, per_row, replace=False)) for _ in range(n)]).astype(np.int32)
+        row_ptr = (np.arange(n + 1) * per_row).astype(np.int32)
+        F = solvers.SparseRows(row_ptr, cols, np.full(len(cols), 0.5 / per_row, np.float32))
+        dm = solvers.DeviceMatrix(ctx, F)
+        col_bytes = np.dtype(dm.column_dtype).itemsize
+        largest = max(4 * dm.entries, col_bytes * dm.entries, dm.partial_bytes())
+        assert largest <= memory.largest_device_buffer(n, F.nnz)
+        staged = F.nbytes() + 4 * n * int(dm.blocks) * 2          # CSR + segment counts + slots
+        vectors = n * (16 * 4 + 8) + 2 * 4 * solvers.packed_x_floats(n, dm.width)
+        total = staged + dm.nbytes() + dm.partial_bytes() + vectors
+        assert total <= n * memory.DEVICE_BYTES_PER_ELEMENT + F.nnz * memory.F_BYTES_PER_NONZERO
 
 
 def test_no_elements_device_matrix(ctx):

@@ -625,5 +625,6 @@ def test_radiosity_bandwidth_benchmark_runs_and_its_json_matches_its_print(tmp_p
     assert f"median {b['paired_ratio_median']:.2f}x" in r.stdout
     assert b["column_bytes"] in (2, 4)
     assert b["stored_entries"] >= b["nnz"] and b["device_f_bytes"] >= (b["column_bytes"] + 4) * b["nnz"]
-    assert b["moved_bytes"] >= b["device_f_bytes"] + 2 * b["partial_bytes"]
+    # F as stored, the partials written and read, the packed X (12 bytes per element) read and written
+    assert b["moved_bytes"] >= b["device_f_bytes"] + 2 * b["partial_bytes"] + 2 * 12 * b["elements"]
     assert f"{b['moved_ratio']:.2f}x triad (paired median {b['paired_moved_ratio_median']:.2f}x)" in r.stdout
