@@ -207,8 +207,8 @@ def render(ctx, scene, method="two-pass", spp=None, shadow_rays=None, width=None
             record = ctx.launcher.records[-1]
             rc = np.empty(n_items, np.uint32)
             cl.enqueue_copy(q, rc, b_rays, wait_for=[ev])
-            if method == "reichert":
-                _reichert_pass(ctx, solution, b_samples, b_gather, n_items, nch, seed + 7919 * (s0 + 1), q)
+            if method == "reichert":   # its visibility rays count with the camera paths' rays
+                rays_total += _reichert_pass(ctx, solution, b_samples, b_gather, n_items, nch, seed + 7919 * (s0 + 1), q)
             if s0 == 0 and "element" in aovs:   # ids are not averaged: the first sample's element per pixel
                 first = np.empty((n_items, nch, 4), np.float32)
                 cl.enqueue_copy(q, first, b_samples)
@@ -318,7 +318,8 @@ def camera_rays(ctx, camera, film, aperture=None, width=None, height=None):
 
 
 def _reichert_pass(ctx, solution, b_samples, b_gather, n_items, nch, seed, q):
-    """Seed method 3: add rho/pi * sum_j (B_j - E_j) F(x->j) V(x,j) at each sample's gather point."""
+    """Seed method 3: add rho/pi * sum_j (B_j - E_j) F(x->j) V(x,j) at each sample's gather point.
+    Returns the visibility rays the gather cast (its launches count them)."""
     from . import gather as _gather
     g = np.empty((n_items, 3, 4), np.float32)
     cl.enqueue_copy(q, g, b_gather)
@@ -326,10 +327,13 @@ def _reichert_pass(ctx, solution, b_samples, b_gather, n_items, nch, seed, q):
     cl.enqueue_copy(q, samples, b_samples)
     q.finish()
     valid = g[:, 0, 3] > 0
+    rays = 0
     if np.any(valid):
         idx = np.flatnonzero(valid)
+        n0 = len(ctx.launcher.records)
         with ctx.launcher.host_phase("reichert gather"):
             Hg = _gather.gather_indirect(ctx, solution, g[idx, 0, :3], g[idx, 1, :3], seed=int(seed) & 0x7FFFFFFF)
+        rays = sum(int(r.rays) for r in ctx.launcher.records[n0:])
         add = g[idx, 2, :3] * np.asarray(Hg, np.float32)
         add[~np.isfinite(add)] = 0
         samples[idx, 0, :3] += add
@@ -338,3 +342,4 @@ def _reichert_pass(ctx, solution, b_samples, b_gather, n_items, nch, seed, q):
             samples[idx[~spec], 2, :3] += add[~spec]   # AOV_INDIRECT
             samples[idx[spec], 3, :3] += add[spec]     # AOV_SPECULAR
         cl.enqueue_copy(q, b_samples, samples)
+    return rays

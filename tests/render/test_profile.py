@@ -59,3 +59,20 @@ def test_profile_accounts_for_every_launch(ctx, monkeypatch, method):
     table_s = sum(r["total_ms"] for r in rows) * 1e-3
     busy_s = _busy_seconds([e for _, e in tally])
     assert table_s == pytest.approx(busy_s, rel=0.05), (table_s, busy_s)
+
+
+@pytest.mark.parametrize("method", ["two-pass", "reichert"])
+def test_reported_rays_are_those_the_render_launches_counted(ctx, method):
+    """RenderInfo.rays (what `render` prints as Mrays/s and the bench divides by) is the sum of the rays
+    the render's ray-casting launches counted themselves, Reichert's visibility rays (gather_visible)
+    included; the radiosity pass before it is not the render's."""
+    scene = rc.load_file(SCENE)
+    sol = ctx.solve(scene, elements=120, rays_per_element=64, seed=1)
+    ctx.launcher.clear()
+    _, aovs = ctx.render(scene, method=method, spp=2, width=16, height=16, seed=1, solution=sol, info=True)
+    recs = ctx.launcher.records
+    assert all(r.name != "formfactor_trace" for r in recs)
+    counted = sum(int(r.rays) for r in recs)
+    assert counted > 0 and aovs["_info"].rays == counted
+    if method == "reichert":
+        assert any(r.name == "gather_visible" and r.rays > 0 for r in recs)
