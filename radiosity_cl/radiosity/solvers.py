@@ -82,6 +82,43 @@ class SparseRows:
         np.add.at(out, rows, prod)
         return out
 
+    def check(self, what: str = "form-factor matrix") -> "SparseRows":
+        """Raise RadiosityError naming the first bad row (element) and why, unless this is a CSR
+        matrix the solvers can use: n + 1 row pointers from 0, non-decreasing, ending at the number
+        of entries; columns in [0, n), strictly ascending within each row (the device layout's segments
+        and fixed summation order depend on it); values finite and >= 0 (form factors)."""
+        rp = np.asarray(self.row_ptr)
+        cols, vals = np.asarray(self.cols), np.asarray(self.vals)
+        if rp.ndim != 1 or len(rp) < 1 or rp[0] != 0:
+            raise RadiosityError(f"{what}: row pointers must start at 0 (got {rp[:1].tolist()})")
+        n = len(rp) - 1
+        if cols.shape != vals.shape or cols.ndim != 1 or rp[-1] != len(cols):
+            raise RadiosityError(f"{what}: {len(cols)} columns and {len(vals)} values for row pointers ending at "
+                                 f"{int(rp[-1])}")
+        if np.any(rp[1:] < rp[:-1]):
+            i = int(np.flatnonzero(rp[1:] < rp[:-1])[0])
+            raise RadiosityError(f"{what}: element {i}: row pointers decrease ({int(rp[i])} -> {int(rp[i + 1])})")
+
+        def row_of(k):
+            return int(np.searchsorted(rp, k, side="right")) - 1
+        if len(cols) and (int(cols.min()) < 0 or int(cols.max()) >= n):
+            k = int(np.flatnonzero((cols < 0) | (cols >= n))[0])
+            raise RadiosityError(f"{what}: element {row_of(k)}: column {int(cols[k])} outside [0, {n})")
+        if len(cols) > 1:
+            # a step that does not ascend is allowed only where a row begins
+            bad = cols[1:] <= cols[:-1]
+            starts = rp[1:-1].astype(np.int64) - 1
+            bad[starts[(starts >= 0) & (starts < len(bad))]] = False
+            if np.any(bad):
+                k = int(np.flatnonzero(bad)[0])
+                raise RadiosityError(f"{what}: element {row_of(k)}: columns not strictly ascending "
+                                     f"({int(cols[k])} then {int(cols[k + 1])})")
+        if len(vals) and not (np.all(np.isfinite(vals)) and float(vals.min()) >= 0):
+            k = int(np.flatnonzero(~np.isfinite(vals) | (vals < 0))[0])
+            raise RadiosityError(f"{what}: element {row_of(k)}: entry {float(vals[k])!r} at column {int(cols[k])} "
+                                 f"(form factors are finite and >= 0)")
+        return self
+
     @classmethod
     def from_dense(cls, F) -> "SparseRows":
         F = np.asarray(F)
@@ -282,6 +319,7 @@ class DeviceMatrix:
     sweeps and gathers."""
 
     def __init__(self, ctx, F: SparseRows, block_columns: int | None = None, window: int | None = None):
+        F.check()
         self.ctx, self.F = ctx, F
         mf = cl.mem_flags
         c = ctx.cl
@@ -402,6 +440,12 @@ class DeviceMatrix:
         return out[:, :3].copy()
 
 
+def _check_sizes(F: SparseRows, E, rho, area=None):
+    sizes = {"F": F.n, "E": len(E), "rho": len(rho)} | ({} if area is None else {"area": len(area)})
+    if len(set(sizes.values())) > 1:
+        raise RadiosityError("element counts disagree: " + ", ".join(f"{k} has {v}" for k, v in sizes.items()))
+
+
 def jacobi(ctx, F: SparseRows, E, rho, tol: float = DEFAULT_TOLERANCE,
            max_iterations: int = DEFAULT_MAX_ITERATIONS, device_matrix: DeviceMatrix | None = None):
     """Solve B = E + rho * (F B) by Jacobi sweeps on the device from B_0 = E.
@@ -418,6 +462,9 @@ def jacobi(ctx, F: SparseRows, E, rho, tol: float = DEFAULT_TOLERANCE,
     if not np.all(np.isfinite(E)) or np.any(E < 0):
         raise RadiosityError("emission must be finite and >= 0 in every element")
     n = len(E)
+    _check_sizes(F, E, rho)
+    if device_matrix is None:
+        F.check()
     # q bounds ||rho F||_inf: max rho when every row of F sums to <= 1 (rays counted once); rows
     # combined by reciprocity (formfactors) may exceed 1 by noise, then max_i rho_i * rowsum_i
     rowsum = np.bincount(np.repeat(np.arange(F.n), np.diff(F.row_ptr)), F.vals.astype(np.float64), F.n)
@@ -484,6 +531,8 @@ def shooting(F: SparseRows, E, rho, area, fraction: float = DEFAULT_SHOOT_FRACTI
     check_reflectance(rho)
     area = np.asarray(area, np.float64)
     n = len(E)
+    _check_sizes(F, E, rho, area)
+    F.check()
     if not 0.0 < fraction <= 1.0:
         raise RadiosityError(f"shooting fraction must be in (0, 1] (got {fraction})")
     B = E.copy()

@@ -536,3 +536,55 @@ def test_split_context_gives_the_same_bits(ctx, split_ctx, rng):
     # both sub-devices did gathers in every sweep
     per_sweep = [r.name for r in split_ctx.launcher.records[n0:] if r.name in ("sell_gather", "jacobi_finish")]
     assert per_sweep[:3] == ["sell_gather", "sell_gather", "jacobi_finish"]
+
+
+def _csr(rows):
+    """CSR from a list of (columns, values) per row, unchecked."""
+    row_ptr = np.r_[0, np.cumsum([len(c) for c, _ in rows])].astype(np.int32)
+    cols = np.array([c for cs, _ in rows for c in cs], np.int32)
+    vals = np.array([v for _, vs in rows for v in vs], np.float32)
+    return solvers.SparseRows(row_ptr, cols, vals)
+
+
+GOOD = [([1, 2], [0.25, 0.25]), ([0], [0.5]), ([], [])]
+
+
+@pytest.mark.parametrize("rows, message", [
+    ([([1, 2], [0.25, 0.25]), ([0, 0], [0.2, 0.2]), ([], [])], r"element 1: columns not strictly ascending \(0 then 0\)"),
+    ([([1, 2], [0.25, 0.25]), ([2, 0], [0.2, 0.2]), ([], [])], r"element 1: columns not strictly ascending \(2 then 0\)"),
+    ([([1, 3], [0.25, 0.25]), ([0], [0.5]), ([], [])], r"element 0: column 3 outside \[0, 3\)"),
+    ([([1, 2], [0.25, 0.25]), ([0], [0.5]), ([-1], [0.1])], r"element 2: column -1 outside"),
+    ([([1, 2], [0.25, np.nan]), ([0], [0.5]), ([], [])], r"element 0: entry nan at column 2"),
+    ([([1, 2], [0.25, 0.25]), ([0], [-0.5]), ([], [])], r"element 1: entry -0.5 at column 0"),
+])
+def test_invalid_form_factor_matrix_is_refused_naming_the_element(ctx, rows, message):
+    """A CSR the device layout cannot hold (its segments and fixed summation order assume ascending
+    columns in range) or that is not a form-factor matrix is refused by both solvers, and by the
+    device layout itself, with the element and the reason; the same rows, well formed, solve."""
+    E = np.ones((3, 3), np.float32)
+    rho = np.full((3, 3), 0.5, np.float32)
+    area = np.ones(3)
+    solvers.jacobi(ctx, _csr(GOOD), E, rho)
+    solvers.shooting(_csr(GOOD), E, rho, area)
+    F = _csr(rows)
+    for call in (lambda: solvers.jacobi(ctx, F, E, rho), lambda: solvers.shooting(F, E, rho, area),
+                 lambda: solvers.DeviceMatrix(ctx, F)):
+        with pytest.raises(RadiosityError, match=message):
+            call()
+
+
+def test_malformed_row_pointers_and_mismatched_sizes_are_refused(ctx):
+    E = np.ones((3, 3), np.float32)
+    rho = np.full((3, 3), 0.5, np.float32)
+    F = _csr(GOOD)
+    bad = solvers.SparseRows(np.array([0, 2, 1, 3], np.int32), F.cols, F.vals)
+    with pytest.raises(RadiosityError, match=r"element 1: row pointers decrease \(2 -> 1\)"):
+        solvers.jacobi(ctx, bad, E, rho)
+    with pytest.raises(RadiosityError, match="start at 0"):
+        solvers.SparseRows(np.array([1, 2, 3, 3], np.int32), F.cols, F.vals).check()
+    with pytest.raises(RadiosityError, match="3 columns and 3 values for row pointers ending at 2"):
+        solvers.SparseRows(np.array([0, 1, 2, 2], np.int32), F.cols, F.vals).check()
+    with pytest.raises(RadiosityError, match="element counts disagree: F has 3, E has 2, rho has 3"):
+        solvers.jacobi(ctx, F, E[:2], rho)
+    with pytest.raises(RadiosityError, match="area has 4"):
+        solvers.shooting(F, E, rho, np.ones(4))

@@ -60,10 +60,19 @@ def test_slivers_give_finite_radiosity_and_images(ctx):
 
 
 def test_jacobi_detects_a_nan_in_the_matrix(ctx):
+    """A NaN entry of F is refused before any sweep, naming its element (row 1, column 0)."""
     F = SparseRows.from_dense(np.array([[0, 0.5, 0.5], [0.5, 0, 0.5], [0.5, 0.5, 0]], np.float32))
     F.vals[2] = np.nan
-    with pytest.raises(RadiosityError, match="non-finite"):
+    with pytest.raises(RadiosityError, match="element 1: entry nan at column 0"):
         solvers.jacobi(ctx, F, np.ones((3, 3)), np.full((3, 3), 0.5))
+
+
+def test_jacobi_detects_radiosity_overflowing_during_the_sweeps(ctx):
+    """Finite inputs whose solution B = E / (1 - rho) = 3e39 exceeds float32: the sweeps' own
+    non-finite check stops the iteration with an error instead of returning inf."""
+    F = SparseRows.from_dense(np.array([[0, 0.5, 0.5], [0.5, 0, 0.5], [0.5, 0.5, 0]], np.float32))
+    with pytest.raises(RadiosityError, match="non-finite radiosity at sweep"):
+        solvers.jacobi(ctx, F, np.full((3, 3), 3e38), np.full((3, 3), 0.9))
 
 
 def test_solve_refuses_emission_that_overflows():
