@@ -142,145 +142,35 @@ inline void tri_vertices(SCENE_PARAMS, int tri, float time, float3* a, float3* b
 #endif
 }
 
-/* {{{ which emitter triangle a shadow ray goes to
- * By power (a CDF over light_tris) or, with RCL_LIGHT_IMPORTANCE (scenes with a few to ~1k emitter
- * triangles, programs.scene_features), by each triangle's importance for the receiver: power times
- * bounds of the two cosines over the triangle's bounding sphere, over the squared distance (the
- * LightBounds importance of pbrt-v4's BVH light sampler, evaluated for every triangle). A share
- * LIGHT_POWER_FRACTION of the picks stays by power (defensive mixture), so every emitter keeps a
- * probability > 0 even where the bounds round to zero. The cosine bounds are 0 only where the whole
- * bounding sphere is behind the emitter or below the receiver's shading hemisphere, where the
- * shadow ray would contribute nothing. */
-#define LIGHT_POWER_FRACTION 0.1f
-
-/* probability that the power CDF picks triangle tri */
-inline float light_power_pmf(SCENE_PARAMS, int tri, float time)
-{
-    float3 a, b, c;
-    tri_vertices(SCENE_ARGS, tri, time, &a, &b, &c);
-    return tri_emit[tri].w * (0.5f * length(cross(b - a, c - a)));
-}
-
-inline int light_pick_by_power(SCENE_PARAMS, float u0)
-{
-    int lo = 0, hi = n_lights - 1;
-    while (lo < hi) {
-        int mid = (lo + hi) >> 1;
-        if (light_cdf[mid] > u0) hi = mid; else lo = mid + 1;
-    }
-    return lo;
-}
-
-#ifdef RCL_LIGHT_IMPORTANCE
-inline float light_importance(SCENE_PARAMS, int tri, float3 x, float3 n, float time)
-{
-    float3 a, b, c;
-    tri_vertices(SCENE_ARGS, tri, time, &a, &b, &c);
-    float3 nc = cross(b - a, c - a);
-    float len = length(nc);                               /* twice the area */
-    float power = tri_emit[tri].w * (0.5f * len);
-    if (!(power > 0.0f)) return 0.0f;
-    float3 cen = (a + b + c) * (1.0f / 3.0f);
-    float ra = dot(a - cen, a - cen), rb = dot(b - cen, b - cen), rc = dot(c - cen, c - cen);
-    float r2 = ra > rb ? (ra > rc ? ra : rc) : (rb > rc ? rb : rc);
-    float3 d = x - cen;
-    float d2 = dot(d, d);
-    if (!(d2 > r2)) return r2 > 0.0f ? power / r2 : power;   /* inside the bounding sphere: no bound */
-    float inv_d = rsqrt(d2);
-    float sin2 = r2 / d2;
-    float sin_b = sqrt(sin2), cos_b = sqrt(1.0f - sin2);
-    float cos_l = dot(nc, d) * inv_d / len;               /* emitter normal . direction to x */
-    float cos_r = -dot(n, d) * inv_d;                     /* receiver normal . direction to the emitter */
-    /* cos(max(0, theta - theta_b)) for each: the largest cosine over the sphere's directions */
-    float bl = cos_l >= cos_b ? 1.0f : cos_l * cos_b + sqrt(1.0f - (cos_l * cos_l < 1.0f ? cos_l * cos_l : 1.0f)) * sin_b;
-    float br = cos_r >= cos_b ? 1.0f : cos_r * cos_b + sqrt(1.0f - (cos_r * cos_r < 1.0f ? cos_r * cos_r : 1.0f)) * sin_b;
-    if (!(bl > 0.0f) || !(br > 0.0f)) return 0.0f;
-    return power * bl * br / d2;
-}
-
-inline float light_importance_total(SCENE_PARAMS, float3 x, float3 n, float time)
-{
-    float total = 0.0f;
-    for (int i = 0; i < n_lights; ++i) total += light_importance(SCENE_ARGS, light_tris[i], x, n, time);
-    return total;
-}
-#endif
-
-/* Pick an emitter triangle (an index into light_tris) for a receiver at x with shading normal n;
- * *pmf its probability. */
-inline int light_pick(SCENE_PARAMS, float3 x, float3 n, float u0, float time, float* pmf)
-{
-#ifdef RCL_LIGHT_IMPORTANCE
-    const float total = light_importance_total(SCENE_ARGS, x, n, time);
-    if (total > 0.0f) {
-        int pick;
-        float imp;
-        if (u0 < LIGHT_POWER_FRACTION) {
-            pick = light_pick_by_power(SCENE_ARGS, u0 / LIGHT_POWER_FRACTION);
-            imp = light_importance(SCENE_ARGS, light_tris[pick], x, n, time);
-        } else {
-            const float target = (u0 - LIGHT_POWER_FRACTION) / (1.0f - LIGHT_POWER_FRACTION) * total;
-            float acc = 0.0f;
-            pick = -1;
-            imp = 0.0f;
-            for (int i = 0; i < n_lights; ++i) {
-                const float w = light_importance(SCENE_ARGS, light_tris[i], x, n, time);
-                if (w > 0.0f) { pick = i; imp = w; }    /* the last positive one if rounding runs past */
-                acc += w;
-                if (acc > target && w > 0.0f) break;
-            }
-        }
-        *pmf = LIGHT_POWER_FRACTION * light_power_pmf(SCENE_ARGS, light_tris[pick], time) +
-               (1.0f - LIGHT_POWER_FRACTION) * imp / total;
-        return pick;
-    }
-#endif
-    const int pick = light_pick_by_power(SCENE_ARGS, u0);
-    *pmf = light_power_pmf(SCENE_ARGS, light_tris[pick], time);
-    return pick;
-}
-
-/* The probability that light_pick picks triangle tri for a receiver at x with normal n. */
-inline float light_pick_pmf(SCENE_PARAMS, int tri, float3 x, float3 n, float time)
-{
-    const float power = light_power_pmf(SCENE_ARGS, tri, time);
-#ifdef RCL_LIGHT_IMPORTANCE
-    const float total = light_importance_total(SCENE_ARGS, x, n, time);
-    if (total > 0.0f)
-        return LIGHT_POWER_FRACTION * power +
-               (1.0f - LIGHT_POWER_FRACTION) * light_importance(SCENE_ARGS, tri, x, n, time) / total;
-#endif
-    return power;
-}
-/* }}} */
-
-/* Solid-angle pdf with which sample_light would have produced the point s seen from x (receiver
- * shading normal n). */
-inline float light_pdf(SCENE_PARAMS, const Surf* s, float3 x, float3 n, float time)
+/* Solid-angle pdf with which sample_light would have produced the point s seen from x. */
+inline float light_pdf(SCENE_PARAMS, const Surf* s, float3 x, float time)
 {
     float3 a, b, c, ua, ub, uc;
     tri_vertices(SCENE_ARGS, s->prim, time, &a, &b, &c);
     float omega = solid_angle(x, a, b, c, &ua, &ub, &uc);
-    float pick = light_pick_pmf(SCENE_ARGS, s->prim, x, n, time);
+    float pick = tri_emit[s->prim].w * (0.5f * length(cross(b - a, c - a)));
     if (omega > SPHERICAL_MIN_SOLID_ANGLE) return pick / omega;
     float3 d = s->p - x;
     float d2 = dot(d, d);
     float cos_l = fabs(dot(s->ng, d)) * rsqrt(d2);
-    float area = 0.5f * length(cross(b - a, c - a));
-    return cos_l > 0.0f && area > 0.0f ? pick / area * d2 / cos_l : 0.0f;
+    return cos_l > 0.0f ? tri_emit[s->prim].w * d2 / cos_l : 0.0f;
 }
 
-/* Emitter sampling: a triangle by light_pick, then uniform in its solid angle (Arvo) or, for
+/* Emitter sampling: triangle by the power CDF, then uniform in its solid angle (Arvo) or, for
  * small solid angles, uniform on its area. Returns the radiance; *wo the unit direction,
  * *dist the distance, *pdf the solid-angle pdf, *lp / *ln the light point and normal. */
-inline float3 sample_light(SCENE_PARAMS, float3 x, float3 nx, float u0, float2 u, float time,
+inline float3 sample_light(SCENE_PARAMS, float3 x, float u0, float2 u, float time,
                            float3* wo, float* dist, float* pdf, float3* lp, float3* ln, int* light_tri)
 {
     *pdf = 0.0f;
     *light_tri = -1;
     if (n_lights <= 0) return (float3)(0.0f);
-    float pick;
-    int tri = light_tris[light_pick(SCENE_ARGS, x, nx, u0, time, &pick)];
+    int lo = 0, hi = n_lights - 1;
+    while (lo < hi) {
+        int mid = (lo + hi) >> 1;
+        if (light_cdf[mid] > u0) hi = mid; else lo = mid + 1;
+    }
+    int tri = light_tris[lo];
     float3 a, b, c, ua, ub, uc;
     tri_vertices(SCENE_ARGS, tri, time, &a, &b, &c);
     float3 nc = cross(b - a, c - a);
@@ -297,7 +187,7 @@ inline float3 sample_light(SCENE_PARAMS, float3 x, float3 nx, float u0, float2 u
         l = dot(n, a - x) / denom;
         if (!(l > 0.0f)) return (float3)(0.0f);
         p = x + l * w;
-        *pdf = pick / omega;
+        *pdf = e.w * (0.5f * length(nc)) / omega;
     } else {
         float2 bc = square_to_triangle(u);
         p = (1.0f - bc.x - bc.y) * a + bc.x * b + bc.y * c;
@@ -307,7 +197,7 @@ inline float3 sample_light(SCENE_PARAMS, float3 x, float3 nx, float u0, float2 u
         w = d / l;
         float cos_l = -dot(n, w);
         if (!(cos_l > 0.0f) || !(d2 > 0.0f)) return (float3)(0.0f);
-        *pdf = pick / (0.5f * length(nc)) * d2 / cos_l;
+        *pdf = e.w * d2 / cos_l;
     }
     *wo = w; *dist = l; *lp = p; *ln = n; *light_tri = tri;
     return e.xyz;
@@ -394,7 +284,6 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
     bool prev_delta = true;
     float prev_pdf = 0.0f;
     float3 prev_p = org;
-    float3 prev_n = dir;     /* the previous vertex's shading normal (light_pdf's receiver) */
     int first_lobe = 0;     /* lobe sampled at the first vertex: sorts later light into AOVs */
     float eta_prod = 1.0f;
     bool gathered = false;
@@ -424,7 +313,7 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
         if (em.w > 0.0f) {
             float3 le = emitted(SCENE_ARGS, &s, dir);
             float w = 1.0f;
-            if (!prev_delta) w = mis_power(prev_pdf, (float)nl * light_pdf(SCENE_ARGS, &s, prev_p, prev_n, time));
+            if (!prev_delta) w = mis_power(prev_pdf, (float)nl * light_pdf(SCENE_ARGS, &s, prev_p, time));
             float3 c = T * le * w;
             L += c;
             if (depth == 0) res->aov_direct += c;
@@ -455,7 +344,7 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
                 float3 wo, lp, ln;
                 float dist, pdf;
                 int light_tri;
-                float3 le = sample_light(SCENE_ARGS, s.p, s.ns, u0, u, time, &wo, &dist, &pdf, &lp, &ln, &light_tri);
+                float3 le = sample_light(SCENE_ARGS, s.p, u0, u, time, &wo, &dist, &pdf, &lp, &ln, &light_tri);
                 if (!(pdf > 0.0f)) continue;
                 float3 wol = to_local_frame(wo, fs, ft, s.ns);
                 if (wol.z <= 0.0f) continue;
@@ -567,7 +456,6 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
             prev_delta = sampled == LOBE_DELTA;
             prev_pdf = pdf;
             prev_p = s.p;
-            prev_n = s.ns;
         }
         org = offset_ray(s.p, dot(nd, s.ng) > 0.0f ? s.ng : -s.ng);
         dir = nd;

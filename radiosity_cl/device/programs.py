@@ -60,7 +60,6 @@ FEATURES = {
     "specular": "RCL_HAS_SPECULAR",      # conductor / dielectric / thindielectric chains
     "motion": "RCL_HAS_MOTION",          # moving triangles (shutter interval)
     "thinlens": "RCL_HAS_THINLENS",      # depth of field
-    "light_importance": "RCL_LIGHT_IMPORTANCE",   # shadow rays pick emitters by importance (render.cl)
 }
 
 

@@ -30,11 +30,6 @@ from pathlib import Path
 
 import numpy as np
 
-#: shadow rays pick among 3 to this many emitter triangles by importance (``light_importance``,
-#: kernels/render.cl): the pick costs one pass over them per ray; beyond (and for one quad light), by
-#: power alone
-LIGHT_IMPORTANCE_MAX_TRIANGLES = 1024
-
 
 @dataclasses.dataclass
 class Texture:
@@ -260,14 +255,7 @@ class Scene:
             f.add("motion")
         if self.camera is not None and self.camera.kind == "thinlens" and self.camera.aperture_radius > 0:
             f.add("thinlens")
-        if 2 < self.emitter_triangle_count() <= LIGHT_IMPORTANCE_MAX_TRIANGLES:   # more than one quad
-            f.add("light_importance")
         return frozenset(f)
-
-    def emitter_triangle_count(self) -> int:
-        """Triangles that emit (positive area and radiance): what shadow rays choose among."""
-        em = self.tri_emission()
-        return int(np.count_nonzero((self.tri_areas() > 0) & (em.max(axis=1) > 0))) if len(em) else 0
 
     def content_hash(self) -> str:
         """sha256 over geometry, materials and emission (what a radiosity solution depends on)."""

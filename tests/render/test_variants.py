@@ -32,7 +32,6 @@ def test_render_scene_with_every_feature(ctx):
     s.vertices_close = s.vertices + np.float32(0.02)
     s.camera.kind, s.camera.aperture_radius, s.camera.focus_distance = "thinlens", 0.05, 3.4
     s.camera.shutter_open, s.camera.shutter_close = 0.0, 1.0
-    next(sh for sh in s.shapes if sh.kind == "cube").emission = np.array([0.5, 0.5, 0.5])   # light_importance
     assert s.features() == frozenset(FEATURES)
     sol = ctx.solve(s, elements=60, seed=1)
     for method in api.METHODS:
