@@ -129,3 +129,42 @@ def test_direct_through_thin_dielectric_window(ctx, rng):
     assert inside.mean() > 0.3 and exact < 0.97 * RHO * LE * lambert_form_factor(x, np.array([0, 1.0, 0]), LIGHT)
     mean, se = render_point(ctx, scene, x, [-0.6, 0.8, -0.9])
     assert abs(mean - exact) <= 4 * se + 4 * se_np + 1e-4 * exact, (mean, exact, se)
+
+
+# several emitters, picked per shadow ray by the power CDF: (polygon as its normal winds, radiance).
+# FAR is small and bright; AWAY faces up, away from the floor (one-sided: it sends nothing to the
+# floor although its polygon has a form factor from there)
+FAR = np.array([[-1.6, 0.3, 0.0], [-1.6, 0.4, 0.0], [-1.6, 0.4, 0.1], [-1.6, 0.3, 0.1]])   # normal +x
+AWAY = LIGHT + np.array([0.0, 0.5, 0.0])                                                   # normal +y
+MANY = [("overhead", LIGHT[::-1], 5.0, True), ("wall", WALL_LIGHT[::-1], 3.0, True),
+        ("far", FAR, 200.0, True), ("away", AWAY, 50.0, False)]
+
+
+def many_light_scene():
+    b = Builder()
+    b.quad("floor", [-2, 0, -2], [-2, 0, 2], [1.2, 0, 2], [1.2, 0, -2], b.bsdf(RHO))
+    black = b.bsdf(0.0)
+    for name, poly, le, _ in MANY:
+        b.quad(name, *poly, black, emission=le)
+    return b.scene()
+
+
+@pytest.mark.parametrize("method", ["direct", "path"])
+@pytest.mark.parametrize("x, eye", [([0.3, 0.0, 0.1], [-0.6, 0.8, -0.9]), ([-0.8, 0.0, -0.9], [-1.2, 0.5, -1.6])])
+def test_direct_from_many_lights(ctx, method, x, eye):
+    """Four emitters of different power, one facing away: the estimate is rho * sum_k L_k F_k over
+    the emitters that face the point (Lambert's formula per polygon, clipped to the horizon). `path`
+    checks that the pick probability light_pdf gives MIS for emitters hit by BSDF rays is the one
+    the shadow rays used: the floor is the only reflector, so path and direct light agree in
+    expectation."""
+    scene = many_light_scene()
+    x = np.array(x, np.float64)
+    n = np.array([0, 1.0, 0])
+    exact = sum(RHO * le * lambert_form_factor(x, n, poly) for _, poly, le, faces in MANY if faces)
+    assert RHO * 50.0 * lambert_form_factor(x, n, AWAY) > exact   # were it two-sided, it would dominate
+    far = RHO * 200.0 * lambert_form_factor(x, n, FAR)
+    assert far > 0.05 * exact                           # the small far light matters
+    scene.camera = Camera(to_world=lookat(eye, x, [0, 1, 0]), fov=0.001, width=1, height=1, rfilter="box")
+    vals = [api.render(ctx, scene, method=method, spp=1024, shadow_rays=4, seed=s)[0][0, 0, 0] for s in range(16)]
+    mean, se = float(np.mean(vals)), float(np.std(vals, ddof=1) / 4.0)
+    assert abs(mean - exact) <= 4 * se + 1e-4 * exact, (mean, exact, se)
