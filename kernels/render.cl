@@ -353,7 +353,11 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
                 f = bsdf_eval(&m, mtab, rho, wi, wol, LOBE_ALL);
                 f *= mis_power((float)nl * pdf, bsdf_pdf(&m, mtab, wi, wol, LOBE_ALL));
 #elif defined(RCL_METHOD_RUSHMEIER)
-                f = bsdf_eval(&m, mtab, rho, wi, wol, LOBE_ALL);   /* secondary rays never see emitters */
+                f = bsdf_eval(&m, mtab, rho, wi, wol, LOBE_ALL);
+                /* the secondary ray below also finds emitters: MIS with it (without, a glossy lobe's
+                 * peak met by a shadow ray gives fireflies) */
+                if ((flags & FLAG_VTX_RAD) && (lobes & (LOBE_DIFFUSE | LOBE_GLOSSY)))
+                    f *= mis_power((float)nl * pdf, bsdf_pdf(&m, mtab, wi, wol, LOBE_DIFFUSE | LOBE_GLOSSY));
 #else
                 f = bsdf_eval(&m, mtab, rho, wi, wol, LOBE_DIFFUSE);
                 if (lobes & LOBE_GLOSSY)
@@ -420,8 +424,16 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
                 res->rays += 1;
                 if (bvh_intersect(BVH_ARGS, o2, d2, INFINITY, time, &h2)) {
                     Surf s2 = surf_at(SCENE_ARGS, &h2, time);
-                    /* an emitter's emitted part is the shadow rays' job (counts nothing here);
-                     * its reflected part B - E is indirect light like any other surface's */
+                    /* an emitter's emitted part: MIS-weighted against the shadow rays above */
+                    if (tri_emit[s2.prim].w > 0.0f) {
+                        float3 le2 = emitted(SCENE_ARGS, &s2, d2);
+                        float3 c = T * wgt * le2 * mis_power(pdf, (float)nl * light_pdf(SCENE_ARGS, &s2, s.p, time));
+                        L += c;
+                        if (depth == 0) res->aov_direct += c;
+                        else if (first_lobe == LOBE_DIFFUSE) res->aov_indirect += c;
+                        else res->aov_specular += c;
+                    }
+                    /* its reflected part B - E is indirect light like any other surface's */
                     /* the back of a one-sided surface is black; a two-sided one has back elements */
                     if (dot(s2.ng, d2) < 0.0f || ((flags & FLAG_VTX_BACK) && mats[s2.mat].info.y)) {
                         float3 c = T * wgt * vertex_interp(SCENE_ARGS, &s2, d2) * RCL_INV_PI;

@@ -168,3 +168,27 @@ def test_direct_from_many_lights(ctx, method, x, eye):
     vals = [api.render(ctx, scene, method=method, spp=1024, shadow_rays=4, seed=s)[0][0, 0, 0] for s in range(16)]
     mean, se = float(np.mean(vals)), float(np.std(vals, ddof=1) / 4.0)
     assert abs(mean - exact) <= 4 * se + 1e-4 * exact, (mean, exact, se)
+
+
+def test_rushmeier_direct_light_on_a_glossy_floor_is_mis_weighted(ctx):
+    """Rushmeier's shadow rays and its secondary ray both find the light on a sharp glossy floor
+    (alpha 0.02); they are combined by MIS (power heuristic) and must still estimate the same
+    radiance as the direct method (its own MIS of shadow rays and BSDF-sampled glossy rays): seen in
+    the highlight, with the floor the only reflector and the light black (no indirect light), the
+    means agree within 4 standard errors from 16 independent seeds each. A weight that does not sum to
+    one over the two strategies (the secondary ray's emitter hits left out, or counted unweighted)
+    moves Rushmeier's mean by the BSDF strategy's share of the highlight."""
+    b = Builder()
+    b.quad("floor", [-2, 0, -2], [-2, 0, 2], [1.2, 0, 2], [1.2, 0, -2], b.bsdf(0.3, type="roughplastic", alpha=0.02))
+    b.quad("light", *LIGHT[::-1], b.bsdf(0.0), emission=LE)
+    scene = b.scene()
+    sol = ctx.solve(scene, elements=60, rays_per_element=256, seed=1)
+    x = np.array([0.3, 0.0, 0.6])
+    eye = x + 1.2 * np.array([0.0, 1.0, 0.5])        # the light's mirror direction: in the highlight
+    scene.camera = Camera(to_world=lookat(eye, x, [0, 0, 1]), fov=0.001, width=1, height=1, rfilter="box")
+    runs = {m: np.array([api.render(ctx, scene, method=m, spp=256, shadow_rays=4, seed=s,
+                                    solution=sol if m == "rushmeier" else None)[0][0, 0, 0] for s in range(16)])
+            for m in ("direct", "rushmeier")}
+    d, r = runs["direct"], runs["rushmeier"]
+    se = np.sqrt(d.var(ddof=1) / 16 + r.var(ddof=1) / 16)
+    assert abs(r.mean() - d.mean()) <= 4 * se, (r.mean(), d.mean(), se)
