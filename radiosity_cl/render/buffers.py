@@ -268,13 +268,28 @@ class SceneBuffers:
     n_lights: int
 
 
-def scene_buffers(ctx, scene, vertex_values=None, tri_element=None, vertex_values_back=None) -> SceneBuffers:
-    """Upload *scene* (and per-vertex radiosity values (V,3), per-triangle element ids).
+def _scene_key(scene):
+    """What the static scene buffers depend on: the geometry arrays (by identity, as the BVH cache:
+    replace an array to change it, do not edit it in place) and the small things by value (materials,
+    shapes' materials and emission, textures)."""
+    shapes = tuple((sh.bsdf, sh.first_tri, sh.tri_count, tuple(np.asarray(sh.emission, np.float64).tolist()))
+                   for sh in scene.shapes)
+    return (id(scene.vertices), id(scene.vertices_close), id(scene.normals), id(scene.uvs), id(scene.triangles),
+            id(scene.tri_shape), len(scene.vertices), len(scene.triangles), repr(scene.bsdfs), shapes,
+            tuple(id(t.image) for t in scene.textures))
 
-    *vertex_values_back* (V,3): the values on the back side of two-sided surfaces (their back
-    elements); when given, the two are interleaved per vertex (kernels/render.cl VTX_ROW)."""
+
+def _static_scene_buffers(ctx, scene):
+    """(buffers in SCENE_PARAMS order before n_lights, n_lights, texture buffers, rough tables, flags,
+    bytes): uploaded once per (context, scene) while _scene_key is unchanged (packing and uploading
+    a 592k-triangle scene costs ~0.3 s, more than a small render's kernels)."""
+    import weakref
+    key = _scene_key(scene)
+    per_ctx = scene.__dict__.setdefault("_rcl_scene_buffers", weakref.WeakKeyDictionary())
+    hit = per_ctx.get(ctx)
+    if hit is not None and hit[0] == key:
+        return hit[1]
     mf = cl.mem_flags
-    bufs = []
     total = 0
 
     def buf(a):
@@ -283,33 +298,29 @@ def scene_buffers(ctx, scene, vertex_values=None, tri_element=None, vertex_value
         if a.size == 0:
             a = np.zeros(4, a.dtype if a.dtype != object else np.float32)
         total += a.nbytes
-        b = cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=a)
-        bufs.append(b)
-        return b
+        return cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=a)
 
     flags = 0
-    V = len(scene.vertices)
-    buf(_f4(scene.vertices))
-    buf(_f4(scene.vertices_close) if scene.vertices_close is not None else np.zeros((1, 4), np.float32))
+    geo = [buf(_f4(scene.vertices)),
+           buf(_f4(scene.vertices_close) if scene.vertices_close is not None else np.zeros((1, 4), np.float32))]
     if scene.normals is not None:
         flags |= FLAG_NORMALS
-        buf(_f4(scene.normals))
+        geo.append(buf(_f4(scene.normals)))
     else:
-        buf(np.zeros((1, 4), np.float32))
+        geo.append(buf(np.zeros((1, 4), np.float32)))
     if scene.uvs is not None:
         flags |= FLAG_UVS
-        buf(np.asarray(scene.uvs, np.float32).reshape(-1, 2))
+        geo.append(buf(np.asarray(scene.uvs, np.float32).reshape(-1, 2)))
     else:
-        buf(np.zeros((1, 2), np.float32))
+        geo.append(buf(np.zeros((1, 2), np.float32)))
     tris = np.zeros((len(scene.triangles), 4), np.int32)
     tris[:, :3] = scene.triangles
     tris[:, 3] = scene.tri_bsdf()
-    buf(tris)
-    buf(pack_materials(scene))
+    geo.append(buf(tris))
+    geo.append(buf(pack_materials(scene)))
     lights, cdf, tri_emit = light_tables(scene)
-    buf(tri_emit)
-    buf(lights if len(lights) else np.zeros(1, np.int32))
-    buf(cdf if len(cdf) else np.zeros(1, np.float32))
+    geo += [buf(tri_emit), buf(lights if len(lights) else np.zeros(1, np.int32)),
+            buf(cdf if len(cdf) else np.zeros(1, np.float32))]
     n_lights = np.int32(len(lights))
     # textures: one atlas of float4 texels + (offset, w, h, 0) per texture
     if scene.textures:
@@ -323,8 +334,35 @@ def scene_buffers(ctx, scene, vertex_values=None, tri_element=None, vertex_value
         tex_data, tex_info = np.concatenate(datas), np.array(infos, np.int32)
     else:
         tex_data, tex_info = np.zeros((1, 4), np.float32), np.zeros((1, 4), np.int32)
-    buf(tex_data)
-    buf(tex_info)
+    tex = (buf(tex_data), buf(tex_info))
+    rough = buf(pack_rough_tables(scene))
+    out = (tuple(geo), n_lights, tex, rough, flags, total)
+    per_ctx[ctx] = (key, out)
+    return out
+
+
+def scene_buffers(ctx, scene, vertex_values=None, tri_element=None, vertex_values_back=None) -> SceneBuffers:
+    """Upload *scene* (and per-vertex radiosity values (V,3), per-triangle element ids).
+
+    *vertex_values_back* (V,3): the values on the back side of two-sided surfaces (their back
+    elements); when given, the two are interleaved per vertex (kernels/render.cl VTX_ROW). The
+    scene's own arrays are uploaded once per (context, scene) (:func:`_static_scene_buffers`); the
+    per-solution values on every call."""
+    mf = cl.mem_flags
+    geo, n_lights, tex, rough, flags, total = _static_scene_buffers(ctx, scene)
+    bufs = []
+
+    def buf(a):
+        nonlocal total
+        a = np.ascontiguousarray(a)
+        if a.size == 0:
+            a = np.zeros(4, a.dtype if a.dtype != object else np.float32)
+        total += a.nbytes
+        b = cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=a)
+        bufs.append(b)
+        return b
+
+    V = len(scene.vertices)
     if vertex_values is not None:
         vv = np.asarray(vertex_values, np.float32)
         if vv.shape != (V, 3):
@@ -343,6 +381,5 @@ def scene_buffers(ctx, scene, vertex_values=None, tri_element=None, vertex_value
         buf(np.asarray(tri_element, np.int32))
     else:
         buf(np.arange(len(scene.triangles), dtype=np.int32))
-    buf(pack_rough_tables(scene))
-    args = (*bufs[:9], n_lights, *bufs[9:], np.int32(flags))
+    args = (*geo, n_lights, *tex, *bufs, rough, np.int32(flags))
     return SceneBuffers(args, total, int(n_lights))

@@ -39,3 +39,37 @@ def test_render_scene_with_every_feature(ctx):
                               solution=sol if api.METHODS[method][1] else None, aovs=("direct", "depth"))
         assert img.shape == (8, 8, 3) and np.all(np.isfinite(img)) and img.min() >= 0, method
         assert img.max() > 0, method
+
+
+def _edit_material(scene):
+    scene.bsdfs[0].reflectance = np.array([0.9, 0.1, 0.1], np.float32)
+
+
+def _edit_emission(scene):
+    scene.shapes[-1].emission = np.asarray(scene.shapes[-1].emission) * 0.5
+
+
+def _edit_vertices(scene):
+    scene.vertices = scene.vertices + np.float32(0.01)
+
+
+@pytest.mark.parametrize("edit", [_edit_material, _edit_emission, _edit_vertices])
+def test_scene_buffers_are_uploaded_once_and_follow_edits(ctx, edit):
+    """The scene's own device buffers are made once per (context, scene) and reused by later
+    renders; an edit of a material, of an emission, or a replaced vertex array is seen by the next
+    render, which then equals the same render of a freshly loaded scene with the same edit (same seed:
+    bit for bit) and differs from the unedited render."""
+    import radiosity_cl
+    from radiosity_cl.render import buffers
+    path = str(DATA / "render" / "textured_small.xml")
+    s = radiosity_cl.load_file(path)
+    kw = dict(method="direct", spp=2, width=12, height=12, seed=3)
+    first = buffers.scene_buffers(ctx, s).args
+    assert all(a is b for a, b in zip(first[:9], buffers.scene_buffers(ctx, s).args[:9]))
+    before = api.render(ctx, s, **kw)[0]
+    edit(s)
+    after = api.render(ctx, s, **kw)[0]
+    fresh = radiosity_cl.load_file(path)
+    edit(fresh)
+    assert np.array_equal(after, api.render(ctx, fresh, **kw)[0])
+    assert not np.array_equal(after, before)
