@@ -222,8 +222,10 @@ inline float3 light_reflected(SCENE_PARAMS, float3 p, int tri, float time)
 
 /* Visibility of the segment x -> y: 1 (clear), 0 (blocked) or, with thin dielectrics in the
  * scene, the product of their transmittances along the way (windows let shadow rays through). */
-inline float3 transmittance(BVH_PARAMS, SCENE_PARAMS, float3 x, float3 ngx, float3 y, float3 ngy, float time, int* rays)
+inline float3 transmittance(BVH_PARAMS, SCENE_PARAMS, float3 x, float3 ngx, float3 y, float3 ngy, float time, int* rays,
+                           int* panes)
 {
+    *panes = 0;     /* thin dielectric panes crossed on the way */
     float3 dxy = y - x;
     float3 o = offset_ray(x, dot(ngx, dxy) > 0.0f ? ngx : -ngx);
     float3 e = offset_ray(y, dot(ngy, dxy) < 0.0f ? ngy : -ngy);
@@ -243,6 +245,7 @@ inline float3 transmittance(BVH_PARAMS, SCENE_PARAMS, float3 x, float3 ngx, floa
         float tt = 1.0f - r;
         if (r < 1.0f) r += tt * tt * r / (1.0f - r * r);
         T *= m.transmit.xyz * (1.0f - r);
+        *panes += 1;
         o = offset_ray(s.p, dot(s.ng, d) > 0.0f ? s.ng : -s.ng);
     }
     return (float3)(0.0f);
@@ -349,15 +352,16 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
                 float3 wol = to_local_frame(wo, fs, ft, s.ns);
                 if (wol.z <= 0.0f) continue;
                 float3 f;
+                float w_secondary = 1.0f;   /* rushmeier: the shadow rays' MIS weight against its secondary ray */
 #if defined(RCL_METHOD_PATH)
                 f = bsdf_eval(&m, mtab, rho, wi, wol, LOBE_ALL);
                 f *= mis_power((float)nl * pdf, bsdf_pdf(&m, mtab, wi, wol, LOBE_ALL));
 #elif defined(RCL_METHOD_RUSHMEIER)
                 f = bsdf_eval(&m, mtab, rho, wi, wol, LOBE_ALL);
                 /* the secondary ray below also finds emitters: MIS with it (without, a glossy lobe's
-                 * peak met by a shadow ray gives fireflies) */
-                if ((flags & FLAG_VTX_RAD) && (lobes & (LOBE_DIFFUSE | LOBE_GLOSSY)))
-                    f *= mis_power((float)nl * pdf, bsdf_pdf(&m, mtab, wi, wol, LOBE_DIFFUSE | LOBE_GLOSSY));
+                 * peak met by a shadow ray gives fireflies); applied below unless a pane is crossed */
+                if (flags & FLAG_VTX_RAD)
+                    w_secondary = mis_power((float)nl * pdf, bsdf_pdf(&m, mtab, wi, wol, LOBE_DIFFUSE | LOBE_GLOSSY));
 #else
                 f = bsdf_eval(&m, mtab, rho, wi, wol, LOBE_DIFFUSE);
                 if (lobes & LOBE_GLOSSY)
@@ -365,7 +369,10 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
                          mis_power((float)nl * pdf, bsdf_pdf(&m, mtab, wi, wol, LOBE_GLOSSY));
 #endif
                 if (f.x <= 0.0f && f.y <= 0.0f && f.z <= 0.0f) continue;
-                float3 vis = transmittance(BVH_ARGS, SCENE_ARGS, s.p, s.ng, lp, ln, time, &res->rays);
+                int panes;
+                float3 vis = transmittance(BVH_ARGS, SCENE_ARGS, s.p, s.ng, lp, ln, time, &res->rays, &panes);
+                /* the secondary ray stops on a thin pane: light through one is the shadow rays' alone */
+                if (panes == 0) vis *= w_secondary;
                 Ld += f * le * vis / pdf;
 #if defined(RCL_METHOD_REICHERT)
                 /* the gather leaves emitter elements out: their reflected part (B - E)/pi arrives

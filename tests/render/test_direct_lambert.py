@@ -170,17 +170,28 @@ def test_direct_from_many_lights(ctx, method, x, eye):
     assert abs(mean - exact) <= 4 * se + 1e-4 * exact, (mean, exact, se)
 
 
-def test_rushmeier_direct_light_on_a_glossy_floor_is_mis_weighted(ctx):
-    """Rushmeier's shadow rays and its secondary ray both find the light on a sharp glossy floor
-    (alpha 0.02); they are combined by MIS (power heuristic) and must still estimate the same
-    radiance as the direct method (its own MIS of shadow rays and BSDF-sampled glossy rays): seen in
-    the highlight, with the floor the only reflector and the light black (no indirect light), the
-    means agree within 4 standard errors from 16 independent seeds each. A weight that does not sum to
-    one over the two strategies (the secondary ray's emitter hits left out, or counted unweighted)
-    moves Rushmeier's mean by the BSDF strategy's share of the highlight."""
+@pytest.mark.parametrize("floor, pane", [(dict(type="roughplastic", alpha=0.02), False),
+                                         (dict(type="roughplastic", alpha=0.02), True),
+                                         (dict(type="plastic"), False)],
+                         ids=["rough", "rough_behind_pane", "smooth"])
+def test_rushmeier_direct_light_on_a_glossy_floor_is_mis_weighted(ctx, floor, pane):
+    """Rushmeier's shadow rays and its secondary ray both find the light on a glossy floor; they are
+    combined by MIS (power heuristic) and must still estimate the same radiance as the direct method
+    (its own MIS of shadow rays and BSDF-sampled glossy rays): seen in the highlight, with the floor
+    the only reflector and the light black (no indirect light), the means agree within 4 standard
+    errors from 16 independent seeds each. Cases: a sharp rough plastic (alpha 0.02); the same with a
+    thin dielectric pane between floor and light (shadow rays pass it, Rushmeier's secondary ray
+    stops on it, so light through a pane must be the shadow rays' alone); a smooth plastic (its
+    coating is a delta lobe that neither strategy samples). A weight that does not sum to one over the
+    two strategies (the secondary ray's emitter hits left out or unweighted, another lobe mask on one
+    side) moves Rushmeier's mean by the BSDF strategy's share of the highlight."""
+    from radiosity_cl.scene.scene import BSDF
     b = Builder()
-    b.quad("floor", [-2, 0, -2], [-2, 0, 2], [1.2, 0, 2], [1.2, 0, -2], b.bsdf(0.3, type="roughplastic", alpha=0.02))
+    b.quad("floor", [-2, 0, -2], [-2, 0, 2], [1.2, 0, 2], [1.2, 0, -2], b.bsdf(0.3, **floor))
     b.quad("light", *LIGHT[::-1], b.bsdf(0.0), emission=LE)
+    if pane:     # crossed by the light's reflection towards the point, not by the camera ray
+        b.bsdfs.append(BSDF("thindielectric", int_ior=1.5, ext_ior=1.0))
+        b.quad("pane", [0.0, 0.6, 0.0], [0.0, 0.6, 0.5], [0.6, 0.6, 0.5], [0.6, 0.6, 0.0], len(b.bsdfs) - 1)
     scene = b.scene()
     sol = ctx.solve(scene, elements=60, rays_per_element=256, seed=1)
     x = np.array([0.3, 0.0, 0.6])
