@@ -83,8 +83,8 @@ class SparseRows:
         return out
 
     def check(self, what: str = "form-factor matrix") -> "SparseRows":
-        """Raise RadiosityError naming the first bad row (element) and why, unless this is a CSR
-        matrix the solvers can use: n + 1 row pointers from 0, non-decreasing, ending at the number
+        """Raise RadiosityError naming a bad row (element) and why, unless this is a CSR matrix the
+        solvers can use (checked in this order, the first failing rule reported): n + 1 row pointers from 0, non-decreasing, ending at the number
         of entries; columns in [0, n), strictly ascending within each row (the device layout's segments
         and fixed summation order depend on it); values finite and >= 0 (form factors)."""
         rp = np.asarray(self.row_ptr)
@@ -462,9 +462,11 @@ def jacobi(ctx, F: SparseRows, E, rho, tol: float = DEFAULT_TOLERANCE,
     if not np.all(np.isfinite(E)) or np.any(E < 0):
         raise RadiosityError("emission must be finite and >= 0 in every element")
     n = len(E)
-    _check_sizes(F, E, rho)
     if device_matrix is None:
         F.check()
+    elif device_matrix.F is not F:
+        raise RadiosityError("jacobi: device_matrix was built from another form-factor matrix than F")
+    _check_sizes(F, E, rho)
     # q bounds ||rho F||_inf: max rho when every row of F sums to <= 1 (rays counted once); rows
     # combined by reciprocity (formfactors) may exceed 1 by noise, then max_i rho_i * rowsum_i
     rowsum = np.bincount(np.repeat(np.arange(F.n), np.diff(F.row_ptr)), F.vals.astype(np.float64), F.n)
@@ -531,8 +533,8 @@ def shooting(F: SparseRows, E, rho, area, fraction: float = DEFAULT_SHOOT_FRACTI
     check_reflectance(rho)
     area = np.asarray(area, np.float64)
     n = len(E)
-    _check_sizes(F, E, rho, area)
     F.check()
+    _check_sizes(F, E, rho, area)
     if not 0.0 < fraction <= 1.0:
         raise RadiosityError(f"shooting fraction must be in (0, 1] (got {fraction})")
     B = E.copy()

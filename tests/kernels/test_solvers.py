@@ -556,6 +556,7 @@ GOOD = [([1, 2], [0.25, 0.25]), ([0], [0.5]), ([], [])]
     ([([1, 2], [0.25, 0.25]), ([0], [0.5]), ([-1], [0.1])], r"element 2: column -1 outside"),
     ([([1, 2], [0.25, np.nan]), ([0], [0.5]), ([], [])], r"element 0: entry nan at column 2"),
     ([([1, 2], [0.25, 0.25]), ([0], [-0.5]), ([], [])], r"element 1: entry -0.5 at column 0"),
+    ([([], []), ([2], [0.2]), ([1, 1], [0.2, 0.2])], r"element 2: columns not strictly ascending \(1 then 1\)"),
 ])
 def test_invalid_form_factor_matrix_is_refused_naming_the_element(ctx, rows, message):
     """A CSR the device layout cannot hold (its segments and fixed summation order assume ascending
@@ -588,3 +589,7 @@ def test_malformed_row_pointers_and_mismatched_sizes_are_refused(ctx):
         solvers.jacobi(ctx, F, E[:2], rho)
     with pytest.raises(RadiosityError, match="area has 4"):
         solvers.shooting(F, E, rho, np.ones(4))
+    with pytest.raises(RadiosityError, match="row pointers must start at 0"):
+        solvers.jacobi(ctx, solvers.SparseRows(np.zeros(0, np.int32), F.cols[:0], F.vals[:0]), E, rho)
+    with pytest.raises(RadiosityError, match="device_matrix was built from another"):
+        solvers.jacobi(ctx, F, E, rho, device_matrix=solvers.DeviceMatrix(ctx, _csr(GOOD)))
