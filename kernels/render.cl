@@ -7,6 +7,7 @@
  *   RCL_METHOD_TWOPASS   direct + a/pi * H_indirect interpolated from the radiosity mesh (a: the
  *                        diffuse lobe's albedo from wi, = rho for Lambertian; materials.h)
  *   RCL_METHOD_RUSHMEIER direct + one cos*BRDF secondary ray returning (B - E)/pi where it lands
+ *                        (and the emission of an emitter it lands on, MIS-weighted against the shadow rays)
  *   RCL_METHOD_REICHERT  direct; writes the first diffuse hit so the host can add rho/pi * gather
  *   RCL_METHOD_PATH      unbiased path tracer: NEE + BSDF sampling (power-heuristic MIS), RR
  * Direct light is never taken from the mesh (seed method 1); non-path methods trace only the
