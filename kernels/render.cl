@@ -266,6 +266,15 @@ typedef struct {
     int rays;
 } PathResult;
 
+/* Light c reaching the camera: the direct AOV at the first vertex, else indirect or specular by the
+ * lobe the path left the first vertex through. */
+inline void aov_add_light(PathResult* res, float3 c, int depth, int first_lobe)
+{
+    if (depth == 0) res->aov_direct += c;
+    else if (first_lobe == LOBE_DIFFUSE) res->aov_indirect += c;
+    else res->aov_specular += c;
+}
+
 /* The shading frame for an incoming direction: flips for twosided/transmissive materials,
  * returns false where a one-sided material is seen from behind (black). */
 inline bool shading_frame(const Material* m, Surf* s, float3 dir)
@@ -320,9 +329,7 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
             if (!prev_delta) w = mis_power(prev_pdf, (float)nl * light_pdf(SCENE_ARGS, &s, prev_p, time));
             float3 c = T * le * w;
             L += c;
-            if (depth == 0) res->aov_direct += c;
-            else if (first_lobe == LOBE_DIFFUSE) res->aov_indirect += c;
-            else res->aov_specular += c;
+            aov_add_light(res, c, depth, first_lobe);
         }
         /* }}} */
         if (depth + 1 >= max_depth) break;
@@ -387,9 +394,7 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
             }
             float3 c = T * Ld * inv_nl;
             L += c + Lg;
-            if (depth == 0) res->aov_direct += c;
-            else if (first_lobe == LOBE_DIFFUSE) res->aov_indirect += c;
-            else res->aov_specular += c;
+            aov_add_light(res, c, depth, first_lobe);
             if (depth == 0 || first_lobe == LOBE_DIFFUSE) res->aov_indirect += Lg; else res->aov_specular += Lg;
         }
         /* }}} */
@@ -437,9 +442,7 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
                         float3 le2 = emitted(SCENE_ARGS, &s2, d2);
                         float3 c = T * wgt * le2 * mis_power(pdf, (float)nl * light_pdf(SCENE_ARGS, &s2, s.p, time));
                         L += c;
-                        if (depth == 0) res->aov_direct += c;
-                        else if (first_lobe == LOBE_DIFFUSE) res->aov_indirect += c;
-                        else res->aov_specular += c;
+                        aov_add_light(res, c, depth, first_lobe);
                     }
                     /* its reflected part B - E is indirect light like any other surface's */
                     /* the back of a one-sided surface is black; a two-sided one has back elements */

@@ -84,9 +84,10 @@ class SparseRows:
 
     def check(self, what: str = "form-factor matrix") -> "SparseRows":
         """Raise RadiosityError naming a bad row (element) and why, unless this is a CSR matrix the
-        solvers can use (checked in this order, the first failing rule reported): n + 1 row pointers from 0, non-decreasing, ending at the number
-        of entries; columns in [0, n), strictly ascending within each row (the device layout's segments
-        and fixed summation order depend on it); values finite and >= 0 (form factors)."""
+        solvers can use (checked in this order, the first failing rule reported): n + 1 row
+        pointers from 0, non-decreasing, ending at the number of entries; columns in [0, n),
+        strictly ascending within each row (the device layout's segments and fixed summation order
+        depend on it); values finite and >= 0 (form factors)."""
         rp = np.asarray(self.row_ptr)
         cols, vals = np.asarray(self.cols), np.asarray(self.vals)
         if rp.ndim != 1 or len(rp) < 1 or rp[0] != 0:
@@ -463,7 +464,7 @@ def jacobi(ctx, F: SparseRows, E, rho, tol: float = DEFAULT_TOLERANCE,
         raise RadiosityError("emission must be finite and >= 0 in every element")
     n = len(E)
     if device_matrix is None:
-        F.check()
+        device_matrix = DeviceMatrix(ctx, F)     # checks F
     elif device_matrix.F is not F:
         raise RadiosityError("jacobi: device_matrix was built from another form-factor matrix than F")
     _check_sizes(F, E, rho)
@@ -478,7 +479,7 @@ def jacobi(ctx, F: SparseRows, E, rho, tol: float = DEFAULT_TOLERANCE,
     if n == 0:
         return np.zeros((0, 3), np.float32), dict(iterations=0, residuals=[], error_bound=0.0, relative_error_bound=0.0,
                                                   converged=True, seconds=0.0, q=q)
-    dm = device_matrix or DeviceMatrix(ctx, F)
+    dm = device_matrix
     eb, rb = dm.buffer(E), dm.buffer(rho)
     b_in, b_out = dm.buffer(E), dm.buffer()
     x_in, x_out = dm.packed(E), dm.packed()

@@ -8,6 +8,7 @@ radiosity solution's per-vertex values) into them, and it registers the numpy mi
 from __future__ import annotations
 
 import dataclasses
+import weakref
 
 import numpy as np
 import pyopencl as cl
@@ -279,26 +280,30 @@ def _scene_key(scene):
             tuple(id(t.image) for t in scene.textures))
 
 
+def _upload(ctx, a):
+    """A read-only device copy of array *a* (an empty array becomes 4 zeros: no zero-size buffers)."""
+    a = np.ascontiguousarray(a)
+    if a.size == 0:
+        a = np.zeros(4, a.dtype if a.dtype != object else np.float32)
+    return cl.Buffer(ctx.cl, cl.mem_flags.READ_ONLY | cl.mem_flags.COPY_HOST_PTR, hostbuf=a), a.nbytes
+
+
 def _static_scene_buffers(ctx, scene):
     """(buffers in SCENE_PARAMS order before n_lights, n_lights, texture buffers, rough tables, flags,
     bytes): uploaded once per (context, scene) while _scene_key is unchanged (packing and uploading
     a 592k-triangle scene costs ~0.3 s, more than a small render's kernels)."""
-    import weakref
     key = _scene_key(scene)
     per_ctx = scene.__dict__.setdefault("_rcl_scene_buffers", weakref.WeakKeyDictionary())
     hit = per_ctx.get(ctx)
     if hit is not None and hit[0] == key:
         return hit[1]
-    mf = cl.mem_flags
     total = 0
 
     def buf(a):
         nonlocal total
-        a = np.ascontiguousarray(a)
-        if a.size == 0:
-            a = np.zeros(4, a.dtype if a.dtype != object else np.float32)
-        total += a.nbytes
-        return cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=a)
+        b, nbytes = _upload(ctx, a)
+        total += nbytes
+        return b
 
     flags = 0
     geo = [buf(_f4(scene.vertices)),
@@ -348,17 +353,13 @@ def scene_buffers(ctx, scene, vertex_values=None, tri_element=None, vertex_value
     elements); when given, the two are interleaved per vertex (kernels/render.cl VTX_ROW). The
     scene's own arrays are uploaded once per (context, scene) (:func:`_static_scene_buffers`); the
     per-solution values on every call."""
-    mf = cl.mem_flags
     geo, n_lights, tex, rough, flags, total = _static_scene_buffers(ctx, scene)
     bufs = []
 
     def buf(a):
         nonlocal total
-        a = np.ascontiguousarray(a)
-        if a.size == 0:
-            a = np.zeros(4, a.dtype if a.dtype != object else np.float32)
-        total += a.nbytes
-        b = cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=a)
+        b, nbytes = _upload(ctx, a)
+        total += nbytes
         bufs.append(b)
         return b
 
