@@ -133,9 +133,10 @@ def bench_bandwidth(ctx, scene, elements, K, repeat):
     reps = max(10, 5 * repeat)
     # the figure the goal is stated in: F's size as a CSR matrix (int32 column + float32 value per
     # entry, the row pointers) and the per-element vectors (E, rho, B_in read, B_out written, the
-    # change pair). The device stores F in fewer bytes (16-bit columns up to 81904 elements: 6 bytes
-    # per entry + 1% padding), so this is an effective bandwidth; what the two kernels really move
-    # is counted apart:
+    # change pair). The device stores F in fewer bytes (16-bit columns up to 81904 elements, and
+    # no value for the entries of a row's two value classes: ~2.9 bytes per entry with the padding
+    # on the Cornell box), so this is an effective bandwidth; what the two kernels really move is
+    # counted apart:
     bytes_sweep = F.nnz * 8 + (N + 1) * 4 + N * (16 * 4 + 8)
     # F as stored (columns, values, padding, chunk tables), the partial sums written then read, the
     # packed X read once and written once, and the same vectors (not counted: lines read for ownership)
@@ -231,7 +232,8 @@ def bench_bandwidth(ctx, scene, elements, K, repeat):
                 stream_only_ratio=bw_stream / bw_triad, load_average=list(os.getloadavg()),
                 x_in_l1_ms=t_ceiling * 1e3, x_in_l1_ratio=bytes_sweep / t_ceiling / bw_triad,
                 device_f_bytes=dmx.nbytes(), partial_bytes=dmx.partial_bytes(), blocks=int(dmx.blocks),
-                stored_entries=int(dmx.entries), layout_build_s=layout_s, devices=len(ctx.queues))
+                stored_entries=int(dmx.entries), stored_values=int(dmx.val_entries),
+                class_entries=int(dmx.class_entries), layout_build_s=layout_s, devices=len(ctx.queues))
 
 # }}}
 
@@ -307,7 +309,8 @@ def _print_bandwidth(out, ctx, scene, a):
     print(f"sweep (sell_gather + jacobi_finish), back-to-back in the solver: {b['sweep_ms']:.2f} ms = "
           f"{b['jacobi_gbs']:.2f} GB/s ({b['gnnz_per_s']:.3f} Gnnz/s; GB/s over the CSR bytes of F and the vectors, "
           f"while the device reads F as SELL-8 in {b['blocks']} column blocks, {b['column_bytes']}-byte columns, "
-          f"{b['stored_entries'] / b['nnz'] - 1:.1%} padding: {b['device_f_bytes'] / 2**20:.1f} MiB, plus "
+          f"{b['class_entries'] / max(b['nnz'], 1):.1%} of the entries as columns only (their row's value classes), "
+          f"{b['stored_entries'] / max(b['nnz'], 1) - 1:.1%} padding: {b['device_f_bytes'] / 2**20:.1f} MiB, plus "
           f"{b['partial_bytes'] / 2**20:.1f} MiB of partial sums written and read)")
     print(f"layout built on the device from CSR in {b['layout_build_s']:.3f} s")
     print(f"triad (3 x 64 MiB), back-to-back: {b['triad_gbs']:.2f} GB/s")

@@ -8,20 +8,27 @@
  *    chunks of block 0 first), so the block of X being gathered stays in L1 while F streams past;
  *  - in each block, chunks of 8 rows (sorted by length inside windows of rows, so a chunk's rows
  *    are about equally long), entries stored "column-major": entry k of the 8 rows lie together,
- *    padded with zero values to the chunk's longest row. One work-item sums one chunk with one
- *    float4 accumulator per row: a loop with no row ends inside it, no stores, 8 independent
- *    chains (PoCL does not vectorise loops across work-items, so the ILP must be in the loop);
+ *    padded to the chunk's longest row. One work-item sums one chunk with one float4 accumulator
+ *    per row: loops with no row ends inside them, no stores, 8 independent chains (PoCL does not
+ *    vectorise loops across work-items, so the ILP must be in the loop);
+ *  - value classes: a Monte Carlo F has F_ij = c_ij / K_i, and c = 1 or 2 for ~95% of the entries
+ *    (Cornell box, K = 1024). Each row's smallest and second smallest values (where at least two
+ *    of its entries have them) are its two classes: their entries are stored as columns only, in a
+ *    segment of their own, summed as plain X sums and scaled once per chunk row (2 instructions and
+ *    2 bytes per entry instead of 3 and 6). The other entries (the valued segment) keep float32
+ *    values. Each of a chunk's three segments is padded to its longest row there;
  *  - X is packed RGB, 12 bytes per element, 5 elements per 64-byte line (none straddles a line),
  *    read as an unaligned float4 whose 4th lane is ignored: 20% less cache than float4 per element.
  *    F's columns are stored as byte offsets from their column block's start in X (each block starts
  *    a line with an always-zero slot, what padding entries read): 16 bits wide while a block spans
  *    <= 64 KiB (up to 5119 columns; RCL_WIDE_COLUMNS selects 32 bits beyond), which cuts the bytes
- *    streamed per entry from 8 to 6, and no index arithmetic in the loop;
+ *    streamed per entry from 8 to 6 (2 in the class segments), and no index arithmetic in the loop;
  *  - each chunk writes its 8 block sums to a partial-sum array P[block][row] (packed RGB, 12 bytes:
  *    written, read for ownership and read again, the partials are ~12% of a sweep's traffic at 16
  *    blocks, and float4 ones measured ~5% slower); a second kernel adds
- *    a row's partials in block order. Every sum has a FIXED order (entries of a row in column
- *    order within a block, blocks ascending): the same F and X give bit-identical results.
+ *    a row's partials in block order. Every sum has a FIXED order (within a block: class 0 in
+ *    column order, scaled; class 1 in column order, scaled, added; then the valued entries in
+ *    column order; blocks ascending): the same F and X give bit-identical results.
  * The layout is tuned for CPUs (one work-item reads 8 consecutive entries); a GPU would want
  * SELL-C with C = the warp width and one row per lane (coalesced F reads).
  * Never build with -cl-fast-relaxed-math.
@@ -67,25 +74,44 @@ inline float4 partial_load(global const float* P, const size_t k)
 }
 
 /* Block sums of one chunk (chunks first.. on this device: the chunks are split across the devices
- * of a multi-device context, each writing its own partials): chunk[w] = [start, end) of its entries
- * (8 per step, entry k of row r at start + 8k + r), in block w / chunks_per_block (cols are byte
- * offsets from that block's start in X); chunk_rows[w][r] = where row r's sum goes in P (block * n
- * + row, or the spare slot P[blocks * n] for the rows that pad the last chunk of a block: written by
- * several chunks, never read). */
-kernel void sell_gather(global const int2* chunk, global const int* chunk_rows, global const column_offset* cols,
+ * of a multi-device context, each writing its own partials), in block w / chunks_per_block (cols
+ * are byte offsets from that block's start in X). The chunk's entries are three segments, each
+ * stored 8 per step (entry k of row r at segment start + 8k + r) and padded to the chunk's longest
+ * row in it: chunk[w] = (class 0 start, class 1 start, valued start, end). A class segment holds
+ * only columns: every entry of row r there has the value chunk_scale[w][class][r] (the row's
+ * smallest, or second smallest, value: solvers.row_classes), so its sum is a plain sum of X
+ * scaled once. The valued segment's values start at vals[chunk_vals[w]], 8 per step.
+ * chunk_rows[w][r] = where row r's sum goes in P (block * n + row, or the spare slot P[blocks * n]
+ * for the rows that pad the last chunk of a block: written by several chunks, never read).
+ * Order of the sum (fixed): class 0 in column order, times its scale; class 1 in column order,
+ * times its scale, added; then the valued entries in column order. */
+#define CHUNK_COLUMNS_STEP(c) const uint c0 = c[0], c1 = c[1], c2 = c[2], c3 = c[3], c4 = c[4], c5 = c[5], c6 = c[6], c7 = c[7]
+#define CLASS_SUM(a, c, end) for (; c < end; c += 8) { CHUNK_COLUMNS_STEP(c); \
+        a##0 += X_AT(Xb, c0); a##1 += X_AT(Xb, c1); a##2 += X_AT(Xb, c2); a##3 += X_AT(Xb, c3); \
+        a##4 += X_AT(Xb, c4); a##5 += X_AT(Xb, c5); a##6 += X_AT(Xb, c6); a##7 += X_AT(Xb, c7); }
+kernel void sell_gather(global const int4* chunk, global const int* chunk_vals, global const int* chunk_rows,
+                        global const float* chunk_scale, global const column_offset* cols,
                         global const float* vals, global const float* X, global float* P, const int first,
                         const int chunks, const int chunks_per_block, const int width)
 {
     if ((int)get_global_id(0) >= chunks) return;
     const int w = first + (int)get_global_id(0);      /* chunks [first, first + chunks): one device's share */
-    const int2 se = chunk[w];
+    const int4 se = chunk[w];
     global const float* const Xb = (global const float*)((global const char*)X + (size_t)(w / chunks_per_block) * block_bytes((uint)width));
     global const column_offset* c = cols + (size_t)se.x;
-    global const column_offset* const c_end = cols + (size_t)se.y;
-    global const float* v = vals + (size_t)se.x;
+    global const column_offset* const class1 = cols + (size_t)se.y;
+    global const column_offset* const valued = cols + (size_t)se.z;
+    global const column_offset* const c_end = cols + (size_t)se.w;
     float4 a0 = (float4)(0.0f), a1 = a0, a2 = a0, a3 = a0, a4 = a0, a5 = a0, a6 = a0, a7 = a0;
+    float4 b0 = a0, b1 = a0, b2 = a0, b3 = a0, b4 = a0, b5 = a0, b6 = a0, b7 = a0;
+    CLASS_SUM(a, c, class1)
+    CLASS_SUM(b, c, valued)
+    global const float* s = chunk_scale + 16 * (size_t)w;    /* [class][row] */
+    a0 = a0 * s[0] + b0 * s[8];  a1 = a1 * s[1] + b1 * s[9];  a2 = a2 * s[2] + b2 * s[10]; a3 = a3 * s[3] + b3 * s[11];
+    a4 = a4 * s[4] + b4 * s[12]; a5 = a5 * s[5] + b5 * s[13]; a6 = a6 * s[6] + b6 * s[14]; a7 = a7 * s[7] + b7 * s[15];
+    global const float* v = vals + (size_t)chunk_vals[w];
     for (; c < c_end; c += 8, v += 8) {
-        const uint c0 = c[0], c1 = c[1], c2 = c[2], c3 = c[3], c4 = c[4], c5 = c[5], c6 = c[6], c7 = c[7];
+        CHUNK_COLUMNS_STEP(c);
         a0 += v[0] * X_AT(Xb, c0); a1 += v[1] * X_AT(Xb, c1); a2 += v[2] * X_AT(Xb, c2); a3 += v[3] * X_AT(Xb, c3);
         a4 += v[4] * X_AT(Xb, c4); a5 += v[5] * X_AT(Xb, c5); a6 += v[6] * X_AT(Xb, c6); a7 += v[7] * X_AT(Xb, c7);
     }
@@ -137,9 +163,32 @@ kernel void pack_x(global const float4* X, global float* X_packed, const int n, 
     if (i < n) x_store(X_packed, (uint)i, (uint)width, X[i]);
 }
 
-/* Building the layout from CSR on the device (solvers.DeviceMatrix): one work-item per (row i,
- * block b), b fastest. A segment (row i's entries in block b) is found by binary search in the row's
- * ascending columns; the host plans the chunks from the segment lengths (solvers.sell_plan). */
+/* Building the layout from CSR on the device (solvers.DeviceMatrix). First each row's two value
+ * classes (solvers.row_classes): its smallest value and its second smallest, each kept only if at
+ * least two of the row's entries have it (else NaN, which no entry equals). In a Monte Carlo F a
+ * row's entries are c/K (c rays of K hit that element), and c = 1 or 2 for ~95% of them. */
+kernel void row_classes(global const int* row_ptr, global const float* vals, global float2* classes, const int n)
+{
+    const int i = get_global_id(0);
+    if (i >= n) return;
+    float q0 = INFINITY, q1 = INFINITY;
+    int n0 = 0, n1 = 0;
+    for (int k = row_ptr[i]; k < row_ptr[i + 1]; ++k) {
+        const float v = vals[k];
+        if (v < q0) { q1 = q0; n1 = n0; q0 = v; n0 = 1; }
+        else if (v == q0) ++n0;
+        else if (v < q1) { q1 = v; n1 = 1; }
+        else if (v == q1) ++n1;
+    }
+    classes[i] = (float2)(n0 >= 2 ? q0 : NAN, n1 >= 2 ? q1 : NAN);
+}
+
+/* which segment an entry of value v goes to: 0, 1 (its row's classes) or 2 (valued) */
+inline int entry_segment(const float v, const float2 q) { return v == q.x ? 0 : (v == q.y ? 1 : 2); }
+
+/* One work-item per (row i, block b), b fastest. A segment (row i's entries in block b) is found by
+ * binary search in the row's ascending columns; the host plans the chunks from the counts of its
+ * class 0, class 1 and valued entries (solvers.sell_plan). */
 inline int2 csr_segment(global const int* row_ptr, global const int* cols, const int i, const int b, const int width)
 {
     const int begin = row_ptr[i], end = row_ptr[i + 1];
@@ -152,26 +201,40 @@ inline int2 csr_segment(global const int* row_ptr, global const int* cols, const
     return (int2)(lo, lo2);
 }
 
-kernel void segment_counts(global const int* row_ptr, global const int* cols, global int* count,
-                           const int n, const int blocks, const int width)
+kernel void segment_counts(global const int* row_ptr, global const int* cols, global const float* vals,
+                           global const float2* classes, global int* count, const int n, const int blocks,
+                           const int width)
 {
     const size_t g = get_global_id(0);
     if (g >= (size_t)n * blocks) return;
-    const int2 r = csr_segment(row_ptr, cols, (int)(g / blocks), (int)(g % blocks), width);
-    count[g] = r.y - r.x;
+    const int i = (int)(g / blocks);
+    const int2 r = csr_segment(row_ptr, cols, i, (int)(g % blocks), width);
+    const float2 q = classes[i];
+    int k3[3] = {0, 0, 0};
+    for (int k = r.x; k < r.y; ++k) ++k3[entry_segment(vals[k], q)];
+    count[3 * g] = k3[0]; count[3 * g + 1] = k3[1]; count[3 * g + 2] = k3[2];
 }
 
-/* entry k of segment g goes to slot[g] + 8 k (the padding was filled before: value 0 at offset 0,
- * the block's zero slot) */
+/* entry k of segment (g, s) goes to slot[3 g + s] + 8 k, a valued one's value to vslot[g] + 8 k (the
+ * padding was filled before: value 0 at offset 0, the block's zero slot) */
 kernel void sell_fill(global const int* row_ptr, global const int* cols, global const float* vals,
-                      global const int* slot, global column_offset* out_cols, global float* out_vals,
-                      const int n, const int blocks, const int width)
+                      global const float2* classes, global const int* slot, global const int* vslot,
+                      global column_offset* out_cols, global float* out_vals, const int n, const int blocks,
+                      const int width)
 {
     const size_t g = get_global_id(0);
     if (g >= (size_t)n * blocks) return;
-    const int2 r = csr_segment(row_ptr, cols, (int)(g / blocks), (int)(g % blocks), width);
-    size_t o = (size_t)slot[g];
-    for (int k = r.x; k < r.y; ++k, o += 8) { out_cols[o] = (column_offset)column_in_block((uint)cols[k], (uint)width); out_vals[o] = vals[k]; }
+    const int i = (int)(g / blocks);
+    const int2 r = csr_segment(row_ptr, cols, i, (int)(g % blocks), width);
+    const float2 q = classes[i];
+    size_t o[3] = {(size_t)slot[3 * g], (size_t)slot[3 * g + 1], (size_t)slot[3 * g + 2]};
+    size_t ov = (size_t)vslot[g];
+    for (int k = r.x; k < r.y; ++k) {
+        const int s = entry_segment(vals[k], q);
+        out_cols[o[s]] = (column_offset)column_in_block((uint)cols[k], (uint)width);
+        o[s] += 8;
+        if (s == 2) { out_vals[ov] = vals[k]; ov += 8; }
+    }
 }
 
 /* Reading F alone, in CSR, one row per work-item, 8 entries per step, without the X[c] gathers:

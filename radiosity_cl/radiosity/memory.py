@@ -21,11 +21,13 @@ from .solvers import MAX_BLOCKS
 HOST_BYTES_PER_ELEMENT = 2048
 #: device bytes per element: refined geometry, BVH, the form-factor inputs, the solver's vectors
 #: (float4 E, rho, B x2, packed B x2, change), the partial sums (up to solvers.MAX_BLOCKS packed RGB)
-#: and the layout's chunk tables (40 bytes per 8 rows per block)
+#: the layout's chunk tables (116 bytes per 8 rows per block) and, while the layout is built, the
+#: row classes and segment slots (8 bytes per element, 16 per element per block)
 DEVICE_BYTES_PER_ELEMENT = 1024
 #: device bytes per nonzero of F while the solver's layout is built: the CSR staged (int32 column +
 #: float32 value) and the SELL layout (16-bit columns, or 32-bit past MAX_BLOCKS * 5119 elements, +
-#: float32 value, with ~1-5% padding): an upper bound; + int32 count and float64 error terms on the host
+#: a float32 value for the entries outside the row's value classes, with ~1-15% padding): an upper
+#: bound; + int32 count and float64 error terms on the host
 F_BYTES_PER_NONZERO = 17
 F_HOST_BYTES_PER_NONZERO = 24
 
@@ -60,11 +62,12 @@ def _gib(b):
 
 
 def largest_device_buffer(n_elements: int, nnz: int) -> int:
-    """Bytes of the largest single device buffer of a pass: F's value array (float32, with padding;
-    the staged CSR columns and the 16/32-bit layout columns are no larger), the refined triangles
-    (int4, ~2 per element) or the partial sums (solvers.partial_floats at MAX_BLOCKS)."""
+    """Bytes of the largest single device buffer of a pass: the staged CSR columns or values
+    (int32, float32), the layout's columns (16 or 32 bits, with the padding of three segments per
+    chunk: up to ~20% on the Cornell box) or values (only outside the value classes), the refined
+    triangles (int4, ~2 per element) or the partial sums (solvers.partial_floats at MAX_BLOCKS)."""
     N, nz = int(n_elements), int(nnz)
-    return max(nz * 4 * 11 // 10, N * 2 * 16, 12 * (N * MAX_BLOCKS + 1))
+    return max(nz * 4 * 13 // 10, N * 2 * 16, 12 * (N * MAX_BLOCKS + 1))
 
 
 def check_request_fits(ctx, what, n_elements, rays_per_element, nnz=None, host_held=0):

@@ -231,67 +231,147 @@ def partial_floats(n: int, blocks: int) -> int:
     return 3 * (int(n) * int(blocks) + 1)
 
 
+#: consecutive rows (in the window's order) re-sorted by their length outside class 0, inside
+#: each window: a chunk's rows then have about equally long class 1 and valued segments too
+#: (padding 11% of F instead of 17% on the Cornell box)
+SORT_GROUP = 32
+#: value classes per row (``kernels/solve.cl: row_classes``; the kernel is written for 2)
+VALUE_CLASSES = 2
+
+
+def row_classes(F: "SparseRows") -> np.ndarray:
+    """(n, 2) float32: each row's smallest value and its second smallest, each NaN unless at least
+    two of the row's entries have it (host reference of ``solve.cl: row_classes``). Entries with a
+    class value are stored as columns only (:class:`SellRows`)."""
+    n = F.n
+    out = np.full((n, VALUE_CLASSES), np.nan, np.float32)
+    if F.nnz == 0:
+        return out
+    rows = np.repeat(np.arange(n), np.diff(F.row_ptr))
+    v = np.asarray(F.vals, np.float32)
+    nonempty = np.flatnonzero(np.diff(F.row_ptr) > 0)
+    starts = F.row_ptr[nonempty]
+    left = np.ones(len(v), bool)
+    for c in range(VALUE_CLASSES):
+        cand = np.where(left, v, np.float32(np.inf))
+        q = np.full(n, np.inf, np.float32)
+        q[nonempty] = np.minimum.reduceat(cand, starts)
+        hit = left & (v == q[rows])
+        count = np.bincount(rows[hit], minlength=n)
+        out[:, c] = np.where(count >= 2, q, np.nan)
+        left &= v > q[rows]
+    return out
+
+
+def entry_segments(F: "SparseRows", classes) -> np.ndarray:
+    """Segment of each entry: 0 or 1 (it has its row's class value) or 2 (valued), as
+    ``solve.cl: entry_segment``."""
+    rows = np.repeat(np.arange(F.n), np.diff(F.row_ptr))
+    v = np.asarray(F.vals, np.float32)
+    return np.where(v == classes[rows, 0], 0, np.where(v == classes[rows, 1], 1, 2)).astype(np.int64)
+
+
 @dataclasses.dataclass
 class SellPlan:
     """Where every (row, block) segment of F goes in :class:`SellRows`: entry k of row i's segment
-    in block b is stored at ``slot[i, b] + 8 k``."""
-    chunk: np.ndarray        # int32 (chunks, 2): [start, end) of each chunk's entries
+    s (0, 1: value classes; 2: valued) in block b is stored at ``slot[i, b, s] + 8 k``, a valued
+    entry's value at ``vslot[i, b] + 8 k``."""
+    chunk: np.ndarray        # int32 (chunks, 4): class 0, class 1, valued starts and end of each chunk's entries
+    chunk_vals: np.ndarray   # int32 (chunks,): start of each chunk's valued values
     chunk_rows: np.ndarray   # int32 (chunks, 8): P index of each chunk row (b * n + i; spare: blocks * n)
-    slot: np.ndarray         # int32 (n, blocks)
-    entries: int             # stored entries (with padding)
+    slot: np.ndarray         # int32 (n, blocks, 3)
+    vslot: np.ndarray        # int32 (n, blocks)
+    entries: int             # stored columns (with padding)
+    val_entries: int         # stored values (the valued segments, with padding)
 
 
-def sell_plan(count, window: int | None = None) -> SellPlan:
-    """Plan the chunks from the segment lengths ``count[i, b]`` (entries of row i in block b): per
-    block (blocks in order), rows sorted by descending length inside windows of *window* rows
-    (stable: ties keep row order), cut into chunks of 8, each padded to its longest row."""
+def sell_plan(count, window: int | None = None, group: int | None = None) -> SellPlan:
+    """Plan the chunks from the segment lengths ``count[i, b, s]`` (entries of row i in block b in
+    segment s): per block (blocks in order), rows sorted by descending length inside windows of
+    *window* rows, then inside consecutive groups of *group* rows of a window (in that order) by
+    descending length outside class 0 (both stable: ties keep the order), cut into chunks of 8,
+    each segment of a chunk padded to its longest row there."""
     count = np.asarray(count, np.int64)
-    n, nb = count.shape
+    n, nb = count.shape[:2]
     S = int(window or SORT_WINDOW)
+    G = max(1, min(int(group or SORT_GROUP), S))
     C = CHUNK_ROWS
     npad = -(-n // C) * C
     rows = np.arange(npad)
-    chunks, chunk_rows = [], []
-    slot = np.zeros((n, nb), np.int64)
-    pos = 0
+    chunks, chunk_vals, chunk_rows = [], [], []
+    slot = np.zeros((n, nb, 3), np.int64)
+    vslot = np.zeros((n, nb), np.int64)
+    pos = vpos = 0
     for b in range(nb):
-        L = np.zeros(npad, np.int64)
+        L = np.zeros((npad, 3), np.int64)
         L[:n] = count[:, b]
-        order = np.lexsort((rows, -L, rows // S))
+        order = np.lexsort((rows, -L.sum(1), rows // S))
+        p = np.arange(npad)
+        order = order[np.lexsort((p, -L[order, 1:].sum(1), (p % S) // G, p // S))]
         r_sorted = rows[order].reshape(-1, C)
-        lmax = L[order].reshape(-1, C).max(axis=1)
-        start = pos + np.r_[0, np.cumsum(lmax * C)][:-1]
-        chunks.append(np.stack([start, start + lmax * C], 1))
+        lmax = L[order].reshape(-1, C, 3).max(axis=1)                   # (chunks, 3)
+        seg = lmax * C
+        start = pos + np.r_[0, np.cumsum(seg.sum(1))][:-1]
+        bounds = start[:, None] + np.c_[np.zeros(len(seg), np.int64), np.cumsum(seg, 1)]   # (chunks, 4)
+        vstart = vpos + np.r_[0, np.cumsum(seg[:, 2])][:-1]
+        chunks.append(bounds)
+        chunk_vals.append(vstart)
         chunk_rows.append(np.where(r_sorted < n, b * n + r_sorted, nb * n))
         real = r_sorted < n
-        slot[r_sorted[real], b] = (start[:, None] + np.arange(C)[None, :])[real]
-        pos += int((lmax * C).sum())
+        lane = np.arange(C)[None, :]
+        for s in range(3):
+            slot[r_sorted[real], b, s] = (bounds[:, s, None] + lane)[real]
+        vslot[r_sorted[real], b] = (vstart[:, None] + lane)[real]
+        pos += int(seg.sum())
+        vpos += int(seg[:, 2].sum())
     if pos >= 2 ** 31 or n * nb + 1 >= 2 ** 31:
         raise RadiosityError(f"form-factor matrix too large for the device layout ({n} elements, {pos} stored "
                              f"entries: int32 entry and partial indices)")
     if not chunks:
-        return SellPlan(np.zeros((0, 2), np.int32), np.zeros((0, C), np.int32), slot.astype(np.int32), 0)
-    return SellPlan(np.concatenate(chunks).astype(np.int32), np.concatenate(chunk_rows).astype(np.int32),
-                    slot.astype(np.int32), pos)
+        return SellPlan(np.zeros((0, 4), np.int32), np.zeros(0, np.int32), np.zeros((0, C), np.int32),
+                        slot.astype(np.int32), vslot.astype(np.int32), 0, 0)
+    return SellPlan(np.concatenate(chunks).astype(np.int32), np.concatenate(chunk_vals).astype(np.int32),
+                    np.concatenate(chunk_rows).astype(np.int32), slot.astype(np.int32), vslot.astype(np.int32),
+                    pos, vpos)
 
 
-def segment_counts(F: "SparseRows", nb: int, width: int) -> np.ndarray:
-    """Entries of row i in column block b (host reference of ``solve.cl: segment_counts``)."""
+def segment_counts(F: "SparseRows", nb: int, width: int, classes=None) -> np.ndarray:
+    """(n, nb, 3): entries of row i in column block b in segment s (host reference of
+    ``solve.cl: segment_counts``)."""
+    classes = row_classes(F) if classes is None else classes
     rows = np.repeat(np.arange(F.n, dtype=np.int64), np.diff(F.row_ptr))
-    return np.bincount(rows * nb + F.cols // width, minlength=F.n * nb).reshape(F.n, nb)
+    key = (rows * nb + F.cols // width) * 3 + entry_segments(F, classes)
+    return np.bincount(key, minlength=F.n * nb * 3).reshape(F.n, nb, 3)
+
+
+def chunk_scales(chunk_rows, classes, n: int, blocks: int) -> np.ndarray:
+    """float32 (chunks, 2, 8): the class values of each chunk's rows, 0 where a row has no such
+    class (NaN in *classes*) or pads the chunk (its class segments are then padding only: 0 * 0)."""
+    cr = np.asarray(chunk_rows, np.int64)
+    q = np.zeros(cr.shape + (VALUE_CLASSES,), np.float32)
+    real = cr < int(blocks) * n
+    if n and real.any():
+        q[real] = np.asarray(classes, np.float32)[cr[real] % n]
+    q = np.where(np.isfinite(q), q, np.float32(0))
+    return np.ascontiguousarray(np.transpose(q, (0, 2, 1)), np.float32)
 
 
 @dataclasses.dataclass
 class SellRows:
     """F laid out for ``kernels/solve.cl`` (see its header): column blocks of *width* columns; per
-    block, chunks of 8 rows whose entries are stored interleaved (entry k of the 8 rows together),
-    padded with value 0 at offset 0 (the block's zero slot). ``cols`` are byte offsets from the
-    block's start in the packed X (:func:`column_offsets`), :func:`column_dtype` wide. Each block
-    has the same number of chunks (``chunks_per_block``: n rows padded to 8)."""
-    chunk: np.ndarray
-    chunk_rows: np.ndarray
-    cols: np.ndarray       # uint16 or uint32 (entries,)
-    vals: np.ndarray       # float32 (entries,)
+    block, chunks of 8 rows whose entries are stored interleaved (entry k of the 8 rows together) in
+    three segments: the entries with their row's first and second class value (columns only, the
+    value in ``chunk_scale``) and the rest (valued: columns, and values in ``vals``), each padded
+    to the chunk's longest row there with offset 0 (the block's zero slot; value 0). ``cols`` are
+    byte offsets from the block's start in the packed X (:func:`column_offsets`),
+    :func:`column_dtype` wide. Each block has the same number of chunks (``chunks_per_block``: n rows
+    padded to 8)."""
+    chunk: np.ndarray        # int32 (chunks, 4)
+    chunk_vals: np.ndarray   # int32 (chunks,)
+    chunk_rows: np.ndarray   # int32 (chunks, 8)
+    chunk_scale: np.ndarray  # float32 (chunks, 2, 8)
+    cols: np.ndarray         # uint16 or uint32 (entries,)
+    vals: np.ndarray         # float32 (val_entries,)
     blocks: int
     width: int
 
@@ -299,20 +379,27 @@ class SellRows:
     def from_rows(cls, F: "SparseRows", block_columns: int | None = None, window: int | None = None) -> "SellRows":
         """The host reference of the layout :class:`DeviceMatrix` builds on the device."""
         nb, W = block_geometry(F.n, block_columns)
-        plan = sell_plan(segment_counts(F, nb, W), window)
+        classes = row_classes(F)
+        plan = sell_plan(segment_counts(F, nb, W, classes), window)
         cols = np.zeros(max(plan.entries, 1), column_dtype(W))
-        vals = np.zeros(max(plan.entries, 1), np.float32)
+        vals = np.zeros(max(plan.val_entries, 1), np.float32)
         if F.nnz:
             rows = np.repeat(np.arange(F.n, dtype=np.int64), np.diff(F.row_ptr))
             blk = F.cols.astype(np.int64) // W
-            # rank of each entry inside its (row, block) segment (CSR order is segment order)
-            seg = rows * nb + blk
-            first = np.r_[0, np.flatnonzero(np.diff(seg)) + 1]
-            rank = np.arange(F.nnz) - np.repeat(first, np.diff(np.r_[first, F.nnz]))
-            dst = plan.slot[rows, blk].astype(np.int64) + 8 * rank
+            kind = entry_segments(F, classes)
+            # rank of each entry inside its (row, block, segment): CSR order within each
+            key = (rows * nb + blk) * 3 + kind
+            order = np.lexsort((np.arange(F.nnz), key))
+            ks = key[order]
+            first = np.r_[0, np.flatnonzero(np.diff(ks)) + 1]
+            rank = np.empty(F.nnz, np.int64)
+            rank[order] = np.arange(F.nnz) - np.repeat(first, np.diff(np.r_[first, F.nnz]))
+            dst = plan.slot[rows, blk, kind].astype(np.int64) + 8 * rank
             cols[dst] = column_offsets(F.cols, W)
-            vals[dst] = F.vals
-        return cls(plan.chunk, plan.chunk_rows, cols, vals, nb, W)
+            v = kind == 2
+            vals[plan.vslot[rows[v], blk[v]].astype(np.int64) + 8 * rank[v]] = F.vals[v]
+        return cls(plan.chunk, plan.chunk_vals, plan.chunk_rows, chunk_scales(plan.chunk_rows, classes, F.n, nb),
+                   cols, vals, nb, W)
 
 
 class DeviceMatrix:
@@ -333,56 +420,76 @@ class DeviceMatrix:
         ro = mf.READ_ONLY | mf.COPY_HOST_PTR
         segs = n * nb
         gsize = _padded(segs)
+        classes = np.full((n, VALUE_CLASSES), np.nan, np.float32)
         if n and nnz:
             row_ptr = cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(F.row_ptr, np.int32))
             csr_cols = cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(F.cols, np.int32))
             csr_vals = cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(F.vals, np.float32))
-            count_buf = cl.Buffer(c, mf.READ_WRITE, 4 * segs)
+            class_buf = cl.Buffer(c, mf.READ_WRITE, 8 * n)
+            ctx.launch("row_classes", ctx.kernel(self.program, "row_classes"), (_padded(n),), (LOCAL_SIZE,),
+                       row_ptr, csr_vals, class_buf, np.int32(n))
+            count_buf = cl.Buffer(c, mf.READ_WRITE, 3 * 4 * segs)
             ctx.launch("segment_counts", ctx.kernel(self.program, "segment_counts"), (gsize,), (LOCAL_SIZE,),
-                       row_ptr, csr_cols, count_buf, np.int32(n), np.int32(nb), np.int32(W))
-            count = np.empty(segs, np.int32)
+                       row_ptr, csr_cols, csr_vals, class_buf, count_buf, np.int32(n), np.int32(nb), np.int32(W))
+            count = np.empty(3 * segs, np.int32)
             cl.enqueue_copy(ctx.queue, count, count_buf)
+            cl.enqueue_copy(ctx.queue, classes, class_buf)
+            count_buf.release()
         else:
-            count = np.zeros(segs, np.int32)
-        plan = sell_plan(count.reshape(n, nb), window)
-        total = max(plan.entries, 1)
-        self.entries = plan.entries
+            count = np.zeros(3 * segs, np.int32)
+        plan = sell_plan(count.reshape(n, nb, 3), window)
+        #: entries of F stored as columns only (their row's class values)
+        self.class_entries = int(count.reshape(-1, 3)[:, :2].sum())
+        total, vtotal = max(plan.entries, 1), max(plan.val_entries, 1)
+        self.entries, self.val_entries = plan.entries, plan.val_entries
         self.chunks = len(plan.chunk)
-        self.chunk = cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(plan.chunk if self.chunks else np.zeros((1, 2), np.int32)))
-        self.chunk_rows = cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(plan.chunk_rows if self.chunks else np.zeros((1, 8), np.int32)))
+        scale = chunk_scales(plan.chunk_rows, classes, n, nb)
+
+        def table(a, empty_shape, dtype):
+            return cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(a if self.chunks else np.zeros(empty_shape, dtype)))
+        self.chunk = table(plan.chunk, (1, 4), np.int32)
+        self.chunk_vals = table(plan.chunk_vals, (1,), np.int32)
+        self.chunk_rows = table(plan.chunk_rows, (1, 8), np.int32)
+        self.chunk_scale = table(scale, (1, VALUE_CLASSES, 8), np.float32)
         col_bytes = np.dtype(self.column_dtype).itemsize
         self.chunks_per_block = np.int32(max(1, self.chunks // nb))
         self.cols = cl.Buffer(c, mf.READ_WRITE, col_bytes * total)
-        self.vals = cl.Buffer(c, mf.READ_WRITE, 4 * total)
+        self.vals = cl.Buffer(c, mf.READ_WRITE, 4 * vtotal)
         cl.enqueue_fill_buffer(ctx.queue, self.cols, np.uint8(0), 0, col_bytes * total)
-        cl.enqueue_fill_buffer(ctx.queue, self.vals, np.float32(0), 0, 4 * total)
+        cl.enqueue_fill_buffer(ctx.queue, self.vals, np.float32(0), 0, 4 * vtotal)
         if n and nnz:
             slot = cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(plan.slot.reshape(-1)))
+            vslot = cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(plan.vslot.reshape(-1)))
             ctx.launch("sell_fill", ctx.kernel(self.program, "sell_fill"), (gsize,), (LOCAL_SIZE,),
-                       row_ptr, csr_cols, csr_vals, slot, self.cols, self.vals, np.int32(n), np.int32(nb), np.int32(W))
+                       row_ptr, csr_cols, csr_vals, class_buf, slot, vslot, self.cols, self.vals, np.int32(n),
+                       np.int32(nb), np.int32(W))
         self.partials = cl.Buffer(c, mf.READ_WRITE, 4 * partial_floats(n, nb))
         ctx.finish()
-        self._table_bytes = int(plan.chunk.nbytes + plan.chunk_rows.nbytes)
+        self._table_bytes = int(plan.chunk.nbytes + plan.chunk_vals.nbytes + plan.chunk_rows.nbytes + scale.nbytes)
         self.k_gather = ctx.kernel(self.program, "sell_gather")
         self.k_gather_finish = ctx.kernel(self.program, "gather_finish")
         self.k_jacobi_finish = ctx.kernel(self.program, "jacobi_finish")
         self.k_pack = ctx.kernel(self.program, "pack_x")
 
     def nbytes(self) -> int:
-        """Bytes of F on the device (padded entries and chunk tables; not the partial sums)."""
-        return int(self._table_bytes + (np.dtype(self.column_dtype).itemsize + 4) * max(self.entries, 1))
+        """Bytes of F on the device (padded columns and values, chunk tables; not the partial sums)."""
+        return int(self._table_bytes + np.dtype(self.column_dtype).itemsize * max(self.entries, 1)
+                   + 4 * max(self.val_entries, 1))
 
     def partial_bytes(self) -> int:
         return 4 * partial_floats(self.n, int(self.blocks))
 
     def layout(self) -> "SellRows":
         """The device layout, read back (tests)."""
-        t = max(self.entries, 1)
-        ch, cr = np.empty((max(self.chunks, 1), 2), np.int32), np.empty((max(self.chunks, 1), 8), np.int32)
-        cols, vals = np.empty(t, self.column_dtype), np.empty(t, np.float32)
-        for host, dev in ((ch, self.chunk), (cr, self.chunk_rows), (cols, self.cols), (vals, self.vals)):
+        k = max(self.chunks, 1)
+        ch, cv, cr = np.empty((k, 4), np.int32), np.empty(k, np.int32), np.empty((k, 8), np.int32)
+        sc = np.empty((k, VALUE_CLASSES, 8), np.float32)
+        cols, vals = np.empty(max(self.entries, 1), self.column_dtype), np.empty(max(self.val_entries, 1), np.float32)
+        for host, dev in ((ch, self.chunk), (cv, self.chunk_vals), (cr, self.chunk_rows), (sc, self.chunk_scale),
+                          (cols, self.cols), (vals, self.vals)):
             cl.enqueue_copy(self.ctx.queue, host, dev)
-        return SellRows(ch[:self.chunks], cr[:self.chunks], cols, vals, int(self.blocks), self.width)
+        m = self.chunks
+        return SellRows(ch[:m], cv[:m], cr[:m], sc[:m], cols, vals, int(self.blocks), self.width)
 
     def buffer(self, rgb=None):
         mf = cl.mem_flags
@@ -410,7 +517,8 @@ class DeviceMatrix:
         for q, a, b in zip(queues, bounds[:-1], bounds[1:]):
             if b > a:
                 events.append(self.ctx.launch(name, kernel or self.k_gather, (_padded(int(b - a)),), (LOCAL_SIZE,),
-                                              self.chunk, self.chunk_rows, self.cols, self.vals, x_packed,
+                                              self.chunk, self.chunk_vals, self.chunk_rows, self.chunk_scale,
+                                              self.cols, self.vals, x_packed,
                                               self.partials, np.int32(a), np.int32(b - a), self.chunks_per_block,
                                               np.int32(self.width), queue=q,
                                               wait_for=wait_for))

@@ -282,24 +282,31 @@ def test_jacobi_with_empty_trailing_rows(ctx):
     assert info["converged"] and np.allclose(B, exact, rtol=1e-5)
 
 
-@pytest.mark.parametrize("n, block_columns, window, wide", [(5003, None, None, False), (5003, 700, 64, False),
-                                                            (5003, 97, 8, False), (12007, 7000, 1024, True),
-                                                            (10238, 5119, 1024, False), (10248, 5124, 1024, True)])
-def test_row_gather_every_row_length(ctx, rng, n, block_columns, window, wide):
+@pytest.mark.parametrize("n, block_columns, window, wide, values", [
+    (5003, None, None, False, "random"), (5003, 700, 64, False, "random"), (5003, 97, 8, False, "random"),
+    (12007, 7000, 1024, True, "random"), (10238, 5119, 1024, False, "random"), (10248, 5124, 1024, True, "random"),
+    (5003, None, None, False, "monte-carlo"), (5003, 700, 64, False, "monte-carlo"),
+    (12007, 7000, 1024, True, "monte-carlo")])
+def test_row_gather_every_row_length(ctx, rng, n, block_columns, window, wide, values):
     """The device row sum F X against a float64 product, for rows of every length 0..41, columns over
     several column blocks of the device layout (1, 8 and 16 blocks: the default geometry, and narrow
     blocks that leave many rows empty in a block), n not a multiple of the chunk or the work-group,
     small and large sort windows; and blocks too wide for 16-bit column offsets (2 blocks of 6004 columns
     span 75 KiB of packed X each: the 32-bit variant), with both sides of the limit (5119 columns span
-    exactly 64 KiB: 16 bits; 5124 span 64 KiB + 64: 32 bits). Bound: Higham's gamma_m = m u / (1 - m u) times
-    sum_j |F_ij| |X_j|, m = row length + blocks + 1 (one rounding per entry with FMA contraction,
-    then the block partials added), u = 2^-24; and the same F and X give bit-identical sums twice
-    (repeatability; the order itself is fixed by construction, not checked here)."""
+    exactly 64 KiB: 16 bits; 5124 span 64 KiB + 64: 32 bits). Values random (no value classes) or
+    c / K_i as in a Monte Carlo F (most entries in the two class segments: sums of X scaled once).
+    Bound: Higham's gamma_m = m u / (1 - m u) times sum_j |F_ij| |X_j|, m = row length + blocks + 3
+    (one rounding per entry with FMA contraction, two for the class scales, then the block partials
+    added), u = 2^-24; and the same F and X give bit-identical sums twice (repeatability; the order
+    itself is fixed by construction, not checked here)."""
     lengths = np.tile(np.arange(42), n // 42 + 1)[:n]
     rng.shuffle(lengths)
     row_ptr = np.r_[0, np.cumsum(lengths)].astype(np.int32)
     cols = np.concatenate([np.sort(rng.choice(n, k, replace=False)) for k in lengths]).astype(np.int32)
-    vals = rng.random(len(cols)).astype(np.float32)
+    if values == "random":
+        vals = rng.random(len(cols)).astype(np.float32)
+    else:
+        vals = (rng.geometric(0.8, len(cols)) / np.repeat(rng.integers(64, 1024, n), lengths)).astype(np.float32)
     F = solvers.SparseRows(row_ptr, cols, vals)
     X = rng.random((n, 3)).astype(np.float32) * np.array([1.0, 10.0, 0.1], np.float32)
     dm = solvers.DeviceMatrix(ctx, F, block_columns=block_columns, window=window)
@@ -312,78 +319,163 @@ def test_row_gather_every_row_length(ctx, rng, n, block_columns, window, wide):
     assert (dm.column_dtype == np.uint32) == wide
     if block_columns in (5119, 5124):
         assert dm.width == block_columns            # the limit itself is what is tested
-    for k in ("chunk", "chunk_rows", "cols", "vals"):
+    for k in ("chunk", "chunk_vals", "chunk_rows", "chunk_scale", "cols", "vals"):
         assert np.array_equal(getattr(dev, k), getattr(host, k)), k
+    class_entries = int((host.chunk[:, 2] - host.chunk[:, 0]).sum())
+    assert (class_entries > F.nnz // 2) if values == "monte-carlo" else class_entries == 0
     Y = dm.gather(X)
     assert np.array_equal(Y, dm.gather(X))
     exact = F.matvec(X)
     rows = np.repeat(np.arange(n), lengths)
     absum = np.zeros((n, 3))
     np.add.at(absum, rows, np.abs(vals.astype(np.float64))[:, None] * np.abs(X[cols].astype(np.float64)))
-    m = (lengths + int(dm.blocks) + 1)[:, None]
+    m = (lengths + int(dm.blocks) + 3)[:, None]
     u = 2.0 ** -24
     bound = m * u / (1 - m * u) * absum
     assert np.all(np.abs(Y - exact) <= bound + 1e-30)
     assert np.all(Y[lengths == 0] == 0)
 
 
-def test_sell_layout_holds_exactly_f(rng):
-    """SellRows (the device layout) against the CSR it came from, on the host: chunks of one block
-    lie together, blocks in order; every real row of every block appears in exactly one chunk slot;
-    slot r of a chunk holds exactly that row's entries of that block, in column order, at stride 8,
-    as byte offsets from the block's start in the packed X (12-byte slots, 5 per 64-byte line, slot 0
-    of a block zero); the rest of the chunk is padding (value 0 at offset 0, the zero slot); a
-    chunk is as long as its longest row; rows are sorted by length inside each window (so padding
-    stays small); the spare P slot is used only by the rows that pad n to a multiple of 8."""
-    n, W, S = 301, 37, 16
-    lengths = rng.integers(0, 60, n)
+def _monte_carlo_like(rng, n, max_len, p_one=0.8):
+    """A CSR like a Monte Carlo F: row i's entries are c / K_i (K_i rays, c >= 1 of them hit that
+    element, c = 1 with probability p_one), columns random and ascending; some rows empty."""
+    lengths = rng.integers(0, max_len, n)
     lengths[-5:] = 0
     row_ptr = np.r_[0, np.cumsum(lengths)].astype(np.int32)
     cols = np.concatenate([np.sort(rng.choice(n, k, replace=False)) for k in lengths]).astype(np.int32)
-    vals = (rng.random(len(cols)) + 0.1).astype(np.float32)
-    F = solvers.SparseRows(row_ptr, cols, vals)
+    K = rng.integers(64, 1024, n)
+    c = rng.geometric(p_one, len(cols))
+    vals = (c / np.repeat(K, lengths)).astype(np.float32)
+    return solvers.SparseRows(row_ptr, cols, vals)
+
+
+def test_row_classes_against_counting(rng):
+    """solvers.row_classes (the host reference of the device's row_classes, whose equality the layout
+    tests check) against counting each row's distinct values in Python: class 0 is the smallest value,
+    class 1 the second smallest, each only where it occurs at least twice in the row."""
+    F = _monte_carlo_like(rng, 400, 30, p_one=0.6)
+    # rows that exercise the rules: smallest value once (class 0 unused, class 1 used), all equal
+    # (class 1 unused), all distinct (both unused)
+    vals = F.vals.copy()
+    r3, r4, r5 = np.flatnonzero(np.diff(F.row_ptr) == 4)[:3]
+    for i, pattern in ((r3, [0.1, 0.2, 0.2, 0.3]), (r4, [0.5] * 4), (r5, [0.4, 0.3, 0.2, 0.1])):
+        vals[F.row_ptr[i]:F.row_ptr[i] + 4] = pattern
+    F = solvers.SparseRows(F.row_ptr, F.cols, vals)
+    q = solvers.row_classes(F)
+    for i in range(F.n):
+        v = [float(x) for x in F.vals[F.row_ptr[i]:F.row_ptr[i + 1]]]
+        distinct = sorted(set(v))
+        for c in range(2):
+            if c < len(distinct) and v.count(distinct[c]) >= 2:
+                assert q[i, c] == np.float32(distinct[c]), (i, c)
+            else:
+                assert np.isnan(q[i, c]), (i, c)
+    assert np.isnan(q[r3, 0]) and q[r3, 1] == np.float32(0.2)
+    assert q[r4, 0] == np.float32(0.5) and np.isnan(q[r4, 1]) and np.isnan(q[r5]).all()
+    assert np.isfinite(q[:, 0]).mean() > 0.5 and np.isfinite(q[:, 1]).mean() > 0.3   # both classes are common
+
+
+@pytest.mark.parametrize("values", ["monte-carlo", "distinct"])
+def test_sell_layout_holds_exactly_f(rng, values):
+    """SellRows (the device layout) against the CSR it came from, on the host: chunks of one block
+    lie together, blocks in order, each chunk's three segments in order; every real row of every
+    block appears in exactly one chunk slot; slot r of a chunk holds exactly that row's entries of
+    that block, in column order, at stride 8, as byte offsets from the block's start in the packed X
+    (12-byte slots, 5 per 64-byte line, slot 0 of a block zero): in class segment c those whose value
+    is the row's class value c (that value in chunk_scale), in the valued segment the others (with
+    their values); the rest of each segment is padding (offset 0, the zero slot; value 0); a
+    segment is as long as its longest row there; rows are sorted by length inside each window, and
+    by length outside class 0 inside each group (so padding stays small); the spare P slot is
+    used only by the rows that pad n to a multiple of 8. Values all distinct: no class is used."""
+    n, W, S = 301, 37, 64
+    if values == "monte-carlo":
+        F = _monte_carlo_like(rng, n, 60)
+    else:
+        lengths = rng.integers(0, 60, n)
+        lengths[-5:] = 0
+        row_ptr = np.r_[0, np.cumsum(lengths)].astype(np.int32)
+        cols = np.concatenate([np.sort(rng.choice(n, k, replace=False)) for k in lengths]).astype(np.int32)
+        F = solvers.SparseRows(row_ptr, cols, (rng.permutation(len(cols)) + 1.0).astype(np.float32))
+    row_ptr, cols, vals = F.row_ptr, F.cols, F.vals
     L = solvers.SellRows.from_rows(F, block_columns=W, window=S)
     nb, width = L.blocks, L.width
     # about W columns per block, at most MAX_BLOCKS blocks, width + 1 a multiple of 5, none empty
     assert (width + 1) % 5 == 0 and width >= -(-n // min(-(-n // W), solvers.MAX_BLOCKS)) and width < W + 5
     assert nb == -(-n // width) and nb <= solvers.MAX_BLOCKS
-    assert L.chunk[0, 0] == 0 and np.array_equal(L.chunk[1:, 0], L.chunk[:-1, 1])
-    assert np.all((L.chunk[:, 1] - L.chunk[:, 0]) % 8 == 0)
+    ch = L.chunk
+    assert ch[0, 0] == 0 and np.array_equal(ch[1:, 0], ch[:-1, 3]) and np.all(np.diff(ch, axis=1) >= 0)
+    assert np.all(np.diff(ch, axis=1) % 8 == 0)
+    assert L.chunk_vals[0] == 0 and np.array_equal(L.chunk_vals[1:], L.chunk_vals[:-1] + (ch[:-1, 3] - ch[:-1, 2]))
+    classes = [None] * n
+    for i in range(n):
+        v = [float(x) for x in vals[row_ptr[i]:row_ptr[i + 1]]]
+        distinct = sorted(set(v))
+        classes[i] = [distinct[c] if c < len(distinct) and v.count(distinct[c]) >= 2 else None for c in range(2)]
     seen = np.zeros((n, nb), int)
     used = np.zeros(len(L.cols), int)
+    class_entries = 0
     chunks_per_block = -(-n // 8)
-    for w, ((s, e), dest) in enumerate(zip(L.chunk, L.chunk_rows)):
+    for w, (bounds, dest) in enumerate(zip(L.chunk, L.chunk_rows)):
         b = w // chunks_per_block
-        length = (e - s) // 8
+        v0 = L.chunk_vals[w]
+        lens = [[] for _ in range(3)]
         for r, d in enumerate(dest):
             if d == nb * n:                                   # the rows that pad n to 8 (none real)
-                assert np.all(L.vals[s + r:e:8] == 0)
+                assert np.all(L.cols[bounds[0] + r:bounds[3]:8] == 0)
+                assert np.all(L.vals[v0 + r:v0 + bounds[3] - bounds[2]:8] == 0) and np.all(L.chunk_scale[w, :, r] == 0)
                 continue
             assert d // n == b
             i = d % n
             seen[i, b] += 1
             rc, rv = cols[row_ptr[i]:row_ptr[i + 1]], vals[row_ptr[i]:row_ptr[i + 1]]
             m = (rc >= b * L.width) & (rc < (b + 1) * L.width)
-            k = m.sum()
-            slot = rc[m] - b * L.width + 1
-            assert np.array_equal(L.cols[s + r:s + r + 8 * k:8], (slot // 5) * 64 + (slot % 5) * 12)
-            assert np.array_equal(L.vals[s + r:s + r + 8 * k:8], rv[m])
-            pad = slice(s + r + 8 * k, e, 8)
-            assert np.all(L.vals[pad] == 0) and np.all(L.cols[pad] == 0)
-            used[s + r:e:8] += 1
-        real_rows = [d % n for d in dest if d != nb * n]
-        assert length == max((int(((cols[row_ptr[i]:row_ptr[i + 1]] // L.width) == b).sum()) for i in real_rows), default=0)
+            in_class = [np.zeros(len(rc), bool) for _ in range(2)]
+            for c in range(2):
+                if classes[i][c] is None:
+                    assert L.chunk_scale[w, c, r] == 0
+                else:
+                    assert L.chunk_scale[w, c, r] == np.float32(classes[i][c])
+                    in_class[c] = rv == np.float32(classes[i][c])
+            member = [m & in_class[0], m & in_class[1], m & ~in_class[0] & ~in_class[1]]
+            for sgm in range(3):
+                k = int(member[sgm].sum())
+                lens[sgm].append(k)
+                s0, e0 = bounds[sgm], bounds[sgm + 1]
+                slot = rc[member[sgm]] - b * L.width + 1
+                assert np.array_equal(L.cols[s0 + r:s0 + r + 8 * k:8], (slot // 5) * 64 + (slot % 5) * 12)
+                assert np.all(L.cols[s0 + r + 8 * k:e0:8] == 0)              # padding: the zero slot
+                used[s0 + r:e0:8] += 1
+                if sgm == 2:
+                    assert np.array_equal(L.vals[v0 + r:v0 + r + 8 * k:8], rv[member[2]])
+                    assert np.all(L.vals[v0 + r + 8 * k:v0 + e0 - s0:8] == 0)
+                else:
+                    class_entries += k
+        for sgm in range(3):
+            assert (bounds[sgm + 1] - bounds[sgm]) // 8 == max(lens[sgm], default=0)
     assert np.all(seen == 1) and used.max() <= 1
-    # inside every window of S rows the chunks' rows come longest first
+    if values == "distinct":
+        assert class_entries == 0
+    else:
+        assert class_entries > F.nnz // 2
+    # inside every window of S rows the rows come longest first, and inside each group of
+    # SORT_GROUP of them (in that order) longest outside class 0 first
     counts = solvers.segment_counts(F, nb, L.width)
+    G = solvers.SORT_GROUP
     for b in range(nb):
         dest = L.chunk_rows[b * chunks_per_block:(b + 1) * chunks_per_block].ravel()
-        real = dest != nb * n
-        rows_b = dest[real] % n
-        lens = counts[rows_b, b]
-        win = rows_b // S
-        for wdw in np.unique(win):
-            assert np.all(np.diff(lens[win == wdw]) <= 0)
+        rows_b = np.where(dest != nb * n, dest % n, -1)
+        total = np.where(rows_b >= 0, counts[rows_b, b].sum(-1), 0)
+        outside = np.where(rows_b >= 0, counts[rows_b, b, 1:].sum(-1), 0)
+        for start in range(0, len(dest), S):
+            win = slice(start, start + S)
+            for g in range(start, min(start + S, len(dest)), G):
+                grp = slice(g, min(g + G, start + S))
+                assert np.all(np.diff(outside[grp]) <= 0)
+            # as a set, each group is the next G rows of the window sorted by total length
+            t = total[win]
+            ref = np.sort(t)[::-1]
+            for g in range(0, len(t), G):
+                assert np.array_equal(np.sort(t[g:g + G]), np.sort(ref[g:g + G]))
 
 
 def test_packed_x_on_the_device(ctx, rng):
@@ -455,9 +547,9 @@ def test_memory_estimate_bounds_the_solver_buffers(ctx, rng):
         F = solvers.SparseRows(row_ptr, cols, np.full(len(cols), 0.5 / per_row, np.float32))
         dm = solvers.DeviceMatrix(ctx, F)
         col_bytes = np.dtype(dm.column_dtype).itemsize
-        largest = max(4 * dm.entries, col_bytes * dm.entries, dm.partial_bytes())
+        largest = max(4 * dm.val_entries, col_bytes * dm.entries, dm.partial_bytes())
         assert largest <= memory.largest_device_buffer(n, F.nnz)
-        staged = F.nbytes() + 4 * n * int(dm.blocks) * 2          # CSR + segment counts + slots
+        staged = F.nbytes() + 8 * n + 4 * n * int(dm.blocks) * 4  # CSR + row classes + slots (3 + 1 per segment)
         vectors = n * (16 * 4 + 8) + 2 * 4 * solvers.packed_x_floats(n, dm.width)
         total = staged + dm.nbytes() + dm.partial_bytes() + vectors
         assert total <= n * memory.DEVICE_BYTES_PER_ELEMENT + F.nnz * memory.F_BYTES_PER_NONZERO

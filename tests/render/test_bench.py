@@ -624,7 +624,10 @@ def test_radiosity_bandwidth_benchmark_runs_and_its_json_matches_its_print(tmp_p
     assert f"ratio sweep / triad, back-to-back medians: {b['ratio']:.2f}x" in r.stdout
     assert f"median {b['paired_ratio_median']:.2f}x" in r.stdout
     assert b["column_bytes"] in (2, 4)
-    assert b["stored_entries"] >= b["nnz"] and b["device_f_bytes"] >= (b["column_bytes"] + 4) * b["nnz"]
+    assert b["stored_entries"] >= b["nnz"] and b["stored_values"] >= b["nnz"] - b["class_entries"] >= 0
+    assert b["device_f_bytes"] >= b["column_bytes"] * b["stored_entries"] + 4 * b["stored_values"]
+    assert b["class_entries"] > b["nnz"] // 2            # a Monte Carlo F: most entries are c / K with c = 1, 2
+    assert f"{b['class_entries'] / b['nnz']:.1%} of the entries as columns only" in r.stdout
     # F as stored, the partials written and read, the packed X (12 bytes per element) read and written
     assert b["moved_bytes"] >= b["device_f_bytes"] + 2 * b["partial_bytes"] + 2 * 12 * b["elements"]
     assert f"{b['moved_ratio']:.2f}x triad (paired median {b['paired_moved_ratio_median']:.2f}x)" in r.stdout
