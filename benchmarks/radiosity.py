@@ -191,8 +191,8 @@ def bench_bandwidth(ctx, scene, elements, K, repeat):
     x_in, x_out = dmx.packed(mesh.emission), dmx.packed()
     change = cl.Buffer(ctx.cl, mf.READ_WRITE, 8 * max(N, 1))
 
-    def sweep_once(**kw):
-        gathers, finish = dmx.launch_sweep(eb, rb, b_in, b_out, x_in, x_out, change, **kw)
+    def sweep_once(m=dmx, **kw):
+        gathers, finish = m.launch_sweep(eb, rb, b_in, b_out, x_in, x_out, change, **kw)
         finish.wait()
         return max(ev_seconds(e) for e in gathers) + ev_seconds(finish)
     pairs = []
@@ -200,14 +200,19 @@ def bench_bandwidth(ctx, scene, elements, K, repeat):
         tt = triad_once()
         pairs.append((bytes_sweep / sweep_once()) / (3 * n4 * 16 / tt))
     pairs = np.array(pairs[1:])
-    # the ceiling of this layout if no X[c] gather ever missed L1: the same sweep, every X read
-    # from X's first 64-byte line (offsets masked: RCL_X_OFFSET_MASK; wrong sums, timing only)
-    k_ceiling = cl.Kernel(ctx.program("solve.cl", defines={**solvers.layout_defines(dmx.width),
-                                                           "RCL_X_OFFSET_MASK": "0x30u"}), "sell_gather")
-    ceil = [sweep_once(gather_kernel=k_ceiling, gather_name="sell_gather (X in L1)") for _ in range(reps + 1)]
+    # the ceiling of this layout if no X[c] gather ever missed L1: the same sweep (same kernels,
+    # same instructions) over a copy of the layout whose every column points into the first 64-byte
+    # line of its block (offset & 0x30; wrong sums, timing only)
+    dmx_l1 = solvers.DeviceMatrix(ctx, F)
+    cols = np.empty(max(dmx_l1.entries, 1), dmx_l1.column_dtype)
+    cl.enqueue_copy(ctx.queue, cols, dmx_l1.cols)
+    cl.enqueue_copy(ctx.queue, dmx_l1.cols, cols & 0x30)
+    ctx.finish()
+    ceil = [sweep_once(dmx_l1, gather_name="sell_gather (X in L1)") for _ in range(reps + 1)]
     t_ceiling = float(np.median(ceil[1:]))
-    # the ceiling of streaming F: CSR read by one row per work-item without the X[c] gathers
-    # (``csr_stream_only``), over the bytes of F alone (cols + vals + row_ptr)
+    # what reading F's CSR once costs: one row per work-item without the X[c] gathers
+    # (``csr_stream_only``), over the bytes of F alone (cols + vals + row_ptr); the sweep itself reads
+    # the smaller device layout
     ks = cl.Kernel(prog, "csr_stream_only")
     y = cl.Buffer(ctx.cl, mf.READ_WRITE, 16 * max(N, 1))
     csr = [cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(a))
@@ -324,8 +329,9 @@ def _print_bandwidth(out, ctx, scene, a):
           f"{b['x_in_l1_ms']:.2f} ms ({b['x_in_l1_ratio']:.2f}x triad)")
     if b.get("devices", 1) > 1:
         print(f"({b['devices']} devices: sweep, triad and the L1 ceiling split over all of them; F streamed alone on the first)")
-    print(f"F streamed alone in CSR without the X[c] gathers (csr_stream_only): {b['stream_only_ms']:.2f} ms = "
-          f"{b['stream_only_gbs']:.2f} GB/s ({b['stream_only_ratio']:.2f}x triad: the ceiling of reading F)")
+    print(f"F's CSR streamed alone without the X[c] gathers (csr_stream_only): {b['stream_only_ms']:.2f} ms = "
+          f"{b['stream_only_gbs']:.2f} GB/s ({b['stream_only_ratio']:.2f}x triad: what reading F in CSR once costs; "
+          f"a sweep takes {b['sweep_ms'] / b['stream_only_ms']:.2f}x that time, back-to-back medians)")
     print(f"load average during section 2: {' '.join(f'{x:.2f}' for x in b['load_average'])}")
 
 

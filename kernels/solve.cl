@@ -38,11 +38,7 @@
  * one unaligned 16-byte load on CPUs, four 4-byte loads (not sixteen byte loads) where a compiler
  * must split it. */
 typedef struct __attribute__((packed, aligned(4))) { float4 v; } unaligned_float4;
-#ifdef RCL_X_OFFSET_MASK   /* benchmark only: every X read from X's first line (the layout's ceiling if gathers never missed) */
-#define X_AT(X, offset) (((global const unaligned_float4*)((global const char*)(X) + ((offset) & RCL_X_OFFSET_MASK)))->v)
-#else
 #define X_AT(X, offset) (((global const unaligned_float4*)((global const char*)(X) + (offset)))->v)
-#endif
 #ifdef RCL_WIDE_COLUMNS     /* column blocks spanning >= 64 KiB of X (solvers.layout_defines) */
 typedef uint column_offset;
 #else
@@ -238,7 +234,7 @@ kernel void sell_fill(global const int* row_ptr, global const int* cols, global 
 }
 
 /* Reading F alone, in CSR, one row per work-item, 8 entries per step, without the X[c] gathers:
- * the benchmark's ceiling of streaming F (how fast F can be read at all), not used by the solver.
+ * what reading F's CSR once costs (the benchmark's peer of a sweep), not used by the solver.
  * Y[i] = (sum of the row's values, xor of its columns as float bits, 0, 0) so nothing is optimised away. */
 kernel void csr_stream_only(global const int* row_ptr, global const int* cols, global const float* vals,
                             global float4* Y, const int n)

@@ -507,8 +507,8 @@ class DeviceMatrix:
             return buf
         return cl.Buffer(self.ctx.cl, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=pack_x(rgb, self.width))
 
-    def launch_gather(self, x_packed, wait_for=None, kernel=None, name="sell_gather"):
-        """The block sums of F X into the partials (``sell_gather``, or *kernel* with its arguments),
+    def launch_gather(self, x_packed, wait_for=None, name="sell_gather"):
+        """The block sums of F X into the partials (``sell_gather``; *name*: the launch record's),
         the chunks split in contiguous shares over the context's queues (one per device; each
         chunk's sums are the same whichever device computes them). Returns the launch events."""
         queues = list(getattr(self.ctx, "queues", None) or [self.ctx.queue])
@@ -516,7 +516,7 @@ class DeviceMatrix:
         events = []
         for q, a, b in zip(queues, bounds[:-1], bounds[1:]):
             if b > a:
-                events.append(self.ctx.launch(name, kernel or self.k_gather, (_padded(int(b - a)),), (LOCAL_SIZE,),
+                events.append(self.ctx.launch(name, self.k_gather, (_padded(int(b - a)),), (LOCAL_SIZE,),
                                               self.chunk, self.chunk_vals, self.chunk_rows, self.chunk_scale,
                                               self.cols, self.vals, x_packed,
                                               self.partials, np.int32(a), np.int32(b - a), self.chunks_per_block,
@@ -524,10 +524,10 @@ class DeviceMatrix:
                                               wait_for=wait_for))
         return events
 
-    def launch_sweep(self, E, rho, b_in, b_out, x_in, x_out, change, gather_kernel=None, gather_name="sell_gather"):
+    def launch_sweep(self, E, rho, b_in, b_out, x_in, x_out, change, gather_name="sell_gather"):
         """One Jacobi sweep: the gathers on every device, then ``jacobi_finish`` on the first (it
         waits for all of them). Returns (gather events, finish event)."""
-        events = self.launch_gather(x_in, kernel=gather_kernel, name=gather_name)
+        events = self.launch_gather(x_in, name=gather_name)
         finish = self.ctx.launch("jacobi_finish", self.k_jacobi_finish, (_padded(self.n),), (LOCAL_SIZE,),
                                  self.partials, E, rho, b_in, b_out, x_out, change, np.int32(self.n), self.blocks,
                                  np.int32(self.width),
