@@ -2,7 +2,9 @@
 
 Why: the radiosity system B = E + rho * (F B) (RGB, per element) is solved two ways.
 - :func:`jacobi` sweeps on the device (``kernels/solve.cl``: ``sell_gather`` then ``jacobi_finish``
-  over F in the :class:`SellRows` layout, which :class:`DeviceMatrix` builds on the device),
+  over F in the :class:`SellRows` layout, which :class:`DeviceMatrix` builds on the device; the
+  entries of each row's two value classes, most of a Monte Carlo F's c/K entries, are stored as
+  columns only and summed without a multiply per entry),
   float32, fixed-order row sums (bit-reproducible), and stops on the a-posteriori bound
   ``||B_k - B*|| <= q/(1-q) ||B_k - B_{k-1}||`` in the max norm, with ``q = max rho``
   (``||rho F||_inf <= q`` because every row of F sums to at most 1; where a row combined by
