@@ -78,9 +78,14 @@ class Solution:
     @classmethod
     def from_arrays(cls, mesh, E, B, H_direct, H_indirect, stats, form_factors=None):
         E, B = np.asarray(E, np.float32), np.asarray(B, np.float32)
-        v_h, v_b = vertex_average(mesh, H_indirect), vertex_average(mesh, B - E)
+        # both quantities in one call per side (each channel is averaged on its own): the pairing of
+        # vertices with elements is the costly part (~0.3 s per call on the bathroom)
+        both = np.concatenate([np.asarray(H_indirect, np.float64), (B - E).astype(np.float64)], 1)
+        v = vertex_average(mesh, both)
+        v_h, v_b = np.ascontiguousarray(v[:, :3]), np.ascontiguousarray(v[:, 3:])
         if mesh.n_back:
-            v_hb, v_bb = vertex_average(mesh, H_indirect, back=True), vertex_average(mesh, B - E, back=True)
+            v = vertex_average(mesh, both, back=True)
+            v_hb, v_bb = np.ascontiguousarray(v[:, :3]), np.ascontiguousarray(v[:, 3:])
         else:
             v_hb, v_bb = v_h, v_b
         return cls(mesh=mesh, E=E, B=B, H_direct=np.asarray(H_direct, np.float32),
