@@ -319,13 +319,13 @@ def _print_bandwidth(out, ctx, scene, a):
           f"{b['partial_bytes'] / 2**20:.1f} MiB of partial sums written and read)")
     print(f"layout built on the device from CSR in {b['layout_build_s']:.3f} s")
     print(f"triad (3 x 64 MiB), back-to-back: {b['triad_gbs']:.2f} GB/s")
-    print(f"ratio sweep / triad, back-to-back medians: {b['ratio']:.2f}x (goal >= 0.8x)")
-    print(f"ratio sweep / triad, paired (triad then sweep, {b['pairs']} pairs): median {b['paired_ratio_median']:.2f}x "
+    print(f"ratio sweep / triad, back-to-back medians: {b['ratio']:.2f}x (effective, over F's CSR bytes; goal >= 0.8x)")
+    print(f"ratio sweep / triad, paired (triad then sweep, {b['pairs']} pairs, effective): median {b['paired_ratio_median']:.2f}x "
           f"(quartiles {b['paired_ratio_q25']:.2f}-{b['paired_ratio_q75']:.2f}x)")
     print(f"bytes the two kernels really move (F as stored, partials written and read, packed X, vectors): "
           f"{b['moved_bytes'] / 2**20:.1f} MiB = {b['moved_gbs']:.2f} GB/s back-to-back, {b['moved_ratio']:.2f}x triad "
           f"(paired median {b['paired_moved_ratio_median']:.2f}x)")
-    print(f"same sweep with every X[c] read from one cache line (the layout's ceiling if no gather missed L1): "
+    print(f"same sweep with every X[c] read from one cache line (back-to-back; the layout's ceiling if no gather missed L1): "
           f"{b['x_in_l1_ms']:.2f} ms ({b['x_in_l1_ratio']:.2f}x triad)")
     if b.get("devices", 1) > 1:
         print(f"({b['devices']} devices: sweep, triad and the L1 ceiling split over all of them; F streamed alone on the first)")

@@ -16,7 +16,9 @@
  *    of its entries have them) are its two classes: their entries are stored as columns only, in a
  *    segment of their own, summed as plain X sums and scaled once per chunk row (2 instructions and
  *    2 bytes per entry instead of 3 and 6). The other entries (the valued segment) keep float32
- *    values. Each of a chunk's three segments is padded to its longest row there;
+ *    values. Each of a chunk's three segments is padded to its longest row there. (A class sum
+ *    adds X unscaled, so it overflows float32 once the plain sum of its X passes ~3.4e38, up to
+ *    K/c times earlier than the scaled sum would; the solver then reports non-finite radiosity.);
  *  - X is packed RGB, 12 bytes per element, 5 elements per 64-byte line (none straddles a line),
  *    read as an unaligned float4 whose 4th lane is ignored: 20% less cache than float4 per element.
  *    F's columns are stored as byte offsets from their column block's start in X (each block starts
@@ -170,7 +172,7 @@ kernel void row_classes(global const int* row_ptr, global const float* vals, glo
     float q0 = INFINITY, q1 = INFINITY;
     int n0 = 0, n1 = 0;
     for (int k = row_ptr[i]; k < row_ptr[i + 1]; ++k) {
-        const float v = vals[k];
+        const float v = vals[k] + 0.0f;              /* -0.0 -> +0.0 (the host reference does the same) */
         if (v < q0) { q1 = q0; n1 = n0; q0 = v; n0 = 1; }
         else if (v == q0) ++n0;
         else if (v < q1) { q1 = v; n1 = 1; }

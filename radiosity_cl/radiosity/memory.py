@@ -26,8 +26,10 @@ HOST_BYTES_PER_ELEMENT = 2048
 DEVICE_BYTES_PER_ELEMENT = 1024
 #: device bytes per nonzero of F while the solver's layout is built: the CSR staged (int32 column +
 #: float32 value) and the SELL layout (16-bit columns, or 32-bit past MAX_BLOCKS * 5119 elements, +
-#: a float32 value for the entries outside the row's value classes, with ~1-15% padding): an upper
-#: bound; + int32 count and float64 error terms on the host
+#: a float32 value for the entries outside the row's value classes; padding measured 5-16% of the
+#: columns on the Cornell box from 4k to 90k elements): an upper bound for a Monte Carlo F (a
+#: matrix built to pad badly can need more; solvers.DeviceMatrix checks its planned layout itself);
+#: + int32 count and float64 error terms on the host
 F_BYTES_PER_NONZERO = 17
 F_HOST_BYTES_PER_NONZERO = 24
 
@@ -64,8 +66,9 @@ def _gib(b):
 def largest_device_buffer(n_elements: int, nnz: int) -> int:
     """Bytes of the largest single device buffer of a pass: the staged CSR columns or values
     (int32, float32), the layout's columns (16 or 32 bits, with the padding of three segments per
-    chunk: up to ~20% on the Cornell box) or values (only outside the value classes), the refined
-    triangles (int4, ~2 per element) or the partial sums (solvers.partial_floats at MAX_BLOCKS)."""
+    chunk: 5-16% on the Cornell box, allowed 30% here) or values (only outside the value classes),
+    the refined triangles (int4, ~2 per element) or the partial sums (solvers.partial_floats at
+    MAX_BLOCKS). A bound for a Monte Carlo F; solvers.DeviceMatrix checks the exact layout."""
     N, nz = int(n_elements), int(nnz)
     return max(nz * 4 * 13 // 10, N * 2 * 16, 12 * (N * MAX_BLOCKS + 1))
 

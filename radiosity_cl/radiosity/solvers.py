@@ -152,7 +152,8 @@ MAX_BLOCKS = 16
 #: rows per chunk (one work-item, one accumulator per row; the kernel is written for 8)
 CHUNK_ROWS = 8
 #: rows are sorted by segment length inside windows of this many rows before they are cut into
-#: chunks (SELL-C-sigma's sigma): padding to each chunk's longest row then costs ~1% (Cornell box)
+#: chunks (SELL-C-sigma's sigma): padding each of a chunk's three segments to its longest row there
+#: then costs 11% of the stored columns (Cornell box, 16k elements; 5-16% from 4k to 90k)
 SORT_WINDOW = 1024
 
 
@@ -243,14 +244,14 @@ VALUE_CLASSES = 2
 
 def row_classes(F: "SparseRows") -> np.ndarray:
     """(n, 2) float32: each row's smallest value and its second smallest, each NaN unless at least
-    two of the row's entries have it (host reference of ``solve.cl: row_classes``). Entries with a
-    class value are stored as columns only (:class:`SellRows`)."""
+    two of the row's entries have it (host reference of ``solve.cl: row_classes``; -0.0 counts as
+    +0.0). Entries with a class value are stored as columns only (:class:`SellRows`)."""
     n = F.n
     out = np.full((n, VALUE_CLASSES), np.nan, np.float32)
     if F.nnz == 0:
         return out
     rows = np.repeat(np.arange(n), np.diff(F.row_ptr))
-    v = np.asarray(F.vals, np.float32)
+    v = np.asarray(F.vals, np.float32) + np.float32(0)     # -0.0 -> +0.0, as on the device
     nonempty = np.flatnonzero(np.diff(F.row_ptr) > 0)
     starts = F.row_ptr[nonempty]
     left = np.ones(len(v), bool)
@@ -404,6 +405,28 @@ class SellRows:
                    cols, vals, nb, W)
 
 
+def device_limits(ctx):
+    """(global memory, largest single buffer) in bytes: the smallest over the context's devices."""
+    devs = list(ctx.cl.devices)
+    return min(int(d.global_mem_size) for d in devs), min(int(d.max_mem_alloc_size) for d in devs)
+
+
+def _check_layout_fits(ctx, n: int, buffers: dict):
+    """Refuse (RadiosityError) a planned layout whose buffers the device cannot hold, before any is
+    allocated. memory.check_request_fits bounds a Monte Carlo F up front; this is the exact check
+    for any F (padding depends on how a matrix's row lengths and value classes vary)."""
+    total_limit, alloc_limit = device_limits(ctx)
+    for what, size in buffers.items():
+        if size > alloc_limit:
+            raise RadiosityError(f"form-factor matrix ({n} elements): the device layout's {what} need "
+                                 f"{size / 2**20:.1f} MiB in one buffer, more than the device's largest "
+                                 f"buffer ({alloc_limit / 2**20:.1f} MiB)")
+    if sum(buffers.values()) > total_limit:
+        raise RadiosityError(f"form-factor matrix ({n} elements): the device layout needs "
+                             f"{sum(buffers.values()) / 2**20:.1f} MiB, more than the device's memory "
+                             f"({total_limit / 2**20:.1f} MiB)")
+
+
 class DeviceMatrix:
     """F uploaded once to the device (as :class:`SellRows`, built there from CSR), for repeated
     sweeps and gathers."""
@@ -440,6 +463,10 @@ class DeviceMatrix:
         else:
             count = np.zeros(3 * segs, np.int32)
         plan = sell_plan(count.reshape(n, nb, 3), window)
+        col_bytes = np.dtype(self.column_dtype).itemsize
+        _check_layout_fits(ctx, n, {"columns": col_bytes * max(plan.entries, 1),
+                                    "values": 4 * max(plan.val_entries, 1),
+                                    "partial sums": 4 * partial_floats(n, nb)})
         #: entries of F stored as columns only (their row's class values)
         self.class_entries = int(count.reshape(-1, 3)[:, :2].sum())
         total, vtotal = max(plan.entries, 1), max(plan.val_entries, 1)
@@ -453,7 +480,6 @@ class DeviceMatrix:
         self.chunk_vals = table(plan.chunk_vals, (1,), np.int32)
         self.chunk_rows = table(plan.chunk_rows, (1, 8), np.int32)
         self.chunk_scale = table(scale, (1, VALUE_CLASSES, 8), np.float32)
-        col_bytes = np.dtype(self.column_dtype).itemsize
         self.chunks_per_block = np.int32(max(1, self.chunks // nb))
         self.cols = cl.Buffer(c, mf.READ_WRITE, col_bytes * total)
         self.vals = cl.Buffer(c, mf.READ_WRITE, 4 * vtotal)

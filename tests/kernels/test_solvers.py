@@ -282,6 +282,52 @@ def test_jacobi_with_empty_trailing_rows(ctx):
     assert info["converged"] and np.allclose(B, exact, rtol=1e-5)
 
 
+def _assert_same_layout(dev, host):
+    """Two SellRows equal bit for bit (floats compared as bits: the sign of a zero counts)."""
+    assert dev.blocks == host.blocks and dev.width == host.width
+    for k in ("chunk", "chunk_vals", "chunk_rows", "chunk_scale", "cols", "vals"):
+        a, b = getattr(dev, k), getattr(host, k)
+        assert a.dtype == b.dtype and a.shape == b.shape, k
+        assert np.array_equal(a.view(np.uint8), b.view(np.uint8)), k
+
+
+def test_layout_of_zeros_and_negative_zeros(ctx):
+    """Rows holding 0.0 and -0.0 (F.check accepts both): the device's row classes treat -0.0 as
+    +0.0 as the host reference does, so the layouts are equal bit for bit; the sums are exact."""
+    dense = np.zeros((12, 12), np.float32)
+    dense[0, [1, 2, 3, 4]] = [-0.0, 0.0, 0.0, 0.5]
+    dense[1, [0, 2, 5]] = [0.0, -0.0, 0.25]
+    dense[2, [3, 4, 6, 7]] = [0.125, 0.125, 0.0, 0.0]
+    rows, cols = np.nonzero(np.ones_like(dense) * (np.arange(12)[None, :] != np.arange(12)[:, None]))
+    keep = [(i, j) for i, j in zip(rows, cols) if (i, j) in {(0, 1), (0, 2), (0, 3), (0, 4), (1, 0), (1, 2), (1, 5),
+                                                              (2, 3), (2, 4), (2, 6), (2, 7)}]
+    r = np.array([i for i, _ in keep])
+    c = np.array([j for _, j in keep], np.int32)
+    F = solvers.SparseRows(np.r_[0, np.cumsum(np.bincount(r, minlength=12))].astype(np.int32), c,
+                           dense[r, c].astype(np.float32))
+    assert np.signbit(F.vals).sum() == 2
+    dm = solvers.DeviceMatrix(ctx, F)
+    _assert_same_layout(dm.layout(), solvers.SellRows.from_rows(F))
+    q = solvers.row_classes(F)
+    assert q[0, 0] == 0 and not np.signbit(q[0, 0]) and np.isnan(q[0, 1])       # 0 (x3), 0.5 once
+    assert q[2, 0] == 0 and q[2, 1] == np.float32(0.125)
+    X = np.arange(36, dtype=np.float32).reshape(12, 3) + 1
+    assert np.array_equal(dm.gather(X), F.matvec(X).astype(np.float32))
+
+
+def test_layout_too_large_for_the_device_is_refused(ctx, monkeypatch, rng):
+    """The planned layout's buffers are checked against the device before any is allocated: a
+    device whose largest buffer is smaller than the layout's columns gets a RadiosityError that
+    names the buffer and both sizes."""
+    F = _monte_carlo_like(rng, 2000, 50)
+    monkeypatch.setattr(solvers, "device_limits", lambda ctx: (1 << 40, 4096))
+    with pytest.raises(RadiosityError, match=r"2000 elements\): the device layout's columns need .* MiB in one buffer"):
+        solvers.DeviceMatrix(ctx, F)
+    monkeypatch.setattr(solvers, "device_limits", lambda ctx: (65536, 1 << 40))
+    with pytest.raises(RadiosityError, match="more than the device's memory"):
+        solvers.DeviceMatrix(ctx, F)
+
+
 @pytest.mark.parametrize("n, block_columns, window, wide, values", [
     (5003, None, None, False, "random"), (5003, 700, 64, False, "random"), (5003, 97, 8, False, "random"),
     (12007, 7000, 1024, True, "random"), (10238, 5119, 1024, False, "random"), (10248, 5124, 1024, True, "random"),
@@ -319,8 +365,7 @@ def test_row_gather_every_row_length(ctx, rng, n, block_columns, window, wide, v
     assert (dm.column_dtype == np.uint32) == wide
     if block_columns in (5119, 5124):
         assert dm.width == block_columns            # the limit itself is what is tested
-    for k in ("chunk", "chunk_vals", "chunk_rows", "chunk_scale", "cols", "vals"):
-        assert np.array_equal(getattr(dev, k), getattr(host, k)), k
+    _assert_same_layout(dev, host)
     class_entries = int((host.chunk[:, 2] - host.chunk[:, 0]).sum())
     assert (class_entries > F.nnz // 2) if values == "monte-carlo" else class_entries == 0
     Y = dm.gather(X)
@@ -341,10 +386,12 @@ def _monte_carlo_like(rng, n, max_len, p_one=0.8):
     element, c = 1 with probability p_one), columns random and ascending; some rows empty."""
     lengths = rng.integers(0, max_len, n)
     lengths[-5:] = 0
+    lengths[0] = max(lengths[0], 2)
     row_ptr = np.r_[0, np.cumsum(lengths)].astype(np.int32)
     cols = np.concatenate([np.sort(rng.choice(n, k, replace=False)) for k in lengths]).astype(np.int32)
     K = rng.integers(64, 1024, n)
     c = rng.geometric(p_one, len(cols))
+    c[:2] = 1                         # row 0 has a class (the rows that pad a chunk must not get it)
     vals = (c / np.repeat(K, lengths)).astype(np.float32)
     return solvers.SparseRows(row_ptr, cols, vals)
 
@@ -539,13 +586,27 @@ def test_memory_estimate_bounds_the_solver_buffers(ctx, rng):
     """memory.check_request_fits' device figures are upper bounds of what DeviceMatrix allocates:
     its largest single buffer (F's values, its columns, the partial sums) and the total (the staged
     CSR, the layout, the partial sums, the solver's vectors), for a matrix whose partial sums dominate
-    (many elements, one entry per row: 16 column blocks) and for a dense-ish one."""
+    (many elements, one entry per row: 16 column blocks), a dense-ish one with one value (all in
+    class 0), the same with distinct values (no class: every entry valued, 6 bytes), and a Monte
+    Carlo-like one with 32-bit columns (2 blocks of ~6000 columns)."""
     from radiosity_cl.radiosity import memory
-    for n, per_row in ((20000, 1), (3000, 200)):
+    for n, per_row, values, block_columns in ((20000, 1, "one", None), (3000, 200, "one", None),
+                                              (3000, 200, "distinct", None), (12007, 60, "monte-carlo", 7000)):
         cols = np.concatenate([np.sort(rng.choice(n, per_row, replace=False)) for _ in range(n)]).astype(np.int32)
         row_ptr = (np.arange(n + 1) * per_row).astype(np.int32)
-        F = solvers.SparseRows(row_ptr, cols, np.full(len(cols), 0.5 / per_row, np.float32))
-        dm = solvers.DeviceMatrix(ctx, F)
+        if values == "one":
+            vals = np.full(len(cols), 0.5 / per_row, np.float32)
+        elif values == "distinct":
+            vals = ((rng.permutation(len(cols)) + 1.0) / (2.0 * len(cols) * per_row)).astype(np.float32)
+        else:
+            vals = (rng.geometric(0.8, len(cols)) / 1024.0).astype(np.float32)
+        F = solvers.SparseRows(row_ptr, cols, vals)
+        dm = solvers.DeviceMatrix(ctx, F, block_columns=block_columns)
+        assert (dm.column_dtype == np.uint32) == (block_columns is not None)
+        if values == "distinct" or per_row == 1:
+            assert dm.val_entries >= F.nnz and dm.class_entries == 0     # no value repeats in a row
+        elif values == "one":
+            assert dm.val_entries == 0 and dm.class_entries == F.nnz
         col_bytes = np.dtype(dm.column_dtype).itemsize
         largest = max(4 * dm.val_entries, col_bytes * dm.entries, dm.partial_bytes())
         assert largest <= memory.largest_device_buffer(n, F.nnz)
