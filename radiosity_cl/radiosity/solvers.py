@@ -300,42 +300,45 @@ def sell_plan(count, window: int | None = None, group: int | None = None) -> Sel
     G = max(1, min(int(group or SORT_GROUP), S))
     C = CHUNK_ROWS
     npad = -(-n // C) * C
+    if n == 0 or nb == 0:
+        return SellPlan(np.zeros((0, 4), np.int32), np.zeros(0, np.int32), np.zeros((0, C), np.int32),
+                        np.zeros((n, nb, 3), np.int32), np.zeros((n, nb), np.int32), 0, 0)
+    # all blocks at once: (block, row) arrays, rows n.. padding the last chunk of each block
+    L = np.zeros((nb, npad, 3), np.int64)
+    L[:, :n] = count.transpose(1, 0, 2)
     rows = np.arange(npad)
-    chunks, chunk_vals, chunk_rows = [], [], []
-    slot = np.zeros((n, nb, 3), np.int64)
-    vslot = np.zeros((n, nb), np.int64)
-    pos = vpos = 0
-    for b in range(nb):
-        L = np.zeros((npad, 3), np.int64)
-        L[:n] = count[:, b]
-        order = np.lexsort((rows, -L.sum(1), rows // S))
-        p = np.arange(npad)
-        order = order[np.lexsort((p, -L[order, 1:].sum(1), (p % S) // G, p // S))]
-        r_sorted = rows[order].reshape(-1, C)
-        lmax = L[order].reshape(-1, C, 3).max(axis=1)                   # (chunks, 3)
-        seg = lmax * C
-        start = pos + np.r_[0, np.cumsum(seg.sum(1))][:-1]
-        bounds = start[:, None] + np.c_[np.zeros(len(seg), np.int64), np.cumsum(seg, 1)]   # (chunks, 4)
-        vstart = vpos + np.r_[0, np.cumsum(seg[:, 2])][:-1]
-        chunks.append(bounds)
-        chunk_vals.append(vstart)
-        chunk_rows.append(np.where(r_sorted < n, b * n + r_sorted, nb * n))
-        real = r_sorted < n
-        lane = np.arange(C)[None, :]
-        for s in range(3):
-            slot[r_sorted[real], b, s] = (bounds[:, s, None] + lane)[real]
-        vslot[r_sorted[real], b] = (vstart[:, None] + lane)[real]
-        pos += int(seg.sum())
-        vpos += int(seg[:, 2].sum())
+    p = rows[None, :]
+    # stable sorts (ties keep the order) on one int64 key each, per block: (window, descending
+    # length), then (window, group, descending length outside class 0)
+    total = L.sum(2)
+    top = int(total.max(initial=0)) + 1
+    order = np.argsort((rows // S)[None, :] * top + (top - 1 - total), axis=1, kind="stable")
+    outside = np.take_along_axis(L[:, :, 1:].sum(2), order, 1)
+    top = int(outside.max(initial=0)) + 1
+    group_key = (p // S) * -(-S // G) + (p % S) // G
+    order = np.take_along_axis(order, np.argsort(group_key * top + (top - 1 - outside), axis=1, kind="stable"), 1)
+    Ls = np.take_along_axis(L, order[:, :, None], 1)                  # (nb, npad, 3), sorted rows
+    seg = Ls.reshape(nb, npad // C, C, 3).max(axis=2).reshape(-1, 3) * C   # (chunks, 3): block-major
+    start = np.r_[0, np.cumsum(seg.sum(1))][:-1]
+    bounds = start[:, None] + np.c_[np.zeros(len(seg), np.int64), np.cumsum(seg, 1)]   # (chunks, 4)
+    vstart = np.r_[0, np.cumsum(seg[:, 2])][:-1]
+    pos, vpos = int(seg.sum()), int(seg[:, 2].sum())
     if pos >= 2 ** 31 or n * nb + 1 >= 2 ** 31:
         raise RadiosityError(f"form-factor matrix too large for the device layout ({n} elements, {pos} stored "
                              f"entries: int32 entry and partial indices)")
-    if not chunks:
-        return SellPlan(np.zeros((0, 4), np.int32), np.zeros(0, np.int32), np.zeros((0, C), np.int32),
-                        slot.astype(np.int32), vslot.astype(np.int32), 0, 0)
-    return SellPlan(np.concatenate(chunks).astype(np.int32), np.concatenate(chunk_vals).astype(np.int32),
-                    np.concatenate(chunk_rows).astype(np.int32), slot.astype(np.int32), vslot.astype(np.int32),
-                    pos, vpos)
+    r_sorted = order.reshape(-1, C)                                     # (chunks, 8) row of each lane
+    blk = np.repeat(np.arange(nb), npad // C)
+    chunk_rows = np.where(r_sorted < n, blk[:, None] * n + r_sorted, nb * n)
+    real = r_sorted < n
+    lane = np.arange(C)[None, :]
+    ri, bi = r_sorted[real], np.broadcast_to(blk[:, None], r_sorted.shape)[real]
+    slot = np.zeros((n, nb, 3), np.int64)
+    for sg in range(3):
+        slot[ri, bi, sg] = (bounds[:, sg, None] + lane)[real]
+    vslot = np.zeros((n, nb), np.int64)
+    vslot[ri, bi] = (vstart[:, None] + lane)[real]
+    return SellPlan(bounds.astype(np.int32), vstart.astype(np.int32), chunk_rows.astype(np.int32),
+                    slot.astype(np.int32), vslot.astype(np.int32), pos, vpos)
 
 
 def segment_counts(F: "SparseRows", nb: int, width: int, classes=None) -> np.ndarray:
@@ -577,6 +580,32 @@ class DeviceMatrix:
         return out[:, :3].copy()
 
 
+def row_sums(F: SparseRows, chunk_entries: int = 1 << 20) -> np.ndarray:
+    """float64 (n,) sum of each row, in float64. Rows are taken in runs of about *chunk_entries*
+    entries through one reused float64 buffer: a float64 copy of all the values at once (80 MB at
+    10 M entries) cost 0.2-0.35 s on this VM, mostly first-touch page faults."""
+    n = F.n
+    out = np.zeros(n)
+    rp = np.asarray(F.row_ptr, np.int64)
+    vals = np.asarray(F.vals)
+    if F.nnz == 0:
+        return out
+    buf = np.empty(min(F.nnz, int(chunk_entries) + int(np.diff(rp).max())))
+    i = 0
+    while i < n:
+        # rows i..j-1: at most chunk_entries entries (at least one row)
+        j = max(i + 1, int(np.searchsorted(rp, rp[i] + chunk_entries, side="right")) - 1)
+        j = min(j, n)
+        a, e = int(rp[i]), int(rp[j])
+        if e > a:
+            t = buf[:e - a]
+            np.copyto(t, vals[a:e])
+            ne = np.flatnonzero(rp[i + 1:j + 1] > rp[i:j])
+            out[i + ne] = np.add.reduceat(t, rp[i + ne] - a)
+        i = j
+    return out
+
+
 def _check_sizes(F: SparseRows, E, rho, area=None):
     sizes = {"F": F.n, "E": len(E), "rho": len(rho)} | ({} if area is None else {"area": len(area)})
     if len(set(sizes.values())) > 1:
@@ -606,10 +635,9 @@ def jacobi(ctx, F: SparseRows, E, rho, tol: float = DEFAULT_TOLERANCE,
     _check_sizes(F, E, rho)
     # q bounds ||rho F||_inf: max rho when every row of F sums to <= 1 (rays counted once); rows
     # combined by reciprocity (formfactors) may exceed 1 by noise, then max_i rho_i * rowsum_i
-    rowsum = np.bincount(np.repeat(np.arange(F.n), np.diff(F.row_ptr)), F.vals.astype(np.float64), F.n)
     q = float(rho.max()) if n else 0.0
     if n:
-        q = max(q, float((rho.max(axis=1) * rowsum).max()))
+        q = max(q, float((rho.max(axis=1) * row_sums(F)).max()))
     if q >= 1.0:
         raise RadiosityError(f"the radiosity iteration cannot converge: max_i rho_i * (row sum of F)_i = {q:.6g} >= 1")
     if n == 0:

@@ -291,6 +291,26 @@ def _assert_same_layout(dev, host):
         assert np.array_equal(a.view(np.uint8), b.view(np.uint8)), k
 
 
+@pytest.mark.parametrize("chunk_entries", [1, 7, 64, 1 << 20])
+def test_row_sums_in_chunks(rng, chunk_entries):
+    """solvers.row_sums (float64 row sums through a reused buffer, rows in runs of chunk_entries
+    entries: runs of one row, rows longer than a run, empty rows first, last and in between)
+    against math.fsum of each row (the correctly rounded sum), to float64 rounding."""
+    import math
+    n = 300
+    lengths = rng.integers(0, 40, n)
+    lengths[rng.random(n) < 0.3] = 0
+    lengths[0] = lengths[-1] = 0
+    lengths[5] = 150                                     # longer than most runs
+    row_ptr = np.r_[0, np.cumsum(lengths)].astype(np.int32)
+    vals = (rng.random(int(row_ptr[-1])) * 10.0 ** rng.integers(-6, 3, int(row_ptr[-1]))).astype(np.float32)
+    F = solvers.SparseRows(row_ptr, np.zeros(len(vals), np.int32), vals)
+    got = solvers.row_sums(F, chunk_entries=chunk_entries)
+    exact = np.array([math.fsum(vals[row_ptr[i]:row_ptr[i + 1]].astype(float)) for i in range(n)])
+    assert np.all(np.abs(got - exact) <= 1e-13 * np.abs(exact))
+    assert np.all(got[lengths == 0] == 0)
+
+
 def test_layout_of_zeros_and_negative_zeros(ctx):
     """Rows holding 0.0 and -0.0 (F.check accepts both): the device's row classes treat -0.0 as
     +0.0 as the host reference does, so the layouts are equal bit for bit; the sums are exact."""
