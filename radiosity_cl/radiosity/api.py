@@ -48,39 +48,56 @@ def check_scene_reflectance(scene):
 
 def _row_moments(F, X, K):
     """Per row i: (sum_j c_ij X_j / K, sum_j c_ij X_j^2 / K) for per-element scalars X."""
-    rows = np.repeat(np.arange(F.n), np.diff(F.row_ptr))
-    w = F.vals.astype(np.float64)
-    x = np.asarray(X, np.float64)[F.cols]
-    return np.bincount(rows, w * x, F.n), np.bincount(rows, w * x * x, F.n)
+    x_all = np.asarray(X, np.float64)
+
+    def terms(a, e):
+        w = F.vals[a:e].astype(np.float64)
+        x = x_all[F.cols[a:e]]
+        wx = w * x
+        return np.stack([wx, wx * x])
+    m = solvers.row_reduce(F, terms, 2)
+    return m[:, 0], m[:, 1]
 
 
 def relative_errors(F, X, K, area):
     """Per-element relative standard error of the estimate of sum_j F_ij X_j (X scalar per element),
-    and its area-weighted RMS over the elements where the estimate is > 0.
+    and its area-weighted RMS over the elements where the estimate is > 0. X may also be (n, m):
+    m quantities at once, then (n, m) errors and m RMS values.
 
     Row i's K rays each contribute ``w_ij X_j`` when they hit j (probability p_ij), so their part
     has variance ``(sum_j w_ij^2 X_j^2 p_ij - (sum_j w_ij X_j p_ij)^2) / K``; entries combined by
     reciprocity (``F.estimator``, see ``formfactors``) add the independent variance of the other
     row's counts, ``sum_j other_var_ij X_j^2``. Without ``F.estimator``, w = 1 and p = F."""
-    rows = np.repeat(np.arange(F.n), np.diff(F.row_ptr))
-    x = np.asarray(X, np.float64)[F.cols]
-    f = F.vals.astype(np.float64)
-    m1 = np.bincount(rows, f * x, F.n)
+    X = np.asarray(X, np.float64)
+    one = X.ndim == 1
+    X2 = X[:, None] if one else X
+    m = X2.shape[1]
     est = getattr(F, "estimator", None)
-    if est is None:
-        w, p, ov = np.ones_like(f), f, np.zeros_like(f)
-    else:
-        w, p, ov = (est.direct_weight.astype(np.float64), est.hit_prob.astype(np.float64),
-                    np.asarray(est.other_var, np.float64))
-    e1 = np.bincount(rows, w * x * p, F.n)
-    e2 = np.bincount(rows, w * w * x * x * p, F.n)
-    var = np.maximum(e2 - e1 * e1, 0.0) / K + np.bincount(rows, ov * x * x, F.n)
+
+    def terms(a, e):
+        x = X2[F.cols[a:e]].T                                   # (m, entries)
+        f = F.vals[a:e].astype(np.float64)
+        if est is None:
+            w, p, ov = 1.0, f, None
+        else:
+            w, p = est.direct_weight[a:e].astype(np.float64), est.hit_prob[a:e].astype(np.float64)
+            ov = np.asarray(est.other_var[a:e], np.float64)
+        wxp = w * x * p
+        parts = [f * x, wxp, wxp * w * x]
+        if ov is not None:
+            parts.append(ov * x * x)
+        return np.concatenate(parts)
+    k = 3 * m + (0 if est is None else m)
+    s = solvers.row_reduce(F, terms, k)
+    m1, e1, e2 = s[:, :m], s[:, m:2 * m], s[:, 2 * m:3 * m]
+    var = np.maximum(e2 - e1 * e1, 0.0) / K + (s[:, 3 * m:] if est is not None else 0.0)
     ok = m1 > 0
-    rel = np.full(F.n, np.nan)
+    rel = np.full((F.n, m), np.nan)
     rel[ok] = np.sqrt(var[ok]) / m1[ok]
     a = np.asarray(area, np.float64)
-    rms = float(np.sqrt((a[ok] * rel[ok] ** 2).sum() / a[ok].sum())) if ok.any() else 0.0
-    return rel, rms
+    rms = np.array([float(np.sqrt((a[ok[:, c]] * rel[ok[:, c], c] ** 2).sum() / a[ok[:, c]].sum()))
+                    if ok[:, c].any() else 0.0 for c in range(m)])
+    return (rel[:, 0], float(rms[0])) if one else (rel, rms)
 
 
 def _luminance(rgb):
@@ -165,8 +182,8 @@ def solve(ctx, scene, elements=None, element_size=None, rays_per_element=None, s
     H_direct = dmat.gather(E)
     H_indirect = dmat.gather(B - E)
     timings["gather"] = time.perf_counter() - t0
-    _, err_ind = relative_errors(ff.F, _luminance(B - E), K, mesh.area)
-    _, err_tot = relative_errors(ff.F, _luminance(B), K, mesh.area)
+    _, (err_ind, err_tot) = relative_errors(ff.F, np.stack([_luminance(B - E), _luminance(B)], 1), K, mesh.area)
+    err_ind, err_tot = float(err_ind), float(err_tot)
     timings["total"] = time.perf_counter() - t_all
     rays = ff.rays
     stats = dict(

@@ -580,30 +580,32 @@ class DeviceMatrix:
         return out[:, :3].copy()
 
 
-def row_sums(F: SparseRows, chunk_entries: int = 1 << 20) -> np.ndarray:
-    """float64 (n,) sum of each row, in float64. Rows are taken in runs of about *chunk_entries*
-    entries through one reused float64 buffer: a float64 copy of all the values at once (80 MB at
-    10 M entries) cost 0.2-0.35 s on this VM, mostly first-touch page faults."""
+def row_reduce(F: SparseRows, entry_terms, k: int, chunk_entries: int = 1 << 16) -> np.ndarray:
+    """float64 (n, k): per row, the sums over its entries of the k terms ``entry_terms(a, e)``
+    returns for the entries [a, e) (a (k, e - a) float64 array), rows taken in runs of about
+    *chunk_entries* entries (each sum in entry order, as ``np.bincount`` would add them). Runs
+    keep the temporaries small enough to be reused from the heap: float64 copies of whole
+    10 M-entry arrays cost 0.1-0.35 s each on this VM, mostly first-touch page faults."""
     n = F.n
-    out = np.zeros(n)
+    out = np.zeros((n, int(k)))
     rp = np.asarray(F.row_ptr, np.int64)
-    vals = np.asarray(F.vals)
     if F.nnz == 0:
         return out
-    buf = np.empty(min(F.nnz, int(chunk_entries) + int(np.diff(rp).max())))
     i = 0
     while i < n:
-        # rows i..j-1: at most chunk_entries entries (at least one row)
-        j = max(i + 1, int(np.searchsorted(rp, rp[i] + chunk_entries, side="right")) - 1)
-        j = min(j, n)
+        j = min(n, max(i + 1, int(np.searchsorted(rp, rp[i] + chunk_entries, side="right")) - 1))
         a, e = int(rp[i]), int(rp[j])
         if e > a:
-            t = buf[:e - a]
-            np.copyto(t, vals[a:e])
             ne = np.flatnonzero(rp[i + 1:j + 1] > rp[i:j])
-            out[i + ne] = np.add.reduceat(t, rp[i + ne] - a)
+            out[i + ne] = np.add.reduceat(entry_terms(a, e), rp[i + ne] - a, axis=1).T
         i = j
     return out
+
+
+def row_sums(F: SparseRows) -> np.ndarray:
+    """float64 (n,) sum of each row, in float64 (:func:`row_reduce`)."""
+    vals = np.asarray(F.vals)
+    return row_reduce(F, lambda a, e: vals[a:e].astype(np.float64)[None, :], 1)[:, 0]
 
 
 def _check_sizes(F: SparseRows, E, rho, area=None):

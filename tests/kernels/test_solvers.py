@@ -292,10 +292,12 @@ def _assert_same_layout(dev, host):
 
 
 @pytest.mark.parametrize("chunk_entries", [1, 7, 64, 1 << 20])
-def test_row_sums_in_chunks(rng, chunk_entries):
-    """solvers.row_sums (float64 row sums through a reused buffer, rows in runs of chunk_entries
-    entries: runs of one row, rows longer than a run, empty rows first, last and in between)
-    against math.fsum of each row (the correctly rounded sum), to float64 rounding."""
+def test_row_sums_in_chunks(rng, chunk_entries, monkeypatch):
+    """solvers.row_sums (float64 row sums, rows in runs of chunk_entries entries: runs of one row,
+    rows longer than a run, empty rows first, last and in between) against math.fsum of each row
+    (the correctly rounded sum), to float64 rounding."""
+    reduce = solvers.row_reduce
+    monkeypatch.setattr(solvers, "row_reduce", lambda F, f, k: reduce(F, f, k, chunk_entries=chunk_entries))
     import math
     n = 300
     lengths = rng.integers(0, 40, n)
@@ -305,7 +307,7 @@ def test_row_sums_in_chunks(rng, chunk_entries):
     row_ptr = np.r_[0, np.cumsum(lengths)].astype(np.int32)
     vals = (rng.random(int(row_ptr[-1])) * 10.0 ** rng.integers(-6, 3, int(row_ptr[-1]))).astype(np.float32)
     F = solvers.SparseRows(row_ptr, np.zeros(len(vals), np.int32), vals)
-    got = solvers.row_sums(F, chunk_entries=chunk_entries)
+    got = solvers.row_sums(F)
     exact = np.array([math.fsum(vals[row_ptr[i]:row_ptr[i + 1]].astype(float)) for i in range(n)])
     assert np.all(np.abs(got - exact) <= 1e-13 * np.abs(exact))
     assert np.all(got[lengths == 0] == 0)
