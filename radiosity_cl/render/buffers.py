@@ -15,6 +15,9 @@ import pyopencl as cl
 
 from ..device import layout
 from ..errors import RadiosityError
+from ..scene.bsdf_tables import (ROUGH_TABLE, _fresnel_np, _microfacet_albedo, _rough_cached,  # noqa: F401
+                                 fresnel_diffuse_reflectance, microfacet_reflectance,
+                                 microfacet_transmittance, plastic_exit_albedo, rough_plastic_tables)
 
 CAMERA = layout.struct("CameraData", "camera.h", [
     ("to_world0", "f4", (4,)), ("to_world1", "f4", (4,)), ("to_world2", "f4", (4,)),
@@ -36,120 +39,6 @@ FILTERS = {"box": 0, "tent": 1, "gaussian": 2}
 FLAG_NORMALS, FLAG_UVS, FLAG_VTX_RAD, FLAG_VTX_BACK = 1, 2, 4, 8
 
 
-def fresnel_diffuse_reflectance(eta: float) -> float:
-    """Hemispherical average of the dielectric Fresnel reflectance for relative index *eta*
-    (Mitsuba's fits: Egan & Hilgeman 1973 for eta < 1, d'Eon & Irving 2011 for eta > 1)."""
-    if eta < 1:
-        return -1.4399 * eta * eta + 0.7099 * eta + 0.6681 + 0.0636 / eta
-    ie = 1.0 / eta
-    return (0.919317 - 3.4793 * ie + 6.75335 * ie ** 2 - 7.80989 * ie ** 3
-            + 4.98554 * ie ** 4 - 1.36881 * ie ** 5)
-
-
-ROUGH_TABLE = 64   # RCL_ROUGH_TABLE in kernels/materials.h (Mitsuba's MTS_ROUGH_TRANSMITTANCE_RES)
-
-
-def _fresnel_np(c, eta):
-    """Unpolarised dielectric Fresnel reflectance for cos c > 0 from outside, relative eta (TIR -> 1)."""
-    s2 = np.maximum(0.0, 1 - c * c) / (eta * eta)
-    tir = s2 >= 1
-    ct = np.sqrt(np.maximum(0.0, 1 - s2))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        rs = (c - eta * ct) / (c + eta * ct)
-        rp = (eta * c - ct) / (eta * c + ct)
-        return np.where(tir, 1.0, np.nan_to_num(0.5 * (rs * rs + rp * rp), nan=1.0))
-
-
-def _smith_g1_np(ggx, alpha, vz, vdm):
-    t2 = np.maximum(0.0, 1 - vz * vz) / np.maximum(vz * vz, 1e-300)
-    if ggx:
-        g = 2 / (1 + np.sqrt(1 + alpha * alpha * t2))
-    else:
-        a = 1 / (alpha * np.sqrt(np.maximum(t2, 1e-300)))
-        g = np.where(a >= 1.6, 1.0, (3.535 * a + 2.181 * a * a) / (1 + 2.276 * a + 2.577 * a * a))
-    return np.where(vdm * vz > 0, g, 0.0)
-
-
-def _microfacet_albedo(mu, eta, alpha, ggx, transmit, n_theta=384, n_phi=48):
-    """Directional albedo of a rough dielectric interface seen from cos *mu*: reflection
-    R(mu) = int F D G / (4 mu) dw_o, or (transmit) the refracted part, E over visible normals of
-    (1 - F) G1(wo) as Mitsuba's eval_transmittance. Midpoint quadrature over normals drawn from
-    D(m) cos(m) (tan^2 warp), reweighted to the visible-normal density."""
-    u1 = (np.arange(n_theta) + 0.5) / n_theta
-    phi = (np.arange(n_phi) + 0.5) / n_phi * 2 * np.pi
-    tan2 = -alpha * alpha * np.log(1 - u1)
-    ct = 1 / np.sqrt(1 + tan2)
-    st = np.sqrt(1 - ct * ct)
-    bx = (st[:, None] * np.cos(phi)[None, :]).ravel()
-    by = (st[:, None] * np.sin(phi)[None, :]).ravel()
-    bz = np.repeat(ct, n_phi)
-    out = []
-    for m in np.atleast_1d(mu):
-        wx, wz = np.sqrt(max(0.0, 1 - m * m)), m
-        if ggx:   # GGX: visible normals directly (Heitz 2018), the tails converge slowly otherwise
-            hx, hy, hz = _ggx_visible_normals(alpha, wx, wz, u1, phi)
-            d = wx * hx + wz * hz
-            vis = np.where(d > 0, 1.0, 0.0)
-        else:
-            hx, hy, hz = bx, by, bz
-            d = wx * hx + wz * hz                                   # wi . h
-            vis = np.where(d > 0, _smith_g1_np(ggx, alpha, wz, d) * d / (m * hz), 0.0)   # VNDF / (D cos)
-        f = _fresnel_np(np.clip(d, 0, 1), eta)
-        if transmit:
-            eta_ti = 1.0 / eta
-            c_t2 = 1 - eta_ti * eta_ti * (1 - d * d)
-            c_t = -np.sqrt(np.maximum(c_t2, 0.0))
-            k = d * eta_ti + c_t
-            ox, oy, oz = hx * k - eta_ti * wx, hy * k, hz * k - eta_ti * wz
-            odm = ox * hx + oy * hy + oz * hz
-            g = _smith_g1_np(ggx, alpha, oz, odm) * (1 - f)
-            ok = (oz * wz < 0) & (c_t2 > 0)
-        else:
-            oz = 2 * d * hz - wz
-            g = _smith_g1_np(ggx, alpha, oz, d) * f
-            ok = oz > 0
-        out.append(np.where(ok, g * vis, 0.0).mean())
-    return np.array(out)
-
-
-def _ggx_visible_normals(alpha, wx, wz, u1, phi):
-    """Heitz (2018) visible-normal sampling of GGX for wi = (wx, 0, wz) on a (u1, phi) grid."""
-    vx, vz = alpha * wx, wz
-    ln = np.hypot(vx, vz)
-    vx, vz = vx / ln, vz / ln
-    t1 = np.array([0.0, 1.0, 0.0]) if vx > 0 else np.array([1.0, 0.0, 0.0])   # (-vy, vx, 0)/|.|
-    vh = np.array([vx, 0.0, vz])
-    t2 = np.cross(vh, t1)
-    r = np.sqrt(u1)[:, None]
-    p1 = (r * np.cos(phi)[None, :]).ravel()
-    p2 = (r * np.sin(phi)[None, :]).ravel()
-    sw = 0.5 * (1 + vz)
-    p2 = (1 - sw) * np.sqrt(np.maximum(0, 1 - p1 * p1)) + sw * p2
-    p3 = np.sqrt(np.maximum(0, 1 - p1 * p1 - p2 * p2))
-    n = p1[:, None] * t1 + p2[:, None] * t2 + p3[:, None] * vh
-    h = np.stack([alpha * n[:, 0], alpha * n[:, 1], np.maximum(1e-6, n[:, 2])], 1)
-    h /= np.linalg.norm(h, axis=1, keepdims=True)
-    return h[:, 0], h[:, 1], h[:, 2]
-
-
-def microfacet_reflectance(mu, eta, alpha, ggx):
-    return _microfacet_albedo(mu, eta, alpha, ggx, transmit=False)
-
-
-def microfacet_transmittance(mu, eta, alpha, ggx):
-    return _microfacet_albedo(mu, eta, alpha, ggx, transmit=True)
-
-
-def rough_plastic_tables(eta, alpha, ggx):
-    """(external transmittance table (ROUGH_TABLE,), internal reflectance) as Mitsuba's
-    roughplastic precomputes them: t(mu_i) = eval_transmittance(mu_i), mu_i = max(1e-6, i / 63);
-    internal = 2 mean(R_{1/eta}(mu_i) mu_i)."""
-    mu = np.maximum(1e-6, np.arange(ROUGH_TABLE) / (ROUGH_TABLE - 1))
-    ext = microfacet_transmittance(mu, eta, alpha, ggx)
-    internal = 2 * np.mean(microfacet_reflectance(mu, 1 / eta, alpha, ggx) * mu)
-    return ext.astype(np.float32), float(internal)
-
-
 def pack_rough_tables(scene) -> np.ndarray:
     """float32 (materials * ROUGH_TABLE): the roughplastic transmittance tables (0 elsewhere)."""
     out = np.zeros((max(1, len(scene.bsdfs)), ROUGH_TABLE), np.float32)
@@ -158,31 +47,6 @@ def pack_rough_tables(scene) -> np.ndarray:
             out[i] = _rough_cached(float(b.int_ior) / float(b.ext_ior), max(float(b.alpha), 1e-4),
                                    b.distribution == "ggx")[0]
     return out.ravel()
-
-
-_ROUGH_CACHE: dict = {}
-
-
-def _rough_cached(eta, alpha, ggx):
-    key = (round(eta, 7), round(alpha, 7), bool(ggx))
-    if key not in _ROUGH_CACHE:
-        _ROUGH_CACHE[key] = rough_plastic_tables(eta, alpha, ggx)
-    return _ROUGH_CACHE[key]
-
-
-def plastic_exit_albedo(type, eta, alpha=0.1, ggx=False) -> float:
-    """E_o = int w(mu) 2 mu dmu of a plastic's interface weight w: 1 - F (smooth) or the tabulated
-    rough transmittance (interpolated as the kernel does)."""
-    mu = (np.arange(4096) + 0.5) / 4096
-    if type == "plastic":
-        w = 1 - _fresnel_np(mu, eta)
-    else:
-        tab = _rough_cached(eta, alpha, ggx)[0].astype(np.float64)
-        x = mu * (ROUGH_TABLE - 1)
-        i = np.minimum(x.astype(int), ROUGH_TABLE - 2)
-        f = x - i
-        w = (1 - f) * tab[i] + f * tab[i + 1]
-    return float(np.mean(w * 2 * mu))
 
 
 def pack_materials(scene) -> np.ndarray:

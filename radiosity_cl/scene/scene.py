@@ -59,11 +59,24 @@ class BSDF:
     nonlinear: bool = False                     # plastic option
 
     def diffuse_albedo(self, textures: list[Texture] | None = None) -> np.ndarray:
-        """Albedo the radiosity pass uses: the diffuse part only (0 for pure specular)."""
+        """Albedo the radiosity pass uses: what the diffuse lobe reflects of uniform incident
+        radiance (0 for pure specular). Diffuse: the reflectance (the texture's mean where
+        textured). Plastics: the hemispherical albedo of their diffuse lobe as the renderer
+        evaluates it (``bsdf_tables.plastic_radiosity_albedo``; the texture's mean of it where
+        textured), which is not the ``diffuse_reflectance`` parameter: the interface's Fresnel
+        transmission in and out and the internal reflections change it, e.g. 0.61 -> 0.37 for
+        a smooth plastic of ior 1.5; their specular lobe is left out as a conductor's is."""
         if self.type in ("conductor", "roughconductor", "dielectric", "thindielectric"):
             return np.zeros(3, np.float32)
-        if self.texture >= 0 and textures is not None:
-            return textures[self.texture].mean.astype(np.float32)
+        tex = textures[self.texture] if self.texture >= 0 and textures is not None else None
+        if self.type in ("plastic", "roughplastic"):
+            from .bsdf_tables import plastic_radiosity_albedo
+            rho = tex.image.reshape(-1, 3) if tex is not None else np.asarray(self.reflectance)[None, :3]
+            a = plastic_radiosity_albedo(rho, self.type, float(self.int_ior) / float(self.ext_ior), self.alpha,
+                                         self.distribution == "ggx", self.nonlinear)
+            return a.mean(axis=0).astype(np.float32)
+        if tex is not None:
+            return tex.mean.astype(np.float32)
         return np.asarray(self.reflectance, np.float32)
 
 
