@@ -450,9 +450,11 @@ class DeviceMatrix:
         gsize = _padded(segs)
         classes = np.full((n, VALUE_CLASSES), np.nan, np.float32)
         if n and nnz:
-            row_ptr = cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(F.row_ptr, np.int32))
-            csr_cols = cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(F.cols, np.int32))
-            csr_vals = cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(F.vals, np.float32))
+            # the staged CSR is read only while the layout is built (before ctx.finish below, while
+            # these host arrays are alive): used in place, not copied (82 MB, ~40 ms at 10 M entries)
+            staged = [np.ascontiguousarray(a, t) for a, t in ((F.row_ptr, np.int32), (F.cols, np.int32),
+                                                                (F.vals, np.float32))]
+            row_ptr, csr_cols, csr_vals = (cl.Buffer(c, mf.READ_ONLY | mf.USE_HOST_PTR, hostbuf=a) for a in staged)
             class_buf = cl.Buffer(c, mf.READ_WRITE, 8 * n)
             ctx.launch("row_classes", ctx.kernel(self.program, "row_classes"), (_padded(n),), (LOCAL_SIZE,),
                        row_ptr, csr_vals, class_buf, np.int32(n))
