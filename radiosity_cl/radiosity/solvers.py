@@ -451,10 +451,13 @@ class DeviceMatrix:
         classes = np.full((n, VALUE_CLASSES), np.nan, np.float32)
         if n and nnz:
             # the staged CSR is read only while the layout is built (before ctx.finish below, while
-            # these host arrays are alive): used in place, not copied (82 MB, ~40 ms at 10 M entries)
+            # these host arrays are alive): on CPU devices used in place, not copied (82 MB, ~40 ms
+            # at 10 M entries); a GPU gets a copy (it would read host memory over the bus)
             staged = [np.ascontiguousarray(a, t) for a, t in ((F.row_ptr, np.int32), (F.cols, np.int32),
                                                                 (F.vals, np.float32))]
-            row_ptr, csr_cols, csr_vals = (cl.Buffer(c, mf.READ_ONLY | mf.USE_HOST_PTR, hostbuf=a) for a in staged)
+            on_cpu = all(d.type & cl.device_type.CPU for d in c.devices)
+            flags = mf.READ_ONLY | (mf.USE_HOST_PTR if on_cpu else mf.COPY_HOST_PTR)
+            row_ptr, csr_cols, csr_vals = (cl.Buffer(c, flags, hostbuf=a) for a in staged)
             class_buf = cl.Buffer(c, mf.READ_WRITE, 8 * n)
             ctx.launch("row_classes", ctx.kernel(self.program, "row_classes"), (_padded(n),), (LOCAL_SIZE,),
                        row_ptr, csr_vals, class_buf, np.int32(n))
