@@ -42,8 +42,9 @@ def check_scene_reflectance(scene):
         rho = np.asarray(b.diffuse_albedo(scene.textures), np.float64)
         if not np.all(np.isfinite(rho)) or np.any(rho >= 1.0) or np.any(rho < 0):
             name = f"bsdf {b.id!r}" if b.id else f"bsdf #{i}"
-            raise RadiosityError(f"{scene.path or '<scene>'}: {name}: diffuse reflectance {rho.tolist()} must be in "
-                                 f"[0, 1) in every channel for the radiosity pass (rho >= 1 does not converge)")
+            raise RadiosityError(f"{scene.path or '<scene>'}: {name}: radiosity albedo {rho.tolist()} (from its diffuse "
+                                 f"reflectance) must be in [0, 1) in every channel for the radiosity pass (rho >= 1 does "
+                                 f"not converge)")
 
 
 def _row_moments(F, X, K):

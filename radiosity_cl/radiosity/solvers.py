@@ -415,9 +415,11 @@ def device_limits(ctx):
 
 
 def _check_layout_fits(ctx, n: int, buffers: dict):
-    """Refuse (RadiosityError) a planned layout whose buffers the device cannot hold, before any is
-    allocated. memory.check_request_fits bounds a Monte Carlo F up front; this is the exact check
-    for any F (padding depends on how a matrix's row lengths and value classes vary)."""
+    """Refuse (RadiosityError) a planned layout whose build the device cannot hold: *buffers* are
+    the layout's buffers (checked before they are allocated) and the build's others alive with
+    them (the CSR staged, the slots: already allocated, counted in the total). memory.check_request_fits
+    bounds a Monte Carlo F up front; this checks any F (padding depends on how a matrix's row lengths
+    and value classes vary). The solver's vectors, allocated later, are not included."""
     total_limit, alloc_limit = device_limits(ctx)
     for what, size in buffers.items():
         if size > alloc_limit:
@@ -449,13 +451,13 @@ class DeviceMatrix:
         segs = n * nb
         gsize = _padded(segs)
         classes = np.full((n, VALUE_CLASSES), np.nan, np.float32)
+        on_cpu = all(d.type & cl.device_type.CPU for d in c.devices)
         if n and nnz:
             # the staged CSR is read only while the layout is built (before ctx.finish below, while
             # these host arrays are alive): on CPU devices used in place, not copied (82 MB, ~40 ms
             # at 10 M entries); a GPU gets a copy (it would read host memory over the bus)
             staged = [np.ascontiguousarray(a, t) for a, t in ((F.row_ptr, np.int32), (F.cols, np.int32),
                                                                 (F.vals, np.float32))]
-            on_cpu = all(d.type & cl.device_type.CPU for d in c.devices)
             flags = mf.READ_ONLY | (mf.USE_HOST_PTR if on_cpu else mf.COPY_HOST_PTR)
             row_ptr, csr_cols, csr_vals = (cl.Buffer(c, flags, hostbuf=a) for a in staged)
             class_buf = cl.Buffer(c, mf.READ_WRITE, 8 * n)
@@ -472,9 +474,14 @@ class DeviceMatrix:
             count = np.zeros(3 * segs, np.int32)
         plan = sell_plan(count.reshape(n, nb, 3), window)
         col_bytes = np.dtype(self.column_dtype).itemsize
+        # every device buffer alive while sell_fill runs (the staged CSR only where it was copied)
         _check_layout_fits(ctx, n, {"columns": col_bytes * max(plan.entries, 1),
                                     "values": 4 * max(plan.val_entries, 1),
-                                    "partial sums": 4 * partial_floats(n, nb)})
+                                    "partial sums": 4 * partial_floats(n, nb),
+                                    "segment slots": 4 * 3 * segs, "value slots": 4 * segs,
+                                    "chunk tables": (16 + 4 + 32 + 4 * VALUE_CLASSES * 8) * max(len(plan.chunk), 1),
+                                    "row classes": 8 * max(n, 1),
+                                    "staged CSR": 0 if on_cpu else F.nbytes()})
         #: entries of F stored as columns only (their row's class values)
         self.class_entries = int(count.reshape(-1, 3)[:, :2].sum())
         total, vtotal = max(plan.entries, 1), max(plan.val_entries, 1)
@@ -588,7 +595,8 @@ class DeviceMatrix:
 def row_reduce(F: SparseRows, entry_terms, k: int, chunk_entries: int = 1 << 16) -> np.ndarray:
     """float64 (n, k): per row, the sums over its entries of the k terms ``entry_terms(a, e)``
     returns for the entries [a, e) (a (k, e - a) float64 array), rows taken in runs of about
-    *chunk_entries* entries (each sum in entry order, as ``np.bincount`` would add them). Runs
+    *chunk_entries* entries (each sum as ``np.add.reduceat`` adds a run: pairwise, so it can differ
+    from ``np.bincount``'s sums in order by float64 rounding). Runs
     keep the temporaries small enough to be reused from the heap: float64 copies of whole
     10 M-entry arrays cost 0.1-0.35 s each on this VM, mostly first-touch page faults."""
     n = F.n

@@ -149,16 +149,8 @@ def plastic_exit_albedo(type, eta, alpha=0.1, ggx=False) -> float:
     return float(np.mean(w * 2 * mu))
 
 
-def plastic_radiosity_albedo(rho, type: str, eta: float, alpha: float = 0.1, ggx: bool = False,
-                             nonlinear: bool = False) -> np.ndarray:
-    """What a plastic's diffuse lobe reflects of uniform incident radiance: the hemispherical
-    average (1/pi) int int f_d cos_i cos_o dw_i dw_o of kernels/materials.h's diffuse lobe
-    f_d = rho_eff (1 - w(mu_i)) (1 - w(mu_o)) / (pi eta^2), i.e. rho_eff E^2 / eta^2 with
-    E = :func:`plastic_exit_albedo` and rho_eff = rho / (1 - rho F_int) (nonlinear) or
-    rho / (1 - F_int), F_int the interface's internal diffuse reflectance (Mitsuba's plastic and
-    roughplastic). The specular or glossy lobe is not included (the radiosity pass models the
-    diffuse part only). *rho*: any shape, the last axis RGB."""
-    rho = np.asarray(rho, np.float64)
+def plastic_albedo_factors(type: str, eta: float, alpha: float = 0.1, ggx: bool = False):
+    """(F_int, E^2 / eta^2) of :func:`plastic_radiosity_albedo`."""
     alpha = max(float(alpha), 1e-4)
     if eta == 1:
         f_int = 0.0
@@ -166,6 +158,21 @@ def plastic_radiosity_albedo(rho, type: str, eta: float, alpha: float = 0.1, ggx
         f_int = _rough_cached(eta, alpha, ggx)[1]
     else:
         f_int = fresnel_diffuse_reflectance(1.0 / eta)
-    rho_eff = rho / (1.0 - (rho * f_int if nonlinear else f_int))
     E = plastic_exit_albedo(type, eta, alpha, ggx)
-    return rho_eff * (E * E / (eta * eta))
+    return float(f_int), float(E * E / (eta * eta))
+
+
+def plastic_radiosity_albedo(rho, type: str, eta: float, alpha: float = 0.1, ggx: bool = False,
+                             nonlinear: bool = False) -> np.ndarray:
+    """What a plastic's diffuse lobe reflects of uniform incident radiance: the hemispherical
+    average (1/pi) int int f_d cos_i cos_o dw_i dw_o of kernels/materials.h's diffuse lobe
+    f_d = rho_eff (1 - s(mu_i)) (1 - s(mu_o)) / (pi eta^2), s the interface's specular weight
+    (Fresnel reflectance, or 1 - the rough interface's transmittance), i.e. rho_eff E^2 / eta^2 with
+    E = :func:`plastic_exit_albedo` = int (1 - s(mu)) 2 mu dmu and rho_eff = rho / (1 - rho F_int)
+    (nonlinear) or rho / (1 - F_int), F_int the interface's internal diffuse reflectance (Mitsuba's
+    plastic and roughplastic). The specular or glossy lobe is not included (the radiosity pass models
+    the diffuse part only). *rho*: any shape, the last axis RGB."""
+    rho = np.asarray(rho, np.float64)
+    f_int, scale = plastic_albedo_factors(type, eta, alpha, ggx)
+    rho_eff = rho / (1.0 - (rho * f_int if nonlinear else f_int))
+    return rho_eff * scale

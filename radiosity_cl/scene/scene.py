@@ -38,6 +38,20 @@ class Texture:
     mean: np.ndarray             # float32 (3,), mean over the image (radiosity albedo)
     filter_type: str = "bilinear"
     wrap_mode: str = "repeat"
+    #: derived per-texel means (BSDF.diffuse_albedo of nonlinear plastics), keyed by their parameter;
+    #: an image edited in place must clear it (a new image array is a new Texture in the loader)
+    cache: dict = dataclasses.field(default_factory=dict, repr=False, compare=False)
+
+    def mean_of(self, key, f, chunk: int = 1 << 20) -> np.ndarray:
+        """float64 (3,) mean over the texels of f(texels) (float32 (m, 3) -> (m, 3)), in chunks
+        (images go up to 2^27 texels), cached under *key*."""
+        if key not in self.cache:
+            px = self.image.reshape(-1, 3)
+            acc = np.zeros(3)
+            for a in range(0, len(px), chunk):
+                acc += f(px[a:a + chunk]).sum(axis=0, dtype=np.float64)
+            self.cache[key] = acc / max(len(px), 1)
+        return self.cache[key]
 
 
 @dataclasses.dataclass
@@ -64,17 +78,25 @@ class BSDF:
         textured). Plastics: the hemispherical albedo of their diffuse lobe as the renderer
         evaluates it (``bsdf_tables.plastic_radiosity_albedo``; the texture's mean of it where
         textured), which is not the ``diffuse_reflectance`` parameter: the interface's Fresnel
-        transmission in and out and the internal reflections change it, e.g. 0.61 -> 0.37 for
-        a smooth plastic of ior 1.5; their specular lobe is left out as a conductor's is."""
+        transmission in and out and the internal reflections change it, e.g. 0.612 -> 0.354 for a
+        smooth nonlinear plastic of ior 1.5 (0.557 linear); their specular lobe is left out as a
+        conductor's is."""
         if self.type in ("conductor", "roughconductor", "dielectric", "thindielectric"):
             return np.zeros(3, np.float32)
         tex = textures[self.texture] if self.texture >= 0 and textures is not None else None
         if self.type in ("plastic", "roughplastic"):
-            from .bsdf_tables import plastic_radiosity_albedo
-            rho = tex.image.reshape(-1, 3) if tex is not None else np.asarray(self.reflectance)[None, :3]
-            a = plastic_radiosity_albedo(rho, self.type, float(self.int_ior) / float(self.ext_ior), self.alpha,
-                                         self.distribution == "ggx", self.nonlinear)
-            return a.mean(axis=0).astype(np.float32)
+            from .bsdf_tables import plastic_albedo_factors
+            f_int, scale = plastic_albedo_factors(self.type, float(self.int_ior) / float(self.ext_ior), self.alpha,
+                                                  self.distribution == "ggx")
+            if not self.nonlinear:          # linear in rho: the texture's mean gives the mean exactly
+                rho = (tex.mean if tex is not None else np.asarray(self.reflectance)[:3]).astype(np.float64)
+                return (rho / (1.0 - f_int) * scale).astype(np.float32)
+            if tex is None:
+                rho = np.asarray(self.reflectance, np.float64)[:3]
+                return (rho / (1.0 - rho * f_int) * scale).astype(np.float32)
+            f = np.float32(f_int)
+            m = tex.mean_of(("plastic_nonlinear", float(f_int)), lambda p: p / (np.float32(1) - p * f))
+            return (m * scale).astype(np.float32)
         if tex is not None:
             return tex.mean.astype(np.float32)
         return np.asarray(self.reflectance, np.float32)

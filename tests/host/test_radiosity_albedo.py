@@ -29,6 +29,8 @@ CASES = {
     "roughplastic_beckmann": (dict(type="roughplastic", distribution="beckmann", alpha=0.3, int_ior=1.4),
                               dict(type="roughplastic", distribution="beckmann", alpha=0.3, int_ior=1.4,
                                    ext_ior=1.000277), 1e-2),
+    "plastic_in_water": (dict(type="plastic", int_ior=1.5, ext_ior=1.333, nonlinear=True),
+                         dict(type="plastic", int_ior=1.5, ext_ior=1.333, nonlinear=True), 1e-3),
     "diffuse": (dict(type="diffuse"), dict(type="diffuse"), 1e-3),
 }
 RHO = [0.2, 0.612, 0.893]
@@ -65,19 +67,24 @@ def test_radiosity_albedo_matches_mitsubas_diffuse_lobe(case):
             assert np.all(got < rho)                # what the parameter alone would overstate
 
 
-def test_textured_plastic_albedo_is_the_texture_mean_of_it():
-    """A textured plastic: the mean over the texels of the albedo (the albedo is not linear in
-    the reflectance), not the albedo of the texels' mean."""
+@pytest.mark.parametrize("nonlinear", [True, False])
+def test_textured_plastic_albedo_is_the_texture_mean_of_it(nonlinear, monkeypatch):
+    """A textured plastic: the mean over the texels of the albedo (a nonlinear plastic's albedo is
+    not linear in the reflectance: not the albedo of the texels' mean), in chunks of texels
+    smaller than the image; a linear one's is the albedo of the mean."""
     mi = pytest.importorskip("mitsuba")
     mi.set_variant("scalar_rgb")
-    img = np.array([[[0.1, 0.2, 0.3], [0.9, 0.8, 0.7]]], np.float32)
+    img = np.array([[[0.1, 0.2, 0.3], [0.9, 0.8, 0.7], [0.5, 0.05, 0.6]]], np.float32)
     tex = Texture(path="t.png", image=img, mean=img.reshape(-1, 3).mean(0))
+    mean_of = Texture.mean_of
+    monkeypatch.setattr(Texture, "mean_of", lambda self, key, f: mean_of(self, key, f, chunk=2))
     b = BSDF(type="plastic", reflectance=np.zeros(3, np.float32), texture=0, int_ior=1.5, ext_ior=1.000277,
-             nonlinear=True)
-    ref = np.mean([mitsuba_albedo(mi, dict(type="plastic", int_ior=1.5, nonlinear=True), px) for px in img[0]], 0)
+             nonlinear=nonlinear)
+    ref = np.mean([mitsuba_albedo(mi, dict(type="plastic", int_ior=1.5, nonlinear=nonlinear), px) for px in img[0]], 0)
     assert np.allclose(b.diffuse_albedo([tex]), ref, rtol=1e-3)
-    mean_only = BSDF(type="plastic", reflectance=tex.mean, int_ior=1.5, ext_ior=1.000277, nonlinear=True)
-    assert not np.allclose(mean_only.diffuse_albedo(), ref, rtol=1e-2)
+    assert np.array_equal(b.diffuse_albedo([tex]), b.diffuse_albedo([tex]))      # cached: the same
+    mean_only = BSDF(type="plastic", reflectance=tex.mean, int_ior=1.5, ext_ior=1.000277, nonlinear=nonlinear)
+    assert np.allclose(mean_only.diffuse_albedo(), ref, rtol=1e-2) == (not nonlinear)
 
 
 def test_element_mesh_carries_the_radiosity_albedo():

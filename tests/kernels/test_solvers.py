@@ -291,6 +291,31 @@ def _assert_same_layout(dev, host):
         assert np.array_equal(a.view(np.uint8), b.view(np.uint8)), k
 
 
+def test_error_estimates_of_a_solve(ctx, rng):
+    """api.relative_errors over m quantities at once equals one call per quantity (whose
+    "> 0" masks differ here: X zero on different elements), with and without estimator terms; and
+    a solve's rel_error_indirect / rel_error_total are those of the luminance of B - E and of B."""
+    F = _monte_carlo_like(rng, 300, 40)
+    nz = F.nnz
+    est = solvers.EstimatorTerms(rng.random(nz).astype(np.float32), (F.vals * rng.random(nz)).astype(np.float32),
+                                 rng.random(nz) * 1e-6)
+    area = rng.random(F.n) + 0.5
+    X = rng.random((F.n, 3))
+    X[:100, 0] = 0
+    X[100:250, 2] = 0
+    for G in (F, solvers.SparseRows(F.row_ptr, F.cols, F.vals, estimator=est)):
+        rel, rms = api.relative_errors(G, X, 256, area)
+        for c in range(3):
+            r1, s1 = api.relative_errors(G, X[:, c], 256, area)
+            assert np.array_equal(rel[:, c], r1, equal_nan=True) and rms[c] == s1
+        assert len(set(np.round(rms, 12))) == 3
+    sol = api.solve(ctx, testscenes.cornell_like(), elements=300, rays_per_element=128, seed=5)
+    ff, st = sol.form_factors, sol.stats
+    _, e_ind = api.relative_errors(ff.F, api._luminance(sol.B - sol.E), st["rays_per_element"], sol.mesh.area)
+    _, e_tot = api.relative_errors(ff.F, api._luminance(sol.B), st["rays_per_element"], sol.mesh.area)
+    assert st["rel_error_indirect"] == e_ind and st["rel_error_total"] == e_tot and e_ind != e_tot
+
+
 @pytest.mark.parametrize("chunk_entries", [1, 7, 64, 1 << 20])
 def test_row_sums_in_chunks(rng, chunk_entries, monkeypatch):
     """solvers.row_sums (float64 row sums, rows in runs of chunk_entries entries: runs of one row,
@@ -540,6 +565,11 @@ def test_sell_layout_holds_exactly_f(rng, values):
             for g in range(start, min(start + S, len(dest)), G):
                 grp = slice(g, min(g + G, start + S))
                 assert np.all(np.diff(outside[grp]) <= 0)
+                # ties keep the window's order (both sorts are stable): by total length, then row
+                o, t = outside[grp], total[grp]
+                r = np.where(rows_b[grp] >= 0, rows_b[grp], n + np.arange(len(o)))   # padding rows last, in order
+                tie = o[1:] == o[:-1]
+                assert np.all((t[:-1] > t[1:]) | ((t[:-1] == t[1:]) & (r[:-1] < r[1:])) | ~tie)
             # as a set, each group is the next G rows of the window sorted by total length
             t = total[win]
             ref = np.sort(t)[::-1]
