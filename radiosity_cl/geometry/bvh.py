@@ -409,14 +409,17 @@ def _wide_stats(nodes):
     depth = np.zeros(n, np.int64)
     stack = np.zeros(n, np.int64)
     depth[0], stack[0] = 1, 0
-    internal = nodes["count"] == 0
-    valid = node_boxes(nodes)[2]
-    for w in range(n):   # children always have larger indices (breadth-first)
-        kids = nodes["child"][w][internal[w] & valid[w]]
-        k = len(kids)
-        for c in kids:
-            depth[c] = depth[w] + 1
-            stack[c] = stack[w] + k - 1   # siblings left on the stack while c's subtree runs
+    internal = (nodes["count"] == 0) & node_boxes(nodes)[2]      # (n, WIDTH): lanes holding a wide child
+    k = internal.sum(axis=1)
+    child = nodes["child"].astype(np.int64)
+    level = np.zeros(1, np.int64)
+    while len(level):                     # one tree level at a time, from the root
+        w, lane = np.nonzero(internal[level])
+        w = level[w]
+        kids = child[w, lane]
+        depth[kids] = depth[w] + 1
+        stack[kids] = stack[w] + k[w] - 1   # siblings left on the stack while a child's subtree runs
+        level = kids
     return int(depth.max()), int(stack.max()) + WIDTH
 
 
