@@ -206,15 +206,15 @@ def build_binary(lo, hi, max_leaf=8, bins=16, c_trav=2.0, c_tri=1.0, max_depth=6
         esplit = ~eleaf
         if not esplit.any():
             break
-        s_sid = sid[esplit]
-        s_tri = tri[esplit]
+        s_idx = np.flatnonzero(esplit)                # the split elements, in order
+        s_sid = sid[s_idx]
+        s_tri = tri[s_idx]
         seg_first = starts_of(s_sid)
         if split == "sah":
             ax = best_axis[s_sid]
-            cen = E[6:9][:, esplit]
-            ar = np.arange(len(s_sid))
             scale_sel = np.stack(scales)[ax, s_sid]
-            eb = ((cen[ax, ar] - clo[s_sid, ax]) * scale_sel).astype(np.int32)
+            # each element's centroid on its node's split axis: one gather, not three rows
+            eb = ((E[6 + ax, s_idx] - clo[s_sid, ax]) * scale_sel).astype(np.int32)
             np.clip(eb, 0, nb - 1, out=eb)
             side = (eb > best_bin[s_sid]).astype(np.int64)
         else:
@@ -234,11 +234,9 @@ def build_binary(lo, hi, max_leaf=8, bins=16, c_trav=2.0, c_tri=1.0, max_depth=6
         left_rank = (np.arange(len(side)) - seg_first) - (cs1 - before1 - side)
         rank_in = np.where(side == 1, right_rank, left_rank)
         dest = new_start[newseg] + rank_in            # a move inside each node's range: cache-friendly
-        new_tri = np.empty_like(s_tri)
-        new_tri[dest] = s_tri
-        new_E = np.empty((9, len(dest)), np.float32)
-        new_E[:, dest] = E[:, esplit]
-        tri, E = new_tri, new_E
+        src = np.empty_like(s_idx)                    # the element that moves to each new position
+        src[dest] = s_idx
+        tri, E = tri[src], np.take(E, src, axis=1)    # one gather each (not a masked copy then a scatter)
         seg_count = new_count
         node_base = child_base
         depth += 1
