@@ -261,8 +261,8 @@ def collapse(binary: BinaryBVH, width=WIDTH):
     """Greedy collapse of the binary tree: each wide node takes a binary node and repeatedly
     opens its internal child of largest surface area until it has *width* children.
     Returns (children per wide node as lists of binary node ids, wide child index or -1)."""
-    area = _area(binary.lo, binary.hi)
-    left = binary.left
+    neg_area = (-_area(binary.lo, binary.hi)).tolist()   # Python lists: scalar reads ~5x faster than numpy's
+    left = binary.left.tolist()
     wide = []          # list of lists of binary node ids
     queue = [0]
     wide_of = {}       # binary node id -> wide node index (for internal children)
@@ -273,16 +273,17 @@ def collapse(binary: BinaryBVH, width=WIDTH):
         if left[b] < 0:                      # a leaf as root: one-child wide node
             kids = [b]
         else:
-            heap = [(-area[left[b]], int(left[b])), (-area[left[b] + 1], int(left[b] + 1))]
+            lb = left[b]
+            heap = [(neg_area[lb], lb), (neg_area[lb + 1], lb + 1)]
             leaves = []
             while heap and len(heap) + len(leaves) < width:
                 na, c = heapq.heappop(heap)
                 if left[c] < 0:
                     leaves.append(c)
                     continue
-                l = int(left[c])
-                heapq.heappush(heap, (-area[l], l))
-                heapq.heappush(heap, (-area[l + 1], l + 1))
+                l = left[c]
+                heapq.heappush(heap, (neg_area[l], l))
+                heapq.heappush(heap, (neg_area[l + 1], l + 1))
             kids = leaves + [c for _, c in heap]
         wide.append(kids)
         for c in kids:
