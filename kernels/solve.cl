@@ -161,32 +161,38 @@ kernel void pack_x(global const float4* X, global float* X_packed, const int n, 
     if (i < n) x_store(X_packed, (uint)i, (uint)width, X[i]);
 }
 
-/* Building the layout from CSR on the device (solvers.DeviceMatrix). First each row's two value
- * classes (solvers.row_classes): its smallest value and its second smallest, each kept only if at
- * least two of the row's entries have it (else NaN, which no entry equals). In a Monte Carlo F a
- * row's entries are c/K (c rays of K hit that element), and c = 1 or 2 for ~95% of them. */
-kernel void row_classes(global const int* row_ptr, global const float* vals, global float2* classes, const int n)
+/* Building the layout from CSR on the device (solvers.DeviceMatrix). First, one work-item per row
+ * (row_segments): the row's two value classes (solvers.row_classes): its smallest value and its
+ * second smallest, each kept only if at least two of the row's entries have it (else NaN, which no
+ * entry equals; in a Monte Carlo F a row's entries are c/K, c rays of K hit that element, and c = 1
+ * or 2 for ~95% of them); then, in a second pass over the row, how many of its entries fall in each
+ * (column block, segment) (solvers.segment_counts): the host plans the chunks from those counts
+ * (solvers.sell_plan). */
+inline int entry_segment(const float v, const float2 q) { return v == q.x ? 0 : (v == q.y ? 1 : 2); }
+
+kernel void row_segments(global const int* row_ptr, global const int* cols, global const float* vals,
+                         global float2* classes, global int* count, const int n, const int blocks, const int width)
 {
     const int i = get_global_id(0);
     if (i >= n) return;
+    const int begin = row_ptr[i], end = row_ptr[i + 1];
     float q0 = INFINITY, q1 = INFINITY;
     int n0 = 0, n1 = 0;
-    for (int k = row_ptr[i]; k < row_ptr[i + 1]; ++k) {
+    for (int k = begin; k < end; ++k) {
         const float v = vals[k] + 0.0f;              /* -0.0 -> +0.0 (the host reference does the same) */
         if (v < q0) { q1 = q0; n1 = n0; q0 = v; n0 = 1; }
         else if (v == q0) ++n0;
         else if (v < q1) { q1 = v; n1 = 1; }
         else if (v == q1) ++n1;
     }
-    classes[i] = (float2)(n0 >= 2 ? q0 : NAN, n1 >= 2 ? q1 : NAN);
+    const float2 q = (float2)(n0 >= 2 ? q0 : NAN, n1 >= 2 ? q1 : NAN);
+    classes[i] = q;
+    global int* c = count + 3 * (size_t)i * blocks;  /* this row's counts: [block][segment] */
+    for (int j = 0; j < 3 * blocks; ++j) c[j] = 0;
+    for (int k = begin; k < end; ++k) ++c[3 * (cols[k] / width) + entry_segment(vals[k], q)];
 }
 
-/* which segment an entry of value v goes to: 0, 1 (its row's classes) or 2 (valued) */
-inline int entry_segment(const float v, const float2 q) { return v == q.x ? 0 : (v == q.y ? 1 : 2); }
-
-/* One work-item per (row i, block b), b fastest. A segment (row i's entries in block b) is found by
- * binary search in the row's ascending columns; the host plans the chunks from the counts of its
- * class 0, class 1 and valued entries (solvers.sell_plan). */
+/* A segment (row i's entries in column block b) by binary search in the row's ascending columns. */
 inline int2 csr_segment(global const int* row_ptr, global const int* cols, const int i, const int b, const int width)
 {
     const int begin = row_ptr[i], end = row_ptr[i + 1];
@@ -199,22 +205,9 @@ inline int2 csr_segment(global const int* row_ptr, global const int* cols, const
     return (int2)(lo, lo2);
 }
 
-kernel void segment_counts(global const int* row_ptr, global const int* cols, global const float* vals,
-                           global const float2* classes, global int* count, const int n, const int blocks,
-                           const int width)
-{
-    const size_t g = get_global_id(0);
-    if (g >= (size_t)n * blocks) return;
-    const int i = (int)(g / blocks);
-    const int2 r = csr_segment(row_ptr, cols, i, (int)(g % blocks), width);
-    const float2 q = classes[i];
-    int k3[3] = {0, 0, 0};
-    for (int k = r.x; k < r.y; ++k) ++k3[entry_segment(vals[k], q)];
-    count[3 * g] = k3[0]; count[3 * g + 1] = k3[1]; count[3 * g + 2] = k3[2];
-}
-
-/* entry k of segment (g, s) goes to slot[3 g + s] + 8 k, a valued one's value to vslot[g] + 8 k (the
- * padding was filled before: value 0 at offset 0, the block's zero slot) */
+/* One work-item per (row i, block b) = g, b fastest: entry k of segment (g, s) goes to slot[3 g + s] + 8 k,
+ * a valued one's value to vslot[g] + 8 k (the padding was filled before: value 0 at offset 0, the block's
+ * zero slot) */
 kernel void sell_fill(global const int* row_ptr, global const int* cols, global const float* vals,
                       global const float2* classes, global const int* slot, global const int* vslot,
                       global column_offset* out_cols, global float* out_vals, const int n, const int blocks,

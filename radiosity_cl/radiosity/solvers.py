@@ -238,13 +238,13 @@ def partial_floats(n: int, blocks: int) -> int:
 #: each window: a chunk's rows then have about equally long class 1 and valued segments too
 #: (padding 11% of F instead of 17% on the Cornell box)
 SORT_GROUP = 32
-#: value classes per row (``kernels/solve.cl: row_classes``; the kernel is written for 2)
+#: value classes per row (``kernels/solve.cl: row_segments``; the kernels are written for 2)
 VALUE_CLASSES = 2
 
 
 def row_classes(F: "SparseRows") -> np.ndarray:
     """(n, 2) float32: each row's smallest value and its second smallest, each NaN unless at least
-    two of the row's entries have it (host reference of ``solve.cl: row_classes``; -0.0 counts as
+    two of the row's entries have it (host reference of ``solve.cl: row_segments``; -0.0 counts as
     +0.0). Entries with a class value are stored as columns only (:class:`SellRows`)."""
     n = F.n
     out = np.full((n, VALUE_CLASSES), np.nan, np.float32)
@@ -343,7 +343,7 @@ def sell_plan(count, window: int | None = None, group: int | None = None) -> Sel
 
 def segment_counts(F: "SparseRows", nb: int, width: int, classes=None) -> np.ndarray:
     """(n, nb, 3): entries of row i in column block b in segment s (host reference of
-    ``solve.cl: segment_counts``)."""
+    ``solve.cl: row_segments``)."""
     classes = row_classes(F) if classes is None else classes
     rows = np.repeat(np.arange(F.n, dtype=np.int64), np.diff(F.row_ptr))
     key = (rows * nb + F.cols // width) * 3 + entry_segments(F, classes)
@@ -461,10 +461,8 @@ class DeviceMatrix:
             flags = mf.READ_ONLY | (mf.USE_HOST_PTR if on_cpu else mf.COPY_HOST_PTR)
             row_ptr, csr_cols, csr_vals = (cl.Buffer(c, flags, hostbuf=a) for a in staged)
             class_buf = cl.Buffer(c, mf.READ_WRITE, 8 * n)
-            ctx.launch("row_classes", ctx.kernel(self.program, "row_classes"), (_padded(n),), (LOCAL_SIZE,),
-                       row_ptr, csr_vals, class_buf, np.int32(n))
             count_buf = cl.Buffer(c, mf.READ_WRITE, 3 * 4 * segs)
-            ctx.launch("segment_counts", ctx.kernel(self.program, "segment_counts"), (gsize,), (LOCAL_SIZE,),
+            ctx.launch("row_segments", ctx.kernel(self.program, "row_segments"), (_padded(n),), (LOCAL_SIZE,),
                        row_ptr, csr_cols, csr_vals, class_buf, count_buf, np.int32(n), np.int32(nb), np.int32(W))
             count = np.empty(3 * segs, np.int32)
             cl.enqueue_copy(ctx.queue, count, count_buf)
