@@ -192,37 +192,30 @@ kernel void row_segments(global const int* row_ptr, global const int* cols, glob
     for (int k = begin; k < end; ++k) ++c[3 * (cols[k] / width) + entry_segment(vals[k], q)];
 }
 
-/* A segment (row i's entries in column block b) by binary search in the row's ascending columns. */
-inline int2 csr_segment(global const int* row_ptr, global const int* cols, const int i, const int b, const int width)
-{
-    const int begin = row_ptr[i], end = row_ptr[i + 1];
-    int lo = begin, hi = end;                        /* first entry with column >= b * width */
-    const int c0 = b * width;
-    while (lo < hi) { const int m = lo + (hi - lo) / 2; if (cols[m] < c0) lo = m + 1; else hi = m; }
-    int lo2 = lo, hi2 = end;                         /* first entry with column >= (b + 1) * width */
-    const int c1 = c0 + width;
-    while (lo2 < hi2) { const int m = lo2 + (hi2 - lo2) / 2; if (cols[m] < c1) lo2 = m + 1; else hi2 = m; }
-    return (int2)(lo, lo2);
-}
-
-/* One work-item per (row i, block b) = g, b fastest: entry k of segment (g, s) goes to slot[3 g + s] + 8 k,
- * a valued one's value to vslot[g] + 8 k (the padding was filled before: value 0 at offset 0, the block's
- * zero slot) */
+/* One work-item per row, as row_segments: entry k of the row's segment s in block b (g = row * blocks
+ * + b) goes to slot[3 g + s] + 8 k, a valued one's value to vslot[g] + 8 k (the padding was filled
+ * before: value 0 at offset 0, the block's zero slot). Columns ascend, so blocks come in order. */
 kernel void sell_fill(global const int* row_ptr, global const int* cols, global const float* vals,
                       global const float2* classes, global const int* slot, global const int* vslot,
                       global column_offset* out_cols, global float* out_vals, const int n, const int blocks,
                       const int width)
 {
-    const size_t g = get_global_id(0);
-    if (g >= (size_t)n * blocks) return;
-    const int i = (int)(g / blocks);
-    const int2 r = csr_segment(row_ptr, cols, i, (int)(g % blocks), width);
+    const int i = get_global_id(0);
+    if (i >= n) return;
     const float2 q = classes[i];
-    size_t o[3] = {(size_t)slot[3 * g], (size_t)slot[3 * g + 1], (size_t)slot[3 * g + 2]};
-    size_t ov = (size_t)vslot[g];
-    for (int k = r.x; k < r.y; ++k) {
+    int block = -1;
+    size_t o[3] = {0, 0, 0}, ov = 0;
+    for (int k = row_ptr[i]; k < row_ptr[i + 1]; ++k) {
+        const uint c = (uint)cols[k];
+        const int b = (int)(c / (uint)width);
+        if (b != block) {
+            block = b;
+            const size_t g = (size_t)i * blocks + b;
+            o[0] = (size_t)slot[3 * g]; o[1] = (size_t)slot[3 * g + 1]; o[2] = (size_t)slot[3 * g + 2];
+            ov = (size_t)vslot[g];
+        }
         const int s = entry_segment(vals[k], q);
-        out_cols[o[s]] = (column_offset)column_in_block((uint)cols[k], (uint)width);
+        out_cols[o[s]] = (column_offset)column_in_block(c, (uint)width);
         o[s] += 8;
         if (s == 2) { out_vals[ov] = vals[k]; ov += 8; }
     }

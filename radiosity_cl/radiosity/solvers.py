@@ -449,7 +449,6 @@ class DeviceMatrix:
         self.column_dtype = column_dtype(W)
         ro = mf.READ_ONLY | mf.COPY_HOST_PTR
         segs = n * nb
-        gsize = _padded(segs)
         classes = np.full((n, VALUE_CLASSES), np.nan, np.float32)
         on_cpu = all(d.type & cl.device_type.CPU for d in c.devices)
         if n and nnz:
@@ -501,7 +500,7 @@ class DeviceMatrix:
         if n and nnz:
             slot = cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(plan.slot.reshape(-1)))
             vslot = cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(plan.vslot.reshape(-1)))
-            ctx.launch("sell_fill", ctx.kernel(self.program, "sell_fill"), (gsize,), (LOCAL_SIZE,),
+            ctx.launch("sell_fill", ctx.kernel(self.program, "sell_fill"), (_padded(n),), (LOCAL_SIZE,),
                        row_ptr, csr_cols, csr_vals, class_buf, slot, vslot, self.cols, self.vals, np.int32(n),
                        np.int32(nb), np.int32(W))
         self.partials = cl.Buffer(c, mf.READ_WRITE, 4 * partial_floats(n, nb))
