@@ -8,8 +8,9 @@ Default rays per element: a pilot pass (``PILOT_RAYS`` rays per element) is solv
 coefficient of variation of the reflected exitance (B - E) seen by each element's rays gives
 the K for which the area-weighted RMS over elements of the relative standard error of the
 gathered indirect irradiance, ``sqrt(CV^2 / K)``, meets *target_error* (clamped to
-[``MIN_RAYS``, ``MAX_RAYS``]). The indirect part is what the two-pass renderer uses; the direct
-part it recomputes with shadow rays.
+[``MIN_RAYS``, ``MAX_RAYS``]; a logged warning says so when the pilot asks for more than
+``MAX_RAYS``, and stats ``pilot`` records ``rays_needed`` and ``capped``). The indirect part is what
+the two-pass renderer uses; the direct part it recomputes with shadow rays.
 
 Estimated relative error (stats ``rel_error_indirect``, ``rel_error_total``): per element the
 standard error of the K-ray estimate of H_indirect (or of H_direct + H_indirect), from the
@@ -18,6 +19,7 @@ elements is reported (first order: the propagation through later bounces is not 
 """
 from __future__ import annotations
 
+import logging
 import math
 import time
 
@@ -29,6 +31,8 @@ from . import solvers
 from .formfactors import DeviceMesh, compute_form_factors
 from .memory import check_request_fits
 from .solution import Solution
+
+log = logging.getLogger(__name__)
 
 DEFAULT_TARGET_ERROR = 0.05
 PILOT_RAYS = 64
@@ -117,8 +121,10 @@ def choose_rays_per_element(ctx, mesh, dm, seed, target_error, tol):
     cv2 = np.maximum(m2[ok] - m1[ok] ** 2, 0) / m1[ok] ** 2
     a = mesh.area[ok].astype(np.float64)
     cv2_mean = float((a * cv2).sum() / a.sum())          # the reported error is the area-weighted RMS
-    K = int(np.clip(math.ceil(cv2_mean / target_error ** 2), MIN_RAYS, MAX_RAYS))
-    return K, dict(pilot_rays=PILOT_RAYS, pilot_cv_rms=math.sqrt(cv2_mean))
+    needed = int(min(math.ceil(cv2_mean / target_error ** 2), 2 ** 62))
+    K = int(np.clip(needed, MIN_RAYS, MAX_RAYS))
+    return K, dict(pilot_rays=PILOT_RAYS, pilot_cv_rms=math.sqrt(cv2_mean), rays_needed=needed,
+                   capped=needed > MAX_RAYS)
 
 
 def solve(ctx, scene, elements=None, element_size=None, rays_per_element=None, solver="jacobi", seed=0,
@@ -185,6 +191,11 @@ def solve(ctx, scene, elements=None, element_size=None, rays_per_element=None, s
     timings["gather"] = time.perf_counter() - t0
     _, (err_ind, err_tot) = relative_errors(ff.F, np.stack([_luminance(B - E), _luminance(B)], 1), K, mesh.area)
     err_ind, err_tot = float(err_ind), float(err_tot)
+    if pilot.get("capped"):
+        msg = (f"target error {target_error:.1%} not reached: the pilot asks for about {pilot['rays_needed']} rays per "
+               f"element, more than the default's cap of {MAX_RAYS}; traced {K}, estimated indirect error "
+               f"{err_ind:.1%} (set --rays-per-element / rays_per_element for more, or use fewer elements)")
+        log.warning(msg)          # (logging's last-resort handler prints it where nothing is configured)
     timings["total"] = time.perf_counter() - t_all
     rays = ff.rays
     stats = dict(

@@ -67,6 +67,7 @@ def run(args) -> int:
               f"(+ ambient correction)")
     print(f"estimated error : indirect irradiance {s['rel_error_indirect']:.2%}, total {s['rel_error_total']:.2%} "
           f"(relative, area-weighted RMS over elements)")
+
     print(f"memory          : {mem['bytes_per_element']:.0f} bytes per element, {mem['total_bytes'] / 2**20:.1f} MiB total")
     rps = s["rays_per_second"]
     print(f"time            : {t['total']:.2f} s (meshing {t['meshing']:.2f}, BVH {t['bvh_upload']:.2f}, "

@@ -167,6 +167,28 @@ def test_default_rays_from_target_error(ctx):
     assert tight.stats["rel_error_indirect"] < loose.stats["rel_error_indirect"]
 
 
+def test_pilot_says_when_the_target_error_needs_more_rays_than_the_cap(ctx, monkeypatch, caplog):
+    """When the pilot's K for the target error exceeds MAX_RAYS, the solve traces MAX_RAYS, records
+    rays_needed / capped in its stats and logs a warning naming both and the error it reached
+    (which is then above the target); a reachable target logs nothing."""
+    import logging
+    scene = testscenes.cornell_like()
+    monkeypatch.setattr(api, "MAX_RAYS", 96)
+    with caplog.at_level(logging.WARNING, logger="radiosity_cl.radiosity.api"):
+        sol = api.solve(ctx, scene, elements=100, target_error=0.01, seed=2)
+    p = sol.stats["pilot"]
+    assert p["capped"] and p["rays_needed"] > 96 and sol.stats["rays_per_element"] == 96
+    assert sol.stats["rel_error_indirect"] > 0.01
+    msgs = [r.getMessage() for r in caplog.records if "not reached" in r.getMessage()]
+    assert len(msgs) == 1 and f"about {p['rays_needed']} rays" in msgs[0] and "cap of 96" in msgs[0]
+    # the pilot's K would meet the target if it were traced: sqrt(cv^2 / K) <= target
+    assert p["pilot_cv_rms"] / np.sqrt(p["rays_needed"]) <= 0.01 + 1e-12
+    caplog.clear()
+    with caplog.at_level(logging.WARNING, logger="radiosity_cl.radiosity.api"):
+        ok = api.solve(ctx, scene, elements=100, target_error=0.5, seed=2)
+    assert not ok.stats["pilot"]["capped"] and not any("not reached" in r.getMessage() for r in caplog.records)
+
+
 def test_solve_cli(tmp_path):
     pytest.importorskip("radiosity_cl.scene.loader")
     from radiosity_cl import load_file
