@@ -505,6 +505,9 @@ class DeviceMatrix:
                        np.int32(nb), np.int32(W))
         self.partials = cl.Buffer(c, mf.READ_WRITE, 4 * partial_floats(n, nb))
         ctx.finish()
+        if n and nnz:      # the build's buffers, now unused: released while their host arrays are alive
+            for b in (row_ptr, csr_cols, csr_vals, class_buf, slot, vslot):
+                b.release()
         self._table_bytes = int(plan.chunk.nbytes + plan.chunk_vals.nbytes + plan.chunk_rows.nbytes + scale.nbytes)
         self.k_gather = ctx.kernel(self.program, "sell_gather")
         self.k_gather_finish = ctx.kernel(self.program, "gather_finish")
