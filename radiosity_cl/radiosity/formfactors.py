@@ -63,7 +63,7 @@ class FormFactors:
 
     def row_sums(self) -> np.ndarray:
         """Counted hits per row (int64): K - escaped - absorbed."""
-        rows = np.repeat(np.arange(self.F.n), np.diff(self.F.row_ptr))
+        rows = self.F.entry_rows()
         return np.bincount(rows, self.counts, self.F.n).astype(np.int64)
 
 

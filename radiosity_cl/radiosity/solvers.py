@@ -70,15 +70,19 @@ class SparseRows:
     def nbytes(self) -> int:
         return int(self.row_ptr.nbytes + self.cols.nbytes + self.vals.nbytes)
 
+    def entry_rows(self) -> np.ndarray:
+        """int64 (nnz,): the row of each entry."""
+        return np.repeat(np.arange(self.n, dtype=np.int64), np.diff(self.row_ptr))
+
     def to_dense(self, dtype=np.float64) -> np.ndarray:
         out = np.zeros((self.n, self.n), dtype)
-        rows = np.repeat(np.arange(self.n), np.diff(self.row_ptr))
+        rows = self.entry_rows()
         out[rows, self.cols] = self.vals
         return out
 
     def matvec(self, x: np.ndarray) -> np.ndarray:
         """float64 host product (tests, shooting)."""
-        rows = np.repeat(np.arange(self.n), np.diff(self.row_ptr))
+        rows = self.entry_rows()
         prod = self.vals.astype(np.float64)[:, None] * np.asarray(x, np.float64)[self.cols]
         out = np.zeros((self.n,) + prod.shape[1:])
         np.add.at(out, rows, prod)
@@ -250,7 +254,7 @@ def row_classes(F: "SparseRows") -> np.ndarray:
     out = np.full((n, VALUE_CLASSES), np.nan, np.float32)
     if F.nnz == 0:
         return out
-    rows = np.repeat(np.arange(n), np.diff(F.row_ptr))
+    rows = F.entry_rows()
     v = np.asarray(F.vals, np.float32) + np.float32(0)     # -0.0 -> +0.0, as on the device
     nonempty = np.flatnonzero(np.diff(F.row_ptr) > 0)
     starts = F.row_ptr[nonempty]
@@ -269,7 +273,7 @@ def row_classes(F: "SparseRows") -> np.ndarray:
 def entry_segments(F: "SparseRows", classes) -> np.ndarray:
     """Segment of each entry: 0 or 1 (it has its row's class value) or 2 (valued), as
     ``solve.cl: entry_segment``."""
-    rows = np.repeat(np.arange(F.n), np.diff(F.row_ptr))
+    rows = F.entry_rows()
     v = np.asarray(F.vals, np.float32)
     return np.where(v == classes[rows, 0], 0, np.where(v == classes[rows, 1], 1, 2)).astype(np.int64)
 
@@ -345,7 +349,7 @@ def segment_counts(F: "SparseRows", nb: int, width: int, classes=None) -> np.nda
     """(n, nb, 3): entries of row i in column block b in segment s (host reference of
     ``solve.cl: row_segments``)."""
     classes = row_classes(F) if classes is None else classes
-    rows = np.repeat(np.arange(F.n, dtype=np.int64), np.diff(F.row_ptr))
+    rows = F.entry_rows()
     key = (rows * nb + F.cols // width) * 3 + entry_segments(F, classes)
     return np.bincount(key, minlength=F.n * nb * 3).reshape(F.n, nb, 3)
 
@@ -390,7 +394,7 @@ class SellRows:
         cols = np.zeros(max(plan.entries, 1), column_dtype(W))
         vals = np.zeros(max(plan.val_entries, 1), np.float32)
         if F.nnz:
-            rows = np.repeat(np.arange(F.n, dtype=np.int64), np.diff(F.row_ptr))
+            rows = F.entry_rows()
             blk = F.cols.astype(np.int64) // W
             kind = entry_segments(F, classes)
             # rank of each entry inside its (row, block, segment): CSR order within each
@@ -470,21 +474,21 @@ class DeviceMatrix:
         else:
             count = np.zeros(3 * segs, np.int32)
         plan = sell_plan(count.reshape(n, nb, 3), window)
+        scale = chunk_scales(plan.chunk_rows, classes, n, nb)
         col_bytes = np.dtype(self.column_dtype).itemsize
+        self._table_bytes = int(plan.chunk.nbytes + plan.chunk_vals.nbytes + plan.chunk_rows.nbytes + scale.nbytes)
         # every device buffer alive while sell_fill runs (the staged CSR only where it was copied)
         _check_layout_fits(ctx, n, {"columns": col_bytes * max(plan.entries, 1),
                                     "values": 4 * max(plan.val_entries, 1),
                                     "partial sums": 4 * partial_floats(n, nb),
                                     "segment slots": 4 * 3 * segs, "value slots": 4 * segs,
-                                    "chunk tables": (16 + 4 + 32 + 4 * VALUE_CLASSES * 8) * max(len(plan.chunk), 1),
-                                    "row classes": 8 * max(n, 1),
+                                    "chunk tables": self._table_bytes, "row classes": 8 * max(n, 1),
                                     "staged CSR": 0 if on_cpu else F.nbytes()})
         #: entries of F stored as columns only (their row's class values)
         self.class_entries = int(count.reshape(-1, 3)[:, :2].sum())
         total, vtotal = max(plan.entries, 1), max(plan.val_entries, 1)
         self.entries, self.val_entries = plan.entries, plan.val_entries
         self.chunks = len(plan.chunk)
-        scale = chunk_scales(plan.chunk_rows, classes, n, nb)
 
         def table(a, empty_shape, dtype):
             return cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(a if self.chunks else np.zeros(empty_shape, dtype)))
@@ -508,7 +512,6 @@ class DeviceMatrix:
         if n and nnz:      # the build's buffers, now unused: released while their host arrays are alive
             for b in (row_ptr, csr_cols, csr_vals, class_buf, slot, vslot):
                 b.release()
-        self._table_bytes = int(plan.chunk.nbytes + plan.chunk_vals.nbytes + plan.chunk_rows.nbytes + scale.nbytes)
         self.k_gather = ctx.kernel(self.program, "sell_gather")
         self.k_gather_finish = ctx.kernel(self.program, "gather_finish")
         self.k_jacobi_finish = ctx.kernel(self.program, "jacobi_finish")

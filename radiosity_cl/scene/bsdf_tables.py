@@ -149,19 +149,6 @@ def plastic_exit_albedo(type, eta, alpha=0.1, ggx=False) -> float:
     return float(np.mean(w * 2 * mu))
 
 
-def plastic_albedo_factors(type: str, eta: float, alpha: float = 0.1, ggx: bool = False):
-    """(F_int, E^2 / eta^2) of :func:`plastic_radiosity_albedo`."""
-    alpha = max(float(alpha), 1e-4)
-    if eta == 1:
-        f_int = 0.0
-    elif type == "roughplastic":
-        f_int = _rough_cached(eta, alpha, ggx)[1]
-    else:
-        f_int = fresnel_diffuse_reflectance(1.0 / eta)
-    E = plastic_exit_albedo(type, eta, alpha, ggx)
-    return float(f_int), float(E * E / (eta * eta))
-
-
 def plastic_radiosity_albedo(rho, type: str, eta: float, alpha: float = 0.1, ggx: bool = False,
                              nonlinear: bool = False) -> np.ndarray:
     """What a plastic's diffuse lobe reflects of uniform incident radiance: the hemispherical
@@ -173,6 +160,12 @@ def plastic_radiosity_albedo(rho, type: str, eta: float, alpha: float = 0.1, ggx
     plastic and roughplastic). The specular or glossy lobe is not included (the radiosity pass models
     the diffuse part only). *rho*: any shape, the last axis RGB."""
     rho = np.asarray(rho, np.float64)
-    f_int, scale = plastic_albedo_factors(type, eta, alpha, ggx)
-    rho_eff = rho / (1.0 - (rho * f_int if nonlinear else f_int))
-    return rho_eff * scale
+    alpha = max(float(alpha), 1e-4)
+    if eta == 1:
+        f_int = 0.0
+    elif type == "roughplastic":
+        f_int = _rough_cached(eta, alpha, ggx)[1]
+    else:
+        f_int = fresnel_diffuse_reflectance(1.0 / eta)
+    E = plastic_exit_albedo(type, eta, alpha, ggx)
+    return rho / (1.0 - (rho * f_int if nonlinear else f_int)) * (E * E / (eta * eta))

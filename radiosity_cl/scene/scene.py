@@ -85,18 +85,17 @@ class BSDF:
             return np.zeros(3, np.float32)
         tex = textures[self.texture] if self.texture >= 0 and textures is not None else None
         if self.type in ("plastic", "roughplastic"):
-            from .bsdf_tables import plastic_albedo_factors
-            f_int, scale = plastic_albedo_factors(self.type, float(self.int_ior) / float(self.ext_ior), self.alpha,
-                                                  self.distribution == "ggx")
-            if not self.nonlinear:          # linear in rho: the texture's mean gives the mean exactly
-                rho = (tex.mean if tex is not None else np.asarray(self.reflectance)[:3]).astype(np.float64)
-                return (rho / (1.0 - f_int) * scale).astype(np.float32)
+            from .bsdf_tables import plastic_radiosity_albedo
+            params = (self.type, float(self.int_ior) / float(self.ext_ior), float(self.alpha),
+                      self.distribution == "ggx", bool(self.nonlinear))
+
+            def albedo(rho):
+                return plastic_radiosity_albedo(rho, *params)
             if tex is None:
-                rho = np.asarray(self.reflectance, np.float64)[:3]
-                return (rho / (1.0 - rho * f_int) * scale).astype(np.float32)
-            f = np.float32(f_int)
-            m = tex.mean_of(("plastic_nonlinear", float(f_int)), lambda p: p / (np.float32(1) - p * f))
-            return (m * scale).astype(np.float32)
+                return albedo(np.asarray(self.reflectance)[:3]).astype(np.float32)
+            if not self.nonlinear:          # linear in rho: the albedo of the texture's mean is the mean albedo
+                return albedo(tex.mean).astype(np.float32)
+            return tex.mean_of(("plastic radiosity albedo",) + params, albedo).astype(np.float32)
         if tex is not None:
             return tex.mean.astype(np.float32)
         return np.asarray(self.reflectance, np.float32)
