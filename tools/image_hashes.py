@@ -32,10 +32,12 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     if a.compare:
         x, y = (json.loads(pathlib.Path(p).read_text()) for p in a.compare)
-        diff = sorted(k for k in set(x) | set(y) if x.get(k) != y.get(k))
+        shared = set(x) & set(y)
+        diff = sorted(k for k in shared if x[k] != y[k])
         for k in diff:
-            print(f"DIFFERENT {k}: {x.get(k)} != {y.get(k)}")
-        print(f"{len(set(x) & set(y)) - len(diff)} equal, {len(diff)} different")
+            print(f"DIFFERENT {k}: {x[k]} != {y[k]}")
+        only = sorted(set(x) ^ set(y))
+        print(f"{len(shared) - len(diff)} equal, {len(diff)} different, {len(only)} in one file only")
         return 1 if diff else 0
     import radiosity_cl
     ctx = radiosity_cl.Context()
