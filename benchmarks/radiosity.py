@@ -36,6 +36,7 @@ sys.path.insert(0, str(ROOT))
 
 import radiosity_cl  # noqa: E402
 from radiosity_cl import Context  # noqa: E402
+from radiosity_cl.device.launch import LOCAL_SIZE, padded  # noqa: E402
 from radiosity_cl.geometry.elements import build_elements  # noqa: E402
 from radiosity_cl.radiosity import api, solvers  # noqa: E402
 from radiosity_cl.radiosity.formfactors import DeviceMesh, compute_form_factors, generate_rays  # noqa: E402
@@ -219,7 +220,7 @@ def bench_bandwidth(ctx, scene, elements, K, repeat):
            for a in (F.row_ptr, F.cols if F.nnz else np.zeros(1, np.int32), F.vals if F.nnz else np.zeros(1, np.float32))]
     st = []
     for _ in range(reps + 1):
-        ev = ctx.launch("csr_stream_only", ks, (solvers._padded(N),), (solvers.LOCAL_SIZE,), *csr, y,
+        ev = ctx.launch("csr_stream_only", ks, (padded(N),), (LOCAL_SIZE,), *csr, y,
                         np.int32(N))
         ev.wait()
         st.append(ev_seconds(ev))

@@ -38,6 +38,7 @@ SHARED = ROOT.parent / "shared"
 sys.path.insert(0, str(ROOT))
 
 from radiosity_cl import Context  # noqa: E402
+from radiosity_cl.device.launch import LOCAL_SIZE, padded  # noqa: E402
 from radiosity_cl.geometry import bvh as bvh_mod, raycast  # noqa: E402
 from radiosity_cl.scene.scene import Scene  # noqa: E402
 
@@ -164,10 +165,8 @@ class DeviceRays:
 
     def run(self):
         """(kernel seconds from the profiling event, process CPU seconds)."""
-        ls = raycast.LOCAL_SIZE
-        g = (self.n + ls - 1) // ls * ls
         c0 = time.process_time()
-        ev = self.ctx.launch(self.name, self.kernel, (g,), (ls,), *self.args, *self.bufs, np.int32(self.n), rays=self.n)
+        ev = self.ctx.launch(self.name, self.kernel, (padded(self.n),), (LOCAL_SIZE,), *self.args, *self.bufs, np.int32(self.n), rays=self.n)
         ev.wait()
         return (ev.profile.end - ev.profile.start) * 1e-9, time.process_time() - c0
 

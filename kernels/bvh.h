@@ -23,7 +23,7 @@
  *
  * Using it from another kernel: build the program with ctx.program(name, scene=scene) (so that
  * -DRCL_HAS_MOTION matches the packet layout device_bvh uploaded for that scene), pass
- * device_bvh(ctx, scene).args first, and launch with a small work-group (raycast.LOCAL_SIZE = 64):
+ * device_bvh(ctx, scene).args first, and launch with a small work-group (device/launch.py: LOCAL_SIZE = 64):
  * PoCL keeps every work-item's private traversal stack (1 KiB) in one block per work-group, and its
  * default work-groups of thousands of items stream MiBs of stack through the cache.
  */

@@ -12,6 +12,19 @@ import time
 
 import pyopencl as cl
 
+#: work-group size of every launch. One fixed size because PoCL compiles a work-group function per
+#: local size (~0.7 s each: a size picked per launch would recompile for every new N), and small
+#: because PoCL keeps each work-item's private arrays (the ray kernels' traversal stack) in a
+#: per-work-group block: its default of thousands of work-items streams MiBs of stack through the
+#: cache, 64 keeps it in L2 (measured ~10% faster on camera rays).
+LOCAL_SIZE = 64
+
+
+def padded(n: int) -> int:
+    """Global size for *n* work-items: whole work-groups of :data:`LOCAL_SIZE`, at least one (a
+    zero global size is invalid before OpenCL 2.1); the kernels guard their tails."""
+    return max(1, -(-int(n) // LOCAL_SIZE)) * LOCAL_SIZE
+
 
 @dataclasses.dataclass
 class LaunchRecord:

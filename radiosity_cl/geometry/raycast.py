@@ -22,6 +22,7 @@ import numpy as np
 import pyopencl as cl
 
 from ..device import layout
+from ..device.launch import LOCAL_SIZE, padded
 from . import bvh as _bvh
 
 #: numpy mirror of ``BVHNode8`` in kernels/bvh.h
@@ -31,10 +32,6 @@ BVH_NODE8 = layout.struct("BVHNode8", "bvh.h", [
     ("qlo_z", "u1", (8,)), ("qhi_z", "u1", (8,)), ("count", "u1", (8,)), ("pad", "u1", (8,))])
 
 CHUNK = 1 << 20   # rays per launch
-#: work-group size of the ray kernels. PoCL keeps each work-item's private arrays (the traversal
-#: stack) in a per-work-group block: its default of thousands of work-items streams MiBs of stack
-#: through the cache; 64 keeps it in L2 (measured ~10% faster on camera rays).
-LOCAL_SIZE = 64
 
 
 @dataclasses.dataclass
@@ -136,8 +133,7 @@ def _run(ctx, scene, kernel_name, out_dtype, origins, directions, tmax, time):
         k = e - s
         cl.enqueue_copy(q, b_o, ro[s:e])
         cl.enqueue_copy(q, b_d, rd[s:e])
-        gsize = (k + LOCAL_SIZE - 1) // LOCAL_SIZE * LOCAL_SIZE
-        ctx.launch(kernel_name, kernel, (gsize,), (LOCAL_SIZE,), *dev.args, b_o, b_d, b_out, np.int32(k), rays=k)
+        ctx.launch(kernel_name, kernel, (padded(k),), (LOCAL_SIZE,), *dev.args, b_o, b_d, b_out, np.int32(k), rays=k)
         cl.enqueue_copy(q, out[s:e], b_out)
     q.finish()
     return out

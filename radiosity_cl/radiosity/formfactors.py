@@ -32,18 +32,13 @@ import time
 import numpy as np
 import pyopencl as cl
 
+from ..device.launch import LOCAL_SIZE, padded
 from .solvers import EstimatorTerms, SparseRows
 
 #: rays in flight per launch (the code buffer is 4 bytes per ray)
 BATCH_RAYS = 1 << 21
-#: fixed work-group size (see kernels/formfactor.cl)
-LOCAL_SIZE = 64
 #: pairs with A_i >= RECIPROCITY_RATIO * A_j get a reciprocity-combined F_ij (see the module doc)
 RECIPROCITY_RATIO = 16.0
-
-
-def _padded(n):
-    return ((n + LOCAL_SIZE - 1) // LOCAL_SIZE) * LOCAL_SIZE
 
 
 @dataclasses.dataclass
@@ -184,7 +179,7 @@ def compute_form_factors(ctx, mesh, rays_per_element: int, seed: int = 0, device
     for r0 in range(0, len(batches), len(queues)):
         group = batches[r0:r0 + len(queues)]
         for (first, nb), q, ob in zip(group, queues, out_bufs):
-            ctx.launch("formfactor_trace", dm.k_trace, (_padded(K), nb), (LOCAL_SIZE, 1), *dm.bvh.args, *dm.ff_args,
+            ctx.launch("formfactor_trace", dm.k_trace, (padded(K), nb), (LOCAL_SIZE, 1), *dm.bvh.args, *dm.ff_args,
                        dm.tri_element, dm.tri_element_back, np.int32(first), np.int32(K), np.int32(strata),
                        np.uint32(seed & 0xFFFFFFFF), np.int32(nb), ob, queue=q, rays=nb * K)
             q.flush()
@@ -287,7 +282,7 @@ def generate_rays(ctx, mesh, rays_per_element: int, seed: int = 0, first_element
     R = n * K
     ob = cl.Buffer(ctx.cl, cl.mem_flags.WRITE_ONLY, 16 * R)
     db = cl.Buffer(ctx.cl, cl.mem_flags.WRITE_ONLY, 16 * R)
-    ctx.launch("formfactor_rays", dm.k_rays, (_padded(K), n), (LOCAL_SIZE, 1), *dm.ff_args, np.int32(first_element),
+    ctx.launch("formfactor_rays", dm.k_rays, (padded(K), n), (LOCAL_SIZE, 1), *dm.ff_args, np.int32(first_element),
                np.int32(K), np.int32(default_strata(K)), np.uint32(seed & 0xFFFFFFFF), np.int32(n), ob, db)
     org = np.empty((R, 4), np.float32)
     dr = np.empty((R, 4), np.float32)

@@ -30,6 +30,7 @@ import warnings
 import numpy as np
 import pyopencl as cl
 
+from ..device.launch import LOCAL_SIZE, padded
 from ..errors import RadiosityError
 
 log = logging.getLogger(__name__)
@@ -144,9 +145,6 @@ def check_reflectance(rho, what="element"):
                              f"every channel (rho >= 1 makes the radiosity iteration diverge)")
 
 
-#: fixed work-group size (PoCL compiles a work-group function per local size, so a size picked per
-#: launch would recompile for every new N)
-LOCAL_SIZE = 64
 #: columns per block of :class:`SellRows`: 1024 packed RGB elements = 12.8 KiB of X, which stays in a
 #: 32 KiB L1 while F streams past (measured best of 512..2048 here, benchmarks/README.md)
 BLOCK_COLUMNS = 1024
@@ -159,10 +157,6 @@ CHUNK_ROWS = 8
 #: chunks (SELL-C-sigma's sigma): padding each of a chunk's three segments to its longest row there
 #: then costs 11% of the stored columns (Cornell box, 16k elements; 5-16% from 4k to 90k)
 SORT_WINDOW = 1024
-
-
-def _padded(n, local=LOCAL_SIZE):
-    return max(local, ((n + local - 1) // local) * local)
 
 
 def _rgb4(a):
@@ -465,7 +459,7 @@ class DeviceMatrix:
             row_ptr, csr_cols, csr_vals = (cl.Buffer(c, flags, hostbuf=a) for a in staged)
             class_buf = cl.Buffer(c, mf.READ_WRITE, 8 * n)
             count_buf = cl.Buffer(c, mf.READ_WRITE, 3 * 4 * segs)
-            ctx.launch("row_segments", ctx.kernel(self.program, "row_segments"), (_padded(n),), (LOCAL_SIZE,),
+            ctx.launch("row_segments", ctx.kernel(self.program, "row_segments"), (padded(n),), (LOCAL_SIZE,),
                        row_ptr, csr_cols, csr_vals, class_buf, count_buf, np.int32(n), np.int32(nb), np.int32(W))
             count = np.empty(3 * segs, np.int32)
             cl.enqueue_copy(ctx.queue, count, count_buf)
@@ -504,7 +498,7 @@ class DeviceMatrix:
         if n and nnz:
             slot = cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(plan.slot.reshape(-1)))
             vslot = cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(plan.vslot.reshape(-1)))
-            ctx.launch("sell_fill", ctx.kernel(self.program, "sell_fill"), (_padded(n),), (LOCAL_SIZE,),
+            ctx.launch("sell_fill", ctx.kernel(self.program, "sell_fill"), (padded(n),), (LOCAL_SIZE,),
                        row_ptr, csr_cols, csr_vals, class_buf, slot, vslot, self.cols, self.vals, np.int32(n),
                        np.int32(nb), np.int32(W))
         self.partials = cl.Buffer(c, mf.READ_WRITE, 4 * partial_floats(n, nb))
@@ -562,7 +556,7 @@ class DeviceMatrix:
         events = []
         for q, a, b in zip(queues, bounds[:-1], bounds[1:]):
             if b > a:
-                events.append(self.ctx.launch(name, self.k_gather, (_padded(int(b - a)),), (LOCAL_SIZE,),
+                events.append(self.ctx.launch(name, self.k_gather, (padded(int(b - a)),), (LOCAL_SIZE,),
                                               self.chunk, self.chunk_vals, self.chunk_rows, self.chunk_scale,
                                               self.cols, self.vals, x_packed,
                                               self.partials, np.int32(a), np.int32(b - a), self.chunks_per_block,
@@ -574,7 +568,7 @@ class DeviceMatrix:
         """One Jacobi sweep: the gathers on every device, then ``jacobi_finish`` on the first (it
         waits for all of them). Returns (gather events, finish event)."""
         events = self.launch_gather(x_in, name=gather_name)
-        finish = self.ctx.launch("jacobi_finish", self.k_jacobi_finish, (_padded(self.n),), (LOCAL_SIZE,),
+        finish = self.ctx.launch("jacobi_finish", self.k_jacobi_finish, (padded(self.n),), (LOCAL_SIZE,),
                                  self.partials, E, rho, b_in, b_out, x_out, change, np.int32(self.n), self.blocks,
                                  np.int32(self.width),
                                  wait_for=events or None)
@@ -588,7 +582,7 @@ class DeviceMatrix:
         yb = self.buffer()
         self.ctx.finish()                   # the uploads (first queue) before any device reads them
         events = self.launch_gather(xb)
-        self.ctx.launch("gather_finish", self.k_gather_finish, (_padded(self.n),), (LOCAL_SIZE,),
+        self.ctx.launch("gather_finish", self.k_gather_finish, (padded(self.n),), (LOCAL_SIZE,),
                         self.partials, yb, np.int32(self.n), self.blocks, wait_for=events or None)
         out = np.empty((self.n, 4), np.float32)
         cl.enqueue_copy(self.ctx.queue, out, yb)

@@ -15,6 +15,7 @@ import time
 import numpy as np
 import pyopencl as cl
 
+from ..device.launch import LOCAL_SIZE, padded
 from ..errors import RadiosityError
 from . import buffers
 from .buffers import AOV_NAMES, FILTERS
@@ -201,7 +202,7 @@ def render(ctx, scene, method="two-pass", spp=None, shadow_rays=None, width=None
         while s0 < spp:
             c = min(chunk, spp - s0)
             n_items = npix * c
-            ev = ctx.launch(f"render {method}", k_render, (_padded(n_items),), (raycast.LOCAL_SIZE,), *bvh.args, *sb.args, b_cam,
+            ev = ctx.launch(f"render {method}", k_render, (padded(n_items),), (LOCAL_SIZE,), *bvh.args, *sb.args, b_cam,
                             np.uint32(seed), np.uint32(s0), np.int32(c), np.int32(strata), np.int32(max_depth),
                             np.int32(shadow_rays), np.int32(0), np.int32(n_items), b_samples, b_gather, b_rays)
             record = ctx.launcher.records[-1]
@@ -213,7 +214,7 @@ def render(ctx, scene, method="two-pass", spp=None, shadow_rays=None, width=None
                 first = np.empty((n_items, nch, 4), np.float32)
                 cl.enqueue_copy(q, first, b_samples)
                 element_ids = first.reshape(npix, c, nch, 4)[:, 0, 1 + AOV_NAMES.index("element"), :3].copy()
-            ctx.launch("film gather", k_film, (_padded(npix),), (raycast.LOCAL_SIZE,), np.uint32(seed), np.uint32(s0), np.int32(c),
+            ctx.launch("film gather", k_film, (padded(npix),), (LOCAL_SIZE,), np.uint32(seed), np.uint32(s0), np.int32(c),
                        np.int32(strata), np.int32(W), np.int32(H), np.int32(0), np.int32(npix),
                        np.int32(FILTERS[fname]), np.float32(fradius), np.float32(fstddev), b_samples, b_accum)
             q.finish()
@@ -264,14 +265,6 @@ def render(ctx, scene, method="two-pass", spp=None, shadow_rays=None, width=None
                                   rays_total, time.perf_counter() - t_start, phases,
                                   solution.n_elements if solution is not None else None, int(device_bytes))
     return image, out
-
-
-def _padded(n: int) -> int:
-    """Global size rounded up to whole work-groups of raycast.LOCAL_SIZE (the kernels guard their
-    tails). A fixed local size also keeps PoCL from compiling a new work-group function for every
-    new launch size (~0.7 s each)."""
-    from ..geometry.raycast import LOCAL_SIZE
-    return (int(n) + LOCAL_SIZE - 1) // LOCAL_SIZE * LOCAL_SIZE
 
 
 def vertex_key_for(method):

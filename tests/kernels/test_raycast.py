@@ -8,6 +8,7 @@ spawned off a surface must not re-hit its own face), and the closed-form motion 
 import numpy as np
 import pytest
 
+from radiosity_cl.device.launch import LOCAL_SIZE
 from radiosity_cl.geometry import raycast
 from radiosity_cl.scene.scene import Scene
 
@@ -401,7 +402,7 @@ def test_host_memory_buffers_and_split_devices(split_ctx, rng, monkeypatch):
         b_o = cl.Buffer(split_ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=ro)
         b_d = cl.Buffer(split_ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=rd)
         b_h = cl.Buffer(split_ctx.cl, mf.WRITE_ONLY, m * 16)
-        split_ctx.launch("intersect_rays", kernel, (m,), (raycast.LOCAL_SIZE,), *dev.args, b_o, b_d, b_h, np.int32(m),
+        split_ctx.launch("intersect_rays", kernel, (m,), (LOCAL_SIZE,), *dev.args, b_o, b_d, b_h, np.int32(m),
                          queue=q, rays=m)
         out = np.empty(m, raycast.layout.HIT)
         cl.enqueue_copy(q, out, b_h)

@@ -8,6 +8,7 @@ energy balance of the Jacobi solution within 5 sigma of its Monte Carlo error.
 import numpy as np
 import pytest
 
+from radiosity_cl.device.launch import LOCAL_SIZE, padded
 from radiosity_cl.errors import RadiosityError
 from radiosity_cl.geometry.elements import build_elements
 from radiosity_cl.radiosity import api, solvers, testscenes
@@ -618,7 +619,7 @@ def test_packed_x_on_the_device(ctx, rng):
     assert np.all(host[starts[:, None] + np.arange(3)] == 0)             # each block's slot 0
     assert np.all(off[np.arange(nb) * W] // 4 == starts + 3)            # its first element right after
     xb, pb = dm.buffer(X), dm.packed()
-    ctx.launch("pack_x", dm.k_pack, (solvers._padded(n),), (solvers.LOCAL_SIZE,), xb, pb, np.int32(n), np.int32(W))
+    ctx.launch("pack_x", dm.k_pack, (padded(n),), (LOCAL_SIZE,), xb, pb, np.int32(n), np.int32(W))
     dev = np.zeros_like(host)
     import pyopencl as cl
     cl.enqueue_copy(ctx.queue, dev, pb)
@@ -728,7 +729,7 @@ def test_jacobi_finish_reports_nan_in_any_channel(ctx):
     ones = np.ones((n, 3), np.float32)
     eb, rb, bi, bo, xo = dm.buffer(ones), dm.buffer(ones * 0.5), dm.buffer(ones), dm.buffer(), dm.packed()
     ch = cl.Buffer(ctx.cl, cl.mem_flags.READ_WRITE, 8 * n)
-    ctx.launch("jacobi_finish", dm.k_jacobi_finish, (solvers._padded(n),), (solvers.LOCAL_SIZE,),
+    ctx.launch("jacobi_finish", dm.k_jacobi_finish, (padded(n),), (LOCAL_SIZE,),
                dm.partials, eb, rb, bi, bo, xo, ch, np.int32(n), dm.blocks, np.int32(dm.width))
     change = np.empty((n, 2), np.float32)
     cl.enqueue_copy(ctx.queue, change, ch)
