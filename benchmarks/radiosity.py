@@ -38,7 +38,7 @@ import radiosity_cl  # noqa: E402
 from radiosity_cl import Context  # noqa: E402
 from radiosity_cl.device.launch import LOCAL_SIZE, padded  # noqa: E402
 from radiosity_cl.geometry.elements import build_elements  # noqa: E402
-from radiosity_cl.radiosity import api, solvers  # noqa: E402
+from radiosity_cl.radiosity import api, sell, solvers  # noqa: E402
 from radiosity_cl.radiosity.formfactors import DeviceMesh, compute_form_factors, generate_rays  # noqa: E402
 
 
@@ -126,9 +126,9 @@ def bench_bandwidth(ctx, scene, elements, K, repeat):
     mesh = build_elements(scene, elements=elements)
     ff = compute_form_factors(ctx, mesh, K, seed=0)
     F = ff.F
-    solvers.DeviceMatrix(ctx, F)                        # warm-up (program build)
+    sell.DeviceMatrix(ctx, F)                        # warm-up (program build)
     t0 = time.perf_counter()
-    dmx = solvers.DeviceMatrix(ctx, F)
+    dmx = sell.DeviceMatrix(ctx, F)
     layout_s = time.perf_counter() - t0
     N = F.n
     reps = max(10, 5 * repeat)
@@ -141,7 +141,7 @@ def bench_bandwidth(ctx, scene, elements, K, repeat):
     bytes_sweep = F.nnz * 8 + (N + 1) * 4 + N * (16 * 4 + 8)
     # F as stored (columns, values, padding, chunk tables), the partial sums written then read, the
     # packed X read once and written once, and the same vectors (not counted: lines read for ownership)
-    packed_x_bytes = 4 * solvers.packed_x_floats(N, dmx.width)
+    packed_x_bytes = 4 * sell.packed_x_floats(N, dmx.width)
     bytes_moved = dmx.nbytes() + 2 * dmx.partial_bytes() + 2 * packed_x_bytes + N * (16 * 4 + 8)
 
     def sweep_times(records):
@@ -204,7 +204,7 @@ def bench_bandwidth(ctx, scene, elements, K, repeat):
     # the ceiling of this layout if no X[c] gather ever missed L1: the same sweep (same kernels,
     # same instructions) over a copy of the layout whose every column points into the first 64-byte
     # line of its block (offset & 0x30; wrong sums, timing only)
-    dmx_l1 = solvers.DeviceMatrix(ctx, F)
+    dmx_l1 = sell.DeviceMatrix(ctx, F)
     cols = np.empty(max(dmx_l1.entries, 1), dmx_l1.column_dtype)
     cl.enqueue_copy(ctx.queue, cols, dmx_l1.cols)
     cl.enqueue_copy(ctx.queue, dmx_l1.cols, cols & 0x30)

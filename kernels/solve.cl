@@ -2,7 +2,7 @@
  *
  * Why: one Jacobi sweep B' = E + rho * (F B) is a sparse gather, bound on PoCL/CPU by the X[c]
  * gathers and by instructions per entry, not by streaming F. F is stored for that
- * (solvers.SellRows), following SELL-C-sigma (Kreutzer et al. 2014, "A unified sparse matrix data
+ * (sell.SellRows), following SELL-C-sigma (Kreutzer et al. 2014, "A unified sparse matrix data
  * format for efficient general sparse matrix-vector multiplication on modern processors"):
  *  - column blocks of BLOCK_COLUMNS elements, processed block after block over all rows (the
  *    chunks of block 0 first), so the block of X being gathered stays in L1 while F streams past;
@@ -41,12 +41,12 @@
  * must split it. */
 typedef struct __attribute__((packed, aligned(4))) { float4 v; } unaligned_float4;
 #define X_AT(X, offset) (((global const unaligned_float4*)((global const char*)(X) + (offset)))->v)
-#ifdef RCL_WIDE_COLUMNS     /* column blocks spanning >= 64 KiB of X (solvers.layout_defines) */
+#ifdef RCL_WIDE_COLUMNS     /* column blocks spanning >= 64 KiB of X (sell.layout_defines) */
 typedef uint column_offset;
 #else
 typedef ushort column_offset;
 #endif
-/* The packed X (solvers.x_offsets): column block b (elements b*width..) takes block_bytes(width)
+/* The packed X (sell.x_offsets): column block b (elements b*width..) takes block_bytes(width)
  * bytes from b * block_bytes, slot 0 always zero, element b*width + s in slot s + 1. width + 1 is a
  * multiple of 5, so every block starts a line. */
 inline uint block_bytes(const uint width) { return (width + 1u) / 5u * 64u; }
@@ -59,7 +59,7 @@ inline void x_store(global float* X, const uint c, const uint width, const float
     p[0] = v.x; p[1] = v.y; p[2] = v.z;
 }
 
-/* partial sum k (block * n + row) of P: packed RGB, 12 bytes each (solvers.partial_floats: the spare
+/* partial sum k (block * n + row) of P: packed RGB, 12 bytes each (sell.partial_floats: the spare
  * slot at its end keeps the last real partial's unaligned 16-byte read inside P) */
 inline void partial_store(global float* P, const int k, const float4 a)
 {
@@ -77,7 +77,7 @@ inline float4 partial_load(global const float* P, const size_t k)
  * stored 8 per step (entry k of row r at segment start + 8k + r) and padded to the chunk's longest
  * row in it: chunk[w] = (class 0 start, class 1 start, valued start, end). A class segment holds
  * only columns: every entry of row r there has the value chunk_scale[w][class][r] (the row's
- * smallest, or second smallest, value: solvers.row_classes), so its sum is a plain sum of X
+ * smallest, or second smallest, value: sell.row_classes), so its sum is a plain sum of X
  * scaled once. The valued segment's values start at vals[chunk_vals[w]], 8 per step.
  * chunk_rows[w][r] = where row r's sum goes in P (block * n + row, or the spare slot P[blocks * n]
  * for the rows that pad the last chunk of a block: written by several chunks, never read).
@@ -161,13 +161,13 @@ kernel void pack_x(global const float4* X, global float* X_packed, const int n, 
     if (i < n) x_store(X_packed, (uint)i, (uint)width, X[i]);
 }
 
-/* Building the layout from CSR on the device (solvers.DeviceMatrix). First, one work-item per row
- * (row_segments): the row's two value classes (solvers.row_classes): its smallest value and its
+/* Building the layout from CSR on the device (sell.DeviceMatrix). First, one work-item per row
+ * (row_segments): the row's two value classes (sell.row_classes): its smallest value and its
  * second smallest, each kept only if at least two of the row's entries have it (else NaN, which no
  * entry equals; in a Monte Carlo F a row's entries are c/K, c rays of K hit that element, and c = 1
  * or 2 for ~95% of them); then, in a second pass over the row, how many of its entries fall in each
- * (column block, segment) (solvers.segment_counts): the host plans the chunks from those counts
- * (solvers.sell_plan). */
+ * (column block, segment) (sell.segment_counts): the host plans the chunks from those counts
+ * (sell.sell_plan). */
 inline int entry_segment(const float v, const float2 q) { return v == q.x ? 0 : (v == q.y ? 1 : 2); }
 
 kernel void row_segments(global const int* row_ptr, global const int* cols, global const float* vals,

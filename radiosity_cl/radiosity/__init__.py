@@ -2,7 +2,8 @@
 Jacobi or shooting -> a :class:`~radiosity_cl.radiosity.solution.Solution` saved to a file.
 
 Modules: ``formfactors`` (rays and integer hit counts -> sparse F, ``kernels/formfactor.cl``),
-``solvers`` (device Jacobi in ``kernels/solve.cl``, Southwell shooting), ``solution`` (arrays,
+``sparse`` (the CSR matrix F), ``sell`` (F's layout on the device, ``kernels/solve.cl``),
+``solvers`` (device Jacobi, Southwell shooting), ``solution`` (arrays,
 per-vertex values, the file), ``api`` (``solve()``, also ``Context.solve``), ``cli``
 (``radiosity-cl solve``), ``testscenes`` (closed-form geometry for tests and benchmarks).
 The element mesh itself is ``radiosity_cl.geometry.elements``.

@@ -30,7 +30,9 @@ from ..geometry.elements import build_elements, estimate_element_count
 from . import solvers
 from .formfactors import DeviceMesh, compute_form_factors
 from .memory import check_request_fits
+from .sell import DeviceMatrix
 from .solution import Solution
+from .sparse import row_reduce
 
 log = logging.getLogger(__name__)
 
@@ -60,7 +62,7 @@ def _row_moments(F, X, K):
         x = x_all[F.cols[a:e]]
         wx = w * x
         return np.stack([wx, wx * x])
-    m = solvers.row_reduce(F, terms, 2)
+    m = row_reduce(F, terms, 2)
     return m[:, 0], m[:, 1]
 
 
@@ -93,7 +95,7 @@ def relative_errors(F, X, K, area):
             parts.append(ov * x * x)
         return np.concatenate(parts)
     k = 3 * m + (0 if est is None else m)
-    s = solvers.row_reduce(F, terms, k)
+    s = row_reduce(F, terms, k)
     m1, e1, e2 = s[:, :m], s[:, m:2 * m], s[:, 2 * m:3 * m]
     var = np.maximum(e2 - e1 * e1, 0.0) / K + (s[:, 3 * m:] if est is not None else 0.0)
     ok = m1 > 0
@@ -179,7 +181,7 @@ def solve(ctx, scene, elements=None, element_size=None, rays_per_element=None, s
     E = mesh.emission
     check_request_fits(ctx, what, N, K, nnz=ff.F.nnz)
     t0 = time.perf_counter()
-    dmat = solvers.DeviceMatrix(ctx, ff.F)
+    dmat = DeviceMatrix(ctx, ff.F)
     if solver == "jacobi":
         B, info = solvers.jacobi(ctx, ff.F, E, mesh.rho, tol=tol, max_iterations=max_iterations, device_matrix=dmat)
     else:

@@ -19,7 +19,7 @@ reciprocal ``(A_j / A_i) c_ji / K``, combined with inverse-variance weights (bot
 reciprocal, unbiased, with the accuracy of the small element's K rays. The rest of row i is
 then scaled so that the row keeps its measured sum (the fraction of i's rays that hit
 something: closed scenes stay closed). The small element's own row is left as measured.
-``F.estimator`` (:class:`~.solvers.EstimatorTerms`) records, per entry, what the error estimate
+``F.estimator`` (:class:`~.sparse.EstimatorTerms`) records, per entry, what the error estimate
 (``api.relative_errors``) needs: the weight of the row's own counts, the hit probability, and the
 variance contributed by the other row.
 """
@@ -33,7 +33,7 @@ import numpy as np
 import pyopencl as cl
 
 from ..device.launch import LOCAL_SIZE, padded
-from .solvers import EstimatorTerms, SparseRows
+from .sparse import EstimatorTerms, SparseRows
 
 #: rays in flight per launch (the code buffer is 4 bytes per ray)
 BATCH_RAYS = 1 << 21

@@ -13,14 +13,14 @@ import os
 import resource
 
 from ..errors import RadiosityError
-from .solvers import MAX_BLOCKS
+from .sell import MAX_BLOCKS
 
 
 #: host bytes per element over the whole pass without F (measured ~1.6 kB on the Cornell box at 2e5
 #: elements: meshing temporaries, BVH build, solution)
 HOST_BYTES_PER_ELEMENT = 2048
 #: device bytes per element: refined geometry, BVH, the form-factor inputs, the solver's vectors
-#: (float4 E, rho, B x2, packed B x2, change), the partial sums (up to solvers.MAX_BLOCKS packed RGB)
+#: (float4 E, rho, B x2, packed B x2, change), the partial sums (up to sell.MAX_BLOCKS packed RGB)
 #: the layout's chunk tables (116 bytes per 8 rows per block) and, while the layout is built, the
 #: row classes and segment slots (8 bytes per element, 16 per element per block)
 DEVICE_BYTES_PER_ELEMENT = 1024
@@ -28,7 +28,7 @@ DEVICE_BYTES_PER_ELEMENT = 1024
 #: float32 value) and the SELL layout (16-bit columns, or 32-bit past MAX_BLOCKS * 5119 elements, +
 #: a float32 value for the entries outside the row's value classes; padding measured 5-16% of the
 #: columns on the Cornell box from 4k to 90k elements): an upper bound for a Monte Carlo F (a
-#: matrix built to pad badly can need more; solvers.DeviceMatrix checks its planned layout itself);
+#: matrix built to pad badly can need more; sell.DeviceMatrix checks its planned layout itself);
 #: + int32 count and float64 error terms on the host
 F_BYTES_PER_NONZERO = 17
 F_HOST_BYTES_PER_NONZERO = 24
@@ -67,8 +67,8 @@ def largest_device_buffer(n_elements: int, nnz: int) -> int:
     """Bytes of the largest single device buffer of a pass: the staged CSR columns or values
     (int32, float32), the layout's columns (16 or 32 bits, with the padding of three segments per
     chunk: 5-16% on the Cornell box, allowed 30% here) or values (only outside the value classes),
-    the refined triangles (int4, ~2 per element) or the partial sums (solvers.partial_floats at
-    MAX_BLOCKS). A bound for a Monte Carlo F; solvers.DeviceMatrix checks the exact layout."""
+    the refined triangles (int4, ~2 per element) or the partial sums (sell.partial_floats at
+    MAX_BLOCKS). A bound for a Monte Carlo F; sell.DeviceMatrix checks the exact layout."""
     N, nz = int(n_elements), int(nnz)
     return max(nz * 4 * 13 // 10, N * 2 * 16, 12 * (N * MAX_BLOCKS + 1))
 

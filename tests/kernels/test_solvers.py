@@ -1,4 +1,4 @@
-"""Radiosity solvers (kernels/solve.cl, radiosity/solvers.py) and the whole pass (radiosity/api.py).
+"""Radiosity solvers (kernels/solve.cl, radiosity/sparse.py, sell.py, solvers.py) and the whole pass (radiosity/api.py).
 
 Oracles: the furnace (closed box, uniform rho and E => B = E / (1 - rho) exactly, whatever the
 Monte Carlo F, because every row of counts sums to K); a float64 numpy solve of the same F;
@@ -11,7 +11,7 @@ import pytest
 from radiosity_cl.device.launch import LOCAL_SIZE, padded
 from radiosity_cl.errors import RadiosityError
 from radiosity_cl.geometry.elements import build_elements
-from radiosity_cl.radiosity import api, solvers, testscenes
+from radiosity_cl.radiosity import api, sell, solvers, sparse, testscenes
 from radiosity_cl.radiosity.formfactors import compute_form_factors
 from tests.conftest import ROOT
 
@@ -56,8 +56,8 @@ def test_jacobi_equals_float64_solve(ctx, block_columns, window):
     assert ff.escaped.sum() > 0
     E, rho = mesh.emission, mesh.rho
     tol = 1e-5
-    dm = solvers.DeviceMatrix(ctx, ff.F, block_columns=block_columns, window=window)
-    assert int(dm.blocks) == solvers.block_geometry(ff.F.n, block_columns)[0]
+    dm = sell.DeviceMatrix(ctx, ff.F, block_columns=block_columns, window=window)
+    assert int(dm.blocks) == sell.block_geometry(ff.F.n, block_columns)[0]
     B, info = solvers.jacobi(ctx, ff.F, E, rho, tol=tol, device_matrix=dm)
     ref = _solve64(ff.F.to_dense(), E.astype(np.float64), rho.astype(np.float64))
     # the a-posteriori bound guarantees tol x max|B| (plus float32 rounding, ~1e-6 relative)
@@ -129,7 +129,7 @@ def test_jacobi_energy_balance(ctx, box_ff):
     E[mesh.shape == 2] = 1.0
     rho = np.full((N, 3), 0.6, np.float32)
     B, _ = solvers.jacobi(ctx, ff.F, E, rho, tol=1e-6)
-    H = solvers.DeviceMatrix(ctx, ff.F).gather(B)
+    H = sell.DeviceMatrix(ctx, ff.F).gather(B)
     emitted = (A * E[:, 0]).sum()                      # channel 0 (all channels are equal here)
     absorbed = (A * (1 - rho[:, 0]) * H[:, 0]).sum()
     # emitted - absorbed = sum A B - sum A H; the K-ray estimate of H_i has variance (m2 - m1^2)/K
@@ -297,7 +297,7 @@ def test_twosided_wall_keeps_the_rooms_apart(ctx):
 
 def test_jacobi_with_empty_trailing_rows(ctx):
     """Rows with no entries (elements whose rays all escape) at the end of F are fine."""
-    F = solvers.SparseRows.from_dense(np.array([[0, 0.5, 0], [0.5, 0, 0], [0, 0, 0]]))
+    F = sparse.SparseRows.from_dense(np.array([[0, 0.5, 0], [0.5, 0, 0], [0, 0, 0]]))
     E = np.array([[1, 1, 1], [0, 0, 0], [2, 2, 2]], np.float32)
     rho = np.full((3, 3), 0.5, np.float32)
     B, info = solvers.jacobi(ctx, F, E, rho, tol=1e-6)
@@ -320,13 +320,13 @@ def test_error_estimates_of_a_solve(ctx, rng):
     a solve's rel_error_indirect / rel_error_total are those of the luminance of B - E and of B."""
     F = _monte_carlo_like(rng, 300, 40)
     nz = F.nnz
-    est = solvers.EstimatorTerms(rng.random(nz).astype(np.float32), (F.vals * rng.random(nz)).astype(np.float32),
+    est = sparse.EstimatorTerms(rng.random(nz).astype(np.float32), (F.vals * rng.random(nz)).astype(np.float32),
                                  rng.random(nz) * 1e-6)
     area = rng.random(F.n) + 0.5
     X = rng.random((F.n, 3))
     X[:100, 0] = 0
     X[100:250, 2] = 0
-    for G in (F, solvers.SparseRows(F.row_ptr, F.cols, F.vals, estimator=est)):
+    for G in (F, sparse.SparseRows(F.row_ptr, F.cols, F.vals, estimator=est)):
         rel, rms = api.relative_errors(G, X, 256, area)
         for c in range(3):
             r1, s1 = api.relative_errors(G, X[:, c], 256, area)
@@ -341,11 +341,11 @@ def test_error_estimates_of_a_solve(ctx, rng):
 
 @pytest.mark.parametrize("chunk_entries", [1, 7, 64, 1 << 20])
 def test_row_sums_in_chunks(rng, chunk_entries, monkeypatch):
-    """solvers.row_sums (float64 row sums, rows in runs of chunk_entries entries: runs of one row,
+    """sparse.row_sums (float64 row sums, rows in runs of chunk_entries entries: runs of one row,
     rows longer than a run, empty rows first, last and in between) against math.fsum of each row
     (the correctly rounded sum), to float64 rounding."""
-    reduce = solvers.row_reduce
-    monkeypatch.setattr(solvers, "row_reduce", lambda F, f, k: reduce(F, f, k, chunk_entries=chunk_entries))
+    reduce = sparse.row_reduce
+    monkeypatch.setattr(sparse, "row_reduce", lambda F, f, k: reduce(F, f, k, chunk_entries=chunk_entries))
     import math
     n = 300
     lengths = rng.integers(0, 40, n)
@@ -354,8 +354,8 @@ def test_row_sums_in_chunks(rng, chunk_entries, monkeypatch):
     lengths[5] = 150                                     # longer than most runs
     row_ptr = np.r_[0, np.cumsum(lengths)].astype(np.int32)
     vals = (rng.random(int(row_ptr[-1])) * 10.0 ** rng.integers(-6, 3, int(row_ptr[-1]))).astype(np.float32)
-    F = solvers.SparseRows(row_ptr, np.zeros(len(vals), np.int32), vals)
-    got = solvers.row_sums(F)
+    F = sparse.SparseRows(row_ptr, np.zeros(len(vals), np.int32), vals)
+    got = sparse.row_sums(F)
     exact = np.array([math.fsum(vals[row_ptr[i]:row_ptr[i + 1]].astype(float)) for i in range(n)])
     assert np.all(np.abs(got - exact) <= 1e-13 * np.abs(exact))
     assert np.all(got[lengths == 0] == 0)
@@ -373,12 +373,12 @@ def test_layout_of_zeros_and_negative_zeros(ctx):
                                                               (2, 3), (2, 4), (2, 6), (2, 7)}]
     r = np.array([i for i, _ in keep])
     c = np.array([j for _, j in keep], np.int32)
-    F = solvers.SparseRows(np.r_[0, np.cumsum(np.bincount(r, minlength=12))].astype(np.int32), c,
+    F = sparse.SparseRows(np.r_[0, np.cumsum(np.bincount(r, minlength=12))].astype(np.int32), c,
                            dense[r, c].astype(np.float32))
     assert np.signbit(F.vals).sum() == 2
-    dm = solvers.DeviceMatrix(ctx, F)
-    _assert_same_layout(dm.layout(), solvers.SellRows.from_rows(F))
-    q = solvers.row_classes(F)
+    dm = sell.DeviceMatrix(ctx, F)
+    _assert_same_layout(dm.layout(), sell.SellRows.from_rows(F))
+    q = sell.row_classes(F)
     assert q[0, 0] == 0 and not np.signbit(q[0, 0]) and np.isnan(q[0, 1])       # 0 (x3), 0.5 once
     assert q[2, 0] == 0 and q[2, 1] == np.float32(0.125)
     X = np.arange(36, dtype=np.float32).reshape(12, 3) + 1
@@ -390,12 +390,12 @@ def test_layout_too_large_for_the_device_is_refused(ctx, monkeypatch, rng):
     device whose largest buffer is smaller than the layout's columns gets a RadiosityError that
     names the buffer and both sizes."""
     F = _monte_carlo_like(rng, 2000, 50)
-    monkeypatch.setattr(solvers, "device_limits", lambda ctx: (1 << 40, 4096))
+    monkeypatch.setattr(sell, "device_limits", lambda ctx: (1 << 40, 4096))
     with pytest.raises(RadiosityError, match=r"2000 elements\): the device layout's columns need .* MiB in one buffer"):
-        solvers.DeviceMatrix(ctx, F)
-    monkeypatch.setattr(solvers, "device_limits", lambda ctx: (65536, 1 << 40))
+        sell.DeviceMatrix(ctx, F)
+    monkeypatch.setattr(sell, "device_limits", lambda ctx: (65536, 1 << 40))
     with pytest.raises(RadiosityError, match="more than the device's memory"):
-        solvers.DeviceMatrix(ctx, F)
+        sell.DeviceMatrix(ctx, F)
 
 
 @pytest.mark.parametrize("n, block_columns, window, wide, values", [
@@ -423,12 +423,12 @@ def test_row_gather_every_row_length(ctx, rng, n, block_columns, window, wide, v
         vals = rng.random(len(cols)).astype(np.float32)
     else:
         vals = (rng.geometric(0.8, len(cols)) / np.repeat(rng.integers(64, 1024, n), lengths)).astype(np.float32)
-    F = solvers.SparseRows(row_ptr, cols, vals)
+    F = sparse.SparseRows(row_ptr, cols, vals)
     X = rng.random((n, 3)).astype(np.float32) * np.array([1.0, 10.0, 0.1], np.float32)
-    dm = solvers.DeviceMatrix(ctx, F, block_columns=block_columns, window=window)
+    dm = sell.DeviceMatrix(ctx, F, block_columns=block_columns, window=window)
     # the device builds its layout itself: it must be the host reference layout, exactly
-    host, dev = solvers.SellRows.from_rows(F, block_columns=block_columns, window=window), dm.layout()
-    assert dev.blocks == host.blocks == solvers.block_geometry(n, block_columns)[0]
+    host, dev = sell.SellRows.from_rows(F, block_columns=block_columns, window=window), dm.layout()
+    assert dev.blocks == host.blocks == sell.block_geometry(n, block_columns)[0]
     # 16-bit columns exactly while a block's packed X (12 bytes per slot, 5 slots per 64-byte line,
     # width + 1 slots) spans at most 64 KiB
     assert dm.column_dtype == (np.uint16 if (dm.width + 1) // 5 * 64 <= 65536 else np.uint32)
@@ -463,11 +463,11 @@ def _monte_carlo_like(rng, n, max_len, p_one=0.8):
     c = rng.geometric(p_one, len(cols))
     c[:2] = 1                         # row 0 has a class (the rows that pad a chunk must not get it)
     vals = (c / np.repeat(K, lengths)).astype(np.float32)
-    return solvers.SparseRows(row_ptr, cols, vals)
+    return sparse.SparseRows(row_ptr, cols, vals)
 
 
 def test_row_classes_against_counting(rng):
-    """solvers.row_classes (the host reference of the device's row_classes, whose equality the layout
+    """sell.row_classes (the host reference of the device's row_classes, whose equality the layout
     tests check) against counting each row's distinct values in Python: class 0 is the smallest value,
     class 1 the second smallest, each only where it occurs at least twice in the row."""
     F = _monte_carlo_like(rng, 400, 30, p_one=0.6)
@@ -477,8 +477,8 @@ def test_row_classes_against_counting(rng):
     r3, r4, r5 = np.flatnonzero(np.diff(F.row_ptr) == 4)[:3]
     for i, pattern in ((r3, [0.1, 0.2, 0.2, 0.3]), (r4, [0.5] * 4), (r5, [0.4, 0.3, 0.2, 0.1])):
         vals[F.row_ptr[i]:F.row_ptr[i] + 4] = pattern
-    F = solvers.SparseRows(F.row_ptr, F.cols, vals)
-    q = solvers.row_classes(F)
+    F = sparse.SparseRows(F.row_ptr, F.cols, vals)
+    q = sell.row_classes(F)
     for i in range(F.n):
         v = [float(x) for x in F.vals[F.row_ptr[i]:F.row_ptr[i + 1]]]
         distinct = sorted(set(v))
@@ -512,13 +512,13 @@ def test_sell_layout_holds_exactly_f(rng, values):
         lengths[-5:] = 0
         row_ptr = np.r_[0, np.cumsum(lengths)].astype(np.int32)
         cols = np.concatenate([np.sort(rng.choice(n, k, replace=False)) for k in lengths]).astype(np.int32)
-        F = solvers.SparseRows(row_ptr, cols, (rng.permutation(len(cols)) + 1.0).astype(np.float32))
+        F = sparse.SparseRows(row_ptr, cols, (rng.permutation(len(cols)) + 1.0).astype(np.float32))
     row_ptr, cols, vals = F.row_ptr, F.cols, F.vals
-    L = solvers.SellRows.from_rows(F, block_columns=W, window=S)
+    L = sell.SellRows.from_rows(F, block_columns=W, window=S)
     nb, width = L.blocks, L.width
     # about W columns per block, at most MAX_BLOCKS blocks, width + 1 a multiple of 5, none empty
-    assert (width + 1) % 5 == 0 and width >= -(-n // min(-(-n // W), solvers.MAX_BLOCKS)) and width < W + 5
-    assert nb == -(-n // width) and nb <= solvers.MAX_BLOCKS
+    assert (width + 1) % 5 == 0 and width >= -(-n // min(-(-n // W), sell.MAX_BLOCKS)) and width < W + 5
+    assert nb == -(-n // width) and nb <= sell.MAX_BLOCKS
     ch = L.chunk
     assert ch[0, 0] == 0 and np.array_equal(ch[1:, 0], ch[:-1, 3]) and np.all(np.diff(ch, axis=1) >= 0)
     assert np.all(np.diff(ch, axis=1) % 8 == 0)
@@ -576,8 +576,8 @@ def test_sell_layout_holds_exactly_f(rng, values):
         assert class_entries > F.nnz // 2
     # inside every window of S rows the rows come longest first, and inside each group of
     # SORT_GROUP of them (in that order) longest outside class 0 first
-    counts = solvers.segment_counts(F, nb, L.width)
-    G = solvers.SORT_GROUP
+    counts = sell.segment_counts(F, nb, L.width)
+    G = sell.SORT_GROUP
     for b in range(nb):
         dest = L.chunk_rows[b * chunks_per_block:(b + 1) * chunks_per_block].ravel()
         rows_b = np.where(dest != nb * n, dest % n, -1)
@@ -606,13 +606,13 @@ def test_packed_x_on_the_device(ctx, rng):
     starts a line with its zero slot (what padding reads), which stays zero."""
     n = 23
     X = rng.random((n, 3)).astype(np.float32) + 1
-    F = solvers.SparseRows(np.zeros(n + 1, np.int32), np.zeros(0, np.int32), np.zeros(0, np.float32))
-    dm = solvers.DeviceMatrix(ctx, F, block_columns=9)
+    F = sparse.SparseRows(np.zeros(n + 1, np.int32), np.zeros(0, np.int32), np.zeros(0, np.float32))
+    dm = sell.DeviceMatrix(ctx, F, block_columns=9)
     W, nb = dm.width, int(dm.blocks)
     assert nb == 3 and W == 9
-    off = solvers.x_offsets(np.arange(n), W)
+    off = sell.x_offsets(np.arange(n), W)
     assert np.all(off % 64 + 12 <= 64) and np.all(np.diff(off) >= 12)
-    host = solvers.pack_x(X, W)
+    host = sell.pack_x(X, W)
     assert np.array_equal(host.view(np.uint8).reshape(-1)[off[:, None] + np.arange(12)].view(np.float32).reshape(n, 3), X)
     line = 64 // 4
     starts = np.arange(nb) * ((W + 1) // 5) * line
@@ -635,14 +635,14 @@ def test_gather_writes_nothing_past_its_buffers(ctx, rng):
     lengths = rng.integers(0, 30, n)
     row_ptr = np.r_[0, np.cumsum(lengths)].astype(np.int32)
     cols = np.concatenate([np.sort(rng.choice(n, k, replace=False)) for k in lengths]).astype(np.int32)
-    F = solvers.SparseRows(row_ptr, cols, rng.random(len(cols)).astype(np.float32) * 0.1)
-    dm = solvers.DeviceMatrix(ctx, F, block_columns=200)
+    F = sparse.SparseRows(row_ptr, cols, rng.random(len(cols)).astype(np.float32) * 0.1)
+    dm = sell.DeviceMatrix(ctx, F, block_columns=200)
     assert int(dm.blocks) > 1 and dm.entries > F.nnz
     mf = cl.mem_flags
     canary = np.full(2 * dm.partial_bytes() // 4, np.nan, np.float32)
     big_p = cl.Buffer(ctx.cl, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=canary)
     dm.partials = big_p.get_sub_region(0, dm.partial_bytes())
-    xbytes = 4 * solvers.packed_x_floats(n, dm.width)
+    xbytes = 4 * sell.packed_x_floats(n, dm.width)
     big_x = cl.Buffer(ctx.cl, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=np.full(2 * xbytes // 4, np.nan, np.float32))
     X = rng.random((n, 3)).astype(np.float32)
     assert np.allclose(dm.gather(X), F.matvec(X), rtol=1e-5, atol=1e-6)
@@ -675,8 +675,8 @@ def test_memory_estimate_bounds_the_solver_buffers(ctx, rng):
             vals = ((rng.permutation(len(cols)) + 1.0) / (2.0 * len(cols) * per_row)).astype(np.float32)
         else:
             vals = (rng.geometric(0.8, len(cols)) / 1024.0).astype(np.float32)
-        F = solvers.SparseRows(row_ptr, cols, vals)
-        dm = solvers.DeviceMatrix(ctx, F, block_columns=block_columns)
+        F = sparse.SparseRows(row_ptr, cols, vals)
+        dm = sell.DeviceMatrix(ctx, F, block_columns=block_columns)
         assert (dm.column_dtype == np.uint32) == (block_columns is not None)
         if values == "distinct" or per_row == 1:
             assert dm.val_entries >= F.nnz and dm.class_entries == 0     # no value repeats in a row
@@ -686,14 +686,14 @@ def test_memory_estimate_bounds_the_solver_buffers(ctx, rng):
         largest = max(4 * dm.val_entries, col_bytes * dm.entries, dm.partial_bytes())
         assert largest <= memory.largest_device_buffer(n, F.nnz)
         staged = F.nbytes() + 8 * n + 4 * n * int(dm.blocks) * 4  # CSR + row classes + slots (3 + 1 per segment)
-        vectors = n * (16 * 4 + 8) + 2 * 4 * solvers.packed_x_floats(n, dm.width)
+        vectors = n * (16 * 4 + 8) + 2 * 4 * sell.packed_x_floats(n, dm.width)
         total = staged + dm.nbytes() + dm.partial_bytes() + vectors
         assert total <= n * memory.DEVICE_BYTES_PER_ELEMENT + F.nnz * memory.F_BYTES_PER_NONZERO
 
 
 def test_no_elements_device_matrix(ctx):
-    F = solvers.SparseRows(np.zeros(1, np.int32), np.zeros(0, np.int32), np.zeros(0, np.float32))
-    dm = solvers.DeviceMatrix(ctx, F)
+    F = sparse.SparseRows(np.zeros(1, np.int32), np.zeros(0, np.int32), np.zeros(0, np.float32))
+    dm = sell.DeviceMatrix(ctx, F)
     assert dm.gather(np.zeros((0, 3), np.float32)).shape == (0, 3)
 
 
@@ -705,8 +705,8 @@ def test_padding_never_reads_a_real_element(ctx):
     dense[0, 0] = 0.5                              # only row 0 reads element 0
     for i in range(1, n):
         dense[i, 1:1 + (i % 7)] = 0.1                # rows of different lengths: chunks get padding
-    F = solvers.SparseRows.from_dense(dense)
-    dm = solvers.DeviceMatrix(ctx, F)
+    F = sparse.SparseRows.from_dense(dense)
+    dm = sell.DeviceMatrix(ctx, F)
     assert dm.entries > F.nnz                        # there is padding
     X = np.ones((n, 3), np.float32)
     X[0] = np.inf
@@ -720,9 +720,9 @@ def test_jacobi_finish_reports_nan_in_any_channel(ctx):
     change (the solver then raises), not only one in x."""
     import pyopencl as cl
     n = 3
-    F = solvers.SparseRows.from_dense(np.eye(n, dtype=np.float32) * 0.5)
-    dm = solvers.DeviceMatrix(ctx, F)
-    P = np.zeros(solvers.partial_floats(n, int(dm.blocks)), np.float32)   # packed RGB per (block, row)
+    F = sparse.SparseRows.from_dense(np.eye(n, dtype=np.float32) * 0.5)
+    dm = sell.DeviceMatrix(ctx, F)
+    P = np.zeros(sell.partial_floats(n, int(dm.blocks)), np.float32)   # packed RGB per (block, row)
     P[3 * 1 + 1] = np.nan                             # row 1: NaN in y only
     P[3 * 2 + 2] = np.nan                             # row 2: NaN in z only
     cl.enqueue_copy(ctx.queue, dm.partials, P)
@@ -737,7 +737,7 @@ def test_jacobi_finish_reports_nan_in_any_channel(ctx):
 
 
 def test_jacobi_with_no_elements(ctx):
-    B, info = solvers.jacobi(ctx, solvers.SparseRows(np.zeros(1, np.int32), np.zeros(0, np.int32), np.zeros(0, np.float32)),
+    B, info = solvers.jacobi(ctx, sparse.SparseRows(np.zeros(1, np.int32), np.zeros(0, np.int32), np.zeros(0, np.float32)),
                              np.zeros((0, 3)), np.zeros((0, 3)))
     assert B.shape == (0, 3) and info["converged"] and info["iterations"] == 0
 
@@ -750,12 +750,12 @@ def test_split_context_gives_the_same_bits(ctx, split_ctx, rng):
     row_ptr = np.r_[0, np.cumsum(lengths)].astype(np.int32)
     cols = np.concatenate([np.sort(rng.choice(n, k, replace=False)) for k in lengths]).astype(np.int32)
     vals = (rng.random(len(cols)) / 60).astype(np.float32)
-    F = solvers.SparseRows(row_ptr, cols, vals)
+    F = sparse.SparseRows(row_ptr, cols, vals)
     E = rng.random((n, 3)).astype(np.float32)
     rho = np.full((n, 3), 0.8, np.float32)
     X = rng.random((n, 3)).astype(np.float32)
     assert len(split_ctx.queues) == 2
-    one, two = solvers.DeviceMatrix(ctx, F, block_columns=512), solvers.DeviceMatrix(split_ctx, F, block_columns=512)
+    one, two = sell.DeviceMatrix(ctx, F, block_columns=512), sell.DeviceMatrix(split_ctx, F, block_columns=512)
     assert np.array_equal(one.gather(X), two.gather(X))
     B1, i1 = solvers.jacobi(ctx, F, E, rho, device_matrix=one)
     n0 = len(split_ctx.launcher.records)
@@ -771,7 +771,7 @@ def _csr(rows):
     row_ptr = np.r_[0, np.cumsum([len(c) for c, _ in rows])].astype(np.int32)
     cols = np.array([c for cs, _ in rows for c in cs], np.int32)
     vals = np.array([v for _, vs in rows for v in vs], np.float32)
-    return solvers.SparseRows(row_ptr, cols, vals)
+    return sparse.SparseRows(row_ptr, cols, vals)
 
 
 GOOD = [([1, 2], [0.25, 0.25]), ([0], [0.5]), ([], [])]
@@ -797,7 +797,7 @@ def test_invalid_form_factor_matrix_is_refused_naming_the_element(ctx, rows, mes
     solvers.shooting(_csr(GOOD), E, rho, area)
     F = _csr(rows)
     for call in (lambda: solvers.jacobi(ctx, F, E, rho), lambda: solvers.shooting(F, E, rho, area),
-                 lambda: solvers.DeviceMatrix(ctx, F)):
+                 lambda: sell.DeviceMatrix(ctx, F)):
         with pytest.raises(RadiosityError, match=message):
             call()
 
@@ -806,18 +806,18 @@ def test_malformed_row_pointers_and_mismatched_sizes_are_refused(ctx):
     E = np.ones((3, 3), np.float32)
     rho = np.full((3, 3), 0.5, np.float32)
     F = _csr(GOOD)
-    bad = solvers.SparseRows(np.array([0, 2, 1, 3], np.int32), F.cols, F.vals)
+    bad = sparse.SparseRows(np.array([0, 2, 1, 3], np.int32), F.cols, F.vals)
     with pytest.raises(RadiosityError, match=r"element 1: row pointers decrease \(2 -> 1\)"):
         solvers.jacobi(ctx, bad, E, rho)
     with pytest.raises(RadiosityError, match="start at 0"):
-        solvers.SparseRows(np.array([1, 2, 3, 3], np.int32), F.cols, F.vals).check()
+        sparse.SparseRows(np.array([1, 2, 3, 3], np.int32), F.cols, F.vals).check()
     with pytest.raises(RadiosityError, match="3 columns and 3 values for row pointers ending at 2"):
-        solvers.SparseRows(np.array([0, 1, 2, 2], np.int32), F.cols, F.vals).check()
+        sparse.SparseRows(np.array([0, 1, 2, 2], np.int32), F.cols, F.vals).check()
     with pytest.raises(RadiosityError, match="element counts disagree: F has 3, E has 2, rho has 3"):
         solvers.jacobi(ctx, F, E[:2], rho)
     with pytest.raises(RadiosityError, match="area has 4"):
         solvers.shooting(F, E, rho, np.ones(4))
     with pytest.raises(RadiosityError, match="row pointers must start at 0"):
-        solvers.jacobi(ctx, solvers.SparseRows(np.zeros(0, np.int32), F.cols[:0], F.vals[:0]), E, rho)
+        solvers.jacobi(ctx, sparse.SparseRows(np.zeros(0, np.int32), F.cols[:0], F.vals[:0]), E, rho)
     with pytest.raises(RadiosityError, match="device_matrix was built from another"):
-        solvers.jacobi(ctx, F, E, rho, device_matrix=solvers.DeviceMatrix(ctx, _csr(GOOD)))
+        solvers.jacobi(ctx, F, E, rho, device_matrix=sell.DeviceMatrix(ctx, _csr(GOOD)))

@@ -21,7 +21,7 @@ import radiosity_cl
 from radiosity_cl.errors import RadiosityError
 from radiosity_cl.radiosity import api as rapi
 from radiosity_cl.radiosity import solvers, testscenes
-from radiosity_cl.radiosity.solvers import SparseRows
+from radiosity_cl.radiosity.sparse import SparseRows
 from radiosity_cl.render import api as render_api
 from radiosity_cl.scene.loader import SceneWarning
 
