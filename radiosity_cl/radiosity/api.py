@@ -25,6 +25,7 @@ import time
 
 import numpy as np
 
+from ..color import luminance
 from ..errors import RadiosityError
 from ..geometry.elements import build_elements, estimate_element_count
 from . import solvers
@@ -107,15 +108,11 @@ def relative_errors(F, X, K, area):
     return (rel[:, 0], float(rms[0])) if one else (rel, rms)
 
 
-def _luminance(rgb):
-    return np.asarray(rgb, np.float64) @ np.array([0.2126, 0.7152, 0.0722])
-
-
 def choose_rays_per_element(ctx, mesh, dm, seed, target_error, tol):
     """The default K (see the module docstring) and the pilot's numbers."""
     ff = compute_form_factors(ctx, mesh, PILOT_RAYS, seed=seed ^ 0x5EED, device_mesh=dm)
     B, _ = solvers.jacobi(ctx, ff.F, mesh.emission, mesh.rho, tol=max(tol, 1e-3))
-    X = _luminance(B - mesh.emission)
+    X = luminance(B - mesh.emission)
     m1, m2 = _row_moments(ff.F, X, PILOT_RAYS)
     ok = m1 > 0
     if not ok.any():
@@ -191,7 +188,7 @@ def solve(ctx, scene, elements=None, element_size=None, rays_per_element=None, s
     H_direct = dmat.gather(E)
     H_indirect = dmat.gather(B - E)
     timings["gather"] = time.perf_counter() - t0
-    _, (err_ind, err_tot) = relative_errors(ff.F, np.stack([_luminance(B - E), _luminance(B)], 1), K, mesh.area)
+    _, (err_ind, err_tot) = relative_errors(ff.F, np.stack([luminance(B - E), luminance(B)], 1), K, mesh.area)
     err_ind, err_tot = float(err_ind), float(err_tot)
     if pilot.get("capped"):
         msg = (f"target error {target_error:.1%} not reached: the pilot asks for about {pilot['rays_needed']} rays per "

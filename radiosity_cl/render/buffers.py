@@ -13,6 +13,7 @@ import weakref
 import numpy as np
 import pyopencl as cl
 
+from ..color import luminance
 from ..device import layout
 from ..errors import RadiosityError
 from ..scene.bsdf_tables import (ROUGH_TABLE, _fresnel_np, _microfacet_albedo, _rough_cached,  # noqa: F401
@@ -104,7 +105,7 @@ def light_tables(scene):
     """Emitter triangles, their CDF by power (area x luminance) and per-triangle (Le, pmf/area)."""
     em = scene.tri_emission().astype(np.float64)                 # (T, 3) radiance
     area = scene.tri_areas()
-    lum = em @ np.array([0.212671, 0.715160, 0.072169])
+    lum = luminance(em)
     power = np.where(area > 0, area * np.maximum(lum, 0), 0)
     lights = np.flatnonzero(power > 0).astype(np.int32)
     tri_emit = np.zeros((len(scene.triangles), 4), np.float32)

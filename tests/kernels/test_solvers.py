@@ -8,6 +8,7 @@ energy balance of the Jacobi solution within 5 sigma of its Monte Carlo error.
 import numpy as np
 import pytest
 
+from radiosity_cl.color import luminance
 from radiosity_cl.device.launch import LOCAL_SIZE, padded
 from radiosity_cl.errors import RadiosityError
 from radiosity_cl.geometry.elements import build_elements
@@ -334,8 +335,8 @@ def test_error_estimates_of_a_solve(ctx, rng):
         assert len(set(np.round(rms, 12))) == 3
     sol = api.solve(ctx, testscenes.cornell_like(), elements=300, rays_per_element=128, seed=5)
     ff, st = sol.form_factors, sol.stats
-    _, e_ind = api.relative_errors(ff.F, api._luminance(sol.B - sol.E), st["rays_per_element"], sol.mesh.area)
-    _, e_tot = api.relative_errors(ff.F, api._luminance(sol.B), st["rays_per_element"], sol.mesh.area)
+    _, e_ind = api.relative_errors(ff.F, luminance(sol.B - sol.E), st["rays_per_element"], sol.mesh.area)
+    _, e_tot = api.relative_errors(ff.F, luminance(sol.B), st["rays_per_element"], sol.mesh.area)
     assert st["rel_error_indirect"] == e_ind and st["rel_error_total"] == e_tot and e_ind != e_tot
 
 
