@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pyopencl as cl
 
-from ..errors import KernelBuildError
+from ..errors import KernelBuildError, RadiosityError
 
 log = logging.getLogger(__name__)
 
@@ -73,7 +73,7 @@ def scene_features(scene) -> frozenset[str]:
     feats = frozenset(feats or ())
     unknown = feats - FEATURES.keys()
     if unknown:
-        raise ValueError(f"unknown scene features {sorted(unknown)}; known: {sorted(FEATURES)}")
+        raise RadiosityError(f"unknown scene features {sorted(unknown)}; known: {sorted(FEATURES)}")
     log.info("kernel features for scene: %s", ", ".join(sorted(feats)) or "(none)")
     return feats
 

@@ -245,11 +245,11 @@ def _target_area(scene, elements, element_size):
     total = float(scene.tri_areas().sum())
     if element_size is not None:
         if not element_size > 0:
-            raise RadiosityError(f"--element-size must be > 0 (got {element_size})")
+            raise RadiosityError(f"element size must be > 0 (got {element_size})")
         return float(element_size) ** 2
     n = DEFAULT_ELEMENTS if elements is None else elements
     if not n >= 1:
-        raise RadiosityError(f"--elements must be >= 1 (got {elements})")
+        raise RadiosityError(f"element count must be >= 1 (got {elements})")
     if total <= 0:
         raise RadiosityError("the scene has no surface area to mesh")
     return total / float(n)
@@ -284,7 +284,7 @@ def build_elements(scene: Scene, elements: int | None = None, element_size: floa
     elements), and ``tri_element`` mapping each refined triangle to its element.
     """
     if elements is not None and element_size is not None:
-        raise RadiosityError("give --elements or --element-size, not both")
+        raise RadiosityError("give an element count or an element size, not both")
     a_target = _target_area(scene, elements, element_size)
     V0 = scene.vertices.astype(np.float64)
     tri_area0 = scene.tri_areas()

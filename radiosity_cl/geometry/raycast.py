@@ -23,6 +23,7 @@ import pyopencl as cl
 
 from ..device import layout
 from ..device.launch import LOCAL_SIZE, padded
+from ..errors import RadiosityError
 from . import bvh as _bvh
 
 #: numpy mirror of ``BVHNode8`` in kernels/bvh.h
@@ -103,7 +104,7 @@ def _pack_rays(origins, directions, tmax, time):
     o = np.asarray(origins, np.float32).reshape(-1, 3)
     d = np.asarray(directions, np.float32).reshape(-1, 3)
     if o.shape != d.shape:
-        raise ValueError(f"origins {o.shape} and directions {d.shape} differ")
+        raise RadiosityError(f"{len(o)} ray origins but {len(d)} directions (they are paired)")
     n = len(o)
     ro = np.empty((n, 4), np.float32)
     rd = np.empty((n, 4), np.float32)

@@ -144,9 +144,9 @@ def solve(ctx, scene, elements=None, element_size=None, rays_per_element=None, s
     timings = {}
     launcher = ctx.launcher
     if elements is not None:
-        what = f"--elements {elements}"
+        what = f"elements={elements}"
     elif element_size is not None:
-        what = f"--element-size {element_size}"
+        what = f"element_size={element_size}"
     else:
         what = "the radiosity pass"
     K_check = MIN_RAYS if rays_per_element is None else max(int(rays_per_element), 1)
@@ -193,7 +193,7 @@ def solve(ctx, scene, elements=None, element_size=None, rays_per_element=None, s
     if pilot.get("capped"):
         msg = (f"target error {target_error:.1%} not reached: the pilot asks for about {pilot['rays_needed']} rays per "
                f"element, more than the default's cap of {MAX_RAYS}; traced {K}, estimated indirect error "
-               f"{err_ind:.1%} (set --rays-per-element / rays_per_element for more, or use fewer elements)")
+               f"{err_ind:.1%} (ask for more rays per element, or use fewer elements)")
         log.warning(msg)          # (logging's last-resort handler prints it where nothing is configured)
     timings["total"] = time.perf_counter() - t_all
     rays = ff.rays

@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 
 from ..cli import add_define_argument, add_device_argument, parse_defines
+from ..errors import RadiosityError
 
 
 def add_arguments(p):
@@ -30,11 +31,24 @@ def add_arguments(p):
     add_define_argument(p)
 
 
+def check_arguments(args):
+    """The numeric flags' ranges, named as flags (the library names its parameters instead)."""
+    if args.elements is not None and args.elements < 1:
+        raise RadiosityError(f"--elements must be >= 1 (got {args.elements})")
+    if args.element_size is not None and not args.element_size > 0:
+        raise RadiosityError(f"--element-size must be > 0 (got {args.element_size})")
+    if args.rays_per_element is not None and args.rays_per_element < 1:
+        raise RadiosityError(f"--rays-per-element must be >= 1 (got {args.rays_per_element})")
+
+
 def run(args) -> int:
+    # imported when the command runs, not when its parser is built: `solve --help` stays free of
+    # pyopencl and the scene loader (start-up time)
     import radiosity_cl
     from ..context import Context
     from . import api
 
+    check_arguments(args)
     defines = parse_defines(args.define)
     scene = radiosity_cl.load_file(args.scene, defines) if defines else radiosity_cl.load_file(args.scene)
     ctx = Context(args.device)

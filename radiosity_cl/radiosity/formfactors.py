@@ -159,7 +159,7 @@ def compute_form_factors(ctx, mesh, rays_per_element: int, seed: int = 0, device
     K = int(rays_per_element)
     if K < 1:
         from ..errors import RadiosityError
-        raise RadiosityError(f"--rays-per-element must be >= 1 (got {rays_per_element})")
+        raise RadiosityError(f"rays per element must be >= 1 (got {rays_per_element})")
     N = mesh.n_elements
     if N * K >= 2 ** 31:
         from ..errors import RadiosityError

@@ -9,7 +9,7 @@ import pytest
 
 from radiosity_cl.device import devices, programs
 from radiosity_cl.device.launch import format_table
-from radiosity_cl.errors import DeviceError, KernelBuildError
+from radiosity_cl.errors import DeviceError, KernelBuildError, RadiosityError
 
 
 def test_discover_and_describe():
@@ -128,7 +128,7 @@ def test_scene_features_to_defines():
 
     class Bad:
         features = {"warp-drive"}
-    with pytest.raises(ValueError):
+    with pytest.raises(RadiosityError, match="unknown scene features"):
         programs.scene_features(Bad())
 
 

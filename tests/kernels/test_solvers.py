@@ -210,6 +210,25 @@ def test_solve_cli(tmp_path):
     assert not (tmp_path / "x.npz").exists() and not (tmp_path / "y.npz").exists()
 
 
+@pytest.mark.parametrize("flag, value", [("--elements", "0"), ("--element-size", "-1"),
+                                         ("--rays-per-element", "0")])
+def test_solve_cli_names_the_flag_the_library_its_parameter(ctx, tmp_path, capsys, flag, value):
+    """An out-of-range flag is one error line naming the flag (exit 2); the library, called with
+    the same value, names no CLI flag."""
+    from radiosity_cl.cli import main
+    scene_path = ROOT / "scenes" / "cornell_box" / "scene.xml"
+    assert main(["solve", str(scene_path), "-o", str(tmp_path / "x.npz"), flag, value]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"{flag} must be" in err[0], err
+    key = flag[2:].replace("-", "_")
+    kw = {key: float(value) if key == "element_size" else int(value)}
+    if key == "rays_per_element":
+        kw["elements"] = 20
+    with pytest.raises(RadiosityError) as exc:
+        api.solve(ctx, testscenes.cornell_like(), **kw)
+    assert "--" not in str(exc.value) and "must be" in str(exc.value), str(exc.value)
+
+
 def test_sphere_interior_closed_form(ctx):
     """Inside a sphere F_ij = A_j / A, so with uniform rho and any E: B_i = E_i + rho Ebar / (1 - rho)
     (Ebar = area-weighted mean E). The Monte Carlo F gives B within 5 sigma per element, sigma the
@@ -239,13 +258,13 @@ def test_request_beyond_memory_refused_before_allocating(ctx, monkeypatch):
     scene = testscenes.cornell_like()
     built = []
     monkeypatch.setattr(api, "build_elements", lambda *a, **k: built.append(1))
-    with pytest.raises(RadiosityError, match=r"--elements 1000000000: .*too many rays"):
+    with pytest.raises(RadiosityError, match=r"elements=1000000000: .*too many rays"):
         api.solve(ctx, scene, elements=1_000_000_000, rays_per_element=64)
     monkeypatch.setattr(memory, "device_memory_bytes", lambda ctx: (64 << 20, 16 << 20))
-    with pytest.raises(RadiosityError, match=r"--elements 200000: .*device memory"):
+    with pytest.raises(RadiosityError, match=r"elements=200000: .*device memory"):
         api.solve(ctx, scene, elements=200_000, rays_per_element=8)
     monkeypatch.setattr(memory, "host_memory_bytes", lambda: 32 << 20)
-    with pytest.raises(RadiosityError, match=r"--element-size 0.001: .*host memory"):
+    with pytest.raises(RadiosityError, match=r"element_size=0.001: .*host memory"):
         api.solve(ctx, scene, element_size=0.001, rays_per_element=8)
     assert not built
 
