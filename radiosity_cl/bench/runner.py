@@ -220,12 +220,13 @@ class BufferTracker:
 
 # {{{ attributing records to phases
 
+#: words of the engine's launch and host-phase names (``ctx.launch``, ``launcher.host_phase``)
 _PHASE_WORDS = (
-    ("bvh", ("bvh", "refit")),
-    ("meshing", ("mesh", "element", "subdiv")),
-    ("form_factors", ("formfactor", "form_factor", "form factor", "form-factor", "hemicube")),
-    ("solve", ("jacobi", "solve", "gauss", "shoot", "southwell", "iterat", "residual")),
-    ("load", ("load", "pars")),
+    ("bvh", ("bvh",)),
+    ("meshing", ("mesh",)),
+    ("form_factors", ("formfactor",)),
+    ("solve", ("jacobi",)),
+    ("load", ("load",)),
 )
 
 
@@ -299,10 +300,8 @@ class Span:
 
 #: ``solution.stats["timings"]`` keys of the radiosity pass -> benchmark phase (summed per phase).
 #: ``pilot`` (the pass that picks rays per element when none is given) counts as form factors.
-_STAT_PHASES = {"bvh": "bvh", "bvh_build": "bvh", "bvh_upload": "bvh", "meshing": "meshing", "mesh": "meshing",
-                "form_factors": "form_factors", "formfactors": "form_factors", "form_factor_trace": "form_factors",
-                "form_factor_assembly": "form_factors", "pilot": "form_factors",
-                "solve": "solve", "jacobi": "solve", "gather": "solve"}
+_STAT_PHASES = {"bvh_upload": "bvh", "meshing": "meshing", "form_factor_trace": "form_factors",
+                "form_factor_assembly": "form_factors", "pilot": "form_factors", "solve": "solve", "gather": "solve"}
 
 
 def stats_phases(stats) -> dict[str, float]:

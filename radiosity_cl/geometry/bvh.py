@@ -103,10 +103,6 @@ def _area_c(lo, hi):
     return dx * dy + dy * dz + dz * dx
 
 
-def _segmented_minmax(x_lo, x_hi, starts):
-    return np.minimum.reduceat(x_lo, starts, axis=0), np.maximum.reduceat(x_hi, starts, axis=0)
-
-
 def build_binary(lo, hi, max_leaf=8, bins=16, c_trav=2.0, c_tri=1.0, max_depth=64, split="sah"):
     """Binned-SAH binary BVH over boxes (lo, hi), built level by level (see module docstring).
     ``split="median"`` splits every node at the median of the input order instead (a reference
@@ -208,7 +204,6 @@ def build_binary(lo, hi, max_leaf=8, bins=16, c_trav=2.0, c_tri=1.0, max_depth=6
             break
         s_idx = np.flatnonzero(esplit)                # the split elements, in order
         s_sid = sid[s_idx]
-        s_tri = tri[s_idx]
         seg_first = starts_of(s_sid)
         if split == "sah":
             ax = best_axis[s_sid]

@@ -71,7 +71,8 @@ class ElementMesh:
     elem_tri_start: np.ndarray   # int32 (N+1,): elem_tris[start[e]:start[e+1]] are element e's triangles
     elem_tris: np.ndarray        # int32 (T',): refined triangles grouped by element
     target_area: float = 0.0     # the target element area used
-    # two-sided surfaces (see the module docstring); None on meshes made before they existed means "no back elements"
+    # two-sided surfaces (see the module docstring); None: no back elements (build_elements makes the
+    # front elements so, then _add_back_elements sets all three)
     tri_element_back: np.ndarray | None = None   # int32 (T',): back element of each triangle, -1 where one-sided
     back_element: np.ndarray | None = None       # int32 (N,): e's back element (front elements of two-sided
     #                                              surfaces), else -1

@@ -116,21 +116,12 @@ def _batches(n_elements, K, batch_rays):
         yield first, min(per, n_elements - first)
 
 
-def back_counts_as_hit(mesh) -> np.ndarray:
-    """bool (N,): whether a back-face hit on (front) element j counts as a hit on j: never since
-    two-sided surfaces have back elements (the kernel sends such a hit to the back element; every
-    remaining back-face hit is absorbed). Kept for callers of the old rule."""
-    return np.zeros(mesh.n_elements, bool)
-
-
-def assemble(codes: np.ndarray, first: int, n_elements: int, back_ok: np.ndarray):
-    """Hit codes (nb, K) of elements first..first+nb -> (row nnz, cols, counts, escaped, absorbed)."""
+def assemble(codes: np.ndarray, first: int, n_elements: int):
+    """Hit codes (nb, K) of elements first..first+nb -> (row nnz, cols, counts, escaped, absorbed).
+    A back-face hit on a one-sided element j (code -(j + 2)) is absorbed: code -2 (the back faces
+    of two-sided surfaces are elements of their own, which the kernel reports as hits)."""
     nb, K = codes.shape
-    codes = codes.copy()
-    back = codes <= -2
-    if back.any():
-        j = -codes[back] - 2
-        codes[back] = np.where(back_ok[j], j, -2)
+    codes = np.maximum(codes, -2)
     codes.sort(axis=1)
     escaped = (codes == -1).sum(1).astype(np.int32)
     absorbed = (codes == -2).sum(1).astype(np.int32)
@@ -166,7 +157,6 @@ def compute_form_factors(ctx, mesh, rays_per_element: int, seed: int = 0, device
         raise RadiosityError(f"{N} elements x {K} rays per element exceeds 2^31 rays (int32 counts and "
                              f"indices): use fewer elements or rays per element")
     dm = device_mesh or DeviceMesh(ctx, mesh)
-    back_ok = back_counts_as_hit(mesh)
     strata = default_strata(K)
     per = max(1, batch_rays // K)
     queues = list(getattr(ctx, "queues", None) or [ctx.queue])
@@ -187,7 +177,7 @@ def compute_form_factors(ctx, mesh, rays_per_element: int, seed: int = 0, device
             codes = np.empty((nb, K), np.int32)
             cl.enqueue_copy(q, codes, ob)
             t1 = time.perf_counter()
-            r = assemble(codes, first, N, back_ok)
+            r = assemble(codes, first, N)
             t_asm += time.perf_counter() - t1
             for lst, x in zip((nnz_rows, cols_l, counts_l, esc_l, abs_l), r):
                 lst.append(x)

@@ -63,17 +63,11 @@ class Solution:
     H_indirect: np.ndarray        # float32 (N, 3) sum_j F_ij (B_j - E_j)
     vertex_H_indirect: np.ndarray   # float32 (V', 3)
     vertex_B_reflected: np.ndarray  # float32 (V', 3): B - E per vertex
+    vertex_H_indirect_back: np.ndarray    # float32 (V', 3): back side (= front where one-sided)
+    vertex_B_reflected_back: np.ndarray   # float32 (V', 3): back side (= front where one-sided)
     stats: dict
     scene_hash: str
     form_factors: object = None   # FormFactors (in memory only; not saved)
-    vertex_H_indirect_back: np.ndarray | None = None    # float32 (V', 3): back side (= front where one-sided)
-    vertex_B_reflected_back: np.ndarray | None = None   # float32 (V', 3): back side (= front where one-sided)
-
-    def __post_init__(self):
-        if self.vertex_H_indirect_back is None:
-            self.vertex_H_indirect_back = self.vertex_H_indirect
-        if self.vertex_B_reflected_back is None:
-            self.vertex_B_reflected_back = self.vertex_B_reflected
 
     @classmethod
     def from_arrays(cls, mesh, E, B, H_direct, H_indirect, stats, form_factors=None):
