@@ -38,6 +38,8 @@ import time
 
 import numpy as np
 
+from ..errors import RadiosityError
+
 WIDTH = 8          # children per wide node (float8 lanes)
 PACKET = 4         # triangles per leaf packet (float4 lanes)
 STACK_SIZE = 128   # traversal stack entries in kernels/bvh.h (BVH_STACK_SIZE)
@@ -420,7 +422,7 @@ def _wide_stats(nodes):
 def build(vertices, triangles, vertices_close=None, max_leaf=8, bins=16, node_dtype=None, **sah) -> WideBVH:
     """Build the device BVH of a triangle mesh (float32 vertices, int triangles)."""
     if node_dtype is None:
-        from .raycast import BVH_NODE8 as node_dtype
+        from .raycast import BVH_NODE8 as node_dtype   # here, not at the top: raycast imports this module
     t0 = time.perf_counter()
     vertices = np.ascontiguousarray(vertices, np.float32)
     triangles = np.ascontiguousarray(triangles, np.int64).reshape(-1, 3)
@@ -438,7 +440,6 @@ def build(vertices, triangles, vertices_close=None, max_leaf=8, bins=16, node_dt
     nodes, packets = pack(binary, wide, wide_of, vertices, triangles, vc, node_dtype)
     depth, stack = _wide_stats(nodes)
     if stack > STACK_SIZE:
-        from ..errors import RadiosityError
         raise RadiosityError(f"BVH too deep for the traversal stack ({stack} > {STACK_SIZE} entries)")
     return WideBVH(nodes, packets, binary, stack, depth, time.perf_counter() - t0, vc is not None)
 

@@ -33,6 +33,10 @@ import numpy as np
 import pyopencl as cl
 
 from ..device.launch import LOCAL_SIZE, padded
+from ..errors import RadiosityError
+from ..geometry import raycast
+from ..geometry.elements import KIND_QUAD
+from .memory import F_HOST_BYTES_PER_NONZERO, check_request_fits
 from .sparse import EstimatorTerms, SparseRows
 
 #: rays in flight per launch (the code buffer is 4 bytes per ray)
@@ -70,7 +74,6 @@ class DeviceMesh:
     """The element mesh and its BVH on the device (shared by the trace and ray kernels)."""
 
     def __init__(self, ctx, mesh):
-        from ..geometry import raycast
         mf = cl.mem_flags
         c = ctx.cl
         sc = mesh.scene
@@ -97,7 +100,6 @@ class DeviceMesh:
         last = mesh.elem_tri_start[1:] - 1
         cdf[last] = 1.0
         # the kernel samples a parallelogram only for quad elements (a cluster's corners are a proxy)
-        from ..geometry.elements import KIND_QUAD
         corners = mesh.corners.astype(np.int32).copy()
         corners[mesh.kind != KIND_QUAD, 3] = -1
         self.ff_args = (buf(v4), buf(corners), buf(en), buf(mesh.elem_tri_start),
@@ -149,11 +151,9 @@ def compute_form_factors(ctx, mesh, rays_per_element: int, seed: int = 0, device
     fit in host or device memory (``memory.check_request_fits``)."""
     K = int(rays_per_element)
     if K < 1:
-        from ..errors import RadiosityError
         raise RadiosityError(f"rays per element must be >= 1 (got {rays_per_element})")
     N = mesh.n_elements
     if N * K >= 2 ** 31:
-        from ..errors import RadiosityError
         raise RadiosityError(f"{N} elements x {K} rays per element exceeds 2^31 rays (int32 counts and "
                              f"indices): use fewer elements or rays per element")
     dm = device_mesh or DeviceMesh(ctx, mesh)
@@ -182,10 +182,8 @@ def compute_form_factors(ctx, mesh, rays_per_element: int, seed: int = 0, device
             for lst, x in zip((nnz_rows, cols_l, counts_l, esc_l, abs_l), r):
                 lst.append(x)
         if memory_check is not None:
-            from .memory import check_request_fits
             done = group[-1][0] + group[-1][1]
             nnz_so_far = sum(len(c) for c in cols_l)
-            from .memory import F_HOST_BYTES_PER_NONZERO
             check_request_fits(ctx, memory_check, N, K, nnz=int(nnz_so_far * N / max(done, 1)),
                                host_held=mesh.nbytes() + nnz_so_far * F_HOST_BYTES_PER_NONZERO)
     t_trace = time.perf_counter() - t_start - t_asm
