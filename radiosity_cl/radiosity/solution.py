@@ -161,7 +161,7 @@ class Solution:
             raise SolutionError(f"{path}: not a radiosity-cl solution file")
         if header.get("format_version") != FORMAT_VERSION:
             raise SolutionError(f"{path}: solution format version {header.get('format_version')} is not supported "
-                                f"(this build reads version {FORMAT_VERSION}); re-run `radiosity-cl solve`")
+                                f"(this build reads version {FORMAT_VERSION}); run the radiosity pass again")
         checksum = header.pop("checksum", None)
         if checksum != cls._checksum(data, header):
             raise SolutionError(f"{path}: checksum mismatch (the file is corrupt or was modified)")
@@ -169,7 +169,7 @@ class Solution:
         if header.get("scene_hash") != want:
             raise SolutionError(f"{path}: this solution was made for another scene (scene hash "
                                 f"{str(header.get('scene_hash'))[:12]}..., this scene {want[:12]}...); "
-                                f"re-run `radiosity-cl solve` for this scene")
+                                f"run the radiosity pass for this scene")
         mesh = _mesh_from_arrays(scene, data)
         return cls(mesh=mesh, E=data["E"], B=data["B"], H_direct=data["H_direct"], H_indirect=data["H_indirect"],
                    vertex_H_indirect=data["vertex_H_indirect"], vertex_B_reflected=data["vertex_B_reflected"],
