@@ -166,7 +166,8 @@ class DeviceRays:
     def run(self):
         """(kernel seconds from the profiling event, process CPU seconds)."""
         c0 = time.process_time()
-        ev = self.ctx.launch(self.name, self.kernel, (padded(self.n),), (LOCAL_SIZE,), *self.args, *self.bufs, np.int32(self.n), rays=self.n)
+        ev = self.ctx.launch(self.name, self.kernel, (padded(self.n),), (LOCAL_SIZE,), *self.args, *self.bufs,
+                             np.int32(self.n), rays=self.n)
         ev.wait()
         return (ev.profile.end - ev.profile.start) * 1e-9, time.process_time() - c0
 

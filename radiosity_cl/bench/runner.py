@@ -301,7 +301,8 @@ class Span:
 #: ``solution.stats["timings"]`` keys of the radiosity pass -> benchmark phase (summed per phase).
 #: ``pilot`` (the pass that picks rays per element when none is given) counts as form factors.
 _STAT_PHASES = {"bvh_upload": "bvh", "meshing": "meshing", "form_factor_trace": "form_factors",
-                "form_factor_assembly": "form_factors", "pilot": "form_factors", "solve": "solve", "gather": "solve"}
+                "form_factor_assembly": "form_factors", "pilot": "form_factors",
+                "solve": "solve", "gather": "solve"}
 
 
 def stats_phases(stats) -> dict[str, float]:

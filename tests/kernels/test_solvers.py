@@ -1,4 +1,5 @@
-"""Radiosity solvers (kernels/solve.cl, radiosity/sparse.py, sell.py, solvers.py) and the whole pass (radiosity/api.py).
+"""Radiosity solvers (kernels/solve.cl; radiosity/sparse.py, sell.py, solvers.py) and the whole
+pass (radiosity/api.py).
 
 Oracles: the furnace (closed box, uniform rho and E => B = E / (1 - rho) exactly, whatever the
 Monte Carlo F, because every row of counts sums to K); a float64 numpy solve of the same F;
