@@ -71,7 +71,8 @@ class ElementMesh:
     elem_tri_start: np.ndarray   # int32 (N+1,): elem_tris[start[e]:start[e+1]] are element e's triangles
     elem_tris: np.ndarray        # int32 (T',): refined triangles grouped by element
     target_area: float = 0.0     # the target element area used
-    # two-sided surfaces (see the module docstring); None on meshes made before they existed means "no back elements"
+    # two-sided surfaces (see the module docstring); None: no back elements (build_elements makes the
+    # front elements so, then _add_back_elements sets all three)
     tri_element_back: np.ndarray | None = None   # int32 (T',): back element of each triangle, -1 where one-sided
     back_element: np.ndarray | None = None       # int32 (N,): e's back element (front elements of two-sided
     #                                              surfaces), else -1
@@ -245,11 +246,11 @@ def _target_area(scene, elements, element_size):
     total = float(scene.tri_areas().sum())
     if element_size is not None:
         if not element_size > 0:
-            raise RadiosityError(f"--element-size must be > 0 (got {element_size})")
+            raise RadiosityError(f"element size must be > 0 (got {element_size})")
         return float(element_size) ** 2
     n = DEFAULT_ELEMENTS if elements is None else elements
     if not n >= 1:
-        raise RadiosityError(f"--elements must be >= 1 (got {elements})")
+        raise RadiosityError(f"element count must be >= 1 (got {elements})")
     if total <= 0:
         raise RadiosityError("the scene has no surface area to mesh")
     return total / float(n)
@@ -284,7 +285,7 @@ def build_elements(scene: Scene, elements: int | None = None, element_size: floa
     elements), and ``tri_element`` mapping each refined triangle to its element.
     """
     if elements is not None and element_size is not None:
-        raise RadiosityError("give --elements or --element-size, not both")
+        raise RadiosityError("give an element count or an element size, not both")
     a_target = _target_area(scene, elements, element_size)
     V0 = scene.vertices.astype(np.float64)
     tri_area0 = scene.tri_areas()

@@ -22,6 +22,8 @@ import numpy as np
 import pyopencl as cl
 
 from ..device import layout
+from ..device.launch import LOCAL_SIZE, padded
+from ..errors import RadiosityError
 from . import bvh as _bvh
 
 #: numpy mirror of ``BVHNode8`` in kernels/bvh.h
@@ -31,10 +33,6 @@ BVH_NODE8 = layout.struct("BVHNode8", "bvh.h", [
     ("qlo_z", "u1", (8,)), ("qhi_z", "u1", (8,)), ("count", "u1", (8,)), ("pad", "u1", (8,))])
 
 CHUNK = 1 << 20   # rays per launch
-#: work-group size of the ray kernels. PoCL keeps each work-item's private arrays (the traversal
-#: stack) in a per-work-group block: its default of thousands of work-items streams MiBs of stack
-#: through the cache; 64 keeps it in L2 (measured ~10% faster on camera rays).
-LOCAL_SIZE = 64
 
 
 @dataclasses.dataclass
@@ -106,7 +104,7 @@ def _pack_rays(origins, directions, tmax, time):
     o = np.asarray(origins, np.float32).reshape(-1, 3)
     d = np.asarray(directions, np.float32).reshape(-1, 3)
     if o.shape != d.shape:
-        raise ValueError(f"origins {o.shape} and directions {d.shape} differ")
+        raise RadiosityError(f"{len(o)} ray origins but {len(d)} directions (they are paired)")
     n = len(o)
     ro = np.empty((n, 4), np.float32)
     rd = np.empty((n, 4), np.float32)
@@ -136,8 +134,7 @@ def _run(ctx, scene, kernel_name, out_dtype, origins, directions, tmax, time):
         k = e - s
         cl.enqueue_copy(q, b_o, ro[s:e])
         cl.enqueue_copy(q, b_d, rd[s:e])
-        gsize = (k + LOCAL_SIZE - 1) // LOCAL_SIZE * LOCAL_SIZE
-        ctx.launch(kernel_name, kernel, (gsize,), (LOCAL_SIZE,), *dev.args, b_o, b_d, b_out, np.int32(k), rays=k)
+        ctx.launch(kernel_name, kernel, (padded(k),), (LOCAL_SIZE,), *dev.args, b_o, b_d, b_out, np.int32(k), rays=k)
         cl.enqueue_copy(q, out[s:e], b_out)
     q.finish()
     return out

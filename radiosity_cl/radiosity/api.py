@@ -25,12 +25,15 @@ import time
 
 import numpy as np
 
+from ..color import luminance
 from ..errors import RadiosityError
 from ..geometry.elements import build_elements, estimate_element_count
 from . import solvers
 from .formfactors import DeviceMesh, compute_form_factors
 from .memory import check_request_fits
+from .sell import DeviceMatrix
 from .solution import Solution
+from .sparse import row_reduce
 
 log = logging.getLogger(__name__)
 
@@ -60,7 +63,7 @@ def _row_moments(F, X, K):
         x = x_all[F.cols[a:e]]
         wx = w * x
         return np.stack([wx, wx * x])
-    m = solvers.row_reduce(F, terms, 2)
+    m = row_reduce(F, terms, 2)
     return m[:, 0], m[:, 1]
 
 
@@ -93,7 +96,7 @@ def relative_errors(F, X, K, area):
             parts.append(ov * x * x)
         return np.concatenate(parts)
     k = 3 * m + (0 if est is None else m)
-    s = solvers.row_reduce(F, terms, k)
+    s = row_reduce(F, terms, k)
     m1, e1, e2 = s[:, :m], s[:, m:2 * m], s[:, 2 * m:3 * m]
     var = np.maximum(e2 - e1 * e1, 0.0) / K + (s[:, 3 * m:] if est is not None else 0.0)
     ok = m1 > 0
@@ -105,15 +108,11 @@ def relative_errors(F, X, K, area):
     return (rel[:, 0], float(rms[0])) if one else (rel, rms)
 
 
-def _luminance(rgb):
-    return np.asarray(rgb, np.float64) @ np.array([0.2126, 0.7152, 0.0722])
-
-
 def choose_rays_per_element(ctx, mesh, dm, seed, target_error, tol):
     """The default K (see the module docstring) and the pilot's numbers."""
     ff = compute_form_factors(ctx, mesh, PILOT_RAYS, seed=seed ^ 0x5EED, device_mesh=dm)
     B, _ = solvers.jacobi(ctx, ff.F, mesh.emission, mesh.rho, tol=max(tol, 1e-3))
-    X = _luminance(B - mesh.emission)
+    X = luminance(B - mesh.emission)
     m1, m2 = _row_moments(ff.F, X, PILOT_RAYS)
     ok = m1 > 0
     if not ok.any():
@@ -145,9 +144,9 @@ def solve(ctx, scene, elements=None, element_size=None, rays_per_element=None, s
     timings = {}
     launcher = ctx.launcher
     if elements is not None:
-        what = f"--elements {elements}"
+        what = f"elements={elements}"
     elif element_size is not None:
-        what = f"--element-size {element_size}"
+        what = f"element_size={element_size}"
     else:
         what = "the radiosity pass"
     K_check = MIN_RAYS if rays_per_element is None else max(int(rays_per_element), 1)
@@ -179,7 +178,7 @@ def solve(ctx, scene, elements=None, element_size=None, rays_per_element=None, s
     E = mesh.emission
     check_request_fits(ctx, what, N, K, nnz=ff.F.nnz)
     t0 = time.perf_counter()
-    dmat = solvers.DeviceMatrix(ctx, ff.F)
+    dmat = DeviceMatrix(ctx, ff.F)
     if solver == "jacobi":
         B, info = solvers.jacobi(ctx, ff.F, E, mesh.rho, tol=tol, max_iterations=max_iterations, device_matrix=dmat)
     else:
@@ -189,12 +188,12 @@ def solve(ctx, scene, elements=None, element_size=None, rays_per_element=None, s
     H_direct = dmat.gather(E)
     H_indirect = dmat.gather(B - E)
     timings["gather"] = time.perf_counter() - t0
-    _, (err_ind, err_tot) = relative_errors(ff.F, np.stack([_luminance(B - E), _luminance(B)], 1), K, mesh.area)
+    _, (err_ind, err_tot) = relative_errors(ff.F, np.stack([luminance(B - E), luminance(B)], 1), K, mesh.area)
     err_ind, err_tot = float(err_ind), float(err_tot)
     if pilot.get("capped"):
         msg = (f"target error {target_error:.1%} not reached: the pilot asks for about {pilot['rays_needed']} rays per "
                f"element, more than the default's cap of {MAX_RAYS}; traced {K}, estimated indirect error "
-               f"{err_ind:.1%} (set --rays-per-element / rays_per_element for more, or use fewer elements)")
+               f"{err_ind:.1%} (ask for more rays per element, or use fewer elements)")
         log.warning(msg)          # (logging's last-resort handler prints it where nothing is configured)
     timings["total"] = time.perf_counter() - t_all
     rays = ff.rays

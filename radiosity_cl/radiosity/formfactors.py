@@ -19,7 +19,7 @@ reciprocal ``(A_j / A_i) c_ji / K``, combined with inverse-variance weights (bot
 reciprocal, unbiased, with the accuracy of the small element's K rays. The rest of row i is
 then scaled so that the row keeps its measured sum (the fraction of i's rays that hit
 something: closed scenes stay closed). The small element's own row is left as measured.
-``F.estimator`` (:class:`~.solvers.EstimatorTerms`) records, per entry, what the error estimate
+``F.estimator`` (:class:`~.sparse.EstimatorTerms`) records, per entry, what the error estimate
 (``api.relative_errors``) needs: the weight of the row's own counts, the hit probability, and the
 variance contributed by the other row.
 """
@@ -32,18 +32,17 @@ import time
 import numpy as np
 import pyopencl as cl
 
-from .solvers import EstimatorTerms, SparseRows
+from ..device.launch import LOCAL_SIZE, padded
+from ..errors import RadiosityError
+from ..geometry import raycast
+from ..geometry.elements import KIND_QUAD
+from .memory import F_HOST_BYTES_PER_NONZERO, check_request_fits
+from .sparse import EstimatorTerms, SparseRows
 
 #: rays in flight per launch (the code buffer is 4 bytes per ray)
 BATCH_RAYS = 1 << 21
-#: fixed work-group size (see kernels/formfactor.cl)
-LOCAL_SIZE = 64
 #: pairs with A_i >= RECIPROCITY_RATIO * A_j get a reciprocity-combined F_ij (see the module doc)
 RECIPROCITY_RATIO = 16.0
-
-
-def _padded(n):
-    return ((n + LOCAL_SIZE - 1) // LOCAL_SIZE) * LOCAL_SIZE
 
 
 @dataclasses.dataclass
@@ -75,7 +74,6 @@ class DeviceMesh:
     """The element mesh and its BVH on the device (shared by the trace and ray kernels)."""
 
     def __init__(self, ctx, mesh):
-        from ..geometry import raycast
         mf = cl.mem_flags
         c = ctx.cl
         sc = mesh.scene
@@ -102,7 +100,6 @@ class DeviceMesh:
         last = mesh.elem_tri_start[1:] - 1
         cdf[last] = 1.0
         # the kernel samples a parallelogram only for quad elements (a cluster's corners are a proxy)
-        from ..geometry.elements import KIND_QUAD
         corners = mesh.corners.astype(np.int32).copy()
         corners[mesh.kind != KIND_QUAD, 3] = -1
         self.ff_args = (buf(v4), buf(corners), buf(en), buf(mesh.elem_tri_start),
@@ -121,21 +118,12 @@ def _batches(n_elements, K, batch_rays):
         yield first, min(per, n_elements - first)
 
 
-def back_counts_as_hit(mesh) -> np.ndarray:
-    """bool (N,): whether a back-face hit on (front) element j counts as a hit on j: never since
-    two-sided surfaces have back elements (the kernel sends such a hit to the back element; every
-    remaining back-face hit is absorbed). Kept for callers of the old rule."""
-    return np.zeros(mesh.n_elements, bool)
-
-
-def assemble(codes: np.ndarray, first: int, n_elements: int, back_ok: np.ndarray):
-    """Hit codes (nb, K) of elements first..first+nb -> (row nnz, cols, counts, escaped, absorbed)."""
+def assemble(codes: np.ndarray, first: int, n_elements: int):
+    """Hit codes (nb, K) of elements first..first+nb -> (row nnz, cols, counts, escaped, absorbed).
+    A back-face hit on a one-sided element j (code -(j + 2)) is absorbed: code -2 (the back faces
+    of two-sided surfaces are elements of their own, which the kernel reports as hits)."""
     nb, K = codes.shape
-    codes = codes.copy()
-    back = codes <= -2
-    if back.any():
-        j = -codes[back] - 2
-        codes[back] = np.where(back_ok[j], j, -2)
+    codes = np.maximum(codes, -2)
     codes.sort(axis=1)
     escaped = (codes == -1).sum(1).astype(np.int32)
     absorbed = (codes == -2).sum(1).astype(np.int32)
@@ -163,15 +151,12 @@ def compute_form_factors(ctx, mesh, rays_per_element: int, seed: int = 0, device
     fit in host or device memory (``memory.check_request_fits``)."""
     K = int(rays_per_element)
     if K < 1:
-        from ..errors import RadiosityError
-        raise RadiosityError(f"--rays-per-element must be >= 1 (got {rays_per_element})")
+        raise RadiosityError(f"rays per element must be >= 1 (got {rays_per_element})")
     N = mesh.n_elements
     if N * K >= 2 ** 31:
-        from ..errors import RadiosityError
         raise RadiosityError(f"{N} elements x {K} rays per element exceeds 2^31 rays (int32 counts and "
                              f"indices): use fewer elements or rays per element")
     dm = device_mesh or DeviceMesh(ctx, mesh)
-    back_ok = back_counts_as_hit(mesh)
     strata = default_strata(K)
     per = max(1, batch_rays // K)
     queues = list(getattr(ctx, "queues", None) or [ctx.queue])
@@ -184,7 +169,7 @@ def compute_form_factors(ctx, mesh, rays_per_element: int, seed: int = 0, device
     for r0 in range(0, len(batches), len(queues)):
         group = batches[r0:r0 + len(queues)]
         for (first, nb), q, ob in zip(group, queues, out_bufs):
-            ctx.launch("formfactor_trace", dm.k_trace, (_padded(K), nb), (LOCAL_SIZE, 1), *dm.bvh.args, *dm.ff_args,
+            ctx.launch("formfactor_trace", dm.k_trace, (padded(K), nb), (LOCAL_SIZE, 1), *dm.bvh.args, *dm.ff_args,
                        dm.tri_element, dm.tri_element_back, np.int32(first), np.int32(K), np.int32(strata),
                        np.uint32(seed & 0xFFFFFFFF), np.int32(nb), ob, queue=q, rays=nb * K)
             q.flush()
@@ -192,15 +177,13 @@ def compute_form_factors(ctx, mesh, rays_per_element: int, seed: int = 0, device
             codes = np.empty((nb, K), np.int32)
             cl.enqueue_copy(q, codes, ob)
             t1 = time.perf_counter()
-            r = assemble(codes, first, N, back_ok)
+            r = assemble(codes, first, N)
             t_asm += time.perf_counter() - t1
             for lst, x in zip((nnz_rows, cols_l, counts_l, esc_l, abs_l), r):
                 lst.append(x)
         if memory_check is not None:
-            from .memory import check_request_fits
             done = group[-1][0] + group[-1][1]
             nnz_so_far = sum(len(c) for c in cols_l)
-            from .memory import F_HOST_BYTES_PER_NONZERO
             check_request_fits(ctx, memory_check, N, K, nnz=int(nnz_so_far * N / max(done, 1)),
                                host_held=mesh.nbytes() + nnz_so_far * F_HOST_BYTES_PER_NONZERO)
     t_trace = time.perf_counter() - t_start - t_asm
@@ -287,7 +270,7 @@ def generate_rays(ctx, mesh, rays_per_element: int, seed: int = 0, first_element
     R = n * K
     ob = cl.Buffer(ctx.cl, cl.mem_flags.WRITE_ONLY, 16 * R)
     db = cl.Buffer(ctx.cl, cl.mem_flags.WRITE_ONLY, 16 * R)
-    ctx.launch("formfactor_rays", dm.k_rays, (_padded(K), n), (LOCAL_SIZE, 1), *dm.ff_args, np.int32(first_element),
+    ctx.launch("formfactor_rays", dm.k_rays, (padded(K), n), (LOCAL_SIZE, 1), *dm.ff_args, np.int32(first_element),
                np.int32(K), np.int32(default_strata(K)), np.uint32(seed & 0xFFFFFFFF), np.int32(n), ob, db)
     org = np.empty((R, 4), np.float32)
     dr = np.empty((R, 4), np.float32)
