@@ -13,8 +13,10 @@ import sys
 from pathlib import Path
 
 from ..errors import RadiosityError
+from ..render import methods as _methods
 
-DEFAULT_METHODS = "direct,two-pass,rushmeier,reichert,path"
+#: every method that estimates the image (the debug views left out)
+DEFAULT_METHODS = ",".join(_methods.names(debug=False))
 
 
 def _int_list(text: str, what: str) -> list[int]:
@@ -55,7 +57,8 @@ def add_arguments(p):
     p.add_argument("--method-elements", action="append", default=[], metavar="METHOD=LIST",
                    help="element counts for one radiosity method instead of --elements (repeatable)")
     p.add_argument("--elements", default="256,1024",
-                   help="radiosity element counts for two-pass/rushmeier/reichert (default 256,1024)")
+                   help="radiosity element counts for " + "/".join(_methods.names(needs_solution=True)) +
+                        " (default 256,1024)")
     p.add_argument("--devices", default=None,
                    help="'all' or a comma-separated list of anything --device accepts; 'cpu:split=2' is one "
                         "configuration (default: --device)")

@@ -15,10 +15,12 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+from ..render import methods as _methods
 from .compare import group_rows, mean_std
 
-METHOD_COLORS = {"direct": "tab:gray", "two-pass": "tab:blue", "rushmeier": "tab:orange",
-                 "reichert": "tab:green", "path": "tab:red", "mitsuba-path": "black"}
+#: the peer renderer's rows come after the engine's methods
+PEER_METHODS = ("mitsuba-path",)
+METHOD_COLORS = {**{m.name: m.color for m in _methods.ALL}, "mitsuba-path": "black"}
 _LINESTYLES = ("-", "--", ":", "-.")
 
 
@@ -51,7 +53,7 @@ def aggregate(rows) -> list[dict]:
             memory=max((r["memory"]["device_bytes_peak"] or 0 for r in group), default=0) or None,
             elements_actual=r0.get("elements_actual"),
         ))
-    order = {m: i for i, m in enumerate(("direct", "two-pass", "rushmeier", "reichert", "path", "mitsuba-path"))}
+    order = {m: i for i, m in enumerate((*_methods.names(), *PEER_METHODS))}
     out.sort(key=lambda a: (a["scene"], a["device"], order.get(a["method"], 99), a["method"], a["elements"] or 0,
                             a["spp"]))
     return out

@@ -30,15 +30,17 @@ from pathlib import Path
 
 import numpy as np
 
+from ..render import methods as _methods
 from . import metrics
 from .references import MitsubaPeer, Reference, find_reference_file, mitsuba_reference, scene_name
 from .schema import FORMAT_VERSION, PHASES, validate_row
 
 log = logging.getLogger(__name__)
 
-ALL_METHODS = ("direct", "two-pass", "rushmeier", "reichert", "path")
+#: every method that estimates the image (the debug views left out)
+ALL_METHODS = _methods.names(debug=False)
 #: Methods that read a radiosity solution (they get an ``elements`` axis and a solve per count).
-RADIOSITY_METHODS = frozenset({"two-pass", "rushmeier", "reichert"})
+RADIOSITY_METHODS = frozenset(_methods.names(needs_solution=True))
 
 
 @dataclasses.dataclass

@@ -16,26 +16,11 @@ import numpy as np
 import pyopencl as cl
 
 from ..errors import RadiosityError
-from . import buffers
+from . import buffers, methods
 from .buffers import AOV_NAMES, FILTERS
 
 log = logging.getLogger(__name__)
 
-#: method -> (kernel define, needs a radiosity solution, per-vertex value it interpolates)
-METHODS = {
-    "normals": ("RCL_METHOD_NORMALS", False, None),
-    "direct": ("RCL_METHOD_DIRECT", False, None),
-    "two-pass": ("RCL_METHOD_TWOPASS", True, "vertex_H_indirect"),
-    "rushmeier": ("RCL_METHOD_RUSHMEIER", True, "vertex_B_reflected"),
-    "reichert": ("RCL_METHOD_REICHERT", True, "vertex_B_reflected"),   # (B - E) of emitters only
-    "path": ("RCL_METHOD_PATH", False, None),
-}
-
-#: defaults per method: (spp, shadow rays) — the seed's "16 samples per pixel and 4 shadow rays"
-DEFAULT_SPP = {"normals": 4, "direct": 16, "two-pass": 16, "rushmeier": 16, "reichert": 4, "path": 64}
-DEFAULT_SHADOW_RAYS = {"normals": 1, "direct": 4, "two-pass": 4, "rushmeier": 4, "reichert": 4, "path": 1}
-DEFAULT_MAX_DEPTH = {"path": -1}
-SPECULAR_DEPTH = 8            # longest path for the non-path methods (specular/glossy chains)
 SAMPLES_PER_LAUNCH = 1 << 18  # work-items per render launch
 
 
@@ -59,8 +44,7 @@ class RenderInfo:
 
 
 def _resolve_solution(ctx, scene, method, solution, elements, seed, phases):
-    need = METHODS[method][1]
-    if not need:
+    if not methods.get(method).needs_solution:
         return None
     if solution is None:
         from ..radiosity import api as rapi
@@ -70,7 +54,7 @@ def _resolve_solution(ctx, scene, method, solution, elements, seed, phases):
     return solution
 
 
-def render(ctx, scene, method="two-pass", spp=None, shadow_rays=None, width=None, height=None, solution=None,
+def render(ctx, scene, method=methods.DEFAULT, spp=None, shadow_rays=None, width=None, height=None, solution=None,
            elements=None, seed=0, max_depth=None, aovs=(), progress=False, info=False, rfilter=None,
            on_pass=None):
     """Render *scene* with *method*; returns ``(image float32 HxWx3, aovs dict name -> HxWx3)``.
@@ -84,8 +68,7 @@ def render(ctx, scene, method="two-pass", spp=None, shadow_rays=None, width=None
     With *info*, ``aovs["_info"]`` holds a :class:`RenderInfo`. Ctrl-C after at least one
     sample pass returns the image of the finished passes (``info.partial`` = True).
     """
-    if method not in METHODS:
-        raise RadiosityError(f"unknown render method {method!r} (choose from {', '.join(METHODS)})")
+    rec = methods.get(method)
     if scene.camera is None:
         raise RadiosityError(f"scene {scene.path or ''} has no sensor (camera) to render from")
     bad = [a for a in aovs if a not in AOV_NAMES]
@@ -102,26 +85,24 @@ def render(ctx, scene, method="two-pass", spp=None, shadow_rays=None, width=None
     H = int(height or cam.height)
     if W <= 0 or H <= 0:
         raise RadiosityError(f"image size {W}x{H} must be positive")
-    spp = int(spp if spp is not None else DEFAULT_SPP[method])
+    spp = int(spp if spp is not None else rec.spp)
     if spp <= 0:
         raise RadiosityError("--spp must be at least 1")
-    shadow_rays = int(shadow_rays if shadow_rays is not None else DEFAULT_SHADOW_RAYS[method])
+    shadow_rays = int(shadow_rays if shadow_rays is not None else rec.shadow_rays)
     if shadow_rays <= 0:
         raise RadiosityError("--shadow-rays must be at least 1")
-    if max_depth is None:
-        max_depth = DEFAULT_MAX_DEPTH.get(method, SPECULAR_DEPTH)
-    max_depth = int(max_depth)
+    max_depth = int(max_depth if max_depth is not None else rec.max_depth)
     if max_depth == 0 or max_depth < -1:
         raise RadiosityError("--max-depth must be -1 (unbounded) or at least 1")
 
     solution = _resolve_solution(ctx, scene, method, solution, elements, seed, phases)
-    if solution is not None and vertex_key_for(method):
-        vals = getattr(solution, vertex_key_for(method))
+    vertex_key = rec.vertex_key
+    if solution is not None and vertex_key:
+        vals = getattr(solution, vertex_key)
         if not np.all(np.isfinite(vals)):
             from ..errors import SolutionError
-            raise SolutionError(f"the radiosity solution has non-finite (NaN/Inf) values in {vertex_key_for(method)} "
+            raise SolutionError(f"the radiosity solution has non-finite (NaN/Inf) values in {vertex_key} "
                                 f"({int(np.sum(~np.isfinite(vals)))} entries); re-run the radiosity pass")
-    define, _, vertex_key = METHODS[method]
     geo = scene
     tri_element = None
     vertex_values = vertex_values_back = None
@@ -144,7 +125,7 @@ def render(ctx, scene, method="two-pass", spp=None, shadow_rays=None, width=None
     phases["bvh_upload"] = time.perf_counter() - t0
 
     want_aovs = bool(aovs)
-    defines = {define: 1}
+    defines = {rec.define: 1}
     if want_aovs:
         defines["RCL_AOVS"] = 1
     if cam.shutter_close <= cam.shutter_open:
@@ -170,13 +151,14 @@ def render(ctx, scene, method="two-pass", spp=None, shadow_rays=None, width=None
 
     npix = W * H
     chunk = max(1, min(spp, SAMPLES_PER_LAUNCH // max(npix, 1)))
-    _check_memory(ctx, W, H, npix * chunk, nch, method == "reichert")
+    gather_pass = rec.extra_pass == methods.REICHERT_GATHER
+    _check_memory(ctx, W, H, npix * chunk, nch, gather_pass)
     mf = cl.mem_flags
     camera = buffers.pack_camera(cam, W, H)
     b_cam = cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=camera)
     n_items_max = npix * chunk
     b_samples = cl.Buffer(ctx.cl, mf.READ_WRITE, n_items_max * nch * 16)
-    b_gather = cl.Buffer(ctx.cl, mf.READ_WRITE, (n_items_max * 3 * 16) if method == "reichert" else 16)
+    b_gather = cl.Buffer(ctx.cl, mf.READ_WRITE, (n_items_max * 3 * 16) if gather_pass else 16)
     b_rays = cl.Buffer(ctx.cl, mf.READ_WRITE, n_items_max * 4)
     accum = np.zeros((npix * nch, 4), np.float32)
     b_accum = cl.Buffer(ctx.cl, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=accum)
@@ -207,7 +189,7 @@ def render(ctx, scene, method="two-pass", spp=None, shadow_rays=None, width=None
             record = ctx.launcher.records[-1]
             rc = np.empty(n_items, np.uint32)
             cl.enqueue_copy(q, rc, b_rays, wait_for=[ev])
-            if method == "reichert":   # its visibility rays count with the camera paths' rays
+            if gather_pass:   # its visibility rays count with the camera paths' rays
                 rays_total += _reichert_pass(ctx, solution, b_samples, b_gather, n_items, nch, seed + 7919 * (s0 + 1), q)
             if s0 == 0 and "element" in aovs:   # ids are not averaged: the first sample's element per pixel
                 first = np.empty((n_items, nch, 4), np.float32)
@@ -272,10 +254,6 @@ def _padded(n: int) -> int:
     new launch size (~0.7 s each)."""
     from ..geometry.raycast import LOCAL_SIZE
     return (int(n) + LOCAL_SIZE - 1) // LOCAL_SIZE * LOCAL_SIZE
-
-
-def vertex_key_for(method):
-    return METHODS[method][2]
 
 
 def _check_memory(ctx, W, H, n_items, nch, reichert):

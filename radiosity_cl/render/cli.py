@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 from ..errors import RadiosityError
-from .api import DEFAULT_SPP, METHODS
+from . import methods
 from .buffers import AOV_NAMES
 
 
@@ -20,24 +20,29 @@ def add_render_options(p):
     """Options shared by ``render`` and ``profile``."""
     from ..cli import add_define_argument, add_device_argument
     p.add_argument("scene", help="scene file (Mitsuba XML subset; a bare OBJ or PLY loads as a one-shape scene)")
-    p.add_argument("--method", default="two-pass", choices=list(METHODS),
-                   help="render method (default two-pass; 'normals' is a ray-cast debug view)")
+    p.add_argument("--method", default=methods.DEFAULT, choices=list(methods.METHODS),
+                   help=f"render method (default {methods.DEFAULT}): " +
+                        "; ".join(f"{m.name}: {m.description}" for m in methods.ALL))
     p.add_argument("--spp", type=int, default=None,
-                   help="samples per pixel (default per method: " +
-                        ", ".join(f"{k} {v}" for k, v in DEFAULT_SPP.items()) + ")")
+                   help="samples per pixel (default per method: " + _defaults("spp") + ")")
     p.add_argument("--shadow-rays", type=int, default=None,
-                   help="shadow rays per shading point (default 4; path 1)")
+                   help="shadow rays per shading point (default per method: " + _defaults("shadow_rays") + ")")
     p.add_argument("--width", type=int, default=None, help="image width (default: the scene's film)")
     p.add_argument("--height", type=int, default=None, help="image height (default: the scene's film)")
     p.add_argument("--elements", type=int, default=None, help="radiosity element target (when solving here)")
     p.add_argument("--solution", default=None, help="radiosity solution file from `radiosity-cl solve`")
     p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same image)")
     p.add_argument("--max-depth", type=int, default=None,
-                   help="longest path, Mitsuba's meaning (-1 unbounded; default: path -1, others 8)")
+                   help="longest path, Mitsuba's meaning (-1 unbounded; default per method: " +
+                        _defaults("max_depth") + ")")
     p.add_argument("--aov", default="", help=f"comma-separated EXR layers: {','.join(AOV_NAMES)}")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_device_argument(p)
     add_define_argument(p)
+
+
+def _defaults(field):
+    return ", ".join(f"{m.name} {getattr(m, field)}" for m in methods.ALL)
 
 
 def add_arguments(p):
@@ -69,7 +74,7 @@ def prepare(args):
         scene = loader.load_file(str(path), **defines)
     solution = None
     if args.solution:
-        if args.method not in ("two-pass", "rushmeier", "reichert"):
+        if not methods.get(args.method).needs_solution:
             print(f"radiosity-cl: note: --solution is not used by method {args.method}", file=sys.stderr)
         from ..radiosity.solution import Solution
         with ctx.launcher.host_phase("load solution"):

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import radiosity_cl as rc
-from radiosity_cl.render.api import METHODS
+from radiosity_cl.render import methods
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENES = sorted(p.parent.name for p in (ROOT / "scenes").glob("*/scene.xml"))
@@ -41,12 +41,12 @@ def test_every_bundled_scene_is_covered():
     assert {"cornell_box", "cornell_glossy", "bathroom", "office"} <= set(SCENES)
 
 
-@pytest.mark.parametrize("method", list(METHODS))
+@pytest.mark.parametrize("method", methods.names())
 @pytest.mark.parametrize("name", SCENES)
 def test_scene_renders_with_method(context, name, method):
     scene, solution = _scene_and_solution(context, name)
     img, _ = context.render(scene, method=method, spp=1, shadow_rays=1, width=W, height=H, seed=2,
-                            solution=solution if METHODS[method][1] else None, max_depth=4)
+                            solution=solution if methods.get(method).needs_solution else None, max_depth=4)
     assert img.shape == (H, W, 3) and img.dtype == np.float32
     assert np.all(np.isfinite(img)), f"{name}/{method}: non-finite pixels"
     assert img.min() >= 0, f"{name}/{method}: negative radiance"

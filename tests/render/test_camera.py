@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from radiosity_cl.render import api
+from radiosity_cl.render import api, methods
 from radiosity_cl.scene.scene import Camera
 from scenes import Builder, lookat
 
@@ -55,11 +55,11 @@ def edge_scene(camera, move=None):
     return s, Z
 
 
-METHODS = ["direct", "two-pass", "rushmeier", "reichert", "path"]   # DOF and motion blur work in every method
+METHODS = methods.names(debug=False)   # DOF and motion blur work in every method
 
 
 def column_profile(ctx, scene, spp, method="direct"):
-    kw = dict(elements=8) if api.METHODS[method][1] else {}
+    kw = dict(elements=8) if methods.get(method).needs_solution else {}
     img = api.render(ctx, scene, method=method, spp=spp, max_depth=1, seed=3, **kw)[0]
     return img[..., 0].mean(0), img.shape[0] * spp
 

@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 
 from conftest import DATA
-from radiosity_cl.render import api
+from radiosity_cl.render import api, methods
 
 SCENE = DATA / "render" / "cornell_small.xml"
 _CACHE = {}
@@ -79,13 +79,13 @@ def test_converges_to_two_pass(ctx, method):
     assert abs(im[dark].mean() / ref[dark].mean() - 1) < 0.02
 
 
-@pytest.mark.parametrize("method", ["direct", "two-pass", "rushmeier", "reichert", "path"])
+@pytest.mark.parametrize("method", methods.names(debug=False))
 def test_aov_components_sum_to_image(ctx, method):
     """direct + indirect + specular AOVs partition the image (each contribution lands in exactly
     one), on the materials scene where all three are non-zero for the methods that trace them."""
     import radiosity_cl
     s = radiosity_cl.load_file(str(DATA / "render" / "materials_small.xml"))
-    sol = ctx.solve(s, elements=100, seed=2) if method in ("two-pass", "rushmeier", "reichert") else None
+    sol = ctx.solve(s, elements=100, seed=2) if methods.get(method).needs_solution else None
     img, aov = api.render(ctx, s, method=method, spp=4, width=16, height=16, solution=sol,
                           aovs=("direct", "indirect", "specular", "albedo"))
     total = aov["direct"] + aov["indirect"] + aov["specular"]

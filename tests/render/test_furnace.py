@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from radiosity_cl.render import api
+from radiosity_cl.render import api, methods
 from scenes import furnace
 
 RHO, LE = 0.5, 1.0
@@ -43,7 +43,7 @@ METHODS = [
 
 @pytest.mark.parametrize("method,expected,kw", METHODS)
 def test_furnace(ctx, method, expected, kw):
-    sol = solution_for(ctx, _SCENE) if method in ("two-pass", "rushmeier", "reichert") else None
+    sol = solution_for(ctx, _SCENE) if methods.get(method).needs_solution else None
     imgs = np.stack([api.render(ctx, _SCENE, method=method, solution=sol, seed=s, **kw)[0] for s in range(K)])
     lum = imgs.astype(np.float64).mean(-1)              # grey scene: channels are equal
     assert np.allclose(imgs[..., 0], imgs[..., 2], rtol=1e-5)

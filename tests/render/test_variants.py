@@ -12,12 +12,12 @@ import pytest
 
 from conftest import DATA
 from radiosity_cl.device.programs import FEATURES, feature_defines
-from radiosity_cl.render import api
+from radiosity_cl.render import api, methods
 
 
-@pytest.mark.parametrize("method", list(api.METHODS))
+@pytest.mark.parametrize("method", methods.names())
 def test_variant_builds_with_all_features(ctx, method):
-    defines = {api.METHODS[method][0]: 1, "RCL_AOVS": 1}
+    defines = {methods.get(method).define: 1, "RCL_AOVS": 1}
     defines.update(feature_defines(FEATURES))
     prog = ctx.program("render.cl", defines=defines)
     assert "render_samples" in prog.get_info(__import__("pyopencl").program_info.KERNEL_NAMES)
@@ -34,9 +34,10 @@ def test_render_scene_with_every_feature(ctx):
     s.camera.shutter_open, s.camera.shutter_close = 0.0, 1.0
     assert s.features() == frozenset(FEATURES)
     sol = ctx.solve(s, elements=60, seed=1)
-    for method in api.METHODS:
+    for method in methods.names():
         img, aov = api.render(ctx, s, method=method, spp=2, width=8, height=8,
-                              solution=sol if api.METHODS[method][1] else None, aovs=("direct", "depth"))
+                              solution=sol if methods.get(method).needs_solution else None,
+                              aovs=("direct", "depth"))
         assert img.shape == (8, 8, 3) and np.all(np.isfinite(img)) and img.min() >= 0, method
         assert img.max() > 0, method
 

@@ -18,6 +18,7 @@ import pytest
 from radiosity_cl.radiosity import api as rapi
 from radiosity_cl.radiosity import testscenes
 from radiosity_cl.render import api as render_api
+from radiosity_cl.render import methods
 from radiosity_cl.scene import loader
 
 from tests.robustness._util import ARBITRARY_R, CORNELL, affine, load_transformed, two_sample_stats
@@ -62,9 +63,9 @@ def test_closed_box_far_away_no_ray_escapes(ctx, distance, size):
     assert np.all(np.isfinite(sol.B))
 
 
-#: per method: (spp per render, renders per position) — tiny images, independent seeds
-METHODS = {"normals": (4, 6), "direct": (16, 6), "two-pass": (16, 6), "rushmeier": (16, 6), "reichert": (4, 6),
-           "path": (32, 6)}
+#: per method: (spp per render, renders per position) — tiny images, independent seeds; the
+#: method's default spp (path: half of it)
+METHODS = {m: (32 if m == "path" else methods.get(m).spp, 6) for m in methods.names()}
 SIZE = 12
 
 
@@ -73,7 +74,7 @@ def _stack(ctx, scene, method, seeds):
     out = []
     for s in seeds:
         sol = None
-        if render_api.METHODS[method][1]:
+        if methods.get(method).needs_solution:
             # one solution per seed: its Monte Carlo noise is part of each render's variance
             sol = rapi.solve(ctx, scene, elements=60, rays_per_element=256, seed=1000 + s)
         img, _ = render_api.render(ctx, scene, method=method, spp=spp, width=SIZE, height=SIZE, solution=sol,

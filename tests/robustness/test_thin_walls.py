@@ -16,6 +16,7 @@ import pytest
 
 from radiosity_cl.radiosity import api as rapi
 from radiosity_cl.render import api as render_api
+from radiosity_cl.render import methods
 from radiosity_cl.scene.scene import Camera
 
 from tests.render.scenes import Builder, lookat
@@ -81,7 +82,7 @@ def test_no_energy_through_a_closed_thin_wall(ctx, wall):
     assert lit_a > 0
     assert sol.B[in_b].max() == 0.0, (wall, float(sol.B[in_b].max()))
     assert sol.H_indirect[in_b].max() == 0.0 and sol.H_direct[in_b].max() == 0.0
-    for method in ("direct", "two-pass", "rushmeier", "reichert", "path"):
+    for method in methods.names(debug=False):
         img, _ = render_api.render(ctx, scene, method=method, spp=4, solution=sol, seed=2)
         assert np.all(np.isfinite(img))
         # exact zero, except reichert with the coincident wall or the two-sided wall (whose back
