@@ -11,6 +11,7 @@ import pyopencl as cl
 from .device import devices as _devices
 from .device.launch import Launcher
 from .device.programs import ProgramCache, feature_defines, scene_features
+from .device.scene_cache import DeviceScene
 
 
 class Context:
@@ -32,6 +33,9 @@ class Context:
         self.queue = self.queues[0]
         self.programs = ProgramCache(self.cl)
         self.launcher = Launcher()
+        #: the BVHs, scene buffers and gather elements uploaded for the scenes and solutions
+        #: this context has worked on (device/scene_cache.py)
+        self.device_scene = DeviceScene()
 
     # {{{ building and launching
 

@@ -1,7 +1,8 @@
 """Ray casting on the device: the BVH's device buffers and batch intersect/occluded.
 
 Why: every ray kernel of the engine (form factors, shadow rays, camera rays) traverses the same
-BVH through ``kernels/bvh.h``; this module builds it once per (context, scene), uploads it, and
+BVH through ``kernels/bvh.h``; this module builds it once per scene, uploads it once per
+(context, scene) into the context's :class:`~radiosity_cl.device.scene_cache.DeviceScene`, and
 hands other kernels its buffers in ``BVH_ARGS`` order::
 
     bvh = device_bvh(ctx, scene)                        # host build once per scene, upload once per ctx
@@ -16,12 +17,12 @@ from __future__ import annotations
 import ctypes
 import dataclasses
 import mmap
-import weakref
 
 import numpy as np
 import pyopencl as cl
 
 from ..device import layout
+from ..device.scene_cache import IdentityWeakMap
 from . import bvh as _bvh
 
 #: numpy mirror of ``BVHNode8`` in kernels/bvh.h
@@ -71,23 +72,28 @@ def _read_only_buffer(ctx, arr):
     return cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=arr), None
 
 
+#: scene -> (key, WideBVH): the host builds, shared by every context (a build is host work)
+_HOST_BVH = IdentityWeakMap()
+
+
 def host_bvh(scene) -> _bvh.WideBVH:
-    """The scene's host BVH, built once per scene object (cached on the scene)."""
+    """The scene's host BVH, built once per scene object while its geometry arrays are the same
+    objects (replace an array to change the geometry, do not edit it in place)."""
     key = (id(scene.vertices), id(scene.triangles), id(scene.vertices_close), len(scene.triangles))
-    cached = scene.__dict__.get("_rcl_bvh")
+    cached = _HOST_BVH.get(scene)
     if cached is not None and cached[0] == key:
         return cached[1]
     wide = _bvh.build(scene.vertices, scene.triangles, scene.vertices_close)
-    scene.__dict__["_rcl_bvh"] = (key, wide)
-    scene.__dict__.pop("_rcl_device_bvh", None)
+    _HOST_BVH.set(scene, (key, wide))
     return wide
 
 
 def device_bvh(ctx, scene) -> DeviceBVH:
-    """The scene's BVH on *ctx*'s device(s): built and uploaded once per (context, scene)."""
+    """The scene's BVH on *ctx*'s device(s): uploaded once per (context, host build)."""
     wide = host_bvh(scene)
-    per_ctx = scene.__dict__.setdefault("_rcl_device_bvh", weakref.WeakKeyDictionary())
-    dev = per_ctx.get(ctx)
+    # the entry holds its host build, so the build's id cannot be reused while the entry lives
+    key = id(wide)
+    dev = ctx.device_scene.get("bvh", scene, key)
     if dev is not None:
         return dev
     nodes = np.ascontiguousarray(wide.nodes)
@@ -98,8 +104,7 @@ def device_bvh(ctx, scene) -> DeviceBVH:
         b_nodes, k1 = _read_only_buffer(ctx, nodes)
         b_tris, k2 = _read_only_buffer(ctx, tris)
     dev = DeviceBVH((b_nodes, b_tris), wide.build_seconds, nodes.nbytes + tris.nbytes, wide, wide.motion, (k1, k2))
-    per_ctx[ctx] = dev
-    return dev
+    return ctx.device_scene.put("bvh", scene, key, dev)
 
 
 def _pack_rays(origins, directions, tmax, time):

@@ -107,9 +107,7 @@ def render(ctx, scene, method=methods.DEFAULT, spp=None, shadow_rays=None, width
     tri_element = None
     vertex_values = vertex_values_back = None
     if solution is not None:
-        geo = solution.mesh.scene
-        if geo.camera is None:
-            geo.camera = scene.camera
+        geo = solution.mesh.scene     # its triangles carry the element ids; the camera is *scene*'s
         tri_element = solution.mesh.tri_element
         if vertex_key:
             vertex_values = getattr(solution, vertex_key)

@@ -8,7 +8,6 @@ radiosity solution's per-vertex values) into them, and it registers the numpy mi
 from __future__ import annotations
 
 import dataclasses
-import weakref
 
 import numpy as np
 import pyopencl as cl
@@ -157,10 +156,9 @@ def _static_scene_buffers(ctx, scene):
     bytes): uploaded once per (context, scene) while _scene_key is unchanged (packing and uploading
     a 592k-triangle scene costs ~0.3 s, more than a small render's kernels)."""
     key = _scene_key(scene)
-    per_ctx = scene.__dict__.setdefault("_rcl_scene_buffers", weakref.WeakKeyDictionary())
-    hit = per_ctx.get(ctx)
-    if hit is not None and hit[0] == key:
-        return hit[1]
+    hit = ctx.device_scene.get("scene_buffers", scene, key)
+    if hit is not None:
+        return hit
     total = 0
 
     def buf(a):
@@ -206,8 +204,7 @@ def _static_scene_buffers(ctx, scene):
     tex = (buf(tex_data), buf(tex_info))
     rough = buf(pack_rough_tables(scene))
     out = (tuple(geo), n_lights, tex, rough, flags, total)
-    per_ctx[ctx] = (key, out)
-    return out
+    return ctx.device_scene.put("scene_buffers", scene, key, out)
 
 
 def scene_buffers(ctx, scene, vertex_values=None, tri_element=None, vertex_values_back=None) -> SceneBuffers:

@@ -24,7 +24,8 @@ API
 ``gather_indirect(ctx, solution, points, normals, seed=0, visibility_samples=1, near_factor=2.0)``
     host arrays in (``(P, 3)``), float32 ``(P, 3)`` out.
 ``prepare_gather(ctx, solution) -> GatherElements``
-    packs and uploads the elements; cached on the solution per context, keyed by a hash of its
+    packs and uploads the elements; cached in the context's
+    :class:`~radiosity_cl.device.scene_cache.DeviceScene` per solution, keyed by a hash of its
     arrays (so calling ``gather_indirect`` once per render pass uploads once; a changed B re-packs).
 ``gather_indirect_device(ctx, solution_or_prepared, points_buf, normals_buf, n_points, out_buf,
 seed=0, visibility_samples=1, near_factor=2.0, point_offset=0, time=0.0, queue=None,
@@ -49,7 +50,6 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import weakref
 
 import numpy as np
 import pyopencl as cl
@@ -148,24 +148,17 @@ def _fingerprint(solution) -> str:
 
 
 def prepare_gather(ctx, solution) -> GatherElements:
-    """Pack the elements of *solution* and upload them. Cached on the solution per context and
-    keyed by a hash of its arrays, so repeated calls (one per render pass) upload once."""
+    """Pack the elements of *solution* and upload them. Cached in *ctx* per solution object and
+    keyed by a hash of its arrays, so repeated calls (one per render pass) upload once. A
+    solution that cannot be weakly referenced (a ``SimpleNamespace`` stand-in) is packed anew
+    on every call."""
     if isinstance(solution, GatherElements):
         return solution
-    cache = None
-    try:
-        cache = solution.__dict__.setdefault("_rcl_gather", weakref.WeakKeyDictionary())
-    except (AttributeError, TypeError):   # no __dict__ (slots, frozen): no cache
-        pass
-    key = _fingerprint(solution) if cache is not None else None
-    if cache is not None:
-        hit = cache.get(ctx)
-        if hit is not None and hit[0] == key:
-            return hit[1]
-    el = _upload(ctx, solution)
-    if cache is not None:
-        cache[ctx] = (key, el)
-    return el
+    key = _fingerprint(solution)
+    hit = ctx.device_scene.get("gather", solution, key)
+    if hit is not None:
+        return hit
+    return ctx.device_scene.put("gather", solution, key, _upload(ctx, solution))
 
 
 def _upload(ctx, solution) -> GatherElements:
