@@ -87,13 +87,13 @@ def render(ctx, scene, method=methods.DEFAULT, spp=None, shadow_rays=None, width
         raise RadiosityError(f"image size {W}x{H} must be positive")
     spp = int(spp if spp is not None else rec.spp)
     if spp <= 0:
-        raise RadiosityError("--spp must be at least 1")
+        raise RadiosityError(f"spp (samples per pixel) must be at least 1, got {spp}")
     shadow_rays = int(shadow_rays if shadow_rays is not None else rec.shadow_rays)
     if shadow_rays <= 0:
-        raise RadiosityError("--shadow-rays must be at least 1")
+        raise RadiosityError(f"shadow_rays must be at least 1, got {shadow_rays}")
     max_depth = int(max_depth if max_depth is not None else rec.max_depth)
     if max_depth == 0 or max_depth < -1:
-        raise RadiosityError("--max-depth must be -1 (unbounded) or at least 1")
+        raise RadiosityError(f"max_depth must be -1 (unbounded) or at least 1, got {max_depth}")
 
     solution = _resolve_solution(ctx, scene, method, solution, elements, seed, phases)
     vertex_key = rec.vertex_key

@@ -45,6 +45,16 @@ def _defaults(field):
     return ", ".join(f"{m.name} {getattr(m, field)}" for m in methods.ALL)
 
 
+def check_counts(args):
+    """The sample and depth options in the CLI's words (the library names its parameters)."""
+    if args.spp is not None and args.spp <= 0:
+        raise RadiosityError("--spp must be at least 1")
+    if args.shadow_rays is not None and args.shadow_rays <= 0:
+        raise RadiosityError("--shadow-rays must be at least 1")
+    if args.max_depth is not None and (args.max_depth == 0 or args.max_depth < -1):
+        raise RadiosityError("--max-depth must be -1 (unbounded) or at least 1")
+
+
 def add_arguments(p):
     add_render_options(p)
     p.add_argument("-o", "--output", required=True, help="output image: .exr (linear float) or .png (sRGB)")
@@ -84,6 +94,7 @@ def prepare(args):
 
 def do_render(args, ctx, scene, solution, aovs):
     from . import api
+    check_counts(args)
     return api.render(ctx, scene, method=args.method, spp=args.spp, shadow_rays=args.shadow_rays,
                       width=args.width, height=args.height, solution=solution, elements=args.elements,
                       seed=args.seed, max_depth=args.max_depth, aovs=aovs, progress=not args.quiet,

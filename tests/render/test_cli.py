@@ -60,9 +60,10 @@ def test_render_png(tmp_path):
 @pytest.mark.parametrize("args,msg", [
     (["--method", "nope"], None),
     (["--aov", "bogus"], "unknown layer"),
-    (["--spp", "0"], "at least 1"),
-    (["--max-depth", "0"], "max-depth"),
-], ids=["method", "aov", "spp", "depth"])
+    (["--spp", "0"], "--spp must be at least 1"),
+    (["--shadow-rays", "0"], "--shadow-rays must be at least 1"),
+    (["--max-depth", "0"], "--max-depth"),
+], ids=["method", "aov", "spp", "shadow-rays", "depth"])
 def test_bad_arguments(tmp_path, capsys, args, msg):
     out = tmp_path / "x.exr"
     try:

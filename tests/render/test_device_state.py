@@ -1,5 +1,5 @@
 """Device state lives in the Context, not in the scene and solution objects; a render leaves the
-solution it is given as it was.
+solution it is given as it was; the library's errors name its parameters, not CLI flags.
 
 Oracle: the objects' own attributes before and after (nothing added whose name starts with
 ``_rcl``, the solution's scene keeps its camera, here None), the context's
@@ -14,9 +14,11 @@ import gc
 import weakref
 
 import numpy as np
+import pytest
 from conftest import DATA
 
 import radiosity_cl
+from radiosity_cl.errors import RadiosityError
 from radiosity_cl.geometry import raycast
 from radiosity_cl.render import api, buffers, methods
 
@@ -74,3 +76,13 @@ def test_host_bvh_follows_replaced_arrays(ctx):
     b = raycast.device_bvh(ctx, s)
     assert b is not a and b.host is not a.host
     np.testing.assert_allclose(b.host.nodes["origin"][0, :3], a.host.nodes["origin"][0, :3] + 0.5, atol=1e-4)
+
+
+@pytest.mark.parametrize("kw,word", [({"spp": 0}, "spp"), ({"shadow_rays": 0}, "shadow_rays"),
+                                     ({"max_depth": 0}, "max_depth"), ({"max_depth": -2}, "max_depth")])
+def test_library_errors_name_parameters_not_flags(ctx, kw, word):
+    s = radiosity_cl.load_file(SCENE)
+    with pytest.raises(RadiosityError) as exc:
+        api.render(ctx, s, method="direct", width=4, height=4, **kw)
+    msg = str(exc.value)
+    assert word in msg and "--" not in msg, msg
