@@ -294,7 +294,7 @@ def camera_rays(ctx, camera, film, aperture=None, width=None, height=None):
 
 
 def _reichert_pass(ctx, solution, b_samples, b_gather, n_items, nch, seed, q):
-    """Seed method 3: add rho/pi * sum_j (B_j - E_j) F(x->j) V(x,j) at each sample's gather point.
+    """Reichert (1992): add rho/pi * sum_j (B_j - E_j) F(x->j) V(x,j) at each sample's gather point.
     Returns the visibility rays the gather cast (its launches count them)."""
     from . import gather as _gather
     g = np.empty((n_items, 3, 4), np.float32)
