@@ -7,25 +7,15 @@
  * frame for twosided ones), radiance transport scales refraction by 1/eta^2.
  * A lobe mask selects parts: the two-pass family samples only the non-diffuse lobes and
  * gets diffuse indirect light from the radiosity solution instead.
- * Host mirror of Material: radiosity_cl.render.buffers.MATERIAL (types: MAT_* below).
+ * Host mirror of Material: radiosity_cl.render.buffers.MATERIAL; the MAT_* types and LOBE_* bits
+ * come from the generated interface.h (tables in radiosity_cl/device/interface.py).
  */
 #ifndef RCL_MATERIALS_H
 #define RCL_MATERIALS_H
 
 #include "sampling.h"
-
-#define MAT_DIFFUSE         0
-#define MAT_PLASTIC         1
-#define MAT_ROUGHPLASTIC    2
-#define MAT_CONDUCTOR       3
-#define MAT_ROUGHCONDUCTOR  4
-#define MAT_DIELECTRIC      5
-#define MAT_THINDIELECTRIC  6
-
-#define LOBE_DIFFUSE  1
-#define LOBE_GLOSSY   2
-#define LOBE_DELTA    4
-#define LOBE_ALL      7
+/* MAT_* types, LOBE_* bits, RCL_ROUGH_TABLE */
+#include "interface.h"
 
 typedef struct {
     float4 diffuse;    /* diffuse reflectance rgb; w: specular sampling weight (plastics) */
@@ -167,8 +157,7 @@ inline float3 reflect_local(float3 w) { return (float3)(-w.x, -w.y, w.z); }
 
 /* Rough plastics: Mitsuba's tabulated external transmittance 1 - R(cos) of the rough
  * dielectric interface (RCL_ROUGH_TABLE entries at cos = i / (n - 1), linear interpolation;
- * computed on the host, radiosity_cl/render/buffers.py rough_transmittance_table). */
-#define RCL_ROUGH_TABLE 64
+ * computed on the host, radiosity_cl/render/buffers.py pack_rough_tables). */
 inline float rough_transmittance(global const float* tab, float c)
 {
     float x = c * (float)(RCL_ROUGH_TABLE - 1);

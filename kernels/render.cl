@@ -21,32 +21,10 @@
 #include "camera.h"
 #include "materials.h"
 
-/* AOV channels after the radiance channel (render/buffers.py AOV_NAMES has the same order). */
-#define AOV_DIRECT   1
-#define AOV_INDIRECT 2
-#define AOV_SPECULAR 3
-#define AOV_ALBEDO   4
-#define AOV_NORMAL   5
-#define AOV_ELEMENT  6
-#define AOV_DEPTH    7
-#ifdef RCL_AOVS
-#define NCH 8
-#else
-#define NCH 1
-#endif
-
-#define SCENE_PARAMS global const float4* verts, global const float4* verts_close, global const float4* vnormals, \
-    global const float2* uvs, global const int4* tris, global const Material* mats, global const float4* tri_emit, \
-    global const int* light_tris, global const float* light_cdf, const int n_lights, \
-    global const float4* tex_data, global const int4* tex_info, global const float4* vtx_rad, \
-    global const int* tri_element, global const float* rough_tables, const int flags
-#define SCENE_ARGS verts, verts_close, vnormals, uvs, tris, mats, tri_emit, light_tris, light_cdf, n_lights, \
-    tex_data, tex_info, vtx_rad, tri_element, rough_tables, flags
-
-#define FLAG_NORMALS 1
-#define FLAG_UVS     2
-#define FLAG_VTX_RAD 4
-#define FLAG_VTX_BACK 8   /* vtx_rad interleaves (front, back) per vertex: two-sided surfaces have back elements */
+/* From the generated interface.h (tables in radiosity_cl/device/interface.py): AOV_* channels and
+ * NCH (channels per sample), FLAG_* bits of flags, FILTER_* codes, SCENE_PARAMS/SCENE_ARGS,
+ * RENDER_SAMPLES_PARAMS, FILM_GATHER_PARAMS. */
+#include "interface.h"
 
 /* Row of vertex i's radiosity value in vtx_rad, on the front (back = 0) or back (1) side. */
 #define VTX_ROW(i, back) ((flags & FLAG_VTX_BACK) ? 2 * (i) + (back) : (i))
@@ -497,10 +475,7 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
     res->L = L;
 }
 
-kernel void render_samples(BVH_PARAMS, SCENE_PARAMS, global const CameraData* camera,
-                           const uint seed, const uint sample0, const int chunk, const int strata,
-                           const int max_depth, const int shadow_rays, const int pixel0, const int n_items,
-                           global float4* out, global float4* gather, global uint* ray_count)
+kernel void render_samples(BVH_PARAMS, SCENE_PARAMS, RENDER_SAMPLES_PARAMS)
 {
     int gid = get_global_id(0);
     if (gid >= n_items) return;
@@ -569,8 +544,8 @@ kernel void camera_rays(global const CameraData* camera, global const float4* sa
 inline float filter_eval_exact(int type, float x, float radius, float stddev)
 {
     x = fabs(x);
-    if (type == 0) return x <= 0.5f ? 1.0f : 0.0f;                 /* box */
-    if (type == 1) return fmax(0.0f, 1.0f - x / radius);             /* tent */
+    if (type == FILTER_BOX) return x <= 0.5f ? 1.0f : 0.0f;
+    if (type == FILTER_TENT) return fmax(0.0f, 1.0f - x / radius);
     float a = -1.0f / (2.0f * stddev * stddev);                      /* gaussian, Mitsuba's */
     return fmax(0.0f, exp(a * x * x) - exp(a * radius * radius));
 }
@@ -587,16 +562,13 @@ inline float filter_eval(int type, float x, float radius, float stddev)
 
 /* accum[pixel * NCH + c].xyz += sum_w w * sample_c, accum[pixel * NCH].w += sum_w w over the
  * samples [sample0, sample0 + chunk) of pixels within the filter radius (box: own pixel). */
-kernel void film_gather(const uint seed, const uint sample0, const int chunk, const int strata,
-                        const int W, const int H, const int pixel0, const int n_pixels,
-                        const int filter_type, const float radius, const float stddev,
-                        global const float4* samples, global float4* accum)
+kernel void film_gather(FILM_GATHER_PARAMS)
 {
     int gid = get_global_id(0);
     int pixel = gid;
     if (pixel >= W * H) return;
     int x = pixel % W, y = pixel / W;
-    int R = filter_type == 0 ? 0 : (int)ceil(radius - 0.5f);
+    int R = filter_type == FILTER_BOX ? 0 : (int)ceil(radius - 0.5f);
     float4 sum[NCH];
     for (int c = 0; c < NCH; ++c) sum[c] = (float4)(0.0f);
     float wsum = 0.0f;
@@ -607,7 +579,7 @@ kernel void film_gather(const uint seed, const uint sample0, const int chunk, co
             for (int k = 0; k < chunk; ++k) {
                 uint s = sample0 + (uint)k;
                 float w = 1.0f;
-                if (filter_type != 0) {
+                if (filter_type != FILTER_BOX) {
                     float2 off = film_offset(seed, (uint)q, s, strata);
                     w = filter_eval(filter_type, (float)(qx - x) + off.x - 0.5f, radius, stddev) *
                         filter_eval(filter_type, (float)(qy - y) + off.y - 0.5f, radius, stddev);

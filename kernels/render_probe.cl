@@ -7,17 +7,18 @@
 #include "sampling.h"
 #include "materials.h"
 #include "camera.h"
+#include "interface.h"
 
-/* which: 0 cosine hemisphere, 1 concentric disk, 2 triangle barycentrics; in: u (xy); out xyz */
+/* which: a PROBE_WARP_* code (interface.h); in: u (xy); out xyz (the triangle's: barycentrics) */
 kernel void probe_warp(const int which, global const float4* u, const int n, global float4* out)
 {
     int i = get_global_id(0);
     if (i >= n) return;
     float2 s = u[i].xy;
     float3 r = (float3)(0.0f);
-    if (which == 0) r = square_to_cosine_hemisphere(s);
-    else if (which == 1) r = (float3)(square_to_disk_concentric(s), 0.0f);
-    else r = (float3)(square_to_triangle(s), 0.0f);
+    if (which == PROBE_WARP_COSINE_HEMISPHERE) r = square_to_cosine_hemisphere(s);
+    else if (which == PROBE_WARP_DISK_CONCENTRIC) r = (float3)(square_to_disk_concentric(s), 0.0f);
+    else if (which == PROBE_WARP_TRIANGLE) r = (float3)(square_to_triangle(s), 0.0f);
     out[i] = (float4)(r, 0.0f);
 }
 

@@ -6,7 +6,9 @@ in-process and on disk, keyed by the full source (headers inlined, so an edit to
 header changes the key), the options, the device and its driver version.
 
 Our own headers (``#include "x.h"``) are inlined with ``#line`` markers, so a build log
-still names the real file and line. pyopencl's random123 headers are reached through
+still names the real file and line. ``interface.h`` is not a file: its text is generated from
+the tables of :mod:`radiosity_cl.device.interface` (codes, flags, kernel parameter lists) and
+inlined the same way, so it is part of the key too. pyopencl's random123 headers are reached through
 ``-I`` (their text is part of the key through the pyopencl version).
 """
 from __future__ import annotations
@@ -22,10 +24,14 @@ from pathlib import Path
 import pyopencl as cl
 
 from ..errors import KernelBuildError
+from . import interface
 
 log = logging.getLogger(__name__)
 
 _INCLUDE = re.compile(r'^\s*#\s*include\s+"([^"]+)"\s*$', re.M)
+
+#: headers generated in memory: name -> function returning the text
+GENERATED_HEADERS = {"interface.h": interface.header}
 
 
 def kernel_dir() -> Path:
@@ -89,9 +95,12 @@ def expand_source(name: str, root: Path | None = None, _seen=None) -> str:
     root = root or kernel_dir()
     seen = set() if _seen is None else _seen
     path = root / name
-    if not path.is_file():
+    if name in GENERATED_HEADERS:
+        text = GENERATED_HEADERS[name]()
+    elif not path.is_file():
         raise KernelBuildError(f"kernel source {name!r} not found in {root}")
-    text = path.read_text()
+    else:
+        text = path.read_text()
 
     def repl(m):
         inc = m.group(1)

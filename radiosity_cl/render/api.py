@@ -201,9 +201,11 @@ def render(ctx, scene, method="two-pass", spp=None, shadow_rays=None, width=None
         while s0 < spp:
             c = min(chunk, spp - s0)
             n_items = npix * c
-            ev = ctx.launch(f"render {method}", k_render, (_padded(n_items),), (raycast.LOCAL_SIZE,), *bvh.args, *sb.args, b_cam,
-                            np.uint32(seed), np.uint32(s0), np.int32(c), np.int32(strata), np.int32(max_depth),
-                            np.int32(shadow_rays), np.int32(0), np.int32(n_items), b_samples, b_gather, b_rays)
+            ev = ctx.launch(f"render {method}", k_render, (_padded(n_items),), (raycast.LOCAL_SIZE,), *bvh.args, *sb.args,
+                            *buffers.RENDER_SAMPLES.pack(
+                                camera=b_cam, seed=seed, sample0=s0, chunk=c, strata=strata, max_depth=max_depth,
+                                shadow_rays=shadow_rays, pixel0=0, n_items=n_items, out=b_samples, gather=b_gather,
+                                ray_count=b_rays))
             record = ctx.launcher.records[-1]
             rc = np.empty(n_items, np.uint32)
             cl.enqueue_copy(q, rc, b_rays, wait_for=[ev])
@@ -213,9 +215,9 @@ def render(ctx, scene, method="two-pass", spp=None, shadow_rays=None, width=None
                 first = np.empty((n_items, nch, 4), np.float32)
                 cl.enqueue_copy(q, first, b_samples)
                 element_ids = first.reshape(npix, c, nch, 4)[:, 0, 1 + AOV_NAMES.index("element"), :3].copy()
-            ctx.launch("film gather", k_film, (_padded(npix),), (raycast.LOCAL_SIZE,), np.uint32(seed), np.uint32(s0), np.int32(c),
-                       np.int32(strata), np.int32(W), np.int32(H), np.int32(0), np.int32(npix),
-                       np.int32(FILTERS[fname]), np.float32(fradius), np.float32(fstddev), b_samples, b_accum)
+            ctx.launch("film gather", k_film, (_padded(npix),), (raycast.LOCAL_SIZE,), *buffers.FILM_GATHER.pack(
+                seed=seed, sample0=s0, chunk=c, strata=strata, W=W, H=H, pixel0=0, n_pixels=npix,
+                filter_type=FILTERS[fname], radius=fradius, stddev=fstddev, samples=b_samples, accum=b_accum))
             q.finish()
             bad = rc >> 31
             if bad.any():

@@ -1,9 +1,10 @@
 """Scene, camera and material data for the render kernels, packed as the kernels declare them.
 
-Why: the render kernels read flat buffers (``SCENE_PARAMS`` in kernels/render.cl); this module
-is the one place that packs a :class:`~radiosity_cl.scene.scene.Scene` (and optionally a
-radiosity solution's per-vertex values) into them, and it registers the numpy mirrors of
-``CameraData`` (kernels/camera.h) and ``Material`` (kernels/materials.h).
+Why: the render kernels read flat buffers (``SCENE_PARAMS``, declared with the material codes,
+flags, AOV channels and filter codes in radiosity_cl/device/interface.py); this module is the one
+place that packs a :class:`~radiosity_cl.scene.scene.Scene` (and optionally a radiosity solution's
+per-vertex values) into them, by name (:meth:`interface.ArgList.pack`), and it registers the numpy
+mirrors of ``CameraData`` (kernels/camera.h) and ``Material`` (kernels/materials.h).
 """
 from __future__ import annotations
 
@@ -13,7 +14,8 @@ import weakref
 import numpy as np
 import pyopencl as cl
 
-from ..device import layout
+from ..device import interface, layout
+from ..device.interface import FILM_GATHER, RENDER_SAMPLES  # noqa: F401  (render/api.py's launches)
 from ..errors import RadiosityError
 from ..scene.bsdf_tables import (ROUGH_TABLE, _fresnel_np, _microfacet_albedo, _rough_cached,  # noqa: F401
                                  fresnel_diffuse_reflectance, microfacet_reflectance,
@@ -27,16 +29,17 @@ MATERIAL = layout.struct("Material", "materials.h", [
     ("diffuse", "f4", (4,)), ("specular", "f4", (4,)), ("transmit", "f4", (4,)),
     ("eta", "f4", (4,)), ("k", "f4", (4,)), ("info", "i4", (4,))])
 
-#: material type codes (MAT_* in kernels/materials.h)
-MAT_TYPES = {"diffuse": 0, "plastic": 1, "roughplastic": 2, "conductor": 3, "roughconductor": 4,
-             "dielectric": 5, "thindielectric": 6}
+#: material type codes (MAT_* in the generated interface.h)
+MAT_TYPES = interface.MATERIAL_TYPES
 
-#: AOV layer names in kernel channel order (AOV_* in kernels/render.cl); channel 0 is radiance
-AOV_NAMES = ("direct", "indirect", "specular", "albedo", "normal", "element", "depth")
+#: AOV layer names in kernel channel order (AOV_*); channel 0 is radiance
+AOV_NAMES = interface.AOV_NAMES
 
-FILTERS = {"box": 0, "tent": 1, "gaussian": 2}
+#: film reconstruction filter codes (FILTER_*)
+FILTERS = interface.FILTERS
 
-FLAG_NORMALS, FLAG_UVS, FLAG_VTX_RAD, FLAG_VTX_BACK = 1, 2, 4, 8
+FLAG_NORMALS, FLAG_UVS, FLAG_VTX_RAD, FLAG_VTX_BACK = (interface.SCENE_FLAGS[k]
+                                                      for k in ("normals", "uvs", "vtx_rad", "vtx_back"))
 
 
 def pack_rough_tables(scene) -> np.ndarray:
@@ -128,7 +131,7 @@ def _f4(a, n=None):
 
 @dataclasses.dataclass
 class SceneBuffers:
-    args: tuple          # device buffers in SCENE_PARAMS order
+    args: tuple          # device buffers in SCENE_PARAMS order (interface.SCENE.pack)
     nbytes: int
     n_lights: int
 
@@ -153,7 +156,7 @@ def _upload(ctx, a):
 
 
 def _static_scene_buffers(ctx, scene):
-    """(buffers in SCENE_PARAMS order before n_lights, n_lights, texture buffers, rough tables, flags,
+    """({SCENE_PARAMS name: buffer or value} for all but the per-solution vtx_rad and tri_element,
     bytes): uploaded once per (context, scene) while _scene_key is unchanged (packing and uploading
     a 592k-triangle scene costs ~0.3 s, more than a small render's kernels)."""
     key = _scene_key(scene)
@@ -170,27 +173,29 @@ def _static_scene_buffers(ctx, scene):
         return b
 
     flags = 0
-    geo = [buf(_f4(scene.vertices)),
-           buf(_f4(scene.vertices_close) if scene.vertices_close is not None else np.zeros((1, 4), np.float32))]
+    geo = {"verts": buf(_f4(scene.vertices)),
+           "verts_close": buf(_f4(scene.vertices_close) if scene.vertices_close is not None
+                              else np.zeros((1, 4), np.float32))}
     if scene.normals is not None:
         flags |= FLAG_NORMALS
-        geo.append(buf(_f4(scene.normals)))
+        geo["vnormals"] = buf(_f4(scene.normals))
     else:
-        geo.append(buf(np.zeros((1, 4), np.float32)))
+        geo["vnormals"] = buf(np.zeros((1, 4), np.float32))
     if scene.uvs is not None:
         flags |= FLAG_UVS
-        geo.append(buf(np.asarray(scene.uvs, np.float32).reshape(-1, 2)))
+        geo["uvs"] = buf(np.asarray(scene.uvs, np.float32).reshape(-1, 2))
     else:
-        geo.append(buf(np.zeros((1, 2), np.float32)))
+        geo["uvs"] = buf(np.zeros((1, 2), np.float32))
     tris = np.zeros((len(scene.triangles), 4), np.int32)
     tris[:, :3] = scene.triangles
     tris[:, 3] = scene.tri_bsdf()
-    geo.append(buf(tris))
-    geo.append(buf(pack_materials(scene)))
+    geo["tris"] = buf(tris)
+    geo["mats"] = buf(pack_materials(scene))
     lights, cdf, tri_emit = light_tables(scene)
-    geo += [buf(tri_emit), buf(lights if len(lights) else np.zeros(1, np.int32)),
-            buf(cdf if len(cdf) else np.zeros(1, np.float32))]
-    n_lights = np.int32(len(lights))
+    geo["tri_emit"] = buf(tri_emit)
+    geo["light_tris"] = buf(lights if len(lights) else np.zeros(1, np.int32))
+    geo["light_cdf"] = buf(cdf if len(cdf) else np.zeros(1, np.float32))
+    geo["n_lights"] = len(lights)
     # textures: one atlas of float4 texels + (offset, w, h, 0) per texture
     if scene.textures:
         infos, datas, off = [], [], 0
@@ -203,9 +208,10 @@ def _static_scene_buffers(ctx, scene):
         tex_data, tex_info = np.concatenate(datas), np.array(infos, np.int32)
     else:
         tex_data, tex_info = np.zeros((1, 4), np.float32), np.zeros((1, 4), np.int32)
-    tex = (buf(tex_data), buf(tex_info))
-    rough = buf(pack_rough_tables(scene))
-    out = (tuple(geo), n_lights, tex, rough, flags, total)
+    geo["tex_data"], geo["tex_info"] = buf(tex_data), buf(tex_info)
+    geo["rough_tables"] = buf(pack_rough_tables(scene))
+    geo["flags"] = flags
+    out = (geo, total)
     per_ctx[ctx] = (key, out)
     return out
 
@@ -217,14 +223,13 @@ def scene_buffers(ctx, scene, vertex_values=None, tri_element=None, vertex_value
     elements); when given, the two are interleaved per vertex (kernels/render.cl VTX_ROW). The
     scene's own arrays are uploaded once per (context, scene) (:func:`_static_scene_buffers`); the
     per-solution values on every call."""
-    geo, n_lights, tex, rough, flags, total = _static_scene_buffers(ctx, scene)
-    bufs = []
+    static, total = _static_scene_buffers(ctx, scene)
+    flags = static["flags"]
 
     def buf(a):
         nonlocal total
         b, nbytes = _upload(ctx, a)
         total += nbytes
-        bufs.append(b)
         return b
 
     V = len(scene.vertices)
@@ -239,12 +244,12 @@ def scene_buffers(ctx, scene, vertex_values=None, tri_element=None, vertex_value
                 raise RadiosityError(f"back-side per-vertex values have shape {vb.shape}, expected ({V}, 3)")
             flags |= FLAG_VTX_BACK
             vv = np.stack([vv, vb], axis=1).reshape(2 * V, 3)
-        buf(_f4(vv))
+        vtx_rad = buf(_f4(vv))
     else:
-        buf(np.zeros((1, 4), np.float32))
+        vtx_rad = buf(np.zeros((1, 4), np.float32))
     if tri_element is not None:
-        buf(np.asarray(tri_element, np.int32))
+        tri_elem = buf(np.asarray(tri_element, np.int32))
     else:
-        buf(np.arange(len(scene.triangles), dtype=np.int32))
-    args = (*geo, n_lights, *tex, *bufs, rough, np.int32(flags))
-    return SceneBuffers(args, total, int(n_lights))
+        tri_elem = buf(np.arange(len(scene.triangles), dtype=np.int32))
+    args = interface.SCENE.pack(static, vtx_rad=vtx_rad, tri_element=tri_elem, flags=flags)
+    return SceneBuffers(args, total, int(static["n_lights"]))

@@ -5,13 +5,24 @@ against numpy closed forms and Mitsuba 3; this module hides the buffer plumbing.
 """
 from __future__ import annotations
 
+import dataclasses
+import types
+
 import numpy as np
 import pyopencl as cl
 
-from .buffers import (MATERIAL, MAT_TYPES, ROUGH_TABLE, _rough_cached, fresnel_diffuse_reflectance,
-                      plastic_exit_albedo)
+from ..device.interface import LOBES, PROBE_WARPS
+from ..scene.scene import BSDF
+from .buffers import pack_materials, pack_rough_tables
 
-LOBE_DIFFUSE, LOBE_GLOSSY, LOBE_DELTA, LOBE_ALL = 1, 2, 4, 7
+LOBE_DIFFUSE, LOBE_GLOSSY, LOBE_DELTA, LOBE_ALL = (LOBES[k] for k in ("diffuse", "glossy", "delta", "all"))
+
+
+@dataclasses.dataclass(frozen=True)
+class ProbeMaterial:
+    """One material as the renderer packs it: its Material record and roughplastic table."""
+    record: np.ndarray     # (1,) buffers.MATERIAL
+    table: np.ndarray      # (ROUGH_TABLE,) float32
 
 
 def _f4(a):
@@ -40,7 +51,7 @@ def _run(ctx, kernel, n, out_shape, *args):
 
 def warp(ctx, which: str, u):
     u = _f4(u)
-    code = {"cosine_hemisphere": 0, "disk_concentric": 1, "triangle": 2}[which]
+    code = PROBE_WARPS[which]
     return _run(ctx, "probe_warp", len(u), (len(u), 4), np.int32(code), u, np.int32(len(u)))[:, :3]
 
 
@@ -56,40 +67,29 @@ def rng(ctx, seed, pixel, sample, stream):
 
 
 def material(type, reflectance=0.5, specular=1.0, transmit=1.0, alpha=0.1, ggx=False, int_ior=1.5046,
-             ext_ior=1.000277, eta=(0, 0, 0), k=(1, 1, 1), twosided=False, nonlinear=False):
-    """One packed Material (as buffers.pack_materials would make it)."""
-    m = np.zeros(1, MATERIAL)
-    rho = np.broadcast_to(np.asarray(reflectance, np.float32), (3,))
-    spec = np.broadcast_to(np.asarray(specular, np.float32), (3,))
-    e = int_ior / ext_ior
-    ssw = float(np.mean(spec)) / (float(np.mean(rho)) + float(np.mean(spec)))
-    m[0]["diffuse"] = [*rho, ssw]
-    m[0]["specular"] = [*spec, alpha]
-    m[0]["transmit"] = [*np.broadcast_to(np.asarray(transmit, np.float32), (3,)), e]
-    fdr = fresnel_diffuse_reflectance(1 / e)
-    if type == "roughplastic":
-        fdr = _rough_cached(e, alpha, ggx)[1]
-    m[0]["eta"] = [*np.asarray(eta, np.float32), fdr]
-    kk = np.asarray(k, np.float32).copy()
-    if type in ("plastic", "roughplastic"):
-        kk[0] = plastic_exit_albedo(type, e, alpha, ggx)
-    m[0]["k"] = [*kk, 1.0 if nonlinear else 0.0]
-    m[0]["info"] = [MAT_TYPES[type], int(twosided), int(ggx), -1]
-    return m
+             ext_ior=1.000277, eta=(0, 0, 0), k=(1, 1, 1), twosided=False,
+             nonlinear=False) -> ProbeMaterial:
+    """One material packed by the renderer's own buffers.pack_materials / pack_rough_tables, from
+    a one-material scene-like object (the parameters are the scene BSDF's)."""
+    def rgb(v):
+        return np.broadcast_to(np.asarray(v, np.float32), (3,)).copy()
+    b = BSDF(type=type, twosided=bool(twosided), reflectance=rgb(reflectance),
+             specular_reflectance=rgb(specular), specular_transmittance=rgb(transmit), alpha=float(alpha),
+             distribution="ggx" if ggx else "beckmann", int_ior=float(int_ior), ext_ior=float(ext_ior),
+             eta=rgb(eta), k=rgb(k), nonlinear=bool(nonlinear))
+    scene = types.SimpleNamespace(bsdfs=[b], textures=[])
+    return ProbeMaterial(pack_materials(scene), pack_rough_tables(scene))
 
 
-def _table(mat):
-    m = mat[0]
-    if m["info"][0] != MAT_TYPES["roughplastic"]:
-        return np.zeros(ROUGH_TABLE, np.float32)
-    return _rough_cached(float(m["transmit"][3]), float(m["specular"][3]), bool(m["info"][2]))[0]
+def _mat_args(mat: ProbeMaterial):
+    return mat.record, mat.table.reshape(1, -1)     # 2-D: _run uploads it as a buffer
 
 
 def bsdf_eval(ctx, mat, wi, wo, lobes=LOBE_ALL, rho=(0.5, 0.5, 0.5)):
     """(f cos (N,3), pdf (N,)) for local directions wi, wo (N,3)."""
     wi, wo = _f4(wi), _f4(wo)
     r = np.array([*rho, 0], np.float32)
-    out = _run(ctx, "probe_bsdf_eval", len(wi), (len(wi), 4), mat, _table(mat).reshape(1, -1), r, wi, wo,
+    out = _run(ctx, "probe_bsdf_eval", len(wi), (len(wi), 4), *_mat_args(mat), r, wi, wo,
                np.int32(lobes), np.int32(len(wi)))
     return out[:, :3], out[:, 3]
 
@@ -98,7 +98,7 @@ def bsdf_sample(ctx, mat, wi, u, lobes=LOBE_ALL, rho=(0.5, 0.5, 0.5)):
     """(wo (N,3), pdf (N,), weight (N,3), sampled lobe (N,), crossed eta != 1 (N,))."""
     wi, u = _f4(wi), _f4(u)
     r = np.array([*rho, 0], np.float32)
-    out = _run(ctx, "probe_bsdf_sample", len(wi), (len(wi), 2, 4), mat, _table(mat).reshape(1, -1), r, wi, u,
+    out = _run(ctx, "probe_bsdf_sample", len(wi), (len(wi), 2, 4), *_mat_args(mat), r, wi, u,
                np.int32(lobes), np.int32(len(wi)))
     code = out[:, 1, 3].astype(int)
     return out[:, 0, :3], out[:, 0, 3], out[:, 1, :3], code % 8, code >= 8
@@ -115,6 +115,5 @@ def diffuse_albedo(ctx, mat, wi, rho=(0.5, 0.5, 0.5)):
     """(N,3) albedo of the diffuse lobe seen from wi (materials.h diffuse_albedo)."""
     wi = _f4(wi)
     r = np.array([*rho, 0], np.float32)
-    out = _run(ctx, "probe_diffuse_albedo", len(wi), (len(wi), 4), mat, _table(mat).reshape(1, -1), r, wi,
-               np.int32(len(wi)))
+    out = _run(ctx, "probe_diffuse_albedo", len(wi), (len(wi), 4), *_mat_args(mat), r, wi, np.int32(len(wi)))
     return out[:, :3]
