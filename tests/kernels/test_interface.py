@@ -103,8 +103,8 @@ def _marker(i):
     return 0x5A000000 + 0x10101 * (i + 1)
 
 
-def _mark_expr(p, i):
-    """C expression: the marker the probe reads from parameter *p* (the i-th of the probe)."""
+def _mark_expr(p):
+    """C expression: the marker the probe reads from parameter *p*."""
     if p.is_buffer:
         return f"((global const uint*)({p.name} + 1))[0]"
     assert p.host_dtype.itemsize == 4, p
@@ -137,7 +137,7 @@ def device_marks(ctx, groups, text_after=""):
     """Launch a probe declared as render.cl declares *groups* (their _PARAMS macros), with every
     argument packed by name; returns (marks read on the device, marks expected)."""
     params = [p for g in groups for p in g.params]
-    body = "".join(f"    probe_out[{i}] = {_mark_expr(p, i)};\n" for i, p in enumerate(params))
+    body = "".join(f"    probe_out[{i}] = {_mark_expr(p)};\n" for i, p in enumerate(params))
     decl = ", ".join(f"{g.macro}_PARAMS" for g in groups)
     src = (programs.expand_source("render.cl") + "\n" + text_after +
            f"\nkernel void probe_args({decl}, global uint* probe_out) {{\n{body}}}\n")
