@@ -6,17 +6,21 @@ sees it; for each parameter list a probe kernel declared with the same parameter
 back a marker read from each argument (a scalar's bits, the first word of a buffer's element 1,
 so a buffer's element size counts too) while the host packs the markers by name, so any swapped
 position or wrong type fails; and the real kernels' compiled signatures (OpenCL kernel argument
-info) must match the tables. The scene loader's plugin lists are the outside oracle for the keys.
+info) must match the tables. The scene loader's plugin lists are the outside oracle for the keys,
+and a scene's own counts (vertices, triangles, materials, texels) for the sizes of the buffers the
+host uploads for each declared element type.
 """
 import importlib
 
 import numpy as np
 import pyopencl as cl
 import pytest
+from conftest import DATA
 
+import radiosity_cl
 from radiosity_cl.device import interface, programs
 from radiosity_cl.geometry import raycast  # noqa: F401  (registers the BVHNode8 mirror)
-from radiosity_cl.render import buffers  # noqa: F401  (registers the Material and CameraData mirrors)
+from radiosity_cl.render import buffers  # also registers the Material and CameraData mirrors
 from radiosity_cl.scene.build import PLUGINS
 
 #: render.cl needs a method define; RCL_AOVS selects NCH
@@ -215,6 +219,30 @@ def test_pack_refuses_missing_unknown_and_mistyped(ctx):
         g.pack(good, samples=np.zeros(4, np.float32))
     with pytest.raises(interface.InterfaceError, match="expected a scalar"):
         g.pack(good, W=buf)
+
+
+def test_scene_buffers_hold_the_declared_element_types(ctx):
+    """Each buffer render/buffers.py uploads holds whole elements of its declared type, as many as
+    the scene says (an upload of another element type would change the byte count)."""
+    s = radiosity_cl.load_file(str(DATA / "render" / "textured_small.xml"))
+    V, T, M = len(s.vertices), len(s.triangles), len(s.bsdfs)
+    assert s.uvs is not None and s.normals is None and s.vertices_close is None and len(s.textures) == 1
+    lights = int((s.tri_emission().max(1) > 0).sum())
+    texels = sum(t.image.shape[0] * t.image.shape[1] for t in s.textures)
+    rng = np.random.default_rng(3)
+    sb = buffers.scene_buffers(ctx, s, vertex_values=rng.random((V, 3)), tri_element=np.arange(T),
+                               vertex_values_back=rng.random((V, 3)))
+    counts = {"verts": V, "verts_close": 1, "vnormals": 1, "uvs": V, "tris": T, "mats": M, "tri_emit": T,
+              "light_tris": lights, "light_cdf": lights, "tex_data": texels, "tex_info": len(s.textures),
+              "vtx_rad": 2 * V, "tri_element": T, "rough_tables": M * interface.CONSTANTS[0][1]}
+    assert interface.CONSTANTS[0][0] == "RCL_ROUGH_TABLE"
+    values = dict(zip(interface.SCENE.names, sb.args))
+    for p in interface.SCENE.params:
+        if p.is_buffer:
+            assert values[p.name].size == counts[p.name] * p.host_dtype.itemsize, p.name
+    flags = interface.SCENE_FLAGS
+    assert values["n_lights"] == lights
+    assert values["flags"] == flags["uvs"] | flags["vtx_rad"] | flags["vtx_back"]
 
 
 def test_generated_header_is_part_of_the_build_key(monkeypatch):
