@@ -15,7 +15,7 @@ typedef struct {
     float4 to_world1;
     float4 to_world2;
     float4 lens;       /* tan(fov_x/2), tan(fov_y/2), aperture radius, focus distance */
-    float4 clip;       /* near clip, far clip, 0, 0 */
+    float4 clip;       /* near clip, far clip, off-axis shift x, y (crop window; 0 without one) */
     int4 size;         /* film width, height, 0, 0 */
 } CameraData;
 
@@ -33,7 +33,8 @@ inline float3 cam_xform_point(const CameraData* c, float3 p)
  * Returns the unit direction; *org is on the near plane, *tmax the distance to the far plane. */
 inline float3 camera_ray(const CameraData* c, float2 film, float2 aperture, float3* org, float* tmax)
 {
-    float3 near_p = (float3)((1.0f - 2.0f * film.x) * c->lens.x, (1.0f - 2.0f * film.y) * c->lens.y, 1.0f);
+    float3 near_p = (float3)((1.0f - 2.0f * film.x) * c->lens.x + c->clip.z,
+                             (1.0f - 2.0f * film.y) * c->lens.y + c->clip.w, 1.0f);
     float3 o_cam = (float3)(0.0f, 0.0f, 0.0f);
     float3 d;
 #ifdef RCL_HAS_THINLENS

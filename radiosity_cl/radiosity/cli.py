@@ -12,7 +12,7 @@ from ..cli import add_define_argument, add_device_argument, parse_defines
 
 def add_arguments(p):
     p.add_argument("scene", help="scene file (Mitsuba XML subset)")
-    p.add_argument("-o", "--output", required=True, help="solution file to write (.npz)")
+    p.add_argument("-o", "--output", required=True, help="solution file to write (its name must end in .npz)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--elements", type=int, default=None, help="approximate total number of elements (default 1000)")
     g.add_argument("--element-size", type=float, default=None, help="target element edge length (scene units)")
@@ -31,10 +31,23 @@ def add_arguments(p):
 
 
 def run(args) -> int:
+    from pathlib import Path
+
     import radiosity_cl
     from ..context import Context
+    from ..errors import RadiosityError
+    from ..output import check_writable
     from . import api
 
+    # the file is an .npz archive whatever its name: a name that says otherwise is refused
+    # rather than silently renamed, so the path printed and the path written are the same
+    if Path(args.output).suffix.lower() != ".npz":
+        raise RadiosityError(f"solution file {args.output}: the name must end in .npz (it is an .npz archive)")
+    for name in ("elements", "rays_per_element"):
+        v = getattr(args, name)
+        if v is not None and v < 1:
+            raise RadiosityError(f"--{name.replace('_', '-')} must be at least 1, got {v}")
+    check_writable(args.output, "solution file")
     defines = parse_defines(args.define)
     scene = radiosity_cl.load_file(args.scene, defines) if defines else radiosity_cl.load_file(args.scene)
     ctx = Context(args.device)

@@ -23,6 +23,8 @@ import dataclasses
 import hashlib
 import json
 import zipfile
+import zlib
+from pathlib import Path
 
 import numpy as np
 
@@ -142,7 +144,7 @@ class Solution:
                       stats=_jsonable(self.stats))
         checksum = self._checksum(arrays, header)
         header_json = json.dumps(dict(header, checksum=checksum))
-        with atomic_path(path) as tmp:
+        with atomic_path(path, "solution file") as tmp:
             with open(tmp, "wb") as f:
                 np.savez_compressed(f, header=np.array(header_json), **arrays)
         return path
@@ -150,13 +152,25 @@ class Solution:
     @classmethod
     def load(cls, path, scene) -> "Solution":
         """Read a solution file made for *scene* (refused otherwise, with :class:`SolutionError`)."""
+        if Path(path).is_dir():
+            raise SolutionError(f"{path}: is a directory, not a solution file")
         try:
-            with np.load(path, allow_pickle=False) as z:
-                data = {k: z[k] for k in z.files}
+            z = np.load(path, allow_pickle=False)
         except FileNotFoundError:
             raise SolutionError(f"{path}: solution file not found") from None
-        except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-            raise SolutionError(f"{path}: not a readable solution file ({exc})") from None
+        except OSError as exc:
+            raise SolutionError(f"{path}: cannot read the solution file: {exc.strerror or exc}") from None
+        except (ValueError, EOFError, zipfile.BadZipFile):
+            # numpy's own message suggests allow_pickle=True: never for a file of unknown origin
+            raise SolutionError(f"{path}: not a valid radiosity-cl solution file (not an .npz archive)") from None
+        if not isinstance(z, np.lib.npyio.NpzFile):
+            raise SolutionError(f"{path}: not a valid radiosity-cl solution file (a single .npy array, "
+                                "not an .npz archive)")
+        try:
+            with z:
+                data = {k: z[k] for k in z.files}
+        except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error):
+            raise SolutionError(f"{path}: not a valid radiosity-cl solution file (a corrupt .npz archive)") from None
         if "header" not in data:
             raise SolutionError(f"{path}: not a radiosity-cl solution file (no header)")
         try:

@@ -98,18 +98,22 @@ def render(ctx, scene, method="two-pass", spp=None, shadow_rays=None, width=None
         height = max(1, round(int(width) * cam.height / cam.width))
     elif height and not width:
         width = max(1, round(int(height) * cam.width / cam.height))
-    W = int(width or cam.width)
-    H = int(height or cam.height)
+    cam = cam.for_image(width, height)   # the film's crop window, if any, is the image
+    W, H = cam.width, cam.height
     if W <= 0 or H <= 0:
         raise RadiosityError(f"image size {W}x{H} must be positive")
-    spp = int(spp if spp is not None else DEFAULT_SPP[method])
+    if spp is None:                   # the file's sample_count, as Mitsuba; else the method's default
+        spp = cam.spp if cam.spp_given else DEFAULT_SPP[method]
+    spp = int(spp)
     if spp <= 0:
         raise RadiosityError("--spp must be at least 1")
     shadow_rays = int(shadow_rays if shadow_rays is not None else DEFAULT_SHADOW_RAYS[method])
     if shadow_rays <= 0:
         raise RadiosityError("--shadow-rays must be at least 1")
-    if max_depth is None:
+    if max_depth is None:             # path: the file's <integrator type="path"> max_depth
         max_depth = DEFAULT_MAX_DEPTH.get(method, SPECULAR_DEPTH)
+        if method == "path" and (getattr(scene, "integrator", None) or {}).get("type") == "path":
+            max_depth = scene.integrator["max_depth"]
     max_depth = int(max_depth)
     if max_depth == 0 or max_depth < -1:
         raise RadiosityError("--max-depth must be -1 (unbounded) or at least 1")

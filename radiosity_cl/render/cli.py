@@ -23,7 +23,7 @@ def add_render_options(p):
     p.add_argument("--method", default="two-pass", choices=list(METHODS),
                    help="render method (default two-pass; 'normals' is a ray-cast debug view)")
     p.add_argument("--spp", type=int, default=None,
-                   help="samples per pixel (default per method: " +
+                   help="samples per pixel (default: the scene's sample_count, else per method: " +
                         ", ".join(f"{k} {v}" for k, v in DEFAULT_SPP.items()) + ")")
     p.add_argument("--shadow-rays", type=int, default=None,
                    help="shadow rays per shading point (default 4; path 1)")
@@ -31,10 +31,12 @@ def add_render_options(p):
     p.add_argument("--height", type=int, default=None, help="image height (default: the scene's film)")
     p.add_argument("--elements", type=int, default=None, help="radiosity element target (when solving here)")
     p.add_argument("--solution", default=None, help="radiosity solution file from `radiosity-cl solve`")
-    p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same image)")
+    p.add_argument("--seed", type=int, default=None,
+                   help="random seed (same seed, same image; default: the scene's sampler seed, else 0)")
     p.add_argument("--max-depth", type=int, default=None,
                    help="longest path, Mitsuba's meaning (-1 unbounded; default: path -1, others 8)")
-    p.add_argument("--aov", default="", help=f"comma-separated EXR layers: {','.join(AOV_NAMES)}")
+    p.add_argument("--aov", default="", help=f"comma-separated EXR layers: {','.join(AOV_NAMES)} "
+                                             "(needs an .exr output: a PNG has no layers)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_device_argument(p)
     add_define_argument(p)
@@ -55,12 +57,26 @@ def parse_aovs(text):
     return aovs
 
 
+def check_options(args):
+    """Refuse option values and combinations that would otherwise be ignored or misread."""
+    for name in ("width", "height", "spp", "shadow_rays", "elements"):
+        v = getattr(args, name, None)
+        if v is not None and v < 1:
+            raise RadiosityError(f"--{name.replace('_', '-')} must be at least 1, got {v}")
+    if args.solution and args.elements is not None:
+        raise RadiosityError("--elements has no effect with --solution (the solution file fixes the elements); "
+                             "give one or the other")
+
+
 def prepare(args):
     """Context, scene and (optional) solution from parsed options."""
     from .. import Context
     from ..cli import parse_defines
     from ..scene import loader
+    check_options(args)
     path = Path(args.scene)
+    if path.is_dir():
+        raise RadiosityError(f"{path}: is a directory, not a scene file")
     if not path.is_file():
         raise RadiosityError(f"{path}: no such scene file")
     defines = parse_defines(args.define)
@@ -68,9 +84,11 @@ def prepare(args):
     with ctx.launcher.host_phase("load scene"):
         scene = loader.load_file(str(path), **defines)
     solution = None
+    if args.method not in ("two-pass", "rushmeier", "reichert"):
+        for opt, given in (("--solution", args.solution), ("--elements", args.elements is not None)):
+            if given:
+                print(f"radiosity-cl: note: {opt} is not used by method {args.method}", file=sys.stderr)
     if args.solution:
-        if args.method not in ("two-pass", "rushmeier", "reichert"):
-            print(f"radiosity-cl: note: --solution is not used by method {args.method}", file=sys.stderr)
         from ..radiosity.solution import Solution
         with ctx.launcher.host_phase("load solution"):
             solution = Solution.load(args.solution, scene)
@@ -81,7 +99,8 @@ def do_render(args, ctx, scene, solution, aovs):
     from . import api
     return api.render(ctx, scene, method=args.method, spp=args.spp, shadow_rays=args.shadow_rays,
                       width=args.width, height=args.height, solution=solution, elements=args.elements,
-                      seed=args.seed, max_depth=args.max_depth, aovs=aovs, progress=not args.quiet,
+                      seed=args.seed if args.seed is not None else scene.camera.seed if scene.camera else 0,
+                      max_depth=args.max_depth, aovs=aovs, progress=not args.quiet,
                       info=True)
 
 
@@ -109,6 +128,13 @@ def run(args) -> int:
     out = Path(args.output)
     if out.suffix.lower() not in (".exr", ".png"):
         raise RadiosityError(f"output {out}: unsupported image type {out.suffix!r} (use .exr or .png)")
+    if aovs and out.suffix.lower() != ".exr":
+        raise RadiosityError(f"--aov {','.join(aovs)}: a {out.suffix} image has no layers; write an .exr "
+                             "(e.g. -o out.exr) to keep them")
+    from ..output import check_writable
+    check_writable(out)
+    if args.stats:
+        check_writable(args.stats, "stats file")
     ctx, scene, solution = prepare(args)
     t0 = time.perf_counter()
     image, layers = do_render(args, ctx, scene, solution, aovs)
@@ -120,7 +146,7 @@ def run(args) -> int:
         from ..output import atomic_path
         d = stats_dict(ctx, info, scene, solution)
         d["wall_seconds"] = time.perf_counter() - t0
-        with atomic_path(args.stats) as tmp:
+        with atomic_path(args.stats, "stats file") as tmp:
             Path(tmp).write_text(json.dumps(d, indent=2, default=_json_default))
     if not args.quiet:
         state = " (partial: interrupted)" if info.partial else ""

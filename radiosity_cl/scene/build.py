@@ -8,6 +8,7 @@ documented parameter by parameter in ``scenes/FORMAT.md``; keep the two in step.
 """
 from __future__ import annotations
 
+import logging
 import math
 import warnings
 from pathlib import Path
@@ -19,6 +20,9 @@ from . import meshes
 from . import transforms as tf
 from .scene import BSDF, Camera, Scene, Shape, Texture
 from .textures import load_bitmap
+
+
+log = logging.getLogger(__name__)
 
 
 class SceneWarning(UserWarning):
@@ -35,7 +39,7 @@ PLUGINS = {
     "sensor": ("perspective", "thinlens"),
     "film": ("hdrfilm",),
     "rfilter": ("box", "tent", "gaussian"),
-    "sampler": ("independent", "stratified"),
+    "sampler": ("independent", "stratified", "multijitter", "orthogonal", "ldsampler"),
     "integrator": ("path", "direct"),
 }
 TYPE_CLASS = {t: c for c, ts in PLUGINS.items() for t in ts}
@@ -254,8 +258,16 @@ class Builder:
         self.warnings: list[str] = []
         self.camera: Camera | None = None
         self.integrator: dict | None = None
+        self.search_paths: list[Path] = []   # the XML's <path> folders
 
     # {{{ plumbing
+
+    def note(self, p: "_Params", key, why):
+        """One log line for a parameter that is read and accepted but has no effect here."""
+        path, line = p.where(key)
+        what = f"parameter '{key}'" if key else "this plugin"
+        log.info("%s%s: %s type=\"%s\": %s ignored (%s)", path, f":{line}" if line else "", p.cls, p.type,
+                 what, why)
 
     def warn(self, msg):
         self.warnings.append(msg)
@@ -308,7 +320,7 @@ class Builder:
         name = params.string(key)
         src = params.d.get("__source__")
         here = Path(src[0]).parent if src and src[0] not in ("<string>", "<dict>") else self.base_dir
-        for base in (self.base_dir, here):
+        for base in (self.base_dir, here, *self.search_paths):
             p = base / name
             if p.is_file():
                 return p
@@ -324,6 +336,7 @@ class Builder:
             raise SceneError(self.path, "the top-level dict must have 'type': 'scene'")
         for w in d.get("__warnings__", ()):
             self.warn(w)
+        self.search_paths = [Path(f) for f in d.get("__paths__", ())]
         self.collect_ids(d, top=True)
         for key, v in d.items():
             if key in ("type",) or key.startswith("__"):
@@ -603,6 +616,15 @@ class Builder:
         cam.far_clip = p.float("far_clip", 1e4, positive=True)
         if cam.far_clip <= cam.near_clip:
             raise p.err(f"far_clip ({cam.far_clip}) must exceed near_clip ({cam.near_clip})", "far_clip")
+        if cam.kind == "perspective":
+            cam.principal_point = (p.float("principal_point_offset_x", 0.0),
+                                   p.float("principal_point_offset_y", 0.0))
+            if p.has("focus_distance"):       # Mitsuba's perspective reads it and has no use for it
+                p.float("focus_distance", positive=True)
+                self.note(p, "focus_distance", "a pinhole camera has no focus")
+        if p.has("srf"):
+            p.raw("srf")
+            self.note(p, "srf", "the sensor's spectral response applies to spectral rendering only")
         cam.shutter_open = p.float("shutter_open", 0.0, minimum=0.0)
         cam.shutter_close = cam.shutter_open + p.float("shutter_open_time", 0.0, minimum=0.0)
         if cam.kind == "thinlens":
@@ -629,8 +651,33 @@ class Builder:
         cam.height = p.int("height", 576, minimum=1, maximum=MAX_FILM_SIDE)
         if cam.width * cam.height > MAX_FILM_PIXELS:
             raise p.err(f"film of {cam.width} x {cam.height} pixels exceeds {MAX_FILM_PIXELS} pixels")
-        p.string("pixel_format", "rgb", ("rgb", "rgba", "luminance", "luminance_alpha", "xyz", "xyza"))
-        p.string("component_format", "float16", ("float16", "float32", "uint32"))
+        # Mitsuba's own output file: the image is written as the -o suffix says (linear RGB EXR or PNG)
+        for key, choices in (("file_format", ("openexr", "exr", "rgbe", "pfm")),
+                             ("pixel_format", ("rgb", "rgba", "luminance", "luminance_alpha", "xyz", "xyza")),
+                             ("component_format", ("float16", "float32", "uint32"))):
+            if p.has(key):
+                v = p.string(key).lower()
+                if v not in choices:
+                    raise p.err(f"parameter '{key}' must be one of {', '.join(choices)}; got {v!r}", key)
+                self.note(p, key, "Mitsuba's output format; radiosity-cl writes what the -o suffix says")
+        for key in ("banner", "compensate"):
+            if p.has(key):
+                p.bool(key)
+                self.note(p, key, "about Mitsuba's film storage")
+        crop = [p.has(k) for k in ("crop_offset_x", "crop_offset_y", "crop_width", "crop_height")]
+        if any(crop):
+            ox = p.int("crop_offset_x", 0, minimum=0)
+            oy = p.int("crop_offset_y", 0, minimum=0)
+            cw = p.int("crop_width", cam.width, minimum=1)
+            ch = p.int("crop_height", cam.height, minimum=1)
+            if ox + cw > cam.width or oy + ch > cam.height:
+                raise p.err(f"crop window offset ({ox}, {oy}) + size ({cw}, {ch}) exceeds the film "
+                            f"({cam.width} x {cam.height}), as Mitsuba refuses", "crop_width")
+            if (ox, oy, cw, ch) != (0, 0, cam.width, cam.height):
+                cam.crop_offset_x, cam.crop_offset_y, cam.crop_width, cam.crop_height = ox, oy, cw, ch
+        if p.has("sample_border") and p.bool("sample_border"):
+            self.note(p, "sample_border", "the pixels at the image's edge filter only the samples inside it "
+                                          "(Mitsuba's default, sample_border=false)")
         kids = p.children(("rfilter",))
         p.finish()
         if len(kids) > 1:
@@ -650,9 +697,17 @@ class Builder:
 
     def sampler(self, d, cam: Camera):
         p = _Params(self, d, "sampler")
-        cam.sampler = p.type
+        cam.sampler = "stratified" if p.type == "stratified" else "independent"
+        cam.spp_given = p.has("sample_count")
         cam.spp = p.int("sample_count", 4, minimum=1, maximum=MAX_SPP)
         cam.seed = p.int("seed", 0, minimum=0)
+        if p.type in ("multijitter", "orthogonal", "ldsampler"):
+            # the sampler changes the noise pattern only, never the expected image
+            if p.type != "ldsampler":
+                p.bool("jitter", True)
+            if p.type == "orthogonal":
+                p.int("strength", 2, minimum=2)
+            self.note(p, None, "sampled with the independent sampler (same expected image, other noise)")
         if p.type == "stratified":
             cam.jitter = p.bool("jitter", True)
             r = math.isqrt(cam.spp - 1) + 1          # ceil(sqrt(spp)), as Mitsuba rounds
@@ -668,12 +723,23 @@ class Builder:
         if p.type == "path":
             out["max_depth"] = p.int("max_depth", -1, minimum=-1)
             out["rr_depth"] = p.int("rr_depth", 5, minimum=1)
+            if out["rr_depth"] != 5:
+                # Russian roulette changes the noise, not the expected image
+                self.note(p, "rr_depth", "the path kernel starts Russian roulette at depth 5")
         else:
             out["emitter_samples"] = p.int("emitter_samples", 1, minimum=0)
             out["bsdf_samples"] = p.int("bsdf_samples", 1, minimum=0)
             if p.has("shading_samples"):
                 out["shading_samples"] = p.int("shading_samples", minimum=0)
         out["hide_emitters"] = p.bool("hide_emitters", False)
+        if out["hide_emitters"]:
+            path, line = p.where("hide_emitters")
+            self.warn(f"{path}{f':{line}' if line else ''}: integrator '{p.type}': hide_emitters=true is not "
+                      "applied (emitters seen directly stay visible)")
+        for key in ("samples_per_pass", "timeout"):
+            if p.has(key):
+                p.float(key) if key == "timeout" else p.int(key)
+                self.note(p, key, "about Mitsuba's scheduling")
         p.children(())
         p.finish()
         return out

@@ -25,6 +25,8 @@ def load_file(path, _defines=None, /, **defines) -> Scene:
     if _defines:
         defines = {**dict(_defines), **defines}
     path = Path(path)
+    if path.is_dir():
+        raise SceneError(path, "is a directory, not a scene file")
     if not path.is_file():
         raise SceneError(path, "scene file not found")
     if path.suffix.lower() in (".obj", ".ply"):

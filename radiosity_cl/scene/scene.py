@@ -142,7 +142,15 @@ class Camera:
     shutter_open_time``); motion blur interpolates ``Scene.vertices`` -> ``Scene.vertices_close``
     linearly over it. ``rfilter_radius`` is the filter's support radius in pixels for every filter
     (box 0.5, tent ``radius``, gaussian 4 * ``rfilter_stddev``, as Mitsuba). ``spp`` is Mitsuba's
-    ``sample_count`` after the stratified sampler's rounding up to a square.
+    ``sample_count`` after the stratified sampler's rounding up to a square; ``spp_given`` says
+    whether the file set it (then it is the default spp of a render, as in Mitsuba).
+
+    Crop window (hdrfilm ``crop_offset_x/y``, ``crop_width/height``; ``crop_width`` None = no crop):
+    only that sub-rectangle of the ``width`` x ``height`` film is rendered, as Mitsuba does.
+    :meth:`for_image` turns it (and a perspective ``principal_point_offset_x/y``) into the camera
+    of the output image: its film is the crop, its fov covers the crop, and ``shift_x/shift_y``
+    (camera-local, on the z = 1 plane) move the frustum off-axis, so the local direction above
+    gains ``(shift_x, shift_y, 0)``.
     """
     kind: str = "perspective"         # perspective|thinlens
     to_world: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(4))  # float64 4x4, recentred
@@ -163,6 +171,47 @@ class Camera:
     shutter_close: float = 0.0
     seed: int = 0                     # sampler seed
     jitter: bool = True               # stratified sampler: jitter inside strata
+    spp_given: bool = False           # the file's sampler set sample_count
+    crop_offset_x: int = 0            # crop window in film pixels (see the class doc)
+    crop_offset_y: int = 0
+    crop_width: int | None = None
+    crop_height: int | None = None
+    principal_point: tuple = (0.0, 0.0)  # perspective principal_point_offset_x/y (film fractions)
+    shift_x: float = 0.0              # off-axis shift of the image's frustum (set by for_image)
+    shift_y: float = 0.0
+
+    def for_image(self, width: int | None = None, height: int | None = None) -> "Camera":
+        """The camera of the rendered image for a film of *width* x *height* (default: the
+        file's): itself without a crop window or principal point offset, else a copy whose
+        film is the crop (scaled with the film when the size differs from the file's) and
+        whose fov and ``shift_x/shift_y`` give the sub-frustum of Mitsuba's
+        ``perspective_projection`` (sample = (film - crop_offset) / crop_size)."""
+        W = int(self.width if width is None else width)
+        H = int(self.height if height is None else height)
+        if W <= 0 or H <= 0:
+            from ..errors import RadiosityError
+            raise RadiosityError(f"image size {W}x{H} must be positive")
+        ppx, ppy = (float(v) for v in self.principal_point)
+        if self.crop_width is None and ppx == 0.0 and ppy == 0.0:
+            if (W, H) == (self.width, self.height):
+                return self
+            return dataclasses.replace(self, width=W, height=H)
+        if self.crop_width is None:
+            ox, oy, cw, ch = 0, 0, W, H
+        else:
+            sx, sy = W / self.width, H / self.height
+            ox, oy = int(round(self.crop_offset_x * sx)), int(round(self.crop_offset_y * sy))
+            cw = max(1, min(W - ox, int(round(self.crop_width * sx))))
+            ch = max(1, min(H - oy, int(round(self.crop_height * sy))))
+        full = dataclasses.replace(self, width=W, height=H)
+        tx = float(np.tan(np.radians(full.fov_x_degrees()) / 2))
+        ty = tx * H / W
+        lx = tx * cw / W
+        return dataclasses.replace(
+            self, width=cw, height=ch, fov=float(np.degrees(2 * np.arctan(lx))), fov_axis="x",
+            crop_offset_x=0, crop_offset_y=0, crop_width=None, crop_height=None, principal_point=(0.0, 0.0),
+            shift_x=self.shift_x + tx * (W - 2 * ox - 2 * ppx * W - cw) / W,
+            shift_y=self.shift_y + ty * (H - 2 * oy - 2 * ppy * H - ch) / H)
 
     def local_directions(self, px, py) -> np.ndarray:
         """Unnormalised camera-local directions (..., 3) with z = 1 for pixel positions (px, py)."""
@@ -170,8 +219,8 @@ class Camera:
         py = np.asarray(py, np.float64)
         tx = np.tan(np.radians(self.fov_x_degrees()) / 2)
         ty = tx * self.height / self.width
-        x = (1 - 2 * px / self.width) * tx
-        y = (1 - 2 * py / self.height) * ty
+        x = (1 - 2 * px / self.width) * tx + self.shift_x
+        y = (1 - 2 * py / self.height) * ty + self.shift_y
         return np.stack(np.broadcast_arrays(x, y, np.ones_like(x)), axis=-1)
 
     def generate_ray(self, px, py, aperture_sample=None):

@@ -92,6 +92,7 @@ class _XMLReader:
         self.counter = 0
         self.include_stack: list[Path] = []
         self.warnings: list[str] = []
+        self.search_paths: list[Path] = []   # <path value=...> folders, most recent first (as Mitsuba)
 
     # {{{ helpers
 
@@ -175,9 +176,11 @@ class _XMLReader:
         version = root.attrs.get("version")
         if version is None:
             raise SceneError(path, "missing version attribute in <scene> (write version=\"3.0.0\")", line=root.line, element="scene")
-        if not re.fullmatch(r"3(\.\d+){0,2}", version.strip()):
-            raise SceneError(path, f"unsupported scene version {version!r}: only Mitsuba 3 files (version=\"3.x\") are read",
-                             line=root.line, element="scene")
+        if not re.fullmatch(r"[23](\.\d+){0,2}", version.strip()):
+            # Mitsuba 3 reads 2.x files as they are (its own test scenes are 2.0.0 / 2.1.0); older
+            # ones need its upgrade of renamed parameters, which is not done here
+            raise SceneError(path, f"unsupported scene version {version!r}: only Mitsuba 2 and 3 files "
+                                   "(version=\"3.x\" or \"2.x\") are read", line=root.line, element="scene")
         self.check_attrs(path, root, ("version",))
 
     def include(self, node, path: Path, scene: dict):
@@ -187,6 +190,9 @@ class _XMLReader:
         target = base / name
         if not target.is_file() and (self.base_dir / name).is_file():
             target = self.base_dir / name            # Mitsuba's rule: the main scene's folder
+        for folder in self.search_paths:
+            if not target.is_file() and (folder / name).is_file():
+                target = folder / name
         if not target.is_file():
             raise self.err(path, node, f"included file {name!r} not found (looked for {target})")
         resolved = target.resolve()
@@ -217,6 +223,21 @@ class _XMLReader:
                     raise self.err(path, child, f"invalid parameter name {name!r}")
                 value = self.attr(path, child, "value")
                 self.params.setdefault(name, value)
+            elif tag == "path":
+                if not top:
+                    raise self.err(path, child, "<path> is only allowed directly inside <scene>")
+                self.check_attrs(path, child, ("value",))
+                value = self.attr(path, child, "value")
+                # Mitsuba resolves it with its file resolver: the including file's folder, the main
+                # scene's folder, then the folders of earlier <path> elements
+                here = Path(path).parent if str(path) != "<string>" else self.base_dir
+                bases = list(dict.fromkeys([here, self.base_dir, *self.search_paths]))
+                folder = next(((b / value).resolve() for b in bases if (b / value).is_dir()), None)
+                if folder is None:
+                    raise self.err(path, child, f"<path> folder {value!r} not found (looked in "
+                                                f"{', '.join(str(b) for b in bases)})")
+                self.search_paths.insert(0, folder)
+                out.setdefault("__paths__", []).insert(0, str(folder))
             elif tag == "include":
                 if not top:
                     raise self.err(path, child, "<include> is only allowed directly inside <scene>")
