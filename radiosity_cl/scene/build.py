@@ -40,7 +40,7 @@ PLUGINS = {
     "film": ("hdrfilm",),
     "rfilter": ("box", "tent", "gaussian"),
     "sampler": ("independent", "stratified", "multijitter", "orthogonal", "ldsampler"),
-    "integrator": ("path", "direct"),
+    "integrator": ("path", "direct", "moment"),
 }
 TYPE_CLASS = {t: c for c, ts in PLUGINS.items() for t in ts}
 VALUE_TYPES = ("rgb", "spectrum")
@@ -181,7 +181,7 @@ class _Params:
             if val is _MISSING:
                 raise self.err(f"parameter '{key}': {v['type']} value without 'value'", key)
             if v["type"] == "spectrum" and not isinstance(val, (int, float, np.integer, np.floating)):
-                raise self.err(f"parameter '{key}': only constant spectra are supported", key)
+                val = self.b.sampled_spectrum(self, key, val)
             v = val
         if isinstance(v, dict):
             if v.get("type") == "bitmap" or v.get("__tag__") == "texture":
@@ -306,6 +306,19 @@ class Builder:
                 self.ids[oid] = v
             self.collect_ids(v)
 
+    def sampled_spectrum(self, p: _Params, key, val) -> np.ndarray:
+        """RGB of a [(wavelength, value), ...] spectrum as Mitsuba's RGB variants compute it: emission
+        unbounded, everything else (reflectances) lit by D65 and clipped to [0, 1]."""
+        from . import spectra
+        try:
+            a = np.asarray(val, np.float64).reshape(-1, 2)
+        except (ValueError, TypeError):
+            raise p.err(f"parameter '{key}': a spectrum is a number or [(wavelength, value), ...]", key) from None
+        if len(a) < 2 or not np.all(np.diff(a[:, 0]) > 0) or not np.isfinite(a).all():
+            raise p.err(f"parameter '{key}': a sampled spectrum needs two or more finite (wavelength, value) "
+                        "pairs in increasing wavelength", key)
+        return spectra.to_srgb(a[:, 0], a[:, 1], reflectance=p.cls != "emitter")
+
     def resolve(self, ref, params: _Params):
         rid = ref.get("id")
         if rid not in self.ids:
@@ -356,6 +369,8 @@ class Builder:
                 if self.camera is not None:
                     raise _Params(self, v, cls).err("only one sensor is supported")
                 self.camera = self.sensor(v)
+            elif cls == "emitter" and v.get("type") == "area" and id(v) in self.id_of:
+                continue        # declared once with an id, attached to shapes by <ref> (as Mitsuba)
             elif cls == "integrator":
                 if self.integrator is not None:
                     raise _Params(self, v, cls).err("only one integrator may be given")
@@ -719,6 +734,14 @@ class Builder:
 
     def integrator_dict(self, d) -> dict:
         p = _Params(self, d, "integrator")
+        if p.type == "moment":
+            # Mitsuba's moment wraps integrators to add second-moment AOVs; the image is the inner one's
+            kids = p.children(("integrator",))
+            p.finish()
+            if len(kids) != 1:
+                raise p.err(f"moment must wrap exactly one integrator here (found {len(kids)})")
+            self.note(p, None, "its second-moment AOVs; the wrapped integrator renders the image")
+            return self.integrator_dict(kids[0][2])
         out = {"type": p.type}
         if p.type == "path":
             out["max_depth"] = p.int("max_depth", -1, minimum=-1)

@@ -311,9 +311,30 @@ class _XMLReader:
             v = self.floats(path, node, value, "RGB value", (1, 3))
             return key, {"type": "rgb", "value": v * 3 if len(v) == 1 else v, "__source__": (str(path), node.line)}
         if tag == "spectrum":
-            v = self.floats(path, node, value, "spectrum value (only a constant is supported)", (1,))
-            return key, {"type": "spectrum", "value": v[0], "__source__": (str(path), node.line)}
+            src = (str(path), node.line)
+            if ":" not in value:
+                v = self.floats(path, node, value, "spectrum value (a constant or wavelength:value pairs)", (1,))
+                return key, {"type": "spectrum", "value": v[0], "__source__": src}
+            return key, {"type": "spectrum", "value": self.sampled_spectrum(path, node, value), "__source__": src}
         raise self.err(path, node, f"unsupported property element <{tag}>")  # pragma: no cover
+
+    def sampled_spectrum(self, path, node, text) -> list[tuple[float, float]]:
+        """``"400:0.1, 500:0.3"`` -> [(400.0, 0.1), (500.0, 0.3)] (Mitsuba's irregular spectrum)."""
+        pairs = []
+        for tok in (t for t in re.split(r"\s*,\s*|\s+", text.strip()) if t):
+            w, sep, v = tok.partition(":")
+            try:
+                if not sep:
+                    raise ValueError
+                pairs.append((float(w), float(v)))
+            except ValueError:
+                raise self.err(path, node, f"spectrum {text[:60]!r}: {tok!r} is not wavelength:value") from None
+        wl = [w for w, _ in pairs]
+        if len(pairs) < 2 or any(b <= a for a, b in zip(wl, wl[1:])):
+            raise self.err(path, node, "a sampled spectrum needs at least two wavelengths in increasing order")
+        if not all(np.isfinite(x) for pair in pairs for x in pair):
+            raise self.err(path, node, "spectrum values must be finite")
+        return pairs
 
     def read_transform(self, node: _Node, path: Path) -> np.ndarray:
         m = np.eye(4)
