@@ -391,6 +391,13 @@ class Builder:
         filter_type = p.string("filter_type", "bilinear", ("bilinear", "nearest"))
         wrap_mode = p.string("wrap_mode", "repeat", ("repeat", "mirror", "clamp"))
         raw = p.bool("raw", False)
+        for key in ("format", "accel"):        # how Mitsuba stores and looks up the texels
+            if p.has(key):
+                p.string(key) if key == "format" else p.bool(key)
+                self.note(p, key, "about Mitsuba's texture storage")
+        uv = p.transform("to_uv")
+        if uv is not None and not np.allclose(uv, np.eye(4)):
+            raise p.err("a texture coordinate transform (to_uv) other than the identity is not supported", "to_uv")
         p.finish()
         image = load_bitmap(path, raw=raw)
         if not np.all(np.isfinite(image)) or image.min() < 0 or image.max() > 1:
@@ -465,7 +472,16 @@ class Builder:
             b.eta, b.k = eta.astype(np.float32), k.astype(np.float32)
             b.specular_reflectance = self.unit_color(p, "specular_reflectance", 1.0)
             if t == "roughconductor":
-                b.alpha = p.float("alpha", 0.1, positive=True)
+                if p.has("alpha_u") or p.has("alpha_v"):
+                    if p.has("alpha"):
+                        raise p.err("give either 'alpha' or 'alpha_u'/'alpha_v', not both", "alpha")
+                    au, av = p.float("alpha_u", positive=True), p.float("alpha_v", positive=True)
+                    if au != av:
+                        raise p.err(f"anisotropic roughness (alpha_u={au} != alpha_v={av}) is not supported: "
+                                    "give one alpha", "alpha_u")
+                    b.alpha = au
+                else:
+                    b.alpha = p.float("alpha", 0.1, positive=True)
                 b.distribution = p.string("distribution", "beckmann", ("beckmann", "ggx"))
                 p.bool("sample_visible", True)
         elif t in ("dielectric", "thindielectric"):
@@ -494,6 +510,9 @@ class Builder:
         to_world = np.eye(4) if to_world is None else to_world
         close = p.transform("to_world_close")
         flip = p.bool("flip_normals", False)
+        if p.has("silhouette_sampling_weight"):    # Mitsuba's differentiable rendering only
+            p.float("silhouette_sampling_weight", minimum=0.0)
+            self.note(p, "silhouette_sampling_weight", "used by Mitsuba's differentiable rendering only")
         src = p.where()
         source = f"{src[0]}:{src[1]}" if src[1] else src[0]
         compute_normals = False

@@ -143,3 +143,35 @@ def test_integrator_parameters():
 def test_perspective_focus_distance_is_accepted():
     cam = load(sensor(extra='<float name="focus_distance" value="3"/>')).camera
     assert cam.kind == "perspective"
+
+
+def test_isotropic_alpha_u_alpha_v_is_alpha_and_anisotropy_is_refused():
+    b = load('<bsdf type="roughconductor" id="m"><float name="alpha_u" value="0.3"/>'
+             '<float name="alpha_v" value="0.3"/></bsdf>').bsdfs[-1]
+    assert b.alpha == 0.3
+    with pytest.raises(SceneError, match="anisotropic"):
+        load('<bsdf type="roughconductor" id="m"><float name="alpha_u" value="0.1"/>'
+             '<float name="alpha_v" value="0.3"/></bsdf>')
+
+
+def test_shape_silhouette_weight_is_accepted():
+    s = load_string('<scene version="3.0.0"><shape type="rectangle">'
+                    '<float name="silhouette_sampling_weight" value="2"/>'
+                    '<emitter type="area"/></shape></scene>')
+    assert len(s.shapes) == 1
+
+
+def test_bitmap_storage_parameters_are_accepted_and_to_uv_refused(tmp_path):
+    from PIL import Image
+    Image.new("RGB", (4, 4), (100, 120, 140)).save(tmp_path / "t.png")
+
+    def scene(extra):
+        return (f'<scene version="3.0.0"><shape type="rectangle"><bsdf type="diffuse"><texture type="bitmap" '
+                f'name="reflectance"><string name="filename" value="t.png"/>{extra}</texture></bsdf></shape></scene>')
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SceneWarning)
+        s = load_string(scene('<string name="format" value="fp16"/><boolean name="accel" value="false"/>'),
+                        base_dir=tmp_path)
+        assert len(s.textures) == 1
+        with pytest.raises(SceneError, match="to_uv"):
+            load_string(scene('<transform name="to_uv"><scale x="2" y="2"/></transform>'), base_dir=tmp_path)

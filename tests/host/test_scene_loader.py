@@ -306,7 +306,7 @@ def test_refs_share_one_bsdf():
     ('<emitter type="constant"/>', "unsupported emitter plugin 'constant'"),
     ('<emitter type="area"/>', "must be nested"),
     ('<float name="x" value="1"/>', "cannot appear directly inside <scene>"),
-    ('<path value="."/>', "unknown or unsupported element <path>"),
+    ('<path value="no_such_folder"/>', "<path> folder 'no_such_folder' not found"),
     ('<shape type="cube"><transform name="to_world"><skew value="1"/></transform></shape>', "unknown transform operation"),
     ('<shape type="cube"><boolean name="flip_normals" value="1"/></shape>', "must be \"true\" or \"false\""),
     ('<shape type="cube"><integer name="flip_normals" value="1"/></shape>', "must be a boolean"),
