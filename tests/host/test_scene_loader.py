@@ -318,7 +318,7 @@ def test_refs_share_one_bsdf():
     ('<shape type="rectangle"><transform name="to_world"><rotate angle="30"/></transform></shape>', "non-zero vector"),
     ('<integrator type="volpath"/>', "unsupported integrator plugin 'volpath'"),
     ('<integrator type="path"/><integrator type="path"/>', "only one integrator"),
-    ('<integrator type="path"><integer name="samples_per_pass" value="1"/></integrator>', "unused parameter"),
+    ('<integrator type="path"><integer name="max_dept" value="1"/></integrator>', "unused parameter"),
     ('<sensor type="perspective"/><sensor type="perspective"/>', "only one sensor"),
 ])
 def test_structural_errors(body, match):
@@ -426,9 +426,9 @@ def test_bsdf_parameters():
     ('<bsdf type="dielectric"><string name="int_ior" value="unobtainium"/></bsdf>', "unknown named IOR"),
     ('<bsdf type="dielectric"><float name="int_ior" value="-1"/></bsdf>', "must be > 0"),
     ('<bsdf type="roughplastic"><string name="distribution" value="phong"/></bsdf>', "beckmann, ggx"),
-    ('<bsdf type="roughconductor"><float name="alpha_u" value="0.1"/></bsdf>', "unused parameter"),
+    ('<bsdf type="roughconductor"><float name="alpha_u" value="0.1"/></bsdf>', "missing required parameter 'alpha_v'"),
     ('<bsdf type="roughplastic"><float name="alpha" value="0"/></bsdf>', "'alpha' must be > 0"),
-    ('<bsdf type="diffuse"><spectrum name="reflectance" value="400:0.1, 500:0.2"/></bsdf>', "only a constant"),
+    ('<bsdf type="diffuse"><spectrum name="reflectance" value="400:0.1"/></bsdf>', "two wavelengths"),
     ('<bsdf type="principled"/>', "unsupported bsdf plugin 'principled'"),
     ('<shape type="cube"><emitter type="area"><rgb name="radiance" value="inf"/></emitter></shape>', "non-finite"),
     ('<shape type="cube"><emitter type="area"><float name="power" value="1"/></emitter></shape>', "unused parameter"),
@@ -575,7 +575,7 @@ def test_stratified_rounds_up_to_a_square():
     ('<sensor type="perspective"><film type="hdrfilm"><rfilter type="lanczos"/></film></sensor>', "unsupported rfilter"),
     ('<sensor type="perspective"><film type="specfilm"/></sensor>', "unsupported film"),
     ('<sensor type="perspective"><sampler type="independent"><integer name="sample_count" value="0"/></sampler></sensor>', ">= 1"),
-    ('<sensor type="perspective"><sampler type="multijitter"/></sensor>', "unsupported sampler"),
+    ('<sensor type="perspective"><sampler type="sobol"/></sensor>', "unsupported sampler"),
     ('<sensor type="orthographic"/>', "unsupported sensor"),
     ('<sensor type="perspective"><float name="shutter_open_time" value="-1"/></sensor>', ">= 0"),
 ])
@@ -918,3 +918,57 @@ def test_obj_fast_reader_defers_errors_to_the_careful_reader(tmp_path):
     with pytest.raises(SceneError, match=r"m.obj:5: face refers to vertex 9"):
         from radiosity_cl.scene import meshes
         meshes.load_obj(tmp_path / "m.obj")
+
+
+# {{{ real-file features: <path>, 2.x versions, shared area emitters, moment
+
+def test_path_element_adds_a_search_folder(tmp_path):
+    (tmp_path / "scenes").mkdir()
+    (tmp_path / "common" / "meshes").mkdir(parents=True)
+    (tmp_path / "common" / "meshes" / "tri.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    (tmp_path / "common" / "inc.xml").write_text('<scene version="3.0.0"><shape type="obj">'
+                                                 '<string name="filename" value="meshes/tri.obj"/></shape></scene>')
+    main = tmp_path / "scenes" / "s.xml"
+    main.write_text('<scene version="3.0.0"><path value="../common"/><include filename="inc.xml"/>'
+                    '<shape type="obj"><string name="filename" value="meshes/tri.obj"/></shape></scene>')
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SceneWarning)
+        scene = load_file(main)
+    assert len(scene.shapes) == 2 and len(scene.triangles) == 2
+
+
+def test_path_element_must_exist_and_be_top_level():
+    with pytest.raises(SceneError, match="folder 'nowhere' not found"):
+        load('<path value="nowhere"/>')
+    with pytest.raises(SceneError, match="only allowed directly inside"):
+        load('<shape type="cube"><path value="."/></shape>')
+
+
+@pytest.mark.parametrize("version, ok", [("2.0.0", True), ("2.1.0", True), ("3.5", True), ("0.6.0", False),
+                                         ("1.0", False), ("4.0.0", False)])
+def test_mitsuba_2_and_3_versions_are_read(version, ok):
+    text = f'<scene version="{version}"><shape type="cube"/></scene>'
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SceneWarning)
+        if ok:
+            assert len(load_string(text).shapes) == 1
+        else:
+            with pytest.raises(SceneError, match="unsupported scene version"):
+                load_string(text)
+
+
+def test_area_emitter_declared_by_id_and_referenced():
+    s = load('<emitter type="area" id="lamp"><rgb name="radiance" value="2, 3, 4"/></emitter>'
+             '<shape type="rectangle"><ref id="lamp"/></shape><shape type="cube"><ref id="lamp"/></shape>',
+             light=False)
+    assert [list(sh.emission) for sh in s.shapes] == [[2, 3, 4], [2, 3, 4]]
+
+
+def test_moment_integrator_is_its_inner_integrator():
+    s = load('<integrator type="moment"><integrator type="path"><integer name="max_depth" value="3"/>'
+             '</integrator></integrator><shape type="cube"/>')
+    assert s.integrator["type"] == "path" and s.integrator["max_depth"] == 3
+    with pytest.raises(SceneError, match="exactly one"):
+        load('<integrator type="moment"/><shape type="cube"/>')
+
+# }}}

@@ -96,7 +96,7 @@ def test_refuses_other_version_corrupt_and_missing(tmp_path, rng, monkeypatch):
     with pytest.raises(SolutionError, match="checksum"):
         Solution.load(path, scene)
     (tmp_path / "junk.npz").write_bytes(b"not a zip")
-    with pytest.raises(SolutionError, match="not a readable"):
+    with pytest.raises(SolutionError, match="not a valid"):
         Solution.load(tmp_path / "junk.npz", scene)
     with pytest.raises(SolutionError, match="not found"):
         Solution.load(tmp_path / "nope.npz", scene)
