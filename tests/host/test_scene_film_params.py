@@ -136,8 +136,8 @@ def test_integrator_parameters():
              '<integer name="rr_depth" value="2"/></integrator>')
     assert s.integrator["max_depth"] == 3 and s.integrator["rr_depth"] == 2
     with pytest.warns(SceneWarning, match="hide_emitters"):
-        load_string(HDR + '<integrator type="direct"><boolean name="hide_emitters" value="true"/>'
-                          '</integrator></scene>')
+        load_string(HDR + '<shape type="rectangle"><emitter type="area"/></shape><integrator type="direct">'
+                          '<boolean name="hide_emitters" value="true"/></integrator></scene>')
 
 
 def test_perspective_focus_distance_is_accepted():
