@@ -537,12 +537,15 @@ class Builder:
         elif t in ("obj", "ply"):
             path = self.file_path(p, "filename")
             face_normals = p.bool("face_normals", False)
-            flip_tex = p.bool("flip_tex_coords", True) if t == "obj" else False
+            flip_tex = p.bool("flip_tex_coords", t == "obj")       # Mitsuba: obj true, ply false
             try:
                 local = meshes.load_obj(path, flip_tex) if t == "obj" else meshes.load_ply(path)
             except SceneError as exc:
                 raise SceneError(exc.path, f"{exc.reason} (mesh of <shape type=\"{t}\"> at {source})",
                                  line=exc.line) from None
+            if t == "ply" and flip_tex and local.uvs is not None:
+                local.uvs = local.uvs.copy()
+                local.uvs[:, 1] = 1 - local.uvs[:, 1]
             for arr, what in ((local.normals, "normals"), (local.uvs, "texture coordinates")):
                 if arr is not None and not np.isfinite(arr).all():
                     raise SceneError(path, f"non-finite {what} (mesh of <shape type=\"{t}\"> at {source})")

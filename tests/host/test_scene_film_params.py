@@ -175,3 +175,22 @@ def test_bitmap_storage_parameters_are_accepted_and_to_uv_refused(tmp_path):
         assert len(s.textures) == 1
         with pytest.raises(SceneError, match="to_uv"):
             load_string(scene('<transform name="to_uv"><scale x="2" y="2"/></transform>'), base_dir=tmp_path)
+
+
+@pytest.mark.parametrize("flip", [None, True, False])
+def test_ply_flip_tex_coords_like_mitsuba(tmp_path, flip):
+    """Mitsuba 3's ply reads flip_tex_coords (default false; obj's default is true)."""
+    mi = pytest.importorskip("mitsuba")
+    mi.set_variant("scalar_rgb")
+    ply = tmp_path / "t.ply"
+    ply.write_text("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+                   "property float u\nproperty float v\nelement face 1\nproperty list uchar int vertex_indices\n"
+                   "end_header\n0 0 0 0.1 0.2\n1 0 0 0.3 0.4\n0 1 0 0.5 0.9\n3 0 1 2\n")
+    extra = "" if flip is None else f'<boolean name="flip_tex_coords" value="{str(flip).lower()}"/>'
+    text = (f'<scene version="3.0.0"><shape type="ply"><string name="filename" value="{ply}"/>{extra}'
+            '</shape></scene>')
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SceneWarning)
+        ours = load_string(text)
+    theirs = np.array(mi.traverse(mi.load_string(text).shapes()[0])["vertex_texcoords"]).reshape(-1, 2)
+    np.testing.assert_allclose(ours.uvs, theirs, atol=1e-6)
