@@ -40,7 +40,7 @@ PLUGINS = {
     "film": ("hdrfilm",),
     "rfilter": ("box", "tent", "gaussian"),
     "sampler": ("independent", "stratified", "multijitter", "orthogonal", "ldsampler"),
-    "integrator": ("path", "direct", "moment"),
+    "integrator": ("path", "volpath", "direct", "moment"),
 }
 TYPE_CLASS = {t: c for c, ts in PLUGINS.items() for t in ts}
 VALUE_TYPES = ("rgb", "spectrum")
@@ -765,7 +765,11 @@ class Builder:
             self.note(p, None, "its second-moment AOVs; the wrapped integrator renders the image")
             return self.integrator_dict(kids[0][2])
         out = {"type": p.type}
-        if p.type == "path":
+        if p.type == "volpath":
+            # without media (which the subset refuses) Mitsuba's volpath is its path tracer
+            self.note(p, None, "read as 'path' (no participating media here)")
+            out["type"] = "path"
+        if p.type in ("path", "volpath"):
             out["max_depth"] = p.int("max_depth", -1, minimum=-1)
             out["rr_depth"] = p.int("rr_depth", 5, minimum=1)
             if out["rr_depth"] != 5:

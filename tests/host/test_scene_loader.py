@@ -316,7 +316,7 @@ def test_refs_share_one_bsdf():
     ('<bsdf type="twosided"><bsdf type="twosided"><bsdf type="diffuse"/></bsdf></bsdf>', "cannot wrap another twosided"),
     ('<shape type="sphere"><float name="radius" value="-1"/></shape>', "'radius' must be > 0"),
     ('<shape type="rectangle"><transform name="to_world"><rotate angle="30"/></transform></shape>', "non-zero vector"),
-    ('<integrator type="volpath"/>', "unsupported integrator plugin 'volpath'"),
+    ('<integrator type="volpathmis"/>', "unsupported integrator plugin 'volpathmis'"),
     ('<integrator type="path"/><integrator type="path"/>', "only one integrator"),
     ('<integrator type="path"><integer name="max_dept" value="1"/></integrator>', "unused parameter"),
     ('<sensor type="perspective"/><sensor type="perspective"/>', "only one sensor"),
@@ -972,3 +972,8 @@ def test_moment_integrator_is_its_inner_integrator():
         load('<integrator type="moment"/><shape type="cube"/>')
 
 # }}}
+
+
+def test_volpath_without_media_is_path():
+    s = load('<integrator type="volpath"><integer name="max_depth" value="4"/></integrator><shape type="cube"/>')
+    assert s.integrator == {"type": "path", "max_depth": 4, "rr_depth": 5, "hide_emitters": False}
