@@ -21,7 +21,14 @@ class OutputError(RadiosityError):
 
 
 def _umask() -> int:
-    mask = os.umask(0o022)     # the only portable way to read it is to set it and restore it
+    try:                       # Linux: read it without changing it (other threads may be creating files)
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    mask = os.umask(0o022)     # elsewhere the only way to read it is to set it and restore it
     os.umask(mask)
     return mask
 
