@@ -337,9 +337,7 @@ class Builder:
             p = base / name
             if p.is_file():
                 return p
-        looked = [str((self.base_dir / name).absolute())]
-        if here != self.base_dir:
-            looked.append(str((here / name).absolute()))
+        looked = list(dict.fromkeys(str((b / name).absolute()) for b in (self.base_dir, here, *self.search_paths)))
         raise params.err(f"file {name!r} not found (looked for {' and '.join(looked)})", key)
 
     # }}}
