@@ -297,3 +297,18 @@ def test_quick_start_output_is_ignored_by_git():
         pytest.skip("not a git checkout")
     r = subprocess.run(["git", "-C", str(ROOT), "check-ignore", "-q", out], capture_output=True)
     assert r.returncode == 0, f"{out} would be left untracked in the checkout"
+
+
+def test_cli_crop_window_image_size(capsys, tmp_path):
+    text = CORNELL_SMALL.read_text().replace(
+        '<integer name="height" value="$height"/>',
+        '<integer name="height" value="$height"/><integer name="crop_offset_x" value="4"/>'
+        '<integer name="crop_width" value="9"/><integer name="crop_height" value="7"/>')
+    scene = tmp_path / "crop.xml"              # the file names no meshes: it loads from anywhere
+    scene.write_text(text)
+    argv = [a for a in render_argv(tmp_path / "o.exr", scene=scene) if a not in ("--width", "--height", "4")]
+    rc, err = run_cli(capsys, *argv, "--stats", tmp_path / "s.json")
+    assert rc == 0, err
+    import json
+    d = json.loads((tmp_path / "s.json").read_text())
+    assert (d["width"], d["height"]) == (9, 7)
