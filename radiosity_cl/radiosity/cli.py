@@ -42,7 +42,8 @@ def run(args) -> int:
     # the file is an .npz archive whatever its name: a name that says otherwise is refused
     # rather than silently renamed, so the path printed and the path written are the same
     if Path(args.output).suffix.lower() != ".npz":
-        raise RadiosityError(f"solution file {args.output}: the name must end in .npz (it is an .npz archive)")
+        raise RadiosityError(f"solution file {args.output}: the name must end in .npz "
+                             "(it is an .npz archive)")
     for name in ("elements", "rays_per_element"):
         v = getattr(args, name)
         if v is not None and v < 1:

@@ -162,7 +162,8 @@ class Solution:
             raise SolutionError(f"{path}: cannot read the solution file: {exc.strerror or exc}") from None
         except (ValueError, EOFError, zipfile.BadZipFile):
             # numpy's own message suggests allow_pickle=True: never for a file of unknown origin
-            raise SolutionError(f"{path}: not a valid radiosity-cl solution file (not an .npz archive)") from None
+            raise SolutionError(f"{path}: not a valid radiosity-cl solution file "
+                                "(not an .npz archive)") from None
         if not isinstance(z, np.lib.npyio.NpzFile):
             raise SolutionError(f"{path}: not a valid radiosity-cl solution file (a single .npy array, "
                                 "not an .npz archive)")
@@ -170,7 +171,8 @@ class Solution:
             with z:
                 data = {k: z[k] for k in z.files}
         except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile, zlib.error):
-            raise SolutionError(f"{path}: not a valid radiosity-cl solution file (a corrupt .npz archive)") from None
+            raise SolutionError(f"{path}: not a valid radiosity-cl solution file "
+                                "(a corrupt .npz archive)") from None
         if "header" not in data:
             raise SolutionError(f"{path}: not a radiosity-cl solution file (no header)")
         try:

@@ -87,7 +87,8 @@ def pack_camera(camera, width: int, height: int) -> np.ndarray:
     aperture = float(camera.aperture_radius) if camera.kind == "thinlens" else 0.0
     c[0]["lens"] = [tan_x, tan_y, aperture, float(camera.focus_distance)]
     # clip.zw: the off-axis shift of a crop window or principal point (Camera.for_image), 0 otherwise
-    c[0]["clip"] = [float(camera.near_clip), float(camera.far_clip), float(camera.shift_x), float(camera.shift_y)]
+    c[0]["clip"] = [float(camera.near_clip), float(camera.far_clip),
+                    float(camera.shift_x), float(camera.shift_y)]
     c[0]["size"] = [width, height, 0, 0]
     return c
 

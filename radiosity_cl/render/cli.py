@@ -64,8 +64,8 @@ def check_options(args):
         if v is not None and v < 1:
             raise RadiosityError(f"--{name.replace('_', '-')} must be at least 1, got {v}")
     if args.solution and args.elements is not None:
-        raise RadiosityError("--elements has no effect with --solution (the solution file fixes the elements); "
-                             "give one or the other")
+        raise RadiosityError("--elements has no effect with --solution (the solution file fixes the "
+                             "elements); give one or the other")
 
 
 def prepare(args):

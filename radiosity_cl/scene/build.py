@@ -313,7 +313,8 @@ class Builder:
         try:
             a = np.asarray(val, np.float64).reshape(-1, 2)
         except (ValueError, TypeError):
-            raise p.err(f"parameter '{key}': a spectrum is a number or [(wavelength, value), ...]", key) from None
+            raise p.err(f"parameter '{key}': a spectrum is a number or [(wavelength, value), ...]",
+                        key) from None
         if len(a) < 2 or not np.all(np.diff(a[:, 0]) > 0) or not np.isfinite(a).all():
             raise p.err(f"parameter '{key}': a sampled spectrum needs two or more finite (wavelength, value) "
                         "pairs in increasing wavelength", key)
@@ -337,7 +338,8 @@ class Builder:
             p = base / name
             if p.is_file():
                 return p
-        looked = list(dict.fromkeys(str((b / name).absolute()) for b in (self.base_dir, here, *self.search_paths)))
+        looked = list(dict.fromkeys(str((b / name).absolute())
+                                    for b in (self.base_dir, here, *self.search_paths)))
         raise params.err(f"file {name!r} not found (looked for {' and '.join(looked)})", key)
 
     # }}}
@@ -395,7 +397,8 @@ class Builder:
                 self.note(p, key, "about Mitsuba's texture storage")
         uv = p.transform("to_uv")
         if uv is not None and not np.allclose(uv, np.eye(4)):
-            raise p.err("a texture coordinate transform (to_uv) other than the identity is not supported", "to_uv")
+            raise p.err("a texture coordinate transform (to_uv) other than the identity is not supported",
+                        "to_uv")
         p.finish()
         image = load_bitmap(path, raw=raw)
         if not np.all(np.isfinite(image)) or image.min() < 0 or image.max() > 1:

@@ -313,9 +313,11 @@ class _XMLReader:
         if tag == "spectrum":
             src = (str(path), node.line)
             if ":" not in value:
-                v = self.floats(path, node, value, "spectrum value (a constant or wavelength:value pairs)", (1,))
+                v = self.floats(path, node, value, "spectrum value (a constant or wavelength:value pairs)",
+                                (1,))
                 return key, {"type": "spectrum", "value": v[0], "__source__": src}
-            return key, {"type": "spectrum", "value": self.sampled_spectrum(path, node, value), "__source__": src}
+            return key, {"type": "spectrum", "value": self.sampled_spectrum(path, node, value),
+                         "__source__": src}
         raise self.err(path, node, f"unsupported property element <{tag}>")  # pragma: no cover
 
     def sampled_spectrum(self, path, node, text) -> list[tuple[float, float]]:
@@ -328,10 +330,12 @@ class _XMLReader:
                     raise ValueError
                 pairs.append((float(w), float(v)))
             except ValueError:
-                raise self.err(path, node, f"spectrum {text[:60]!r}: {tok!r} is not wavelength:value") from None
+                raise self.err(path, node, f"spectrum {text[:60]!r}: {tok!r} is not wavelength:value") \
+                    from None
         wl = [w for w, _ in pairs]
         if len(pairs) < 2 or any(b <= a for a, b in zip(wl, wl[1:])):
-            raise self.err(path, node, "a sampled spectrum needs at least two wavelengths in increasing order")
+            raise self.err(path, node, "a sampled spectrum needs at least two wavelengths in increasing "
+                                       "order")
         if not all(np.isfinite(x) for pair in pairs for x in pair):
             raise self.err(path, node, "spectrum values must be finite")
         return pairs

@@ -127,7 +127,8 @@ def test_sampled_spectrum_in_xml_matches_mitsuba_loader():
 
 
 @pytest.mark.parametrize("value, match", [("400:0.5", "two wavelengths"), ("500:0.1, 400:0.2", "increasing"),
-                                          ("400:0.1, 500", "wavelength:value"), ("400:a, 500:1", "wavelength:value")])
+                                          ("400:0.1, 500", "wavelength:value"),
+                                          ("400:a, 500:1", "wavelength:value")])
 def test_bad_sampled_spectrum_is_one_line(value, match):
     text = (f'<scene version="3.0.0"><shape type="cube"><bsdf type="diffuse"><spectrum name="reflectance" '
             f'value="{value}"/></bsdf></shape></scene>')

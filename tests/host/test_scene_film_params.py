@@ -167,7 +167,8 @@ def test_bitmap_storage_parameters_are_accepted_and_to_uv_refused(tmp_path):
 
     def scene(extra):
         return (f'<scene version="3.0.0"><shape type="rectangle"><bsdf type="diffuse"><texture type="bitmap" '
-                f'name="reflectance"><string name="filename" value="t.png"/>{extra}</texture></bsdf></shape></scene>')
+                f'name="reflectance"><string name="filename" value="t.png"/>{extra}</texture></bsdf>'
+                '</shape></scene>')
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", SceneWarning)
         s = load_string(scene('<string name="format" value="fp16"/><boolean name="accel" value="false"/>'),
@@ -183,9 +184,10 @@ def test_ply_flip_tex_coords_like_mitsuba(tmp_path, flip):
     mi = pytest.importorskip("mitsuba")
     mi.set_variant("scalar_rgb")
     ply = tmp_path / "t.ply"
-    ply.write_text("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
-                   "property float u\nproperty float v\nelement face 1\nproperty list uchar int vertex_indices\n"
-                   "end_header\n0 0 0 0.1 0.2\n1 0 0 0.3 0.4\n0 1 0 0.5 0.9\n3 0 1 2\n")
+    ply.write_text("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+                   "property float z\nproperty float u\nproperty float v\nelement face 1\n"
+                   "property list uchar int vertex_indices\nend_header\n"
+                   "0 0 0 0.1 0.2\n1 0 0 0.3 0.4\n0 1 0 0.5 0.9\n3 0 1 2\n")
     extra = "" if flip is None else f'<boolean name="flip_tex_coords" value="{str(flip).lower()}"/>'
     text = (f'<scene version="3.0.0"><shape type="ply"><string name="filename" value="{ply}"/>{extra}'
             '</shape></scene>')

@@ -162,7 +162,8 @@ def test_corrupt_solution_names_the_file_without_numpy_advice(capsys, tmp_path, 
 
 
 def test_solution_that_is_a_directory(capsys, tmp_path):
-    rc, err = run_cli(capsys, *render_argv(tmp_path / "o.exr", "--method", "two-pass", "--solution", tmp_path))
+    rc, err = run_cli(capsys, *render_argv(tmp_path / "o.exr", "--method", "two-pass",
+                                           "--solution", tmp_path))
     assert rc == 2
     one_error_line(err, "is a directory")
 
@@ -279,7 +280,8 @@ def test_crop_window_renders_the_crop(ctx, tmp_path):
     b, _ = ctx.render(cropped, method="direct", seed=2)
     assert b.shape == (20, 12, 3)
     region = a[6:26, 10:22]
-    assert np.allclose(b.mean(axis=(0, 1)), region.mean(axis=(0, 1)), rtol=0.05), (b.mean((0, 1)), region.mean((0, 1)))
+    assert np.allclose(b.mean(axis=(0, 1)), region.mean(axis=(0, 1)), rtol=0.05), \
+        (b.mean((0, 1)), region.mean((0, 1)))
     # the structure matches pixel by pixel far better than a shifted window would
     err = np.abs(b - region).mean()
     shifted = np.abs(b - a[6:26, 12:24]).mean()
