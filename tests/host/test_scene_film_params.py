@@ -196,3 +196,23 @@ def test_ply_flip_tex_coords_like_mitsuba(tmp_path, flip):
         ours = load_string(text)
     theirs = np.array(mi.traverse(mi.load_string(text).shapes()[0])["vertex_texcoords"]).reshape(-1, 2)
     np.testing.assert_allclose(ours.uvs, theirs, atol=1e-6)
+
+
+@pytest.mark.parametrize("kind", ["perspective", "thinlens"])
+def test_device_camera_of_a_crop_window_matches_the_reference(ctx, kind):
+    """kernels/camera.h's off-axis shift (CameraData.clip.zw) against Camera.generate_ray of the
+    crop camera, itself checked against Mitsuba above."""
+    from radiosity_cl.render import api
+    extra = ('<float name="aperture_radius" value="0.2"/><float name="focus_distance" value="6"/>'
+             if kind == "thinlens" else '<float name="principal_point_offset_y" value="0.07"/>')
+    cam = load(sensor(CROP, extra, kind=kind)).camera.for_image()
+    assert cam.shift_x != 0 and cam.shift_y != 0
+    rng = np.random.default_rng(4)
+    film = rng.random((300, 2))
+    ap = rng.random((300, 2)) if kind == "thinlens" else None
+    o, d, _ = api.camera_rays(ctx, cam, film, ap)
+    ro, rd = cam.generate_ray(film[:, 0] * cam.width, film[:, 1] * cam.height, ap)
+    assert np.allclose(d, rd, atol=3e-6)
+    if ap is None:
+        local_z = (rd @ np.asarray(cam.to_world)[:3, :3])[:, 2]
+        assert np.allclose(o, ro + rd * (cam.near_clip / local_z)[:, None], atol=3e-6)
