@@ -8,6 +8,7 @@ documented parameter by parameter in ``scenes/FORMAT.md``; keep the two in step.
 """
 from __future__ import annotations
 
+import logging
 import math
 import warnings
 from pathlib import Path
@@ -19,6 +20,9 @@ from . import meshes
 from . import transforms as tf
 from .scene import BSDF, Camera, Scene, Shape, Texture
 from .textures import load_bitmap
+
+
+log = logging.getLogger(__name__)
 
 
 class SceneWarning(UserWarning):
@@ -35,8 +39,8 @@ PLUGINS = {
     "sensor": ("perspective", "thinlens"),
     "film": ("hdrfilm",),
     "rfilter": ("box", "tent", "gaussian"),
-    "sampler": ("independent", "stratified"),
-    "integrator": ("path", "direct"),
+    "sampler": ("independent", "stratified", "multijitter", "orthogonal", "ldsampler"),
+    "integrator": ("path", "volpath", "direct", "moment"),
 }
 TYPE_CLASS = {t: c for c, ts in PLUGINS.items() for t in ts}
 VALUE_TYPES = ("rgb", "spectrum")
@@ -177,7 +181,7 @@ class _Params:
             if val is _MISSING:
                 raise self.err(f"parameter '{key}': {v['type']} value without 'value'", key)
             if v["type"] == "spectrum" and not isinstance(val, (int, float, np.integer, np.floating)):
-                raise self.err(f"parameter '{key}': only constant spectra are supported", key)
+                val = self.b.sampled_spectrum(self, key, val)
             v = val
         if isinstance(v, dict):
             if v.get("type") == "bitmap" or v.get("__tag__") == "texture":
@@ -254,8 +258,16 @@ class Builder:
         self.warnings: list[str] = []
         self.camera: Camera | None = None
         self.integrator: dict | None = None
+        self.search_paths: list[Path] = []   # the XML's <path> folders
 
     # {{{ plumbing
+
+    def note(self, p: "_Params", key, why):
+        """One log line for a parameter that is read and accepted but has no effect here."""
+        path, line = p.where(key)
+        what = f"parameter '{key}'" if key else "this plugin"
+        log.info("%s%s: %s type=\"%s\": %s ignored (%s)", path, f":{line}" if line else "", p.cls, p.type,
+                 what, why)
 
     def warn(self, msg):
         self.warnings.append(msg)
@@ -294,6 +306,20 @@ class Builder:
                 self.ids[oid] = v
             self.collect_ids(v)
 
+    def sampled_spectrum(self, p: _Params, key, val) -> np.ndarray:
+        """RGB of a [(wavelength, value), ...] spectrum as Mitsuba's RGB variants compute it: emission
+        unbounded, everything else (reflectances) lit by D65 and clipped to [0, 1]."""
+        from . import spectra
+        try:
+            a = np.asarray(val, np.float64).reshape(-1, 2)
+        except (ValueError, TypeError):
+            raise p.err(f"parameter '{key}': a spectrum is a number or [(wavelength, value), ...]",
+                        key) from None
+        if len(a) < 2 or not np.all(np.diff(a[:, 0]) > 0) or not np.isfinite(a).all():
+            raise p.err(f"parameter '{key}': a sampled spectrum needs two or more finite (wavelength, value) "
+                        "pairs in increasing wavelength", key)
+        return spectra.to_srgb(a[:, 0], a[:, 1], reflectance=p.cls != "emitter")
+
     def resolve(self, ref, params: _Params):
         rid = ref.get("id")
         if rid not in self.ids:
@@ -308,13 +334,12 @@ class Builder:
         name = params.string(key)
         src = params.d.get("__source__")
         here = Path(src[0]).parent if src and src[0] not in ("<string>", "<dict>") else self.base_dir
-        for base in (self.base_dir, here):
+        for base in (self.base_dir, here, *self.search_paths):
             p = base / name
             if p.is_file():
                 return p
-        looked = [str((self.base_dir / name).absolute())]
-        if here != self.base_dir:
-            looked.append(str((here / name).absolute()))
+        looked = list(dict.fromkeys(str((b / name).absolute())
+                                    for b in (self.base_dir, here, *self.search_paths)))
         raise params.err(f"file {name!r} not found (looked for {' and '.join(looked)})", key)
 
     # }}}
@@ -324,6 +349,7 @@ class Builder:
             raise SceneError(self.path, "the top-level dict must have 'type': 'scene'")
         for w in d.get("__warnings__", ()):
             self.warn(w)
+        self.search_paths = [Path(f) for f in d.get("__paths__", ())]
         self.collect_ids(d, top=True)
         for key, v in d.items():
             if key in ("type",) or key.startswith("__"):
@@ -343,6 +369,8 @@ class Builder:
                 if self.camera is not None:
                     raise _Params(self, v, cls).err("only one sensor is supported")
                 self.camera = self.sensor(v)
+            elif cls == "emitter" and v.get("type") == "area" and id(v) in self.id_of:
+                continue        # declared once with an id, attached to shapes by <ref> (as Mitsuba)
             elif cls == "integrator":
                 if self.integrator is not None:
                     raise _Params(self, v, cls).err("only one integrator may be given")
@@ -363,6 +391,14 @@ class Builder:
         filter_type = p.string("filter_type", "bilinear", ("bilinear", "nearest"))
         wrap_mode = p.string("wrap_mode", "repeat", ("repeat", "mirror", "clamp"))
         raw = p.bool("raw", False)
+        for key in ("format", "accel"):        # how Mitsuba stores and looks up the texels
+            if p.has(key):
+                p.string(key) if key == "format" else p.bool(key)
+                self.note(p, key, "about Mitsuba's texture storage")
+        uv = p.transform("to_uv")
+        if uv is not None and not np.allclose(uv, np.eye(4)):
+            raise p.err("a texture coordinate transform (to_uv) other than the identity is not supported",
+                        "to_uv")
         p.finish()
         image = load_bitmap(path, raw=raw)
         if not np.all(np.isfinite(image)) or image.min() < 0 or image.max() > 1:
@@ -437,7 +473,16 @@ class Builder:
             b.eta, b.k = eta.astype(np.float32), k.astype(np.float32)
             b.specular_reflectance = self.unit_color(p, "specular_reflectance", 1.0)
             if t == "roughconductor":
-                b.alpha = p.float("alpha", 0.1, positive=True)
+                if p.has("alpha_u") or p.has("alpha_v"):
+                    if p.has("alpha"):
+                        raise p.err("give either 'alpha' or 'alpha_u'/'alpha_v', not both", "alpha")
+                    au, av = p.float("alpha_u", positive=True), p.float("alpha_v", positive=True)
+                    if au != av:
+                        raise p.err(f"anisotropic roughness (alpha_u={au} != alpha_v={av}) is not supported: "
+                                    "give one alpha", "alpha_u")
+                    b.alpha = au
+                else:
+                    b.alpha = p.float("alpha", 0.1, positive=True)
                 b.distribution = p.string("distribution", "beckmann", ("beckmann", "ggx"))
                 p.bool("sample_visible", True)
         elif t in ("dielectric", "thindielectric"):
@@ -466,6 +511,9 @@ class Builder:
         to_world = np.eye(4) if to_world is None else to_world
         close = p.transform("to_world_close")
         flip = p.bool("flip_normals", False)
+        if p.has("silhouette_sampling_weight"):    # Mitsuba's differentiable rendering only
+            p.float("silhouette_sampling_weight", minimum=0.0)
+            self.note(p, "silhouette_sampling_weight", "used by Mitsuba's differentiable rendering only")
         src = p.where()
         source = f"{src[0]}:{src[1]}" if src[1] else src[0]
         compute_normals = False
@@ -490,12 +538,15 @@ class Builder:
         elif t in ("obj", "ply"):
             path = self.file_path(p, "filename")
             face_normals = p.bool("face_normals", False)
-            flip_tex = p.bool("flip_tex_coords", True) if t == "obj" else False
+            flip_tex = p.bool("flip_tex_coords", t == "obj")       # Mitsuba: obj true, ply false
             try:
                 local = meshes.load_obj(path, flip_tex) if t == "obj" else meshes.load_ply(path)
             except SceneError as exc:
                 raise SceneError(exc.path, f"{exc.reason} (mesh of <shape type=\"{t}\"> at {source})",
                                  line=exc.line) from None
+            if t == "ply" and flip_tex and local.uvs is not None:
+                local.uvs = local.uvs.copy()
+                local.uvs[:, 1] = 1 - local.uvs[:, 1]
             for arr, what in ((local.normals, "normals"), (local.uvs, "texture coordinates")):
                 if arr is not None and not np.isfinite(arr).all():
                     raise SceneError(path, f"non-finite {what} (mesh of <shape type=\"{t}\"> at {source})")
@@ -603,6 +654,15 @@ class Builder:
         cam.far_clip = p.float("far_clip", 1e4, positive=True)
         if cam.far_clip <= cam.near_clip:
             raise p.err(f"far_clip ({cam.far_clip}) must exceed near_clip ({cam.near_clip})", "far_clip")
+        if cam.kind == "perspective":
+            cam.principal_point = (p.float("principal_point_offset_x", 0.0),
+                                   p.float("principal_point_offset_y", 0.0))
+            if p.has("focus_distance"):       # Mitsuba's perspective reads it and has no use for it
+                p.float("focus_distance", positive=True)
+                self.note(p, "focus_distance", "a pinhole camera has no focus")
+        if p.has("srf"):
+            p.raw("srf")
+            self.note(p, "srf", "the sensor's spectral response applies to spectral rendering only")
         cam.shutter_open = p.float("shutter_open", 0.0, minimum=0.0)
         cam.shutter_close = cam.shutter_open + p.float("shutter_open_time", 0.0, minimum=0.0)
         if cam.kind == "thinlens":
@@ -629,8 +689,33 @@ class Builder:
         cam.height = p.int("height", 576, minimum=1, maximum=MAX_FILM_SIDE)
         if cam.width * cam.height > MAX_FILM_PIXELS:
             raise p.err(f"film of {cam.width} x {cam.height} pixels exceeds {MAX_FILM_PIXELS} pixels")
-        p.string("pixel_format", "rgb", ("rgb", "rgba", "luminance", "luminance_alpha", "xyz", "xyza"))
-        p.string("component_format", "float16", ("float16", "float32", "uint32"))
+        # Mitsuba's own output file: the image is written as the -o suffix says (linear RGB EXR or PNG)
+        for key, choices in (("file_format", ("openexr", "exr", "rgbe", "pfm")),
+                             ("pixel_format", ("rgb", "rgba", "luminance", "luminance_alpha", "xyz", "xyza")),
+                             ("component_format", ("float16", "float32", "uint32"))):
+            if p.has(key):
+                v = p.string(key).lower()
+                if v not in choices:
+                    raise p.err(f"parameter '{key}' must be one of {', '.join(choices)}; got {v!r}", key)
+                self.note(p, key, "Mitsuba's output format; radiosity-cl writes what the -o suffix says")
+        for key in ("banner", "compensate"):
+            if p.has(key):
+                p.bool(key)
+                self.note(p, key, "about Mitsuba's film storage")
+        crop = [p.has(k) for k in ("crop_offset_x", "crop_offset_y", "crop_width", "crop_height")]
+        if any(crop):
+            ox = p.int("crop_offset_x", 0, minimum=0)
+            oy = p.int("crop_offset_y", 0, minimum=0)
+            cw = p.int("crop_width", cam.width, minimum=1)
+            ch = p.int("crop_height", cam.height, minimum=1)
+            if ox + cw > cam.width or oy + ch > cam.height:
+                raise p.err(f"crop window offset ({ox}, {oy}) + size ({cw}, {ch}) exceeds the film "
+                            f"({cam.width} x {cam.height}), as Mitsuba refuses", "crop_width")
+            if (ox, oy, cw, ch) != (0, 0, cam.width, cam.height):
+                cam.crop_offset_x, cam.crop_offset_y, cam.crop_width, cam.crop_height = ox, oy, cw, ch
+        if p.has("sample_border") and p.bool("sample_border"):
+            self.note(p, "sample_border", "the pixels at the image's edge filter only the samples inside it "
+                                          "(Mitsuba's default, sample_border=false)")
         kids = p.children(("rfilter",))
         p.finish()
         if len(kids) > 1:
@@ -650,9 +735,17 @@ class Builder:
 
     def sampler(self, d, cam: Camera):
         p = _Params(self, d, "sampler")
-        cam.sampler = p.type
+        cam.sampler = "stratified" if p.type == "stratified" else "independent"
+        cam.spp_given = p.has("sample_count")
         cam.spp = p.int("sample_count", 4, minimum=1, maximum=MAX_SPP)
         cam.seed = p.int("seed", 0, minimum=0)
+        if p.type in ("multijitter", "orthogonal", "ldsampler"):
+            # the sampler changes the noise pattern only, never the expected image
+            if p.type != "ldsampler":
+                p.bool("jitter", True)
+            if p.type == "orthogonal":
+                p.int("strength", 2, minimum=2)
+            self.note(p, None, "sampled with the independent sampler (same expected image, other noise)")
         if p.type == "stratified":
             cam.jitter = p.bool("jitter", True)
             r = math.isqrt(cam.spp - 1) + 1          # ceil(sqrt(spp)), as Mitsuba rounds
@@ -664,16 +757,39 @@ class Builder:
 
     def integrator_dict(self, d) -> dict:
         p = _Params(self, d, "integrator")
+        if p.type == "moment":
+            # Mitsuba's moment wraps integrators to add second-moment AOVs; the image is the inner one's
+            kids = p.children(("integrator",))
+            p.finish()
+            if len(kids) != 1:
+                raise p.err(f"moment must wrap exactly one integrator here (found {len(kids)})")
+            self.note(p, None, "its second-moment AOVs; the wrapped integrator renders the image")
+            return self.integrator_dict(kids[0][2])
         out = {"type": p.type}
-        if p.type == "path":
+        if p.type == "volpath":
+            # without media (which the subset refuses) Mitsuba's volpath is its path tracer
+            self.note(p, None, "read as 'path' (no participating media here)")
+            out["type"] = "path"
+        if p.type in ("path", "volpath"):
             out["max_depth"] = p.int("max_depth", -1, minimum=-1)
             out["rr_depth"] = p.int("rr_depth", 5, minimum=1)
+            if out["rr_depth"] != 5:
+                # Russian roulette changes the noise, not the expected image
+                self.note(p, "rr_depth", "the path kernel starts Russian roulette at depth 5")
         else:
             out["emitter_samples"] = p.int("emitter_samples", 1, minimum=0)
             out["bsdf_samples"] = p.int("bsdf_samples", 1, minimum=0)
             if p.has("shading_samples"):
                 out["shading_samples"] = p.int("shading_samples", minimum=0)
         out["hide_emitters"] = p.bool("hide_emitters", False)
+        if out["hide_emitters"]:
+            path, line = p.where("hide_emitters")
+            self.warn(f"{path}{f':{line}' if line else ''}: integrator '{p.type}': hide_emitters=true is not "
+                      "applied (emitters seen directly stay visible)")
+        for key in ("samples_per_pass", "timeout"):
+            if p.has(key):
+                p.float(key) if key == "timeout" else p.int(key)
+                self.note(p, key, "about Mitsuba's scheduling")
         p.children(())
         p.finish()
         return out
