@@ -241,12 +241,12 @@ def test_spp_flag_beats_the_files_sample_count(capsys, tmp_path):
 
 
 def test_file_without_sample_count_uses_the_method_default(capsys, tmp_path):
-    from radiosity_cl.render.api import DEFAULT_SPP
+    from radiosity_cl.render import methods
     text = re.sub(r"<sampler.*?</sampler>", "", CORNELL_SMALL.read_text(), flags=re.S)
     text = text.replace('<default name="spp" value="64"/>', "")
     scene = tmp_path / "nospp.xml"
     scene.write_text(text)
-    assert _stats(capsys, tmp_path, scene=scene)["spp"] == DEFAULT_SPP["direct"]
+    assert _stats(capsys, tmp_path, scene=scene)["spp"] == methods.get("direct").spp
 
 
 def test_path_uses_the_files_max_depth_unless_given(capsys, tmp_path):
