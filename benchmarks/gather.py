@@ -194,7 +194,7 @@ def main(argv=None):
     t["raw"] = []
     for _ in range(args.repeat):
         since = len(ctx.launcher.records)
-        raycast.occluded(ctx, vsol.mesh.scene, src, tgt - src, np.ones(nr, np.float32))
+        raycast.occluded(ctx, vsol.mesh.scene, src, tgt - src, np.ones(nr, np.float32), frame="render")
         t["raw"].append(sum(r.seconds() for r in ctx.launcher.records[since:] if r.name == "occluded_rays"))
     med = {k: statistics.median(v) for k, v in t.items()}
     peak = med["peak"]

@@ -68,7 +68,7 @@ def bench_rays(ctx, scene, elements, K, repeat):
     dm = DeviceMesh(ctx, mesh)
     compute_form_factors(ctx, mesh, 16, seed=0, device_mesh=dm)          # warm-up (work-group compile)
     org, d = generate_rays(ctx, mesh, K, seed=0, device_mesh=dm)
-    raycast.intersect(ctx, mesh.scene, org[:1024], d[:1024])
+    raycast.intersect(ctx, mesh.scene, org[:1024], d[:1024], frame="render")   # element rays: recentred
     es = rtcs.EmbreeScene()
     mc.TriangleMesh(es, mesh.scene.vertices[mesh.scene.triangles].astype(np.float32))
     o32, d32 = np.ascontiguousarray(org, np.float32), np.ascontiguousarray(d, np.float32)
@@ -86,7 +86,7 @@ def bench_rays(ctx, scene, elements, K, repeat):
             dev.append(ff.rays / event_seconds(ctx, "formfactor_trace", n0))
             # the BVH engineer's generic closest-hit kernel on the same rays (traversal alone)
             n0 = len(ctx.launcher.records)
-            raycast.intersect(ctx, mesh.scene, org, d)
+            raycast.intersect(ctx, mesh.scene, org, d, frame="render")
             recs = [r for r in ctx.launcher.records[n0:] if r.rays]
             rc.append(sum(r.rays for r in recs) / sum(r.seconds() for r in recs))
             t0 = time.perf_counter()

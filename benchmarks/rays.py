@@ -124,7 +124,7 @@ def make_rays(ctx, scene, n, rng):
         d = tgt - o
         d /= np.linalg.norm(d, axis=1, keepdims=True)
     camera = (o.astype(np.float32), d.astype(np.float32))
-    hit = raycast.intersect(ctx, scene, *camera)
+    hit = raycast.intersect(ctx, scene, *camera, frame="render")    # rays from generate_ray, scene.vertices
     # shadow rays from camera hits to the emitters (or to random surface points when there are none)
     h = hit["prim"] >= 0
     idx = np.flatnonzero(h)           # in pixel order, as a renderer casts them
@@ -175,9 +175,9 @@ class DeviceRays:
 def run_api(ctx, scene, rays, kind):
     t0 = time.perf_counter()
     if kind == "shadow":
-        raycast.occluded(ctx, scene, rays[0], rays[1], rays[2])
+        raycast.occluded(ctx, scene, rays[0], rays[1], rays[2], frame="render")
     else:
-        raycast.intersect(ctx, scene, rays[0], rays[1])
+        raycast.intersect(ctx, scene, rays[0], rays[1], frame="render")
     return time.perf_counter() - t0
 
 

@@ -61,15 +61,19 @@ class Context:
 
     # {{{ engine API (thin: the work lives in the modules named)
 
-    def intersect(self, scene, origins, directions, tmax=None, time=None):
-        """Closest hits of a batch of rays: dict of numpy arrays t (inf on miss), prim (-1), u, v."""
+    def intersect(self, scene, origins, directions, tmax=None, time=None, frame="scene"):
+        """Closest hits of a batch of rays given in the scene file's coordinates (float64 accepted;
+        ``frame="render"``: the loader's recentred frame of ``scene.vertices`` and the camera):
+        dict of numpy arrays t (inf on miss), prim (-1), u, v and p (float64 hit positions in the
+        rays' frame, NaN on miss). See :func:`radiosity_cl.geometry.raycast.intersect`."""
         from .geometry import raycast
-        return raycast.intersect(self, scene, origins, directions, tmax=tmax, time=time)
+        return raycast.intersect(self, scene, origins, directions, tmax=tmax, time=time, frame=frame)
 
-    def occluded(self, scene, origins, directions, tmax, time=None):
-        """Any-hit test of a batch of rays up to *tmax*: bool numpy array."""
+    def occluded(self, scene, origins, directions, tmax, time=None, frame="scene"):
+        """Any-hit test of a batch of rays up to *tmax*, in the frame of :meth:`intersect`: bool
+        numpy array."""
         from .geometry import raycast
-        return raycast.occluded(self, scene, origins, directions, tmax, time=time)
+        return raycast.occluded(self, scene, origins, directions, tmax, time=time, frame=frame)
 
     def solve(self, scene, **kwargs):
         """The radiosity pass: see :func:`radiosity_cl.radiosity.api.solve`."""

@@ -10,7 +10,16 @@ hands other kernels its buffers in ``BVH_ARGS`` order::
     ctx.launch("formfactor", kernel, (n_padded,), (LOCAL_SIZE,), *bvh.args, my_buf, ..., rays=n)
 
 ``intersect`` / ``occluded`` are the numpy-in, numpy-out batch API (``Context.intersect`` and
-``Context.occluded`` call them).
+``Context.occluded`` call them). They take rays in one of two frames:
+
+- ``frame="scene"`` (the default): the scene file's own coordinates (``scene.vertices +
+  scene.offset``). Origins may be float64: ``scene.offset`` is subtracted in float64 and only
+  the difference is rounded to float32, so a ray keeps the precision of the geometry it goes to.
+- ``frame="render"``: the loader's recentred frame, the one ``scene.vertices``, ``scene.camera``
+  and :meth:`~radiosity_cl.scene.scene.Camera.generate_ray` use (internal callers that already
+  work there: renderers, benchmarks, tests built on the camera).
+
+A translation changes neither ``t`` nor ``tmax`` (both are in units of the ray's direction).
 """
 from __future__ import annotations
 
@@ -105,8 +114,27 @@ def device_bvh(ctx, scene) -> DeviceBVH:
     return ctx.device_scene.put("bvh", scene, key, dev)
 
 
-def _pack_rays(origins, directions, tmax, time):
-    o = np.asarray(origins, np.float32).reshape(-1, 3)
+#: the frames ``intersect`` / ``occluded`` take rays in (see the module docstring)
+FRAMES = ("scene", "render")
+
+
+def _frame_offset(scene, frame):
+    """float64 (3,) subtracted from ray origins to bring them into the render frame, or None."""
+    if frame not in FRAMES:
+        raise RadiosityError(f"frame must be one of {', '.join(map(repr, FRAMES))}, not {frame!r}")
+    if frame == "render":
+        return None
+    return np.asarray(scene.offset, np.float64).reshape(3)
+
+
+def _pack_rays(origins, directions, tmax, time, offset=None):
+    """Rays as the kernels' float4 pairs. *offset* (float64 (3,), or None) is subtracted from the
+    origins in float64 before they are rounded to float32: far from the origin, rounding first
+    would lose the digits that the subtraction keeps."""
+    if offset is None:
+        o = np.asarray(origins, np.float32).reshape(-1, 3)
+    else:
+        o = np.asarray(origins, np.float64).reshape(-1, 3) - offset
     d = np.asarray(directions, np.float32).reshape(-1, 3)
     if o.shape != d.shape:
         raise RadiosityError(f"{len(o)} ray origins but {len(d)} directions (they are paired)")
@@ -120,8 +148,8 @@ def _pack_rays(origins, directions, tmax, time):
     return ro, rd
 
 
-def _run(ctx, scene, kernel_name, out_dtype, origins, directions, tmax, time):
-    ro, rd = _pack_rays(origins, directions, tmax, time)
+def _run(ctx, scene, kernel_name, out_dtype, origins, directions, tmax, time, frame):
+    ro, rd = _pack_rays(origins, directions, tmax, time, _frame_offset(scene, frame))
     n = len(ro)
     out = np.empty(n, out_dtype)
     if n == 0:
@@ -145,18 +173,29 @@ def _run(ctx, scene, kernel_name, out_dtype, origins, directions, tmax, time):
     return out
 
 
-def intersect(ctx, scene, origins, directions, tmax=None, time=None) -> dict:
-    """Closest hits (0 < t < tmax) of a batch of rays.
+def intersect(ctx, scene, origins, directions, tmax=None, time=None, frame="scene") -> dict:
+    """Closest hits (0 < t < tmax) of a batch of rays given in *frame* (``"scene"``: the scene
+    file's coordinates, float64 accepted; ``"render"``: the recentred frame of ``scene.vertices``
+    and the camera; see the module docstring).
 
-    Returns dict of numpy arrays: t (float32, inf on miss), prim (int32 index into
-    scene.triangles, -1 on miss), u, v (barycentric weights of vertices 1 and 2)."""
-    h = _run(ctx, scene, "intersect_rays", layout.HIT, origins, directions, tmax, time)
-    return dict(t=h["t"].copy(), prim=h["prim"].copy(), u=h["u"].copy(), v=h["v"].copy())
+    Returns dict of numpy arrays: t (float32, inf on miss; the same in either frame), prim (int32
+    index into scene.triangles, -1 on miss), u, v (barycentric weights of vertices 1 and 2), and
+    p: float64 (n, 3) hit positions ``origin + t * direction`` in *frame* (NaN on miss). The hit is
+    found on the float32 geometry about ``scene.offset``: t and p are accurate to a few float32
+    ulps of the hit's distance from ``scene.offset`` (not from the scene frame's origin)."""
+    h = _run(ctx, scene, "intersect_rays", layout.HIT, origins, directions, tmax, time, frame)
+    t = h["t"].copy()
+    o = np.asarray(origins, np.float64).reshape(-1, 3)
+    d = np.asarray(directions, np.float64).reshape(-1, 3)
+    with np.errstate(invalid="ignore"):
+        p = o + t[:, None].astype(np.float64) * d
+    p[~np.isfinite(t)] = np.nan
+    return {"t": t, "prim": h["prim"].copy(), "u": h["u"].copy(), "v": h["v"].copy(), "p": p}
 
 
-def occluded(ctx, scene, origins, directions, tmax, time=None) -> np.ndarray:
-    """Any hit with 0 < t < tmax per ray: bool numpy array."""
-    return _run(ctx, scene, "occluded_rays", np.uint8, origins, directions, tmax, time).astype(bool)
+def occluded(ctx, scene, origins, directions, tmax, time=None, frame="scene") -> np.ndarray:
+    """Any hit with 0 < t < tmax per ray given in *frame* (as :func:`intersect`): bool numpy array."""
+    return _run(ctx, scene, "occluded_rays", np.uint8, origins, directions, tmax, time, frame).astype(bool)
 
 
 def offset_points(ctx, points, normals) -> np.ndarray:

@@ -17,6 +17,7 @@ import numpy as np
 from ..errors import SceneError
 from . import meshes
 from . import transforms as tf
+from .recentre import recentring_offset
 from .scene import BSDF, Camera, Scene, Shape, Texture
 from .textures import load_bitmap
 
@@ -687,7 +688,9 @@ class Builder:
         moving = any(pc[6] is not None for pc in self.pieces)
         close = np.concatenate([pc[6] if pc[6] is not None else pc[1] for pc in self.pieces]) if moving else None
         allv = V if close is None else np.concatenate([V, close])
-        offset = (allv.min(axis=0) + allv.max(axis=0)) / 2
+        # the bounding-box centre, or the bulk's when one far object would cost the rest their
+        # float32 precision (recentre.py)
+        offset = recentring_offset(allv)
         with np.errstate(over="ignore", invalid="ignore"):
             V32 = (V - offset).astype(np.float32)
             C32 = None if close is None else (close - offset).astype(np.float32)

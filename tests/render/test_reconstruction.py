@@ -63,7 +63,7 @@ def _host_ambient(ctx, scene, sol, rng):
     py = j[..., None] + rng.random((H, W, M))
     o, d = cam.generate_ray(px.ravel(), py.ravel())
     geo = sol.mesh.scene
-    hit = ctx.intersect(geo, o, d)
+    hit = ctx.intersect(geo, o, d, frame="render")      # generate_ray: the recentred frame
     prim = hit["prim"].astype(np.int64)
     ok = prim >= 0
     tris = np.asarray(geo.triangles, np.int64)[np.where(ok, prim, 0)]
