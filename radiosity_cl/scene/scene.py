@@ -6,8 +6,9 @@ validates it; nothing downstream re-validates.
 
 Conventions
 - World space, recentred: ``vertices`` are stored relative to ``offset`` (the bounding-box
-  centre of the input), so float32 keeps precision far from the origin; the camera is moved
-  to match. A point's input-space position is ``vertices + offset``.
+  centre of the input, or of its bulk when one object lies far from the rest: ``recentre.py``),
+  so float32 keeps precision far from the origin; the camera is moved to match. A point's
+  input-space position is ``vertices + offset``; ``Context.intersect`` takes rays in that space.
 - ``triangles[i]`` indexes ``vertices``; ``tri_shape[i]`` is the index into ``shapes``.
   Triangle winding gives the geometric normal (after ``flip_normals``).
 - Colours are linear RGB float32 (3,).
