@@ -17,7 +17,7 @@ hands other kernels its buffers in ``BVH_ARGS`` order::
   the difference is rounded to float32, so a ray keeps the precision of the geometry it goes to.
 - ``frame="render"``: the loader's recentred frame, the one ``scene.vertices``, ``scene.camera``
   and :meth:`~radiosity_cl.scene.scene.Camera.generate_ray` use (internal callers that already
-  work there: renderers, benchmarks, tests built on the camera).
+  work there: the benchmarks, tests that build rays with the camera).
 
 A translation changes neither ``t`` nor ``tmax`` (both are in units of the ray's direction).
 """
