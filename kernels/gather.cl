@@ -11,7 +11,9 @@
  *   Written as a*b+c, never fma()/mad() (an out-of-line call on PoCL, ~10x slower).
  * - Near an element the point kernel is badly wrong (x0.05 / x1.67 beside a shared edge,
  *   shared/notes/numerics.md), so elements closer than near_factor*sqrt(A_j) use Lambert's
- *   polygon formula, clipped to the receiver's upper half-space (scalar, per lane, rare).
+ *   polygon formula, clipped to the receiver's upper half-space (scalar, per lane). Beyond it
+ *   the centroid rule is still biased high (second order in sqrt(A_j)/r), so with visibility
+ *   rays the host passes near2 = inf (radiosity_cl/render/gather.py, NEAR_FACTOR_UNOCCLUDED).
  * - Sums over 2^18 elements in float32 lose ~2.4e-5 relative: each lane sums one tile (GATHER_TILE /
  *   GATHER_W terms) plainly, the lanes are summed pairwise, and the tile sums are added with Kahan compensation (no multiplies in the
  *   compensation, so FP contraction cannot fuse it away; gather_kahan_probe checks the built

@@ -12,7 +12,9 @@ What it computes, for receiver point x with unit normal n (on the side light arr
 - F is the point-to-element form factor: cos*cos*A_j/(pi r^2) to the centroid, or, where the
   element is close (centroid distance < near_factor * sqrt(A_j)), Lambert's polygon formula with
   the polygon clipped to the receiver's upper half-space. Elements are one-sided: a receiver
-  behind (or in the plane of) element j gets nothing from it.
+  behind (or in the plane of) element j gets nothing from it. ``near_factor=None`` (the default)
+  means Lambert's formula for every pair when visibility rays are cast and 2 when not (see
+  :data:`NEAR_FACTOR_UNOCCLUDED`).
 - V is the visible fraction of the element by Monte Carlo shadow rays to stratified points on
   it (Philox keyed by (seed, point index, element index, sample)), weighted by the point kernel
   at the samples; ``visibility_samples=0`` means unoccluded (no rays at all).
@@ -21,13 +23,13 @@ What it computes, for receiver point x with unit normal n (on the side light arr
 
 API
 ---
-``gather_indirect(ctx, solution, points, normals, seed=0, visibility_samples=1, near_factor=2.0)``
+``gather_indirect(ctx, solution, points, normals, seed=0, visibility_samples=1, near_factor=None)``
     host arrays in (``(P, 3)``), float32 ``(P, 3)`` out.
 ``prepare_gather(ctx, solution) -> GatherElements``
     packs and uploads the elements; cached on the solution per context, keyed by a hash of its
     arrays (so calling ``gather_indirect`` once per render pass uploads once; a changed B re-packs).
 ``gather_indirect_device(ctx, solution_or_prepared, points_buf, normals_buf, n_points, out_buf,
-seed=0, visibility_samples=1, near_factor=2.0, point_offset=0, time=0.0, queue=None,
+seed=0, visibility_samples=1, near_factor=None, point_offset=0, time=0.0, queue=None,
 wait_for=None) -> pyopencl.Event``
     no host round trip: ``points_buf``/``normals_buf`` hold ``n_points`` float4 (xyz used),
     ``out_buf`` receives ``n_points`` float4 (xyz = H, w = 0). ``point_offset`` is the global
@@ -70,6 +72,14 @@ LOCAL = 64
 #: in-front tolerance cos_e^2 > 2e-10 (A + d2) (3), cos*cos*area (2), d2*d2 (1), divide (1), 3 channel
 #: multiply-adds (6)
 FLOPS_PER_PAIR = 33
+#: near_factor of the unoccluded gather (visibility_samples=0) when none is given. With visibility
+#: rays the default is Lambert's formula for every pair (near_factor = inf): the centroid rule is
+#: biased high beyond 2 sqrt(A_j) too (sum_j F over a closed box, 4 / 16 / 361 elements a face:
+#: +1.1% / +0.66% / +0.16% at near_factor 2, +0.25% at 4 with 16 a face; second order in
+#: sqrt(A_j)/r, so every scene with large elements in view is too bright), while a pair that casts
+#: shadow rays costs ~7 polygon formulas a ray (benchmarks/gather.py): exact F for +17% of a
+#: Reichert render on the Cornell box (1051 elements)
+NEAR_FACTOR_UNOCCLUDED = 2.0
 
 
 @dataclasses.dataclass
@@ -183,7 +193,7 @@ def _upload(ctx, solution) -> GatherElements:
 def _check_args(seed, visibility_samples, near_factor):
     if int(visibility_samples) < 0:
         raise RadiosityError(f"gather: visibility_samples must be >= 0, got {visibility_samples}")
-    if np.isnan(near_factor) or near_factor < 0:
+    if near_factor is not None and (np.isnan(near_factor) or near_factor < 0):
         raise RadiosityError(f"gather: near_factor must be >= 0, got {near_factor}")
     if int(seed) < 0 or int(seed) >= 2 ** 64:
         raise RadiosityError(f"gather: seed must be in [0, 2^64), got {seed}")
@@ -194,12 +204,14 @@ def program_defines(**extra):
     return {"GATHER_TILE": TILE, "GATHER_W": WIDTH, **extra}
 
 
-def _near2(near_factor):
+def _near2(near_factor, samples):
+    if near_factor is None:
+        near_factor = np.inf if samples > 0 else NEAR_FACTOR_UNOCCLUDED
     return np.float32(min(float(near_factor) ** 2, 3.0e38))
 
 
 def gather_indirect_device(ctx, solution, points_buf, normals_buf, n_points, out_buf, seed=0,
-                           visibility_samples=1, near_factor=2.0, point_offset=0, time=0.0,
+                           visibility_samples=1, near_factor=None, point_offset=0, time=0.0,
                            queue=None, wait_for=None):
     """Enqueue the gather for *n_points* float4 points/normals already on the device into
     *out_buf* (float4). *solution* may be a :class:`GatherElements` from :func:`prepare_gather`
@@ -215,7 +227,7 @@ def gather_indirect_device(ctx, solution, points_buf, normals_buf, n_points, out
     gsize = -(-n_points // LOCAL) * LOCAL
     S = int(visibility_samples)
     common = (el.soa, el.poly, np.int32(el.n_tiles), np.int32(el.n_elements), points_buf, normals_buf,
-              np.int32(n_points), _near2(near_factor))
+              np.int32(n_points), _near2(near_factor, S))
     if S == 0:
         prog = ctx.program("gather.cl", defines=program_defines())
         return ctx.launch("gather_unoccluded", ctx.kernel(prog, "gather_unoccluded"), (gsize,), (LOCAL,),
@@ -242,7 +254,7 @@ def _points_per_launch(n_elements, samples):
     return max(LOCAL, (2 ** 31 // cost) // LOCAL * LOCAL)
 
 
-def gather_indirect(ctx, solution, points, normals, seed=0, visibility_samples=1, near_factor=2.0,
+def gather_indirect(ctx, solution, points, normals, seed=0, visibility_samples=1, near_factor=None,
                     times=None):
     """Indirect irradiance at host *points* (P, 3) with unit *normals* (P, 3): float32 (P, 3).
     *times* (P,) in [0, 1]: each point's shutter time for its shadow rays (motion blur); default 0."""

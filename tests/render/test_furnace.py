@@ -35,15 +35,15 @@ METHODS = [
     pytest.param("direct", LE * (1 + RHO), dict(spp=64), id="direct"),
     pytest.param("two-pass", LE / (1 - RHO), dict(spp=64), id="two-pass"),
     pytest.param("rushmeier", LE / (1 - RHO), dict(spp=256), id="rushmeier"),
-    # the gather leaves emitter elements out; their reflected part (all of the furnace's indirect
-    # light) comes through the shadow rays (render.cl, RCL_METHOD_REICHERT)
-    pytest.param("reichert", LE / (1 - RHO), dict(spp=128), id="reichert"),
+    # reichert: tests/render/test_reichert_bias.py (axis-aligned and rotated, rho up to 0.99, its
+    # reflected light through the shadow rays and through the gather, with a per-pixel bound
+    # calibrated to its heavy-tailed noise: the pooled 5-se bound here fails it for some seeds)
 ]
 
 
 @pytest.mark.parametrize("method,expected,kw", METHODS)
 def test_furnace(ctx, method, expected, kw):
-    sol = solution_for(ctx, _SCENE) if method in ("two-pass", "rushmeier", "reichert") else None
+    sol = solution_for(ctx, _SCENE) if method in ("two-pass", "rushmeier") else None
     imgs = np.stack([api.render(ctx, _SCENE, method=method, solution=sol, seed=s, **kw)[0] for s in range(K)])
     lum = imgs.astype(np.float64).mean(-1)              # grey scene: channels are equal
     assert np.allclose(imgs[..., 0], imgs[..., 2], rtol=1e-5)

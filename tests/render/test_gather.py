@@ -161,12 +161,14 @@ def exact_visible_fraction(x, h, gx=2000, gy=64):
     return np.array(out)
 
 
+# with visibility rays every pair takes Lambert's formula (gather.NEAR_FACTOR_UNOCCLUDED), so the
+# unoccluded references below ask for it too (near_factor=inf)
 def test_occlusion_fraction_within_binomial_error(ctx, rng):
     sol, elem, h = occluder_scene()
     P, S = 2048, 4
     x = np.stack([rng.uniform(-0.4, 0.4, P), rng.uniform(-0.3, 0.3, P), np.zeros(P)], 1).astype(np.float32)
     n = np.tile([0.0, 0.0, 1.0], (P, 1))
-    free = gather.gather_indirect(ctx, sol, x, n, visibility_samples=0)[:, 0]
+    free = gather.gather_indirect(ctx, sol, x, n, visibility_samples=0, near_factor=np.inf)[:, 0]
     shadowed = gather.gather_indirect(ctx, sol, x, n, visibility_samples=S)[:, 0]
     v_est = shadowed / free
     v_true = exact_visible_fraction(x.astype(np.float64), h)
@@ -238,7 +240,7 @@ def test_no_false_occlusion_at_a_shared_edge(ctx):
         P = 128
         x = np.stack([np.linspace(-0.9, 0.9, P), np.full(P, 1 - d), np.zeros(P)], 1).astype(np.float32)
         n = np.tile([0.0, 0.0, 1.0], (P, 1))
-        free = gather.gather_indirect(ctx, sol, x, n, visibility_samples=0)
+        free = gather.gather_indirect(ctx, sol, x, n, visibility_samples=0, near_factor=np.inf)
         seen = gather.gather_indirect(ctx, sol, x, n, visibility_samples=16)
         assert np.all(free > 0.3)
         np.testing.assert_allclose(seen, free, rtol=1e-6)
@@ -255,7 +257,7 @@ def test_shadow_rays_use_each_points_shutter_time(ctx):
     P = 64
     x = np.stack([np.full(P, -0.5), np.zeros(P), np.zeros(P)], 1).astype(np.float32)
     n = np.tile([0.0, 0.0, 1.0], (P, 1))
-    free = gather.gather_indirect(ctx, sol, x, n, visibility_samples=0)
+    free = gather.gather_indirect(ctx, sol, x, n, visibility_samples=0, near_factor=np.inf)
     times = np.where(np.arange(P) % 2 == 0, 0.0, 1.0)
     got = gather.gather_indirect(ctx, sol, x, n, visibility_samples=4, times=times)
     np.testing.assert_array_equal(got[0::2], 0.0)
