@@ -18,8 +18,11 @@ undiluted at rho = 0.99.
 
 Tolerances come from the estimator's own spread over K independent sample passes (seeds):
 - image mean: Student t over the K per-pass means, |t| <= t_{K-1}(1 - 5e-4), plus the radiosity
-  pass's stated relative error bound; and the standard error small enough that a 1% bias would
-  show (<= 0.3%);
+  pass's stated relative error bound, with the standard error bounded so that the check has
+  teeth. "Within 1%" is asserted per run where the noise allows it (the gathered variant: its
+  standard error is 0.004-0.07%); the shadow-ray variant's passes are heavy tailed (a run of 8
+  passes without an outlier is ~1% low), so its 1% is asserted on the pooled mean of the slow
+  test's 40 runs;
 - per pixel: the per-pixel Student t over the same K passes, |t| > t_{K-1}(0.995) allowed at no
   more pixels than Binomial(npix, 0.01) exceeds with probability 1e-3. Unlike a bound from the
   pooled variance (5 standard errors: the noise is heavy tailed near the box's edges, where light
@@ -57,6 +60,9 @@ K = 8                 # independent sample passes (seeds) per check
 #: samples per pixel and pass: the shadow-ray variant is cheap (no gather) and noisier (its image-mean
 #: standard error over K passes: median 0.29%, 20 seed sets at rho = 0.9)
 SPP = {"shadow-rays": 128, "gathered": 64}
+#: bound on the image-mean standard error (the check's teeth: t_7(1 - 5e-4) = 5.4 of these); the
+#: shadow-ray variant's median is 0.29%, its largest of 40 seed sets 0.51%
+SE_MAX = {"shadow-rays": 0.008, "gathered": 0.0015}
 SIZE = 8              # image side (pixels)
 ELEMENTS = 24         # 4 a face: few and large, where a form-factor rule's error is largest
 ALPHA_PIX = 0.01      # per-pixel two-sided level
@@ -98,7 +104,7 @@ def furnace_stats(imgs, expected, bias_tol):
     allow = int(stats.binom.isf(P_FALSE, rel[0].size, ALPHA_PIX))
     return {"err": err, "se": se, "t_mean": t_mean, "n_out": n_out, "allow": allow,
             "t_pix_max": float(t_pix.max()), "pix_ok": n_out <= allow,
-            "mean_ok": t_mean <= stats.t.isf(P_FALSE / 2, k - 1) and abs(err) <= 0.01}
+            "mean_ok": t_mean <= stats.t.isf(P_FALSE / 2, k - 1)}
 
 
 def render_passes(ctx, scene, sol, seeds, spp):
@@ -136,9 +142,11 @@ def test_furnace_matches_closed_form(ctx, variant, rho, R):
     s = furnace_stats(imgs, 1.0 / (1.0 - rho), bias_tolerance(sol))
     print(f"{variant} rho={rho}: image mean {s['err']:+.4%} (se {s['se']:.4%}), per-pixel |t| > crit at "
           f"{s['n_out']} of {imgs[0, ..., 0].size} (allowed {s['allow']}), max {s['t_pix_max']:.1f}")
-    assert s["se"] <= 0.005, s          # power: a 1% bias is twice the standard error
+    assert s["se"] <= SE_MAX[variant], s
     assert s["mean_ok"], s
     assert s["pix_ok"], s
+    if variant == "gathered":
+        assert abs(s["err"]) <= 0.01, s
 
 
 def closed_box_stand_in(R, elements):
@@ -185,18 +193,21 @@ def test_gather_over_a_closed_box_sums_to_one(ctx, rng, R, elements):
 def test_furnace_checks_are_calibrated(ctx, variant):
     """The checks of test_furnace_matches_closed_form over many independent seed sets: how often
     each fails on the (unbiased) method, and the per-pixel exceedance rate against ALPHA_PIX.
-    With P_FALSE = 1e-3 per check, 2 or more failures of 40 runs has probability < 3e-3."""
+    With P_FALSE = 1e-3 per check, 2 or more failures of 40 runs has probability < 3e-3. The
+    pooled mean of the 40 runs (320 passes) is within 1% of the closed form and within 4 of its
+    standard errors."""
     rho, runs = 0.9, 40
     scene, sol = furnace_case(ctx, rho, R_OFF)
     if variant == "gathered":
         sol = gathered(sol)
     tol = bias_tolerance(sol)
-    fails, outs, t_max, ses = 0, [], [], []
+    fails, outs, t_max, ses, errs = 0, [], [], [], []
     pooled_fails = 0          # the pooled-variance bound of tests/render/test_furnace.py, for contrast
     for r in range(runs):
         imgs = render_passes(ctx, scene, sol, 1000 * (r + 1) + np.arange(K), SPP[variant])
         s = furnace_stats(imgs, 1.0 / (1.0 - rho), tol)
-        ok = s["mean_ok"] and s["pix_ok"] and s["se"] <= 0.005
+        ok = s["mean_ok"] and s["pix_ok"] and s["se"] <= SE_MAX[variant]
+        errs.append(s["err"])
         fails += not ok
         if not ok:
             print("fails:", s)
@@ -212,7 +223,12 @@ def test_furnace_checks_are_calibrated(ctx, variant):
     # the rate's own binomial band (pixels are independent: one sample per pixel per pass)
     band = ALPHA_PIX + 4 * np.sqrt(ALPHA_PIX * (1 - ALPHA_PIX) / (runs * npix))
     print(f"{variant}: {fails} of {runs} runs fail; per-pixel exceedance rate {rate:.4f} "
-          f"(nominal {ALPHA_PIX}, band {band:.4f}), counts {np.bincount(outs).tolist()}, max |t| {max(t_max):.1f}, image-mean se "
-          f"{np.median(ses):.4%} (median); the pooled 5-se bound would fail {pooled_fails} of {runs}")
+          f"(nominal {ALPHA_PIX}, band {band:.4f}), counts {np.bincount(outs).tolist()}, "
+          f"max |t| {max(t_max):.1f}, image-mean se {np.median(ses):.4%} (median); "
+          f"the pooled 5-se bound would fail {pooled_fails} of {runs}")
+    errs = np.array(errs)
+    pooled_se = errs.std(ddof=1) / np.sqrt(runs)
+    print(f"pooled image mean {errs.mean():+.4%} (se {pooled_se:.4%})")
     assert fails <= 1
     assert rate <= band
+    assert abs(errs.mean()) <= min(0.01, 4 * np.hypot(pooled_se, tol))
