@@ -22,6 +22,10 @@
  *   to stratified uniform points on the element, Philox keyed by (seed, point, element,
  *   sample). V is the kernel-weighted visible fraction sum w_s v_s / sum w_s, w_s =
  *   cos*cos/r^2 at the sample (exact when V is constant over the element; consistent).
+ *   A cluster element (many triangles of a fine mesh, radiosity_cl/geometry/elements.py) is its
+ *   planar proxy rectangle here, for F and for the ray targets alike: where the cluster is far
+ *   from flat (the bathroom's blinds: tilted slats, B - E of their window-lit side) receivers
+ *   in its near field gather light that its real triangles hide.
  *
  * Element tile layout (host: radiosity_cl/render/gather.py): tile t holds GATHER_FIELDS arrays
  * of GATHER_TILE floats, field-major (CX, CY, CZ, NX, NY, NZ, AREA, WR, WG, WB), W = B - E.
