@@ -2,20 +2,45 @@
 
 Why: one function (also ``Context.solve``) that the CLI, the renderer and the benchmarks call,
 which also decides the default number of rays per element from a target relative error and
-reports the estimated error of what it computed.
+reports the estimated error of what it computed. The indirect part is what the two-pass renderer
+uses; the direct part it recomputes with shadow rays.
 
-Default rays per element: a pilot pass (``PILOT_RAYS`` rays per element) is solved, and the
-coefficient of variation of the reflected exitance (B - E) seen by each element's rays gives
-the K for which the area-weighted RMS over elements of the relative standard error of the
-gathered indirect irradiance, ``sqrt(CV^2 / K)``, meets *target_error* (clamped to
-[``MIN_RAYS``, ``MAX_RAYS``]; a logged warning says so when the pilot asks for more than
-``MAX_RAYS``, and stats ``pilot`` records ``rays_needed`` and ``capped``). The indirect part is what
-the two-pass renderer uses; the direct part it recomputes with shadow rays.
+Estimated relative error (stats ``rel_error_indirect``, ``rel_error_total``): per element i the
+standard error sigma_i of the K-ray estimate H_i = sum_j F_ij X_j of H_indirect (X = B - E; or of
+H_direct + H_indirect, X = B), luminance, as two independent parts:
+- o_i, from i's own rays: the sample spread of the values w_ij X_j its rays hit, over K (with the
+  reciprocity terms, see ``relative_errors``), less the widening of that spread by the noise of X;
+- q_i, carried in: X_j = rho_j H_j is itself an estimate from j's rays, with variance
+  v_j = (X_j r_j)^2 (r_j: the relative error of j's gather of B from its own rays), which adds
+  sum_j F_ij^2 v_j (one bounce of the propagation; the next is of order rho^2 of it).
+On the 192-element Cornell-like test scene at 256 rays q was 1.8x o (a small light makes every
+direct estimate noisy), and o alone was half the error measured against a converged solve.
+Over the elements, the POWER-WEIGHTED RMS of the relative error,
 
-Estimated relative error (stats ``rel_error_indirect``, ``rel_error_total``): per element the
-standard error of the K-ray estimate of H_indirect (or of H_direct + H_indirect), from the
-sample variance of the hit targets' values, divided by the estimate; the area-weighted RMS over
-elements is reported (first order: the propagation through later bounces is not included).
+    e = sqrt( sum_i A_i H_i (sigma_i / H_i)^2 / sum_i A_i H_i )      (elements with H_i > 0)
+
+i.e. each element's relative error weighted by the power it receives (stats
+``rel_error_indirect_own_rays``: the same with o alone). Why not the plain area-weighted RMS of
+sigma_i / H_i: on interiors it is carried by elements that receive almost no light and are never
+seen (the outward back sides of two-sided walls, whose rays all escape, and back faces closed
+inside furniture: H_i ~ 1e-3 .. 1e-13 of the mean, relative errors near 100%): on the office one
+such element carried 55% of the sum and twelve (8% of the area) 90%, and no number of rays a user
+would trace brought it to 5%. Weighting by A_i H_i leaves out what is dark and keeps dim but lit
+regions: their weight falls only in proportion to their irradiance (a displayed error after a
+gamma ~2.2 tone map grows about as H^0.45 times the relative error, whose square is then
+weighted by about H^0.9).
+
+Default rays per element: a pilot pass (``PILOT_RAYS`` rays per element, its own Jacobi solve)
+gives the same estimate e_p at K_p = ``PILOT_RAYS``. Both parts of every sigma_i^2 are variances of
+K-ray means (o: of i's rays; q: of its targets'), and the weights do not depend on K, so
+e(K) = e_p sqrt(K_p / K), and the target *target_error* needs K* = K_p (e_p / target)^2, traced
+clamped to [``MIN_RAYS``, ``MAX_RAYS``]. With the element count N: o does not change to first
+order (o_i^2 K is the variance of what one ray from element i sees: a property of the place, not
+of the element's size), q^2 falls as 1 / N (F_ij ~ 1 / N over as many targets), so
+e^2 = (a + b / N) / K and a target's cost is N K* rays. Stats ``pilot`` records the pilot's
+estimate, K*, the K traced, the error predicted there and whether K was capped; when it was, a
+logged warning says what reaches the target (``capped_message``: K*, its rays and seconds at the
+ray rate the full pass measured, and the elements and rays that reach it at this pass's cost).
 """
 from __future__ import annotations
 
@@ -38,7 +63,10 @@ from .sparse import row_reduce
 log = logging.getLogger(__name__)
 
 DEFAULT_TARGET_ERROR = 0.05
-PILOT_RAYS = 64
+#: 256, not fewer: at 64 rays per element the pilot's estimate was 27% high on the Cornell box (the
+#: noise of its own solution B widens the spread of the targets' values) and 11% low on the bathroom
+#: (rare bright targets missed); at 256 within +8% / -4% of the estimate at 4096
+PILOT_RAYS = 256
 MIN_RAYS = 64
 MAX_RAYS = 4096
 FALLBACK_RAYS = 256
@@ -67,20 +95,27 @@ def _row_moments(F, X, K):
     return m[:, 0], m[:, 1]
 
 
-def relative_errors(F, X, K, area):
+def relative_errors(F, X, K, area, x_var=None):
     """Per-element relative standard error of the estimate of sum_j F_ij X_j (X scalar per element),
-    and its area-weighted RMS over the elements where the estimate is > 0. X may also be (n, m):
-    m quantities at once, then (n, m) errors and m RMS values.
+    and its power-weighted RMS over the elements where the estimate is > 0 (weights area x estimate,
+    see the module docstring). X may also be (n, m): m quantities at once, then (n, m) errors and
+    m RMS values.
 
     Row i's K rays each contribute ``w_ij X_j`` when they hit j (probability p_ij), so their part
     has variance ``(sum_j w_ij^2 X_j^2 p_ij - (sum_j w_ij X_j p_ij)^2) / K``; entries combined by
     reciprocity (``F.estimator``, see ``formfactors``) add the independent variance of the other
-    row's counts, ``sum_j other_var_ij X_j^2``. Without ``F.estimator``, w = 1 and p = F."""
+    row's counts, ``sum_j other_var_ij X_j^2``. Without ``F.estimator``, w = 1 and p = F.
+
+    *x_var* (n,): the variance of each X_j itself (X estimated from other rows' rays, independent
+    of row i's), the same for all m quantities. It adds ``sum_j F_ij^2 x_var_j`` (the error X
+    carries in) and is taken out of the sample spread above, which it widens by
+    ``sum_j w_ij^2 p_ij x_var_j`` on average."""
     X = np.asarray(X, np.float64)
     one = X.ndim == 1
     X2 = X[:, None] if one else X
     m = X2.shape[1]
     est = getattr(F, "estimator", None)
+    xv = None if x_var is None else np.asarray(x_var, np.float64)
 
     def terms(a, e):
         x = X2[F.cols[a:e]].T                                   # (m, entries)
@@ -94,36 +129,90 @@ def relative_errors(F, X, K, area):
         parts = [f * x, wxp, wxp * w * x]
         if ov is not None:
             parts.append(ov * x * x)
+        if xv is not None:
+            v = xv[F.cols[a:e]]
+            parts.append(np.stack([w * w * p * v, f * f * v]))
         return np.concatenate(parts)
-    k = 3 * m + (0 if est is None else m)
+    k = 3 * m + (0 if est is None else m) + (0 if xv is None else 2)
     s = row_reduce(F, terms, k)
     m1, e1, e2 = s[:, :m], s[:, m:2 * m], s[:, 2 * m:3 * m]
-    var = np.maximum(e2 - e1 * e1, 0.0) / K + (s[:, 3 * m:] if est is not None else 0.0)
+    spread = e2 - e1 * e1
+    if xv is not None:
+        spread = spread - s[:, -2:-1]
+    var = np.maximum(spread, 0.0) / K + (s[:, 3 * m:4 * m] if est is not None else 0.0)
+    if xv is not None:
+        var = var + s[:, -1:]
     ok = m1 > 0
     rel = np.full((F.n, m), np.nan)
     rel[ok] = np.sqrt(var[ok]) / m1[ok]
     a = np.asarray(area, np.float64)
-    rms = np.array([float(np.sqrt((a[ok[:, c]] * rel[ok[:, c], c] ** 2).sum() / a[ok[:, c]].sum()))
-                    if ok[:, c].any() else 0.0 for c in range(m)])
+    rms = np.zeros(m)
+    for c in range(m):
+        o = ok[:, c]
+        if o.any():
+            # sum A H rel^2 / sum A H, written as sum A var / H: no rel^2 of a tiny H is formed
+            p = a[o] * m1[o, c]
+            rms[c] = math.sqrt(float((a[o] * var[o, c] / m1[o, c]).sum() / p.sum()))
     return (rel[:, 0], float(rms[0])) if one else (rel, rms)
 
 
+def solution_errors(F, B, E, K, area):
+    """The estimated errors of a solve (module docstring): power-weighted RMS relative errors of
+    the gathered luminance of B - E (indirect) and of B (total), each with the error that the
+    targets' own estimates carry in. X_j = B_j - E_j = rho_j H_j, so its relative error is that of
+    j's gather of B (from j's rays alone: the next bounce back, of order rho^2 of it, is left out).
+    Returns ``(indirect, total, indirect from the rows' own rays alone)``."""
+    Xi, Xt = luminance(B - E), luminance(B)
+    rel_own, (own_ind, _) = relative_errors(F, np.stack([Xi, Xt], 1), K, area)
+    x_var = (Xi * np.nan_to_num(rel_own[:, 1])) ** 2
+    _, (err_ind, err_tot) = relative_errors(F, np.stack([Xi, Xt], 1), K, area, x_var=x_var)
+    return float(err_ind), float(err_tot), float(own_ind)
+
+
 def choose_rays_per_element(ctx, mesh, dm, seed, target_error, tol):
-    """The default K (see the module docstring) and the pilot's numbers."""
+    """The default K (see the module docstring) and the pilot's numbers (stats ``pilot``)."""
     ff = compute_form_factors(ctx, mesh, PILOT_RAYS, seed=seed ^ 0x5EED, device_mesh=dm)
     B, _ = solvers.jacobi(ctx, ff.F, mesh.emission, mesh.rho, tol=max(tol, 1e-3))
-    X = luminance(B - mesh.emission)
-    m1, m2 = _row_moments(ff.F, X, PILOT_RAYS)
-    ok = m1 > 0
-    if not ok.any():
-        return FALLBACK_RAYS, dict(pilot_rays=PILOT_RAYS, pilot_cv_rms=None)
-    cv2 = np.maximum(m2[ok] - m1[ok] ** 2, 0) / m1[ok] ** 2
-    a = mesh.area[ok].astype(np.float64)
-    cv2_mean = float((a * cv2).sum() / a.sum())          # the reported error is the area-weighted RMS
-    needed = int(min(math.ceil(cv2_mean / target_error ** 2), 2 ** 62))
+    e_p, _, own_p = solution_errors(ff.F, B, mesh.emission, PILOT_RAYS, mesh.area)
+    rate = ff.rays / ff.seconds_trace if ff.seconds_trace > 0 else None
+    info = {"pilot_rays": PILOT_RAYS, "pilot_error": e_p, "pilot_error_own_rays": own_p, "max_rays": MAX_RAYS,
+            "pilot_rays_per_second": rate}
+    if not e_p > 0:
+        # no indirect light reached any element in the pilot (or it is exact): no estimate to scale
+        info.update(rays_needed=None, rays_per_element=FALLBACK_RAYS, predicted_error=None, capped=False)
+        return FALLBACK_RAYS, info
+    needed = rays_for_target(e_p, PILOT_RAYS, target_error)
     K = int(np.clip(needed, MIN_RAYS, MAX_RAYS))
-    return K, dict(pilot_rays=PILOT_RAYS, pilot_cv_rms=math.sqrt(cv2_mean), rays_needed=needed,
-                   capped=needed > MAX_RAYS)
+    info.update(rays_needed=needed, rays_per_element=K, predicted_error=float(e_p * math.sqrt(PILOT_RAYS / K)),
+                capped=needed > MAX_RAYS)
+    return K, info
+
+
+def rays_for_target(err, K, target_error):
+    """The K that brings an estimated error *err* at *K* rays per element to *target_error*
+    (e ~ 1 / sqrt(K), see the module docstring)."""
+    return int(min(math.ceil(K * (err / target_error) ** 2), 2 ** 62))
+
+
+def capped_message(target_error, err, err_own, K, N, rays_per_second):
+    """The warning for a default K capped below what the target needs: what reaches the target, in
+    rays per element, rays, seconds and elements, from this pass's own estimates. With e^2 = o^2 + q^2
+    (o: from the rows' own rays, ~ 1 / K; q: carried in from the targets' errors, ~ 1 / (N K),
+    see the module docstring): at N elements the target needs K* = K e^2 / t^2; at this pass's
+    cost (N' K' = N K, so q stays) it needs K' = K o^2 / (t^2 - q^2), when t > q."""
+    needed = rays_for_target(err, K, target_error)
+    rays = N * needed
+    secs = f", about {rays / rays_per_second:.3g} s of tracing at this pass's {rays_per_second / 1e6:.2g} Mrays/s" \
+        if rays_per_second else ""
+    q2 = max(err * err - err_own * err_own, 0.0)
+    same = ""
+    if target_error ** 2 > q2:
+        k2 = int(min(math.ceil(K * err_own ** 2 / (target_error ** 2 - q2)), 2 ** 62))
+        if k2 > 0 and N * K // k2 >= 1:
+            same = f"; for this pass's time, about {N * K // k2} elements with {k2} rays per element"
+    return (f"target error {target_error:.1%} not reached: estimated indirect error {err:.1%} at {K} rays per element "
+            f"(the default's cap); {target_error:.1%} needs about {needed} rays per element ({rays:.3g} rays for "
+            f"{N} elements{secs}){same}; or accept a target error of {err:.3g}")
 
 
 def solve(ctx, scene, elements=None, element_size=None, rays_per_element=None, solver="jacobi", seed=0,
@@ -188,13 +277,11 @@ def solve(ctx, scene, elements=None, element_size=None, rays_per_element=None, s
     H_direct = dmat.gather(E)
     H_indirect = dmat.gather(B - E)
     timings["gather"] = time.perf_counter() - t0
-    _, (err_ind, err_tot) = relative_errors(ff.F, np.stack([luminance(B - E), luminance(B)], 1), K, mesh.area)
-    err_ind, err_tot = float(err_ind), float(err_tot)
+    err_ind, err_tot, err_own = solution_errors(ff.F, B, E, K, mesh.area)
+    rays_per_second = float(ff.rays / ff.seconds_trace) if ff.seconds_trace > 0 else None
     if pilot.get("capped"):
-        msg = (f"target error {target_error:.1%} not reached: the pilot asks for about {pilot['rays_needed']} rays per "
-               f"element, more than the default's cap of {MAX_RAYS}; traced {K}, estimated indirect error "
-               f"{err_ind:.1%} (ask for more rays per element, or use fewer elements)")
-        log.warning(msg)          # (logging's last-resort handler prints it where nothing is configured)
+        log.warning(capped_message(target_error, err_ind, err_own, K, N, rays_per_second))
+        # (logging's last-resort handler prints it where nothing is configured)
     timings["total"] = time.perf_counter() - t_all
     rays = ff.rays
     stats = dict(
@@ -202,8 +289,10 @@ def solve(ctx, scene, elements=None, element_size=None, rays_per_element=None, s
         rays_per_element=K, rays=int(rays), escaped_rays=int(ff.escaped.sum()),
         absorbed_rays=int(ff.absorbed.sum()), escaped_fraction=float(ff.escaped.sum() / max(rays, 1)),
         nnz=ff.F.nnz, timings=timings,
-        rays_per_second=float(rays / ff.seconds_trace) if ff.seconds_trace > 0 else None,
-        rel_error_indirect=err_ind, rel_error_total=err_tot, target_error=target_error,
+        rays_per_second=rays_per_second,
+        rel_error_indirect=err_ind, rel_error_total=err_tot, rel_error_indirect_own_rays=err_own,
+        target_error=target_error,
+        rays_needed=rays_for_target(err_ind, K, target_error) if err_ind > 0 else None,
         pilot=pilot,
     )
     if solver == "jacobi":

@@ -80,7 +80,12 @@ def run(args) -> int:
         print(f"solver          : shooting, {s['iterations']} shots, {s['distributed']:.1%} of the energy distributed "
               f"(+ ambient correction)")
     print(f"estimated error : indirect irradiance {s['rel_error_indirect']:.2%}, total {s['rel_error_total']:.2%} "
-          f"(relative, area-weighted RMS over elements)")
+          f"(relative, RMS over elements weighted by received power)")
+    p = s.get("pilot") or {}
+    if p.get("rays_needed") is not None:
+        print(f"pilot           : {p['pilot_error']:.2%} at {p['pilot_rays']} rays per element, so "
+              f"{p['rays_needed']} for the target {s['target_error']:.1%}; traced {p['rays_per_element']}"
+              f"{' (the cap)' if p['capped'] else ''}, predicted {p['predicted_error']:.2%}")
 
     print(f"memory          : {mem['bytes_per_element']:.0f} bytes per element, {mem['total_bytes'] / 2**20:.1f} MiB total")
     rps = s["rays_per_second"]

@@ -170,28 +170,6 @@ def test_default_rays_from_target_error(ctx):
     assert tight.stats["rel_error_indirect"] < loose.stats["rel_error_indirect"]
 
 
-def test_pilot_says_when_the_target_error_needs_more_rays_than_the_cap(ctx, monkeypatch, caplog):
-    """When the pilot's K for the target error exceeds MAX_RAYS, the solve traces MAX_RAYS, records
-    rays_needed / capped in its stats and logs a warning naming both and the error it reached
-    (which is then above the target); a reachable target logs nothing."""
-    import logging
-    scene = testscenes.cornell_like()
-    monkeypatch.setattr(api, "MAX_RAYS", 96)
-    with caplog.at_level(logging.WARNING, logger="radiosity_cl.radiosity.api"):
-        sol = api.solve(ctx, scene, elements=100, target_error=0.01, seed=2)
-    p = sol.stats["pilot"]
-    assert p["capped"] and p["rays_needed"] > 96 and sol.stats["rays_per_element"] == 96
-    assert sol.stats["rel_error_indirect"] > 0.01
-    msgs = [r.getMessage() for r in caplog.records if "not reached" in r.getMessage()]
-    assert len(msgs) == 1 and f"about {p['rays_needed']} rays" in msgs[0] and "cap of 96" in msgs[0]
-    # the pilot's K would meet the target if it were traced: sqrt(cv^2 / K) <= target
-    assert p["pilot_cv_rms"] / np.sqrt(p["rays_needed"]) <= 0.01 + 1e-12
-    caplog.clear()
-    with caplog.at_level(logging.WARNING, logger="radiosity_cl.radiosity.api"):
-        ok = api.solve(ctx, scene, elements=100, target_error=0.5, seed=2)
-    assert not ok.stats["pilot"]["capped"] and not any("not reached" in r.getMessage() for r in caplog.records)
-
-
 def test_solve_cli(tmp_path):
     pytest.importorskip("radiosity_cl.scene.loader")
     from radiosity_cl import load_file
@@ -338,7 +316,8 @@ def _assert_same_layout(dev, host):
 def test_error_estimates_of_a_solve(ctx, rng):
     """api.relative_errors over m quantities at once equals one call per quantity (whose
     "> 0" masks differ here: X zero on different elements), with and without estimator terms; and
-    a solve's rel_error_indirect / rel_error_total are those of the luminance of B - E and of B."""
+    a solve's rel_error_indirect / rel_error_total are api.solution_errors' (tested against a
+    converged solve in test_pilot.py)."""
     F = _monte_carlo_like(rng, 300, 40)
     nz = F.nnz
     est = sparse.EstimatorTerms(rng.random(nz).astype(np.float32), (F.vals * rng.random(nz)).astype(np.float32),
@@ -355,9 +334,11 @@ def test_error_estimates_of_a_solve(ctx, rng):
         assert len(set(np.round(rms, 12))) == 3
     sol = api.solve(ctx, testscenes.cornell_like(), elements=300, rays_per_element=128, seed=5)
     ff, st = sol.form_factors, sol.stats
-    _, e_ind = api.relative_errors(ff.F, luminance(sol.B - sol.E), st["rays_per_element"], sol.mesh.area)
-    _, e_tot = api.relative_errors(ff.F, luminance(sol.B), st["rays_per_element"], sol.mesh.area)
+    e_ind, e_tot, e_own = api.solution_errors(ff.F, sol.B, sol.E, st["rays_per_element"], sol.mesh.area)
     assert st["rel_error_indirect"] == e_ind and st["rel_error_total"] == e_tot and e_ind != e_tot
+    # the own-rays part is relative_errors of the luminance of B - E without x_var
+    _, own = api.relative_errors(ff.F, luminance(sol.B - sol.E), st["rays_per_element"], sol.mesh.area)
+    assert st["rel_error_indirect_own_rays"] == e_own and own == pytest.approx(e_own, rel=1e-12) and e_own < e_ind
 
 
 @pytest.mark.parametrize("chunk_entries", [1, 7, 64, 1 << 20])
