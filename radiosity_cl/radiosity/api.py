@@ -37,7 +37,9 @@ e(K) = e_p sqrt(K_p / K), and the target *target_error* needs K* = K_p (e_p / ta
 clamped to [``MIN_RAYS``, ``MAX_RAYS``]. With the element count N: o does not change to first
 order (o_i^2 K is the variance of what one ray from element i sees: a property of the place, not
 of the element's size), q^2 falls as 1 / N (F_ij ~ 1 / N over as many targets), so
-e^2 = (a + b / N) / K and a target's cost is N K* rays. Stats ``pilot`` records the pilot's
+e^2 = (a + b / N) / K and a target's cost is N K* rays. (Cornell box, 256 rays: o 0.0695, 0.0691,
+0.0682 and q sqrt(N K) 23.7, 26.8, 31.6 at N = 352, 1045, 4142: q falls a little slower than
+sqrt(1 / N), so an N' < N predicted from it errs on the safe side.) Stats ``pilot`` records the pilot's
 estimate, K*, the K traced, the error predicted there and whether K was capped; when it was, a
 logged warning says what reaches the target (``capped_message``: K*, its rays and seconds at the
 ray rate the full pass measured, and the elements and rays that reach it at this pass's cost).
@@ -63,9 +65,9 @@ from .sparse import row_reduce
 log = logging.getLogger(__name__)
 
 DEFAULT_TARGET_ERROR = 0.05
-#: 256, not fewer: at 64 rays per element the pilot's estimate was 27% high on the Cornell box (the
-#: noise of its own solution B widens the spread of the targets' values) and 11% low on the bathroom
-#: (rare bright targets missed); at 256 within +8% / -4% of the estimate at 4096
+#: 256, not fewer: e sqrt(K) at 64 rays per element was 15% above its value at 4096 on the Cornell box
+#: (the noise of the pilot's own B widens the spread of the targets' values) and 14% below on the
+#: bathroom (rare bright targets missed); at 256, +5% and -1% (office: -4%, -2%)
 PILOT_RAYS = 256
 MIN_RAYS = 64
 MAX_RAYS = 4096
