@@ -39,10 +39,14 @@ order (o_i^2 K is the variance of what one ray from element i sees: a property o
 of the element's size), q^2 falls as 1 / N (F_ij ~ 1 / N over as many targets), so
 e^2 = (a + b / N) / K and a target's cost is N K* rays. (Cornell box, 256 rays: o 0.0695, 0.0691,
 0.0682 and q sqrt(N K) 23.7, 26.8, 31.6 at N = 352, 1045, 4142: q falls a little slower than
-sqrt(1 / N), so an N' < N predicted from it errs on the safe side.) Stats ``pilot`` records the pilot's
-estimate, K*, the K traced, the error predicted there and whether K was capped; when it was, a
-logged warning says what reaches the target (``capped_message``: K*, its rays and seconds at the
-ray rate the full pass measured, and the elements and rays that reach it at this pass's cost).
+sqrt(1 / N), so an N' < N predicted from it errs on the safe side.)
+
+Stats ``pilot`` records the pilot's estimate, K*, the K traced, the error predicted there and
+whether K was capped; stats ``target_reached``: whether the full pass's estimate is within
+``TARGET_SLACK`` of the target. Where a default K is not (capped, or the pilot's prediction
+off), a logged warning says what reaches the target (``missed_message``: K*, its rays and seconds
+at the ray rate the full pass measured, and the elements and rays that reach it at this pass's
+cost), scaled from the full pass's own estimate.
 """
 from __future__ import annotations
 
@@ -72,6 +76,9 @@ PILOT_RAYS = 256
 MIN_RAYS = 64
 MAX_RAYS = 4096
 FALLBACK_RAYS = 256
+#: the full pass's estimate may exceed the target by this factor before the default warns: the
+#: pilot's 1 / sqrt(K) prediction from 256 rays was within 5% on the bundled scenes
+TARGET_SLACK = 1.1
 
 
 def check_scene_reflectance(scene):
@@ -185,8 +192,8 @@ def choose_rays_per_element(ctx, mesh, dm, seed, target_error, tol):
         return FALLBACK_RAYS, info
     needed = rays_for_target(e_p, PILOT_RAYS, target_error)
     K = int(np.clip(needed, MIN_RAYS, MAX_RAYS))
-    info.update(rays_needed=needed, rays_per_element=K, predicted_error=float(e_p * math.sqrt(PILOT_RAYS / K)),
-                capped=needed > MAX_RAYS)
+    info.update(rays_needed=needed, rays_per_element=K, capped=needed > MAX_RAYS,
+                predicted_error=float(e_p * math.sqrt(PILOT_RAYS / K)))
     return K, info
 
 
@@ -196,25 +203,26 @@ def rays_for_target(err, K, target_error):
     return int(min(math.ceil(K * (err / target_error) ** 2), 2 ** 62))
 
 
-def capped_message(target_error, err, err_own, K, N, rays_per_second):
-    """The warning for a default K capped below what the target needs: what reaches the target, in
-    rays per element, rays, seconds and elements, from this pass's own estimates. With e^2 = o^2 + q^2
+def missed_message(target_error, err, err_own, K, N, rays_per_second, why):
+    """The warning for a default K that missed the target (*why*: capped, or the pilot's
+    prediction): what reaches the target, in rays per element, rays, seconds and elements, from
+    this pass's own estimates. With e^2 = o^2 + q^2
     (o: from the rows' own rays, ~ 1 / K; q: carried in from the targets' errors, ~ 1 / (N K),
     see the module docstring): at N elements the target needs K* = K e^2 / t^2; at this pass's
     cost (N' K' = N K, so q stays) it needs K' = K o^2 / (t^2 - q^2), when t > q."""
     needed = rays_for_target(err, K, target_error)
     rays = N * needed
-    secs = f", about {rays / rays_per_second:.3g} s of tracing at this pass's {rays_per_second / 1e6:.2g} Mrays/s" \
-        if rays_per_second else ""
+    secs = (f", about {rays / rays_per_second:.3g} s of tracing at this pass's "
+            f"{rays_per_second / 1e6:.2g} Mrays/s") if rays_per_second else ""
     q2 = max(err * err - err_own * err_own, 0.0)
     same = ""
     if target_error ** 2 > q2:
         k2 = int(min(math.ceil(K * err_own ** 2 / (target_error ** 2 - q2)), 2 ** 62))
         if k2 > 0 and N * K // k2 >= 1:
             same = f"; for this pass's time, about {N * K // k2} elements with {k2} rays per element"
-    return (f"target error {target_error:.1%} not reached: estimated indirect error {err:.1%} at {K} rays per element "
-            f"(the default's cap); {target_error:.1%} needs about {needed} rays per element ({rays:.3g} rays for "
-            f"{N} elements{secs}){same}; or accept a target error of {err:.3g}")
+    return (f"target error {target_error:.1%} not reached: estimated indirect error {err:.1%} at {K} rays "
+            f"per element ({why}); {target_error:.1%} needs about {needed} rays per element "
+            f"({rays:.3g} rays for {N} elements{secs}){same}; or accept a target error of {err:.3g}")
 
 
 def solve(ctx, scene, elements=None, element_size=None, rays_per_element=None, solver="jacobi", seed=0,
@@ -281,8 +289,11 @@ def solve(ctx, scene, elements=None, element_size=None, rays_per_element=None, s
     timings["gather"] = time.perf_counter() - t0
     err_ind, err_tot, err_own = solution_errors(ff.F, B, E, K, mesh.area)
     rays_per_second = float(ff.rays / ff.seconds_trace) if ff.seconds_trace > 0 else None
-    if pilot.get("capped"):
-        log.warning(capped_message(target_error, err_ind, err_own, K, N, rays_per_second))
+    reached = err_ind <= TARGET_SLACK * target_error
+    if rays_per_element is None and not reached:
+        why = "the default's cap" if pilot.get("capped") else \
+            f"for which the pilot's {PILOT_RAYS} rays per element predicted {pilot['predicted_error']:.1%}"
+        log.warning(missed_message(target_error, err_ind, err_own, K, N, rays_per_second, why))
         # (logging's last-resort handler prints it where nothing is configured)
     timings["total"] = time.perf_counter() - t_all
     rays = ff.rays
@@ -293,7 +304,7 @@ def solve(ctx, scene, elements=None, element_size=None, rays_per_element=None, s
         nnz=ff.F.nnz, timings=timings,
         rays_per_second=rays_per_second,
         rel_error_indirect=err_ind, rel_error_total=err_tot, rel_error_indirect_own_rays=err_own,
-        target_error=target_error,
+        target_error=target_error, target_reached=bool(reached),
         rays_needed=rays_for_target(err_ind, K, target_error) if err_ind > 0 else None,
         pilot=pilot,
     )

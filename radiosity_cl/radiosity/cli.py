@@ -20,8 +20,8 @@ def add_arguments(p):
     p.add_argument("--rays-per-element", type=int, default=None,
                    help="form-factor rays per element (default: chosen by a pilot pass for --target-error)")
     p.add_argument("--target-error", type=float, default=None,
-                   help="relative error of the indirect irradiance (RMS over elements weighted by received power) "
-                        "that picks the default rays per element (0.05)")
+                   help="relative error of the indirect irradiance (RMS over elements weighted by received "
+                        "power) that picks the default rays per element (0.05)")
     p.add_argument("--solver", choices=("jacobi", "shooting"), default="jacobi")
     p.add_argument("--tolerance", type=float, default=None, help="Jacobi relative error bound to stop at (1e-4)")
     p.add_argument("--shoot-fraction", type=float, default=None,

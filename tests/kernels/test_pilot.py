@@ -108,7 +108,8 @@ def test_pilot_reaches_the_target(ctx):
         assert p["pilot_rays"] == api.PILOT_RAYS and not p["capped"]
         assert p["rays_needed"] == int(np.ceil(api.PILOT_RAYS * (p["pilot_error"] / target) ** 2))
         assert s["rays_per_element"] == p["rays_per_element"] == max(p["rays_needed"], api.MIN_RAYS)
-        assert p["predicted_error"] == pytest.approx(p["pilot_error"] * np.sqrt(api.PILOT_RAYS / s["rays_per_element"]))
+        K = s["rays_per_element"]
+        assert p["predicted_error"] == pytest.approx(p["pilot_error"] * np.sqrt(api.PILOT_RAYS / K))
         assert abs(s["rel_error_indirect"] / target - 1) < 0.2, (target, s["rel_error_indirect"], p)
 
 
@@ -130,7 +131,7 @@ def test_capped_warning_says_what_reaches_the_target(ctx, monkeypatch, caplog):
         sol = api.solve(ctx, scene, elements=1500, target_error=target, seed=2)
     s, p = sol.stats, sol.stats["pilot"]
     N = s["n_elements"]
-    assert p["capped"] and p["rays_needed"] > 96 and s["rays_per_element"] == 96 and p["rays_per_element"] == 96
+    assert p["capped"] and p["rays_needed"] > 96 and s["rays_per_element"] == p["rays_per_element"] == 96
     assert s["rel_error_indirect"] > target
     msgs = [r.getMessage() for r in caplog.records if "not reached" in r.getMessage()]
     assert len(msgs) == 1, msgs
@@ -151,4 +152,28 @@ def test_capped_warning_says_what_reaches_the_target(ctx, monkeypatch, caplog):
     caplog.clear()
     with caplog.at_level(logging.WARNING, logger="radiosity_cl.radiosity.api"):
         ok = api.solve(ctx, scene, elements=100, target_error=0.5, seed=2)
-    assert not ok.stats["pilot"]["capped"] and not any("not reached" in r.getMessage() for r in caplog.records)
+    assert not ok.stats["pilot"]["capped"] and ok.stats["target_reached"]
+    assert not any("not reached" in r.getMessage() for r in caplog.records)
+
+
+def test_missed_target_without_the_cap_warns(ctx, monkeypatch, caplog):
+    """Where the full pass misses the target by more than TARGET_SLACK although K was not capped
+    (a pilot made optimistic here: it traces a quarter of its K*), the warning names the pilot's
+    prediction and the K* scaled from the full pass, and stats target_reached is False."""
+    real = api.choose_rays_per_element
+
+    def optimistic(*args, **kw):
+        K, info = real(*args, **kw)
+        K = max(api.MIN_RAYS, K // 4)
+        info.update(rays_per_element=K, predicted_error=kw.get("target_error", args[4]))
+        return K, info
+
+    monkeypatch.setattr(api, "choose_rays_per_element", optimistic)
+    scene = testscenes.cornell_like()
+    with caplog.at_level(logging.WARNING, logger="radiosity_cl.radiosity.api"):
+        sol = api.solve(ctx, scene, elements=300, target_error=0.1, seed=4)
+    s = sol.stats
+    assert not s["pilot"]["capped"] and not s["target_reached"] and s["rel_error_indirect"] > 1.5 * 0.1
+    msgs = [r.getMessage() for r in caplog.records if "not reached" in r.getMessage()]
+    assert len(msgs) == 1 and "the pilot's 256 rays per element predicted 10.0%" in msgs[0], msgs
+    assert f"needs about {s['rays_needed']} rays per element" in msgs[0]
