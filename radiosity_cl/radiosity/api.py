@@ -13,8 +13,9 @@ H_direct + H_indirect, X = B), luminance, as two independent parts:
 - q_i, carried in: X_j = rho_j H_j is itself an estimate from j's rays, with variance
   v_j = (X_j r_j)^2 (r_j: the relative error of j's gather of B from its own rays), which adds
   sum_j F_ij^2 v_j (one bounce of the propagation; the next is of order rho^2 of it).
-On the 192-element Cornell-like test scene at 256 rays q was 1.8x o (a small light makes every
-direct estimate noisy), and o alone was half the error measured against a converged solve.
+On the 192-element Cornell-like test scene at 256 rays q was 1.4x o (a small light makes every
+direct estimate noisy); against a converged solve, o alone was 0.51 of the measured error, o and q
+together 0.89 (``tests/kernels/test_pilot.py``).
 Over the elements, the POWER-WEIGHTED RMS of the relative error,
 
     e = sqrt( sum_i A_i H_i (sigma_i / H_i)^2 / sum_i A_i H_i )      (elements with H_i > 0)
