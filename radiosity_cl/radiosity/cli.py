@@ -20,7 +20,8 @@ def add_arguments(p):
     p.add_argument("--rays-per-element", type=int, default=None,
                    help="form-factor rays per element (default: chosen by a pilot pass for --target-error)")
     p.add_argument("--target-error", type=float, default=None,
-                   help="relative error of the indirect irradiance that picks the default rays per element (0.05)")
+                   help="relative error of the indirect irradiance (RMS over elements weighted by received "
+                        "power) that picks the default rays per element (0.05)")
     p.add_argument("--solver", choices=("jacobi", "shooting"), default="jacobi")
     p.add_argument("--tolerance", type=float, default=None, help="Jacobi relative error bound to stop at (1e-4)")
     p.add_argument("--shoot-fraction", type=float, default=None,
@@ -90,7 +91,12 @@ def run(args) -> int:
         print(f"solver          : shooting, {s['iterations']} shots, {s['distributed']:.1%} of the energy distributed "
               f"(+ ambient correction)")
     print(f"estimated error : indirect irradiance {s['rel_error_indirect']:.2%}, total {s['rel_error_total']:.2%} "
-          f"(relative, area-weighted RMS over elements)")
+          f"(relative, RMS over elements weighted by received power)")
+    p = s.get("pilot") or {}
+    if p.get("rays_needed") is not None:
+        print(f"pilot           : {p['pilot_error']:.2%} at {p['pilot_rays']} rays per element, so "
+              f"{p['rays_needed']} for the target {s['target_error']:.1%}; traced {p['rays_per_element']}"
+              f"{' (the cap)' if p['capped'] else ''}, predicted {p['predicted_error']:.2%}")
 
     print(f"memory          : {mem['bytes_per_element']:.0f} bytes per element, {mem['total_bytes'] / 2**20:.1f} MiB total")
     rps = s["rays_per_second"]
