@@ -266,13 +266,24 @@ typedef struct {
     int rays;
 } PathResult;
 
-/* Light c reaching the camera: the direct AOV at the first vertex, else indirect or specular by the
- * lobe the path left the first vertex through. */
+/* AOVs of light reaching the camera from vertex `depth` of a path. Light there that the radiosity
+ * solution reflected (the methods' indirect terms) is indirect at the first vertex; beyond it, as
+ * any light, indirect or specular by the lobe the path left the first vertex through. */
+inline bool aov_is_indirect(int depth, int first_lobe)
+{
+    return depth == 0 || first_lobe == LOBE_DIFFUSE;
+}
+
+inline void aov_add_reflected(PathResult* res, float3 c, int depth, int first_lobe)
+{
+    if (aov_is_indirect(depth, first_lobe)) res->aov_indirect += c; else res->aov_specular += c;
+}
+
+/* Emitted light c (seen by the ray or a shadow ray): direct at the first vertex. */
 inline void aov_add_light(PathResult* res, float3 c, int depth, int first_lobe)
 {
     if (depth == 0) res->aov_direct += c;
-    else if (first_lobe == LOBE_DIFFUSE) res->aov_indirect += c;
-    else res->aov_specular += c;
+    else aov_add_reflected(res, c, depth, first_lobe);
 }
 
 /* The shading frame for an incoming direction: flips for twosided/transmissive materials,
@@ -395,7 +406,7 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
             float3 c = T * Ld * inv_nl;
             L += c + Lg;
             aov_add_light(res, c, depth, first_lobe);
-            if (depth == 0 || first_lobe == LOBE_DIFFUSE) res->aov_indirect += Lg; else res->aov_specular += Lg;
+            aov_add_reflected(res, Lg, depth, first_lobe);
         }
         /* }}} */
 
@@ -408,7 +419,7 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
         if ((lobes & LOBE_DIFFUSE) && (flags & FLAG_VTX_RAD)) {
             float3 c = T * diffuse_albedo(&m, mtab, rho, wi) * RCL_INV_PI * vertex_interp(SCENE_ARGS, &s, dir);
             L += c;
-            if (depth == 0 || first_lobe == LOBE_DIFFUSE) res->aov_indirect += c; else res->aov_specular += c;
+            aov_add_reflected(res, c, depth, first_lobe);
         }
         /* }}} */
 #endif
@@ -417,7 +428,7 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
             float3 wgt = T * diffuse_albedo(&m, mtab, rho, wi) * RCL_INV_PI;
             res->gather_p = (float4)(s.p, 1.0f);
             res->gather_n = (float4)(dot(s.ns, ng_in) >= 0.0f ? s.ns : -s.ns, 0.0f);
-            res->gather_w = (float4)(wgt, (depth == 0 || first_lobe == LOBE_DIFFUSE) ? 0.0f : 1.0f);
+            res->gather_w = (float4)(wgt, aov_is_indirect(depth, first_lobe) ? 0.0f : 1.0f);
             gathered = true;
         }
 #endif
@@ -449,7 +460,7 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
                     if (dot(s2.ng, d2) < 0.0f || ((flags & FLAG_VTX_BACK) && mats[s2.mat].info.y)) {
                         float3 c = T * wgt * vertex_interp(SCENE_ARGS, &s2, d2) * RCL_INV_PI;
                         L += c;
-                        if (depth == 0 || first_lobe == LOBE_DIFFUSE) res->aov_indirect += c; else res->aov_specular += c;
+                        aov_add_reflected(res, c, depth, first_lobe);
                     }
                 }
             }
