@@ -300,67 +300,106 @@ inline bool shading_frame(const Material* m, Surf* s, float3 dir)
     return true;
 }
 
+/* {{{ path state and the stages of a vertex (pbrt-v4's PathIntegrator::Li, Cycles' shade_surface.h) */
+
+/* What a path carries from vertex to vertex. */
+typedef struct {
+    float3 org, dir;    /* the ray to trace next */
+    float tmax;
+    float3 T;           /* throughput */
+    float3 L;           /* radiance gathered */
+    int depth;          /* index of the vertex being shaded: 0 = the camera ray's hit */
+    int first_lobe;     /* lobe sampled at the first vertex: sorts later light into AOVs */
+    bool prev_delta;    /* the last scattering was through a delta lobe (or none: the camera) ... */
+    float prev_pdf;     /* ... else its solid-angle pdf and point, for MIS with the shadow rays */
+    float3 prev_p;
+    float eta_prod;     /* product of the relative IORs crossed (Russian roulette) */
+    int nl;             /* shadow rays per vertex, and 1/nl */
+    float inv_nl;
+} PathState;
+
+/* The first hit's AOVs: shading normal, distance, radiosity element, albedo. */
+inline void record_first_hit(SCENE_PARAMS, const Surf* s, const Material* m, float t, PathResult* res)
+{
+    res->normal = s->ns;
+    res->depth = t;
+    res->element = (float)tri_element[s->prim];
+    res->albedo = mat_rho(SCENE_ARGS, m, s);
+}
+
+/* Debug methods that end the path at the first hit with a colour of their own; false elsewhere. */
+#if defined(RCL_METHOD_NORMALS)
+inline bool debug_colour(PathState* ps, const Surf* s)
+{
+    ps->L = 0.5f * s->ns + 0.5f;
+    return true;
+}
+#else
+inline bool debug_colour(PathState* ps, const Surf* s) { return false; }
+#endif
+
+/* Emission seen by the ray arriving at s: MIS-weighted (Veach 1997, power heuristic) against the
+ * shadow rays of the last scattering vertex, unless that was a delta lobe or the camera. */
+inline void add_emission(SCENE_PARAMS, PathState* ps, const Surf* s, float time, PathResult* res)
+{
+    float4 em = tri_emit[s->prim];
+    if (em.w > 0.0f) {
+        float3 le = emitted(SCENE_ARGS, s, ps->dir);
+        float w = 1.0f;
+        if (!ps->prev_delta) w = mis_power(ps->prev_pdf, (float)ps->nl * light_pdf(SCENE_ARGS, s, ps->prev_p, time));
+        float3 c = ps->T * le * w;
+        ps->L += c;
+        aov_add_light(res, c, ps->depth, ps->first_lobe);
+    }
+}
+
+/* }}} */
+
 inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float tmax, float time,
                        Rng* rng, int max_depth, int shadow_rays, PathResult* res)
 {
-    float3 T = (float3)(1.0f);
-    float3 L = (float3)(0.0f);
-    bool prev_delta = true;
-    float prev_pdf = 0.0f;
-    float3 prev_p = org;
-    int first_lobe = 0;     /* lobe sampled at the first vertex: sorts later light into AOVs */
-    float eta_prod = 1.0f;
+    PathState ps;
+    ps.org = org; ps.dir = dir; ps.tmax = tmax;
+    ps.T = (float3)(1.0f);
+    ps.L = (float3)(0.0f);
+    ps.first_lobe = 0;
+    ps.prev_delta = true;
+    ps.prev_pdf = 0.0f;
+    ps.prev_p = org;
+    ps.eta_prod = 1.0f;
+    ps.nl = shadow_rays > 0 ? shadow_rays : 1;
+    ps.inv_nl = 1.0f / (float)ps.nl;
     bool gathered = false;
-    int nl = shadow_rays > 0 ? shadow_rays : 1;
-    float inv_nl = 1.0f / (float)nl;
     res->rays = 0;
     if (max_depth < 0) max_depth = 1 << 20;
 
-    for (int depth = 0;; ++depth) {
+    for (ps.depth = 0;; ++ps.depth) {
         Hit h;
         res->rays += 1;
-        if (!bvh_intersect(BVH_ARGS, org, dir, tmax, time, &h)) break;
+        if (!bvh_intersect(BVH_ARGS, ps.org, ps.dir, ps.tmax, time, &h)) break;
         Surf s = surf_at(SCENE_ARGS, &h, time);
         Material m = mats[s.mat];
-        if (depth == 0) {
-            res->normal = s.ns;
-            res->depth = h.t;
-            res->element = (float)tri_element[s.prim];
-            res->albedo = mat_rho(SCENE_ARGS, &m, &s);
-        }
-#ifdef RCL_METHOD_NORMALS
-        L = 0.5f * s.ns + 0.5f;
-        break;
-#endif
-        /* {{{ emission seen by this ray */
-        float4 em = tri_emit[s.prim];
-        if (em.w > 0.0f) {
-            float3 le = emitted(SCENE_ARGS, &s, dir);
-            float w = 1.0f;
-            if (!prev_delta) w = mis_power(prev_pdf, (float)nl * light_pdf(SCENE_ARGS, &s, prev_p, time));
-            float3 c = T * le * w;
-            L += c;
-            aov_add_light(res, c, depth, first_lobe);
-        }
-        /* }}} */
-        if (depth + 1 >= max_depth) break;
+        if (ps.depth == 0) record_first_hit(SCENE_ARGS, &s, &m, h.t, res);
+        if (debug_colour(&ps, &s)) break;
+        add_emission(SCENE_ARGS, &ps, &s, time, res);
+        if (ps.depth + 1 >= max_depth) break;
 
-        if (!shading_frame(&m, &s, dir)) break;    /* back of a one-sided surface: black */
+        if (!shading_frame(&m, &s, ps.dir)) break;    /* back of a one-sided surface: black */
         float3 fs, ft;
         make_frame(s.ns, &fs, &ft);
-        float3 wi = to_local_frame(-dir, fs, ft, s.ns);
+        float3 wi = to_local_frame(-ps.dir, fs, ft, s.ns);
         int type = m.info.x;
         int lobes = mat_lobes(type);
         float3 rho = mat_rho(SCENE_ARGS, &m, &s);
         global const float* mtab = rough_tables + (size_t)s.mat * RCL_ROUGH_TABLE;
         /* geometric normal on the side the ray came from */
-        float3 ng_in = dot(s.ng, dir) < 0.0f ? s.ng : -s.ng;
+        float3 ng_in = dot(s.ng, ps.dir) < 0.0f ? s.ng : -s.ng;
 
         /* {{{ direct light by shadow rays (next-event estimation) */
         if (lobes & (LOBE_DIFFUSE | LOBE_GLOSSY)) {
             float3 Ld = (float3)(0.0f);
             float3 Lg = (float3)(0.0f);   /* reichert: emitters' reflected light */
-            for (int k = 0; k < nl; ++k) {
+            for (int k = 0; k < ps.nl; ++k) {
                 float u0 = rng_1d(rng);
                 float2 u = rng_2d(rng);
                 float3 wo, lp, ln;
@@ -374,18 +413,18 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
                 float w_secondary = 1.0f;   /* rushmeier: the shadow rays' MIS weight against its secondary ray */
 #if defined(RCL_METHOD_PATH)
                 f = bsdf_eval(&m, mtab, rho, wi, wol, LOBE_ALL);
-                f *= mis_power((float)nl * pdf, bsdf_pdf(&m, mtab, wi, wol, LOBE_ALL));
+                f *= mis_power((float)ps.nl * pdf, bsdf_pdf(&m, mtab, wi, wol, LOBE_ALL));
 #elif defined(RCL_METHOD_RUSHMEIER)
                 f = bsdf_eval(&m, mtab, rho, wi, wol, LOBE_ALL);
                 /* the secondary ray below also finds emitters: MIS with it (without, a glossy lobe's
                  * peak met by a shadow ray gives fireflies); applied below unless a pane is crossed */
                 if (flags & FLAG_VTX_RAD)
-                    w_secondary = mis_power((float)nl * pdf, bsdf_pdf(&m, mtab, wi, wol, LOBE_DIFFUSE | LOBE_GLOSSY));
+                    w_secondary = mis_power((float)ps.nl * pdf, bsdf_pdf(&m, mtab, wi, wol, LOBE_DIFFUSE | LOBE_GLOSSY));
 #else
                 f = bsdf_eval(&m, mtab, rho, wi, wol, LOBE_DIFFUSE);
                 if (lobes & LOBE_GLOSSY)
                     f += bsdf_eval(&m, mtab, rho, wi, wol, LOBE_GLOSSY) *
-                         mis_power((float)nl * pdf, bsdf_pdf(&m, mtab, wi, wol, LOBE_GLOSSY));
+                         mis_power((float)ps.nl * pdf, bsdf_pdf(&m, mtab, wi, wol, LOBE_GLOSSY));
 #endif
                 if (f.x <= 0.0f && f.y <= 0.0f && f.z <= 0.0f) continue;
                 int panes;
@@ -398,15 +437,15 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
                  * through these shadow rays instead (vtx_rad holds B - E per vertex here) */
                 if ((flags & FLAG_VTX_RAD) && lobes & LOBE_DIFFUSE) {
                     float3 refl = light_reflected(SCENE_ARGS, lp, light_tri, time);
-                    float3 c = T * f * refl * vis / pdf * inv_nl;
+                    float3 c = ps.T * f * refl * vis / pdf * ps.inv_nl;
                     Lg += c;
                 }
 #endif
             }
-            float3 c = T * Ld * inv_nl;
-            L += c + Lg;
-            aov_add_light(res, c, depth, first_lobe);
-            aov_add_reflected(res, Lg, depth, first_lobe);
+            float3 c = ps.T * Ld * ps.inv_nl;
+            ps.L += c + Lg;
+            aov_add_light(res, c, ps.depth, ps.first_lobe);
+            aov_add_reflected(res, Lg, ps.depth, ps.first_lobe);
         }
         /* }}} */
 
@@ -417,18 +456,18 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
 #if defined(RCL_METHOD_TWOPASS)
         /* {{{ indirect diffuse light from the radiosity mesh, at every diffuse vertex */
         if ((lobes & LOBE_DIFFUSE) && (flags & FLAG_VTX_RAD)) {
-            float3 c = T * diffuse_albedo(&m, mtab, rho, wi) * RCL_INV_PI * vertex_interp(SCENE_ARGS, &s, dir);
-            L += c;
-            aov_add_reflected(res, c, depth, first_lobe);
+            float3 c = ps.T * diffuse_albedo(&m, mtab, rho, wi) * RCL_INV_PI * vertex_interp(SCENE_ARGS, &s, ps.dir);
+            ps.L += c;
+            aov_add_reflected(res, c, ps.depth, ps.first_lobe);
         }
         /* }}} */
 #endif
 #if defined(RCL_METHOD_REICHERT)
         if ((lobes & LOBE_DIFFUSE) && !gathered) {
-            float3 wgt = T * diffuse_albedo(&m, mtab, rho, wi) * RCL_INV_PI;
+            float3 wgt = ps.T * diffuse_albedo(&m, mtab, rho, wi) * RCL_INV_PI;
             res->gather_p = (float4)(s.p, 1.0f);
             res->gather_n = (float4)(dot(s.ns, ng_in) >= 0.0f ? s.ns : -s.ns, 0.0f);
-            res->gather_w = (float4)(wgt, aov_is_indirect(depth, first_lobe) ? 0.0f : 1.0f);
+            res->gather_w = (float4)(wgt, aov_is_indirect(ps.depth, ps.first_lobe) ? 0.0f : 1.0f);
             gathered = true;
         }
 #endif
@@ -451,16 +490,16 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
                     /* an emitter's emitted part: MIS-weighted against the shadow rays above */
                     if (tri_emit[s2.prim].w > 0.0f) {
                         float3 le2 = emitted(SCENE_ARGS, &s2, d2);
-                        float3 c = T * wgt * le2 * mis_power(pdf, (float)nl * light_pdf(SCENE_ARGS, &s2, s.p, time));
-                        L += c;
-                        aov_add_light(res, c, depth, first_lobe);
+                        float3 c = ps.T * wgt * le2 * mis_power(pdf, (float)ps.nl * light_pdf(SCENE_ARGS, &s2, s.p, time));
+                        ps.L += c;
+                        aov_add_light(res, c, ps.depth, ps.first_lobe);
                     }
                     /* its reflected part B - E is indirect light like any other surface's */
                     /* the back of a one-sided surface is black; a two-sided one has back elements */
                     if (dot(s2.ng, d2) < 0.0f || ((flags & FLAG_VTX_BACK) && mats[s2.mat].info.y)) {
-                        float3 c = T * wgt * vertex_interp(SCENE_ARGS, &s2, d2) * RCL_INV_PI;
-                        L += c;
-                        aov_add_reflected(res, c, depth, first_lobe);
+                        float3 c = ps.T * wgt * vertex_interp(SCENE_ARGS, &s2, d2) * RCL_INV_PI;
+                        ps.L += c;
+                        aov_add_reflected(res, c, ps.depth, ps.first_lobe);
                     }
                 }
             }
@@ -480,32 +519,32 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
         if (!(pdf > 0.0f) || !(wgt.x > 0.0f || wgt.y > 0.0f || wgt.z > 0.0f)) break;
         float3 nd = to_world_frame(wol, fs, ft, s.ns);
         /* geometric sidedness: reflection must stay on the incoming side (shading-normal leaks) */
-        bool transmit = dot(nd, s.ng) * dot(-dir, s.ng) < 0.0f;
+        bool transmit = dot(nd, s.ng) * dot(-ps.dir, s.ng) < 0.0f;
         if (transmit != (type == MAT_DIELECTRIC || type == MAT_THINDIELECTRIC) && transmit) break;
-        T *= wgt;
-        eta_prod *= eta;
-        if (depth == 0) first_lobe = sampled;
+        ps.T *= wgt;
+        ps.eta_prod *= eta;
+        if (ps.depth == 0) ps.first_lobe = sampled;
         bool null_step = type == MAT_THINDIELECTRIC && transmit;   /* straight through a window */
         if (!null_step) {
-            prev_delta = sampled == LOBE_DELTA;
-            prev_pdf = pdf;
-            prev_p = s.p;
+            ps.prev_delta = sampled == LOBE_DELTA;
+            ps.prev_pdf = pdf;
+            ps.prev_p = s.p;
         }
-        org = offset_ray(s.p, dot(nd, s.ng) > 0.0f ? s.ng : -s.ng);
-        dir = nd;
-        tmax = INFINITY;
+        ps.org = offset_ray(s.p, dot(nd, s.ng) > 0.0f ? s.ng : -s.ng);
+        ps.dir = nd;
+        ps.tmax = INFINITY;
 #if defined(RCL_METHOD_PATH)
         /* Russian roulette after 5 bounces (Mitsuba's rr_depth = 5) */
-        if (depth + 1 >= 5) {
-            float tm = fmax(T.x, fmax(T.y, T.z));
-            float q = fmin(tm * eta_prod * eta_prod, 0.95f);
+        if (ps.depth + 1 >= 5) {
+            float tm = fmax(ps.T.x, fmax(ps.T.y, ps.T.z));
+            float q = fmin(tm * ps.eta_prod * ps.eta_prod, 0.95f);
             if (rng_1d(rng) >= q) break;
-            T /= q;
+            ps.T /= q;
         }
 #endif
         /* }}} */
     }
-    res->L = L;
+    res->L = ps.L;
 }
 
 kernel void render_samples(BVH_PARAMS, SCENE_PARAMS, global const CameraData* camera,
