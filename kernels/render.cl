@@ -353,6 +353,118 @@ inline void add_emission(SCENE_PARAMS, PathState* ps, const Surf* s, float time,
     }
 }
 
+/* A scattering vertex: the hit, its material and the local shading frame. */
+typedef struct {
+    Surf s;
+    Material m;
+    float3 fs, ft;      /* tangents of the frame around s.ns */
+    float3 wi;          /* towards the previous vertex, in the local frame */
+    float3 rho;         /* diffuse reflectance at the point */
+    global const float* mtab;   /* the material's roughness tables */
+    int type, lobes;
+} Vertex;
+
+/* The local frame of v (v->s and v->m set) for the ray arriving along dir; false where a one-sided
+ * material is seen from behind (black). */
+inline bool shade_setup(SCENE_PARAMS, Vertex* v, float3 dir)
+{
+    if (!shading_frame(&v->m, &v->s, dir)) return false;
+    make_frame(v->s.ns, &v->fs, &v->ft);
+    v->wi = to_local_frame(-dir, v->fs, v->ft, v->s.ns);
+    v->type = v->m.info.x;
+    v->lobes = mat_lobes(v->type);
+    v->rho = mat_rho(SCENE_ARGS, &v->m, &v->s);
+    v->mtab = rough_tables + (size_t)v->s.mat * RCL_ROUGH_TABLE;
+    return true;
+}
+
+/* {{{ direct light: the methods' BSDF weight of a shadow ray (the lobes the method does not
+ * reach by its other rays, MIS-weighted against those that it does) and their extra terms. nlpdf
+ * is the shadow rays' pdf times their number; *w_secondary a weight applied to the shadow ray's
+ * light unless it crossed a thin pane. */
+#if defined(RCL_METHOD_PATH)
+inline float3 nee_bsdf(SCENE_PARAMS, const Vertex* v, float3 wol, float nlpdf, float* w_secondary)
+{
+    float3 f = bsdf_eval(&v->m, v->mtab, v->rho, v->wi, wol, LOBE_ALL);
+    f *= mis_power(nlpdf, bsdf_pdf(&v->m, v->mtab, v->wi, wol, LOBE_ALL));
+    return f;
+}
+#elif defined(RCL_METHOD_RUSHMEIER)
+inline float3 nee_bsdf(SCENE_PARAMS, const Vertex* v, float3 wol, float nlpdf, float* w_secondary)
+{
+    float3 f = bsdf_eval(&v->m, v->mtab, v->rho, v->wi, wol, LOBE_ALL);
+    /* the secondary ray (indirect_light) also finds emitters: MIS with it (without, a glossy
+     * lobe's peak met by a shadow ray gives fireflies) */
+    if (flags & FLAG_VTX_RAD)
+        *w_secondary = mis_power(nlpdf, bsdf_pdf(&v->m, v->mtab, v->wi, wol, LOBE_DIFFUSE | LOBE_GLOSSY));
+    return f;
+}
+#else
+/* diffuse from the shadow rays alone; glossy MIS-weighted against the path's continuation */
+inline float3 nee_bsdf(SCENE_PARAMS, const Vertex* v, float3 wol, float nlpdf, float* w_secondary)
+{
+    float3 f = bsdf_eval(&v->m, v->mtab, v->rho, v->wi, wol, LOBE_DIFFUSE);
+    if (v->lobes & LOBE_GLOSSY)
+        f += bsdf_eval(&v->m, v->mtab, v->rho, v->wi, wol, LOBE_GLOSSY) *
+             mis_power(nlpdf, bsdf_pdf(&v->m, v->mtab, v->wi, wol, LOBE_GLOSSY));
+    return f;
+}
+#endif
+
+/* Light a shadow ray to the emitter point lp brings beside the emission, into *Lr. */
+#if defined(RCL_METHOD_REICHERT)
+/* the gather leaves emitter elements out: their reflected part (B - E)/pi arrives through the
+ * shadow rays instead (vtx_rad holds B - E per vertex here) */
+inline void nee_reflected(SCENE_PARAMS, const PathState* ps, const Vertex* v, float3 f, float3 vis,
+                          float pdf, float3 lp, int light_tri, float time, float3* Lr)
+{
+    if ((flags & FLAG_VTX_RAD) && v->lobes & LOBE_DIFFUSE) {
+        float3 refl = light_reflected(SCENE_ARGS, lp, light_tri, time);
+        float3 c = ps->T * f * refl * vis / pdf * ps->inv_nl;
+        *Lr += c;
+    }
+}
+#else
+inline void nee_reflected(SCENE_PARAMS, const PathState* ps, const Vertex* v, float3 f, float3 vis,
+                          float pdf, float3 lp, int light_tri, float time, float3* Lr) {}
+#endif
+
+/* Direct light at v by nl shadow rays to points sampled on the emitters (next-event estimation,
+ * pbrt-v4's SampleLd), weighted by the method's nee_bsdf. */
+inline void direct_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
+                         PathResult* res)
+{
+    if (!(v->lobes & (LOBE_DIFFUSE | LOBE_GLOSSY))) return;
+    float3 Ld = (float3)(0.0f);
+    float3 Lr = (float3)(0.0f);     /* nee_reflected's light */
+    for (int k = 0; k < ps->nl; ++k) {
+        float u0 = rng_1d(rng);
+        float2 u = rng_2d(rng);
+        float3 wo, lp, ln;
+        float dist, pdf;
+        int light_tri;
+        float3 le = sample_light(SCENE_ARGS, v->s.p, u0, u, time, &wo, &dist, &pdf, &lp, &ln, &light_tri);
+        if (!(pdf > 0.0f)) continue;
+        float3 wol = to_local_frame(wo, v->fs, v->ft, v->s.ns);
+        if (wol.z <= 0.0f) continue;
+        float w_secondary = 1.0f;
+        float3 f = nee_bsdf(SCENE_ARGS, v, wol, (float)ps->nl * pdf, &w_secondary);
+        if (f.x <= 0.0f && f.y <= 0.0f && f.z <= 0.0f) continue;
+        int panes;
+        float3 vis = transmittance(BVH_ARGS, SCENE_ARGS, v->s.p, v->s.ng, lp, ln, time, &res->rays, &panes);
+        /* a secondary ray stops on a thin pane: light through one is the shadow rays' alone */
+        if (panes == 0) vis *= w_secondary;
+        Ld += f * le * vis / pdf;
+        nee_reflected(SCENE_ARGS, ps, v, f, vis, pdf, lp, light_tri, time, &Lr);
+    }
+    float3 c = ps->T * Ld * ps->inv_nl;
+    ps->L += c + Lr;
+    aov_add_light(res, c, ps->depth, ps->first_lobe);
+    aov_add_reflected(res, Lr, ps->depth, ps->first_lobe);
+}
+
+/* }}} */
+
 /* }}} */
 
 inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float tmax, float time,
@@ -377,112 +489,52 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
         Hit h;
         res->rays += 1;
         if (!bvh_intersect(BVH_ARGS, ps.org, ps.dir, ps.tmax, time, &h)) break;
-        Surf s = surf_at(SCENE_ARGS, &h, time);
-        Material m = mats[s.mat];
-        if (ps.depth == 0) record_first_hit(SCENE_ARGS, &s, &m, h.t, res);
-        if (debug_colour(&ps, &s)) break;
-        add_emission(SCENE_ARGS, &ps, &s, time, res);
+        Vertex v;
+        v.s = surf_at(SCENE_ARGS, &h, time);
+        v.m = mats[v.s.mat];
+        if (ps.depth == 0) record_first_hit(SCENE_ARGS, &v.s, &v.m, h.t, res);
+        if (debug_colour(&ps, &v.s)) break;
+        add_emission(SCENE_ARGS, &ps, &v.s, time, res);
         if (ps.depth + 1 >= max_depth) break;
-
-        if (!shading_frame(&m, &s, ps.dir)) break;    /* back of a one-sided surface: black */
-        float3 fs, ft;
-        make_frame(s.ns, &fs, &ft);
-        float3 wi = to_local_frame(-ps.dir, fs, ft, s.ns);
-        int type = m.info.x;
-        int lobes = mat_lobes(type);
-        float3 rho = mat_rho(SCENE_ARGS, &m, &s);
-        global const float* mtab = rough_tables + (size_t)s.mat * RCL_ROUGH_TABLE;
+        if (!shade_setup(SCENE_ARGS, &v, ps.dir)) break;    /* back of a one-sided surface: black */
         /* geometric normal on the side the ray came from */
-        float3 ng_in = dot(s.ng, ps.dir) < 0.0f ? s.ng : -s.ng;
+        float3 ng_in = dot(v.s.ng, ps.dir) < 0.0f ? v.s.ng : -v.s.ng;
+        direct_light(BVH_ARGS, SCENE_ARGS, &ps, &v, time, rng, res);
 
-        /* {{{ direct light by shadow rays (next-event estimation) */
-        if (lobes & (LOBE_DIFFUSE | LOBE_GLOSSY)) {
-            float3 Ld = (float3)(0.0f);
-            float3 Lg = (float3)(0.0f);   /* reichert: emitters' reflected light */
-            for (int k = 0; k < ps.nl; ++k) {
-                float u0 = rng_1d(rng);
-                float2 u = rng_2d(rng);
-                float3 wo, lp, ln;
-                float dist, pdf;
-                int light_tri;
-                float3 le = sample_light(SCENE_ARGS, s.p, u0, u, time, &wo, &dist, &pdf, &lp, &ln, &light_tri);
-                if (!(pdf > 0.0f)) continue;
-                float3 wol = to_local_frame(wo, fs, ft, s.ns);
-                if (wol.z <= 0.0f) continue;
-                float3 f;
-                float w_secondary = 1.0f;   /* rushmeier: the shadow rays' MIS weight against its secondary ray */
-#if defined(RCL_METHOD_PATH)
-                f = bsdf_eval(&m, mtab, rho, wi, wol, LOBE_ALL);
-                f *= mis_power((float)ps.nl * pdf, bsdf_pdf(&m, mtab, wi, wol, LOBE_ALL));
-#elif defined(RCL_METHOD_RUSHMEIER)
-                f = bsdf_eval(&m, mtab, rho, wi, wol, LOBE_ALL);
-                /* the secondary ray below also finds emitters: MIS with it (without, a glossy lobe's
-                 * peak met by a shadow ray gives fireflies); applied below unless a pane is crossed */
-                if (flags & FLAG_VTX_RAD)
-                    w_secondary = mis_power((float)ps.nl * pdf, bsdf_pdf(&m, mtab, wi, wol, LOBE_DIFFUSE | LOBE_GLOSSY));
-#else
-                f = bsdf_eval(&m, mtab, rho, wi, wol, LOBE_DIFFUSE);
-                if (lobes & LOBE_GLOSSY)
-                    f += bsdf_eval(&m, mtab, rho, wi, wol, LOBE_GLOSSY) *
-                         mis_power((float)ps.nl * pdf, bsdf_pdf(&m, mtab, wi, wol, LOBE_GLOSSY));
-#endif
-                if (f.x <= 0.0f && f.y <= 0.0f && f.z <= 0.0f) continue;
-                int panes;
-                float3 vis = transmittance(BVH_ARGS, SCENE_ARGS, s.p, s.ng, lp, ln, time, &res->rays, &panes);
-                /* the secondary ray stops on a thin pane: light through one is the shadow rays' alone */
-                if (panes == 0) vis *= w_secondary;
-                Ld += f * le * vis / pdf;
-#if defined(RCL_METHOD_REICHERT)
-                /* the gather leaves emitter elements out: their reflected part (B - E)/pi arrives
-                 * through these shadow rays instead (vtx_rad holds B - E per vertex here) */
-                if ((flags & FLAG_VTX_RAD) && lobes & LOBE_DIFFUSE) {
-                    float3 refl = light_reflected(SCENE_ARGS, lp, light_tri, time);
-                    float3 c = ps.T * f * refl * vis / pdf * ps.inv_nl;
-                    Lg += c;
-                }
-#endif
-            }
-            float3 c = ps.T * Ld * ps.inv_nl;
-            ps.L += c + Lg;
-            aov_add_light(res, c, ps.depth, ps.first_lobe);
-            aov_add_reflected(res, Lg, ps.depth, ps.first_lobe);
-        }
-        /* }}} */
-
-        int cont = lobes;   /* lobes the path continues through */
+        int cont = v.lobes;   /* lobes the path continues through */
 #if !defined(RCL_METHOD_PATH)
         cont &= ~LOBE_DIFFUSE;
 #endif
 #if defined(RCL_METHOD_TWOPASS)
         /* {{{ indirect diffuse light from the radiosity mesh, at every diffuse vertex */
-        if ((lobes & LOBE_DIFFUSE) && (flags & FLAG_VTX_RAD)) {
-            float3 c = ps.T * diffuse_albedo(&m, mtab, rho, wi) * RCL_INV_PI * vertex_interp(SCENE_ARGS, &s, ps.dir);
+        if ((v.lobes & LOBE_DIFFUSE) && (flags & FLAG_VTX_RAD)) {
+            float3 c = ps.T * diffuse_albedo(&v.m, v.mtab, v.rho, v.wi) * RCL_INV_PI * vertex_interp(SCENE_ARGS, &v.s, ps.dir);
             ps.L += c;
             aov_add_reflected(res, c, ps.depth, ps.first_lobe);
         }
         /* }}} */
 #endif
 #if defined(RCL_METHOD_REICHERT)
-        if ((lobes & LOBE_DIFFUSE) && !gathered) {
-            float3 wgt = ps.T * diffuse_albedo(&m, mtab, rho, wi) * RCL_INV_PI;
-            res->gather_p = (float4)(s.p, 1.0f);
-            res->gather_n = (float4)(dot(s.ns, ng_in) >= 0.0f ? s.ns : -s.ns, 0.0f);
+        if ((v.lobes & LOBE_DIFFUSE) && !gathered) {
+            float3 wgt = ps.T * diffuse_albedo(&v.m, v.mtab, v.rho, v.wi) * RCL_INV_PI;
+            res->gather_p = (float4)(v.s.p, 1.0f);
+            res->gather_n = (float4)(dot(v.s.ns, ng_in) >= 0.0f ? v.s.ns : -v.s.ns, 0.0f);
             res->gather_w = (float4)(wgt, aov_is_indirect(ps.depth, ps.first_lobe) ? 0.0f : 1.0f);
             gathered = true;
         }
 #endif
 #if defined(RCL_METHOD_RUSHMEIER)
         /* {{{ one secondary ray ~ cos * BRDF over the non-delta lobes; radiance (B - E)/pi there */
-        if ((lobes & (LOBE_DIFFUSE | LOBE_GLOSSY)) && (flags & FLAG_VTX_RAD)) {
+        if ((v.lobes & (LOBE_DIFFUSE | LOBE_GLOSSY)) && (flags & FLAG_VTX_RAD)) {
             float3 wol;
             float pdf, eta;
             int sampled;
             float u1 = rng_1d(rng);
             float2 u2 = rng_2d(rng);
-            float3 wgt = bsdf_sample(&m, mtab, rho, wi, u1, u2, LOBE_DIFFUSE | LOBE_GLOSSY, &wol, &pdf, &sampled, &eta);
+            float3 wgt = bsdf_sample(&v.m, v.mtab, v.rho, v.wi, u1, u2, LOBE_DIFFUSE | LOBE_GLOSSY, &wol, &pdf, &sampled, &eta);
             if (pdf > 0.0f && (wgt.x > 0.0f || wgt.y > 0.0f || wgt.z > 0.0f)) {
-                float3 d2 = to_world_frame(wol, fs, ft, s.ns);
-                float3 o2 = offset_ray(s.p, dot(d2, s.ng) > 0.0f ? s.ng : -s.ng);
+                float3 d2 = to_world_frame(wol, v.fs, v.ft, v.s.ns);
+                float3 o2 = offset_ray(v.s.p, dot(d2, v.s.ng) > 0.0f ? v.s.ng : -v.s.ng);
                 Hit h2;
                 res->rays += 1;
                 if (bvh_intersect(BVH_ARGS, o2, d2, INFINITY, time, &h2)) {
@@ -490,7 +542,7 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
                     /* an emitter's emitted part: MIS-weighted against the shadow rays above */
                     if (tri_emit[s2.prim].w > 0.0f) {
                         float3 le2 = emitted(SCENE_ARGS, &s2, d2);
-                        float3 c = ps.T * wgt * le2 * mis_power(pdf, (float)ps.nl * light_pdf(SCENE_ARGS, &s2, s.p, time));
+                        float3 c = ps.T * wgt * le2 * mis_power(pdf, (float)ps.nl * light_pdf(SCENE_ARGS, &s2, v.s.p, time));
                         ps.L += c;
                         aov_add_light(res, c, ps.depth, ps.first_lobe);
                     }
@@ -515,22 +567,22 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
         int sampled;
         float u1 = rng_1d(rng);
         float2 u2 = rng_2d(rng);
-        float3 wgt = bsdf_sample(&m, mtab, rho, wi, u1, u2, cont, &wol, &pdf, &sampled, &eta);
+        float3 wgt = bsdf_sample(&v.m, v.mtab, v.rho, v.wi, u1, u2, cont, &wol, &pdf, &sampled, &eta);
         if (!(pdf > 0.0f) || !(wgt.x > 0.0f || wgt.y > 0.0f || wgt.z > 0.0f)) break;
-        float3 nd = to_world_frame(wol, fs, ft, s.ns);
+        float3 nd = to_world_frame(wol, v.fs, v.ft, v.s.ns);
         /* geometric sidedness: reflection must stay on the incoming side (shading-normal leaks) */
-        bool transmit = dot(nd, s.ng) * dot(-ps.dir, s.ng) < 0.0f;
-        if (transmit != (type == MAT_DIELECTRIC || type == MAT_THINDIELECTRIC) && transmit) break;
+        bool transmit = dot(nd, v.s.ng) * dot(-ps.dir, v.s.ng) < 0.0f;
+        if (transmit != (v.type == MAT_DIELECTRIC || v.type == MAT_THINDIELECTRIC) && transmit) break;
         ps.T *= wgt;
         ps.eta_prod *= eta;
         if (ps.depth == 0) ps.first_lobe = sampled;
-        bool null_step = type == MAT_THINDIELECTRIC && transmit;   /* straight through a window */
+        bool null_step = v.type == MAT_THINDIELECTRIC && transmit;   /* straight through a window */
         if (!null_step) {
             ps.prev_delta = sampled == LOBE_DELTA;
             ps.prev_pdf = pdf;
-            ps.prev_p = s.p;
+            ps.prev_p = v.s.p;
         }
-        ps.org = offset_ray(s.p, dot(nd, s.ng) > 0.0f ? s.ng : -s.ng);
+        ps.org = offset_ray(v.s.p, dot(nd, v.s.ng) > 0.0f ? v.s.ng : -v.s.ng);
         ps.dir = nd;
         ps.tmax = INFINITY;
 #if defined(RCL_METHOD_PATH)
