@@ -465,6 +465,97 @@ inline void direct_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* 
 
 /* }}} */
 
+/* {{{ indirect light: how each method takes the light that other surfaces reflect to v; returns
+ * the lobes the path continues through. Methods other than path never continue through the
+ * diffuse lobe, so indirect diffuse light is counted once, by their own term. */
+#if defined(RCL_METHOD_PATH)
+/* by continuing the path through every lobe */
+inline int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
+                          PathResult* res)
+{
+    return v->lobes;
+}
+#elif defined(RCL_METHOD_TWOPASS)
+/* a/pi * H_indirect interpolated from the radiosity mesh, at every diffuse vertex */
+inline int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
+                          PathResult* res)
+{
+    if ((v->lobes & LOBE_DIFFUSE) && (flags & FLAG_VTX_RAD)) {
+        float3 c = ps->T * diffuse_albedo(&v->m, v->mtab, v->rho, v->wi) * RCL_INV_PI
+                 * vertex_interp(SCENE_ARGS, &v->s, ps->dir);
+        ps->L += c;
+        aov_add_reflected(res, c, ps->depth, ps->first_lobe);
+    }
+    return v->lobes & ~LOBE_DIFFUSE;
+}
+#elif defined(RCL_METHOD_RUSHMEIER)
+/* one secondary ray ~ cos * BRDF over the non-delta lobes; radiance (B - E)/pi where it lands, and
+ * the emission of an emitter it lands on; the path goes on through the delta lobes only */
+inline int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
+                          PathResult* res)
+{
+    if ((v->lobes & (LOBE_DIFFUSE | LOBE_GLOSSY)) && (flags & FLAG_VTX_RAD)) {
+        float3 wol;
+        float pdf, eta;
+        int sampled;
+        float u1 = rng_1d(rng);
+        float2 u2 = rng_2d(rng);
+        float3 wgt = bsdf_sample(&v->m, v->mtab, v->rho, v->wi, u1, u2, LOBE_DIFFUSE | LOBE_GLOSSY,
+                                 &wol, &pdf, &sampled, &eta);
+        if (pdf > 0.0f && (wgt.x > 0.0f || wgt.y > 0.0f || wgt.z > 0.0f)) {
+            float3 d2 = to_world_frame(wol, v->fs, v->ft, v->s.ns);
+            float3 o2 = offset_ray(v->s.p, dot(d2, v->s.ng) > 0.0f ? v->s.ng : -v->s.ng);
+            Hit h2;
+            res->rays += 1;
+            if (bvh_intersect(BVH_ARGS, o2, d2, INFINITY, time, &h2)) {
+                Surf s2 = surf_at(SCENE_ARGS, &h2, time);
+                /* an emitter's emitted part: MIS-weighted against the shadow rays (nee_bsdf) */
+                if (tri_emit[s2.prim].w > 0.0f) {
+                    float3 le2 = emitted(SCENE_ARGS, &s2, d2);
+                    float3 c = ps->T * wgt * le2 * mis_power(pdf, (float)ps->nl * light_pdf(SCENE_ARGS, &s2, v->s.p, time));
+                    ps->L += c;
+                    aov_add_light(res, c, ps->depth, ps->first_lobe);
+                }
+                /* its reflected part B - E is indirect light like any other surface's */
+                /* the back of a one-sided surface is black; a two-sided one has back elements */
+                if (dot(s2.ng, d2) < 0.0f || ((flags & FLAG_VTX_BACK) && mats[s2.mat].info.y)) {
+                    float3 c = ps->T * wgt * vertex_interp(SCENE_ARGS, &s2, d2) * RCL_INV_PI;
+                    ps->L += c;
+                    aov_add_reflected(res, c, ps->depth, ps->first_lobe);
+                }
+            }
+        }
+    }
+    return v->lobes & ~(LOBE_DIFFUSE | LOBE_GLOSSY);
+}
+#elif defined(RCL_METHOD_REICHERT)
+/* the path's first diffuse vertex is recorded for the host's gather (render/gather.py), which adds
+ * a/pi * sum_j (B_j - E_j) F(x -> j) V(x, j) over the elements j there; gather_w.w = 1 sorts that
+ * into the specular AOV */
+inline int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
+                          PathResult* res)
+{
+    if ((v->lobes & LOBE_DIFFUSE) && res->gather_p.w == 0.0f) {
+        /* geometric normal on the side the ray came from */
+        float3 ng_in = dot(v->s.ng, ps->dir) < 0.0f ? v->s.ng : -v->s.ng;
+        float3 wgt = ps->T * diffuse_albedo(&v->m, v->mtab, v->rho, v->wi) * RCL_INV_PI;
+        res->gather_p = (float4)(v->s.p, 1.0f);
+        res->gather_n = (float4)(dot(v->s.ns, ng_in) >= 0.0f ? v->s.ns : -v->s.ns, 0.0f);
+        res->gather_w = (float4)(wgt, aov_is_indirect(ps->depth, ps->first_lobe) ? 0.0f : 1.0f);
+    }
+    return v->lobes & ~LOBE_DIFFUSE;
+}
+#else
+/* none (direct); the path goes on through the glossy and delta lobes */
+inline int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
+                          PathResult* res)
+{
+    return v->lobes & ~LOBE_DIFFUSE;
+}
+#endif
+
+/* }}} */
+
 /* }}} */
 
 inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float tmax, float time,
@@ -481,7 +572,6 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
     ps.eta_prod = 1.0f;
     ps.nl = shadow_rays > 0 ? shadow_rays : 1;
     ps.inv_nl = 1.0f / (float)ps.nl;
-    bool gathered = false;
     res->rays = 0;
     if (max_depth < 0) max_depth = 1 << 20;
 
@@ -497,68 +587,9 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
         add_emission(SCENE_ARGS, &ps, &v.s, time, res);
         if (ps.depth + 1 >= max_depth) break;
         if (!shade_setup(SCENE_ARGS, &v, ps.dir)) break;    /* back of a one-sided surface: black */
-        /* geometric normal on the side the ray came from */
-        float3 ng_in = dot(v.s.ng, ps.dir) < 0.0f ? v.s.ng : -v.s.ng;
         direct_light(BVH_ARGS, SCENE_ARGS, &ps, &v, time, rng, res);
 
-        int cont = v.lobes;   /* lobes the path continues through */
-#if !defined(RCL_METHOD_PATH)
-        cont &= ~LOBE_DIFFUSE;
-#endif
-#if defined(RCL_METHOD_TWOPASS)
-        /* {{{ indirect diffuse light from the radiosity mesh, at every diffuse vertex */
-        if ((v.lobes & LOBE_DIFFUSE) && (flags & FLAG_VTX_RAD)) {
-            float3 c = ps.T * diffuse_albedo(&v.m, v.mtab, v.rho, v.wi) * RCL_INV_PI * vertex_interp(SCENE_ARGS, &v.s, ps.dir);
-            ps.L += c;
-            aov_add_reflected(res, c, ps.depth, ps.first_lobe);
-        }
-        /* }}} */
-#endif
-#if defined(RCL_METHOD_REICHERT)
-        if ((v.lobes & LOBE_DIFFUSE) && !gathered) {
-            float3 wgt = ps.T * diffuse_albedo(&v.m, v.mtab, v.rho, v.wi) * RCL_INV_PI;
-            res->gather_p = (float4)(v.s.p, 1.0f);
-            res->gather_n = (float4)(dot(v.s.ns, ng_in) >= 0.0f ? v.s.ns : -v.s.ns, 0.0f);
-            res->gather_w = (float4)(wgt, aov_is_indirect(ps.depth, ps.first_lobe) ? 0.0f : 1.0f);
-            gathered = true;
-        }
-#endif
-#if defined(RCL_METHOD_RUSHMEIER)
-        /* {{{ one secondary ray ~ cos * BRDF over the non-delta lobes; radiance (B - E)/pi there */
-        if ((v.lobes & (LOBE_DIFFUSE | LOBE_GLOSSY)) && (flags & FLAG_VTX_RAD)) {
-            float3 wol;
-            float pdf, eta;
-            int sampled;
-            float u1 = rng_1d(rng);
-            float2 u2 = rng_2d(rng);
-            float3 wgt = bsdf_sample(&v.m, v.mtab, v.rho, v.wi, u1, u2, LOBE_DIFFUSE | LOBE_GLOSSY, &wol, &pdf, &sampled, &eta);
-            if (pdf > 0.0f && (wgt.x > 0.0f || wgt.y > 0.0f || wgt.z > 0.0f)) {
-                float3 d2 = to_world_frame(wol, v.fs, v.ft, v.s.ns);
-                float3 o2 = offset_ray(v.s.p, dot(d2, v.s.ng) > 0.0f ? v.s.ng : -v.s.ng);
-                Hit h2;
-                res->rays += 1;
-                if (bvh_intersect(BVH_ARGS, o2, d2, INFINITY, time, &h2)) {
-                    Surf s2 = surf_at(SCENE_ARGS, &h2, time);
-                    /* an emitter's emitted part: MIS-weighted against the shadow rays above */
-                    if (tri_emit[s2.prim].w > 0.0f) {
-                        float3 le2 = emitted(SCENE_ARGS, &s2, d2);
-                        float3 c = ps.T * wgt * le2 * mis_power(pdf, (float)ps.nl * light_pdf(SCENE_ARGS, &s2, v.s.p, time));
-                        ps.L += c;
-                        aov_add_light(res, c, ps.depth, ps.first_lobe);
-                    }
-                    /* its reflected part B - E is indirect light like any other surface's */
-                    /* the back of a one-sided surface is black; a two-sided one has back elements */
-                    if (dot(s2.ng, d2) < 0.0f || ((flags & FLAG_VTX_BACK) && mats[s2.mat].info.y)) {
-                        float3 c = ps.T * wgt * vertex_interp(SCENE_ARGS, &s2, d2) * RCL_INV_PI;
-                        ps.L += c;
-                        aov_add_reflected(res, c, ps.depth, ps.first_lobe);
-                    }
-                }
-            }
-        }
-        cont &= ~LOBE_GLOSSY;
-        /* }}} */
-#endif
+        int cont = indirect_light(BVH_ARGS, SCENE_ARGS, &ps, &v, time, rng, res);   /* lobes to go on through */
         if (!cont) break;
 
         /* {{{ continue the path by sampling the BSDF */
