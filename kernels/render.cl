@@ -556,6 +556,58 @@ inline int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex*
 
 /* }}} */
 
+/* {{{ the BSDF bounce */
+
+#if defined(RCL_METHOD_PATH)
+/* Russian roulette after 5 bounces (Mitsuba's rr_depth = 5), on the throughput times the squared
+ * IOR product (radiance scales by it across interfaces); false where the path ends */
+inline bool russian_roulette(PathState* ps, Rng* rng)
+{
+    if (ps->depth + 1 >= 5) {
+        float tm = fmax(ps->T.x, fmax(ps->T.y, ps->T.z));
+        float q = fmin(tm * ps->eta_prod * ps->eta_prod, 0.95f);
+        if (rng_1d(rng) >= q) return false;
+        ps->T /= q;
+    }
+    return true;
+}
+#else
+/* none: these paths end at their last vertex with a diffuse or glossy lobe, or at max_depth */
+inline bool russian_roulette(PathState* ps, Rng* rng) { return true; }
+#endif
+
+/* Continue the path from v by sampling its BSDF over the lobes cont: the next ray, throughput
+ * and MIS state into ps; false where the path ends. */
+inline bool bsdf_bounce(PathState* ps, const Vertex* v, int cont, Rng* rng)
+{
+    float3 wol;
+    float pdf, eta;
+    int sampled;
+    float u1 = rng_1d(rng);
+    float2 u2 = rng_2d(rng);
+    float3 wgt = bsdf_sample(&v->m, v->mtab, v->rho, v->wi, u1, u2, cont, &wol, &pdf, &sampled, &eta);
+    if (!(pdf > 0.0f) || !(wgt.x > 0.0f || wgt.y > 0.0f || wgt.z > 0.0f)) return false;
+    float3 nd = to_world_frame(wol, v->fs, v->ft, v->s.ns);
+    /* geometric sidedness: reflection must stay on the incoming side (shading-normal leaks) */
+    bool transmit = dot(nd, v->s.ng) * dot(-ps->dir, v->s.ng) < 0.0f;
+    if (transmit != (v->type == MAT_DIELECTRIC || v->type == MAT_THINDIELECTRIC) && transmit) return false;
+    ps->T *= wgt;
+    ps->eta_prod *= eta;
+    if (ps->depth == 0) ps->first_lobe = sampled;
+    bool null_step = v->type == MAT_THINDIELECTRIC && transmit;   /* straight through a window */
+    if (!null_step) {
+        ps->prev_delta = sampled == LOBE_DELTA;
+        ps->prev_pdf = pdf;
+        ps->prev_p = v->s.p;
+    }
+    ps->org = offset_ray(v->s.p, dot(nd, v->s.ng) > 0.0f ? v->s.ng : -v->s.ng);
+    ps->dir = nd;
+    ps->tmax = INFINITY;
+    return russian_roulette(ps, rng);
+}
+
+/* }}} */
+
 /* }}} */
 
 inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float tmax, float time,
@@ -590,42 +642,7 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
         direct_light(BVH_ARGS, SCENE_ARGS, &ps, &v, time, rng, res);
 
         int cont = indirect_light(BVH_ARGS, SCENE_ARGS, &ps, &v, time, rng, res);   /* lobes to go on through */
-        if (!cont) break;
-
-        /* {{{ continue the path by sampling the BSDF */
-        float3 wol;
-        float pdf, eta;
-        int sampled;
-        float u1 = rng_1d(rng);
-        float2 u2 = rng_2d(rng);
-        float3 wgt = bsdf_sample(&v.m, v.mtab, v.rho, v.wi, u1, u2, cont, &wol, &pdf, &sampled, &eta);
-        if (!(pdf > 0.0f) || !(wgt.x > 0.0f || wgt.y > 0.0f || wgt.z > 0.0f)) break;
-        float3 nd = to_world_frame(wol, v.fs, v.ft, v.s.ns);
-        /* geometric sidedness: reflection must stay on the incoming side (shading-normal leaks) */
-        bool transmit = dot(nd, v.s.ng) * dot(-ps.dir, v.s.ng) < 0.0f;
-        if (transmit != (v.type == MAT_DIELECTRIC || v.type == MAT_THINDIELECTRIC) && transmit) break;
-        ps.T *= wgt;
-        ps.eta_prod *= eta;
-        if (ps.depth == 0) ps.first_lobe = sampled;
-        bool null_step = v.type == MAT_THINDIELECTRIC && transmit;   /* straight through a window */
-        if (!null_step) {
-            ps.prev_delta = sampled == LOBE_DELTA;
-            ps.prev_pdf = pdf;
-            ps.prev_p = v.s.p;
-        }
-        ps.org = offset_ray(v.s.p, dot(nd, v.s.ng) > 0.0f ? v.s.ng : -v.s.ng);
-        ps.dir = nd;
-        ps.tmax = INFINITY;
-#if defined(RCL_METHOD_PATH)
-        /* Russian roulette after 5 bounces (Mitsuba's rr_depth = 5) */
-        if (ps.depth + 1 >= 5) {
-            float tm = fmax(ps.T.x, fmax(ps.T.y, ps.T.z));
-            float q = fmin(tm * ps.eta_prod * ps.eta_prod, 0.95f);
-            if (rng_1d(rng) >= q) break;
-            ps.T /= q;
-        }
-#endif
-        /* }}} */
+        if (!cont || !bsdf_bounce(&ps, &v, cont, rng)) break;
     }
     res->L = ps.L;
 }
