@@ -300,6 +300,10 @@ inline bool shading_frame(const Material* m, Surf* s, float3 dir)
     return true;
 }
 
+/* The stages below are one function's body cut up: always inlined, as that body was (LLVM's
+ * inliner keeps some out of line otherwise, with the path state passed through memory). */
+#define STAGE inline __attribute__((always_inline))
+
 /* {{{ path state and the stages of a vertex (pbrt-v4's PathIntegrator::Li, Cycles' shade_surface.h) */
 
 /* What a path carries from vertex to vertex. */
@@ -319,7 +323,7 @@ typedef struct {
 } PathState;
 
 /* The first hit's AOVs: shading normal, distance, radiosity element, albedo. */
-inline void record_first_hit(SCENE_PARAMS, const Surf* s, const Material* m, float t, PathResult* res)
+STAGE void record_first_hit(SCENE_PARAMS, const Surf* s, const Material* m, float t, PathResult* res)
 {
     res->normal = s->ns;
     res->depth = t;
@@ -329,24 +333,25 @@ inline void record_first_hit(SCENE_PARAMS, const Surf* s, const Material* m, flo
 
 /* Debug methods that end the path at the first hit with a colour of their own; false elsewhere. */
 #if defined(RCL_METHOD_NORMALS)
-inline bool debug_colour(PathState* ps, const Surf* s)
+STAGE bool debug_colour(PathState* ps, const Surf* s)
 {
     ps->L = 0.5f * s->ns + 0.5f;
     return true;
 }
 #else
-inline bool debug_colour(PathState* ps, const Surf* s) { return false; }
+STAGE bool debug_colour(PathState* ps, const Surf* s) { return false; }
 #endif
 
 /* Emission seen by the ray arriving at s: MIS-weighted (Veach 1997, power heuristic) against the
  * shadow rays of the last scattering vertex, unless that was a delta lobe or the camera. */
-inline void add_emission(SCENE_PARAMS, PathState* ps, const Surf* s, float time, PathResult* res)
+STAGE void add_emission(SCENE_PARAMS, PathState* ps, const Surf* s, float time, PathResult* res)
 {
     float4 em = tri_emit[s->prim];
     if (em.w > 0.0f) {
         float3 le = emitted(SCENE_ARGS, s, ps->dir);
         float w = 1.0f;
-        if (!ps->prev_delta) w = mis_power(ps->prev_pdf, (float)ps->nl * light_pdf(SCENE_ARGS, s, ps->prev_p, time));
+        if (!ps->prev_delta)
+            w = mis_power(ps->prev_pdf, (float)ps->nl * light_pdf(SCENE_ARGS, s, ps->prev_p, time));
         float3 c = ps->T * le * w;
         ps->L += c;
         aov_add_light(res, c, ps->depth, ps->first_lobe);
@@ -366,7 +371,7 @@ typedef struct {
 
 /* The local frame of v (v->s and v->m set) for the ray arriving along dir; false where a one-sided
  * material is seen from behind (black). */
-inline bool shade_setup(SCENE_PARAMS, Vertex* v, float3 dir)
+STAGE bool shade_setup(SCENE_PARAMS, Vertex* v, float3 dir)
 {
     if (!shading_frame(&v->m, &v->s, dir)) return false;
     make_frame(v->s.ns, &v->fs, &v->ft);
@@ -383,14 +388,14 @@ inline bool shade_setup(SCENE_PARAMS, Vertex* v, float3 dir)
  * is the shadow rays' pdf times their number; *w_secondary a weight applied to the shadow ray's
  * light unless it crossed a thin pane. */
 #if defined(RCL_METHOD_PATH)
-inline float3 nee_bsdf(SCENE_PARAMS, const Vertex* v, float3 wol, float nlpdf, float* w_secondary)
+STAGE float3 nee_bsdf(SCENE_PARAMS, const Vertex* v, float3 wol, float nlpdf, float* w_secondary)
 {
     float3 f = bsdf_eval(&v->m, v->mtab, v->rho, v->wi, wol, LOBE_ALL);
     f *= mis_power(nlpdf, bsdf_pdf(&v->m, v->mtab, v->wi, wol, LOBE_ALL));
     return f;
 }
 #elif defined(RCL_METHOD_RUSHMEIER)
-inline float3 nee_bsdf(SCENE_PARAMS, const Vertex* v, float3 wol, float nlpdf, float* w_secondary)
+STAGE float3 nee_bsdf(SCENE_PARAMS, const Vertex* v, float3 wol, float nlpdf, float* w_secondary)
 {
     float3 f = bsdf_eval(&v->m, v->mtab, v->rho, v->wi, wol, LOBE_ALL);
     /* the secondary ray (indirect_light) also finds emitters: MIS with it (without, a glossy
@@ -401,7 +406,7 @@ inline float3 nee_bsdf(SCENE_PARAMS, const Vertex* v, float3 wol, float nlpdf, f
 }
 #else
 /* diffuse from the shadow rays alone; glossy MIS-weighted against the path's continuation */
-inline float3 nee_bsdf(SCENE_PARAMS, const Vertex* v, float3 wol, float nlpdf, float* w_secondary)
+STAGE float3 nee_bsdf(SCENE_PARAMS, const Vertex* v, float3 wol, float nlpdf, float* w_secondary)
 {
     float3 f = bsdf_eval(&v->m, v->mtab, v->rho, v->wi, wol, LOBE_DIFFUSE);
     if (v->lobes & LOBE_GLOSSY)
@@ -415,7 +420,7 @@ inline float3 nee_bsdf(SCENE_PARAMS, const Vertex* v, float3 wol, float nlpdf, f
 #if defined(RCL_METHOD_REICHERT)
 /* the gather leaves emitter elements out: their reflected part (B - E)/pi arrives through the
  * shadow rays instead (vtx_rad holds B - E per vertex here) */
-inline void nee_reflected(SCENE_PARAMS, const PathState* ps, const Vertex* v, float3 f, float3 vis,
+STAGE void nee_reflected(SCENE_PARAMS, const PathState* ps, const Vertex* v, float3 f, float3 vis,
                           float pdf, float3 lp, int light_tri, float time, float3* Lr)
 {
     if ((flags & FLAG_VTX_RAD) && v->lobes & LOBE_DIFFUSE) {
@@ -425,13 +430,13 @@ inline void nee_reflected(SCENE_PARAMS, const PathState* ps, const Vertex* v, fl
     }
 }
 #else
-inline void nee_reflected(SCENE_PARAMS, const PathState* ps, const Vertex* v, float3 f, float3 vis,
+STAGE void nee_reflected(SCENE_PARAMS, const PathState* ps, const Vertex* v, float3 f, float3 vis,
                           float pdf, float3 lp, int light_tri, float time, float3* Lr) {}
 #endif
 
 /* Direct light at v by nl shadow rays to points sampled on the emitters (next-event estimation,
  * pbrt-v4's SampleLd), weighted by the method's nee_bsdf. */
-inline void direct_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
+STAGE void direct_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
                          PathResult* res)
 {
     if (!(v->lobes & (LOBE_DIFFUSE | LOBE_GLOSSY))) return;
@@ -470,14 +475,14 @@ inline void direct_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* 
  * diffuse lobe, so indirect diffuse light is counted once, by their own term. */
 #if defined(RCL_METHOD_PATH)
 /* by continuing the path through every lobe */
-inline int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
+STAGE int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
                           PathResult* res)
 {
     return v->lobes;
 }
 #elif defined(RCL_METHOD_TWOPASS)
 /* a/pi * H_indirect interpolated from the radiosity mesh, at every diffuse vertex */
-inline int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
+STAGE int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
                           PathResult* res)
 {
     if ((v->lobes & LOBE_DIFFUSE) && (flags & FLAG_VTX_RAD)) {
@@ -491,7 +496,7 @@ inline int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex*
 #elif defined(RCL_METHOD_RUSHMEIER)
 /* one secondary ray ~ cos * BRDF over the non-delta lobes; radiance (B - E)/pi where it lands, and
  * the emission of an emitter it lands on; the path goes on through the delta lobes only */
-inline int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
+STAGE int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
                           PathResult* res)
 {
     if ((v->lobes & (LOBE_DIFFUSE | LOBE_GLOSSY)) && (flags & FLAG_VTX_RAD)) {
@@ -512,7 +517,8 @@ inline int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex*
                 /* an emitter's emitted part: MIS-weighted against the shadow rays (nee_bsdf) */
                 if (tri_emit[s2.prim].w > 0.0f) {
                     float3 le2 = emitted(SCENE_ARGS, &s2, d2);
-                    float3 c = ps->T * wgt * le2 * mis_power(pdf, (float)ps->nl * light_pdf(SCENE_ARGS, &s2, v->s.p, time));
+                    float w = mis_power(pdf, (float)ps->nl * light_pdf(SCENE_ARGS, &s2, v->s.p, time));
+                    float3 c = ps->T * wgt * le2 * w;
                     ps->L += c;
                     aov_add_light(res, c, ps->depth, ps->first_lobe);
                 }
@@ -532,7 +538,7 @@ inline int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex*
 /* the path's first diffuse vertex is recorded for the host's gather (render/gather.py), which adds
  * a/pi * sum_j (B_j - E_j) F(x -> j) V(x, j) over the elements j there; gather_w.w = 1 sorts that
  * into the specular AOV */
-inline int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
+STAGE int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
                           PathResult* res)
 {
     if ((v->lobes & LOBE_DIFFUSE) && res->gather_p.w == 0.0f) {
@@ -547,7 +553,7 @@ inline int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex*
 }
 #else
 /* none (direct); the path goes on through the glossy and delta lobes */
-inline int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
+STAGE int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
                           PathResult* res)
 {
     return v->lobes & ~LOBE_DIFFUSE;
@@ -561,7 +567,7 @@ inline int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex*
 #if defined(RCL_METHOD_PATH)
 /* Russian roulette after 5 bounces (Mitsuba's rr_depth = 5), on the throughput times the squared
  * IOR product (radiance scales by it across interfaces); false where the path ends */
-inline bool russian_roulette(PathState* ps, Rng* rng)
+STAGE bool russian_roulette(PathState* ps, Rng* rng)
 {
     if (ps->depth + 1 >= 5) {
         float tm = fmax(ps->T.x, fmax(ps->T.y, ps->T.z));
@@ -573,12 +579,12 @@ inline bool russian_roulette(PathState* ps, Rng* rng)
 }
 #else
 /* none: these paths end at their last vertex with a diffuse or glossy lobe, or at max_depth */
-inline bool russian_roulette(PathState* ps, Rng* rng) { return true; }
+STAGE bool russian_roulette(PathState* ps, Rng* rng) { return true; }
 #endif
 
 /* Continue the path from v by sampling its BSDF over the lobes cont: the next ray, throughput
  * and MIS state into ps; false where the path ends. */
-inline bool bsdf_bounce(PathState* ps, const Vertex* v, int cont, Rng* rng)
+STAGE bool bsdf_bounce(PathState* ps, const Vertex* v, int cont, Rng* rng)
 {
     float3 wol;
     float pdf, eta;
@@ -641,7 +647,7 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
         if (!shade_setup(SCENE_ARGS, &v, ps.dir)) break;    /* back of a one-sided surface: black */
         direct_light(BVH_ARGS, SCENE_ARGS, &ps, &v, time, rng, res);
 
-        int cont = indirect_light(BVH_ARGS, SCENE_ARGS, &ps, &v, time, rng, res);   /* lobes to go on through */
+        int cont = indirect_light(BVH_ARGS, SCENE_ARGS, &ps, &v, time, rng, res);  /* lobes to go on by */
         if (!cont || !bsdf_bounce(&ps, &v, cont, rng)) break;
     }
     res->L = ps.L;
