@@ -1,17 +1,23 @@
 /* render.cl — the render pass: one work-item per (pixel, sample); film gather; normals debug.
  *
  * Why one file with a method define: the methods share camera, light sampling, materials and
- * the specular chain; they differ only in how indirect diffuse light enters (see the seed):
+ * the specular chain; they differ only in how indirect diffuse light enters:
  *   RCL_METHOD_NORMALS   debug: shading normal (0.5 n + 0.5) of the first hit
  *   RCL_METHOD_DIRECT    emitted + shadow-ray direct light + specular/glossy chains
  *   RCL_METHOD_TWOPASS   direct + a/pi * H_indirect interpolated from the radiosity mesh (a: the
  *                        diffuse lobe's albedo from wi, = rho for Lambertian; materials.h)
  *   RCL_METHOD_RUSHMEIER direct + one cos*BRDF secondary ray returning (B - E)/pi where it lands
- *                        (and the emission of an emitter it lands on, MIS-weighted against the shadow rays)
- *   RCL_METHOD_REICHERT  direct; writes the first diffuse hit so the host can add rho/pi * gather
+ *                        (and the emission of an emitter it lands on, MIS-weighted against the shadow
+ *                        rays) (Rushmeier 1988)
+ *   RCL_METHOD_REICHERT  direct; writes the first diffuse hit so the host can add a/pi * gather
+ *                        (Reichert 1992)
  *   RCL_METHOD_PATH      unbiased path tracer: NEE + BSDF sampling (power-heuristic MIS), RR
- * Direct light is never taken from the mesh (seed method 1); non-path methods trace only the
- * non-diffuse lobes onwards, so indirect diffuse light is counted exactly once.
+ * Direct light is never taken from the mesh; non-path methods trace only the non-diffuse lobes
+ * onwards, so indirect diffuse light is counted exactly once.
+ * trace_path runs the stages of pbrt-v4's PathIntegrator::Li (Pharr, Jakob & Humphreys 2023) at
+ * each vertex: add_emission, direct_light (next-event estimation, their SampleLd), indirect_light,
+ * bsdf_bounce. A method is its hooks, each one function chosen by one #if: debug_colour, nee_bsdf,
+ * nee_reflected, indirect_light, russian_roulette (as Cycles' shade_surface.h keeps its features).
  * Film: samples land in a buffer; film_gather sums, for each pixel, the filter-weighted samples
  * of its neighbours (splat-free, deterministic; equal to Mitsuba's splatting).
  */
@@ -300,8 +306,8 @@ inline bool shading_frame(const Material* m, Surf* s, float3 dir)
     return true;
 }
 
-/* The stages below are one function's body cut up: always inlined, as that body was (LLVM's
- * inliner keeps some out of line otherwise, with the path state passed through memory). */
+/* The path's stages are always inlined: LLVM's inliner in PoCL 3.0 keeps several out of line
+ * otherwise, passing the path state and the vertex through memory. */
 #define STAGE inline __attribute__((always_inline))
 
 /* {{{ path state and the stages of a vertex (pbrt-v4's PathIntegrator::Li, Cycles' shade_surface.h) */
@@ -421,7 +427,7 @@ STAGE float3 nee_bsdf(SCENE_PARAMS, const Vertex* v, float3 wol, float nlpdf, fl
 /* the gather leaves emitter elements out: their reflected part (B - E)/pi arrives through the
  * shadow rays instead (vtx_rad holds B - E per vertex here) */
 STAGE void nee_reflected(SCENE_PARAMS, const PathState* ps, const Vertex* v, float3 f, float3 vis,
-                          float pdf, float3 lp, int light_tri, float time, float3* Lr)
+                         float pdf, float3 lp, int light_tri, float time, float3* Lr)
 {
     if ((flags & FLAG_VTX_RAD) && v->lobes & LOBE_DIFFUSE) {
         float3 refl = light_reflected(SCENE_ARGS, lp, light_tri, time);
@@ -431,13 +437,13 @@ STAGE void nee_reflected(SCENE_PARAMS, const PathState* ps, const Vertex* v, flo
 }
 #else
 STAGE void nee_reflected(SCENE_PARAMS, const PathState* ps, const Vertex* v, float3 f, float3 vis,
-                          float pdf, float3 lp, int light_tri, float time, float3* Lr) {}
+                         float pdf, float3 lp, int light_tri, float time, float3* Lr) {}
 #endif
 
 /* Direct light at v by nl shadow rays to points sampled on the emitters (next-event estimation,
  * pbrt-v4's SampleLd), weighted by the method's nee_bsdf. */
 STAGE void direct_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
-                         PathResult* res)
+                        PathResult* res)
 {
     if (!(v->lobes & (LOBE_DIFFUSE | LOBE_GLOSSY))) return;
     float3 Ld = (float3)(0.0f);
@@ -476,14 +482,14 @@ STAGE void direct_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v
 #if defined(RCL_METHOD_PATH)
 /* by continuing the path through every lobe */
 STAGE int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
-                          PathResult* res)
+                         PathResult* res)
 {
     return v->lobes;
 }
 #elif defined(RCL_METHOD_TWOPASS)
 /* a/pi * H_indirect interpolated from the radiosity mesh, at every diffuse vertex */
 STAGE int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
-                          PathResult* res)
+                         PathResult* res)
 {
     if ((v->lobes & LOBE_DIFFUSE) && (flags & FLAG_VTX_RAD)) {
         float3 c = ps->T * diffuse_albedo(&v->m, v->mtab, v->rho, v->wi) * RCL_INV_PI
@@ -497,7 +503,7 @@ STAGE int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* 
 /* one secondary ray ~ cos * BRDF over the non-delta lobes; radiance (B - E)/pi where it lands, and
  * the emission of an emitter it lands on; the path goes on through the delta lobes only */
 STAGE int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
-                          PathResult* res)
+                         PathResult* res)
 {
     if ((v->lobes & (LOBE_DIFFUSE | LOBE_GLOSSY)) && (flags & FLAG_VTX_RAD)) {
         float3 wol;
@@ -539,7 +545,7 @@ STAGE int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* 
  * a/pi * sum_j (B_j - E_j) F(x -> j) V(x, j) over the elements j there; gather_w.w = 1 sorts that
  * into the specular AOV */
 STAGE int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
-                          PathResult* res)
+                         PathResult* res)
 {
     if ((v->lobes & LOBE_DIFFUSE) && res->gather_p.w == 0.0f) {
         /* geometric normal on the side the ray came from */
@@ -554,7 +560,7 @@ STAGE int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* 
 #else
 /* none (direct); the path goes on through the glossy and delta lobes */
 STAGE int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
-                          PathResult* res)
+                         PathResult* res)
 {
     return v->lobes & ~LOBE_DIFFUSE;
 }
@@ -680,7 +686,7 @@ kernel void render_samples(BVH_PARAMS, SCENE_PARAMS, global const CameraData* ca
     PathResult res;
     res.aov_direct = res.aov_indirect = res.aov_specular = res.albedo = res.normal = (float3)(0.0f);
     res.element = -1.0f; res.depth = 0.0f;
-    res.gather_p = res.gather_n = res.gather_w = (float4)(0.0f);
+    res.gather_p = res.gather_n = res.gather_w = (float4)(0.0f);   /* gather_p.w = 0: no gather point */
     trace_path(BVH_ARGS, SCENE_ARGS, org, dir, tmax, time, &rng, max_depth, shadow_rays, &res);
     /* non-finite radiance is kept (the film shows it) and flagged in bit 31 of the ray count, so
      * the host reports how many samples went wrong instead of hiding them */
