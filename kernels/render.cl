@@ -1,17 +1,23 @@
 /* render.cl — the render pass: one work-item per (pixel, sample); film gather; normals debug.
  *
  * Why one file with a method define: the methods share camera, light sampling, materials and
- * the specular chain; they differ only in how indirect diffuse light enters (see the seed):
+ * the specular chain; they differ only in how indirect diffuse light enters:
  *   RCL_METHOD_NORMALS   debug: shading normal (0.5 n + 0.5) of the first hit
  *   RCL_METHOD_DIRECT    emitted + shadow-ray direct light + specular/glossy chains
  *   RCL_METHOD_TWOPASS   direct + a/pi * H_indirect interpolated from the radiosity mesh (a: the
  *                        diffuse lobe's albedo from wi, = rho for Lambertian; materials.h)
  *   RCL_METHOD_RUSHMEIER direct + one cos*BRDF secondary ray returning (B - E)/pi where it lands
- *                        (and the emission of an emitter it lands on, MIS-weighted against the shadow rays)
- *   RCL_METHOD_REICHERT  direct; writes the first diffuse hit so the host can add rho/pi * gather
+ *                        (and the emission of an emitter it lands on, MIS-weighted against the shadow
+ *                        rays) (Rushmeier 1988)
+ *   RCL_METHOD_REICHERT  direct; writes the first diffuse hit so the host can add a/pi * gather
+ *                        (Reichert 1992)
  *   RCL_METHOD_PATH      unbiased path tracer: NEE + BSDF sampling (power-heuristic MIS), RR
- * Direct light is never taken from the mesh (seed method 1); non-path methods trace only the
- * non-diffuse lobes onwards, so indirect diffuse light is counted exactly once.
+ * Direct light is never taken from the mesh; non-path methods trace only the non-diffuse lobes
+ * onwards, so indirect diffuse light is counted exactly once.
+ * trace_path runs the stages of pbrt-v4's PathIntegrator::Li (Pharr, Jakob & Humphreys 2023) at
+ * each vertex: add_emission, direct_light (next-event estimation, their SampleLd), indirect_light,
+ * bsdf_bounce. A method is its hooks, each one function chosen by one #if: debug_colour, nee_bsdf,
+ * nee_reflected, indirect_light, russian_roulette (as Cycles' shade_surface.h keeps its features).
  * Film: samples land in a buffer; film_gather sums, for each pixel, the filter-weighted samples
  * of its neighbours (splat-free, deterministic; equal to Mitsuba's splatting).
  */
@@ -244,13 +250,24 @@ typedef struct {
     int rays;
 } PathResult;
 
-/* Light c reaching the camera: the direct AOV at the first vertex, else indirect or specular by the
- * lobe the path left the first vertex through. */
+/* AOVs of light reaching the camera from vertex `depth` of a path. Light there that the radiosity
+ * solution reflected (the methods' indirect terms) is indirect at the first vertex; beyond it, as
+ * any light, indirect or specular by the lobe the path left the first vertex through. */
+inline bool aov_is_indirect(int depth, int first_lobe)
+{
+    return depth == 0 || first_lobe == LOBE_DIFFUSE;
+}
+
+inline void aov_add_reflected(PathResult* res, float3 c, int depth, int first_lobe)
+{
+    if (aov_is_indirect(depth, first_lobe)) res->aov_indirect += c; else res->aov_specular += c;
+}
+
+/* Emitted light c (seen by the ray or a shadow ray): direct at the first vertex. */
 inline void aov_add_light(PathResult* res, float3 c, int depth, int first_lobe)
 {
     if (depth == 0) res->aov_direct += c;
-    else if (first_lobe == LOBE_DIFFUSE) res->aov_indirect += c;
-    else res->aov_specular += c;
+    else aov_add_reflected(res, c, depth, first_lobe);
 }
 
 /* The shading frame for an incoming direction: flips for twosided/transmissive materials,
@@ -267,212 +284,357 @@ inline bool shading_frame(const Material* m, Surf* s, float3 dir)
     return true;
 }
 
-inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float tmax, float time,
-                       Rng* rng, int max_depth, int shadow_rays, PathResult* res)
+/* The path's stages are always inlined: LLVM's inliner in PoCL 3.0 keeps several out of line
+ * otherwise, passing the path state and the vertex through memory. */
+#define STAGE inline __attribute__((always_inline))
+
+/* {{{ path state and the stages of a vertex (pbrt-v4's PathIntegrator::Li, Cycles' shade_surface.h) */
+
+/* What a path carries from vertex to vertex. */
+typedef struct {
+    float3 org, dir;    /* the ray to trace next */
+    float tmax;
+    float3 T;           /* throughput */
+    float3 L;           /* radiance gathered */
+    int depth;          /* index of the vertex being shaded: 0 = the camera ray's hit */
+    int first_lobe;     /* lobe sampled at the first vertex: sorts later light into AOVs */
+    bool prev_delta;    /* the last scattering was through a delta lobe (or none: the camera) ... */
+    float prev_pdf;     /* ... else its solid-angle pdf and point, for MIS with the shadow rays */
+    float3 prev_p;
+    float eta_prod;     /* product of the relative IORs crossed (Russian roulette) */
+    int nl;             /* shadow rays per vertex, and 1/nl */
+    float inv_nl;
+} PathState;
+
+/* The first hit's AOVs: shading normal, distance, radiosity element, albedo. */
+STAGE void record_first_hit(SCENE_PARAMS, const Surf* s, const Material* m, float t, PathResult* res)
 {
-    float3 T = (float3)(1.0f);
-    float3 L = (float3)(0.0f);
-    bool prev_delta = true;
-    float prev_pdf = 0.0f;
-    float3 prev_p = org;
-    int first_lobe = 0;     /* lobe sampled at the first vertex: sorts later light into AOVs */
-    float eta_prod = 1.0f;
-    bool gathered = false;
-    int nl = shadow_rays > 0 ? shadow_rays : 1;
-    float inv_nl = 1.0f / (float)nl;
-    res->rays = 0;
-    if (max_depth < 0) max_depth = 1 << 20;
+    res->normal = s->ns;
+    res->depth = t;
+    res->element = (float)tri_element[s->prim];
+    res->albedo = mat_rho(SCENE_ARGS, m, s);
+}
 
-    for (int depth = 0;; ++depth) {
-        Hit h;
-        res->rays += 1;
-        if (!bvh_intersect(BVH_ARGS, org, dir, tmax, time, &h)) break;
-        Surf s = surf_at(SCENE_ARGS, &h, time);
-        Material m = mats[s.mat];
-        if (depth == 0) {
-            res->normal = s.ns;
-            res->depth = h.t;
-            res->element = (float)tri_element[s.prim];
-            res->albedo = mat_rho(SCENE_ARGS, &m, &s);
-        }
-#ifdef RCL_METHOD_NORMALS
-        L = 0.5f * s.ns + 0.5f;
-        break;
-#endif
-        /* {{{ emission seen by this ray */
-        float4 em = tri_emit[s.prim];
-        if (em.w > 0.0f) {
-            float3 le = emitted(SCENE_ARGS, &s, dir);
-            float w = 1.0f;
-            if (!prev_delta) w = mis_power(prev_pdf, (float)nl * light_pdf(SCENE_ARGS, &s, prev_p, time));
-            float3 c = T * le * w;
-            L += c;
-            aov_add_light(res, c, depth, first_lobe);
-        }
-        /* }}} */
-        if (depth + 1 >= max_depth) break;
-
-        if (!shading_frame(&m, &s, dir)) break;    /* back of a one-sided surface: black */
-        float3 fs, ft;
-        make_frame(s.ns, &fs, &ft);
-        float3 wi = to_local_frame(-dir, fs, ft, s.ns);
-        int type = m.info.x;
-        int lobes = mat_lobes(type);
-        float3 rho = mat_rho(SCENE_ARGS, &m, &s);
-        global const float* mtab = rough_tables + (size_t)s.mat * RCL_ROUGH_TABLE;
-        /* geometric normal on the side the ray came from */
-        float3 ng_in = dot(s.ng, dir) < 0.0f ? s.ng : -s.ng;
-
-        /* {{{ direct light by shadow rays (next-event estimation) */
-        if (lobes & (LOBE_DIFFUSE | LOBE_GLOSSY)) {
-            float3 Ld = (float3)(0.0f);
-            float3 Lg = (float3)(0.0f);   /* reichert: emitters' reflected light */
-            for (int k = 0; k < nl; ++k) {
-                float u0 = rng_1d(rng);
-                float2 u = rng_2d(rng);
-                float3 wo, lp, ln;
-                float dist, pdf;
-                int light_tri;
-                float3 le = sample_light(SCENE_ARGS, s.p, u0, u, time, &wo, &dist, &pdf, &lp, &ln, &light_tri);
-                if (!(pdf > 0.0f)) continue;
-                float3 wol = to_local_frame(wo, fs, ft, s.ns);
-                if (wol.z <= 0.0f) continue;
-                float3 f;
-                float w_secondary = 1.0f;   /* rushmeier: the shadow rays' MIS weight against its secondary ray */
-#if defined(RCL_METHOD_PATH)
-                f = bsdf_eval(&m, mtab, rho, wi, wol, LOBE_ALL);
-                f *= mis_power((float)nl * pdf, bsdf_pdf(&m, mtab, wi, wol, LOBE_ALL));
-#elif defined(RCL_METHOD_RUSHMEIER)
-                f = bsdf_eval(&m, mtab, rho, wi, wol, LOBE_ALL);
-                /* the secondary ray below also finds emitters: MIS with it (without, a glossy lobe's
-                 * peak met by a shadow ray gives fireflies); applied below unless a pane is crossed */
-                if (flags & FLAG_VTX_RAD)
-                    w_secondary = mis_power((float)nl * pdf, bsdf_pdf(&m, mtab, wi, wol, LOBE_DIFFUSE | LOBE_GLOSSY));
+/* Debug methods that end the path at the first hit with a colour of their own; false elsewhere. */
+#if defined(RCL_METHOD_NORMALS)
+STAGE bool debug_colour(PathState* ps, const Surf* s)
+{
+    ps->L = 0.5f * s->ns + 0.5f;
+    return true;
+}
 #else
-                f = bsdf_eval(&m, mtab, rho, wi, wol, LOBE_DIFFUSE);
-                if (lobes & LOBE_GLOSSY)
-                    f += bsdf_eval(&m, mtab, rho, wi, wol, LOBE_GLOSSY) *
-                         mis_power((float)nl * pdf, bsdf_pdf(&m, mtab, wi, wol, LOBE_GLOSSY));
+STAGE bool debug_colour(PathState* ps, const Surf* s) { return false; }
 #endif
-                if (f.x <= 0.0f && f.y <= 0.0f && f.z <= 0.0f) continue;
-                int panes;
-                float3 vis = transmittance(BVH_ARGS, SCENE_ARGS, s.p, s.ng, lp, ln, time, &res->rays, &panes);
-                /* the secondary ray stops on a thin pane: light through one is the shadow rays' alone */
-                if (panes == 0) vis *= w_secondary;
-                Ld += f * le * vis / pdf;
-#if defined(RCL_METHOD_REICHERT)
-                /* the gather leaves emitter elements out: their reflected part (B - E)/pi arrives
-                 * through these shadow rays instead (vtx_rad holds B - E per vertex here) */
-                if ((flags & FLAG_VTX_RAD) && lobes & LOBE_DIFFUSE) {
-                    float3 refl = light_reflected(SCENE_ARGS, lp, light_tri, time);
-                    float3 c = T * f * refl * vis / pdf * inv_nl;
-                    Lg += c;
-                }
-#endif
-            }
-            float3 c = T * Ld * inv_nl;
-            L += c + Lg;
-            aov_add_light(res, c, depth, first_lobe);
-            if (depth == 0 || first_lobe == LOBE_DIFFUSE) res->aov_indirect += Lg; else res->aov_specular += Lg;
-        }
-        /* }}} */
 
-        int cont = lobes;   /* lobes the path continues through */
-#if !defined(RCL_METHOD_PATH)
-        cont &= ~LOBE_DIFFUSE;
-#endif
-#if defined(RCL_METHOD_TWOPASS)
-        /* {{{ indirect diffuse light from the radiosity mesh, at every diffuse vertex */
-        if ((lobes & LOBE_DIFFUSE) && (flags & FLAG_VTX_RAD)) {
-            float3 c = T * diffuse_albedo(&m, mtab, rho, wi) * RCL_INV_PI * vertex_interp(SCENE_ARGS, &s, dir);
-            L += c;
-            if (depth == 0 || first_lobe == LOBE_DIFFUSE) res->aov_indirect += c; else res->aov_specular += c;
-        }
-        /* }}} */
-#endif
-#if defined(RCL_METHOD_REICHERT)
-        if ((lobes & LOBE_DIFFUSE) && !gathered) {
-            float3 wgt = T * diffuse_albedo(&m, mtab, rho, wi) * RCL_INV_PI;
-            res->gather_p = (float4)(s.p, 1.0f);
-            res->gather_n = (float4)(dot(s.ns, ng_in) >= 0.0f ? s.ns : -s.ns, 0.0f);
-            res->gather_w = (float4)(wgt, (depth == 0 || first_lobe == LOBE_DIFFUSE) ? 0.0f : 1.0f);
-            gathered = true;
-        }
-#endif
-#if defined(RCL_METHOD_RUSHMEIER)
-        /* {{{ one secondary ray ~ cos * BRDF over the non-delta lobes; radiance (B - E)/pi there */
-        if ((lobes & (LOBE_DIFFUSE | LOBE_GLOSSY)) && (flags & FLAG_VTX_RAD)) {
-            float3 wol;
-            float pdf, eta;
-            int sampled;
-            float u1 = rng_1d(rng);
-            float2 u2 = rng_2d(rng);
-            float3 wgt = bsdf_sample(&m, mtab, rho, wi, u1, u2, LOBE_DIFFUSE | LOBE_GLOSSY, &wol, &pdf, &sampled, &eta);
-            if (pdf > 0.0f && (wgt.x > 0.0f || wgt.y > 0.0f || wgt.z > 0.0f)) {
-                float3 d2 = to_world_frame(wol, fs, ft, s.ns);
-                float3 o2 = offset_ray(s.p, dot(d2, s.ng) > 0.0f ? s.ng : -s.ng);
-                Hit h2;
-                res->rays += 1;
-                if (bvh_intersect(BVH_ARGS, o2, d2, INFINITY, time, &h2)) {
-                    Surf s2 = surf_at(SCENE_ARGS, &h2, time);
-                    /* an emitter's emitted part: MIS-weighted against the shadow rays above */
-                    if (tri_emit[s2.prim].w > 0.0f) {
-                        float3 le2 = emitted(SCENE_ARGS, &s2, d2);
-                        float3 c = T * wgt * le2 * mis_power(pdf, (float)nl * light_pdf(SCENE_ARGS, &s2, s.p, time));
-                        L += c;
-                        aov_add_light(res, c, depth, first_lobe);
-                    }
-                    /* its reflected part B - E is indirect light like any other surface's */
-                    /* the back of a one-sided surface is black; a two-sided one has back elements */
-                    if (dot(s2.ng, d2) < 0.0f || ((flags & FLAG_VTX_BACK) && mats[s2.mat].info.y)) {
-                        float3 c = T * wgt * vertex_interp(SCENE_ARGS, &s2, d2) * RCL_INV_PI;
-                        L += c;
-                        if (depth == 0 || first_lobe == LOBE_DIFFUSE) res->aov_indirect += c; else res->aov_specular += c;
-                    }
-                }
-            }
-        }
-        cont &= ~LOBE_GLOSSY;
-        /* }}} */
-#endif
-        if (!cont) break;
+/* Emission seen by the ray arriving at s: MIS-weighted (Veach 1997, power heuristic) against the
+ * shadow rays of the last scattering vertex, unless that was a delta lobe or the camera. */
+STAGE void add_emission(SCENE_PARAMS, PathState* ps, const Surf* s, float time, PathResult* res)
+{
+    float4 em = tri_emit[s->prim];
+    if (em.w > 0.0f) {
+        float3 le = emitted(SCENE_ARGS, s, ps->dir);
+        float w = 1.0f;
+        if (!ps->prev_delta)
+            w = mis_power(ps->prev_pdf, (float)ps->nl * light_pdf(SCENE_ARGS, s, ps->prev_p, time));
+        float3 c = ps->T * le * w;
+        ps->L += c;
+        aov_add_light(res, c, ps->depth, ps->first_lobe);
+    }
+}
 
-        /* {{{ continue the path by sampling the BSDF */
+/* A scattering vertex: the hit, its material and the local shading frame. */
+typedef struct {
+    Surf s;
+    Material m;
+    float3 fs, ft;      /* tangents of the frame around s.ns */
+    float3 wi;          /* towards the previous vertex, in the local frame */
+    float3 rho;         /* diffuse reflectance at the point */
+    global const float* mtab;   /* the material's roughness tables */
+    int type, lobes;
+} Vertex;
+
+/* The local frame of v (v->s and v->m set) for the ray arriving along dir; false where a one-sided
+ * material is seen from behind (black). */
+STAGE bool shade_setup(SCENE_PARAMS, Vertex* v, float3 dir)
+{
+    if (!shading_frame(&v->m, &v->s, dir)) return false;
+    make_frame(v->s.ns, &v->fs, &v->ft);
+    v->wi = to_local_frame(-dir, v->fs, v->ft, v->s.ns);
+    v->type = v->m.info.x;
+    v->lobes = mat_lobes(v->type);
+    v->rho = mat_rho(SCENE_ARGS, &v->m, &v->s);
+    v->mtab = rough_tables + (size_t)v->s.mat * RCL_ROUGH_TABLE;
+    return true;
+}
+
+/* {{{ direct light: the methods' BSDF weight of a shadow ray (the lobes the method does not
+ * reach by its other rays, MIS-weighted against those that it does) and their extra terms. nlpdf
+ * is the shadow rays' pdf times their number; *w_secondary a weight applied to the shadow ray's
+ * light unless it crossed a thin pane. */
+#if defined(RCL_METHOD_PATH)
+STAGE float3 nee_bsdf(SCENE_PARAMS, const Vertex* v, float3 wol, float nlpdf, float* w_secondary)
+{
+    float3 f = bsdf_eval(&v->m, v->mtab, v->rho, v->wi, wol, LOBE_ALL);
+    f *= mis_power(nlpdf, bsdf_pdf(&v->m, v->mtab, v->wi, wol, LOBE_ALL));
+    return f;
+}
+#elif defined(RCL_METHOD_RUSHMEIER)
+STAGE float3 nee_bsdf(SCENE_PARAMS, const Vertex* v, float3 wol, float nlpdf, float* w_secondary)
+{
+    float3 f = bsdf_eval(&v->m, v->mtab, v->rho, v->wi, wol, LOBE_ALL);
+    /* the secondary ray (indirect_light) also finds emitters: MIS with it (without, a glossy
+     * lobe's peak met by a shadow ray gives fireflies) */
+    if (flags & FLAG_VTX_RAD)
+        *w_secondary = mis_power(nlpdf, bsdf_pdf(&v->m, v->mtab, v->wi, wol, LOBE_DIFFUSE | LOBE_GLOSSY));
+    return f;
+}
+#else
+/* diffuse from the shadow rays alone; glossy MIS-weighted against the path's continuation */
+STAGE float3 nee_bsdf(SCENE_PARAMS, const Vertex* v, float3 wol, float nlpdf, float* w_secondary)
+{
+    float3 f = bsdf_eval(&v->m, v->mtab, v->rho, v->wi, wol, LOBE_DIFFUSE);
+    if (v->lobes & LOBE_GLOSSY)
+        f += bsdf_eval(&v->m, v->mtab, v->rho, v->wi, wol, LOBE_GLOSSY) *
+             mis_power(nlpdf, bsdf_pdf(&v->m, v->mtab, v->wi, wol, LOBE_GLOSSY));
+    return f;
+}
+#endif
+
+/* Light a shadow ray to the emitter point lp brings beside the emission, into *Lr. */
+#if defined(RCL_METHOD_REICHERT)
+/* the gather leaves emitter elements out: their reflected part (B - E)/pi arrives through the
+ * shadow rays instead (vtx_rad holds B - E per vertex here) */
+STAGE void nee_reflected(SCENE_PARAMS, const PathState* ps, const Vertex* v, float3 f, float3 vis,
+                         float pdf, float3 lp, int light_tri, float time, float3* Lr)
+{
+    if ((flags & FLAG_VTX_RAD) && v->lobes & LOBE_DIFFUSE) {
+        float3 refl = light_reflected(SCENE_ARGS, lp, light_tri, time);
+        float3 c = ps->T * f * refl * vis / pdf * ps->inv_nl;
+        *Lr += c;
+    }
+}
+#else
+STAGE void nee_reflected(SCENE_PARAMS, const PathState* ps, const Vertex* v, float3 f, float3 vis,
+                         float pdf, float3 lp, int light_tri, float time, float3* Lr) {}
+#endif
+
+/* Direct light at v by nl shadow rays to points sampled on the emitters (next-event estimation,
+ * pbrt-v4's SampleLd), weighted by the method's nee_bsdf. */
+STAGE void direct_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
+                        PathResult* res)
+{
+    if (!(v->lobes & (LOBE_DIFFUSE | LOBE_GLOSSY))) return;
+    float3 Ld = (float3)(0.0f);
+    float3 Lr = (float3)(0.0f);     /* nee_reflected's light */
+    for (int k = 0; k < ps->nl; ++k) {
+        float u0 = rng_1d(rng);
+        float2 u = rng_2d(rng);
+        float3 wo, lp, ln;
+        float dist, pdf;
+        int light_tri;
+        float3 le = sample_light(SCENE_ARGS, v->s.p, u0, u, time, &wo, &dist, &pdf, &lp, &ln, &light_tri);
+        if (!(pdf > 0.0f)) continue;
+        float3 wol = to_local_frame(wo, v->fs, v->ft, v->s.ns);
+        if (wol.z <= 0.0f) continue;
+        float w_secondary = 1.0f;
+        float3 f = nee_bsdf(SCENE_ARGS, v, wol, (float)ps->nl * pdf, &w_secondary);
+        if (f.x <= 0.0f && f.y <= 0.0f && f.z <= 0.0f) continue;
+        int panes;
+        float3 vis = transmittance(BVH_ARGS, SCENE_ARGS, v->s.p, v->s.ng, lp, ln, time, &res->rays, &panes);
+        /* a secondary ray stops on a thin pane: light through one is the shadow rays' alone */
+        if (panes == 0) vis *= w_secondary;
+        Ld += f * le * vis / pdf;
+        nee_reflected(SCENE_ARGS, ps, v, f, vis, pdf, lp, light_tri, time, &Lr);
+    }
+    float3 c = ps->T * Ld * ps->inv_nl;
+    ps->L += c + Lr;
+    aov_add_light(res, c, ps->depth, ps->first_lobe);
+    aov_add_reflected(res, Lr, ps->depth, ps->first_lobe);
+}
+
+/* }}} */
+
+/* {{{ indirect light: how each method takes the light that other surfaces reflect to v; returns
+ * the lobes the path continues through. Methods other than path never continue through the
+ * diffuse lobe, so indirect diffuse light is counted once, by their own term. */
+#if defined(RCL_METHOD_PATH)
+/* by continuing the path through every lobe */
+STAGE int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
+                         PathResult* res)
+{
+    return v->lobes;
+}
+#elif defined(RCL_METHOD_TWOPASS)
+/* a/pi * H_indirect interpolated from the radiosity mesh, at every diffuse vertex */
+STAGE int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
+                         PathResult* res)
+{
+    if ((v->lobes & LOBE_DIFFUSE) && (flags & FLAG_VTX_RAD)) {
+        float3 c = ps->T * diffuse_albedo(&v->m, v->mtab, v->rho, v->wi) * RCL_INV_PI
+                 * vertex_interp(SCENE_ARGS, &v->s, ps->dir);
+        ps->L += c;
+        aov_add_reflected(res, c, ps->depth, ps->first_lobe);
+    }
+    return v->lobes & ~LOBE_DIFFUSE;
+}
+#elif defined(RCL_METHOD_RUSHMEIER)
+/* one secondary ray ~ cos * BRDF over the non-delta lobes; radiance (B - E)/pi where it lands, and
+ * the emission of an emitter it lands on; the path goes on through the delta lobes only */
+STAGE int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
+                         PathResult* res)
+{
+    if ((v->lobes & (LOBE_DIFFUSE | LOBE_GLOSSY)) && (flags & FLAG_VTX_RAD)) {
         float3 wol;
         float pdf, eta;
         int sampled;
         float u1 = rng_1d(rng);
         float2 u2 = rng_2d(rng);
-        float3 wgt = bsdf_sample(&m, mtab, rho, wi, u1, u2, cont, &wol, &pdf, &sampled, &eta);
-        if (!(pdf > 0.0f) || !(wgt.x > 0.0f || wgt.y > 0.0f || wgt.z > 0.0f)) break;
-        float3 nd = to_world_frame(wol, fs, ft, s.ns);
-        /* geometric sidedness: reflection must stay on the incoming side (shading-normal leaks) */
-        bool transmit = dot(nd, s.ng) * dot(-dir, s.ng) < 0.0f;
-        if (transmit != (type == MAT_DIELECTRIC || type == MAT_THINDIELECTRIC) && transmit) break;
-        T *= wgt;
-        eta_prod *= eta;
-        if (depth == 0) first_lobe = sampled;
-        bool null_step = type == MAT_THINDIELECTRIC && transmit;   /* straight through a window */
-        if (!null_step) {
-            prev_delta = sampled == LOBE_DELTA;
-            prev_pdf = pdf;
-            prev_p = s.p;
+        float3 wgt = bsdf_sample(&v->m, v->mtab, v->rho, v->wi, u1, u2, LOBE_DIFFUSE | LOBE_GLOSSY,
+                                 &wol, &pdf, &sampled, &eta);
+        if (pdf > 0.0f && (wgt.x > 0.0f || wgt.y > 0.0f || wgt.z > 0.0f)) {
+            float3 d2 = to_world_frame(wol, v->fs, v->ft, v->s.ns);
+            float3 o2 = offset_ray(v->s.p, dot(d2, v->s.ng) > 0.0f ? v->s.ng : -v->s.ng);
+            Hit h2;
+            res->rays += 1;
+            if (bvh_intersect(BVH_ARGS, o2, d2, INFINITY, time, &h2)) {
+                Surf s2 = surf_at(SCENE_ARGS, &h2, time);
+                /* an emitter's emitted part: MIS-weighted against the shadow rays (nee_bsdf) */
+                if (tri_emit[s2.prim].w > 0.0f) {
+                    float3 le2 = emitted(SCENE_ARGS, &s2, d2);
+                    float w = mis_power(pdf, (float)ps->nl * light_pdf(SCENE_ARGS, &s2, v->s.p, time));
+                    float3 c = ps->T * wgt * le2 * w;
+                    ps->L += c;
+                    aov_add_light(res, c, ps->depth, ps->first_lobe);
+                }
+                /* its reflected part B - E is indirect light like any other surface's */
+                /* the back of a one-sided surface is black; a two-sided one has back elements */
+                if (dot(s2.ng, d2) < 0.0f || ((flags & FLAG_VTX_BACK) && mats[s2.mat].info.y)) {
+                    float3 c = ps->T * wgt * vertex_interp(SCENE_ARGS, &s2, d2) * RCL_INV_PI;
+                    ps->L += c;
+                    aov_add_reflected(res, c, ps->depth, ps->first_lobe);
+                }
+            }
         }
-        org = offset_ray(s.p, dot(nd, s.ng) > 0.0f ? s.ng : -s.ng);
-        dir = nd;
-        tmax = INFINITY;
-#if defined(RCL_METHOD_PATH)
-        /* Russian roulette after 5 bounces (Mitsuba's rr_depth = 5) */
-        if (depth + 1 >= 5) {
-            float tm = fmax(T.x, fmax(T.y, T.z));
-            float q = fmin(tm * eta_prod * eta_prod, 0.95f);
-            if (rng_1d(rng) >= q) break;
-            T /= q;
-        }
-#endif
-        /* }}} */
     }
-    res->L = L;
+    return v->lobes & ~(LOBE_DIFFUSE | LOBE_GLOSSY);
+}
+#elif defined(RCL_METHOD_REICHERT)
+/* the path's first diffuse vertex is recorded for the host's gather (render/gather.py), which adds
+ * a/pi * sum_j (B_j - E_j) F(x -> j) V(x, j) over the elements j there; gather_w.w = 1 sorts that
+ * into the specular AOV */
+STAGE int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
+                         PathResult* res)
+{
+    if ((v->lobes & LOBE_DIFFUSE) && res->gather_p.w == 0.0f) {
+        /* geometric normal on the side the ray came from */
+        float3 ng_in = dot(v->s.ng, ps->dir) < 0.0f ? v->s.ng : -v->s.ng;
+        float3 wgt = ps->T * diffuse_albedo(&v->m, v->mtab, v->rho, v->wi) * RCL_INV_PI;
+        res->gather_p = (float4)(v->s.p, 1.0f);
+        res->gather_n = (float4)(dot(v->s.ns, ng_in) >= 0.0f ? v->s.ns : -v->s.ns, 0.0f);
+        res->gather_w = (float4)(wgt, aov_is_indirect(ps->depth, ps->first_lobe) ? 0.0f : 1.0f);
+    }
+    return v->lobes & ~LOBE_DIFFUSE;
+}
+#else
+/* none (direct); the path goes on through the glossy and delta lobes */
+STAGE int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
+                         PathResult* res)
+{
+    return v->lobes & ~LOBE_DIFFUSE;
+}
+#endif
+
+/* }}} */
+
+/* {{{ the BSDF bounce */
+
+#if defined(RCL_METHOD_PATH)
+/* Russian roulette after 5 bounces (Mitsuba's rr_depth = 5), on the throughput times the squared
+ * IOR product (radiance scales by it across interfaces); false where the path ends */
+STAGE bool russian_roulette(PathState* ps, Rng* rng)
+{
+    if (ps->depth + 1 >= 5) {
+        float tm = fmax(ps->T.x, fmax(ps->T.y, ps->T.z));
+        float q = fmin(tm * ps->eta_prod * ps->eta_prod, 0.95f);
+        if (rng_1d(rng) >= q) return false;
+        ps->T /= q;
+    }
+    return true;
+}
+#else
+/* none: these paths end at their last vertex with a diffuse or glossy lobe, or at max_depth */
+STAGE bool russian_roulette(PathState* ps, Rng* rng) { return true; }
+#endif
+
+/* Continue the path from v by sampling its BSDF over the lobes cont: the next ray, throughput
+ * and MIS state into ps; false where the path ends. */
+STAGE bool bsdf_bounce(PathState* ps, const Vertex* v, int cont, Rng* rng)
+{
+    float3 wol;
+    float pdf, eta;
+    int sampled;
+    float u1 = rng_1d(rng);
+    float2 u2 = rng_2d(rng);
+    float3 wgt = bsdf_sample(&v->m, v->mtab, v->rho, v->wi, u1, u2, cont, &wol, &pdf, &sampled, &eta);
+    if (!(pdf > 0.0f) || !(wgt.x > 0.0f || wgt.y > 0.0f || wgt.z > 0.0f)) return false;
+    float3 nd = to_world_frame(wol, v->fs, v->ft, v->s.ns);
+    /* geometric sidedness: reflection must stay on the incoming side (shading-normal leaks) */
+    bool transmit = dot(nd, v->s.ng) * dot(-ps->dir, v->s.ng) < 0.0f;
+    if (transmit != (v->type == MAT_DIELECTRIC || v->type == MAT_THINDIELECTRIC) && transmit) return false;
+    ps->T *= wgt;
+    ps->eta_prod *= eta;
+    if (ps->depth == 0) ps->first_lobe = sampled;
+    bool null_step = v->type == MAT_THINDIELECTRIC && transmit;   /* straight through a window */
+    if (!null_step) {
+        ps->prev_delta = sampled == LOBE_DELTA;
+        ps->prev_pdf = pdf;
+        ps->prev_p = v->s.p;
+    }
+    ps->org = offset_ray(v->s.p, dot(nd, v->s.ng) > 0.0f ? v->s.ng : -v->s.ng);
+    ps->dir = nd;
+    ps->tmax = INFINITY;
+    return russian_roulette(ps, rng);
+}
+
+/* }}} */
+
+/* }}} */
+
+inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float tmax, float time,
+                       Rng* rng, int max_depth, int shadow_rays, PathResult* res)
+{
+    PathState ps;
+    ps.org = org; ps.dir = dir; ps.tmax = tmax;
+    ps.T = (float3)(1.0f);
+    ps.L = (float3)(0.0f);
+    ps.first_lobe = 0;
+    ps.prev_delta = true;
+    ps.prev_pdf = 0.0f;
+    ps.prev_p = org;
+    ps.eta_prod = 1.0f;
+    ps.nl = shadow_rays > 0 ? shadow_rays : 1;
+    ps.inv_nl = 1.0f / (float)ps.nl;
+    res->rays = 0;
+    if (max_depth < 0) max_depth = 1 << 20;
+
+    for (ps.depth = 0;; ++ps.depth) {
+        Hit h;
+        res->rays += 1;
+        if (!bvh_intersect(BVH_ARGS, ps.org, ps.dir, ps.tmax, time, &h)) break;
+        Vertex v;
+        v.s = surf_at(SCENE_ARGS, &h, time);
+        v.m = mats[v.s.mat];
+        if (ps.depth == 0) record_first_hit(SCENE_ARGS, &v.s, &v.m, h.t, res);
+        if (debug_colour(&ps, &v.s)) break;
+        add_emission(SCENE_ARGS, &ps, &v.s, time, res);
+        if (ps.depth + 1 >= max_depth) break;
+        if (!shade_setup(SCENE_ARGS, &v, ps.dir)) break;    /* back of a one-sided surface: black */
+        direct_light(BVH_ARGS, SCENE_ARGS, &ps, &v, time, rng, res);
+
+        int cont = indirect_light(BVH_ARGS, SCENE_ARGS, &ps, &v, time, rng, res);  /* lobes to go on by */
+        if (!cont || !bsdf_bounce(&ps, &v, cont, rng)) break;
+    }
+    res->L = ps.L;
 }
 
 kernel void render_samples(BVH_PARAMS, SCENE_PARAMS, RENDER_SAMPLES_PARAMS)
@@ -499,7 +661,7 @@ kernel void render_samples(BVH_PARAMS, SCENE_PARAMS, RENDER_SAMPLES_PARAMS)
     PathResult res;
     res.aov_direct = res.aov_indirect = res.aov_specular = res.albedo = res.normal = (float3)(0.0f);
     res.element = -1.0f; res.depth = 0.0f;
-    res.gather_p = res.gather_n = res.gather_w = (float4)(0.0f);
+    res.gather_p = res.gather_n = res.gather_w = (float4)(0.0f);   /* gather_p.w = 0: no gather point */
     trace_path(BVH_ARGS, SCENE_ARGS, org, dir, tmax, time, &rng, max_depth, shadow_rays, &res);
     /* non-finite radiance is kept (the film shows it) and flagged in bit 31 of the ray count, so
      * the host reports how many samples went wrong instead of hiding them */
