@@ -29,6 +29,10 @@ def main(argv=None) -> int:
     ap.add_argument("--scenes", default=",".join(SCENES))
     ap.add_argument("--size", type=int, default=24)
     ap.add_argument("--elements", type=int, default=128)
+    ap.add_argument("--rays-per-element", type=int, default=None,
+                    help="fixed form-factor rays (default: the pilot's choice, which a change of the "
+                         "error estimate moves)")
+    ap.add_argument("--methods", default=",".join(METHODS))
     a = ap.parse_args(argv)
     if a.compare:
         x, y = (json.loads(pathlib.Path(p).read_text()) for p in a.compare)
@@ -44,14 +48,14 @@ def main(argv=None) -> int:
     out = {}
     for name in a.scenes.split(","):
         scene = radiosity_cl.load_file(ROOT / "scenes" / name / "scene.xml")
-        sol = ctx.solve(scene, elements=a.elements, seed=3)
+        sol = ctx.solve(scene, elements=a.elements, rays_per_element=a.rays_per_element, seed=3)
         h = hashlib.sha256()
         for key in ("B", "H_direct", "H_indirect", "vertex_H_indirect", "vertex_B_reflected"):
             v = getattr(sol, key, None)
             if v is not None:
                 h.update(np.ascontiguousarray(v).tobytes())
         out[f"{name}/solution"] = h.hexdigest()[:16]
-        for m in METHODS:
+        for m in a.methods.split(","):
             kw = dict(method=m, spp=2, width=a.size, height=a.size, seed=5)
             if m in ("two-pass", "rushmeier", "reichert"):
                 kw["solution"] = sol

@@ -2,12 +2,13 @@
 
 Why this layout: every method shares the camera (perspective / thin lens, shutter time),
 emitter sampling, materials and the film; they differ only in how indirect diffuse light
-enters (see the seed document and kernels/render.cl):
+enters (one record per method in ``methods.py``; the stages in kernels/render.cl):
 
 - ``direct``     emitted + shadow-ray direct light + specular/glossy chains (no indirect diffuse)
-- ``two-pass``   direct + rho/pi * H_indirect interpolated from the radiosity mesh (seed method 1)
-- ``rushmeier``  direct + one cos*BRDF secondary ray returning (B - E)/pi where it lands (method 2)
-- ``reichert``   direct + rho/pi * the per-point gather over all elements (gather.py, method 3)
+- ``two-pass``   direct + rho/pi * H_indirect interpolated from the radiosity mesh (Wallace, Cohen,
+                 Greenberg 1987; Chen, Rushmeier, Miller, Turner 1991)
+- ``rushmeier``  direct + one cos*BRDF secondary ray returning (B - E)/pi where it lands (Rushmeier 1988)
+- ``reichert``   direct + rho/pi * the per-point gather over all elements (gather.py; Reichert 1992)
 - ``path``       unbiased path tracer (NEE + MIS + Russian roulette), the reference (checked
                  against Mitsuba 3 in tests/render/test_path_mitsuba.py)
 - ``normals``    debug view of shading normals

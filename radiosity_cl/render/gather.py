@@ -1,6 +1,6 @@
 """Reichert's per-pixel gather: indirect irradiance at receiver points from every radiosity element.
 
-Why: the ``reichert`` method (seed method 3) recomputes, at every pixel sample, the form factor to
+Why: the ``reichert`` method (Reichert 1992) recomputes, at every pixel sample, the form factor to
 every element instead of interpolating the mesh, so it never misses a source and has no meshing
 artefacts beyond constant elements. This module packs the elements for ``kernels/gather.cl`` and
 launches it.

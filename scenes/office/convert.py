@@ -1,6 +1,6 @@
 """Convert the Modern Hall (shared GLB + materials.json + camera.json) into this folder as the "office" scene.
 
-Why: the seed shows an office interior lit by area lights; the Modern Hall (Bitterli's "staircase2", 13 area
+Why: the project needs an office-like interior lit by many area lights; the Modern Hall (Bitterli's "staircase2", 13 area
 lights, CC BY 3.0) is the redistributable interior closest to it. The work is done by
 scenes/tools/convert_glb.py; this file holds the scene's attribution and notes.
 
@@ -28,7 +28,7 @@ Merged per material into a GLB by the project's shared data tools (../shared/sce
 
 **Changes (CC BY requires saying so).** Converted to Mitsuba 3 XML + PLY by `convert.py`; materials mapped as listed
 below; pbrt's 5 disk lights were tessellated to 32 triangles each by the shared GLB conversion. It stands in for the
-seed's "office" (an interior lit by area lights); the folder is named for that role.
+project's "office" scene (an interior lit by area lights); the folder is named for that role.
 """
 
 NOTES = """

@@ -7,7 +7,7 @@
    / path is the indirect share of the image (measured here, ~0.2) and e_ind the relative error
    of the radiosity pass's indirect irradiance. We allow e_ind = 10%: at ~450 elements constant
    elements and MC form factors (the pass reports ~6% per-element indirect error, which mostly
-   averages out over an image) measured -0.5%, and the seed's images carry a few percent.
+   averages out over an image) measured -0.5%, and published two-pass images carry a few percent.
    Double counting fails this by far: direct light counted twice gives +80%, H_direct added to
    the ambient +80%, B instead of B - E +80%, no ambient at all -20%.
 2. `rushmeier` and `reichert` converge to `two-pass` on the same solution: their per-pixel error
