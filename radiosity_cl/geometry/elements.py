@@ -45,6 +45,7 @@ import numpy as np
 
 from ..errors import RadiosityError
 from ..scene.scene import Scene
+from . import split
 
 DEFAULT_ELEMENTS = 1000
 
@@ -76,6 +77,7 @@ class ElementMesh:
     back_element: np.ndarray | None = None       # int32 (N,): e's back element (front elements of two-sided
     #                                              surfaces), else -1
     front_element: np.ndarray | None = None      # int32 (N,): e's front element (back elements), else -1
+    split_stats: dict | None = None              # what geometry.split did (None: nothing was cut)
 
     def __post_init__(self):
         N, T = len(self.area), len(self.tri_element)
@@ -275,17 +277,36 @@ def estimate_element_count(scene: Scene, elements: int | None = None, element_si
     return int(min(max(n, float(len(ta))), 2.0 ** 62))
 
 
-def build_elements(scene: Scene, elements: int | None = None, element_size: float | None = None) -> ElementMesh:
+def build_elements(scene: Scene, elements: int | None = None, element_size: float | None = None,
+                   follow_contacts: bool | None = None) -> ElementMesh:
     """Cut *scene* into radiosity elements (see the module docstring for how).
 
     Returns an :class:`ElementMesh` whose ``scene`` is the refined render geometry: vertices
     (and uvs, shading normals, shutter-close positions) interpolated from the source, shapes'
     ``first_tri``/``tri_count`` updated (``quads`` of rectangle/cube shapes become the quad
     elements), and ``tri_element`` mapping each refined triangle to its element.
+
+    *follow_contacts* (default ``split.ENABLED``): cut the elements along the lines where other
+    surfaces touch or pierce them (``geometry.split``). The pieces count against *elements*: when
+    they add more than 2%, the mesh is rebuilt once with the target area scaled by the excess.
+    ``mesh.split_stats`` says what the cut did (None when nothing was cut).
     """
     if elements is not None and element_size is not None:
         raise RadiosityError("give --elements or --element-size, not both")
     a_target = _target_area(scene, elements, element_size)
+    follow = split.ENABLED if follow_contacts is None else bool(follow_contacts)
+    mesh = _build_elements(scene, a_target, follow)
+    st = mesh.split_stats
+    if st is not None and element_size is None and st["elements_out"] > 1.02 * st["elements_in"]:
+        first = dict(st)
+        mesh = _build_elements(scene, a_target * st["elements_out"] / st["elements_in"], follow)
+        if mesh.split_stats is not None:
+            mesh.split_stats["first_build"] = dict(elements_in=first["elements_in"],
+                                                   elements_out=first["elements_out"])
+    return _add_back_elements(mesh)
+
+
+def _build_elements(scene: Scene, a_target: float, follow_contacts: bool) -> ElementMesh:
     V0 = scene.vertices.astype(np.float64)
     tri_area0 = scene.tri_areas()
 
@@ -446,6 +467,19 @@ def build_elements(scene: Scene, elements: int | None = None, element_size: floa
     triangles = np.concatenate(new_tris).astype(np.int32)
     tri_element = np.concatenate(tri_elem).astype(np.int32)
     tri_shape = np.concatenate([np.full(s.tri_count, i, np.int32) for i, s in enumerate(shapes_out)])
+    kind = np.concatenate(el_kind)
+    corners = np.concatenate(el_corners).astype(np.int32)
+    shape = np.concatenate(el_shape).astype(np.int32)
+    split_stats = None
+    if follow_contacts:
+        res = split.split_contacts(verts, triangles, tri_shape, tri_element, ne_total,
+                                   cluster_element=kind == KIND_CLUSTER)
+        if res is not None:
+            (verts, normals, uvs, vclose, triangles, tri_shape, shapes_out, tri_element, kind, corners,
+             shape, elem_tris_lists) = _apply_split(res, verts, normals, uvs, vclose, triangles, tri_shape,
+                                                    shapes_out, kind, corners, shape)
+            ne_total = len(kind)
+            split_stats = res.stats
 
     refined = dataclasses.replace(scene, vertices=verts, triangles=triangles, tri_shape=tri_shape,
                                   shapes=shapes_out, normals=normals, uvs=uvs, vertices_close=vclose,
@@ -464,9 +498,9 @@ def build_elements(scene: Scene, elements: int | None = None, element_size: floa
     normal = nsum / np.maximum(np.linalg.norm(nsum, axis=1, keepdims=True), 1e-300)
     centroid = csum / np.maximum(area, 1e-300)[:, None]
 
-    kind = np.concatenate(el_kind)
-    corners = np.concatenate(el_corners).astype(np.int32)
-    cl = np.flatnonzero(kind == KIND_CLUSTER)
+    # clusters get a proxy rectangle (corners -1 until here); pieces cut along a contact line
+    # that keep their element's exact outline (corners >= 0) keep it
+    cl = np.flatnonzero((kind == KIND_CLUSTER) & (corners[:, 0] < 0))
     if len(cl):
         proxy = _cluster_proxies(cl, tri_element, tc, ta, normal, centroid, area)     # (M, 4, 3)
         base = len(verts)
@@ -480,7 +514,6 @@ def build_elements(scene: Scene, elements: int | None = None, element_size: floa
         if refined.vertices_close is not None:
             refined.vertices_close = np.concatenate([refined.vertices_close, extra.astype(np.float32)])
 
-    shape = np.concatenate(el_shape).astype(np.int32)
     bsdf_of_shape = np.array([s.bsdf for s in scene.shapes], np.int32)
     bsdf = bsdf_of_shape[shape]
     alb = np.stack([np.asarray(b.diffuse_albedo(scene.textures), np.float32) for b in scene.bsdfs]) \
@@ -501,7 +534,50 @@ def build_elements(scene: Scene, elements: int | None = None, element_size: floa
                        centroid=centroid.astype(np.float32), shape=shape, bsdf=bsdf, rho=rho,
                        emission=emission, corners=corners, kind=kind, elem_tri_start=elem_tri_start, elem_tris=elem_tris,
                        target_area=a_target)
-    return _add_back_elements(mesh)
+    mesh.split_stats = split_stats
+    return mesh
+
+
+def _apply_split(res, verts, normals, uvs, vclose, triangles, tri_shape, shapes_out, kind, corners, shape):
+    """The refined arrays after ``split.split_contacts``: vertices extended, triangles replaced,
+    elements renumbered (pieces of a cut element are clusters of their triangles with a proxy
+    outline, or triangles when they are one triangle)."""
+    tris_in = np.asarray(triangles, np.int64)
+    verts = res.extend(verts, tris_in)
+    normals = res.extend(normals, tris_in, normalize=True)
+    uvs = res.extend(uvs, tris_in)
+    vclose = res.extend(vclose, tris_in)
+    triangles = res.triangles.astype(np.int32)
+    tri_shape = np.asarray(tri_shape, np.int32)[res.tri_parent]
+    counts = np.bincount(tri_shape, minlength=len(shapes_out))
+    first = np.r_[0, np.cumsum(counts)[:-1]]
+    changed_shape = np.zeros(len(shapes_out), bool)
+    changed_shape[tri_shape[np.flatnonzero(np.bincount(res.tri_parent, minlength=len(tris_in))[res.tri_parent] > 1)]] = True
+    changed_shape[shape[np.unique(res.elem_parent[res.elem_changed | res.elem_retri])]] = True
+    shapes_out = [dataclasses.replace(sh, first_tri=int(first[i]), tri_count=int(counts[i]),
+                                      quads=None if changed_shape[i] else sh.quads)
+                  for i, sh in enumerate(shapes_out)]
+    tri_element = res.tri_element.astype(np.int32)
+    parent = res.elem_parent
+    kind = kind[parent].copy()
+    corners = corners[parent].copy()
+    shape = shape[parent]
+    ntri = np.bincount(tri_element, minlength=len(parent))
+    cut = res.elem_changed
+    single = cut & (ntri == 1)
+    kind[cut] = KIND_CLUSTER
+    corners[cut] = -1
+    kind[single] = KIND_TRIANGLE
+    first_tri_of = np.full(len(parent), -1, np.int64)
+    first_tri_of[tri_element[::-1]] = np.arange(len(tri_element))[::-1]
+    corners[single, :3] = triangles[first_tri_of[single]]
+    retri = res.elem_retri & (kind == KIND_TRIANGLE)
+    kind[retri] = KIND_CLUSTER                       # one region, several triangles: corners stay exact
+    order = np.argsort(tri_element, kind="stable")
+    starts = np.r_[0, np.cumsum(ntri)]
+    elem_tris_lists = [[order[starts[e]:starts[e + 1]] for e in range(len(parent))]]
+    return (verts, normals, uvs, vclose, triangles, tri_shape, shapes_out, tri_element, kind, corners, shape,
+            elem_tris_lists)
 
 
 def _add_back_elements(mesh: ElementMesh) -> ElementMesh:

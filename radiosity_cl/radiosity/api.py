@@ -206,6 +206,9 @@ def solve(ctx, scene, elements=None, element_size=None, rays_per_element=None, s
         rays_per_second=float(rays / ff.seconds_trace) if ff.seconds_trace > 0 else None,
         rel_error_indirect=err_ind, rel_error_total=err_tot, target_error=target_error,
         pilot=pilot,
+        # what the cut along contact lines made (geometry.split; None when nothing touches or
+        # pierces another surface)
+        split=getattr(mesh, "split_stats", None),
     )
     if solver == "jacobi":
         stats.update(iterations=info["iterations"], residuals=[float(r) for r in info["residuals"]],

@@ -1,0 +1,578 @@
+"""Meshing that follows the geometry: surfaces cut where other surfaces touch or pierce them.
+
+Why: an element that straddles the base of a wall averages the lit and the dark side into one
+radiosity, and a vertex shared by elements on both sides averages them again when values are
+interpolated: light leaks under walls, table legs and boxes (Baum, Mann, Smith, Winget 1991,
+"Making radiosity usable"; Lischinski, Tampieri, Greenberg 1992, "Discontinuity meshing", whose
+D0 discontinuities these contact lines are). This module finds those lines on the refined
+element mesh and makes them element boundaries with separate vertices on each side.
+
+How (:func:`split_contacts`, called by ``elements.build_elements`` on the refined triangles):
+1. Contacts. Triangle pairs of DIFFERENT shapes whose bounding boxes (grown by ``tol``) overlap
+   are found with a multi-level uniform grid (each triangle lives on the level whose cells are
+   just larger than its box, in at most 8 cells; a pair is generated on the coarser triangle's
+   level), O(N) cells and sorted joins, all numpy. Each pair's intersection segment follows
+   Moeller 1997: the two triangles' intervals on the line where their planes meet, overlapped.
+   Vertices within ``tol`` of the other plane count as on it, so a wall standing exactly on a
+   floor touches it along its base. Coplanar pairs (a rug on a floor) are skipped. Each of the
+   two triangles gets the segment.
+2. Cuts. A triangle whose segment's supporting line crosses its interior (vertices farther than
+   ``tol`` on both sides) is cut along that line (the chord, clipped to the triangle) into convex
+   cells. Points where chords cross the triangle's edges are inserted in the neighbour across
+   the edge too, and segment end points on the chords too, so the mesh stays conforming (no
+   T-junctions inside a surface). Cells with more than 3 corners are fanned from a corner that
+   gives no degenerate triangle (else from their centroid).
+3. Sharp edges and vertices. An edge lying on a contact segment is SHARP. Every vertex on a sharp
+   edge gets one copy per wedge of its triangle fan between sharp edges (an "edge split"): the
+   two sides of a wall's base never share a vertex, so per-vertex averages do not cross it,
+   while a vertex at the free end of a contact line (a wall ending in a room) stays shared.
+4. Elements. The triangles of an element are grouped into pieces connected across non-sharp
+   edges; each piece becomes an element. (Cluster elements, which may already be disconnected,
+   keep their parts that touch no sharp edge together in one element.)
+"""
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+#: contact tolerance relative to the scene's bounding-box diagonal (float32 coordinates carry
+#: ~1e-7 relative error; a wall modelled "on" a floor after a rotation is off by a few of those)
+REL_TOL = 1e-5
+
+#: set False to build meshes that ignore contacts (the behaviour the leak tests guard against)
+ENABLED = True
+
+
+@dataclasses.dataclass
+class SplitResult:
+    triangles: np.ndarray        # int64 (T', 3) into the extended vertex list
+    tri_parent: np.ndarray       # int64 (T',): input triangle each output triangle lies in
+    new_parent_tri: np.ndarray   # int64 (M,): triangle in which new vertex V+k lies
+    new_bary: np.ndarray         # float64 (M, 3): its barycentric coordinates there
+    copy_of: np.ndarray          # int64 (C,): vertex V+M+k is a copy of this vertex (after new ones)
+    tri_element: np.ndarray      # int64 (T',): new element of each output triangle
+    elem_parent: np.ndarray      # int64 (N',): input element each new element comes from
+    elem_changed: np.ndarray     # bool (N',): the element's region differs from its parent's
+    elem_retri: np.ndarray       # bool (N',): same region as its parent, but other triangles
+    stats: dict
+
+    def extend(self, attr, tris_in, normalize=False):
+        """*attr* (V, k) per input vertex -> per output vertex (new points interpolated)."""
+        if attr is None:
+            return None
+        a = np.asarray(attr, np.float64)
+        p = a[tris_in[self.new_parent_tri]]                       # (M, 3, k)
+        new = np.einsum("mi,mik->mk", self.new_bary, p)
+        if normalize and len(new):
+            new /= np.maximum(np.linalg.norm(new, axis=1, keepdims=True), 1e-30)
+        ext = np.concatenate([a, new])
+        return np.concatenate([ext, ext[self.copy_of]]).astype(np.asarray(attr).dtype)
+
+
+# {{{ contacts
+
+def _candidate_pairs(lo, hi, tri_shape):
+    """Pairs (i, j) of triangles of different shapes with overlapping boxes (multi-level grid)."""
+    T = len(lo)
+    ext = (hi - lo).max(1)
+    g0 = lo.min(0)
+    base = max(float(np.median(ext)), float(ext.max()) * 1e-6, 1e-30)
+    level = np.maximum(0, np.ceil(np.log2(np.maximum(ext, 1e-300) / base) / 2)).astype(np.int64)  # cells 4^k
+    span = (hi.max(0) - g0)
+    out_i, out_j = [], []
+    order_lv = np.argsort(level, kind="stable")
+    lv_sorted = level[order_lv]
+    for K in np.unique(level):
+        cell = base * 4.0 ** K
+        dims = (np.floor(span / cell).astype(np.int64) + 2)
+        below = order_lv[:np.searchsorted(lv_sorted, K, "right")]       # triangles on levels <= K
+        i0 = np.floor((lo[below] - g0) / cell).astype(np.int64)
+        i1 = np.floor((hi[below] - g0) / cell).astype(np.int64)
+        keys, owners = [], []
+        for dx in (0, 1):
+            for dy in (0, 1):
+                for dz in (0, 1):
+                    c = i0 + np.array([dx, dy, dz])
+                    ok = (c <= i1).all(1)
+                    k = (c[ok, 0] * dims[1] + c[ok, 1]) * dims[2] + c[ok, 2]
+                    keys.append(k)
+                    owners.append(below[ok])
+        keys, owners = np.concatenate(keys), np.concatenate(owners)
+        o = np.argsort(keys, kind="stable")
+        keys, owners = keys[o], owners[o]
+        isA = level[owners] == K
+        ka, oa = keys[isA], owners[isA]
+        start = np.searchsorted(keys, ka, "left")
+        stop = np.searchsorted(keys, ka, "right")
+        cnt = stop - start
+        if cnt.sum() == 0:
+            continue
+        a = np.repeat(oa, cnt)
+        idx = np.repeat(start - np.cumsum(np.r_[0, cnt[:-1]]), cnt) + np.arange(cnt.sum())
+        b = owners[idx]
+        keep = (tri_shape[a] != tri_shape[b]) & ((level[b] < K) | (a < b))
+        a, b = a[keep], b[keep]
+        keep = ((lo[a] <= hi[b]) & (lo[b] <= hi[a])).all(1)
+        out_i.append(a[keep])
+        out_j.append(b[keep])
+    if not out_i:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    a, b = np.concatenate(out_i), np.concatenate(out_j)
+    key = np.unique(np.minimum(a, b) * T + np.maximum(a, b))
+    return key // T, key % T
+
+
+def _plane_interval(P, d, direction):
+    """Where triangles P (M, 3, 3) with signed distances d (M, 3) (snapped: 0 = on the plane)
+    meet the plane: (min, max) of the projection on *direction*, and the two points."""
+    cand, valid = [], []
+    for k in range(3):
+        cand.append(P[:, k])
+        valid.append(d[:, k] == 0)
+    for a, b in ((0, 1), (1, 2), (2, 0)):
+        da, db = d[:, a], d[:, b]
+        cross = da * db < 0
+        t = np.where(cross, da / np.where(cross, da - db, 1.0), 0.0)
+        cand.append(P[:, a] + t[:, None] * (P[:, b] - P[:, a]))
+        valid.append(cross)
+    C = np.stack(cand, 1)                                   # (M, 6, 3)
+    V = np.stack(valid, 1)
+    s = np.einsum("mkc,mc->mk", C, direction)
+    smin = np.where(V, s, np.inf)
+    smax = np.where(V, s, -np.inf)
+    kmin, kmax = smin.argmin(1), smax.argmax(1)
+    r = np.arange(len(P))
+    return smin[r, kmin], smax[r, kmax], C[r, kmin], C[r, kmax]
+
+
+def contact_segments(V, T, tri_shape, tol):
+    """Segments where triangles of different shapes touch or cross: (tri (S,), p0 (S, 3), p1 (S, 3)),
+    each segment listed once for each of the two triangles it lies in."""
+    P = V[T]
+    lo, hi = P.min(1) - tol, P.max(1) + tol
+    a, b = _candidate_pairs(lo, hi, tri_shape)
+    if len(a) == 0:
+        return np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3))
+    n = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    off = np.einsum("ij,ij->i", n, P[:, 0])
+    Pa, Pb = P[a], P[b]
+    db = np.einsum("mkc,mc->mk", Pb, n[a]) - off[a][:, None]
+    da = np.einsum("mkc,mc->mk", Pa, n[b]) - off[b][:, None]
+    db = np.where(np.abs(db) < tol, 0.0, db)
+    da = np.where(np.abs(da) < tol, 0.0, da)
+
+    def straddles(d):
+        return ~((d > 0).all(1) | (d < 0).all(1)) & (d != 0).any(1)
+    ok = straddles(da) & straddles(db)
+    direction = np.cross(n[a], n[b])
+    dn = np.linalg.norm(direction, axis=1)
+    ok &= dn > 1e-9
+    a, b, Pa, Pb, da, db = a[ok], b[ok], Pa[ok], Pb[ok], da[ok], db[ok]
+    direction = direction[ok] / dn[ok][:, None]
+    amin, amax, pamin, pamax = _plane_interval(Pa, da, direction)
+    bmin, bmax, pbmin, pbmax = _plane_interval(Pb, db, direction)
+    s0, s1 = np.maximum(amin, bmin), np.minimum(amax, bmax)
+    ok = s1 - s0 > tol
+    p0 = np.where((amin >= bmin)[:, None], pamin, pbmin)[ok]
+    p1 = np.where((amax <= bmax)[:, None], pamax, pbmax)[ok]
+    a, b = a[ok], b[ok]
+    return np.r_[a, b], np.r_[p0, p0], np.r_[p1, p1]
+
+# }}}
+
+
+# {{{ cutting one triangle
+
+def _clip(poly, m, c, tol):
+    """Split convex polygon *poly* (list of (key, xyz, bary, edge)) by the line m.x = c.
+    Returns the non-empty sides (one if the line does not cross it)."""
+    d = [float(m @ p[1]) - c for p in poly]
+    d = [0.0 if abs(x) < tol else x for x in d]
+    if all(x >= 0 for x in d) or all(x <= 0 for x in d):
+        return [poly]
+    pos, neg = [], []
+    n = len(poly)
+    for k in range(n):
+        p, q = poly[k], poly[(k + 1) % n]
+        dp, dq = d[k], d[(k + 1) % n]
+        if dp >= 0:
+            pos.append(p)
+        if dp <= 0:
+            neg.append(p)
+        if dp * dq < 0:
+            t = dp / (dp - dq)
+            e = _common_edge(p, q)
+            x = (None, p[1] + t * (q[1] - p[1]), p[2] + t * (q[2] - p[2]), e)
+            pos.append(x)
+            neg.append(x)
+    return [pos, neg]
+
+
+def _common_edge(p, q):
+    """The original edge (0, 1, 2) that both points lie on, or None. Corner k lies on edges k-1, k."""
+    ep, eq = _edges_of(p), _edges_of(q)
+    common = ep & eq
+    return next(iter(common)) if len(common) == 1 else None
+
+
+def _edges_of(p):
+    if isinstance(p[0], tuple) and p[0][0] == "v":
+        k = p[0][2]
+        return {k, (k + 2) % 3}
+    return set() if p[3] is None else {p[3]}
+
+# }}}
+
+
+def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, cluster_element=None, tol=None):
+    """Cut the refined mesh along contact lines (see the module docstring). Returns a
+    :class:`SplitResult`, or None when no surface touches or pierces another (mesh unchanged)."""
+    t_start = time.perf_counter()
+    V = np.asarray(vertices, np.float64)
+    T = np.asarray(triangles, np.int64)
+    tri_shape = np.asarray(tri_shape, np.int64)
+    nT, nV = len(T), len(V)
+    if nT == 0:
+        return None
+    if tol is None:
+        diag = float(np.linalg.norm(V[T].reshape(-1, 3).max(0) - V[T].reshape(-1, 3).min(0)))
+        tol = REL_TOL * max(diag, 1e-30)
+    seg_tri, sp0, sp1 = contact_segments(V, T, tri_shape, tol)
+    t_contacts = time.perf_counter() - t_start
+    if len(seg_tri) == 0:
+        return None
+    P = V[T]
+    nrm = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
+    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
+
+    # the chord line of each segment in its triangle's plane: m.x = c, m in the plane
+    m = np.cross(nrm[seg_tri], sp1 - sp0)
+    m /= np.maximum(np.linalg.norm(m, axis=1, keepdims=True), 1e-300)
+    c = np.einsum("ij,ij->i", m, sp0)
+    dv = np.einsum("skc,sc->sk", P[seg_tri], m) - c[:, None]
+    cuts = (dv.max(1) > tol) & (dv.min(1) < -tol)
+
+    # points where cutting chords cross triangle edges, and segment ends on edges (inserted in
+    # both triangles of the edge): per undirected edge (lo, hi), parameters from lo
+    ek_lo, ek_hi, ek_t = [], [], []
+    for k in range(3):
+        va, vb = T[seg_tri, k], T[seg_tri, (k + 1) % 3]
+        da, db = dv[:, k], dv[:, (k + 1) % 3]
+        pa, pb = P[seg_tri, k], P[seg_tri, (k + 1) % 3]
+        cross = cuts & (((da > tol) & (db < -tol)) | ((da < -tol) & (db > tol)))
+        t = np.where(cross, da / np.where(cross, da - db, 1.0), 0.0)
+        for end in (None, sp0, sp1):
+            if end is None:
+                sel, tt = cross, t
+            else:
+                e = pb - pa
+                L2 = np.maximum(np.einsum("ij,ij->i", e, e), 1e-300)
+                tt = np.einsum("ij,ij->i", end - pa, e) / L2
+                dist = np.linalg.norm(pa + tt[:, None] * e - end, axis=1)
+                L = np.sqrt(L2)
+                sel = (dist < tol) & (tt * L > tol) & ((1 - tt) * L > tol)
+            lo_first = va < vb
+            ek_lo.append(np.where(lo_first, va, vb)[sel])
+            ek_hi.append(np.where(lo_first, vb, va)[sel])
+            ek_t.append(np.where(lo_first, tt, 1 - tt)[sel])
+    ek_lo, ek_hi, ek_t = np.concatenate(ek_lo), np.concatenate(ek_hi), np.concatenate(ek_t)
+    edge_pts = {}
+    if len(ek_lo):
+        o = np.lexsort((ek_t, ek_hi, ek_lo))
+        for lo_, hi_, t_ in zip(ek_lo[o].tolist(), ek_hi[o].tolist(), ek_t[o].tolist()):
+            L = float(np.linalg.norm(V[hi_] - V[lo_]))
+            lst = edge_pts.setdefault((lo_, hi_), [])
+            if not lst or (t_ - lst[-1]) * L > tol:
+                lst.append(t_)
+
+    # triangles to rebuild: those with segments, and those with inserted edge points
+    segs_of = {}
+    for s, t in enumerate(seg_tri.tolist()):
+        segs_of.setdefault(t, []).append(s)
+    work = set(segs_of)
+    if edge_pts:
+        ekeys = np.array(list(edge_pts), np.int64)
+        e_all = np.stack([np.minimum(T, np.roll(T, -1, 1)), np.maximum(T, np.roll(T, -1, 1))], -1).reshape(-1, 2)
+        code_all = e_all[:, 0] * nV + e_all[:, 1]
+        hit = np.isin(code_all, ekeys[:, 0] * nV + ekeys[:, 1])
+        work |= set((np.flatnonzero(hit) // 3).tolist())
+
+    point_id = {}                     # symbolic point key -> new vertex index (>= nV)
+    new_parent, new_bary = [], []
+
+    def pid(key, t, bary):
+        if key[0] == "v":
+            return key[1]
+        if key not in point_id:
+            point_id[key] = nV + len(new_parent)
+            new_parent.append(t)
+            new_bary.append(bary)
+        return point_id[key]
+
+    out_tris = {}                     # t -> list of (a, b, c) output triangles
+    sharp_edges = []                  # (u, v) vertex pairs (output ids) on contact segments
+    n_cut = 0
+    eye = np.eye(3)
+    for t in sorted(work):
+        tv = T[t]
+        corners = [(("v", int(tv[k]), k), P[t, k], eye[k], None) for k in range(3)]
+        cells = [corners]
+        segs = segs_of.get(t, [])
+        for s in segs:
+            if cuts[s]:
+                nxt = []
+                for cell in cells:
+                    nxt.extend(_clip(cell, m[s], c[s], tol))
+                cells = nxt
+        # extra points on each cell's boundary: canonical edge points and segment ends
+        extras = []
+        for k in range(3):
+            a_, b_ = int(tv[k]), int(tv[(k + 1) % 3])
+            lo_, hi_ = min(a_, b_), max(a_, b_)
+            for j, tt in enumerate(edge_pts.get((lo_, hi_), ())):
+                lam = tt if a_ == lo_ else 1 - tt                # from corner k towards k+1
+                bary = (1 - lam) * eye[k] + lam * eye[(k + 1) % 3]
+                extras.append((("e", lo_, hi_, j), bary @ P[t], bary, k))
+        for s in segs:
+            for j, end in enumerate((sp0[s], sp1[s])):
+                # ends on t's edges are edge points already; the others lie on t's chords
+                if min(_dist_seg(end, P[t, k], P[t, (k + 1) % 3]) for k in range(3)) > tol:
+                    extras.append((("s", s, j), end, None, None))
+        # identify cell points: corners stay; points on original edges snap to the canonical
+        # edge points; interior points are shared between the cells of t by position
+        interior = []
+
+        def canon(p):
+            key, x, bary, e = p
+            if key is not None:
+                return p
+            if e is not None:
+                best = None
+                for q in extras:
+                    if q[3] == e and q[0][0] == "e" and np.linalg.norm(q[1] - x) < tol:
+                        best = q
+                        break
+                if best is not None:
+                    return best
+            for q in interior:
+                if np.linalg.norm(q[1] - x) < tol:
+                    return q
+            q = (("i", t, len(interior)), x, bary, e)
+            interior.append(q)
+            return q
+        cells = [[canon(p) for p in cell] for cell in cells]
+        if len(cells) > 1:
+            n_cut += 1
+        tris_t = []
+        for cell in cells:
+            ring = []
+            n = len(cell)
+            for k in range(n):
+                p, q = cell[k], cell[(k + 1) % n]
+                ring.append(p)
+                d = q[1] - p[1]
+                L2 = float(d @ d)
+                if L2 <= tol * tol:
+                    continue
+                ins = []
+                for x in extras + interior:
+                    if x[0] == p[0] or x[0] == q[0]:
+                        continue
+                    u = float((x[1] - p[1]) @ d) / L2
+                    if u * np.sqrt(L2) <= tol or (1 - u) * np.sqrt(L2) <= tol:
+                        continue
+                    if np.linalg.norm(p[1] + u * d - x[1]) < tol:
+                        ins.append((u, x))
+                ins.sort(key=lambda z: z[0])
+                for u, x in ins:
+                    if x[2] is None:                           # a segment end: interior point of t
+                        x = canon((None, x[1], _bary(P[t], x[1]), None))
+                    if ring[-1][0] != x[0]:
+                        ring.append(x)
+            ring = [r for k, r in enumerate(ring) if r[0] != ring[k - 1][0]] if len(ring) > 1 else ring
+            tris_t.extend(_fan(ring, tol))
+        ids = []
+        for tri in tris_t:
+            ids.append(tuple(pid(p[0], t, p[2]) for p in tri))
+        out_tris[t] = ids
+        # sharp edges: edges of the new triangles lying on one of t's segments
+        for tri, tri_ids in zip(tris_t, ids):
+            for k in range(3):
+                p, q = tri[k][1], tri[(k + 1) % 3][1]
+                for s in segs:
+                    if (_dist_seg(p, sp0[s], sp1[s]) < tol and _dist_seg(q, sp0[s], sp1[s]) < tol
+                            and _dist_seg((p + q) / 2, sp0[s], sp1[s]) < tol):
+                        sharp_edges.append((tri_ids[k], tri_ids[(k + 1) % 3]))
+                        break
+
+    n_new = len(new_parent)
+    # output triangles in input order, each input triangle replaced by its pieces
+    counts = np.ones(nT, np.int64)
+    for t, lst in out_tris.items():
+        counts[t] = len(lst)
+    tri_parent = np.repeat(np.arange(nT), counts)
+    newT = T[tri_parent].copy()
+    starts = np.r_[0, np.cumsum(counts)[:-1]]
+    for t, lst in out_tris.items():
+        newT[starts[t]:starts[t] + len(lst)] = np.array(lst, np.int64).reshape(-1, 3)
+    changed_tri = np.zeros(nT, bool)
+    for t, lst in out_tris.items():
+        changed_tri[t] = len(lst) != 1 or tuple(lst[0]) != tuple(T[t].tolist())
+    nV1 = nV + n_new
+
+    # sharp edge set (undirected codes)
+    if sharp_edges:
+        se = np.array(sharp_edges, np.int64)
+        sharp_codes = np.unique(np.minimum(se[:, 0], se[:, 1]) * nV1 + np.maximum(se[:, 0], se[:, 1]))
+    else:
+        sharp_codes = np.zeros(0, np.int64)
+    nT1 = len(newT)
+    # edges of every output triangle: (triangle, k) -> undirected code
+    ea, eb = newT, np.roll(newT, -1, 1)
+    ecode = (np.minimum(ea, eb) * nV1 + np.maximum(ea, eb))          # (T', 3)
+    is_sharp = np.isin(ecode, sharp_codes)
+
+    # 3. vertex wedges: corner slots (t, k) of vertices on sharp edges, joined across non-sharp
+    # edges of the same vertex
+    sharp_v = np.unique(np.r_[sharp_codes // nV1, sharp_codes % nV1]) if len(sharp_codes) else np.zeros(0, np.int64)
+    copy_of = []
+    if len(sharp_v):
+        on = np.isin(newT, sharp_v)                                  # (T', 3) corner slots concerned
+        slot_t, slot_k = np.nonzero(on)
+        S = len(slot_t)
+        slot_index = np.full(newT.shape, -1, np.int64)
+        slot_index[slot_t, slot_k] = np.arange(S)
+        # each edge (t, k) joins corners k and k+1 of t with the same corners of the other
+        # triangles across the edge (if not sharp): group edge instances by code
+        ti, ki = np.nonzero(~is_sharp & (on | np.roll(on, -1, 1)))
+        codes = ecode[ti, ki]
+        o = np.argsort(codes, kind="stable")
+        ti, ki, codes = ti[o], ki[o], codes[o]
+        same = codes[1:] == codes[:-1]
+        rows, cols = [], []
+        for src_t, src_k, dst_t, dst_k in ((ti[:-1][same], ki[:-1][same], ti[1:][same], ki[1:][same]),):
+            for a_off in (0, 1):
+                va = newT[src_t, (src_k + a_off) % 3]
+                # the same vertex in the other triangle: corner of dst with vertex va
+                dst_corner = np.where(newT[dst_t, dst_k] == va, dst_k, (dst_k + 1) % 3)
+                s1 = slot_index[src_t, (src_k + a_off) % 3]
+                s2 = slot_index[dst_t, dst_corner]
+                ok = (s1 >= 0) & (s2 >= 0)
+                rows.append(s1[ok])
+                cols.append(s2[ok])
+        rows, cols = np.concatenate(rows), np.concatenate(cols)
+        g = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(S, S))
+        _, comp = connected_components(g, directed=False)
+        vert = newT[slot_t, slot_k]
+        # per vertex, its first component keeps the index; the others get copies
+        key = vert * (S + 1) + comp
+        uk, inv = np.unique(key, return_inverse=True)
+        uv = uk // (S + 1)
+        first_of_vertex = np.r_[True, uv[1:] != uv[:-1]]
+        new_index = np.empty(len(uk), np.int64)
+        extra = np.flatnonzero(~first_of_vertex)
+        new_index[first_of_vertex] = uv[first_of_vertex]
+        new_index[extra] = nV1 + np.arange(len(extra))
+        copy_of = uv[extra]
+        newT = newT.copy()
+        newT[slot_t, slot_k] = new_index[inv.ravel()]
+    copy_of = np.asarray(copy_of, np.int64)
+
+    # 4. elements: pieces of each element connected across non-sharp edges
+    tri_el = np.asarray(tri_element, np.int64)[tri_parent]
+    touched = np.zeros(n_elements, bool)
+    touched[tri_el[is_sharp.any(1)]] = True
+    touched[np.asarray(tri_element, np.int64)[changed_tri]] = True
+    sel = np.flatnonzero(touched[tri_el])
+    label = np.zeros(nT1, np.int64)
+    if len(sel):
+        loc = np.full(nT1, -1, np.int64)
+        loc[sel] = np.arange(len(sel))
+        ti, ki = np.nonzero(~is_sharp[sel])
+        codes = ecode[sel][ti, ki] * (n_elements + 1) + tri_el[sel][ti]   # same edge, same element
+        o = np.argsort(codes, kind="stable")
+        ti, codes = ti[o], codes[o]
+        same = codes[1:] == codes[:-1]
+        r, cc = ti[:-1][same], ti[1:][same]
+        g = coo_matrix((np.ones(len(r)), (r, cc)), shape=(len(sel), len(sel)))
+        _, comp = connected_components(g, directed=False)
+        if cluster_element is not None:
+            # a cluster's parts that touch no sharp edge stay one element (clusters need not be
+            # connected to begin with)
+            el_sel = tri_el[sel]
+            cl = np.asarray(cluster_element, bool)[el_sel]
+            sharp_comp = np.zeros(comp.max() + 1, bool)
+            sharp_comp[comp[is_sharp[sel].any(1)]] = True
+            free = cl & ~sharp_comp[comp]
+            comp = np.where(free, -1 - el_sel, comp)
+            comp = np.unique(comp, return_inverse=True)[1].ravel()
+        label[sel] = comp + 1
+    # new element ids: (parent element, label) in order
+    key = tri_el * (nT1 + 1) + label
+    uk, inv = np.unique(key, return_inverse=True)
+    elem_parent = uk // (nT1 + 1)
+    new_tri_element = inv.ravel().astype(np.int64)
+    pieces = np.bincount(elem_parent, minlength=n_elements)
+    elem_changed = pieces[elem_parent] > 1
+    retri = np.zeros(n_elements, bool)
+    retri[np.asarray(tri_element, np.int64)[changed_tri]] = True
+    elem_retri = retri[elem_parent] & ~elem_changed
+    stats = dict(contact_segments=int(len(seg_tri) // 2), triangles_cut=int(n_cut),
+                 triangles_rebuilt=int(len(out_tris)), triangles_in=int(nT), triangles_out=int(nT1),
+                 sharp_edges=int(len(sharp_codes)), vertices_added=int(n_new), vertices_unshared=int(len(copy_of)),
+                 elements_split=int((pieces > 1).sum()), elements_in=int(n_elements),
+                 elements_out=int(len(elem_parent)), tolerance=float(tol),
+                 seconds_contacts=t_contacts, seconds=time.perf_counter() - t_start)
+    if not changed_tri.any() and len(copy_of) == 0 and len(elem_parent) == n_elements:
+        return None
+    return SplitResult(triangles=newT, tri_parent=tri_parent,
+                       new_parent_tri=np.asarray(new_parent, np.int64),
+                       new_bary=np.asarray(new_bary, np.float64).reshape(-1, 3), copy_of=copy_of,
+                       tri_element=new_tri_element, elem_parent=elem_parent, elem_changed=elem_changed,
+                       elem_retri=elem_retri, stats=stats)
+
+
+def _bary(tri, x):
+    """Barycentric coordinates of point x in the plane of triangle tri (3, 3)."""
+    a, b, c = tri
+    v0, v1, v2 = b - a, c - a, x - a
+    d00, d01, d11 = v0 @ v0, v0 @ v1, v1 @ v1
+    d20, d21 = v2 @ v0, v2 @ v1
+    den = d00 * d11 - d01 * d01
+    v = (d11 * d20 - d01 * d21) / den
+    w = (d00 * d21 - d01 * d20) / den
+    return np.array([1 - v - w, v, w])
+
+
+def _dist_seg(x, a, b):
+    d = b - a
+    u = min(max(float((x - a) @ d) / max(float(d @ d), 1e-300), 0.0), 1.0)
+    return float(np.linalg.norm(a + u * d - x))
+
+
+def _fan(ring, tol):
+    """Triangles of the convex polygon *ring* (points with collinear ones on its sides): a fan
+    from the first corner that makes no degenerate triangle, else from the centroid."""
+    n = len(ring)
+    if n < 3:
+        return []
+    if n == 3:
+        return [tuple(ring)]
+
+    def area2(p, q, r):
+        return float(np.linalg.norm(np.cross(q[1] - p[1], r[1] - p[1])))
+    scale = max(float(np.linalg.norm(ring[k][1] - ring[0][1])) for k in range(n))
+    for a in range(n):
+        tris = [(ring[a], ring[(a + i) % n], ring[(a + i + 1) % n]) for i in range(1, n - 1)]
+        if all(area2(*t) > tol * scale for t in tris):
+            return tris
+    cx = sum(p[1] for p in ring) / n
+    bary = sum(p[2] for p in ring if p[2] is not None) / n
+    key = ("c",) + tuple(p[0] for p in ring)
+    centre = (key, cx, bary, None)
+    return [(centre, ring[k], ring[(k + 1) % n]) for k in range(n)]
