@@ -565,6 +565,7 @@ def _apply_split(res, verts, normals, uvs, vclose, triangles, tri_shape, shapes_
     ntri = np.bincount(tri_element, minlength=len(parent))
     cut = res.elem_changed
     single = cut & (ntri == 1)
+    from_cluster = kind == KIND_CLUSTER
     kind[cut] = KIND_CLUSTER
     corners[cut] = -1
     kind[single] = KIND_TRIANGLE
@@ -575,6 +576,8 @@ def _apply_split(res, verts, normals, uvs, vclose, triangles, tri_shape, shapes_
     kind[retri] = KIND_CLUSTER                       # one region, several triangles: corners stay exact
     order = np.argsort(tri_element, kind="stable")
     starts = np.r_[0, np.cumsum(ntri)]
+    for e in np.flatnonzero(cut & ~single & ~from_cluster):
+        corners[e] = _inscribed_outline(verts, triangles[order[starts[e]:starts[e + 1]]])
     elem_tris_lists = [[order[starts[e]:starts[e + 1]] for e in range(len(parent))]]
     return (verts, normals, uvs, vclose, triangles, tri_shape, shapes_out, tri_element, kind, corners, shape,
             elem_tris_lists)
@@ -617,3 +620,53 @@ def _add_back_elements(mesh: ElementMesh) -> ElementMesh:
         corners=cat(mesh.corners, corners_b), kind=cat(mesh.kind, mesh.kind[fronts]),
         elem_tri_start=elem_tri_start, elem_tris=elem_tris, tri_element_back=tri_element_back,
         back_element=back_element, front_element=front_element)
+
+
+def _inscribed_outline(verts, tris):
+    """Corners for a planar piece made of *tris*: its convex hull when that has at most 4
+    corners, else the 4 hull corners spanning the largest area. The corners lie in the piece's
+    convex hull, so the polygon formulas and the points sampled on it (Reichert's gather) stay
+    on the piece's side of the contact line it was cut along; a proxy rectangle around the
+    centroid would reach across it."""
+    ids = np.unique(np.asarray(tris, np.int64))
+    p = np.asarray(verts, np.float64)[ids]
+    t = np.asarray(verts, np.float64)[np.asarray(tris, np.int64)]
+    n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]).sum(0)
+    n /= max(np.linalg.norm(n), 1e-300)
+    u = np.cross(n, [1.0, 0, 0] if abs(n[0]) < 0.9 else [0, 1.0, 0])
+    u /= np.linalg.norm(u)
+    v = np.cross(n, u)
+    xy = np.stack([(p - p[0]) @ u, (p - p[0]) @ v], 1)
+    hull = _hull_ccw(xy)
+    if len(hull) > 4:
+        best, pick = -1.0, None
+        import itertools
+        for c in itertools.combinations(range(len(hull)), 4):
+            q = xy[hull[list(c)]]
+            a = 0.5 * abs(np.dot(q[:, 0], np.roll(q[:, 1], -1)) - np.dot(q[:, 1], np.roll(q[:, 0], -1)))
+            if a > best:
+                best, pick = a, list(c)
+        hull = hull[pick]
+    out = np.full(4, -1, np.int32)
+    out[:len(hull)] = ids[hull]
+    return out
+
+
+def _hull_ccw(xy):
+    """Indices of the convex hull of 2-D points, counter-clockwise, collinear points dropped
+    (Andrew's monotone chain)."""
+    o = np.lexsort((xy[:, 1], xy[:, 0]))
+    scale = max(float(np.abs(xy).max()), 1e-300)
+
+    def turn(a, b, c):
+        return (xy[b, 0] - xy[a, 0]) * (xy[c, 1] - xy[a, 1]) - (xy[b, 1] - xy[a, 1]) * (xy[c, 0] - xy[a, 0])
+    lower, upper = [], []
+    for i in o:
+        while len(lower) >= 2 and turn(lower[-2], lower[-1], i) <= 1e-12 * scale * scale:
+            lower.pop()
+        lower.append(i)
+    for i in o[::-1]:
+        while len(upper) >= 2 and turn(upper[-2], upper[-1], i) <= 1e-12 * scale * scale:
+            upper.pop()
+        upper.append(i)
+    return np.array(lower[:-1] + upper[:-1], np.int64)
