@@ -40,6 +40,7 @@ either, :data:`DEFAULT_ELEMENTS`.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -288,7 +289,7 @@ def build_elements(scene: Scene, elements: int | None = None, element_size: floa
 
     *follow_contacts* (default ``split.ENABLED``): cut the elements along the lines where other
     surfaces touch or pierce them (``geometry.split``). The pieces count against *elements*: when
-    they add more than 2%, the mesh is rebuilt once with the target area scaled by the excess.
+    they add more than 2%, the mesh is rebuilt with coarser targets (see below) to stay within 10%.
     ``mesh.split_stats`` says what the cut did (None when nothing was cut).
     """
     if elements is not None and element_size is not None:
@@ -298,11 +299,31 @@ def build_elements(scene: Scene, elements: int | None = None, element_size: floa
     mesh = _build_elements(scene, a_target, follow)
     st = mesh.split_stats
     if st is not None and element_size is None and st["elements_out"] > 1.02 * st["elements_in"]:
-        first = dict(st)
-        mesh = _build_elements(scene, a_target * st["elements_out"] / st["elements_in"], follow)
+        # the pieces count against the budget: coarser targets until the count is within 2% of
+        # that of the mesh without the cut (at most 4 more builds; element counts are step
+        # functions of the target: a scale that undershoots is bisected, in log space, with the
+        # last one that overshot), keeping the largest count within 10%, else the smallest
+        want, tries = st["elements_in"], []
+        over, under = 1.0, None
+        f = mesh.n_elements / want
+        builds = [mesh]
+        for _ in range(4):
+            m = _build_elements(scene, a_target * f, follow)
+            builds.append(m)
+            tries.append(m.n_elements)
+            if 0.9 * want <= m.n_elements <= 1.02 * want:
+                break
+            if m.n_elements > 1.02 * want:
+                over = f
+            else:
+                under = f
+            f = math.sqrt(over * under) if under is not None else f * m.n_elements / want
+        fit = [m for m in builds if m.n_elements <= 1.10 * want]
+        best = max(fit, key=lambda m: m.n_elements) if fit else min(builds, key=lambda m: m.n_elements)
+        mesh = best
         if mesh.split_stats is not None:
-            mesh.split_stats["first_build"] = dict(elements_in=first["elements_in"],
-                                                   elements_out=first["elements_out"])
+            mesh.split_stats["budget"] = dict(elements_without_cut=int(want), first_build=int(st["elements_out"]),
+                                              rebuilds=tries)
     return _add_back_elements(mesh)
 
 

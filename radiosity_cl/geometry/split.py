@@ -33,6 +33,7 @@ How (:func:`split_contacts`, called by ``elements.build_elements`` on the refine
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 
 import numpy as np
@@ -42,6 +43,9 @@ from scipy.sparse.csgraph import connected_components
 #: contact tolerance relative to the scene's bounding-box diagonal (float32 coordinates carry
 #: ~1e-7 relative error; a wall modelled "on" a floor after a rotation is off by a few of those)
 REL_TOL = 1e-5
+
+#: most chords one triangle is cut along (the longest contacts)
+MAX_CUTS = 8
 
 #: set False to build meshes that ignore contacts (the behaviour the leak tests guard against)
 ENABLED = True
@@ -76,54 +80,82 @@ class SplitResult:
 # {{{ contacts
 
 def _candidate_pairs(lo, hi, tri_shape):
-    """Pairs (i, j) of triangles of different shapes with overlapping boxes (multi-level grid)."""
+    """Pairs (i, j), i < j, of triangles of different shapes with overlapping boxes: a
+    simultaneous descent of one binary BVH against itself, one numpy pass per step over all node
+    pairs in flight (the BVH: median splits in Morton order of the box centres, an LBVH-like
+    tree that builds fast; node pairs whose subtrees hold one and the same shape are pruned)."""
+    from .bvh import build_binary
+    from .elements import _morton
     T = len(lo)
-    ext = (hi - lo).max(1)
-    g0 = lo.min(0)
-    base = max(float(np.median(ext)), float(ext.max()) * 1e-6, 1e-30)
-    level = np.maximum(0, np.ceil(np.log2(np.maximum(ext, 1e-300) / base) / 2)).astype(np.int64)  # cells 4^k
-    span = (hi.max(0) - g0)
-    out_i, out_j = [], []
-    order_lv = np.argsort(level, kind="stable")
-    lv_sorted = level[order_lv]
-    for K in np.unique(level):
-        cell = base * 4.0 ** K
-        dims = (np.floor(span / cell).astype(np.int64) + 2)
-        below = order_lv[:np.searchsorted(lv_sorted, K, "right")]       # triangles on levels <= K
-        i0 = np.floor((lo[below] - g0) / cell).astype(np.int64)
-        i1 = np.floor((hi[below] - g0) / cell).astype(np.int64)
-        keys, owners = [], []
-        for dx in (0, 1):
-            for dy in (0, 1):
-                for dz in (0, 1):
-                    c = i0 + np.array([dx, dy, dz])
-                    ok = (c <= i1).all(1)
-                    k = (c[ok, 0] * dims[1] + c[ok, 1]) * dims[2] + c[ok, 2]
-                    keys.append(k)
-                    owners.append(below[ok])
-        keys, owners = np.concatenate(keys), np.concatenate(owners)
-        o = np.argsort(keys, kind="stable")
-        keys, owners = keys[o], owners[o]
-        isA = level[owners] == K
-        ka, oa = keys[isA], owners[isA]
-        start = np.searchsorted(keys, ka, "left")
-        stop = np.searchsorted(keys, ka, "right")
-        cnt = stop - start
-        if cnt.sum() == 0:
-            continue
-        a = np.repeat(oa, cnt)
-        idx = np.repeat(start - np.cumsum(np.r_[0, cnt[:-1]]), cnt) + np.arange(cnt.sum())
-        b = owners[idx]
-        keep = (tri_shape[a] != tri_shape[b]) & ((level[b] < K) | (a < b))
-        a, b = a[keep], b[keep]
-        keep = ((lo[a] <= hi[b]) & (lo[b] <= hi[a])).all(1)
-        out_i.append(a[keep])
-        out_j.append(b[keep])
-    if not out_i:
+    if T < 2:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    a, b = np.concatenate(out_i), np.concatenate(out_j)
-    key = np.unique(np.minimum(a, b) * T + np.maximum(a, b))
-    return key // T, key % T
+    o = np.argsort(_morton((lo + hi) / 2), kind="stable")
+    tree = build_binary(lo[o], hi[o], max_leaf=4, split="median")
+    tri_of_slot = o[tree.order]
+    nlo, nhi = tree.lo.astype(np.float64), tree.hi.astype(np.float64)
+    # float32 node boxes: grow by their rounding so that no overlap is lost
+    eps = 4 * np.finfo(np.float32).eps * np.maximum(np.abs(nlo), np.abs(nhi)).max(1, keepdims=True)
+    nlo, nhi = nlo - eps, nhi + eps
+    left, first, count = tree.left, tree.first, tree.count
+    n = len(nlo)
+    leaf = count > 0
+    sh_slot = tri_shape[tri_of_slot]
+    smin = np.full(n, np.iinfo(np.int64).max, np.int64)
+    smax = np.full(n, -1, np.int64)
+    lf = np.flatnonzero(leaf)
+    for k in range(int(count.max())):
+        m = lf[count[lf] > k]
+        smin[m] = np.minimum(smin[m], sh_slot[first[m] + k])
+        smax[m] = np.maximum(smax[m], sh_slot[first[m] + k])
+    inner = np.flatnonzero(~leaf)
+    for _ in range(128):                                   # bottom-up, one level per pass
+        c0, c1 = left[inner], left[inner] + 1
+        nmin = np.minimum(smin[c0], smin[c1])
+        nmax = np.maximum(smax[c0], smax[c1])
+        if (nmin == smin[inner]).all() and (nmax == smax[inner]).all():
+            break
+        smin[inner], smax[inner] = nmin, nmax
+    size = np.where(leaf, 0.0, (nhi - nlo).max(1))
+    A, B = np.zeros(1, np.int64), np.zeros(1, np.int64)
+    out_a, out_b = [], []
+    while len(A):
+        keep = ((nlo[A] <= nhi[B]) & (nlo[B] <= nhi[A])).all(1)
+        keep &= ~((smin[A] == smax[A]) & (smin[B] == smax[B]) & (smin[A] == smin[B]))
+        A, B = A[keep], B[keep]
+        la, lb = leaf[A], leaf[B]
+        done = la & lb
+        if done.any():
+            pa, pb = A[done], B[done]
+            ka, kb = np.meshgrid(np.arange(4), np.arange(4), indexing="ij")
+            ka, kb = ka.ravel(), kb.ravel()
+            ok = (ka[None] < count[pa][:, None]) & (kb[None] < count[pb][:, None])
+            ok &= (pa != pb)[:, None] | (ka[None] < kb[None])
+            r, c = np.nonzero(ok)
+            ta = tri_of_slot[first[pa][r] + ka[c]]
+            tb = tri_of_slot[first[pb][r] + kb[c]]
+            good = (tri_shape[ta] != tri_shape[tb]) & ((lo[ta] <= hi[tb]) & (lo[tb] <= hi[ta])).all(1)
+            out_a.append(np.minimum(ta, tb)[good])
+            out_b.append(np.maximum(ta, tb)[good])
+        A, B, la, lb = A[~done], B[~done], la[~done], lb[~done]
+        same = A == B
+        # a node against itself: its children against themselves and each other
+        sa = A[same]
+        c0 = left[sa]
+        nxt_a = [c0, c0, c0 + 1]
+        nxt_b = [c0, c0 + 1, c0 + 1]
+        A, B, la, lb = A[~same], B[~same], la[~same], lb[~same]
+        split_a = ~la & (lb | (size[A] >= size[B]))
+        ca = left[A[split_a]]
+        nxt_a += [ca, ca + 1]
+        nxt_b += [B[split_a], B[split_a]]
+        cb = left[B[~split_a]]
+        nxt_a += [A[~split_a], A[~split_a]]
+        nxt_b += [cb, cb + 1]
+        A, B = np.concatenate(nxt_a), np.concatenate(nxt_b)
+    if not out_a:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    a, b = np.concatenate(out_a), np.concatenate(out_b)
+    return a, b
 
 
 def _plane_interval(P, d, direction):
@@ -256,9 +288,25 @@ def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, clus
     c = np.einsum("ij,ij->i", m, sp0)
     dv = np.einsum("skc,sc->sk", P[seg_tri], m) - c[:, None]
     cuts = (dv.max(1) > tol) & (dv.min(1) < -tol)
+    # at most MAX_CUTS chords per triangle, the longest contacts first: a triangle touched by
+    # many short contacts (the legs of a chair: cylinders of 64 facets) would be cut into
+    # O(cuts^2) cells for little gain; the others are ignored in it (stats ``segments_ignored``)
+    length = np.linalg.norm(sp1 - sp0, axis=1)
+    o = np.lexsort((-length, ~cuts, seg_tri))
+    st_o = seg_tri[o]
+    run_start = np.r_[0, np.flatnonzero(st_o[1:] != st_o[:-1]) + 1]
+    rank = np.arange(len(o)) - np.repeat(run_start, np.diff(np.r_[run_start, len(o)]))
+    ignored = np.zeros(len(seg_tri), bool)
+    ignored[o] = cuts[o] & (rank >= MAX_CUTS)
+    cuts &= ~ignored
 
     # points where cutting chords cross triangle edges, and segment ends on edges (inserted in
     # both triangles of the edge): per undirected edge (lo, hi), parameters from lo
+    # segment ends matter only on edges that two triangles share (there they bound a sharp part)
+    e_all = np.stack([np.minimum(T, np.roll(T, -1, 1)), np.maximum(T, np.roll(T, -1, 1))], -1).reshape(-1, 2)
+    code_all = e_all[:, 0] * nV + e_all[:, 1]
+    uc, ucount = np.unique(code_all, return_counts=True)
+    shared = ucount[np.searchsorted(uc, code_all)].reshape(-1, 3) > 1          # (T, 3) per edge k
     ek_lo, ek_hi, ek_t = [], [], []
     for k in range(3):
         va, vb = T[seg_tri, k], T[seg_tri, (k + 1) % 3]
@@ -275,7 +323,7 @@ def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, clus
                 tt = np.einsum("ij,ij->i", end - pa, e) / L2
                 dist = np.linalg.norm(pa + tt[:, None] * e - end, axis=1)
                 L = np.sqrt(L2)
-                sel = (dist < tol) & (tt * L > tol) & ((1 - tt) * L > tol)
+                sel = (dist < tol) & (tt * L > tol) & ((1 - tt) * L > tol) & shared[seg_tri, k] & ~ignored
             lo_first = va < vb
             ek_lo.append(np.where(lo_first, va, vb)[sel])
             ek_hi.append(np.where(lo_first, vb, va)[sel])
@@ -293,15 +341,19 @@ def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, clus
     # triangles to rebuild: those with segments, and those with inserted edge points
     segs_of = {}
     for s, t in enumerate(seg_tri.tolist()):
-        segs_of.setdefault(t, []).append(s)
+        if not ignored[s]:
+            segs_of.setdefault(t, []).append(s)
     work = set(segs_of)
     if edge_pts:
         ekeys = np.array(list(edge_pts), np.int64)
-        e_all = np.stack([np.minimum(T, np.roll(T, -1, 1)), np.maximum(T, np.roll(T, -1, 1))], -1).reshape(-1, 2)
-        code_all = e_all[:, 0] * nV + e_all[:, 1]
         hit = np.isin(code_all, ekeys[:, 0] * nV + ekeys[:, 1])
         work |= set((np.flatnonzero(hit) // 3).tolist())
 
+    end_inside = [np.ones(len(seg_tri), bool), np.ones(len(seg_tri), bool)]
+    for j, end in enumerate((sp0, sp1)):
+        for k in range(3):
+            end_inside[j] &= _dist_seg_v(end, P[seg_tri, k], P[seg_tri, (k + 1) % 3]) > tol
+    end_inside = [x.tolist() for x in end_inside]
     point_id = {}                     # symbolic point key -> new vertex index (>= nV)
     new_parent, new_bary = [], []
 
@@ -315,7 +367,7 @@ def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, clus
         return point_id[key]
 
     out_tris = {}                     # t -> list of (a, b, c) output triangles
-    sharp_edges = []                  # (u, v) vertex pairs (output ids) on contact segments
+    edge_t, edge_ids, edge_pq = [], [], []       # every new triangle's edges, for the sharp test
     n_cut = 0
     eye = np.eye(3)
     for t in sorted(work):
@@ -341,7 +393,7 @@ def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, clus
         for s in segs:
             for j, end in enumerate((sp0[s], sp1[s])):
                 # ends on t's edges are edge points already; the others lie on t's chords
-                if min(_dist_seg(end, P[t, k], P[t, (k + 1) % 3]) for k in range(3)) > tol:
+                if end_inside[j][s]:
                     extras.append((("s", s, j), end, None, None))
         # identify cell points: corners stay; points on original edges snap to the canonical
         # edge points; interior points are shared between the cells of t by position
@@ -400,15 +452,31 @@ def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, clus
         for tri in tris_t:
             ids.append(tuple(pid(p[0], t, p[2]) for p in tri))
         out_tris[t] = ids
-        # sharp edges: edges of the new triangles lying on one of t's segments
         for tri, tri_ids in zip(tris_t, ids):
             for k in range(3):
-                p, q = tri[k][1], tri[(k + 1) % 3][1]
-                for s in segs:
-                    if (_dist_seg(p, sp0[s], sp1[s]) < tol and _dist_seg(q, sp0[s], sp1[s]) < tol
-                            and _dist_seg((p + q) / 2, sp0[s], sp1[s]) < tol):
-                        sharp_edges.append((tri_ids[k], tri_ids[(k + 1) % 3]))
-                        break
+                edge_t.append(t)
+                edge_ids.append((tri_ids[k], tri_ids[(k + 1) % 3]))
+                edge_pq.append((tri[k][1], tri[(k + 1) % 3][1]))
+
+    # sharp edges: edges of the new triangles lying on one of their triangle's segments (both
+    # ends and the midpoint within tol of it)
+    if edge_t:
+        edge_t = np.asarray(edge_t, np.int64)
+        edge_ids = np.asarray(edge_ids, np.int64)
+        pq = np.asarray(edge_pq, np.float64)                       # (E, 2, 3)
+        o = np.argsort(seg_tri, kind="stable")
+        st_sorted = seg_tri[o]
+        lo_ = np.searchsorted(st_sorted, edge_t, "left")
+        cnt = np.searchsorted(st_sorted, edge_t, "right") - lo_
+        ei = np.repeat(np.arange(len(edge_t)), cnt)
+        si = o[np.repeat(lo_ - np.cumsum(np.r_[0, cnt[:-1]]), cnt) + np.arange(cnt.sum())]
+        a_, b_ = sp0[si], sp1[si]
+        ok = np.ones(len(ei), bool)
+        for x in (pq[ei, 0], pq[ei, 1], pq[ei].mean(1)):
+            ok &= _dist_seg_v(x, a_, b_) < tol
+        sharp_edges = edge_ids[np.unique(ei[ok])]
+    else:
+        sharp_edges = np.zeros((0, 2), np.int64)
 
     n_new = len(new_parent)
     # output triangles in input order, each input triangle replaced by its pieces
@@ -426,8 +494,8 @@ def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, clus
     nV1 = nV + n_new
 
     # sharp edge set (undirected codes)
-    if sharp_edges:
-        se = np.array(sharp_edges, np.int64)
+    if len(sharp_edges):
+        se = sharp_edges
         sharp_codes = np.unique(np.minimum(se[:, 0], se[:, 1]) * nV1 + np.maximum(se[:, 0], se[:, 1]))
     else:
         sharp_codes = np.zeros(0, np.int64)
@@ -522,7 +590,8 @@ def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, clus
     retri = np.zeros(n_elements, bool)
     retri[np.asarray(tri_element, np.int64)[changed_tri]] = True
     elem_retri = retri[elem_parent] & ~elem_changed
-    stats = dict(contact_segments=int(len(seg_tri) // 2), triangles_cut=int(n_cut),
+    stats = dict(contact_segments=int(len(seg_tri) // 2), segments_ignored=int(ignored.sum()),
+                 triangles_cut=int(n_cut),
                  triangles_rebuilt=int(len(out_tris)), triangles_in=int(nT), triangles_out=int(nT1),
                  sharp_edges=int(len(sharp_codes)), vertices_added=int(n_new), vertices_unshared=int(len(copy_of)),
                  elements_split=int((pieces > 1).sum()), elements_in=int(n_elements),
@@ -555,6 +624,13 @@ def _dist_seg(x, a, b):
     return float(np.linalg.norm(a + u * d - x))
 
 
+def _dist_seg_v(x, a, b):
+    """Distances of points x (n, 3) to segments a-b (n, 3)."""
+    d = b - a
+    u = np.clip(np.einsum("ij,ij->i", x - a, d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-300), 0.0, 1.0)
+    return np.linalg.norm(a + u[:, None] * d - x, axis=1)
+
+
 def _fan(ring, tol):
     """Triangles of the convex polygon *ring* (points with collinear ones on its sides): a fan
     from the first corner that makes no degenerate triangle, else from the centroid."""
@@ -565,7 +641,8 @@ def _fan(ring, tol):
         return [tuple(ring)]
 
     def area2(p, q, r):
-        return float(np.linalg.norm(np.cross(q[1] - p[1], r[1] - p[1])))
+        (ax, ay, az), (bx, by, bz) = (q[1] - p[1]).tolist(), (r[1] - p[1]).tolist()
+        return math.sqrt((ay * bz - az * by) ** 2 + (az * bx - ax * bz) ** 2 + (ax * by - ay * bx) ** 2)
     scale = max(float(np.linalg.norm(ring[k][1] - ring[0][1])) for k in range(n))
     for a in range(n):
         tris = [(ring[a], ring[(a + i) % n], ring[(a + i + 1) % n]) for i in range(1, n - 1)]

@@ -1,0 +1,230 @@
+"""The cut along contact lines (radiosity_cl/geometry/split.py), checked by brute force.
+
+Oracles (none from the code under test): points sampled densely on every true contact segment
+(computed here in closed form, or by sampling the cutter's triangles against the surface's
+plane) must lie in no output triangle's interior; triangle areas summed per surface; face
+normals; positions of vertices against the cutting planes; T-junctions found by testing every
+vertex against every edge.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import radiosity_cl
+from radiosity_cl.geometry import split
+from radiosity_cl.geometry.elements import build_elements
+
+SCENE = Path(__file__).resolve().parent.parent / "data" / "scenes" / "two_rooms.xml"
+
+
+def grid_floor(n, size=1.0):
+    """An n x n grid of quads (2 triangles each) on z = 0, normal +z, one element per quad."""
+    xs = np.linspace(-size, size, n + 1)
+    X, Y = np.meshgrid(xs, xs, indexing="ij")
+    V = np.stack([X.ravel(), Y.ravel(), np.zeros(X.size)], 1)
+    idx = np.arange(V.shape[0]).reshape(n + 1, n + 1)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel(), idx[:-1, 1:].ravel()
+    T = np.concatenate([np.stack([a, b, c], 1), np.stack([a, c, d], 1)])
+    el = np.r_[np.arange(n * n), np.arange(n * n)]
+    return V, T, el
+
+
+def add_shape(V, T, el, shape, V2, T2, el_offset):
+    base = len(V)
+    return (np.concatenate([V, V2]), np.concatenate([T, T2 + base]),
+            np.concatenate([el, np.arange(len(T2)) + el_offset]), np.concatenate([shape, np.full(len(T2), shape.max() + 1)]))
+
+
+def wall(p0, p1, zlo, zhi):
+    """A vertical rectangle over the segment p0-p1 (xy), from z = zlo to zhi (2 triangles)."""
+    p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
+    V = np.array([[*p0, zlo], [*p1, zlo], [*p1, zhi], [*p0, zhi]])
+    return V, np.array([[0, 1, 2], [0, 2, 3]])
+
+
+def areas(V, T):
+    P = V[T]
+    return 0.5 * np.linalg.norm(np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), axis=1)
+
+
+def apply(V, T, shape, el, n_el):
+    res = split.split_contacts(V, T, shape, el, n_el)
+    assert res is not None
+    V2 = res.extend(V, T)
+    return res, V2
+
+
+def interior_hits(V, T, pts, eps):
+    """For each point, whether it lies strictly inside some triangle of (V, T) in the z = 0 plane
+    (all barycentric coordinates > eps relative)."""
+    P = V[T][:, :, :2]
+    a, b, c = P[:, 0], P[:, 1], P[:, 2]
+    den = (b[:, 1] - c[:, 1]) * (a[:, 0] - c[:, 0]) + (c[:, 0] - b[:, 0]) * (a[:, 1] - c[:, 1])
+    x, y = pts[:, None, 0], pts[:, None, 1]
+    l1 = ((b[:, 1] - c[:, 1]) * (x - c[:, 0]) + (c[:, 0] - b[:, 0]) * (y - c[:, 1])) / den
+    l2 = ((c[:, 1] - a[:, 1]) * (x - c[:, 0]) + (a[:, 0] - c[:, 0]) * (y - c[:, 1])) / den
+    l3 = 1 - l1 - l2
+    return ((l1 > eps) & (l2 > eps) & (l3 > eps)).any(1)
+
+
+def t_junctions(V, T, tol):
+    """Vertices lying strictly inside an edge of another triangle (same positions excluded)."""
+    E = np.concatenate([T[:, [0, 1]], T[:, [1, 2]], T[:, [2, 0]]])
+    a, b = V[E[:, 0]], V[E[:, 1]]
+    d = b - a
+    L2 = (d * d).sum(1)
+    used = np.unique(T)
+    p = V[used]
+    u = ((p[:, None] - a[None]) * d[None]).sum(2) / L2[None]
+    q = a[None] + u[..., None] * d[None]
+    dist = np.linalg.norm(q - p[:, None], axis=2)
+    L = np.sqrt(L2)[None]
+    return int(((dist < tol) & (u * L > tol) & ((1 - u) * L > tol)).sum())
+
+
+def test_piercing_wall_across_a_grid():
+    V, T, el = grid_floor(4)
+    shape = np.zeros(len(T), np.int64)
+    Vw, Tw = wall([-1.3, -0.77], [1.2, 0.61], -0.5, 0.5)       # oblique, through the whole floor
+    V, T, el, shape = add_shape(V, T, el, shape, Vw, Tw, 16)
+    res, V2 = apply(V, T, shape, el, 18)
+    T2, sh2 = res.triangles, shape[res.tri_parent]
+    # area per surface and normals are unchanged
+    for s in (0, 1):
+        assert abs(areas(V2, T2[sh2 == s]).sum() - areas(V, T[shape == s]).sum()) < 1e-6 * areas(V, T[shape == s]).sum()
+    n_in = np.cross(*(V[T][:, k] - V[T][:, 0] for k in (1, 2)))[res.tri_parent]
+    n_out = np.cross(*(V2[T2][:, k] - V2[T2][:, 0] for k in (1, 2)))
+    cosang = (n_in * n_out).sum(1) / np.linalg.norm(n_in, axis=1) / np.linalg.norm(n_out, axis=1)
+    assert cosang.min() > 1 - 1e-9
+    # no floor triangle reaches across the wall's plane; the wall is cut at the floor
+    wn = np.cross(Vw[1] - Vw[0], Vw[3] - Vw[0])
+    wn /= np.linalg.norm(wn)
+    d = (V2[T2[sh2 == 0]] - Vw[0]) @ wn
+    assert not ((d.max(1) > 1e-9) & (d.min(1) < -1e-9)).any()
+    z = V2[T2[sh2 == 1]][:, :, 2]
+    assert not ((z.max(1) > 1e-9) & (z.min(1) < -1e-9)).any()
+    # no vertex and no element is shared by floor triangles on both sides
+    side = np.sign(((V2[T2].mean(1) - Vw[0]) @ wn))
+    floor = np.flatnonzero(sh2 == 0)
+    for v in np.unique(T2[floor]):
+        tv = floor[(T2[floor] == v).any(1)]
+        assert len(set(side[tv])) == 1, v
+    te = res.tri_element
+    for e in np.unique(te[floor]):
+        assert len(set(side[floor[te[floor] == e]])) == 1, e
+    # the floor stays conforming: no T-junctions
+    assert t_junctions(V2, T2[floor], 1e-9) == 0
+    assert res.stats["triangles_cut"] > 0 and res.stats["elements_split"] > 0
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_boxes_standing_on_a_floor(seed):
+    """Random boxes (4 walls each, standing exactly on z = 0, partly off the floor's edge):
+    densely sampled points of their footprints' sides lie in no floor triangle's interior, no
+    floor vertex on a footprint side is shared across it, area is kept, no T-junctions."""
+    rng = np.random.default_rng(seed)
+    V, T, el = grid_floor(int(rng.integers(2, 6)))
+    shape = np.zeros(len(T), np.int64)
+    n_el = int(el.max()) + 1
+    sides = []
+    for _ in range(3):
+        c = rng.uniform(-1.1, 1.1, 2)
+        h = rng.uniform(0.05, 0.4, 2)
+        ang = rng.uniform(0, np.pi)
+        R = np.array([[np.cos(ang), -np.sin(ang)], [np.sin(ang), np.cos(ang)]])
+        q = c + (np.array([[-1, -1], [1, -1], [1, 1], [-1, 1]]) * h) @ R.T
+        for k in range(4):
+            Vw, Tw = wall(q[k], q[(k + 1) % 4], 0.0, 0.3)
+            V, T, el, shape = add_shape(V, T, el, shape, Vw, Tw, n_el)
+            n_el += 2
+            sides.append((q[k], q[(k + 1) % 4]))
+    res, V2 = apply(V, T, shape, el, n_el)
+    T2, sh2 = res.triangles, shape[res.tri_parent]
+    floor = np.flatnonzero(sh2 == 0)
+    Tf = T2[floor]
+    a0 = areas(V, T[shape == 0]).sum()
+    assert abs(areas(V2, Tf).sum() - a0) < 1e-6 * a0
+    u = np.linspace(0, 1, 401)
+    pts = np.concatenate([p + u[:, None] * (q - p) for p, q in sides])
+    assert not interior_hits(V2, Tf, pts, 1e-7).any()
+    assert t_junctions(V2, Tf, 1e-9) == 0
+    # a floor vertex strictly inside a footprint side (not at its ends) has all its triangles
+    # on one side of that side's line
+    cen = V2[Tf].mean(1)[:, :2]
+    for p, q in sides:
+        d = q - p
+        nrm = np.array([-d[1], d[0]]) / np.linalg.norm(d)
+        for v in np.unique(Tf):
+            x = V2[v, :2]
+            t = (x - p) @ d / (d @ d)
+            if abs((x - p) @ nrm) < 1e-9 and 1e-6 < t < 1 - 1e-6:
+                tv = (Tf == v).any(1)
+                s = np.sign((cen[tv] - p) @ nrm)
+                # triangles of v on the line itself (none: their centroids are off it)
+                assert len(set(s)) == 1, (seed, v)
+
+
+def test_no_contact_returns_none():
+    V, T, el = grid_floor(2)
+    shape = np.zeros(len(T), np.int64)
+    # a rug on the floor (coplanar) and a box floating above it
+    Vr = np.array([[-0.5, -0.5, 0], [0.5, -0.5, 0], [0.5, 0.5, 0], [-0.5, 0.5, 0]])
+    V, T, el, shape = add_shape(V, T, el, shape, Vr, np.array([[0, 1, 2], [0, 2, 3]]), 4)
+    Vw, Tw = wall([0, 0], [0.5, 0.2], 0.1, 0.5)
+    V, T, el, shape = add_shape(V, T, el, shape, Vw, Tw, 6)
+    assert split.split_contacts(V, T, shape, el, 8) is None
+
+
+def test_walls_meeting_at_edges_are_unchanged():
+    """A box's faces meet along their boundary edges (the Cornell box's walls): nothing to cut."""
+    V, T, el = grid_floor(3)
+    shape = np.zeros(len(T), np.int64)
+    Vw, Tw = wall([-1, -1], [1, -1], 0, 1)
+    V, T, el, shape = add_shape(V, T, el, shape, Vw, Tw, 9)
+    Vw, Tw = wall([-1, 1], [-1, -1], 0, 1)
+    V, T, el, shape = add_shape(V, T, el, shape, Vw, Tw, 11)
+    assert split.split_contacts(V, T, shape, el, 13) is None
+
+
+@pytest.mark.parametrize("wall_x", ["0", "0.1234", "-0.77"])
+@pytest.mark.parametrize("elements", [60, 400])
+def test_two_rooms_mesh(wall_x, elements):
+    """The leak scene: no element and no vertex of the floor, ceiling, back and front wall spans
+    the partition; the element budget is kept (within 10% of the mesh without the cut)."""
+    s = radiosity_cl.load_file(str(SCENE), wall_x=wall_x)
+    m = build_elements(s, elements=elements)
+    m0 = build_elements(s, elements=elements, follow_contacts=False)
+    assert m.n_elements <= 1.10 * m0.n_elements
+    sc = m.scene
+    ids = [i for i, sh in enumerate(sc.shapes) if sh.id in ("floor", "ceiling", "back", "front")]
+    x0 = float(wall_x) - float(s.offset[0])
+    P = sc.vertices[sc.triangles].astype(np.float64)
+    side = np.sign(P.mean(1)[:, 0] - x0)
+    onwall = np.isin(sc.tri_shape, ids)
+    tris = np.flatnonzero(onwall)
+    assert (np.abs(P[tris].mean(1)[:, 0] - x0) > 1e-6).all()
+    e = m.tri_element[tris]
+    for el in np.unique(e):
+        assert len(set(side[tris[e == el]])) == 1
+    v = sc.triangles[tris]
+    side_of_v = {}
+    for t, row in zip(tris, v):
+        for x in row:
+            side_of_v.setdefault(int(x), set()).add(side[t])
+    assert all(len(x) == 1 for x in side_of_v.values())
+    # area per shape kept
+    A0 = np.bincount(s.tri_shape, s.tri_areas().astype(np.float64))
+    A1 = np.bincount(sc.tri_shape, sc.tri_areas().astype(np.float64))
+    assert np.allclose(A0, A1, rtol=1e-5)
+    # the unsplit mesh does span the wall (the test scene exercises the cut)
+    sc0 = m0.scene
+    side0 = np.sign(sc0.vertices[sc0.triangles].astype(np.float64).mean(1)[:, 0] - x0)
+    t0 = np.flatnonzero(np.isin(sc0.tri_shape, ids))
+    v0 = {}
+    for t, row in zip(t0, sc0.triangles[t0]):
+        for x in row:
+            v0.setdefault(int(x), set()).add(side0[t])
+    assert any(len(x) > 1 for x in v0.values())
