@@ -307,7 +307,7 @@ def build_elements(scene: Scene, elements: int | None = None, element_size: floa
         over, under = 1.0, None
         f = mesh.n_elements / want
         builds = [mesh]
-        for _ in range(4):
+        for _ in range(2):
             m = _build_elements(scene, a_target * f, follow)
             builds.append(m)
             tries.append(m.n_elements)
@@ -494,7 +494,8 @@ def _build_elements(scene: Scene, a_target: float, follow_contacts: bool) -> Ele
     split_stats = None
     if follow_contacts:
         res = split.split_contacts(verts, triangles, tri_shape, tri_element, ne_total,
-                                   cluster_element=kind == KIND_CLUSTER)
+                                   cluster_element=kind == KIND_CLUSTER,
+                                   min_length=split.MIN_REL_LENGTH * math.sqrt(a_target))
         if res is not None:
             (verts, normals, uvs, vclose, triangles, tri_shape, shapes_out, tri_element, kind, corners,
              shape, elem_tris_lists) = _apply_split(res, verts, normals, uvs, vclose, triangles, tri_shape,
@@ -598,7 +599,9 @@ def _apply_split(res, verts, normals, uvs, vclose, triangles, tri_shape, shapes_
     order = np.argsort(tri_element, kind="stable")
     starts = np.r_[0, np.cumsum(ntri)]
     for e in np.flatnonzero(cut & ~single & ~from_cluster):
-        corners[e] = _inscribed_outline(verts, triangles[order[starts[e]:starts[e + 1]]])
+        c = _inscribed_outline(verts, triangles[order[starts[e]:starts[e + 1]]])
+        if c is not None:                        # else (degenerate piece) the proxy rectangle
+            corners[e] = c
     elem_tris_lists = [[order[starts[e]:starts[e + 1]] for e in range(len(parent))]]
     return (verts, normals, uvs, vclose, triangles, tri_shape, shapes_out, tri_element, kind, corners, shape,
             elem_tris_lists)
@@ -653,12 +656,16 @@ def _inscribed_outline(verts, tris):
     p = np.asarray(verts, np.float64)[ids]
     t = np.asarray(verts, np.float64)[np.asarray(tris, np.int64)]
     n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]).sum(0)
-    n /= max(np.linalg.norm(n), 1e-300)
+    if not np.linalg.norm(n) > 0:
+        return None
+    n /= np.linalg.norm(n)
     u = np.cross(n, [1.0, 0, 0] if abs(n[0]) < 0.9 else [0, 1.0, 0])
     u /= np.linalg.norm(u)
     v = np.cross(n, u)
     xy = np.stack([(p - p[0]) @ u, (p - p[0]) @ v], 1)
     hull = _hull_ccw(xy)
+    if len(hull) < 3:
+        return None
     if len(hull) > 4:
         best, pick = -1.0, None
         import itertools
@@ -667,6 +674,8 @@ def _inscribed_outline(verts, tris):
             a = 0.5 * abs(np.dot(q[:, 0], np.roll(q[:, 1], -1)) - np.dot(q[:, 1], np.roll(q[:, 0], -1)))
             if a > best:
                 best, pick = a, list(c)
+        if pick is None:
+            return None
         hull = hull[pick]
     out = np.full(4, -1, np.int32)
     out[:len(hull)] = ids[hull]

@@ -47,6 +47,9 @@ REL_TOL = 1e-5
 #: most chords one triangle is cut along (the longest contacts)
 MAX_CUTS = 8
 
+#: contacts shorter than this times the target element size are ignored (elements.py passes it)
+MIN_REL_LENGTH = 0.25
+
 #: set False to build meshes that ignore contacts (the behaviour the leak tests guard against)
 ENABLED = True
 
@@ -182,13 +185,14 @@ def _plane_interval(P, d, direction):
 
 
 def contact_segments(V, T, tri_shape, tol):
-    """Segments where triangles of different shapes touch or cross: (tri (S,), p0 (S, 3), p1 (S, 3)),
-    each segment listed once for each of the two triangles it lies in."""
+    """Segments where triangles of different shapes touch or cross: (tri (S,), p0 (S, 3), p1 (S, 3),
+    other (S,)), each segment listed once for each of the two triangles it lies in (``other``: the
+    triangle it meets there)."""
     P = V[T]
     lo, hi = P.min(1) - tol, P.max(1) + tol
     a, b = _candidate_pairs(lo, hi, tri_shape)
     if len(a) == 0:
-        return np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3))
+        return np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64)
     n = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
     off = np.einsum("ij,ij->i", n, P[:, 0])
@@ -213,7 +217,7 @@ def contact_segments(V, T, tri_shape, tol):
     p0 = np.where((amin >= bmin)[:, None], pamin, pbmin)[ok]
     p1 = np.where((amax <= bmax)[:, None], pamax, pbmax)[ok]
     a, b = a[ok], b[ok]
-    return np.r_[a, b], np.r_[p0, p0], np.r_[p1, p1]
+    return np.r_[a, b], np.r_[p0, p0], np.r_[p1, p1], np.r_[b, a]
 
 # }}}
 
@@ -261,9 +265,11 @@ def _edges_of(p):
 # }}}
 
 
-def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, cluster_element=None, tol=None):
-    """Cut the refined mesh along contact lines (see the module docstring). Returns a
-    :class:`SplitResult`, or None when no surface touches or pierces another (mesh unchanged)."""
+def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, cluster_element=None, tol=None,
+                   min_length=0.0):
+    """Cut the refined mesh along contact lines (see the module docstring). Contacts shorter
+    than *min_length* are ignored. Returns a :class:`SplitResult`, or None when no surface
+    touches or pierces another (mesh unchanged)."""
     t_start = time.perf_counter()
     V = np.asarray(vertices, np.float64)
     T = np.asarray(triangles, np.int64)
@@ -274,7 +280,7 @@ def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, clus
     if tol is None:
         diag = float(np.linalg.norm(V[T].reshape(-1, 3).max(0) - V[T].reshape(-1, 3).min(0)))
         tol = REL_TOL * max(diag, 1e-30)
-    seg_tri, sp0, sp1 = contact_segments(V, T, tri_shape, tol)
+    seg_tri, sp0, sp1, seg_other = contact_segments(V, T, tri_shape, tol)
     t_contacts = time.perf_counter() - t_start
     if len(seg_tri) == 0:
         return None
@@ -298,6 +304,14 @@ def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, clus
     rank = np.arange(len(o)) - np.repeat(run_start, np.diff(np.r_[run_start, len(o)]))
     ignored = np.zeros(len(seg_tri), bool)
     ignored[o] = cuts[o] & (rank >= MAX_CUTS)
+    # contacts much shorter than an element (a chair leg under a floor element) are not worth the
+    # pieces they cost (what leaks past them is of the order of their length): the length that
+    # counts is that of all the contacts of the other shape within the element
+    if min_length > 0:
+        key = np.asarray(tri_element, np.int64)[seg_tri] * (tri_shape.max() + 1) + tri_shape[seg_other]
+        uk, inv = np.unique(key, return_inverse=True)
+        total = np.bincount(inv.ravel(), length, len(uk))
+        ignored |= total[inv.ravel()] < min_length
     cuts &= ~ignored
 
     # points where cutting chords cross triangle edges, and segment ends on edges (inserted in

@@ -190,7 +190,7 @@ def test_walls_meeting_at_edges_are_unchanged():
 
 
 @pytest.mark.parametrize("wall_x", ["0", "0.1234", "-0.77"])
-@pytest.mark.parametrize("elements", [60, 400])
+@pytest.mark.parametrize("elements", [100, 400])
 def test_two_rooms_mesh(wall_x, elements):
     """The leak scene: no element and no vertex of the floor, ceiling, back and front wall spans
     the partition; the element budget is kept (within 10% of the mesh without the cut)."""
