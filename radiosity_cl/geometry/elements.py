@@ -33,6 +33,16 @@ hits a triangle's back face lands on ``tri_element_back`` where that is >= 0.
 ``back_element[e]`` / ``front_element[e]`` link the two sides (-1 where there is none).
 One-sided surfaces are exactly as before.
 
+Contacts (``geometry.split``): after the elements are made, they are cut along the lines where
+other surfaces touch or pierce them (a wall's base on the floor, a box on a table), and the
+vertices on those lines get one copy per side, so that neither an element nor a vertex average
+reaches across (light leaks). A cut element's pieces are new elements of kind cluster (their
+triangles sampled by area), outlined by ``corners`` = their convex hull, or its largest inscribed
+quad of hull corners, so that the outline stays on its side of the line (pieces of clusters get
+a proxy rectangle as clusters do); an element that keeps its region but got more triangles (a
+point inserted on its edge) keeps its corners (a triangle element becomes a cluster of its
+triangles). The pieces count against the element target (see :func:`build_elements`).
+
 Element target: ``elements=N`` asks for about N elements in total (target element area
 ``A_total / N``); ``element_size=L`` asks for elements of about ``L x L`` (area ``L^2``). Without
 either, :data:`DEFAULT_ELEMENTS`.
@@ -666,6 +676,8 @@ def _inscribed_outline(verts, tris):
     hull = _hull_ccw(xy)
     if len(hull) < 3:
         return None
+    if len(hull) > 12:                           # enough for a near-largest quad, C(12, 4) = 495 tries
+        hull = hull[np.linspace(0, len(hull), 12, endpoint=False).astype(np.int64)]
     if len(hull) > 4:
         best, pick = -1.0, None
         import itertools

@@ -584,15 +584,8 @@ def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, clus
         g = coo_matrix((np.ones(len(r)), (r, cc)), shape=(len(sel), len(sel)))
         _, comp = connected_components(g, directed=False)
         if cluster_element is not None:
-            # a cluster's parts that touch no sharp edge stay one element (clusters need not be
-            # connected to begin with)
-            el_sel = tri_el[sel]
-            cl = np.asarray(cluster_element, bool)[el_sel]
-            sharp_comp = np.zeros(comp.max() + 1, bool)
-            sharp_comp[comp[is_sharp[sel].any(1)]] = True
-            free = cl & ~sharp_comp[comp]
-            comp = np.where(free, -1 - el_sel, comp)
-            comp = np.unique(comp, return_inverse=True)[1].ravel()
+            comp = _colour_cluster_parts(comp, tri_el[sel], np.asarray(cluster_element, bool),
+                                         ecode[sel], is_sharp[sel], n_elements)
         label[sel] = comp + 1
     # new element ids: (parent element, label) in order
     key = tri_el * (nT1 + 1) + label
@@ -618,6 +611,44 @@ def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, clus
                        new_bary=np.asarray(new_bary, np.float64).reshape(-1, 3), copy_of=copy_of,
                        tri_element=new_tri_element, elem_parent=elem_parent, elem_changed=elem_changed,
                        elem_retri=elem_retri, stats=stats)
+
+
+def _colour_cluster_parts(comp, el, is_cluster, ecode, is_sharp, n_elements):
+    """Merge the parts (*comp*) of each cluster element that do not meet across a sharp edge.
+
+    Clusters need not be connected to begin with, and one element per part would turn a chair
+    with ten feet on the floor into ten elements; what must not share an element is two parts
+    on the two sides of one contact line. So the parts of a cluster are coloured greedily
+    (smallest colour no neighbour across a sharp edge has) and each colour is one element.
+    Returns new part labels (0..)."""
+    cl = is_cluster[el]
+    if not cl.any():
+        return comp
+    ti, ki = np.nonzero(is_sharp & cl[:, None])
+    codes = ecode[ti, ki] * (n_elements + 1) + el[ti]
+    o = np.argsort(codes, kind="stable")
+    ti, codes = ti[o], codes[o]
+    same = codes[1:] == codes[:-1]
+    ca, cb = comp[ti[:-1][same]], comp[ti[1:][same]]
+    nbr = {}
+    for x, y in zip(ca.tolist(), cb.tolist()):
+        if x != y:
+            nbr.setdefault(x, set()).add(y)
+            nbr.setdefault(y, set()).add(x)
+    parts = np.unique(comp[cl])
+    el_of_part = np.zeros(comp.max() + 1, np.int64)
+    el_of_part[comp[cl]] = el[cl]
+    colour = {}
+    for p in parts.tolist():
+        used = {colour[q] for q in nbr.get(p, ()) if q in colour}
+        c = 0
+        while c in used:
+            c += 1
+        colour[p] = c
+    col = np.array([colour.get(p, 0) for p in range(comp.max() + 1)], np.int64)
+    n_parts = comp.max() + 1
+    new = np.where(cl, n_parts + el_of_part[comp] * 64 + np.minimum(col[comp], 63), comp)
+    return np.unique(new, return_inverse=True)[1].ravel()
 
 
 def _bary(tri, x):

@@ -228,3 +228,45 @@ def test_two_rooms_mesh(wall_x, elements):
         for x in row:
             v0.setdefault(int(x), set()).add(side0[t])
     assert any(len(x) > 1 for x in v0.values())
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_candidate_pairs_match_brute_force(seed):
+    """The BVH self-descent finds exactly the box-overlapping pairs of different shapes (boxes of
+    very different sizes and flat ones, as big walls and small fittings)."""
+    rng = np.random.default_rng(seed)
+    n = 1500
+    c = rng.uniform(-10, 10, (n, 3))
+    size = np.exp(rng.uniform(np.log(0.01), np.log(8), (n, 3)))
+    size[rng.random(n) < 0.3, rng.integers(0, 3)] = 0.0           # flat boxes
+    lo, hi = c - size / 2, c + size / 2
+    shape = rng.integers(0, 12, n)
+    a, b = split._candidate_pairs(lo, hi, shape)
+    ov = ((lo[:, None] <= hi[None]) & (lo[None] <= hi[:, None])).all(2) & (shape[:, None] != shape[None])
+    i, j = np.nonzero(np.triu(ov, 1))
+    assert len(a) == len(set(zip(a.tolist(), b.tolist())))
+    assert set(zip(a.tolist(), b.tolist())) == set(zip(i.tolist(), j.tolist()))
+
+
+def test_cluster_parts_across_a_wall_are_separate():
+    """A floor that is one cluster element, and apart from it two loose tiles (one per side):
+    the cut gives one element per side of the wall (the loose tiles join one of them), not one
+    per part."""
+    V, T, el = grid_floor(4)
+    el[:] = 0
+    shape = np.zeros(len(T), np.int64)
+    for x0 in (-3.0, 3.0):                     # loose tiles of the same floor shape and cluster
+        Vt = np.array([[x0, 0, 0], [x0 + 0.2, 0, 0], [x0 + 0.2, 0.2, 0]])
+        V, T = np.concatenate([V, Vt]), np.concatenate([T, np.arange(3)[None] + len(V)])
+        el, shape = np.r_[el, 0], np.r_[shape, 0]
+    Vw, Tw = wall([0.1, -1.5], [0.1, 1.5], -0.5, 0.5)
+    V, T, el, shape = add_shape(V, T, el, shape, Vw, Tw, 1)
+    res = split.split_contacts(V, T, shape, el, 3, cluster_element=np.array([True, False, False]))
+    floor = np.flatnonzero(shape[res.tri_parent] == 0)
+    V2 = res.extend(V, T)
+    side = np.sign(V2[res.triangles[floor]].mean(1)[:, 0] - 0.1)
+    near = np.abs(V2[res.triangles[floor]].mean(1)[:, 0]) < 2
+    els = res.tri_element[floor]
+    assert len(np.unique(els)) == 2
+    for e in np.unique(els):
+        assert len(set(side[near & (els == e)])) == 1
