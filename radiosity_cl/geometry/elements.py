@@ -332,8 +332,8 @@ def build_elements(scene: Scene, elements: int | None = None, element_size: floa
         best = max(fit, key=lambda m: m.n_elements) if fit else min(builds, key=lambda m: m.n_elements)
         mesh = best
         if mesh.split_stats is not None:
-            mesh.split_stats["budget"] = dict(elements_without_cut=int(want), first_build=int(st["elements_out"]),
-                                              rebuilds=tries)
+            mesh.split_stats["budget"] = {"elements_without_cut": int(want),
+                                          "first_build": int(st["elements_out"]), "rebuilds": tries}
     return _add_back_elements(mesh)
 
 
@@ -584,7 +584,8 @@ def _apply_split(res, verts, normals, uvs, vclose, triangles, tri_shape, shapes_
     counts = np.bincount(tri_shape, minlength=len(shapes_out))
     first = np.r_[0, np.cumsum(counts)[:-1]]
     changed_shape = np.zeros(len(shapes_out), bool)
-    changed_shape[tri_shape[np.flatnonzero(np.bincount(res.tri_parent, minlength=len(tris_in))[res.tri_parent] > 1)]] = True
+    pieces_of_parent = np.bincount(res.tri_parent, minlength=len(tris_in))[res.tri_parent]
+    changed_shape[tri_shape[pieces_of_parent > 1]] = True
     changed_shape[shape[np.unique(res.elem_parent[res.elem_changed | res.elem_retri])]] = True
     shapes_out = [dataclasses.replace(sh, first_tri=int(first[i]), tri_count=int(counts[i]),
                                       quads=None if changed_shape[i] else sh.quads)

@@ -521,7 +521,7 @@ def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, clus
 
     # 3. vertex wedges: corner slots (t, k) of vertices on sharp edges, joined across non-sharp
     # edges of the same vertex
-    sharp_v = np.unique(np.r_[sharp_codes // nV1, sharp_codes % nV1]) if len(sharp_codes) else np.zeros(0, np.int64)
+    sharp_v = np.unique(np.r_[sharp_codes // nV1, sharp_codes % nV1])
     copy_of = []
     if len(sharp_v):
         on = np.isin(newT, sharp_v)                                  # (T', 3) corner slots concerned
@@ -599,10 +599,10 @@ def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, clus
     elem_retri = retri[elem_parent] & ~elem_changed
     stats = dict(contact_segments=int(len(seg_tri) // 2), segments_ignored=int(ignored.sum()),
                  triangles_cut=int(n_cut),
-                 triangles_rebuilt=int(len(out_tris)), triangles_in=int(nT), triangles_out=int(nT1),
-                 sharp_edges=int(len(sharp_codes)), vertices_added=int(n_new), vertices_unshared=int(len(copy_of)),
+                 triangles_rebuilt=len(out_tris), triangles_in=int(nT), triangles_out=int(nT1),
+                 sharp_edges=len(sharp_codes), vertices_added=int(n_new), vertices_unshared=len(copy_of),
                  elements_split=int((pieces > 1).sum()), elements_in=int(n_elements),
-                 elements_out=int(len(elem_parent)), tolerance=float(tol),
+                 elements_out=len(elem_parent), tolerance=float(tol),
                  seconds_contacts=t_contacts, seconds=time.perf_counter() - t_start)
     if not changed_tri.any() and len(copy_of) == 0 and len(elem_parent) == n_elements:
         return None

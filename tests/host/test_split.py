@@ -35,7 +35,8 @@ def grid_floor(n, size=1.0):
 def add_shape(V, T, el, shape, V2, T2, el_offset):
     base = len(V)
     return (np.concatenate([V, V2]), np.concatenate([T, T2 + base]),
-            np.concatenate([el, np.arange(len(T2)) + el_offset]), np.concatenate([shape, np.full(len(T2), shape.max() + 1)]))
+            np.concatenate([el, np.arange(len(T2)) + el_offset]),
+            np.concatenate([shape, np.full(len(T2), shape.max() + 1)]))
 
 
 def wall(p0, p1, zlo, zhi):
@@ -94,7 +95,8 @@ def test_piercing_wall_across_a_grid():
     T2, sh2 = res.triangles, shape[res.tri_parent]
     # area per surface and normals are unchanged
     for s in (0, 1):
-        assert abs(areas(V2, T2[sh2 == s]).sum() - areas(V, T[shape == s]).sum()) < 1e-6 * areas(V, T[shape == s]).sum()
+        a_in = areas(V, T[shape == s]).sum()
+        assert abs(areas(V2, T2[sh2 == s]).sum() - a_in) < 1e-6 * a_in
     n_in = np.cross(*(V[T][:, k] - V[T][:, 0] for k in (1, 2)))[res.tri_parent]
     n_out = np.cross(*(V2[T2][:, k] - V2[T2][:, 0] for k in (1, 2)))
     cosang = (n_in * n_out).sum(1) / np.linalg.norm(n_in, axis=1) / np.linalg.norm(n_out, axis=1)
@@ -107,7 +109,7 @@ def test_piercing_wall_across_a_grid():
     z = V2[T2[sh2 == 1]][:, :, 2]
     assert not ((z.max(1) > 1e-9) & (z.min(1) < -1e-9)).any()
     # no vertex and no element is shared by floor triangles on both sides
-    side = np.sign(((V2[T2].mean(1) - Vw[0]) @ wn))
+    side = np.sign((V2[T2].mean(1) - Vw[0]) @ wn)
     floor = np.flatnonzero(sh2 == 0)
     for v in np.unique(T2[floor]):
         tv = floor[(T2[floor] == v).any(1)]

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import DATA
 
 import radiosity_cl
-from conftest import DATA
 from radiosity_cl.geometry import split
 from radiosity_cl.render import api
 
@@ -32,7 +32,7 @@ def renders(ctx, wall_x, elements, **defines):
 # 0.1234 puts it through elements (they must be cut)
 @pytest.mark.parametrize("wall_x,elements", [("0", 300), ("0.1234", 150)])
 def test_dark_room_is_dark(ctx, wall_x, elements):
-    s, sol, imgs = renders(ctx, wall_x, elements)
+    _, sol, imgs = renders(ctx, wall_x, elements)
     st = sol.stats["split"]
     assert st is not None and st["vertices_unshared"] > 0
     if wall_x != "0":
@@ -44,7 +44,7 @@ def test_dark_room_is_dark(ctx, wall_x, elements):
 
 def test_lit_room_is_lit(ctx):
     """The same solution seen from the lit room is bright (the test above is not vacuous)."""
-    s, sol, imgs = renders(ctx, "0.1234", 150, origin="-1.8, 1.6, 0.85", target="0, 0.4, -0.4")
+    _, _, imgs = renders(ctx, "0.1234", 150, origin="-1.8, 1.6, 0.85", target="0, 0.4, -0.4")
     for m, img in imgs.items():
         assert float(img.mean()) > 0.05, (m, float(img.mean()))
     # and two-pass agrees with path there to within the radiosity pass's indirect error
@@ -54,7 +54,7 @@ def test_lit_room_is_lit(ctx):
 def test_planted_no_split_leaks(ctx, monkeypatch):
     """Planted bug: meshing that ignores contacts. The radiosity methods must then leak."""
     monkeypatch.setattr(split, "ENABLED", False)
-    s, sol, imgs = renders(ctx, "0.1234", 150)
+    _, sol, imgs = renders(ctx, "0.1234", 150)
     assert sol.stats["split"] is None
     assert float(imgs["two-pass"].max()) > 100 * LIMIT
     assert float(imgs["path"].max()) <= LIMIT
