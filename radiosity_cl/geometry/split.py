@@ -84,81 +84,67 @@ class SplitResult:
 
 def _candidate_pairs(lo, hi, tri_shape):
     """Pairs (i, j), i < j, of triangles of different shapes with overlapping boxes: a
-    simultaneous descent of one binary BVH against itself, one numpy pass per step over all node
-    pairs in flight (the BVH: median splits in Morton order of the box centres, an LBVH-like
-    tree that builds fast; node pairs whose subtrees hold one and the same shape are pruned)."""
-    from .bvh import build_binary
+    simultaneous descent of one BVH against itself, one numpy pass per level over all node pairs
+    in flight. The BVH is implicit (an LBVH): triangles sorted by the Morton code of their box
+    centre, leaves of LEAF consecutive ones, a complete binary tree over the leaves in heap order
+    (node k has children 2k, 2k + 1), bounds reduced level by level; node pairs whose subtrees
+    hold one and the same shape are pruned."""
     from .elements import _morton
     T = len(lo)
     if T < 2:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    o = np.argsort(_morton((lo + hi) / 2), kind="stable")
-    tree = build_binary(lo[o], hi[o], max_leaf=4, split="median")
-    tri_of_slot = o[tree.order]
-    nlo, nhi = tree.lo.astype(np.float64), tree.hi.astype(np.float64)
-    # float32 node boxes: grow by their rounding so that no overlap is lost
-    eps = 4 * np.finfo(np.float32).eps * np.maximum(np.abs(nlo), np.abs(nhi)).max(1, keepdims=True)
-    nlo, nhi = nlo - eps, nhi + eps
-    left, first, count = tree.left, tree.first, tree.count
-    n = len(nlo)
-    leaf = count > 0
-    sh_slot = tri_shape[tri_of_slot]
-    smin = np.full(n, np.iinfo(np.int64).max, np.int64)
-    smax = np.full(n, -1, np.int64)
-    lf = np.flatnonzero(leaf)
-    for k in range(int(count.max())):
-        m = lf[count[lf] > k]
-        smin[m] = np.minimum(smin[m], sh_slot[first[m] + k])
-        smax[m] = np.maximum(smax[m], sh_slot[first[m] + k])
-    inner = np.flatnonzero(~leaf)
-    for _ in range(128):                                   # bottom-up, one level per pass
-        c0, c1 = left[inner], left[inner] + 1
-        nmin = np.minimum(smin[c0], smin[c1])
-        nmax = np.maximum(smax[c0], smax[c1])
-        if (nmin == smin[inner]).all() and (nmax == smax[inner]).all():
-            break
-        smin[inner], smax[inner] = nmin, nmax
-    size = np.where(leaf, 0.0, (nhi - nlo).max(1))
-    A, B = np.zeros(1, np.int64), np.zeros(1, np.int64)
-    out_a, out_b = [], []
-    while len(A):
+    LEAF = 4
+    order = np.argsort(_morton((lo + hi) / 2), kind="stable")
+    n_leaves = 1 << max(0, int(np.ceil(np.log2(-(-T // LEAF)))))
+    slots = n_leaves * LEAF
+    tri_of_slot = np.full(slots, -1, np.int64)
+    tri_of_slot[:T] = order
+    slo = np.full((slots, 3), np.inf)
+    shi = np.full((slots, 3), -np.inf)
+    slo[:T], shi[:T] = lo[order], hi[order]
+    ssh = np.full(slots, -1, np.int64)
+    ssh[:T] = tri_shape[order]
+    nlo = np.empty((2 * n_leaves, 3))
+    nhi = np.empty((2 * n_leaves, 3))
+    smin = np.empty(2 * n_leaves, np.int64)
+    smax = np.empty(2 * n_leaves, np.int64)
+    nlo[n_leaves:] = slo.reshape(n_leaves, LEAF, 3).min(1)
+    nhi[n_leaves:] = shi.reshape(n_leaves, LEAF, 3).max(1)
+    big = np.iinfo(np.int64).max
+    smin[n_leaves:] = np.where(ssh < 0, big, ssh).reshape(n_leaves, LEAF).min(1)
+    smax[n_leaves:] = ssh.reshape(n_leaves, LEAF).max(1)
+    k = n_leaves
+    while k > 1:
+        h = k // 2
+        c = np.arange(k, 2 * k)
+        nlo[h:k] = np.minimum(nlo[c[0::2]], nlo[c[1::2]])
+        nhi[h:k] = np.maximum(nhi[c[0::2]], nhi[c[1::2]])
+        smin[h:k] = np.minimum(smin[c[0::2]], smin[c[1::2]])
+        smax[h:k] = np.maximum(smax[c[0::2]], smax[c[1::2]])
+        k = h
+    A, B = np.ones(1, np.int64), np.ones(1, np.int64)
+    while True:
         keep = ((nlo[A] <= nhi[B]) & (nlo[B] <= nhi[A])).all(1)
         keep &= ~((smin[A] == smax[A]) & (smin[B] == smax[B]) & (smin[A] == smin[B]))
         A, B = A[keep], B[keep]
-        la, lb = leaf[A], leaf[B]
-        done = la & lb
-        if done.any():
-            pa, pb = A[done], B[done]
-            ka, kb = np.meshgrid(np.arange(4), np.arange(4), indexing="ij")
-            ka, kb = ka.ravel(), kb.ravel()
-            ok = (ka[None] < count[pa][:, None]) & (kb[None] < count[pb][:, None])
-            ok &= (pa != pb)[:, None] | (ka[None] < kb[None])
-            r, c = np.nonzero(ok)
-            ta = tri_of_slot[first[pa][r] + ka[c]]
-            tb = tri_of_slot[first[pb][r] + kb[c]]
-            good = (tri_shape[ta] != tri_shape[tb]) & ((lo[ta] <= hi[tb]) & (lo[tb] <= hi[ta])).all(1)
-            out_a.append(np.minimum(ta, tb)[good])
-            out_b.append(np.maximum(ta, tb)[good])
-        A, B, la, lb = A[~done], B[~done], la[~done], lb[~done]
+        if len(A) == 0 or A[0] >= n_leaves:
+            break
         same = A == B
-        # a node against itself: its children against themselves and each other
-        sa = A[same]
-        c0 = left[sa]
-        nxt_a = [c0, c0, c0 + 1]
-        nxt_b = [c0, c0 + 1, c0 + 1]
-        A, B, la, lb = A[~same], B[~same], la[~same], lb[~same]
-        split_a = ~la & (lb | (size[A] >= size[B]))
-        ca = left[A[split_a]]
-        nxt_a += [ca, ca + 1]
-        nxt_b += [B[split_a], B[split_a]]
-        cb = left[B[~split_a]]
-        nxt_a += [A[~split_a], A[~split_a]]
-        nxt_b += [cb, cb + 1]
-        A, B = np.concatenate(nxt_a), np.concatenate(nxt_b)
-    if not out_a:
+        sa, A, B = A[same], A[~same], B[~same]
+        A = np.concatenate([2 * sa, 2 * sa, 2 * sa + 1, 2 * A, 2 * A, 2 * A + 1, 2 * A + 1])
+        B = np.concatenate([2 * sa, 2 * sa + 1, 2 * sa + 1, 2 * B, 2 * B + 1, 2 * B, 2 * B + 1])
+    if len(A) == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    a, b = np.concatenate(out_a), np.concatenate(out_b)
-    return a, b
+    pa, pb = A - n_leaves, B - n_leaves
+    ka, kb = np.meshgrid(np.arange(LEAF), np.arange(LEAF), indexing="ij")
+    ka, kb = ka.ravel(), kb.ravel()
+    ta = tri_of_slot[pa[:, None] * LEAF + ka[None]]
+    tb = tri_of_slot[pb[:, None] * LEAF + kb[None]]
+    ok = (ta >= 0) & (tb >= 0) & ((pa != pb)[:, None] | (ka[None] < kb[None]))
+    ta, tb = ta[ok], tb[ok]
+    good = (tri_shape[ta] != tri_shape[tb]) & ((lo[ta] <= hi[tb]) & (lo[tb] <= hi[ta])).all(1)
+    ta, tb = ta[good], tb[good]
+    return np.minimum(ta, tb), np.maximum(ta, tb)
 
 
 def _plane_interval(P, d, direction):
