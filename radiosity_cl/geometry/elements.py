@@ -299,7 +299,8 @@ def build_elements(scene: Scene, elements: int | None = None, element_size: floa
 
     *follow_contacts* (default ``split.ENABLED``): cut the elements along the lines where other
     surfaces touch or pierce them (``geometry.split``). The pieces count against *elements*: when
-    they add more than 2%, the mesh is rebuilt with coarser targets (see below) to stay within 10%.
+    they add more than 2%, the mesh is rebuilt with coarser targets (see below), keeping the count
+    closest to that of the mesh without the cut.
     ``mesh.split_stats`` says what the cut did (None when nothing was cut).
     """
     if elements is not None and element_size is not None:
@@ -312,7 +313,9 @@ def build_elements(scene: Scene, elements: int | None = None, element_size: floa
         # the pieces count against the budget: coarser targets until the count is within 2% of
         # that of the mesh without the cut (at most 4 more builds; element counts are step
         # functions of the target: a scale that undershoots is bisected, in log space, with the
-        # last one that overshot), keeping the largest count within 10%, else the smallest
+        # last one that overshot), keeping the count closest to it in ratio (a coarser target
+        # can halve a subdivided shape's elements: the office goes 1472 -> 1634 with the cut,
+        # 706 with a 10% coarser target)
         want, tries = st["elements_in"], []
         over, under = 1.0, None
         f = mesh.n_elements / want
@@ -328,8 +331,7 @@ def build_elements(scene: Scene, elements: int | None = None, element_size: floa
             else:
                 under = f
             f = math.sqrt(over * under) if under is not None else f * m.n_elements / want
-        fit = [m for m in builds if m.n_elements <= 1.10 * want]
-        best = max(fit, key=lambda m: m.n_elements) if fit else min(builds, key=lambda m: m.n_elements)
+        best = min(builds, key=lambda m: abs(math.log(m.n_elements / want)))
         mesh = best
         if mesh.split_stats is not None:
             mesh.split_stats["budget"] = {"elements_without_cut": int(want),
