@@ -29,6 +29,16 @@ How (:func:`split_contacts`, called by ``elements.build_elements`` on the refine
 4. Elements. The triangles of an element are grouped into pieces connected across non-sharp
    edges; each piece becomes an element. (Cluster elements, which may already be disconnected,
    keep their parts that touch no sharp edge together in one element.)
+
+Limits: at most ``MAX_CUTS`` chords per triangle (the longest contacts), and contacts of one
+shape shorter in total than ``MIN_REL_LENGTH`` element sizes within an element are ignored
+(stats ``segments_ignored``); coplanar overlaps are not cut; contacts inside one shape (a
+self-intersecting mesh) are not looked for.
+
+Cost (CPU seconds of one split, 2-core machine shared by other jobs, default 1000 elements):
+Cornell box 0.2 (1.6k refined triangles, 36 cut); office 1.1 (29k, ~900 cut); bathroom ~20
+(592k: contacts ~6, of which the pair search ~5, and the per-triangle cutting loop, in Python,
+~12 for ~4.5k rebuilt triangles). The loop over rebuilt triangles is the part to vectorise next.
 """
 from __future__ import annotations
 

@@ -1,7 +1,8 @@
 """No light leaks under walls (tests/data/scenes/two_rooms.xml).
 
 Oracle: the dark room receives no light at all, so every pixel of an unbiased render of it is
-exactly 0 (Mitsuba 3 and `path` agree: tests below check `path` and `direct` too). The goal of
+exactly 0 (Mitsuba 3.9 scalar_rgb, 24x16 at 16 spp, renders max 0.0 for wall_x = 0 and 0.1234,
+and the lit room mean 0.79/0.75; the tests below check `path` and `direct` too). The goal of
 issue 14 is <= 1e-4 per pixel for every method (light radiance 20, lit-room pixels ~0.1-1).
 Without the cut along contact lines (geometry/split.py) the floor, ceiling and partition glow
 there (two-pass up to ~0.2-0.4): the last test plants that bug and checks that the scene shows it.
