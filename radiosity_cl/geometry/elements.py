@@ -33,6 +33,16 @@ hits a triangle's back face lands on ``tri_element_back`` where that is >= 0.
 ``back_element[e]`` / ``front_element[e]`` link the two sides (-1 where there is none).
 One-sided surfaces are exactly as before.
 
+Contacts (``geometry.split``): after the elements are made, they are cut along the lines where
+other surfaces touch or pierce them (a wall's base on the floor, a box on a table), and the
+vertices on those lines get one copy per side, so that neither an element nor a vertex average
+reaches across (light leaks). A cut element's pieces are new elements of kind cluster (their
+triangles sampled by area), outlined by ``corners`` = their convex hull, or its largest inscribed
+quad of hull corners, so that the outline stays on its side of the line (pieces of clusters get
+a proxy rectangle as clusters do); an element that keeps its region but got more triangles (a
+point inserted on its edge) keeps its corners (a triangle element becomes a cluster of its
+triangles). The pieces count against the element target (see :func:`build_elements`).
+
 Element target: ``elements=N`` asks for about N elements in total (target element area
 ``A_total / N``); ``element_size=L`` asks for elements of about ``L x L`` (area ``L^2``). Without
 either, :data:`DEFAULT_ELEMENTS`.
@@ -40,11 +50,13 @@ either, :data:`DEFAULT_ELEMENTS`.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
 from ..errors import RadiosityError
 from ..scene.scene import Scene
+from . import split
 
 DEFAULT_ELEMENTS = 1000
 
@@ -77,6 +89,7 @@ class ElementMesh:
     back_element: np.ndarray | None = None       # int32 (N,): e's back element (front elements of two-sided
     #                                              surfaces), else -1
     front_element: np.ndarray | None = None      # int32 (N,): e's front element (back elements), else -1
+    split_stats: dict | None = None              # what geometry.split did (None: nothing was cut)
 
     def __post_init__(self):
         N, T = len(self.area), len(self.tri_element)
@@ -276,17 +289,58 @@ def estimate_element_count(scene: Scene, elements: int | None = None, element_si
     return int(min(max(n, float(len(ta))), 2.0 ** 62))
 
 
-def build_elements(scene: Scene, elements: int | None = None, element_size: float | None = None) -> ElementMesh:
+def build_elements(scene: Scene, elements: int | None = None, element_size: float | None = None,
+                   follow_contacts: bool | None = None) -> ElementMesh:
     """Cut *scene* into radiosity elements (see the module docstring for how).
 
     Returns an :class:`ElementMesh` whose ``scene`` is the refined render geometry: vertices
     (and uvs, shading normals, shutter-close positions) interpolated from the source, shapes'
     ``first_tri``/``tri_count`` updated (``quads`` of rectangle/cube shapes become the quad
     elements), and ``tri_element`` mapping each refined triangle to its element.
+
+    *follow_contacts* (default ``split.ENABLED``): cut the elements along the lines where other
+    surfaces touch or pierce them (``geometry.split``). The pieces count against *elements*: when
+    they add more than 2%, the mesh is rebuilt with coarser targets (see below), keeping the count
+    closest to that of the mesh without the cut.
+    ``mesh.split_stats`` says what the cut did (None when nothing was cut).
     """
     if elements is not None and element_size is not None:
         raise RadiosityError("give an element count or an element size, not both")
     a_target = _target_area(scene, elements, element_size)
+    follow = split.ENABLED if follow_contacts is None else bool(follow_contacts)
+    mesh = _build_elements(scene, a_target, follow)
+    st = mesh.split_stats
+    if st is not None and element_size is None and st["elements_out"] > 1.02 * st["elements_in"]:
+        # the pieces count against the budget: coarser targets until the count is within 2% of
+        # that of the mesh without the cut (at most 4 more builds; element counts are step
+        # functions of the target: a scale that undershoots is bisected, in log space, with the
+        # last one that overshot), keeping the count closest to it in ratio (a coarser target
+        # can halve a subdivided shape's elements: the office goes 1472 -> 1634 with the cut,
+        # 706 with a 10% coarser target)
+        want, tries = st["elements_in"], []
+        over, under = 1.0, None
+        f = mesh.n_elements / want
+        builds = [mesh]
+        for _ in range(2):
+            m = _build_elements(scene, a_target * f, follow)
+            builds.append(m)
+            tries.append(m.n_elements)
+            if 0.9 * want <= m.n_elements <= 1.02 * want:
+                break
+            if m.n_elements > 1.02 * want:
+                over = f
+            else:
+                under = f
+            f = math.sqrt(over * under) if under is not None else f * m.n_elements / want
+        best = min(builds, key=lambda m: abs(math.log(m.n_elements / want)))
+        mesh = best
+        if mesh.split_stats is not None:
+            mesh.split_stats["budget"] = {"elements_without_cut": int(want),
+                                          "first_build": int(st["elements_out"]), "rebuilds": tries}
+    return _add_back_elements(mesh)
+
+
+def _build_elements(scene: Scene, a_target: float, follow_contacts: bool) -> ElementMesh:
     V0 = scene.vertices.astype(np.float64)
     tri_area0 = scene.tri_areas()
 
@@ -447,6 +501,20 @@ def build_elements(scene: Scene, elements: int | None = None, element_size: floa
     triangles = np.concatenate(new_tris).astype(np.int32)
     tri_element = np.concatenate(tri_elem).astype(np.int32)
     tri_shape = np.concatenate([np.full(s.tri_count, i, np.int32) for i, s in enumerate(shapes_out)])
+    kind = np.concatenate(el_kind)
+    corners = np.concatenate(el_corners).astype(np.int32)
+    shape = np.concatenate(el_shape).astype(np.int32)
+    split_stats = None
+    if follow_contacts:
+        res = split.split_contacts(verts, triangles, tri_shape, tri_element, ne_total,
+                                   cluster_element=kind == KIND_CLUSTER,
+                                   min_length=split.MIN_REL_LENGTH * math.sqrt(a_target))
+        if res is not None:
+            (verts, normals, uvs, vclose, triangles, tri_shape, shapes_out, tri_element, kind, corners,
+             shape, elem_tris_lists) = _apply_split(res, verts, normals, uvs, vclose, triangles, tri_shape,
+                                                    shapes_out, kind, corners, shape)
+            ne_total = len(kind)
+            split_stats = res.stats
 
     refined = dataclasses.replace(scene, vertices=verts, triangles=triangles, tri_shape=tri_shape,
                                   shapes=shapes_out, normals=normals, uvs=uvs, vertices_close=vclose,
@@ -465,9 +533,9 @@ def build_elements(scene: Scene, elements: int | None = None, element_size: floa
     normal = nsum / np.maximum(np.linalg.norm(nsum, axis=1, keepdims=True), 1e-300)
     centroid = csum / np.maximum(area, 1e-300)[:, None]
 
-    kind = np.concatenate(el_kind)
-    corners = np.concatenate(el_corners).astype(np.int32)
-    cl = np.flatnonzero(kind == KIND_CLUSTER)
+    # clusters get a proxy rectangle (corners -1 until here); pieces cut along a contact line
+    # that keep their element's exact outline (corners >= 0) keep it
+    cl = np.flatnonzero((kind == KIND_CLUSTER) & (corners[:, 0] < 0))
     if len(cl):
         proxy = _cluster_proxies(cl, tri_element, tc, ta, normal, centroid, area)     # (M, 4, 3)
         base = len(verts)
@@ -481,7 +549,6 @@ def build_elements(scene: Scene, elements: int | None = None, element_size: floa
         if refined.vertices_close is not None:
             refined.vertices_close = np.concatenate([refined.vertices_close, extra.astype(np.float32)])
 
-    shape = np.concatenate(el_shape).astype(np.int32)
     bsdf_of_shape = np.array([s.bsdf for s in scene.shapes], np.int32)
     bsdf = bsdf_of_shape[shape]
     alb = np.stack([np.asarray(b.diffuse_albedo(scene.textures), np.float32) for b in scene.bsdfs]) \
@@ -502,7 +569,56 @@ def build_elements(scene: Scene, elements: int | None = None, element_size: floa
                        centroid=centroid.astype(np.float32), shape=shape, bsdf=bsdf, rho=rho,
                        emission=emission, corners=corners, kind=kind, elem_tri_start=elem_tri_start, elem_tris=elem_tris,
                        target_area=a_target)
-    return _add_back_elements(mesh)
+    mesh.split_stats = split_stats
+    return mesh
+
+
+def _apply_split(res, verts, normals, uvs, vclose, triangles, tri_shape, shapes_out, kind, corners, shape):
+    """The refined arrays after ``split.split_contacts``: vertices extended, triangles replaced,
+    elements renumbered (pieces of a cut element are clusters of their triangles with a proxy
+    outline, or triangles when they are one triangle)."""
+    tris_in = np.asarray(triangles, np.int64)
+    verts = res.extend(verts, tris_in)
+    normals = res.extend(normals, tris_in, normalize=True)
+    uvs = res.extend(uvs, tris_in)
+    vclose = res.extend(vclose, tris_in)
+    triangles = res.triangles.astype(np.int32)
+    tri_shape = np.asarray(tri_shape, np.int32)[res.tri_parent]
+    counts = np.bincount(tri_shape, minlength=len(shapes_out))
+    first = np.r_[0, np.cumsum(counts)[:-1]]
+    changed_shape = np.zeros(len(shapes_out), bool)
+    pieces_of_parent = np.bincount(res.tri_parent, minlength=len(tris_in))[res.tri_parent]
+    changed_shape[tri_shape[pieces_of_parent > 1]] = True
+    changed_shape[shape[np.unique(res.elem_parent[res.elem_changed | res.elem_retri])]] = True
+    shapes_out = [dataclasses.replace(sh, first_tri=int(first[i]), tri_count=int(counts[i]),
+                                      quads=None if changed_shape[i] else sh.quads)
+                  for i, sh in enumerate(shapes_out)]
+    tri_element = res.tri_element.astype(np.int32)
+    parent = res.elem_parent
+    kind = kind[parent].copy()
+    corners = corners[parent].copy()
+    shape = shape[parent]
+    ntri = np.bincount(tri_element, minlength=len(parent))
+    cut = res.elem_changed
+    single = cut & (ntri == 1)
+    from_cluster = kind == KIND_CLUSTER
+    kind[cut] = KIND_CLUSTER
+    corners[cut] = -1
+    kind[single] = KIND_TRIANGLE
+    first_tri_of = np.full(len(parent), -1, np.int64)
+    first_tri_of[tri_element[::-1]] = np.arange(len(tri_element))[::-1]
+    corners[single, :3] = triangles[first_tri_of[single]]
+    retri = res.elem_retri & (kind == KIND_TRIANGLE)
+    kind[retri] = KIND_CLUSTER                       # one region, several triangles: corners stay exact
+    order = np.argsort(tri_element, kind="stable")
+    starts = np.r_[0, np.cumsum(ntri)]
+    for e in np.flatnonzero(cut & ~single & ~from_cluster):
+        c = _inscribed_outline(verts, triangles[order[starts[e]:starts[e + 1]]])
+        if c is not None:                        # else (degenerate piece) the proxy rectangle
+            corners[e] = c
+    elem_tris_lists = [[order[starts[e]:starts[e + 1]] for e in range(len(parent))]]
+    return (verts, normals, uvs, vclose, triangles, tri_shape, shapes_out, tri_element, kind, corners, shape,
+            elem_tris_lists)
 
 
 def _add_back_elements(mesh: ElementMesh) -> ElementMesh:
@@ -542,3 +658,61 @@ def _add_back_elements(mesh: ElementMesh) -> ElementMesh:
         corners=cat(mesh.corners, corners_b), kind=cat(mesh.kind, mesh.kind[fronts]),
         elem_tri_start=elem_tri_start, elem_tris=elem_tris, tri_element_back=tri_element_back,
         back_element=back_element, front_element=front_element)
+
+
+def _inscribed_outline(verts, tris):
+    """Corners for a planar piece made of *tris*: its convex hull when that has at most 4
+    corners, else the 4 hull corners spanning the largest area. The corners lie in the piece's
+    convex hull, so the polygon formulas and the points sampled on it (Reichert's gather) stay
+    on the piece's side of the contact line it was cut along; a proxy rectangle around the
+    centroid would reach across it."""
+    ids = np.unique(np.asarray(tris, np.int64))
+    p = np.asarray(verts, np.float64)[ids]
+    t = np.asarray(verts, np.float64)[np.asarray(tris, np.int64)]
+    n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]).sum(0)
+    if not np.linalg.norm(n) > 0:
+        return None
+    n /= np.linalg.norm(n)
+    u = np.cross(n, [1.0, 0, 0] if abs(n[0]) < 0.9 else [0, 1.0, 0])
+    u /= np.linalg.norm(u)
+    v = np.cross(n, u)
+    xy = np.stack([(p - p[0]) @ u, (p - p[0]) @ v], 1)
+    hull = _hull_ccw(xy)
+    if len(hull) < 3:
+        return None
+    if len(hull) > 12:                           # enough for a near-largest quad, C(12, 4) = 495 tries
+        hull = hull[np.linspace(0, len(hull), 12, endpoint=False).astype(np.int64)]
+    if len(hull) > 4:
+        best, pick = -1.0, None
+        import itertools
+        for c in itertools.combinations(range(len(hull)), 4):
+            q = xy[hull[list(c)]]
+            a = 0.5 * abs(np.dot(q[:, 0], np.roll(q[:, 1], -1)) - np.dot(q[:, 1], np.roll(q[:, 0], -1)))
+            if a > best:
+                best, pick = a, list(c)
+        if pick is None:
+            return None
+        hull = hull[pick]
+    out = np.full(4, -1, np.int32)
+    out[:len(hull)] = ids[hull]
+    return out
+
+
+def _hull_ccw(xy):
+    """Indices of the convex hull of 2-D points, counter-clockwise, collinear points dropped
+    (Andrew's monotone chain)."""
+    o = np.lexsort((xy[:, 1], xy[:, 0]))
+    scale = max(float(np.abs(xy).max()), 1e-300)
+
+    def turn(a, b, c):
+        return (xy[b, 0] - xy[a, 0]) * (xy[c, 1] - xy[a, 1]) - (xy[b, 1] - xy[a, 1]) * (xy[c, 0] - xy[a, 0])
+    lower, upper = [], []
+    for i in o:
+        while len(lower) >= 2 and turn(lower[-2], lower[-1], i) <= 1e-12 * scale * scale:
+            lower.pop()
+        lower.append(i)
+    for i in o[::-1]:
+        while len(upper) >= 2 and turn(upper[-2], upper[-1], i) <= 1e-12 * scale * scale:
+            upper.pop()
+        upper.append(i)
+    return np.array(lower[:-1] + upper[:-1], np.int64)

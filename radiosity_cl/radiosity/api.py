@@ -308,6 +308,9 @@ def solve(ctx, scene, elements=None, element_size=None, rays_per_element=None, s
         target_error=target_error, target_reached=bool(reached),
         rays_needed=rays_for_target(err_ind, K, target_error) if err_ind > 0 else None,
         pilot=pilot,
+        # what the cut along contact lines made (geometry.split; None when nothing touches or
+        # pierces another surface)
+        split=getattr(mesh, "split_stats", None),
     )
     if solver == "jacobi":
         stats.update(iterations=info["iterations"], residuals=[float(r) for r in info["residuals"]],

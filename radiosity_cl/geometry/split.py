@@ -1,0 +1,696 @@
+"""Meshing that follows the geometry: surfaces cut where other surfaces touch or pierce them.
+
+Why: an element that straddles the base of a wall averages the lit and the dark side into one
+radiosity, and a vertex shared by elements on both sides averages them again when values are
+interpolated: light leaks under walls, table legs and boxes (Baum, Mann, Smith, Winget 1991,
+"Making radiosity usable"; Lischinski, Tampieri, Greenberg 1992, "Discontinuity meshing", whose
+D0 discontinuities these contact lines are). This module finds those lines on the refined
+element mesh and makes them element boundaries with separate vertices on each side.
+
+How (:func:`split_contacts`, called by ``elements.build_elements`` on the refined triangles):
+1. Contacts. Triangle pairs of DIFFERENT shapes whose bounding boxes (grown by ``tol``) overlap
+   are found with a multi-level uniform grid (each triangle lives on the level whose cells are
+   just larger than its box, in at most 8 cells; a pair is generated on the coarser triangle's
+   level), O(N) cells and sorted joins, all numpy. Each pair's intersection segment follows
+   Moeller 1997: the two triangles' intervals on the line where their planes meet, overlapped.
+   Vertices within ``tol`` of the other plane count as on it, so a wall standing exactly on a
+   floor touches it along its base. Coplanar pairs (a rug on a floor) are skipped. Each of the
+   two triangles gets the segment.
+2. Cuts. A triangle whose segment's supporting line crosses its interior (vertices farther than
+   ``tol`` on both sides) is cut along that line (the chord, clipped to the triangle) into convex
+   cells. Points where chords cross the triangle's edges are inserted in the neighbour across
+   the edge too, and segment end points on the chords too, so the mesh stays conforming (no
+   T-junctions inside a surface). Cells with more than 3 corners are fanned from a corner that
+   gives no degenerate triangle (else from their centroid).
+3. Sharp edges and vertices. An edge lying on a contact segment is SHARP. Every vertex on a sharp
+   edge gets one copy per wedge of its triangle fan between sharp edges (an "edge split"): the
+   two sides of a wall's base never share a vertex, so per-vertex averages do not cross it,
+   while a vertex at the free end of a contact line (a wall ending in a room) stays shared.
+4. Elements. The triangles of an element are grouped into pieces connected across non-sharp
+   edges; each piece becomes an element. (Cluster elements, which may already be disconnected,
+   keep their parts that touch no sharp edge together in one element.)
+
+Limits: at most ``MAX_CUTS`` chords per triangle (the longest contacts), and contacts of one
+shape shorter in total than ``MIN_REL_LENGTH`` element sizes within an element are ignored
+(stats ``segments_ignored``); coplanar overlaps are not cut; contacts inside one shape (a
+self-intersecting mesh) are not looked for.
+
+Cost (CPU seconds of one split, 2-core machine shared by other jobs, default 1000 elements):
+Cornell box 0.2 (1.6k refined triangles, 36 cut); office 1.1 (29k, ~900 cut); bathroom ~20
+(592k: contacts ~6, of which the pair search ~5, and the per-triangle cutting loop, in Python,
+~12 for ~4.5k rebuilt triangles). The loop over rebuilt triangles is the part to vectorise next.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+#: contact tolerance relative to the scene's bounding-box diagonal (float32 coordinates carry
+#: ~1e-7 relative error; a wall modelled "on" a floor after a rotation is off by a few of those)
+REL_TOL = 1e-5
+
+#: most chords one triangle is cut along (the longest contacts)
+MAX_CUTS = 8
+
+#: contacts shorter than this times the target element size are ignored (elements.py passes it)
+MIN_REL_LENGTH = 0.25
+
+#: set False to build meshes that ignore contacts (the behaviour the leak tests guard against)
+ENABLED = True
+
+
+@dataclasses.dataclass
+class SplitResult:
+    triangles: np.ndarray        # int64 (T', 3) into the extended vertex list
+    tri_parent: np.ndarray       # int64 (T',): input triangle each output triangle lies in
+    new_parent_tri: np.ndarray   # int64 (M,): triangle in which new vertex V+k lies
+    new_bary: np.ndarray         # float64 (M, 3): its barycentric coordinates there
+    copy_of: np.ndarray          # int64 (C,): vertex V+M+k is a copy of this vertex (after new ones)
+    tri_element: np.ndarray      # int64 (T',): new element of each output triangle
+    elem_parent: np.ndarray      # int64 (N',): input element each new element comes from
+    elem_changed: np.ndarray     # bool (N',): the element's region differs from its parent's
+    elem_retri: np.ndarray       # bool (N',): same region as its parent, but other triangles
+    stats: dict
+
+    def extend(self, attr, tris_in, normalize=False):
+        """*attr* (V, k) per input vertex -> per output vertex (new points interpolated)."""
+        if attr is None:
+            return None
+        a = np.asarray(attr, np.float64)
+        p = a[tris_in[self.new_parent_tri]]                       # (M, 3, k)
+        new = np.einsum("mi,mik->mk", self.new_bary, p)
+        if normalize and len(new):
+            new /= np.maximum(np.linalg.norm(new, axis=1, keepdims=True), 1e-30)
+        ext = np.concatenate([a, new])
+        return np.concatenate([ext, ext[self.copy_of]]).astype(np.asarray(attr).dtype)
+
+
+# {{{ contacts
+
+def _candidate_pairs(lo, hi, tri_shape):
+    """Pairs (i, j), i < j, of triangles of different shapes with overlapping boxes: a
+    simultaneous descent of one BVH against itself, one numpy pass per level over all node pairs
+    in flight. The BVH is implicit (an LBVH): triangles sorted by the Morton code of their box
+    centre, leaves of LEAF consecutive ones, a complete binary tree over the leaves in heap order
+    (node k has children 2k, 2k + 1), bounds reduced level by level; node pairs whose subtrees
+    hold one and the same shape are pruned."""
+    from .elements import _morton
+    T = len(lo)
+    if T < 2:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    LEAF = 4
+    order = np.argsort(_morton((lo + hi) / 2), kind="stable")
+    n_leaves = 1 << max(0, int(np.ceil(np.log2(-(-T // LEAF)))))
+    slots = n_leaves * LEAF
+    tri_of_slot = np.full(slots, -1, np.int64)
+    tri_of_slot[:T] = order
+    slo = np.full((slots, 3), np.inf)
+    shi = np.full((slots, 3), -np.inf)
+    slo[:T], shi[:T] = lo[order], hi[order]
+    ssh = np.full(slots, -1, np.int64)
+    ssh[:T] = tri_shape[order]
+    nlo = np.empty((2 * n_leaves, 3))
+    nhi = np.empty((2 * n_leaves, 3))
+    smin = np.empty(2 * n_leaves, np.int64)
+    smax = np.empty(2 * n_leaves, np.int64)
+    nlo[n_leaves:] = slo.reshape(n_leaves, LEAF, 3).min(1)
+    nhi[n_leaves:] = shi.reshape(n_leaves, LEAF, 3).max(1)
+    big = np.iinfo(np.int64).max
+    smin[n_leaves:] = np.where(ssh < 0, big, ssh).reshape(n_leaves, LEAF).min(1)
+    smax[n_leaves:] = ssh.reshape(n_leaves, LEAF).max(1)
+    k = n_leaves
+    while k > 1:
+        h = k // 2
+        c = np.arange(k, 2 * k)
+        nlo[h:k] = np.minimum(nlo[c[0::2]], nlo[c[1::2]])
+        nhi[h:k] = np.maximum(nhi[c[0::2]], nhi[c[1::2]])
+        smin[h:k] = np.minimum(smin[c[0::2]], smin[c[1::2]])
+        smax[h:k] = np.maximum(smax[c[0::2]], smax[c[1::2]])
+        k = h
+    A, B = np.ones(1, np.int64), np.ones(1, np.int64)
+    while True:
+        keep = ((nlo[A] <= nhi[B]) & (nlo[B] <= nhi[A])).all(1)
+        keep &= ~((smin[A] == smax[A]) & (smin[B] == smax[B]) & (smin[A] == smin[B]))
+        A, B = A[keep], B[keep]
+        if len(A) == 0 or A[0] >= n_leaves:
+            break
+        same = A == B
+        sa, A, B = A[same], A[~same], B[~same]
+        A = np.concatenate([2 * sa, 2 * sa, 2 * sa + 1, 2 * A, 2 * A, 2 * A + 1, 2 * A + 1])
+        B = np.concatenate([2 * sa, 2 * sa + 1, 2 * sa + 1, 2 * B, 2 * B + 1, 2 * B, 2 * B + 1])
+    if len(A) == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    pa, pb = A - n_leaves, B - n_leaves
+    ka, kb = np.meshgrid(np.arange(LEAF), np.arange(LEAF), indexing="ij")
+    ka, kb = ka.ravel(), kb.ravel()
+    ta = tri_of_slot[pa[:, None] * LEAF + ka[None]]
+    tb = tri_of_slot[pb[:, None] * LEAF + kb[None]]
+    ok = (ta >= 0) & (tb >= 0) & ((pa != pb)[:, None] | (ka[None] < kb[None]))
+    ta, tb = ta[ok], tb[ok]
+    good = (tri_shape[ta] != tri_shape[tb]) & ((lo[ta] <= hi[tb]) & (lo[tb] <= hi[ta])).all(1)
+    ta, tb = ta[good], tb[good]
+    return np.minimum(ta, tb), np.maximum(ta, tb)
+
+
+def _plane_interval(P, d, direction):
+    """Where triangles P (M, 3, 3) with signed distances d (M, 3) (snapped: 0 = on the plane)
+    meet the plane: (min, max) of the projection on *direction*, and the two points."""
+    cand, valid = [], []
+    for k in range(3):
+        cand.append(P[:, k])
+        valid.append(d[:, k] == 0)
+    for a, b in ((0, 1), (1, 2), (2, 0)):
+        da, db = d[:, a], d[:, b]
+        cross = da * db < 0
+        t = np.where(cross, da / np.where(cross, da - db, 1.0), 0.0)
+        cand.append(P[:, a] + t[:, None] * (P[:, b] - P[:, a]))
+        valid.append(cross)
+    C = np.stack(cand, 1)                                   # (M, 6, 3)
+    V = np.stack(valid, 1)
+    s = np.einsum("mkc,mc->mk", C, direction)
+    smin = np.where(V, s, np.inf)
+    smax = np.where(V, s, -np.inf)
+    kmin, kmax = smin.argmin(1), smax.argmax(1)
+    r = np.arange(len(P))
+    return smin[r, kmin], smax[r, kmax], C[r, kmin], C[r, kmax]
+
+
+def contact_segments(V, T, tri_shape, tol):
+    """Segments where triangles of different shapes touch or cross: (tri (S,), p0 (S, 3), p1 (S, 3),
+    other (S,)), each segment listed once for each of the two triangles it lies in (``other``: the
+    triangle it meets there)."""
+    P = V[T]
+    lo, hi = P.min(1) - tol, P.max(1) + tol
+    a, b = _candidate_pairs(lo, hi, tri_shape)
+    if len(a) == 0:
+        return np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64)
+    n = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    off = np.einsum("ij,ij->i", n, P[:, 0])
+    Pa, Pb = P[a], P[b]
+    db = np.einsum("mkc,mc->mk", Pb, n[a]) - off[a][:, None]
+    da = np.einsum("mkc,mc->mk", Pa, n[b]) - off[b][:, None]
+    db = np.where(np.abs(db) < tol, 0.0, db)
+    da = np.where(np.abs(da) < tol, 0.0, da)
+
+    def straddles(d):
+        return ~((d > 0).all(1) | (d < 0).all(1)) & (d != 0).any(1)
+    ok = straddles(da) & straddles(db)
+    direction = np.cross(n[a], n[b])
+    dn = np.linalg.norm(direction, axis=1)
+    ok &= dn > 1e-9
+    a, b, Pa, Pb, da, db = a[ok], b[ok], Pa[ok], Pb[ok], da[ok], db[ok]
+    direction = direction[ok] / dn[ok][:, None]
+    amin, amax, pamin, pamax = _plane_interval(Pa, da, direction)
+    bmin, bmax, pbmin, pbmax = _plane_interval(Pb, db, direction)
+    s0, s1 = np.maximum(amin, bmin), np.minimum(amax, bmax)
+    ok = s1 - s0 > tol
+    p0 = np.where((amin >= bmin)[:, None], pamin, pbmin)[ok]
+    p1 = np.where((amax <= bmax)[:, None], pamax, pbmax)[ok]
+    a, b = a[ok], b[ok]
+    return np.r_[a, b], np.r_[p0, p0], np.r_[p1, p1], np.r_[b, a]
+
+# }}}
+
+
+# {{{ cutting one triangle
+
+def _clip(poly, m, c, tol):
+    """Split convex polygon *poly* (list of (key, xyz, bary, edge)) by the line m.x = c.
+    Returns the non-empty sides (one if the line does not cross it)."""
+    d = [float(m @ p[1]) - c for p in poly]
+    d = [0.0 if abs(x) < tol else x for x in d]
+    if all(x >= 0 for x in d) or all(x <= 0 for x in d):
+        return [poly]
+    pos, neg = [], []
+    n = len(poly)
+    for k in range(n):
+        p, q = poly[k], poly[(k + 1) % n]
+        dp, dq = d[k], d[(k + 1) % n]
+        if dp >= 0:
+            pos.append(p)
+        if dp <= 0:
+            neg.append(p)
+        if dp * dq < 0:
+            t = dp / (dp - dq)
+            e = _common_edge(p, q)
+            x = (None, p[1] + t * (q[1] - p[1]), p[2] + t * (q[2] - p[2]), e)
+            pos.append(x)
+            neg.append(x)
+    return [pos, neg]
+
+
+def _common_edge(p, q):
+    """The original edge (0, 1, 2) that both points lie on, or None. Corner k lies on edges k-1, k."""
+    ep, eq = _edges_of(p), _edges_of(q)
+    common = ep & eq
+    return next(iter(common)) if len(common) == 1 else None
+
+
+def _edges_of(p):
+    if isinstance(p[0], tuple) and p[0][0] == "v":
+        k = p[0][2]
+        return {k, (k + 2) % 3}
+    return set() if p[3] is None else {p[3]}
+
+# }}}
+
+
+def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, cluster_element=None, tol=None,
+                   min_length=0.0):
+    """Cut the refined mesh along contact lines (see the module docstring). Contacts shorter
+    than *min_length* are ignored. Returns a :class:`SplitResult`, or None when no surface
+    touches or pierces another (mesh unchanged)."""
+    t_start = time.perf_counter()
+    V = np.asarray(vertices, np.float64)
+    T = np.asarray(triangles, np.int64)
+    tri_shape = np.asarray(tri_shape, np.int64)
+    nT, nV = len(T), len(V)
+    if nT == 0:
+        return None
+    if tol is None:
+        diag = float(np.linalg.norm(V[T].reshape(-1, 3).max(0) - V[T].reshape(-1, 3).min(0)))
+        tol = REL_TOL * max(diag, 1e-30)
+    seg_tri, sp0, sp1, seg_other = contact_segments(V, T, tri_shape, tol)
+    t_contacts = time.perf_counter() - t_start
+    if len(seg_tri) == 0:
+        return None
+    P = V[T]
+    nrm = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
+    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
+
+    # the chord line of each segment in its triangle's plane: m.x = c, m in the plane
+    m = np.cross(nrm[seg_tri], sp1 - sp0)
+    m /= np.maximum(np.linalg.norm(m, axis=1, keepdims=True), 1e-300)
+    c = np.einsum("ij,ij->i", m, sp0)
+    dv = np.einsum("skc,sc->sk", P[seg_tri], m) - c[:, None]
+    cuts = (dv.max(1) > tol) & (dv.min(1) < -tol)
+    # at most MAX_CUTS chords per triangle, the longest contacts first: a triangle touched by
+    # many short contacts (the legs of a chair: cylinders of 64 facets) would be cut into
+    # O(cuts^2) cells for little gain; the others are ignored in it (stats ``segments_ignored``)
+    length = np.linalg.norm(sp1 - sp0, axis=1)
+    o = np.lexsort((-length, ~cuts, seg_tri))
+    st_o = seg_tri[o]
+    run_start = np.r_[0, np.flatnonzero(st_o[1:] != st_o[:-1]) + 1]
+    rank = np.arange(len(o)) - np.repeat(run_start, np.diff(np.r_[run_start, len(o)]))
+    ignored = np.zeros(len(seg_tri), bool)
+    ignored[o] = cuts[o] & (rank >= MAX_CUTS)
+    # contacts much shorter than an element (a chair leg under a floor element) are not worth the
+    # pieces they cost (what leaks past them is of the order of their length): the length that
+    # counts is that of all the contacts of the other shape within the element
+    if min_length > 0:
+        key = np.asarray(tri_element, np.int64)[seg_tri] * (tri_shape.max() + 1) + tri_shape[seg_other]
+        uk, inv = np.unique(key, return_inverse=True)
+        total = np.bincount(inv.ravel(), length, len(uk))
+        ignored |= total[inv.ravel()] < min_length
+    cuts &= ~ignored
+
+    # points where cutting chords cross triangle edges, and segment ends on edges (inserted in
+    # both triangles of the edge): per undirected edge (lo, hi), parameters from lo
+    # segment ends matter only on edges that two triangles share (there they bound a sharp part)
+    e_all = np.stack([np.minimum(T, np.roll(T, -1, 1)), np.maximum(T, np.roll(T, -1, 1))], -1).reshape(-1, 2)
+    code_all = e_all[:, 0] * nV + e_all[:, 1]
+    uc, ucount = np.unique(code_all, return_counts=True)
+    shared = ucount[np.searchsorted(uc, code_all)].reshape(-1, 3) > 1          # (T, 3) per edge k
+    ek_lo, ek_hi, ek_t = [], [], []
+    for k in range(3):
+        va, vb = T[seg_tri, k], T[seg_tri, (k + 1) % 3]
+        da, db = dv[:, k], dv[:, (k + 1) % 3]
+        pa, pb = P[seg_tri, k], P[seg_tri, (k + 1) % 3]
+        cross = cuts & (((da > tol) & (db < -tol)) | ((da < -tol) & (db > tol)))
+        t = np.where(cross, da / np.where(cross, da - db, 1.0), 0.0)
+        for end in (None, sp0, sp1):
+            if end is None:
+                sel, tt = cross, t
+            else:
+                e = pb - pa
+                L2 = np.maximum(np.einsum("ij,ij->i", e, e), 1e-300)
+                tt = np.einsum("ij,ij->i", end - pa, e) / L2
+                dist = np.linalg.norm(pa + tt[:, None] * e - end, axis=1)
+                L = np.sqrt(L2)
+                sel = (dist < tol) & (tt * L > tol) & ((1 - tt) * L > tol) & shared[seg_tri, k] & ~ignored
+            lo_first = va < vb
+            ek_lo.append(np.where(lo_first, va, vb)[sel])
+            ek_hi.append(np.where(lo_first, vb, va)[sel])
+            ek_t.append(np.where(lo_first, tt, 1 - tt)[sel])
+    ek_lo, ek_hi, ek_t = np.concatenate(ek_lo), np.concatenate(ek_hi), np.concatenate(ek_t)
+    edge_pts = {}
+    if len(ek_lo):
+        o = np.lexsort((ek_t, ek_hi, ek_lo))
+        for lo_, hi_, t_ in zip(ek_lo[o].tolist(), ek_hi[o].tolist(), ek_t[o].tolist()):
+            L = float(np.linalg.norm(V[hi_] - V[lo_]))
+            lst = edge_pts.setdefault((lo_, hi_), [])
+            if not lst or (t_ - lst[-1]) * L > tol:
+                lst.append(t_)
+
+    # triangles to rebuild: those with segments, and those with inserted edge points
+    segs_of = {}
+    for s, t in enumerate(seg_tri.tolist()):
+        if not ignored[s]:
+            segs_of.setdefault(t, []).append(s)
+    work = set(segs_of)
+    if edge_pts:
+        ekeys = np.array(list(edge_pts), np.int64)
+        hit = np.isin(code_all, ekeys[:, 0] * nV + ekeys[:, 1])
+        work |= set((np.flatnonzero(hit) // 3).tolist())
+
+    end_inside = [np.ones(len(seg_tri), bool), np.ones(len(seg_tri), bool)]
+    for j, end in enumerate((sp0, sp1)):
+        for k in range(3):
+            end_inside[j] &= _dist_seg_v(end, P[seg_tri, k], P[seg_tri, (k + 1) % 3]) > tol
+    end_inside = [x.tolist() for x in end_inside]
+    point_id = {}                     # symbolic point key -> new vertex index (>= nV)
+    new_parent, new_bary = [], []
+
+    def pid(key, t, bary):
+        if key[0] == "v":
+            return key[1]
+        if key not in point_id:
+            point_id[key] = nV + len(new_parent)
+            new_parent.append(t)
+            new_bary.append(bary)
+        return point_id[key]
+
+    out_tris = {}                     # t -> list of (a, b, c) output triangles
+    edge_t, edge_ids, edge_pq = [], [], []       # every new triangle's edges, for the sharp test
+    n_cut = 0
+    eye = np.eye(3)
+    for t in sorted(work):
+        tv = T[t]
+        corners = [(("v", int(tv[k]), k), P[t, k], eye[k], None) for k in range(3)]
+        cells = [corners]
+        segs = segs_of.get(t, [])
+        for s in segs:
+            if cuts[s]:
+                nxt = []
+                for cell in cells:
+                    nxt.extend(_clip(cell, m[s], c[s], tol))
+                cells = nxt
+        # extra points on each cell's boundary: canonical edge points and segment ends
+        extras = []
+        for k in range(3):
+            a_, b_ = int(tv[k]), int(tv[(k + 1) % 3])
+            lo_, hi_ = min(a_, b_), max(a_, b_)
+            for j, tt in enumerate(edge_pts.get((lo_, hi_), ())):
+                lam = tt if a_ == lo_ else 1 - tt                # from corner k towards k+1
+                bary = (1 - lam) * eye[k] + lam * eye[(k + 1) % 3]
+                extras.append((("e", lo_, hi_, j), bary @ P[t], bary, k))
+        for s in segs:
+            for j, end in enumerate((sp0[s], sp1[s])):
+                # ends on t's edges are edge points already; the others lie on t's chords
+                if end_inside[j][s]:
+                    extras.append((("s", s, j), end, None, None))
+        # identify cell points: corners stay; points on original edges snap to the canonical
+        # edge points; interior points are shared between the cells of t by position
+        interior = []
+
+        def canon(p):
+            key, x, bary, e = p
+            if key is not None:
+                return p
+            if e is not None:
+                best = None
+                for q in extras:
+                    if q[3] == e and q[0][0] == "e" and np.linalg.norm(q[1] - x) < tol:
+                        best = q
+                        break
+                if best is not None:
+                    return best
+            for q in interior:
+                if np.linalg.norm(q[1] - x) < tol:
+                    return q
+            q = (("i", t, len(interior)), x, bary, e)
+            interior.append(q)
+            return q
+        cells = [[canon(p) for p in cell] for cell in cells]
+        if len(cells) > 1:
+            n_cut += 1
+        tris_t = []
+        for cell in cells:
+            ring = []
+            n = len(cell)
+            for k in range(n):
+                p, q = cell[k], cell[(k + 1) % n]
+                ring.append(p)
+                d = q[1] - p[1]
+                L2 = float(d @ d)
+                if L2 <= tol * tol:
+                    continue
+                ins = []
+                for x in extras + interior:
+                    if x[0] == p[0] or x[0] == q[0]:
+                        continue
+                    u = float((x[1] - p[1]) @ d) / L2
+                    if u * np.sqrt(L2) <= tol or (1 - u) * np.sqrt(L2) <= tol:
+                        continue
+                    if np.linalg.norm(p[1] + u * d - x[1]) < tol:
+                        ins.append((u, x))
+                ins.sort(key=lambda z: z[0])
+                for u, x in ins:
+                    if x[2] is None:                           # a segment end: interior point of t
+                        x = canon((None, x[1], _bary(P[t], x[1]), None))
+                    if ring[-1][0] != x[0]:
+                        ring.append(x)
+            ring = [r for k, r in enumerate(ring) if r[0] != ring[k - 1][0]] if len(ring) > 1 else ring
+            tris_t.extend(_fan(ring, tol))
+        ids = []
+        for tri in tris_t:
+            ids.append(tuple(pid(p[0], t, p[2]) for p in tri))
+        out_tris[t] = ids
+        for tri, tri_ids in zip(tris_t, ids):
+            for k in range(3):
+                edge_t.append(t)
+                edge_ids.append((tri_ids[k], tri_ids[(k + 1) % 3]))
+                edge_pq.append((tri[k][1], tri[(k + 1) % 3][1]))
+
+    # sharp edges: edges of the new triangles lying on one of their triangle's segments (both
+    # ends and the midpoint within tol of it)
+    if edge_t:
+        edge_t = np.asarray(edge_t, np.int64)
+        edge_ids = np.asarray(edge_ids, np.int64)
+        pq = np.asarray(edge_pq, np.float64)                       # (E, 2, 3)
+        o = np.argsort(seg_tri, kind="stable")
+        st_sorted = seg_tri[o]
+        lo_ = np.searchsorted(st_sorted, edge_t, "left")
+        cnt = np.searchsorted(st_sorted, edge_t, "right") - lo_
+        ei = np.repeat(np.arange(len(edge_t)), cnt)
+        si = o[np.repeat(lo_ - np.cumsum(np.r_[0, cnt[:-1]]), cnt) + np.arange(cnt.sum())]
+        a_, b_ = sp0[si], sp1[si]
+        ok = np.ones(len(ei), bool)
+        for x in (pq[ei, 0], pq[ei, 1], pq[ei].mean(1)):
+            ok &= _dist_seg_v(x, a_, b_) < tol
+        sharp_edges = edge_ids[np.unique(ei[ok])]
+    else:
+        sharp_edges = np.zeros((0, 2), np.int64)
+
+    n_new = len(new_parent)
+    # output triangles in input order, each input triangle replaced by its pieces
+    counts = np.ones(nT, np.int64)
+    for t, lst in out_tris.items():
+        counts[t] = len(lst)
+    tri_parent = np.repeat(np.arange(nT), counts)
+    newT = T[tri_parent].copy()
+    starts = np.r_[0, np.cumsum(counts)[:-1]]
+    for t, lst in out_tris.items():
+        newT[starts[t]:starts[t] + len(lst)] = np.array(lst, np.int64).reshape(-1, 3)
+    changed_tri = np.zeros(nT, bool)
+    for t, lst in out_tris.items():
+        changed_tri[t] = len(lst) != 1 or tuple(lst[0]) != tuple(T[t].tolist())
+    nV1 = nV + n_new
+
+    # sharp edge set (undirected codes)
+    if len(sharp_edges):
+        se = sharp_edges
+        sharp_codes = np.unique(np.minimum(se[:, 0], se[:, 1]) * nV1 + np.maximum(se[:, 0], se[:, 1]))
+    else:
+        sharp_codes = np.zeros(0, np.int64)
+    nT1 = len(newT)
+    # edges of every output triangle: (triangle, k) -> undirected code
+    ea, eb = newT, np.roll(newT, -1, 1)
+    ecode = (np.minimum(ea, eb) * nV1 + np.maximum(ea, eb))          # (T', 3)
+    is_sharp = np.isin(ecode, sharp_codes)
+
+    # 3. vertex wedges: corner slots (t, k) of vertices on sharp edges, joined across non-sharp
+    # edges of the same vertex
+    sharp_v = np.unique(np.r_[sharp_codes // nV1, sharp_codes % nV1])
+    copy_of = []
+    if len(sharp_v):
+        on = np.isin(newT, sharp_v)                                  # (T', 3) corner slots concerned
+        slot_t, slot_k = np.nonzero(on)
+        S = len(slot_t)
+        slot_index = np.full(newT.shape, -1, np.int64)
+        slot_index[slot_t, slot_k] = np.arange(S)
+        # each edge (t, k) joins corners k and k+1 of t with the same corners of the other
+        # triangles across the edge (if not sharp): group edge instances by code
+        ti, ki = np.nonzero(~is_sharp & (on | np.roll(on, -1, 1)))
+        codes = ecode[ti, ki]
+        o = np.argsort(codes, kind="stable")
+        ti, ki, codes = ti[o], ki[o], codes[o]
+        same = codes[1:] == codes[:-1]
+        rows, cols = [], []
+        for src_t, src_k, dst_t, dst_k in ((ti[:-1][same], ki[:-1][same], ti[1:][same], ki[1:][same]),):
+            for a_off in (0, 1):
+                va = newT[src_t, (src_k + a_off) % 3]
+                # the same vertex in the other triangle: corner of dst with vertex va
+                dst_corner = np.where(newT[dst_t, dst_k] == va, dst_k, (dst_k + 1) % 3)
+                s1 = slot_index[src_t, (src_k + a_off) % 3]
+                s2 = slot_index[dst_t, dst_corner]
+                ok = (s1 >= 0) & (s2 >= 0)
+                rows.append(s1[ok])
+                cols.append(s2[ok])
+        rows, cols = np.concatenate(rows), np.concatenate(cols)
+        g = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(S, S))
+        _, comp = connected_components(g, directed=False)
+        vert = newT[slot_t, slot_k]
+        # per vertex, its first component keeps the index; the others get copies
+        key = vert * (S + 1) + comp
+        uk, inv = np.unique(key, return_inverse=True)
+        uv = uk // (S + 1)
+        first_of_vertex = np.r_[True, uv[1:] != uv[:-1]]
+        new_index = np.empty(len(uk), np.int64)
+        extra = np.flatnonzero(~first_of_vertex)
+        new_index[first_of_vertex] = uv[first_of_vertex]
+        new_index[extra] = nV1 + np.arange(len(extra))
+        copy_of = uv[extra]
+        newT = newT.copy()
+        newT[slot_t, slot_k] = new_index[inv.ravel()]
+    copy_of = np.asarray(copy_of, np.int64)
+
+    # 4. elements: pieces of each element connected across non-sharp edges
+    tri_el = np.asarray(tri_element, np.int64)[tri_parent]
+    touched = np.zeros(n_elements, bool)
+    touched[tri_el[is_sharp.any(1)]] = True
+    touched[np.asarray(tri_element, np.int64)[changed_tri]] = True
+    sel = np.flatnonzero(touched[tri_el])
+    label = np.zeros(nT1, np.int64)
+    if len(sel):
+        loc = np.full(nT1, -1, np.int64)
+        loc[sel] = np.arange(len(sel))
+        ti, ki = np.nonzero(~is_sharp[sel])
+        codes = ecode[sel][ti, ki] * (n_elements + 1) + tri_el[sel][ti]   # same edge, same element
+        o = np.argsort(codes, kind="stable")
+        ti, codes = ti[o], codes[o]
+        same = codes[1:] == codes[:-1]
+        r, cc = ti[:-1][same], ti[1:][same]
+        g = coo_matrix((np.ones(len(r)), (r, cc)), shape=(len(sel), len(sel)))
+        _, comp = connected_components(g, directed=False)
+        if cluster_element is not None:
+            comp = _colour_cluster_parts(comp, tri_el[sel], np.asarray(cluster_element, bool),
+                                         ecode[sel], is_sharp[sel], n_elements)
+        label[sel] = comp + 1
+    # new element ids: (parent element, label) in order
+    key = tri_el * (nT1 + 1) + label
+    uk, inv = np.unique(key, return_inverse=True)
+    elem_parent = uk // (nT1 + 1)
+    new_tri_element = inv.ravel().astype(np.int64)
+    pieces = np.bincount(elem_parent, minlength=n_elements)
+    elem_changed = pieces[elem_parent] > 1
+    retri = np.zeros(n_elements, bool)
+    retri[np.asarray(tri_element, np.int64)[changed_tri]] = True
+    elem_retri = retri[elem_parent] & ~elem_changed
+    stats = dict(contact_segments=int(len(seg_tri) // 2), segments_ignored=int(ignored.sum()),
+                 triangles_cut=int(n_cut),
+                 triangles_rebuilt=len(out_tris), triangles_in=int(nT), triangles_out=int(nT1),
+                 sharp_edges=len(sharp_codes), vertices_added=int(n_new), vertices_unshared=len(copy_of),
+                 elements_split=int((pieces > 1).sum()), elements_in=int(n_elements),
+                 elements_out=len(elem_parent), tolerance=float(tol),
+                 seconds_contacts=t_contacts, seconds=time.perf_counter() - t_start)
+    if not changed_tri.any() and len(copy_of) == 0 and len(elem_parent) == n_elements:
+        return None
+    return SplitResult(triangles=newT, tri_parent=tri_parent,
+                       new_parent_tri=np.asarray(new_parent, np.int64),
+                       new_bary=np.asarray(new_bary, np.float64).reshape(-1, 3), copy_of=copy_of,
+                       tri_element=new_tri_element, elem_parent=elem_parent, elem_changed=elem_changed,
+                       elem_retri=elem_retri, stats=stats)
+
+
+def _colour_cluster_parts(comp, el, is_cluster, ecode, is_sharp, n_elements):
+    """Merge the parts (*comp*) of each cluster element that do not meet across a sharp edge.
+
+    Clusters need not be connected to begin with, and one element per part would turn a chair
+    with ten feet on the floor into ten elements; what must not share an element is two parts
+    on the two sides of one contact line. So the parts of a cluster are coloured greedily
+    (smallest colour no neighbour across a sharp edge has) and each colour is one element.
+    Returns new part labels (0..)."""
+    cl = is_cluster[el]
+    if not cl.any():
+        return comp
+    ti, ki = np.nonzero(is_sharp & cl[:, None])
+    codes = ecode[ti, ki] * (n_elements + 1) + el[ti]
+    o = np.argsort(codes, kind="stable")
+    ti, codes = ti[o], codes[o]
+    same = codes[1:] == codes[:-1]
+    ca, cb = comp[ti[:-1][same]], comp[ti[1:][same]]
+    nbr = {}
+    for x, y in zip(ca.tolist(), cb.tolist()):
+        if x != y:
+            nbr.setdefault(x, set()).add(y)
+            nbr.setdefault(y, set()).add(x)
+    parts = np.unique(comp[cl])
+    el_of_part = np.zeros(comp.max() + 1, np.int64)
+    el_of_part[comp[cl]] = el[cl]
+    colour = {}
+    for p in parts.tolist():
+        used = {colour[q] for q in nbr.get(p, ()) if q in colour}
+        c = 0
+        while c in used:
+            c += 1
+        colour[p] = c
+    col = np.array([colour.get(p, 0) for p in range(comp.max() + 1)], np.int64)
+    n_parts = comp.max() + 1
+    new = np.where(cl, n_parts + el_of_part[comp] * 64 + np.minimum(col[comp], 63), comp)
+    return np.unique(new, return_inverse=True)[1].ravel()
+
+
+def _bary(tri, x):
+    """Barycentric coordinates of point x in the plane of triangle tri (3, 3)."""
+    a, b, c = tri
+    v0, v1, v2 = b - a, c - a, x - a
+    d00, d01, d11 = v0 @ v0, v0 @ v1, v1 @ v1
+    d20, d21 = v2 @ v0, v2 @ v1
+    den = d00 * d11 - d01 * d01
+    v = (d11 * d20 - d01 * d21) / den
+    w = (d00 * d21 - d01 * d20) / den
+    return np.array([1 - v - w, v, w])
+
+
+def _dist_seg(x, a, b):
+    d = b - a
+    u = min(max(float((x - a) @ d) / max(float(d @ d), 1e-300), 0.0), 1.0)
+    return float(np.linalg.norm(a + u * d - x))
+
+
+def _dist_seg_v(x, a, b):
+    """Distances of points x (n, 3) to segments a-b (n, 3)."""
+    d = b - a
+    u = np.clip(np.einsum("ij,ij->i", x - a, d) / np.maximum(np.einsum("ij,ij->i", d, d), 1e-300), 0.0, 1.0)
+    return np.linalg.norm(a + u[:, None] * d - x, axis=1)
+
+
+def _fan(ring, tol):
+    """Triangles of the convex polygon *ring* (points with collinear ones on its sides): a fan
+    from the first corner that makes no degenerate triangle, else from the centroid."""
+    n = len(ring)
+    if n < 3:
+        return []
+    if n == 3:
+        return [tuple(ring)]
+
+    def area2(p, q, r):
+        (ax, ay, az), (bx, by, bz) = (q[1] - p[1]).tolist(), (r[1] - p[1]).tolist()
+        return math.sqrt((ay * bz - az * by) ** 2 + (az * bx - ax * bz) ** 2 + (ax * by - ay * bx) ** 2)
+    scale = max(float(np.linalg.norm(ring[k][1] - ring[0][1])) for k in range(n))
+    for a in range(n):
+        tris = [(ring[a], ring[(a + i) % n], ring[(a + i + 1) % n]) for i in range(1, n - 1)]
+        if all(area2(*t) > tol * scale for t in tris):
+            return tris
+    cx = sum(p[1] for p in ring) / n
+    bary = sum(p[2] for p in ring if p[2] is not None) / n
+    key = ("c",) + tuple(p[0] for p in ring)
+    centre = (key, cx, bary, None)
+    return [(centre, ring[k], ring[(k + 1) % n]) for k in range(n)]
