@@ -17,6 +17,7 @@ only, no transfers); each figure is the median of --repeat interleaved runs.
      (``raycast.occluded``, same number of rays) for scale.
 
     python benchmarks/gather.py [--points 65536] [--elements 4096] [--repeat 3] [--device D] [--json F]
+    python benchmarks/gather.py --smoke   # tiny sizes, one repeat: seconds (the test suite)
 """
 from __future__ import annotations
 
@@ -142,7 +143,14 @@ def main(argv=None):
     ap.add_argument("--vis-samples", type=int, default=1)
     ap.add_argument("--device", default=None)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--peak-iterations", type=int, default=20000,
+                    help="a*b+c iterations of the peak kernel (~0.1-0.5 s at the default)")
+    ap.add_argument("--smoke", action="store_true",
+                    help="tiny sizes that check the script still works; its figures mean nothing")
     args = ap.parse_args(argv)
+    if args.smoke:
+        args.points, args.elements, args.repeat = 1024, 256, 1
+        args.box_k, args.vis_points, args.peak_iterations = 2, 256, 200
 
     ctx = Context(args.device)
     rng = np.random.default_rng(20261213)
@@ -176,7 +184,7 @@ def main(argv=None):
     t = {k: [] for k in ("peak", "near", "vis", "vis_free", *[f"w{w}" for w in widths])}
     rays = 0
     for _ in range(args.repeat):
-        t["peak"].append(max(run_peak(ctx, 4), run_peak(ctx, 8)))
+        t["peak"].append(max(run_peak(ctx, 4, args.peak_iterations), run_peak(ctx, 8, args.peak_iterations)))
         for w in widths:
             t[f"w{w}"].append(run_gather(ctx, el, bufs, P, w, visibility_samples=0)[0])
         t["near"].append(run_gather(ctx, el, bufs, Pn, 8, visibility_samples=0, near_factor=np.inf)[0])

@@ -24,6 +24,8 @@ Presets:
   (``$RADIOSITY_CL_REFERENCES`` or ~/.cache/radiosity-cl/references); tens of minutes per scene. Never run
   by a test.
 Or a single reference: ``--scene cornell_box --size 128x128 --spp 256 --runs 8 --max-depth -1 [--out DIR]``.
+``--smoke``: one 16x16 reference of the Cornell box (2 runs x 4 spp) into a temporary folder (or --out),
+read back and checked against what was written (seconds; the test suite runs it so the script stays alive).
 
 Reading one back: ``load_reference(json_path) -> (mean, var_of_mean, meta)``.
 """
@@ -223,7 +225,11 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=None,
                     help="output folder (default: tests/data/references for --preset tests, else the cache)")
     ap.add_argument("--list", action="store_true", help="list the presets and exit")
+    ap.add_argument("--smoke", action="store_true",
+                    help="a tiny reference into a temporary folder (or --out), read back and checked")
     args = ap.parse_args(argv)
+    if args.smoke:
+        return _smoke(args.out)
 
     if args.list:
         for label, specs in (("tests", TEST_SPECS), ("full", FULL_SPECS)):
@@ -250,6 +256,21 @@ def main(argv=None) -> int:
     for spec in specs:
         make_reference(spec, out, progress=lambda m: print(m, file=sys.stderr, flush=True))
     return 0
+
+
+def _smoke(out: Path | None) -> int:
+    import tempfile
+    spec = Spec("smoke_cornell_box", "cornell_box", 16, 16, 4, 2, -1)
+    with tempfile.TemporaryDirectory(prefix="make_references_smoke_") as tmp:
+        folder = out or Path(tmp)
+        mean, var, meta = load_reference(make_reference(spec, folder, progress=print))
+        ok = (mean.shape == var.shape == (spec.height, spec.width, 3) and np.all(np.isfinite(mean))
+              and np.all(var >= 0) and meta["runs"] == spec.runs)
+        written = np.array(meta["image_mean_rgb"])
+        ratio = mean.reshape(-1, 3).astype(np.float64).mean(0) / np.maximum(written, 1e-30)
+        print(f"smoke: read back {mean.shape[1]}x{mean.shape[0]}, mean RGB / JSON's image_mean_rgb = "
+              + " ".join(f"{r:.6f}x" for r in ratio))
+    return 0 if ok and np.allclose(ratio, 1.0, rtol=1e-5) else 1
 
 
 if __name__ == "__main__":

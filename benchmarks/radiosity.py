@@ -15,6 +15,7 @@ same machine, because absolute times on a shared CPU mean little:
 
     python benchmarks/radiosity.py [--elements 1000,4000,16000] [--repeat 3] [--json out.json]
                                    [--sections rays,bandwidth,pass]
+    python benchmarks/radiosity.py --smoke   # all three sections at tiny sizes: seconds (the test suite)
 """
 from __future__ import annotations
 
@@ -117,7 +118,7 @@ def _histogram_agreement(ff, emb_elem, n):
 
 # {{{ 2. Jacobi sweep bandwidth vs triad
 
-def bench_bandwidth(ctx, scene, elements, K, repeat):
+def bench_bandwidth(ctx, scene, elements, K, repeat, triad_mib=64):
     """One Jacobi sweep = ``sell_gather`` + ``jacobi_finish`` (both kernels' profiling events),
     two ways: back-to-back inside ``solvers.jacobi`` (as the solver runs) against a run of triads;
     and paired, one triad then one sweep, many times, the ratio taken per pair (this VM's speed
@@ -160,10 +161,10 @@ def bench_bandwidth(ctx, scene, elements, K, repeat):
         n0 = len(ctx.launcher.records)
         solvers.jacobi(ctx, F, mesh.emission, mesh.rho, tol=0.0, max_iterations=reps, device_matrix=dmx)
     t_sweep = float(np.median(sweep_times(ctx.launcher.records[n0:])))
-    # triad a = b + s c, float4, 3 x 64 MiB
+    # triad a = b + s c, float4, 3 x triad_mib MiB
     prog = ctx.program("solve.cl")
     k = cl.Kernel(prog, "triad")
-    n4 = (64 << 20) // 16
+    n4 = (triad_mib << 20) // 16
     mf = cl.mem_flags
     bufs = [cl.Buffer(ctx.cl, mf.READ_WRITE, n4 * 16) for _ in range(3)]
     for b in bufs:
@@ -271,7 +272,14 @@ def main(argv=None):
     ap.add_argument("--json", default=None)
     ap.add_argument("--sections", default="rays,bandwidth,pass",
                     help="comma-separated subset of rays,bandwidth,pass (default all three)")
+    ap.add_argument("--triad-mib", type=int, default=64, help="size of each of the triad's three arrays")
+    ap.add_argument("--smoke", action="store_true",
+                    help="tiny sizes (a few hundred elements, 8 MiB triad, one repeat) that check the script "
+                         "still works; its figures mean nothing")
     a = ap.parse_args(argv)
+    if a.smoke:
+        a.elements, a.ray_elements, a.rays_per_element = "200", 200, 16
+        a.bw_elements, a.bw_rays, a.triad_mib, a.repeat = 300, 64, 8, 1
     import logging
     logging.getLogger("radiosity_cl.radiosity.solvers").setLevel(logging.ERROR)   # the capped sweeps below
     ctx = Context(a.device)
@@ -308,7 +316,7 @@ def _print_rays(out, ctx, scene, a):
 
 
 def _print_bandwidth(out, ctx, scene, a):
-    b = out["bandwidth"] = bench_bandwidth(ctx, scene, a.bw_elements, a.bw_rays, a.repeat)
+    b = out["bandwidth"] = bench_bandwidth(ctx, scene, a.bw_elements, a.bw_rays, a.repeat, a.triad_mib)
     print(f"\n## 2. One Jacobi sweep, {b['elements']} elements, {b['rays_per_element']} rays/element, "
           f"nnz {b['nnz']} ({b['f_bytes'] / 2**20:.1f} MiB of F in CSR)")
     print(f"sweep (sell_gather + jacobi_finish), back-to-back in the solver: {b['sweep_ms']:.2f} ms = "
@@ -318,7 +326,7 @@ def _print_bandwidth(out, ctx, scene, a):
           f"{b['stored_entries'] / max(b['nnz'], 1) - 1:.1%} padding: {b['device_f_bytes'] / 2**20:.1f} MiB, plus "
           f"{b['partial_bytes'] / 2**20:.1f} MiB of partial sums written and read)")
     print(f"layout built on the device from CSR in {b['layout_build_s']:.3f} s")
-    print(f"triad (3 x 64 MiB), back-to-back: {b['triad_gbs']:.2f} GB/s")
+    print(f"triad (3 x {a.triad_mib} MiB), back-to-back: {b['triad_gbs']:.2f} GB/s")
     print(f"ratio sweep / triad, back-to-back medians: {b['ratio']:.2f}x (effective, over F's CSR bytes; goal >= 0.8x)")
     print(f"ratio sweep / triad, paired (triad then sweep, {b['pairs']} pairs, effective): median {b['paired_ratio_median']:.2f}x "
           f"(quartiles {b['paired_ratio_q25']:.2f}-{b['paired_ratio_q75']:.2f}x)")

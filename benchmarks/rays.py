@@ -19,6 +19,7 @@ embreex runs alternate (best of --repeat each). "per CPU-s" rates divide by the 
 (x cores): on a shared, loaded machine they compare the two codes more fairly than wall time.
 
     python benchmarks/rays.py [--rays 1000000] [--repeat 3] [--scenes cornell,bathroom] [--json out.json]
+    python benchmarks/rays.py --smoke    # 4096 rays, Cornell box only, one repeat: seconds (the test suite)
 """
 from __future__ import annotations
 
@@ -159,7 +160,7 @@ class DeviceRays:
         self.bufs = (cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=ro),
                      cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=rd),
                      cl.Buffer(ctx.cl, mf.WRITE_ONLY, self.n * 16))
-        self.kernel = raycast._kernel(ctx.program("raycast.cl", scene=scene), self.name)
+        self.kernel = ctx.kernel(ctx.program("raycast.cl", scene=scene), self.name)
         self.args = raycast.device_bvh(ctx, scene).args
 
     def run(self):
@@ -214,7 +215,11 @@ def main(argv=None):
     ap.add_argument("--threads", type=int, default=os.cpu_count())
     ap.add_argument("--json", default=None)
     ap.add_argument("--markdown", action="store_true", help="also print the results as a Markdown table")
+    ap.add_argument("--smoke", action="store_true",
+                    help="tiny run (4096 rays, Cornell box, one repeat) that checks the script still works")
     args = ap.parse_args(argv)
+    if args.smoke:
+        args.rays, args.repeat, args.scenes = 4096, 1, "cornell"
     rng = np.random.default_rng(1)
     ctx = Context(args.device)
     dev = ctx.devices[0]

@@ -5,7 +5,9 @@ the device's own figure measured in the same run (embreex on the same rays, a ST
 peak). Those measurements live in ``benchmarks/*.py`` (owned by the engineers of each stage); the
 bench calls whichever exist, small, in subprocesses with a time limit, and embeds their JSON under
 the document's ``device_figures``. Nothing depends on them: a script that is missing, fails or
-times out is recorded as such and the bench goes on.
+times out is recorded as such and the bench goes on. The test suite runs the same scripts through
+:func:`run_scripts` with ``smoke=True, strict=True`` (each script's ``--smoke`` sizes; any failure
+raises), so a refactor that breaks one fails the tests instead of leaving a note in a bench document.
 """
 from __future__ import annotations
 
@@ -27,29 +29,49 @@ SCRIPTS = {
 }
 
 
-def run_scripts(device: str | None = None, timeout: float = 300.0, scripts=None) -> dict:
+class ScriptError(RuntimeError):
+    """A stage benchmark that is missing, failed, timed out or wrote no readable JSON (strict runs)."""
+
+
+def run_scripts(device: str | None = None, timeout: float = 300.0, scripts=None, smoke: bool = False,
+                strict: bool = False) -> dict:
+    """name -> {script, args, result} or {script, error} for each script of *scripts* (default SCRIPTS).
+
+    smoke: run each with its own ``--smoke`` (tiny sizes) instead of the small arguments, and keep
+    what it printed under "stdout". strict: raise :class:`ScriptError` on the first script that is
+    missing or fails, with the end of its output, instead of recording it."""
     out = {}
     for name, (rel, args) in (scripts or SCRIPTS).items():
         path = ROOT / rel
+        if smoke:
+            args = ["--smoke"]
         if not path.is_file():
+            if strict:
+                raise ScriptError(f"{rel}: no such script")
             continue
         with tempfile.TemporaryDirectory() as tmp:
             js = Path(tmp) / "out.json"
             cmd = [sys.executable, str(path), *args, "--json", str(js)] + (["--device", device] if device else [])
+            proc = None
             try:
                 proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=timeout,
                                       env=dict(os.environ))
             except subprocess.TimeoutExpired:
                 out[name] = dict(script=rel, error=f"timed out after {timeout:.0f} s")
-                continue
-            if proc.returncode != 0 or not js.is_file():
-                tail = (proc.stderr or proc.stdout or "").strip().splitlines()[-1:] or [""]
-                out[name] = dict(script=rel, error=f"exit {proc.returncode}: {tail[0][:300]}")
-                continue
-            try:
-                out[name] = dict(script=rel, args=args, result=json.loads(js.read_text()))
-            except ValueError as exc:
-                out[name] = dict(script=rel, error=f"unreadable JSON: {exc}")
+            else:
+                if proc.returncode != 0 or not js.is_file():
+                    tail = (proc.stderr or proc.stdout or "").strip().splitlines()[-1:] or [""]
+                    out[name] = dict(script=rel, error=f"exit {proc.returncode}: {tail[0][:300]}")
+                else:
+                    try:
+                        out[name] = dict(script=rel, args=args, result=json.loads(js.read_text()))
+                    except ValueError as exc:
+                        out[name] = dict(script=rel, error=f"unreadable JSON: {exc}")
+                if smoke:
+                    out[name]["stdout"] = proc.stdout
+            if strict and "error" in out[name]:
+                detail = "" if proc is None else "\n" + (proc.stderr or proc.stdout or "")[-3000:]
+                raise ScriptError(f"{rel} {' '.join(args)}: {out[name]['error']}{detail}")
     return out
 
 
