@@ -18,7 +18,10 @@ from radiosity_cl.scene.loader import SceneWarning
 
 from tests.conftest import ROOT
 
-NAMES = ["cornell_box", "cornell_glossy", "bathroom", "office"]
+#: the bathroom (592k triangles, seconds per load in each loader) with -m slow: its counts, area,
+#: emitted power, bounds and camera against Mitsuba are checked in the default suite by
+#: tests/host/test_scenes_bundled.py
+NAMES = ["cornell_box", "cornell_glossy", pytest.param("bathroom", marks=pytest.mark.slow), "office"]
 
 
 def scene_path(name):

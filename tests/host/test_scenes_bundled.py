@@ -234,7 +234,13 @@ def test_reference_is_complete_and_fresh(path):
         f"{path.name} is stale: scenes/{scene} changed; rerun benchmarks/make_references.py --preset tests")
 
 
-@pytest.mark.parametrize("path", _references(), ids=lambda p: p.stem)
+def _slow_unless_direct(paths):
+    """The full-GI references' Mitsuba runs (256 spp each, ~5-10 s) with -m slow; the direct-light one
+    (128 spp at max_depth 2, ~1 s) checks every reference's noise model in the default suite."""
+    return [p if p.stem.endswith("_direct") else pytest.param(p, marks=pytest.mark.slow) for p in paths]
+
+
+@pytest.mark.parametrize("path", _slow_unless_direct(_references()), ids=lambda p: p.stem)
 def test_reference_agrees_with_an_independent_mitsuba_run(path):
     """One more Mitsuba run (a seed not in the reference, same spp) lies within the stored noise.
 

@@ -15,6 +15,10 @@ from radiosity_cl.render.api import METHODS
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENES = sorted(p.parent.name for p in (ROOT / "scenes").glob("*/scene.xml"))
+#: with -m slow: the bathroom (592k triangles: ~30 s to load, mesh and build its BVHs) and the glossy
+#: box (its kernel variants, glossy only, are built by no other test; the office's have its features
+#: and more)
+SLOW_SCENES = {"bathroom", "cornell_glossy"}
 W, H = 12, 10
 
 
@@ -42,7 +46,8 @@ def test_every_bundled_scene_is_covered():
 
 
 @pytest.mark.parametrize("method", list(METHODS))
-@pytest.mark.parametrize("name", SCENES)
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n in SLOW_SCENES else n
+                                  for n in SCENES])
 def test_scene_renders_with_method(context, name, method):
     scene, solution = _scene_and_solution(context, name)
     img, _ = context.render(scene, method=method, spp=1, shadow_rays=1, width=W, height=H, seed=2,

@@ -56,6 +56,9 @@ def edge_scene(camera, move=None):
 
 
 METHODS = ["direct", "two-pass", "rushmeier", "reichert", "path"]   # DOF and motion blur work in every method
+#: the camera's rays are the same code in every method: the default suite checks the two that differ most
+#: (shadow rays only; full paths), the others (a kernel build each for each feature) run with -m slow
+CAMERA_METHODS = [m if m in ("direct", "path") else pytest.param(m, marks=pytest.mark.slow) for m in METHODS]
 
 
 def column_profile(ctx, scene, spp, method="direct"):
@@ -71,7 +74,7 @@ def predicted(W, tan_x, Z, frac_of_x):
     return frac_of_x(X).mean(1)
 
 
-@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("method", CAMERA_METHODS)
 def test_depth_of_field_edge_width(ctx, method):
     W, H, spp = 64, 4, 256
     A, f = 0.05, 2.0
@@ -90,7 +93,7 @@ def test_depth_of_field_edge_width(ctx, method):
     assert np.max(np.abs(sharp - pred)) > 0.3
 
 
-@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("method", CAMERA_METHODS)
 def test_motion_blur_edge_width(ctx, method):
     W, H, spp = 64, 4, 256
     D = 0.2

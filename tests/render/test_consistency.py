@@ -57,11 +57,15 @@ def test_two_pass_energy_matches_path(ctx):
     assert abs(T + direct - P) > 10 * bound
 
 
-@pytest.mark.parametrize("method", ["rushmeier", "reichert"])
+# Reichert's gathers at 1-64 spp over 24x24 pixels take ~15 s: -m slow
+@pytest.mark.parametrize("method", ["rushmeier", pytest.param("reichert", marks=pytest.mark.slow)])
 def test_converges_to_two_pass(ctx, method):
     s, sol = scene_and_solution(ctx)
     W = H = 24
-    ref = api.render(ctx, s, method="two-pass", spp=512, solution=sol, width=W, height=H, seed=77)[0]
+    key = (id(ctx), "two-pass reference")     # the same reference for both methods
+    if key not in _CACHE:
+        _CACHE[key] = api.render(ctx, s, method="two-pass", spp=512, solution=sol, width=W, height=H, seed=77)[0]
+    ref = _CACHE[key]
     err = []
     for n in (1, 4, 16, 64):
         im = api.render(ctx, s, method=method, spp=n, solution=sol, width=W, height=H, seed=5)[0]
@@ -79,7 +83,10 @@ def test_converges_to_two_pass(ctx, method):
     assert abs(im[dark].mean() / ref[dark].mean() - 1) < 0.02
 
 
-@pytest.mark.parametrize("method", ["direct", "two-pass", "rushmeier", "reichert", "path"])
+# each method is a kernel variant of its own (AOVs and the materials' features): the default suite
+# builds the three whose AOV bookkeeping differs most, rushmeier and reichert run with -m slow
+@pytest.mark.parametrize("method", ["direct", "two-pass", pytest.param("rushmeier", marks=pytest.mark.slow),
+                                    pytest.param("reichert", marks=pytest.mark.slow), "path"])
 def test_aov_components_sum_to_image(ctx, method):
     """direct + indirect + specular AOVs partition the image (each contribution lands in exactly
     one), on the materials scene where all three are non-zero for the methods that trace them."""

@@ -172,7 +172,7 @@ def test_direct_from_many_lights(ctx, method, x, eye):
 
 @pytest.mark.parametrize("floor, pane", [(dict(type="roughplastic", alpha=0.02), False),
                                          (dict(type="roughplastic", alpha=0.02), True),
-                                         (dict(type="plastic"), False)],
+                                         pytest.param(dict(type="plastic"), False, marks=pytest.mark.slow)],
                          ids=["rough", "rough_behind_pane", "smooth"])
 def test_rushmeier_direct_light_on_a_glossy_floor_is_mis_weighted(ctx, floor, pane):
     """Rushmeier's shadow rays and its secondary ray both find the light on a glossy floor; they are

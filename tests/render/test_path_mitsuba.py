@@ -5,6 +5,9 @@ independent seeds give per-pixel means and their variances; a per-pixel Welch t-
 render tests use the same idea, per-pixel z-tests against mean + variance references) must pass
 on >= 99% of pixels at a per-channel alpha of 1e-3 (expected failures ~0.3% with no bias), and
 the image means must agree within 1% (their standard error here is ~0.2%).
+The default suite runs the direct-light comparison and the test's teeth; unbounded paths, the
+materials, texture, reconstruction-filter and `direct` comparisons (~90 s, each a Mitsuba render set
+of its own) run with ``-m slow``.
 """
 from __future__ import annotations
 
@@ -64,7 +67,7 @@ def welch_pass_fraction(a, b, alpha=1e-3):
     return ok.all(-1).mean()
 
 
-@pytest.mark.parametrize("max_depth", [2, -1], ids=["direct_only", "unbounded"])
+@pytest.mark.parametrize("max_depth", [2, pytest.param(-1, marks=pytest.mark.slow)], ids=["direct_only", "unbounded"])
 def test_path_matches_mitsuba(ctx, max_depth):
     ref = _cached("mitsuba", max_depth, lambda: mitsuba_images(max_depth))
     ours = _cached(ctx, max_depth, lambda: our_images(ctx, max_depth))
@@ -84,6 +87,7 @@ def test_welch_detects_a_ten_percent_bias(ctx):
     assert welch_pass_fraction(ref, ours * 1.10) < 0.99
 
 
+@pytest.mark.slow
 def test_path_matches_mitsuba_materials(ctx):
     """Glossy (GGX, Beckmann conductors), smooth plastic, glass and mirror: same checks."""
     ref = mitsuba_images(-1, scene=MATERIALS_SCENE)
@@ -93,6 +97,7 @@ def test_path_matches_mitsuba_materials(ctx):
     assert frac >= 0.99, f"per-pixel t-test passed on only {frac:.2%} of pixels"
 
 
+@pytest.mark.slow
 def test_textured_direct_matches_mitsuba(ctx):
     """Bitmap reflectance (sRGB PNG, bilinear, repeat) on the floor and back wall: the uv and
     colour conventions agree with Mitsuba's (direct light only keeps it cheap)."""
@@ -112,6 +117,7 @@ def test_textured_direct_matches_mitsuba(ctx):
     assert welch_pass_fraction(ref, flipped.astype(np.float64)) < 0.99
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("rfilter", ["gaussian", "tent"])
 def test_reconstruction_filters_match_mitsuba(ctx, rfilter):
     """Gaussian (stddev 0.5, radius 2) and tent (radius 1) film filters, splat-free on our side
@@ -131,6 +137,7 @@ def test_reconstruction_filters_match_mitsuba(ctx, rfilter):
     assert welch_pass_fraction(ref, box.astype(np.float64)) < 0.99
 
 
+@pytest.mark.slow
 def test_direct_method_matches_mitsuba_single_bounce(ctx):
     """`direct` with max_depth 2 estimates exactly Mitsuba's path at max_depth 2 (emission plus
     one bounce of direct light, glossy and delta lobes included), but by a different estimator:

@@ -43,7 +43,8 @@ def iteration_window(rho, tol, e_max, ulps=4):
     return first(-slack), first(+slack)
 
 
-@pytest.mark.parametrize("rho", [0.99, 0.999])
+# rho = 0.999 takes ~7000 sweeps (seconds of per-sweep launches): -m slow
+@pytest.mark.parametrize("rho", [0.99, pytest.param(0.999, marks=pytest.mark.slow)])
 def test_furnace_converges_and_reports_iterations(ctx, rho):
     scene = testscenes.closed_box(size=2.0, rho=rho, emission=[1.0, 0.5, 2.0], rotation=None)
     sol = rapi.solve(ctx, scene, elements=24, rays_per_element=256, seed=3)

@@ -65,6 +65,9 @@ def test_closed_box_far_away_no_ray_escapes(ctx, distance, size):
 #: per method: (spp per render, renders per position) — tiny images, independent seeds
 METHODS = {"normals": (4, 6), "direct": (16, 6), "two-pass": (16, 6), "rushmeier": (16, 6), "reichert": (4, 6),
            "path": (32, 6)}
+#: the methods that read a radiosity solution solve once per seed and position (~5 s each): -m slow;
+#: the far box's solution itself is checked above
+SLOW_METHODS = {"two-pass", "rushmeier", "reichert"}
 SIZE = 12
 
 
@@ -90,7 +93,8 @@ def cornell_scenes():
     return scenes
 
 
-@pytest.mark.parametrize("method", list(METHODS))
+@pytest.mark.parametrize("method", [pytest.param(m, marks=pytest.mark.slow) if m in SLOW_METHODS else m
+                                    for m in METHODS])
 def test_cornell_box_far_renders_same_image(ctx, cornell_scenes, method):
     n = METHODS[method][1]
     # the normals view shows the rotated normals: its reference is the rotated box at the origin
