@@ -17,9 +17,17 @@ ROOT = Path(__file__).resolve().parents[2]
 SCENES = sorted(p.parent.name for p in (ROOT / "scenes").glob("*/scene.xml"))
 #: with -m slow: the bathroom (592k triangles: ~30 s to load, mesh and build its BVHs) and the glossy
 #: box (its kernel variants, glossy only, are built by no other test; the office's have its features
-#: and more)
+#: and more); of the office, every method but two-pass and path (each method is a kernel variant of
+#: its own for the office's features: seconds to build on a clean machine; every method is built and
+#: run with all features on by tests/render/test_variants.py)
 SLOW_SCENES = {"bathroom", "cornell_glossy"}
+SLOW_CASES = {("office", m) for m in METHODS if m not in ("two-pass", "path")}
 W, H = 12, 10
+
+
+def _cases():
+    return [pytest.param(n, m, marks=pytest.mark.slow) if n in SLOW_SCENES or (n, m) in SLOW_CASES else (n, m)
+            for n in SCENES for m in METHODS]
 
 
 @pytest.fixture(scope="module")
@@ -45,9 +53,7 @@ def test_every_bundled_scene_is_covered():
     assert {"cornell_box", "cornell_glossy", "bathroom", "office"} <= set(SCENES)
 
 
-@pytest.mark.parametrize("method", list(METHODS))
-@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n in SLOW_SCENES else n
-                                  for n in SCENES])
+@pytest.mark.parametrize("name, method", _cases(), ids=lambda v: v)
 def test_scene_renders_with_method(context, name, method):
     scene, solution = _scene_and_solution(context, name)
     img, _ = context.render(scene, method=method, spp=1, shadow_rays=1, width=W, height=H, seed=2,
