@@ -64,7 +64,8 @@ def test_converges_to_two_pass(ctx, method):
     W = H = 24
     key = (id(ctx), "two-pass reference")     # the same reference for both methods
     if key not in _CACHE:
-        _CACHE[key] = api.render(ctx, s, method="two-pass", spp=512, solution=sol, width=W, height=H, seed=77)[0]
+        _CACHE[key] = api.render(ctx, s, method="two-pass", spp=512, solution=sol, width=W, height=H,
+                                 seed=77)[0]
     ref = _CACHE[key]
     err = []
     for n in (1, 4, 16, 64):

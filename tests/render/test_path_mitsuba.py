@@ -67,7 +67,8 @@ def welch_pass_fraction(a, b, alpha=1e-3):
     return ok.all(-1).mean()
 
 
-@pytest.mark.parametrize("max_depth", [2, pytest.param(-1, marks=pytest.mark.slow)], ids=["direct_only", "unbounded"])
+@pytest.mark.parametrize("max_depth", [2, pytest.param(-1, marks=pytest.mark.slow)],
+                         ids=["direct_only", "unbounded"])
 def test_path_matches_mitsuba(ctx, max_depth):
     ref = _cached("mitsuba", max_depth, lambda: mitsuba_images(max_depth))
     ours = _cached(ctx, max_depth, lambda: our_images(ctx, max_depth))
