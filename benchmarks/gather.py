@@ -148,9 +148,10 @@ def main(argv=None):
     ap.add_argument("--smoke", action="store_true",
                     help="tiny sizes that check the script still works; its figures mean nothing")
     args = ap.parse_args(argv)
-    if args.smoke:
+    chains = (4, 8)
+    if args.smoke:   # one peak variant: each chain count is a program build of its own
         args.points, args.elements, args.repeat = 1024, 256, 1
-        args.box_k, args.vis_points, args.peak_iterations = 2, 256, 200
+        args.box_k, args.vis_points, args.peak_iterations, chains = 2, 256, 200, (4,)
 
     ctx = Context(args.device)
     rng = np.random.default_rng(20261213)
@@ -178,13 +179,13 @@ def main(argv=None):
     for w in widths:   # warm-up: builds
         run_gather(ctx, el, bufs, gather.LOCAL, w, visibility_samples=0)
     run_gather(ctx, vel, vbufs, gather.LOCAL, gather.WIDTH, visibility_samples=args.vis_samples)
-    for ch in (4, 8):
+    for ch in chains:
         run_peak(ctx, ch, n_iter=100)
 
     t = {k: [] for k in ("peak", "near", "vis", "vis_free", *[f"w{w}" for w in widths])}
     rays = 0
     for _ in range(args.repeat):
-        t["peak"].append(max(run_peak(ctx, 4, args.peak_iterations), run_peak(ctx, 8, args.peak_iterations)))
+        t["peak"].append(max(run_peak(ctx, ch, args.peak_iterations) for ch in chains))
         for w in widths:
             t[f"w{w}"].append(run_gather(ctx, el, bufs, P, w, visibility_samples=0)[0])
         t["near"].append(run_gather(ctx, el, bufs, Pn, 8, visibility_samples=0, near_factor=np.inf)[0])
@@ -209,7 +210,7 @@ def main(argv=None):
 
     dev = ctx.devices[0]
     print(f"device: {dev.name.strip()} ({dev.platform.name.strip()}), {dev.max_compute_units} compute units")
-    print(f"float16 a*b+c peak (best of 4/8 chains): {peak / 1e9:.1f} GFLOP/s")
+    print(f"float16 a*b+c peak (best of {'/'.join(map(str, chains))} chains): {peak / 1e9:.1f} GFLOP/s")
     out = {"device": dev.name.strip(), "peak_gflops": peak / 1e9, "points": P, "elements": M}
     for w in widths:
         s = med[f"w{w}"]
