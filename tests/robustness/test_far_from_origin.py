@@ -66,6 +66,9 @@ def test_closed_box_far_away_no_ray_escapes(ctx, distance, size):
 #: per method: (spp per render, renders per position) — tiny images, independent seeds; the
 #: method's default spp (path: half of it)
 METHODS = {m: (32 if m == "path" else methods.get(m).spp, 6) for m in methods.names()}
+#: the methods that read a radiosity solution solve once per seed and position (~5 s each): -m slow;
+#: the far box's solution itself is checked above
+SLOW_METHODS = {m for m in methods.names() if methods.get(m).needs_solution}
 SIZE = 12
 
 
@@ -91,7 +94,8 @@ def cornell_scenes():
     return scenes
 
 
-@pytest.mark.parametrize("method", list(METHODS))
+@pytest.mark.parametrize("method", [pytest.param(m, marks=pytest.mark.slow) if m in SLOW_METHODS else m
+                                    for m in METHODS])
 def test_cornell_box_far_renders_same_image(ctx, cornell_scenes, method):
     n = METHODS[method][1]
     # the normals view shows the rotated normals: its reference is the rotated box at the origin
