@@ -19,6 +19,7 @@ only, no transfers); each figure is the median of --repeat interleaved runs.
     python benchmarks/gather.py [--points 65536] [--elements 4096] [--repeat 3] [--device D] [--json F]
     python benchmarks/gather.py --smoke   # tiny sizes, one repeat: seconds (the test suite)
 """
+
 from __future__ import annotations
 
 import argparse
@@ -46,16 +47,29 @@ def squares_solution(centre, normal, half, rng, scene=None, corners=None, verts=
     t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
     t2 = np.cross(normal, t1)
     if verts is None:
-        verts = np.stack([centre - half * t1 - half * t2, centre + half * t1 - half * t2,
-                          centre + half * t1 + half * t2, centre - half * t1 + half * t2], 1).reshape(-1, 3)
+        verts = np.stack(
+            [
+                centre - half * t1 - half * t2,
+                centre + half * t1 - half * t2,
+                centre + half * t1 + half * t2,
+                centre - half * t1 + half * t2,
+            ],
+            1,
+        ).reshape(-1, 3)
         corners = np.arange(4 * M, dtype=np.int32).reshape(M, 4)
     mesh = types.SimpleNamespace(
-        n_elements=M, area=np.full(M, (2 * half) ** 2, np.float32), normal=normal.astype(np.float32),
-        centroid=centre.astype(np.float32), emission=np.zeros((M, 3), np.float32), corners=corners,
+        n_elements=M,
+        area=np.full(M, (2 * half) ** 2, np.float32),
+        normal=normal.astype(np.float32),
+        centroid=centre.astype(np.float32),
+        emission=np.zeros((M, 3), np.float32),
+        corners=corners,
         rho=np.full((M, 3), 0.5, np.float32),
-        scene=scene if scene is not None else types.SimpleNamespace(vertices=np.asarray(verts, np.float32)))
-    return types.SimpleNamespace(mesh=mesh, B=rng.uniform(0.1, 1, (M, 3)).astype(np.float32),
-                                 E=np.zeros((M, 3), np.float32))
+        scene=scene if scene is not None else types.SimpleNamespace(vertices=np.asarray(verts, np.float32)),
+    )
+    return types.SimpleNamespace(
+        mesh=mesh, B=rng.uniform(0.1, 1, (M, 3)).astype(np.float32), E=np.zeros((M, 3), np.float32)
+    )
 
 
 def box_solution(k, rng):
@@ -88,16 +102,37 @@ def box_solution(k, rng):
     tris = np.concatenate([corners[:, [0, 1, 2]], corners[:, [0, 2, 3]]])
     # block: a cube [-0.3, 0.3] x [-0.3, 0.3] x [-1, -0.4] (12 triangles)
     b = np.array([[x, y, z] for x in (-0.3, 0.3) for y in (-0.3, 0.3) for z in (-1.0, -0.4)])
-    bt = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
-                   [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]]) + len(V)
+    bt = np.array(
+        [
+            [0, 1, 3],
+            [0, 3, 2],
+            [4, 6, 7],
+            [4, 7, 5],
+            [0, 4, 5],
+            [0, 5, 1],
+            [2, 3, 7],
+            [2, 7, 6],
+            [0, 2, 6],
+            [0, 6, 4],
+            [1, 5, 7],
+            [1, 7, 3],
+        ]
+    ) + len(V)
     scene = Scene.from_triangles(np.concatenate([V, b]), np.concatenate([tris, bt]))
     M = len(corners)
     mesh = types.SimpleNamespace(
-        n_elements=M, area=np.full(M, (2.0 / k) ** 2, np.float32), normal=np.array(normals, np.float32),
-        centroid=np.array(centres, np.float32), emission=np.zeros((M, 3), np.float32), corners=corners,
-        rho=np.full((M, 3), 0.5, np.float32), scene=scene)
-    return types.SimpleNamespace(mesh=mesh, B=rng.uniform(0.1, 1, (M, 3)).astype(np.float32),
-                                 E=np.zeros((M, 3), np.float32))
+        n_elements=M,
+        area=np.full(M, (2.0 / k) ** 2, np.float32),
+        normal=np.array(normals, np.float32),
+        centroid=np.array(centres, np.float32),
+        emission=np.zeros((M, 3), np.float32),
+        corners=corners,
+        rho=np.full((M, 3), 0.5, np.float32),
+        scene=scene,
+    )
+    return types.SimpleNamespace(
+        mesh=mesh, B=rng.uniform(0.1, 1, (M, 3)).astype(np.float32), E=np.zeros((M, 3), np.float32)
+    )
 
 
 def device_points(ctx, x, n):
@@ -107,9 +142,11 @@ def device_points(ctx, x, n):
     x4[:, :3] = x
     n4 = np.zeros((P, 4), np.float32)
     n4[:, :3] = n
-    return (cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=x4),
-            cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=n4),
-            cl.Buffer(ctx.cl, mf.WRITE_ONLY, 16 * P))
+    return (
+        cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=x4),
+        cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=n4),
+        cl.Buffer(ctx.cl, mf.WRITE_ONLY, 16 * P),
+    )
 
 
 def event_s(ev):
@@ -122,8 +159,16 @@ def run_peak(ctx, chains, n_iter=20000, items=4096):
     the same machine load."""
     prog = ctx.program("gather.cl", defines=gather.program_defines(GATHER_PEAK_CHAINS=chains))
     buf = cl.Buffer(ctx.cl, cl.mem_flags.WRITE_ONLY, 4 * items)
-    ev = ctx.launch("gather_fma_peak", cl.Kernel(prog, "gather_fma_peak"), (items,), (64,),
-                    np.int32(n_iter), np.float32(0.999), np.float32(0.001), buf)
+    ev = ctx.launch(
+        "gather_fma_peak",
+        cl.Kernel(prog, "gather_fma_peak"),
+        (items,),
+        (64,),
+        np.int32(n_iter),
+        np.float32(0.999),
+        np.float32(0.001),
+        buf,
+    )
     return 2 * 16 * chains * n_iter * items / event_s(ev)
 
 
@@ -143,13 +188,20 @@ def main(argv=None):
     ap.add_argument("--vis-samples", type=int, default=1)
     ap.add_argument("--device", default=None)
     ap.add_argument("--json", default=None)
-    ap.add_argument("--peak-iterations", type=int, default=20000,
-                    help="a*b+c iterations of the peak kernel (~0.1-0.5 s at the default)")
-    ap.add_argument("--smoke", action="store_true",
-                    help="tiny sizes that check the script still works; its figures mean nothing")
+    ap.add_argument(
+        "--peak-iterations",
+        type=int,
+        default=20000,
+        help="a*b+c iterations of the peak kernel (~0.1-0.5 s at the default)",
+    )
+    ap.add_argument(
+        "--smoke",
+        action="store_true",
+        help="tiny sizes that check the script still works; its figures mean nothing",
+    )
     args = ap.parse_args(argv)
     chains = (4, 8)
-    if args.smoke:   # one peak variant: each chain count is a program build of its own
+    if args.smoke:  # one peak variant: each chain count is a program build of its own
         args.points, args.elements, args.repeat = 1024, 256, 1
         args.box_k, args.vis_points, args.peak_iterations, chains = 2, 256, 200, (4,)
 
@@ -176,7 +228,7 @@ def main(argv=None):
     vbufs = device_points(ctx, xv, nv)
 
     widths = (8, 16)
-    for w in widths:   # warm-up: builds
+    for w in widths:  # warm-up: builds
         run_gather(ctx, el, bufs, gather.LOCAL, w, visibility_samples=0)
     run_gather(ctx, vel, vbufs, gather.LOCAL, gather.WIDTH, visibility_samples=args.vis_samples)
     for ch in chains:
@@ -195,10 +247,11 @@ def main(argv=None):
     # the BVH's raw shadow-ray rate on the same scene (raycast.occluded, kernel time only): floor
     # receivers to random points on random elements, as many rays as the gather cast
     from radiosity_cl.geometry import raycast
+
     nr = max(rays, 1)
     src = xv[rng.integers(0, Pv, nr)] + [0, 0, 1e-4]
     ce = vsol.mesh.centroid[rng.integers(0, vsol.mesh.n_elements, nr)].astype(np.float64)
-    tgt = ce + rng.uniform(-0.5, 0.5, (nr, 3)) * (2.0 / args.box_k) * (np.abs(ce) < 0.999)   # in the wall
+    tgt = ce + rng.uniform(-0.5, 0.5, (nr, 3)) * (2.0 / args.box_k) * (np.abs(ce) < 0.999)  # in the wall
     tgt = np.clip(tgt, -0.999, 0.999)
     t["raw"] = []
     for _ in range(args.repeat):
@@ -216,27 +269,41 @@ def main(argv=None):
         s = med[f"w{w}"]
         pairs = P * el.n_elements / s
         gf = pairs * gather.FLOPS_PER_PAIR
-        print(f"unoccluded gather, GATHER_W={w:2d}: {P} x {el.n_elements} pairs in {s * 1e3:.1f} ms = "
-              f"{pairs / 1e9:.3f} G pairs/s = {gf / 1e9:.1f} GFLOP/s ({gather.FLOPS_PER_PAIR} flops/pair) "
-              f"= {gf / peak:.2f} x peak")
+        print(
+            f"unoccluded gather, GATHER_W={w:2d}: {P} x {el.n_elements} pairs in {s * 1e3:.1f} ms = "
+            f"{pairs / 1e9:.3f} G pairs/s = {gf / 1e9:.1f} GFLOP/s ({gather.FLOPS_PER_PAIR} flops/pair) "
+            f"= {gf / peak:.2f} x peak"
+        )
         out[f"w{w}"] = {"ms": s * 1e3, "gpairs_per_s": pairs / 1e9, "gflops": gf / 1e9, "of_peak": gf / peak}
     s = med["near"]
     pairs = Pn * el.n_elements / s
-    print(f"all-Lambert (near_factor=inf), GATHER_W=8: {Pn} x {el.n_elements} pairs in {s * 1e3:.1f} ms = "
-          f"{pairs / 1e9:.3f} G pairs/s ({pairs / (P * el.n_elements / med['w8']):.3f} x the point kernel's "
-          f"pair rate)")
+    print(
+        f"all-Lambert (near_factor=inf), GATHER_W=8: {Pn} x {el.n_elements} pairs in {s * 1e3:.1f} ms = "
+        f"{pairs / 1e9:.3f} G pairs/s ({pairs / (P * el.n_elements / med['w8']):.3f} x the point kernel's "
+        f"pair rate)"
+    )
     out["lambert_gpairs_per_s"] = pairs / 1e9
     sv, sf = med["vis"], med["vis_free"]
     vpairs = Pv * vel.n_elements
-    print(f"with visibility ({args.vis_samples} ray/pair, box {args.box_k}x{args.box_k}x6 = {vel.n_elements} "
-          f"elements + block, {Pv} floor receivers): {sv * 1e3:.1f} ms, {rays} rays = "
-          f"{rays / sv / 1e6:.2f} Mrays/s, {vpairs / sv / 1e6:.2f} M pairs/s; unoccluded same pairs "
-          f"{sf * 1e3:.2f} ms: visibility costs {sv / sf:.0f} x")
+    print(
+        f"with visibility ({args.vis_samples} ray/pair, box {args.box_k}x{args.box_k}x6 = {vel.n_elements} "
+        f"elements + block, {Pv} floor receivers): {sv * 1e3:.1f} ms, {rays} rays = "
+        f"{rays / sv / 1e6:.2f} Mrays/s, {vpairs / sv / 1e6:.2f} M pairs/s; unoccluded same pairs "
+        f"{sf * 1e3:.2f} ms: visibility costs {sv / sf:.0f} x"
+    )
     raw = nr / med["raw"]
-    print(f"raw shadow rays on the same scene (raycast.occluded kernel, {nr} rays): {raw / 1e6:.2f} Mrays/s; "
-          f"the gather's visibility runs at {rays / sv / raw:.2f} x that ray rate")
-    out["visibility"] = {"ms": sv * 1e3, "rays": rays, "mrays_per_s": rays / sv / 1e6,
-                         "unoccluded_ms": sf * 1e3, "cost_ratio": sv / sf, "raw_occluded_mrays_per_s": raw / 1e6}
+    print(
+        f"raw shadow rays on the same scene (raycast.occluded kernel, {nr} rays): {raw / 1e6:.2f} Mrays/s; "
+        f"the gather's visibility runs at {rays / sv / raw:.2f} x that ray rate"
+    )
+    out["visibility"] = {
+        "ms": sv * 1e3,
+        "rays": rays,
+        "mrays_per_s": rays / sv / 1e6,
+        "unoccluded_ms": sf * 1e3,
+        "cost_ratio": sv / sf,
+        "raw_occluded_mrays_per_s": raw / 1e6,
+    }
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2))
     return 0

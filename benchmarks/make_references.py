@@ -29,6 +29,7 @@ read back and checked against what was written (seconds; the test suite runs it 
 
 Reading one back: ``load_reference(json_path) -> (mean, var_of_mean, meta)``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -60,9 +61,9 @@ class Spec:
     scene: str
     width: int
     height: int
-    spp: int          # samples per pixel of each run
-    runs: int         # independent runs (seeds seed_base .. seed_base + runs - 1)
-    max_depth: int    # Mitsuba path max_depth: -1 unbounded (Russian roulette), 2 = direct lighting only
+    spp: int  # samples per pixel of each run
+    runs: int  # independent runs (seeds seed_base .. seed_base + runs - 1)
+    max_depth: int  # Mitsuba path max_depth: -1 unbounded (Russian roulette), 2 = direct lighting only
     seed_base: int = 1
 
 
@@ -91,8 +92,12 @@ def scene_sha256(scene: str) -> str:
     """Hash of scene.xml and every file under the scene's meshes/ and textures/ (detects stale references)."""
     folder = SCENES / scene
     h = hashlib.sha256()
-    files = [folder / "scene.xml"] + sorted(p for d in ("meshes", "textures") for p in (folder / d).rglob("*")
-                                              if p.is_file() and "__pycache__" not in p.parts)
+    files = [folder / "scene.xml"] + sorted(
+        p
+        for d in ("meshes", "textures")
+        for p in (folder / d).rglob("*")
+        if p.is_file() and "__pycache__" not in p.parts
+    )
     for p in files:
         h.update(str(p.relative_to(folder)).encode())
         h.update(p.read_bytes())
@@ -100,6 +105,7 @@ def scene_sha256(scene: str) -> str:
 
 
 # {{{ EXR I/O (OpenEXR, float32 RGB)
+
 
 def _readable(tmp: Path) -> None:
     """Temporary files are created 0600; give the final file the usual umask-derived mode."""
@@ -112,6 +118,7 @@ def write_exr(path: Path, rgb: np.ndarray) -> None:
     import OpenEXR
 
     from radiosity_cl.output import atomic_path
+
     header = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
     with atomic_path(path) as tmp:
         OpenEXR.File(header, {"RGB": np.ascontiguousarray(rgb, np.float32)}).write(str(tmp))
@@ -120,12 +127,14 @@ def write_exr(path: Path, rgb: np.ndarray) -> None:
 
 def read_exr(path: Path) -> np.ndarray:
     import OpenEXR
+
     with OpenEXR.File(str(path)) as f:
         return np.array(f.channels()["RGB"].pixels, np.float32)
 
 
 def write_json(path: Path, data: dict) -> None:
     from radiosity_cl.output import atomic_path
+
     with atomic_path(path) as tmp:
         tmp.write_text(json.dumps(data, indent=1) + "\n")
         _readable(tmp)
@@ -139,15 +148,22 @@ def load_reference(json_path) -> tuple[np.ndarray, np.ndarray, dict]:
     var = read_exr(json_path.parent / meta["files"]["variance_of_mean"])
     return mean, var, meta
 
+
 # }}}
 
 
 def render_runs(spec: Spec, progress=print) -> tuple[np.ndarray, np.ndarray, float]:
     """R independent Mitsuba renders -> (mean, variance of the mean, seconds)."""
     import mitsuba as mi
+
     mi.set_variant("scalar_rgb")
-    scene = mi.load_file(str(scene_path(spec.scene)), width=spec.width, height=spec.height, spp=spec.spp,
-                         max_depth=spec.max_depth)
+    scene = mi.load_file(
+        str(scene_path(spec.scene)),
+        width=spec.width,
+        height=spec.height,
+        spp=spec.spp,
+        max_depth=spec.max_depth,
+    )
     t0 = time.perf_counter()
     total = np.zeros((spec.height, spec.width, 3))
     total_sq = np.zeros_like(total)
@@ -158,8 +174,10 @@ def render_runs(spec: Spec, progress=print) -> tuple[np.ndarray, np.ndarray, flo
             raise RuntimeError(f"{spec.name}: Mitsuba returned non-finite pixels in run {i}")
         total += img
         total_sq += img * img
-        progress(f"  {spec.name}: run {i + 1}/{spec.runs} seed {spec.seed_base + i}: "
-                 f"{time.perf_counter() - t:.1f} s, mean {img.mean():.5f}")
+        progress(
+            f"  {spec.name}: run {i + 1}/{spec.runs} seed {spec.seed_base + i}: "
+            f"{time.perf_counter() - t:.1f} s, mean {img.mean():.5f}"
+        )
     r = spec.runs
     mean = total / r
     sample_var = np.maximum(total_sq - r * mean * mean, 0.0) / (r - 1)
@@ -168,10 +186,13 @@ def render_runs(spec: Spec, progress=print) -> tuple[np.ndarray, np.ndarray, flo
 
 def make_reference(spec: Spec, out: Path, progress=print) -> Path:
     import mitsuba as mi
+
     if spec.runs < 2:
         raise ValueError("at least 2 runs are needed for a variance estimate")
-    progress(f"{spec.name}: {spec.scene} {spec.width}x{spec.height}, {spec.runs} runs x {spec.spp} spp, "
-             f"max_depth {spec.max_depth}")
+    progress(
+        f"{spec.name}: {spec.scene} {spec.width}x{spec.height}, {spec.runs} runs x {spec.spp} spp, "
+        f"max_depth {spec.max_depth}"
+    )
     mean, var, seconds = render_runs(spec, progress)
     out.mkdir(parents=True, exist_ok=True)
     files = {"mean": f"{spec.name}.exr", "variance_of_mean": f"{spec.name}.var.exr"}
@@ -213,8 +234,12 @@ def parse_size(s: str) -> tuple[int, int]:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description="Render Mitsuba 3 reference EXRs of the bundled scenes.")
-    ap.add_argument("--preset", choices=("tests", "full"), default=None,
-                    help="tests: small committed references (default); full: every scene into the cache")
+    ap.add_argument(
+        "--preset",
+        choices=("tests", "full"),
+        default=None,
+        help="tests: small committed references (default); full: every scene into the cache",
+    )
     ap.add_argument("--only", nargs="*", default=None, help="restrict a preset to these reference names")
     ap.add_argument("--scene", choices=SCENE_NAMES, help="render one custom reference of this scene")
     ap.add_argument("--size", type=parse_size, default=None, help="WxH (custom reference)")
@@ -222,11 +247,18 @@ def main(argv=None) -> int:
     ap.add_argument("--runs", type=int, default=8, help="independent runs (custom reference)")
     ap.add_argument("--max-depth", type=int, default=-1, help="Mitsuba path max_depth (custom reference)")
     ap.add_argument("--seed-base", type=int, default=1)
-    ap.add_argument("--out", type=Path, default=None,
-                    help="output folder (default: tests/data/references for --preset tests, else the cache)")
+    ap.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="output folder (default: tests/data/references for --preset tests, else the cache)",
+    )
     ap.add_argument("--list", action="store_true", help="list the presets and exit")
-    ap.add_argument("--smoke", action="store_true",
-                    help="a tiny reference into a temporary folder (or --out), read back and checked")
+    ap.add_argument(
+        "--smoke",
+        action="store_true",
+        help="a tiny reference into a temporary folder (or --out), read back and checked",
+    )
     args = ap.parse_args(argv)
     if args.smoke:
         return _smoke(args.out)
@@ -234,8 +266,10 @@ def main(argv=None) -> int:
     if args.list:
         for label, specs in (("tests", TEST_SPECS), ("full", FULL_SPECS)):
             for s in specs:
-                print(f"{label:5s} {s.name:26s} {s.scene:15s} {s.width}x{s.height} {s.runs} x {s.spp} spp "
-                      f"max_depth {s.max_depth}")
+                print(
+                    f"{label:5s} {s.name:26s} {s.scene:15s} {s.width}x{s.height} {s.runs} x {s.spp} spp "
+                    f"max_depth {s.max_depth}"
+                )
         print(f"cache folder: {cache_dir()}")
         return 0
 
@@ -260,16 +294,23 @@ def main(argv=None) -> int:
 
 def _smoke(out: Path | None) -> int:
     import tempfile
+
     spec = Spec("smoke_cornell_box", "cornell_box", 16, 16, 4, 2, -1)
     with tempfile.TemporaryDirectory(prefix="make_references_smoke_") as tmp:
         folder = out or Path(tmp)
         mean, var, meta = load_reference(make_reference(spec, folder, progress=print))
-        ok = (mean.shape == var.shape == (spec.height, spec.width, 3) and np.all(np.isfinite(mean))
-              and np.all(var >= 0) and meta["runs"] == spec.runs)
+        ok = (
+            mean.shape == var.shape == (spec.height, spec.width, 3)
+            and np.all(np.isfinite(mean))
+            and np.all(var >= 0)
+            and meta["runs"] == spec.runs
+        )
         written = np.array(meta["image_mean_rgb"])
         ratio = mean.reshape(-1, 3).astype(np.float64).mean(0) / np.maximum(written, 1e-30)
-        print(f"smoke: read back {mean.shape[1]}x{mean.shape[0]}, mean RGB / JSON's image_mean_rgb = "
-              + " ".join(f"{r:.6f}x" for r in ratio))
+        print(
+            f"smoke: read back {mean.shape[1]}x{mean.shape[0]}, mean RGB / JSON's image_mean_rgb = "
+            + " ".join(f"{r:.6f}x" for r in ratio)
+        )
     return 0 if ok and np.allclose(ratio, 1.0, rtol=1e-5) else 1
 
 

@@ -21,6 +21,7 @@ embreex runs alternate (best of --repeat each). "per CPU-s" rates divide by the 
     python benchmarks/rays.py [--rays 1000000] [--repeat 3] [--scenes cornell,bathroom] [--json out.json]
     python benchmarks/rays.py --smoke    # 4096 rays, Cornell box only, one repeat: seconds (the test suite)
 """
+
 from __future__ import annotations
 
 import argparse
@@ -40,23 +41,30 @@ sys.path.insert(0, str(ROOT))
 
 from radiosity_cl import Context  # noqa: E402
 from radiosity_cl.device.launch import LOCAL_SIZE, padded  # noqa: E402
-from radiosity_cl.geometry import bvh as bvh_mod, raycast  # noqa: E402
+from radiosity_cl.geometry import bvh as bvh_mod  # noqa: E402
+from radiosity_cl.geometry import raycast
 from radiosity_cl.scene.scene import Scene  # noqa: E402
-
 
 # {{{ scenes
 
+
 def load_scene(name):
     import radiosity_cl
+
     xml = ROOT / "scenes" / ("cornell_box" if name == "cornell" else name) / "scene.xml"
     if xml.is_file():
         import warnings
+
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             return radiosity_cl.load_file(str(xml)), str(xml.relative_to(ROOT))
     import trimesh
-    src = (SHARED / "scenes/cornell_original/CornellBox-Original.absidx.obj" if name == "cornell"
-           else SHARED / "scenes/bathroom/scene.glb")
+
+    src = (
+        SHARED / "scenes/cornell_original/CornellBox-Original.absidx.obj"
+        if name == "cornell"
+        else SHARED / "scenes/bathroom/scene.glb"
+    )
     sc = trimesh.load(str(src), process=False, force="scene")
     meshes = sc.dump()
     verts, faces, emit, off = [], [], [], 0
@@ -77,10 +85,12 @@ def emitter_triangles(scene):
     em = scene.tri_emission().max(axis=1) > 0
     return np.flatnonzero(em)
 
+
 # }}}
 
 
 # {{{ ray sets
+
 
 def sample_on_triangles(scene, tris, n, rng):
     v = scene.vertices.astype(np.float64)
@@ -90,7 +100,11 @@ def sample_on_triangles(scene, tris, n, rng):
     r1, r2 = rng.random(n), rng.random(n)
     s = np.sqrt(r1)
     tt = t[pick]
-    p = (1 - s)[:, None] * v[tt[:, 0]] + (s * (1 - r2))[:, None] * v[tt[:, 1]] + (s * r2)[:, None] * v[tt[:, 2]]
+    p = (
+        (1 - s)[:, None] * v[tt[:, 0]]
+        + (s * (1 - r2))[:, None] * v[tt[:, 1]]
+        + (s * r2)[:, None] * v[tt[:, 2]]
+    )
     ng = np.cross(v[tt[:, 1]] - v[tt[:, 0]], v[tt[:, 2]] - v[tt[:, 0]])
     ng /= np.linalg.norm(ng, axis=1, keepdims=True)
     return p, ng, tris[pick]
@@ -117,7 +131,7 @@ def make_rays(ctx, scene, n, rng):
         py = (np.arange(n) // side % side + rng.random(n)) * cam.height / side
         o, d = cam.generate_ray(px, py)
         o = np.broadcast_to(o, d.shape)
-    else:   # look at the scene from the front
+    else:  # look at the scene from the front
         lo, hi = scene.bounds()
         c = (lo + hi) / 2
         o = np.broadcast_to(c + np.array([0, 0, 2.5 * (hi - lo).max()]), (n, 3))
@@ -125,14 +139,14 @@ def make_rays(ctx, scene, n, rng):
         d = tgt - o
         d /= np.linalg.norm(d, axis=1, keepdims=True)
     camera = (o.astype(np.float32), d.astype(np.float32))
-    hit = raycast.intersect(ctx, scene, *camera, frame="render")    # rays from generate_ray, scene.vertices
+    hit = raycast.intersect(ctx, scene, *camera, frame="render")  # rays from generate_ray, scene.vertices
     # shadow rays from camera hits to the emitters (or to random surface points when there are none)
     h = hit["prim"] >= 0
-    idx = np.flatnonzero(h)           # in pixel order, as a renderer casts them
+    idx = np.flatnonzero(h)  # in pixel order, as a renderer casts them
     idx = idx[np.arange(n) % len(idx)]
     p = camera[0][idx].astype(np.float64) + camera[1][idx] * hit["t"][idx, None]
     ng = scene.tri_normals()[hit["prim"][idx]].astype(np.float64)
-    ng = np.where(((ng * camera[1][idx]).sum(1) > 0)[:, None], -ng, ng)   # towards the camera side
+    ng = np.where(((ng * camera[1][idx]).sum(1) > 0)[:, None], -ng, ng)  # towards the camera side
     so = raycast.offset_points(ctx, p.astype(np.float32), ng.astype(np.float32))
     em = emitter_triangles(scene)
     tp, _, _ = sample_on_triangles(scene, em if len(em) else valid, n, rng)
@@ -144,31 +158,44 @@ def make_rays(ctx, scene, n, rng):
     cd = cosine_about(cn, rng).astype(np.float32)
     return {"camera": camera, "shadow": shadow, "cosine": (co, cd)}
 
+
 # }}}
 
 
 # {{{ runners
+
 
 class DeviceRays:
     """One ray set uploaded once; launches the raycast kernel directly (kernel time only)."""
 
     def __init__(self, ctx, scene, rays, kind):
         import pyopencl as cl
+
         self.ctx, self.n = ctx, len(rays[0])
         self.name = "occluded_rays" if kind == "shadow" else "intersect_rays"
         ro, rd = raycast._pack_rays(rays[0], rays[1], rays[2] if kind == "shadow" else None, None)
         mf = cl.mem_flags
-        self.bufs = (cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=ro),
-                     cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=rd),
-                     cl.Buffer(ctx.cl, mf.WRITE_ONLY, self.n * 16))
+        self.bufs = (
+            cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=ro),
+            cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=rd),
+            cl.Buffer(ctx.cl, mf.WRITE_ONLY, self.n * 16),
+        )
         self.kernel = ctx.kernel(ctx.program("raycast.cl", scene=scene), self.name)
         self.args = raycast.device_bvh(ctx, scene).args
 
     def run(self):
         """(kernel seconds from the profiling event, process CPU seconds)."""
         c0 = time.process_time()
-        ev = self.ctx.launch(self.name, self.kernel, (padded(self.n),), (LOCAL_SIZE,), *self.args, *self.bufs,
-                             np.int32(self.n), rays=self.n)
+        ev = self.ctx.launch(
+            self.name,
+            self.kernel,
+            (padded(self.n),),
+            (LOCAL_SIZE,),
+            *self.args,
+            *self.bufs,
+            np.int32(self.n),
+            rays=self.n,
+        )
         ev.wait()
         return (ev.profile.end - ev.profile.start) * 1e-9, time.process_time() - c0
 
@@ -183,7 +210,8 @@ def run_api(ctx, scene, rays, kind):
 
 
 def embree_scene(scene):
-    from embreex import rtcore_scene, mesh_construction
+    from embreex import mesh_construction, rtcore_scene
+
     es = rtcore_scene.EmbreeScene()
     mesh_construction.TriangleMesh(es, scene.vertices.astype(np.float32), scene.triangles.astype(np.int32))
     return es
@@ -203,6 +231,7 @@ def run_embree(es, rays, kind, pool, threads):
     list(pool.map(work, range(len(bounds) - 1)))
     return time.perf_counter() - t0, time.process_time() - c0
 
+
 # }}}
 
 
@@ -215,61 +244,88 @@ def main(argv=None):
     ap.add_argument("--threads", type=int, default=os.cpu_count())
     ap.add_argument("--json", default=None)
     ap.add_argument("--markdown", action="store_true", help="also print the results as a Markdown table")
-    ap.add_argument("--smoke", action="store_true",
-                    help="tiny run (4096 rays, Cornell box, one repeat) that checks the script still works")
+    ap.add_argument(
+        "--smoke",
+        action="store_true",
+        help="tiny run (4096 rays, Cornell box, one repeat) that checks the script still works",
+    )
     args = ap.parse_args(argv)
     if args.smoke:
         args.rays, args.repeat, args.scenes = 4096, 1, "cornell"
     rng = np.random.default_rng(1)
     ctx = Context(args.device)
     dev = ctx.devices[0]
-    info = dict(date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), machine=platform.processor() or platform.machine(),
-                cpu=_cpu_name(), cores=os.cpu_count(), device=f"{dev.platform.name} / {dev.name.strip()}",
-                rays=args.rays, repeat=args.repeat, threads=args.threads)
-    print(f"# rays benchmark {info['date']}: {info['cpu']} ({info['cores']} cores), device {info['device']}, "
-          f"{args.rays} rays per set, best of {args.repeat}, embreex on {args.threads} threads")
+    info = dict(
+        date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+        machine=platform.processor() or platform.machine(),
+        cpu=_cpu_name(),
+        cores=os.cpu_count(),
+        device=f"{dev.platform.name} / {dev.name.strip()}",
+        rays=args.rays,
+        repeat=args.repeat,
+        threads=args.threads,
+    )
+    print(
+        f"# rays benchmark {info['date']}: {info['cpu']} ({info['cores']} cores), device {info['device']}, "
+        f"{args.rays} rays per set, best of {args.repeat}, embreex on {args.threads} threads"
+    )
     results = []
     pool = cf.ThreadPoolExecutor(args.threads)
     for name in args.scenes.split(","):
         t0 = time.perf_counter()
         scene, src = load_scene(name)
         t_load = time.perf_counter() - t0
-        wide = bvh_mod.build(scene.vertices, scene.triangles, scene.vertices_close)   # timed build
+        wide = bvh_mod.build(scene.vertices, scene.triangles, scene.vertices_close)  # timed build
         t0 = time.perf_counter()
         es = embree_scene(scene)
-        es.run(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32))   # embree builds lazily
+        es.run(np.zeros((1, 3), np.float32), np.ones((1, 3), np.float32))  # embree builds lazily
         t_embree_build = time.perf_counter() - t0
         dbvh = raycast.device_bvh(ctx, scene)
         print(f"\n## {name}: {len(scene.triangles)} triangles from {src} (load {t_load:.2f} s)")
-        print(f"BVH build {wide.build_seconds:.2f} s ({len(wide.nodes)} wide nodes, {len(wide.packets)} packets, "
-              f"depth {wide.depth}, {dbvh.nbytes / 2**20:.1f} MiB); embreex build {t_embree_build:.2f} s")
+        print(
+            f"BVH build {wide.build_seconds:.2f} s ({len(wide.nodes)} wide nodes, {len(wide.packets)} packets, "
+            f"depth {wide.depth}, {dbvh.nbytes / 2**20:.1f} MiB); embreex build {t_embree_build:.2f} s"
+        )
         rays = make_rays(ctx, scene, args.rays, rng)
-        print(f"{'rays':<8} {'PoCL Mrays/s':>12} {'embreex':>8} {'ratio':>6} | {'per CPU-s: PoCL':>15} {'embreex':>8} "
-              f"{'ratio':>6} | {'api':>6}")
+        print(
+            f"{'rays':<8} {'PoCL Mrays/s':>12} {'embreex':>8} {'ratio':>6} | {'per CPU-s: PoCL':>15} {'embreex':>8} "
+            f"{'ratio':>6} | {'api':>6}"
+        )
         for kind in ("camera", "shadow", "cosine"):
             r = rays[kind]
             dr = DeviceRays(ctx, scene, r, kind)
-            dr.run()                                   # warm-up (program build, first touch)
+            dr.run()  # warm-up (program build, first touch)
             run_embree(es, r, kind, pool, args.threads)
             dev, emb = [], []
-            for _ in range(args.repeat):               # interleaved, so both see the same machine load
+            for _ in range(args.repeat):  # interleaved, so both see the same machine load
                 dev.append(dr.run())
                 emb.append(run_embree(es, r, kind, pool, args.threads))
             api_s = min(run_api(ctx, scene, r, kind) for _ in range(2))
             n = len(r[0])
             ncpu = os.cpu_count()
-            row = dict(scene=name, triangles=int(len(scene.triangles)), rays=kind, n=n,
-                       device_mrays=n / min(d[0] for d in dev) / 1e6, embreex_mrays=n / min(e[0] for e in emb) / 1e6,
-                       device_mrays_per_cpu=ncpu * n / min(d[1] for d in dev) / 1e6,
-                       embreex_mrays_per_cpu=ncpu * n / min(e[1] for e in emb) / 1e6,
-                       api_mrays=n / api_s / 1e6, bvh_build_s=wide.build_seconds, embreex_build_s=t_embree_build,
-                       load_avg=os.getloadavg()[0])
+            row = dict(
+                scene=name,
+                triangles=int(len(scene.triangles)),
+                rays=kind,
+                n=n,
+                device_mrays=n / min(d[0] for d in dev) / 1e6,
+                embreex_mrays=n / min(e[0] for e in emb) / 1e6,
+                device_mrays_per_cpu=ncpu * n / min(d[1] for d in dev) / 1e6,
+                embreex_mrays_per_cpu=ncpu * n / min(e[1] for e in emb) / 1e6,
+                api_mrays=n / api_s / 1e6,
+                bvh_build_s=wide.build_seconds,
+                embreex_build_s=t_embree_build,
+                load_avg=os.getloadavg()[0],
+            )
             row["ratio"] = row["device_mrays"] / row["embreex_mrays"]
             row["ratio_per_cpu"] = row["device_mrays_per_cpu"] / row["embreex_mrays_per_cpu"]
             results.append(row)
-            print(f"{kind:<8} {row['device_mrays']:>12.2f} {row['embreex_mrays']:>8.2f} {row['ratio']:>5.2f}x | "
-                  f"{row['device_mrays_per_cpu']:>15.2f} {row['embreex_mrays_per_cpu']:>8.2f} {row['ratio_per_cpu']:>5.2f}x | "
-                  f"{row['api_mrays']:>6.2f}   (load {row['load_avg']:.1f})", flush=True)
+            print(
+                f"{kind:<8} {row['device_mrays']:>12.2f} {row['embreex_mrays']:>8.2f} {row['ratio']:>5.2f}x | "
+                f"{row['device_mrays_per_cpu']:>15.2f} {row['embreex_mrays_per_cpu']:>8.2f} {row['ratio_per_cpu']:>5.2f}x | "
+                f"{row['api_mrays']:>6.2f}   (load {row['load_avg']:.1f})",
+                flush=True,
+            )
     if args.json:
         Path(args.json).write_text(json.dumps(dict(info=info, results=results), indent=1))
     if args.markdown:
@@ -279,16 +335,21 @@ def main(argv=None):
 
 
 def markdown_table(info, results):
-    lines = [f"{info['date']}, {info['cpu']} ({info['cores']} cores), {info['device']}, {info['rays']} rays per set, "
-             f"best of {info['repeat']}, embreex on {info['threads']} threads.", "",
-             "| scene | triangles | BVH build s (embreex) | rays | PoCL Mrays/s | embreex Mrays/s | ratio "
-             "| per CPU-s: PoCL | embreex | ratio | load avg |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        f"{info['date']}, {info['cpu']} ({info['cores']} cores), {info['device']}, {info['rays']} rays per set, "
+        f"best of {info['repeat']}, embreex on {info['threads']} threads.",
+        "",
+        "| scene | triangles | BVH build s (embreex) | rays | PoCL Mrays/s | embreex Mrays/s | ratio "
+        "| per CPU-s: PoCL | embreex | ratio | load avg |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in results:
-        lines.append(f"| {r['scene']} | {r['triangles']:,} | {r['bvh_build_s']:.2f} ({r['embreex_build_s']:.2f}) | {r['rays']} "
-                     f"| {r['device_mrays']:.2f} | {r['embreex_mrays']:.2f} | **{r['ratio']:.2f}x** "
-                     f"| {r['device_mrays_per_cpu']:.2f} | {r['embreex_mrays_per_cpu']:.2f} | **{r['ratio_per_cpu']:.2f}x** "
-                     f"| {r['load_avg']:.1f} |")
+        lines.append(
+            f"| {r['scene']} | {r['triangles']:,} | {r['bvh_build_s']:.2f} ({r['embreex_build_s']:.2f}) | {r['rays']} "
+            f"| {r['device_mrays']:.2f} | {r['embreex_mrays']:.2f} | **{r['ratio']:.2f}x** "
+            f"| {r['device_mrays_per_cpu']:.2f} | {r['embreex_mrays_per_cpu']:.2f} | **{r['ratio_per_cpu']:.2f}x** "
+            f"| {r['load_avg']:.1f} |"
+        )
     return "\n".join(lines)
 
 

@@ -3,7 +3,8 @@
 Monte Carlo form factors + Jacobi radiosity as the first pass; direct, two-pass, Rushmeier,
 Reichert and path-traced reconstructions as the second. See README.md.
 """
-from .errors import RadiosityError, SceneError, DeviceError, KernelBuildError, SolutionError  # noqa: F401
+
+from .errors import DeviceError, KernelBuildError, RadiosityError, SceneError, SolutionError  # noqa: F401
 
 __version__ = "0.1.0"
 
@@ -12,8 +13,10 @@ def __getattr__(name):
     # Lazy imports keep `import radiosity_cl` cheap and free of OpenCL initialisation.
     if name == "Context":
         from .context import Context
+
         return Context
     if name in ("load_file", "load_dict", "load_string"):
         from .scene import loader
+
         return getattr(loader, name)
     raise AttributeError(name)

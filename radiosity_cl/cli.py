@@ -5,6 +5,7 @@ module exposes ``add_arguments(parser)`` and ``run(args) -> int``; this file onl
 handles ``--device``/``--define``/logging, and turns :class:`RadiosityError` into one clear
 line on stderr with exit code 2 (never a traceback for bad input).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -26,14 +27,23 @@ SUBCOMMANDS = {
 
 
 def add_device_argument(p: argparse.ArgumentParser):
-    p.add_argument("--device", default=None,
-                   help="OpenCL device: index, name substring, or 'cpu:split=N' for N sub-devices "
-                        "(default: $RADIOSITY_CL_DEVICE, then $PYOPENCL_CTX, then the PoCL CPU device)")
+    p.add_argument(
+        "--device",
+        default=None,
+        help="OpenCL device: index, name substring, or 'cpu:split=N' for N sub-devices "
+        "(default: $RADIOSITY_CL_DEVICE, then $PYOPENCL_CTX, then the PoCL CPU device)",
+    )
 
 
 def add_define_argument(p: argparse.ArgumentParser):
-    p.add_argument("-D", "--define", action="append", default=[], metavar="NAME=VALUE",
-                   help="override a scene <default> parameter (repeatable)")
+    p.add_argument(
+        "-D",
+        "--define",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="override a scene <default> parameter (repeatable)",
+    )
 
 
 def parse_defines(items) -> dict[str, str]:
@@ -48,12 +58,14 @@ def parse_defines(items) -> dict[str, str]:
 
 # {{{ devices
 
+
 def add_arguments(p):  # the `devices` subcommand
     p.add_argument("--json", action="store_true", help="print JSON")
 
 
 def run(args) -> int:
     from .device.devices import describe, discover
+
     infos = [describe(d, i).as_dict() for i, d in enumerate(discover())]
     if args.json:
         print(json.dumps(infos, indent=2))
@@ -73,6 +85,7 @@ def run(args) -> int:
         print(f"    fp64         : {'yes' if d['fp64'] else 'no'}")
     return 0
 
+
 # }}}
 
 
@@ -80,6 +93,7 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
     """The parser; only *command*'s module is imported (so one subcommand's import cost or
     missing optional dependency never affects another)."""
     from . import __version__
+
     parser = argparse.ArgumentParser(prog="radiosity-cl", description=__doc__.split("\n")[0])
     parser.add_argument("--version", action="version", version=f"radiosity-cl {__version__}")
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more logging (-vv for debug)")
@@ -103,7 +117,9 @@ def build_parser(command: str | None = None) -> argparse.ArgumentParser:
 
 
 def _unavailable(name, exc) -> int:
-    print(f"radiosity-cl: error: the '{name}' command is not available in this build ({exc})", file=sys.stderr)
+    print(
+        f"radiosity-cl: error: the '{name}' command is not available in this build ({exc})", file=sys.stderr
+    )
     return 2
 
 
@@ -112,8 +128,10 @@ def main(argv=None) -> int:
     command = next((a for a in argv if not a.startswith("-")), None)
     parser = build_parser(command if command in SUBCOMMANDS else None)
     args = parser.parse_args(argv)
-    logging.basicConfig(level=[logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose, 2)],
-                        format="%(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(
+        level=[logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose, 2)],
+        format="%(levelname)s %(name)s: %(message)s",
+    )
     if not getattr(args, "_run", None):
         parser.print_help()
         return 1

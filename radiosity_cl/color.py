@@ -5,6 +5,7 @@ the radiosity pass's error estimate and pilot (``radiosity/api.py``); both use t
 kernels' ``rcl_luminance`` (``kernels/sampling.h``): the Y row of the linear sRGB (Rec. 709
 primaries, D65 white) to CIE XYZ matrix (IEC 61966-2-1), as Mitsuba 3 and pbrt use them.
 """
+
 from __future__ import annotations
 
 import numpy as np

@@ -4,6 +4,7 @@ Why: everything that touches a device goes through one :class:`Context` so that 
 builds share one cache, every launch is recorded by one :class:`Launcher` (the ``profile``
 table), and multi-device work (``--device cpu:split=2``) sees one list of queues.
 """
+
 from __future__ import annotations
 
 import pyopencl as cl
@@ -50,8 +51,9 @@ class Context:
         return self.programs.kernel(program, name)
 
     def launch(self, name, kernel, global_size, local_size=None, *args, queue=None, rays=0, wait_for=None):
-        return self.launcher.launch(name, queue or self.queue, kernel, global_size, local_size, *args,
-                                    rays=rays, wait_for=wait_for)
+        return self.launcher.launch(
+            name, queue or self.queue, kernel, global_size, local_size, *args, rays=rays, wait_for=wait_for
+        )
 
     def finish(self):
         for q in self.queues:
@@ -67,22 +69,26 @@ class Context:
         dict of numpy arrays t (inf on miss), prim (-1), u, v and p (float64 hit positions in the
         rays' frame, NaN on miss). See :func:`radiosity_cl.geometry.raycast.intersect`."""
         from .geometry import raycast
+
         return raycast.intersect(self, scene, origins, directions, tmax=tmax, time=time, frame=frame)
 
     def occluded(self, scene, origins, directions, tmax, time=None, frame="scene"):
         """Any-hit test of a batch of rays up to *tmax*, in the frame of :meth:`intersect`: bool
         numpy array."""
         from .geometry import raycast
+
         return raycast.occluded(self, scene, origins, directions, tmax, time=time, frame=frame)
 
     def solve(self, scene, **kwargs):
         """The radiosity pass: see :func:`radiosity_cl.radiosity.api.solve`."""
         from .radiosity import api
+
         return api.solve(self, scene, **kwargs)
 
     def render(self, scene, **kwargs):
         """Render *scene*: see :func:`radiosity_cl.render.api.render`; returns (image, aovs)."""
         from .render import api
+
         return api.render(self, scene, **kwargs)
 
     # }}}

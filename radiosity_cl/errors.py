@@ -3,6 +3,7 @@
 Why: every bad input must end in one clear line that names the file, the element and the
 reason, with exit code 2 and no traceback (the CLI catches :class:`RadiosityError`).
 """
+
 from __future__ import annotations
 
 

@@ -6,6 +6,7 @@ one clear :class:`~radiosity_cl.errors.OutputError` line, found before the work 
 (:func:`check_writable`), and the file gets the mode a plain ``open()`` would give it
 (0666 minus the umask), not the 0600 of a temporary file.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -21,14 +22,14 @@ class OutputError(RadiosityError):
 
 
 def _umask() -> int:
-    try:                       # Linux: read it without changing it (other threads may be creating files)
+    try:  # Linux: read it without changing it (other threads may be creating files)
         with open("/proc/self/status") as f:
             for line in f:
                 if line.startswith("Umask:"):
                     return int(line.split()[1], 8)
     except (OSError, ValueError, IndexError):
         pass
-    mask = os.umask(0o022)     # elsewhere the only way to read it is to set it and restore it
+    mask = os.umask(0o022)  # elsewhere the only way to read it is to set it and restore it
     os.umask(mask)
     return mask
 

@@ -5,6 +5,7 @@
   set (comma-separated list of anything ``--device`` accepts, e.g. ``0`` or ``pocl,cpu:split=2``).
 - tests/render: image comparisons against references with noise-aware tolerances.
 """
+
 from __future__ import annotations
 
 import os
@@ -24,6 +25,7 @@ def _device_specs():
         return [s.strip() for s in env.split(",") if s.strip()]
     try:
         from radiosity_cl.device.devices import discover
+
         n = len(discover())
     except Exception:  # no pyopencl at all: kernel tests are skipped below
         n = 0
@@ -37,6 +39,7 @@ _CONTEXTS: dict[str, object] = {}
 def get_context(spec: str):
     """One Context per device spec for the whole session (program builds are cached there)."""
     from radiosity_cl import Context
+
     if spec not in _CONTEXTS:
         _CONTEXTS[spec] = Context(spec)
     return _CONTEXTS[spec]
@@ -61,6 +64,7 @@ def ctx(request):
 def split_ctx():
     """The CPU device split into two sub-devices (multi-device code on a 2-core machine)."""
     from radiosity_cl.errors import DeviceError
+
     try:
         return get_context("cpu:split=2")
     except DeviceError as exc:

@@ -2,9 +2,11 @@
 (tests/kernels/test_lambert.py checks it against Howell B-3, coaxial disks and horizon clipping) and of
 direct light (tests/render/test_direct_lambert.py). Written from the formula (acos of unit vectors), not
 from the kernel's atan2 form."""
+
 from __future__ import annotations
 
 import numpy as np
+
 
 def clip_to_upper(poly, x, n):
     """Sutherland-Hodgman clip of polygon (K, 3) to the half-space n.(p - x) >= 0."""

@@ -6,6 +6,7 @@ What is checked is that a script runs to the end and prints what its README sect
 ratio lines, the same figures as its JSON), not the figures themselves: at these sizes they mean
 nothing. Nothing may be written into the checkout.
 """
+
 from __future__ import annotations
 
 import re
@@ -24,8 +25,13 @@ pytest.importorskip("embreex")
 def _checkout_state():
     """Untracked and modified files of the checkout (None outside a git work tree)."""
     try:
-        r = subprocess.run(["git", "status", "--porcelain", "--untracked-files=all"], cwd=ROOT,
-                           capture_output=True, text=True, timeout=60)
+        r = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=all"],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
     except (OSError, subprocess.TimeoutExpired):
         return None
     return r.stdout if r.returncode == 0 else None
@@ -48,7 +54,7 @@ def _check_rays(res, out):
 def _check_radiosity(res, out):
     r, b, (p,) = res["rays"], res["bandwidth"], res["pass"]
     assert f"ratio device / embreex: {_x(r['device_mrays'] / r['embreex_mrays'])}" in out
-    assert r["element_hit_histograms_agree"] > 0.99      # the two tracers, the same rays
+    assert r["element_hit_histograms_agree"] > 0.99  # the two tracers, the same rays
     assert f"ratio sweep / triad, back-to-back medians: {_x(b['ratio'])}" in out
     assert f"median {_x(b['paired_ratio_median'])}" in out
     assert p["elements"] > 0 and p["iterations"] > 0 and np.isfinite(p["rel_error_indirect"])
@@ -85,17 +91,24 @@ def test_stage_benchmark_smoke(name):
 
 def test_make_references_smoke():
     before = _checkout_state()
-    r = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "make_references.py"), "--smoke"],
-                       cwd=ROOT, capture_output=True, text=True, timeout=300)
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "make_references.py"), "--smoke"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert r.returncode == 0, r.stderr[-3000:]
-    assert "smoke: read back 16x16, mean RGB / JSON's image_mean_rgb = 1.000000x 1.000000x 1.000000x" \
-        in r.stdout, r.stdout
+    assert (
+        "smoke: read back 16x16, mean RGB / JSON's image_mean_rgb = 1.000000x 1.000000x 1.000000x" in r.stdout
+    ), r.stdout
     assert _checkout_state() == before
 
 
 def test_strict_runs_raise_on_a_broken_or_missing_script(tmp_path, monkeypatch):
-    (tmp_path / "bad.py").write_text("import sys\nprint('half way', file=sys.stderr)\n"
-                                     "raise AttributeError('no attribute _kernel')\n")
+    (tmp_path / "bad.py").write_text(
+        "import sys\nprint('half way', file=sys.stderr)\nraise AttributeError('no attribute _kernel')\n"
+    )
     (tmp_path / "nojson.py").write_text("print('ratio 1.00x')\n")
     monkeypatch.setattr(dfg, "ROOT", tmp_path)
     with pytest.raises(dfg.ScriptError, match=r"(?s)bad\.py --smoke: exit 1.*half way.*_kernel"):
@@ -107,4 +120,3 @@ def test_strict_runs_raise_on_a_broken_or_missing_script(tmp_path, monkeypatch):
     # not strict (the bench): recorded, the run goes on
     figs = dfg.run_scripts(scripts={"bad": ("bad.py", []), "nojson": ("nojson.py", [])})
     assert "_kernel" in figs["bad"]["error"] and "exit 0" in figs["nojson"]["error"]
-

@@ -8,6 +8,7 @@ bit-identical images (and solutions, since every radiosity method reads one).
     python tools/image_hashes.py > after.json    # on the new one
     python tools/image_hashes.py --compare before.json after.json
 """
+
 from __future__ import annotations
 
 import argparse
@@ -29,9 +30,13 @@ def main(argv=None) -> int:
     ap.add_argument("--scenes", default=",".join(SCENES))
     ap.add_argument("--size", type=int, default=24)
     ap.add_argument("--elements", type=int, default=128)
-    ap.add_argument("--rays-per-element", type=int, default=None,
-                    help="fixed form-factor rays (default: the pilot's choice, which a change of the "
-                         "error estimate moves)")
+    ap.add_argument(
+        "--rays-per-element",
+        type=int,
+        default=None,
+        help="fixed form-factor rays (default: the pilot's choice, which a change of the "
+        "error estimate moves)",
+    )
     ap.add_argument("--methods", default=",".join(METHODS))
     a = ap.parse_args(argv)
     if a.compare:
@@ -44,6 +49,7 @@ def main(argv=None) -> int:
         print(f"{len(shared) - len(diff)} equal, {len(diff)} different, {len(only)} in one file only")
         return 1 if diff else 0
     import radiosity_cl
+
     ctx = radiosity_cl.Context()
     out = {}
     for name in a.scenes.split(","):

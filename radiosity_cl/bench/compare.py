@@ -28,6 +28,7 @@ engine times for that scene are divided by it before the test above (the peer's 
 compared as measured). On a shared machine this separates "the machine was busier" from "the
 engine got slower"; it assumes the load slowed both renderers alike, so it is off by default.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -48,9 +49,20 @@ class Thresholds:
 
 def row_key(row: dict) -> tuple:
     p = row["params"]
-    return (row["kind"], row["scene"]["name"], row["device"]["name"], row["device"]["spec"], row["method"],
-            p["width"], p["height"], p["spp"], p.get("elements"), p.get("shadow_rays"),
-            p.get("rays_per_element"), p.get("solver"))
+    return (
+        row["kind"],
+        row["scene"]["name"],
+        row["device"]["name"],
+        row["device"]["spec"],
+        row["method"],
+        p["width"],
+        p["height"],
+        p["spp"],
+        p.get("elements"),
+        p.get("shadow_rays"),
+        p.get("rays_per_element"),
+        p.get("solver"),
+    )
 
 
 def key_label(key: tuple) -> str:
@@ -140,8 +152,14 @@ def compare(base_rows, new_rows, th: Thresholds | None = None, normalize_by_peer
     th = th or Thresholds()
     if normalize_by_peer:
         factors = peer_factors(base_rows, new_rows)
-        new_rows = [(_scaled([r], factors[r["scene"]["name"]])[0]
-                     if r["kind"] == "engine" and factors.get(r["scene"]["name"]) else r) for r in new_rows]
+        new_rows = [
+            (
+                _scaled([r], factors[r["scene"]["name"]])[0]
+                if r["kind"] == "engine" and factors.get(r["scene"]["name"])
+                else r
+            )
+            for r in new_rows
+        ]
     base, new = group_rows(base_rows), group_rows(new_rows)
     findings = []
     for key in sorted(set(base) | set(new), key=lambda k: tuple(str(x) for x in k)):
@@ -153,31 +171,57 @@ def compare(base_rows, new_rows, th: Thresholds | None = None, normalize_by_peer
             continue
         sb, sn = summarize(base[key]), summarize(new[key])
         if sn["nonfinite"] and not sb["nonfinite"] and key[0] != "mitsuba":
-            findings.append(dict(key=key, metric="error", verdict="non-finite pixels", regression=True,
-                                 base=sb["error"], new=sn["error"], threshold=None))
+            findings.append(
+                dict(
+                    key=key,
+                    metric="error",
+                    verdict="non-finite pixels",
+                    regression=True,
+                    base=sb["error"],
+                    new=sn["error"],
+                    threshold=None,
+                )
+            )
         for metric, floor, abs_floor, worse, better in (
-                ("time", th.time_floor, th.time_abs, "slower", "faster"),
-                ("error", th.error_floor, 0.0, "less accurate", "more accurate")):
+            ("time", th.time_floor, th.time_abs, "slower", "faster"),
+            ("error", th.error_floor, 0.0, "less accurate", "more accurate"),
+        ):
             verdict, threshold = _verdict(sb[metric], sn[metric], floor, th.k, abs_floor)
             if verdict in ("worse", "better"):
                 # the peer is not our code: its changes describe the machine (or Mitsuba), never fail a run
-                findings.append(dict(key=key, metric=metric, verdict=worse if verdict == "worse" else better,
-                                     regression=verdict == "worse" and key[0] != "mitsuba", base=sb[metric],
-                                     new=sn[metric], threshold=threshold))
+                findings.append(
+                    dict(
+                        key=key,
+                        metric=metric,
+                        verdict=worse if verdict == "worse" else better,
+                        regression=verdict == "worse" and key[0] != "mitsuba",
+                        base=sb[metric],
+                        new=sn[metric],
+                        threshold=threshold,
+                    )
+                )
     return findings
 
 
 def format_findings(findings, th: Thresholds) -> str:
-    lines = [f"compare: thresholds k={th.k:g} x pooled per-run std, time floor {th.time_floor:.0%} "
-             f"(min {th.time_abs * 1e3:g} ms), error floor {th.error_floor:.0%}"]
+    lines = [
+        f"compare: thresholds k={th.k:g} x pooled per-run std, time floor {th.time_floor:.0%} "
+        f"(min {th.time_abs * 1e3:g} ms), error floor {th.error_floor:.0%}"
+    ]
     regress = [f for f in findings if f["regression"]]
-    for title, items in (("REGRESSED", regress),
-                         ("the Mitsuba peer changed (the machine, not the engine; not a failure)",
-                          [f for f in findings if f["key"][0] == "mitsuba" and f["metric"] != "group"]),
-                         ("improved", [f for f in findings if f["verdict"] in ("faster", "more accurate")
-                                       and f["key"][0] != "mitsuba"]),
-                         ("only in baseline", [f for f in findings if f["verdict"] == "missing"]),
-                         ("only in new run", [f for f in findings if f["verdict"] == "new"])):
+    for title, items in (
+        ("REGRESSED", regress),
+        (
+            "the Mitsuba peer changed (the machine, not the engine; not a failure)",
+            [f for f in findings if f["key"][0] == "mitsuba" and f["metric"] != "group"],
+        ),
+        (
+            "improved",
+            [f for f in findings if f["verdict"] in ("faster", "more accurate") and f["key"][0] != "mitsuba"],
+        ),
+        ("only in baseline", [f for f in findings if f["verdict"] == "missing"]),
+        ("only in new run", [f for f in findings if f["verdict"] == "new"]),
+    ):
         if not items:
             continue
         lines.append(f"{title}:")
@@ -188,11 +232,13 @@ def format_findings(findings, th: Thresholds) -> str:
                 continue
             (mb, sb, nb), (mn, sn, nn) = f["base"], f["new"]
             unit = " s" if f["metric"] == "time" else ""
-            fmt = (lambda v: "n/a" if v is None else f"{v:.4g}")
+            fmt = lambda v: "n/a" if v is None else f"{v:.4g}"
             ratio = f" ({mn / mb:.2f}x)" if mb and mn is not None else ""
             thr = f", threshold {f['threshold']:.3g}{unit}" if f.get("threshold") is not None else ""
-            lines.append(f"  {f['verdict']:<14} {label}: {fmt(mb)}±{sb:.2g}{unit} (n={nb}) -> "
-                         f"{fmt(mn)}±{sn:.2g}{unit} (n={nn}){ratio}{thr}")
+            lines.append(
+                f"  {f['verdict']:<14} {label}: {fmt(mb)}±{sb:.2g}{unit} (n={nb}) -> "
+                f"{fmt(mn)}±{sn:.2g}{unit} (n={nn}){ratio}{thr}"
+            )
     if not regress:
         lines.append("no regressions beyond noise")
     return "\n".join(lines)

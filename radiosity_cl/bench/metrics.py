@@ -13,6 +13,7 @@ shape, are computed in float64 per channel and averaged over every pixel and cha
   Monte Carlo noise contributes (the expected relMSE of a perfect image against this
   reference), when the reference comes with a per-pixel variance of its mean.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -64,8 +65,9 @@ def flip(x, r) -> float | None:
     except ImportError:
         return None
     x, r = _pair(x, r)
-    _, mean_error, _ = flip_mod.evaluate(np.ascontiguousarray(r, dtype=np.float32),
-                                         np.ascontiguousarray(x, dtype=np.float32), "HDR")
+    _, mean_error, _ = flip_mod.evaluate(
+        np.ascontiguousarray(r, dtype=np.float32), np.ascontiguousarray(x, dtype=np.float32), "HDR"
+    )
     return float(mean_error)
 
 
@@ -85,6 +87,8 @@ def image_errors(x, r, variance=None, with_flip: bool = True) -> dict:
     if bad > 0:
         out = dict(relmse=None, mare=None, flip=None, nonfinite=bad)
     else:
-        out = dict(relmse=relmse(x, r), mare=mare(x, r), flip=flip(x, r) if with_flip else None, nonfinite=0.0)
+        out = dict(
+            relmse=relmse(x, r), mare=mare(x, r), flip=flip(x, r) if with_flip else None, nonfinite=0.0
+        )
     out["reference_floor"] = reference_floor(r, variance) if variance is not None else None
     return out

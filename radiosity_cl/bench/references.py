@@ -10,6 +10,7 @@ batches (mean + variance of the mean) and cached under ``~/.cache/radiosity-cl/r
 Mitsuba also runs as the peer curve of the speed/error plots: :class:`MitsubaPeer` times
 ``mi.render`` of the same XML file at several spp on the same machine in the same run.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -33,9 +34,9 @@ SEARCH_DIRS = (ROOT / "tests" / "data" / "references", ROOT / "benchmarks" / "re
 
 @dataclasses.dataclass
 class Reference:
-    mean: np.ndarray                 # HxWx3 float32, linear
-    variance: np.ndarray | None      # HxWx3 variance of the mean, or None
-    source: str                      # "file" | "mitsuba-cache" | "mitsuba" | "given"
+    mean: np.ndarray  # HxWx3 float32, linear
+    variance: np.ndarray | None  # HxWx3 variance of the mean, or None
+    source: str  # "file" | "mitsuba-cache" | "mitsuba" | "given"
     path: str | None
     spp: int | None
 
@@ -51,7 +52,8 @@ def scene_name(path) -> str:
 
 def cache_root() -> Path:
     base = os.environ.get("RADIOSITY_CL_CACHE") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "radiosity-cl")
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "radiosity-cl"
+    )
     return Path(base) / "references"
 
 
@@ -68,9 +70,11 @@ def scene_fingerprint(path, defines: dict | None = None) -> str:
 
 # {{{ EXR input
 
+
 def read_exr(path) -> dict[str, np.ndarray]:
     """Channels of an EXR as float32 arrays: 'RGB' (HxWx3) when R, G, B exist, plus any others."""
     import OpenEXR
+
     with OpenEXR.File(str(path)) as f:
         chans = {k: np.asarray(v.pixels, dtype=np.float32) for k, v in f.channels().items()}
     if "RGB" not in chans and all(c in chans for c in "RGB"):
@@ -95,10 +99,13 @@ def _variance_from(chans: dict, exr_path: Path, meta: dict) -> np.ndarray | None
                 return rgb
     return None
 
+
 # }}}
 
 
-def find_reference_file(scene_path, width: int, height: int, dirs=None, max_depth: int = -1) -> Reference | None:
+def find_reference_file(
+    scene_path, width: int, height: int, dirs=None, max_depth: int = -1
+) -> Reference | None:
     """The highest-spp reference EXR in *dirs* for this scene at exactly width x height.
 
     The metadata JSON (``benchmarks/make_references.py``'s format: scene, width, height, spp per run,
@@ -127,7 +134,11 @@ def find_reference_file(scene_path, width: int, height: int, dirs=None, max_dept
             named = scene_name(scene_field) if scene_field.endswith(".xml") else scene_field
             if named != name and not exr.stem.startswith(name):
                 continue
-            if "width" in meta and "height" in meta and (int(meta["width"]), int(meta["height"])) != (width, height):
+            if (
+                "width" in meta
+                and "height" in meta
+                and (int(meta["width"]), int(meta["height"])) != (width, height)
+            ):
                 continue
             if meta.get("max_depth") is not None and int(meta["max_depth"]) != int(max_depth):
                 continue
@@ -148,12 +159,15 @@ def find_reference_file(scene_path, width: int, height: int, dirs=None, max_dept
 
 # {{{ Mitsuba
 
+
 def _mitsuba():
     try:
         import mitsuba as mi
     except ImportError as exc:
-        raise RadiosityError(f"Mitsuba 3 is needed for references and the peer curve: {exc} "
-                             "(pip install mitsuba, or pass --no-mitsuba and --reference FILE.exr)") from None
+        raise RadiosityError(
+            f"Mitsuba 3 is needed for references and the peer curve: {exc} "
+            "(pip install mitsuba, or pass --no-mitsuba and --reference FILE.exr)"
+        ) from None
     if mi.variant() != "scalar_rgb":
         mi.set_variant("scalar_rgb")
     return mi
@@ -182,8 +196,15 @@ def mitsuba_render(scene, spp: int, seed: int) -> np.ndarray:
     return np.array(mi.render(scene, spp=int(spp), seed=int(seed)), dtype=np.float32)[..., :3]
 
 
-def mitsuba_reference(scene_path, width: int, height: int, spp: int, defines: dict | None = None,
-                      batches: int = 4, seed: int = 1_000_003) -> Reference:
+def mitsuba_reference(
+    scene_path,
+    width: int,
+    height: int,
+    spp: int,
+    defines: dict | None = None,
+    batches: int = 4,
+    seed: int = 1_000_003,
+) -> Reference:
     """Mitsuba's image at *spp* samples in *batches* independent runs, cached on disk."""
     batches = max(2, min(batches, spp))
     per = max(1, spp // batches)
@@ -192,7 +213,9 @@ def mitsuba_reference(scene_path, width: int, height: int, spp: int, defines: di
     if cache.is_file():
         with np.load(cache) as z:
             return Reference(z["mean"], z["variance"], "mitsuba-cache", str(cache), int(z["spp"]))
-    log.info("rendering a %dx%d reference of %s with Mitsuba (%d spp)", width, height, scene_path, per * batches)
+    log.info(
+        "rendering a %dx%d reference of %s with Mitsuba (%d spp)", width, height, scene_path, per * batches
+    )
     scene = mitsuba_load(scene_path, width, height, per, defines)
     imgs = np.stack([mitsuba_render(scene, per, seed + b) for b in range(batches)]).astype(np.float64)
     mean = imgs.mean(axis=0)
@@ -216,8 +239,14 @@ class MitsubaPeer:
         return mitsuba_version() is not None
 
     def describe(self) -> dict:
-        return dict(spec="mitsuba:scalar_rgb", name=f"Mitsuba 3 scalar_rgb on the host CPU ({os.cpu_count()} threads)",
-                    platform=f"mitsuba {mitsuba_version()}", driver="", compute_units=os.cpu_count(), sub_devices=1)
+        return dict(
+            spec="mitsuba:scalar_rgb",
+            name=f"Mitsuba 3 scalar_rgb on the host CPU ({os.cpu_count()} threads)",
+            platform=f"mitsuba {mitsuba_version()}",
+            driver="",
+            compute_units=os.cpu_count(),
+            sub_devices=1,
+        )
 
     def load(self, scene_path, width, height, defines=None) -> float:
         t0 = time.perf_counter()
@@ -229,5 +258,6 @@ class MitsubaPeer:
         t0 = time.perf_counter()
         img = mitsuba_render(scene, spp, seed)
         return img, time.perf_counter() - t0
+
 
 # }}}

@@ -16,6 +16,7 @@ Order of work (per device configuration, per scene):
    uses it), then one render per method x spp (x element count for radiosity methods).
 Mitsuba 3 then renders the same XML file at each ``mitsuba_spp`` on the same machine.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -58,17 +59,17 @@ class BenchConfig:
     repeat: int = 1
     seed: int = 0
     mitsuba_spp: list[int] = dataclasses.field(default_factory=lambda: [1, 4, 16, 64])
-    iterations: int | None = None    # fixed Jacobi sweeps (default: the solver's tolerance)
+    iterations: int | None = None  # fixed Jacobi sweeps (default: the solver's tolerance)
     reference_spp: int = 1024
-    reference: str | None = None     # an explicit reference EXR (one scene only)
+    reference: str | None = None  # an explicit reference EXR (one scene only)
     defines: dict = dataclasses.field(default_factory=dict)
     warmup: bool = True
-    flip: bool = False   # HDR-FLIP where flip-evaluator is installed (slow: ~1 s per 64x64 image)
-    method_spp: dict = dataclasses.field(default_factory=dict)       # method -> spp levels instead of ``spp``
+    flip: bool = False  # HDR-FLIP where flip-evaluator is installed (slow: ~1 s per 64x64 image)
+    method_spp: dict = dataclasses.field(default_factory=dict)  # method -> spp levels instead of ``spp``
     method_elements: dict = dataclasses.field(default_factory=dict)  # method -> element counts instead
-    sizes: dict = dataclasses.field(default_factory=dict)            # scene path -> [width, height] instead
+    sizes: dict = dataclasses.field(default_factory=dict)  # scene path -> [width, height] instead
 
-    def for_scene(self, scene_path: str) -> "BenchConfig":
+    def for_scene(self, scene_path: str) -> BenchConfig:
         """This configuration with the scene's own image size, if it has one."""
         size = self.sizes.get(scene_path)
         return dataclasses.replace(self, width=int(size[0]), height=int(size[1])) if size else self
@@ -91,6 +92,7 @@ class BenchConfig:
 
 # {{{ the engine as the runner sees it
 
+
 class Engine:
     """The real engine. A stand-in for tests implements the same methods."""
 
@@ -100,6 +102,7 @@ class Engine:
 
     def context(self, spec: str):
         from ..context import Context
+
         if spec not in Engine._contexts:
             Engine._contexts[spec] = Context(spec)
         ctx = Engine._contexts[spec]
@@ -108,42 +111,70 @@ class Engine:
 
     def describe(self, ctx, spec: str) -> dict:
         from ..device.devices import describe
+
         infos = [describe(d, i) for i, d in enumerate(ctx.devices)]
         first = infos[0]
-        return dict(spec=str(spec), name=" + ".join(i.name for i in infos), platform=first.platform,
-                    driver=first.driver_version, compute_units=sum(i.compute_units for i in infos),
-                    sub_devices=len(infos), opencl_version=first.opencl_version, device_type=first.device_type)
+        return dict(
+            spec=str(spec),
+            name=" + ".join(i.name for i in infos),
+            platform=first.platform,
+            driver=first.driver_version,
+            compute_units=sum(i.compute_units for i in infos),
+            sub_devices=len(infos),
+            opencl_version=first.opencl_version,
+            device_type=first.device_type,
+        )
 
     def load(self, path: str, width: int, height: int, spp: int, defines: dict):
         import radiosity_cl
+
         return radiosity_cl.load_file(path, width=width, height=height, spp=spp, **defines)
 
     def solve(self, ctx, scene, elements, rays_per_element, solver, seed, iterations=None):
         from ..radiosity import api
+
         kw = {}
         if iterations:  # fixed sweep count: tolerance 0 never stops early
             kw.update(tol=0.0, max_iterations=int(iterations))
-        return api.solve(ctx, scene, elements=elements, rays_per_element=rays_per_element, solver=solver, seed=seed,
-                         **kw)
+        return api.solve(
+            ctx, scene, elements=elements, rays_per_element=rays_per_element, solver=solver, seed=seed, **kw
+        )
 
     def render(self, ctx, scene, method, spp, shadow_rays, width, height, solution, elements, seed):
         """The image, and what the renderer reports about itself (rays traced, its buffer bytes)."""
         from ..render import api
-        image, aovs = api.render(ctx, scene, method=method, spp=spp, shadow_rays=shadow_rays, width=width,
-                                 height=height, solution=solution, elements=elements, seed=seed, info=True)
+
+        image, aovs = api.render(
+            ctx,
+            scene,
+            method=method,
+            spp=spp,
+            shadow_rays=shadow_rays,
+            width=width,
+            height=height,
+            solution=solution,
+            elements=elements,
+            seed=seed,
+            info=True,
+        )
         info = aovs.get("_info")
         if info is None:
             return image
         if getattr(info, "partial", False):
             from ..errors import RadiosityError
+
             raise RadiosityError(f"{method}: the render stopped after {info.spp_done} of {spp} spp")
-        return image, dict(rays=int(info.rays), device_bytes=int(info.device_bytes),
-                           phases={k: float(v) for k, v in (info.phases or {}).items()})
+        return image, dict(
+            rays=int(info.rays),
+            device_bytes=int(info.device_bytes),
+            phases={k: float(v) for k, v in (info.phases or {}).items()},
+        )
 
 
 def engine_available() -> tuple[bool, str]:
     """Whether the real loader, solver and renderer are importable (and why not)."""
     import importlib
+
     for mod in ("radiosity_cl.scene.loader", "radiosity_cl.radiosity.api", "radiosity_cl.render.api"):
         try:
             importlib.import_module(mod)
@@ -151,10 +182,12 @@ def engine_available() -> tuple[bool, str]:
             return False, f"{mod}: {exc}"
     return True, ""
 
+
 # }}}
 
 
 # {{{ memory accounting
+
 
 class BufferTracker:
     """Live and peak bytes of every ``pyopencl.Buffer`` created while active.
@@ -166,8 +199,10 @@ class BufferTracker:
     non-buffer memory objects are not counted. Reported as source ``"pyopencl.Buffer accounting"``.
     """
 
-    source = ("pyopencl.Buffer accounting: peak bytes of the buffers the row's own solve and render "
-              "allocated (buffers that already existed, e.g. a BVH cached in the warm-up, not counted)")
+    source = (
+        "pyopencl.Buffer accounting: peak bytes of the buffers the row's own solve and render "
+        "allocated (buffers that already existed, e.g. a BVH cached in the warm-up, not counted)"
+    )
 
     def __init__(self):
         self.live = 0
@@ -213,9 +248,11 @@ class BufferTracker:
     def __exit__(self, *exc):
         if self._orig is not None:
             import pyopencl as cl
+
             cl.Buffer = self._orig
             self._orig = None
         return False
+
 
 # }}}
 
@@ -290,21 +327,29 @@ class Span:
         self.wall = time.perf_counter() - self._t0
         if exc_type is not None:
             return False
-        for rec in _ctx_records(self.ctx)[self._r0:]:
+        for rec in _ctx_records(self.ctx)[self._r0 :]:
             secs = rec.seconds()
             self.phases[phase_of(rec.name, self.default)] += secs
             if rec.rays:
                 self.rays += int(rec.rays)
                 self.ray_seconds += secs
-        self.build = sum(b.seconds for b in _ctx_builds(self.ctx)[self._b0:] if not getattr(b, "cached", False))
+        self.build = sum(
+            b.seconds for b in _ctx_builds(self.ctx)[self._b0 :] if not getattr(b, "cached", False)
+        )
         return False
 
 
 #: ``solution.stats["timings"]`` keys of the radiosity pass -> benchmark phase (summed per phase).
 #: ``pilot`` (the pass that picks rays per element when none is given) counts as form factors.
-_STAT_PHASES = {"bvh_upload": "bvh", "meshing": "meshing", "form_factor_trace": "form_factors",
-                "form_factor_assembly": "form_factors", "pilot": "form_factors",
-                "solve": "solve", "gather": "solve"}
+_STAT_PHASES = {
+    "bvh_upload": "bvh",
+    "meshing": "meshing",
+    "form_factor_trace": "form_factors",
+    "form_factor_assembly": "form_factors",
+    "pilot": "form_factors",
+    "solve": "solve",
+    "gather": "solve",
+}
 
 
 def stats_phases(stats) -> dict[str, float]:
@@ -333,8 +378,11 @@ def _jsonable(obj, depth=0):
     if isinstance(obj, (np.floating,)):
         return float(obj) if np.isfinite(obj) else None
     if isinstance(obj, dict) and depth < 3:
-        return {str(k): _jsonable(v, depth + 1) for k, v in obj.items()
-                if not isinstance(v, (np.ndarray, bytes)) and not callable(v)}
+        return {
+            str(k): _jsonable(v, depth + 1)
+            for k, v in obj.items()
+            if not isinstance(v, (np.ndarray, bytes)) and not callable(v)
+        }
     if isinstance(obj, (list, tuple)) and depth < 3 and len(obj) <= 64:
         return [_jsonable(v, depth + 1) for v in obj]
     return None
@@ -366,12 +414,18 @@ def _engine_memory(stats: dict) -> int | None:
             return int(v)
     return None
 
+
 # }}}
 
 
 def machine_info() -> dict:
-    info = dict(hostname=platform.node(), system=platform.platform(), python=sys.version.split()[0],
-                cpu_count=os.cpu_count(), processor=platform.processor() or platform.machine())
+    info = dict(
+        hostname=platform.node(),
+        system=platform.platform(),
+        python=sys.version.split()[0],
+        cpu_count=os.cpu_count(),
+        processor=platform.processor() or platform.machine(),
+    )
     try:
         with open("/proc/cpuinfo") as f:
             for line in f:
@@ -385,6 +439,7 @@ def machine_info() -> dict:
 
 def _project_version() -> str:
     from .. import __version__
+
     return __version__
 
 
@@ -396,13 +451,18 @@ def _progress(msg: str, quiet: bool):
 def get_reference(config: BenchConfig, scene_path: str, quiet=True) -> Reference:
     if config.reference:
         from .references import read_exr
+
         chans = read_exr(config.reference)
         return Reference(chans["RGB"], None, "given", str(config.reference), None)
-    ref = find_reference_file(scene_path, config.width, config.height,
-                              max_depth=int(config.defines.get("max_depth", -1)))
+    ref = find_reference_file(
+        scene_path, config.width, config.height, max_depth=int(config.defines.get("max_depth", -1))
+    )
     if ref is None:
-        _progress(f"no reference file for {scene_name(scene_path)} at {config.width}x{config.height}: "
-                  f"rendering one with Mitsuba ({config.reference_spp} spp, cached)", quiet)
+        _progress(
+            f"no reference file for {scene_name(scene_path)} at {config.width}x{config.height}: "
+            f"rendering one with Mitsuba ({config.reference_spp} spp, cached)",
+            quiet,
+        )
         ref = mitsuba_reference(scene_path, config.width, config.height, config.reference_spp, config.defines)
     return ref
 
@@ -423,6 +483,7 @@ def run_bench(config: BenchConfig, engine=None, reference_fn=None, peer=None, qu
     rows: list[dict] = []
     if config.reference and len(config.scenes) != 1:
         from ..errors import RadiosityError
+
         raise RadiosityError("--reference names one image: use it with exactly one scene")
 
     references = {}
@@ -437,13 +498,26 @@ def run_bench(config: BenchConfig, engine=None, reference_fn=None, peer=None, qu
             device = engine.describe(ctx, spec)
             _progress(f"device {spec}: {device['name']}", quiet)
             for scene_path in config.scenes:
-                rows.extend(_bench_scene(config.for_scene(scene_path), engine, ctx, device, scene_path,
-                                         references[scene_path], version,
-                                         quiet, failures))
+                rows.extend(
+                    _bench_scene(
+                        config.for_scene(scene_path),
+                        engine,
+                        ctx,
+                        device,
+                        scene_path,
+                        references[scene_path],
+                        version,
+                        quiet,
+                        failures,
+                    )
+                )
         if peer:
             for scene_path in config.scenes:
-                rows.extend(_bench_peer(config.for_scene(scene_path), peer, scene_path, references[scene_path],
-                                        version, quiet))
+                rows.extend(
+                    _bench_peer(
+                        config.for_scene(scene_path), peer, scene_path, references[scene_path], version, quiet
+                    )
+                )
     except KeyboardInterrupt:  # keep what was measured; the document says it is partial
         partial = True
         _progress(f"interrupted: keeping the {len(rows)} rows measured so far", quiet)
@@ -460,20 +534,36 @@ def run_bench(config: BenchConfig, engine=None, reference_fn=None, peer=None, qu
     machine = machine_info()
     machine.update(loadavg_start=load_start, loadavg_end=_loadavg())  # other work on the machine skews times
     source = source_info()
-    return dict(format_version=FORMAT_VERSION, tool="radiosity-cl bench", project_version=version,
-                created=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
-                machine=machine, config=config.as_dict(), rows=rows, failures=failures, partial=partial,
-                source=source)
+    return dict(
+        format_version=FORMAT_VERSION,
+        tool="radiosity-cl bench",
+        project_version=version,
+        created=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        machine=machine,
+        config=config.as_dict(),
+        rows=rows,
+        failures=failures,
+        partial=partial,
+        source=source,
+    )
 
 
 def source_info() -> dict | None:
     """The git commit of the source tree that ran, and whether tracked files differed from it."""
     import subprocess
+
     root = Path(__file__).resolve().parents[2]
     try:
-        head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10)
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
-                               capture_output=True, text=True, timeout=10)
+        head = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10
+        )
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=root,
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
     except (OSError, subprocess.SubprocessError):
         return None
     if head.returncode != 0:
@@ -491,21 +581,35 @@ def _loadavg():
 
 def _scene_info(scene, scene_path) -> dict:
     tris = getattr(scene, "triangles", None)
-    return dict(name=scene_name(scene_path), path=str(scene_path),
-                triangles=int(len(tris)) if tris is not None else None)
+    return dict(
+        name=scene_name(scene_path),
+        path=str(scene_path),
+        triangles=int(len(tris)) if tris is not None else None,
+    )
 
 
-def _bench_scene(config, engine, ctx, device, scene_path, ref: Reference, version, quiet, failures) -> list[dict]:
+def _bench_scene(
+    config, engine, ctx, device, scene_path, ref: Reference, version, quiet, failures
+) -> list[dict]:
     """Rows of one scene on one device configuration. A method or solve that raises is recorded in
     *failures* (and skipped from then on in this scene and device) instead of ending the run."""
     name = scene_name(scene_path)
     methods = list(config.methods)
-    broken: set = set()   # methods that failed, and ("solve", n) for element counts that failed
+    broken: set = set()  # methods that failed, and ("solve", n) for element counts that failed
 
     def fail(what, method, spp, elements, exc):
         log.debug("bench failure", exc_info=exc)
-        failures.append(dict(scene=name, device=device["spec"], what=what, method=method, spp=spp,
-                             elements=elements, error=f"{type(exc).__name__}: {exc}"[:500]))
+        failures.append(
+            dict(
+                scene=name,
+                device=device["spec"],
+                what=what,
+                method=method,
+                spp=spp,
+                elements=elements,
+                error=f"{type(exc).__name__}: {exc}"[:500],
+            )
+        )
         _progress(f"{name} {method or ''} {what} FAILED: {type(exc).__name__}: {str(exc)[:200]}", quiet)
 
     with BufferTracker() as tracker:
@@ -522,8 +626,15 @@ def _bench_scene(config, engine, ctx, device, scene_path, ref: Reference, versio
             if any(m in RADIOSITY_METHODS for m in methods):
                 try:
                     with Span(ctx, "solve") as s:
-                        warm_solution = engine.solve(ctx, scene, min(config.solve_elements()), config.rays_per_element,
-                                                     config.solver, config.seed, config.iterations)
+                        warm_solution = engine.solve(
+                            ctx,
+                            scene,
+                            min(config.solve_elements()),
+                            config.rays_per_element,
+                            config.solver,
+                            config.seed,
+                            config.iterations,
+                        )
                     solve_build = s.build
                 except Exception as exc:  # noqa: BLE001 - recorded, and the other methods still run
                     fail("warm-up solve", None, None, min(config.solve_elements()), exc)
@@ -537,11 +648,26 @@ def _bench_scene(config, engine, ctx, device, scene_path, ref: Reference, versio
                 for spp in config.spp_for(m):
                     try:
                         with Span(ctx, "render") as s:
-                            engine.render(ctx, scene, m, spp, config.shadow_rays, config.width, config.height,
-                                          warm_solution if m in RADIOSITY_METHODS else None,
-                                          min(config.solve_elements()) if m in RADIOSITY_METHODS else None, config.seed)
+                            engine.render(
+                                ctx,
+                                scene,
+                                m,
+                                spp,
+                                config.shadow_rays,
+                                config.width,
+                                config.height,
+                                warm_solution if m in RADIOSITY_METHODS else None,
+                                min(config.solve_elements()) if m in RADIOSITY_METHODS else None,
+                                config.seed,
+                            )
                     except Exception as exc:  # noqa: BLE001
-                        fail("warm-up render", m, spp, min(config.solve_elements()) if m in RADIOSITY_METHODS else None, exc)
+                        fail(
+                            "warm-up render",
+                            m,
+                            spp,
+                            min(config.solve_elements()) if m in RADIOSITY_METHODS else None,
+                            exc,
+                        )
                         broken.add(m)
                         break
                     build[m] += s.build
@@ -559,8 +685,9 @@ def _bench_scene(config, engine, ctx, device, scene_path, ref: Reference, versio
                     tracker.reset_peak()
                     try:
                         with Span(ctx, "solve") as s:
-                            sol = engine.solve(ctx, scene, n, config.rays_per_element, config.solver, seed,
-                                               config.iterations)
+                            sol = engine.solve(
+                                ctx, scene, n, config.rays_per_element, config.solver, seed, config.iterations
+                            )
                     except Exception as exc:  # noqa: BLE001
                         fail("solve", None, None, n, exc)
                         broken.add(("solve", n))
@@ -572,8 +699,15 @@ def _bench_scene(config, engine, ctx, device, scene_path, ref: Reference, versio
                         for p in ("bvh", "meshing", "form_factors", "solve"):
                             phases[p] = reported.get(p, 0.0)
                     # the solve's own peak, and what its Solution keeps alive into the renders
-                    solutions[n] = dict(solution=sol, span=s, phases=phases, stats=stats,
-                                        peak=tracker.peak_delta, retained=tracker.live_delta, live_peak=tracker.peak)
+                    solutions[n] = dict(
+                        solution=sol,
+                        span=s,
+                        phases=phases,
+                        stats=stats,
+                        peak=tracker.peak_delta,
+                        retained=tracker.live_delta,
+                        live_peak=tracker.peak,
+                    )
             for m in methods:
                 for n in config.elements_for(m):
                     if n is not None and n not in solutions:
@@ -585,26 +719,76 @@ def _bench_scene(config, engine, ctx, device, scene_path, ref: Reference, versio
                         tracker.reset_peak()
                         try:
                             with Span(ctx, "render") as s:
-                                image = engine.render(ctx, scene, m, spp, config.shadow_rays, config.width,
-                                                      config.height, solved["solution"] if solved else None, n, seed)
+                                image = engine.render(
+                                    ctx,
+                                    scene,
+                                    m,
+                                    spp,
+                                    config.shadow_rays,
+                                    config.width,
+                                    config.height,
+                                    solved["solution"] if solved else None,
+                                    n,
+                                    seed,
+                                )
                         except Exception as exc:  # noqa: BLE001
                             fail("render", m, spp, n, exc)
                             broken.add(m)
                             break
                         image, extra = image if isinstance(image, tuple) else (image, {})
                         _apply_render_report(s, extra)
-                        rows.append(_row(config, version, device, scene_info, m, spp, n, seed, rep, s, solved,
-                                         image, ref, load_seconds, build[m], tracker, extra))
+                        rows.append(
+                            _row(
+                                config,
+                                version,
+                                device,
+                                scene_info,
+                                m,
+                                spp,
+                                n,
+                                seed,
+                                rep,
+                                s,
+                                solved,
+                                image,
+                                ref,
+                                load_seconds,
+                                build[m],
+                                tracker,
+                                extra,
+                            )
+                        )
                         e = rows[-1]["error"]["relmse"]
-                        _progress(f"{name} {m} spp={spp}" + (f" elements={n}" if n else "") +
-                                  f": {rows[-1]['seconds']['total']:.3f} s, relMSE "
-                                  + (f"{e:.4g}" if e is not None else "non-finite"), quiet)
+                        _progress(
+                            f"{name} {m} spp={spp}"
+                            + (f" elements={n}" if n else "")
+                            + f": {rows[-1]['seconds']['total']:.3f} s, relMSE "
+                            + (f"{e:.4g}" if e is not None else "non-finite"),
+                            quiet,
+                        )
             solutions.clear()
     return rows
 
 
-def _row(config, version, device, scene_info, method, spp, elements, seed, rep, span, solved, image, ref,
-         load_seconds, build_seconds, tracker, extra=None) -> dict:
+def _row(
+    config,
+    version,
+    device,
+    scene_info,
+    method,
+    spp,
+    elements,
+    seed,
+    rep,
+    span,
+    solved,
+    image,
+    ref,
+    load_seconds,
+    build_seconds,
+    tracker,
+    extra=None,
+) -> dict:
     seconds = {p: 0.0 for p in PHASES}
     for p, v in span.phases.items():
         seconds[p] += v
@@ -627,31 +811,61 @@ def _row(config, version, device, scene_info, method, spp, elements, seed, rep, 
     covered = sum(seconds[p] for p in ("bvh", "meshing", "form_factors", "solve", "render"))
     seconds["other"] = max(0.0, total - covered)
     engine_peak = _engine_memory(engine_stats)
-    memory = (dict(device_bytes_peak=engine_peak, source="engine (solution.stats)") if engine_peak is not None
-              else dict(device_bytes_peak=int(peak) if tracker._orig is not None or peak else None, source=tracker.source))
+    memory = (
+        dict(device_bytes_peak=engine_peak, source="engine (solution.stats)")
+        if engine_peak is not None
+        else dict(
+            device_bytes_peak=int(peak) if tracker._orig is not None or peak else None, source=tracker.source
+        )
+    )
     if tracker._orig is not None:
         memory["live_bytes_peak"] = int(live_peak)  # every tracked buffer alive at the peak (other rows' too)
     if extra and extra.get("device_bytes") is not None:
-        memory["render_reported_bytes"] = int(extra["device_bytes"])  # the renderer's own count of its buffers
-    if engine_stats.get("memory", {}).get("total_bytes") if isinstance(engine_stats.get("memory"), dict) else None:
-        memory["solution_reported_bytes"] = int(engine_stats["memory"]["total_bytes"])  # F + mesh + solution arrays
+        memory["render_reported_bytes"] = int(
+            extra["device_bytes"]
+        )  # the renderer's own count of its buffers
+    if (
+        engine_stats.get("memory", {}).get("total_bytes")
+        if isinstance(engine_stats.get("memory"), dict)
+        else None
+    ):
+        memory["solution_reported_bytes"] = int(
+            engine_stats["memory"]["total_bytes"]
+        )  # F + mesh + solution arrays
     image = np.asarray(image, dtype=np.float32)
     if image.shape != ref.mean.shape:
         from ..errors import RadiosityError
-        raise RadiosityError(f"{scene_info['path']}: {method} rendered an image of shape {image.shape}, but the "
-                             f"reference ({ref.path or ref.source}) has shape {ref.mean.shape}")
+
+        raise RadiosityError(
+            f"{scene_info['path']}: {method} rendered an image of shape {image.shape}, but the "
+            f"reference ({ref.path or ref.source}) has shape {ref.mean.shape}"
+        )
     errors = metrics.image_errors(image, ref.mean, ref.variance, with_flip=False)
     return dict(
-        format_version=FORMAT_VERSION, project_version=version, kind="engine", scene=dict(scene_info),
-        method=method, device=dict(device),
-        params=dict(width=config.width, height=config.height, spp=int(spp),
-                    shadow_rays=int(config.shadow_rays) if method != "path" else None,
-                    elements=int(elements) if elements is not None else None,
-                    rays_per_element=config.rays_per_element if elements is not None else None,
-                    solver=config.solver if elements is not None else None,
-                    seed=int(seed), repeat=int(rep), defines=dict(config.defines)),
-        seconds=seconds, rays=int(rays), rays_per_s=(rays / ray_seconds) if rays and ray_seconds > 0 else None,
-        memory=memory, error=errors, reference=ref.describe(),
+        format_version=FORMAT_VERSION,
+        project_version=version,
+        kind="engine",
+        scene=dict(scene_info),
+        method=method,
+        device=dict(device),
+        params=dict(
+            width=config.width,
+            height=config.height,
+            spp=int(spp),
+            shadow_rays=int(config.shadow_rays) if method != "path" else None,
+            elements=int(elements) if elements is not None else None,
+            rays_per_element=config.rays_per_element if elements is not None else None,
+            solver=config.solver if elements is not None else None,
+            seed=int(seed),
+            repeat=int(rep),
+            defines=dict(config.defines),
+        ),
+        seconds=seconds,
+        rays=int(rays),
+        rays_per_s=(rays / ray_seconds) if rays and ray_seconds > 0 else None,
+        memory=memory,
+        error=errors,
+        reference=ref.describe(),
         elements_actual=_element_count(solved["solution"]) if solved else None,
         engine_stats=engine_stats,
         **({"_flip": (image, ref.mean)} if config.flip and errors["nonfinite"] == 0 else {}),
@@ -673,20 +887,42 @@ def _bench_peer(config, peer, scene_path, ref: Reference, version, quiet) -> lis
             image, secs = peer.render(scene_path, config.width, config.height, spp, seed)
             seconds = {p: 0.0 for p in PHASES}
             seconds.update(load=load_seconds, render=secs, total=secs)
-            rows.append(dict(
-                format_version=FORMAT_VERSION, project_version=version, kind="mitsuba",
-                scene=dict(name=scene_name(scene_path), path=str(scene_path), triangles=None),
-                method=peer.name, device=device,
-                params=dict(width=config.width, height=config.height, spp=int(spp), shadow_rays=None, elements=None,
-                            rays_per_element=None, solver=None, seed=int(seed), repeat=int(rep),
-                            defines=dict(config.defines)),
-                seconds=seconds, rays=0, rays_per_s=None,
-                memory=dict(device_bytes_peak=None, source="not measured (Mitsuba)"),
-                error=metrics.image_errors(image, ref.mean, ref.variance, with_flip=False),
-                reference=ref.describe(), elements_actual=None, engine_stats={},
-                **({"_flip": (image, ref.mean)} if config.flip else {})))
-            _progress(f"{scene_name(scene_path)} mitsuba spp={spp}: {secs:.3f} s, relMSE "
-                      f"{rows[-1]['error']['relmse']:.4g}", quiet)
+            rows.append(
+                dict(
+                    format_version=FORMAT_VERSION,
+                    project_version=version,
+                    kind="mitsuba",
+                    scene=dict(name=scene_name(scene_path), path=str(scene_path), triangles=None),
+                    method=peer.name,
+                    device=device,
+                    params=dict(
+                        width=config.width,
+                        height=config.height,
+                        spp=int(spp),
+                        shadow_rays=None,
+                        elements=None,
+                        rays_per_element=None,
+                        solver=None,
+                        seed=int(seed),
+                        repeat=int(rep),
+                        defines=dict(config.defines),
+                    ),
+                    seconds=seconds,
+                    rays=0,
+                    rays_per_s=None,
+                    memory=dict(device_bytes_peak=None, source="not measured (Mitsuba)"),
+                    error=metrics.image_errors(image, ref.mean, ref.variance, with_flip=False),
+                    reference=ref.describe(),
+                    elements_actual=None,
+                    engine_stats={},
+                    **({"_flip": (image, ref.mean)} if config.flip else {}),
+                )
+            )
+            _progress(
+                f"{scene_name(scene_path)} mitsuba spp={spp}: {secs:.3f} s, relMSE "
+                f"{rows[-1]['error']['relmse']:.4g}",
+                quiet,
+            )
     return rows
 
 
@@ -703,9 +939,11 @@ def parse_devices(value: str | None) -> list[str]:
             continue
         if part.lower() == "all":
             from ..device.devices import discover
+
             n = len(discover())
             if n == 0:
                 from ..errors import DeviceError
+
                 raise DeviceError("--devices all: no OpenCL device found")
             out.extend(str(i) for i in range(n))
         else:

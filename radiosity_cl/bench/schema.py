@@ -8,6 +8,7 @@ dependency (the tests cross-check it against the ``jsonschema`` package where in
 Bump :data:`FORMAT_VERSION` when a field changes meaning or is removed; adding an optional
 field does not need a bump. Readers refuse other versions (:func:`validate_document`).
 """
+
 from __future__ import annotations
 
 from ..errors import RadiosityError
@@ -30,45 +31,86 @@ _str = {"type": "string"}
 
 
 def _obj(props: dict, required=None, extra=False) -> dict:
-    return {"type": "object", "properties": props, "required": list(required if required is not None else props),
-            "additionalProperties": extra}
+    return {
+        "type": "object",
+        "properties": props,
+        "required": list(required if required is not None else props),
+        "additionalProperties": extra,
+    }
 
 
-ROW_SCHEMA = _obj({
-    "format_version": {"type": "integer", "enum": [FORMAT_VERSION]},
-    "project_version": _str,
-    "kind": {"type": "string", "enum": list(KINDS)},
-    "scene": _obj({"name": _str, "path": _str, "triangles": _opt_int0}, extra=True),
-    "method": _str,
-    "device": _obj({"spec": _str, "name": _str, "platform": _str, "driver": _str,
-                    "compute_units": _opt_int0, "sub_devices": {"type": "integer", "minimum": 1}}, extra=True),
-    "params": _obj({"width": {"type": "integer", "minimum": 1}, "height": {"type": "integer", "minimum": 1},
-                    "spp": {"type": "integer", "minimum": 1}, "shadow_rays": _opt_int0, "elements": _opt_int0,
-                    "rays_per_element": _opt_int0, "solver": {"type": ["string", "null"]},
-                    "seed": {"type": "integer"}, "repeat": {"type": "integer", "minimum": 0},
-                    "defines": {"type": "object"}}, extra=True),
-    "seconds": _obj({p: _num0 for p in PHASES}),
-    "rays": {"type": "integer", "minimum": 0},
-    "rays_per_s": _opt_num0,
-    "memory": _obj({"device_bytes_peak": _opt_int0, "source": _str}, extra=True),
-    "error": _obj({"relmse": _opt_num0, "mare": _opt_num0, "flip": _opt_num0, "nonfinite": _num0,
-                   "reference_floor": _opt_num0}),
-    "reference": _obj({"source": _str, "path": {"type": ["string", "null"]}, "spp": _opt_int0}, extra=True),
-    "elements_actual": _opt_int0,
-    "engine_stats": {"type": "object"},
-})
+ROW_SCHEMA = _obj(
+    {
+        "format_version": {"type": "integer", "enum": [FORMAT_VERSION]},
+        "project_version": _str,
+        "kind": {"type": "string", "enum": list(KINDS)},
+        "scene": _obj({"name": _str, "path": _str, "triangles": _opt_int0}, extra=True),
+        "method": _str,
+        "device": _obj(
+            {
+                "spec": _str,
+                "name": _str,
+                "platform": _str,
+                "driver": _str,
+                "compute_units": _opt_int0,
+                "sub_devices": {"type": "integer", "minimum": 1},
+            },
+            extra=True,
+        ),
+        "params": _obj(
+            {
+                "width": {"type": "integer", "minimum": 1},
+                "height": {"type": "integer", "minimum": 1},
+                "spp": {"type": "integer", "minimum": 1},
+                "shadow_rays": _opt_int0,
+                "elements": _opt_int0,
+                "rays_per_element": _opt_int0,
+                "solver": {"type": ["string", "null"]},
+                "seed": {"type": "integer"},
+                "repeat": {"type": "integer", "minimum": 0},
+                "defines": {"type": "object"},
+            },
+            extra=True,
+        ),
+        "seconds": _obj({p: _num0 for p in PHASES}),
+        "rays": {"type": "integer", "minimum": 0},
+        "rays_per_s": _opt_num0,
+        "memory": _obj({"device_bytes_peak": _opt_int0, "source": _str}, extra=True),
+        "error": _obj(
+            {
+                "relmse": _opt_num0,
+                "mare": _opt_num0,
+                "flip": _opt_num0,
+                "nonfinite": _num0,
+                "reference_floor": _opt_num0,
+            }
+        ),
+        "reference": _obj(
+            {"source": _str, "path": {"type": ["string", "null"]}, "spp": _opt_int0}, extra=True
+        ),
+        "elements_actual": _opt_int0,
+        "engine_stats": {"type": "object"},
+    }
+)
 
-DOCUMENT_SCHEMA = _obj({
-    "format_version": {"type": "integer", "enum": [FORMAT_VERSION]},
-    "tool": _str,
-    "project_version": _str,
-    "created": _str,
-    "machine": {"type": "object"},
-    "config": {"type": "object"},
-    "rows": {"type": "array", "items": ROW_SCHEMA},
-    "failures": {"type": "array", "items": {"type": "object", "required": ["scene", "device", "what", "error"]}},
-    "partial": {"type": "boolean"},
-}, required=("format_version", "tool", "project_version", "created", "machine", "config", "rows"), extra=True)
+DOCUMENT_SCHEMA = _obj(
+    {
+        "format_version": {"type": "integer", "enum": [FORMAT_VERSION]},
+        "tool": _str,
+        "project_version": _str,
+        "created": _str,
+        "machine": {"type": "object"},
+        "config": {"type": "object"},
+        "rows": {"type": "array", "items": ROW_SCHEMA},
+        "failures": {
+            "type": "array",
+            "items": {"type": "object", "required": ["scene", "device", "what", "error"]},
+        },
+        "partial": {"type": "boolean"},
+    },
+    required=("format_version", "tool", "project_version", "created", "machine", "config", "rows"),
+    extra=True,
+)
 
 
 class SchemaError(RadiosityError):
@@ -125,8 +167,12 @@ def validate_row(row: dict) -> None:
 def validate_document(doc: dict, source: str = "benchmark JSON") -> None:
     """Raise :class:`SchemaError` naming *source* and the first problems found."""
     if isinstance(doc, dict) and doc.get("format_version") not in (None, FORMAT_VERSION):
-        raise SchemaError(f"{source}: format_version {doc.get('format_version')!r} is not supported "
-                          f"(this radiosity-cl reads version {FORMAT_VERSION})")
+        raise SchemaError(
+            f"{source}: format_version {doc.get('format_version')!r} is not supported "
+            f"(this radiosity-cl reads version {FORMAT_VERSION})"
+        )
     errs = errors(doc, DOCUMENT_SCHEMA, "$")
     if errs:
-        raise SchemaError(f"{source}: " + "; ".join(errs[:10]) + (f" (+{len(errs) - 10} more)" if len(errs) > 10 else ""))
+        raise SchemaError(
+            f"{source}: " + "; ".join(errs[:10]) + (f" (+{len(errs) - 10} more)" if len(errs) > 10 else "")
+        )

@@ -7,6 +7,7 @@ platform/device name, ``cpu:split=N`` (sub-devices via clCreateSubDevices, so mu
 code can be tested on a 2-core machine), ``RADIOSITY_CL_DEVICE`` and pyopencl's
 ``PYOPENCL_CTX``.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -41,8 +42,11 @@ class DeviceInfo:
 
 def _type_name(t: int) -> str:
     names = []
-    for flag, name in ((cl.device_type.CPU, "cpu"), (cl.device_type.GPU, "gpu"),
-                       (cl.device_type.ACCELERATOR, "accelerator")):
+    for flag, name in (
+        (cl.device_type.CPU, "cpu"),
+        (cl.device_type.GPU, "gpu"),
+        (cl.device_type.ACCELERATOR, "accelerator"),
+    ):
         if t & flag:
             names.append(name)
     return ",".join(names) or "other"
@@ -89,7 +93,9 @@ def split_device(device: cl.Device, parts: int) -> list[cl.Device]:
     """Split *device* into *parts* sub-devices of equal compute units."""
     cu = int(device.max_compute_units)
     if parts < 1 or parts > cu:
-        raise DeviceError(f"cannot split {device.name.strip()!r} ({cu} compute units) into {parts} sub-devices")
+        raise DeviceError(
+            f"cannot split {device.name.strip()!r} ({cu} compute units) into {parts} sub-devices"
+        )
     try:
         subs = device.create_sub_devices([cl.device_partition_property.EQUALLY, cu // parts])
     except cl.Error as exc:
@@ -108,8 +114,10 @@ def select(spec: str | int | None = None) -> list[cl.Device]:
     """
     devices = discover()
     if not devices:
-        raise DeviceError("no OpenCL device found; install the PoCL CPU device with "
-                          "`pip install 'pyopencl[pocl]'` (or the project's 'pocl' extra)")
+        raise DeviceError(
+            "no OpenCL device found; install the PoCL CPU device with "
+            "`pip install 'pyopencl[pocl]'` (or the project's 'pocl' extra)"
+        )
     if spec is None or spec == "":
         spec = os.environ.get(ENV_DEVICE) or None
     if spec is None and os.environ.get("PYOPENCL_CTX"):
@@ -129,7 +137,9 @@ def _match_one(devices: list[cl.Device], sel: str, spec: str) -> cl.Device:
     if sel.isdigit():
         i = int(sel)
         if i >= len(devices):
-            raise DeviceError(f"device index {i} out of range: {len(devices)} device(s); see `radiosity-cl devices`")
+            raise DeviceError(
+                f"device index {i} out of range: {len(devices)} device(s); see `radiosity-cl devices`"
+            )
         return devices[i]
     needle = sel.lower()
     if needle in ("cpu", "gpu", "accelerator"):

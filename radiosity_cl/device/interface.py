@@ -15,6 +15,7 @@ Groups whose kernel text is still written by hand in another file (:data:`HAND_W
 :data:`MIRRORED`) are declared here too, so the same test checks them against the compiled
 kernels.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -33,9 +34,11 @@ class InterfaceError(RadiosityError):
 
 # {{{ integer codes
 
+
 @dataclasses.dataclass(frozen=True)
 class Codes:
     """A group of integer ``#define``\\ s: ``prefix + key.upper()`` = value, in table order."""
+
     prefix: str
     values: Mapping[str, int]
     doc: str
@@ -66,33 +69,56 @@ class Codes:
 
 
 #: material type codes (Material.info.x, kernels/materials.h); keys are the scene's BSDF types
-MATERIAL_TYPES = Codes("MAT_", {"diffuse": 0, "plastic": 1, "roughplastic": 2, "conductor": 3,
-                                "roughconductor": 4, "dielectric": 5, "thindielectric": 6},
-                       "material types (Material.info.x)")
+MATERIAL_TYPES = Codes(
+    "MAT_",
+    {
+        "diffuse": 0,
+        "plastic": 1,
+        "roughplastic": 2,
+        "conductor": 3,
+        "roughconductor": 4,
+        "dielectric": 5,
+        "thindielectric": 6,
+    },
+    "material types (Material.info.x)",
+)
 
 #: BSDF lobe bits (materials.h bsdf_eval / bsdf_sample lobe masks)
 LOBES = Codes("LOBE_", {"diffuse": 1, "glossy": 2, "delta": 4, "all": 7}, "BSDF lobe bits")
 
 #: AOV layers in kernel channel order; channel 0 is the radiance, so layer i is channel i + 1
 AOV_NAMES = ("direct", "indirect", "specular", "albedo", "normal", "element", "depth")
-AOVS = Codes("AOV_", {name: i + 1 for i, name in enumerate(AOV_NAMES)},
-             "AOV channels after the radiance channel 0 (NCH channels per sample with RCL_AOVS)")
+AOVS = Codes(
+    "AOV_",
+    {name: i + 1 for i, name in enumerate(AOV_NAMES)},
+    "AOV channels after the radiance channel 0 (NCH channels per sample with RCL_AOVS)",
+)
 #: channels per sample with and without RCL_AOVS
 NCH_AOVS, NCH_PLAIN = 1 + len(AOV_NAMES), 1
 
 #: the scene buffers' ``flags`` argument (SCENE_PARAMS)
-SCENE_FLAGS = Codes("FLAG_", {"normals": 1, "uvs": 2, "vtx_rad": 4,
-                              # vtx_rad interleaves (front, back) per vertex: two-sided surfaces
-                              # have back elements (render.cl VTX_ROW)
-                              "vtx_back": 8},
-                    "bits of SCENE_PARAMS' flags")
+SCENE_FLAGS = Codes(
+    "FLAG_",
+    {
+        "normals": 1,
+        "uvs": 2,
+        "vtx_rad": 4,
+        # vtx_rad interleaves (front, back) per vertex: two-sided surfaces
+        # have back elements (render.cl VTX_ROW)
+        "vtx_back": 8,
+    },
+    "bits of SCENE_PARAMS' flags",
+)
 
 #: film reconstruction filters (film_gather's filter_type); keys are the scene's rfilter names
 FILTERS = Codes("FILTER_", {"box": 0, "tent": 1, "gaussian": 2}, "film reconstruction filters")
 
 #: render_probe.cl probe_warp's ``which``
-PROBE_WARPS = Codes("PROBE_WARP_", {"cosine_hemisphere": 0, "disk_concentric": 1, "triangle": 2},
-                    "render_probe.cl probe_warp's which")
+PROBE_WARPS = Codes(
+    "PROBE_WARP_",
+    {"cosine_hemisphere": 0, "disk_concentric": 1, "triangle": 2},
+    "render_probe.cl probe_warp's which",
+)
 
 CODES = (MATERIAL_TYPES, LOBES, AOVS, SCENE_FLAGS, FILTERS, PROBE_WARPS)
 
@@ -107,14 +133,24 @@ CONSTANTS = (
 # {{{ kernel arguments
 
 #: OpenCL scalar and vector element types -> numpy dtype of one element on the host
-_CL_TYPES = {"char": "i1", "uchar": "u1", "short": "i2", "ushort": "u2", "int": "i4", "uint": "u4",
-             "long": "i8", "ulong": "u8", "float": "f4"}
+_CL_TYPES = {
+    "char": "i1",
+    "uchar": "u1",
+    "short": "i2",
+    "ushort": "u2",
+    "int": "i4",
+    "uint": "u4",
+    "long": "i8",
+    "ulong": "u8",
+    "float": "f4",
+}
 _CL_TYPES.update({f"{t}{n}": (base, (n,)) for t, base in list(_CL_TYPES.items()) for n in (2, 4, 8, 16)})
 
 
 @dataclasses.dataclass(frozen=True)
 class Param:
     """One kernel parameter: its name and its OpenCL declaration (qualifiers, type, ``*``)."""
+
     name: str
     cl: str
 
@@ -137,6 +173,7 @@ class Param:
             t = _CL_TYPES[base]
             return np.dtype(t) if isinstance(t, str) else np.dtype((t[0], t[1]))
         from . import layout
+
         if base not in layout.REGISTRY:
             raise InterfaceError(f"kernel parameter {self.name}: struct {base} has no registered host mirror")
         return layout.REGISTRY[base].dtype
@@ -161,6 +198,7 @@ class ArgList:
     ``macro``: the header defines ``<macro>_PARAMS`` (the declarations) and ``<macro>_ARGS``
     (the names, to pass the group on to a device function) when ``generated`` is true.
     """
+
     macro: str
     params: tuple[Param, ...]
     doc: str
@@ -190,49 +228,75 @@ class ArgList:
             v = vals[p.name]
             if p.is_buffer:
                 if not isinstance(v, cl.MemoryObjectHolder):
-                    raise InterfaceError(f"{self.macro} argument {p.name} ({p.cl}): expected a device "
-                                         f"buffer, got {type(v).__name__}")
+                    raise InterfaceError(
+                        f"{self.macro} argument {p.name} ({p.cl}): expected a device "
+                        f"buffer, got {type(v).__name__}"
+                    )
                 out.append(v)
             else:
                 if isinstance(v, cl.MemoryObjectHolder):
-                    raise InterfaceError(f"{self.macro} argument {p.name} ({p.cl}): expected a scalar, "
-                                         "got a buffer")
+                    raise InterfaceError(
+                        f"{self.macro} argument {p.name} ({p.cl}): expected a scalar, got a buffer"
+                    )
                 out.append(p.host_dtype.type(v))
         return tuple(out)
 
 
 #: the scene as the render kernels read it (packed by render/buffers.py scene_buffers)
-SCENE = ArgList("SCENE", _params(
-    "global const float4* verts, global const float4* verts_close, global const float4* vnormals, "
-    "global const float2* uvs, global const int4* tris, global const Material* mats, "
-    "global const float4* tri_emit, global const int* light_tris, global const float* light_cdf, "
-    "const int n_lights, global const float4* tex_data, global const int4* tex_info, "
-    "global const float4* vtx_rad, global const int* tri_element, global const float* rough_tables, "
-    "const int flags"), "scene buffers of the render kernels (render/buffers.py)")
+SCENE = ArgList(
+    "SCENE",
+    _params(
+        "global const float4* verts, global const float4* verts_close, global const float4* vnormals, "
+        "global const float2* uvs, global const int4* tris, global const Material* mats, "
+        "global const float4* tri_emit, global const int* light_tris, global const float* light_cdf, "
+        "const int n_lights, global const float4* tex_data, global const int4* tex_info, "
+        "global const float4* vtx_rad, global const int* tri_element, global const float* rough_tables, "
+        "const int flags"
+    ),
+    "scene buffers of the render kernels (render/buffers.py)",
+)
 
 #: render.cl render_samples(BVH_PARAMS, SCENE_PARAMS, RENDER_SAMPLES_PARAMS)
-RENDER_SAMPLES = ArgList("RENDER_SAMPLES", _params(
-    "global const CameraData* camera, const uint seed, const uint sample0, const int chunk, "
-    "const int strata, const int max_depth, const int shadow_rays, const int pixel0, const int n_items, "
-    "global float4* out, global float4* gather, global uint* ray_count"),
-    "render_samples after the BVH and scene (render/api.py)")
+RENDER_SAMPLES = ArgList(
+    "RENDER_SAMPLES",
+    _params(
+        "global const CameraData* camera, const uint seed, const uint sample0, const int chunk, "
+        "const int strata, const int max_depth, const int shadow_rays, const int pixel0, const int n_items, "
+        "global float4* out, global float4* gather, global uint* ray_count"
+    ),
+    "render_samples after the BVH and scene (render/api.py)",
+)
 
 #: render.cl film_gather(FILM_GATHER_PARAMS)
-FILM_GATHER = ArgList("FILM_GATHER", _params(
-    "const uint seed, const uint sample0, const int chunk, const int strata, const int W, const int H, "
-    "const int pixel0, const int n_pixels, const int filter_type, const float radius, const float stddev, "
-    "global const float4* samples, global float4* accum"), "film_gather (render/api.py)")
+FILM_GATHER = ArgList(
+    "FILM_GATHER",
+    _params(
+        "const uint seed, const uint sample0, const int chunk, const int strata, const int W, const int H, "
+        "const int pixel0, const int n_pixels, const int filter_type, const float radius, const float stddev, "
+        "global const float4* samples, global float4* accum"
+    ),
+    "film_gather (render/api.py)",
+)
 
 GENERATED_ARGS = (SCENE, RENDER_SAMPLES, FILM_GATHER)
 
 #: groups still declared by hand in their kernel file (named there), checked by the test
-BVH = ArgList("BVH", _params("global const BVHNode8* bvh_nodes, global const float4* bvh_tris"),
-              "kernels/bvh.h BVH_PARAMS (geometry/raycast.py DeviceBVH.args)", generated=False)
-FORMFACTOR = ArgList("FF", _params(
-    "global const float4* ff_verts, global const int4* ff_corners, global const float4* ff_enormal, "
-    "global const int* ff_elem_tri_start, global const int* ff_elem_tris, global const float* ff_tri_cdf, "
-    "global const int4* ff_tris, global const float4* ff_tri_normal"),
-    "kernels/formfactor.cl FF_PARAMS (radiosity/formfactors.py ff_args)", generated=False)
+BVH = ArgList(
+    "BVH",
+    _params("global const BVHNode8* bvh_nodes, global const float4* bvh_tris"),
+    "kernels/bvh.h BVH_PARAMS (geometry/raycast.py DeviceBVH.args)",
+    generated=False,
+)
+FORMFACTOR = ArgList(
+    "FF",
+    _params(
+        "global const float4* ff_verts, global const int4* ff_corners, global const float4* ff_enormal, "
+        "global const int* ff_elem_tri_start, global const int* ff_elem_tris, global const float* ff_tri_cdf, "
+        "global const int4* ff_tris, global const float4* ff_tri_normal"
+    ),
+    "kernels/formfactor.cl FF_PARAMS (radiosity/formfactors.py ff_args)",
+    generated=False,
+)
 HAND_WRITTEN_ARGS = (BVH, FORMFACTOR)
 
 #: kernel -> (source file, the groups its parameter list starts with, whether they are all of it)
@@ -257,9 +321,13 @@ MIRRORED = (
 
 def header() -> str:
     """The text of the generated header ``interface.h``."""
-    lines = ["/* interface.h — generated from radiosity_cl/device/interface.py by the build path",
-             " * (radiosity_cl/device/programs.py); there is no such file: edit the tables. */",
-             "#ifndef RCL_INTERFACE_H", "#define RCL_INTERFACE_H", ""]
+    lines = [
+        "/* interface.h — generated from radiosity_cl/device/interface.py by the build path",
+        " * (radiosity_cl/device/programs.py); there is no such file: edit the tables. */",
+        "#ifndef RCL_INTERFACE_H",
+        "#define RCL_INTERFACE_H",
+        "",
+    ]
     for group in CODES:
         lines.append(f"/* {group.doc} */")
         lines += [f"#define {name} {value}" for name, value in group.defines()]
@@ -268,7 +336,11 @@ def header() -> str:
     for name, value, doc in CONSTANTS:
         lines += [f"/* {doc} */", f"#define {name} {value}", ""]
     for group in GENERATED_ARGS:
-        lines += [f"/* {group.doc} */", f"#define {group.macro}_PARAMS {group.params_text()}",
-                  f"#define {group.macro}_ARGS {group.args_text()}", ""]
+        lines += [
+            f"/* {group.doc} */",
+            f"#define {group.macro}_PARAMS {group.params_text()}",
+            f"#define {group.macro}_ARGS {group.args_text()}",
+            "",
+        ]
     lines.append("#endif")
     return "\n".join(lines) + "\n"

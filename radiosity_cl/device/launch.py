@@ -4,6 +4,7 @@ Why: it names the launch and keeps its OpenCL profiling event, so ``radiosity-cl
 can print a per-kernel table (launches, total, mean, min, max, share, rays/s) of exactly
 what ran, and host phases can sit in the same table (:meth:`Launcher.host_phase`).
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -31,7 +32,7 @@ class LaunchRecord:
     name: str
     event: cl.Event | None
     global_size: tuple
-    rays: int = 0                     # rays traced by this launch (0 if not a ray kernel)
+    rays: int = 0  # rays traced by this launch (0 if not a ray kernel)
     host_seconds: float | None = None  # for host phases (no event)
 
     def seconds(self) -> float:
@@ -45,15 +46,26 @@ class Launcher:
     def __init__(self):
         self.records: list[LaunchRecord] = []
 
-    def launch(self, name: str, queue: cl.CommandQueue, kernel: cl.Kernel, global_size, local_size=None,
-               *args, rays: int = 0, wait_for=None) -> cl.Event:
+    def launch(
+        self,
+        name: str,
+        queue: cl.CommandQueue,
+        kernel: cl.Kernel,
+        global_size,
+        local_size=None,
+        *args,
+        rays: int = 0,
+        wait_for=None,
+    ) -> cl.Event:
         """Enqueue *kernel* with *args* and record it under *name*. Returns the event."""
-        global_size = tuple(int(g) for g in (global_size if isinstance(global_size, (tuple, list)) else (global_size,)))
+        global_size = tuple(
+            int(g) for g in (global_size if isinstance(global_size, (tuple, list)) else (global_size,))
+        )
         if args:
             kernel.set_args(*args)
-        event = cl.enqueue_nd_range_kernel(queue, kernel, global_size,
-                                           None if local_size is None else tuple(local_size),
-                                           wait_for=wait_for)
+        event = cl.enqueue_nd_range_kernel(
+            queue, kernel, global_size, None if local_size is None else tuple(local_size), wait_for=wait_for
+        )
         self.records.append(LaunchRecord(name, event, global_size, rays))
         return event
 
@@ -81,10 +93,19 @@ class Launcher:
             rays = sum(r.rays for r in recs)
             total = sum(secs)
             total_all += total
-            rows.append(dict(name=name, kind="host" if recs[0].event is None else "kernel",
-                             launches=len(recs), total_ms=total * 1e3, mean_ms=total * 1e3 / len(recs),
-                             min_ms=min(secs) * 1e3, max_ms=max(secs) * 1e3, rays=rays,
-                             rays_per_s=(rays / total) if rays and total > 0 else None))
+            rows.append(
+                dict(
+                    name=name,
+                    kind="host" if recs[0].event is None else "kernel",
+                    launches=len(recs),
+                    total_ms=total * 1e3,
+                    mean_ms=total * 1e3 / len(recs),
+                    min_ms=min(secs) * 1e3,
+                    max_ms=max(secs) * 1e3,
+                    rays=rays,
+                    rays_per_s=(rays / total) if rays and total > 0 else None,
+                )
+            )
         for row in rows:
             row["share"] = row["total_ms"] / (total_all * 1e3) if total_all > 0 else 0.0
         rows.sort(key=lambda r: -r["total_ms"])
@@ -96,6 +117,8 @@ def format_table(rows: list[dict]) -> str:
     lines = [head, "-" * len(head)]
     for r in rows:
         mr = f"{r['rays_per_s'] / 1e6:8.2f}" if r.get("rays_per_s") else " " * 8
-        lines.append(f"{r['name'][:34]:<34} {r['kind']:<6} {r['launches']:>8} {r['total_ms']:>10.3f} {r['mean_ms']:>9.3f} "
-                     f"{r['min_ms']:>9.3f} {r['max_ms']:>9.3f} {r['share'] * 100:>5.1f}% {mr}")
+        lines.append(
+            f"{r['name'][:34]:<34} {r['kind']:<6} {r['launches']:>8} {r['total_ms']:>10.3f} {r['mean_ms']:>9.3f} "
+            f"{r['min_ms']:>9.3f} {r['max_ms']:>9.3f} {r['share'] * 100:>5.1f}% {mr}"
+        )
     return "\n".join(lines)

@@ -8,6 +8,7 @@ from a dtype that is not registered here.
 Fields are ``(name, numpy type)`` or, for OpenCL vector types, ``(name, base, (n,))``:
 ``("org", "f4", (4,))`` is a ``float4`` (aligned to 16 bytes, as OpenCL requires).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -17,8 +18,8 @@ import numpy as np
 
 @dataclasses.dataclass(frozen=True)
 class StructMirror:
-    name: str      # C typedef name
-    header: str    # kernels/ header that declares it
+    name: str  # C typedef name
+    header: str  # kernels/ header that declares it
     dtype: np.dtype
 
 

@@ -11,6 +11,7 @@ the tables of :mod:`radiosity_cl.device.interface` (codes, flags, kernel paramet
 inlined the same way, so it is part of the key too. pyopencl's random123 headers are reached through
 ``-I`` (their text is part of the key through the pyopencl version).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -46,12 +47,14 @@ def kernel_dir() -> Path:
 
 def pyopencl_include_dir() -> Path:
     import pyopencl
+
     return Path(pyopencl.__file__).resolve().parent / "cl"
 
 
 def cache_dir() -> Path:
     base = os.environ.get("RADIOSITY_CL_CACHE") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "radiosity-cl")
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "radiosity-cl"
+    )
     path = Path(base) / "programs"
     path.mkdir(parents=True, exist_ok=True)
     return path
@@ -61,11 +64,11 @@ def cache_dir() -> Path:
 
 #: The named features a kernel variant may depend on. Each is one -D define. Keep this short.
 FEATURES = {
-    "textures": "RCL_HAS_TEXTURES",      # bitmap reflectance lookups
-    "glossy": "RCL_HAS_GLOSSY",          # microfacet BSDFs (roughplastic, roughconductor)
-    "specular": "RCL_HAS_SPECULAR",      # conductor / dielectric / thindielectric chains
-    "motion": "RCL_HAS_MOTION",          # moving triangles (shutter interval)
-    "thinlens": "RCL_HAS_THINLENS",      # depth of field
+    "textures": "RCL_HAS_TEXTURES",  # bitmap reflectance lookups
+    "glossy": "RCL_HAS_GLOSSY",  # microfacet BSDFs (roughplastic, roughconductor)
+    "specular": "RCL_HAS_SPECULAR",  # conductor / dielectric / thindielectric chains
+    "motion": "RCL_HAS_MOTION",  # moving triangles (shutter interval)
+    "thinlens": "RCL_HAS_THINLENS",  # depth of field
 }
 
 
@@ -86,6 +89,7 @@ def scene_features(scene) -> frozenset[str]:
 
 def feature_defines(features) -> dict[str, int]:
     return {FEATURES[f]: 1 for f in sorted(features)}
+
 
 # }}}
 
@@ -146,8 +150,10 @@ class ProgramCache:
         self.records: list[BuildRecord] = []
 
     def device_key(self) -> str:
-        return "|".join(f"{d.platform.name}/{d.vendor}/{d.name}/{d.version}/{d.driver_version}"
-                        for d in self.context.devices)
+        return "|".join(
+            f"{d.platform.name}/{d.vendor}/{d.name}/{d.version}/{d.driver_version}"
+            for d in self.context.devices
+        )
 
     def kernel(self, program: cl.Program, name: str) -> cl.Kernel:
         """One :class:`pyopencl.Kernel` per (program, name): ``program.<name>`` creates a new
@@ -162,8 +168,10 @@ class ProgramCache:
         source = expand_source(name)
         opts = _options(defines, tuple(options))
         import pyopencl
-        key = hashlib.sha256("\0".join([source, " ".join(opts), self.device_key(),
-                                        pyopencl.VERSION_TEXT]).encode()).hexdigest()
+
+        key = hashlib.sha256(
+            "\0".join([source, " ".join(opts), self.device_key(), pyopencl.VERSION_TEXT]).encode()
+        ).hexdigest()
         t0 = time.perf_counter()
         prog = self._programs.get(key)
         cached = prog is not None
@@ -172,7 +180,8 @@ class ProgramCache:
                 prog = cl.Program(self.context, source).build(options=opts, cache_dir=str(cache_dir()))
             except cl.RuntimeError as exc:  # build failure: the message holds the build log
                 raise KernelBuildError(
-                    f"failed to build kernel {name} with options {' '.join(opts)}\n{exc}") from None
+                    f"failed to build kernel {name} with options {' '.join(opts)}\n{exc}"
+                ) from None
             self._programs[key] = prog
         dt = time.perf_counter() - t0
         self.records.append(BuildRecord(name, " ".join(opts), self.device_key(), dt, cached))

@@ -17,6 +17,7 @@ and the caller rebuilds and stores over it. Objects that cannot be weakly refere
 ``DeviceScene`` holds no reference to its context, so the context (and with it its buffers) is
 freed as soon as its last user lets go of it.
 """
+
 from __future__ import annotations
 
 import weakref
@@ -45,6 +46,7 @@ class IdentityWeakMap:
             entry = d.get(oid)
             if entry is not None and entry[0] is ref:
                 del d[oid]
+
         try:
             ref = weakref.ref(obj, drop)
         except TypeError:
@@ -92,4 +94,3 @@ class DeviceScene:
 
     def __repr__(self):
         return "DeviceScene(" + ", ".join(f"{k}: {len(m)}" for k, m in self._maps.items()) + ")"
-

@@ -30,6 +30,7 @@ packets starting at packet ``child``; empty lanes have ``child = -1`` and an inv
 v0.xyz, v1.xyz, v2.xyz (each a float4 over the four lanes), the prim ids (int4 bits), and with
 motion v0.xyz, v1.xyz, v2.xyz at shutter close. Padding lanes have prim = -1.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -40,31 +41,33 @@ import numpy as np
 
 from ..errors import RadiosityError
 
-WIDTH = 8          # children per wide node (float8 lanes)
-PACKET = 4         # triangles per leaf packet (float4 lanes)
-STACK_SIZE = 128   # traversal stack entries in kernels/bvh.h (BVH_STACK_SIZE)
+WIDTH = 8  # children per wide node (float8 lanes)
+PACKET = 4  # triangles per leaf packet (float4 lanes)
+STACK_SIZE = 128  # traversal stack entries in kernels/bvh.h (BVH_STACK_SIZE)
 
 
 @dataclasses.dataclass
 class BinaryBVH:
     """Binary tree in breadth-first order. Node i: bounds lo[i], hi[i]; leaf iff count[i] > 0
     (triangles order[first[i] : first[i]+count[i]]); else children left[i], left[i]+1."""
-    lo: np.ndarray        # float32 (n, 3)
+
+    lo: np.ndarray  # float32 (n, 3)
     hi: np.ndarray
-    left: np.ndarray      # int64 (n,), -1 for leaves
-    first: np.ndarray     # int64 (n,)
-    count: np.ndarray     # int64 (n,), 0 for internal nodes
-    order: np.ndarray     # int64 (T,) original triangle index of each leaf slot
+    left: np.ndarray  # int64 (n,), -1 for leaves
+    first: np.ndarray  # int64 (n,)
+    count: np.ndarray  # int64 (n,), 0 for internal nodes
+    order: np.ndarray  # int64 (T,) original triangle index of each leaf slot
 
 
 @dataclasses.dataclass
 class WideBVH:
     """Flattened 8-wide BVH ready for the device."""
-    nodes: np.ndarray     # structured array, dtype BVHNode8 (see raycast.BVH_NODE8)
-    packets: np.ndarray   # float32 (P, PACKET_FLOAT4, 4)
+
+    nodes: np.ndarray  # structured array, dtype BVHNode8 (see raycast.BVH_NODE8)
+    packets: np.ndarray  # float32 (P, PACKET_FLOAT4, 4)
     binary: BinaryBVH
-    stack_bound: int      # worst-case traversal stack occupancy
-    depth: int            # wide-tree depth (root = 1)
+    stack_bound: int  # worst-case traversal stack occupancy
+    depth: int  # wide-tree depth (root = 1)
     build_seconds: float
     motion: bool
 
@@ -72,13 +75,15 @@ class WideBVH:
 def triangle_bounds(vertices, triangles, vertices_close=None):
     """float32 (T, 3) lo, hi of each triangle; with motion the union over open and close
     positions, widened by a few ulps because float lerp may round just outside that box."""
-    v = vertices[triangles]                   # (T, 3, 3)
+    v = vertices[triangles]  # (T, 3, 3)
     lo, hi = v.min(axis=1), v.max(axis=1)
     if vertices_close is not None:
         vc = vertices_close[triangles]
         lo = np.minimum(lo, vc.min(axis=1))
         hi = np.maximum(hi, vc.max(axis=1))
-        pad = (np.maximum(np.abs(lo), np.abs(hi)) * np.float32(4 * 2.0 ** -23)).astype(np.float32) + np.float32(1e-30)
+        pad = (np.maximum(np.abs(lo), np.abs(hi)) * np.float32(4 * 2.0**-23)).astype(np.float32) + np.float32(
+            1e-30
+        )
         lo = lo - pad
         hi = hi + pad
     return lo.astype(np.float32), hi.astype(np.float32)
@@ -115,14 +120,20 @@ def build_binary(lo, hi, max_leaf=8, bins=16, c_trav=2.0, c_tri=1.0, max_depth=6
     cent = (lo + hi) * np.float32(0.5)
     order = np.empty(n, np.int64)
     out_pos = 0
-    levels = []   # per level: (lo, hi, left, first, count) arrays
+    levels = []  # per level: (lo, hi, left, first, count) arrays
     if n == 0:
-        return BinaryBVH(np.full((1, 3), np.inf, np.float32), np.full((1, 3), -np.inf, np.float32),
-                         np.array([-1]), np.array([0]), np.array([0]), order)
+        return BinaryBVH(
+            np.full((1, 3), np.inf, np.float32),
+            np.full((1, 3), -np.inf, np.float32),
+            np.array([-1]),
+            np.array([0]),
+            np.array([0]),
+            order,
+        )
     # per-triangle data, component-major (rows: lo xyz, hi xyz, centroid xyz): 1-D gathers are fast
     data = np.concatenate([lo.T, hi.T, cent.T]).astype(np.float32)
-    tri = np.arange(n, dtype=np.int64)        # active triangles, grouped by segment
-    E = data                                  # their data, in the same order (moved with them)
+    tri = np.arange(n, dtype=np.int64)  # active triangles, grouped by segment
+    E = data  # their data, in the same order (moved with them)
     seg_count = np.array([n], np.int64)
     node_base = 0
     depth = 0
@@ -130,10 +141,12 @@ def build_binary(lo, hi, max_leaf=8, bins=16, c_trav=2.0, c_tri=1.0, max_depth=6
         k = len(seg_count)
         starts = np.concatenate([[0], np.cumsum(seg_count)[:-1]])
         sid = np.repeat(np.arange(k, dtype=np.int32), seg_count)
-        red = [np.minimum.reduceat(E[r], starts) for r in (0, 1, 2)] + \
-              [np.maximum.reduceat(E[r], starts) for r in (3, 4, 5)] + \
-              [np.minimum.reduceat(E[r], starts) for r in (6, 7, 8)] + \
-              [np.maximum.reduceat(E[r], starts) for r in (6, 7, 8)]
+        red = (
+            [np.minimum.reduceat(E[r], starts) for r in (0, 1, 2)]
+            + [np.maximum.reduceat(E[r], starts) for r in (3, 4, 5)]
+            + [np.minimum.reduceat(E[r], starts) for r in (6, 7, 8)]
+            + [np.maximum.reduceat(E[r], starts) for r in (6, 7, 8)]
+        )
         nlo, nhi = np.stack(red[0:3], 1), np.stack(red[3:6], 1)
         clo, chi = np.stack(red[6:9], 1), np.stack(red[9:12], 1)
         # binning of every node along every axis
@@ -150,7 +163,7 @@ def build_binary(lo, hi, max_leaf=8, bins=16, c_trav=2.0, c_tri=1.0, max_depth=6
             scales.append(scale)
             b = ((E[6 + a] - clo[sid, a]) * scale[sid]).astype(np.int32)
             np.clip(b, 0, nb - 1, out=b)
-            key = sid * np.int32(nb) + b          # node-major: the scatter stays local (grouped by node)
+            key = sid * np.int32(nb) + b  # node-major: the scatter stays local (grouped by node)
             cnt = np.ascontiguousarray(np.bincount(key, minlength=k * nb).reshape(k, nb).T)
             llo, lhi, rlo, rhi = [], [], [], []
             for c in range(3):
@@ -158,7 +171,7 @@ def build_binary(lo, hi, max_leaf=8, bins=16, c_trav=2.0, c_tri=1.0, max_depth=6
                 bhi = np.full(k * nb, -np.inf, np.float32)
                 np.minimum.at(blo, key, E[c])
                 np.maximum.at(bhi, key, E[3 + c])
-                blo = np.ascontiguousarray(blo.reshape(k, nb).T)   # (bins, nodes): sweeps along axis 0
+                blo = np.ascontiguousarray(blo.reshape(k, nb).T)  # (bins, nodes): sweeps along axis 0
                 bhi = np.ascontiguousarray(bhi.reshape(k, nb).T)
                 llo.append(_sweep(np.minimum, blo)[:-1])
                 lhi.append(_sweep(np.maximum, bhi)[:-1])
@@ -198,13 +211,13 @@ def build_binary(lo, hi, max_leaf=8, bins=16, c_trav=2.0, c_tri=1.0, max_depth=6
         eleaf = is_leaf[sid]
         if eleaf.any():
             m = int(count.sum())
-            order[out_pos:out_pos + m] = tri[eleaf]   # grouped by segment, same order as `first`
+            order[out_pos : out_pos + m] = tri[eleaf]  # grouped by segment, same order as `first`
             out_pos += m
         # split the others: side 0 (left) / 1 (right)
         esplit = ~eleaf
         if not esplit.any():
             break
-        s_idx = np.flatnonzero(esplit)                # the split elements, in order
+        s_idx = np.flatnonzero(esplit)  # the split elements, in order
         s_sid = sid[s_idx]
         seg_first = starts_of(s_sid)
         if split == "sah":
@@ -220,27 +233,33 @@ def build_binary(lo, hi, max_leaf=8, bins=16, c_trav=2.0, c_tri=1.0, max_depth=6
         if med.any():
             rank = np.arange(len(s_sid)) - seg_first
             side = np.where(med, (rank >= (seg_count[s_sid] // 2)).astype(np.int64), side)
-        split_rank = np.cumsum(is_split) - 1          # index of each split segment among splits
+        split_rank = np.cumsum(is_split) - 1  # index of each split segment among splits
         newseg = 2 * split_rank[s_sid] + side
         new_count = np.bincount(newseg, minlength=2 * nsplit)
         new_start = np.concatenate([[0], np.cumsum(new_count)[:-1]])
         # stable rank of each element inside its new segment (O(n), no sort)
-        cs1 = np.cumsum(side)                         # right-side elements so far
+        cs1 = np.cumsum(side)  # right-side elements so far
         before1 = np.where(seg_first > 0, cs1[np.maximum(seg_first - 1, 0)], 0)
         right_rank = cs1 - 1 - before1
         left_rank = (np.arange(len(side)) - seg_first) - (cs1 - before1 - side)
         rank_in = np.where(side == 1, right_rank, left_rank)
-        dest = new_start[newseg] + rank_in            # a move inside each node's range: cache-friendly
-        src = np.empty_like(s_idx)                    # the element that moves to each new position
+        dest = new_start[newseg] + rank_in  # a move inside each node's range: cache-friendly
+        src = np.empty_like(s_idx)  # the element that moves to each new position
         src[dest] = s_idx
-        tri, E = tri[src], np.take(E, src, axis=1)    # one gather each (not a masked copy then a scatter)
+        tri, E = tri[src], np.take(E, src, axis=1)  # one gather each (not a masked copy then a scatter)
         seg_count = new_count
         node_base = child_base
         depth += 1
     lo_all = np.concatenate([lv[0] for lv in levels])
     hi_all = np.concatenate([lv[1] for lv in levels])
-    return BinaryBVH(lo_all, hi_all, np.concatenate([lv[2] for lv in levels]),
-                     np.concatenate([lv[3] for lv in levels]), np.concatenate([lv[4] for lv in levels]), order)
+    return BinaryBVH(
+        lo_all,
+        hi_all,
+        np.concatenate([lv[2] for lv in levels]),
+        np.concatenate([lv[3] for lv in levels]),
+        np.concatenate([lv[4] for lv in levels]),
+        order,
+    )
 
 
 def starts_of(sorted_ids):
@@ -258,16 +277,16 @@ def collapse(binary: BinaryBVH, width=WIDTH):
     """Greedy collapse of the binary tree: each wide node takes a binary node and repeatedly
     opens its internal child of largest surface area until it has *width* children.
     Returns (children per wide node as lists of binary node ids, wide child index or -1)."""
-    neg_area = (-_area(binary.lo, binary.hi)).tolist()   # Python lists: scalar reads ~5x faster than numpy's
+    neg_area = (-_area(binary.lo, binary.hi)).tolist()  # Python lists: scalar reads ~5x faster than numpy's
     left = binary.left.tolist()
-    wide = []          # list of lists of binary node ids
+    wide = []  # list of lists of binary node ids
     queue = [0]
-    wide_of = {}       # binary node id -> wide node index (for internal children)
+    wide_of = {}  # binary node id -> wide node index (for internal children)
     head = 0
     while head < len(queue):
         b = queue[head]
         head += 1
-        if left[b] < 0:                      # a leaf as root: one-child wide node
+        if left[b] < 0:  # a leaf as root: one-child wide node
             kids = [b]
         else:
             lb = left[b]
@@ -315,7 +334,7 @@ def pack(binary: BinaryBVH, wide, wide_of, vertices, triangles, vertices_close=N
     pk = packet_of_leaf[leaf_rep] + local // PACKET
     lane = local % PACKET
     prim[pk, lane] = tri_ids.astype(np.int32)
-    v = vertices[triangles[tri_ids]]          # (m, 3 verts, 3 coords)
+    v = vertices[triangles[tri_ids]]  # (m, 3 verts, 3 coords)
     packets[pk, 0:9, lane] = v.reshape(-1, 9)
     if motion:
         vc = vertices_close[triangles[tri_ids]]
@@ -334,7 +353,9 @@ def pack(binary: BinaryBVH, wide, wide_of, vertices, triangles, vertices_close=N
     is_leaf = binary.count[kids] > 0
     wide_index = np.full(len(binary.count), -1, np.int64)
     if wide_of:
-        wide_index[np.fromiter(wide_of.keys(), np.int64, len(wide_of))] = np.fromiter(wide_of.values(), np.int64, len(wide_of))
+        wide_index[np.fromiter(wide_of.keys(), np.int64, len(wide_of))] = np.fromiter(
+            wide_of.values(), np.int64, len(wide_of)
+        )
     child[w_of, lane] = np.where(is_leaf, packet_of_leaf[kids], wide_index[kids])
     count[w_of, lane] = np.where(is_leaf, (binary.count[kids] + PACKET - 1) // PACKET, 0)
     quantize_nodes(nodes, lo8, hi8)
@@ -349,21 +370,21 @@ def quantize_nodes(nodes, lo8, hi8):
     (exact product, one rounding, so an FMA gives the same value), always contains the child's
     float box. Empty lanes (lo = +inf) get q_lo = 255 > q_hi = 0: an inverted box never hits."""
     valid = np.isfinite(lo8)
-    p = np.where(valid, lo8, np.inf).min(axis=2)                      # (n, 3) node corner
+    p = np.where(valid, lo8, np.inf).min(axis=2)  # (n, 3) node corner
     top = np.where(valid, hi8, -np.inf).max(axis=2)
     p = np.where(np.isfinite(p), p, 0).astype(np.float32)
     top = np.where(np.isfinite(top), top, 0).astype(np.float32)
     ext = top.astype(np.float64) - p
     with np.errstate(divide="ignore"):
         e = np.exp2(np.ceil(np.log2(np.where(ext > 0, ext / 255.0, 1.0))))
-    e = np.maximum(e, 2.0 ** -100)
+    e = np.maximum(e, 2.0**-100)
     lo64 = np.where(valid, lo8, 0).astype(np.float64)
     hi64 = np.where(valid, hi8, 0).astype(np.float64)
     for _ in range(64):
         e32 = e.astype(np.float32)[:, :, None]
         qlo = np.clip(np.floor((lo64 - p[:, :, None]) / e[:, :, None]), 0, 255)
         qhi = np.clip(np.ceil((hi64 - p[:, :, None]) / e[:, :, None]), 0, 255)
-        for _fix in range(4):     # undo float32 rounding of the decoded box, step by step outwards
+        for _fix in range(4):  # undo float32 rounding of the decoded box, step by step outwards
             dlo = p[:, :, None] + qlo.astype(np.float32) * e32
             dhi = p[:, :, None] + qhi.astype(np.float32) * e32
             bad_lo = valid & (dlo > lo8)
@@ -374,7 +395,7 @@ def quantize_nodes(nodes, lo8, hi8):
             qhi = np.where(bad_hi, qhi + 1, qhi)
         dlo = p[:, :, None] + np.minimum(qlo, 255).astype(np.float32) * e32
         dhi = p[:, :, None] + np.minimum(qhi, 255).astype(np.float32) * e32
-        bad = (valid & ((dlo > lo8) | (dhi < hi8) | (qhi > 255))).any(axis=2)   # (n, 3)
+        bad = (valid & ((dlo > lo8) | (dhi < hi8) | (qhi > 255))).any(axis=2)  # (n, 3)
         if not bad.any():
             break
         e = np.where(bad, e * 2, e)
@@ -405,16 +426,16 @@ def _wide_stats(nodes):
     depth = np.zeros(n, np.int64)
     stack = np.zeros(n, np.int64)
     depth[0], stack[0] = 1, 0
-    internal = (nodes["count"] == 0) & node_boxes(nodes)[2]      # (n, WIDTH): lanes holding a wide child
+    internal = (nodes["count"] == 0) & node_boxes(nodes)[2]  # (n, WIDTH): lanes holding a wide child
     k = internal.sum(axis=1)
     child = nodes["child"].astype(np.int64)
     level = np.zeros(1, np.int64)
-    while len(level):                     # one tree level at a time, from the root
+    while len(level):  # one tree level at a time, from the root
         w, lane = np.nonzero(internal[level])
         w = level[w]
         kids = child[w, lane]
         depth[kids] = depth[w] + 1
-        stack[kids] = stack[w] + k[w] - 1   # siblings left on the stack while a child's subtree runs
+        stack[kids] = stack[w] + k[w] - 1  # siblings left on the stack while a child's subtree runs
         level = kids
     return int(depth.max()), int(stack.max()) + WIDTH
 
@@ -422,18 +443,27 @@ def _wide_stats(nodes):
 def build(vertices, triangles, vertices_close=None, max_leaf=8, bins=16, node_dtype=None, **sah) -> WideBVH:
     """Build the device BVH of a triangle mesh (float32 vertices, int triangles)."""
     if node_dtype is None:
-        from .raycast import BVH_NODE8 as node_dtype   # here, not at the top: raycast imports this module
+        from .raycast import BVH_NODE8 as node_dtype  # here, not at the top: raycast imports this module
     t0 = time.perf_counter()
     vertices = np.ascontiguousarray(vertices, np.float32)
     triangles = np.ascontiguousarray(triangles, np.int64).reshape(-1, 3)
     vc = None if vertices_close is None else np.ascontiguousarray(vertices_close, np.float32)
-    if len(triangles) == 0:   # empty scene: a root with no children (every ray misses)
+    if len(triangles) == 0:  # empty scene: a root with no children (every ray misses)
         nodes = np.zeros(1, dtype=node_dtype)
-        quantize_nodes(nodes, np.full((1, 3, WIDTH), np.inf, np.float32), np.full((1, 3, WIDTH), -np.inf, np.float32))
+        quantize_nodes(
+            nodes, np.full((1, 3, WIDTH), np.inf, np.float32), np.full((1, 3, WIDTH), -np.inf, np.float32)
+        )
         nodes["child"] = -1
         binary = build_binary(np.zeros((0, 3), np.float32), np.zeros((0, 3), np.float32))
-        return WideBVH(nodes, np.zeros((0, 19 if vc is not None else 10, 4), np.float32), binary, WIDTH, 1,
-                       time.perf_counter() - t0, vc is not None)
+        return WideBVH(
+            nodes,
+            np.zeros((0, 19 if vc is not None else 10, 4), np.float32),
+            binary,
+            WIDTH,
+            1,
+            time.perf_counter() - t0,
+            vc is not None,
+        )
     lo, hi = triangle_bounds(vertices, triangles, vc)
     binary = build_binary(lo, hi, max_leaf=max_leaf, bins=bins, **sah)
     wide, wide_of = collapse(binary)

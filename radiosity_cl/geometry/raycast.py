@@ -21,6 +21,7 @@ hands other kernels its buffers in ``BVH_ARGS`` order::
 
 A translation changes neither ``t`` nor ``tmax`` (both are in units of the ray's direction).
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -37,22 +38,35 @@ from ..errors import RadiosityError
 from . import bvh as _bvh
 
 #: numpy mirror of ``BVHNode8`` in kernels/bvh.h
-BVH_NODE8 = layout.struct("BVHNode8", "bvh.h", [
-    ("origin", "f4", (4,)), ("scale", "f4", (4,)), ("child", "i4", (8,)),
-    ("qlo_x", "u1", (8,)), ("qhi_x", "u1", (8,)), ("qlo_y", "u1", (8,)), ("qhi_y", "u1", (8,)),
-    ("qlo_z", "u1", (8,)), ("qhi_z", "u1", (8,)), ("count", "u1", (8,)), ("pad", "u1", (8,))])
+BVH_NODE8 = layout.struct(
+    "BVHNode8",
+    "bvh.h",
+    [
+        ("origin", "f4", (4,)),
+        ("scale", "f4", (4,)),
+        ("child", "i4", (8,)),
+        ("qlo_x", "u1", (8,)),
+        ("qhi_x", "u1", (8,)),
+        ("qlo_y", "u1", (8,)),
+        ("qhi_y", "u1", (8,)),
+        ("qlo_z", "u1", (8,)),
+        ("qhi_z", "u1", (8,)),
+        ("count", "u1", (8,)),
+        ("pad", "u1", (8,)),
+    ],
+)
 
-CHUNK = 1 << 20   # rays per launch
+CHUNK = 1 << 20  # rays per launch
 
 
 @dataclasses.dataclass
 class DeviceBVH:
-    args: tuple                 # pyopencl Buffers in BVH_ARGS order (bvh_nodes, bvh_tris)
-    build_seconds: float        # host build time
-    nbytes: int                 # device memory of the buffers
+    args: tuple  # pyopencl Buffers in BVH_ARGS order (bvh_nodes, bvh_tris)
+    build_seconds: float  # host build time
+    nbytes: int  # device memory of the buffers
     host: _bvh.WideBVH
     motion: bool
-    keep: tuple = ()            # host memory behind USE_HOST_PTR buffers (kept alive with them)
+    keep: tuple = ()  # host memory behind USE_HOST_PTR buffers (kept alive with them)
 
 
 _HUGE = 2 << 20
@@ -110,7 +124,9 @@ def device_bvh(ctx, scene) -> DeviceBVH:
     with ctx.launcher.host_phase("bvh upload"):
         b_nodes, k1 = _read_only_buffer(ctx, nodes)
         b_tris, k2 = _read_only_buffer(ctx, tris)
-    dev = DeviceBVH((b_nodes, b_tris), wide.build_seconds, nodes.nbytes + tris.nbytes, wide, wide.motion, (k1, k2))
+    dev = DeviceBVH(
+        (b_nodes, b_tris), wide.build_seconds, nodes.nbytes + tris.nbytes, wide, wide.motion, (k1, k2)
+    )
     return ctx.device_scene.put("bvh", scene, key, dev)
 
 
@@ -167,7 +183,9 @@ def _run(ctx, scene, kernel_name, out_dtype, origins, directions, tmax, time, fr
         k = e - s
         cl.enqueue_copy(q, b_o, ro[s:e])
         cl.enqueue_copy(q, b_d, rd[s:e])
-        ctx.launch(kernel_name, kernel, (padded(k),), (LOCAL_SIZE,), *dev.args, b_o, b_d, b_out, np.int32(k), rays=k)
+        ctx.launch(
+            kernel_name, kernel, (padded(k),), (LOCAL_SIZE,), *dev.args, b_o, b_d, b_out, np.int32(k), rays=k
+        )
         cl.enqueue_copy(q, out[s:e], b_out)
     q.finish()
     return out
@@ -212,7 +230,9 @@ def offset_points(ctx, points, normals) -> np.ndarray:
     b_p = cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=p)
     b_n = cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=nrm)
     b_out = cl.Buffer(ctx.cl, mf.WRITE_ONLY, out.nbytes)
-    ctx.launch("offset_points", ctx.kernel(prog, "offset_points"), (len(p),), None, b_p, b_n, b_out, np.int32(len(p)))
+    ctx.launch(
+        "offset_points", ctx.kernel(prog, "offset_points"), (len(p),), None, b_p, b_n, b_out, np.int32(len(p))
+    )
     cl.enqueue_copy(ctx.queue, out, b_out)
     ctx.queue.finish()
     return out[:, :3]

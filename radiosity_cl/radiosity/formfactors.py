@@ -23,6 +23,7 @@ something: closed scenes stay closed). The small element's own row is left as me
 (``api.relative_errors``) needs: the weight of the row's own counts, the hit probability, and the
 variance contributed by the other row.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -47,11 +48,11 @@ RECIPROCITY_RATIO = 16.0
 
 @dataclasses.dataclass
 class FormFactors:
-    F: SparseRows              # F_ij = counts / K
-    counts: np.ndarray         # int32 (nnz,), aligned with F.cols
+    F: SparseRows  # F_ij = counts / K
+    counts: np.ndarray  # int32 (nnz,), aligned with F.cols
     rays_per_element: int
-    escaped: np.ndarray        # int32 (N,): rays from i that left the scene
-    absorbed: np.ndarray       # int32 (N,): rays from i that hit the back of a one-sided surface or emitter
+    escaped: np.ndarray  # int32 (N,): rays from i that left the scene
+    absorbed: np.ndarray  # int32 (N,): rays from i that hit the back of a one-sided surface or emitter
     seed: int
     seconds_trace: float = 0.0
     seconds_assemble: float = 0.0
@@ -80,7 +81,10 @@ class DeviceMesh:
 
         def buf(a):
             a = np.ascontiguousarray(a)
-            return cl.Buffer(c, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=a if a.size else np.zeros(4, a.dtype))
+            return cl.Buffer(
+                c, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=a if a.size else np.zeros(4, a.dtype)
+            )
+
         v4 = np.zeros((len(sc.vertices), 4), np.float32)
         v4[:, :3] = sc.vertices
         t4 = np.zeros((len(sc.triangles), 4), np.int32)
@@ -89,7 +93,7 @@ class DeviceMesh:
         tn[:, :3] = sc.tri_normals()
         en = np.zeros((mesh.n_elements, 4), np.float32)
         en[:, :3] = mesh.normal
-        en[mesh.is_back, 3] = -1.0          # back elements: triangle normals flipped in the kernel
+        en[mesh.is_back, 3] = -1.0  # back elements: triangle normals flipped in the kernel
         # per listed triangle: cumulative area fraction within its element
         ta = sc.tri_areas()[mesh.elem_tris]
         owner = np.repeat(np.arange(mesh.n_elements), np.diff(mesh.elem_tri_start))
@@ -102,8 +106,16 @@ class DeviceMesh:
         # the kernel samples a parallelogram only for quad elements (a cluster's corners are a proxy)
         corners = mesh.corners.astype(np.int32).copy()
         corners[mesh.kind != KIND_QUAD, 3] = -1
-        self.ff_args = (buf(v4), buf(corners), buf(en), buf(mesh.elem_tri_start),
-                        buf(mesh.elem_tris), buf(cdf), buf(t4), buf(tn))
+        self.ff_args = (
+            buf(v4),
+            buf(corners),
+            buf(en),
+            buf(mesh.elem_tri_start),
+            buf(mesh.elem_tris),
+            buf(cdf),
+            buf(t4),
+            buf(tn),
+        )
         self.tri_element = buf(mesh.tri_element)
         self.tri_element_back = buf(mesh.tri_element_back)
         self.bvh = raycast.device_bvh(ctx, sc)
@@ -142,8 +154,15 @@ def assemble(codes: np.ndarray, first: int, n_elements: int):
     return nnz_row, cols, counts, escaped, absorbed
 
 
-def compute_form_factors(ctx, mesh, rays_per_element: int, seed: int = 0, device_mesh: DeviceMesh | None = None,
-                         batch_rays: int = BATCH_RAYS, memory_check: str | None = None) -> FormFactors:
+def compute_form_factors(
+    ctx,
+    mesh,
+    rays_per_element: int,
+    seed: int = 0,
+    device_mesh: DeviceMesh | None = None,
+    batch_rays: int = BATCH_RAYS,
+    memory_check: str | None = None,
+) -> FormFactors:
     """Trace *rays_per_element* rays from every element of *mesh* and assemble F (see module doc).
 
     *memory_check*: the request's description; then, after each group of batches, F's nonzeros so
@@ -153,9 +172,11 @@ def compute_form_factors(ctx, mesh, rays_per_element: int, seed: int = 0, device
     if K < 1:
         raise RadiosityError(f"rays per element must be >= 1 (got {rays_per_element})")
     N = mesh.n_elements
-    if N * K >= 2 ** 31:
-        raise RadiosityError(f"{N} elements x {K} rays per element exceeds 2^31 rays (int32 counts and "
-                             f"indices): use fewer elements or rays per element")
+    if N * K >= 2**31:
+        raise RadiosityError(
+            f"{N} elements x {K} rays per element exceeds 2^31 rays (int32 counts and "
+            f"indices): use fewer elements or rays per element"
+        )
     dm = device_mesh or DeviceMesh(ctx, mesh)
     strata = default_strata(K)
     per = max(1, batch_rays // K)
@@ -167,11 +188,26 @@ def compute_form_factors(ctx, mesh, rays_per_element: int, seed: int = 0, device
     t_start = time.perf_counter()
     batches = list(_batches(N, K, batch_rays))
     for r0 in range(0, len(batches), len(queues)):
-        group = batches[r0:r0 + len(queues)]
+        group = batches[r0 : r0 + len(queues)]
         for (first, nb), q, ob in zip(group, queues, out_bufs):
-            ctx.launch("formfactor_trace", dm.k_trace, (padded(K), nb), (LOCAL_SIZE, 1), *dm.bvh.args, *dm.ff_args,
-                       dm.tri_element, dm.tri_element_back, np.int32(first), np.int32(K), np.int32(strata),
-                       np.uint32(seed & 0xFFFFFFFF), np.int32(nb), ob, queue=q, rays=nb * K)
+            ctx.launch(
+                "formfactor_trace",
+                dm.k_trace,
+                (padded(K), nb),
+                (LOCAL_SIZE, 1),
+                *dm.bvh.args,
+                *dm.ff_args,
+                dm.tri_element,
+                dm.tri_element_back,
+                np.int32(first),
+                np.int32(K),
+                np.int32(strata),
+                np.uint32(seed & 0xFFFFFFFF),
+                np.int32(nb),
+                ob,
+                queue=q,
+                rays=nb * K,
+            )
             q.flush()
         for (first, nb), q, ob in zip(group, queues, out_bufs):
             codes = np.empty((nb, K), np.int32)
@@ -184,16 +220,30 @@ def compute_form_factors(ctx, mesh, rays_per_element: int, seed: int = 0, device
         if memory_check is not None:
             done = group[-1][0] + group[-1][1]
             nnz_so_far = sum(len(c) for c in cols_l)
-            check_request_fits(ctx, memory_check, N, K, nnz=int(nnz_so_far * N / max(done, 1)),
-                               host_held=mesh.nbytes() + nnz_so_far * F_HOST_BYTES_PER_NONZERO)
+            check_request_fits(
+                ctx,
+                memory_check,
+                N,
+                K,
+                nnz=int(nnz_so_far * N / max(done, 1)),
+                host_held=mesh.nbytes() + nnz_so_far * F_HOST_BYTES_PER_NONZERO,
+            )
     t_trace = time.perf_counter() - t_start - t_asm
     nnz_row = np.concatenate(nnz_rows)
     row_ptr = np.r_[0, np.cumsum(nnz_row)].astype(np.int32)
     cols = np.concatenate(cols_l).astype(np.int32)
     counts = np.concatenate(counts_l).astype(np.int32)
     F, counts = reciprocity_combined(row_ptr, cols, counts, K, mesh.area)
-    return FormFactors(F=F, counts=counts, rays_per_element=K, escaped=np.concatenate(esc_l),
-                       absorbed=np.concatenate(abs_l), seed=int(seed), seconds_trace=t_trace, seconds_assemble=t_asm)
+    return FormFactors(
+        F=F,
+        counts=counts,
+        rays_per_element=K,
+        escaped=np.concatenate(esc_l),
+        absorbed=np.concatenate(abs_l),
+        seed=int(seed),
+        seconds_trace=t_trace,
+        seconds_assemble=t_asm,
+    )
 
 
 def reciprocity_combined(row_ptr, cols, counts, K, area, ratio=RECIPROCITY_RATIO):
@@ -208,8 +258,8 @@ def reciprocity_combined(row_ptr, cols, counts, K, area, ratio=RECIPROCITY_RATIO
         return SparseRows(row_ptr, cols, (counts / Kf).astype(np.float32)), counts
     rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(row_ptr))
     cols64 = cols.astype(np.int64)
-    key = rows * n + cols64                            # ascending (CSR rows, ascending columns)
-    small = np.flatnonzero(a[cols64] >= ratio * a[rows])   # entries (j, i): small row j towards large i
+    key = rows * n + cols64  # ascending (CSR rows, ascending columns)
+    small = np.flatnonzero(a[cols64] >= ratio * a[rows])  # entries (j, i): small row j towards large i
     if len(small) == 0 and not np.any(a[rows] >= ratio * a[cols64]):
         return SparseRows(row_ptr, cols, (counts / Kf).astype(np.float32)), counts
     # entries (i, j) of large rows seen only by the small row j: insert them (count 0)
@@ -227,15 +277,15 @@ def reciprocity_combined(row_ptr, cols, counts, K, area, ratio=RECIPROCITY_RATIO
         cnt = counts.astype(np.int64)
     r = key // n
     c = key - r * n
-    comb = np.flatnonzero(a[r] >= ratio * a[c])      # the combined entries (large i, small j)
+    comb = np.flatnonzero(a[r] >= ratio * a[c])  # the combined entries (large i, small j)
     rc, cc = r[comb], c[comb]
-    tkey = cc * n + rc                               # (j, i) in the ORIGINAL counts (sorted keys, before insertion)
+    tkey = cc * n + rc  # (j, i) in the ORIGINAL counts (sorted keys, before insertion)
     orig_key = rows * n + cols64
     p2 = np.searchsorted(orig_key, tkey)
     p2c = np.minimum(p2, len(orig_key) - 1)
     c_ji = np.where((p2 < len(orig_key)) & (orig_key[p2c] == tkey), counts[p2c], 0).astype(np.int64)
     wsum = a[rc] + a[cc]
-    w = a[cc] / wsum                                  # weight of each direction's counts / K
+    w = a[cc] / wsum  # weight of each direction's counts / K
     vals = cnt / Kf
     vals_comb = w * (cnt[comb] + c_ji) / Kf
     # keep each touched row's measured sum: scale its other entries
@@ -251,18 +301,29 @@ def reciprocity_combined(row_ptr, cols, counts, K, area, ratio=RECIPROCITY_RATIO
     p_hit = cnt / Kf
     p_hit[comb] = vals_comb
     other_var = np.zeros(len(key))
-    p_ji = np.clip(a[rc] * vals_comb / a[cc], 0.0, 1.0)   # the small row's hit probability (reciprocity)
+    p_ji = np.clip(a[rc] * vals_comb / a[cc], 0.0, 1.0)  # the small row's hit probability (reciprocity)
     other_var[comb] = w * w * p_ji * (1.0 - p_ji) / Kf
     keep = (vals > 0) | (cnt > 0)
     if not keep.all():
         r, c, vals, wd, p_hit, other_var, cnt = (x[keep] for x in (r, c, vals, wd, p_hit, other_var, cnt))
     row_ptr2 = np.r_[0, np.cumsum(np.bincount(r, minlength=n))].astype(np.int32)
-    est = EstimatorTerms(direct_weight=wd.astype(np.float32), hit_prob=p_hit.astype(np.float32), other_var=other_var)
-    return SparseRows(row_ptr2, c.astype(np.int32), vals.astype(np.float32), estimator=est), cnt.astype(np.int32)
+    est = EstimatorTerms(
+        direct_weight=wd.astype(np.float32), hit_prob=p_hit.astype(np.float32), other_var=other_var
+    )
+    return SparseRows(row_ptr2, c.astype(np.int32), vals.astype(np.float32), estimator=est), cnt.astype(
+        np.int32
+    )
 
 
-def generate_rays(ctx, mesh, rays_per_element: int, seed: int = 0, first_element: int = 0, n_elements=None,
-                  device_mesh: DeviceMesh | None = None):
+def generate_rays(
+    ctx,
+    mesh,
+    rays_per_element: int,
+    seed: int = 0,
+    first_element: int = 0,
+    n_elements=None,
+    device_mesh: DeviceMesh | None = None,
+):
     """The exact rays :func:`compute_form_factors` traces for elements [first, first+n): (org, dir) float32 (R, 3)."""
     K = int(rays_per_element)
     n = mesh.n_elements - first_element if n_elements is None else int(n_elements)
@@ -270,8 +331,20 @@ def generate_rays(ctx, mesh, rays_per_element: int, seed: int = 0, first_element
     R = n * K
     ob = cl.Buffer(ctx.cl, cl.mem_flags.WRITE_ONLY, 16 * R)
     db = cl.Buffer(ctx.cl, cl.mem_flags.WRITE_ONLY, 16 * R)
-    ctx.launch("formfactor_rays", dm.k_rays, (padded(K), n), (LOCAL_SIZE, 1), *dm.ff_args, np.int32(first_element),
-               np.int32(K), np.int32(default_strata(K)), np.uint32(seed & 0xFFFFFFFF), np.int32(n), ob, db)
+    ctx.launch(
+        "formfactor_rays",
+        dm.k_rays,
+        (padded(K), n),
+        (LOCAL_SIZE, 1),
+        *dm.ff_args,
+        np.int32(first_element),
+        np.int32(K),
+        np.int32(default_strata(K)),
+        np.uint32(seed & 0xFFFFFFFF),
+        np.int32(n),
+        ob,
+        db,
+    )
     org = np.empty((R, 4), np.float32)
     dr = np.empty((R, 4), np.float32)
     cl.enqueue_copy(ctx.queue, org, ob)

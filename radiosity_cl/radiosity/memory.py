@@ -7,6 +7,7 @@ while tracing (F's nonzeros so far, extrapolated: the rays themselves are traced
 they never limit the size) and before F goes to the device. The per-element and per-nonzero byte
 counts are measured bounds (see the constants).
 """
+
 from __future__ import annotations
 
 import os
@@ -14,7 +15,6 @@ import resource
 
 from ..errors import RadiosityError
 from .sell import MAX_BLOCKS
-
 
 #: host bytes per element over the whole pass without F (measured ~1.6 kB on the Cornell box at 2e5
 #: elements: meshing temporaries, BVH build, solution)
@@ -84,21 +84,25 @@ def check_request_fits(ctx, what, n_elements, rays_per_element, nnz=None, host_h
     total already allocated (no longer counted as available)."""
     N = int(n_elements)
     K = int(rays_per_element)
-    if N * K >= 2 ** 31:
-        raise RadiosityError(f"{what}: {N} elements x {K} rays per element is too many rays (>= 2^31, int32 indices "
-                             f"and counts); use fewer elements or rays per element")
+    if N * K >= 2**31:
+        raise RadiosityError(
+            f"{what}: {N} elements x {K} rays per element is too many rays (>= 2^31, int32 indices "
+            f"and counts); use fewer elements or rays per element"
+        )
     nz = N if nnz is None else int(nnz)
     host = N * HOST_BYTES_PER_ELEMENT + nz * F_HOST_BYTES_PER_NONZERO
     have_host = host_memory_bytes() + int(host_held)
     if host > have_host:
-        raise RadiosityError(f"{what}: {N} elements need about {_gib(host)} of host memory, more than the "
-                             f"{_gib(have_host)} available; use fewer elements")
+        raise RadiosityError(
+            f"{what}: {N} elements need about {_gib(host)} of host memory, more than the "
+            f"{_gib(have_host)} available; use fewer elements"
+        )
     glob, max_alloc = device_memory_bytes(ctx)
     dev = N * DEVICE_BYTES_PER_ELEMENT + nz * F_BYTES_PER_NONZERO
     biggest = largest_device_buffer(N, nz)
     if dev > glob or biggest > max_alloc:
-        raise RadiosityError(f"{what}: {N} elements{'' if nnz is None else f' ({nz} form-factor entries)'} need "
-                             f"about {_gib(dev)} of device memory (largest buffer {_gib(biggest)}), beyond the "
-                             f"device's {_gib(glob)} (max allocation {_gib(max_alloc)}); use fewer elements")
-
-
+        raise RadiosityError(
+            f"{what}: {N} elements{'' if nnz is None else f' ({nz} form-factor entries)'} need "
+            f"about {_gib(dev)} of device memory (largest buffer {_gib(biggest)}), beyond the "
+            f"device's {_gib(glob)} (max allocation {_gib(max_alloc)}); use fewer elements"
+        )

@@ -10,6 +10,7 @@ Carlo F's c/K entries, are stored as columns only and summed without a multiply 
 :func:`sell_plan` on the host from the segment counts, then ``sell_fill``) and runs the gathers
 and sweeps over it; :meth:`SellRows.from_rows` is its host reference.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -50,9 +51,11 @@ def block_geometry(n: int, block_columns: int | None = None):
     nb = max(1, min(-(-n // W), MAX_BLOCKS))
     W = -(-(max(1, -(-n // nb)) + 1) // 5) * 5 - 1
     nb = max(1, -(-n // W))
-    if nb * block_bytes(W) > 2 ** 32:
-        raise RadiosityError(f"{n} elements in column blocks of {W}: the packed X would exceed the 4 GiB of the "
-                             f"kernels' uint32 byte offsets")
+    if nb * block_bytes(W) > 2**32:
+        raise RadiosityError(
+            f"{n} elements in column blocks of {W}: the packed X would exceed the 4 GiB of the "
+            f"kernels' uint32 byte offsets"
+        )
     return nb, W
 
 
@@ -125,7 +128,7 @@ def row_classes(F: SparseRows) -> np.ndarray:
     if F.nnz == 0:
         return out
     rows = F.entry_rows()
-    v = np.asarray(F.vals, np.float32) + np.float32(0)     # -0.0 -> +0.0, as on the device
+    v = np.asarray(F.vals, np.float32) + np.float32(0)  # -0.0 -> +0.0, as on the device
     nonempty = np.flatnonzero(np.diff(F.row_ptr) > 0)
     starts = F.row_ptr[nonempty]
     left = np.ones(len(v), bool)
@@ -153,13 +156,14 @@ class SellPlan:
     """Where every (row, block) segment of F goes in :class:`SellRows`: entry k of row i's segment
     s (0, 1: value classes; 2: valued) in block b is stored at ``slot[i, b, s] + 8 k``, a valued
     entry's value at ``vslot[i, b] + 8 k``."""
-    chunk: np.ndarray        # int32 (chunks, 4): class 0, class 1, valued starts and end of each chunk's entries
-    chunk_vals: np.ndarray   # int32 (chunks,): start of each chunk's valued values
-    chunk_rows: np.ndarray   # int32 (chunks, 8): P index of each chunk row (b * n + i; spare: blocks * n)
-    slot: np.ndarray         # int32 (n, blocks, 3)
-    vslot: np.ndarray        # int32 (n, blocks)
-    entries: int             # stored columns (with padding)
-    val_entries: int         # stored values (the valued segments, with padding)
+
+    chunk: np.ndarray  # int32 (chunks, 4): class 0, class 1, valued starts and end of each chunk's entries
+    chunk_vals: np.ndarray  # int32 (chunks,): start of each chunk's valued values
+    chunk_rows: np.ndarray  # int32 (chunks, 8): P index of each chunk row (b * n + i; spare: blocks * n)
+    slot: np.ndarray  # int32 (n, blocks, 3)
+    vslot: np.ndarray  # int32 (n, blocks)
+    entries: int  # stored columns (with padding)
+    val_entries: int  # stored values (the valued segments, with padding)
 
 
 def sell_plan(count, window: int | None = None, group: int | None = None) -> SellPlan:
@@ -175,8 +179,15 @@ def sell_plan(count, window: int | None = None, group: int | None = None) -> Sel
     C = CHUNK_ROWS
     npad = -(-n // C) * C
     if n == 0 or nb == 0:
-        return SellPlan(np.zeros((0, 4), np.int32), np.zeros(0, np.int32), np.zeros((0, C), np.int32),
-                        np.zeros((n, nb, 3), np.int32), np.zeros((n, nb), np.int32), 0, 0)
+        return SellPlan(
+            np.zeros((0, 4), np.int32),
+            np.zeros(0, np.int32),
+            np.zeros((0, C), np.int32),
+            np.zeros((n, nb, 3), np.int32),
+            np.zeros((n, nb), np.int32),
+            0,
+            0,
+        )
     # all blocks at once: (block, row) arrays, rows n.. padding the last chunk of each block
     L = np.zeros((nb, npad, 3), np.int64)
     L[:, :n] = count.transpose(1, 0, 2)
@@ -190,17 +201,21 @@ def sell_plan(count, window: int | None = None, group: int | None = None) -> Sel
     outside = np.take_along_axis(L[:, :, 1:].sum(2), order, 1)
     top = int(outside.max(initial=0)) + 1
     group_key = (p // S) * -(-S // G) + (p % S) // G
-    order = np.take_along_axis(order, np.argsort(group_key * top + (top - 1 - outside), axis=1, kind="stable"), 1)
-    Ls = np.take_along_axis(L, order[:, :, None], 1)                  # (nb, npad, 3), sorted rows
-    seg = Ls.reshape(nb, npad // C, C, 3).max(axis=2).reshape(-1, 3) * C   # (chunks, 3): block-major
+    order = np.take_along_axis(
+        order, np.argsort(group_key * top + (top - 1 - outside), axis=1, kind="stable"), 1
+    )
+    Ls = np.take_along_axis(L, order[:, :, None], 1)  # (nb, npad, 3), sorted rows
+    seg = Ls.reshape(nb, npad // C, C, 3).max(axis=2).reshape(-1, 3) * C  # (chunks, 3): block-major
     start = np.r_[0, np.cumsum(seg.sum(1))][:-1]
-    bounds = start[:, None] + np.c_[np.zeros(len(seg), np.int64), np.cumsum(seg, 1)]   # (chunks, 4)
+    bounds = start[:, None] + np.c_[np.zeros(len(seg), np.int64), np.cumsum(seg, 1)]  # (chunks, 4)
     vstart = np.r_[0, np.cumsum(seg[:, 2])][:-1]
     pos, vpos = int(seg.sum()), int(seg[:, 2].sum())
-    if pos >= 2 ** 31 or n * nb + 1 >= 2 ** 31:
-        raise RadiosityError(f"form-factor matrix too large for the device layout ({n} elements, {pos} stored "
-                             f"entries: int32 entry and partial indices)")
-    r_sorted = order.reshape(-1, C)                                     # (chunks, 8) row of each lane
+    if pos >= 2**31 or n * nb + 1 >= 2**31:
+        raise RadiosityError(
+            f"form-factor matrix too large for the device layout ({n} elements, {pos} stored "
+            f"entries: int32 entry and partial indices)"
+        )
+    r_sorted = order.reshape(-1, C)  # (chunks, 8) row of each lane
     blk = np.repeat(np.arange(nb), npad // C)
     chunk_rows = np.where(r_sorted < n, blk[:, None] * n + r_sorted, nb * n)
     real = r_sorted < n
@@ -211,8 +226,15 @@ def sell_plan(count, window: int | None = None, group: int | None = None) -> Sel
         slot[ri, bi, sg] = (bounds[:, sg, None] + lane)[real]
     vslot = np.zeros((n, nb), np.int64)
     vslot[ri, bi] = (vstart[:, None] + lane)[real]
-    return SellPlan(bounds.astype(np.int32), vstart.astype(np.int32), chunk_rows.astype(np.int32),
-                    slot.astype(np.int32), vslot.astype(np.int32), pos, vpos)
+    return SellPlan(
+        bounds.astype(np.int32),
+        vstart.astype(np.int32),
+        chunk_rows.astype(np.int32),
+        slot.astype(np.int32),
+        vslot.astype(np.int32),
+        pos,
+        vpos,
+    )
 
 
 def segment_counts(F: SparseRows, nb: int, width: int, classes=None) -> np.ndarray:
@@ -246,17 +268,20 @@ class SellRows:
     byte offsets from the block's start in the packed X (:func:`column_offsets`),
     :func:`column_dtype` wide. Each block has the same number of chunks (``chunks_per_block``: n rows
     padded to 8)."""
-    chunk: np.ndarray        # int32 (chunks, 4)
-    chunk_vals: np.ndarray   # int32 (chunks,)
-    chunk_rows: np.ndarray   # int32 (chunks, 8)
+
+    chunk: np.ndarray  # int32 (chunks, 4)
+    chunk_vals: np.ndarray  # int32 (chunks,)
+    chunk_rows: np.ndarray  # int32 (chunks, 8)
     chunk_scale: np.ndarray  # float32 (chunks, 2, 8)
-    cols: np.ndarray         # uint16 or uint32 (entries,)
-    vals: np.ndarray         # float32 (val_entries,)
+    cols: np.ndarray  # uint16 or uint32 (entries,)
+    vals: np.ndarray  # float32 (val_entries,)
     blocks: int
     width: int
 
     @classmethod
-    def from_rows(cls, F: SparseRows, block_columns: int | None = None, window: int | None = None) -> "SellRows":
+    def from_rows(
+        cls, F: SparseRows, block_columns: int | None = None, window: int | None = None
+    ) -> SellRows:
         """The host reference of the layout :class:`DeviceMatrix` builds on the device."""
         nb, W = block_geometry(F.n, block_columns)
         classes = row_classes(F)
@@ -278,8 +303,16 @@ class SellRows:
             cols[dst] = column_offsets(F.cols, W)
             v = kind == 2
             vals[plan.vslot[rows[v], blk[v]].astype(np.int64) + 8 * rank[v]] = F.vals[v]
-        return cls(plan.chunk, plan.chunk_vals, plan.chunk_rows, chunk_scales(plan.chunk_rows, classes, F.n, nb),
-                   cols, vals, nb, W)
+        return cls(
+            plan.chunk,
+            plan.chunk_vals,
+            plan.chunk_rows,
+            chunk_scales(plan.chunk_rows, classes, F.n, nb),
+            cols,
+            vals,
+            nb,
+            W,
+        )
 
 
 def device_limits(ctx):
@@ -297,13 +330,17 @@ def _check_layout_fits(ctx, n: int, buffers: dict):
     total_limit, alloc_limit = device_limits(ctx)
     for what, size in buffers.items():
         if size > alloc_limit:
-            raise RadiosityError(f"form-factor matrix ({n} elements): the device layout's {what} need "
-                                 f"{size / 2**20:.1f} MiB in one buffer, more than the device's largest "
-                                 f"buffer ({alloc_limit / 2**20:.1f} MiB)")
+            raise RadiosityError(
+                f"form-factor matrix ({n} elements): the device layout's {what} need "
+                f"{size / 2**20:.1f} MiB in one buffer, more than the device's largest "
+                f"buffer ({alloc_limit / 2**20:.1f} MiB)"
+            )
     if sum(buffers.values()) > total_limit:
-        raise RadiosityError(f"form-factor matrix ({n} elements): the device layout needs "
-                             f"{sum(buffers.values()) / 2**20:.1f} MiB, more than the device's memory "
-                             f"({total_limit / 2**20:.1f} MiB)")
+        raise RadiosityError(
+            f"form-factor matrix ({n} elements): the device layout needs "
+            f"{sum(buffers.values()) / 2**20:.1f} MiB, more than the device's memory "
+            f"({total_limit / 2**20:.1f} MiB)"
+        )
 
 
 class DeviceMatrix:
@@ -329,14 +366,28 @@ class DeviceMatrix:
             # the staged CSR is read only while the layout is built (before ctx.finish below, while
             # these host arrays are alive): on CPU devices used in place, not copied (82 MB, ~40 ms
             # at 10 M entries); a GPU gets a copy (it would read host memory over the bus)
-            staged = [np.ascontiguousarray(a, t) for a, t in ((F.row_ptr, np.int32), (F.cols, np.int32),
-                                                                (F.vals, np.float32))]
+            staged = [
+                np.ascontiguousarray(a, t)
+                for a, t in ((F.row_ptr, np.int32), (F.cols, np.int32), (F.vals, np.float32))
+            ]
             flags = mf.READ_ONLY | (mf.USE_HOST_PTR if on_cpu else mf.COPY_HOST_PTR)
             row_ptr, csr_cols, csr_vals = (cl.Buffer(c, flags, hostbuf=a) for a in staged)
             class_buf = cl.Buffer(c, mf.READ_WRITE, 8 * n)
             count_buf = cl.Buffer(c, mf.READ_WRITE, 3 * 4 * segs)
-            ctx.launch("row_segments", ctx.kernel(self.program, "row_segments"), (padded(n),), (LOCAL_SIZE,),
-                       row_ptr, csr_cols, csr_vals, class_buf, count_buf, np.int32(n), np.int32(nb), np.int32(W))
+            ctx.launch(
+                "row_segments",
+                ctx.kernel(self.program, "row_segments"),
+                (padded(n),),
+                (LOCAL_SIZE,),
+                row_ptr,
+                csr_cols,
+                csr_vals,
+                class_buf,
+                count_buf,
+                np.int32(n),
+                np.int32(nb),
+                np.int32(W),
+            )
             count = np.empty(3 * segs, np.int32)
             cl.enqueue_copy(ctx.queue, count, count_buf)
             cl.enqueue_copy(ctx.queue, classes, class_buf)
@@ -346,14 +397,24 @@ class DeviceMatrix:
         plan = sell_plan(count.reshape(n, nb, 3), window)
         scale = chunk_scales(plan.chunk_rows, classes, n, nb)
         col_bytes = np.dtype(self.column_dtype).itemsize
-        self._table_bytes = int(plan.chunk.nbytes + plan.chunk_vals.nbytes + plan.chunk_rows.nbytes + scale.nbytes)
+        self._table_bytes = int(
+            plan.chunk.nbytes + plan.chunk_vals.nbytes + plan.chunk_rows.nbytes + scale.nbytes
+        )
         # every device buffer alive while sell_fill runs (the staged CSR only where it was copied)
-        _check_layout_fits(ctx, n, {"columns": col_bytes * max(plan.entries, 1),
-                                    "values": 4 * max(plan.val_entries, 1),
-                                    "partial sums": 4 * partial_floats(n, nb),
-                                    "segment slots": 4 * 3 * segs, "value slots": 4 * segs,
-                                    "chunk tables": self._table_bytes, "row classes": 8 * max(n, 1),
-                                    "staged CSR": 0 if on_cpu else F.nbytes()})
+        _check_layout_fits(
+            ctx,
+            n,
+            {
+                "columns": col_bytes * max(plan.entries, 1),
+                "values": 4 * max(plan.val_entries, 1),
+                "partial sums": 4 * partial_floats(n, nb),
+                "segment slots": 4 * 3 * segs,
+                "value slots": 4 * segs,
+                "chunk tables": self._table_bytes,
+                "row classes": 8 * max(n, 1),
+                "staged CSR": 0 if on_cpu else F.nbytes(),
+            },
+        )
         #: entries of F stored as columns only (their row's class values)
         self.class_entries = int(count.reshape(-1, 3)[:, :2].sum())
         total, vtotal = max(plan.entries, 1), max(plan.val_entries, 1)
@@ -361,7 +422,10 @@ class DeviceMatrix:
         self.chunks = len(plan.chunk)
 
         def table(a, empty_shape, dtype):
-            return cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(a if self.chunks else np.zeros(empty_shape, dtype)))
+            return cl.Buffer(
+                c, ro, hostbuf=np.ascontiguousarray(a if self.chunks else np.zeros(empty_shape, dtype))
+            )
+
         self.chunk = table(plan.chunk, (1, 4), np.int32)
         self.chunk_vals = table(plan.chunk_vals, (1,), np.int32)
         self.chunk_rows = table(plan.chunk_rows, (1, 8), np.int32)
@@ -374,12 +438,26 @@ class DeviceMatrix:
         if n and nnz:
             slot = cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(plan.slot.reshape(-1)))
             vslot = cl.Buffer(c, ro, hostbuf=np.ascontiguousarray(plan.vslot.reshape(-1)))
-            ctx.launch("sell_fill", ctx.kernel(self.program, "sell_fill"), (padded(n),), (LOCAL_SIZE,),
-                       row_ptr, csr_cols, csr_vals, class_buf, slot, vslot, self.cols, self.vals, np.int32(n),
-                       np.int32(nb), np.int32(W))
+            ctx.launch(
+                "sell_fill",
+                ctx.kernel(self.program, "sell_fill"),
+                (padded(n),),
+                (LOCAL_SIZE,),
+                row_ptr,
+                csr_cols,
+                csr_vals,
+                class_buf,
+                slot,
+                vslot,
+                self.cols,
+                self.vals,
+                np.int32(n),
+                np.int32(nb),
+                np.int32(W),
+            )
         self.partials = cl.Buffer(c, mf.READ_WRITE, 4 * partial_floats(n, nb))
         ctx.finish()
-        if n and nnz:      # the build's buffers, now unused: released while their host arrays are alive
+        if n and nnz:  # the build's buffers, now unused: released while their host arrays are alive
             for b in (row_ptr, csr_cols, csr_vals, class_buf, slot, vslot):
                 b.release()
         self.k_gather = ctx.kernel(self.program, "sell_gather")
@@ -389,20 +467,32 @@ class DeviceMatrix:
 
     def nbytes(self) -> int:
         """Bytes of F on the device (padded columns and values, chunk tables; not the partial sums)."""
-        return int(self._table_bytes + np.dtype(self.column_dtype).itemsize * max(self.entries, 1)
-                   + 4 * max(self.val_entries, 1))
+        return int(
+            self._table_bytes
+            + np.dtype(self.column_dtype).itemsize * max(self.entries, 1)
+            + 4 * max(self.val_entries, 1)
+        )
 
     def partial_bytes(self) -> int:
         return 4 * partial_floats(self.n, int(self.blocks))
 
-    def layout(self) -> "SellRows":
+    def layout(self) -> SellRows:
         """The device layout, read back (tests)."""
         k = max(self.chunks, 1)
         ch, cv, cr = np.empty((k, 4), np.int32), np.empty(k, np.int32), np.empty((k, 8), np.int32)
         sc = np.empty((k, VALUE_CLASSES, 8), np.float32)
-        cols, vals = np.empty(max(self.entries, 1), self.column_dtype), np.empty(max(self.val_entries, 1), np.float32)
-        for host, dev in ((ch, self.chunk), (cv, self.chunk_vals), (cr, self.chunk_rows), (sc, self.chunk_scale),
-                          (cols, self.cols), (vals, self.vals)):
+        cols, vals = (
+            np.empty(max(self.entries, 1), self.column_dtype),
+            np.empty(max(self.val_entries, 1), np.float32),
+        )
+        for host, dev in (
+            (ch, self.chunk),
+            (cv, self.chunk_vals),
+            (cr, self.chunk_rows),
+            (sc, self.chunk_scale),
+            (cols, self.cols),
+            (vals, self.vals),
+        ):
             cl.enqueue_copy(self.ctx.queue, host, dev)
         m = self.chunks
         return SellRows(ch[:m], cv[:m], cr[:m], sc[:m], cols, vals, int(self.blocks), self.width)
@@ -411,12 +501,16 @@ class DeviceMatrix:
         mf = cl.mem_flags
         if rgb is None:
             return cl.Buffer(self.ctx.cl, mf.READ_WRITE, max(16 * self.n, 16))
-        return cl.Buffer(self.ctx.cl, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=_rgb4(rgb) if self.n else np.zeros((1, 4), np.float32))
+        return cl.Buffer(
+            self.ctx.cl,
+            mf.READ_WRITE | mf.COPY_HOST_PTR,
+            hostbuf=_rgb4(rgb) if self.n else np.zeros((1, 4), np.float32),
+        )
 
     def packed(self, rgb=None):
         """A packed X buffer (:func:`pack_x`), filled from *rgb* when given."""
         mf = cl.mem_flags
-        if rgb is None:      # zero-filled: the 4 spare bytes of each line are read (lane w, ignored)
+        if rgb is None:  # zero-filled: the 4 spare bytes of each line are read (lane w, ignored)
             size = 4 * packed_x_floats(self.n, self.width)
             buf = cl.Buffer(self.ctx.cl, mf.READ_WRITE, size)
             cl.enqueue_fill_buffer(self.ctx.queue, buf, np.float32(0), 0, size)
@@ -432,22 +526,51 @@ class DeviceMatrix:
         events = []
         for q, a, b in zip(queues, bounds[:-1], bounds[1:]):
             if b > a:
-                events.append(self.ctx.launch(name, self.k_gather, (padded(int(b - a)),), (LOCAL_SIZE,),
-                                              self.chunk, self.chunk_vals, self.chunk_rows, self.chunk_scale,
-                                              self.cols, self.vals, x_packed,
-                                              self.partials, np.int32(a), np.int32(b - a), self.chunks_per_block,
-                                              np.int32(self.width), queue=q,
-                                              wait_for=wait_for))
+                events.append(
+                    self.ctx.launch(
+                        name,
+                        self.k_gather,
+                        (padded(int(b - a)),),
+                        (LOCAL_SIZE,),
+                        self.chunk,
+                        self.chunk_vals,
+                        self.chunk_rows,
+                        self.chunk_scale,
+                        self.cols,
+                        self.vals,
+                        x_packed,
+                        self.partials,
+                        np.int32(a),
+                        np.int32(b - a),
+                        self.chunks_per_block,
+                        np.int32(self.width),
+                        queue=q,
+                        wait_for=wait_for,
+                    )
+                )
         return events
 
     def launch_sweep(self, E, rho, b_in, b_out, x_in, x_out, change, gather_name="sell_gather"):
         """One Jacobi sweep: the gathers on every device, then ``jacobi_finish`` on the first (it
         waits for all of them). Returns (gather events, finish event)."""
         events = self.launch_gather(x_in, name=gather_name)
-        finish = self.ctx.launch("jacobi_finish", self.k_jacobi_finish, (padded(self.n),), (LOCAL_SIZE,),
-                                 self.partials, E, rho, b_in, b_out, x_out, change, np.int32(self.n), self.blocks,
-                                 np.int32(self.width),
-                                 wait_for=events or None)
+        finish = self.ctx.launch(
+            "jacobi_finish",
+            self.k_jacobi_finish,
+            (padded(self.n),),
+            (LOCAL_SIZE,),
+            self.partials,
+            E,
+            rho,
+            b_in,
+            b_out,
+            x_out,
+            change,
+            np.int32(self.n),
+            self.blocks,
+            np.int32(self.width),
+            wait_for=events or None,
+        )
         return events, finish
 
     def gather(self, X) -> np.ndarray:
@@ -456,10 +579,19 @@ class DeviceMatrix:
             return np.zeros((0, 3), np.float32)
         xb = self.packed(X)
         yb = self.buffer()
-        self.ctx.finish()                   # the uploads (first queue) before any device reads them
+        self.ctx.finish()  # the uploads (first queue) before any device reads them
         events = self.launch_gather(xb)
-        self.ctx.launch("gather_finish", self.k_gather_finish, (padded(self.n),), (LOCAL_SIZE,),
-                        self.partials, yb, np.int32(self.n), self.blocks, wait_for=events or None)
+        self.ctx.launch(
+            "gather_finish",
+            self.k_gather_finish,
+            (padded(self.n),),
+            (LOCAL_SIZE,),
+            self.partials,
+            yb,
+            np.int32(self.n),
+            self.blocks,
+            wait_for=events or None,
+        )
         out = np.empty((self.n, 4), np.float32)
         cl.enqueue_copy(self.ctx.queue, out, yb)
         return out[:, :3].copy()

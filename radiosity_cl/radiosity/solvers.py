@@ -18,6 +18,7 @@ Why: the radiosity system B = E + rho * (F B) (RGB, per element) is solved two w
 
 Reflectance >= 1 in any channel is rejected (the iteration would not converge).
 """
+
 from __future__ import annotations
 
 import logging
@@ -44,18 +45,29 @@ def check_reflectance(rho, what="element"):
     bad = ~np.isfinite(rho) | (rho >= 1.0) | (rho < 0.0)
     if np.any(bad):
         i = int(np.flatnonzero(bad.any(axis=1) if rho.ndim == 2 else bad)[0])
-        raise RadiosityError(f"{what} {i}: diffuse reflectance {np.asarray(rho[i]).tolist()} must be in [0, 1) in "
-                             f"every channel (rho >= 1 makes the radiosity iteration diverge)")
+        raise RadiosityError(
+            f"{what} {i}: diffuse reflectance {np.asarray(rho[i]).tolist()} must be in [0, 1) in "
+            f"every channel (rho >= 1 makes the radiosity iteration diverge)"
+        )
 
 
 def _check_sizes(F: SparseRows, E, rho, area=None):
     sizes = {"F": F.n, "E": len(E), "rho": len(rho)} | ({} if area is None else {"area": len(area)})
     if len(set(sizes.values())) > 1:
-        raise RadiosityError("element counts disagree: " + ", ".join(f"{k} has {v}" for k, v in sizes.items()))
+        raise RadiosityError(
+            "element counts disagree: " + ", ".join(f"{k} has {v}" for k, v in sizes.items())
+        )
 
 
-def jacobi(ctx, F: SparseRows, E, rho, tol: float = DEFAULT_TOLERANCE,
-           max_iterations: int = DEFAULT_MAX_ITERATIONS, device_matrix: DeviceMatrix | None = None):
+def jacobi(
+    ctx,
+    F: SparseRows,
+    E,
+    rho,
+    tol: float = DEFAULT_TOLERANCE,
+    max_iterations: int = DEFAULT_MAX_ITERATIONS,
+    device_matrix: DeviceMatrix | None = None,
+):
     """Solve B = E + rho * (F B) by Jacobi sweeps on the device from B_0 = E.
 
     Stops at the first k with ``q/(1-q) * ||B_k - B_{k-1}||_inf <= tol * ||B_k||_inf``
@@ -71,7 +83,7 @@ def jacobi(ctx, F: SparseRows, E, rho, tol: float = DEFAULT_TOLERANCE,
         raise RadiosityError("emission must be finite and >= 0 in every element")
     n = len(E)
     if device_matrix is None:
-        device_matrix = DeviceMatrix(ctx, F)     # checks F
+        device_matrix = DeviceMatrix(ctx, F)  # checks F
     elif device_matrix.F is not F:
         raise RadiosityError("jacobi: device_matrix was built from another form-factor matrix than F")
     _check_sizes(F, E, rho)
@@ -81,10 +93,19 @@ def jacobi(ctx, F: SparseRows, E, rho, tol: float = DEFAULT_TOLERANCE,
     if n:
         q = max(q, float((rho.max(axis=1) * row_sums(F)).max()))
     if q >= 1.0:
-        raise RadiosityError(f"the radiosity iteration cannot converge: max_i rho_i * (row sum of F)_i = {q:.6g} >= 1")
+        raise RadiosityError(
+            f"the radiosity iteration cannot converge: max_i rho_i * (row sum of F)_i = {q:.6g} >= 1"
+        )
     if n == 0:
-        return np.zeros((0, 3), np.float32), dict(iterations=0, residuals=[], error_bound=0.0, relative_error_bound=0.0,
-                                                  converged=True, seconds=0.0, q=q)
+        return np.zeros((0, 3), np.float32), dict(
+            iterations=0,
+            residuals=[],
+            error_bound=0.0,
+            relative_error_bound=0.0,
+            converged=True,
+            seconds=0.0,
+            q=q,
+        )
     dm = device_matrix
     eb, rb = dm.buffer(E), dm.buffer(rho)
     b_in, b_out = dm.buffer(E), dm.buffer()
@@ -97,7 +118,7 @@ def jacobi(ctx, F: SparseRows, E, rho, tol: float = DEFAULT_TOLERANCE,
     bound = float("inf")
     t0 = time.perf_counter()
     it = 0
-    ctx.finish()                            # the uploads (first queue) before any device reads them
+    ctx.finish()  # the uploads (first queue) before any device reads them
     for it in range(1, max_iterations + 1):
         # the blocking read of the change below orders the next sweep's gathers after this finish
         dm.launch_sweep(eb, rb, b_in, b_out, x_in, x_out, change_buf)
@@ -117,18 +138,33 @@ def jacobi(ctx, F: SparseRows, E, rho, tol: float = DEFAULT_TOLERANCE,
     B = np.empty((n, 4), np.float32)
     cl.enqueue_copy(ctx.queue, B, b_in)
     if not converged:
-        msg = (f"Jacobi stopped at the iteration cap ({max_iterations}) with error bound {bound:.3g} "
-               f"> tol {tol:g} x max B (max rho = {q:.4g})")
+        msg = (
+            f"Jacobi stopped at the iteration cap ({max_iterations}) with error bound {bound:.3g} "
+            f"> tol {tol:g} x max B (max rho = {q:.4g})"
+        )
         warnings.warn(msg, RuntimeWarning, stacklevel=2)
         log.warning(msg)
-    info = dict(iterations=it, residuals=residuals, error_bound=bound,
-                relative_error_bound=bound / max(float(np.abs(B[:, :3]).max()), 1e-300),
-                converged=converged, seconds=seconds, q=q)
+    info = dict(
+        iterations=it,
+        residuals=residuals,
+        error_bound=bound,
+        relative_error_bound=bound / max(float(np.abs(B[:, :3]).max()), 1e-300),
+        converged=converged,
+        seconds=seconds,
+        q=q,
+    )
     return B[:, :3].copy(), info
 
 
-def shooting(F: SparseRows, E, rho, area, fraction: float = DEFAULT_SHOOT_FRACTION,
-             max_shots: int | None = None, ambient: bool = True):
+def shooting(
+    F: SparseRows,
+    E,
+    rho,
+    area,
+    fraction: float = DEFAULT_SHOOT_FRACTION,
+    max_shots: int | None = None,
+    ambient: bool = True,
+):
     """Progressive refinement (Southwell order) on the host; see the module docstring.
 
     Returns ``(B float32 (N,3), info)``; info has ``shots``, ``distributed`` (fraction of
@@ -166,7 +202,7 @@ def shooting(F: SparseRows, E, rho, area, fraction: float = DEFAULT_SHOOT_FRACTI
         inc = (area[i] * vals[s:e] / area[j])[:, None] * dB[i][None, :] * rho[j]
         shot = dB[i].copy()
         dB[i] = 0.0
-        B[j] += inc                                 # columns of a row are unique
+        B[j] += inc  # columns of a row are unique
         dB[j] += inc
         power[i] = 0.0
         power[j] = area[j] * dB[j].sum(1)
@@ -174,7 +210,7 @@ def shooting(F: SparseRows, E, rho, area, fraction: float = DEFAULT_SHOOT_FRACTI
         shots += 1
         distributed = 1.0 - unshot / emitted
         residuals.append(1.0 - distributed)
-        if shots % 4096 == 0:                      # re-sum to keep the running total honest
+        if shots % 4096 == 0:  # re-sum to keep the running total honest
             unshot = float(power.sum())
     unshot_rgb = (area[:, None] * dB).sum(0)
     amb = np.zeros(3)
@@ -182,9 +218,15 @@ def shooting(F: SparseRows, E, rho, area, fraction: float = DEFAULT_SHOOT_FRACTI
         rho_avg = (area[:, None] * rho).sum(0) / area.sum()
         amb = unshot_rgb / area.sum() / (1.0 - rho_avg)
         B = B + rho * amb[None, :]
-    info = dict(shots=shots, distributed=distributed, ambient=amb.tolist(), unshot_power=unshot_rgb.tolist(),
-                residuals=residuals, seconds=time.perf_counter() - t0,
-                converged=distributed >= fraction or emitted <= 0)
+    info = dict(
+        shots=shots,
+        distributed=distributed,
+        ambient=amb.tolist(),
+        unshot_power=unshot_rgb.tolist(),
+        residuals=residuals,
+        seconds=time.perf_counter() - t0,
+        converged=distributed >= fraction or emitted <= 0,
+    )
     if not info["converged"]:
         msg = f"shooting stopped at {shots} shots having distributed {distributed:.3%} < {fraction:.0%}"
         warnings.warn(msg, RuntimeWarning, stacklevel=2)

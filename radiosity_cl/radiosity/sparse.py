@@ -6,6 +6,7 @@ fraction of N, so it is held row-compressed: ``formfactors`` assembles it from t
 are float64 and taken in runs of rows (:func:`row_reduce`) so that 10 M-entry matrices need no
 float64 copies of whole arrays.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -21,19 +22,21 @@ class EstimatorTerms:
     ``F_ij = direct_weight_ij * c_ij / K + (a term from row j's rays)``, where c_ij counts row i's
     K rays that hit j with probability ``hit_prob_ij``, and the other row's term has variance
     ``other_var_ij``. Aligned with ``SparseRows.cols``."""
-    direct_weight: np.ndarray   # float32 (nnz,)
-    hit_prob: np.ndarray        # float32 (nnz,)
-    other_var: np.ndarray       # float64 (nnz,)
+
+    direct_weight: np.ndarray  # float32 (nnz,)
+    hit_prob: np.ndarray  # float32 (nnz,)
+    other_var: np.ndarray  # float64 (nnz,)
 
 
 @dataclasses.dataclass
 class SparseRows:
     """A row-compressed matrix (CSR): row i's entries are ``vals[row_ptr[i]:row_ptr[i+1]]`` at
     columns ``cols[...]`` (ascending)."""
-    row_ptr: np.ndarray   # int32 (n+1,)
-    cols: np.ndarray      # int32 (nnz,)
-    vals: np.ndarray      # float32 (nnz,)
-    estimator: EstimatorTerms | None = None   # None: F_ij = c_ij / K from row i's own rays only
+
+    row_ptr: np.ndarray  # int32 (n+1,)
+    cols: np.ndarray  # int32 (nnz,)
+    vals: np.ndarray  # float32 (nnz,)
+    estimator: EstimatorTerms | None = None  # None: F_ij = c_ij / K from row i's own rays only
 
     @property
     def n(self) -> int:
@@ -64,7 +67,7 @@ class SparseRows:
         np.add.at(out, rows, prod)
         return out
 
-    def check(self, what: str = "form-factor matrix") -> "SparseRows":
+    def check(self, what: str = "form-factor matrix") -> SparseRows:
         """Raise RadiosityError naming a bad row (element) and why, unless this is a CSR matrix the
         solvers can use (checked in this order, the first failing rule reported): n + 1 row
         pointers from 0, non-decreasing, ending at the number of entries; columns in [0, n),
@@ -76,14 +79,18 @@ class SparseRows:
             raise RadiosityError(f"{what}: row pointers must start at 0 (got {rp[:1].tolist()})")
         n = len(rp) - 1
         if cols.shape != vals.shape or cols.ndim != 1 or rp[-1] != len(cols):
-            raise RadiosityError(f"{what}: {len(cols)} columns and {len(vals)} values for row pointers ending at "
-                                 f"{int(rp[-1])}")
+            raise RadiosityError(
+                f"{what}: {len(cols)} columns and {len(vals)} values for row pointers ending at {int(rp[-1])}"
+            )
         if np.any(rp[1:] < rp[:-1]):
             i = int(np.flatnonzero(rp[1:] < rp[:-1])[0])
-            raise RadiosityError(f"{what}: element {i}: row pointers decrease ({int(rp[i])} -> {int(rp[i + 1])})")
+            raise RadiosityError(
+                f"{what}: element {i}: row pointers decrease ({int(rp[i])} -> {int(rp[i + 1])})"
+            )
 
         def row_of(k):
             return int(np.searchsorted(rp, k, side="right")) - 1
+
         if len(cols) and (int(cols.min()) < 0 or int(cols.max()) >= n):
             k = int(np.flatnonzero((cols < 0) | (cols >= n))[0])
             raise RadiosityError(f"{what}: element {row_of(k)}: column {int(cols[k])} outside [0, {n})")
@@ -94,16 +101,20 @@ class SparseRows:
             bad[starts[(starts >= 0) & (starts < len(bad))]] = False
             if np.any(bad):
                 k = int(np.flatnonzero(bad)[0])
-                raise RadiosityError(f"{what}: element {row_of(k)}: columns not strictly ascending "
-                                     f"({int(cols[k])} then {int(cols[k + 1])})")
+                raise RadiosityError(
+                    f"{what}: element {row_of(k)}: columns not strictly ascending "
+                    f"({int(cols[k])} then {int(cols[k + 1])})"
+                )
         if len(vals) and not (np.all(np.isfinite(vals)) and float(vals.min()) >= 0):
             k = int(np.flatnonzero(~np.isfinite(vals) | (vals < 0))[0])
-            raise RadiosityError(f"{what}: element {row_of(k)}: entry {float(vals[k])!r} at column {int(cols[k])} "
-                                 f"(form factors are finite and >= 0)")
+            raise RadiosityError(
+                f"{what}: element {row_of(k)}: entry {float(vals[k])!r} at column {int(cols[k])} "
+                f"(form factors are finite and >= 0)"
+            )
         return self
 
     @classmethod
-    def from_dense(cls, F) -> "SparseRows":
+    def from_dense(cls, F) -> SparseRows:
         F = np.asarray(F)
         r, c = np.nonzero(F)
         row_ptr = np.r_[0, np.cumsum(np.bincount(r, minlength=F.shape[0]))].astype(np.int32)
@@ -127,7 +138,7 @@ def row_reduce(F: SparseRows, entry_terms, k: int, chunk_entries: int = 1 << 16)
         j = min(n, max(i + 1, int(np.searchsorted(rp, rp[i] + chunk_entries, side="right")) - 1))
         a, e = int(rp[i]), int(rp[j])
         if e > a:
-            ne = np.flatnonzero(rp[i + 1:j + 1] > rp[i:j])
+            ne = np.flatnonzero(rp[i + 1 : j + 1] > rp[i:j])
             out[i + ne] = np.add.reduceat(entry_terms(a, e), rp[i + ne] - a, axis=1).T
         i = j
     return out

@@ -4,6 +4,7 @@ Why: the radiosity tests and benchmarks need exact geometry (opposed and perpend
 squares, coaxial disks, a sphere seen from inside, a closed box) without going through the
 scene loader, so the oracles (Howell's catalogue, furnaces) apply exactly.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -16,32 +17,55 @@ def quads_scene(quads, rho=0.5, emission=None, twosided=False, kind="rectangle")
     seen from the front (normal = (c1 - c0) x (c3 - c0)). *rho*/*emission*: per quad or shared."""
     verts, tris, tri_shape, shapes, bsdfs = [], [], [], [], []
     n = len(quads)
-    rho = np.broadcast_to(np.asarray(rho, np.float32), (n, 3)) if np.ndim(rho) < 2 else np.asarray(rho, np.float32)
-    em = np.zeros((n, 3), np.float32) if emission is None else (
-        np.broadcast_to(np.asarray(emission, np.float32), (n, 3)) if np.ndim(emission) < 2
-        else np.asarray(emission, np.float32))
+    rho = (
+        np.broadcast_to(np.asarray(rho, np.float32), (n, 3))
+        if np.ndim(rho) < 2
+        else np.asarray(rho, np.float32)
+    )
+    em = (
+        np.zeros((n, 3), np.float32)
+        if emission is None
+        else (
+            np.broadcast_to(np.asarray(emission, np.float32), (n, 3))
+            if np.ndim(emission) < 2
+            else np.asarray(emission, np.float32)
+        )
+    )
     for i, q in enumerate(quads):
         b = 4 * i
         verts.append(np.asarray(q, np.float32))
         tris += [[b, b + 1, b + 2], [b, b + 2, b + 3]]
         tri_shape += [i, i]
         bsdfs.append(BSDF("diffuse", id=f"m{i}", twosided=twosided, reflectance=rho[i].copy()))
-        shapes.append(Shape(f"q{i}", kind, i, 2 * i, 2, emission=em[i].copy(),
-                            quads=np.array([[b, b + 1, b + 2, b + 3]], np.int32)))
-    return Scene(np.concatenate(verts), np.array(tris, np.int32), np.array(tri_shape, np.int32), shapes, bsdfs)
+        shapes.append(
+            Shape(
+                f"q{i}",
+                kind,
+                i,
+                2 * i,
+                2,
+                emission=em[i].copy(),
+                quads=np.array([[b, b + 1, b + 2, b + 3]], np.int32),
+            )
+        )
+    return Scene(
+        np.concatenate(verts), np.array(tris, np.int32), np.array(tri_shape, np.int32), shapes, bsdfs
+    )
 
 
 def opposed_squares(distance=1.0) -> Scene:
     """Unit squares at z=0 (facing +z) and z=distance (facing -z); F_01 = 0.199825 at distance 1."""
     d = distance
-    return quads_scene([[[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]],
-                        [[0, 0, d], [0, 1, d], [1, 1, d], [1, 0, d]]])
+    return quads_scene(
+        [[[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], [[0, 0, d], [0, 1, d], [1, 1, d], [1, 0, d]]]
+    )
 
 
 def perpendicular_squares() -> Scene:
     """Unit squares sharing the edge x=z=0: z=0 facing +z, x=0 facing +x; F_01 = 0.200044."""
-    return quads_scene([[[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]],
-                        [[0, 0, 0], [0, 1, 0], [0, 1, 1], [0, 0, 1]]])
+    return quads_scene(
+        [[[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], [[0, 0, 0], [0, 1, 0], [0, 1, 1], [0, 0, 1]]]
+    )
 
 
 def box_quads(size=1.0, inward=True):
@@ -51,6 +75,7 @@ def box_quads(size=1.0, inward=True):
 
     def idx(x, y, z):
         return 4 * x + 2 * y + z
+
     faces = [  # outward CCW
         [idx(0, 0, 0), idx(0, 0, 1), idx(0, 1, 1), idx(0, 1, 0)],  # -x
         [idx(1, 0, 0), idx(1, 1, 0), idx(1, 1, 1), idx(1, 0, 1)],  # +x
@@ -81,7 +106,11 @@ def cube_shape_box(size=1.0, rho=0.5, emission=None) -> Scene:
     q = np.arange(24, dtype=np.int32).reshape(6, 4)
     tris = np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]]], 1).reshape(-1, 3)
     bsdf = BSDF("diffuse", reflectance=np.broadcast_to(np.asarray(rho, np.float32), (3,)).copy())
-    em = np.zeros(3, np.float32) if emission is None else np.broadcast_to(np.asarray(emission, np.float32), (3,)).copy()
+    em = (
+        np.zeros(3, np.float32)
+        if emission is None
+        else np.broadcast_to(np.asarray(emission, np.float32), (3,)).copy()
+    )
     shape = Shape("cube", "cube", 0, 0, len(tris), emission=em, quads=q)
     return Scene(verts, tris.astype(np.int32), np.zeros(len(tris), np.int32), [shape], [bsdf])
 
@@ -112,9 +141,12 @@ def coaxial_disks(r1=0.1, r2=0.2, h=0.5, segments=256) -> Scene:
 
 def sphere_inside(subdivisions=3, radius=1.0, rho=0.5, emission=None) -> Scene:
     """An icosphere seen from inside (winding flipped so normals point inward), one 'sphere' shape."""
-    import trimesh   # here: it takes seconds to import, and only this scene needs it
+    import trimesh  # here: it takes seconds to import, and only this scene needs it
+
     s = trimesh.creation.icosphere(subdivisions, radius)
-    return Scene.from_triangles(s.vertices, s.faces[:, ::-1], reflectance=rho, emission=emission, kind="sphere")
+    return Scene.from_triangles(
+        s.vertices, s.faces[:, ::-1], reflectance=rho, emission=emission, kind="sphere"
+    )
 
 
 def cornell_like(rho_white=0.7, light=10.0) -> Scene:
@@ -126,9 +158,9 @@ def cornell_like(rho_white=0.7, light=10.0) -> Scene:
         [[0, 0, 1], [0, 1, 1], [1, 1, 1], [1, 0, 1]],
         [[0, 0, 0], [0, 1, 0], [0, 1, 1], [0, 0, 1]],
         [[1, 0, 0], [1, 0, 1], [1, 1, 1], [1, 1, 0]],
-        [[0.4, 0.999, 0.4], [0.6, 0.999, 0.4], [0.6, 0.999, 0.6], [0.4, 0.999, 0.6]],   # light, facing down
-        [[0.3, 0.3, 0.3], [0.3, 0.3, 0.6], [0.6, 0.3, 0.6], [0.6, 0.3, 0.3]],           # block top (facing up)
-        [[0.3, 0.3, 0.3], [0.6, 0.3, 0.3], [0.6, 0.3, 0.6], [0.3, 0.3, 0.6]],           # block bottom (facing down)
+        [[0.4, 0.999, 0.4], [0.6, 0.999, 0.4], [0.6, 0.999, 0.6], [0.4, 0.999, 0.6]],  # light, facing down
+        [[0.3, 0.3, 0.3], [0.3, 0.3, 0.6], [0.6, 0.3, 0.6], [0.6, 0.3, 0.3]],  # block top (facing up)
+        [[0.3, 0.3, 0.3], [0.6, 0.3, 0.3], [0.6, 0.3, 0.6], [0.3, 0.3, 0.6]],  # block bottom (facing down)
     ]
     wt = [rho_white] * 3
     rho = [wt, wt, wt, [0.6, 0.1, 0.1], [0.1, 0.6, 0.1], [0.0, 0.0, 0.0], wt, wt]

@@ -5,6 +5,7 @@ sample passes, one method kernel (kernels/render.cl, variant chosen by method an
 features), Reichert's host-side gather where needed, then the splat-free film gather — so
 progress, Ctrl-C (a complete image of the finished passes), stats and AOVs work alike for all.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -28,6 +29,7 @@ SAMPLES_PER_LAUNCH = 1 << 18  # work-items per render launch
 @dataclasses.dataclass
 class RenderInfo:
     """What happened: filled by :func:`render` into ``aovs['_info']`` when asked."""
+
     method: str
     width: int
     height: int
@@ -49,15 +51,31 @@ def _resolve_solution(ctx, scene, method, solution, elements, seed, phases):
         return None
     if solution is None:
         from ..radiosity import api as rapi
+
         t0 = time.perf_counter()
-        solution = rapi.solve(ctx, scene, elements=elements, seed=seed)   # records its own phases
+        solution = rapi.solve(ctx, scene, elements=elements, seed=seed)  # records its own phases
         phases["radiosity"] = time.perf_counter() - t0
     return solution
 
 
-def render(ctx, scene, method=methods.DEFAULT, spp=None, shadow_rays=None, width=None, height=None, solution=None,
-           elements=None, seed=0, max_depth=None, aovs=(), progress=False, info=False, rfilter=None,
-           on_pass=None):
+def render(
+    ctx,
+    scene,
+    method=methods.DEFAULT,
+    spp=None,
+    shadow_rays=None,
+    width=None,
+    height=None,
+    solution=None,
+    elements=None,
+    seed=0,
+    max_depth=None,
+    aovs=(),
+    progress=False,
+    info=False,
+    rfilter=None,
+    on_pass=None,
+):
     """Render *scene* with *method*; returns ``(image float32 HxWx3, aovs dict name -> HxWx3)``.
 
     *solution*: a radiosity :class:`~radiosity_cl.radiosity.solution.Solution` (solved here with
@@ -78,15 +96,15 @@ def render(ctx, scene, method=methods.DEFAULT, spp=None, shadow_rays=None, width
     t_start = time.perf_counter()
     phases = {}
     cam = scene.camera
-    if width and not height:          # one side given: keep the film's aspect ratio
+    if width and not height:  # one side given: keep the film's aspect ratio
         height = max(1, round(int(width) * cam.height / cam.width))
     elif height and not width:
         width = max(1, round(int(height) * cam.width / cam.height))
-    cam = cam.for_image(width, height)   # the film's crop window, if any, is the image
+    cam = cam.for_image(width, height)  # the film's crop window, if any, is the image
     W, H = cam.width, cam.height
     if W <= 0 or H <= 0:
         raise RadiosityError(f"image size {W}x{H} must be positive")
-    if spp is None:                   # the file's sample_count, as Mitsuba; else the method's default
+    if spp is None:  # the file's sample_count, as Mitsuba; else the method's default
         spp = cam.spp if cam.spp_given else rec.spp
     spp = int(spp)
     if spp <= 0:
@@ -94,7 +112,7 @@ def render(ctx, scene, method=methods.DEFAULT, spp=None, shadow_rays=None, width
     shadow_rays = int(shadow_rays if shadow_rays is not None else rec.shadow_rays)
     if shadow_rays <= 0:
         raise RadiosityError(f"shadow_rays must be at least 1, got {shadow_rays}")
-    if max_depth is None:             # path: the file's <integrator type="path"> max_depth
+    if max_depth is None:  # path: the file's <integrator type="path"> max_depth
         max_depth = rec.max_depth
         if method == "path" and (getattr(scene, "integrator", None) or {}).get("type") == "path":
             max_depth = scene.integrator["max_depth"]
@@ -108,25 +126,34 @@ def render(ctx, scene, method=methods.DEFAULT, spp=None, shadow_rays=None, width
         vals = getattr(solution, vertex_key)
         if not np.all(np.isfinite(vals)):
             from ..errors import SolutionError
-            raise SolutionError(f"the radiosity solution has non-finite (NaN/Inf) values in {vertex_key} "
-                                f"({int(np.sum(~np.isfinite(vals)))} entries); re-run the radiosity pass")
+
+            raise SolutionError(
+                f"the radiosity solution has non-finite (NaN/Inf) values in {vertex_key} "
+                f"({int(np.sum(~np.isfinite(vals)))} entries); re-run the radiosity pass"
+            )
     geo = scene
     tri_element = None
     vertex_values = vertex_values_back = None
     if solution is not None:
-        geo = solution.mesh.scene     # its triangles carry the element ids; the camera is *scene*'s
+        geo = solution.mesh.scene  # its triangles carry the element ids; the camera is *scene*'s
         tri_element = solution.mesh.tri_element
         if vertex_key:
             vertex_values = getattr(solution, vertex_key)
-            if getattr(solution.mesh, "n_back", 0):        # two-sided surfaces: their back elements
+            if getattr(solution.mesh, "n_back", 0):  # two-sided surfaces: their back elements
                 vertex_values_back = getattr(solution, vertex_key + "_back")
 
     from ..geometry import raycast
+
     t0 = time.perf_counter()
     with ctx.launcher.host_phase("render: BVH + scene upload"):
         bvh = raycast.device_bvh(ctx, geo)
-        sb = buffers.scene_buffers(ctx, geo, vertex_values=vertex_values, tri_element=tri_element,
-                                   vertex_values_back=vertex_values_back)
+        sb = buffers.scene_buffers(
+            ctx,
+            geo,
+            vertex_values=vertex_values,
+            tri_element=tri_element,
+            vertex_values_back=vertex_values_back,
+        )
     phases["bvh_upload"] = time.perf_counter() - t0
 
     want_aovs = bool(aovs)
@@ -137,6 +164,7 @@ def render(ctx, scene, method=methods.DEFAULT, spp=None, shadow_rays=None, width
         defines["RCL_SHUTTER_CLOSED"] = 1
     feats = scene.features() | geo.features()
     from ..device.programs import feature_defines
+
     defines.update(feature_defines(feats))
     t0 = time.perf_counter()
     prog = ctx.program("render.cl", defines=defines)
@@ -178,8 +206,16 @@ def render(ctx, scene, method=methods.DEFAULT, spp=None, shadow_rays=None, width
     if progress:
         try:
             from tqdm import tqdm
-            bar = tqdm(total=spp, unit="spp", desc=f"render {method}", file=sys.stderr, leave=False,
-                       disable=None, delay=1.0)   # only for work that takes more than about a second
+
+            bar = tqdm(
+                total=spp,
+                unit="spp",
+                desc=f"render {method}",
+                file=sys.stderr,
+                leave=False,
+                disable=None,
+                delay=1.0,
+            )  # only for work that takes more than about a second
         except ImportError:  # pragma: no cover
             bar = None
     t_render = time.perf_counter()
@@ -188,30 +224,67 @@ def render(ctx, scene, method=methods.DEFAULT, spp=None, shadow_rays=None, width
         while s0 < spp:
             c = min(chunk, spp - s0)
             n_items = npix * c
-            ev = ctx.launch(f"render {method}", k_render, (padded(n_items),), (LOCAL_SIZE,), *bvh.args, *sb.args,
-                            *buffers.RENDER_SAMPLES.pack(
-                                camera=b_cam, seed=seed, sample0=s0, chunk=c, strata=strata, max_depth=max_depth,
-                                shadow_rays=shadow_rays, pixel0=0, n_items=n_items, out=b_samples, gather=b_gather,
-                                ray_count=b_rays))
+            ev = ctx.launch(
+                f"render {method}",
+                k_render,
+                (padded(n_items),),
+                (LOCAL_SIZE,),
+                *bvh.args,
+                *sb.args,
+                *buffers.RENDER_SAMPLES.pack(
+                    camera=b_cam,
+                    seed=seed,
+                    sample0=s0,
+                    chunk=c,
+                    strata=strata,
+                    max_depth=max_depth,
+                    shadow_rays=shadow_rays,
+                    pixel0=0,
+                    n_items=n_items,
+                    out=b_samples,
+                    gather=b_gather,
+                    ray_count=b_rays,
+                ),
+            )
             record = ctx.launcher.records[-1]
             rc = np.empty(n_items, np.uint32)
             cl.enqueue_copy(q, rc, b_rays, wait_for=[ev])
-            if gather_pass:   # its visibility rays count with the camera paths' rays
-                rays_total += _reichert_pass(ctx, solution, b_samples, b_gather, n_items, nch, seed + 7919 * (s0 + 1), q)
-            if s0 == 0 and "element" in aovs:   # ids are not averaged: the first sample's element per pixel
+            if gather_pass:  # its visibility rays count with the camera paths' rays
+                rays_total += _reichert_pass(
+                    ctx, solution, b_samples, b_gather, n_items, nch, seed + 7919 * (s0 + 1), q
+                )
+            if s0 == 0 and "element" in aovs:  # ids are not averaged: the first sample's element per pixel
                 first = np.empty((n_items, nch, 4), np.float32)
                 cl.enqueue_copy(q, first, b_samples)
                 element_ids = first.reshape(npix, c, nch, 4)[:, 0, 1 + AOV_NAMES.index("element"), :3].copy()
-            ctx.launch("film gather", k_film, (padded(npix),), (LOCAL_SIZE,), *buffers.FILM_GATHER.pack(
-                seed=seed, sample0=s0, chunk=c, strata=strata, W=W, H=H, pixel0=0, n_pixels=npix,
-                filter_type=FILTERS[fname], radius=fradius, stddev=fstddev, samples=b_samples, accum=b_accum))
+            ctx.launch(
+                "film gather",
+                k_film,
+                (padded(npix),),
+                (LOCAL_SIZE,),
+                *buffers.FILM_GATHER.pack(
+                    seed=seed,
+                    sample0=s0,
+                    chunk=c,
+                    strata=strata,
+                    W=W,
+                    H=H,
+                    pixel0=0,
+                    n_pixels=npix,
+                    filter_type=FILTERS[fname],
+                    radius=fradius,
+                    stddev=fstddev,
+                    samples=b_samples,
+                    accum=b_accum,
+                ),
+            )
             q.finish()
             bad = rc >> 31
             if bad.any():
                 nonfinite += int(bad.sum())
                 rc &= np.uint32(0x7FFFFFFF)
             n_rays = int(rc.sum(dtype=np.int64))
-            record.rays = n_rays           # the kernel counts its rays; the profile table shows Mrays/s
+            record.rays = n_rays  # the kernel counts its rays; the profile table shows Mrays/s
             rays_total += n_rays
             s0 += c
             spp_done = s0
@@ -230,8 +303,12 @@ def render(ctx, scene, method=methods.DEFAULT, spp=None, shadow_rays=None, width
             bar.close()
     phases["render"] = time.perf_counter() - t_render
     if nonfinite:
-        log.warning("%d of %d samples had non-finite radiance (NaN/Inf); they are kept in the image "
-                    "(check emission magnitudes and the radiosity solution)", nonfinite, npix * spp_done)
+        log.warning(
+            "%d of %d samples had non-finite radiance (NaN/Inf); they are kept in the image "
+            "(check emission magnitudes and the radiosity solution)",
+            nonfinite,
+            npix * spp_done,
+        )
     cl.enqueue_copy(q, accum, b_accum)
     q.finish()
     acc = accum.reshape(H, W, nch, 4)
@@ -239,9 +316,12 @@ def render(ctx, scene, method=methods.DEFAULT, spp=None, shadow_rays=None, width
     inv = np.where(wsum > 0, 1.0 / np.maximum(wsum, 1e-30), 0.0)
     image = (acc[:, :, 0, :3] * inv).astype(np.float32)
     bad_pixels = int(np.sum(~np.isfinite(image).all(-1)))
-    if bad_pixels and not nonfinite:   # finite samples whose filtered sum overflowed float32
-        log.warning("%d pixels are non-finite (NaN/Inf) after the film's filtered sum (float32 overflow: "
-                    "check emission magnitudes)", bad_pixels)
+    if bad_pixels and not nonfinite:  # finite samples whose filtered sum overflowed float32
+        log.warning(
+            "%d pixels are non-finite (NaN/Inf) after the film's filtered sum (float32 overflow: "
+            "check emission magnitudes)",
+            bad_pixels,
+        )
     out = {}
     for name in aovs:
         if name == "element":
@@ -249,12 +329,23 @@ def render(ctx, scene, method=methods.DEFAULT, spp=None, shadow_rays=None, width
         else:
             out[name] = (acc[:, :, 1 + AOV_NAMES.index(name), :3] * inv).astype(np.float32)
     if info:
-        out["_info"] = RenderInfo(method, W, H, spp, spp_done, shadow_rays, max_depth, int(seed), partial,
-                                  rays_total, time.perf_counter() - t_start, phases,
-                                  solution.n_elements if solution is not None else None, int(device_bytes))
+        out["_info"] = RenderInfo(
+            method,
+            W,
+            H,
+            spp,
+            spp_done,
+            shadow_rays,
+            max_depth,
+            int(seed),
+            partial,
+            rays_total,
+            time.perf_counter() - t_start,
+            phases,
+            solution.n_elements if solution is not None else None,
+            int(device_bytes),
+        )
     return image, out
-
-
 
 
 def _check_memory(ctx, W, H, n_items, nch, reichert):
@@ -268,7 +359,8 @@ def _check_memory(ctx, W, H, n_items, nch, reichert):
         raise RadiosityError(
             f"image {W}x{H} is too large for the device: the film needs {total / 2**30:.1f} GiB of device "
             f"memory ({max(per_launch, film) / 2**30:.1f} GiB in one buffer) but {dev.name.strip()} allows "
-            f"{limit_alloc / 2**30:.1f} GiB per buffer and {limit_total / 2**30:.1f} GiB in all")
+            f"{limit_alloc / 2**30:.1f} GiB per buffer and {limit_total / 2**30:.1f} GiB in all"
+        )
 
 
 def camera_rays(ctx, camera, film, aperture=None, width=None, height=None):
@@ -300,6 +392,7 @@ def _reichert_pass(ctx, solution, b_samples, b_gather, n_items, nch, seed, q):
     """Reichert (1992): add rho/pi * sum_j (B_j - E_j) F(x->j) V(x,j) at each sample's gather point.
     Returns the visibility rays the gather cast (its launches count them)."""
     from . import gather as _gather
+
     g = np.empty((n_items, 3, 4), np.float32)
     cl.enqueue_copy(q, g, b_gather)
     samples = np.empty((n_items, nch, 4), np.float32)
@@ -311,14 +404,16 @@ def _reichert_pass(ctx, solution, b_samples, b_gather, n_items, nch, seed, q):
         idx = np.flatnonzero(valid)
         n0 = len(ctx.launcher.records)
         with ctx.launcher.host_phase("reichert gather"):
-            Hg = _gather.gather_indirect(ctx, solution, g[idx, 0, :3], g[idx, 1, :3], seed=int(seed) & 0x7FFFFFFF)
+            Hg = _gather.gather_indirect(
+                ctx, solution, g[idx, 0, :3], g[idx, 1, :3], seed=int(seed) & 0x7FFFFFFF
+            )
         rays = sum(int(r.rays) for r in ctx.launcher.records[n0:])
         add = g[idx, 2, :3] * np.asarray(Hg, np.float32)
         add[~np.isfinite(add)] = 0
         samples[idx, 0, :3] += add
         if nch > 1:
             spec = g[idx, 2, 3] > 0.5
-            samples[idx[~spec], 2, :3] += add[~spec]   # AOV_INDIRECT
-            samples[idx[spec], 3, :3] += add[spec]     # AOV_SPECULAR
+            samples[idx[~spec], 2, :3] += add[~spec]  # AOV_INDIRECT
+            samples[idx[spec], 3, :3] += add[spec]  # AOV_SPECULAR
         cl.enqueue_copy(q, b_samples, samples)
     return rays

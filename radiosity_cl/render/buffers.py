@@ -6,6 +6,7 @@ place that packs a :class:`~radiosity_cl.scene.scene.Scene` (and optionally a ra
 per-vertex values) into them, by name (:meth:`interface.ArgList.pack`), and it registers the numpy
 mirrors of ``CameraData`` (kernels/camera.h) and ``Material`` (kernels/materials.h).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -17,17 +18,38 @@ from ..color import luminance
 from ..device import interface, layout
 from ..device.interface import FILM_GATHER, RENDER_SAMPLES  # noqa: F401  (render/api.py's launches)
 from ..errors import RadiosityError
-from ..scene.bsdf_tables import (ROUGH_TABLE, _fresnel_np, _microfacet_albedo, _rough_cached,  # noqa: F401
-                                 fresnel_diffuse_reflectance, microfacet_reflectance,
-                                 microfacet_transmittance, plastic_exit_albedo, rough_plastic_tables)
+from ..scene.bsdf_tables import (
+    ROUGH_TABLE,
+    _rough_cached,  # noqa: F401
+    fresnel_diffuse_reflectance,
+    plastic_exit_albedo,
+)
 
-CAMERA = layout.struct("CameraData", "camera.h", [
-    ("to_world0", "f4", (4,)), ("to_world1", "f4", (4,)), ("to_world2", "f4", (4,)),
-    ("lens", "f4", (4,)), ("clip", "f4", (4,)), ("size", "i4", (4,))])
+CAMERA = layout.struct(
+    "CameraData",
+    "camera.h",
+    [
+        ("to_world0", "f4", (4,)),
+        ("to_world1", "f4", (4,)),
+        ("to_world2", "f4", (4,)),
+        ("lens", "f4", (4,)),
+        ("clip", "f4", (4,)),
+        ("size", "i4", (4,)),
+    ],
+)
 
-MATERIAL = layout.struct("Material", "materials.h", [
-    ("diffuse", "f4", (4,)), ("specular", "f4", (4,)), ("transmit", "f4", (4,)),
-    ("eta", "f4", (4,)), ("k", "f4", (4,)), ("info", "i4", (4,))])
+MATERIAL = layout.struct(
+    "Material",
+    "materials.h",
+    [
+        ("diffuse", "f4", (4,)),
+        ("specular", "f4", (4,)),
+        ("transmit", "f4", (4,)),
+        ("eta", "f4", (4,)),
+        ("k", "f4", (4,)),
+        ("info", "i4", (4,)),
+    ],
+)
 
 #: material type codes (MAT_* in the generated interface.h)
 MAT_TYPES = interface.MATERIAL_TYPES
@@ -38,8 +60,9 @@ AOV_NAMES = interface.AOV_NAMES
 #: film reconstruction filter codes (FILTER_*)
 FILTERS = interface.FILTERS
 
-FLAG_NORMALS, FLAG_UVS, FLAG_VTX_RAD, FLAG_VTX_BACK = (interface.SCENE_FLAGS[k]
-                                                      for k in ("normals", "uvs", "vtx_rad", "vtx_back"))
+FLAG_NORMALS, FLAG_UVS, FLAG_VTX_RAD, FLAG_VTX_BACK = (
+    interface.SCENE_FLAGS[k] for k in ("normals", "uvs", "vtx_rad", "vtx_back")
+)
 
 
 def pack_rough_tables(scene) -> np.ndarray:
@@ -47,8 +70,9 @@ def pack_rough_tables(scene) -> np.ndarray:
     out = np.zeros((max(1, len(scene.bsdfs)), ROUGH_TABLE), np.float32)
     for i, b in enumerate(scene.bsdfs):
         if b.type == "roughplastic":
-            out[i] = _rough_cached(float(b.int_ior) / float(b.ext_ior), max(float(b.alpha), 1e-4),
-                                   b.distribution == "ggx")[0]
+            out[i] = _rough_cached(
+                float(b.int_ior) / float(b.ext_ior), max(float(b.alpha), 1e-4), b.distribution == "ggx"
+            )[0]
     return out.ravel()
 
 
@@ -69,15 +93,19 @@ def pack_materials(scene) -> np.ndarray:
         out[i]["specular"] = [*np.asarray(b.specular_reflectance, np.float32), max(float(b.alpha), 1e-4)]
         out[i]["transmit"] = [*np.asarray(b.specular_transmittance, np.float32), eta]
         fdr = fresnel_diffuse_reflectance(1.0 / eta) if eta != 1 else 0.0
-        if b.type == "roughplastic":      # Mitsuba's internal reflectance of the rough interface
+        if b.type == "roughplastic":  # Mitsuba's internal reflectance of the rough interface
             fdr = _rough_cached(eta, max(float(b.alpha), 1e-4), b.distribution == "ggx")[1]
         out[i]["eta"] = [*np.asarray(b.eta, np.float32), fdr]
         k = np.asarray(b.k, np.float32).copy()
-        if b.type in ("plastic", "roughplastic"):   # k is free: E_o of diffuse_albedo (materials.h)
+        if b.type in ("plastic", "roughplastic"):  # k is free: E_o of diffuse_albedo (materials.h)
             k[0] = plastic_exit_albedo(b.type, eta, max(float(b.alpha), 1e-4), b.distribution == "ggx")
         out[i]["k"] = [*k, 1.0 if b.nonlinear else 0.0]
-        out[i]["info"] = [MAT_TYPES[b.type], int(bool(b.twosided)), 1 if b.distribution == "ggx" else 0,
-                          int(b.texture)]
+        out[i]["info"] = [
+            MAT_TYPES[b.type],
+            int(bool(b.twosided)),
+            1 if b.distribution == "ggx" else 0,
+            int(b.texture),
+        ]
     return out
 
 
@@ -90,8 +118,12 @@ def pack_camera(camera, width: int, height: int) -> np.ndarray:
     aperture = float(camera.aperture_radius) if camera.kind == "thinlens" else 0.0
     c[0]["lens"] = [tan_x, tan_y, aperture, float(camera.focus_distance)]
     # clip.zw: the off-axis shift of a crop window or principal point (Camera.for_image), 0 otherwise
-    c[0]["clip"] = [float(camera.near_clip), float(camera.far_clip),
-                    float(camera.shift_x), float(camera.shift_y)]
+    c[0]["clip"] = [
+        float(camera.near_clip),
+        float(camera.far_clip),
+        float(camera.shift_x),
+        float(camera.shift_y),
+    ]
     c[0]["size"] = [width, height, 0, 0]
     return c
 
@@ -99,6 +131,7 @@ def pack_camera(camera, width: int, height: int) -> np.ndarray:
 def camera_tangents(camera, width, height):
     """tan(fov_x/2), tan(fov_y/2) for the film size (fov_axis resolved as Mitsuba does)."""
     import copy
+
     cam = copy.copy(camera)
     cam.width, cam.height = width, height
     tx = float(np.tan(np.radians(cam.fov_x_degrees()) / 2))
@@ -107,7 +140,7 @@ def camera_tangents(camera, width, height):
 
 def light_tables(scene):
     """Emitter triangles, their CDF by power (area x luminance) and per-triangle (Le, pmf/area)."""
-    em = scene.tri_emission().astype(np.float64)                 # (T, 3) radiance
+    em = scene.tri_emission().astype(np.float64)  # (T, 3) radiance
     area = scene.tri_areas()
     lum = luminance(em)
     power = np.where(area > 0, area * np.maximum(lum, 0), 0)
@@ -133,7 +166,7 @@ def _f4(a, n=None):
 
 @dataclasses.dataclass
 class SceneBuffers:
-    args: tuple          # device buffers in SCENE_PARAMS order (interface.SCENE.pack)
+    args: tuple  # device buffers in SCENE_PARAMS order (interface.SCENE.pack)
     nbytes: int
     n_lights: int
 
@@ -142,11 +175,23 @@ def _scene_key(scene):
     """What the static scene buffers depend on: the geometry arrays (by identity, as the BVH cache:
     replace an array to change it, do not edit it in place) and the small things by value (materials,
     shapes' materials and emission, textures)."""
-    shapes = tuple((sh.bsdf, sh.first_tri, sh.tri_count, tuple(np.asarray(sh.emission, np.float64).tolist()))
-                   for sh in scene.shapes)
-    return (id(scene.vertices), id(scene.vertices_close), id(scene.normals), id(scene.uvs), id(scene.triangles),
-            id(scene.tri_shape), len(scene.vertices), len(scene.triangles), repr(scene.bsdfs), shapes,
-            tuple(id(t.image) for t in scene.textures))
+    shapes = tuple(
+        (sh.bsdf, sh.first_tri, sh.tri_count, tuple(np.asarray(sh.emission, np.float64).tolist()))
+        for sh in scene.shapes
+    )
+    return (
+        id(scene.vertices),
+        id(scene.vertices_close),
+        id(scene.normals),
+        id(scene.uvs),
+        id(scene.triangles),
+        id(scene.tri_shape),
+        len(scene.vertices),
+        len(scene.triangles),
+        repr(scene.bsdfs),
+        shapes,
+        tuple(id(t.image) for t in scene.textures),
+    )
 
 
 def _upload(ctx, a):
@@ -174,9 +219,12 @@ def _static_scene_buffers(ctx, scene):
         return b
 
     flags = 0
-    geo = {"verts": buf(_f4(scene.vertices)),
-           "verts_close": buf(_f4(scene.vertices_close) if scene.vertices_close is not None
-                              else np.zeros((1, 4), np.float32))}
+    geo = {
+        "verts": buf(_f4(scene.vertices)),
+        "verts_close": buf(
+            _f4(scene.vertices_close) if scene.vertices_close is not None else np.zeros((1, 4), np.float32)
+        ),
+    }
     if scene.normals is not None:
         flags |= FLAG_NORMALS
         geo["vnormals"] = buf(_f4(scene.normals))

@@ -4,6 +4,7 @@ Why: the command line is a thin shell around :func:`radiosity_cl.render.api.rend
 options into arguments, shows a progress bar on stderr, writes the image atomically (a
 partial image of the finished passes on Ctrl-C, marked in its metadata) and the stats JSON.
 """
+
 from __future__ import annotations
 
 import json
@@ -19,26 +20,53 @@ from .buffers import AOV_NAMES
 def add_render_options(p):
     """Options shared by ``render`` and ``profile``."""
     from ..cli import add_define_argument, add_device_argument
-    p.add_argument("scene", help="scene file (Mitsuba XML subset; a bare OBJ or PLY loads as a one-shape scene)")
-    p.add_argument("--method", default=methods.DEFAULT, choices=list(methods.METHODS),
-                   help=f"render method (default {methods.DEFAULT}): " +
-                        "; ".join(f"{m.name}: {m.description}" for m in methods.ALL))
-    p.add_argument("--spp", type=int, default=None,
-                   help="samples per pixel (default: the scene's sample_count, else per method: " +
-                        _defaults("spp") + ")")
-    p.add_argument("--shadow-rays", type=int, default=None,
-                   help="shadow rays per shading point (default per method: " + _defaults("shadow_rays") + ")")
+
+    p.add_argument(
+        "scene", help="scene file (Mitsuba XML subset; a bare OBJ or PLY loads as a one-shape scene)"
+    )
+    p.add_argument(
+        "--method",
+        default=methods.DEFAULT,
+        choices=list(methods.METHODS),
+        help=f"render method (default {methods.DEFAULT}): "
+        + "; ".join(f"{m.name}: {m.description}" for m in methods.ALL),
+    )
+    p.add_argument(
+        "--spp",
+        type=int,
+        default=None,
+        help="samples per pixel (default: the scene's sample_count, else per method: "
+        + _defaults("spp")
+        + ")",
+    )
+    p.add_argument(
+        "--shadow-rays",
+        type=int,
+        default=None,
+        help="shadow rays per shading point (default per method: " + _defaults("shadow_rays") + ")",
+    )
     p.add_argument("--width", type=int, default=None, help="image width (default: the scene's film)")
     p.add_argument("--height", type=int, default=None, help="image height (default: the scene's film)")
     p.add_argument("--elements", type=int, default=None, help="radiosity element target (when solving here)")
     p.add_argument("--solution", default=None, help="radiosity solution file from `radiosity-cl solve`")
-    p.add_argument("--seed", type=int, default=None,
-                   help="random seed (same seed, same image; default: the scene's sampler seed, else 0)")
-    p.add_argument("--max-depth", type=int, default=None,
-                   help="longest path, Mitsuba's meaning (-1 unbounded; default: the scene's path "
-                        "integrator max_depth for path, else per method: " + _defaults("max_depth") + ")")
-    p.add_argument("--aov", default="", help=f"comma-separated EXR layers: {','.join(AOV_NAMES)} "
-                                             "(needs an .exr output: a PNG has no layers)")
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="random seed (same seed, same image; default: the scene's sampler seed, else 0)",
+    )
+    p.add_argument(
+        "--max-depth",
+        type=int,
+        default=None,
+        help="longest path, Mitsuba's meaning (-1 unbounded; default: the scene's path "
+        "integrator max_depth for path, else per method: " + _defaults("max_depth") + ")",
+    )
+    p.add_argument(
+        "--aov",
+        default="",
+        help=f"comma-separated EXR layers: {','.join(AOV_NAMES)} (needs an .exr output: a PNG has no layers)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_device_argument(p)
     add_define_argument(p)
@@ -80,8 +108,10 @@ def check_options(args):
         if v is not None and v < 1:
             raise RadiosityError(f"--{name.replace('_', '-')} must be at least 1, got {v}")
     if args.solution and args.elements is not None:
-        raise RadiosityError("--elements has no effect with --solution (the solution file fixes the "
-                             "elements); give one or the other")
+        raise RadiosityError(
+            "--elements has no effect with --solution (the solution file fixes the "
+            "elements); give one or the other"
+        )
 
 
 def prepare(args):
@@ -89,6 +119,7 @@ def prepare(args):
     from .. import Context
     from ..cli import parse_defines
     from ..scene import loader
+
     check_options(args)
     path = Path(args.scene)
     if path.is_dir():
@@ -106,6 +137,7 @@ def prepare(args):
                 print(f"radiosity-cl: note: {opt} is not used by method {args.method}", file=sys.stderr)
     if args.solution:
         from ..radiosity.solution import Solution
+
         with ctx.launcher.host_phase("load solution"):
             solution = Solution.load(args.solution, scene)
     return ctx, scene, solution
@@ -113,24 +145,52 @@ def prepare(args):
 
 def do_render(args, ctx, scene, solution, aovs):
     from . import api
+
     check_counts(args)
-    return api.render(ctx, scene, method=args.method, spp=args.spp, shadow_rays=args.shadow_rays,
-                      width=args.width, height=args.height, solution=solution, elements=args.elements,
-                      seed=args.seed if args.seed is not None else scene.camera.seed if scene.camera else 0,
-                      max_depth=args.max_depth, aovs=aovs, progress=not args.quiet,
-                      info=True)
+    return api.render(
+        ctx,
+        scene,
+        method=args.method,
+        spp=args.spp,
+        shadow_rays=args.shadow_rays,
+        width=args.width,
+        height=args.height,
+        solution=solution,
+        elements=args.elements,
+        seed=args.seed if args.seed is not None else scene.camera.seed if scene.camera else 0,
+        max_depth=args.max_depth,
+        aovs=aovs,
+        progress=not args.quiet,
+        info=True,
+    )
 
 
 def stats_dict(ctx, info, scene, solution=None):
     rows = ctx.launcher.table()
-    d = dict(method=info.method, width=info.width, height=info.height, spp=info.spp, spp_done=info.spp_done,
-             shadow_rays=info.shadow_rays, max_depth=info.max_depth, seed=info.seed, partial=info.partial,
-             rays=info.rays, seconds=info.seconds, rays_per_second=info.rays / info.seconds if info.seconds else None,
-             phases=info.phases, n_elements=info.n_elements, n_triangles=int(len(scene.triangles)),
-             device_bytes=info.device_bytes, devices=[d.name.strip() for d in ctx.devices], kernels=rows,
-             builds=[dict(file=r.file, seconds=r.seconds, cached=r.cached) for r in ctx.programs.records])
+    d = dict(
+        method=info.method,
+        width=info.width,
+        height=info.height,
+        spp=info.spp,
+        spp_done=info.spp_done,
+        shadow_rays=info.shadow_rays,
+        max_depth=info.max_depth,
+        seed=info.seed,
+        partial=info.partial,
+        rays=info.rays,
+        seconds=info.seconds,
+        rays_per_second=info.rays / info.seconds if info.seconds else None,
+        phases=info.phases,
+        n_elements=info.n_elements,
+        n_triangles=int(len(scene.triangles)),
+        device_bytes=info.device_bytes,
+        devices=[d.name.strip() for d in ctx.devices],
+        kernels=rows,
+        builds=[dict(file=r.file, seconds=r.seconds, cached=r.cached) for r in ctx.programs.records],
+    )
     try:
         import resource
+
         d["peak_host_rss_bytes"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     except Exception:  # pragma: no cover
         pass
@@ -141,14 +201,18 @@ def stats_dict(ctx, info, scene, solution=None):
 
 def run(args) -> int:
     from .film import write_image
+
     aovs = parse_aovs(args.aov)
     out = Path(args.output)
     if out.suffix.lower() not in (".exr", ".png"):
         raise RadiosityError(f"output {out}: unsupported image type {out.suffix!r} (use .exr or .png)")
     if aovs and out.suffix.lower() != ".exr":
-        raise RadiosityError(f"--aov {','.join(aovs)}: a {out.suffix} image has no layers; write an .exr "
-                             "(e.g. -o out.exr) to keep them")
+        raise RadiosityError(
+            f"--aov {','.join(aovs)}: a {out.suffix} image has no layers; write an .exr "
+            "(e.g. -o out.exr) to keep them"
+        )
     from ..output import check_writable
+
     check_writable(out)
     if args.stats:
         check_writable(args.stats, "stats file")
@@ -156,25 +220,35 @@ def run(args) -> int:
     t0 = time.perf_counter()
     image, layers = do_render(args, ctx, scene, solution, aovs)
     info = layers.pop("_info")
-    meta = dict(method=info.method, spp=info.spp_done, shadow_rays=info.shadow_rays, seed=info.seed,
-                scene=str(args.scene), partial="1" if info.partial else "0")
+    meta = dict(
+        method=info.method,
+        spp=info.spp_done,
+        shadow_rays=info.shadow_rays,
+        seed=info.seed,
+        scene=str(args.scene),
+        partial="1" if info.partial else "0",
+    )
     write_image(out, image, layers, meta, exposure=args.exposure)
     if args.stats:
         from ..output import atomic_path
+
         d = stats_dict(ctx, info, scene, solution)
         d["wall_seconds"] = time.perf_counter() - t0
         with atomic_path(args.stats, "stats file") as tmp:
             Path(tmp).write_text(json.dumps(d, indent=2, default=_json_default))
     if not args.quiet:
         state = " (partial: interrupted)" if info.partial else ""
-        print(f"wrote {out} ({info.width}x{info.height}, {info.method}, {info.spp_done} spp, "
-              f"{info.seconds:.2f} s, {info.rays / max(info.seconds, 1e-9) / 1e6:.1f} Mrays/s){state}",
-              file=sys.stderr)
+        print(
+            f"wrote {out} ({info.width}x{info.height}, {info.method}, {info.spp_done} spp, "
+            f"{info.seconds:.2f} s, {info.rays / max(info.seconds, 1e-9) / 1e6:.1f} Mrays/s){state}",
+            file=sys.stderr,
+        )
     return 130 if info.partial else 0
 
 
 def _json_default(x):
     import numpy as np
+
     if isinstance(x, np.generic):
         return x.item()
     if isinstance(x, np.ndarray):

@@ -5,6 +5,7 @@ Both are written through :func:`radiosity_cl.output.atomic_path`, so a crash or 
 leaves a half-written file. Also the reconstruction filters (Mitsuba's box/tent/gaussian) in
 numpy, the reference the device film gather is tested against.
 """
+
 from __future__ import annotations
 
 import json
@@ -15,8 +16,7 @@ import numpy as np
 from ..errors import RadiosityError
 from ..output import atomic_path
 
-
-FILTER_RESOLUTION = 31   # Mitsuba's MI_FILTER_RESOLUTION
+FILTER_RESOLUTION = 31  # Mitsuba's MI_FILTER_RESOLUTION
 
 
 def filter_eval(name: str, x, radius: float = 1.0, stddev: float = 0.5, discretized: bool = True):
@@ -48,12 +48,13 @@ def srgb_encode(linear):
 
 def to_png_bytes_array(image, exposure: float = 0.0) -> np.ndarray:
     """uint8 HxWx3 sRGB of a linear image scaled by 2**exposure."""
-    img = np.nan_to_num(np.asarray(image, np.float64), nan=0.0, posinf=0.0, neginf=0.0) * (2.0 ** exposure)
+    img = np.nan_to_num(np.asarray(image, np.float64), nan=0.0, posinf=0.0, neginf=0.0) * (2.0**exposure)
     return (srgb_encode(img) * 255.0 + 0.5).astype(np.uint8)
 
 
 def write_png(path, image, exposure: float = 0.0, metadata: dict | None = None):
     from PIL import Image, PngImagePlugin
+
     info = PngImagePlugin.PngInfo()
     for k, v in (metadata or {}).items():
         info.add_text(str(k), v if isinstance(v, str) else json.dumps(v))
@@ -64,6 +65,7 @@ def write_png(path, image, exposure: float = 0.0, metadata: dict | None = None):
 def write_exr(path, image, aovs: dict | None = None, metadata: dict | None = None):
     """Linear float32 RGB EXR; each AOV becomes a layer ``name.R/G/B``; metadata as string attributes."""
     import OpenEXR
+
     img = np.ascontiguousarray(np.asarray(image, np.float32)[..., :3])
     channels = {"RGB": img}
     for name, a in (aovs or {}).items():
@@ -81,6 +83,7 @@ def write_exr(path, image, aovs: dict | None = None, metadata: dict | None = Non
 def read_exr(path) -> tuple[np.ndarray, dict, dict]:
     """(RGB float32 HxWx3, {layer: HxWx3}, header) of an EXR written by :func:`write_exr`."""
     import OpenEXR
+
     with OpenEXR.File(str(path)) as f:
         chans = f.channels()
         header = dict(f.header())

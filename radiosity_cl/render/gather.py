@@ -48,6 +48,7 @@ The ``solution`` contract (see radiosity_cl/radiosity/solution.py): ``solution.m
 for triangles); ``solution.B``, ``solution.E`` (N,3). Visibility rays use the BVH of
 ``solution.mesh.scene``.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -86,13 +87,13 @@ NEAR_FACTOR_UNOCCLUDED = 2.0
 class GatherElements:
     """The packed, uploaded element set of one solution (see :func:`prepare_gather`)."""
 
-    n_elements: int          # elements kept (non-emitter, B - E != 0)
+    n_elements: int  # elements kept (non-emitter, B - E != 0)
     n_tiles: int
     element_ids: np.ndarray  # int32 (n,), index of each kept element in the solution
-    soa: cl.Buffer           # float32 tiles, field-major (kernels/gather.cl)
-    poly: cl.Buffer          # float4 x 4 per kept element
-    ids: cl.Buffer           # int32 element ids
-    scene: object            # the scene whose BVH answers the visibility rays
+    soa: cl.Buffer  # float32 tiles, field-major (kernels/gather.cl)
+    poly: cl.Buffer  # float4 x 4 per kept element
+    ids: cl.Buffer  # int32 element ids
+    scene: object  # the scene whose BVH answers the visibility rays
 
 
 def _array(obj, name, shape, dtype=np.float32):
@@ -176,11 +177,14 @@ def _upload(ctx, solution) -> GatherElements:
     mf = cl.mem_flags
     ro = mf.READ_ONLY | mf.COPY_HOST_PTR
     return GatherElements(
-        n_elements=len(ids), n_tiles=soa.shape[0], element_ids=ids,
+        n_elements=len(ids),
+        n_tiles=soa.shape[0],
+        element_ids=ids,
         soa=cl.Buffer(ctx.cl, ro, hostbuf=soa),
         poly=cl.Buffer(ctx.cl, ro, hostbuf=poly),
         ids=cl.Buffer(ctx.cl, ro, hostbuf=ids if len(ids) else np.zeros(1, np.int32)),
-        scene=solution.mesh.scene)
+        scene=solution.mesh.scene,
+    )
 
 
 def _check_args(seed, visibility_samples, near_factor):
@@ -188,7 +192,7 @@ def _check_args(seed, visibility_samples, near_factor):
         raise RadiosityError(f"gather: visibility_samples must be >= 0, got {visibility_samples}")
     if near_factor is not None and (np.isnan(near_factor) or near_factor < 0):
         raise RadiosityError(f"gather: near_factor must be >= 0, got {near_factor}")
-    if int(seed) < 0 or int(seed) >= 2 ** 64:
+    if int(seed) < 0 or int(seed) >= 2**64:
         raise RadiosityError(f"gather: seed must be in [0, 2^64), got {seed}")
 
 
@@ -203,9 +207,21 @@ def _near2(near_factor, samples):
     return np.float32(min(float(near_factor) ** 2, 3.0e38))
 
 
-def gather_indirect_device(ctx, solution, points_buf, normals_buf, n_points, out_buf, seed=0,
-                           visibility_samples=1, near_factor=None, point_offset=0, time=0.0,
-                           queue=None, wait_for=None):
+def gather_indirect_device(
+    ctx,
+    solution,
+    points_buf,
+    normals_buf,
+    n_points,
+    out_buf,
+    seed=0,
+    visibility_samples=1,
+    near_factor=None,
+    point_offset=0,
+    time=0.0,
+    queue=None,
+    wait_for=None,
+):
     """Enqueue the gather for *n_points* float4 points/normals already on the device into
     *out_buf* (float4). *solution* may be a :class:`GatherElements` from :func:`prepare_gather`
     (recommended when called repeatedly). Returns the launch event."""
@@ -214,26 +230,58 @@ def gather_indirect_device(ctx, solution, points_buf, normals_buf, n_points, out
     n_points = int(n_points)
     if n_points <= 0:
         return None
-    if el.n_elements == 0:   # nothing to gather from (e.g. only emitters): no build, no rays
-        return cl.enqueue_fill_buffer(queue or ctx.queue, out_buf, np.float32(0), 0, 16 * n_points,
-                                      wait_for=wait_for)
+    if el.n_elements == 0:  # nothing to gather from (e.g. only emitters): no build, no rays
+        return cl.enqueue_fill_buffer(
+            queue or ctx.queue, out_buf, np.float32(0), 0, 16 * n_points, wait_for=wait_for
+        )
     gsize = -(-n_points // LOCAL) * LOCAL
     S = int(visibility_samples)
-    common = (el.soa, el.poly, np.int32(el.n_tiles), np.int32(el.n_elements), points_buf, normals_buf,
-              np.int32(n_points), _near2(near_factor, S))
+    common = (
+        el.soa,
+        el.poly,
+        np.int32(el.n_tiles),
+        np.int32(el.n_elements),
+        points_buf,
+        normals_buf,
+        np.int32(n_points),
+        _near2(near_factor, S),
+    )
     if S == 0:
         prog = ctx.program("gather.cl", defines=program_defines())
-        return ctx.launch("gather_unoccluded", ctx.kernel(prog, "gather_unoccluded"), (gsize,), (LOCAL,),
-                          *common, out_buf, queue=queue, wait_for=wait_for)
+        return ctx.launch(
+            "gather_unoccluded",
+            ctx.kernel(prog, "gather_unoccluded"),
+            (gsize,),
+            (LOCAL,),
+            *common,
+            out_buf,
+            queue=queue,
+            wait_for=wait_for,
+        )
     from ..geometry import raycast
+
     bvh = raycast.device_bvh(ctx, el.scene)
     prog = ctx.program("gather.cl", scene=el.scene, defines=program_defines(RCL_GATHER_VISIBILITY=1))
     counts = cl.Buffer(ctx.cl, cl.mem_flags.READ_WRITE, 4 * n_points)
     seed = int(seed)
-    ev = ctx.launch("gather_visible", ctx.kernel(prog, "gather_visible"), (gsize,), (LOCAL,), *bvh.args, *common,
-                    el.ids, np.uint32(seed & 0xFFFFFFFF), np.uint32(seed >> 32), np.int32(S),
-                    np.uint32(point_offset), np.float32(-1.0 if time is None else max(float(time), 0.0)), counts, out_buf,
-                    queue=queue, wait_for=wait_for)
+    ev = ctx.launch(
+        "gather_visible",
+        ctx.kernel(prog, "gather_visible"),
+        (gsize,),
+        (LOCAL,),
+        *bvh.args,
+        *common,
+        el.ids,
+        np.uint32(seed & 0xFFFFFFFF),
+        np.uint32(seed >> 32),
+        np.int32(S),
+        np.uint32(point_offset),
+        np.float32(-1.0 if time is None else max(float(time), 0.0)),
+        counts,
+        out_buf,
+        queue=queue,
+        wait_for=wait_for,
+    )
     record = ctx.launcher.records[-1]
     host_counts = np.empty(n_points, np.int32)
     cl.enqueue_copy(queue or ctx.queue, host_counts, counts, wait_for=[ev])
@@ -244,11 +292,12 @@ def gather_indirect_device(ctx, solution, points_buf, normals_buf, n_points, out
 def _points_per_launch(n_elements, samples):
     """Keep one launch to roughly a second of work (pairs, or shadow rays when visible)."""
     cost = max(1, n_elements) * (1 if samples == 0 else 400 * samples)
-    return max(LOCAL, (2 ** 31 // cost) // LOCAL * LOCAL)
+    return max(LOCAL, (2**31 // cost) // LOCAL * LOCAL)
 
 
-def gather_indirect(ctx, solution, points, normals, seed=0, visibility_samples=1, near_factor=None,
-                    times=None):
+def gather_indirect(
+    ctx, solution, points, normals, seed=0, visibility_samples=1, near_factor=None, times=None
+):
     """Indirect irradiance at host *points* (P, 3) with unit *normals* (P, 3): float32 (P, 3).
     *times* (P,) in [0, 1]: each point's shutter time for its shadow rays (motion blur); default 0."""
     _check_args(seed, visibility_samples, near_factor)
@@ -281,15 +330,25 @@ def gather_indirect(ctx, solution, points, normals, seed=0, visibility_samples=1
     obuf = cl.Buffer(ctx.cl, mf.WRITE_ONLY, res4.nbytes)
     for start in range(0, P, chunk):
         k = min(chunk, P - start)
-        pts4[:k, :3] = points[start:start + k]
-        nrm4[:k, :3] = normals[start:start + k]
+        pts4[:k, :3] = points[start : start + k]
+        nrm4[:k, :3] = normals[start : start + k]
         if times is not None:
-            pts4[:k, 3] = times[start:start + k]
+            pts4[:k, 3] = times[start : start + k]
         cl.enqueue_copy(ctx.queue, pbuf, pts4)
         cl.enqueue_copy(ctx.queue, nbuf, nrm4)
-        ev = gather_indirect_device(ctx, el, pbuf, nbuf, k, obuf, seed=seed,
-                                    visibility_samples=visibility_samples, near_factor=near_factor,
-                                    point_offset=start, time=None if times is not None else 0.0)
+        ev = gather_indirect_device(
+            ctx,
+            el,
+            pbuf,
+            nbuf,
+            k,
+            obuf,
+            seed=seed,
+            visibility_samples=visibility_samples,
+            near_factor=near_factor,
+            point_offset=start,
+            time=None if times is not None else 0.0,
+        )
         cl.enqueue_copy(ctx.queue, res4, obuf, wait_for=[ev])
-        out[start:start + k] = res4[:k, :3]
+        out[start : start + k] = res4[:k, :3]
     return out

@@ -19,6 +19,7 @@ The methods, as kernels/render.cl implements them:
 
 This module imports nothing from OpenCL so that option parsers and report code can read it.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -36,37 +37,96 @@ REICHERT_GATHER = "reichert-gather"
 class Method:
     """One render method."""
 
-    name: str                 # the --method value
-    define: str               # the kernel define selecting its branch of kernels/render.cl
-    needs_solution: bool      # reads a radiosity solution (solved by the render if none is given)
-    vertex_key: str | None    # the Solution attribute it interpolates per vertex (None: none)
-    spp: int                  # default samples per pixel
-    shadow_rays: int          # default shadow rays per shading point
-    max_depth: int            # default longest path, Mitsuba's meaning (-1 unbounded)
-    extra_pass: str | None    # a host-driven pass after each render launch (REICHERT_GATHER)
-    description: str          # one line for --help
-    color: str                # matplotlib colour of its curves in the benchmark plots
-    debug: bool = False       # a debug view, not an estimate of the image (left out of bench)
+    name: str  # the --method value
+    define: str  # the kernel define selecting its branch of kernels/render.cl
+    needs_solution: bool  # reads a radiosity solution (solved by the render if none is given)
+    vertex_key: str | None  # the Solution attribute it interpolates per vertex (None: none)
+    spp: int  # default samples per pixel
+    shadow_rays: int  # default shadow rays per shading point
+    max_depth: int  # default longest path, Mitsuba's meaning (-1 unbounded)
+    extra_pass: str | None  # a host-driven pass after each render launch (REICHERT_GATHER)
+    description: str  # one line for --help
+    color: str  # matplotlib colour of its curves in the benchmark plots
+    debug: bool = False  # a debug view, not an estimate of the image (left out of bench)
 
 
 #: every method, in the order of --help, the benchmark's tables and the tests' parameter lists
 ALL = (
-    Method("normals", "RCL_METHOD_NORMALS", False, None, 4, 1, SPECULAR_DEPTH, None,
-           "ray-cast debug view of the shading normals", "tab:purple", debug=True),
-    Method("direct", "RCL_METHOD_DIRECT", False, None, 16, 4, SPECULAR_DEPTH, None,
-           "emission and direct light by shadow rays, no indirect diffuse light", "tab:gray"),
-    Method("two-pass", "RCL_METHOD_TWOPASS", True, "vertex_H_indirect", 16, 4, SPECULAR_DEPTH, None,
-           "direct + indirect irradiance interpolated from the radiosity mesh", "tab:blue"),
-    Method("rushmeier", "RCL_METHOD_RUSHMEIER", True, "vertex_B_reflected", 16, 4, SPECULAR_DEPTH, None,
-           "direct + one secondary ray reading the radiosity where it lands (Rushmeier 1988)",
-           "tab:orange"),
+    Method(
+        "normals",
+        "RCL_METHOD_NORMALS",
+        False,
+        None,
+        4,
+        1,
+        SPECULAR_DEPTH,
+        None,
+        "ray-cast debug view of the shading normals",
+        "tab:purple",
+        debug=True,
+    ),
+    Method(
+        "direct",
+        "RCL_METHOD_DIRECT",
+        False,
+        None,
+        16,
+        4,
+        SPECULAR_DEPTH,
+        None,
+        "emission and direct light by shadow rays, no indirect diffuse light",
+        "tab:gray",
+    ),
+    Method(
+        "two-pass",
+        "RCL_METHOD_TWOPASS",
+        True,
+        "vertex_H_indirect",
+        16,
+        4,
+        SPECULAR_DEPTH,
+        None,
+        "direct + indirect irradiance interpolated from the radiosity mesh",
+        "tab:blue",
+    ),
+    Method(
+        "rushmeier",
+        "RCL_METHOD_RUSHMEIER",
+        True,
+        "vertex_B_reflected",
+        16,
+        4,
+        SPECULAR_DEPTH,
+        None,
+        "direct + one secondary ray reading the radiosity where it lands (Rushmeier 1988)",
+        "tab:orange",
+    ),
     # vertex_B_reflected: the reflected part (B - E) of emitters, which the gather leaves out and
     # the kernel adds along its shadow rays
-    Method("reichert", "RCL_METHOD_REICHERT", True, "vertex_B_reflected", 4, 4, SPECULAR_DEPTH,
-           REICHERT_GATHER, "direct + a per-pixel gather over all radiosity elements (Reichert 1992)",
-           "tab:green"),
-    Method("path", "RCL_METHOD_PATH", False, None, 64, 1, -1, None,
-           "unbiased path tracer (NEE + MIS + Russian roulette), the reference", "tab:red"),
+    Method(
+        "reichert",
+        "RCL_METHOD_REICHERT",
+        True,
+        "vertex_B_reflected",
+        4,
+        4,
+        SPECULAR_DEPTH,
+        REICHERT_GATHER,
+        "direct + a per-pixel gather over all radiosity elements (Reichert 1992)",
+        "tab:green",
+    ),
+    Method(
+        "path",
+        "RCL_METHOD_PATH",
+        False,
+        None,
+        64,
+        1,
+        -1,
+        None,
+        "unbiased path tracer (NEE + MIS + Russian roulette), the reference",
+        "tab:red",
+    ),
 )
 
 METHODS = {m.name: m for m in ALL}

@@ -4,6 +4,7 @@ Why: every kernel launch and host phase is recorded by the one launch wrapper; t
 table (per kernel: launches, total, mean, min, max, share, Mrays/s) plus program build times
 (cold builds versus in-process cache hits), the numbers to look at before optimising.
 """
+
 from __future__ import annotations
 
 import csv
@@ -11,7 +12,7 @@ import io
 import json
 import sys
 
-from .cli import add_render_options, do_render, parse_aovs, stats_dict, _json_default
+from .cli import _json_default, add_render_options, do_render, parse_aovs, stats_dict
 
 
 def add_arguments(p):
@@ -24,6 +25,7 @@ def add_arguments(p):
 def run(args) -> int:
     from ..device.launch import format_table
     from .cli import prepare
+
     ctx, scene, solution = prepare(args)
     _, layers = do_render(args, ctx, scene, solution, parse_aovs(args.aov))
     info = layers.pop("_info")
@@ -33,15 +35,28 @@ def run(args) -> int:
         return 0
     if args.csv:
         buf = io.StringIO()
-        keys = ["name", "kind", "launches", "total_ms", "mean_ms", "min_ms", "max_ms", "share", "rays", "rays_per_s"]
+        keys = [
+            "name",
+            "kind",
+            "launches",
+            "total_ms",
+            "mean_ms",
+            "min_ms",
+            "max_ms",
+            "share",
+            "rays",
+            "rays_per_s",
+        ]
         w = csv.DictWriter(buf, fieldnames=keys, extrasaction="ignore")
         w.writeheader()
         for r in rows:
             w.writerow(r)
         sys.stdout.write(buf.getvalue())
         return 0
-    print(f"{info.method} {info.width}x{info.height} {info.spp_done} spp, {info.rays} rays, {info.seconds:.3f} s "
-          f"({info.rays / max(info.seconds, 1e-9) / 1e6:.2f} Mrays/s), elements: {info.n_elements or '-'}")
+    print(
+        f"{info.method} {info.width}x{info.height} {info.spp_done} spp, {info.rays} rays, {info.seconds:.3f} s "
+        f"({info.rays / max(info.seconds, 1e-9) / 1e6:.2f} Mrays/s), elements: {info.n_elements or '-'}"
+    )
     print(format_table(rows))
     print()
     print(f"{'program build':<34} {'seconds':>9} {'cached':>7}")

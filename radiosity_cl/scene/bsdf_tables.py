@@ -5,6 +5,7 @@ Why here (the scene package): the renderer packs them into its material buffers
 (``render/buffers.py``, read by kernels/materials.h) and the radiosity pass needs the same numbers
 for a plastic's diffuse albedo (``Bsdf.diffuse_albedo``): one source for both.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -16,11 +17,10 @@ def fresnel_diffuse_reflectance(eta: float) -> float:
     if eta < 1:
         return -1.4399 * eta * eta + 0.7099 * eta + 0.6681 + 0.0636 / eta
     ie = 1.0 / eta
-    return (0.919317 - 3.4793 * ie + 6.75335 * ie ** 2 - 7.80989 * ie ** 3
-            + 4.98554 * ie ** 4 - 1.36881 * ie ** 5)
+    return 0.919317 - 3.4793 * ie + 6.75335 * ie**2 - 7.80989 * ie**3 + 4.98554 * ie**4 - 1.36881 * ie**5
 
 
-ROUGH_TABLE = 64   # RCL_ROUGH_TABLE in kernels/materials.h (Mitsuba's MTS_ROUGH_TRANSMITTANCE_RES)
+ROUGH_TABLE = 64  # RCL_ROUGH_TABLE in kernels/materials.h (Mitsuba's MTS_ROUGH_TRANSMITTANCE_RES)
 
 
 def _fresnel_np(c, eta):
@@ -60,14 +60,14 @@ def _microfacet_albedo(mu, eta, alpha, ggx, transmit, n_theta=384, n_phi=48):
     out = []
     for m in np.atleast_1d(mu):
         wx, wz = np.sqrt(max(0.0, 1 - m * m)), m
-        if ggx:   # GGX: visible normals directly (Heitz 2018), the tails converge slowly otherwise
+        if ggx:  # GGX: visible normals directly (Heitz 2018), the tails converge slowly otherwise
             hx, hy, hz = _ggx_visible_normals(alpha, wx, wz, u1, phi)
             d = wx * hx + wz * hz
             vis = np.where(d > 0, 1.0, 0.0)
         else:
             hx, hy, hz = bx, by, bz
-            d = wx * hx + wz * hz                                   # wi . h
-            vis = np.where(d > 0, _smith_g1_np(ggx, alpha, wz, d) * d / (m * hz), 0.0)   # VNDF / (D cos)
+            d = wx * hx + wz * hz  # wi . h
+            vis = np.where(d > 0, _smith_g1_np(ggx, alpha, wz, d) * d / (m * hz), 0.0)  # VNDF / (D cos)
         f = _fresnel_np(np.clip(d, 0, 1), eta)
         if transmit:
             eta_ti = 1.0 / eta
@@ -91,7 +91,7 @@ def _ggx_visible_normals(alpha, wx, wz, u1, phi):
     vx, vz = alpha * wx, wz
     ln = np.hypot(vx, vz)
     vx, vz = vx / ln, vz / ln
-    t1 = np.array([0.0, 1.0, 0.0]) if vx > 0 else np.array([1.0, 0.0, 0.0])   # (-vy, vx, 0)/|.|
+    t1 = np.array([0.0, 1.0, 0.0]) if vx > 0 else np.array([1.0, 0.0, 0.0])  # (-vy, vx, 0)/|.|
     vh = np.array([vx, 0.0, vz])
     t2 = np.cross(vh, t1)
     r = np.sqrt(u1)[:, None]
@@ -149,8 +149,9 @@ def plastic_exit_albedo(type, eta, alpha=0.1, ggx=False) -> float:
     return float(np.mean(w * 2 * mu))
 
 
-def plastic_radiosity_albedo(rho, type: str, eta: float, alpha: float = 0.1, ggx: bool = False,
-                             nonlinear: bool = False) -> np.ndarray:
+def plastic_radiosity_albedo(
+    rho, type: str, eta: float, alpha: float = 0.1, ggx: bool = False, nonlinear: bool = False
+) -> np.ndarray:
     """What a plastic's diffuse lobe reflects of uniform incident radiance: the hemispherical
     average (1/pi) int int f_d cos_i cos_o dw_i dw_o of kernels/materials.h's diffuse lobe
     f_d = rho_eff (1 - s(mu_i)) (1 - s(mu_o)) / (pi eta^2), s the interface's specular weight

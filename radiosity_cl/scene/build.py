@@ -6,6 +6,7 @@ which makes any parameter left unread an error (as Mitsuba does), and every erro
 file, the line (when the dict came from XML) and the plugin. The supported subset is
 documented parameter by parameter in ``scenes/FORMAT.md``; keep the two in step.
 """
+
 from __future__ import annotations
 
 import logging
@@ -22,7 +23,6 @@ from .recentre import recentring_offset
 from .scene import BSDF, Camera, Scene, Shape, Texture
 from .textures import load_bitmap
 
-
 log = logging.getLogger(__name__)
 
 
@@ -33,8 +33,16 @@ class SceneWarning(UserWarning):
 #: plugin type -> plugin class (Mitsuba's XML tag).
 PLUGINS = {
     "shape": ("obj", "ply", "rectangle", "cube", "sphere", "disk"),
-    "bsdf": ("diffuse", "twosided", "plastic", "roughplastic", "conductor", "roughconductor",
-             "dielectric", "thindielectric"),
+    "bsdf": (
+        "diffuse",
+        "twosided",
+        "plastic",
+        "roughplastic",
+        "conductor",
+        "roughconductor",
+        "dielectric",
+        "thindielectric",
+    ),
     "texture": ("bitmap",),
     "emitter": ("area",),
     "sensor": ("perspective", "thinlens"),
@@ -48,11 +56,29 @@ VALUE_TYPES = ("rgb", "spectrum")
 
 #: Mitsuba 3's named indices of refraction (src/libcore ior.h); values checked against Mitsuba in tests.
 IOR_TABLE = {
-    "vacuum": 1.0, "helium": 1.000036, "hydrogen": 1.000132, "air": 1.000277, "carbon dioxide": 1.00045,
-    "water": 1.3330, "acetone": 1.36, "ethanol": 1.361, "carbon tetrachloride": 1.461, "glycerol": 1.4729,
-    "benzene": 1.501, "silicone oil": 1.52045, "bromine": 1.661, "water ice": 1.31, "fused quartz": 1.458,
-    "pyrex": 1.470, "acrylic glass": 1.49, "polypropylene": 1.49, "bk7": 1.5046, "sodium chloride": 1.544,
-    "amber": 1.55, "pet": 1.5750, "diamond": 2.419,
+    "vacuum": 1.0,
+    "helium": 1.000036,
+    "hydrogen": 1.000132,
+    "air": 1.000277,
+    "carbon dioxide": 1.00045,
+    "water": 1.3330,
+    "acetone": 1.36,
+    "ethanol": 1.361,
+    "carbon tetrachloride": 1.461,
+    "glycerol": 1.4729,
+    "benzene": 1.501,
+    "silicone oil": 1.52045,
+    "bromine": 1.661,
+    "water ice": 1.31,
+    "fused quartz": 1.458,
+    "pyrex": 1.470,
+    "acrylic glass": 1.49,
+    "polypropylene": 1.49,
+    "bk7": 1.5046,
+    "sodium chloride": 1.544,
+    "amber": 1.55,
+    "pet": 1.5750,
+    "diamond": 2.419,
 }
 #: Conductor ``material`` -> (eta, k) in linear RGB, as Mitsuba 3.9 scalar_rgb computes them from its spectra.
 CONDUCTOR_TABLE = {
@@ -81,7 +107,7 @@ def _is_object(v) -> bool:
 class _Params:
     """The parameters of one plugin dict; reading marks them used, ``finish`` rejects the rest."""
 
-    def __init__(self, builder: "Builder", d: dict, cls: str):
+    def __init__(self, builder: Builder, d: dict, cls: str):
         self.b, self.d, self.cls = builder, d, cls
         self.type = d.get("type")
         self.used = {"type", "id"}
@@ -187,11 +213,15 @@ class _Params:
         if isinstance(v, dict):
             if v.get("type") == "bitmap" or v.get("__tag__") == "texture":
                 if not allow_texture:
-                    raise self.err(f"parameter '{key}' cannot be a texture (only reflectance / "
-                                   "diffuse_reflectance can)", key)
+                    raise self.err(
+                        f"parameter '{key}' cannot be a texture (only reflectance / diffuse_reflectance can)",
+                        key,
+                    )
                 return None, v
-            raise self.err(f"parameter '{key}' must be a colour (rgb, float or bitmap), got a "
-                           f"'{v.get('type')}' object", key)
+            raise self.err(
+                f"parameter '{key}' must be a colour (rgb, float or bitmap), got a '{v.get('type')}' object",
+                key,
+            )
         if isinstance(v, bool) or isinstance(v, str):
             raise self.err(f"parameter '{key}' must be a colour, got {_describe(v)}", key)
         try:
@@ -224,8 +254,11 @@ class _Params:
             r = self.b.resolve(v, self) if v.get("type") == "ref" else v
             cls = self.b.class_of(r)
             if cls not in allowed:
-                raise self.err(f"a nested {cls} object ('{key}') is not allowed here"
-                               f" (allowed: {', '.join(allowed) or 'none'})", key)
+                raise self.err(
+                    f"a nested {cls} object ('{key}') is not allowed here"
+                    f" (allowed: {', '.join(allowed) or 'none'})",
+                    key,
+                )
             self.used.add(key)
             out.append((key, cls, r))
         return out
@@ -234,8 +267,11 @@ class _Params:
         unused = [k for k in self.d if k not in self.used and not k.startswith("__")]
         if unused:
             k = unused[0]
-            raise self.err(f"unused parameter(s) {', '.join(repr(u) for u in unused)}: not a parameter of "
-                           f"{self.cls} '{self.type}' in the supported subset (see scenes/FORMAT.md)", k)
+            raise self.err(
+                f"unused parameter(s) {', '.join(repr(u) for u in unused)}: not a parameter of "
+                f"{self.cls} '{self.type}' in the supported subset (see scenes/FORMAT.md)",
+                k,
+            )
 
 
 def _describe(v):
@@ -249,26 +285,27 @@ class Builder:
         self.path = str(path) if path is not None else "<dict>"
         self.base_dir = Path(base_dir)
         self.ids: dict[str, dict] = {}
-        self.id_of: dict[int, str] = {}      # id(plugin dict) -> its id (an 'id' entry or its top-level key)
+        self.id_of: dict[int, str] = {}  # id(plugin dict) -> its id (an 'id' entry or its top-level key)
         self.bsdfs: list[BSDF] = []
         self.bsdf_of: dict[int, int] = {}
         self.textures: list[Texture] = []
         self.texture_of: dict[int, int] = {}
         self.default_bsdf = -1
-        self.pieces: list[tuple] = []    # (Shape, vertices, triangles, normals, uvs, quads, close)
+        self.pieces: list[tuple] = []  # (Shape, vertices, triangles, normals, uvs, quads, close)
         self.warnings: list[str] = []
         self.camera: Camera | None = None
         self.integrator: dict | None = None
-        self.search_paths: list[Path] = []   # the XML's <path> folders
+        self.search_paths: list[Path] = []  # the XML's <path> folders
 
     # {{{ plumbing
 
-    def note(self, p: "_Params", key, why):
+    def note(self, p: _Params, key, why):
         """One log line for a parameter that is read and accepted but has no effect here."""
         path, line = p.where(key)
         what = f"parameter '{key}'" if key else "this plugin"
-        log.info("%s%s: %s type=\"%s\": %s ignored (%s)", path, f":{line}" if line else "", p.cls, p.type,
-                 what, why)
+        log.info(
+            '%s%s: %s type="%s": %s ignored (%s)', path, f":{line}" if line else "", p.cls, p.type, what, why
+        )
 
     def warn(self, msg):
         self.warnings.append(msg)
@@ -281,11 +318,16 @@ class Builder:
         src = d.get("__source__") or (self.path, None)
         if cls is None:
             where = tag or "plugin"
-            raise SceneError(src[0], f"unsupported {where} plugin '{t}': outside the supported subset "
-                                     f"(see scenes/FORMAT.md)", line=src[1],
-                             element=f'{where} type="{t}"' if tag else None)
+            raise SceneError(
+                src[0],
+                f"unsupported {where} plugin '{t}': outside the supported subset (see scenes/FORMAT.md)",
+                line=src[1],
+                element=f'{where} type="{t}"' if tag else None,
+            )
         if tag is not None and tag != cls:
-            raise SceneError(src[0], f"'{t}' is a {cls} plugin, not a {tag}", line=src[1], element=f'{tag} type="{t}"')
+            raise SceneError(
+                src[0], f"'{t}' is a {cls} plugin, not a {tag}", line=src[1], element=f'{tag} type="{t}"'
+            )
         return cls
 
     def collect_ids(self, d, top=False):
@@ -311,14 +353,19 @@ class Builder:
         """RGB of a [(wavelength, value), ...] spectrum as Mitsuba's RGB variants compute it: emission
         unbounded, everything else (reflectances) lit by D65 and clipped to [0, 1]."""
         from . import spectra
+
         try:
             a = np.asarray(val, np.float64).reshape(-1, 2)
         except (ValueError, TypeError):
-            raise p.err(f"parameter '{key}': a spectrum is a number or [(wavelength, value), ...]",
-                        key) from None
+            raise p.err(
+                f"parameter '{key}': a spectrum is a number or [(wavelength, value), ...]", key
+            ) from None
         if len(a) < 2 or not np.all(np.diff(a[:, 0]) > 0) or not np.isfinite(a).all():
-            raise p.err(f"parameter '{key}': a sampled spectrum needs two or more finite (wavelength, value) "
-                        "pairs in increasing wavelength", key)
+            raise p.err(
+                f"parameter '{key}': a sampled spectrum needs two or more finite (wavelength, value) "
+                "pairs in increasing wavelength",
+                key,
+            )
         return spectra.to_srgb(a[:, 0], a[:, 1], reflectance=p.cls != "emitter")
 
     def resolve(self, ref, params: _Params):
@@ -339,8 +386,9 @@ class Builder:
             p = base / name
             if p.is_file():
                 return p
-        looked = list(dict.fromkeys(str((b / name).absolute())
-                                    for b in (self.base_dir, here, *self.search_paths)))
+        looked = list(
+            dict.fromkeys(str((b / name).absolute()) for b in (self.base_dir, here, *self.search_paths))
+        )
         raise params.err(f"file {name!r} not found (looked for {' and '.join(looked)})", key)
 
     # }}}
@@ -356,7 +404,9 @@ class Builder:
             if key in ("type",) or key.startswith("__"):
                 continue
             if not isinstance(v, dict) or "type" not in v:
-                raise SceneError(self.path, f"top-level entry {key!r} is not a plugin object ({_describe(v)})")
+                raise SceneError(
+                    self.path, f"top-level entry {key!r} is not a plugin object ({_describe(v)})"
+                )
             if v.get("type") == "ref":
                 continue
             cls = self.class_of(v)
@@ -371,14 +421,16 @@ class Builder:
                     raise _Params(self, v, cls).err("only one sensor is supported")
                 self.camera = self.sensor(v)
             elif cls == "emitter" and v.get("type") == "area" and id(v) in self.id_of:
-                continue        # declared once with an id, attached to shapes by <ref> (as Mitsuba)
+                continue  # declared once with an id, attached to shapes by <ref> (as Mitsuba)
             elif cls == "integrator":
                 if self.integrator is not None:
                     raise _Params(self, v, cls).err("only one integrator may be given")
                 self.integrator = self.integrator_dict(v)
             else:
-                raise _Params(self, v, cls).err(f"a {cls} must be nested (emitter inside a shape, film and "
-                                                "sampler inside a sensor, rfilter inside a film)")
+                raise _Params(self, v, cls).err(
+                    f"a {cls} must be nested (emitter inside a shape, film and "
+                    "sampler inside a sensor, rfilter inside a film)"
+                )
         return self.assemble()
 
     # {{{ materials
@@ -392,34 +444,42 @@ class Builder:
         filter_type = p.string("filter_type", "bilinear", ("bilinear", "nearest"))
         wrap_mode = p.string("wrap_mode", "repeat", ("repeat", "mirror", "clamp"))
         raw = p.bool("raw", False)
-        for key in ("format", "accel"):        # how Mitsuba stores and looks up the texels
+        for key in ("format", "accel"):  # how Mitsuba stores and looks up the texels
             if p.has(key):
                 p.string(key) if key == "format" else p.bool(key)
                 self.note(p, key, "about Mitsuba's texture storage")
         uv = p.transform("to_uv")
         if uv is not None and not np.allclose(uv, np.eye(4)):
-            raise p.err("a texture coordinate transform (to_uv) other than the identity is not supported",
-                        "to_uv")
+            raise p.err(
+                "a texture coordinate transform (to_uv) other than the identity is not supported", "to_uv"
+            )
         p.finish()
         image = load_bitmap(path, raw=raw)
         if not np.all(np.isfinite(image)) or image.min() < 0 or image.max() > 1:
-            raise p.err(f"texture {path.name}: texel values must be finite and within [0, 1] "
-                        f"(range {float(np.nanmin(image)):.4g} .. {float(np.nanmax(image)):.4g})")
+            raise p.err(
+                f"texture {path.name}: texel values must be finite and within [0, 1] "
+                f"(range {float(np.nanmin(image)):.4g} .. {float(np.nanmax(image)):.4g})"
+            )
         mean = image.reshape(-1, 3).mean(axis=0, dtype=np.float64)
         if np.any(mean >= 1):
-            raise p.err(f"texture {path.name}: mean reflectance {mean.round(4).tolist()} must be < 1 in every channel")
+            raise p.err(
+                f"texture {path.name}: mean reflectance {mean.round(4).tolist()} must be < 1 in every channel"
+            )
         self.textures.append(Texture(str(path), image, mean.astype(np.float32), filter_type, wrap_mode))
         self.texture_of[id(d)] = len(self.textures) - 1
         return len(self.textures) - 1
 
     def reflectance(self, p: _Params, key, default):
         rgb, tex = p.color(key, default, allow_texture=True)
-        if tex is not None:            # reflectance = the texture's mean (what the radiosity pass uses)
+        if tex is not None:  # reflectance = the texture's mean (what the radiosity pass uses)
             i = self.texture_index(tex)
             return self.textures[i].mean.astype(np.float32).copy(), i
         if np.any(rgb < 0) or np.any(rgb >= 1):
-            raise p.err(f"'{key}' = {rgb.tolist()}: every channel must be in [0, 1) "
-                        "(a reflectance of 1 or more creates energy and radiosity would not converge)", key)
+            raise p.err(
+                f"'{key}' = {rgb.tolist()}: every channel must be in [0, 1) "
+                "(a reflectance of 1 or more creates energy and radiosity would not converge)",
+                key,
+            )
         return rgb.astype(np.float32), -1
 
     def unit_color(self, p: _Params, key, default):
@@ -436,8 +496,11 @@ class Builder:
             kids = p.children(("bsdf",))
             p.finish()
             if len(kids) != 1:
-                raise p.err("twosided needs exactly one nested BSDF (different BSDFs per side are not supported)"
-                            if kids else "twosided needs one nested BSDF")
+                raise p.err(
+                    "twosided needs exactly one nested BSDF (different BSDFs per side are not supported)"
+                    if kids
+                    else "twosided needs one nested BSDF"
+                )
             inner = kids[0][2]
             if inner.get("type") == "twosided":
                 raise p.err("twosided cannot wrap another twosided")
@@ -466,8 +529,11 @@ class Builder:
                 k, _ = p.color("k", 1.0)
             else:
                 if material not in CONDUCTOR_TABLE:
-                    raise p.err(f"conductor material {material!r} is not in the table "
-                                f"({', '.join(CONDUCTOR_TABLE)}); give 'eta' and 'k' as rgb", "material")
+                    raise p.err(
+                        f"conductor material {material!r} is not in the table "
+                        f"({', '.join(CONDUCTOR_TABLE)}); give 'eta' and 'k' as rgb",
+                        "material",
+                    )
                 eta, k = (np.array(x) for x in CONDUCTOR_TABLE[material])
             if np.any(eta < 0) or np.any(k < 0):
                 raise p.err(f"conductor eta/k must be >= 0 (eta={eta.tolist()}, k={k.tolist()})")
@@ -479,8 +545,11 @@ class Builder:
                         raise p.err("give either 'alpha' or 'alpha_u'/'alpha_v', not both", "alpha")
                     au, av = p.float("alpha_u", positive=True), p.float("alpha_v", positive=True)
                     if au != av:
-                        raise p.err(f"anisotropic roughness (alpha_u={au} != alpha_v={av}) is not supported: "
-                                    "give one alpha", "alpha_u")
+                        raise p.err(
+                            f"anisotropic roughness (alpha_u={au} != alpha_v={av}) is not supported: "
+                            "give one alpha",
+                            "alpha_u",
+                        )
                     b.alpha = au
                 else:
                     b.alpha = p.float("alpha", 0.1, positive=True)
@@ -512,7 +581,7 @@ class Builder:
         to_world = np.eye(4) if to_world is None else to_world
         close = p.transform("to_world_close")
         flip = p.bool("flip_normals", False)
-        if p.has("silhouette_sampling_weight"):    # Mitsuba's differentiable rendering only
+        if p.has("silhouette_sampling_weight"):  # Mitsuba's differentiable rendering only
             p.float("silhouette_sampling_weight", minimum=0.0)
             self.note(p, "silhouette_sampling_weight", "used by Mitsuba's differentiable rendering only")
         src = p.where()
@@ -533,24 +602,27 @@ class Builder:
             lin = to_world[:3, :3]
             sv = np.linalg.svd(lin, compute_uv=False)
             if sv.max() - sv.min() > 1e-6 * sv.max():
-                self.warn(f"{source}: sphere to_world has a non-uniform scale or shear: the tessellated "
-                          "ellipsoid differs from Mitsuba, which keeps an analytic sphere")
+                self.warn(
+                    f"{source}: sphere to_world has a non-uniform scale or shear: the tessellated "
+                    "ellipsoid differs from Mitsuba, which keeps an analytic sphere"
+                )
             local = meshes.sphere()
         elif t in ("obj", "ply"):
             path = self.file_path(p, "filename")
             face_normals = p.bool("face_normals", False)
-            flip_tex = p.bool("flip_tex_coords", t == "obj")       # Mitsuba: obj true, ply false
+            flip_tex = p.bool("flip_tex_coords", t == "obj")  # Mitsuba: obj true, ply false
             try:
                 local = meshes.load_obj(path, flip_tex) if t == "obj" else meshes.load_ply(path)
             except SceneError as exc:
-                raise SceneError(exc.path, f"{exc.reason} (mesh of <shape type=\"{t}\"> at {source})",
-                                 line=exc.line) from None
+                raise SceneError(
+                    exc.path, f'{exc.reason} (mesh of <shape type="{t}"> at {source})', line=exc.line
+                ) from None
             if t == "ply" and flip_tex and local.uvs is not None:
                 local.uvs = local.uvs.copy()
                 local.uvs[:, 1] = 1 - local.uvs[:, 1]
             for arr, what in ((local.normals, "normals"), (local.uvs, "texture coordinates")):
                 if arr is not None and not np.isfinite(arr).all():
-                    raise SceneError(path, f"non-finite {what} (mesh of <shape type=\"{t}\"> at {source})")
+                    raise SceneError(path, f'non-finite {what} (mesh of <shape type="{t}"> at {source})')
             if face_normals:
                 local.normals, local.smooth = None, False
             compute_normals = not face_normals and local.normals is None
@@ -590,7 +662,7 @@ class Builder:
             elif t == "disk":
                 tri = tri[:, ::-1].copy()
         if flip:
-            if quads is not None:        # keep "quad q = triangles 2q, 2q+1 = (a,b,c), (a,c,d)"
+            if quads is not None:  # keep "quad q = triangles 2q, 2q+1 = (a,b,c), (a,c,d)"
                 quads = quads[:, [0, 3, 2, 1]].copy()
                 tri = meshes.quads_to_triangles(quads)
             else:
@@ -605,8 +677,19 @@ class Builder:
                 ok = np.isfinite(arr).all() and np.isfinite(arr.astype(np.float32)).all()
             if not ok:
                 raise p.err(f"vertex positions are not finite in float32 after {what}", what)
-        shape = Shape(self.id_of.get(id(d), ""), t, bsdf, 0, 0, emission=emission, source=source, moving=close is not None)
-        self.pieces.append((shape, v, tri, normals, local.uvs, quads, vclose, local.smooth and normals is not None))
+        shape = Shape(
+            self.id_of.get(id(d), ""),
+            t,
+            bsdf,
+            0,
+            0,
+            emission=emission,
+            source=source,
+            moving=close is not None,
+        )
+        self.pieces.append(
+            (shape, v, tri, normals, local.uvs, quads, vclose, local.smooth and normals is not None)
+        )
 
     def area_emitter(self, d) -> np.ndarray:
         p = _Params(self, d, "emitter")
@@ -630,8 +713,11 @@ class Builder:
         m = np.eye(4) if m is None else m
         lin = m[:3, :3]
         if not np.allclose(lin.T @ lin, np.eye(3), atol=1e-4) or not np.array_equal(m[3], [0, 0, 0, 1]):
-            raise p.err("the camera to_world must be a rigid transform (rotation + translation): "
-                        "scale factors are not allowed (as in Mitsuba)", "to_world")
+            raise p.err(
+                "the camera to_world must be a rigid transform (rotation + translation): "
+                "scale factors are not allowed (as in Mitsuba)",
+                "to_world",
+            )
         cam.to_world = m
         if p.has("fov") and p.has("focal_length"):
             raise p.err("give either 'fov' or 'focal_length', not both", "fov")
@@ -643,12 +729,14 @@ class Builder:
             try:
                 f = float(str(fl).strip().removesuffix("mm"))
             except ValueError:
-                raise p.err(f"could not parse focal_length {fl!r} (e.g. \"50mm\")", "focal_length") from None
+                raise p.err(f'could not parse focal_length {fl!r} (e.g. "50mm")', "focal_length") from None
             if not (f > 0 and math.isfinite(f)):
                 raise p.err(f"focal_length must be > 0, got {fl!r}", "focal_length")
             cam.fov = math.degrees(2 * math.atan(math.hypot(36.0, 24.0) / (2 * f)))
             cam.fov_axis = "diagonal"
-            p.string("fov_axis", "x", ("x", "y", "diagonal", "smaller", "larger"))  # accepted, unused (as Mitsuba)
+            p.string(
+                "fov_axis", "x", ("x", "y", "diagonal", "smaller", "larger")
+            )  # accepted, unused (as Mitsuba)
         if not cam.fov < 180:
             raise p.err(f"fov must be below 180 degrees, got {cam.fov}", "fov")
         cam.near_clip = p.float("near_clip", 1e-2, positive=True)
@@ -656,9 +744,11 @@ class Builder:
         if cam.far_clip <= cam.near_clip:
             raise p.err(f"far_clip ({cam.far_clip}) must exceed near_clip ({cam.near_clip})", "far_clip")
         if cam.kind == "perspective":
-            cam.principal_point = (p.float("principal_point_offset_x", 0.0),
-                                   p.float("principal_point_offset_y", 0.0))
-            if p.has("focus_distance"):       # Mitsuba's perspective reads it and has no use for it
+            cam.principal_point = (
+                p.float("principal_point_offset_x", 0.0),
+                p.float("principal_point_offset_y", 0.0),
+            )
+            if p.has("focus_distance"):  # Mitsuba's perspective reads it and has no use for it
                 p.float("focus_distance", positive=True)
                 self.note(p, "focus_distance", "a pinhole camera has no focus")
         if p.has("srf"):
@@ -691,9 +781,11 @@ class Builder:
         if cam.width * cam.height > MAX_FILM_PIXELS:
             raise p.err(f"film of {cam.width} x {cam.height} pixels exceeds {MAX_FILM_PIXELS} pixels")
         # Mitsuba's own output file: the image is written as the -o suffix says (linear RGB EXR or PNG)
-        for key, choices in (("file_format", ("openexr", "exr", "rgbe", "pfm")),
-                             ("pixel_format", ("rgb", "rgba", "luminance", "luminance_alpha", "xyz", "xyza")),
-                             ("component_format", ("float16", "float32", "uint32"))):
+        for key, choices in (
+            ("file_format", ("openexr", "exr", "rgbe", "pfm")),
+            ("pixel_format", ("rgb", "rgba", "luminance", "luminance_alpha", "xyz", "xyza")),
+            ("component_format", ("float16", "float32", "uint32")),
+        ):
             if p.has(key):
                 v = p.string(key).lower()
                 if v not in choices:
@@ -710,13 +802,20 @@ class Builder:
             cw = p.int("crop_width", cam.width, minimum=1)
             ch = p.int("crop_height", cam.height, minimum=1)
             if ox + cw > cam.width or oy + ch > cam.height:
-                raise p.err(f"crop window offset ({ox}, {oy}) + size ({cw}, {ch}) exceeds the film "
-                            f"({cam.width} x {cam.height}), as Mitsuba refuses", "crop_width")
+                raise p.err(
+                    f"crop window offset ({ox}, {oy}) + size ({cw}, {ch}) exceeds the film "
+                    f"({cam.width} x {cam.height}), as Mitsuba refuses",
+                    "crop_width",
+                )
             if (ox, oy, cw, ch) != (0, 0, cam.width, cam.height):
                 cam.crop_offset_x, cam.crop_offset_y, cam.crop_width, cam.crop_height = ox, oy, cw, ch
         if p.has("sample_border") and p.bool("sample_border"):
-            self.note(p, "sample_border", "the pixels at the image's edge filter only the samples inside it "
-                                          "(Mitsuba's default, sample_border=false)")
+            self.note(
+                p,
+                "sample_border",
+                "the pixels at the image's edge filter only the samples inside it "
+                "(Mitsuba's default, sample_border=false)",
+            )
         kids = p.children(("rfilter",))
         p.finish()
         if len(kids) > 1:
@@ -749,9 +848,11 @@ class Builder:
             self.note(p, None, "sampled with the independent sampler (same expected image, other noise)")
         if p.type == "stratified":
             cam.jitter = p.bool("jitter", True)
-            r = math.isqrt(cam.spp - 1) + 1          # ceil(sqrt(spp)), as Mitsuba rounds
+            r = math.isqrt(cam.spp - 1) + 1  # ceil(sqrt(spp)), as Mitsuba rounds
             if r * r != cam.spp:
-                self.warn(f"stratified sample_count {cam.spp} is not a square: rounded up to {r * r} (as Mitsuba)")
+                self.warn(
+                    f"stratified sample_count {cam.spp} is not a square: rounded up to {r * r} (as Mitsuba)"
+                )
             cam.spp = r * r
         p.children(())
         p.finish()
@@ -785,8 +886,10 @@ class Builder:
         out["hide_emitters"] = p.bool("hide_emitters", False)
         if out["hide_emitters"]:
             path, line = p.where("hide_emitters")
-            self.warn(f"{path}{f':{line}' if line else ''}: integrator '{p.type}': hide_emitters=true is not "
-                      "applied (emitters seen directly stay visible)")
+            self.warn(
+                f"{path}{f':{line}' if line else ''}: integrator '{p.type}': hide_emitters=true is not "
+                "applied (emitters seen directly stay visible)"
+            )
         for key in ("samples_per_pass", "timeout"):
             if p.has(key):
                 p.float(key) if key == "timeout" else p.int(key)
@@ -802,7 +905,9 @@ class Builder:
             raise SceneError(self.path, "the scene has no shapes (no triangles)")
         V = np.concatenate([pc[1] for pc in self.pieces])
         moving = any(pc[6] is not None for pc in self.pieces)
-        close = np.concatenate([pc[6] if pc[6] is not None else pc[1] for pc in self.pieces]) if moving else None
+        close = (
+            np.concatenate([pc[6] if pc[6] is not None else pc[1] for pc in self.pieces]) if moving else None
+        )
         allv = V if close is None else np.concatenate([V, close])
         # the bounding-box centre, or the bulk's when one far object would cost the rest their
         # float32 precision (recentre.py)
@@ -811,7 +916,9 @@ class Builder:
             V32 = (V - offset).astype(np.float32)
             C32 = None if close is None else (close - offset).astype(np.float32)
         if not np.isfinite(V32).all() or (C32 is not None and not np.isfinite(C32).all()):
-            raise SceneError(self.path, "the scene's extent does not fit float32 (|x| > 3.4e38 after recentring)")
+            raise SceneError(
+                self.path, "the scene's extent does not fit float32 (|x| > 3.4e38 after recentring)"
+            )
         tris, tri_shape = [], []
         normals_needed = any(pc[7] for pc in self.pieces)
         uvs_needed = any(pc[4] is not None for pc in self.pieces)
@@ -825,13 +932,17 @@ class Builder:
             g = tri + base
             p0, p1, p2 = (V32[g[:, i]].astype(np.float64) for i in range(3))
             cross = np.linalg.norm(np.cross(p1 - p0, p2 - p0), axis=1)
-            l2 = np.max(np.stack([((p1 - p0) ** 2).sum(1), ((p2 - p1) ** 2).sum(1), ((p0 - p2) ** 2).sum(1)]), axis=0)
+            l2 = np.max(
+                np.stack([((p1 - p0) ** 2).sum(1), ((p2 - p1) ** 2).sum(1), ((p0 - p2) ** 2).sum(1)]), axis=0
+            )
             ok = (cross > DEGENERATE_REL * l2) & (cross > 0)
             n_drop = int((~ok).sum())
             dropped += n_drop
             if n_drop:
-                self.warn(f"{shape.source}: dropped {n_drop} zero-area (degenerate) triangle(s) of shape "
-                          f"'{shape.id or shape.kind}'")
+                self.warn(
+                    f"{shape.source}: dropped {n_drop} zero-area (degenerate) triangle(s) of shape "
+                    f"'{shape.id or shape.kind}'"
+                )
             g = g[ok]
             if quads is not None:
                 qok = ok[0::2] & ok[1::2]
@@ -842,22 +953,38 @@ class Builder:
             tris.append(g)
             tri_shape.append(np.full(len(g), si, np.int32))
             if N is not None and normals is not None:
-                N[base:base + len(v)] = normals
+                N[base : base + len(v)] = normals
             if UV is not None and uvs is not None:
-                UV[base:base + len(v)] = uvs
+                UV[base : base + len(v)] = uvs
             shapes.append(shape)
             base += len(v)
         T = np.concatenate(tris).astype(np.int32)
         if len(T) == 0:
-            raise SceneError(self.path, f"the scene has no triangles left ({dropped} degenerate triangle(s) dropped)")
-        scene = Scene(V32, T, np.concatenate(tri_shape), shapes, self.bsdfs, textures=self.textures,
-                      normals=N, uvs=UV, vertices_close=C32, camera=self.camera, offset=offset,
-                      dropped_triangles=dropped, warnings=self.warnings)
+            raise SceneError(
+                self.path, f"the scene has no triangles left ({dropped} degenerate triangle(s) dropped)"
+            )
+        scene = Scene(
+            V32,
+            T,
+            np.concatenate(tri_shape),
+            shapes,
+            self.bsdfs,
+            textures=self.textures,
+            normals=N,
+            uvs=UV,
+            vertices_close=C32,
+            camera=self.camera,
+            offset=offset,
+            dropped_triangles=dropped,
+            warnings=self.warnings,
+        )
         if self.camera is not None:
             self.camera.to_world = self.camera.to_world.copy()
             self.camera.to_world[:3, 3] -= offset
         scene.integrator = self.integrator
         if not any(s.is_emitter for s in shapes):
-            self.warn(f"{self.path}: the scene has no emitter (no <emitter type=\"area\"> with radiance > 0): "
-                      "it will render black")
+            self.warn(
+                f'{self.path}: the scene has no emitter (no <emitter type="area"> with radiance > 0): '
+                "it will render black"
+            )
         return scene

@@ -4,6 +4,7 @@ Why: one entry point per input form, all ending in the same builder (``build.py`
 file and the equivalent dict give the same :class:`Scene`. The subset and its validation rules
 are documented in ``scenes/FORMAT.md``.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -32,9 +33,19 @@ def load_file(path, _defines=None, /, **defines) -> Scene:
     if path.suffix.lower() in (".obj", ".ply"):
         # convenience (not Mitsuba): a bare mesh is a one-shape scene with the default material
         if defines:
-            raise SceneError(path, f"--define has nothing to override in a bare mesh file ({', '.join(defines)})")
-        scene = Builder(path, path.parent).build({"type": "scene", path.stem: {
-            "type": path.suffix.lower()[1:], "filename": path.name, "__source__": (str(path), None)}})
+            raise SceneError(
+                path, f"--define has nothing to override in a bare mesh file ({', '.join(defines)})"
+            )
+        scene = Builder(path, path.parent).build(
+            {
+                "type": "scene",
+                path.stem: {
+                    "type": path.suffix.lower()[1:],
+                    "filename": path.name,
+                    "__source__": (str(path), None),
+                },
+            }
+        )
         scene.path = path
         return scene
     d = read_xml(path, _strs(defines))

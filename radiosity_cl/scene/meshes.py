@@ -12,6 +12,7 @@ Primitive conventions follow Mitsuba 3 (checked against it in tests/host/test_sc
 rectangle [-1,1]^2 at z=0 facing +z, cube [-1,1]^3 (Mitsuba's 24-vertex layout), sphere of
 radius 1 at the origin, disk of radius 1 at z=0 facing +z, with Mitsuba's uv parameterisations.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -23,8 +24,8 @@ import numpy as np
 from ..errors import SceneError
 
 #: Tessellation of the analytic shapes (not Mitsuba parameters, so not in the file).
-SPHERE_SEGMENTS = 64     # around the z axis
-SPHERE_RINGS = 32        # pole to pole
+SPHERE_SEGMENTS = 64  # around the z axis
+SPHERE_RINGS = 32  # pole to pole
 DISK_SEGMENTS = 64
 #: Hard bounds on counts read from files (int32 indices on the device).
 MAX_ELEMENTS = 2**31 - 1
@@ -33,27 +34,54 @@ MAX_PLY_HEADER = 1 << 16
 
 @dataclasses.dataclass
 class LocalMesh:
-    vertices: np.ndarray                 # float64 (N, 3), object space
-    triangles: np.ndarray                # int64 (T, 3), counter-clockwise around the outward normal
-    normals: np.ndarray | None = None    # float64 (N, 3) shading normals, or None (flat)
-    uvs: np.ndarray | None = None        # float64 (N, 2), Mitsuba's convention (v = 0 at the image's first row)
-    quads: np.ndarray | None = None      # int64 (Q, 4), counter-clockwise, triangles 2q, 2q+1 = (a,b,c), (a,c,d)
-    smooth: bool = False                 # normals are interpolated (sphere, meshes) rather than per face
+    vertices: np.ndarray  # float64 (N, 3), object space
+    triangles: np.ndarray  # int64 (T, 3), counter-clockwise around the outward normal
+    normals: np.ndarray | None = None  # float64 (N, 3) shading normals, or None (flat)
+    uvs: np.ndarray | None = None  # float64 (N, 2), Mitsuba's convention (v = 0 at the image's first row)
+    quads: np.ndarray | None = None  # int64 (Q, 4), counter-clockwise, triangles 2q, 2q+1 = (a,b,c), (a,c,d)
+    smooth: bool = False  # normals are interpolated (sphere, meshes) rather than per face
 
 
 # {{{ primitives
 
+
 def rectangle() -> LocalMesh:
     v = np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], np.float64)
     quads = np.array([[0, 1, 2, 3]], np.int64)
-    return LocalMesh(v, quads_to_triangles(quads), np.tile([0.0, 0.0, 1.0], (4, 1)),
-                     (v[:, :2] + 1) / 2, quads)
+    return LocalMesh(
+        v, quads_to_triangles(quads), np.tile([0.0, 0.0, 1.0], (4, 1)), (v[:, :2] + 1) / 2, quads
+    )
 
 
-_CUBE_V = np.array([[1, -1, -1], [1, -1, 1], [-1, -1, 1], [-1, -1, -1], [1, 1, -1], [-1, 1, -1],
-                    [-1, 1, 1], [1, 1, 1], [1, -1, -1], [1, 1, -1], [1, 1, 1], [1, -1, 1],
-                    [1, -1, 1], [1, 1, 1], [-1, 1, 1], [-1, -1, 1], [-1, -1, 1], [-1, 1, 1],
-                    [-1, 1, -1], [-1, -1, -1], [1, 1, -1], [1, -1, -1], [-1, -1, -1], [-1, 1, -1]], np.float64)
+_CUBE_V = np.array(
+    [
+        [1, -1, -1],
+        [1, -1, 1],
+        [-1, -1, 1],
+        [-1, -1, -1],
+        [1, 1, -1],
+        [-1, 1, -1],
+        [-1, 1, 1],
+        [1, 1, 1],
+        [1, -1, -1],
+        [1, 1, -1],
+        [1, 1, 1],
+        [1, -1, 1],
+        [1, -1, 1],
+        [1, 1, 1],
+        [-1, 1, 1],
+        [-1, -1, 1],
+        [-1, -1, 1],
+        [-1, 1, 1],
+        [-1, 1, -1],
+        [-1, -1, -1],
+        [1, 1, -1],
+        [1, -1, -1],
+        [-1, -1, -1],
+        [-1, 1, -1],
+    ],
+    np.float64,
+)
 
 
 def cube() -> LocalMesh:
@@ -71,15 +99,15 @@ def sphere(segments: int = SPHERE_SEGMENTS, rings: int = SPHERE_RINGS) -> LocalM
     """Unit UV sphere, poles on +-z; uv = (phi / 2pi, theta / pi) as Mitsuba's sphere."""
     theta = np.linspace(0, np.pi, rings + 1)
     phi = np.linspace(0, 2 * np.pi, segments + 1)
-    th, ph = np.meshgrid(theta, phi, indexing="ij")              # (rings+1, segments+1)
+    th, ph = np.meshgrid(theta, phi, indexing="ij")  # (rings+1, segments+1)
     v = np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)], -1).reshape(-1, 3)
     v[np.abs(v) < 1e-15] = 0.0
     uvs = np.stack([ph / (2 * np.pi), th / np.pi], -1).reshape(-1, 2)
     idx = np.arange((rings + 1) * (segments + 1)).reshape(rings + 1, segments + 1)
-    a, b = idx[:-1, :-1], idx[1:, :-1]            # (i, j), (i+1, j)
-    c, d = idx[1:, 1:], idx[:-1, 1:]              # (i+1, j+1), (i, j+1)
-    t1 = np.stack([a, b, c], -1)[:-1].reshape(-1, 3)     # (b, c) collapse at the south pole row
-    t2 = np.stack([a, c, d], -1)[1:].reshape(-1, 3)      # (a, d) collapse at the north pole row
+    a, b = idx[:-1, :-1], idx[1:, :-1]  # (i, j), (i+1, j)
+    c, d = idx[1:, 1:], idx[:-1, 1:]  # (i+1, j+1), (i, j+1)
+    t1 = np.stack([a, b, c], -1)[:-1].reshape(-1, 3)  # (b, c) collapse at the south pole row
+    t2 = np.stack([a, c, d], -1)[1:].reshape(-1, 3)  # (a, d) collapse at the north pole row
     tri = np.concatenate([t1, t2]).astype(np.int64)
     return LocalMesh(v, tri, v.copy(), uvs, None, smooth=True)
 
@@ -99,6 +127,7 @@ def disk(segments: int = DISK_SEGMENTS) -> LocalMesh:
 def quads_to_triangles(quads: np.ndarray) -> np.ndarray:
     q = np.asarray(quads, np.int64)
     return np.stack([q[:, [0, 1, 2]], q[:, [0, 2, 3]]], 1).reshape(-1, 3)
+
 
 # }}}
 
@@ -124,6 +153,7 @@ def vertex_normals(v: np.ndarray, tri: np.ndarray) -> np.ndarray:
         np.add.at(n, tri[:, i], fn * ang[:, None])
     ln = np.linalg.norm(n, axis=1, keepdims=True)
     return np.divide(n, ln, out=np.zeros_like(n), where=ln > 0)
+
 
 # }}}
 
@@ -154,7 +184,7 @@ def load_obj(path: Path, flip_tex_coords: bool = True) -> LocalMesh:
         what = f"{len(P)} vertices but no faces" if len(P) else "no vertices and no faces"
         raise SceneError(path, f"the mesh yields no triangles ({what})")
     nt, nn = len(T) + 1, len(N) + 1
-    if (len(P) + 1) * nt * nn < 2**62:          # one int64 key per corner: a 1-D unique is much faster
+    if (len(P) + 1) * nt * nn < 2**62:  # one int64 key per corner: a 1-D unique is much faster
         code = (corners[:, 0] * nt + (corners[:, 1] + 1)) * nn + (corners[:, 2] + 1)
         _, first, inv = np.unique(code, return_index=True, return_inverse=True)
     else:
@@ -167,12 +197,12 @@ def load_obj(path: Path, flip_tex_coords: bool = True) -> LocalMesh:
     starts = np.cumsum(sizes) - sizes
     ntri = sizes - 2
     f_of = np.repeat(np.arange(len(sizes)), ntri)
-    k = np.arange(int(ntri.sum())) - np.repeat(np.cumsum(ntri) - ntri, ntri)    # 0 .. size-3 within a face
+    k = np.arange(int(ntri.sum())) - np.repeat(np.cumsum(ntri) - ntri, ntri)  # 0 .. size-3 within a face
     base = starts[f_of]
     tri = np.stack([ids[base], ids[base + k + 1], ids[base + k + 2]], 1).astype(np.int64)
     V = P[K[:, 0]]
     uvs = None
-    if len(T) and np.any(K[:, 1] >= 0):        # corners without a vt get uv (0, 0)
+    if len(T) and np.any(K[:, 1] >= 0):  # corners without a vt get uv (0, 0)
         has = K[:, 1] >= 0
         uvs = np.zeros((len(K), 2))
         uvs[has] = T[K[has, 1]]
@@ -188,7 +218,7 @@ def parsed_lines(text):
     return [i for i, line in enumerate(text.splitlines(), 1) if line.strip().startswith("v ")]
 
 
-_PATTERNS = {0: (1, False), 1: (2, False), 2: (3, None)}    # slashes per token -> (components, has '//')
+_PATTERNS = {0: (1, False), 1: (2, False), 2: (3, None)}  # slashes per token -> (components, has '//')
 
 
 _STATEMENT = re.compile(r"^(v|vt|vn|f)[ \t]+([^\n]*)", re.M)
@@ -197,8 +227,8 @@ _STATEMENT = re.compile(r"^(v|vt|vn|f)[ \t]+([^\n]*)", re.M)
 def _obj_fast(text):
     """Vectorised OBJ reader for regular files, or None when the file needs the careful reader."""
     if re.search(r"^[ \t]+\S", text, re.M):
-        return None                                  # indented statements: careful reader
-    stmts = _STATEMENT.findall(text)                 # [(kind, rest of line)] in file order
+        return None  # indented statements: careful reader
+    stmts = _STATEMENT.findall(text)  # [(kind, rest of line)] in file order
     v_rest = [r for k, r in stmts if k == "v"]
     vt_rest = [r for k, r in stmts if k == "vt"]
     vn_rest = [r for k, r in stmts if k == "vn"]
@@ -206,6 +236,7 @@ def _obj_fast(text):
     if not f_rest:
         return None
     try:
+
         def floats(rest, n):
             if not rest:
                 return np.zeros((0, n))
@@ -215,6 +246,7 @@ def _obj_fast(text):
                     raise ValueError
                 parts = [p[:n] for p in parts]
             return np.array(" ".join(" ".join(p) for p in parts).split(), np.float64).reshape(-1, n)
+
         P, T, N = floats(v_rest, 3), floats(vt_rest, 2), floats(vn_rest, 3)
         sizes = np.fromiter((len(r.split()) for r in f_rest), np.int64, len(f_rest))
         if np.any(sizes < 3):
@@ -240,7 +272,7 @@ def _obj_fast(text):
     cols = [0, 2] if double else list(range(width))
     corners = np.full((ntok, 3), -1, np.int64)
     relative = bool(np.any(nums < 0))
-    if relative:                                  # counts of v / vt / vn defined before each face
+    if relative:  # counts of v / vt / vn defined before each face
         code = {"v": 0, "vt": 1, "vn": 2, "f": 3}
         kinds = np.array([code[k] for k, _ in stmts], np.int8)
         is_face = kinds == 3
@@ -258,7 +290,7 @@ def _obj_fast(text):
 def _obj_slow(path, text):
     pos, tex, nor = [], [], []
     pos_lines = []
-    faces = []            # per polygon: list of (vi, ti, ni) 0-based (-1 absent)
+    faces = []  # per polygon: list of (vi, ti, ni) 0-based (-1 absent)
     face_lines = []
     for lineno, raw in enumerate(text.splitlines(), 1):
         line = raw.strip()
@@ -296,7 +328,9 @@ def _obj_slow(path, text):
                         break
                     if f == "":
                         if k == 0:
-                            raise SceneError(path, f"bad face vertex {tok!r}: missing position index", line=lineno)
+                            raise SceneError(
+                                path, f"bad face vertex {tok!r}: missing position index", line=lineno
+                            )
                         ids.append(-1)
                         continue
                     try:
@@ -304,12 +338,18 @@ def _obj_slow(path, text):
                     except ValueError:
                         raise SceneError(path, f"bad face index {f!r} in {tok!r}", line=lineno) from None
                     if i == 0:
-                        raise SceneError(path, f"face index 0 in {tok!r}: OBJ indices start at 1", line=lineno)
-                    if i < 0:           # relative: -1 is the last one defined so far
+                        raise SceneError(
+                            path, f"face index 0 in {tok!r}: OBJ indices start at 1", line=lineno
+                        )
+                    if i < 0:  # relative: -1 is the last one defined so far
                         i = count + i
                         if i < 0:
-                            raise SceneError(path, f"relative face index {f} in {tok!r} points before the first "
-                                                   f"element ({count} defined so far)", line=lineno)
+                            raise SceneError(
+                                path,
+                                f"relative face index {f} in {tok!r} points before the first "
+                                f"element ({count} defined so far)",
+                                line=lineno,
+                            )
                     else:
                         i -= 1
                     ids.append(i)
@@ -331,11 +371,17 @@ def _obj_slow(path, text):
     for corner, lineno in zip(faces, face_lines):
         for vi, ti, ni in corner:
             if vi >= len(P):
-                raise SceneError(path, f"face refers to vertex {vi + 1} but the file has {len(P)} vertices", line=lineno)
+                raise SceneError(
+                    path, f"face refers to vertex {vi + 1} but the file has {len(P)} vertices", line=lineno
+                )
             if ti >= len(T):
-                raise SceneError(path, f"face refers to texture coordinate {ti + 1} but the file has {len(T)}", line=lineno)
+                raise SceneError(
+                    path, f"face refers to texture coordinate {ti + 1} but the file has {len(T)}", line=lineno
+                )
             if ni >= len(N):
-                raise SceneError(path, f"face refers to normal {ni + 1} but the file has {len(N)}", line=lineno)
+                raise SceneError(
+                    path, f"face refers to normal {ni + 1} but the file has {len(N)}", line=lineno
+                )
     corners = np.array([c for f in faces for c in f], np.int64).reshape(-1, 3)
     sizes = np.array([len(f) for f in faces], np.int64)
     return P, T, N, corners, sizes
@@ -358,8 +404,8 @@ def recover_quads(v: np.ndarray, tri: np.ndarray) -> np.ndarray | None:
 
 def planar_convex_quads(v: np.ndarray, q: np.ndarray, tol: float = 1e-6) -> bool:
     """True when every quad (a, b, c, d) is planar (within *tol* of its size) and strictly convex."""
-    p = v[q]                                                     # (Q, 4, 3)
-    n = np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1])           # diagonal cross: the quad's normal
+    p = v[q]  # (Q, 4, 3)
+    n = np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1])  # diagonal cross: the quad's normal
     ln = np.linalg.norm(n, axis=1)
     if np.any(ln == 0):
         return False
@@ -368,19 +414,36 @@ def planar_convex_quads(v: np.ndarray, q: np.ndarray, tol: float = 1e-6) -> bool
     off = np.abs(np.einsum("qkj,qj->qk", p - p[:, :1], n)).max(axis=1)
     if np.any(off > tol * size):
         return False
-    for k in range(4):                                           # every corner turns the same way
+    for k in range(4):  # every corner turns the same way
         e1 = p[:, (k + 1) % 4] - p[:, k]
         e2 = p[:, (k + 2) % 4] - p[:, (k + 1) % 4]
         if np.any(np.einsum("qj,qj->q", np.cross(e1, e2), n) <= 0):
             return False
     return True
 
+
 # }}}
 
 # {{{ PLY
 
-_PLY_SIZES = {"char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort": 2, "int16": 2, "uint16": 2,
-              "int": 4, "uint": 4, "int32": 4, "uint32": 4, "float": 4, "float32": 4, "double": 8, "float64": 8}
+_PLY_SIZES = {
+    "char": 1,
+    "uchar": 1,
+    "int8": 1,
+    "uint8": 1,
+    "short": 2,
+    "ushort": 2,
+    "int16": 2,
+    "uint16": 2,
+    "int": 4,
+    "uint": 4,
+    "int32": 4,
+    "uint32": 4,
+    "float": 4,
+    "float32": 4,
+    "double": 8,
+    "float64": 8,
+}
 
 
 def ply_header(path: Path, data_size: int, head: bytes):
@@ -409,7 +472,11 @@ def ply_header(path: Path, data_size: int, head: bytes):
                 raise SceneError(path, f"bad element line {raw!r}", line=lineno)
             count = int(parts[2])
             if count > MAX_ELEMENTS:
-                raise SceneError(path, f"PLY header claims {count} {parts[1]} elements (more than {MAX_ELEMENTS})", line=lineno)
+                raise SceneError(
+                    path,
+                    f"PLY header claims {count} {parts[1]} elements (more than {MAX_ELEMENTS})",
+                    line=lineno,
+                )
             current = [count, []]
             elements[parts[1]] = current
             order.append(parts[1])
@@ -433,9 +500,9 @@ def ply_header(path: Path, data_size: int, head: bytes):
     for name in order:
         count, props = elements[name]
         if fmt == "ascii":
-            per = 2 * max(1, len(props))             # at least "0 " per value
+            per = 2 * max(1, len(props))  # at least "0 " per value
             if name == "face":
-                per = 8                                 # "3 0 1 2\n"
+                per = 8  # "3 0 1 2\n"
         else:
             per = 0
             for kind, _, a, b in props:
@@ -443,8 +510,11 @@ def ply_header(path: Path, data_size: int, head: bytes):
         need += count * per
     if need > body:
         claims = ", ".join(f"{elements[n][0]} {n}" for n in order)
-        raise SceneError(path, f"truncated PLY: the header claims {claims}, which needs at least {need} bytes, "
-                               f"but the file has {body} bytes after the header")
+        raise SceneError(
+            path,
+            f"truncated PLY: the header claims {claims}, which needs at least {need} bytes, "
+            f"but the file has {body} bytes after the header",
+        )
     return fmt, {n: (elements[n][0], [p[1] for p in elements[n][1]]) for n in order}, header_len
 
 
@@ -462,18 +532,22 @@ def check_ascii_ply_faces(path: Path, elements: dict, header_len: int):
         if name == "face":
             break
         first += count
-    for i, raw in enumerate(lines[first:first + elements["face"][0]]):
+    for i, raw in enumerate(lines[first : first + elements["face"][0]]):
         tok = raw.split()
         where = header_lines + first + i + 1
         if not tok or not tok[0].isdigit():
             raise SceneError(path, f"face {i}: expected a list count, got {raw.strip()[:40]!r}", line=where)
         if int(tok[0]) != len(tok) - 1:
-            raise SceneError(path, f"face {i}: the list count says {tok[0]} indices but the line holds "
-                                   f"{len(tok) - 1}", line=where)
+            raise SceneError(
+                path,
+                f"face {i}: the list count says {tok[0]} indices but the line holds {len(tok) - 1}",
+                line=where,
+            )
 
 
 def load_ply(path: Path) -> LocalMesh:
     import trimesh
+
     path = Path(path)
     try:
         size = path.stat().st_size
@@ -498,7 +572,9 @@ def load_ply(path: Path) -> LocalMesh:
         raise SceneError(path, f"cannot read PLY: {type(exc).__name__}: {exc}") from None
     faces = getattr(mesh, "faces", None)
     if faces is None or len(faces) == 0:
-        raise SceneError(path, f"the mesh yields no triangles ({len(getattr(mesh, 'vertices', []))} vertices but no faces)")
+        raise SceneError(
+            path, f"the mesh yields no triangles ({len(getattr(mesh, 'vertices', []))} vertices but no faces)"
+        )
     V = np.asarray(mesh.vertices, np.float64).reshape(-1, 3)
     F = np.asarray(faces, np.int64).reshape(-1, 3)
     if len(V) != nv:
@@ -509,7 +585,9 @@ def load_ply(path: Path) -> LocalMesh:
     bad = (F < 0) | (F >= len(V))
     if bad.any():
         i = int(np.argmax(bad.any(axis=1)))
-        raise SceneError(path, f"face {i} refers to vertex {int(F[i][bad[i]][0])} but the file has {len(V)} vertices")
+        raise SceneError(
+            path, f"face {i} refers to vertex {int(F[i][bad[i]][0])} but the file has {len(V)} vertices"
+        )
     normals = None
     if {"nx", "ny", "nz"} <= set(vprops):
         normals = np.asarray(mesh.vertex_normals, np.float64).reshape(-1, 3)
@@ -518,6 +596,7 @@ def load_ply(path: Path) -> LocalMesh:
     if uv is not None and len(uv) == len(V):
         uvs = np.asarray(uv, np.float64).reshape(-1, 2)
     return LocalMesh(V, F, normals, uvs, None, smooth=True)
+
 
 # }}}
 
@@ -529,5 +608,9 @@ def check_finite_f32(path, P: np.ndarray, lines=None):
     if not ok.all():
         i = int(np.argmin(ok))
         line = lines[i] if lines is not None else None
-        raise SceneError(path, f"vertex {i + 1} has a non-finite coordinate after the float32 cast: "
-                               f"{P[i].tolist()} (|x| must stay below 3.4e38)", line=line)
+        raise SceneError(
+            path,
+            f"vertex {i + 1} has a non-finite coordinate after the float32 cast: "
+            f"{P[i].tolist()} (|x| must stay below 3.4e38)",
+            line=line,
+        )

@@ -18,6 +18,7 @@ from ``offset`` than the bulk's own box centre would (4 bits of 24); then the bu
 is used. A compact scene has no outliers and keeps its bounding-box centre exactly, so its
 float32 geometry and images do not change.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -38,7 +39,7 @@ def recentring_offset(points) -> np.ndarray:
         return centre
     # quartiles of at most ~2^16 vertices (strided): the fences are 3 IQR wide, far coarser than
     # the sampling error, and a 4M-vertex mesh then costs its load no measurable time
-    q1, q3 = np.percentile(p[::max(1, len(p) >> 16)], [25, 75], axis=0)
+    q1, q3 = np.percentile(p[:: max(1, len(p) >> 16)], [25, 75], axis=0)
     s = float((q3 - q1).max())
     if not s > 0:
         return centre
@@ -47,7 +48,7 @@ def recentring_offset(points) -> np.ndarray:
         return centre
     blo, bhi = p[bulk].min(axis=0), p[bulk].max(axis=0)
     bulk_centre = (blo + bhi) / 2
-    half = float((bhi - blo).max()) / 2          # >= s / 2 > 0: the bulk spans the quartiles
+    half = float((bhi - blo).max()) / 2  # >= s / 2 > 0: the bulk spans the quartiles
     # largest |coordinate| of the bulk about each candidate, in the bulk's half extents
     cost = (float(np.abs(centre - bulk_centre).max()) + half) / half
-    return centre if cost <= 2.0 ** KEEP_BITS else bulk_centre
+    return centre if cost <= 2.0**KEEP_BITS else bulk_centre

@@ -23,6 +23,7 @@ Conventions
   same ``offset``; rows of static shapes equal ``vertices``.
 - The loader (``loader.py``) documents the file format in ``scenes/FORMAT.md``.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -35,8 +36,8 @@ import numpy as np
 @dataclasses.dataclass
 class Texture:
     path: str
-    image: np.ndarray            # float32 H x W x 3, linear RGB
-    mean: np.ndarray             # float32 (3,), mean over the image (radiosity albedo)
+    image: np.ndarray  # float32 H x W x 3, linear RGB
+    mean: np.ndarray  # float32 (3,), mean over the image (radiosity albedo)
     filter_type: str = "bilinear"
     wrap_mode: str = "repeat"
     #: derived per-texel means (BSDF.diffuse_albedo of nonlinear plastics), keyed by their parameter;
@@ -50,7 +51,7 @@ class Texture:
             px = self.image.reshape(-1, 3)
             acc = np.zeros(3)
             for a in range(0, len(px), chunk):
-                acc += f(px[a:a + chunk]).sum(axis=0, dtype=np.float64)
+                acc += f(px[a : a + chunk]).sum(axis=0, dtype=np.float64)
             self.cache[key] = acc / max(len(px), 1)
         return self.cache[key]
 
@@ -58,20 +59,25 @@ class Texture:
 @dataclasses.dataclass
 class BSDF:
     """One material. ``type`` is the Mitsuba plugin name of the innermost BSDF."""
-    type: str                                   # diffuse|plastic|roughplastic|conductor|roughconductor|dielectric|thindielectric
+
+    type: str  # diffuse|plastic|roughplastic|conductor|roughconductor|dielectric|thindielectric
     id: str = ""
     twosided: bool = False
-    reflectance: np.ndarray = dataclasses.field(default_factory=lambda: np.full(3, 0.5, np.float32))  # diffuse reflectance
-    texture: int = -1                           # index into Scene.textures for the diffuse reflectance, or -1
+    reflectance: np.ndarray = dataclasses.field(
+        default_factory=lambda: np.full(3, 0.5, np.float32)
+    )  # diffuse reflectance
+    texture: int = -1  # index into Scene.textures for the diffuse reflectance, or -1
     specular_reflectance: np.ndarray = dataclasses.field(default_factory=lambda: np.ones(3, np.float32))
     specular_transmittance: np.ndarray = dataclasses.field(default_factory=lambda: np.ones(3, np.float32))
-    alpha: float = 0.0                          # microfacet roughness (0 for smooth)
-    distribution: str = "beckmann"              # beckmann|ggx
+    alpha: float = 0.0  # microfacet roughness (0 for smooth)
+    distribution: str = "beckmann"  # beckmann|ggx
     int_ior: float = 1.5046
     ext_ior: float = 1.000277
-    eta: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3, np.float32))  # conductor (0,0 = perfect mirror)
+    eta: np.ndarray = dataclasses.field(
+        default_factory=lambda: np.zeros(3, np.float32)
+    )  # conductor (0,0 = perfect mirror)
     k: np.ndarray = dataclasses.field(default_factory=lambda: np.ones(3, np.float32))
-    nonlinear: bool = False                     # plastic option
+    nonlinear: bool = False  # plastic option
 
     def diffuse_albedo(self, textures: list[Texture] | None = None) -> np.ndarray:
         """Albedo the radiosity pass uses: what the diffuse lobe reflects of uniform incident
@@ -87,14 +93,21 @@ class BSDF:
         tex = textures[self.texture] if self.texture >= 0 and textures is not None else None
         if self.type in ("plastic", "roughplastic"):
             from .bsdf_tables import plastic_radiosity_albedo
-            params = (self.type, float(self.int_ior) / float(self.ext_ior), float(self.alpha),
-                      self.distribution == "ggx", bool(self.nonlinear))
+
+            params = (
+                self.type,
+                float(self.int_ior) / float(self.ext_ior),
+                float(self.alpha),
+                self.distribution == "ggx",
+                bool(self.nonlinear),
+            )
 
             def albedo(rho):
                 return plastic_radiosity_albedo(rho, *params)
+
             if tex is None:
                 return albedo(np.asarray(self.reflectance)[:3]).astype(np.float32)
-            if not self.nonlinear:          # linear in rho: the albedo of the texture's mean is the mean albedo
+            if not self.nonlinear:  # linear in rho: the albedo of the texture's mean is the mean albedo
                 return albedo(tex.mean).astype(np.float32)
             return tex.mean_of(("plastic radiosity albedo",) + params, albedo).astype(np.float32)
         if tex is not None:
@@ -105,16 +118,20 @@ class BSDF:
 @dataclasses.dataclass
 class Shape:
     id: str
-    kind: str                         # obj|ply|rectangle|cube|sphere|disk
-    bsdf: int                         # index into Scene.bsdfs
-    first_tri: int                    # triangles[first_tri : first_tri + tri_count] belong to this shape
+    kind: str  # obj|ply|rectangle|cube|sphere|disk
+    bsdf: int  # index into Scene.bsdfs
+    first_tri: int  # triangles[first_tri : first_tri + tri_count] belong to this shape
     tri_count: int
-    emission: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3, np.float32))  # area emitter radiance
-    quads: np.ndarray | None = None   # (Q, 4) int32 vertex indices, counter-clockwise, for rectangle/cube sources
-    source: str = ""                  # "file:line" of the shape's element (for error messages)
-    moving: bool = False              # has a to_world at shutter close (see Scene.vertices_close)
-    first_vertex: int = 0             # vertices[first_vertex : first_vertex + vertex_count] belong to this shape
-    vertex_count: int = 0             # (filled by the loader; from_triangles leaves 0, 0)
+    emission: np.ndarray = dataclasses.field(
+        default_factory=lambda: np.zeros(3, np.float32)
+    )  # area emitter radiance
+    quads: np.ndarray | None = (
+        None  # (Q, 4) int32 vertex indices, counter-clockwise, for rectangle/cube sources
+    )
+    source: str = ""  # "file:line" of the shape's element (for error messages)
+    moving: bool = False  # has a to_world at shutter close (see Scene.vertices_close)
+    first_vertex: int = 0  # vertices[first_vertex : first_vertex + vertex_count] belong to this shape
+    vertex_count: int = 0  # (filled by the loader; from_triangles leaves 0, 0)
 
     @property
     def is_emitter(self) -> bool:
@@ -153,35 +170,36 @@ class Camera:
     (camera-local, on the z = 1 plane) move the frustum off-axis, so the local direction above
     gains ``(shift_x, shift_y, 0)``.
     """
-    kind: str = "perspective"         # perspective|thinlens
+
+    kind: str = "perspective"  # perspective|thinlens
     to_world: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(4))  # float64 4x4, recentred
     fov: float = 39.3077
-    fov_axis: str = "x"               # x|y|diagonal|smaller|larger
+    fov_axis: str = "x"  # x|y|diagonal|smaller|larger
     near_clip: float = 1e-2
     far_clip: float = 1e4
     aperture_radius: float = 0.0
     focus_distance: float = 0.0
     width: int = 768
     height: int = 576
-    rfilter: str = "gaussian"         # box|tent|gaussian (Mitsuba's hdrfilm default is gaussian)
-    rfilter_radius: float = 1.0       # tent radius; box radius is 0.5 implied
-    rfilter_stddev: float = 0.5       # gaussian
-    sampler: str = "independent"      # independent|stratified
+    rfilter: str = "gaussian"  # box|tent|gaussian (Mitsuba's hdrfilm default is gaussian)
+    rfilter_radius: float = 1.0  # tent radius; box radius is 0.5 implied
+    rfilter_stddev: float = 0.5  # gaussian
+    sampler: str = "independent"  # independent|stratified
     spp: int = 4
     shutter_open: float = 0.0
     shutter_close: float = 0.0
-    seed: int = 0                     # sampler seed
-    jitter: bool = True               # stratified sampler: jitter inside strata
-    spp_given: bool = False           # the file's sampler set sample_count
-    crop_offset_x: int = 0            # crop window in film pixels (see the class doc)
+    seed: int = 0  # sampler seed
+    jitter: bool = True  # stratified sampler: jitter inside strata
+    spp_given: bool = False  # the file's sampler set sample_count
+    crop_offset_x: int = 0  # crop window in film pixels (see the class doc)
     crop_offset_y: int = 0
     crop_width: int | None = None
     crop_height: int | None = None
     principal_point: tuple = (0.0, 0.0)  # perspective principal_point_offset_x/y (film fractions)
-    shift_x: float = 0.0              # off-axis shift of the image's frustum (set by for_image)
+    shift_x: float = 0.0  # off-axis shift of the image's frustum (set by for_image)
     shift_y: float = 0.0
 
-    def for_image(self, width: int | None = None, height: int | None = None) -> "Camera":
+    def for_image(self, width: int | None = None, height: int | None = None) -> Camera:
         """The camera of the rendered image for a film of *width* x *height* (default: the
         file's): itself without a crop window or principal point offset, else a copy whose
         film is the crop (scaled with the film when the size differs from the file's) and
@@ -191,6 +209,7 @@ class Camera:
         H = int(self.height if height is None else height)
         if W <= 0 or H <= 0:
             from ..errors import RadiosityError
+
             raise RadiosityError(f"image size {W}x{H} must be positive")
         ppx, ppy = (float(v) for v in self.principal_point)
         if self.crop_width is None and ppx == 0.0 and ppy == 0.0:
@@ -209,10 +228,19 @@ class Camera:
         ty = tx * H / W
         lx = tx * cw / W
         return dataclasses.replace(
-            self, width=cw, height=ch, fov=float(np.degrees(2 * np.arctan(lx))), fov_axis="x",
-            crop_offset_x=0, crop_offset_y=0, crop_width=None, crop_height=None, principal_point=(0.0, 0.0),
+            self,
+            width=cw,
+            height=ch,
+            fov=float(np.degrees(2 * np.arctan(lx))),
+            fov_axis="x",
+            crop_offset_x=0,
+            crop_offset_y=0,
+            crop_width=None,
+            crop_height=None,
+            principal_point=(0.0, 0.0),
             shift_x=self.shift_x + tx * (W - 2 * ox - 2 * ppx * W - cw) / W,
-            shift_y=self.shift_y + ty * (H - 2 * oy - 2 * ppy * H - ch) / H)
+            shift_y=self.shift_y + ty * (H - 2 * oy - 2 * ppy * H - ch) / H,
+        )
 
     def local_directions(self, px, py) -> np.ndarray:
         """Unnormalised camera-local directions (..., 3) with z = 1 for pixel positions (px, py)."""
@@ -247,9 +275,14 @@ class Camera:
                 phi = 0.25 * np.pi * rp / r
             phi = np.where(q13, 0.5 * np.pi - phi, phi)
             phi = np.where((r1 == 0) & (r2 == 0), 0.0, phi)
-            o_local = np.stack(np.broadcast_arrays(r * np.cos(phi) * self.aperture_radius,
-                                                   r * np.sin(phi) * self.aperture_radius,
-                                                   np.zeros_like(r)), axis=-1)
+            o_local = np.stack(
+                np.broadcast_arrays(
+                    r * np.cos(phi) * self.aperture_radius,
+                    r * np.sin(phi) * self.aperture_radius,
+                    np.zeros_like(r),
+                ),
+                axis=-1,
+            )
             d = d / np.linalg.norm(d, axis=-1, keepdims=True)
             focus = d * (self.focus_distance / d[..., 2:3])
             d = focus - o_local
@@ -279,21 +312,25 @@ class Camera:
 
 @dataclasses.dataclass
 class Scene:
-    vertices: np.ndarray                          # float32 (V, 3), recentred
-    triangles: np.ndarray                         # int32 (T, 3)
-    tri_shape: np.ndarray                         # int32 (T,)
+    vertices: np.ndarray  # float32 (V, 3), recentred
+    triangles: np.ndarray  # int32 (T, 3)
+    tri_shape: np.ndarray  # int32 (T,)
     shapes: list[Shape]
     bsdfs: list[BSDF]
     textures: list[Texture] = dataclasses.field(default_factory=list)
-    normals: np.ndarray | None = None             # float32 (V, 3) shading normals, or None (flat)
-    uvs: np.ndarray | None = None                 # float32 (V, 2), or None
-    vertices_close: np.ndarray | None = None      # float32 (V, 3) positions at shutter close, or None (static)
+    normals: np.ndarray | None = None  # float32 (V, 3) shading normals, or None (flat)
+    uvs: np.ndarray | None = None  # float32 (V, 2), or None
+    vertices_close: np.ndarray | None = None  # float32 (V, 3) positions at shutter close, or None (static)
     camera: Camera | None = None
-    offset: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))  # float64: input = stored + offset
+    offset: np.ndarray = dataclasses.field(
+        default_factory=lambda: np.zeros(3)
+    )  # float64: input = stored + offset
     path: Path | None = None
     dropped_triangles: int = 0
     warnings: list[str] = dataclasses.field(default_factory=list)
-    integrator: dict | None = None                # Mitsuba <integrator> as read, e.g. {"type": "path", "max_depth": -1, ...}
+    integrator: dict | None = (
+        None  # Mitsuba <integrator> as read, e.g. {"type": "path", "max_depth": -1, ...}
+    )
 
     # {{{ derived
 
@@ -303,7 +340,11 @@ class Scene:
 
     def tri_emission(self) -> np.ndarray:
         """float32 (T, 3) emitted radiance per triangle."""
-        em = np.stack([s.emission for s in self.shapes]).astype(np.float32) if self.shapes else np.zeros((0, 3), np.float32)
+        em = (
+            np.stack([s.emission for s in self.shapes]).astype(np.float32)
+            if self.shapes
+            else np.zeros((0, 3), np.float32)
+        )
         return em[self.tri_shape]
 
     def tri_bsdf(self) -> np.ndarray:
@@ -364,6 +405,12 @@ class Scene:
         v = (v - off).astype(np.float32)
         t = np.asarray(triangles, np.int32).reshape(-1, 3)
         bsdf = BSDF("diffuse", reflectance=np.broadcast_to(np.asarray(reflectance, np.float32), (3,)).copy())
-        shape = Shape("mesh", kind, 0, 0, len(t),
-                      emission=np.zeros(3, np.float32) if emission is None else np.asarray(emission, np.float32))
+        shape = Shape(
+            "mesh",
+            kind,
+            0,
+            0,
+            len(t),
+            emission=np.zeros(3, np.float32) if emission is None else np.asarray(emission, np.float32),
+        )
         return cls(v, t, np.zeros(len(t), np.int32), [shape], [bsdf], offset=off)

@@ -13,16 +13,17 @@ The tables are the CIE's (CIE 015:2018: CIE 1931 standard observer, illuminant D
 as Mitsuba 3.9 tabulates them (linearly interpolated between whole nanometres, as it does);
 checked against ``mitsuba.spectrum_list_to_srgb`` in tests/host/test_scene_corpus.py.
 """
+
 from __future__ import annotations
 
 import numpy as np
 
 CIE_MIN, CIE_MAX = 360.0, 830.0
-Y_NORMALIZATION = 1.0 / 106.7502593994140625   # Mitsuba's MI_CIE_Y_NORMALIZATION (float32 value)
+Y_NORMALIZATION = 1.0 / 106.7502593994140625  # Mitsuba's MI_CIE_Y_NORMALIZATION (float32 value)
 #: XYZ -> linear sRGB (Mitsuba's xyz_to_srgb)
-XYZ_TO_SRGB = np.array([[3.240479, -1.537150, -0.498535],
-                        [-0.969256, 1.875991, 0.041556],
-                        [0.055648, -0.204043, 1.057311]])
+XYZ_TO_SRGB = np.array(
+    [[3.240479, -1.537150, -0.498535], [-0.969256, 1.875991, 0.041556], [0.055648, -0.204043, 1.057311]]
+)
 
 _X = """
 0.0001299 0.000150339998 0.000170780011 0.00019122001 0.000211660008 0.000232100007 0.00026866002

@@ -5,6 +5,7 @@ transfer curve and uses EXR values as they are; the radiosity pass needs the mea
 the renderer the image, so both are computed once here. Image sizes are read from the header
 and bounded before any pixel is decoded.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -13,7 +14,7 @@ import numpy as np
 
 from ..errors import SceneError
 
-MAX_TEXTURE_PIXELS = 1 << 27      # 134 M pixels (16k x 8k): 1.5 GiB as float32 RGB
+MAX_TEXTURE_PIXELS = 1 << 27  # 134 M pixels (16k x 8k): 1.5 GiB as float32 RGB
 
 
 def srgb_to_linear(c: np.ndarray) -> np.ndarray:
@@ -29,11 +30,14 @@ def load_bitmap(path: Path, raw: bool = False) -> np.ndarray:
     if path.suffix.lower() == ".exr":
         return _load_exr(path)
     from PIL import Image
+
     try:
         with Image.open(path) as im:
             w, h = im.size
             if w * h > MAX_TEXTURE_PIXELS or w == 0 or h == 0:
-                raise SceneError(path, f"texture is {w} x {h} pixels (allowed: 1 .. {MAX_TEXTURE_PIXELS} pixels)")
+                raise SceneError(
+                    path, f"texture is {w} x {h} pixels (allowed: 1 .. {MAX_TEXTURE_PIXELS} pixels)"
+                )
             mode = im.mode
             if mode in ("I;16", "I;16B", "I;16L", "I"):
                 a = np.asarray(im, np.float64) / 65535.0
@@ -56,12 +60,15 @@ def load_bitmap(path: Path, raw: bool = False) -> np.ndarray:
 def _load_exr(path: Path) -> np.ndarray:
     try:
         import OpenEXR
+
         with OpenEXR.File(str(path)) as f:
             header = f.header()
             dw = header["dataWindow"]
             w, h = int(dw[1][0] - dw[0][0] + 1), int(dw[1][1] - dw[0][1] + 1)
             if w * h > MAX_TEXTURE_PIXELS or w <= 0 or h <= 0:
-                raise SceneError(path, f"texture is {w} x {h} pixels (allowed: 1 .. {MAX_TEXTURE_PIXELS} pixels)")
+                raise SceneError(
+                    path, f"texture is {w} x {h} pixels (allowed: 1 .. {MAX_TEXTURE_PIXELS} pixels)"
+                )
             ch = f.channels()
             if "RGB" in ch:
                 a = np.asarray(ch["RGB"].pixels, np.float32)

@@ -5,6 +5,7 @@ Why: ``to_world`` in scene files is a list of operations (``translate``, ``rotat
 so far (Mitsuba: ``<translate/><rotate/>`` is ``R @ T``). Kept apart from the XML code so the
 dict loader and the tests use the same math.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -36,9 +37,11 @@ def rotate(axis, angle_deg: float) -> np.ndarray:
     s, c = np.sin(t), np.cos(t)
     C = 1 - c
     m = np.eye(4)
-    m[:3, :3] = [[x * x * C + c, x * y * C - z * s, x * z * C + y * s],
-                 [x * y * C + z * s, y * y * C + c, y * z * C - x * s],
-                 [x * z * C - y * s, y * z * C + x * s, z * z * C + c]]
+    m[:3, :3] = [
+        [x * x * C + c, x * y * C - z * s, x * z * C + y * s],
+        [x * y * C + z * s, y * y * C + c, y * z * C - x * s],
+        [x * z * C - y * s, y * z * C + x * s, z * z * C + c],
+    ]
     return m
 
 
@@ -111,7 +114,9 @@ def apply_normals(m: np.ndarray, n: np.ndarray) -> np.ndarray:
     """Transform (N, 3) normals by the inverse transpose of the linear part, renormalised."""
     a = m[:3, :3]
     # cofactor matrix = det(A) * inverse(A)^T, defined for singular A too; keep the inverse-transpose's sign
-    cof = np.stack([np.cross(a[:, 1], a[:, 2]), np.cross(a[:, 2], a[:, 0]), np.cross(a[:, 0], a[:, 1])], axis=1)
+    cof = np.stack(
+        [np.cross(a[:, 1], a[:, 2]), np.cross(a[:, 2], a[:, 0]), np.cross(a[:, 0], a[:, 1])], axis=1
+    )
     det = np.linalg.det(a)
     inv_t = cof * (-1.0 if det < 0 else 1.0)
     out = np.asarray(n, np.float64) @ inv_t.T

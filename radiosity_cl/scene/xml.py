@@ -7,27 +7,50 @@ work: safe parsing (defusedxml: no entity expansion, no external entities), ``<d
 ``$name`` substitution with overrides, ``<include>`` (relative to the including file, cycles
 refused), typed property elements and ``<transform>`` operations.
 """
+
 from __future__ import annotations
 
 import re
 import xml.sax
 from pathlib import Path
 
+import defusedxml.sax
 import numpy as np
 from defusedxml import DefusedXmlException
-import defusedxml.sax
 
 from ..errors import SceneError
 from . import transforms as tf
 
 #: XML tags that create an object (a nested dict with a 'type').
-OBJECT_TAGS = ("shape", "bsdf", "texture", "emitter", "sensor", "film", "rfilter", "sampler",
-               "integrator", "medium", "phase", "volume")
+OBJECT_TAGS = (
+    "shape",
+    "bsdf",
+    "texture",
+    "emitter",
+    "sensor",
+    "film",
+    "rfilter",
+    "sampler",
+    "integrator",
+    "medium",
+    "phase",
+    "volume",
+)
 #: XML tags that set a property of the enclosing object.
-PROPERTY_TAGS = ("float", "integer", "boolean", "string", "rgb", "spectrum", "point", "vector",
-                 "transform", "ref")
+PROPERTY_TAGS = (
+    "float",
+    "integer",
+    "boolean",
+    "string",
+    "rgb",
+    "spectrum",
+    "point",
+    "vector",
+    "transform",
+    "ref",
+)
 MAX_INCLUDE_DEPTH = 32
-MAX_XML_BYTES = 64 * 2**20          # a scene description, not a mesh: refuse anything larger
+MAX_XML_BYTES = 64 * 2**20  # a scene description, not a mesh: refuse anything larger
 
 _PARAM = re.compile(r"\$([A-Za-z_][A-Za-z0-9_]*)")
 _NUMBER_SPLIT = re.compile(r"[,\s]+")
@@ -69,13 +92,19 @@ def _parse_tree(text: bytes | str, path: str) -> _Node:
     if len(text) > MAX_XML_BYTES:
         raise SceneError(path, f"XML file is {len(text)} bytes; refusing more than {MAX_XML_BYTES}")
     try:
-        defusedxml.sax.parseString(text, handler, forbid_dtd=False, forbid_entities=True,
-                                   forbid_external=True)
+        defusedxml.sax.parseString(
+            text, handler, forbid_dtd=False, forbid_entities=True, forbid_external=True
+        )
     except xml.sax.SAXParseException as exc:
-        raise SceneError(path, f"malformed XML: {exc.getMessage()} (column {exc.getColumnNumber()})",
-                         line=exc.getLineNumber()) from None
+        raise SceneError(
+            path,
+            f"malformed XML: {exc.getMessage()} (column {exc.getColumnNumber()})",
+            line=exc.getLineNumber(),
+        ) from None
     except DefusedXmlException as exc:
-        raise SceneError(path, f"refused XML: {exc} (entities and external references are disabled)") from None
+        raise SceneError(
+            path, f"refused XML: {exc} (entities and external references are disabled)"
+        ) from None
     if handler.root is None:
         raise SceneError(path, "empty XML document")
     return handler.root
@@ -92,7 +121,7 @@ class _XMLReader:
         self.counter = 0
         self.include_stack: list[Path] = []
         self.warnings: list[str] = []
-        self.search_paths: list[Path] = []   # <path value=...> folders, most recent first (as Mitsuba)
+        self.search_paths: list[Path] = []  # <path value=...> folders, most recent first (as Mitsuba)
 
     # {{{ helpers
 
@@ -109,16 +138,23 @@ class _XMLReader:
         def sub(m):
             name = m.group(1)
             if name not in self.params:
-                raise self.err(path, node, f"undefined parameter ${name} in attribute {key}={value!r} "
-                                           f"(declare it with <default name=\"{name}\" value=...> or --define)")
+                raise self.err(
+                    path,
+                    node,
+                    f"undefined parameter ${name} in attribute {key}={value!r} "
+                    f'(declare it with <default name="{name}" value=...> or --define)',
+                )
             self.used.add(name)
             return self.params[name]
+
         return _PARAM.sub(sub, value) if "$" in value else value
 
     def check_attrs(self, path, node, allowed):
         extra = sorted(set(node.attrs) - set(allowed))
         if extra:
-            raise self.err(path, node, f"unexpected attribute(s) {', '.join(extra)} (allowed: {', '.join(allowed)})")
+            raise self.err(
+                path, node, f"unexpected attribute(s) {', '.join(extra)} (allowed: {', '.join(allowed)})"
+            )
 
     def floats(self, path, node, text, what, counts):
         try:
@@ -126,7 +162,11 @@ class _XMLReader:
         except ValueError:
             raise self.err(path, node, f"could not parse {what} {text!r} as numbers") from None
         if len(vals) not in counts:
-            raise self.err(path, node, f"{what} {text!r}: expected {' or '.join(map(str, counts))} numbers, got {len(vals)}")
+            raise self.err(
+                path,
+                node,
+                f"{what} {text!r}: expected {' or '.join(map(str, counts))} numbers, got {len(vals)}",
+            )
         return vals
 
     def vec3(self, path, node, allow_value=True, default=0.0, single_ok=False):
@@ -134,7 +174,9 @@ class _XMLReader:
         if allow_value and "value" in node.attrs:
             if any(k in node.attrs for k in "xyz"):
                 raise self.err(path, node, "give either value= or x/y/z, not both")
-            v = self.floats(path, node, self.attr(path, node, "value"), "value", (1, 3) if single_ok else (3,))
+            v = self.floats(
+                path, node, self.attr(path, node, "value"), "value", (1, 3) if single_ok else (3,)
+            )
             return v * 3 if len(v) == 1 else v
         out = []
         for k in "xyz":
@@ -155,7 +197,9 @@ class _XMLReader:
         path = Path(path)
         try:
             if path.stat().st_size > MAX_XML_BYTES:
-                raise SceneError(path, f"XML file is {path.stat().st_size} bytes; refusing more than {MAX_XML_BYTES}")
+                raise SceneError(
+                    path, f"XML file is {path.stat().st_size} bytes; refusing more than {MAX_XML_BYTES}"
+                )
             text = path.read_bytes()
         except OSError as exc:
             raise SceneError(path, f"cannot read scene file: {exc.strerror or exc}") from None
@@ -172,15 +216,27 @@ class _XMLReader:
 
     def check_root(self, root: _Node, path):
         if root.tag != "scene":
-            raise SceneError(path, f"the root element must be <scene>, not <{root.tag}>", line=root.line, element=root.tag)
+            raise SceneError(
+                path, f"the root element must be <scene>, not <{root.tag}>", line=root.line, element=root.tag
+            )
         version = root.attrs.get("version")
         if version is None:
-            raise SceneError(path, "missing version attribute in <scene> (write version=\"3.0.0\")", line=root.line, element="scene")
+            raise SceneError(
+                path,
+                'missing version attribute in <scene> (write version="3.0.0")',
+                line=root.line,
+                element="scene",
+            )
         if not re.fullmatch(r"[23](\.\d+){0,2}", version.strip()):
             # Mitsuba 3 reads 2.x files as they are (its own test scenes are 2.0.0 / 2.1.0); older
             # ones need its upgrade of renamed parameters, which is not done here
-            raise SceneError(path, f"unsupported scene version {version!r}: only Mitsuba 2 and 3 files "
-                                   "(version=\"3.x\" or \"2.x\") are read", line=root.line, element="scene")
+            raise SceneError(
+                path,
+                f"unsupported scene version {version!r}: only Mitsuba 2 and 3 files "
+                '(version="3.x" or "2.x") are read',
+                line=root.line,
+                element="scene",
+            )
         self.check_attrs(path, root, ("version",))
 
     def include(self, node, path: Path, scene: dict):
@@ -189,7 +245,7 @@ class _XMLReader:
         base = Path(path).parent if str(path) != "<string>" else self.base_dir
         target = base / name
         if not target.is_file() and (self.base_dir / name).is_file():
-            target = self.base_dir / name            # Mitsuba's rule: the main scene's folder
+            target = self.base_dir / name  # Mitsuba's rule: the main scene's folder
         for folder in self.search_paths:
             if not target.is_file() and (folder / name).is_file():
                 target = folder / name
@@ -234,8 +290,11 @@ class _XMLReader:
                 bases = list(dict.fromkeys([here, self.base_dir, *self.search_paths]))
                 folder = next(((b / value).resolve() for b in bases if (b / value).is_dir()), None)
                 if folder is None:
-                    raise self.err(path, child, f"<path> folder {value!r} not found (looked in "
-                                                f"{', '.join(str(b) for b in bases)})")
+                    raise self.err(
+                        path,
+                        child,
+                        f"<path> folder {value!r} not found (looked in {', '.join(str(b) for b in bases)})",
+                    )
                 self.search_paths.insert(0, folder)
                 out.setdefault("__paths__", []).insert(0, str(folder))
             elif tag == "include":
@@ -281,7 +340,7 @@ class _XMLReader:
             return key, {"type": "ref", "id": rid, "__source__": (str(path), node.line)}
         key = self.attr(path, node, "name")
         if tag != "transform" and node.children:
-            raise self.err(path, node, f"<{tag} name=\"{key}\"> cannot have child elements")
+            raise self.err(path, node, f'<{tag} name="{key}"> cannot have child elements')
         if tag == "transform":
             self.check_attrs(path, node, ("name",))
             return key, self.read_transform(node, path)
@@ -303,21 +362,31 @@ class _XMLReader:
         if tag == "boolean":
             v = value.strip().lower()
             if v not in ("true", "false"):
-                raise self.err(path, node, f"could not parse boolean value {value!r}: must be \"true\" or \"false\"")
+                raise self.err(
+                    path, node, f'could not parse boolean value {value!r}: must be "true" or "false"'
+                )
             return key, v == "true"
         if tag == "string":
             return key, value
         if tag == "rgb":
             v = self.floats(path, node, value, "RGB value", (1, 3))
-            return key, {"type": "rgb", "value": v * 3 if len(v) == 1 else v, "__source__": (str(path), node.line)}
+            return key, {
+                "type": "rgb",
+                "value": v * 3 if len(v) == 1 else v,
+                "__source__": (str(path), node.line),
+            }
         if tag == "spectrum":
             src = (str(path), node.line)
             if ":" not in value:
-                v = self.floats(path, node, value, "spectrum value (a constant or wavelength:value pairs)",
-                                (1,))
+                v = self.floats(
+                    path, node, value, "spectrum value (a constant or wavelength:value pairs)", (1,)
+                )
                 return key, {"type": "spectrum", "value": v[0], "__source__": src}
-            return key, {"type": "spectrum", "value": self.sampled_spectrum(path, node, value),
-                         "__source__": src}
+            return key, {
+                "type": "spectrum",
+                "value": self.sampled_spectrum(path, node, value),
+                "__source__": src,
+            }
         raise self.err(path, node, f"unsupported property element <{tag}>")  # pragma: no cover
 
     def sampled_spectrum(self, path, node, text) -> list[tuple[float, float]]:
@@ -330,12 +399,14 @@ class _XMLReader:
                     raise ValueError
                 pairs.append((float(w), float(v)))
             except ValueError:
-                raise self.err(path, node, f"spectrum {text[:60]!r}: {tok!r} is not wavelength:value") \
-                    from None
+                raise self.err(
+                    path, node, f"spectrum {text[:60]!r}: {tok!r} is not wavelength:value"
+                ) from None
         wl = [w for w, _ in pairs]
         if len(pairs) < 2 or any(b <= a for a, b in zip(wl, wl[1:])):
-            raise self.err(path, node, "a sampled spectrum needs at least two wavelengths in increasing "
-                                       "order")
+            raise self.err(
+                path, node, "a sampled spectrum needs at least two wavelengths in increasing order"
+            )
         if not all(np.isfinite(x) for pair in pairs for x in pair):
             raise self.err(path, node, "spectrum values must be finite")
         return pairs
@@ -362,11 +433,15 @@ class _XMLReader:
                         raise self.err(path, op, f"could not parse angle {angle!r}") from None
                     step = tf.rotate(axis, angle)
                     if abs(np.linalg.norm(axis) - 1) > 1e-6:
-                        self.warnings.append(f"{path}:{op.line}: <rotate> axis {axis} is not a unit vector: like "
-                                             "Mitsuba, the axis is used as given, which scales and shears")
+                        self.warnings.append(
+                            f"{path}:{op.line}: <rotate> axis {axis} is not a unit vector: like "
+                            "Mitsuba, the axis is used as given, which scales and shears"
+                        )
                 elif op.tag == "matrix":
                     self.check_attrs(path, op, ("value",))
-                    step = tf.as_matrix(self.floats(path, op, self.attr(path, op, "value"), "matrix", (9, 16)))
+                    step = tf.as_matrix(
+                        self.floats(path, op, self.attr(path, op, "value"), "matrix", (9, 16))
+                    )
                 elif op.tag == "lookat":
                     self.check_attrs(path, op, ("origin", "target", "up"))
                     o = self.floats(path, op, self.attr(path, op, "origin"), "origin", (3,))
@@ -375,8 +450,12 @@ class _XMLReader:
                     up = None if up is None else self.floats(path, op, up, "up", (3,))
                     step = tf.look_at(o, t, up)
                 else:
-                    raise self.err(path, op, f"unknown transform operation <{op.tag}> "
-                                             "(supported: translate, rotate, scale, matrix, lookat)")
+                    raise self.err(
+                        path,
+                        op,
+                        f"unknown transform operation <{op.tag}> "
+                        "(supported: translate, rotate, scale, matrix, lookat)",
+                    )
             except ValueError as exc:
                 raise self.err(path, op, str(exc)) from None
             m = step @ m
@@ -401,9 +480,12 @@ def read_xml(source, defines: dict | None = None, is_text=False, path_hint=None,
         where = str(source)
     unused = sorted(reader.defines - reader.used)
     if unused:
-        raise SceneError(where, "unused parameter(s) given by --define / keyword: "
-                         + ", ".join(f"${k}={reader.params[k]}" for k in unused)
-                         + " (no attribute in the scene refers to them)")
+        raise SceneError(
+            where,
+            "unused parameter(s) given by --define / keyword: "
+            + ", ".join(f"${k}={reader.params[k]}" for k in unused)
+            + " (no attribute in the scene refers to them)",
+        )
     if reader.warnings:
         d["__warnings__"] = reader.warnings
     return d

@@ -7,6 +7,7 @@ the overrides for what materials.json cannot give (the rug's texture is missing 
 Run: ``python scenes/bathroom/convert.py [--src PATH]`` (default source: ../shared/scenes/bathroom beside the
 checkout, or /work/shared/scenes/bathroom).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -46,8 +47,12 @@ NOTES = """
 """
 
 OVERRIDES = {
-    "Rug": {"pbrt_params": {"reflectance": [0.5, 0.5, 0.5]},
-            "notes": ["texture rug.png missing upstream and rug_mask.png opacity unsupported: constant grey 0.5, opaque"]},
+    "Rug": {
+        "pbrt_params": {"reflectance": [0.5, 0.5, 0.5]},
+        "notes": [
+            "texture rug.png missing upstream and rug_mask.png opacity unsupported: constant grey 0.5, opaque"
+        ],
+    },
 }
 
 
@@ -62,10 +67,18 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--src", type=Path, default=default_source())
     args = ap.parse_args()
-    info = convert(args.src, HERE, title="bathroom — Contemporary Bathroom (Mareck / Bitterli)",
-                   header_comment="Contemporary Bathroom by Mareck (blendswap 75302), converted by Benedikt Bitterli; CC0.",
-                   attribution_md=ATTRIBUTION, width=512, height=512, spp=64, overrides=OVERRIDES,
-                   extra_notes_md=NOTES)
+    info = convert(
+        args.src,
+        HERE,
+        title="bathroom — Contemporary Bathroom (Mareck / Bitterli)",
+        header_comment="Contemporary Bathroom by Mareck (blendswap 75302), converted by Benedikt Bitterli; CC0.",
+        attribution_md=ATTRIBUTION,
+        width=512,
+        height=512,
+        spp=64,
+        overrides=OVERRIDES,
+        extra_notes_md=NOTES,
+    )
     (HERE / "LICENSE.txt").write_text((args.src / "LICENSE.txt").read_text())
     print(info)
 

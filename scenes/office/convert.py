@@ -7,6 +7,7 @@ scenes/tools/convert_glb.py; this file holds the scene's attribution and notes.
 Run: ``python scenes/office/convert.py [--src PATH]`` (default source: ../shared/scenes/modern_hall beside the
 checkout, or /work/shared/scenes/modern_hall).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -54,9 +55,17 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--src", type=Path, default=default_source())
     args = ap.parse_args()
-    info = convert(args.src, HERE, title="office — Modern Hall (NewSee2l035 / Bitterli)",
-                   header_comment="Modern Hall by NewSee2l035 (blendswap 51997), converted by Benedikt Bitterli; CC BY 3.0.",
-                   attribution_md=ATTRIBUTION, width=512, height=512, spp=64, extra_notes_md=NOTES)
+    info = convert(
+        args.src,
+        HERE,
+        title="office — Modern Hall (NewSee2l035 / Bitterli)",
+        header_comment="Modern Hall by NewSee2l035 (blendswap 51997), converted by Benedikt Bitterli; CC BY 3.0.",
+        attribution_md=ATTRIBUTION,
+        width=512,
+        height=512,
+        spp=64,
+        extra_notes_md=NOTES,
+    )
     (HERE / "LICENSE.txt").write_text((args.src / "LICENSE.txt").read_text())
     print(info)
 

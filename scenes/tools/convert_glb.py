@@ -27,6 +27,7 @@ triangle's geometric normal towards its shading normal; Mitsuba uses the winding
 disagrees with their vertex normals are re-wound so that both renderers see the same orientation (this
 matters for the one-sided area lights).
 """
+
 from __future__ import annotations
 
 import json
@@ -36,7 +37,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-
 from xml_blocks import scene_open_lines, sensor_lines
 
 # RGB eta/k that Mitsuba 3.9 (scalar_rgb) derives for its tabulated silver (conductor material="Ag").
@@ -44,15 +44,16 @@ NAMED_SPECTRA = {
     "metal-Ag-eta": (0.155276, 0.116728, 0.138388),
     "metal-Ag-k": (4.82835, 3.12222, 2.1469),
 }
-SMOOTH_COAT_ROUGHNESS = 0.001   # coateddiffuse at or below this roughness becomes smooth plastic
-MAX_REFLECTANCE = 0.99          # radiosity-cl rejects reflectance >= 1 (it would create energy): clamp to this
-DEGENERATE_REL = 1e-6           # drop triangles with |cross| <= this * longest edge^2 (the loader drops at 1e-7)
+SMOOTH_COAT_ROUGHNESS = 0.001  # coateddiffuse at or below this roughness becomes smooth plastic
+MAX_REFLECTANCE = 0.99  # radiosity-cl rejects reflectance >= 1 (it would create energy): clamp to this
+DEGENERATE_REL = 1e-6  # drop triangles with |cross| <= this * longest edge^2 (the loader drops at 1e-7)
 
 _COMPONENTS = {5126: np.float32, 5125: np.uint32, 5123: np.uint16, 5121: np.uint8}
 _WIDTH = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}
 
 
 # {{{ GLB reading
+
 
 def read_glb(path: Path) -> dict[str, dict[str, np.ndarray]]:
     """node name -> {'positions', 'normals' (or None), 'uvs' (or None), 'faces'} (world space)."""
@@ -63,7 +64,7 @@ def read_glb(path: Path) -> dict[str, dict[str, np.ndarray]]:
     offset, doc, binary = 12, None, b""
     while offset < len(data):
         length, kind = struct.unpack_from("<II", data, offset)
-        chunk = data[offset + 8: offset + 8 + length]
+        chunk = data[offset + 8 : offset + 8 + length]
         if kind == 0x4E4F534A:
             doc = json.loads(chunk)
         elif kind == 0x004E4942:
@@ -95,21 +96,27 @@ def read_glb(path: Path) -> dict[str, dict[str, np.ndarray]]:
             if prim.get("mode", 4) != 4:
                 raise ValueError(f"{path}: node {node.get('name')}: only triangle primitives are handled")
             attrs = prim["attributes"]
-            parts.append({
-                "positions": accessor(attrs["POSITION"]).astype(np.float32),
-                "normals": accessor(attrs["NORMAL"]).astype(np.float32) if "NORMAL" in attrs else None,
-                "uvs": accessor(attrs["TEXCOORD_0"]).astype(np.float32) if "TEXCOORD_0" in attrs else None,
-                "faces": accessor(prim["indices"]).astype(np.int64).reshape(-1, 3),
-            })
+            parts.append(
+                {
+                    "positions": accessor(attrs["POSITION"]).astype(np.float32),
+                    "normals": accessor(attrs["NORMAL"]).astype(np.float32) if "NORMAL" in attrs else None,
+                    "uvs": accessor(attrs["TEXCOORD_0"]).astype(np.float32)
+                    if "TEXCOORD_0" in attrs
+                    else None,
+                    "faces": accessor(prim["indices"]).astype(np.int64).reshape(-1, 3),
+                }
+            )
         if len(parts) != 1:
             raise ValueError(f"{path}: node {node.get('name')}: expected one primitive, got {len(parts)}")
         out[node["name"]] = parts[0]
     return out
 
+
 # }}}
 
 
 # {{{ PLY writing
+
 
 def write_ply(path: Path, positions, faces, normals=None, uvs=None, comment: str = "") -> None:
     """Binary little-endian PLY: float x y z [nx ny nz] [u v]; faces as uchar count + int indices."""
@@ -137,16 +144,18 @@ def write_ply(path: Path, positions, faces, normals=None, uvs=None, comment: str
         f.write(vert.tobytes())
         f.write(face.tobytes())
 
+
 # }}}
 
 
 # {{{ material mapping
 
+
 @dataclass
 class Mapped:
-    xml: list[str]                  # lines of the <bsdf> element
-    summary: str                    # what the source material was
-    mitsuba: str                    # what it became
+    xml: list[str]  # lines of the <bsdf> element
+    summary: str  # what the source material was
+    mitsuba: str  # what it became
     notes: list[str] = field(default_factory=list)
     textures: list[str] = field(default_factory=list)
 
@@ -171,9 +180,11 @@ def _texture_or_rgb(name: str, value, textures: list[str], indent: str, notes: l
         if not tex.get("file"):
             raise ValueError("missing texture must be handled by an override")
         textures.append(tex["file"])
-        return [f'{indent}<texture type="bitmap" name="{name}">',
-                f'{indent}    <string name="filename" value="{tex["file"]}"/>',
-                f"{indent}</texture>"]
+        return [
+            f'{indent}<texture type="bitmap" name="{name}">',
+            f'{indent}    <string name="filename" value="{tex["file"]}"/>',
+            f"{indent}</texture>",
+        ]
     rgb = np.asarray(_spectrum(value, name), float)
     if np.any(rgb >= 1.0):
         notes.append(f"{name} ({_rgb(rgb)}) clamped to {MAX_REFLECTANCE:g} (reflectance must be < 1)")
@@ -211,13 +222,22 @@ def map_material(bsdf_id: str, group: dict, override: dict | None = None) -> Map
         notes.append(f"displacement/bump map {d.get('file') or d.get('original')} dropped (not supported)")
     ind = "        "
     if group.get("emission_L_rgb"):
-        inner = [f'{ind}<bsdf type="diffuse">', f'{ind}    <rgb name="reflectance" value="0, 0, 0"/>', f"{ind}</bsdf>"]
-        summary, mitsuba = f"area light L = ({_rgb(group['emission_L_rgb'])}) on {kind}", \
-            f"area emitter radiance ({_rgb(group['emission_L_rgb'])}), twosided diffuse 0"
+        inner = [
+            f'{ind}<bsdf type="diffuse">',
+            f'{ind}    <rgb name="reflectance" value="0, 0, 0"/>',
+            f"{ind}</bsdf>",
+        ]
+        summary, mitsuba = (
+            f"area light L = ({_rgb(group['emission_L_rgb'])}) on {kind}",
+            f"area emitter radiance ({_rgb(group['emission_L_rgb'])}), twosided diffuse 0",
+        )
     elif kind == "diffuse":
         refl = p.get("reflectance", 0.5)
-        inner = [f'{ind}<bsdf type="diffuse">'] + _texture_or_rgb("reflectance", refl, textures, ind + "    ", notes) + \
-            [f"{ind}</bsdf>"]
+        inner = (
+            [f'{ind}<bsdf type="diffuse">']
+            + _texture_or_rgb("reflectance", refl, textures, ind + "    ", notes)
+            + [f"{ind}</bsdf>"]
+        )
         summary, mitsuba = f"diffuse reflectance {_describe_value(refl)}", "twosided diffuse"
     elif kind == "coateddiffuse":
         refl = p.get("reflectance", 0.5)
@@ -228,14 +248,29 @@ def map_material(bsdf_id: str, group: dict, override: dict | None = None) -> Map
                 notes.append(f"coat parameter {k} = {p[k]} ignored")
         body = _texture_or_rgb("diffuse_reflectance", refl, textures, ind + "    ", notes)
         if r <= SMOOTH_COAT_ROUGHNESS:
-            inner = [f'{ind}<bsdf type="plastic">', f'{ind}    <float name="int_ior" value="{eta:g}"/>',
-                     f'{ind}    <boolean name="nonlinear" value="true"/>'] + body + [f"{ind}</bsdf>"]
+            inner = (
+                [
+                    f'{ind}<bsdf type="plastic">',
+                    f'{ind}    <float name="int_ior" value="{eta:g}"/>',
+                    f'{ind}    <boolean name="nonlinear" value="true"/>',
+                ]
+                + body
+                + [f"{ind}</bsdf>"]
+            )
             mitsuba = f"twosided plastic (smooth), int_ior {eta:g}, nonlinear"
             notes.append(f"coat roughness {r:g} <= {SMOOTH_COAT_ROUGHNESS:g}: smooth coat")
         else:
-            inner = [f'{ind}<bsdf type="roughplastic">', f'{ind}    <string name="distribution" value="ggx"/>',
-                     f'{ind}    <float name="alpha" value="{r:g}"/>', f'{ind}    <float name="int_ior" value="{eta:g}"/>',
-                     f'{ind}    <boolean name="nonlinear" value="true"/>'] + body + [f"{ind}</bsdf>"]
+            inner = (
+                [
+                    f'{ind}<bsdf type="roughplastic">',
+                    f'{ind}    <string name="distribution" value="ggx"/>',
+                    f'{ind}    <float name="alpha" value="{r:g}"/>',
+                    f'{ind}    <float name="int_ior" value="{eta:g}"/>',
+                    f'{ind}    <boolean name="nonlinear" value="true"/>',
+                ]
+                + body
+                + [f"{ind}</bsdf>"]
+            )
             mitsuba = f"twosided roughplastic GGX alpha {r:g}, int_ior {eta:g}, nonlinear"
         summary = f"coateddiffuse reflectance {_describe_value(refl)}, roughness {r:g}"
         notes.append("pbrt's layered coat (thickness/albedo) approximated by Mitsuba's plastic model")
@@ -245,22 +280,39 @@ def map_material(bsdf_id: str, group: dict, override: dict | None = None) -> Map
         eta = _spectrum(p.get("eta", "metal-Cu-eta"), "eta")
         k = _spectrum(p.get("k", "metal-Cu-k"), "k")
         r = 0.0 if rough is None else float(rough)
-        common = [f'{ind}    <rgb name="eta" value="{_rgb(eta)}"/>', f'{ind}    <rgb name="k" value="{_rgb(k)}"/>']
+        common = [
+            f'{ind}    <rgb name="eta" value="{_rgb(eta)}"/>',
+            f'{ind}    <rgb name="k" value="{_rgb(k)}"/>',
+        ]
         if r > 0:
-            inner = [f'{ind}<bsdf type="roughconductor">', f'{ind}    <string name="distribution" value="ggx"/>',
-                     f'{ind}    <float name="alpha" value="{r:g}"/>'] + common + [f"{ind}</bsdf>"]
+            inner = (
+                [
+                    f'{ind}<bsdf type="roughconductor">',
+                    f'{ind}    <string name="distribution" value="ggx"/>',
+                    f'{ind}    <float name="alpha" value="{r:g}"/>',
+                ]
+                + common
+                + [f"{ind}</bsdf>"]
+            )
             mitsuba = f"twosided roughconductor GGX alpha {r:g}"
         else:
             inner = [f'{ind}<bsdf type="conductor">'] + common + [f"{ind}</bsdf>"]
             mitsuba = "twosided conductor (smooth)"
         for name in ("eta", "k"):
             if isinstance(p.get(name), str):
-                notes.append(f"{name} {p[name]} -> RGB ({_rgb(_spectrum(p[name], name))}) as Mitsuba 3 derives it")
-        summary = f"conductor eta {_describe_value(p.get('eta'))}, k {_describe_value(p.get('k'))}, roughness {r:g}"
+                notes.append(
+                    f"{name} {p[name]} -> RGB ({_rgb(_spectrum(p[name], name))}) as Mitsuba 3 derives it"
+                )
+        summary = (
+            f"conductor eta {_describe_value(p.get('eta'))}, k {_describe_value(p.get('k'))}, roughness {r:g}"
+        )
     elif kind == "dielectric":
         eta = float(p.get("eta", 1.5))
-        lines = [f'    <bsdf type="dielectric" id="{bsdf_id}">', f'        <float name="int_ior" value="{eta:g}"/>',
-                 "    </bsdf>"]
+        lines = [
+            f'    <bsdf type="dielectric" id="{bsdf_id}">',
+            f'        <float name="int_ior" value="{eta:g}"/>',
+            "    </bsdf>",
+        ]
         if rough:
             notes.append(f"rough dielectric roughness {rough} -> smooth dielectric")
         return Mapped(lines, f"dielectric eta {eta:g}", f"dielectric int_ior {eta:g}", notes, textures)
@@ -269,10 +321,13 @@ def map_material(bsdf_id: str, group: dict, override: dict | None = None) -> Map
     lines = [f'    <bsdf type="twosided" id="{bsdf_id}">'] + inner + ["    </bsdf>"]
     return Mapped(lines, summary, mitsuba, notes, textures)
 
+
 # }}}
 
 
-def orient_to_normals(positions: np.ndarray, faces: np.ndarray, normals: np.ndarray | None) -> tuple[np.ndarray, int]:
+def orient_to_normals(
+    positions: np.ndarray, faces: np.ndarray, normals: np.ndarray | None
+) -> tuple[np.ndarray, int]:
     """Re-wind triangles whose geometric normal points against the sum of their vertex normals."""
     if normals is None:
         return faces, 0
@@ -299,9 +354,19 @@ def safe_id(name: str) -> str:
     return "".join(c if c.isalnum() or c in "_-" else "_" for c in name)
 
 
-def convert(src: Path, out: Path, *, title: str, header_comment: str, attribution_md: str,
-            width: int = 512, height: int = 512, spp: int = 64, overrides: dict | None = None,
-            extra_notes_md: str = "") -> dict:
+def convert(
+    src: Path,
+    out: Path,
+    *,
+    title: str,
+    header_comment: str,
+    attribution_md: str,
+    width: int = 512,
+    height: int = 512,
+    spp: int = 64,
+    overrides: dict | None = None,
+    extra_notes_md: str = "",
+) -> dict:
     """Write out/scene.xml, out/meshes/*.ply, out/textures/*, out/README.md. Returns a summary dict."""
     overrides = overrides or {}
     materials = json.loads((src / "materials.json").read_text())["groups"]
@@ -328,23 +393,33 @@ def convert(src: Path, out: Path, *, title: str, header_comment: str, attributio
         faces, flipped = orient_to_normals(mesh["positions"], faces, mesh["normals"])
         if flipped:
             m.notes.append(f"{flipped} of {len(faces)} triangles re-wound to agree with their vertex normals")
-        used = np.unique(faces)          # drop vertices no triangle uses (readers such as trimesh drop them too)
+        used = np.unique(faces)  # drop vertices no triangle uses (readers such as trimesh drop them too)
         remap = np.full(len(mesh["positions"]), -1, np.int64)
         remap[used] = np.arange(len(used))
         faces = remap[faces]
-        pick = (lambda a: None if a is None else a[used])
-        write_ply(mesh_dir / f"{sid}.ply", mesh["positions"][used], faces, pick(mesh["normals"]), pick(mesh["uvs"]),
-                  comment=f"{out.name}: group {name}")
+        pick = lambda a: None if a is None else a[used]
+        write_ply(
+            mesh_dir / f"{sid}.ply",
+            mesh["positions"][used],
+            faces,
+            pick(mesh["normals"]),
+            pick(mesh["uvs"]),
+            comment=f"{out.name}: group {name}",
+        )
         used_textures += [t for t in m.textures if t not in used_textures]
         bsdf_lines += m.xml
-        shape_lines += [f'    <shape type="ply" id="{sid}">',
-                        f'        <string name="filename" value="meshes/{sid}.ply"/>',
-                        f'        <ref id="{bid}"/>']
+        shape_lines += [
+            f'    <shape type="ply" id="{sid}">',
+            f'        <string name="filename" value="meshes/{sid}.ply"/>',
+            f'        <ref id="{bid}"/>',
+        ]
         if group.get("emission_L_rgb"):
             n_emitters += 1
-            shape_lines += ['        <emitter type="area">',
-                            f'            <rgb name="radiance" value="{_rgb(group["emission_L_rgb"])}"/>',
-                            "        </emitter>"]
+            shape_lines += [
+                '        <emitter type="area">',
+                f'            <rgb name="radiance" value="{_rgb(group["emission_L_rgb"])}"/>',
+                "        </emitter>",
+            ]
         shape_lines.append("    </shape>")
         total_tris += len(faces)
         rows.append((name, len(faces), m.summary, m.mitsuba, "; ".join(m.notes)))
@@ -358,31 +433,57 @@ def convert(src: Path, out: Path, *, title: str, header_comment: str, attributio
         shutil.copyfile(src / t, out / t)
 
     origin, target, up = cam["origin"], cam["target"], cam["up"]
-    xml = ['<?xml version="1.0" encoding="utf-8"?>', f"<!-- {header_comment}", "     Generated by scenes/tools/convert_glb.py; "
-           "see README.md for attribution and the material mapping. -->",
-           *scene_open_lines(width, height, spp),
-           *sensor_lines(f'{cam["fov_deg"]:g}', "smaller", _rgb(origin), _rgb(target), _rgb(up)),
-           ""] + bsdf_lines + [""] + shape_lines + ["</scene>"]
+    xml = (
+        [
+            '<?xml version="1.0" encoding="utf-8"?>',
+            f"<!-- {header_comment}",
+            "     Generated by scenes/tools/convert_glb.py; "
+            "see README.md for attribution and the material mapping. -->",
+            *scene_open_lines(width, height, spp),
+            *sensor_lines(f"{cam['fov_deg']:g}", "smaller", _rgb(origin), _rgb(target), _rgb(up)),
+            "",
+        ]
+        + bsdf_lines
+        + [""]
+        + shape_lines
+        + ["</scene>"]
+    )
     (out / "scene.xml").write_text("\n".join(xml) + "\n")
 
     size = sum(f.stat().st_size for f in out.rglob("*") if f.is_file())
-    md = [f"# {title}", "", attribution_md.strip(), "",
-          "## Files", "",
-          "`scene.xml`, `meshes/*.ply` (binary little-endian; positions, vertex normals, UVs where the source has them) "
-          "and `textures/` are generated by `convert.py` (which calls `scenes/tools/convert_glb.py`) from the shared "
-          "GLB + `materials.json` + `camera.json`; do not hand-edit them, re-run the converter.", "",
-          f"{total_tris} triangles in {len(rows)} shapes (one per material group), {n_emitters} area emitter(s). "
-          f"Camera: `perspective`, fov {cam['fov_deg']:g}° on the smaller axis, look-at from camera.json; "
-          f"default film {width}×{height}, {spp} spp (`$width`, `$height`, `$spp`, `$max_depth`), box filter, "
-          "`path` integrator, max_depth -1.", "",
-          "## Material mapping (every group)", "",
-          "Source parameters are pbrt-v4's, from `materials.json`. Every opaque BSDF is wrapped in `twosided` (pbrt "
-          "materials are two-sided).", "",
-          "| group | triangles | source (pbrt-v4) | Mitsuba BSDF | notes |", "|---|---|---|---|---|"]
+    md = [
+        f"# {title}",
+        "",
+        attribution_md.strip(),
+        "",
+        "## Files",
+        "",
+        "`scene.xml`, `meshes/*.ply` (binary little-endian; positions, vertex normals, UVs where the source has them) "
+        "and `textures/` are generated by `convert.py` (which calls `scenes/tools/convert_glb.py`) from the shared "
+        "GLB + `materials.json` + `camera.json`; do not hand-edit them, re-run the converter.",
+        "",
+        f"{total_tris} triangles in {len(rows)} shapes (one per material group), {n_emitters} area emitter(s). "
+        f"Camera: `perspective`, fov {cam['fov_deg']:g}° on the smaller axis, look-at from camera.json; "
+        f"default film {width}×{height}, {spp} spp (`$width`, `$height`, `$spp`, `$max_depth`), box filter, "
+        "`path` integrator, max_depth -1.",
+        "",
+        "## Material mapping (every group)",
+        "",
+        "Source parameters are pbrt-v4's, from `materials.json`. Every opaque BSDF is wrapped in `twosided` (pbrt "
+        "materials are two-sided).",
+        "",
+        "| group | triangles | source (pbrt-v4) | Mitsuba BSDF | notes |",
+        "|---|---|---|---|---|",
+    ]
     md += [f"| {n} | {t} | {s} | {mb} | {nt} |" for n, t, s, mb, nt in rows]
     if extra_notes_md:
         md += ["", extra_notes_md.strip()]
     (out / "README.md").write_text("\n".join(md) + "\n")
     size = sum(f.stat().st_size for f in out.rglob("*") if f.is_file())
-    return {"triangles": total_tris, "shapes": len(rows), "emitters": n_emitters, "bytes": size,
-            "textures": used_textures}
+    return {
+        "triangles": total_tris,
+        "shapes": len(rows),
+        "emitters": n_emitters,
+        "bytes": size,
+        "textures": used_textures,
+    }

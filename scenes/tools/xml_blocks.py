@@ -4,6 +4,7 @@ Why: cornell_box/make_scene.py, cornell_glossy/convert.py and tools/convert_glb.
 with the same `$width`/`$height`/`$spp`/`$max_depth` defaults and `path` integrator, and emit the same
 perspective sensor with a box filter; these are their one copies.
 """
+
 from __future__ import annotations
 
 

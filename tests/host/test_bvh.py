@@ -5,6 +5,7 @@ Oracles: set equality (every triangle in exactly one leaf), containment of the f
 some leaf), and a tree built by splitting at the median of the input order (no SAH) as the
 cost to beat.
 """
+
 import numpy as np
 import pytest
 
@@ -13,7 +14,7 @@ from radiosity_cl.geometry.raycast import BVH_NODE8
 
 
 def soup(rng, n, clustered=True):
-    if clustered:   # uneven sizes and density, as real scenes have
+    if clustered:  # uneven sizes and density, as real scenes have
         centres = np.concatenate([rng.normal(0, 0.05, (n // 2, 3)), rng.uniform(-3, 3, (n - n // 2, 3))])
         size = np.exp(rng.uniform(np.log(1e-3), np.log(0.5), n))[:, None, None]
     else:
@@ -36,7 +37,7 @@ def subtree_tris(wide, w):
         while stack:
             c, k = stack.pop()
             if k > 0:
-                p = prims[c:c + k].ravel()
+                p = prims[c : c + k].ravel()
                 got.extend(p[p >= 0].tolist())
             else:
                 for jj in range(bvh.WIDTH):
@@ -103,7 +104,9 @@ def test_wide_nodes_are_full_and_stack_fits(rng):
     wide = bvh.build(v, f)
     valid = bvh.node_boxes(wide.nodes)[2].sum(1)
     assert valid[0] == 8
-    assert valid.mean() > 4.0, "the collapse fills most lanes (small subtrees leave the last levels part-full)"
+    assert valid.mean() > 4.0, (
+        "the collapse fills most lanes (small subtrees leave the last levels part-full)"
+    )
     assert len(wide.nodes) < (wide.binary.count == 0).sum() / 3, "the collapse removes most binary levels"
     assert wide.stack_bound <= bvh.STACK_SIZE
     assert np.all(wide.binary.count <= 8)
@@ -116,7 +119,7 @@ def test_sah_cost_between_lower_bound_and_median_split(rng):
     b = bvh.build_binary(lo, hi)
     cost = bvh.sah_cost(b)
     root_area = bvh._area(b.lo[:1], b.hi[:1])[0]
-    lower = bvh._area(lo, hi).sum() / root_area        # every triangle's box is paid for in some leaf
+    lower = bvh._area(lo, hi).sum() / root_area  # every triangle's box is paid for in some leaf
     # no SAH: every node splits at the median of the (random) input order
     median = bvh.sah_cost(bvh.build_binary(lo, hi, split="median"))
     assert lower < cost < median / 3, (lower, cost, median)
@@ -161,5 +164,10 @@ def test_quantised_boxes_are_conservative_far_from_the_origin(rng):
     bvh.quantize_nodes(nodes, lo8, hi8)
     dlo, dhi, valid = bvh.node_boxes(nodes)
     assert np.array_equal(valid, np.isfinite(lo8[:, 0]))
-    assert np.all(dlo[:, :, :][np.broadcast_to(valid[:, None], dlo.shape)] <= lo8[np.broadcast_to(valid[:, None], lo8.shape)])
-    assert np.all(dhi[np.broadcast_to(valid[:, None], dhi.shape)] >= hi8[np.broadcast_to(valid[:, None], hi8.shape)])
+    assert np.all(
+        dlo[:, :, :][np.broadcast_to(valid[:, None], dlo.shape)]
+        <= lo8[np.broadcast_to(valid[:, None], lo8.shape)]
+    )
+    assert np.all(
+        dhi[np.broadcast_to(valid[:, None], dhi.shape)] >= hi8[np.broadcast_to(valid[:, None], hi8.shape)]
+    )

@@ -5,6 +5,7 @@ Oracles: the Y row of the linear RGB -> CIE XYZ matrix built from the Rec. 709 p
 the D65 white point (ITU-R BT.709 chromaticities; Poynton 2003, ch. 23); the constants of the
 kernels' ``rcl_luminance`` (kernels/sampling.h), which weigh the same RGB on the device.
 """
+
 from __future__ import annotations
 
 import re
@@ -18,10 +19,10 @@ from tests.conftest import ROOT
 def _rec709_y_row(white_xy=(0.3127, 0.3290)):
     """Y of each primary in the RGB -> XYZ matrix whose (1, 1, 1) is the white point at Y = 1."""
     prim = np.array([(0.64, 0.33), (0.30, 0.60), (0.15, 0.06)])
-    xyz = np.array([[x / y, 1.0, (1 - x - y) / y] for x, y in prim]).T    # columns: R, G, B at Y = 1
+    xyz = np.array([[x / y, 1.0, (1 - x - y) / y] for x, y in prim]).T  # columns: R, G, B at Y = 1
     wx, wy = white_xy
     white = np.array([wx / wy, 1.0, (1 - wx - wy) / wy])
-    return np.linalg.solve(xyz, white)                                   # the Y row (row 1 is all ones)
+    return np.linalg.solve(xyz, white)  # the Y row (row 1 is all ones)
 
 
 def test_weights_are_the_rec709_y_row():

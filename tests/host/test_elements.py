@@ -4,6 +4,7 @@ Oracles: exact areas of the source geometry (subdivision of planar pieces preser
 closed surfaces stay closed (every edge, by position, bounds exactly two triangles: a T-junction
 or a crack would leave an edge with one), interpolation of uv/normal attributes along the grid.
 """
+
 import numpy as np
 import pytest
 
@@ -27,18 +28,32 @@ def _edge_multiplicity_by_position(scene):
 def test_rectangle_grid():
     v = np.array([[0, 0, 0], [2, 0, 0], [2, 1, 0], [0, 1, 0]], np.float32)
     uv = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], np.float32)
-    sc = Scene(v, np.array([[0, 1, 2], [0, 2, 3]], np.int32), np.zeros(2, np.int32),
-               [Shape("r", "rectangle", 0, 0, 2, emission=np.array([1, 2, 3], np.float32),
-                      quads=np.array([[0, 1, 2, 3]], np.int32))],
-               [BSDF("diffuse", reflectance=np.array([0.1, 0.2, 0.3], np.float32))], uvs=uv)
+    sc = Scene(
+        v,
+        np.array([[0, 1, 2], [0, 2, 3]], np.int32),
+        np.zeros(2, np.int32),
+        [
+            Shape(
+                "r",
+                "rectangle",
+                0,
+                0,
+                2,
+                emission=np.array([1, 2, 3], np.float32),
+                quads=np.array([[0, 1, 2, 3]], np.int32),
+            )
+        ],
+        [BSDF("diffuse", reflectance=np.array([0.1, 0.2, 0.3], np.float32))],
+        uvs=uv,
+    )
     m = build_elements(sc, element_size=0.25)
     assert m.n_elements == 8 * 4
     assert np.all(m.kind == KIND_QUAD)
-    assert len(m.scene.vertices) == 9 * 5                    # grid vertices shared inside the surface
+    assert len(m.scene.vertices) == 9 * 5  # grid vertices shared inside the surface
     assert len(m.scene.triangles) == 2 * m.n_elements
     assert np.allclose(m.area, 0.0625)
     assert np.allclose(m.normal, [0, 0, 1])
-    assert np.allclose(m.scene.tri_normals(), [0, 0, 1])      # winding kept
+    assert np.allclose(m.scene.tri_normals(), [0, 0, 1])  # winding kept
     assert np.allclose(m.emission, np.pi * np.array([1, 2, 3]))
     assert np.allclose(m.rho, [0.1, 0.2, 0.3])
     # uv interpolated bilinearly: u = x / 2, v = y
@@ -63,55 +78,60 @@ def test_element_count_target():
         m = build_elements(scene, elements=n)
         assert 0.7 * n <= m.n_elements <= 1.6 * n, (n, m.n_elements)
         assert np.isclose(m.area.sum(), scene.tri_areas().sum(), rtol=1e-5)
-        assert np.array_equal(np.bincount(m.tri_element, minlength=m.n_elements) > 0, np.ones(m.n_elements, bool))
+        assert np.array_equal(
+            np.bincount(m.tri_element, minlength=m.n_elements) > 0, np.ones(m.n_elements, bool)
+        )
     with pytest.raises(RadiosityError):
         build_elements(scene, elements=0)
     with pytest.raises(RadiosityError):
         build_elements(scene, elements=10, element_size=0.1)
 
 
-@pytest.mark.parametrize("make", [lambda: testscenes.closed_box(rotation=None),
-                                  lambda: testscenes.cube_shape_box()], ids=["six rectangles", "cube shape"])
+@pytest.mark.parametrize(
+    "make",
+    [lambda: testscenes.closed_box(rotation=None), lambda: testscenes.cube_shape_box()],
+    ids=["six rectangles", "cube shape"],
+)
 def test_closed_box_stays_closed(make):
     scene = make()
-    m = build_elements(scene, element_size=0.3)            # 1 / 0.3 -> 4 x 4 per face
+    m = build_elements(scene, element_size=0.3)  # 1 / 0.3 -> 4 x 4 per face
     assert m.n_elements == 6 * 16
     counts = _edge_multiplicity_by_position(m.scene)
-    assert set(counts.tolist()) == {2}                      # no cracks, no T-junctions
+    assert set(counts.tolist()) == {2}  # no cracks, no T-junctions
     assert np.isclose(m.area.sum(), 6.0, rtol=1e-6)
     assert np.all(np.einsum("ij,ij->i", m.normal, m.centroid) < 0)
 
 
 def test_sphere_triangles_subdivided_closed():
-    scene = testscenes.sphere_inside(subdivisions=1)          # 80 triangles
+    scene = testscenes.sphere_inside(subdivisions=1)  # 80 triangles
     m = build_elements(scene, elements=80 * 9)
     assert m.n_elements == 720 and np.all(m.kind == KIND_TRIANGLE)
     tri = m.scene.triangles
     e = np.sort(np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]]), 1)
     _, c = np.unique(e, axis=0, return_counts=True)
-    assert set(c.tolist()) == {2}                           # shared by index: a closed 2-manifold
+    assert set(c.tolist()) == {2}  # shared by index: a closed 2-manifold
     assert np.isclose(m.area.sum(), scene.tri_areas().sum(), rtol=1e-5)
-    assert np.all(np.einsum("ij,ij->i", m.normal, m.centroid) < 0)   # inward, as the source
+    assert np.all(np.einsum("ij,ij->i", m.normal, m.centroid) < 0)  # inward, as the source
     assert np.all(m.corners[:, 3] == -1)
 
 
 def test_fine_mesh_clustered():
-    scene = testscenes.sphere_inside(subdivisions=4)          # 5120 triangles
+    scene = testscenes.sphere_inside(subdivisions=4)  # 5120 triangles
     m = build_elements(scene, elements=100)
     assert 70 <= m.n_elements <= 140 and np.all(m.kind == KIND_CLUSTER)
-    assert np.array_equal(m.scene.triangles.shape, scene.triangles.shape)    # not subdivided
+    assert np.array_equal(m.scene.triangles.shape, scene.triangles.shape)  # not subdivided
     sizes = np.bincount(m.tri_element)
     assert sizes.min() > 1
     assert m.area.max() / m.area.min() < 3
     # each cluster has a planar proxy rectangle: its area, its normal, its centroid, CCW
     c = m.scene.vertices[m.corners].astype(np.float64)
-    assert np.all(m.corners >= len(scene.vertices))                 # appended, used by no triangle
+    assert np.all(m.corners >= len(scene.vertices))  # appended, used by no triangle
     assert not np.isin(m.corners, m.scene.triangles).any()
     n2 = np.cross(c[:, 1] - c[:, 0], c[:, 3] - c[:, 0])
     assert np.allclose(np.linalg.norm(n2, axis=1), m.area, rtol=1e-4)
     assert np.allclose(n2 / np.linalg.norm(n2, axis=1, keepdims=True), m.normal, atol=1e-5)
     assert np.allclose(c.mean(1), m.centroid, atol=1e-5)
-    assert np.allclose(c[:, 2] - c[:, 1], c[:, 3] - c[:, 0], atol=1e-6)   # a parallelogram
+    assert np.allclose(c[:, 2] - c[:, 1], c[:, 3] - c[:, 0], atol=1e-6)  # a parallelogram
     # every cluster's triangles face the same way as the cluster normal
     tn = m.scene.tri_normals()
     assert np.all(np.einsum("ij,ij->i", tn, m.normal[m.tri_element]) > 0.3)
@@ -124,8 +144,15 @@ def test_texture_mean_albedo_and_shading_normals():
     img = np.zeros((2, 2, 3), np.float32)
     img[0, 0] = [0.8, 0.4, 0.0]
     tex = Texture("t.png", img, img.reshape(-1, 3).mean(0))
-    sc = Scene(v, np.array([[0, 1, 2]], np.int32), np.zeros(1, np.int32), [Shape("m", "obj", 0, 0, 1)],
-               [BSDF("diffuse", texture=0)], textures=[tex], normals=nrm)
+    sc = Scene(
+        v,
+        np.array([[0, 1, 2]], np.int32),
+        np.zeros(1, np.int32),
+        [Shape("m", "obj", 0, 0, 1)],
+        [BSDF("diffuse", texture=0)],
+        textures=[tex],
+        normals=nrm,
+    )
     m = build_elements(sc, elements=16)
     assert m.n_elements == 16
     assert np.allclose(m.rho, [0.2, 0.1, 0.0])
@@ -141,27 +168,31 @@ def test_shapes_do_not_share_vertices():
     m = build_elements(scene, elements=300)
     owner = np.full(len(m.scene.vertices), -1)
     for si, sh in enumerate(m.scene.shapes):
-        vs = np.unique(m.scene.triangles[sh.first_tri:sh.first_tri + sh.tri_count])
+        vs = np.unique(m.scene.triangles[sh.first_tri : sh.first_tri + sh.tri_count])
         assert np.all(owner[vs] == -1)
         owner[vs] = si
-        assert np.all(m.scene.tri_shape[sh.first_tri:sh.first_tri + sh.tri_count] == si)
-        assert np.all(m.shape[m.tri_element[sh.first_tri:sh.first_tri + sh.tri_count]] == si)
+        assert np.all(m.scene.tri_shape[sh.first_tri : sh.first_tri + sh.tri_count] == si)
+        assert np.all(m.shape[m.tri_element[sh.first_tri : sh.first_tri + sh.tri_count]] == si)
 
 
 def test_twosided_surface_gets_back_elements():
     """One element per side of a two-sided surface: back elements appended after all front ones,
     same triangles, area and centroid, flipped normal, reversed corners (their cross product is the
     flipped normal), no emission; tri_element_back names them; one-sided surfaces have none."""
-    sc = testscenes.quads_scene([[[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]],
-                                 [[0, 0, 1], [0, 1, 1], [1, 1, 1], [1, 0, 1]]], emission=[[0, 0, 0], [2, 2, 2]])
+    sc = testscenes.quads_scene(
+        [[[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], [[0, 0, 1], [0, 1, 1], [1, 1, 1], [1, 0, 1]]],
+        emission=[[0, 0, 0], [2, 2, 2]],
+    )
     sc.bsdfs[0].twosided = True
-    sc.bsdfs[1].twosided = True             # an emitter: its back reflects but does not emit
+    sc.bsdfs[1].twosided = True  # an emitter: its back reflects but does not emit
     m = build_elements(sc, element_size=0.5)
     assert m.n_elements == 16 and m.n_back == 8
     fronts, backs = np.arange(8), np.arange(8, 16)
     assert np.array_equal(m.back_element[fronts], backs) and np.array_equal(m.front_element[backs], fronts)
     assert np.all(m.back_element[backs] == -1) and np.all(m.front_element[fronts] == -1)
-    assert np.array_equal(m.area[backs], m.area[fronts]) and np.array_equal(m.centroid[backs], m.centroid[fronts])
+    assert np.array_equal(m.area[backs], m.area[fronts]) and np.array_equal(
+        m.centroid[backs], m.centroid[fronts]
+    )
     assert np.array_equal(m.normal[backs], -m.normal[fronts])
     v = m.scene.vertices.astype(np.float64)
     c = m.corners[backs]
@@ -169,8 +200,8 @@ def test_twosided_surface_gets_back_elements():
     assert np.allclose(cross / np.linalg.norm(cross, axis=1, keepdims=True), m.normal[backs], atol=1e-6)
     assert np.all(m.emission[backs] == 0) and np.all(m.emission[fronts][m.shape[fronts] == 1] > 0)
     for f, b in zip(fronts, backs):
-        tf = m.elem_tris[m.elem_tri_start[f]:m.elem_tri_start[f + 1]]
-        tb = m.elem_tris[m.elem_tri_start[b]:m.elem_tri_start[b + 1]]
+        tf = m.elem_tris[m.elem_tri_start[f] : m.elem_tri_start[f + 1]]
+        tb = m.elem_tris[m.elem_tri_start[b] : m.elem_tri_start[b + 1]]
         assert np.array_equal(tf, tb) and np.all(m.tri_element_back[tf] == b)
     one = build_elements(testscenes.opposed_squares(), element_size=0.5)
     assert one.n_back == 0 and np.all(one.tri_element_back == -1)
@@ -181,9 +212,12 @@ def test_element_estimate_before_building():
     the rounding of the grid: per-edge ceilings for quads (within 30% here) and n^2 sub-triangles
     per triangle, n rounded in log space (a factor of at most 2 either way: r in [n^2, n(n+1)])."""
     from radiosity_cl.geometry.elements import estimate_element_count
-    for make, kw, f in ((testscenes.cornell_like, dict(elements=500), 1.3),
-                        (testscenes.closed_box, dict(element_size=0.1), 1.3),
-                        (lambda: testscenes.sphere_inside(subdivisions=3), dict(elements=2000), 2.0)):
+
+    for make, kw, f in (
+        (testscenes.cornell_like, dict(elements=500), 1.3),
+        (testscenes.closed_box, dict(element_size=0.1), 1.3),
+        (lambda: testscenes.sphere_inside(subdivisions=3), dict(elements=2000), 2.0),
+    ):
         sc = make()
         est = estimate_element_count(sc, **kw)
         n = build_elements(sc, **kw).n_elements

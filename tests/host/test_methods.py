@@ -5,6 +5,7 @@ Oracle: the kernel source (each method's define is one kernels/render.cl documen
 Solution dataclass's fields, and the parsers the CLI and bench build (their choices and
 defaults are the registry's, not a copy).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -48,10 +49,11 @@ def test_lookup_and_filters():
 
 
 def test_command_lines_read_the_registry():
-    pytest.importorskip("pyopencl")    # render/cli.py imports the buffer packing
+    pytest.importorskip("pyopencl")  # render/cli.py imports the buffer packing
     from radiosity_cl.bench import cli as bench_cli
     from radiosity_cl.bench import report, runner
     from radiosity_cl.render import cli as render_cli
+
     p = argparse.ArgumentParser()
     render_cli.add_render_options(p)
     action = next(a for a in p._actions if a.dest == "method")

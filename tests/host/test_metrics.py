@@ -1,4 +1,5 @@
 """Benchmark error metrics against values computed by hand (no OpenCL)."""
+
 from __future__ import annotations
 
 import numpy as np

@@ -1,5 +1,6 @@
 """The kernels ship as package data: a wheel built from this tree holds every kernels/*.cl and *.h,
 and the source checkout finds them without installation."""
+
 import subprocess
 import sys
 import zipfile
@@ -11,8 +12,22 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_wheel_contains_every_kernel_source(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
-                        "-w", str(tmp_path), str(ROOT)], capture_output=True, text=True)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "--no-deps",
+            "--no-build-isolation",
+            "-q",
+            "-w",
+            str(tmp_path),
+            str(ROOT),
+        ],
+        capture_output=True,
+        text=True,
+    )
     if r.returncode != 0:
         pytest.fail(f"pip wheel failed:\n{r.stdout[-2000:]}\n{r.stderr[-2000:]}")
     (wheel,) = tmp_path.glob("radiosity_cl-*.whl")
@@ -28,6 +43,12 @@ def test_wheel_contains_every_kernel_source(tmp_path):
 
 def test_source_checkout_finds_kernels():
     code = "import radiosity_cl.device.programs as p; print(p.kernel_dir())"
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT,
-                       env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"}, check=True)
+    r = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin"},
+        check=True,
+    )
     assert Path(r.stdout.strip()) == ROOT / "kernels"

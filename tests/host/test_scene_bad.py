@@ -1,4 +1,5 @@
 """Every file of the bad-input corpus (tests/data/bad) fails with one SceneError naming the file and reason."""
+
 from __future__ import annotations
 
 import warnings
@@ -8,7 +9,6 @@ import pytest
 import radiosity_cl
 from radiosity_cl.errors import SceneError
 from radiosity_cl.scene.loader import SceneWarning
-
 from tests.conftest import DATA
 
 BAD = DATA / "bad"
@@ -19,10 +19,16 @@ EXPECTED = {
     "entity_expansion.xml": ("entity_expansion.xml", ["refused XML", "Entities"]),
     "wrong_version.xml": ("wrong_version.xml:1", ["unsupported scene version '0.6.0'"]),
     "unknown_plugin.xml": ("unknown_plugin.xml:3", ['<shape type="serialized">', "unsupported shape plugin"]),
-    "unused_parameter.xml": ("unused_parameter.xml:5", ["unused parameter", "'roughness'", 'bsdf type="diffuse"']),
+    "unused_parameter.xml": (
+        "unused_parameter.xml:5",
+        ["unused parameter", "'roughness'", 'bsdf type="diffuse"'],
+    ),
     "undefined_parameter.xml": ("undefined_parameter.xml:4", ["undefined parameter $fov"]),
     "missing_mesh.xml": ("missing_mesh.xml:4", ["'does_not_exist.obj' not found"]),
-    "include_cycle.xml": ("include_cycle_b.xml:2", ["include cycle", "include_cycle.xml -> include_cycle_b.xml -> include_cycle.xml"]),
+    "include_cycle.xml": (
+        "include_cycle_b.xml:2",
+        ["include cycle", "include_cycle.xml -> include_cycle_b.xml -> include_cycle.xml"],
+    ),
     "include_cycle_b.xml": ("include_cycle.xml:3", ["include cycle"]),
     "truncated_ply.xml": ("truncated.ply", ["truncated PLY", "4 vertex, 2 face"]),
     "huge_ply_header.xml": ("huge_header.ply", ["1000000000000 face"]),
@@ -33,7 +39,10 @@ EXPECTED = {
     "obj_zero_index.xml": ("zero_index.obj:4", ["face index 0", "start at 1"]),
     "nan_vertex.xml": ("nan_vertex.obj:2", ["non-finite coordinate"]),
     "inf_vertex.xml": ("inf_vertex.obj:3", ["non-finite coordinate"]),
-    "overflow_vertex.xml": ("overflow_vertex.obj:2", ["non-finite coordinate after the float32 cast", "1e+39"]),
+    "overflow_vertex.xml": (
+        "overflow_vertex.obj:2",
+        ["non-finite coordinate after the float32 cast", "1e+39"],
+    ),
     "points_only.xml": ("points_only.obj", ["no triangles", "3 vertices but no faces"]),
     "empty_mesh.xml": ("empty.obj", ["no triangles"]),
     "reflectance_one.xml": ("reflectance_one.xml:4", ["'reflectance'", "[0, 1)"]),
@@ -52,7 +61,7 @@ def test_corpus_is_covered():
 def test_bad_scene_is_refused(name):
     where, reasons = EXPECTED[name]
     with warnings.catch_warnings():
-        warnings.simplefilter("error", SceneWarning)   # the error must come first, not a warning
+        warnings.simplefilter("error", SceneWarning)  # the error must come first, not a warning
         with pytest.raises(SceneError) as info:
             radiosity_cl.load_file(BAD / name)
     msg = str(info.value)

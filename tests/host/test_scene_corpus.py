@@ -7,6 +7,7 @@ Mitsuba 3 (scalar_rgb) from the same file and the two images' means are compared
 tolerance derived from the spread of independent renders of each; sampled spectra are converted
 against ``mitsuba.spectrum_list_to_srgb``.
 """
+
 from __future__ import annotations
 
 import warnings
@@ -16,7 +17,6 @@ import pytest
 
 from radiosity_cl.errors import SceneError
 from radiosity_cl.scene import loader
-
 from tests.conftest import DATA
 
 CORPUS = DATA / "corpus" / "mitsuba-data" / "docs" / "scenes"
@@ -28,7 +28,7 @@ EXPECTED = {
     "integrator_direct_both.xml": ({}, None),
     "bsdf_twosided_cbox.xml": ({}, "constant"),
     "shape_cylinder_onesided.xml": ({}, "cylinder"),
-    "sensor_orthographic.xml": ({"spp": 1}, "orthographic"),     # $spp is set by Mitsuba's doc script
+    "sensor_orthographic.xml": ({"spp": 1}, "orthographic"),  # $spp is set by Mitsuba's doc script
     "bsdf_roughdielectric_glass.xml": ({}, "roughdielectric"),
     "bsdf_diffuse_plain.xml": ({}, "serialized"),
 }
@@ -81,10 +81,14 @@ def test_cbox_matches_mitsuba(ctx):
     params["film.size"] = [size, size]
     params.update()
     ours_scene = _load("variants_cbox_rgb.xml")
-    ours = np.stack([ctx.render(ours_scene, method="path", width=size, height=size, spp=spp, seed=s)[0]
-                     for s in range(runs)])
+    ours = np.stack(
+        [
+            ctx.render(ours_scene, method="path", width=size, height=size, spp=spp, seed=s)[0]
+            for s in range(runs)
+        ]
+    )
     theirs = np.stack([np.array(mi.render(theirs_scene, spp=spp, seed=s))[..., :3] for s in range(runs)])
-    m_ours, m_theirs = ours.mean(axis=(1, 2)), theirs.mean(axis=(1, 2))          # (runs, 3)
+    m_ours, m_theirs = ours.mean(axis=(1, 2)), theirs.mean(axis=(1, 2))  # (runs, 3)
     se = np.sqrt(m_ours.var(axis=0, ddof=1) / runs + m_theirs.var(axis=0, ddof=1) / runs)
     diff = np.abs(m_ours.mean(0) - m_theirs.mean(0))
     assert np.all(diff < 4 * se + 1e-3 * m_theirs.mean(0)), (m_ours.mean(0), m_theirs.mean(0), se)
@@ -105,9 +109,13 @@ def test_sampled_spectrum_matches_mitsuba(wl, v, reflectance):
     mi = pytest.importorskip("mitsuba")
     mi.set_variant("scalar_rgb")
     from radiosity_cl.scene import spectra
+
     ours = spectra.to_srgb(wl, v, reflectance)
-    theirs = np.array(mi.spectrum_list_to_srgb([float(x) for x in wl], [float(x) for x in v],
-                                               bounded=reflectance, d65=reflectance))
+    theirs = np.array(
+        mi.spectrum_list_to_srgb(
+            [float(x) for x in wl], [float(x) for x in v], bounded=reflectance, d65=reflectance
+        )
+    )
     np.testing.assert_allclose(ours, theirs, rtol=2e-5, atol=1e-6)
 
 
@@ -115,9 +123,11 @@ def test_sampled_spectrum_in_xml_matches_mitsuba_loader():
     mi = pytest.importorskip("mitsuba")
     mi.set_variant("scalar_rgb")
     spec = "400:0.343, 500:0.747, 600:0.74, 700:0.737"
-    text = (f'<scene version="3.0.0"><shape type="cube"><bsdf type="diffuse"><spectrum name="reflectance" '
-            f'value="{spec}"/></bsdf><emitter type="area"><spectrum name="radiance" value="{spec}"/>'
-            '</emitter></shape></scene>')
+    text = (
+        f'<scene version="3.0.0"><shape type="cube"><bsdf type="diffuse"><spectrum name="reflectance" '
+        f'value="{spec}"/></bsdf><emitter type="area"><spectrum name="radiance" value="{spec}"/>'
+        "</emitter></shape></scene>"
+    )
     ours = loader.load_string(text)
     p = mi.traverse(mi.load_string(text))
     refl = next(np.array(p[k]) for k in p.keys() if k.endswith("reflectance.value"))
@@ -126,11 +136,19 @@ def test_sampled_spectrum_in_xml_matches_mitsuba_loader():
     np.testing.assert_allclose(ours.shapes[0].emission, rad, rtol=2e-5)
 
 
-@pytest.mark.parametrize("value, match", [("400:0.5", "two wavelengths"), ("500:0.1, 400:0.2", "increasing"),
-                                          ("400:0.1, 500", "wavelength:value"),
-                                          ("400:a, 500:1", "wavelength:value")])
+@pytest.mark.parametrize(
+    "value, match",
+    [
+        ("400:0.5", "two wavelengths"),
+        ("500:0.1, 400:0.2", "increasing"),
+        ("400:0.1, 500", "wavelength:value"),
+        ("400:a, 500:1", "wavelength:value"),
+    ],
+)
 def test_bad_sampled_spectrum_is_one_line(value, match):
-    text = (f'<scene version="3.0.0"><shape type="cube"><bsdf type="diffuse"><spectrum name="reflectance" '
-            f'value="{value}"/></bsdf></shape></scene>')
+    text = (
+        f'<scene version="3.0.0"><shape type="cube"><bsdf type="diffuse"><spectrum name="reflectance" '
+        f'value="{value}"/></bsdf></shape></scene>'
+    )
     with pytest.raises(SceneError, match=match):
         loader.load_string(text)

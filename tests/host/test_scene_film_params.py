@@ -5,6 +5,7 @@ offset (``Sensor.sample_ray`` with the same XML), and Mitsuba's documented defau
 The crop-window camera must give, for output pixel (i, j), the ray of full-film pixel
 (i + crop_offset_x, j + crop_offset_y).
 """
+
 from __future__ import annotations
 
 import logging
@@ -26,14 +27,18 @@ def load(body, **defines):
 
 
 def sensor(film="", extra="", sampler="", kind="perspective", w=40, h=30):
-    return (f'<sensor type="{kind}"><float name="fov" value="50"/>{extra}'
-            '<transform name="to_world"><lookat origin="1, 2, 7" target="0, 0, 0" up="0, 1, 0"/></transform>'
-            f'{sampler}<film type="hdrfilm"><integer name="width" value="{w}"/>'
-            f'<integer name="height" value="{h}"/>{film}</film></sensor>')
+    return (
+        f'<sensor type="{kind}"><float name="fov" value="50"/>{extra}'
+        '<transform name="to_world"><lookat origin="1, 2, 7" target="0, 0, 0" up="0, 1, 0"/></transform>'
+        f'{sampler}<film type="hdrfilm"><integer name="width" value="{w}"/>'
+        f'<integer name="height" value="{h}"/>{film}</film></sensor>'
+    )
 
 
-CROP = ('<integer name="crop_offset_x" value="7"/><integer name="crop_offset_y" value="4"/>'
-        '<integer name="crop_width" value="13"/><integer name="crop_height" value="21"/>')
+CROP = (
+    '<integer name="crop_offset_x" value="7"/><integer name="crop_offset_y" value="4"/>'
+    '<integer name="crop_width" value="13"/><integer name="crop_height" value="21"/>'
+)
 
 
 def test_crop_window_is_the_image_of_the_sub_rectangle():
@@ -50,7 +55,7 @@ def test_crop_window_is_the_image_of_the_sub_rectangle():
 
 def test_crop_window_scales_with_an_overridden_film_size():
     cam = load(sensor(CROP)).camera
-    img = cam.for_image(80, 60)                 # twice the file's film: twice the crop
+    img = cam.for_image(80, 60)  # twice the file's film: twice the crop
     assert (img.width, img.height) == (26, 42)
     full = load(sensor(w=80, h=60)).camera
     np.testing.assert_allclose(img.generate_ray(3.5, 9.25)[1], full.generate_ray(17.5, 17.25)[1], atol=1e-12)
@@ -61,13 +66,24 @@ def test_no_crop_is_the_same_camera():
     assert cam.for_image() is cam
 
 
-@pytest.mark.parametrize("kind, film, extra", [
-    ("perspective", CROP, ""),
-    ("perspective", "", '<float name="principal_point_offset_x" value="0.1"/>'
-                        '<float name="principal_point_offset_y" value="-0.05"/>'),
-    ("perspective", CROP, '<float name="principal_point_offset_x" value="-0.2"/>'),
-    ("thinlens", CROP, '<float name="aperture_radius" value="0.2"/><float name="focus_distance" value="6"/>'),
-])
+@pytest.mark.parametrize(
+    "kind, film, extra",
+    [
+        ("perspective", CROP, ""),
+        (
+            "perspective",
+            "",
+            '<float name="principal_point_offset_x" value="0.1"/>'
+            '<float name="principal_point_offset_y" value="-0.05"/>',
+        ),
+        ("perspective", CROP, '<float name="principal_point_offset_x" value="-0.2"/>'),
+        (
+            "thinlens",
+            CROP,
+            '<float name="aperture_radius" value="0.2"/><float name="focus_distance" value="6"/>',
+        ),
+    ],
+)
 def test_crop_and_principal_point_rays_match_mitsuba(kind, film, extra):
     mi = pytest.importorskip("mitsuba")
     mi.set_variant("scalar_rgb")
@@ -96,9 +112,11 @@ def test_crop_window_outside_the_film_is_refused():
 
 
 def test_hdrfilm_output_parameters_are_accepted_with_a_note(caplog):
-    film = ('<string name="file_format" value="openexr"/><string name="pixel_format" value="rgba"/>'
-            '<string name="component_format" value="float32"/><boolean name="sample_border" value="true"/>'
-            '<boolean name="banner" value="false"/><boolean name="compensate" value="true"/>')
+    film = (
+        '<string name="file_format" value="openexr"/><string name="pixel_format" value="rgba"/>'
+        '<string name="component_format" value="float32"/><boolean name="sample_border" value="true"/>'
+        '<boolean name="banner" value="false"/><boolean name="compensate" value="true"/>'
+    )
     with caplog.at_level(logging.INFO, logger="radiosity_cl.scene.build"):
         cam = load(sensor(film)).camera
     assert (cam.width, cam.height) == (40, 30)
@@ -115,29 +133,45 @@ def test_hdrfilm_bad_file_format_is_refused():
 
 def test_sample_count_is_known_as_given():
     assert not load(sensor()).camera.spp_given
-    cam = load(sensor(sampler='<sampler type="independent"><integer name="sample_count" value="9"/>'
-                              '<integer name="seed" value="3"/></sampler>')).camera
+    cam = load(
+        sensor(
+            sampler='<sampler type="independent"><integer name="sample_count" value="9"/>'
+            '<integer name="seed" value="3"/></sampler>'
+        )
+    ).camera
     assert (cam.spp_given, cam.spp, cam.seed) == (True, 9, 3)
 
 
-@pytest.mark.parametrize("kind, extra", [("multijitter", '<boolean name="jitter" value="false"/>'),
-                                         ("orthogonal", '<integer name="strength" value="2"/>'),
-                                         ("ldsampler", "")])
+@pytest.mark.parametrize(
+    "kind, extra",
+    [
+        ("multijitter", '<boolean name="jitter" value="false"/>'),
+        ("orthogonal", '<integer name="strength" value="2"/>'),
+        ("ldsampler", ""),
+    ],
+)
 def test_other_samplers_sample_independently(kind, extra, caplog):
     with caplog.at_level(logging.INFO, logger="radiosity_cl.scene.build"):
-        cam = load(sensor(sampler=f'<sampler type="{kind}"><integer name="sample_count" value="16"/>'
-                                  f'{extra}</sampler>')).camera
+        cam = load(
+            sensor(
+                sampler=f'<sampler type="{kind}"><integer name="sample_count" value="16"/>{extra}</sampler>'
+            )
+        ).camera
     assert (cam.sampler, cam.spp) == ("independent", 16)
     assert any("independent sampler" in r.getMessage() for r in caplog.records)
 
 
 def test_integrator_parameters():
-    s = load('<integrator type="path"><integer name="max_depth" value="3"/>'
-             '<integer name="rr_depth" value="2"/></integrator>')
+    s = load(
+        '<integrator type="path"><integer name="max_depth" value="3"/>'
+        '<integer name="rr_depth" value="2"/></integrator>'
+    )
     assert s.integrator["max_depth"] == 3 and s.integrator["rr_depth"] == 2
     with pytest.warns(SceneWarning, match="hide_emitters"):
-        load_string(HDR + '<shape type="rectangle"><emitter type="area"/></shape><integrator type="direct">'
-                          '<boolean name="hide_emitters" value="true"/></integrator></scene>')
+        load_string(
+            HDR + '<shape type="rectangle"><emitter type="area"/></shape><integrator type="direct">'
+            '<boolean name="hide_emitters" value="true"/></integrator></scene>'
+        )
 
 
 def test_perspective_focus_distance_is_accepted():
@@ -146,33 +180,45 @@ def test_perspective_focus_distance_is_accepted():
 
 
 def test_isotropic_alpha_u_alpha_v_is_alpha_and_anisotropy_is_refused():
-    b = load('<bsdf type="roughconductor" id="m"><float name="alpha_u" value="0.3"/>'
-             '<float name="alpha_v" value="0.3"/></bsdf>').bsdfs[-1]
+    b = load(
+        '<bsdf type="roughconductor" id="m"><float name="alpha_u" value="0.3"/>'
+        '<float name="alpha_v" value="0.3"/></bsdf>'
+    ).bsdfs[-1]
     assert b.alpha == 0.3
     with pytest.raises(SceneError, match="anisotropic"):
-        load('<bsdf type="roughconductor" id="m"><float name="alpha_u" value="0.1"/>'
-             '<float name="alpha_v" value="0.3"/></bsdf>')
+        load(
+            '<bsdf type="roughconductor" id="m"><float name="alpha_u" value="0.1"/>'
+            '<float name="alpha_v" value="0.3"/></bsdf>'
+        )
 
 
 def test_shape_silhouette_weight_is_accepted():
-    s = load_string('<scene version="3.0.0"><shape type="rectangle">'
-                    '<float name="silhouette_sampling_weight" value="2"/>'
-                    '<emitter type="area"/></shape></scene>')
+    s = load_string(
+        '<scene version="3.0.0"><shape type="rectangle">'
+        '<float name="silhouette_sampling_weight" value="2"/>'
+        '<emitter type="area"/></shape></scene>'
+    )
     assert len(s.shapes) == 1
 
 
 def test_bitmap_storage_parameters_are_accepted_and_to_uv_refused(tmp_path):
     from PIL import Image
+
     Image.new("RGB", (4, 4), (100, 120, 140)).save(tmp_path / "t.png")
 
     def scene(extra):
-        return (f'<scene version="3.0.0"><shape type="rectangle"><bsdf type="diffuse"><texture type="bitmap" '
-                f'name="reflectance"><string name="filename" value="t.png"/>{extra}</texture></bsdf>'
-                '</shape></scene>')
+        return (
+            f'<scene version="3.0.0"><shape type="rectangle"><bsdf type="diffuse"><texture type="bitmap" '
+            f'name="reflectance"><string name="filename" value="t.png"/>{extra}</texture></bsdf>'
+            "</shape></scene>"
+        )
+
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", SceneWarning)
-        s = load_string(scene('<string name="format" value="fp16"/><boolean name="accel" value="false"/>'),
-                        base_dir=tmp_path)
+        s = load_string(
+            scene('<string name="format" value="fp16"/><boolean name="accel" value="false"/>'),
+            base_dir=tmp_path,
+        )
         assert len(s.textures) == 1
         with pytest.raises(SceneError, match="to_uv"):
             load_string(scene('<transform name="to_uv"><scale x="2" y="2"/></transform>'), base_dir=tmp_path)
@@ -184,13 +230,17 @@ def test_ply_flip_tex_coords_like_mitsuba(tmp_path, flip):
     mi = pytest.importorskip("mitsuba")
     mi.set_variant("scalar_rgb")
     ply = tmp_path / "t.ply"
-    ply.write_text("ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
-                   "property float z\nproperty float u\nproperty float v\nelement face 1\n"
-                   "property list uchar int vertex_indices\nend_header\n"
-                   "0 0 0 0.1 0.2\n1 0 0 0.3 0.4\n0 1 0 0.5 0.9\n3 0 1 2\n")
+    ply.write_text(
+        "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+        "property float z\nproperty float u\nproperty float v\nelement face 1\n"
+        "property list uchar int vertex_indices\nend_header\n"
+        "0 0 0 0.1 0.2\n1 0 0 0.3 0.4\n0 1 0 0.5 0.9\n3 0 1 2\n"
+    )
     extra = "" if flip is None else f'<boolean name="flip_tex_coords" value="{str(flip).lower()}"/>'
-    text = (f'<scene version="3.0.0"><shape type="ply"><string name="filename" value="{ply}"/>{extra}'
-            '</shape></scene>')
+    text = (
+        f'<scene version="3.0.0"><shape type="ply"><string name="filename" value="{ply}"/>{extra}'
+        "</shape></scene>"
+    )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", SceneWarning)
         ours = load_string(text)
@@ -203,8 +253,12 @@ def test_device_camera_of_a_crop_window_matches_the_reference(ctx, kind):
     """kernels/camera.h's off-axis shift (CameraData.clip.zw) against Camera.generate_ray of the
     crop camera, itself checked against Mitsuba above."""
     from radiosity_cl.render import api
-    extra = ('<float name="aperture_radius" value="0.2"/><float name="focus_distance" value="6"/>'
-             if kind == "thinlens" else '<float name="principal_point_offset_y" value="0.07"/>')
+
+    extra = (
+        '<float name="aperture_radius" value="0.2"/><float name="focus_distance" value="6"/>'
+        if kind == "thinlens"
+        else '<float name="principal_point_offset_y" value="0.07"/>'
+    )
     cam = load(sensor(CROP, extra, kind=kind)).camera.for_image()
     assert cam.shift_x != 0 and cam.shift_y != 0
     rng = np.random.default_rng(4)

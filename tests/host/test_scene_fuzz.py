@@ -4,19 +4,20 @@ Oracle: the contract itself (issue 7: every bad input ends in one clear SceneErr
 traceback). Hypothesis mutates valid files (deletions, insertions, byte flips) with a fixed
 seed and a bounded number of examples.
 """
+
 from __future__ import annotations
 
 import warnings
 
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from radiosity_cl.errors import SceneError
 from radiosity_cl.scene.loader import SceneWarning, load_string
-
 from tests.conftest import DATA
 
 SCENES = DATA / "scenes"
-XML = '''<scene version="3.0.0">
+XML = """<scene version="3.0.0">
   <default name="spp" value="4"/>
   <bsdf type="diffuse" id="w"><rgb name="reflectance" value="0.5, 0.4, 0.3"/></bsdf>
   <shape type="rectangle"><ref id="w"/><emitter type="area"><rgb name="radiance" value="1"/></emitter>
@@ -27,10 +28,14 @@ XML = '''<scene version="3.0.0">
     <transform name="to_world"><lookat origin="0, 0, 5" target="0, 0, 0" up="0, 1, 0"/></transform>
     <sampler type="independent"><integer name="sample_count" value="$spp"/></sampler>
     <film type="hdrfilm"><integer name="width" value="16"/><integer name="height" value="16"/></film></sensor>
-</scene>'''
+</scene>"""
 
-SETTINGS = settings(max_examples=150, deadline=None, derandomize=True,
-                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+SETTINGS = settings(
+    max_examples=150,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
+)
 
 
 def mutate(data: bytes, ops) -> bytes:
@@ -40,7 +45,7 @@ def mutate(data: bytes, ops) -> bytes:
             break
         i = pos % len(b)
         if kind == 0:
-            del b[i:i + 1 + len(payload)]
+            del b[i : i + 1 + len(payload)]
         elif kind == 1:
             b[i:i] = payload
         else:
@@ -48,8 +53,11 @@ def mutate(data: bytes, ops) -> bytes:
     return bytes(b)
 
 
-OPS = st.lists(st.tuples(st.integers(0, 2), st.integers(0, 1 << 20), st.binary(min_size=0, max_size=6)),
-               min_size=1, max_size=4)
+OPS = st.lists(
+    st.tuples(st.integers(0, 2), st.integers(0, 1 << 20), st.binary(min_size=0, max_size=6)),
+    min_size=1,
+    max_size=4,
+)
 
 
 def outcome(fn):
@@ -75,8 +83,13 @@ def test_mutated_xml(ops):
 def test_mutated_obj(tmp_path_factory, ops):
     d = tmp_path_factory.mktemp("obj")
     (d / "m.obj").write_bytes(mutate((SCENES / "strip.obj").read_bytes(), ops))
-    outcome(lambda: load_string('<scene version="3.0.0"><shape type="obj"><string name="filename" value="m.obj"/>'
-                                '</shape></scene>', base_dir=d))
+    outcome(
+        lambda: load_string(
+            '<scene version="3.0.0"><shape type="obj"><string name="filename" value="m.obj"/>'
+            "</shape></scene>",
+            base_dir=d,
+        )
+    )
 
 
 @SETTINGS
@@ -84,5 +97,10 @@ def test_mutated_obj(tmp_path_factory, ops):
 def test_mutated_ply(tmp_path_factory, ops, name):
     d = tmp_path_factory.mktemp("ply")
     (d / "m.ply").write_bytes(mutate((SCENES / name).read_bytes(), ops))
-    outcome(lambda: load_string('<scene version="3.0.0"><shape type="ply"><string name="filename" value="m.ply"/>'
-                                '</shape></scene>', base_dir=d))
+    outcome(
+        lambda: load_string(
+            '<scene version="3.0.0"><shape type="ply"><string name="filename" value="m.ply"/>'
+            "</shape></scene>",
+            base_dir=d,
+        )
+    )

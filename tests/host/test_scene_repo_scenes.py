@@ -4,6 +4,7 @@ Skips cleanly while a scene is absent (they are written concurrently by another 
 Oracle: Mitsuba 3 (scalar_rgb) loading the same file: total surface area, bounding box,
 emitter count and camera rays.
 """
+
 from __future__ import annotations
 
 import math
@@ -15,7 +16,6 @@ import pytest
 import radiosity_cl
 from radiosity_cl.scene import meshes
 from radiosity_cl.scene.loader import SceneWarning
-
 from tests.conftest import ROOT
 
 #: the bathroom (592k triangles, seconds per load in each loader) with -m slow: its counts, area,
@@ -37,7 +37,7 @@ _CACHE = {}
 def ours(name):
     if name not in _CACHE:
         with warnings.catch_warnings():
-            warnings.simplefilter("error", SceneWarning)      # bundled scenes load without warnings
+            warnings.simplefilter("error", SceneWarning)  # bundled scenes load without warnings
             _CACHE[name] = radiosity_cl.load_file(scene_path(name))
     return _CACHE[name]
 
@@ -65,15 +65,22 @@ def test_bundled_scene_matches_mitsuba(name):
     # surface area: exact for meshes/rectangles/cubes, tessellation deficit for spheres and disks
     their_area = sum(sh.surface_area() for sh in m.shapes())
     our_area = s.tri_areas().sum()
-    curved = sum(s.tri_areas()[sh.first_tri:sh.first_tri + sh.tri_count].sum()
-                 for sh in s.shapes if sh.kind in ("sphere", "disk"))
+    curved = sum(
+        s.tri_areas()[sh.first_tri : sh.first_tri + sh.tri_count].sum()
+        for sh in s.shapes
+        if sh.kind in ("sphere", "disk")
+    )
     deficit = 2 * (1 - math.cos(math.pi / min(meshes.SPHERE_RINGS, meshes.DISK_SEGMENTS)))
     assert abs(our_area - their_area) <= 1e-4 * their_area + deficit * curved
     bb = m.bbox()
     lo, hi = s.bounds()
     ext = float(np.max(np.array(bb.max) - np.array(bb.min)))
-    np.testing.assert_allclose(lo + s.offset, np.array(bb.min), atol=1e-5 * ext + (0.01 * ext if curved else 0))
-    np.testing.assert_allclose(hi + s.offset, np.array(bb.max), atol=1e-5 * ext + (0.01 * ext if curved else 0))
+    np.testing.assert_allclose(
+        lo + s.offset, np.array(bb.min), atol=1e-5 * ext + (0.01 * ext if curved else 0)
+    )
+    np.testing.assert_allclose(
+        hi + s.offset, np.array(bb.max), atol=1e-5 * ext + (0.01 * ext if curved else 0)
+    )
     assert len(m.emitters()) == len(s.emitter_shapes)
     # camera rays
     sensor = m.sensors()[0]

@@ -7,6 +7,7 @@ camera must agree between the two loaders. The committed Mitsuba references (tes
 checked for completeness, freshness against the scene files, and statistical honesty (an independent
 Mitsuba run agrees with the stored mean within the stored variance).
 """
+
 from __future__ import annotations
 
 import importlib.util
@@ -26,7 +27,14 @@ REFERENCES = ROOT / "tests" / "data" / "references"
 # outputs after dropping zero-area triangles; see each scene's README.md).
 EXPECTED = {
     "cornell_box": {"triangles": 32, "shapes": 16, "emitters": 1, "quads": 11, "width": 512, "height": 512},
-    "cornell_glossy": {"triangles": 1112, "shapes": 8, "emitters": 1, "quads": 0, "width": 512, "height": 416},
+    "cornell_glossy": {
+        "triangles": 1112,
+        "shapes": 8,
+        "emitters": 1,
+        "quads": 0,
+        "width": 512,
+        "height": 416,
+    },
     "bathroom": {"triangles": 591905, "shapes": 33, "emitters": 1, "quads": 0, "width": 512, "height": 512},
     "office": {"triangles": 28655, "shapes": 21, "emitters": 13, "quads": 0, "width": 512, "height": 512},
 }
@@ -55,6 +63,7 @@ def mitsuba_scene(name: str):
 def rcl_load_file():
     try:
         import radiosity_cl
+
         return radiosity_cl.load_file
     except (ImportError, AttributeError):
         pytest.skip("radiosity_cl.load_file is not available yet")
@@ -99,7 +108,9 @@ def test_default_film_size(name):
     """The `$width`/`$height` defaults (no overrides) are the documented ones."""
     m = _mitsuba()
     if name in ("bathroom", "office"):
-        pytest.skip("a second Mitsuba load of the large scenes costs seconds; the defaults are checked via radiosity-cl")
+        pytest.skip(
+            "a second Mitsuba load of the large scenes costs seconds; the defaults are checked via radiosity-cl"
+        )
     scene = m.load_file(str(SCENES / name / "scene.xml"))
     assert tuple(scene.sensors()[0].film().size()) == (EXPECTED[name]["width"], EXPECTED[name]["height"])
 
@@ -120,14 +131,18 @@ def test_loads_in_radiosity_cl_with_expected_counts(name):
     assert scene.dropped_triangles == 0, scene.warnings
     assert sum(len(s.quads) for s in scene.shapes if s.quads is not None) == exp["quads"]
     assert scene.camera is not None
-    assert (scene.camera.width, scene.camera.height, scene.camera.spp) == (TINY["width"], TINY["height"], TINY["spp"])
+    assert (scene.camera.width, scene.camera.height, scene.camera.spp) == (
+        TINY["width"],
+        TINY["height"],
+        TINY["spp"],
+    )
 
 
 def test_radiosity_cl_default_film_size():
     load = rcl_load_file()
     for name in EXPECTED:
         if name == "bathroom":
-            continue   # 600k triangles: a second load is not worth its seconds; its counts are checked above
+            continue  # 600k triangles: a second load is not worth its seconds; its counts are checked above
         cam = load(SCENES / name / "scene.xml").camera
         assert (cam.width, cam.height) == (EXPECTED[name]["width"], EXPECTED[name]["height"])
 
@@ -149,7 +164,7 @@ def test_geometry_and_emission_agree_with_mitsuba(name):
     r_power = np.zeros(3)
     for i in rs.emitter_shapes:
         s = rs.shapes[i]
-        r_power += areas[s.first_tri:s.first_tri + s.tri_count].sum() * np.asarray(s.emission, float)
+        r_power += areas[s.first_tri : s.first_tri + s.tri_count].sum() * np.asarray(s.emission, float)
     np.testing.assert_allclose(r_power, m_power, rtol=1e-4)
 
     bb = ms.bbox()
@@ -177,20 +192,25 @@ def test_cornell_box_matches_the_measured_data():
     np.testing.assert_allclose(lo + rs.offset, pts.min(0), atol=1e-3)
     np.testing.assert_allclose(hi + rs.offset, pts.max(0), atol=1e-3)
     light = rs.shapes[rs.emitter_shapes[0]]
-    v = rs.vertices[rs.triangles[light.first_tri:light.first_tri + light.tri_count]].reshape(-1, 3) + rs.offset
+    v = (
+        rs.vertices[rs.triangles[light.first_tri : light.first_tri + light.tri_count]].reshape(-1, 3)
+        + rs.offset
+    )
     np.testing.assert_allclose(v[:, 1], 548.7, atol=1e-3)
-    n = rs.tri_normals()[light.first_tri:light.first_tri + light.tri_count]
-    np.testing.assert_allclose(n, [[0, -1, 0]] * light.tri_count, atol=1e-6)   # the light faces down
-    area = rs.tri_areas()[light.first_tri:light.first_tri + light.tri_count].sum()
+    n = rs.tri_normals()[light.first_tri : light.first_tri + light.tri_count]
+    np.testing.assert_allclose(n, [[0, -1, 0]] * light.tri_count, atol=1e-6)  # the light faces down
+    area = rs.tri_areas()[light.first_tri : light.first_tri + light.tri_count].sum()
     assert area == pytest.approx(130.0 * 105.0, rel=1e-5)
     # walls face into the box: every wall/floor/ceiling normal points towards the box centre
     centre = np.array([278.0, 274.4, 279.6])
     for s in rs.shapes:
         if "block" in s.id or s.is_emitter:
             continue
-        tri = rs.triangles[s.first_tri:s.first_tri + s.tri_count]
+        tri = rs.triangles[s.first_tri : s.first_tri + s.tri_count]
         c = rs.vertices[tri].mean(axis=1) + rs.offset
-        assert np.all(np.einsum("ij,ij->i", rs.tri_normals()[s.first_tri:s.first_tri + s.tri_count], centre - c) > 0), s.id
+        assert np.all(
+            np.einsum("ij,ij->i", rs.tri_normals()[s.first_tri : s.first_tri + s.tri_count], centre - c) > 0
+        ), s.id
 
 
 # }}}
@@ -208,7 +228,7 @@ def _make_references_module():
     if name not in sys.modules:
         spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / "make_references.py")
         mod = importlib.util.module_from_spec(spec)
-        sys.modules[name] = mod          # dataclasses look their module up in sys.modules
+        sys.modules[name] = mod  # dataclasses look their module up in sys.modules
         spec.loader.exec_module(mod)
     return sys.modules[name]
 
@@ -222,7 +242,17 @@ def test_committed_references_exist():
 def test_reference_is_complete_and_fresh(path):
     mr = _make_references_module()
     mean, var, meta = mr.load_reference(path)
-    for key in ("scene", "width", "height", "spp", "runs", "seeds", "mitsuba_version", "integrator", "max_depth"):
+    for key in (
+        "scene",
+        "width",
+        "height",
+        "spp",
+        "runs",
+        "seeds",
+        "mitsuba_version",
+        "integrator",
+        "max_depth",
+    ):
         assert key in meta
     assert mean.shape == var.shape == (meta["height"], meta["width"], 3)
     assert np.all(np.isfinite(mean)) and np.all(mean >= 0)
@@ -231,7 +261,8 @@ def test_reference_is_complete_and_fresh(path):
     np.testing.assert_allclose(mean.reshape(-1, 3).mean(0), meta["image_mean_rgb"], rtol=1e-5)
     scene = Path(meta["scene"]).parent.name
     assert meta["scene_sha256"] == mr.scene_sha256(scene), (
-        f"{path.name} is stale: scenes/{scene} changed; rerun benchmarks/make_references.py --preset tests")
+        f"{path.name} is stale: scenes/{scene} changed; rerun benchmarks/make_references.py --preset tests"
+    )
 
 
 def _slow_unless_direct(paths):
@@ -263,5 +294,6 @@ def test_reference_agrees_with_an_independent_mitsuba_run(path):
     se = np.sqrt(var_total.reshape(-1, 3).sum(0)) / n
     diff = x.reshape(-1, 3).mean(0) - mean.reshape(-1, 3).mean(0)
     assert np.all(np.abs(diff) < 4 * se + 1e-7), (diff, se)
+
 
 # }}}

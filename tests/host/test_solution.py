@@ -1,5 +1,6 @@
 """The solution object and file (radiosity/solution.py): per-vertex averaging, save/load round
 trip, and refusal of files made for another scene, of another version, or corrupted."""
+
 import json
 
 import numpy as np
@@ -24,7 +25,7 @@ def _solution(scene, rng):
 
 
 def test_vertex_average_area_weighted():
-    mesh = build_elements(testscenes.opposed_squares(), element_size=0.5)   # 2x2 per square
+    mesh = build_elements(testscenes.opposed_squares(), element_size=0.5)  # 2x2 per square
     vals = np.arange(mesh.n_elements * 3, dtype=np.float64).reshape(-1, 3)
     out = vertex_average(mesh, vals)
     v = mesh.scene.vertices
@@ -51,20 +52,33 @@ def test_round_trip(tmp_path, rng):
     sol = _solution(scene, rng)
     path = tmp_path / "s.npz"
     sol.save(path)
-    back = Solution.load(path, testscenes.cornell_like())        # an equal scene built afresh
+    back = Solution.load(path, testscenes.cornell_like())  # an equal scene built afresh
     for name in ("E", "B", "H_direct", "H_indirect", "vertex_H_indirect", "vertex_B_reflected"):
         assert np.array_equal(getattr(back, name), getattr(sol, name)), name
     m, mb = sol.mesh, back.mesh
-    for name in ("tri_element", "area", "normal", "centroid", "shape", "bsdf", "rho", "emission", "corners",
-                 "elem_tri_start", "elem_tris"):
+    for name in (
+        "tri_element",
+        "area",
+        "normal",
+        "centroid",
+        "shape",
+        "bsdf",
+        "rho",
+        "emission",
+        "corners",
+        "elem_tri_start",
+        "elem_tris",
+    ):
         assert np.array_equal(getattr(mb, name), getattr(m, name)), name
     assert np.array_equal(mb.scene.vertices, m.scene.vertices)
     assert np.array_equal(mb.scene.triangles, m.scene.triangles)
-    assert [(s.first_tri, s.tri_count) for s in mb.scene.shapes] == [(s.first_tri, s.tri_count) for s in m.scene.shapes]
+    assert [(s.first_tri, s.tri_count) for s in mb.scene.shapes] == [
+        (s.first_tri, s.tri_count) for s in m.scene.shapes
+    ]
     assert all(np.array_equal(a.quads, b.quads) for a, b in zip(mb.scene.shapes, m.scene.shapes))
     assert back.stats["residuals"] == [1.0, 0.1, 0.01] and back.stats["error_bound"] == float("inf")
     assert back.scene_hash == scene.content_hash()
-    assert not list(tmp_path.glob(".*tmp*"))                    # atomic write left nothing behind
+    assert not list(tmp_path.glob(".*tmp*"))  # atomic write left nothing behind
 
 
 def test_refuses_foreign_scene(tmp_path, rng):
@@ -107,8 +121,10 @@ def test_refuses_other_version_corrupt_and_missing(tmp_path, rng, monkeypatch):
 
 def _twosided_wall_scene():
     """A light square below (z = 0, facing +z) and a two-sided unit wall at z = 1 (front facing -z)."""
-    sc = testscenes.quads_scene([[[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]],
-                                 [[0, 0, 1], [0, 1, 1], [1, 1, 1], [1, 0, 1]]], emission=[[1, 1, 1], [0, 0, 0]])
+    sc = testscenes.quads_scene(
+        [[[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], [[0, 0, 1], [0, 1, 1], [1, 1, 1], [1, 0, 1]]],
+        emission=[[1, 1, 1], [0, 0, 0]],
+    )
     sc.bsdfs[1].twosided = True
     return sc
 
@@ -117,12 +133,12 @@ def test_back_side_vertex_arrays(tmp_path, rng):
     """The per-vertex back-side arrays average the BACK elements of a two-sided surface (here set to
     known values) and equal the front arrays on one-sided surfaces; they survive the file."""
     scene = _twosided_wall_scene()
-    mesh = build_elements(scene, element_size=0.5)          # 4 + 4 front elements, 4 back elements
+    mesh = build_elements(scene, element_size=0.5)  # 4 + 4 front elements, 4 back elements
     assert mesh.n_elements == 12 and mesh.n_back == 4
     N = mesh.n_elements
     E = mesh.emission
     H_i = rng.random((N, 3)).astype(np.float32)
-    H_i[mesh.is_back] = 7.0                                 # every back element: 7
+    H_i[mesh.is_back] = 7.0  # every back element: 7
     sol = Solution.from_arrays(mesh, E, E + mesh.rho * H_i, np.zeros((N, 3), np.float32), H_i, {})
     wall_vertices = np.unique(mesh.scene.triangles[mesh.tri_element_back >= 0])
     light_vertices = np.unique(mesh.scene.triangles[mesh.tri_element_back < 0])

@@ -10,6 +10,7 @@ Oracles
   file's coordinates and not representable in float32 there: every ray hits, at the t of the
   nearest face plane, and ``occluded`` brackets that t; the recentred frame gives the same t.
 """
+
 import numpy as np
 import pytest
 
@@ -17,10 +18,10 @@ from radiosity_cl.errors import RadiosityError
 from radiosity_cl.scene import loader
 from radiosity_cl.scene.recentre import recentring_offset
 
-DIRECTION = np.array([0.6, -0.64, 0.48])     # unit vector: where the far light is
-CENTRE = np.array([0.3, -0.2, 0.15])         # the mesh's centre, near the scene frame's origin
+DIRECTION = np.array([0.6, -0.64, 0.48])  # unit vector: where the far light is
+CENTRE = np.array([0.3, -0.2, 0.15])  # the mesh's centre, near the scene frame's origin
 LIGHT_DISTANCE = 1e6
-LIGHT_HALF = 1e3                             # the light quad's half side
+LIGHT_HALF = 1e3  # the light quad's half side
 REL = 1e-4
 
 
@@ -30,12 +31,43 @@ def unit(x):
 
 def icosphere(level):
     """Unit icosphere (float64 vertices, int faces, outward winding)."""
-    g = (1 + 5 ** 0.5) / 2
-    v = [(-1, g, 0), (1, g, 0), (-1, -g, 0), (1, -g, 0), (0, -1, g), (0, 1, g), (0, -1, -g), (0, 1, -g),
-         (g, 0, -1), (g, 0, 1), (-g, 0, -1), (-g, 0, 1)]
-    f = [(0, 11, 5), (0, 5, 1), (0, 1, 7), (0, 7, 10), (0, 10, 11), (1, 5, 9), (5, 11, 4), (11, 10, 2),
-         (10, 7, 6), (7, 1, 8), (3, 9, 4), (3, 4, 2), (3, 2, 6), (3, 6, 8), (3, 8, 9), (4, 9, 5),
-         (2, 4, 11), (6, 2, 10), (8, 6, 7), (9, 8, 1)]
+    g = (1 + 5**0.5) / 2
+    v = [
+        (-1, g, 0),
+        (1, g, 0),
+        (-1, -g, 0),
+        (1, -g, 0),
+        (0, -1, g),
+        (0, 1, g),
+        (0, -1, -g),
+        (0, 1, -g),
+        (g, 0, -1),
+        (g, 0, 1),
+        (-g, 0, -1),
+        (-g, 0, 1),
+    ]
+    f = [
+        (0, 11, 5),
+        (0, 5, 1),
+        (0, 1, 7),
+        (0, 7, 10),
+        (0, 10, 11),
+        (1, 5, 9),
+        (5, 11, 4),
+        (11, 10, 2),
+        (10, 7, 6),
+        (7, 1, 8),
+        (3, 9, 4),
+        (3, 4, 2),
+        (3, 2, 6),
+        (3, 6, 8),
+        (3, 8, 9),
+        (4, 9, 5),
+        (2, 4, 11),
+        (6, 2, 10),
+        (8, 6, 7),
+        (9, 8, 1),
+    ]
     v = [np.array(p, np.float64) / np.linalg.norm(p) for p in v]
     mid = {}
 
@@ -45,6 +77,7 @@ def icosphere(level):
             mid[k] = len(v)
             v.append(unit(v[a] + v[b]))
         return mid[k]
+
     for _ in range(level):
         mid.clear()
         nf = []
@@ -56,7 +89,7 @@ def icosphere(level):
 
 
 def write_obj(path, v, f):
-    lines = [f"v {x!r} {y!r} {z!r}" for x, y, z in v.tolist()]          # repr: every float64 digit
+    lines = [f"v {x!r} {y!r} {z!r}" for x, y, z in v.tolist()]  # repr: every float64 digit
     lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in f]
     path.write_text("\n".join(lines) + "\n")
 
@@ -71,17 +104,25 @@ def far_light_scene(tmp_path):
     e2 = np.cross(DIRECTION, e1)
     lc = LIGHT_DISTANCE * DIRECTION
     lv = np.array([lc + LIGHT_HALF * (a * e1 + b * e2) for a, b in [(-1, -1), (1, -1), (1, 1), (-1, 1)]])
-    lf = np.array([[0, 2, 1], [0, 3, 2]])                     # facing -DIRECTION (the mesh)
+    lf = np.array([[0, 2, 1], [0, 3, 2]])  # facing -DIRECTION (the mesh)
     write_obj(tmp_path / "mesh.obj", sv, sf)
     write_obj(tmp_path / "light.obj", lv, lf)
     cam = CENTRE + np.array([0, 0, 3.0])
-    d = {"type": "scene",
-         "mesh": {"type": "obj", "filename": str(tmp_path / "mesh.obj")},
-         "light": {"type": "obj", "filename": str(tmp_path / "light.obj"),
-                   "emitter": {"type": "area", "radiance": {"type": "rgb", "value": [1e6, 1e6, 1e6]}}},
-         "sensor": {"type": "perspective", "fov": 40,
-                    "to_world": _lookat(cam, CENTRE, np.array([0, 1.0, 0])),
-                    "film": {"type": "hdrfilm", "width": 32, "height": 32}}}
+    d = {
+        "type": "scene",
+        "mesh": {"type": "obj", "filename": str(tmp_path / "mesh.obj")},
+        "light": {
+            "type": "obj",
+            "filename": str(tmp_path / "light.obj"),
+            "emitter": {"type": "area", "radiance": {"type": "rgb", "value": [1e6, 1e6, 1e6]}},
+        },
+        "sensor": {
+            "type": "perspective",
+            "fov": 40,
+            "to_world": _lookat(cam, CENTRE, np.array([0, 1.0, 0])),
+            "film": {"type": "hdrfilm", "width": 32, "height": 32},
+        },
+    }
     scene = loader.load_dict(d)
     return scene, np.concatenate([sv, lv]), np.concatenate([sf, lf + len(sv)])
 
@@ -99,6 +140,7 @@ def _lookat(o, t, up):
 def embree_hits(v, f, o, d):
     """embreex closest hits on float32 geometry in the scene frame: (t (inf on miss), prim)."""
     from embreex import mesh_construction, rtcore_scene
+
     es = rtcore_scene.EmbreeScene()
     mesh_construction.TriangleMesh(es, v.astype(np.float32), f.astype(np.int32))
     ref = es.run(np.ascontiguousarray(o, np.float32), np.ascontiguousarray(d, np.float32), output=True)
@@ -134,7 +176,7 @@ def test_far_light_does_not_cost_the_mesh_its_precision(ctx, rng, tmp_path):
     d = unit(CENTRE + rng.uniform(-0.5, 0.5, (m, 3)) - o)
     hit = ctx.intersect(scene, o, d)
     t_ref, prim_ref = embree_hits(v, f, o, d)
-    n_mesh = len(f) - 2                                   # triangles of the mesh (then the light's two)
+    n_mesh = len(f) - 2  # triangles of the mesh (then the light's two)
     both = assert_like_embree(hit, o, d, t_ref, prim_ref, "mesh rays")
     assert both.sum() > m // 2 and (prim_ref[both] < n_mesh).all()
     # shadow rays at the light, from points near the mesh, and the any-hit test bracketing them
@@ -142,12 +184,13 @@ def test_far_light_does_not_cost_the_mesh_its_precision(ctx, rng, tmp_path):
     o = CENTRE + rng.uniform(-1, 1, (k, 3)) + np.array([0, 0, 1.0])
     e1 = unit(np.cross(DIRECTION, [0, 0, 1.0]))
     e2 = np.cross(DIRECTION, e1)
-    target = LIGHT_DISTANCE * DIRECTION + 0.9 * LIGHT_HALF * (rng.uniform(-1, 1, (k, 1)) * e1 +
-                                                              rng.uniform(-1, 1, (k, 1)) * e2)
+    target = LIGHT_DISTANCE * DIRECTION + 0.9 * LIGHT_HALF * (
+        rng.uniform(-1, 1, (k, 1)) * e1 + rng.uniform(-1, 1, (k, 1)) * e2
+    )
     d = unit(target - o)
     hit = ctx.intersect(scene, o, d)
     t_ref, prim_ref = embree_hits(v, f, o, d)
-    to_light = prim_ref >= n_mesh                         # rays the mesh does not shadow
+    to_light = prim_ref >= n_mesh  # rays the mesh does not shadow
     assert to_light.sum() > k // 2
     sel = to_light & assert_like_embree(hit, o, d, t_ref, prim_ref, "light rays")
     assert not ctx.occluded(scene, o[sel], d[sel], t_ref[sel] * (1 - REL)).any()
@@ -159,22 +202,29 @@ def test_far_light_does_not_cost_the_mesh_its_precision(ctx, rng, tmp_path):
     hit = ctx.intersect(scene, o_r, d_r, frame="render")
     o_s = o_r + scene.offset
     t_ref, prim_ref = embree_hits(v, f, o_s, d_r)
-    hit["p"] = hit["p"] + scene.offset                     # the render frame's p, moved to the scene's
+    hit["p"] = hit["p"] + scene.offset  # the render frame's p, moved to the scene's
     assert assert_like_embree(hit, o_s, d_r, t_ref, prim_ref, "camera rays").sum() > 100
 
 
 def test_scene_frame_rays_hit_a_far_closed_cube(ctx, rng):
     c = np.array([1e5, -5e4, 2.5e4])
-    scene = loader.load_dict({"type": "scene", "cube": {"type": "cube", "to_world": np.array(
-        [[1, 0, 0, c[0]], [0, 1, 0, c[1]], [0, 0, 1, c[2]], [0, 0, 0, 1.0]]),
-        "emitter": {"type": "area", "radiance": 1.0}}})
+    scene = loader.load_dict(
+        {
+            "type": "scene",
+            "cube": {
+                "type": "cube",
+                "to_world": np.array([[1, 0, 0, c[0]], [0, 1, 0, c[1]], [0, 0, 1, c[2]], [0, 0, 0, 1.0]]),
+                "emitter": {"type": "area", "radiance": 1.0},
+            },
+        }
+    )
     m = 5_000
     # float64 origins inside the cube: float32 spacing there is 2^-7, the digits below it matter
     o = c + rng.uniform(-0.9, 0.9, (m, 3))
     d = unit(rng.normal(size=(m, 3)))
     assert np.abs(o.astype(np.float32) - o).max() > 1e-3
     with np.errstate(divide="ignore"):
-        t_exact = np.min((np.sign(d) - (o - c)) / d, axis=1)      # nearest face plane (x = +-1 ...)
+        t_exact = np.min((np.sign(d) - (o - c)) / d, axis=1)  # nearest face plane (x = +-1 ...)
     hit = ctx.intersect(scene, o, d)
     assert (hit["prim"] >= 0).all(), f"{(hit['prim'] < 0).sum()} of {m} rays from inside missed"
     np.testing.assert_allclose(hit["t"], t_exact, rtol=1e-5, atol=1e-6)

@@ -1,4 +1,5 @@
 """Device discovery/selection, the cached build path and the launch wrapper."""
+
 import json
 import subprocess
 import sys
@@ -65,9 +66,12 @@ SRC_OK = "kernel void add1(global float* x) { x[get_global_id(0)] += 1.0f; }\n"
 @pytest.fixture
 def kdir(tmp_path, monkeypatch):
     (tmp_path / "types.h").write_text("#define RCL_TEST_VALUE 2.0f\n")
-    (tmp_path / "k.cl").write_text('#include "types.h"\nkernel void scale(global float* x) '
-                                   '{ x[get_global_id(0)] *= RCL_TEST_VALUE; }\n')
-    (tmp_path / "bad.cl").write_text('#include "types.h"\nkernel void broken(global float* x) { x[0] = undefined_thing; }\n')
+    (tmp_path / "k.cl").write_text(
+        '#include "types.h"\nkernel void scale(global float* x) { x[get_global_id(0)] *= RCL_TEST_VALUE; }\n'
+    )
+    (tmp_path / "bad.cl").write_text(
+        '#include "types.h"\nkernel void broken(global float* x) { x[0] = undefined_thing; }\n'
+    )
     monkeypatch.setattr(programs, "kernel_dir", lambda: tmp_path)
     monkeypatch.setenv("RADIOSITY_CL_CACHE", str(tmp_path / "cache"))
     return tmp_path
@@ -124,28 +128,53 @@ def test_scene_features_to_defines():
     class S:
         def features(self):
             return {"glossy", "textures"}
-    assert programs.feature_defines(programs.scene_features(S())) == {"RCL_HAS_GLOSSY": 1, "RCL_HAS_TEXTURES": 1}
+
+    assert programs.feature_defines(programs.scene_features(S())) == {
+        "RCL_HAS_GLOSSY": 1,
+        "RCL_HAS_TEXTURES": 1,
+    }
 
     class Bad:
         features = {"warp-drive"}
+
     with pytest.raises(RadiosityError, match="unknown scene features"):
         programs.scene_features(Bad())
 
 
 def test_cli_devices_json():
-    out = subprocess.run([sys.executable, "-m", "radiosity_cl.cli", "devices", "--json"],
-                         capture_output=True, text=True, check=True).stdout
+    out = subprocess.run(
+        [sys.executable, "-m", "radiosity_cl.cli", "devices", "--json"],
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout
     rows = json.loads(out)
-    keys = {"platform", "name", "vendor", "opencl_version", "driver_version", "compute_units",
-            "global_mem_bytes", "max_alloc_bytes", "fp64"}
+    keys = {
+        "platform",
+        "name",
+        "vendor",
+        "opencl_version",
+        "driver_version",
+        "compute_units",
+        "global_mem_bytes",
+        "max_alloc_bytes",
+        "fp64",
+    }
     assert rows and keys <= rows[0].keys()
 
 
 def test_cli_bad_device_exit_2(tmp_path):
-    r = subprocess.run([sys.executable, "-c", "import sys; from radiosity_cl.cli import main; "
-                        "from radiosity_cl import Context\n"
-                        "try:\n Context('no-such-device-xyz')\nexcept Exception as e:\n print(type(e).__name__)"],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-c",
+            "import sys; from radiosity_cl.cli import main; "
+            "from radiosity_cl import Context\n"
+            "try:\n Context('no-such-device-xyz')\nexcept Exception as e:\n print(type(e).__name__)",
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert "DeviceError" in r.stdout
 
 
@@ -179,6 +208,7 @@ def test_discovery_survives_broken_and_empty_platforms(monkeypatch):
 
     def no_icd():
         raise cl.LogicError("clGetPlatformIDs", cl.status_code.PLATFORM_NOT_FOUND_KHR, "no ICD")
+
     monkeypatch.setattr(cl, "get_platforms", no_icd)
     with pytest.warns(RuntimeWarning, match="no platforms"):
         assert devices.discover() == []

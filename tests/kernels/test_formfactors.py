@@ -5,6 +5,7 @@ C-41 coaxial disks 0.1339), the sphere-interior identity F_ij = A_j / A_total, a
 cube: no ray escapes, every row of counts sums to K exactly, and reciprocity A_i F_ij = A_j F_ji.
 Tolerances are 5 sigma of the binomial estimator, sigma = sqrt(F (1 - F) / K).
 """
+
 import numpy as np
 import pytest
 
@@ -17,9 +18,11 @@ def _z(F, exact, K):
     return (F - exact) / np.sqrt(exact * (1 - exact) / K)
 
 
-@pytest.mark.parametrize("scene_fn, exact", [(testscenes.opposed_squares, 0.199825),
-                                             (testscenes.perpendicular_squares, 0.200044)],
-                         ids=["C-11 opposed", "C-14 perpendicular"])
+@pytest.mark.parametrize(
+    "scene_fn, exact",
+    [(testscenes.opposed_squares, 0.199825), (testscenes.perpendicular_squares, 0.200044)],
+    ids=["C-11 opposed", "C-14 perpendicular"],
+)
 def test_unit_squares_closed_form(ctx, scene_fn, exact):
     mesh = build_elements(scene_fn(), element_size=1.0)
     assert mesh.n_elements == 2
@@ -28,7 +31,7 @@ def test_unit_squares_closed_form(ctx, scene_fn, exact):
     F = ff.F.to_dense()
     assert abs(_z(F[0, 1], exact, K)) < 5, F
     assert abs(_z(F[1, 0], exact, K)) < 5, F
-    assert F[0, 0] == 0 and F[1, 1] == 0          # planar elements never see themselves
+    assert F[0, 0] == 0 and F[1, 1] == 0  # planar elements never see themselves
     assert np.all(ff.counts.sum() + ff.escaped.sum() + ff.absorbed.sum() == 2 * K)
 
 
@@ -36,7 +39,7 @@ def test_coaxial_disks_closed_form(ctx):
     """Howell C-41, r1 = 0.1, r2 = 0.2, h = 0.5: F_12 = (X - sqrt(X^2 - 4 (R2/R1)^2)) / 2 = 0.1339.
     Each 256-triangle disk is one cluster element (the cluster path of the kernel)."""
     R1, R2 = 0.1 / 0.5, 0.2 / 0.5
-    X = 1 + (1 + R2 ** 2) / R1 ** 2
+    X = 1 + (1 + R2**2) / R1**2
     exact = 0.5 * (X - np.sqrt(X * X - 4 * (R2 / R1) ** 2))
     assert abs(exact - 0.1339) < 5e-5
     mesh = build_elements(testscenes.coaxial_disks(), element_size=10.0)
@@ -93,14 +96,14 @@ def test_closed_cube_rows_and_reciprocity(ctx, rotated):
 def test_same_seed_bit_identical_any_batch(ctx):
     mesh = build_elements(testscenes.cornell_like(), elements=150)
     a = compute_form_factors(ctx, mesh, 256, seed=42)
-    b = compute_form_factors(ctx, mesh, 256, seed=42, batch_rays=256 * 7)   # other launch sizes
+    b = compute_form_factors(ctx, mesh, 256, seed=42, batch_rays=256 * 7)  # other launch sizes
     c = compute_form_factors(ctx, mesh, 256, seed=43)
     for x in ("row_ptr", "cols"):
         assert np.array_equal(getattr(a.F, x), getattr(b.F, x))
     assert np.array_equal(a.counts, b.counts)
     assert np.array_equal(a.escaped, b.escaped)
     assert not (np.array_equal(a.F.row_ptr, c.F.row_ptr) and np.array_equal(a.counts, c.counts))
-    assert a.escaped.sum() > 0                       # the open front lets rays out, and they are counted
+    assert a.escaped.sum() > 0  # the open front lets rays out, and they are counted
     assert np.all(a.row_sums() + a.escaped + a.absorbed == 256)
 
 
@@ -113,7 +116,7 @@ def test_rays_stratified_over_element_and_cosine(ctx):
     cell = np.floor(np.clip(org[:, :2], 0, 1 - 1e-7) * m).astype(int)
     ids = cell[:, 0] * m + cell[:, 1]
     assert np.array_equal(np.sort(ids), np.arange(m * m))
-    assert np.all(org[:, 2] > 0) and np.all(org[:, 2] < 1e-4)     # spawned just above the surface
+    assert np.all(org[:, 2] > 0) and np.all(org[:, 2] < 1e-4)  # spawned just above the surface
     org, d = generate_rays(ctx, mesh, 100_000, seed=2, first_element=0, n_elements=1)
     cos = d[:, 2]
     assert np.all(cos > 0)
@@ -139,8 +142,10 @@ def test_back_face_hits(ctx, twosided):
     """The upper square faces away (+z): rays from below hit its back. One-sided: absorbed (not in
     F, counted); twosided: a hit on the upper square's BACK element (one element per side).
     Either way the hits on the upper square's back = C-11."""
-    sc = testscenes.quads_scene([[[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]],
-                                 [[0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]]], twosided=twosided)
+    sc = testscenes.quads_scene(
+        [[[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], [[0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]]],
+        twosided=twosided,
+    )
     mesh = build_elements(sc, element_size=1.0)
     K = 100_000
     ff = compute_form_factors(ctx, mesh, K, seed=3)
@@ -171,9 +176,16 @@ def _howell_c14(l, w, h):
     W, H = w / l, h / l
     r = np.hypot(W, H)
     W2, H2, R2 = W * W, H * H, W * W + H * H
-    log_arg = ((1 + W2) * (1 + H2) / (1 + R2) * (W2 * (1 + R2) / ((1 + W2) * R2)) ** W2
-               * (H2 * (1 + R2) / ((1 + H2) * R2)) ** H2)
-    return (W * np.arctan(1 / W) + H * np.arctan(1 / H) - r * np.arctan(1 / r) + 0.25 * np.log(log_arg)) / (np.pi * W)
+    log_arg = (
+        (1 + W2)
+        * (1 + H2)
+        / (1 + R2)
+        * (W2 * (1 + R2) / ((1 + W2) * R2)) ** W2
+        * (H2 * (1 + R2) / ((1 + H2) * R2)) ** H2
+    )
+    return (W * np.arctan(1 / W) + H * np.arctan(1 / H) - r * np.arctan(1 / r) + 0.25 * np.log(log_arg)) / (
+        np.pi * W
+    )
 
 
 def test_spawn_along_normal_on_rotated_thin_strip(ctx):
@@ -191,8 +203,8 @@ def test_spawn_along_normal_on_rotated_thin_strip(ctx):
     mesh = build_elements(sc, element_size=10.0)
     assert mesh.n_elements == 2
     org, d = generate_rays(ctx, mesh, 4096, seed=8, first_element=1, n_elements=1)
-    local = (org.astype(np.float64) - t) @ R                 # strip: x = 0 (normal +x), y in [0,1], z in [0, h]
-    tol = 2e-6                                               # float32 rounding of rotated coordinates ~ 4 ulp(5)
+    local = (org.astype(np.float64) - t) @ R  # strip: x = 0 (normal +x), y in [0,1], z in [0, h]
+    tol = 2e-6  # float32 rounding of rotated coordinates ~ 4 ulp(5)
     assert local[:, 2].min() >= -tol and local[:, 2].max() <= h + tol
     assert local[:, 1].min() >= -tol and local[:, 1].max() <= 1 + tol
     assert local[:, 0].min() > 0 and local[:, 0].max() < 1e-3
@@ -207,9 +219,13 @@ def test_spawn_along_normal_on_rotated_thin_strip(ctx):
 def _three_slabs(twosided_middle=True):
     """Unit squares at z = 0 (facing +z), z = 1 (the middle one, front facing -z) and z = 2
     (facing -z): the middle one blocks every ray between the outer two."""
-    sc = testscenes.quads_scene([[[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]],
-                                 [[0, 0, 1], [0, 1, 1], [1, 1, 1], [1, 0, 1]],
-                                 [[0, 0, 2], [0, 1, 2], [1, 1, 2], [1, 0, 2]]])
+    sc = testscenes.quads_scene(
+        [
+            [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]],
+            [[0, 0, 1], [0, 1, 1], [1, 1, 1], [1, 0, 1]],
+            [[0, 0, 2], [0, 1, 2], [1, 1, 2], [1, 0, 2]],
+        ]
+    )
     sc.bsdfs[1].twosided = twosided_middle
     return sc
 
@@ -246,6 +262,7 @@ def test_small_next_to_large_reciprocity_within_stated_error(ctx):
     deviation (from the closed form: w sqrt(F_sl (1 - F_sl) / K), w = A_s / (A_l + A_s)) within 15%,
     and the z-scores' sum of squares stays under the chi^2(8) 1e-4 quantile (31.8)."""
     from radiosity_cl.radiosity.api import relative_errors
+
     big = np.array([[-0.5, -0.5, 0], [0.5, -0.5, 0], [0.5, 0.5, 0], [-0.5, 0.5, 0]], np.float64)
     s = 0.005
     small = np.array([[-s, -s, 0.5], [-s, s, 0.5], [s, s, 0.5], [s, -s, 0.5]], np.float64)
@@ -277,6 +294,7 @@ def test_reciprocity_keeps_closed_rows_summing_to_one(ctx):
     neighbours): rows combined by reciprocity are rescaled to their measured sums, so every row
     of F still sums to 1 (up to float32) and a furnace stays exact."""
     from radiosity_cl.radiosity import solvers
+
     quads = testscenes.box_quads(1.0)
     fine = []
     for k, q in enumerate(quads):
@@ -288,6 +306,7 @@ def test_reciprocity_keeps_closed_rows_summing_to_one(ctx):
 
                     def P(s, t):
                         return q[0] + s * (q[1] - q[0]) + t * (q[3] - q[0])
+
                     fine.append([P(s0, t0), P(s1, t0), P(s1, t1), P(s0, t1)])
         else:
             fine.append(q)
@@ -301,4 +320,4 @@ def test_reciprocity_keeps_closed_rows_summing_to_one(ctx):
     rows = np.add.reduceat(ff.F.vals.astype(np.float64), ff.F.row_ptr[:-1])
     assert np.allclose(rows, 1.0, atol=1e-5), rows.min()
     B, info = solvers.jacobi(ctx, ff.F, mesh.emission, mesh.rho, tol=1e-5)
-    assert np.allclose(B, mesh.emission / (1 - 0.9), rtol=1e-3)     # E = pi x radiance 1
+    assert np.allclose(B, mesh.emission / (1 - 0.9), rtol=1e-3)  # E = pi x radiance 1

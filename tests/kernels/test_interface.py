@@ -10,6 +10,7 @@ info) must match the tables. The scene loader's plugin lists are the outside ora
 and a scene's own counts (vertices, triangles, materials, texels) for the sizes of the buffers the
 host uploads for each declared element type.
 """
+
 import importlib
 
 import numpy as np
@@ -45,8 +46,12 @@ def _run(ctx, prog, name, n, *args, dtype=np.int64):
 def device_values(ctx, file, names, defines=None, text_after=""):
     """The values of the integer macros *names* as kernel *file* (expanded by the build path) sees them."""
     body = "".join(f"    out[{i}] = (long)({n});\n" for i, n in enumerate(names))
-    src = (programs.expand_source(file) + "\n" + text_after +
-           f"\nkernel void probe_values(global long* out) {{\n{body}}}\n")
+    src = (
+        programs.expand_source(file)
+        + "\n"
+        + text_after
+        + f"\nkernel void probe_values(global long* out) {{\n{body}}}\n"
+    )
     return [int(v) for v in _run(ctx, _build(ctx, src, defines), "probe_values", len(names))]
 
 
@@ -69,8 +74,9 @@ def test_codes_on_device(ctx, file, defines):
 
 
 def test_channel_count_follows_the_aov_define(ctx):
-    assert device_values(ctx, "render.cl", ["NCH"], {"RCL_METHOD_PATH": None, "RCL_AOVS": None}) == \
-        [1 + len(interface.AOV_NAMES)]
+    assert device_values(ctx, "render.cl", ["NCH"], {"RCL_METHOD_PATH": None, "RCL_AOVS": None}) == [
+        1 + len(interface.AOV_NAMES)
+    ]
     assert device_values(ctx, "render.cl", ["NCH"], {"RCL_METHOD_PATH": None}) == [1]
 
 
@@ -82,7 +88,7 @@ def test_hand_written_constants_match_the_host(ctx, cname, file, host):
 
 def test_codes_are_distinct_and_name_what_the_scene_loader_accepts():
     for group in interface.CODES:
-        if group is not interface.LOBES:            # LOBE_ALL is the union of the bits
+        if group is not interface.LOBES:  # LOBE_ALL is the union of the bits
             assert len(set(group.values.values())) == len(group), group.prefix
     assert set(interface.MATERIAL_TYPES) == set(PLUGINS["bsdf"]) - {"twosided"}
     assert set(interface.FILTERS) == set(PLUGINS["rfilter"])
@@ -94,14 +100,20 @@ def test_codes_are_distinct_and_name_what_the_scene_loader_accepts():
 
 def test_probe_sees_a_wrong_code(ctx):
     """A header that disagrees with the table is caught (the check can fail)."""
-    got = device_values(ctx, "render_probe.cl", ["MAT_DIELECTRIC"],
-                        text_after="#undef MAT_DIELECTRIC\n#define MAT_DIELECTRIC 6")
+    got = device_values(
+        ctx,
+        "render_probe.cl",
+        ["MAT_DIELECTRIC"],
+        text_after="#undef MAT_DIELECTRIC\n#define MAT_DIELECTRIC 6",
+    )
     assert got != [interface.MATERIAL_TYPES["dielectric"]]
+
 
 # }}}
 
 
 # {{{ argument positions
+
 
 def _marker(i):
     return 0x5A000000 + 0x10101 * (i + 1)
@@ -123,7 +135,7 @@ def _host_value(ctx, p, i):
         t = p.host_dtype
         return np.float32(i + 0.25) if t.kind == "f" else m
     raw = np.zeros(2 * p.host_dtype.itemsize, np.uint8)
-    raw[p.host_dtype.itemsize:p.host_dtype.itemsize + 4] = np.frombuffer(np.uint32(m).tobytes(), np.uint8)
+    raw[p.host_dtype.itemsize : p.host_dtype.itemsize + 4] = np.frombuffer(np.uint32(m).tobytes(), np.uint8)
     return cl.Buffer(ctx.cl, cl.mem_flags.READ_WRITE | cl.mem_flags.COPY_HOST_PTR, hostbuf=raw)
 
 
@@ -133,8 +145,10 @@ def _expected(p, i):
     return _marker(i)
 
 
-PROBE_LISTS = {"render_samples": (interface.BVH, interface.SCENE, interface.RENDER_SAMPLES),
-               "film_gather": (interface.FILM_GATHER,)}
+PROBE_LISTS = {
+    "render_samples": (interface.BVH, interface.SCENE, interface.RENDER_SAMPLES),
+    "film_gather": (interface.FILM_GATHER,),
+}
 
 
 def device_marks(ctx, groups, text_after=""):
@@ -143,8 +157,12 @@ def device_marks(ctx, groups, text_after=""):
     params = [p for g in groups for p in g.params]
     body = "".join(f"    probe_out[{i}] = {_mark_expr(p)};\n" for i, p in enumerate(params))
     decl = ", ".join(f"{g.macro}_PARAMS" for g in groups)
-    src = (programs.expand_source("render.cl") + "\n" + text_after +
-           f"\nkernel void probe_args({decl}, global uint* probe_out) {{\n{body}}}\n")
+    src = (
+        programs.expand_source("render.cl")
+        + "\n"
+        + text_after
+        + f"\nkernel void probe_args({decl}, global uint* probe_out) {{\n{body}}}\n"
+    )
     prog = _build(ctx, src, RENDER_DEFINES)
     values, k = [], 0
     for g in groups:
@@ -177,8 +195,12 @@ def test_probe_sees_swapped_arguments(ctx):
 
 def _arg_info(kernel, i):
     info = cl.kernel_arg_info
-    return (kernel.get_arg_info(i, info.NAME), kernel.get_arg_info(i, info.TYPE_NAME),
-            kernel.get_arg_info(i, info.ADDRESS_QUALIFIER), kernel.get_arg_info(i, info.TYPE_QUALIFIER))
+    return (
+        kernel.get_arg_info(i, info.NAME),
+        kernel.get_arg_info(i, info.TYPE_NAME),
+        kernel.get_arg_info(i, info.ADDRESS_QUALIFIER),
+        kernel.get_arg_info(i, info.TYPE_QUALIFIER),
+    )
 
 
 @pytest.mark.parametrize("kernel", list(interface.KERNELS))
@@ -200,10 +222,12 @@ def test_compiled_kernel_signatures_match_the_tables(ctx, kernel):
             assert address == (aq.GLOBAL if "global" in p.cl.split() else aq.CONSTANT), p
             assert bool(qualifier & cl.kernel_arg_type_qualifier.CONST) == ("const" in p.cl.split()), p
 
+
 # }}}
 
 
 # {{{ host side
+
 
 def test_pack_refuses_missing_unknown_and_mistyped(ctx):
     g = interface.FILM_GATHER
@@ -230,11 +254,29 @@ def test_scene_buffers_hold_the_declared_element_types(ctx):
     lights = int((s.tri_emission().max(1) > 0).sum())
     texels = sum(t.image.shape[0] * t.image.shape[1] for t in s.textures)
     rng = np.random.default_rng(3)
-    sb = buffers.scene_buffers(ctx, s, vertex_values=rng.random((V, 3)), tri_element=np.arange(T),
-                               vertex_values_back=rng.random((V, 3)))
-    counts = {"verts": V, "verts_close": 1, "vnormals": 1, "uvs": V, "tris": T, "mats": M, "tri_emit": T,
-              "light_tris": lights, "light_cdf": lights, "tex_data": texels, "tex_info": len(s.textures),
-              "vtx_rad": 2 * V, "tri_element": T, "rough_tables": M * interface.CONSTANTS[0][1]}
+    sb = buffers.scene_buffers(
+        ctx,
+        s,
+        vertex_values=rng.random((V, 3)),
+        tri_element=np.arange(T),
+        vertex_values_back=rng.random((V, 3)),
+    )
+    counts = {
+        "verts": V,
+        "verts_close": 1,
+        "vnormals": 1,
+        "uvs": V,
+        "tris": T,
+        "mats": M,
+        "tri_emit": T,
+        "light_tris": lights,
+        "light_cdf": lights,
+        "tex_data": texels,
+        "tex_info": len(s.textures),
+        "vtx_rad": 2 * V,
+        "tri_element": T,
+        "rough_tables": M * interface.CONSTANTS[0][1],
+    }
     assert interface.CONSTANTS[0][0] == "RCL_ROUGH_TABLE"
     values = dict(zip(interface.SCENE.names, sb.args))
     for p in interface.SCENE.params:
@@ -252,5 +294,6 @@ def test_generated_header_is_part_of_the_build_key(monkeypatch):
     monkeypatch.setattr(interface, "CODES", (patched,) + interface.CODES[1:])
     after = programs.expand_source("render.cl")
     assert "#define MAT_DIELECTRIC 9" in after and after != before
+
 
 # }}}

@@ -3,6 +3,7 @@
 The oracle is the device compiler itself: a generated kernel writes sizeof() and offsetof()
 of each field, and the numpy dtype registered in radiosity_cl.device.layout must agree.
 """
+
 import importlib
 import pkgutil
 
@@ -33,11 +34,18 @@ def test_registry_not_empty():
 
 def device_layout(ctx, name, header, fields):
     """(sizeof, [offsets]) of C struct *name* as the device compiler lays it out."""
-    src = expand_source(header) + "\n" + (
-        f"kernel void probe(global ulong* out) {{\n  {name} s;\n  out[0] = sizeof({name});\n"
-        + "".join(f"  out[{i + 1}] = (ulong)((private char*)&s.{n} - (private char*)&s);\n"
-                  for i, n in enumerate(fields))
-        + "}\n")
+    src = (
+        expand_source(header)
+        + "\n"
+        + (
+            f"kernel void probe(global ulong* out) {{\n  {name} s;\n  out[0] = sizeof({name});\n"
+            + "".join(
+                f"  out[{i + 1}] = (ulong)((private char*)&s.{n} - (private char*)&s);\n"
+                for i, n in enumerate(fields)
+            )
+            + "}\n"
+        )
+    )
     prog = cl.Program(ctx.cl, src).build(options=[f"-I{pyopencl_include_dir()}"])
     out = np.zeros(len(fields) + 1, np.uint64)
     buf = cl.Buffer(ctx.cl, cl.mem_flags.WRITE_ONLY, out.nbytes)
@@ -59,6 +67,7 @@ def test_probe_catches_a_wrong_mirror(ctx):
     """float3-style packing (no 16-byte alignment of a vector member) differs from the device."""
     header = "types.h"
     import radiosity_cl.device.programs as programs
+
     src_struct = "typedef struct { float a; float4 b; } ProbeCheck;"
     orig = programs.expand_source
     try:

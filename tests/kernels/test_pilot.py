@@ -5,6 +5,7 @@ Oracles: a converged solve (16384 rays per element) of the same mesh, against wh
 power-weighted error of several independent solves is measured; the weighted mean written out
 in numpy; the warning's advice, followed, against the error it promises.
 """
+
 import logging
 import re
 
@@ -27,6 +28,7 @@ def _power_weighted(A, H, err2):
 @pytest.fixture(scope="module")
 def converged():
     from tests.conftest import DEVICE_SPECS, get_context
+
     if not DEVICE_SPECS:
         pytest.skip("no OpenCL device available")
     ctx = get_context(DEVICE_SPECS[0])
@@ -53,7 +55,7 @@ def test_estimated_error_matches_the_measured_error(ctx, converged):
     true = np.sqrt(np.mean(true2) - ref.stats["rel_error_indirect"] ** 2)
     ratio = np.mean(est) / true
     assert 0.65 <= ratio <= 1.5, (ratio, est, np.sqrt(true2))
-    assert np.mean(own) < np.mean(est)          # the carried-in part is not empty here
+    assert np.mean(own) < np.mean(est)  # the carried-in part is not empty here
     # and 1 / sqrt(K): the converged solve's estimate, scaled to 256 rays, matches the 256-ray ones
     scaled = ref.stats["rel_error_indirect"] * np.sqrt(REF_RAYS / 256)
     assert abs(scaled / np.mean(est) - 1) < 0.15, (scaled, est)
@@ -61,8 +63,9 @@ def test_estimated_error_matches_the_measured_error(ctx, converged):
 
 def _csr(dense, estimator=None):
     rp = np.r_[0, np.cumsum((dense > 0).sum(1))].astype(np.int32)
-    return sparse.SparseRows(rp, np.nonzero(dense)[1].astype(np.int32), dense[dense > 0].astype(np.float32),
-                             estimator=estimator)
+    return sparse.SparseRows(
+        rp, np.nonzero(dense)[1].astype(np.int32), dense[dense > 0].astype(np.float32), estimator=estimator
+    )
 
 
 def test_power_weighted_rms_written_out(rng):
@@ -74,8 +77,9 @@ def test_power_weighted_rms_written_out(rng):
     dense = rng.random((n, n)) * (rng.random((n, n)) < 0.2) / (0.2 * n)
     nz = int((dense > 0).sum())
     vals = dense[dense > 0]
-    est = sparse.EstimatorTerms(rng.random(nz).astype(np.float32), (vals * rng.random(nz)).astype(np.float32),
-                                rng.random(nz) * 1e-6)
+    est = sparse.EstimatorTerms(
+        rng.random(nz).astype(np.float32), (vals * rng.random(nz)).astype(np.float32), rng.random(nz) * 1e-6
+    )
     F = _csr(dense, est)
     area = rng.random(n) + 0.5
     X = rng.random(n)
@@ -94,7 +98,7 @@ def test_power_weighted_rms_written_out(rng):
     assert abs(with_dark - base) < 1e-6 * base
     ok = np.isfinite(rel2)
     area_weighted = np.sqrt((area2[ok] * rel2[ok] ** 2).sum() / area2[ok].sum())
-    assert area_weighted > 2 * np.sqrt((area * rel0 ** 2).sum() / area.sum())
+    assert area_weighted > 2 * np.sqrt((area * rel0**2).sum() / area.sum())
 
 
 def test_pilot_reaches_the_target(ctx):
@@ -139,16 +143,17 @@ def test_capped_warning_says_what_reaches_the_target(ctx, monkeypatch, caplog):
     k_star = int(_number(r"needs about (\d+) rays per element", msg))
     assert k_star == s["rays_needed"] == int(np.ceil(96 * (s["rel_error_indirect"] / target) ** 2))
     assert _number(r"\(([\d.e+]+) rays for", msg) == pytest.approx(N * k_star, rel=1e-2)
-    assert _number(r"about ([\d.e+]+) s of tracing", msg) == pytest.approx(N * k_star / s["rays_per_second"],
-                                                                             rel=1e-2)
+    assert _number(r"about ([\d.e+]+) s of tracing", msg) == pytest.approx(
+        N * k_star / s["rays_per_second"], rel=1e-2
+    )
     n2 = int(_number(r"about (\d+) elements with", msg))
     k2 = int(_number(r"elements with (\d+) rays per element", msg))
     assert n2 * k2 <= N * 96 and n2 < N and k2 > 96
     mesh = sol.mesh
     again = api.solve(ctx, scene, mesh=mesh, rays_per_element=k_star, seed=3).stats["rel_error_indirect"]
-    assert 0.6 * target <= again <= 1.2 * target, (again, k_star)      # measured 0.85
+    assert 0.6 * target <= again <= 1.2 * target, (again, k_star)  # measured 0.85
     fewer = api.solve(ctx, scene, elements=n2, rays_per_element=k2, seed=3).stats["rel_error_indirect"]
-    assert fewer <= 1.25 * target, (fewer, n2, k2)                    # measured 0.62 (192 elements)
+    assert fewer <= 1.25 * target, (fewer, n2, k2)  # measured 0.62 (192 elements)
     caplog.clear()
     with caplog.at_level(logging.WARNING, logger="radiosity_cl.radiosity.api"):
         ok = api.solve(ctx, scene, elements=100, target_error=0.5, seed=2)

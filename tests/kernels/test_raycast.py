@@ -5,6 +5,7 @@ Cornell-like box), embreex (100k rays x 100k triangles), closed meshes (a ray fr
 surface must hit it: zero misses, even aimed exactly at shared edges and vertices), geometry (a ray
 spawned off a surface must not re-hit its own face), and the closed-form motion of a triangle.
 """
+
 import numpy as np
 import pytest
 
@@ -12,8 +13,8 @@ from radiosity_cl.device.launch import LOCAL_SIZE
 from radiosity_cl.geometry import raycast
 from radiosity_cl.scene.scene import Scene
 
-
 # {{{ helpers
+
 
 def brute_force(vertices, triangles, org, dirs, tmax=np.inf):
     """Closest hit (0 < t < tmax) of each ray over every triangle, float64, edges inclusive.
@@ -76,9 +77,11 @@ def assert_same_hits(hit, t_ref, prim_ref, tall, dirs, extent, rel=1e-5):
     reference distance), t within *rel* relative plus the float32 rounding of the inputs
     (a few ulps of the scene's *extent*, over |dir|: matters only for hits very close to the origin)."""
     miss_ref = prim_ref < 0
-    assert np.array_equal(hit["prim"] < 0, miss_ref), f"{np.sum((hit['prim'] < 0) != miss_ref)} hit/miss disagreements"
+    assert np.array_equal(hit["prim"] < 0, miss_ref), (
+        f"{np.sum((hit['prim'] < 0) != miss_ref)} hit/miss disagreements"
+    )
     h = ~miss_ref
-    tol = rel * t_ref + 8 * 2.0 ** -24 * extent / np.linalg.norm(np.asarray(dirs, np.float64), axis=1)
+    tol = rel * t_ref + 8 * 2.0**-24 * extent / np.linalg.norm(np.asarray(dirs, np.float64), axis=1)
     with np.errstate(invalid="ignore"):
         err = np.abs(hit["t"] - t_ref)
     assert np.all(err[h] <= tol[h]), f"t differs: worst {np.max(err[h] / tol[h]):.2f} x tolerance"
@@ -100,10 +103,34 @@ def random_rotation(rng):
 def box_mesh(lo, hi):
     """Closed axis-aligned box, 12 triangles, outward winding."""
     lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    v = np.array([[lo[0], lo[1], lo[2]], [hi[0], lo[1], lo[2]], [hi[0], hi[1], lo[2]], [lo[0], hi[1], lo[2]],
-                  [lo[0], lo[1], hi[2]], [hi[0], lo[1], hi[2]], [hi[0], hi[1], hi[2]], [lo[0], hi[1], hi[2]]])
-    f = np.array([[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7], [0, 1, 5], [0, 5, 4],
-                  [2, 3, 7], [2, 7, 6], [1, 2, 6], [1, 6, 5], [3, 0, 4], [3, 4, 7]])
+    v = np.array(
+        [
+            [lo[0], lo[1], lo[2]],
+            [hi[0], lo[1], lo[2]],
+            [hi[0], hi[1], lo[2]],
+            [lo[0], hi[1], lo[2]],
+            [lo[0], lo[1], hi[2]],
+            [hi[0], lo[1], hi[2]],
+            [hi[0], hi[1], hi[2]],
+            [lo[0], hi[1], hi[2]],
+        ]
+    )
+    f = np.array(
+        [
+            [0, 2, 1],
+            [0, 3, 2],
+            [4, 5, 6],
+            [4, 6, 7],
+            [0, 1, 5],
+            [0, 5, 4],
+            [2, 3, 7],
+            [2, 7, 6],
+            [1, 2, 6],
+            [1, 6, 5],
+            [3, 0, 4],
+            [3, 4, 7],
+        ]
+    )
     return v, f
 
 
@@ -117,23 +144,31 @@ def cornell_like():
         verts.append(np.asarray(v, float))
 
     add(*box_mesh([-1, -1, -1], [1, 1, 1]))
-    for centre, size, angle in (([-0.35, -0.4, -0.3], [0.6, 1.2, 0.6], 0.3), ([0.4, -0.7, 0.35], [0.6, 0.6, 0.6], -0.3)):
+    for centre, size, angle in (
+        ([-0.35, -0.4, -0.3], [0.6, 1.2, 0.6], 0.3),
+        ([0.4, -0.7, 0.35], [0.6, 0.6, 0.6], -0.3),
+    ):
         v, f = box_mesh(-np.asarray(size) / 2, np.asarray(size) / 2)
         c, s = np.cos(angle), np.sin(angle)
         rot = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
         add(v @ rot.T + centre, f)
-    add([[-0.25, 0.99, -0.25], [0.25, 0.99, -0.25], [0.25, 0.99, 0.25], [-0.25, 0.99, 0.25]], [[0, 1, 2], [0, 2, 3]])
+    add(
+        [[-0.25, 0.99, -0.25], [0.25, 0.99, -0.25], [0.25, 0.99, 0.25], [-0.25, 0.99, 0.25]],
+        [[0, 1, 2], [0, 2, 3]],
+    )
     return np.concatenate(verts).astype(np.float32), np.concatenate(faces).astype(np.int32)
 
 
 def icosphere(subdiv=3):
     import trimesh
+
     m = trimesh.creation.icosphere(subdivisions=subdiv)
     return np.asarray(m.vertices, np.float64), np.asarray(m.faces, np.int64)
 
 
 def unit(x):
     return x / np.linalg.norm(x, axis=-1, keepdims=True)
+
 
 # }}}
 
@@ -147,7 +182,11 @@ def test_random_soup_matches_brute_force(ctx, rng):
     m = 8000
     org = rng.uniform(-2.5, 2.5, (m, 3)).astype(np.float32)
     dirs = rng.normal(size=(m, 3)).astype(np.float32)
-    hit = ctx.intersect(scene, org, dirs) if hasattr(ctx, "intersect") else raycast.intersect(ctx, scene, org, dirs)
+    hit = (
+        ctx.intersect(scene, org, dirs)
+        if hasattr(ctx, "intersect")
+        else raycast.intersect(ctx, scene, org, dirs)
+    )
     t, prim, u, w, tall = brute_force(v, f, org, dirs)
     assert (prim >= 0).sum() > m // 10
     assert_same_hits(hit, t, prim, tall, dirs, np.abs(v).max() + np.abs(org).max())
@@ -178,7 +217,7 @@ def test_cornell_box_matches_brute_force_and_is_closed(ctx, rng):
     dirs = unit(rng.normal(size=(m, 3))).astype(np.float32)
     hit = raycast.intersect(ctx, scene, org, dirs)
     t, prim, _, _, tall = brute_force(v, f, org, dirs)
-    inside_block = prim < 0       # origins inside a block still hit the block from inside
+    inside_block = prim < 0  # origins inside a block still hit the block from inside
     assert not inside_block.any(), "brute force: every ray inside a closed room hits"
     assert_same_hits(hit, t, prim, tall, dirs, np.abs(v).max() + np.abs(org).max())
 
@@ -198,7 +237,9 @@ def test_occluded_agrees_with_intersect(ctx, rng):
     assert after.all()
     # an open soup: occluded(inf) == hit
     n = 300
-    sv = rng.uniform(-1, 1, (3 * n, 3)).astype(np.float32) * 0.3 + np.repeat(rng.uniform(-1, 1, (n, 3)), 3, 0).astype(np.float32)
+    sv = rng.uniform(-1, 1, (3 * n, 3)).astype(np.float32) * 0.3 + np.repeat(
+        rng.uniform(-1, 1, (n, 3)), 3, 0
+    ).astype(np.float32)
     sf = np.arange(3 * n, dtype=np.int32).reshape(-1, 3)
     soup = Scene.from_triangles(sv, sf)
     h2 = raycast.intersect(ctx, soup, org * 2, dirs)
@@ -209,7 +250,8 @@ def test_occluded_agrees_with_intersect(ctx, rng):
 
 def test_agrees_with_embreex_100k(ctx, rng):
     pytest.importorskip("embreex")
-    from embreex import rtcore_scene, mesh_construction
+    from embreex import mesh_construction, rtcore_scene
+
     # a bumpy closed-ish height field of 100k triangles (224 x 224 cells x 2), rotated
     k = 224
     x, z = np.meshgrid(np.linspace(-1, 1, k + 1), np.linspace(-1, 1, k + 1))
@@ -236,7 +278,7 @@ def test_agrees_with_embreex_100k(ctx, rng):
     assert hitm.sum() > m // 4
     tol = 1e-5 * np.where(hitm, ref_t, 1.0)
     with np.errstate(invalid="ignore"):
-        agree = (hit["prim"] == ref_prim) | (np.abs(hit["t"] - ref_t) <= tol)   # same triangle, or a tie
+        agree = (hit["prim"] == ref_prim) | (np.abs(hit["t"] - ref_t) <= tol)  # same triangle, or a tie
     agree &= (hit["prim"] >= 0) == hitm
     agree[hitm] &= np.abs(hit["t"][hitm] - ref_t[hitm]) <= tol[hitm]
     # embreex is not watertight (it reports some hits just outside a triangle's edge): where the two
@@ -269,8 +311,10 @@ def test_watertight_edges_and_vertices(ctx, rng, scale):
             org = np.zeros_like(targets)
         elif origin_kind == "inside":
             org = (rng.uniform(-0.5, 0.5, targets.shape) * scale).astype(np.float32)
-        else:   # from outside, aimed through the target point
-            org = (targets.astype(np.float64) * 3 + rng.uniform(-0.5, 0.5, targets.shape) * scale).astype(np.float32)
+        else:  # from outside, aimed through the target point
+            org = (targets.astype(np.float64) * 3 + rng.uniform(-0.5, 0.5, targets.shape) * scale).astype(
+                np.float32
+            )
         dirs = (targets.astype(np.float64) - org).astype(np.float32)
         hit = raycast.intersect(ctx, scene, org, dirs)
         misses = int(np.sum(hit["prim"] < 0))
@@ -298,14 +342,16 @@ def test_offset_ray_never_rehits_own_surface(ctx, rng, where):
         s = np.sqrt(r1)
         w0, w1, w2 = 1 - s, s * (1 - r2), s * r2
         V = v.astype(np.float64)
-        p = (w0[:, None] * V[bf[tri, 0]] + w1[:, None] * V[bf[tri, 1]] + w2[:, None] * V[bf[tri, 2]]).astype(np.float32)
+        p = (w0[:, None] * V[bf[tri, 0]] + w1[:, None] * V[bf[tri, 1]] + w2[:, None] * V[bf[tri, 2]]).astype(
+            np.float32
+        )
         ng = np.cross(V[bf[tri, 1]] - V[bf[tri, 0]], V[bf[tri, 2]] - V[bf[tri, 0]])
-        n_in = -unit(ng)          # outward winding -> inward normal
+        n_in = -unit(ng)  # outward winding -> inward normal
         o = raycast.offset_points(ctx, p, n_in.astype(np.float32))
         # cosine-ish directions into the box
         d = unit(n_in + unit(rng.normal(size=(m, 3))) * 0.99)
         hit = raycast.intersect(ctx, scene, o, d.astype(np.float32))
-        face = tri // 2           # box_mesh: triangles 2k, 2k+1 form face k (coplanar)
+        face = tri // 2  # box_mesh: triangles 2k, 2k+1 form face k (coplanar)
         assert np.all(hit["prim"] >= 0), f"{np.sum(hit['prim'] < 0)} escaped (half {half}, shift {dist})"
         rehit = np.sum(hit["prim"] // 2 == face)
         assert rehit == 0, f"{rehit} of {m} rays re-hit their own face (half {half}, shift {dist})"
@@ -322,14 +368,23 @@ def test_offset_ray_moves_off_the_point(ctx):
     assert np.all(step[n != 0] > 0), "moves along the normal in every component with n != 0"
     assert np.all((o - p)[n == 0] == 0)
     # at most 256 ulps (|p| 2^-15) away, or 2^-16 absolute near the origin (Waechter & Binder constants)
-    assert np.all(np.abs(o.astype(np.float64) - p) <= np.abs(p) * 2.0 ** -15 + 2.0 ** -16)
+    assert np.all(np.abs(o.astype(np.float64) - p) <= np.abs(p) * 2.0**-15 + 2.0**-16)
 
 
 def test_motion_blur_triangle(ctx):
     """A triangle translating by +2 in x over the shutter: a ray at x hits at time t iff the
     interpolated triangle covers x; a static triangle behind is hit otherwise."""
-    v0 = np.array([[-0.5, -0.5, 0.0], [0.5, -0.5, 0.0], [0.0, 0.5, 0.0],        # moving
-                   [-5, -5, 1.0], [5, -5, 1.0], [0, 5, 1.0]], np.float32)      # static backdrop
+    v0 = np.array(
+        [
+            [-0.5, -0.5, 0.0],
+            [0.5, -0.5, 0.0],
+            [0.0, 0.5, 0.0],  # moving
+            [-5, -5, 1.0],
+            [5, -5, 1.0],
+            [0, 5, 1.0],
+        ],
+        np.float32,
+    )  # static backdrop
     v1 = v0.copy()
     v1[:3, 0] += 2.0
     f = np.array([[0, 1, 2], [3, 4, 5]], np.int32)
@@ -341,7 +396,7 @@ def test_motion_blur_triangle(ctx):
     org = np.stack([xs, np.zeros_like(xs), np.full_like(xs, -1)], 1)
     dirs = np.tile(np.array([0, 0, 1], np.float32), (len(xs), 1))
     hit = raycast.intersect(ctx, scene, org, dirs, time=ts)
-    centre = 2.0 * ts                  # triangle centre x at time t; at y=0 it covers |x - c| < 0.25
+    centre = 2.0 * ts  # triangle centre x at time t; at y=0 it covers |x - c| < 0.25
     expect_moving = np.abs(xs - centre) < 0.25
     assert np.array_equal(hit["prim"] == 0, expect_moving), (hit["prim"], expect_moving)
     assert np.all(hit["prim"][~expect_moving] == 1)
@@ -349,8 +404,13 @@ def test_motion_blur_triangle(ctx):
     occ = raycast.occluded(ctx, scene, org, dirs, np.full(len(xs), 1.5, np.float32), time=ts)
     assert np.array_equal(occ, expect_moving)
     # barycentrics at the interpolated position: ray through the moving triangle's vertex-0 corner region
-    h = raycast.intersect(ctx, scene, np.array([[2.0 * 0.5 - 0.3, -0.4, -1]], np.float32),
-                          np.array([[0, 0, 1]], np.float32), time=0.5)
+    h = raycast.intersect(
+        ctx,
+        scene,
+        np.array([[2.0 * 0.5 - 0.3, -0.4, -1]], np.float32),
+        np.array([[0, 0, 1]], np.float32),
+        time=0.5,
+    )
     assert h["prim"][0] == 0
     # p = (1-u-v) v0 + u v1 + v v2 at time 0.5
     vt = v0[:3] + 0.5 * (v1[:3] - v0[:3])
@@ -369,8 +429,12 @@ def test_device_bvh_cached_and_args(ctx):
 
 def test_empty_and_single_triangle_scenes(ctx):
     one = Scene.from_triangles(np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float32), np.array([[0, 1, 2]]))
-    h = raycast.intersect(ctx, one, np.array([[0.25, 0.25, -1], [0.25, 0.25, 1], [2, 2, -1]], np.float32),
-                          np.array([[0, 0, 1], [0, 0, -1], [0, 0, 1]], np.float32))
+    h = raycast.intersect(
+        ctx,
+        one,
+        np.array([[0.25, 0.25, -1], [0.25, 0.25, 1], [2, 2, -1]], np.float32),
+        np.array([[0, 0, 1], [0, 0, -1], [0, 0, 1]], np.float32),
+    )
     assert list(h["prim"]) == [0, 0, -1], "back-face hit is a hit"
     np.testing.assert_allclose(h["u"][:2], 0.25, atol=1e-6)
     np.testing.assert_allclose(h["v"][:2], 0.25, atol=1e-6)
@@ -383,9 +447,14 @@ def test_host_memory_buffers_and_split_devices(split_ctx, rng, monkeypatch):
     """The BVH in host memory (the huge-page path, forced on a small mesh) on a CPU split into two
     sub-devices: the kernel on each sub-device's queue gives the brute-force hits."""
     import pyopencl as cl
+
     monkeypatch.setattr(raycast, "_HUGE", 1 << 12)
     n = 600
-    v = (rng.uniform(-1, 1, (n, 1, 3)) + rng.normal(scale=0.1, size=(n, 3, 3))).reshape(-1, 3).astype(np.float32)
+    v = (
+        (rng.uniform(-1, 1, (n, 1, 3)) + rng.normal(scale=0.1, size=(n, 3, 3)))
+        .reshape(-1, 3)
+        .astype(np.float32)
+    )
     f = np.arange(3 * n, dtype=np.int32).reshape(-1, 3)
     scene = Scene.from_triangles(v, f)
     dev = raycast.device_bvh(split_ctx, scene)
@@ -402,8 +471,19 @@ def test_host_memory_buffers_and_split_devices(split_ctx, rng, monkeypatch):
         b_o = cl.Buffer(split_ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=ro)
         b_d = cl.Buffer(split_ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=rd)
         b_h = cl.Buffer(split_ctx.cl, mf.WRITE_ONLY, m * 16)
-        split_ctx.launch("intersect_rays", kernel, (m,), (LOCAL_SIZE,), *dev.args, b_o, b_d, b_h, np.int32(m),
-                         queue=q, rays=m)
+        split_ctx.launch(
+            "intersect_rays",
+            kernel,
+            (m,),
+            (LOCAL_SIZE,),
+            *dev.args,
+            b_o,
+            b_d,
+            b_h,
+            np.int32(m),
+            queue=q,
+            rays=m,
+        )
         out = np.empty(m, raycast.layout.HIT)
         cl.enqueue_copy(q, out, b_h)
         q.finish()
@@ -415,7 +495,11 @@ def test_motion_soup_matches_brute_force_at_each_time(ctx, rng):
     """Moving random triangles (each vertex on its own straight path): closest hits at random shutter
     times equal a brute-force test of the triangles interpolated at that time."""
     n = 200
-    v0 = (rng.uniform(-1, 1, (n, 1, 3)) + rng.normal(scale=0.15, size=(n, 3, 3))).reshape(-1, 3).astype(np.float32)
+    v0 = (
+        (rng.uniform(-1, 1, (n, 1, 3)) + rng.normal(scale=0.15, size=(n, 3, 3)))
+        .reshape(-1, 3)
+        .astype(np.float32)
+    )
     v1 = (v0 + rng.normal(scale=0.3, size=v0.shape)).astype(np.float32)
     f = np.arange(3 * n, dtype=np.int32).reshape(-1, 3)
     scene = Scene.from_triangles(v0, f)
@@ -427,7 +511,7 @@ def test_motion_soup_matches_brute_force_at_each_time(ctx, rng):
     hit = raycast.intersect(ctx, scene, org, dirs, time=times)
     for tm in np.unique(times):
         sel = times == tm
-        vt = ((1 - tm) * v0.astype(np.float64) + tm * v1.astype(np.float64))
+        vt = (1 - tm) * v0.astype(np.float64) + tm * v1.astype(np.float64)
         t, prim, _, _, tall = brute_force(vt, f, org[sel], dirs[sel])
         assert (prim >= 0).sum() > 0
         sub = {k: a[sel] for k, a in hit.items()}

@@ -7,6 +7,7 @@ triangle barycentrics -> (1 - b0)^2 and b1 / (b1 + b2) uniform; Arvo's spherical
 every direction lands inside the triangle and the share of directions in each of its 4
 midpoint sub-triangles equals their solid-angle share (numpy Van Oosterom-Strackee).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -44,7 +45,7 @@ def test_cosine_hemisphere_detects_uniform(rng):
     """The chi-square check has teeth: uniform-hemisphere directions fail it."""
     z = rng.random(N)
     phi = rng.random(N)
-    assert chi2_uniform_2d(z ** 2, phi) < ALPHA
+    assert chi2_uniform_2d(z**2, phi) < ALPHA
 
 
 def test_disk_concentric(ctx, rng):
@@ -69,7 +70,9 @@ def solid_angle(x, a, b, c):
     return 2 * np.arctan2(det, 1 + ua @ ub + ub @ uc + uc @ ua)
 
 
-@pytest.mark.parametrize("x", [[0.1, -0.3, -1.0], [2.0, 1.0, -0.2], [0.2, 0.1, -0.05]], ids=["front", "oblique", "close"])
+@pytest.mark.parametrize(
+    "x", [[0.1, -0.3, -1.0], [2.0, 1.0, -0.2], [0.2, 0.1, -0.05]], ids=["front", "oblique", "close"]
+)
 def test_spherical_triangle_uniform_in_solid_angle(ctx, rng, x):
     x = np.array(x)
     a, b, c = np.array([0.0, 0, 0]), np.array([1.0, 0, 0]), np.array([0.3, 0.8, 0])

@@ -6,6 +6,7 @@ Monte Carlo F, because every row of counts sums to K); a float64 numpy solve of 
 exact energy conservation of shooting with the ambient term in a closed box of uniform rho;
 energy balance of the Jacobi solution within 5 sigma of its Monte Carlo error.
 """
+
 import numpy as np
 import pytest
 
@@ -21,6 +22,7 @@ from tests.conftest import ROOT
 @pytest.fixture(scope="module")
 def box_ff():
     from tests.conftest import DEVICE_SPECS, get_context
+
     if not DEVICE_SPECS:
         pytest.skip("no OpenCL device available")
     ctx = get_context(DEVICE_SPECS[0])
@@ -30,7 +32,7 @@ def box_ff():
 
 def _solve64(F, E, rho):
     n = F.shape[0]
-    return np.stack([np.linalg.solve(np.eye(n) - rho[:, c:c + 1] * F, E[:, c]) for c in range(3)], 1)
+    return np.stack([np.linalg.solve(np.eye(n) - rho[:, c : c + 1] * F, E[:, c]) for c in range(3)], 1)
 
 
 @pytest.mark.parametrize("rho", [0.5, 0.9, 0.99])
@@ -118,7 +120,7 @@ def test_shooting_stops_at_fraction_and_ambient_conserves_energy(ctx, box_ff):
     total = (A[:, None] * B).sum(0)
     assert np.allclose(total, phi / (1 - rho), rtol=1e-5)
     B0, info0 = solvers.shooting(ff.F, E, np.full((N, 3), rho), A, fraction=0.8, ambient=False)
-    assert np.all((A[:, None] * B0).sum(0) < 0.99 * phi / (1 - rho))     # without it, energy is missing
+    assert np.all((A[:, None] * B0).sum(0) < 0.99 * phi / (1 - rho))  # without it, energy is missing
 
 
 def test_jacobi_energy_balance(ctx, box_ff):
@@ -132,13 +134,13 @@ def test_jacobi_energy_balance(ctx, box_ff):
     rho = np.full((N, 3), 0.6, np.float32)
     B, _ = solvers.jacobi(ctx, ff.F, E, rho, tol=1e-6)
     H = sell.DeviceMatrix(ctx, ff.F).gather(B)
-    emitted = (A * E[:, 0]).sum()                      # channel 0 (all channels are equal here)
+    emitted = (A * E[:, 0]).sum()  # channel 0 (all channels are equal here)
     absorbed = (A * (1 - rho[:, 0]) * H[:, 0]).sum()
     # emitted - absorbed = sum A B - sum A H; the K-ray estimate of H_i has variance (m2 - m1^2)/K
     m1, m2 = api._row_moments(ff.F, B[:, 0], ff.rays_per_element)
-    sigma = np.sqrt((A ** 2 * np.maximum(m2 - m1 ** 2, 0) / ff.rays_per_element).sum())
+    sigma = np.sqrt((A**2 * np.maximum(m2 - m1**2, 0) / ff.rays_per_element).sum())
     assert abs(emitted - absorbed) < 5 * sigma + 1e-5 * emitted
-    assert sigma < 0.05 * emitted          # the test is not vacuous
+    assert sigma < 0.05 * emitted  # the test is not vacuous
 
 
 def test_solve_api_deterministic_and_stats(ctx):
@@ -153,7 +155,9 @@ def test_solve_api_deterministic_and_stats(ctx):
     assert s["converged"] and s["iterations"] == len(s["residuals"])
     assert 0 < s["rel_error_indirect"] < 1 and s["memory"]["bytes_per_element"] > 0
     # the solution's parts are consistent: B = E + rho (H_direct + H_indirect)
-    assert np.allclose(a.B, a.E + a.mesh.rho * (a.H_direct + a.H_indirect), rtol=0, atol=2e-4 * a.B.max())  # bound: tol x max B
+    assert np.allclose(
+        a.B, a.E + a.mesh.rho * (a.H_direct + a.H_indirect), rtol=0, atol=2e-4 * a.B.max()
+    )  # bound: tol x max B
     sh = api.solve(ctx, scene, elements=200, rays_per_element=128, seed=9, solver="shooting")
     assert sh.stats["distributed"] >= 0.8
     # shooting (80 % + ambient) is near the Jacobi answer in total reflected power
@@ -175,12 +179,25 @@ def test_solve_cli(tmp_path):
     from radiosity_cl import load_file
     from radiosity_cl.cli import main
     from radiosity_cl.radiosity.solution import Solution
+
     scene_path = ROOT / "scenes" / "cornell_box" / "scene.xml"
     if not scene_path.is_file():
         pytest.skip("Cornell box scene missing")
     out = tmp_path / "sol.npz"
-    rc = main(["solve", str(scene_path), "-o", str(out), "--elements", "200", "--rays-per-element", "64",
-               "--seed", "3"])
+    rc = main(
+        [
+            "solve",
+            str(scene_path),
+            "-o",
+            str(out),
+            "--elements",
+            "200",
+            "--rays-per-element",
+            "64",
+            "--seed",
+            "3",
+        ]
+    )
     assert rc == 0 and out.is_file()
     sol = Solution.load(out, load_file(scene_path))
     assert sol.n_elements > 100 and sol.stats["rays_per_element"] == 64
@@ -189,12 +206,14 @@ def test_solve_cli(tmp_path):
     assert not (tmp_path / "x.npz").exists() and not (tmp_path / "y.npz").exists()
 
 
-@pytest.mark.parametrize("flag, value", [("--elements", "0"), ("--element-size", "-1"),
-                                         ("--rays-per-element", "0")])
+@pytest.mark.parametrize(
+    "flag, value", [("--elements", "0"), ("--element-size", "-1"), ("--rays-per-element", "0")]
+)
 def test_solve_cli_names_the_flag_the_library_its_parameter(ctx, tmp_path, capsys, flag, value):
     """An out-of-range flag is one error line naming the flag (exit 2); the library, called with
     the same value, names no CLI flag."""
     from radiosity_cl.cli import main
+
     scene_path = ROOT / "scenes" / "cornell_box" / "scene.xml"
     assert main(["solve", str(scene_path), "-o", str(tmp_path / "x.npz"), flag, value]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -224,16 +243,17 @@ def test_sphere_interior_closed_form(ctx):
     exact = E + rho * (A[:, None] * E).sum(0) / A.sum() / (1 - rho)
     for c in range(3):
         m1, m2 = api._row_moments(ff.F, B[:, c], K)
-        sigma = rho * np.sqrt(np.maximum(m2 - m1 ** 2, 0) / K)
+        sigma = rho * np.sqrt(np.maximum(m2 - m1**2, 0) / K)
         z = (B[:, c] - exact[:, c]) / sigma
         assert np.abs(z).max() < 5
-        assert 0.5 < z.std() < 1.5          # the error estimate is calibrated, neither loose nor tight
+        assert 0.5 < z.std() < 1.5  # the error estimate is calibrated, neither loose nor tight
 
 
 def test_request_beyond_memory_refused_before_allocating(ctx, monkeypatch):
     """Too many elements is refused with a RadiosityError naming the request, before meshing: by
     the ray count (N K >= 2^31), and by memory when the device (or host) is made small."""
     from radiosity_cl.radiosity import memory
+
     scene = testscenes.cornell_like()
     built = []
     monkeypatch.setattr(api, "build_elements", lambda *a, **k: built.append(1))
@@ -252,6 +272,7 @@ def test_form_factor_nonzeros_checked_while_tracing(ctx, monkeypatch):
     """F's nonzeros, extrapolated from the batches traced so far, are checked against the device's
     memory before F is complete (here a device of 1 MiB whose budget F's ~1e5 entries exceed)."""
     from radiosity_cl.radiosity import memory
+
     mesh = build_elements(testscenes.cornell_like(), elements=1000)
     monkeypatch.setattr(memory, "device_memory_bytes", lambda ctx: (1 << 20, 1 << 20))
     with pytest.raises(RadiosityError, match="form-factor entries"):
@@ -265,7 +286,7 @@ def test_twosided_wall_keeps_the_rooms_apart(ctx):
     quads, names = [], []
     for k, q in enumerate(lo):
         q = np.asarray(q, np.float64)
-        if k == 1:                       # A's +x face is the shared wall (two-sided), facing A (-x)
+        if k == 1:  # A's +x face is the shared wall (two-sided), facing A (-x)
             quads.append(q + [1.0, 0, 0])
             names.append("B")
             continue
@@ -277,11 +298,13 @@ def test_twosided_wall_keeps_the_rooms_apart(ctx):
     quads.append(wall)
     names.append("wall")
     # B's -x face would coincide with the wall: drop it (the wall's back side is B's -x side)
-    keep = [i for i, (q, nme) in enumerate(zip(quads, names)) if not (nme == "B" and np.allclose(q[:, 0], 0.5))]
+    keep = [
+        i for i, (q, nme) in enumerate(zip(quads, names)) if not (nme == "B" and np.allclose(q[:, 0], 0.5))
+    ]
     quads = [quads[i] for i in keep]
     names = [names[i] for i in keep]
     em = np.zeros((len(quads), 3))
-    em[0] = 1.0                          # A's -x face emits
+    em[0] = 1.0  # A's -x face emits
     sc = testscenes.quads_scene(quads, rho=0.7, emission=em)
     sc.bsdfs[names.index("wall")].twosided = True
     sol = api.solve(ctx, sc, element_size=0.25, rays_per_element=256, seed=3)
@@ -320,8 +343,9 @@ def test_error_estimates_of_a_solve(ctx, rng):
     converged solve in test_pilot.py)."""
     F = _monte_carlo_like(rng, 300, 40)
     nz = F.nnz
-    est = sparse.EstimatorTerms(rng.random(nz).astype(np.float32), (F.vals * rng.random(nz)).astype(np.float32),
-                                 rng.random(nz) * 1e-6)
+    est = sparse.EstimatorTerms(
+        rng.random(nz).astype(np.float32), (F.vals * rng.random(nz)).astype(np.float32), rng.random(nz) * 1e-6
+    )
     area = rng.random(F.n) + 0.5
     X = rng.random((F.n, 3))
     X[:100, 0] = 0
@@ -338,7 +362,11 @@ def test_error_estimates_of_a_solve(ctx, rng):
     assert st["rel_error_indirect"] == e_ind and st["rel_error_total"] == e_tot and e_ind != e_tot
     # the own-rays part is relative_errors of the luminance of B - E without x_var
     _, own = api.relative_errors(ff.F, luminance(sol.B - sol.E), st["rays_per_element"], sol.mesh.area)
-    assert st["rel_error_indirect_own_rays"] == e_own and own == pytest.approx(e_own, rel=1e-12) and e_own < e_ind
+    assert (
+        st["rel_error_indirect_own_rays"] == e_own
+        and own == pytest.approx(e_own, rel=1e-12)
+        and e_own < e_ind
+    )
 
 
 @pytest.mark.parametrize("chunk_entries", [1, 7, 64, 1 << 20])
@@ -349,16 +377,17 @@ def test_row_sums_in_chunks(rng, chunk_entries, monkeypatch):
     reduce = sparse.row_reduce
     monkeypatch.setattr(sparse, "row_reduce", lambda F, f, k: reduce(F, f, k, chunk_entries=chunk_entries))
     import math
+
     n = 300
     lengths = rng.integers(0, 40, n)
     lengths[rng.random(n) < 0.3] = 0
     lengths[0] = lengths[-1] = 0
-    lengths[5] = 150                                     # longer than most runs
+    lengths[5] = 150  # longer than most runs
     row_ptr = np.r_[0, np.cumsum(lengths)].astype(np.int32)
     vals = (rng.random(int(row_ptr[-1])) * 10.0 ** rng.integers(-6, 3, int(row_ptr[-1]))).astype(np.float32)
     F = sparse.SparseRows(row_ptr, np.zeros(len(vals), np.int32), vals)
     got = sparse.row_sums(F)
-    exact = np.array([math.fsum(vals[row_ptr[i]:row_ptr[i + 1]].astype(float)) for i in range(n)])
+    exact = np.array([math.fsum(vals[row_ptr[i] : row_ptr[i + 1]].astype(float)) for i in range(n)])
     assert np.all(np.abs(got - exact) <= 1e-13 * np.abs(exact))
     assert np.all(got[lengths == 0] == 0)
 
@@ -371,17 +400,21 @@ def test_layout_of_zeros_and_negative_zeros(ctx):
     dense[1, [0, 2, 5]] = [0.0, -0.0, 0.25]
     dense[2, [3, 4, 6, 7]] = [0.125, 0.125, 0.0, 0.0]
     rows, cols = np.nonzero(np.ones_like(dense) * (np.arange(12)[None, :] != np.arange(12)[:, None]))
-    keep = [(i, j) for i, j in zip(rows, cols) if (i, j) in {(0, 1), (0, 2), (0, 3), (0, 4), (1, 0), (1, 2), (1, 5),
-                                                              (2, 3), (2, 4), (2, 6), (2, 7)}]
+    keep = [
+        (i, j)
+        for i, j in zip(rows, cols)
+        if (i, j) in {(0, 1), (0, 2), (0, 3), (0, 4), (1, 0), (1, 2), (1, 5), (2, 3), (2, 4), (2, 6), (2, 7)}
+    ]
     r = np.array([i for i, _ in keep])
     c = np.array([j for _, j in keep], np.int32)
-    F = sparse.SparseRows(np.r_[0, np.cumsum(np.bincount(r, minlength=12))].astype(np.int32), c,
-                           dense[r, c].astype(np.float32))
+    F = sparse.SparseRows(
+        np.r_[0, np.cumsum(np.bincount(r, minlength=12))].astype(np.int32), c, dense[r, c].astype(np.float32)
+    )
     assert np.signbit(F.vals).sum() == 2
     dm = sell.DeviceMatrix(ctx, F)
     _assert_same_layout(dm.layout(), sell.SellRows.from_rows(F))
     q = sell.row_classes(F)
-    assert q[0, 0] == 0 and not np.signbit(q[0, 0]) and np.isnan(q[0, 1])       # 0 (x3), 0.5 once
+    assert q[0, 0] == 0 and not np.signbit(q[0, 0]) and np.isnan(q[0, 1])  # 0 (x3), 0.5 once
     assert q[2, 0] == 0 and q[2, 1] == np.float32(0.125)
     X = np.arange(36, dtype=np.float32).reshape(12, 3) + 1
     assert np.array_equal(dm.gather(X), F.matvec(X).astype(np.float32))
@@ -393,18 +426,29 @@ def test_layout_too_large_for_the_device_is_refused(ctx, monkeypatch, rng):
     names the buffer and both sizes."""
     F = _monte_carlo_like(rng, 2000, 50)
     monkeypatch.setattr(sell, "device_limits", lambda ctx: (1 << 40, 4096))
-    with pytest.raises(RadiosityError, match=r"2000 elements\): the device layout's columns need .* MiB in one buffer"):
+    with pytest.raises(
+        RadiosityError, match=r"2000 elements\): the device layout's columns need .* MiB in one buffer"
+    ):
         sell.DeviceMatrix(ctx, F)
     monkeypatch.setattr(sell, "device_limits", lambda ctx: (65536, 1 << 40))
     with pytest.raises(RadiosityError, match="more than the device's memory"):
         sell.DeviceMatrix(ctx, F)
 
 
-@pytest.mark.parametrize("n, block_columns, window, wide, values", [
-    (5003, None, None, False, "random"), (5003, 700, 64, False, "random"), (5003, 97, 8, False, "random"),
-    (12007, 7000, 1024, True, "random"), (10238, 5119, 1024, False, "random"), (10248, 5124, 1024, True, "random"),
-    (5003, None, None, False, "monte-carlo"), (5003, 700, 64, False, "monte-carlo"),
-    (12007, 7000, 1024, True, "monte-carlo")])
+@pytest.mark.parametrize(
+    "n, block_columns, window, wide, values",
+    [
+        (5003, None, None, False, "random"),
+        (5003, 700, 64, False, "random"),
+        (5003, 97, 8, False, "random"),
+        (12007, 7000, 1024, True, "random"),
+        (10238, 5119, 1024, False, "random"),
+        (10248, 5124, 1024, True, "random"),
+        (5003, None, None, False, "monte-carlo"),
+        (5003, 700, 64, False, "monte-carlo"),
+        (12007, 7000, 1024, True, "monte-carlo"),
+    ],
+)
 def test_row_gather_every_row_length(ctx, rng, n, block_columns, window, wide, values):
     """The device row sum F X against a float64 product, for rows of every length 0..41, columns over
     several column blocks of the device layout (1, 8 and 16 blocks: the default geometry, and narrow
@@ -424,7 +468,9 @@ def test_row_gather_every_row_length(ctx, rng, n, block_columns, window, wide, v
     if values == "random":
         vals = rng.random(len(cols)).astype(np.float32)
     else:
-        vals = (rng.geometric(0.8, len(cols)) / np.repeat(rng.integers(64, 1024, n), lengths)).astype(np.float32)
+        vals = (rng.geometric(0.8, len(cols)) / np.repeat(rng.integers(64, 1024, n), lengths)).astype(
+            np.float32
+        )
     F = sparse.SparseRows(row_ptr, cols, vals)
     X = rng.random((n, 3)).astype(np.float32) * np.array([1.0, 10.0, 0.1], np.float32)
     dm = sell.DeviceMatrix(ctx, F, block_columns=block_columns, window=window)
@@ -436,7 +482,7 @@ def test_row_gather_every_row_length(ctx, rng, n, block_columns, window, wide, v
     assert dm.column_dtype == (np.uint16 if (dm.width + 1) // 5 * 64 <= 65536 else np.uint32)
     assert (dm.column_dtype == np.uint32) == wide
     if block_columns in (5119, 5124):
-        assert dm.width == block_columns            # the limit itself is what is tested
+        assert dm.width == block_columns  # the limit itself is what is tested
     _assert_same_layout(dev, host)
     class_entries = int((host.chunk[:, 2] - host.chunk[:, 0]).sum())
     assert (class_entries > F.nnz // 2) if values == "monte-carlo" else class_entries == 0
@@ -447,7 +493,7 @@ def test_row_gather_every_row_length(ctx, rng, n, block_columns, window, wide, v
     absum = np.zeros((n, 3))
     np.add.at(absum, rows, np.abs(vals.astype(np.float64))[:, None] * np.abs(X[cols].astype(np.float64)))
     m = (lengths + int(dm.blocks) + 3)[:, None]
-    u = 2.0 ** -24
+    u = 2.0**-24
     bound = m * u / (1 - m * u) * absum
     assert np.all(np.abs(Y - exact) <= bound + 1e-30)
     assert np.all(Y[lengths == 0] == 0)
@@ -463,7 +509,7 @@ def _monte_carlo_like(rng, n, max_len, p_one=0.8):
     cols = np.concatenate([np.sort(rng.choice(n, k, replace=False)) for k in lengths]).astype(np.int32)
     K = rng.integers(64, 1024, n)
     c = rng.geometric(p_one, len(cols))
-    c[:2] = 1                         # row 0 has a class (the rows that pad a chunk must not get it)
+    c[:2] = 1  # row 0 has a class (the rows that pad a chunk must not get it)
     vals = (c / np.repeat(K, lengths)).astype(np.float32)
     return sparse.SparseRows(row_ptr, cols, vals)
 
@@ -478,11 +524,11 @@ def test_row_classes_against_counting(rng):
     vals = F.vals.copy()
     r3, r4, r5 = np.flatnonzero(np.diff(F.row_ptr) == 4)[:3]
     for i, pattern in ((r3, [0.1, 0.2, 0.2, 0.3]), (r4, [0.5] * 4), (r5, [0.4, 0.3, 0.2, 0.1])):
-        vals[F.row_ptr[i]:F.row_ptr[i] + 4] = pattern
+        vals[F.row_ptr[i] : F.row_ptr[i] + 4] = pattern
     F = sparse.SparseRows(F.row_ptr, F.cols, vals)
     q = sell.row_classes(F)
     for i in range(F.n):
-        v = [float(x) for x in F.vals[F.row_ptr[i]:F.row_ptr[i + 1]]]
+        v = [float(x) for x in F.vals[F.row_ptr[i] : F.row_ptr[i + 1]]]
         distinct = sorted(set(v))
         for c in range(2):
             if c < len(distinct) and v.count(distinct[c]) >= 2:
@@ -491,7 +537,7 @@ def test_row_classes_against_counting(rng):
                 assert np.isnan(q[i, c]), (i, c)
     assert np.isnan(q[r3, 0]) and q[r3, 1] == np.float32(0.2)
     assert q[r4, 0] == np.float32(0.5) and np.isnan(q[r4, 1]) and np.isnan(q[r5]).all()
-    assert np.isfinite(q[:, 0]).mean() > 0.5 and np.isfinite(q[:, 1]).mean() > 0.3   # both classes are common
+    assert np.isfinite(q[:, 0]).mean() > 0.5 and np.isfinite(q[:, 1]).mean() > 0.3  # both classes are common
 
 
 @pytest.mark.parametrize("values", ["monte-carlo", "distinct"])
@@ -524,12 +570,16 @@ def test_sell_layout_holds_exactly_f(rng, values):
     ch = L.chunk
     assert ch[0, 0] == 0 and np.array_equal(ch[1:, 0], ch[:-1, 3]) and np.all(np.diff(ch, axis=1) >= 0)
     assert np.all(np.diff(ch, axis=1) % 8 == 0)
-    assert L.chunk_vals[0] == 0 and np.array_equal(L.chunk_vals[1:], L.chunk_vals[:-1] + (ch[:-1, 3] - ch[:-1, 2]))
+    assert L.chunk_vals[0] == 0 and np.array_equal(
+        L.chunk_vals[1:], L.chunk_vals[:-1] + (ch[:-1, 3] - ch[:-1, 2])
+    )
     classes = [None] * n
     for i in range(n):
-        v = [float(x) for x in vals[row_ptr[i]:row_ptr[i + 1]]]
+        v = [float(x) for x in vals[row_ptr[i] : row_ptr[i + 1]]]
         distinct = sorted(set(v))
-        classes[i] = [distinct[c] if c < len(distinct) and v.count(distinct[c]) >= 2 else None for c in range(2)]
+        classes[i] = [
+            distinct[c] if c < len(distinct) and v.count(distinct[c]) >= 2 else None for c in range(2)
+        ]
     seen = np.zeros((n, nb), int)
     used = np.zeros(len(L.cols), int)
     class_entries = 0
@@ -539,14 +589,16 @@ def test_sell_layout_holds_exactly_f(rng, values):
         v0 = L.chunk_vals[w]
         lens = [[] for _ in range(3)]
         for r, d in enumerate(dest):
-            if d == nb * n:                                   # the rows that pad n to 8 (none real)
-                assert np.all(L.cols[bounds[0] + r:bounds[3]:8] == 0)
-                assert np.all(L.vals[v0 + r:v0 + bounds[3] - bounds[2]:8] == 0) and np.all(L.chunk_scale[w, :, r] == 0)
+            if d == nb * n:  # the rows that pad n to 8 (none real)
+                assert np.all(L.cols[bounds[0] + r : bounds[3] : 8] == 0)
+                assert np.all(L.vals[v0 + r : v0 + bounds[3] - bounds[2] : 8] == 0) and np.all(
+                    L.chunk_scale[w, :, r] == 0
+                )
                 continue
             assert d // n == b
             i = d % n
             seen[i, b] += 1
-            rc, rv = cols[row_ptr[i]:row_ptr[i + 1]], vals[row_ptr[i]:row_ptr[i + 1]]
+            rc, rv = cols[row_ptr[i] : row_ptr[i + 1]], vals[row_ptr[i] : row_ptr[i + 1]]
             m = (rc >= b * L.width) & (rc < (b + 1) * L.width)
             in_class = [np.zeros(len(rc), bool) for _ in range(2)]
             for c in range(2):
@@ -561,12 +613,12 @@ def test_sell_layout_holds_exactly_f(rng, values):
                 lens[sgm].append(k)
                 s0, e0 = bounds[sgm], bounds[sgm + 1]
                 slot = rc[member[sgm]] - b * L.width + 1
-                assert np.array_equal(L.cols[s0 + r:s0 + r + 8 * k:8], (slot // 5) * 64 + (slot % 5) * 12)
-                assert np.all(L.cols[s0 + r + 8 * k:e0:8] == 0)              # padding: the zero slot
-                used[s0 + r:e0:8] += 1
+                assert np.array_equal(L.cols[s0 + r : s0 + r + 8 * k : 8], (slot // 5) * 64 + (slot % 5) * 12)
+                assert np.all(L.cols[s0 + r + 8 * k : e0 : 8] == 0)  # padding: the zero slot
+                used[s0 + r : e0 : 8] += 1
                 if sgm == 2:
-                    assert np.array_equal(L.vals[v0 + r:v0 + r + 8 * k:8], rv[member[2]])
-                    assert np.all(L.vals[v0 + r + 8 * k:v0 + e0 - s0:8] == 0)
+                    assert np.array_equal(L.vals[v0 + r : v0 + r + 8 * k : 8], rv[member[2]])
+                    assert np.all(L.vals[v0 + r + 8 * k : v0 + e0 - s0 : 8] == 0)
                 else:
                     class_entries += k
         for sgm in range(3):
@@ -581,7 +633,7 @@ def test_sell_layout_holds_exactly_f(rng, values):
     counts = sell.segment_counts(F, nb, L.width)
     G = sell.SORT_GROUP
     for b in range(nb):
-        dest = L.chunk_rows[b * chunks_per_block:(b + 1) * chunks_per_block].ravel()
+        dest = L.chunk_rows[b * chunks_per_block : (b + 1) * chunks_per_block].ravel()
         rows_b = np.where(dest != nb * n, dest % n, -1)
         total = np.where(rows_b >= 0, counts[rows_b, b].sum(-1), 0)
         outside = np.where(rows_b >= 0, counts[rows_b, b, 1:].sum(-1), 0)
@@ -592,14 +644,16 @@ def test_sell_layout_holds_exactly_f(rng, values):
                 assert np.all(np.diff(outside[grp]) <= 0)
                 # ties keep the window's order (both sorts are stable): by total length, then row
                 o, t = outside[grp], total[grp]
-                r = np.where(rows_b[grp] >= 0, rows_b[grp], n + np.arange(len(o)))   # padding rows last, in order
+                r = np.where(
+                    rows_b[grp] >= 0, rows_b[grp], n + np.arange(len(o))
+                )  # padding rows last, in order
                 tie = o[1:] == o[:-1]
                 assert np.all((t[:-1] > t[1:]) | ((t[:-1] == t[1:]) & (r[:-1] < r[1:])) | ~tie)
             # as a set, each group is the next G rows of the window sorted by total length
             t = total[win]
             ref = np.sort(t)[::-1]
             for g in range(0, len(t), G):
-                assert np.array_equal(np.sort(t[g:g + G]), np.sort(ref[g:g + G]))
+                assert np.array_equal(np.sort(t[g : g + G]), np.sort(ref[g : g + G]))
 
 
 def test_packed_x_on_the_device(ctx, rng):
@@ -615,15 +669,18 @@ def test_packed_x_on_the_device(ctx, rng):
     off = sell.x_offsets(np.arange(n), W)
     assert np.all(off % 64 + 12 <= 64) and np.all(np.diff(off) >= 12)
     host = sell.pack_x(X, W)
-    assert np.array_equal(host.view(np.uint8).reshape(-1)[off[:, None] + np.arange(12)].view(np.float32).reshape(n, 3), X)
+    assert np.array_equal(
+        host.view(np.uint8).reshape(-1)[off[:, None] + np.arange(12)].view(np.float32).reshape(n, 3), X
+    )
     line = 64 // 4
     starts = np.arange(nb) * ((W + 1) // 5) * line
-    assert np.all(host[starts[:, None] + np.arange(3)] == 0)             # each block's slot 0
-    assert np.all(off[np.arange(nb) * W] // 4 == starts + 3)            # its first element right after
+    assert np.all(host[starts[:, None] + np.arange(3)] == 0)  # each block's slot 0
+    assert np.all(off[np.arange(nb) * W] // 4 == starts + 3)  # its first element right after
     xb, pb = dm.buffer(X), dm.packed()
     ctx.launch("pack_x", dm.k_pack, (padded(n),), (LOCAL_SIZE,), xb, pb, np.int32(n), np.int32(W))
     dev = np.zeros_like(host)
     import pyopencl as cl
+
     cl.enqueue_copy(ctx.queue, dev, pb)
     assert np.array_equal(dev, host)
 
@@ -633,6 +690,7 @@ def test_gather_writes_nothing_past_its_buffers(ctx, rng):
     jacobi_finish are placed at the start of NaN-filled buffers twice their size: after a gather and a
     sweep (padding rows present: n not a multiple of 8) every byte past them is still the canary."""
     import pyopencl as cl
+
     n = 1203
     lengths = rng.integers(0, 30, n)
     row_ptr = np.r_[0, np.cumsum(lengths)].astype(np.int32)
@@ -645,18 +703,27 @@ def test_gather_writes_nothing_past_its_buffers(ctx, rng):
     big_p = cl.Buffer(ctx.cl, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=canary)
     dm.partials = big_p.get_sub_region(0, dm.partial_bytes())
     xbytes = 4 * sell.packed_x_floats(n, dm.width)
-    big_x = cl.Buffer(ctx.cl, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=np.full(2 * xbytes // 4, np.nan, np.float32))
+    big_x = cl.Buffer(
+        ctx.cl, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=np.full(2 * xbytes // 4, np.nan, np.float32)
+    )
     X = rng.random((n, 3)).astype(np.float32)
     assert np.allclose(dm.gather(X), F.matvec(X), rtol=1e-5, atol=1e-6)
     ones = np.ones((n, 3), np.float32)
     change = cl.Buffer(ctx.cl, mf.READ_WRITE, 8 * n)
-    _, fin = dm.launch_sweep(dm.buffer(ones), dm.buffer(ones * 0.5), dm.buffer(ones), dm.buffer(), dm.packed(X),
-                             big_x.get_sub_region(0, xbytes), change)
+    _, fin = dm.launch_sweep(
+        dm.buffer(ones),
+        dm.buffer(ones * 0.5),
+        dm.buffer(ones),
+        dm.buffer(),
+        dm.packed(X),
+        big_x.get_sub_region(0, xbytes),
+        change,
+    )
     fin.wait()
     for big, size in ((big_p, dm.partial_bytes()), (big_x, xbytes)):
         host = np.empty(2 * size // 4, np.float32)
         cl.enqueue_copy(ctx.queue, host, big)
-        assert np.all(np.isnan(host[size // 4:])), "written past the end"
+        assert np.all(np.isnan(host[size // 4 :])), "written past the end"
 
 
 def test_memory_estimate_bounds_the_solver_buffers(ctx, rng):
@@ -667,9 +734,16 @@ def test_memory_estimate_bounds_the_solver_buffers(ctx, rng):
     class 0), the same with distinct values (no class: every entry valued, 6 bytes), and a Monte
     Carlo-like one with 32-bit columns (2 blocks of ~6000 columns)."""
     from radiosity_cl.radiosity import memory
-    for n, per_row, values, block_columns in ((20000, 1, "one", None), (3000, 200, "one", None),
-                                              (3000, 200, "distinct", None), (12007, 60, "monte-carlo", 7000)):
-        cols = np.concatenate([np.sort(rng.choice(n, per_row, replace=False)) for _ in range(n)]).astype(np.int32)
+
+    for n, per_row, values, block_columns in (
+        (20000, 1, "one", None),
+        (3000, 200, "one", None),
+        (3000, 200, "distinct", None),
+        (12007, 60, "monte-carlo", 7000),
+    ):
+        cols = np.concatenate([np.sort(rng.choice(n, per_row, replace=False)) for _ in range(n)]).astype(
+            np.int32
+        )
         row_ptr = (np.arange(n + 1) * per_row).astype(np.int32)
         if values == "one":
             vals = np.full(len(cols), 0.5 / per_row, np.float32)
@@ -681,13 +755,15 @@ def test_memory_estimate_bounds_the_solver_buffers(ctx, rng):
         dm = sell.DeviceMatrix(ctx, F, block_columns=block_columns)
         assert (dm.column_dtype == np.uint32) == (block_columns is not None)
         if values == "distinct" or per_row == 1:
-            assert dm.val_entries >= F.nnz and dm.class_entries == 0     # no value repeats in a row
+            assert dm.val_entries >= F.nnz and dm.class_entries == 0  # no value repeats in a row
         elif values == "one":
             assert dm.val_entries == 0 and dm.class_entries == F.nnz
         col_bytes = np.dtype(dm.column_dtype).itemsize
         largest = max(4 * dm.val_entries, col_bytes * dm.entries, dm.partial_bytes())
         assert largest <= memory.largest_device_buffer(n, F.nnz)
-        staged = F.nbytes() + 8 * n + 4 * n * int(dm.blocks) * 4  # CSR + row classes + slots (3 + 1 per segment)
+        staged = (
+            F.nbytes() + 8 * n + 4 * n * int(dm.blocks) * 4
+        )  # CSR + row classes + slots (3 + 1 per segment)
         vectors = n * (16 * 4 + 8) + 2 * 4 * sell.packed_x_floats(n, dm.width)
         total = staged + dm.nbytes() + dm.partial_bytes() + vectors
         assert total <= n * memory.DEVICE_BYTES_PER_ELEMENT + F.nnz * memory.F_BYTES_PER_NONZERO
@@ -704,43 +780,64 @@ def test_padding_never_reads_a_real_element(ctx):
     slot, so 0 * inf cannot poison other rows of its chunk)."""
     n = 40
     dense = np.zeros((n, n), np.float32)
-    dense[0, 0] = 0.5                              # only row 0 reads element 0
+    dense[0, 0] = 0.5  # only row 0 reads element 0
     for i in range(1, n):
-        dense[i, 1:1 + (i % 7)] = 0.1                # rows of different lengths: chunks get padding
+        dense[i, 1 : 1 + (i % 7)] = 0.1  # rows of different lengths: chunks get padding
     F = sparse.SparseRows.from_dense(dense)
     dm = sell.DeviceMatrix(ctx, F)
-    assert dm.entries > F.nnz                        # there is padding
+    assert dm.entries > F.nnz  # there is padding
     X = np.ones((n, 3), np.float32)
     X[0] = np.inf
     Y = dm.gather(X)
     assert np.all(np.isinf(Y[0]))
-    assert np.all(np.isfinite(Y[1:])) and np.allclose(Y[1:], dense[1:].sum(1, keepdims=True) * np.ones((1, 3)))
+    assert np.all(np.isfinite(Y[1:])) and np.allclose(
+        Y[1:], dense[1:].sum(1, keepdims=True) * np.ones((1, 3))
+    )
 
 
 def test_jacobi_finish_reports_nan_in_any_channel(ctx):
     """OpenCL max() may drop a NaN: jacobi_finish must report a NaN of any single channel as a NaN
     change (the solver then raises), not only one in x."""
     import pyopencl as cl
+
     n = 3
     F = sparse.SparseRows.from_dense(np.eye(n, dtype=np.float32) * 0.5)
     dm = sell.DeviceMatrix(ctx, F)
-    P = np.zeros(sell.partial_floats(n, int(dm.blocks)), np.float32)   # packed RGB per (block, row)
-    P[3 * 1 + 1] = np.nan                             # row 1: NaN in y only
-    P[3 * 2 + 2] = np.nan                             # row 2: NaN in z only
+    P = np.zeros(sell.partial_floats(n, int(dm.blocks)), np.float32)  # packed RGB per (block, row)
+    P[3 * 1 + 1] = np.nan  # row 1: NaN in y only
+    P[3 * 2 + 2] = np.nan  # row 2: NaN in z only
     cl.enqueue_copy(ctx.queue, dm.partials, P)
     ones = np.ones((n, 3), np.float32)
     eb, rb, bi, bo, xo = dm.buffer(ones), dm.buffer(ones * 0.5), dm.buffer(ones), dm.buffer(), dm.packed()
     ch = cl.Buffer(ctx.cl, cl.mem_flags.READ_WRITE, 8 * n)
-    ctx.launch("jacobi_finish", dm.k_jacobi_finish, (padded(n),), (LOCAL_SIZE,),
-               dm.partials, eb, rb, bi, bo, xo, ch, np.int32(n), dm.blocks, np.int32(dm.width))
+    ctx.launch(
+        "jacobi_finish",
+        dm.k_jacobi_finish,
+        (padded(n),),
+        (LOCAL_SIZE,),
+        dm.partials,
+        eb,
+        rb,
+        bi,
+        bo,
+        xo,
+        ch,
+        np.int32(n),
+        dm.blocks,
+        np.int32(dm.width),
+    )
     change = np.empty((n, 2), np.float32)
     cl.enqueue_copy(ctx.queue, change, ch)
     assert np.all(np.isfinite(change[0])) and np.all(np.isnan(change[1:]))
 
 
 def test_jacobi_with_no_elements(ctx):
-    B, info = solvers.jacobi(ctx, sparse.SparseRows(np.zeros(1, np.int32), np.zeros(0, np.int32), np.zeros(0, np.float32)),
-                             np.zeros((0, 3)), np.zeros((0, 3)))
+    B, info = solvers.jacobi(
+        ctx,
+        sparse.SparseRows(np.zeros(1, np.int32), np.zeros(0, np.int32), np.zeros(0, np.float32)),
+        np.zeros((0, 3)),
+        np.zeros((0, 3)),
+    )
     assert B.shape == (0, 3) and info["converged"] and info["iterations"] == 0
 
 
@@ -757,14 +854,19 @@ def test_split_context_gives_the_same_bits(ctx, split_ctx, rng):
     rho = np.full((n, 3), 0.8, np.float32)
     X = rng.random((n, 3)).astype(np.float32)
     assert len(split_ctx.queues) == 2
-    one, two = sell.DeviceMatrix(ctx, F, block_columns=512), sell.DeviceMatrix(split_ctx, F, block_columns=512)
+    one, two = (
+        sell.DeviceMatrix(ctx, F, block_columns=512),
+        sell.DeviceMatrix(split_ctx, F, block_columns=512),
+    )
     assert np.array_equal(one.gather(X), two.gather(X))
     B1, i1 = solvers.jacobi(ctx, F, E, rho, device_matrix=one)
     n0 = len(split_ctx.launcher.records)
     B2, i2 = solvers.jacobi(split_ctx, F, E, rho, device_matrix=two)
     assert np.array_equal(B1, B2) and i1["iterations"] == i2["iterations"] > 1
     # both sub-devices did gathers in every sweep
-    per_sweep = [r.name for r in split_ctx.launcher.records[n0:] if r.name in ("sell_gather", "jacobi_finish")]
+    per_sweep = [
+        r.name for r in split_ctx.launcher.records[n0:] if r.name in ("sell_gather", "jacobi_finish")
+    ]
     assert per_sweep[:3] == ["sell_gather", "sell_gather", "jacobi_finish"]
 
 
@@ -779,15 +881,27 @@ def _csr(rows):
 GOOD = [([1, 2], [0.25, 0.25]), ([0], [0.5]), ([], [])]
 
 
-@pytest.mark.parametrize("rows, message", [
-    ([([1, 2], [0.25, 0.25]), ([0, 0], [0.2, 0.2]), ([], [])], r"element 1: columns not strictly ascending \(0 then 0\)"),
-    ([([1, 2], [0.25, 0.25]), ([2, 0], [0.2, 0.2]), ([], [])], r"element 1: columns not strictly ascending \(2 then 0\)"),
-    ([([1, 3], [0.25, 0.25]), ([0], [0.5]), ([], [])], r"element 0: column 3 outside \[0, 3\)"),
-    ([([1, 2], [0.25, 0.25]), ([0], [0.5]), ([-1], [0.1])], r"element 2: column -1 outside"),
-    ([([1, 2], [0.25, np.nan]), ([0], [0.5]), ([], [])], r"element 0: entry nan at column 2"),
-    ([([1, 2], [0.25, 0.25]), ([0], [-0.5]), ([], [])], r"element 1: entry -0.5 at column 0"),
-    ([([], []), ([2], [0.2]), ([1, 1], [0.2, 0.2])], r"element 2: columns not strictly ascending \(1 then 1\)"),
-])
+@pytest.mark.parametrize(
+    "rows, message",
+    [
+        (
+            [([1, 2], [0.25, 0.25]), ([0, 0], [0.2, 0.2]), ([], [])],
+            r"element 1: columns not strictly ascending \(0 then 0\)",
+        ),
+        (
+            [([1, 2], [0.25, 0.25]), ([2, 0], [0.2, 0.2]), ([], [])],
+            r"element 1: columns not strictly ascending \(2 then 0\)",
+        ),
+        ([([1, 3], [0.25, 0.25]), ([0], [0.5]), ([], [])], r"element 0: column 3 outside \[0, 3\)"),
+        ([([1, 2], [0.25, 0.25]), ([0], [0.5]), ([-1], [0.1])], r"element 2: column -1 outside"),
+        ([([1, 2], [0.25, np.nan]), ([0], [0.5]), ([], [])], r"element 0: entry nan at column 2"),
+        ([([1, 2], [0.25, 0.25]), ([0], [-0.5]), ([], [])], r"element 1: entry -0.5 at column 0"),
+        (
+            [([], []), ([2], [0.2]), ([1, 1], [0.2, 0.2])],
+            r"element 2: columns not strictly ascending \(1 then 1\)",
+        ),
+    ],
+)
 def test_invalid_form_factor_matrix_is_refused_naming_the_element(ctx, rows, message):
     """A CSR the device layout cannot hold (its segments and fixed summation order assume ascending
     columns in range) or that is not a form-factor matrix is refused by both solvers, and by the
@@ -798,8 +912,11 @@ def test_invalid_form_factor_matrix_is_refused_naming_the_element(ctx, rows, mes
     solvers.jacobi(ctx, _csr(GOOD), E, rho)
     solvers.shooting(_csr(GOOD), E, rho, area)
     F = _csr(rows)
-    for call in (lambda: solvers.jacobi(ctx, F, E, rho), lambda: solvers.shooting(F, E, rho, area),
-                 lambda: sell.DeviceMatrix(ctx, F)):
+    for call in (
+        lambda: solvers.jacobi(ctx, F, E, rho),
+        lambda: solvers.shooting(F, E, rho, area),
+        lambda: sell.DeviceMatrix(ctx, F),
+    ):
         with pytest.raises(RadiosityError, match=message):
             call()
 

@@ -4,6 +4,7 @@ closed furnace box, a receiver plane under a square light.
 Why here: render tests need scenes whose geometry the test also knows exactly (for closed-form
 oracles), independent of the XML loader.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -41,13 +42,32 @@ class Builder:
         first = len(self.tris)
         self.tris += [[base, base + 1, base + 2], [base, base + 2, base + 3]]
         self.tri_shape += [len(self.shapes)] * 2
-        em = np.zeros(3, np.float32) if emission is None else np.asarray(emission, np.float32) * np.ones(3, np.float32)
-        self.shapes.append(Shape(name, "rectangle", bsdf, first, 2, emission=em,
-                                 quads=np.array([[base, base + 1, base + 2, base + 3]], np.int32)))
+        em = (
+            np.zeros(3, np.float32)
+            if emission is None
+            else np.asarray(emission, np.float32) * np.ones(3, np.float32)
+        )
+        self.shapes.append(
+            Shape(
+                name,
+                "rectangle",
+                bsdf,
+                first,
+                2,
+                emission=em,
+                quads=np.array([[base, base + 1, base + 2, base + 3]], np.int32),
+            )
+        )
 
     def scene(self, camera=None):
-        return Scene(np.asarray(self.verts, np.float32), np.asarray(self.tris, np.int32),
-                     np.asarray(self.tri_shape, np.int32), self.shapes, self.bsdfs, camera=camera)
+        return Scene(
+            np.asarray(self.verts, np.float32),
+            np.asarray(self.tris, np.int32),
+            np.asarray(self.tri_shape, np.int32),
+            self.shapes,
+            self.bsdfs,
+            camera=camera,
+        )
 
 
 def cornell(width=32, height=32, light=(17.0, 12.0, 4.0), white=0.73, spp=4):
@@ -63,9 +83,17 @@ def cornell(width=32, height=32, light=(17.0, 12.0, 4.0), white=0.73, spp=4):
     b.quad("left", [-1, -1, -1], [-1, 1, -1], [-1, 1, 1], [-1, -1, 1], r)
     b.quad("right", [1, -1, -1], [1, -1, 1], [1, 1, 1], [1, 1, -1], g)
     y = 0.995
-    b.quad("light", [-0.25, y, -0.25], [0.25, y, -0.25], [0.25, y, 0.25], [-0.25, y, 0.25], lb, emission=light)
-    cam = Camera(to_world=lookat([0, 0, -3.4], [0, 0, 0], [0, 1, 0]), fov=39.3077, width=width, height=height,
-                 rfilter="box", spp=spp)
+    b.quad(
+        "light", [-0.25, y, -0.25], [0.25, y, -0.25], [0.25, y, 0.25], [-0.25, y, 0.25], lb, emission=light
+    )
+    cam = Camera(
+        to_world=lookat([0, 0, -3.4], [0, 0, 0], [0, 1, 0]),
+        fov=39.3077,
+        width=width,
+        height=height,
+        rfilter="box",
+        spp=spp,
+    )
     return b.scene(cam)
 
 
@@ -79,6 +107,11 @@ def furnace(rho=0.5, radiance=1.0, width=8, height=8):
     b.quad("front", [-1, -1, -1], [1, -1, -1], [1, 1, -1], [-1, 1, -1], m, emission=radiance)
     b.quad("left", [-1, -1, -1], [-1, 1, -1], [-1, 1, 1], [-1, -1, 1], m, emission=radiance)
     b.quad("right", [1, -1, -1], [1, -1, 1], [1, 1, 1], [1, 1, -1], m, emission=radiance)
-    cam = Camera(to_world=lookat([0.1, -0.2, -0.3], [0.5, 0.3, 1], [0, 1, 0]), fov=60, width=width,
-                 height=height, rfilter="box")
+    cam = Camera(
+        to_world=lookat([0.1, -0.2, -0.3], [0.5, 0.3, 1], [0, 1, 0]),
+        fov=60,
+        width=width,
+        height=height,
+        rfilter="box",
+    )
     return b.scene(cam)

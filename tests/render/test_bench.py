@@ -5,6 +5,7 @@ Most tests drive the runner with a stand-in engine (so they do not depend on the
 renderer, and take well under a second of work); one test runs the real engine on the Cornell
 box at a tiny size when it is importable, and one runs the Mitsuba 3 peer.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -12,6 +13,7 @@ import copy
 import json
 import time
 import types
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,10 +23,8 @@ from radiosity_cl.bench import compare as cmp
 from radiosity_cl.bench import schema
 from radiosity_cl.bench.references import Reference
 from radiosity_cl.bench.runner import BenchConfig, engine_available, phase_of, run_bench
-from radiosity_cl.device.launch import LaunchRecord, Launcher
+from radiosity_cl.device.launch import Launcher, LaunchRecord
 from radiosity_cl.device.programs import BuildRecord
-
-from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -54,7 +54,9 @@ class StandInContext:
 class StandInEngine:
     """Images = reference + N(0, (0.2/sqrt(spp))^2) + a bias 0.5/sqrt(elements); each phase sleeps."""
 
-    def __init__(self, slow: float = 1.0, sleep: float = 0.002, bias: float = 0.5, broken=(), broken_solve=()):
+    def __init__(
+        self, slow: float = 1.0, sleep: float = 0.002, bias: float = 0.5, broken=(), broken_solve=()
+    ):
         self.slow, self.sleep, self.bias = slow, sleep, bias
         self.broken, self.broken_solve = set(broken), set(broken_solve)
         self.built = set()
@@ -64,8 +66,14 @@ class StandInEngine:
         return StandInContext()
 
     def describe(self, ctx, spec):
-        return dict(spec=str(spec), name=f"stand-in {spec}", platform="test", driver="0", compute_units=1,
-                    sub_devices=2 if "split" in str(spec) else 1)
+        return dict(
+            spec=str(spec),
+            name=f"stand-in {spec}",
+            platform="test",
+            driver="0",
+            compute_units=1,
+            sub_devices=2 if "split" in str(spec) else 1,
+        )
 
     def load(self, path, width, height, spp, defines):
         return types.SimpleNamespace(triangles=np.zeros((36, 3), np.int32))
@@ -82,7 +90,9 @@ class StandInEngine:
         self._work(ctx, "[host] meshing")
         self._work(ctx, "formfactor_rays", elements / 256, rays=elements * 100)
         self._work(ctx, "jacobi_step")
-        return types.SimpleNamespace(n_elements=elements, stats={"iterations": 12, "device_bytes": elements * 1000})
+        return types.SimpleNamespace(
+            n_elements=elements, stats={"iterations": 12, "device_bytes": elements * 1000}
+        )
 
     def render(self, ctx, scene, method, spp, shadow_rays, width, height, solution, elements, seed):
         self.calls.append(("render", method, spp, elements, seed))
@@ -101,8 +111,18 @@ class StandInEngine:
 
 
 def _config(**kw):
-    base = dict(scenes=[CORNELL], methods=["direct", "two-pass", "path"], spp=[1, 4], elements=[16, 64],
-                devices=["0", "cpu:split=2"], width=W, height=H, repeat=2, mitsuba_spp=[], flip=False)
+    base = dict(
+        scenes=[CORNELL],
+        methods=["direct", "two-pass", "path"],
+        spp=[1, 4],
+        elements=[16, 64],
+        devices=["0", "cpu:split=2"],
+        width=W,
+        height=H,
+        repeat=2,
+        mitsuba_spp=[],
+        flip=False,
+    )
     base.update(kw)
     return BenchConfig(**base)
 
@@ -119,6 +139,7 @@ def standin_doc():
 
 
 # {{{ the runner's rows
+
 
 def test_rows_cover_the_grid_and_match_the_schema(standin_doc):
     schema.validate_document(standin_doc)
@@ -169,24 +190,50 @@ def test_errors_follow_the_stand_in_noise(standin_doc):
 
 def test_solution_is_shared_across_methods_and_spp():
     eng = StandInEngine()
-    run_bench(_config(methods=["two-pass", "direct"], devices=["0"], repeat=1), engine=eng,
-              reference_fn=lambda c, p: REF, peer=False)
+    run_bench(
+        _config(methods=["two-pass", "direct"], devices=["0"], repeat=1),
+        engine=eng,
+        reference_fn=lambda c, p: REF,
+        peer=False,
+    )
     solves = [c for c in eng.calls if c[0] == "solve"]
     assert solves == [("solve", 16, 0), ("solve", 16, 0), ("solve", 64, 0)]  # warm-up, then one per count
     # per-method element counts: solves cover the union, each method renders only its own counts
     eng = StandInEngine()
-    doc = run_bench(_config(methods=["two-pass", "rushmeier"], devices=["0"], repeat=1, spp=[1],
-                            method_elements={"rushmeier": [16]}, elements=[16, 64]),
-                    engine=eng, reference_fn=lambda c, p: REF, peer=False)
+    doc = run_bench(
+        _config(
+            methods=["two-pass", "rushmeier"],
+            devices=["0"],
+            repeat=1,
+            spp=[1],
+            method_elements={"rushmeier": [16]},
+            elements=[16, 64],
+        ),
+        engine=eng,
+        reference_fn=lambda c, p: REF,
+        peer=False,
+    )
     assert [c[1] for c in eng.calls if c[0] == "solve"] == [16, 16, 64]
     assert sorted((r["method"], r["params"]["elements"]) for r in doc["rows"]) == [
-        ("rushmeier", 16), ("two-pass", 16), ("two-pass", 64)]
+        ("rushmeier", 16),
+        ("two-pass", 16),
+        ("two-pass", 64),
+    ]
 
 
 def test_solve_timings_map_to_phases():
     from radiosity_cl.bench.runner import stats_phases
-    timings = dict(meshing=0.1, bvh_upload=0.2, pilot=0.3, form_factor_trace=0.4, form_factor_assembly=0.5,
-                   solve=0.6, gather=0.7, total=9.0)
+
+    timings = dict(
+        meshing=0.1,
+        bvh_upload=0.2,
+        pilot=0.3,
+        form_factor_trace=0.4,
+        form_factor_assembly=0.5,
+        solve=0.6,
+        gather=0.7,
+        total=9.0,
+    )
     got = stats_phases({"timings": timings, "n_elements": 5})
     assert got == pytest.approx(dict(meshing=0.1, bvh=0.2, form_factors=1.2, solve=1.3))
 
@@ -195,6 +242,7 @@ def test_buffer_accounting_counts_live_and_peak_bytes():
     cl = pytest.importorskip("pyopencl")
     from radiosity_cl.bench.runner import BufferTracker
     from radiosity_cl.device.devices import discover
+
     if not discover():
         pytest.skip("no OpenCL device")
     ctx = cl.Context([discover()[0]])
@@ -204,17 +252,24 @@ def test_buffer_accounting_counts_live_and_peak_bytes():
         assert (t.live, t.peak) == (4000, 4000) and isinstance(a, cl.Buffer)
         del b
         import gc
+
         gc.collect()
         assert (t.live, t.peak) == (1000, 4000)
         t.reset_peak()
         assert t.peak == 1000
         del a
-    assert cl.Buffer is not type(None) and cl.Buffer.__name__ == "Buffer" and not hasattr(t, "_orig") or t._orig is None
+    assert (
+        cl.Buffer is not type(None)
+        and cl.Buffer.__name__ == "Buffer"
+        and not hasattr(t, "_orig")
+        or t._orig is None
+    )
 
 
 def test_device_lists():
     from radiosity_cl.bench.runner import parse_devices
     from radiosity_cl.device.devices import discover
+
     assert parse_devices("0, cpu:split=2") == ["0", "cpu:split=2"]
     assert parse_devices(None) == ["cpu"]
     n = len(discover())
@@ -225,8 +280,12 @@ def test_device_lists():
 
 def test_a_failing_method_or_solve_is_recorded_and_the_rest_runs(tmp_path):
     eng = StandInEngine(broken={"path"}, broken_solve={64})
-    doc = run_bench(_config(devices=["0"], repeat=1, elements=[16, 64]), engine=eng,
-                    reference_fn=lambda c, p: REF, peer=False)
+    doc = run_bench(
+        _config(devices=["0"], repeat=1, elements=[16, 64]),
+        engine=eng,
+        reference_fn=lambda c, p: REF,
+        peer=False,
+    )
     schema.validate_document(doc)
     got = {(f["what"], f["method"], f["elements"]) for f in doc["failures"]}
     assert got == {("warm-up render", "path", None), ("solve", None, 64)}
@@ -236,16 +295,31 @@ def test_a_failing_method_or_solve_is_recorded_and_the_rest_runs(tmp_path):
     path = tmp_path / "bench.json"
     path.write_text(json.dumps(doc))
     from radiosity_cl.bench.report import summary_markdown
+
     assert "## Failures" in summary_markdown(doc) and "solver exploded" in summary_markdown(doc)
     # the command still writes its files, and says so with exit code 2
-    args = _args(CORNELL, "--methods", "direct,path", "--spp", "1,4", "--width", str(W), "--height", str(H),
-                 "--no-mitsuba", "-o", str(tmp_path / "res"), "--quiet")
+    args = _args(
+        CORNELL,
+        "--methods",
+        "direct,path",
+        "--spp",
+        "1,4",
+        "--width",
+        str(W),
+        "--height",
+        str(H),
+        "--no-mitsuba",
+        "-o",
+        str(tmp_path / "res"),
+        "--quiet",
+    )
     assert bench_cli.run(args, engine=StandInEngine(broken={"path"}), reference_fn=lambda c, p: REF) == 2
     assert (tmp_path / "res" / "bench.json").is_file() and (tmp_path / "res" / "summary.md").is_file()
 
 
 def test_the_renderers_own_report_wins():
     from radiosity_cl.bench.runner import Span, _apply_render_report
+
     ctx = StandInContext()
     with Span(ctx, "render") as s:
         ctx.launcher.records.append(LaunchRecord("render path", None, (), 10, 0.5))
@@ -258,6 +332,7 @@ def test_the_renderers_own_report_wins():
 def test_row_memory_is_the_rows_own_allocation():
     cl = pytest.importorskip("pyopencl")
     from radiosity_cl.device.devices import discover
+
     if not discover():
         pytest.skip("no OpenCL device")
     clctx = cl.Context([discover()[0]])
@@ -274,8 +349,12 @@ def test_row_memory_is_the_rows_own_allocation():
             film = cl.Buffer(clctx, mf, 5_000)  # noqa: F841 - freed when the render returns
             return super().render(*a, **k)
 
-    doc = run_bench(_config(methods=["two-pass", "direct"], devices=["0"], repeat=1, spp=[1], elements=[16, 64]),
-                    engine=Allocating(), reference_fn=lambda c, p: REF, peer=False)
+    doc = run_bench(
+        _config(methods=["two-pass", "direct"], devices=["0"], repeat=1, spp=[1], elements=[16, 64]),
+        engine=Allocating(),
+        reference_fn=lambda c, p: REF,
+        peer=False,
+    )
     mem = {(r["method"], r["params"]["elements"]): r["memory"] for r in doc["rows"]}
     # solve peak: scratch + kept = 10000 + 100 n; render: kept + film = 100 n + 5000 -> the solve's peak wins
     assert mem[("two-pass", 16)]["device_bytes_peak"] == 10_000 + 1_600
@@ -292,21 +371,35 @@ def test_phase_names():
     assert phase_of("[host] meshing", "solve") == "meshing"
     assert phase_of("render_two_pass", "render") == "render"
 
+
 # }}}
 
 
 # {{{ schema
 
+
 def test_schema_rejects_broken_rows(standin_doc):
     row = standin_doc["rows"][0]
     schema.validate_row(row)
     broken = []
-    r = copy.deepcopy(row); del r["seconds"]["render"]; broken.append(r)
-    r = copy.deepcopy(row); r["error"]["relmse"] = "small"; broken.append(r)
-    r = copy.deepcopy(row); r["format_version"] = 99; broken.append(r)
-    r = copy.deepcopy(row); r["params"]["spp"] = 0; broken.append(r)
-    r = copy.deepcopy(row); r["kind"] = "other"; broken.append(r)
-    r = copy.deepcopy(row); r["seconds"]["total"] = float("nan"); broken.append(r)
+    r = copy.deepcopy(row)
+    del r["seconds"]["render"]
+    broken.append(r)
+    r = copy.deepcopy(row)
+    r["error"]["relmse"] = "small"
+    broken.append(r)
+    r = copy.deepcopy(row)
+    r["format_version"] = 99
+    broken.append(r)
+    r = copy.deepcopy(row)
+    r["params"]["spp"] = 0
+    broken.append(r)
+    r = copy.deepcopy(row)
+    r["kind"] = "other"
+    broken.append(r)
+    r = copy.deepcopy(row)
+    r["seconds"]["total"] = float("nan")
+    broken.append(r)
     for r in broken:
         with pytest.raises(schema.SchemaError):
             schema.validate_row(r)
@@ -326,10 +419,12 @@ def test_schema_agrees_with_jsonschema(standin_doc):
         jsonschema.validate(bad, schema.ROW_SCHEMA)
     assert schema.errors(bad, schema.ROW_SCHEMA)
 
+
 # }}}
 
 
 # {{{ compare
+
 
 def _rows_with(base_row, totals, relmses, spp=4):
     rows = []
@@ -355,7 +450,9 @@ def test_compare_thresholds_by_hand(standin_doc):
     assert [f["threshold"] for f in found if f["metric"] == "time"][0] == pytest.approx(0.6)
     # single repeats: only the floors apply (10% of 1.0 s)
     assert cmp.compare(_rows_with(row, [1.0], [0.1]), _rows_with(row, [1.09], [0.1]), th) == []
-    assert [f["verdict"] for f in cmp.compare(_rows_with(row, [1.0], [0.1]), _rows_with(row, [1.11], [0.1]), th)] == ["slower"]
+    assert [
+        f["verdict"] for f in cmp.compare(_rows_with(row, [1.0], [0.1]), _rows_with(row, [1.11], [0.1]), th)
+    ] == ["slower"]
     # faster is reported but is not a regression; non-finite images are
     found = cmp.compare(base, _rows_with(row, [0.2, 0.2, 0.2], [0.1, None, 0.1]), th)
     verdicts = {f["verdict"]: f["regression"] for f in found}
@@ -372,20 +469,30 @@ def test_compare_normalized_by_the_peer(standin_doc):
     assert cmp.peer_factors(base, busy) == {"cornell_box": pytest.approx(1.5)}
     plain = cmp.compare(base, busy)
     assert sorted((f["key"][0], f["verdict"], f["regression"]) for f in plain) == [
-        ("engine", "slower", True), ("mitsuba", "slower", False)]  # the peer is listed, never a failure
+        ("engine", "slower", True),
+        ("mitsuba", "slower", False),
+    ]  # the peer is listed, never a failure
     normalized = cmp.compare(base, busy, normalize_by_peer=True)
-    assert [(f["key"][0], f["regression"]) for f in normalized] == [("mitsuba", False)]  # the engine: not slower
+    assert [(f["key"][0], f["regression"]) for f in normalized] == [
+        ("mitsuba", False)
+    ]  # the engine: not slower
     # the engine 2x slower on a 1.5x busier machine is still flagged after normalisation (1.33x > 10%)
     worse = _rows_with(row, [3.0] * 3, [0.1] * 3) + _rows_with(peer, [3.0] * 3, [0.1] * 3)
-    assert ("engine", "slower") in [(f["key"][0], f["verdict"]) for f in cmp.compare(base, worse, normalize_by_peer=True)]
+    assert ("engine", "slower") in [
+        (f["key"][0], f["verdict"]) for f in cmp.compare(base, worse, normalize_by_peer=True)
+    ]
 
 
 def test_compare_identical_document_flags_nothing(standin_doc, tmp_path):
     path = tmp_path / "base.json"
     path.write_text(json.dumps(standin_doc))
     out = tmp_path / "out"
-    assert bench_cli.run(_args("--from-json", str(path), "--compare", str(path), "-o", str(out), "--no-plots",
-                               "--quiet")) == 0
+    assert (
+        bench_cli.run(
+            _args("--from-json", str(path), "--compare", str(path), "-o", str(out), "--no-plots", "--quiet")
+        )
+        == 0
+    )
     assert cmp.compare(standin_doc["rows"], standin_doc["rows"]) == []
 
 
@@ -404,8 +511,18 @@ def test_compare_flags_a_perturbed_row(standin_doc, tmp_path, capsys):
             perturbed = cmp.row_key(r)
     new = tmp_path / "new.json"
     new.write_text(json.dumps(doc))
-    rc = bench_cli.run(_args("--from-json", str(new), "--compare", str(base), "-o", str(tmp_path / "o"),
-                             "--no-plots", "--quiet"))
+    rc = bench_cli.run(
+        _args(
+            "--from-json",
+            str(new),
+            "--compare",
+            str(base),
+            "-o",
+            str(tmp_path / "o"),
+            "--no-plots",
+            "--quiet",
+        )
+    )
     assert rc == 1
     out = capsys.readouterr().out
     assert "REGRESSED" in out and "slower" in out and "less accurate" in out
@@ -417,7 +534,9 @@ def test_compare_flags_a_slowed_engine_end_to_end(tmp_path):
     cfg = _config(methods=["direct"], devices=["0"], spp=[4], repeat=3)
     base = run_bench(cfg, engine=StandInEngine(sleep=0.01), reference_fn=lambda c, p: REF, peer=False)
     # 30x slower (0.3 s vs 0.01 s per image): beyond any scheduling stall of the baseline's repeats
-    slow = run_bench(cfg, engine=StandInEngine(sleep=0.01, slow=30.0), reference_fn=lambda c, p: REF, peer=False)
+    slow = run_bench(
+        cfg, engine=StandInEngine(sleep=0.01, slow=30.0), reference_fn=lambda c, p: REF, peer=False
+    )
     found = cmp.compare(base["rows"], slow["rows"])
     assert [f["verdict"] for f in found] == ["slower"]
 
@@ -428,23 +547,50 @@ def test_compare_refuses_a_bad_baseline(tmp_path, standin_doc):
     good = tmp_path / "good.json"
     good.write_text(json.dumps(standin_doc))
     with pytest.raises(schema.SchemaError, match="not valid JSON"):
-        bench_cli.run(_args("--from-json", str(good), "--compare", str(bad), "--no-plots", "-o", str(tmp_path)))
+        bench_cli.run(
+            _args("--from-json", str(good), "--compare", str(bad), "--no-plots", "-o", str(tmp_path))
+        )
     eng = StandInEngine()  # a bad baseline is refused before the (long) run starts
     with pytest.raises(schema.SchemaError, match="no such benchmark file"):
-        bench_cli.run(_args(CORNELL, "--compare", str(tmp_path / "absent.json"), "-o", str(tmp_path)),
-                      engine=eng, reference_fn=lambda c, p: REF)
+        bench_cli.run(
+            _args(CORNELL, "--compare", str(tmp_path / "absent.json"), "-o", str(tmp_path)),
+            engine=eng,
+            reference_fn=lambda c, p: REF,
+        )
     assert eng.calls == []
+
 
 # }}}
 
 
 # {{{ the command: JSON, summary, plots
 
+
 def test_cli_writes_json_summary_and_plots(tmp_path):
     out = tmp_path / "res"
-    args = _args(CORNELL, "--methods", "direct,two-pass,path", "--spp", "1,4", "--elements", "16,64",
-                 "--devices", "0,cpu:split=2", "--width", str(W), "--height", str(H), "--no-mitsuba",
-                 "--repeat", "2", "-o", str(out), "--quiet", "--method-spp", "path=1")
+    args = _args(
+        CORNELL,
+        "--methods",
+        "direct,two-pass,path",
+        "--spp",
+        "1,4",
+        "--elements",
+        "16,64",
+        "--devices",
+        "0,cpu:split=2",
+        "--width",
+        str(W),
+        "--height",
+        str(H),
+        "--no-mitsuba",
+        "--repeat",
+        "2",
+        "-o",
+        str(out),
+        "--quiet",
+        "--method-spp",
+        "path=1",
+    )
     assert bench_cli.run(args, engine=StandInEngine(), reference_fn=lambda c, p: REF) == 0
     doc = json.loads((out / "bench.json").read_text())
     schema.validate_document(doc)
@@ -472,20 +618,39 @@ def test_scene_sizes(tmp_path):
         seen[path] = (cfg.width, cfg.height)
         return Reference(_reference_image(cfg.width, cfg.height), None, "given", None, None)
 
-    args = _args(CORNELL, "cornell_glossy@10x4", "--methods", "direct", "--spp", "1", "--width", str(W),
-                 "--height", str(H), "--no-mitsuba", "-o", str(tmp_path), "--quiet", "--no-plots")
+    args = _args(
+        CORNELL,
+        "cornell_glossy@10x4",
+        "--methods",
+        "direct",
+        "--spp",
+        "1",
+        "--width",
+        str(W),
+        "--height",
+        str(H),
+        "--no-mitsuba",
+        "-o",
+        str(tmp_path),
+        "--quiet",
+        "--no-plots",
+    )
     assert bench_cli.run(args, engine=StandInEngine(), reference_fn=ref) == 0
     assert seen == {CORNELL: (W, H), glossy: (10, 4)}
     rows = json.loads((tmp_path / "bench.json").read_text())["rows"]
     assert {(r["scene"]["name"], r["params"]["width"], r["params"]["height"]) for r in rows} == {
-        ("cornell_box", W, H), ("cornell_glossy", 10, 4)}
+        ("cornell_box", W, H),
+        ("cornell_glossy", 10, 4),
+    }
     from radiosity_cl.errors import RadiosityError
+
     with pytest.raises(RadiosityError, match="WIDTHxHEIGHT"):
         bench_cli.run(_args("cornell_box@12", "-o", str(tmp_path)))
 
 
 def test_cli_rejects_bad_input(tmp_path):
     from radiosity_cl.errors import RadiosityError
+
     with pytest.raises(RadiosityError, match="methods"):
         bench_cli.run(_args("--methods", "direct,nope", "-o", str(tmp_path)))
     with pytest.raises(RadiosityError, match="spp"):
@@ -496,7 +661,9 @@ def test_cli_rejects_bad_input(tmp_path):
 
 def test_mitsuba_peer_rows(tmp_path):
     pytest.importorskip("mitsuba")
-    cfg = _config(methods=["direct"], devices=["0"], spp=[1], repeat=1, mitsuba_spp=[1, 4], width=16, height=12)
+    cfg = _config(
+        methods=["direct"], devices=["0"], spp=[1], repeat=1, mitsuba_spp=[1, 4], width=16, height=12
+    )
     ref = Reference(np.full((12, 16, 3), 0.1, np.float32), None, "given", None, None)
     doc = run_bench(cfg, engine=StandInEngine(), reference_fn=lambda c, p: ref, peer=None)
     peer = [r for r in doc["rows"] if r["kind"] == "mitsuba"]
@@ -504,22 +671,44 @@ def test_mitsuba_peer_rows(tmp_path):
     assert all(r["seconds"]["total"] > 0 and r["error"]["relmse"] is not None for r in peer)
     assert peer[0]["device"]["spec"] == "mitsuba:scalar_rgb"
 
+
 # }}}
 
 
 # {{{ the real engine on the Cornell box (tiny)
 
+
 @pytest.mark.skipif(not engine_available()[0], reason=f"engine not importable yet: {engine_available()[1]}")
 def test_real_engine_tiny_cornell_bench(tmp_path, monkeypatch):
     pytest.importorskip("mitsuba")
     from radiosity_cl.bench import references
+
     monkeypatch.setattr(references, "cache_root", lambda: tmp_path / "refs")
     out = tmp_path / "res"
     # the bench pipeline end to end (one method of each kind: no solution, shared solution, path; each
     # method's own correctness is tested by the render tests)
-    args = _args(CORNELL, "--methods", "direct,two-pass,path", "--spp", "1,2", "--elements", "32,128",
-                 "--width", "16", "--height", "16", "--mitsuba-spp", "1,4", "--reference-spp", "64",
-                 "--rays-per-element", "64", "-o", str(out), "--quiet")
+    args = _args(
+        CORNELL,
+        "--methods",
+        "direct,two-pass,path",
+        "--spp",
+        "1,2",
+        "--elements",
+        "32,128",
+        "--width",
+        "16",
+        "--height",
+        "16",
+        "--mitsuba-spp",
+        "1,4",
+        "--reference-spp",
+        "64",
+        "--rays-per-element",
+        "64",
+        "-o",
+        str(out),
+        "--quiet",
+    )
     assert bench_cli.run(args) == 0
     doc = json.loads((out / "bench.json").read_text())
     schema.validate_document(doc)
@@ -533,13 +722,16 @@ def test_real_engine_tiny_cornell_bench(tmp_path, monkeypatch):
         assert r["error"]["relmse"] is not None and r["seconds"]["total"] > 0
     assert (out / "summary.md").is_file() and list((out / "plots").glob("error_vs_time_*.png"))
 
+
 # }}}
 
 
 # {{{ references
 
+
 def _write_reference(folder, name, mean, var, **meta):
     import OpenEXR
+
     hdr = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
     OpenEXR.File(hdr, {"RGB": mean.astype(np.float32)}).write(str(folder / f"{name}.exr"))
     OpenEXR.File(hdr, {"RGB": var.astype(np.float32)}).write(str(folder / f"{name}.var.exr"))
@@ -549,36 +741,84 @@ def _write_reference(folder, name, mean, var, **meta):
 
 def test_reference_files_are_matched_by_scene_size_and_depth(tmp_path):
     from radiosity_cl.bench.references import find_reference_file
+
     full, direct, other = np.full((H, W, 3), 0.5), np.full((H, W, 3), 0.25), np.full((H, W, 3), 0.9)
     var = np.full((H, W, 3), 1e-4)
-    _write_reference(tmp_path, "cornell_box_full", full, var, scene="scenes/cornell_box/scene.xml", width=W,
-                     height=H, spp=64, runs=4, max_depth=-1)
+    _write_reference(
+        tmp_path,
+        "cornell_box_full",
+        full,
+        var,
+        scene="scenes/cornell_box/scene.xml",
+        width=W,
+        height=H,
+        spp=64,
+        runs=4,
+        max_depth=-1,
+    )
     # more samples, but direct lighting only: must never be taken for the full reference
-    _write_reference(tmp_path, "cornell_box_direct", direct, var, scene="scenes/cornell_box/scene.xml", width=W,
-                     height=H, spp=1024, runs=16, max_depth=2)
-    _write_reference(tmp_path, "cornell_box_big", other, var, scene="scenes/cornell_box/scene.xml", width=2 * W,
-                     height=2 * H, spp=4096, runs=16, max_depth=-1)
-    _write_reference(tmp_path, "glossy", other, var, scene="scenes/cornell_glossy/scene.xml", width=W, height=H,
-                     spp=4096, runs=16, max_depth=-1)
+    _write_reference(
+        tmp_path,
+        "cornell_box_direct",
+        direct,
+        var,
+        scene="scenes/cornell_box/scene.xml",
+        width=W,
+        height=H,
+        spp=1024,
+        runs=16,
+        max_depth=2,
+    )
+    _write_reference(
+        tmp_path,
+        "cornell_box_big",
+        other,
+        var,
+        scene="scenes/cornell_box/scene.xml",
+        width=2 * W,
+        height=2 * H,
+        spp=4096,
+        runs=16,
+        max_depth=-1,
+    )
+    _write_reference(
+        tmp_path,
+        "glossy",
+        other,
+        var,
+        scene="scenes/cornell_glossy/scene.xml",
+        width=W,
+        height=H,
+        spp=4096,
+        runs=16,
+        max_depth=-1,
+    )
     ref = find_reference_file(CORNELL, W, H, dirs=[tmp_path])
     assert ref.spp == 256 and ref.source == "file" and ref.path.endswith("cornell_box_full.exr")
     np.testing.assert_array_equal(ref.mean, full.astype(np.float32))
     np.testing.assert_array_equal(ref.variance, var.astype(np.float32))
-    assert find_reference_file(CORNELL, W, H, dirs=[tmp_path], max_depth=2).path.endswith("cornell_box_direct.exr")
+    assert find_reference_file(CORNELL, W, H, dirs=[tmp_path], max_depth=2).path.endswith(
+        "cornell_box_direct.exr"
+    )
     assert find_reference_file(CORNELL, W + 1, H, dirs=[tmp_path]) is None
+
 
 # }}}
 
 
 # {{{ device figures from the stage benchmarks
 
+
 def test_device_figures_are_collected_and_failures_recorded(tmp_path, monkeypatch):
     from radiosity_cl.bench import device_figures as dfg
+
     ok = tmp_path / "ok.py"
-    ok.write_text("import json, sys\n"
-                  "p = sys.argv[sys.argv.index('--json') + 1]\n"
-                  "json.dump({'bandwidth': {'jacobi_gbs': 2.0, 'triad_gbs': 8.0, 'ratio': 0.25, 'iterations': 9}},"
-                  " open(p, 'w'))\n")
+    ok.write_text(
+        "import json, sys\n"
+        "p = sys.argv[sys.argv.index('--json') + 1]\n"
+        "json.dump({'bandwidth': {'jacobi_gbs': 2.0, 'triad_gbs': 8.0, 'ratio': 0.25, 'iterations': 9}},"
+        " open(p, 'w'))\n"
+    )
     bad = tmp_path / "bad.py"
     bad.write_text("raise SystemExit('no device here')\n")
     monkeypatch.setattr(dfg, "ROOT", tmp_path)
@@ -591,13 +831,19 @@ def test_device_figures_are_collected_and_failures_recorded(tmp_path, monkeypatc
     assert "9.00x" not in md  # 'iterations' is not a ratio
     assert "not measured: exit 1: no device here" in md
 
+
 # }}}
 
 
 def test_flip_column_when_asked():
     from radiosity_cl.bench import metrics
-    doc = run_bench(_config(methods=["direct"], devices=["0"], spp=[4], repeat=1, flip=True), engine=StandInEngine(),
-                    reference_fn=lambda c, p: REF, peer=False)
+
+    doc = run_bench(
+        _config(methods=["direct"], devices=["0"], spp=[4], repeat=1, flip=True),
+        engine=StandInEngine(),
+        reference_fn=lambda c, p: REF,
+        peer=False,
+    )
     (row,) = doc["rows"]
     if metrics.flip_available():
         assert 0 < row["error"]["flip"] < 1
@@ -611,14 +857,39 @@ def test_radiosity_bandwidth_benchmark_runs_and_its_json_matches_its_print(tmp_p
     import json
     import subprocess
     import sys
+
     from tests.conftest import ROOT
+
     js = tmp_path / "bw.json"
-    r = subprocess.run([sys.executable, str(ROOT / "benchmarks" / "radiosity.py"), "--sections", "bandwidth",
-                        "--bw-elements", "300", "--bw-rays", "64", "--repeat", "1", "--json", str(js)],
-                       capture_output=True, text=True, timeout=600)
+    r = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "benchmarks" / "radiosity.py"),
+            "--sections",
+            "bandwidth",
+            "--bw-elements",
+            "300",
+            "--bw-rays",
+            "64",
+            "--repeat",
+            "1",
+            "--json",
+            str(js),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     b = json.loads(js.read_text())["bandwidth"]
-    for key in ("ratio", "paired_ratio_median", "x_in_l1_ratio", "stream_only_ratio", "sweep_ms", "triad_gbs"):
+    for key in (
+        "ratio",
+        "paired_ratio_median",
+        "x_in_l1_ratio",
+        "stream_only_ratio",
+        "sweep_ms",
+        "triad_gbs",
+    ):
         assert np.isfinite(b[key]) and b[key] > 0, key
     assert b["paired_ratio_q25"] <= b["paired_ratio_median"] <= b["paired_ratio_q75"]
     assert f"ratio sweep / triad, back-to-back medians: {b['ratio']:.2f}x" in r.stdout
@@ -626,7 +897,7 @@ def test_radiosity_bandwidth_benchmark_runs_and_its_json_matches_its_print(tmp_p
     assert b["column_bytes"] in (2, 4)
     assert b["stored_entries"] >= b["nnz"] and b["stored_values"] >= b["nnz"] - b["class_entries"] >= 0
     assert b["device_f_bytes"] >= b["column_bytes"] * b["stored_entries"] + 4 * b["stored_values"]
-    assert b["class_entries"] > b["nnz"] // 2            # a Monte Carlo F: most entries are c / K with c = 1, 2
+    assert b["class_entries"] > b["nnz"] // 2  # a Monte Carlo F: most entries are c / K with c = 1, 2
     assert f"{b['class_entries'] / b['nnz']:.1%} of the entries as columns only" in r.stdout
     # F as stored, the partials written and read, the packed X (12 bytes per element) read and written
     assert b["moved_bytes"] >= b["device_f_bytes"] + 2 * b["partial_bytes"] + 2 * 12 * b["elements"]

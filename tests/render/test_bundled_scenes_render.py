@@ -5,6 +5,7 @@ that each method runs end to end on each real scene, gives a finite, non-negativ
 requested size, and that emitters or lit surfaces make it non-black. One radiosity solution per
 scene is shared by the three methods that need one (the big scenes cost seconds to mesh).
 """
+
 from pathlib import Path
 
 import numpy as np
@@ -27,13 +28,17 @@ W, H = 12, 10
 
 
 def _cases():
-    return [pytest.param(n, m, marks=pytest.mark.slow) if n in SLOW_SCENES or (n, m) in SLOW_CASES else (n, m)
-            for n in SCENES for m in METHODS]
+    return [
+        pytest.param(n, m, marks=pytest.mark.slow) if n in SLOW_SCENES or (n, m) in SLOW_CASES else (n, m)
+        for n in SCENES
+        for m in METHODS
+    ]
 
 
 @pytest.fixture(scope="module")
 def context():
-    from conftest import get_context, DEVICE_SPECS
+    from conftest import DEVICE_SPECS, get_context
+
     if not DEVICE_SPECS:
         pytest.skip("no OpenCL device")
     return get_context(DEVICE_SPECS[0])
@@ -57,8 +62,17 @@ def test_every_bundled_scene_is_covered():
 @pytest.mark.parametrize("name, method", _cases(), ids=lambda v: v)
 def test_scene_renders_with_method(context, name, method):
     scene, solution = _scene_and_solution(context, name)
-    img, _ = context.render(scene, method=method, spp=1, shadow_rays=1, width=W, height=H, seed=2,
-                            solution=solution if methods.get(method).needs_solution else None, max_depth=4)
+    img, _ = context.render(
+        scene,
+        method=method,
+        spp=1,
+        shadow_rays=1,
+        width=W,
+        height=H,
+        seed=2,
+        solution=solution if methods.get(method).needs_solution else None,
+        max_depth=4,
+    )
     assert img.shape == (H, W, 3) and img.dtype == np.float32
     assert np.all(np.isfinite(img)), f"{name}/{method}: non-finite pixels"
     assert img.min() >= 0, f"{name}/{method}: negative radiance"

@@ -8,6 +8,7 @@ depth), so a straight edge becomes the disk's cumulative profile; an edge moving
 the shutter becomes a linear ramp of width D. The pixel box is integrated numerically.
 Tolerance: 4 binomial standard errors per column (each sample sees the emitter or not) + 0.01.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -19,17 +20,31 @@ from scenes import Builder, lookat
 
 
 def test_device_camera_matches_reference(ctx, rng):
-    cam = Camera(to_world=lookat([0.3, -0.2, 1.5], [0.1, 0.4, -2.0], [0.2, 1, 0]), fov=47.0, fov_axis="y",
-                 width=37, height=23, near_clip=0.05)
+    cam = Camera(
+        to_world=lookat([0.3, -0.2, 1.5], [0.1, 0.4, -2.0], [0.2, 1, 0]),
+        fov=47.0,
+        fov_axis="y",
+        width=37,
+        height=23,
+        near_clip=0.05,
+    )
     film = rng.random((500, 2))
     o, d, tmax = api.camera_rays(ctx, cam, film)
     ro, rd = cam.generate_ray(film[:, 0] * cam.width, film[:, 1] * cam.height)
     assert np.allclose(d, rd, atol=2e-6)
-    local_z = (rd @ np.asarray(cam.to_world)[:3, :3])[:, 2]   # d . forward
+    local_z = (rd @ np.asarray(cam.to_world)[:3, :3])[:, 2]  # d . forward
     assert np.allclose(o, ro + rd * (cam.near_clip / local_z)[:, None], atol=2e-6)
     # thin lens
-    lens = Camera(kind="thinlens", to_world=cam.to_world, fov=30.0, width=16, height=16, aperture_radius=0.2,
-                  focus_distance=3.0, near_clip=1e-4)
+    lens = Camera(
+        kind="thinlens",
+        to_world=cam.to_world,
+        fov=30.0,
+        width=16,
+        height=16,
+        aperture_radius=0.2,
+        focus_distance=3.0,
+        near_clip=1e-4,
+    )
     ap = rng.random((500, 2))
     o, d, _ = api.camera_rays(ctx, lens, film, ap)
     ro, rd = lens.generate_ray(film[:, 0] * 16, film[:, 1] * 16, ap)
@@ -55,7 +70,7 @@ def edge_scene(camera, move=None):
     return s, Z
 
 
-METHODS = methods.names(debug=False)   # DOF and motion blur work in every method
+METHODS = methods.names(debug=False)  # DOF and motion blur work in every method
 #: the camera's rays are the same code in every method: the default suite checks the two that differ most
 #: (shadow rays only; full paths), the others (a kernel build each for each feature) run with -m slow
 CAMERA_METHODS = [m if m in ("direct", "path") else pytest.param(m, marks=pytest.mark.slow) for m in METHODS]
@@ -70,7 +85,7 @@ def column_profile(ctx, scene, spp, method="direct"):
 def predicted(W, tan_x, Z, frac_of_x):
     """Mean over each pixel column of frac_of_x(world x at depth Z of the pinhole ray)."""
     sub = (np.arange(W)[:, None] + (np.arange(64) + 0.5)[None, :] / 64) / W
-    X = (1 - 2 * sub) * tan_x * Z     # camera +x is image left (Mitsuba)
+    X = (1 - 2 * sub) * tan_x * Z  # camera +x is image left (Mitsuba)
     return frac_of_x(X).mean(1)
 
 
@@ -78,13 +93,21 @@ def predicted(W, tan_x, Z, frac_of_x):
 def test_depth_of_field_edge_width(ctx, method):
     W, H, spp = 64, 4, 256
     A, f = 0.05, 2.0
-    cam = Camera(kind="thinlens", to_world=lookat([0, 0, 0], [0, 0, 1], [0, 1, 0]), fov=10.0, width=W, height=H,
-                 aperture_radius=A, focus_distance=f, rfilter="box")
+    cam = Camera(
+        kind="thinlens",
+        to_world=lookat([0, 0, 0], [0, 0, 1], [0, 1, 0]),
+        fov=10.0,
+        width=W,
+        height=H,
+        aperture_radius=A,
+        focus_distance=f,
+        rfilter="box",
+    )
     scene, Z = edge_scene(cam)
     prof, n = column_profile(ctx, scene, spp, method)
     r = A * abs(1 - Z / f)
     tan_x = np.tan(np.radians(5.0))
-    assert r / (2 * tan_x * Z / W) > 3      # the blur spans several pixels
+    assert r / (2 * tan_x * Z / W) > 3  # the blur spans several pixels
     pred = predicted(W, tan_x, Z, lambda X: disk_cdf(X / r))
     se = np.sqrt(np.maximum(pred * (1 - pred), 1e-4) / n)
     assert np.all(np.abs(prof - pred) <= 4 * se + 0.01), np.max(np.abs(prof - pred))
@@ -97,13 +120,20 @@ def test_depth_of_field_edge_width(ctx, method):
 def test_motion_blur_edge_width(ctx, method):
     W, H, spp = 64, 4, 256
     D = 0.2
-    cam = Camera(to_world=lookat([0, 0, 0], [0, 0, 1], [0, 1, 0]), fov=10.0, width=W, height=H, rfilter="box",
-                 shutter_open=0.0, shutter_close=1.0)
+    cam = Camera(
+        to_world=lookat([0, 0, 0], [0, 0, 1], [0, 1, 0]),
+        fov=10.0,
+        width=W,
+        height=H,
+        rfilter="box",
+        shutter_open=0.0,
+        shutter_close=1.0,
+    )
     scene, Z = edge_scene(cam, move=[D, 0, 0])
     assert "motion" in scene.features()
     prof, n = column_profile(ctx, scene, spp, method)
     tan_x = np.tan(np.radians(5.0))
-    pred = predicted(W, tan_x, Z, lambda X: np.clip(X / D, 0, 1))   # edge at x = t D, t in [0, 1)
+    pred = predicted(W, tan_x, Z, lambda X: np.clip(X / D, 0, 1))  # edge at x = t D, t in [0, 1)
     se = np.sqrt(np.maximum(pred * (1 - pred), 1e-4) / n)
     assert np.all(np.abs(prof - pred) <= 4 * se + 0.01), np.max(np.abs(prof - pred))
     # without a shutter interval the edge stays where it is at shutter open

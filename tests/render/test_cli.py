@@ -5,14 +5,15 @@ same arguments (the CLI must write exactly what render() returns), and the docum
 (exit code 2 and one line for bad input; after Ctrl-C either no file or a complete image of
 the finished passes marked partial).
 """
+
 from __future__ import annotations
 
 import json
 
 import numpy as np
 import pytest
-
 from conftest import DATA
+
 from radiosity_cl.cli import main
 from radiosity_cl.render import api
 from radiosity_cl.render.film import read_exr
@@ -23,20 +24,40 @@ SMALL = ["--width", "16", "--height", "12", "--quiet"]
 
 def test_render_exr_with_aovs_and_stats(tmp_path):
     out, stats = tmp_path / "img.exr", tmp_path / "s.json"
-    rc = main(["render", SCENE, "--method", "direct", "--spp", "4", "--seed", "3", "--aov",
-               "direct,albedo,normal,element,depth", "--stats", str(stats), "-o", str(out), *SMALL])
+    rc = main(
+        [
+            "render",
+            SCENE,
+            "--method",
+            "direct",
+            "--spp",
+            "4",
+            "--seed",
+            "3",
+            "--aov",
+            "direct,albedo,normal,element,depth",
+            "--stats",
+            str(stats),
+            "-o",
+            str(out),
+            *SMALL,
+        ]
+    )
     assert rc == 0
     rgb, layers, header = read_exr(out)
     assert rgb.shape == (12, 16, 3) and rgb.dtype == np.float32
     assert set(layers) >= {"direct", "albedo", "normal", "element", "depth"}
-    el = layers["element"][..., 0]               # ids, not filtered averages
+    el = layers["element"][..., 0]  # ids, not filtered averages
     assert np.array_equal(el, np.round(el)) and el.max() > el.min() >= -1
     assert header["radiosity_cl.partial"] == "0"
     # the CLI writes exactly what the API renders
     import radiosity_cl
     from radiosity_cl import Context
+
     ctx = Context()
-    img, _ = api.render(ctx, radiosity_cl.load_file(SCENE), method="direct", spp=4, seed=3, width=16, height=12)
+    img, _ = api.render(
+        ctx, radiosity_cl.load_file(SCENE), method="direct", spp=4, seed=3, width=16, height=12
+    )
     assert np.array_equal(img, rgb)
     # direct AOV == image for the direct method (no indirect, no specular chains in this scene)
     assert np.allclose(layers["direct"], rgb, rtol=1e-5, atol=1e-6)
@@ -53,22 +74,27 @@ def test_render_png(tmp_path):
     out = tmp_path / "img.png"
     assert main(["render", SCENE, "--method", "normals", "--spp", "1", "-o", str(out), *SMALL]) == 0
     from PIL import Image
+
     im = np.asarray(Image.open(out))
     assert im.shape == (12, 16, 3) and im.dtype == np.uint8 and im.max() > 100
 
 
-@pytest.mark.parametrize("args,msg", [
-    (["--method", "nope"], None),
-    (["--aov", "bogus"], "unknown layer"),
-    (["--spp", "0"], "--spp must be at least 1"),
-    (["--shadow-rays", "0"], "--shadow-rays must be at least 1"),
-    (["--max-depth", "0"], "--max-depth"),
-], ids=["method", "aov", "spp", "shadow-rays", "depth"])
+@pytest.mark.parametrize(
+    "args,msg",
+    [
+        (["--method", "nope"], None),
+        (["--aov", "bogus"], "unknown layer"),
+        (["--spp", "0"], "--spp must be at least 1"),
+        (["--shadow-rays", "0"], "--shadow-rays must be at least 1"),
+        (["--max-depth", "0"], "--max-depth"),
+    ],
+    ids=["method", "aov", "spp", "shadow-rays", "depth"],
+)
 def test_bad_arguments(tmp_path, capsys, args, msg):
     out = tmp_path / "x.exr"
     try:
         rc = main(["render", SCENE, *args, "-o", str(out), *SMALL])
-    except SystemExit as exc:      # argparse choices
+    except SystemExit as exc:  # argparse choices
         rc = exc.code
     assert rc == 2
     assert not out.exists()
@@ -90,10 +116,12 @@ def _interrupt_after(passes, monkeypatch):
         def on_pass(done):
             if done >= passes:
                 raise KeyboardInterrupt
+
         kw["on_pass"] = on_pass
         return real(*a, **kw)
+
     monkeypatch.setattr(api, "render", render)
-    monkeypatch.setattr(api, "SAMPLES_PER_LAUNCH", 16 * 12)   # one sample pass per launch
+    monkeypatch.setattr(api, "SAMPLES_PER_LAUNCH", 16 * 12)  # one sample pass per launch
 
 
 def test_ctrl_c_writes_complete_partial_image(tmp_path, monkeypatch):
@@ -110,11 +138,12 @@ def test_ctrl_c_in_first_pass_writes_nothing(tmp_path, monkeypatch):
     out = tmp_path / "p.exr"
 
     def render(*a, **kw):
-        raise KeyboardInterrupt        # before any sample pass finished
+        raise KeyboardInterrupt  # before any sample pass finished
+
     monkeypatch.setattr(api, "render", render)
     rc = main(["render", SCENE, "--method", "direct", "--spp", "8", "-o", str(out), *SMALL])
     assert rc == 130 and not out.exists()
-    assert not list(tmp_path.iterdir())          # no temporary file left either
+    assert not list(tmp_path.iterdir())  # no temporary file left either
 
 
 def test_profile_prints_table(capsys):
@@ -128,8 +157,26 @@ def test_profile_prints_table(capsys):
 
 def test_film_too_large_for_the_device(tmp_path, capsys):
     out = tmp_path / "big.exr"
-    assert main(["render", SCENE, "--method", "direct", "--width", "200000", "--height", "200000", "--spp", "1",
-                 "--quiet", "-o", str(out)]) == 2
+    assert (
+        main(
+            [
+                "render",
+                SCENE,
+                "--method",
+                "direct",
+                "--width",
+                "200000",
+                "--height",
+                "200000",
+                "--spp",
+                "1",
+                "--quiet",
+                "-o",
+                str(out),
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "200000x200000" in err[0] and "too large" in err[0]
     assert not out.exists()
@@ -137,9 +184,11 @@ def test_film_too_large_for_the_device(tmp_path, capsys):
 
 def test_non_finite_solution_refused_and_overflow_reported(caplog):
     import logging
+
     import radiosity_cl
     from radiosity_cl import Context
     from radiosity_cl.errors import SolutionError
+
     ctx = Context()
     s = radiosity_cl.load_file(SCENE)
     sol = ctx.solve(s, elements=40, seed=1)

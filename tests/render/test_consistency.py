@@ -20,12 +20,13 @@
    pixels that partly cover the light (radiance 17 against ~0.3), whose noise is the same in
    every method and would hide the indirect term's convergence.
 """
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from conftest import DATA
+
 from radiosity_cl.render import api, methods
 
 SCENE = DATA / "render" / "cornell_small.xml"
@@ -36,6 +37,7 @@ def scene_and_solution(ctx):
     key = id(ctx)
     if key not in _CACHE:
         import radiosity_cl
+
         s = radiosity_cl.load_file(str(SCENE))
         _CACHE[key] = (s, ctx.solve(s, elements=400, seed=1))
     return _CACHE[key]
@@ -46,11 +48,13 @@ def test_two_pass_energy_matches_path(ctx):
     K = 4
     path = np.array([api.render(ctx, s, method="path", spp=64, seed=k)[0].mean() for k in range(K)])
     direct = api.render(ctx, s, method="direct", spp=64, seed=9)[0].mean()
-    two = np.array([api.render(ctx, s, method="two-pass", spp=16, solution=sol, seed=k)[0].mean() for k in range(K)])
+    two = np.array(
+        [api.render(ctx, s, method="two-pass", spp=16, solution=sol, seed=k)[0].mean() for k in range(K)]
+    )
     P, T = path.mean(), two.mean()
     se = np.sqrt(path.var(ddof=1) / K + two.var(ddof=1) / K)
     f_ind = (P - direct) / P
-    assert 0.1 < f_ind < 0.4, f_ind          # the scene has a real indirect share
+    assert 0.1 < f_ind < 0.4, f_ind  # the scene has a real indirect share
     bound = f_ind * 0.10 * P + 4 * se
     assert abs(T - P) <= bound, (T, P, bound)
     # what double counting would look like is far outside: adding the direct light again
@@ -62,10 +66,11 @@ def test_two_pass_energy_matches_path(ctx):
 def test_converges_to_two_pass(ctx, method):
     s, sol = scene_and_solution(ctx)
     W = H = 24
-    key = (id(ctx), "two-pass reference")     # the same reference for both methods
+    key = (id(ctx), "two-pass reference")  # the same reference for both methods
     if key not in _CACHE:
-        _CACHE[key] = api.render(ctx, s, method="two-pass", spp=512, solution=sol, width=W, height=H,
-                                 seed=77)[0]
+        _CACHE[key] = api.render(
+            ctx, s, method="two-pass", spp=512, solution=sol, width=W, height=H, seed=77
+        )[0]
     ref = _CACHE[key]
     err = []
     for n in (1, 4, 16, 64):
@@ -76,8 +81,16 @@ def test_converges_to_two_pass(ctx, method):
     assert err[0] / err[1] >= 1.5, err
     assert err[1] > err[2] > err[3], err
     assert err[3] < 0.03 * ref.mean(), err
-    im = api.render(ctx, s, method=method, spp=256 if method == "rushmeier" else 64, solution=sol,
-                    width=W, height=H, seed=6)[0]
+    im = api.render(
+        ctx,
+        s,
+        method=method,
+        spp=256 if method == "rushmeier" else 64,
+        solution=sol,
+        width=W,
+        height=H,
+        seed=6,
+    )[0]
     # image means over the pixels that do not see the light (radiance 17 there: its antialiasing
     # noise, the same in every method, would dominate the mean's standard error)
     dark = ref.max(-1) < 2.0
@@ -86,16 +99,30 @@ def test_converges_to_two_pass(ctx, method):
 
 # each method is a kernel variant of its own (AOVs and the materials' features): the default suite
 # builds the three whose AOV bookkeeping differs most, rushmeier and reichert run with -m slow
-@pytest.mark.parametrize("method", [pytest.param(m, marks=pytest.mark.slow) if m in ("rushmeier", "reichert") else m
-                                    for m in methods.names(debug=False)])
+@pytest.mark.parametrize(
+    "method",
+    [
+        pytest.param(m, marks=pytest.mark.slow) if m in ("rushmeier", "reichert") else m
+        for m in methods.names(debug=False)
+    ],
+)
 def test_aov_components_sum_to_image(ctx, method):
     """direct + indirect + specular AOVs partition the image (each contribution lands in exactly
     one), on the materials scene where all three are non-zero for the methods that trace them."""
     import radiosity_cl
+
     s = radiosity_cl.load_file(str(DATA / "render" / "materials_small.xml"))
     sol = ctx.solve(s, elements=100, seed=2) if methods.get(method).needs_solution else None
-    img, aov = api.render(ctx, s, method=method, spp=4, width=16, height=16, solution=sol,
-                          aovs=("direct", "indirect", "specular", "albedo"))
+    img, aov = api.render(
+        ctx,
+        s,
+        method=method,
+        spp=4,
+        width=16,
+        height=16,
+        solution=sol,
+        aovs=("direct", "indirect", "specular", "albedo"),
+    )
     total = aov["direct"] + aov["indirect"] + aov["specular"]
     assert np.allclose(total, img, rtol=1e-4, atol=1e-5)
     assert aov["direct"].mean() > 0 and aov["specular"].mean() > 0

@@ -7,6 +7,7 @@ Oracle: the objects' own attributes before and after (nothing added whose name s
 same buffers to a second render), and weak references showing that the cache does not keep a
 scene alive.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -42,8 +43,16 @@ def test_solve_and_render_store_nothing_on_scene_or_solution(ctx):
     assert geo.camera is None
     before = {id(o): _attrs(o) for o in (s, sol, sol.mesh, geo)}
     for m in methods.names():
-        img, _ = api.render(ctx, s, method=m, spp=1, width=8, height=8, seed=1,
-                            solution=sol if methods.get(m).needs_solution else None)
+        img, _ = api.render(
+            ctx,
+            s,
+            method=m,
+            spp=1,
+            width=8,
+            height=8,
+            seed=1,
+            solution=sol if methods.get(m).needs_solution else None,
+        )
         assert np.all(np.isfinite(img)) and img.max() > 0, m
     assert geo.camera is None, "a render gave the solution's scene a camera"
     assert _rcl(s, sol, sol.mesh, geo) == []
@@ -78,8 +87,15 @@ def test_host_bvh_follows_replaced_arrays(ctx):
     np.testing.assert_allclose(b.host.nodes["origin"][0, :3], a.host.nodes["origin"][0, :3] + 0.5, atol=1e-4)
 
 
-@pytest.mark.parametrize("kw,word", [({"spp": 0}, "spp"), ({"shadow_rays": 0}, "shadow_rays"),
-                                     ({"max_depth": 0}, "max_depth"), ({"max_depth": -2}, "max_depth")])
+@pytest.mark.parametrize(
+    "kw,word",
+    [
+        ({"spp": 0}, "spp"),
+        ({"shadow_rays": 0}, "shadow_rays"),
+        ({"max_depth": 0}, "max_depth"),
+        ({"max_depth": -2}, "max_depth"),
+    ],
+)
 def test_library_errors_name_parameters_not_flags(ctx, kw, word):
     s = radiosity_cl.load_file(SCENE)
     with pytest.raises(RadiosityError) as exc:

@@ -8,14 +8,15 @@ rendered as a 1x1 image with a 0.001 degree field of view aimed at it (the pixel
 ~1e-5 wide, so the irradiance is constant over it); the tolerance is 4 standard errors from
 independent seeds (plus 1e-4 relative for float32).
 """
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
 from radiosity_cl.render import api
-from scenes import Builder, lookat
 from radiosity_cl.scene.scene import Camera
+from scenes import Builder, lookat
 from tests.lambert_oracle import lambert_ff
 
 RHO = 0.6
@@ -27,8 +28,12 @@ def lambert_form_factor(x, n, poly, clip=True):
     return abs(lambert_ff(x, n, poly, clip=clip))
 
 
-LIGHT = np.array([[0.05, 1.0, -0.15], [0.05, 1.0, 0.35], [0.55, 1.0, 0.35], [0.55, 1.0, -0.15]])  # reversed in make_scene: normal -y
-WALL_LIGHT = np.array([[1.5, -0.3, -0.4], [1.5, 0.6, -0.4], [1.5, 0.6, 0.4], [1.5, -0.3, 0.4]])     # reversed: normal -x
+LIGHT = np.array(
+    [[0.05, 1.0, -0.15], [0.05, 1.0, 0.35], [0.55, 1.0, 0.35], [0.55, 1.0, -0.15]]
+)  # reversed in make_scene: normal -y
+WALL_LIGHT = np.array(
+    [[1.5, -0.3, -0.4], [1.5, 0.6, -0.4], [1.5, 0.6, 0.4], [1.5, -0.3, 0.4]]
+)  # reversed: normal -x
 OCC_Y = 0.6
 OCC = np.array([[0.25, OCC_Y, 0.05], [0.25, OCC_Y, 0.15], [0.35, OCC_Y, 0.15], [0.35, OCC_Y, 0.05]])
 
@@ -37,17 +42,26 @@ def make_scene(light, occluder=False):
     b = Builder()
     m = b.bsdf(RHO)
     b.quad("floor", [-2, 0, -2], [-2, 0, 2], [1.2, 0, 2], [1.2, 0, -2], m)
-    b.quad("light", *light[::-1], b.bsdf(0.0), emission=LE)   # listed with normal +y/+x: reverse
+    b.quad("light", *light[::-1], b.bsdf(0.0), emission=LE)  # listed with normal +y/+x: reverse
     if occluder:
         b.quad("occluder", *OCC[::-1], b.bsdf(0.0))
     return b.scene()
 
 
 def render_point(ctx, scene, x, eye, seeds=16, spp=1024, shadow_rays=4):
-    scene.camera = Camera(to_world=lookat(eye, x, [0, 0, 1] if abs(eye[1] - x[1]) > 0.9 * np.linalg.norm(np.subtract(eye, x)) else [0, 1, 0]),
-                          fov=0.001, width=1, height=1, rfilter="box")
-    vals = [api.render(ctx, scene, method="direct", spp=spp, shadow_rays=shadow_rays, seed=s)[0][0, 0, 0]
-            for s in range(seeds)]
+    scene.camera = Camera(
+        to_world=lookat(
+            eye, x, [0, 0, 1] if abs(eye[1] - x[1]) > 0.9 * np.linalg.norm(np.subtract(eye, x)) else [0, 1, 0]
+        ),
+        fov=0.001,
+        width=1,
+        height=1,
+        rfilter="box",
+    )
+    vals = [
+        api.render(ctx, scene, method="direct", spp=spp, shadow_rays=shadow_rays, seed=s)[0][0, 0, 0]
+        for s in range(seeds)
+    ]
     return float(np.mean(vals)), float(np.std(vals, ddof=1) / np.sqrt(seeds))
 
 
@@ -66,8 +80,10 @@ def test_direct_equals_lambert(ctx, name, light, x, eye):
     exact = RHO * LE * lambert_form_factor(x, np.array([0, 1.0, 0]), light)
     if name.startswith("straddles"):
         # the clipping matters: the unclipped polygon gives a different number
-        assert abs(lambert_form_factor(x, np.array([0, 1.0, 0]), light) -
-                   lambert_form_factor(x, np.array([0, 1.0, 0]), light, clip=False)) > 0.01 * exact / (RHO * LE)
+        assert abs(
+            lambert_form_factor(x, np.array([0, 1.0, 0]), light)
+            - lambert_form_factor(x, np.array([0, 1.0, 0]), light, clip=False)
+        ) > 0.01 * exact / (RHO * LE)
     mean, se = render_point(ctx, make_scene(light), x, eye)
     assert abs(mean - exact) <= 4 * se + 1e-4 * exact, (mean, exact, se)
 
@@ -79,7 +95,7 @@ def test_direct_with_occluder(ctx):
     s = (1.0 - x[1]) / (OCC_Y - x[1])
     shadow = x + (OCC - x) * s
     f_light, f_shadow = lambert_form_factor(x, n, LIGHT), lambert_form_factor(x, n, shadow)
-    assert f_shadow > 0.05 * f_light   # the occluder matters
+    assert f_shadow > 0.05 * f_light  # the occluder matters
     exact = RHO * LE * (f_light - f_shadow)
     mean, se = render_point(ctx, make_scene(LIGHT, occluder=True), x, [-0.6, 0.8, -0.9])
     assert abs(mean - exact) <= 4 * se + 1e-4 * exact, (mean, exact, se)
@@ -98,6 +114,7 @@ def test_direct_through_thin_dielectric_window(ctx, rng):
     R_slab = r + (1-r)^2 r / (1 - r^2). Oracle: numpy Monte Carlo over the light's area (4M
     samples, its own standard error added to the tolerance)."""
     from radiosity_cl.scene.scene import BSDF
+
     x = np.array([0.3, 0.0, 0.1])
     pane = np.array([[0.1, OCC_Y, -0.1], [0.1, OCC_Y, 0.3], [0.5, OCC_Y, 0.3], [0.5, OCC_Y, -0.1]])
     b = Builder()
@@ -126,7 +143,9 @@ def test_direct_through_thin_dielectric_window(ctx, rng):
     area = (hi[0] - lo[0]) * (hi[2] - lo[2])
     g = RHO * LE / np.pi * cos_x * cos_l / r2 * tr * area
     exact, se_np = g.mean(), g.std() / np.sqrt(n)
-    assert inside.mean() > 0.3 and exact < 0.97 * RHO * LE * lambert_form_factor(x, np.array([0, 1.0, 0]), LIGHT)
+    assert inside.mean() > 0.3 and exact < 0.97 * RHO * LE * lambert_form_factor(
+        x, np.array([0, 1.0, 0]), LIGHT
+    )
     mean, se = render_point(ctx, scene, x, [-0.6, 0.8, -0.9])
     assert abs(mean - exact) <= 4 * se + 4 * se_np + 1e-4 * exact, (mean, exact, se)
 
@@ -134,10 +153,14 @@ def test_direct_through_thin_dielectric_window(ctx, rng):
 # several emitters, picked per shadow ray by the power CDF: (polygon as its normal winds, radiance).
 # FAR is small and bright; AWAY faces up, away from the floor (one-sided: it sends nothing to the
 # floor although its polygon has a form factor from there)
-FAR = np.array([[-1.6, 0.3, 0.0], [-1.6, 0.4, 0.0], [-1.6, 0.4, 0.1], [-1.6, 0.3, 0.1]])   # normal +x
-AWAY = LIGHT + np.array([0.0, 0.5, 0.0])                                                   # normal +y
-MANY = [("overhead", LIGHT[::-1], 5.0, True), ("wall", WALL_LIGHT[::-1], 3.0, True),
-        ("far", FAR, 200.0, True), ("away", AWAY, 50.0, False)]
+FAR = np.array([[-1.6, 0.3, 0.0], [-1.6, 0.4, 0.0], [-1.6, 0.4, 0.1], [-1.6, 0.3, 0.1]])  # normal +x
+AWAY = LIGHT + np.array([0.0, 0.5, 0.0])  # normal +y
+MANY = [
+    ("overhead", LIGHT[::-1], 5.0, True),
+    ("wall", WALL_LIGHT[::-1], 3.0, True),
+    ("far", FAR, 200.0, True),
+    ("away", AWAY, 50.0, False),
+]
 
 
 def many_light_scene():
@@ -150,7 +173,9 @@ def many_light_scene():
 
 
 @pytest.mark.parametrize("method", ["direct", "path"])
-@pytest.mark.parametrize("x, eye", [([0.3, 0.0, 0.1], [-0.6, 0.8, -0.9]), ([-0.8, 0.0, -0.9], [-1.2, 0.5, -1.6])])
+@pytest.mark.parametrize(
+    "x, eye", [([0.3, 0.0, 0.1], [-0.6, 0.8, -0.9]), ([-0.8, 0.0, -0.9], [-1.2, 0.5, -1.6])]
+)
 def test_direct_from_many_lights(ctx, method, x, eye):
     """Four emitters of different power, one facing away: the estimate is rho * sum_k L_k F_k over
     the emitters that face the point (Lambert's formula per polygon, clipped to the horizon). `path`
@@ -161,19 +186,26 @@ def test_direct_from_many_lights(ctx, method, x, eye):
     x = np.array(x, np.float64)
     n = np.array([0, 1.0, 0])
     exact = sum(RHO * le * lambert_form_factor(x, n, poly) for _, poly, le, faces in MANY if faces)
-    assert RHO * 50.0 * lambert_form_factor(x, n, AWAY) > exact   # were it two-sided, it would dominate
+    assert RHO * 50.0 * lambert_form_factor(x, n, AWAY) > exact  # were it two-sided, it would dominate
     far = RHO * 200.0 * lambert_form_factor(x, n, FAR)
-    assert far > 0.05 * exact                           # the small far light matters
+    assert far > 0.05 * exact  # the small far light matters
     scene.camera = Camera(to_world=lookat(eye, x, [0, 1, 0]), fov=0.001, width=1, height=1, rfilter="box")
-    vals = [api.render(ctx, scene, method=method, spp=1024, shadow_rays=4, seed=s)[0][0, 0, 0] for s in range(16)]
+    vals = [
+        api.render(ctx, scene, method=method, spp=1024, shadow_rays=4, seed=s)[0][0, 0, 0] for s in range(16)
+    ]
     mean, se = float(np.mean(vals)), float(np.std(vals, ddof=1) / 4.0)
     assert abs(mean - exact) <= 4 * se + 1e-4 * exact, (mean, exact, se)
 
 
-@pytest.mark.parametrize("floor, pane", [(dict(type="roughplastic", alpha=0.02), False),
-                                         (dict(type="roughplastic", alpha=0.02), True),
-                                         pytest.param(dict(type="plastic"), False, marks=pytest.mark.slow)],
-                         ids=["rough", "rough_behind_pane", "smooth"])
+@pytest.mark.parametrize(
+    "floor, pane",
+    [
+        (dict(type="roughplastic", alpha=0.02), False),
+        (dict(type="roughplastic", alpha=0.02), True),
+        pytest.param(dict(type="plastic"), False, marks=pytest.mark.slow),
+    ],
+    ids=["rough", "rough_behind_pane", "smooth"],
+)
 def test_rushmeier_direct_light_on_a_glossy_floor_is_mis_weighted(ctx, floor, pane):
     """Rushmeier's shadow rays and its secondary ray both find the light on a glossy floor; they are
     combined by MIS (power heuristic) and must still estimate the same radiance as the direct method
@@ -186,20 +218,35 @@ def test_rushmeier_direct_light_on_a_glossy_floor_is_mis_weighted(ctx, floor, pa
     two strategies (the secondary ray's emitter hits left out or unweighted, another lobe mask on one
     side) moves Rushmeier's mean by the BSDF strategy's share of the highlight."""
     from radiosity_cl.scene.scene import BSDF
+
     b = Builder()
     b.quad("floor", [-2, 0, -2], [-2, 0, 2], [1.2, 0, 2], [1.2, 0, -2], b.bsdf(0.3, **floor))
     b.quad("light", *LIGHT[::-1], b.bsdf(0.0), emission=LE)
-    if pane:     # crossed by the light's reflection towards the point, not by the camera ray
+    if pane:  # crossed by the light's reflection towards the point, not by the camera ray
         b.bsdfs.append(BSDF("thindielectric", int_ior=1.5, ext_ior=1.0))
         b.quad("pane", [0.0, 0.6, 0.0], [0.0, 0.6, 0.5], [0.6, 0.6, 0.5], [0.6, 0.6, 0.0], len(b.bsdfs) - 1)
     scene = b.scene()
     sol = ctx.solve(scene, elements=60, rays_per_element=256, seed=1)
     x = np.array([0.3, 0.0, 0.6])
-    eye = x + 1.2 * np.array([0.0, 1.0, 0.5])        # the light's mirror direction: in the highlight
+    eye = x + 1.2 * np.array([0.0, 1.0, 0.5])  # the light's mirror direction: in the highlight
     scene.camera = Camera(to_world=lookat(eye, x, [0, 0, 1]), fov=0.001, width=1, height=1, rfilter="box")
-    runs = {m: np.array([api.render(ctx, scene, method=m, spp=256, shadow_rays=4, seed=s,
-                                    solution=sol if m == "rushmeier" else None)[0][0, 0, 0] for s in range(16)])
-            for m in ("direct", "rushmeier")}
+    runs = {
+        m: np.array(
+            [
+                api.render(
+                    ctx,
+                    scene,
+                    method=m,
+                    spp=256,
+                    shadow_rays=4,
+                    seed=s,
+                    solution=sol if m == "rushmeier" else None,
+                )[0][0, 0, 0]
+                for s in range(16)
+            ]
+        )
+        for m in ("direct", "rushmeier")
+    }
     d, r = runs["direct"], runs["rushmeier"]
     se = np.sqrt(d.var(ddof=1) / 16 + r.var(ddof=1) / 16)
     assert abs(r.mean() - d.mean()) <= 4 * se, (r.mean(), d.mean(), se)

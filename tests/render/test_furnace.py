@@ -7,6 +7,7 @@ image mean from independent seeds, 5 pooled standard errors per pixel, plus the 
 pass's relative tolerance (Jacobi stops at a relative residual of 1e-4; a uniform solution is
 interpolated exactly).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -45,7 +46,7 @@ METHODS = [
 def test_furnace(ctx, method, expected, kw):
     sol = solution_for(ctx, _SCENE) if methods.get(method).needs_solution else None
     imgs = np.stack([api.render(ctx, _SCENE, method=method, solution=sol, seed=s, **kw)[0] for s in range(K)])
-    lum = imgs.astype(np.float64).mean(-1)              # grey scene: channels are equal
+    lum = imgs.astype(np.float64).mean(-1)  # grey scene: channels are equal
     assert np.allclose(imgs[..., 0], imgs[..., 2], rtol=1e-5)
     means = lum.mean(axis=(1, 2))
     se_mean = means.std(ddof=1) / np.sqrt(K) if K > 1 else 0
@@ -53,4 +54,8 @@ def test_furnace(ctx, method, expected, kw):
     assert abs(means.mean() - expected) <= 4 * se_mean + bias_tol + 1e-5 * expected, (means, expected)
     pix = lum.mean(0)
     se_pix = np.sqrt(lum.var(0, ddof=1).mean() / K)
-    assert np.all(np.abs(pix - expected) <= 5 * se_pix + bias_tol + 1e-5 * expected), (pix.min(), pix.max(), se_pix)
+    assert np.all(np.abs(pix - expected) <= 5 * se_pix + bias_tol + 1e-5 * expected), (
+        pix.min(),
+        pix.max(),
+        se_pix,
+    )

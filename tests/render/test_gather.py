@@ -6,6 +6,7 @@ oracle of tests/kernels/test_lambert.py) and Howell B-3 near a shared edge; the 
 fraction behind a half-plane occluder by fine quadrature, with the binomial standard error of the
 shadow-ray estimate; a float64 sum over 2^18 elements (and a naive float32 sum that misses it).
 """
+
 from __future__ import annotations
 
 import importlib.util
@@ -130,12 +131,13 @@ def test_near_field_uses_lambert_not_point_kernel(ctx):
 
 # {{{ visibility
 
+
 def occluder_scene():
     """Element: square [-h, h]^2 at z = 3 facing down. Occluder: the half-plane x < 0 at z = 1.5
     (a large square). Receivers on z = 0 facing up: a shadow ray from x to y is blocked iff the
     midpoint's x-coordinate (x_x + y_x)/2 is negative."""
     h = 0.25
-    elem = np.array([[-h, -h, 3], [-h, h, 3], [h, h, 3], [h, -h, 3]], np.float64)   # normal -z
+    elem = np.array([[-h, -h, 3], [-h, h, 3], [h, h, 3], [h, -h, 3]], np.float64)  # normal -z
     occ = np.array([[-20, -20, 1.5], [0, -20, 1.5], [0, 20, 1.5], [-20, 20, 1.5]], np.float64)
     verts = np.concatenate([elem, occ]).astype(np.float32)
     scene = Scene.from_triangles(verts, [[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7]])
@@ -155,7 +157,7 @@ def exact_visible_fraction(x, h, gx=2000, gy=64):
         dx = yx[:, None] - p[0]
         dy = yy[None, :] - p[1]
         dz = 3.0 - p[2]
-        w = dz * dz / (dx * dx + dy * dy + dz * dz) ** 2     # cos_r cos_e / r^2 up to a constant
+        w = dz * dz / (dx * dx + dy * dy + dz * dz) ** 2  # cos_r cos_e / r^2 up to a constant
         vis = (p[0] + yx) / 2 >= 0
         out.append(w[vis].sum() / w.sum())
     return np.array(out)
@@ -212,13 +214,15 @@ def test_visibility_deterministic_and_chunk_independent(ctx, rng):
         pb = cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=x4[lo:hi].copy())
         nb = cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=n4[lo:hi].copy())
         ob = cl.Buffer(ctx.cl, mf.WRITE_ONLY, 16 * (hi - lo))
-        ev = gather.gather_indirect_device(ctx, el, pb, nb, hi - lo, ob, seed=7, visibility_samples=3,
-                                           point_offset=lo)
+        ev = gather.gather_indirect_device(
+            ctx, el, pb, nb, hi - lo, ob, seed=7, visibility_samples=3, point_offset=lo
+        )
         cl.enqueue_copy(ctx.queue, out[lo:hi], ob, wait_for=[ev])
     np.testing.assert_array_equal(out[:, :3], a)
     assert np.all(out[:, 3] == 0)
     rec = [r for r in ctx.launcher.records if r.name == "gather_visible"]
     assert rec and all(r.rays > 0 for r in rec)
+
 
 def test_no_false_occlusion_at_a_shared_edge(ctx):
     # floor and wall meeting at an edge, both split into 4 x 4 elements and nothing else in the
@@ -230,12 +234,16 @@ def test_no_false_occlusion_at_a_shared_edge(ctx):
     for i in range(k):
         for j in range(k):
             polys.append([[g[i], g[j], 0], [g[i + 1], g[j], 0], [g[i + 1], g[j + 1], 0], [g[i], g[j + 1], 0]])
-            polys.append([[g[i + 1], 1, gz[j]], [g[i + 1], 1, gz[j + 1]], [g[i], 1, gz[j + 1]], [g[i], 1, gz[j]]])
+            polys.append(
+                [[g[i + 1], 1, gz[j]], [g[i + 1], 1, gz[j + 1]], [g[i], 1, gz[j + 1]], [g[i], 1, gz[j]]]
+            )
     polys = np.array(polys, np.float64)
     sol = L.stand_in_solution(polys)
     assert np.allclose(sol.mesh.normal[1], [0, -1, 0])
     c = np.arange(4 * len(polys)).reshape(-1, 4)
-    sol.mesh.scene = Scene.from_triangles(polys.reshape(-1, 3), np.concatenate([c[:, [0, 1, 2]], c[:, [0, 2, 3]]]))
+    sol.mesh.scene = Scene.from_triangles(
+        polys.reshape(-1, 3), np.concatenate([c[:, [0, 1, 2]], c[:, [0, 2, 3]]])
+    )
     for d in (0.1, 0.01, 0.001):
         P = 128
         x = np.stack([np.linspace(-0.9, 0.9, P), np.full(P, 1 - d), np.zeros(P)], 1).astype(np.float32)
@@ -269,6 +277,7 @@ def test_shadow_rays_use_each_points_shutter_time(ctx):
 
 # {{{ long gathers (issue 7): Kahan-compensated tile sums
 
+
 def test_long_gather_matches_float64_sum(ctx, rng):
     # 2^18 small squares on a far shell, all facing the receivers near the origin: every term is
     # positive and far-field, so the only error is float32 rounding in the terms and the sum
@@ -282,8 +291,15 @@ def test_long_gather_matches_float64_sum(ctx, rng):
     t1 = unit(np.cross(nrm, rng.normal(size=(M, 3))))
     t2 = np.cross(nrm, t1)
     s = 0.05
-    polys = np.stack([centre - s * t1 - s * t2, centre + s * t1 - s * t2, centre + s * t1 + s * t2,
-                      centre - s * t1 + s * t2], 1)
+    polys = np.stack(
+        [
+            centre - s * t1 - s * t2,
+            centre + s * t1 - s * t2,
+            centre + s * t1 + s * t2,
+            centre - s * t1 + s * t2,
+        ],
+        1,
+    )
     sol = L.stand_in_solution(polys, W=rng.uniform(0.2, 1.0, (M, 3)))
     x = rng.uniform(-0.5, 0.5, (P, 3)).astype(np.float32)
     n = np.tile([0.0, 0.0, 1.0], (P, 1))
@@ -305,12 +321,20 @@ def test_kahan_compensation_survives_the_build(ctx):
     prog = ctx.program("gather.cl", defines=gather.program_defines())
     out = np.zeros(4, np.float32)
     buf = cl.Buffer(ctx.cl, cl.mem_flags.WRITE_ONLY, out.nbytes)
-    ctx.launch("gather_kahan_probe", cl.Kernel(prog, "gather_kahan_probe"), (1,), (1,),
-               np.int32(1 << 20), np.float32(2.0 ** -25), buf)
+    ctx.launch(
+        "gather_kahan_probe",
+        cl.Kernel(prog, "gather_kahan_probe"),
+        (1,),
+        (1,),
+        np.int32(1 << 20),
+        np.float32(2.0**-25),
+        buf,
+    )
     cl.enqueue_copy(ctx.queue, out, buf)
     assert out[1] == 1.0 and out[3] == 1.0
-    assert out[0] == pytest.approx(1 + 2.0 ** -5, rel=1e-6)
-    assert out[2] == pytest.approx(1 + 2.0 ** -5, rel=1e-6)
+    assert out[0] == pytest.approx(1 + 2.0**-5, rel=1e-6)
+    assert out[2] == pytest.approx(1 + 2.0**-5, rel=1e-6)
+
 
 # }}}
 
@@ -338,7 +362,9 @@ def test_emitters_only_and_repacking(ctx, rng):
     first = gather.gather_indirect(ctx, sol, x, n, visibility_samples=0)
     assert np.all(first > 0)
     sol.B *= 2
-    np.testing.assert_allclose(gather.gather_indirect(ctx, sol, x, n, visibility_samples=0), 2 * first, rtol=1e-6)
+    np.testing.assert_allclose(
+        gather.gather_indirect(ctx, sol, x, n, visibility_samples=0), 2 * first, rtol=1e-6
+    )
     sol.mesh.emission[:] = 1.0
     np.testing.assert_array_equal(gather.gather_indirect(ctx, sol, x, n, visibility_samples=0), 0.0)
     np.testing.assert_array_equal(gather.gather_indirect(ctx, sol, x, n, visibility_samples=2), 0.0)

@@ -7,6 +7,7 @@ issue 14 is <= 1e-4 per pixel for every method (light radiance 20, lit-room pixe
 Without the cut along contact lines (geometry/split.py) the floor, ceiling and partition glow
 there (two-pass up to ~0.2-0.4): the last test plants that bug and checks that the scene shows it.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -25,8 +26,14 @@ LIMIT = 1e-4
 def renders(ctx, wall_x, elements, **defines):
     s = radiosity_cl.load_file(str(SCENE), wall_x=wall_x, **defines)
     sol = ctx.solve(s, elements=elements, seed=3)
-    return s, sol, {m: api.render(ctx, s, method=m, spp=4, width=24, height=16, solution=sol, seed=5)[0]
-                    for m in METHODS}
+    return (
+        s,
+        sol,
+        {
+            m: api.render(ctx, s, method=m, spp=4, width=24, height=16, solution=sol, seed=5)[0]
+            for m in METHODS
+        },
+    )
 
 
 # wall_x = 0 puts the partition on element boundaries (only vertices are shared across it);

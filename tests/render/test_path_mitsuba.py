@@ -9,18 +9,18 @@ The default suite runs the direct-light comparison and the test's teeth; unbound
 materials, texture, reconstruction-filter and `direct` comparisons (~90 s, each a Mitsuba render set
 of its own) run with ``-m slow``.
 """
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from conftest import DATA
 
 SCENE = DATA / "render" / "cornell_small.xml"
 #: the same box with plastic floor, GGX gold and Beckmann walls, a glass cube and a mirror
 MATERIALS_SCENE = DATA / "render" / "materials_small.xml"
-K = 8          # seeds per renderer
-SPP = 128      # samples per pixel per seed
+K = 8  # seeds per renderer
+SPP = 128  # samples per pixel per seed
 
 
 _CACHE = {}
@@ -46,29 +46,36 @@ def mitsuba_images(max_depth, spp=SPP, k=K, scene=None, **params):
 def our_images(ctx, max_depth, spp=SPP, k=K, method="path", scene=None, **kw):
     import radiosity_cl
     from radiosity_cl.render import api
+
     scene = radiosity_cl.load_file(str(scene or SCENE))
-    return np.stack([api.render(ctx, scene, method=method, spp=spp, max_depth=max_depth, seed=i, **kw)[0]
-                     for i in range(k)]).astype(np.float64)
+    return np.stack(
+        [
+            api.render(ctx, scene, method=method, spp=spp, max_depth=max_depth, seed=i, **kw)[0]
+            for i in range(k)
+        ]
+    ).astype(np.float64)
 
 
 def welch_pass_fraction(a, b, alpha=1e-3):
     """Fraction of pixels whose three channels all pass a two-sided Welch t-test at alpha/3."""
     from scipy import stats
+
     ka, kb = len(a), len(b)
     ma, mb = a.mean(0), b.mean(0)
     va, vb = a.var(0, ddof=1) / ka, b.var(0, ddof=1) / kb
     se2 = va + vb
     const = se2 <= 1e-12 * np.maximum(ma, mb) ** 2 + 1e-30
     t = np.where(const, 0.0, (mb - ma) / np.sqrt(np.where(const, 1.0, se2)))
-    dof = np.where(const, 1.0, se2 ** 2 / np.maximum(va ** 2 / (ka - 1) + vb ** 2 / (kb - 1), 1e-300))
+    dof = np.where(const, 1.0, se2**2 / np.maximum(va**2 / (ka - 1) + vb**2 / (kb - 1), 1e-300))
     p = 2 * stats.t.sf(np.abs(t), dof)
     ok_const = np.abs(ma - mb) <= 1e-4 * np.maximum(np.abs(ma), 1e-3)
     ok = np.where(const, ok_const, p > alpha / 3)
     return ok.all(-1).mean()
 
 
-@pytest.mark.parametrize("max_depth", [2, pytest.param(-1, marks=pytest.mark.slow)],
-                         ids=["direct_only", "unbounded"])
+@pytest.mark.parametrize(
+    "max_depth", [2, pytest.param(-1, marks=pytest.mark.slow)], ids=["direct_only", "unbounded"]
+)
 def test_path_matches_mitsuba(ctx, max_depth):
     ref = _cached("mitsuba", max_depth, lambda: mitsuba_images(max_depth))
     ours = _cached(ctx, max_depth, lambda: our_images(ctx, max_depth))
@@ -111,6 +118,7 @@ def test_textured_direct_matches_mitsuba(ctx):
     # the test can fail: the texture flipped upside down is caught
     import radiosity_cl
     from radiosity_cl.render import api
+
     s = radiosity_cl.load_file(str(scene))
     for t in s.textures:
         t.image = np.ascontiguousarray(t.image[::-1])
@@ -127,14 +135,19 @@ def test_reconstruction_filters_match_mitsuba(ctx, rfilter):
     fails the same test."""
     import radiosity_cl
     from radiosity_cl.render import api
+
     ref = mitsuba_images(2, spp=64, rfilter=rfilter)
     s = radiosity_cl.load_file(str(SCENE), rfilter=rfilter)
     assert s.camera.rfilter == rfilter
     ours = np.stack([api.render(ctx, s, method="path", spp=64, max_depth=2, seed=i)[0] for i in range(K)])
     frac = welch_pass_fraction(ref, ours.astype(np.float64))
     assert frac >= 0.99, f"per-pixel t-test passed on only {frac:.2%} of pixels"
-    box = np.stack([api.render(ctx, s, method="path", spp=64, max_depth=2, seed=i, rfilter=("box", 0.5, 0.5))[0]
-                    for i in range(K)])
+    box = np.stack(
+        [
+            api.render(ctx, s, method="path", spp=64, max_depth=2, seed=i, rfilter=("box", 0.5, 0.5))[0]
+            for i in range(K)
+        ]
+    )
     assert welch_pass_fraction(ref, box.astype(np.float64)) < 0.99
 
 

@@ -6,12 +6,13 @@ launch that bypasses the launch wrapper is seen too. Then (1) the table's kernel
 the tally's, and (2) the table's kernel totals equal the device busy time — the union of the
 tallied events' [start, end] intervals on the profiling clock — within 5 %.
 """
+
 import pyopencl as cl
 import pyopencl._cl as _cl
 import pytest
+from conftest import ROOT
 
 import radiosity_cl as rc
-from conftest import ROOT
 
 SCENE = ROOT / "scenes" / "cornell_box" / "scene.xml"
 
@@ -47,15 +48,23 @@ def test_profile_accounts_for_every_launch(ctx, monkeypatch, method):
     monkeypatch.setattr(_cl, "enqueue_nd_range_kernel", counting)
     monkeypatch.setattr(cl, "enqueue_nd_range_kernel", counting)
     ctx.launcher.clear()
-    ctx.render(scene, method=method, spp=2, width=24, height=24, seed=1,
-               elements=120 if method in ("two-pass", "reichert") else None)
+    ctx.render(
+        scene,
+        method=method,
+        spp=2,
+        width=24,
+        height=24,
+        seed=1,
+        elements=120 if method in ("two-pass", "reichert") else None,
+    )
     ctx.finish()
     monkeypatch.undo()
     rows = [r for r in ctx.launcher.table() if r["kind"] == "kernel"]
     assert tally, "the render launched no kernel?"
-    assert sum(r["launches"] for r in rows) == len(tally), \
-        f"table has {sum(r['launches'] for r in rows)} launches, pyopencl saw {len(tally)}: " \
+    assert sum(r["launches"] for r in rows) == len(tally), (
+        f"table has {sum(r['launches'] for r in rows)} launches, pyopencl saw {len(tally)}: "
         f"{sorted({n for n, _ in tally})}"
+    )
     table_s = sum(r["total_ms"] for r in rows) * 1e-3
     busy_s = _busy_seconds([e for _, e in tally])
     assert table_s == pytest.approx(busy_s, rel=0.05), (table_s, busy_s)

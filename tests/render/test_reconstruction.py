@@ -27,21 +27,22 @@ Planted bugs this catches (checked when written): the interpolation weights b1/b
 kernels/render.cl vertex_interp (up to 35% per pixel, image mean unchanged), the ambient scaled
 by 0.9.
 """
+
 from __future__ import annotations
 
 import copy
 
 import numpy as np
 import pytest
+from conftest import ROOT
 from scipy import stats
 
 import radiosity_cl
-from conftest import ROOT
 
 SCENE = ROOT / "scenes" / "cornell_box" / "scene.xml"
 W = H = 48
-S = 64       # device samples per pixel
-M = 1024     # host samples per pixel (cheap: ray casts only)
+S = 64  # device samples per pixel
+M = 1024  # host samples per pixel (cheap: ray casts only)
 ALPHA = 1e-3
 _CACHE = {}
 
@@ -63,7 +64,7 @@ def _host_ambient(ctx, scene, sol, rng):
     py = j[..., None] + rng.random((H, W, M))
     o, d = cam.generate_ray(px.ravel(), py.ravel())
     geo = sol.mesh.scene
-    hit = ctx.intersect(geo, o, d, frame="render")      # generate_ray: the recentred frame
+    hit = ctx.intersect(geo, o, d, frame="render")  # generate_ray: the recentred frame
     prim = hit["prim"].astype(np.int64)
     ok = prim >= 0
     tris = np.asarray(geo.triangles, np.int64)[np.where(ok, prim, 0)]
@@ -75,12 +76,12 @@ def _host_ambient(ctx, scene, sol, rng):
     v = hit["v"].astype(np.float64)[:, None]
     front_vals = np.asarray(sol.vertex_H_indirect, np.float64)
     back_vals = np.asarray(sol.vertex_H_indirect_back, np.float64)
-    vals = np.where(back[:, None, None], back_vals[tris], front_vals[tris])        # (n, 3 vertices, 3)
+    vals = np.where(back[:, None, None], back_vals[tris], front_vals[tris])  # (n, 3 vertices, 3)
     interp = (1 - u - v) * vals[:, 0] + u * vals[:, 1] + v * vals[:, 2]
     bsdf = np.asarray(geo.tri_bsdf())[np.where(ok, prim, 0)]
     rho = np.array([np.asarray(geo.bsdfs[k].reflectance, np.float64) for k in range(len(geo.bsdfs))])[bsdf]
     twosided = np.array([bool(geo.bsdfs[k].twosided) for k in range(len(geo.bsdfs))])[bsdf]
-    seen = ok & (~back | twosided)     # the back of a one-sided surface is black
+    seen = ok & (~back | twosided)  # the back of a one-sided surface is black
     amb = np.where(seen[:, None], rho / np.pi * interp, 0.0)
     return amb.reshape(H, W, M, 3), np.where(ok, prim, -1).reshape(H, W, M)
 
@@ -88,7 +89,7 @@ def _host_ambient(ctx, scene, sol, rng):
 def _neighbourhood(a, reduce):
     """reduce() over each pixel's 3x3 neighbourhood of (H, W, ...) arrays (edges clamped)."""
     p = np.pad(a, [(1, 1), (1, 1)] + [(0, 0)] * (a.ndim - 2), mode="edge")
-    stack = np.stack([p[dy:dy + a.shape[0], dx:dx + a.shape[1]] for dy in range(3) for dx in range(3)])
+    stack = np.stack([p[dy : dy + a.shape[0], dx : dx + a.shape[1]] for dy in range(3) for dx in range(3)])
     return reduce(stack, axis=0)
 
 
@@ -96,7 +97,7 @@ def _z_scores(ctx, dev, samples, prims, geo):
     """Per-pixel |z| (H, W, 3) against the bound of the module docstring, and the interior mask."""
     host = samples.mean(axis=2)
     tau = 1e-5 * float(host.mean())
-    shape = np.where(prims >= 0, np.asarray(geo.tri_shape)[np.maximum(prims, 0)], -1)   # (H, W, M)
+    shape = np.where(prims >= 0, np.asarray(geo.tri_shape)[np.maximum(prims, 0)], -1)  # (H, W, M)
     lo = _neighbourhood(shape.min(axis=2), np.min)
     hi = _neighbourhood(shape.max(axis=2), np.max)
     interior = lo == hi
@@ -108,8 +109,17 @@ def _z_scores(ctx, dev, samples, prims, geo):
 
 
 def _check(ctx, scene, sol, render_seed, host_seed):
-    _, aovs = ctx.render(scene, method="two-pass", solution=sol, spp=S, width=W, height=H, seed=render_seed,
-                         aovs=("indirect",), rfilter=("box", 0.5, 0.5))
+    _, aovs = ctx.render(
+        scene,
+        method="two-pass",
+        solution=sol,
+        spp=S,
+        width=W,
+        height=H,
+        seed=render_seed,
+        aovs=("indirect",),
+        rfilter=("box", 0.5, 0.5),
+    )
     dev = aovs["indirect"].astype(np.float64)
     samples, prims = _host_ambient(ctx, scene, sol, np.random.default_rng(host_seed))
     z, host, interior = _z_scores(ctx, dev, samples, prims, sol.mesh.scene)
@@ -124,7 +134,8 @@ def test_two_pass_ambient_matches_host_interpolation_per_pixel(ctx):
     worst = np.unravel_index(np.argmax(z), z.shape)
     assert z.max() <= zmax, (
         f"two-pass ambient differs from the host interpolation at pixel (row, col, channel) {worst}: "
-        f"device {dev[worst]:.6g}, host {host[worst]:.6g}, |z| = {z[worst]:.2f} > {zmax:.2f}")
+        f"device {dev[worst]:.6g}, host {host[worst]:.6g}, |z| = {z[worst]:.2f} > {zmax:.2f}"
+    )
     # the test has power: most pixels are interior and the ambient is a large part of the image
     assert interior.mean() > 0.4, f"only {interior.mean():.0%} of pixels are interior"
     assert float(host.mean()) > 0.01

@@ -29,6 +29,7 @@ Tolerances come from the estimator's own spread over K independent sample passes
   sampling meets small, close triangles), a pixel's own t stays near 1 when one pass carries an
   outlier, so the count is calibrated; the slow test below measures the count over many seeds.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -56,17 +57,17 @@ def rotation(axis, degrees):
 #: no axis of the box on a coordinate axis, angle not a round number
 R_OFF = rotation([0.31, -0.52, 0.79], 37.3)
 
-K = 8                 # independent sample passes (seeds) per check
+K = 8  # independent sample passes (seeds) per check
 #: samples per pixel and pass: the shadow-ray variant is cheap (no gather) and noisier (its image-mean
 #: standard error over K passes: median 0.29%, 20 seed sets at rho = 0.9)
 SPP = {"shadow-rays": 128, "gathered": 64}
 #: bound on the image-mean standard error (the check's teeth: t_7(1 - 5e-4) = 5.4 of these); the
 #: shadow-ray variant's median is 0.29%, its largest of 40 seed sets 0.51%
 SE_MAX = {"shadow-rays": 0.008, "gathered": 0.0015}
-SIZE = 8              # image side (pixels)
-ELEMENTS = 24         # 4 a face: few and large, where a form-factor rule's error is largest
-ALPHA_PIX = 0.01      # per-pixel two-sided level
-P_FALSE = 1e-3        # false-alarm probability of each of the two checks
+SIZE = 8  # image side (pixels)
+ELEMENTS = 24  # 4 a face: few and large, where a form-factor rule's error is largest
+ALPHA_PIX = 0.01  # per-pixel two-sided level
+P_FALSE = 1e-3  # false-alarm probability of each of the two checks
 
 
 def rotated_furnace(rho, R, size=SIZE):
@@ -91,25 +92,33 @@ def furnace_stats(imgs, expected, bias_tol):
     pixel value is *expected*: a dict with the image-mean relative error, its standard error and
     t, the per-pixel exceedance count, its allowance, and whether each check passes."""
     imgs = np.asarray(imgs, np.float64)
-    assert np.allclose(imgs[..., 0], imgs[..., 2], rtol=1e-5)      # grey scene: channels equal
-    rel = imgs.mean(-1) / expected                                  # (K, H, W), exact = 1
+    assert np.allclose(imgs[..., 0], imgs[..., 2], rtol=1e-5)  # grey scene: channels equal
+    rel = imgs.mean(-1) / expected  # (K, H, W), exact = 1
     k = len(rel)
     means = rel.mean(axis=(1, 2))
     err = means.mean() - 1
     se = means.std(ddof=1) / np.sqrt(k)
     t_mean = abs(err) / np.hypot(se, bias_tol)
-    pix_se = np.sqrt(rel.var(0, ddof=1) / k + bias_tol ** 2)
+    pix_se = np.sqrt(rel.var(0, ddof=1) / k + bias_tol**2)
     t_pix = np.abs(rel.mean(0) - 1) / pix_se
     n_out = int(np.sum(t_pix > stats.t.isf(ALPHA_PIX / 2, k - 1)))
     allow = int(stats.binom.isf(P_FALSE, rel[0].size, ALPHA_PIX))
-    return {"err": err, "se": se, "t_mean": t_mean, "n_out": n_out, "allow": allow,
-            "t_pix_max": float(t_pix.max()), "pix_ok": n_out <= allow,
-            "mean_ok": t_mean <= stats.t.isf(P_FALSE / 2, k - 1)}
+    return {
+        "err": err,
+        "se": se,
+        "t_mean": t_mean,
+        "n_out": n_out,
+        "allow": allow,
+        "t_pix_max": float(t_pix.max()),
+        "pix_ok": n_out <= allow,
+        "mean_ok": t_mean <= stats.t.isf(P_FALSE / 2, k - 1),
+    }
 
 
 def render_passes(ctx, scene, sol, seeds, spp):
-    return np.stack([api.render(ctx, scene, method="reichert", solution=sol, seed=int(s), spp=spp)[0]
-                     for s in seeds])
+    return np.stack(
+        [api.render(ctx, scene, method="reichert", solution=sol, seed=int(s), spp=spp)[0] for s in seeds]
+    )
 
 
 _SOLVED = {}
@@ -128,9 +137,12 @@ def bias_tolerance(sol):
     return float(sol.stats["relative_error_bound"]) + 1e-5
 
 
-CASES = [pytest.param(v, rho, R, id=f"{v}-{'rotated' if R is not None else 'axis'}-rho{rho}")
-         for v, Rs in (("shadow-rays", (R_OFF, None)), ("gathered", (R_OFF,)))
-         for R in Rs for rho in (0.5, 0.9, 0.99)]
+CASES = [
+    pytest.param(v, rho, R, id=f"{v}-{'rotated' if R is not None else 'axis'}-rho{rho}")
+    for v, Rs in (("shadow-rays", (R_OFF, None)), ("gathered", (R_OFF,)))
+    for R in Rs
+    for rho in (0.5, 0.9, 0.99)
+]
 
 
 @pytest.mark.parametrize("variant,rho,R", CASES)
@@ -140,8 +152,10 @@ def test_furnace_matches_closed_form(ctx, variant, rho, R):
         sol = gathered(sol)
     imgs = render_passes(ctx, scene, sol, range(K), SPP[variant])
     s = furnace_stats(imgs, 1.0 / (1.0 - rho), bias_tolerance(sol))
-    print(f"{variant} rho={rho}: image mean {s['err']:+.4%} (se {s['se']:.4%}), per-pixel |t| > crit at "
-          f"{s['n_out']} of {imgs[0, ..., 0].size} (allowed {s['allow']}), max {s['t_pix_max']:.1f}")
+    print(
+        f"{variant} rho={rho}: image mean {s['err']:+.4%} (se {s['se']:.4%}), per-pixel |t| > crit at "
+        f"{s['n_out']} of {imgs[0, ..., 0].size} (allowed {s['allow']}), max {s['t_pix_max']:.1f}"
+    )
     assert s["se"] <= SE_MAX[variant], s
     assert s["mean_ok"], s
     assert s["pix_ok"], s
@@ -152,11 +166,18 @@ def test_furnace_matches_closed_form(ctx, variant, rho, R):
 def closed_box_stand_in(R, elements):
     """Elements of a closed box of side 2 (rotated by R) with B = 1 and nothing emitting."""
     m = build_elements(testscenes.closed_box(size=2.0, rotation=R), elements=elements)
-    mesh = types.SimpleNamespace(n_elements=m.n_elements, area=m.area, normal=m.normal,
-                                 centroid=m.centroid, emission=np.zeros((m.n_elements, 3), np.float32),
-                                 corners=m.corners, scene=m.scene)
-    return m, types.SimpleNamespace(mesh=mesh, B=np.ones((m.n_elements, 3), np.float32),
-                                    E=np.zeros((m.n_elements, 3), np.float32))
+    mesh = types.SimpleNamespace(
+        n_elements=m.n_elements,
+        area=m.area,
+        normal=m.normal,
+        centroid=m.centroid,
+        emission=np.zeros((m.n_elements, 3), np.float32),
+        corners=m.corners,
+        scene=m.scene,
+    )
+    return m, types.SimpleNamespace(
+        mesh=mesh, B=np.ones((m.n_elements, 3), np.float32), E=np.zeros((m.n_elements, 3), np.float32)
+    )
 
 
 def points_on_elements(m, rng, n, margin=0.02):
@@ -202,7 +223,7 @@ def test_furnace_checks_are_calibrated(ctx, variant):
         sol = gathered(sol)
     tol = bias_tolerance(sol)
     fails, outs, t_max, ses, errs = 0, [], [], [], []
-    pooled_fails = 0          # the pooled-variance bound of tests/render/test_furnace.py, for contrast
+    pooled_fails = 0  # the pooled-variance bound of tests/render/test_furnace.py, for contrast
     for r in range(runs):
         imgs = render_passes(ctx, scene, sol, 1000 * (r + 1) + np.arange(K), SPP[variant])
         s = furnace_stats(imgs, 1.0 / (1.0 - rho), tol)
@@ -222,10 +243,12 @@ def test_furnace_checks_are_calibrated(ctx, variant):
     rate = outs.sum() / (runs * npix)
     # the rate's own binomial band (pixels are independent: one sample per pixel per pass)
     band = ALPHA_PIX + 4 * np.sqrt(ALPHA_PIX * (1 - ALPHA_PIX) / (runs * npix))
-    print(f"{variant}: {fails} of {runs} runs fail; per-pixel exceedance rate {rate:.4f} "
-          f"(nominal {ALPHA_PIX}, band {band:.4f}), counts {np.bincount(outs).tolist()}, "
-          f"max |t| {max(t_max):.1f}, image-mean se {np.median(ses):.4%} (median); "
-          f"the pooled 5-se bound would fail {pooled_fails} of {runs}")
+    print(
+        f"{variant}: {fails} of {runs} runs fail; per-pixel exceedance rate {rate:.4f} "
+        f"(nominal {ALPHA_PIX}, band {band:.4f}), counts {np.bincount(outs).tolist()}, "
+        f"max |t| {max(t_max):.1f}, image-mean se {np.median(ses):.4%} (median); "
+        f"the pooled 5-se bound would fail {pooled_fails} of {runs}"
+    )
     errs = np.array(errs)
     pooled_se = errs.std(ddof=1) / np.sqrt(runs)
     print(f"pooled image mean {errs.mean():+.4%} (se {pooled_se:.4%})")

@@ -5,12 +5,13 @@ otherwise only show when a user's scene needs it. Oracle: the build itself, plus
 non-negative images of a scene that has every feature (textures, glossy, specular, motion,
 thin lens).
 """
+
 from __future__ import annotations
 
 import numpy as np
 import pytest
-
 from conftest import DATA
+
 from radiosity_cl.device.programs import FEATURES, feature_defines
 from radiosity_cl.render import api, methods
 
@@ -25,19 +26,27 @@ def test_variant_builds_with_all_features(ctx, method):
 
 def test_render_scene_with_every_feature(ctx):
     import radiosity_cl
+
     s = radiosity_cl.load_file(str(DATA / "render" / "textured_small.xml"))
-    s.bsdfs[2].type = "roughplastic"          # glossy
+    s.bsdfs[2].type = "roughplastic"  # glossy
     s.bsdfs[2].alpha = 0.2
-    s.bsdfs[3].type = "dielectric"            # specular
+    s.bsdfs[3].type = "dielectric"  # specular
     s.vertices_close = s.vertices + np.float32(0.02)
     s.camera.kind, s.camera.aperture_radius, s.camera.focus_distance = "thinlens", 0.05, 3.4
     s.camera.shutter_open, s.camera.shutter_close = 0.0, 1.0
     assert s.features() == frozenset(FEATURES)
     sol = ctx.solve(s, elements=60, seed=1)
     for method in methods.names():
-        img, aov = api.render(ctx, s, method=method, spp=2, width=8, height=8,
-                              solution=sol if methods.get(method).needs_solution else None,
-                              aovs=("direct", "depth"))
+        img, aov = api.render(
+            ctx,
+            s,
+            method=method,
+            spp=2,
+            width=8,
+            height=8,
+            solution=sol if methods.get(method).needs_solution else None,
+            aovs=("direct", "depth"),
+        )
         assert img.shape == (8, 8, 3) and np.all(np.isfinite(img)) and img.min() >= 0, method
         assert img.max() > 0, method
 
@@ -62,6 +71,7 @@ def test_scene_buffers_are_uploaded_once_and_follow_edits(ctx, edit):
     bit for bit) and differs from the unedited render."""
     import radiosity_cl
     from radiosity_cl.render import buffers
+
     path = str(DATA / "render" / "textured_small.xml")
     s = radiosity_cl.load_file(path)
     kw = dict(method="direct", spp=2, width=12, height=12, seed=3)

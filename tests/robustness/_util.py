@@ -3,6 +3,7 @@
 Why: several hard cases compare two renders that must agree "within noise"; the statistic and its
 null distribution are defined once here so every test uses the same, stated tolerance.
 """
+
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
@@ -52,6 +53,7 @@ def transformed_xml(path: Path, M: np.ndarray) -> str:
 
 def load_transformed(path: Path, M: np.ndarray, **defines):
     from radiosity_cl.scene import loader
+
     return loader.load_string(transformed_xml(path, M), base_dir=Path(path).parent, **defines)
 
 

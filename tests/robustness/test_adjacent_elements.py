@@ -13,6 +13,7 @@ an element from the shared edge, shared/notes/numerics.md), a ray estimator that
 origins over the element is unbiased; its error is binomial, sqrt(F (1 - F) / K).
 Tolerance: 5% (issue 7), which is > 5 binomial standard errors at the K used.
 """
+
 from __future__ import annotations
 
 import math
@@ -24,7 +25,6 @@ from radiosity_cl.geometry.elements import build_elements
 from radiosity_cl.radiosity import testscenes
 from radiosity_cl.radiosity.formfactors import compute_form_factors
 from radiosity_cl.scene import loader
-
 from tests.robustness._util import CORNELL
 
 
@@ -33,10 +33,16 @@ def howell_c14(l, w, h):
     W, H = w / l, h / l
     r = math.hypot(W, H)
     W2, H2, R2 = W * W, H * H, W * W + H * H
-    log_arg = ((1 + W2) * (1 + H2) / (1 + R2)
-               * (W2 * (1 + R2) / ((1 + W2) * R2)) ** W2
-               * (H2 * (1 + R2) / ((1 + H2) * R2)) ** H2)
-    return (W * math.atan(1 / W) + H * math.atan(1 / H) - r * math.atan(1 / r) + 0.25 * math.log(log_arg)) / (math.pi * W)
+    log_arg = (
+        (1 + W2)
+        * (1 + H2)
+        / (1 + R2)
+        * (W2 * (1 + R2) / ((1 + W2) * R2)) ** W2
+        * (H2 * (1 + R2) / ((1 + H2) * R2)) ** H2
+    )
+    return (W * math.atan(1 / W) + H * math.atan(1 / H) - r * math.atan(1 / r) + 0.25 * math.log(log_arg)) / (
+        math.pi * W
+    )
 
 
 def test_howell_c14_transcription():
@@ -53,7 +59,7 @@ def rays_for(f, rel=0.05, sigmas=5.0):
     return int(math.ceil((sigmas / rel) ** 2 * (1 - f) / f / 1024.0)) * 1024
 
 
-K = rays_for(0.19)          # Cornell pairs: F ~ 0.2
+K = rays_for(0.19)  # Cornell pairs: F ~ 0.2
 
 
 def _rect_bounds(mesh, e):
@@ -106,6 +112,7 @@ def test_perpendicular_rectangles_axb(ctx, l, w, h):
     """Plate 1 in z = 0 (x in [0, w], y in [0, l]) facing +z, plate 2 in x = 0 (z in [0, h])
     facing +x, each one element, rotated arbitrarily (no axis-aligned edges)."""
     from tests.robustness._util import ARBITRARY_R
+
     q1 = np.array([[0, 0, 0], [w, 0, 0], [w, l, 0], [0, l, 0]], np.float64)
     q2 = np.array([[0, 0, 0], [0, l, 0], [0, l, h], [0, 0, h]], np.float64)
     scene = testscenes.quads_scene([q1 @ ARBITRARY_R.T, q2 @ ARBITRARY_R.T])
@@ -115,5 +122,5 @@ def test_perpendicular_rectangles_axb(ctx, l, w, h):
     k = rays_for(min(f12, f21))
     ff = compute_form_factors(ctx, mesh, k, seed=9)
     D = ff.F.to_dense()
-    for (a, b, exact) in [(0, 1, f12), (1, 0, f21)]:
+    for a, b, exact in [(0, 1, f12), (1, 0, f21)]:
         assert abs(D[a, b] - exact) <= 0.05 * exact, (a, b, D[a, b], exact)

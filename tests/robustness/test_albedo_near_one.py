@@ -10,6 +10,7 @@ iteration count is checked against the window of stopping sweeps that a +-4 ulp 
 ||B_k - B_(k-1)|| allows (K = 256 is a power of two, so every F_ij = count/K and every row sum
 is exact in float32).
 """
+
 from __future__ import annotations
 
 import math
@@ -31,15 +32,16 @@ def iteration_window(rho, tol, e_max, ulps=4):
     """First sweeps k at which rho^k e_max -/+ ulps * ulp(B_max) falls under the stop threshold."""
     b_max = e_max / (1 - rho)
     slack = ulps * float(np.spacing(np.float32(b_max)))
-    thr = tol * b_max * (1 - rho) / rho          # ||B_k - B_(k-1)|| at which the rule fires (B_k ~ b_max)
+    thr = tol * b_max * (1 - rho) / rho  # ||B_k - B_(k-1)|| at which the rule fires (B_k ~ b_max)
 
     def first(shift):
-        if shift >= thr:                          # rounding alone decides: any sweep up to the cap
+        if shift >= thr:  # rounding alone decides: any sweep up to the cap
             return DEFAULT_MAX_ITERATIONS
         k = 1
-        while rho ** k * e_max + shift > thr:
+        while rho**k * e_max + shift > thr:
             k += 1
         return k
+
     return first(-slack), first(+slack)
 
 
@@ -52,10 +54,12 @@ def test_furnace_converges_and_reports_iterations(ctx, rho):
     assert s["escaped_rays"] == 0 and s["absorbed_rays"] == 0
     exact = sol.E.astype(np.float64) / (1 - rho)
     rel = np.abs(sol.B / exact - 1).max()
-    print(f"furnace rho={rho}: {s['iterations']} Jacobi iterations (predicted "
-          f"{predicted_iterations(rho, DEFAULT_TOLERANCE)}, float32 window "
-          f"{iteration_window(rho, DEFAULT_TOLERANCE, float(sol.E.max()))}), max relative error {rel:.2e}, "
-          f"converged={s['converged']}")
+    print(
+        f"furnace rho={rho}: {s['iterations']} Jacobi iterations (predicted "
+        f"{predicted_iterations(rho, DEFAULT_TOLERANCE)}, float32 window "
+        f"{iteration_window(rho, DEFAULT_TOLERANCE, float(sol.E.max()))}), max relative error {rel:.2e}, "
+        f"converged={s['converged']}"
+    )
     assert s["converged"], s["relative_error_bound"]
     assert rel <= 1e-3
     lo, hi = iteration_window(rho, DEFAULT_TOLERANCE, float(sol.E.max()))

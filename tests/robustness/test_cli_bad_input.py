@@ -7,6 +7,7 @@ corpus file goes through ``radiosity-cl render`` and ``radiosity-cl solve`` (in 
 ``radiosity_cl.cli.main``, and a few through the installed entry point in a subprocess), plus the
 requests that exceed the device: a resolution or an element count beyond device memory.
 """
+
 from __future__ import annotations
 
 import os
@@ -17,7 +18,6 @@ import sys
 import pytest
 
 from radiosity_cl import cli
-
 from tests.conftest import DATA, ROOT
 from tests.host.test_scene_bad import EXPECTED
 
@@ -27,8 +27,21 @@ CORNELL_SMALL = DATA / "render" / "cornell_small.xml"
 
 def _argv(command, scene, out):
     if command == "render":
-        return ["render", str(scene), "--method", "direct", "--width", "8", "--height", "8", "--spp", "1",
-                "--quiet", "-o", str(out)]
+        return [
+            "render",
+            str(scene),
+            "--method",
+            "direct",
+            "--width",
+            "8",
+            "--height",
+            "8",
+            "--spp",
+            "1",
+            "--quiet",
+            "-o",
+            str(out),
+        ]
     return ["solve", str(scene), "--elements", "20", "--rays-per-element", "16", "-o", str(out)]
 
 
@@ -68,8 +81,15 @@ def _limit_memory():
 
 def run_cli(args, timeout=120):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    return subprocess.run([sys.executable, "-m", "radiosity_cl.cli", *args], capture_output=True, text=True,
-                          cwd=ROOT, env=env, timeout=timeout, preexec_fn=_limit_memory)
+    return subprocess.run(
+        [sys.executable, "-m", "radiosity_cl.cli", *args],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        env=env,
+        timeout=timeout,
+        preexec_fn=_limit_memory,
+    )
 
 
 @pytest.mark.parametrize("name", ["malformed.xml", "huge_ply_header.xml", "entity_expansion.xml"])
@@ -83,8 +103,23 @@ def test_corpus_file_through_the_entry_point(tmp_path, name):
 
 def test_resolution_beyond_device_memory(tmp_path):
     out = tmp_path / "big.exr"
-    p = run_cli(["render", str(CORNELL_SMALL), "--method", "direct", "--width", "200000", "--height", "200000",
-                 "--spp", "1", "--quiet", "-o", str(out)])
+    p = run_cli(
+        [
+            "render",
+            str(CORNELL_SMALL),
+            "--method",
+            "direct",
+            "--width",
+            "200000",
+            "--height",
+            "200000",
+            "--spp",
+            "1",
+            "--quiet",
+            "-o",
+            str(out),
+        ]
+    )
     assert p.returncode == 2, p.stderr[-2000:]
     line = _check_one_clear_line(p.stderr, "200000")
     assert "memory" in line or "too large" in line, line
@@ -94,8 +129,10 @@ def test_resolution_beyond_device_memory(tmp_path):
 @pytest.mark.slow
 def test_element_count_beyond_device_memory(tmp_path):
     out = tmp_path / "big.npz"
-    p = run_cli(["solve", str(CORNELL_SMALL), "--elements", "1000000000", "--rays-per-element", "64",
-                 "-o", str(out)], timeout=60)
+    p = run_cli(
+        ["solve", str(CORNELL_SMALL), "--elements", "1000000000", "--rays-per-element", "64", "-o", str(out)],
+        timeout=60,
+    )
     assert p.returncode == 2, p.stderr[-2000:]
     line = _check_one_clear_line(p.stderr, "1000000000")
     assert "memory" in line or "too many" in line, line

@@ -5,6 +5,7 @@ scene file's own defaults (sample_count, max_depth, seed) are used unless a flag
 Oracles: the exit code and stderr line themselves; the file mode against 0666 & ~umask computed
 here; the spp and max_depth a render reports against the values written into the scene file.
 """
+
 from __future__ import annotations
 
 import os
@@ -20,7 +21,6 @@ import pytest
 
 from radiosity_cl import cli
 from radiosity_cl.output import OutputError, atomic_path, check_writable
-
 from tests.conftest import DATA, ROOT
 
 CORNELL_SMALL = DATA / "render" / "cornell_small.xml"
@@ -43,11 +43,26 @@ def one_error_line(err, *words):
 
 
 def render_argv(out, *extra, scene=CORNELL_SMALL):
-    return ["render", scene, "--method", "direct", "--width", "4", "--height", "4", "--spp", "1", "--quiet",
-            "-o", out, *extra]
+    return [
+        "render",
+        scene,
+        "--method",
+        "direct",
+        "--width",
+        "4",
+        "--height",
+        "4",
+        "--spp",
+        "1",
+        "--quiet",
+        "-o",
+        out,
+        *extra,
+    ]
 
 
 # {{{ size and option combinations
+
 
 @pytest.mark.parametrize("opt", ["--width", "--height"])
 @pytest.mark.parametrize("value", ["0", "-5"])
@@ -67,10 +82,12 @@ def test_aov_with_png_is_refused(capsys, tmp_path):
 
 
 def test_elements_with_solution_is_refused(capsys, tmp_path):
-    rc, err = run_cli(capsys, *render_argv(tmp_path / "o.exr", "--solution", tmp_path / "s.npz",
-                                           "--elements", "50"))
+    rc, err = run_cli(
+        capsys, *render_argv(tmp_path / "o.exr", "--solution", tmp_path / "s.npz", "--elements", "50")
+    )
     assert rc == 2
     one_error_line(err, "--elements", "--solution")
+
 
 # }}}
 
@@ -116,8 +133,11 @@ def test_solve_output_that_cannot_be_written(capsys, tmp_path):
 
 @pytest.mark.parametrize("command", ["render", "solve"])
 def test_directory_as_scene_says_so(capsys, tmp_path, command):
-    argv = render_argv(tmp_path / "o.exr", scene=tmp_path) if command == "render" else \
-        ["solve", tmp_path, "-o", tmp_path / "s.npz"]
+    argv = (
+        render_argv(tmp_path / "o.exr", scene=tmp_path)
+        if command == "render"
+        else ["solve", tmp_path, "-o", tmp_path / "s.npz"]
+    )
     rc, err = run_cli(capsys, *argv)
     assert rc == 2
     one_error_line(err, str(tmp_path), "is a directory")
@@ -136,7 +156,7 @@ def _truncated_npz(path):
 
 
 def _corrupt_member(path):
-    with zipfile.ZipFile(path, "w") as z:      # a zip whose member is not an .npy array
+    with zipfile.ZipFile(path, "w") as z:  # a zip whose member is not an .npy array
         z.writestr("header.npy", b"\x93NUMPY garbage")
 
 
@@ -162,8 +182,9 @@ def test_corrupt_solution_names_the_file_without_numpy_advice(capsys, tmp_path, 
 
 
 def test_solution_that_is_a_directory(capsys, tmp_path):
-    rc, err = run_cli(capsys, *render_argv(tmp_path / "o.exr", "--method", "two-pass",
-                                           "--solution", tmp_path))
+    rc, err = run_cli(
+        capsys, *render_argv(tmp_path / "o.exr", "--method", "two-pass", "--solution", tmp_path)
+    )
     assert rc == 2
     one_error_line(err, "is a directory")
 
@@ -173,6 +194,7 @@ def test_solve_refuses_a_name_without_npz(capsys, tmp_path):
     assert rc == 2
     one_error_line(err, "s.txt", ".npz")
     assert not list(tmp_path.iterdir())
+
 
 # }}}
 
@@ -186,6 +208,7 @@ def umask():
 
     def set_(m):
         os.umask(m)
+
     yield set_
     os.umask(old)
 
@@ -197,7 +220,7 @@ def test_atomic_output_mode_follows_the_umask(tmp_path, umask, mask):
     with atomic_path(out) as tmp:
         Path(tmp).write_text("{}")
     assert stat.S_IMODE(out.stat().st_mode) == 0o666 & ~mask
-    assert [p.name for p in out.parent.iterdir()] == ["x.json"]     # no temporary left behind
+    assert [p.name for p in out.parent.iterdir()] == ["x.json"]  # no temporary left behind
 
 
 def test_check_writable_leaves_nothing_behind(tmp_path):
@@ -213,10 +236,20 @@ def test_rendered_image_solution_and_stats_get_the_umask_mode(capsys, tmp_path, 
     assert rc == 0, err
     for name in ("o.png", "s.json"):
         assert stat.S_IMODE((tmp_path / name).stat().st_mode) == 0o644, name
-    rc, err = run_cli(capsys, "solve", CORNELL_SMALL, "--elements", "20", "--rays-per-element", "16",
-                      "-o", tmp_path / "s.npz")
+    rc, err = run_cli(
+        capsys,
+        "solve",
+        CORNELL_SMALL,
+        "--elements",
+        "20",
+        "--rays-per-element",
+        "16",
+        "-o",
+        tmp_path / "s.npz",
+    )
     assert rc == 0, err
     assert stat.S_IMODE((tmp_path / "s.npz").stat().st_mode) == 0o644
+
 
 # }}}
 
@@ -229,11 +262,12 @@ def _stats(capsys, tmp_path, *extra, scene=CORNELL_SMALL, method="direct"):
     rc, err = run_cli(capsys, *argv, "--stats", tmp_path / "s.json", *extra)
     assert rc == 0, err
     import json
+
     return json.loads((tmp_path / "s.json").read_text())
 
 
 def test_define_spp_sets_the_default_spp(capsys, tmp_path):
-    assert _stats(capsys, tmp_path, "-D", "spp=3")["spp"] == 3          # the file's sample_count = $spp
+    assert _stats(capsys, tmp_path, "-D", "spp=3")["spp"] == 3  # the file's sample_count = $spp
 
 
 def test_spp_flag_beats_the_files_sample_count(capsys, tmp_path):
@@ -242,6 +276,7 @@ def test_spp_flag_beats_the_files_sample_count(capsys, tmp_path):
 
 def test_file_without_sample_count_uses_the_method_default(capsys, tmp_path):
     from radiosity_cl.render import methods
+
     text = re.sub(r"<sampler.*?</sampler>", "", CORNELL_SMALL.read_text(), flags=re.S)
     text = text.replace('<default name="spp" value="64"/>', "")
     scene = tmp_path / "nospp.xml"
@@ -251,12 +286,17 @@ def test_file_without_sample_count_uses_the_method_default(capsys, tmp_path):
 
 def test_path_uses_the_files_max_depth_unless_given(capsys, tmp_path):
     assert _stats(capsys, tmp_path, "-D", "spp=1", "-D", "max_depth=3", method="path")["max_depth"] == 3
-    assert _stats(capsys, tmp_path, "-D", "spp=1", "-D", "max_depth=3", "--max-depth", "2",
-                  method="path")["max_depth"] == 2
+    assert (
+        _stats(capsys, tmp_path, "-D", "spp=1", "-D", "max_depth=3", "--max-depth", "2", method="path")[
+            "max_depth"
+        ]
+        == 2
+    )
 
 
 def test_api_render_defaults_follow_the_file(ctx):
     import radiosity_cl
+
     scene = radiosity_cl.load_file(CORNELL_SMALL, spp=2, max_depth=4, width=4, height=4)
     _, aovs = ctx.render(scene, method="path", info=True)
     info = aovs["_info"]
@@ -269,23 +309,28 @@ def test_crop_window_renders_the_crop(ctx, tmp_path):
     """The crop is rendered alone and looks like the same region of the full image (box filter,
     enough samples that the mean over the crop agrees within a few percent)."""
     import radiosity_cl
+
     text = CORNELL_SMALL.read_text().replace(
         '<integer name="height" value="$height"/>',
         '<integer name="height" value="$height"/><integer name="crop_offset_x" value="10"/>'
         '<integer name="crop_offset_y" value="6"/><integer name="crop_width" value="12"/>'
-        '<integer name="crop_height" value="20"/>')
+        '<integer name="crop_height" value="20"/>',
+    )
     full = radiosity_cl.load_file(CORNELL_SMALL, spp=16)
     cropped = radiosity_cl.load_string(text, base_dir=CORNELL_SMALL.parent, spp=16)
     a, _ = ctx.render(full, method="direct", seed=1)
     b, _ = ctx.render(cropped, method="direct", seed=2)
     assert b.shape == (20, 12, 3)
     region = a[6:26, 10:22]
-    assert np.allclose(b.mean(axis=(0, 1)), region.mean(axis=(0, 1)), rtol=0.05), \
-        (b.mean((0, 1)), region.mean((0, 1)))
+    assert np.allclose(b.mean(axis=(0, 1)), region.mean(axis=(0, 1)), rtol=0.05), (
+        b.mean((0, 1)),
+        region.mean((0, 1)),
+    )
     # the structure matches pixel by pixel far better than a shifted window would
     err = np.abs(b - region).mean()
     shifted = np.abs(b - a[6:26, 12:24]).mean()
     assert err < 0.5 * shifted, (err, shifted)
+
 
 # }}}
 
@@ -305,12 +350,14 @@ def test_cli_crop_window_image_size(capsys, tmp_path):
     text = CORNELL_SMALL.read_text().replace(
         '<integer name="height" value="$height"/>',
         '<integer name="height" value="$height"/><integer name="crop_offset_x" value="4"/>'
-        '<integer name="crop_width" value="9"/><integer name="crop_height" value="7"/>')
-    scene = tmp_path / "crop.xml"              # the file names no meshes: it loads from anywhere
+        '<integer name="crop_width" value="9"/><integer name="crop_height" value="7"/>',
+    )
+    scene = tmp_path / "crop.xml"  # the file names no meshes: it loads from anywhere
     scene.write_text(text)
     argv = [a for a in render_argv(tmp_path / "o.exr", scene=scene) if a not in ("--width", "--height", "4")]
     rc, err = run_cli(capsys, *argv, "--stats", tmp_path / "s.json")
     assert rc == 0, err
     import json
+
     d = json.loads((tmp_path / "s.json").read_text())
     assert (d["width"], d["height"]) == (9, 7)

@@ -9,6 +9,7 @@
   pass is checked here with a NaN planted in a solution and with an emitter whose radiance is
   finite but overflows float32 in the film sums.
 """
+
 from __future__ import annotations
 
 import logging
@@ -24,7 +25,6 @@ from radiosity_cl.radiosity import solvers, testscenes
 from radiosity_cl.radiosity.sparse import SparseRows
 from radiosity_cl.render import api as render_api
 from radiosity_cl.scene.loader import SceneWarning
-
 from tests.conftest import DATA
 from tests.render.scenes import cornell
 
@@ -37,8 +37,8 @@ def test_degenerate_triangles_dropped_counted_and_slivers_kept():
     assert s.dropped_triangles == 3
     names = [sh.id for sh in s.shapes]
     junk = s.shapes[names.index("junk")]
-    assert junk.tri_count == 4                                  # 2 good + 2 slivers
-    areas = s.tri_areas()[junk.first_tri:junk.first_tri + junk.tri_count]
+    assert junk.tri_count == 4  # 2 good + 2 slivers
+    areas = s.tri_areas()[junk.first_tri : junk.first_tri + junk.tri_count]
     assert np.allclose(sorted(areas), [2e-4, 2e-4, 2.0, 2.0], rtol=2e-2)
     n = s.tri_normals()
     assert np.all(np.isfinite(n)) and np.allclose(np.linalg.norm(n, axis=1), 1, atol=1e-5)
@@ -79,6 +79,7 @@ def test_solve_refuses_emission_that_overflows():
     """Radiance 3e38 is a finite float32 but its exitance pi L is not: refused before any kernel."""
     scene = testscenes.cornell_like(light=3e38)
     from tests.conftest import DEVICE_SPECS, get_context
+
     if not DEVICE_SPECS:
         pytest.skip("no OpenCL device")
     with pytest.raises(RadiosityError, match="finite"):
@@ -109,5 +110,5 @@ def test_render_reports_a_nan_in_the_solution(ctx, caplog, method):
 def test_render_reports_overflow_to_inf(ctx, caplog):
     scene = cornell(width=8, height=8, light=(3e38, 3e38, 3e38))
     img, _ = render_api.render(ctx, scene, method="direct", spp=4, seed=1)
-    assert not np.all(np.isfinite(img))          # the overflow is real: some pixels are inf
+    assert not np.all(np.isfinite(img))  # the overflow is real: some pixels are inf
     assert _render_reports_non_finite(ctx, caplog, scene=scene, method="direct", spp=4, seed=1)

@@ -10,6 +10,7 @@ Oracles
   :func:`tests.robustness._util.two_sample_stats`. (The ``normals`` debug view shows world
   normals, which rotate: its reference is the rotated box at the origin.)
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -20,11 +21,10 @@ from radiosity_cl.radiosity import testscenes
 from radiosity_cl.render import api as render_api
 from radiosity_cl.render import methods
 from radiosity_cl.scene import loader
-
 from tests.robustness._util import ARBITRARY_R, CORNELL, affine, load_transformed, two_sample_stats
 
 FAR = [1e4, 1e5]
-DIRECTION = np.array([0.6, -0.64, 0.48])          # unit vector: the box is moved along it
+DIRECTION = np.array([0.6, -0.64, 0.48])  # unit vector: the box is moved along it
 
 
 def closed_box_dict(M, size=2.0):
@@ -42,10 +42,16 @@ def closed_box_dict(M, size=2.0):
         n /= np.linalg.norm(n)
         T = np.eye(4)
         T[:3, 0], T[:3, 1], T[:3, 2], T[:3, 3] = ex, ey, n, c
-        d[f"wall{i}"] = {"type": "rectangle", "to_world": M @ T,
-                         "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": [0.5, 0.5, 0.5]}},
-                         **({"emitter": {"type": "area", "radiance": {"type": "rgb", "value": [1, 1, 1]}}}
-                            if i == 3 else {})}
+        d[f"wall{i}"] = {
+            "type": "rectangle",
+            "to_world": M @ T,
+            "bsdf": {"type": "diffuse", "reflectance": {"type": "rgb", "value": [0.5, 0.5, 0.5]}},
+            **(
+                {"emitter": {"type": "area", "radiance": {"type": "rgb", "value": [1, 1, 1]}}}
+                if i == 3
+                else {}
+            ),
+        }
     return d
 
 
@@ -80,8 +86,9 @@ def _stack(ctx, scene, method, seeds):
         if methods.get(method).needs_solution:
             # one solution per seed: its Monte Carlo noise is part of each render's variance
             sol = rapi.solve(ctx, scene, elements=60, rays_per_element=256, seed=1000 + s)
-        img, _ = render_api.render(ctx, scene, method=method, spp=spp, width=SIZE, height=SIZE, solution=sol,
-                                   seed=s)
+        img, _ = render_api.render(
+            ctx, scene, method=method, spp=spp, width=SIZE, height=SIZE, solution=sol, seed=s
+        )
         out.append(img)
     return np.stack(out)
 
@@ -94,8 +101,9 @@ def cornell_scenes():
     return scenes
 
 
-@pytest.mark.parametrize("method", [pytest.param(m, marks=pytest.mark.slow) if m in SLOW_METHODS else m
-                                    for m in METHODS])
+@pytest.mark.parametrize(
+    "method", [pytest.param(m, marks=pytest.mark.slow) if m in SLOW_METHODS else m for m in METHODS]
+)
 def test_cornell_box_far_renders_same_image(ctx, cornell_scenes, method):
     n = METHODS[method][1]
     # the normals view shows the rotated normals: its reference is the rotated box at the origin

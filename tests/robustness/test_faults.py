@@ -10,6 +10,7 @@
   included); the same seed on the PoCL device as one device and as ``cpu:split=2`` gives images
   equal within float tolerance.
 """
+
 from __future__ import annotations
 
 import os
@@ -24,7 +25,6 @@ import pytest
 from radiosity_cl import cli
 from radiosity_cl.render import api as render_api
 from radiosity_cl.render.film import read_exr
-
 from tests.conftest import DATA, ROOT
 from tests.render.scenes import cornell
 
@@ -33,10 +33,32 @@ SCENE = DATA / "render" / "cornell_small.xml"
 
 def _start_render(out, spp=200000):
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    return subprocess.Popen([sys.executable, "-m", "radiosity_cl.cli", "-vv", "render", str(SCENE), "--method",
-                             "direct", "--width", "32", "--height", "32", "--spp", str(spp), "--quiet", "-o",
-                             str(out)], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "radiosity_cl.cli",
+            "-vv",
+            "render",
+            str(SCENE),
+            "--method",
+            "direct",
+            "--width",
+            "32",
+            "--height",
+            "32",
+            "--spp",
+            str(spp),
+            "--quiet",
+            "-o",
+            str(out),
+        ],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def _check_interrupted_output(out, rc, spp):
@@ -44,7 +66,7 @@ def _check_interrupted_output(out, rc, spp):
     assert not leftovers, leftovers
     if not out.exists():
         return None
-    rgb, _, header = read_exr(out)                         # complete and readable
+    rgb, _, header = read_exr(out)  # complete and readable
     assert header["radiosity_cl.partial"] == "1", header
     assert 0 < int(header["radiosity_cl.spp"]) < spp
     assert rgb.shape == (32, 32, 3) and np.all(np.isfinite(rgb)) and rgb.mean() > 0
@@ -92,7 +114,7 @@ def test_sigint_during_render_leaves_partial_image(tmp_path):
 def test_sigint_at_start_leaves_no_file(tmp_path):
     out = tmp_path / "p.exr"
     p = _start_render(out)
-    time.sleep(0.3)                                         # still importing / loading
+    time.sleep(0.3)  # still importing / loading
     p.send_signal(signal.SIGINT)
     p.communicate(timeout=60)
     assert p.returncode != 0
@@ -102,13 +124,32 @@ def test_sigint_at_start_leaves_no_file(tmp_path):
 @pytest.fixture(scope="module")
 def solution_file(tmp_path_factory):
     path = tmp_path_factory.mktemp("sol") / "s.npz"
-    assert cli.main(["solve", str(SCENE), "--elements", "60", "--rays-per-element", "64", "-o", str(path)]) == 0
+    assert (
+        cli.main(["solve", str(SCENE), "--elements", "60", "--rays-per-element", "64", "-o", str(path)]) == 0
+    )
     return path
 
 
 def _render_with(solution, out, capsys):
-    rc = cli.main(["render", str(SCENE), "--method", "two-pass", "--solution", str(solution), "--width", "8",
-                   "--height", "8", "--spp", "1", "--quiet", "-o", str(out)])
+    rc = cli.main(
+        [
+            "render",
+            str(SCENE),
+            "--method",
+            "two-pass",
+            "--solution",
+            str(solution),
+            "--width",
+            "8",
+            "--height",
+            "8",
+            "--spp",
+            "1",
+            "--quiet",
+            "-o",
+            str(out),
+        ]
+    )
     return rc, capsys.readouterr().err
 
 
@@ -122,7 +163,7 @@ def test_modified_solution_file_refused(tmp_path, solution_file, capsys):
     with np.load(solution_file) as z:
         d = {k: z[k] for k in z.files}
     d["B"] = d["B"].copy()
-    d["B"].flat[0] = np.nextafter(d["B"].flat[0], np.float32(np.inf))    # one ulp of one value
+    d["B"].flat[0] = np.nextafter(d["B"].flat[0], np.float32(np.inf))  # one ulp of one value
     bad = tmp_path / "bad.npz"
     np.savez(bad, **d)
     out = tmp_path / "o.exr"
@@ -146,14 +187,16 @@ def test_truncated_solution_file_refused(tmp_path, solution_file, capsys):
 
 
 def _two_pass(ctx, seed=7):
-    img, _ = render_api.render(ctx, cornell(width=12, height=12), method="two-pass", spp=4, elements=60, seed=seed)
+    img, _ = render_api.render(
+        ctx, cornell(width=12, height=12), method="two-pass", spp=4, elements=60, seed=seed
+    )
     return img
 
 
 def test_same_seed_same_device_bit_identical(ctx):
     a, b = _two_pass(ctx), _two_pass(ctx)
     assert np.array_equal(a, b)
-    assert not np.array_equal(a, _two_pass(ctx, seed=8))     # the seed matters
+    assert not np.array_equal(a, _two_pass(ctx, seed=8))  # the seed matters
 
 
 def test_same_seed_one_device_vs_split(ctx, split_ctx):

@@ -8,6 +8,7 @@ A K-ray estimate of F has binomial standard error sqrt(F (1 - F) / K); the engin
 per-element error (``radiosity.api.relative_errors``, the quantity behind ``rel_error_*``) must
 cover the actual error of each element's estimate.
 """
+
 from __future__ import annotations
 
 import math
@@ -19,7 +20,6 @@ from radiosity_cl.geometry.elements import build_elements
 from radiosity_cl.radiosity import api as rapi
 from radiosity_cl.radiosity import testscenes
 from radiosity_cl.radiosity.formfactors import compute_form_factors
-
 from tests.robustness._util import ARBITRARY_R
 from tests.robustness.test_adjacent_elements import howell_c14
 
@@ -29,23 +29,27 @@ K = 4096
 def point_to_parallel_square_centre(half, c):
     """dA facing the centre of a 2 half x 2 half square at distance c (4 corner rectangles)."""
     A = B = half / c
-    one = (A / math.sqrt(1 + A * A) * math.atan(B / math.sqrt(1 + A * A))
-           + B / math.sqrt(1 + B * B) * math.atan(A / math.sqrt(1 + B * B))) / (2 * math.pi)
+    one = (
+        A / math.sqrt(1 + A * A) * math.atan(B / math.sqrt(1 + A * A))
+        + B / math.sqrt(1 + B * B) * math.atan(A / math.sqrt(1 + B * B))
+    ) / (2 * math.pi)
     return 4 * one
 
 
 def strip_scene():
     h = 1e-4
-    big = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], np.float64)          # z = 0, facing +z
-    strip = np.array([[0, 0, 0], [0, 1, 0], [0, 1, h], [0, 0, h]], np.float64)        # x = 0, facing +x
-    return testscenes.quads_scene([big @ ARBITRARY_R.T, strip @ ARBITRARY_R.T]), \
-        (howell_c14(1, 1, h), howell_c14(1, h, 1))
+    big = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]], np.float64)  # z = 0, facing +z
+    strip = np.array([[0, 0, 0], [0, 1, 0], [0, 1, h], [0, 0, h]], np.float64)  # x = 0, facing +x
+    return testscenes.quads_scene([big @ ARBITRARY_R.T, strip @ ARBITRARY_R.T]), (
+        howell_c14(1, 1, h),
+        howell_c14(1, h, 1),
+    )
 
 
 def facing_scene():
     big = np.array([[-0.5, -0.5, 0], [0.5, -0.5, 0], [0.5, 0.5, 0], [-0.5, 0.5, 0]], np.float64)
     s = 0.005
-    small = np.array([[-s, -s, 0.5], [-s, s, 0.5], [s, s, 0.5], [s, -s, 0.5]], np.float64)   # facing -z
+    small = np.array([[-s, -s, 0.5], [-s, s, 0.5], [s, s, 0.5], [s, -s, 0.5]], np.float64)  # facing -z
     f_sl = point_to_parallel_square_centre(0.5, 0.5)
     return testscenes.quads_scene([big @ ARBITRARY_R.T, small @ ARBITRARY_R.T]), (f_sl * 1e-4, f_sl)
 
@@ -91,8 +95,12 @@ def test_form_factor_ray_origins_stay_over_their_element(ctx):
     points whose projection onto the strip's plane lies on the strip (up to float32 rounding of the
     rotation, ~1e-7), i.e. the offset off the surface is along the normal only."""
     from radiosity_cl.radiosity.formfactors import generate_rays
+
     scene, _ = strip_scene()
     mesh = build_elements(scene, element_size=10.0)
     org, _ = generate_rays(ctx, mesh, 1024, seed=21, first_element=1, n_elements=1)
-    local = org.astype(np.float64) @ ARBITRARY_R          # back to the unrotated frame: strip at x = 0
-    assert local[:, 2].min() >= -1e-6 and local[:, 2].max() <= 1e-4 + 1e-6, (local[:, 2].min(), local[:, 2].max())
+    local = org.astype(np.float64) @ ARBITRARY_R  # back to the unrotated frame: strip at x = 0
+    assert local[:, 2].min() >= -1e-6 and local[:, 2].max() <= 1e-4 + 1e-6, (
+        local[:, 2].min(),
+        local[:, 2].max(),
+    )

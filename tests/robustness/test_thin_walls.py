@@ -9,6 +9,7 @@ The wall is modelled three ways: one one-sided quad facing room A; two coinciden
 quads facing opposite ways (each room sees its own side: the classic zero-thickness wall whose
 two faces are at the same distance from every ray); and one ``twosided`` quad.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -18,7 +19,6 @@ from radiosity_cl.radiosity import api as rapi
 from radiosity_cl.render import api as render_api
 from radiosity_cl.render import methods
 from radiosity_cl.scene.scene import Camera
-
 from tests.render.scenes import Builder, lookat
 
 
@@ -35,16 +35,23 @@ def two_rooms(wall="one-sided", opening=False):
         b.quad(f"{room}ceiling", [x0, 1, 0], [x1, 1, 0], [x1, 1, 1], [x0, 1, 1], white)
         b.quad(f"{room}back", [x0, 0, 1], [x0, 1, 1], [x1, 1, 1], [x1, 0, 1], white)
         b.quad(f"{room}front", [x0, 0, 0], [x1, 0, 0], [x1, 1, 0], [x0, 1, 0], white)
-    b.quad("Aleft", [0, 0, 0], [0, 1, 0], [0, 1, 1], [0, 0, 1], white)          # x = 0 facing +x
-    b.quad("Bright", [2, 0, 0], [2, 0, 1], [2, 1, 1], [2, 1, 0], white)         # x = 2 facing -x
-    b.quad("light", [0.35, 0.999, 0.35], [0.65, 0.999, 0.35], [0.65, 0.999, 0.65], [0.35, 0.999, 0.65], black,
-           emission=10.0)
+    b.quad("Aleft", [0, 0, 0], [0, 1, 0], [0, 1, 1], [0, 0, 1], white)  # x = 0 facing +x
+    b.quad("Bright", [2, 0, 0], [2, 0, 1], [2, 1, 1], [2, 1, 0], white)  # x = 2 facing -x
+    b.quad(
+        "light",
+        [0.35, 0.999, 0.35],
+        [0.65, 0.999, 0.35],
+        [0.65, 0.999, 0.65],
+        [0.35, 0.999, 0.65],
+        black,
+        emission=10.0,
+    )
     # the wall at x = 1 as (y0, y1, z0, z1) panels, around the hole when there is one
     lo, hi = 0.35, 0.65
-    panels = ([(0, 1, 0, lo), (0, 1, hi, 1), (0, lo, lo, hi), (hi, 1, lo, hi)] if opening else [(0, 1, 0, 1)])
+    panels = [(0, 1, 0, lo), (0, 1, hi, 1), (0, lo, lo, hi), (hi, 1, lo, hi)] if opening else [(0, 1, 0, 1)]
     for k, (y0, y1, z0, z1) in enumerate(panels):
-        face_a = ([1, y0, z0], [1, y0, z1], [1, y1, z1], [1, y1, z0])     # normal -x: faces room A
-        face_b = ([1, y0, z0], [1, y1, z0], [1, y1, z1], [1, y0, z1])     # normal +x: faces room B
+        face_a = ([1, y0, z0], [1, y0, z1], [1, y1, z1], [1, y1, z0])  # normal -x: faces room A
+        face_b = ([1, y0, z0], [1, y1, z0], [1, y1, z1], [1, y0, z1])  # normal +x: faces room B
         if wall == "one-sided":
             b.quad(f"wallA{k}", *face_a, white)
         elif wall == "coincident":
@@ -55,8 +62,13 @@ def two_rooms(wall="one-sided", opening=False):
         else:  # pragma: no cover
             raise ValueError(wall)
     # camera in room B looking at the wall (and the hole) from x = 1.9
-    cam = Camera(to_world=lookat([1.9, 0.5, 0.5], [1.0, 0.5, 0.5], [0, 1, 0]), fov=80, width=12, height=12,
-                 rfilter="box")
+    cam = Camera(
+        to_world=lookat([1.9, 0.5, 0.5], [1.0, 0.5, 0.5], [0, 1, 0]),
+        fov=80,
+        width=12,
+        height=12,
+        rfilter="box",
+    )
     return b.scene(cam)
 
 
@@ -90,8 +102,11 @@ def test_no_energy_through_a_closed_thin_wall(ctx, wall):
         # lie in the plane of A's wall elements up to float32 rounding, and the point kernel's
         # cosine of ~1e-8 leaves ~1e-17 (float noise, not transport): bounded by one float32 ulp
         # of the brightest radiance in the scene
-        limit = 0.0 if not (method == "reichert" and wall in ("coincident", "twosided")) else \
-            float(np.finfo(np.float32).eps) * float(sol.B.max()) / np.pi
+        limit = (
+            0.0
+            if not (method == "reichert" and wall in ("coincident", "twosided"))
+            else float(np.finfo(np.float32).eps) * float(sol.B.max()) / np.pi
+        )
         assert img.max() <= limit, (wall, method, float(img.max()), limit)
 
 
