@@ -12,11 +12,11 @@ __version__ = "0.1.0"
 def __getattr__(name):
     # Lazy imports keep `import radiosity_cl` cheap and free of OpenCL initialisation.
     if name == "Context":
-        from .context import Context
+        from .context import Context  # noqa: PLC0415 (see above)
 
         return Context
     if name in ("load_file", "load_dict", "load_string"):
-        from .scene import loader
+        from .scene import loader  # noqa: PLC0415 (see above)
 
         return getattr(loader, name)
     raise AttributeError(name)

@@ -13,6 +13,9 @@ from .device import devices as _devices
 from .device.launch import Launcher
 from .device.programs import ProgramCache, feature_defines, scene_features
 from .device.scene_cache import DeviceScene
+from .geometry import raycast
+from .radiosity import api as radiosity_api
+from .render import api as render_api
 
 
 class Context:
@@ -68,28 +71,20 @@ class Context:
         ``frame="render"``: the loader's recentred frame of ``scene.vertices`` and the camera):
         dict of numpy arrays t (inf on miss), prim (-1), u, v and p (float64 hit positions in the
         rays' frame, NaN on miss). See :func:`radiosity_cl.geometry.raycast.intersect`."""
-        from .geometry import raycast
-
         return raycast.intersect(self, scene, origins, directions, tmax=tmax, time=time, frame=frame)
 
     def occluded(self, scene, origins, directions, tmax, time=None, frame="scene"):
         """Any-hit test of a batch of rays up to *tmax*, in the frame of :meth:`intersect`: bool
         numpy array."""
-        from .geometry import raycast
-
         return raycast.occluded(self, scene, origins, directions, tmax, time=time, frame=frame)
 
     def solve(self, scene, **kwargs):
         """The radiosity pass: see :func:`radiosity_cl.radiosity.api.solve`."""
-        from .radiosity import api
-
-        return api.solve(self, scene, **kwargs)
+        return radiosity_api.solve(self, scene, **kwargs)
 
     def render(self, scene, **kwargs):
         """Render *scene*: see :func:`radiosity_cl.render.api.render`; returns (image, aovs)."""
-        from .render import api
-
-        return api.render(self, scene, **kwargs)
+        return render_api.render(self, scene, **kwargs)
 
     # }}}
 

@@ -312,7 +312,8 @@ def run(args, engine=None, reference_fn=None, peer=None) -> int:
         if lb and ln:  # times from a busier machine are not comparable: say how busy each was
             print(
                 f"load average at the start: baseline {lb[0]:.2f}, this run {ln[0]:.2f} "
-                f"({base.get('machine', {}).get('cpu_count')} vs {doc.get('machine', {}).get('cpu_count')} cores)"
+                f"({base.get('machine', {}).get('cpu_count')} vs "
+                f"{doc.get('machine', {}).get('cpu_count')} cores)"
             )
         print(format_findings(findings, th))
         if any(f["regression"] for f in findings):

@@ -47,6 +47,10 @@ class Thresholds:
     error_floor: float = 0.05
 
 
+def _fmt(v):
+    return "n/a" if v is None else f"{v:.4g}"
+
+
 def row_key(row: dict) -> tuple:
     p = row["params"]
     return (
@@ -232,12 +236,11 @@ def format_findings(findings, th: Thresholds) -> str:
                 continue
             (mb, sb, nb), (mn, sn, nn) = f["base"], f["new"]
             unit = " s" if f["metric"] == "time" else ""
-            fmt = lambda v: "n/a" if v is None else f"{v:.4g}"
             ratio = f" ({mn / mb:.2f}x)" if mb and mn is not None else ""
             thr = f", threshold {f['threshold']:.3g}{unit}" if f.get("threshold") is not None else ""
             lines.append(
-                f"  {f['verdict']:<14} {label}: {fmt(mb)}±{sb:.2g}{unit} (n={nb}) -> "
-                f"{fmt(mn)}±{sn:.2g}{unit} (n={nn}){ratio}{thr}"
+                f"  {f['verdict']:<14} {label}: {_fmt(mb)}±{sb:.2g}{unit} (n={nb}) -> "
+                f"{_fmt(mn)}±{sn:.2g}{unit} (n={nn}){ratio}{thr}"
             )
     if not regress:
         lines.append("no regressions beyond noise")

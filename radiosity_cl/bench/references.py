@@ -208,7 +208,8 @@ def mitsuba_reference(
     """Mitsuba's image at *spp* samples in *batches* independent runs, cached on disk."""
     batches = max(2, min(batches, spp))
     per = max(1, spp // batches)
-    key = f"{scene_name(scene_path)}-{scene_fingerprint(scene_path, defines)}-{width}x{height}-{per * batches}spp"
+    fingerprint = scene_fingerprint(scene_path, defines)
+    key = f"{scene_name(scene_path)}-{fingerprint}-{width}x{height}-{per * batches}spp"
     cache = cache_root() / f"{key}.npz"
     if cache.is_file():
         with np.load(cache) as z:

@@ -32,7 +32,7 @@ def slug(text: str) -> str:
 def aggregate(rows) -> list[dict]:
     """One entry per configuration: means (and std) over its repeats."""
     out = []
-    for key, group in group_rows(rows).items():
+    for group in group_rows(rows).values():
         r0 = group[0]
         t = mean_std(r["seconds"]["total"] for r in group)
         t = (median(r["seconds"]["total"] for r in group), t[1], t[2])  # median: robust to a stalled repeat
@@ -297,11 +297,15 @@ def summary_markdown(doc: dict, plots=(), plot_dir_rel: str = "") -> str:
         f"repeats {reps} (seeds {seed0}..{seed0 + reps - 1}), "
         f"Mitsuba spp {cfg.get('mitsuba_spp')}.",
         "",
-        "Times are medians over repeats. Time = wall seconds of the timed solve + render calls, queues finished (the solve is charged to every "
+        "Times are medians over repeats. Time = wall seconds of the timed solve + render calls, "
+        "queues finished (the solve is charged to every "
         "image that uses it; kernel builds are measured apart in a warm-up and excluded). relMSE = "
-        "mean((x−r)²/(r²+0.01)), MARE = mean(|x−r|/(|r|+0.01)), per channel, against the reference named below; "
-        "± is the standard deviation over repeats. Memory = peak live bytes of OpenCL buffers allocated by the "
-        "row's own solve and render (pyopencl.Buffer accounting; max(solve peak, what the solution keeps + render "
+        "mean((x−r)²/(r²+0.01)), MARE = mean(|x−r|/(|r|+0.01)), per channel, against the reference "
+        "named below; "
+        "± is the standard deviation over repeats. Memory = peak live bytes of OpenCL buffers "
+        "allocated by the "
+        "row's own solve and render (pyopencl.Buffer accounting; max(solve peak, what the solution "
+        "keeps + render "
         "peak)) unless the engine reports its own.",
         "",
     ]
@@ -316,7 +320,8 @@ def summary_markdown(doc: dict, plots=(), plot_dir_rel: str = "") -> str:
         )
     lines.append("")
     head = (
-        "| method | elements | spp | time s | solve s | render s | relMSE | MARE | FLIP | Mrays/s | peak MiB |\n"
+        "| method | elements | spp | time s | solve s | render s | relMSE | MARE | FLIP | Mrays/s "
+        "| peak MiB |\n"
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
     )
     plot_names = {Path(p).name for p in plots}
@@ -329,8 +334,10 @@ def summary_markdown(doc: dict, plots=(), plot_dir_rel: str = "") -> str:
                 f" ± {a['relmse_std']:.2g}" if a["n"] > 1 and a["relmse"] is not None else ""
             )
             lines.append(
-                f"| {a['method']}{' (peer)' if a['kind'] == 'mitsuba' else ''} | {_fmt(a['elements'], 'd')} | {a['spp']} | {t} | "
-                f"{_fmt(a['solve'] if a['elements'] is not None else None, '.4f')} | {_fmt(a['render'], '.4f')} | {e} | "
+                f"| {a['method']}{' (peer)' if a['kind'] == 'mitsuba' else ''} | "
+                f"{_fmt(a['elements'], 'd')} | {a['spp']} | {t} | "
+                f"{_fmt(a['solve'] if a['elements'] is not None else None, '.4f')} | "
+                f"{_fmt(a['render'], '.4f')} | {e} | "
                 f"{_fmt(a['mare'], '.4g')} | {_fmt(a['flip'], '.4f')} | "
                 f"{_fmt(a['rays_per_s'] / 1e6 if a['rays_per_s'] else None, '.2f')} | "
                 f"{_fmt(a['memory'] / 2**20 if a['memory'] else None, '.2f')} |"

@@ -26,6 +26,7 @@ import pyopencl as cl
 
 from ..errors import RadiosityError
 from ..scene.bsdf_tables import ROUGH_TABLE
+from . import layout
 
 
 class InterfaceError(RadiosityError):
@@ -172,7 +173,6 @@ class Param:
         if base in _CL_TYPES:
             t = _CL_TYPES[base]
             return np.dtype(t) if isinstance(t, str) else np.dtype((t[0], t[1]))
-        from . import layout
 
         if base not in layout.REGISTRY:
             raise InterfaceError(f"kernel parameter {self.name}: struct {base} has no registered host mirror")
@@ -272,7 +272,8 @@ FILM_GATHER = ArgList(
     "FILM_GATHER",
     _params(
         "const uint seed, const uint sample0, const int chunk, const int strata, const int W, const int H, "
-        "const int pixel0, const int n_pixels, const int filter_type, const float radius, const float stddev, "
+        "const int pixel0, const int n_pixels, const int filter_type, const float radius, const "
+        "float stddev, "
         "global const float4* samples, global float4* accum"
     ),
     "film_gather (render/api.py)",
@@ -291,7 +292,8 @@ FORMFACTOR = ArgList(
     "FF",
     _params(
         "global const float4* ff_verts, global const int4* ff_corners, global const float4* ff_enormal, "
-        "global const int* ff_elem_tri_start, global const int* ff_elem_tris, global const float* ff_tri_cdf, "
+        "global const int* ff_elem_tri_start, global const int* ff_elem_tris, global const float* "
+        "ff_tri_cdf, "
         "global const int4* ff_tris, global const float4* ff_tri_normal"
     ),
     "kernels/formfactor.cl FF_PARAMS (radiosity/formfactors.py ff_args)",

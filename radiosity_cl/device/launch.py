@@ -113,12 +113,16 @@ class Launcher:
 
 
 def format_table(rows: list[dict]) -> str:
-    head = f"{'name':<34} {'kind':<6} {'launches':>8} {'total ms':>10} {'mean ms':>9} {'min ms':>9} {'max ms':>9} {'share':>6} {'Mrays/s':>8}"
+    head = (
+        f"{'name':<34} {'kind':<6} {'launches':>8} {'total ms':>10} {'mean ms':>9} {'min ms':>9} "
+        f"{'max ms':>9} {'share':>6} {'Mrays/s':>8}"
+    )
     lines = [head, "-" * len(head)]
     for r in rows:
         mr = f"{r['rays_per_s'] / 1e6:8.2f}" if r.get("rays_per_s") else " " * 8
         lines.append(
-            f"{r['name'][:34]:<34} {r['kind']:<6} {r['launches']:>8} {r['total_ms']:>10.3f} {r['mean_ms']:>9.3f} "
+            f"{r['name'][:34]:<34} {r['kind']:<6} {r['launches']:>8} {r['total_ms']:>10.3f} "
+            f"{r['mean_ms']:>9.3f} "
             f"{r['min_ms']:>9.3f} {r['max_ms']:>9.3f} {r['share'] * 100:>5.1f}% {mr}"
         )
     return "\n".join(lines)

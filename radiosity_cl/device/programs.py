@@ -22,6 +22,7 @@ import re
 import time
 from pathlib import Path
 
+import pyopencl
 import pyopencl as cl
 
 from ..errors import KernelBuildError, RadiosityError
@@ -46,7 +47,6 @@ def kernel_dir() -> Path:
 
 
 def pyopencl_include_dir() -> Path:
-    import pyopencl
 
     return Path(pyopencl.__file__).resolve().parent / "cl"
 
@@ -167,7 +167,6 @@ class ProgramCache:
     def build(self, name: str, defines: dict | None = None, options: tuple[str, ...] = ()) -> cl.Program:
         source = expand_source(name)
         opts = _options(defines, tuple(options))
-        import pyopencl
 
         key = hashlib.sha256(
             "\0".join([source, " ".join(opts), self.device_key(), pyopencl.VERSION_TEXT]).encode()

@@ -26,7 +26,8 @@ uchar8 count; uchar8 pad;}`` = 128 bytes (two cache lines; float boxes took four
 rays on big scenes are bound by those misses). Child boxes are 8-bit, rounded outwards
 (:func:`quantize_nodes`, as in Ylitie et al. 2017's compressed wide BVH). Per lane,
 ``count == 0`` -> internal child (``child`` = node index), ``count > 0`` -> leaf of ``count``
-packets starting at packet ``child``; empty lanes have ``child = -1`` and an inverted box. Packets: ``PACKET_FLOAT4`` float4 each:
+packets starting at packet ``child``; empty lanes have ``child = -1`` and an inverted box.
+Packets: ``PACKET_FLOAT4`` float4 each:
 v0.xyz, v1.xyz, v2.xyz (each a float4 over the four lanes), the prim ids (int4 bits), and with
 motion v0.xyz, v1.xyz, v2.xyz at shutter close. Padding lanes have prim = -1.
 """
@@ -443,7 +444,7 @@ def _wide_stats(nodes):
 def build(vertices, triangles, vertices_close=None, max_leaf=8, bins=16, node_dtype=None, **sah) -> WideBVH:
     """Build the device BVH of a triangle mesh (float32 vertices, int triangles)."""
     if node_dtype is None:
-        from .raycast import BVH_NODE8 as node_dtype  # here, not at the top: raycast imports this module
+        from .raycast import BVH_NODE8 as node_dtype  # noqa: PLC0415 (raycast imports this module)
     t0 = time.perf_counter()
     vertices = np.ascontiguousarray(vertices, np.float32)
     triangles = np.ascontiguousarray(triangles, np.int64).reshape(-1, 3)

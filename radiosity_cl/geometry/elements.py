@@ -47,6 +47,7 @@ Element target: ``elements=N`` asks for about N elements in total (target elemen
 ``A_total / N``); ``element_size=L`` asks for elements of about ``L x L`` (area ``L^2``). Without
 either, :data:`DEFAULT_ELEMENTS`.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -67,29 +68,32 @@ KIND_QUAD, KIND_TRIANGLE, KIND_CLUSTER = 0, 1, 2
 @dataclasses.dataclass
 class ElementMesh:
     """Elements over a refined copy of the scene. All per-element arrays have length ``n_elements``."""
-    scene: Scene                 # refined render geometry (same shapes/bsdfs/textures/camera/offset)
-    source_scene: Scene          # the scene it was built from (its content_hash keys a solution)
-    tri_element: np.ndarray      # int32 (T',): element of each refined triangle
-    area: np.ndarray             # float32 (N,)
-    normal: np.ndarray           # float32 (N, 3)
-    centroid: np.ndarray         # float32 (N, 3)
-    shape: np.ndarray            # int32 (N,)
-    bsdf: np.ndarray             # int32 (N,)
-    rho: np.ndarray              # float32 (N, 3): diffuse albedo (texture mean where textured)
-    emission: np.ndarray         # float32 (N, 3): emitted EXITANCE E = pi * radiance
-    corners: np.ndarray          # int32 (N, 4): CCW vertex indices into scene.vertices; [3] = -1 for triangles;
+
+    scene: Scene  # refined render geometry (same shapes/bsdfs/textures/camera/offset)
+    source_scene: Scene  # the scene it was built from (its content_hash keys a solution)
+    tri_element: np.ndarray  # int32 (T',): element of each refined triangle
+    area: np.ndarray  # float32 (N,)
+    normal: np.ndarray  # float32 (N, 3)
+    centroid: np.ndarray  # float32 (N, 3)
+    shape: np.ndarray  # int32 (N,)
+    bsdf: np.ndarray  # int32 (N,)
+    rho: np.ndarray  # float32 (N, 3): diffuse albedo (texture mean where textured)
+    emission: np.ndarray  # float32 (N, 3): emitted EXITANCE E = pi * radiance
+    corners: np.ndarray  # int32 (N, 4): CCW vertex indices into scene.vertices; [3] = -1 for triangles;
     #                              clusters: a proxy rectangle (see the module docstring)
-    kind: np.ndarray             # int8 (N,): KIND_QUAD | KIND_TRIANGLE | KIND_CLUSTER
-    elem_tri_start: np.ndarray   # int32 (N+1,): elem_tris[start[e]:start[e+1]] are element e's triangles
-    elem_tris: np.ndarray        # int32 (T',): refined triangles grouped by element
-    target_area: float = 0.0     # the target element area used
+    kind: np.ndarray  # int8 (N,): KIND_QUAD | KIND_TRIANGLE | KIND_CLUSTER
+    elem_tri_start: np.ndarray  # int32 (N+1,): elem_tris[start[e]:start[e+1]] are element e's triangles
+    elem_tris: np.ndarray  # int32 (T',): refined triangles grouped by element
+    target_area: float = 0.0  # the target element area used
     # two-sided surfaces (see the module docstring); None: no back elements (build_elements makes the
     # front elements so, then _add_back_elements sets all three)
-    tri_element_back: np.ndarray | None = None   # int32 (T',): back element of each triangle, -1 where one-sided
-    back_element: np.ndarray | None = None       # int32 (N,): e's back element (front elements of two-sided
+    tri_element_back: np.ndarray | None = (
+        None  # int32 (T',): back element of each triangle, -1 where one-sided
+    )
+    back_element: np.ndarray | None = None  # int32 (N,): e's back element (front elements of two-sided
     #                                              surfaces), else -1
-    front_element: np.ndarray | None = None      # int32 (N,): e's front element (back elements), else -1
-    split_stats: dict | None = None              # what geometry.split did (None: nothing was cut)
+    front_element: np.ndarray | None = None  # int32 (N,): e's front element (back elements), else -1
+    split_stats: dict | None = None  # what geometry.split did (None: nothing was cut)
 
     def __post_init__(self):
         N, T = len(self.area), len(self.tri_element)
@@ -115,9 +119,26 @@ class ElementMesh:
 
     def nbytes(self) -> int:
         """Host bytes of the per-element and refined-geometry arrays."""
-        arrays = [self.tri_element, self.area, self.normal, self.centroid, self.shape, self.bsdf, self.rho,
-                  self.emission, self.corners, self.kind, self.elem_tri_start, self.elem_tris,
-                  self.tri_element_back, self.back_element, self.front_element, self.scene.vertices, self.scene.triangles, self.scene.tri_shape]
+        arrays = [
+            self.tri_element,
+            self.area,
+            self.normal,
+            self.centroid,
+            self.shape,
+            self.bsdf,
+            self.rho,
+            self.emission,
+            self.corners,
+            self.kind,
+            self.elem_tri_start,
+            self.elem_tris,
+            self.tri_element_back,
+            self.back_element,
+            self.front_element,
+            self.scene.vertices,
+            self.scene.triangles,
+            self.scene.tri_shape,
+        ]
         return int(sum(a.nbytes for a in arrays))
 
     def tri_normals(self) -> np.ndarray:
@@ -125,6 +146,7 @@ class ElementMesh:
 
 
 # {{{ subdivision helpers
+
 
 def _quad_grid(q, nu, nv, qid):
     """Key rows, source indices and weights for an nu x nv grid on quad q (4 vertex indices)."""
@@ -143,10 +165,12 @@ def _quad_grid(q, nu, nv, qid):
         m = (i == ci) & (j == cj)
         keys[m] = (0, q[c], 0, 0)
     # edges: (a, b, steps, position-along-edge from a)
-    edges = [((i > 0) & (i < nu) & (j == 0), 0, 1, i, nu),
-             ((j > 0) & (j < nv) & (i == nu), 1, 2, j, nv),
-             ((i > 0) & (i < nu) & (j == nv), 3, 2, i, nu),
-             ((j > 0) & (j < nv) & (i == 0), 0, 3, j, nv)]
+    edges = [
+        ((i > 0) & (i < nu) & (j == 0), 0, 1, i, nu),
+        ((j > 0) & (j < nv) & (i == nu), 1, 2, j, nv),
+        ((i > 0) & (i < nu) & (j == nv), 3, 2, i, nu),
+        ((j > 0) & (j < nv) & (i == 0), 0, 3, j, nv),
+    ]
     for m, a, b, pos, n in edges:
         va, vb = q[a], q[b]
         lo, hi = min(va, vb), max(va, vb)
@@ -179,8 +203,8 @@ def _tri_grid(tris, n, first_id):
     pts, sub = _tri_template(n)
     T, P = len(tris), len(pts)
     bi, bj = pts[:, 0], pts[:, 1]
-    bk = n - bi - bj                                   # weights (bk, bi, bj)/n on vertices (a, b, c)
-    wts = np.stack([bk, bi, bj], 1)                     # (P, 3) integers
+    bk = n - bi - bj  # weights (bk, bi, bj)/n on vertices (a, b, c)
+    wts = np.stack([bk, bi, bj], 1)  # (P, 3) integers
     keys = np.zeros((T, P, 4), np.int64)
     keys[:, :, 0] = 2
     keys[:, :, 1] = (first_id + np.arange(T))[:, None]
@@ -197,7 +221,7 @@ def _tri_grid(tris, n, first_id):
             a, b = np.flatnonzero(nz[p])
             va, vb = tris[:, a], tris[:, b]
             lo, hi = np.minimum(va, vb), np.maximum(va, vb)
-            pos_b = wts[p, b]                              # steps from a towards b
+            pos_b = wts[p, b]  # steps from a towards b
             pos = np.where(va == lo, pos_b, n - pos_b)
             keys[:, p, 0] = 1
             keys[:, p, 1] = lo
@@ -221,7 +245,9 @@ def _morton(p):
         x = (x | (x << 4)) & 0x030C30C3
         x = (x | (x << 2)) & 0x09249249
         return x
+
     return spread(q[:, 0]) | (spread(q[:, 1]) << np.uint64(1)) | (spread(q[:, 2]) << np.uint64(2))
+
 
 # }}}
 
@@ -243,7 +269,7 @@ def _cluster_proxies(cl, tri_element, tc, ta, normal, centroid, area):
     cyy = np.bincount(tri_element, ta * y * y, N) / w
     cxy = np.bincount(tri_element, ta * x * y, N) / w
     cov = np.stack([np.stack([cxx, cxy], -1), np.stack([cxy, cyy], -1)], -2)[cl]
-    lam, vec = np.linalg.eigh(cov)                       # ascending: major axis = last column
+    lam, vec = np.linalg.eigh(cov)  # ascending: major axis = last column
     major = vec[:, :, 1]
     u = major[:, :1] * t1[cl] + major[:, 1:] * t2[cl]
     v = np.cross(n[cl], u)
@@ -274,7 +300,9 @@ def _target_area(scene, elements, element_size):
 BUILD_BYTES_PER_ELEMENT = 1024
 
 
-def estimate_element_count(scene: Scene, elements: int | None = None, element_size: float | None = None) -> int:
+def estimate_element_count(
+    scene: Scene, elements: int | None = None, element_size: float | None = None
+) -> int:
     """About how many elements :func:`build_elements` makes for this target (before building):
     total area / target area, plus the back sides of two-sided surfaces, at least one per
     source triangle. Used to refuse requests beyond memory before allocating anything."""
@@ -286,11 +314,15 @@ def estimate_element_count(scene: Scene, elements: int | None = None, element_si
     bsdf_of_shape = np.array([s.bsdf for s in scene.shapes], np.int64)
     sides = np.where(twosided[bsdf_of_shape[scene.tri_shape]], 2.0, 1.0) if len(scene.shapes) else 1.0
     n = float((ta / a_target * sides).sum())
-    return int(min(max(n, float(len(ta))), 2.0 ** 62))
+    return int(min(max(n, float(len(ta))), 2.0**62))
 
 
-def build_elements(scene: Scene, elements: int | None = None, element_size: float | None = None,
-                   follow_contacts: bool | None = None) -> ElementMesh:
+def build_elements(
+    scene: Scene,
+    elements: int | None = None,
+    element_size: float | None = None,
+    follow_contacts: bool | None = None,
+) -> ElementMesh:
     """Cut *scene* into radiosity elements (see the module docstring for how).
 
     Returns an :class:`ElementMesh` whose ``scene`` is the refined render geometry: vertices
@@ -335,8 +367,11 @@ def build_elements(scene: Scene, elements: int | None = None, element_size: floa
         best = min(builds, key=lambda m: abs(math.log(m.n_elements / want)))
         mesh = best
         if mesh.split_stats is not None:
-            mesh.split_stats["budget"] = {"elements_without_cut": int(want),
-                                          "first_build": int(st["elements_out"]), "rebuilds": tries}
+            mesh.split_stats["budget"] = {
+                "elements_without_cut": int(want),
+                "first_build": int(st["elements_out"]),
+                "rebuilds": tries,
+            }
     return _add_back_elements(mesh)
 
 
@@ -344,18 +379,18 @@ def _build_elements(scene: Scene, a_target: float, follow_contacts: bool) -> Ele
     V0 = scene.vertices.astype(np.float64)
     tri_area0 = scene.tri_areas()
 
-    new_src, new_w = [], []          # per new vertex: 4 source indices and weights
+    new_src, new_w = [], []  # per new vertex: 4 source indices and weights
     new_tris, tri_elem = [], []
     el_kind, el_shape, el_corners = [], [], []
-    elem_tris_lists = []             # per element: list of refined triangle ids (local to the arrays we build)
+    elem_tris_lists = []  # per element: list of refined triangle ids (local to the arrays we build)
     shapes_out = []
-    carry = 0.0                      # elements wanted but not yet made (subdivided triangle shapes)
+    carry = 0.0  # elements wanted but not yet made (subdivided triangle shapes)
     nv_total = 0
     nt_total = 0
     ne_total = 0
 
     for si, sh in enumerate(scene.shapes):
-        tris = scene.triangles[sh.first_tri:sh.first_tri + sh.tri_count].astype(np.int64)
+        tris = scene.triangles[sh.first_tri : sh.first_tri + sh.tri_count].astype(np.int64)
         first_tri = nt_total
         if sh.quads is not None and len(sh.quads):
             rows, srcs, ws, cells_all = [], [], [], []
@@ -377,7 +412,7 @@ def _build_elements(scene: Scene, a_target: float, follow_contacts: bool) -> Ele
             keys = np.concatenate(rows)
             uniq, first, inv = np.unique(keys, axis=0, return_index=True, return_inverse=True)
             inv = inv.ravel()
-            order = np.argsort(first, kind="stable")          # keep vertices in generation order
+            order = np.argsort(first, kind="stable")  # keep vertices in generation order
             rank = np.empty_like(order)
             rank[order] = np.arange(len(order))
             src = np.concatenate(srcs)[first[order]]
@@ -399,7 +434,7 @@ def _build_elements(scene: Scene, a_target: float, follow_contacts: bool) -> Ele
             ne_total += ne
             sh_new = dataclasses.replace(sh, first_tri=first_tri, tri_count=len(t), quads=quads_new)
         elif len(tris):
-            area_s = float(tri_area0[sh.first_tri:sh.first_tri + sh.tri_count].sum())
+            area_s = float(tri_area0[sh.first_tri : sh.first_tri + sh.tri_count].sum())
             n_target = area_s / a_target
             used = np.unique(tris)
             if len(tris) > 2 * max(n_target, 1.0):
@@ -419,11 +454,11 @@ def _build_elements(scene: Scene, a_target: float, follow_contacts: bool) -> Ele
                 bin_ = (ax * 2 + sign).astype(np.uint64)
                 code = (bin_ << np.uint64(32)) | _morton(p.mean(1))
                 order = np.argsort(code, kind="stable")
-                ar = tri_area0[sh.first_tri:sh.first_tri + sh.tri_count][order]
+                ar = tri_area0[sh.first_tri : sh.first_tri + sh.tri_count][order]
                 bins_sorted = bin_[order].astype(np.int64)
                 cl_sorted = np.zeros(len(order), np.int64)
                 next_id = 0
-                for b in np.unique(bins_sorted):              # clusters never straddle normal bins
+                for b in np.unique(bins_sorted):  # clusters never straddle normal bins
                     m = bins_sorted == b
                     ab = ar[m]
                     nb = max(1, int(round(n_cl * ab.sum() / ar.sum())))
@@ -432,7 +467,7 @@ def _build_elements(scene: Scene, a_target: float, follow_contacts: bool) -> Ele
                     local = np.cumsum(np.r_[True, np.diff(local) != 0]) - 1
                     cl_sorted[m] = local + next_id
                     next_id += int(local[-1]) + 1
-                t = t[order]                                   # refined triangles grouped by cluster
+                t = t[order]  # refined triangles grouped by cluster
                 ne = int(cl_sorted[-1]) + 1
                 new_src.append(src)
                 new_w.append(w)
@@ -493,7 +528,9 @@ def _build_elements(scene: Scene, a_target: float, follow_contacts: bool) -> Ele
     verts = interp(scene.vertices).astype(np.float32)
     normals = interp(scene.normals)
     if normals is not None:
-        normals = (normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-30)).astype(np.float32)
+        normals = (normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-30)).astype(
+            np.float32
+        )
     uvs = interp(scene.uvs)
     uvs = None if uvs is None else uvs.astype(np.float32)
     vclose = interp(scene.vertices_close)
@@ -506,25 +543,53 @@ def _build_elements(scene: Scene, a_target: float, follow_contacts: bool) -> Ele
     shape = np.concatenate(el_shape).astype(np.int32)
     split_stats = None
     if follow_contacts:
-        res = split.split_contacts(verts, triangles, tri_shape, tri_element, ne_total,
-                                   cluster_element=kind == KIND_CLUSTER,
-                                   min_length=split.MIN_REL_LENGTH * math.sqrt(a_target))
+        res = split.split_contacts(
+            verts,
+            triangles,
+            tri_shape,
+            tri_element,
+            ne_total,
+            cluster_element=kind == KIND_CLUSTER,
+            min_length=split.MIN_REL_LENGTH * math.sqrt(a_target),
+        )
         if res is not None:
-            (verts, normals, uvs, vclose, triangles, tri_shape, shapes_out, tri_element, kind, corners,
-             shape, elem_tris_lists) = _apply_split(res, verts, normals, uvs, vclose, triangles, tri_shape,
-                                                    shapes_out, kind, corners, shape)
+            (
+                verts,
+                normals,
+                uvs,
+                vclose,
+                triangles,
+                tri_shape,
+                shapes_out,
+                tri_element,
+                kind,
+                corners,
+                shape,
+                elem_tris_lists,
+            ) = _apply_split(
+                res, verts, normals, uvs, vclose, triangles, tri_shape, shapes_out, kind, corners, shape
+            )
             ne_total = len(kind)
             split_stats = res.stats
 
-    refined = dataclasses.replace(scene, vertices=verts, triangles=triangles, tri_shape=tri_shape,
-                                  shapes=shapes_out, normals=normals, uvs=uvs, vertices_close=vclose,
-                                  dropped_triangles=scene.dropped_triangles, warnings=list(scene.warnings))
+    refined = dataclasses.replace(
+        scene,
+        vertices=verts,
+        triangles=triangles,
+        tri_shape=tri_shape,
+        shapes=shapes_out,
+        normals=normals,
+        uvs=uvs,
+        vertices_close=vclose,
+        dropped_triangles=scene.dropped_triangles,
+        warnings=list(scene.warnings),
+    )
 
     # per-element geometry from the refined triangles (float64, then float32)
     ta = refined.tri_areas()
     vv = verts.astype(np.float64)
     p = vv[triangles]
-    tn = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])          # 2 * area * normal
+    tn = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])  # 2 * area * normal
     tc = p.mean(1)
     N = ne_total
     area = np.bincount(tri_element, ta, N)
@@ -537,13 +602,15 @@ def _build_elements(scene: Scene, a_target: float, follow_contacts: bool) -> Ele
     # that keep their element's exact outline (corners >= 0) keep it
     cl = np.flatnonzero((kind == KIND_CLUSTER) & (corners[:, 0] < 0))
     if len(cl):
-        proxy = _cluster_proxies(cl, tri_element, tc, ta, normal, centroid, area)     # (M, 4, 3)
+        proxy = _cluster_proxies(cl, tri_element, tc, ta, normal, centroid, area)  # (M, 4, 3)
         base = len(verts)
         corners[cl] = base + np.arange(4 * len(cl), dtype=np.int32).reshape(-1, 4)
         extra = proxy.reshape(-1, 3)
         refined.vertices = np.concatenate([verts, extra.astype(np.float32)])
         if refined.normals is not None:
-            refined.normals = np.concatenate([refined.normals, np.repeat(normal[cl], 4, 0).astype(np.float32)])
+            refined.normals = np.concatenate(
+                [refined.normals, np.repeat(normal[cl], 4, 0).astype(np.float32)]
+            )
         if refined.uvs is not None:
             refined.uvs = np.concatenate([refined.uvs, np.zeros((len(extra), 2), np.float32)])
         if refined.vertices_close is not None:
@@ -551,11 +618,14 @@ def _build_elements(scene: Scene, a_target: float, follow_contacts: bool) -> Ele
 
     bsdf_of_shape = np.array([s.bsdf for s in scene.shapes], np.int32)
     bsdf = bsdf_of_shape[shape]
-    alb = np.stack([np.asarray(b.diffuse_albedo(scene.textures), np.float32) for b in scene.bsdfs]) \
-        if scene.bsdfs else np.zeros((1, 3), np.float32)
+    alb = (
+        np.stack([np.asarray(b.diffuse_albedo(scene.textures), np.float32) for b in scene.bsdfs])
+        if scene.bsdfs
+        else np.zeros((1, 3), np.float32)
+    )
     rho = alb[bsdf].astype(np.float32)
     em_shape = np.stack([np.asarray(s.emission, np.float32) for s in scene.shapes])
-    with np.errstate(over="ignore"):   # exitance beyond float32 becomes inf: the solve refuses it, by name
+    with np.errstate(over="ignore"):  # exitance beyond float32 becomes inf: the solve refuses it, by name
         emission = (np.pi * em_shape[shape]).astype(np.float32)
 
     lists = []
@@ -565,11 +635,23 @@ def _build_elements(scene: Scene, a_target: float, follow_contacts: bool) -> Ele
     elem_tri_start = np.r_[0, np.cumsum(counts)].astype(np.int32)
     elem_tris = np.concatenate(lists).astype(np.int32)
 
-    mesh = ElementMesh(scene=refined, source_scene=scene, tri_element=tri_element,
-                       area=area.astype(np.float32), normal=normal.astype(np.float32),
-                       centroid=centroid.astype(np.float32), shape=shape, bsdf=bsdf, rho=rho,
-                       emission=emission, corners=corners, kind=kind, elem_tri_start=elem_tri_start, elem_tris=elem_tris,
-                       target_area=a_target)
+    mesh = ElementMesh(
+        scene=refined,
+        source_scene=scene,
+        tri_element=tri_element,
+        area=area.astype(np.float32),
+        normal=normal.astype(np.float32),
+        centroid=centroid.astype(np.float32),
+        shape=shape,
+        bsdf=bsdf,
+        rho=rho,
+        emission=emission,
+        corners=corners,
+        kind=kind,
+        elem_tri_start=elem_tri_start,
+        elem_tris=elem_tris,
+        target_area=a_target,
+    )
     mesh.split_stats = split_stats
     return mesh
 
@@ -591,9 +673,15 @@ def _apply_split(res, verts, normals, uvs, vclose, triangles, tri_shape, shapes_
     pieces_of_parent = np.bincount(res.tri_parent, minlength=len(tris_in))[res.tri_parent]
     changed_shape[tri_shape[pieces_of_parent > 1]] = True
     changed_shape[shape[np.unique(res.elem_parent[res.elem_changed | res.elem_retri])]] = True
-    shapes_out = [dataclasses.replace(sh, first_tri=int(first[i]), tri_count=int(counts[i]),
-                                      quads=None if changed_shape[i] else sh.quads)
-                  for i, sh in enumerate(shapes_out)]
+    shapes_out = [
+        dataclasses.replace(
+            sh,
+            first_tri=int(first[i]),
+            tri_count=int(counts[i]),
+            quads=None if changed_shape[i] else sh.quads,
+        )
+        for i, sh in enumerate(shapes_out)
+    ]
     tri_element = res.tri_element.astype(np.int32)
     parent = res.elem_parent
     kind = kind[parent].copy()
@@ -610,16 +698,28 @@ def _apply_split(res, verts, normals, uvs, vclose, triangles, tri_shape, shapes_
     first_tri_of[tri_element[::-1]] = np.arange(len(tri_element))[::-1]
     corners[single, :3] = triangles[first_tri_of[single]]
     retri = res.elem_retri & (kind == KIND_TRIANGLE)
-    kind[retri] = KIND_CLUSTER                       # one region, several triangles: corners stay exact
+    kind[retri] = KIND_CLUSTER  # one region, several triangles: corners stay exact
     order = np.argsort(tri_element, kind="stable")
     starts = np.r_[0, np.cumsum(ntri)]
     for e in np.flatnonzero(cut & ~single & ~from_cluster):
-        c = _inscribed_outline(verts, triangles[order[starts[e]:starts[e + 1]]])
-        if c is not None:                        # else (degenerate piece) the proxy rectangle
+        c = _inscribed_outline(verts, triangles[order[starts[e] : starts[e + 1]]])
+        if c is not None:  # else (degenerate piece) the proxy rectangle
             corners[e] = c
-    elem_tris_lists = [[order[starts[e]:starts[e + 1]] for e in range(len(parent))]]
-    return (verts, normals, uvs, vclose, triangles, tri_shape, shapes_out, tri_element, kind, corners, shape,
-            elem_tris_lists)
+    elem_tris_lists = [[order[starts[e] : starts[e + 1]] for e in range(len(parent))]]
+    return (
+        verts,
+        normals,
+        uvs,
+        vclose,
+        triangles,
+        tri_shape,
+        shapes_out,
+        tri_element,
+        kind,
+        corners,
+        shape,
+        elem_tris_lists,
+    )
 
 
 def _add_back_elements(mesh: ElementMesh) -> ElementMesh:
@@ -640,7 +740,9 @@ def _add_back_elements(mesh: ElementMesh) -> ElementMesh:
     corners_b[tri, 1], corners_b[tri, 2] = mesh.corners[fronts][tri, 2], mesh.corners[fronts][tri, 1]
     starts, tris = mesh.elem_tri_start, mesh.elem_tris
     cnt = np.diff(starts)
-    back_lists = np.concatenate([tris[starts[f]:starts[f + 1]] for f in fronts]) if M else np.zeros(0, np.int32)
+    back_lists = (
+        np.concatenate([tris[starts[f] : starts[f + 1]] for f in fronts]) if M else np.zeros(0, np.int32)
+    )
     elem_tri_start = np.r_[starts, starts[-1] + np.cumsum(cnt[fronts])].astype(np.int32)
     elem_tris = np.r_[tris, back_lists].astype(np.int32)
     back_element = np.full(N + M, -1, np.int32)
@@ -651,14 +753,24 @@ def _add_back_elements(mesh: ElementMesh) -> ElementMesh:
 
     def cat(a, b):
         return np.concatenate([a, b]).astype(a.dtype)
+
     return dataclasses.replace(
-        mesh, area=cat(mesh.area, mesh.area[fronts]), normal=cat(mesh.normal, -mesh.normal[fronts]),
-        centroid=cat(mesh.centroid, mesh.centroid[fronts]), shape=cat(mesh.shape, mesh.shape[fronts]),
-        bsdf=cat(mesh.bsdf, mesh.bsdf[fronts]), rho=cat(mesh.rho, mesh.rho[fronts]),
+        mesh,
+        area=cat(mesh.area, mesh.area[fronts]),
+        normal=cat(mesh.normal, -mesh.normal[fronts]),
+        centroid=cat(mesh.centroid, mesh.centroid[fronts]),
+        shape=cat(mesh.shape, mesh.shape[fronts]),
+        bsdf=cat(mesh.bsdf, mesh.bsdf[fronts]),
+        rho=cat(mesh.rho, mesh.rho[fronts]),
         emission=cat(mesh.emission, np.zeros((M, 3), mesh.emission.dtype)),
-        corners=cat(mesh.corners, corners_b), kind=cat(mesh.kind, mesh.kind[fronts]),
-        elem_tri_start=elem_tri_start, elem_tris=elem_tris, tri_element_back=tri_element_back,
-        back_element=back_element, front_element=front_element)
+        corners=cat(mesh.corners, corners_b),
+        kind=cat(mesh.kind, mesh.kind[fronts]),
+        elem_tri_start=elem_tri_start,
+        elem_tris=elem_tris,
+        tri_element_back=tri_element_back,
+        back_element=back_element,
+        front_element=front_element,
+    )
 
 
 def _inscribed_outline(verts, tris):
@@ -681,11 +793,12 @@ def _inscribed_outline(verts, tris):
     hull = _hull_ccw(xy)
     if len(hull) < 3:
         return None
-    if len(hull) > 12:                           # enough for a near-largest quad, C(12, 4) = 495 tries
+    if len(hull) > 12:  # enough for a near-largest quad, C(12, 4) = 495 tries
         hull = hull[np.linspace(0, len(hull), 12, endpoint=False).astype(np.int64)]
     if len(hull) > 4:
         best, pick = -1.0, None
         import itertools
+
         for c in itertools.combinations(range(len(hull)), 4):
             q = xy[hull[list(c)]]
             a = 0.5 * abs(np.dot(q[:, 0], np.roll(q[:, 1], -1)) - np.dot(q[:, 1], np.roll(q[:, 0], -1)))
@@ -695,7 +808,7 @@ def _inscribed_outline(verts, tris):
             return None
         hull = hull[pick]
     out = np.full(4, -1, np.int32)
-    out[:len(hull)] = ids[hull]
+    out[: len(hull)] = ids[hull]
     return out
 
 
@@ -707,6 +820,7 @@ def _hull_ccw(xy):
 
     def turn(a, b, c):
         return (xy[b, 0] - xy[a, 0]) * (xy[c, 1] - xy[a, 1]) - (xy[b, 1] - xy[a, 1]) * (xy[c, 0] - xy[a, 0])
+
     lower, upper = [], []
     for i in o:
         while len(lower) >= 2 and turn(lower[-2], lower[-1], i) <= 1e-12 * scale * scale:

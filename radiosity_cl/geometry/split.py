@@ -40,6 +40,7 @@ Cornell box 0.2 (1.6k refined triangles, 36 cut); office 1.1 (29k, ~900 cut); ba
 (592k: contacts ~6, of which the pair search ~5, and the per-triangle cutting loop, in Python,
 ~12 for ~4.5k rebuilt triangles). The loop over rebuilt triangles is the part to vectorise next.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -66,15 +67,15 @@ ENABLED = True
 
 @dataclasses.dataclass
 class SplitResult:
-    triangles: np.ndarray        # int64 (T', 3) into the extended vertex list
-    tri_parent: np.ndarray       # int64 (T',): input triangle each output triangle lies in
-    new_parent_tri: np.ndarray   # int64 (M,): triangle in which new vertex V+k lies
-    new_bary: np.ndarray         # float64 (M, 3): its barycentric coordinates there
-    copy_of: np.ndarray          # int64 (C,): vertex V+M+k is a copy of this vertex (after new ones)
-    tri_element: np.ndarray      # int64 (T',): new element of each output triangle
-    elem_parent: np.ndarray      # int64 (N',): input element each new element comes from
-    elem_changed: np.ndarray     # bool (N',): the element's region differs from its parent's
-    elem_retri: np.ndarray       # bool (N',): same region as its parent, but other triangles
+    triangles: np.ndarray  # int64 (T', 3) into the extended vertex list
+    tri_parent: np.ndarray  # int64 (T',): input triangle each output triangle lies in
+    new_parent_tri: np.ndarray  # int64 (M,): triangle in which new vertex V+k lies
+    new_bary: np.ndarray  # float64 (M, 3): its barycentric coordinates there
+    copy_of: np.ndarray  # int64 (C,): vertex V+M+k is a copy of this vertex (after new ones)
+    tri_element: np.ndarray  # int64 (T',): new element of each output triangle
+    elem_parent: np.ndarray  # int64 (N',): input element each new element comes from
+    elem_changed: np.ndarray  # bool (N',): the element's region differs from its parent's
+    elem_retri: np.ndarray  # bool (N',): same region as its parent, but other triangles
     stats: dict
 
     def extend(self, attr, tris_in, normalize=False):
@@ -82,7 +83,7 @@ class SplitResult:
         if attr is None:
             return None
         a = np.asarray(attr, np.float64)
-        p = a[tris_in[self.new_parent_tri]]                       # (M, 3, k)
+        p = a[tris_in[self.new_parent_tri]]  # (M, 3, k)
         new = np.einsum("mi,mik->mk", self.new_bary, p)
         if normalize and len(new):
             new /= np.maximum(np.linalg.norm(new, axis=1, keepdims=True), 1e-30)
@@ -92,6 +93,7 @@ class SplitResult:
 
 # {{{ contacts
 
+
 def _candidate_pairs(lo, hi, tri_shape):
     """Pairs (i, j), i < j, of triangles of different shapes with overlapping boxes: a
     simultaneous descent of one BVH against itself, one numpy pass per level over all node pairs
@@ -100,6 +102,7 @@ def _candidate_pairs(lo, hi, tri_shape):
     (node k has children 2k, 2k + 1), bounds reduced level by level; node pairs whose subtrees
     hold one and the same shape are pruned."""
     from .elements import _morton
+
     T = len(lo)
     if T < 2:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
@@ -170,7 +173,7 @@ def _plane_interval(P, d, direction):
         t = np.where(cross, da / np.where(cross, da - db, 1.0), 0.0)
         cand.append(P[:, a] + t[:, None] * (P[:, b] - P[:, a]))
         valid.append(cross)
-    C = np.stack(cand, 1)                                   # (M, 6, 3)
+    C = np.stack(cand, 1)  # (M, 6, 3)
     V = np.stack(valid, 1)
     s = np.einsum("mkc,mc->mk", C, direction)
     smin = np.where(V, s, np.inf)
@@ -200,6 +203,7 @@ def contact_segments(V, T, tri_shape, tol):
 
     def straddles(d):
         return ~((d > 0).all(1) | (d < 0).all(1)) & (d != 0).any(1)
+
     ok = straddles(da) & straddles(db)
     direction = np.cross(n[a], n[b])
     dn = np.linalg.norm(direction, axis=1)
@@ -215,10 +219,12 @@ def contact_segments(V, T, tri_shape, tol):
     a, b = a[ok], b[ok]
     return np.r_[a, b], np.r_[p0, p0], np.r_[p1, p1], np.r_[b, a]
 
+
 # }}}
 
 
 # {{{ cutting one triangle
+
 
 def _clip(poly, m, c, tol):
     """Split convex polygon *poly* (list of (key, xyz, bary, edge)) by the line m.x = c.
@@ -258,11 +264,13 @@ def _edges_of(p):
         return {k, (k + 2) % 3}
     return set() if p[3] is None else {p[3]}
 
+
 # }}}
 
 
-def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, cluster_element=None, tol=None,
-                   min_length=0.0):
+def split_contacts(
+    vertices, triangles, tri_shape, tri_element, n_elements, cluster_element=None, tol=None, min_length=0.0
+):
     """Cut the refined mesh along contact lines (see the module docstring). Contacts shorter
     than *min_length* are ignored. Returns a :class:`SplitResult`, or None when no surface
     touches or pierces another (mesh unchanged)."""
@@ -316,7 +324,7 @@ def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, clus
     e_all = np.stack([np.minimum(T, np.roll(T, -1, 1)), np.maximum(T, np.roll(T, -1, 1))], -1).reshape(-1, 2)
     code_all = e_all[:, 0] * nV + e_all[:, 1]
     uc, ucount = np.unique(code_all, return_counts=True)
-    shared = ucount[np.searchsorted(uc, code_all)].reshape(-1, 3) > 1          # (T, 3) per edge k
+    shared = ucount[np.searchsorted(uc, code_all)].reshape(-1, 3) > 1  # (T, 3) per edge k
     ek_lo, ek_hi, ek_t = [], [], []
     for k in range(3):
         va, vb = T[seg_tri, k], T[seg_tri, (k + 1) % 3]
@@ -364,7 +372,7 @@ def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, clus
         for k in range(3):
             end_inside[j] &= _dist_seg_v(end, P[seg_tri, k], P[seg_tri, (k + 1) % 3]) > tol
     end_inside = [x.tolist() for x in end_inside]
-    point_id = {}                     # symbolic point key -> new vertex index (>= nV)
+    point_id = {}  # symbolic point key -> new vertex index (>= nV)
     new_parent, new_bary = [], []
 
     def pid(key, t, bary):
@@ -376,8 +384,8 @@ def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, clus
             new_bary.append(bary)
         return point_id[key]
 
-    out_tris = {}                     # t -> list of (a, b, c) output triangles
-    edge_t, edge_ids, edge_pq = [], [], []       # every new triangle's edges, for the sharp test
+    out_tris = {}  # t -> list of (a, b, c) output triangles
+    edge_t, edge_ids, edge_pq = [], [], []  # every new triangle's edges, for the sharp test
     n_cut = 0
     eye = np.eye(3)
     for t in sorted(work):
@@ -397,7 +405,7 @@ def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, clus
             a_, b_ = int(tv[k]), int(tv[(k + 1) % 3])
             lo_, hi_ = min(a_, b_), max(a_, b_)
             for j, tt in enumerate(edge_pts.get((lo_, hi_), ())):
-                lam = tt if a_ == lo_ else 1 - tt                # from corner k towards k+1
+                lam = tt if a_ == lo_ else 1 - tt  # from corner k towards k+1
                 bary = (1 - lam) * eye[k] + lam * eye[(k + 1) % 3]
                 extras.append((("e", lo_, hi_, j), bary @ P[t], bary, k))
         for s in segs:
@@ -427,6 +435,7 @@ def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, clus
             q = (("i", t, len(interior)), x, bary, e)
             interior.append(q)
             return q
+
         cells = [[canon(p) for p in cell] for cell in cells]
         if len(cells) > 1:
             n_cut += 1
@@ -452,7 +461,7 @@ def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, clus
                         ins.append((u, x))
                 ins.sort(key=lambda z: z[0])
                 for u, x in ins:
-                    if x[2] is None:                           # a segment end: interior point of t
+                    if x[2] is None:  # a segment end: interior point of t
                         x = canon((None, x[1], _bary(P[t], x[1]), None))
                     if ring[-1][0] != x[0]:
                         ring.append(x)
@@ -473,7 +482,7 @@ def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, clus
     if edge_t:
         edge_t = np.asarray(edge_t, np.int64)
         edge_ids = np.asarray(edge_ids, np.int64)
-        pq = np.asarray(edge_pq, np.float64)                       # (E, 2, 3)
+        pq = np.asarray(edge_pq, np.float64)  # (E, 2, 3)
         o = np.argsort(seg_tri, kind="stable")
         st_sorted = seg_tri[o]
         lo_ = np.searchsorted(st_sorted, edge_t, "left")
@@ -497,7 +506,7 @@ def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, clus
     newT = T[tri_parent].copy()
     starts = np.r_[0, np.cumsum(counts)[:-1]]
     for t, lst in out_tris.items():
-        newT[starts[t]:starts[t] + len(lst)] = np.array(lst, np.int64).reshape(-1, 3)
+        newT[starts[t] : starts[t] + len(lst)] = np.array(lst, np.int64).reshape(-1, 3)
     changed_tri = np.zeros(nT, bool)
     for t, lst in out_tris.items():
         changed_tri[t] = len(lst) != 1 or tuple(lst[0]) != tuple(T[t].tolist())
@@ -512,7 +521,7 @@ def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, clus
     nT1 = len(newT)
     # edges of every output triangle: (triangle, k) -> undirected code
     ea, eb = newT, np.roll(newT, -1, 1)
-    ecode = (np.minimum(ea, eb) * nV1 + np.maximum(ea, eb))          # (T', 3)
+    ecode = np.minimum(ea, eb) * nV1 + np.maximum(ea, eb)  # (T', 3)
     is_sharp = np.isin(ecode, sharp_codes)
 
     # 3. vertex wedges: corner slots (t, k) of vertices on sharp edges, joined across non-sharp
@@ -520,7 +529,7 @@ def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, clus
     sharp_v = np.unique(np.r_[sharp_codes // nV1, sharp_codes % nV1])
     copy_of = []
     if len(sharp_v):
-        on = np.isin(newT, sharp_v)                                  # (T', 3) corner slots concerned
+        on = np.isin(newT, sharp_v)  # (T', 3) corner slots concerned
         slot_t, slot_k = np.nonzero(on)
         S = len(slot_t)
         slot_index = np.full(newT.shape, -1, np.int64)
@@ -572,7 +581,7 @@ def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, clus
         loc = np.full(nT1, -1, np.int64)
         loc[sel] = np.arange(len(sel))
         ti, ki = np.nonzero(~is_sharp[sel])
-        codes = ecode[sel][ti, ki] * (n_elements + 1) + tri_el[sel][ti]   # same edge, same element
+        codes = ecode[sel][ti, ki] * (n_elements + 1) + tri_el[sel][ti]  # same edge, same element
         o = np.argsort(codes, kind="stable")
         ti, codes = ti[o], codes[o]
         same = codes[1:] == codes[:-1]
@@ -580,8 +589,9 @@ def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, clus
         g = coo_matrix((np.ones(len(r)), (r, cc)), shape=(len(sel), len(sel)))
         _, comp = connected_components(g, directed=False)
         if cluster_element is not None:
-            comp = _colour_cluster_parts(comp, tri_el[sel], np.asarray(cluster_element, bool),
-                                         ecode[sel], is_sharp[sel], n_elements)
+            comp = _colour_cluster_parts(
+                comp, tri_el[sel], np.asarray(cluster_element, bool), ecode[sel], is_sharp[sel], n_elements
+            )
         label[sel] = comp + 1
     # new element ids: (parent element, label) in order
     key = tri_el * (nT1 + 1) + label
@@ -593,20 +603,37 @@ def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, clus
     retri = np.zeros(n_elements, bool)
     retri[np.asarray(tri_element, np.int64)[changed_tri]] = True
     elem_retri = retri[elem_parent] & ~elem_changed
-    stats = dict(contact_segments=int(len(seg_tri) // 2), segments_ignored=int(ignored.sum()),
-                 triangles_cut=int(n_cut),
-                 triangles_rebuilt=len(out_tris), triangles_in=int(nT), triangles_out=int(nT1),
-                 sharp_edges=len(sharp_codes), vertices_added=int(n_new), vertices_unshared=len(copy_of),
-                 elements_split=int((pieces > 1).sum()), elements_in=int(n_elements),
-                 elements_out=len(elem_parent), tolerance=float(tol),
-                 seconds_contacts=t_contacts, seconds=time.perf_counter() - t_start)
+    stats = dict(
+        contact_segments=int(len(seg_tri) // 2),
+        segments_ignored=int(ignored.sum()),
+        triangles_cut=int(n_cut),
+        triangles_rebuilt=len(out_tris),
+        triangles_in=int(nT),
+        triangles_out=int(nT1),
+        sharp_edges=len(sharp_codes),
+        vertices_added=int(n_new),
+        vertices_unshared=len(copy_of),
+        elements_split=int((pieces > 1).sum()),
+        elements_in=int(n_elements),
+        elements_out=len(elem_parent),
+        tolerance=float(tol),
+        seconds_contacts=t_contacts,
+        seconds=time.perf_counter() - t_start,
+    )
     if not changed_tri.any() and len(copy_of) == 0 and len(elem_parent) == n_elements:
         return None
-    return SplitResult(triangles=newT, tri_parent=tri_parent,
-                       new_parent_tri=np.asarray(new_parent, np.int64),
-                       new_bary=np.asarray(new_bary, np.float64).reshape(-1, 3), copy_of=copy_of,
-                       tri_element=new_tri_element, elem_parent=elem_parent, elem_changed=elem_changed,
-                       elem_retri=elem_retri, stats=stats)
+    return SplitResult(
+        triangles=newT,
+        tri_parent=tri_parent,
+        new_parent_tri=np.asarray(new_parent, np.int64),
+        new_bary=np.asarray(new_bary, np.float64).reshape(-1, 3),
+        copy_of=copy_of,
+        tri_element=new_tri_element,
+        elem_parent=elem_parent,
+        elem_changed=elem_changed,
+        elem_retri=elem_retri,
+        stats=stats,
+    )
 
 
 def _colour_cluster_parts(comp, el, is_cluster, ecode, is_sharp, n_elements):
@@ -684,6 +711,7 @@ def _fan(ring, tol):
     def area2(p, q, r):
         (ax, ay, az), (bx, by, bz) = (q[1] - p[1]).tolist(), (r[1] - p[1]).tolist()
         return math.sqrt((ay * bz - az * by) ** 2 + (az * bx - ax * bz) ** 2 + (ax * by - ay * bx) ** 2)
+
     scale = max(float(np.linalg.norm(ring[k][1] - ring[0][1])) for k in range(n))
     for a in range(n):
         tris = [(ring[a], ring[(a + i) % n], ring[(a + i + 1) % n]) for i in range(1, n - 1)]

@@ -49,6 +49,7 @@ off), a logged warning says what reaches the target (``missed_message``: K*, its
 at the ray rate the full pass measured, and the elements and rays that reach it at this pass's
 cost), scaled from the full pass's own estimate.
 """
+
 from __future__ import annotations
 
 import logging
@@ -87,9 +88,11 @@ def check_scene_reflectance(scene):
         rho = np.asarray(b.diffuse_albedo(scene.textures), np.float64)
         if not np.all(np.isfinite(rho)) or np.any(rho >= 1.0) or np.any(rho < 0):
             name = f"bsdf {b.id!r}" if b.id else f"bsdf #{i}"
-            raise RadiosityError(f"{scene.path or '<scene>'}: {name}: radiosity albedo {rho.tolist()} (from its diffuse "
-                                 f"reflectance) must be in [0, 1) in every channel for the radiosity pass (rho >= 1 does "
-                                 f"not converge)")
+            raise RadiosityError(
+                f"{scene.path or '<scene>'}: {name}: radiosity albedo {rho.tolist()} (from its diffuse "
+                f"reflectance) must be in [0, 1) in every channel for the radiosity pass (rho >= 1 does "
+                f"not converge)"
+            )
 
 
 def _row_moments(F, X, K):
@@ -101,6 +104,7 @@ def _row_moments(F, X, K):
         x = x_all[F.cols[a:e]]
         wx = w * x
         return np.stack([wx, wx * x])
+
     m = row_reduce(F, terms, 2)
     return m[:, 0], m[:, 1]
 
@@ -128,7 +132,7 @@ def relative_errors(F, X, K, area, x_var=None):
     xv = None if x_var is None else np.asarray(x_var, np.float64)
 
     def terms(a, e):
-        x = X2[F.cols[a:e]].T                                   # (m, entries)
+        x = X2[F.cols[a:e]].T  # (m, entries)
         f = F.vals[a:e].astype(np.float64)
         if est is None:
             w, p, ov = 1.0, f, None
@@ -143,13 +147,14 @@ def relative_errors(F, X, K, area, x_var=None):
             v = xv[F.cols[a:e]]
             parts.append(np.stack([w * w * p * v, f * f * v]))
         return np.concatenate(parts)
+
     k = 3 * m + (0 if est is None else m) + (0 if xv is None else 2)
     s = row_reduce(F, terms, k)
-    m1, e1, e2 = s[:, :m], s[:, m:2 * m], s[:, 2 * m:3 * m]
+    m1, e1, e2 = s[:, :m], s[:, m : 2 * m], s[:, 2 * m : 3 * m]
     spread = e2 - e1 * e1
     if xv is not None:
         spread = spread - s[:, -2:-1]
-    var = np.maximum(spread, 0.0) / K + (s[:, 3 * m:4 * m] if est is not None else 0.0)
+    var = np.maximum(spread, 0.0) / K + (s[:, 3 * m : 4 * m] if est is not None else 0.0)
     if xv is not None:
         var = var + s[:, -1:]
     ok = m1 > 0
@@ -185,23 +190,32 @@ def choose_rays_per_element(ctx, mesh, dm, seed, target_error, tol):
     B, _ = solvers.jacobi(ctx, ff.F, mesh.emission, mesh.rho, tol=max(tol, 1e-3))
     e_p, _, own_p = solution_errors(ff.F, B, mesh.emission, PILOT_RAYS, mesh.area)
     rate = ff.rays / ff.seconds_trace if ff.seconds_trace > 0 else None
-    info = {"pilot_rays": PILOT_RAYS, "pilot_error": e_p, "pilot_error_own_rays": own_p, "max_rays": MAX_RAYS,
-            "pilot_rays_per_second": rate}
+    info = {
+        "pilot_rays": PILOT_RAYS,
+        "pilot_error": e_p,
+        "pilot_error_own_rays": own_p,
+        "max_rays": MAX_RAYS,
+        "pilot_rays_per_second": rate,
+    }
     if not e_p > 0:
         # no indirect light reached any element in the pilot (or it is exact): no estimate to scale
         info.update(rays_needed=None, rays_per_element=FALLBACK_RAYS, predicted_error=None, capped=False)
         return FALLBACK_RAYS, info
     needed = rays_for_target(e_p, PILOT_RAYS, target_error)
     K = int(np.clip(needed, MIN_RAYS, MAX_RAYS))
-    info.update(rays_needed=needed, rays_per_element=K, capped=needed > MAX_RAYS,
-                predicted_error=float(e_p * math.sqrt(PILOT_RAYS / K)))
+    info.update(
+        rays_needed=needed,
+        rays_per_element=K,
+        capped=needed > MAX_RAYS,
+        predicted_error=float(e_p * math.sqrt(PILOT_RAYS / K)),
+    )
     return K, info
 
 
 def rays_for_target(err, K, target_error):
     """The K that brings an estimated error *err* at *K* rays per element to *target_error*
     (e ~ 1 / sqrt(K), see the module docstring)."""
-    return int(min(math.ceil(K * (err / target_error) ** 2), 2 ** 62))
+    return int(min(math.ceil(K * (err / target_error) ** 2), 2**62))
 
 
 def missed_message(target_error, err, err_own, K, N, rays_per_second, why):
@@ -213,23 +227,41 @@ def missed_message(target_error, err, err_own, K, N, rays_per_second, why):
     cost (N' K' = N K, so q stays) it needs K' = K o^2 / (t^2 - q^2), when t > q."""
     needed = rays_for_target(err, K, target_error)
     rays = N * needed
-    secs = (f", about {rays / rays_per_second:.3g} s of tracing at this pass's "
-            f"{rays_per_second / 1e6:.2g} Mrays/s") if rays_per_second else ""
+    secs = (
+        (
+            f", about {rays / rays_per_second:.3g} s of tracing at this pass's "
+            f"{rays_per_second / 1e6:.2g} Mrays/s"
+        )
+        if rays_per_second
+        else ""
+    )
     q2 = max(err * err - err_own * err_own, 0.0)
     same = ""
-    if target_error ** 2 > q2:
-        k2 = int(min(math.ceil(K * err_own ** 2 / (target_error ** 2 - q2)), 2 ** 62))
+    if target_error**2 > q2:
+        k2 = int(min(math.ceil(K * err_own**2 / (target_error**2 - q2)), 2**62))
         if k2 > 0 and N * K // k2 >= 1:
             same = f"; for this pass's time, about {N * K // k2} elements with {k2} rays per element"
-    return (f"target error {target_error:.1%} not reached: estimated indirect error {err:.1%} at {K} rays "
-            f"per element ({why}); {target_error:.1%} needs about {needed} rays per element "
-            f"({rays:.3g} rays for {N} elements{secs}){same}; or accept a target error of {err:.3g}")
+    return (
+        f"target error {target_error:.1%} not reached: estimated indirect error {err:.1%} at {K} rays "
+        f"per element ({why}); {target_error:.1%} needs about {needed} rays per element "
+        f"({rays:.3g} rays for {N} elements{secs}){same}; or accept a target error of {err:.3g}"
+    )
 
 
-def solve(ctx, scene, elements=None, element_size=None, rays_per_element=None, solver="jacobi", seed=0,
-          tol=solvers.DEFAULT_TOLERANCE, max_iterations=solvers.DEFAULT_MAX_ITERATIONS,
-          shoot_fraction=solvers.DEFAULT_SHOOT_FRACTION, target_error=DEFAULT_TARGET_ERROR,
-          mesh=None) -> Solution:
+def solve(
+    ctx,
+    scene,
+    elements=None,
+    element_size=None,
+    rays_per_element=None,
+    solver="jacobi",
+    seed=0,
+    tol=solvers.DEFAULT_TOLERANCE,
+    max_iterations=solvers.DEFAULT_MAX_ITERATIONS,
+    shoot_fraction=solvers.DEFAULT_SHOOT_FRACTION,
+    target_error=DEFAULT_TARGET_ERROR,
+    mesh=None,
+) -> Solution:
     """Run the radiosity pass on *scene* and return a :class:`Solution`.
 
     *elements* / *element_size*: the element target (see ``geometry.elements``); *rays_per_element*:
@@ -280,7 +312,9 @@ def solve(ctx, scene, elements=None, element_size=None, rays_per_element=None, s
     t0 = time.perf_counter()
     dmat = DeviceMatrix(ctx, ff.F)
     if solver == "jacobi":
-        B, info = solvers.jacobi(ctx, ff.F, E, mesh.rho, tol=tol, max_iterations=max_iterations, device_matrix=dmat)
+        B, info = solvers.jacobi(
+            ctx, ff.F, E, mesh.rho, tol=tol, max_iterations=max_iterations, device_matrix=dmat
+        )
     else:
         B, info = solvers.shooting(ff.F, E, mesh.rho, mesh.area, fraction=shoot_fraction)
     timings["solve"] = time.perf_counter() - t0
@@ -292,20 +326,33 @@ def solve(ctx, scene, elements=None, element_size=None, rays_per_element=None, s
     rays_per_second = float(ff.rays / ff.seconds_trace) if ff.seconds_trace > 0 else None
     reached = err_ind <= TARGET_SLACK * target_error
     if rays_per_element is None and not reached:
-        why = "the default's cap" if pilot.get("capped") else \
-            f"for which the pilot's {PILOT_RAYS} rays per element predicted {pilot['predicted_error']:.1%}"
+        why = (
+            "the default's cap"
+            if pilot.get("capped")
+            else f"for which the pilot's {PILOT_RAYS} rays per element predicted {pilot['predicted_error']:.1%}"
+        )
         log.warning(missed_message(target_error, err_ind, err_own, K, N, rays_per_second, why))
         # (logging's last-resort handler prints it where nothing is configured)
     timings["total"] = time.perf_counter() - t_all
     rays = ff.rays
     stats = dict(
-        solver=solver, seed=int(seed), n_elements=N, n_triangles=int(len(mesh.scene.triangles)),
-        rays_per_element=K, rays=int(rays), escaped_rays=int(ff.escaped.sum()),
-        absorbed_rays=int(ff.absorbed.sum()), escaped_fraction=float(ff.escaped.sum() / max(rays, 1)),
-        nnz=ff.F.nnz, timings=timings,
+        solver=solver,
+        seed=int(seed),
+        n_elements=N,
+        n_triangles=int(len(mesh.scene.triangles)),
+        rays_per_element=K,
+        rays=int(rays),
+        escaped_rays=int(ff.escaped.sum()),
+        absorbed_rays=int(ff.absorbed.sum()),
+        escaped_fraction=float(ff.escaped.sum() / max(rays, 1)),
+        nnz=ff.F.nnz,
+        timings=timings,
         rays_per_second=rays_per_second,
-        rel_error_indirect=err_ind, rel_error_total=err_tot, rel_error_indirect_own_rays=err_own,
-        target_error=target_error, target_reached=bool(reached),
+        rel_error_indirect=err_ind,
+        rel_error_total=err_tot,
+        rel_error_indirect_own_rays=err_own,
+        target_error=target_error,
+        target_reached=bool(reached),
         rays_needed=rays_for_target(err_ind, K, target_error) if err_ind > 0 else None,
         pilot=pilot,
         # what the cut along contact lines made (geometry.split; None when nothing touches or
@@ -313,19 +360,36 @@ def solve(ctx, scene, elements=None, element_size=None, rays_per_element=None, s
         split=getattr(mesh, "split_stats", None),
     )
     if solver == "jacobi":
-        stats.update(iterations=info["iterations"], residuals=[float(r) for r in info["residuals"]],
-                     error_bound=float(info["error_bound"]), relative_error_bound=float(info["relative_error_bound"]),
-                     converged=bool(info["converged"]), tolerance=tol)
+        stats.update(
+            iterations=info["iterations"],
+            residuals=[float(r) for r in info["residuals"]],
+            error_bound=float(info["error_bound"]),
+            relative_error_bound=float(info["relative_error_bound"]),
+            converged=bool(info["converged"]),
+            tolerance=tol,
+        )
     else:
-        stats.update(iterations=info["shots"], residuals=[float(r) for r in info["residuals"]],
-                     distributed=float(info["distributed"]), ambient=info["ambient"],
-                     converged=bool(info["converged"]), shoot_fraction=shoot_fraction)
+        stats.update(
+            iterations=info["shots"],
+            residuals=[float(r) for r in info["residuals"]],
+            distributed=float(info["distributed"]),
+            ambient=info["ambient"],
+            converged=bool(info["converged"]),
+            shoot_fraction=shoot_fraction,
+        )
     sol = Solution.from_arrays(mesh, E, B, H_direct, H_indirect, stats, form_factors=ff)
-    solution_bytes = sum(a.nbytes for a in (sol.E, sol.B, sol.H_direct, sol.H_indirect,
-                                             sol.vertex_H_indirect, sol.vertex_B_reflected)) + \
-        (sum(a.nbytes for a in (sol.vertex_H_indirect_back, sol.vertex_B_reflected_back)) if mesh.n_back else 0)
+    solution_bytes = sum(
+        a.nbytes
+        for a in (sol.E, sol.B, sol.H_direct, sol.H_indirect, sol.vertex_H_indirect, sol.vertex_B_reflected)
+    ) + (
+        sum(a.nbytes for a in (sol.vertex_H_indirect_back, sol.vertex_B_reflected_back)) if mesh.n_back else 0
+    )
     total = ff.F.nbytes() + ff.counts.nbytes + mesh.nbytes() + solution_bytes
-    stats["memory"] = dict(bytes_per_element=total / max(N, 1), total_bytes=int(total),
-                           form_factor_bytes=int(ff.F.nbytes()), mesh_bytes=int(mesh.nbytes()),
-                           solution_bytes=int(solution_bytes))
+    stats["memory"] = dict(
+        bytes_per_element=total / max(N, 1),
+        total_bytes=int(total),
+        form_factor_bytes=int(ff.F.nbytes()),
+        mesh_bytes=int(mesh.nbytes()),
+        solution_bytes=int(solution_bytes),
+    )
     return sol

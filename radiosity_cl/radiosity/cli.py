@@ -3,6 +3,7 @@
 Why: the first pass is view-independent and reusable; ``radiosity-cl render SCENE --solution
 solution.npz`` picks the file up (and refuses one made for another scene).
 """
+
 from __future__ import annotations
 
 import json
@@ -15,17 +16,35 @@ def add_arguments(p):
     p.add_argument("scene", help="scene file (Mitsuba XML subset)")
     p.add_argument("-o", "--output", required=True, help="solution file to write (its name must end in .npz)")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--elements", type=int, default=None, help="approximate total number of elements (default 1000)")
-    g.add_argument("--element-size", type=float, default=None, help="target element edge length (scene units)")
-    p.add_argument("--rays-per-element", type=int, default=None,
-                   help="form-factor rays per element (default: chosen by a pilot pass for --target-error)")
-    p.add_argument("--target-error", type=float, default=None,
-                   help="relative error of the indirect irradiance (RMS over elements weighted by received "
-                        "power) that picks the default rays per element (0.05)")
+    g.add_argument(
+        "--elements", type=int, default=None, help="approximate total number of elements (default 1000)"
+    )
+    g.add_argument(
+        "--element-size", type=float, default=None, help="target element edge length (scene units)"
+    )
+    p.add_argument(
+        "--rays-per-element",
+        type=int,
+        default=None,
+        help="form-factor rays per element (default: chosen by a pilot pass for --target-error)",
+    )
+    p.add_argument(
+        "--target-error",
+        type=float,
+        default=None,
+        help="relative error of the indirect irradiance (RMS over elements weighted by received "
+        "power) that picks the default rays per element (0.05)",
+    )
     p.add_argument("--solver", choices=("jacobi", "shooting"), default="jacobi")
-    p.add_argument("--tolerance", type=float, default=None, help="Jacobi relative error bound to stop at (1e-4)")
-    p.add_argument("--shoot-fraction", type=float, default=None,
-                   help="shooting: stop when this fraction of the energy is distributed (0.8)")
+    p.add_argument(
+        "--tolerance", type=float, default=None, help="Jacobi relative error bound to stop at (1e-4)"
+    )
+    p.add_argument(
+        "--shoot-fraction",
+        type=float,
+        default=None,
+        help="shooting: stop when this fraction of the energy is distributed (0.8)",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="print the stats as JSON")
     add_device_argument(p)
@@ -48,6 +67,7 @@ def run(args) -> int:
     from pathlib import Path
 
     import radiosity_cl
+
     from ..context import Context
     from ..errors import RadiosityError
     from ..output import check_writable
@@ -57,14 +77,20 @@ def run(args) -> int:
     # the file is an .npz archive whatever its name: a name that says otherwise is refused
     # rather than silently renamed, so the path printed and the path written are the same
     if Path(args.output).suffix.lower() != ".npz":
-        raise RadiosityError(f"solution file {args.output}: the name must end in .npz "
-                             "(it is an .npz archive)")
+        raise RadiosityError(
+            f"solution file {args.output}: the name must end in .npz (it is an .npz archive)"
+        )
     check_writable(args.output, "solution file")
     defines = parse_defines(args.define)
     scene = radiosity_cl.load_file(args.scene, defines) if defines else radiosity_cl.load_file(args.scene)
     ctx = Context(args.device)
-    kw = dict(elements=args.elements, element_size=args.element_size, rays_per_element=args.rays_per_element,
-              solver=args.solver, seed=args.seed)
+    kw = dict(
+        elements=args.elements,
+        element_size=args.element_size,
+        rays_per_element=args.rays_per_element,
+        solver=args.solver,
+        seed=args.seed,
+    )
     if args.target_error is not None:
         kw["target_error"] = args.target_error
     if args.tolerance is not None:
@@ -82,27 +108,41 @@ def run(args) -> int:
     t = s["timings"]
     mem = s["memory"]
     print(f"elements        : {s['n_elements']} ({s['n_triangles']} triangles)")
-    print(f"rays            : {s['rays']} ({s['rays_per_element']} per element), escaped {s['escaped_rays']} "
-          f"({s['escaped_fraction']:.3%}), absorbed {s['absorbed_rays']}")
+    print(
+        f"rays            : {s['rays']} ({s['rays_per_element']} per element), escaped {s['escaped_rays']} "
+        f"({s['escaped_fraction']:.3%}), absorbed {s['absorbed_rays']}"
+    )
     if s["solver"] == "jacobi":
-        print(f"solver          : jacobi, {s['iterations']} iterations, relative error bound "
-              f"{s['relative_error_bound']:.2e}{'' if s['converged'] else '  (NOT CONVERGED)'}")
+        print(
+            f"solver          : jacobi, {s['iterations']} iterations, relative error bound "
+            f"{s['relative_error_bound']:.2e}{'' if s['converged'] else '  (NOT CONVERGED)'}"
+        )
     else:
-        print(f"solver          : shooting, {s['iterations']} shots, {s['distributed']:.1%} of the energy distributed "
-              f"(+ ambient correction)")
-    print(f"estimated error : indirect irradiance {s['rel_error_indirect']:.2%}, total {s['rel_error_total']:.2%} "
-          f"(relative, RMS over elements weighted by received power)")
+        print(
+            f"solver          : shooting, {s['iterations']} shots, {s['distributed']:.1%} of the energy distributed "
+            f"(+ ambient correction)"
+        )
+    print(
+        f"estimated error : indirect irradiance {s['rel_error_indirect']:.2%}, total {s['rel_error_total']:.2%} "
+        f"(relative, RMS over elements weighted by received power)"
+    )
     p = s.get("pilot") or {}
     if p.get("rays_needed") is not None:
-        print(f"pilot           : {p['pilot_error']:.2%} at {p['pilot_rays']} rays per element, so "
-              f"{p['rays_needed']} for the target {s['target_error']:.1%}; traced {p['rays_per_element']}"
-              f"{' (the cap)' if p['capped'] else ''}, predicted {p['predicted_error']:.2%}")
+        print(
+            f"pilot           : {p['pilot_error']:.2%} at {p['pilot_rays']} rays per element, so "
+            f"{p['rays_needed']} for the target {s['target_error']:.1%}; traced {p['rays_per_element']}"
+            f"{' (the cap)' if p['capped'] else ''}, predicted {p['predicted_error']:.2%}"
+        )
 
-    print(f"memory          : {mem['bytes_per_element']:.0f} bytes per element, {mem['total_bytes'] / 2**20:.1f} MiB total")
+    print(
+        f"memory          : {mem['bytes_per_element']:.0f} bytes per element, {mem['total_bytes'] / 2**20:.1f} MiB total"
+    )
     rps = s["rays_per_second"]
-    print(f"time            : {t['total']:.2f} s (meshing {t['meshing']:.2f}, BVH {t['bvh_upload']:.2f}, "
-          f"pilot {t.get('pilot', 0.0):.2f}, trace {t['form_factor_trace']:.2f}"
-          f"{f' @ {rps / 1e6:.2f} Mrays/s' if rps else ''}, assembly {t['form_factor_assembly']:.2f}, "
-          f"solve {t['solve']:.2f})")
+    print(
+        f"time            : {t['total']:.2f} s (meshing {t['meshing']:.2f}, BVH {t['bvh_upload']:.2f}, "
+        f"pilot {t.get('pilot', 0.0):.2f}, trace {t['form_factor_trace']:.2f}"
+        f"{f' @ {rps / 1e6:.2f} Mrays/s' if rps else ''}, assembly {t['form_factor_assembly']:.2f}, "
+        f"solve {t['solve']:.2f})"
+    )
     print(f"wrote           : {args.output}")
     return 0

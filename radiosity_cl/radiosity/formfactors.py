@@ -324,7 +324,8 @@ def generate_rays(
     n_elements=None,
     device_mesh: DeviceMesh | None = None,
 ):
-    """The exact rays :func:`compute_form_factors` traces for elements [first, first+n): (org, dir) float32 (R, 3)."""
+    """The exact rays :func:`compute_form_factors` traces for elements [first, first+n):
+    (org, dir) float32 (R, 3)."""
     K = int(rays_per_element)
     n = mesh.n_elements - first_element if n_elements is None else int(n_elements)
     dm = device_mesh or DeviceMesh(ctx, mesh)

@@ -141,7 +141,7 @@ def coaxial_disks(r1=0.1, r2=0.2, h=0.5, segments=256) -> Scene:
 
 def sphere_inside(subdivisions=3, radius=1.0, rho=0.5, emission=None) -> Scene:
     """An icosphere seen from inside (winding flipped so normals point inward), one 'sphere' shape."""
-    import trimesh  # here: it takes seconds to import, and only this scene needs it
+    import trimesh  # noqa: PLC0415 (seconds to import; only this scene needs it)
 
     s = trimesh.creation.icosphere(subdivisions, radius)
     return Scene.from_triangles(

@@ -15,10 +15,15 @@ import time
 
 import numpy as np
 import pyopencl as cl
+from tqdm import tqdm
 
 from ..device.launch import LOCAL_SIZE, padded
-from ..errors import RadiosityError
+from ..device.programs import feature_defines
+from ..errors import RadiosityError, SolutionError
+from ..geometry import raycast
+from ..radiosity import api as rapi
 from . import buffers, methods
+from . import gather as _gather
 from .buffers import AOV_NAMES, FILTERS
 
 log = logging.getLogger(__name__)
@@ -50,8 +55,6 @@ def _resolve_solution(ctx, scene, method, solution, elements, seed, phases):
     if not methods.get(method).needs_solution:
         return None
     if solution is None:
-        from ..radiosity import api as rapi
-
         t0 = time.perf_counter()
         solution = rapi.solve(ctx, scene, elements=elements, seed=seed)  # records its own phases
         phases["radiosity"] = time.perf_counter() - t0
@@ -83,7 +86,8 @@ def render(
     (longest path, -1 = unbounded; 1 = only emitters seen directly). *aovs*: names from
     ``AOV_NAMES`` (``element``: radiosity element id of the first hit of each pixel's first sample,
     or its triangle id without a solution, -1 for a miss, not filtered; ``depth``: distance to the
-    first hit; the others filtered like the image). *rfilter*: ``(name, radius, stddev)`` overriding the scene's film filter.
+    first hit; the others filtered like the image). *rfilter*: ``(name, radius, stddev)`` overriding
+    the scene's film filter.
     With *info*, ``aovs["_info"]`` holds a :class:`RenderInfo`. Ctrl-C after at least one
     sample pass returns the image of the finished passes (``info.partial`` = True).
     """
@@ -125,8 +129,6 @@ def render(
     if solution is not None and vertex_key:
         vals = getattr(solution, vertex_key)
         if not np.all(np.isfinite(vals)):
-            from ..errors import SolutionError
-
             raise SolutionError(
                 f"the radiosity solution has non-finite (NaN/Inf) values in {vertex_key} "
                 f"({int(np.sum(~np.isfinite(vals)))} entries); re-run the radiosity pass"
@@ -141,8 +143,6 @@ def render(
             vertex_values = getattr(solution, vertex_key)
             if getattr(solution.mesh, "n_back", 0):  # two-sided surfaces: their back elements
                 vertex_values_back = getattr(solution, vertex_key + "_back")
-
-    from ..geometry import raycast
 
     t0 = time.perf_counter()
     with ctx.launcher.host_phase("render: BVH + scene upload"):
@@ -163,7 +163,6 @@ def render(
     if cam.shutter_close <= cam.shutter_open:
         defines["RCL_SHUTTER_CLOSED"] = 1
     feats = scene.features() | geo.features()
-    from ..device.programs import feature_defines
 
     defines.update(feature_defines(feats))
     t0 = time.perf_counter()
@@ -205,8 +204,6 @@ def render(
     bar = None
     if progress:
         try:
-            from tqdm import tqdm
-
             bar = tqdm(
                 total=spp,
                 unit="spp",
@@ -391,7 +388,6 @@ def camera_rays(ctx, camera, film, aperture=None, width=None, height=None):
 def _reichert_pass(ctx, solution, b_samples, b_gather, n_items, nch, seed, q):
     """Reichert (1992): add rho/pi * sum_j (B_j - E_j) F(x->j) V(x,j) at each sample's gather point.
     Returns the visibility rays the gather cast (its launches count them)."""
-    from . import gather as _gather
 
     g = np.empty((n_items, 3, 4), np.float32)
     cl.enqueue_copy(q, g, b_gather)

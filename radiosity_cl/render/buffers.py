@@ -9,6 +9,7 @@ mirrors of ``CameraData`` (kernels/camera.h) and ``Material`` (kernels/materials
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 
 import numpy as np
@@ -130,7 +131,6 @@ def pack_camera(camera, width: int, height: int) -> np.ndarray:
 
 def camera_tangents(camera, width, height):
     """tan(fov_x/2), tan(fov_y/2) for the film size (fov_axis resolved as Mitsuba does)."""
-    import copy
 
     cam = copy.copy(camera)
     cam.width, cam.height = width, height

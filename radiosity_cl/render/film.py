@@ -12,6 +12,8 @@ import json
 from pathlib import Path
 
 import numpy as np
+import OpenEXR
+from PIL import Image, PngImagePlugin
 
 from ..errors import RadiosityError
 from ..output import atomic_path
@@ -53,7 +55,6 @@ def to_png_bytes_array(image, exposure: float = 0.0) -> np.ndarray:
 
 
 def write_png(path, image, exposure: float = 0.0, metadata: dict | None = None):
-    from PIL import Image, PngImagePlugin
 
     info = PngImagePlugin.PngInfo()
     for k, v in (metadata or {}).items():
@@ -64,8 +65,6 @@ def write_png(path, image, exposure: float = 0.0, metadata: dict | None = None):
 
 def write_exr(path, image, aovs: dict | None = None, metadata: dict | None = None):
     """Linear float32 RGB EXR; each AOV becomes a layer ``name.R/G/B``; metadata as string attributes."""
-    import OpenEXR
-
     img = np.ascontiguousarray(np.asarray(image, np.float32)[..., :3])
     channels = {"RGB": img}
     for name, a in (aovs or {}).items():
@@ -82,8 +81,6 @@ def write_exr(path, image, aovs: dict | None = None, metadata: dict | None = Non
 
 def read_exr(path) -> tuple[np.ndarray, dict, dict]:
     """(RGB float32 HxWx3, {layer: HxWx3}, header) of an EXR written by :func:`write_exr`."""
-    import OpenEXR
-
     with OpenEXR.File(str(path)) as f:
         chans = f.channels()
         header = dict(f.header())

@@ -58,6 +58,7 @@ import numpy as np
 import pyopencl as cl
 
 from ..errors import RadiosityError, SolutionError
+from ..geometry import raycast
 
 #: elements per local-memory tile (a multiple of WIDTH; 256 measured best of 64/256/1024)
 TILE = 256
@@ -258,7 +259,6 @@ def gather_indirect_device(
             queue=queue,
             wait_for=wait_for,
         )
-    from ..geometry import raycast
 
     bvh = raycast.device_bvh(ctx, el.scene)
     prog = ctx.program("gather.cl", scene=el.scene, defines=program_defines(RCL_GATHER_VISIBILITY=1))

@@ -54,7 +54,8 @@ def run(args) -> int:
         sys.stdout.write(buf.getvalue())
         return 0
     print(
-        f"{info.method} {info.width}x{info.height} {info.spp_done} spp, {info.rays} rays, {info.seconds:.3f} s "
+        f"{info.method} {info.width}x{info.height} {info.spp_done} spp, {info.rays} rays, "
+        f"{info.seconds:.3f} s "
         f"({info.rays / max(info.seconds, 1e-9) / 1e6:.2f} Mrays/s), elements: {info.n_elements or '-'}"
     )
     print(format_table(rows))

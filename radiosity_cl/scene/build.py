@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import SceneError
-from . import meshes
+from . import meshes, spectra
 from . import transforms as tf
 from .recentre import recentring_offset
 from .scene import BSDF, Camera, Scene, Shape, Texture
@@ -352,7 +352,6 @@ class Builder:
     def sampled_spectrum(self, p: _Params, key, val) -> np.ndarray:
         """RGB of a [(wavelength, value), ...] spectrum as Mitsuba's RGB variants compute it: emission
         unbounded, everything else (reflectances) lit by D65 and clipped to [0, 1]."""
-        from . import spectra
 
         try:
             a = np.asarray(val, np.float64).reshape(-1, 2)
@@ -928,7 +927,7 @@ class Builder:
         base = 0
         dropped = 0
         first = 0
-        for si, (shape, v, tri, normals, uvs, quads, vclose, _) in enumerate(self.pieces):
+        for si, (shape, v, tri, normals, uvs, quads, _vclose, _) in enumerate(self.pieces):
             g = tri + base
             p0, p1, p2 = (V32[g[:, i]].astype(np.float64) for i in range(3))
             cross = np.linalg.norm(np.cross(p1 - p0, p2 - p0), axis=1)

@@ -135,7 +135,8 @@ def quads_to_triangles(quads: np.ndarray) -> np.ndarray:
 
 
 def vertex_normals(v: np.ndarray, tri: np.ndarray) -> np.ndarray:
-    """Angle-weighted vertex normals (Thuermer & Wuethrich; what Mitsuba's meshes compute when a file has none)."""
+    """Angle-weighted vertex normals (Thuermer & Wuethrich; what Mitsuba's meshes compute when a
+    file has none)."""
     n = np.zeros_like(v)
     p = [v[tri[:, i]] for i in range(3)]
     fn = np.cross(p[1] - p[0], p[2] - p[0])
@@ -546,7 +547,7 @@ def check_ascii_ply_faces(path: Path, elements: dict, header_len: int):
 
 
 def load_ply(path: Path) -> LocalMesh:
-    import trimesh
+    import trimesh  # noqa: PLC0415 (seconds to import; only PLY files need it)
 
     path = Path(path)
     try:

@@ -32,6 +32,9 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import RadiosityError
+from .bsdf_tables import plastic_radiosity_albedo
+
 
 @dataclasses.dataclass
 class Texture:
@@ -92,8 +95,6 @@ class BSDF:
             return np.zeros(3, np.float32)
         tex = textures[self.texture] if self.texture >= 0 and textures is not None else None
         if self.type in ("plastic", "roughplastic"):
-            from .bsdf_tables import plastic_radiosity_albedo
-
             params = (
                 self.type,
                 float(self.int_ior) / float(self.ext_ior),
@@ -208,8 +209,6 @@ class Camera:
         W = int(self.width if width is None else width)
         H = int(self.height if height is None else height)
         if W <= 0 or H <= 0:
-            from ..errors import RadiosityError
-
             raise RadiosityError(f"image size {W}x{H} must be positive")
         ppx, ppy = (float(v) for v in self.principal_point)
         if self.crop_width is None and ppx == 0.0 and ppy == 0.0:
@@ -253,7 +252,8 @@ class Camera:
         return np.stack(np.broadcast_arrays(x, y, np.ones_like(x)), axis=-1)
 
     def generate_ray(self, px, py, aperture_sample=None):
-        """Reference camera rays (numpy float64): ``(origin, direction)``, each (..., 3), recentred world space.
+        """Reference camera rays (numpy float64): ``(origin, direction)``, each (..., 3), in the
+        recentred (render) frame.
 
         *px*, *py*: continuous pixel coordinates in [0, W) x [0, H) (scalars or arrays; the centre
         of pixel (i, j) is (i + 0.5, j + 0.5)). Pinhole unless this is a thin lens with

@@ -11,6 +11,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import OpenEXR
+from PIL import Image
 
 from ..errors import SceneError
 
@@ -29,7 +31,6 @@ def load_bitmap(path: Path, raw: bool = False) -> np.ndarray:
         raise SceneError(path, "texture file not found")
     if path.suffix.lower() == ".exr":
         return _load_exr(path)
-    from PIL import Image
 
     try:
         with Image.open(path) as im:
@@ -59,8 +60,6 @@ def load_bitmap(path: Path, raw: bool = False) -> np.ndarray:
 
 def _load_exr(path: Path) -> np.ndarray:
     try:
-        import OpenEXR
-
         with OpenEXR.File(str(path)) as f:
             header = f.header()
             dw = header["dataWindow"]
