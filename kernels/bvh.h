@@ -59,7 +59,7 @@ typedef struct {
 #endif
 
 #ifndef BVH_PREFETCH
-#define BVH_PREFETCH 0              /* prefetch hit children: measured slower here (PoCL CPU, 2026-12-13) */
+#define BVH_PREFETCH 0              /* prefetch hit children: measured slower on PoCL CPU (benchmarks/rays.py) */
 #endif
 
 #define BVH_PARAMS global const BVHNode8* bvh_nodes, global const float4* bvh_tris
