@@ -39,10 +39,11 @@ ROOT = Path(__file__).resolve().parent.parent
 SHARED = ROOT.parent / "shared"
 sys.path.insert(0, str(ROOT))
 
+# E402 is wrong here: these imports must follow the sys.path insert (the script runs from a checkout)
 from radiosity_cl import Context  # noqa: E402
 from radiosity_cl.device.launch import LOCAL_SIZE, padded  # noqa: E402
 from radiosity_cl.geometry import bvh as bvh_mod  # noqa: E402
-from radiosity_cl.geometry import raycast
+from radiosity_cl.geometry import raycast  # noqa: E402
 from radiosity_cl.scene.scene import Scene  # noqa: E402
 
 # {{{ scenes
@@ -283,13 +284,14 @@ def main(argv=None):
         dbvh = raycast.device_bvh(ctx, scene)
         print(f"\n## {name}: {len(scene.triangles)} triangles from {src} (load {t_load:.2f} s)")
         print(
-            f"BVH build {wide.build_seconds:.2f} s ({len(wide.nodes)} wide nodes, {len(wide.packets)} packets, "
-            f"depth {wide.depth}, {dbvh.nbytes / 2**20:.1f} MiB); embreex build {t_embree_build:.2f} s"
+            f"BVH build {wide.build_seconds:.2f} s ({len(wide.nodes)} wide nodes, "
+            f"{len(wide.packets)} packets, depth {wide.depth}, {dbvh.nbytes / 2**20:.1f} MiB); "
+            f"embreex build {t_embree_build:.2f} s"
         )
         rays = make_rays(ctx, scene, args.rays, rng)
         print(
-            f"{'rays':<8} {'PoCL Mrays/s':>12} {'embreex':>8} {'ratio':>6} | {'per CPU-s: PoCL':>15} {'embreex':>8} "
-            f"{'ratio':>6} | {'api':>6}"
+            f"{'rays':<8} {'PoCL Mrays/s':>12} {'embreex':>8} {'ratio':>6} | "
+            f"{'per CPU-s: PoCL':>15} {'embreex':>8} {'ratio':>6} | {'api':>6}"
         )
         for kind in ("camera", "shadow", "cosine"):
             r = rays[kind]
@@ -321,8 +323,9 @@ def main(argv=None):
             row["ratio_per_cpu"] = row["device_mrays_per_cpu"] / row["embreex_mrays_per_cpu"]
             results.append(row)
             print(
-                f"{kind:<8} {row['device_mrays']:>12.2f} {row['embreex_mrays']:>8.2f} {row['ratio']:>5.2f}x | "
-                f"{row['device_mrays_per_cpu']:>15.2f} {row['embreex_mrays_per_cpu']:>8.2f} {row['ratio_per_cpu']:>5.2f}x | "
+                f"{kind:<8} {row['device_mrays']:>12.2f} {row['embreex_mrays']:>8.2f} "
+                f"{row['ratio']:>5.2f}x | {row['device_mrays_per_cpu']:>15.2f} "
+                f"{row['embreex_mrays_per_cpu']:>8.2f} {row['ratio_per_cpu']:>5.2f}x | "
                 f"{row['api_mrays']:>6.2f}   (load {row['load_avg']:.1f})",
                 flush=True,
             )
@@ -336,8 +339,8 @@ def main(argv=None):
 
 def markdown_table(info, results):
     lines = [
-        f"{info['date']}, {info['cpu']} ({info['cores']} cores), {info['device']}, {info['rays']} rays per set, "
-        f"best of {info['repeat']}, embreex on {info['threads']} threads.",
+        f"{info['date']}, {info['cpu']} ({info['cores']} cores), {info['device']}, "
+        f"{info['rays']} rays per set, best of {info['repeat']}, embreex on {info['threads']} threads.",
         "",
         "| scene | triangles | BVH build s (embreex) | rays | PoCL Mrays/s | embreex Mrays/s | ratio "
         "| per CPU-s: PoCL | embreex | ratio | load avg |",
@@ -345,10 +348,10 @@ def markdown_table(info, results):
     ]
     for r in results:
         lines.append(
-            f"| {r['scene']} | {r['triangles']:,} | {r['bvh_build_s']:.2f} ({r['embreex_build_s']:.2f}) | {r['rays']} "
-            f"| {r['device_mrays']:.2f} | {r['embreex_mrays']:.2f} | **{r['ratio']:.2f}x** "
-            f"| {r['device_mrays_per_cpu']:.2f} | {r['embreex_mrays_per_cpu']:.2f} | **{r['ratio_per_cpu']:.2f}x** "
-            f"| {r['load_avg']:.1f} |"
+            f"| {r['scene']} | {r['triangles']:,} | {r['bvh_build_s']:.2f} ({r['embreex_build_s']:.2f}) "
+            f"| {r['rays']} | {r['device_mrays']:.2f} | {r['embreex_mrays']:.2f} | **{r['ratio']:.2f}x** "
+            f"| {r['device_mrays_per_cpu']:.2f} | {r['embreex_mrays_per_cpu']:.2f} "
+            f"| **{r['ratio_per_cpu']:.2f}x** | {r['load_avg']:.1f} |"
         )
     return "\n".join(lines)
 

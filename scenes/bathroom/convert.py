@@ -19,8 +19,10 @@ sys.path.insert(0, str(HERE.parent / "tools"))
 from convert_glb import convert  # noqa: E402
 
 ATTRIBUTION = """
-**Attribution.** "Contemporary Bathroom" by **Mareck** (<http://www.blendswap.com/blends/view/75302>), converted
-by Benedikt Bitterli, "Rendering Resources" (<https://benedikt-bitterli.me/resources/>). Released under **CC0 /
+**Attribution.** "Contemporary Bathroom" by **Mareck** (<http://www.blendswap.com/blends/view/75302>), \
+converted
+by Benedikt Bitterli, "Rendering Resources" (<https://benedikt-bitterli.me/resources/>). Released under \
+**CC0 /
 public domain** (`LICENSE.txt`); crediting the artist is encouraged. Source files: GitHub mirror
 gonsolo/bitterli @ dc0bfae2c89c8fc4579bab209ec56f288a6764bf (`bathroom/pbrt/models/Mesh*.ply`,
 `bathroom/pbrt/scene-v4.pbrt`, `bathroom/mitsuba/textures/*`), merged per material into a GLB by the project's
@@ -31,13 +33,16 @@ NOTES = """
 ## Known differences from the original
 
 - **Rug**: its texture (`textures/rug.png`) is missing from every upstream copy, and its opacity mask
-  (`textures/rug_mask.png`, a Mitsuba `mask` BSDF in Bitterli's version) is outside the supported subset. The rug
+  (`textures/rug_mask.png`, a Mitsuba `mask` BSDF in Bitterli's version) is outside the supported subset. \
+The rug
   is a constant grey diffuse (0.5) and fully opaque.
 - **Bump/displacement** maps (Foam: foam_bump, Floor: floor_tiles) are dropped.
-- **coateddiffuse** (pbrt's stochastic layered coat) becomes Mitsuba `roughplastic`/`plastic` with GGX, IOR 1.5 and
+- **coateddiffuse** (pbrt's stochastic layered coat) becomes Mitsuba `roughplastic`/`plastic` with GGX, IOR \
+1.5 and
   `nonlinear` — the same choice as Bitterli's own Mitsuba version of this scene.
 - **BulbGlass** stays `dielectric` as in the pbrt-v4 file (Bitterli's Mitsuba version uses `thindielectric`).
-- **Mirror** (pbrt `metal-Ag` spectra) uses the RGB eta/k Mitsuba 3 derives for silver; Bitterli's Mitsuba version
+- **Mirror** (pbrt `metal-Ag` spectra) uses the RGB eta/k Mitsuba 3 derives for silver; Bitterli's Mitsuba \
+version
   uses a perfect mirror.
 - **MetalPlate** follows pbrt-v4 (no 0.4259 specular scale as in Bitterli's Mitsuba version).
 - Lighting: one area light (2 triangles, L = 30) just outside the window; the bulb meshes ("Light") are not
@@ -71,7 +76,9 @@ def main() -> None:
         args.src,
         HERE,
         title="bathroom — Contemporary Bathroom (Mareck / Bitterli)",
-        header_comment="Contemporary Bathroom by Mareck (blendswap 75302), converted by Benedikt Bitterli; CC0.",
+        header_comment=(
+            "Contemporary Bathroom by Mareck (blendswap 75302), converted by Benedikt Bitterli; CC0."
+        ),
         attribution_md=ATTRIBUTION,
         width=512,
         height=512,

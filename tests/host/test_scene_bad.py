@@ -1,4 +1,5 @@
-"""Every file of the bad-input corpus (tests/data/bad) fails with one SceneError naming the file and reason."""
+"""Every file of the bad-input corpus (tests/data/bad) fails with one SceneError naming the file and
+reason."""
 
 from __future__ import annotations
 

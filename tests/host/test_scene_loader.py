@@ -84,10 +84,12 @@ def test_rotated_rectangle_corners_by_hand():
 def test_transform_order_is_mitsubas():
     """<translate/><rotate/> is R @ T: the translation is rotated too."""
     a = load(
-        '<shape type="cube"><transform name="to_world"><translate x="3"/><rotate z="1" angle="90"/></transform></shape>'
+        '<shape type="cube"><transform name="to_world"><translate x="3"/><rotate z="1" angle="90"/>'
+        "</transform></shape>"
     )
     b = load(
-        '<shape type="cube"><transform name="to_world"><rotate z="1" angle="90"/><translate x="3"/></transform></shape>'
+        '<shape type="cube"><transform name="to_world"><rotate z="1" angle="90"/><translate x="3"/>'
+        "</transform></shape>"
     )
     ca = world(a, 1).reshape(-1, 3).mean(0)
     cb = world(b, 1).reshape(-1, 3).mean(0)
@@ -121,7 +123,8 @@ def test_transform_ops_move_a_known_vertex(op, point):
 
 def test_lookat_matrix_by_hand():
     s = load(
-        '<sensor type="perspective"><transform name="to_world"><lookat origin="0, 0, 5" target="0, 0, 0" up="0, 1, 0"/>'
+        '<sensor type="perspective"><transform name="to_world"><lookat origin="0, 0, 5" target="0, 0, 0" '
+        'up="0, 1, 0"/>'
         "</transform></sensor>"
     )
     m = s.camera.to_world.copy()
@@ -132,7 +135,8 @@ def test_lookat_matrix_by_hand():
 
 def test_cube_is_closed_and_outward():
     s = load(
-        '<shape type="cube"><transform name="to_world"><scale value="0.5"/><translate value="1, 2, 3"/></transform></shape>'
+        '<shape type="cube"><transform name="to_world"><scale value="0.5"/><translate value="1, 2, 3"/>'
+        "</transform></shape>"
     )
     tris = world(s, 1)
     assert len(tris) == 12
@@ -237,7 +241,8 @@ def test_obj_relative_indices_quads_uv_normals():
 
 def test_obj_flip_tex_coords_false_and_face_normals():
     s = load(
-        '<shape type="obj"><string name="filename" value="strip.obj"/><boolean name="flip_tex_coords" value="false"/>'
+        '<shape type="obj"><string name="filename" value="strip.obj"/><boolean name="flip_tex_coords" '
+        'value="false"/>'
         '<boolean name="face_normals" value="true"/></shape>'
     )
     sh = s.shapes[1]
@@ -300,8 +305,10 @@ def test_all_triangles_degenerate_is_an_error():
 def test_default_and_override():
     body = (
         '<default name="spp" value="16"/><default name="w" value="32"/>'
-        '<sensor type="perspective"><sampler type="independent"><integer name="sample_count" value="$spp"/></sampler>'
-        '<film type="hdrfilm"><integer name="width" value="$w"/><integer name="height" value="$w"/></film></sensor>'
+        '<sensor type="perspective"><sampler type="independent"><integer name="sample_count" value="$spp"/>'
+        "</sampler>"
+        '<film type="hdrfilm"><integer name="width" value="$w"/><integer name="height" value="$w"/></film>'
+        "</sensor>"
     )
     assert load(body).camera.spp == 16
     c = load(body, spp=3, w="8").camera
@@ -321,7 +328,8 @@ def test_positional_defines_mapping(tmp_path):
     p = tmp_path / "s.xml"
     p.write_text(
         xml(
-            '<default name="r" value="0.5"/><shape type="cube"><bsdf type="diffuse"><float name="reflectance" value="$r"/></bsdf></shape>'
+            '<default name="r" value="0.5"/><shape type="cube"><bsdf type="diffuse"><float '
+            'name="reflectance" value="$r"/></bsdf></shape>'
         )
     )
     with warnings.catch_warnings():
@@ -389,7 +397,8 @@ def test_structural_errors(body, match):
 
 def test_error_names_line_and_plugin():
     text = xml(
-        '\n\n<bsdf type="plastic">\n<float name="int_ior" value="1.5"/>\n<float name="bogus" value="1"/>\n</bsdf>'
+        '\n\n<bsdf type="plastic">\n<float name="int_ior" value="1.5"/>\n<float name="bogus" value="1"/>\n'
+        "</bsdf>"
     )
     with pytest.raises(SceneError) as info:
         load_string(text)
@@ -430,7 +439,8 @@ def test_bsdf_types_and_defaults():
       <bsdf type="roughconductor" id="rc"/>
       <bsdf type="dielectric" id="g"/>
       <bsdf type="thindielectric" id="tg"/>
-      <bsdf type="twosided" id="ts"><bsdf type="diffuse"><rgb name="reflectance" value="0.1, 0.2, 0.3"/></bsdf></bsdf>""")
+      <bsdf type="twosided" id="ts"><bsdf type="diffuse"><rgb name="reflectance" value="0.1, 0.2, 0.3"/>\
+</bsdf></bsdf>""")
     b = {x.id: x for x in s.bsdfs if x.id}
     assert b["d"].type == "diffuse" and np.allclose(b["d"].reflectance, 0.5) and not b["d"].twosided
     assert b["p"].int_ior == pytest.approx(1.49) and b["p"].ext_ior == pytest.approx(1.000277)
@@ -456,12 +466,15 @@ def test_bsdf_parameters():
       <bsdf type="plastic" id="p"><rgb name="diffuse_reflectance" value="0.1, 0.2, 0.3"/>
         <rgb name="specular_reflectance" value="0.9"/><float name="int_ior" value="1.6"/>
         <string name="ext_ior" value="water"/><boolean name="nonlinear" value="true"/></bsdf>
-      <bsdf type="roughplastic" id="rp"><float name="alpha" value="0.3"/><string name="distribution" value="ggx"/>
+      <bsdf type="roughplastic" id="rp"><float name="alpha" value="0.3"/>\
+<string name="distribution" value="ggx"/>
         <boolean name="sample_visible" value="false"/><string name="int_ior" value="bk7"/></bsdf>
-      <bsdf type="conductor" id="c"><rgb name="eta" value="0.2, 0.9, 1.1"/><rgb name="k" value="3.9, 2.4, 2.1"/>
+      <bsdf type="conductor" id="c"><rgb name="eta" value="0.2, 0.9, 1.1"/>\
+<rgb name="k" value="3.9, 2.4, 2.1"/>
         <rgb name="specular_reflectance" value="0.8"/></bsdf>
       <bsdf type="conductor" id="au"><string name="material" value="Au"/></bsdf>
-      <bsdf type="roughconductor" id="rc"><float name="alpha" value="0.05"/><string name="distribution" value="ggx"/>
+      <bsdf type="roughconductor" id="rc"><float name="alpha" value="0.05"/>\
+<string name="distribution" value="ggx"/>
         <string name="material" value="Cu"/></bsdf>
       <bsdf type="dielectric" id="g"><float name="int_ior" value="1.33"/><float name="ext_ior" value="1.0"/>
         <rgb name="specular_reflectance" value="0.5"/><rgb name="specular_transmittance" value="0.25"/></bsdf>
@@ -554,7 +567,8 @@ def test_bitmap_texture_png_srgb_and_mean():
 
 def test_bitmap_raw_exr_and_refs():
     s = load(
-        '<texture type="bitmap" id="t"><string name="filename" value="checker.png"/><boolean name="raw" value="true"/></texture>'
+        '<texture type="bitmap" id="t"><string name="filename" value="checker.png"/><boolean name="raw" '
+        'value="true"/></texture>'
         '<texture type="bitmap" id="e"><string name="filename" value="linear.exr"/></texture>'
         '<shape type="cube"><bsdf type="plastic"><ref name="diffuse_reflectance" id="t"/></bsdf></shape>'
         '<shape type="cube"><bsdf type="diffuse"><ref name="reflectance" id="e"/></bsdf></shape>'
@@ -574,15 +588,18 @@ def test_bitmap_raw_exr_and_refs():
     "body, match",
     [
         (
-            '<bsdf type="conductor"><texture type="bitmap" name="specular_reflectance"><string name="filename" value="checker.png"/></texture></bsdf>',
+            '<bsdf type="conductor"><texture type="bitmap" name="specular_reflectance"><string '
+            'name="filename" value="checker.png"/></texture></bsdf>',
             "cannot be a texture",
         ),
         (
-            '<bsdf type="diffuse"><texture type="bitmap" name="reflectance"><string name="filename" value="nope.png"/></texture></bsdf>',
+            '<bsdf type="diffuse"><texture type="bitmap" name="reflectance"><string name="filename" '
+            'value="nope.png"/></texture></bsdf>',
             "'nope.png' not found",
         ),
         (
-            '<bsdf type="diffuse"><texture type="bitmap" name="reflectance"><string name="filename" value="checker.png"/>'
+            '<bsdf type="diffuse"><texture type="bitmap" name="reflectance"><string name="filename" '
+            'value="checker.png"/>'
             '<string name="wrap_mode" value="wrap"/></texture></bsdf>',
             "repeat, mirror, clamp",
         ),
@@ -591,7 +608,8 @@ def test_bitmap_raw_exr_and_refs():
             "unsupported texture plugin",
         ),
         (
-            '<shape type="cube"><emitter type="area"><texture type="bitmap" name="radiance"><string name="filename" value="checker.png"/>'
+            '<shape type="cube"><emitter type="area"><texture type="bitmap" name="radiance"><string '
+            'name="filename" value="checker.png"/>'
             "</texture></emitter></shape>",
             "cannot be a texture",
         ),
@@ -609,7 +627,8 @@ def test_white_texture_is_refused(tmp_path):
     with pytest.raises(SceneError, match="mean reflectance"):
         load_string(
             xml(
-                '<bsdf type="diffuse"><texture type="bitmap" name="reflectance"><string name="filename" value="white.png"/>'
+                '<bsdf type="diffuse"><texture type="bitmap" name="reflectance"><string name="filename" '
+                'value="white.png"/>'
                 "</texture></bsdf>"
             ),
             base_dir=tmp_path,
@@ -670,7 +689,8 @@ def test_sensor_defaults_match_mitsuba():
 
 def test_thinlens_and_filters():
     s = load(
-        '<sensor type="thinlens"><float name="aperture_radius" value="0.1"/><float name="focus_distance" value="4"/>'
+        '<sensor type="thinlens"><float name="aperture_radius" value="0.1"/><float name="focus_distance" '
+        'value="4"/>'
         '<film type="hdrfilm"><rfilter type="box"/></film></sensor>'
     )
     c = s.camera
@@ -683,7 +703,8 @@ def test_thinlens_and_filters():
     )
     assert "thinlens" in s.features()
     c = load(
-        '<sensor type="perspective"><film type="hdrfilm"><rfilter type="gaussian"><float name="stddev" value="0.25"/>'
+        '<sensor type="perspective"><film type="hdrfilm"><rfilter type="gaussian"><float name="stddev" '
+        'value="0.25"/>'
         "</rfilter></film></sensor>"
     ).camera
     assert (c.rfilter_stddev, c.rfilter_radius) == (0.25, 1.0)
@@ -695,7 +716,8 @@ def test_stratified_rounds_up_to_a_square():
     with pytest.warns(SceneWarning, match="rounded up to 9"):
         c = load_string(
             xml(
-                '<sensor type="perspective"><sampler type="stratified"><integer name="sample_count" value="5"/>'
+                '<sensor type="perspective"><sampler type="stratified"><integer name="sample_count" '
+                'value="5"/>'
                 "</sampler></sensor>"
             )
         ).camera
@@ -720,19 +742,23 @@ def test_stratified_rounds_up_to_a_square():
             "must exceed near_clip",
         ),
         (
-            '<sensor type="perspective"><film type="hdrfilm"><integer name="height" value="0"/></film></sensor>',
+            '<sensor type="perspective"><film type="hdrfilm"><integer name="height" value="0"/></film>'
+            "</sensor>",
             "'height' must be >= 1",
         ),
         (
-            '<sensor type="perspective"><film type="hdrfilm"><integer name="width" value="100000"/></film></sensor>',
+            '<sensor type="perspective"><film type="hdrfilm"><integer name="width" value="100000"/></film>'
+            "</sensor>",
             "<= 32768",
         ),
         (
-            '<sensor type="perspective"><film type="hdrfilm"><float name="width" value="10"/></film></sensor>',
+            '<sensor type="perspective"><film type="hdrfilm"><float name="width" value="10"/></film>'
+            "</sensor>",
             "must be an integer",
         ),
         (
-            '<sensor type="perspective"><film type="hdrfilm"><rfilter type="box"><float name="radius" value="1"/></rfilter></film></sensor>',
+            '<sensor type="perspective"><film type="hdrfilm"><rfilter type="box"><float name="radius" '
+            'value="1"/></rfilter></film></sensor>',
             "unused parameter",
         ),
         (
@@ -741,7 +767,8 @@ def test_stratified_rounds_up_to_a_square():
         ),
         ('<sensor type="perspective"><film type="specfilm"/></sensor>', "unsupported film"),
         (
-            '<sensor type="perspective"><sampler type="independent"><integer name="sample_count" value="0"/></sampler></sensor>',
+            '<sensor type="perspective"><sampler type="independent"><integer name="sample_count" value="0"/>'
+            "</sampler></sensor>",
             ">= 1",
         ),
         ('<sensor type="perspective"><sampler type="sobol"/></sensor>', "unsupported sampler"),
@@ -761,7 +788,8 @@ def test_integrators_are_recorded():
     )
     assert s.integrator == {"type": "path", "max_depth": 8, "rr_depth": 3, "hide_emitters": True}
     s = load(
-        '<integrator type="direct"><integer name="emitter_samples" value="4"/><integer name="bsdf_samples" value="2"/></integrator>'
+        '<integrator type="direct"><integer name="emitter_samples" value="4"/><integer name="bsdf_samples" '
+        'value="2"/></integrator>'
     )
     assert s.integrator == {"type": "direct", "emitter_samples": 4, "bsdf_samples": 2, "hide_emitters": False}
     assert load('<integrator type="path"/>').integrator["max_depth"] == -1
@@ -793,8 +821,10 @@ def test_motion_blur_extension():
 
 def test_recentring_far_from_origin():
     s = load(
-        '<shape type="cube"><transform name="to_world"><translate value="100000, -50000, 25000"/></transform></shape>'
-        '<sensor type="perspective"><transform name="to_world"><lookat origin="100000, -50000, 25010" target="100000, -50000, 25000" up="0, 1, 0"/>'
+        '<shape type="cube"><transform name="to_world"><translate value="100000, -50000, 25000"/></transform>'
+        "</shape>"
+        '<sensor type="perspective"><transform name="to_world"><lookat origin="100000, -50000, 25010" '
+        'target="100000, -50000, 25000" up="0, 1, 0"/>'
         "</transform></sensor>",
         light=False,
     )
@@ -811,13 +841,15 @@ def test_generate_ray_by_hand():
     s = load(
         '<sensor type="perspective"><float name="fov" value="90"/>'
         '<transform name="to_world"><lookat origin="0, 0, 5" target="0, 0, 0" up="0, 1, 0"/></transform>'
-        '<film type="hdrfilm"><integer name="width" value="200"/><integer name="height" value="100"/></film></sensor>'
+        '<film type="hdrfilm"><integer name="width" value="200"/><integer name="height" value="100"/></film>'
+        "</sensor>"
     )
     c = s.camera
     o, d = c.generate_ray(100, 50)
     np.testing.assert_allclose(o + s.offset, [0, 0, 5], atol=1e-12)
     np.testing.assert_allclose(d, [0, 0, -1], atol=1e-12)
-    # left edge, middle row: fov 90 -> x/z = 1 at the edge; image left is world -x when looking down -z with +y up
+    # left edge, middle row: fov 90 -> x/z = 1 at the edge; image left is world -x when looking down -z
+    # with +y up
     o, d = c.generate_ray(0, 50)
     np.testing.assert_allclose(d, np.array([-1, 0, -1]) / math.sqrt(2), atol=1e-12)
     # top edge: tan(fov_y / 2) = 0.5 for a 2:1 film
@@ -834,7 +866,8 @@ def test_project_known_point_with_generate_ray():
     s = load(
         '<sensor type="perspective"><float name="fov" value="60"/>'
         '<transform name="to_world"><lookat origin="0, 0, 0" target="0, 0, -1" up="0, 1, 0"/></transform>'
-        '<film type="hdrfilm"><integer name="width" value="64"/><integer name="height" value="64"/></film></sensor>'
+        '<film type="hdrfilm"><integer name="width" value="64"/><integer name="height" value="64"/></film>'
+        "</sensor>"
     )
     c = s.camera
     target = np.array([1.0, 0.5, -4.0]) - s.offset  # right and up of the axis
@@ -906,18 +939,22 @@ def _scene_dict():
 
 _SCENE_XML = """<scene version="3.0.0">
   <bsdf type="diffuse" id="white"><rgb name="reflectance" value="0.7, 0.6, 0.5"/></bsdf>
-  <shape type="rectangle" id="floor"><transform name="to_world"><scale x="3" y="3"/><rotate x="1" angle="-90"/></transform><ref id="white"/></shape>
+  <shape type="rectangle" id="floor"><transform name="to_world"><scale x="3" y="3"/>\
+<rotate x="1" angle="-90"/></transform><ref id="white"/></shape>
   <shape type="sphere" id="ball"><point name="center" value="0, 1, 0"/><float name="radius" value="0.5"/>
     <bsdf type="twosided"><bsdf type="roughplastic"><float name="alpha" value="0.2"/>
-      <texture type="bitmap" name="diffuse_reflectance"><string name="filename" value="checker.png"/></texture></bsdf></bsdf></shape>
+      <texture type="bitmap" name="diffuse_reflectance"><string name="filename" value="checker.png"/>\
+</texture></bsdf></bsdf></shape>
   <shape type="obj" id="mesh"><string name="filename" value="strip.obj"/><ref id="white"/>
     <transform name="to_world_close"><translate y="0.5"/></transform></shape>
   <shape type="cube" id="lamp"><transform name="to_world"><scale value="0.2"/><translate y="3"/></transform>
     <emitter type="area"><rgb name="radiance" value="5, 5, 4"/></emitter></shape>
-  <sensor type="thinlens"><float name="fov" value="45"/><float name="aperture_radius" value="0.05"/><float name="focus_distance" value="5"/>
+  <sensor type="thinlens"><float name="fov" value="45"/><float name="aperture_radius" value="0.05"/>\
+<float name="focus_distance" value="5"/>
     <float name="shutter_open_time" value="1"/>
     <transform name="to_world"><lookat origin="0, 1, 6" target="0, 1, 0" up="0, 1, 0"/></transform>
-    <film type="hdrfilm"><integer name="width" value="64"/><integer name="height" value="48"/><rfilter type="tent"/></film>
+    <film type="hdrfilm"><integer name="width" value="64"/><integer name="height" value="48"/>\
+<rfilter type="tent"/></film>
     <sampler type="stratified"><integer name="sample_count" value="16"/></sampler></sensor>
   <integrator type="path"><integer name="max_depth" value="5"/></integrator>
 </scene>"""
@@ -1049,7 +1086,8 @@ def test_obj_quads_are_recovered_when_exact(tmp_path, text, expect):
     np.testing.assert_array_equal(t[1::2], sh.quads[:, [0, 2, 3]])
     f = load_string(
         xml(
-            '<shape type="obj"><string name="filename" value="m.obj"/><boolean name="flip_normals" value="true"/>'
+            '<shape type="obj"><string name="filename" value="m.obj"/><boolean name="flip_normals" '
+            'value="true"/>'
             "</shape>"
         ),
         base_dir=tmp_path,
@@ -1061,7 +1099,7 @@ _PLY_HDR = (
     "ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\n"
     "element face 2\nproperty list uchar int vertex_indices\nend_header\n"
 )
-_PLY_V = "".join("%.6f %.6f %.6f\n" % v for v in [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)])
+_PLY_V = "".join(f"{x:.6f} {y:.6f} {z:.6f}\n" for x, y, z in [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0)])
 
 
 @pytest.mark.parametrize(
@@ -1093,7 +1131,8 @@ def test_ply_rejections(tmp_path, body, match):
 def test_ply_big_endian_and_quads(tmp_path):
     v = np.array([[0, 0, 0], [2, 0, 0], [2, 1, 0], [0, 1, 0]], ">f4")
     hdr = (
-        b"ply\nformat binary_big_endian 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\n"
+        b"ply\nformat binary_big_endian 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty "
+        b"float z\n"
         b"element face 1\nproperty list uchar uint vertex_index\nend_header\n"
     )
     (tmp_path / "q.ply").write_bytes(hdr + v.tobytes() + bytes([4]) + np.array([0, 1, 2, 3], ">u4").tobytes())
@@ -1126,11 +1165,14 @@ def test_bare_mesh_files_load_as_one_shape_scenes():
 
 def test_remaining_parameters():
     s = load("""
-      <shape type="ply" id="p"><string name="filename" value="square_ascii.ply"/><boolean name="face_normals" value="true"/></shape>
+      <shape type="ply" id="p"><string name="filename" value="square_ascii.ply"/>\
+<boolean name="face_normals" value="true"/></shape>
       <shape type="sphere" id="ball"/>
-      <bsdf type="roughconductor" id="rc"><boolean name="sample_visible" value="false"/><rgb name="eta" value="1.5"/>
+      <bsdf type="roughconductor" id="rc"><boolean name="sample_visible" value="false"/>\
+<rgb name="eta" value="1.5"/>
         <rgb name="k" value="2.5"/><rgb name="specular_reflectance" value="0.5"/></bsdf>
-      <bsdf type="thindielectric" id="tg"><float name="ext_ior" value="1.1"/><rgb name="specular_reflectance" value="0.7"/>
+      <bsdf type="thindielectric" id="tg"><float name="ext_ior" value="1.1"/>\
+<rgb name="specular_reflectance" value="0.7"/>
         <rgb name="specular_transmittance" value="0.6"/></bsdf>
       <sensor type="perspective"><sampler type="independent"><integer name="seed" value="42"/>
         <integer name="sample_count" value="3"/></sampler></sensor>
@@ -1161,7 +1203,8 @@ _OBJ_VARIANTS = {
     "colors": "v 0 0 0 1 0 0\nv 1 0 0 0 1 0\nv 1 1 0 0 0 1\nf 1 2 3\n",
     "vt": "v 0 0 0\nv 1 0 0\nv 1 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nf 1/1 2/2 3/3\nf 1/3 2/2 3/1\n",
     "vn": "v 0 0 0\nv 1 0 0\nv 1 1 0\nvn 0 0 1\nvn 0 1 0\nf 1//1 2//1 3//2\n",
-    "vtvn_rel": "o a\nv 0 0 0\nv 1 0 0\nv 1 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nvn 0 0 1\nf -3/-3/-1 -2/-2/-1 -1/-1/-1\n"
+    "vtvn_rel": "o a\nv 0 0 0\nv 1 0 0\nv 1 1 0\nvt 0 0\nvt 1 0\nvt 1 1\nvn 0 0 1\nf -3/-3/-1 -2/-2/-1 "
+    "-1/-1/-1\n"
     "g b\nv 0 0 1\nv 1 0 1\nv 1 1 1\nvn 0 0 -1\nf -1/-1/-1 -2/-2/-1 -3/-3/-1\nf 4/1/1 5/2/1 6/3/2\n",
     "pentagon_mixed": "v 0 0 0\nv 2 0 0\nv 3 1 0\nv 1 2 0\nv -1 1 0\nf 1 2 3 4 5\nf 1 2 3\n",
     "crlf": "v 0 0 0\r\nv 1 0 0\r\nv 1 1 0\r\nf 1 2 3\r\n",

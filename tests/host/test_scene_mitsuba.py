@@ -26,8 +26,10 @@ SCENES = DATA / "scenes"
 HDR = '<scene version="3.0.0">'
 TRANSFORMS = [
     "",
-    '<transform name="to_world"><scale x="2" y="0.5" z="3"/><rotate value="1, 1, 0" angle="33"/><translate value="4, -5, 6"/></transform>',
-    '<transform name="to_world"><rotate y="1" angle="-70"/><scale value="1.5"/><translate y="2"/></transform>',
+    '<transform name="to_world"><scale x="2" y="0.5" z="3"/><rotate value="1, 1, 0" angle="33"/><translate '
+    'value="4, -5, 6"/></transform>',
+    '<transform name="to_world"><rotate y="1" angle="-70"/><scale value="1.5"/><translate y="2"/>'
+    "</transform>",
     '<transform name="to_world"><lookat origin="1, 2, 3" target="-2, 0, 1" up="0, 0, 1"/></transform>',
     '<transform name="to_world"><matrix value="0.5 0.1 0 1  0 1 0.2 -2  0.3 0 2 0  0 0 0 1"/></transform>',
     '<transform name="to_world"><scale x="-1"/><translate x="2"/></transform>',  # mirror
@@ -175,10 +177,13 @@ def test_analytic_shapes_match_mitsuba(kind, flip, transform):
 )
 def test_camera_rays_match_mitsuba(fov, w, h):
     body = (
-        f'<shape type="cube"><transform name="to_world"><translate value="300, -200, 50"/></transform></shape>'
+        '<shape type="cube"><transform name="to_world"><translate value="300, -200, 50"/></transform>'
+        "</shape>"
         f'<sensor type="perspective" id="cam">{fov}<float name="near_clip" value="0.3"/>'
-        '<transform name="to_world"><lookat origin="305, -198, 54" target="300, -200, 50" up="0.2, 1, 0"/></transform>'
-        f'<film type="hdrfilm"><integer name="width" value="{w}"/><integer name="height" value="{h}"/></film></sensor>'
+        '<transform name="to_world"><lookat origin="305, -198, 54" target="300, -200, 50" up="0.2, 1, 0"/>'
+        "</transform>"
+        f'<film type="hdrfilm"><integer name="width" value="{w}"/><integer name="height" value="{h}"/></film>'
+        "</sensor>"
     )
     ours, theirs = both(body)
     sensor = theirs.sensors()[0]
@@ -202,7 +207,8 @@ def test_thinlens_rays_match_mitsuba():
         '<shape type="cube"/><sensor type="thinlens"><float name="fov" value="50"/>'
         '<float name="aperture_radius" value="0.25"/><float name="focus_distance" value="6"/>'
         '<transform name="to_world"><lookat origin="1, 2, 7" target="0, 0, 0" up="0, 1, 0"/></transform>'
-        '<film type="hdrfilm"><integer name="width" value="40"/><integer name="height" value="30"/></film></sensor>'
+        '<film type="hdrfilm"><integer name="width" value="40"/><integer name="height" value="30"/></film>'
+        "</sensor>"
     )
     ours, theirs = both(body)
     sensor = theirs.sensors()[0]
@@ -224,7 +230,8 @@ def test_project_known_point_like_mitsuba():
     body = (
         '<shape type="cube"/><sensor type="perspective"><float name="fov" value="45"/>'
         '<transform name="to_world"><lookat origin="3, 1, 4" target="0, 0, 0" up="0, 1, 0"/></transform>'
-        '<film type="hdrfilm"><integer name="width" value="80"/><integer name="height" value="60"/></film></sensor>'
+        '<film type="hdrfilm"><integer name="width" value="80"/><integer name="height" value="60"/></film>'
+        "</sensor>"
     )
     ours, theirs = both(body)
     sensor = theirs.sensors()[0]
@@ -241,7 +248,10 @@ def test_project_known_point_like_mitsuba():
 
 @pytest.mark.parametrize("n", [1, 2, 4, 5, 10, 16, 17])
 def test_stratified_sample_count_like_mitsuba(n):
-    body = f'<sensor type="perspective"><sampler type="stratified"><integer name="sample_count" value="{n}"/></sampler></sensor>'
+    body = (
+        '<sensor type="perspective"><sampler type="stratified">'
+        f'<integer name="sample_count" value="{n}"/></sampler></sensor>'
+    )
     ours, theirs = both('<shape type="cube"/>' + body)
     assert ours.camera.spp == theirs.sensors()[0].sampler().sample_count()
 
@@ -250,7 +260,8 @@ def test_named_iors_and_conductors_like_mitsuba():
     from radiosity_cl.scene.build import CONDUCTOR_TABLE, IOR_TABLE
 
     parts = "".join(
-        f'<bsdf type="dielectric" id="i{k}"><string name="int_ior" value="{name}"/><float name="ext_ior" value="1"/></bsdf>'
+        f'<bsdf type="dielectric" id="i{k}"><string name="int_ior" value="{name}"/><float name="ext_ior" '
+        'value="1"/></bsdf>'
         for k, name in enumerate(IOR_TABLE)
     )
     parts += "".join(
@@ -333,8 +344,10 @@ def test_test_scenes_load_in_mitsuba():
     [
         '<shape type="cube" id="s">{t}</shape>',
         '<shape type="cube" id="s"><boolean name="flip_normals" value="true"/>{t}</shape>',
-        '<shape type="ply" id="s"><string name="filename" value="tetra_binary.ply"/>{t}</shape>',  # no normals: computed
-        '<shape type="ply" id="s"><string name="filename" value="square_ascii.ply"/>{t}</shape>',  # normals from the file
+        # no normals: computed
+        '<shape type="ply" id="s"><string name="filename" value="tetra_binary.ply"/>{t}</shape>',
+        # normals from the file
+        '<shape type="ply" id="s"><string name="filename" value="square_ascii.ply"/>{t}</shape>',
         '<shape type="obj" id="s"><string name="filename" value="strip_abs.obj"/>{t}</shape>',
     ],
 )

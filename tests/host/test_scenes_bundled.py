@@ -109,7 +109,8 @@ def test_default_film_size(name):
     m = _mitsuba()
     if name in ("bathroom", "office"):
         pytest.skip(
-            "a second Mitsuba load of the large scenes costs seconds; the defaults are checked via radiosity-cl"
+            "a second Mitsuba load of the large scenes costs seconds; the defaults are checked via "
+            "radiosity-cl"
         )
     scene = m.load_file(str(SCENES / name / "scene.xml"))
     assert tuple(scene.sensors()[0].film().size()) == (EXPECTED[name]["width"], EXPECTED[name]["height"])

@@ -304,7 +304,7 @@ def test_reciprocity_keeps_closed_rows_summing_to_one(ctx):
                 for b in range(8):
                     s0, s1, t0, t1 = a / 8, (a + 1) / 8, b / 8, (b + 1) / 8
 
-                    def P(s, t):
+                    def P(s, t, q=q):  # called inside this iteration only
                         return q[0] + s * (q[1] - q[0]) + t * (q[3] - q[0])
 
                     fine.append([P(s0, t0), P(s1, t0), P(s1, t1), P(s0, t1)])

@@ -594,7 +594,8 @@ def test_cli_writes_json_summary_and_plots(tmp_path):
     assert bench_cli.run(args, engine=StandInEngine(), reference_fn=lambda c, p: REF) == 0
     doc = json.loads((out / "bench.json").read_text())
     schema.validate_document(doc)
-    # per device config and repeat: direct 2 spp + path 1 spp (--method-spp) + two-pass 2 spp x 2 element counts
+    # per device config and repeat: direct 2 spp + path 1 spp (--method-spp)
+    # + two-pass 2 spp x 2 element counts
     assert len(doc["rows"]) == 2 * 2 * 7
     assert {r["params"]["spp"] for r in doc["rows"] if r["method"] == "path"} == {1}
     pngs = sorted(p.name for p in (out / "plots").glob("*.png"))
