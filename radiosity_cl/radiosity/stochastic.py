@@ -1,0 +1,273 @@
+"""Stochastic Jacobi radiosity: rays where the power is, no stored form-factor matrix.
+
+Why: the stored-F pass spends K rays on every element and keeps ~5 KB of F per element; here
+(Neumann et al. 1994; Bekaert 1999; Dutre, Bekaert, Bala 2006, ch. 6.3) each iteration shoots a
+fixed number of rays from elements chosen with probability proportional to the power they shoot,
+and the device keeps O(1) state per element (``device_bytes_per_element`` in the stats).
+
+One shot (:meth:`Shooter.shoot`) of per-element power ``Phi`` (RGB) with R rays estimates the
+power every element receives: a ray from element i (picked with probability p_i, proportional to
+the mean over channels of Phi_i, from an integer table summing to 2^32, see kernels/stochastic.cl)
+carries ``Phi_i / (R p_i)``; its first hit j receives it. Dividing by A_j gives an unbiased
+estimate of the irradiance ``H_j = sum_i F_ji Phi_i / A_j`` (reciprocity: ``A_i F_ij = A_j F_ji``).
+The carried power is fixed point (uint32 per channel, a per-shot power of 2 scale), summed with
+integer atomics: a solve is bit-identical from run to run, and for any batching or device split.
+
+The solve:
+1. Incremental shooting (Bekaert's "incremental stochastic Jacobi"): shot 0 shoots the emitted
+   power ``A E``; its irradiance is the first estimate of H_direct. Then the unshot power
+   ``A dB`` (dB = rho x the last shot's irradiance) is shot, with rays in proportion to its
+   power, adding to H_indirect, until the unshot power is below ``INCREMENTAL_STOP`` of the
+   emitted power.
+2. Regular stochastic Jacobi iterations: iteration k shoots the emitted power (a fresh estimate
+   of H_direct) and the reflected power ``A (B_{k-1} - E)`` of the previous iterate (its
+   H_indirect), the R rays split between them by power; ``B_k = E + rho (H_direct_k +
+   H_indirect_k)``. The iterates are averaged (H_indirect over the regular iterations, H_direct
+   over every shot of emitted power weighted by its rays), which averages the noise away, and
+   the returned ``B = E + rho (H_direct + H_indirect)``.
+
+Estimated error (stats ``rel_error_indirect``): per element the standard error of the mean of the
+luminance of its H_indirect iterates, ``s_j^2 / M`` times ``(1 + r)/(1 - r)`` where r is the lag-1
+autocorrelation of the iterates (pooled over elements, relative deviations, area weights; an
+iterate depends on the previous one through the reflected power, and the AR(1) form of the
+integrated autocorrelation time corrects for it), divided by the mean; the area-weighted RMS
+over the elements with a mean > 0, as the stored-F pass reports it.
+
+Stops: after at least ``MIN_ITERATIONS`` regular iterations, when the estimated error is at most
+*target_error*, when the next iteration would pass *time_budget* seconds of solve, or at
+*max_iterations*.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pyopencl as cl
+
+from ..color import luminance
+from ..device.launch import LOCAL_SIZE, padded
+from ..errors import RadiosityError
+
+#: rays per launch (rays are independent of the batching: Philox counter = ray index)
+BATCH_RAYS = 1 << 20
+#: incremental shooting ends when the unshot power is below this fraction of the emitted power
+INCREMENTAL_STOP = 1e-3
+#: incremental shots get rays in proportion to their power, but at least this fraction of R
+INCREMENTAL_MIN_FRACTION = 1.0 / 16
+#: regular iterations before the error estimate may stop the solve (the spread needs a few)
+MIN_ITERATIONS = 6
+DEFAULT_MAX_ITERATIONS = 10000
+#: default rays per iteration: this many per element, clamped to [MIN_RAYS, MAX_RAYS]
+RAYS_PER_ELEMENT = 64
+MIN_RAYS, MAX_RAYS = 1 << 16, 1 << 23
+#: the largest fixed-point deposit (per channel) of a shot: 2^24 keeps rounding below 2^-25
+#: relative of the strongest channel, and R (< 2^31) deposits of it fit a 64-bit sum
+FIXED_MAX = float(1 << 24)
+#: counter streams of the two kinds of shot (a ray of iteration k is keyed (seed, k), counter (ray, stream))
+STREAM_EMITTED, STREAM_REFLECTED = 0, 1
+
+
+def default_rays_per_iteration(n_elements: int) -> int:
+    return int(np.clip(RAYS_PER_ELEMENT * n_elements, MIN_RAYS, MAX_RAYS))
+
+
+def int64_atomics(ctx) -> bool:
+    return all("cl_khr_int64_base_atomics" in d.extensions for d in ctx.devices)
+
+
+class Shooter:
+    """The stochastic shot on the device for one element mesh (its DeviceMesh: BVH + element
+    buffers). Device state of its own: one 64-bit accumulator per channel per element per queue,
+    and the source table (start, element, fixed-point power: 24 bytes per element at most)."""
+
+    def __init__(self, ctx, mesh, device_mesh, batch_rays: int = BATCH_RAYS, int64=None):
+        self.ctx, self.mesh, self.dm = ctx, mesh, device_mesh
+        self.batch_rays = int(batch_rays)
+        self.int64 = int64_atomics(ctx) if int64 is None else bool(int64)
+        defines = {"RCL_INT64_ATOMICS": 1} if self.int64 else {}
+        self.program = ctx.program("stochastic.cl", scene=mesh.scene, defines=defines)
+        self.kernel = cl.Kernel(self.program, "stochastic_shoot")
+        n = mesh.n_elements
+        self.queues = list(getattr(ctx, "queues", None) or [ctx.queue])
+        mf = cl.mem_flags
+        self.acc = [cl.Buffer(ctx.cl, mf.READ_WRITE, max(24 * n, 24)) for _ in self.queues]
+        self.src_start = cl.Buffer(ctx.cl, mf.READ_ONLY, max(4 * n, 4))
+        self.src_elem = cl.Buffer(ctx.cl, mf.READ_ONLY, max(4 * n, 4))
+        self.src_power = cl.Buffer(ctx.cl, mf.READ_ONLY, max(16 * n, 16))
+        self.device_bytes = 24 * n * len(self.queues) + 24 * n
+        self.rays = 0
+        self.seconds = 0.0
+
+    def shoot(self, power, n_rays: int, seed: int, iteration: int, stream: int) -> np.ndarray:
+        """Received power (float64 (N, 3)) estimated from *n_rays* rays shooting *power* (N, 3)."""
+        n = self.mesh.n_elements
+        power = np.asarray(power, np.float64)
+        w = power.mean(1)
+        src = np.flatnonzero(w > 0)
+        if len(src) == 0 or n_rays <= 0:
+            return np.zeros((n, 3))
+        if n_rays >= 2 ** 31:
+            raise RadiosityError(f"{n_rays} rays in one shot exceeds 2^31")
+        t0 = time.perf_counter()
+        # integer selection counts summing to exactly 2^32, every source at least 1
+        ws = w[src]
+        free = (1 << 32) - len(src)
+        counts = np.floor(ws / ws.sum() * free).astype(np.int64) + 1
+        counts[int(np.argmax(ws))] += (1 << 32) - int(counts.sum())
+        start = np.r_[0, np.cumsum(counts)[:-1]].astype(np.uint32)
+        carried = power[src] * ((1 << 32) / (counts[:, None].astype(np.float64) * n_rays))
+        m = float(carried.max())
+        scale = 2.0 ** math.floor(math.log2(FIXED_MAX / m)) if m > 0 else 1.0
+        fixed = np.zeros((len(src), 4), np.uint32)
+        fixed[:, :3] = np.rint(carried * scale).astype(np.uint32)
+        q = self.queues[0]
+        cl.enqueue_copy(q, self.src_start, start)
+        cl.enqueue_copy(q, self.src_elem, src.astype(np.int32))
+        cl.enqueue_copy(q, self.src_power, fixed)
+        zero = np.zeros(1, np.uint64)
+        for qq, acc in zip(self.queues, self.acc):
+            cl.enqueue_fill_buffer(q, acc, zero, 0, 24 * n)
+        q.finish()
+        dm = self.dm
+        for b, first in enumerate(range(0, n_rays, self.batch_rays)):
+            nb = min(self.batch_rays, n_rays - first)
+            k = b % len(self.queues)
+            self.ctx.launch("stochastic_shoot", self.kernel, (padded(nb),), (LOCAL_SIZE,), *dm.bvh.args,
+                            *dm.ff_args, dm.tri_element, dm.tri_element_back, self.src_start, self.src_elem,
+                            self.src_power, np.int32(len(src)), np.uint32(seed & 0xFFFFFFFF),
+                            np.uint32(iteration), np.uint32(stream), np.uint32(first), np.int32(nb),
+                            self.acc[k], queue=self.queues[k], rays=nb)
+            self.queues[k].flush()
+        total = np.zeros((n, 3), np.uint64)
+        out = np.empty((n, 3), np.uint64)
+        for qq, acc in zip(self.queues, self.acc):
+            cl.enqueue_copy(qq, out, acc)
+            total += out
+        self.rays += int(n_rays)
+        self.seconds += time.perf_counter() - t0
+        return total.astype(np.float64) / scale
+
+
+def _rel_error(S1, S2, S11, x_first, x_last, M, area):
+    """Estimated relative standard error of the mean of M iterates per element (see the module
+    doc): (per-element relative errors, area-weighted RMS, pooled lag-1 autocorrelation)."""
+    n = len(S1)
+    if M < 2:
+        return np.full(n, np.nan), float("inf"), 0.0
+    m = S1 / M
+    ss = np.maximum(S2 - M * m * m, 0.0)                       # sum_k (x_k - m)^2
+    lag = S11 - m * (2 * S1 - x_first - x_last) + (M - 1) * m * m
+    ok = m > 0
+    a = np.asarray(area, np.float64)
+    if not ok.any():
+        return np.full(n, np.nan), 0.0, 0.0
+    wr = a[ok] / (m[ok] * m[ok])
+    den = float((wr * ss[ok]).sum())
+    r = float((wr * lag[ok]).sum()) / den if den > 0 else 0.0
+    r = min(max(r, 0.0), 0.95)
+    tau = (1.0 + r) / (1.0 - r)
+    var_mean = ss / (M - 1) / M * tau
+    rel = np.full(n, np.nan)
+    rel[ok] = np.sqrt(var_mean[ok]) / m[ok]
+    rms = float(np.sqrt((a[ok] * rel[ok] ** 2).sum() / a[ok].sum()))
+    return rel, rms, r
+
+
+def solve(ctx, mesh, device_mesh, rays_per_iteration=None, seed=0, target_error=0.05, time_budget=None,
+          max_iterations=DEFAULT_MAX_ITERATIONS, min_iterations=MIN_ITERATIONS, batch_rays=BATCH_RAYS,
+          int64=None):
+    """Stochastic Jacobi on *mesh* (see the module doc). Returns ``(B, H_direct, H_indirect, info)``
+    (float32 (N, 3) each); info has ``iterations`` (regular), ``incremental_shots``, ``rays``,
+    ``rel_error_indirect``, ``rel_errors`` (per element), ``autocorrelation``, ``stop``
+    (``target_error`` | ``time_budget`` | ``max_iterations``), ``device_bytes_per_element``,
+    ``seconds``, ``residuals`` (estimated error after each regular iteration)."""
+    N = mesh.n_elements
+    R = default_rays_per_iteration(N) if rays_per_iteration is None else int(rays_per_iteration)
+    if R < 1:
+        raise RadiosityError(f"rays per iteration must be >= 1 (got {rays_per_iteration})")
+    if time_budget is not None and not time_budget > 0:
+        raise RadiosityError(f"time budget must be > 0 seconds (got {time_budget})")
+    if target_error is not None and not target_error > 0:
+        raise RadiosityError(f"target error must be > 0 (got {target_error})")
+    max_iterations = max(int(max_iterations), 1)
+    min_iterations = min(max(int(min_iterations), 2), max_iterations)
+    E = mesh.emission.astype(np.float64)
+    rho = mesh.rho.astype(np.float64)
+    A = mesh.area.astype(np.float64)
+    Ainv = np.where(A > 0, 1.0 / np.where(A > 0, A, 1.0), 0.0)[:, None]
+    sh = Shooter(ctx, mesh, device_mesh, batch_rays=batch_rays, int64=int64)
+    t0 = time.perf_counter()
+    it = 0                                   # the Philox key's iteration: one per shot
+    emitted = A[:, None] * E
+    P_e = float(emitted.mean(1).sum())
+    # 1. incremental shooting
+    Hd_sum = sh.shoot(emitted, R, seed, it, STREAM_EMITTED) * Ainv * R
+    Hd_rays = R
+    H_last = Hd_sum / R
+    Hi = np.zeros((N, 3))
+    shots = 0
+    while P_e > 0:
+        dB = rho * H_last
+        unshot = A[:, None] * dB
+        frac = float(unshot.mean(1).sum()) / P_e
+        if frac < INCREMENTAL_STOP or shots >= 1000:
+            break
+        it += 1
+        shots += 1
+        r = int(math.ceil(R * max(min(frac, 1.0), INCREMENTAL_MIN_FRACTION)))
+        H_last = sh.shoot(unshot, r, seed, it, STREAM_REFLECTED) * Ainv
+        Hi += H_last
+    Hd_prev, Hi_prev = Hd_sum / Hd_rays, Hi
+    # 2. regular iterations, averaged
+    S = np.zeros((N, 3))
+    S1, S2, S11 = np.zeros(N), np.zeros(N), np.zeros(N)
+    x_first = x_prev = None
+    M = 0
+    rel, err, r_auto = np.full(N, np.nan), float("inf"), 0.0
+    residuals = []
+    stop = "max_iterations"
+    t_loop = time.perf_counter()
+    while P_e > 0 and M < max_iterations:
+        reflected = A[:, None] * rho * (Hd_prev + Hi_prev)
+        P_r = float(reflected.mean(1).sum())
+        R_e = int(round(R * P_e / (P_e + P_r))) if P_r > 0 else R
+        R_e = min(max(R_e, 1), R - 1) if R > 1 and P_r > 0 else R_e
+        it += 1
+        Hd_k = sh.shoot(emitted, R_e, seed, it, STREAM_EMITTED) * Ainv
+        Hi_k = sh.shoot(reflected, R - R_e, seed, it, STREAM_REFLECTED) * Ainv
+        Hd_sum += Hd_k * R_e
+        Hd_rays += R_e
+        S += Hi_k
+        x = luminance(Hi_k).astype(np.float64)
+        S1 += x
+        S2 += x * x
+        if x_prev is not None:
+            S11 += x * x_prev
+        else:
+            x_first = x
+        x_prev = x
+        M += 1
+        Hd_prev, Hi_prev = Hd_k, Hi_k
+        if M >= 2:
+            rel, err, r_auto = _rel_error(S1, S2, S11, x_first, x_prev, M, A)
+        residuals.append(err)
+        now = time.perf_counter()
+        if M >= min_iterations and target_error is not None and err <= target_error:
+            stop = "target_error"
+            break
+        if time_budget is not None and M >= 2 and (now - t0) + (now - t_loop) / M > time_budget:
+            stop = "time_budget"
+            break
+    if P_e <= 0:
+        stop, err = "no_emission", 0.0
+    H_direct = Hd_sum / Hd_rays
+    H_indirect = S / M if M else Hi_prev
+    B = E + rho * (H_direct + H_indirect)
+    seconds = time.perf_counter() - t0
+    info = dict(iterations=M, incremental_shots=shots, rays=sh.rays, rays_per_iteration=R,
+                rel_error_indirect=float(err), rel_errors=rel, autocorrelation=float(r_auto), stop=stop,
+                device_bytes=int(sh.device_bytes), device_bytes_per_element=sh.device_bytes / max(N, 1),
+                int64_atomics=sh.int64, seconds=seconds, trace_seconds=sh.seconds, residuals=residuals,
+                converged=stop in ("target_error", "no_emission"))
+    return (B.astype(np.float32), H_direct.astype(np.float32), H_indirect.astype(np.float32), info)
