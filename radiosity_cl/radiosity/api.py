@@ -129,17 +129,27 @@ def choose_rays_per_element(ctx, mesh, dm, seed, target_error, tol):
 def solve(ctx, scene, elements=None, element_size=None, rays_per_element=None, solver="jacobi", seed=0,
           tol=solvers.DEFAULT_TOLERANCE, max_iterations=solvers.DEFAULT_MAX_ITERATIONS,
           shoot_fraction=solvers.DEFAULT_SHOOT_FRACTION, target_error=DEFAULT_TARGET_ERROR,
-          mesh=None) -> Solution:
+          mesh=None, time_budget=None) -> Solution:
     """Run the radiosity pass on *scene* and return a :class:`Solution`.
 
     *elements* / *element_size*: the element target (see ``geometry.elements``); *rays_per_element*:
     K (default from *target_error*); *solver*: ``"jacobi"`` (device, to relative tolerance *tol*)
     or ``"shooting"`` (Southwell, until *shoot_fraction* of the energy is distributed, plus the
-    ambient term); *seed* keys the Philox streams (same seed, same device => identical result).
+    ambient term), both on a stored F, or ``"stochastic"`` (``stochastic``: stochastic Jacobi, no F
+    and no pilot; *rays_per_element* x elements rays per iteration, stops at *target_error*,
+    *time_budget* seconds or *max_iterations*); *seed* keys the Philox streams (same seed, same
+    device => identical result).
     """
-    if solver not in ("jacobi", "shooting"):
-        raise RadiosityError(f"unknown solver {solver!r} (choose jacobi or shooting)")
+    if solver not in ("jacobi", "shooting", "stochastic"):
+        raise RadiosityError(f"unknown solver {solver!r} (choose jacobi, shooting or stochastic)")
     check_scene_reflectance(scene)
+    if solver == "stochastic":
+        from . import stochastic
+        return stochastic.solve_scene(ctx, scene, elements=elements, element_size=element_size, mesh=mesh,
+                                      rays_per_element=rays_per_element, seed=seed, target_error=target_error,
+                                      time_budget=time_budget, max_iterations=max_iterations)
+    if time_budget is not None:
+        raise RadiosityError(f"a time budget needs the stochastic solver (solver {solver!r} has none)")
     t_all = time.perf_counter()
     timings = {}
     launcher = ctx.launcher

@@ -18,10 +18,15 @@ def add_arguments(p):
     g.add_argument("--elements", type=int, default=None, help="approximate total number of elements (default 1000)")
     g.add_argument("--element-size", type=float, default=None, help="target element edge length (scene units)")
     p.add_argument("--rays-per-element", type=int, default=None,
-                   help="form-factor rays per element (default: chosen by a pilot pass for --target-error)")
+                   help="form-factor rays per element (default: chosen by a pilot pass for --target-error); "
+                        "stochastic: rays per iteration / elements (default 64)")
     p.add_argument("--target-error", type=float, default=None,
-                   help="relative error of the indirect irradiance that picks the default rays per element (0.05)")
-    p.add_argument("--solver", choices=("jacobi", "shooting"), default="jacobi")
+                   help="relative error of the indirect irradiance that picks the default rays per "
+                        "element (0.05); stochastic: the estimated error at which the iterations stop")
+    p.add_argument("--solver", choices=("jacobi", "shooting", "stochastic"), default="jacobi",
+                   help="jacobi / shooting on a stored form-factor matrix, or stochastic Jacobi (no matrix)")
+    p.add_argument("--time", type=float, default=None, dest="time_budget", metavar="SECONDS",
+                   help="stochastic: stop the iterations before this many seconds of solve")
     p.add_argument("--tolerance", type=float, default=None, help="Jacobi relative error bound to stop at (1e-4)")
     p.add_argument("--shoot-fraction", type=float, default=None,
                    help="shooting: stop when this fraction of the energy is distributed (0.8)")
@@ -39,6 +44,13 @@ def check_arguments(args):
         raise RadiosityError(f"--element-size must be > 0 (got {args.element_size})")
     if args.rays_per_element is not None and args.rays_per_element < 1:
         raise RadiosityError(f"--rays-per-element must be >= 1 (got {args.rays_per_element})")
+    if args.target_error is not None and not args.target_error > 0:
+        raise RadiosityError(f"--target-error must be > 0 (got {args.target_error})")
+    if args.time_budget is not None:
+        if not args.time_budget > 0:
+            raise RadiosityError(f"--time must be > 0 seconds (got {args.time_budget})")
+        if args.solver != "stochastic":
+            raise RadiosityError("--time needs --solver stochastic")
 
 
 def run(args) -> int:
@@ -60,6 +72,8 @@ def run(args) -> int:
         kw["tol"] = args.tolerance
     if args.shoot_fraction is not None:
         kw["shoot_fraction"] = args.shoot_fraction
+    if args.time_budget is not None:
+        kw["time_budget"] = args.time_budget
     sol = api.solve(ctx, scene, **kw)
     sol.save(args.output)
     s = sol.stats
@@ -70,6 +84,9 @@ def run(args) -> int:
         return 0
     t = s["timings"]
     mem = s["memory"]
+    if s["solver"] == "stochastic":
+        _print_stochastic(s, args.output)
+        return 0
     print(f"elements        : {s['n_elements']} ({s['n_triangles']} triangles)")
     print(f"rays            : {s['rays']} ({s['rays_per_element']} per element), escaped {s['escaped_rays']} "
           f"({s['escaped_fraction']:.3%}), absorbed {s['absorbed_rays']}")
@@ -90,3 +107,22 @@ def run(args) -> int:
           f"solve {t['solve']:.2f})")
     print(f"wrote           : {args.output}")
     return 0
+
+
+def _print_stochastic(s, output):
+    t, mem = s["timings"], s["memory"]
+    rps = s["rays_per_second"]
+    print(f"elements        : {s['n_elements']} ({s['n_triangles']} triangles)")
+    print(f"solver          : stochastic Jacobi, {s['incremental_shots']} incremental shots + "
+          f"{s['iterations']} iterations of {s['rays_per_iteration']} rays, {s['rays']} rays in all; "
+          f"stopped by {s['stop']}")
+    print(f"estimated error : indirect irradiance {s['rel_error_indirect']:.2%} (relative, area-weighted RMS "
+          f"over elements, from the spread of the iterations; lag-1 autocorrelation "
+          f"{s['autocorrelation']:.2f})")
+    print(f"memory          : {s['device_bytes_per_element']:.0f} device bytes per element of solver state; "
+          f"{mem['bytes_per_element']:.0f} host bytes per element, "
+          f"{mem['total_bytes'] / 2**20:.1f} MiB total")
+    print(f"time            : {t['total']:.2f} s (meshing {t['meshing']:.2f}, BVH {t['bvh_upload']:.2f}, "
+          f"solve {t['solve']:.2f}, of which tracing {t['trace']:.2f}"
+          f"{f' @ {rps / 1e6:.2f} Mrays/s' if rps else ''})")
+    print(f"wrote           : {output}")

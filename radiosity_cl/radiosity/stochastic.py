@@ -215,7 +215,7 @@ def solve(ctx, mesh, device_mesh, rays_per_iteration=None, seed=0, target_error=
             break
         it += 1
         shots += 1
-        r = int(math.ceil(R * max(min(frac, 1.0), INCREMENTAL_MIN_FRACTION)))
+        r = math.ceil(R * max(min(frac, 1.0), INCREMENTAL_MIN_FRACTION))
         H_last = sh.shoot(unshot, r, seed, it, STREAM_REFLECTED) * Ainv
         Hi += H_last
     Hd_prev, Hi_prev = Hd_sum / Hd_rays, Hi
@@ -231,7 +231,7 @@ def solve(ctx, mesh, device_mesh, rays_per_iteration=None, seed=0, target_error=
     while P_e > 0 and M < max_iterations:
         reflected = A[:, None] * rho * (Hd_prev + Hi_prev)
         P_r = float(reflected.mean(1).sum())
-        R_e = int(round(R * P_e / (P_e + P_r))) if P_r > 0 else R
+        R_e = round(R * P_e / (P_e + P_r)) if P_r > 0 else R
         R_e = min(max(R_e, 1), R - 1) if R > 1 and P_r > 0 else R_e
         it += 1
         Hd_k = sh.shoot(emitted, R_e, seed, it, STREAM_EMITTED) * Ainv
@@ -265,9 +265,74 @@ def solve(ctx, mesh, device_mesh, rays_per_iteration=None, seed=0, target_error=
     H_indirect = S / M if M else Hi_prev
     B = E + rho * (H_direct + H_indirect)
     seconds = time.perf_counter() - t0
-    info = dict(iterations=M, incremental_shots=shots, rays=sh.rays, rays_per_iteration=R,
-                rel_error_indirect=float(err), rel_errors=rel, autocorrelation=float(r_auto), stop=stop,
-                device_bytes=int(sh.device_bytes), device_bytes_per_element=sh.device_bytes / max(N, 1),
-                int64_atomics=sh.int64, seconds=seconds, trace_seconds=sh.seconds, residuals=residuals,
-                converged=stop in ("target_error", "no_emission"))
+    info = {"iterations": M, "incremental_shots": shots, "rays": sh.rays, "rays_per_iteration": R,
+                "rel_error_indirect": float(err), "rel_errors": rel, "autocorrelation": float(r_auto),
+                "stop": stop,
+                "device_bytes": int(sh.device_bytes), "device_bytes_per_element": sh.device_bytes / max(N, 1),
+                "int64_atomics": sh.int64, "seconds": seconds, "trace_seconds": sh.seconds,
+                "residuals": residuals,
+                "converged": stop in ("target_error", "no_emission")}
     return (B.astype(np.float32), H_direct.astype(np.float32), H_indirect.astype(np.float32), info)
+
+
+def solve_scene(ctx, scene, elements=None, element_size=None, mesh=None, rays_per_element=None, seed=0,
+                target_error=0.05, time_budget=None, max_iterations=DEFAULT_MAX_ITERATIONS):
+    """``api.solve(..., solver="stochastic")``: mesh, device mesh, :func:`solve`, Solution (no pilot and
+    no form factors: *rays_per_element* x elements is the rays per iteration)."""
+    from ..geometry.elements import build_elements
+    from .formfactors import DeviceMesh
+    from .solution import Solution
+    if rays_per_element is not None and not rays_per_element >= 1:
+        raise RadiosityError(f"rays per element must be >= 1 (got {rays_per_element})")
+    t_all = time.perf_counter()
+    timings = {}
+    launcher = ctx.launcher
+    t0 = time.perf_counter()
+    with launcher.host_phase("radiosity: meshing"):
+        if mesh is None:
+            mesh = build_elements(scene, elements=elements, element_size=element_size)
+    timings["meshing"] = time.perf_counter() - t0
+    N = mesh.n_elements
+    t0 = time.perf_counter()
+    with launcher.host_phase("radiosity: BVH + upload"):
+        dm = DeviceMesh(ctx, mesh)
+    timings["bvh_upload"] = time.perf_counter() - t0
+    R = None if rays_per_element is None else int(rays_per_element) * max(N, 1)
+    t0 = time.perf_counter()
+    B, H_direct, H_indirect, info = solve(ctx, mesh, dm, rays_per_iteration=R, seed=seed,
+                                          target_error=target_error, time_budget=time_budget,
+                                          max_iterations=max_iterations)
+    timings["solve"] = time.perf_counter() - t0
+    timings["trace"] = info["trace_seconds"]
+    timings["total"] = time.perf_counter() - t_all
+    rel = info.pop("rel_errors")
+    E = mesh.emission
+    stats = dict(
+        solver="stochastic", seed=int(seed), n_elements=N, n_triangles=len(mesh.scene.triangles),
+        rays_per_element=info["rays_per_iteration"] / max(N, 1),
+        rays_per_second=info["rays"] / info["trace_seconds"] if info["trace_seconds"] > 0 else None,
+        timings=timings, target_error=target_error, time_budget=time_budget, pilot={},
+        rel_error_total=_total_error(rel, H_direct, H_indirect, mesh.area), **info)
+    mesh_bytes = int(mesh.nbytes())
+    sol = Solution.from_arrays(mesh, E, B, H_direct, H_indirect, stats)
+    solution_bytes = sum(a.nbytes for a in (sol.E, sol.B, sol.H_direct, sol.H_indirect,
+                                             sol.vertex_H_indirect, sol.vertex_B_reflected))
+    total = mesh_bytes + solution_bytes
+    stats["memory"] = {"bytes_per_element": total / max(N, 1), "total_bytes": int(total),
+                       "form_factor_bytes": 0,
+                           "mesh_bytes": mesh_bytes, "solution_bytes": int(solution_bytes),
+                           "device_solver_bytes": info["device_bytes"]}
+    return sol
+
+
+def _total_error(rel_indirect, H_direct, H_indirect, area):
+    """The indirect part's estimated error carried over to H_direct + H_indirect (the direct part's own
+    noise is not included): area-weighted RMS of rel_j * Hi_j / (Hd_j + Hi_j)."""
+    hi, hd = luminance(H_indirect), luminance(H_direct)
+    tot = hi + hd
+    ok = np.isfinite(rel_indirect) & (tot > 0)
+    if not ok.any():
+        return 0.0
+    a = np.asarray(area, np.float64)[ok]
+    r = rel_indirect[ok] * hi[ok] / tot[ok]
+    return float(np.sqrt((a * r * r).sum() / a.sum()))
