@@ -38,7 +38,8 @@ def furnace(rho):
 def test_furnace_error_estimate(ctx, rho):
     mesh = furnace(rho)
     dm = DeviceMesh(ctx, mesh)
-    B, Hd, Hi, info = stochastic.solve(ctx, mesh, dm, rays_per_iteration=16384, seed=5, target_error=0.02)
+    B, Hd, Hi, info = stochastic.solve(ctx, mesh, dm, rays_per_iteration=16384, seed=5, target_error=0.02,
+                                       max_iterations=300)
     E = mesh.emission.astype(np.float64)
     ref = rho * E / (1 - rho)
     est, err = info["rel_error_indirect"], true_error(Hi, ref, mesh.area)
@@ -115,7 +116,8 @@ def cornell_like_ref():
 def test_cornell_like_error_estimate_against_stored_f(ctx, cornell_like_ref, target):
     mesh, Hi_ref, resolved = cornell_like_ref
     dm = DeviceMesh(ctx, mesh)
-    _, _, Hi, info = stochastic.solve(ctx, mesh, dm, rays_per_iteration=20000, seed=21, target_error=target)
+    _, _, Hi, info = stochastic.solve(ctx, mesh, dm, rays_per_iteration=20000, seed=21, target_error=target,
+                                      max_iterations=300)
     est, err = info["rel_error_indirect"], true_error(Hi, Hi_ref, mesh.area, resolved)
     assert info["stop"] == "target_error" and est <= target
     assert 0.5 <= err / est <= 2.0, (err, est, info["iterations"])
