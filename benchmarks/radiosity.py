@@ -260,6 +260,84 @@ def bench_pass(ctx, scene, elements, seed=0):
 # }}}
 
 
+# {{{ 4. stochastic Jacobi against the stored-F pass at equal error
+
+def _rms_rel(H, ref, area):
+    """Area-weighted RMS over elements (ref > 0) of the relative error of the luminance of H."""
+    from radiosity_cl.color import luminance
+    h, r = luminance(H), luminance(ref)
+    ok = r > 0
+    a = np.asarray(area, np.float64)[ok]
+    return float(np.sqrt((a * (h[ok] / r[ok] - 1) ** 2).sum() / a.sum()))
+
+
+def bench_stochastic(ctx, scene, elements, ref_factor=3.0, seed=0):
+    """One mesh; the stored-F pass at its defaults (pilot to 5%), then the stochastic solver run to
+    the stored-F pass's estimated indirect error; a reference: the stochastic solver (another key)
+    to 1/ref_factor of that error. Times are each pass's own total (BVH + upload, pilot, tracing,
+    solve, gathers; the shared meshing excluded). The true errors are against the reference (its
+    own estimated error adds in quadrature, printed beside)."""
+    t0 = time.perf_counter()
+    mesh = build_elements(scene, elements=elements)
+    t_mesh = time.perf_counter() - t0
+    sf = api.solve(ctx, scene, mesh=mesh, seed=seed)
+    e_f = sf.stats["rel_error_indirect"]
+    ss = api.solve(ctx, scene, mesh=mesh, solver="stochastic", target_error=e_f, seed=seed)
+    sr = api.solve(ctx, scene, mesh=mesh, solver="stochastic", target_error=e_f / ref_factor, seed=seed + 7777)
+    tf = sf.stats["timings"]["total"] - sf.stats["timings"]["meshing"]
+    ts = ss.stats["timings"]["total"] - ss.stats["timings"]["meshing"]
+    true_f = _rms_rel(sf.H_indirect, sr.H_indirect, mesh.area)
+    true_s = _rms_rel(ss.H_indirect, sr.H_indirect, mesh.area)
+    N = mesh.n_elements
+    return dict(elements=N, meshing_s=t_mesh,
+                stored=dict(seconds=tf, est=e_f, true=true_f, rays=sf.stats["rays"],
+                            rays_per_element=sf.stats["rays_per_element"],
+                            f_bytes_per_element=sf.stats["memory"]["form_factor_bytes"] / N,
+                            host_bytes_per_element=sf.stats["memory"]["bytes_per_element"]),
+                stochastic=dict(seconds=ts, est=ss.stats["rel_error_indirect"], true=true_s,
+                                rays=ss.stats["rays"], iterations=ss.stats["iterations"],
+                                device_bytes_per_element=ss.stats["device_bytes_per_element"],
+                                stop=ss.stats["stop"]),
+                reference=dict(seconds=sr.stats["timings"]["total"], est=sr.stats["rel_error_indirect"],
+                               rays=sr.stats["rays"]),
+                # equal estimated error: the stochastic run stops at the stored-F pass's estimate
+                speedup_est=tf / ts,
+                # equal true error: Monte Carlo time ~ error^-2, the stochastic time scaled to the
+                # stored-F pass's true error (the pilot's fixed cost is not separated: approximate)
+                speedup_true=tf / (ts * (true_s / true_f) ** 2) if true_f > 0 else float("nan"))
+
+
+def _print_stochastic(out, ctx, a):
+    smoke = getattr(a, "smoke", False)
+    cases = a.st_cases if a.st_cases else ("cornell:300" if smoke else "cornell:4000,cornell:16000,office:4000")
+    ref_factor = 1.5 if smoke else a.st_ref_factor
+    print("\n## stochastic Jacobi vs stored-F Jacobi at equal estimated indirect error (one run)")
+    print(f"(reference for the true errors: stochastic, another key, to 1/{ref_factor:g} of the error)")
+    print("| scene | elements | stored-F s | est | true | stochastic s | est | true | iters | "
+          "speedup (est) | speedup (true, scaled) | F B/elem | stochastic device B/elem | ref est |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    rows = out["stochastic"] = []
+    for case in cases.split(","):
+        name, n = case.split(":")
+        scene = cornell() if name == "cornell" else _load_scene(name)
+        r = bench_stochastic(ctx, scene, int(n), ref_factor=ref_factor)
+        r["scene"] = name
+        rows.append(r)
+        f, s, ref = r["stored"], r["stochastic"], r["reference"]
+        print(f"| {name} | {r['elements']} | {f['seconds']:.2f} | {f['est']:.2%} | {f['true']:.2%} | "
+              f"{s['seconds']:.2f} | {s['est']:.2%} | {s['true']:.2%} | {s['iterations']} | "
+              f"{r['speedup_est']:.2f}x | {r['speedup_true']:.2f}x | {f['f_bytes_per_element']:.0f} | "
+              f"{s['device_bytes_per_element']:.0f} | {ref['est']:.2%} |", flush=True)
+
+
+def _load_scene(name):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return radiosity_cl.load_file(str(ROOT / "scenes" / name / "scene.xml"))
+
+# }}}
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--elements", default="1000,4000,16000")
@@ -271,7 +349,11 @@ def main(argv=None):
     ap.add_argument("--device", default=None)
     ap.add_argument("--json", default=None)
     ap.add_argument("--sections", default="rays,bandwidth,pass",
-                    help="comma-separated subset of rays,bandwidth,pass (default all three)")
+                    help="comma-separated subset of rays,bandwidth,pass,stochastic (default the first three)")
+    ap.add_argument("--st-cases", default=None,
+                    help="stochastic section: scene:elements list (default cornell:4000,cornell:16000,office:4000)")
+    ap.add_argument("--st-ref-factor", type=float, default=3.0,
+                    help="stochastic section: the reference runs to 1/this of the stored-F error")
     a = ap.parse_args(argv)
     import logging
     logging.getLogger("radiosity_cl.radiosity.solvers").setLevel(logging.ERROR)   # the capped sweeps below
@@ -282,8 +364,9 @@ def main(argv=None):
           f"{time.strftime('%Y-%m-%d %H:%M')}")
     out = {}
     sections = set(a.sections.split(","))
-    if sections - {"rays", "bandwidth", "pass"}:
-        ap.error(f"unknown section(s) {sorted(sections - {'rays', 'bandwidth', 'pass'})}")
+    known = {"rays", "bandwidth", "pass", "stochastic"}
+    if sections - known:
+        ap.error(f"unknown section(s) {sorted(sections - known)}")
     print(f"# load average at start: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     if "rays" in sections:
         _print_rays(out, ctx, scene, a)
@@ -291,6 +374,8 @@ def main(argv=None):
         _print_bandwidth(out, ctx, scene, a)
     if "pass" in sections:
         _print_pass(out, ctx, scene, a)
+    if "stochastic" in sections:
+        _print_stochastic(out, ctx, a)
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=2, default=float))
     return 0
