@@ -25,6 +25,9 @@ The solve:
    H_indirect_k)``. The iterates are averaged (H_indirect over the regular iterations, H_direct
    over every shot of emitted power weighted by its rays), which averages the noise away, and
    the returned ``B = E + rho (H_direct + H_indirect)``.
+   *direct_share* (option, default off): give the emitted power that fixed share of each
+   iteration's rays and feed the running average of H_direct (not the iteration's own) into the
+   reflected power, which spends the rays on H_indirect, the part the two-pass renderer uses.
 
 Estimated error (stats ``rel_error_indirect``): per element the standard error of the mean of the
 luminance of its H_indirect iterates, ``s_j^2 / M`` times ``(1 + r)/(1 - r)`` where r is the lag-1
@@ -176,7 +179,7 @@ def _rel_error(S1, S2, S11, x_first, x_last, M, area):
 
 def solve(ctx, mesh, device_mesh, rays_per_iteration=None, seed=0, target_error=0.05, time_budget=None,
           max_iterations=DEFAULT_MAX_ITERATIONS, min_iterations=MIN_ITERATIONS, batch_rays=BATCH_RAYS,
-          int64=None):
+          int64=None, direct_share=None):
     """Stochastic Jacobi on *mesh* (see the module doc). Returns ``(B, H_direct, H_indirect, info)``
     (float32 (N, 3) each); info has ``iterations`` (regular), ``incremental_shots``, ``rays``,
     ``rel_error_indirect``, ``rel_errors`` (per element), ``autocorrelation``, ``stop``
@@ -231,7 +234,8 @@ def solve(ctx, mesh, device_mesh, rays_per_iteration=None, seed=0, target_error=
     while P_e > 0 and M < max_iterations:
         reflected = A[:, None] * rho * (Hd_prev + Hi_prev)
         P_r = float(reflected.mean(1).sum())
-        R_e = round(R * P_e / (P_e + P_r)) if P_r > 0 else R
+        share = P_e / (P_e + P_r) if direct_share is None else float(direct_share)
+        R_e = round(R * share) if P_r > 0 else R
         R_e = min(max(R_e, 1), R - 1) if R > 1 and P_r > 0 else R_e
         it += 1
         Hd_k = sh.shoot(emitted, R_e, seed, it, STREAM_EMITTED) * Ainv
@@ -248,7 +252,7 @@ def solve(ctx, mesh, device_mesh, rays_per_iteration=None, seed=0, target_error=
             x_first = x
         x_prev = x
         M += 1
-        Hd_prev, Hi_prev = Hd_k, Hi_k
+        Hd_prev, Hi_prev = (Hd_k if direct_share is None else Hd_sum / Hd_rays), Hi_k
         if M >= 2:
             rel, err, r_auto = _rel_error(S1, S2, S11, x_first, x_prev, M, A)
         residuals.append(err)
@@ -318,8 +322,11 @@ def solve_scene(ctx, scene, elements=None, element_size=None, mesh=None, rays_pe
     solution_bytes = sum(a.nbytes for a in (sol.E, sol.B, sol.H_direct, sol.H_indirect,
                                              sol.vertex_H_indirect, sol.vertex_B_reflected))
     total = mesh_bytes + solution_bytes
+    # the scene on the device (BVH, element geometry, triangle -> element), beside the solver's state
+    scene_dev = int(dm.bvh.nbytes + sum(b.size for b in (*dm.ff_args, dm.tri_element, dm.tri_element_back)))
+    stats["device_scene_bytes_per_element"] = scene_dev / max(N, 1)
     stats["memory"] = {"bytes_per_element": total / max(N, 1), "total_bytes": int(total),
-                       "form_factor_bytes": 0,
+                       "form_factor_bytes": 0, "device_scene_bytes": scene_dev,
                            "mesh_bytes": mesh_bytes, "solution_bytes": int(solution_bytes),
                            "device_solver_bytes": info["device_bytes"]}
     return sol
