@@ -17,6 +17,7 @@ same machine, because absolute times on a shared CPU mean little:
                                    [--sections rays,bandwidth,pass]
     python benchmarks/radiosity.py --smoke   # all three sections at tiny sizes: seconds (the test suite)
 """
+
 from __future__ import annotations
 
 import argparse
@@ -60,16 +61,18 @@ def event_seconds(ctx, name, since):
 
 # {{{ 1. form-factor rays vs embreex
 
+
 def bench_rays(ctx, scene, elements, K, repeat):
     """The three tracers take turns, once per repeat (medians), so load changes hit all alike."""
     from radiosity_cl.geometry import raycast
     import embreex.mesh_construction as mc
     import embreex.rtcore_scene as rtcs
+
     mesh = build_elements(scene, elements=elements)
     dm = DeviceMesh(ctx, mesh)
-    compute_form_factors(ctx, mesh, 16, seed=0, device_mesh=dm)          # warm-up (work-group compile)
+    compute_form_factors(ctx, mesh, 16, seed=0, device_mesh=dm)  # warm-up (work-group compile)
     org, d = generate_rays(ctx, mesh, K, seed=0, device_mesh=dm)
-    raycast.intersect(ctx, mesh.scene, org[:1024], d[:1024], frame="render")   # element rays: recentred
+    raycast.intersect(ctx, mesh.scene, org[:1024], d[:1024], frame="render")  # element rays: recentred
     es = rtcs.EmbreeScene()
     mc.TriangleMesh(es, mesh.scene.vertices[mesh.scene.triangles].astype(np.float32))
     o32, d32 = np.ascontiguousarray(org, np.float32), np.ascontiguousarray(d, np.float32)
@@ -77,7 +80,8 @@ def bench_rays(ctx, scene, elements, K, repeat):
     chunks = np.array_split(np.arange(len(o32)), threads * 4)
 
     def run(ix):
-        return es.run(o32[ix[0]:ix[-1] + 1], d32[ix[0]:ix[-1] + 1])
+        return es.run(o32[ix[0] : ix[-1] + 1], d32[ix[0] : ix[-1] + 1])
+
     dev, rc, emb = [], [], []
     with cf.ThreadPoolExecutor(threads) as pool:
         for _ in range(repeat):
@@ -101,10 +105,18 @@ def bench_rays(ctx, scene, elements, K, repeat):
     emb_elem = np.where(hit, mesh.tri_element[p0], -1)
     back = hit & (np.einsum("ij,ij->i", d, mesh.scene.tri_normals()[p0]) > 0)
     emb_elem[back] = np.where(mesh.tri_element_back[p0[back]] >= 0, mesh.tri_element_back[p0[back]], -2)
-    return dict(elements=mesh.n_elements, triangles=int(len(mesh.scene.triangles)), rays=int(len(o32)),
-                device_mrays=float(np.median(dev)) / 1e6, raycast_mrays=float(np.median(rc)) / 1e6, embreex_mrays=float(np.median(emb)) / 1e6,
-                embreex_threads=threads, escaped_device=int(ff.escaped.sum()), escaped_embreex=int((prim < 0).sum()),
-                element_hit_histograms_agree=float(_histogram_agreement(ff, emb_elem, mesh.n_elements)))
+    return dict(
+        elements=mesh.n_elements,
+        triangles=int(len(mesh.scene.triangles)),
+        rays=int(len(o32)),
+        device_mrays=float(np.median(dev)) / 1e6,
+        raycast_mrays=float(np.median(rc)) / 1e6,
+        embreex_mrays=float(np.median(emb)) / 1e6,
+        embreex_threads=threads,
+        escaped_device=int(ff.escaped.sum()),
+        escaped_embreex=int((prim < 0).sum()),
+        element_hit_histograms_agree=float(_histogram_agreement(ff, emb_elem, mesh.n_elements)),
+    )
 
 
 def _histogram_agreement(ff, emb_elem, n):
@@ -114,10 +126,12 @@ def _histogram_agreement(ff, emb_elem, n):
     emb_hist = np.bincount(e, minlength=n).astype(np.float64)
     return 1 - 0.5 * np.abs(dev_hist / dev_hist.sum() - emb_hist / emb_hist.sum()).sum()
 
+
 # }}}
 
 
 # {{{ 2. Jacobi sweep bandwidth vs triad
+
 
 def bench_bandwidth(ctx, scene, elements, K, repeat, triad_mib=64):
     """One Jacobi sweep = ``sell_gather`` + ``jacobi_finish`` (both kernels' profiling events),
@@ -127,7 +141,7 @@ def bench_bandwidth(ctx, scene, elements, K, repeat, triad_mib=64):
     mesh = build_elements(scene, elements=elements)
     ff = compute_form_factors(ctx, mesh, K, seed=0)
     F = ff.F
-    sell.DeviceMatrix(ctx, F)                        # warm-up (program build)
+    sell.DeviceMatrix(ctx, F)  # warm-up (program build)
     t0 = time.perf_counter()
     dmx = sell.DeviceMatrix(ctx, F)
     layout_s = time.perf_counter() - t0
@@ -156,9 +170,12 @@ def bench_bandwidth(ctx, scene, elements, K, repeat, triad_mib=64):
                 out.append(max(gathers, default=0.0) + r.seconds())
                 gathers = []
         return out
+
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        solvers.jacobi(ctx, F, mesh.emission, mesh.rho, tol=0.0, max_iterations=2, device_matrix=dmx)   # warm-up
+        solvers.jacobi(
+            ctx, F, mesh.emission, mesh.rho, tol=0.0, max_iterations=2, device_matrix=dmx
+        )  # warm-up
         n0 = len(ctx.launcher.records)
         solvers.jacobi(ctx, F, mesh.emission, mesh.rho, tol=0.0, max_iterations=reps, device_matrix=dmx)
     t_sweep = float(np.median(sweep_times(ctx.launcher.records[n0:])))
@@ -176,14 +193,17 @@ def bench_bandwidth(ctx, scene, elements, K, repeat, triad_mib=64):
     # arrays (sub-buffers), as the sweep's gathers do; its time is the slowest device's
     queues = list(ctx.queues)
     cuts = [(n4 * i // len(queues)) // 1024 * 1024 for i in range(len(queues))] + [n4]
-    shares = [(q, [b.get_sub_region(16 * a, 16 * (e - a)) for b in bufs], e - a)
-              for q, a, e in zip(queues, cuts[:-1], cuts[1:])]
+    shares = [
+        (q, [b.get_sub_region(16 * a, 16 * (e - a)) for b in bufs], e - a)
+        for q, a, e in zip(queues, cuts[:-1], cuts[1:])
+    ]
 
     def triad_once():
         evs = [ctx.launch("triad", k, (m,), (64,), *sb, np.float32(0.5), queue=q) for q, sb, m in shares]
         cl.wait_for_events(evs)
         return max(ev_seconds(ev) for ev in evs)
-    tri = [triad_once() for _ in range(reps + 1)][1:]      # as many as the sweeps (the first one dropped)
+
+    tri = [triad_once() for _ in range(reps + 1)][1:]  # as many as the sweeps (the first one dropped)
     t_triad = float(np.median(tri))
     bw_triad = 3 * n4 * 16 / t_triad
     bw_jacobi = bytes_sweep / t_sweep
@@ -197,6 +217,7 @@ def bench_bandwidth(ctx, scene, elements, K, repeat, triad_mib=64):
         gathers, finish = m.launch_sweep(eb, rb, b_in, b_out, x_in, x_out, change, **kw)
         finish.wait()
         return max(ev_seconds(e) for e in gathers) + ev_seconds(finish)
+
     pairs = []
     for _ in range(2 * reps + 1):
         tt = triad_once()
@@ -217,46 +238,187 @@ def bench_bandwidth(ctx, scene, elements, K, repeat, triad_mib=64):
     # the smaller device layout
     ks = cl.Kernel(prog, "csr_stream_only")
     y = cl.Buffer(ctx.cl, mf.READ_WRITE, 16 * max(N, 1))
-    csr = [cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(a))
-           for a in (F.row_ptr, F.cols if F.nnz else np.zeros(1, np.int32), F.vals if F.nnz else np.zeros(1, np.float32))]
+    csr = [
+        cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=np.ascontiguousarray(a))
+        for a in (
+            F.row_ptr,
+            F.cols if F.nnz else np.zeros(1, np.int32),
+            F.vals if F.nnz else np.zeros(1, np.float32),
+        )
+    ]
     st = []
     for _ in range(reps + 1):
-        ev = ctx.launch("csr_stream_only", ks, (padded(N),), (LOCAL_SIZE,), *csr, y,
-                        np.int32(N))
+        ev = ctx.launch("csr_stream_only", ks, (padded(N),), (LOCAL_SIZE,), *csr, y, np.int32(N))
         ev.wait()
         st.append(ev_seconds(ev))
     t_stream = float(np.median(st[1:]))
     bw_stream = (F.nnz * 8 + (N + 1) * 4) / t_stream
-    return dict(elements=N, rays_per_element=K, nnz=F.nnz, f_bytes=int(F.nnz * 8), sweep_ms=t_sweep * 1e3,
-                jacobi_gbs=bw_jacobi / 1e9, triad_gbs=bw_triad / 1e9, ratio=bw_jacobi / bw_triad,
-                moved_bytes=int(bytes_moved), moved_gbs=bytes_moved / t_sweep / 1e9,
-                moved_ratio=bytes_moved / t_sweep / bw_triad,
-                paired_moved_ratio_median=float(np.median(pairs)) * bytes_moved / bytes_sweep,
-                column_bytes=int(np.dtype(dmx.column_dtype).itemsize),
-                paired_ratio_median=float(np.median(pairs)), paired_ratio_q25=float(np.percentile(pairs, 25)),
-                paired_ratio_q75=float(np.percentile(pairs, 75)), pairs=len(pairs),
-                gnnz_per_s=F.nnz / t_sweep / 1e9, stream_only_ms=t_stream * 1e3, stream_only_gbs=bw_stream / 1e9,
-                stream_only_ratio=bw_stream / bw_triad, load_average=list(os.getloadavg()),
-                x_in_l1_ms=t_ceiling * 1e3, x_in_l1_ratio=bytes_sweep / t_ceiling / bw_triad,
-                device_f_bytes=dmx.nbytes(), partial_bytes=dmx.partial_bytes(), blocks=int(dmx.blocks),
-                stored_entries=int(dmx.entries), stored_values=int(dmx.val_entries),
-                class_entries=int(dmx.class_entries), layout_build_s=layout_s, devices=len(ctx.queues))
+    return dict(
+        elements=N,
+        rays_per_element=K,
+        nnz=F.nnz,
+        f_bytes=int(F.nnz * 8),
+        sweep_ms=t_sweep * 1e3,
+        jacobi_gbs=bw_jacobi / 1e9,
+        triad_gbs=bw_triad / 1e9,
+        ratio=bw_jacobi / bw_triad,
+        moved_bytes=int(bytes_moved),
+        moved_gbs=bytes_moved / t_sweep / 1e9,
+        moved_ratio=bytes_moved / t_sweep / bw_triad,
+        paired_moved_ratio_median=float(np.median(pairs)) * bytes_moved / bytes_sweep,
+        column_bytes=int(np.dtype(dmx.column_dtype).itemsize),
+        paired_ratio_median=float(np.median(pairs)),
+        paired_ratio_q25=float(np.percentile(pairs, 25)),
+        paired_ratio_q75=float(np.percentile(pairs, 75)),
+        pairs=len(pairs),
+        gnnz_per_s=F.nnz / t_sweep / 1e9,
+        stream_only_ms=t_stream * 1e3,
+        stream_only_gbs=bw_stream / 1e9,
+        stream_only_ratio=bw_stream / bw_triad,
+        load_average=list(os.getloadavg()),
+        x_in_l1_ms=t_ceiling * 1e3,
+        x_in_l1_ratio=bytes_sweep / t_ceiling / bw_triad,
+        device_f_bytes=dmx.nbytes(),
+        partial_bytes=dmx.partial_bytes(),
+        blocks=int(dmx.blocks),
+        stored_entries=int(dmx.entries),
+        stored_values=int(dmx.val_entries),
+        class_entries=int(dmx.class_entries),
+        layout_build_s=layout_s,
+        devices=len(ctx.queues),
+    )
+
 
 # }}}
 
 
 # {{{ 3. whole pass
 
+
 def bench_pass(ctx, scene, elements, seed=0):
     t0 = time.perf_counter()
     sol = api.solve(ctx, scene, elements=elements, seed=seed)
     wall = time.perf_counter() - t0
     s = sol.stats
-    return dict(target=elements, elements=s["n_elements"], rays_per_element=s["rays_per_element"], rays=s["rays"],
-                wall_s=wall, timings=s["timings"], iterations=s["iterations"],
-                rel_error_indirect=s["rel_error_indirect"], rel_error_total=s["rel_error_total"],
-                escaped_fraction=s["escaped_fraction"], bytes_per_element=s["memory"]["bytes_per_element"],
-                total_mib=s["memory"]["total_bytes"] / 2 ** 20)
+    return dict(
+        target=elements,
+        elements=s["n_elements"],
+        rays_per_element=s["rays_per_element"],
+        rays=s["rays"],
+        wall_s=wall,
+        timings=s["timings"],
+        iterations=s["iterations"],
+        rel_error_indirect=s["rel_error_indirect"],
+        rel_error_total=s["rel_error_total"],
+        escaped_fraction=s["escaped_fraction"],
+        bytes_per_element=s["memory"]["bytes_per_element"],
+        total_mib=s["memory"]["total_bytes"] / 2**20,
+    )
+
+
+# }}}
+
+
+# {{{ 4. stochastic Jacobi against the stored-F pass at equal error
+
+
+def _rms_rel(H, ref, area):
+    """Area-weighted RMS over elements (ref > 0) of the relative error of the luminance of H."""
+    from radiosity_cl.color import luminance
+
+    h, r = luminance(H), luminance(ref)
+    ok = r > 0
+    a = np.asarray(area, np.float64)[ok]
+    return float(np.sqrt((a * (h[ok] / r[ok] - 1) ** 2).sum() / a.sum()))
+
+
+def bench_stochastic(ctx, scene, elements, ref_factor=3.0, seed=0):
+    """One mesh; the stored-F pass at its defaults (pilot to 5%), then the stochastic solver run to
+    the stored-F pass's estimated indirect error; a reference: the stochastic solver (another key)
+    to 1/ref_factor of that error. Times are each pass's own total (BVH + upload, pilot, tracing,
+    solve, gathers; the shared meshing excluded). The true errors are against the reference (its
+    own estimated error adds in quadrature, printed beside)."""
+    t0 = time.perf_counter()
+    mesh = build_elements(scene, elements=elements)
+    t_mesh = time.perf_counter() - t0
+    sf = api.solve(ctx, scene, mesh=mesh, seed=seed)
+    e_f = sf.stats["rel_error_indirect"]
+    ss = api.solve(ctx, scene, mesh=mesh, solver="stochastic", target_error=e_f, seed=seed)
+    sr = api.solve(
+        ctx, scene, mesh=mesh, solver="stochastic", target_error=e_f / ref_factor, seed=seed + 7777
+    )
+    tf = sf.stats["timings"]["total"] - sf.stats["timings"]["meshing"]
+    ts = ss.stats["timings"]["total"] - ss.stats["timings"]["meshing"]
+    true_f = _rms_rel(sf.H_indirect, sr.H_indirect, mesh.area)
+    true_s = _rms_rel(ss.H_indirect, sr.H_indirect, mesh.area)
+    N = mesh.n_elements
+    return dict(
+        elements=N,
+        meshing_s=t_mesh,
+        stored=dict(
+            seconds=tf,
+            est=e_f,
+            true=true_f,
+            rays=sf.stats["rays"],
+            rays_per_element=sf.stats["rays_per_element"],
+            f_bytes_per_element=sf.stats["memory"]["form_factor_bytes"] / N,
+            host_bytes_per_element=sf.stats["memory"]["bytes_per_element"],
+        ),
+        stochastic=dict(
+            seconds=ts,
+            est=ss.stats["rel_error_indirect"],
+            true=true_s,
+            rays=ss.stats["rays"],
+            iterations=ss.stats["iterations"],
+            device_bytes_per_element=ss.stats["device_bytes_per_element"],
+            stop=ss.stats["stop"],
+        ),
+        reference=dict(
+            seconds=sr.stats["timings"]["total"], est=sr.stats["rel_error_indirect"], rays=sr.stats["rays"]
+        ),
+        # equal estimated error: the stochastic run stops at the stored-F pass's estimate
+        speedup_est=tf / ts,
+        # equal true error: Monte Carlo time ~ error^-2, the stochastic time scaled to the
+        # stored-F pass's true error (the pilot's fixed cost is not separated: approximate)
+        speedup_true=tf / (ts * (true_s / true_f) ** 2) if true_f > 0 else float("nan"),
+    )
+
+
+def _print_stochastic(out, ctx, a):
+    smoke = getattr(a, "smoke", False)
+    cases = (
+        a.st_cases if a.st_cases else ("cornell:300" if smoke else "cornell:4000,cornell:16000,office:4000")
+    )
+    ref_factor = 1.5 if smoke else a.st_ref_factor
+    print("\n## stochastic Jacobi vs stored-F Jacobi at equal estimated indirect error (one run)")
+    print(f"(reference for the true errors: stochastic, another key, to 1/{ref_factor:g} of the error)")
+    print(
+        "| scene | elements | stored-F s | est | true | stochastic s | est | true | iters | "
+        "speedup (est) | speedup (true, scaled) | F B/elem | stochastic device B/elem | ref est |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    rows = out["stochastic"] = []
+    for case in cases.split(","):
+        name, n = case.split(":")
+        scene = cornell() if name == "cornell" else _load_scene(name)
+        r = bench_stochastic(ctx, scene, int(n), ref_factor=ref_factor)
+        r["scene"] = name
+        rows.append(r)
+        f, s, ref = r["stored"], r["stochastic"], r["reference"]
+        print(
+            f"| {name} | {r['elements']} | {f['seconds']:.2f} | {f['est']:.2%} | {f['true']:.2%} | "
+            f"{s['seconds']:.2f} | {s['est']:.2%} | {s['true']:.2%} | {s['iterations']} | "
+            f"{r['speedup_est']:.2f}x | {r['speedup_true']:.2f}x | {f['f_bytes_per_element']:.0f} | "
+            f"{s['device_bytes_per_element']:.0f} | {ref['est']:.2%} |",
+            flush=True,
+        )
+
+
+def _load_scene(name):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return radiosity_cl.load_file(str(ROOT / "scenes" / name / "scene.xml"))
+
 
 # }}}
 
@@ -271,27 +433,48 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--device", default=None)
     ap.add_argument("--json", default=None)
-    ap.add_argument("--sections", default="rays,bandwidth,pass",
-                    help="comma-separated subset of rays,bandwidth,pass (default all three)")
+    ap.add_argument(
+        "--sections",
+        default="rays,bandwidth,pass",
+        help="comma-separated subset of rays,bandwidth,pass,stochastic (default the first three)",
+    )
     ap.add_argument("--triad-mib", type=int, default=64, help="size of each of the triad's three arrays")
-    ap.add_argument("--smoke", action="store_true",
-                    help="tiny sizes (a few hundred elements, 8 MiB triad, one repeat) that check the script "
-                         "still works; its figures mean nothing")
+    ap.add_argument(
+        "--smoke",
+        action="store_true",
+        help="tiny sizes (a few hundred elements, 8 MiB triad, one repeat) that check the script "
+        "still works; its figures mean nothing",
+    )
+    ap.add_argument(
+        "--st-cases",
+        default=None,
+        help="stochastic section: scene:elements list (default cornell:4000,cornell:16000,office:4000)",
+    )
+    ap.add_argument(
+        "--st-ref-factor",
+        type=float,
+        default=3.0,
+        help="stochastic section: the reference runs to 1/this of the stored-F error",
+    )
     a = ap.parse_args(argv)
     if a.smoke:
         a.elements, a.ray_elements, a.rays_per_element = "200", 200, 16
         a.bw_elements, a.bw_rays, a.triad_mib, a.repeat = 300, 64, 8, 1
     import logging
-    logging.getLogger("radiosity_cl.radiosity.solvers").setLevel(logging.ERROR)   # the capped sweeps below
+
+    logging.getLogger("radiosity_cl.radiosity.solvers").setLevel(logging.ERROR)  # the capped sweeps below
     ctx = Context(a.device)
     scene = cornell()
     dev = ctx.devices[0]
-    print(f"# radiosity benchmarks — {dev.name.strip()} ({dev.max_compute_units} CUs), {platform.node()}, "
-          f"{time.strftime('%Y-%m-%d %H:%M')}")
+    print(
+        f"# radiosity benchmarks — {dev.name.strip()} ({dev.max_compute_units} CUs), {platform.node()}, "
+        f"{time.strftime('%Y-%m-%d %H:%M')}"
+    )
     out = {}
     sections = set(a.sections.split(","))
-    if sections - {"rays", "bandwidth", "pass"}:
-        ap.error(f"unknown section(s) {sorted(sections - {'rays', 'bandwidth', 'pass'})}")
+    known = {"rays", "bandwidth", "pass", "stochastic"}
+    if sections - known:
+        ap.error(f"unknown section(s) {sorted(sections - known)}")
     print(f"# load average at start: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     if "rays" in sections:
         _print_rays(out, ctx, scene, a)
@@ -299,6 +482,8 @@ def main(argv=None):
         _print_bandwidth(out, ctx, scene, a)
     if "pass" in sections:
         _print_pass(out, ctx, scene, a)
+    if "stochastic" in sections:
+        _print_stochastic(out, ctx, a)
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=2, default=float))
     return 0
@@ -306,57 +491,83 @@ def main(argv=None):
 
 def _print_rays(out, ctx, scene, a):
     r = out["rays"] = bench_rays(ctx, scene, a.ray_elements, a.rays_per_element, a.repeat)
-    print(f"\n## 1. Form-factor rays, Cornell box, {r['elements']} elements ({r['triangles']} triangles), "
-          f"{r['rays']} rays")
+    print(
+        f"\n## 1. Form-factor rays, Cornell box, {r['elements']} elements ({r['triangles']} triangles), "
+        f"{r['rays']} rays"
+    )
     print(f"formfactor_trace (device): {r['device_mrays']:.2f} Mrays/s")
-    print(f"raycast.intersect (device, same rays, generic closest-hit kernel): {r['raycast_mrays']:.2f} Mrays/s")
+    print(
+        f"raycast.intersect (device, same rays, generic closest-hit kernel): {r['raycast_mrays']:.2f} Mrays/s"
+    )
     print(f"embreex, same rays, {r['embreex_threads']} threads: {r['embreex_mrays']:.2f} Mrays/s")
     print(f"ratio device / embreex: {r['device_mrays'] / r['embreex_mrays']:.2f}x")
-    print(f"escaped rays: device {r['escaped_device']}, embreex {r['escaped_embreex']}; "
-          f"hit-element histogram agreement {r['element_hit_histograms_agree']:.4f}")
+    print(
+        f"escaped rays: device {r['escaped_device']}, embreex {r['escaped_embreex']}; "
+        f"hit-element histogram agreement {r['element_hit_histograms_agree']:.4f}"
+    )
 
 
 def _print_bandwidth(out, ctx, scene, a):
     b = out["bandwidth"] = bench_bandwidth(ctx, scene, a.bw_elements, a.bw_rays, a.repeat, a.triad_mib)
-    print(f"\n## 2. One Jacobi sweep, {b['elements']} elements, {b['rays_per_element']} rays/element, "
-          f"nnz {b['nnz']} ({b['f_bytes'] / 2**20:.1f} MiB of F in CSR)")
-    print(f"sweep (sell_gather + jacobi_finish), back-to-back in the solver: {b['sweep_ms']:.2f} ms = "
-          f"{b['jacobi_gbs']:.2f} GB/s ({b['gnnz_per_s']:.3f} Gnnz/s; GB/s over the CSR bytes of F and the vectors, "
-          f"while the device reads F as SELL-8 in {b['blocks']} column blocks, {b['column_bytes']}-byte columns, "
-          f"{b['class_entries'] / max(b['nnz'], 1):.1%} of the entries as columns only (their row's value classes), "
-          f"{b['stored_entries'] / max(b['nnz'], 1) - 1:.1%} padding: {b['device_f_bytes'] / 2**20:.1f} MiB, plus "
-          f"{b['partial_bytes'] / 2**20:.1f} MiB of partial sums written and read)")
+    print(
+        f"\n## 2. One Jacobi sweep, {b['elements']} elements, {b['rays_per_element']} rays/element, "
+        f"nnz {b['nnz']} ({b['f_bytes'] / 2**20:.1f} MiB of F in CSR)"
+    )
+    print(
+        f"sweep (sell_gather + jacobi_finish), back-to-back in the solver: {b['sweep_ms']:.2f} ms = "
+        f"{b['jacobi_gbs']:.2f} GB/s ({b['gnnz_per_s']:.3f} Gnnz/s; GB/s over the CSR bytes of F and the vectors, "
+        f"while the device reads F as SELL-8 in {b['blocks']} column blocks, {b['column_bytes']}-byte columns, "
+        f"{b['class_entries'] / max(b['nnz'], 1):.1%} of the entries as columns only (their row's value classes), "
+        f"{b['stored_entries'] / max(b['nnz'], 1) - 1:.1%} padding: {b['device_f_bytes'] / 2**20:.1f} MiB, plus "
+        f"{b['partial_bytes'] / 2**20:.1f} MiB of partial sums written and read)"
+    )
     print(f"layout built on the device from CSR in {b['layout_build_s']:.3f} s")
     print(f"triad (3 x {a.triad_mib} MiB), back-to-back: {b['triad_gbs']:.2f} GB/s")
-    print(f"ratio sweep / triad, back-to-back medians: {b['ratio']:.2f}x (effective, over F's CSR bytes; goal >= 0.8x)")
-    print(f"ratio sweep / triad, paired (triad then sweep, {b['pairs']} pairs, effective): median {b['paired_ratio_median']:.2f}x "
-          f"(quartiles {b['paired_ratio_q25']:.2f}-{b['paired_ratio_q75']:.2f}x)")
-    print(f"bytes the two kernels really move (F as stored, partials written and read, packed X, vectors): "
-          f"{b['moved_bytes'] / 2**20:.1f} MiB = {b['moved_gbs']:.2f} GB/s back-to-back, {b['moved_ratio']:.2f}x triad "
-          f"(paired median {b['paired_moved_ratio_median']:.2f}x)")
-    print(f"same sweep with every X[c] read from one cache line (back-to-back; the layout's ceiling if no gather missed L1): "
-          f"{b['x_in_l1_ms']:.2f} ms ({b['x_in_l1_ratio']:.2f}x triad)")
+    print(
+        f"ratio sweep / triad, back-to-back medians: {b['ratio']:.2f}x (effective, over F's CSR bytes; goal >= 0.8x)"
+    )
+    print(
+        f"ratio sweep / triad, paired (triad then sweep, {b['pairs']} pairs, effective): median {b['paired_ratio_median']:.2f}x "
+        f"(quartiles {b['paired_ratio_q25']:.2f}-{b['paired_ratio_q75']:.2f}x)"
+    )
+    print(
+        f"bytes the two kernels really move (F as stored, partials written and read, packed X, vectors): "
+        f"{b['moved_bytes'] / 2**20:.1f} MiB = {b['moved_gbs']:.2f} GB/s back-to-back, {b['moved_ratio']:.2f}x triad "
+        f"(paired median {b['paired_moved_ratio_median']:.2f}x)"
+    )
+    print(
+        f"same sweep with every X[c] read from one cache line (back-to-back; the layout's ceiling if no gather missed L1): "
+        f"{b['x_in_l1_ms']:.2f} ms ({b['x_in_l1_ratio']:.2f}x triad)"
+    )
     if b.get("devices", 1) > 1:
-        print(f"({b['devices']} devices: sweep, triad and the L1 ceiling split over all of them; F streamed alone on the first)")
-    print(f"F's CSR streamed alone without the X[c] gathers (csr_stream_only): {b['stream_only_ms']:.2f} ms = "
-          f"{b['stream_only_gbs']:.2f} GB/s ({b['stream_only_ratio']:.2f}x triad: what reading F in CSR once costs; "
-          f"a sweep takes {b['sweep_ms'] / b['stream_only_ms']:.2f}x that time, back-to-back medians)")
+        print(
+            f"({b['devices']} devices: sweep, triad and the L1 ceiling split over all of them; F streamed alone on the first)"
+        )
+    print(
+        f"F's CSR streamed alone without the X[c] gathers (csr_stream_only): {b['stream_only_ms']:.2f} ms = "
+        f"{b['stream_only_gbs']:.2f} GB/s ({b['stream_only_ratio']:.2f}x triad: what reading F in CSR once costs; "
+        f"a sweep takes {b['sweep_ms'] / b['stream_only_ms']:.2f}x that time, back-to-back medians)"
+    )
     print(f"load average during section 2: {' '.join(f'{x:.2f}' for x in b['load_average'])}")
 
 
 def _print_pass(out, ctx, scene, a):
     print("\n## 3. Whole radiosity pass, Cornell box (default rays per element: pilot, target error 5%)")
-    print("| target | elements | K | rays | total s | pilot s | trace s | solve s | iters | err indirect "
-          "| err total | bytes/elem |")
+    print(
+        "| target | elements | K | rays | total s | pilot s | trace s | solve s | iters | err indirect "
+        "| err total | bytes/elem |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     out["pass"] = []
     for n in [int(x) for x in a.elements.split(",") if x]:
         p = bench_pass(ctx, scene, n)
         out["pass"].append(p)
         t = p["timings"]
-        print(f"| {n} | {p['elements']} | {p['rays_per_element']} | {p['rays']} | {t['total']:.2f} | "
-              f"{t.get('pilot', 0):.2f} | {t['form_factor_trace']:.2f} | {t['solve']:.3f} | {p['iterations']} | "
-              f"{p['rel_error_indirect']:.2%} | {p['rel_error_total']:.2%} | {p['bytes_per_element']:.0f} |")
+        print(
+            f"| {n} | {p['elements']} | {p['rays_per_element']} | {p['rays']} | {t['total']:.2f} | "
+            f"{t.get('pilot', 0):.2f} | {t['form_factor_trace']:.2f} | {t['solve']:.3f} | {p['iterations']} | "
+            f"{p['rel_error_indirect']:.2%} | {p['rel_error_total']:.2%} | {p['bytes_per_element']:.0f} |"
+        )
 
 
 if __name__ == "__main__":
