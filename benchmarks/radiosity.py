@@ -64,9 +64,10 @@ def event_seconds(ctx, name, since):
 
 def bench_rays(ctx, scene, elements, K, repeat):
     """The three tracers take turns, once per repeat (medians), so load changes hit all alike."""
-    from radiosity_cl.geometry import raycast
     import embreex.mesh_construction as mc
     import embreex.rtcore_scene as rtcs
+
+    from radiosity_cl.geometry import raycast
 
     mesh = build_elements(scene, elements=elements)
     dm = DeviceMesh(ctx, mesh)
@@ -515,37 +516,47 @@ def _print_bandwidth(out, ctx, scene, a):
     )
     print(
         f"sweep (sell_gather + jacobi_finish), back-to-back in the solver: {b['sweep_ms']:.2f} ms = "
-        f"{b['jacobi_gbs']:.2f} GB/s ({b['gnnz_per_s']:.3f} Gnnz/s; GB/s over the CSR bytes of F and the vectors, "
-        f"while the device reads F as SELL-8 in {b['blocks']} column blocks, {b['column_bytes']}-byte columns, "
-        f"{b['class_entries'] / max(b['nnz'], 1):.1%} of the entries as columns only (their row's value classes), "
-        f"{b['stored_entries'] / max(b['nnz'], 1) - 1:.1%} padding: {b['device_f_bytes'] / 2**20:.1f} MiB, plus "
+        f"{b['jacobi_gbs']:.2f} GB/s ({b['gnnz_per_s']:.3f} Gnnz/s; GB/s over the CSR bytes of F "
+        "and the vectors, "
+        f"while the device reads F as SELL-8 in {b['blocks']} column blocks, "
+        f"{b['column_bytes']}-byte columns, "
+        f"{b['class_entries'] / max(b['nnz'], 1):.1%} of the entries as columns only (their row's "
+        "value classes), "
+        f"{b['stored_entries'] / max(b['nnz'], 1) - 1:.1%} padding: "
+        f"{b['device_f_bytes'] / 2**20:.1f} MiB, plus "
         f"{b['partial_bytes'] / 2**20:.1f} MiB of partial sums written and read)"
     )
     print(f"layout built on the device from CSR in {b['layout_build_s']:.3f} s")
     print(f"triad (3 x {a.triad_mib} MiB), back-to-back: {b['triad_gbs']:.2f} GB/s")
     print(
-        f"ratio sweep / triad, back-to-back medians: {b['ratio']:.2f}x (effective, over F's CSR bytes; goal >= 0.8x)"
+        f"ratio sweep / triad, back-to-back medians: {b['ratio']:.2f}x (effective, over F's CSR "
+        "bytes; goal >= 0.8x)"
     )
     print(
-        f"ratio sweep / triad, paired (triad then sweep, {b['pairs']} pairs, effective): median {b['paired_ratio_median']:.2f}x "
+        f"ratio sweep / triad, paired (triad then sweep, {b['pairs']} pairs, effective): median "
+        f"{b['paired_ratio_median']:.2f}x "
         f"(quartiles {b['paired_ratio_q25']:.2f}-{b['paired_ratio_q75']:.2f}x)"
     )
     print(
         f"bytes the two kernels really move (F as stored, partials written and read, packed X, vectors): "
-        f"{b['moved_bytes'] / 2**20:.1f} MiB = {b['moved_gbs']:.2f} GB/s back-to-back, {b['moved_ratio']:.2f}x triad "
+        f"{b['moved_bytes'] / 2**20:.1f} MiB = {b['moved_gbs']:.2f} GB/s back-to-back, "
+        f"{b['moved_ratio']:.2f}x triad "
         f"(paired median {b['paired_moved_ratio_median']:.2f}x)"
     )
     print(
-        f"same sweep with every X[c] read from one cache line (back-to-back; the layout's ceiling if no gather missed L1): "
+        "same sweep with every X[c] read from one cache line (back-to-back; the layout's ceiling "
+        "if no gather missed L1): "
         f"{b['x_in_l1_ms']:.2f} ms ({b['x_in_l1_ratio']:.2f}x triad)"
     )
     if b.get("devices", 1) > 1:
         print(
-            f"({b['devices']} devices: sweep, triad and the L1 ceiling split over all of them; F streamed alone on the first)"
+            f"({b['devices']} devices: sweep, triad and the L1 ceiling split over all of them; F "
+            "streamed alone on the first)"
         )
     print(
         f"F's CSR streamed alone without the X[c] gathers (csr_stream_only): {b['stream_only_ms']:.2f} ms = "
-        f"{b['stream_only_gbs']:.2f} GB/s ({b['stream_only_ratio']:.2f}x triad: what reading F in CSR once costs; "
+        f"{b['stream_only_gbs']:.2f} GB/s ({b['stream_only_ratio']:.2f}x triad: what reading F in "
+        "CSR once costs; "
         f"a sweep takes {b['sweep_ms'] / b['stream_only_ms']:.2f}x that time, back-to-back medians)"
     )
     print(f"load average during section 2: {' '.join(f'{x:.2f}' for x in b['load_average'])}")
@@ -565,7 +576,8 @@ def _print_pass(out, ctx, scene, a):
         t = p["timings"]
         print(
             f"| {n} | {p['elements']} | {p['rays_per_element']} | {p['rays']} | {t['total']:.2f} | "
-            f"{t.get('pilot', 0):.2f} | {t['form_factor_trace']:.2f} | {t['solve']:.3f} | {p['iterations']} | "
+            f"{t.get('pilot', 0):.2f} | {t['form_factor_trace']:.2f} | {t['solve']:.3f} | "
+            f"{p['iterations']} | "
             f"{p['rel_error_indirect']:.2%} | {p['rel_error_total']:.2%} | {p['bytes_per_element']:.0f} |"
         )
 

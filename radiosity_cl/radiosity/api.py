@@ -61,7 +61,7 @@ import numpy as np
 from ..color import luminance
 from ..errors import RadiosityError
 from ..geometry.elements import build_elements, estimate_element_count
-from . import solvers
+from . import solvers, stochastic
 from .formfactors import DeviceMesh, compute_form_factors
 from .memory import check_request_fits
 from .sell import DeviceMatrix
@@ -277,8 +277,6 @@ def solve(
         raise RadiosityError(f"unknown solver {solver!r} (choose jacobi, shooting or stochastic)")
     check_scene_reflectance(scene)
     if solver == "stochastic":
-        from . import stochastic
-
         return stochastic.solve_scene(
             ctx,
             scene,
@@ -350,7 +348,8 @@ def solve(
         why = (
             "the default's cap"
             if pilot.get("capped")
-            else f"for which the pilot's {PILOT_RAYS} rays per element predicted {pilot['predicted_error']:.1%}"
+            else f"for which the pilot's {PILOT_RAYS} rays per element predicted "
+            f"{pilot['predicted_error']:.1%}"
         )
         log.warning(missed_message(target_error, err_ind, err_own, K, N, rays_per_second, why))
         # (logging's last-resort handler prints it where nothing is configured)

@@ -146,11 +146,13 @@ def run(args) -> int:
         )
     else:
         print(
-            f"solver          : shooting, {s['iterations']} shots, {s['distributed']:.1%} of the energy distributed "
+            f"solver          : shooting, {s['iterations']} shots, {s['distributed']:.1%} of the "
+            "energy distributed "
             f"(+ ambient correction)"
         )
     print(
-        f"estimated error : indirect irradiance {s['rel_error_indirect']:.2%}, total {s['rel_error_total']:.2%} "
+        f"estimated error : indirect irradiance {s['rel_error_indirect']:.2%}, total "
+        f"{s['rel_error_total']:.2%} "
         f"(relative, RMS over elements weighted by received power)"
     )
     p = s.get("pilot") or {}
@@ -162,7 +164,8 @@ def run(args) -> int:
         )
 
     print(
-        f"memory          : {mem['bytes_per_element']:.0f} bytes per element, {mem['total_bytes'] / 2**20:.1f} MiB total"
+        f"memory          : {mem['bytes_per_element']:.0f} bytes per element, "
+        f"{mem['total_bytes'] / 2**20:.1f} MiB total"
     )
     rps = s["rays_per_second"]
     print(

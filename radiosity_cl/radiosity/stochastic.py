@@ -40,6 +40,7 @@ Stops: after at least ``MIN_ITERATIONS`` regular iterations, when the estimated 
 *target_error*, when the next iteration would pass *time_budget* seconds of solve, or at
 *max_iterations*.
 """
+
 from __future__ import annotations
 
 import math
@@ -51,6 +52,9 @@ import pyopencl as cl
 from ..color import luminance
 from ..device.launch import LOCAL_SIZE, padded
 from ..errors import RadiosityError
+from ..geometry.elements import build_elements
+from .formfactors import DeviceMesh
+from .solution import Solution
 
 #: rays per launch (rays are independent of the batching: Philox counter = ray index)
 BATCH_RAYS = 1 << 20
@@ -110,7 +114,7 @@ class Shooter:
         src = np.flatnonzero(w > 0)
         if len(src) == 0 or n_rays <= 0:
             return np.zeros((n, 3))
-        if n_rays >= 2 ** 31:
+        if n_rays >= 2**31:
             raise RadiosityError(f"{n_rays} rays in one shot exceeds 2^31")
         t0 = time.perf_counter()
         # integer selection counts summing to exactly 2^32, every source at least 1
@@ -129,18 +133,35 @@ class Shooter:
         cl.enqueue_copy(q, self.src_elem, src.astype(np.int32))
         cl.enqueue_copy(q, self.src_power, fixed)
         zero = np.zeros(1, np.uint64)
-        for qq, acc in zip(self.queues, self.acc):
+        for acc in self.acc:
             cl.enqueue_fill_buffer(q, acc, zero, 0, 24 * n)
         q.finish()
         dm = self.dm
         for b, first in enumerate(range(0, n_rays, self.batch_rays)):
             nb = min(self.batch_rays, n_rays - first)
             k = b % len(self.queues)
-            self.ctx.launch("stochastic_shoot", self.kernel, (padded(nb),), (LOCAL_SIZE,), *dm.bvh.args,
-                            *dm.ff_args, dm.tri_element, dm.tri_element_back, self.src_start, self.src_elem,
-                            self.src_power, np.int32(len(src)), np.uint32(seed & 0xFFFFFFFF),
-                            np.uint32(iteration), np.uint32(stream), np.uint32(first), np.int32(nb),
-                            self.acc[k], queue=self.queues[k], rays=nb)
+            self.ctx.launch(
+                "stochastic_shoot",
+                self.kernel,
+                (padded(nb),),
+                (LOCAL_SIZE,),
+                *dm.bvh.args,
+                *dm.ff_args,
+                dm.tri_element,
+                dm.tri_element_back,
+                self.src_start,
+                self.src_elem,
+                self.src_power,
+                np.int32(len(src)),
+                np.uint32(seed & 0xFFFFFFFF),
+                np.uint32(iteration),
+                np.uint32(stream),
+                np.uint32(first),
+                np.int32(nb),
+                self.acc[k],
+                queue=self.queues[k],
+                rays=nb,
+            )
             self.queues[k].flush()
         total = np.zeros((n, 3), np.uint64)
         out = np.empty((n, 3), np.uint64)
@@ -159,7 +180,7 @@ def _rel_error(S1, S2, S11, x_first, x_last, M, area):
     if M < 2:
         return np.full(n, np.nan), float("inf"), 0.0
     m = S1 / M
-    ss = np.maximum(S2 - M * m * m, 0.0)                       # sum_k (x_k - m)^2
+    ss = np.maximum(S2 - M * m * m, 0.0)  # sum_k (x_k - m)^2
     lag = S11 - m * (2 * S1 - x_first - x_last) + (M - 1) * m * m
     ok = m > 0
     a = np.asarray(area, np.float64)
@@ -177,9 +198,20 @@ def _rel_error(S1, S2, S11, x_first, x_last, M, area):
     return rel, rms, r
 
 
-def solve(ctx, mesh, device_mesh, rays_per_iteration=None, seed=0, target_error=0.05, time_budget=None,
-          max_iterations=DEFAULT_MAX_ITERATIONS, min_iterations=MIN_ITERATIONS, batch_rays=BATCH_RAYS,
-          int64=None, direct_share=None):
+def solve(
+    ctx,
+    mesh,
+    device_mesh,
+    rays_per_iteration=None,
+    seed=0,
+    target_error=0.05,
+    time_budget=None,
+    max_iterations=DEFAULT_MAX_ITERATIONS,
+    min_iterations=MIN_ITERATIONS,
+    batch_rays=BATCH_RAYS,
+    int64=None,
+    direct_share=None,
+):
     """Stochastic Jacobi on *mesh* (see the module doc). Returns ``(B, H_direct, H_indirect, info)``
     (float32 (N, 3) each); info has ``iterations`` (regular), ``incremental_shots``, ``rays``,
     ``rel_error_indirect``, ``rel_errors`` (per element), ``autocorrelation``, ``stop``
@@ -201,7 +233,7 @@ def solve(ctx, mesh, device_mesh, rays_per_iteration=None, seed=0, target_error=
     Ainv = np.where(A > 0, 1.0 / np.where(A > 0, A, 1.0), 0.0)[:, None]
     sh = Shooter(ctx, mesh, device_mesh, batch_rays=batch_rays, int64=int64)
     t0 = time.perf_counter()
-    it = 0                                   # the Philox key's iteration: one per shot
+    it = 0  # the Philox key's iteration: one per shot
     emitted = A[:, None] * E
     P_e = float(emitted.mean(1).sum())
     # 1. incremental shooting
@@ -269,23 +301,41 @@ def solve(ctx, mesh, device_mesh, rays_per_iteration=None, seed=0, target_error=
     H_indirect = S / M if M else Hi_prev
     B = E + rho * (H_direct + H_indirect)
     seconds = time.perf_counter() - t0
-    info = {"iterations": M, "incremental_shots": shots, "rays": sh.rays, "rays_per_iteration": R,
-                "rel_error_indirect": float(err), "rel_errors": rel, "autocorrelation": float(r_auto),
-                "stop": stop,
-                "device_bytes": int(sh.device_bytes), "device_bytes_per_element": sh.device_bytes / max(N, 1),
-                "int64_atomics": sh.int64, "seconds": seconds, "trace_seconds": sh.seconds,
-                "residuals": residuals,
-                "converged": stop in ("target_error", "no_emission")}
+    info = {
+        "iterations": M,
+        "incremental_shots": shots,
+        "rays": sh.rays,
+        "rays_per_iteration": R,
+        "rel_error_indirect": float(err),
+        "rel_errors": rel,
+        "autocorrelation": float(r_auto),
+        "stop": stop,
+        "device_bytes": int(sh.device_bytes),
+        "device_bytes_per_element": sh.device_bytes / max(N, 1),
+        "int64_atomics": sh.int64,
+        "seconds": seconds,
+        "trace_seconds": sh.seconds,
+        "residuals": residuals,
+        "converged": stop in ("target_error", "no_emission"),
+    }
     return (B.astype(np.float32), H_direct.astype(np.float32), H_indirect.astype(np.float32), info)
 
 
-def solve_scene(ctx, scene, elements=None, element_size=None, mesh=None, rays_per_element=None, seed=0,
-                target_error=0.05, time_budget=None, max_iterations=DEFAULT_MAX_ITERATIONS):
+def solve_scene(
+    ctx,
+    scene,
+    elements=None,
+    element_size=None,
+    mesh=None,
+    rays_per_element=None,
+    seed=0,
+    target_error=0.05,
+    time_budget=None,
+    max_iterations=DEFAULT_MAX_ITERATIONS,
+):
     """``api.solve(..., solver="stochastic")``: mesh, device mesh, :func:`solve`, Solution (no pilot and
     no form factors: *rays_per_element* x elements is the rays per iteration)."""
-    from ..geometry.elements import build_elements
-    from .formfactors import DeviceMesh
-    from .solution import Solution
+
     if rays_per_element is not None and not rays_per_element >= 1:
         raise RadiosityError(f"rays per element must be >= 1 (got {rays_per_element})")
     t_all = time.perf_counter()
@@ -303,32 +353,54 @@ def solve_scene(ctx, scene, elements=None, element_size=None, mesh=None, rays_pe
     timings["bvh_upload"] = time.perf_counter() - t0
     R = None if rays_per_element is None else int(rays_per_element) * max(N, 1)
     t0 = time.perf_counter()
-    B, H_direct, H_indirect, info = solve(ctx, mesh, dm, rays_per_iteration=R, seed=seed,
-                                          target_error=target_error, time_budget=time_budget,
-                                          max_iterations=max_iterations)
+    B, H_direct, H_indirect, info = solve(
+        ctx,
+        mesh,
+        dm,
+        rays_per_iteration=R,
+        seed=seed,
+        target_error=target_error,
+        time_budget=time_budget,
+        max_iterations=max_iterations,
+    )
     timings["solve"] = time.perf_counter() - t0
     timings["trace"] = info["trace_seconds"]
     timings["total"] = time.perf_counter() - t_all
     rel = info.pop("rel_errors")
     E = mesh.emission
     stats = dict(
-        solver="stochastic", seed=int(seed), n_elements=N, n_triangles=len(mesh.scene.triangles),
+        solver="stochastic",
+        seed=int(seed),
+        n_elements=N,
+        n_triangles=len(mesh.scene.triangles),
         rays_per_element=info["rays_per_iteration"] / max(N, 1),
         rays_per_second=info["rays"] / info["trace_seconds"] if info["trace_seconds"] > 0 else None,
-        timings=timings, target_error=target_error, time_budget=time_budget, pilot={},
-        rel_error_total=_total_error(rel, H_direct, H_indirect, mesh.area), **info)
+        timings=timings,
+        target_error=target_error,
+        time_budget=time_budget,
+        pilot={},
+        rel_error_total=_total_error(rel, H_direct, H_indirect, mesh.area),
+        **info,
+    )
     mesh_bytes = int(mesh.nbytes())
     sol = Solution.from_arrays(mesh, E, B, H_direct, H_indirect, stats)
-    solution_bytes = sum(a.nbytes for a in (sol.E, sol.B, sol.H_direct, sol.H_indirect,
-                                             sol.vertex_H_indirect, sol.vertex_B_reflected))
+    solution_bytes = sum(
+        a.nbytes
+        for a in (sol.E, sol.B, sol.H_direct, sol.H_indirect, sol.vertex_H_indirect, sol.vertex_B_reflected)
+    )
     total = mesh_bytes + solution_bytes
     # the scene on the device (BVH, element geometry, triangle -> element), beside the solver's state
     scene_dev = int(dm.bvh.nbytes + sum(b.size for b in (*dm.ff_args, dm.tri_element, dm.tri_element_back)))
     stats["device_scene_bytes_per_element"] = scene_dev / max(N, 1)
-    stats["memory"] = {"bytes_per_element": total / max(N, 1), "total_bytes": int(total),
-                       "form_factor_bytes": 0, "device_scene_bytes": scene_dev,
-                           "mesh_bytes": mesh_bytes, "solution_bytes": int(solution_bytes),
-                           "device_solver_bytes": info["device_bytes"]}
+    stats["memory"] = {
+        "bytes_per_element": total / max(N, 1),
+        "total_bytes": int(total),
+        "form_factor_bytes": 0,
+        "device_scene_bytes": scene_dev,
+        "mesh_bytes": mesh_bytes,
+        "solution_bytes": int(solution_bytes),
+        "device_solver_bytes": info["device_bytes"],
+    }
     return sol
 
 

@@ -6,6 +6,7 @@ or this solver with ~100x the rays and another key) for a scene with occlusion, 
 colour. The estimated error (spread of the iterations) must match the error measured against
 these within a factor of 2; bit-identical results for any batching, atomics and device split.
 """
+
 import numpy as np
 import pytest
 
@@ -38,8 +39,9 @@ def furnace(rho):
 def test_furnace_error_estimate(ctx, rho):
     mesh = furnace(rho)
     dm = DeviceMesh(ctx, mesh)
-    B, Hd, Hi, info = stochastic.solve(ctx, mesh, dm, rays_per_iteration=16384, seed=5, target_error=0.02,
-                                       max_iterations=300)
+    B, Hd, Hi, info = stochastic.solve(
+        ctx, mesh, dm, rays_per_iteration=16384, seed=5, target_error=0.02, max_iterations=300
+    )
     E = mesh.emission.astype(np.float64)
     ref = rho * E / (1 - rho)
     est, err = info["rel_error_indirect"], true_error(Hi, ref, mesh.area)
@@ -64,14 +66,19 @@ def test_bit_identical_any_batching_and_atomics(ctx):
     c = stochastic.solve(ctx, mesh, dm, **dict(kw, seed=12))
     for x, y in zip(a[:3], b[:3]):
         assert np.array_equal(x, y)
-    assert not np.array_equal(a[2], c[2])       # the key matters
+    assert not np.array_equal(a[2], c[2])  # the key matters
     assert a[3]["iterations"] == 4 and a[3]["stop"] == "max_iterations"
 
 
 def test_bit_identical_on_a_split_device(ctx, split_ctx):
     mesh = build_elements(testscenes.cornell_like(), elements=200)
-    kw = {"rays_per_iteration": 20000, "seed": 3, "target_error": None, "max_iterations": 3,
-          "batch_rays": 4096}
+    kw = {
+        "rays_per_iteration": 20000,
+        "seed": 3,
+        "target_error": None,
+        "max_iterations": 3,
+        "batch_rays": 4096,
+    }
     a = stochastic.solve(ctx, mesh, DeviceMesh(ctx, mesh), **kw)
     b = stochastic.solve(split_ctx, mesh, DeviceMesh(split_ctx, mesh), **kw)
     for x, y in zip(a[:3], b[:3]):
@@ -82,12 +89,16 @@ def cornell_slab():
     """testscenes.cornell_like with its floating block's bottom 0.02 below its top. (cornell_like's
     block is a zero-thickness pair of one-sided quads: a ray reaching it hits both at the same t and
     the BVH's tie decides which, so a shooting method delivers ~20% of the power the bottom gathers.)"""
-    w = [[[0, 0, 0], [0, 0, 1], [1, 0, 1], [1, 0, 0]], [[0, 1, 0], [1, 1, 0], [1, 1, 1], [0, 1, 1]],
-         [[0, 0, 1], [0, 1, 1], [1, 1, 1], [1, 0, 1]], [[0, 0, 0], [0, 1, 0], [0, 1, 1], [0, 0, 1]],
-         [[1, 0, 0], [1, 0, 1], [1, 1, 1], [1, 1, 0]],
-         [[0.4, 0.999, 0.4], [0.6, 0.999, 0.4], [0.6, 0.999, 0.6], [0.4, 0.999, 0.6]],
-         [[0.3, 0.3, 0.3], [0.3, 0.3, 0.6], [0.6, 0.3, 0.6], [0.6, 0.3, 0.3]],
-         [[0.3, 0.28, 0.3], [0.6, 0.28, 0.3], [0.6, 0.28, 0.6], [0.3, 0.28, 0.6]]]
+    w = [
+        [[0, 0, 0], [0, 0, 1], [1, 0, 1], [1, 0, 0]],
+        [[0, 1, 0], [1, 1, 0], [1, 1, 1], [0, 1, 1]],
+        [[0, 0, 1], [0, 1, 1], [1, 1, 1], [1, 0, 1]],
+        [[0, 0, 0], [0, 1, 0], [0, 1, 1], [0, 0, 1]],
+        [[1, 0, 0], [1, 0, 1], [1, 1, 1], [1, 1, 0]],
+        [[0.4, 0.999, 0.4], [0.6, 0.999, 0.4], [0.6, 0.999, 0.6], [0.4, 0.999, 0.6]],
+        [[0.3, 0.3, 0.3], [0.3, 0.3, 0.6], [0.6, 0.3, 0.6], [0.6, 0.3, 0.3]],
+        [[0.3, 0.28, 0.3], [0.6, 0.28, 0.3], [0.6, 0.28, 0.6], [0.3, 0.28, 0.6]],
+    ]
     wt = [0.7] * 3
     rho = [wt, wt, wt, [0.6, 0.1, 0.1], [0.1, 0.6, 0.1], [0.0, 0.0, 0.0], wt, wt]
     em = [[0, 0, 0]] * 5 + [[10.0] * 3] + [[0, 0, 0]] * 2
@@ -101,6 +112,7 @@ def cornell_like_ref():
     above the light (which sees almost only the light's back: H_indirect ~0, relative error ~100%);
     the comparison is over the elements the reference resolves (its estimate <= 3%)."""
     from tests.conftest import DEVICE_SPECS, get_context
+
     if not DEVICE_SPECS:
         pytest.skip("no OpenCL device available")
     c = get_context(DEVICE_SPECS[0])
@@ -116,8 +128,9 @@ def cornell_like_ref():
 def test_cornell_like_error_estimate_against_stored_f(ctx, cornell_like_ref, target):
     mesh, Hi_ref, resolved = cornell_like_ref
     dm = DeviceMesh(ctx, mesh)
-    _, _, Hi, info = stochastic.solve(ctx, mesh, dm, rays_per_iteration=20000, seed=21, target_error=target,
-                                      max_iterations=300)
+    _, _, Hi, info = stochastic.solve(
+        ctx, mesh, dm, rays_per_iteration=20000, seed=21, target_error=target, max_iterations=300
+    )
     est, err = info["rel_error_indirect"], true_error(Hi, Hi_ref, mesh.area, resolved)
     assert info["stop"] == "target_error" and est <= target
     assert 0.5 <= err / est <= 2.0, (err, est, info["iterations"])
@@ -127,14 +140,17 @@ def test_cornell_like_error_estimate_against_stored_f(ctx, cornell_like_ref, tar
 def test_cornell_box_error_estimate_against_100x_rays(ctx):
     """The bundled Cornell box at ~1000 elements against this solver with 100x the rays (another key)."""
     from radiosity_cl import load_file
+
     scene = load_file(str(ROOT / "scenes" / "cornell_box" / "scene.xml"))
     mesh = build_elements(scene, elements=1000)
     dm = DeviceMesh(ctx, mesh)
     R = 64 * mesh.n_elements
-    _, _, Hi, info = stochastic.solve(ctx, mesh, dm, rays_per_iteration=R, seed=1, target_error=None,
-                                      max_iterations=12)
-    _, _, Hi_ref, info_ref = stochastic.solve(ctx, mesh, dm, rays_per_iteration=10 * R, seed=2,
-                                              target_error=None, max_iterations=120)
+    _, _, Hi, info = stochastic.solve(
+        ctx, mesh, dm, rays_per_iteration=R, seed=1, target_error=None, max_iterations=12
+    )
+    _, _, Hi_ref, info_ref = stochastic.solve(
+        ctx, mesh, dm, rays_per_iteration=10 * R, seed=2, target_error=None, max_iterations=120
+    )
     est, err = info["rel_error_indirect"], true_error(Hi, Hi_ref, mesh.area)
     assert info_ref["rel_error_indirect"] < 0.15 * est
     assert 0.5 <= err / est <= 2.0, (err, est)
@@ -143,8 +159,9 @@ def test_cornell_box_error_estimate_against_100x_rays(ctx):
 def test_stops(ctx):
     mesh = build_elements(testscenes.cornell_like(), elements=200)
     dm = DeviceMesh(ctx, mesh)
-    _, _, _, info = stochastic.solve(ctx, mesh, dm, rays_per_iteration=20000, seed=1, target_error=1e-6,
-                                     time_budget=1.5)
+    _, _, _, info = stochastic.solve(
+        ctx, mesh, dm, rays_per_iteration=20000, seed=1, target_error=1e-6, time_budget=1.5
+    )
     assert info["stop"] == "time_budget" and info["seconds"] <= 1.5 + 0.5 and info["iterations"] >= 2
     _, _, _, info = stochastic.solve(ctx, mesh, dm, rays_per_iteration=20000, seed=1, target_error=0.1)
     assert info["stop"] == "target_error" and info["rel_error_indirect"] <= 0.1
@@ -160,10 +177,29 @@ def test_api_and_cli(ctx, tmp_path, capsys):
     from radiosity_cl import load_file
     from radiosity_cl.cli import main
     from radiosity_cl.radiosity.solution import Solution
+
     scene_path = ROOT / "scenes" / "cornell_box" / "scene.xml"
     out = tmp_path / "sol.npz"
-    assert main(["solve", str(scene_path), "-o", str(out), "--elements", "200", "--solver", "stochastic",
-                 "--target-error", "0.2", "--time", "20", "--json"]) == 0
+    assert (
+        main(
+            [
+                "solve",
+                str(scene_path),
+                "-o",
+                str(out),
+                "--elements",
+                "200",
+                "--solver",
+                "stochastic",
+                "--target-error",
+                "0.2",
+                "--time",
+                "20",
+                "--json",
+            ]
+        )
+        == 0
+    )
     sol = Solution.load(out, load_file(scene_path))
     assert sol.stats["solver"] == "stochastic" and sol.stats["device_bytes_per_element"] <= 64
     assert sol.stats["rel_error_indirect"] <= 0.2 and sol.stats["stop"] == "target_error"
@@ -172,8 +208,10 @@ def test_api_and_cli(ctx, tmp_path, capsys):
     assert np.allclose(sol.B, m.emission + m.rho * (sol.H_direct + sol.H_indirect), rtol=1e-5, atol=1e-6)
     capsys.readouterr()
     for flags in (["--time", "0"], ["--target-error", "-1"], ["--solver", "jacobi", "--time", "3"]):
-        assert main(["solve", str(scene_path), "-o", str(tmp_path / "x.npz"), "--solver", "stochastic",
-                     *flags]) == 2
+        assert (
+            main(["solve", str(scene_path), "-o", str(tmp_path / "x.npz"), "--solver", "stochastic", *flags])
+            == 2
+        )
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1, err
     assert not (tmp_path / "x.npz").exists()
