@@ -308,7 +308,8 @@ def build_elements(scene: Scene, elements: int | None = None, element_size: floa
         raise RadiosityError("give an element count or an element size, not both")
     a_target = _target_area(scene, elements, element_size)
     follow = split.ENABLED if follow_contacts is None else bool(follow_contacts)
-    mesh = _build_elements(scene, a_target, follow)
+    cache = {}                    # what the contact search can reuse between the builds below
+    mesh = _build_elements(scene, a_target, follow, cache)
     st = mesh.split_stats
     if st is not None and element_size is None and st["elements_out"] > 1.02 * st["elements_in"]:
         # the pieces count against the budget: coarser targets until the count is within 2% of
@@ -322,7 +323,7 @@ def build_elements(scene: Scene, elements: int | None = None, element_size: floa
         f = mesh.n_elements / want
         builds = [mesh]
         for _ in range(2):
-            m = _build_elements(scene, a_target * f, follow)
+            m = _build_elements(scene, a_target * f, follow, cache)
             builds.append(m)
             tries.append(m.n_elements)
             if 0.9 * want <= m.n_elements <= 1.02 * want:
@@ -340,7 +341,7 @@ def build_elements(scene: Scene, elements: int | None = None, element_size: floa
     return _add_back_elements(mesh)
 
 
-def _build_elements(scene: Scene, a_target: float, follow_contacts: bool) -> ElementMesh:
+def _build_elements(scene: Scene, a_target: float, follow_contacts: bool, cache=None) -> ElementMesh:
     V0 = scene.vertices.astype(np.float64)
     tri_area0 = scene.tri_areas()
 
@@ -508,7 +509,7 @@ def _build_elements(scene: Scene, a_target: float, follow_contacts: bool) -> Ele
     if follow_contacts:
         res = split.split_contacts(verts, triangles, tri_shape, tri_element, ne_total,
                                    cluster_element=kind == KIND_CLUSTER,
-                                   min_length=split.MIN_REL_LENGTH * math.sqrt(a_target))
+                                   min_length=split.MIN_REL_LENGTH * math.sqrt(a_target), cache=cache)
         if res is not None:
             (verts, normals, uvs, vclose, triangles, tri_shape, shapes_out, tri_element, kind, corners,
              shape, elem_tris_lists) = _apply_split(res, verts, normals, uvs, vclose, triangles, tri_shape,

@@ -43,7 +43,6 @@ Cornell box 0.2 (1.6k refined triangles, 36 cut); office 1.1 (29k, ~900 cut); ba
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 
 import numpy as np
@@ -157,6 +156,85 @@ def _candidate_pairs(lo, hi, tri_shape):
     return np.minimum(ta, tb), np.maximum(ta, tb)
 
 
+def _traversal_order(lo, hi, a, b):
+    """Sort pairs (a, b) (a < b) into the order in which :func:`_candidate_pairs` lists them.
+
+    That order is a function of the leaves the two triangles lie in: each level of the descent
+    appends the children of the surviving node pairs in 7 groups (3 for a node paired with
+    itself, 4 for two nodes), each group in the order of the parents, so a leaf pair's rank is
+    its group at the deepest level, then at the level above, and so on up to the root (digits in
+    base 7, the deepest most significant), and within a leaf pair the slots row-major. Returns
+    (a, b) sorted, or None when the key would not fit in 63 bits."""
+    from .elements import _morton
+    LEAF = 4
+    T = len(lo)
+    order = np.argsort(_morton((lo + hi) / 2), kind="stable")
+    n_leaves = 1 << max(0, int(np.ceil(np.log2(-(-T // LEAF)))))
+    depth = n_leaves.bit_length() - 1
+    if depth > 20:
+        return None
+    slot = np.empty(T, np.int64)
+    slot[order] = np.arange(T)
+    sa, sb = slot[a], slot[b]
+    swap = sa > sb                       # the first of a pair is the one in the lower slot
+    sa, sb = np.where(swap, sb, sa), np.where(swap, sa, sb)
+    na, nb = sa // LEAF + n_leaves, sb // LEAF + n_leaves      # heap indices of the leaves
+    key = np.zeros(len(a), np.int64)
+    for level in range(depth):          # from the leaves up: the first digit is the most significant
+        ca, cb = na & 1, nb & 1
+        na, nb = na >> 1, nb >> 1
+        g = np.where(na == nb, ca + cb, 3 + 2 * ca + cb)
+        key += g * 7 ** (depth - 1 - level)
+    key = key * 16 + (sa % LEAF) * 4 + sb % LEAF
+    o = np.argsort(key, kind="stable")
+    return a[o], b[o]
+
+
+def _pairs(lo, hi, tri_shape, P, tol, cache):
+    """:func:`_candidate_pairs`, reusing the pairs of the previous call made with *cache*.
+
+    Between the budget's rebuilds (``elements.build_elements``) only some shapes are meshed anew
+    (subdivided ones); clusters keep their triangles as they are. A shape whose triangles are
+    exactly those of the previous call keeps its pairs with other such shapes; only pairs with
+    a triangle of a changed shape are searched for (the unchanged shapes' triangles given one
+    shape id, so that the descent prunes node pairs that hold only them). The merged pairs are
+    put in the order a full search gives (:func:`_traversal_order`), so the cut is the same."""
+    T = len(lo)
+    if cache is None or T < 2:
+        return _candidate_pairs(lo, hi, tri_shape)
+    n_sh = int(tri_shape.max()) + 1
+    by_shape = np.argsort(tri_shape, kind="stable")
+    first = np.searchsorted(tri_shape[by_shape], np.arange(n_sh + 1))
+    local = np.empty(T, np.int64)
+    local[by_shape] = np.arange(T) - first[tri_shape[by_shape]]
+    Ps = P[by_shape]
+    prev = cache.get("pairs")
+    stable = np.zeros(n_sh, bool)
+    if prev is not None and prev["n_shapes"] == n_sh and prev["tol"] == tol:
+        for k in range(n_sh):
+            a0, a1 = prev["first"][k], prev["first"][k + 1]
+            b0, b1 = first[k], first[k + 1]
+            stable[k] = a1 - a0 == b1 - b0 and b1 > b0 and np.array_equal(prev["P"][a0:a1], Ps[b0:b1])
+    res = None
+    if stable.any():
+        st = stable[tri_shape]
+        a1, b1 = _candidate_pairs(lo, hi, np.where(st, n_sh, tri_shape))
+        # the previous call's pairs between unchanged shapes, in this call's numbering
+        ps_a, pl_a, ps_b, pl_b = prev["pairs"]
+        keep = stable[ps_a] & stable[ps_b]
+        a0 = by_shape[first[ps_a[keep]] + pl_a[keep]]
+        b0 = by_shape[first[ps_b[keep]] + pl_b[keep]]
+        a = np.r_[np.minimum(a0, b0), a1]
+        b = np.r_[np.maximum(a0, b0), b1]
+        res = _traversal_order(lo, hi, a, b)
+    if res is None:
+        res = _candidate_pairs(lo, hi, tri_shape)
+    a, b = res
+    cache["pairs"] = {"n_shapes": n_sh, "first": first, "P": Ps, "tol": tol,
+                      "pairs": (tri_shape[a], local[a], tri_shape[b], local[b])}
+    return a, b
+
+
 def _plane_interval(P, d, direction):
     """Where triangles P (M, 3, 3) with signed distances d (M, 3) (snapped: 0 = on the plane)
     meet the plane: (min, max) of the projection on *direction*, and the two points."""
@@ -180,13 +258,13 @@ def _plane_interval(P, d, direction):
     return smin[r, kmin], smax[r, kmax], C[r, kmin], C[r, kmax]
 
 
-def contact_segments(V, T, tri_shape, tol):
+def contact_segments(V, T, tri_shape, tol, cache=None):
     """Segments where triangles of different shapes touch or cross: (tri (S,), p0 (S, 3), p1 (S, 3),
     other (S,)), each segment listed once for each of the two triangles it lies in (``other``: the
-    triangle it meets there)."""
+    triangle it meets there). *cache*: see :func:`_pairs`."""
     P = V[T]
     lo, hi = P.min(1) - tol, P.max(1) + tol
-    a, b = _candidate_pairs(lo, hi, tri_shape)
+    a, b = _pairs(lo, hi, tri_shape, P, tol, cache)
     if len(a) == 0:
         return np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64)
     n = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
@@ -262,10 +340,11 @@ def _edges_of(p):
 
 
 def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, cluster_element=None, tol=None,
-                   min_length=0.0):
+                   min_length=0.0, cache=None):
     """Cut the refined mesh along contact lines (see the module docstring). Contacts shorter
     than *min_length* are ignored. Returns a :class:`SplitResult`, or None when no surface
-    touches or pierces another (mesh unchanged)."""
+    touches or pierces another (mesh unchanged). *cache*: a dict kept between calls on meshes of
+    one scene (the contact search reuses what it can, see :func:`_pairs`)."""
     t_start = time.perf_counter()
     V = np.asarray(vertices, np.float64)
     T = np.asarray(triangles, np.int64)
@@ -276,7 +355,7 @@ def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, clus
     if tol is None:
         diag = float(np.linalg.norm(V[T].reshape(-1, 3).max(0) - V[T].reshape(-1, 3).min(0)))
         tol = REL_TOL * max(diag, 1e-30)
-    seg_tri, sp0, sp1, seg_other = contact_segments(V, T, tri_shape, tol)
+    seg_tri, sp0, sp1, seg_other = contact_segments(V, T, tri_shape, tol, cache)
     t_contacts = time.perf_counter() - t_start
     if len(seg_tri) == 0:
         return None
@@ -408,22 +487,40 @@ def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, clus
         # identify cell points: corners stay; points on original edges snap to the canonical
         # edge points; interior points are shared between the cells of t by position
         interior = []
+        # positions as arrays, so that each lookup below is one numpy pass over all candidates
+        # (the tests, in order, of a loop over the points: first match, stable sort by position)
+        ex_pos = np.array([x[1] for x in extras], np.float64).reshape(-1, 3)
+        ex_edge = [np.array([i for i, x in enumerate(extras) if x[3] == k and x[0][0] == "e"], np.int64)
+                   for k in range(3)]
+        pos_cache = {}
+
+        def pos_all():
+            n_in = len(interior)
+            if pos_cache.get("n") != n_in:
+                pos_cache["n"] = n_in
+                pos_cache["X"] = np.concatenate([ex_pos, np.array([q[1] for q in interior],
+                                                                  np.float64).reshape(-1, 3)])
+            return pos_cache["X"]
+
+        def first_near(X, x):
+            if len(X) == 0:
+                return -1
+            r = X - x
+            hit = np.flatnonzero(np.sqrt(np.einsum("ij,ij->i", r, r)) < tol)
+            return int(hit[0]) if len(hit) else -1
 
         def canon(p):
             key, x, bary, e = p
             if key is not None:
                 return p
             if e is not None:
-                best = None
-                for q in extras:
-                    if q[3] == e and q[0][0] == "e" and np.linalg.norm(q[1] - x) < tol:
-                        best = q
-                        break
-                if best is not None:
-                    return best
-            for q in interior:
-                if np.linalg.norm(q[1] - x) < tol:
-                    return q
+                idx = ex_edge[e]
+                j = first_near(ex_pos[idx], x)
+                if j >= 0:
+                    return extras[idx[j]]
+            j = first_near(pos_all()[len(extras):], x)
+            if j >= 0:
+                return interior[j]
             q = (("i", t, len(interior)), x, bary, e)
             interior.append(q)
             return q
@@ -441,17 +538,20 @@ def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, clus
                 L2 = float(d @ d)
                 if L2 <= tol * tol:
                     continue
-                ins = []
-                for x in extras + interior:
-                    if x[0] == p[0] or x[0] == q[0]:
-                        continue
-                    u = float((x[1] - p[1]) @ d) / L2
-                    if u * np.sqrt(L2) <= tol or (1 - u) * np.sqrt(L2) <= tol:
-                        continue
-                    if np.linalg.norm(p[1] + u * d - x[1]) < tol:
-                        ins.append((u, x))
-                ins.sort(key=lambda z: z[0])
-                for u, x in ins:
+                cand = extras + interior
+                if not cand:
+                    continue
+                X = pos_all()
+                uu = ((X - p[1]) @ d) / L2
+                sq = np.sqrt(L2)
+                r = p[1] + uu[:, None] * d - X
+                near = (uu * sq > tol) & ((1 - uu) * sq > tol) & (np.sqrt(np.einsum("ij,ij->i", r, r)) < tol)
+                sel = [i for i in np.flatnonzero(near).tolist() if cand[i][0] != p[0] and cand[i][0] != q[0]]
+                if not sel:
+                    continue
+                sel = np.asarray(sel, np.int64)
+                for i in sel[np.argsort(uu[sel], kind="stable")].tolist():
+                    x = cand[i]
                     if x[2] is None:                           # a segment end: interior point of t
                         x = canon((None, x[1], _bary(P[t], x[1]), None))
                     if ring[-1][0] != x[0]:
@@ -681,14 +781,21 @@ def _fan(ring, tol):
     if n == 3:
         return [tuple(ring)]
 
-    def area2(p, q, r):
-        (ax, ay, az), (bx, by, bz) = (q[1] - p[1]).tolist(), (r[1] - p[1]).tolist()
-        return math.sqrt((ay * bz - az * by) ** 2 + (az * bx - ax * bz) ** 2 + (ax * by - ay * bx) ** 2)
-    scale = max(float(np.linalg.norm(ring[k][1] - ring[0][1])) for k in range(n))
-    for a in range(n):
-        tris = [(ring[a], ring[(a + i) % n], ring[(a + i + 1) % n]) for i in range(1, n - 1)]
-        if all(area2(*t) > tol * scale for t in tris):
-            return tris
+    # twice the areas of every fan's triangles at once: row a, column i is the triangle
+    # (a, a + i, a + i + 1), i >= 1 (the same float64 operations as one cross product at a time)
+    X = np.array([p[1] for p in ring], np.float64)
+    scale = float(np.linalg.norm(X - X[0], axis=1).max())
+    a = np.arange(n)[:, None]
+    i = np.arange(1, n - 1)[None, :]
+    u = X[(a + i) % n] - X[a]
+    w = X[(a + i + 1) % n] - X[a]
+    ax, ay, az = u[..., 0], u[..., 1], u[..., 2]
+    bx, by, bz = w[..., 0], w[..., 1], w[..., 2]
+    area2 = np.sqrt((ay * bz - az * by) ** 2 + (az * bx - ax * bz) ** 2 + (ax * by - ay * bx) ** 2)
+    good = np.flatnonzero((area2 > tol * scale).all(1))
+    if len(good):
+        a = int(good[0])
+        return [(ring[a], ring[(a + i) % n], ring[(a + i + 1) % n]) for i in range(1, n - 1)]
     cx = sum(p[1] for p in ring) / n
     bary = sum(p[2] for p in ring if p[2] is not None) / n
     key = ("c",) + tuple(p[0] for p in ring)
