@@ -459,6 +459,7 @@ def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, clus
     edge_t, edge_ids, edge_pq = [], [], []       # every new triangle's edges, for the sharp test
     n_cut = 0
     eye = np.eye(3)
+    t_loop = time.perf_counter()
     for t in sorted(work):
         tv = T[t]
         corners = [(("v", int(tv[k]), k), P[t, k], eye[k], None) for k in range(3)]
@@ -567,6 +568,8 @@ def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, clus
                 edge_t.append(t)
                 edge_ids.append((tri_ids[k], tri_ids[(k + 1) % 3]))
                 edge_pq.append((tri[k][1], tri[(k + 1) % 3][1]))
+
+    t_loop = time.perf_counter() - t_loop
 
     # sharp edges: edges of the new triangles lying on one of their triangle's segments (both
     # ends and the midpoint within tol of it)
@@ -699,7 +702,8 @@ def split_contacts(vertices, triangles, tri_shape, tri_element, n_elements, clus
                  sharp_edges=len(sharp_codes), vertices_added=int(n_new), vertices_unshared=len(copy_of),
                  elements_split=int((pieces > 1).sum()), elements_in=int(n_elements),
                  elements_out=len(elem_parent), tolerance=float(tol),
-                 seconds_contacts=t_contacts, seconds=time.perf_counter() - t_start)
+                 seconds_contacts=t_contacts, seconds_cut_loop=t_loop,
+                 seconds=time.perf_counter() - t_start)
     if not changed_tri.any() and len(copy_of) == 0 and len(elem_parent) == n_elements:
         return None
     return SplitResult(triangles=newT, tri_parent=tri_parent,

@@ -272,3 +272,77 @@ def test_cluster_parts_across_a_wall_are_separate():
     assert len(np.unique(els)) == 2
     for e in np.unique(els):
         assert len(set(side[near & (els == e)])) == 1
+
+
+def random_boxes(rng, n, n_shapes=12, extent=10.0):
+    c = rng.uniform(-extent, extent, (n, 3))
+    size = np.exp(rng.uniform(np.log(0.01), np.log(8), (n, 3)))
+    size[rng.random(n) < 0.3, rng.integers(0, 3)] = 0.0           # flat boxes
+    return c - size / 2, c + size / 2, np.sort(rng.integers(0, n_shapes, n))
+
+
+@pytest.mark.parametrize("n", [4, 40, 700, 1500])
+def test_traversal_order_restores_the_descents_order(n):
+    """The descent's pairs, shuffled, are put back in exactly the descent's order (the order the
+    cut depends on) by the closed-form key of :func:`split._traversal_order`."""
+    rng = np.random.default_rng(n)
+    lo, hi, shape = random_boxes(rng, n, 3, 0.1) if n < 50 else random_boxes(rng, n)
+    if n < 50:
+        shape = np.arange(n)                     # n = 4: the root is the only leaf
+    a, b = split._candidate_pairs(lo, hi, shape)
+    assert len(a) > 0
+    o = rng.permutation(len(a))
+    a2, b2 = split._traversal_order(lo, hi, a[o], b[o])
+    assert np.array_equal(a2, a) and np.array_equal(b2, b)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_cached_pairs_match_a_full_search(seed):
+    """Pairs searched again only for the shapes that changed since the cached call (as between
+    the budget's rebuilds: some shapes re-meshed, with other triangle counts, the others the same)
+    equal the full search's, pair for pair and in the same order; and the full search's set is
+    the brute-force one."""
+    rng = np.random.default_rng(seed)
+    n_sh = 12
+
+    def soup(counts, rng):
+        P = np.concatenate([rng.uniform(-10, 10, (1, 1, 3)) + rng.uniform(-3, 3, (k, 3, 3)) for k in counts])
+        return P, np.repeat(np.arange(n_sh), counts)
+    counts = rng.integers(20, 200, n_sh)
+    P, shape = soup(counts, rng)
+    cache = {}
+    tol = 1e-3
+    lo, hi = P.min(1) - tol, P.max(1) + tol
+    a, b = split._pairs(lo, hi, shape, P, tol, cache)
+    assert np.array_equal(a, split._candidate_pairs(lo, hi, shape)[0])
+    for _ in range(2):
+        changed = rng.random(n_sh) < 0.4
+        counts2 = np.where(changed, rng.integers(20, 200, n_sh), counts)
+        P2, shape2 = soup(counts2, rng)
+        keep = ~changed[shape2]
+        P2[keep] = P[~changed[shape]]                          # unchanged shapes: the same triangles
+        lo, hi = P2.min(1) - tol, P2.max(1) + tol
+        a, b = split._pairs(lo, hi, shape2, P2, tol, cache)
+        a0, b0 = split._candidate_pairs(lo, hi, shape2)
+        assert np.array_equal(a, a0) and np.array_equal(b, b0)
+        ov = ((lo[:, None] <= hi[None]) & (lo[None] <= hi[:, None])).all(2) & (shape2[:, None] != shape2[None])
+        i, j = np.nonzero(np.triu(ov, 1))
+        assert set(zip(a.tolist(), b.tolist())) == set(zip(i.tolist(), j.tolist()))
+        P, shape, counts = P2, shape2, counts2
+
+
+def test_split_with_the_cache_equals_without():
+    """The two-room scene meshed at two element sizes (as the budget's rebuilds do): the second
+    cut with the contact cache of the first gives the same mesh as without it."""
+    from radiosity_cl.geometry import elements as el
+    s = radiosity_cl.load_file(str(SCENE), wall_x="0.1234")
+    a = el._target_area(s, 300, None)
+    cache = {}
+    el._build_elements(s, a, True, cache)
+    m1 = el._build_elements(s, a * 1.3, True, cache)
+    m0 = el._build_elements(s, a * 1.3, True, None)
+    assert m1.split_stats is not None and "pairs" in cache
+    assert np.array_equal(m1.scene.triangles, m0.scene.triangles)
+    assert np.array_equal(m1.scene.vertices, m0.scene.vertices)
+    assert np.array_equal(m1.tri_element, m0.tri_element)
+    assert np.array_equal(m1.corners, m0.corners)
