@@ -9,9 +9,9 @@ element mesh and makes them element boundaries with separate vertices on each si
 
 How (:func:`split_contacts`, called by ``elements.build_elements`` on the refined triangles):
 1. Contacts. Triangle pairs of DIFFERENT shapes whose bounding boxes (grown by ``tol``) overlap
-   are found with a multi-level uniform grid (each triangle lives on the level whose cells are
-   just larger than its box, in at most 8 cells; a pair is generated on the coarser triangle's
-   level), O(N) cells and sorted joins, all numpy. Each pair's intersection segment follows
+   are found by descending an implicit BVH (Morton-sorted leaves) against itself, all numpy;
+   between the budget's rebuilds only pairs with a triangle of a re-meshed shape are searched
+   for again (:func:`_pairs`). Each pair's intersection segment follows
    Moeller 1997: the two triangles' intervals on the line where their planes meet, overlapped.
    Vertices within ``tol`` of the other plane count as on it, so a wall standing exactly on a
    floor touches it along its base. Coplanar pairs (a rug on a floor) are skipped. Each of the
@@ -35,10 +35,12 @@ shape shorter in total than ``MIN_REL_LENGTH`` element sizes within an element a
 (stats ``segments_ignored``); coplanar overlaps are not cut; contacts inside one shape (a
 self-intersecting mesh) are not looked for.
 
-Cost (CPU seconds of one split, 2-core machine shared by other jobs, default 1000 elements):
-Cornell box 0.2 (1.6k refined triangles, 36 cut); office 1.1 (29k, ~900 cut); bathroom ~20
-(592k: contacts ~6, of which the pair search ~5, and the per-triangle cutting loop, in Python,
-~12 for ~4.5k rebuilt triangles). The loop over rebuilt triangles is the part to vectorise next.
+Cost (CPU seconds, 2-core machine shared by other jobs, default 1000 elements; a default
+``build_elements`` cuts up to 3 times, see ``elements.build_elements``): Cornell box 0.2 per cut
+(1.6k refined triangles); office ~2.5 (29k); bathroom (592k, ~4.5k rebuilt triangles) 16 for
+the first cut (contacts 9, the per-triangle loop ~6) and ~10 for each rebuild (contacts 1.8,
+the loop ~5-6: small numpy operations per cell edge). The loop is what to vectorise next
+(across triangles, grouped by number of cuts), then the first cut's full pair search.
 """
 from __future__ import annotations
 

@@ -306,7 +306,8 @@ def test_cached_pairs_match_a_full_search(seed):
     n_sh = 12
 
     def soup(counts, rng):
-        P = np.concatenate([rng.uniform(-10, 10, (1, 1, 3)) + rng.uniform(-3, 3, (k, 3, 3)) for k in counts])
+        P = np.concatenate([rng.uniform(-10, 10, (1, 1, 3)) + rng.uniform(-3, 3, (k, 3, 3))
+                            for k in counts])
         return P, np.repeat(np.arange(n_sh), counts)
     counts = rng.integers(20, 200, n_sh)
     P, shape = soup(counts, rng)
