@@ -326,7 +326,8 @@ def test_cached_pairs_match_a_full_search(seed):
         a, b = split._pairs(lo, hi, shape2, P2, tol, cache)
         a0, b0 = split._candidate_pairs(lo, hi, shape2)
         assert np.array_equal(a, a0) and np.array_equal(b, b0)
-        ov = ((lo[:, None] <= hi[None]) & (lo[None] <= hi[:, None])).all(2) & (shape2[:, None] != shape2[None])
+        ov = ((lo[:, None] <= hi[None]) & (lo[None] <= hi[:, None])).all(2)
+        ov &= shape2[:, None] != shape2[None]
         i, j = np.nonzero(np.triu(ov, 1))
         assert set(zip(a.tolist(), b.tolist())) == set(zip(i.tolist(), j.tolist()))
         P, shape, counts = P2, shape2, counts2
