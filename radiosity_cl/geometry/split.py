@@ -135,9 +135,12 @@ def _candidate_pairs(lo, hi, tri_shape):
         k = h
     A, B = np.ones(1, np.int64), np.ones(1, np.int64)
     while True:
-        keep = ((nlo[A] <= nhi[B]) & (nlo[B] <= nhi[A])).all(1)
-        keep &= ~((smin[A] == smax[A]) & (smin[B] == smax[B]) & (smin[A] == smin[B]))
+        sA = smin[A]
+        keep = ~((sA == smax[A]) & (smin[B] == smax[B]) & (sA == smin[B]))
         A, B = A[keep], B[keep]
+        for k in range(3):                          # one axis at a time, on the survivors
+            keep = (nlo[A, k] <= nhi[B, k]) & (nlo[B, k] <= nhi[A, k])
+            A, B = A[keep], B[keep]
         if len(A) == 0 or A[0] >= n_leaves:
             break
         same = A == B
@@ -149,12 +152,16 @@ def _candidate_pairs(lo, hi, tri_shape):
     pa, pb = A - n_leaves, B - n_leaves
     ka, kb = np.meshgrid(np.arange(LEAF), np.arange(LEAF), indexing="ij")
     ka, kb = ka.ravel(), kb.ravel()
-    ta = tri_of_slot[pa[:, None] * LEAF + ka[None]]
-    tb = tri_of_slot[pb[:, None] * LEAF + kb[None]]
-    ok = (ta >= 0) & (tb >= 0) & ((pa != pb)[:, None] | (ka[None] < kb[None]))
-    ta, tb = ta[ok], tb[ok]
-    good = (tri_shape[ta] != tri_shape[tb]) & ((lo[ta] <= hi[tb]) & (lo[tb] <= hi[ta])).all(1)
-    ta, tb = ta[good], tb[good]
+    # slot pairs of the leaf pairs, row-major; the cheap tests first, on slot-ordered arrays
+    # (empty slots have shape -1 and empty boxes, so they fail the box test)
+    sa = (pa[:, None] * LEAF + ka[None]).ravel()
+    sb = (pb[:, None] * LEAF + kb[None]).ravel()
+    ok = ((pa != pb)[:, None] | (ka[None] < kb[None])).ravel() & (ssh[sa] != ssh[sb])
+    sa, sb = sa[ok], sb[ok]
+    for k in range(3):
+        ok = (slo[sa, k] <= shi[sb, k]) & (slo[sb, k] <= shi[sa, k])
+        sa, sb = sa[ok], sb[ok]
+    ta, tb = tri_of_slot[sa], tri_of_slot[sb]
     return np.minimum(ta, tb), np.maximum(ta, tb)
 
 
