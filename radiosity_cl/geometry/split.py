@@ -37,10 +37,11 @@ self-intersecting mesh) are not looked for.
 
 Cost (CPU seconds, 2-core machine shared by other jobs, default 1000 elements; a default
 ``build_elements`` cuts up to 3 times, see ``elements.build_elements``): Cornell box 0.2 per cut
-(1.6k refined triangles); office ~2.5 (29k); bathroom (592k, ~4.5k rebuilt triangles) 16 for
-the first cut (contacts 9, the per-triangle loop ~6) and ~10 for each rebuild (contacts 1.8,
-the loop ~5-6: small numpy operations per cell edge). The loop is what to vectorise next
-(across triangles, grouped by number of cuts), then the first cut's full pair search.
+(1.6k refined triangles); office ~2 (29k); bathroom (592k, ~4.5k rebuilt triangles) 12-17 for
+the first cut (contacts 3.5-5, the per-triangle loop 5.5-9) and 10-12 for each rebuild
+(contacts ~2, the loop ~6: small numpy operations per cell edge; vectorising them per triangle
+did not make it measurably faster). The loop is what to vectorise next, across triangles
+(grouped by number of cuts); then the 3 whole builds of the budget search.
 """
 from __future__ import annotations
 
