@@ -51,6 +51,7 @@ either, :data:`DEFAULT_ELEMENTS`.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 
 import numpy as np
@@ -340,7 +341,8 @@ def build_elements(
         raise RadiosityError("give an element count or an element size, not both")
     a_target = _target_area(scene, elements, element_size)
     follow = split.ENABLED if follow_contacts is None else bool(follow_contacts)
-    mesh = _build_elements(scene, a_target, follow)
+    cache = {}  # what the contact search can reuse between the builds below
+    mesh = _build_elements(scene, a_target, follow, cache)
     st = mesh.split_stats
     if st is not None and element_size is None and st["elements_out"] > 1.02 * st["elements_in"]:
         # the pieces count against the budget: coarser targets until the count is within 2% of
@@ -354,7 +356,7 @@ def build_elements(
         f = mesh.n_elements / want
         builds = [mesh]
         for _ in range(2):
-            m = _build_elements(scene, a_target * f, follow)
+            m = _build_elements(scene, a_target * f, follow, cache)
             builds.append(m)
             tries.append(m.n_elements)
             if 0.9 * want <= m.n_elements <= 1.02 * want:
@@ -375,7 +377,7 @@ def build_elements(
     return _add_back_elements(mesh)
 
 
-def _build_elements(scene: Scene, a_target: float, follow_contacts: bool) -> ElementMesh:
+def _build_elements(scene: Scene, a_target: float, follow_contacts: bool, cache=None) -> ElementMesh:
     V0 = scene.vertices.astype(np.float64)
     tri_area0 = scene.tri_areas()
 
@@ -551,6 +553,7 @@ def _build_elements(scene: Scene, a_target: float, follow_contacts: bool) -> Ele
             ne_total,
             cluster_element=kind == KIND_CLUSTER,
             min_length=split.MIN_REL_LENGTH * math.sqrt(a_target),
+            cache=cache,
         )
         if res is not None:
             (
@@ -625,8 +628,7 @@ def _build_elements(scene: Scene, a_target: float, follow_contacts: bool) -> Ele
     )
     rho = alb[bsdf].astype(np.float32)
     em_shape = np.stack([np.asarray(s.emission, np.float32) for s in scene.shapes])
-    with np.errstate(over="ignore"):  # exitance beyond float32 becomes inf: the solve refuses it, by name
-        emission = (np.pi * em_shape[shape]).astype(np.float32)
+    emission = (np.pi * em_shape[shape]).astype(np.float32)
 
     lists = []
     for L in elem_tris_lists:
@@ -797,8 +799,6 @@ def _inscribed_outline(verts, tris):
         hull = hull[np.linspace(0, len(hull), 12, endpoint=False).astype(np.int64)]
     if len(hull) > 4:
         best, pick = -1.0, None
-        import itertools
-
         for c in itertools.combinations(range(len(hull)), 4):
             q = xy[hull[list(c)]]
             a = 0.5 * abs(np.dot(q[:, 0], np.roll(q[:, 1], -1)) - np.dot(q[:, 1], np.roll(q[:, 0], -1)))
