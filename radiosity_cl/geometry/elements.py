@@ -318,6 +318,12 @@ def estimate_element_count(
     return int(min(max(n, float(len(ta))), 2.0**62))
 
 
+#: how far the pieces of the contact cut may push the element count above that of the uncut mesh
+#: before the mesh is rebuilt coarser: each rebuild repeats the whole meshing and cut, and the
+#: budget the element count is held to is 10%
+SPLIT_BUDGET = 0.10
+
+
 def build_elements(
     scene: Scene,
     elements: int | None = None,
@@ -333,8 +339,8 @@ def build_elements(
 
     *follow_contacts* (default ``split.ENABLED``): cut the elements along the lines where other
     surfaces touch or pierce them (``geometry.split``). The pieces count against *elements*: when
-    they add more than 2%, the mesh is rebuilt with coarser targets (see below), keeping the count
-    closest to that of the mesh without the cut.
+    they add more than ``SPLIT_BUDGET`` (10%), the mesh is rebuilt with coarser targets (see below),
+    keeping the count closest to that of the mesh without the cut.
     ``mesh.split_stats`` says what the cut did (None when nothing was cut).
     """
     if elements is not None and element_size is not None:
@@ -344,8 +350,12 @@ def build_elements(
     cache = {}  # what the contact search can reuse between the builds below
     mesh = _build_elements(scene, a_target, follow, cache)
     st = mesh.split_stats
-    if st is not None and element_size is None and st["elements_out"] > 1.02 * st["elements_in"]:
-        # the pieces count against the budget: coarser targets until the count is within 2% of
+    if (
+        st is not None
+        and element_size is None
+        and st["elements_out"] > (1 + SPLIT_BUDGET) * st["elements_in"]
+    ):
+        # the pieces count against the budget: coarser targets until the count is within 10% of
         # that of the mesh without the cut (at most 4 more builds; element counts are step
         # functions of the target: a scale that undershoots is bisected, in log space, with the
         # last one that overshot), keeping the count closest to it in ratio (a coarser target
@@ -359,9 +369,9 @@ def build_elements(
             m = _build_elements(scene, a_target * f, follow, cache)
             builds.append(m)
             tries.append(m.n_elements)
-            if 0.9 * want <= m.n_elements <= 1.02 * want:
+            if (1 - SPLIT_BUDGET) * want <= m.n_elements <= (1 + SPLIT_BUDGET) * want:
                 break
-            if m.n_elements > 1.02 * want:
+            if m.n_elements > (1 + SPLIT_BUDGET) * want:
                 over = f
             else:
                 under = f
