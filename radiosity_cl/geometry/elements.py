@@ -638,7 +638,8 @@ def _build_elements(scene: Scene, a_target: float, follow_contacts: bool, cache=
     )
     rho = alb[bsdf].astype(np.float32)
     em_shape = np.stack([np.asarray(s.emission, np.float32) for s in scene.shapes])
-    emission = (np.pi * em_shape[shape]).astype(np.float32)
+    with np.errstate(over="ignore"):  # exitance beyond float32 becomes inf: the solve refuses it, by name
+        emission = (np.pi * em_shape[shape]).astype(np.float32)
 
     lists = []
     for L in elem_tris_lists:

@@ -45,8 +45,17 @@ def _load(name):
         return loader.load_file(CORPUS / name, **defines)
 
 
+#: path in the default suite; the other methods (a kernel variant each per file's features) with -m slow
+_CORPUS_METHODS = [
+    "path",
+    pytest.param("direct", marks=pytest.mark.slow),
+    pytest.param("two-pass", marks=pytest.mark.slow),
+]
+
+
+@pytest.mark.parametrize("method", _CORPUS_METHODS)
 @pytest.mark.parametrize("name", sorted(EXPECTED))
-def test_corpus_scene_loads_and_renders_or_names_the_plugin(ctx, name):
+def test_corpus_scene_loads_and_renders_or_names_the_plugin(ctx, name, method):
     _, plugin = EXPECTED[name]
     try:
         scene = _load(name)
@@ -56,9 +65,8 @@ def test_corpus_scene_loads_and_renders_or_names_the_plugin(ctx, name):
         assert plugin is not None, f"{name} should load: {msg}"
         assert f"'{plugin}'" in msg and "\n" not in msg, msg
         return
-    for method in ("direct", "path", "two-pass"):
-        img, _ = ctx.render(scene, method=method, width=6, height=6, spp=1, elements=64, seed=1)
-        assert img.shape == (6, 6, 3) and np.isfinite(img).all(), method
+    img, _ = ctx.render(scene, method=method, width=6, height=6, spp=1, elements=64, seed=1)
+    assert img.shape == (6, 6, 3) and np.isfinite(img).all(), method
 
 
 def test_cbox_file_defaults_are_read():
