@@ -18,12 +18,12 @@ ROOT = Path(__file__).resolve().parents[2]
 SCENES = sorted(p.parent.name for p in (ROOT / "scenes").glob("*/scene.xml"))
 #: with -m slow: the bathroom (592k triangles: ~30 s to load, mesh and build its BVHs) and the glossy
 #: box (its kernel variants, glossy only, are built by no other test; the office's have its features
-#: and more); of the office, every method but two-pass and path (each method is a kernel variant of
+#: and more); of the office, every method but two-pass (each method is a kernel variant of
 #: its own for the office's features: seconds to build on a clean machine; every method is built and
 #: run with all features on by tests/render/test_variants.py)
 METHODS = methods.names()
 SLOW_SCENES = {"bathroom", "cornell_glossy"}
-SLOW_CASES = {("office", m) for m in METHODS if m not in ("two-pass", "path")}
+SLOW_CASES = {("office", m) for m in METHODS if m != "two-pass"}
 W, H = 12, 10
 
 

@@ -71,9 +71,9 @@ def edge_scene(camera, move=None):
 
 
 METHODS = methods.names(debug=False)  # DOF and motion blur work in every method
-#: the camera's rays are the same code in every method: the default suite checks the two that differ most
-#: (shadow rays only; full paths), the others (a kernel build each for each feature) run with -m slow
-CAMERA_METHODS = [m if m in ("direct", "path") else pytest.param(m, marks=pytest.mark.slow) for m in METHODS]
+#: the camera's rays are the same code in every method: the default suite checks direct (shadow rays
+#: only), the others (a kernel build each for each feature) run with -m slow
+CAMERA_METHODS = [m if m == "direct" else pytest.param(m, marks=pytest.mark.slow) for m in METHODS]
 
 
 def column_profile(ctx, scene, spp, method="direct"):
