@@ -11,6 +11,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 
 
+@pytest.mark.slow  # builds a wheel: ~25 s on a clean machine
 def test_wheel_contains_every_kernel_source(tmp_path):
     r = subprocess.run(
         [

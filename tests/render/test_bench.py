@@ -679,6 +679,7 @@ def test_mitsuba_peer_rows(tmp_path):
 # {{{ the real engine on the Cornell box (tiny)
 
 
+@pytest.mark.slow  # ~25 s on a clean machine (kernel builds); tests/test_benchmarks_smoke.py runs the engine
 @pytest.mark.skipif(not engine_available()[0], reason=f"engine not importable yet: {engine_available()[1]}")
 def test_real_engine_tiny_cornell_bench(tmp_path, monkeypatch):
     pytest.importorskip("mitsuba")
