@@ -61,6 +61,13 @@ def add_arguments(p):
     p.add_argument("--methods", default=DEFAULT_METHODS, help=f"comma-separated (default {DEFAULT_METHODS})")
     p.add_argument("--spp", default="1,4,16", help="samples per pixel, comma-separated (default 1,4,16)")
     p.add_argument(
+        "--denoise",
+        default="path,rushmeier",
+        help="methods that also get denoised rows, METHOD+denoise (Open Image Denoise on a render "
+        "with the albedo/normal AOVs, timed); 'none' for none (default path,rushmeier, where pyoidn "
+        "is installed and the methods run)",
+    )
+    p.add_argument(
         "--method-spp",
         action="append",
         default=[],
@@ -192,6 +199,23 @@ def resolve_scene(arg: str) -> str:
     raise RadiosityError(f"scene {arg!r}: no such file, and no scenes/{arg}/scene.xml")
 
 
+def _denoise_methods(text, methods) -> list[str]:
+    """The ``--denoise`` list: methods of this run; empty (with a note) where pyoidn is missing."""
+    from ..render import denoise
+
+    names = [] if text.strip().lower() == "none" else [m.strip() for m in text.split(",") if m.strip()]
+    every = _methods.names(debug=False)
+    unknown = [m for m in names if m not in every]
+    if unknown:
+        raise RadiosityError(f"--denoise: unknown {unknown} (choose from {', '.join(every)}, or none)")
+    names = [m for m in names if m in methods]
+    ok, why = denoise.available()
+    if names and not ok:
+        print(f"radiosity-cl bench: note: no denoised rows (pyoidn does not import: {why})", file=sys.stderr)
+        return []
+    return names
+
+
 def config_from_args(args):
     from ..cli import parse_defines
     from .runner import ALL_METHODS, BenchConfig, default_scene, parse_devices
@@ -239,6 +263,7 @@ def config_from_args(args):
         flip=args.flip,
         method_spp=_method_spp(args.method_spp, methods),
         method_elements=_method_spp(args.method_elements, methods, "method-elements"),
+        denoise=_denoise_methods(args.denoise, methods),
     )
     if args.quick:
         cfg.width, cfg.height, cfg.spp, cfg.elements = 32, 32, [1, 4], [64, 256]

@@ -18,10 +18,15 @@ from pathlib import Path
 
 from ..render import methods as _methods
 from .compare import group_rows, mean_std
+from .runner import DENOISE_SUFFIX
 
 #: the peer renderer's rows come after the engine's methods
 PEER_METHODS = ("mitsuba-path",)
-METHOD_COLORS = {**{m.name: m.color for m in _methods.ALL}, "mitsuba-path": "black"}
+METHOD_COLORS = {
+    **{m.name: m.color for m in _methods.ALL},
+    **{m.name + DENOISE_SUFFIX: m.color for m in _methods.ALL},  # dashed, beside the method's own curve
+    "mitsuba-path": "black",
+}
 _LINESTYLES = ("-", "--", ":", "-.")
 
 
@@ -72,13 +77,18 @@ def aggregate(rows) -> list[dict]:
         key=lambda a: (
             a["scene"],
             a["device"],
-            order.get(a["method"], 99),
+            _order(order, a["method"]),
             a["method"],
             a["elements"] or 0,
             a["spp"],
         )
     )
     return out
+
+
+def _order(order, method) -> float:
+    """A method's place; its denoised rows right after it."""
+    return order.get(method.removesuffix(DENOISE_SUFFIX), 99) + 0.5 * method.endswith(DENOISE_SUFFIX)
 
 
 def median(values):
@@ -172,6 +182,8 @@ def write_plots(doc: dict, outdir) -> list[Path]:
             style = (
                 _LINESTYLES[elem_order.index(elements) % len(_LINESTYLES)] if elements is not None else "-"
             )
+            if method.endswith(DENOISE_SUFFIX):
+                style = "--"
             ax.plot(
                 [p["time"] for p in pts],
                 [p["relmse"] for p in pts],

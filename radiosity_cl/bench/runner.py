@@ -68,6 +68,9 @@ class BenchConfig:
     method_spp: dict = dataclasses.field(default_factory=dict)  # method -> spp levels instead of ``spp``
     method_elements: dict = dataclasses.field(default_factory=dict)  # method -> element counts instead
     sizes: dict = dataclasses.field(default_factory=dict)  # scene path -> [width, height] instead
+    # methods that also get a denoised row ("METHOD+denoise": its own render with the guide AOVs,
+    # then Open Image Denoise, both timed)
+    denoise: list[str] = dataclasses.field(default_factory=list)
 
     def for_scene(self, scene_path: str) -> BenchConfig:
         """This configuration with the scene's own image size, if it has one."""
@@ -140,9 +143,13 @@ class Engine:
             ctx, scene, elements=elements, rays_per_element=rays_per_element, solver=solver, seed=seed, **kw
         )
 
-    def render(self, ctx, scene, method, spp, shadow_rays, width, height, solution, elements, seed):
-        """The image, and what the renderer reports about itself (rays traced, its buffer bytes)."""
+    def render(
+        self, ctx, scene, method, spp, shadow_rays, width, height, solution, elements, seed, denoise=False
+    ):
+        """The image, and what the renderer reports about itself (rays traced, its buffer bytes).
+        With *denoise*, the render carries the guide AOVs and the image is denoised (timed here)."""
         from ..render import api
+        from ..render import denoise as _denoise
 
         image, aovs = api.render(
             ctx,
@@ -156,7 +163,11 @@ class Engine:
             elements=elements,
             seed=seed,
             info=True,
+            aovs=_denoise.GUIDES if denoise else (),
         )
+        if denoise:
+            with ctx.launcher.host_phase("denoise"):
+                image, _ = _denoise.denoise(image, aovs)
         info = aovs.get("_info")
         if info is None:
             return image
@@ -643,9 +654,16 @@ def _bench_scene(
                 if m in broken:
                     continue
                 build[m] = solve_build if m in RADIOSITY_METHODS else 0.0
+                if True in _denoise_variants(config, m):
+                    build[f"{m}{DENOISE_SUFFIX}"] = build[m]
                 # every spp level: a launch of a new global size may be compiled anew by the driver
                 # (PoCL specialises per work-group size), which must not land in a timed row
-                for spp in config.spp_for(m):
+                for spp, dn in [(p, d) for p in config.spp_for(m) for d in _denoise_variants(config, m)]:
+                    label = f"{m}{DENOISE_SUFFIX}" if dn else m
+                    if m in broken:
+                        break
+                    if label in broken:
+                        continue
                     try:
                         with Span(ctx, "render") as s:
                             engine.render(
@@ -659,18 +677,19 @@ def _bench_scene(
                                 warm_solution if m in RADIOSITY_METHODS else None,
                                 min(config.solve_elements()) if m in RADIOSITY_METHODS else None,
                                 config.seed,
+                                **({"denoise": True} if dn else {}),
                             )
                     except Exception as exc:  # noqa: BLE001
                         fail(
                             "warm-up render",
-                            m,
+                            label,
                             spp,
                             min(config.solve_elements()) if m in RADIOSITY_METHODS else None,
                             exc,
                         )
-                        broken.add(m)
-                        break
-                    build[m] += s.build
+                        broken.add(label)
+                        continue
+                    build[label] += s.build
             del warm_solution
 
         rows = []
@@ -712,9 +731,12 @@ def _bench_scene(
                 for n in config.elements_for(m):
                     if n is not None and n not in solutions:
                         continue
-                    for spp in config.spp_for(m):
+                    for spp, dn in [(p, d) for p in config.spp_for(m) for d in _denoise_variants(config, m)]:
+                        label = f"{m}{DENOISE_SUFFIX}" if dn else m
                         if m in broken:
                             break
+                        if label in broken:
+                            continue
                         solved = solutions.get(n) if n is not None else None
                         tracker.reset_peak()
                         try:
@@ -730,11 +752,12 @@ def _bench_scene(
                                     solved["solution"] if solved else None,
                                     n,
                                     seed,
+                                    **({"denoise": True} if dn else {}),
                                 )
                         except Exception as exc:  # noqa: BLE001
-                            fail("render", m, spp, n, exc)
-                            broken.add(m)
-                            break
+                            fail("render", label, spp, n, exc)
+                            broken.add(label)
+                            continue
                         image, extra = image if isinstance(image, tuple) else (image, {})
                         _apply_render_report(s, extra)
                         rows.append(
@@ -743,7 +766,7 @@ def _bench_scene(
                                 version,
                                 device,
                                 scene_info,
-                                m,
+                                label,
                                 spp,
                                 n,
                                 seed,
@@ -753,14 +776,14 @@ def _bench_scene(
                                 image,
                                 ref,
                                 load_seconds,
-                                build[m],
+                                build.get(label, 0.0),
                                 tracker,
                                 extra,
                             )
                         )
                         e = rows[-1]["error"]["relmse"]
                         _progress(
-                            f"{name} {m} spp={spp}"
+                            f"{name} {label} spp={spp}"
                             + (f" elements={n}" if n else "")
                             + f": {rows[-1]['seconds']['total']:.3f} s, relMSE "
                             + (f"{e:.4g}" if e is not None else "non-finite"),
@@ -768,6 +791,15 @@ def _bench_scene(
                         )
             solutions.clear()
     return rows
+
+
+#: the label of a method's denoised rows
+DENOISE_SUFFIX = "+denoise"
+
+
+def _denoise_variants(config, method) -> tuple:
+    """(False,) or (False, True): whether *method* also gets denoised rows."""
+    return (False, True) if method in (config.denoise or ()) else (False,)
 
 
 def _row(
@@ -852,7 +884,7 @@ def _row(
             width=config.width,
             height=config.height,
             spp=int(spp),
-            shadow_rays=int(config.shadow_rays) if method != "path" else None,
+            shadow_rays=int(config.shadow_rays) if method.removesuffix(DENOISE_SUFFIX) != "path" else None,
             elements=int(elements) if elements is not None else None,
             rays_per_element=config.rays_per_element if elements is not None else None,
             solver=config.solver if elements is not None else None,

@@ -91,6 +91,12 @@ def add_arguments(p):
     p.add_argument("-o", "--output", required=True, help="output image: .exr (linear float) or .png (sRGB)")
     p.add_argument("--exposure", type=float, default=0.0, help="PNG exposure in stops (image x 2^exposure)")
     p.add_argument("--stats", default=None, help="write timings, rays, elements and memory to this JSON file")
+    p.add_argument(
+        "--denoise",
+        action="store_true",
+        help="denoise with Intel Open Image Denoise, guided by the albedo and normal AOVs (optional "
+        "extra: pip install 'radiosity-cl[denoise]'); an .exr output keeps the noisy image as layer 'noisy'",
+    )
 
 
 def parse_aovs(text):
@@ -144,6 +150,22 @@ def prepare(args):
 
 
 def do_render(args, ctx, scene, solution, aovs):
+    """``(image, layers)``; with ``--denoise`` the image is denoised and ``layers['noisy']`` is the
+    render itself (the guide AOVs stay only where ``--aov`` asked for them)."""
+    if not getattr(args, "denoise", False):
+        return _render(args, ctx, scene, solution, aovs)
+    from . import denoise
+
+    image, layers = _render(args, ctx, scene, solution, denoise.with_guides(aovs))
+    with ctx.launcher.host_phase("denoise"):
+        clean, seconds = denoise.denoise(image, layers)
+    layers["_info"].phases["denoise"] = seconds
+    kept = {k: v for k, v in layers.items() if k in aovs or k == "_info"}
+    kept["noisy"] = image
+    return clean, kept
+
+
+def _render(args, ctx, scene, solution, aovs):
     from . import api
 
     check_counts(args)
@@ -214,6 +236,10 @@ def run(args) -> int:
     from ..output import check_writable
 
     check_writable(out)
+    if args.denoise:
+        from .denoise import _require
+
+        _require()  # before minutes of rendering, not after
     if args.stats:
         check_writable(args.stats, "stats file")
     ctx, scene, solution = prepare(args)
@@ -228,6 +254,8 @@ def run(args) -> int:
         scene=str(args.scene),
         partial="1" if info.partial else "0",
     )
+    if args.denoise:
+        meta["denoiser"] = "Intel Open Image Denoise (RT filter, albedo + normal guides)"
     write_image(out, image, layers, meta, exposure=args.exposure)
     if args.stats:
         from ..output import atomic_path

@@ -94,8 +94,10 @@ class StandInEngine:
             n_elements=elements, stats={"iterations": 12, "device_bytes": elements * 1000}
         )
 
-    def render(self, ctx, scene, method, spp, shadow_rays, width, height, solution, elements, seed):
-        self.calls.append(("render", method, spp, elements, seed))
+    def render(
+        self, ctx, scene, method, spp, shadow_rays, width, height, solution, elements, seed, denoise=False
+    ):
+        self.calls.append(("render", method + ("+denoise" if denoise else ""), spp, elements, seed))
         if method in self.broken and spp > 1:
             raise AttributeError(f"kernel for {method} not found")
         if method not in self.built:
@@ -104,7 +106,9 @@ class StandInEngine:
         self._work(ctx, f"render_{method}", spp / 4, rays=width * height * spp)
         rng = np.random.default_rng([seed, spp, elements or 0, len(method)])
         mean = _reference_image(width, height)
-        img = mean + rng.normal(0, 0.2 / np.sqrt(spp), mean.shape)
+        img = mean + rng.normal(0, 0.2 / np.sqrt(spp) / (4 if denoise else 1), mean.shape)
+        if denoise:
+            self._work(ctx, "denoise", 0.5)
         if elements:
             img = img + self.bias / np.sqrt(elements)
         return img.astype(np.float32), dict(device_bytes=4096)
@@ -186,6 +190,24 @@ def test_errors_follow_the_stand_in_noise(standin_doc):
             assert row["error"]["relmse"] == pytest.approx(s * s * np.mean(1 / (r * r + 0.01)), rel=0.4)
             assert row["error"]["reference_floor"] == pytest.approx(np.mean(1e-6 / (r * r + 0.01)), rel=1e-4)
             assert row["reference"] == dict(source="given", path=None, spp=4096)
+
+
+def test_denoised_rows_have_their_own_render_and_label():
+    eng = StandInEngine()
+    doc = run_bench(
+        _config(methods=["path", "two-pass"], denoise=["path"]),
+        engine=eng,
+        reference_fn=lambda cfg, path: REF,
+        peer=False,
+    )
+    rows = {(r["method"], r["params"]["spp"], r["params"]["elements"]): r for r in doc["rows"]}
+    assert {m for m, _, _ in rows} == {"path", "path+denoise", "two-pass"}
+    for (m, spp, _), r in rows.items():
+        if m == "path+denoise":
+            schema.validate_row(r)
+            assert r["params"]["shadow_rays"] is None  # a path row, whatever its label
+            assert ("render", "path+denoise", spp, None, 0) in eng.calls
+            assert r["error"]["relmse"] < rows[("path", spp, None)]["error"]["relmse"]
 
 
 def test_solution_is_shared_across_methods_and_spp():
@@ -590,6 +612,8 @@ def test_cli_writes_json_summary_and_plots(tmp_path):
         "--quiet",
         "--method-spp",
         "path=1",
+        "--denoise",
+        "none",
     )
     assert bench_cli.run(args, engine=StandInEngine(), reference_fn=lambda c, p: REF) == 0
     doc = json.loads((out / "bench.json").read_text())
@@ -715,7 +739,11 @@ def test_real_engine_tiny_cornell_bench(tmp_path, monkeypatch):
     doc = json.loads((out / "bench.json").read_text())
     schema.validate_document(doc)
     methods = {r["method"] for r in doc["rows"]}
-    assert methods == {"direct", "two-pass", "path", "mitsuba-path"}
+    # path also gets denoised rows by default where pyoidn is installed (a test extra)
+    from radiosity_cl.render import denoise
+
+    dn = {"path+denoise"} if denoise.available()[0] else set()
+    assert methods == {"direct", "two-pass", "path", "mitsuba-path"} | dn
     tp = [r for r in doc["rows"] if r["method"] == "two-pass"]
     assert all(r["seconds"]["form_factors"] > 0 and r["seconds"]["solve"] > 0 and r["rays_per_s"] for r in tp)
     assert {r["elements_actual"] is not None for r in tp} == {True}
