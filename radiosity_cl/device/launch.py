@@ -56,15 +56,22 @@ class Launcher:
         *args,
         rays: int = 0,
         wait_for=None,
+        global_offset=None,
     ) -> cl.Event:
-        """Enqueue *kernel* with *args* and record it under *name*. Returns the event."""
+        """Enqueue *kernel* with *args* and record it under *name*. Returns the event.
+        *global_offset*: added to ``get_global_id`` (a launch over a part of a range)."""
         global_size = tuple(
             int(g) for g in (global_size if isinstance(global_size, (tuple, list)) else (global_size,))
         )
         if args:
             kernel.set_args(*args)
         event = cl.enqueue_nd_range_kernel(
-            queue, kernel, global_size, None if local_size is None else tuple(local_size), wait_for=wait_for
+            queue,
+            kernel,
+            global_size,
+            None if local_size is None else tuple(local_size),
+            global_work_offset=None if global_offset is None else tuple(global_offset),
+            wait_for=wait_for,
         )
         self.records.append(LaunchRecord(name, event, global_size, rays))
         return event
@@ -96,7 +103,9 @@ class Launcher:
             rows.append(
                 dict(
                     name=name,
-                    kind="host" if recs[0].event is None else "kernel",
+                    # host phases are named "[host] ..."; a pool's worker processes send their
+                    # launches back as timed records without events
+                    kind="host" if recs[0].name.startswith("[host]") else "kernel",
                     launches=len(recs),
                     total_ms=total * 1e3,
                     mean_ms=total * 1e3 / len(recs),

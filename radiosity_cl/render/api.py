@@ -22,7 +22,7 @@ from ..device.programs import feature_defines
 from ..errors import RadiosityError, SolutionError
 from ..geometry import raycast
 from ..radiosity import api as rapi
-from . import buffers, methods
+from . import buffers, methods, tiles
 from . import gather as _gather
 from .buffers import AOV_NAMES, FILTERS
 
@@ -215,12 +215,44 @@ def render(
             )  # only for work that takes more than about a second
         except ImportError:  # pragma: no cover
             bar = None
+    # several devices: each pass's pixels and film rows go out in chunks over the device pool
+    pooled = tiles.pass_runner(
+        ctx,
+        rec,
+        geo,
+        defines,
+        camera,
+        W,
+        H,
+        nch,
+        seed,
+        strata,
+        max_depth,
+        shadow_rays,
+        (FILTERS[fname], fradius, fstddev),
+        element="element" in aovs,
+        vertex_values=vertex_values,
+        tri_element=tri_element,
+        vertex_values_back=vertex_values_back,
+    )
     t_render = time.perf_counter()
     try:
         s0 = 0
         while s0 < spp:
             c = min(chunk, spp - s0)
             n_items = npix * c
+            if pooled is not None:
+                n_rays, n_bad, ids = pooled.run_pass(s0, c)
+                element_ids = ids if ids is not None else element_ids
+                nonfinite += n_bad
+                rays_total += n_rays
+                s0 += c
+                spp_done = s0
+                if bar is not None:
+                    bar.update(c)
+                if on_pass is not None:
+                    on_pass(spp_done)
+                continue
             ev = ctx.launch(
                 f"render {method}",
                 k_render,
@@ -306,8 +338,11 @@ def render(
             nonfinite,
             npix * spp_done,
         )
-    cl.enqueue_copy(q, accum, b_accum)
-    q.finish()
+    if pooled is not None:
+        accum = pooled.accum
+    else:
+        cl.enqueue_copy(q, accum, b_accum)
+        q.finish()
     acc = accum.reshape(H, W, nch, 4)
     wsum = acc[:, :, 0, 3:4]
     inv = np.where(wsum > 0, 1.0 / np.maximum(wsum, 1e-30), 0.0)

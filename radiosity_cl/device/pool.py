@@ -1,0 +1,510 @@
+"""A pool of devices sharing one job: the job's chunks go out one at a time to whichever device is
+free, and the results come back in the chunks' order.
+
+Why: a render or a radiosity pass on several devices (``--device all``, a list, ``cpu:split=N``)
+should finish sooner than on the fastest alone, and give the same image and solution as one device.
+A static split (device k takes chunk k, k + n, ...) waits for the slowest device; handing chunks out
+dynamically lets a faster device take more of them (the self-scheduling of Polychronopoulos and
+Kuck 1987; LuxCoreRender hands out tiles the same way). The merge never depends on who ran what:
+every chunk's result is a function of the chunk alone (counter-based random numbers keyed by pixel,
+sample and element, not by launch), and :meth:`DevicePool.map` returns them in chunk order, so the
+caller combines them in one fixed order.
+
+Members. Each device of the context is one member with its own queue and its own copy of the job's
+read-only data (the BVH, scene buffers, element mesh): a member holds a
+:class:`~radiosity_cl.context.Context` of its own, whose ``device_scene`` keeps those uploads
+between jobs. Two kinds:
+
+- thread members (the default): one host thread per device in this process. Right for a GPU beside
+  the CPU, or devices of different platforms (one OpenCL context cannot span platforms).
+- process members (``cpu:split=N`` of the PoCL CPU device, or ``RADIOSITY_CL_POOL=processes``): one
+  worker process per sub-device, pinned to its own cores, its PoCL limited to as many threads. PoCL
+  3.0's CPU device runs the work-groups of every sub-device on one process-wide thread pool of the
+  root device's size (its ``pthread_scheduler``: a sub-device only reports fewer compute units), so
+  in one process a 1-unit sub-device alone already keeps every core busy and two of them are no
+  faster than one (measured: both pool threads run a 1-unit sub-device's kernel). Only a process
+  of its own, ``POCL_MAX_PTHREAD_COUNT`` and a CPU affinity give a sub-device its own cores.
+
+Jobs. A :class:`Job` says how to set a member up (``setup(ctx)``: its device copies, once per job
+and member) and how to run one chunk there (``run(ctx, state, chunk)``); for process members it
+must pickle (it is sent once to each worker, the chunks on their own). A Dask worker can run "these
+chunks of this job" with its own pool (:meth:`DevicePool.map`) and the client merges the lists in
+chunk order.
+
+Faults. A chunk that raises on a device is put back and re-run on another device; the device takes
+no more chunks (for the pool's life, see :meth:`DevicePool.readmit`), a :class:`DeviceFaultWarning`
+names it, and only the successful run of each chunk is kept (its result, its rays, its launches in
+the ``profile`` table), so nothing is lost or counted twice. ``fault_hook(device, k)`` is called
+before each device's k-th chunk of a map (k from 0) and may raise to inject a fault in tests.
+
+Figures. Per device: chunks taken, busy seconds (wall time inside its chunks, transfers included),
+rays and rays/s, its share of the work (the job's ``weight`` of the chunks it ran: samples, rays),
+and failures: :meth:`DevicePool.figures` and :func:`format_figures` (the model is LuxCoreRender's
+console, one line per device with its rate and share).
+"""
+
+from __future__ import annotations
+
+import collections
+import concurrent.futures
+import dataclasses
+import logging
+import multiprocessing
+import os
+import pickle
+import threading
+import time
+import uuid
+import warnings
+import weakref
+
+import pyopencl as cl
+
+from ..errors import DeviceError
+from . import devices as _devices
+from .launch import LaunchRecord
+
+log = logging.getLogger(__name__)
+
+ENV_POOL = "RADIOSITY_CL_POOL"
+MODES = ("threads", "processes")
+
+
+class DeviceFaultWarning(RuntimeWarning):
+    """A device of the pool failed a chunk; the chunk ran again on another device."""
+
+
+class Job:
+    """One piece of work for the pool. Subclasses set ``name`` and implement :meth:`run` (and
+    :meth:`setup` when members need device copies of read-only data). ``key`` identifies the job's
+    setup on the members: a new job object gets a new key."""
+
+    name = "job"
+
+    def __init__(self):
+        self.key = uuid.uuid4().hex
+
+    def setup(self, ctx):
+        """The member's state for this job (device buffers, kernels), built once per member."""
+        return None
+
+    def run(self, ctx, state, chunk):
+        """The result of *chunk* on the member whose context is *ctx*. Must not depend on which
+        member runs it (beyond the device's arithmetic)."""
+        raise NotImplementedError
+
+    def weight(self, chunk) -> int:
+        """Work units of *chunk* for the share column (samples, rays); 1 each by default."""
+        return 1
+
+
+@dataclasses.dataclass
+class DeviceFigures:
+    """What one device of the pool did (cumulative until :meth:`DevicePool.reset_figures`)."""
+
+    device: str
+    kind: str
+    chunks: int = 0
+    busy_s: float = 0.0
+    rays: int = 0
+    work: int = 0
+    failures: int = 0
+
+    def as_dict(self, total_work: int) -> dict:
+        d = dataclasses.asdict(self)
+        d["rays_per_s"] = self.rays / self.busy_s if self.rays and self.busy_s > 0 else None
+        d["share"] = self.work / total_work if total_work > 0 else 0.0
+        return d
+
+
+# {{{ members
+
+
+def _device_name(d: cl.Device) -> str:
+    return d.name.strip()
+
+
+class _ThreadMember:
+    """A device driven by a host thread of this process, with a context of its own."""
+
+    kind = "thread"
+
+    def __init__(self, index: int, device: cl.Device, ctx=None):
+        from ..context import Context  # noqa: PLC0415 (context.py imports the modules using the pool)
+
+        self.index = index
+        self.ctx = ctx if ctx is not None else Context(device)
+        cu = int(device.max_compute_units)
+        self.name = f"{index}: {_device_name(device)} ({cu} CU)"
+        self._states: dict = {}
+
+    def run(self, job: Job, chunk):
+        ctx = self.ctx
+        if job.key not in self._states:
+            self._states.clear()  # one job's device data at a time: the context keeps the uploads
+            self._states[job.key] = job.setup(ctx)
+        records = ctx.launcher.records
+        n0 = len(records)
+        try:
+            result = job.run(ctx, self._states[job.key], chunk)
+            ctx.finish()
+            done = records[n0:]
+        finally:
+            del records[n0:]
+        return result, done
+
+    def close(self):
+        self._states.clear()
+
+
+_WORKER: dict = {}
+
+
+def _worker_init(spec, threads: int, cores):
+    """Runs first in a worker process: PoCL's thread count and the CPU affinity must be set before
+    PoCL starts its thread pool (the first platform query)."""
+    os.environ["POCL_MAX_PTHREAD_COUNT"] = str(int(threads))
+    if cores and hasattr(os, "sched_setaffinity"):
+        os.sched_setaffinity(0, set(cores))
+    from ..context import Context  # noqa: PLC0415 (as in _ThreadMember)
+
+    _WORKER["ctx"] = Context(spec)
+    _WORKER["jobs"] = {}
+
+
+def _worker_run(key: str, payload: bytes | None, chunk):
+    ctx = _WORKER["ctx"]
+    jobs = _WORKER["jobs"]
+    if key not in jobs:
+        if payload is None:
+            raise DeviceError("pool worker: job data missing (worker restarted)")
+        jobs.clear()
+        job = pickle.loads(payload)
+        jobs[key] = (job, job.setup(ctx))
+    job, state = jobs[key]
+    records = ctx.launcher.records
+    n0 = len(records)
+    try:
+        result = job.run(ctx, state, chunk)
+        ctx.finish()
+        rows = [(r.name, r.global_size, r.rays, r.seconds()) for r in records[n0:]]
+    finally:
+        del records[n0:]
+    return result, rows
+
+
+def _worker_ping():
+    return os.getpid(), len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
+
+
+class _ProcessMember:
+    """A device in a worker process of its own (one core or more, pinned)."""
+
+    kind = "process"
+
+    def __init__(self, index: int, device: cl.Device, spec, threads: int, cores):
+        self.index = index
+        self.spec, self.threads, self.cores = spec, int(threads), tuple(cores or ())
+        where = f"cores {','.join(map(str, self.cores))}" if self.cores else "unpinned"
+        self.name = f"{index}: {_device_name(device)} (process, {self.threads} thread(s), {where})"
+        self._sent: set = set()
+        self._executor = None
+
+    def _pool(self):
+        if self._executor is None:
+            self._executor = concurrent.futures.ProcessPoolExecutor(
+                1,
+                mp_context=multiprocessing.get_context("spawn"),
+                initializer=_worker_init,
+                initargs=(self.spec, self.threads, self.cores),
+            )
+            self._sent.clear()
+        return self._executor
+
+    def start(self):
+        """Start the worker (its imports and device set-up) without waiting for it."""
+        return self._pool().submit(_worker_ping)
+
+    def run(self, job: Job, chunk):
+        ex = self._pool()
+        payload = None if job.key in self._sent else pickle.dumps(job, protocol=pickle.HIGHEST_PROTOCOL)
+        try:
+            result, rows = ex.submit(_worker_run, job.key, payload, chunk).result()
+        except concurrent.futures.process.BrokenProcessPool:
+            self._executor = None  # a fresh worker next time (after readmit)
+            raise
+        self._sent = {job.key}
+        recs = [LaunchRecord(name, None, gs, rays, secs) for name, gs, rays, secs in rows]
+        return result, recs
+
+    def close(self):
+        if self._executor is not None:
+            self._executor.shutdown(wait=True, cancel_futures=True)
+            self._executor = None
+
+
+# }}}
+
+
+def _pocl_split(devices) -> bool:
+    """True for several sub-devices of one PoCL CPU device (``cpu:split=N``)."""
+    if len(devices) < 2:
+        return False
+    try:
+        parents = {d.parent_device.int_ptr if d.parent_device is not None else None for d in devices}
+    except cl.Error:
+        return False
+    pocl = all("portable computing language" in d.platform.name.lower() for d in devices)
+    cpu = all(d.type & cl.device_type.CPU for d in devices)
+    return pocl and cpu and None not in parents and len(parents) == 1
+
+
+def default_mode(devices) -> str:
+    mode = os.environ.get(ENV_POOL, "").strip().lower()
+    if mode:
+        if mode not in MODES:
+            raise DeviceError(f"{ENV_POOL}={mode!r}: choose {' or '.join(MODES)}")
+        return mode
+    return "processes" if _pocl_split(devices) else "threads"
+
+
+class DevicePool:
+    """The devices of *ctx* as a pool (see the module docstring). ``mode``: ``"threads"`` or
+    ``"processes"`` (default: processes for a PoCL CPU split, else threads; ``RADIOSITY_CL_POOL``
+    overrides). ``devices``: indices into ``ctx.devices`` to use (default all)."""
+
+    def __init__(self, ctx, mode: str | None = None, devices=None):
+        self.ctx = ctx
+        idx = list(range(len(ctx.devices))) if devices is None else [int(i) for i in devices]
+        if not idx:
+            raise DeviceError("a device pool needs at least one device")
+        devs = [ctx.devices[i] for i in idx]
+        self.mode = mode or default_mode(devs)
+        if self.mode not in MODES:
+            raise DeviceError(f"pool mode {self.mode!r}: choose {' or '.join(MODES)}")
+        self.members = []
+        if self.mode == "threads":
+            for i, d in zip(idx, devs):
+                # a one-device context works as its own member: its uploads are reused
+                own = ctx if len(ctx.devices) == 1 else None
+                self.members.append(_ThreadMember(i, d, own))
+        else:
+            cores = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+            at = 0
+            for i, d in zip(idx, devs):
+                n = int(d.max_compute_units)
+                mine = cores[at : at + n] if len(cores) >= at + n else []
+                at += n
+                spec = _root_spec(d)
+                self.members.append(_ProcessMember(i, d, spec, n, mine))
+        self.fault_hook = None
+        self._failed: set[int] = set()
+        self._figures = {m.index: DeviceFigures(m.name, m.kind) for m in self.members}
+        self._lock = threading.Lock()
+
+    # {{{ running
+
+    def map(self, job: Job, chunks, on_result=None) -> list:
+        """Run every chunk of *job* on the pool; the results in chunk order. *on_result(i,
+        result)* is called in the main thread for i = 0, 1, ... as soon as results 0..i are in."""
+        chunks = list(chunks)
+        n = len(chunks)
+        results = [None] * n
+        have = [False] * n
+        pending = collections.deque(range(n))
+        cond = threading.Condition()
+        state = dict(stop=False, delivered=0, left=n)
+        faults = []  # (member, chunk index, exception), warned about from the main thread
+        started = {m.index: 0 for m in self.members}
+
+        def live():
+            return [m for m in self.members if m.index not in self._failed]
+
+        def work(m):
+            while True:
+                with cond:
+                    while not pending and state["left"] and not state["stop"] and m.index not in self._failed:
+                        cond.wait()
+                    if state["stop"] or not pending or m.index in self._failed:
+                        return
+                    i = pending.popleft()
+                    k = started[m.index]
+                    started[m.index] += 1
+                t0 = time.perf_counter()
+                try:
+                    if self.fault_hook is not None:
+                        self.fault_hook(m.index, k)
+                    res, recs = m.run(job, chunks[i])
+                except Exception as exc:  # the device failed this chunk: another one re-runs it
+                    with cond:
+                        pending.appendleft(i)
+                        self._failed.add(m.index)
+                        self._figures[m.index].failures += 1
+                        faults.append((m, i, exc))
+                        cond.notify_all()
+                    return
+                dt = time.perf_counter() - t0
+                with cond:
+                    results[i], have[i] = res, True
+                    state["left"] -= 1
+                    f = self._figures[m.index]
+                    f.chunks += 1
+                    f.busy_s += dt
+                    f.rays += sum(int(r.rays) for r in recs)
+                    f.work += int(job.weight(chunks[i]))
+                    self.ctx.launcher.records.extend(recs)
+                    cond.notify_all()
+
+        if not live():
+            raise DeviceError(self._all_failed_message(job))
+        threads = [threading.Thread(target=work, args=(m,), daemon=True) for m in live()]
+        for t in threads:
+            t.start()
+        warned = 0
+        try:
+            while True:
+                with cond:
+                    while (
+                        state["delivered"] < n
+                        and not have[state["delivered"]]
+                        and len(faults) == warned
+                        and any(t.is_alive() for t in threads)
+                    ):
+                        cond.wait(0.5)
+                    new_faults = faults[warned:]
+                    warned = len(faults)
+                    ready = []
+                    while state["delivered"] < n and have[state["delivered"]]:
+                        ready.append(state["delivered"])
+                        state["delivered"] += 1
+                    alive = any(t.is_alive() for t in threads)
+                for m, i, exc in new_faults:
+                    msg = (
+                        f"device {m.name!r} failed on chunk {i} of {job.name} ({type(exc).__name__}: "
+                        f"{exc}); it takes no more chunks and the chunk re-runs on another device"
+                    )
+                    log.warning(msg)
+                    warnings.warn(msg, DeviceFaultWarning, stacklevel=2)
+                if on_result is not None:
+                    for i in ready:
+                        on_result(i, results[i])
+                if state["delivered"] == n:
+                    break
+                if not alive and not ready and not new_faults:
+                    with cond:
+                        if state["left"] and not any(t.is_alive() for t in threads):
+                            raise DeviceError(self._all_failed_message(job, faults))
+        except BaseException:
+            with cond:
+                state["stop"] = True
+                cond.notify_all()
+            for t in threads:
+                t.join()
+            raise
+        for t in threads:
+            t.join()
+        return results
+
+    def _all_failed_message(self, job, faults=()):
+        last = f": last error {type(faults[-1][2]).__name__}: {faults[-1][2]}" if faults else ""
+        names = ", ".join(repr(m.name) for m in self.members)
+        return f"every device of the pool failed ({names}); {job.name} cannot complete{last}"
+
+    # }}}
+
+    def start(self):
+        """Start process members' workers now (their set-up then overlaps the caller's work)."""
+        return [m.start() for m in self.members if hasattr(m, "start")]
+
+    def readmit(self):
+        """Let failed devices take chunks again."""
+        self._failed.clear()
+
+    @property
+    def failed(self) -> list[str]:
+        return [m.name for m in self.members if m.index in self._failed]
+
+    def figures(self) -> list[dict]:
+        """Per device (cumulative since :meth:`reset_figures`): device, kind, chunks, busy_s,
+        rays, rays_per_s, work, share, failures."""
+        total = sum(f.work for f in self._figures.values())
+        return [self._figures[m.index].as_dict(total) for m in self.members]
+
+    def reset_figures(self):
+        self._figures = {m.index: DeviceFigures(m.name, m.kind) for m in self.members}
+
+    def close(self):
+        for m in self.members:
+            m.close()
+
+    def __len__(self):
+        return len(self.members)
+
+    def __repr__(self):
+        return f"DevicePool({self.mode}: {', '.join(m.name for m in self.members)})"
+
+
+def _root_spec(d: cl.Device):
+    """What a worker process passes to ``devices.select`` for the device *d* is a part of: the
+    index of its root device among all discovered devices."""
+    root = d
+    while root.parent_device is not None:
+        root = root.parent_device
+    for i, x in enumerate(_devices.discover()):
+        if x.int_ptr == root.int_ptr or (
+            _device_name(x) == _device_name(root) and x.platform.name == root.platform.name
+        ):
+            return str(i)
+    raise DeviceError(f"pool: cannot find the root device of {_device_name(d)!r}")
+
+
+_POOLS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+
+def of(ctx, create: bool = True) -> DevicePool | None:
+    """The pool of *ctx* (made on first use), or None where *ctx* has one device: the engine's
+    single-device code paths stay as they are."""
+    pool = _POOLS.get(ctx)
+    if pool is None and create and len(ctx.devices) > 1:
+        pool = _POOLS[ctx] = DevicePool(ctx)
+        weakref.finalize(ctx, pool.close)
+    return pool
+
+
+def attach(ctx, pool: DevicePool) -> DevicePool:
+    """Make *pool* the pool of *ctx* (tests, benchmarks: a chosen mode or subset of devices)."""
+    old = _POOLS.get(ctx)
+    if old is not None and old is not pool:
+        old.close()
+    _POOLS[ctx] = pool
+    return pool
+
+
+def detach(ctx):
+    pool = _POOLS.pop(ctx, None)
+    if pool is not None:
+        pool.close()
+
+
+def chunk_ranges(n: int, parts: int, minimum: int = 1) -> list[tuple[int, int]]:
+    """[a, b) ranges covering 0..n in about *parts* pieces of at least *minimum* (but at least one
+    piece): the cuts depend only on the arguments, not on the devices that run them."""
+    n = int(n)
+    if n <= 0:
+        return []
+    parts = max(1, min(int(parts), n // max(int(minimum), 1) or 1))
+    step = -(-n // parts)
+    return [(a, min(a + step, n)) for a in range(0, n, step)]
+
+
+def format_figures(rows: list[dict]) -> str:
+    """The per-device table: device, kind, chunks, busy s, Mrays/s, share, failures."""
+    head = f"{'device':<60} {'kind':<7} {'chunks':>6} {'busy s':>8} {'Mrays/s':>8} {'share':>6} {'failed':>6}"
+    lines = [head, "-" * len(head)]
+    for r in rows:
+        mr = f"{r['rays_per_s'] / 1e6:8.2f}" if r.get("rays_per_s") else " " * 8
+        lines.append(
+            f"{r['device'][:60]:<60} {r['kind']:<7} {r['chunks']:>6} {r['busy_s']:>8.3f} {mr} "
+            f"{r['share'] * 100:>5.1f}% {r['failures']:>6}"
+        )
+    return "\n".join(lines)

@@ -1,0 +1,260 @@
+"""One sample pass of a render on a device pool (radiosity_cl/device/pool.py).
+
+Why: :func:`radiosity_cl.render.api.render` runs sample passes; with several devices each pass is
+cut into chunks over the pool, and the pass gives the same film as on one device:
+
+1. camera samples: the pass's pixels in ranges, each range's samples ``render_samples`` of
+   [sample0, sample0 + chunk) on whichever device takes it (one launch with ``pixel0``). A sample
+   is a function of (seed, pixel, sample) alone, so the cut changes nothing; the host puts the
+   ranges' samples side by side.
+2. film: the image in bands of rows, each band's ``film_gather`` on a device over the samples of
+   the band and the filter's reach around it (launched with a global offset at the band's first
+   pixel, into a zeroed film), read back and added to the host's film in float32. One device adds
+   each pass into its film on the device (``accum += sum``); here the host adds the same ``sum``
+   to the same value: one correctly rounded float32 addition either way, so the image is
+   bit-identical (``0 + sum`` on the band's zeroed film is ``sum`` exactly).
+
+The ray counts come from the ranges, each sample counted once. Reichert's method (a host-driven
+gather over the whole pass, seeded per pass) keeps the single-device path.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pyopencl as cl
+
+from ..device import pool as _pool
+from ..device.launch import LOCAL_SIZE, padded
+from ..geometry import raycast
+from . import buffers
+from .buffers import AOV_NAMES
+
+#: chunks per device and phase: enough for a fast device to take more of them
+CHUNKS_PER_DEVICE = 6
+#: the fewest samples in a range chunk (smaller chunks spend their time in launch overhead)
+MIN_ITEMS = 1 << 13
+
+
+class PassJob(_pool.Job):
+    """The read-only data of one render on every member (scene, BVH, radiosity values, program)
+    and its two kinds of chunk: ``("samples", s0, c, p0, p1)`` and
+    ``("film", s0, c, y0, y1, q0, samples)`` (module docstring)."""
+
+    name = "render pass"
+
+    def __init__(
+        self,
+        method,
+        geo,
+        defines,
+        camera,
+        W,
+        H,
+        nch,
+        seed,
+        strata,
+        max_depth,
+        shadow_rays,
+        film,
+        vertex_values=None,
+        tri_element=None,
+        vertex_values_back=None,
+    ):
+        super().__init__()
+        self.method = method
+        self.geo, self.defines, self.camera = geo, dict(defines), np.asarray(camera)
+        self.W, self.H, self.nch = int(W), int(H), int(nch)
+        self.seed, self.strata, self.max_depth, self.shadow_rays = seed, strata, max_depth, shadow_rays
+        self.film = film  # (filter code, radius, stddev)
+        self.vertex_values, self.tri_element = vertex_values, tri_element
+        self.vertex_values_back = vertex_values_back
+
+    def __getstate__(self):
+        d = dict(self.__dict__)
+        d["_host_bvh"] = raycast.host_bvh(self.geo)  # workers reuse the build instead of redoing it
+        return d
+
+    def __setstate__(self, d):
+        wide = d.pop("_host_bvh")
+        self.__dict__.update(d)
+        g = self.geo
+        key = (id(g.vertices), id(g.triangles), id(g.vertices_close), len(g.triangles))
+        raycast._HOST_BVH.set(g, (key, wide))
+
+    def weight(self, chunk) -> int:
+        if chunk[0] == "samples":
+            return (chunk[4] - chunk[3]) * chunk[2]
+        return 0  # the film gather is not counted as work in the share column
+
+    def setup(self, ctx):
+        bvh = raycast.device_bvh(ctx, self.geo)
+        sb = buffers.scene_buffers(
+            ctx,
+            self.geo,
+            vertex_values=self.vertex_values,
+            tri_element=self.tri_element,
+            vertex_values_back=self.vertex_values_back,
+        )
+        prog = ctx.program("render.cl", defines=self.defines)
+        mf = cl.mem_flags
+        return dict(
+            bvh=bvh,
+            sb=sb,
+            k_render=ctx.kernel(prog, "render_samples"),
+            k_film=ctx.kernel(prog, "film_gather"),
+            b_cam=cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=self.camera),
+            b_film=cl.Buffer(ctx.cl, mf.READ_WRITE, self.W * self.H * self.nch * 16),
+            bufs={},
+        )
+
+    def _buf(self, ctx, st, name, nbytes):
+        b = st["bufs"].get(name)
+        if b is None or b.size < nbytes:
+            b = st["bufs"][name] = cl.Buffer(ctx.cl, cl.mem_flags.READ_WRITE, max(int(nbytes), 16))
+        return b
+
+    def run(self, ctx, st, chunk):
+        if chunk[0] == "samples":
+            return self._samples(ctx, st, *chunk[1:])
+        return self._film(ctx, st, *chunk[1:])
+
+    def _samples(self, ctx, st, s0, c, p0, p1):
+        n_items = (p1 - p0) * c
+        nch = self.nch
+        b_out = self._buf(ctx, st, "samples", n_items * nch * 16)
+        b_rays = self._buf(ctx, st, "rays", n_items * 4)
+        b_gather = self._buf(ctx, st, "gather", 16)
+        q = ctx.queue
+        ev = ctx.launch(
+            f"render {self.method}",
+            st["k_render"],
+            (padded(n_items),),
+            (LOCAL_SIZE,),
+            *st["bvh"].args,
+            *st["sb"].args,
+            *buffers.RENDER_SAMPLES.pack(
+                camera=st["b_cam"],
+                seed=self.seed,
+                sample0=s0,
+                chunk=c,
+                strata=self.strata,
+                max_depth=self.max_depth,
+                shadow_rays=self.shadow_rays,
+                pixel0=p0,
+                n_items=n_items,
+                out=b_out,
+                gather=b_gather,
+                ray_count=b_rays,
+            ),
+        )
+        record = ctx.launcher.records[-1]
+        samples = np.empty((n_items, nch, 4), np.float32)
+        rc = np.empty(n_items, np.uint32)
+        cl.enqueue_copy(q, rc, b_rays, wait_for=[ev])
+        cl.enqueue_copy(q, samples, b_out)
+        q.finish()
+        bad = int((rc >> 31).sum())
+        rays = int((rc & np.uint32(0x7FFFFFFF)).sum(dtype=np.int64))
+        record.rays = rays
+        return samples, rays, bad
+
+    def _film(self, ctx, st, s0, c, y0, y1, q0, samples):
+        W, H, nch = self.W, self.H, self.nch
+        fcode, radius, stddev = self.film
+        nq = len(samples) // c
+        b_s = self._buf(ctx, st, "film_samples", samples.nbytes)
+        q = ctx.queue
+        cl.enqueue_copy(q, b_s, np.ascontiguousarray(samples))
+        a, e = y0 * W * nch * 16, y1 * W * nch * 16
+        cl.enqueue_fill_buffer(q, st["b_film"], np.zeros(1, np.float32), a, e - a)
+        n_pix = (y1 - y0) * W
+        ctx.launcher.launch(
+            "film gather",
+            q,
+            st["k_film"],
+            (padded(n_pix),),
+            (LOCAL_SIZE,),
+            *buffers.FILM_GATHER.pack(
+                seed=self.seed,
+                sample0=s0,
+                chunk=c,
+                strata=self.strata,
+                W=W,
+                H=H,
+                pixel0=q0,
+                n_pixels=nq,
+                filter_type=fcode,
+                radius=radius,
+                stddev=stddev,
+                samples=b_s,
+                accum=st["b_film"],
+            ),
+            global_offset=(y0 * W,),
+        )
+        out = np.empty((n_pix * nch, 4), np.float32)
+        cl.enqueue_copy(q, out, st["b_film"], src_offset=a)
+        q.finish()
+        return out
+
+
+class PassRunner:
+    """The render's passes on *pool*: :meth:`run_pass` adds one pass to :attr:`accum` (the film,
+    float32 (W H nch, 4), as the device film of one device) and returns (rays, non-finite samples,
+    first-sample element ids or None)."""
+
+    def __init__(self, pool, job: PassJob, radius_px: int, want_element: bool):
+        self.pool, self.job = pool, job
+        self.R = int(radius_px)
+        self.want_element = want_element
+        W, H, nch = job.W, job.H, job.nch
+        self.accum = np.zeros((W * H * nch, 4), np.float32)
+
+    def run_pass(self, s0: int, c: int):
+        job, W, H, nch = self.job, self.job.W, self.job.H, self.job.nch
+        parts = CHUNKS_PER_DEVICE * len(self.pool)
+        npix = W * H
+        rows = _pool.chunk_ranges(H, parts, max(1, MIN_ITEMS // max(W * c, 1)))
+        chunks = [("samples", s0, c, y0 * W, y1 * W) for y0, y1 in rows]
+        samples = np.empty((npix * c, nch, 4), np.float32)
+        tally = [0, 0]
+
+        def put(i, res):
+            smp, rays, bad = res
+            p0, p1 = chunks[i][3], chunks[i][4]
+            samples[p0 * c : p1 * c] = smp
+            tally[0] += rays
+            tally[1] += bad
+
+        self.pool.map(job, chunks, on_result=put)
+        R = self.R
+        films = []
+        for y0, y1 in rows:
+            h0, h1 = max(y0 - R, 0), min(y1 + R, H)
+            films.append(("film", s0, c, y0, y1, h0 * W, samples[h0 * W * c : h1 * W * c]))
+
+        bands = self.pool.map(job, films)
+        for (_, _, _, y0, y1, _, _), band in zip(films, bands):  # a pass is added whole or not at all
+            self.accum[y0 * W * nch : y1 * W * nch] += band
+        ids = None
+        if s0 == 0 and self.want_element:
+            k = 1 + AOV_NAMES.index("element")
+            ids = samples.reshape(npix, c, nch, 4)[:, 0, k, :3].copy()
+        return tally[0], tally[1], ids
+
+
+def pass_runner(ctx, rec, geo, defines, camera, W, H, nch, seed, strata, max_depth, shadow_rays, film, **kw):
+    """A :class:`PassRunner` for the render, or None where the render stays on one device (one
+    device in *ctx*, or a method with a host-driven pass). *film*: (filter code, radius, stddev);
+    *kw*: ``element`` (the element AOV is wanted) and :class:`PassJob`'s radiosity values."""
+    if rec.extra_pass is not None:
+        return None
+    pool = _pool.of(ctx)
+    if pool is None:
+        return None
+    fcode, radius, _ = film
+    # the kernel's reach in rows, ceil(radius - 0.5) in float32, and one more row for rounding:
+    # extra rows change nothing (the kernel visits only pixels within its reach)
+    R = 0 if fcode == buffers.FILTERS["box"] else int(np.ceil(np.float32(radius) - np.float32(0.5))) + 1
+    element = bool(kw.pop("element", False))
+    job = PassJob(rec.name, geo, defines, camera, W, H, nch, seed, strata, max_depth, shadow_rays, film, **kw)
+    return PassRunner(pool, job, R, want_element=element)
