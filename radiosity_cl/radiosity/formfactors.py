@@ -37,6 +37,7 @@ from ..device.launch import LOCAL_SIZE, padded
 from ..errors import RadiosityError
 from ..geometry import raycast
 from ..geometry.elements import KIND_QUAD
+from . import pooled as _pooled
 from .memory import F_HOST_BYTES_PER_NONZERO, check_request_fits
 from .sparse import EstimatorTerms, SparseRows
 
@@ -187,6 +188,17 @@ def compute_form_factors(
     t_asm = 0.0
     t_start = time.perf_counter()
     batches = list(_batches(N, K, batch_rays))
+    pooled_rows = _pooled.trace(ctx, mesh, K, strata, seed, per)  # several devices: over the pool
+    if pooled_rows is not None:
+        for r in pooled_rows:
+            for lst, x in zip((nnz_rows, cols_l, counts_l, esc_l, abs_l), r):
+                lst.append(x)
+        if memory_check is not None:
+            nnz = sum(len(c) for c in cols_l)
+            check_request_fits(
+                ctx, memory_check, N, K, nnz=nnz, host_held=mesh.nbytes() + nnz * F_HOST_BYTES_PER_NONZERO
+            )
+        batches = []  # traced: the loop below is the one-device path
     for r0 in range(0, len(batches), len(queues)):
         group = batches[r0 : r0 + len(queues)]
         for (first, nb), q, ob in zip(group, queues, out_bufs):

@@ -1,0 +1,101 @@
+"""The radiosity pass's ray work on a device pool (radiosity_cl/device/pool.py).
+
+Why: with several devices the form-factor rays (``formfactor_trace``) go out as ranges of elements,
+one range per chunk to whichever device is free, each device with its own copy of the element mesh
+and BVH (a :class:`~radiosity_cl.radiosity.formfactors.DeviceMesh` on its context). A ray's
+random numbers are keyed by (seed, element, ray), so a range traces the same rays wherever it
+runs; each range's hit codes are assembled into its rows on the device's thread (the host sort,
+which then runs side by side too), and the rows are joined in element order: the same F as on one
+device, bit for bit.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pyopencl as cl
+
+from ..device import pool as _pool
+from ..device.launch import LOCAL_SIZE, padded
+from ..geometry import raycast
+
+#: chunks per device: enough for a faster device to take more of them
+CHUNKS_PER_DEVICE = 6
+#: the fewest rays in a chunk (fewer spend their time in launch overhead)
+MIN_RAYS = 1 << 15
+
+
+class FormFactorJob(_pool.Job):
+    """Trace K rays from each element of a range: chunk ``(first, nb)``, result the range's rows
+    as :func:`~radiosity_cl.radiosity.formfactors.assemble` gives them."""
+
+    name = "form factors"
+
+    def __init__(self, mesh, K, strata, seed):
+        super().__init__()
+        self.mesh, self.K, self.strata, self.seed = mesh, int(K), int(strata), int(seed)
+
+    def __getstate__(self):
+        d = dict(self.__dict__)
+        d["_host_bvh"] = raycast.host_bvh(self.mesh.scene)
+        return d
+
+    def __setstate__(self, d):
+        wide = d.pop("_host_bvh")
+        self.__dict__.update(d)
+        g = self.mesh.scene
+        key = (id(g.vertices), id(g.triangles), id(g.vertices_close), len(g.triangles))
+        raycast._HOST_BVH.set(g, (key, wide))
+
+    def weight(self, chunk) -> int:
+        return chunk[1] * self.K
+
+    def setup(self, ctx):
+        from .formfactors import DeviceMesh  # noqa: PLC0415 (formfactors imports this module)
+
+        return dict(dm=DeviceMesh(ctx, self.mesh), buf=None)
+
+    def run(self, ctx, st, chunk):
+        from .formfactors import assemble  # noqa: PLC0415 (as in setup)
+
+        first, nb = chunk
+        K, dm = self.K, st["dm"]
+        nbytes = 4 * nb * K
+        if st["buf"] is None or st["buf"].size < nbytes:
+            st["buf"] = cl.Buffer(ctx.cl, cl.mem_flags.WRITE_ONLY, nbytes)
+        ctx.launch(
+            "formfactor_trace",
+            dm.k_trace,
+            (padded(K), nb),
+            (LOCAL_SIZE, 1),
+            *dm.bvh.args,
+            *dm.ff_args,
+            dm.tri_element,
+            dm.tri_element_back,
+            np.int32(first),
+            np.int32(K),
+            np.int32(self.strata),
+            np.uint32(self.seed & 0xFFFFFFFF),
+            np.int32(nb),
+            st["buf"],
+            rays=nb * K,
+        )
+        codes = np.empty((nb, K), np.int32)
+        cl.enqueue_copy(ctx.queue, codes, st["buf"])
+        return assemble(codes, first, self.mesh.n_elements)
+
+
+def trace(ctx, mesh, K, strata, seed, per):
+    """The rows (nnz per row, cols, counts, escaped, absorbed) of every element range in element
+    order, traced over the pool of *ctx*; None where *ctx* has one device (the caller's loop
+    traces). *per*: the most elements in one range (the caller's batch)."""
+    pool = _pool.of(ctx)
+    if pool is None:
+        return None
+    N = mesh.n_elements
+    parts = CHUNKS_PER_DEVICE * len(pool)
+    ranges = _pool.chunk_ranges(N, max(parts, -(-N // max(per, 1))), max(1, MIN_RAYS // max(K, 1)))
+    chunks = []
+    for a, e in ranges:  # no range above *per* elements (the caller's memory bound per launch)
+        for f in range(a, e, per):
+            chunks.append((f, min(per, e - f)))
+    return pool.map(FormFactorJob(mesh, K, strata, seed), chunks)
