@@ -168,6 +168,7 @@ class Engine:
             rays=int(info.rays),
             device_bytes=int(info.device_bytes),
             phases={k: float(v) for k, v in (info.phases or {}).items()},
+            devices=getattr(info, "devices", None),
         )
 
 
@@ -832,6 +833,8 @@ def _row(
         memory["solution_reported_bytes"] = int(
             engine_stats["memory"]["total_bytes"]
         )  # F + mesh + solution arrays
+    if extra and extra.get("devices"):  # several devices: the render's per-device figures
+        engine_stats = dict(engine_stats, render_devices=extra["devices"])
     image = np.asarray(image, dtype=np.float32)
     if image.shape != ref.mean.shape:
         from ..errors import RadiosityError

@@ -424,11 +424,20 @@ class DevicePool:
     def failed(self) -> list[str]:
         return [m.name for m in self.members if m.index in self._failed]
 
-    def figures(self) -> list[dict]:
-        """Per device (cumulative since :meth:`reset_figures`): device, kind, chunks, busy_s,
-        rays, rays_per_s, work, share, failures."""
-        total = sum(f.work for f in self._figures.values())
-        return [self._figures[m.index].as_dict(total) for m in self.members]
+    def figures(self, since: list[dict] | None = None) -> list[dict]:
+        """Per device (cumulative since :meth:`reset_figures`, or since the earlier result
+        *since* of this call): device, kind, chunks, busy_s, rays, rays_per_s, work, share,
+        failures."""
+        figs = [dataclasses.replace(self._figures[m.index]) for m in self.members]
+        if since is not None:
+            old = {r["device"]: r for r in since}
+            for f in figs:
+                o = old.get(f.device)
+                if o is not None:
+                    for k in ("chunks", "busy_s", "rays", "work", "failures"):
+                        setattr(f, k, getattr(f, k) - o[k])
+        total = sum(f.work for f in figs)
+        return [f.as_dict(total) for f in figs]
 
     def reset_figures(self):
         self._figures = {m.index: DeviceFigures(m.name, m.kind) for m in self.members}
@@ -469,6 +478,22 @@ def of(ctx, create: bool = True) -> DevicePool | None:
         pool = _POOLS[ctx] = DevicePool(ctx)
         weakref.finalize(ctx, pool.close)
     return pool
+
+
+def mark(ctx):
+    """A mark for :func:`since` (None where *ctx* has no pool)."""
+    pool = of(ctx, create=False)
+    return None if pool is None else pool.figures()
+
+
+def since(ctx, before) -> list[dict] | None:
+    """The pool's per-device figures of the work done since *before* (:func:`mark`); None where
+    *ctx* has no pool or the pool did nothing."""
+    pool = of(ctx, create=False)
+    if pool is None:
+        return None
+    rows = pool.figures(since=before)
+    return rows if any(r["chunks"] or r["failures"] for r in rows) else None
 
 
 def attach(ctx, pool: DevicePool) -> DevicePool:

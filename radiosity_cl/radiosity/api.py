@@ -59,6 +59,7 @@ import time
 import numpy as np
 
 from ..color import luminance
+from ..device import pool as _pool
 from ..errors import RadiosityError
 from ..geometry.elements import build_elements, estimate_element_count
 from . import solvers, stochastic
@@ -292,6 +293,7 @@ def solve(
     if time_budget is not None:
         raise RadiosityError(f"a time budget needs the stochastic solver (solver {solver!r} has none)")
     t_all = time.perf_counter()
+    pool_mark = _pool.mark(ctx)  # several devices: what each did of this pass (stats "devices")
     timings = {}
     launcher = ctx.launcher
     if elements is not None:
@@ -378,6 +380,7 @@ def solve(
         # what the cut along contact lines made (geometry.split; None when nothing touches or
         # pierces another surface)
         split=getattr(mesh, "split_stats", None),
+        devices=_pool.since(ctx, pool_mark),
     )
     if solver == "jacobi":
         stats.update(

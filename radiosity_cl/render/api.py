@@ -49,6 +49,8 @@ class RenderInfo:
     phases: dict
     n_elements: int | None
     device_bytes: int
+    #: per device of the pool (device/pool.py figures), None on one device
+    devices: list | None = None
 
 
 def _resolve_solution(ctx, scene, method, solution, elements, seed, phases):
@@ -376,6 +378,7 @@ def render(
             phases,
             solution.n_elements if solution is not None else None,
             int(device_bytes),
+            pooled.figures() if pooled is not None else None,
         )
     return image, out
 

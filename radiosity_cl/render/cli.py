@@ -185,6 +185,7 @@ def stats_dict(ctx, info, scene, solution=None):
         n_triangles=int(len(scene.triangles)),
         device_bytes=info.device_bytes,
         devices=[d.name.strip() for d in ctx.devices],
+        device_figures=info.devices,  # per device of the pool (None on one device)
         kernels=rows,
         builds=[dict(file=r.file, seconds=r.seconds, cached=r.cached) for r in ctx.programs.records],
     )

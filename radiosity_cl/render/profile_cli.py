@@ -60,6 +60,14 @@ def run(args) -> int:
     )
     print(format_table(rows))
     print()
+    from ..device import pool as _pool
+
+    whole = _pool.since(ctx, None)  # the radiosity pass (when solved here) and the render
+    for what, figs in (("the whole run", whole), ("the render", info.devices)):
+        if figs:  # several devices: what each did (LuxCoreRender's console: rate and share per device)
+            print(f"devices, {what}")
+            print(_pool.format_figures(figs))
+            print()
     print(f"{'program build':<34} {'seconds':>9} {'cached':>7}")
     for r in ctx.programs.records:
         print(f"{r.file:<34} {r.seconds:>9.3f} {'yes' if r.cached else 'cold':>7}")

@@ -208,6 +208,11 @@ class PassRunner:
         self.want_element = want_element
         W, H, nch = job.W, job.H, job.nch
         self.accum = np.zeros((W * H * nch, 4), np.float32)
+        self._mark = pool.figures()
+
+    def figures(self) -> list[dict]:
+        """The pool's per-device figures of this render's passes."""
+        return self.pool.figures(since=self._mark)
 
     def run_pass(self, s0: int, c: int):
         job, W, H, nch = self.job, self.job.W, self.job.H, self.job.nch
