@@ -471,8 +471,8 @@ _POOLS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
 
 def of(ctx, create: bool = True) -> DevicePool | None:
-    """The pool of *ctx* (made on first use), or None where *ctx* has one device: the engine's
-    single-device code paths stay as they are."""
+    """The pool of *ctx* (made on first use), or None where *ctx* has one device and no pool was
+    attached: the engine's single-device code paths stay as they are."""
     pool = _POOLS.get(ctx)
     if pool is None and create and len(ctx.devices) > 1:
         pool = _POOLS[ctx] = DevicePool(ctx)
@@ -496,13 +496,16 @@ def since(ctx, before) -> list[dict] | None:
     return rows if any(r["chunks"] or r["failures"] for r in rows) else None
 
 
-def attach(ctx, pool: DevicePool) -> DevicePool:
-    """Make *pool* the pool of *ctx* (tests, benchmarks: a chosen mode or subset of devices)."""
-    old = _POOLS.get(ctx)
-    if old is not None and old is not pool:
+def attach(ctx, pool: DevicePool | None, close_old: bool = True):
+    """Make *pool* the pool of *ctx* (tests, benchmarks: a chosen mode or subset of devices;
+    None: the default pool on next use). Returns the pool it replaces (closed unless
+    *close_old* is False)."""
+    old = _POOLS.pop(ctx, None)
+    if old is not None and old is not pool and close_old:
         old.close()
-    _POOLS[ctx] = pool
-    return pool
+    if pool is not None:
+        _POOLS[ctx] = pool
+    return old
 
 
 def detach(ctx):

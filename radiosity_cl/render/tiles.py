@@ -20,6 +20,8 @@ gather over the whole pass, seeded per pass) keeps the single-device path.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pyopencl as cl
 
@@ -263,3 +265,59 @@ def pass_runner(ctx, rec, geo, defines, camera, W, H, nch, seed, strata, max_dep
     element = bool(kw.pop("element", False))
     job = PassJob(rec.name, geo, defines, camera, W, H, nch, seed, strata, max_depth, shadow_rays, film, **kw)
     return PassRunner(pool, job, R, want_element=element)
+
+
+def consistency_report(ctx, scene, mode=None, **render_kwargs) -> list[dict]:
+    """The same render on each device of *ctx* alone (a one-device pool each, *mode* as
+    :class:`~radiosity_cl.device.pool.DevicePool`), compared with the first device's image: per
+    device its name, seconds, the largest per-pixel difference (absolute, and relative to the
+    largest value of the first image) and where it is (x, y, channel), and whether the images are
+    bit-identical. A radiosity solution is solved once (on *ctx*) and shared, unless given."""
+    from ..radiosity import api as rapi  # noqa: PLC0415 (render/api.py imports this module)
+    from . import api as render_api  # noqa: PLC0415 (as above)
+    from . import methods as _methods  # noqa: PLC0415 (as above)
+
+    kw = dict(render_kwargs)
+    if _methods.get(kw.get("method", _methods.DEFAULT)).needs_solution and kw.get("solution") is None:
+        kw["solution"] = rapi.solve(ctx, scene, elements=kw.pop("elements", None), seed=kw.get("seed", 0))
+    kw.pop("elements", None)
+    rows, first = [], None
+    for i in range(len(ctx.devices)):
+        pool = _pool.DevicePool(ctx, mode=mode, devices=[i])
+        old = _pool.attach(ctx, pool, close_old=False)
+        try:
+            t0 = time.perf_counter()
+            image, _ = render_api.render(ctx, scene, **kw)
+            secs = time.perf_counter() - t0
+        finally:
+            _pool.attach(ctx, old)  # closes the one-device pool
+        if first is None:
+            first = image
+        d = np.abs(image.astype(np.float64) - first.astype(np.float64))
+        d[~np.isfinite(d)] = np.inf
+        k = int(np.argmax(d))
+        y, x, ch = np.unravel_index(k, d.shape)
+        scale = float(np.nanmax(np.abs(first))) if first.size else 0.0
+        rows.append(
+            dict(
+                device=pool.members[0].name,
+                seconds=secs,
+                max_abs_diff=float(d.flat[k]),
+                max_rel_diff=float(d.flat[k] / scale) if scale > 0 else 0.0,
+                at=dict(x=int(x), y=int(y), channel=int(ch)),
+                bit_identical=bool(np.array_equal(image.view(np.uint32), first.view(np.uint32))),
+            )
+        )
+    return rows
+
+
+def format_consistency(rows: list[dict]) -> str:
+    head = f"{'device':<60} {'seconds':>8} {'max |diff|':>11} {'relative':>9} {'at (x, y, c)':>14} identical"
+    lines = [head]
+    for r in rows:
+        at = f"({r['at']['x']}, {r['at']['y']}, {r['at']['channel']})"
+        lines.append(
+            f"{r['device'][:60]:<60} {r['seconds']:>8.3f} {r['max_abs_diff']:>11.3g} "
+            f"{r['max_rel_diff']:>9.2g} {at:>14} {'yes' if r['bit_identical'] else 'no'}"
+        )
+    return "\n".join(lines)

@@ -1,0 +1,256 @@
+"""The device pool (radiosity_cl/device/pool.py): chunks handed out to every device, results in
+chunk order, the same image and form factors as one device, faults re-run elsewhere.
+
+Oracles: the chunks themselves (a job whose result is a function of its chunk), and the engine
+on one device (the pool must give its image and F bit for bit: the same kernels on the same CPU,
+every sample keyed by pixel and sample, every ray by element and ray).
+"""
+
+from __future__ import annotations
+
+import collections
+import threading
+import time
+import warnings
+
+import numpy as np
+import pytest
+
+from radiosity_cl.device import pool as P
+from radiosity_cl.errors import DeviceError
+from radiosity_cl.geometry.elements import build_elements
+from radiosity_cl.radiosity import pooled, testscenes
+from radiosity_cl.radiosity.formfactors import compute_form_factors
+from radiosity_cl.render import api as render_api
+from radiosity_cl.render import tiles
+from tests.render.scenes import cornell as cornell_scene
+
+
+@pytest.fixture
+def tpool(split_ctx):
+    """A thread pool over the two sub-devices, attached to the split context for the test."""
+    pool = P.DevicePool(split_ctx, mode="threads")
+    old = P.attach(split_ctx, pool, close_old=False)
+    yield pool
+    P.attach(split_ctx, old)
+
+
+class Squares(P.Job):
+    """Host arithmetic: the result of chunk c is c * c; counts the runs of every chunk."""
+
+    name = "squares"
+
+    def __init__(self, fail_on=None):
+        super().__init__()
+        self.runs = collections.Counter()
+        self.lock = threading.Lock()
+        self.fail_on = fail_on  # (device index, chunk value): raise once there, after the work
+
+    def run(self, ctx, state, chunk):
+        dev = ctx.devices[0].int_ptr
+        with self.lock:
+            if self.fail_on is not None and self.fail_on[1] == chunk and self.fail_on[0] == dev:
+                self.fail_on = None
+                raise RuntimeError("injected fault")
+            self.runs[chunk] += 1
+        return chunk * chunk
+
+
+def test_results_in_chunk_order(tpool):
+    chunks = list(np.random.default_rng(3).permutation(60))
+    seen = []
+    out = tpool.map(Squares(), chunks, on_result=lambda i, r: seen.append(i))
+    assert out == [c * c for c in chunks]
+    assert seen == list(range(60))  # delivered in order, each once
+    figs = tpool.figures()
+    assert sum(f["chunks"] for f in figs) == 60 and abs(sum(f["share"] for f in figs) - 1) < 1e-12
+
+
+def test_a_faster_device_takes_more_chunks(tpool):
+    def slow_first(device, k):
+        if device == 0:
+            time.sleep(0.03)
+
+    tpool.fault_hook = slow_first
+    job = Squares()
+    tpool.map(job, range(40))
+    f0, f1 = tpool.figures()
+    assert f0["chunks"] + f1["chunks"] == 40
+    assert f1["chunks"] > 2 * f0["chunks"], (f0, f1)
+    assert f0["busy_s"] >= 0.03 * f0["chunks"]
+
+
+def test_a_failed_chunk_runs_again_elsewhere_once(tpool):
+    job = Squares(fail_on=(tpool.members[0].ctx.devices[0].int_ptr, 7))
+    tpool.fault_hook = lambda d, k: None
+    with pytest.warns(P.DeviceFaultWarning, match=r"device '0: .*' failed on chunk \d+ of squares"):
+        out = tpool.map(job, list(range(30)))
+    assert out == [c * c for c in range(30)]
+    assert job.runs == collections.Counter(range(30))  # every chunk ran to the end exactly once
+    f0, f1 = tpool.figures()
+    assert f0["failures"] == 1 and f1["failures"] == 0
+    assert f0["chunks"] + f1["chunks"] == 30
+    assert tpool.failed == [tpool.members[0].name]
+    # the failed device takes no more chunks until it is readmitted
+    tpool.reset_figures()
+    tpool.map(Squares(), range(8))
+    assert tpool.figures()[0]["chunks"] == 0
+    tpool.readmit()
+    assert tpool.failed == []
+
+
+def test_every_device_failing_is_an_error(tpool):
+    def boom(device, k):
+        raise RuntimeError(f"device {device} is gone")
+
+    tpool.fault_hook = boom
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", P.DeviceFaultWarning)
+        with pytest.raises(DeviceError, match="every device of the pool failed.*is gone"):
+            tpool.map(Squares(), range(5))
+
+
+def test_chunk_ranges_cover_once():
+    for n, parts, minimum in ((0, 4, 1), (1, 4, 1), (10, 3, 1), (100, 12, 30), (7, 100, 1)):
+        r = P.chunk_ranges(n, parts, minimum)
+        cover = [i for a, b in r for i in range(a, b)]
+        assert cover == list(range(n))
+        if n:
+            assert all(b - a >= min(minimum, n) for a, b in r[:-1])
+
+
+# {{{ the engine on the pool against one device
+
+
+def _one_device(ctx):
+    if len(ctx.devices) > 1:
+        pytest.skip("a multi-device context")
+    return ctx
+
+
+def test_form_factors_identical_and_counted_once(ctx, split_ctx, tpool, monkeypatch):
+    ctx = _one_device(ctx)
+    mesh = build_elements(testscenes.cornell_like(), elements=200)
+    K = 128
+    a = compute_form_factors(ctx, mesh, K, seed=11)
+
+    class Flaky(pooled.FormFactorJob):
+        """Fails once on device 1 after its launch: the launch's rays must not be counted."""
+
+        failed = False
+
+        def run(self, c, st, chunk):
+            r = super().run(c, st, chunk)
+            if c is tpool.members[1].ctx and not Flaky.failed:
+                Flaky.failed = True
+                raise RuntimeError("injected after the trace")
+            return r
+
+    monkeypatch.setattr(pooled, "MIN_RAYS", 1)  # many small chunks
+    monkeypatch.setattr(pooled, "FormFactorJob", Flaky)
+    split_ctx.launcher.clear()
+    with pytest.warns(P.DeviceFaultWarning, match="device '1: "):
+        b = compute_form_factors(split_ctx, mesh, K, seed=11)
+    assert Flaky.failed
+    for name in ("row_ptr", "cols", "vals"):
+        np.testing.assert_array_equal(getattr(a.F, name), getattr(b.F, name))
+    np.testing.assert_array_equal(a.counts, b.counts)
+    np.testing.assert_array_equal(a.escaped, b.escaped)
+    rows = {r["name"]: r for r in split_ctx.launcher.table()}
+    assert rows["formfactor_trace"]["rays"] == mesh.n_elements * K  # the failed launch is dropped
+    figs = tpool.figures()
+    assert sum(f["rays"] for f in figs) == mesh.n_elements * K
+    assert figs[1]["failures"] == 1
+
+
+@pytest.fixture(scope="module")
+def cornell():
+    return cornell_scene()
+
+
+@pytest.mark.parametrize(
+    "method, rfilter",
+    [("two-pass", None), ("two-pass", ("gaussian", 2.0, 0.5)), ("path", ("tent", 1.5, 0.5))],
+)
+def test_render_identical_to_one_device(ctx, split_ctx, tpool, cornell, monkeypatch, method, rfilter):
+    ctx = _one_device(ctx)
+    scene = cornell
+    sol = ctx.solve(scene, elements=200, rays_per_element=64, seed=2) if method == "two-pass" else None
+    # several passes of 2 + 2 + 1 samples, and many small chunks
+    monkeypatch.setattr(render_api, "SAMPLES_PER_LAUNCH", 40 * 30 * 2)
+    monkeypatch.setattr(tiles, "MIN_ITEMS", 1)
+    kw = dict(method=method, spp=5, width=40, height=30, solution=sol, seed=9, rfilter=rfilter, info=True)
+    aovs = ("element", "albedo", "depth")
+    a, la = ctx.render(scene, aovs=aovs, **kw)
+    b, lb = split_ctx.render(scene, aovs=aovs, **kw)
+    assert a.view(np.uint32).tobytes() == b.view(np.uint32).tobytes()
+    for name in aovs:
+        np.testing.assert_array_equal(la[name], lb[name])
+    ia, ib = la["_info"], lb["_info"]
+    assert ia.rays == ib.rays and ib.spp_done == 5
+    assert ia.devices is None and len(ib.devices) == 2
+    assert sum(f["rays"] for f in ib.devices) == ib.rays  # each sample's rays counted once
+    assert all(f["chunks"] > 0 for f in ib.devices)
+
+
+def test_render_survives_a_device_failure(ctx, split_ctx, tpool, cornell, monkeypatch):
+    ctx = _one_device(ctx)
+    monkeypatch.setattr(tiles, "MIN_ITEMS", 1)
+    kw = dict(method="direct", spp=3, width=32, height=24, seed=4, info=True)
+    a, _ = ctx.render(cornell, **kw)
+
+    def third_chunk_of_device_1(device, k):
+        if device == 1 and k == 2:
+            raise RuntimeError("injected device fault")
+
+    tpool.fault_hook = third_chunk_of_device_1
+    with pytest.warns(P.DeviceFaultWarning, match="device '1: .*injected device fault"):
+        b, lb = split_ctx.render(cornell, **kw)
+    np.testing.assert_array_equal(a, b)
+    figs = lb["_info"].devices
+    assert figs[1]["failures"] == 1 and sum(f["rays"] for f in figs) == lb["_info"].rays
+
+
+def test_consistency_report(split_ctx, cornell):
+    rows = tiles.consistency_report(
+        split_ctx, cornell, mode="threads", method="direct", spp=2, width=24, height=16, seed=1
+    )
+    assert len(rows) == 2
+    assert all(r["bit_identical"] and r["max_abs_diff"] == 0.0 for r in rows)
+    assert "identical" in tiles.format_consistency(rows)
+
+
+# }}}
+
+
+@pytest.mark.slow
+def test_process_members_identical_and_a_killed_worker(ctx, split_ctx, cornell, monkeypatch):
+    """Worker processes (one pinned core each): the same image; a worker killed mid-render has
+    its chunk re-run by the other."""
+    import os
+    import signal
+
+    ctx = _one_device(ctx)
+    monkeypatch.setattr(tiles, "MIN_ITEMS", 1)
+    kw = dict(method="direct", spp=2, width=32, height=24, seed=6)
+    a, _ = ctx.render(cornell, **kw)
+    pool = P.DevicePool(split_ctx, mode="processes")
+    old = P.attach(split_ctx, pool, close_old=False)
+    try:
+        assert all(m.kind == "process" for m in pool.members)
+        pids = [f.result() for f in pool.start()]
+        assert all(n == 1 for _, n in pids)  # each pinned to one core
+        b, _ = split_ctx.render(cornell, **kw)
+        assert a.tobytes() == b.tobytes()
+
+        def kill_worker_0(device, k):
+            if device == 0 and k == 1:
+                os.kill(pids[0][0], signal.SIGKILL)
+                time.sleep(0.2)
+
+        pool.fault_hook = kill_worker_0
+        with pytest.warns(P.DeviceFaultWarning, match="device '0: "):
+            c, _ = split_ctx.render(cornell, **kw)
+        assert a.tobytes() == c.tobytes()
+    finally:
+        P.attach(split_ctx, old)
