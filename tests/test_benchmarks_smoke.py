@@ -68,7 +68,23 @@ def _check_gather(res, out):
     assert v["rays"] > 0 and f"visibility costs {v['cost_ratio']:.0f} x" in out
 
 
-CHECKS = {"rays": _check_rays, "radiosity": _check_radiosity, "gather": _check_gather}
+def _check_devices(res, out):
+    (m,) = res["modes"]
+    n = m["devices"]
+    for what, key in (("render", "render"), ("radiosity pass", "solve"), ("its ray tracing", "trace")):
+        line = next(ln for ln in out.splitlines() if ln.startswith(f"{m['mode']:<9} {what:<16} "))
+        assert f"speed-up {m[f'{key}_speedup_ratio']:.2f}x" in line, line
+    assert m["images_identical"] and f"images of 1 and {n} devices bit-identical: yes" in out
+    assert len(res["consistency"]) == n and all(r["bit_identical"] for r in res["consistency"])
+    assert "load average" in out and "load average after" in out
+
+
+CHECKS = {
+    "rays": _check_rays,
+    "radiosity": _check_radiosity,
+    "gather": _check_gather,
+    "devices": _check_devices,
+}
 
 
 def test_every_device_figure_script_has_a_check():

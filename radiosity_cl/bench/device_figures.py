@@ -29,6 +29,10 @@ SCRIPTS = {
         ["--elements", "1000", "--repeat", "2", "--bw-elements", "8000", "--bw-rays", "512"],
     ),
     "gather": ("benchmarks/gather.py", ["--repeat", "2"]),
+    "devices": (
+        "benchmarks/devices.py",
+        ["--width", "64", "--height", "64", "--spp", "4", "--elements", "400", "--repeat", "2"],
+    ),
 }
 
 

@@ -1,0 +1,199 @@
+#!/usr/bin/env python
+"""The device pool (radiosity_cl/device/pool.py): one render and one radiosity pass on one device
+against all of them, printed with the ratio, the per-device figures and the consistency report.
+
+Why: the pool's goal is a speed-up, e.g. two 1-core sub-devices at least 1.8x one 1-core
+sub-device (``cpu:split=2``). With PoCL that needs worker processes (mode ``processes``: one per
+sub-device, pinned to its core, ``POCL_MAX_PTHREAD_COUNT`` = its compute units): in one process every
+sub-device's kernels run on PoCL's one thread pool of the whole CPU, so mode ``threads`` shows
+what that gives (about 1x on a CPU; the mode for a GPU beside the CPU). Each configuration is a
+pool over the same context: "1 device" holds only its first device, "N devices" all of them; both
+are started and warmed up (worker start-up, program builds, uploads) before the timed runs, which
+interleave the configurations (a loaded machine slows both alike) and report medians. The load
+average (``os.getloadavg``) is printed before and after: on a shared machine a ratio means
+something only when the load was below the core count.
+
+What is timed:
+  - render: ``Context.render`` of the scene with a given radiosity solution (two-pass);
+  - radiosity pass: ``Context.solve`` with the element mesh given (meshing is host work that the
+    pool does not split, measured apart once), i.e. BVH upload, pilot, form factors, Jacobi,
+    gathers; and, inside it, the ray tracing (pilot + form-factor trace wall time).
+Then the images of the configurations are compared bit for bit, and the consistency report
+renders the same image on each device alone (largest per-pixel difference and where).
+
+    python benchmarks/devices.py [--scene S] [--width 128] [--height 128] [--spp 16]
+        [--elements 1000] [--repeat 3] [--modes processes,threads] [--device cpu:split=2] [--json F]
+    python benchmarks/devices.py --smoke   # tiny sizes, threads only: seconds (the test suite)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from radiosity_cl import Context  # noqa: E402
+from radiosity_cl.device import pool as P  # noqa: E402
+from radiosity_cl.geometry.elements import build_elements  # noqa: E402
+from radiosity_cl.render import tiles  # noqa: E402
+from radiosity_cl.scene.loader import load_file  # noqa: E402
+
+
+def _load():
+    return [round(x, 2) for x in os.getloadavg()]
+
+
+def _timed(fn):
+    t0 = time.perf_counter()
+    out = fn()
+    return time.perf_counter() - t0, out
+
+
+def run_mode(ctx, scene, mesh, mode, args, log):
+    n = len(ctx.devices)
+    pools = {1: P.DevicePool(ctx, mode=mode, devices=[0]), n: P.DevicePool(ctx, mode=mode)}
+    for p in pools.values():
+        for f in p.start():
+            f.result()
+    rkw = dict(width=args.width, height=args.height, spp=args.spp, seed=args.seed)
+    sol = None
+    images, times = {}, {k: dict(render=[], solve=[], trace=[]) for k in pools}
+    figures = {}
+    try:
+        for rep in range(args.repeat + 1):  # round 0 warms up (builds, uploads), untimed
+            for k, p in pools.items():
+                P.attach(ctx, p, close_old=False)
+                ts, s = _timed(lambda: ctx.solve(scene, mesh=mesh, seed=args.seed))
+                if sol is None:
+                    sol = s
+                p.reset_figures()
+                tr, (img, _) = _timed(lambda s=sol: ctx.render(scene, solution=s, **rkw))
+                figures[k] = dict(render=p.figures())
+                figures[k]["radiosity"] = s.stats.get("devices")
+                images.setdefault(k, img)
+                if rep:
+                    tm = s.stats["timings"]
+                    times[k]["render"].append(tr)
+                    times[k]["solve"].append(ts)
+                    times[k]["trace"].append(tm["form_factor_trace"] + tm.get("pilot", 0.0))
+                    log(f"  {mode} {k} device(s) round {rep}: render {tr:.3f} s, radiosity pass {ts:.3f} s")
+    finally:
+        P.attach(ctx, None, close_old=False)
+        for p in pools.values():
+            p.close()
+    med = {k: {w: statistics.median(v) for w, v in t.items()} for k, t in times.items()}
+    out = dict(mode=mode, devices=n, seconds=med, figures=figures)
+    for w in ("render", "solve", "trace"):
+        out[f"{w}_speedup_ratio"] = med[1][w] / med[n][w] if med[n][w] > 0 else None
+    out["images_identical"] = bool(images[1].tobytes() == images[n].tobytes())
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--scene", default=str(ROOT / "scenes" / "cornell_box" / "scene.xml"))
+    ap.add_argument("--width", type=int, default=128)
+    ap.add_argument("--height", type=int, default=128)
+    ap.add_argument("--spp", type=int, default=16)
+    ap.add_argument("--elements", type=int, default=1000)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--modes", default="processes,threads")
+    ap.add_argument("--device", default=None, help="the pool's devices (default cpu:split=<compute units>)")
+    ap.add_argument("--json", default=None)
+    ap.add_argument("--smoke", action="store_true", help="tiny sizes, threads only, one repeat")
+    ap.add_argument("--quiet", action="store_true")
+    args = ap.parse_args(argv)
+    if args.smoke:
+        args.width, args.height, args.spp, args.elements, args.repeat = 32, 24, 2, 150, 1
+        args.modes = "threads"
+
+    def log(msg):
+        if not args.quiet:
+            print(msg, file=sys.stderr, flush=True)
+
+    spec = args.device
+    if spec is None:
+        cu = int(Context("cpu").devices[0].max_compute_units)
+        spec = f"cpu:split={max(cu, 2)}" if cu >= 2 else "cpu"
+    ctx = Context(spec)
+    if len(ctx.devices) < 2:  # one device named (the bench passes its --device): split it
+        cu = int(ctx.devices[0].max_compute_units)
+        if cu < 2:
+            print(f"{spec}: one device of one compute unit, nothing to pool", file=sys.stderr)
+            return 2
+        spec = f"{spec}:split={cu}"
+        ctx = Context(spec)
+    scene = load_file(args.scene)
+    t_mesh, mesh = _timed(lambda: build_elements(scene, elements=args.elements))
+    load_before = _load()
+    print(
+        f"{Path(args.scene).parent.name} {args.width}x{args.height} {args.spp} spp, "
+        f"{mesh.n_elements} elements, "
+        f"devices {spec} ({len(ctx.devices)} x {ctx.devices[0].name.strip()}, "
+        f"{ctx.devices[0].max_compute_units} CU each); load average {load_before}; "
+        f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}"
+    )
+    print(f"meshing (host, not pooled): {t_mesh:.3f} s")
+    results = []
+    for mode in [m.strip() for m in args.modes.split(",") if m.strip()]:
+        r = run_mode(ctx, scene, mesh, mode, args, log)
+        results.append(r)
+        n = r["devices"]
+        s1, sn = r["seconds"][1], r["seconds"][n]
+        for what, key in (("render", "render"), ("radiosity pass", "solve"), ("its ray tracing", "trace")):
+            print(
+                f"{mode:<9} {what:<16} 1 device {s1[key]:7.3f} s, {n} devices {sn[key]:7.3f} s: "
+                f"speed-up {r[f'{key}_speedup_ratio']:.2f}x"
+            )
+        print(
+            f"{mode:<9} images of 1 and {n} devices bit-identical: {'yes' if r['images_identical'] else 'NO'}"
+        )
+        for what in ("render", "radiosity"):
+            figs = r["figures"][n].get(what)
+            if figs:
+                print(f"{mode} {n} devices, {what}:")
+                print(P.format_figures(figs))
+    cons = tiles.consistency_report(
+        ctx,
+        scene,
+        mode="threads",
+        width=args.width,
+        height=args.height,
+        spp=args.spp,
+        seed=args.seed,
+        solution=ctx.solve(scene, mesh=mesh, seed=args.seed),
+    )
+    print("consistency (the same render on each device alone, against the first):")
+    print(tiles.format_consistency(cons))
+    load_after = _load()
+    print(f"load average after: {load_after}")
+    doc = dict(
+        scene=str(args.scene),
+        width=args.width,
+        height=args.height,
+        spp=args.spp,
+        elements=mesh.n_elements,
+        device_spec=spec,
+        device=ctx.devices[0].name.strip(),
+        date=time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        load_before=load_before,
+        load_after=load_after,
+        meshing_seconds=t_mesh,
+        modes=results,
+        consistency=cons,
+    )
+    if args.json:
+        Path(args.json).write_text(json.dumps(doc, indent=2, default=float))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
