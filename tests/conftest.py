@@ -32,6 +32,10 @@ def _device_specs():
     return [str(i) for i in range(n)]
 
 
+# a device pool's worker processes (``cpu:split=N``, radiosity_cl/device/pool.py) take seconds to
+# start: tests that split the CPU use thread members unless they ask for processes (test_pool.py)
+os.environ.setdefault("RADIOSITY_CL_POOL", "threads")
+
 DEVICE_SPECS = _device_specs()
 _CONTEXTS: dict[str, object] = {}
 

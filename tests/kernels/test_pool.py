@@ -223,7 +223,6 @@ def test_consistency_report(split_ctx, cornell):
 # }}}
 
 
-@pytest.mark.slow
 def test_process_members_identical_and_a_killed_worker(ctx, split_ctx, cornell, monkeypatch):
     """Worker processes (one pinned core each): the same image; a worker killed mid-render has
     its chunk re-run by the other."""
