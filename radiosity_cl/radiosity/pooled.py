@@ -11,6 +11,9 @@ device, bit for bit.
 
 from __future__ import annotations
 
+import itertools
+import weakref
+
 import numpy as np
 import pyopencl as cl
 
@@ -99,3 +102,101 @@ def trace(ctx, mesh, K, strata, seed, per):
         for f in range(a, e, per):
             chunks.append((f, min(per, e - f)))
     return pool.map(FormFactorJob(mesh, K, strata, seed), chunks)
+
+
+class ShootJob(_pool.Job):
+    """Stochastic Jacobi's shots (radiosity/stochastic.py) for one element mesh: chunk
+    ``(shot, tables, seed, iteration, stream, first, nb)`` traces rays first..first+nb of a shot
+    whose source tables (start, element, fixed-point power) are *tables*; its result is the
+    fixed-point power each element received (uint64 (N, 3)). Integer sums: the host adds the
+    chunks' results in any order and gets the single device's total exactly."""
+
+    name = "stochastic shots"
+
+    def __init__(self, mesh, int64: bool):
+        super().__init__()
+        self.mesh, self.int64 = mesh, bool(int64)
+
+    __getstate__ = FormFactorJob.__getstate__
+    __setstate__ = FormFactorJob.__setstate__
+
+    def weight(self, chunk) -> int:
+        return chunk[-1]
+
+    def setup(self, ctx):
+        from .formfactors import DeviceMesh  # noqa: PLC0415 (formfactors imports this module)
+
+        dm = DeviceMesh(ctx, self.mesh)
+        defines = {"RCL_INT64_ATOMICS": 1} if self.int64 else {}
+        prog = ctx.program("stochastic.cl", scene=self.mesh.scene, defines=defines)
+        n = self.mesh.n_elements
+        mf = cl.mem_flags
+        return dict(
+            dm=dm,
+            kernel=ctx.kernel(prog, "stochastic_shoot"),
+            acc=cl.Buffer(ctx.cl, mf.READ_WRITE, max(24 * n, 24)),
+            start=cl.Buffer(ctx.cl, mf.READ_ONLY, max(4 * n, 4)),
+            elem=cl.Buffer(ctx.cl, mf.READ_ONLY, max(4 * n, 4)),
+            power=cl.Buffer(ctx.cl, mf.READ_ONLY, max(16 * n, 16)),
+            shot=None,
+        )
+
+    def run(self, ctx, st, chunk):
+        shot, (start, src, fixed), seed, iteration, stream, first, nb = chunk
+        q, n, dm = ctx.queue, self.mesh.n_elements, st["dm"]
+        if st["shot"] != shot:  # the shot's tables, once per shot on this device
+            cl.enqueue_copy(q, st["start"], start)
+            cl.enqueue_copy(q, st["elem"], src)
+            cl.enqueue_copy(q, st["power"], fixed)
+            st["shot"] = shot
+        cl.enqueue_fill_buffer(q, st["acc"], np.zeros(1, np.uint64), 0, 24 * n)
+        ctx.launch(
+            "stochastic_shoot",
+            st["kernel"],
+            (padded(nb),),
+            (LOCAL_SIZE,),
+            *dm.bvh.args,
+            *dm.ff_args,
+            dm.tri_element,
+            dm.tri_element_back,
+            st["start"],
+            st["elem"],
+            st["power"],
+            np.int32(len(src)),
+            np.uint32(seed & 0xFFFFFFFF),
+            np.uint32(iteration),
+            np.uint32(stream),
+            np.uint32(first),
+            np.int32(nb),
+            st["acc"],
+            rays=nb,
+        )
+        out = np.empty((n, 3), np.uint64)
+        cl.enqueue_copy(q, out, st["acc"])
+        return out
+
+
+_SHOOT_JOBS: dict = {}
+_SHOTS = itertools.count()
+
+
+def shoot(shooter, start, src, fixed, n_rays, seed, iteration, stream):
+    """The fixed-point power received per element (uint64 (N, 3)) from one shot of *n_rays* rays
+    traced over the pool of the shooter's context; None where it has one device."""
+    pool = _pool.of(shooter.ctx)
+    if pool is None:
+        return None
+    job = _SHOOT_JOBS.get(id(shooter))
+    if job is None or job[0]() is not shooter:
+        _SHOOT_JOBS.clear()  # one solve at a time holds its job
+        job = _SHOOT_JOBS[id(shooter)] = (weakref.ref(shooter), ShootJob(shooter.mesh, shooter.int64))
+    job = job[1]
+    tables = (start, src.astype(np.int32), fixed)
+    shot = next(_SHOTS)  # names the tables: a device uploads them once per shot
+    parts = CHUNKS_PER_DEVICE * len(pool)
+    ranges = _pool.chunk_ranges(n_rays, parts, MIN_RAYS * 2)
+    chunks = [(shot, tables, seed, iteration, stream, a, b - a) for a, b in ranges]
+    total = np.zeros((shooter.mesh.n_elements, 3), np.uint64)
+    for part in pool.map(job, chunks):
+        total += part
+    return total

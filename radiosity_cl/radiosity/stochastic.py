@@ -53,6 +53,7 @@ from ..color import luminance
 from ..device.launch import LOCAL_SIZE, padded
 from ..errors import RadiosityError
 from ..geometry.elements import build_elements
+from . import pooled as _pooled
 from .formfactors import DeviceMesh
 from .solution import Solution
 
@@ -128,6 +129,11 @@ class Shooter:
         scale = 2.0 ** math.floor(math.log2(FIXED_MAX / m)) if m > 0 else 1.0
         fixed = np.zeros((len(src), 4), np.uint32)
         fixed[:, :3] = np.rint(carried * scale).astype(np.uint32)
+        pooled_total = _pooled.shoot(self, start, src, fixed, n_rays, seed, iteration, stream)
+        if pooled_total is not None:  # several devices: the shot's rays went out over the pool
+            self.rays += int(n_rays)
+            self.seconds += time.perf_counter() - t0
+            return pooled_total.astype(np.float64) / scale
         q = self.queues[0]
         cl.enqueue_copy(q, self.src_start, start)
         cl.enqueue_copy(q, self.src_elem, src.astype(np.int32))

@@ -163,6 +163,24 @@ def test_form_factors_identical_and_counted_once(ctx, split_ctx, tpool, monkeypa
     assert figs[1]["failures"] == 1
 
 
+def test_stochastic_shots_identical(ctx, split_ctx, tpool, monkeypatch):
+    from radiosity_cl.radiosity import stochastic
+    from radiosity_cl.radiosity.formfactors import DeviceMesh
+
+    ctx = _one_device(ctx)
+    mesh = build_elements(testscenes.cornell_like(), elements=200)
+    kw = {"rays_per_iteration": 30000, "seed": 5, "target_error": None, "max_iterations": 3}
+    a = stochastic.solve(ctx, mesh, DeviceMesh(ctx, mesh), **kw)
+    monkeypatch.setattr(pooled, "MIN_RAYS", 512)
+    b = stochastic.solve(split_ctx, mesh, DeviceMesh(split_ctx, mesh), **kw)
+    for x, y in zip(a[:3], b[:3]):
+        np.testing.assert_array_equal(x, y)
+    figs = tpool.figures()
+    assert all(f["chunks"] > 0 for f in figs)
+    rays = sum(f["rays"] for f in figs)
+    assert rays == b[3]["rays"]  # each ray counted once
+
+
 @pytest.fixture(scope="module")
 def cornell():
     return cornell_scene()
