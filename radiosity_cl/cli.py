@@ -30,7 +30,8 @@ def add_device_argument(p: argparse.ArgumentParser):
     p.add_argument(
         "--device",
         default=None,
-        help="OpenCL device: index, name substring, or 'cpu:split=N' for N sub-devices "
+        help="OpenCL device: index, name substring, 'cpu:split=N' for N sub-devices, or 'all' or a "
+        "comma-separated list of these (several devices share every job as one pool) "
         "(default: $RADIOSITY_CL_DEVICE, then $PYOPENCL_CTX, then the PoCL CPU device)",
     )
 

@@ -31,9 +31,13 @@ class Context:
         else:
             devs = _devices.select(device)
         self.devices = devs
-        self.cl = cl.Context(devs)
+        # one OpenCL context cannot span platforms (a GPU beside PoCL's CPU): then this context
+        # holds the first device's platform, and the device pool (device/pool.py) gives every
+        # device a context of its own
+        same = [d for d in devs if d.platform.int_ptr == devs[0].platform.int_ptr]
+        self.cl = cl.Context(same)
         props = cl.command_queue_properties.PROFILING_ENABLE
-        self.queues = [cl.CommandQueue(self.cl, d, properties=props) for d in devs]
+        self.queues = [cl.CommandQueue(self.cl, d, properties=props) for d in same]
         self.queue = self.queues[0]
         self.programs = ProgramCache(self.cl)
         self.launcher = Launcher()

@@ -4,8 +4,8 @@ Why: a laptop with only the PoCL CPU device is a first-class user, and a machine
 broken ICD must not stop the program: every platform is probed on its own and failures
 become warnings. Selection understands an index, a case-insensitive substring of the
 platform/device name, ``cpu:split=N`` (sub-devices via clCreateSubDevices, so multi-device
-code can be tested on a 2-core machine), ``RADIOSITY_CL_DEVICE`` and pyopencl's
-``PYOPENCL_CTX``.
+code can be tested on a 2-core machine), ``all`` and comma-separated lists (several devices work as
+one pool: radiosity_cl/device/pool.py), ``RADIOSITY_CL_DEVICE`` and pyopencl's ``PYOPENCL_CTX``.
 """
 
 from __future__ import annotations
@@ -107,7 +107,8 @@ _SPLIT = re.compile(r"^(?P<sel>.*?):split=(?P<n>\d+)$")
 
 
 def select(spec: str | int | None = None) -> list[cl.Device]:
-    """Resolve a device request to a list of devices (several only for ``:split=N``).
+    """Resolve a device request to a list of devices: several for ``all`` (every device that
+    answers), a comma-separated list of the forms below, or ``:split=N``.
 
     Precedence: *spec* (``--device``), then ``RADIOSITY_CL_DEVICE``, then ``PYOPENCL_CTX``,
     then the PoCL CPU device (or the first device if PoCL is absent).
@@ -126,6 +127,18 @@ def select(spec: str | int | None = None) -> list[cl.Device]:
         pocl = [d for d in devices if _is_pocl_cpu(d)]
         return [(pocl or devices)[0]]
     spec = str(spec).strip()
+    if spec.lower() == "all":
+        return devices
+    if "," in spec:  # a list: every item as above, one pool over all of them
+        out = []
+        for item in (x.strip() for x in spec.split(",")):
+            if not item:
+                raise DeviceError(f"empty item in the device list {spec!r}")
+            for d in select(item):
+                if any(d.int_ptr == o.int_ptr for o in out):
+                    raise DeviceError(f"device list {spec!r} names {d.name.strip()!r} twice")
+                out.append(d)
+        return out
     m = _SPLIT.match(spec)
     if m:
         base = _match_one(devices, m.group("sel") or "cpu", spec)

@@ -110,6 +110,23 @@ def test_every_device_failing_is_an_error(tpool):
             tpool.map(Squares(), range(5))
 
 
+def test_select_all_and_lists():
+    from radiosity_cl.device import devices
+
+    everything = devices.discover()
+    assert [d.int_ptr for d in devices.select("all")] == [d.int_ptr for d in everything]
+    with pytest.raises(DeviceError, match="twice"):
+        devices.select("0,0")
+    with pytest.raises(DeviceError, match="empty item"):
+        devices.select("0,")
+    try:
+        subs = devices.select("cpu:split=2")
+    except DeviceError as exc:
+        pytest.skip(str(exc))
+    assert len(subs) == 2 and all(d.parent_device is not None for d in subs)
+    assert P.default_mode(subs) in P.MODES
+
+
 def test_chunk_ranges_cover_once():
     for n, parts, minimum in ((0, 4, 1), (1, 4, 1), (10, 3, 1), (100, 12, 30), (7, 100, 1)):
         r = P.chunk_ranges(n, parts, minimum)
