@@ -52,6 +52,7 @@ import logging
 import multiprocessing
 import os
 import pickle
+import signal
 import threading
 import time
 import uuid
@@ -163,6 +164,9 @@ _WORKER: dict = {}
 def _worker_init(spec, threads: int, cores):
     """Runs first in a worker process: PoCL's thread count and the CPU affinity must be set before
     PoCL starts its thread pool (the first platform query)."""
+    # Ctrl-C reaches the whole process group: the parent stops handing out chunks and returns
+    # what it has; a worker that died of the signal would look like a failed device
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     os.environ["POCL_MAX_PTHREAD_COUNT"] = str(int(threads))
     if cores and hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, set(cores))
