@@ -14,7 +14,9 @@ cut into chunks over the pool, and the pass gives the same film as on one device
    to the same value: one correctly rounded float32 addition either way, so the image is
    bit-identical (``0 + sum`` on the band's zeroed film is ``sum`` exactly).
 
-The ray counts come from the ranges, each sample counted once. Reichert's method (a host-driven
+With the box filter (a sample adds only to its own pixel) both steps run on the same device for
+a band of rows, and only the band's film crosses to the host. The ray counts come from the
+ranges, each sample counted once. Reichert's method (a host-driven
 gather over the whole pass, seeded per pass) keeps the single-device path.
 """
 
@@ -39,8 +41,9 @@ MIN_ITEMS = 1 << 13
 
 class PassJob(_pool.Job):
     """The read-only data of one render on every member (scene, BVH, radiosity values, program)
-    and its two kinds of chunk: ``("samples", s0, c, p0, p1)`` and
-    ``("film", s0, c, y0, y1, q0, samples)`` (module docstring)."""
+    and its kinds of chunk: ``("samples", s0, c, p0, p1)``, ``("film", s0, c, y0, y1, q0,
+    samples)`` (module docstring) and, for the box filter, ``("fused", s0, c, y0, y1)``: both on
+    one device for a band of rows."""
 
     name = "render pass"
 
@@ -86,7 +89,9 @@ class PassJob(_pool.Job):
     def weight(self, chunk) -> int:
         if chunk[0] == "samples":
             return (chunk[4] - chunk[3]) * chunk[2]
-        return 0  # the film gather is not counted as work in the share column
+        if chunk[0] == "fused":
+            return (chunk[4] - chunk[3]) * self.W * chunk[2]
+        return 0  # the film gather alone is not counted as work in the share column
 
     def setup(self, ctx):
         bvh = raycast.device_bvh(ctx, self.geo)
@@ -116,14 +121,17 @@ class PassJob(_pool.Job):
         return b
 
     def run(self, ctx, st, chunk):
-        if chunk[0] == "samples":
-            return self._samples(ctx, st, *chunk[1:])
-        return self._film(ctx, st, *chunk[1:])
+        kind, args = chunk[0], chunk[1:]
+        if kind == "samples":
+            return self._samples(ctx, st, *args)
+        if kind == "film":
+            return self._film(ctx, st, *args)
+        return self._fused(ctx, st, *args)
 
-    def _samples(self, ctx, st, s0, c, p0, p1):
+    def _trace(self, ctx, st, s0, c, p0, p1):
+        """render_samples for pixels p0..p1: (device samples buffer, rays, non-finite samples)."""
         n_items = (p1 - p0) * c
-        nch = self.nch
-        b_out = self._buf(ctx, st, "samples", n_items * nch * 16)
+        b_out = self._buf(ctx, st, "samples", n_items * self.nch * 16)
         b_rays = self._buf(ctx, st, "rays", n_items * 4)
         b_gather = self._buf(ctx, st, "gather", 16)
         q = ctx.queue
@@ -150,23 +158,25 @@ class PassJob(_pool.Job):
             ),
         )
         record = ctx.launcher.records[-1]
-        samples = np.empty((n_items, nch, 4), np.float32)
         rc = np.empty(n_items, np.uint32)
         cl.enqueue_copy(q, rc, b_rays, wait_for=[ev])
-        cl.enqueue_copy(q, samples, b_out)
-        q.finish()
         bad = int((rc >> 31).sum())
         rays = int((rc & np.uint32(0x7FFFFFFF)).sum(dtype=np.int64))
         record.rays = rays
+        return b_out, rays, bad
+
+    def _samples(self, ctx, st, s0, c, p0, p1):
+        b_out, rays, bad = self._trace(ctx, st, s0, c, p0, p1)
+        samples = np.empty(((p1 - p0) * c, self.nch, 4), np.float32)
+        cl.enqueue_copy(ctx.queue, samples, b_out)
         return samples, rays, bad
 
-    def _film(self, ctx, st, s0, c, y0, y1, q0, samples):
+    def _gather(self, ctx, st, s0, c, y0, y1, q0, nq, b_s):
+        """film_gather of rows y0..y1 from the samples of pixels q0..q0+nq in *b_s*: the rows'
+        film (float32 (pixels nch, 4)) of this pass alone."""
         W, H, nch = self.W, self.H, self.nch
         fcode, radius, stddev = self.film
-        nq = len(samples) // c
-        b_s = self._buf(ctx, st, "film_samples", samples.nbytes)
         q = ctx.queue
-        cl.enqueue_copy(q, b_s, np.ascontiguousarray(samples))
         a, e = y0 * W * nch * 16, y1 * W * nch * 16
         cl.enqueue_fill_buffer(q, st["b_film"], np.zeros(1, np.float32), a, e - a)
         n_pix = (y1 - y0) * W
@@ -198,6 +208,18 @@ class PassJob(_pool.Job):
         q.finish()
         return out
 
+    def _film(self, ctx, st, s0, c, y0, y1, q0, samples):
+        b_s = self._buf(ctx, st, "film_samples", samples.nbytes)
+        cl.enqueue_copy(ctx.queue, b_s, np.ascontiguousarray(samples))
+        return self._gather(ctx, st, s0, c, y0, y1, q0, len(samples) // c, b_s)
+
+    def _fused(self, ctx, st, s0, c, y0, y1):
+        """Samples and film of rows y0..y1 on one device: a filter that reaches no other pixel
+        (the box) needs no samples from other chunks, so none cross to the host."""
+        W = self.W
+        b_out, rays, bad = self._trace(ctx, st, s0, c, y0 * W, y1 * W)
+        return self._gather(ctx, st, s0, c, y0, y1, y0 * W, (y1 - y0) * W, b_out), rays, bad
+
 
 class PassRunner:
     """The render's passes on *pool*: :meth:`run_pass` adds one pass to :attr:`accum` (the film,
@@ -221,6 +243,15 @@ class PassRunner:
         parts = CHUNKS_PER_DEVICE * len(self.pool)
         npix = W * H
         rows = _pool.chunk_ranges(H, parts, max(1, MIN_ITEMS // max(W * c, 1)))
+        if self.R == 0 and not self.want_element:  # the box filter: one chunk per rows, both phases
+            fused = [("fused", s0, c, y0, y1) for y0, y1 in rows]
+            tally = [0, 0]
+            bands = self.pool.map(job, fused)
+            for (_, _, _, y0, y1), (band, rays, bad) in zip(fused, bands):
+                self.accum[y0 * W * nch : y1 * W * nch] += band
+                tally[0] += rays
+                tally[1] += bad
+            return tally[0], tally[1], None
         chunks = [("samples", s0, c, y0 * W, y1 * W) for y0, y1 in rows]
         samples = np.empty((npix * c, nch, 4), np.float32)
         tally = [0, 0]

@@ -165,6 +165,7 @@ def test_form_factors_identical_and_counted_once(ctx, split_ctx, tpool, monkeypa
 
     monkeypatch.setattr(pooled, "MIN_RAYS", 1)  # many small chunks
     monkeypatch.setattr(pooled, "FormFactorJob", Flaky)
+    tpool.fault_hook = lambda device, k: time.sleep(0.05) if device == 0 else None  # device 1 takes some
     split_ctx.launcher.clear()
     with pytest.warns(P.DeviceFaultWarning, match="device '1: "):
         b = compute_form_factors(split_ctx, mesh, K, seed=11)
@@ -204,10 +205,15 @@ def cornell():
 
 
 @pytest.mark.parametrize(
-    "method, rfilter",
-    [("two-pass", None), ("two-pass", ("gaussian", 2.0, 0.5)), ("path", ("tent", 1.5, 0.5))],
+    "method, rfilter, aovs",
+    [
+        ("two-pass", None, ("albedo",)),  # the box filter: samples and film on one device per band
+        ("two-pass", None, ("element", "albedo", "depth")),  # the element ids need the samples
+        ("two-pass", ("gaussian", 2.0, 0.5), ("element", "albedo", "depth")),
+        ("path", ("tent", 1.5, 0.5), ("element", "albedo", "depth")),
+    ],
 )
-def test_render_identical_to_one_device(ctx, split_ctx, tpool, cornell, monkeypatch, method, rfilter):
+def test_render_identical_to_one_device(ctx, split_ctx, tpool, cornell, monkeypatch, method, rfilter, aovs):
     ctx = _one_device(ctx)
     scene = cornell
     sol = ctx.solve(scene, elements=200, rays_per_element=64, seed=2) if method == "two-pass" else None
@@ -215,7 +221,6 @@ def test_render_identical_to_one_device(ctx, split_ctx, tpool, cornell, monkeypa
     monkeypatch.setattr(render_api, "SAMPLES_PER_LAUNCH", 40 * 30 * 2)
     monkeypatch.setattr(tiles, "MIN_ITEMS", 1)
     kw = dict(method=method, spp=5, width=40, height=30, solution=sol, seed=9, rfilter=rfilter, info=True)
-    aovs = ("element", "albedo", "depth")
     a, la = ctx.render(scene, aovs=aovs, **kw)
     b, lb = split_ctx.render(scene, aovs=aovs, **kw)
     assert a.view(np.uint32).tobytes() == b.view(np.uint32).tobytes()
@@ -234,11 +239,13 @@ def test_render_survives_a_device_failure(ctx, split_ctx, tpool, cornell, monkey
     kw = dict(method="direct", spp=3, width=32, height=24, seed=4, info=True)
     a, _ = ctx.render(cornell, **kw)
 
-    def third_chunk_of_device_1(device, k):
-        if device == 1 and k == 2:
+    def second_chunk_of_device_1(device, k):
+        if device == 0:
+            time.sleep(0.05)  # device 1 surely takes more than one chunk
+        if device == 1 and k == 1:
             raise RuntimeError("injected device fault")
 
-    tpool.fault_hook = third_chunk_of_device_1
+    tpool.fault_hook = second_chunk_of_device_1
     with pytest.warns(P.DeviceFaultWarning, match="device '1: .*injected device fault"):
         b, lb = split_ctx.render(cornell, **kw)
     np.testing.assert_array_equal(a, b)
