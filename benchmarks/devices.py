@@ -13,7 +13,9 @@ interleave the configurations (a loaded machine slows both alike) and report med
 average (``os.getloadavg``) is printed before and after: on a shared machine a ratio means
 something only when the load was below the core count.
 
-What is timed:
+What is timed (wall seconds; in mode processes also the CPU seconds of this process and of each
+worker during the call, from /proc: the work's split and its serial host part, which a loaded
+machine does not inflate the way it inflates wall time):
   - render: ``Context.render`` of the scene with a given radiosity solution (two-pass);
   - radiosity pass: ``Context.solve`` with the element mesh given (meshing is host work that the
     pool does not split, measured apart once), i.e. BVH upload, pilot, form factors, Jacobi,
@@ -50,31 +52,45 @@ def _load():
     return [round(x, 2) for x in os.getloadavg()]
 
 
-def _timed(fn):
+def _cpu_seconds(pid):
+    """User + system CPU seconds of process *pid* so far (Linux /proc), None where unreadable."""
+    try:
+        f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def _timed(fn, pids=()):
+    """(wall seconds, result, CPU seconds of this process, of each pid) of fn()."""
+    c0 = time.process_time()
+    w0 = [_cpu_seconds(p) for p in pids]
     t0 = time.perf_counter()
     out = fn()
-    return time.perf_counter() - t0, out
+    wall = time.perf_counter() - t0
+    w1 = [_cpu_seconds(p) for p in pids]
+    workers = [None if a is None or b is None else b - a for a, b in zip(w0, w1)]
+    return wall, out, time.process_time() - c0, workers
 
 
 def run_mode(ctx, scene, mesh, mode, args, log):
     n = len(ctx.devices)
     pools = {1: P.DevicePool(ctx, mode=mode, devices=[0]), n: P.DevicePool(ctx, mode=mode)}
-    for p in pools.values():
-        for f in p.start():
-            f.result()
+    pids = {k: [f.result()[0] for f in p.start()] for k, p in pools.items()}
     rkw = dict(width=args.width, height=args.height, spp=args.spp, seed=args.seed)
     sol = None
     images, times = {}, {k: dict(render=[], solve=[], trace=[]) for k in pools}
+    cpu = {k: dict(render=[], solve=[]) for k in pools}  # (this process, the workers) CPU seconds
     figures = {}
     try:
         for rep in range(args.repeat + 1):  # round 0 warms up (builds, uploads), untimed
             for k, p in pools.items():
                 P.attach(ctx, p, close_old=False)
-                ts, s = _timed(lambda: ctx.solve(scene, mesh=mesh, seed=args.seed))
+                ts, s, cs, ws = _timed(lambda: ctx.solve(scene, mesh=mesh, seed=args.seed), pids[k])
                 if sol is None:
                     sol = s
                 p.reset_figures()
-                tr, (img, _) = _timed(lambda s=sol: ctx.render(scene, solution=s, **rkw))
+                tr, (img, _), cr, wr = _timed(lambda s=sol: ctx.render(scene, solution=s, **rkw), pids[k])
                 figures[k] = dict(render=p.figures())
                 figures[k]["radiosity"] = s.stats.get("devices")
                 images.setdefault(k, img)
@@ -83,13 +99,15 @@ def run_mode(ctx, scene, mesh, mode, args, log):
                     times[k]["render"].append(tr)
                     times[k]["solve"].append(ts)
                     times[k]["trace"].append(tm["form_factor_trace"] + tm.get("pilot", 0.0))
+                    cpu[k]["render"].append((cr, wr))
+                    cpu[k]["solve"].append((cs, ws))
                     log(f"  {mode} {k} device(s) round {rep}: render {tr:.3f} s, radiosity pass {ts:.3f} s")
     finally:
         P.attach(ctx, None, close_old=False)
         for p in pools.values():
             p.close()
     med = {k: {w: statistics.median(v) for w, v in t.items()} for k, t in times.items()}
-    out = dict(mode=mode, devices=n, seconds=med, figures=figures)
+    out = dict(mode=mode, devices=n, seconds=med, figures=figures, cpu_seconds=cpu)
     for w in ("render", "solve", "trace"):
         out[f"{w}_speedup_ratio"] = med[1][w] / med[n][w] if med[n][w] > 0 else None
     out["images_identical"] = bool(images[1].tobytes() == images[n].tobytes())
@@ -132,7 +150,7 @@ def main(argv=None):
         spec = f"{spec}:split={cu}"
         ctx = Context(spec)
     scene = load_file(args.scene)
-    t_mesh, mesh = _timed(lambda: build_elements(scene, elements=args.elements))
+    t_mesh, mesh, _, _ = _timed(lambda: build_elements(scene, elements=args.elements))
     load_before = _load()
     print(
         f"{Path(args.scene).parent.name} {args.width}x{args.height} {args.spp} spp, "
@@ -153,9 +171,18 @@ def main(argv=None):
                 f"{mode:<9} {what:<16} 1 device {s1[key]:7.3f} s, {n} devices {sn[key]:7.3f} s: "
                 f"speed-up {r[f'{key}_speedup_ratio']:.2f}x"
             )
-        print(
-            f"{mode:<9} images of 1 and {n} devices bit-identical: {'yes' if r['images_identical'] else 'NO'}"
-        )
+        if mode == "processes":  # CPU seconds per call: the load does not inflate these
+            for key in ("render", "solve"):
+                for k in (1, n):
+                    calls = r["cpu_seconds"][k][key]
+                    main_s = statistics.median(c for c, _ in calls)
+                    per = [statistics.median(w[i] or 0.0 for _, w in calls) for i in range(k)]
+                    print(
+                        f"{mode:<9} {key:<16} {k} device(s) CPU seconds: this process {main_s:.3f}, "
+                        f"workers {', '.join(f'{x:.3f}' for x in per)}"
+                    )
+        same = "yes" if r["images_identical"] else "NO"
+        print(f"{mode:<9} images of 1 and {n} devices bit-identical: {same}")
         for what in ("render", "radiosity"):
             figs = r["figures"][n].get(what)
             if figs:

@@ -226,7 +226,8 @@ class _ProcessMember:
         return self._executor
 
     def start(self):
-        """Start the worker (its imports and device set-up) without waiting for it."""
+        """Start the worker (its imports and device set-up) without waiting for it; the future's
+        result is (pid, cores it may run on)."""
         return self._pool().submit(_worker_ping)
 
     def run(self, job: Job, chunk):
