@@ -28,8 +28,9 @@ between jobs. Two kinds:
 Jobs. A :class:`Job` says how to set a member up (``setup(ctx)``: its device copies, once per job
 and member) and how to run one chunk there (``run(ctx, state, chunk)``); for process members it
 must pickle (it is sent once to each worker, the chunks on their own). A Dask worker can run "these
-chunks of this job" with its own pool (:meth:`DevicePool.map`) and the client merges the lists in
-chunk order.
+chunks of this job" with its own pool (:func:`run_chunks`) and the client merges the lists in chunk
+order; the render's pass driver (render/tiles.py ``PassRunner``) takes anything with ``map(job,
+chunks)`` and ``len()``, so a cluster's map can stand in for the pool.
 
 Faults. A chunk that raises on a device is put back and re-run on another device; the device takes
 no more chunks (for the pool's life, see :meth:`DevicePool.readmit`), a :class:`DeviceFaultWarning`
@@ -541,3 +542,24 @@ def format_figures(rows: list[dict]) -> str:
             f"{r['share'] * 100:>5.1f}% {r['failures']:>6}"
         )
     return "\n".join(lines)
+
+
+_LOCAL: dict = {}
+
+
+def run_chunks(job: Job, chunks, device=None) -> list:
+    """Run *chunks* of *job* on this process's pool over *device* (anything ``--device``
+    takes; one context per spec, kept for the process): the results in chunk order. The entry
+    point for a task of a cluster scheduler (a Dask worker runs "these chunks of this job" with its
+    own devices, and the client merges the lists it gets back in chunk order)."""
+    from ..context import Context  # noqa: PLC0415 (as in _ThreadMember)
+
+    key = None if device is None else str(device)
+    ctx = _LOCAL.get(key)
+    if ctx is None:
+        ctx = _LOCAL[key] = Context(device)
+    pool = of(ctx)
+    if pool is None:  # one device: a pool of it, so that every job runs the same way
+        pool = DevicePool(ctx)
+        attach(ctx, pool)
+    return pool.map(job, chunks)

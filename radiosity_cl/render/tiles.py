@@ -224,7 +224,9 @@ class PassJob(_pool.Job):
 class PassRunner:
     """The render's passes on *pool*: :meth:`run_pass` adds one pass to :attr:`accum` (the film,
     float32 (W H nch, 4), as the device film of one device) and returns (rays, non-finite samples,
-    first-sample element ids or None)."""
+    first-sample element ids or None). *pool*: a :class:`~radiosity_cl.device.pool.DevicePool`, or
+    anything with ``map(job, chunks)`` (results in chunk order), ``len()`` (devices) and
+    ``figures(since=)`` (a cluster's map)."""
 
     def __init__(self, pool, job: PassJob, radius_px: int, want_element: bool):
         self.pool, self.job = pool, job

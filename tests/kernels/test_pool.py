@@ -199,6 +199,19 @@ def test_stochastic_shots_identical(ctx, split_ctx, tpool, monkeypatch):
     assert rays == b[3]["rays"]  # each ray counted once
 
 
+def test_run_chunks_of_a_pickled_job(split_ctx):
+    """A cluster worker's entry point: the job crosses a pickle, any cut of it gives the same rows."""
+    import pickle
+
+    mesh = build_elements(testscenes.cornell_like(), elements=200)
+    job = pickle.loads(pickle.dumps(pooled.FormFactorJob(mesh, 64, 8, 3)))
+    n = mesh.n_elements
+    a = P.run_chunks(job, [(0, n)], device="cpu")
+    b = P.run_chunks(job, [(0, 37), (37, 100), (100, n - 100)], device="cpu:split=2")
+    for k in range(5):
+        np.testing.assert_array_equal(a[0][k], np.concatenate([r[k] for r in b]))
+
+
 @pytest.fixture(scope="module")
 def cornell():
     return cornell_scene()
