@@ -207,7 +207,7 @@ def test_run_chunks_of_a_pickled_job(split_ctx):
     job = pickle.loads(pickle.dumps(pooled.FormFactorJob(mesh, 64, 8, 3)))
     n = mesh.n_elements
     a = P.run_chunks(job, [(0, n)], device="cpu")
-    b = P.run_chunks(job, [(0, 37), (37, 100), (100, n - 100)], device="cpu:split=2")
+    b = P.run_chunks(job, [(0, 37), (37, 63), (100, n - 100)], device="cpu:split=2")  # (first, count)
     for k in range(5):
         np.testing.assert_array_equal(a[0][k], np.concatenate([r[k] for r in b]))
 
