@@ -65,6 +65,7 @@ import pyopencl as cl
 from ..errors import DeviceError
 from . import devices as _devices
 from .launch import LaunchRecord
+from .scene_cache import IdentityWeakMap
 
 log = logging.getLogger(__name__)
 
@@ -472,6 +473,39 @@ def _root_spec(d: cl.Device):
             return str(i)
     raise DeviceError(f"pool: cannot find the root device of {_device_name(d)!r}")
 
+
+# {{{ read-only data sent to worker processes once
+
+_TOKENS = IdentityWeakMap()  # parent side: object -> token
+_RECEIVED: collections.OrderedDict = collections.OrderedDict()  # worker side: token -> object
+RECEIVED_KEPT = 4
+
+
+def token(obj) -> str:
+    """A name for *obj* (a scene, an element mesh) that stays the same while it lives: a worker
+    that has unpickled it once gets the same object back from :func:`received`, so the uploads its
+    context keeps for that object (BVH, scene buffers) are reused by the next job."""
+    t = _TOKENS.get(obj)
+    if t is None:
+        t = uuid.uuid4().hex
+        if not _TOKENS.set(obj, t):
+            return t  # not weakly referenceable: a new name each time, nothing reused
+    return t
+
+
+def received(tok: str, obj):
+    """The object first received under *tok* in this process (*obj* if none: it is kept)."""
+    hit = _RECEIVED.get(tok)
+    if hit is not None:
+        _RECEIVED.move_to_end(tok)
+        return hit, False
+    _RECEIVED[tok] = obj
+    while len(_RECEIVED) > RECEIVED_KEPT:
+        _RECEIVED.popitem(last=False)
+    return obj, True
+
+
+# }}}
 
 _POOLS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 

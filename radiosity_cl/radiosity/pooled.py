@@ -19,12 +19,35 @@ import pyopencl as cl
 
 from ..device import pool as _pool
 from ..device.launch import LOCAL_SIZE, padded
+from ..device.scene_cache import IdentityWeakMap
 from ..geometry import raycast
 
 #: chunks per device: enough for a faster device to take more of them
 CHUNKS_PER_DEVICE = 6
 #: the fewest rays in a chunk (fewer spend their time in launch overhead)
 MIN_RAYS = 1 << 15
+
+
+_DEVICE_MESHES = IdentityWeakMap()  # mesh -> {id(context): (weakref to it, DeviceMesh)}
+
+
+def device_mesh(ctx, mesh):
+    """The member's DeviceMesh of *mesh* (element buffers, BVH, kernels), built once per mesh and
+    context: the pilot, the full pass and every stochastic iteration reuse it."""
+    from .formfactors import DeviceMesh  # noqa: PLC0415 (formfactors imports this module)
+
+    per = _DEVICE_MESHES.get(mesh)
+    if per is None:
+        per = {}
+        _DEVICE_MESHES.set(mesh, per)
+    hit = per.get(id(ctx))
+    if hit is not None and hit[0]() is ctx:
+        return hit[1]
+    for k in [k for k, (ref, _) in per.items() if ref() is None]:
+        del per[k]
+    dm = DeviceMesh(ctx, mesh)
+    per[id(ctx)] = (weakref.ref(ctx), dm)
+    return dm
 
 
 class FormFactorJob(_pool.Job):
@@ -39,23 +62,24 @@ class FormFactorJob(_pool.Job):
 
     def __getstate__(self):
         d = dict(self.__dict__)
+        d["_token"] = _pool.token(self.mesh)  # a worker that has the mesh keeps it (and its uploads)
         d["_host_bvh"] = raycast.host_bvh(self.mesh.scene)
         return d
 
     def __setstate__(self, d):
-        wide = d.pop("_host_bvh")
+        wide, tok = d.pop("_host_bvh"), d.pop("_token")
         self.__dict__.update(d)
-        g = self.mesh.scene
-        key = (id(g.vertices), id(g.triangles), id(g.vertices_close), len(g.triangles))
-        raycast._HOST_BVH.set(g, (key, wide))
+        self.mesh, new = _pool.received(tok, self.mesh)
+        if new:
+            g = self.mesh.scene
+            key = (id(g.vertices), id(g.triangles), id(g.vertices_close), len(g.triangles))
+            raycast._HOST_BVH.set(g, (key, wide))
 
     def weight(self, chunk) -> int:
         return chunk[1] * self.K
 
     def setup(self, ctx):
-        from .formfactors import DeviceMesh  # noqa: PLC0415 (formfactors imports this module)
-
-        return dict(dm=DeviceMesh(ctx, self.mesh), buf=None)
+        return dict(dm=device_mesh(ctx, self.mesh), buf=None)
 
     def run(self, ctx, st, chunk):
         from .formfactors import assemble  # noqa: PLC0415 (as in setup)
@@ -124,9 +148,7 @@ class ShootJob(_pool.Job):
         return chunk[-1]
 
     def setup(self, ctx):
-        from .formfactors import DeviceMesh  # noqa: PLC0415 (formfactors imports this module)
-
-        dm = DeviceMesh(ctx, self.mesh)
+        dm = device_mesh(ctx, self.mesh)
         defines = {"RCL_INT64_ATOMICS": 1} if self.int64 else {}
         prog = ctx.program("stochastic.cl", scene=self.mesh.scene, defines=defines)
         n = self.mesh.n_elements

@@ -39,6 +39,25 @@ CHUNKS_PER_DEVICE = 6
 MIN_ITEMS = 1 << 13
 
 
+def _pool_state(job, attr):
+    """A job's pickle for worker processes: its scene under a token (a worker that has it keeps
+    the object, and so its uploads) and the host BVH build (workers do not redo it)."""
+    d = dict(job.__dict__)
+    d["_token"] = _pool.token(getattr(job, attr))
+    d["_host_bvh"] = raycast.host_bvh(getattr(job, attr))
+    return d
+
+
+def _set_pool_state(job, d, attr):
+    wide, tok = d.pop("_host_bvh"), d.pop("_token")
+    job.__dict__.update(d)
+    g, new = _pool.received(tok, getattr(job, attr))
+    setattr(job, attr, g)
+    if new:
+        key = (id(g.vertices), id(g.triangles), id(g.vertices_close), len(g.triangles))
+        raycast._HOST_BVH.set(g, (key, wide))
+
+
 class PassJob(_pool.Job):
     """The read-only data of one render on every member (scene, BVH, radiosity values, program)
     and its kinds of chunk: ``("samples", s0, c, p0, p1)``, ``("film", s0, c, y0, y1, q0,
@@ -75,16 +94,10 @@ class PassJob(_pool.Job):
         self.vertex_values_back = vertex_values_back
 
     def __getstate__(self):
-        d = dict(self.__dict__)
-        d["_host_bvh"] = raycast.host_bvh(self.geo)  # workers reuse the build instead of redoing it
-        return d
+        return _pool_state(self, "geo")
 
     def __setstate__(self, d):
-        wide = d.pop("_host_bvh")
-        self.__dict__.update(d)
-        g = self.geo
-        key = (id(g.vertices), id(g.triangles), id(g.vertices_close), len(g.triangles))
-        raycast._HOST_BVH.set(g, (key, wide))
+        _set_pool_state(self, d, "geo")
 
     def weight(self, chunk) -> int:
         if chunk[0] == "samples":
