@@ -281,7 +281,9 @@ class DevicePool:
     overrides). ``devices``: indices into ``ctx.devices`` to use (default all)."""
 
     def __init__(self, ctx, mode: str | None = None, devices=None):
-        self.ctx = ctx
+        # the pool keeps the context's launcher (the profile table), not the context: the context
+        # holds the pool (``of``), and is freed with it
+        self.launcher = ctx.launcher
         idx = list(range(len(ctx.devices))) if devices is None else [int(i) for i in devices]
         if not idx:
             raise DeviceError("a device pool needs at least one device")
@@ -292,7 +294,8 @@ class DevicePool:
         self.members = []
         if self.mode == "threads":
             for i, d in zip(idx, devs):
-                # a one-device context works as its own member: its uploads are reused
+                # a one-device context works as its own member (its uploads are reused); such a
+                # pool is only ever attached by hand (``of`` makes none), and detached the same way
                 own = ctx if len(ctx.devices) == 1 else None
                 self.members.append(_ThreadMember(i, d, own))
         else:
@@ -307,7 +310,6 @@ class DevicePool:
         self.fault_hook = None
         self._failed: set[int] = set()
         self._figures = {m.index: DeviceFigures(m.name, m.kind) for m in self.members}
-        self._lock = threading.Lock()
 
     # {{{ running
 
@@ -359,7 +361,7 @@ class DevicePool:
                     f.busy_s += dt
                     f.rays += sum(int(r.rays) for r in recs)
                     f.work += int(job.weight(chunks[i]))
-                    self.ctx.launcher.records.extend(recs)
+                    self.launcher.records.extend(recs)
                     cond.notify_all()
 
         if not live():

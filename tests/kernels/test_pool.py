@@ -43,13 +43,16 @@ class Squares(P.Job):
     def __init__(self, fail_on=None):
         super().__init__()
         self.runs = collections.Counter()
+        self.per_device = collections.Counter()
         self.lock = threading.Lock()
-        self.fail_on = fail_on  # (device index, chunk value): raise once there, after the work
+        self.fail_on = fail_on  # (device, n): raise once on that device's n-th chunk (from 0)
 
     def run(self, ctx, state, chunk):
         dev = ctx.devices[0].int_ptr
         with self.lock:
-            if self.fail_on is not None and self.fail_on[1] == chunk and self.fail_on[0] == dev:
+            n = self.per_device[dev]
+            self.per_device[dev] += 1
+            if self.fail_on is not None and self.fail_on == (dev, n):
                 self.fail_on = None
                 raise RuntimeError("injected fault")
             self.runs[chunk] += 1
@@ -81,8 +84,8 @@ def test_a_faster_device_takes_more_chunks(tpool):
 
 
 def test_a_failed_chunk_runs_again_elsewhere_once(tpool):
-    job = Squares(fail_on=(tpool.members[0].ctx.devices[0].int_ptr, 7))
-    tpool.fault_hook = lambda d, k: None
+    job = Squares(fail_on=(tpool.members[0].ctx.devices[0].int_ptr, 2))
+    tpool.fault_hook = lambda d, k: time.sleep(0.02) if d == 1 else None  # device 0 surely takes 3
     with pytest.warns(P.DeviceFaultWarning, match=r"device '0: .*' failed on chunk \d+ of squares"):
         out = tpool.map(job, list(range(30)))
     assert out == [c * c for c in range(30)]
