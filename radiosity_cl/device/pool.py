@@ -518,6 +518,7 @@ def of(ctx, create: bool = True) -> DevicePool | None:
     pool = _POOLS.get(ctx)
     if pool is None and create and len(ctx.devices) > 1:
         pool = _POOLS[ctx] = DevicePool(ctx)
+        pool.start()  # worker processes come up (seconds) while the caller prepares its first job
         weakref.finalize(ctx, pool.close)
     return pool
 
