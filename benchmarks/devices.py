@@ -10,8 +10,11 @@ what that gives (about 1x on a CPU; the mode for a GPU beside the CPU). Each con
 pool over the same context: "1 device" holds only its first device, "N devices" all of them; both
 are started and warmed up (worker start-up, program builds, uploads) before the timed runs, which
 interleave the configurations (a loaded machine slows both alike) and report medians. The load
-average (``os.getloadavg``) is printed before and after: on a shared machine a ratio means
-something only when the load was below the core count.
+average (``os.getloadavg``) is printed before and after, and the scheduler's ceiling: how much
+more work N CPU-bound processes of this session do than one, measured in the same run. Linux's
+autogroup scheduling gives every session its fair share of the CPUs however many processes it
+runs, so on a machine that other sessions keep busy the ceiling falls towards 1 and bounds every
+speed-up below: compare the speed-ups with it.
 
 What is timed (wall seconds; in mode processes also the CPU seconds of this process and of each
 worker during the call, from /proc: the work's split and its serial host part, which a loaded
@@ -71,6 +74,35 @@ def _timed(fn, pids=()):
     w1 = [_cpu_seconds(p) for p in pids]
     workers = [None if a is None or b is None else b - a for a, b in zip(w0, w1)]
     return wall, out, time.process_time() - c0, workers
+
+
+def _burn(seconds, q):
+    t = time.perf_counter()
+    n = 0
+    while time.perf_counter() - t < seconds:
+        n += 1
+    q.put(n)
+
+
+def scheduler_ceiling(n: int, seconds: float) -> float:
+    """Work done per second by *n* CPU-bound processes of this session over that of one: what the
+    machine gives this session for n-way parallel work now. On a shared Linux machine with
+    autogroup scheduling every session gets its fair share of the CPUs however many processes it
+    runs, so with other sessions busy this ceiling falls towards 1 (and no pool can beat it)."""
+    import multiprocessing as mp
+
+    ctx = mp.get_context("spawn")
+    rates = []
+    for k in (1, n):
+        q = ctx.Queue()
+        procs = [ctx.Process(target=_burn, args=(seconds, q)) for _ in range(k)]
+        for p in procs:
+            p.start()
+        total = sum(q.get() for _ in procs)
+        for p in procs:
+            p.join()
+        rates.append(total)
+    return rates[1] / rates[0]
 
 
 def run_mode(ctx, scene, mesh, mode, args, log):
@@ -160,6 +192,11 @@ def main(argv=None):
         f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}"
     )
     print(f"meshing (host, not pooled): {t_mesh:.3f} s")
+    ceiling = scheduler_ceiling(len(ctx.devices), 0.5 if args.smoke else 3.0)
+    print(
+        f"scheduler ceiling: {len(ctx.devices)} busy processes do {ceiling:.2f}x the work of one "
+        f"(a perfectly parallel job's speed-up on this machine now)"
+    )
     results = []
     for mode in [m.strip() for m in args.modes.split(",") if m.strip()]:
         r = run_mode(ctx, scene, mesh, mode, args, log)
@@ -214,6 +251,7 @@ def main(argv=None):
         load_before=load_before,
         load_after=load_after,
         meshing_seconds=t_mesh,
+        scheduler_ceiling=ceiling,
         modes=results,
         consistency=cons,
     )

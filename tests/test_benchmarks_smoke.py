@@ -77,6 +77,7 @@ def _check_devices(res, out):
     assert m["images_identical"] and f"images of 1 and {n} devices bit-identical: yes" in out
     assert len(res["consistency"]) == n and all(r["bit_identical"] for r in res["consistency"])
     assert "load average" in out and "load average after" in out
+    assert f"do {res['scheduler_ceiling']:.2f}x the work of one" in out
 
 
 CHECKS = {
