@@ -1,0 +1,224 @@
+"""The radiosity pass's ray work on a device pool (radiosity_cl/device/pool.py).
+
+Why: with several devices the form-factor rays (``formfactor_trace``) go out as ranges of elements,
+one range per chunk to whichever device is free, each device with its own copy of the element mesh
+and BVH (a :class:`~radiosity_cl.radiosity.formfactors.DeviceMesh` on its context). A ray's
+random numbers are keyed by (seed, element, ray), so a range traces the same rays wherever it
+runs; each range's hit codes are assembled into its rows on the device's thread (the host sort,
+which then runs side by side too), and the rows are joined in element order: the same F as on one
+device, bit for bit.
+"""
+
+from __future__ import annotations
+
+import itertools
+import weakref
+
+import numpy as np
+import pyopencl as cl
+
+from ..device import pool as _pool
+from ..device.launch import LOCAL_SIZE, padded
+from ..device.scene_cache import IdentityWeakMap
+from ..geometry import raycast
+
+#: chunks per device: enough for a faster device to take more of them
+CHUNKS_PER_DEVICE = 6
+#: the fewest rays in a chunk (fewer spend their time in launch overhead)
+MIN_RAYS = 1 << 15
+
+
+_DEVICE_MESHES = IdentityWeakMap()  # mesh -> {id(context): (weakref to it, DeviceMesh)}
+
+
+def device_mesh(ctx, mesh):
+    """The member's DeviceMesh of *mesh* (element buffers, BVH, kernels), built once per mesh and
+    context: the pilot, the full pass and every stochastic iteration reuse it."""
+    from .formfactors import DeviceMesh  # noqa: PLC0415 (formfactors imports this module)
+
+    per = _DEVICE_MESHES.get(mesh)
+    if per is None:
+        per = {}
+        _DEVICE_MESHES.set(mesh, per)
+    hit = per.get(id(ctx))
+    if hit is not None and hit[0]() is ctx:
+        return hit[1]
+    for k in [k for k, (ref, _) in per.items() if ref() is None]:
+        del per[k]
+    dm = DeviceMesh(ctx, mesh)
+    per[id(ctx)] = (weakref.ref(ctx), dm)
+    return dm
+
+
+class FormFactorJob(_pool.Job):
+    """Trace K rays from each element of a range: chunk ``(first, nb)``, result the range's rows
+    as :func:`~radiosity_cl.radiosity.formfactors.assemble` gives them."""
+
+    name = "form factors"
+
+    def __init__(self, mesh, K, strata, seed):
+        super().__init__()
+        self.mesh, self.K, self.strata, self.seed = mesh, int(K), int(strata), int(seed)
+
+    def __getstate__(self):
+        d = dict(self.__dict__)
+        d["_token"] = _pool.token(self.mesh)  # a worker that has the mesh keeps it (and its uploads)
+        d["_host_bvh"] = raycast.host_bvh(self.mesh.scene)
+        return d
+
+    def __setstate__(self, d):
+        wide, tok = d.pop("_host_bvh"), d.pop("_token")
+        self.__dict__.update(d)
+        self.mesh, new = _pool.received(tok, self.mesh)
+        if new:
+            g = self.mesh.scene
+            key = (id(g.vertices), id(g.triangles), id(g.vertices_close), len(g.triangles))
+            raycast._HOST_BVH.set(g, (key, wide))
+
+    def weight(self, chunk) -> int:
+        return chunk[1] * self.K
+
+    def setup(self, ctx):
+        return dict(dm=device_mesh(ctx, self.mesh), buf=None)
+
+    def run(self, ctx, st, chunk):
+        from .formfactors import assemble  # noqa: PLC0415 (as in setup)
+
+        first, nb = chunk
+        K, dm = self.K, st["dm"]
+        nbytes = 4 * nb * K
+        if st["buf"] is None or st["buf"].size < nbytes:
+            st["buf"] = cl.Buffer(ctx.cl, cl.mem_flags.WRITE_ONLY, nbytes)
+        ctx.launch(
+            "formfactor_trace",
+            dm.k_trace,
+            (padded(K), nb),
+            (LOCAL_SIZE, 1),
+            *dm.bvh.args,
+            *dm.ff_args,
+            dm.tri_element,
+            dm.tri_element_back,
+            np.int32(first),
+            np.int32(K),
+            np.int32(self.strata),
+            np.uint32(self.seed & 0xFFFFFFFF),
+            np.int32(nb),
+            st["buf"],
+            rays=nb * K,
+        )
+        codes = np.empty((nb, K), np.int32)
+        cl.enqueue_copy(ctx.queue, codes, st["buf"])
+        return assemble(codes, first, self.mesh.n_elements)
+
+
+def trace(ctx, mesh, K, strata, seed, per):
+    """The rows (nnz per row, cols, counts, escaped, absorbed) of every element range in element
+    order, traced over the pool of *ctx*; None where *ctx* has one device (the caller's loop
+    traces). *per*: the most elements in one range (the caller's batch)."""
+    pool = _pool.of(ctx)
+    if pool is None:
+        return None
+    N = mesh.n_elements
+    parts = CHUNKS_PER_DEVICE * len(pool)
+    ranges = _pool.chunk_ranges(N, max(parts, -(-N // max(per, 1))), max(1, MIN_RAYS // max(K, 1)))
+    chunks = []
+    for a, e in ranges:  # no range above *per* elements (the caller's memory bound per launch)
+        for f in range(a, e, per):
+            chunks.append((f, min(per, e - f)))
+    return pool.map(FormFactorJob(mesh, K, strata, seed), chunks)
+
+
+class ShootJob(_pool.Job):
+    """Stochastic Jacobi's shots (radiosity/stochastic.py) for one element mesh: chunk
+    ``(shot, tables, seed, iteration, stream, first, nb)`` traces rays first..first+nb of a shot
+    whose source tables (start, element, fixed-point power) are *tables*; its result is the
+    fixed-point power each element received (uint64 (N, 3)). Integer sums: the host adds the
+    chunks' results in any order and gets the single device's total exactly."""
+
+    name = "stochastic shots"
+
+    def __init__(self, mesh, int64: bool):
+        super().__init__()
+        self.mesh, self.int64 = mesh, bool(int64)
+
+    __getstate__ = FormFactorJob.__getstate__
+    __setstate__ = FormFactorJob.__setstate__
+
+    def weight(self, chunk) -> int:
+        return chunk[-1]
+
+    def setup(self, ctx):
+        dm = device_mesh(ctx, self.mesh)
+        defines = {"RCL_INT64_ATOMICS": 1} if self.int64 else {}
+        prog = ctx.program("stochastic.cl", scene=self.mesh.scene, defines=defines)
+        n = self.mesh.n_elements
+        mf = cl.mem_flags
+        return dict(
+            dm=dm,
+            kernel=ctx.kernel(prog, "stochastic_shoot"),
+            acc=cl.Buffer(ctx.cl, mf.READ_WRITE, max(24 * n, 24)),
+            start=cl.Buffer(ctx.cl, mf.READ_ONLY, max(4 * n, 4)),
+            elem=cl.Buffer(ctx.cl, mf.READ_ONLY, max(4 * n, 4)),
+            power=cl.Buffer(ctx.cl, mf.READ_ONLY, max(16 * n, 16)),
+            shot=None,
+        )
+
+    def run(self, ctx, st, chunk):
+        shot, (start, src, fixed), seed, iteration, stream, first, nb = chunk
+        q, n, dm = ctx.queue, self.mesh.n_elements, st["dm"]
+        if st["shot"] != shot:  # the shot's tables, once per shot on this device
+            cl.enqueue_copy(q, st["start"], start)
+            cl.enqueue_copy(q, st["elem"], src)
+            cl.enqueue_copy(q, st["power"], fixed)
+            st["shot"] = shot
+        cl.enqueue_fill_buffer(q, st["acc"], np.zeros(1, np.uint64), 0, 24 * n)
+        ctx.launch(
+            "stochastic_shoot",
+            st["kernel"],
+            (padded(nb),),
+            (LOCAL_SIZE,),
+            *dm.bvh.args,
+            *dm.ff_args,
+            dm.tri_element,
+            dm.tri_element_back,
+            st["start"],
+            st["elem"],
+            st["power"],
+            np.int32(len(src)),
+            np.uint32(seed & 0xFFFFFFFF),
+            np.uint32(iteration),
+            np.uint32(stream),
+            np.uint32(first),
+            np.int32(nb),
+            st["acc"],
+            rays=nb,
+        )
+        out = np.empty((n, 3), np.uint64)
+        cl.enqueue_copy(q, out, st["acc"])
+        return out
+
+
+_SHOOT_JOBS: dict = {}
+_SHOTS = itertools.count()
+
+
+def shoot(shooter, start, src, fixed, n_rays, seed, iteration, stream):
+    """The fixed-point power received per element (uint64 (N, 3)) from one shot of *n_rays* rays
+    traced over the pool of the shooter's context; None where it has one device."""
+    pool = _pool.of(shooter.ctx)
+    if pool is None:
+        return None
+    job = _SHOOT_JOBS.get(id(shooter))
+    if job is None or job[0]() is not shooter:
+        _SHOOT_JOBS.clear()  # one solve at a time holds its job
+        job = _SHOOT_JOBS[id(shooter)] = (weakref.ref(shooter), ShootJob(shooter.mesh, shooter.int64))
+    job = job[1]
+    tables = (start, src.astype(np.int32), fixed)
+    shot = next(_SHOTS)  # names the tables: a device uploads them once per shot
+    parts = CHUNKS_PER_DEVICE * len(pool)
+    ranges = _pool.chunk_ranges(n_rays, parts, MIN_RAYS * 2)
+    chunks = [(shot, tables, seed, iteration, stream, a, b - a) for a, b in ranges]
+    total = np.zeros((shooter.mesh.n_elements, 3), np.uint64)
+    for part in pool.map(job, chunks):
+        total += part
+    return total
