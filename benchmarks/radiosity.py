@@ -323,65 +323,159 @@ def bench_pass(ctx, scene, elements, seed=0):
 # {{{ 4. stochastic Jacobi against the stored-F pass at equal error
 
 
-def _rms_rel(H, ref, area):
-    """Area-weighted RMS over elements (ref > 0) of the relative error of the luminance of H."""
+def _power_rel(H, ref, area):
+    """Power-weighted RMS over elements (ref > 0; weights area x ref) of the relative error of the
+    luminance of H: the measure both solvers' estimates report (radiosity/api.py module doc)."""
     from radiosity_cl.color import luminance
 
-    h, r = luminance(H), luminance(ref)
+    h, r = luminance(H).astype(np.float64), luminance(ref).astype(np.float64)
     ok = r > 0
-    a = np.asarray(area, np.float64)[ok]
-    return float(np.sqrt((a * (h[ok] / r[ok] - 1) ** 2).sum() / a.sum()))
+    p = np.asarray(area, np.float64)[ok] * r[ok]
+    return float(np.sqrt((p * (h[ok] / r[ok] - 1) ** 2).sum() / p.sum()))
 
 
-def bench_stochastic(ctx, scene, elements, ref_factor=3.0, seed=0):
-    """One mesh; the stored-F pass at its defaults (pilot to 5%), then the stochastic solver run to
-    the stored-F pass's estimated indirect error; a reference: the stochastic solver (another key)
-    to 1/ref_factor of that error. Times are each pass's own total (BVH + upload, pilot, tracing,
-    solve, gathers; the shared meshing excluded). The true errors are against the reference (its
-    own estimated error adds in quadrature, printed beside)."""
+def _pass_seconds(sol):
+    t = sol.stats["timings"]
+    return t["total"] - t["meshing"]
+
+
+def _timed_solve(ctx, scene, mesh, **kw):
+    c0 = time.process_time()
+    sol = api.solve(ctx, scene, mesh=mesh, **kw)
+    sol.stats["cpu_seconds"] = time.process_time() - c0
+    return sol
+
+
+def bench_stochastic(ctx, scene, elements, ref_factor=2.0, seed=0):
+    """One mesh; the stored-F pass at its defaults (pilot to 5%), then stochastic Jacobi:
+    (a) run to the stored-F pass's estimated indirect error ("equal estimated error");
+    (b) run to the estimate that gives the stored-F pass's TRUE error ("equal true error": the
+        stochastic estimate tracks its true error, so its target is est_a x true_F / true_a);
+    (c) run for the stored-F pass's time ("equal time": the error each reaches);
+    a reference: stochastic (another key) to 1/ref_factor of the stored-F estimate. True errors are
+    power-weighted against the reference, its own estimated error taken out in quadrature (both
+    solvers' errors are independent of the reference's). Times are each pass's own total (BVH +
+    upload, pilot, tracing, solve, gathers; the shared meshing excluded); process CPU seconds beside
+    (a shared machine: the other sessions' load moves the wall times)."""
     t0 = time.perf_counter()
     mesh = build_elements(scene, elements=elements)
     t_mesh = time.perf_counter() - t0
-    sf = api.solve(ctx, scene, mesh=mesh, seed=seed)
-    e_f = sf.stats["rel_error_indirect"]
-    ss = api.solve(ctx, scene, mesh=mesh, solver="stochastic", target_error=e_f, seed=seed)
-    sr = api.solve(
-        ctx, scene, mesh=mesh, solver="stochastic", target_error=e_f / ref_factor, seed=seed + 7777
+    st = {"solver": "stochastic"}
+    sf = _timed_solve(ctx, scene, mesh, seed=seed)
+    e_f, tf = sf.stats["rel_error_indirect"], _pass_seconds(sf)
+    sa = _timed_solve(ctx, scene, mesh, target_error=e_f, seed=seed, **st)
+    sr = _timed_solve(ctx, scene, mesh, target_error=e_f / ref_factor, seed=seed + 7777, **st)
+    ref_est = sr.stats["rel_error_indirect"]
+
+    def true(sol):
+        e = _power_rel(sol.H_indirect, sr.H_indirect, mesh.area)
+        return float(np.sqrt(max(e * e - ref_est * ref_est, 0.0)))
+
+    true_f, true_a = true(sf), true(sa)
+    e_b = sa.stats["rel_error_indirect"] * true_f / true_a if true_a > 0 else e_f
+    sb = _timed_solve(ctx, scene, mesh, target_error=e_b, seed=seed + 1, **st)
+    bvh = sa.stats["timings"]["bvh_upload"]
+    sc = _timed_solve(
+        ctx, scene, mesh, target_error=None, time_budget=max(tf - bvh, 0.05), seed=seed + 2, **st
     )
-    tf = sf.stats["timings"]["total"] - sf.stats["timings"]["meshing"]
-    ts = ss.stats["timings"]["total"] - ss.stats["timings"]["meshing"]
-    true_f = _rms_rel(sf.H_indirect, sr.H_indirect, mesh.area)
-    true_s = _rms_rel(ss.H_indirect, sr.H_indirect, mesh.area)
     N = mesh.n_elements
+
+    def row(sol):
+        s = sol.stats
+        return dict(
+            seconds=_pass_seconds(sol),
+            cpu_seconds=s["cpu_seconds"],
+            est=s["rel_error_indirect"],
+            true=true(sol),
+            rays=s["rays"],
+            iterations=s.get("iterations"),
+            stop=s.get("stop"),
+            device_bytes_per_element=s.get("device_bytes_per_element"),
+        )
+
+    f = row(sf)
+    f.update(
+        rays_per_element=sf.stats["rays_per_element"],
+        f_bytes_per_element=sf.stats["memory"]["form_factor_bytes"] / N,
+        host_bytes_per_element=sf.stats["memory"]["bytes_per_element"],
+    )
+    a, b, c = row(sa), row(sb), row(sc)
     return dict(
         elements=N,
         meshing_s=t_mesh,
-        stored=dict(
-            seconds=tf,
-            est=e_f,
-            true=true_f,
-            rays=sf.stats["rays"],
-            rays_per_element=sf.stats["rays_per_element"],
-            f_bytes_per_element=sf.stats["memory"]["form_factor_bytes"] / N,
-            host_bytes_per_element=sf.stats["memory"]["bytes_per_element"],
-        ),
-        stochastic=dict(
-            seconds=ts,
-            est=ss.stats["rel_error_indirect"],
-            true=true_s,
-            rays=ss.stats["rays"],
-            iterations=ss.stats["iterations"],
-            device_bytes_per_element=ss.stats["device_bytes_per_element"],
-            stop=ss.stats["stop"],
-        ),
-        reference=dict(
-            seconds=sr.stats["timings"]["total"], est=sr.stats["rel_error_indirect"], rays=sr.stats["rays"]
-        ),
-        # equal estimated error: the stochastic run stops at the stored-F pass's estimate
-        speedup_est=tf / ts,
-        # equal true error: Monte Carlo time ~ error^-2, the stochastic time scaled to the
-        # stored-F pass's true error (the pilot's fixed cost is not separated: approximate)
-        speedup_true=tf / (ts * (true_s / true_f) ** 2) if true_f > 0 else float("nan"),
+        stored=f,
+        equal_est=a,
+        equal_true=b,
+        equal_time=c,
+        reference=dict(seconds=_pass_seconds(sr), est=ref_est, rays=sr.stats["rays"]),
+        speedup_est=f["seconds"] / a["seconds"],
+        speedup_true=f["seconds"] / b["seconds"],
+        speedup_true_cpu=f["cpu_seconds"] / b["cpu_seconds"],
+        # at equal time: error ratio, and the speed ratio it implies (MC error ~ time^-1/2)
+        error_ratio_equal_time=f["true"] / c["true"] if c["true"] > 0 else float("nan"),
+    )
+
+
+def bench_memory(ctx, elements, rays_per_iteration, iterations=2):
+    """Device bytes per element of the stochastic solver's state on a synthetic scene (a closed
+    box cut into *elements* quads), a few iterations; and the process's peak RSS."""
+    import resource
+
+    from radiosity_cl.radiosity import stochastic, testscenes
+    from radiosity_cl.radiosity.formfactors import DeviceMesh
+
+    t0 = time.perf_counter()
+    mesh = build_elements(
+        testscenes.closed_box(size=2.0, rho=0.5, emission=[1.0, 1.0, 1.0]), elements=elements
+    )
+    t_mesh = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    dm = DeviceMesh(ctx, mesh)
+    t_bvh = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    _, _, _, info = stochastic.solve(
+        ctx, mesh, dm, rays_per_iteration=rays_per_iteration, target_error=None, max_iterations=iterations
+    )
+    N = mesh.n_elements
+    scene_dev = dm.bvh.nbytes + sum(x.size for x in (*dm.ff_args, dm.tri_element, dm.tri_element_back))
+    return dict(
+        elements=N,
+        triangles=int(len(mesh.scene.triangles)),
+        device_solver_bytes_per_element=info["device_bytes_per_element"],
+        device_scene_bytes_per_element=scene_dev / N,
+        iterations=info["iterations"],
+        rays=info["rays"],
+        meshing_s=t_mesh,
+        bvh_upload_s=t_bvh,
+        solve_s=time.perf_counter() - t0,
+        peak_rss_gib=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2**20,
+    )
+
+
+def bench_bathroom(ctx, solver="stochastic"):
+    """The bathroom's whole radiosity pass at its default settings against the build of its scene's
+    BVH (host build, the same code that builds the element scene's BVH inside the pass)."""
+    from radiosity_cl.geometry import raycast
+
+    scene = _load_scene("bathroom")
+    c0, t0 = time.process_time(), time.perf_counter()
+    raycast.host_bvh(scene)
+    t_bvh, c_bvh = time.perf_counter() - t0, time.process_time() - c0
+    sol = _timed_solve(ctx, scene, None, solver=solver)
+    s = sol.stats
+    return dict(
+        solver=solver,
+        triangles=int(len(scene.triangles)),
+        bvh_build_s=t_bvh,
+        bvh_build_cpu_s=c_bvh,
+        elements=s["n_elements"],
+        pass_s=s["timings"]["total"],
+        pass_cpu_s=s["cpu_seconds"],
+        timings=s["timings"],
+        est=s["rel_error_indirect"],
+        iterations=s.get("iterations"),
+        stop=s.get("stop"),
+        ratio=s["timings"]["total"] / t_bvh,
     )
 
 
@@ -391,13 +485,18 @@ def _print_stochastic(out, ctx, a):
         a.st_cases if a.st_cases else ("cornell:300" if smoke else "cornell:4000,cornell:16000,office:4000")
     )
     ref_factor = 1.5 if smoke else a.st_ref_factor
-    print("\n## stochastic Jacobi vs stored-F Jacobi at equal estimated indirect error (one run)")
-    print(f"(reference for the true errors: stochastic, another key, to 1/{ref_factor:g} of the error)")
+    print("\n## 4. stochastic Jacobi vs stored-F Jacobi (one run per row)")
     print(
-        "| scene | elements | stored-F s | est | true | stochastic s | est | true | iters | "
-        "speedup (est) | speedup (true, scaled) | F B/elem | stochastic device B/elem | ref est |"
+        f"(errors: power-weighted RMS relative error of H_indirect; true = against stochastic with another "
+        f"key to 1/{ref_factor:g} of the stored-F estimate, its estimate taken out in quadrature; "
+        "s = pass wall seconds without meshing, cpu = process CPU seconds)"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+    print(
+        "| scene | elements | stored-F s (cpu) | est | true | equal est: s (cpu) | est | true | "
+        "equal true: s (cpu) | est | true | equal time: s | true | speedup est | speedup true (cpu) | "
+        "err ratio equal time | F B/elem | stoch. device B/elem | ref est |"
+    )
+    print("|---" * 19 + "|")
     rows = out["stochastic"] = []
     for case in cases.split(","):
         name, n = case.split(":")
@@ -405,12 +504,37 @@ def _print_stochastic(out, ctx, a):
         r = bench_stochastic(ctx, scene, int(n), ref_factor=ref_factor)
         r["scene"] = name
         rows.append(r)
-        f, s, ref = r["stored"], r["stochastic"], r["reference"]
+        f, sa, sb, sc, ref = r["stored"], r["equal_est"], r["equal_true"], r["equal_time"], r["reference"]
         print(
-            f"| {name} | {r['elements']} | {f['seconds']:.2f} | {f['est']:.2%} | {f['true']:.2%} | "
-            f"{s['seconds']:.2f} | {s['est']:.2%} | {s['true']:.2%} | {s['iterations']} | "
-            f"{r['speedup_est']:.2f}x | {r['speedup_true']:.2f}x | {f['f_bytes_per_element']:.0f} | "
-            f"{s['device_bytes_per_element']:.0f} | {ref['est']:.2%} |",
+            f"| {name} | {r['elements']} | {f['seconds']:.2f} ({f['cpu_seconds']:.2f}) | {f['est']:.2%} | "
+            f"{f['true']:.2%} | {sa['seconds']:.2f} ({sa['cpu_seconds']:.2f}) | {sa['est']:.2%} | "
+            f"{sa['true']:.2%} | {sb['seconds']:.2f} ({sb['cpu_seconds']:.2f}) | {sb['est']:.2%} | "
+            f"{sb['true']:.2%} | {sc['seconds']:.2f} | {sc['true']:.2%} | {r['speedup_est']:.2f}x | "
+            f"{r['speedup_true']:.2f}x ({r['speedup_true_cpu']:.2f}x) | {r['error_ratio_equal_time']:.2f} | "
+            f"{f['f_bytes_per_element']:.0f} | {sa['device_bytes_per_element']:.0f} | {ref['est']:.2%} |",
+            flush=True,
+        )
+    if a.st_memory_elements:
+        m = out["stochastic_memory"] = bench_memory(
+            ctx, a.st_memory_elements, rays_per_iteration=min(4 * a.st_memory_elements, 1 << 22)
+        )
+        print(
+            f"\nmemory, synthetic closed box, {m['elements']} elements ({m['triangles']} triangles): "
+            f"stochastic solver state {m['device_solver_bytes_per_element']:.1f} device bytes per element "
+            f"(goal <= 64); the scene on the device {m['device_scene_bytes_per_element']:.0f} B/element; "
+            f"{m['iterations']} iterations, {m['rays']} rays; meshing {m['meshing_s']:.1f} s, BVH + upload "
+            f"{m['bvh_upload_s']:.1f} s, solve {m['solve_s']:.1f} s; peak RSS {m['peak_rss_gib']:.2f} GiB",
+            flush=True,
+        )
+    if a.st_bathroom:
+        bt = out["stochastic_bathroom"] = bench_bathroom(ctx)
+        t = bt["timings"]
+        print(
+            f"\nbathroom ({bt['triangles']} triangles), whole {bt['solver']} pass at its defaults: "
+            f"{bt['pass_s']:.1f} s (cpu {bt['pass_cpu_s']:.1f}; meshing {t['meshing']:.1f}, BVH + upload "
+            f"{t['bvh_upload']:.1f}, solve {t['solve']:.1f}), {bt['elements']} elements, {bt['iterations']} "
+            f"iterations to {bt['est']:.2%} ({bt['stop']}); the scene's BVH build {bt['bvh_build_s']:.1f} s "
+            f"(cpu {bt['bvh_build_cpu_s']:.1f}): ratio {bt['ratio']:.2f}x (goal < 2x)",
             flush=True,
         )
 
@@ -454,13 +578,26 @@ def main(argv=None):
     ap.add_argument(
         "--st-ref-factor",
         type=float,
-        default=3.0,
+        default=2.0,
         help="stochastic section: the reference runs to 1/this of the stored-F error",
+    )
+    ap.add_argument(
+        "--st-memory-elements",
+        type=int,
+        default=1_000_000,
+        help="stochastic section: elements of the synthetic memory run (0: skip)",
+    )
+    ap.add_argument(
+        "--st-bathroom",
+        type=int,
+        default=1,
+        help="stochastic section: 1 times the bathroom's default pass against its BVH build, 0 skips",
     )
     a = ap.parse_args(argv)
     if a.smoke:
         a.elements, a.ray_elements, a.rays_per_element = "200", 200, 16
         a.bw_elements, a.bw_rays, a.triad_mib, a.repeat = 300, 64, 8, 1
+        a.st_memory_elements, a.st_bathroom = 2000, 0
     import logging
 
     logging.getLogger("radiosity_cl.radiosity.solvers").setLevel(logging.ERROR)  # the capped sweeps below

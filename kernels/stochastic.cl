@@ -4,8 +4,8 @@
  * ch. 6.3) needs no form factor: each iteration shoots a fixed number of rays whose origins are
  * elements chosen with probability proportional to the power they shoot, and each ray carries
  * (power of its element) / (rays x selection probability) to the element it hits first. The
- * host (radiosity/stochastic.py) builds the selection table and the per-ray power; this kernel
- * traces and deposits.
+ * host (radiosity/stochastic.py) builds the selection table and each element's radiosity to
+ * shoot; this kernel traces and deposits.
  *
  * One work-item per ray. Ray `first_ray + gid` of iteration `iteration` draws its numbers from
  * Philox keyed by (seed, iteration) with counter (ray, stream): a ray does not depend on the launch
@@ -16,8 +16,8 @@
  * word picks s with the probability (count_s / 2^32) that the host used for the ray's weight,
  * without float rounding of the CDF.
  *
- * Deposits: each ray adds its source's fixed-point power (uint per channel, src_power) to the hit
- * element's 64-bit accumulators. Integer addition commutes, so the sums (and the solve) are
+ * Deposits: each ray adds a fixed-point power (uint per channel, rounded from float32 arithmetic
+ * that is the same for the ray whatever runs beside it) to the hit element's 64-bit accumulators. Integer addition commutes, so the sums (and the solve) are
  * bit-identical whatever the order in which work-items run. With cl_khr_int64_base_atomics
  * (RCL_INT64_ATOMICS) one 64-bit atom_add; without it the 64-bit word is a little-endian (lo, hi)
  * pair of uints and a carry out of lo (detected from atomic_add's old value) increments hi.
@@ -70,11 +70,36 @@ inline void st_deposit(volatile global uint* acc, int idx, uint v)
 #endif
 }
 
+/* The element a ray's first hit lands on, or -1 (escaped, or absorbed by the back of a one-sided
+ * surface or of an emitter). Hit rules as formfactor.cl: a back-face hit on a two-sided surface
+ * lands on its back element. Kept apart from the shooting below: the trace and the triangle ->
+ * element lookup are one piece. */
+inline int st_hit_element(BVH_PARAMS, FF_PARAMS, global const int* ff_tri_element,
+                          global const int* ff_tri_element_back, float3 org, float3 dir)
+{
+    Hit hit;
+    if (!bvh_intersect(BVH_ARGS, org, dir, INFINITY, 0.0f, &hit) || hit.prim < 0) return -1;
+    if (dot(dir, ff_tri_normal[hit.prim].xyz) >= 0.0f) return ff_tri_element_back[hit.prim];
+    return ff_tri_element[hit.prim];
+}
+
+/* Fixed-point deposit of one channel: v >= 0 is at most ~2^24 by the host's scale. */
+inline uint st_fixed(float v) { return (uint)(v + 0.5f); }
+
+/* Ray `first_ray + gid` of a shot. Element e's record shot_b[e] = (B_r, B_g, B_b, q): the radiosity
+ * it shoots (power per area) and q_e = count_e / A_e (its share of the 2^32 selection table per
+ * area; 0 for elements that do not shoot). A ray from i (picked with probability count_i / 2^32)
+ * that lands on j carries g B_i / q_i to j (g = 2^32 / R x the fixed-point scale): power A_i B_i
+ * over R times the selection probability. With `bidirectional` the same line also carries j's
+ * radiosity back to i, and both ends share the line (Bekaert 1999, ch. 6; the balance heuristic
+ * over the two ends that can generate it): the line between i and j is drawn with probability
+ * proportional to F_ij (count_i + count_j A_i / A_j), so j gets g B_i / (q_i + q_j) and i gets
+ * g B_j / (q_i + q_j), both unbiased. */
 kernel void stochastic_shoot(BVH_PARAMS, FF_PARAMS, global const int* ff_tri_element,
                              global const int* ff_tri_element_back,
                              global const uint* src_start, global const int* src_elem,
-                             global const uint4* src_power, const int n_src,
-                             const uint seed, const uint iteration, const uint stream,
+                             global const float4* shot_b, const float g, const int bidirectional,
+                             const int n_src, const uint seed, const uint iteration, const uint stream,
                              const uint first_ray, const int n_rays, volatile global uint* acc)
 {
     const int gid = get_global_id(0);
@@ -106,16 +131,23 @@ kernel void stochastic_shoot(BVH_PARAMS, FF_PARAMS, global const int* ff_tri_ele
     const float2 cs = ff_cos_sin_2pi(u3);
     const float cz = sqrt(fmax(0.0f, 1.0f - u2));
     const float3 dir = normalize(tx * (rr * cs.x) + ty * (rr * cs.y) + n * cz);
-    const float3 org = ff_spawn(p, n);
-    Hit hit;
-    if (!bvh_intersect(BVH_ARGS, org, dir, INFINITY, 0.0f, &hit) || hit.prim < 0) return;
-    int j = ff_tri_element[hit.prim];
-    if (dot(dir, ff_tri_normal[hit.prim].xyz) >= 0.0f) {
-        j = ff_tri_element_back[hit.prim];
-        if (j < 0) return;                        /* the back of a one-sided surface: absorbed */
+    const int j = st_hit_element(BVH_ARGS, FF_ARGS, ff_tri_element, ff_tri_element_back,
+                                 ff_spawn(p, n), dir);
+    if (j < 0) return;
+    const float4 bi = shot_b[e];
+    if (bidirectional) {
+        const float4 bj = shot_b[j];
+        const float f = g / (bi.w + bj.w);
+        st_deposit(acc, 3 * j + 0, st_fixed(bi.x * f));
+        st_deposit(acc, 3 * j + 1, st_fixed(bi.y * f));
+        st_deposit(acc, 3 * j + 2, st_fixed(bi.z * f));
+        st_deposit(acc, 3 * e + 0, st_fixed(bj.x * f));
+        st_deposit(acc, 3 * e + 1, st_fixed(bj.y * f));
+        st_deposit(acc, 3 * e + 2, st_fixed(bj.z * f));
+    } else {
+        const float f = g / bi.w;
+        st_deposit(acc, 3 * j + 0, st_fixed(bi.x * f));
+        st_deposit(acc, 3 * j + 1, st_fixed(bi.y * f));
+        st_deposit(acc, 3 * j + 2, st_fixed(bi.z * f));
     }
-    const uint4 pw = src_power[lo];
-    st_deposit(acc, 3 * j + 0, pw.x);
-    st_deposit(acc, 3 * j + 1, pw.y);
-    st_deposit(acc, 3 * j + 2, pw.z);
 }

@@ -188,9 +188,9 @@ def _print_stochastic(s, output):
         f"stopped by {s['stop']}"
     )
     print(
-        f"estimated error : indirect irradiance {s['rel_error_indirect']:.2%} (relative, area-weighted RMS "
-        f"over elements, from the spread of the iterations; lag-1 autocorrelation "
-        f"{s['autocorrelation']:.2f})"
+        f"estimated error : indirect irradiance {s['rel_error_indirect']:.2%} (relative, RMS over elements "
+        f"weighted by received power, from the spread of the iterations; autocorrelation time "
+        f"{s['autocorrelation_time']:.2f})"
     )
     print(
         f"memory          : {s['device_bytes_per_element']:.0f} device bytes per element of solver state; "

@@ -20,21 +20,26 @@ The solve:
    power, adding to H_indirect, until the unshot power is below ``INCREMENTAL_STOP`` of the
    emitted power.
 2. Regular stochastic Jacobi iterations: iteration k shoots the emitted power (a fresh estimate
-   of H_direct) and the reflected power ``A (B_{k-1} - E)`` of the previous iterate (its
-   H_indirect), the R rays split between them by power; ``B_k = E + rho (H_direct_k +
-   H_indirect_k)``. The iterates are averaged (H_indirect over the regular iterations, H_direct
-   over every shot of emitted power weighted by its rays), which averages the noise away, and
-   the returned ``B = E + rho (H_direct + H_indirect)``.
-   *direct_share* (option, default off): give the emitted power that fixed share of each
-   iteration's rays and feed the running average of H_direct (not the iteration's own) into the
-   reflected power, which spends the rays on H_indirect, the part the two-pass renderer uses.
+   of H_direct, averaged with all earlier ones by their rays) with ``DIRECT_SHARE`` of the R
+   rays, and the reflected power ``A rho (H_direct + H_indirect_{k-1})`` (the running average of
+   H_direct, the previous iterate's H_indirect) with the rest; its irradiance is the iterate
+   H_indirect_k. The H_indirect iterates are averaged, which averages the noise away, and the
+   returned ``B = E + rho (H_direct + H_indirect)``. Why a small fixed share: the two-pass
+   renderer uses only H_indirect, and the noise of H_direct reaches it averaged over every
+   element a receiver sees. On the Cornell box at 1085 elements (rays x true error^2 per element,
+   lower is better, power-weighted against a converged reference): 1.48 at a share of 0.05,
+   1.59 at 0.1, 1.91 at 0.25, 2.9-3.1 with the rays split by power between the two and each
+   iteration's own H_direct fed on (*direct_share* ``None``, kept as an option).
 
 Estimated error (stats ``rel_error_indirect``): per element the standard error of the mean of the
-luminance of its H_indirect iterates, ``s_j^2 / M`` times ``(1 + r)/(1 - r)`` where r is the lag-1
-autocorrelation of the iterates (pooled over elements, relative deviations, area weights; an
-iterate depends on the previous one through the reflected power, and the AR(1) form of the
-integrated autocorrelation time corrects for it), divided by the mean; the area-weighted RMS
-over the elements with a mean > 0, as the stored-F pass reports it.
+luminance of its H_indirect iterates, ``s_j^2 / M`` times the integrated autocorrelation time
+``tau = 1 + 2 sum_l r_l`` (an iterate depends on the previous ones through the reflected power):
+r_l the lag-l autocorrelation pooled over the elements (relative deviations, power weights), summed
+over l <= ``MAX_LAG`` (and <= M / 3) up to the first r_l <= 0 (Geyer's initial positive sequence,
+1992); divided by the mean. Over the elements, the power-weighted RMS (weights A_j x mean, the
+elements with a mean > 0), the measure the stored-F pass reports (api module doc): an area-weighted
+RMS is carried by elements that receive almost no light. The frozen noise of the running H_direct
+average is not in the spread; on the Cornell box the estimate was within 5% of the true error.
 
 Stops: after at least ``MIN_ITERATIONS`` regular iterations, when the estimated error is at most
 *target_error*, when the next iteration would pass *time_budget* seconds of solve, or at
@@ -73,6 +78,10 @@ MIN_RAYS, MAX_RAYS = 1 << 16, 1 << 23
 FIXED_MAX = float(1 << 24)
 #: counter streams of the two kinds of shot (a ray of iteration k is keyed (seed, k), counter (ray, stream))
 STREAM_EMITTED, STREAM_REFLECTED = 0, 1
+#: share of a regular iteration's rays that re-shoot the emitted power (module doc)
+DIRECT_SHARE = 0.05
+#: reflected shots carry power both ways along each line (kernels/stochastic.cl; module doc)
+BIDIRECTIONAL = True
 
 
 def default_rays_per_iteration(n_elements: int) -> int:
@@ -101,16 +110,18 @@ class Shooter:
         self.acc = [cl.Buffer(ctx.cl, mf.READ_WRITE, max(24 * n, 24)) for _ in self.queues]
         self.src_start = cl.Buffer(ctx.cl, mf.READ_ONLY, max(4 * n, 4))
         self.src_elem = cl.Buffer(ctx.cl, mf.READ_ONLY, max(4 * n, 4))
-        self.src_power = cl.Buffer(ctx.cl, mf.READ_ONLY, max(16 * n, 16))
+        self.shot_b = cl.Buffer(ctx.cl, mf.READ_ONLY, max(16 * n, 16))
         self.device_bytes = 24 * n * len(self.queues) + 24 * n
+        self.area = np.asarray(mesh.area, np.float64)
         self.rays = 0
         self.seconds = 0.0
 
-    def shoot(self, power, n_rays: int, seed: int, iteration: int, stream: int) -> np.ndarray:
-        """Received power (float64 (N, 3)) estimated from *n_rays* rays shooting *power* (N, 3)."""
+    def shoot(self, radiosity, n_rays: int, seed: int, iteration: int, stream: int, bidirectional=False):
+        """Received power (float64 (N, 3)) estimated from *n_rays* rays shooting *radiosity* (N, 3:
+        power per area); *bidirectional*: each line carries power both ways (kernels/stochastic.cl)."""
         n = self.mesh.n_elements
-        power = np.asarray(power, np.float64)
-        w = power.mean(1)
+        b = np.asarray(radiosity, np.float64)
+        w = b.mean(1) * self.area
         src = np.flatnonzero(w > 0)
         if len(src) == 0 or n_rays <= 0:
             return np.zeros((n, 3))
@@ -123,23 +134,25 @@ class Shooter:
         counts = np.floor(ws / ws.sum() * free).astype(np.int64) + 1
         counts[int(np.argmax(ws))] += (1 << 32) - int(counts.sum())
         start = np.r_[0, np.cumsum(counts)[:-1]].astype(np.uint32)
-        carried = power[src] * ((1 << 32) / (counts[:, None].astype(np.float64) * n_rays))
-        m = float(carried.max())
-        scale = 2.0 ** math.floor(math.log2(FIXED_MAX / m)) if m > 0 else 1.0
-        fixed = np.zeros((len(src), 4), np.uint32)
-        fixed[:, :3] = np.rint(carried * scale).astype(np.uint32)
+        rec = np.zeros((n, 4), np.float32)
+        rec[:, :3] = b
+        rec[src, 3] = counts / self.area[src]
+        # the largest deposit (g B_c / q of a source, bounds the bidirectional ones too) <= FIXED_MAX
+        carried = (1 << 32) / float(n_rays) * float((b[src].max(1) / rec[src, 3]).max())
+        scale = 2.0 ** math.floor(math.log2(FIXED_MAX / carried)) if carried > 0 else 1.0
+        g = np.float32(scale * (1 << 32) / float(n_rays))
         q = self.queues[0]
         cl.enqueue_copy(q, self.src_start, start)
         cl.enqueue_copy(q, self.src_elem, src.astype(np.int32))
-        cl.enqueue_copy(q, self.src_power, fixed)
+        cl.enqueue_copy(q, self.shot_b, rec)
         zero = np.zeros(1, np.uint64)
         for acc in self.acc:
             cl.enqueue_fill_buffer(q, acc, zero, 0, 24 * n)
         q.finish()
         dm = self.dm
-        for b, first in enumerate(range(0, n_rays, self.batch_rays)):
+        for k_b, first in enumerate(range(0, n_rays, self.batch_rays)):
             nb = min(self.batch_rays, n_rays - first)
-            k = b % len(self.queues)
+            k = k_b % len(self.queues)
             self.ctx.launch(
                 "stochastic_shoot",
                 self.kernel,
@@ -151,7 +164,9 @@ class Shooter:
                 dm.tri_element_back,
                 self.src_start,
                 self.src_elem,
-                self.src_power,
+                self.shot_b,
+                g,
+                np.int32(bool(bidirectional)),
                 np.int32(len(src)),
                 np.uint32(seed & 0xFFFFFFFF),
                 np.uint32(iteration),
@@ -173,29 +188,74 @@ class Shooter:
         return total.astype(np.float64) / scale
 
 
-def _rel_error(S1, S2, S11, x_first, x_last, M, area):
-    """Estimated relative standard error of the mean of M iterates per element (see the module
-    doc): (per-element relative errors, area-weighted RMS, pooled lag-1 autocorrelation)."""
-    n = len(S1)
-    if M < 2:
-        return np.full(n, np.nan), float("inf"), 0.0
-    m = S1 / M
-    ss = np.maximum(S2 - M * m * m, 0.0)  # sum_k (x_k - m)^2
-    lag = S11 - m * (2 * S1 - x_first - x_last) + (M - 1) * m * m
-    ok = m > 0
-    a = np.asarray(area, np.float64)
+#: lags of the pooled autocorrelation of the iterates (the integrated autocorrelation time)
+MAX_LAG = 4
+
+
+class ErrorTracker:
+    """Running sums of the iterates x_k (luminance of H_indirect per element) for the standard error
+    of their mean (see the module doc): S1, S2, the lag products P_l = sum_k x_k x_(k-l) for l <=
+    MAX_LAG, and the first and last MAX_LAG iterates (the lag sums' end corrections). O(MAX_LAG N)
+    host memory, nothing per iteration."""
+
+    def __init__(self, area):
+        self.a = np.asarray(area, np.float64)
+        n = len(self.a)
+        self.M = 0
+        self.S1, self.S2 = np.zeros(n), np.zeros(n)
+        self.P = np.zeros((MAX_LAG + 1, n))
+        self.head, self.tail = [], []
+
+    def add(self, x):
+        x = np.asarray(x, np.float64)
+        self.S1 += x
+        self.S2 += x * x
+        for lag in range(1, min(MAX_LAG, len(self.tail)) + 1):
+            self.P[lag] += x * self.tail[-lag]
+        if len(self.head) < MAX_LAG:
+            self.head.append(x)
+        self.tail = (self.tail + [x])[-MAX_LAG:]
+        self.M += 1
+
+    def estimate(self):
+        """(per-element relative standard errors of the mean, their power-weighted RMS, tau)."""
+        M, n = self.M, len(self.S1)
+        if M < 2:
+            return np.full(n, np.nan), float("inf"), 1.0
+        m = self.S1 / M
+        c0 = np.maximum(self.S2 - M * m * m, 0.0)  # sum_k (x_k - m)^2
+        ok = m > 0
+        if not ok.any():
+            return np.full(n, np.nan), 0.0, 1.0
+        # pooled over elements, relative deviations with power weights: A m (d / m)^2 = A d^2 / m
+        w = self.a[ok] / m[ok]
+        den = float((w * c0[ok]).sum())
+        tau = 1.0
+        for lag in range(1, min(MAX_LAG, M // 3) + 1):
+            head = sum(self.head[:lag])  # x_1..x_lag
+            tail = sum(self.tail[-lag:])  # x_(M-lag+1)..x_M
+            # sum_(k > lag) (x_k - m)(x_(k-lag) - m)
+            ck = self.P[lag] - m * ((self.S1 - head) + (self.S1 - tail)) + (M - lag) * m * m
+            r = float((w * ck[ok]).sum()) / den if den > 0 else 0.0
+            if r <= 0:  # initial positive sequence (Geyer 1992): later lags are noise
+                break
+            tau += 2.0 * r
+        var_mean = c0 / (M - 1) / M * tau
+        rel = np.full(n, np.nan)
+        rel[ok] = np.sqrt(var_mean[ok]) / m[ok]
+        return rel, power_rms(rel, m, self.a), tau
+
+
+def power_rms(rel, level, area):
+    """The power-weighted RMS of per-element relative errors *rel* of a quantity at *level* (weights
+    area x level, over the elements with level > 0 and a finite rel): the stored-F pass's measure
+    (api module doc), so that the two solvers' estimates compare."""
+    level = np.asarray(level, np.float64)
+    ok = np.isfinite(rel) & (level > 0)
     if not ok.any():
-        return np.full(n, np.nan), 0.0, 0.0
-    wr = a[ok] / (m[ok] * m[ok])
-    den = float((wr * ss[ok]).sum())
-    r = float((wr * lag[ok]).sum()) / den if den > 0 else 0.0
-    r = min(max(r, 0.0), 0.95)
-    tau = (1.0 + r) / (1.0 - r)
-    var_mean = ss / (M - 1) / M * tau
-    rel = np.full(n, np.nan)
-    rel[ok] = np.sqrt(var_mean[ok]) / m[ok]
-    rms = float(np.sqrt((a[ok] * rel[ok] ** 2).sum() / a[ok].sum()))
-    return rel, rms, r
+        return 0.0
+    p = np.asarray(area, np.float64)[ok] * level[ok]
+    return float(np.sqrt((p * rel[ok] ** 2).sum() / p.sum()))
 
 
 def solve(
@@ -210,11 +270,12 @@ def solve(
     min_iterations=MIN_ITERATIONS,
     batch_rays=BATCH_RAYS,
     int64=None,
-    direct_share=None,
+    direct_share=DIRECT_SHARE,
+    bidirectional=BIDIRECTIONAL,
 ):
     """Stochastic Jacobi on *mesh* (see the module doc). Returns ``(B, H_direct, H_indirect, info)``
     (float32 (N, 3) each); info has ``iterations`` (regular), ``incremental_shots``, ``rays``,
-    ``rel_error_indirect``, ``rel_errors`` (per element), ``autocorrelation``, ``stop``
+    ``rel_error_indirect``, ``rel_errors`` (per element), ``autocorrelation_time``, ``stop``
     (``target_error`` | ``time_budget`` | ``max_iterations``), ``device_bytes_per_element``,
     ``seconds``, ``residuals`` (estimated error after each regular iteration)."""
     N = mesh.n_elements
@@ -237,56 +298,47 @@ def solve(
     emitted = A[:, None] * E
     P_e = float(emitted.mean(1).sum())
     # 1. incremental shooting
-    Hd_sum = sh.shoot(emitted, R, seed, it, STREAM_EMITTED) * Ainv * R
+    Hd_sum = sh.shoot(E, R, seed, it, STREAM_EMITTED) * Ainv * R
     Hd_rays = R
     H_last = Hd_sum / R
     Hi = np.zeros((N, 3))
     shots = 0
     while P_e > 0:
         dB = rho * H_last
-        unshot = A[:, None] * dB
-        frac = float(unshot.mean(1).sum()) / P_e
+        frac = float((A[:, None] * dB).mean(1).sum()) / P_e
         if frac < INCREMENTAL_STOP or shots >= 1000:
             break
         it += 1
         shots += 1
         r = math.ceil(R * max(min(frac, 1.0), INCREMENTAL_MIN_FRACTION))
-        H_last = sh.shoot(unshot, r, seed, it, STREAM_REFLECTED) * Ainv
+        H_last = sh.shoot(dB, r, seed, it, STREAM_REFLECTED, bidirectional) * Ainv
         Hi += H_last
     Hd_prev, Hi_prev = Hd_sum / Hd_rays, Hi
     # 2. regular iterations, averaged
     S = np.zeros((N, 3))
-    S1, S2, S11 = np.zeros(N), np.zeros(N), np.zeros(N)
-    x_first = x_prev = None
+    track = ErrorTracker(A)
     M = 0
-    rel, err, r_auto = np.full(N, np.nan), float("inf"), 0.0
+    rel, err, tau = np.full(N, np.nan), float("inf"), 1.0
     residuals = []
     stop = "max_iterations"
     t_loop = time.perf_counter()
     while P_e > 0 and M < max_iterations:
-        reflected = A[:, None] * rho * (Hd_prev + Hi_prev)
-        P_r = float(reflected.mean(1).sum())
+        reflected = rho * (Hd_prev + Hi_prev)
+        P_r = float((A[:, None] * reflected).mean(1).sum())
         share = P_e / (P_e + P_r) if direct_share is None else float(direct_share)
         R_e = round(R * share) if P_r > 0 else R
         R_e = min(max(R_e, 1), R - 1) if R > 1 and P_r > 0 else R_e
         it += 1
-        Hd_k = sh.shoot(emitted, R_e, seed, it, STREAM_EMITTED) * Ainv
-        Hi_k = sh.shoot(reflected, R - R_e, seed, it, STREAM_REFLECTED) * Ainv
+        Hd_k = sh.shoot(E, R_e, seed, it, STREAM_EMITTED) * Ainv
+        Hi_k = sh.shoot(reflected, R - R_e, seed, it, STREAM_REFLECTED, bidirectional) * Ainv
         Hd_sum += Hd_k * R_e
         Hd_rays += R_e
         S += Hi_k
-        x = luminance(Hi_k).astype(np.float64)
-        S1 += x
-        S2 += x * x
-        if x_prev is not None:
-            S11 += x * x_prev
-        else:
-            x_first = x
-        x_prev = x
+        track.add(luminance(Hi_k))
         M += 1
         Hd_prev, Hi_prev = (Hd_k if direct_share is None else Hd_sum / Hd_rays), Hi_k
         if M >= 2:
-            rel, err, r_auto = _rel_error(S1, S2, S11, x_first, x_prev, M, A)
+            rel, err, tau = track.estimate()
         residuals.append(err)
         now = time.perf_counter()
         if M >= min_iterations and target_error is not None and err <= target_error:
@@ -308,7 +360,7 @@ def solve(
         "rays_per_iteration": R,
         "rel_error_indirect": float(err),
         "rel_errors": rel,
-        "autocorrelation": float(r_auto),
+        "autocorrelation_time": float(tau),
         "stop": stop,
         "device_bytes": int(sh.device_bytes),
         "device_bytes_per_element": sh.device_bytes / max(N, 1),
@@ -406,12 +458,8 @@ def solve_scene(
 
 def _total_error(rel_indirect, H_direct, H_indirect, area):
     """The indirect part's estimated error carried over to H_direct + H_indirect (the direct part's own
-    noise is not included): area-weighted RMS of rel_j * Hi_j / (Hd_j + Hi_j)."""
-    hi, hd = luminance(H_indirect), luminance(H_direct)
+    noise is not included): power-weighted RMS of rel_j * Hi_j / (Hd_j + Hi_j)."""
+    hi, hd = luminance(H_indirect).astype(np.float64), luminance(H_direct).astype(np.float64)
     tot = hi + hd
-    ok = np.isfinite(rel_indirect) & (tot > 0)
-    if not ok.any():
-        return 0.0
-    a = np.asarray(area, np.float64)[ok]
-    r = rel_indirect[ok] * hi[ok] / tot[ok]
-    return float(np.sqrt((a * r * r).sum() / a.sum()))
+    r = np.where(tot > 0, rel_indirect * hi / np.where(tot > 0, tot, 1.0), np.nan)
+    return power_rms(r, tot, area)
