@@ -298,7 +298,7 @@ def bench_bandwidth(ctx, scene, elements, K, repeat, triad_mib=64):
 
 def bench_pass(ctx, scene, elements, seed=0):
     t0 = time.perf_counter()
-    sol = api.solve(ctx, scene, elements=elements, seed=seed)
+    sol = api.solve(ctx, scene, elements=elements, seed=seed, solver="jacobi")
     wall = time.perf_counter() - t0
     s = sol.stats
     return dict(
@@ -361,7 +361,7 @@ def bench_stochastic(ctx, scene, elements, ref_factor=2.0, seed=0):
     mesh = build_elements(scene, elements=elements)
     t_mesh = time.perf_counter() - t0
     st = {"solver": "stochastic"}
-    sf = _timed_solve(ctx, scene, mesh, seed=seed)
+    sf = _timed_solve(ctx, scene, mesh, seed=seed, solver="jacobi")
     e_f, tf = sf.stats["rel_error_indirect"], _pass_seconds(sf)
     sa = _timed_solve(ctx, scene, mesh, target_error=e_f, seed=seed, **st)
     sr = _timed_solve(ctx, scene, mesh, target_error=e_f / ref_factor, seed=seed + 7777, **st)
@@ -461,7 +461,7 @@ def bench_bathroom(ctx, solver="stochastic"):
     c0, t0 = time.process_time(), time.perf_counter()
     raycast.host_bvh(scene)
     t_bvh, c_bvh = time.perf_counter() - t0, time.process_time() - c0
-    sol = _timed_solve(ctx, scene, None, solver=solver)
+    sol = _timed_solve(ctx, scene, None, solver=solver)  # mesh=None: the pass meshes
     s = sol.stats
     return dict(
         solver=solver,

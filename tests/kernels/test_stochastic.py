@@ -21,13 +21,13 @@ E_RGB = [1.0, 2.0, 0.5]
 
 
 def true_error(H, ref, area, resolved=None):
-    """Area-weighted RMS over elements (ref > 0, and *resolved* by the reference where given) of the
-    relative error of the luminance of H."""
-    h, r = luminance(H), luminance(ref)
+    """Power-weighted RMS (weights area x ref, the measure the solvers report) over elements (ref > 0,
+    and *resolved* by the reference where given) of the relative error of the luminance of H."""
+    h, r = luminance(H).astype(np.float64), luminance(ref).astype(np.float64)
     ok = (r > 0) if resolved is None else (r > 0) & resolved
-    a = np.asarray(area, np.float64)[ok]
+    p = np.asarray(area, np.float64)[ok] * r[ok]
     rel = h[ok] / r[ok] - 1.0
-    return float(np.sqrt((a * rel * rel).sum() / a.sum()))
+    return float(np.sqrt((p * rel * rel).sum() / p.sum()))
 
 
 def furnace(rho):
@@ -55,6 +55,54 @@ def test_furnace_error_estimate(ctx, rho):
     assert np.abs((a[:, None] * (Hd / E - 1)).sum(0) / a.sum()).max() <= 5e-3
     assert np.abs((a[:, None] * (B / (E / (1 - rho)) - 1)).sum(0) / a.sum()).max() <= 5e-3
     assert info["device_bytes_per_element"] <= 64
+
+
+@pytest.mark.parametrize("phi", [0.0, 0.6])
+def test_error_tracker_against_ar1(phi):
+    """The spread of M iterates with AR(1) correlation phi: the standard error of their mean is
+    sigma / sqrt(M) x sqrt((1 + phi) / (1 - phi)) to O(1 / M) (the integrated autocorrelation time of
+    AR(1)); the tracker's per-element estimate, pooled, against the measured spread of the means of
+    many independent elements, and its tau against (1 + phi) / (1 - phi)."""
+    rng = np.random.default_rng(7)
+    n, M, sigma = 20000, 60, 0.2
+    area = rng.uniform(0.5, 2.0, n)
+    level = rng.uniform(1.0, 3.0, n)
+    tr = stochastic.ErrorTracker(area)
+    e = rng.normal(0, sigma, n)
+    means = np.zeros(n)
+    for _ in range(M):
+        x = level * (1 + e)
+        tr.add(x)
+        means += x / M
+        e = phi * e + np.sqrt(1 - phi * phi) * rng.normal(0, sigma, n)
+    rel, rms, tau = tr.estimate()
+    true_rel = means / level - 1
+    measured = np.sqrt((area * level * true_rel**2).sum() / (area * level).sum())
+    assert 0.85 <= rms / measured <= 1.15, (rms, measured, tau)
+    t_ar1 = (1 + phi) / (1 - phi)
+    assert 0.75 * t_ar1 <= tau <= 1.1 * t_ar1 + 0.05, tau
+    assert rms == pytest.approx(stochastic.power_rms(rel, means, area), rel=1e-12)
+
+
+def test_bidirectional_unbiased_and_better(ctx, cornell_like_ref):
+    """Bidirectional lines and one-way shots from the same rays: both within their noise of the
+    converged reference, and the bidirectional error the lower (at equal rays)."""
+    mesh, Hi_ref, resolved = cornell_like_ref
+    dm = DeviceMesh(ctx, mesh)
+    kw = {"rays_per_iteration": 20000, "seed": 8, "target_error": None, "max_iterations": 40}
+    errs = {}
+    for bidir in (False, True):
+        _, _, Hi, info = stochastic.solve(ctx, mesh, dm, bidirectional=bidir, **kw)
+        err, est = true_error(Hi, Hi_ref, mesh.area, resolved), info["rel_error_indirect"]
+        assert 0.5 <= err / est <= 2.0, (bidir, err, est)
+        p = mesh.area * luminance(Hi_ref)
+        bias = float((p * (luminance(Hi) / np.maximum(luminance(Hi_ref), 1e-30) - 1))[resolved].sum())
+        # the power-weighted mean error: its noise is not est / sqrt(N) (a shot's errors share a
+        # scene-wide part, and so do the reference's: both modes measured -0.9% against it, seeds 8
+        # and 21), so a loose bound (a wrong line weight is off by tens of percent)
+        assert abs(bias / p[resolved].sum()) <= 0.5 * est + 0.01, (bidir, bias)
+        errs[bidir] = est  # the estimates: the reference's own ~1.5% would blur the true errors
+    assert errs[True] < 0.85 * errs[False], errs
 
 
 def test_bit_identical_any_batching_and_atomics(ctx):
