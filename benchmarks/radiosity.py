@@ -357,9 +357,16 @@ def bench_stochastic(ctx, scene, elements, ref_factor=2.0, seed=0):
     solvers' errors are independent of the reference's). Times are each pass's own total (BVH +
     upload, pilot, tracing, solve, gathers; the shared meshing excluded); process CPU seconds beside
     (a shared machine: the other sessions' load moves the wall times)."""
+    from radiosity_cl.radiosity.formfactors import DeviceMesh
+
     t0 = time.perf_counter()
     mesh = build_elements(scene, elements=elements)
     t_mesh = time.perf_counter() - t0
+    # the element scene's BVH is built once per context and scene (cached): build it before either
+    # pass is timed, so that neither pays for it (reported apart)
+    t0 = time.perf_counter()
+    DeviceMesh(ctx, mesh)
+    t_bvh = time.perf_counter() - t0
     st = {"solver": "stochastic"}
     sf = _timed_solve(ctx, scene, mesh, seed=seed, solver="jacobi")
     e_f, tf = sf.stats["rel_error_indirect"], _pass_seconds(sf)
@@ -403,6 +410,7 @@ def bench_stochastic(ctx, scene, elements, ref_factor=2.0, seed=0):
     return dict(
         elements=N,
         meshing_s=t_mesh,
+        bvh_s=t_bvh,
         stored=f,
         equal_est=a,
         equal_true=b,
@@ -489,14 +497,15 @@ def _print_stochastic(out, ctx, a):
     print(
         f"(errors: power-weighted RMS relative error of H_indirect; true = against stochastic with another "
         f"key to 1/{ref_factor:g} of the stored-F estimate, its estimate taken out in quadrature; "
-        "s = pass wall seconds without meshing, cpu = process CPU seconds)"
+        "s = pass wall seconds without meshing and the element BVH's build (cached, built before "
+        "both; printed as BVH s), cpu = process CPU seconds)"
     )
     print(
-        "| scene | elements | stored-F s (cpu) | est | true | equal est: s (cpu) | est | true | "
+        "| scene | elements | BVH s | stored-F s (cpu) | est | true | equal est: s (cpu) | est | true | "
         "equal true: s (cpu) | est | true | equal time: s | true | speedup est | speedup true (cpu) | "
         "err ratio equal time | F B/elem | stoch. device B/elem | ref est |"
     )
-    print("|---" * 19 + "|")
+    print("|---" * 20 + "|")
     rows = out["stochastic"] = []
     for case in cases.split(","):
         name, n = case.split(":")
@@ -506,7 +515,8 @@ def _print_stochastic(out, ctx, a):
         rows.append(r)
         f, sa, sb, sc, ref = r["stored"], r["equal_est"], r["equal_true"], r["equal_time"], r["reference"]
         print(
-            f"| {name} | {r['elements']} | {f['seconds']:.2f} ({f['cpu_seconds']:.2f}) | {f['est']:.2%} | "
+            f"| {name} | {r['elements']} | {r['bvh_s']:.2f} | {f['seconds']:.2f} ({f['cpu_seconds']:.2f}) | "
+            f"{f['est']:.2%} | "
             f"{f['true']:.2%} | {sa['seconds']:.2f} ({sa['cpu_seconds']:.2f}) | {sa['est']:.2%} | "
             f"{sa['true']:.2%} | {sb['seconds']:.2f} ({sb['cpu_seconds']:.2f}) | {sb['est']:.2%} | "
             f"{sb['true']:.2%} | {sc['seconds']:.2f} | {sc['true']:.2%} | {r['speedup_est']:.2f}x | "

@@ -59,14 +59,19 @@ inline void st_point(FF_PARAMS, int e, float u0, float u1, float ut, float3* p_o
     *n_out = n;
 }
 
-inline void st_deposit(volatile global uint* acc, int idx, uint v)
+/* Adds the signed fixed-point v to the 64-bit two's complement accumulator idx (mod 2^64: the sum of
+ * all deposits is exact whatever their order). The (lo, hi) pair path adds v's sign extension and
+ * the carry out of lo to hi. */
+inline void st_deposit(volatile global uint* acc, int idx, int v)
 {
-    if (v == 0u) return;
+    if (v == 0) return;
 #ifdef RCL_INT64_ATOMICS
-    atom_add((volatile global ulong*)acc + idx, (ulong)v);
+    atom_add((volatile global ulong*)acc + idx, (ulong)(long)v);
 #else
-    const uint old = atomic_add(acc + 2 * idx, v);
-    if (old + v < old) atomic_inc(acc + 2 * idx + 1);
+    const uint u = (uint)v;
+    const uint old = atomic_add(acc + 2 * idx, u);
+    const uint hi = (v < 0 ? 0xFFFFFFFFu : 0u) + (old + u < old ? 1u : 0u);
+    if (hi != 0u) atomic_add(acc + 2 * idx + 1, hi);
 #endif
 }
 
@@ -83,8 +88,8 @@ inline int st_hit_element(BVH_PARAMS, FF_PARAMS, global const int* ff_tri_elemen
     return ff_tri_element[hit.prim];
 }
 
-/* Fixed-point deposit of one channel: v >= 0 is at most ~2^24 by the host's scale. */
-inline uint st_fixed(float v) { return (uint)(v + 0.5f); }
+/* Fixed-point deposit of one channel, rounded to nearest: |v| is at most ~2^24 by the host's scale. */
+inline int st_fixed(float v) { return v >= 0.0f ? (int)(v + 0.5f) : -(int)(0.5f - v); }
 
 /* Ray `first_ray + gid` of a shot. Element e's record shot_b[e] = (B_r, B_g, B_b, q): the radiosity
  * it shoots (power per area) and q_e = count_e / A_e (its share of the 2^32 selection table per
@@ -94,11 +99,16 @@ inline uint st_fixed(float v) { return (uint)(v + 0.5f); }
  * radiosity back to i, and both ends share the line (Bekaert 1999, ch. 6; the balance heuristic
  * over the two ends that can generate it): the line between i and j is drawn with probability
  * proportional to F_ij (count_i + count_j A_i / A_j), so j gets g B_i / (q_i + q_j) and i gets
- * g B_j / (q_i + q_j), both unbiased. */
+ * g B_j / (q_i + q_j), both unbiased. The environment (escaped rays, and the absorbing backs of
+ * one-sided surfaces) has the radiosity env_b and never shoots (q = 0): a ray from i that reaches it
+ * gives i g env_b / q_i. That is zero without a control variate; with one (Bekaert, Neumann, Sbert),
+ * every radiosity is shot less a constant beta (B_i - beta, env_b = -beta, both signed): sum_j F_ij
+ * over the elements and the environment is 1, so H_i = beta + what i receives. */
 kernel void stochastic_shoot(BVH_PARAMS, FF_PARAMS, global const int* ff_tri_element,
                              global const int* ff_tri_element_back,
                              global const uint* src_start, global const int* src_elem,
-                             global const float4* shot_b, const float g, const int bidirectional,
+                             global const float4* shot_b, const float4 env_b, const float g,
+                             const int bidirectional,
                              const int n_src, const uint seed, const uint iteration, const uint stream,
                              const uint first_ray, const int n_rays, volatile global uint* acc)
 {
@@ -133,8 +143,14 @@ kernel void stochastic_shoot(BVH_PARAMS, FF_PARAMS, global const int* ff_tri_ele
     const float3 dir = normalize(tx * (rr * cs.x) + ty * (rr * cs.y) + n * cz);
     const int j = st_hit_element(BVH_ARGS, FF_ARGS, ff_tri_element, ff_tri_element_back,
                                  ff_spawn(p, n), dir);
-    if (j < 0) return;
     const float4 bi = shot_b[e];
+    if (j < 0) {
+        const float f = g / bi.w;
+        st_deposit(acc, 3 * e + 0, st_fixed(env_b.x * f));
+        st_deposit(acc, 3 * e + 1, st_fixed(env_b.y * f));
+        st_deposit(acc, 3 * e + 2, st_fixed(env_b.z * f));
+        return;
+    }
     if (bidirectional) {
         const float4 bj = shot_b[j];
         const float f = g / (bi.w + bj.w);

@@ -31,6 +31,24 @@ The solve:
    1.59 at 0.1, 1.91 at 0.25, 2.9-3.1 with the rays split by power between the two and each
    iteration's own H_direct fed on (*direct_share* ``None``, kept as an option).
 
+Variance reduction, measured on the Cornell box at 1085 elements (rays x true error^2 per element,
+10 iterations of 69k rays; true error power-weighted against the converged reference above):
+- *bidirectional* (default on): every line between i and j carries power both ways, each end's
+  share by the balance heuristic over the two ends that can generate it (kernels/stochastic.cl):
+  0.98-1.00 against 1.48-1.51 one-way. Kept.
+- *control_variate* (option, off; Bekaert, Neumann, Sbert): shoot B - beta (beta the area-weighted
+  median), the environment's -beta gathered by the lines that leave the scene, so that no form-factor
+  sum is needed in an open scene. Unbiased, but its noise is absolute (~beta / sqrt(lines)) where
+  the plain shot's falls with the irradiance: on the 1030 lit elements (95% of the power-weighted
+  error's support) it gave 3.34-3.45% against 3.54% bidirectional (4% less variance; one-way
+  3.6-3.9% against 4.4-4.6%), on all elements 10-35% against 3.6%, carried by the 55 elements under
+  the blocks and above the light that receive almost nothing. Lost.
+- sources picked by power plus a share by area (a defensive mixture, lambda x the mean power per
+  area x the area): 1.02 at lambda 0.5, 1.06 at 2, 1.40 at 100 (by area alone), against 0.98 by
+  power alone. Lost; not kept.
+- view importance (Bekaert's, rays where the camera looks): not built; the bench's error measure
+  has no camera.
+
 Estimated error (stats ``rel_error_indirect``): per element the standard error of the mean of the
 luminance of its H_indirect iterates, ``s_j^2 / M`` times the integrated autocorrelation time
 ``tau = 1 + 2 sum_l r_l`` (an iterate depends on the previous ones through the reflected power):
@@ -72,7 +90,7 @@ MIN_ITERATIONS = 6
 DEFAULT_MAX_ITERATIONS = 10000
 #: default rays per iteration: this many per element, clamped to [MIN_RAYS, MAX_RAYS]
 RAYS_PER_ELEMENT = 64
-MIN_RAYS, MAX_RAYS = 1 << 16, 1 << 23
+MIN_RAYS, MAX_RAYS = 1 << 13, 1 << 23
 #: the largest fixed-point deposit (per channel) of a shot: 2^24 keeps rounding below 2^-25
 #: relative of the strongest channel, and R (< 2^31) deposits of it fit a 64-bit sum
 FIXED_MAX = float(1 << 24)
@@ -82,6 +100,10 @@ STREAM_EMITTED, STREAM_REFLECTED = 0, 1
 DIRECT_SHARE = 0.05
 #: reflected shots carry power both ways along each line (kernels/stochastic.cl; module doc)
 BIDIRECTIONAL = True
+#: constant control variate (module doc): off by default, see there
+CONTROL_VARIATE = False
+#: with a control variate, every element's selection weight is at least this x beta x its area
+CV_FLOOR = 0.1
 
 
 def default_rays_per_iteration(n_elements: int) -> int:
@@ -116,12 +138,21 @@ class Shooter:
         self.rays = 0
         self.seconds = 0.0
 
-    def shoot(self, radiosity, n_rays: int, seed: int, iteration: int, stream: int, bidirectional=False):
+    def shoot(
+        self, radiosity, n_rays: int, seed: int, iteration: int, stream: int, bidirectional=False, beta=None
+    ):
         """Received power (float64 (N, 3)) estimated from *n_rays* rays shooting *radiosity* (N, 3:
-        power per area); *bidirectional*: each line carries power both ways (kernels/stochastic.cl)."""
+        power per area); *bidirectional*: each line carries power both ways; *beta* (RGB): a
+        constant control variate (kernels/stochastic.cl)."""
         n = self.mesh.n_elements
         b = np.asarray(radiosity, np.float64)
-        w = b.mean(1) * self.area
+        if beta is not None:
+            beta = np.asarray(beta, np.float64)
+            b = b - beta
+            # every element shoots (its line to the environment carries -beta): the floor
+            w = (np.abs(b).mean(1) + CV_FLOOR * float(beta.mean())) * self.area
+        else:
+            w = b.mean(1) * self.area
         src = np.flatnonzero(w > 0)
         if len(src) == 0 or n_rays <= 0:
             return np.zeros((n, 3))
@@ -137,8 +168,14 @@ class Shooter:
         rec = np.zeros((n, 4), np.float32)
         rec[:, :3] = b
         rec[src, 3] = counts / self.area[src]
-        # the largest deposit (g B_c / q of a source, bounds the bidirectional ones too) <= FIXED_MAX
-        carried = (1 << 32) / float(n_rays) * float((b[src].max(1) / rec[src, 3]).max())
+        env = np.zeros(4, np.float32)
+        if beta is not None:
+            env[:3] = -beta
+        env_arg = cl.cltypes.make_float4(*(float(x) for x in env))
+        # the largest deposit (g |B_c| / q of a source, or g beta_c / q; it bounds the bidirectional
+        # ones too) <= FIXED_MAX
+        top = np.maximum(np.abs(b[src]).max(1), float(np.abs(env).max()))
+        carried = (1 << 32) / float(n_rays) * float((top / rec[src, 3]).max())
         scale = 2.0 ** math.floor(math.log2(FIXED_MAX / carried)) if carried > 0 else 1.0
         g = np.float32(scale * (1 << 32) / float(n_rays))
         q = self.queues[0]
@@ -165,6 +202,7 @@ class Shooter:
                 self.src_start,
                 self.src_elem,
                 self.shot_b,
+                env_arg,
                 g,
                 np.int32(bool(bidirectional)),
                 np.int32(len(src)),
@@ -178,14 +216,15 @@ class Shooter:
                 rays=nb,
             )
             self.queues[k].flush()
-        total = np.zeros((n, 3), np.uint64)
-        out = np.empty((n, 3), np.uint64)
+        total = np.zeros((n, 3), np.int64)
+        out = np.empty((n, 3), np.int64)
         for qq, acc in zip(self.queues, self.acc):
             cl.enqueue_copy(qq, out, acc)
-            total += out
+            total += out  # two's complement: wraps as the device's sums do
         self.rays += int(n_rays)
         self.seconds += time.perf_counter() - t0
-        return total.astype(np.float64) / scale
+        got = total.astype(np.float64) / scale
+        return got if beta is None else got + self.area[:, None] * beta
 
 
 #: lags of the pooled autocorrelation of the iterates (the integrated autocorrelation time)
@@ -246,6 +285,21 @@ class ErrorTracker:
         return rel, power_rms(rel, m, self.a), tau
 
 
+def _cv_beta(b, area):
+    """The control variate's constant per channel: the area-weighted median of the radiosity to
+    shoot (it minimises sum_i A_i |B_i - beta|, the selection weight's total)."""
+    out = np.zeros(3)
+    for c in range(3):
+        o = np.argsort(b[:, c])
+        cum = np.cumsum(area[o])
+        out[c] = b[o[np.searchsorted(cum, 0.5 * cum[-1])], c]
+    return out * CV_SCALE
+
+
+#: the control variate's beta as a multiple of the median (measured, module doc)
+CV_SCALE = 1.0
+
+
 def power_rms(rel, level, area):
     """The power-weighted RMS of per-element relative errors *rel* of a quantity at *level* (weights
     area x level, over the elements with level > 0 and a finite rel): the stored-F pass's measure
@@ -272,6 +326,7 @@ def solve(
     int64=None,
     direct_share=DIRECT_SHARE,
     bidirectional=BIDIRECTIONAL,
+    control_variate=CONTROL_VARIATE,
 ):
     """Stochastic Jacobi on *mesh* (see the module doc). Returns ``(B, H_direct, H_indirect, info)``
     (float32 (N, 3) each); info has ``iterations`` (regular), ``incremental_shots``, ``rays``,
@@ -330,7 +385,8 @@ def solve(
         R_e = min(max(R_e, 1), R - 1) if R > 1 and P_r > 0 else R_e
         it += 1
         Hd_k = sh.shoot(E, R_e, seed, it, STREAM_EMITTED) * Ainv
-        Hi_k = sh.shoot(reflected, R - R_e, seed, it, STREAM_REFLECTED, bidirectional) * Ainv
+        beta = _cv_beta(reflected, A) if control_variate else None
+        Hi_k = sh.shoot(reflected, R - R_e, seed, it, STREAM_REFLECTED, bidirectional, beta) * Ainv
         Hd_sum += Hd_k * R_e
         Hd_rays += R_e
         S += Hi_k
