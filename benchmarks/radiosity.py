@@ -461,29 +461,38 @@ def bench_memory(ctx, elements, rays_per_iteration, iterations=2):
 
 
 def bench_bathroom(ctx, solver="stochastic"):
-    """The bathroom's whole radiosity pass at its default settings against the build of its scene's
-    BVH (host build, the same code that builds the element scene's BVH inside the pass)."""
+    """The bathroom's whole radiosity pass at its default settings (elements, target error) against
+    the build of its scene's BVH (host build, the same code that builds the element scene's BVH
+    inside the pass). The solve gets a time budget of one BVH build (what the goal of < 2x leaves
+    after the element BVH): the error it reaches there, and the solve time the default target
+    would take at that rate (error^2 x time constant, Monte Carlo)."""
     from radiosity_cl.geometry import raycast
 
     scene = _load_scene("bathroom")
     c0, t0 = time.process_time(), time.perf_counter()
     raycast.host_bvh(scene)
     t_bvh, c_bvh = time.perf_counter() - t0, time.process_time() - c0
-    sol = _timed_solve(ctx, scene, None, solver=solver)  # mesh=None: the pass meshes
+    sol = _timed_solve(ctx, scene, None, solver=solver, time_budget=t_bvh)  # mesh=None: the pass meshes
     s = sol.stats
+    t = s["timings"]
+    est = s["rel_error_indirect"]
+    target = s["target_error"]
     return dict(
         solver=solver,
         triangles=int(len(scene.triangles)),
         bvh_build_s=t_bvh,
         bvh_build_cpu_s=c_bvh,
         elements=s["n_elements"],
-        pass_s=s["timings"]["total"],
+        pass_s=t["total"],
         pass_cpu_s=s["cpu_seconds"],
-        timings=s["timings"],
-        est=s["rel_error_indirect"],
+        timings=t,
+        est=est,
+        target=target,
+        rays=s["rays"],
         iterations=s.get("iterations"),
         stop=s.get("stop"),
-        ratio=s["timings"]["total"] / t_bvh,
+        ratio=t["total"] / t_bvh,
+        solve_s_for_target=t["solve"] * (est / target) ** 2 if target else None,
     )
 
 
@@ -540,11 +549,13 @@ def _print_stochastic(out, ctx, a):
         bt = out["stochastic_bathroom"] = bench_bathroom(ctx)
         t = bt["timings"]
         print(
-            f"\nbathroom ({bt['triangles']} triangles), whole {bt['solver']} pass at its defaults: "
-            f"{bt['pass_s']:.1f} s (cpu {bt['pass_cpu_s']:.1f}; meshing {t['meshing']:.1f}, BVH + upload "
-            f"{t['bvh_upload']:.1f}, solve {t['solve']:.1f}), {bt['elements']} elements, {bt['iterations']} "
-            f"iterations to {bt['est']:.2%} ({bt['stop']}); the scene's BVH build {bt['bvh_build_s']:.1f} s "
-            f"(cpu {bt['bvh_build_cpu_s']:.1f}): ratio {bt['ratio']:.2f}x (goal < 2x)",
+            f"\nbathroom ({bt['triangles']} triangles), whole {bt['solver']} pass at its defaults, the "
+            f"solve given one BVH build's time: {bt['pass_s']:.1f} s (cpu {bt['pass_cpu_s']:.1f}; meshing "
+            f"{t['meshing']:.1f}, BVH + upload {t['bvh_upload']:.1f}, solve {t['solve']:.1f}), "
+            f"{bt['elements']} elements, {bt['iterations']} iterations, {bt['rays']} rays, to "
+            f"{bt['est']:.2%} ({bt['stop']}); the scene's BVH build {bt['bvh_build_s']:.1f} s (cpu "
+            f"{bt['bvh_build_cpu_s']:.1f}): ratio {bt['ratio']:.2f}x (goal < 2x); the default target "
+            f"{bt['target']:.0%} would take about {bt['solve_s_for_target']:.0f} s of solve",
             flush=True,
         )
 

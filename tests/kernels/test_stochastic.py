@@ -105,6 +105,39 @@ def test_bidirectional_unbiased_and_better(ctx, cornell_like_ref):
     assert errs[True] < 0.85 * errs[False], errs
 
 
+def test_control_variate_shot(ctx):
+    """The control variate's shot (signed deposits, the environment's -beta gathered by the lines
+    that leave): in a closed box with B = beta everywhere nothing is deposited and H = beta exactly;
+    in the open Cornell-like scene its total received power agrees with the plain shot's (both
+    unbiased; the totals' noise is ~0.1% at 2M rays), and the signed sums are the same bit for bit
+    on the 64-bit atomics and on the 32-bit pairs with carry and sign extension."""
+    mesh = furnace(0.5)
+    dm = DeviceMesh(ctx, mesh)
+    sh = stochastic.Shooter(ctx, mesh, dm)
+    beta = np.array([0.3, 0.6, 0.9])
+    got = sh.shoot(np.tile(beta, (mesh.n_elements, 1)), 100000, 1, 1, 1, True, beta=beta)
+    assert np.allclose(got / mesh.area[:, None], beta, rtol=1e-12)
+    mesh = build_elements(cornell_slab(), elements=200)
+    dm = DeviceMesh(ctx, mesh)
+    rng = np.random.default_rng(3)
+    B = rng.uniform(0.2, 1.0, (mesh.n_elements, 3))
+    beta = np.median(B, 0)
+    totals = {}
+    for bidir in (False, True):
+        plain = sh_total = None
+        for int64 in (True, False):
+            sh = stochastic.Shooter(ctx, mesh, DeviceMesh(ctx, mesh), int64=int64)
+            cv = sh.shoot(B, 2_000_000, 5, 1, 1, bidir, beta=beta)
+            if sh_total is None:
+                sh_total = cv
+            else:
+                assert np.array_equal(cv, sh_total)
+        plain = sh.shoot(B, 2_000_000, 5, 2, 1, bidir)
+        totals[bidir] = cv.sum(0) / plain.sum(0)
+        assert np.abs(totals[bidir] - 1).max() <= 0.006, totals
+    # (a -beta landing on the wrong element would move the totals by ~beta x the escaping share: 15%)
+
+
 def test_bit_identical_any_batching_and_atomics(ctx):
     mesh = build_elements(testscenes.cornell_like(), elements=200)
     dm = DeviceMesh(ctx, mesh)
