@@ -54,7 +54,9 @@ def main(argv=None) -> int:
     out = {}
     for name in a.scenes.split(","):
         scene = radiosity_cl.load_file(ROOT / "scenes" / name / "scene.xml")
-        sol = ctx.solve(scene, elements=a.elements, rays_per_element=a.rays_per_element, seed=3)
+        sol = ctx.solve(
+            scene, elements=a.elements, rays_per_element=a.rays_per_element, seed=3, solver="jacobi"
+        )
         h = hashlib.sha256()
         for key in ("B", "H_direct", "H_indirect", "vertex_H_indirect", "vertex_B_reflected"):
             v = getattr(sol, key, None)

@@ -8,3 +8,9 @@ per-vertex values, the file), ``api`` (``solve()``, also ``Context.solve``), ``c
 (``radiosity-cl solve``), ``testscenes`` (closed-form geometry for tests and benchmarks).
 The element mesh itself is ``radiosity_cl.geometry.elements``.
 """
+
+#: the solvers ``api.solve`` / ``radiosity-cl solve --solver`` offer
+SOLVERS = ("jacobi", "shooting", "stochastic")
+#: the default: the one with the lower error at equal time on ``benchmarks/radiosity.py --sections
+#: stochastic`` (benchmarks/README.md, "Stochastic Jacobi")
+DEFAULT_SOLVER = "stochastic"

@@ -61,7 +61,7 @@ import numpy as np
 from ..color import luminance
 from ..errors import RadiosityError
 from ..geometry.elements import build_elements, estimate_element_count
-from . import solvers, stochastic
+from . import DEFAULT_SOLVER, SOLVERS, solvers, stochastic
 from .formfactors import DeviceMesh, compute_form_factors
 from .memory import check_request_fits
 from .sell import DeviceMatrix
@@ -254,7 +254,7 @@ def solve(
     elements=None,
     element_size=None,
     rays_per_element=None,
-    solver="jacobi",
+    solver=None,
     seed=0,
     tol=solvers.DEFAULT_TOLERANCE,
     max_iterations=solvers.DEFAULT_MAX_ITERATIONS,
@@ -266,14 +266,16 @@ def solve(
     """Run the radiosity pass on *scene* and return a :class:`Solution`.
 
     *elements* / *element_size*: the element target (see ``geometry.elements``); *rays_per_element*:
-    K (default from *target_error*); *solver*: ``"jacobi"`` (device, to relative tolerance *tol*)
+    K (default from *target_error*); *solver* (default ``DEFAULT_SOLVER``, radiosity/__init__.py):
+    ``"jacobi"`` (device, to relative tolerance *tol*)
     or ``"shooting"`` (Southwell, until *shoot_fraction* of the energy is distributed, plus the
     ambient term), both on a stored F, or ``"stochastic"`` (``stochastic``: stochastic Jacobi, no F
     and no pilot; *rays_per_element* x elements rays per iteration, stops at *target_error*,
     *time_budget* seconds or *max_iterations*); *seed* keys the Philox streams (same seed, same
     device => identical result).
     """
-    if solver not in ("jacobi", "shooting", "stochastic"):
+    solver = DEFAULT_SOLVER if solver is None else solver
+    if solver not in SOLVERS:
         raise RadiosityError(f"unknown solver {solver!r} (choose jacobi, shooting or stochastic)")
     check_scene_reflectance(scene)
     if solver == "stochastic":

@@ -10,6 +10,7 @@ import json
 
 from ..cli import add_define_argument, add_device_argument, parse_defines
 from ..errors import RadiosityError
+from . import DEFAULT_SOLVER, SOLVERS
 
 
 def add_arguments(p):
@@ -39,9 +40,10 @@ def add_arguments(p):
     )
     p.add_argument(
         "--solver",
-        choices=("jacobi", "shooting", "stochastic"),
-        default="jacobi",
-        help="jacobi / shooting on a stored form-factor matrix, or stochastic Jacobi (no matrix)",
+        choices=SOLVERS,
+        default=DEFAULT_SOLVER,
+        help="jacobi / shooting on a stored form-factor matrix, or stochastic Jacobi (no matrix; "
+        f"default {DEFAULT_SOLVER})",
     )
     p.add_argument(
         "--time",

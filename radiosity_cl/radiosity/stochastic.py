@@ -75,8 +75,9 @@ import pyopencl as cl
 from ..color import luminance
 from ..device.launch import LOCAL_SIZE, padded
 from ..errors import RadiosityError
-from ..geometry.elements import build_elements
+from ..geometry.elements import build_elements, estimate_element_count
 from .formfactors import DeviceMesh
+from .memory import check_request_fits
 from .solution import Solution
 
 #: rays per launch (rays are independent of the batching: Philox counter = ray index)
@@ -450,9 +451,19 @@ def solve_scene(
     timings = {}
     launcher = ctx.launcher
     t0 = time.perf_counter()
+    # the stored-F pass's up-front refusal (memory.py) with one ray per element: no F here, and the
+    # rays per iteration are checked per shot
+    what = (
+        f"elements={elements}"
+        if elements is not None
+        else (f"element_size={element_size}" if element_size is not None else "the radiosity pass")
+    )
+    if mesh is None:
+        check_request_fits(ctx, what, estimate_element_count(scene, elements, element_size), 1)
     with launcher.host_phase("radiosity: meshing"):
         if mesh is None:
             mesh = build_elements(scene, elements=elements, element_size=element_size)
+    check_request_fits(ctx, what, mesh.n_elements, 1)
     timings["meshing"] = time.perf_counter() - t0
     N = mesh.n_elements
     t0 = time.perf_counter()

@@ -34,7 +34,7 @@ def converged():
     ctx = get_context(DEVICE_SPECS[0])
     scene = testscenes.cornell_like()
     mesh = build_elements(scene, elements=150)
-    ref = api.solve(ctx, scene, rays_per_element=REF_RAYS, mesh=mesh, seed=1000)
+    ref = api.solve(ctx, scene, rays_per_element=REF_RAYS, mesh=mesh, seed=1000, solver="jacobi")
     return scene, mesh, ref
 
 
@@ -48,7 +48,7 @@ def test_estimated_error_matches_the_measured_error(ctx, converged):
     Hr = luminance(ref.H_indirect).astype(np.float64)
     est, own, true2 = [], [], []
     for seed in range(8):
-        sol = api.solve(ctx, scene, rays_per_element=256, mesh=mesh, seed=seed)
+        sol = api.solve(ctx, scene, rays_per_element=256, mesh=mesh, seed=seed, solver="jacobi")
         est.append(sol.stats["rel_error_indirect"])
         own.append(sol.stats["rel_error_indirect_own_rays"])
         true2.append(_power_weighted(A, Hr, (luminance(sol.H_indirect) - Hr) ** 2) ** 2)
@@ -107,7 +107,7 @@ def test_pilot_reaches_the_target(ctx):
     scene = testscenes.cornell_like()
     mesh = build_elements(scene, elements=300)
     for target in (0.1, 0.05):
-        sol = api.solve(ctx, scene, mesh=mesh, target_error=target, seed=4)
+        sol = api.solve(ctx, scene, mesh=mesh, target_error=target, seed=4, solver="jacobi")
         s, p = sol.stats, sol.stats["pilot"]
         assert p["pilot_rays"] == api.PILOT_RAYS and not p["capped"]
         assert p["rays_needed"] == int(np.ceil(api.PILOT_RAYS * (p["pilot_error"] / target) ** 2))
@@ -132,7 +132,7 @@ def test_capped_warning_says_what_reaches_the_target(ctx, monkeypatch, caplog):
     monkeypatch.setattr(api, "MAX_RAYS", 96)
     target = 0.08
     with caplog.at_level(logging.WARNING, logger="radiosity_cl.radiosity.api"):
-        sol = api.solve(ctx, scene, elements=1500, target_error=target, seed=2)
+        sol = api.solve(ctx, scene, elements=1500, target_error=target, seed=2, solver="jacobi")
     s, p = sol.stats, sol.stats["pilot"]
     N = s["n_elements"]
     assert p["capped"] and p["rays_needed"] > 96 and s["rays_per_element"] == p["rays_per_element"] == 96
@@ -150,13 +150,17 @@ def test_capped_warning_says_what_reaches_the_target(ctx, monkeypatch, caplog):
     k2 = int(_number(r"elements with (\d+) rays per element", msg))
     assert n2 * k2 <= N * 96 and n2 < N and k2 > 96
     mesh = sol.mesh
-    again = api.solve(ctx, scene, mesh=mesh, rays_per_element=k_star, seed=3).stats["rel_error_indirect"]
+    again = api.solve(ctx, scene, mesh=mesh, rays_per_element=k_star, seed=3, solver="jacobi").stats[
+        "rel_error_indirect"
+    ]
     assert 0.6 * target <= again <= 1.2 * target, (again, k_star)  # measured 0.85
-    fewer = api.solve(ctx, scene, elements=n2, rays_per_element=k2, seed=3).stats["rel_error_indirect"]
+    fewer = api.solve(ctx, scene, elements=n2, rays_per_element=k2, seed=3, solver="jacobi").stats[
+        "rel_error_indirect"
+    ]
     assert fewer <= 1.25 * target, (fewer, n2, k2)  # measured 0.62 (192 elements)
     caplog.clear()
     with caplog.at_level(logging.WARNING, logger="radiosity_cl.radiosity.api"):
-        ok = api.solve(ctx, scene, elements=100, target_error=0.5, seed=2)
+        ok = api.solve(ctx, scene, elements=100, target_error=0.5, seed=2, solver="jacobi")
     assert not ok.stats["pilot"]["capped"] and ok.stats["target_reached"]
     assert not any("not reached" in r.getMessage() for r in caplog.records)
 
@@ -176,7 +180,7 @@ def test_missed_target_without_the_cap_warns(ctx, monkeypatch, caplog):
     monkeypatch.setattr(api, "choose_rays_per_element", optimistic)
     scene = testscenes.cornell_like()
     with caplog.at_level(logging.WARNING, logger="radiosity_cl.radiosity.api"):
-        sol = api.solve(ctx, scene, elements=300, target_error=0.1, seed=4)
+        sol = api.solve(ctx, scene, elements=300, target_error=0.1, seed=4, solver="jacobi")
     s = sol.stats
     assert not s["pilot"]["capped"] and not s["target_reached"] and s["rel_error_indirect"] > 1.5 * 0.1
     msgs = [r.getMessage() for r in caplog.records if "not reached" in r.getMessage()]

@@ -89,7 +89,7 @@ def test_reflectance_one_or_more_rejected(ctx, box_ff, bad):
     scene = testscenes.cornell_like()
     scene.bsdfs[2].reflectance = np.array([0.5, bad, 0.5], np.float32)
     with pytest.raises(RadiosityError, match="m2"):
-        api.solve(ctx, scene, elements=50, rays_per_element=16)
+        api.solve(ctx, scene, elements=50, rays_per_element=16, solver="jacobi")
 
 
 def test_shooting_matches_its_float64_system(ctx):
@@ -145,8 +145,8 @@ def test_jacobi_energy_balance(ctx, box_ff):
 
 def test_solve_api_deterministic_and_stats(ctx):
     scene = testscenes.cornell_like()
-    a = api.solve(ctx, scene, elements=200, rays_per_element=128, seed=9)
-    b = api.solve(ctx, scene, elements=200, rays_per_element=128, seed=9)
+    a = api.solve(ctx, scene, elements=200, rays_per_element=128, seed=9, solver="jacobi")
+    b = api.solve(ctx, scene, elements=200, rays_per_element=128, seed=9, solver="jacobi")
     for name in ("B", "H_direct", "H_indirect", "vertex_H_indirect"):
         assert np.array_equal(getattr(a, name), getattr(b, name)), name
     assert np.array_equal(a.form_factors.counts, b.form_factors.counts)
@@ -168,8 +168,8 @@ def test_solve_api_deterministic_and_stats(ctx):
 
 def test_default_rays_from_target_error(ctx):
     scene = testscenes.cornell_like()
-    loose = api.solve(ctx, scene, elements=100, target_error=0.2, seed=1)
-    tight = api.solve(ctx, scene, elements=100, target_error=0.05, seed=1)
+    loose = api.solve(ctx, scene, elements=100, target_error=0.2, seed=1, solver="jacobi")
+    tight = api.solve(ctx, scene, elements=100, target_error=0.05, seed=1, solver="jacobi")
     assert api.MIN_RAYS <= loose.stats["rays_per_element"] <= tight.stats["rays_per_element"] <= api.MAX_RAYS
     assert tight.stats["rel_error_indirect"] < loose.stats["rel_error_indirect"]
 
@@ -223,7 +223,7 @@ def test_solve_cli_names_the_flag_the_library_its_parameter(ctx, tmp_path, capsy
     if key == "rays_per_element":
         kw["elements"] = 20
     with pytest.raises(RadiosityError) as exc:
-        api.solve(ctx, testscenes.cornell_like(), **kw)
+        api.solve(ctx, testscenes.cornell_like(), **kw, solver="jacobi")
     assert "--" not in str(exc.value) and "must be" in str(exc.value), str(exc.value)
 
 
@@ -258,13 +258,13 @@ def test_request_beyond_memory_refused_before_allocating(ctx, monkeypatch):
     built = []
     monkeypatch.setattr(api, "build_elements", lambda *a, **k: built.append(1))
     with pytest.raises(RadiosityError, match=r"elements=1000000000: .*too many rays"):
-        api.solve(ctx, scene, elements=1_000_000_000, rays_per_element=64)
+        api.solve(ctx, scene, elements=1_000_000_000, rays_per_element=64, solver="jacobi")
     monkeypatch.setattr(memory, "device_memory_bytes", lambda ctx: (64 << 20, 16 << 20))
     with pytest.raises(RadiosityError, match=r"elements=200000: .*device memory"):
-        api.solve(ctx, scene, elements=200_000, rays_per_element=8)
+        api.solve(ctx, scene, elements=200_000, rays_per_element=8, solver="jacobi")
     monkeypatch.setattr(memory, "host_memory_bytes", lambda: 32 << 20)
     with pytest.raises(RadiosityError, match=r"element_size=0.001: .*host memory"):
-        api.solve(ctx, scene, element_size=0.001, rays_per_element=8)
+        api.solve(ctx, scene, element_size=0.001, rays_per_element=8, solver="jacobi")
     assert not built
 
 
@@ -307,7 +307,7 @@ def test_twosided_wall_keeps_the_rooms_apart(ctx):
     em[0] = 1.0  # A's -x face emits
     sc = testscenes.quads_scene(quads, rho=0.7, emission=em)
     sc.bsdfs[names.index("wall")].twosided = True
-    sol = api.solve(ctx, sc, element_size=0.25, rays_per_element=256, seed=3)
+    sol = api.solve(ctx, sc, element_size=0.25, rays_per_element=256, seed=3, solver="jacobi")
     m = sol.mesh
     shape_name = np.array(names)[m.shape]
     in_b = (shape_name == "B") | m.is_back
@@ -356,7 +356,9 @@ def test_error_estimates_of_a_solve(ctx, rng):
             r1, s1 = api.relative_errors(G, X[:, c], 256, area)
             assert np.array_equal(rel[:, c], r1, equal_nan=True) and rms[c] == s1
         assert len(set(np.round(rms, 12))) == 3
-    sol = api.solve(ctx, testscenes.cornell_like(), elements=300, rays_per_element=128, seed=5)
+    sol = api.solve(
+        ctx, testscenes.cornell_like(), elements=300, rays_per_element=128, seed=5, solver="jacobi"
+    )
     ff, st = sol.form_factors, sol.stats
     e_ind, e_tot, e_own = api.solution_errors(ff.F, sol.B, sol.E, st["rays_per_element"], sol.mesh.area)
     assert st["rel_error_indirect"] == e_ind and st["rel_error_total"] == e_tot and e_ind != e_tot

@@ -198,7 +198,7 @@ def cornell_like_ref():
         pytest.skip("no OpenCL device available")
     c = get_context(DEVICE_SPECS[0])
     mesh = build_elements(cornell_slab(), elements=200)
-    sol = api.solve(c, mesh.source_scene, mesh=mesh, rays_per_element=8192, seed=99)
+    sol = api.solve(c, mesh.source_scene, mesh=mesh, rays_per_element=8192, seed=99, solver="jacobi")
     rel, _ = api.relative_errors(sol.form_factors.F, luminance(sol.B - mesh.emission), 8192, mesh.area)
     resolved = np.isfinite(rel) & (rel <= 0.03)
     assert resolved.sum() >= mesh.n_elements - 2
@@ -250,7 +250,20 @@ def test_stops(ctx):
     with pytest.raises(RadiosityError, match="time budget"):
         stochastic.solve(ctx, mesh, dm, time_budget=0)
     with pytest.raises(RadiosityError, match="needs the stochastic solver"):
-        api.solve(ctx, mesh.source_scene, mesh=mesh, rays_per_element=16, time_budget=1.0)
+        api.solve(ctx, mesh.source_scene, mesh=mesh, rays_per_element=16, time_budget=1.0, solver="jacobi")
+
+
+def test_default_solver_and_memory_refusal(ctx, monkeypatch):
+    """The default solver is the stochastic one (benchmarks/README.md: the lower error at equal time),
+    and it refuses a request beyond memory before meshing, as the stored-F pass does."""
+    from radiosity_cl.radiosity import DEFAULT_SOLVER
+
+    assert DEFAULT_SOLVER == "stochastic"
+    built = []
+    monkeypatch.setattr(stochastic, "build_elements", lambda *a, **k: built.append(1))
+    with pytest.raises(RadiosityError, match=r"elements=1000000000: .*memory"):
+        api.solve(ctx, testscenes.cornell_like(), elements=1_000_000_000)
+    assert not built
 
 
 def test_api_and_cli(ctx, tmp_path, capsys):

@@ -191,7 +191,7 @@ def test_non_finite_solution_refused_and_overflow_reported(caplog):
 
     ctx = Context()
     s = radiosity_cl.load_file(SCENE)
-    sol = ctx.solve(s, elements=40, seed=1)
+    sol = ctx.solve(s, elements=40, seed=1, solver="jacobi")
     sol.vertex_H_indirect[3] = np.nan
     with pytest.raises(SolutionError, match="non-finite"):
         api.render(ctx, s, method="two-pass", solution=sol, spp=1, width=8, height=8)

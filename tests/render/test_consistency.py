@@ -39,7 +39,7 @@ def scene_and_solution(ctx):
         import radiosity_cl
 
         s = radiosity_cl.load_file(str(SCENE))
-        _CACHE[key] = (s, ctx.solve(s, elements=400, seed=1))
+        _CACHE[key] = (s, ctx.solve(s, elements=400, seed=1, solver="jacobi"))
     return _CACHE[key]
 
 
@@ -112,7 +112,7 @@ def test_aov_components_sum_to_image(ctx, method):
     import radiosity_cl
 
     s = radiosity_cl.load_file(str(DATA / "render" / "materials_small.xml"))
-    sol = ctx.solve(s, elements=100, seed=2) if methods.get(method).needs_solution else None
+    sol = ctx.solve(s, elements=100, seed=2, solver="jacobi") if methods.get(method).needs_solution else None
     img, aov = api.render(
         ctx,
         s,

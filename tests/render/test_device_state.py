@@ -38,7 +38,7 @@ def test_solve_and_render_store_nothing_on_scene_or_solution(ctx):
     s = radiosity_cl.load_file(SCENE)
     # a solution of the geometry without a camera: rendering *s* with it must take s's camera
     # without giving one to the solution's scene
-    sol = ctx.solve(dataclasses.replace(s, camera=None), elements=40, seed=1)
+    sol = ctx.solve(dataclasses.replace(s, camera=None), elements=40, seed=1, solver="jacobi")
     geo = sol.mesh.scene
     assert geo.camera is None
     before = {id(o): _attrs(o) for o in (s, sol, sol.mesh, geo)}

@@ -226,7 +226,7 @@ def test_rushmeier_direct_light_on_a_glossy_floor_is_mis_weighted(ctx, floor, pa
         b.bsdfs.append(BSDF("thindielectric", int_ior=1.5, ext_ior=1.0))
         b.quad("pane", [0.0, 0.6, 0.0], [0.0, 0.6, 0.5], [0.6, 0.6, 0.5], [0.6, 0.6, 0.0], len(b.bsdfs) - 1)
     scene = b.scene()
-    sol = ctx.solve(scene, elements=60, rays_per_element=256, seed=1)
+    sol = ctx.solve(scene, elements=60, rays_per_element=256, seed=1, solver="jacobi")
     x = np.array([0.3, 0.0, 0.6])
     eye = x + 1.2 * np.array([0.0, 1.0, 0.5])  # the light's mirror direction: in the highlight
     scene.camera = Camera(to_world=lookat(eye, x, [0, 0, 1]), fov=0.001, width=1, height=1, rfilter="box")

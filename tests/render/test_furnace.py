@@ -25,7 +25,7 @@ _SOLUTIONS = {}
 def solution_for(ctx, scene):
     key = id(ctx)
     if key not in _SOLUTIONS:
-        _SOLUTIONS[key] = ctx.solve(scene, elements=96, seed=3)
+        _SOLUTIONS[key] = ctx.solve(scene, elements=96, seed=3, solver="jacobi")
     return _SOLUTIONS[key]
 
 

@@ -25,7 +25,7 @@ LIMIT = 1e-4
 
 def renders(ctx, wall_x, elements, **defines):
     s = radiosity_cl.load_file(str(SCENE), wall_x=wall_x, **defines)
-    sol = ctx.solve(s, elements=elements, seed=3)
+    sol = ctx.solve(s, elements=elements, seed=3, solver="jacobi")
     return (
         s,
         sol,

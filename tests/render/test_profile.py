@@ -76,7 +76,7 @@ def test_reported_rays_are_those_the_render_launches_counted(ctx, method):
     the render's ray-casting launches counted themselves, Reichert's visibility rays (gather_visible)
     included; the radiosity pass before it is not the render's."""
     scene = rc.load_file(SCENE)
-    sol = ctx.solve(scene, elements=120, rays_per_element=64, seed=1)
+    sol = ctx.solve(scene, elements=120, rays_per_element=64, seed=1, solver="jacobi")
     ctx.launcher.clear()
     _, aovs = ctx.render(scene, method=method, spp=2, width=16, height=16, seed=1, solution=sol, info=True)
     recs = ctx.launcher.records

@@ -50,7 +50,7 @@ _CACHE = {}
 def _scene_solution(ctx):
     if id(ctx) not in _CACHE:
         scene = radiosity_cl.load_file(str(SCENE))
-        _CACHE[id(ctx)] = (scene, ctx.solve(scene, elements=300, seed=4))
+        _CACHE[id(ctx)] = (scene, ctx.solve(scene, elements=300, seed=4, solver="jacobi"))
     return _CACHE[id(ctx)]
 
 

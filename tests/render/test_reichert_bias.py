@@ -128,7 +128,7 @@ def furnace_case(ctx, rho, R):
     key = (id(ctx), rho, R is None)
     if key not in _SOLVED:
         scene = rotated_furnace(rho, np.eye(3) if R is None else R)
-        _SOLVED[key] = (scene, ctx.solve(scene, elements=ELEMENTS, seed=3))
+        _SOLVED[key] = (scene, ctx.solve(scene, elements=ELEMENTS, seed=3, solver="jacobi"))
     return _SOLVED[key]
 
 

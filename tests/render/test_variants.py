@@ -35,7 +35,7 @@ def test_render_scene_with_every_feature(ctx):
     s.camera.kind, s.camera.aperture_radius, s.camera.focus_distance = "thinlens", 0.05, 3.4
     s.camera.shutter_open, s.camera.shutter_close = 0.0, 1.0
     assert s.features() == frozenset(FEATURES)
-    sol = ctx.solve(s, elements=60, seed=1)
+    sol = ctx.solve(s, elements=60, seed=1, solver="jacobi")
     for method in methods.names():
         img, aov = api.render(
             ctx,

@@ -49,7 +49,7 @@ def iteration_window(rho, tol, e_max, ulps=4):
 @pytest.mark.parametrize("rho", [0.99, pytest.param(0.999, marks=pytest.mark.slow)])
 def test_furnace_converges_and_reports_iterations(ctx, rho):
     scene = testscenes.closed_box(size=2.0, rho=rho, emission=[1.0, 0.5, 2.0], rotation=None)
-    sol = rapi.solve(ctx, scene, elements=24, rays_per_element=256, seed=3)
+    sol = rapi.solve(ctx, scene, elements=24, rays_per_element=256, seed=3, solver="jacobi")
     s = sol.stats
     assert s["escaped_rays"] == 0 and s["absorbed_rays"] == 0
     exact = sol.E.astype(np.float64) / (1 - rho)
@@ -71,4 +71,4 @@ def test_furnace_converges_and_reports_iterations(ctx, rho):
 def test_albedo_one_or_more_refused_by_the_pass(ctx, rho):
     scene = testscenes.closed_box(size=2.0, rho=[0.5, rho, 0.5], emission=1.0)
     with pytest.raises(RadiosityError, match=r"reflectance.*\[0, 1\)"):
-        rapi.solve(ctx, scene, elements=6, rays_per_element=16)
+        rapi.solve(ctx, scene, elements=6, rays_per_element=16, solver="jacobi")

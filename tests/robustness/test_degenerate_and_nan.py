@@ -48,7 +48,7 @@ def test_slivers_give_finite_radiosity_and_images(ctx):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", SceneWarning)
         s = radiosity_cl.load_file(SCENE)
-    sol = rapi.solve(ctx, s, elements=60, rays_per_element=256, seed=1)
+    sol = rapi.solve(ctx, s, elements=60, rays_per_element=256, seed=1, solver="jacobi")
     for name in ("E", "B", "H_direct", "H_indirect", "vertex_H_indirect", "vertex_B_reflected"):
         assert np.all(np.isfinite(getattr(sol, name))), name
     assert np.all(sol.mesh.area > 0) and np.all(np.isfinite(sol.mesh.normal))
@@ -83,7 +83,7 @@ def test_solve_refuses_emission_that_overflows():
     if not DEVICE_SPECS:
         pytest.skip("no OpenCL device")
     with pytest.raises(RadiosityError, match="finite"):
-        rapi.solve(get_context(DEVICE_SPECS[0]), scene, elements=20, rays_per_element=16)
+        rapi.solve(get_context(DEVICE_SPECS[0]), scene, elements=20, rays_per_element=16, solver="jacobi")
 
 
 def _render_reports_non_finite(ctx, caplog, **kw):
@@ -101,7 +101,7 @@ def _render_reports_non_finite(ctx, caplog, **kw):
 @pytest.mark.parametrize("method", ["two-pass", "rushmeier"])
 def test_render_reports_a_nan_in_the_solution(ctx, caplog, method):
     scene = cornell(width=8, height=8)
-    sol = rapi.solve(ctx, scene, elements=50, rays_per_element=64, seed=1)
+    sol = rapi.solve(ctx, scene, elements=50, rays_per_element=64, seed=1, solver="jacobi")
     sol.vertex_H_indirect[:] = np.nan
     sol.vertex_B_reflected[:] = np.nan
     assert _render_reports_non_finite(ctx, caplog, scene=scene, method=method, spp=2, solution=sol, seed=1)

@@ -61,7 +61,7 @@ def test_closed_box_far_away_no_ray_escapes(ctx, distance, size):
     scene = loader.load_dict(closed_box_dict(M, size=size))
     assert np.allclose(scene.offset, distance * DIRECTION, atol=1e-6 * max(distance, 1))
     K = 2048
-    sol = rapi.solve(ctx, scene, elements=96, rays_per_element=K, seed=11)
+    sol = rapi.solve(ctx, scene, elements=96, rays_per_element=K, seed=11, solver="jacobi")
     ff = sol.form_factors
     assert sol.stats["escaped_rays"] == 0, sol.stats["escaped_rays"]
     assert sol.stats["absorbed_rays"] == 0, sol.stats["absorbed_rays"]
@@ -85,7 +85,7 @@ def _stack(ctx, scene, method, seeds):
         sol = None
         if methods.get(method).needs_solution:
             # one solution per seed: its Monte Carlo noise is part of each render's variance
-            sol = rapi.solve(ctx, scene, elements=60, rays_per_element=256, seed=1000 + s)
+            sol = rapi.solve(ctx, scene, elements=60, rays_per_element=256, seed=1000 + s, solver="jacobi")
         img, _ = render_api.render(
             ctx, scene, method=method, spp=spp, width=SIZE, height=SIZE, solution=sol, seed=s
         )

@@ -86,7 +86,7 @@ WALLS = ["one-sided", "coincident", "twosided"]
 @pytest.mark.parametrize("wall", WALLS)
 def test_no_energy_through_a_closed_thin_wall(ctx, wall):
     scene = two_rooms(wall)
-    sol = rapi.solve(ctx, scene, elements=200, rays_per_element=512, seed=4)
+    sol = rapi.solve(ctx, scene, elements=200, rays_per_element=512, seed=4, solver="jacobi")
     in_b = _room_b_elements(sol.mesh)
     assert in_b.sum() > 20
     assert np.all(np.isfinite(sol.B))
@@ -113,7 +113,7 @@ def test_no_energy_through_a_closed_thin_wall(ctx, wall):
 @pytest.mark.parametrize("wall", ["one-sided", "coincident", "twosided"])
 def test_energy_through_an_opening(ctx, wall):
     scene = two_rooms(wall, opening=True)
-    sol = rapi.solve(ctx, scene, elements=200, rays_per_element=512, seed=4)
+    sol = rapi.solve(ctx, scene, elements=200, rays_per_element=512, seed=4, solver="jacobi")
     in_b = _room_b_elements(sol.mesh)
     # the light (0.3 x 0.3 at y = 1) sees room B's floor through the hole: B receives energy
     assert sol.B[in_b].sum() > 0 and sol.H_direct[in_b].max() > 0
