@@ -60,8 +60,8 @@ RMS is carried by elements that receive almost no light. The frozen noise of the
 average is not in the spread; on the Cornell box the estimate was within 5% of the true error.
 
 Stops: after at least ``MIN_ITERATIONS`` regular iterations, when the estimated error is at most
-*target_error*, when the next iteration would pass *time_budget* seconds of solve, or at
-*max_iterations*.
+*target_error*, when the next iteration would pass *time_budget* seconds of solve (after two at
+least; the incremental shots stop at half the budget), or at *max_iterations*.
 """
 
 from __future__ import annotations
@@ -364,6 +364,8 @@ def solve(
         frac = float((A[:, None] * dB).mean(1).sum()) / P_e
         if frac < INCREMENTAL_STOP or shots >= 1000:
             break
+        if time_budget is not None and time.perf_counter() - t0 > 0.5 * time_budget:
+            break  # leave the budget's other half to the averaged iterations
         it += 1
         shots += 1
         r = math.ceil(R * max(min(frac, 1.0), INCREMENTAL_MIN_FRACTION))
