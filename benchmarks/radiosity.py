@@ -419,8 +419,15 @@ def bench_stochastic(ctx, scene, elements, ref_factor=2.0, seed=0):
         speedup_est=f["seconds"] / a["seconds"],
         speedup_true=f["seconds"] / b["seconds"],
         speedup_true_cpu=f["cpu_seconds"] / b["cpu_seconds"],
-        # at equal time: error ratio, and the speed ratio it implies (MC error ~ time^-1/2)
+        # at equal (wall) time: the stored-F error / the stochastic error (> 1: stochastic better)
         error_ratio_equal_time=f["true"] / c["true"] if c["true"] > 0 else float("nan"),
+        # at equal CPU time, scaled from the equal-true run (Monte Carlo: error^2 x work constant):
+        # on a shared machine the wall time a run gets moves with the other sessions' load
+        error_ratio_equal_cpu=(
+            f["true"] / (b["true"] * np.sqrt(b["cpu_seconds"] / f["cpu_seconds"]))
+            if b["true"] > 0
+            else float("nan")
+        ),
     )
 
 
@@ -512,7 +519,7 @@ def _print_stochastic(out, ctx, a):
     print(
         "| scene | elements | BVH s | stored-F s (cpu) | est | true | equal est: s (cpu) | est | true | "
         "equal true: s (cpu) | est | true | equal time: s | true | speedup est | speedup true (cpu) | "
-        "err ratio equal time | F B/elem | stoch. device B/elem | ref est |"
+        "err ratio equal time (equal cpu) | F B/elem | stoch. device B/elem | ref est |"
     )
     print("|---" * 20 + "|")
     rows = out["stochastic"] = []
@@ -529,7 +536,8 @@ def _print_stochastic(out, ctx, a):
             f"{f['true']:.2%} | {sa['seconds']:.2f} ({sa['cpu_seconds']:.2f}) | {sa['est']:.2%} | "
             f"{sa['true']:.2%} | {sb['seconds']:.2f} ({sb['cpu_seconds']:.2f}) | {sb['est']:.2%} | "
             f"{sb['true']:.2%} | {sc['seconds']:.2f} | {sc['true']:.2%} | {r['speedup_est']:.2f}x | "
-            f"{r['speedup_true']:.2f}x ({r['speedup_true_cpu']:.2f}x) | {r['error_ratio_equal_time']:.2f} | "
+            f"{r['speedup_true']:.2f}x ({r['speedup_true_cpu']:.2f}x) | {r['error_ratio_equal_time']:.2f} "
+            f"({r['error_ratio_equal_cpu']:.2f}) | "
             f"{f['f_bytes_per_element']:.0f} | {sa['device_bytes_per_element']:.0f} | {ref['est']:.2%} |",
             flush=True,
         )
