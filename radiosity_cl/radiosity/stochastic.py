@@ -10,7 +10,7 @@ power every element receives: a ray from element i (picked with probability p_i,
 the mean over channels of Phi_i, from an integer table summing to 2^32, see kernels/stochastic.cl)
 carries ``Phi_i / (R p_i)``; its first hit j receives it. Dividing by A_j gives an unbiased
 estimate of the irradiance ``H_j = sum_i F_ji Phi_i / A_j`` (reciprocity: ``A_i F_ij = A_j F_ji``).
-The carried power is fixed point (uint32 per channel, a per-shot power of 2 scale), summed with
+The carried power is fixed point (int32 per channel, a per-shot power of 2 scale), summed with
 integer atomics: a solve is bit-identical from run to run, and for any batching or device split.
 
 The solve:
@@ -118,7 +118,8 @@ def int64_atomics(ctx) -> bool:
 class Shooter:
     """The stochastic shot on the device for one element mesh (its DeviceMesh: BVH + element
     buffers). Device state of its own: one 64-bit accumulator per channel per element per queue,
-    and the source table (start, element, fixed-point power: 24 bytes per element at most)."""
+    the source table (start, element: 8 bytes per element at most) and each element's shot record
+    (radiosity to shoot, selection weight per area: float4)."""
 
     def __init__(self, ctx, mesh, device_mesh, batch_rays: int = BATCH_RAYS, int64=None):
         self.ctx, self.mesh, self.dm = ctx, mesh, device_mesh
