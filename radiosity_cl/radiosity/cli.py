@@ -10,6 +10,7 @@ import json
 
 from ..cli import add_define_argument, add_device_argument, parse_defines
 from ..errors import RadiosityError
+from . import DEFAULT_SOLVER, SOLVERS
 
 
 def add_arguments(p):
@@ -39,9 +40,10 @@ def add_arguments(p):
     )
     p.add_argument(
         "--solver",
-        choices=("jacobi", "shooting", "stochastic"),
-        default="jacobi",
-        help="jacobi / shooting on a stored form-factor matrix, or stochastic Jacobi (no matrix)",
+        choices=SOLVERS,
+        default=DEFAULT_SOLVER,
+        help="jacobi / shooting on a stored form-factor matrix, or stochastic Jacobi (no matrix; "
+        f"default {DEFAULT_SOLVER})",
     )
     p.add_argument(
         "--time",
@@ -188,9 +190,9 @@ def _print_stochastic(s, output):
         f"stopped by {s['stop']}"
     )
     print(
-        f"estimated error : indirect irradiance {s['rel_error_indirect']:.2%} (relative, area-weighted RMS "
-        f"over elements, from the spread of the iterations; lag-1 autocorrelation "
-        f"{s['autocorrelation']:.2f})"
+        f"estimated error : indirect irradiance {s['rel_error_indirect']:.2%} (relative, RMS over elements "
+        f"weighted by received power, from the spread of the iterations; autocorrelation time "
+        f"{s['autocorrelation_time']:.2f})"
     )
     print(
         f"memory          : {s['device_bytes_per_element']:.0f} device bytes per element of solver state; "

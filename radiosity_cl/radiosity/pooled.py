@@ -131,9 +131,10 @@ def trace(ctx, mesh, K, strata, seed, per):
 class ShootJob(_pool.Job):
     """Stochastic Jacobi's shots (radiosity/stochastic.py) for one element mesh: chunk
     ``(shot, tables, seed, iteration, stream, first, nb)`` traces rays first..first+nb of a shot
-    whose source tables (start, element, fixed-point power) are *tables*; its result is the
-    fixed-point power each element received (uint64 (N, 3)). Integer sums: the host adds the
-    chunks' results in any order and gets the single device's total exactly."""
+    whose tables (source start and element, each element's shot record, the control variate's
+    environment term, the fixed-point gain g, bidirectional) are *tables*; its result is the signed
+    fixed-point power each element received (int64 (N, 3), two's complement). Integer sums: the
+    host adds the chunks' results in any order and gets the single device's total exactly."""
 
     name = "stochastic shots"
 
@@ -159,17 +160,17 @@ class ShootJob(_pool.Job):
             acc=cl.Buffer(ctx.cl, mf.READ_WRITE, max(24 * n, 24)),
             start=cl.Buffer(ctx.cl, mf.READ_ONLY, max(4 * n, 4)),
             elem=cl.Buffer(ctx.cl, mf.READ_ONLY, max(4 * n, 4)),
-            power=cl.Buffer(ctx.cl, mf.READ_ONLY, max(16 * n, 16)),
+            shot_b=cl.Buffer(ctx.cl, mf.READ_ONLY, max(16 * n, 16)),
             shot=None,
         )
 
     def run(self, ctx, st, chunk):
-        shot, (start, src, fixed), seed, iteration, stream, first, nb = chunk
+        shot, (start, src, rec, env, g, bidirectional), seed, iteration, stream, first, nb = chunk
         q, n, dm = ctx.queue, self.mesh.n_elements, st["dm"]
         if st["shot"] != shot:  # the shot's tables, once per shot on this device
             cl.enqueue_copy(q, st["start"], start)
             cl.enqueue_copy(q, st["elem"], src)
-            cl.enqueue_copy(q, st["power"], fixed)
+            cl.enqueue_copy(q, st["shot_b"], rec)
             st["shot"] = shot
         cl.enqueue_fill_buffer(q, st["acc"], np.zeros(1, np.uint64), 0, 24 * n)
         ctx.launch(
@@ -183,7 +184,10 @@ class ShootJob(_pool.Job):
             dm.tri_element_back,
             st["start"],
             st["elem"],
-            st["power"],
+            st["shot_b"],
+            cl.cltypes.make_float4(*(float(x) for x in env)),
+            np.float32(g),
+            np.int32(bool(bidirectional)),
             np.int32(len(src)),
             np.uint32(seed & 0xFFFFFFFF),
             np.uint32(iteration),
@@ -193,7 +197,7 @@ class ShootJob(_pool.Job):
             st["acc"],
             rays=nb,
         )
-        out = np.empty((n, 3), np.uint64)
+        out = np.empty((n, 3), np.int64)
         cl.enqueue_copy(q, out, st["acc"])
         return out
 
@@ -202,9 +206,9 @@ _SHOOT_JOBS: dict = {}
 _SHOTS = itertools.count()
 
 
-def shoot(shooter, start, src, fixed, n_rays, seed, iteration, stream):
-    """The fixed-point power received per element (uint64 (N, 3)) from one shot of *n_rays* rays
-    traced over the pool of the shooter's context; None where it has one device."""
+def shoot(shooter, start, src, rec, env, g, bidirectional, n_rays, seed, iteration, stream):
+    """The signed fixed-point power received per element (int64 (N, 3)) from one shot of *n_rays*
+    rays traced over the pool of the shooter's context; None where it has one device."""
     pool = _pool.of(shooter.ctx)
     if pool is None:
         return None
@@ -213,12 +217,12 @@ def shoot(shooter, start, src, fixed, n_rays, seed, iteration, stream):
         _SHOOT_JOBS.clear()  # one solve at a time holds its job
         job = _SHOOT_JOBS[id(shooter)] = (weakref.ref(shooter), ShootJob(shooter.mesh, shooter.int64))
     job = job[1]
-    tables = (start, src.astype(np.int32), fixed)
+    tables = (start, src.astype(np.int32), rec, np.asarray(env, np.float32), float(g), bool(bidirectional))
     shot = next(_SHOTS)  # names the tables: a device uploads them once per shot
     parts = CHUNKS_PER_DEVICE * len(pool)
     ranges = _pool.chunk_ranges(n_rays, parts, MIN_RAYS * 2)
     chunks = [(shot, tables, seed, iteration, stream, a, b - a) for a, b in ranges]
-    total = np.zeros((shooter.mesh.n_elements, 3), np.uint64)
+    total = np.zeros((shooter.mesh.n_elements, 3), np.int64)
     for part in pool.map(job, chunks):
-        total += part
+        total += part  # two's complement: wraps as the device's sums do
     return total
