@@ -24,6 +24,7 @@ from ..geometry import raycast
 from ..radiosity import api as rapi
 from . import buffers, methods
 from . import gather as _gather
+from . import irrcache as _irrcache
 from .buffers import AOV_NAMES, FILTERS
 
 log = logging.getLogger(__name__)
@@ -92,6 +93,7 @@ def render(
     sample pass returns the image of the finished passes (``info.partial`` = True).
     """
     rec = methods.get(method)
+    method = rec.name
     if scene.camera is None:
         raise RadiosityError(f"scene {scene.path or ''} has no sensor (camera) to render from")
     bad = [a for a in aovs if a not in AOV_NAMES]
@@ -183,7 +185,7 @@ def render(
 
     npix = W * H
     chunk = max(1, min(spp, SAMPLES_PER_LAUNCH // max(npix, 1)))
-    gather_pass = rec.extra_pass == methods.REICHERT_GATHER
+    gather_pass = rec.extra_pass is not None  # the camera kernel records the first diffuse hits
     _check_memory(ctx, W, H, npix * chunk, nch, gather_pass)
     mf = cl.mem_flags
     camera = buffers.pack_camera(cam, W, H)
@@ -216,6 +218,7 @@ def render(
         except ImportError:  # pragma: no cover
             bar = None
     t_render = time.perf_counter()
+    icache = None
     try:
         s0 = 0
         while s0 < spp:
@@ -246,7 +249,12 @@ def render(
             record = ctx.launcher.records[-1]
             rc = np.empty(n_items, np.uint32)
             cl.enqueue_copy(q, rc, b_rays, wait_for=[ev])
-            if gather_pass:  # its visibility rays count with the camera paths' rays
+            if rec.extra_pass == methods.IRRADIANCE_CACHE:  # its gather rays count with the rest
+                if icache is None:
+                    icache = _new_cache(ctx, feats, bvh, sb, cam, W, seed)
+                with ctx.launcher.host_phase("irradiance cache"):
+                    rays_total += icache.render_pass(b_gather, b_samples, n_items, c, W, nch)
+            elif gather_pass:  # its visibility rays count with the camera paths' rays
                 rays_total += _reichert_pass(
                     ctx, solution, b_samples, b_gather, n_items, nch, seed + 7919 * (s0 + 1), q
                 )
@@ -343,6 +351,16 @@ def render(
             int(device_bytes),
         )
     return image, out
+
+
+def _new_cache(ctx, feats, bvh, sb, cam, W, seed):
+    """The irradiance cache of one render: kernels built for the scene's variant, radii clamped
+    by the pixel's footprint (one pixel subtends ~2 tan(fov_x / 2) / W radians)."""
+    prog = ctx.program("irrcache.cl", defines=feature_defines(feats))
+    pixel_angle = 2.0 * float(np.tan(np.radians(cam.fov_x_degrees()) / 2)) / W
+    return _irrcache.IrradianceCache(
+        ctx, prog, bvh.args, sb.args, seed=seed, eye=np.asarray(cam.to_world)[:3, 3], pixel_angle=pixel_angle
+    )
 
 
 def _check_memory(ctx, W, H, n_items, nch, reichert):

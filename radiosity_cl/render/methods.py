@@ -15,6 +15,11 @@ The methods, as kernels/render.cl implements them:
                  (Rushmeier 1988)
 - ``reichert``   direct + rho/pi * a per-point gather over every element (Reichert 1992), the
                  gather a host-driven pass (:mod:`.gather`) after each render launch
+- ``irradiance-cache``  direct + a final gather at the first diffuse hit (many cosine rays reading
+                 (B - E)/pi where they land) computed at sparse cache records and interpolated with
+                 their gradients (Ward, Rubinstein and Clear 1988; Ward and Heckbert 1992); the
+                 camera kernel is Reichert's (it records the first diffuse hit), the cache a
+                 host-driven pass (:mod:`.irrcache`) after each render launch
 - ``path``       unbiased path tracing (NEE + MIS + Russian roulette; Veach 1997), the reference
 
 This module imports nothing from OpenCL so that option parsers and report code can read it.
@@ -31,6 +36,7 @@ SPECULAR_DEPTH = 8
 
 #: extra passes a method may ask for; :func:`radiosity_cl.render.api.render` runs them
 REICHERT_GATHER = "reichert-gather"
+IRRADIANCE_CACHE = "irradiance-cache"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -44,7 +50,7 @@ class Method:
     spp: int  # default samples per pixel
     shadow_rays: int  # default shadow rays per shading point
     max_depth: int  # default longest path, Mitsuba's meaning (-1 unbounded)
-    extra_pass: str | None  # a host-driven pass after each render launch (REICHERT_GATHER)
+    extra_pass: str | None  # a host-driven pass after each launch (REICHERT_GATHER, ...)
     description: str  # one line for --help
     color: str  # matplotlib colour of its curves in the benchmark plots
     debug: bool = False  # a debug view, not an estimate of the image (left out of bench)
@@ -115,6 +121,20 @@ ALL = (
         "direct + a per-pixel gather over all radiosity elements (Reichert 1992)",
         "tab:green",
     ),
+    # the camera kernel of reichert: direct light, the emitters' reflected part (B - E) by shadow
+    # rays and the first diffuse hit recorded; the gather rays read B - E of everything else
+    Method(
+        "irradiance-cache",
+        "RCL_METHOD_REICHERT",
+        True,
+        "vertex_B_reflected",
+        16,
+        4,
+        SPECULAR_DEPTH,
+        IRRADIANCE_CACHE,
+        "direct + a final gather at cached points, interpolated by gradients (Ward 1988, 1992)",
+        "tab:cyan",
+    ),
     Method(
         "path",
         "RCL_METHOD_PATH",
@@ -130,6 +150,8 @@ ALL = (
 )
 
 METHODS = {m.name: m for m in ALL}
+#: short names accepted wherever a method is named
+ALIASES = {"irrcache": "irradiance-cache", "ic": "irradiance-cache"}
 
 #: the method ``render`` uses when none is named
 DEFAULT = "two-pass"
@@ -138,7 +160,7 @@ DEFAULT = "two-pass"
 def get(name: str) -> Method:
     """The record of method *name*; a :class:`RadiosityError` naming the choices if there is none."""
     try:
-        return METHODS[name]
+        return METHODS[ALIASES.get(name, name)]
     except (KeyError, TypeError):
         raise RadiosityError(f"unknown render method {name!r} (choose from {', '.join(METHODS)})") from None
 

@@ -29,7 +29,7 @@ def test_records_match_kernels_and_solution():
         assert (m.vertex_key is not None) == m.needs_solution, m.name
         if m.vertex_key:
             assert m.vertex_key in fields and m.vertex_key + "_back" in fields, m.name
-        assert m.extra_pass in (None, methods.REICHERT_GATHER), m.name
+        assert m.extra_pass in (None, methods.REICHERT_GATHER, methods.IRRADIANCE_CACHE), m.name
         assert m.spp >= 1 and m.shadow_rays >= 1 and (m.max_depth == -1 or m.max_depth >= 1), m.name
         assert m.description and "\n" not in m.description, m.name
     assert methods.DEFAULT in methods.METHODS

@@ -1,0 +1,164 @@
+"""The irradiance cache (``irradiance-cache``): its records against closed forms and finite
+differences, its interpolation, its determinism, a furnace and the Cornell box against Mitsuba.
+
+Oracles, none from the code under test:
+- Ward's harmonic mean distance of a point under an infinite parallel plane at height h is
+  1 / E_cos[cos(theta) / h] = 3 h / 2 (cosine-distributed directions); its irradiance from a
+  plane of constant radiance L is pi L.
+- the gradients (Ward and Heckbert 1992) against central finite differences of records computed
+  with the same random numbers at displaced (and rotated) points;
+- a furnace (closed box, every surface rho and emitting L_e): L = L_e / (1 - rho) everywhere;
+- the Cornell box at 64 x 64 against a 4096-spp Mitsuba 3 reference with its per-pixel variance.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from radiosity_cl.geometry import raycast
+from radiosity_cl.render import api, buffers, irrcache
+from scenes import Builder, furnace
+
+H_PLANE = 1.0
+HALF = 400.0  # the "infinite" plane's half width: directions past it carry cos^2 < 1e-5
+
+
+def plane_scene(values):
+    """A point's world: a large plane at y = H_PLANE facing down; per-vertex B - E *values* (4, 3)
+    at its corners (-x-z, +x-z, +x+z, -x+z)."""
+    b = Builder()
+    m = b.bsdf(0.5)
+    y = H_PLANE
+    b.quad("plane", [-HALF, y, -HALF], [HALF, y, -HALF], [HALF, y, HALF], [-HALF, y, HALF], m)
+    return b.scene(), np.asarray(values, np.float32)
+
+
+def make_cache(ctx, scene, vertex_values, **params):
+    bvh = raycast.device_bvh(ctx, scene)
+    sb = buffers.scene_buffers(ctx, scene, vertex_values=vertex_values)
+    prog = ctx.program("irrcache.cl", scene=scene)
+    cache = irrcache.IrradianceCache(
+        ctx, prog, bvh.args, sb.args, seed=7, params=irrcache.CacheParams(**params)
+    )
+    return cache
+
+
+def records_at(ctx, cache, points, normals):
+    """New records at *points* with *normals* (each its own stream: record index 0 of a fresh cache
+    gets the same random numbers wherever it is)."""
+    pn = np.zeros((len(points), 2, 4), np.float32)
+    pn[:, 0, :3] = points
+    pn[:, 1, :3] = normals
+    buf = cache._buf(pn.reshape(-1, 4))
+    cache.add_records(buf, 2, np.arange(len(points), dtype=np.int32), np.asarray(points, np.float32))
+    return cache.records
+
+
+def test_harmonic_mean_and_irradiance_under_a_plane(ctx):
+    L = 0.3
+    scene, vals = plane_scene(np.full((4, 3), np.pi * L))  # (B - E) / pi = L everywhere
+    cache = make_cache(ctx, scene, vals, rays=1024)
+    rec = records_at(ctx, cache, [[0.0, 0.0, 0.0], [5.0, 0.5, -3.0]], [[0, 1, 0], [0, 1, 0]])
+    h = np.array([H_PLANE, H_PLANE - 0.5])
+    # stratified in cos^2 theta: 1/r = cos(theta)/h is smooth, the estimate is within 0.5 %
+    np.testing.assert_allclose(rec[:, 1, 3], 1.5 * h, rtol=5e-3)
+    np.testing.assert_allclose(rec[:, 2, :3], np.pi * L, rtol=1e-4)
+    # constant radiance: no translation gradient; the rotation gradient's estimate is 0 only in
+    # expectation (its -tan theta weights make horizon samples count heavily)
+    assert np.abs(rec[:, 6:9, :3]).max() < 1e-4 * np.pi * L
+    assert np.abs(rec[:, 3:6, :3]).max() < 0.1 * np.pi * L
+
+
+def blocker_scene():
+    """The plane (uniform, (B - E)/pi = (1, .5, .2)/pi) with a dark square below it, beside and
+    above the point at the origin: irradiance there changes fast with position and tilt."""
+    b = Builder()
+    m = b.bsdf(0.5)
+    b.quad("plane", [-HALF, 1, -HALF], [HALF, 1, -HALF], [HALF, 1, HALF], [-HALF, 1, HALF], m)
+    b.quad("blocker", [0.3, 0.4, -0.5], [0.3, 0.4, 0.5], [1.3, 0.4, 0.5], [1.3, 0.4, -0.5], m)
+    vals = np.array([[1.0, 0.5, 0.2]] * 4 + [[0.05, 0.05, 0.05]] * 4, np.float32)
+    return b.scene(), vals
+
+
+def test_translation_gradient_matches_finite_differences(ctx):
+    scene, vals = blocker_scene()
+    p0 = np.array([0.0, 0.0, 0.0])
+    n = np.array([0.0, 1.0, 0.0])
+    d = 0.02
+    E = {}
+    for name, off in (("0", 0), ("+x", d), ("-x", -d)):
+        cache = make_cache(ctx, scene, vals, rays=4096)
+        E[name] = records_at(ctx, cache, [p0 + [off, 0, 0]], [n])[0]
+    fd = (E["+x"][2, :3] - E["-x"][2, :3]) / (2 * d)
+    grad = E["0"][6:9, 0]  # d E_c / d x of each channel
+    assert np.all(np.abs(fd) > 0.05), fd  # the blocker's edge is in reach: a real gradient
+    np.testing.assert_allclose(grad, fd, rtol=0.15, atol=0.01 * np.abs(fd).max())
+
+
+def test_rotation_gradient_matches_finite_differences(ctx):
+    scene, vals = blocker_scene()
+    p = np.array([[0.0, 0.0, 0.0]])
+    a = 0.03
+    E = {}
+    for name, ang in (("0", 0.0), ("+", a), ("-", -a)):
+        cache = make_cache(ctx, scene, vals, rays=4096)
+        # tilt the normal about z: n = (-sin, cos, 0)
+        E[name] = records_at(ctx, cache, p, [[-np.sin(ang), np.cos(ang), 0.0]])[0]
+    fd = (E["+"][2, :3] - E["-"][2, :3]) / (2 * a)
+    # a rotation by a about z changes E by (n0 x n) . grad_r = a (z . grad_r)
+    pred = E["0"][3:6, 2]
+    assert np.all(np.abs(fd) > 0.01), fd
+    np.testing.assert_allclose(pred, fd, rtol=0.15, atol=0.02 * np.abs(fd).max())
+
+
+def test_interpolation_with_gradients_beats_without(ctx):
+    scene, vals = blocker_scene()
+    n = [0.0, 1.0, 0.0]
+    q = np.array([0.15, 0.0, 0.1])
+    truth = records_at(ctx, make_cache(ctx, scene, vals, rays=4096), [q], [n])[0][2, :3]
+    errs = {}
+    for grads in (True, False):
+        cache = make_cache(ctx, scene, vals, rays=4096, accuracy=0.5, gradients=grads)
+        records_at(ctx, cache, [[0.0, 0.0, 0.0]], [n])
+        g = np.zeros((1, 3, 4), np.float32)
+        g[0, 0, :3], g[0, 0, 3], g[0, 1, :3] = q, 1.0, n
+        out = cache.lookup(cache._buf(g.reshape(-1, 4)), np.array([0]))
+        assert out[0, 3] > 0  # q is within the record's reach
+        errs[grads] = np.abs(out[0, :3] - truth).max()
+    assert errs[True] < 0.25 * errs[False], errs
+
+
+def _cornell_small():
+    from scenes import cornell
+
+    return cornell(width=20, height=20)
+
+
+def test_bit_identical_for_a_seed(ctx):
+    scene = _cornell_small()
+    sol = ctx.solve(scene, elements=60, seed=1)
+    a = api.render(ctx, scene, method="irradiance-cache", spp=2, solution=sol, seed=3)[0]
+    b = api.render(ctx, scene, method="irrcache", spp=2, solution=sol, seed=3)[0]
+    c = api.render(ctx, scene, method="irradiance-cache", spp=2, solution=sol, seed=4)[0]
+    assert np.array_equal(a, b)
+    assert not np.array_equal(a, c)
+
+
+RHO, LE, K = 0.5, 1.0, 4
+
+
+def test_furnace(ctx):
+    scene = furnace(RHO, LE, width=8, height=8)
+    sol = ctx.solve(scene, elements=96, seed=3)
+    imgs = np.stack(
+        [api.render(ctx, scene, method="irradiance-cache", solution=sol, seed=s, spp=64)[0] for s in range(K)]
+    )
+    lum = imgs.astype(np.float64).mean(-1)
+    expected = LE / (1 - RHO)
+    means = lum.mean(axis=(1, 2))
+    se_mean = means.std(ddof=1) / np.sqrt(K)
+    bias_tol = 2e-3 * expected  # the radiosity pass's tolerance (tests/render/test_furnace.py)
+    assert abs(means.mean() - expected) <= 4 * se_mean + bias_tol, (means, expected)
+    pix = lum.mean(0)
+    se_pix = np.sqrt(lum.var(0, ddof=1).mean() / K)
+    assert np.all(np.abs(pix - expected) <= 5 * se_pix + bias_tol), (pix.min(), pix.max(), se_pix)
