@@ -15,9 +15,11 @@ from pathlib import Path
 
 from ..errors import RadiosityError
 from ..render import methods as _methods
+from .report import DEFAULT_BUDGETS
 
 #: every method that estimates the image (the debug views left out)
 DEFAULT_METHODS = ",".join(_methods.names(debug=False))
+_DEFAULT_BUDGETS = ",".join(f"{b:g}" for b in DEFAULT_BUDGETS)
 
 
 def _int_list(text: str, what: str) -> list[int]:
@@ -28,6 +30,16 @@ def _int_list(text: str, what: str) -> list[int]:
     if not vals or any(v < 1 for v in vals):
         raise RadiosityError(f"--{what} {text!r}: expected positive integers")
     return vals
+
+
+def _budgets(text: str) -> list[float]:
+    try:
+        vals = [float(v) for v in str(text).split(",") if v.strip()]
+    except ValueError:
+        raise RadiosityError(f"--budgets: expected comma-separated seconds, got {text!r}") from None
+    if not vals or any(not (v > 0) or v == float("inf") for v in vals):
+        raise RadiosityError(f"--budgets: expected positive seconds, got {text!r}")
+    return sorted(vals)
 
 
 def _rays_per_element(text):
@@ -59,6 +71,11 @@ def add_arguments(p):
         "that scene its own image size (e.g. cornell_glossy@64x52)",
     )
     p.add_argument("--methods", default=DEFAULT_METHODS, help=f"comma-separated (default {DEFAULT_METHODS})")
+    p.add_argument(
+        "--budgets",
+        default=_DEFAULT_BUDGETS,
+        help=f"time budgets in seconds of the equal-time table against Mitsuba (default {_DEFAULT_BUDGETS})",
+    )
     p.add_argument("--spp", default="1,4,16", help="samples per pixel, comma-separated (default 1,4,16)")
     p.add_argument(
         "--method-spp",
@@ -239,6 +256,7 @@ def config_from_args(args):
         flip=args.flip,
         method_spp=_method_spp(args.method_spp, methods),
         method_elements=_method_spp(args.method_elements, methods, "method-elements"),
+        budgets=_budgets(args.budgets),
     )
     if args.quick:
         cfg.width, cfg.height, cfg.spp, cfg.elements = 32, 32, [1, 4], [64, 256]

@@ -8,7 +8,9 @@ be re-reported (``radiosity-cl bench --from-json FILE``).
 Per scene and device: ``error_vs_time_<scene>_<device>.png`` (relMSE against wall seconds,
 one curve per method, radiosity methods one curve per element count, Mitsuba 3 as the peer
 curve) and, when radiosity methods ran at several element counts,
-``error_vs_elements_<scene>_<device>.png`` (relMSE against element count at the largest spp).
+``error_vs_elements_<scene>_<device>.png`` (relMSE against element count at the largest spp) and,
+with a Mitsuba curve, ``equal_time_<scene>_<device>.png`` (the equal-time ratio per method against
+the time budget; :func:`equal_time`).
 """
 
 from __future__ import annotations
@@ -23,6 +25,8 @@ from .compare import group_rows, mean_std
 PEER_METHODS = ("mitsuba-path",)
 METHOD_COLORS = {**{m.name: m.color for m in _methods.ALL}, "mitsuba-path": "black"}
 _LINESTYLES = ("-", "--", ":", "-.")
+#: time budgets (seconds) of the equal-time table when the run's configuration names none
+DEFAULT_BUDGETS = (0.5, 1.0, 2.0, 5.0, 10.0, 20.0)
 
 
 def slug(text: str) -> str:
@@ -101,6 +105,57 @@ def pareto(entries) -> list[dict]:
             front.append(a)
             best = a["relmse"]
     return front
+
+
+def peer_error_at(peer, t) -> tuple[float | None, bool]:
+    """The peer's relMSE at *t* seconds, interpolated linearly in log time and log error between
+    the two points of its error-vs-time curve around *t*; outside the curve, extrapolated from its
+    end point with slope -1 (relMSE proportional to 1/time: an unbiased estimator whose time grows
+    with its samples). Returns (error, extrapolated); (None, False) without a curve."""
+    import math
+
+    pts = sorted((a["time"], a["relmse"]) for a in peer if a.get("time") and a.get("relmse"))
+    if not pts or not t or t <= 0:
+        return None, False
+    if t < pts[0][0] or t > pts[-1][0]:
+        t0, e0 = pts[0] if t < pts[0][0] else pts[-1]
+        return e0 * t0 / t, True
+    for (t0, e0), (t1, e1) in zip(pts, pts[1:]):
+        if t0 <= t <= t1:
+            if t1 == t0:
+                return min(e0, e1), False
+            f = (math.log(t) - math.log(t0)) / (math.log(t1) - math.log(t0))
+            return math.exp(math.log(e0) + f * (math.log(e1) - math.log(e0))), False
+    return pts[0][1], False  # t equals the only point's time
+
+
+def equal_time(ents, peer, budgets) -> list[dict]:
+    """Per budget T and engine method: the method's most accurate configuration of the bench grid
+    that ran within T (all its element counts and spp levels), the peer's error at that
+    configuration's own time (:func:`peer_error_at`) and the ratio peer / ours (> 1: ours has the
+    lower error at equal time). Sorted by budget, then by ratio, best first."""
+    out = []
+    for T in budgets:
+        best = {}
+        for a in ents:
+            if a["relmse"] is None or a["time"] is None or a["time"] > T:
+                continue
+            if a["method"] not in best or a["relmse"] < best[a["method"]]["relmse"]:
+                best[a["method"]] = a
+        rows = []
+        for method, a in best.items():
+            pe, extra = peer_error_at(peer, a["time"])
+            ratio = pe / a["relmse"] if pe is not None and a["relmse"] > 0 else None
+            rows.append(
+                dict(budget=float(T), method=method, entry=a, peer_relmse=pe, extrapolated=extra, ratio=ratio)
+            )
+        rows.sort(key=lambda r: -(r["ratio"] or 0.0))
+        out += rows
+    return out
+
+
+def budgets_of(doc) -> list[float]:
+    return [float(b) for b in ((doc.get("config") or {}).get("budgets") or DEFAULT_BUDGETS)]
 
 
 def _label(a) -> str:
@@ -204,6 +259,35 @@ def write_plots(doc: dict, outdir) -> list[Path]:
                 outdir / f"error_vs_time_{slug(scene)}_{slug(spec)}.png",
             )
         )
+
+        eq = equal_time(ents, peers.get(scene, []), budgets_of(doc))
+        if any(r["ratio"] for r in eq):
+            fig, ax = plt.subplots(figsize=(6, 4.5))
+            for method in dict.fromkeys(r["method"] for r in eq):
+                pts = [r for r in eq if r["method"] == method and r["ratio"]]
+                ax.plot(
+                    [r["budget"] for r in pts],
+                    [r["ratio"] for r in pts],
+                    "-o",
+                    ms=4,
+                    color=METHOD_COLORS.get(method),
+                    label=method,
+                )
+                for r in pts:  # hollow markers: the peer's error extrapolated past its curve
+                    if r["extrapolated"]:
+                        ax.plot([r["budget"]], [r["ratio"]], "o", ms=7, mfc="none", color="0.3")
+            ax.axhline(1.0, color="black", lw=0.8, ls=":", label="Mitsuba 3 (equal error)")
+            files.append(
+                _save_loglog(
+                    plt,
+                    fig,
+                    ax,
+                    "time budget, seconds (each method's best grid setting within it)",
+                    "Mitsuba relMSE / ours at equal time",
+                    f"{scene} on {dev_name}: equal-time error ratio (circled: peer extrapolated)",
+                    outdir / f"equal_time_{slug(scene)}_{slug(spec)}.png",
+                )
+            )
 
         rad = [a for a in ents if a["elements"] is not None and a["relmse"]]
         if len({a["elements"] for a in rad}) >= 2:
@@ -357,6 +441,25 @@ def summary_markdown(doc: dict, plots=(), plot_dir_rel: str = "") -> str:
                     f"| {a['time']:.4f} | {a['method']} | {_fmt(a['elements'], 'd')} | {a['spp']} | "
                     f"{a['relmse']:.4g} |"
                 )
+        eq = equal_time(ents, peers.get(scene, []), budgets_of(doc))
+        if peers.get(scene) and eq:
+            lines += [
+                "",
+                "Equal time against Mitsuba 3: for each time budget, each method's most accurate "
+                "setting of the grid within it, and Mitsuba's relMSE at that setting's own time "
+                "(log-log interpolation on its error-vs-time curve; * extrapolated past the curve "
+                "with relMSE ∝ 1/time). Ratio = Mitsuba's relMSE / ours (> 1: ours is better).",
+                "",
+                "| budget s | method | elements | spp | time s | relMSE | Mitsuba relMSE | ratio |",
+                "|---:|---|---:|---:|---:|---:|---:|---:|",
+            ]
+            for r in eq:
+                a = r["entry"]
+                lines.append(
+                    f"| {r['budget']:g} | {r['method']} | {_fmt(a['elements'], 'd')} | {a['spp']} | "
+                    f"{a['time']:.4f} | {a['relmse']:.4g} | {_fmt(r['peer_relmse'], '.4g')}"
+                    f"{'*' if r['extrapolated'] else ''} | {_fmt(r['ratio'], '.3g')} |"
+                )
         builds = {a["method"]: a["build"] for a in ents if a["build"]}
         if builds:
             lines += [
@@ -364,7 +467,7 @@ def summary_markdown(doc: dict, plots=(), plot_dir_rel: str = "") -> str:
                 "Kernel builds in the warm-up (cold, s): "
                 + ", ".join(f"{k} {v:.2f}" for k, v in sorted(builds.items())),
             ]
-        for kind in ("error_vs_time", "error_vs_elements"):
+        for kind in ("error_vs_time", "equal_time", "error_vs_elements"):
             name = f"{kind}_{slug(scene)}_{slug(spec)}.png"
             if name in plot_names:
                 lines += ["", f"![{kind.replace('_', ' ')}: {scene} on {spec}]({plot_dir_rel}{name})"]

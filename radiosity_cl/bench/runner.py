@@ -34,6 +34,7 @@ import numpy as np
 from ..render import methods as _methods
 from . import metrics
 from .references import MitsubaPeer, Reference, find_reference_file, mitsuba_reference, scene_name
+from .report import DEFAULT_BUDGETS
 from .schema import FORMAT_VERSION, PHASES, validate_row
 
 log = logging.getLogger(__name__)
@@ -68,6 +69,8 @@ class BenchConfig:
     method_spp: dict = dataclasses.field(default_factory=dict)  # method -> spp levels instead of ``spp``
     method_elements: dict = dataclasses.field(default_factory=dict)  # method -> element counts instead
     sizes: dict = dataclasses.field(default_factory=dict)  # scene path -> [width, height] instead
+    # time budgets (s) of the report's equal-time table
+    budgets: list = dataclasses.field(default_factory=lambda: list(DEFAULT_BUDGETS))
 
     def for_scene(self, scene_path: str) -> BenchConfig:
         """This configuration with the scene's own image size, if it has one."""

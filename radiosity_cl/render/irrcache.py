@@ -54,7 +54,7 @@ class CacheParams:
     """Settings of the cache (defaults: the ``irradiance-cache`` method's)."""
 
     accuracy: float = 0.2  # Ward's a: a record is valid where its error epsilon < a
-    min_px: float = 1.5  # reach a * R of a record at least this many pixels ...
+    min_px: float = 3.0  # reach a * R of a record at least this many pixels ...
     max_px: float = 24.0  # ... and at most this many (clamping R)
     rays: int = 512  # gather rays per record (M x N strata, N ~ pi M as Ward and Heckbert)
     gradients: bool = True  # interpolate with the rotation and translation gradients

@@ -162,3 +162,42 @@ def test_furnace(ctx):
     pix = lum.mean(0)
     se_pix = np.sqrt(lum.var(0, ddof=1).mean() / K)
     assert np.all(np.abs(pix - expected) <= 5 * se_pix + bias_tol), (pix.min(), pix.max(), se_pix)
+
+
+def _exr(path):
+    from radiosity_cl.bench.references import read_exr
+
+    ch = read_exr(path)
+    return np.asarray(ch["RGB"] if "RGB" in ch else next(iter(ch.values())), np.float64)
+
+
+def test_cornell_box_against_mitsuba(ctx):
+    """Per pixel against the 4096-spp Mitsuba reference (tests/data/references): |mean - ref| within
+    4 standard errors (the seeds' spread over K renders, each with its own cache, plus the
+    reference's variance) plus a bias allowance of 10 % of the pixel. The allowance is for the
+    radiosity solution (250 elements), which the gather reads one bounce later: its error shows
+    as smooth patches (up to ~8 % on the floor by the short box for every method that reads it:
+    two-pass, rushmeier and this one), and the cache's interpolation error (Ward's accuracy 0.2).
+    At least 97 % of the pixels must pass (4 seeds: a 4 sigma bound at 3 degrees of freedom leaves
+    ~3 % outside by chance), more than two-pass on the same solution (the mesh it hides), and the
+    image mean must be within 1.5 %."""
+    from conftest import DATA, ROOT
+
+    import radiosity_cl
+
+    ref = _exr(DATA / "references" / "cornell_box_64_full.exr")
+    var = _exr(DATA / "references" / "cornell_box_64_full.var.exr")
+    scene = radiosity_cl.load_file(str(ROOT / "scenes" / "cornell_box" / "scene.xml"), width=64, height=64)
+    sol = ctx.solve(scene, elements=250, seed=0)
+    passed = {}
+    for method in ("irradiance-cache", "two-pass"):
+        imgs = np.stack(
+            [api.render(ctx, scene, method=method, spp=16, solution=sol, seed=s)[0] for s in range(4)]
+        ).astype(np.float64)
+        mu = imgs.mean(0)
+        se = np.sqrt(imgs.var(0, ddof=1) / len(imgs) + var)
+        passed[method] = (np.abs(mu - ref) <= 4 * se + 0.1 * ref).all(-1).mean()
+        if method == "irradiance-cache":
+            assert abs(mu.mean() / ref.mean() - 1) < 0.015, mu.mean() / ref.mean()
+    assert passed["irradiance-cache"] >= 0.97, passed
+    assert passed["irradiance-cache"] > passed["two-pass"], passed
