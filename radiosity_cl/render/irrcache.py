@@ -14,8 +14,9 @@ normal and its weight w = T * albedo / pi, as for ``reichert``):
    device; the rest are left alone (records are only ever added, so a valid point stays valid);
 2. of those, one candidate per block of b x b pixels and normal direction (the axis and sign of
    its largest component) becomes a new record, in an order fixed by a hash of (seed, sample):
-   b starts at the largest reach of a record in pixels and halves each round, so early rounds
-   spread records thinly and later ones fill in where records reach less far (near corners);
+   b starts at the largest reach of a record in pixels and halves each round down to the least
+   reach, so early rounds spread records thinly and later ones fill in where records reach less
+   far (near corners);
 3. the batch of records is computed on the device, its radius clamped, and the grid rebuilt;
    repeat until every point is covered (after ``MAX_ROUNDS`` rounds every remaining point gets
    its own record);
@@ -43,7 +44,7 @@ STRIDE = 9
 #: most phi strata per record (kernels/irrcache.cl IRC_MAX_N)
 MAX_N = 96
 #: rounds of block-wise placement before every uncovered point gets a record of its own
-MAX_ROUNDS = 12
+MAX_ROUNDS = 16
 #: most grid cells and grid entries (the cell size grows until the grid fits)
 MAX_CELLS = 1 << 21
 MAX_ENTRIES = 1 << 24
@@ -297,7 +298,8 @@ class IrradianceCache:
                 first[1:] = key[order][1:] != key[order][:-1]
                 chosen = order[first]
                 pick = todo[chosen[np.argsort(prio[chosen], kind="stable")]]
-                block /= 2.0
+                # not below the least reach: a record covers about a block that size around it
+                block = max(block / 2.0, float(self.params.min_px))
             rays += self.add_records(b_gather, 3, pick, pts)
             self.rounds += 1
         return rays
