@@ -201,3 +201,49 @@ def test_cornell_box_against_mitsuba(ctx):
             assert abs(mu.mean() / ref.mean() - 1) < 0.015, mu.mean() / ref.mean()
     assert passed["irradiance-cache"] >= 0.97, passed
     assert passed["irradiance-cache"] > passed["two-pass"], passed
+
+
+def test_closed_box_cover_and_apply_give_the_constant(ctx):
+    """A closed box of constant B - E = c (no emitters: every gather ray reads c / pi): every
+    record's E is c, the gradients vanish, and covering random wall points then applying the cache
+    adds exactly w * c to every sample (the furnace of the cache itself; in the emitting furnace
+    above the emitters' reflected light comes through the shadow rays instead)."""
+    b = Builder()
+    m = b.bsdf(0.5)
+    b.quad("floor", [-1, -1, -1], [-1, -1, 1], [1, -1, 1], [1, -1, -1], m)
+    b.quad("ceiling", [-1, 1, -1], [1, 1, -1], [1, 1, 1], [-1, 1, 1], m)
+    b.quad("back", [-1, -1, 1], [-1, 1, 1], [1, 1, 1], [1, -1, 1], m)
+    b.quad("front", [-1, -1, -1], [1, -1, -1], [1, 1, -1], [-1, 1, -1], m)
+    b.quad("left", [-1, -1, -1], [-1, 1, -1], [-1, 1, 1], [-1, -1, 1], m)
+    b.quad("right", [1, -1, -1], [1, -1, 1], [1, 1, 1], [1, 1, -1], m)
+    scene = b.scene()
+    c = np.array([0.7, 0.4, 0.1], np.float32)
+    cache = make_cache(ctx, scene, np.tile(c, (len(scene.vertices), 1)))
+    cache.eye, cache.pixel_angle = np.zeros(3), 2 * np.tan(np.radians(30)) / 16  # a 16-pixel view
+    rng = np.random.default_rng(5)
+    P = 2000
+    face = rng.integers(0, 6, P)
+    axis, sign = face // 2, np.where(face % 2 == 0, -1.0, 1.0)
+    pts = rng.uniform(-0.999, 0.999, (P, 3))
+    pts[np.arange(P), axis] = sign
+    nrm = np.zeros((P, 3))
+    nrm[np.arange(P), axis] = -sign  # inwards
+    g = np.zeros((P, 3, 4), np.float32)
+    g[:, 0, :3], g[:, 0, 3], g[:, 1, :3] = pts, 1.0, nrm
+    g[:, 2, :3] = rng.uniform(0.1, 1.0, (P, 3))  # the samples' weights w
+    import pyopencl as cl
+
+    b_g = cache._buf(g.reshape(-1, 4))
+    cache.cover(b_g, g, chunk=1, width=40)
+    assert len(cache.records) < P / 2  # records are shared
+    np.testing.assert_allclose(
+        cache.records[:, 2, :3], np.broadcast_to(c, (len(cache.records), 3)), rtol=1e-5
+    )
+    assert np.abs(cache.records[:, 6:9, :3]).max() < 1e-4
+    samples = np.zeros((P, 4), np.float32)
+    b_s = cl.Buffer(ctx.cl, cl.mem_flags.READ_WRITE | cl.mem_flags.COPY_HOST_PTR, hostbuf=samples)
+    cache.apply(b_g, b_s, P, 1)
+    cl.enqueue_copy(ctx.queue, samples, b_s)
+    ctx.queue.finish()
+    # valid records share the point's face and normal: no rotation term, translation ~1e-9
+    np.testing.assert_allclose(samples[:, :3], g[:, 2, :3] * c, rtol=1e-4)
