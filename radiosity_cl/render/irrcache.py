@@ -57,7 +57,7 @@ class CacheParams:
     accuracy: float = 0.2  # Ward's a: a record is valid where its error epsilon < a
     min_px: float = 3.0  # reach a * R of a record at least this many pixels ...
     max_px: float = 24.0  # ... and at most this many (clamping R)
-    rays: int = 512  # gather rays per record (M x N strata, N ~ pi M as Ward and Heckbert)
+    rays: int = 256  # gather rays per record (M x N strata, N ~ pi M as Ward and Heckbert)
     gradients: bool = True  # interpolate with the rotation and translation gradients
     batch: int = 8192  # most records per device launch
 
@@ -196,14 +196,28 @@ class IrradianceCache:
         """World-space reach a * R of every record."""
         return self.params.accuracy * self.records[:, 0, 3].astype(np.float64)
 
-    def _clamped(self, R, p):
-        if self.eye is None or not self.pixel_angle:
-            return np.where(np.isfinite(R), R, np.float32(3.0e38))
-        a = self.params.accuracy
-        fp = np.linalg.norm(p.astype(np.float64) - self.eye, axis=1) * self.pixel_angle
-        return np.clip(
-            np.where(np.isfinite(R), R, np.inf), self.params.min_px * fp / a, self.params.max_px * fp / a
-        )
+    def _clamped(self, R, p, rec=None):
+        """Record radii R clamped to the pixel reach; with *rec* (the records), their translation
+        gradients limited to the clamped R."""
+        R = np.where(np.isfinite(R), R, np.inf).astype(np.float64)
+        if self.eye is not None and self.pixel_angle:
+            a = self.params.accuracy
+            fp = np.linalg.norm(p.astype(np.float64) - self.eye, axis=1) * self.pixel_angle
+            R = np.clip(R, self.params.min_px * fp / a, self.params.max_px * fp / a)
+        R = np.minimum(R, 3.0e38)
+        if rec is not None and self.params.gradients:
+            # the gradient's estimate is noisy (its 1 / min distance weights near corners), and
+            # one record's gradient extrapolated over a reach that the clamp raised made a 3-pixel
+            # blot worth half an image's relMSE: each channel's translation gradient is scaled down
+            # to at most E / R, so that inside the reach a R it changes E by at most a E (the bound
+            # of Krivanek et al. 2008's gradient limit, applied to the gradient instead of
+            # shrinking the reach, which would add records)
+            E = rec[:, 2, :3].astype(np.float64)
+            g = np.linalg.norm(rec[:, 6:9, :3].astype(np.float64), axis=2)  # (n, 3): |grad| per channel
+            lim = E / R[:, None]
+            scale = np.where(g > lim, lim / np.maximum(g, 1e-30), 1.0)
+            rec[:, 6:9, :3] *= scale[:, :, None].astype(np.float32)
+        return R
 
     def add_records(self, b_points, stride: int, pick: np.ndarray, points_host: np.ndarray) -> int:
         """Compute records at the points *pick* indexes (float4 buffer *b_points*: point q at
@@ -238,7 +252,7 @@ class IrradianceCache:
             )
             cl.enqueue_copy(q, out, b_out)
             q.finish()
-            out[:, 0, 3] = self._clamped(out[:, 0, 3], points_host[sub]).astype(np.float32)
+            out[:, 0, 3] = self._clamped(out[:, 0, 3], points_host[sub], out).astype(np.float32)
             self.records = np.concatenate([self.records, out])
             rays += n_rays
         self.grid = build_grid(self.records[:, 0, :3], self.reach())
