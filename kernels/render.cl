@@ -32,6 +32,13 @@
  * RENDER_SAMPLES_PARAMS, FILM_GATHER_PARAMS. */
 #include "interface.h"
 
+/* irradiance-cache: Reichert's camera kernel (first diffuse hit recorded, the emitters' reflected
+ * part by shadow rays); its host pass (radiosity_cl/render/irrcache.py, kernels/irrcache.cl) adds
+ * the cached final gather */
+#if defined(RCL_METHOD_IRRCACHE) && !defined(RCL_METHOD_REICHERT)
+#define RCL_METHOD_REICHERT 1
+#endif
+
 /* Row of vertex i's radiosity value in vtx_rad, on the front (back = 0) or back (1) side. */
 #define VTX_ROW(i, back) ((flags & FLAG_VTX_BACK) ? 2 * (i) + (back) : (i))
 

@@ -27,8 +27,8 @@ def add_render_options(p):
     p.add_argument(
         "--method",
         default=methods.DEFAULT,
-        choices=[*methods.METHODS, *methods.ALIASES],
-        type=lambda v: methods.ALIASES.get(v, v),
+        choices=list(methods.METHODS),
+        type=lambda v: methods.ALIASES.get(v, v),  # applied before the choices are checked
         help=f"render method (default {methods.DEFAULT}): "
         + "; ".join(f"{m.name}: {m.description}" for m in methods.ALL),
     )

@@ -3,7 +3,8 @@
 Why: the renderer (:mod:`.api`), the command lines (``render``, ``profile``, ``bench``), the
 benchmark report and the tests' parameter lists all need the same facts about a method (its
 kernel define, whether it reads a radiosity solution and which of its values, its defaults).
-Kept here, a new method is one record below plus its ``#if`` branch in kernels/render.cl.
+Kept here, a new method is one record below plus its ``#if`` branch in kernels/render.cl (or a
+line there mapping its define onto another method's camera kernel, as ``irradiance-cache`` does).
 
 The methods, as kernels/render.cl implements them:
 
@@ -121,18 +122,19 @@ ALL = (
         "direct + a per-pixel gather over all radiosity elements (Reichert 1992)",
         "tab:green",
     ),
-    # the camera kernel of reichert: direct light, the emitters' reflected part (B - E) by shadow
-    # rays and the first diffuse hit recorded; the gather rays read B - E of everything else
+    # its define selects reichert's camera kernel (kernels/render.cl): direct light, the emitters'
+    # reflected part (B - E) by shadow rays and the first diffuse hit recorded; the gather rays
+    # read B - E of everything else
     Method(
         "irradiance-cache",
-        "RCL_METHOD_REICHERT",
+        "RCL_METHOD_IRRCACHE",
         True,
         "vertex_B_reflected",
         16,
         4,
         SPECULAR_DEPTH,
         IRRADIANCE_CACHE,
-        "direct + a final gather at cached points, interpolated by gradients (Ward 1988, 1992)",
+        "direct + a final gather at cached points, gradient-interpolated (Ward 1988, 1992; alias irrcache)",
         "tab:cyan",
     ),
     Method(
