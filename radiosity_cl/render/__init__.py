@@ -9,11 +9,15 @@ enters (one record per method in ``methods.py``; the stages in kernels/render.cl
                  Greenberg 1987; Chen, Rushmeier, Miller, Turner 1991)
 - ``rushmeier``  direct + one cos*BRDF secondary ray returning (B - E)/pi where it lands (Rushmeier 1988)
 - ``reichert``   direct + rho/pi * the per-point gather over all elements (gather.py; Reichert 1992)
+- ``irradiance-cache``  direct + a final gather (many cosine rays reading (B - E)/pi where they
+                 land) at sparse cache records, interpolated with their gradients (irrcache.py;
+                 Ward, Rubinstein, Clear 1988; Ward, Heckbert 1992)
 - ``path``       unbiased path tracer (NEE + MIS + Russian roulette), the reference (checked
                  against Mitsuba 3 in tests/render/test_path_mitsuba.py)
 - ``normals``    debug view of shading normals
 
 Modules: ``api.render`` (the driver), ``buffers`` (scene/camera/material packing and struct
 mirrors), ``film`` (filters, EXR/PNG), ``cli`` / ``profile_cli`` (subcommands), ``probe``
-(test access to the device warps and BSDFs), ``gather`` (Reichert's kernel host side).
+(test access to the device warps and BSDFs), ``gather`` (Reichert's kernel host side),
+``irrcache`` (the irradiance cache's placement and grid).
 """
