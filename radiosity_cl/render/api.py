@@ -358,8 +358,18 @@ def _new_cache(ctx, feats, bvh, sb, cam, W, seed):
     by the pixel's footprint (one pixel subtends ~2 tan(fov_x / 2) / W radians)."""
     prog = ctx.program("irrcache.cl", defines=feature_defines(feats))
     pixel_angle = 2.0 * float(np.tan(np.radians(cam.fov_x_degrees()) / 2)) / W
+    # a record reaches at least 3 pixels, 6 on a 64-pixel-wide image: at 64 x 64 (Cornell box,
+    # 256 elements, 4 and 16 spp) 6 gave the relMSE of 3 with 43 % of the records
+    params = _irrcache.CacheParams(min_px=max(3.0, 384.0 / max(W, 1)))
     return _irrcache.IrradianceCache(
-        ctx, prog, bvh.args, sb.args, seed=seed, eye=np.asarray(cam.to_world)[:3, 3], pixel_angle=pixel_angle
+        ctx,
+        prog,
+        bvh.args,
+        sb.args,
+        seed=seed,
+        params=params,
+        eye=np.asarray(cam.to_world)[:3, 3],
+        pixel_angle=pixel_angle,
     )
 
 
