@@ -284,7 +284,7 @@ def write_plots(doc: dict, outdir) -> list[Path]:
                     ax,
                     "time budget, seconds (each method's best grid setting within it)",
                     "Mitsuba relMSE / ours at equal time",
-                    f"{scene} on {dev_name}: equal-time error ratio (circled: peer extrapolated)",
+                    f"{scene} on {dev_name}\nequal-time error ratio (circled: peer extrapolated)",
                     outdir / f"equal_time_{slug(scene)}_{slug(spec)}.png",
                 )
             )
