@@ -109,7 +109,9 @@ def build_grid(p: np.ndarray, reach: np.ndarray) -> Grid:
     reach = reach.astype(np.float64)
     lo = p.min(axis=0) - 1e-6
     ext = np.maximum(p.max(axis=0) - lo, 1e-6) + 1e-6
-    cell = max(float(np.median(reach)), float(ext.max()) / 256.0)
+    # twice the median reach: a lookup then reads a few more records, but the grid lists each
+    # record ~8x less often (rebuilt after every batch, its size is the host's cost)
+    cell = max(2.0 * float(np.median(reach)), float(ext.max()) / 256.0)
     while True:
         dims = np.maximum(np.ceil(ext / cell).astype(np.int64), 1)
         a = np.clip(np.floor((p - reach[:, None] - lo) / cell).astype(np.int64), 0, dims - 1)
@@ -290,18 +292,17 @@ class IrradianceCache:
             return 0
         rays = 0
         pts = g[:, 0, :3]
-        pixel = todo // max(int(chunk), 1)
-        px, py = pixel % width, pixel // width
-        bins = normal_bins(g[todo, 1, :3])
-        prio = _hash(todo, self.seed)
         block = max(float(self.params.max_px), 1.0)
         for rnd in range(MAX_ROUNDS + 1):
             if len(self.records):
-                w = self.lookup(b_gather, todo)[:, 3]
-                keep = w <= 0.0
-                todo, px, py, bins, prio = todo[keep], px[keep], py[keep], bins[keep], prio[keep]
+                todo = todo[self.lookup(b_gather, todo)[:, 3] <= 0.0]
             if len(todo) == 0:
                 break
+            # keyed on the points still uncovered only (after the first launch, a few)
+            pixel = todo // max(int(chunk), 1)
+            px, py = pixel % width, pixel // width
+            bins = normal_bins(g[todo, 1, :3])
+            prio = _hash(todo, self.seed)
             if rnd == MAX_ROUNDS:  # the rest: a record each
                 pick = todo[np.argsort(prio, kind="stable")]
             else:
