@@ -20,7 +20,8 @@ What is timed (wall seconds; in mode processes also the CPU seconds of this proc
 worker during the call, from /proc: the work's split and its serial host part, which a loaded
 machine does not inflate the way it inflates wall time):
   - render: ``Context.render`` of the scene with a given radiosity solution (two-pass);
-  - radiosity pass: ``Context.solve`` with the element mesh given (meshing is host work that the
+  - radiosity pass: ``Context.solve(solver="jacobi")`` (the stored-F pass, whose form factors the
+    pool cuts into element ranges) with the element mesh given (meshing is host work that the
     pool does not split, measured apart once), i.e. BVH upload, pilot, form factors, Jacobi,
     gathers; and, inside it, the ray tracing (pilot + form-factor trace wall time).
 Then the images of the configurations are compared bit for bit, and the consistency report
@@ -118,7 +119,9 @@ def run_mode(ctx, scene, mesh, mode, args, log):
         for rep in range(args.repeat + 1):  # round 0 warms up (builds, uploads), untimed
             for k, p in pools.items():
                 P.attach(ctx, p, close_old=False)
-                ts, s, cs, ws = _timed(lambda: ctx.solve(scene, mesh=mesh, seed=args.seed), pids[k])
+                ts, s, cs, ws = _timed(
+                    lambda: ctx.solve(scene, mesh=mesh, seed=args.seed, solver="jacobi"), pids[k]
+                )
                 if sol is None:
                     sol = s
                 p.reset_figures()
@@ -233,7 +236,7 @@ def main(argv=None):
         height=args.height,
         spp=args.spp,
         seed=args.seed,
-        solution=ctx.solve(scene, mesh=mesh, seed=args.seed),
+        solution=ctx.solve(scene, mesh=mesh, seed=args.seed, solver="jacobi"),
     )
     print("consistency (the same render on each device alone, against the first):")
     print(tiles.format_consistency(cons))

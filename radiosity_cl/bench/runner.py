@@ -34,6 +34,7 @@ import numpy as np
 from ..render import methods as _methods
 from . import metrics
 from .references import MitsubaPeer, Reference, find_reference_file, mitsuba_reference, scene_name
+from .report import DEFAULT_BUDGETS, DENOISE_SUFFIX
 from .schema import FORMAT_VERSION, PHASES, validate_row
 
 log = logging.getLogger(__name__)
@@ -71,6 +72,8 @@ class BenchConfig:
     # methods that also get a denoised row ("METHOD+denoise": its own render with the guide AOVs,
     # then Open Image Denoise, both timed)
     denoise: list[str] = dataclasses.field(default_factory=list)
+    # time budgets (s) of the report's equal-time table
+    budgets: list = dataclasses.field(default_factory=lambda: list(DEFAULT_BUDGETS))
 
     def for_scene(self, scene_path: str) -> BenchConfig:
         """This configuration with the scene's own image size, if it has one."""
@@ -792,10 +795,6 @@ def _bench_scene(
                         )
             solutions.clear()
     return rows
-
-
-#: the label of a method's denoised rows
-DENOISE_SUFFIX = "+denoise"
 
 
 def _denoise_variants(config, method) -> tuple:

@@ -28,6 +28,7 @@ def add_render_options(p):
         "--method",
         default=methods.DEFAULT,
         choices=list(methods.METHODS),
+        type=lambda v: methods.ALIASES.get(v, v),  # applied before the choices are checked
         help=f"render method (default {methods.DEFAULT}): "
         + "; ".join(f"{m.name}: {m.description}" for m in methods.ALL),
     )
