@@ -127,23 +127,33 @@ inline void tri_vertices(SCENE_PARAMS, int tri, float time, float3* a, float3* b
 #endif
 }
 
-/* Solid-angle pdf with which sample_light would have produced the point s seen from x. */
-inline float light_pdf(SCENE_PARAMS, const Surf* s, float3 x, float time)
+/* Solid-angle pdf with which sample_light_tri would have produced the point s seen from x, the
+ * triangle chosen with probability pick_per_area times its area. */
+inline float light_pdf_tri(SCENE_PARAMS, const Surf* s, float3 x, float time, float pick_per_area)
 {
     float3 a, b, c, ua, ub, uc;
     tri_vertices(SCENE_ARGS, s->prim, time, &a, &b, &c);
     float omega = solid_angle(x, a, b, c, &ua, &ub, &uc);
-    float pick = tri_emit[s->prim].w * (0.5f * length(cross(b - a, c - a)));
+    float pick = pick_per_area * (0.5f * length(cross(b - a, c - a)));
     if (omega > SPHERICAL_MIN_SOLID_ANGLE) return pick / omega;
     float3 d = s->p - x;
     float d2 = dot(d, d);
     float cos_l = fabs(dot(s->ng, d)) * rsqrt(d2);
-    return cos_l > 0.0f ? tri_emit[s->prim].w * d2 / cos_l : 0.0f;
+    return cos_l > 0.0f ? pick_per_area * d2 / cos_l : 0.0f;
 }
 
-/* Emitter sampling: triangle by the power CDF, then uniform in its solid angle (Arvo) or, for
- * small solid angles, uniform on its area. Returns the radiance; *wo the unit direction,
- * *dist the distance, *pdf the solid-angle pdf, *lp / *ln the light point and normal. */
+/* ... with the power CDF's choice (sample_light) */
+inline float light_pdf(SCENE_PARAMS, const Surf* s, float3 x, float time)
+{
+    return light_pdf_tri(SCENE_ARGS, s, x, time, tri_emit[s->prim].w);
+}
+
+inline float3 sample_light_tri(SCENE_PARAMS, int tri, float pick_per_area, float3 x, float2 u, float time,
+                               float3* wo, float* dist, float* pdf, float3* lp, float3* ln, int* light_tri);
+
+/* Emitter sampling: triangle by the power CDF, then (sample_light_tri) uniform in its solid angle
+ * (Arvo) or, for small solid angles, uniform on its area. Returns the radiance; *wo the unit
+ * direction, *dist the distance, *pdf the solid-angle pdf, *lp / *ln the light point and normal. */
 inline float3 sample_light(SCENE_PARAMS, float3 x, float u0, float2 u, float time,
                            float3* wo, float* dist, float* pdf, float3* lp, float3* ln, int* light_tri)
 {
@@ -156,6 +166,15 @@ inline float3 sample_light(SCENE_PARAMS, float3 x, float u0, float2 u, float tim
         if (light_cdf[mid] > u0) hi = mid; else lo = mid + 1;
     }
     int tri = light_tris[lo];
+    return sample_light_tri(SCENE_ARGS, tri, tri_emit[tri].w, x, u, time, wo, dist, pdf, lp, ln, light_tri);
+}
+
+/* A point on emitter triangle tri, chosen with probability pick_per_area times its area. */
+inline float3 sample_light_tri(SCENE_PARAMS, int tri, float pick_per_area, float3 x, float2 u, float time,
+                               float3* wo, float* dist, float* pdf, float3* lp, float3* ln, int* light_tri)
+{
+    *pdf = 0.0f;
+    *light_tri = -1;
     float3 a, b, c, ua, ub, uc;
     tri_vertices(SCENE_ARGS, tri, time, &a, &b, &c);
     float3 nc = cross(b - a, c - a);
@@ -172,7 +191,7 @@ inline float3 sample_light(SCENE_PARAMS, float3 x, float u0, float2 u, float tim
         l = dot(n, a - x) / denom;
         if (!(l > 0.0f)) return (float3)(0.0f);
         p = x + l * w;
-        *pdf = e.w * (0.5f * length(nc)) / omega;
+        *pdf = pick_per_area * (0.5f * length(nc)) / omega;
     } else {
         float2 bc = square_to_triangle(u);
         p = (1.0f - bc.x - bc.y) * a + bc.x * b + bc.y * c;
@@ -182,11 +201,15 @@ inline float3 sample_light(SCENE_PARAMS, float3 x, float u0, float2 u, float tim
         w = d / l;
         float cos_l = -dot(n, w);
         if (!(cos_l > 0.0f) || !(d2 > 0.0f)) return (float3)(0.0f);
-        *pdf = e.w * d2 / cos_l;
+        *pdf = pick_per_area * d2 / cos_l;
     }
     *wo = w; *dist = l; *lp = p; *ln = n; *light_tri = tri;
     return e.xyz;
 }
+
+/* Non-area lights and the choice of emitter (power CDF or light tree) where a scene needs them:
+ * sample_emitter, emitter_pdf, escaped_light (kernels/light_tree.h, kernels/lights.h). */
+#include "light_tree.h"
 
 /* (B - E)/pi of the radiosity solution at point p of triangle tri (per-vertex, interpolated). */
 inline float3 light_reflected(SCENE_PARAMS, float3 p, int tri, float time)
@@ -301,6 +324,7 @@ typedef struct {
     bool prev_delta;    /* the last scattering was through a delta lobe (or none: the camera) ... */
     float prev_pdf;     /* ... else its solid-angle pdf and point, for MIS with the shadow rays */
     float3 prev_p;
+    float3 prev_n;      /* ... and shading normal (the light tree weighs emitters by it) */
     float eta_prod;     /* product of the relative IORs crossed (Russian roulette) */
     int nl;             /* shadow rays per vertex, and 1/nl */
     float inv_nl;
@@ -335,12 +359,27 @@ STAGE void add_emission(SCENE_PARAMS, PathState* ps, const Surf* s, float time, 
         float3 le = emitted(SCENE_ARGS, s, ps->dir);
         float w = 1.0f;
         if (!ps->prev_delta)
-            w = mis_power(ps->prev_pdf, (float)ps->nl * light_pdf(SCENE_ARGS, s, ps->prev_p, time));
+            w = mis_power(ps->prev_pdf, (float)ps->nl * emitter_pdf(SCENE_ARGS, s, ps->prev_p, ps->prev_n, time));
         float3 c = ps->T * le * w;
         ps->L += c;
         aov_add_light(res, c, ps->depth, ps->first_lobe);
     }
 }
+
+/* Light of the infinite lights (constant, envmap) met by a ray that leaves the scene: MIS-weighted as
+ * add_emission's. */
+#ifdef RCL_HAS_LIGHTS
+STAGE void add_escaped(SCENE_PARAMS, PathState* ps, PathResult* res)
+{
+    float3 le = escaped_light(SCENE_ARGS, ps->dir, ps->prev_p, ps->prev_n, ps->prev_delta ? 0.0f : ps->prev_pdf,
+                              ps->nl);
+    float3 c = ps->T * le;
+    ps->L += c;
+    aov_add_light(res, c, ps->depth, ps->first_lobe);
+}
+#else
+STAGE void add_escaped(SCENE_PARAMS, PathState* ps, PathResult* res) {}
+#endif
 
 /* A scattering vertex: the hit, its material and the local shading frame. */
 typedef struct {
@@ -432,19 +471,23 @@ STAGE void direct_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v
         float3 wo, lp, ln;
         float dist, pdf;
         int light_tri;
-        float3 le = sample_light(SCENE_ARGS, v->s.p, u0, u, time, &wo, &dist, &pdf, &lp, &ln, &light_tri);
+        bool delta;
+        float3 le = sample_emitter(SCENE_ARGS, v->s.p, v->s.ns, u0, u, time, &wo, &dist, &pdf, &lp, &ln,
+                                   &light_tri, &delta);
         if (!(pdf > 0.0f)) continue;
         float3 wol = to_local_frame(wo, v->fs, v->ft, v->s.ns);
         if (wol.z <= 0.0f) continue;
         float w_secondary = 1.0f;
-        float3 f = nee_bsdf(SCENE_ARGS, v, wol, (float)ps->nl * pdf, &w_secondary);
+        /* no BSDF sample ever finds a delta light (point, spot, directional): no MIS there */
+        float3 f = delta ? bsdf_eval(&v->m, v->mtab, v->rho, v->wi, wol, LOBE_DIFFUSE | LOBE_GLOSSY)
+                         : nee_bsdf(SCENE_ARGS, v, wol, (float)ps->nl * pdf, &w_secondary);
         if (f.x <= 0.0f && f.y <= 0.0f && f.z <= 0.0f) continue;
         int panes;
         float3 vis = transmittance(BVH_ARGS, SCENE_ARGS, v->s.p, v->s.ng, lp, ln, time, &res->rays, &panes);
         /* a secondary ray stops on a thin pane: light through one is the shadow rays' alone */
         if (panes == 0) vis *= w_secondary;
         Ld += f * le * vis / pdf;
-        nee_reflected(SCENE_ARGS, ps, v, f, vis, pdf, lp, light_tri, time, &Lr);
+        if (light_tri >= 0) nee_reflected(SCENE_ARGS, ps, v, f, vis, pdf, lp, light_tri, time, &Lr);
     }
     float3 c = ps->T * Ld * ps->inv_nl;
     ps->L += c + Lr;
@@ -501,7 +544,7 @@ STAGE int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* 
                 /* an emitter's emitted part: MIS-weighted against the shadow rays (nee_bsdf) */
                 if (tri_emit[s2.prim].w > 0.0f) {
                     float3 le2 = emitted(SCENE_ARGS, &s2, d2);
-                    float w = mis_power(pdf, (float)ps->nl * light_pdf(SCENE_ARGS, &s2, v->s.p, time));
+                    float w = mis_power(pdf, (float)ps->nl * emitter_pdf(SCENE_ARGS, &s2, v->s.p, v->s.ns, time));
                     float3 c = ps->T * wgt * le2 * w;
                     ps->L += c;
                     aov_add_light(res, c, ps->depth, ps->first_lobe);
@@ -514,6 +557,13 @@ STAGE int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* 
                     aov_add_reflected(res, c, ps->depth, ps->first_lobe);
                 }
             }
+#ifdef RCL_HAS_LIGHTS
+            else {  /* the infinite lights, MIS-weighted against the shadow rays as an emitter hit */
+                float3 c = ps->T * wgt * escaped_light(SCENE_ARGS, d2, v->s.p, v->s.ns, pdf, ps->nl);
+                ps->L += c;
+                aov_add_light(res, c, ps->depth, ps->first_lobe);
+            }
+#endif
         }
     }
     return v->lobes & ~(LOBE_DIFFUSE | LOBE_GLOSSY);
@@ -589,6 +639,7 @@ STAGE bool bsdf_bounce(PathState* ps, const Vertex* v, int cont, Rng* rng)
         ps->prev_delta = sampled == LOBE_DELTA;
         ps->prev_pdf = pdf;
         ps->prev_p = v->s.p;
+        ps->prev_n = v->s.ns;
     }
     ps->org = offset_ray(v->s.p, dot(nd, v->s.ng) > 0.0f ? v->s.ng : -v->s.ng);
     ps->dir = nd;
@@ -611,6 +662,7 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
     ps.prev_delta = true;
     ps.prev_pdf = 0.0f;
     ps.prev_p = org;
+    ps.prev_n = (float3)(0.0f);
     ps.eta_prod = 1.0f;
     ps.nl = shadow_rays > 0 ? shadow_rays : 1;
     ps.inv_nl = 1.0f / (float)ps.nl;
@@ -620,7 +672,10 @@ inline void trace_path(BVH_PARAMS, SCENE_PARAMS, float3 org, float3 dir, float t
     for (ps.depth = 0;; ++ps.depth) {
         Hit h;
         res->rays += 1;
-        if (!bvh_intersect(BVH_ARGS, ps.org, ps.dir, ps.tmax, time, &h)) break;
+        if (!bvh_intersect(BVH_ARGS, ps.org, ps.dir, ps.tmax, time, &h)) {
+            add_escaped(SCENE_ARGS, &ps, res);    /* infinite lights */
+            break;
+        }
         Vertex v;
         v.s = surf_at(SCENE_ARGS, &h, time);
         v.m = mats[v.s.mat];

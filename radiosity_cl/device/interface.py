@@ -121,11 +121,20 @@ PROBE_WARPS = Codes(
     "render_probe.cl probe_warp's which",
 )
 
-CODES = (MATERIAL_TYPES, LOBES, AOVS, SCENE_FLAGS, FILTERS, PROBE_WARPS)
+#: emitters that are not shapes (kernels/lights.h; records packed by render/lights.py)
+LIGHT_TYPES = Codes(
+    "LIGHT_",
+    {"point": 1, "spot": 2, "directional": 3, "constant": 4, "envmap": 5},
+    "light types (lights.h: the type of a light record)",
+)
+
+CODES = (MATERIAL_TYPES, LOBES, AOVS, SCENE_FLAGS, FILTERS, PROBE_WARPS, LIGHT_TYPES)
 
 #: plain constants shared by host and kernels: (C name, value, comment)
 CONSTANTS = (
     ("RCL_ROUGH_TABLE", ROUGH_TABLE, "entries of a roughplastic's transmittance table (bsdf_tables.py)"),
+    ("LIGHT_STRIDE", 7, "float4 entries of one light record (lights.h, render/lights.py)"),
+    ("LIGHT_NODE_STRIDE", 4, "float4 entries of one light-tree node (light_tree.h, render/lights.py)"),
 )
 
 # }}}
@@ -249,7 +258,10 @@ SCENE = ArgList(
         "global const float4* verts, global const float4* verts_close, global const float4* vnormals, "
         "global const float2* uvs, global const int4* tris, global const Material* mats, "
         "global const float4* tri_emit, global const int* light_tris, global const float* light_cdf, "
-        "const int n_lights, global const float4* tex_data, global const int4* tex_info, "
+        "const int n_lights, global const float4* lights, global const float4* env_data, "
+        "global const float* env_cdf, const int n_analytic, const int n_infinite, "
+        "global const float4* light_nodes, global const ulong* light_bits, global const int* tri_light, "
+        "global const float4* tex_data, global const int4* tex_info, "
         "global const float4* vtx_rad, global const int* tri_element, global const float* rough_tables, "
         "const int flags"
     ),

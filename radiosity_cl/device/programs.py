@@ -69,6 +69,9 @@ FEATURES = {
     "specular": "RCL_HAS_SPECULAR",  # conductor / dielectric / thindielectric chains
     "motion": "RCL_HAS_MOTION",  # moving triangles (shutter interval)
     "thinlens": "RCL_HAS_THINLENS",  # depth of field
+    "lights": "RCL_HAS_LIGHTS",  # point/spot/directional/constant/envmap emitters (lights.h)
+    "envmap": "RCL_HAS_ENVMAP",  # an envmap among them
+    "lighttree": "RCL_LIGHT_TREE",  # emitters chosen by a light tree (light_tree.h)
 }
 
 

@@ -19,6 +19,7 @@ from ..color import luminance
 from ..device import interface, layout
 from ..device.interface import FILM_GATHER, RENDER_SAMPLES  # noqa: F401  (render/api.py's launches)
 from ..errors import RadiosityError
+from .lights import tables as emitter_tables
 from ..scene.bsdf_tables import (
     ROUGH_TABLE,
     _rough_cached,  # noqa: F401
@@ -164,6 +165,19 @@ def _f4(a, n=None):
     return out
 
 
+#: the light entries of SCENE_PARAMS where a scene has area emitters only (kernels/light_tree.h)
+_NO_LIGHTS = dict(
+    lights=np.zeros((1, 4), np.float32),
+    env_data=np.zeros((1, 4), np.float32),
+    env_cdf=np.zeros(1, np.float32),
+    n_analytic=0,
+    n_infinite=0,
+    light_nodes=np.zeros((1, 4), np.float32),
+    light_bits=np.zeros(1, np.uint64),
+    tri_light=np.zeros(1, np.int32),
+)
+
+
 @dataclasses.dataclass
 class SceneBuffers:
     args: tuple  # device buffers in SCENE_PARAMS order (interface.SCENE.pack)
@@ -191,6 +205,15 @@ def _scene_key(scene):
         repr(scene.bsdfs),
         shapes,
         tuple(id(t.image) for t in scene.textures),
+        tuple(
+            (
+                lt.type,
+                id(lt.image),
+                *np.concatenate([lt.color, lt.position, lt.direction, lt.to_local.ravel()]),
+            )
+            + (lt.cutoff_angle, lt.beam_width)
+            for lt in getattr(scene, "lights", ())
+        ),
     )
 
 
@@ -240,11 +263,15 @@ def _static_scene_buffers(ctx, scene):
     tris[:, 3] = scene.tri_bsdf()
     geo["tris"] = buf(tris)
     geo["mats"] = buf(pack_materials(scene))
-    lights, cdf, tri_emit = light_tables(scene)
-    geo["tri_emit"] = buf(tri_emit)
-    geo["light_tris"] = buf(lights if len(lights) else np.zeros(1, np.int32))
-    geo["light_cdf"] = buf(cdf if len(cdf) else np.zeros(1, np.float32))
-    geo["n_lights"] = len(lights)
+    feats = scene.features()
+    if "lights" in feats or "lighttree" in feats:
+        # non-area lights and the light tree (render/lights.py, kernels/light_tree.h)
+        lt = emitter_tables(scene, use_tree="lighttree" in feats)
+    else:
+        lights, cdf, tri_emit = light_tables(scene)
+        lt = dict(tri_emit=tri_emit, light_tris=lights, light_cdf=cdf, n_lights=len(lights)) | _NO_LIGHTS
+    for k, a in lt.items():
+        geo[k] = a if k.startswith("n_") else buf(a)
     # textures: one atlas of float4 texels + (offset, w, h, 0) per texture
     if scene.textures:
         infos, datas, off = [], [], 0

@@ -20,7 +20,7 @@ from ..errors import SceneError
 from . import meshes, spectra
 from . import transforms as tf
 from .recentre import recentring_offset
-from .scene import BSDF, Camera, Scene, Shape, Texture
+from .scene import BSDF, Camera, Light, Scene, Shape, Texture
 from .textures import load_bitmap
 
 log = logging.getLogger(__name__)
@@ -44,7 +44,7 @@ PLUGINS = {
         "thindielectric",
     ),
     "texture": ("bitmap",),
-    "emitter": ("area",),
+    "emitter": ("area", "point", "spot", "directional", "constant", "envmap"),
     "sensor": ("perspective", "thinlens"),
     "film": ("hdrfilm",),
     "rfilter": ("box", "tent", "gaussian"),
@@ -296,6 +296,7 @@ class Builder:
         self.camera: Camera | None = None
         self.integrator: dict | None = None
         self.search_paths: list[Path] = []  # the XML's <path> folders
+        self.lights: list[Light] = []  # emitters that are not shapes
 
     # {{{ plumbing
 
@@ -421,6 +422,8 @@ class Builder:
                 self.camera = self.sensor(v)
             elif cls == "emitter" and v.get("type") == "area" and id(v) in self.id_of:
                 continue  # declared once with an id, attached to shapes by <ref> (as Mitsuba)
+            elif cls == "emitter" and v.get("type") != "area":
+                self.lights.append(self.light(v))
             elif cls == "integrator":
                 if self.integrator is not None:
                     raise _Params(self, v, cls).err("only one integrator may be given")
@@ -637,6 +640,10 @@ class Builder:
                 n_emit += 1
                 if n_emit > 1:
                     raise p.err("only one emitter per shape", key)
+                if child.get("type") != "area":
+                    raise p.err(
+                        f"a shape's emitter must be 'area', not '{child.get('type')}' (as Mitsuba)", key
+                    )
                 emission = self.area_emitter(child)
         p.finish()
         if bsdf < 0:
@@ -700,6 +707,79 @@ class Builder:
         if np.any(rgb > 3.0e38):
             raise p.err(f"radiance {rgb.tolist()} overflows float32", "radiance")
         return rgb.astype(np.float32)
+
+    def light(self, d) -> Light:
+        """A top-level emitter that is not an area light, with Mitsuba 3's parameters and defaults."""
+        p = _Params(self, d, "emitter")
+        src = p.where()
+        lt = Light(p.type, np.zeros(3, np.float32), source=f"{src[0]}:{src[1]}" if src[1] else src[0])
+        key = {"point": "intensity", "spot": "intensity", "directional": "irradiance"}.get(p.type, "radiance")
+        if p.type == "envmap":
+            key = "scale"
+            rgb = np.full(3, p.float("scale", 1.0))
+        else:
+            rgb, _ = p.color(key, 1.0)
+        if np.any(rgb < 0) or not np.all(np.isfinite(rgb)) or np.any(rgb > 3.0e38):
+            raise p.err(f"'{key}' = {rgb.tolist()} must be finite and >= 0 in every channel", key)
+        lt.color = rgb.astype(np.float32)
+        m = p.transform("to_world")
+        m = np.eye(4) if m is None else m
+        lin = m[:3, :3]
+        if p.type in ("point", "spot"):
+            if p.has("position"):
+                if p.has("to_world"):
+                    raise p.err("give either 'position' or 'to_world', not both", "position")
+                lt.position = p.point("position", None)
+            else:
+                lt.position = m[:3, 3].astype(np.float64)
+        if p.type in ("spot", "directional"):
+            if p.type == "directional" and p.has("direction"):
+                if p.has("to_world"):
+                    raise p.err("give either 'direction' or 'to_world', not both", "direction")
+                dvec = p.point("direction", None)
+            else:
+                dvec = lin @ np.array([0.0, 0.0, 1.0])
+            n = float(np.linalg.norm(dvec))
+            if not n > 0:
+                raise p.err("the emitter's direction has zero length", "direction")
+            lt.direction = dvec / n
+        if p.type == "spot":
+            lt.cutoff_angle = p.float("cutoff_angle", 20.0, positive=True)
+            lt.beam_width = p.float("beam_width", lt.cutoff_angle * 3.0 / 4.0, positive=True)
+            if lt.cutoff_angle > 180:
+                raise p.err(f"cutoff_angle must be <= 180 degrees, got {lt.cutoff_angle}", "cutoff_angle")
+            if lt.beam_width > lt.cutoff_angle:
+                raise p.err(
+                    f"beam_width ({lt.beam_width}) must not exceed cutoff_angle ({lt.cutoff_angle})",
+                    "beam_width",
+                )
+            if p.has("texture"):
+                raise p.err("a spot light's projected texture is not supported", "texture")
+        if p.type == "envmap":
+            if p.has("bitmap"):
+                raise p.err("an in-memory 'bitmap' is not supported here: give 'filename'", "bitmap")
+            path = self.file_path(p, "filename")
+            p.string("filter_type", "bilinear", ("bilinear",))
+            if p.has("mis_compensation"):
+                p.bool("mis_compensation")
+                self.note(p, "mis_compensation", "the map is sampled by its own luminance")
+            try:
+                image = load_bitmap(path)
+            except SceneError as exc:
+                raise p.err(f"envmap {path.name}: {exc.reason}", "filename") from None
+            if not np.all(np.isfinite(image)) or image.min() < 0:
+                raise p.err(f"envmap {path.name}: texel values must be finite and >= 0", "filename")
+            if image.shape[0] < 2:
+                raise p.err(
+                    f"envmap {path.name}: needs at least 2 rows (it has {image.shape[0]})", "filename"
+                )
+            lt.image, lt.path = image, str(path)
+            if not np.allclose(lin.T @ lin, np.eye(3), atol=1e-4):
+                raise p.err("the envmap's to_world must be a rotation (no scale or shear)", "to_world")
+            lt.to_local = lin.T.copy()
+        p.children(())
+        p.finish()
+        return lt
 
     # }}}
 
@@ -981,9 +1061,12 @@ class Builder:
             self.camera.to_world = self.camera.to_world.copy()
             self.camera.to_world[:3, 3] -= offset
         scene.integrator = self.integrator
-        if not any(s.is_emitter for s in shapes):
+        for lt in self.lights:
+            lt.position = np.asarray(lt.position, np.float64) - offset
+        scene.lights = self.lights
+        if not any(s.is_emitter for s in shapes) and not any(np.any(lt.color > 0) for lt in self.lights):
             self.warn(
-                f'{self.path}: the scene has no emitter (no <emitter type="area"> with radiance > 0): '
+                f"{self.path}: the scene has no emitter (no area emitter with radiance > 0 and no light): "
                 "it will render black"
             )
         return scene

@@ -35,6 +35,12 @@ import numpy as np
 from ..errors import RadiosityError
 from .bsdf_tables import plastic_radiosity_albedo
 
+#: Above this many finite emitters (emitting triangles, point and spot lights) the render kernels
+#: choose lights with a light tree (kernels/light_tree.h) instead of by power alone: with a few,
+#: power sampling is within a small factor of the tree's choice and costs no traversal (and the
+#: small test scenes keep their images).
+LIGHT_TREE_MIN_EMITTERS = 16
+
 
 @dataclasses.dataclass
 class Texture:
@@ -137,6 +143,39 @@ class Shape:
     @property
     def is_emitter(self) -> bool:
         return bool(np.any(self.emission > 0))
+
+
+@dataclasses.dataclass
+class Light:
+    """One emitter that is not a shape (Mitsuba's ``point``, ``spot``, ``directional``, ``constant``,
+    ``envmap``), in the recentred frame like the vertices.
+
+    ``color`` is what the plugin calls its strength: ``intensity`` (W/sr, point and spot),
+    ``irradiance`` (directional), ``radiance`` (constant), the ``scale`` as rgb (envmap).
+    ``direction`` is the unit direction the light travels along (spot axis, directional).
+    ``to_local`` (float64 3x3) maps world directions into the envmap's frame (the inverse of the
+    linear part of its ``to_world``; Mitsuba's lat-long map has +y up, u = 0 towards -z).
+    ``image`` is the envmap's float32 (H, W, 3) linear RGB, row 0 at theta = 0 (+y).
+    """
+
+    type: str  # point|spot|directional|constant|envmap
+    color: np.ndarray  # float32 (3,)
+    position: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))  # float64, recentred
+    direction: np.ndarray = dataclasses.field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
+    cutoff_angle: float = 20.0  # spot, degrees
+    beam_width: float = 15.0  # spot, degrees
+    to_local: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(3))
+    image: np.ndarray | None = None  # envmap texels
+    path: str = ""  # envmap file
+    source: str = ""  # "file:line" of the element
+
+    @property
+    def is_infinite(self) -> bool:
+        return self.type in ("directional", "constant", "envmap")
+
+    @property
+    def is_delta(self) -> bool:
+        return self.type in ("point", "spot", "directional")
 
 
 @dataclasses.dataclass
@@ -331,6 +370,7 @@ class Scene:
     integrator: dict | None = (
         None  # Mitsuba <integrator> as read, e.g. {"type": "path", "max_depth": -1, ...}
     )
+    lights: list[Light] = dataclasses.field(default_factory=list)  # emitters that are not shapes
 
     # {{{ derived
 
@@ -380,7 +420,18 @@ class Scene:
             f.add("motion")
         if self.camera is not None and self.camera.kind == "thinlens" and self.camera.aperture_radius > 0:
             f.add("thinlens")
+        if self.lights:
+            f.add("lights")
+        if any(lt.type == "envmap" for lt in self.lights):
+            f.add("envmap")
+        if self.n_finite_emitters() > LIGHT_TREE_MIN_EMITTERS:
+            f.add("lighttree")
         return frozenset(f)
+
+    def n_finite_emitters(self) -> int:
+        """Emitting triangles plus point and spot lights: what a light tree would hold."""
+        n = sum(s.tri_count for s in self.shapes if s.is_emitter)
+        return n + sum(not lt.is_infinite for lt in self.lights)
 
     def content_hash(self) -> str:
         """sha256 over geometry, materials and emission (what a radiosity solution depends on)."""
@@ -393,6 +444,13 @@ class Scene:
         for b in self.bsdfs:
             h.update(b.type.encode())
             h.update(np.asarray(b.diffuse_albedo(self.textures), np.float32).tobytes())
+        for lt in self.lights:
+            h.update(lt.type.encode())
+            for a in (lt.color, lt.position, lt.direction, lt.to_local):
+                h.update(np.asarray(a, np.float64).tobytes())
+            h.update(f"{lt.cutoff_angle}|{lt.beam_width}".encode())
+            if lt.image is not None:
+                h.update(np.ascontiguousarray(lt.image).tobytes())
         return h.hexdigest()
 
     # }}}
