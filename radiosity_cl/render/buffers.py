@@ -19,13 +19,13 @@ from ..color import luminance
 from ..device import interface, layout
 from ..device.interface import FILM_GATHER, RENDER_SAMPLES  # noqa: F401  (render/api.py's launches)
 from ..errors import RadiosityError
-from .lights import tables as emitter_tables
 from ..scene.bsdf_tables import (
     ROUGH_TABLE,
     _rough_cached,  # noqa: F401
     fresnel_diffuse_reflectance,
     plastic_exit_albedo,
 )
+from .lights import tables as emitter_tables
 
 CAMERA = layout.struct(
     "CameraData",
