@@ -61,7 +61,7 @@ import numpy as np
 from ..color import luminance
 from ..errors import RadiosityError
 from ..geometry.elements import build_elements, estimate_element_count
-from . import solvers, stochastic
+from . import light_deposit, solvers, stochastic
 from .formfactors import DeviceMesh, compute_form_factors
 from .memory import check_request_fits
 from .sell import DeviceMatrix
@@ -184,10 +184,12 @@ def solution_errors(F, B, E, K, area):
     return float(err_ind), float(err_tot), float(own_ind)
 
 
-def choose_rays_per_element(ctx, mesh, dm, seed, target_error, tol):
-    """The default K (see the module docstring) and the pilot's numbers (stats ``pilot``)."""
+def choose_rays_per_element(ctx, mesh, dm, seed, target_error, tol, source=None):
+    """The default K (see the module docstring) and the pilot's numbers (stats ``pilot``);
+    *source*: the solve's source term (default: the emission)."""
     ff = compute_form_factors(ctx, mesh, PILOT_RAYS, seed=seed ^ 0x5EED, device_mesh=dm)
-    B, _ = solvers.jacobi(ctx, ff.F, mesh.emission, mesh.rho, tol=max(tol, 1e-3))
+    source = mesh.emission if source is None else source
+    B, _ = solvers.jacobi(ctx, ff.F, source, mesh.rho, tol=max(tol, 1e-3))
     e_p, _, own_p = solution_errors(ff.F, B, mesh.emission, PILOT_RAYS, mesh.area)
     rate = ff.rays / ff.seconds_trace if ff.seconds_trace > 0 else None
     info = {
@@ -276,6 +278,11 @@ def solve(
     if solver not in ("jacobi", "shooting", "stochastic"):
         raise RadiosityError(f"unknown solver {solver!r} (choose jacobi, shooting or stochastic)")
     check_scene_reflectance(scene)
+    if solver == "stochastic" and getattr(scene, "lights", None):
+        raise RadiosityError(
+            "the stochastic solver takes area emitters only; this scene has "
+            f"{', '.join(sorted({lt.type for lt in scene.lights}))} light(s): use jacobi or shooting"
+        )
     if solver == "stochastic":
         return stochastic.solve_scene(
             ctx,
@@ -314,11 +321,17 @@ def solve(
     with launcher.host_phase("radiosity: BVH + upload"):
         dm = DeviceMesh(ctx, mesh)
     timings["bvh_upload"] = time.perf_counter() - t0
+    # the non-area lights' direct light on the elements enters as a source term (light_deposit.py)
+    t0 = time.perf_counter()
+    H_lights = light_deposit.irradiance(ctx, mesh, seed=seed)
+    source = mesh.emission if H_lights is None else (mesh.emission + mesh.rho * H_lights).astype(np.float32)
+    if H_lights is not None:
+        timings["light_deposit"] = time.perf_counter() - t0
     pilot = {}
     if rays_per_element is None:
         t0 = time.perf_counter()
         with launcher.host_phase("radiosity: pilot"):
-            K, pilot = choose_rays_per_element(ctx, mesh, dm, seed, target_error, tol)
+            K, pilot = choose_rays_per_element(ctx, mesh, dm, seed, target_error, tol, source=source)
         timings["pilot"] = time.perf_counter() - t0
     else:
         K = int(rays_per_element)
@@ -332,13 +345,15 @@ def solve(
     dmat = DeviceMatrix(ctx, ff.F)
     if solver == "jacobi":
         B, info = solvers.jacobi(
-            ctx, ff.F, E, mesh.rho, tol=tol, max_iterations=max_iterations, device_matrix=dmat
+            ctx, ff.F, source, mesh.rho, tol=tol, max_iterations=max_iterations, device_matrix=dmat
         )
     else:
-        B, info = solvers.shooting(ff.F, E, mesh.rho, mesh.area, fraction=shoot_fraction)
+        B, info = solvers.shooting(ff.F, source, mesh.rho, mesh.area, fraction=shoot_fraction)
     timings["solve"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     H_direct = dmat.gather(E)
+    if H_lights is not None:
+        H_direct = H_direct + H_lights.astype(H_direct.dtype)
     H_indirect = dmat.gather(B - E)
     timings["gather"] = time.perf_counter() - t0
     err_ind, err_tot, err_own = solution_errors(ff.F, B, E, K, mesh.area)
