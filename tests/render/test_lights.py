@@ -18,11 +18,11 @@ import math
 import numpy as np
 import pytest
 from conftest import DATA
-from scenes import Builder, lookat
 from test_path_mitsuba import welch_pass_fraction
 
 from radiosity_cl.render import api
 from radiosity_cl.scene.scene import Camera, Light
+from scenes import Builder, lookat
 
 RHO = 0.5
 SKY = DATA / "render" / "sky_small.exr"
