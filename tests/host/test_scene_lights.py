@@ -76,7 +76,9 @@ def test_many_emitters_select_the_light_tree():
     )
     s = load_string(f'<scene version="3.0.0">{rects}</scene>')
     assert s.n_finite_emitters() == 18 and "lighttree" in s.features()
-    s = load_string(f'<scene version="3.0.0">{GEOM}<shape type="rectangle"><emitter type="area"/></shape></scene>')
+    s = load_string(
+        f'<scene version="3.0.0">{GEOM}<shape type="rectangle"><emitter type="area"/></shape></scene>'
+    )
     assert "lighttree" not in s.features() and "lights" not in s.features()
 
 
@@ -86,7 +88,10 @@ BAD = [
         "file 'nope.exr' not found",
     ),
     ('<emitter type="point"><rgb name="intensity" value="-1, 1, 1"/></emitter>', "must be finite and >= 0"),
-    ('<emitter type="directional"><float name="irradiance" value="-2"/></emitter>', "must be finite and >= 0"),
+    (
+        '<emitter type="directional"><float name="irradiance" value="-2"/></emitter>',
+        "must be finite and >= 0",
+    ),
     ('<emitter type="projector"/>', "unsupported emitter plugin 'projector'"),
     ('<emitter type="spot"><float name="beam_width" value="30"/></emitter>', "must not exceed cutoff_angle"),
     (
@@ -130,7 +135,8 @@ def test_spot_cutoff_radians_in_the_record():
     from radiosity_cl.render.lights import STRIDE, light_records
 
     s = scene_with(
-        '<emitter type="spot"><float name="cutoff_angle" value="30"/><float name="beam_width" value="10"/></emitter>'
+        '<emitter type="spot"><float name="cutoff_angle" value="30"/>'
+        '<float name="beam_width" value="10"/></emitter>'
     )
     recs, _, _, powers = light_records(s)
     r = recs[:STRIDE].astype(np.float64)

@@ -276,6 +276,13 @@ def test_scene_buffers_hold_the_declared_element_types(ctx):
         "vtx_rad": 2 * V,
         "tri_element": T,
         "rough_tables": M * interface.CONSTANTS[0][1],
+        # no non-area lights, no light tree: one-element placeholders
+        "lights": 1,
+        "env_data": 1,
+        "env_cdf": 1,
+        "light_nodes": 1,
+        "light_bits": 1,
+        "tri_light": 1,
     }
     assert interface.CONSTANTS[0][0] == "RCL_ROUGH_TABLE"
     values = dict(zip(interface.SCENE.names, sb.args))
@@ -285,6 +292,37 @@ def test_scene_buffers_hold_the_declared_element_types(ctx):
     flags = interface.SCENE_FLAGS
     assert values["n_lights"] == lights
     assert values["flags"] == flags["uvs"] | flags["vtx_rad"] | flags["vtx_back"]
+
+
+def test_light_buffers_hold_the_declared_element_types(ctx):
+    """The same for the light records, the envmap's tables and the light tree (render/lights.py)."""
+    from radiosity_cl.render import lights as lt
+
+    for name in ("lights_envmap.xml", "lights_many.xml"):
+        s = radiosity_cl.load_file(str(DATA / "render" / name))
+        T = len(s.triangles)
+        n_tri = int((s.tri_emission().max(1) > 0).sum())
+        n_an = len(s.lights)
+        tree = "lighttree" in s.features()
+        env = [x for x in s.lights if x.type == "envmap"]
+        H, W = env[0].image.shape[:2] if env else (0, 0)
+        sb = buffers.scene_buffers(ctx, s)
+        values = dict(zip(interface.SCENE.names, sb.args))
+        n_nodes = 2 * (n_tri + sum(not x.is_infinite for x in s.lights)) - 1 if tree else 1
+        counts = {
+            "lights": n_an * lt.STRIDE,
+            "env_data": 1 + H * W,
+            "env_cdf": 1 + (H + (H - 1) * (W + 1) if env else 0),
+            "light_nodes": n_nodes * lt.NODE_STRIDE,
+            "light_bits": n_tri + n_an if tree else 1,
+            "tri_light": T if tree else 1,
+            "light_cdf": n_tri + n_an,
+        }
+        for p in interface.SCENE.params:
+            if p.name in counts:
+                assert values[p.name].size == counts[p.name] * p.host_dtype.itemsize, (name, p.name)
+        assert values["n_analytic"] == n_an and values["n_lights"] == n_tri
+        assert values["n_infinite"] == sum(x.is_infinite for x in s.lights)
 
 
 def test_generated_header_is_part_of_the_build_key(monkeypatch):

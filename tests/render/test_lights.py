@@ -289,6 +289,60 @@ def test_stochastic_solver_refuses_lights(ctx):
         solve(ctx, floor_scene([point_light([0, 1, 0], 1.0)]), elements=16, solver="stochastic")
 
 
+TREE_X = np.array([0.2, 0.0, -0.1])
+
+
+def _shadows(q, p, x=TREE_X):
+    """Whether horizontal quad q (lower) hides part of horizontal quad p (higher) from x."""
+    t = q[0, 1] / p[0, 1]
+    # p's corners projected from x onto q's plane: an axis-aligned box there
+    c = x + t * (p - x)
+    return not (
+        c[:, 0].max() < q[0, 0]
+        or c[:, 0].min() > q[1, 0]
+        or c[:, 2].max() < q[0, 2]
+        or c[:, 2].min() > q[2, 2]
+    )
+
+
+def tree_scene():
+    """A floor under 20 downward-facing area lights of 0.3 x 0.3 at heights 0.4 .. 1.6, some
+    beside the point and low (the light tree's receiver and emitter cones both matter); placed so
+    that none hides another from TREE_X (Lambert's sum is then exact)."""
+    b = Builder()
+    b.quad("floor", [-3, 0, -3], [-3, 0, 3], [3, 0, 3], [3, 0, -3], b.bsdf(RHO))
+    black = b.bsdf(0.0)
+    rng = np.random.default_rng(5)
+    polys = []
+    while len(polys) < 20:
+        cx, cz = rng.uniform(-2, 2, 2)
+        y = rng.uniform(0.4, 1.6)
+        poly = np.array([[cx, y, cz], [cx + 0.3, y, cz], [cx + 0.3, y, cz + 0.3], [cx, y, cz + 0.3]])
+        if any(_shadows(*sorted((poly, q), key=lambda a: a[0, 1])) for q, _ in polys):
+            continue
+        polys.append((poly, float(rng.uniform(1, 10))))
+    for k, (poly, le) in enumerate(polys):
+        b.quad(f"l{k}", *poly, black, emission=le)
+    return b.scene(), polys
+
+
+@pytest.mark.parametrize("method", ["direct", "path"])
+def test_light_tree_direct_light_equals_lambert(ctx, method):
+    """Through the light tree (40 emitter triangles): rho sum_k L_k F_k (Lambert's formula). `path`
+    checks that the tree's probability of an emitter hit by a BSDF ray (MIS) is the one its shadow
+    rays were chosen with; the floor is the only reflector, so path equals direct in expectation."""
+    from test_direct_lambert import lambert_form_factor
+
+    scene, polys = tree_scene()
+    assert "lighttree" in scene.features()
+    x = TREE_X
+    exact = sum(RHO * le * lambert_form_factor(x, np.array([0, 1.0, 0]), poly) for poly, le in polys)
+    mean, se = probe(
+        ctx, scene, x, eye=(0.1, 0.6, 0.4), method=method, seeds=16, spp=512, shadow_rays=1, max_depth=2
+    )
+    assert np.all(np.abs(mean - exact) <= 4 * se + 1e-4 * exact), (mean, exact, se)
+
+
 # }}}
 
 # {{{ against Mitsuba 3
