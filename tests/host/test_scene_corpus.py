@@ -26,7 +26,7 @@ EXPECTED = {
     "variants_cbox_rgb.xml": ({}, None),
     "integrator_depth_2.xml": ({}, None),
     "integrator_direct_both.xml": ({}, None),
-    "bsdf_twosided_cbox.xml": ({}, "constant"),
+    "bsdf_twosided_cbox.xml": ({}, None),  # its constant environment is supported
     "shape_cylinder_onesided.xml": ({}, "cylinder"),
     "sensor_orthographic.xml": ({"spp": 1}, "orthographic"),  # $spp is set by Mitsuba's doc script
     "bsdf_roughdielectric_glass.xml": ({}, "roughdielectric"),
