@@ -358,7 +358,7 @@ def test_refs_share_one_bsdf():
         ('<shape type="cube" id="c"/><shape type="cube"><ref id="c"/></shape>', "nested shape object"),
         ('<shape type="cube"><bsdf type="diffuse"/><bsdf type="diffuse"/></shape>', "only one BSDF"),
         ('<bsdf type="obj"/>', "'obj' is a shape plugin, not a bsdf"),
-        ('<emitter type="constant"/>', "unsupported emitter plugin 'constant'"),
+        ('<emitter type="projector"/>', "unsupported emitter plugin 'projector'"),
         ('<emitter type="area"/>', "must be nested"),
         ('<float name="x" value="1"/>', "cannot appear directly inside <scene>"),
         ('<path value="no_such_folder"/>', "<path> folder 'no_such_folder' not found"),
