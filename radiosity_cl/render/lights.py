@@ -281,8 +281,34 @@ def build_tree(B: Bounds):
     return out, bits
 
 
+def _union(ms) -> tuple:
+    """Bounds of several merged groups (as _merge, from the groups' own bounds and cones)."""
+    lo = np.min([m[0] for m in ms], axis=0)
+    hi = np.max([m[1] for m in ms], axis=0)
+    phis = np.array([m[2] for m in ms])
+    ws = np.array([m[3] for m in ms])
+    theta = np.arccos(np.clip([m[4] for m in ms], -1, 1))
+    w = (ws * np.maximum(phis, 1e-30)[:, None]).sum(0)
+    nw = np.linalg.norm(w)
+    if nw < 1e-9:
+        w, cos_o = np.array([0.0, 0.0, 1.0]), -1.0
+    else:
+        w = w / nw
+        t = float((np.arccos(np.clip(ws @ w, -1, 1)) + theta).max())
+        cos_o = -1.0 if t >= np.pi else math.cos(t)
+    cos_e = float(min(m[5] for m in ms))
+    return lo, hi, float(phis.sum()), w, cos_o, cos_e, any(m[6] for m in ms)
+
+
+#: nodes with at most this many emitters are split at the median of the longest axis (no cost search)
+SAH_MIN = 64
+
+
 def _split(B, idx, centroid, m):
-    """The cheapest bucket split of idx over the three axes, or None."""
+    """The cheapest of the bucket splits of idx over the three axes under EvaluateCost (bucket
+    bounds merged per bucket, then unioned per side), or None."""
+    if len(idx) <= SAH_MIN:
+        return None
     cb_lo, cb_hi = centroid[idx].min(0), centroid[idx].max(0)
     ext = m[1] - m[0]
     best, best_cost = None, math.inf
@@ -292,14 +318,14 @@ def _split(B, idx, centroid, m):
         b = ((centroid[idx, dim] - cb_lo[dim]) / (cb_hi[dim] - cb_lo[dim]) * BUCKETS).astype(int)
         b = np.minimum(b, BUCKETS - 1)
         kr = float(ext.max() / ext[dim]) if ext[dim] > 0 else 1.0
-        for s in range(1, BUCKETS):
-            lmask = b < s
-            nl = int(lmask.sum())
-            if nl == 0 or nl == len(idx):
-                continue
-            cost = _cost(_merge(B, idx[lmask]), kr) + _cost(_merge(B, idx[~lmask]), kr)
+        filled = [k for k in range(BUCKETS) if np.any(b == k)]
+        merged = {k: _merge(B, idx[b == k]) for k in filled}
+        for s in filled[1:]:
+            left = [merged[k] for k in filled if k < s]
+            right = [merged[k] for k in filled if k >= s]
+            cost = _cost(_union(left), kr) + _cost(_union(right), kr)
             if cost < best_cost:
-                best_cost, best = cost, (idx[lmask], idx[~lmask])
+                best_cost, best = cost, (idx[b < s], idx[b >= s])
     return best
 
 

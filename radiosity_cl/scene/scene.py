@@ -40,6 +40,9 @@ from .bsdf_tables import plastic_radiosity_albedo
 #: power sampling is within a small factor of the tree's choice and costs no traversal (and the
 #: small test scenes keep their images).
 LIGHT_TREE_MIN_EMITTERS = 16
+#: ... and up to this many: the tree is built on the host in Python (render/lights.py build_tree,
+#: about 1 s for 500 emitters on this machine); larger sets (emissive meshes) keep power sampling
+LIGHT_TREE_MAX_EMITTERS = 512
 
 
 @dataclasses.dataclass
@@ -424,7 +427,7 @@ class Scene:
             f.add("lights")
         if any(lt.type == "envmap" for lt in self.lights):
             f.add("envmap")
-        if self.n_finite_emitters() > LIGHT_TREE_MIN_EMITTERS:
+        if LIGHT_TREE_MIN_EMITTERS < self.n_finite_emitters() <= LIGHT_TREE_MAX_EMITTERS:
             f.add("lighttree")
         return frozenset(f)
 
