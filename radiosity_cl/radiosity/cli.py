@@ -41,9 +41,10 @@ def add_arguments(p):
     p.add_argument(
         "--solver",
         choices=SOLVERS,
-        default=DEFAULT_SOLVER,
+        default=None,
         help="jacobi / shooting on a stored form-factor matrix, or stochastic Jacobi (no matrix; "
-        f"default {DEFAULT_SOLVER})",
+        f"default {DEFAULT_SOLVER}, or jacobi for a scene with point, spot, directional or "
+        "environment lights, whose deposit only the stored-F solvers take)",
     )
     p.add_argument(
         "--time",
@@ -81,7 +82,7 @@ def check_arguments(args):
     if args.time_budget is not None:
         if not args.time_budget > 0:
             raise RadiosityError(f"--time must be > 0 seconds (got {args.time_budget})")
-        if args.solver != "stochastic":
+        if args.solver not in (None, "stochastic"):
             raise RadiosityError("--time needs --solver stochastic")
 
 
