@@ -127,14 +127,34 @@ inline void tri_vertices(SCENE_PARAMS, int tri, float time, float3* a, float3* b
 #endif
 }
 
+/* Whether triangle (a, b, c) of area `area`, seen from x at distance h > 0 from its plane, surely
+ * subtends less than half of SPHERICAL_MIN_SOLID_ANGLE: then the light is sampled by area without
+ * computing the solid angle (three normalisations and PoCL's out-of-line atan2: a tenth of the
+ * two-pass kernel's time in the Cornell box), and the branch is the one the computed solid angle
+ * would choose, so images do not change.
+ * omega = int_T h / r^3 dA <= area h / r_min^3, r_min >= max(h, |x - m| - R) for the centroid m and
+ * its largest distance R to a vertex; the factor 2 covers the rounding of the computed omega. */
+inline bool solid_angle_small(float3 x, float3 a, float3 b, float3 c, float area, float h)
+{
+    float3 m = (a + b + c) * (1.0f / 3.0f);
+    float3 da = a - m, db = b - m, dc = c - m, dx = x - m;
+    float R2 = RCL_MAX(dot(da, da), RCL_MAX(dot(db, db), dot(dc, dc)));
+    float r = RCL_MAX(h, sqrt(dot(dx, dx)) - sqrt(R2));
+    return h > 0.0f && area * h < (0.5f * SPHERICAL_MIN_SOLID_ANGLE) * (r * r * r);
+}
+
 /* Solid-angle pdf with which sample_light would have produced the point s seen from x. */
 inline float light_pdf(SCENE_PARAMS, const Surf* s, float3 x, float time)
 {
     float3 a, b, c, ua, ub, uc;
     tri_vertices(SCENE_ARGS, s->prim, time, &a, &b, &c);
-    float omega = solid_angle(x, a, b, c, &ua, &ub, &uc);
-    float pick = tri_emit[s->prim].w * (0.5f * length(cross(b - a, c - a)));
-    if (omega > SPHERICAL_MIN_SOLID_ANGLE) return pick / omega;
+    float3 nc = cross(b - a, c - a);
+    float area = 0.5f * length(nc);
+    float pick = tri_emit[s->prim].w * area;
+    if (!solid_angle_small(x, a, b, c, area, rcl_fabs(dot(nc, x - a)) / length(nc))) {
+        float omega = solid_angle(x, a, b, c, &ua, &ub, &uc);
+        if (omega > SPHERICAL_MIN_SOLID_ANGLE) return pick / omega;
+    }
     float3 d = s->p - x;
     float d2 = dot(d, d);
     float cos_l = fabs(dot(s->ng, d)) * rsqrt(d2);
@@ -161,8 +181,10 @@ inline float3 sample_light(SCENE_PARAMS, float3 x, float u0, float2 u, float tim
     float3 nc = cross(b - a, c - a);
     float3 n = normalize(nc);
     float4 e = tri_emit[tri];
-    if (dot(n, x - a) <= 0.0f) return (float3)(0.0f);      /* behind the (one-sided) emitter */
-    float omega = solid_angle(x, a, b, c, &ua, &ub, &uc);
+    float h = dot(n, x - a);
+    if (h <= 0.0f) return (float3)(0.0f);      /* behind the (one-sided) emitter */
+    float omega = 0.0f;
+    if (!solid_angle_small(x, a, b, c, 0.5f * length(nc), h)) omega = solid_angle(x, a, b, c, &ua, &ub, &uc);
     float3 p, w;
     float l;
     if (omega > SPHERICAL_MIN_SOLID_ANGLE) {
