@@ -257,8 +257,10 @@ inline float3 transmittance(BVH_PARAMS, SCENE_PARAMS, float3 x, float3 ngx, floa
     }
     return (float3)(0.0f);
 #else
+    /* vis_nodes/vis_tris: the same surfaces as bvh_nodes, with fewer triangles where those are a
+     * radiosity mesh (render/api.py _visibility_bvh) */
     *rays += 1;
-    return bvh_occluded(BVH_ARGS, o, e - o, 1.0f, time) ? (float3)(0.0f) : (float3)(1.0f);
+    return bvh_occluded(vis_nodes, vis_tris, o, e - o, 1.0f, time) ? (float3)(0.0f) : (float3)(1.0f);
 #endif
 }
 

@@ -251,7 +251,7 @@ SCENE = ArgList(
         "global const float4* tri_emit, global const int* light_tris, global const float* light_cdf, "
         "const int n_lights, global const float4* tex_data, global const int4* tex_info, "
         "global const float4* vtx_rad, global const int* tri_element, global const float* rough_tables, "
-        "const int flags"
+        "const int flags, global const BVHNode8* vis_nodes, global const float4* vis_tris"
     ),
     "scene buffers of the render kernels (render/buffers.py)",
 )

@@ -153,6 +153,7 @@ def render(
             vertex_values=vertex_values,
             tri_element=tri_element,
             vertex_values_back=vertex_values_back,
+            vis_bvh=_visibility_bvh(ctx, scene, geo, bvh),
         )
     phases["bvh_upload"] = time.perf_counter() - t0
 
@@ -343,6 +344,19 @@ def render(
             int(device_bytes),
         )
     return image, out
+
+
+def _visibility_bvh(ctx, scene, geo, bvh):
+    """The BVH the shadow rays trace: the unmeshed *scene*'s where the radiosity mesh *geo* has at
+    least twice its triangles. A mesh subdivides the scene's surfaces without moving them, so
+    visibility is the same (up to rounding at the mesh's new edges, far inside offset_ray's spawn
+    distance) and costs what the scene's triangles cost: the Cornell box's 32 against its 4k-element
+    mesh's 6.6k trace shadow rays 2.2x faster (benchmarks/rays.py's shadow rays, one process)."""
+    if geo is scene or len(geo.triangles) < 2 * len(scene.triangles):
+        return bvh
+    if "specular" in scene.features() | geo.features():  # shadow rays read materials by hit triangle
+        return bvh
+    return raycast.device_bvh(ctx, scene)
 
 
 def _check_memory(ctx, W, H, n_items, nch, reichert):

@@ -19,6 +19,7 @@ from ..color import luminance
 from ..device import interface, layout
 from ..device.interface import FILM_GATHER, RENDER_SAMPLES  # noqa: F401  (render/api.py's launches)
 from ..errors import RadiosityError
+from ..geometry import raycast
 from ..scene.bsdf_tables import (
     ROUGH_TABLE,
     _rough_cached,  # noqa: F401
@@ -264,15 +265,21 @@ def _static_scene_buffers(ctx, scene):
     return ctx.device_scene.put("scene_buffers", scene, key, out)
 
 
-def scene_buffers(ctx, scene, vertex_values=None, tri_element=None, vertex_values_back=None) -> SceneBuffers:
+def scene_buffers(
+    ctx, scene, vertex_values=None, tri_element=None, vertex_values_back=None, vis_bvh=None
+) -> SceneBuffers:
     """Upload *scene* (and per-vertex radiosity values (V,3), per-triangle element ids).
 
     *vertex_values_back* (V,3): the values on the back side of two-sided surfaces (their back
     elements); when given, the two are interleaved per vertex (kernels/render.cl VTX_ROW). The
     scene's own arrays are uploaded once per (context, scene) (:func:`_static_scene_buffers`); the
-    per-solution values on every call."""
+    per-solution values on every call. *vis_bvh*: a :class:`~radiosity_cl.geometry.raycast.DeviceBVH`
+    of the same surfaces that the shadow rays trace instead of *scene*'s (render/api.py passes the
+    unmeshed scene's, far smaller than a radiosity mesh's); *scene*'s own by default."""
     static, total = _static_scene_buffers(ctx, scene)
     flags = static["flags"]
+    if vis_bvh is None:
+        vis_bvh = raycast.device_bvh(ctx, scene)
 
     def buf(a):
         nonlocal total
@@ -299,5 +306,12 @@ def scene_buffers(ctx, scene, vertex_values=None, tri_element=None, vertex_value
         tri_elem = buf(np.asarray(tri_element, np.int32))
     else:
         tri_elem = buf(np.arange(len(scene.triangles), dtype=np.int32))
-    args = interface.SCENE.pack(static, vtx_rad=vtx_rad, tri_element=tri_elem, flags=flags)
+    args = interface.SCENE.pack(
+        static,
+        vtx_rad=vtx_rad,
+        tri_element=tri_elem,
+        flags=flags,
+        vis_nodes=vis_bvh.args[0],
+        vis_tris=vis_bvh.args[1],
+    )
     return SceneBuffers(args, total, int(static["n_lights"]))
