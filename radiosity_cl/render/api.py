@@ -147,13 +147,14 @@ def render(
     t0 = time.perf_counter()
     with ctx.launcher.host_phase("render: BVH + scene upload"):
         bvh = raycast.device_bvh(ctx, geo)
+        vis = _visibility_bvh(ctx, scene, geo, bvh)
         sb = buffers.scene_buffers(
             ctx,
             geo,
             vertex_values=vertex_values,
             tri_element=tri_element,
             vertex_values_back=vertex_values_back,
-            vis_bvh=_visibility_bvh(ctx, scene, geo, bvh),
+            vis_bvh=vis,
         )
     phases["bvh_upload"] = time.perf_counter() - t0
 
@@ -196,6 +197,8 @@ def render(
     accum = np.zeros((npix * nch, 4), np.float32)
     b_accum = cl.Buffer(ctx.cl, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=accum)
     device_bytes = bvh.nbytes + sb.nbytes + n_items_max * (nch * 16 + 4) + accum.nbytes
+    if vis is not bvh:
+        device_bytes += vis.nbytes
     rays_total = 0
     nonfinite = 0
     element_ids = None
