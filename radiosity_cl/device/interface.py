@@ -263,7 +263,7 @@ SCENE = ArgList(
         "global const float4* light_nodes, global const ulong* light_bits, global const int* tri_light, "
         "global const float4* tex_data, global const int4* tex_info, "
         "global const float4* vtx_rad, global const int* tri_element, global const float* rough_tables, "
-        "const int flags"
+        "const int flags, global const BVHNode8* vis_nodes, global const float4* vis_tris"
     ),
     "scene buffers of the render kernels (render/buffers.py)",
 )

@@ -151,12 +151,14 @@ def render(
     t0 = time.perf_counter()
     with ctx.launcher.host_phase("render: BVH + scene upload"):
         bvh = raycast.device_bvh(ctx, geo)
+        vis = _visibility_bvh(ctx, scene, geo, bvh)
         sb = buffers.scene_buffers(
             ctx,
             geo,
             vertex_values=vertex_values,
             tri_element=tri_element,
             vertex_values_back=vertex_values_back,
+            vis_bvh=vis,
         )
     phases["bvh_upload"] = time.perf_counter() - t0
 
@@ -199,6 +201,8 @@ def render(
     accum = np.zeros((npix * nch, 4), np.float32)
     b_accum = cl.Buffer(ctx.cl, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=accum)
     device_bytes = bvh.nbytes + sb.nbytes + n_items_max * (nch * 16 + 4) + accum.nbytes
+    if vis is not bvh:
+        device_bytes += vis.nbytes
     rays_total = 0
     nonfinite = 0
     element_ids = None
@@ -409,6 +413,19 @@ def _new_cache(ctx, feats, bvh, sb, cam, W, seed):
         eye=np.asarray(cam.to_world)[:3, 3],
         pixel_angle=pixel_angle,
     )
+
+
+def _visibility_bvh(ctx, scene, geo, bvh):
+    """The BVH the shadow rays trace: the unmeshed *scene*'s where the radiosity mesh *geo* has at
+    least twice its triangles. A mesh subdivides the scene's surfaces without moving them, so
+    visibility is the same (up to rounding at the mesh's new edges, far inside offset_ray's spawn
+    distance) and costs what the scene's triangles cost: the Cornell box's 32 against its 4k-element
+    mesh's 6.6k trace shadow rays 2.2x faster (benchmarks/rays.py's shadow rays, one process)."""
+    if geo is scene or len(geo.triangles) < 2 * len(scene.triangles):
+        return bvh
+    if "specular" in scene.features() | geo.features():  # shadow rays read materials by hit triangle
+        return bvh
+    return raycast.device_bvh(ctx, scene)
 
 
 def _check_memory(ctx, W, H, n_items, nch, reichert):

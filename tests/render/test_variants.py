@@ -34,7 +34,9 @@ def test_render_scene_with_every_feature(ctx):
     s.vertices_close = s.vertices + np.float32(0.02)
     s.camera.kind, s.camera.aperture_radius, s.camera.focus_distance = "thinlens", 0.05, 3.4
     s.camera.shutter_open, s.camera.shutter_close = 0.0, 1.0
-    assert s.features() == frozenset(FEATURES)
+    # the light features (point/spot/directional/environment lights, the light tree) need scenes
+    # of their own: tests/render/test_lights.py renders every method with them
+    assert s.features() == frozenset(FEATURES) - {"lights", "envmap", "lighttree"}
     sol = ctx.solve(s, elements=60, seed=1, solver="jacobi")
     for method in methods.names():
         img, aov = api.render(
