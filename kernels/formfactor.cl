@@ -16,17 +16,17 @@
  * (ff_spawn; not offset_ray, whose per-coordinate ulp steps slide origins sideways on rotated
  * surfaces, see issue 7).
  *
- * Output codes: j >= 0 hit on element j (a back-face hit on a two-sided surface is a hit on its
- * back element, ff_tri_element_back); -1 escaped; -(j + 2) back-face hit on the one-sided element j
- * (absorbed). Back elements (ff_enormal[e].w < 0) shoot from the flipped normal.
+ * Where a ray lands (element_hit.h, shared with stochastic.cl): traced against the scene's own BVH,
+ * the element found from the source triangle and barycentrics, and continued through non-diffuse
+ * surfaces (extended form factors). Output codes: see formfactor_trace. Back elements
+ * (ff_enormal[e].w < 0) shoot from the flipped normal.
  *
  * Element kinds: quad (corners.w >= 0 in the kernel's copy of the corners, which the host sets to
  * -1 for every non-quad element; parallelogram c0 + s (c1 - c0) + t (c3 - c0)), triangle
  * (one refined triangle; square-to-triangle warp keeps the strata), cluster (several triangles:
  * 1-D strata over the cumulative area, the remainder reused for the point in the triangle).
  */
-#include "bvh.h"
-#include <pyopencl-random123/philox.cl>
+#include "element_hit.h"
 
 #define FF_PARAMS \
     global const float4* ff_verts, global const int4* ff_corners, global const float4* ff_enormal, \
@@ -147,27 +147,46 @@ inline void ff_make_ray(FF_PARAMS, int e, int r, int K, int strata, uint seed,
     float3 org, dir;                                                                            \
     ff_make_ray(FF_ARGS, first_element + le, r, rays_per_element, strata, seed, &org, &dir)
 
-/* Trace the rays of elements [first_element, first_element + n_elements); target[le * K + r]
- * gets the hit code of ray r of element first_element + le. */
-kernel void formfactor_trace(BVH_PARAMS, FF_PARAMS, global const int* ff_tri_element,
+/* Deposits recorded per ray, at most (the host's formfactors.SLOTS; `slots` is 1 for scenes
+ * without non-diffuse materials): the first, and those its chain through
+ * non-diffuse surfaces makes at later surfaces with a diffuse lobe (element_hit.h); a chain with
+ * more deposits than this is cut (each later one needs a glossy-plastic bounce that Russian
+ * roulette keeps with its Fresnel weight, a few percent). */
+#define FF_SLOTS 3
+/* flag of a deposit reached by way of a non-diffuse scattering (element_hit.h, st->ext_d) */
+#define FF_EXT 0x40000000
+
+/* Trace the rays of elements [first_element, first_element + n_elements); target[(le * K + r) *
+ * slots + s] gets the s-th deposit of ray r of element first_element + le: slot 0 the hit code
+ * (j, -1 escaped, <= -2 absorbed), later slots j or -1 (none); deposits after a non-diffuse
+ * scattering carry FF_EXT. The chain's numbers are the ray's Philox stream (key (seed, element),
+ * counter (r, 'FFFR', 0, 16 + scattering)): grey mode, every deposit counts 1. */
+kernel void formfactor_trace(BVH_PARAMS, FF_PARAMS, EH_PARAMS, global const int* ff_tri_element,
                              global const int* ff_tri_element_back,
                              const int first_element, const int rays_per_element, const int strata,
-                             const uint seed, const int n_elements, global int* target)
+                             const uint seed, const int n_elements, const int slots, global int* target)
 {
     FF_RAY_OF_WORK_ITEM(org, dir, gid);
-    Hit hit;
-    int code = -1;
-    if (bvh_intersect(BVH_ARGS, org, dir, INFINITY, 0.0f, &hit) && hit.prim >= 0) {
-        const int j = ff_tri_element[hit.prim];
-        const float3 nj = ff_tri_normal[hit.prim].xyz;
-        if (dot(dir, nj) < 0.0f) {
-            code = j;
-        } else {
-            const int jb = ff_tri_element_back[hit.prim];  /* two-sided: the back face is its own element */
-            code = jb >= 0 ? jb : -(j + 2);
-        }
+    philox4x32_key_t key = {{seed, (uint)(first_element + le)}};
+    philox4x32_ctr_t ctr = {{(uint)r, 0x46464652u, 0u, 0u}};
+    EhRay st = eh_start(org, dir, key, ctr);
+    global int* out = target + (size_t)gid * slots;
+    int code = eh_next(BVH_ARGS, EH_ARGS, ff_tri_element, ff_tri_element_back, ff_tri_normal, &st, 1);
+    out[0] = code >= 0 && st.ext_d ? (code | FF_EXT) : code;
+    for (int s = 1; s < slots; ++s) {
+        code = st.alive ? eh_next(BVH_ARGS, EH_ARGS, ff_tri_element, ff_tri_element_back, ff_tri_normal, &st, 1)
+                        : -1;
+        out[s] = code >= 0 ? (code | FF_EXT) : -1;
     }
-    target[gid] = code;
+}
+
+/* The refined triangle of each (source triangle, u, v) (tests of the lookup). */
+kernel void element_hit_locate(EH_PARAMS, global const int* prim, global const float2* uv, const int n,
+                               global int* out)
+{
+    const int i = get_global_id(0);
+    if (i >= n) return;
+    out[i] = eh_refined_tri(EH_ARGS, prim[i], uv[i].x, uv[i].y);
 }
 
 /* The same rays, written out (benchmarks against other tracers, tests of the distribution). */

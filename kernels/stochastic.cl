@@ -22,9 +22,10 @@
  * (RCL_INT64_ATOMICS) one 64-bit atom_add; without it the 64-bit word is a little-endian (lo, hi)
  * pair of uints and a carry out of lo (detected from atomic_add's old value) increments hi.
  *
- * Hit rules as formfactor.cl: a back-face hit on a two-sided surface lands on its back element;
- * the back of a one-sided surface (or of an emitter) absorbs the ray; an escaped ray deposits
- * nothing.
+ * Where a ray deposits: element_hit.h, as formfactor.cl (the scene's BVH and the element lookup; a
+ * back-face hit on a two-sided surface lands on its back element; the back of a one-sided surface
+ * or of an emitter absorbs the ray; an escaped ray deposits nothing), with the chain through
+ * non-diffuse surfaces in RGB: each deposit is the source's power times the chain's throughput.
  */
 #include "formfactor.cl"
 
@@ -70,7 +71,13 @@ inline void st_deposit(volatile global uint* acc, int idx, uint v)
 #endif
 }
 
-kernel void stochastic_shoot(BVH_PARAMS, FF_PARAMS, global const int* ff_tri_element,
+/* A fixed-point power scaled by a chain's throughput: exact (pw, < 2^24 + 1, is a float) where w = 1. */
+inline uint st_scaled(uint pw, float w)
+{
+    return w == 1.0f ? pw : convert_uint_sat_rte((float)pw * w);
+}
+
+kernel void stochastic_shoot(BVH_PARAMS, FF_PARAMS, EH_PARAMS, global const int* ff_tri_element,
                              global const int* ff_tri_element_back,
                              global const uint* src_start, global const int* src_elem,
                              global const uint4* src_power, const int n_src,
@@ -107,15 +114,15 @@ kernel void stochastic_shoot(BVH_PARAMS, FF_PARAMS, global const int* ff_tri_ele
     const float cz = sqrt(fmax(0.0f, 1.0f - u2));
     const float3 dir = normalize(tx * (rr * cs.x) + ty * (rr * cs.y) + n * cz);
     const float3 org = ff_spawn(p, n);
-    Hit hit;
-    if (!bvh_intersect(BVH_ARGS, org, dir, INFINITY, 0.0f, &hit) || hit.prim < 0) return;
-    int j = ff_tri_element[hit.prim];
-    if (dot(dir, ff_tri_normal[hit.prim].xyz) >= 0.0f) {
-        j = ff_tri_element_back[hit.prim];
-        if (j < 0) return;                        /* the back of a one-sided surface: absorbed */
-    }
+    /* where the ray deposits: element_hit.h (the scene's BVH, the element lookup, the chain through
+     * non-diffuse surfaces with its RGB throughput), as the stored-F pass */
+    EhRay st = eh_start(org, dir, key, c0);
     const uint4 pw = src_power[lo];
-    st_deposit(acc, 3 * j + 0, pw.x);
-    st_deposit(acc, 3 * j + 1, pw.y);
-    st_deposit(acc, 3 * j + 2, pw.z);
+    while (st.alive) {
+        const int j = eh_next(BVH_ARGS, EH_ARGS, ff_tri_element, ff_tri_element_back, ff_tri_normal, &st, 0);
+        if (j < 0) break;
+        st_deposit(acc, 3 * j + 0, st_scaled(pw.x, st.Td.x));
+        st_deposit(acc, 3 * j + 1, st_scaled(pw.y, st.Td.y));
+        st_deposit(acc, 3 * j + 2, st_scaled(pw.z, st.Td.z));
+    }
 }

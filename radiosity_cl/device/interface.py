@@ -299,7 +299,17 @@ FORMFACTOR = ArgList(
     "kernels/formfactor.cl FF_PARAMS (radiosity/formfactors.py ff_args)",
     generated=False,
 )
-HAND_WRITTEN_ARGS = (BVH, FORMFACTOR)
+ELEMENT_HIT = ArgList(
+    "EH",
+    _params(
+        "global const int2* eh_tri_info, global const int* eh_cell_start, global const int* eh_cand, "
+        "global const float4* eh_child, global const int* eh_src_mat, global const Material* eh_mats, "
+        "global const float* eh_rough"
+    ),
+    "kernels/element_hit.h EH_PARAMS (radiosity/formfactors.py eh_args)",
+    generated=False,
+)
+HAND_WRITTEN_ARGS = (BVH, FORMFACTOR, ELEMENT_HIT)
 
 #: kernel -> (source file, the groups its parameter list starts with, whether they are all of it)
 KERNELS = {
@@ -307,7 +317,9 @@ KERNELS = {
     "film_gather": ("render.cl", (FILM_GATHER,), True),
     "intersect_rays": ("raycast.cl", (BVH,), False),
     "occluded_rays": ("raycast.cl", (BVH,), False),
-    "formfactor_trace": ("formfactor.cl", (BVH, FORMFACTOR), False),
+    "formfactor_trace": ("formfactor.cl", (BVH, FORMFACTOR, ELEMENT_HIT), False),
+    "element_hit_locate": ("formfactor.cl", (ELEMENT_HIT,), False),
+    "stochastic_shoot": ("stochastic.cl", (BVH, FORMFACTOR, ELEMENT_HIT), False),
     "formfactor_rays": ("formfactor.cl", (FORMFACTOR,), False),
 }
 

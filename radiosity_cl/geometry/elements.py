@@ -95,6 +95,10 @@ class ElementMesh:
     #                                              surfaces), else -1
     front_element: np.ndarray | None = None  # int32 (N,): e's front element (back elements), else -1
     split_stats: dict | None = None  # what geometry.split did (None: nothing was cut)
+    # int32 (T',): the source triangle (index into source_scene.triangles) each refined triangle lies
+    # in; -1 on the grids of rectangles and cubes, whose cells may cross their quads' diagonals
+    # (geometry.element_lookup finds those geometrically). None: not known (a loaded solution)
+    tri_source: np.ndarray | None = None
 
     def __post_init__(self):
         N, T = len(self.area), len(self.tri_element)
@@ -393,6 +397,7 @@ def _build_elements(scene: Scene, a_target: float, follow_contacts: bool, cache=
 
     new_src, new_w = [], []  # per new vertex: 4 source indices and weights
     new_tris, tri_elem = [], []
+    tri_src = []  # per refined triangle: its source triangle (-1: a quad grid's)
     el_kind, el_shape, el_corners = [], [], []
     elem_tris_lists = []  # per element: list of refined triangle ids (local to the arrays we build)
     shapes_out = []
@@ -435,6 +440,7 @@ def _build_elements(scene: Scene, a_target: float, follow_contacts: bool, cache=
             quads_new = cells.astype(np.int32)
             t = np.concatenate([quads_new[:, [0, 1, 2]], quads_new[:, [0, 2, 3]]], 1).reshape(-1, 3)
             new_tris.append(t)
+            tri_src.append(np.full(len(t), -1, np.int64))
             ne = len(cells)
             tri_elem.append(np.repeat(np.arange(ne) + ne_total, 2))
             el_kind.append(np.full(ne, KIND_QUAD, np.int8))
@@ -480,6 +486,7 @@ def _build_elements(scene: Scene, a_target: float, follow_contacts: bool, cache=
                     cl_sorted[m] = local + next_id
                     next_id += int(local[-1]) + 1
                 t = t[order]  # refined triangles grouped by cluster
+                tri_src.append(sh.first_tri + order)
                 ne = int(cl_sorted[-1]) + 1
                 new_src.append(src)
                 new_w.append(w)
@@ -507,6 +514,9 @@ def _build_elements(scene: Scene, a_target: float, follow_contacts: bool, cache=
                 src = srcs[first[order]]
                 w = ws[first[order]]
                 t = (rank[inv[cells]] + nv_total).astype(np.int32)
+                tri_src.append(
+                    sh.first_tri + np.repeat(np.arange(len(tris)), len(cells) // max(len(tris), 1))
+                )
                 ne = len(t)
                 new_src.append(src)
                 new_w.append(w)
@@ -549,6 +559,7 @@ def _build_elements(scene: Scene, a_target: float, follow_contacts: bool, cache=
     vclose = None if vclose is None else vclose.astype(np.float32)
     triangles = np.concatenate(new_tris).astype(np.int32)
     tri_element = np.concatenate(tri_elem).astype(np.int32)
+    tri_source = np.concatenate(tri_src).astype(np.int32)
     tri_shape = np.concatenate([np.full(s.tri_count, i, np.int32) for i, s in enumerate(shapes_out)])
     kind = np.concatenate(el_kind)
     corners = np.concatenate(el_corners).astype(np.int32)
@@ -584,6 +595,7 @@ def _build_elements(scene: Scene, a_target: float, follow_contacts: bool, cache=
             )
             ne_total = len(kind)
             split_stats = res.stats
+            tri_source = tri_source[res.tri_parent]
 
     refined = dataclasses.replace(
         scene,
@@ -664,6 +676,7 @@ def _build_elements(scene: Scene, a_target: float, follow_contacts: bool, cache=
         elem_tri_start=elem_tri_start,
         elem_tris=elem_tris,
         target_area=a_target,
+        tri_source=tri_source,
     )
     mesh.split_stats = split_stats
     return mesh

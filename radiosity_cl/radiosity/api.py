@@ -338,8 +338,11 @@ def solve(
         B, info = solvers.shooting(ff.F, E, mesh.rho, mesh.area, fraction=shoot_fraction)
     timings["solve"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    H_direct = dmat.gather(E)
-    H_indirect = dmat.gather(B - E)
+    # emitter light that came by way of a non-diffuse surface (L S+ D) is not what the renderer's
+    # shadow rays recompute: it belongs with the indirect light the render methods take from here
+    H_ext = ff.emitted_ext.astype(np.float32) if ff.emitted_ext is not None else 0.0
+    H_direct = dmat.gather(E) - H_ext
+    H_indirect = dmat.gather(B - E) + H_ext
     timings["gather"] = time.perf_counter() - t0
     err_ind, err_tot, err_own = solution_errors(ff.F, B, E, K, mesh.area)
     rays_per_second = float(ff.rays / ff.seconds_trace) if ff.seconds_trace > 0 else None

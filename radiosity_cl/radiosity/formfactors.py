@@ -35,13 +35,20 @@ import pyopencl as cl
 
 from ..device.launch import LOCAL_SIZE, padded
 from ..errors import RadiosityError
-from ..geometry import raycast
+from ..geometry import element_lookup, raycast
 from ..geometry.elements import KIND_QUAD
+from ..render import buffers
 from .memory import F_HOST_BYTES_PER_NONZERO, check_request_fits
 from .sparse import EstimatorTerms, SparseRows
 
 #: rays in flight per launch (the code buffer is 4 bytes per ray)
 BATCH_RAYS = 1 << 21
+#: deposits recorded per ray (FF_SLOTS in kernels/formfactor.cl) and the flag of those reached by way of
+#: a non-diffuse scattering (FF_EXT)
+SLOTS = 3
+EXT_FLAG = 0x40000000
+#: kernels/element_hit.h EH_SRC_EMITTER: the flag of an emitting source triangle in its material word
+EH_SRC_EMITTER = 0x40000000
 #: pairs with A_i >= RECIPROCITY_RATIO * A_j get a reciprocity-combined F_ij (see the module doc)
 RECIPROCITY_RATIO = 16.0
 
@@ -54,6 +61,9 @@ class FormFactors:
     escaped: np.ndarray  # int32 (N,): rays from i that left the scene
     absorbed: np.ndarray  # int32 (N,): rays from i that hit the back of a one-sided surface or emitter
     seed: int
+    # float64 (N, 3): per row, the emission reached by way of a non-diffuse scattering / K: the part
+    # of F E that the renderer's shadow rays do not recompute (see assemble)
+    emitted_ext: np.ndarray | None = None
     seconds_trace: float = 0.0
     seconds_assemble: float = 0.0
 
@@ -62,7 +72,8 @@ class FormFactors:
         return self.rays_per_element * self.F.n
 
     def row_sums(self) -> np.ndarray:
-        """Counted hits per row (int64): K - escaped - absorbed."""
+        """Counted deposits per row (int64): K - escaped - absorbed plus the further deposits of
+        chains through non-diffuse surfaces."""
         rows = self.F.entry_rows()
         return np.bincount(rows, self.counts, self.F.n).astype(np.int64)
 
@@ -72,7 +83,11 @@ def default_strata(K: int) -> int:
 
 
 class DeviceMesh:
-    """The element mesh and its BVH on the device (shared by the trace and ray kernels)."""
+    """The element mesh on the device for the first pass: the buffers rays start from (refined
+    triangles, ``origin_args`` in FF_PARAMS order), the scene's own BVH (``bvh``: built once per
+    scene, the one everything else tracing the scene uses) and the lookup from its hits to the
+    refined triangles and their elements, with the materials of the chains through non-diffuse
+    surfaces (EH_PARAMS, ``kernels/element_hit.h``; ``ff_args`` is FF_PARAMS then EH_PARAMS)."""
 
     def __init__(self, ctx, mesh):
         mf = cl.mem_flags
@@ -106,7 +121,7 @@ class DeviceMesh:
         # the kernel samples a parallelogram only for quad elements (a cluster's corners are a proxy)
         corners = mesh.corners.astype(np.int32).copy()
         corners[mesh.kind != KIND_QUAD, 3] = -1
-        self.ff_args = (
+        self.origin_args = (
             buf(v4),
             buf(corners),
             buf(en),
@@ -116,10 +131,31 @@ class DeviceMesh:
             buf(t4),
             buf(tn),
         )
+        src = mesh.source_scene
+        self.lookup = element_lookup.build(mesh)
+        lk = self.lookup
+        emits = np.array([bool(np.any(np.asarray(s.emission) > 0)) for s in src.shapes] or [False], bool)
+        shape_mat = np.array([s.bsdf for s in src.shapes] or [0], np.int64)
+        ts = np.asarray(src.tri_shape, np.int64)
+        src_mat = (shape_mat[ts] | np.where(emits[ts], EH_SRC_EMITTER, 0)).astype(np.int32)
+        self.eh_args = (
+            buf(lk.tri_info),
+            buf(lk.cell_start),
+            buf(lk.cand),
+            buf(lk.child.reshape(-1, 4)),
+            buf(src_mat),
+            buf(buffers.pack_materials(src)),
+            buf(buffers.pack_rough_tables(src)),
+        )
+        self.ff_args = self.origin_args + self.eh_args
+        # chains through non-diffuse surfaces make further deposits only where a material has a
+        # delta or glossy lobe
+        nondiffuse = any(b.type != "diffuse" for b in src.bsdfs)
+        self.slots = SLOTS if nondiffuse else 1
         self.tri_element = buf(mesh.tri_element)
         self.tri_element_back = buf(mesh.tri_element_back)
-        self.bvh = raycast.device_bvh(ctx, sc)
-        self.program = ctx.program("formfactor.cl", scene=sc)
+        self.bvh = raycast.device_bvh(ctx, src)
+        self.program = ctx.program("formfactor.cl", scene=src)
         self.k_trace = cl.Kernel(self.program, "formfactor_trace")
         self.k_rays = cl.Kernel(self.program, "formfactor_rays")
 
@@ -130,28 +166,52 @@ def _batches(n_elements, K, batch_rays):
         yield first, min(per, n_elements - first)
 
 
-def assemble(codes: np.ndarray, first: int, n_elements: int):
-    """Hit codes (nb, K) of elements first..first+nb -> (row nnz, cols, counts, escaped, absorbed).
-    A back-face hit on a one-sided element j (code -(j + 2)) is absorbed: code -2 (the back faces
-    of two-sided surfaces are elements of their own, which the kernel reports as hits)."""
-    nb, K = codes.shape
-    codes = np.maximum(codes, -2)
-    codes.sort(axis=1)
-    escaped = (codes == -1).sum(1).astype(np.int32)
-    absorbed = (codes == -2).sum(1).astype(np.int32)
-    flat = codes.ravel()
-    rows = np.repeat(np.arange(nb, dtype=np.int64), K)
-    valid = flat >= 0
-    key = rows[valid] * n_elements + flat[valid]
+def assemble(codes: np.ndarray, first: int, n_elements: int, emission=None):
+    """Hit codes (nb, K, SLOTS) of elements first..first+nb -> (row nnz, cols, counts, escaped,
+    absorbed, emitted_ext). Slot 0 is the ray's first deposit or why it has none: -1 escaped, a
+    back-face hit on a one-sided element j (-(j + 2)) or a chain that ended without a deposit
+    (-2) absorbed (the back faces of two-sided surfaces are elements of their own, which the
+    kernel reports as hits); later slots are the chain's further deposits or -1. Deposits with
+    EXT_FLAG came by way of a non-diffuse scattering: F counts them like the others, and
+    ``emitted_ext`` (float64 (nb, 3)) sums the *emission* (N, 3) of the emitters they reached, / K:
+    the part of F E that the renderer's shadow rays do not recompute (L S+ D, kernels/README.md)."""
+    nb, K = codes.shape[:2]
+    codes = codes.reshape(nb, K, -1)
+    c0 = codes[:, :, 0]
+    ext0 = (c0 >= 0) & ((c0 & EXT_FLAG) != 0)
+    c0 = np.where(ext0, c0 & ~EXT_FLAG, np.maximum(c0, -2))
+    c0.sort(axis=1)
+    escaped = (c0 == -1).sum(1).astype(np.int32)
+    absorbed = (c0 == -2).sum(1).astype(np.int32)
+    rows0 = np.repeat(np.arange(nb, dtype=np.int64), K)
+    flat0 = c0.ravel()
+    v0 = flat0 >= 0
+    key = rows0[v0] * n_elements + flat0[v0]  # ascending (rows sorted)
+    emitted_ext = np.zeros((nb, 3))
+    more = codes[:, :, 1:]
+    rr, kk, ss = np.nonzero(more >= 0)
+    if len(rr) or ext0.any():
+        # the chains' further deposits (all EXT) and the EXT first deposits
+        r1, k1 = np.nonzero(ext0)
+        j_ext = np.concatenate([codes[r1, k1, 0], more[rr, kk, ss]]) & ~EXT_FLAG
+        r_ext = np.concatenate([r1, rr]).astype(np.int64)
+        if emission is not None:
+            em = np.asarray(emission, np.float64)[j_ext]
+            for ch in range(3):
+                emitted_ext[:, ch] = np.bincount(r_ext, em[:, ch], nb) / K
+        if len(rr):
+            k_more = np.sort(r_ext[len(r1) :] * n_elements + j_ext[len(r1) :])
+            key = np.sort(np.concatenate([key, k_more]), kind="stable")  # merges two sorted runs
     if len(key) == 0:
-        return np.zeros(nb, np.int64), np.zeros(0, np.int32), np.zeros(0, np.int32), escaped, absorbed
+        z = np.zeros(0, np.int32)
+        return np.zeros(nb, np.int64), z, z, escaped, absorbed, emitted_ext
     start = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
     counts = np.diff(np.r_[start, len(key)]).astype(np.int32)
     ukey = key[start]
     r = ukey // n_elements
     cols = (ukey - r * n_elements).astype(np.int32)
     nnz_row = np.bincount(r, minlength=nb)
-    return nnz_row, cols, counts, escaped, absorbed
+    return nnz_row, cols, counts, escaped, absorbed, emitted_ext
 
 
 def compute_form_factors(
@@ -182,8 +242,9 @@ def compute_form_factors(
     per = max(1, batch_rays // K)
     queues = list(getattr(ctx, "queues", None) or [ctx.queue])
     # one output buffer per queue: on a split device the sub-devices trace batches side by side
-    out_bufs = [cl.Buffer(ctx.cl, cl.mem_flags.WRITE_ONLY, 4 * per * K) for _ in queues]
-    nnz_rows, cols_l, counts_l, esc_l, abs_l = [], [], [], [], []
+    slots = dm.slots
+    out_bufs = [cl.Buffer(ctx.cl, cl.mem_flags.WRITE_ONLY, 4 * per * K * slots) for _ in queues]
+    nnz_rows, cols_l, counts_l, esc_l, abs_l, ext_l = [], [], [], [], [], []
     t_asm = 0.0
     t_start = time.perf_counter()
     batches = list(_batches(N, K, batch_rays))
@@ -204,18 +265,19 @@ def compute_form_factors(
                 np.int32(strata),
                 np.uint32(seed & 0xFFFFFFFF),
                 np.int32(nb),
+                np.int32(slots),
                 ob,
                 queue=q,
                 rays=nb * K,
             )
             q.flush()
         for (first, nb), q, ob in zip(group, queues, out_bufs):
-            codes = np.empty((nb, K), np.int32)
+            codes = np.empty((nb, K, slots), np.int32)
             cl.enqueue_copy(q, codes, ob)
             t1 = time.perf_counter()
-            r = assemble(codes, first, N)
+            r = assemble(codes, first, N, mesh.emission)
             t_asm += time.perf_counter() - t1
-            for lst, x in zip((nnz_rows, cols_l, counts_l, esc_l, abs_l), r):
+            for lst, x in zip((nnz_rows, cols_l, counts_l, esc_l, abs_l, ext_l), r):
                 lst.append(x)
         if memory_check is not None:
             done = group[-1][0] + group[-1][1]
@@ -241,6 +303,7 @@ def compute_form_factors(
         escaped=np.concatenate(esc_l),
         absorbed=np.concatenate(abs_l),
         seed=int(seed),
+        emitted_ext=np.concatenate(ext_l),
         seconds_trace=t_trace,
         seconds_assemble=t_asm,
     )
@@ -337,7 +400,7 @@ def generate_rays(
         dm.k_rays,
         (padded(K), n),
         (LOCAL_SIZE, 1),
-        *dm.ff_args,
+        *dm.origin_args,
         np.int32(first_element),
         np.int32(K),
         np.int32(default_strata(K)),

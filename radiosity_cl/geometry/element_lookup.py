@@ -1,0 +1,174 @@
+"""Which refined triangle (and so which element) a hit on a SOURCE triangle lands on.
+
+Why: elements are pieces of the scene's own triangles (``geometry.elements``), so the first pass
+traces against the scene's BVH, built once per scene and shared with everything else that traces
+the scene, and finds the element from the triangle id and the hit's barycentrics (``kernels/
+element_hit.h``, ``eh_refined_tri``) instead of building and uploading a second BVH over the
+refined triangles for every element mesh.
+
+The table: in the barycentric square (b1, b2) in [0, 1]^2 of every source triangle s, the refined
+triangles that cover s (its "children": their corners mapped into s's barycentrics) and a G x G
+grid of cells, G ~ sqrt(n / 2) for n children (the triangle fills half of the square: about four
+children per cell), each cell listing the children whose bounding box, grown by ``EPS``, meets it.
+A hit looks up its cell and returns the first child containing the point, else the one it is
+nearest to inside of (a point on a shared edge, or rounded just outside every child).
+
+Children: a refined triangle lies in one source triangle (``mesh.tri_source``) except on the
+grids of rectangles and cubes, whose cells are cut along their own diagonals and may cross their
+quad's: those are children of every coplanar source triangle of their shape that they overlap.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+
+from ..errors import RadiosityError
+
+#: growth of the children's bounding boxes in barycentric units (rounding of the hit's u, v)
+EPS = 1e-5
+#: cells per child (x 2: the triangle fills half of its square): few cells per child keep the table small
+#: (a child meets about (1 + 1/sqrt(GRID_FILL/2))^2 cells), a few candidates per cell keep lookups short
+GRID_FILL = 0.5
+#: the largest grid side per source triangle
+MAX_GRID = 1024
+
+
+@dataclasses.dataclass
+class ElementLookup:
+    tri_info: np.ndarray  # int32 (T, 2): per source triangle (first cell, grid side G; 0 = no children)
+    cell_start: np.ndarray  # int32 (C + 1,): candidates of cell c are cand[cell_start[c]:cell_start[c+1]]
+    cand: np.ndarray  # int32: (child, parent) pair ids
+    child: np.ndarray  # float32 (M, 2, 4): per pair the child's corners (x0 y0 x1 y1) (x2 y2 tri 0), CCW,
+    #                    tri = the refined triangle's id (int32 bits)
+    seconds: float = 0.0
+
+    @property
+    def nbytes(self) -> int:
+        return int(sum(a.nbytes for a in (self.tri_info, self.cell_start, self.cand, self.child)))
+
+
+def _bary_maps(tv):
+    """Per triangle (M, 3, 3) the affine map to its barycentrics (b1, b2): (a (M, 3), Q (M, 2, 3),
+    ok (M,)) with (b1, b2) = Q (p - a); ok False for degenerate triangles."""
+    a = tv[:, 0]
+    e = np.stack([tv[:, 1] - a, tv[:, 2] - a], 1)  # (M, 2, 3)
+    e1, e2 = e[:, 0], e[:, 1]
+    d00, d01, d11 = (e1 * e1).sum(1), (e1 * e2).sum(1), (e2 * e2).sum(1)
+    det = d00 * d11 - d01 * d01
+    ok = det > 0
+    det = np.where(ok, det, 1.0)
+    q = np.stack([(d11[:, None] * e1 - d01[:, None] * e2), (d00[:, None] * e2 - d01[:, None] * e1)], 1)
+    return a, q / det[:, None, None], ok
+
+
+def _quad_children(mesh, src, V, tri_src_shape_mask):
+    """(refined tri, source tri) pairs for the refined triangles of rectangle/cube grids: every
+    coplanar source triangle of their shape that their barycentric bounding box meets."""
+    sc, rs = mesh.source_scene, mesh.scene
+    out_r, out_s = [], []
+    rtri = rs.triangles.astype(np.int64)
+    for si in np.unique(rs.tri_shape[tri_src_shape_mask]):
+        rr = np.flatnonzero(tri_src_shape_mask & (rs.tri_shape == si))
+        sh = sc.shapes[si]
+        ss = np.arange(sh.first_tri, sh.first_tri + sh.tri_count)
+        if len(ss) == 0:
+            continue
+        sv = src[sc.triangles[ss].astype(np.int64)]  # (S, 3, 3)
+        sn = np.cross(sv[:, 1] - sv[:, 0], sv[:, 2] - sv[:, 0])
+        sn /= np.maximum(np.linalg.norm(sn, axis=1, keepdims=True), 1e-300)
+        p = V[rtri[rr]]  # (R, 3, 3)
+        rn = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+        rn /= np.maximum(np.linalg.norm(rn, axis=1, keepdims=True), 1e-300)
+        scale = max(float(np.ptp(sv.reshape(-1, 3), axis=0).max()), 1e-30)
+        a_s, q_s, ok_s = _bary_maps(sv)
+        for k, s in enumerate(ss):
+            dist = np.abs((p.reshape(-1, 3) - sv[k, 0]) @ sn[k]).reshape(-1, 3).max(1)
+            cop = (rn @ sn[k] > 0.999) & (dist <= 1e-4 * scale)
+            if not cop.any() or not ok_s[k]:
+                continue
+            bb = (p[cop] - a_s[k]) @ q_s[k].T  # (R', 3, 2)
+            b1, b2 = bb[..., 0], bb[..., 1]
+            meets = (b1.max(1) >= -EPS) & (b2.max(1) >= -EPS) & ((b1 + b2).min(1) <= 1 + EPS)
+            sel = rr[cop][meets]
+            out_r.append(sel)
+            out_s.append(np.full(len(sel), s, np.int64))
+    if not out_r:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return np.concatenate(out_r), np.concatenate(out_s)
+
+
+def build(mesh) -> ElementLookup:
+    """The lookup table of *mesh* (an :class:`~radiosity_cl.geometry.elements.ElementMesh`)."""
+    t0 = time.perf_counter()
+    if mesh.tri_source is None:
+        raise RadiosityError(
+            "this element mesh does not record its source triangles (a loaded solution): build the "
+            "elements from the scene to run the radiosity pass"
+        )
+    sc, rs = mesh.source_scene, mesh.scene
+    src = sc.vertices.astype(np.float64)
+    V = rs.vertices.astype(np.float64)
+    ts = np.asarray(mesh.tri_source, np.int64)
+    grid = ts < 0
+    r_direct = np.flatnonzero(~grid)
+    r_quad, s_quad = _quad_children(mesh, src, V, grid)
+    r_all = np.concatenate([r_direct, r_quad])
+    s_all = np.concatenate([ts[r_direct], s_quad])
+    if grid.any() and len(np.unique(r_quad)) < int(grid.sum()):
+        missing = int(grid.sum()) - len(np.unique(r_quad))
+        raise RadiosityError(
+            f"element lookup: {missing} refined triangles of rectangles/cubes lie in no source triangle"
+        )
+    T = len(sc.triangles)
+    # corners of every (child, parent) pair in the parent's barycentrics
+    rtri = rs.triangles.astype(np.int64)[r_all]  # (M, 3)
+    a_p, q_p, ok = _bary_maps(src[sc.triangles.astype(np.int64)[s_all]])
+    d = V[rtri] - a_p[:, None, :]  # (M, 3 corners, 3)
+    b1 = (d * q_p[:, None, 0, :]).sum(-1)
+    b2 = (d * q_p[:, None, 1, :]).sum(-1)
+    # degenerate source triangles get no children (a hit on one is taken as a miss)
+    r_all, s_all, b1, b2 = r_all[ok], s_all[ok], b1[ok], b2[ok]
+    # counter-clockwise in (b1, b2)
+    area2 = (b1[:, 1] - b1[:, 0]) * (b2[:, 2] - b2[:, 0]) - (b2[:, 1] - b2[:, 0]) * (b1[:, 2] - b1[:, 0])
+    flip = area2 < 0
+    b1[flip] = b1[flip][:, [0, 2, 1]]
+    b2[flip] = b2[flip][:, [0, 2, 1]]
+    order = np.argsort(s_all, kind="stable")
+    r_all, s_all, b1, b2 = r_all[order], s_all[order], b1[order], b2[order]
+    n_child = np.bincount(s_all, minlength=T)
+    G = np.where(n_child > 0, np.minimum(np.ceil(np.sqrt(GRID_FILL * n_child)), MAX_GRID), 0).astype(np.int64)
+    cell_base = np.r_[0, np.cumsum(G * G)]
+    Gc = G[s_all]
+    lo_x = np.clip(np.floor((b1.min(1) - EPS) * Gc), 0, Gc - 1).astype(np.int64)
+    hi_x = np.clip(np.floor((b1.max(1) + EPS) * Gc), 0, Gc - 1).astype(np.int64)
+    lo_y = np.clip(np.floor((b2.min(1) - EPS) * Gc), 0, Gc - 1).astype(np.int64)
+    hi_y = np.clip(np.floor((b2.max(1) + EPS) * Gc), 0, Gc - 1).astype(np.int64)
+    nx, ny = hi_x - lo_x + 1, hi_y - lo_y + 1
+    cnt = nx * ny
+    entry = np.repeat(np.arange(len(r_all)), cnt)
+    k = np.arange(len(entry)) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+    cx = lo_x[entry] + k % nx[entry]
+    cy = lo_y[entry] + k // nx[entry]
+    cell = cell_base[s_all[entry]] + cy * Gc[entry] + cx
+    o = np.argsort(cell, kind="stable")
+    cell, entry = cell[o], entry[o]
+    C = int(cell_base[-1])
+    cell_start = np.r_[0, np.cumsum(np.bincount(cell, minlength=C))].astype(np.int32)
+    child = np.zeros((len(r_all), 2, 4), np.float32)
+    child[:, 0, 0], child[:, 0, 1] = b1[:, 0], b2[:, 0]
+    child[:, 0, 2], child[:, 0, 3] = b1[:, 1], b2[:, 1]
+    child[:, 1, 0], child[:, 1, 1] = b1[:, 2], b2[:, 2]
+    child.view(np.int32)[:, 1, 2] = r_all
+    tri_info = np.stack([cell_base[:-1], G], 1).astype(np.int32)
+    if C >= 2**31 or len(entry) >= 2**31:
+        raise RadiosityError("element lookup: more than 2^31 cells or entries")
+    return ElementLookup(
+        tri_info=tri_info,
+        cell_start=cell_start,
+        cand=entry.astype(np.int32),
+        child=child,
+        seconds=time.perf_counter() - t0,
+    )

@@ -1,0 +1,93 @@
+"""Extended form factors (kernels/element_hit.h): first-pass light by way of non-diffuse surfaces.
+
+Oracle: a diffuse unit square R lit only through a perfect mirror. R (z = 0, facing +z) and the
+emitter L (z = 0, x in [2, 3], facing +z) are coplanar, so R never sees L directly; a one-sided
+ideal conductor (eta 0, k 1: reflectance 1) at z = 1 facing -z shows R the mirror image of L
+(z = 2, facing -z) and its own image (R', z = 2). The extended form factors are those to the images,
+from Lambert's polygon formula (tests/lambert_oracle.py) averaged over R by a midpoint rule:
+F_RL = F(R -> L'), F_RR = F(R -> R') (Howell C-11 at distance 2). Then B_R = rho F_RL E_L /
+(1 - rho F_RR), all of it indirect for the renderer (no direct path L D exists: H_direct_R = 0).
+Tolerances: 5 sigma of the binomial estimator for F, the quadrature's error is < 1e-6.
+"""
+
+import numpy as np
+import pytest
+
+from radiosity_cl.geometry.elements import build_elements
+from radiosity_cl.radiosity import api, testscenes
+from radiosity_cl.radiosity.formfactors import compute_form_factors
+from radiosity_cl.scene.scene import BSDF
+from tests.lambert_oracle import lambert_ff
+
+RHO = 0.5
+E_L = 3.0
+
+
+def mirror_scene():
+    R = [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]]
+    L = [[2, 0, 0], [3, 0, 0], [3, 1, 0], [2, 1, 0]]
+    M = [[-3, -3, 1], [-3, 4, 1], [4, 4, 1], [4, -3, 1]]  # facing -z
+    sc = testscenes.quads_scene(
+        [R, L, M], rho=[[RHO] * 3, [0.0] * 3, [0.0] * 3], emission=[[0] * 3, [E_L / np.pi] * 3, [0] * 3]
+    )
+    sc.bsdfs[2] = BSDF("conductor", id="mirror")  # eta 0, k 1: an ideal mirror
+    return sc
+
+
+def _image_ff(poly_img, n_quad=48):
+    """F(R -> polygon) averaged over the unit square R (midpoint rule)."""
+    s = (np.arange(n_quad) + 0.5) / n_quad
+    return float(np.mean([lambert_ff([x, y, 0.0], [0, 0, 1.0], poly_img) for x in s for y in s]))
+
+
+F_RL = _image_ff(
+    np.array([[2, 0, 2], [2, 1, 2], [3, 1, 2], [3, 0, 2]], float)
+)  # L' facing -z: CCW from below
+F_RR = _image_ff(np.array([[0, 0, 2], [0, 1, 2], [1, 1, 2], [1, 0, 2]], float))
+
+
+def test_oracle_values():
+    # Howell C-11, unit squares 2 apart: 0.0686
+    assert abs(F_RR - 0.06859) < 2e-4, F_RR
+    assert 0.01 < F_RL < F_RR
+
+
+def _elements(mesh):
+    c = mesh.centroid
+    r = int(np.flatnonzero((np.abs(c[:, 2]) < 1e-6) & (c[:, 0] < 1.0))[0])
+    em = int(np.flatnonzero(mesh.emission[:, 0] > 0)[0])
+    return r, em
+
+
+def test_stored_F_through_a_mirror(ctx):
+    mesh = build_elements(mirror_scene(), element_size=7.0)
+    r, em = _elements(mesh)
+    K = 1_000_000
+    ff = compute_form_factors(ctx, mesh, K, seed=11)
+    F = ff.F.to_dense()
+    for got, want in ((F[r, em], F_RL), (F[r, r], F_RR)):
+        sigma = np.sqrt(want * (1 - want) / K)
+        assert abs(got - want) < 5 * sigma, (got, want, sigma)
+    # the emitter's light reached R by way of the mirror: none of it is direct
+    assert ff.emitted_ext[r, 0] == pytest.approx(F[r, em] * E_L, rel=1e-6)
+
+
+@pytest.mark.parametrize("solver", ["jacobi", "stochastic"])
+def test_radiosity_through_a_mirror(ctx, solver):
+    mesh = build_elements(mirror_scene(), element_size=7.0)
+    r, em = _elements(mesh)
+    kw = (
+        dict(rays_per_element=400_000)
+        if solver == "jacobi"
+        else dict(rays_per_element=100_000, target_error=0.01)
+    )
+    sol = api.solve(ctx, mesh.source_scene, mesh=mesh, solver=solver, seed=3, **kw)
+    B_want = RHO * F_RL * E_L / (1 - RHO * F_RR)
+    # sigma of F_RL's estimate from K rays, relative: sqrt((1 - F) / (F K)); the stochastic solver's
+    # own estimate of its error where it is larger
+    K = kw["rays_per_element"]
+    rel = max(np.sqrt((1 - F_RL) / (F_RL * K)), float(sol.stats["rel_error_indirect"]))
+    assert abs(sol.B[r, 0] / B_want - 1) < 5 * rel + 1e-3, (sol.B[r, 0], B_want, rel)
+    if solver == "jacobi":  # the stored-F pass splits H_direct / H_indirect by the chains' flags
+        assert abs(sol.H_direct[r, 0]) < 1e-5 * sol.H_indirect[r, 0]
+        assert sol.H_indirect[r, 0] == pytest.approx(sol.B[r, 0] / RHO, rel=1e-4)
