@@ -478,6 +478,33 @@ STAGE int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* 
     return v->lobes & ~LOBE_DIFFUSE;
 }
 #elif defined(RCL_METHOD_RUSHMEIER)
+/* non-diffuse scatterings a secondary ray follows (two facing mirrors end here) */
+#define RUSHMEIER_CHAIN 8
+/* The secondary ray on from s2 through its delta/glossy lobes: false where it has none, the lobe
+ * is black, or s2 is a thin pane (light through one is the shadow rays' alone). *w: the weight. */
+STAGE bool rushmeier_chain_step(SCENE_PARAMS, Surf* s2, float3* o, float3* d, float3* w, Rng* rng)
+{
+    Material m2 = mats[s2->mat];
+    int type = m2.info.x;
+    if (!(mat_lobes(type) & (LOBE_DELTA | LOBE_GLOSSY)) || type == MAT_THINDIELECTRIC) return false;
+    if (!shading_frame(&m2, s2, *d)) return false;
+    float3 fs, ft;
+    make_frame(s2->ns, &fs, &ft);
+    float3 wi = to_local_frame(-*d, fs, ft, s2->ns);
+    float3 wol;
+    float pdf, eta;
+    int sampled;
+    float u1 = rng_1d(rng);
+    float2 u2 = rng_2d(rng);
+    float3 f = bsdf_sample(&m2, rough_tables + (size_t)s2->mat * RCL_ROUGH_TABLE, (float3)(0.0f), wi, u1, u2,
+                           LOBE_DELTA | LOBE_GLOSSY, &wol, &pdf, &sampled, &eta);
+    if (!(pdf > 0.0f) || !(f.x > 0.0f || f.y > 0.0f || f.z > 0.0f)) return false;
+    *w *= f;
+    *d = to_world_frame(wol, fs, ft, s2->ns);
+    *o = offset_ray(s2->p, dot(*d, s2->ng) > 0.0f ? s2->ng : -s2->ng);
+    return true;
+}
+
 /* one secondary ray ~ cos * BRDF over the non-delta lobes; radiance (B - E)/pi where it lands, and
  * the emission of an emitter it lands on; the path goes on through the delta lobes only */
 STAGE int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
@@ -495,13 +522,19 @@ STAGE int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* 
             float3 d2 = to_world_frame(wol, v->fs, v->ft, v->s.ns);
             float3 o2 = offset_ray(v->s.p, dot(d2, v->s.ng) > 0.0f ? v->s.ng : -v->s.ng);
             Hit h2;
-            res->rays += 1;
-            if (bvh_intersect(BVH_ARGS, o2, d2, INFINITY, time, &h2)) {
+            /* the secondary ray, and on through the delta/glossy lobes of what it lands on (the
+             * first pass's chains, element_hit.h: light reaching v by way of a mirror or a glossy
+             * surface, which the shadow rays and (B - E) at a non-diffuse surface do not carry) */
+            for (int chain = 0; chain < RUSHMEIER_CHAIN; ++chain) {
+                res->rays += 1;
+                if (!bvh_intersect(BVH_ARGS, o2, d2, INFINITY, time, &h2)) break;
                 Surf s2 = surf_at(SCENE_ARGS, &h2, time);
-                /* an emitter's emitted part: MIS-weighted against the shadow rays (nee_bsdf) */
+                /* an emitter's emitted part: MIS-weighted against the shadow rays (nee_bsdf), which
+                 * cannot reach it through a chain */
                 if (tri_emit[s2.prim].w > 0.0f) {
                     float3 le2 = emitted(SCENE_ARGS, &s2, d2);
-                    float w = mis_power(pdf, (float)ps->nl * light_pdf(SCENE_ARGS, &s2, v->s.p, time));
+                    float w = chain > 0 ? 1.0f
+                                        : mis_power(pdf, (float)ps->nl * light_pdf(SCENE_ARGS, &s2, v->s.p, time));
                     float3 c = ps->T * wgt * le2 * w;
                     ps->L += c;
                     aov_add_light(res, c, ps->depth, ps->first_lobe);
@@ -513,6 +546,7 @@ STAGE int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* 
                     ps->L += c;
                     aov_add_reflected(res, c, ps->depth, ps->first_lobe);
                 }
+                if (!rushmeier_chain_step(SCENE_ARGS, &s2, &o2, &d2, &wgt, rng)) break;
             }
         }
     }
