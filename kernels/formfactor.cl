@@ -1,12 +1,12 @@
 /* formfactor.cl — Monte Carlo form-factor rays: one work-item per (element, ray).
  *
- * Why: F_ij is estimated as (rays from i that first hit j) / K with K rays per element, from
+ * Why: F_ij is estimated as (rays from i that deposit on j) / K with K rays per element, from
  * stratified origins over the WHOLE element (not its centroid: adjacent elements would be badly
  * wrong) in cosine-distributed directions. Randomness is Philox keyed by (seed, element) with
  * the ray index as counter, so a ray does not depend on the launch size or device split.
- * Each work-item writes the id of the element its ray hit (or a code) into its own slot:
- * integer outputs, no atomics, so the host's count assembly is deterministic and row sums
- * are exactly K.
+ * Each work-item writes the ids of the elements its ray deposits on (or a code) into its own
+ * slots: integer outputs, no atomics, so the host's count assembly is deterministic; where no
+ * material has a non-diffuse lobe (one slot), row sums are exactly K.
  *
  * Launched over a 2-D range (rays padded to a fixed work-group size x elements), which spares
  * two integer divisions per ray; the fixed work-group size matters because PoCL compiles a
