@@ -27,6 +27,7 @@ import warnings
 
 import numpy as np
 import pyopencl as cl
+import scipy.sparse as sp
 
 from ..errors import RadiosityError
 from .sell import DeviceMatrix
@@ -49,6 +50,23 @@ def check_reflectance(rho, what="element"):
             f"{what} {i}: diffuse reflectance {np.asarray(rho[i]).tolist()} must be in [0, 1) in "
             f"every channel (rho >= 1 makes the radiosity iteration diverge)"
         )
+
+
+def _weighted_bound(F: SparseRows, r, terms: int = 64):
+    """(q, max w / min w): q = ||diag(r) F||_w, the max norm weighted by w = sum_{k < terms}
+    (diag(r) F)^k 1 (a partial Neumann series, so that (r F w)_i / w_i < 1 wherever the series
+    converges); the iteration's error in the plain max norm is then at most max w / min w times
+    q / (1 - q) times its last change."""
+    n = F.n
+    M = sp.csr_matrix((np.asarray(F.vals, np.float64), F.cols, F.row_ptr), shape=(n, n))
+    M = sp.diags(np.asarray(r, np.float64)) @ M
+    term = np.ones(n)
+    w = np.ones(n)
+    for _ in range(terms - 1):
+        term = M @ term
+        w += term
+    mw = M @ w
+    return float((mw / w).max()), float(w.max() / w.min())
 
 
 def _check_sizes(F: SparseRows, E, rho, area=None):
@@ -90,8 +108,14 @@ def jacobi(
     # q bounds ||rho F||_inf: max rho when every row of F sums to <= 1 (rays counted once); rows
     # combined by reciprocity (formfactors) may exceed 1 by noise, then max_i rho_i * rowsum_i
     q = float(rho.max()) if n else 0.0
+    spread = 1.0  # max w / min w of the weighted max norm that q bounds (1: the plain max norm)
     if n:
         q = max(q, float((rho.max(axis=1) * row_sums(F)).max()))
+    if q >= 1.0 and n:
+        # extended form factors (chains through non-diffuse surfaces deposit more than once a ray)
+        # make rows sum past 1 although the transport is contractive: bound rho F in the max norm
+        # weighted by w = sum_{k <= 64} (rho F)^k 1, where ||rho F||_w = max_i (rho F w)_i / w_i
+        q, spread = _weighted_bound(F, rho.max(axis=1))
     if q >= 1.0:
         raise RadiosityError(
             f"the radiosity iteration cannot converge: max_i rho_i * (row sum of F)_i = {q:.6g} >= 1"
@@ -113,7 +137,7 @@ def jacobi(
     change_buf = cl.Buffer(ctx.cl, cl.mem_flags.READ_WRITE, max(8 * n, 8))
     change = np.empty((n, 2), np.float32)
     residuals = []
-    factor = q / (1.0 - q)
+    factor = spread * q / (1.0 - q)
     converged = False
     bound = float("inf")
     t0 = time.perf_counter()

@@ -91,3 +91,26 @@ def test_radiosity_through_a_mirror(ctx, solver):
     if solver == "jacobi":  # the stored-F pass splits H_direct / H_indirect by the chains' flags
         assert abs(sol.H_direct[r, 0]) < 1e-5 * sol.H_indirect[r, 0]
         assert sol.H_indirect[r, 0] == pytest.approx(sol.B[r, 0] / RHO, rel=1e-4)
+
+
+def test_jacobi_converges_where_extended_rows_sum_past_one(ctx):
+    """Chains make rows of F sum past 1 (a ray deposits on a plastic and again where its coat
+    sends it) although the transport contracts: the solve must not refuse it, and its error bound
+    must hold against the exact solution (numpy.linalg.solve)."""
+    from radiosity_cl.radiosity import solvers
+    from radiosity_cl.radiosity.sparse import SparseRows
+
+    Fd = np.array([[0.0, 0.9, 0.25], [0.5, 0.0, 0.4], [0.6, 0.45, 0.0]])  # row sums 1.15, 0.9, 1.05
+    rho = np.array([[0.9] * 3, [0.6] * 3, [0.8] * 3], np.float32)
+    E = np.array([[1.0, 0.5, 0.2], [0, 0, 0], [0, 0, 0]], np.float32)
+    rows, cols = np.nonzero(Fd)
+    F = SparseRows(
+        np.r_[0, np.cumsum(np.bincount(rows, minlength=3))].astype(np.int32),
+        cols.astype(np.int32),
+        Fd[rows, cols].astype(np.float32),
+    )
+    assert (rho[:, 0] * Fd.sum(1)).max() > 1
+    B, info = solvers.jacobi(ctx, F, E, rho, tol=1e-5)
+    exact = np.linalg.solve(np.eye(3) - rho[:, :1] * Fd, E.astype(np.float64))
+    assert info["converged"] and info["q"] < 1
+    assert np.abs(B - exact).max() <= max(info["error_bound"], 1e-6 * exact.max()) + 1e-6
