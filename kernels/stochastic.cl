@@ -22,9 +22,10 @@
  * (RCL_INT64_ATOMICS) one 64-bit atom_add; without it the 64-bit word is a little-endian (lo, hi)
  * pair of uints and a carry out of lo (detected from atomic_add's old value) increments hi.
  *
- * Hit rules as formfactor.cl: a back-face hit on a two-sided surface lands on its back element;
- * the back of a one-sided surface (or of an emitter) absorbs the ray; an escaped ray deposits
- * nothing.
+ * Where a ray deposits: element_hit.h, as formfactor.cl (the scene's BVH and the element lookup; a
+ * back-face hit on a two-sided surface lands on its back element; the back of a one-sided surface
+ * or of an emitter absorbs the ray; an escaped ray deposits nothing), with the chain through
+ * non-diffuse surfaces in RGB: each deposit is the source's power times the chain's throughput.
  */
 #include "formfactor.cl"
 
@@ -75,19 +76,6 @@ inline void st_deposit(volatile global uint* acc, int idx, int v)
 #endif
 }
 
-/* The element a ray's first hit lands on, or -1 (escaped, or absorbed by the back of a one-sided
- * surface or of an emitter). Hit rules as formfactor.cl: a back-face hit on a two-sided surface
- * lands on its back element. Kept apart from the shooting below: the trace and the triangle ->
- * element lookup are one piece. */
-inline int st_hit_element(BVH_PARAMS, FF_PARAMS, global const int* ff_tri_element,
-                          global const int* ff_tri_element_back, float3 org, float3 dir)
-{
-    Hit hit;
-    if (!bvh_intersect(BVH_ARGS, org, dir, INFINITY, 0.0f, &hit) || hit.prim < 0) return -1;
-    if (dot(dir, ff_tri_normal[hit.prim].xyz) >= 0.0f) return ff_tri_element_back[hit.prim];
-    return ff_tri_element[hit.prim];
-}
-
 /* Fixed-point deposit of one channel, rounded to nearest: |v| is at most ~2^24 by the host's scale. */
 inline int st_fixed(float v) { return v >= 0.0f ? (int)(v + 0.5f) : -(int)(0.5f - v); }
 
@@ -103,8 +91,12 @@ inline int st_fixed(float v) { return v >= 0.0f ? (int)(v + 0.5f) : -(int)(0.5f 
  * one-sided surfaces) has the radiosity env_b and never shoots (q = 0): a ray from i that reaches it
  * gives i g env_b / q_i. That is zero without a control variate; with one (Bekaert, Neumann, Sbert),
  * every radiosity is shot less a constant beta (B_i - beta, env_b = -beta, both signed): sum_j F_ij
- * over the elements and the environment is 1, so H_i = beta + what i receives. */
-kernel void stochastic_shoot(BVH_PARAMS, FF_PARAMS, global const int* ff_tri_element,
+ * over the elements and the environment is 1, so H_i = beta + what i receives.
+ * Where the ray lands: element_hit.h (the scene's BVH, the element lookup, and the chain on through
+ * mirror, glossy and dielectric lobes with its RGB throughput Td, as the stored-F pass). Only the
+ * straight line to the first deposit (ext_d == 0) is carried both ways; a deposit reached by way of
+ * a non-diffuse scattering carries the source's radiosity one way (its reverse is j's own chain). */
+kernel void stochastic_shoot(BVH_PARAMS, FF_PARAMS, EH_PARAMS, global const int* ff_tri_element,
                              global const int* ff_tri_element_back,
                              global const uint* src_start, global const int* src_elem,
                              global const float4* shot_b, const float4 env_b, const float g,
@@ -141,29 +133,36 @@ kernel void stochastic_shoot(BVH_PARAMS, FF_PARAMS, global const int* ff_tri_ele
     const float2 cs = ff_cos_sin_2pi(u3);
     const float cz = sqrt(fmax(0.0f, 1.0f - u2));
     const float3 dir = normalize(tx * (rr * cs.x) + ty * (rr * cs.y) + n * cz);
-    const int j = st_hit_element(BVH_ARGS, FF_ARGS, ff_tri_element, ff_tri_element_back,
-                                 ff_spawn(p, n), dir);
+    EhRay st = eh_start(ff_spawn(p, n), dir, key, c0);
     const float4 bi = shot_b[e];
-    if (j < 0) {
-        const float f = g / bi.w;
-        st_deposit(acc, 3 * e + 0, st_fixed(env_b.x * f));
-        st_deposit(acc, 3 * e + 1, st_fixed(env_b.y * f));
-        st_deposit(acc, 3 * e + 2, st_fixed(env_b.z * f));
-        return;
-    }
-    if (bidirectional) {
-        const float4 bj = shot_b[j];
-        const float f = g / (bi.w + bj.w);
-        st_deposit(acc, 3 * j + 0, st_fixed(bi.x * f));
-        st_deposit(acc, 3 * j + 1, st_fixed(bi.y * f));
-        st_deposit(acc, 3 * j + 2, st_fixed(bi.z * f));
-        st_deposit(acc, 3 * e + 0, st_fixed(bj.x * f));
-        st_deposit(acc, 3 * e + 1, st_fixed(bj.y * f));
-        st_deposit(acc, 3 * e + 2, st_fixed(bj.z * f));
-    } else {
-        const float f = g / bi.w;
-        st_deposit(acc, 3 * j + 0, st_fixed(bi.x * f));
-        st_deposit(acc, 3 * j + 1, st_fixed(bi.y * f));
-        st_deposit(acc, 3 * j + 2, st_fixed(bi.z * f));
+    bool first = true;
+    while (st.alive) {
+        const int j = eh_next(BVH_ARGS, EH_ARGS, ff_tri_element, ff_tri_element_back, ff_tri_normal, &st, 0);
+        if (j < 0) {
+            if (first && j != EH_ENDED) {  /* escaped or absorbed on the straight line: the environment */
+                const float f = g / bi.w;
+                st_deposit(acc, 3 * e + 0, st_fixed(env_b.x * f));
+                st_deposit(acc, 3 * e + 1, st_fixed(env_b.y * f));
+                st_deposit(acc, 3 * e + 2, st_fixed(env_b.z * f));
+            }
+            break;
+        }
+        const float3 T = st.Td;
+        if (bidirectional && !st.ext_d) {
+            const float4 bj = shot_b[j];
+            const float f = g / (bi.w + bj.w);
+            st_deposit(acc, 3 * j + 0, st_fixed(bi.x * f * T.x));
+            st_deposit(acc, 3 * j + 1, st_fixed(bi.y * f * T.y));
+            st_deposit(acc, 3 * j + 2, st_fixed(bi.z * f * T.z));
+            st_deposit(acc, 3 * e + 0, st_fixed(bj.x * f * T.x));
+            st_deposit(acc, 3 * e + 1, st_fixed(bj.y * f * T.y));
+            st_deposit(acc, 3 * e + 2, st_fixed(bj.z * f * T.z));
+        } else {
+            const float f = g / bi.w;
+            st_deposit(acc, 3 * j + 0, st_fixed(bi.x * f * T.x));
+            st_deposit(acc, 3 * j + 1, st_fixed(bi.y * f * T.y));
+            st_deposit(acc, 3 * j + 2, st_fixed(bi.z * f * T.z));
+        }
+        first = false;
     }
 }

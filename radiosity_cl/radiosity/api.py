@@ -252,10 +252,15 @@ def missed_message(target_error, err, err_own, K, N, rays_per_second, why):
 
 
 def default_solver(scene) -> str:
-    """``DEFAULT_SOLVER``, except for a scene with point, spot, directional or environment lights:
-    their first-pass deposit (radiosity/light_deposit.py) feeds the stored-F solvers only, so such a
-    scene gets ``"jacobi"``."""
-    if DEFAULT_SOLVER == "stochastic" and getattr(scene, "lights", None):
+    """``DEFAULT_SOLVER``, except where the stochastic solver would be wrong, which get ``"jacobi"``:
+    a scene with point, spot, directional or environment lights (their first-pass deposit,
+    radiosity/light_deposit.py, feeds the stored-F solvers only), and one with glossy or specular
+    materials (the stochastic pass counts emitter light that reached a diffuse surface by way of a
+    mirror or a glossy lobe as direct light, which the renderer's shadow rays do not recompute; the
+    stored-F pass moves it to the indirect light)."""
+    if DEFAULT_SOLVER != "stochastic":
+        return DEFAULT_SOLVER
+    if getattr(scene, "lights", None) or scene.features() & {"glossy", "specular"}:
         return "jacobi"
     return DEFAULT_SOLVER
 
@@ -364,10 +369,13 @@ def solve(
         B, info = solvers.shooting(ff.F, source, mesh.rho, mesh.area, fraction=shoot_fraction)
     timings["solve"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    H_direct = dmat.gather(E)
+    # emitter light that came by way of a non-diffuse surface (L S+ D) is not what the renderer's
+    # shadow rays recompute: it belongs with the indirect light the render methods take from here
+    H_ext = ff.emitted_ext.astype(np.float32) if ff.emitted_ext is not None else 0.0
+    H_direct = dmat.gather(E) - H_ext
     if H_lights is not None:
         H_direct = H_direct + H_lights.astype(H_direct.dtype)
-    H_indirect = dmat.gather(B - E)
+    H_indirect = dmat.gather(B - E) + H_ext
     timings["gather"] = time.perf_counter() - t0
     err_ind, err_tot, err_own = solution_errors(ff.F, B, E, K, mesh.area)
     rays_per_second = float(ff.rays / ff.seconds_trace) if ff.seconds_trace > 0 else None

@@ -43,8 +43,9 @@ def add_arguments(p):
         choices=SOLVERS,
         default=None,
         help="jacobi / shooting on a stored form-factor matrix, or stochastic Jacobi (no matrix; "
-        f"default {DEFAULT_SOLVER}, or jacobi for a scene with point, spot, directional or "
-        "environment lights, whose deposit only the stored-F solvers take)",
+        f"default {DEFAULT_SOLVER}; jacobi for a scene with point, spot, directional or "
+        "environment lights or with glossy or specular materials, which only the stored-F pass "
+        "handles fully)",
     )
     p.add_argument(
         "--time",

@@ -86,7 +86,8 @@ class FormFactorJob(_pool.Job):
 
         first, nb = chunk
         K, dm = self.K, st["dm"]
-        nbytes = 4 * nb * K
+        slots = dm.slots
+        nbytes = 4 * nb * K * slots
         if st["buf"] is None or st["buf"].size < nbytes:
             st["buf"] = cl.Buffer(ctx.cl, cl.mem_flags.WRITE_ONLY, nbytes)
         ctx.launch(
@@ -103,18 +104,19 @@ class FormFactorJob(_pool.Job):
             np.int32(self.strata),
             np.uint32(self.seed & 0xFFFFFFFF),
             np.int32(nb),
+            np.int32(slots),
             st["buf"],
             rays=nb * K,
         )
-        codes = np.empty((nb, K), np.int32)
+        codes = np.empty((nb, K, slots), np.int32)
         cl.enqueue_copy(ctx.queue, codes, st["buf"])
-        return assemble(codes, first, self.mesh.n_elements)
+        return assemble(codes, first, self.mesh.n_elements, self.mesh.emission)
 
 
 def trace(ctx, mesh, K, strata, seed, per):
-    """The rows (nnz per row, cols, counts, escaped, absorbed) of every element range in element
-    order, traced over the pool of *ctx*; None where *ctx* has one device (the caller's loop
-    traces). *per*: the most elements in one range (the caller's batch)."""
+    """The rows (nnz per row, cols, counts, escaped, absorbed, extended emission) of every element
+    range in element order, traced over the pool of *ctx*; None where *ctx* has one device (the
+    caller's loop traces). *per*: the most elements in one range (the caller's batch)."""
     pool = _pool.of(ctx)
     if pool is None:
         return None
