@@ -51,6 +51,7 @@ either, :data:`DEFAULT_ELEMENTS`.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import itertools
 import math
 
@@ -348,7 +349,8 @@ def build_elements(
     a_target = _target_area(scene, elements, element_size)
     follow = split.ENABLED if follow_contacts is None else bool(follow_contacts)
     cache = {}  # what the contact search can reuse between the builds below
-    mesh = _build_elements(scene, a_target, follow, cache)
+    alb = _diffuse_albedos(scene)
+    mesh = _build_elements(scene, a_target, follow, cache, alb)
     st = mesh.split_stats
     if (
         st is not None
@@ -366,7 +368,7 @@ def build_elements(
         f = mesh.n_elements / want
         builds = [mesh]
         for _ in range(2):
-            m = _build_elements(scene, a_target * f, follow, cache)
+            m = _build_elements(scene, a_target * f, follow, cache, alb)
             builds.append(m)
             tries.append(m.n_elements)
             if (1 - SPLIT_BUDGET) * want <= m.n_elements <= (1 + SPLIT_BUDGET) * want:
@@ -387,16 +389,117 @@ def build_elements(
     return _add_back_elements(mesh)
 
 
-def _build_elements(scene: Scene, a_target: float, follow_contacts: bool, cache=None) -> ElementMesh:
+class _Prep:
+    """What the element counts of a scene depend on besides the target area, computed once per
+    :func:`build_elements` call (the budget search evaluates many targets)."""
+
+    def __init__(self, scene: Scene):
+        V0 = scene.vertices.astype(np.float64)
+        ta = scene.tri_areas().astype(np.float64)
+        bsdfs = scene.bsdfs
+        twosided = np.array([bool(b.twosided) for b in bsdfs], bool) if bsdfs else np.zeros(1, bool)
+        self.sides = []  # 2 on two-sided surfaces (their elements get a back element)
+        self.quad_lu, self.quad_lv = [], []  # per quad shape: the longer of each pair of edges
+        self.n_tris, self.area = [], []
+        self.bin_frac = []  # cluster shapes: area fraction of each normal bin (see _cluster_bins)
+        self._bins = {}
+        self._scene = scene
+        for sh in scene.shapes:
+            self.sides.append(2 if twosided[sh.bsdf] else 1)
+            self.n_tris.append(sh.tri_count)
+            self.area.append(float(ta[sh.first_tri : sh.first_tri + sh.tri_count].sum()))
+            if sh.quads is not None and len(sh.quads):
+                p = V0[np.asarray(sh.quads, np.int64)]
+                n = np.linalg.norm
+                self.quad_lu.append(np.maximum(n(p[:, 1] - p[:, 0], axis=1), n(p[:, 2] - p[:, 3], axis=1)))
+                self.quad_lv.append(np.maximum(n(p[:, 3] - p[:, 0], axis=1), n(p[:, 2] - p[:, 1], axis=1)))
+            else:
+                self.quad_lu.append(None)
+                self.quad_lv.append(None)
+
+    def bins(self, si):
+        """Cluster shape *si*: (normal bin of each triangle, sorted by (bin, Morton code)), the
+        triangle order, and each bin's area fraction."""
+        if si not in self._bins:
+            sc, sh = self._scene, self._scene.shapes[si]
+            V0 = sc.vertices.astype(np.float64)
+            tris = sc.triangles[sh.first_tri : sh.first_tri + sh.tri_count].astype(np.int64)
+            p = V0[tris]
+            nrm = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+            ax = np.argmax(np.abs(nrm), 1)
+            sign = np.take_along_axis(nrm, ax[:, None], 1)[:, 0] < 0
+            bin_ = (ax * 2 + sign).astype(np.uint64)
+            code = (bin_ << np.uint64(32)) | _morton(p.mean(1))
+            order = np.argsort(code, kind="stable")
+            ar = sc.tri_areas()[sh.first_tri : sh.first_tri + sh.tri_count][order]
+            bins_sorted = bin_[order].astype(np.int64)
+            ub = np.unique(bins_sorted)
+            frac = np.array([ar[bins_sorted == b].sum() for b in ub]) / max(float(ar.sum()), 1e-300)
+            self._bins[si] = (bins_sorted, order, ar, ub, frac)
+        return self._bins[si]
+
+
+def _plan(prep: _Prep, a_target: float):
+    """Per shape, how :func:`_build_elements` cuts it at target area *a_target*: ("quad",
+    nu (Q,), nv (Q,)), ("cluster", n_clusters) or ("tri", n), and the element count that gives
+    (back elements included; clusters are counted as the bins ask, an upper bound)."""
+    plans, total = [], 0
+    carry = 0.0  # elements wanted but not yet made (subdivided triangle shapes)
+    side = np.sqrt(a_target)
+    for si in range(len(prep.sides)):
+        lu = prep.quad_lu[si]
+        if lu is not None:
+            # per-edge counts from lengths (opposite edges of a parallelogram agree)
+            nu = np.maximum(1, np.ceil(lu / side - 1e-6)).astype(np.int64)
+            nv = np.maximum(1, np.ceil(prep.quad_lv[si] / side - 1e-6)).astype(np.int64)
+            plans.append(("quad", nu, nv))
+            count = int((nu * nv).sum())
+        elif prep.n_tris[si]:
+            n_target = prep.area[si] / a_target
+            nt = prep.n_tris[si]
+            if nt > 2 * max(n_target, 1.0):
+                n_cl = max(1, int(round(n_target)))
+                plans.append(("cluster", n_cl))
+                frac = prep.bins(si)[4]
+                count = int(np.maximum(1, np.round(n_cl * frac)).sum())
+            else:
+                # wanted n^2 = r, rounded in log space; the rounding error is carried over to
+                # the next subdivided shape so that the total stays near the target
+                r = max(n_target + carry, 0.0) / nt
+                n = max(1, int(np.floor(np.sqrt(r))))
+                if r > n * (n + 1):
+                    n += 1
+                carry += n_target - nt * n * n
+                plans.append(("tri", n))
+                count = nt * n * n
+        else:
+            plans.append(None)
+            count = 0
+        total += count * prep.sides[si]
+    return plans, total
+
+
+def _diffuse_albedos(scene: Scene) -> np.ndarray:
+    """(B, 3) float32: each BSDF's diffuse albedo. Computed once per :func:`build_elements`
+    and shared by its rebuilds: a plastic's tabulated microfacet albedo costs ~1.5 s."""
+    if not scene.bsdfs:
+        return np.zeros((1, 3), np.float32)
+    return np.stack([np.asarray(b.diffuse_albedo(scene.textures), np.float32) for b in scene.bsdfs])
+
+
+def _build_elements(
+    scene: Scene, a_target: float, follow_contacts: bool, cache=None, alb=None, prep=None
+) -> ElementMesh:
     V0 = scene.vertices.astype(np.float64)
-    tri_area0 = scene.tri_areas()
+    if prep is None:
+        prep = _Prep(scene)
+    plans, _ = _plan(prep, a_target)
 
     new_src, new_w = [], []  # per new vertex: 4 source indices and weights
     new_tris, tri_elem = [], []
     el_kind, el_shape, el_corners = [], [], []
     elem_tris_lists = []  # per element: list of refined triangle ids (local to the arrays we build)
     shapes_out = []
-    carry = 0.0  # elements wanted but not yet made (subdivided triangle shapes)
     nv_total = 0
     nt_total = 0
     ne_total = 0
@@ -404,18 +507,12 @@ def _build_elements(scene: Scene, a_target: float, follow_contacts: bool, cache=
     for si, sh in enumerate(scene.shapes):
         tris = scene.triangles[sh.first_tri : sh.first_tri + sh.tri_count].astype(np.int64)
         first_tri = nt_total
-        if sh.quads is not None and len(sh.quads):
+        plan = plans[si]
+        if plan is not None and plan[0] == "quad":
             rows, srcs, ws, cells_all = [], [], [], []
             base = 0
             for qi, q in enumerate(np.asarray(sh.quads, np.int64)):
-                p = V0[q]
-                lu = max(np.linalg.norm(p[1] - p[0]), np.linalg.norm(p[2] - p[3]))
-                lv = max(np.linalg.norm(p[3] - p[0]), np.linalg.norm(p[2] - p[1]))
-                # per-edge counts from lengths (opposite edges of a parallelogram agree)
-                side = np.sqrt(a_target)
-                nu = max(1, int(np.ceil(lu / side - 1e-6)))
-                nv = max(1, int(np.ceil(lv / side - 1e-6)))
-                k, s_, w_, cells = _quad_grid(q, nu, nv, qi)
+                k, s_, w_, cells = _quad_grid(q, int(plan[1][qi]), int(plan[2][qi]), qi)
                 rows.append(k)
                 srcs.append(s_)
                 ws.append(w_)
@@ -445,13 +542,11 @@ def _build_elements(scene: Scene, a_target: float, follow_contacts: bool, cache=
             nt_total += len(t)
             ne_total += ne
             sh_new = dataclasses.replace(sh, first_tri=first_tri, tri_count=len(t), quads=quads_new)
-        elif len(tris):
-            area_s = float(tri_area0[sh.first_tri : sh.first_tri + sh.tri_count].sum())
-            n_target = area_s / a_target
+        elif plan is not None:
             used = np.unique(tris)
-            if len(tris) > 2 * max(n_target, 1.0):
+            if plan[0] == "cluster":
                 # cluster: group the source triangles, keep them as they are
-                n_cl = max(1, int(round(n_target)))
+                n_cl = plan[1]
                 remap = np.full(len(V0), -1, np.int64)
                 remap[used] = np.arange(len(used)) + nv_total
                 src = np.zeros((len(used), 4), np.int64)
@@ -459,15 +554,7 @@ def _build_elements(scene: Scene, a_target: float, follow_contacts: bool, cache=
                 w = np.zeros((len(used), 4))
                 w[:, 0] = 1
                 t = remap[tris].astype(np.int32)
-                p = V0[tris]
-                nrm = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-                ax = np.argmax(np.abs(nrm), 1)
-                sign = np.take_along_axis(nrm, ax[:, None], 1)[:, 0] < 0
-                bin_ = (ax * 2 + sign).astype(np.uint64)
-                code = (bin_ << np.uint64(32)) | _morton(p.mean(1))
-                order = np.argsort(code, kind="stable")
-                ar = tri_area0[sh.first_tri : sh.first_tri + sh.tri_count][order]
-                bins_sorted = bin_[order].astype(np.int64)
+                bins_sorted, order, ar, _, _ = prep.bins(si)
                 cl_sorted = np.zeros(len(order), np.int64)
                 next_id = 0
                 for b in np.unique(bins_sorted):  # clusters never straddle normal bins
@@ -491,13 +578,7 @@ def _build_elements(scene: Scene, a_target: float, follow_contacts: bool, cache=
                 starts = np.searchsorted(cl_sorted, np.arange(ne + 1))
                 elem_tris_lists.append([np.arange(starts[e], starts[e + 1]) + nt_total for e in range(ne)])
             else:
-                # wanted n^2 = r, rounded in log space; the rounding error is carried over to the
-                # next subdivided shape so that the total stays near the target
-                r = max(n_target + carry, 0.0) / len(tris)
-                n = max(1, int(np.floor(np.sqrt(r))))
-                if r > n * (n + 1):
-                    n += 1
-                carry += n_target - len(tris) * n * n
+                n = plan[1]
                 keys, srcs, ws, cells = _tri_grid(tris, n, 0)
                 uniq, first, inv = np.unique(keys, axis=0, return_index=True, return_inverse=True)
                 inv = inv.ravel()
@@ -631,11 +712,8 @@ def _build_elements(scene: Scene, a_target: float, follow_contacts: bool, cache=
 
     bsdf_of_shape = np.array([s.bsdf for s in scene.shapes], np.int32)
     bsdf = bsdf_of_shape[shape]
-    alb = (
-        np.stack([np.asarray(b.diffuse_albedo(scene.textures), np.float32) for b in scene.bsdfs])
-        if scene.bsdfs
-        else np.zeros((1, 3), np.float32)
-    )
+    if alb is None:
+        alb = _diffuse_albedos(scene)
     rho = alb[bsdf].astype(np.float32)
     em_shape = np.stack([np.asarray(s.emission, np.float32) for s in scene.shapes])
     with np.errstate(over="ignore"):  # exitance beyond float32 becomes inf: the solve refuses it, by name
@@ -714,10 +792,10 @@ def _apply_split(res, verts, normals, uvs, vclose, triangles, tri_shape, shapes_
     kind[retri] = KIND_CLUSTER  # one region, several triangles: corners stay exact
     order = np.argsort(tri_element, kind="stable")
     starts = np.r_[0, np.cumsum(ntri)]
-    for e in np.flatnonzero(cut & ~single & ~from_cluster):
-        c = _inscribed_outline(verts, triangles[order[starts[e] : starts[e + 1]]])
-        if c is not None:  # else (degenerate piece) the proxy rectangle
-            corners[e] = c
+    outline = np.flatnonzero(cut & ~single & ~from_cluster)
+    c = _inscribed_outlines(verts, triangles, tri_element, outline)
+    ok = c[:, 0] >= 0  # else (degenerate piece) the proxy rectangle
+    corners[outline[ok]] = c[ok]
     elem_tris_lists = [[order[starts[e] : starts[e + 1]] for e in range(len(parent))]]
     return (
         verts,
@@ -786,59 +864,88 @@ def _add_back_elements(mesh: ElementMesh) -> ElementMesh:
     )
 
 
-def _inscribed_outline(verts, tris):
-    """Corners for a planar piece made of *tris*: its convex hull when that has at most 4
-    corners, else the 4 hull corners spanning the largest area. The corners lie in the piece's
-    convex hull, so the polygon formulas and the points sampled on it (Reichert's gather) stay
-    on the piece's side of the contact line it was cut along; a proxy rectangle around the
-    centroid would reach across it."""
-    ids = np.unique(np.asarray(tris, np.int64))
-    p = np.asarray(verts, np.float64)[ids]
-    t = np.asarray(verts, np.float64)[np.asarray(tris, np.int64)]
-    n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]).sum(0)
-    if not np.linalg.norm(n) > 0:
-        return None
-    n /= np.linalg.norm(n)
-    u = np.cross(n, [1.0, 0, 0] if abs(n[0]) < 0.9 else [0, 1.0, 0])
-    u /= np.linalg.norm(u)
+def _inscribed_outlines(verts, triangles, tri_element, elems):
+    """Corners (M, 4) for the planar pieces *elems* (made of the triangles whose
+    ``tri_element`` names them): a piece's convex hull when that has at most 4 corners, else
+    the 4 hull corners spanning the largest area; rows of -1 for degenerate pieces. The corners
+    lie in the piece's convex hull, so the polygon formulas and the points sampled on it
+    (Reichert's gather) stay on the piece's side of the contact line it was cut along; a proxy
+    rectangle around the centroid would reach across it."""
+    out = np.full((len(elems), 4), -1, np.int32)
+    if len(elems) == 0:
+        return out
+    loc = np.full(int(tri_element.max()) + 1, -1, np.int64)
+    loc[elems] = np.arange(len(elems))
+    sel = np.flatnonzero(loc[tri_element] >= 0)
+    el = loc[tri_element[sel]]
+    V = np.asarray(verts, np.float64)
+    tri = np.asarray(triangles, np.int64)[sel]
+    t = V[tri]
+    a, b = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
+    cr = np.stack(
+        [
+            a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
+            a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+            a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0],
+        ],
+        1,
+    )
+    M = len(elems)
+    n = np.stack([np.bincount(el, cr[:, k], M) for k in range(3)], 1)
+    nl = np.linalg.norm(n, axis=1)
+    good = nl > 0
+    n = n / np.where(good, nl, 1.0)[:, None]
+    helper = np.where((np.abs(n[:, 0]) < 0.9)[:, None], [[1.0, 0, 0]], [[0, 1.0, 0]])
+    u = np.cross(n, helper)
+    u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-300)
     v = np.cross(n, u)
-    xy = np.stack([(p - p[0]) @ u, (p - p[0]) @ v], 1)
-    hull = _hull_ccw(xy)
-    if len(hull) < 3:
-        return None
-    if len(hull) > 12:  # enough for a near-largest quad, C(12, 4) = 495 tries
-        hull = hull[np.linspace(0, len(hull), 12, endpoint=False).astype(np.int64)]
-    if len(hull) > 4:
-        best, pick = -1.0, None
-        for c in itertools.combinations(range(len(hull)), 4):
-            q = xy[hull[list(c)]]
-            a = 0.5 * abs(np.dot(q[:, 0], np.roll(q[:, 1], -1)) - np.dot(q[:, 1], np.roll(q[:, 0], -1)))
-            if a > best:
-                best, pick = a, list(c)
-        if pick is None:
-            return None
-        hull = hull[pick]
-    out = np.full(4, -1, np.int32)
-    out[: len(hull)] = ids[hull]
+    # each piece's distinct vertices, in increasing index (pairs (piece, vertex) sorted)
+    key = np.unique(np.repeat(el, 3) * len(V) + tri.ravel())
+    pe, pv = key // len(V), key % len(V)
+    start = np.searchsorted(pe, np.arange(M + 1))
+    p = V[pv] - V[pv[start[np.minimum(pe, M - 1)]]]
+    X = np.einsum("ij,ij->i", p, u[pe]).tolist()
+    Y = np.einsum("ij,ij->i", p, v[pe]).tolist()
+    pv = pv.tolist()
+    for i in np.flatnonzero(good).tolist():
+        s0, s1 = int(start[i]), int(start[i + 1])
+        hull = _hull_ccw(X[s0:s1], Y[s0:s1])
+        if len(hull) < 3:
+            continue
+        if len(hull) > 12:  # enough for a near-largest quad, C(12, 4) = 495 tries
+            hull = hull[np.linspace(0, len(hull), 12, endpoint=False).astype(np.int64)]
+        if len(hull) > 4:
+            combos = _combos4(len(hull))  # (C, 4), each in hull order: a convex quad
+            x = np.asarray(X[s0:s1])[hull][combos]
+            y = np.asarray(Y[s0:s1])[hull][combos]
+            area2 = np.abs((x * np.roll(y, -1, 1) - y * np.roll(x, -1, 1)).sum(1))
+            hull = hull[combos[int(np.argmax(area2))]]
+        out[i, : len(hull)] = [pv[s0 + k] for k in hull.tolist()]
     return out
 
 
-def _hull_ccw(xy):
-    """Indices of the convex hull of 2-D points, counter-clockwise, collinear points dropped
-    (Andrew's monotone chain)."""
-    o = np.lexsort((xy[:, 1], xy[:, 0]))
-    scale = max(float(np.abs(xy).max()), 1e-300)
+@functools.lru_cache(maxsize=16)
+def _combos4(n):
+    return np.array(list(itertools.combinations(range(n), 4)), np.int64)
+
+
+def _hull_ccw(X, Y):
+    """Indices of the convex hull of 2-D points (lists X, Y), counter-clockwise, collinear
+    points dropped (Andrew's monotone chain)."""
+    o = sorted(range(len(X)), key=lambda i: (X[i], Y[i]))
+    scale = max(max(map(abs, X)), max(map(abs, Y)), 1e-300)
+    eps = 1e-12 * scale * scale
 
     def turn(a, b, c):
-        return (xy[b, 0] - xy[a, 0]) * (xy[c, 1] - xy[a, 1]) - (xy[b, 1] - xy[a, 1]) * (xy[c, 0] - xy[a, 0])
+        return (X[b] - X[a]) * (Y[c] - Y[a]) - (Y[b] - Y[a]) * (X[c] - X[a])
 
     lower, upper = [], []
     for i in o:
-        while len(lower) >= 2 and turn(lower[-2], lower[-1], i) <= 1e-12 * scale * scale:
+        while len(lower) >= 2 and turn(lower[-2], lower[-1], i) <= eps:
             lower.pop()
         lower.append(i)
     for i in o[::-1]:
-        while len(upper) >= 2 and turn(upper[-2], upper[-1], i) <= 1e-12 * scale * scale:
+        while len(upper) >= 2 and turn(upper[-2], upper[-1], i) <= eps:
             upper.pop()
         upper.append(i)
     return np.array(lower[:-1] + upper[:-1], np.int64)

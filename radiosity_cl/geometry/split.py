@@ -320,10 +320,21 @@ def contact_segments(V, T, tri_shape, tol, cache=None):
 # {{{ cutting one triangle
 
 
+_EYE = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+
+
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _lerp(a, b, t):
+    return (a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1]), a[2] + t * (b[2] - a[2]))
+
+
 def _clip(poly, m, c, tol):
-    """Split convex polygon *poly* (list of (key, xyz, bary, edge)) by the line m.x = c.
-    Returns the non-empty sides (one if the line does not cross it)."""
-    d = [float(m @ p[1]) - c for p in poly]
+    """Split convex polygon *poly* (list of (key, xyz, bary, edge), xyz and bary 3-tuples) by
+    the line m.x = c. Returns the non-empty sides (one if the line does not cross it)."""
+    d = [_dot(m, p[1]) - c for p in poly]
     d = [0.0 if abs(x) < tol else x for x in d]
     if all(x >= 0 for x in d) or all(x <= 0 for x in d):
         return [poly]
@@ -339,10 +350,101 @@ def _clip(poly, m, c, tol):
         if dp * dq < 0:
             t = dp / (dp - dq)
             e = _common_edge(p, q)
-            x = (None, p[1] + t * (q[1] - p[1]), p[2] + t * (q[2] - p[2]), e)
+            x = (None, _lerp(p[1], q[1], t), _lerp(p[2], q[2], t), e)
             pos.append(x)
             neg.append(x)
     return [pos, neg]
+
+
+def _cut_cells(t, tv, Pt, cells, segs, edge_pts, sp0, sp1, end_inside, tol):
+    """The triangles of triangle *t* (vertex ids *tv*, corners *Pt*) cut into convex *cells*:
+    cell points identified (corners stay; points on the original edges snap to the canonical
+    edge points of *edge_pts*; interior points are shared between the cells by position), the
+    edge points and segment ends that lie on a cell's sides inserted there, each cell fanned.
+    Returns triangles of points (key, xyz, bary, edge)."""
+    tol2 = tol * tol
+    # extra points on each cell's boundary: canonical edge points and segment ends
+    extras = []
+    ex_edge = ([], [], [])
+    for k in range(3):
+        a_, b_ = tv[k], tv[(k + 1) % 3]
+        lo_, hi_ = min(a_, b_), max(a_, b_)
+        pa, pb = Pt[k], Pt[(k + 1) % 3]
+        for j, tt in enumerate(edge_pts.get((lo_, hi_), ())):
+            lam = tt if a_ == lo_ else 1 - tt  # from corner k towards k+1
+            bary = [0.0, 0.0, 0.0]
+            bary[k] = 1 - lam
+            bary[(k + 1) % 3] = lam
+            x = tuple((1 - lam) * pa[i] + lam * pb[i] for i in range(3))
+            ex_edge[k].append(len(extras))
+            extras.append((("e", lo_, hi_, j), x, tuple(bary), k))
+    for s in segs:
+        for j, end in enumerate((sp0[s], sp1[s])):
+            # ends on t's edges are edge points already; the others lie on t's chords
+            if end_inside[j][s]:
+                extras.append((("s", s, j), tuple(end), None, None))
+    interior = []
+
+    def first_near(pts, x):
+        for q in pts:
+            y = q[1]
+            dx, dy, dz = y[0] - x[0], y[1] - x[1], y[2] - x[2]
+            if dx * dx + dy * dy + dz * dz < tol2:
+                return q
+        return None
+
+    def canon(p):
+        key, x, bary, e = p
+        if key is not None:
+            return p
+        if e is not None:
+            q = first_near([extras[i] for i in ex_edge[e]], x)
+            if q is not None:
+                return q
+        q = first_near(interior, x)
+        if q is not None:
+            return q
+        q = (("i", t, len(interior)), x, bary, e)
+        interior.append(q)
+        return q
+
+    cells = [[canon(p) for p in cell] for cell in cells]
+    tris_t = []
+    for cell in cells:
+        ring = []
+        n = len(cell)
+        for k in range(n):
+            p, q = cell[k], cell[(k + 1) % n]
+            ring.append(p)
+            x0, x1 = p[1], q[1]
+            d = (x1[0] - x0[0], x1[1] - x0[1], x1[2] - x0[2])
+            L2 = _dot(d, d)
+            if L2 <= tol2:
+                continue
+            cand = extras + interior
+            sq = L2**0.5
+            found = []
+            for i, y in enumerate(cand):
+                if y[0] == p[0] or y[0] == q[0]:
+                    continue
+                X = y[1]
+                r0, r1, r2 = X[0] - x0[0], X[1] - x0[1], X[2] - x0[2]
+                uu = (r0 * d[0] + r1 * d[1] + r2 * d[2]) / L2
+                if not (uu * sq > tol and (1 - uu) * sq > tol):
+                    continue
+                e0, e1, e2 = uu * d[0] - r0, uu * d[1] - r1, uu * d[2] - r2
+                if e0 * e0 + e1 * e1 + e2 * e2 < tol2:
+                    found.append((uu, i))
+            found.sort(key=lambda f: f[0])  # stable: equal parameters keep the candidates' order
+            for _, i in found:
+                x = cand[i]
+                if x[2] is None:  # a segment end: interior point of t
+                    x = canon((None, x[1], _bary(Pt, x[1]), None))
+                if ring[-1][0] != x[0]:
+                    ring.append(x)
+        ring = [r for k, r in enumerate(ring) if r[0] != ring[k - 1][0]] if len(ring) > 1 else ring
+        tris_t.extend(_fan(ring, tol))
+    return tris_t
 
 
 def _common_edge(p, q):
@@ -465,15 +567,25 @@ def split_contacts(
         if not ignored[s]:
             segs_of.setdefault(t, []).append(s)
     work = set(segs_of)
+    has_edge_pt = np.zeros(nT, bool)
     if edge_pts:
         ekeys = np.array(list(edge_pts), np.int64)
         hit = np.isin(code_all, ekeys[:, 0] * nV + ekeys[:, 1])
         work |= set((np.flatnonzero(hit) // 3).tolist())
+        has_edge_pt = hit.reshape(-1, 3).any(1)
 
     end_inside = [np.ones(len(seg_tri), bool), np.ones(len(seg_tri), bool)]
     for j, end in enumerate((sp0, sp1)):
         for k in range(3):
             end_inside[j] &= _dist_seg_v(end, P[seg_tri, k], P[seg_tri, (k + 1) % 3]) > tol
+    # triangles whose segments all lie on their edges, with no point to insert: they stay as
+    # they are (only their edges are needed, for the sharp test), with no per-triangle work
+    busy = has_edge_pt.copy()
+    live = ~ignored
+    busy[seg_tri[live & (cuts | end_inside[0] | end_inside[1])]] = True
+    work_arr = np.array(sorted(work), np.int64)
+    kept = work_arr[~busy[work_arr]]
+    work = work_arr[busy[work_arr]].tolist()
     end_inside = [x.tolist() for x in end_inside]
     point_id = {}  # symbolic point key -> new vertex index (>= nV)
     new_parent, new_bary = [], []
@@ -490,114 +602,28 @@ def split_contacts(
     out_tris = {}  # t -> list of (a, b, c) output triangles
     edge_t, edge_ids, edge_pq = [], [], []  # every new triangle's edges, for the sharp test
     n_cut = 0
-    eye = np.eye(3)
     t_loop = time.perf_counter()
-    for t in sorted(work):
-        tv = T[t]
-        corners = [(("v", int(tv[k]), k), P[t, k], eye[k], None) for k in range(3)]
-        cells = [corners]
+    # the per-triangle work is on a few points at a time: plain Python floats (tuples), which
+    # cost a tenth of what numpy's per-call overhead does on 3-vectors
+    Pl = P[work].tolist() if len(work) else []
+    Tl = T[work].tolist() if len(work) else []
+    ml, cl = m.tolist(), c.tolist()
+    sp0l, sp1l = sp0.tolist(), sp1.tolist()
+    cutsl = cuts.tolist()
+    for wi, t in enumerate(work):
+        tv, Pt = Tl[wi], [tuple(x) for x in Pl[wi]]
         segs = segs_of.get(t, [])
-        for s in segs:
-            if cuts[s]:
+        cells = [[(("v", tv[k], k), Pt[k], _EYE[k], None) for k in range(3)]]
+        for s_ in segs:
+            if cutsl[s_]:
                 nxt = []
                 for cell in cells:
-                    nxt.extend(_clip(cell, m[s], c[s], tol))
+                    nxt.extend(_clip(cell, ml[s_], cl[s_], tol))
                 cells = nxt
-        # extra points on each cell's boundary: canonical edge points and segment ends
-        extras = []
-        for k in range(3):
-            a_, b_ = int(tv[k]), int(tv[(k + 1) % 3])
-            lo_, hi_ = min(a_, b_), max(a_, b_)
-            for j, tt in enumerate(edge_pts.get((lo_, hi_), ())):
-                lam = tt if a_ == lo_ else 1 - tt  # from corner k towards k+1
-                bary = (1 - lam) * eye[k] + lam * eye[(k + 1) % 3]
-                extras.append((("e", lo_, hi_, j), bary @ P[t], bary, k))
-        for s in segs:
-            for j, end in enumerate((sp0[s], sp1[s])):
-                # ends on t's edges are edge points already; the others lie on t's chords
-                if end_inside[j][s]:
-                    extras.append((("s", s, j), end, None, None))
-        # identify cell points: corners stay; points on original edges snap to the canonical
-        # edge points; interior points are shared between the cells of t by position
-        interior = []
-        # positions as arrays, so that each lookup below is one numpy pass over all candidates
-        # (the tests, in order, of a loop over the points: first match, stable sort by position)
-        ex_pos = np.array([x[1] for x in extras], np.float64).reshape(-1, 3)
-        ex_edge = [
-            np.array([i for i, x in enumerate(extras) if x[3] == k and x[0][0] == "e"], np.int64)
-            for k in range(3)
-        ]
-        pos_cache = {}
-
-        def pos_all():
-            n_in = len(interior)
-            if pos_cache.get("n") != n_in:
-                pos_cache["n"] = n_in
-                pos_cache["X"] = np.concatenate(
-                    [ex_pos, np.array([q[1] for q in interior], np.float64).reshape(-1, 3)]
-                )
-            return pos_cache["X"]
-
-        def first_near(X, x):
-            if len(X) == 0:
-                return -1
-            r = X - x
-            hit = np.flatnonzero(np.sqrt(np.einsum("ij,ij->i", r, r)) < tol)
-            return int(hit[0]) if len(hit) else -1
-
-        def canon(p):
-            key, x, bary, e = p
-            if key is not None:
-                return p
-            if e is not None:
-                idx = ex_edge[e]
-                j = first_near(ex_pos[idx], x)
-                if j >= 0:
-                    return extras[idx[j]]
-            j = first_near(pos_all()[len(extras) :], x)
-            if j >= 0:
-                return interior[j]
-            q = (("i", t, len(interior)), x, bary, e)
-            interior.append(q)
-            return q
-
-        cells = [[canon(p) for p in cell] for cell in cells]
+        tris_t = _cut_cells(t, tv, Pt, cells, segs, edge_pts, sp0l, sp1l, end_inside, tol)
         if len(cells) > 1:
             n_cut += 1
-        tris_t = []
-        for cell in cells:
-            ring = []
-            n = len(cell)
-            for k in range(n):
-                p, q = cell[k], cell[(k + 1) % n]
-                ring.append(p)
-                d = q[1] - p[1]
-                L2 = float(d @ d)
-                if L2 <= tol * tol:
-                    continue
-                cand = extras + interior
-                if not cand:
-                    continue
-                X = pos_all()
-                uu = ((X - p[1]) @ d) / L2
-                sq = np.sqrt(L2)
-                r = p[1] + uu[:, None] * d - X
-                near = (uu * sq > tol) & ((1 - uu) * sq > tol) & (np.sqrt(np.einsum("ij,ij->i", r, r)) < tol)
-                sel = [i for i in np.flatnonzero(near).tolist() if cand[i][0] != p[0] and cand[i][0] != q[0]]
-                if not sel:
-                    continue
-                sel = np.asarray(sel, np.int64)
-                for i in sel[np.argsort(uu[sel], kind="stable")].tolist():
-                    x = cand[i]
-                    if x[2] is None:  # a segment end: interior point of t
-                        x = canon((None, x[1], _bary(P[t], x[1]), None))
-                    if ring[-1][0] != x[0]:
-                        ring.append(x)
-            ring = [r for k, r in enumerate(ring) if r[0] != ring[k - 1][0]] if len(ring) > 1 else ring
-            tris_t.extend(_fan(ring, tol))
-        ids = []
-        for tri in tris_t:
-            ids.append(tuple(pid(p[0], t, p[2]) for p in tri))
+        ids = [tuple(pid(p[0], t, p[2]) for p in tri) for tri in tris_t]
         out_tris[t] = ids
         for tri, tri_ids in zip(tris_t, ids):
             for k in range(3):
@@ -606,10 +632,16 @@ def split_contacts(
                 edge_pq.append((tri[k][1], tri[(k + 1) % 3][1]))
 
     t_loop = time.perf_counter() - t_loop
+    if len(kept):
+        edge_t = np.r_[np.asarray(edge_t, np.int64), np.repeat(kept, 3)]
+        ring = np.stack([T[kept], np.roll(T[kept], -1, 1)], -1)  # (K, 3, 2)
+        edge_ids = np.concatenate([np.asarray(edge_ids, np.int64).reshape(-1, 2), ring.reshape(-1, 2)])
+        pq = np.stack([P[kept], np.roll(P[kept], -1, 1)], 2).reshape(-1, 2, 3)
+        edge_pq = np.concatenate([np.asarray(edge_pq, np.float64).reshape(-1, 2, 3), pq])
 
     # sharp edges: edges of the new triangles lying on one of their triangle's segments (both
     # ends and the midpoint within tol of it)
-    if edge_t:
+    if len(edge_t):
         edge_t = np.asarray(edge_t, np.int64)
         edge_ids = np.asarray(edge_ids, np.int64)
         pq = np.asarray(edge_pq, np.float64)  # (E, 2, 3)
@@ -737,7 +769,7 @@ def split_contacts(
         contact_segments=int(len(seg_tri) // 2),
         segments_ignored=int(ignored.sum()),
         triangles_cut=int(n_cut),
-        triangles_rebuilt=len(out_tris),
+        triangles_rebuilt=len(out_tris) + len(kept),
         triangles_in=int(nT),
         triangles_out=int(nT1),
         sharp_edges=len(sharp_codes),
@@ -806,15 +838,17 @@ def _colour_cluster_parts(comp, el, is_cluster, ecode, is_sharp, n_elements):
 
 
 def _bary(tri, x):
-    """Barycentric coordinates of point x in the plane of triangle tri (3, 3)."""
+    """Barycentric coordinates of point x in the plane of triangle tri (three 3-tuples)."""
     a, b, c = tri
-    v0, v1, v2 = b - a, c - a, x - a
-    d00, d01, d11 = v0 @ v0, v0 @ v1, v1 @ v1
-    d20, d21 = v2 @ v0, v2 @ v1
+    v0 = (b[0] - a[0], b[1] - a[1], b[2] - a[2])
+    v1 = (c[0] - a[0], c[1] - a[1], c[2] - a[2])
+    v2 = (x[0] - a[0], x[1] - a[1], x[2] - a[2])
+    d00, d01, d11 = _dot(v0, v0), _dot(v0, v1), _dot(v1, v1)
+    d20, d21 = _dot(v2, v0), _dot(v2, v1)
     den = d00 * d11 - d01 * d01
     v = (d11 * d20 - d01 * d21) / den
     w = (d00 * d21 - d01 * d20) / den
-    return np.array([1 - v - w, v, w])
+    return (1 - v - w, v, w)
 
 
 def _dist_seg(x, a, b):
@@ -838,24 +872,25 @@ def _fan(ring, tol):
         return []
     if n == 3:
         return [tuple(ring)]
-
-    # twice the areas of every fan's triangles at once: row a, column i is the triangle
-    # (a, a + i, a + i + 1), i >= 1 (the same float64 operations as one cross product at a time)
-    X = np.array([p[1] for p in ring], np.float64)
-    scale = float(np.linalg.norm(X - X[0], axis=1).max())
-    a = np.arange(n)[:, None]
-    i = np.arange(1, n - 1)[None, :]
-    u = X[(a + i) % n] - X[a]
-    w = X[(a + i + 1) % n] - X[a]
-    ax, ay, az = u[..., 0], u[..., 1], u[..., 2]
-    bx, by, bz = w[..., 0], w[..., 1], w[..., 2]
-    area2 = np.sqrt((ay * bz - az * by) ** 2 + (az * bx - ax * bz) ** 2 + (ax * by - ay * bx) ** 2)
-    good = np.flatnonzero((area2 > tol * scale).all(1))
-    if len(good):
-        a = int(good[0])
-        return [(ring[a], ring[(a + i) % n], ring[(a + i + 1) % n]) for i in range(1, n - 1)]
-    cx = sum(p[1] for p in ring) / n
-    bary = sum(p[2] for p in ring if p[2] is not None) / n
+    X = [p[1] for p in ring]
+    x0 = X[0]
+    scale = max(sum((y[i] - x0[i]) ** 2 for i in range(3)) for y in X) ** 0.5
+    lim = tol * scale
+    for a in range(n):
+        xa = X[a]
+        good = True
+        for i in range(1, n - 1):
+            u, w = X[(a + i) % n], X[(a + i + 1) % n]
+            ax, ay, az = u[0] - xa[0], u[1] - xa[1], u[2] - xa[2]
+            bx, by, bz = w[0] - xa[0], w[1] - xa[1], w[2] - xa[2]
+            cx, cy, cz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+            if not (cx * cx + cy * cy + cz * cz) ** 0.5 > lim:
+                good = False
+                break
+        if good:
+            return [(ring[a], ring[(a + i) % n], ring[(a + i + 1) % n]) for i in range(1, n - 1)]
+    cx = tuple(sum(p[1][i] for p in ring) / n for i in range(3))
+    bary = tuple(sum(p[2][i] for p in ring if p[2] is not None) / n for i in range(3))
     key = ("c",) + tuple(p[0] for p in ring)
     centre = (key, cx, bary, None)
     return [(centre, ring[k], ring[(k + 1) % n]) for k in range(n)]
