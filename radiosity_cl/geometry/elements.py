@@ -12,9 +12,10 @@ How a shape is cut
   depends only on that edge's length, so quads sharing an edge (by vertex index) agree on it.
 - Spheres, disks and meshes: each triangle is cut into ``n^2`` triangles by a uniform barycentric
   grid, with one ``n`` per shape (so shared edges always match).
-- Large fine meshes, whose triangle count exceeds the shape's element target by more than 2x, are
-  NOT subdivided: their triangles are grouped into clusters (one element = many triangles,
-  contiguous runs in (dominant normal axis, Morton order of the centroid), of about equal area).
+- Large fine meshes, whose triangle count exceeds the shape's element target by more than
+  ``CLUSTER_RATIO`` (1.25x), are NOT subdivided: their triangles are grouped into clusters (one
+  element = many triangles, contiguous runs in (dominant normal axis, Morton order of the
+  centroid), of about equal area).
   ``tri_element`` then maps many triangles to one element. Such an element's ``corners`` name a
   planar PROXY rectangle (same centroid, mean normal and area, long side along the principal
   axis of its triangles), whose 4 vertices are appended to ``mesh.scene.vertices`` after the
@@ -96,6 +97,13 @@ class ElementMesh:
     #                                              surfaces), else -1
     front_element: np.ndarray | None = None  # int32 (N,): e's front element (back elements), else -1
     split_stats: dict | None = None  # what geometry.split did (None: nothing was cut)
+    element_rules: dict | None = None  # how many elements each rule made (see build_elements)
+    # element -> source geometry: refined triangle t lies in source triangle tri_source[t] (an
+    # index into source_scene.triangles), its corners at barycentric coordinates
+    # tri_source_bary[t] (3 corners x 3) there; with elem_tris / tri_element this says which
+    # source triangle and which barycentric region each element covers
+    tri_source: np.ndarray | None = None  # int32 (T',)
+    tri_source_bary: np.ndarray | None = None  # float32 (T', 3, 3)
 
     def __post_init__(self):
         N, T = len(self.area), len(self.tri_element)
@@ -283,8 +291,17 @@ def _cluster_proxies(cl, tri_element, tc, ta, normal, centroid, area):
     return np.stack([c - hu - hv, c + hu - hv, c + hu + hv, c - hu + hv], 1)
 
 
+def _sides(scene) -> np.ndarray:
+    """Per source triangle: 2 on two-sided surfaces (they get one element per side), else 1."""
+    if not len(scene.shapes):
+        return np.ones(len(scene.triangles))
+    bsdf_of_shape = np.array([s.bsdf for s in scene.shapes], np.int64)
+    return np.where(_twosided(scene)[bsdf_of_shape[scene.tri_shape]], 2.0, 1.0)
+
+
 def _target_area(scene, elements, element_size):
-    total = float(scene.tri_areas().sum())
+    """The target element area: ``element_size ** 2``, or the area of all element sides (two-sided
+    surfaces counted twice) over the element count."""
     if element_size is not None:
         if not element_size > 0:
             raise RadiosityError(f"element size must be > 0 (got {element_size})")
@@ -292,6 +309,7 @@ def _target_area(scene, elements, element_size):
     n = DEFAULT_ELEMENTS if elements is None else elements
     if not n >= 1:
         raise RadiosityError(f"element count must be >= 1 (got {elements})")
+    total = float((scene.tri_areas().astype(np.float64) * _sides(scene)).sum())
     if total <= 0:
         raise RadiosityError("the scene has no surface area to mesh")
     return total / float(n)
@@ -312,17 +330,16 @@ def estimate_element_count(
     ta = scene.tri_areas().astype(np.float64)
     if len(ta) == 0:
         return 0
-    twosided = np.array([bool(b.twosided) for b in scene.bsdfs], bool) if scene.bsdfs else np.zeros(1, bool)
-    bsdf_of_shape = np.array([s.bsdf for s in scene.shapes], np.int64)
-    sides = np.where(twosided[bsdf_of_shape[scene.tri_shape]], 2.0, 1.0) if len(scene.shapes) else 1.0
-    n = float((ta / a_target * sides).sum())
+    n = float((ta / a_target * _sides(scene)).sum())
     return int(min(max(n, float(len(ta))), 2.0**62))
 
 
-#: how far the pieces of the contact cut may push the element count above that of the uncut mesh
-#: before the mesh is rebuilt coarser: each rebuild repeats the whole meshing and cut, and the
-#: budget the element count is held to is 10%
-SPLIT_BUDGET = 0.10
+#: an element count asked for (``elements=N``) is honoured within this fraction; the first build
+#: is kept when it lands within BUDGET_AIM of N, else the mesh is rebuilt (at most MAX_REBUILDS
+#: times) with a target corrected by what the first build made beyond the planner's prediction
+BUDGET = 0.10
+BUDGET_AIM = 0.05
+MAX_REBUILDS = 2
 
 
 def build_elements(
@@ -339,54 +356,92 @@ def build_elements(
     elements), and ``tri_element`` mapping each refined triangle to its element.
 
     *follow_contacts* (default ``split.ENABLED``): cut the elements along the lines where other
-    surfaces touch or pierce them (``geometry.split``). The pieces count against *elements*: when
-    they add more than ``SPLIT_BUDGET`` (10%), the mesh is rebuilt with coarser targets (see below),
-    keeping the count closest to that of the mesh without the cut.
-    ``mesh.split_stats`` says what the cut did (None when nothing was cut).
+    surfaces touch or pierce them (``geometry.split``).
+
+    Element budget: with ``elements=N`` (or the default) the mesh has N elements within
+    :data:`BUDGET` (10%), back elements and the contact cut's pieces included, wherever the
+    scene's shapes allow that many (each source quad, triangle or cluster bin is at least one
+    element). Element counts are step functions of the target area, so the target is fitted
+    (:func:`_fit_scale`) to the count the planner predicts (:func:`_plan`: exact for quads and
+    subdivided triangles, an upper bound for clusters); what the build makes beyond the
+    prediction (the cut's pieces, the clusters' shortfall) is measured and the target refitted
+    with it, at most :data:`MAX_REBUILDS` times, keeping the build closest to N.
+    ``mesh.split_stats`` says what the cut did (None when nothing was cut);
+    ``mesh.element_rules`` how many elements each rule made.
     """
     if elements is not None and element_size is not None:
         raise RadiosityError("give an element count or an element size, not both")
     a_target = _target_area(scene, elements, element_size)
     follow = split.ENABLED if follow_contacts is None else bool(follow_contacts)
     cache = {}  # what the contact search can reuse between the builds below
+    prep = _Prep(scene)
     alb = _diffuse_albedos(scene)
-    mesh = _build_elements(scene, a_target, follow, cache, alb)
+    if element_size is not None:
+        return _finish(_build_elements(scene, a_target, follow, cache, alb, prep, exact_size=True), None)
+    want = float(DEFAULT_ELEMENTS if elements is None else elements)
+    f = _fit_scale(prep, a_target, want, 0.0, 1.0)
+    builds = []
+    for _ in range(1 + MAX_REBUILDS):
+        m = _build_elements(scene, a_target * f, follow, cache, alb, prep)
+        total = _count_with_backs(m)
+        builds.append((abs(math.log(total / want)), len(builds), m, f, total))
+        if abs(total / want - 1) <= BUDGET_AIM:
+            break
+        # what the build made beyond the prediction: the cut's pieces (they scale with the
+        # contact length over the element size, 1 / sqrt(f)) and the clusters' shortfall
+        extra = total - _plan(prep, a_target * f)[1]
+        f = _fit_scale(prep, a_target, want, extra, f)
+        if any(abs(f / b[3] - 1) < 1e-9 for b in builds):
+            break
+    _, _, mesh, _, _ = min(builds, key=lambda b: b[:2])
+    return _finish(mesh, dict(elements_asked=int(want), builds=[b[4] for b in builds]))
+
+
+def _twosided(scene) -> np.ndarray:
+    """Per BSDF: two-sided (its surfaces get one element per side)."""
+    return np.array([bool(b.twosided) for b in scene.bsdfs], bool) if scene.bsdfs else np.zeros(1, bool)
+
+
+def _count_with_backs(m: ElementMesh) -> int:
+    """Element count of *m* once its back elements are added."""
+    return int(m.n_elements + _twosided(m.scene)[m.bsdf].sum())
+
+
+def _fit_scale(prep, a_target, want, extra, f_extra):
+    """The scale f of the target area whose predicted count (:func:`_plan`, plus *extra*
+    elements measured at scale *f_extra*, scaled by sqrt(f_extra / f)) is closest to *want*
+    (in ratio). Counts fall as f grows (steps); bisection in log space on where they cross
+    *want*, then the better of the two sides."""
+
+    def count(f):
+        return _plan(prep, a_target * f)[1] + extra * math.sqrt(f_extra / f)
+
+    lo, hi = -12.0, 12.0  # log2 f
+    for _ in range(48):
+        mid = 0.5 * (lo + hi)
+        if count(2.0**mid) > want:
+            lo = mid
+        else:
+            hi = mid
+    cands = [2.0**lo, 2.0**hi]
+    return min(cands, key=lambda f: (abs(math.log(max(count(f), 1e-300) / want)), -f))
+
+
+def _finish(mesh: ElementMesh, budget) -> ElementMesh:
+    """Back elements appended; ``element_rules``: how many elements each rule made."""
     st = mesh.split_stats
-    if (
-        st is not None
-        and element_size is None
-        and st["elements_out"] > (1 + SPLIT_BUDGET) * st["elements_in"]
-    ):
-        # the pieces count against the budget: coarser targets until the count is within 10% of
-        # that of the mesh without the cut (at most 4 more builds; element counts are step
-        # functions of the target: a scale that undershoots is bisected, in log space, with the
-        # last one that overshot), keeping the count closest to it in ratio (a coarser target
-        # can halve a subdivided shape's elements: the office goes 1472 -> 1634 with the cut,
-        # 706 with a 10% coarser target)
-        want, tries = st["elements_in"], []
-        over, under = 1.0, None
-        f = mesh.n_elements / want
-        builds = [mesh]
-        for _ in range(2):
-            m = _build_elements(scene, a_target * f, follow, cache, alb)
-            builds.append(m)
-            tries.append(m.n_elements)
-            if (1 - SPLIT_BUDGET) * want <= m.n_elements <= (1 + SPLIT_BUDGET) * want:
-                break
-            if m.n_elements > (1 + SPLIT_BUDGET) * want:
-                over = f
-            else:
-                under = f
-            f = math.sqrt(over * under) if under is not None else f * m.n_elements / want
-        best = min(builds, key=lambda m: abs(math.log(m.n_elements / want)))
-        mesh = best
-        if mesh.split_stats is not None:
-            mesh.split_stats["budget"] = {
-                "elements_without_cut": int(want),
-                "first_build": int(st["elements_out"]),
-                "rebuilds": tries,
-            }
-    return _add_back_elements(mesh)
+    n_front = mesh.n_elements
+    out = _add_back_elements(mesh)
+    cut = 0 if st is None else int(st["elements_out"] - st["elements_in"])
+    out.element_rules = dict(
+        subdivision=int(n_front - cut),  # the target area's grids and clusters
+        contact_cuts=cut,  # pieces the cut along contact lines added
+        back_sides=int(out.n_back),  # one per element of a two-sided surface
+        adaptive_refinement=0,
+    )
+    if budget is not None:
+        out.element_rules["budget"] = budget
+    return out
 
 
 class _Prep:
@@ -396,8 +451,7 @@ class _Prep:
     def __init__(self, scene: Scene):
         V0 = scene.vertices.astype(np.float64)
         ta = scene.tri_areas().astype(np.float64)
-        bsdfs = scene.bsdfs
-        twosided = np.array([bool(b.twosided) for b in bsdfs], bool) if bsdfs else np.zeros(1, bool)
+        twosided = _twosided(scene)
         self.sides = []  # 2 on two-sided surfaces (their elements get a back element)
         self.quad_lu, self.quad_lv = [], []  # per quad shape: the longer of each pair of edges
         self.n_tris, self.area = [], []
@@ -439,25 +493,45 @@ class _Prep:
         return self._bins[si]
 
 
-def _plan(prep: _Prep, a_target: float):
+#: a triangle shape with more triangles than this times its element share is clustered, not
+#: subdivided: subdividing makes at least one element per triangle, so a shape just under the
+#: threshold gets up to this many times its share (and the count jumps where shapes switch)
+CLUSTER_RATIO = 1.25
+
+#: edge lengths tried for a quad shape, relative to the target's (see _plan)
+_SIDE_STEPS = 2.0 ** (np.arange(-8, 9) / 16.0)
+
+
+def _plan(prep: _Prep, a_target: float, exact_size: bool = False):
     """Per shape, how :func:`_build_elements` cuts it at target area *a_target*: ("quad",
     nu (Q,), nv (Q,)), ("cluster", n_clusters) or ("tri", n), and the element count that gives
-    (back elements included; clusters are counted as the bins ask, an upper bound)."""
+    (back elements included; clusters are counted as the bins ask, an upper bound).
+    *exact_size*: quads are cut at the target's edge length (``element_size``), not fitted to a
+    count."""
     plans, total = [], 0
     carry = 0.0  # elements wanted but not yet made (subdivided triangle shapes)
     side = np.sqrt(a_target)
     for si in range(len(prep.sides)):
         lu = prep.quad_lu[si]
         if lu is not None:
-            # per-edge counts from lengths (opposite edges of a parallelogram agree)
-            nu = np.maximum(1, np.ceil(lu / side - 1e-6)).astype(np.int64)
-            nv = np.maximum(1, np.ceil(prep.quad_lv[si] / side - 1e-6)).astype(np.int64)
-            plans.append(("quad", nu, nv))
-            count = int((nu * nv).sum())
+            # per-edge counts from lengths (opposite edges of a parallelogram agree), with one
+            # edge length per shape: of the lengths within a factor 2^(1/2) of the target's,
+            # the one whose count is nearest the shape's share plus what earlier shapes left
+            # over (quads of a shape share edges; different shapes share no vertex)
+            wanted = prep.area[si] / a_target + carry
+            steps = np.ones(1) if exact_size else _SIDE_STEPS
+            sides = side * steps[:, None]
+            nu = np.maximum(1, np.ceil(lu[None] / sides - 1e-6)).astype(np.int64)
+            nv = np.maximum(1, np.ceil(prep.quad_lv[si][None] / sides - 1e-6)).astype(np.int64)
+            counts = (nu * nv).sum(1)
+            k = int(np.lexsort((np.abs(steps - 1.0), np.abs(counts - wanted)))[0])
+            plans.append(("quad", nu[k], nv[k]))
+            count = int(counts[k])
+            carry = wanted - count
         elif prep.n_tris[si]:
             n_target = prep.area[si] / a_target
             nt = prep.n_tris[si]
-            if nt > 2 * max(n_target, 1.0):
+            if nt > CLUSTER_RATIO * max(n_target, 1.0):
                 n_cl = max(1, int(round(n_target)))
                 plans.append(("cluster", n_cl))
                 frac = prep.bins(si)[4]
@@ -488,17 +562,24 @@ def _diffuse_albedos(scene: Scene) -> np.ndarray:
 
 
 def _build_elements(
-    scene: Scene, a_target: float, follow_contacts: bool, cache=None, alb=None, prep=None
+    scene: Scene,
+    a_target: float,
+    follow_contacts: bool,
+    cache=None,
+    alb=None,
+    prep=None,
+    exact_size: bool = False,
 ) -> ElementMesh:
     V0 = scene.vertices.astype(np.float64)
     if prep is None:
         prep = _Prep(scene)
-    plans, _ = _plan(prep, a_target)
+    plans, _ = _plan(prep, a_target, exact_size)
 
     new_src, new_w = [], []  # per new vertex: 4 source indices and weights
     new_tris, tri_elem = [], []
     el_kind, el_shape, el_corners = [], [], []
     elem_tris_lists = []  # per element: list of refined triangle ids (local to the arrays we build)
+    tri_cand = []  # per refined triangle: the source triangle(s) it lies in (2 for quads, else -1)
     shapes_out = []
     nv_total = 0
     nt_total = 0
@@ -511,6 +592,8 @@ def _build_elements(
         if plan is not None and plan[0] == "quad":
             rows, srcs, ws, cells_all = [], [], [], []
             base = 0
+            qsrc = _quad_source_triangles(tris, np.asarray(sh.quads, np.int64)) + sh.first_tri
+            tri_cand.append(np.repeat(qsrc, 2 * plan[1] * plan[2], 0))
             for qi, q in enumerate(np.asarray(sh.quads, np.int64)):
                 k, s_, w_, cells = _quad_grid(q, int(plan[1][qi]), int(plan[2][qi]), qi)
                 rows.append(k)
@@ -567,6 +650,7 @@ def _build_elements(
                     cl_sorted[m] = local + next_id
                     next_id += int(local[-1]) + 1
                 t = t[order]  # refined triangles grouped by cluster
+                tri_cand.append(np.stack([sh.first_tri + order, np.full(len(order), -1)], 1))
                 ne = int(cl_sorted[-1]) + 1
                 new_src.append(src)
                 new_w.append(w)
@@ -589,6 +673,8 @@ def _build_elements(
                 w = ws[first[order]]
                 t = (rank[inv[cells]] + nv_total).astype(np.int32)
                 ne = len(t)
+                parent = sh.first_tri + np.repeat(np.arange(len(tris)), n * n)
+                tri_cand.append(np.stack([parent, np.full(ne, -1)], 1))
                 new_src.append(src)
                 new_w.append(w)
                 new_tris.append(t)
@@ -629,6 +715,7 @@ def _build_elements(
     vclose = interp(scene.vertices_close)
     vclose = None if vclose is None else vclose.astype(np.float32)
     triangles = np.concatenate(new_tris).astype(np.int32)
+    tri_cand = np.concatenate(tri_cand).astype(np.int64)
     tri_element = np.concatenate(tri_elem).astype(np.int32)
     tri_shape = np.concatenate([np.full(s.tri_count, i, np.int32) for i, s in enumerate(shapes_out)])
     kind = np.concatenate(el_kind)
@@ -647,24 +734,16 @@ def _build_elements(
             cache=cache,
         )
         if res is not None:
-            (
-                verts,
-                normals,
-                uvs,
-                vclose,
-                triangles,
-                tri_shape,
-                shapes_out,
-                tri_element,
-                kind,
-                corners,
-                shape,
-                elem_tris_lists,
-            ) = _apply_split(
+            cut = _apply_split(
                 res, verts, normals, uvs, vclose, triangles, tri_shape, shapes_out, kind, corners, shape
             )
+            verts, normals, uvs, vclose = cut.verts, cut.normals, cut.uvs, cut.vclose
+            triangles, tri_shape, shapes_out = cut.triangles, cut.tri_shape, cut.shapes
+            tri_element, kind, corners, shape = cut.tri_element, cut.kind, cut.corners, cut.shape
+            elem_tris_lists = cut.elem_tris_lists
             ne_total = len(kind)
             split_stats = res.stats
+            tri_cand = tri_cand[res.tri_parent]
 
     refined = dataclasses.replace(
         scene,
@@ -744,7 +823,79 @@ def _build_elements(
         target_area=a_target,
     )
     mesh.split_stats = split_stats
+    mesh.tri_source, mesh.tri_source_bary = _source_barycentrics(
+        scene.vertices, scene.triangles, verts, triangles, tri_cand
+    )
     return mesh
+
+
+def _quad_source_triangles(tris, quads):
+    """(Q, 2): the shape's triangles (indices into *tris*) (a, b, c) and (a, c, d) of each quad
+    (a, b, c, d), matched by vertex set (-1 where one was dropped)."""
+    key = np.sort(tris, 1)
+    n = int(max(tris.max(initial=0), quads.max(initial=0))) + 1
+    code = (key[:, 0] * n + key[:, 1]) * n + key[:, 2]
+    o = np.argsort(code, kind="stable")
+    out = np.full((len(quads), 2), -1, np.int64)
+    for j, cols in enumerate(([0, 1, 2], [0, 2, 3])):
+        k = np.sort(quads[:, cols], 1)
+        c = (k[:, 0] * n + k[:, 1]) * n + k[:, 2]
+        i = np.minimum(np.searchsorted(code[o], c), len(o) - 1)
+        hit = code[o][i] == c
+        out[hit, j] = o[i[hit]]
+    out[:, 0] = np.where(out[:, 0] < 0, out[:, 1], out[:, 0])
+    out[:, 1] = np.where(out[:, 1] < 0, out[:, 0], out[:, 1])
+    return out
+
+
+def _source_barycentrics(V0, T0, V, T, cand):
+    """Per refined triangle: the source triangle it lies in (of its candidates, the one whose
+    barycentric coordinates of the refined centroid are least negative) and the barycentric
+    coordinates (T', 3, 3) of its corners there, in the source triangle's plane (a refined
+    triangle of a quad may reach across the quad's diagonal: its coordinates in either source
+    triangle then extend that triangle's linear map)."""
+    P = np.asarray(V, np.float64)[np.asarray(T, np.int64)]  # (T', 3, 3)
+    best, best_b, best_score = None, None, None
+    for j in range(cand.shape[1]):
+        c = np.where(cand[:, j] >= 0, cand[:, j], cand[:, 0])
+        S = np.asarray(V0, np.float64)[np.asarray(T0, np.int64)[c]]  # (T', 3, 3)
+        e1, e2 = S[:, 1] - S[:, 0], S[:, 2] - S[:, 0]
+        d00 = np.einsum("ij,ij->i", e1, e1)
+        d01 = np.einsum("ij,ij->i", e1, e2)
+        d11 = np.einsum("ij,ij->i", e2, e2)
+        den = d00 * d11 - d01 * d01
+        den = np.where(np.abs(den) > 0, den, 1.0)
+        r = P - S[:, :1]
+        d20 = np.einsum("ikj,ij->ik", r, e1)
+        d21 = np.einsum("ikj,ij->ik", r, e2)
+        v = (d11[:, None] * d20 - d01[:, None] * d21) / den[:, None]
+        w = (d00[:, None] * d21 - d01[:, None] * d20) / den[:, None]
+        b = np.stack([1 - v - w, v, w], -1)  # (T', 3 corners, 3)
+        score = b.mean(1).min(1)
+        if best is None:
+            best, best_b, best_score = c.copy(), b, score
+        else:
+            better = score > best_score
+            best[better], best_b[better], best_score[better] = c[better], b[better], score[better]
+    return best.astype(np.int32), best_b.astype(np.float32)
+
+
+@dataclasses.dataclass
+class _CutMesh:
+    """The refined arrays after the contact cut (see :func:`_apply_split`)."""
+
+    verts: np.ndarray  # float32 (V', 3): vertices, the cut's new points and per-side copies appended
+    normals: np.ndarray | None  # float32 (V', 3) shading normals, or None
+    uvs: np.ndarray | None  # float32 (V', 2), or None
+    vclose: np.ndarray | None  # float32 (V', 3) shutter-close positions, or None
+    triangles: np.ndarray  # int32 (T', 3)
+    tri_shape: np.ndarray  # int32 (T',)
+    shapes: list  # the shapes, first_tri / tri_count updated (quads dropped where cut)
+    tri_element: np.ndarray  # int32 (T',): element of each triangle
+    kind: np.ndarray  # int8 (N',)
+    corners: np.ndarray  # int32 (N', 4): -1 rows get a proxy rectangle later
+    shape: np.ndarray  # int32 (N',)
+    elem_tris_lists: list  # [[triangles of element e for e in 0..N'-1]]
 
 
 def _apply_split(res, verts, normals, uvs, vclose, triangles, tri_shape, shapes_out, kind, corners, shape):
@@ -797,19 +948,19 @@ def _apply_split(res, verts, normals, uvs, vclose, triangles, tri_shape, shapes_
     ok = c[:, 0] >= 0  # else (degenerate piece) the proxy rectangle
     corners[outline[ok]] = c[ok]
     elem_tris_lists = [[order[starts[e] : starts[e + 1]] for e in range(len(parent))]]
-    return (
-        verts,
-        normals,
-        uvs,
-        vclose,
-        triangles,
-        tri_shape,
-        shapes_out,
-        tri_element,
-        kind,
-        corners,
-        shape,
-        elem_tris_lists,
+    return _CutMesh(
+        verts=verts,
+        normals=normals,
+        uvs=uvs,
+        vclose=vclose,
+        triangles=triangles,
+        tri_shape=tri_shape,
+        shapes=shapes_out,
+        tri_element=tri_element,
+        kind=kind,
+        corners=corners,
+        shape=shape,
+        elem_tris_lists=elem_tris_lists,
     )
 
 

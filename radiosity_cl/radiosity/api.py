@@ -378,6 +378,8 @@ def solve(
         # what the cut along contact lines made (geometry.split; None when nothing touches or
         # pierces another surface)
         split=getattr(mesh, "split_stats", None),
+        # how many elements each meshing rule made (geometry.elements.build_elements)
+        element_rules=getattr(mesh, "element_rules", None),
     )
     if solver == "jacobi":
         stats.update(

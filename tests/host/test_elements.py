@@ -5,6 +5,8 @@ closed surfaces stay closed (every edge, by position, bounds exactly two triangl
 or a crack would leave an edge with one), interpolation of uv/normal attributes along the grid.
 """
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -76,7 +78,7 @@ def test_element_count_target():
     scene = testscenes.cornell_like()
     for n in (100, 1000, 4000):
         m = build_elements(scene, elements=n)
-        assert 0.7 * n <= m.n_elements <= 1.6 * n, (n, m.n_elements)
+        assert 0.9 * n <= m.n_elements <= 1.1 * n, (n, m.n_elements)
         assert np.isclose(m.area.sum(), scene.tri_areas().sum(), rtol=1e-5)
         assert np.array_equal(
             np.bincount(m.tri_element, minlength=m.n_elements) > 0, np.ones(m.n_elements, bool)
@@ -222,3 +224,57 @@ def test_element_estimate_before_building():
         est = estimate_element_count(sc, **kw)
         n = build_elements(sc, **kw).n_elements
         assert n / f <= est <= f * n, (est, n, kw)
+
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def _load(name):
+    import radiosity_cl  # noqa: PLC0415
+
+    if name.endswith(".xml"):
+        return radiosity_cl.load_file(str(REPO / "tests" / "data" / "scenes" / name))
+    return radiosity_cl.load_file(str(REPO / "scenes" / name / "scene.xml"))
+
+
+def _check_budget(scene, n):
+    m = build_elements(scene, elements=n)
+    # every element counts: back sides of two-sided surfaces and the contact cut's pieces too
+    assert 0.9 * n <= m.n_elements <= 1.1 * n, (n, m.n_elements, m.element_rules)
+    r = m.element_rules
+    assert r["subdivision"] + r["contact_cuts"] + r["back_sides"] + r["adaptive_refinement"] == m.n_elements
+    assert r["back_sides"] == m.n_back
+    A0 = np.bincount(scene.tri_shape, scene.tri_areas().astype(np.float64), len(scene.shapes))
+    A1 = np.bincount(m.scene.tri_shape, m.scene.tri_areas().astype(np.float64), len(scene.shapes))
+    assert np.allclose(A0, A1, rtol=1e-5)
+
+
+@pytest.mark.parametrize("name", ["cornell_box", "cornell_glossy", "two_rooms.xml"])
+@pytest.mark.parametrize("n", [64, 100, 256, 1000, 4000])
+def test_element_budget_is_honoured(name, n):
+    """``elements=N`` gives N elements within 10% on the bundled scenes."""
+    _check_budget(_load(name), n)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["office", "bathroom"])
+@pytest.mark.parametrize("n", [1000, 2500])
+def test_element_budget_is_honoured_on_interiors(name, n):
+    _check_budget(_load(name), n)
+
+
+@pytest.mark.parametrize("name", ["cornell_box", "cornell_glossy", "two_rooms.xml"])
+def test_element_to_source_triangle_map(name):
+    """``tri_source`` / ``tri_source_bary`` place every refined vertex on its source triangle:
+    the source corners weighted by the barycentric coordinates give the refined corners (up to
+    the bilinear-vs-affine difference of non-parallelogram quads), the refined centroid lies in
+    the source triangle, on the same shape."""
+    s = _load(name)
+    m = build_elements(s)
+    S = s.vertices[s.triangles[m.tri_source]].astype(np.float64)
+    rec = np.einsum("tck,tkj->tcj", m.tri_source_bary.astype(np.float64), S)
+    P = m.scene.vertices[m.scene.triangles].astype(np.float64)
+    diag = np.linalg.norm(s.vertices.max(0) - s.vertices.min(0))
+    assert np.abs(rec - P).max() < 1e-4 * diag
+    assert (m.tri_source_bary.mean(1) > -1e-5).all()
+    assert (s.tri_shape[m.tri_source] == m.scene.tri_shape).all()
