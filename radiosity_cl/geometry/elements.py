@@ -416,8 +416,8 @@ def _fit_scale(prep, a_target, want, extra, f_extra):
     def count(f):
         return _plan(prep, a_target * f)[1] + extra * math.sqrt(f_extra / f)
 
-    lo, hi = -12.0, 12.0  # log2 f
-    for _ in range(48):
+    lo, hi = -12.0, 12.0  # log2 f; 20 halvings resolve it to 24 / 2^20 ~ 2e-5
+    for _ in range(20):
         mid = 0.5 * (lo + hi)
         if count(2.0**mid) > want:
             lo = mid
@@ -470,6 +470,12 @@ class _Prep:
             else:
                 self.quad_lu.append(None)
                 self.quad_lv.append(None)
+        q = [i for i, x in enumerate(self.quad_lu) if x is not None]
+        self.q_lu = np.concatenate([self.quad_lu[i] for i in q]) if q else np.zeros(0)
+        self.q_lv = np.concatenate([self.quad_lv[i] for i in q]) if q else np.zeros(0)
+        self.q_start = np.r_[0, np.cumsum([len(self.quad_lu[i]) for i in q])[:-1]].astype(np.int64)
+        if not q:
+            self.q_start = np.zeros(0, np.int64)
 
     def bins(self, si):
         """Cluster shape *si*: (normal bin of each triangle, sorted by (bin, Morton code)), the
@@ -509,33 +515,44 @@ def _plan(prep: _Prep, a_target: float, exact_size: bool = False):
     *exact_size*: quads are cut at the target's edge length (``element_size``), not fitted to a
     count."""
     plans, total = [], 0
-    carry = 0.0  # elements wanted but not yet made (subdivided triangle shapes)
+    carry = 0.0  # elements wanted but not yet made
     side = np.sqrt(a_target)
+    # per-edge counts from lengths (opposite edges of a parallelogram agree), with one edge
+    # length per quad shape: of the lengths within a factor 2^(1/2) of the target's, the one
+    # whose count is nearest the shape's share plus what earlier shapes left over (quads of a
+    # shape share edges; different shapes share no vertex); all shapes and steps at once
+    steps = np.ones(1) if exact_size else _SIDE_STEPS
+    if len(prep.q_start):
+        sides = side * steps[:, None]
+        NU = np.maximum(1, np.ceil(prep.q_lu[None] / sides - 1e-6)).astype(np.int64)
+        NV = np.maximum(1, np.ceil(prep.q_lv[None] / sides - 1e-6)).astype(np.int64)
+        QC = np.add.reduceat(NU * NV, prep.q_start, axis=1).T.tolist()  # (quad shapes, steps)
+    tie = np.abs(steps - 1.0).tolist()
+    qj = 0
     for si in range(len(prep.sides)):
         lu = prep.quad_lu[si]
         if lu is not None:
-            # per-edge counts from lengths (opposite edges of a parallelogram agree), with one
-            # edge length per shape: of the lengths within a factor 2^(1/2) of the target's,
-            # the one whose count is nearest the shape's share plus what earlier shapes left
-            # over (quads of a shape share edges; different shapes share no vertex)
             wanted = prep.area[si] / a_target + carry
-            steps = np.ones(1) if exact_size else _SIDE_STEPS
-            sides = side * steps[:, None]
-            nu = np.maximum(1, np.ceil(lu[None] / sides - 1e-6)).astype(np.int64)
-            nv = np.maximum(1, np.ceil(prep.quad_lv[si][None] / sides - 1e-6)).astype(np.int64)
-            counts = (nu * nv).sum(1)
-            k = int(np.lexsort((np.abs(steps - 1.0), np.abs(counts - wanted)))[0])
-            plans.append(("quad", nu[k], nv[k]))
+            counts = QC[qj]
+            k, best = 0, None
+            for i, c in enumerate(counts):
+                d = abs(c - wanted)
+                if best is None or d < best or (d == best and tie[i] < tie[k]):
+                    k, best = i, d
+            q0 = prep.q_start[qj]
+            plans.append(("quad", NU[k, q0 : q0 + len(lu)], NV[k, q0 : q0 + len(lu)]))
+            qj += 1
             count = int(counts[k])
             carry = wanted - count
         elif prep.n_tris[si]:
             n_target = prep.area[si] / a_target
             nt = prep.n_tris[si]
             if nt > CLUSTER_RATIO * max(n_target, 1.0):
-                n_cl = max(1, int(round(n_target)))
+                n_cl = max(1, int(round(n_target + carry)))
                 plans.append(("cluster", n_cl))
                 frac = prep.bins(si)[4]
                 count = int(np.maximum(1, np.round(n_cl * frac)).sum())
+                carry += n_target - count
             else:
                 # wanted n^2 = r, rounded in log space; the rounding error is carried over to
                 # the next subdivided shape so that the total stays near the target

@@ -60,7 +60,8 @@ import numpy as np
 
 from ..color import luminance
 from ..errors import RadiosityError
-from ..geometry.elements import build_elements, estimate_element_count
+from ..geometry import refine
+from ..geometry.elements import DEFAULT_ELEMENTS, build_elements, estimate_element_count
 from . import solvers, stochastic
 from .formfactors import DeviceMesh, compute_form_factors
 from .memory import check_request_fits
@@ -78,6 +79,10 @@ PILOT_RAYS = 256
 MIN_RAYS = 64
 MAX_RAYS = 4096
 FALLBACK_RAYS = 256
+
+#: adaptive solves (``solve(adaptive=True)``): the share of the element count left to the
+#: refinement (the first solve meshes the rest uniformly)
+ADAPTIVE_SHARE = 0.3
 #: the full pass's estimate may exceed the target by this factor before the default warns: the
 #: pilot's 1 / sqrt(K) prediction from 256 rays was within 5% on the bundled scenes
 TARGET_SLACK = 1.1
@@ -262,6 +267,7 @@ def solve(
     target_error=DEFAULT_TARGET_ERROR,
     mesh=None,
     time_budget=None,
+    adaptive=False,
 ) -> Solution:
     """Run the radiosity pass on *scene* and return a :class:`Solution`.
 
@@ -271,7 +277,9 @@ def solve(
     ambient term), both on a stored F, or ``"stochastic"`` (``stochastic``: stochastic Jacobi, no F
     and no pilot; *rays_per_element* x elements rays per iteration, stops at *target_error*,
     *time_budget* seconds or *max_iterations*); *seed* keys the Philox streams (same seed, same
-    device => identical result).
+    device => identical result). *adaptive*: solve first on a mesh of ``1 - ADAPTIVE_SHARE`` of
+    the element count, refine where that solution varies most between neighbours
+    (``geometry.refine``) up to the count, and solve on the refined mesh.
     """
     if solver not in ("jacobi", "shooting", "stochastic"):
         raise RadiosityError(f"unknown solver {solver!r} (choose jacobi, shooting or stochastic)")
@@ -291,6 +299,12 @@ def solve(
         )
     if time_budget is not None:
         raise RadiosityError(f"a time budget needs the stochastic solver (solver {solver!r} has none)")
+    if adaptive and mesh is None and element_size is None:
+        n = DEFAULT_ELEMENTS if elements is None else int(elements)
+        kw = dict(rays_per_element=rays_per_element, solver=solver, seed=seed, tol=tol)
+        kw.update(max_iterations=max_iterations, shoot_fraction=shoot_fraction, target_error=target_error)
+        coarse = solve(ctx, scene, elements=max(1, round(n * (1 - ADAPTIVE_SHARE))), **kw)
+        mesh = refine.refine_elements(coarse.mesh, coarse.B - coarse.E, n)
     t_all = time.perf_counter()
     timings = {}
     launcher = ctx.launcher
