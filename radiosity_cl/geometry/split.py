@@ -277,11 +277,11 @@ def _plane_interval(P, d, direction):
     return smin[r, kmin], smax[r, kmax], C[r, kmin], C[r, kmax]
 
 
-def contact_segments(V, T, tri_shape, tol, cache=None):
+def contact_segments(V, T, tri_shape, tol, cache=None, P=None):
     """Segments where triangles of different shapes touch or cross: (tri (S,), p0 (S, 3), p1 (S, 3),
     other (S,)), each segment listed once for each of the two triangles it lies in (``other``: the
-    triangle it meets there). *cache*: see :func:`_pairs`."""
-    P = V[T]
+    triangle it meets there). *cache*: see :func:`_pairs`; *P*: ``V[T]`` when at hand."""
+    P = V[T] if P is None else P
     lo, hi = P.min(1) - tol, P.max(1) + tol
     a, b = _pairs(lo, hi, tri_shape, P, tol, cache)
     if len(a) == 0:
@@ -486,14 +486,14 @@ def split_contacts(
     nT, nV = len(T), len(V)
     if nT == 0:
         return None
+    P = V[T]
     if tol is None:
-        diag = float(np.linalg.norm(V[T].reshape(-1, 3).max(0) - V[T].reshape(-1, 3).min(0)))
+        diag = float(np.linalg.norm(P.max((0, 1)) - P.min((0, 1))))
         tol = REL_TOL * max(diag, 1e-30)
-    seg_tri, sp0, sp1, seg_other = contact_segments(V, T, tri_shape, tol, cache)
+    seg_tri, sp0, sp1, seg_other = contact_segments(V, T, tri_shape, tol, cache, P=P)
     t_contacts = time.perf_counter() - t_start
     if len(seg_tri) == 0:
         return None
-    P = V[T]
     nrm = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
     nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
 
@@ -662,16 +662,22 @@ def split_contacts(
     n_new = len(new_parent)
     # output triangles in input order, each input triangle replaced by its pieces
     counts = np.ones(nT, np.int64)
-    for t, lst in out_tris.items():
-        counts[t] = len(lst)
+    rebuilt = np.fromiter(out_tris.keys(), np.int64, len(out_tris))
+    n_out = np.fromiter((len(x) for x in out_tris.values()), np.int64, len(out_tris))
+    counts[rebuilt] = n_out
     tri_parent = np.repeat(np.arange(nT), counts)
     newT = T[tri_parent].copy()
     starts = np.r_[0, np.cumsum(counts)[:-1]]
-    for t, lst in out_tris.items():
-        newT[starts[t] : starts[t] + len(lst)] = np.array(lst, np.int64).reshape(-1, 3)
     changed_tri = np.zeros(nT, bool)
-    for t, lst in out_tris.items():
-        changed_tri[t] = len(lst) != 1 or tuple(lst[0]) != tuple(T[t].tolist())
+    if len(rebuilt):
+        pieces = np.array([tri for lst in out_tris.values() for tri in lst], np.int64).reshape(-1, 3)
+        first = np.r_[0, np.cumsum(n_out)[:-1]]
+        rows = np.repeat(starts[rebuilt] - first, n_out) + np.arange(len(pieces))
+        newT[rows] = pieces
+        one = n_out == 1
+        changed_tri[rebuilt] = ~one
+        same = np.all(pieces[first[one]] == T[rebuilt[one]], 1)
+        changed_tri[rebuilt[one]] = ~same
     nV1 = nV + n_new
 
     # sharp edge set (undirected codes)
