@@ -451,6 +451,7 @@ class _Prep:
     def __init__(self, scene: Scene):
         V0 = scene.vertices.astype(np.float64)
         ta = scene.tri_areas().astype(np.float64)
+        self.tri_areas = scene.tri_areas()
         twosided = _twosided(scene)
         self.sides = []  # 2 on two-sided surfaces (their elements get a back element)
         self.quad_lu, self.quad_lv = [], []  # per quad shape: the longer of each pair of edges
@@ -491,7 +492,7 @@ class _Prep:
             bin_ = (ax * 2 + sign).astype(np.uint64)
             code = (bin_ << np.uint64(32)) | _morton(p.mean(1))
             order = np.argsort(code, kind="stable")
-            ar = sc.tri_areas()[sh.first_tri : sh.first_tri + sh.tri_count][order]
+            ar = self.tri_areas[sh.first_tri : sh.first_tri + sh.tri_count][order]
             bins_sorted = bin_[order].astype(np.int64)
             ub = np.unique(bins_sorted)
             frac = np.array([ar[bins_sorted == b].sum() for b in ub]) / max(float(ar.sum()), 1e-300)
@@ -874,15 +875,16 @@ def _source_barycentrics(V0, T0, V, T, cand):
     P = np.asarray(V, np.float64)[np.asarray(T, np.int64)]  # (T', 3, 3)
     best, best_b, best_score = None, None, None
     for j in range(cand.shape[1]):
-        c = np.where(cand[:, j] >= 0, cand[:, j], cand[:, 0])
-        S = np.asarray(V0, np.float64)[np.asarray(T0, np.int64)[c]]  # (T', 3, 3)
+        rows = np.arange(len(cand)) if j == 0 else np.flatnonzero(cand[:, j] >= 0)
+        c = cand[rows, j]
+        S = np.asarray(V0, np.float64)[np.asarray(T0, np.int64)[c]]  # (R, 3, 3)
         e1, e2 = S[:, 1] - S[:, 0], S[:, 2] - S[:, 0]
         d00 = np.einsum("ij,ij->i", e1, e1)
         d01 = np.einsum("ij,ij->i", e1, e2)
         d11 = np.einsum("ij,ij->i", e2, e2)
         den = d00 * d11 - d01 * d01
         den = np.where(np.abs(den) > 0, den, 1.0)
-        r = P - S[:, :1]
+        r = P[rows] - S[:, :1]
         d20 = np.einsum("ikj,ij->ik", r, e1)
         d21 = np.einsum("ikj,ij->ik", r, e2)
         v = (d11[:, None] * d20 - d01[:, None] * d21) / den[:, None]
@@ -892,8 +894,9 @@ def _source_barycentrics(V0, T0, V, T, cand):
         if best is None:
             best, best_b, best_score = c.copy(), b, score
         else:
-            better = score > best_score
-            best[better], best_b[better], best_score[better] = c[better], b[better], score[better]
+            better = score > best_score[rows]
+            r_ = rows[better]
+            best[r_], best_b[r_], best_score[r_] = c[better], b[better], score[better]
     return best.astype(np.int32), best_b.astype(np.float32)
 
 

@@ -8,8 +8,10 @@ realistic image synthesis": subdivide where the gradient between adjacent patche
 Cohen, Wallace 1993, ch. 6) and making the uniform mesh coarser by as much keeps the count.
 
 How (:func:`refine_elements`):
-1. Score. Per front element, the largest difference of reflected radiosity luminance
-   (B - E) with an element across one of its edges (of either side, for two-sided surfaces),
+1. Score. Per front element, the largest difference of the luminance of the given per-element
+   exitance (what the renders interpolate; ``radiosity.api`` passes the reflected indirect
+   light rho x H_indirect, as the direct light is recomputed per pixel) with an element across
+   one of its edges (of either side, for two-sided surfaces),
    times its area: the power an error of that size moves. Elements of kind quad (two triangles
    (a, b, c), (a, c, d) over its corners) and triangle are candidates; clusters and emitters are
    not.
@@ -66,11 +68,11 @@ def _front_only(mesh: el.ElementMesh) -> el.ElementMesh:
     )
 
 
-def element_scores(mesh: el.ElementMesh, b_reflected: np.ndarray) -> np.ndarray:
-    """Per FRONT element: area x the largest luminance difference of *b_reflected* (N, 3), per
-    element, both sides) with an element across one of its edges."""
+def element_scores(mesh: el.ElementMesh, values: np.ndarray) -> np.ndarray:
+    """Per FRONT element: area x the largest luminance difference of *values* (N, 3) per element,
+    both sides) with an element across one of its edges."""
     nf = mesh.n_elements - mesh.n_back
-    y = np.asarray(b_reflected, np.float64) @ _LUM
+    y = np.asarray(values, np.float64) @ _LUM
     T = mesh.scene.triangles.astype(np.int64)
     ecode = np.sort(np.stack([T, np.roll(T, -1, 1)], -1), -1).reshape(-1, 2)
     V = int(T.max()) + 1 if len(T) else 1
@@ -95,13 +97,13 @@ def element_scores(mesh: el.ElementMesh, b_reflected: np.ndarray) -> np.ndarray:
     return gap * mesh.area[:nf].astype(np.float64)
 
 
-def refine_elements(mesh: el.ElementMesh, b_reflected: np.ndarray, n_target: int) -> el.ElementMesh:
+def refine_elements(mesh: el.ElementMesh, values: np.ndarray, n_target: int) -> el.ElementMesh:
     """*mesh* with its highest-scoring elements (:func:`element_scores`) cut in four, as many
     as keep the element count (back sides included) within *n_target* (see the module
     docstring). ``element_rules["adaptive_refinement"]`` counts the elements it added."""
     rules = dict(mesh.element_rules or {})
     nf = mesh.n_elements - mesh.n_back
-    score = element_scores(mesh, b_reflected)
+    score = element_scores(mesh, values)
     front = _front_only(mesh)
     T = front.scene.triangles.astype(np.int64)
     starts, etris = front.elem_tri_start, front.elem_tris

@@ -279,7 +279,8 @@ def solve(
     *time_budget* seconds or *max_iterations*); *seed* keys the Philox streams (same seed, same
     device => identical result). *adaptive*: solve first on a mesh of ``1 - ADAPTIVE_SHARE`` of
     the element count, refine where that solution varies most between neighbours
-    (``geometry.refine``) up to the count, and solve on the refined mesh.
+    (its reflected indirect light, ``geometry.refine``) up to the count, and solve on the
+    refined mesh.
     """
     if solver not in ("jacobi", "shooting", "stochastic"):
         raise RadiosityError(f"unknown solver {solver!r} (choose jacobi, shooting or stochastic)")
@@ -304,7 +305,9 @@ def solve(
         kw = dict(rays_per_element=rays_per_element, solver=solver, seed=seed, tol=tol)
         kw.update(max_iterations=max_iterations, shoot_fraction=shoot_fraction, target_error=target_error)
         coarse = solve(ctx, scene, elements=max(1, round(n * (1 - ADAPTIVE_SHARE))), **kw)
-        mesh = refine.refine_elements(coarse.mesh, coarse.B - coarse.E, n)
+        # what the renders interpolate from the mesh: the indirect light (two-pass, Rushmeier
+        # and Reichert recompute the direct light per pixel), reflected: rho x H_indirect
+        mesh = refine.refine_elements(coarse.mesh, coarse.mesh.rho * coarse.H_indirect, n)
     t_all = time.perf_counter()
     timings = {}
     launcher = ctx.launcher
