@@ -362,10 +362,9 @@ def build_elements(
     :data:`BUDGET` (10%), back elements and the contact cut's pieces included, wherever the
     scene's shapes allow that many (each source quad, triangle or cluster bin is at least one
     element). Element counts are step functions of the target area, so the target is fitted
-    (:func:`_fit_scale`) to the count the planner predicts (:func:`_plan`: exact for quads and
-    subdivided triangles, an upper bound for clusters); what the build makes beyond the
-    prediction (the cut's pieces, the clusters' shortfall) is measured and the target refitted
-    with it, at most :data:`MAX_REBUILDS` times, keeping the build closest to N.
+    (:func:`_fit_scale`) to the count the planner predicts (:func:`_plan`, exact without the
+    cut); the pieces the contact cut adds are measured and the target refitted with them, at
+    most :data:`MAX_REBUILDS` times, keeping the build closest to N.
     ``mesh.split_stats`` says what the cut did (None when nothing was cut);
     ``mesh.element_rules`` how many elements each rule made.
     """
@@ -388,7 +387,7 @@ def build_elements(
         if abs(total / want - 1) <= BUDGET_AIM:
             break
         # what the build made beyond the prediction: the cut's pieces (they scale with the
-        # contact length over the element size, 1 / sqrt(f)) and the clusters' shortfall
+        # contact length over the element size, 1 / sqrt(f))
         extra = total - _plan(prep, a_target * f)[1]
         f = _fit_scale(prep, a_target, want, extra, f)
         if any(abs(f / b[3] - 1) < 1e-9 for b in builds):
@@ -431,6 +430,11 @@ def _finish(mesh: ElementMesh, budget) -> ElementMesh:
     """Back elements appended; ``element_rules``: how many elements each rule made."""
     st = mesh.split_stats
     n_front = mesh.n_elements
+    src = mesh.source_scene
+    mesh.tri_source, mesh.tri_source_bary = _source_barycentrics(
+        src.vertices, src.triangles, mesh.scene.vertices, mesh.scene.triangles, mesh._tri_cand
+    )
+    del mesh._tri_cand
     out = _add_back_elements(mesh)
     cut = 0 if st is None else int(st["elements_out"] - st["elements_in"])
     out.element_rules = dict(
@@ -480,7 +484,8 @@ class _Prep:
 
     def bins(self, si):
         """Cluster shape *si*: (normal bin of each triangle, sorted by (bin, Morton code)), the
-        triangle order, and each bin's area fraction."""
+        triangle order, the bins, each bin's area fraction, its triangles (masks) and their
+        positions in it."""
         if si not in self._bins:
             sc, sh = self._scene, self._scene.shapes[si]
             V0 = sc.vertices.astype(np.float64)
@@ -495,8 +500,16 @@ class _Prep:
             ar = self.tri_areas[sh.first_tri : sh.first_tri + sh.tri_count][order]
             bins_sorted = bin_[order].astype(np.int64)
             ub = np.unique(bins_sorted)
-            frac = np.array([ar[bins_sorted == b].sum() for b in ub]) / max(float(ar.sum()), 1e-300)
-            self._bins[si] = (bins_sorted, order, ar, ub, frac)
+            masks = [bins_sorted == b for b in ub]
+            frac = np.array([ar[m].sum() for m in masks]) / max(float(ar.sum()), 1e-300)
+            # each triangle's position in its bin (area up to its middle / the bin's area): a
+            # cluster of nb per bin is a run of equal floor(x nb)
+            xs = []
+            for m in masks:
+                ab = ar[m]
+                cum = np.cumsum(ab)
+                xs.append((cum - ab / 2) / cum[-1])
+            self._bins[si] = (bins_sorted, order, ar, ub, frac, masks, xs)
         return self._bins[si]
 
 
@@ -509,10 +522,15 @@ CLUSTER_RATIO = 1.25
 _SIDE_STEPS = 2.0 ** (np.arange(-8, 9) / 16.0)
 
 
+def _bin_clusters(n_cl, frac):
+    """Clusters asked of a normal bin holding *frac* of a shape's area."""
+    return max(1, int(round(n_cl * frac)))
+
+
 def _plan(prep: _Prep, a_target: float, exact_size: bool = False):
     """Per shape, how :func:`_build_elements` cuts it at target area *a_target*: ("quad",
     nu (Q,), nv (Q,)), ("cluster", n_clusters) or ("tri", n), and the element count that gives
-    (back elements included; clusters are counted as the bins ask, an upper bound).
+    (back elements included; exact, before the contact cut).
     *exact_size*: quads are cut at the target's edge length (``element_size``), not fitted to a
     count."""
     plans, total = [], 0
@@ -551,8 +569,12 @@ def _plan(prep: _Prep, a_target: float, exact_size: bool = False):
             if nt > CLUSTER_RATIO * max(n_target, 1.0):
                 n_cl = max(1, int(round(n_target + carry)))
                 plans.append(("cluster", n_cl))
-                frac = prep.bins(si)[4]
-                count = int(np.maximum(1, np.round(n_cl * frac)).sum())
+                _, _, _, _, frac, _, xs = prep.bins(si)
+                count = 0
+                for fb, x in zip(frac, xs):
+                    nb = _bin_clusters(n_cl, fb)
+                    v = np.minimum(x * nb, nb - 1).astype(np.int64)
+                    count += 1 + int(np.count_nonzero(v[1:] != v[:-1]))
                 carry += n_target - count
             else:
                 # wanted n^2 = r, rounded in log space; the rounding error is carried over to
@@ -655,15 +677,12 @@ def _build_elements(
                 w = np.zeros((len(used), 4))
                 w[:, 0] = 1
                 t = remap[tris].astype(np.int32)
-                bins_sorted, order, ar, _, _ = prep.bins(si)
+                bins_sorted, order, ar, _, frac, masks, xs = prep.bins(si)
                 cl_sorted = np.zeros(len(order), np.int64)
                 next_id = 0
-                for b in np.unique(bins_sorted):  # clusters never straddle normal bins
-                    m = bins_sorted == b
-                    ab = ar[m]
-                    nb = max(1, int(round(n_cl * ab.sum() / ar.sum())))
-                    cum = np.cumsum(ab)
-                    local = np.minimum((cum - ab / 2) / cum[-1] * nb, nb - 1).astype(np.int64)
+                for m, fb, x in zip(masks, frac, xs):  # clusters never straddle normal bins
+                    nb = _bin_clusters(n_cl, fb)
+                    local = np.minimum(x * nb, nb - 1).astype(np.int64)
                     local = np.cumsum(np.r_[True, np.diff(local) != 0]) - 1
                     cl_sorted[m] = local + next_id
                     next_id += int(local[-1]) + 1
@@ -841,9 +860,7 @@ def _build_elements(
         target_area=a_target,
     )
     mesh.split_stats = split_stats
-    mesh.tri_source, mesh.tri_source_bary = _source_barycentrics(
-        scene.vertices, scene.triangles, verts, triangles, tri_cand
-    )
+    mesh._tri_cand = tri_cand  # the source map is made for the build that is kept (_finish)
     return mesh
 
 
