@@ -149,6 +149,7 @@ class ElementMesh:
             self.scene.triangles,
             self.scene.tri_shape,
         ]
+        arrays += [a for a in (self.tri_source, self.tri_source_bary) if a is not None]
         return int(sum(a.nbytes for a in arrays))
 
     def tri_normals(self) -> np.ndarray:

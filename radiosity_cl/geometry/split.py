@@ -35,13 +35,13 @@ shape shorter in total than ``MIN_REL_LENGTH`` element sizes within an element a
 (stats ``segments_ignored``); coplanar overlaps are not cut; contacts inside one shape (a
 self-intersecting mesh) are not looked for.
 
-Cost (CPU seconds, 2-core machine shared by other jobs, default 1000 elements; a default
-``build_elements`` cuts up to 3 times, see ``elements.build_elements``): Cornell box 0.2 per cut
-(1.6k refined triangles); office ~2 (29k); bathroom (592k, ~4.5k rebuilt triangles) 12-17 for
-the first cut (contacts 3.5-5, the per-triangle loop 5.5-9) and 10-12 for each rebuild
-(contacts ~2, the loop ~6: small numpy operations per cell edge; vectorising them per triangle
-did not make it measurably faster). The loop is what to vectorise next, across triangles
-(grouped by number of cuts); then the 3 whole builds of the budget search.
+Cost (process CPU seconds of ``build_elements``, 2-core machine shared by ~8 jobs, default 1000
+elements): Cornell box 0.08-0.11 with the cut (0.03 without); office ~5 (2 builds); bathroom
+(592k triangles, ~3.3k rebuilt per cut) ~27 (2 builds; 8.5 without the cut, 3.6 of it the BSDF
+albedos), of which per cut: contacts ~3.5 (the pair search ~1.6), the per-triangle loop ~2 (plain
+Python floats per point: numpy's per-call overhead on 3-vectors cost 10x more), whole-mesh numpy
+passes ~2. What to speed up next: the pair search (a source-level search shared by the
+budget's builds), then restricting the whole-mesh passes to the triangles near contacts.
 """
 
 from __future__ import annotations
@@ -555,8 +555,8 @@ def split_contacts(
     edge_pts = {}
     if len(ek_lo):
         o = np.lexsort((ek_t, ek_hi, ek_lo))
-        for lo_, hi_, t_ in zip(ek_lo[o].tolist(), ek_hi[o].tolist(), ek_t[o].tolist()):
-            L = float(np.linalg.norm(V[hi_] - V[lo_]))
+        lengths = np.linalg.norm(V[ek_hi[o]] - V[ek_lo[o]], axis=1).tolist()
+        for lo_, hi_, t_, L in zip(ek_lo[o].tolist(), ek_hi[o].tolist(), ek_t[o].tolist(), lengths):
             lst = edge_pts.setdefault((lo_, hi_), [])
             if not lst or (t_ - lst[-1]) * L > tol:
                 lst.append(t_)
@@ -879,8 +879,11 @@ def _fan(ring, tol):
     if n == 3:
         return [tuple(ring)]
     X = [p[1] for p in ring]
-    x0 = X[0]
-    scale = max(sum((y[i] - x0[i]) ** 2 for i in range(3)) for y in X) ** 0.5
+    x0, s2 = X[0], 0.0
+    for y in X:
+        d0, d1, d2 = y[0] - x0[0], y[1] - x0[1], y[2] - x0[2]
+        s2 = max(s2, d0 * d0 + d1 * d1 + d2 * d2)
+    scale = s2**0.5
     lim = tol * scale
     for a in range(n):
         xa = X[a]
