@@ -36,7 +36,7 @@ shape shorter in total than ``MIN_REL_LENGTH`` element sizes within an element a
 self-intersecting mesh) are not looked for.
 
 Cost (process CPU seconds of ``build_elements``, 2-core machine shared by ~8 jobs, default 1000
-elements): Cornell box 0.08-0.11 with the cut (0.03 without); office ~5 (2 builds); bathroom
+elements): Cornell box 0.08-0.11 with the cut (0.03 without); office 2-5 (2 builds); bathroom
 (592k triangles, ~3.3k rebuilt per cut) ~27 (2 builds; 8.5 without the cut, 3.6 of it the BSDF
 albedos), of which per cut: contacts ~3.5 (the pair search ~1.6), the per-triangle loop ~2 (plain
 Python floats per point: numpy's per-call overhead on 3-vectors cost 10x more), whole-mesh numpy
