@@ -30,6 +30,14 @@ How (:func:`refine_elements`):
    of its triangles, with one value, not a point where two linear pieces disagree.
 
 Back elements are dropped and made again for the refined front elements.
+
+Measured (``radiosity.api.solve(adaptive=True)``, 70% uniform + refinement, against a uniform
+mesh of the same count; two-pass 48x48 at 256 spp vs path at 1024 spp, 4096 rays per element,
+relMSE mean +- standard error over 3 solve seeds): Cornell box 250 elements 0.00164 +- 0.00004
+uniform, 0.00164 +- 0.00004 adaptive; 510: 0.00105 +- 0.00001 and 0.00111 +- 0.00005; the lit
+room of tests/data/scenes/two_rooms.xml 250: 0.00079 +- 0.00005 and 0.00082 +- 0.00009; 505:
+0.00062 +- 0.00010 and 0.00045 +- 0.00002. (Scoring B - E instead of rho H_indirect: Cornell
+250 0.00176 +- 0.00003, worse.) No clear win, and the coarse solve costs time: not the default.
 """
 
 from __future__ import annotations
