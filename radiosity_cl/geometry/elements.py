@@ -12,9 +12,10 @@ How a shape is cut
   depends only on that edge's length, so quads sharing an edge (by vertex index) agree on it.
 - Spheres, disks and meshes: each triangle is cut into ``n^2`` triangles by a uniform barycentric
   grid, with one ``n`` per shape (so shared edges always match).
-- Large fine meshes, whose triangle count exceeds the shape's element target by more than 2x, are
-  NOT subdivided: their triangles are grouped into clusters (one element = many triangles,
-  contiguous runs in (dominant normal axis, Morton order of the centroid), of about equal area).
+- Large fine meshes, whose triangle count exceeds the shape's element target by more than
+  ``CLUSTER_RATIO`` (1.25x), are NOT subdivided: their triangles are grouped into clusters (one
+  element = many triangles, contiguous runs in (dominant normal axis, Morton order of the
+  centroid), of about equal area).
   ``tri_element`` then maps many triangles to one element. Such an element's ``corners`` name a
   planar PROXY rectangle (same centroid, mean normal and area, long side along the principal
   axis of its triangles), whose 4 vertices are appended to ``mesh.scene.vertices`` after the
@@ -51,6 +52,7 @@ either, :data:`DEFAULT_ELEMENTS`.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import itertools
 import math
 
@@ -99,6 +101,13 @@ class ElementMesh:
     # in; -1 on the grids of rectangles and cubes, whose cells may cross their quads' diagonals
     # (geometry.element_lookup finds those geometrically). None: not known (a loaded solution)
     tri_source: np.ndarray | None = None
+    element_rules: dict | None = None  # how many elements each rule made (see build_elements)
+    # element -> source geometry: refined triangle t has its centroid in source triangle
+    # tri_origin[t] (an index into source_scene.triangles, also on the quad grids), its corners at
+    # barycentric coordinates tri_origin_bary[t] (3 corners x 3) there; with elem_tris / tri_element
+    # this says which source triangle and which barycentric region each element covers
+    tri_origin: np.ndarray | None = None  # int32 (T',)
+    tri_origin_bary: np.ndarray | None = None  # float32 (T', 3, 3)
 
     def __post_init__(self):
         N, T = len(self.area), len(self.tri_element)
@@ -144,6 +153,7 @@ class ElementMesh:
             self.scene.triangles,
             self.scene.tri_shape,
         ]
+        arrays += [a for a in (self.tri_source, self.tri_origin, self.tri_origin_bary) if a is not None]
         return int(sum(a.nbytes for a in arrays))
 
     def tri_normals(self) -> np.ndarray:
@@ -286,8 +296,17 @@ def _cluster_proxies(cl, tri_element, tc, ta, normal, centroid, area):
     return np.stack([c - hu - hv, c + hu - hv, c + hu + hv, c - hu + hv], 1)
 
 
+def _sides(scene) -> np.ndarray:
+    """Per source triangle: 2 on two-sided surfaces (they get one element per side), else 1."""
+    if not len(scene.shapes):
+        return np.ones(len(scene.triangles))
+    bsdf_of_shape = np.array([s.bsdf for s in scene.shapes], np.int64)
+    return np.where(_twosided(scene)[bsdf_of_shape[scene.tri_shape]], 2.0, 1.0)
+
+
 def _target_area(scene, elements, element_size):
-    total = float(scene.tri_areas().sum())
+    """The target element area: ``element_size ** 2``, or the area of all element sides (two-sided
+    surfaces counted twice) over the element count."""
     if element_size is not None:
         if not element_size > 0:
             raise RadiosityError(f"element size must be > 0 (got {element_size})")
@@ -295,6 +314,7 @@ def _target_area(scene, elements, element_size):
     n = DEFAULT_ELEMENTS if elements is None else elements
     if not n >= 1:
         raise RadiosityError(f"element count must be >= 1 (got {elements})")
+    total = float((scene.tri_areas().astype(np.float64) * _sides(scene)).sum())
     if total <= 0:
         raise RadiosityError("the scene has no surface area to mesh")
     return total / float(n)
@@ -315,17 +335,16 @@ def estimate_element_count(
     ta = scene.tri_areas().astype(np.float64)
     if len(ta) == 0:
         return 0
-    twosided = np.array([bool(b.twosided) for b in scene.bsdfs], bool) if scene.bsdfs else np.zeros(1, bool)
-    bsdf_of_shape = np.array([s.bsdf for s in scene.shapes], np.int64)
-    sides = np.where(twosided[bsdf_of_shape[scene.tri_shape]], 2.0, 1.0) if len(scene.shapes) else 1.0
-    n = float((ta / a_target * sides).sum())
+    n = float((ta / a_target * _sides(scene)).sum())
     return int(min(max(n, float(len(ta))), 2.0**62))
 
 
-#: how far the pieces of the contact cut may push the element count above that of the uncut mesh
-#: before the mesh is rebuilt coarser: each rebuild repeats the whole meshing and cut, and the
-#: budget the element count is held to is 10%
-SPLIT_BUDGET = 0.10
+#: an element count asked for (``elements=N``) is honoured within this fraction; the first build
+#: is kept when it lands within BUDGET_AIM of N, else the mesh is rebuilt (at most MAX_REBUILDS
+#: times) with a target corrected by what the first build made beyond the planner's prediction
+BUDGET = 0.10
+BUDGET_AIM = 0.05
+MAX_REBUILDS = 2
 
 
 def build_elements(
@@ -342,66 +361,272 @@ def build_elements(
     elements), and ``tri_element`` mapping each refined triangle to its element.
 
     *follow_contacts* (default ``split.ENABLED``): cut the elements along the lines where other
-    surfaces touch or pierce them (``geometry.split``). The pieces count against *elements*: when
-    they add more than ``SPLIT_BUDGET`` (10%), the mesh is rebuilt with coarser targets (see below),
-    keeping the count closest to that of the mesh without the cut.
-    ``mesh.split_stats`` says what the cut did (None when nothing was cut).
+    surfaces touch or pierce them (``geometry.split``).
+
+    Element budget: with ``elements=N`` (or the default) the mesh has N elements within
+    :data:`BUDGET` (10%), back elements and the contact cut's pieces included, wherever the
+    scene's shapes allow that many (each source quad, triangle or cluster bin is at least one
+    element). Element counts are step functions of the target area, so the target is fitted
+    (:func:`_fit_scale`) to the count the planner predicts (:func:`_plan`, exact without the
+    cut); the pieces the contact cut adds are measured and the target refitted with them, at
+    most :data:`MAX_REBUILDS` times, keeping the build closest to N.
+    ``mesh.split_stats`` says what the cut did (None when nothing was cut);
+    ``mesh.element_rules`` how many elements each rule made.
     """
     if elements is not None and element_size is not None:
         raise RadiosityError("give an element count or an element size, not both")
     a_target = _target_area(scene, elements, element_size)
     follow = split.ENABLED if follow_contacts is None else bool(follow_contacts)
     cache = {}  # what the contact search can reuse between the builds below
-    mesh = _build_elements(scene, a_target, follow, cache)
+    prep = _Prep(scene)
+    alb = _diffuse_albedos(scene)
+    if element_size is not None:
+        return _finish(_build_elements(scene, a_target, follow, cache, alb, prep, exact_size=True), None)
+    want = float(DEFAULT_ELEMENTS if elements is None else elements)
+    f = _fit_scale(prep, a_target, want, 0.0, 1.0)
+    builds = []
+    for _ in range(1 + MAX_REBUILDS):
+        m = _build_elements(scene, a_target * f, follow, cache, alb, prep)
+        total = _count_with_backs(m)
+        builds.append((abs(math.log(total / want)), len(builds), m, f, total))
+        if abs(total / want - 1) <= BUDGET_AIM:
+            break
+        # what the build made beyond the prediction: the cut's pieces (they scale with the
+        # contact length over the element size, 1 / sqrt(f))
+        extra = total - _plan(prep, a_target * f)[1]
+        f = _fit_scale(prep, a_target, want, extra, f)
+        if any(abs(f / b[3] - 1) < 1e-9 for b in builds):
+            break
+    _, _, mesh, _, _ = min(builds, key=lambda b: b[:2])
+    return _finish(mesh, dict(elements_asked=int(want), builds=[b[4] for b in builds]))
+
+
+def _twosided(scene) -> np.ndarray:
+    """Per BSDF: two-sided (its surfaces get one element per side)."""
+    return np.array([bool(b.twosided) for b in scene.bsdfs], bool) if scene.bsdfs else np.zeros(1, bool)
+
+
+def _count_with_backs(m: ElementMesh) -> int:
+    """Element count of *m* once its back elements are added."""
+    return int(m.n_elements + _twosided(m.scene)[m.bsdf].sum())
+
+
+def _fit_scale(prep, a_target, want, extra, f_extra):
+    """The scale f of the target area whose predicted count (:func:`_plan`, plus *extra*
+    elements measured at scale *f_extra*, scaled by sqrt(f_extra / f)) is closest to *want*
+    (in ratio). Counts fall as f grows (steps); bisection in log space on where they cross
+    *want*, then the better of the two sides."""
+
+    def count(f):
+        return _plan(prep, a_target * f)[1] + extra * math.sqrt(f_extra / f)
+
+    lo, hi = -12.0, 12.0  # log2 f; 20 halvings resolve it to 24 / 2^20 ~ 2e-5
+    for _ in range(20):
+        mid = 0.5 * (lo + hi)
+        if count(2.0**mid) > want:
+            lo = mid
+        else:
+            hi = mid
+    cands = [2.0**lo, 2.0**hi]
+    return min(cands, key=lambda f: (abs(math.log(max(count(f), 1e-300) / want)), -f))
+
+
+def _finish(mesh: ElementMesh, budget) -> ElementMesh:
+    """Back elements appended; ``element_rules``: how many elements each rule made."""
     st = mesh.split_stats
-    if (
-        st is not None
-        and element_size is None
-        and st["elements_out"] > (1 + SPLIT_BUDGET) * st["elements_in"]
-    ):
-        # the pieces count against the budget: coarser targets until the count is within 10% of
-        # that of the mesh without the cut (at most 4 more builds; element counts are step
-        # functions of the target: a scale that undershoots is bisected, in log space, with the
-        # last one that overshot), keeping the count closest to it in ratio (a coarser target
-        # can halve a subdivided shape's elements: the office goes 1472 -> 1634 with the cut,
-        # 706 with a 10% coarser target)
-        want, tries = st["elements_in"], []
-        over, under = 1.0, None
-        f = mesh.n_elements / want
-        builds = [mesh]
-        for _ in range(2):
-            m = _build_elements(scene, a_target * f, follow, cache)
-            builds.append(m)
-            tries.append(m.n_elements)
-            if (1 - SPLIT_BUDGET) * want <= m.n_elements <= (1 + SPLIT_BUDGET) * want:
-                break
-            if m.n_elements > (1 + SPLIT_BUDGET) * want:
-                over = f
+    n_front = mesh.n_elements
+    src = mesh.source_scene
+    mesh.tri_origin, mesh.tri_origin_bary = _source_barycentrics(
+        src.vertices, src.triangles, mesh.scene.vertices, mesh.scene.triangles, mesh._tri_cand
+    )
+    del mesh._tri_cand
+    out = _add_back_elements(mesh)
+    cut = 0 if st is None else int(st["elements_out"] - st["elements_in"])
+    out.element_rules = dict(
+        subdivision=int(n_front - cut),  # the target area's grids and clusters
+        contact_cuts=cut,  # pieces the cut along contact lines added
+        back_sides=int(out.n_back),  # one per element of a two-sided surface
+        adaptive_refinement=0,
+    )
+    if budget is not None:
+        out.element_rules["budget"] = budget
+    return out
+
+
+class _Prep:
+    """What the element counts of a scene depend on besides the target area, computed once per
+    :func:`build_elements` call (the budget search evaluates many targets)."""
+
+    def __init__(self, scene: Scene):
+        V0 = scene.vertices.astype(np.float64)
+        ta = scene.tri_areas().astype(np.float64)
+        self.tri_areas = scene.tri_areas()
+        twosided = _twosided(scene)
+        self.sides = []  # 2 on two-sided surfaces (their elements get a back element)
+        self.quad_lu, self.quad_lv = [], []  # per quad shape: the longer of each pair of edges
+        self.n_tris, self.area = [], []
+        self.bin_frac = []  # cluster shapes: area fraction of each normal bin (see _cluster_bins)
+        self._bins = {}
+        self._scene = scene
+        for sh in scene.shapes:
+            self.sides.append(2 if twosided[sh.bsdf] else 1)
+            self.n_tris.append(sh.tri_count)
+            self.area.append(float(ta[sh.first_tri : sh.first_tri + sh.tri_count].sum()))
+            if sh.quads is not None and len(sh.quads):
+                p = V0[np.asarray(sh.quads, np.int64)]
+                n = np.linalg.norm
+                self.quad_lu.append(np.maximum(n(p[:, 1] - p[:, 0], axis=1), n(p[:, 2] - p[:, 3], axis=1)))
+                self.quad_lv.append(np.maximum(n(p[:, 3] - p[:, 0], axis=1), n(p[:, 2] - p[:, 1], axis=1)))
             else:
-                under = f
-            f = math.sqrt(over * under) if under is not None else f * m.n_elements / want
-        best = min(builds, key=lambda m: abs(math.log(m.n_elements / want)))
-        mesh = best
-        if mesh.split_stats is not None:
-            mesh.split_stats["budget"] = {
-                "elements_without_cut": int(want),
-                "first_build": int(st["elements_out"]),
-                "rebuilds": tries,
-            }
-    return _add_back_elements(mesh)
+                self.quad_lu.append(None)
+                self.quad_lv.append(None)
+        q = [i for i, x in enumerate(self.quad_lu) if x is not None]
+        self.q_lu = np.concatenate([self.quad_lu[i] for i in q]) if q else np.zeros(0)
+        self.q_lv = np.concatenate([self.quad_lv[i] for i in q]) if q else np.zeros(0)
+        self.q_start = np.r_[0, np.cumsum([len(self.quad_lu[i]) for i in q])[:-1]].astype(np.int64)
+        if not q:
+            self.q_start = np.zeros(0, np.int64)
+
+    def bins(self, si):
+        """Cluster shape *si*: (normal bin of each triangle, sorted by (bin, Morton code)), the
+        triangle order, the bins, each bin's area fraction, its triangles (masks) and their
+        positions in it."""
+        if si not in self._bins:
+            sc, sh = self._scene, self._scene.shapes[si]
+            V0 = sc.vertices.astype(np.float64)
+            tris = sc.triangles[sh.first_tri : sh.first_tri + sh.tri_count].astype(np.int64)
+            p = V0[tris]
+            nrm = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+            ax = np.argmax(np.abs(nrm), 1)
+            sign = np.take_along_axis(nrm, ax[:, None], 1)[:, 0] < 0
+            bin_ = (ax * 2 + sign).astype(np.uint64)
+            code = (bin_ << np.uint64(32)) | _morton(p.mean(1))
+            order = np.argsort(code, kind="stable")
+            ar = self.tri_areas[sh.first_tri : sh.first_tri + sh.tri_count][order]
+            bins_sorted = bin_[order].astype(np.int64)
+            ub = np.unique(bins_sorted)
+            masks = [bins_sorted == b for b in ub]
+            frac = np.array([ar[m].sum() for m in masks]) / max(float(ar.sum()), 1e-300)
+            # each triangle's position in its bin (area up to its middle / the bin's area): a
+            # cluster of nb per bin is a run of equal floor(x nb)
+            xs = []
+            for m in masks:
+                ab = ar[m]
+                cum = np.cumsum(ab)
+                xs.append((cum - ab / 2) / cum[-1])
+            self._bins[si] = (bins_sorted, order, ar, ub, frac, masks, xs)
+        return self._bins[si]
 
 
-def _build_elements(scene: Scene, a_target: float, follow_contacts: bool, cache=None) -> ElementMesh:
+#: a triangle shape with more triangles than this times its element share is clustered, not
+#: subdivided: subdividing makes at least one element per triangle, so a shape just under the
+#: threshold gets up to this many times its share (and the count jumps where shapes switch)
+CLUSTER_RATIO = 1.25
+
+#: edge lengths tried for a quad shape, relative to the target's (see _plan)
+_SIDE_STEPS = 2.0 ** (np.arange(-8, 9) / 16.0)
+
+
+def _bin_clusters(n_cl, frac):
+    """Clusters asked of a normal bin holding *frac* of a shape's area."""
+    return max(1, int(round(n_cl * frac)))
+
+
+def _plan(prep: _Prep, a_target: float, exact_size: bool = False):
+    """Per shape, how :func:`_build_elements` cuts it at target area *a_target*: ("quad",
+    nu (Q,), nv (Q,)), ("cluster", n_clusters) or ("tri", n), and the element count that gives
+    (back elements included; exact, before the contact cut).
+    *exact_size*: quads are cut at the target's edge length (``element_size``), not fitted to a
+    count."""
+    plans, total = [], 0
+    carry = 0.0  # elements wanted but not yet made
+    side = np.sqrt(a_target)
+    # per-edge counts from lengths (opposite edges of a parallelogram agree), with one edge
+    # length per quad shape: of the lengths within a factor 2^(1/2) of the target's, the one
+    # whose count is nearest the shape's share plus what earlier shapes left over (quads of a
+    # shape share edges; different shapes share no vertex); all shapes and steps at once
+    steps = np.ones(1) if exact_size else _SIDE_STEPS
+    if len(prep.q_start):
+        sides = side * steps[:, None]
+        NU = np.maximum(1, np.ceil(prep.q_lu[None] / sides - 1e-6)).astype(np.int64)
+        NV = np.maximum(1, np.ceil(prep.q_lv[None] / sides - 1e-6)).astype(np.int64)
+        QC = np.add.reduceat(NU * NV, prep.q_start, axis=1).T.tolist()  # (quad shapes, steps)
+    tie = np.abs(steps - 1.0).tolist()
+    qj = 0
+    for si in range(len(prep.sides)):
+        lu = prep.quad_lu[si]
+        if lu is not None:
+            wanted = prep.area[si] / a_target + carry
+            counts = QC[qj]
+            k, best = 0, None
+            for i, c in enumerate(counts):
+                d = abs(c - wanted)
+                if best is None or d < best or (d == best and tie[i] < tie[k]):
+                    k, best = i, d
+            q0 = prep.q_start[qj]
+            plans.append(("quad", NU[k, q0 : q0 + len(lu)], NV[k, q0 : q0 + len(lu)]))
+            qj += 1
+            count = int(counts[k])
+            carry = wanted - count
+        elif prep.n_tris[si]:
+            n_target = prep.area[si] / a_target
+            nt = prep.n_tris[si]
+            if nt > CLUSTER_RATIO * max(n_target, 1.0):
+                n_cl = max(1, int(round(n_target + carry)))
+                plans.append(("cluster", n_cl))
+                _, _, _, _, frac, _, xs = prep.bins(si)
+                count = 0
+                for fb, x in zip(frac, xs):
+                    nb = _bin_clusters(n_cl, fb)
+                    v = np.minimum(x * nb, nb - 1).astype(np.int64)
+                    count += 1 + int(np.count_nonzero(v[1:] != v[:-1]))
+                carry += n_target - count
+            else:
+                # wanted n^2 = r, rounded in log space; the rounding error is carried over to
+                # the next subdivided shape so that the total stays near the target
+                r = max(n_target + carry, 0.0) / nt
+                n = max(1, int(np.floor(np.sqrt(r))))
+                if r > n * (n + 1):
+                    n += 1
+                carry += n_target - nt * n * n
+                plans.append(("tri", n))
+                count = nt * n * n
+        else:
+            plans.append(None)
+            count = 0
+        total += count * prep.sides[si]
+    return plans, total
+
+
+def _diffuse_albedos(scene: Scene) -> np.ndarray:
+    """(B, 3) float32: each BSDF's diffuse albedo. Computed once per :func:`build_elements`
+    and shared by its rebuilds: a plastic's tabulated microfacet albedo costs ~1.5 s."""
+    if not scene.bsdfs:
+        return np.zeros((1, 3), np.float32)
+    return np.stack([np.asarray(b.diffuse_albedo(scene.textures), np.float32) for b in scene.bsdfs])
+
+
+def _build_elements(
+    scene: Scene,
+    a_target: float,
+    follow_contacts: bool,
+    cache=None,
+    alb=None,
+    prep=None,
+    exact_size: bool = False,
+) -> ElementMesh:
     V0 = scene.vertices.astype(np.float64)
-    tri_area0 = scene.tri_areas()
+    if prep is None:
+        prep = _Prep(scene)
+    plans, _ = _plan(prep, a_target, exact_size)
 
     new_src, new_w = [], []  # per new vertex: 4 source indices and weights
     new_tris, tri_elem = [], []
     tri_src = []  # per refined triangle: its source triangle (-1: a quad grid's)
     el_kind, el_shape, el_corners = [], [], []
     elem_tris_lists = []  # per element: list of refined triangle ids (local to the arrays we build)
+    tri_cand = []  # per refined triangle: the source triangle(s) it lies in (2 for quads, else -1)
     shapes_out = []
-    carry = 0.0  # elements wanted but not yet made (subdivided triangle shapes)
     nv_total = 0
     nt_total = 0
     ne_total = 0
@@ -409,18 +634,14 @@ def _build_elements(scene: Scene, a_target: float, follow_contacts: bool, cache=
     for si, sh in enumerate(scene.shapes):
         tris = scene.triangles[sh.first_tri : sh.first_tri + sh.tri_count].astype(np.int64)
         first_tri = nt_total
-        if sh.quads is not None and len(sh.quads):
+        plan = plans[si]
+        if plan is not None and plan[0] == "quad":
             rows, srcs, ws, cells_all = [], [], [], []
             base = 0
+            qsrc = _quad_source_triangles(tris, np.asarray(sh.quads, np.int64)) + sh.first_tri
+            tri_cand.append(np.repeat(qsrc, 2 * plan[1] * plan[2], 0))
             for qi, q in enumerate(np.asarray(sh.quads, np.int64)):
-                p = V0[q]
-                lu = max(np.linalg.norm(p[1] - p[0]), np.linalg.norm(p[2] - p[3]))
-                lv = max(np.linalg.norm(p[3] - p[0]), np.linalg.norm(p[2] - p[1]))
-                # per-edge counts from lengths (opposite edges of a parallelogram agree)
-                side = np.sqrt(a_target)
-                nu = max(1, int(np.ceil(lu / side - 1e-6)))
-                nv = max(1, int(np.ceil(lv / side - 1e-6)))
-                k, s_, w_, cells = _quad_grid(q, nu, nv, qi)
+                k, s_, w_, cells = _quad_grid(q, int(plan[1][qi]), int(plan[2][qi]), qi)
                 rows.append(k)
                 srcs.append(s_)
                 ws.append(w_)
@@ -451,13 +672,11 @@ def _build_elements(scene: Scene, a_target: float, follow_contacts: bool, cache=
             nt_total += len(t)
             ne_total += ne
             sh_new = dataclasses.replace(sh, first_tri=first_tri, tri_count=len(t), quads=quads_new)
-        elif len(tris):
-            area_s = float(tri_area0[sh.first_tri : sh.first_tri + sh.tri_count].sum())
-            n_target = area_s / a_target
+        elif plan is not None:
             used = np.unique(tris)
-            if len(tris) > 2 * max(n_target, 1.0):
+            if plan[0] == "cluster":
                 # cluster: group the source triangles, keep them as they are
-                n_cl = max(1, int(round(n_target)))
+                n_cl = plan[1]
                 remap = np.full(len(V0), -1, np.int64)
                 remap[used] = np.arange(len(used)) + nv_total
                 src = np.zeros((len(used), 4), np.int64)
@@ -465,28 +684,18 @@ def _build_elements(scene: Scene, a_target: float, follow_contacts: bool, cache=
                 w = np.zeros((len(used), 4))
                 w[:, 0] = 1
                 t = remap[tris].astype(np.int32)
-                p = V0[tris]
-                nrm = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-                ax = np.argmax(np.abs(nrm), 1)
-                sign = np.take_along_axis(nrm, ax[:, None], 1)[:, 0] < 0
-                bin_ = (ax * 2 + sign).astype(np.uint64)
-                code = (bin_ << np.uint64(32)) | _morton(p.mean(1))
-                order = np.argsort(code, kind="stable")
-                ar = tri_area0[sh.first_tri : sh.first_tri + sh.tri_count][order]
-                bins_sorted = bin_[order].astype(np.int64)
+                bins_sorted, order, ar, _, frac, masks, xs = prep.bins(si)
                 cl_sorted = np.zeros(len(order), np.int64)
                 next_id = 0
-                for b in np.unique(bins_sorted):  # clusters never straddle normal bins
-                    m = bins_sorted == b
-                    ab = ar[m]
-                    nb = max(1, int(round(n_cl * ab.sum() / ar.sum())))
-                    cum = np.cumsum(ab)
-                    local = np.minimum((cum - ab / 2) / cum[-1] * nb, nb - 1).astype(np.int64)
+                for m, fb, x in zip(masks, frac, xs):  # clusters never straddle normal bins
+                    nb = _bin_clusters(n_cl, fb)
+                    local = np.minimum(x * nb, nb - 1).astype(np.int64)
                     local = np.cumsum(np.r_[True, np.diff(local) != 0]) - 1
                     cl_sorted[m] = local + next_id
                     next_id += int(local[-1]) + 1
                 t = t[order]  # refined triangles grouped by cluster
                 tri_src.append(sh.first_tri + order)
+                tri_cand.append(np.stack([sh.first_tri + order, np.full(len(order), -1)], 1))
                 ne = int(cl_sorted[-1]) + 1
                 new_src.append(src)
                 new_w.append(w)
@@ -498,13 +707,7 @@ def _build_elements(scene: Scene, a_target: float, follow_contacts: bool, cache=
                 starts = np.searchsorted(cl_sorted, np.arange(ne + 1))
                 elem_tris_lists.append([np.arange(starts[e], starts[e + 1]) + nt_total for e in range(ne)])
             else:
-                # wanted n^2 = r, rounded in log space; the rounding error is carried over to the
-                # next subdivided shape so that the total stays near the target
-                r = max(n_target + carry, 0.0) / len(tris)
-                n = max(1, int(np.floor(np.sqrt(r))))
-                if r > n * (n + 1):
-                    n += 1
-                carry += n_target - len(tris) * n * n
+                n = plan[1]
                 keys, srcs, ws, cells = _tri_grid(tris, n, 0)
                 uniq, first, inv = np.unique(keys, axis=0, return_index=True, return_inverse=True)
                 inv = inv.ravel()
@@ -518,6 +721,8 @@ def _build_elements(scene: Scene, a_target: float, follow_contacts: bool, cache=
                     sh.first_tri + np.repeat(np.arange(len(tris)), len(cells) // max(len(tris), 1))
                 )
                 ne = len(t)
+                parent = sh.first_tri + np.repeat(np.arange(len(tris)), n * n)
+                tri_cand.append(np.stack([parent, np.full(ne, -1)], 1))
                 new_src.append(src)
                 new_w.append(w)
                 new_tris.append(t)
@@ -558,6 +763,7 @@ def _build_elements(scene: Scene, a_target: float, follow_contacts: bool, cache=
     vclose = interp(scene.vertices_close)
     vclose = None if vclose is None else vclose.astype(np.float32)
     triangles = np.concatenate(new_tris).astype(np.int32)
+    tri_cand = np.concatenate(tri_cand).astype(np.int64)
     tri_element = np.concatenate(tri_elem).astype(np.int32)
     tri_source = np.concatenate(tri_src).astype(np.int32)
     tri_shape = np.concatenate([np.full(s.tri_count, i, np.int32) for i, s in enumerate(shapes_out)])
@@ -577,25 +783,17 @@ def _build_elements(scene: Scene, a_target: float, follow_contacts: bool, cache=
             cache=cache,
         )
         if res is not None:
-            (
-                verts,
-                normals,
-                uvs,
-                vclose,
-                triangles,
-                tri_shape,
-                shapes_out,
-                tri_element,
-                kind,
-                corners,
-                shape,
-                elem_tris_lists,
-            ) = _apply_split(
+            cut = _apply_split(
                 res, verts, normals, uvs, vclose, triangles, tri_shape, shapes_out, kind, corners, shape
             )
+            verts, normals, uvs, vclose = cut.verts, cut.normals, cut.uvs, cut.vclose
+            triangles, tri_shape, shapes_out = cut.triangles, cut.tri_shape, cut.shapes
+            tri_element, kind, corners, shape = cut.tri_element, cut.kind, cut.corners, cut.shape
+            elem_tris_lists = cut.elem_tris_lists
             ne_total = len(kind)
             split_stats = res.stats
             tri_source = tri_source[res.tri_parent]
+            tri_cand = tri_cand[res.tri_parent]
 
     refined = dataclasses.replace(
         scene,
@@ -643,11 +841,8 @@ def _build_elements(scene: Scene, a_target: float, follow_contacts: bool, cache=
 
     bsdf_of_shape = np.array([s.bsdf for s in scene.shapes], np.int32)
     bsdf = bsdf_of_shape[shape]
-    alb = (
-        np.stack([np.asarray(b.diffuse_albedo(scene.textures), np.float32) for b in scene.bsdfs])
-        if scene.bsdfs
-        else np.zeros((1, 3), np.float32)
-    )
+    if alb is None:
+        alb = _diffuse_albedos(scene)
     rho = alb[bsdf].astype(np.float32)
     em_shape = np.stack([np.asarray(s.emission, np.float32) for s in scene.shapes])
     with np.errstate(over="ignore"):  # exitance beyond float32 becomes inf: the solve refuses it, by name
@@ -679,7 +874,79 @@ def _build_elements(scene: Scene, a_target: float, follow_contacts: bool, cache=
         tri_source=tri_source,
     )
     mesh.split_stats = split_stats
+    mesh._tri_cand = tri_cand  # the source map is made for the build that is kept (_finish)
     return mesh
+
+
+def _quad_source_triangles(tris, quads):
+    """(Q, 2): the shape's triangles (indices into *tris*) (a, b, c) and (a, c, d) of each quad
+    (a, b, c, d), matched by vertex set (-1 where one was dropped)."""
+    key = np.sort(tris, 1)
+    n = int(max(tris.max(initial=0), quads.max(initial=0))) + 1
+    code = (key[:, 0] * n + key[:, 1]) * n + key[:, 2]
+    o = np.argsort(code, kind="stable")
+    out = np.full((len(quads), 2), -1, np.int64)
+    for j, cols in enumerate(([0, 1, 2], [0, 2, 3])):
+        k = np.sort(quads[:, cols], 1)
+        c = (k[:, 0] * n + k[:, 1]) * n + k[:, 2]
+        i = np.minimum(np.searchsorted(code[o], c), len(o) - 1)
+        hit = code[o][i] == c
+        out[hit, j] = o[i[hit]]
+    out[:, 0] = np.where(out[:, 0] < 0, out[:, 1], out[:, 0])
+    out[:, 1] = np.where(out[:, 1] < 0, out[:, 0], out[:, 1])
+    return out
+
+
+def _source_barycentrics(V0, T0, V, T, cand):
+    """Per refined triangle: the source triangle it lies in (of its candidates, the one whose
+    barycentric coordinates of the refined centroid are least negative) and the barycentric
+    coordinates (T', 3, 3) of its corners there, in the source triangle's plane (a refined
+    triangle of a quad may reach across the quad's diagonal: its coordinates in either source
+    triangle then extend that triangle's linear map)."""
+    P = np.asarray(V, np.float64)[np.asarray(T, np.int64)]  # (T', 3, 3)
+    best, best_b, best_score = None, None, None
+    for j in range(cand.shape[1]):
+        rows = np.arange(len(cand)) if j == 0 else np.flatnonzero(cand[:, j] >= 0)
+        c = cand[rows, j]
+        S = np.asarray(V0, np.float64)[np.asarray(T0, np.int64)[c]]  # (R, 3, 3)
+        e1, e2 = S[:, 1] - S[:, 0], S[:, 2] - S[:, 0]
+        d00 = np.einsum("ij,ij->i", e1, e1)
+        d01 = np.einsum("ij,ij->i", e1, e2)
+        d11 = np.einsum("ij,ij->i", e2, e2)
+        den = d00 * d11 - d01 * d01
+        den = np.where(np.abs(den) > 0, den, 1.0)
+        r = P[rows] - S[:, :1]
+        d20 = np.einsum("ikj,ij->ik", r, e1)
+        d21 = np.einsum("ikj,ij->ik", r, e2)
+        v = (d11[:, None] * d20 - d01[:, None] * d21) / den[:, None]
+        w = (d00[:, None] * d21 - d01[:, None] * d20) / den[:, None]
+        b = np.stack([1 - v - w, v, w], -1)  # (T', 3 corners, 3)
+        score = b.mean(1).min(1)
+        if best is None:
+            best, best_b, best_score = c.copy(), b, score
+        else:
+            better = score > best_score[rows]
+            r_ = rows[better]
+            best[r_], best_b[r_], best_score[r_] = c[better], b[better], score[better]
+    return best.astype(np.int32), best_b.astype(np.float32)
+
+
+@dataclasses.dataclass
+class _CutMesh:
+    """The refined arrays after the contact cut (see :func:`_apply_split`)."""
+
+    verts: np.ndarray  # float32 (V', 3): vertices, the cut's new points and per-side copies appended
+    normals: np.ndarray | None  # float32 (V', 3) shading normals, or None
+    uvs: np.ndarray | None  # float32 (V', 2), or None
+    vclose: np.ndarray | None  # float32 (V', 3) shutter-close positions, or None
+    triangles: np.ndarray  # int32 (T', 3)
+    tri_shape: np.ndarray  # int32 (T',)
+    shapes: list  # the shapes, first_tri / tri_count updated (quads dropped where cut)
+    tri_element: np.ndarray  # int32 (T',): element of each triangle
+    kind: np.ndarray  # int8 (N',)
+    corners: np.ndarray  # int32 (N', 4): -1 rows get a proxy rectangle later
+    shape: np.ndarray  # int32 (N',)
+    elem_tris_lists: list  # [[triangles of element e for e in 0..N'-1]]
 
 
 def _apply_split(res, verts, normals, uvs, vclose, triangles, tri_shape, shapes_out, kind, corners, shape):
@@ -727,24 +994,24 @@ def _apply_split(res, verts, normals, uvs, vclose, triangles, tri_shape, shapes_
     kind[retri] = KIND_CLUSTER  # one region, several triangles: corners stay exact
     order = np.argsort(tri_element, kind="stable")
     starts = np.r_[0, np.cumsum(ntri)]
-    for e in np.flatnonzero(cut & ~single & ~from_cluster):
-        c = _inscribed_outline(verts, triangles[order[starts[e] : starts[e + 1]]])
-        if c is not None:  # else (degenerate piece) the proxy rectangle
-            corners[e] = c
+    outline = np.flatnonzero(cut & ~single & ~from_cluster)
+    c = _inscribed_outlines(verts, triangles, tri_element, outline)
+    ok = c[:, 0] >= 0  # else (degenerate piece) the proxy rectangle
+    corners[outline[ok]] = c[ok]
     elem_tris_lists = [[order[starts[e] : starts[e + 1]] for e in range(len(parent))]]
-    return (
-        verts,
-        normals,
-        uvs,
-        vclose,
-        triangles,
-        tri_shape,
-        shapes_out,
-        tri_element,
-        kind,
-        corners,
-        shape,
-        elem_tris_lists,
+    return _CutMesh(
+        verts=verts,
+        normals=normals,
+        uvs=uvs,
+        vclose=vclose,
+        triangles=triangles,
+        tri_shape=tri_shape,
+        shapes=shapes_out,
+        tri_element=tri_element,
+        kind=kind,
+        corners=corners,
+        shape=shape,
+        elem_tris_lists=elem_tris_lists,
     )
 
 
@@ -799,59 +1066,88 @@ def _add_back_elements(mesh: ElementMesh) -> ElementMesh:
     )
 
 
-def _inscribed_outline(verts, tris):
-    """Corners for a planar piece made of *tris*: its convex hull when that has at most 4
-    corners, else the 4 hull corners spanning the largest area. The corners lie in the piece's
-    convex hull, so the polygon formulas and the points sampled on it (Reichert's gather) stay
-    on the piece's side of the contact line it was cut along; a proxy rectangle around the
-    centroid would reach across it."""
-    ids = np.unique(np.asarray(tris, np.int64))
-    p = np.asarray(verts, np.float64)[ids]
-    t = np.asarray(verts, np.float64)[np.asarray(tris, np.int64)]
-    n = np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]).sum(0)
-    if not np.linalg.norm(n) > 0:
-        return None
-    n /= np.linalg.norm(n)
-    u = np.cross(n, [1.0, 0, 0] if abs(n[0]) < 0.9 else [0, 1.0, 0])
-    u /= np.linalg.norm(u)
+def _inscribed_outlines(verts, triangles, tri_element, elems):
+    """Corners (M, 4) for the planar pieces *elems* (made of the triangles whose
+    ``tri_element`` names them): a piece's convex hull when that has at most 4 corners, else
+    the 4 hull corners spanning the largest area; rows of -1 for degenerate pieces. The corners
+    lie in the piece's convex hull, so the polygon formulas and the points sampled on it
+    (Reichert's gather) stay on the piece's side of the contact line it was cut along; a proxy
+    rectangle around the centroid would reach across it."""
+    out = np.full((len(elems), 4), -1, np.int32)
+    if len(elems) == 0:
+        return out
+    loc = np.full(int(tri_element.max()) + 1, -1, np.int64)
+    loc[elems] = np.arange(len(elems))
+    sel = np.flatnonzero(loc[tri_element] >= 0)
+    el = loc[tri_element[sel]]
+    V = np.asarray(verts, np.float64)
+    tri = np.asarray(triangles, np.int64)[sel]
+    t = V[tri]
+    a, b = t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]
+    cr = np.stack(
+        [
+            a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
+            a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+            a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0],
+        ],
+        1,
+    )
+    M = len(elems)
+    n = np.stack([np.bincount(el, cr[:, k], M) for k in range(3)], 1)
+    nl = np.linalg.norm(n, axis=1)
+    good = nl > 0
+    n = n / np.where(good, nl, 1.0)[:, None]
+    helper = np.where((np.abs(n[:, 0]) < 0.9)[:, None], [[1.0, 0, 0]], [[0, 1.0, 0]])
+    u = np.cross(n, helper)
+    u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-300)
     v = np.cross(n, u)
-    xy = np.stack([(p - p[0]) @ u, (p - p[0]) @ v], 1)
-    hull = _hull_ccw(xy)
-    if len(hull) < 3:
-        return None
-    if len(hull) > 12:  # enough for a near-largest quad, C(12, 4) = 495 tries
-        hull = hull[np.linspace(0, len(hull), 12, endpoint=False).astype(np.int64)]
-    if len(hull) > 4:
-        best, pick = -1.0, None
-        for c in itertools.combinations(range(len(hull)), 4):
-            q = xy[hull[list(c)]]
-            a = 0.5 * abs(np.dot(q[:, 0], np.roll(q[:, 1], -1)) - np.dot(q[:, 1], np.roll(q[:, 0], -1)))
-            if a > best:
-                best, pick = a, list(c)
-        if pick is None:
-            return None
-        hull = hull[pick]
-    out = np.full(4, -1, np.int32)
-    out[: len(hull)] = ids[hull]
+    # each piece's distinct vertices, in increasing index (pairs (piece, vertex) sorted)
+    key = np.unique(np.repeat(el, 3) * len(V) + tri.ravel())
+    pe, pv = key // len(V), key % len(V)
+    start = np.searchsorted(pe, np.arange(M + 1))
+    p = V[pv] - V[pv[start[np.minimum(pe, M - 1)]]]
+    X = np.einsum("ij,ij->i", p, u[pe]).tolist()
+    Y = np.einsum("ij,ij->i", p, v[pe]).tolist()
+    pv = pv.tolist()
+    for i in np.flatnonzero(good).tolist():
+        s0, s1 = int(start[i]), int(start[i + 1])
+        hull = _hull_ccw(X[s0:s1], Y[s0:s1])
+        if len(hull) < 3:
+            continue
+        if len(hull) > 12:  # enough for a near-largest quad, C(12, 4) = 495 tries
+            hull = hull[np.linspace(0, len(hull), 12, endpoint=False).astype(np.int64)]
+        if len(hull) > 4:
+            combos = _combos4(len(hull))  # (C, 4), each in hull order: a convex quad
+            x = np.asarray(X[s0:s1])[hull][combos]
+            y = np.asarray(Y[s0:s1])[hull][combos]
+            area2 = np.abs((x * np.roll(y, -1, 1) - y * np.roll(x, -1, 1)).sum(1))
+            hull = hull[combos[int(np.argmax(area2))]]
+        out[i, : len(hull)] = [pv[s0 + k] for k in hull.tolist()]
     return out
 
 
-def _hull_ccw(xy):
-    """Indices of the convex hull of 2-D points, counter-clockwise, collinear points dropped
-    (Andrew's monotone chain)."""
-    o = np.lexsort((xy[:, 1], xy[:, 0]))
-    scale = max(float(np.abs(xy).max()), 1e-300)
+@functools.lru_cache(maxsize=16)
+def _combos4(n):
+    return np.array(list(itertools.combinations(range(n), 4)), np.int64)
+
+
+def _hull_ccw(X, Y):
+    """Indices of the convex hull of 2-D points (lists X, Y), counter-clockwise, collinear
+    points dropped (Andrew's monotone chain)."""
+    o = sorted(range(len(X)), key=lambda i: (X[i], Y[i]))
+    scale = max(max(map(abs, X)), max(map(abs, Y)), 1e-300)
+    eps = 1e-12 * scale * scale
 
     def turn(a, b, c):
-        return (xy[b, 0] - xy[a, 0]) * (xy[c, 1] - xy[a, 1]) - (xy[b, 1] - xy[a, 1]) * (xy[c, 0] - xy[a, 0])
+        return (X[b] - X[a]) * (Y[c] - Y[a]) - (Y[b] - Y[a]) * (X[c] - X[a])
 
     lower, upper = [], []
     for i in o:
-        while len(lower) >= 2 and turn(lower[-2], lower[-1], i) <= 1e-12 * scale * scale:
+        while len(lower) >= 2 and turn(lower[-2], lower[-1], i) <= eps:
             lower.pop()
         lower.append(i)
     for i in o[::-1]:
-        while len(upper) >= 2 and turn(upper[-2], upper[-1], i) <= 1e-12 * scale * scale:
+        while len(upper) >= 2 and turn(upper[-2], upper[-1], i) <= eps:
             upper.pop()
         upper.append(i)
     return np.array(lower[:-1] + upper[:-1], np.int64)

@@ -61,7 +61,8 @@ import numpy as np
 from ..color import luminance
 from ..device import pool as _pool
 from ..errors import RadiosityError
-from ..geometry.elements import build_elements, estimate_element_count
+from ..geometry import refine
+from ..geometry.elements import DEFAULT_ELEMENTS, build_elements, estimate_element_count
 from . import DEFAULT_SOLVER, SOLVERS, light_deposit, solvers, stochastic
 from .formfactors import DeviceMesh, compute_form_factors
 from .memory import check_request_fits
@@ -79,6 +80,10 @@ PILOT_RAYS = 256
 MIN_RAYS = 64
 MAX_RAYS = 4096
 FALLBACK_RAYS = 256
+
+#: adaptive solves (``solve(adaptive=True)``): the share of the element count left to the
+#: refinement (the first solve meshes the rest uniformly)
+ADAPTIVE_SHARE = 0.3
 #: the full pass's estimate may exceed the target by this factor before the default warns: the
 #: pilot's 1 / sqrt(K) prediction from 256 rays was within 5% on the bundled scenes
 TARGET_SLACK = 1.1
@@ -279,6 +284,7 @@ def solve(
     target_error=DEFAULT_TARGET_ERROR,
     mesh=None,
     time_budget=None,
+    adaptive=False,
 ) -> Solution:
     """Run the radiosity pass on *scene* and return a :class:`Solution`.
 
@@ -289,7 +295,10 @@ def solve(
     ambient term), both on a stored F, or ``"stochastic"`` (``stochastic``: stochastic Jacobi, no F
     and no pilot; *rays_per_element* x elements rays per iteration, stops at *target_error*,
     *time_budget* seconds or *max_iterations*); *seed* keys the Philox streams (same seed, same
-    device => identical result).
+    device => identical result). *adaptive*: solve first on a mesh of ``1 - ADAPTIVE_SHARE`` of
+    the element count, refine where that solution varies most between neighbours
+    (its reflected indirect light, ``geometry.refine``) up to the count, and solve on the
+    refined mesh.
     """
     solver = default_solver(scene) if solver is None else solver
     if solver not in SOLVERS:
@@ -300,6 +309,14 @@ def solve(
             "the stochastic solver takes area emitters only; this scene has "
             f"{', '.join(sorted({lt.type for lt in scene.lights}))} light(s): use jacobi or shooting"
         )
+    if adaptive and mesh is None and element_size is None:
+        n = DEFAULT_ELEMENTS if elements is None else int(elements)
+        kw = dict(rays_per_element=rays_per_element, solver=solver, seed=seed, tol=tol)
+        kw.update(max_iterations=max_iterations, shoot_fraction=shoot_fraction, target_error=target_error)
+        coarse = solve(ctx, scene, elements=max(1, round(n * (1 - ADAPTIVE_SHARE))), **kw)
+        # what the renders interpolate from the mesh: the indirect light (two-pass, Rushmeier
+        # and Reichert recompute the direct light per pixel), reflected: rho x H_indirect
+        mesh = refine.refine_elements(coarse.mesh, coarse.mesh.rho * coarse.H_indirect, n)
     if solver == "stochastic":
         return stochastic.solve_scene(
             ctx,
@@ -415,6 +432,8 @@ def solve(
         # pierces another surface)
         split=getattr(mesh, "split_stats", None),
         devices=_pool.since(ctx, pool_mark),
+        # how many elements each meshing rule made (geometry.elements.build_elements)
+        element_rules=getattr(mesh, "element_rules", None),
     )
     if solver == "jacobi":
         stats.update(

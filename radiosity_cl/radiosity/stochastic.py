@@ -501,6 +501,9 @@ def solve_scene(
     E = mesh.emission
     stats = dict(
         solver="stochastic",
+        # how many elements each meshing rule made, and what the contact cut did (build_elements)
+        element_rules=getattr(mesh, "element_rules", None),
+        split=getattr(mesh, "split_stats", None),
         seed=int(seed),
         n_elements=N,
         n_triangles=len(mesh.scene.triangles),

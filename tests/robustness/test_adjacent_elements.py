@@ -74,7 +74,9 @@ def test_cornell_ceiling_and_right_wall_corner_elements(ctx):
     scene = loader.load_file(CORNELL)
     names = [s.id for s in scene.shapes]
     ceil, wall = names.index("ceiling"), names.index("right_wall_green")
-    mesh = build_elements(scene, elements=80)
+    # one element size for every shape, so the two grids line up along the edge (an element count
+    # lets each shape pick its own edge length to meet the count)
+    mesh = build_elements(scene, element_size=140.0)
     off = scene.offset
     x_edge, y_edge = 0.0 - off[0], 548.8 - off[1]
     pairs = []
