@@ -239,6 +239,197 @@ float visible_fraction(BVH_PARAMS, float3 x, float3 n, float3 v0, float3 v1, flo
 }
 #endif
 
+#if RCL_LIGHTCUT
+#include "lightcut.h"
+
+#define LC_NODE_ARGS nodes_lo, nodes_hi, nodes_ax, L, leaf_poly, leaf_wp, leaf_key
+#define LC_NODE_PARAMS const __global float4 *nodes_lo, const __global float4 *nodes_hi, \
+    const __global float4 *nodes_ax, const int L, const __global float4 *leaf_poly, \
+    const __global float4 *leaf_wp, const __global uint *leaf_key
+
+/* A leaf's term at (x, n) divided by Phi_leaf * W / mean|W|: F V / A, F by Lambert's formula, V by
+ * S rays keyed as the full gather keys them (so a cut down to the leaves casts its rays). */
+inline float lc_leaf_gv(BVH_PARAMS, LC_NODE_PARAMS, float3 x, float3 n, int r, uint seed_lo,
+                        uint seed_hi, uint point, int samples, float time, int *rays)
+{
+    float3 v0 = leaf_poly[4 * r].xyz, v1 = leaf_poly[4 * r + 1].xyz;
+    float3 v2 = leaf_poly[4 * r + 2].xyz, v3 = leaf_poly[4 * r + 3].xyz;
+    float3 nj = nodes_ax[L + r].xyz;
+    float area = leaf_wp[r].w;
+    float f = lambert_polygon_pi(x, n, v0, v1, v2, v3, nj, area);
+    if (f > 0.0f && samples > 0)
+        f *= visible_fraction(BVH_ARGS, x, n, v0, v1, v2, v3, nj, seed_lo, seed_hi, point, leaf_key[r],
+                              samples, time, rays);
+    return f * M_1_PI_F / area;
+}
+
+/* A cluster's term at (x, n) divided by Phi_k * W_r / mean|W_r|: a representative leaf r drawn by
+ * power, a uniform point y on it, cos cos / (pi r^2) and one shadow ray (none when samples == 0).
+ * Philox keyed by (seed, point, node, tag). */
+inline float lc_cluster_gv(BVH_PARAMS, LC_NODE_PARAMS, float3 x, float3 n, int k, uint seed_lo,
+                           uint seed_hi, uint point, uint tag, int samples, float time, int *rays,
+                           int *rep)
+{
+    philox4x32_key_t key = {{seed_lo, seed_hi}};
+    philox4x32_ctr_t ctr = {{point, (uint)k, tag, 0u}};
+    int r = lc_sample_leaf(nodes_lo, k, L, ctr, key);
+    *rep = r;
+    ctr.v[3] = 0xffffffffu;
+    philox4x32_ctr_t u = philox4x32(ctr, key);
+    float3 y = lc_point_on(leaf_poly[4 * r].xyz, leaf_poly[4 * r + 1].xyz, leaf_poly[4 * r + 2].xyz,
+                           leaf_poly[4 * r + 3].xyz, philox_unit(u.v[0]), philox_unit(u.v[1]));
+    float3 nj = nodes_ax[L + r].xyz;
+    float3 d = y - x;
+    float d2 = dot(d, d);
+    float cr = dot(n, d), ce = -dot(nj, d);
+    if (!(cr > 0.0f) || !(ce > 0.0f) || !(d2 > 0.0f))
+        return 0.0f;
+    float g = cr * ce / (d2 * d2) * M_1_PI_F;
+    if (samples > 0) {
+        float3 org = offset_ray(x, n);
+        float3 dir = offset_ray(y, nj) - org;
+        float dist = length(dir);
+        *rays += 1;
+        if (bvh_occluded(BVH_ARGS, org, dir / dist, dist, time))
+            return 0.0f;
+    }
+    return g;
+}
+
+/* The largest of node k's bounds over the group's points. */
+inline float lc_group_bound(LC_NODE_PARAMS, const __global float4 *points, const __global float4 *normals,
+                            int p0, int G, int k)
+{
+    float4 lo = nodes_lo[k], hi = nodes_hi[k], ax = nodes_ax[k];
+    float b = 0.0f;
+    for (int s = 0; s < G; ++s)
+        b = fmax(b, lc_bound(points[p0 + s].xyz, normals[p0 + s].xyz, lo, hi, ax));
+    return b;
+}
+
+/* One work-item per group of receiver points (group_start[g] .. group_start[g + 1] - 1, at most
+ * LC_MAX_GROUP; a pixel's samples): one cut per group, found at its first point with bounds that
+ * hold at all of its points (lightcut.h). A group of one point gets the cut's sum. A group of G
+ * shares the cut's cost: entry i is evaluated afresh (its own representative and rays) at point
+ * (i + rot) mod G only, times G (rot uniform per group), an unbiased estimate at every point whose
+ * average over the group costs one cut, not G: so the cost of a pixel falls with its samples.
+ * out[p].xyz = the gather at point p (as gather_visible's); stats[g] = (cut size, shadow rays,
+ * 1 if the cut hit LC_MAX_CUT, its entries that are leaves). */
+__kernel void lightcut_gather(BVH_PARAMS, LC_NODE_PARAMS,
+                              const __global float4 *points,
+                              const __global float4 *normals,
+                              const __global int *group_start,
+                              const int n_groups,
+                              const float eps,             /* relative error threshold */
+                              const uint seed_lo, const uint seed_hi,
+                              const int samples,           /* rays per leaf; 0: unoccluded */
+                              const uint point_offset,     /* global index of points[0] (Philox key) */
+                              const float time,            /* < 0: points[i].w */
+                              __global float4 *out,
+                              __global int4 *stats)
+{
+    const int g = get_global_id(0);
+    if (g >= n_groups)
+        return;
+    const int p0 = group_start[g];
+    const int G = min(group_start[g + 1] - p0, LC_MAX_GROUP);
+    const float3 x0 = points[p0].xyz, n0 = normals[p0].xyz;
+    const float t0 = time >= 0.0f ? time : points[p0].w;
+    const uint key0 = point_offset + (uint)p0;
+    LcHeap h;
+    h.size = 0;
+    int rays = 0, capped = 0;
+    float total = 0.0f;
+    if (nodes_lo[1].w > 0.0f) {                  /* the root: a cluster, or the only leaf (L = 1) */
+        int r = 0;
+        float gv, b = 0.0f;
+        if (L > 1) {
+            gv = lc_cluster_gv(BVH_ARGS, LC_NODE_ARGS, x0, n0, 1, seed_lo, seed_hi, key0, 1u, samples, t0, &rays,
+                               &r);
+            b = lc_group_bound(LC_NODE_ARGS, points, normals, p0, G, 1);
+        } else {
+            gv = lc_leaf_gv(BVH_ARGS, LC_NODE_ARGS, x0, n0, 0, seed_lo, seed_hi, key0, samples, t0, &rays);
+        }
+        {
+            lc_push(&h, 1, r, b, gv);
+            total += nodes_lo[1].w * gv;
+        }
+    }
+    while (h.size > 0 && h.bound[0] > eps * total) {
+        if (h.size + 1 > LC_MAX_CUT) {
+            capped = 1;
+            break;
+        }
+        const int k = h.node[0], rep = h.rep[0];
+        const float gv = h.gv[0];
+        total -= nodes_lo[k].w * gv;
+        h.size -= 1;
+        if (h.size > 0) {
+            h.node[0] = h.node[h.size]; h.rep[0] = h.rep[h.size];
+            h.bound[0] = h.bound[h.size]; h.gv[0] = h.gv[h.size];
+            lc_sift_down(&h, 0);
+        }
+        for (int c = 2 * k; c <= 2 * k + 1; ++c) {
+            const float phi = nodes_lo[c].w;
+            if (!(phi > 0.0f))
+                continue;
+            int r;
+            float cg, b = 0.0f;
+            if (c >= L) {
+                r = c - L;
+                cg = lc_leaf_gv(BVH_ARGS, LC_NODE_ARGS, x0, n0, r, seed_lo, seed_hi, key0, samples, t0, &rays);
+            } else {
+                b = lc_group_bound(LC_NODE_ARGS, points, normals, p0, G, c);
+                if (lc_holds(c, L + rep)) {
+                    r = rep;
+                    cg = gv;
+                } else {
+                    cg = lc_cluster_gv(BVH_ARGS, LC_NODE_ARGS, x0, n0, c, seed_lo, seed_hi, key0, 1u, samples, t0,
+                                       &rays, &r);
+                }
+            }
+            lc_push(&h, c, r, b, cg);
+            total += phi * cg;
+        }
+    }
+    if (G == 1) {
+        float3 sum = (float3)(0.0f);
+        for (int i = 0; i < h.size; ++i)
+            sum += (nodes_lo[h.node[i]].w * h.gv[i]) * leaf_wp[h.rep[i]].xyz;
+        out[p0] = (float4)(sum, 0.0f);
+    } else {
+        philox4x32_key_t key = {{seed_lo, seed_hi}};
+        philox4x32_ctr_t ctr = {{key0, 0u, 3u, 0xfffffffeu}};
+        const int rot = (int)(philox4x32(ctr, key).v[0] % (uint)G);
+        for (int s = 0; s < G; ++s) {
+            const int p = p0 + s;
+            const float3 x = points[p].xyz, n = normals[p].xyz;
+            const float ts = time >= 0.0f ? time : points[p].w;
+            const uint kp = point_offset + (uint)p;
+            float3 sum = (float3)(0.0f);
+            for (int i = (s - rot + G) % G; i < h.size; i += G) {
+                const int k = h.node[i];
+                int r;
+                float gv;
+                if (k >= L) {
+                    r = k - L;
+                    gv = lc_leaf_gv(BVH_ARGS, LC_NODE_ARGS, x, n, r, seed_lo, seed_hi, kp, samples, ts, &rays);
+                } else {
+                    gv = lc_cluster_gv(BVH_ARGS, LC_NODE_ARGS, x, n, k, seed_lo, seed_hi, kp, 2u, samples, ts,
+                                       &rays, &r);
+                }
+                sum += (nodes_lo[k].w * gv) * leaf_wp[r].xyz;
+            }
+            out[p] = (float4)(sum * (float)G, 0.0f);
+        }
+    }
+    int n_leaf = 0;
+    for (int i = 0; i < h.size; ++i)
+        n_leaf += h.node[i] >= L;
+    stats[g] = (int4)(h.size, rays, capped, n_leaf);
+}
+#endif
+
 /* One work-item per receiver point; work-groups share element tiles through local memory.
  * out[i].xyz = sum_j W_j F(x_i -> j) [V(x_i, j)]; .w = 0. */
 __kernel void

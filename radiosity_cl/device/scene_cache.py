@@ -23,7 +23,7 @@ from __future__ import annotations
 import weakref
 
 #: the kinds of entry, one map each
-KINDS = ("bvh", "scene_buffers", "gather")
+KINDS = ("bvh", "scene_buffers", "gather", "lightcut")
 
 
 class IdentityWeakMap:

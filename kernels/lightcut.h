@@ -1,0 +1,162 @@
+/* lightcut.h — an error-bounded cut through a binary tree over the gather's emitting polygons
+ * (Walter et al. 2005, "Lightcuts", with radiosity elements as the lights; Paquette, Poulin and
+ * Drettakis 1998 for the hierarchy of area sources). Included by gather.cl with RCL_LIGHTCUT.
+ *
+ * Tree (host: radiosity_cl/render/lightcut.py): heap layout, node k has children 2k and 2k+1, the
+ * root is 1, leaves are nodes L..2L-1 (L a power of two; leaf slot s = node L + s). Per node:
+ *   lo = (box min, Phi)   Phi = sum over its leaves of mean(|W|) * A (a "power"; 0: empty)
+ *   hi = (box max, cos of the half-angle of the cone holding its leaves' normals)
+ *   ax = (cone axis, 0)   for a leaf: its normal
+ * Per leaf slot: 4 polygon corners (counter-clockwise seen from the front), wp = (W / mean(|W|),
+ * area), key = the Philox id of its visibility rays (the element id for a whole element, so that a
+ * cut down to the leaves casts the full gather's rays).
+ *
+ * What one node contributes to the irradiance at x is sum_j W_j F(x -> j) V(x, j); a cut's term for
+ * node k is an estimate of it with the same expectation:
+ * - a leaf: Lambert's polygon formula times the kernel-weighted visible fraction by S rays
+ *   (visible_fraction, gather.cl), as the full gather computes it;
+ * - a cluster: a representative leaf r drawn by power (descending from k, child c with probability
+ *   Phi_c / Phi_parent, so P(r) = Phi_r / Phi_k), a uniform point y on it and one shadow ray:
+ *   Phi_k * (W_r / mean|W_r|) * cos_x cos_y / (pi |y - x|^2) * V(x, y) (unbiased: the pdf of y is
+ *   Phi_r / (Phi_k A_r)).
+ * Every term and the node's true contribution lie in [0, bound] (lc_bound, mean channel), so
+ * refining the node of largest bound until every bound is below eps * (the cut's total) keeps
+ * each term's error below that (Walter et al.'s criterion). As there, a child that holds its
+ * parent's representative keeps its sample (scaled by Phi_child / Phi_parent): half the rays.
+ */
+
+#ifndef LC_MAX_CUT
+#define LC_MAX_CUT 512              /* cut entries held per traversal (the heap's size) */
+#endif
+#ifndef LC_MAX_GROUP
+#define LC_MAX_GROUP 16             /* receiver points sharing one cut */
+#endif
+
+/* Upper bound, over every point y of node k's box and every normal in its cone, of
+ * Phi_k cos_x cos_y / (pi |y - x|^2): bounds both the node's mean-channel contribution at
+ * (x, n) and any estimate of it. 0 where the whole box is below x's horizon or every leaf faces
+ * away from x; INFINITY where x is inside the box. */
+inline float lc_bound(float3 x, float3 n, float4 lo, float4 hi, float4 ax)
+{
+    if (!(lo.w > 0.0f))
+        return 0.0f;
+    float3 c = 0.5f * (lo.xyz + hi.xyz), e = 0.5f * (hi.xyz - lo.xyz);
+    float3 v = c - x;
+    /* cos at the receiver: n.(y - x) <= n.(c - x) + |n|.e over the box, and |y - x| >= dmin */
+    float nr = dot(n, v) + dot(fabs(n), e);
+    if (!(nr > 0.0f))
+        return 0.0f;
+    float3 q = fmax(fabs(v) - e, (float3)(0.0f));
+    float d2 = dot(q, q);
+    if (!(d2 > 0.0f))
+        return INFINITY;
+    float cr = fmin(1.0f, nr / sqrt(d2));
+    /* cos at the emitter: the directions from the box to x lie within beta of u = (x - c)/|x - c|
+     * (sin beta = |e| / |x - c|, the box's bounding sphere), the normals within theta of the
+     * axis, so the angle between a normal and a direction is at least alpha - theta - beta */
+    float ce = 1.0f;
+    float L2 = dot(v, v), r2 = dot(e, e);
+    float cos_t = hi.w;
+    if (L2 > r2 && cos_t > -1.0f) {
+        float L = sqrt(L2);
+        float sb = sqrt(r2) / L, cb = sqrt(fmax(1.0f - sb * sb, 0.0f));
+        float st = sqrt(fmax(1.0f - cos_t * cos_t, 0.0f));
+        if (cos_t + cb > 0.0f) {                     /* theta + beta < pi */
+            float cg = cos_t * cb - st * sb, sg = st * cb + cos_t * sb;
+            float ca = -dot(ax.xyz, v) / L;          /* cos alpha */
+            if (ca < cg) {                           /* alpha > theta + beta */
+                float sa = sqrt(fmax(1.0f - ca * ca, 0.0f));
+                ce = ca * cg + sa * sg;
+                if (!(ce > 0.0f))
+                    return 0.0f;
+                ce = fmin(ce, 1.0f);
+            }
+        }
+    }
+    return lo.w * cr * ce * M_1_PI_F / d2;
+}
+
+/* The leaf slot a cluster's representative lands on: descend from node k, child c with probability
+ * Phi_c / (Phi_left + Phi_right), one 32-bit Philox word per level. */
+inline int lc_sample_leaf(const __global float4 *nodes_lo, int k, int L, philox4x32_ctr_t ctr,
+                          philox4x32_key_t key)
+{
+    philox4x32_ctr_t r = philox4x32(ctr, key);
+    int used = 0;
+    while (k < L) {
+        if (used == 4) {
+            ctr.v[3] += 1u;
+            r = philox4x32(ctr, key);
+            used = 0;
+        }
+        float u = philox_unit(r.v[used++]);
+        float pl = nodes_lo[2 * k].w, pr = nodes_lo[2 * k + 1].w;
+        k = !(pr > 0.0f) ? 2 * k : !(pl > 0.0f) ? 2 * k + 1 : (u * (pl + pr) < pl ? 2 * k : 2 * k + 1);
+    }
+    return k - L;
+}
+
+/* A uniform point on polygon v0..v3 (two triangles (0,1,2), (0,2,3) picked by area). */
+inline float3 lc_point_on(float3 v0, float3 v1, float3 v2, float3 v3, float u, float v)
+{
+    float a1 = length(cross(v1 - v0, v2 - v0));
+    float a2 = length(cross(v2 - v0, v3 - v0));
+    float split = a1 / (a1 + a2);
+    float3 p1, p2;
+    if (u < split) {
+        u = u / split;
+        p1 = v1; p2 = v2;
+    } else {
+        u = (u - split) / (1.0f - split);
+        p1 = v2; p2 = v3;
+    }
+    u = fmin(u, 1.0f);
+    float su = sqrt(u);
+    return (1.0f - su) * v0 + (su * (1.0f - v)) * p1 + (su * v) * p2;
+}
+
+/* Heap of cut entries, largest bound on top. */
+typedef struct {
+    int node[LC_MAX_CUT];
+    int rep[LC_MAX_CUT];        /* leaf slot of the representative (a leaf: its own slot) */
+    float bound[LC_MAX_CUT];
+    float gv[LC_MAX_CUT];       /* the term / (Phi_k * W_r / mean|W_r|) */
+    int size;
+} LcHeap;
+
+inline void lc_sift_down(LcHeap *h, int i)
+{
+    int nd = h->node[i], rp = h->rep[i];
+    float b = h->bound[i], g = h->gv[i];
+    for (;;) {
+        int c = 2 * i + 1;
+        if (c >= h->size)
+            break;
+        if (c + 1 < h->size && h->bound[c + 1] > h->bound[c])
+            c += 1;
+        if (!(h->bound[c] > b))
+            break;
+        h->node[i] = h->node[c]; h->rep[i] = h->rep[c]; h->bound[i] = h->bound[c]; h->gv[i] = h->gv[c];
+        i = c;
+    }
+    h->node[i] = nd; h->rep[i] = rp; h->bound[i] = b; h->gv[i] = g;
+}
+
+inline void lc_push(LcHeap *h, int nd, int rp, float b, float g)
+{
+    int i = h->size++;
+    while (i > 0) {
+        int p = (i - 1) / 2;
+        if (!(b > h->bound[p]))
+            break;
+        h->node[i] = h->node[p]; h->rep[i] = h->rep[p]; h->bound[i] = h->bound[p]; h->gv[i] = h->gv[p];
+        i = p;
+    }
+    h->node[i] = nd; h->rep[i] = rp; h->bound[i] = b; h->gv[i] = g;
+}
+
+/* depth of heap node k (root 1 at depth 0) */
+inline int lc_depth(int k) { return 31 - clz(k); }
+
+/* does node k hold leaf node l? */
+inline bool lc_holds(int k, int l) { return (l >> (lc_depth(l) - lc_depth(k))) == k; }

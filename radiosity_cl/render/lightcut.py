@@ -1,0 +1,403 @@
+"""Reichert's gather through an error-bounded cut of a light tree (Walter et al. 2005, "Lightcuts").
+
+Why: the full gather (:mod:`.gather`) sums every element at every receiver point and casts a shadow
+ray per pair, so its cost is P x N rays. Here the emitting polygons (the radiosity elements, lights
+of Walter et al.'s kind; a hierarchy of area sources as in Paquette, Poulin and Drettakis 1998) are
+leaves of a binary tree whose nodes carry a box, a cone of normals and a power; per receiver point
+the traversal starts at the root and refines the node of largest error bound until every node's
+bound is below ``threshold`` times the cut's total estimate (kernels/lightcut.h). Far clusters then
+cost one term and one shadow ray each; near elements are leaves and get Lambert's polygon formula
+and the full gather's rays, as in :mod:`.gather`.
+
+Leaves. A quad or triangle element is one leaf (its polygon). A cluster element (many triangles of a
+fine mesh, radiosity_cl/geometry/elements.py) is one leaf PER TRIANGLE, all with the element's
+B - E: its planar proxy rectangle is not where its light leaves from (the bathroom's blinds: tilted
+slats whose proxy stands across the window-lit side, so receivers in its near field gathered light
+that the slats hide, and the rays to the proxy's points missed the slats). The full gather keeps the
+proxies; on scenes without cluster elements the leaves are the elements and their Philox keys are
+the element ids, so a cut refined to the leaves reproduces the full gather's rays.
+
+Sharing (``groups``): points with the same group id, consecutive in the given order (a pixel's
+samples, as the renderer writes them), share one cut, found at the group's first point with bounds
+taken over all its points; each cut entry is then evaluated at one point of the group only (times
+the group's size), so a pixel costs about one cut whatever its samples (kernels/gather.cl,
+``lightcut_gather``). Every point's estimate keeps its expectation; a pixel's noise is that of one
+cut spread over its samples.
+
+API
+---
+``gather_lightcut(ctx, solution, points, normals, seed=0, visibility_samples=1, threshold=0.02,
+groups=None, times=None) -> (H float32 (P, 3), stats dict)``
+    stats: ``threshold``, ``cut_mean`` (entries per cut), ``cut_max``, ``capped`` (fraction of cuts
+    that hit :data:`MAX_CUT`), ``group_mean`` (points per cut), ``rays``, ``cuts``.
+``prepare_lightcut(ctx, solution) -> LightTree`` (cached per solution as :func:`.gather.prepare_gather`).
+``build_leaves(solution)``, ``build_tree(...)``: the host side, for tests.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+
+import numpy as np
+import pyopencl as cl
+
+from ..errors import RadiosityError, SolutionError
+from ..geometry import raycast
+from . import gather as _gather
+
+#: the relative error threshold of Walter et al. (2005): refine while a node's bound exceeds 2% of the total
+DEFAULT_THRESHOLD = 0.02
+#: cut entries per traversal (kernels/lightcut.h LC_MAX_CUT; Walter et al. cap cuts at 1000)
+MAX_CUT = 512
+#: receiver points sharing one cut at most (LC_MAX_GROUP)
+MAX_GROUP = 16
+#: work-items per work-group
+LOCAL = 32
+#: cone half-angles are widened by this (radians) so that float32 normals stay inside them
+CONE_MARGIN = 1e-3
+#: id space of the leaves of cluster elements' triangles (their visibility rays' Philox key)
+CLUSTER_KEY_BASE = 0x40000000
+
+
+@dataclasses.dataclass
+class Leaves:
+    """Emitting polygons of a solution: corners (M, 4, 3) CCW from the front (a triangle repeats its
+    third), normal (M, 3), area (M,), W = B - E (M, 3) float64, key (M,) uint32, element (M,)."""
+
+    corners: np.ndarray
+    normal: np.ndarray
+    area: np.ndarray
+    W: np.ndarray
+    key: np.ndarray
+    element: np.ndarray
+
+
+def build_leaves(solution) -> Leaves:
+    """The gather's emitters: non-emitter elements with B - E != 0, cluster elements split into
+    their triangles (see the module docstring)."""
+    soa, poly, ids = _gather.pack_elements(solution)  # validates the solution's arrays
+    del soa
+    mesh = solution.mesh
+    n = len(np.asarray(mesh.area))
+    W = np.asarray(solution.B, np.float64).reshape(n, 3) - np.asarray(solution.E, np.float64).reshape(n, 3)
+    kind = getattr(mesh, "kind", None)
+    cluster = np.zeros(n, bool) if kind is None else np.asarray(kind) == 2  # elements.KIND_CLUSTER
+    if cluster[ids].any() and getattr(mesh, "elem_tris", None) is None:
+        raise SolutionError("gather: cluster elements without elem_tris")
+    whole = ids[~cluster[ids]]
+    sel = ~cluster[ids]
+    corners = [poly[: len(ids)][sel, :, :3].astype(np.float32)]
+    normal = [np.asarray(mesh.normal, np.float32)[whole]]
+    area = [np.asarray(mesh.area, np.float64)[whole]]
+    elem = [whole]
+    cl_ids = ids[cluster[ids]]
+    if len(cl_ids):
+        start = np.asarray(mesh.elem_tri_start, np.int64)
+        tris_of = np.asarray(mesh.elem_tris, np.int64)
+        counts = start[cl_ids + 1] - start[cl_ids]
+        e_of = np.repeat(cl_ids, counts)
+        pos = np.repeat(start[cl_ids] - np.cumsum(counts) + counts, counts) + np.arange(counts.sum())
+        t = tris_of[pos]
+        V = np.asarray(mesh.scene.vertices, np.float64)
+        tri = np.asarray(mesh.scene.triangles, np.int64)[t]
+        front = np.asarray(getattr(mesh, "front_element", np.full(n, -1)))
+        back = front[e_of] >= 0  # a back element: the same triangles seen from the other side
+        tri[back] = tri[back][:, ::-1]
+        p = V[tri]  # (T, 3, 3)
+        cr = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+        a = 0.5 * np.linalg.norm(cr, axis=1)
+        ok = a > 0
+        p, cr, a, e_of = p[ok], cr[ok], a[ok], e_of[ok]
+        corners.append(np.concatenate([p, p[:, 2:3]], axis=1).astype(np.float32))
+        normal.append((cr / (2 * a[:, None])).astype(np.float32))
+        area.append(a)
+        elem.append(e_of)
+    elem = np.concatenate(elem).astype(np.int64)
+    n_whole = len(whole)
+    key = np.concatenate(
+        [whole.astype(np.uint32), CLUSTER_KEY_BASE + np.arange(len(elem) - n_whole, dtype=np.uint32)]
+    )
+    return Leaves(
+        corners=np.concatenate(corners),
+        normal=np.concatenate(normal),
+        area=np.concatenate(area),
+        W=W[elem],
+        key=key,
+        element=elem,
+    )
+
+
+def _merge_cones(a1, t1, a2, t2):
+    """The smallest cone holding cones (a1, t1) and (a2, t2) (unit axes (K, 3), half-angles (K,);
+    t = pi: every direction)."""
+    d = np.arccos(np.clip(np.einsum("ij,ij->i", a1, a2), -1.0, 1.0))
+    t = 0.5 * (t1 + t2 + d)
+    axis = a1.copy()
+    out_t = t.copy()
+    in1 = t1 >= d + t2
+    in2 = (t2 >= d + t1) & ~in1
+    out_t[in1], out_t[in2] = t1[in1], t2[in2]
+    axis[in2] = a2[in2]
+    gen = ~in1 & ~in2
+    sd = np.sin(d)
+    full = gen & ((t >= np.pi) | (sd < 1e-6))
+    rot = gen & ~full
+    # rotate a1 towards a2 by (t - t1): slerp
+    f = np.where(rot, (t - t1) / np.where(rot, d, 1.0), 0.0)
+    w1 = np.sin((1 - f) * d) / np.where(rot, sd, 1.0)
+    w2 = np.sin(f * d) / np.where(rot, sd, 1.0)
+    ax = w1[:, None] * a1 + w2[:, None] * a2
+    ax /= np.maximum(np.linalg.norm(ax, axis=1, keepdims=True), 1e-300)
+    axis[rot] = ax[rot]
+    out_t[full] = np.pi
+    return axis, np.minimum(out_t, np.pi)
+
+
+def build_tree(leaves: Leaves):
+    """Binary tree over the leaves, heap layout (kernels/lightcut.h): returns (nodes (3, 2L, 4) float32
+    = lo, hi, ax; slot_leaf (L,) int64, -1 for empty slots). Top-down: each node's leaves are split at
+    the middle of its slot range after sorting along the widest axis of (centroid, normal * s), s an
+    eighth of the scene's diagonal, so that clusters are compact in position and in orientation."""
+    M = len(leaves.area)
+    L = 1 << max(0, int(np.ceil(np.log2(max(M, 1)))))
+    cen = leaves.corners.astype(np.float64).mean(axis=1)
+    lo_l = leaves.corners.min(axis=1).astype(np.float64)
+    hi_l = leaves.corners.max(axis=1).astype(np.float64)
+    diag = float(np.linalg.norm(hi_l.max(0) - lo_l.min(0))) if M else 1.0
+    feat = np.concatenate([cen, leaves.normal.astype(np.float64) * (diag / 8.0)], axis=1)  # (M, 6)
+    order = np.full(L, -1, np.int64)
+    order[:M] = np.arange(M)
+    h = L.bit_length() - 1
+    for level in range(h):
+        size = L >> level
+        seg = np.arange(L) // size
+        real = order >= 0
+        f = np.where(real[:, None], feat[np.maximum(order, 0)], np.nan)
+        fr = f.reshape(-1, size, 6)
+        with np.errstate(invalid="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            ext = np.nanmax(fr, axis=1) - np.nanmin(fr, axis=1)  # (segments, 6); all-NaN: empty segment
+        ext = np.nan_to_num(ext, nan=0.0)
+        axis = np.argmax(ext, axis=1)
+        key = np.where(real, f[np.arange(L), axis[seg]], np.inf)
+        key = np.nan_to_num(key, nan=np.inf)
+        perm = np.lexsort((key, seg))
+        order = order[perm]
+    nodes = np.zeros((3, 2 * L, 4), np.float64)
+    lo = np.full((2 * L, 3), np.inf)
+    hi = np.full((2 * L, 3), -np.inf)
+    phi = np.zeros(2 * L)
+    ax = np.zeros((2 * L, 3))
+    ax[:, 2] = 1.0
+    th = np.zeros(2 * L)
+    real = order >= 0
+    slots = L + np.flatnonzero(real)
+    li = order[real]
+    lo[slots], hi[slots] = lo_l[li], hi_l[li]
+    phi[slots] = np.abs(leaves.W[li]).mean(axis=1) * leaves.area[li]
+    ax[slots] = leaves.normal[li]
+    ax[slots] /= np.linalg.norm(ax[slots], axis=1, keepdims=True)
+    empty = phi <= 0
+    for level in range(h - 1, -1, -1):
+        k = np.arange(1 << level, 2 << level)
+        c1, c2 = 2 * k, 2 * k + 1
+        lo[k] = np.minimum(lo[c1], lo[c2])
+        hi[k] = np.maximum(hi[c1], hi[c2])
+        phi[k] = phi[c1] + phi[c2]
+        a, t = _merge_cones(ax[c1], th[c1], ax[c2], th[c2])
+        e1, e2 = empty[c1], empty[c2]
+        a[e1], t[e1] = ax[c2][e1], th[c2][e1]
+        a[e2], t[e2] = ax[c1][e2], th[c1][e2]
+        ax[k], th[k] = a, t
+        empty[k] = e1 & e2
+    lo[empty], hi[empty] = 0.0, 0.0
+    nodes[0, :, :3], nodes[0, :, 3] = lo, phi
+    nodes[1, :, :3], nodes[1, :, 3] = hi, np.cos(np.minimum(th + CONE_MARGIN, np.pi))
+    nodes[1, empty | (th + CONE_MARGIN >= np.pi), 3] = -1.0
+    nodes[2, :, :3] = ax
+    nodes[1, L:, 3] = 1.0  # leaves: their own normal (their bound is never used)
+    return nodes.astype(np.float32), order
+
+
+@dataclasses.dataclass
+class LightTree:
+    """The uploaded tree of one solution (see :func:`prepare_lightcut`)."""
+
+    n_leaves: int
+    L: int
+    depth: int
+    bufs: tuple  # nodes_lo, nodes_hi, nodes_ax, leaf_poly, leaf_wp, leaf_key
+    scene: object
+    build_s: float
+
+
+def _upload(ctx, solution) -> LightTree:
+    import time
+
+    t0 = time.perf_counter()
+    leaves = build_leaves(solution)
+    nodes, order = build_tree(leaves)
+    L = len(order)
+    real = order >= 0
+    li = order[real]
+    poly = np.zeros((L, 4, 4), np.float32)
+    poly[real, :, :3] = leaves.corners[li]
+    wp = np.zeros((L, 4), np.float32)
+    wp[:, 3] = 1.0
+    m = np.abs(leaves.W[li]).mean(axis=1)
+    wp[real, :3] = leaves.W[li] / m[:, None]
+    wp[real, 3] = leaves.area[li]
+    key = np.zeros(L, np.uint32)
+    key[real] = leaves.key[li]
+    mf = cl.mem_flags
+    ro = mf.READ_ONLY | mf.COPY_HOST_PTR
+    bufs = tuple(
+        cl.Buffer(ctx.cl, ro, hostbuf=np.ascontiguousarray(a))
+        for a in (nodes[0], nodes[1], nodes[2], poly.reshape(-1, 4), wp, key)
+    )
+    return LightTree(len(li), L, L.bit_length() - 1, bufs, solution.mesh.scene, time.perf_counter() - t0)
+
+
+def prepare_lightcut(ctx, solution) -> LightTree:
+    """Build and upload the light tree of *solution*; cached in *ctx* per solution and keyed by a
+    hash of its arrays (as :func:`.gather.prepare_gather`)."""
+    key = _gather._fingerprint(solution)
+    hit = ctx.device_scene.get("lightcut", solution, key)
+    if hit is not None:
+        return hit
+    return ctx.device_scene.put("lightcut", solution, key, _upload(ctx, solution))
+
+
+def group_starts(groups, P, max_group=MAX_GROUP):
+    """Start indices (+ P at the end) of runs of equal consecutive ids, each cut to *max_group*."""
+    if groups is None:
+        return np.arange(P + 1, dtype=np.int32)
+    groups = np.asarray(groups).reshape(-1)
+    if len(groups) != P:
+        raise RadiosityError(f"gather: {P} points but {len(groups)} group ids")
+    if P == 0:
+        return np.zeros(1, np.int32)
+    brk = np.flatnonzero(np.diff(groups) != 0) + 1
+    run_start = np.concatenate([[0], brk])
+    run_len = np.diff(np.concatenate([run_start, [P]]))
+    per = -(-run_len // max_group)  # pieces per run
+    first = np.repeat(run_start, per)
+    piece = np.arange(per.sum()) - np.repeat(np.cumsum(per) - per, per)
+    starts = first + piece * max_group
+    return np.concatenate([starts, [P]]).astype(np.int32)
+
+
+def program_defines():
+    return _gather.program_defines(
+        RCL_GATHER_VISIBILITY=1, RCL_LIGHTCUT=1, LC_MAX_CUT=MAX_CUT, LC_MAX_GROUP=MAX_GROUP
+    )
+
+
+def gather_lightcut(
+    ctx,
+    solution,
+    points,
+    normals,
+    seed=0,
+    visibility_samples=1,
+    threshold=DEFAULT_THRESHOLD,
+    groups=None,
+    times=None,
+    max_group=MAX_GROUP,
+):
+    """Indirect irradiance at host *points* (P, 3) with unit *normals* through a lightcut: float32
+    (P, 3) and a stats dict (module docstring). *threshold* >= 0 (0: refine to the leaves, up to
+    MAX_CUT entries). *groups* (P,): points with equal consecutive ids share a cut."""
+    _gather._check_args(seed, visibility_samples, None)
+    if not (np.isfinite(threshold) and threshold >= 0):
+        raise RadiosityError(f"gather: lightcut threshold must be >= 0, got {threshold}")
+    if not (1 <= int(max_group) <= MAX_GROUP):
+        raise RadiosityError(f"gather: max_group must be in [1, {MAX_GROUP}], got {max_group}")
+    points = np.asarray(points, np.float32).reshape(-1, 3)
+    normals = np.asarray(normals, np.float64).reshape(-1, 3)
+    if normals.shape != points.shape:
+        raise RadiosityError(f"gather: {len(points)} points but {len(normals)} normals")
+    if not (np.isfinite(points).all() and np.isfinite(normals).all()):
+        raise RadiosityError("gather: non-finite receiver point or normal")
+    length = np.linalg.norm(normals, axis=1)
+    if len(length) and length.min() <= 0:
+        raise RadiosityError(f"gather: receiver {int(np.argmin(length))} has a zero normal")
+    normals = normals / length[:, None]
+    P = len(points)
+    if times is not None:
+        times = np.asarray(times, np.float32).reshape(-1)
+        if times.shape != (P,) or not np.all((times >= 0) & (times <= 1)):
+            raise RadiosityError(f"gather: times must be {P} values in [0, 1]")
+    starts = group_starts(groups, P, int(max_group))
+    stats = {"threshold": float(threshold), "cuts": 0, "cut_mean": 0.0, "cut_max": 0, "capped": 0.0}
+    stats.update(group_mean=0.0, rays=0)
+    out = np.zeros((P, 3), np.float32)
+    if P == 0:
+        return out, stats
+    tree = prepare_lightcut(ctx, solution)
+    if tree.n_leaves == 0:
+        return out, stats
+    pts4 = np.zeros((P, 4), np.float32)
+    nrm4 = np.zeros((P, 4), np.float32)
+    pts4[:, :3] = points
+    nrm4[:, :3] = normals
+    if times is not None:
+        pts4[:, 3] = times
+    bvh = raycast.device_bvh(ctx, tree.scene)
+    prog = ctx.program("gather.cl", scene=tree.scene, defines=program_defines())
+    kern = ctx.kernel(prog, "lightcut_gather")
+    mf = cl.mem_flags
+    n_groups = len(starts) - 1
+    per_launch = 16384  # groups per launch: a launch stays around a second or less
+    res = np.empty((P, 4), np.float32)
+    st = np.empty((n_groups, 4), np.int32)
+    seed = int(seed)
+    for g0 in range(0, n_groups, per_launch):
+        g1 = min(n_groups, g0 + per_launch)
+        a, b = int(starts[g0]), int(starts[g1])
+        gs = (starts[g0 : g1 + 1] - a).astype(np.int32)
+        pbuf = cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=pts4[a:b])
+        nbuf = cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=nrm4[a:b])
+        gbuf = cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=gs)
+        obuf = cl.Buffer(ctx.cl, mf.WRITE_ONLY, 16 * (b - a))
+        sbuf = cl.Buffer(ctx.cl, mf.WRITE_ONLY, 16 * (g1 - g0))
+        ng = g1 - g0
+        ev = ctx.launch(
+            "lightcut gather",
+            kern,
+            (-(-ng // LOCAL) * LOCAL,),
+            (LOCAL,),
+            *bvh.args,
+            *tree.bufs[:3],
+            np.int32(tree.L),
+            *tree.bufs[3:],
+            pbuf,
+            nbuf,
+            gbuf,
+            np.int32(ng),
+            np.float32(threshold),
+            np.uint32(seed & 0xFFFFFFFF),
+            np.uint32(seed >> 32),
+            np.int32(visibility_samples),
+            np.uint32(a),
+            np.float32(-1.0 if times is not None else 0.0),
+            obuf,
+            sbuf,
+        )
+        record = ctx.launcher.records[-1]
+        cl.enqueue_copy(ctx.queue, res[a:b], obuf, wait_for=[ev])
+        cl.enqueue_copy(ctx.queue, st[g0:g1], sbuf, wait_for=[ev])
+        ctx.queue.finish()
+        record.rays = int(st[g0:g1, 1].sum(dtype=np.int64))
+    out[:] = res[:, :3]
+    stats.update(
+        cuts=int(n_groups),
+        cut_mean=float(st[:, 0].mean()),
+        cut_max=int(st[:, 0].max()),
+        capped=float(st[:, 2].mean()),
+        leaf_mean=float(st[:, 3].mean()),
+        group_mean=float(P / n_groups),
+        rays=int(st[:, 1].sum(dtype=np.int64)),
+    )
+    return out, stats
