@@ -247,60 +247,107 @@ float visible_fraction(BVH_PARAMS, float3 x, float3 n, float3 v0, float3 v1, flo
     const __global float4 *nodes_ax, const int L, const __global float4 *leaf_poly, \
     const __global float4 *leaf_wp, const __global uint *leaf_key
 
-/* A leaf's term at (x, n) divided by Phi_leaf * W / mean|W|: F V / A, F by Lambert's formula, V by
- * S rays keyed as the full gather keys them (so a cut down to the leaves casts its rays). */
-inline float lc_leaf_gv(BVH_PARAMS, LC_NODE_PARAMS, float3 x, float3 n, int r, uint seed_lo,
-                        uint seed_hi, uint point, int samples, float time, int *rays)
+/* A leaf's unoccluded term at (x, n) divided by Phi_leaf * W / mean|W|: F / A, F by Lambert's formula. */
+inline float lc_leaf_g(LC_NODE_PARAMS, float3 x, float3 n, int r)
 {
-    float3 v0 = leaf_poly[4 * r].xyz, v1 = leaf_poly[4 * r + 1].xyz;
-    float3 v2 = leaf_poly[4 * r + 2].xyz, v3 = leaf_poly[4 * r + 3].xyz;
-    float3 nj = nodes_ax[L + r].xyz;
-    float area = leaf_wp[r].w;
-    float f = lambert_polygon_pi(x, n, v0, v1, v2, v3, nj, area);
-    if (f > 0.0f && samples > 0)
-        f *= visible_fraction(BVH_ARGS, x, n, v0, v1, v2, v3, nj, seed_lo, seed_hi, point, leaf_key[r],
-                              samples, time, rays);
-    return f * M_1_PI_F / area;
+    return lambert_polygon_pi(x, n, leaf_poly[4 * r].xyz, leaf_poly[4 * r + 1].xyz, leaf_poly[4 * r + 2].xyz,
+                              leaf_poly[4 * r + 3].xyz, nodes_ax[L + r].xyz, leaf_wp[r].w)
+           * M_1_PI_F / leaf_wp[r].w;
 }
 
-/* A cluster's term at (x, n) divided by Phi_k * W_r / mean|W_r|: a representative leaf r drawn by
- * power, a uniform point y on it, cos cos / (pi r^2) and one shadow ray (none when samples == 0).
- * Philox keyed by (seed, point, node, tag). */
-inline float lc_cluster_gv(BVH_PARAMS, LC_NODE_PARAMS, float3 x, float3 n, int k, uint seed_lo,
-                           uint seed_hi, uint point, uint tag, int samples, float time, int *rays,
-                           int *rep)
+/* A leaf's visible fraction from (x, n) by S rays keyed as the full gather keys them (so a cut down
+ * to the leaves casts its rays); 1 without rays. */
+inline float lc_leaf_v(BVH_PARAMS, LC_NODE_PARAMS, float3 x, float3 n, int r, uint seed_lo, uint seed_hi,
+                       uint point, int samples, float time, int *rays)
+{
+    if (samples <= 0)
+        return 1.0f;
+    return visible_fraction(BVH_ARGS, x, n, leaf_poly[4 * r].xyz, leaf_poly[4 * r + 1].xyz,
+                            leaf_poly[4 * r + 2].xyz, leaf_poly[4 * r + 3].xyz, nodes_ax[L + r].xyz, seed_lo,
+                            seed_hi, point, leaf_key[r], samples, time, rays);
+}
+
+/* The representative leaf of node k for Philox point key *point*: drawn by power (lc_sample_leaf),
+ * and a uniform point *y on it. */
+inline int lc_rep_point(LC_NODE_PARAMS, int k, uint seed_lo, uint seed_hi, uint point, float3 *y)
 {
     philox4x32_key_t key = {{seed_lo, seed_hi}};
-    philox4x32_ctr_t ctr = {{point, (uint)k, tag, 0u}};
+    philox4x32_ctr_t ctr = {{point, (uint)k, 1u, 0u}};
     int r = lc_sample_leaf(nodes_lo, k, L, ctr, key);
-    *rep = r;
     ctr.v[3] = 0xffffffffu;
     philox4x32_ctr_t u = philox4x32(ctr, key);
-    float3 y = lc_point_on(leaf_poly[4 * r].xyz, leaf_poly[4 * r + 1].xyz, leaf_poly[4 * r + 2].xyz,
-                           leaf_poly[4 * r + 3].xyz, philox_unit(u.v[0]), philox_unit(u.v[1]));
+    *y = lc_point_on(leaf_poly[4 * r].xyz, leaf_poly[4 * r + 1].xyz, leaf_poly[4 * r + 2].xyz,
+                     leaf_poly[4 * r + 3].xyz, philox_unit(u.v[0]), philox_unit(u.v[1]));
+    return r;
+}
+
+/* cos cos / (pi r^2) between (x, n) and point y of leaf r; 0 where either side faces away. */
+inline float lc_point_g(LC_NODE_PARAMS, float3 x, float3 n, int r, float3 y)
+{
     float3 nj = nodes_ax[L + r].xyz;
     float3 d = y - x;
     float d2 = dot(d, d);
     float cr = dot(n, d), ce = -dot(nj, d);
     if (!(cr > 0.0f) || !(ce > 0.0f) || !(d2 > 0.0f))
         return 0.0f;
-    float g = cr * ce / (d2 * d2) * M_1_PI_F;
-    if (samples > 0) {
-        float3 org = offset_ray(x, n);
-        float3 dir = offset_ray(y, nj) - org;
-        float dist = length(dir);
-        *rays += 1;
-        if (bvh_occluded(BVH_ARGS, org, dir / dist, dist, time))
-            return 0.0f;
-    }
-    return g;
+    return cr * ce / (d2 * d2) * M_1_PI_F;
 }
 
-/* The largest of node k's bounds over the group's points. */
+/* 1 if y on leaf r is visible from (x, n), by one shadow ray (1 without rays). */
+inline float lc_point_v(BVH_PARAMS, LC_NODE_PARAMS, float3 x, float3 n, int r, float3 y, int samples,
+                        float time, int *rays)
+{
+    if (samples <= 0)
+        return 1.0f;
+    float3 org = offset_ray(x, n);
+    float3 dir = offset_ray(y, nodes_ax[L + r].xyz) - org;
+    float dist = length(dir);
+    *rays += 1;
+    return bvh_occluded(BVH_ARGS, org, dir / dist, dist, time) ? 0.0f : 1.0f;
+}
+
+/* The cut entry of node c (src: the node whose representative it draws) at the group's first point. */
+inline LcEntry lc_entry(BVH_PARAMS, LC_NODE_PARAMS, float3 x, float3 n, int c, int src, uint seed_lo,
+                        uint seed_hi, uint point, int samples, float time, int *rays)
+{
+    LcEntry e;
+    e.node = c;
+    e.src = src;
+    e.bound = 0.0f;
+    e.gv = 0.0f;
+    e.vis = 0.0f;
+    if (c >= L) {
+        e.rep = c - L;
+        float g = lc_leaf_g(LC_NODE_ARGS, x, n, e.rep);
+        if (g > 0.0f) {
+            e.vis = lc_leaf_v(BVH_ARGS, LC_NODE_ARGS, x, n, e.rep, seed_lo, seed_hi, point, samples, time, rays);
+            e.gv = g * e.vis;
+        }
+    } else {
+        float3 y;
+        e.rep = lc_rep_point(LC_NODE_ARGS, src, seed_lo, seed_hi, point, &y);
+        float g = lc_point_g(LC_NODE_ARGS, x, n, e.rep, y);
+        if (g > 0.0f) {
+            e.vis = lc_point_v(BVH_ARGS, LC_NODE_ARGS, x, n, e.rep, y, samples, time, rays);
+            e.gv = g * e.vis;
+        }
+    }
+    return e;
+}
+
+/* Node k's bound over the group: the largest of its points' bounds for a small group, else the bound
+ * over the group's box and normal cone (gb). */
+typedef struct {
+    float3 lo, hi, ax;
+    float ct;
+} LcGroupBox;
+
 inline float lc_group_bound(LC_NODE_PARAMS, const __global float4 *points, const __global float4 *normals,
-                            int p0, int G, int k)
+                            int p0, int G, const LcGroupBox *gb, int k)
 {
     float4 lo = nodes_lo[k], hi = nodes_hi[k], ax = nodes_ax[k];
+    if (G > LC_POINTWISE)
+        return lc_bound_box(gb->lo, gb->hi, gb->ax, gb->ct, lo, hi, ax);
     float b = 0.0f;
     for (int s = 0; s < G; ++s)
         b = fmax(b, lc_bound(points[p0 + s].xyz, normals[p0 + s].xyz, lo, hi, ax));
@@ -308,11 +355,15 @@ inline float lc_group_bound(LC_NODE_PARAMS, const __global float4 *points, const
 }
 
 /* One work-item per group of receiver points (group_start[g] .. group_start[g + 1] - 1, at most
- * LC_MAX_GROUP; a pixel's samples): one cut per group, found at its first point with bounds that
- * hold at all of its points (lightcut.h). A group of one point gets the cut's sum. A group of G
- * shares the cut's cost: entry i is evaluated afresh (its own representative and rays) at point
- * (i + rot) mod G only, times G (rot uniform per group), an unbiased estimate at every point whose
- * average over the group costs one cut, not G: so the cost of a pixel falls with its samples.
+ * LC_MAX_GROUP; the samples of a block of pixels): one cut per group, found at its first point with
+ * bounds that hold at all of its points (lightcut.h). Every point of the group then evaluates every
+ * entry's unoccluded term itself (Lambert's formula for a leaf, the representative point of the
+ * entry for a cluster: arithmetic, no rays) and shares its visibility where the group agrees, as
+ * Walter et al.'s reconstruction cuts share it: an entry's visibility is tested at the first point
+ * (during the traversal) and at a second point of the group ((i + rot) mod (G - 1) + 1, rot random
+ * per group); where the two agree every other point takes it, where they differ every point casts
+ * its own rays. So the rays of a pixel fall with its samples (two per entry per group instead of one
+ * per entry per point) while each point keeps its own geometry.
  * out[p].xyz = the gather at point p (as gather_visible's); stats[g] = (cut size, shadow rays,
  * 1 if the cut hit LC_MAX_CUT, its entries that are leaves). */
 __kernel void lightcut_gather(BVH_PARAMS, LC_NODE_PARAMS,
@@ -336,96 +387,138 @@ __kernel void lightcut_gather(BVH_PARAMS, LC_NODE_PARAMS,
     const float3 x0 = points[p0].xyz, n0 = normals[p0].xyz;
     const float t0 = time >= 0.0f ? time : points[p0].w;
     const uint key0 = point_offset + (uint)p0;
+    LcGroupBox gb;
+    if (G > LC_POINTWISE) {                     /* the group's box and normal cone */
+        float3 sn = (float3)(0.0f);
+        gb.lo = gb.hi = x0;
+        for (int s = 0; s < G; ++s) {
+            float3 p = points[p0 + s].xyz;
+            gb.lo = fmin(gb.lo, p);
+            gb.hi = fmax(gb.hi, p);
+            sn += normals[p0 + s].xyz;
+        }
+        float len = length(sn);
+        gb.ax = len > 0.0f ? sn / len : n0;
+        gb.ct = len > 0.0f ? 1.0f : -1.0f;
+        for (int s = 0; s < G; ++s)
+            gb.ct = fmin(gb.ct, dot(normals[p0 + s].xyz, gb.ax));
+        /* widen by ~1e-3 rad for float32 rounding; a cone past 90 degrees bounds nothing usefully */
+        gb.ct = gb.ct > 0.0f ? gb.ct * 0.9999995f - 1e-3f * sqrt(fmax(1.0f - gb.ct * gb.ct, 0.0f)) : -1.0f;
+    }
     LcHeap h;
     h.size = 0;
     int rays = 0, capped = 0;
     float total = 0.0f;
     if (nodes_lo[1].w > 0.0f) {                  /* the root: a cluster, or the only leaf (L = 1) */
-        int r = 0;
-        float gv, b = 0.0f;
-        if (L > 1) {
-            gv = lc_cluster_gv(BVH_ARGS, LC_NODE_ARGS, x0, n0, 1, seed_lo, seed_hi, key0, 1u, samples, t0, &rays,
-                               &r);
-            b = lc_group_bound(LC_NODE_ARGS, points, normals, p0, G, 1);
-        } else {
-            gv = lc_leaf_gv(BVH_ARGS, LC_NODE_ARGS, x0, n0, 0, seed_lo, seed_hi, key0, samples, t0, &rays);
-        }
-        {
-            lc_push(&h, 1, r, b, gv);
-            total += nodes_lo[1].w * gv;
-        }
+        LcEntry e = lc_entry(BVH_ARGS, LC_NODE_ARGS, x0, n0, 1, 1, seed_lo, seed_hi, key0, samples, t0, &rays);
+        if (L > 1)
+            e.bound = lc_group_bound(LC_NODE_ARGS, points, normals, p0, G, &gb, 1);
+        lc_push(&h, e);
+        total += nodes_lo[1].w * e.gv;
     }
-    while (h.size > 0 && h.bound[0] > eps * total) {
+    while (h.size > 0 && h.e[0].bound > eps * total) {
         if (h.size + 1 > LC_MAX_CUT) {
             capped = 1;
             break;
         }
-        const int k = h.node[0], rep = h.rep[0];
-        const float gv = h.gv[0];
-        total -= nodes_lo[k].w * gv;
+        const LcEntry top = h.e[0];
+        total -= nodes_lo[top.node].w * top.gv;
         h.size -= 1;
         if (h.size > 0) {
-            h.node[0] = h.node[h.size]; h.rep[0] = h.rep[h.size];
-            h.bound[0] = h.bound[h.size]; h.gv[0] = h.gv[h.size];
+            h.e[0] = h.e[h.size];
             lc_sift_down(&h, 0);
         }
-        for (int c = 2 * k; c <= 2 * k + 1; ++c) {
+        for (int c = 2 * top.node; c <= 2 * top.node + 1; ++c) {
             const float phi = nodes_lo[c].w;
             if (!(phi > 0.0f))
                 continue;
-            int r;
-            float cg, b = 0.0f;
-            if (c >= L) {
-                r = c - L;
-                cg = lc_leaf_gv(BVH_ARGS, LC_NODE_ARGS, x0, n0, r, seed_lo, seed_hi, key0, samples, t0, &rays);
+            LcEntry e;
+            if (c < L && lc_holds(c, L + top.rep)) {    /* keeps its parent's representative and ray */
+                e = top;
+                e.node = c;
             } else {
-                b = lc_group_bound(LC_NODE_ARGS, points, normals, p0, G, c);
-                if (lc_holds(c, L + rep)) {
-                    r = rep;
-                    cg = gv;
-                } else {
-                    cg = lc_cluster_gv(BVH_ARGS, LC_NODE_ARGS, x0, n0, c, seed_lo, seed_hi, key0, 1u, samples, t0,
-                                       &rays, &r);
-                }
+                e = lc_entry(BVH_ARGS, LC_NODE_ARGS, x0, n0, c, c, seed_lo, seed_hi, key0, samples, t0, &rays);
             }
-            lc_push(&h, c, r, b, cg);
-            total += phi * cg;
+            e.bound = c < L ? lc_group_bound(LC_NODE_ARGS, points, normals, p0, G, &gb, c) : 0.0f;
+            lc_push(&h, e);
+            total += phi * e.gv;
         }
     }
     if (G == 1) {
         float3 sum = (float3)(0.0f);
         for (int i = 0; i < h.size; ++i)
-            sum += (nodes_lo[h.node[i]].w * h.gv[i]) * leaf_wp[h.rep[i]].xyz;
+            sum += (nodes_lo[h.e[i].node].w * h.e[i].gv) * leaf_wp[h.e[i].rep].xyz;
         out[p0] = (float4)(sum, 0.0f);
     } else {
         philox4x32_key_t key = {{seed_lo, seed_hi}};
         philox4x32_ctr_t ctr = {{key0, 0u, 3u, 0xfffffffeu}};
-        const int rot = (int)(philox4x32(ctr, key).v[0] % (uint)G);
-        for (int s = 0; s < G; ++s) {
-            const int p = p0 + s;
-            const float3 x = points[p].xyz, n = normals[p].xyz;
-            const float ts = time >= 0.0f ? time : points[p].w;
-            const uint kp = point_offset + (uint)p;
-            float3 sum = (float3)(0.0f);
-            for (int i = (s - rot + G) % G; i < h.size; i += G) {
-                const int k = h.node[i];
-                int r;
-                float gv;
-                if (k >= L) {
-                    r = k - L;
-                    gv = lc_leaf_gv(BVH_ARGS, LC_NODE_ARGS, x, n, r, seed_lo, seed_hi, kp, samples, ts, &rays);
-                } else {
-                    gv = lc_cluster_gv(BVH_ARGS, LC_NODE_ARGS, x, n, k, seed_lo, seed_hi, kp, 2u, samples, ts,
-                                       &rays, &r);
+        const int rot = (int)(philox4x32(ctr, key).v[0] % (uint)(G - 1));
+        /* an entry's unoccluded term at (x, n): Lambert's formula for a leaf nearer than LC_NEAR_FACTOR
+         * sqrt(A) (its centroid cj), else cos cos / (pi r^2) to the entry's uniform random point y,
+         * unbiased at any distance and a tenth of the cost */
+#define LC_TERM(x, n) (leaf && dot((x) - cj, (x) - cj) < far2 ? lc_leaf_g(LC_NODE_ARGS, x, n, e.rep) \
+                                                            : lc_point_g(LC_NODE_ARGS, x, n, e.rep, y))
+        float3 sum[LC_MAX_GROUP];
+        for (int s = 0; s < G; ++s)
+            sum[s] = (float3)(0.0f);
+        for (int i = 0; i < h.size; ++i) {
+            const LcEntry e = h.e[i];
+            const bool leaf = e.node >= L;
+            const float3 wv = nodes_lo[e.node].w * leaf_wp[e.rep].xyz;
+            float3 y = (float3)(0.0f);
+            lc_rep_point(LC_NODE_ARGS, e.src, seed_lo, seed_hi, key0, &y);   /* a leaf: a uniform point on it */
+            const float far2 = LC_NEAR_FACTOR * LC_NEAR_FACTOR * leaf_wp[e.rep].w;
+            const float3 cj = leaf ? 0.5f * (nodes_lo[e.node].xyz + nodes_hi[e.node].xyz) : (float3)(0.0f);
+            sum[0] += e.gv * wv;
+            /* the second visibility test */
+            const int sa = 1 + (i + rot) % (G - 1);
+            const int pa = p0 + sa;
+            const float3 xa = points[pa].xyz, na = normals[pa].xyz;
+            const float ta = time >= 0.0f ? time : points[pa].w;
+            const uint ka = point_offset + (uint)pa;
+            float ga = LC_TERM(xa, na);
+            float va = 1.0f;
+            bool shared = false;
+            if (ga > 0.0f) {
+                va = leaf ? lc_leaf_v(BVH_ARGS, LC_NODE_ARGS, xa, na, e.rep, seed_lo, seed_hi, ka, samples, ta, &rays)
+                          : lc_point_v(BVH_ARGS, LC_NODE_ARGS, xa, na, e.rep, y, samples, ta, &rays);
+                sum[sa] += (ga * va) * wv;   /* its own test (before any sharing below) */
+                /* the first point's test counts only where its term was positive */
+                float g0 = e.gv > 0.0f ? 1.0f : LC_TERM(x0, n0);
+                shared = g0 > 0.0f && (e.vis == va) && (va == 0.0f || va == 1.0f);
+                /* a cluster whose whole contribution is within the cut's error threshold takes the two
+                 * tests' mean where they differ: an error below half its bound */
+                if (!shared && !leaf && g0 > 0.0f && e.bound <= eps * total) {
+                    shared = true;
+                    va = 0.5f * (va + e.vis);
                 }
-                sum += (nodes_lo[k].w * gv) * leaf_wp[r].xyz;
             }
-            out[p] = (float4)(sum * (float)G, 0.0f);
+            for (int s = 1; s < G; ++s) {
+                if (s == sa)
+                    continue;
+                const int p = p0 + s;
+                const float3 x = points[p].xyz, n = normals[p].xyz;
+                float gs = LC_TERM(x, n);
+                if (!(gs > 0.0f))
+                    continue;
+                float vs = va;
+                if (!shared) {
+                    const float ts = time >= 0.0f ? time : points[p].w;
+                    const uint kp = point_offset + (uint)p;
+                    vs = leaf ? lc_leaf_v(BVH_ARGS, LC_NODE_ARGS, x, n, e.rep, seed_lo, seed_hi, kp, samples, ts,
+                                          &rays)
+                              : lc_point_v(BVH_ARGS, LC_NODE_ARGS, x, n, e.rep, y, samples, ts, &rays);
+                }
+                sum[s] += (gs * vs) * wv;
+            }
         }
+        for (int s = 0; s < G; ++s)
+            out[p0 + s] = (float4)(sum[s], 0.0f);
+#undef LC_TERM
     }
     int n_leaf = 0;
     for (int i = 0; i < h.size; ++i)
-        n_leaf += h.node[i] >= L;
+        n_leaf += h.e[i].node >= L;
     stats[g] = (int4)(h.size, rays, capped, n_leaf);
 }
 #endif

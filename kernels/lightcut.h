@@ -29,8 +29,30 @@
 #define LC_MAX_CUT 512              /* cut entries held per traversal (the heap's size) */
 #endif
 #ifndef LC_MAX_GROUP
-#define LC_MAX_GROUP 16             /* receiver points sharing one cut */
+#define LC_MAX_GROUP 64             /* receiver points sharing one cut */
 #endif
+#ifndef LC_NEAR_FACTOR
+#define LC_NEAR_FACTOR 2.0f         /* a shared cut's leaves get Lambert's formula within this * sqrt(A) */
+#endif
+#ifndef LC_POINTWISE
+#define LC_POINTWISE 16             /* groups up to this size are bounded point by point */
+#endif
+
+/* cos(max(0, alpha - theta - beta)) from cos alpha, cos theta and sin beta (beta <= pi/2): the
+ * largest cosine between a direction within theta of an axis and one within beta of a direction at
+ * angle alpha from it. May be <= 0 (no pair within 90 degrees). */
+inline float lc_cos_bound(float ca, float ct, float sb)
+{
+    float cb = sqrt(fmax(1.0f - sb * sb, 0.0f));
+    float st = sqrt(fmax(1.0f - ct * ct, 0.0f));
+    if (!(ct + cb > 0.0f))                       /* theta + beta >= pi */
+        return 1.0f;
+    float cg = ct * cb - st * sb, sg = st * cb + ct * sb;
+    if (ca >= cg)                                /* alpha <= theta + beta */
+        return 1.0f;
+    float sa = sqrt(fmax(1.0f - ca * ca, 0.0f));
+    return fmin(ca * cg + sa * sg, 1.0f);
+}
 
 /* Upper bound, over every point y of node k's box and every normal in its cone, of
  * Phi_k cos_x cos_y / (pi |y - x|^2): bounds both the node's mean-channel contribution at
@@ -56,23 +78,36 @@ inline float lc_bound(float3 x, float3 n, float4 lo, float4 hi, float4 ax)
      * axis, so the angle between a normal and a direction is at least alpha - theta - beta */
     float ce = 1.0f;
     float L2 = dot(v, v), r2 = dot(e, e);
-    float cos_t = hi.w;
-    if (L2 > r2 && cos_t > -1.0f) {
+    if (L2 > r2 && hi.w > -1.0f) {
         float L = sqrt(L2);
-        float sb = sqrt(r2) / L, cb = sqrt(fmax(1.0f - sb * sb, 0.0f));
-        float st = sqrt(fmax(1.0f - cos_t * cos_t, 0.0f));
-        if (cos_t + cb > 0.0f) {                     /* theta + beta < pi */
-            float cg = cos_t * cb - st * sb, sg = st * cb + cos_t * sb;
-            float ca = -dot(ax.xyz, v) / L;          /* cos alpha */
-            if (ca < cg) {                           /* alpha > theta + beta */
-                float sa = sqrt(fmax(1.0f - ca * ca, 0.0f));
-                ce = ca * cg + sa * sg;
-                if (!(ce > 0.0f))
-                    return 0.0f;
-                ce = fmin(ce, 1.0f);
-            }
-        }
+        ce = lc_cos_bound(-dot(ax.xyz, v) / L, hi.w, sqrt(r2) / L);
+        if (!(ce > 0.0f))
+            return 0.0f;
     }
+    return lo.w * cr * ce * M_1_PI_F / d2;
+}
+
+/* The same bound over every receiver point in the box (glo, ghi) with a normal within the cone
+ * (gax, cos gct), for groups too large to bound point by point: the directions between the two
+ * boxes lie within beta of the centres' direction (sin beta = (r_g + r_k) / L, bounding spheres). */
+inline float lc_bound_box(float3 glo, float3 ghi, float3 gax, float gct, float4 lo, float4 hi, float4 ax)
+{
+    if (!(lo.w > 0.0f))
+        return 0.0f;
+    float3 q = fmax(fmax(lo.xyz - ghi, glo - hi.xyz), (float3)(0.0f));
+    float d2 = dot(q, q);
+    if (!(d2 > 0.0f))
+        return INFINITY;
+    float3 v = 0.5f * (lo.xyz + hi.xyz) - 0.5f * (glo + ghi);
+    float r = 0.5f * (length(hi.xyz - lo.xyz) + length(ghi - glo));
+    float L = length(v);
+    if (!(L > r))
+        return lo.w * M_1_PI_F / d2;
+    float sb = r / L;
+    float cr = gct > -1.0f ? lc_cos_bound(dot(gax, v) / L, gct, sb) : 1.0f;
+    float ce = hi.w > -1.0f ? lc_cos_bound(-dot(ax.xyz, v) / L, hi.w, sb) : 1.0f;
+    if (!(cr > 0.0f) || !(ce > 0.0f))
+        return 0.0f;
     return lo.w * cr * ce * M_1_PI_F / d2;
 }
 
@@ -115,44 +150,51 @@ inline float3 lc_point_on(float3 v0, float3 v1, float3 v2, float3 v3, float u, f
     return (1.0f - su) * v0 + (su * (1.0f - v)) * p1 + (su * v) * p2;
 }
 
+/* One cut entry. A cluster's representative point is re-drawn from (src, the group's first point)
+ * with lc_rep_point, so it need not be stored. */
+typedef struct {
+    int node;
+    int rep;        /* leaf slot of the representative (a leaf: its own slot) */
+    int src;        /* node whose Philox draw gave the representative (a leaf: itself) */
+    float bound;
+    float gv;       /* the term at the group's first point / (Phi_k * W_r / mean|W_r|) */
+    float vis;      /* its visibility there (a cluster: 0 or 1; a leaf: the visible fraction) */
+} LcEntry;
+
 /* Heap of cut entries, largest bound on top. */
 typedef struct {
-    int node[LC_MAX_CUT];
-    int rep[LC_MAX_CUT];        /* leaf slot of the representative (a leaf: its own slot) */
-    float bound[LC_MAX_CUT];
-    float gv[LC_MAX_CUT];       /* the term / (Phi_k * W_r / mean|W_r|) */
+    LcEntry e[LC_MAX_CUT];
     int size;
 } LcHeap;
 
 inline void lc_sift_down(LcHeap *h, int i)
 {
-    int nd = h->node[i], rp = h->rep[i];
-    float b = h->bound[i], g = h->gv[i];
+    LcEntry x = h->e[i];
     for (;;) {
         int c = 2 * i + 1;
         if (c >= h->size)
             break;
-        if (c + 1 < h->size && h->bound[c + 1] > h->bound[c])
+        if (c + 1 < h->size && h->e[c + 1].bound > h->e[c].bound)
             c += 1;
-        if (!(h->bound[c] > b))
+        if (!(h->e[c].bound > x.bound))
             break;
-        h->node[i] = h->node[c]; h->rep[i] = h->rep[c]; h->bound[i] = h->bound[c]; h->gv[i] = h->gv[c];
+        h->e[i] = h->e[c];
         i = c;
     }
-    h->node[i] = nd; h->rep[i] = rp; h->bound[i] = b; h->gv[i] = g;
+    h->e[i] = x;
 }
 
-inline void lc_push(LcHeap *h, int nd, int rp, float b, float g)
+inline void lc_push(LcHeap *h, LcEntry x)
 {
     int i = h->size++;
     while (i > 0) {
         int p = (i - 1) / 2;
-        if (!(b > h->bound[p]))
+        if (!(x.bound > h->e[p].bound))
             break;
-        h->node[i] = h->node[p]; h->rep[i] = h->rep[p]; h->bound[i] = h->bound[p]; h->gv[i] = h->gv[p];
+        h->e[i] = h->e[p];
         i = p;
     }
-    h->node[i] = nd; h->rep[i] = rp; h->bound[i] = b; h->gv[i] = g;
+    h->e[i] = x;
 }
 
 /* depth of heap node k (root 1 at depth 0) */

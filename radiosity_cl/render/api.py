@@ -24,6 +24,7 @@ from ..geometry import raycast
 from ..radiosity import api as rapi
 from . import buffers, methods
 from . import gather as _gather
+from . import lightcut as _lightcut
 from .buffers import AOV_NAMES, FILTERS
 
 log = logging.getLogger(__name__)
@@ -49,6 +50,7 @@ class RenderInfo:
     phases: dict
     n_elements: int | None
     device_bytes: int
+    gather: dict | None = None  # reichert: the lightcut's threshold, cut sizes, rays (render/lightcut.py)
 
 
 def _resolve_solution(ctx, scene, method, solution, elements, seed, phases):
@@ -78,6 +80,7 @@ def render(
     info=False,
     rfilter=None,
     on_pass=None,
+    lightcut_threshold=_lightcut.DEFAULT_THRESHOLD,
 ):
     """Render *scene* with *method*; returns ``(image float32 HxWx3, aovs dict name -> HxWx3)``.
 
@@ -87,7 +90,8 @@ def render(
     ``AOV_NAMES`` (``element``: radiosity element id of the first hit of each pixel's first sample,
     or its triangle id without a solution, -1 for a miss, not filtered; ``depth``: distance to the
     first hit; the others filtered like the image). *rfilter*: ``(name, radius, stddev)`` overriding
-    the scene's film filter.
+    the scene's film filter. *lightcut_threshold*: ``reichert``'s relative error threshold of the
+    cut through the element tree (render/lightcut.py); None: the full gather over every element.
     With *info*, ``aovs["_info"]`` holds a :class:`RenderInfo`. Ctrl-C after at least one
     sample pass returns the image of the finished passes (``info.partial`` = True).
     """
@@ -197,6 +201,7 @@ def render(
     device_bytes = bvh.nbytes + sb.nbytes + n_items_max * (nch * 16 + 4) + accum.nbytes
     rays_total = 0
     nonfinite = 0
+    gather_stats = {} if gather_pass else None
     element_ids = None
     spp_done = 0
     partial = False
@@ -248,7 +253,8 @@ def render(
             cl.enqueue_copy(q, rc, b_rays, wait_for=[ev])
             if gather_pass:  # its visibility rays count with the camera paths' rays
                 rays_total += _reichert_pass(
-                    ctx, solution, b_samples, b_gather, n_items, nch, seed + 7919 * (s0 + 1), q
+                    ctx, solution, b_samples, b_gather, n_items, nch, seed + 7919 * (s0 + 1), q,
+                    chunk=c, threshold=lightcut_threshold, stats=gather_stats, width=W,
                 )
             if s0 == 0 and "element" in aovs:  # ids are not averaged: the first sample's element per pixel
                 first = np.empty((n_items, nch, 4), np.float32)
@@ -341,6 +347,7 @@ def render(
             phases,
             solution.n_elements if solution is not None else None,
             int(device_bytes),
+            _lightcut.summarize(gather_stats, lightcut_threshold) if gather_pass else None,
         )
     return image, out
 
@@ -385,9 +392,10 @@ def camera_rays(ctx, camera, film, aperture=None, width=None, height=None):
     return out[:, 0, :3], out[:, 1, :3], out[:, 0, 3]
 
 
-def _reichert_pass(ctx, solution, b_samples, b_gather, n_items, nch, seed, q):
-    """Reichert (1992): add rho/pi * sum_j (B_j - E_j) F(x->j) V(x,j) at each sample's gather point.
-    Returns the visibility rays the gather cast (its launches count them)."""
+def _reichert_pass(ctx, solution, b_samples, b_gather, n_items, nch, seed, q, chunk=1, threshold=None, stats=None, width=1):
+    """Reichert (1992): add rho/pi * sum_j (B_j - E_j) F(x->j) V(x,j) at each sample's gather point,
+    through a lightcut shared by the samples of blocks of pixels (item = pixel * chunk + sample; image
+    *width*) unless *threshold* is None. Returns the visibility rays the gather cast (its launches count them)."""
 
     g = np.empty((n_items, 3, 4), np.float32)
     cl.enqueue_copy(q, g, b_gather)
@@ -400,9 +408,16 @@ def _reichert_pass(ctx, solution, b_samples, b_gather, n_items, nch, seed, q):
         idx = np.flatnonzero(valid)
         n0 = len(ctx.launcher.records)
         with ctx.launcher.host_phase("reichert gather"):
-            Hg = _gather.gather_indirect(
-                ctx, solution, g[idx, 0, :3], g[idx, 1, :3], seed=int(seed) & 0x7FFFFFFF
-            )
+            if threshold is None:
+                Hg = _gather.gather_indirect(
+                    ctx, solution, g[idx, 0, :3], g[idx, 1, :3], seed=int(seed) & 0x7FFFFFFF
+                )
+            else:
+                Hg, st = _lightcut.gather_lightcut(
+                    ctx, solution, g[idx, 0, :3], g[idx, 1, :3], seed=int(seed) & 0x7FFFFFFF,
+                    threshold=threshold, groups=_lightcut.pixel_groups(idx // max(int(chunk), 1), width),
+                )
+                _lightcut.accumulate(stats, st)
         rays = sum(int(r.rays) for r in ctx.launcher.records[n0:])
         add = g[idx, 2, :3] * np.asarray(Hg, np.float32)
         add[~np.isfinite(add)] = 0

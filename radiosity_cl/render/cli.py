@@ -67,6 +67,12 @@ def add_render_options(p):
         default="",
         help=f"comma-separated EXR layers: {','.join(AOV_NAMES)} (needs an .exr output: a PNG has no layers)",
     )
+    p.add_argument(
+        "--lightcut-threshold",
+        default=None,
+        help="reichert: relative error threshold of the cut through the element tree (default 0.02, "
+        "Walter et al. 2005); 'off': the full gather over every element",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_device_argument(p)
     add_define_argument(p)
@@ -162,7 +168,25 @@ def do_render(args, ctx, scene, solution, aovs):
         aovs=aovs,
         progress=not args.quiet,
         info=True,
+        lightcut_threshold=lightcut_threshold(getattr(args, "lightcut_threshold", None)),
     )
+
+
+def lightcut_threshold(text):
+    """--lightcut-threshold in the library's terms: a float >= 0, None for 'off'."""
+    from .lightcut import DEFAULT_THRESHOLD
+
+    if text is None:
+        return DEFAULT_THRESHOLD
+    if str(text).strip().lower() == "off":
+        return None
+    try:
+        v = float(text)
+    except ValueError:
+        v = float("nan")
+    if not (v >= 0 and v < float("inf")):
+        raise RadiosityError(f"--lightcut-threshold must be a number >= 0 or 'off', got {text!r}")
+    return v
 
 
 def stats_dict(ctx, info, scene, solution=None):
@@ -194,6 +218,8 @@ def stats_dict(ctx, info, scene, solution=None):
         d["peak_host_rss_bytes"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     except Exception:  # pragma: no cover
         pass
+    if getattr(info, "gather", None):
+        d["gather"] = info.gather
     if solution is not None and getattr(solution, "stats", None):
         d["radiosity"] = {k: v for k, v in solution.stats.items() if k not in ("residuals",)}
     return d

@@ -51,9 +51,9 @@ DEFAULT_THRESHOLD = 0.02
 #: cut entries per traversal (kernels/lightcut.h LC_MAX_CUT; Walter et al. cap cuts at 1000)
 MAX_CUT = 512
 #: receiver points sharing one cut at most (LC_MAX_GROUP)
-MAX_GROUP = 16
+MAX_GROUP = 64
 #: work-items per work-group
-LOCAL = 32
+LOCAL = 8
 #: cone half-angles are widened by this (radians) so that float32 normals stay inside them
 CONE_MARGIN = 1e-3
 #: id space of the leaves of cluster elements' triangles (their visibility rays' Philox key)
@@ -269,6 +269,20 @@ def prepare_lightcut(ctx, solution) -> LightTree:
     return ctx.device_scene.put("lightcut", solution, key, _upload(ctx, solution))
 
 
+#: pixels per side of the blocks whose samples share a cut in the renderer (:func:`pixel_groups`)
+BLOCK = 2
+
+
+def pixel_groups(pixel, width, block=BLOCK):
+    """Group ids for points of the given pixels (row-major index, image *width*): blocks of
+    *block* x *block* neighbouring pixels share a cut (Walter et al.'s reconstruction cuts
+    reuse a cut across nearby pixels where its bounds hold: here the bounds are taken over all
+    the block's points, so they hold by construction)."""
+    pixel = np.asarray(pixel, np.int64)
+    px, py = pixel % int(width), pixel // int(width)
+    return (py // block) * (-(-int(width) // block)) + px // block
+
+
 def group_starts(groups, P, max_group=MAX_GROUP):
     """Start indices (+ P at the end) of runs of equal consecutive ids, each cut to *max_group*."""
     if groups is None:
@@ -289,8 +303,9 @@ def group_starts(groups, P, max_group=MAX_GROUP):
 
 
 def program_defines():
+    import os; extra = {k: 1 for k in os.environ.get('LCX', '').split(',') if k}
     return _gather.program_defines(
-        RCL_GATHER_VISIBILITY=1, RCL_LIGHTCUT=1, LC_MAX_CUT=MAX_CUT, LC_MAX_GROUP=MAX_GROUP
+        RCL_GATHER_VISIBILITY=1, RCL_LIGHTCUT=1, LC_MAX_CUT=MAX_CUT, LC_MAX_GROUP=MAX_GROUP, **extra
     )
 
 
@@ -329,6 +344,16 @@ def gather_lightcut(
         times = np.asarray(times, np.float32).reshape(-1)
         if times.shape != (P,) or not np.all((times >= 0) & (times <= 1)):
             raise RadiosityError(f"gather: times must be {P} values in [0, 1]")
+    perm = None
+    if groups is not None:  # a group's points must be consecutive: sort them so (stably)
+        groups = np.asarray(groups).reshape(-1)
+        if len(groups) != P:
+            raise RadiosityError(f"gather: {P} points but {len(groups)} group ids")
+        if P > 1 and np.any(np.diff(groups) < 0):
+            perm = np.argsort(groups, kind="stable")
+            groups = groups[perm]
+            points, normals = points[perm], normals[perm]
+            times = None if times is None else times[perm]
     starts = group_starts(groups, P, int(max_group))
     stats = {"threshold": float(threshold), "cuts": 0, "cut_mean": 0.0, "cut_max": 0, "capped": 0.0}
     stats.update(group_mean=0.0, rays=0)
@@ -390,7 +415,10 @@ def gather_lightcut(
         cl.enqueue_copy(ctx.queue, st[g0:g1], sbuf, wait_for=[ev])
         ctx.queue.finish()
         record.rays = int(st[g0:g1, 1].sum(dtype=np.int64))
-    out[:] = res[:, :3]
+    if perm is None:
+        out[:] = res[:, :3]
+    else:
+        out[perm] = res[:, :3]
     stats.update(
         cuts=int(n_groups),
         cut_mean=float(st[:, 0].mean()),
@@ -401,3 +429,35 @@ def gather_lightcut(
         rays=int(st[:, 1].sum(dtype=np.int64)),
     )
     return out, stats
+
+
+def accumulate(total, st):
+    """Add one :func:`gather_lightcut` stats dict into *total* (a dict, updated in place)."""
+    if total is None:
+        return
+    n = st["cuts"]
+    for k in ("cuts", "rays"):
+        total[k] = total.get(k, 0) + st[k]
+    total["points"] = total.get("points", 0) + round(st["group_mean"] * n)
+    for k in ("cut_mean", "capped", "leaf_mean"):
+        total["_" + k] = total.get("_" + k, 0.0) + st.get(k, 0.0) * n
+    total["cut_max"] = max(total.get("cut_max", 0), st["cut_max"])
+
+
+def summarize(total, threshold):
+    """The render's gather stats from :func:`accumulate`'s sums."""
+    total = total or {}
+    n = max(total.get("cuts", 0), 1)
+    if threshold is None:
+        return {"method": "full gather"}
+    return {
+        "method": "lightcut",
+        "threshold": float(threshold),
+        "cuts": int(total.get("cuts", 0)),
+        "points": int(total.get("points", 0)),
+        "cut_mean": total.get("_cut_mean", 0.0) / n,
+        "cut_max": int(total.get("cut_max", 0)),
+        "leaf_mean": total.get("_leaf_mean", 0.0) / n,
+        "capped": total.get("_capped", 0.0) / n,
+        "rays": int(total.get("rays", 0)),
+    }
