@@ -316,9 +316,11 @@ inline LcEntry lc_entry(BVH_PARAMS, LC_NODE_PARAMS, float3 x, float3 n, int c, i
     e.bound = 0.0f;
     e.gv = 0.0f;
     e.vis = 0.0f;
+    e.g = 0.0f;
     if (c >= L) {
         e.rep = c - L;
         float g = lc_leaf_g(LC_NODE_ARGS, x, n, e.rep);
+        e.g = fmax(g, 0.0f);
         if (g > 0.0f) {
             e.vis = lc_leaf_v(BVH_ARGS, LC_NODE_ARGS, x, n, e.rep, seed_lo, seed_hi, point, samples, time, rays);
             e.gv = g * e.vis;
@@ -327,6 +329,7 @@ inline LcEntry lc_entry(BVH_PARAMS, LC_NODE_PARAMS, float3 x, float3 n, int c, i
         float3 y;
         e.rep = lc_rep_point(LC_NODE_ARGS, src, seed_lo, seed_hi, point, &y);
         float g = lc_point_g(LC_NODE_ARGS, x, n, e.rep, y);
+        e.g = g;
         if (g > 0.0f) {
             e.vis = lc_point_v(BVH_ARGS, LC_NODE_ARGS, x, n, e.rep, y, samples, time, rays);
             e.gv = g * e.vis;
@@ -354,6 +357,23 @@ inline float lc_group_bound(LC_NODE_PARAMS, const __global float4 *points, const
     return b;
 }
 
+/* Test access to the bounds (tests/render/test_reichert_lightcut.py): out[i] = lc_bound of node
+ * node_ids[i] at points[i], normals[i]; out_box[i] = lc_bound_box of the same node for the box
+ * (box_lo[i], box_hi[i]) and cone (normals[i], cos box_lo[i].w). */
+__kernel void lightcut_bound_probe(LC_NODE_PARAMS, const __global float4 *points, const __global float4 *normals,
+                                   const __global float4 *box_lo, const __global float4 *box_hi,
+                                   const __global int *node_ids, const int n, __global float *out,
+                                   __global float *out_box)
+{
+    const int i = get_global_id(0);
+    if (i >= n)
+        return;
+    const int k = node_ids[i];
+    out[i] = lc_bound(points[i].xyz, normals[i].xyz, nodes_lo[k], nodes_hi[k], nodes_ax[k]);
+    out_box[i] = lc_bound_box(box_lo[i].xyz, box_hi[i].xyz, normals[i].xyz, box_lo[i].w, nodes_lo[k], nodes_hi[k],
+                              nodes_ax[k]);
+}
+
 /* One work-item per group of receiver points (group_start[g] .. group_start[g + 1] - 1, at most
  * LC_MAX_GROUP; the samples of a block of pixels): one cut per group, found at its first point with
  * bounds that hold at all of its points (lightcut.h). Every point of the group then evaluates every
@@ -372,6 +392,7 @@ __kernel void lightcut_gather(BVH_PARAMS, LC_NODE_PARAMS,
                               const __global int *group_start,
                               const int n_groups,
                               const float eps,             /* relative error threshold */
+                              const float z,               /* 0, or the total error test's quantile */
                               const uint seed_lo, const uint seed_hi,
                               const int samples,           /* rays per leaf; 0: unoccluded */
                               const uint point_offset,     /* global index of points[0] (Philox key) */
@@ -416,13 +437,19 @@ __kernel void lightcut_gather(BVH_PARAMS, LC_NODE_PARAMS,
         lc_push(&h, e);
         total += nodes_lo[1].w * e.gv;
     }
-    while (h.size > 0 && h.e[0].bound > eps * total) {
+    /* Stop when every bound is below eps * total (Walter et al.) and, with z > 0, the cut's total error
+     * is below it with probability ~P(|N(0,1)| < z): a term in [0, b] with mean mu has variance
+     * <= mu b, mu estimated by the unoccluded term U, the terms independent: z^2 sum b U <= (eps total)^2. */
+    float var = 0.0f;
+    while (h.size > 0 && (h.e[0].bound > eps * total
+                          || (h.e[0].bound > 0.0f && z * z * var > (eps * total) * (eps * total)))) {
         if (h.size + 1 > LC_MAX_CUT) {
             capped = 1;
             break;
         }
         const LcEntry top = h.e[0];
         total -= nodes_lo[top.node].w * top.gv;
+        var -= top.bound < INFINITY ? top.bound * nodes_lo[top.node].w * top.g : 0.0f;
         h.size -= 1;
         if (h.size > 0) {
             h.e[0] = h.e[h.size];
@@ -442,7 +469,9 @@ __kernel void lightcut_gather(BVH_PARAMS, LC_NODE_PARAMS,
             e.bound = c < L ? lc_group_bound(LC_NODE_ARGS, points, normals, p0, G, &gb, c) : 0.0f;
             lc_push(&h, e);
             total += phi * e.gv;
+            var += e.bound < INFINITY ? e.bound * phi * e.g : 0.0f;
         }
+        var = fmax(var, 0.0f);
     }
     if (G == 1) {
         float3 sum = (float3)(0.0f);

@@ -159,6 +159,7 @@ typedef struct {
     float bound;
     float gv;       /* the term at the group's first point / (Phi_k * W_r / mean|W_r|) */
     float vis;      /* its visibility there (a cluster: 0 or 1; a leaf: the visible fraction) */
+    float g;        /* its unoccluded term there, gv = g * vis */
 } LcEntry;
 
 /* Heap of cut entries, largest bound on top. */

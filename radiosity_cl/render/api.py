@@ -253,8 +253,18 @@ def render(
             cl.enqueue_copy(q, rc, b_rays, wait_for=[ev])
             if gather_pass:  # its visibility rays count with the camera paths' rays
                 rays_total += _reichert_pass(
-                    ctx, solution, b_samples, b_gather, n_items, nch, seed + 7919 * (s0 + 1), q,
-                    chunk=c, threshold=lightcut_threshold, stats=gather_stats, width=W,
+                    ctx,
+                    solution,
+                    b_samples,
+                    b_gather,
+                    n_items,
+                    nch,
+                    seed + 7919 * (s0 + 1),
+                    q,
+                    chunk=c,
+                    threshold=lightcut_threshold,
+                    stats=gather_stats,
+                    width=W,
                 )
             if s0 == 0 and "element" in aovs:  # ids are not averaged: the first sample's element per pixel
                 first = np.empty((n_items, nch, 4), np.float32)
@@ -392,7 +402,9 @@ def camera_rays(ctx, camera, film, aperture=None, width=None, height=None):
     return out[:, 0, :3], out[:, 1, :3], out[:, 0, 3]
 
 
-def _reichert_pass(ctx, solution, b_samples, b_gather, n_items, nch, seed, q, chunk=1, threshold=None, stats=None, width=1):
+def _reichert_pass(
+    ctx, solution, b_samples, b_gather, n_items, nch, seed, q, chunk=1, threshold=None, stats=None, width=1
+):
     """Reichert (1992): add rho/pi * sum_j (B_j - E_j) F(x->j) V(x,j) at each sample's gather point,
     through a lightcut shared by the samples of blocks of pixels (item = pixel * chunk + sample; image
     *width*) unless *threshold* is None. Returns the visibility rays the gather cast (its launches count them)."""
@@ -414,8 +426,13 @@ def _reichert_pass(ctx, solution, b_samples, b_gather, n_items, nch, seed, q, ch
                 )
             else:
                 Hg, st = _lightcut.gather_lightcut(
-                    ctx, solution, g[idx, 0, :3], g[idx, 1, :3], seed=int(seed) & 0x7FFFFFFF,
-                    threshold=threshold, groups=_lightcut.pixel_groups(idx // max(int(chunk), 1), width),
+                    ctx,
+                    solution,
+                    g[idx, 0, :3],
+                    g[idx, 1, :3],
+                    seed=int(seed) & 0x7FFFFFFF,
+                    threshold=threshold,
+                    groups=_lightcut.pixel_groups(idx // max(int(chunk), 1), width),
                 )
                 _lightcut.accumulate(stats, st)
         rays = sum(int(r.rays) for r in ctx.launcher.records[n0:])

@@ -48,6 +48,9 @@ from . import gather as _gather
 
 #: the relative error threshold of Walter et al. (2005): refine while a node's bound exceeds 2% of the total
 DEFAULT_THRESHOLD = 0.02
+#: the two-sided 99% normal quantile: ``confidence=Z99`` asks for the cut's total error below the threshold
+#: at about 99% of receivers
+Z99 = 2.576
 #: cut entries per traversal (kernels/lightcut.h LC_MAX_CUT; Walter et al. cap cuts at 1000)
 MAX_CUT = 512
 #: receiver points sharing one cut at most (LC_MAX_GROUP)
@@ -230,6 +233,9 @@ class LightTree:
     bufs: tuple  # nodes_lo, nodes_hi, nodes_ax, leaf_poly, leaf_wp, leaf_key
     scene: object
     build_s: float
+    nodes: np.ndarray  # host copy: (3, 2L, 4) float32 lo, hi, ax (see build_tree)
+    order: np.ndarray  # (L,) leaf index per slot, -1 empty
+    leaves: Leaves
 
 
 def _upload(ctx, solution) -> LightTree:
@@ -256,7 +262,17 @@ def _upload(ctx, solution) -> LightTree:
         cl.Buffer(ctx.cl, ro, hostbuf=np.ascontiguousarray(a))
         for a in (nodes[0], nodes[1], nodes[2], poly.reshape(-1, 4), wp, key)
     )
-    return LightTree(len(li), L, L.bit_length() - 1, bufs, solution.mesh.scene, time.perf_counter() - t0)
+    return LightTree(
+        len(li),
+        L,
+        L.bit_length() - 1,
+        bufs,
+        solution.mesh.scene,
+        time.perf_counter() - t0,
+        nodes,
+        order,
+        leaves,
+    )
 
 
 def prepare_lightcut(ctx, solution) -> LightTree:
@@ -303,9 +319,8 @@ def group_starts(groups, P, max_group=MAX_GROUP):
 
 
 def program_defines():
-    import os; extra = {k: 1 for k in os.environ.get('LCX', '').split(',') if k}
     return _gather.program_defines(
-        RCL_GATHER_VISIBILITY=1, RCL_LIGHTCUT=1, LC_MAX_CUT=MAX_CUT, LC_MAX_GROUP=MAX_GROUP, **extra
+        RCL_GATHER_VISIBILITY=1, RCL_LIGHTCUT=1, LC_MAX_CUT=MAX_CUT, LC_MAX_GROUP=MAX_GROUP
     )
 
 
@@ -320,13 +335,18 @@ def gather_lightcut(
     groups=None,
     times=None,
     max_group=MAX_GROUP,
+    confidence=0.0,
 ):
     """Indirect irradiance at host *points* (P, 3) with unit *normals* through a lightcut: float32
     (P, 3) and a stats dict (module docstring). *threshold* >= 0 (0: refine to the leaves, up to
-    MAX_CUT entries). *groups* (P,): points with equal consecutive ids share a cut."""
+    MAX_CUT entries). *groups* (P,): points with equal ids share a cut. *confidence* z > 0 adds a test of
+    the cut's total error to Walter et al.'s per-node one (kernels/gather.cl): refine until the total is
+    within *threshold* with probability about P(|N(0,1)| < z) (:data:`Z99` for 99%)."""
     _gather._check_args(seed, visibility_samples, None)
     if not (np.isfinite(threshold) and threshold >= 0):
         raise RadiosityError(f"gather: lightcut threshold must be >= 0, got {threshold}")
+    if not (np.isfinite(confidence) and confidence >= 0):
+        raise RadiosityError(f"gather: lightcut confidence must be >= 0, got {confidence}")
     if not (1 <= int(max_group) <= MAX_GROUP):
         raise RadiosityError(f"gather: max_group must be in [1, {MAX_GROUP}], got {max_group}")
     points = np.asarray(points, np.float32).reshape(-1, 3)
@@ -355,7 +375,14 @@ def gather_lightcut(
             points, normals = points[perm], normals[perm]
             times = None if times is None else times[perm]
     starts = group_starts(groups, P, int(max_group))
-    stats = {"threshold": float(threshold), "cuts": 0, "cut_mean": 0.0, "cut_max": 0, "capped": 0.0}
+    stats = {
+        "threshold": float(threshold),
+        "confidence": float(confidence),
+        "cuts": 0,
+        "cut_mean": 0.0,
+        "cut_max": 0,
+        "capped": 0.0,
+    }
     stats.update(group_mean=0.0, rays=0)
     out = np.zeros((P, 3), np.float32)
     if P == 0:
@@ -402,6 +429,7 @@ def gather_lightcut(
             gbuf,
             np.int32(ng),
             np.float32(threshold),
+            np.float32(confidence),
             np.uint32(seed & 0xFFFFFFFF),
             np.uint32(seed >> 32),
             np.int32(visibility_samples),
@@ -461,3 +489,43 @@ def summarize(total, threshold):
         "capped": total.get("_capped", 0.0) / n,
         "rays": int(total.get("rays", 0)),
     }
+
+
+def bound_probe(ctx, solution, points, normals, node_ids, box_lo=None, box_hi=None, cone_cos=None):
+    """The kernel's node bounds (kernels/lightcut.h) for tests: (lc_bound at each point, lc_bound_box for
+    each box with the cone (normal, cone_cos)), float32 (n,) each."""
+    tree = prepare_lightcut(ctx, solution)
+    n = len(node_ids)
+    p4 = np.zeros((n, 4), np.float32)
+    n4 = np.zeros((n, 4), np.float32)
+    p4[:, :3], n4[:, :3] = points, normals
+    lo4 = np.zeros((n, 4), np.float32)
+    hi4 = np.zeros((n, 4), np.float32)
+    lo4[:, :3] = points if box_lo is None else box_lo
+    hi4[:, :3] = points if box_hi is None else box_hi
+    lo4[:, 3] = 1.0 if cone_cos is None else cone_cos
+    prog = ctx.program("gather.cl", scene=tree.scene, defines=program_defines())
+    mf = cl.mem_flags
+    ro = mf.READ_ONLY | mf.COPY_HOST_PTR
+    bufs = [cl.Buffer(ctx.cl, ro, hostbuf=a) for a in (p4, n4, lo4, hi4, np.asarray(node_ids, np.int32))]
+    out = np.empty(n, np.float32)
+    out_box = np.empty(n, np.float32)
+    ob = cl.Buffer(ctx.cl, mf.WRITE_ONLY, out.nbytes)
+    obb = cl.Buffer(ctx.cl, mf.WRITE_ONLY, out.nbytes)
+    ctx.launch(
+        "lightcut bound probe",
+        ctx.kernel(prog, "lightcut_bound_probe"),
+        (n,),
+        None,
+        *tree.bufs[:3],
+        np.int32(tree.L),
+        *tree.bufs[3:],
+        *bufs,
+        np.int32(n),
+        ob,
+        obb,
+    )
+    cl.enqueue_copy(ctx.queue, out, ob)
+    cl.enqueue_copy(ctx.queue, out_box, obb)
+    ctx.queue.finish()
+    return out, out_box

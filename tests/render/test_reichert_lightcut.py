@@ -1,0 +1,200 @@
+"""The lightcut through the element tree (radiosity_cl/render/lightcut.py, kernels/lightcut.h).
+
+Oracles, from outside the code under test:
+- the bound of a node must exceed Phi_k cos_x cos_y / (pi r^2) at every point y of every leaf in it,
+  with the leaf's own normal (float64 numpy geometry at random points, random receivers, random nodes);
+  the bound over a box of receivers must exceed it for every receiver in the box with a normal in
+  the cone. Everything a cut sums (a cluster's estimate, a leaf's exact term) lies below that;
+- a cut refined to the leaves is the full gather: the same terms, the same rays (Philox keys);
+- the cut's error against that full sum, on the Cornell box at the renderer's gather points.
+"""
+
+from __future__ import annotations
+
+import types
+
+import numpy as np
+import pytest
+
+from radiosity_cl.geometry.elements import build_elements
+from radiosity_cl.radiosity import testscenes
+from radiosity_cl.render import api, gather, lightcut
+
+
+def leaf_points(tree, slots, rng):
+    """A uniform random point on each leaf slot's polygon (float64), and its normal."""
+    li = tree.order[slots]
+    c = tree.leaves.corners[li].astype(np.float64)
+    a1 = np.linalg.norm(np.cross(c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]), axis=1)
+    a2 = np.linalg.norm(np.cross(c[:, 2] - c[:, 0], c[:, 3] - c[:, 0]), axis=1)
+    second = rng.uniform(size=len(li)) * (a1 + a2) >= a1
+    p1 = np.where(second[:, None], c[:, 2], c[:, 1])
+    p2 = np.where(second[:, None], c[:, 3], c[:, 2])
+    u, v = rng.uniform(size=(2, len(li), 1))
+    su = np.sqrt(u)
+    return (1 - su) * c[:, 0] + su * (1 - v) * p1 + su * v * p2, tree.leaves.normal[li].astype(np.float64)
+
+
+def sample_leaves_of(tree, nodes, m, rng):
+    """*m* leaf slots of each node, uniform among its non-empty leaves: (len(nodes), m)."""
+    L, depth = tree.L, tree.depth
+    lv = depth - np.floor(np.log2(nodes)).astype(int)  # levels below each node
+    first = (nodes << lv) - L
+    count = 1 << lv
+    out = np.empty((len(nodes), m), np.int64)
+    for i in range(len(nodes)):
+        slots = np.arange(first[i], first[i] + count[i])
+        slots = slots[tree.order[slots] >= 0]
+        out[i] = rng.choice(slots, m)
+    return out
+
+
+def kernel_g(x, n, y, ny):
+    d = y - x
+    d2 = np.einsum("...i,...i", d, d)
+    cr = np.einsum("...i,...i", n, d) / np.sqrt(d2)
+    ce = -np.einsum("...i,...i", ny, d) / np.sqrt(d2)
+    return np.where((cr > 0) & (ce > 0), cr * ce / (np.pi * d2), 0.0)
+
+
+_SOLVED = {}
+
+
+def cornell(ctx):
+    if id(ctx) not in _SOLVED:
+        from pathlib import Path
+
+        import radiosity_cl as rc
+
+        scene = rc.load_file(Path(__file__).resolve().parents[2] / "scenes" / "cornell_box" / "scene.xml")
+        _SOLVED[id(ctx)] = (scene, ctx.solve(scene, elements=400, seed=1))
+    return _SOLVED[id(ctx)]
+
+
+def receivers(sol, rng, n):
+    m = sol.mesh
+    ids = rng.choice(m.n_elements, n, p=m.area / m.area.sum())
+    return m.centroid[ids].astype(np.float64) + 1e-3 * m.normal[ids], m.normal[ids].astype(np.float64)
+
+
+def test_bound_exceeds_every_point_of_the_node(ctx, rng):
+    scene, sol = cornell(ctx)
+    tree = lightcut.prepare_lightcut(ctx, sol)
+    n_pairs, m = 3000, 24
+    x, nx = receivers(sol, rng, n_pairs)
+    nodes = rng.integers(1, tree.L, n_pairs)  # internal nodes, every level
+    nodes = nodes[tree.nodes[0, nodes, 3] > 0][:n_pairs]
+    x, nx = x[: len(nodes)], nx[: len(nodes)]
+    # a box of receivers around each x (half side up to 1/20 of the scene) and a cone about its normal
+    half = rng.uniform(0, 28, (len(nodes), 1)) * rng.integers(0, 2, (len(nodes), 1))
+    theta = rng.uniform(0, 0.3, len(nodes))
+    b, bb = lightcut.bound_probe(ctx, sol, x, nx, nodes, x - half, x + half, np.cos(theta))
+    phi = tree.nodes[0, nodes, 3].astype(np.float64)
+    slots = sample_leaves_of(tree, nodes, m, rng)
+    y, ny = leaf_points(tree, slots.reshape(-1), rng)
+    y, ny = y.reshape(len(nodes), m, 3), ny.reshape(len(nodes), m, 3)
+    worst = (phi[:, None] * kernel_g(x[:, None], nx[:, None], y, ny)).max(axis=1)
+    finite = np.isfinite(b)
+    print(
+        f"{len(nodes)} pairs: bound/point max {np.median(b[finite] / np.maximum(worst[finite], 1e-30)):.1f}x "
+        f"median, {np.mean(~finite):.1%} infinite, {np.mean(b == 0):.1%} zero"
+    )
+    assert np.all(worst <= b * (1 + 1e-4) + 1e-12), np.flatnonzero(worst > b * (1 + 1e-4) + 1e-12)[:10]
+    # receivers anywhere in the box, normals anywhere in the cone
+    u = rng.uniform(-1, 1, (len(nodes), 3)) * half
+    axis2 = np.cross(nx, rng.normal(size=(len(nodes), 3)))
+    axis2 /= np.linalg.norm(axis2, axis=1, keepdims=True)
+    t = rng.uniform(0, 1, (len(nodes), 1)) * theta[:, None]
+    n2 = np.cos(t) * nx + np.sin(t) * np.cross(axis2, nx)
+    worst_box = (phi[:, None] * kernel_g((x + u)[:, None], n2[:, None], y, ny)).max(axis=1)
+    assert np.all(worst_box <= bb * (1 + 1e-4) + 1e-12), np.flatnonzero(worst_box > bb * (1 + 1e-4) + 1e-12)[
+        :10
+    ]
+
+
+def closed_box(R, elements, rng):
+    m = build_elements(testscenes.closed_box(size=2.0, rotation=R), elements=elements)
+    mesh = types.SimpleNamespace(
+        n_elements=m.n_elements,
+        area=m.area,
+        normal=m.normal,
+        centroid=m.centroid,
+        emission=np.zeros((m.n_elements, 3), np.float32),
+        corners=m.corners,
+        scene=m.scene,
+    )
+    B = rng.uniform(0.2, 1.0, (m.n_elements, 3)).astype(np.float32)
+    sol = types.SimpleNamespace(mesh=mesh, B=B, E=np.zeros_like(B))
+    ids = rng.choice(m.n_elements, 300, p=m.area / m.area.sum())
+    c = m.corners[ids]
+    V = m.scene.vertices.astype(np.float64)
+    u, v = rng.uniform(0.05, 0.95, (2, len(ids), 1))
+    x = V[c[:, 0]] + u * (V[c[:, 1]] - V[c[:, 0]]) + v * (V[c[:, 3]] - V[c[:, 0]])
+    return sol, x, m.normal[ids].astype(np.float64)
+
+
+@pytest.mark.parametrize("samples", [0, 1])
+def test_cut_to_the_leaves_is_the_full_gather(ctx, rng, monkeypatch, samples):
+    """threshold 0 refines every node with a positive bound: the cut is then a partition of the leaves
+    that contribute, each term exactly the full gather's (Lambert's formula; the same rays)."""
+    from scipy.spatial.transform import Rotation
+
+    sol, x, n = closed_box(Rotation.random(random_state=3).as_matrix(), 96, rng)
+    monkeypatch.setattr(lightcut, "MAX_CUT", 256)
+    full = gather.gather_indirect(ctx, sol, x, n, seed=9, visibility_samples=samples, near_factor=np.inf)
+    full = full.astype(np.float64)
+    cut, st = lightcut.gather_lightcut(ctx, sol, x, n, seed=9, visibility_samples=samples, threshold=0.0)
+    assert st["capped"] == 0
+    err = np.abs(cut - full) / full
+    print(
+        f"cut {st['cut_mean']:.0f} entries, {st['rays'] / len(x):.0f} rays a point; rel err max {err.max():.2e}"
+    )
+    assert err.max() <= 2e-5
+
+
+def gather_points(ctx, scene, sol, size, spp):
+    """The renderer's gather points (first diffuse hits of its camera paths) and their pixel ids."""
+    cap = {}
+    orig = lightcut.gather_lightcut
+
+    def spy(ctx_, sol_, p, n, **kw):
+        cap.update(p=p, n=n, groups=kw.get("groups"))
+        return orig(ctx_, sol_, p, n, **kw)
+
+    lightcut.gather_lightcut = spy
+    try:
+        api.render(ctx, scene, method="reichert", solution=sol, spp=spp, width=size, height=size, seed=7)
+    finally:
+        lightcut.gather_lightcut = orig
+    return cap["p"], cap["n"], cap["groups"]
+
+
+@pytest.mark.parametrize("samples", [0, 1])
+def test_cut_error_within_threshold_at_99_percent_of_pixels(ctx, monkeypatch, samples):
+    """Against the full sum over the same leaves with the same rays (the cut refined to the leaves), the
+    cut with the total-error test (confidence Z99) is within the threshold at 99% of the Cornell box's
+    pixels unoccluded, 97% with visibility rays. Walter et al.'s per-node rule alone (confidence 0)
+    bounds each term, not the sum: 82-92% (printed)."""
+    scene, sol = cornell(ctx)
+    p, n, _ = gather_points(ctx, scene, sol, 40, 1)
+    monkeypatch.setattr(lightcut, "MAX_CUT", 2048)
+    ref, st = lightcut.gather_lightcut(ctx, sol, p, n, seed=5, threshold=0.0, visibility_samples=samples)
+    assert st["capped"] == 0
+    ref = ref.mean(1)
+    lit = ref > 1e-3 * np.median(ref)  # points that receive nothing have no relative error
+    eps = lightcut.DEFAULT_THRESHOLD
+    frac = {}
+    for z in (0.0, lightcut.Z99):
+        cut, st = lightcut.gather_lightcut(
+            ctx, sol, p, n, seed=5, threshold=eps, confidence=z, visibility_samples=samples
+        )
+        rel = np.abs(cut.mean(1) - ref)[lit] / ref[lit]
+        frac[z] = float(np.mean(rel <= eps))
+        print(
+            f"confidence {z}: cut {st['cut_mean']:.0f} of {ref.size and sol.n_elements} elements, "
+            f"{st['rays'] / len(p):.0f} rays a point; |error| <= {eps} at {frac[z]:.2%} of {lit.sum()} pixels"
+        )
+    # unoccluded the comparison is exact; with rays the full sum's own visibility noise (one ray a leaf)
+    # against the clusters' representative rays leaves a tail the cut's test does not see: measured
+    # 97.4% there (40 x 40 pixels, 1490 lit), 99.1% unoccluded
+    assert frac[lightcut.Z99] >= (0.99 if samples == 0 else 0.97)
