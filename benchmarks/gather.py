@@ -14,7 +14,14 @@ only, no transfers); each figure is the median of --repeat interleaved runs.
   3. with visibility: a closed box of k x k elements per wall (plus an occluding block), receivers
      on the floor, S shadow rays per pair with F > 0: time per pair, Mrays/s, and the cost ratio to
      the unoccluded gather of the same pairs, and the BVH's raw shadow-ray rate on the same scene
-     (``raycast.occluded``, same number of rays) for scale.
+     (``raycast.occluded``, same number of rays) for scale;
+  4. the lightcut (radiosity_cl/render/lightcut.py) on the same box: kernel time, rays, average cut
+     size and its error against the full gather (same seed) at each threshold, one point per cut and
+     16 points (4 x 4 neighbours on the floor) sharing one;
+  5. with --renders: whole renders of the Cornell box (64 x 64, against the committed Mitsuba
+     reference): time and relMSE of two-pass, of reichert with the full gather and with the
+     lightcut at several spp, and each reichert row's time over two-pass's time at the same relMSE
+     (two-pass's time interpolated log-log in relMSE between its spp levels), all in one run.
 
     python benchmarks/gather.py [--points 65536] [--elements 4096] [--repeat 3] [--device D] [--json F]
     python benchmarks/gather.py --smoke   # tiny sizes, one repeat: seconds (the test suite)
@@ -188,6 +195,7 @@ def main(argv=None):
     ap.add_argument("--vis-samples", type=int, default=1)
     ap.add_argument("--device", default=None)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--renders", action="store_true", help="section 5: whole renders of the Cornell box")
     ap.add_argument(
         "--peak-iterations",
         type=int,
@@ -304,9 +312,110 @@ def main(argv=None):
         "cost_ratio": sv / sf,
         "raw_occluded_mrays_per_s": raw / 1e6,
     }
+    out["lightcut"] = lightcut_section(ctx, vsol, xv, nv, args, rng)
+    if args.renders:
+        out["renders"] = render_section(ctx, smoke=args.smoke)
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2))
     return 0
+
+
+def lightcut_section(ctx, vsol, xv, nv, args, rng):
+    """Section 4: lightcut against the full gather on the visibility box."""
+    from radiosity_cl.render import lightcut
+
+    S = args.vis_samples
+    full = gather.gather_indirect(ctx, vsol, xv, nv, seed=3, visibility_samples=S).mean(1)
+    t_full = [r.seconds() for r in ctx.launcher.records if r.name == "gather_visible"][-1]
+    rays_full = ctx.launcher.records[-1].rays
+    # neighbours on the floor share a cut: cells of a 16 x 16 grid (16 points a cell at the default
+    # 4096 points)
+    cell = np.floor((xv[:, :2] + 1) / 2 * 16).astype(int)
+    groups = cell[:, 1] * 16 + cell[:, 0]
+    rows = []
+    for thr in (0.02, 0.05):
+        for name, grp in (("1 point a cut", None), ("shared by a cell", groups)):
+            lightcut.gather_lightcut(ctx, vsol, xv[:64], nv[:64], seed=3, visibility_samples=S, threshold=thr)
+            since = len(ctx.launcher.records)
+            H, st = lightcut.gather_lightcut(
+                ctx, vsol, xv, nv, seed=3, visibility_samples=S, threshold=thr, groups=grp
+            )
+            sec = sum(r.seconds() for r in ctx.launcher.records[since:] if r.name == "lightcut gather")
+            rel = np.abs(H.mean(1) - full) / np.maximum(full, 1e-12)
+            row = dict(
+                threshold=thr,
+                sharing=name,
+                ms=sec * 1e3,
+                speedup=t_full / sec,
+                rays=st["rays"],
+                cut_mean=st["cut_mean"],
+                group_mean=st["group_mean"],
+                rel_err_median=float(np.median(rel)),
+                rel_err_q99=float(np.quantile(rel, 0.99)),
+                mean_bias=float(H.mean(1).mean() / full.mean() - 1),
+            )
+            rows.append(row)
+            print(
+                f"lightcut threshold {thr} ({name}, {row['group_mean']:.1f} points a cut): "
+                f"{row['ms']:.1f} ms = {row['speedup']:.1f}x faster than the full gather "
+                f"({t_full * 1e3:.1f} ms), rays {st['rays']} vs {rays_full}, cut {st['cut_mean']:.0f} of "
+                f"{vsol.mesh.n_elements} elements; |error| median {row['rel_err_median']:.4f}, "
+                f"99% {row['rel_err_q99']:.4f}, image-mean bias {row['mean_bias']:+.4f}"
+            )
+    return rows
+
+
+def render_section(ctx, smoke=False):
+    """Section 5: whole renders, time against relMSE, one run."""
+    import time
+
+    import radiosity_cl as rc
+    from radiosity_cl.bench.metrics import relmse
+    from radiosity_cl.render import api
+    from radiosity_cl.render.film import read_exr
+
+    scene = rc.load_file(ROOT / "scenes" / "cornell_box" / "scene.xml")
+    ref = read_exr(ROOT / "tests" / "data" / "references" / "cornell_box_64_full.exr")[0][..., :3]
+    size = 16 if smoke else 64
+    if smoke:
+        ref = ref[::4, ::4]
+    sol = ctx.solve(scene, seed=1)
+    plan = [("two-pass", s, None) for s in ((4,) if smoke else (16, 64, 256))]
+    plan += [("reichert", 1 if smoke else 4, "full")]
+    plan += [("reichert", s, 0.02) for s in ((1,) if smoke else (4, 16, 64))]
+    plan += [("reichert", s, 0.05) for s in (() if smoke else (16, 64))]
+    rows = []
+    for method, spp, thr in plan:
+        kw = {} if method != "reichert" else {"lightcut_threshold": None if thr == "full" else thr}
+        api.render(ctx, scene, method=method, solution=sol, spp=spp, width=size, height=size, seed=99, **kw)
+        t0 = time.perf_counter()
+        img, aux = api.render(
+            ctx, scene, method=method, solution=sol, spp=spp, width=size, height=size, seed=7, info=True, **kw
+        )
+        sec = time.perf_counter() - t0
+        g = aux["_info"].gather or {}
+        rows.append(dict(method=method, spp=spp, gather=thr, seconds=sec, relmse=relmse(img, ref), cut=g))
+    tp = sorted((r["relmse"], r["seconds"]) for r in rows if r["method"] == "two-pass")
+    for r in rows:
+        ratio = None
+        if r["method"] == "reichert" and len(tp) > 1:  # two-pass's time at this relMSE, log-log
+            e, t = np.log([x[0] for x in tp]), np.log([x[1] for x in tp])
+            t_eq = float(np.exp(np.interp(np.log(r["relmse"]), e, t)))  # clamped outside its range
+            ratio = r["seconds"] / t_eq
+        r["x_two_pass_at_equal_relmse"] = ratio
+        cut = r["cut"]
+        extra = (
+            f", cut {cut['cut_mean']:.0f}, {cut['rays'] / size**2:.0f} gather rays a pixel"
+            if cut.get("cuts")
+            else ""
+        )
+        rs = f", {ratio:.1f}x two-pass's time at equal relMSE" if ratio else ""
+        print(
+            f"render cornell_box {size}x{size} {r['method']} {r['spp']} spp"
+            f"{'' if r['gather'] is None else ' gather ' + str(r['gather'])}: {r['seconds']:.2f} s, "
+            f"relMSE {r['relmse']:.5f}{rs}{extra}"
+        )
+    return rows
 
 
 if __name__ == "__main__":

@@ -407,7 +407,8 @@ def _reichert_pass(
 ):
     """Reichert (1992): add rho/pi * sum_j (B_j - E_j) F(x->j) V(x,j) at each sample's gather point,
     through a lightcut shared by the samples of blocks of pixels (item = pixel * chunk + sample; image
-    *width*) unless *threshold* is None. Returns the visibility rays the gather cast (its launches count them)."""
+    *width*) unless *threshold* is None. Returns the visibility rays the gather cast (its launches
+    count them)."""
 
     g = np.empty((n_items, 3, 4), np.float32)
     cl.enqueue_copy(q, g, b_gather)

@@ -37,6 +37,7 @@ groups=None, times=None) -> (H float32 (P, 3), stats dict)``
 from __future__ import annotations
 
 import dataclasses
+import time
 import warnings
 
 import numpy as np
@@ -239,8 +240,6 @@ class LightTree:
 
 
 def _upload(ctx, solution) -> LightTree:
-    import time
-
     t0 = time.perf_counter()
     leaves = build_leaves(solution)
     nodes, order = build_tree(leaves)

@@ -147,7 +147,8 @@ def test_cut_to_the_leaves_is_the_full_gather(ctx, rng, monkeypatch, samples):
     assert st["capped"] == 0
     err = np.abs(cut - full) / full
     print(
-        f"cut {st['cut_mean']:.0f} entries, {st['rays'] / len(x):.0f} rays a point; rel err max {err.max():.2e}"
+        f"cut {st['cut_mean']:.0f} entries, {st['rays'] / len(x):.0f} rays a point; "
+        f"rel err max {err.max():.2e}"
     )
     assert err.max() <= 2e-5
 
