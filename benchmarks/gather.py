@@ -341,7 +341,8 @@ def lightcut_section(ctx, vsol, xv, nv, args, rng):
                 ctx, vsol, xv, nv, seed=3, visibility_samples=S, threshold=thr, groups=grp
             )
             sec = sum(r.seconds() for r in ctx.launcher.records[since:] if r.name == "lightcut gather")
-            rel = np.abs(H.mean(1) - full) / np.maximum(full, 1e-12)
+            lit = full > 1e-3 * np.median(full)  # points that receive nothing have no relative error
+            rel = np.abs(H.mean(1) - full)[lit] / full[lit]
             row = dict(
                 threshold=thr,
                 sharing=name,

@@ -474,9 +474,17 @@ __kernel void lightcut_gather(BVH_PARAMS, LC_NODE_PARAMS,
         var = fmax(var, 0.0f);
     }
     if (G == 1) {
+        /* the clusters' terms afresh (their own representatives and rays): the terms that chose the
+         * cut would carry its stopping rule's bias (a high draw stops the refinement early). The
+         * leaves' terms are the same whoever draws them. */
         float3 sum = (float3)(0.0f);
-        for (int i = 0; i < h.size; ++i)
-            sum += (nodes_lo[h.e[i].node].w * h.e[i].gv) * leaf_wp[h.e[i].rep].xyz;
+        for (int i = 0; i < h.size; ++i) {
+            LcEntry e = h.e[i];
+            if (e.node < L)
+                e = lc_entry(BVH_ARGS, LC_NODE_ARGS, x0, n0, e.node, e.node, seed_lo, seed_hi, key0 ^ 0x80000000u,
+                             samples, t0, &rays);
+            sum += (nodes_lo[e.node].w * e.gv) * leaf_wp[e.rep].xyz;
+        }
         out[p0] = (float4)(sum, 0.0f);
     } else {
         philox4x32_key_t key = {{seed_lo, seed_hi}};

@@ -10,8 +10,9 @@ cost one term and one shadow ray each; near elements are leaves and get Lambert'
 and the full gather's rays, as in :mod:`.gather`.
 
 Leaves. A quad or triangle element is one leaf (its polygon). A cluster element (many triangles of a
-fine mesh, radiosity_cl/geometry/elements.py) is one leaf PER TRIANGLE, all with the element's
-B - E: its planar proxy rectangle is not where its light leaves from (the bathroom's blinds: tilted
+fine mesh, radiosity_cl/geometry/elements.py) that is not flat (:data:`FLAT_TILT`, :data:`FLAT_HEIGHT`)
+is one leaf PER TRIANGLE, all with the element's B - E: its planar proxy rectangle is not where its
+light leaves from (the bathroom's blinds: tilted
 slats whose proxy stands across the window-lit side, so receivers in its near field gathered light
 that the slats hide, and the rays to the proxy's points missed the slats). The full gather keeps the
 proxies; on scenes without cluster elements the leaves are the elements and their Philox keys are
@@ -60,6 +61,11 @@ MAX_GROUP = 64
 LOCAL = 8
 #: cone half-angles are widened by this (radians) so that float32 normals stay inside them
 CONE_MARGIN = 1e-3
+#: a cluster element whose triangles tilt from its mean normal by more than this (1 - cos) or lie further
+#: than FLAT_HEIGHT * sqrt(A) from its proxy's plane is gathered from as its triangles; flatter ones
+#: keep the proxy rectangle (as the full gather does: same light, far fewer leaves)
+FLAT_TILT = 0.02
+FLAT_HEIGHT = 0.05
 #: id space of the leaves of cluster elements' triangles (their visibility rays' Philox key)
 CLUSTER_KEY_BASE = 0x40000000
 
@@ -89,32 +95,46 @@ def build_leaves(solution) -> Leaves:
     cluster = np.zeros(n, bool) if kind is None else np.asarray(kind) == 2  # elements.KIND_CLUSTER
     if cluster[ids].any() and getattr(mesh, "elem_tris", None) is None:
         raise SolutionError("gather: cluster elements without elem_tris")
-    whole = ids[~cluster[ids]]
-    sel = ~cluster[ids]
-    corners = [poly[: len(ids)][sel, :, :3].astype(np.float32)]
-    normal = [np.asarray(mesh.normal, np.float32)[whole]]
-    area = [np.asarray(mesh.area, np.float64)[whole]]
-    elem = [whole]
     cl_ids = ids[cluster[ids]]
+    split = np.zeros(n, bool)
     if len(cl_ids):
         start = np.asarray(mesh.elem_tri_start, np.int64)
         tris_of = np.asarray(mesh.elem_tris, np.int64)
         counts = start[cl_ids + 1] - start[cl_ids]
+        cl_ids, counts = cl_ids[counts > 0], counts[counts > 0]
         e_of = np.repeat(cl_ids, counts)
         pos = np.repeat(start[cl_ids] - np.cumsum(counts) + counts, counts) + np.arange(counts.sum())
-        t = tris_of[pos]
         V = np.asarray(mesh.scene.vertices, np.float64)
-        tri = np.asarray(mesh.scene.triangles, np.int64)[t]
+        tri = np.asarray(mesh.scene.triangles, np.int64)[tris_of[pos]]
         front = np.asarray(getattr(mesh, "front_element", np.full(n, -1)))
         back = front[e_of] >= 0  # a back element: the same triangles seen from the other side
         tri[back] = tri[back][:, ::-1]
         p = V[tri]  # (T, 3, 3)
         cr = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
         a = 0.5 * np.linalg.norm(cr, axis=1)
-        ok = a > 0
-        p, cr, a, e_of = p[ok], cr[ok], a[ok], e_of[ok]
+        tn = cr / np.maximum(2 * a[:, None], 1e-300)
+        # how far the cluster's triangles are from its proxy's plane: normals and heights
+        ne = np.asarray(mesh.normal, np.float64)[e_of]
+        tilt = 1 - np.einsum("ij,ij->i", tn, ne)
+        h = np.abs(np.einsum("tij,tj->ti", p - np.asarray(mesh.centroid, np.float64)[e_of][:, None], ne)).max(
+            1
+        )
+        seg = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        tilt_max = np.maximum.reduceat(np.where(a > 0, tilt, 0.0), seg)
+        h_max = np.maximum.reduceat(h, seg) / np.sqrt(np.asarray(mesh.area, np.float64)[cl_ids])
+        bent = (tilt_max > FLAT_TILT) | (h_max > FLAT_HEIGHT)
+        split[cl_ids[bent]] = True
+        keep = split[e_of] & (a > 0)
+        p, tn, a, e_of = p[keep], tn[keep], a[keep], e_of[keep]
+    whole = ids[~split[ids]]
+    sel = ~split[ids]
+    corners = [poly[: len(ids)][sel, :, :3].astype(np.float32)]
+    normal = [np.asarray(mesh.normal, np.float32)[whole]]
+    area = [np.asarray(mesh.area, np.float64)[whole]]
+    elem = [whole]
+    if split.any():
         corners.append(np.concatenate([p, p[:, 2:3]], axis=1).astype(np.float32))
-        normal.append((cr / (2 * a[:, None])).astype(np.float32))
+        normal.append(tn.astype(np.float32))
         area.append(a)
         elem.append(e_of)
     elem = np.concatenate(elem).astype(np.int64)
