@@ -230,7 +230,8 @@ def test_cut_estimate_is_unbiased(ctx, rng, shared):
     z = (est.mean(0) - full) / np.maximum(se, 1e-7 * full)
     zm = (est.mean() - full.mean()) / (est.mean(1).std(ddof=1) / np.sqrt(K))
     print(
-        f"per-point |z| max {np.abs(z).max():.2f}, mean over points z {zm:+.2f}, rel se {np.median(se / full):.2e}"
+        f"per-point |z| max {np.abs(z).max():.2f}, mean over points z {zm:+.2f}, "
+        f"rel se {np.median(se / full):.2e}"
     )
     assert np.abs(z).max() <= 5
     assert abs(zm) <= 4
