@@ -235,3 +235,20 @@ def test_cut_estimate_is_unbiased(ctx, rng, shared):
     )
     assert np.abs(z).max() <= 5
     assert abs(zm) <= 4
+
+
+def test_render_reports_the_cut_and_the_flag_is_checked(ctx):
+    from radiosity_cl.errors import RadiosityError
+    from radiosity_cl.render import cli
+
+    scene, sol = cornell(ctx)
+    kw = dict(method="reichert", solution=sol, spp=2, width=12, height=12, info=True)
+    info = api.render(ctx, scene, **kw)[1]["_info"]
+    assert info.gather["method"] == "lightcut" and info.gather["threshold"] == lightcut.DEFAULT_THRESHOLD
+    assert 0 < info.gather["cut_mean"] <= lightcut.MAX_CUT and info.gather["rays"] > 0
+    assert api.render(ctx, scene, lightcut_threshold=None, **kw)[1]["_info"].gather["method"] == "full gather"
+    assert cli.lightcut_threshold(None) == lightcut.DEFAULT_THRESHOLD
+    assert cli.lightcut_threshold("off") is None and cli.lightcut_threshold("0.1") == 0.1
+    for bad in ("-1", "abc", "inf", "nan"):
+        with pytest.raises(RadiosityError, match="--lightcut-threshold"):
+            cli.lightcut_threshold(bad)
