@@ -381,7 +381,7 @@ def render_section(ctx, smoke=False):
     if smoke:
         ref = ref[::4, ::4]
     sol = ctx.solve(scene, seed=1)
-    plan = [("two-pass", s, None) for s in ((4,) if smoke else (16, 64, 256))]
+    plan = [("two-pass", s, None) for s in ((4,) if smoke else (4, 16, 64, 256))]
     plan += [("reichert", 1 if smoke else 4, "full")]
     plan += [("reichert", s, 0.02) for s in ((1,) if smoke else (4, 16, 64))]
     plan += [("reichert", s, 0.05) for s in (() if smoke else (16, 64))]
