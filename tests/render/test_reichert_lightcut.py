@@ -252,3 +252,87 @@ def test_render_reports_the_cut_and_the_flag_is_checked(ctx):
     for bad in ("-1", "abc", "inf", "nan"):
         with pytest.raises(RadiosityError, match="--lightcut-threshold"):
             cli.lightcut_threshold(bad)
+
+
+def blinds_scene(n_slats=8, width=1.0, depth=0.12, gap=0.1, tilt=60.0, nu=24, nv=4):
+    """Venetian blinds: slats along x, stacked in z, each tilted about x by *tilt* degrees, facing +y;
+    fine enough that the element mesh clusters them (elements.py), as the bathroom's blinds."""
+    from radiosity_cl.scene.scene import Scene
+
+    V, T = [], []
+    t = np.radians(tilt)
+    for k in range(n_slats):
+        U, W = np.meshgrid(
+            np.linspace(-width / 2, width / 2, nu + 1), np.linspace(-depth / 2, depth / 2, nv + 1)
+        )
+        U, W = U.T, W.T
+        P = np.stack([U, W * np.sin(t), k * gap + W * np.cos(t)], -1).reshape(-1, 3)
+        idx = np.arange((nu + 1) * (nv + 1)).reshape(nu + 1, nv + 1) + sum(len(v) for v in V)
+        q = np.stack([idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]], -1).reshape(-1, 4)
+        V.append(P)
+        T.append(np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]]]))
+    V, T = np.concatenate(V), np.concatenate(T)
+    if np.cross(V[T[0, 1]] - V[T[0, 0]], V[T[0, 2]] - V[T[0, 0]])[1] < 0:
+        T = T[:, ::-1]
+    return Scene.from_triangles(V, T, reflectance=0.5, kind="obj")
+
+
+def test_bent_clusters_gather_from_their_triangles(ctx, rng):
+    """Receivers in the near field of tilted slats that the element mesh clusters (B = 1 on every
+    element, so the exact gather is the form factor to the slats' visible faces): the lightcut, whose
+    leaves are the slats' triangles, matches a Monte Carlo integral over the real triangles with
+    visibility (area sampling, independent rays); the full gather, which sees each cluster as its flat
+    proxy rectangle (the bathroom's bright patch), is 19-25% off here (printed, asserted > 10%)."""
+    from radiosity_cl.geometry import raycast
+
+    m = build_elements(blinds_scene(), elements=6)
+    assert (m.kind == 2).all()
+    keys = (
+        "n_elements",
+        "area",
+        "normal",
+        "centroid",
+        "corners",
+        "scene",
+        "kind",
+        "elem_tri_start",
+        "elem_tris",
+    )
+    mesh = types.SimpleNamespace(**{k: getattr(m, k) for k in keys}, front_element=m.front_element)
+    mesh.emission = np.zeros((m.n_elements, 3), np.float32)
+    sol = types.SimpleNamespace(
+        mesh=mesh, B=np.ones((m.n_elements, 3), np.float32), E=np.zeros((m.n_elements, 3))
+    )
+    P, M = 48, 2000
+    x = np.stack([rng.uniform(-0.3, 0.3, P), np.full(P, 0.25), rng.uniform(0.1, 0.6, P)], 1)
+    nrm = np.tile([0.0, -1.0, 0.0], (P, 1))
+    V, T = m.scene.vertices.astype(np.float64), m.scene.triangles
+    cr = np.cross(V[T[:, 1]] - V[T[:, 0]], V[T[:, 2]] - V[T[:, 0]])
+    A = 0.5 * np.linalg.norm(cr, axis=1)
+    tn = cr / (2 * A[:, None])
+    est, var = np.zeros(P), np.zeros(P)
+    for i in range(P):
+        t = rng.choice(len(T), M, p=A / A.sum())
+        r1, r2 = rng.uniform(size=(2, M, 1))
+        s = np.sqrt(r1)
+        y = (1 - s) * V[T[t, 0]] + s * (1 - r2) * V[T[t, 1]] + s * r2 * V[T[t, 2]]
+        d = y - x[i]
+        d2 = (d * d).sum(1)
+        dn = d / np.sqrt(d2)[:, None]
+        g = np.clip(dn @ nrm[i], 0, None) * np.clip(-(dn * tn[t]).sum(1), 0, None) / (np.pi * d2) * A.sum()
+        org = x[i] + 1e-4 * nrm[i]
+        vis = ~raycast.occluded(ctx, m.scene, np.repeat(org[None], M, 0), (y - org) * 0.999, np.ones(M))
+        est[i], var[i] = (g * vis).mean(), (g * vis).var() / M
+    se = np.sqrt(var.sum()) / P
+    full = gather.gather_indirect(ctx, sol, x, nrm, seed=3, visibility_samples=1).mean(1)
+    cut, st = lightcut.gather_lightcut(ctx, sol, x, nrm, seed=3)
+    cut = cut.mean(1).astype(np.float64)
+    print(
+        f"{len(T)} triangles in {m.n_elements} clusters; oracle mean {est.mean():.4f} "
+        f"(se {se / est.mean():.2%}); "
+        f"lightcut / oracle {cut.mean() / est.mean():.4f} (cut {st['cut_mean']:.0f}), "
+        f"full gather (proxies) / oracle {full.mean() / est.mean():.4f}"
+    )
+    # the cut's own noise: its mean over 48 points, each with ~100 cluster terms, is well below 1%
+    assert abs(cut.mean() - est.mean()) <= 4 * se + 0.01 * est.mean()
+    assert abs(full.mean() / est.mean() - 1) > 0.10
