@@ -336,3 +336,24 @@ def test_bent_clusters_gather_from_their_triangles(ctx, rng):
     # the cut's own noise: its mean over 48 points, each with ~100 cluster terms, is well below 1%
     assert abs(cut.mean() - est.mean()) <= 4 * se + 0.01 * est.mean()
     assert abs(full.mean() / est.mean() - 1) > 0.10
+
+
+@pytest.mark.slow
+def test_cut_error_fraction_over_seeds(ctx, monkeypatch):
+    """The fraction of test_cut_error_within_threshold_at_99_percent_of_pixels over independent seeds
+    (unoccluded, where the comparison is exact): how often a cut with the total-error test misses the
+    threshold. Printed per seed; asserted on the pooled fraction and the worst seed."""
+    scene, sol = cornell(ctx)
+    p, n, _ = gather_points(ctx, scene, sol, 40, 1)
+    monkeypatch.setattr(lightcut, "MAX_CUT", 2048)
+    ref = lightcut.gather_lightcut(ctx, sol, p, n, threshold=0.0, visibility_samples=0)[0].mean(1)
+    lit = ref > 1e-3 * np.median(ref)
+    eps = lightcut.DEFAULT_THRESHOLD
+    fr = []
+    for seed in range(10):
+        cut = lightcut.gather_lightcut(
+            ctx, sol, p, n, seed=1000 + seed, threshold=eps, confidence=lightcut.Z99, visibility_samples=0
+        )[0].mean(1)
+        fr.append(float(np.mean(np.abs(cut - ref)[lit] / ref[lit] <= eps)))
+    print("within the threshold:", " ".join(f"{f:.2%}" for f in fr), f"pooled {np.mean(fr):.2%}")
+    assert np.mean(fr) >= 0.975 and min(fr) >= 0.96
