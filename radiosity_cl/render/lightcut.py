@@ -318,6 +318,25 @@ def pixel_groups(pixel, width, block=BLOCK):
     return (py // block) * (-(-int(width) // block)) + px // block
 
 
+#: a group is split where its points fall into different cells of a grid this many cells across the
+#: scene, or face different major axes: a pixel block across a depth edge or a corner would give one
+#: box of receivers spanning both sides, inside which every node's bound is infinite (cuts capped at
+#: MAX_CUT, near clusters estimated by points: heavy-tailed)
+COHERENCE_CELLS = 8
+
+
+def coherent_groups(tree, groups, points, normals):
+    """*groups* split by position cell and normal major axis (:data:`COHERENCE_CELLS`)."""
+    lo, hi = tree.nodes[0, 1, :3].astype(np.float64), tree.nodes[1, 1, :3].astype(np.float64)
+    cell = max(float(np.linalg.norm(hi - lo)), 1e-30) / COHERENCE_CELLS
+    c = np.floor((np.asarray(points, np.float64) - lo) / cell).astype(np.int64)
+    n = np.asarray(normals)
+    ax = np.argmax(np.abs(n), axis=1)
+    side = 2 * ax + (n[np.arange(len(n)), ax] > 0)
+    keys = np.stack([np.asarray(groups, np.int64), side, c[:, 0], c[:, 1], c[:, 2]], 1)
+    return np.unique(keys, axis=0, return_inverse=True)[1].reshape(-1)
+
+
 def group_starts(groups, P, max_group=MAX_GROUP):
     """Start indices (+ P at the end) of runs of equal consecutive ids, each cut to *max_group*."""
     if groups is None:
@@ -384,10 +403,13 @@ def gather_lightcut(
         if times.shape != (P,) or not np.all((times >= 0) & (times <= 1)):
             raise RadiosityError(f"gather: times must be {P} values in [0, 1]")
     perm = None
+    tree = prepare_lightcut(ctx, solution) if P else None
     if groups is not None:  # a group's points must be consecutive: sort them so (stably)
         groups = np.asarray(groups).reshape(-1)
         if len(groups) != P:
             raise RadiosityError(f"gather: {P} points but {len(groups)} group ids")
+        if P > 1 and COHERENCE_CELLS:
+            groups = coherent_groups(tree, groups, points, normals)
         if P > 1 and np.any(np.diff(groups) < 0):
             perm = np.argsort(groups, kind="stable")
             groups = groups[perm]
@@ -406,7 +428,6 @@ def gather_lightcut(
     out = np.zeros((P, 3), np.float32)
     if P == 0:
         return out, stats
-    tree = prepare_lightcut(ctx, solution)
     if tree.n_leaves == 0:
         return out, stats
     pts4 = np.zeros((P, 4), np.float32)
