@@ -27,6 +27,10 @@
  *   from flat (the bathroom's blinds: tilted slats, B - E of their window-lit side) receivers
  *   in its near field gather light that its real triangles hide.
  *
+ * With RCL_LIGHTCUT it also holds lightcut_gather: the same sum through an error-bounded cut of a
+ * tree over the elements (kernels/lightcut.h, radiosity_cl/render/lightcut.py), what the renderer's
+ * reichert method runs by default; its leaves use this file's Lambert formula and visible_fraction.
+ *
  * Element tile layout (host: radiosity_cl/render/gather.py): tile t holds GATHER_FIELDS arrays
  * of GATHER_TILE floats, field-major (CX, CY, CZ, NX, NY, NZ, AREA, WR, WG, WB), W = B - E.
  * Padding elements have AREA = 0 and W = 0. elem_poly holds 4 float4 corners per element

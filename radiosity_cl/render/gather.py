@@ -3,7 +3,9 @@
 Why: the ``reichert`` method (Reichert 1992) recomputes, at every pixel sample, the form factor to
 every element instead of interpolating the mesh, so it never misses a source and has no meshing
 artefacts beyond constant elements. This module packs the elements for ``kernels/gather.cl`` and
-launches it.
+launches it. The renderer's ``reichert`` method runs the same sum through an error-bounded cut of a
+tree over the elements by default (:mod:`.lightcut`); this full gather is its ``lightcut_threshold=None``
+(``--lightcut-threshold off``) and the tests' reference.
 
 What it computes, for receiver point x with unit normal n (on the side light arrives from)::
 
