@@ -329,7 +329,9 @@ def coherent_groups(tree, groups, points, normals):
     """*groups* split by position cell and normal major axis (:data:`COHERENCE_CELLS`)."""
     lo, hi = tree.nodes[0, 1, :3].astype(np.float64), tree.nodes[1, 1, :3].astype(np.float64)
     cell = max(float(np.linalg.norm(hi - lo)), 1e-30) / COHERENCE_CELLS
-    c = np.floor((np.asarray(points, np.float64) - lo) / cell).astype(np.int64)
+    c = np.floor(np.clip((np.asarray(points, np.float64) - lo) / cell, -1, COHERENCE_CELLS + 1)).astype(
+        np.int64
+    )
     n = np.asarray(normals)
     ax = np.argmax(np.abs(n), axis=1)
     side = 2 * ax + (n[np.arange(len(n)), ax] > 0)
@@ -408,7 +410,7 @@ def gather_lightcut(
         groups = np.asarray(groups).reshape(-1)
         if len(groups) != P:
             raise RadiosityError(f"gather: {P} points but {len(groups)} group ids")
-        if P > 1 and COHERENCE_CELLS:
+        if P > 1 and COHERENCE_CELLS and tree.n_leaves:
             groups = coherent_groups(tree, groups, points, normals)
         if P > 1 and np.any(np.diff(groups) < 0):
             perm = np.argsort(groups, kind="stable")

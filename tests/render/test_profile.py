@@ -73,8 +73,9 @@ def test_profile_accounts_for_every_launch(ctx, monkeypatch, method):
 @pytest.mark.parametrize("method", ["two-pass", "reichert"])
 def test_reported_rays_are_those_the_render_launches_counted(ctx, method):
     """RenderInfo.rays (what `render` prints as Mrays/s and the bench divides by) is the sum of the rays
-    the render's ray-casting launches counted themselves, Reichert's visibility rays (gather_visible)
-    included; the radiosity pass before it is not the render's."""
+    the render's ray-casting launches counted themselves, Reichert's visibility rays
+    (gather_visible, or lightcut gather by default) included; the radiosity pass before it is not
+    the render's."""
     scene = rc.load_file(SCENE)
     sol = ctx.solve(scene, elements=120, rays_per_element=64, seed=1)
     ctx.launcher.clear()
@@ -84,4 +85,4 @@ def test_reported_rays_are_those_the_render_launches_counted(ctx, method):
     counted = sum(int(r.rays) for r in recs)
     assert counted > 0 and aovs["_info"].rays == counted
     if method == "reichert":
-        assert any(r.name == "gather_visible" and r.rays > 0 for r in recs)
+        assert any(r.name in ("gather_visible", "lightcut gather") and r.rays > 0 for r in recs)
