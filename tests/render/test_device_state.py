@@ -57,11 +57,11 @@ def test_solve_and_render_store_nothing_on_scene_or_solution(ctx):
     assert geo.camera is None, "a render gave the solution's scene a camera"
     assert _rcl(s, sol, sol.mesh, geo) == []
     assert {id(o): _attrs(o) for o in (s, sol, sol.mesh, geo)} == before
-    # the uploads are the context's: the BVH and scene buffers of both scenes, the gather of sol
+    # the uploads are the context's: the BVH and scene buffers of both scenes, the light tree of sol
     dev = ctx.device_scene
     for scene in (s, geo):
         assert dev.holds("bvh", scene) and dev.holds("scene_buffers", scene)
-    assert dev.holds("gather", sol)
+    assert dev.holds("lightcut", sol)  # reichert gathers through the lightcut by default
     assert raycast.device_bvh(ctx, geo) is raycast.device_bvh(ctx, geo)
     first = buffers.scene_buffers(ctx, geo).args
     assert all(a is b for a, b in zip(first[:9], buffers.scene_buffers(ctx, geo).args[:9]))
