@@ -17,6 +17,7 @@ import numpy as np
 import pyopencl as cl
 from tqdm import tqdm
 
+from ..device import pool as _pool
 from ..device.launch import LOCAL_SIZE, padded
 from ..device.programs import feature_defines
 from ..errors import RadiosityError, SolutionError
@@ -80,6 +81,7 @@ def render(
     info=False,
     rfilter=None,
     on_pass=None,
+    pool=None,
 ):
     """Render *scene* with *method*; returns ``(image float32 HxWx3, aovs dict name -> HxWx3)``.
 
@@ -89,7 +91,9 @@ def render(
     ``AOV_NAMES`` (``element``: radiosity element id of the first hit of each pixel's first sample,
     or its triangle id without a solution, -1 for a miss, not filtered; ``depth``: distance to the
     first hit; the others filtered like the image). *rfilter*: ``(name, radius, stddev)`` overriding
-    the scene's film filter.
+    the scene's film filter. *pool*: where the sample passes run instead of *ctx*'s devices
+    (anything with the device pool's ``map``, ``len`` and ``figures``: a
+    :class:`~radiosity_cl.cluster.ClusterPool`); the radiosity pass, when solved here, stays on *ctx*.
     With *info*, ``aovs["_info"]`` holds a :class:`RenderInfo`. Ctrl-C after at least one
     sample pass returns the image of the finished passes (``info.partial`` = True).
     """
@@ -218,6 +222,8 @@ def render(
         except ImportError:  # pragma: no cover
             bar = None
     # several devices: each pass's pixels and film rows go out in chunks over the device pool
+    # *pool*: attached only while the runner takes it, so the radiosity pass stays on ctx's devices
+    own_pool = _pool.attach(ctx, pool, close_old=False) if pool is not None else None
     pooled = tiles.pass_runner(
         ctx,
         rec,
@@ -237,6 +243,10 @@ def render(
         tri_element=tri_element,
         vertex_values_back=vertex_values_back,
     )
+    if pool is not None:
+        _pool.attach(ctx, own_pool, close_old=False)
+        if pooled is None:
+            raise RadiosityError(f"method {method} runs its passes on one device: it cannot use a cluster")
     t_render = time.perf_counter()
     try:
         s0 = 0

@@ -97,6 +97,14 @@ def add_arguments(p):
         help="denoise with Intel Open Image Denoise, guided by the albedo and normal AOVs (optional "
         "extra: pip install 'radiosity-cl[denoise]'); an .exr output keeps the noisy image as layer 'noisy'",
     )
+    p.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="spread the render's sample passes over the workers of this Dask scheduler "
+        "(tcp://host:8786; optional extra: pip install 'radiosity-cl[cluster]'); the radiosity pass "
+        "runs here",
+    )
 
 
 def parse_aovs(text):
@@ -149,14 +157,14 @@ def prepare(args):
     return ctx, scene, solution
 
 
-def do_render(args, ctx, scene, solution, aovs):
+def do_render(args, ctx, scene, solution, aovs, pool=None):
     """``(image, layers)``; with ``--denoise`` the image is denoised and ``layers['noisy']`` is the
     render itself (the guide AOVs stay only where ``--aov`` asked for them)."""
     if not getattr(args, "denoise", False):
-        return _render(args, ctx, scene, solution, aovs)
+        return _render(args, ctx, scene, solution, aovs, pool)
     from . import denoise
 
-    image, layers = _render(args, ctx, scene, solution, denoise.with_guides(aovs))
+    image, layers = _render(args, ctx, scene, solution, denoise.with_guides(aovs), pool)
     with ctx.launcher.host_phase("denoise"):
         clean, seconds = denoise.denoise(image, layers)
     layers["_info"].phases["denoise"] = seconds
@@ -165,7 +173,7 @@ def do_render(args, ctx, scene, solution, aovs):
     return clean, kept
 
 
-def _render(args, ctx, scene, solution, aovs):
+def _render(args, ctx, scene, solution, aovs, pool=None):
     from . import api
 
     check_counts(args)
@@ -184,6 +192,7 @@ def _render(args, ctx, scene, solution, aovs):
         aovs=aovs,
         progress=not args.quiet,
         info=True,
+        pool=pool,
     )
 
 
@@ -243,9 +252,18 @@ def run(args) -> int:
         _require()  # before minutes of rendering, not after
     if args.stats:
         check_writable(args.stats, "stats file")
-    ctx, scene, solution = prepare(args)
-    t0 = time.perf_counter()
-    image, layers = do_render(args, ctx, scene, solution, aovs)
+    pool = None
+    if getattr(args, "scheduler", None):  # before the scene loads: an unreachable one fails at once
+        from ..cluster import ClusterPool
+
+        pool = ClusterPool(args.scheduler)
+    try:
+        ctx, scene, solution = prepare(args)
+        t0 = time.perf_counter()
+        image, layers = do_render(args, ctx, scene, solution, aovs, pool)
+    finally:
+        if pool is not None:
+            pool.close()
     info = layers.pop("_info")
     meta = dict(
         method=info.method,
