@@ -121,3 +121,16 @@ def test_cli_unreachable_scheduler_is_one_line_exit_2(tmp_path):
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "cannot reach the Dask scheduler" in lines[0], r.stderr
     assert not (tmp_path / "x.exr").exists()
+
+
+def test_without_dask_a_one_line_error_exit_2(tmp_path):
+    scene = os.path.join(os.path.dirname(__file__), "..", "..", "scenes", "cornell_box", "scene.xml")
+    code = (
+        "import sys; sys.modules['distributed'] = None; from radiosity_cl.cli import main; "
+        f"sys.argv = ['radiosity-cl', 'render', {scene!r}, '-o', {str(tmp_path / 'x.exr')!r}, "
+        "'--scheduler', 'tcp://127.0.0.1:9']; sys.exit(main())"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "needs dask.distributed" in lines[0], r.stderr

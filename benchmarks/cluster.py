@@ -1,0 +1,134 @@
+#!/usr/bin/env python
+"""A render over a Dask cluster (radiosity_cl/cluster.py): a two-worker ``LocalCluster`` against
+one worker, each worker pinned to one core with one PoCL thread.
+
+Why: the goal of issue 18 is at least 1.6x for two workers on a 512x512 render of the office. The
+radiosity pass runs on the client (as with ``render --scheduler``), once, and is given to every
+render, so only the render's passes are timed; they include the job's scatter to the workers and
+their device set-up (BVH and scene uploads), as in a real render. Both clusters are started and
+warmed up (program builds on every worker) before the timed runs, which interleave the
+configurations (a loaded machine slows both alike) and report medians. The load average and the
+scheduler's ceiling (benchmarks/devices.py: how much more work two CPU-bound processes of this
+session do than one) are printed: on a machine other sessions keep busy, the ceiling bounds the
+speed-up.
+
+    python benchmarks/cluster.py [--scene scenes/office/scene.xml] [--size 512] [--spp 4]
+        [--elements 2000] [--repeat 2] [--json F]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(__file__))
+from devices import scheduler_ceiling  # noqa: E402
+
+
+def _pin(dask_worker):
+    """Every thread of this worker process on one core (its name's), so the PoCL threads it starts
+    later inherit the affinity."""
+    ncpu = sorted(os.sched_getaffinity(0))
+    core = ncpu[int(dask_worker.name) % len(ncpu)]
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            os.sched_setaffinity(int(tid), {core})
+        except OSError:
+            pass
+    return core
+
+
+def start(n):
+    import distributed
+
+    lc = distributed.LocalCluster(
+        n_workers=n,
+        threads_per_worker=1,
+        processes=True,
+        dashboard_address=None,
+        env={"POCL_MAX_PTHREAD_COUNT": "1"},
+    )
+    client = distributed.Client(lc, set_as_default=False)
+    client.wait_for_workers(n, timeout=120)
+    cores = client.run(_pin)
+    return lc, client, cores
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--scene", default="scenes/office/scene.xml")
+    p.add_argument("--size", type=int, default=512)
+    p.add_argument("--spp", type=int, default=4)
+    p.add_argument("--elements", type=int, default=2000)
+    p.add_argument("--method", default="two-pass")
+    p.add_argument("--repeat", type=int, default=2)
+    p.add_argument("--json", default=None)
+    args = p.parse_args(argv)
+
+    from radiosity_cl import Context
+    from radiosity_cl.cluster import ClusterPool
+    from radiosity_cl.render import api as render_api
+    from radiosity_cl.scene import loader
+
+    load0 = os.getloadavg()
+    print(f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}; load average {load0}", flush=True)
+    ctx = Context(None)
+    scene = loader.load_file(args.scene)
+    t0 = time.perf_counter()
+    sol = ctx.solve(scene, elements=args.elements, seed=1) if args.method == "two-pass" else None
+    print(f"radiosity pass on the client: {time.perf_counter() - t0:.1f} s", flush=True)
+    kw = dict(method=args.method, spp=args.spp, width=args.size, height=args.size, solution=sol, seed=3)
+    clusters = {n: start(n) for n in (1, 2)}
+    for n, (_, _, cores) in clusters.items():
+        print(f"{n} worker(s), pinned to cores {cores}", flush=True)
+    times = {1: [], 2: []}
+    images = {}
+    try:
+        pools = {n: ClusterPool(c, fault_hook=None) for n, (_, c, _) in clusters.items()}
+        for pool in pools.values():  # program builds on every worker
+            render_api.render(ctx, scene, pool=pool, **dict(kw, width=64, height=64, spp=1))
+        for r in range(args.repeat):
+            for n, pool in pools.items():
+                t = time.perf_counter()
+                images[n], _ = render_api.render(ctx, scene, pool=pool, **kw)
+                times[n].append(time.perf_counter() - t)
+                print(f"  run {r}: {n} worker(s) {times[n][-1]:.2f} s", flush=True)
+        ceiling = scheduler_ceiling(2, 3.0)
+    finally:
+        for lc, c, _ in clusters.values():
+            c.close()
+            lc.close()
+    load1 = os.getloadavg()
+    med = {n: statistics.median(v) for n, v in times.items()}
+    same = images[1].view(np.uint32).tobytes() == images[2].view(np.uint32).tobytes()
+    print(
+        f"{args.size}x{args.size} {args.method} {args.spp} spp of {args.scene}: 1 worker {med[1]:.2f} s, "
+        f"2 workers {med[2]:.2f} s: {med[1] / med[2]:.2f}x (goal 1.6x); scheduler ceiling {ceiling:.2f}x; "
+        f"images bit-identical: {same}; load average {load0} -> {load1}"
+    )
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(
+                dict(
+                    args=vars(args),
+                    seconds=times,
+                    median=med,
+                    speedup=med[1] / med[2],
+                    ceiling=ceiling,
+                    identical=same,
+                    load=[load0, load1],
+                ),
+                f,
+                indent=2,
+            )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
