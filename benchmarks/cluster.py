@@ -74,6 +74,7 @@ def main(argv=None):
     from radiosity_cl import Context
     from radiosity_cl.cluster import ClusterPool
     from radiosity_cl.render import api as render_api
+    from radiosity_cl.render import tiles
     from radiosity_cl.scene import loader
 
     load0 = os.getloadavg()
@@ -91,8 +92,15 @@ def main(argv=None):
     images = {}
     try:
         pools = {n: ClusterPool(c, fault_hook=None) for n, (_, c, _) in clusters.items()}
-        for pool in pools.values():  # program builds on every worker
-            render_api.render(ctx, scene, pool=pool, **dict(kw, width=64, height=64, spp=1))
+        tiles.MIN_ITEMS, min_items = 1, tiles.MIN_ITEMS  # small chunks: every worker takes some
+        for n, pool in pools.items():  # program builds and first uploads on every worker
+            for _ in range(5):
+                _, lay = render_api.render(
+                    ctx, scene, pool=pool, info=True, **dict(kw, width=64, height=64, spp=1)
+                )
+                if len([f for f in lay["_info"].devices if f["chunks"]]) == n:
+                    break
+        tiles.MIN_ITEMS = min_items
         for r in range(args.repeat):
             for n, pool in pools.items():
                 t = time.perf_counter()
