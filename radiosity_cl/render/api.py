@@ -17,6 +17,7 @@ import numpy as np
 import pyopencl as cl
 from tqdm import tqdm
 
+from ..device import pool as _pool
 from ..device.launch import LOCAL_SIZE, padded
 from ..device.programs import feature_defines
 from ..errors import RadiosityError, SolutionError
@@ -84,6 +85,7 @@ def render(
     rfilter=None,
     on_pass=None,
     lightcut_threshold=_lightcut.DEFAULT_THRESHOLD,
+    pool=None,
 ):
     """Render *scene* with *method*; returns ``(image float32 HxWx3, aovs dict name -> HxWx3)``.
 
@@ -95,6 +97,9 @@ def render(
     first hit; the others filtered like the image). *rfilter*: ``(name, radius, stddev)`` overriding
     the scene's film filter. *lightcut_threshold*: ``reichert``'s relative error threshold of the
     cut through the element tree (render/lightcut.py); None: the full gather over every element.
+    *pool*: where the sample passes run instead of *ctx*'s devices (anything with the device pool's
+    ``map``, ``len`` and ``figures``: a :class:`~radiosity_cl.cluster.ClusterPool`); the radiosity
+    pass, when solved here, stays on *ctx*.
     With *info*, ``aovs["_info"]`` holds a :class:`RenderInfo`. Ctrl-C after at least one
     sample pass returns the image of the finished passes (``info.partial`` = True).
     """
@@ -229,6 +234,8 @@ def render(
         except ImportError:  # pragma: no cover
             bar = None
     # several devices: each pass's pixels and film rows go out in chunks over the device pool
+    # *pool*: attached only while the runner takes it, so the radiosity pass stays on ctx's devices
+    own_pool = _pool.attach(ctx, pool, close_old=False) if pool is not None else None
     pooled = tiles.pass_runner(
         ctx,
         rec,
@@ -248,6 +255,10 @@ def render(
         tri_element=tri_element,
         vertex_values_back=vertex_values_back,
     )
+    if pool is not None:
+        _pool.attach(ctx, own_pool, close_old=False)
+        if pooled is None:
+            raise RadiosityError(f"method {method} runs its passes on one device: it cannot use a cluster")
     t_render = time.perf_counter()
     icache = None
     try:
