@@ -423,9 +423,13 @@ def _cut_cells(t, tv, Pt, cells, segs, edge_pts, sp0, sp1, end_inside, tol):
                 continue
             cand = extras + interior
             sq = L2**0.5
+            # a point on one of t's edges belongs only on a side along that edge, and a point
+            # inside t only on a chord: in a sliver (width ~ tol) every point is within tol
+            # of two edges, and a point put on both makes a ring that folds over itself
+            side_edge = _common_edge(p, q)
             found = []
             for i, y in enumerate(cand):
-                if y[0] == p[0] or y[0] == q[0]:
+                if y[0] == p[0] or y[0] == q[0] or y[3] != side_edge:
                     continue
                 X = y[1]
                 r0, r1, r2 = X[0] - x0[0], X[1] - x0[1], X[2] - x0[2]

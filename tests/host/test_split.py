@@ -353,3 +353,31 @@ def test_split_with_the_cache_equals_without():
     assert np.array_equal(m1.scene.vertices, m0.scene.vertices)
     assert np.array_equal(m1.tri_element, m0.tri_element)
     assert np.array_equal(m1.corners, m0.corners)
+
+
+@pytest.mark.parametrize("width_tol", [1.5, 2.5, 4.0])
+@pytest.mark.parametrize("x_wall", [0.7, 2.2])
+def test_sliver_cut_keeps_its_area(width_tol, x_wall):
+    """A floor of two sliver triangles (width a few times the cut's tolerance) pierced by a
+    wall: in a sliver every edge point lies within the tolerance of two edges, and must be
+    inserted on its own edge only; inserted on both, the ring folds over itself, a piece turns
+    over and area is lost. Oracle: the floor's area and orientation."""
+    L = 3.0
+    # the cut's tolerance is REL_TOL times the bounding box diagonal (x 0..3, y, z -0.5..0.5)
+    w = width_tol * split.REL_TOL * np.sqrt(L * L + 2.0)
+    V = np.array([[0, 0, 0], [L, 0, 0], [L, w, 0], [0, w, 0]], float)
+    T = np.array([[0, 1, 2], [0, 2, 3]])
+    V, T, el, shape = add_shape(
+        V,
+        T,
+        np.zeros(2, np.int64),
+        np.zeros(2, np.int64),
+        *wall([x_wall, -0.5], [x_wall + 0.01, 0.5], -0.5, 0.5),
+        1,
+    )
+    res, V2 = apply(V, T, shape, el, 3)
+    floor = res.triangles[shape[res.tri_parent] == 0]
+    a0 = areas(V, T[:2]).sum()
+    assert abs(areas(V2, floor).sum() - a0) < 1e-9 * a0
+    P = V2[floor]
+    assert (np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])[:, 2] > 0).all()
