@@ -76,6 +76,11 @@ METHODS = {m: (32 if m == "path" else methods.get(m).spp, 6) for m in methods.na
 #: the far box's solution itself is checked above
 SLOW_METHODS = {m for m in methods.names() if methods.get(m).needs_solution}
 SIZE = 12
+#: bound on the mean t^2 over pixel-channels. With independent pixels it stays well under 2. A
+#: radiosity solution spreads its noise over all the pixels of its ~60 elements, so few of the 432
+#: pixel-channels are independent: ten null pairs of two-pass stacks (both at the origin, 6
+#: renders each) gave 0.74-1.77 (mean 1.23, sd 0.4); a 2x2 block at half brightness gives 4.4
+T2_BOUND = {False: 2.0, True: 3.0}
 
 
 def _stack(ctx, scene, method, seeds):
@@ -115,4 +120,4 @@ def test_cornell_box_far_renders_same_image(ctx, cornell_scenes, method):
         assert np.all(np.isfinite(far)), dist
         z, t2 = two_sample_stats(far, ref)
         print(f"far-from-origin {method} at {dist:g}: z={z:+.2f} mean t^2={t2:.2f}")
-        assert abs(z) <= 5.0 and t2 <= 2.0, (method, dist, z, t2)
+        assert abs(z) <= 5.0 and t2 <= T2_BOUND[method in SLOW_METHODS], (method, dist, z, t2)
