@@ -806,6 +806,7 @@ def _build_elements(
         vertices_close=vclose,
         dropped_triangles=scene.dropped_triangles,
         warnings=list(scene.warnings),
+        source_emitters=scene.n_finite_emitters(),
     )
 
     # per-element geometry from the refined triangles (float64, then float32)

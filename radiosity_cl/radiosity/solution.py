@@ -263,6 +263,7 @@ def _mesh_from_arrays(scene, d) -> ElementMesh:
         normals=d.get("normals"),
         uvs=d.get("uvs"),
         vertices_close=d.get("vertices_close"),
+        source_emitters=scene.n_finite_emitters(),
     )
     return ElementMesh(
         scene=refined,

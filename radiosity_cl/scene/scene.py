@@ -374,6 +374,10 @@ class Scene:
         None  # Mitsuba <integrator> as read, e.g. {"type": "path", "max_depth": -1, ...}
     )
     lights: list[Light] = dataclasses.field(default_factory=list)  # emitters that are not shapes
+    #: on a radiosity mesh: the finite emitters of the scene it refines. The mesh cuts an area light
+    #: into pieces that a light tree cannot tell apart (a Cornell box's light: 2 triangles, 50 at 4k
+    #: elements), so whether to build one is the source scene's question
+    source_emitters: int | None = None
 
     # {{{ derived
 
@@ -433,6 +437,8 @@ class Scene:
 
     def n_finite_emitters(self) -> int:
         """Emitting triangles plus point and spot lights: what a light tree would hold."""
+        if self.source_emitters is not None:
+            return self.source_emitters
         n = sum(s.tri_count for s in self.shapes if s.is_emitter)
         return n + sum(not lt.is_infinite for lt in self.lights)
 

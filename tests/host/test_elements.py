@@ -13,6 +13,8 @@ import pytest
 from radiosity_cl.errors import RadiosityError
 from radiosity_cl.geometry.elements import KIND_CLUSTER, KIND_QUAD, KIND_TRIANGLE, build_elements
 from radiosity_cl.radiosity import testscenes
+from radiosity_cl.scene import loader
+from radiosity_cl.scene import scene as scene_mod
 from radiosity_cl.scene.scene import BSDF, Scene, Shape, Texture
 
 
@@ -284,3 +286,28 @@ def test_element_to_source_triangle_map(name):
     assert np.abs(rec - P).max() < 1e-4 * diag
     assert (m.tri_origin_bary.mean(1) > -1e-5).all()
     assert (s.tri_shape[m.tri_origin] == m.scene.tri_shape).all()
+
+
+def _lamps_scene(n_lamps):
+    """A floor under *n_lamps* small square emitters (2 triangles each) in a row."""
+    lamps = "".join(
+        f"""<shape type="rectangle"><transform name="to_world"><scale value="{0.4 / n_lamps:.4f}"/>
+        <rotate x="1" angle="180"/><translate x="{-1 + 2 * (i + 0.5) / n_lamps:.4f}" z="1"/></transform>
+        <emitter type="area"><rgb name="radiance" value="5"/></emitter></shape>"""
+        for i in range(n_lamps)
+    )
+    return loader.load_string(
+        f"""<scene version="3.0.0"><shape type="rectangle"><bsdf type="diffuse"/></shape>{lamps}</scene>"""
+    )
+
+
+@pytest.mark.parametrize("n_lamps", [1, 12])
+def test_mesh_asks_its_source_whether_to_build_a_light_tree(n_lamps):
+    """The radiosity mesh cuts each emitter into pieces a light tree cannot tell apart; whether the
+    renderer builds one is decided by the source scene's emitters (2 or 24 triangles here), not by
+    the pieces (which pass the tree's threshold at a few hundred elements)."""
+    s = _lamps_scene(n_lamps)
+    m = build_elements(s, elements=400)
+    pieces = int((m.scene.tri_emission().max(1) > 0).sum())
+    assert pieces > scene_mod.LIGHT_TREE_MIN_EMITTERS  # the pieces alone would ask for a tree
+    assert ("lighttree" in m.scene.features()) == ("lighttree" in s.features()) == (n_lamps == 12)
