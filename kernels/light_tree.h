@@ -83,11 +83,19 @@ inline float light_node_importance(global const float4* light_nodes, int k, floa
     return fmax(imp, 0.0f);
 }
 
-/* A finite emitter by descending the tree with u; *pmf its probability (tree part only); -1 none. */
-inline int tree_pick(global const float4* light_nodes, float3 p, float3 n, float u, float* pmf)
+/* The one descent of the tree that both choosing an emitter and its probability go through, so
+ * that the probability MIS weighs a BSDF-sampled hit with is the one its shadow rays were chosen
+ * with (the same importance calls on the same (p, n), the same products). At each inner node the
+ * second child is taken with probability c1 / (c0 + c1) of the children's importance at (p, n):
+ * where u >= c0 / (c0 + c1) when choosing (u rescaled into the chosen interval), where the next
+ * bit of `bits` (light_bits[e]) is set when evaluating e's probability. Returns the leaf's emitter
+ * index and *pmf its probability; -1 and 0 where no emitter has importance there. */
+inline int tree_descend(global const float4* light_nodes, float3 p, float3 n, bool choose, float u,
+                        ulong bits, float* pmf)
 {
     int k = 0;
     float q = 1.0f;
+    *pmf = 0.0f;
     for (int depth = 0; depth < 64; ++depth) {
         int4 info = as_int4(LNODE(k, 3));
         if (info.y) {
@@ -95,49 +103,48 @@ inline int tree_pick(global const float4* light_nodes, float3 p, float3 n, float
                 *pmf = q;
                 return info.x;
             }
-            break;
+            return -1;
         }
         float c0 = light_node_importance(light_nodes, k + 1, p, n);
         float c1 = light_node_importance(light_nodes, info.x, p, n);
         float sum = c0 + c1;
-        if (!(sum > 0.0f)) break;
+        if (!(sum > 0.0f)) return -1;
         float p0 = c0 / sum;
-        if (u < p0) {
-            u = fmin(u / p0, 0x1.fffffep-1f);
-            q *= p0;
-            k = k + 1;
+        bool second;
+        if (choose) {
+            second = !(u < p0);
+            u = second ? (u - p0) / (1.0f - p0) : u / p0;
+            u = fmin(u, 0x1.fffffep-1f);
         } else {
-            u = fmin((u - p0) / (1.0f - p0), 0x1.fffffep-1f);
-            q *= 1.0f - p0;
-            k = info.x;
+            second = (bits & 1UL) != 0;
+            bits >>= 1;
         }
+        q *= second ? c1 / sum : c0 / sum;
+        k = second ? info.x : k + 1;
     }
-    *pmf = 0.0f;
     return -1;
+}
+
+/* A finite emitter by descending the tree with u; *pmf its probability (tree part only); -1 none. */
+inline int tree_pick(global const float4* light_nodes, float3 p, float3 n, float u, float* pmf)
+{
+    return tree_descend(light_nodes, p, n, true, u, 0UL, pmf);
 }
 
 /* The probability with which tree_pick chooses emitter e at (p, n) (tree part only). */
 inline float tree_pmf(global const float4* light_nodes, global const ulong* light_bits, int e, float3 p,
                       float3 n)
 {
-    ulong bits = light_bits[e];
-    int k = 0;
-    float q = 1.0f;
-    for (int depth = 0; depth < 64; ++depth) {
-        int4 info = as_int4(LNODE(k, 3));
-        if (info.y) return q;
-        float c0 = light_node_importance(light_nodes, k + 1, p, n);
-        float c1 = light_node_importance(light_nodes, info.x, p, n);
-        float sum = c0 + c1;
-        if (!(sum > 0.0f)) return 0.0f;
-        if (bits & 1UL) { q *= c1 / sum; k = info.x; }
-        else { q *= c0 / sum; k = k + 1; }
-        bits >>= 1;
-    }
-    return 0.0f;
+    float q;
+    int leaf = tree_descend(light_nodes, p, n, false, 0.0f, light_bits[e], &q);
+    return leaf == e ? q : 0.0f;
 }
 
 #endif
+
+/* the rest needs render.cl's scene (SCENE_PARAMS, tri_vertices, sample_light_tri, ...); the tree
+ * alone is compiled by kernels/light_tree_probe.cl for the tests */
+#ifndef RCL_LIGHT_TREE_ALONE
 
 /* probability of choosing the infinite lights as a group */
 inline float infinite_share(int n_finite, int n_infinite)
@@ -256,6 +263,8 @@ inline float3 escaped_light(SCENE_PARAMS, float3 d, float3 x, float3 n, float bs
     }
     return L;
 }
+
+#endif /* RCL_LIGHT_TREE_ALONE */
 
 #else
 

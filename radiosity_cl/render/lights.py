@@ -24,9 +24,12 @@ from ..device.interface import CONSTANTS, LIGHT_TYPES
 
 STRIDE = dict((n, v) for n, v, _ in CONSTANTS)["LIGHT_STRIDE"]
 NODE_STRIDE = dict((n, v) for n, v, _ in CONSTANTS)["LIGHT_NODE_STRIDE"]
-#: SAH buckets per axis of the tree build (pbrt-v4's BVHLightSampler uses 12)
+#: buckets per axis of the tree build's split search (pbrt-v4's BVHLightSampler uses 12)
 BUCKETS = 12
 MAX_DEPTH = 64  # bits of light_bits
+#: nodes of at most this many emitters are split at the median of their longest axis, with no
+#: bucket search (a third of the build's time on 20k emitters, for nodes whose split hardly matters)
+SEARCH_MIN = 4
 
 
 def scene_radius(scene) -> tuple[np.ndarray, float]:
@@ -199,134 +202,240 @@ def emitter_bounds(scene, light_tris, lights) -> Bounds:
     )
 
 
-def _merge(B: Bounds, idx) -> tuple:
-    """(lo, hi, phi, w, cos_o, cos_e, two_sided) bounding the emitters idx: a cone about the
-    power-weighted mean axis that holds every member's cone (not always the smallest, which pbrt
-    builds pairwise; any bounding cone keeps the importance a bound)."""
-    lo = B.lo[idx].min(0)
-    hi = B.hi[idx].max(0)
-    phi = float(B.phi[idx].sum())
-    w = (B.w[idx] * np.maximum(B.phi[idx], 1e-30)[:, None]).sum(0)
-    nw = np.linalg.norm(w)
-    theta_o = np.arccos(np.clip(B.cos_o[idx], -1, 1))
-    if nw < 1e-9:
-        w, cos_o = np.array([0.0, 0.0, 1.0]), -1.0
-    else:
-        w = w / nw
-        ang = np.arccos(np.clip(B.w[idx] @ w, -1, 1)) + theta_o
-        t = float(ang.max())
-        cos_o = -1.0 if t >= np.pi else math.cos(t)
-    theta_e = float(np.arccos(np.clip(B.cos_e[idx], -1, 1)).max())
-    return lo, hi, phi, w, cos_o, math.cos(theta_e), bool(B.two_sided[idx].any())
+def _seg_bounds(B: Bounds, E, starts, theta_o, theta_e):
+    """Bounds of the segments of E (emitter indices, segments contiguous from *starts*) as arrays:
+    (lo, hi, phi, w, cos_o, cos_e, two_sided), each first axis over the segments. The cone sits
+    about the power-weighted mean axis and holds every member's cone (not always the smallest,
+    which pbrt-v4 builds pairwise; any bounding cone keeps the importance a bound)."""
+    lo = np.minimum.reduceat(B.lo[E], starts)
+    hi = np.maximum.reduceat(B.hi[E], starts)
+    phi = np.add.reduceat(B.phi[E], starts)
+    w, cos_o = _mean_cone(B.w[E], theta_o[E], B.phi[E], starts)
+    t_e = np.maximum.reduceat(theta_e[E], starts)
+    two = np.logical_or.reduceat(B.two_sided[E], starts)
+    return lo, hi, phi, w, cos_o, np.cos(t_e), two
 
 
-def _cost(m, dim_extent_ratio) -> float:
-    """pbrt-v4's EvaluateCost: phi times the cone's solid-angle measure M_omega, times the box's
-    surface area, times how elongated it is along the split axis (Kr)."""
-    lo, hi, phi, _, cos_o, cos_e, _ = m
-    theta_o, theta_e = math.acos(max(-1.0, min(1.0, cos_o))), math.acos(max(-1.0, min(1.0, cos_e)))
-    theta_w = min(theta_o + theta_e, math.pi)
-    sin_o = math.sqrt(max(0.0, 1 - cos_o * cos_o))
-    m_omega = 2 * math.pi * (1 - cos_o) + math.pi / 2 * (
-        2 * theta_w * sin_o - math.cos(theta_o - 2 * theta_w) - 2 * theta_o * sin_o + cos_o
+def _mean_cone(ws, theta, phi, starts):
+    """(axis (S, 3), cos theta_o (S,)) of a cone holding the cones (ws, theta) of each segment."""
+    seg = np.repeat(np.arange(len(starts)), np.diff(np.append(starts, len(ws))))
+    s = np.add.reduceat(ws * np.maximum(phi, 1e-30)[:, None], starts)
+    nw = np.linalg.norm(s, axis=1)
+    ok = nw >= 1e-9
+    w = np.where(ok[:, None], s / np.where(ok, nw, 1)[:, None], [0.0, 0.0, 1.0])
+    ang = np.arccos(np.clip((ws * w[seg]).sum(1), -1, 1)) + theta
+    t = np.maximum.reduceat(ang, starts)
+    cos_o = np.where(ok & (t < np.pi), np.cos(np.minimum(t, np.pi)), -1.0)
+    return w, cos_o
+
+
+def _cost(phi, cos_o, cos_e, lo, hi, kr):
+    """pbrt-v4's EvaluateCost (arrays): phi times the cone's solid-angle measure M_omega, times
+    the box's surface area, times how elongated it is along the split axis (Kr)."""
+    theta_o = np.arccos(np.clip(cos_o, -1, 1))
+    theta_e = np.arccos(np.clip(cos_e, -1, 1))
+    theta_w = np.minimum(theta_o + theta_e, np.pi)
+    sin_o = np.sqrt(np.maximum(0.0, 1 - cos_o * cos_o))
+    m_omega = 2 * np.pi * (1 - cos_o) + np.pi / 2 * (
+        2 * theta_w * sin_o - np.cos(theta_o - 2 * theta_w) - 2 * theta_o * sin_o + cos_o
     )
     d = hi - lo
-    area = 2 * (d[0] * d[1] + d[1] * d[2] + d[2] * d[0])
-    return phi * m_omega * dim_extent_ratio * area
+    area = 2 * (d[..., 0] * d[..., 1] + d[..., 1] * d[..., 2] + d[..., 2] * d[..., 0])
+    return phi * m_omega * kr * area
+
+
+def _cross(a, b):
+    """np.cross over the last axis, without its per-call set-up."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], -1)
+
+
+def _cone_union(wa, ta, wb, tb):
+    """pbrt-v4's DirectionCone Union, elementwise: (axis, angle) of a cone bounding the cones
+    (wa, ta) and (wb, tb); an angle < 0 is an empty cone, >= pi the whole sphere."""
+    d = np.arccos(np.clip((wa * wb).sum(-1), -1, 1))
+    a_empty, b_empty = ta < 0, tb < 0
+    a_holds = np.minimum(d + tb, np.pi) <= ta
+    b_holds = np.minimum(d + ta, np.pi) <= tb
+    t = 0.5 * (ta + d + tb)
+    axis = _cross(wa, wb)
+    na = np.linalg.norm(axis, axis=-1)
+    k = axis / np.where(na > 0, na, 1)[..., None]
+    r = (t - ta)[..., None]
+    # Rodrigues' rotation of wa about k by t - ta (k is perpendicular to wa)
+    w = wa * np.cos(r) + _cross(k, wa) * np.sin(r)
+    whole = (t >= np.pi) | (na <= 0)
+    t = np.where(whole, np.pi, t)
+    w = np.where(whole[..., None], wa, w)
+    pick_a = (a_holds | b_empty) & ~a_empty
+    pick_b = (b_holds | a_empty) & ~pick_a
+    w = np.where(pick_a[..., None], wa, np.where(pick_b[..., None], wb, w))
+    t = np.where(pick_a, ta, np.where(pick_b, tb, t))
+    return w, t
+
+
+def _best_splits(B: Bounds, E, seg, starts, lo, hi, centroid, theta_o, theta_e):
+    """For each segment (all with >= 2 emitters): (axis, bucket boundary s, cost) of its cheapest
+    bucket split under EvaluateCost (left: buckets < s), cost inf where no axis has a spread of
+    centroids. The buckets of all segments and axes are reduced at once (reduceat over the
+    key (segment, axis, bucket)); prefix and suffix unions give every boundary's two sides."""
+    S, K = len(starts), BUCKETS
+    c = centroid[E]
+    cb_lo = np.minimum.reduceat(c, starts)
+    cb_hi = np.maximum.reduceat(c, starts)
+    span = cb_hi - cb_lo  # (S, 3)
+    rel = (c - cb_lo[seg]) / np.where(span > 0, span, 1)[seg]
+    b = np.minimum((rel * K).astype(np.int64), K - 1)  # (n, 3)
+    # one row per (segment, axis, bucket): key = (seg * 3 + axis) * K + bucket, reduced over the
+    # emitters sorted by key
+    key = ((seg[:, None] * 3 + np.arange(3)) * K + b).reshape(-1)
+    R = S * 3 * K
+    order = np.argsort(key, kind="stable")
+    ks = key[order]
+    first = np.flatnonzero(np.r_[True, ks[1:] != ks[:-1]])
+    rows = ks[first]
+    em = np.repeat(E, 3)[order]
+    cnt = np.zeros(R, np.int64)
+    cnt[rows] = np.diff(np.r_[first, len(ks)])
+    blo = np.full((R, 3), np.inf)
+    bhi = np.full((R, 3), -np.inf)
+    blo[rows] = np.minimum.reduceat(B.lo[em], first)
+    bhi[rows] = np.maximum.reduceat(B.hi[em], first)
+    bphi = np.zeros(R)
+    bphi[rows] = np.add.reduceat(B.phi[em], first)
+    bth_e = np.zeros(R)
+    bth_e[rows] = np.maximum.reduceat(theta_e[em], first)
+    # each bucket's own cone about its power-weighted mean axis
+    bw_r, bco = _mean_cone(B.w[em], theta_o[em], B.phi[em], first)
+    bw = np.tile([0.0, 0.0, 1.0], (R, 1))
+    bw[rows] = bw_r
+    bth_o = np.zeros(R)
+    bth_o[rows] = np.arccos(np.clip(bco, -1, 1))
+    shp = (S, 3, K)
+    cnt, bphi, bth_e, bth_o = (a.reshape(shp) for a in (cnt, bphi, bth_e, bth_o))
+    blo, bhi, bw = (a.reshape(shp + (3,)) for a in (blo, bhi, bw))
+    filled = cnt > 0
+    ext = hi - lo
+    kr = np.where(ext > 0, ext.max(1, keepdims=True) / np.where(ext > 0, ext, 1), 1.0)  # (S, 3)
+
+    th_o_all = np.where(filled, bth_o, -1.0)  # -1: an empty bucket (no cone)
+
+    def side(order):
+        """Costs and counts of the unions over the first j + 1 buckets in *order*, j = 0 .. K - 1;
+        the cones unioned pairwise along the way (pbrt-v4's DirectionCone Union)."""
+        lo_ = np.minimum.accumulate(blo[:, :, order], axis=2)
+        hi_ = np.maximum.accumulate(bhi[:, :, order], axis=2)
+        phi_ = np.cumsum(bphi[:, :, order], axis=2)
+        n_ = np.cumsum(cnt[:, :, order], axis=2)
+        th_e = np.maximum.accumulate(bth_e[:, :, order], axis=2)
+        cos_o = np.empty((S, 3, K))
+        w, th = bw[:, :, order[0]], th_o_all[:, :, order[0]]
+        cos_o[:, :, 0] = np.cos(th)
+        for j in range(1, K):
+            w, th = _cone_union(w, th, bw[:, :, order[j]], th_o_all[:, :, order[j]])
+            cos_o[:, :, j] = np.cos(np.clip(th, 0, np.pi))
+        with np.errstate(invalid="ignore"):
+            cost = _cost(phi_, cos_o, np.cos(th_e), lo_, hi_, kr[:, :, None])
+        return np.where(n_ > 0, cost, np.inf), n_
+
+    left, nl = side(np.arange(K))
+    right, nr = side(np.arange(K)[::-1])
+    # boundary s (1 .. K - 1): left = buckets < s (index s - 1), right = buckets >= s
+    cost = left[:, :, :-1] + right[:, :, ::-1][:, :, 1:]
+    valid = (nl[:, :, :-1] > 0) & (nr[:, :, ::-1][:, :, 1:] > 0) & (span > 0)[:, :, None]
+    cost = np.where(valid, cost, np.inf).reshape(S, -1)
+    best = np.argmin(cost, axis=1)
+    return best // (K - 1), best % (K - 1) + 1, cost[np.arange(S), best], b
+
+
+def _f32(x, direction):
+    """x rounded to float32 towards -inf (direction -1) or +inf (+1)."""
+    r = np.asarray(x, np.float64).astype(np.float32)
+    off = (r.astype(np.float64) - x) * direction < 0
+    return np.where(off, np.nextafter(r, np.float32(direction * np.inf)), r)
 
 
 def build_tree(B: Bounds):
     """(nodes float32 (n_nodes * NODE_STRIDE, 4), bits uint64 (n,)): pbrt-v4's BVHLightSampler
-    build (SAH-like buckets under EvaluateCost, one emitter per leaf), depth first."""
+    build (bucket splits under EvaluateCost, one emitter per leaf), laid out depth first.
+
+    Built a level at a time on arrays: each level's nodes are contiguous ranges of a permutation
+    of the emitters, all split at once (_best_splits) and partitioned by one stable sort. A node
+    over emitters [start, start + m) with m_left of them in its first child has that child at its
+    own index + 1 and the second at + 2 m_left (a subtree of m leaves has 2 m - 1 nodes)."""
     n = len(B.phi)
-    nodes: list = []
-    bits = np.zeros(n, np.uint64)
     centroid = 0.5 * (B.lo + B.hi)
-
-    def new_node(m, leaf, child_or_light):
-        nodes.append((m, leaf, child_or_light))
-        return len(nodes) - 1
-
-    # an explicit stack: (emitter indices, bit trail, depth, parent to patch as second child)
-    stack = [(np.arange(n), 0, 0, -1)]
-    while stack:
-        idx, trail, depth, parent = stack.pop()
-        m = _merge(B, idx)
-        if parent >= 0:
-            pm, pleaf, _ = nodes[parent]
-            nodes[parent] = (pm, pleaf, len(nodes))
-        if len(idx) == 1:
-            new_node(m, True, int(idx[0]))
-            bits[idx[0]] = trail
-            continue
-        split = _split(B, idx, centroid, m)
-        if split is None or depth >= MAX_DEPTH - 1:
-            order = np.argsort(centroid[idx, int(np.argmax(m[1] - m[0]))], kind="stable")
-            half = len(idx) // 2
-            left, right = idx[order[:half]], idx[order[half:]]
-        else:
-            left, right = split
-        k = new_node(m, False, -1)
-        # depth first: the first child is pushed last so that it is built next, right after k
-        stack.append((right, trail | (1 << depth), depth + 1, k))
-        stack.append((left, trail, depth + 1, -1))
-    out = np.zeros((len(nodes) * NODE_STRIDE, 4), np.float32)
-    ints = out.view(np.int32)
-    for k, (m, leaf, child) in enumerate(nodes):
-        lo, hi, phi, w, cos_o, cos_e, two = m
-        out[k * NODE_STRIDE + 0] = [*lo, phi]
-        out[k * NODE_STRIDE + 1] = [*hi, cos_o]
-        out[k * NODE_STRIDE + 2] = [*w, cos_e]
-        ints[k * NODE_STRIDE + 3] = [child, int(leaf), int(two), 0]
+    theta_o = np.arccos(np.clip(B.cos_o, -1, 1))
+    theta_e = np.arccos(np.clip(B.cos_e, -1, 1))
+    perm = np.arange(n)
+    bits = np.zeros(n, np.uint64)
+    n_nodes = 2 * n - 1
+    out = np.zeros((n_nodes * NODE_STRIDE, 4), np.float32)
+    ints = out.view(np.int32).reshape(n_nodes, NODE_STRIDE, 4)
+    view = out.reshape(n_nodes, NODE_STRIDE, 4)
+    # the current level's nodes: start in perm, count, index in the depth-first layout
+    starts, counts, index = np.array([0]), np.array([n]), np.array([0])
+    depth = 0
+    while len(starts):
+        seg = np.repeat(np.arange(len(starts)), counts)
+        pos = (
+            np.arange(counts.sum())
+            - np.repeat(np.cumsum(counts) - counts, counts)
+            + np.repeat(starts, counts)
+        )
+        E = perm[pos]
+        cstart = np.cumsum(counts) - counts  # segment starts in the compact arrays
+        lo, hi, phi, w, cos_o, cos_e, two = _seg_bounds(B, E, cstart, theta_o, theta_e)
+        # rounded outwards to float32: boxes and cones that still hold their emitters (a cosine
+        # near 1 rounded to nearest could narrow a cone by up to 3.5e-4 rad)
+        view[index, 0, :3], view[index, 0, 3] = _f32(lo, -1), phi
+        view[index, 1, :3], view[index, 1, 3] = _f32(hi, 1), _f32(cos_o, -1)
+        view[index, 2, :3], view[index, 2, 3] = w, _f32(cos_e, -1)
+        ints[index, 3, 2] = two
+        leaf = counts == 1
+        ints[index[leaf], 3, 0] = E[cstart[leaf]]
+        ints[index[leaf], 3, 1] = 1
+        inner = ~leaf
+        if not inner.any():
+            break
+        # the inner nodes' splits
+        sel = np.flatnonzero(inner)
+        m_in = np.isin(seg, sel)
+        remap = np.cumsum(inner) - 1
+        Ei, segi = E[m_in], remap[seg[m_in]]
+        ci = np.cumsum(counts[sel]) - counts[sel]
+        # by default the median along the node box's longest axis: for small nodes (where the
+        # search would change little and cost most), for nodes whose centroids all coincide, and
+        # where the 64-bit trail could otherwise run out
+        ax_m = np.argmax(hi[sel] - lo[sel], axis=1)
+        by_axis = np.lexsort((centroid[Ei, ax_m[segi]], segi))
+        go_right = np.empty(len(Ei), bool)
+        go_right[by_axis] = np.arange(len(Ei)) - ci[segi] >= counts[sel][segi] // 2
+        forced = (counts[sel] <= SEARCH_MIN) | (depth + np.ceil(np.log2(counts[sel])) >= MAX_DEPTH - 1)
+        search = np.flatnonzero(~forced)
+        if len(search):
+            m_s = ~forced[segi]
+            re_s = np.cumsum(~forced) - 1
+            seg_s = re_s[segi[m_s]]
+            c_s = np.cumsum(counts[sel][search]) - counts[sel][search]
+            axis, s, cost, b = _best_splits(
+                B, Ei[m_s], seg_s, c_s, lo[sel][search], hi[sel][search], centroid, theta_o, theta_e
+            )
+            right = b[np.arange(len(seg_s)), axis[seg_s]] >= s[seg_s]
+            go_right[m_s] = np.where(np.isfinite(cost)[seg_s], right, go_right[m_s])
+        order = np.lexsort((go_right, segi))
+        pos_in = pos[m_in]
+        perm[pos_in] = Ei[order]
+        bits[Ei[go_right]] |= np.uint64(1) << np.uint64(depth)
+        n_left = np.bincount(segi, ~go_right, minlength=len(sel)).astype(np.int64)
+        st, idx = starts[sel], index[sel]
+        ints[idx, 3, 0] = idx + 2 * n_left
+        starts = np.stack([st, st + n_left], 1).reshape(-1)
+        counts = np.stack([n_left, counts[sel] - n_left], 1).reshape(-1)
+        index = np.stack([idx + 1, idx + 2 * n_left], 1).reshape(-1)
+        depth += 1
     return out, bits
-
-
-def _union(ms) -> tuple:
-    """Bounds of several merged groups (as _merge, from the groups' own bounds and cones)."""
-    lo = np.min([m[0] for m in ms], axis=0)
-    hi = np.max([m[1] for m in ms], axis=0)
-    phis = np.array([m[2] for m in ms])
-    ws = np.array([m[3] for m in ms])
-    theta = np.arccos(np.clip([m[4] for m in ms], -1, 1))
-    w = (ws * np.maximum(phis, 1e-30)[:, None]).sum(0)
-    nw = np.linalg.norm(w)
-    if nw < 1e-9:
-        w, cos_o = np.array([0.0, 0.0, 1.0]), -1.0
-    else:
-        w = w / nw
-        t = float((np.arccos(np.clip(ws @ w, -1, 1)) + theta).max())
-        cos_o = -1.0 if t >= np.pi else math.cos(t)
-    cos_e = float(min(m[5] for m in ms))
-    return lo, hi, float(phis.sum()), w, cos_o, cos_e, any(m[6] for m in ms)
-
-
-#: nodes with at most this many emitters are split at the median of the longest axis (no cost search)
-SAH_MIN = 64
-
-
-def _split(B, idx, centroid, m):
-    """The cheapest of the bucket splits of idx over the three axes under EvaluateCost (bucket
-    bounds merged per bucket, then unioned per side), or None."""
-    if len(idx) <= SAH_MIN:
-        return None
-    cb_lo, cb_hi = centroid[idx].min(0), centroid[idx].max(0)
-    ext = m[1] - m[0]
-    best, best_cost = None, math.inf
-    for dim in range(3):
-        if cb_hi[dim] <= cb_lo[dim]:
-            continue
-        b = ((centroid[idx, dim] - cb_lo[dim]) / (cb_hi[dim] - cb_lo[dim]) * BUCKETS).astype(int)
-        b = np.minimum(b, BUCKETS - 1)
-        kr = float(ext.max() / ext[dim]) if ext[dim] > 0 else 1.0
-        filled = [k for k in range(BUCKETS) if np.any(b == k)]
-        merged = {k: _merge(B, idx[b == k]) for k in filled}
-        for s in filled[1:]:
-            left = [merged[k] for k in filled if k < s]
-            right = [merged[k] for k in filled if k >= s]
-            cost = _cost(_union(left), kr) + _cost(_union(right), kr)
-            if cost < best_cost:
-                best_cost, best = cost, (idx[b < s], idx[b >= s])
-    return best
 
 
 def importance(node: np.ndarray, p, n=None) -> float:

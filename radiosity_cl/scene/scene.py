@@ -38,11 +38,9 @@ from .bsdf_tables import plastic_radiosity_albedo
 #: Above this many finite emitters (emitting triangles, point and spot lights) the render kernels
 #: choose lights with a light tree (kernels/light_tree.h) instead of by power alone: with a few,
 #: power sampling is within a small factor of the tree's choice and costs no traversal (and the
-#: small test scenes keep their images).
+#: small test scenes keep their images). The tree is built on arrays (render/lights.py
+#: build_tree), so emissive meshes of any size get one.
 LIGHT_TREE_MIN_EMITTERS = 16
-#: ... and up to this many: the tree is built on the host in Python (render/lights.py build_tree,
-#: about 1 s for 500 emitters on this machine); larger sets (emissive meshes) keep power sampling
-LIGHT_TREE_MAX_EMITTERS = 512
 
 
 @dataclasses.dataclass
@@ -427,7 +425,7 @@ class Scene:
             f.add("lights")
         if any(lt.type == "envmap" for lt in self.lights):
             f.add("envmap")
-        if LIGHT_TREE_MIN_EMITTERS < self.n_finite_emitters() <= LIGHT_TREE_MAX_EMITTERS:
+        if self.n_finite_emitters() > LIGHT_TREE_MIN_EMITTERS:
             f.add("lighttree")
         return frozenset(f)
 
