@@ -423,6 +423,12 @@ typedef struct {
     int type, lobes;
 } Vertex;
 
+/* The receiver that chooses the emitters of v's shadow rays (the light tree weighs emitters by
+ * the point and its normal): MIS must recompute their pick probability from the same pair
+ * (emitter_pdf, escaped_light), so every caller takes both from here. */
+STAGE float3 light_receiver_p(const Vertex* v) { return v->s.p; }
+STAGE float3 light_receiver_n(const Vertex* v) { return v->s.ns; }
+
 /* The local frame of v (v->s and v->m set) for the ray arriving along dir; false where a one-sided
  * material is seen from behind (black). */
 STAGE bool shade_setup(SCENE_PARAMS, Vertex* v, float3 dir)
@@ -503,8 +509,8 @@ STAGE void direct_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v
         float dist, pdf;
         int light_tri;
         bool delta;
-        float3 le = sample_emitter(SCENE_ARGS, v->s.p, v->s.ns, u0, u, time, &wo, &dist, &pdf, &lp, &ln,
-                                   &light_tri, &delta);
+        float3 le = sample_emitter(SCENE_ARGS, light_receiver_p(v), light_receiver_n(v), u0, u, time, &wo,
+                                   &dist, &pdf, &lp, &ln, &light_tri, &delta);
         if (!(pdf > 0.0f)) continue;
         float3 wol = to_local_frame(wo, v->fs, v->ft, v->s.ns);
         if (wol.z <= 0.0f) continue;
@@ -607,7 +613,8 @@ STAGE int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* 
                      * (on the straight secondary ray only: after a chain's scattering they are not
                      * added, a known gap) */
                     if (chain == 0) {
-                        float3 c = ps->T * wgt * escaped_light(SCENE_ARGS, d2, v->s.p, v->s.ns, pdf, ps->nl);
+                        float3 c = ps->T * wgt * escaped_light(SCENE_ARGS, d2, light_receiver_p(v),
+                                                                         light_receiver_n(v), pdf, ps->nl);
                         ps->L += c;
                         aov_add_light(res, c, ps->depth, ps->first_lobe);
                     }
@@ -619,8 +626,11 @@ STAGE int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* 
                  * cannot reach it through a chain */
                 if (tri_emit[s2.prim].w > 0.0f) {
                     float3 le2 = emitted(SCENE_ARGS, &s2, d2);
-                    float w = chain > 0 ? 1.0f
-                                        : mis_power(pdf, (float)ps->nl * emitter_pdf(SCENE_ARGS, &s2, v->s.p, v->s.ns, time));
+                    float w = 1.0f;
+                    if (chain == 0) {
+                        float3 rp = light_receiver_p(v), rn = light_receiver_n(v);
+                        w = mis_power(pdf, (float)ps->nl * emitter_pdf(SCENE_ARGS, &s2, rp, rn, time));
+                    }
                     float3 c = ps->T * wgt * le2 * w;
                     ps->L += c;
                     aov_add_light(res, c, ps->depth, ps->first_lobe);
@@ -708,8 +718,8 @@ STAGE bool bsdf_bounce(PathState* ps, const Vertex* v, int cont, Rng* rng)
     if (!null_step) {
         ps->prev_delta = sampled == LOBE_DELTA;
         ps->prev_pdf = pdf;
-        ps->prev_p = v->s.p;
-        ps->prev_n = v->s.ns;
+        ps->prev_p = light_receiver_p(v);
+        ps->prev_n = light_receiver_n(v);
     }
     ps->org = offset_ray(v->s.p, dot(nd, v->s.ng) > 0.0f ? v->s.ng : -v->s.ng);
     ps->dir = nd;

@@ -302,3 +302,78 @@ def test_corpus_tree_probabilities(ctx):
 
 
 # }}}
+
+# {{{ MIS through the tree, in the render kernels
+
+
+def mis_scene():
+    """A floor lit by a 0.9 x 0.9 light overhead and by 16 bright small lights far along +x, low
+    over the floor and facing it: at the floor near the origin the receiver's cosine bound makes
+    the far cluster's share of the tree's choice 5x smaller than without it, so a BSDF ray that
+    hits the overhead light is weighted (MIS) very differently if its pick probability is
+    recomputed without the receiver's normal (+11% on the image, measured)."""
+    from radiosity_cl.scene.scene import Camera
+    from scenes import Builder, lookat
+
+    b = Builder()
+    b.quad("floor", [-5, 0, -5], [-5, 0, 5], [5, 0, 5], [5, 0, -5], b.bsdf(0.5))
+    black = b.bsdf(0.0)
+    for k in range(16):
+        z, y = -0.5 + 0.125 * (k % 8), 0.02 + 0.1 * (k // 8)
+        b.quad(
+            f"low{k}",
+            [4, y, z],
+            [4, y, z + 0.1],
+            [4, y + 0.08, z + 0.1],
+            [4, y + 0.08, z],
+            black,
+            emission=200.0,
+        )
+    y = 0.8
+    b.quad("top", [-0.45, y, -0.45], [0.45, y, -0.45], [0.45, y, 0.45], [-0.45, y, 0.45], black, emission=1.0)
+    sc = b.scene()
+    sc.camera = Camera(
+        to_world=lookat([0, 3.0, 1.5], [0, 0, 0], [0, 1, 0]), fov=40, width=24, height=24, rfilter="box"
+    )
+    return sc
+
+
+def _renders(ctx, tree, seeds, spp, monkeypatch):
+    import radiosity_cl.scene.scene as scene_mod
+    from radiosity_cl.render import api
+
+    monkeypatch.setattr(scene_mod, "LIGHT_TREE_MIN_EMITTERS", 16 if tree else 1 << 30)
+    sc = mis_scene()
+    assert ("lighttree" in sc.features()) == tree
+    out = [
+        api.render(ctx, sc, method="path", spp=spp, seed=s, max_depth=2, shadow_rays=1)[0]
+        for s in range(seeds)
+    ]
+    return np.array(out, np.float64)
+
+
+def test_tree_mis_is_unbiased_against_power_sampling(ctx, monkeypatch):
+    """path (direct light by shadow rays and BSDF rays, power-heuristic MIS) through the tree
+    against the same render choosing emitters by power alone: equal in expectation per pixel and
+    in the image mean, within tolerances from the seeds' spread."""
+    from test_path_mitsuba import welch_pass_fraction
+
+    k = 6
+    a = _renders(ctx, True, k, 32, monkeypatch)
+    b = _renders(ctx, False, k, 32, monkeypatch)
+    ma, mb = a.mean((1, 2, 3)), b.mean((1, 2, 3))
+    se = math.sqrt(ma.var(ddof=1) / k + mb.var(ddof=1) / k)
+    assert abs(ma.mean() - mb.mean()) <= 4 * se, (ma.mean(), mb.mean(), se)
+    # per pixel: Welch's t of each pixel (luminance), their sum over the P pixels is about normal
+    # with variance P nu / (nu - 2) (t with nu = 2 (k - 1) degrees of freedom) under no bias
+    la, lb = a.mean(3), b.mean(3)
+    s2 = la.var(0, ddof=1) / k + lb.var(0, ddof=1) / k
+    live = s2 > 0
+    t = (la.mean(0) - lb.mean(0))[live] / np.sqrt(s2[live])
+    nu = 2 * (k - 1)
+    z = t.sum() / math.sqrt(len(t) * nu / (nu - 2))
+    assert abs(z) <= 4, z
+    assert welch_pass_fraction(b, a) >= 0.99
+
+
+# }}}
