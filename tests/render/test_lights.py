@@ -348,6 +348,34 @@ def test_light_tree_direct_light_equals_lambert(ctx, method):
 # {{{ against Mitsuba 3
 
 
+def test_envmap_from_radiance_hdr(ctx, tmp_path):
+    """The envmap scene with its map as a Radiance .hdr (written by Mitsuba) renders exactly as
+    with the same texels in an EXR, and the two files hold the same texels for Mitsuba too."""
+    import shutil
+
+    import radiosity_cl
+
+    mi = pytest.importorskip("mitsuba")
+    mi.set_variant("scalar_rgb")
+    src = DATA / "render"
+    for f in ("lights_envmap.xml", "lights_geometry.xml"):
+        shutil.copy(src / f, tmp_path / f)
+    mi.Bitmap(np.array(mi.Bitmap(str(SKY)), np.float32)).write(str(tmp_path / "sky.hdr"))
+    texels = np.array(mi.Bitmap(str(tmp_path / "sky.hdr")), np.float32)  # quantised to RGBE
+    mi.Bitmap(texels).write(str(tmp_path / "sky.exr"))
+    assert np.array_equal(np.array(mi.Bitmap(str(tmp_path / "sky.exr")), np.float32), texels)
+    assert not np.array_equal(texels, np.array(mi.Bitmap(str(SKY)), np.float32))
+    xml = (tmp_path / "lights_envmap.xml").read_text()
+    imgs = []
+    for name in ("sky.hdr", "sky.exr"):
+        f = tmp_path / f"env_{name}.xml"
+        f.write_text(xml.replace("sky_small.exr", name))
+        s = radiosity_cl.load_file(str(f), max_depth=2)
+        assert np.array_equal(s.lights[0].image, texels)
+        imgs.append(api.render(ctx, s, method="path", spp=8, max_depth=2, seed=3)[0])
+    assert imgs[0].mean() > 0 and np.array_equal(imgs[0], imgs[1])
+
+
 def _mitsuba(scene, spp, k, max_depth):
     mi = pytest.importorskip("mitsuba")
     mi.set_variant("scalar_rgb")
