@@ -258,14 +258,15 @@ def missed_message(target_error, err, err_own, K, N, rays_per_second, why):
 
 def default_solver(scene) -> str:
     """``DEFAULT_SOLVER``, except where the stochastic solver would be wrong, which get ``"jacobi"``:
-    a scene with point, spot, directional or environment lights (their first-pass deposit,
-    radiosity/light_deposit.py, feeds the stored-F solvers only), and one with glossy or specular
-    materials (the stochastic pass counts emitter light that reached a diffuse surface by way of a
-    mirror or a glossy lobe as direct light, which the renderer's shadow rays do not recompute; the
-    stored-F pass moves it to the indirect light)."""
+    a scene with glossy or specular materials (the stochastic pass counts emitter light that reached
+    a diffuse surface by way of a mirror or a glossy lobe as direct light, which the renderer's
+    shadow rays do not recompute; the stored-F pass moves it to the indirect light). Point, spot,
+    directional and environment lights go to both (their first-pass deposit,
+    radiosity/light_deposit.py, is the stored-F pass's source term and the stochastic pass's
+    unshot power)."""
     if DEFAULT_SOLVER != "stochastic":
         return DEFAULT_SOLVER
-    if getattr(scene, "lights", None) or scene.features() & {"glossy", "specular"}:
+    if scene.features() & {"glossy", "specular"}:
         return "jacobi"
     return DEFAULT_SOLVER
 
@@ -304,11 +305,6 @@ def solve(
     if solver not in SOLVERS:
         raise RadiosityError(f"unknown solver {solver!r} (choose jacobi, shooting or stochastic)")
     check_scene_reflectance(scene)
-    if solver == "stochastic" and getattr(scene, "lights", None):
-        raise RadiosityError(
-            "the stochastic solver takes area emitters only; this scene has "
-            f"{', '.join(sorted({lt.type for lt in scene.lights}))} light(s): use jacobi or shooting"
-        )
     if adaptive and mesh is None and element_size is None:
         n = DEFAULT_ELEMENTS if elements is None else int(elements)
         kw = dict(rays_per_element=rays_per_element, solver=solver, seed=seed, tol=tol)

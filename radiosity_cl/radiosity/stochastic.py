@@ -59,6 +59,15 @@ elements with a mean > 0), the measure the stored-F pass reports (api module doc
 RMS is carried by elements that receive almost no light. The frozen noise of the running H_direct
 average is not in the spread; on the Cornell box the estimate was within 5% of the true error.
 
+Non-area lights (point, spot, directional, constant, envmap; radiosity/light_deposit.py): their
+direct irradiance H_L on each element, estimated once, is direct light like the area emitters'
+(the renderer's shadow rays recompute it: kernels/README.md's path classes, ``L D``), so it is
+added to H_direct, never shot into it; what the elements reflect of it, ``A rho H_L``, is their
+unshot power from the start, as if they emitted it: the incremental shots and every regular
+iteration's reflected power ``A rho (H_direct + H_indirect)`` carry it to H_indirect, the stored-F
+pass's source term ``E + rho H_L`` (api.solve) on its own path. The stops' reference power is
+``A (E + rho H_L)``.
+
 Stops: after at least ``MIN_ITERATIONS`` regular iterations, when the estimated error is at most
 *target_error*, when the next iteration would pass *time_budget* seconds of solve (after two at
 least; the incremental shots stop at half the budget), or at *max_iterations*.
@@ -76,6 +85,7 @@ from ..color import luminance
 from ..device.launch import LOCAL_SIZE, padded
 from ..errors import RadiosityError
 from ..geometry.elements import build_elements, estimate_element_count
+from . import light_deposit
 from . import pooled as _pooled
 from .formfactors import DeviceMesh
 from .memory import check_request_fits
@@ -338,8 +348,10 @@ def solve(
     direct_share=DIRECT_SHARE,
     bidirectional=BIDIRECTIONAL,
     control_variate=CONTROL_VARIATE,
+    H_lights=None,
 ):
-    """Stochastic Jacobi on *mesh* (see the module doc). Returns ``(B, H_direct, H_indirect, info)``
+    """Stochastic Jacobi on *mesh* (see the module doc); *H_lights*: the non-area lights' direct
+    irradiance per element (N, 3), or None. Returns ``(B, H_direct, H_indirect, info)``
     (float32 (N, 3) each); info has ``iterations`` (regular), ``incremental_shots``, ``rays``,
     ``rel_error_indirect``, ``rel_errors`` (per element), ``autocorrelation_time``, ``stop``
     (``target_error`` | ``time_budget`` | ``max_iterations``), ``device_bytes_per_element``,
@@ -359,14 +371,16 @@ def solve(
     A = mesh.area.astype(np.float64)
     Ainv = np.where(A > 0, 1.0 / np.where(A > 0, A, 1.0), 0.0)[:, None]
     sh = Shooter(ctx, mesh, device_mesh, batch_rays=batch_rays, int64=int64)
+    H_L = np.zeros((N, 3)) if H_lights is None else np.asarray(H_lights, np.float64)
     t0 = time.perf_counter()
     it = 0  # the Philox key's iteration: one per shot
-    emitted = A[:, None] * E
-    P_e = float(emitted.mean(1).sum())
+    P_area = float((A[:, None] * E).mean(1).sum())
+    # the power the elements emit or reflect first from the non-area lights (module doc)
+    P_e = P_area + float((A[:, None] * rho * H_L).mean(1).sum())
     # 1. incremental shooting
-    Hd_sum = sh.shoot(E, R, seed, it, STREAM_EMITTED) * Ainv * R
+    Hd_sum = sh.shoot(E, R, seed, it, STREAM_EMITTED) * Ainv * R if P_area > 0 else np.zeros((N, 3))
     Hd_rays = R
-    H_last = Hd_sum / R
+    H_last = Hd_sum / R + H_L
     Hi = np.zeros((N, 3))
     shots = 0
     while P_e > 0:
@@ -381,7 +395,7 @@ def solve(
         r = math.ceil(R * max(min(frac, 1.0), INCREMENTAL_MIN_FRACTION))
         H_last = sh.shoot(dB, r, seed, it, STREAM_REFLECTED, bidirectional) * Ainv
         Hi += H_last
-    Hd_prev, Hi_prev = Hd_sum / Hd_rays, Hi
+    Hd_prev, Hi_prev = Hd_sum / Hd_rays + H_L, Hi
     # 2. regular iterations, averaged
     S = np.zeros((N, 3))
     track = ErrorTracker(A)
@@ -393,9 +407,10 @@ def solve(
     while P_e > 0 and M < max_iterations:
         reflected = rho * (Hd_prev + Hi_prev)
         P_r = float((A[:, None] * reflected).mean(1).sum())
-        share = P_e / (P_e + P_r) if direct_share is None else float(direct_share)
+        share = P_area / (P_area + P_r) if direct_share is None else float(direct_share)
         R_e = round(R * share) if P_r > 0 else R
         R_e = min(max(R_e, 1), R - 1) if R > 1 and P_r > 0 else R_e
+        R_e = R_e if P_area > 0 else 0  # only non-area lights: no emitted power to re-shoot
         it += 1
         Hd_k = sh.shoot(E, R_e, seed, it, STREAM_EMITTED) * Ainv
         beta = _cv_beta(reflected, A) if control_variate else None
@@ -405,7 +420,7 @@ def solve(
         S += Hi_k
         track.add(luminance(Hi_k))
         M += 1
-        Hd_prev, Hi_prev = (Hd_k if direct_share is None else Hd_sum / Hd_rays), Hi_k
+        Hd_prev, Hi_prev = (Hd_k if direct_share is None else Hd_sum / Hd_rays) + H_L, Hi_k
         if M >= 2:
             rel, err, tau = track.estimate()
         residuals.append(err)
@@ -418,7 +433,7 @@ def solve(
             break
     if P_e <= 0:
         stop, err = "no_emission", 0.0
-    H_direct = Hd_sum / Hd_rays
+    H_direct = Hd_sum / Hd_rays + H_L
     H_indirect = S / M if M else Hi_prev
     B = E + rho * (H_direct + H_indirect)
     seconds = time.perf_counter() - t0
@@ -484,6 +499,11 @@ def solve_scene(
     timings["bvh_upload"] = time.perf_counter() - t0
     R = None if rays_per_element is None else int(rays_per_element) * max(N, 1)
     t0 = time.perf_counter()
+    # the non-area lights' direct light on the elements (None without such lights)
+    H_lights = light_deposit.irradiance(ctx, mesh, seed=seed)
+    if H_lights is not None:
+        timings["light_deposit"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
     B, H_direct, H_indirect, info = solve(
         ctx,
         mesh,
@@ -493,6 +513,7 @@ def solve_scene(
         target_error=target_error,
         time_budget=time_budget,
         max_iterations=max_iterations,
+        H_lights=H_lights,
     )
     timings["solve"] = time.perf_counter() - t0
     timings["trace"] = info["trace_seconds"]

@@ -1,8 +1,9 @@
 """Which solver a solve gets when none is named (radiosity.api.default_solver).
 
 Why: the stochastic pass is the default only where it carries everything the render methods
-expect from the first pass; a scene with non-area lights or with glossy/specular materials gets
-the stored-F pass (the tests of those passes: test_lights, test_glossy_room, test_extended_ff).
+expect from the first pass; a scene with glossy/specular materials gets the stored-F pass (the
+tests of those passes: test_glossy_room, test_extended_ff). Non-area lights go to the stochastic
+pass like area emitters (test_lights: it agrees with Jacobi under a point and a spot light).
 """
 
 from __future__ import annotations
@@ -15,11 +16,19 @@ from radiosity_cl.radiosity.api import default_solver
 
 
 def test_default_solver_by_scene():
-    diffuse = radiosity_cl.load_file(str(ROOT / "scenes" / "cornell_box" / "scene.xml"))
-    assert default_solver(diffuse) == DEFAULT_SOLVER == "stochastic"
+    corpus = DATA / "corpus" / "mitsuba-data" / "docs" / "scenes"
+    for path in (
+        ROOT / "scenes" / "cornell_box" / "scene.xml",  # diffuse, an area light
+        corpus / "bsdf_twosided_cbox.xml",  # diffuse, a constant environment
+    ):
+        assert default_solver(radiosity_cl.load_file(str(path))) == DEFAULT_SOLVER == "stochastic", path
+    point = radiosity_cl.load_string(
+        '<scene version="3.0.0"><shape type="rectangle"><bsdf type="diffuse"/></shape>'
+        '<emitter type="point"><point name="position" x="0" y="0" z="1"/></emitter></scene>'
+    )
+    assert default_solver(point) == "stochastic"
     for path in (
         ROOT / "scenes" / "cornell_glossy" / "scene.xml",  # rough plastic
         DATA / "scenes" / "glossy_room.xml",  # mirror, glossy floor, metal
-        DATA / "render" / "lights_point.xml",  # a point light
     ):
         assert default_solver(radiosity_cl.load_file(str(path))) == "jacobi", path

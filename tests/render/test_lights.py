@@ -18,8 +18,10 @@ import math
 import numpy as np
 import pytest
 from conftest import DATA
+from scipy import stats
 from test_path_mitsuba import welch_pass_fraction
 
+from radiosity_cl.color import luminance
 from radiosity_cl.render import api
 from radiosity_cl.scene.scene import Camera, Light
 from scenes import Builder, lookat
@@ -281,12 +283,59 @@ def test_solve_takes_the_lights_as_a_source(ctx):
     assert sol.B[on_wall].mean() > 0.05 * sol.B[~on_wall].mean()
 
 
-def test_stochastic_solver_refuses_lights(ctx):
-    from radiosity_cl.errors import RadiosityError
+def open_box(lights):
+    """A 2 x 2 x 2 box of diffuse walls (rho 0.5), its front open, lit by *lights* only."""
+    b = Builder()
+    m = b.bsdf(RHO)
+    b.quad("floor", [-1, 0, -1], [-1, 0, 1], [1, 0, 1], [1, 0, -1], m)
+    b.quad("ceiling", [-1, 2, -1], [1, 2, -1], [1, 2, 1], [-1, 2, 1], m)
+    b.quad("back", [-1, 0, -1], [1, 0, -1], [1, 2, -1], [-1, 2, -1], m)
+    b.quad("left", [-1, 0, -1], [-1, 2, -1], [-1, 2, 1], [-1, 0, 1], m)
+    b.quad("right", [1, 0, -1], [1, 0, 1], [1, 2, 1], [1, 2, -1], m)
+    scene = b.scene()
+    scene.lights = list(lights)
+    return scene
+
+
+def _solves(ctx, solver, mesh, seeds):
     from radiosity_cl.radiosity.api import solve
 
-    with pytest.raises(RadiosityError, match="area emitters only"):
-        solve(ctx, floor_scene([point_light([0, 1, 0], 1.0)]), elements=16, solver="stochastic")
+    kw = dict(rays_per_element=512) if solver == "jacobi" else dict(target_error=0.02)
+    out = [solve(ctx, mesh.source_scene, mesh=mesh, solver=solver, seed=s, **kw) for s in seeds]
+    return {k: np.array([getattr(o, k) for o in out], np.float64) for k in ("B", "H_direct", "H_indirect")}
+
+
+def test_stochastic_and_jacobi_agree_under_a_point_light(ctx):
+    """The stochastic solver takes the lights' deposit as unshot power and keeps it as direct light:
+    per element, B, H_direct and H_indirect agree with the stored-F Jacobi solve by Welch's test
+    on the spread of 6 seeds each (different seeds: the deposit's noise is independent; family-wise
+    false alarm 1e-3), and the elements' z scores have the spread of t's with nu = 10 (mean z^2
+    about nu / (nu - 2), their mean about 0)."""
+    from radiosity_cl.geometry.elements import build_elements
+    from radiosity_cl.radiosity.api import default_solver
+
+    scene = open_box(
+        [point_light([0.3, 1.5, -0.2], 4.0), spot_light([-0.5, 1.9, 0.5], [-0.5, 0, 0.5], 3, 40, 30)]
+    )
+    assert default_solver(scene) == "stochastic"
+    mesh = build_elements(scene, elements=120)
+    k = 6
+    st = _solves(ctx, "stochastic", mesh, range(100, 100 + k))
+    ja = _solves(ctx, "jacobi", mesh, range(k))
+    nu = 2 * (k - 1)
+    for q in ("B", "H_direct", "H_indirect"):
+        a, b = luminance(st[q].reshape(-1, 3)).reshape(k, -1), luminance(ja[q].reshape(-1, 3)).reshape(k, -1)
+        va, vb = a.var(0, ddof=1) / k, b.var(0, ddof=1) / k
+        z = (a.mean(0) - b.mean(0)) / np.sqrt(va + vb)
+        # each element's Welch test (Welch-Satterthwaite degrees of freedom), Bonferroni over all
+        dof = (va + vb) ** 2 / (va**2 / (k - 1) + vb**2 / (k - 1))
+        p = 2 * stats.t.sf(np.abs(z), dof)
+        assert p.min() >= 1e-3 / (3 * len(z)), (q, np.abs(z).max(), p.min())
+        assert np.mean(z**2) <= 2.0 * nu / (nu - 2), (q, np.mean(z**2))
+        assert abs(z.mean()) * math.sqrt(len(z)) <= 4 * math.sqrt(nu / (nu - 2)), (q, z.mean())
+    # both carry light reflected by the walls to the ceiling
+    ceiling = mesh.centroid[:, 1] > 1.99
+    assert ja["H_indirect"].mean(0)[ceiling].min() > 0 and st["H_indirect"].mean(0)[ceiling].min() > 0
 
 
 TREE_X = np.array([0.2, 0.0, -0.1])
