@@ -68,7 +68,7 @@ from .formfactors import DeviceMesh, compute_form_factors
 from .memory import check_request_fits
 from .sell import DeviceMatrix
 from .solution import Solution
-from .sparse import row_reduce
+from .sparse import row_matvecs, row_reduce
 
 log = logging.getLogger(__name__)
 
@@ -115,7 +115,55 @@ def _row_moments(F, X, K):
     return m[:, 0], m[:, 1]
 
 
-def relative_errors(F, X, K, area, x_var=None):
+def _error_sums(F, X2, xv=None, own=True):
+    """The row sums :func:`relative_errors` needs (float64 (n, m) each, or (n, 1) for the *xv*
+    terms): with *own*, ``m1 = sum F X``, ``e1 = sum w p X``, ``e2 = sum w^2 p X^2`` and (with
+    ``F.estimator``) ``ov = sum other_var X^2``; with *xv*, ``sum w^2 p xv`` and ``sum F^2 xv``.
+    Without ``F.estimator`` (w = 1, p = F) e1 is m1."""
+    est = getattr(F, "estimator", None)
+    vals = F.vals
+    cache = {}  # the current run's float64 weights, shared by the sums that need them
+
+    def weight(name):
+        def get(a, e):
+            hit = cache.get(name)
+            if hit is not None and hit[0] == (a, e):
+                return hit[1]
+            if name == "f":
+                w = vals[a:e].astype(np.float64)
+            elif name == "ff":
+                w = weight("f")(a, e) ** 2
+            elif name == "wp":
+                w = est.direct_weight[a:e].astype(np.float64) * est.hit_prob[a:e].astype(np.float64)
+            elif name == "wwp":
+                w = weight("wp")(a, e) * est.direct_weight[a:e].astype(np.float64)
+            else:  # "ov"
+                w = np.asarray(est.other_var[a:e], np.float64)
+            cache[name] = ((a, e), w)
+            return w
+
+        return get
+
+    products, names = [], []
+    if own:
+        X2sq = X2 * X2
+        if est is None:
+            products += [(weight("f"), X2), (weight("f"), X2sq)]
+            names += ["m1", "e2"]
+        else:
+            products += [(weight("f"), X2), (weight("wp"), X2), (weight("wwp"), X2sq), (weight("ov"), X2sq)]
+            names += ["m1", "e1", "e2", "ov"]
+    if xv is not None:
+        v = xv[:, None]
+        products += [(weight("f" if est is None else "wwp"), v), (weight("ff"), v)]
+        names += ["spread_v", "carried_v"]
+    out = dict(zip(names, row_matvecs(F, products)))
+    if own and est is None:
+        out["e1"] = out["m1"]
+    return out
+
+
+def relative_errors(F, X, K, area, x_var=None, sums=None):
     """Per-element relative standard error of the estimate of sum_j F_ij X_j (X scalar per element),
     and its power-weighted RMS over the elements where the estimate is > 0 (weights area x estimate,
     see the module docstring). X may also be (n, m): m quantities at once, then (n, m) errors and
@@ -129,40 +177,30 @@ def relative_errors(F, X, K, area, x_var=None):
     *x_var* (n,): the variance of each X_j itself (X estimated from other rows' rays, independent
     of row i's), the same for all m quantities. It adds ``sum_j F_ij^2 x_var_j`` (the error X
     carries in) and is taken out of the sample spread above, which it widens by
-    ``sum_j w_ij^2 p_ij x_var_j`` on average."""
+    ``sum_j w_ij^2 p_ij x_var_j`` on average.
+
+    *sums*: the row sums of an earlier call with the same F and X (:func:`_error_sums`, the
+    ``sums`` this call fills when given an empty dict): then only the *x_var* terms are summed."""
     X = np.asarray(X, np.float64)
     one = X.ndim == 1
     X2 = X[:, None] if one else X
     m = X2.shape[1]
-    est = getattr(F, "estimator", None)
     xv = None if x_var is None else np.asarray(x_var, np.float64)
-
-    def terms(a, e):
-        x = X2[F.cols[a:e]].T  # (m, entries)
-        f = F.vals[a:e].astype(np.float64)
-        if est is None:
-            w, p, ov = 1.0, f, None
-        else:
-            w, p = est.direct_weight[a:e].astype(np.float64), est.hit_prob[a:e].astype(np.float64)
-            ov = np.asarray(est.other_var[a:e], np.float64)
-        wxp = w * x * p
-        parts = [f * x, wxp, wxp * w * x]
-        if ov is not None:
-            parts.append(ov * x * x)
+    if sums:
+        s = dict(sums)
         if xv is not None:
-            v = xv[F.cols[a:e]]
-            parts.append(np.stack([w * w * p * v, f * f * v]))
-        return np.concatenate(parts)
-
-    k = 3 * m + (0 if est is None else m) + (0 if xv is None else 2)
-    s = row_reduce(F, terms, k)
-    m1, e1, e2 = s[:, :m], s[:, m : 2 * m], s[:, 2 * m : 3 * m]
+            s.update(_error_sums(F, X2, xv, own=False))
+    else:
+        s = _error_sums(F, X2, xv)
+        if sums is not None:
+            sums.update((k, v) for k, v in s.items() if k in ("m1", "e1", "e2", "ov"))
+    m1, e1, e2 = s["m1"], s["e1"], s["e2"]
     spread = e2 - e1 * e1
     if xv is not None:
-        spread = spread - s[:, -2:-1]
-    var = np.maximum(spread, 0.0) / K + (s[:, 3 * m : 4 * m] if est is not None else 0.0)
+        spread = spread - s["spread_v"]
+    var = np.maximum(spread, 0.0) / K + s.get("ov", 0.0)
     if xv is not None:
-        var = var + s[:, -1:]
+        var = var + s["carried_v"]
     ok = m1 > 0
     rel = np.full((F.n, m), np.nan)
     rel[ok] = np.sqrt(var[ok]) / m1[ok]
@@ -184,9 +222,11 @@ def solution_errors(F, B, E, K, area):
     j's gather of B (from j's rays alone: the next bounce back, of order rho^2 of it, is left out).
     Returns ``(indirect, total, indirect from the rows' own rays alone)``."""
     Xi, Xt = luminance(B - E), luminance(B)
-    rel_own, (own_ind, _) = relative_errors(F, np.stack([Xi, Xt], 1), K, area)
+    X = np.stack([Xi, Xt], 1)
+    sums = {}  # the rows' own terms, summed once for both calls
+    rel_own, (own_ind, _) = relative_errors(F, X, K, area, sums=sums)
     x_var = (Xi * np.nan_to_num(rel_own[:, 1])) ** 2
-    _, (err_ind, err_tot) = relative_errors(F, np.stack([Xi, Xt], 1), K, area, x_var=x_var)
+    _, (err_ind, err_tot) = relative_errors(F, X, K, area, x_var=x_var, sums=sums)
     return float(err_ind), float(err_tot), float(own_ind)
 
 
@@ -354,7 +394,8 @@ def solve(
     N = mesh.n_elements
     t0 = time.perf_counter()
     with launcher.host_phase("radiosity: BVH + upload"):
-        dm = DeviceMesh(ctx, mesh)
+        # several devices: the pool's members trace, each with its own copy (radiosity/pooled.py)
+        dm = None if _pool.of(ctx) is not None else DeviceMesh(ctx, mesh)
     timings["bvh_upload"] = time.perf_counter() - t0
     # the non-area lights' direct light on the elements enters as a source term (light_deposit.py)
     t0 = time.perf_counter()

@@ -238,19 +238,21 @@ def compute_form_factors(
             f"{N} elements x {K} rays per element exceeds 2^31 rays (int32 counts and "
             f"indices): use fewer elements or rays per element"
         )
-    dm = device_mesh or DeviceMesh(ctx, mesh)
     strata = default_strata(K)
     per = max(1, batch_rays // K)
-    queues = list(getattr(ctx, "queues", None) or [ctx.queue])
-    # one output buffer per queue: on a split device the sub-devices trace batches side by side
-    slots = dm.slots
-    out_bufs = [cl.Buffer(ctx.cl, cl.mem_flags.WRITE_ONLY, 4 * per * K * slots) for _ in queues]
     nnz_rows, cols_l, counts_l, esc_l, abs_l, ext_l = [], [], [], [], [], []
     t_asm = 0.0
     t_start = time.perf_counter()
     batches = list(_batches(N, K, batch_rays))
     pooled_rows = _pooled.trace(ctx, mesh, K, strata, seed, per)  # several devices: over the pool
-    if pooled_rows is not None:
+    if pooled_rows is None:  # one device: its mesh here (a pool's members hold their own)
+        dm = device_mesh or DeviceMesh(ctx, mesh)
+        queues = list(getattr(ctx, "queues", None) or [ctx.queue])
+        # one output buffer per queue: on a split device the sub-devices trace batches side by side
+        slots = dm.slots
+        out_bufs = [cl.Buffer(ctx.cl, cl.mem_flags.WRITE_ONLY, 4 * per * K * slots) for _ in queues]
+    else:
+        queues = [None]  # the loop below runs no batch
         for r in pooled_rows:
             for lst, x in zip((nnz_rows, cols_l, counts_l, esc_l, abs_l, ext_l), r):
                 lst.append(x)
@@ -333,34 +335,36 @@ def reciprocity_combined(row_ptr, cols, counts, K, area, ratio=RECIPROCITY_RATIO
         return SparseRows(row_ptr, cols, (counts / Kf).astype(np.float32)), counts
     rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(row_ptr))
     cols64 = cols.astype(np.int64)
-    key = rows * n + cols64  # ascending (CSR rows, ascending columns)
-    small = np.flatnonzero(a[cols64] >= ratio * a[rows])  # entries (j, i): small row j towards large i
-    if len(small) == 0 and not np.any(a[rows] >= ratio * a[cols64]):
+    ar, ac = a[rows], a[cols64]
+    small = np.flatnonzero(ac >= ratio * ar)  # entries (j, i): small row j towards large i
+    large = ar >= ratio * ac  # entries (i, j): large row i towards small j
+    if len(small) == 0 and not large.any():
         return SparseRows(row_ptr, cols, (counts / Kf).astype(np.float32)), counts
+    key = rows * n + cols64  # ascending (CSR rows, ascending columns)
     # entries (i, j) of large rows seen only by the small row j: insert them (count 0)
     rkey = cols64[small] * n + rows[small]
     pos = np.searchsorted(key, rkey)
     present = (pos < len(key)) & (key[np.minimum(pos, len(key) - 1)] == rkey)
-    ins_key = rkey[~present]
-    if len(ins_key):
-        order = np.argsort(ins_key, kind="stable")
-        ins_key = ins_key[order]
-        at = pos[~present][order]
-        key = np.insert(key, at, ins_key)
-        cnt = np.insert(counts.astype(np.int64), at, 0)
-    else:
-        cnt = counts.astype(np.int64)
-    r = key // n
-    c = key - r * n
-    comb = np.flatnonzero(a[r] >= ratio * a[c])  # the combined entries (large i, small j)
+    cnt = counts.astype(np.int64)
+    r, c = rows, cols64
+    if not present.all():
+        miss = ~present
+        order = np.argsort(rkey[miss], kind="stable")
+        at = pos[miss][order]
+        ins_r, ins_c = cols64[small][miss][order], rows[small][miss][order]
+        r = np.insert(rows, at, ins_r)
+        c = np.insert(cols64, at, ins_c)
+        cnt = np.insert(cnt, at, 0)
+        large = np.insert(large, at, True)  # a[i] >= ratio a[j] by the choice of (j, i)
+    comb = np.flatnonzero(large)  # the combined entries (large i, small j)
     rc, cc = r[comb], c[comb]
     tkey = cc * n + rc  # (j, i) in the ORIGINAL counts (sorted keys, before insertion)
-    orig_key = rows * n + cols64
-    p2 = np.searchsorted(orig_key, tkey)
-    p2c = np.minimum(p2, len(orig_key) - 1)
-    c_ji = np.where((p2 < len(orig_key)) & (orig_key[p2c] == tkey), counts[p2c], 0).astype(np.int64)
-    wsum = a[rc] + a[cc]
-    w = a[cc] / wsum  # weight of each direction's counts / K
+    p2 = np.searchsorted(key, tkey)
+    p2c = np.minimum(p2, len(key) - 1)
+    c_ji = np.where((p2 < len(key)) & (key[p2c] == tkey), counts[p2c], 0).astype(np.int64)
+    arc, acc = a[rc], a[cc]
+    wsum = arc + acc
+    w = acc / wsum  # weight of each direction's counts / K
     vals = cnt / Kf
     vals_comb = w * (cnt[comb] + c_ji) / Kf
     # keep each touched row's measured sum: scale its other entries
@@ -370,13 +374,13 @@ def reciprocity_combined(row_ptr, cols, counts, K, area, ratio=RECIPROCITY_RATIO
     rest_old, rest_new = S - t_old, S - t_new
     scale = np.where((rest_old > 0) & (rest_new >= 0), rest_new / np.where(rest_old > 0, rest_old, 1.0), 1.0)
     wd = scale[r]
+    p_hit = vals.copy()
     vals = vals * wd
     vals[comb] = vals_comb
     wd[comb] = w
-    p_hit = cnt / Kf
     p_hit[comb] = vals_comb
-    other_var = np.zeros(len(key))
-    p_ji = np.clip(a[rc] * vals_comb / a[cc], 0.0, 1.0)  # the small row's hit probability (reciprocity)
+    other_var = np.zeros(len(r))
+    p_ji = np.clip(arc * vals_comb / acc, 0.0, 1.0)  # the small row's hit probability (reciprocity)
     other_var[comb] = w * w * p_ji * (1.0 - p_ji) / Kf
     keep = (vals > 0) | (cnt > 0)
     if not keep.all():

@@ -132,11 +132,12 @@ def trace(ctx, mesh, K, strata, seed, per):
 
 class ShootJob(_pool.Job):
     """Stochastic Jacobi's shots (radiosity/stochastic.py) for one element mesh: chunk
-    ``(shot, tables, seed, iteration, stream, first, nb)`` traces rays first..first+nb of a shot
-    whose tables (source start and element, each element's shot record, the control variate's
-    environment term, the fixed-point gain g, bidirectional) are *tables*; its result is the signed
-    fixed-point power each element received (int64 (N, 3), two's complement). Integer sums: the
-    host adds the chunks' results in any order and gets the single device's total exactly."""
+    ``(shot, tables, first, nb)`` traces rays first..first+nb of the shot named *shot*, whose
+    *tables* are the source start and element, each element's shot record, the control variate's
+    environment term, the fixed-point gain g, bidirectional, the shot's rays, seed, iteration and
+    stream (``Shooter._plan``); its result is the signed fixed-point power each element received
+    (int64 (N, 3), two's complement). Integer sums: the host adds the chunks' results in any order
+    and gets the single device's total exactly."""
 
     name = "stochastic shots"
 
@@ -167,7 +168,8 @@ class ShootJob(_pool.Job):
         )
 
     def run(self, ctx, st, chunk):
-        shot, (start, src, rec, env, g, bidirectional), seed, iteration, stream, first, nb = chunk
+        shot, tables, first, nb = chunk
+        start, src, rec, env, g, bidirectional, _, seed, iteration, stream = tables
         q, n, dm = ctx.queue, self.mesh.n_elements, st["dm"]
         if st["shot"] != shot:  # the shot's tables, once per shot on this device
             cl.enqueue_copy(q, st["start"], start)
@@ -206,11 +208,17 @@ class ShootJob(_pool.Job):
 
 _SHOOT_JOBS: dict = {}
 _SHOTS = itertools.count()
+#: chunks per device and shot: fewer than the form factors' (a shot is 1e4-1e6 rays, and every
+#: chunk costs about a millisecond of the host's time to hand out and collect)
+SHOT_CHUNKS_PER_DEVICE = 2
+#: the fewest rays in a shot's chunk
+SHOT_MIN_RAYS = 1 << 13
 
 
-def shoot(shooter, start, src, rec, env, g, bidirectional, n_rays, seed, iteration, stream):
-    """The signed fixed-point power received per element (int64 (N, 3)) from one shot of *n_rays*
-    rays traced over the pool of the shooter's context; None where it has one device."""
+def shoot_many(shooter, shots):
+    """The signed fixed-point power received per element (int64 (N, 3)) from each shot of
+    *shots* (``Shooter._plan``'s tables) traced over the pool of the shooter's context, the shots'
+    chunks in one round; None where it has one device."""
     pool = _pool.of(shooter.ctx)
     if pool is None:
         return None
@@ -219,12 +227,15 @@ def shoot(shooter, start, src, rec, env, g, bidirectional, n_rays, seed, iterati
         _SHOOT_JOBS.clear()  # one solve at a time holds its job
         job = _SHOOT_JOBS[id(shooter)] = (weakref.ref(shooter), ShootJob(shooter.mesh, shooter.int64))
     job = job[1]
-    tables = (start, src.astype(np.int32), rec, np.asarray(env, np.float32), float(g), bool(bidirectional))
-    shot = next(_SHOTS)  # names the tables: a device uploads them once per shot
-    parts = CHUNKS_PER_DEVICE * len(pool)
-    ranges = _pool.chunk_ranges(n_rays, parts, MIN_RAYS * 2)
-    chunks = [(shot, tables, seed, iteration, stream, a, b - a) for a, b in ranges]
-    total = np.zeros((shooter.mesh.n_elements, 3), np.int64)
-    for part in pool.map(job, chunks):
-        total += part  # two's complement: wraps as the device's sums do
-    return total
+    chunks, owner = [], []
+    for k, (start, src, rec, env, g, bidirectional, n_rays, seed, iteration, stream) in enumerate(shots):
+        tables = (start, src.astype(np.int32), rec, np.asarray(env, np.float32), float(g))
+        tables += (bool(bidirectional), int(n_rays), int(seed), int(iteration), int(stream))
+        shot = next(_SHOTS)  # names the tables: a device uploads them once per shot
+        for a, b in _pool.chunk_ranges(n_rays, SHOT_CHUNKS_PER_DEVICE * len(pool), SHOT_MIN_RAYS):
+            chunks.append((shot, tables, a, b - a))
+            owner.append(k)
+    totals = [np.zeros((shooter.mesh.n_elements, 3), np.int64) for _ in shots]
+    for k, part in zip(owner, pool.map(job, chunks)):
+        totals[k] += part  # two's complement: wraps as the device's sums do
+    return totals

@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import scipy.sparse as sp
 
 from ..errors import RadiosityError
 
@@ -142,6 +143,33 @@ def row_reduce(F: SparseRows, entry_terms, k: int, chunk_entries: int = 1 << 16)
             out[i + ne] = np.add.reduceat(entry_terms(a, e), rp[i + ne] - a, axis=1).T
         i = j
     return out
+
+
+def row_matvecs(F: SparseRows, products, chunk_entries: int = 1 << 18) -> list[np.ndarray]:
+    """Per row, weighted sums of per-element vectors: for each ``(weights, X)`` of *products*,
+    float64 (n, m) with row i's entry ``sum_j weights_ij X_jc``, where ``weights(a, e)`` gives the
+    float64 weights of the entries [a, e) and X is float64 (n, m). Rows go in runs of about
+    *chunk_entries* entries (as in :func:`row_reduce`), each run's products as CSR matrix-vector
+    products (scipy: the gather of X and the sum along each row in compiled code, each row's sum
+    sequential in column order); every product shares the run's entries, so a weight that several
+    sums need is computed once per run by the caller's closure."""
+    n = F.n
+    outs = [np.zeros((n, np.shape(X)[1])) for _, X in products]
+    rp = np.asarray(F.row_ptr, np.int64)
+    if F.nnz == 0:
+        return outs
+    cols = np.asarray(F.cols)
+    i = 0
+    while i < n:
+        j = min(n, max(i + 1, int(np.searchsorted(rp, rp[i] + chunk_entries, side="right")) - 1))
+        a, e = int(rp[i]), int(rp[j])
+        if e > a:
+            ptr = rp[i : j + 1] - a
+            for (weights, X), out in zip(products, outs):
+                m = sp.csr_matrix((weights(a, e), cols[a:e], ptr), shape=(j - i, n))
+                out[i:j] = m @ X
+        i = j
+    return outs
 
 
 def row_sums(F: SparseRows) -> np.ndarray:

@@ -73,6 +73,7 @@ import numpy as np
 import pyopencl as cl
 
 from ..color import luminance
+from ..device import pool as _pool
 from ..device.launch import LOCAL_SIZE, padded
 from ..errors import RadiosityError
 from ..geometry.elements import build_elements, estimate_element_count
@@ -147,6 +148,32 @@ class Shooter:
         """Received power (float64 (N, 3)) estimated from *n_rays* rays shooting *radiosity* (N, 3:
         power per area); *bidirectional*: each line carries power both ways; *beta* (RGB): a
         constant control variate (kernels/stochastic.cl)."""
+        return self.shoot_many([(radiosity, n_rays, seed, iteration, stream, bidirectional, beta)])[0]
+
+    def shoot_many(self, shots):
+        """:meth:`shoot` of each ``(radiosity, n_rays, seed, iteration, stream, bidirectional,
+        beta)`` of *shots* (independent shots: none reads another's result). On a device pool
+        their rays go out in one round of chunks, so the devices wait for each other once for all
+        of them (a regular iteration's emitted and reflected shots)."""
+        t0 = time.perf_counter()
+        plans = [self._plan(*shot) for shot in shots]
+        live = [p for p in plans if p is not None]
+        totals = _pooled.shoot_many(self, [p["tables"] for p in live]) if live else None
+        out = []
+        for p in plans:
+            if p is None:
+                out.append(np.zeros((self.mesh.n_elements, 3)))
+                continue
+            total = totals.pop(0) if totals is not None else self._trace(p)
+            self.rays += int(p["n_rays"])
+            got = total.astype(np.float64) / p["scale"]
+            out.append(got if p["beta"] is None else got + self.area[:, None] * p["beta"])
+        self.seconds += time.perf_counter() - t0
+        return out
+
+    def _plan(self, radiosity, n_rays, seed, iteration, stream, bidirectional=False, beta=None):
+        """The shot's tables (the pool's chunks carry them) and fixed-point scale; None where
+        nothing shoots."""
         n = self.mesh.n_elements
         b = np.asarray(radiosity, np.float64)
         if beta is not None:
@@ -158,10 +185,9 @@ class Shooter:
             w = b.mean(1) * self.area
         src = np.flatnonzero(w > 0)
         if len(src) == 0 or n_rays <= 0:
-            return np.zeros((n, 3))
+            return None
         if n_rays >= 2**31:
             raise RadiosityError(f"{n_rays} rays in one shot exceeds 2^31")
-        t0 = time.perf_counter()
         # integer selection counts summing to exactly 2^32, every source at least 1
         ws = w[src]
         free = (1 << 32) - len(src)
@@ -174,21 +200,21 @@ class Shooter:
         env = np.zeros(4, np.float32)
         if beta is not None:
             env[:3] = -beta
-        env_arg = cl.cltypes.make_float4(*(float(x) for x in env))
         # the largest deposit (g |B_c| / q of a source, or g beta_c / q; it bounds the bidirectional
         # ones too) <= FIXED_MAX
         top = np.maximum(np.abs(b[src]).max(1), float(np.abs(env).max()))
         carried = (1 << 32) / float(n_rays) * float((top / rec[src, 3]).max())
         scale = 2.0 ** math.floor(math.log2(FIXED_MAX / carried)) if carried > 0 else 1.0
         g = np.float32(scale * (1 << 32) / float(n_rays))
-        pooled_total = _pooled.shoot(
-            self, start, src, rec, env, g, bidirectional, n_rays, seed, iteration, stream
-        )
-        if pooled_total is not None:  # several devices: the shot's rays went out over the pool
-            self.rays += int(n_rays)
-            self.seconds += time.perf_counter() - t0
-            got = pooled_total.astype(np.float64) / scale
-            return got if beta is None else got + self.area[:, None] * beta
+        tables = (start, src, rec, env, g, bidirectional, int(n_rays), seed, iteration, stream)
+        return dict(tables=tables, scale=scale, beta=beta, n_rays=int(n_rays))
+
+    def _trace(self, plan):
+        """The shot's signed fixed-point power per element (int64 (N, 3)) on this context's
+        queues."""
+        start, src, rec, env, g, bidirectional, n_rays, seed, iteration, stream = plan["tables"]
+        n = self.mesh.n_elements
+        env_arg = cl.cltypes.make_float4(*(float(x) for x in env))
         q = self.queues[0]
         cl.enqueue_copy(q, self.src_start, start)
         cl.enqueue_copy(q, self.src_elem, src.astype(np.int32))
@@ -232,10 +258,7 @@ class Shooter:
         for qq, acc in zip(self.queues, self.acc):
             cl.enqueue_copy(qq, out, acc)
             total += out  # two's complement: wraps as the device's sums do
-        self.rays += int(n_rays)
-        self.seconds += time.perf_counter() - t0
-        got = total.astype(np.float64) / scale
-        return got if beta is None else got + self.area[:, None] * beta
+        return total
 
 
 #: lags of the pooled autocorrelation of the iterates (the integrated autocorrelation time)
@@ -397,9 +420,14 @@ def solve(
         R_e = round(R * share) if P_r > 0 else R
         R_e = min(max(R_e, 1), R - 1) if R > 1 and P_r > 0 else R_e
         it += 1
-        Hd_k = sh.shoot(E, R_e, seed, it, STREAM_EMITTED) * Ainv
         beta = _cv_beta(reflected, A) if control_variate else None
-        Hi_k = sh.shoot(reflected, R - R_e, seed, it, STREAM_REFLECTED, bidirectional, beta) * Ainv
+        Hd_k, Hi_k = sh.shoot_many(
+            [
+                (E, R_e, seed, it, STREAM_EMITTED, False, None),
+                (reflected, R - R_e, seed, it, STREAM_REFLECTED, bidirectional, beta),
+            ]
+        )
+        Hd_k, Hi_k = Hd_k * Ainv, Hi_k * Ainv
         Hd_sum += Hd_k * R_e
         Hd_rays += R_e
         S += Hi_k
@@ -480,7 +508,8 @@ def solve_scene(
     N = mesh.n_elements
     t0 = time.perf_counter()
     with launcher.host_phase("radiosity: BVH + upload"):
-        dm = DeviceMesh(ctx, mesh)
+        # several devices: the pool's members shoot, each with its own copy (radiosity/pooled.py)
+        dm = None if _pool.of(ctx) is not None else DeviceMesh(ctx, mesh)
     timings["bvh_upload"] = time.perf_counter() - t0
     R = None if rays_per_element is None else int(rays_per_element) * max(N, 1)
     t0 = time.perf_counter()
@@ -524,8 +553,13 @@ def solve_scene(
     )
     total = mesh_bytes + solution_bytes
     # the scene on the device (BVH, element geometry, triangle -> element), beside the solver's state
-    scene_dev = int(dm.bvh.nbytes + sum(b.size for b in (*dm.ff_args, dm.tri_element, dm.tri_element_back)))
-    stats["device_scene_bytes_per_element"] = scene_dev / max(N, 1)
+    # (None on a pool: each member holds a copy of its own, not this process)
+    scene_dev = (
+        None
+        if dm is None
+        else int(dm.bvh.nbytes + sum(b.size for b in (*dm.ff_args, dm.tri_element, dm.tri_element_back)))
+    )
+    stats["device_scene_bytes_per_element"] = None if dm is None else scene_dev / max(N, 1)
     stats["memory"] = {
         "bytes_per_element": total / max(N, 1),
         "total_bytes": int(total),

@@ -19,7 +19,7 @@ import pytest
 from radiosity_cl.device import pool as P
 from radiosity_cl.errors import DeviceError
 from radiosity_cl.geometry.elements import build_elements
-from radiosity_cl.radiosity import pooled, testscenes
+from radiosity_cl.radiosity import api, pooled, testscenes
 from radiosity_cl.radiosity.formfactors import compute_form_factors
 from radiosity_cl.render import api as render_api
 from radiosity_cl.render import tiles
@@ -192,7 +192,7 @@ def test_stochastic_shots_identical(ctx, split_ctx, tpool, monkeypatch):
     mesh = build_elements(testscenes.cornell_like(), elements=200)
     kw = {"rays_per_iteration": 30000, "seed": 5, "target_error": None, "max_iterations": 3}
     a = stochastic.solve(ctx, mesh, DeviceMesh(ctx, mesh), **kw)
-    monkeypatch.setattr(pooled, "MIN_RAYS", 512)
+    monkeypatch.setattr(pooled, "SHOT_MIN_RAYS", 512)
     b = stochastic.solve(split_ctx, mesh, DeviceMesh(split_ctx, mesh), **kw)
     for x, y in zip(a[:3], b[:3]):
         np.testing.assert_array_equal(x, y)
@@ -200,6 +200,38 @@ def test_stochastic_shots_identical(ctx, split_ctx, tpool, monkeypatch):
     assert all(f["chunks"] > 0 for f in figs)
     rays = sum(f["rays"] for f in figs)
     assert rays == b[3]["rays"]  # each ray counted once
+
+
+@pytest.mark.parametrize("solver", ["jacobi", "stochastic"])
+def test_radiosity_pass_identical_on_the_pool(ctx, split_ctx, tpool, monkeypatch, solver):
+    """The whole pass (pilot, form factors, reciprocity, Jacobi, error estimates; or every shot of
+    stochastic Jacobi, a regular iteration's two shots in one round of chunks) on the pool gives
+    one device's solution and estimates bit for bit, with every device taking chunks and no
+    element mesh built in the client (its members trace, each with its own)."""
+    from radiosity_cl.radiosity import formfactors
+
+    ctx = _one_device(ctx)
+    scene = testscenes.cornell_like()
+    mesh = build_elements(scene, elements=200)
+    kw = dict(mesh=mesh, seed=7, solver=solver, target_error=0.08)
+    a = ctx.solve(scene, **kw)
+    monkeypatch.setattr(pooled, "SHOT_MIN_RAYS", 512)
+    built = []
+    init = formfactors.DeviceMesh.__init__
+    monkeypatch.setattr(
+        formfactors.DeviceMesh, "__init__", lambda self, c, m: built.append(c) or init(self, c, m)
+    )
+    tpool.reset_figures()
+    b = split_ctx.solve(scene, **kw)
+    assert split_ctx not in built and len(built) == len(tpool)  # one per member, none in the client
+    for name in ("B", "H_direct", "H_indirect"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    for key in ("rays_per_element", "rays", "rel_error_indirect", "rel_error_total", "iterations"):
+        assert a.stats[key] == b.stats[key], key
+    assert all(f["chunks"] > 0 for f in tpool.figures())
+    assert sum(f["rays"] for f in tpool.figures()) == b.stats["rays"] + (
+        mesh.n_elements * api.PILOT_RAYS if solver == "jacobi" else 0
+    )
 
 
 def test_run_chunks_of_a_pickled_job(split_ctx):

@@ -374,6 +374,67 @@ def test_error_estimates_of_a_solve(ctx, rng):
     )
 
 
+@pytest.mark.parametrize("chunk_entries", [1, 5, 64, 1 << 20])
+def test_relative_errors_against_the_formula_per_row(rng, chunk_entries, monkeypatch):
+    """api.relative_errors (row sums as sparse products, rows in runs of chunk_entries entries)
+    against its docstring's formula evaluated row by row in plain Python (math.fsum of each
+    term's entries), with and without estimator terms and x_var, for m = 2 quantities; and
+    solution_errors' two calls sharing their own-rays sums give the errors of two separate calls."""
+    import math
+
+    matvecs = sparse.row_matvecs
+    monkeypatch.setattr(api, "row_matvecs", lambda F, p: matvecs(F, p, chunk_entries=chunk_entries))
+    F = _monte_carlo_like(rng, 120, 30)
+    nz = F.nnz
+    est = sparse.EstimatorTerms(
+        rng.random(nz).astype(np.float32), (F.vals * rng.random(nz)).astype(np.float32), rng.random(nz) * 1e-6
+    )
+    area = rng.random(F.n) + 0.5
+    X = rng.random((F.n, 2))
+    X[:30, 0] = 0
+    xv = rng.random(F.n) * 1e-3
+    K = 200
+    for G in (F, sparse.SparseRows(F.row_ptr, F.cols, F.vals, estimator=est)):
+        for x_var in (None, xv):
+            rel, rms = api.relative_errors(G, X, K, area, x_var=x_var)
+            want = np.full((F.n, 2), np.nan)
+            num, den = np.zeros(2), np.zeros(2)
+            for i in range(F.n):
+                a, e = int(F.row_ptr[i]), int(F.row_ptr[i + 1])
+                f = [float(v) for v in F.vals[a:e]]
+                js = [int(j) for j in F.cols[a:e]]
+                w = [1.0] * len(f) if G.estimator is None else [float(v) for v in est.direct_weight[a:e]]
+                p = f if G.estimator is None else [float(v) for v in est.hit_prob[a:e]]
+                for c in range(2):
+                    x = [float(X[j, c]) for j in js]
+                    m1 = math.fsum(fk * xk for fk, xk in zip(f, x))
+                    e1 = math.fsum(wk * xk * pk for wk, xk, pk in zip(w, x, p))
+                    e2 = math.fsum(wk * wk * xk * xk * pk for wk, xk, pk in zip(w, x, p))
+                    spread = e2 - e1 * e1
+                    var = 0.0
+                    if G.estimator is not None:
+                        var += math.fsum(float(est.other_var[a + k]) * x[k] ** 2 for k in range(len(x)))
+                    if x_var is not None:
+                        spread -= math.fsum(wk * wk * pk * xv[j] for wk, pk, j in zip(w, p, js))
+                        var += math.fsum(fk * fk * xv[j] for fk, j in zip(f, js))
+                    var += max(spread, 0.0) / K
+                    if m1 > 0:
+                        want[i, c] = math.sqrt(var) / m1
+                        num[c] += area[i] * var / m1
+                        den[c] += area[i] * m1
+            np.testing.assert_allclose(rel, want, rtol=1e-9, equal_nan=True)
+            np.testing.assert_allclose(rms, np.sqrt(num / den), rtol=1e-9)
+    B = rng.random((F.n, 3)) + 0.1
+    E = np.zeros((F.n, 3))
+    E[:5] = 0.05
+    got = api.solution_errors(G, B, E, K, area)
+    Xs = np.stack([luminance(B - E), luminance(B)], 1)
+    own_rel, (own_ind, _) = api.relative_errors(G, Xs, K, area)
+    x_var = (Xs[:, 0] * np.nan_to_num(own_rel[:, 1])) ** 2
+    _, (e_ind, e_tot) = api.relative_errors(G, Xs, K, area, x_var=x_var)
+    assert got == (e_ind, e_tot, own_ind)
+
+
 @pytest.mark.parametrize("chunk_entries", [1, 7, 64, 1 << 20])
 def test_row_sums_in_chunks(rng, chunk_entries, monkeypatch):
     """sparse.row_sums (float64 row sums, rows in runs of chunk_entries entries: runs of one row,
