@@ -20,10 +20,13 @@ What is timed (wall seconds; in mode processes also the CPU seconds of this proc
 worker during the call, from /proc: the work's split and its serial host part, which a loaded
 machine does not inflate the way it inflates wall time):
   - render: ``Context.render`` of the scene with a given radiosity solution (two-pass);
-  - radiosity pass: ``Context.solve(solver="jacobi")`` (the stored-F pass, whose form factors the
-    pool cuts into element ranges) with the element mesh given (meshing is host work that the
-    pool does not split, measured apart once), i.e. BVH upload, pilot, form factors, Jacobi,
-    gathers; and, inside it, the ray tracing (pilot + form-factor trace wall time).
+  - radiosity pass: ``Context.solve(solver=S)`` for each S of ``--solvers`` (default jacobi and
+    stochastic) with the element mesh given (meshing is host work that the pool does not split,
+    measured apart once). jacobi: the stored-F pass, whose form factors the pool cuts into element
+    ranges (pilot, form factors, reciprocity, Jacobi, error estimates, gathers), and inside it the
+    ray tracing (pilot + form-factor trace wall time); stochastic: every shot's rays cut into
+    chunks (a regular iteration's two shots in one round). The solutions of 1 and N devices are
+    compared bit for bit.
 Then the images of the configurations are compared bit for bit, and the consistency report
 renders the same image on each device alone (largest per-pixel difference and where).
 
@@ -41,6 +44,8 @@ import statistics
 import sys
 import time
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
@@ -112,40 +117,57 @@ def run_mode(ctx, scene, mesh, mode, args, log):
     pids = {k: [f.result()[0] for f in p.start()] for k, p in pools.items()}
     rkw = dict(width=args.width, height=args.height, spp=args.spp, seed=args.seed)
     sol = None
-    images, times = {}, {k: dict(render=[], solve=[], trace=[]) for k in pools}
-    cpu = {k: dict(render=[], solve=[]) for k in pools}  # (this process, the workers) CPU seconds
+    passes = [("solve" if sv == "jacobi" else f"solve_{sv}", sv) for sv in args.solvers]
+    images, times = {}, {k: dict(render=[], trace=[]) | {w: [] for w, _ in passes} for k in pools}
+    # (this process, the workers) CPU seconds
+    cpu = {k: dict(render=[]) | {w: [] for w, _ in passes} for k in pools}
+    solutions = {}  # per solver: the solutions of 1 and n devices, compared bit for bit
     figures = {}
     try:
         for rep in range(args.repeat + 1):  # round 0 warms up (builds, uploads), untimed
             for k, p in pools.items():
                 P.attach(ctx, p, close_old=False)
-                ts, s, cs, ws = _timed(
-                    lambda: ctx.solve(scene, mesh=mesh, seed=args.seed, solver="jacobi"), pids[k]
-                )
-                if sol is None:
-                    sol = s
+                figures.setdefault(k, {})
+                said = []
+                for what, solver in passes:
+                    p.reset_figures()
+                    ts, s, cs, ws = _timed(
+                        lambda sv=solver: ctx.solve(scene, mesh=mesh, seed=args.seed, solver=sv), pids[k]
+                    )
+                    solutions.setdefault(solver, {}).setdefault(k, s)
+                    if sol is None:
+                        sol = s
+                    figures[k]["radiosity" if solver == "jacobi" else f"radiosity_{solver}"] = s.stats.get(
+                        "devices"
+                    )
+                    if rep:
+                        times[k][what].append(ts)
+                        cpu[k][what].append((cs, ws))
+                        if solver == "jacobi":
+                            tm = s.stats["timings"]
+                            times[k]["trace"].append(tm["form_factor_trace"] + tm.get("pilot", 0.0))
+                    said.append(f"radiosity pass ({solver}) {ts:.3f} s")
                 p.reset_figures()
                 tr, (img, _), cr, wr = _timed(lambda s=sol: ctx.render(scene, solution=s, **rkw), pids[k])
-                figures[k] = dict(render=p.figures())
-                figures[k]["radiosity"] = s.stats.get("devices")
+                figures[k]["render"] = p.figures()
                 images.setdefault(k, img)
                 if rep:
-                    tm = s.stats["timings"]
                     times[k]["render"].append(tr)
-                    times[k]["solve"].append(ts)
-                    times[k]["trace"].append(tm["form_factor_trace"] + tm.get("pilot", 0.0))
                     cpu[k]["render"].append((cr, wr))
-                    cpu[k]["solve"].append((cs, ws))
-                    log(f"  {mode} {k} device(s) round {rep}: render {tr:.3f} s, radiosity pass {ts:.3f} s")
+                    log(f"  {mode} {k} device(s) round {rep}: render {tr:.3f} s, {', '.join(said)}")
     finally:
         P.attach(ctx, None, close_old=False)
         for p in pools.values():
             p.close()
     med = {k: {w: statistics.median(v) for w, v in t.items()} for k, t in times.items()}
     out = dict(mode=mode, devices=n, seconds=med, figures=figures, cpu_seconds=cpu)
-    for w in ("render", "solve", "trace"):
+    for w in med[1]:
         out[f"{w}_speedup_ratio"] = med[1][w] / med[n][w] if med[n][w] > 0 else None
     out["images_identical"] = bool(images[1].tobytes() == images[n].tobytes())
+    out["solutions_identical"] = {
+        sv: all(np.array_equal(getattr(ss[1], a), getattr(ss[n], a)) for a in ("B", "H_direct", "H_indirect"))
+        for sv, ss in solutions.items()
+    }
     return out
 
 
@@ -160,10 +182,14 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--modes", default="processes,threads")
     ap.add_argument("--device", default=None, help="the pool's devices (default cpu:split=<compute units>)")
+    ap.add_argument(
+        "--solvers", default="jacobi,stochastic", help="the radiosity passes timed (comma-separated)"
+    )
     ap.add_argument("--json", default=None)
     ap.add_argument("--smoke", action="store_true", help="tiny sizes, threads only, one repeat")
     ap.add_argument("--quiet", action="store_true")
     args = ap.parse_args(argv)
+    args.solvers = [x.strip() for x in args.solvers.split(",") if x.strip()]
     if args.smoke:
         args.width, args.height, args.spp, args.elements, args.repeat = 32, 24, 2, 150, 1
         args.modes = "threads"
@@ -206,13 +232,17 @@ def main(argv=None):
         results.append(r)
         n = r["devices"]
         s1, sn = r["seconds"][1], r["seconds"][n]
-        for what, key in (("render", "render"), ("radiosity pass", "solve"), ("its ray tracing", "trace")):
+        rows = [("render", "render")]
+        rows += [(f"radiosity {sv}", "solve" if sv == "jacobi" else f"solve_{sv}") for sv in args.solvers]
+        if "jacobi" in args.solvers:
+            rows.append(("jacobi's tracing", "trace"))
+        for what, key in rows:
             print(
                 f"{mode:<9} {what:<16} 1 device {s1[key]:7.3f} s, {n} devices {sn[key]:7.3f} s: "
                 f"speed-up {r[f'{key}_speedup_ratio']:.2f}x"
             )
         if mode == "processes":  # CPU seconds per call: the load does not inflate these
-            for key in ("render", "solve"):
+            for key in [k for _, k in rows if k != "trace"]:
                 for k in (1, n):
                     calls = r["cpu_seconds"][k][key]
                     main_s = statistics.median(c for c, _ in calls)
@@ -223,7 +253,11 @@ def main(argv=None):
                     )
         same = "yes" if r["images_identical"] else "NO"
         print(f"{mode:<9} images of 1 and {n} devices bit-identical: {same}")
-        for what in ("render", "radiosity"):
+        for sv, ok in r["solutions_identical"].items():
+            print(f"{mode:<9} {sv} solutions of 1 and {n} devices bit-identical: {'yes' if ok else 'NO'}")
+        for what in ["render"] + [
+            f"radiosity_{sv}" if sv != "jacobi" else "radiosity" for sv in args.solvers
+        ]:
             figs = r["figures"][n].get(what)
             if figs:
                 print(f"{mode} {n} devices, {what}:")

@@ -203,6 +203,18 @@ def _worker_ping():
     return os.getpid(), len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
 
 
+_PAYLOAD: list = [None, None]  # (job key, its pickle): the last job sent, pickled once for every worker
+_PAYLOAD_LOCK = threading.Lock()
+
+
+def _payload(job: Job) -> bytes:
+    """The pickle of *job* for a worker process, made once however many workers it goes to."""
+    with _PAYLOAD_LOCK:
+        if _PAYLOAD[0] != job.key:
+            _PAYLOAD[:] = [job.key, pickle.dumps(job, protocol=pickle.HIGHEST_PROTOCOL)]
+        return _PAYLOAD[1]
+
+
 class _ProcessMember:
     """A device in a worker process of its own (one core or more, pinned)."""
 
@@ -234,7 +246,7 @@ class _ProcessMember:
 
     def run(self, job: Job, chunk):
         ex = self._pool()
-        payload = None if job.key in self._sent else pickle.dumps(job, protocol=pickle.HIGHEST_PROTOCOL)
+        payload = None if job.key in self._sent else _payload(job)
         try:
             result, rows = ex.submit(_worker_run, job.key, payload, chunk).result()
         except concurrent.futures.process.BrokenProcessPool:

@@ -51,8 +51,11 @@ def device_mesh(ctx, mesh):
 
 
 class FormFactorJob(_pool.Job):
-    """Trace K rays from each element of a range: chunk ``(first, nb)``, result the range's rows
-    as :func:`~radiosity_cl.radiosity.formfactors.assemble` gives them."""
+    """Trace K rays from each element of a range: chunk ``(first, nb)`` (the job's K, strata and
+    seed) or ``(first, nb, K, strata, seed)``, result the range's rows as
+    :func:`~radiosity_cl.radiosity.formfactors.assemble` gives them. One job serves every pass
+    over a mesh (the pilot and the full pass): its mesh and BVH are pickled and sent to a worker
+    once."""
 
     name = "form factors"
 
@@ -75,8 +78,12 @@ class FormFactorJob(_pool.Job):
             key = (id(g.vertices), id(g.triangles), id(g.vertices_close), len(g.triangles))
             raycast._HOST_BVH.set(g, (key, wide))
 
+    def _params(self, chunk):
+        return tuple(chunk) if len(chunk) == 5 else (*chunk, self.K, self.strata, self.seed)
+
     def weight(self, chunk) -> int:
-        return chunk[1] * self.K
+        _, nb, K, _, _ = self._params(chunk)
+        return nb * K
 
     def setup(self, ctx):
         return dict(dm=device_mesh(ctx, self.mesh), buf=None)
@@ -84,8 +91,8 @@ class FormFactorJob(_pool.Job):
     def run(self, ctx, st, chunk):
         from .formfactors import assemble  # noqa: PLC0415 (as in setup)
 
-        first, nb = chunk
-        K, dm = self.K, st["dm"]
+        first, nb, K, strata, seed = self._params(chunk)
+        dm = st["dm"]
         slots = dm.slots
         nbytes = 4 * nb * K * slots
         if st["buf"] is None or st["buf"].size < nbytes:
@@ -101,8 +108,8 @@ class FormFactorJob(_pool.Job):
             dm.tri_element_back,
             np.int32(first),
             np.int32(K),
-            np.int32(self.strata),
-            np.uint32(self.seed & 0xFFFFFFFF),
+            np.int32(strata),
+            np.uint32(seed & 0xFFFFFFFF),
             np.int32(nb),
             np.int32(slots),
             st["buf"],
@@ -126,8 +133,16 @@ def trace(ctx, mesh, K, strata, seed, per):
     chunks = []
     for a, e in ranges:  # no range above *per* elements (the caller's memory bound per launch)
         for f in range(a, e, per):
-            chunks.append((f, min(per, e - f)))
-    return pool.map(FormFactorJob(mesh, K, strata, seed), chunks)
+            chunks.append((f, min(per, e - f), int(K), int(strata), int(seed)))
+    job = _FF_JOB[0]
+    if job is None or job.mesh is not mesh:  # the pilot's and the full pass's chunks share one job
+        job = _FF_JOB[0] = FormFactorJob(mesh, K, strata, seed)
+    return pool.map(job, chunks)
+
+
+#: the last mesh's FormFactorJob (it keeps that mesh alive until another mesh's pass, as the
+#: solution of the pass does)
+_FF_JOB: list = [None]
 
 
 class ShootJob(_pool.Job):

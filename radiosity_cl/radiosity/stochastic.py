@@ -488,6 +488,7 @@ def solve_scene(
     if rays_per_element is not None and not rays_per_element >= 1:
         raise RadiosityError(f"rays per element must be >= 1 (got {rays_per_element})")
     t_all = time.perf_counter()
+    pool_mark = _pool.mark(ctx)  # several devices: what each did of this pass (stats "devices")
     timings = {}
     launcher = ctx.launcher
     t0 = time.perf_counter()
@@ -543,6 +544,7 @@ def solve_scene(
         time_budget=time_budget,
         pilot={},
         rel_error_total=_total_error(rel, H_direct, H_indirect, mesh.area),
+        devices=_pool.since(ctx, pool_mark),
         **info,
     )
     mesh_bytes = int(mesh.nbytes())
