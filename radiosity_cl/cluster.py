@@ -7,10 +7,16 @@ scheduler or a wire protocol of its own.
 How. :class:`ClusterPool` stands where the render's device pool goes (render/tiles.py
 ``PassRunner`` needs ``map(job, chunks, on_result=)``, ``len()`` and ``figures(since=)``):
 
-- the job (a :class:`~radiosity_cl.render.tiles.PassJob`: the scene, its host BVH, the radiosity
-  values, the camera) is scattered once to every worker (``Client.scatter(broadcast=True)``); each
-  chunk is one Dask task taking the scattered job, so the scene crosses the network once per worker
-  and render, not once per chunk. A worker that joins later gets it from a peer.
+- the job (a :class:`~radiosity_cl.render.tiles.PassJob`) goes in two parts
+  (``PassJob.parts``): its scene data (the scene, its host BVH, the radiosity values) are
+  scattered to every worker (``Client.scatter(broadcast=True)``) once per scene and solution and
+  kept there between renders (the last ``HEAVY_KEPT``), the rest (camera, size, seed: a few hundred
+  bytes) once per render. Each chunk is one Dask task taking both, so the scene crosses the
+  network once per worker, not once per chunk or render, and a worker's device copies of it (BVH,
+  scene buffers) serve every render. A worker that joins later gets them from a peer.
+- the passes overlap: a render submits its next pass's chunks before it collects this pass's
+  (:meth:`ClusterPool.submit`, render/tiles.py ``PassRunner``), so no worker waits at the end of a
+  pass for the others; the client still adds the passes in order.
 - a task runs :func:`radiosity_cl.device.pool.run_chunks` on the worker: the worker's own devices
   (``device``: anything ``--device`` takes, as the worker sees it), its own device pool, the job's
   device copies kept between the tasks of a render.
@@ -45,18 +51,63 @@ def _require():
     return distributed
 
 
-def _task(job, index, chunk, device, hook):
-    """One chunk of *job* on this worker's devices: (result, figures of the run)."""
+def _task(job, index, chunk, device, hook, heavy=None):
+    """One chunk of *job* on this worker's devices: (result, figures of the run). *heavy*: the
+    job's scene data, scattered apart (``job.parts()``)."""
     from distributed import get_worker  # noqa: PLC0415 (runs on a worker)
 
     from .device import pool as _pool  # noqa: PLC0415 (as above)
 
+    if heavy is not None:
+        job = job.joined(heavy)
     if hook is not None:
         hook(index)
     t0 = time.perf_counter()
     result = _pool.run_chunks(job, [chunk], device)[0]
     busy = time.perf_counter() - t0
     return result, dict(worker=get_worker().address, busy_s=busy, work=int(job.weight(chunk)))
+
+
+#: scenes whose data the workers keep (scattered once each)
+HEAVY_KEPT = 2
+
+
+class _Batch:
+    """The running tasks of one :meth:`ClusterPool.submit`."""
+
+    def __init__(self, pool, futures, index):
+        self.pool, self.futures, self.index = pool, futures, index
+
+    def result(self, on_result=None) -> list:
+        """The results in chunk order; *on_result(i, result)* as in :meth:`ClusterPool.map`."""
+        from distributed import as_completed  # noqa: PLC0415 (an optional extra)
+
+        n = len(self.futures)
+        results = [None] * n
+        have = [False] * n
+        delivered = 0
+        figures = self.pool._figures
+        try:
+            for fut in as_completed(self.futures, loop=self.pool.client.loop):
+                res, fig = fut.result()
+                i = self.index[fut.key]
+                results[i], have[i] = res, True
+                f = figures.setdefault(fig["worker"], dict(chunks=0, busy_s=0.0, work=0))
+                f["chunks"] += 1
+                f["busy_s"] += fig["busy_s"]
+                f["work"] += fig["work"]
+                while delivered < n and have[delivered]:
+                    if on_result is not None:
+                        on_result(delivered, results[delivered])
+                    delivered += 1
+        except BaseException:
+            self.cancel()
+            raise
+        return results
+
+    def cancel(self):
+        if self.futures:
+            self.pool.client.cancel(self.futures)
 
 
 class ClusterPool:
@@ -78,56 +129,63 @@ class ClusterPool:
         # the chunk count of each pass is cut for the workers present now; the cut does not change
         # the image (render/tiles.py), only how evenly the work spreads
         self._threads = max(1, sum(client.nthreads().values()))
-        self._job = None  # (job key, future of the scattered job)
+        self._job = None  # (job key, future of the scattered job, future of its scene data)
+        self._heavy: dict = {}  # scene data key -> future (the last HEAVY_KEPT scenes)
         self._figures: dict = {}
         self._maps = itertools.count()
 
     def _scattered(self, job):
-        if self._job is None or self._job[0] != job.key:
-            if self._job is not None:
-                self._job[1].release()
-            fut = self.client.scatter(job, broadcast=True, hash=False)
-            self._job = (job.key, fut)
-        return self._job[1]
+        """(future of the job, future of its scene data or None). A job with ``parts()`` (a
+        render pass) is scattered as its light part, and its scene data once per scene and
+        solution: later renders of the same scene send only the camera and the like."""
+        if self._job is not None and self._job[0] == job.key:
+            return self._job[1], self._job[2]
+        if self._job is not None:
+            self._job[1].release()
+        heavy = None
+        if hasattr(job, "parts"):
+            hkey, data, light = job.parts()
+            hit = self._heavy.pop(hkey, None)
+            if hit is None:
+                hit = self.client.scatter(data, broadcast=True, hash=False)
+            self._heavy[hkey] = hit  # the latest last
+            while len(self._heavy) > HEAVY_KEPT:
+                self._heavy.pop(next(iter(self._heavy))).release()
+            heavy, job = hit, light
+        fut = self.client.scatter(job, broadcast=True, hash=False)
+        self._job = (job.key, fut, heavy)
+        return fut, heavy
+
+    def submit(self, job, chunks) -> _Batch:
+        """Every chunk of *job* as a Dask task, started now; the :class:`_Batch`'s ``result()``
+        waits for them (chunk order). A render submits its next pass's chunks before it collects
+        this pass's, so that no worker idles at the end of a pass (the passes' results are still
+        added in pass order)."""
+        chunks = list(chunks)
+        if not chunks:
+            return _Batch(self, [], {})
+        jf, hf = self._scattered(job)
+        m = next(self._maps)
+        futures = [
+            self.client.submit(
+                _task,
+                jf,
+                i,
+                c,
+                self.device,
+                self.fault_hook,
+                hf,
+                key=f"{job.name}-{job.key}-{m}-{i}",
+                pure=False,
+            )
+            for i, c in enumerate(chunks)
+        ]
+        return _Batch(self, futures, {f.key: i for i, f in enumerate(futures)})
 
     def map(self, job, chunks, on_result=None) -> list:
         """Every chunk of *job* as a Dask task; the results in chunk order. *on_result(i, result)*
         is called in this thread for i = 0, 1, ... as soon as results 0..i are in."""
-        from distributed import as_completed  # noqa: PLC0415 (an optional extra)
-
-        chunks = list(chunks)
-        n = len(chunks)
-        if n == 0:
-            return []
-        jf = self._scattered(job)
-        m = next(self._maps)
-        futures = [
-            self.client.submit(
-                _task, jf, i, c, self.device, self.fault_hook, key=f"{job.name}-{job.key}-{m}-{i}", pure=False
-            )
-            for i, c in enumerate(chunks)
-        ]
-        index = {f.key: i for i, f in enumerate(futures)}
-        results = [None] * n
-        have = [False] * n
-        delivered = 0
-        try:
-            for fut in as_completed(futures, loop=self.client.loop):
-                res, fig = fut.result()
-                i = index[fut.key]
-                results[i], have[i] = res, True
-                f = self._figures.setdefault(fig["worker"], dict(chunks=0, busy_s=0.0, work=0))
-                f["chunks"] += 1
-                f["busy_s"] += fig["busy_s"]
-                f["work"] += fig["work"]
-                while delivered < n and have[delivered]:
-                    if on_result is not None:
-                        on_result(delivered, results[delivered])
-                    delivered += 1
-        except BaseException:
-            self.client.cancel(futures)
-            raise
-        return results
+        return self.submit(job, chunks).result(on_result)
 
     def figures(self, since: list[dict] | None = None) -> list[dict]:
         """Per worker: device (its address), kind, chunks, busy_s, rays, rays_per_s, work, share,
@@ -157,6 +215,9 @@ class ClusterPool:
         if self._job is not None:
             self._job[1].release()
             self._job = None
+        for fut in self._heavy.values():
+            fut.release()
+        self._heavy.clear()
         if self._own:
             self.client.close()
 

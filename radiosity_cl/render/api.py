@@ -267,7 +267,8 @@ def render(
             c = min(chunk, spp - s0)
             n_items = npix * c
             if pooled is not None:
-                n_rays, n_bad, ids = pooled.run_pass(s0, c)
+                then = (s0 + c, min(chunk, spp - s0 - c)) if s0 + c < spp else None
+                n_rays, n_bad, ids = pooled.run_pass(s0, c, then=then)
                 element_ids = ids if ids is not None else element_ids
                 nonfinite += n_bad
                 rays_total += n_rays
@@ -371,6 +372,8 @@ def render(
     finally:
         if bar is not None:
             bar.close()
+        if pooled is not None:
+            pooled.cancel()  # passes a cluster started ahead of an interrupted render
     phases["render"] = time.perf_counter() - t_render
     if nonfinite:
         log.warning(

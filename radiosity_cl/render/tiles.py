@@ -58,6 +58,25 @@ def _set_pool_state(job, d, attr):
         raycast._HOST_BVH.set(g, (key, wide))
 
 
+class SceneData:
+    """A render's scene (its host BVH with it) and radiosity values, sent to a cluster's workers
+    once per scene and solution (:meth:`PassJob.parts`): a worker keeps the object, so its device
+    copies (BVH, scene buffers) stay valid for the next render."""
+
+    def __init__(self, geo, vertex_values=None, tri_element=None, vertex_values_back=None):
+        self.geo, self.vertex_values, self.tri_element = geo, vertex_values, tri_element
+        self.vertex_values_back = vertex_values_back
+
+    def arrays(self):
+        return self.geo, self.vertex_values, self.tri_element, self.vertex_values_back
+
+    def __getstate__(self):
+        return _pool_state(self, "geo")
+
+    def __setstate__(self, d):
+        _set_pool_state(self, d, "geo")
+
+
 class PassJob(_pool.Job):
     """The read-only data of one render on every member (scene, BVH, radiosity values, program)
     and its kinds of chunk: ``("samples", s0, c, p0, p1)``, ``("film", s0, c, y0, y1, q0,
@@ -94,10 +113,37 @@ class PassJob(_pool.Job):
         self.vertex_values_back = vertex_values_back
 
     def __getstate__(self):
+        if self.__dict__.get("_parted"):  # a cluster's light part: the scene data travel apart
+            return dict(self.__dict__)
         return _pool_state(self, "geo")
 
     def __setstate__(self, d):
+        if d.get("_parted"):
+            self.__dict__.update(d)
+            return
         _set_pool_state(self, d, "geo")
+
+    #: the read-only data a cluster sends to every worker once and keeps between renders
+    HEAVY = ("geo", "vertex_values", "tri_element", "vertex_values_back")
+
+    def parts(self):
+        """``(key, heavy, light)`` for a cluster: *heavy* the scene and radiosity values
+        (:class:`SceneData`, the same for every render of this scene and solution: *key* names it),
+        *light* this job without them (camera, size, seed: a few hundred bytes). A worker puts
+        them together with :meth:`joined`."""
+        arrays = [getattr(self, k) for k in self.HEAVY]
+        key = tuple(None if a is None else _pool.token(a) for a in arrays)
+        light = object.__new__(type(self))
+        light.__dict__.update({k: v for k, v in self.__dict__.items() if k not in self.HEAVY})
+        light.__dict__.update({k: None for k in self.HEAVY}, _parted=True)
+        return key, SceneData(*arrays), light
+
+    def joined(self, heavy):
+        """This light part with *heavy*'s data (on a worker; idempotent)."""
+        if self.geo is None:
+            for k, v in zip(self.HEAVY, heavy.arrays()):
+                setattr(self, k, v)
+        return self
 
     def weight(self, chunk) -> int:
         if chunk[0] == "samples":
@@ -248,28 +294,57 @@ class PassRunner:
         W, H, nch = job.W, job.H, job.nch
         self.accum = np.zeros((W * H * nch, 4), np.float32)
         self._mark = pool.figures()
+        self._ahead = {}  # (s0, c) -> the submitted first phase of a pass (pools with ``submit``)
 
     def figures(self) -> list[dict]:
         """The pool's per-device figures of this render's passes."""
         return self.pool.figures(since=self._mark)
 
-    def run_pass(self, s0: int, c: int):
-        job, W, H, nch = self.job, self.job.W, self.job.H, self.job.nch
+    def _rows(self, c):
         parts = CHUNKS_PER_DEVICE * len(self.pool)
+        return _pool.chunk_ranges(self.job.H, parts, max(1, MIN_ITEMS // max(self.job.W * c, 1)))
+
+    def _first_phase(self, s0, c):
+        """The chunks of a pass's first phase: fused bands (the box filter) or sample ranges."""
+        W = self.job.W
+        if self.R == 0 and not self.want_element:
+            return [("fused", s0, c, y0, y1) for y0, y1 in self._rows(c)]
+        return [("samples", s0, c, y0 * W, y1 * W) for y0, y1 in self._rows(c)]
+
+    def _run_first(self, s0, c, then, on_result=None):
+        """The first phase's results; with a pool that can ``submit`` (a cluster), the pass *then*
+        (s0, c) is submitted before this one is collected."""
+        chunks = self._first_phase(s0, c)
+        if not hasattr(self.pool, "submit"):
+            return chunks, self.pool.map(self.job, chunks, on_result=on_result)
+        batch = self._ahead.pop((s0, c), None) or self.pool.submit(self.job, chunks)
+        if then is not None and then not in self._ahead:
+            self._ahead[then] = self.pool.submit(self.job, self._first_phase(*then))
+        return chunks, batch.result(on_result)
+
+    def cancel(self):
+        """Cancel the passes submitted ahead (an interrupted render)."""
+        for batch in self._ahead.values():
+            batch.cancel()
+        self._ahead.clear()
+
+    def run_pass(self, s0: int, c: int, then=None):
+        """Pass (s0, c); *then*: the pass (s0, c) that comes next, if known (a cluster starts it
+        before this one is collected)."""
+        job, W, H, nch = self.job, self.job.W, self.job.H, self.job.nch
         npix = W * H
-        rows = _pool.chunk_ranges(H, parts, max(1, MIN_ITEMS // max(W * c, 1)))
+        rows = self._rows(c)
         if self.R == 0 and not self.want_element:  # the box filter: one chunk per rows, both phases
-            fused = [("fused", s0, c, y0, y1) for y0, y1 in rows]
             tally = [0, 0]
-            bands = self.pool.map(job, fused)
+            fused, bands = self._run_first(s0, c, then)
             for (_, _, _, y0, y1), (band, rays, bad) in zip(fused, bands):
                 self.accum[y0 * W * nch : y1 * W * nch] += band
                 tally[0] += rays
                 tally[1] += bad
             return tally[0], tally[1], None
-        chunks = [("samples", s0, c, y0 * W, y1 * W) for y0, y1 in rows]
         samples = np.empty((npix * c, nch, 4), np.float32)
         tally = [0, 0]
+        chunks = self._first_phase(s0, c)
 
         def put(i, res):
             smp, rays, bad = res
@@ -278,7 +353,7 @@ class PassRunner:
             tally[0] += rays
             tally[1] += bad
 
-        self.pool.map(job, chunks, on_result=put)
+        self._run_first(s0, c, then, on_result=put)
         R = self.R
         films = []
         for y0, y1 in rows:

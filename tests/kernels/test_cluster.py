@@ -78,6 +78,47 @@ def test_cluster_image_identical_to_one_process(ctx, client, cornell, monkeypatc
     assert abs(sum(f["share"] for f in ib.devices) - 1.0) < 1e-9
 
 
+def test_scene_data_sent_once_and_passes_overlap(ctx, client, cornell, monkeypatch):
+    """Two renders of one scene and solution over a cluster: the scene data (scene, BVH,
+    radiosity values) are scattered to the workers once, each render's camera part once per
+    render; every pass after the first was submitted before the previous pass was collected;
+    the images are one process's, bit for bit."""
+    ctx = _one_device(ctx)
+    _small(monkeypatch)
+    sol = ctx.solve(cornell, elements=200, rays_per_element=64, seed=2)
+    kw = dict(method="two-pass", spp=5, width=40, height=30, solution=sol, seed=9)
+    a, _ = render_api.render(ctx, cornell, **kw)
+    b_kw = dict(kw, seed=10)
+    b, _ = render_api.render(ctx, cornell, **b_kw)
+    events = []
+    with cluster.ClusterPool(client) as pool:
+        scatter = pool.client.scatter
+        monkeypatch.setattr(
+            pool.client, "scatter", lambda data, **k: events.append(type(data).__name__) or scatter(data, **k)
+        )
+        submit, result = pool.submit, cluster._Batch.result
+        monkeypatch.setattr(
+            pool, "submit", lambda job, ch: events.append(("submit", ch[0][1])) or submit(job, ch)
+        )
+        monkeypatch.setattr(
+            cluster._Batch,
+            "result",
+            lambda self, *x: events.append(("collect", self.futures[0].key)) or result(self, *x),
+        )
+        a2, _ = render_api.render(ctx, cornell, pool=pool, **kw)
+        b2, _ = render_api.render(ctx, cornell, pool=pool, **b_kw)
+    assert a.view(np.uint32).tobytes() == a2.view(np.uint32).tobytes()
+    assert b.view(np.uint32).tobytes() == b2.view(np.uint32).tobytes()
+    assert events.count("SceneData") == 1 and events.count("PassJob") == 2  # scene once, camera per render
+    subs = [e[1] for e in events if isinstance(e, tuple) and e[0] == "submit"]
+    # render_api's passes of 2 + 2 + 1 samples per pixel (_small): s0 = 0, 2, 4, twice
+    assert subs == [0, 2, 4, 0, 2, 4]
+    order = [e for e in events if isinstance(e, tuple)]
+    # each render: submit 0, submit 2, collect, submit 4, collect, collect
+    kinds = [e[0] for e in order]
+    assert kinds == ["submit", "submit", "collect", "submit", "collect", "collect"] * 2
+
+
 class KillOnce:
     """On the worker: SIGKILL its own process before chunk *at* of a map, once in all (a marker
     file says it happened)."""
