@@ -4,8 +4,12 @@ one worker, each worker pinned to one core with one PoCL thread.
 
 Why: the goal of issue 18 is at least 1.6x for two workers on a 512x512 render of the office. The
 radiosity pass runs on the client (as with ``render --scheduler``), once, and is given to every
-render, so only the render's passes are timed; they include the job's scatter to the workers and
-their device set-up (BVH and scene uploads), as in a real render. Both clusters are started and
+render, so only the render's passes are timed. The timed renders reuse their ClusterPool, whose
+workers keep the scene data (scene, BVH, radiosity values: radiosity_cl/cluster.py) from the
+warm-up: each sends only its camera part. Each is followed by one with a new ClusterPool, which
+sends the scene data first (a first render of the scene), timed and reported apart. CPU seconds of
+the client and of each worker per render are printed beside the wall times (a loaded machine
+inflates wall time, not these). Both clusters are started and
 warmed up (program builds on every worker) before the timed runs, which interleave the
 configurations (a loaded machine slows both alike) and report medians. The load average and the
 scheduler's ceiling (benchmarks/devices.py: how much more work two CPU-bound processes of this
@@ -42,6 +46,11 @@ def _pin(dask_worker):
         except OSError:
             pass
     return core
+
+
+def _cpu():
+    """This (worker) process's CPU seconds so far."""
+    return time.process_time()
 
 
 def start(n):
@@ -89,6 +98,8 @@ def main(argv=None):
     for n, (_, _, cores) in clusters.items():
         print(f"{n} worker(s), pinned to cores {cores}", flush=True)
     times = {1: [], 2: []}
+    cold = {1: [], 2: []}  # renders that send the scene data first (a new ClusterPool)
+    cpu = {1: [], 2: []}  # (client CPU s, [each worker's CPU s]) per timed render
     images = {}
     try:
         pools = {n: ClusterPool(c, fault_hook=None) for n, (_, c, _) in clusters.items()}
@@ -103,10 +114,24 @@ def main(argv=None):
         tiles.MIN_ITEMS = min_items
         for r in range(args.repeat):
             for n, pool in pools.items():
+                client = clusters[n][1]
+                w0, c0 = client.run(_cpu), time.process_time()
                 t = time.perf_counter()
                 images[n], _ = render_api.render(ctx, scene, pool=pool, **kw)
                 times[n].append(time.perf_counter() - t)
-                print(f"  run {r}: {n} worker(s) {times[n][-1]:.2f} s", flush=True)
+                w1 = client.run(_cpu)
+                cpu[n].append((time.process_time() - c0, [w1[w] - w0[w] for w in sorted(w0)]))
+                # a new pool sends the scene data again (a first render of this scene)
+                t = time.perf_counter()
+                with ClusterPool(client) as fresh:
+                    render_api.render(ctx, scene, pool=fresh, **kw)
+                cold[n].append(time.perf_counter() - t)
+                ws = ", ".join(f"{x:.2f}" for x in cpu[n][-1][1])
+                print(
+                    f"  run {r}: {n} worker(s) {times[n][-1]:.2f} s (scene sent first: {cold[n][-1]:.2f} s); "
+                    f"CPU s: client {cpu[n][-1][0]:.2f}, workers {ws}",
+                    flush=True,
+                )
         ceiling = scheduler_ceiling(2, 3.0)
     finally:
         for lc, c, _ in clusters.values():
@@ -114,12 +139,29 @@ def main(argv=None):
             lc.close()
     load1 = os.getloadavg()
     med = {n: statistics.median(v) for n, v in times.items()}
+    med_cold = {n: statistics.median(v) for n, v in cold.items()}
+    cpu_med = {
+        n: dict(
+            client=statistics.median(c for c, _ in v),
+            workers=[statistics.median(w[i] for _, w in v) for i in range(n)],
+        )
+        for n, v in cpu.items()
+    }
     same = images[1].view(np.uint32).tobytes() == images[2].view(np.uint32).tobytes()
     print(
         f"{args.size}x{args.size} {args.method} {args.spp} spp of {args.scene}: 1 worker {med[1]:.2f} s, "
         f"2 workers {med[2]:.2f} s: {med[1] / med[2]:.2f}x (goal 1.6x); scheduler ceiling {ceiling:.2f}x; "
         f"images bit-identical: {same}; load average {load0} -> {load1}"
     )
+    print(
+        f"with the scene data sent first (a new ClusterPool): 1 worker {med_cold[1]:.2f} s, 2 workers "
+        f"{med_cold[2]:.2f} s: {med_cold[1] / med_cold[2]:.2f}x"
+    )
+    for n in (1, 2):
+        print(
+            f"CPU seconds per render, {n} worker(s): client {cpu_med[n]['client']:.2f}, workers "
+            f"{', '.join(f'{x:.2f}' for x in cpu_med[n]['workers'])}"
+        )
     if args.json:
         with open(args.json, "w") as f:
             json.dump(
@@ -128,6 +170,11 @@ def main(argv=None):
                     seconds=times,
                     median=med,
                     speedup=med[1] / med[2],
+                    seconds_scene_sent=cold,
+                    median_scene_sent=med_cold,
+                    speedup_scene_sent=med_cold[1] / med_cold[2],
+                    cpu_seconds=cpu,
+                    cpu_seconds_median=cpu_med,
                     ceiling=ceiling,
                     identical=same,
                     load=[load0, load1],

@@ -201,6 +201,14 @@ def add_arguments(p):
         help="also score images with HDR-FLIP (needs the optional flip-evaluator package; about 1 s "
         "per 64x64 image on a 2-core machine)",
     )
+    p.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="ADDRESS",
+        help="run the grid's cells (a scene on a device configuration; the Mitsuba peer per scene) as "
+        "tasks on the workers of a Dask scheduler (tcp://host:8786; the 'cluster' extra), each cell "
+        "on one worker's devices as it runs here; start each worker with --nthreads 1",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
 
 
@@ -313,7 +321,14 @@ def run(args, engine=None, reference_fn=None, peer=None) -> int:
         from .runner import run_bench
 
         cfg = config_from_args(args)
-        doc = run_bench(cfg, engine=engine, reference_fn=reference_fn, peer=peer, quiet=args.quiet)
+        doc = run_bench(
+            cfg,
+            engine=engine,
+            reference_fn=reference_fn,
+            peer=peer,
+            quiet=args.quiet,
+            scheduler=getattr(args, "scheduler", None),
+        )
         if args.device_figures:
             from .device_figures import run_scripts
 

@@ -482,13 +482,19 @@ def get_reference(config: BenchConfig, scene_path: str, quiet=True) -> Reference
     return ref
 
 
-def run_bench(config: BenchConfig, engine=None, reference_fn=None, peer=None, quiet: bool = True) -> dict:
+def run_bench(
+    config: BenchConfig, engine=None, reference_fn=None, peer=None, quiet: bool = True, scheduler=None
+) -> dict:
     """Run the suite described by *config*; return the benchmark document (rows validated).
 
     *engine*: the :class:`Engine` (default: the real one); *reference_fn(config, scene_path)*
     returns a :class:`Reference` (default: :func:`get_reference`); *peer*: the Mitsuba peer
     (default :class:`MitsubaPeer`; ``None`` is replaced by it, pass ``False`` for none).
+    *scheduler*: a Dask scheduler's address or a ``distributed.Client``: the grid's cells run as
+    Dask tasks on its workers (:func:`_cluster_cells`).
     """
+    if scheduler is not None:
+        return _run_on_cluster(config, scheduler, engine, reference_fn, peer, quiet)
     engine = engine or Engine()
     reference_fn = reference_fn or (lambda cfg, path: get_reference(cfg, path, quiet))
     if peer is None:
@@ -560,6 +566,123 @@ def run_bench(config: BenchConfig, engine=None, reference_fn=None, peer=None, qu
         failures=failures,
         partial=partial,
         source=source,
+    )
+
+
+def _worker_name() -> str | None:
+    try:
+        from distributed import get_worker  # noqa: PLC0415 (runs on a Dask worker)
+
+        return get_worker().address
+    except (ImportError, ValueError):
+        return None
+
+
+def _bench_cell(config, spec, scene_path, ref, version, engine=None):
+    """One cell of the grid on a Dask worker: one scene on one device configuration, warm-up,
+    solves and renders exactly as :func:`run_bench` runs them in one process (``_bench_scene``), on
+    the worker's devices. Returns (rows, failures, worker)."""
+    import platform  # noqa: PLC0415
+
+    engine = engine or Engine()
+    ctx = engine.context(spec)
+    worker = _worker_name()
+    device = dict(engine.describe(ctx, spec), host=platform.node(), worker=worker)
+    failures: list[dict] = []
+    rows = _bench_scene(
+        config.for_scene(scene_path), engine, ctx, device, scene_path, ref, version, True, failures
+    )
+    return rows, failures, worker
+
+
+def _peer_cell(config, peer, scene_path, ref, version):
+    """The Mitsuba peer's rows of one scene on a Dask worker: (rows, [], worker)."""
+    import platform  # noqa: PLC0415
+
+    rows = _bench_peer(config.for_scene(scene_path), peer, scene_path, ref, version, True)
+    for r in rows:
+        r["device"] = dict(r["device"], host=platform.node(), worker=_worker_name())
+    return rows, [], _worker_name()
+
+
+def _run_on_cluster(config, scheduler, engine, reference_fn, peer, quiet) -> dict:
+    """:func:`run_bench` with every cell of the grid (a scene on a device configuration, and each
+    scene's peer rows) a Dask task (Rocklin 2015): each runs on one worker as the cell runs in one
+    process (its own warm-up, then the repeats: solves shared by methods and spp, timed renders),
+    so its rows mean what a local run's mean; the worker's host and address are added to each
+    row's device. References are made on the client and sent with the cells; the rows come back
+    in the local run's order (devices, then scenes, then the peer), FLIP is scored here after
+    every cell is in. Timings are only as clean as the workers are alone: one worker with one
+    thread per machine keeps two cells from sharing its cores."""
+    from ..cluster import _require, connect  # noqa: PLC0415 (the optional extra)
+
+    distributed = _require()
+    own = not isinstance(scheduler, distributed.Client)
+    client = connect(scheduler) if own else scheduler
+    reference_fn = reference_fn or (lambda cfg, path: get_reference(cfg, path, quiet))
+    if peer is None:
+        peer = MitsubaPeer() if config.mitsuba_spp else False
+    version = _project_version()
+    load_start = _loadavg()
+    if config.reference and len(config.scenes) != 1:
+        from ..errors import RadiosityError
+
+        raise RadiosityError("--reference names one image: use it with exactly one scene")
+    references = {p: reference_fn(config.for_scene(p), p) for p in config.scenes}
+    cells = [(spec, p) for spec in config.devices for p in config.scenes]
+    futures = [
+        client.submit(
+            _bench_cell, config, spec, p, references[p], version, engine, pure=False, key=f"bench-{k}-{spec}"
+        )
+        for k, (spec, p) in enumerate(cells)
+    ]
+    labels = [f"{scene_name(p)} on {spec}" for spec, p in cells]
+    if peer:
+        for p in config.scenes:
+            futures.append(client.submit(_peer_cell, config, peer, p, references[p], version, pure=False))
+            labels.append(f"{scene_name(p)}: Mitsuba peer")
+    _progress(f"{len(futures)} cells on the cluster at {client.scheduler.address}", quiet)
+    results = [None] * len(futures)
+    index = {f.key: i for i, f in enumerate(futures)}
+    partial = False
+    try:
+        for fut in distributed.as_completed(futures, loop=client.loop):
+            i = index[fut.key]
+            results[i] = fut.result()
+            _progress(f"cell {labels[i]} done on worker {results[i][2]}: {len(results[i][0])} rows", quiet)
+    except KeyboardInterrupt:
+        partial = True
+        client.cancel(futures)
+        _progress("interrupted: keeping the cells finished so far", quiet)
+    finally:
+        workers = sorted(client.nthreads())
+        if own:
+            client.close()
+    rows, failures = [], []
+    for res in results:
+        if res is not None:
+            rows.extend(res[0])
+            failures.extend(res[1])
+    pending = [r for r in rows if "_flip" in r]
+    for row in pending:
+        image, reference = row.pop("_flip")
+        row["error"]["flip"] = metrics.flip(image, reference) if np.all(np.isfinite(image)) else None
+    for row in rows:
+        validate_row(row)
+    machine = machine_info()
+    machine.update(loadavg_start=load_start, loadavg_end=_loadavg())
+    return dict(
+        format_version=FORMAT_VERSION,
+        tool="radiosity-cl bench",
+        project_version=version,
+        created=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        machine=machine,
+        cluster=dict(scheduler=str(client.scheduler.address), workers=workers),
+        config=config.as_dict(),
+        rows=rows,
+        failures=failures,
+        partial=partial,
+        source=source_info(),
     )
 
 

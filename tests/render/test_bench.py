@@ -932,3 +932,54 @@ def test_radiosity_bandwidth_benchmark_runs_and_its_json_matches_its_print(tmp_p
     # F as stored, the partials written and read, the packed X (12 bytes per element) read and written
     assert b["moved_bytes"] >= b["device_f_bytes"] + 2 * b["partial_bytes"] + 2 * 12 * b["elements"]
     assert f"{b['moved_ratio']:.2f}x triad (paired median {b['paired_moved_ratio_median']:.2f}x)" in r.stdout
+
+
+def test_the_grid_on_a_dask_cluster_gives_the_local_rows():
+    """``bench --scheduler``: the grid's cells as Dask tasks on a two-worker LocalCluster (worker
+    threads in this process, so the stand-in engine needs no import on a worker) give the rows of
+    the local run in the same order: the same cells, parameters and errors (the stand-in's images
+    are a function of seed, spp, elements and method), every row validated, each one's device
+    naming the worker that ran it; both workers took cells."""
+    distributed = pytest.importorskip("distributed")
+    cfg = _config(devices=["0", "cpu:split=2", "1"], repeat=1)
+    local = run_bench(cfg, engine=StandInEngine(), reference_fn=lambda c, p: REF, peer=False)
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=False, dashboard_address=None
+    ) as lc:
+        with distributed.Client(lc, set_as_default=False) as client:
+            doc = run_bench(
+                cfg, engine=StandInEngine(), reference_fn=lambda c, p: REF, peer=False, scheduler=client
+            )
+            workers = set(client.nthreads())
+    schema.validate_document(doc, "cluster run")
+
+    def key(r):
+        p = r["params"]
+        return (r["scene"]["name"], r["device"]["spec"], r["method"], p["spp"], p["elements"], p["seed"])
+
+    assert [key(r) for r in doc["rows"]] == [key(r) for r in local["rows"]]
+    for a, b in zip(local["rows"], doc["rows"]):
+        assert a["error"] == b["error"] and a["device"]["name"] == b["device"]["name"]
+        assert b["device"]["worker"] in workers and "worker" not in a["device"]
+    assert {r["device"]["worker"] for r in doc["rows"]} == workers  # both workers ran cells
+    assert doc["cluster"]["workers"] == sorted(workers) and not doc["failures"]
+
+
+def test_bench_unreachable_scheduler_is_one_line_exit_2(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    pytest.importorskip("distributed")
+    r = subprocess.run(
+        [sys.executable, "-m", "radiosity_cl.cli", "bench", "--quick", "--no-mitsuba", "-o", str(tmp_path)]
+        + ["--scheduler", "tcp://127.0.0.1:9", "--quiet"],
+        capture_output=True,
+        text=True,
+        env=dict(os.environ, DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT="2s"),
+        timeout=120,
+    )
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "cannot reach the Dask scheduler" in lines[0], r.stderr
+    assert not (tmp_path / "bench.json").exists()
