@@ -1,6 +1,7 @@
 #!/usr/bin/env python
 """A render over a Dask cluster (radiosity_cl/cluster.py): a two-worker ``LocalCluster`` against
-one worker, each worker pinned to one core with one PoCL thread.
+one worker, each worker pinned to one core with one PoCL thread, Dask's housekeeping light by default
+(``LIGHT_HOUSEKEEPING``; ``--housekeeping default`` for Dask's own settings).
 
 Why: the goal of issue 18 is at least 1.6x for two workers on a 512x512 render of the office. The
 radiosity pass runs on the client (as with ``render --scheduler``), once, and is given to every
@@ -53,15 +54,38 @@ def _cpu():
     return time.process_time()
 
 
-def start(n):
+#: Dask's housekeeping made lighter (``--housekeeping light``, the default here): the event-loop
+#: health check every 1 s instead of 20 ms, the system monitor every 2 s instead of 0.5 s, no
+#: statistical profiling of the worker threads (every 10 ms by default) and no GIL monitor. Idle,
+#: Dask's defaults cost the scheduler (in this process) 7.5-8% of a core and each worker 5% of
+#: its own pinned core; these 2.4% and 1% (10 s idle, measured at load 7-9 on 2 cores). On a
+#: machine whose cores the workers fill, that housekeeping is taken from the render.
+LIGHT_HOUSEKEEPING = {
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.admin.system-monitor.gil.enabled": False,
+    "distributed.worker.profile.enabled": False,
+}
+
+
+def _env_name(key):
+    return "DASK_" + key.upper().replace(".", "__").replace("-", "_")
+
+
+def start(n, housekeeping="light"):
+    import dask
     import distributed
 
+    env = {"POCL_MAX_PTHREAD_COUNT": "1"}
+    if housekeeping == "light":
+        dask.config.set(LIGHT_HOUSEKEEPING)  # the scheduler, in this process
+        env.update({_env_name(k): str(v) for k, v in LIGHT_HOUSEKEEPING.items()})  # the workers
     lc = distributed.LocalCluster(
         n_workers=n,
         threads_per_worker=1,
         processes=True,
         dashboard_address=None,
-        env={"POCL_MAX_PTHREAD_COUNT": "1"},
+        env=env,
     )
     client = distributed.Client(lc, set_as_default=False)
     client.wait_for_workers(n, timeout=120)
@@ -77,6 +101,12 @@ def main(argv=None):
     p.add_argument("--elements", type=int, default=2000)
     p.add_argument("--method", default="two-pass")
     p.add_argument("--repeat", type=int, default=2)
+    p.add_argument(
+        "--housekeeping",
+        choices=("light", "default"),
+        default="light",
+        help="Dask's periodic housekeeping: light (LIGHT_HOUSEKEEPING) or Dask's defaults",
+    )
     p.add_argument("--json", default=None)
     args = p.parse_args(argv)
 
@@ -94,7 +124,7 @@ def main(argv=None):
     sol = ctx.solve(scene, elements=args.elements, seed=1) if args.method == "two-pass" else None
     print(f"radiosity pass on the client: {time.perf_counter() - t0:.1f} s", flush=True)
     kw = dict(method=args.method, spp=args.spp, width=args.size, height=args.size, solution=sol, seed=3)
-    clusters = {n: start(n) for n in (1, 2)}
+    clusters = {n: start(n, args.housekeeping) for n in (1, 2)}
     for n, (_, _, cores) in clusters.items():
         print(f"{n} worker(s), pinned to cores {cores}", flush=True)
     times = {1: [], 2: []}
