@@ -238,7 +238,7 @@ def main(argv=None):
             rows.append(("jacobi's tracing", "trace"))
         for what, key in rows:
             print(
-                f"{mode:<9} {what:<16} 1 device {s1[key]:7.3f} s, {n} devices {sn[key]:7.3f} s: "
+                f"{mode:<9} {what:<20} 1 device {s1[key]:7.3f} s, {n} devices {sn[key]:7.3f} s: "
                 f"speed-up {r[f'{key}_speedup_ratio']:.2f}x"
             )
         if mode == "processes":  # CPU seconds per call: the load does not inflate these

@@ -71,10 +71,14 @@ def _check_gather(res, out):
 def _check_devices(res, out):
     (m,) = res["modes"]
     n = m["devices"]
-    for what, key in (("render", "render"), ("radiosity pass", "solve"), ("its ray tracing", "trace")):
-        line = next(ln for ln in out.splitlines() if ln.startswith(f"{m['mode']:<9} {what:<16} "))
+    rows = [("render", "render"), ("radiosity jacobi", "solve"), ("radiosity stochastic", "solve_stochastic")]
+    for what, key in rows + [("jacobi's tracing", "trace")]:
+        line = next(ln for ln in out.splitlines() if ln.startswith(f"{m['mode']:<9} {what:<20} "))
         assert f"speed-up {m[f'{key}_speedup_ratio']:.2f}x" in line, line
     assert m["images_identical"] and f"images of 1 and {n} devices bit-identical: yes" in out
+    for sv in ("jacobi", "stochastic"):
+        assert m["solutions_identical"][sv]
+        assert f"{sv} solutions of 1 and {n} devices bit-identical: yes" in out
     assert len(res["consistency"]) == n and all(r["bit_identical"] for r in res["consistency"])
     assert "load average" in out and "load average after" in out
     assert f"do {res['scheduler_ceiling']:.2f}x the work of one" in out
