@@ -1,11 +1,16 @@
 #!/usr/bin/env python
 """A render over a Dask cluster (radiosity_cl/cluster.py): a two-worker ``LocalCluster`` against
-one worker, each worker pinned to one core with one PoCL thread.
+one worker, each worker pinned to one core with one PoCL thread, Dask's housekeeping light by default
+(``LIGHT_HOUSEKEEPING``; ``--housekeeping default`` for Dask's own settings).
 
 Why: the goal of issue 18 is at least 1.6x for two workers on a 512x512 render of the office. The
 radiosity pass runs on the client (as with ``render --scheduler``), once, and is given to every
-render, so only the render's passes are timed; they include the job's scatter to the workers and
-their device set-up (BVH and scene uploads), as in a real render. Both clusters are started and
+render, so only the render's passes are timed. The timed renders reuse their ClusterPool, whose
+workers keep the scene data (scene, BVH, radiosity values: radiosity_cl/cluster.py) from the
+warm-up: each sends only its camera part. Each is followed by one with a new ClusterPool, which
+sends the scene data first (a first render of the scene), timed and reported apart. CPU seconds of
+the client and of each worker per render are printed beside the wall times (a loaded machine
+inflates wall time, not these). Both clusters are started and
 warmed up (program builds on every worker) before the timed runs, which interleave the
 configurations (a loaded machine slows both alike) and report medians. The load average and the
 scheduler's ceiling (benchmarks/devices.py: how much more work two CPU-bound processes of this
@@ -44,15 +49,43 @@ def _pin(dask_worker):
     return core
 
 
-def start(n):
+def _cpu():
+    """This (worker) process's CPU seconds so far."""
+    return time.process_time()
+
+
+#: Dask's housekeeping made lighter (``--housekeeping light``, the default here): the event-loop
+#: health check every 1 s instead of 20 ms, the system monitor every 2 s instead of 0.5 s, no
+#: statistical profiling of the worker threads (every 10 ms by default) and no GIL monitor. Idle,
+#: Dask's defaults cost the scheduler (in this process) 7.5-8% of a core and each worker 5% of
+#: its own pinned core; these 2.4% and 1% (10 s idle, measured at load 7-9 on 2 cores). On a
+#: machine whose cores the workers fill, that housekeeping is taken from the render.
+LIGHT_HOUSEKEEPING = {
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+    "distributed.admin.system-monitor.gil.enabled": False,
+    "distributed.worker.profile.enabled": False,
+}
+
+
+def _env_name(key):
+    return "DASK_" + key.upper().replace(".", "__").replace("-", "_")
+
+
+def start(n, housekeeping="light"):
+    import dask
     import distributed
 
+    env = {"POCL_MAX_PTHREAD_COUNT": "1"}
+    if housekeeping == "light":
+        dask.config.set(LIGHT_HOUSEKEEPING)  # the scheduler, in this process
+        env.update({_env_name(k): str(v) for k, v in LIGHT_HOUSEKEEPING.items()})  # the workers
     lc = distributed.LocalCluster(
         n_workers=n,
         threads_per_worker=1,
         processes=True,
         dashboard_address=None,
-        env={"POCL_MAX_PTHREAD_COUNT": "1"},
+        env=env,
     )
     client = distributed.Client(lc, set_as_default=False)
     client.wait_for_workers(n, timeout=120)
@@ -68,6 +101,12 @@ def main(argv=None):
     p.add_argument("--elements", type=int, default=2000)
     p.add_argument("--method", default="two-pass")
     p.add_argument("--repeat", type=int, default=2)
+    p.add_argument(
+        "--housekeeping",
+        choices=("light", "default"),
+        default="light",
+        help="Dask's periodic housekeeping: light (LIGHT_HOUSEKEEPING) or Dask's defaults",
+    )
     p.add_argument("--json", default=None)
     args = p.parse_args(argv)
 
@@ -85,10 +124,12 @@ def main(argv=None):
     sol = ctx.solve(scene, elements=args.elements, seed=1) if args.method == "two-pass" else None
     print(f"radiosity pass on the client: {time.perf_counter() - t0:.1f} s", flush=True)
     kw = dict(method=args.method, spp=args.spp, width=args.size, height=args.size, solution=sol, seed=3)
-    clusters = {n: start(n) for n in (1, 2)}
+    clusters = {n: start(n, args.housekeeping) for n in (1, 2)}
     for n, (_, _, cores) in clusters.items():
         print(f"{n} worker(s), pinned to cores {cores}", flush=True)
     times = {1: [], 2: []}
+    cold = {1: [], 2: []}  # renders that send the scene data first (a new ClusterPool)
+    cpu = {1: [], 2: []}  # (client CPU s, [each worker's CPU s]) per timed render
     images = {}
     try:
         pools = {n: ClusterPool(c, fault_hook=None) for n, (_, c, _) in clusters.items()}
@@ -103,10 +144,24 @@ def main(argv=None):
         tiles.MIN_ITEMS = min_items
         for r in range(args.repeat):
             for n, pool in pools.items():
+                client = clusters[n][1]
+                w0, c0 = client.run(_cpu), time.process_time()
                 t = time.perf_counter()
                 images[n], _ = render_api.render(ctx, scene, pool=pool, **kw)
                 times[n].append(time.perf_counter() - t)
-                print(f"  run {r}: {n} worker(s) {times[n][-1]:.2f} s", flush=True)
+                w1 = client.run(_cpu)
+                cpu[n].append((time.process_time() - c0, [w1[w] - w0[w] for w in sorted(w0)]))
+                # a new pool sends the scene data again (a first render of this scene)
+                t = time.perf_counter()
+                with ClusterPool(client) as fresh:
+                    render_api.render(ctx, scene, pool=fresh, **kw)
+                cold[n].append(time.perf_counter() - t)
+                ws = ", ".join(f"{x:.2f}" for x in cpu[n][-1][1])
+                print(
+                    f"  run {r}: {n} worker(s) {times[n][-1]:.2f} s (scene sent first: {cold[n][-1]:.2f} s); "
+                    f"CPU s: client {cpu[n][-1][0]:.2f}, workers {ws}",
+                    flush=True,
+                )
         ceiling = scheduler_ceiling(2, 3.0)
     finally:
         for lc, c, _ in clusters.values():
@@ -114,12 +169,29 @@ def main(argv=None):
             lc.close()
     load1 = os.getloadavg()
     med = {n: statistics.median(v) for n, v in times.items()}
+    med_cold = {n: statistics.median(v) for n, v in cold.items()}
+    cpu_med = {
+        n: dict(
+            client=statistics.median(c for c, _ in v),
+            workers=[statistics.median(w[i] for _, w in v) for i in range(n)],
+        )
+        for n, v in cpu.items()
+    }
     same = images[1].view(np.uint32).tobytes() == images[2].view(np.uint32).tobytes()
     print(
         f"{args.size}x{args.size} {args.method} {args.spp} spp of {args.scene}: 1 worker {med[1]:.2f} s, "
         f"2 workers {med[2]:.2f} s: {med[1] / med[2]:.2f}x (goal 1.6x); scheduler ceiling {ceiling:.2f}x; "
         f"images bit-identical: {same}; load average {load0} -> {load1}"
     )
+    print(
+        f"with the scene data sent first (a new ClusterPool): 1 worker {med_cold[1]:.2f} s, 2 workers "
+        f"{med_cold[2]:.2f} s: {med_cold[1] / med_cold[2]:.2f}x"
+    )
+    for n in (1, 2):
+        print(
+            f"CPU seconds per render, {n} worker(s): client {cpu_med[n]['client']:.2f}, workers "
+            f"{', '.join(f'{x:.2f}' for x in cpu_med[n]['workers'])}"
+        )
     if args.json:
         with open(args.json, "w") as f:
             json.dump(
@@ -128,6 +200,11 @@ def main(argv=None):
                     seconds=times,
                     median=med,
                     speedup=med[1] / med[2],
+                    seconds_scene_sent=cold,
+                    median_scene_sent=med_cold,
+                    speedup_scene_sent=med_cold[1] / med_cold[2],
+                    cpu_seconds=cpu,
+                    cpu_seconds_median=cpu_med,
                     ceiling=ceiling,
                     identical=same,
                     load=[load0, load1],
