@@ -246,17 +246,14 @@ float visible_fraction(BVH_PARAMS, float3 x, float3 n, float3 v0, float3 v1, flo
 #if RCL_LIGHTCUT
 #include "lightcut.h"
 
-#define LC_NODE_ARGS nodes_lo, nodes_hi, nodes_ax, L, leaf_poly, leaf_wp, leaf_key
-#define LC_NODE_PARAMS const __global float4 *nodes_lo, const __global float4 *nodes_hi, \
-    const __global float4 *nodes_ax, const int L, const __global float4 *leaf_poly, \
-    const __global float4 *leaf_wp, const __global uint *leaf_key
 
 /* A leaf's unoccluded term at (x, n) divided by Phi_leaf * W / mean|W|: F / A, F by Lambert's formula. */
 inline float lc_leaf_g(LC_NODE_PARAMS, float3 x, float3 n, int r)
 {
-    return lambert_polygon_pi(x, n, leaf_poly[4 * r].xyz, leaf_poly[4 * r + 1].xyz, leaf_poly[4 * r + 2].xyz,
-                              leaf_poly[4 * r + 3].xyz, nodes_ax[L + r].xyz, leaf_wp[r].w)
-           * M_1_PI_F / leaf_wp[r].w;
+    return lambert_polygon_pi(x, n, leaf_poly[LC_C(r, 0)].xyz, leaf_poly[LC_C(r, 1)].xyz,
+                              leaf_poly[LC_C(r, 2)].xyz, leaf_poly[LC_C(r, 3)].xyz, nodes_ax[LC_N(L + r)].xyz,
+                              leaf_wp[LC_S(r)].w)
+           * M_1_PI_F / leaf_wp[LC_S(r)].w;
 }
 
 /* A leaf's visible fraction from (x, n) by S rays keyed as the full gather keys them (so a cut down
@@ -266,9 +263,9 @@ inline float lc_leaf_v(BVH_PARAMS, LC_NODE_PARAMS, float3 x, float3 n, int r, ui
 {
     if (samples <= 0)
         return 1.0f;
-    return visible_fraction(BVH_ARGS, x, n, leaf_poly[4 * r].xyz, leaf_poly[4 * r + 1].xyz,
-                            leaf_poly[4 * r + 2].xyz, leaf_poly[4 * r + 3].xyz, nodes_ax[L + r].xyz, seed_lo,
-                            seed_hi, point, leaf_key[r], samples, time, rays);
+    return visible_fraction(BVH_ARGS, x, n, leaf_poly[LC_C(r, 0)].xyz, leaf_poly[LC_C(r, 1)].xyz,
+                            leaf_poly[LC_C(r, 2)].xyz, leaf_poly[LC_C(r, 3)].xyz, nodes_ax[LC_N(L + r)].xyz,
+                            seed_lo, seed_hi, point, leaf_key[LC_S(r)], samples, time, rays);
 }
 
 /* The representative leaf of node k for Philox point key *point*: drawn by power (lc_sample_leaf),
@@ -277,18 +274,18 @@ inline int lc_rep_point(LC_NODE_PARAMS, int k, uint seed_lo, uint seed_hi, uint 
 {
     philox4x32_key_t key = {{seed_lo, seed_hi}};
     philox4x32_ctr_t ctr = {{point, (uint)k, 1u, 0u}};
-    int r = lc_sample_leaf(nodes_lo, k, L, ctr, key);
+    int r = lc_sample_leaf(LC_NODE_ARGS, k, ctr, key);
     ctr.v[3] = 0xffffffffu;
     philox4x32_ctr_t u = philox4x32(ctr, key);
-    *y = lc_point_on(leaf_poly[4 * r].xyz, leaf_poly[4 * r + 1].xyz, leaf_poly[4 * r + 2].xyz,
-                     leaf_poly[4 * r + 3].xyz, philox_unit(u.v[0]), philox_unit(u.v[1]));
+    *y = lc_point_on(leaf_poly[LC_C(r, 0)].xyz, leaf_poly[LC_C(r, 1)].xyz, leaf_poly[LC_C(r, 2)].xyz,
+                     leaf_poly[LC_C(r, 3)].xyz, philox_unit(u.v[0]), philox_unit(u.v[1]));
     return r;
 }
 
 /* cos cos / (pi r^2) between (x, n) and point y of leaf r; 0 where either side faces away. */
 inline float lc_point_g(LC_NODE_PARAMS, float3 x, float3 n, int r, float3 y)
 {
-    float3 nj = nodes_ax[L + r].xyz;
+    float3 nj = nodes_ax[LC_N(L + r)].xyz;
     float3 d = y - x;
     float d2 = dot(d, d);
     float cr = dot(n, d), ce = -dot(nj, d);
@@ -304,7 +301,7 @@ inline float lc_point_v(BVH_PARAMS, LC_NODE_PARAMS, float3 x, float3 n, int r, f
     if (samples <= 0)
         return 1.0f;
     float3 org = offset_ray(x, n);
-    float3 dir = offset_ray(y, nodes_ax[L + r].xyz) - org;
+    float3 dir = offset_ray(y, nodes_ax[LC_N(L + r)].xyz) - org;
     float dist = length(dir);
     *rays += 1;
     return bvh_occluded(BVH_ARGS, org, dir / dist, dist, time) ? 0.0f : 1.0f;
@@ -352,12 +349,12 @@ typedef struct {
 inline float lc_group_bound(LC_NODE_PARAMS, const __global float4 *points, const __global float4 *normals,
                             int p0, int G, const LcGroupBox *gb, int k)
 {
-    float4 lo = nodes_lo[k], hi = nodes_hi[k], ax = nodes_ax[k];
+    float4 lo = nodes_lo[LC_N(k)], hi = nodes_hi[LC_N(k)], ax = nodes_ax[LC_N(k)];
     if (G > LC_POINTWISE)
         return lc_bound_box(gb->lo, gb->hi, gb->ax, gb->ct, lo, hi, ax);
     float b = 0.0f;
     for (int s = 0; s < G; ++s)
-        b = fmax(b, lc_bound(points[p0 + s].xyz, normals[p0 + s].xyz, lo, hi, ax));
+        b = fmax(b, lc_bound(points[LC_P(p0 + s)].xyz, normals[LC_P(p0 + s)].xyz, lo, hi, ax));
     return b;
 }
 
@@ -372,7 +369,7 @@ __kernel void lightcut_bound_probe(LC_NODE_PARAMS, const __global float4 *points
     const int i = get_global_id(0);
     if (i >= n)
         return;
-    const int k = node_ids[i];
+    const int k = LC_N(node_ids[i]);
     out[i] = lc_bound(points[i].xyz, normals[i].xyz, nodes_lo[k], nodes_hi[k], nodes_ax[k]);
     out_box[i] = lc_bound_box(box_lo[i].xyz, box_hi[i].xyz, normals[i].xyz, box_lo[i].w, nodes_lo[k], nodes_hi[k],
                               nodes_ax[k]);
@@ -407,31 +404,34 @@ __kernel void lightcut_gather(BVH_PARAMS, LC_NODE_PARAMS,
     const int g = get_global_id(0);
     if (g >= n_groups)
         return;
-    const int p0 = group_start[g];
-    const int G = min(group_start[g + 1] - p0, LC_MAX_GROUP);
-    const float3 x0 = points[p0].xyz, n0 = normals[p0].xyz;
-    const float t0 = time >= 0.0f ? time : points[p0].w;
+    const int p0 = group_start[LC_IX(g, n_groups, LC_ERR_LAUNCH)];
+    const int G = min(group_start[LC_IX(g + 1, n_groups + 1, LC_ERR_LAUNCH)] - p0, LC_MAX_GROUP);
+    const float3 x0 = points[LC_P(p0)].xyz, n0 = normals[LC_P(p0)].xyz;
+    const float t0 = time >= 0.0f ? time : points[LC_P(p0)].w;
     const uint key0 = point_offset + (uint)p0;
     LcGroupBox gb;
     if (G > LC_POINTWISE) {                     /* the group's box and normal cone */
         float3 sn = (float3)(0.0f);
         gb.lo = gb.hi = x0;
         for (int s = 0; s < G; ++s) {
-            float3 p = points[p0 + s].xyz;
+            float3 p = points[LC_P(p0 + s)].xyz;
             gb.lo = fmin(gb.lo, p);
             gb.hi = fmax(gb.hi, p);
-            sn += normals[p0 + s].xyz;
+            sn += normals[LC_P(p0 + s)].xyz;
         }
         float len = length(sn);
         gb.ax = len > 0.0f ? sn / len : n0;
         gb.ct = len > 0.0f ? 1.0f : -1.0f;
         for (int s = 0; s < G; ++s)
-            gb.ct = fmin(gb.ct, dot(normals[p0 + s].xyz, gb.ax));
+            gb.ct = fmin(gb.ct, dot(normals[LC_P(p0 + s)].xyz, gb.ax));
         /* widen by ~1e-3 rad for float32 rounding; a cone past 90 degrees bounds nothing usefully */
         gb.ct = gb.ct > 0.0f ? gb.ct * 0.9999995f - 1e-3f * sqrt(fmax(1.0f - gb.ct * gb.ct, 0.0f)) : -1.0f;
     }
     LcHeap h;
     h.size = 0;
+#if LC_CHECK
+    h.lc_err = lc_err;
+#endif
     int rays = 0, capped = 0;
     float total = 0.0f;
     if (nodes_lo[1].w > 0.0f) {                  /* the root: a cluster, or the only leaf (L = 1) */
@@ -439,28 +439,34 @@ __kernel void lightcut_gather(BVH_PARAMS, LC_NODE_PARAMS,
         if (L > 1)
             e.bound = lc_group_bound(LC_NODE_ARGS, points, normals, p0, G, &gb, 1);
         lc_push(&h, e);
-        total += nodes_lo[1].w * e.gv;
+        total += nodes_lo[LC_N(1)].w * e.gv;
     }
     /* Stop when every bound is below eps * total (Walter et al.) and, with z > 0, the cut's total error
      * is below it with probability ~P(|N(0,1)| < z): a term in [0, b] with mean mu has variance
-     * <= mu b, mu estimated by the unoccluded term U, the terms independent: z^2 sum b U <= (eps total)^2. */
+     * <= mu b, mu estimated by the unoccluded term U, the terms independent: z^2 sum b U <= (eps total)^2.
+     * Only entries of positive bound are refined: a leaf's bound is 0 and it has no children. The
+     * running total is a sum of terms >= 0 kept by adding and subtracting them, so its rounding can
+     * leave it just below 0 where every remaining term is 0 (occluded): it is clamped, else
+     * "0 > eps * total" would pop a leaf and read nodes 2k, 2k + 1 past the end of the tree. */
     float var = 0.0f;
-    while (h.size > 0 && (h.e[0].bound > eps * total
-                          || (h.e[0].bound > 0.0f && z * z * var > (eps * total) * (eps * total)))) {
+    for (;;) {
+        const float lim = eps * fmax(total, 0.0f);
+        if (!(h.size > 0 && h.e[0].bound > 0.0f && (h.e[0].bound > lim || z * z * var > lim * lim)))
+            break;
         if (h.size + 1 > LC_MAX_CUT) {
             capped = 1;
             break;
         }
         const LcEntry top = h.e[0];
-        total -= nodes_lo[top.node].w * top.gv;
-        var -= top.bound < INFINITY ? top.bound * nodes_lo[top.node].w * top.g : 0.0f;
+        total -= nodes_lo[LC_N(top.node)].w * top.gv;
+        var -= top.bound < INFINITY ? top.bound * nodes_lo[LC_N(top.node)].w * top.g : 0.0f;
         h.size -= 1;
         if (h.size > 0) {
-            h.e[0] = h.e[h.size];
+            h.e[0] = h.e[LC_H(h.size)];
             lc_sift_down(&h, 0);
         }
         for (int c = 2 * top.node; c <= 2 * top.node + 1; ++c) {
-            const float phi = nodes_lo[c].w;
+            const float phi = nodes_lo[LC_N(c)].w;
             if (!(phi > 0.0f))
                 continue;
             LcEntry e;
@@ -483,13 +489,13 @@ __kernel void lightcut_gather(BVH_PARAMS, LC_NODE_PARAMS,
          * leaves' terms are the same whoever draws them. */
         float3 sum = (float3)(0.0f);
         for (int i = 0; i < h.size; ++i) {
-            LcEntry e = h.e[i];
+            LcEntry e = h.e[LC_H(i)];
             if (e.node < L)
                 e = lc_entry(BVH_ARGS, LC_NODE_ARGS, x0, n0, e.node, e.node, seed_lo, seed_hi, key0 ^ 0x80000000u,
                              samples, t0, &rays);
-            sum += (nodes_lo[e.node].w * e.gv) * leaf_wp[e.rep].xyz;
+            sum += (nodes_lo[LC_N(e.node)].w * e.gv) * leaf_wp[LC_S(e.rep)].xyz;
         }
-        out[p0] = (float4)(sum, 0.0f);
+        out[LC_P(p0)] = (float4)(sum, 0.0f);
     } else {
         philox4x32_key_t key = {{seed_lo, seed_hi}};
         philox4x32_ctr_t ctr = {{key0, 0u, 3u, 0xfffffffeu}};
@@ -501,21 +507,22 @@ __kernel void lightcut_gather(BVH_PARAMS, LC_NODE_PARAMS,
                                                             : lc_point_g(LC_NODE_ARGS, x, n, e.rep, y))
         float3 sum[LC_MAX_GROUP];
         for (int s = 0; s < G; ++s)
-            sum[s] = (float3)(0.0f);
+            sum[LC_G(s)] = (float3)(0.0f);
         for (int i = 0; i < h.size; ++i) {
-            const LcEntry e = h.e[i];
+            const LcEntry e = h.e[LC_H(i)];
             const bool leaf = e.node >= L;
-            const float3 wv = nodes_lo[e.node].w * leaf_wp[e.rep].xyz;
+            const float3 wv = nodes_lo[LC_N(e.node)].w * leaf_wp[LC_S(e.rep)].xyz;
             float3 y = (float3)(0.0f);
             lc_rep_point(LC_NODE_ARGS, e.src, seed_lo, seed_hi, key0, &y);   /* a leaf: a uniform point on it */
-            const float far2 = LC_NEAR_FACTOR * LC_NEAR_FACTOR * leaf_wp[e.rep].w;
-            const float3 cj = leaf ? 0.5f * (nodes_lo[e.node].xyz + nodes_hi[e.node].xyz) : (float3)(0.0f);
-            sum[0] += e.gv * wv;
+            const float far2 = LC_NEAR_FACTOR * LC_NEAR_FACTOR * leaf_wp[LC_S(e.rep)].w;
+            const float3 cj = leaf ? 0.5f * (nodes_lo[LC_N(e.node)].xyz + nodes_hi[LC_N(e.node)].xyz)
+                                   : (float3)(0.0f);
+            sum[LC_G(0)] += e.gv * wv;
             /* the second visibility test */
             const int sa = 1 + (i + rot) % (G - 1);
             const int pa = p0 + sa;
-            const float3 xa = points[pa].xyz, na = normals[pa].xyz;
-            const float ta = time >= 0.0f ? time : points[pa].w;
+            const float3 xa = points[LC_P(pa)].xyz, na = normals[LC_P(pa)].xyz;
+            const float ta = time >= 0.0f ? time : points[LC_P(pa)].w;
             const uint ka = point_offset + (uint)pa;
             float ga = LC_TERM(xa, na);
             float va = 1.0f;
@@ -523,7 +530,7 @@ __kernel void lightcut_gather(BVH_PARAMS, LC_NODE_PARAMS,
             if (ga > 0.0f) {
                 va = leaf ? lc_leaf_v(BVH_ARGS, LC_NODE_ARGS, xa, na, e.rep, seed_lo, seed_hi, ka, samples, ta, &rays)
                           : lc_point_v(BVH_ARGS, LC_NODE_ARGS, xa, na, e.rep, y, samples, ta, &rays);
-                sum[sa] += (ga * va) * wv;   /* its own test (before any sharing below) */
+                sum[LC_G(sa)] += (ga * va) * wv;   /* its own test (before any sharing below) */
                 /* the first point's test counts only where its term was positive */
                 float g0 = e.gv > 0.0f ? 1.0f : LC_TERM(x0, n0);
                 shared = g0 > 0.0f && (e.vis == va) && (va == 0.0f || va == 1.0f);
@@ -538,29 +545,29 @@ __kernel void lightcut_gather(BVH_PARAMS, LC_NODE_PARAMS,
                 if (s == sa)
                     continue;
                 const int p = p0 + s;
-                const float3 x = points[p].xyz, n = normals[p].xyz;
+                const float3 x = points[LC_P(p)].xyz, n = normals[LC_P(p)].xyz;
                 float gs = LC_TERM(x, n);
                 if (!(gs > 0.0f))
                     continue;
                 float vs = va;
                 if (!shared) {
-                    const float ts = time >= 0.0f ? time : points[p].w;
+                    const float ts = time >= 0.0f ? time : points[LC_P(p)].w;
                     const uint kp = point_offset + (uint)p;
                     vs = leaf ? lc_leaf_v(BVH_ARGS, LC_NODE_ARGS, x, n, e.rep, seed_lo, seed_hi, kp, samples, ts,
                                           &rays)
                               : lc_point_v(BVH_ARGS, LC_NODE_ARGS, x, n, e.rep, y, samples, ts, &rays);
                 }
-                sum[s] += (gs * vs) * wv;
+                sum[LC_G(s)] += (gs * vs) * wv;
             }
         }
         for (int s = 0; s < G; ++s)
-            out[p0 + s] = (float4)(sum[s], 0.0f);
+            out[LC_P(p0 + s)] = (float4)(sum[LC_G(s)], 0.0f);
 #undef LC_TERM
     }
     int n_leaf = 0;
     for (int i = 0; i < h.size; ++i)
-        n_leaf += h.e[i].node >= L;
-    stats[g] = (int4)(h.size, rays, capped, n_leaf);
+        n_leaf += h.e[LC_H(i)].node >= L;
+    stats[LC_IX(g, n_groups, LC_ERR_LAUNCH)] = (int4)(h.size, rays, capped, n_leaf);
 }
 #endif
 

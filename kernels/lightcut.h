@@ -38,6 +38,46 @@
 #define LC_POINTWISE 16             /* groups up to this size are bounded point by point */
 #endif
 
+/* LC_CHECK 1 (a test build: render/lightcut.py CHECK): every index into the tree, the leaf slots, the
+ * launch's points, the cut heap and a group's sums is checked against its array's size; one out of
+ * range sets its LC_ERR_* bit in lc_err[0] and is replaced by 0, so the kernel runs on and the host
+ * reports what went wrong instead of reading or writing past a buffer. lc_np: points in the launch. */
+#ifndef LC_CHECK
+#define LC_CHECK 0
+#endif
+#define LC_ERR_NODE 1
+#define LC_ERR_SLOT 2
+#define LC_ERR_POINT 4
+#define LC_ERR_HEAP 8
+#define LC_ERR_GROUP 16
+#define LC_ERR_LAUNCH 32
+#if LC_CHECK
+#define LC_CHECK_PARAMS , const int lc_np, __global int *lc_err
+#define LC_CHECK_ARGS , lc_np, lc_err
+inline int lc_ix(int i, int n, int bit, __global int *err)
+{
+    if (i >= 0 && i < n)
+        return i;
+    atomic_or(err, bit);
+    return 0;
+}
+#define LC_IX(i, n, bit) lc_ix((i), (n), (bit), lc_err)
+#else
+#define LC_CHECK_PARAMS
+#define LC_CHECK_ARGS
+#define LC_IX(i, n, bit) (i)
+#endif
+#define LC_NODE_ARGS nodes_lo, nodes_hi, nodes_ax, L, leaf_poly, leaf_wp, leaf_key LC_CHECK_ARGS
+#define LC_NODE_PARAMS const __global float4 *nodes_lo, const __global float4 *nodes_hi, \
+    const __global float4 *nodes_ax, const int L, const __global float4 *leaf_poly, \
+    const __global float4 *leaf_wp, const __global uint *leaf_key LC_CHECK_PARAMS
+#define LC_N(k) LC_IX((k), 2 * L, LC_ERR_NODE)                 /* a node */
+#define LC_S(r) LC_IX((r), L, LC_ERR_SLOT)                     /* a leaf slot */
+#define LC_C(r, j) (4 * LC_S(r) + (j))                         /* corner j of leaf slot r */
+#define LC_P(p) LC_IX((p), lc_np, LC_ERR_POINT)                /* a point of the launch */
+#define LC_H(i) LC_IX((i), LC_MAX_CUT, LC_ERR_HEAP)            /* a cut heap entry */
+#define LC_G(s) LC_IX((s), LC_MAX_GROUP, LC_ERR_GROUP)         /* a point of the group */
+
 /* cos(max(0, alpha - theta - beta)) from cos alpha, cos theta and sin beta (beta <= pi/2): the
  * largest cosine between a direction within theta of an axis and one within beta of a direction at
  * angle alpha from it. May be <= 0 (no pair within 90 degrees). */
@@ -113,8 +153,7 @@ inline float lc_bound_box(float3 glo, float3 ghi, float3 gax, float gct, float4 
 
 /* The leaf slot a cluster's representative lands on: descend from node k, child c with probability
  * Phi_c / (Phi_left + Phi_right), one 32-bit Philox word per level. */
-inline int lc_sample_leaf(const __global float4 *nodes_lo, int k, int L, philox4x32_ctr_t ctr,
-                          philox4x32_key_t key)
+inline int lc_sample_leaf(LC_NODE_PARAMS, int k, philox4x32_ctr_t ctr, philox4x32_key_t key)
 {
     philox4x32_ctr_t r = philox4x32(ctr, key);
     int used = 0;
@@ -125,7 +164,7 @@ inline int lc_sample_leaf(const __global float4 *nodes_lo, int k, int L, philox4
             used = 0;
         }
         float u = philox_unit(r.v[used++]);
-        float pl = nodes_lo[2 * k].w, pr = nodes_lo[2 * k + 1].w;
+        float pl = nodes_lo[LC_N(2 * k)].w, pr = nodes_lo[LC_N(2 * k + 1)].w;
         k = !(pr > 0.0f) ? 2 * k : !(pl > 0.0f) ? 2 * k + 1 : (u * (pl + pr) < pl ? 2 * k : 2 * k + 1);
     }
     return k - L;
@@ -166,36 +205,45 @@ typedef struct {
 typedef struct {
     LcEntry e[LC_MAX_CUT];
     int size;
+#if LC_CHECK
+    __global int *lc_err;
+#endif
 } LcHeap;
 
 inline void lc_sift_down(LcHeap *h, int i)
 {
-    LcEntry x = h->e[i];
+#if LC_CHECK
+    __global int *lc_err = h->lc_err;
+#endif
+    LcEntry x = h->e[LC_H(i)];
     for (;;) {
         int c = 2 * i + 1;
         if (c >= h->size)
             break;
-        if (c + 1 < h->size && h->e[c + 1].bound > h->e[c].bound)
+        if (c + 1 < h->size && h->e[LC_H(c + 1)].bound > h->e[LC_H(c)].bound)
             c += 1;
-        if (!(h->e[c].bound > x.bound))
+        if (!(h->e[LC_H(c)].bound > x.bound))
             break;
-        h->e[i] = h->e[c];
+        h->e[LC_H(i)] = h->e[LC_H(c)];
         i = c;
     }
-    h->e[i] = x;
+    h->e[LC_H(i)] = x;
 }
 
 inline void lc_push(LcHeap *h, LcEntry x)
 {
+#if LC_CHECK
+    __global int *lc_err = h->lc_err;
+#endif
     int i = h->size++;
     while (i > 0) {
         int p = (i - 1) / 2;
-        if (!(x.bound > h->e[p].bound))
+        if (!(x.bound > h->e[LC_H(p)].bound))
             break;
-        h->e[i] = h->e[p];
+        h->e[LC_H(i)] = h->e[LC_H(p)];
         i = p;
     }
-    h->e[i] = x;
+    h->e[LC_H(i)] = x;
 }
 
 /* depth of heap node k (root 1 at depth 0) */

@@ -358,10 +358,38 @@ def group_starts(groups, P, max_group=MAX_GROUP):
     return np.concatenate([starts, [P]]).astype(np.int32)
 
 
-def program_defines():
+#: build the index-checking kernels (kernels/lightcut.h LC_CHECK) and guard the launch's output
+#: buffers with canaries: a test switch; a violation raises :class:`LightcutCheckError`
+CHECK = False
+#: float4 / int4 canary entries after each output buffer in the checking build
+CANARY = 64
+_CANARY_WORD = np.uint32(0x7FC0DEAD)  # a NaN payload no kernel computes
+_CHECK_BITS = ("node", "leaf slot", "point", "cut heap", "group slot", "group index")
+
+
+class LightcutCheckError(RadiosityError):
+    """An index out of range or a canary overwritten in the checking build (:data:`CHECK`)."""
+
+
+def program_defines(check=None):
+    check = CHECK if check is None else check
     return _gather.program_defines(
-        RCL_GATHER_VISIBILITY=1, RCL_LIGHTCUT=1, LC_MAX_CUT=MAX_CUT, LC_MAX_GROUP=MAX_GROUP
+        RCL_GATHER_VISIBILITY=1,
+        RCL_LIGHTCUT=1,
+        LC_MAX_CUT=MAX_CUT,
+        LC_MAX_GROUP=MAX_GROUP,
+        **({"LC_CHECK": 1} if check else {}),
     )
+
+
+def _check_report(err, canaries, what):
+    bits = [name for i, name in enumerate(_CHECK_BITS) if int(err) >> i & 1]
+    bad = [name for name, ok in canaries if not ok]
+    if bits or bad:
+        raise LightcutCheckError(
+            f"{what}: index out of range ({', '.join(bits) or 'none'}); "
+            f"canaries overwritten ({', '.join(bad) or 'none'})"
+        )
 
 
 def gather_lightcut(
@@ -439,7 +467,8 @@ def gather_lightcut(
     if times is not None:
         pts4[:, 3] = times
     bvh = raycast.device_bvh(ctx, tree.scene)
-    prog = ctx.program("gather.cl", scene=tree.scene, defines=program_defines())
+    check = bool(CHECK)
+    prog = ctx.program("gather.cl", scene=tree.scene, defines=program_defines(check))
     kern = ctx.kernel(prog, "lightcut_gather")
     mf = cl.mem_flags
     n_groups = len(starts) - 1
@@ -454,9 +483,18 @@ def gather_lightcut(
         pbuf = cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=pts4[a:b])
         nbuf = cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=nrm4[a:b])
         gbuf = cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=gs)
-        obuf = cl.Buffer(ctx.cl, mf.WRITE_ONLY, 16 * (b - a))
-        sbuf = cl.Buffer(ctx.cl, mf.WRITE_ONLY, 16 * (g1 - g0))
         ng = g1 - g0
+        if check:  # every output entry and CANARY more after it preset to the canary word
+            fill_o = np.full((b - a + CANARY, 4), _CANARY_WORD, np.uint32)
+            fill_s = np.full((ng + CANARY, 4), _CANARY_WORD, np.uint32)
+            obuf = cl.Buffer(ctx.cl, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=fill_o)
+            sbuf = cl.Buffer(ctx.cl, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=fill_s)
+            ebuf = cl.Buffer(ctx.cl, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=np.zeros(1, np.int32))
+            extra = (np.int32(b - a), ebuf)
+        else:
+            obuf = cl.Buffer(ctx.cl, mf.WRITE_ONLY, 16 * (b - a))
+            sbuf = cl.Buffer(ctx.cl, mf.WRITE_ONLY, 16 * (g1 - g0))
+            extra = ()
         ev = ctx.launch(
             "lightcut gather",
             kern,
@@ -466,6 +504,7 @@ def gather_lightcut(
             *tree.bufs[:3],
             np.int32(tree.L),
             *tree.bufs[3:],
+            *extra,
             pbuf,
             nbuf,
             gbuf,
@@ -481,9 +520,29 @@ def gather_lightcut(
             sbuf,
         )
         record = ctx.launcher.records[-1]
-        cl.enqueue_copy(ctx.queue, res[a:b], obuf, wait_for=[ev])
-        cl.enqueue_copy(ctx.queue, st[g0:g1], sbuf, wait_for=[ev])
-        ctx.queue.finish()
+        if check:
+            cl.enqueue_copy(ctx.queue, fill_o, obuf, wait_for=[ev])
+            cl.enqueue_copy(ctx.queue, fill_s, sbuf, wait_for=[ev])
+            err = np.zeros(1, np.int32)
+            cl.enqueue_copy(ctx.queue, err, ebuf, wait_for=[ev])
+            ctx.queue.finish()
+            tail_ok = lambda f: bool(np.all(f[-CANARY:] == _CANARY_WORD))  # noqa: E731
+            _check_report(
+                err[0],
+                [
+                    ("after the output", tail_ok(fill_o)),
+                    ("after the stats", tail_ok(fill_s)),
+                    ("unwritten output", not np.any(fill_o[:-CANARY] == _CANARY_WORD)),
+                    ("unwritten stats", not np.any(fill_s[:-CANARY] == _CANARY_WORD)),
+                ],
+                "lightcut_gather",
+            )
+            res[a:b] = fill_o[:-CANARY].view(np.float32)
+            st[g0:g1] = fill_s[:-CANARY].view(np.int32)
+        else:
+            cl.enqueue_copy(ctx.queue, res[a:b], obuf, wait_for=[ev])
+            cl.enqueue_copy(ctx.queue, st[g0:g1], sbuf, wait_for=[ev])
+            ctx.queue.finish()
         record.rays = int(st[g0:g1, 1].sum(dtype=np.int64))
     if perm is None:
         out[:] = res[:, :3]
@@ -546,9 +605,12 @@ def bound_probe(ctx, solution, points, normals, node_ids, box_lo=None, box_hi=No
     lo4[:, :3] = points if box_lo is None else box_lo
     hi4[:, :3] = points if box_hi is None else box_hi
     lo4[:, 3] = 1.0 if cone_cos is None else cone_cos
-    prog = ctx.program("gather.cl", scene=tree.scene, defines=program_defines())
+    check = bool(CHECK)
+    prog = ctx.program("gather.cl", scene=tree.scene, defines=program_defines(check))
     mf = cl.mem_flags
     ro = mf.READ_ONLY | mf.COPY_HOST_PTR
+    ebuf = cl.Buffer(ctx.cl, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=np.zeros(1, np.int32))
+    extra = (np.int32(n), ebuf) if check else ()
     bufs = [cl.Buffer(ctx.cl, ro, hostbuf=a) for a in (p4, n4, lo4, hi4, np.asarray(node_ids, np.int32))]
     out = np.empty(n, np.float32)
     out_box = np.empty(n, np.float32)
@@ -562,6 +624,7 @@ def bound_probe(ctx, solution, points, normals, node_ids, box_lo=None, box_hi=No
         *tree.bufs[:3],
         np.int32(tree.L),
         *tree.bufs[3:],
+        *extra,
         *bufs,
         np.int32(n),
         ob,
@@ -569,5 +632,10 @@ def bound_probe(ctx, solution, points, normals, node_ids, box_lo=None, box_hi=No
     )
     cl.enqueue_copy(ctx.queue, out, ob)
     cl.enqueue_copy(ctx.queue, out_box, obb)
+    if check:
+        err = np.zeros(1, np.int32)
+        cl.enqueue_copy(ctx.queue, err, ebuf)
+        ctx.queue.finish()
+        _check_report(err[0], [], "lightcut_bound_probe")
     ctx.queue.finish()
     return out, out_box

@@ -357,3 +357,31 @@ def test_cut_error_fraction_over_seeds(ctx, monkeypatch):
         fr.append(float(np.mean(np.abs(cut - ref)[lit] / ref[lit] <= eps)))
     print("within the threshold:", " ".join(f"{f:.2%}" for f in fr), f"pooled {np.mean(fr):.2%}")
     assert np.mean(fr) >= 0.975 and min(fr) >= 0.96
+
+
+@pytest.mark.parametrize("width,height,spp", [(16, 16, 4), (33, 17, 3), (7, 5, 1)])
+def test_kernel_stays_inside_its_buffers(ctx, monkeypatch, width, height, spp):
+    """The index-checking build (lightcut.CHECK: every index into the tree, the leaf slots, the points,
+    the cut heap and a group's sums against its array's size, and canaries after the output and stats
+    buffers, every entry of which must be written) over renders of a scene with occluders, at odd
+    image sizes (blocks of 2 x 2 pixels cut by the border) and spp 1/3/4. On the materials scene the
+    running total of a cut whose remaining terms are all occluded rounds below 0 at some receivers;
+    unclamped, the traversal then refines a leaf and reads nodes past the tree (the segfault under
+    xdist in test_consistency's AOV test, which renders this scene at 16 x 16 and 4 spp)."""
+    import radiosity_cl as rc
+
+    monkeypatch.setattr(lightcut, "CHECK", True)
+    from pathlib import Path
+
+    s = rc.load_file(Path(__file__).resolve().parents[1] / "data" / "render" / "materials_small.xml")
+    sol = ctx.solve(s, elements=100, seed=2, solver="jacobi")
+    for seed in range(3):
+        img, _ = api.render(
+            ctx, s, method="reichert", spp=spp, width=width, height=height, solution=sol, seed=seed
+        )
+        assert np.isfinite(img).all()
+    # the full cut and the one-point groups too (threshold 0, no sharing)
+    p = np.stack(np.meshgrid(np.linspace(-0.5, 0.5, 5), np.linspace(-0.5, 0.5, 5), [0.05]), -1).reshape(-1, 3)
+    nrm = np.tile([0.0, 0.0, 1.0], (len(p), 1))
+    for thr in (0.0, 0.02):
+        lightcut.gather_lightcut(ctx, sol, p, nrm, seed=4, threshold=thr)
