@@ -449,10 +449,27 @@ __kernel void lightcut_gather(BVH_PARAMS, LC_NODE_PARAMS,
      * leave it just below 0 where every remaining term is 0 (occluded): it is clamped, else
      * "0 > eps * total" would pop a leaf and read nodes 2k, 2k + 1 past the end of the tree. */
     float var = 0.0f;
+    bool fresh = false;
     for (;;) {
         const float lim = eps * fmax(total, 0.0f);
-        if (!(h.size > 0 && h.e[0].bound > 0.0f && (h.e[0].bound > lim || z * z * var > lim * lim)))
-            break;
+        if (!(h.size > 0 && h.e[0].bound > 0.0f && (h.e[0].bound > lim || z * z * var > lim * lim))) {
+            if (fresh)
+                break;
+            /* the running sums keep what cancellation left of the early, far larger terms (a near
+             * cluster's bound and estimate are orders of magnitude above the final ones): the stop
+             * is decided on sums taken afresh over the cut */
+            total = 0.0f;
+            var = 0.0f;
+            for (int i = 0; i < h.size; ++i) {
+                const LcEntry e = h.e[LC_H(i)];
+                const float phi = nodes_lo[LC_N(e.node)].w;
+                total += phi * e.gv;
+                var += e.bound < INFINITY ? e.bound * phi * e.g : 0.0f;
+            }
+            fresh = true;
+            continue;
+        }
+        fresh = false;
         if (h.size + 1 > LC_MAX_CUT) {
             capped = 1;
             break;
@@ -484,15 +501,26 @@ __kernel void lightcut_gather(BVH_PARAMS, LC_NODE_PARAMS,
         var = fmax(var, 0.0f);
     }
     if (G == 1) {
-        /* the clusters' terms afresh (their own representatives and rays): the terms that chose the
-         * cut would carry its stopping rule's bias (a high draw stops the refinement early). The
-         * leaves' terms are the same whoever draws them. */
+        /* The clusters' terms afresh: a representative leaf r drawn by power with a key of its own (the
+         * terms that chose the cut would carry its stopping rule's bias: a high draw stops the
+         * refinement early), and r's term as the full gather computes it, Lambert's formula times
+         * the visible fraction by r's own rays (Philox key: this point, r's key), scaled by
+         * Phi_k / Phi_r. Unbiased (P(r) = Phi_r / Phi_k), in [0, bound] (F_r / A_r is a mean of the
+         * kernel over r), and with the full gather's visibility samples: the cut's error against it
+         * is the clusters' sampling error alone, which the stopping rule bounds. The leaves' terms
+         * are already the full gather's. */
         float3 sum = (float3)(0.0f);
+        philox4x32_key_t key = {{seed_lo, seed_hi}};
         for (int i = 0; i < h.size; ++i) {
             LcEntry e = h.e[LC_H(i)];
-            if (e.node < L)
-                e = lc_entry(BVH_ARGS, LC_NODE_ARGS, x0, n0, e.node, e.node, seed_lo, seed_hi, key0 ^ 0x80000000u,
-                             samples, t0, &rays);
+            if (e.node < L) {
+                philox4x32_ctr_t ctr = {{key0 ^ 0x80000000u, (uint)e.node, 1u, 0u}};
+                e.rep = lc_sample_leaf(LC_NODE_ARGS, e.node, ctr, key);
+                const float g = lc_leaf_g(LC_NODE_ARGS, x0, n0, e.rep);
+                e.gv = g > 0.0f ? g * lc_leaf_v(BVH_ARGS, LC_NODE_ARGS, x0, n0, e.rep, seed_lo, seed_hi, key0,
+                                                samples, t0, &rays)
+                                : 0.0f;
+            }
             sum += (nodes_lo[LC_N(e.node)].w * e.gv) * leaf_wp[LC_S(e.rep)].xyz;
         }
         out[LC_P(p0)] = (float4)(sum, 0.0f);

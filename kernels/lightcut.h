@@ -18,7 +18,10 @@
  * - a cluster: a representative leaf r drawn by power (descending from k, child c with probability
  *   Phi_c / Phi_parent, so P(r) = Phi_r / Phi_k), a uniform point y on it and one shadow ray:
  *   Phi_k * (W_r / mean|W_r|) * cos_x cos_y / (pi |y - x|^2) * V(x, y) (unbiased: the pdf of y is
- *   Phi_r / (Phi_k A_r)).
+ *   Phi_r / (Phi_k A_r)). That is the term the traversal refines by; a cut of one point sums, for a
+ *   cluster, a representative drawn afresh and its full gather term (Lambert's formula, its own
+ *   rays) times Phi_k / Phi_r: unbiased too, and against the full gather with the same rays its error
+ *   is the clusters' sampling alone (lightcut_gather, gather.cl).
  * Every term and the node's true contribution lie in [0, bound] (lc_bound, mean channel), so
  * refining the node of largest bound until every bound is below eps * (the cut's total) keeps
  * each term's error below that (Walter et al.'s criterion). As there, a child that holds its

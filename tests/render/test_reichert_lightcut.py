@@ -174,8 +174,9 @@ def gather_points(ctx, scene, sol, size, spp):
 def test_cut_error_within_threshold_at_99_percent_of_pixels(ctx, monkeypatch, samples):
     """Against the full sum over the same leaves with the same rays (the cut refined to the leaves), the
     fraction of the Cornell box's pixels where the cut with the total-error test (confidence Z99) is
-    within the threshold (the issue's goal: 99%; see the assertion for what is measured). Walter et
-    al.'s per-node rule alone (confidence 0) bounds each term, not the sum: 82-93% (printed)."""
+    within the threshold: the issue's goal, 99%. A cluster's term is its representative leaf's full
+    gather term (same rays) scaled by power, so the difference is the cut's own sampling error. Walter
+    et al.'s per-node rule alone (confidence 0) bounds each term, not the sum (printed)."""
     scene, sol = cornell(ctx)
     p, n, _ = gather_points(ctx, scene, sol, 40, 1)
     monkeypatch.setattr(lightcut, "MAX_CUT", 2048)
@@ -195,11 +196,11 @@ def test_cut_error_within_threshold_at_99_percent_of_pixels(ctx, monkeypatch, sa
             f"confidence {z}: cut {st['cut_mean']:.0f} of {ref.size and sol.n_elements} elements, "
             f"{st['rays'] / len(p):.0f} rays a point; |error| <= {eps} at {frac[z]:.2%} of {lit.sum()} pixels"
         )
-    # The goal is 99%; measured (40 x 40 pixels, 1490 lit): 98.1% unoccluded, 96.0% with rays, where the
-    # full sum's own visibility noise (one ray a leaf) against the clusters' representative rays adds a
-    # tail the cut's test does not see. Asserted a point below what was measured, so that a bound or
-    # traversal that breaks (93% and less with the per-node rule alone) fails.
-    assert frac[lightcut.Z99] >= (0.97 if samples == 0 else 0.95)
+    # The goal, 99%. Measured (40 x 40 pixels, 1490 lit; seed 5 and pooled over seeds 100-109): 100%
+    # unoccluded and with rays; the per-node rule alone 98.7% / 89.7% (seed 5) and 91.6% (pooled).
+    # Asserted above the goal, at 99.5%: with the stop decided on the running sums (cancellation
+    # left in them) it was 99.26% with rays, a bound that holds only just.
+    assert frac[lightcut.Z99] >= 0.995
     assert frac[lightcut.Z99] > frac[0.0]
 
 
@@ -339,24 +340,36 @@ def test_bent_clusters_gather_from_their_triangles(ctx, rng):
 
 
 @pytest.mark.slow
-def test_cut_error_fraction_over_seeds(ctx, monkeypatch):
+@pytest.mark.parametrize("samples", [0, 1])
+def test_cut_error_fraction_over_seeds(ctx, monkeypatch, samples):
     """The fraction of test_cut_error_within_threshold_at_99_percent_of_pixels over independent seeds
-    (unoccluded, where the comparison is exact): how often a cut with the total-error test misses the
-    threshold. Printed per seed; asserted on the pooled fraction and the worst seed."""
+    (with rays: the full gather and the cut with the same seed, so the same visibility samples): how
+    often a cut with the total-error test misses the threshold. Printed per seed; asserted on the
+    pooled fraction and the worst seed (measured: 100% at every seed, 10 x 1490 pixels)."""
     scene, sol = cornell(ctx)
     p, n, _ = gather_points(ctx, scene, sol, 40, 1)
-    monkeypatch.setattr(lightcut, "MAX_CUT", 2048)
-    ref = lightcut.gather_lightcut(ctx, sol, p, n, threshold=0.0, visibility_samples=0)[0].mean(1)
-    lit = ref > 1e-3 * np.median(ref)
     eps = lightcut.DEFAULT_THRESHOLD
     fr = []
     for seed in range(10):
+        monkeypatch.setattr(lightcut, "MAX_CUT", 2048)
+        ref = lightcut.gather_lightcut(
+            ctx, sol, p, n, seed=1000 + seed, threshold=0.0, visibility_samples=samples
+        )[0].mean(1)
+        monkeypatch.setattr(lightcut, "MAX_CUT", 512)
+        lit = ref > 1e-3 * np.median(ref)
         cut = lightcut.gather_lightcut(
-            ctx, sol, p, n, seed=1000 + seed, threshold=eps, confidence=lightcut.Z99, visibility_samples=0
+            ctx,
+            sol,
+            p,
+            n,
+            seed=1000 + seed,
+            threshold=eps,
+            confidence=lightcut.Z99,
+            visibility_samples=samples,
         )[0].mean(1)
         fr.append(float(np.mean(np.abs(cut - ref)[lit] / ref[lit] <= eps)))
     print("within the threshold:", " ".join(f"{f:.2%}" for f in fr), f"pooled {np.mean(fr):.2%}")
-    assert np.mean(fr) >= 0.975 and min(fr) >= 0.96
+    assert np.mean(fr) >= 0.997 and min(fr) >= 0.993
 
 
 @pytest.mark.parametrize("width,height,spp", [(16, 16, 4), (33, 17, 3), (7, 5, 1)])
