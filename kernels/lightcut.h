@@ -32,7 +32,7 @@
 #define LC_MAX_CUT 512              /* cut entries held per traversal (the heap's size) */
 #endif
 #ifndef LC_MAX_GROUP
-#define LC_MAX_GROUP 64             /* receiver points sharing one cut */
+#define LC_MAX_GROUP 256            /* receiver points sharing one cut */
 #endif
 #ifndef LC_NEAR_FACTOR
 #define LC_NEAR_FACTOR 2.0f         /* a shared cut's leaves get Lambert's formula within this * sqrt(A) */

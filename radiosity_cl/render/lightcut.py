@@ -55,8 +55,12 @@ DEFAULT_THRESHOLD = 0.02
 Z99 = 2.576
 #: cut entries per traversal (kernels/lightcut.h LC_MAX_CUT; Walter et al. cap cuts at 1000)
 MAX_CUT = 512
-#: receiver points sharing one cut at most (LC_MAX_GROUP)
-MAX_GROUP = 64
+#: receiver points sharing one cut at most (the kernel's LC_MAX_GROUP)
+GROUP_CAPACITY = 256
+#: receiver points sharing one cut by default. Larger groups share a traversal and its rays among more
+#: points but spread one cut's noise over more of the image: on a furnace (all light gathered, 8 x 8 at
+#: 64 spp) the image mean's standard error is 0.074% / 0.126% / 0.184% at 64 / 128 / 256
+MAX_GROUP = 128
 #: work-items per work-group
 LOCAL = 8
 #: cone half-angles are widened by this (radians) so that float32 normals stay inside them
@@ -304,16 +308,30 @@ def prepare_lightcut(ctx, solution) -> LightTree:
     return ctx.device_scene.put("lightcut", solution, key, _upload(ctx, solution))
 
 
-#: pixels per side of the blocks whose samples share a cut in the renderer (:func:`pixel_groups`)
+#: pixels per side of the blocks whose samples share a cut in the renderer (:func:`pixel_groups`), at
+#: least and at most; between them a block holds about MAX_GROUP samples
 BLOCK = 2
+BLOCK_MAX = 16
 
 
-def pixel_groups(pixel, width, block=BLOCK):
+def pixel_groups(pixel, width, block=None):
     """Group ids for points of the given pixels (row-major index, image *width*): blocks of
     *block* x *block* neighbouring pixels share a cut (Walter et al.'s reconstruction cuts
     reuse a cut across nearby pixels where its bounds hold: here the bounds are taken over all
-    the block's points, so they hold by construction)."""
-    pixel = np.asarray(pixel, np.int64)
+    the block's points, so they hold by construction). *block* None: the power of two in
+    [BLOCK, BLOCK_MAX] nearest to sqrt(MAX_GROUP / samples per pixel), so that a block's samples
+    fill about one group (a cut's traversal and its rays are shared by all of them; on the Cornell
+    box at 64 x 64 the 2 x 2 blocks at 16 spp cost 2.3x the CPU time at the same relMSE)."""
+    pixel = np.asarray(pixel, np.int64).reshape(-1)
+    if block is None:
+        if len(pixel) == 0:
+            return pixel.copy()
+        ordered = len(pixel) < 2 or bool(np.all(pixel[1:] >= pixel[:-1]))
+        n_pix = int(np.count_nonzero(np.diff(pixel))) + 1 if ordered else len(np.unique(pixel))
+        per = len(pixel) / n_pix
+        block = 2 ** round(0.5 * np.log2(max(MAX_GROUP / per, 1.0)))
+        block = int(min(max(block, BLOCK), BLOCK_MAX))
+    block = int(block)
     px, py = pixel % int(width), pixel // int(width)
     return (py // block) * (-(-int(width) // block)) + px // block
 
@@ -335,8 +353,18 @@ def coherent_groups(tree, groups, points, normals):
     n = np.asarray(normals)
     ax = np.argmax(np.abs(n), axis=1)
     side = 2 * ax + (n[np.arange(len(n)), ax] > 0)
-    keys = np.stack([np.asarray(groups, np.int64), side, c[:, 0], c[:, 1], c[:, 2]], 1)
-    return np.unique(keys, axis=0, return_inverse=True)[1].reshape(-1)
+    # one int64 key per point ordered as the rows (group, side, cell x, y, z) are, lexicographically:
+    # cells take 4 bits each (-1 .. COHERENCE_CELLS + 1, offset by 1), sides 3; np.unique over it is a
+    # 1-d sort, where over the rows it sorts a structured view (10x slower at 64 spp)
+    bits = max(int(COHERENCE_CELLS + 2).bit_length(), 1)
+    g = np.asarray(groups, np.int64).reshape(-1)
+    if len(g) and (g.min() < 0 or int(g.max()) >= 1 << (62 - 3 - 3 * bits)):
+        keys = np.stack([g, side, c[:, 0], c[:, 1], c[:, 2]], 1)
+        return np.unique(keys, axis=0, return_inverse=True)[1].reshape(-1)
+    key = g
+    for part in (side, c[:, 0] + 1, c[:, 1] + 1, c[:, 2] + 1):
+        key = (key << (3 if part is side else bits)) | part
+    return np.unique(key, return_inverse=True)[1].reshape(-1)
 
 
 def group_starts(groups, P, max_group=MAX_GROUP):
@@ -377,7 +405,7 @@ def program_defines(check=None):
         RCL_GATHER_VISIBILITY=1,
         RCL_LIGHTCUT=1,
         LC_MAX_CUT=MAX_CUT,
-        LC_MAX_GROUP=MAX_GROUP,
+        LC_MAX_GROUP=GROUP_CAPACITY,
         **({"LC_CHECK": 1} if check else {}),
     )
 
@@ -402,7 +430,7 @@ def gather_lightcut(
     threshold=DEFAULT_THRESHOLD,
     groups=None,
     times=None,
-    max_group=MAX_GROUP,
+    max_group=None,
     confidence=0.0,
 ):
     """Indirect irradiance at host *points* (P, 3) with unit *normals* through a lightcut: float32
@@ -415,8 +443,9 @@ def gather_lightcut(
         raise RadiosityError(f"gather: lightcut threshold must be >= 0, got {threshold}")
     if not (np.isfinite(confidence) and confidence >= 0):
         raise RadiosityError(f"gather: lightcut confidence must be >= 0, got {confidence}")
-    if not (1 <= int(max_group) <= MAX_GROUP):
-        raise RadiosityError(f"gather: max_group must be in [1, {MAX_GROUP}], got {max_group}")
+    max_group = MAX_GROUP if max_group is None else max_group
+    if not (1 <= int(max_group) <= GROUP_CAPACITY):
+        raise RadiosityError(f"gather: max_group must be in [1, {GROUP_CAPACITY}], got {max_group}")
     points = np.asarray(points, np.float32).reshape(-1, 3)
     normals = np.asarray(normals, np.float64).reshape(-1, 3)
     if normals.shape != points.shape:
