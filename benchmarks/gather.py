@@ -19,9 +19,10 @@ only, no transfers); each figure is the median of --repeat interleaved runs.
      size and its error against the full gather (same seed) at each threshold, one point per cut and
      16 points (4 x 4 neighbours on the floor) sharing one;
   5. with --renders: whole renders of the Cornell box (64 x 64, against the committed Mitsuba
-     reference): time and relMSE of two-pass, of reichert with the full gather and with the
-     lightcut at several spp, and each reichert row's time over two-pass's time at the same relMSE
-     (two-pass's time interpolated log-log in relMSE between its spp levels), all in one run.
+     reference): CPU time (the fastest of 3 interleaved rounds) and relMSE of two-pass, of reichert
+     with the full gather and with the lightcut at several spp, and each reichert row's CPU time over
+     two-pass's at the same relMSE (two-pass's interpolated log-log in relMSE between its spp
+     levels), all in one run.
 
     python benchmarks/gather.py [--points 65536] [--elements 4096] [--repeat 3] [--device D] [--json F]
     python benchmarks/gather.py --smoke   # tiny sizes, one repeat: seconds (the test suite)
@@ -389,32 +390,48 @@ def render_section(ctx, smoke=False):
     for method, spp, thr in plan:
         kw = {} if method != "reichert" else {"lightcut_threshold": None if thr == "full" else thr}
         api.render(ctx, scene, method=method, solution=sol, spp=spp, width=size, height=size, seed=99, **kw)
-        t0 = time.perf_counter()
-        img, aux = api.render(
-            ctx, scene, method=method, solution=sol, spp=spp, width=size, height=size, seed=7, info=True, **kw
-        )
-        sec = time.perf_counter() - t0
-        g = aux["_info"].gather or {}
-        rows.append(dict(method=method, spp=spp, gather=thr, seconds=sec, relmse=relmse(img, ref), cut=g))
-    tp = sorted((r["relmse"], r["seconds"]) for r in rows if r["method"] == "two-pass")
+        rows.append(dict(method=method, spp=spp, gather=thr, seconds=np.inf, cpu_seconds=np.inf, kw=kw))
+    # interleaved rounds, each row's fastest: a shared machine slows every row alike. CPU time is the
+    # process's (the device's worker threads included), what the ratios use; wall time is printed too
+    for _ in range(1 if smoke else 3):
+        for r in rows:
+            t0, c0 = time.perf_counter(), time.process_time()
+            img, aux = api.render(
+                ctx,
+                scene,
+                method=r["method"],
+                solution=sol,
+                spp=r["spp"],
+                width=size,
+                height=size,
+                seed=7,
+                info=True,
+                **r["kw"],
+            )
+            r["seconds"] = min(r["seconds"], time.perf_counter() - t0)
+            r["cpu_seconds"] = min(r["cpu_seconds"], time.process_time() - c0)
+            r.update(relmse=relmse(img, ref), cut=aux["_info"].gather or {})
+    tp = sorted((r["relmse"], r["cpu_seconds"]) for r in rows if r["method"] == "two-pass")
     for r in rows:
+        del r["kw"]
         ratio = None
-        if r["method"] == "reichert" and len(tp) > 1:  # two-pass's time at this relMSE, log-log
+        if r["method"] == "reichert" and len(tp) > 1:  # two-pass's CPU time at this relMSE, log-log
             e, t = np.log([x[0] for x in tp]), np.log([x[1] for x in tp])
             t_eq = float(np.exp(np.interp(np.log(r["relmse"]), e, t)))  # clamped outside its range
-            ratio = r["seconds"] / t_eq
+            ratio = r["cpu_seconds"] / t_eq
         r["x_two_pass_at_equal_relmse"] = ratio
         cut = r["cut"]
         extra = (
-            f", cut {cut['cut_mean']:.0f}, {cut['rays'] / size**2:.0f} gather rays a pixel"
+            f", cut {cut['cut_mean']:.0f}, {cut['points'] / max(cut['cuts'], 1):.0f} points a cut, "
+            f"{cut['rays'] / size**2:.0f} gather rays a pixel"
             if cut.get("cuts")
             else ""
         )
-        rs = f", {ratio:.1f}x two-pass's time at equal relMSE" if ratio else ""
+        rs = f", {ratio:.1f}x two-pass's CPU time at equal relMSE" if ratio else ""
         print(
             f"render cornell_box {size}x{size} {r['method']} {r['spp']} spp"
-            f"{'' if r['gather'] is None else ' gather ' + str(r['gather'])}: {r['seconds']:.2f} s, "
-            f"relMSE {r['relmse']:.5f}{rs}{extra}"
+            f"{'' if r['gather'] is None else ' gather ' + str(r['gather'])}: {r['cpu_seconds']:.2f} s CPU "
+            f"({r['seconds']:.2f} s wall), relMSE {r['relmse']:.5f}{rs}{extra}"
         )
     return rows
 
