@@ -520,6 +520,7 @@ def _reichert_pass(
                     ctx, solution, g[idx, 0, :3], g[idx, 1, :3], seed=int(seed) & 0x7FFFFFFF
                 )
             else:
+                groups, max_group = _lightcut.render_groups(idx // max(int(chunk), 1), width)
                 Hg, st = _lightcut.gather_lightcut(
                     ctx,
                     solution,
@@ -527,7 +528,8 @@ def _reichert_pass(
                     g[idx, 1, :3],
                     seed=int(seed) & 0x7FFFFFFF,
                     threshold=threshold,
-                    groups=_lightcut.pixel_groups(idx // max(int(chunk), 1), width),
+                    groups=groups,
+                    max_group=max_group,
                 )
                 _lightcut.accumulate(stats, st)
         rays = sum(int(r.rays) for r in ctx.launcher.records[n0:])

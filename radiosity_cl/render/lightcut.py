@@ -57,9 +57,9 @@ Z99 = 2.576
 MAX_CUT = 512
 #: receiver points sharing one cut at most (the kernel's LC_MAX_GROUP)
 GROUP_CAPACITY = 256
-#: receiver points sharing one cut by default. Larger groups share a traversal and its rays among more
-#: points but spread one cut's noise over more of the image: on a furnace (all light gathered, 8 x 8 at
-#: 64 spp) the image mean's standard error is 0.074% / 0.126% / 0.184% at 64 / 128 / 256
+#: receiver points sharing one cut by default (see :func:`pixel_groups` for how the renderer fills
+#: them). Larger groups share a traversal and its rays among more points but spread one cut's noise
+#: over more of the image
 MAX_GROUP = 128
 #: work-items per work-group
 LOCAL = 8
@@ -308,29 +308,47 @@ def prepare_lightcut(ctx, solution) -> LightTree:
     return ctx.device_scene.put("lightcut", solution, key, _upload(ctx, solution))
 
 
-#: pixels per side of the blocks whose samples share a cut in the renderer (:func:`pixel_groups`), at
-#: least and at most; between them a block holds about MAX_GROUP samples
+#: pixels per side of the blocks whose samples share a cut in the renderer (:func:`render_groups`), at
+#: least and at most
 BLOCK = 2
 BLOCK_MAX = 16
 
 
-def pixel_groups(pixel, width, block=None):
+def samples_per_pixel(pixel):
+    """The most points any pixel id in *pixel* has (others lose the samples that found no surface to
+    gather at)."""
+    pixel = np.asarray(pixel, np.int64).reshape(-1)
+    if len(pixel) == 0:
+        return 0
+    if len(pixel) < 2 or bool(np.all(pixel[1:] >= pixel[:-1])):
+        return int(np.diff(np.flatnonzero(np.diff(pixel, prepend=-1, append=pixel[-1] + 1))).max())
+    return int(np.unique(pixel, return_counts=True)[1].max())
+
+
+def render_groups(pixel, width):
+    """The renderer's sharing for points of the given pixels: (group ids of :func:`pixel_groups`,
+    the points a cut serves at most, for :func:`gather_lightcut`'s *max_group*). With s samples
+    per pixel the block is the largest power of two in [BLOCK, BLOCK_MAX] whose block holds at most
+    2 MAX_GROUP samples, and a cut serves MAX_GROUP points, or MAX_GROUP / 2 where s >= MAX_GROUP / 2.
+    A cut's traversal and rays then serve many points at low spp (Cornell box 64 x 64, 16 spp:
+    2 x 2 blocks and 64 points a cut take 1.7x the CPU time at the same relMSE), while at high spp
+    a cut covers about a pixel, so that a pixel's share of a cut's noise keeps falling with spp and
+    no cut's error spreads over several pixels (the gathered furnace's image mean at 64 spp:
+    standard error 0.074% with 64 points a cut, 0.126% with 128)."""
+    s = samples_per_pixel(pixel)
+    block = BLOCK
+    while 2 * block <= BLOCK_MAX and (2 * block) ** 2 * s <= 2 * MAX_GROUP:
+        block *= 2
+    cap = MAX_GROUP if s < MAX_GROUP / 2 else max(MAX_GROUP // 2, 1)
+    return pixel_groups(pixel, width, block), cap
+
+
+def pixel_groups(pixel, width, block=BLOCK):
     """Group ids for points of the given pixels (row-major index, image *width*): blocks of
     *block* x *block* neighbouring pixels share a cut (Walter et al.'s reconstruction cuts
     reuse a cut across nearby pixels where its bounds hold: here the bounds are taken over all
-    the block's points, so they hold by construction). *block* None: the power of two in
-    [BLOCK, BLOCK_MAX] nearest to sqrt(MAX_GROUP / samples per pixel), so that a block's samples
-    fill about one group (a cut's traversal and its rays are shared by all of them; on the Cornell
-    box at 64 x 64 the 2 x 2 blocks at 16 spp cost 2.3x the CPU time at the same relMSE)."""
+    the block's points, so they hold by construction)."""
     pixel = np.asarray(pixel, np.int64).reshape(-1)
-    if block is None:
-        if len(pixel) == 0:
-            return pixel.copy()
-        ordered = len(pixel) < 2 or bool(np.all(pixel[1:] >= pixel[:-1]))
-        n_pix = int(np.count_nonzero(np.diff(pixel))) + 1 if ordered else len(np.unique(pixel))
-        per = len(pixel) / n_pix
-        block = 2 ** round(0.5 * np.log2(max(MAX_GROUP / per, 1.0)))
-        block = int(min(max(block, BLOCK), BLOCK_MAX))
     block = int(block)
     px, py = pixel % int(width), pixel // int(width)
     return (py // block) * (-(-int(width) // block)) + px // block
