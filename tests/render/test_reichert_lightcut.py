@@ -377,7 +377,8 @@ def test_kernel_stays_inside_its_buffers(ctx, monkeypatch, width, height, spp):
     """The index-checking build (lightcut.CHECK: every index into the tree, the leaf slots, the points,
     the cut heap and a group's sums against its array's size, and canaries after the output and stats
     buffers, every entry of which must be written) over renders of a scene with occluders, at odd
-    image sizes (blocks of 2 x 2 pixels cut by the border) and spp 1/3/4. On the materials scene the
+    image sizes (pixel blocks cut by the border; at 4 spp 8 x 8 blocks, groups of 128 points
+    bounded over their box) and spp 1/3/4. On the materials scene the
     running total of a cut whose remaining terms are all occluded rounds below 0 at some receivers;
     unclamped, the traversal then refines a leaf and reads nodes past the tree (the segfault under
     xdist in test_consistency's AOV test, which renders this scene at 16 x 16 and 4 spp)."""
