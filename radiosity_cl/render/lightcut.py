@@ -55,8 +55,12 @@ DEFAULT_THRESHOLD = 0.02
 Z99 = 2.576
 #: cut entries per traversal (kernels/lightcut.h LC_MAX_CUT; Walter et al. cap cuts at 1000)
 MAX_CUT = 512
-#: receiver points sharing one cut at most (LC_MAX_GROUP)
-MAX_GROUP = 64
+#: receiver points sharing one cut at most (the kernel's LC_MAX_GROUP)
+GROUP_CAPACITY = 256
+#: receiver points sharing one cut by default (see :func:`pixel_groups` for how the renderer fills
+#: them). Larger groups share a traversal and its rays among more points but spread one cut's noise
+#: over more of the image
+MAX_GROUP = 128
 #: work-items per work-group
 LOCAL = 8
 #: cone half-angles are widened by this (radians) so that float32 normals stay inside them
@@ -304,8 +308,39 @@ def prepare_lightcut(ctx, solution) -> LightTree:
     return ctx.device_scene.put("lightcut", solution, key, _upload(ctx, solution))
 
 
-#: pixels per side of the blocks whose samples share a cut in the renderer (:func:`pixel_groups`)
+#: pixels per side of the blocks whose samples share a cut in the renderer (:func:`render_groups`), at
+#: least and at most
 BLOCK = 2
+BLOCK_MAX = 16
+
+
+def samples_per_pixel(pixel):
+    """The most points any pixel id in *pixel* has (others lose the samples that found no surface to
+    gather at)."""
+    pixel = np.asarray(pixel, np.int64).reshape(-1)
+    if len(pixel) == 0:
+        return 0
+    if len(pixel) < 2 or bool(np.all(pixel[1:] >= pixel[:-1])):
+        return int(np.diff(np.flatnonzero(np.diff(pixel, prepend=-1, append=pixel[-1] + 1))).max())
+    return int(np.unique(pixel, return_counts=True)[1].max())
+
+
+def render_groups(pixel, width):
+    """The renderer's sharing for points of the given pixels: (group ids of :func:`pixel_groups`,
+    the points a cut serves at most, for :func:`gather_lightcut`'s *max_group*). With s samples
+    per pixel the block is the largest power of two in [BLOCK, BLOCK_MAX] whose block holds at most
+    2 MAX_GROUP samples, and a cut serves MAX_GROUP points, or MAX_GROUP / 2 where s >= MAX_GROUP / 2.
+    A cut's traversal and rays then serve many points at low spp (Cornell box 64 x 64, 16 spp:
+    2 x 2 blocks and 64 points a cut take 1.7x the CPU time at the same relMSE), while at high spp
+    a cut covers about a pixel, so that a pixel's share of a cut's noise keeps falling with spp and
+    no cut's error spreads over several pixels (the gathered furnace's image mean at 64 spp:
+    standard error 0.074% with 64 points a cut, 0.126% with 128)."""
+    s = samples_per_pixel(pixel)
+    block = BLOCK
+    while 2 * block <= BLOCK_MAX and (2 * block) ** 2 * s <= 2 * MAX_GROUP:
+        block *= 2
+    cap = MAX_GROUP if s < MAX_GROUP / 2 else max(MAX_GROUP // 2, 1)
+    return pixel_groups(pixel, width, block), cap
 
 
 def pixel_groups(pixel, width, block=BLOCK):
@@ -313,7 +348,8 @@ def pixel_groups(pixel, width, block=BLOCK):
     *block* x *block* neighbouring pixels share a cut (Walter et al.'s reconstruction cuts
     reuse a cut across nearby pixels where its bounds hold: here the bounds are taken over all
     the block's points, so they hold by construction)."""
-    pixel = np.asarray(pixel, np.int64)
+    pixel = np.asarray(pixel, np.int64).reshape(-1)
+    block = int(block)
     px, py = pixel % int(width), pixel // int(width)
     return (py // block) * (-(-int(width) // block)) + px // block
 
@@ -335,8 +371,18 @@ def coherent_groups(tree, groups, points, normals):
     n = np.asarray(normals)
     ax = np.argmax(np.abs(n), axis=1)
     side = 2 * ax + (n[np.arange(len(n)), ax] > 0)
-    keys = np.stack([np.asarray(groups, np.int64), side, c[:, 0], c[:, 1], c[:, 2]], 1)
-    return np.unique(keys, axis=0, return_inverse=True)[1].reshape(-1)
+    # one int64 key per point ordered as the rows (group, side, cell x, y, z) are, lexicographically:
+    # cells take 4 bits each (-1 .. COHERENCE_CELLS + 1, offset by 1), sides 3; np.unique over it is a
+    # 1-d sort, where over the rows it sorts a structured view (10x slower at 64 spp)
+    bits = max(int(COHERENCE_CELLS + 2).bit_length(), 1)
+    g = np.asarray(groups, np.int64).reshape(-1)
+    if len(g) and (g.min() < 0 or int(g.max()) >= 1 << (62 - 3 - 3 * bits)):
+        keys = np.stack([g, side, c[:, 0], c[:, 1], c[:, 2]], 1)
+        return np.unique(keys, axis=0, return_inverse=True)[1].reshape(-1)
+    key = g
+    for part in (side, c[:, 0] + 1, c[:, 1] + 1, c[:, 2] + 1):
+        key = (key << (3 if part is side else bits)) | part
+    return np.unique(key, return_inverse=True)[1].reshape(-1)
 
 
 def group_starts(groups, P, max_group=MAX_GROUP):
@@ -358,10 +404,38 @@ def group_starts(groups, P, max_group=MAX_GROUP):
     return np.concatenate([starts, [P]]).astype(np.int32)
 
 
-def program_defines():
+#: build the index-checking kernels (kernels/lightcut.h LC_CHECK) and guard the launch's output
+#: buffers with canaries: a test switch; a violation raises :class:`LightcutCheckError`
+CHECK = False
+#: float4 / int4 canary entries after each output buffer in the checking build
+CANARY = 64
+_CANARY_WORD = np.uint32(0x7FC0DEAD)  # a NaN payload no kernel computes
+_CHECK_BITS = ("node", "leaf slot", "point", "cut heap", "group slot", "group index")
+
+
+class LightcutCheckError(RadiosityError):
+    """An index out of range or a canary overwritten in the checking build (:data:`CHECK`)."""
+
+
+def program_defines(check=None):
+    check = CHECK if check is None else check
     return _gather.program_defines(
-        RCL_GATHER_VISIBILITY=1, RCL_LIGHTCUT=1, LC_MAX_CUT=MAX_CUT, LC_MAX_GROUP=MAX_GROUP
+        RCL_GATHER_VISIBILITY=1,
+        RCL_LIGHTCUT=1,
+        LC_MAX_CUT=MAX_CUT,
+        LC_MAX_GROUP=GROUP_CAPACITY,
+        **({"LC_CHECK": 1} if check else {}),
     )
+
+
+def _check_report(err, canaries, what):
+    bits = [name for i, name in enumerate(_CHECK_BITS) if int(err) >> i & 1]
+    bad = [name for name, ok in canaries if not ok]
+    if bits or bad:
+        raise LightcutCheckError(
+            f"{what}: index out of range ({', '.join(bits) or 'none'}); "
+            f"canaries overwritten ({', '.join(bad) or 'none'})"
+        )
 
 
 def gather_lightcut(
@@ -374,7 +448,7 @@ def gather_lightcut(
     threshold=DEFAULT_THRESHOLD,
     groups=None,
     times=None,
-    max_group=MAX_GROUP,
+    max_group=None,
     confidence=0.0,
 ):
     """Indirect irradiance at host *points* (P, 3) with unit *normals* through a lightcut: float32
@@ -387,8 +461,9 @@ def gather_lightcut(
         raise RadiosityError(f"gather: lightcut threshold must be >= 0, got {threshold}")
     if not (np.isfinite(confidence) and confidence >= 0):
         raise RadiosityError(f"gather: lightcut confidence must be >= 0, got {confidence}")
-    if not (1 <= int(max_group) <= MAX_GROUP):
-        raise RadiosityError(f"gather: max_group must be in [1, {MAX_GROUP}], got {max_group}")
+    max_group = MAX_GROUP if max_group is None else max_group
+    if not (1 <= int(max_group) <= GROUP_CAPACITY):
+        raise RadiosityError(f"gather: max_group must be in [1, {GROUP_CAPACITY}], got {max_group}")
     points = np.asarray(points, np.float32).reshape(-1, 3)
     normals = np.asarray(normals, np.float64).reshape(-1, 3)
     if normals.shape != points.shape:
@@ -439,7 +514,8 @@ def gather_lightcut(
     if times is not None:
         pts4[:, 3] = times
     bvh = raycast.device_bvh(ctx, tree.scene)
-    prog = ctx.program("gather.cl", scene=tree.scene, defines=program_defines())
+    check = bool(CHECK)
+    prog = ctx.program("gather.cl", scene=tree.scene, defines=program_defines(check))
     kern = ctx.kernel(prog, "lightcut_gather")
     mf = cl.mem_flags
     n_groups = len(starts) - 1
@@ -454,9 +530,18 @@ def gather_lightcut(
         pbuf = cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=pts4[a:b])
         nbuf = cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=nrm4[a:b])
         gbuf = cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=gs)
-        obuf = cl.Buffer(ctx.cl, mf.WRITE_ONLY, 16 * (b - a))
-        sbuf = cl.Buffer(ctx.cl, mf.WRITE_ONLY, 16 * (g1 - g0))
         ng = g1 - g0
+        if check:  # every output entry and CANARY more after it preset to the canary word
+            fill_o = np.full((b - a + CANARY, 4), _CANARY_WORD, np.uint32)
+            fill_s = np.full((ng + CANARY, 4), _CANARY_WORD, np.uint32)
+            obuf = cl.Buffer(ctx.cl, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=fill_o)
+            sbuf = cl.Buffer(ctx.cl, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=fill_s)
+            ebuf = cl.Buffer(ctx.cl, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=np.zeros(1, np.int32))
+            extra = (np.int32(b - a), ebuf)
+        else:
+            obuf = cl.Buffer(ctx.cl, mf.WRITE_ONLY, 16 * (b - a))
+            sbuf = cl.Buffer(ctx.cl, mf.WRITE_ONLY, 16 * (g1 - g0))
+            extra = ()
         ev = ctx.launch(
             "lightcut gather",
             kern,
@@ -466,6 +551,7 @@ def gather_lightcut(
             *tree.bufs[:3],
             np.int32(tree.L),
             *tree.bufs[3:],
+            *extra,
             pbuf,
             nbuf,
             gbuf,
@@ -481,9 +567,29 @@ def gather_lightcut(
             sbuf,
         )
         record = ctx.launcher.records[-1]
-        cl.enqueue_copy(ctx.queue, res[a:b], obuf, wait_for=[ev])
-        cl.enqueue_copy(ctx.queue, st[g0:g1], sbuf, wait_for=[ev])
-        ctx.queue.finish()
+        if check:
+            cl.enqueue_copy(ctx.queue, fill_o, obuf, wait_for=[ev])
+            cl.enqueue_copy(ctx.queue, fill_s, sbuf, wait_for=[ev])
+            err = np.zeros(1, np.int32)
+            cl.enqueue_copy(ctx.queue, err, ebuf, wait_for=[ev])
+            ctx.queue.finish()
+            tail_ok = lambda f: bool(np.all(f[-CANARY:] == _CANARY_WORD))  # noqa: E731
+            _check_report(
+                err[0],
+                [
+                    ("after the output", tail_ok(fill_o)),
+                    ("after the stats", tail_ok(fill_s)),
+                    ("unwritten output", not np.any(fill_o[:-CANARY] == _CANARY_WORD)),
+                    ("unwritten stats", not np.any(fill_s[:-CANARY] == _CANARY_WORD)),
+                ],
+                "lightcut_gather",
+            )
+            res[a:b] = fill_o[:-CANARY].view(np.float32)
+            st[g0:g1] = fill_s[:-CANARY].view(np.int32)
+        else:
+            cl.enqueue_copy(ctx.queue, res[a:b], obuf, wait_for=[ev])
+            cl.enqueue_copy(ctx.queue, st[g0:g1], sbuf, wait_for=[ev])
+            ctx.queue.finish()
         record.rays = int(st[g0:g1, 1].sum(dtype=np.int64))
     if perm is None:
         out[:] = res[:, :3]
@@ -546,9 +652,12 @@ def bound_probe(ctx, solution, points, normals, node_ids, box_lo=None, box_hi=No
     lo4[:, :3] = points if box_lo is None else box_lo
     hi4[:, :3] = points if box_hi is None else box_hi
     lo4[:, 3] = 1.0 if cone_cos is None else cone_cos
-    prog = ctx.program("gather.cl", scene=tree.scene, defines=program_defines())
+    check = bool(CHECK)
+    prog = ctx.program("gather.cl", scene=tree.scene, defines=program_defines(check))
     mf = cl.mem_flags
     ro = mf.READ_ONLY | mf.COPY_HOST_PTR
+    ebuf = cl.Buffer(ctx.cl, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=np.zeros(1, np.int32))
+    extra = (np.int32(n), ebuf) if check else ()
     bufs = [cl.Buffer(ctx.cl, ro, hostbuf=a) for a in (p4, n4, lo4, hi4, np.asarray(node_ids, np.int32))]
     out = np.empty(n, np.float32)
     out_box = np.empty(n, np.float32)
@@ -562,6 +671,7 @@ def bound_probe(ctx, solution, points, normals, node_ids, box_lo=None, box_hi=No
         *tree.bufs[:3],
         np.int32(tree.L),
         *tree.bufs[3:],
+        *extra,
         *bufs,
         np.int32(n),
         ob,
@@ -569,5 +679,10 @@ def bound_probe(ctx, solution, points, normals, node_ids, box_lo=None, box_hi=No
     )
     cl.enqueue_copy(ctx.queue, out, ob)
     cl.enqueue_copy(ctx.queue, out_box, obb)
+    if check:
+        err = np.zeros(1, np.int32)
+        cl.enqueue_copy(ctx.queue, err, ebuf)
+        ctx.queue.finish()
+        _check_report(err[0], [], "lightcut_bound_probe")
     ctx.queue.finish()
     return out, out_box
