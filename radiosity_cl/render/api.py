@@ -177,7 +177,10 @@ def render(
         defines["RCL_AOVS"] = 1
     if cam.shutter_close <= cam.shutter_open:
         defines["RCL_SHUTTER_CLOSED"] = 1
-    feats = scene.features() | geo.features()
+    # the light tree is a property of the geometry traced (buffers.scene_buffers builds the emitter
+    # tables from geo's triangles): a radiosity mesh cuts the emitters into more triangles, past the
+    # tree's limit where the scene's own are within it, and then its tables are the power CDF
+    feats = (scene.features() - {"lighttree"}) | geo.features()
 
     defines.update(feature_defines(feats))
     t0 = time.perf_counter()
