@@ -95,7 +95,16 @@ inline int st_fixed(float v) { return v >= 0.0f ? (int)(v + 0.5f) : -(int)(0.5f 
  * Where the ray lands: element_hit.h (the scene's BVH, the element lookup, and the chain on through
  * mirror, glossy and dielectric lobes with its RGB throughput Td, as the stored-F pass). Only the
  * straight line to the first deposit (ext_d == 0) is carried both ways; a deposit reached by way of
- * a non-diffuse scattering carries the source's radiosity one way (its reverse is j's own chain). */
+ * a non-diffuse scattering carries the source's radiosity one way (its reverse is j's own chain).
+ * stream's bits from ST_STREAM_BITS up select which deposits a launch keeps (ST_KEEP_*; the counter
+ * takes the low bits only, so the selections of one shot trace the same rays): the host shoots the
+ * emitted power twice where the scene has non-diffuse lobes, once keeping the direct-like deposits
+ * (the renderer's shadow rays recompute those) and once those reached by way of a non-diffuse
+ * scattering (L S+ D: the host books them as indirect light), without a second accumulator. */
+#define ST_STREAM_BITS 16
+#define ST_KEEP_ALL 0u
+#define ST_KEEP_DIRECT 1u
+#define ST_KEEP_EXT 2u
 kernel void stochastic_shoot(BVH_PARAMS, FF_PARAMS, EH_PARAMS, global const int* ff_tri_element,
                              global const int* ff_tri_element_back,
                              global const uint* src_start, global const int* src_elem,
@@ -108,8 +117,10 @@ kernel void stochastic_shoot(BVH_PARAMS, FF_PARAMS, EH_PARAMS, global const int*
     if (gid >= n_rays) return;
     const uint ray = first_ray + (uint)gid;
     philox4x32_key_t key = {{seed, iteration}};
-    philox4x32_ctr_t c0 = {{ray, stream, 0x534A4331u, 0u}};
-    philox4x32_ctr_t c1 = {{ray, stream, 0x534A4331u, 1u}};
+    const uint keep = stream >> ST_STREAM_BITS;
+    const uint sc = stream & ((1u << ST_STREAM_BITS) - 1u);
+    philox4x32_ctr_t c0 = {{ray, sc, 0x534A4331u, 0u}};
+    philox4x32_ctr_t c1 = {{ray, sc, 0x534A4331u, 1u}};
     const philox4x32_ctr_t x = philox4x32(c0, key);
     const philox4x32_ctr_t y = philox4x32(c1, key);
     /* last s with src_start[s] <= x (src_start[0] == 0) */
@@ -139,7 +150,8 @@ kernel void stochastic_shoot(BVH_PARAMS, FF_PARAMS, EH_PARAMS, global const int*
     while (st.alive) {
         const int j = eh_next(BVH_ARGS, EH_ARGS, ff_tri_element, ff_tri_element_back, ff_tri_normal, &st, 0);
         if (j < 0) {
-            if (first && j != EH_ENDED) {  /* escaped or absorbed on the straight line: the environment */
+            if (first && j != EH_ENDED && keep != ST_KEEP_EXT) {  /* escaped or absorbed on the straight
+                                                                      * line: the environment */
                 const float f = g / bi.w;
                 st_deposit(acc, 3 * e + 0, st_fixed(env_b.x * f));
                 st_deposit(acc, 3 * e + 1, st_fixed(env_b.y * f));
@@ -148,6 +160,8 @@ kernel void stochastic_shoot(BVH_PARAMS, FF_PARAMS, EH_PARAMS, global const int*
             break;
         }
         const float3 T = st.Td;
+        first = false;
+        if ((keep == ST_KEEP_DIRECT && st.ext_d) || (keep == ST_KEEP_EXT && !st.ext_d)) continue;
         if (bidirectional && !st.ext_d) {
             const float4 bj = shot_b[j];
             const float f = g / (bi.w + bj.w);
@@ -163,6 +177,5 @@ kernel void stochastic_shoot(BVH_PARAMS, FF_PARAMS, EH_PARAMS, global const int*
             st_deposit(acc, 3 * j + 1, st_fixed(bi.y * f * T.y));
             st_deposit(acc, 3 * j + 2, st_fixed(bi.z * f * T.z));
         }
-        first = false;
     }
 }

@@ -98,6 +98,9 @@ MIN_RAYS, MAX_RAYS = 1 << 13, 1 << 23
 FIXED_MAX = float(1 << 24)
 #: counter streams of the two kinds of shot (a ray of iteration k is keyed (seed, k), counter (ray, stream))
 STREAM_EMITTED, STREAM_REFLECTED = 0, 1
+#: or'ed into a stream: the launch keeps only the direct-like deposits, or only those reached by way
+#: of a non-diffuse scattering (kernels/stochastic.cl ST_KEEP_*; the same rays either way)
+KEEP_DIRECT, KEEP_EXT = 1 << 16, 2 << 16
 #: share of a regular iteration's rays that re-shoot the emitted power (module doc)
 DIRECT_SHARE = 0.05
 #: reflected shots carry power both ways along each line (kernels/stochastic.cl; module doc)
@@ -359,14 +362,27 @@ def solve(
     A = mesh.area.astype(np.float64)
     Ainv = np.where(A > 0, 1.0 / np.where(A > 0, A, 1.0), 0.0)[:, None]
     sh = Shooter(ctx, mesh, device_mesh, batch_rays=batch_rays, int64=int64)
+    # emitter light that reached an element by way of a non-diffuse surface (L S+ D) is not what the
+    # renderer's shadow rays recompute: it is booked with H_indirect (as the stored-F pass does,
+    # api.solve), from a second launch of the emitted shot's rays that keeps only those deposits
+    split_ext = bool(mesh.scene.features() & {"glossy", "specular"})
+
+    def shoot_emitted(r, k):
+        """(direct-like, by way of a non-diffuse surface) irradiance of an emitted shot."""
+        if not split_ext:
+            return sh.shoot(E, r, seed, k, STREAM_EMITTED) * Ainv, 0.0
+        d = sh.shoot(E, r, seed, k, STREAM_EMITTED | KEEP_DIRECT) * Ainv
+        return d, sh.shoot(E, r, seed, k, STREAM_EMITTED | KEEP_EXT) * Ainv
+
     t0 = time.perf_counter()
     it = 0  # the Philox key's iteration: one per shot
     emitted = A[:, None] * E
     P_e = float(emitted.mean(1).sum())
     # 1. incremental shooting
-    Hd_sum = sh.shoot(E, R, seed, it, STREAM_EMITTED) * Ainv * R
+    Hd_0, Hx_0 = shoot_emitted(R, it)
+    Hd_sum, Hx_sum = Hd_0 * R, Hx_0 * R
     Hd_rays = R
-    H_last = Hd_sum / R
+    H_last = (Hd_sum + Hx_sum) / R
     Hi = np.zeros((N, 3))
     shots = 0
     while P_e > 0:
@@ -381,7 +397,7 @@ def solve(
         r = math.ceil(R * max(min(frac, 1.0), INCREMENTAL_MIN_FRACTION))
         H_last = sh.shoot(dB, r, seed, it, STREAM_REFLECTED, bidirectional) * Ainv
         Hi += H_last
-    Hd_prev, Hi_prev = Hd_sum / Hd_rays, Hi
+    Hd_prev, Hi_prev = (Hd_sum + Hx_sum) / Hd_rays, Hi
     # 2. regular iterations, averaged
     S = np.zeros((N, 3))
     track = ErrorTracker(A)
@@ -397,15 +413,16 @@ def solve(
         R_e = round(R * share) if P_r > 0 else R
         R_e = min(max(R_e, 1), R - 1) if R > 1 and P_r > 0 else R_e
         it += 1
-        Hd_k = sh.shoot(E, R_e, seed, it, STREAM_EMITTED) * Ainv
+        Hd_k, Hx_k = shoot_emitted(R_e, it)
         beta = _cv_beta(reflected, A) if control_variate else None
         Hi_k = sh.shoot(reflected, R - R_e, seed, it, STREAM_REFLECTED, bidirectional, beta) * Ainv
         Hd_sum += Hd_k * R_e
+        Hx_sum += Hx_k * R_e
         Hd_rays += R_e
         S += Hi_k
         track.add(luminance(Hi_k))
         M += 1
-        Hd_prev, Hi_prev = (Hd_k if direct_share is None else Hd_sum / Hd_rays), Hi_k
+        Hd_prev, Hi_prev = (Hd_k + Hx_k if direct_share is None else (Hd_sum + Hx_sum) / Hd_rays), Hi_k
         if M >= 2:
             rel, err, tau = track.estimate()
         residuals.append(err)
@@ -419,7 +436,7 @@ def solve(
     if P_e <= 0:
         stop, err = "no_emission", 0.0
     H_direct = Hd_sum / Hd_rays
-    H_indirect = S / M if M else Hi_prev
+    H_indirect = (S / M if M else Hi_prev) + Hx_sum / Hd_rays
     B = E + rho * (H_direct + H_indirect)
     seconds = time.perf_counter() - t0
     info = {

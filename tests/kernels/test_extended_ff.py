@@ -6,7 +6,8 @@ ideal conductor (eta 0, k 1: reflectance 1) at z = 1 facing -z shows R the mirro
 (z = 2, facing -z) and its own image (R', z = 2). The extended form factors are those to the images,
 from Lambert's polygon formula (tests/lambert_oracle.py) averaged over R by a midpoint rule:
 F_RL = F(R -> L'), F_RR = F(R -> R') (Howell C-11 at distance 2). Then B_R = rho F_RL E_L /
-(1 - rho F_RR), all of it indirect for the renderer (no direct path L D exists: H_direct_R = 0).
+(1 - rho F_RR), all of it indirect for the renderer (no direct path L D exists: H_direct_R = 0),
+for the stored-F and the stochastic pass alike.
 Tolerances: 5 sigma of the binomial estimator for F, the quadrature's error is < 1e-6.
 """
 
@@ -88,9 +89,10 @@ def test_radiosity_through_a_mirror(ctx, solver):
     K = kw["rays_per_element"]
     rel = max(np.sqrt((1 - F_RL) / (F_RL * K)), float(sol.stats["rel_error_indirect"]))
     assert abs(sol.B[r, 0] / B_want - 1) < 5 * rel + 1e-3, (sol.B[r, 0], B_want, rel)
-    if solver == "jacobi":  # the stored-F pass splits H_direct / H_indirect by the chains' flags
-        assert abs(sol.H_direct[r, 0]) < 1e-5 * sol.H_indirect[r, 0]
-        assert sol.H_indirect[r, 0] == pytest.approx(sol.B[r, 0] / RHO, rel=1e-4)
+    # both passes split H_direct / H_indirect by the chains' flags: R's light all came by way of the
+    # mirror, which the renderer's shadow rays do not recompute
+    assert abs(sol.H_direct[r, 0]) < 1e-5 * sol.H_indirect[r, 0]
+    assert sol.H_indirect[r, 0] == pytest.approx(sol.B[r, 0] / RHO, rel=1e-4)
 
 
 def test_jacobi_converges_where_extended_rows_sum_past_one(ctx):

@@ -27,14 +27,33 @@ def room():
     return load_file(str(SCENE))
 
 
-def test_two_pass_and_rushmeier_match_path(ctx, room):
+@pytest.fixture(scope="module")
+def path_mean(room):
+    """`path`'s image mean at unbounded depth and its standard error (4 seeds)."""
+    from conftest import DEVICE_SPECS, get_context
+
+    from radiosity_cl.render.api import render
+
+    if not DEVICE_SPECS:
+        pytest.skip("no OpenCL device available")
+    ctx = get_context(DEVICE_SPECS[0])
+    paths = [render(ctx, room, method="path", spp=128, max_depth=-1, seed=s)[0].mean() for s in range(4)]
+    return float(np.mean(paths)), float(np.std(paths, ddof=1) / np.sqrt(len(paths)))
+
+
+@pytest.mark.parametrize("solver", ["jacobi", "stochastic"])
+def test_two_pass_and_rushmeier_match_path(ctx, room, path_mean, solver):
+    """Both first passes: the stochastic one books its emitter light that came by way of a
+    non-diffuse surface as indirect light, as the stored-F pass does (radiosity/stochastic.py); as
+    direct light, two-pass on its solution was 16% darker than `path` (0.214 against 0.254)."""
     from radiosity_cl.radiosity import api as rapi
     from radiosity_cl.render.api import render
 
-    paths = [render(ctx, room, method="path", spp=128, max_depth=-1, seed=s)[0].mean() for s in range(4)]
-    ref = float(np.mean(paths))
-    se_ref = float(np.std(paths, ddof=1) / np.sqrt(len(paths)))
-    sol = rapi.solve(ctx, room, elements=600, rays_per_element=1024, seed=2)
+    ref, se_ref = path_mean
+    if solver == "jacobi":
+        sol = rapi.solve(ctx, room, elements=600, rays_per_element=1024, seed=2, solver=solver)
+    else:
+        sol = rapi.solve(ctx, room, elements=600, seed=2, solver=solver)
     got = {}
     for method in ("two-pass", "rushmeier"):
         imgs = [render(ctx, room, method=method, spp=32, solution=sol, seed=s)[0].mean() for s in (1, 2)]
