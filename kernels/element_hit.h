@@ -21,10 +21,19 @@
  * i <- S* <- j (S: a non-diffuse scattering), and the diffuse part keeps its own albedo. Frames use
  * the refined triangle's geometric normal (no shading normals in the first pass).
  *
- * Two weighting modes: EH_GREY (the stored-F pass, whose F is one scalar per pair of elements:
- * Russian roulette with the mean of the RGB weight, so that every deposit counts 1 and F stays a
- * matrix of integer counts; a coloured chain is transported grey) and RGB (the stochastic shot:
- * the deposit is scaled by the chain's RGB throughput, Russian roulette only below EH_RR_BELOW).
+ * Two weighting modes: grey (the stored-F pass, whose F is one scalar per pair of elements: the
+ * chain carries the mean of its RGB weight, and every deposit counts 1, so that F stays a matrix
+ * of integer counts; a coloured chain is transported grey) and RGB (the stochastic shot: the
+ * deposit is scaled by the chain's RGB throughput). Both play Russian roulette on the throughput
+ * once it is below EH_RR_BELOW; grey mode plays it again AT EACH DEPOSIT, where a throughput t < 1
+ * deposits (weight 1) with probability t and goes on with throughput 1. Why at the deposit and not
+ * at each scattering: a single step's weight can exceed 1 where the product along the chain does
+ * not. Refraction scales radiance by (eta_i / eta_t)^2 (materials.h bsdf_sample): 1/2.25 into glass
+ * of index 1.5 and 2.25 out of it, 1 through the slab; a roulette per scattering survives the
+ * entry with probability 0.44 and cannot pay out the exit's 2.25 with a weight-1 deposit, so the
+ * light through glass arrived at 0.44 of its value (the office: its glass railing; H_indirect on
+ * its walls 7.6% low against the RGB pass). A throughput above 1 at a deposit (not a chain between
+ * surfaces in the same medium) counts 1: the excess is lost.
  *
  * Direct-like chains: a deposit reached with no scattering, or only by straight transmission
  * through thin dielectric panes, is one the renderer's shadow rays recompute (they cross panes,
@@ -97,7 +106,7 @@ inline int eh_refined_tri(EH_PARAMS, int prim, float u, float v)
 /* A first-pass ray and its chain through non-diffuse surfaces. */
 typedef struct {
     float3 org, dir;
-    float3 T;           /* throughput (RGB mode; 1 in grey mode) */
+    float3 T;           /* throughput (grey mode: its mean in every channel) */
     float3 Td;          /* the last deposit's weight and flag */
     int ext_d;
     int vertices;       /* non-diffuse scatterings so far */
@@ -144,17 +153,13 @@ inline bool eh_scatter(const Material* m, global const float* tab, EhRay* st, fl
     const bool straight = type == MAT_THINDIELECTRIC && dot(d, st->dir) > 0.0f;
     if (!straight) st->ext = 1;
     const float ur = rcl_u01(x.v[3]);
-    if (grey) {
-        const float q = (w.x + w.y + w.z) * (1.0f / 3.0f);
-        if (!(ur < q)) return false;
-    } else {
-        st->T *= w;
-        const float q = (st->T.x + st->T.y + st->T.z) * (1.0f / 3.0f);
-        if (q < EH_RR_BELOW) {
-            const float pk = q / EH_RR_BELOW;
-            if (!(ur < pk)) return false;
-            st->T /= pk;
-        }
+    if (grey) st->T *= (w.x + w.y + w.z) * (1.0f / 3.0f);
+    else st->T *= w;
+    const float q = (st->T.x + st->T.y + st->T.z) * (1.0f / 3.0f);
+    if (q < EH_RR_BELOW) {
+        const float pk = q / EH_RR_BELOW;
+        if (!(ur < pk)) return false;
+        st->T /= pk;
     }
     /* off the surface to the side the new direction leaves through (along the normal only, as the
      * rays' origins: ff_spawn's step) */
@@ -193,6 +198,16 @@ inline int eh_next(BVH_PARAMS, EH_PARAMS, global const int* tri_element, global 
             return -(tri_element[rt] + 2);
         }
         const float3 p = st->org + hit.t * st->dir;
+        if (deposits && grey && st->T.x < 1.0f) {
+            /* grey mode's roulette at the deposit (header): its own number, after the chain's */
+            philox4x32_ctr_t c = st->ctr;
+            c.v[3] = 48u + (uint)st->vertices;
+            if (!(rcl_u01(philox4x32(c, st->key).v[0]) < st->T.x)) {
+                st->alive = 0;
+                return EH_ENDED;
+            }
+            st->T = (float3)(1.0f);
+        }
         st->Td = st->T;
         st->ext_d = st->ext;
         global const float* tab = eh_rough + (size_t)(sm & EH_SRC_MAT_MASK) * RCL_ROUGH_TABLE;

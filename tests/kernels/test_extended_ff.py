@@ -116,3 +116,66 @@ def test_jacobi_converges_where_extended_rows_sum_past_one(ctx):
     exact = np.linalg.solve(np.eye(3) - rho[:, :1] * Fd, E.astype(np.float64))
     assert info["converged"] and info["q"] < 1
     assert np.abs(B - exact).max() <= max(info["error_bound"], 1e-6 * exact.max()) + 1e-6
+
+
+# A glass slab between a receiver and an emitter: R (z = 0, facing +z) sees L (z = 2, facing -z)
+# only through two faces of a dielectric (ior 1.5, z = 1 and 1 + H_SLAB, normals outward, far wider
+# than the scene). Parallel faces keep a ray's direction, so the extended form factor is Lambert's
+# integrand weighted by the slab's transmittance, all internal reflections summed:
+# T(theta) = (1 - r)^2 / (1 - r^2) = (1 - r) / (1 + r), r the unpolarised Fresnel reflectance at
+# theta (the same inside, at the refracted angle). The slab reflects R's image back to R with
+# 2 r / (1 + r). The lateral shift through a slab H_SLAB thick is below 1e-3, far inside the
+# tolerance. Why this case: a refraction's weight is (eta_i / eta_t)^2, 1/2.25 into the glass and
+# 2.25 out (element_hit.h), and a chain weighted grey must carry their product, 1.
+H_SLAB = 1e-3
+IOR = 1.5
+
+
+def _fresnel(c, eta=IOR):
+    s_t = np.sqrt(np.maximum(0, 1 - c * c)) / eta
+    c_t = np.sqrt(1 - s_t * s_t)
+    rs = (c - eta * c_t) / (c + eta * c_t)
+    rp = (eta * c - c_t) / (eta * c + c_t)
+    return 0.5 * (rs * rs + rp * rp)
+
+
+def _weighted_ff(weight, n=40):
+    """(1/A_R) int_R int_S weight(cos) cos cos / (pi r^2) for S the unit square 2 above R, facing it
+    (midpoint rule in both squares)."""
+    s = (np.arange(n) + 0.5) / n
+    x = np.stack(np.meshgrid(s, s), -1).reshape(-1, 2)
+    d = x[:, None, :] - x[None, :, :]
+    r2 = (d * d).sum(-1) + 4.0
+    c = 2.0 / np.sqrt(r2)
+    return float(np.mean(weight(c) * c * c / (np.pi * r2)))
+
+
+def glass_slab_scene():
+    R = [[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0]]
+    L = [[0, 0, 2], [0, 1, 2], [1, 1, 2], [1, 0, 2]]  # facing -z
+    lo, hi = -30.0, 31.0
+    bottom = [[lo, lo, 1], [lo, hi, 1], [hi, hi, 1], [hi, lo, 1]]  # facing -z
+    top = [[lo, lo, 1 + H_SLAB], [hi, lo, 1 + H_SLAB], [hi, hi, 1 + H_SLAB], [lo, hi, 1 + H_SLAB]]  # +z
+    sc = testscenes.quads_scene(
+        [R, L, bottom, top],
+        rho=[[RHO] * 3, [0.0] * 3, [0.0] * 3, [0.0] * 3],
+        emission=[[0] * 3, [E_L / np.pi] * 3, [0] * 3, [0] * 3],
+    )
+    glass = BSDF("dielectric", id="glass", int_ior=IOR, ext_ior=1.0)
+    sc.bsdfs[2] = sc.bsdfs[3] = glass
+    return sc
+
+
+def test_stored_F_through_a_glass_slab(ctx):
+    mesh = build_elements(glass_slab_scene(), element_size=100.0)
+    r, em = _elements(mesh)
+    F_through = _weighted_ff(lambda c: (1 - _fresnel(c)) / (1 + _fresnel(c)))
+    F_back = _weighted_ff(lambda c: 2 * _fresnel(c) / (1 + _fresnel(c)))
+    assert 0.9 * _weighted_ff(lambda c: 1.0) < F_through  # most of the light gets through
+    K = 1_000_000
+    ff = compute_form_factors(ctx, mesh, K, seed=5)
+    F = ff.F.to_dense()
+    for got, want in ((F[r, em], F_through), (F[r, r], F_back)):
+        sigma = np.sqrt(want * (1 - want) / K)
+        assert abs(got - want) < 5 * sigma + 1e-3 * want, (got, want, sigma)
+    assert ff.emitted_ext[r, 0] == pytest.approx(F[r, em] * E_L, rel=1e-6)
