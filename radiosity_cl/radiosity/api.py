@@ -259,13 +259,13 @@ def missed_message(target_error, err, err_own, K, N, rays_per_second, why):
 def default_solver(scene) -> str:
     """``DEFAULT_SOLVER``, except where the stochastic solver would be wrong, which get ``"jacobi"``:
     a scene with point, spot, directional or environment lights (their first-pass deposit,
-    radiosity/light_deposit.py, feeds the stored-F solvers only), and one with glossy or specular
-    materials (the stochastic pass counts emitter light that reached a diffuse surface by way of a
-    mirror or a glossy lobe as direct light, which the renderer's shadow rays do not recompute; the
-    stored-F pass moves it to the indirect light)."""
+    radiosity/light_deposit.py, feeds the stored-F solvers only). Glossy and specular materials
+    are the stochastic pass's too: like the stored-F pass, it books emitter light that reached a
+    diffuse surface by way of a mirror or a glossy lobe as indirect light (radiosity/stochastic.py;
+    tests/render/test_glossy_room.py)."""
     if DEFAULT_SOLVER != "stochastic":
         return DEFAULT_SOLVER
-    if getattr(scene, "lights", None) or scene.features() & {"glossy", "specular"}:
+    if getattr(scene, "lights", None):
         return "jacobi"
     return DEFAULT_SOLVER
 

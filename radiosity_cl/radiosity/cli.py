@@ -44,8 +44,7 @@ def add_arguments(p):
         default=None,
         help="jacobi / shooting on a stored form-factor matrix, or stochastic Jacobi (no matrix; "
         f"default {DEFAULT_SOLVER}; jacobi for a scene with point, spot, directional or "
-        "environment lights or with glossy or specular materials, which only the stored-F pass "
-        "handles fully)",
+        "environment lights, which only the stored-F pass deposits)",
     )
     p.add_argument(
         "--time",

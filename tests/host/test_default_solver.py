@@ -1,8 +1,9 @@
 """Which solver a solve gets when none is named (radiosity.api.default_solver).
 
 Why: the stochastic pass is the default only where it carries everything the render methods
-expect from the first pass; a scene with non-area lights or with glossy/specular materials gets
-the stored-F pass (the tests of those passes: test_lights, test_glossy_room, test_extended_ff).
+expect from the first pass; a scene with non-area lights gets the stored-F pass (test_lights). Glossy
+and specular materials do not: both passes split the light that came by way of them the same way
+(test_glossy_room and test_extended_ff test both).
 """
 
 from __future__ import annotations
@@ -20,6 +21,6 @@ def test_default_solver_by_scene():
     for path in (
         ROOT / "scenes" / "cornell_glossy" / "scene.xml",  # rough plastic
         DATA / "scenes" / "glossy_room.xml",  # mirror, glossy floor, metal
-        DATA / "render" / "lights_point.xml",  # a point light
     ):
-        assert default_solver(radiosity_cl.load_file(str(path))) == "jacobi", path
+        assert default_solver(radiosity_cl.load_file(str(path))) == "stochastic", path
+    assert default_solver(radiosity_cl.load_file(str(DATA / "render" / "lights_point.xml"))) == "jacobi"
