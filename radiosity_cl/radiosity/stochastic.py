@@ -59,6 +59,15 @@ elements with a mean > 0), the measure the stored-F pass reports (api module doc
 RMS is carried by elements that receive almost no light. The frozen noise of the running H_direct
 average is not in the spread; on the Cornell box the estimate was within 5% of the true error.
 
+Non-area lights (point, spot, directional, constant, envmap; radiosity/light_deposit.py): their
+direct irradiance H_L on each element, estimated once, is direct light like the area emitters'
+(the renderer's shadow rays recompute it: kernels/README.md's path classes, ``L D``), so it is
+added to H_direct, never shot into it; what the elements reflect of it, ``A rho H_L``, is their
+unshot power from the start, as if they emitted it: the incremental shots and every regular
+iteration's reflected power ``A rho (H_direct + H_indirect)`` carry it to H_indirect, the stored-F
+pass's source term ``E + rho H_L`` (api.solve) on its own path. The stops' reference power is
+``A (E + rho H_L)``.
+
 Stops: after at least ``MIN_ITERATIONS`` regular iterations, when the estimated error is at most
 *target_error*, when the next iteration would pass *time_budget* seconds of solve (after two at
 least; the incremental shots stop at half the budget), or at *max_iterations*.
@@ -73,9 +82,11 @@ import numpy as np
 import pyopencl as cl
 
 from ..color import luminance
+from ..device import pool as _pool
 from ..device.launch import LOCAL_SIZE, padded
 from ..errors import RadiosityError
 from ..geometry.elements import build_elements, estimate_element_count
+from . import light_deposit
 from . import pooled as _pooled
 from .formfactors import DeviceMesh
 from .memory import check_request_fits
@@ -150,6 +161,32 @@ class Shooter:
         """Received power (float64 (N, 3)) estimated from *n_rays* rays shooting *radiosity* (N, 3:
         power per area); *bidirectional*: each line carries power both ways; *beta* (RGB): a
         constant control variate (kernels/stochastic.cl)."""
+        return self.shoot_many([(radiosity, n_rays, seed, iteration, stream, bidirectional, beta)])[0]
+
+    def shoot_many(self, shots):
+        """:meth:`shoot` of each ``(radiosity, n_rays, seed, iteration, stream, bidirectional,
+        beta)`` of *shots* (independent shots: none reads another's result). On a device pool
+        their rays go out in one round of chunks, so the devices wait for each other once for all
+        of them (a regular iteration's emitted and reflected shots)."""
+        t0 = time.perf_counter()
+        plans = [self._plan(*shot) for shot in shots]
+        live = [p for p in plans if p is not None]
+        totals = _pooled.shoot_many(self, [p["tables"] for p in live]) if live else None
+        out = []
+        for p in plans:
+            if p is None:
+                out.append(np.zeros((self.mesh.n_elements, 3)))
+                continue
+            total = totals.pop(0) if totals is not None else self._trace(p)
+            self.rays += int(p["n_rays"])
+            got = total.astype(np.float64) / p["scale"]
+            out.append(got if p["beta"] is None else got + self.area[:, None] * p["beta"])
+        self.seconds += time.perf_counter() - t0
+        return out
+
+    def _plan(self, radiosity, n_rays, seed, iteration, stream, bidirectional=False, beta=None):
+        """The shot's tables (the pool's chunks carry them) and fixed-point scale; None where
+        nothing shoots."""
         n = self.mesh.n_elements
         b = np.asarray(radiosity, np.float64)
         if beta is not None:
@@ -161,10 +198,9 @@ class Shooter:
             w = b.mean(1) * self.area
         src = np.flatnonzero(w > 0)
         if len(src) == 0 or n_rays <= 0:
-            return np.zeros((n, 3))
+            return None
         if n_rays >= 2**31:
             raise RadiosityError(f"{n_rays} rays in one shot exceeds 2^31")
-        t0 = time.perf_counter()
         # integer selection counts summing to exactly 2^32, every source at least 1
         ws = w[src]
         free = (1 << 32) - len(src)
@@ -177,21 +213,21 @@ class Shooter:
         env = np.zeros(4, np.float32)
         if beta is not None:
             env[:3] = -beta
-        env_arg = cl.cltypes.make_float4(*(float(x) for x in env))
         # the largest deposit (g |B_c| / q of a source, or g beta_c / q; it bounds the bidirectional
         # ones too) <= FIXED_MAX
         top = np.maximum(np.abs(b[src]).max(1), float(np.abs(env).max()))
         carried = (1 << 32) / float(n_rays) * float((top / rec[src, 3]).max())
         scale = 2.0 ** math.floor(math.log2(FIXED_MAX / carried)) if carried > 0 else 1.0
         g = np.float32(scale * (1 << 32) / float(n_rays))
-        pooled_total = _pooled.shoot(
-            self, start, src, rec, env, g, bidirectional, n_rays, seed, iteration, stream
-        )
-        if pooled_total is not None:  # several devices: the shot's rays went out over the pool
-            self.rays += int(n_rays)
-            self.seconds += time.perf_counter() - t0
-            got = pooled_total.astype(np.float64) / scale
-            return got if beta is None else got + self.area[:, None] * beta
+        tables = (start, src, rec, env, g, bidirectional, int(n_rays), seed, iteration, stream)
+        return dict(tables=tables, scale=scale, beta=beta, n_rays=int(n_rays))
+
+    def _trace(self, plan):
+        """The shot's signed fixed-point power per element (int64 (N, 3)) on this context's
+        queues."""
+        start, src, rec, env, g, bidirectional, n_rays, seed, iteration, stream = plan["tables"]
+        n = self.mesh.n_elements
+        env_arg = cl.cltypes.make_float4(*(float(x) for x in env))
         q = self.queues[0]
         cl.enqueue_copy(q, self.src_start, start)
         cl.enqueue_copy(q, self.src_elem, src.astype(np.int32))
@@ -235,10 +271,7 @@ class Shooter:
         for qq, acc in zip(self.queues, self.acc):
             cl.enqueue_copy(qq, out, acc)
             total += out  # two's complement: wraps as the device's sums do
-        self.rays += int(n_rays)
-        self.seconds += time.perf_counter() - t0
-        got = total.astype(np.float64) / scale
-        return got if beta is None else got + self.area[:, None] * beta
+        return total
 
 
 #: lags of the pooled autocorrelation of the iterates (the integrated autocorrelation time)
@@ -341,8 +374,10 @@ def solve(
     direct_share=DIRECT_SHARE,
     bidirectional=BIDIRECTIONAL,
     control_variate=CONTROL_VARIATE,
+    H_lights=None,
 ):
-    """Stochastic Jacobi on *mesh* (see the module doc). Returns ``(B, H_direct, H_indirect, info)``
+    """Stochastic Jacobi on *mesh* (see the module doc); *H_lights*: the non-area lights' direct
+    irradiance per element (N, 3), or None. Returns ``(B, H_direct, H_indirect, info)``
     (float32 (N, 3) each); info has ``iterations`` (regular), ``incremental_shots``, ``rays``,
     ``rel_error_indirect``, ``rel_errors`` (per element), ``autocorrelation_time``, ``stop``
     (``target_error`` | ``time_budget`` | ``max_iterations``), ``device_bytes_per_element``,
@@ -362,27 +397,33 @@ def solve(
     A = mesh.area.astype(np.float64)
     Ainv = np.where(A > 0, 1.0 / np.where(A > 0, A, 1.0), 0.0)[:, None]
     sh = Shooter(ctx, mesh, device_mesh, batch_rays=batch_rays, int64=int64)
+    H_L = np.zeros((N, 3)) if H_lights is None else np.asarray(H_lights, np.float64)
     # emitter light that reached an element by way of a non-diffuse surface (L S+ D) is not what the
     # renderer's shadow rays recompute: it is booked with H_indirect (as the stored-F pass does,
     # api.solve), from a second launch of the emitted shot's rays that keeps only those deposits
     split_ext = bool(mesh.scene.features() & {"glossy", "specular"})
 
-    def shoot_emitted(r, k):
-        """(direct-like, by way of a non-diffuse surface) irradiance of an emitted shot."""
+    def emitted_shots(r, k):
+        """The emitted shot(s) of *r* rays: direct-like deposits, then (split_ext) those reached by
+        way of a non-diffuse surface."""
         if not split_ext:
-            return sh.shoot(E, r, seed, k, STREAM_EMITTED) * Ainv, 0.0
-        d = sh.shoot(E, r, seed, k, STREAM_EMITTED | KEEP_DIRECT) * Ainv
-        return d, sh.shoot(E, r, seed, k, STREAM_EMITTED | KEEP_EXT) * Ainv
+            return [(E, r, seed, k, STREAM_EMITTED, False, None)]
+        return [(E, r, seed, k, STREAM_EMITTED | m, False, None) for m in (KEEP_DIRECT, KEEP_EXT)]
 
     t0 = time.perf_counter()
     it = 0  # the Philox key's iteration: one per shot
-    emitted = A[:, None] * E
-    P_e = float(emitted.mean(1).sum())
+    P_area = float((A[:, None] * E).mean(1).sum())
+    # the power the elements emit or reflect first from the non-area lights (module doc)
+    P_e = P_area + float((A[:, None] * rho * H_L).mean(1).sum())
     # 1. incremental shooting
-    Hd_0, Hx_0 = shoot_emitted(R, it)
+    if P_area > 0:
+        got = sh.shoot_many(emitted_shots(R, it))
+        Hd_0, Hx_0 = got[0] * Ainv, (got[1] * Ainv if split_ext else 0.0)
+    else:
+        Hd_0, Hx_0 = np.zeros((N, 3)), 0.0
     Hd_sum, Hx_sum = Hd_0 * R, Hx_0 * R
     Hd_rays = R
-    H_last = (Hd_sum + Hx_sum) / R
+    H_last = (Hd_sum + Hx_sum) / R + H_L
     Hi = np.zeros((N, 3))
     shots = 0
     while P_e > 0:
@@ -397,7 +438,7 @@ def solve(
         r = math.ceil(R * max(min(frac, 1.0), INCREMENTAL_MIN_FRACTION))
         H_last = sh.shoot(dB, r, seed, it, STREAM_REFLECTED, bidirectional) * Ainv
         Hi += H_last
-    Hd_prev, Hi_prev = (Hd_sum + Hx_sum) / Hd_rays, Hi
+    Hd_prev, Hi_prev = (Hd_sum + Hx_sum) / Hd_rays + H_L, Hi
     # 2. regular iterations, averaged
     S = np.zeros((N, 3))
     track = ErrorTracker(A)
@@ -409,20 +450,24 @@ def solve(
     while P_e > 0 and M < max_iterations:
         reflected = rho * (Hd_prev + Hi_prev)
         P_r = float((A[:, None] * reflected).mean(1).sum())
-        share = P_e / (P_e + P_r) if direct_share is None else float(direct_share)
+        share = P_area / (P_area + P_r) if direct_share is None else float(direct_share)
         R_e = round(R * share) if P_r > 0 else R
         R_e = min(max(R_e, 1), R - 1) if R > 1 and P_r > 0 else R_e
+        R_e = R_e if P_area > 0 else 0  # only non-area lights: no emitted power to re-shoot
         it += 1
-        Hd_k, Hx_k = shoot_emitted(R_e, it)
         beta = _cv_beta(reflected, A) if control_variate else None
-        Hi_k = sh.shoot(reflected, R - R_e, seed, it, STREAM_REFLECTED, bidirectional, beta) * Ainv
+        got = sh.shoot_many(
+            emitted_shots(R_e, it) + [(reflected, R - R_e, seed, it, STREAM_REFLECTED, bidirectional, beta)]
+        )
+        Hd_k, Hi_k = got[0] * Ainv, got[-1] * Ainv
+        Hx_k = got[1] * Ainv if split_ext else 0.0
         Hd_sum += Hd_k * R_e
         Hx_sum += Hx_k * R_e
         Hd_rays += R_e
         S += Hi_k
         track.add(luminance(Hi_k))
         M += 1
-        Hd_prev, Hi_prev = (Hd_k + Hx_k if direct_share is None else (Hd_sum + Hx_sum) / Hd_rays), Hi_k
+        Hd_prev, Hi_prev = (Hd_k + Hx_k if direct_share is None else (Hd_sum + Hx_sum) / Hd_rays) + H_L, Hi_k
         if M >= 2:
             rel, err, tau = track.estimate()
         residuals.append(err)
@@ -435,7 +480,7 @@ def solve(
             break
     if P_e <= 0:
         stop, err = "no_emission", 0.0
-    H_direct = Hd_sum / Hd_rays
+    H_direct = Hd_sum / Hd_rays + H_L
     H_indirect = (S / M if M else Hi_prev) + Hx_sum / Hd_rays
     B = E + rho * (H_direct + H_indirect)
     seconds = time.perf_counter() - t0
@@ -477,6 +522,7 @@ def solve_scene(
     if rays_per_element is not None and not rays_per_element >= 1:
         raise RadiosityError(f"rays per element must be >= 1 (got {rays_per_element})")
     t_all = time.perf_counter()
+    pool_mark = _pool.mark(ctx)  # several devices: what each did of this pass (stats "devices")
     timings = {}
     launcher = ctx.launcher
     t0 = time.perf_counter()
@@ -497,9 +543,15 @@ def solve_scene(
     N = mesh.n_elements
     t0 = time.perf_counter()
     with launcher.host_phase("radiosity: BVH + upload"):
-        dm = DeviceMesh(ctx, mesh)
+        # several devices: the pool's members shoot, each with its own copy (radiosity/pooled.py)
+        dm = None if _pool.of(ctx) is not None else DeviceMesh(ctx, mesh)
     timings["bvh_upload"] = time.perf_counter() - t0
     R = None if rays_per_element is None else int(rays_per_element) * max(N, 1)
+    t0 = time.perf_counter()
+    # the non-area lights' direct light on the elements (None without such lights)
+    H_lights = light_deposit.irradiance(ctx, mesh, seed=seed)
+    if H_lights is not None:
+        timings["light_deposit"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     B, H_direct, H_indirect, info = solve(
         ctx,
@@ -510,6 +562,7 @@ def solve_scene(
         target_error=target_error,
         time_budget=time_budget,
         max_iterations=max_iterations,
+        H_lights=H_lights,
     )
     timings["solve"] = time.perf_counter() - t0
     timings["trace"] = info["trace_seconds"]
@@ -531,6 +584,7 @@ def solve_scene(
         time_budget=time_budget,
         pilot={},
         rel_error_total=_total_error(rel, H_direct, H_indirect, mesh.area),
+        devices=_pool.since(ctx, pool_mark),
         **info,
     )
     mesh_bytes = int(mesh.nbytes())
@@ -541,8 +595,13 @@ def solve_scene(
     )
     total = mesh_bytes + solution_bytes
     # the scene on the device (BVH, element geometry, triangle -> element), beside the solver's state
-    scene_dev = int(dm.bvh.nbytes + sum(b.size for b in (*dm.ff_args, dm.tri_element, dm.tri_element_back)))
-    stats["device_scene_bytes_per_element"] = scene_dev / max(N, 1)
+    # (None on a pool: each member holds a copy of its own, not this process)
+    scene_dev = (
+        None
+        if dm is None
+        else int(dm.bvh.nbytes + sum(b.size for b in (*dm.ff_args, dm.tri_element, dm.tri_element_back)))
+    )
+    stats["device_scene_bytes_per_element"] = None if dm is None else scene_dev / max(N, 1)
     stats["memory"] = {
         "bytes_per_element": total / max(N, 1),
         "total_bytes": int(total),

@@ -1,19 +1,21 @@
 """The radiosity methods' direct light where the radiosity mesh cuts the emitters into many triangles.
 
 Why: the render methods that take a solution trace its mesh (its triangles carry the element ids),
-emitters included, and pick emitters for their shadow rays from that mesh's triangles: by a light
-tree where a scene has between 16 and 512 emitting triangles, by their power otherwise
-(scene.features). A scene within the tree's range can have a mesh past it (the office at 4000
-elements: 176 emitting triangles, 737 in its mesh); the kernel must then be built for the mesh's
-tables, not the scene's (with the scene's, two-pass's direct light on the office fell to 27% of
-its value and the image mean to 0.60 of `path`'s).
+emitters included, and pick emitters for their shadow rays from that mesh's tables, built for the
+mesh's scene features (a light tree or not, render/buffers.py), while the kernel's build features
+came from the scene's and the mesh's together. Where the two disagreed (a light tree for the scene's
+176 emitting triangles of the office, none for the 737 of its 4000-element mesh, past the tree's
+limit of 512 at the time), the kernel read the power CDF as a tree: two-pass's direct light on the
+office fell to 27% of its value. The mesh's scene now counts its source's emitters for the tree
+(Scene.source_emitters), so the two agree; this test keeps the case of a light cut into many mesh
+triangles against a closed form.
 
 Oracle: Lambert's closed form (tests/lambert_oracle.py) for a diffuse floor under a square light
-made of 20 emitting quads (40 triangles: a light tree in the scene; over 512 in the mesh), reflected
-radiance rho L_e F. Nothing else reflects (black emitters, one flat floor), so H_indirect is 0 and
-`two-pass` and `rushmeier` render exactly the direct light. One 1x1 pixel with a 0.001 degree field
-of view (as test_direct_lambert); tolerance 4 standard errors from independent seeds plus 1e-4
-relative for float32.
+made of 20 emitting quads (40 triangles; over 800 in the mesh), reflected radiance rho L_e F.
+Nothing else reflects (black emitters, one flat floor), so H_indirect is 0 and `two-pass` and
+`rushmeier` render exactly the direct light. One 1x1 pixel with a 0.001 degree field of view (as
+test_direct_lambert); tolerance 4 standard errors from independent seeds plus 1e-4 relative for
+float32.
 """
 
 from __future__ import annotations
@@ -54,9 +56,8 @@ def tiled(request):
 @pytest.mark.parametrize("method", ["two-pass", "rushmeier"])
 def test_direct_light_through_a_mesh_past_the_light_tree(ctx, tiled, method):
     sol = rapi.solve(ctx, tiled, element_size=0.03, rays_per_element=16, solver="jacobi", seed=1)
-    n_scene, n_mesh = tiled.n_finite_emitters(), sol.mesh.scene.n_finite_emitters()
-    # the case: a light tree for the scene, none for its mesh
-    assert "lighttree" in tiled.features() and "lighttree" not in sol.mesh.scene.features(), (n_scene, n_mesh)
+    # the case: the mesh cuts the light into many more triangles than the scene has
+    assert int(np.count_nonzero(sol.mesh.scene.tri_emission().max(1) > 0)) > 512
     x = np.array([0.3, 0.0, 0.1])
     light = np.array([[X1, Y, Z0], [X1, Y, Z1], [X0, Y, Z1], [X0, Y, Z0]])
     exact = RHO * LE * abs(lambert_ff(x, np.array([0, 1.0, 0]), light))
