@@ -297,17 +297,14 @@ def missed_message(target_error, err, err_own, K, N, rays_per_second, why):
 
 
 def default_solver(scene) -> str:
-    """``DEFAULT_SOLVER``, except where the stochastic solver would be wrong, which get ``"jacobi"``:
-    a scene with glossy or specular materials (the stochastic pass counts emitter light that reached
-    a diffuse surface by way of a mirror or a glossy lobe as direct light, which the renderer's
-    shadow rays do not recompute; the stored-F pass moves it to the indirect light). Point, spot,
-    directional and environment lights go to both (their first-pass deposit,
-    radiosity/light_deposit.py, is the stored-F pass's source term and the stochastic pass's
-    unshot power)."""
-    if DEFAULT_SOLVER != "stochastic":
-        return DEFAULT_SOLVER
-    if scene.features() & {"glossy", "specular"}:
-        return "jacobi"
+    """The solver a solve of *scene* gets when none is named: ``DEFAULT_SOLVER`` for every scene
+    (the one place where a scene the stochastic pass could not carry would get ``"jacobi"``; there
+    is none). Glossy and specular materials: both passes book emitter light that reached a diffuse
+    surface by way of a mirror or a glossy lobe as indirect light, which the renderer's shadow rays
+    do not recompute (radiosity/stochastic.py; tests/render/test_glossy_room.py). Point, spot,
+    directional and environment lights: their first-pass deposit, radiosity/light_deposit.py, is
+    the stored-F pass's source term and the stochastic pass's unshot power."""
+    del scene  # every scene gets the same
     return DEFAULT_SOLVER
 
 

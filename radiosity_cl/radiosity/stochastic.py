@@ -109,6 +109,9 @@ MIN_RAYS, MAX_RAYS = 1 << 13, 1 << 23
 FIXED_MAX = float(1 << 24)
 #: counter streams of the two kinds of shot (a ray of iteration k is keyed (seed, k), counter (ray, stream))
 STREAM_EMITTED, STREAM_REFLECTED = 0, 1
+#: or'ed into a stream: the launch keeps only the direct-like deposits, or only those reached by way
+#: of a non-diffuse scattering (kernels/stochastic.cl ST_KEEP_*; the same rays either way)
+KEEP_DIRECT, KEEP_EXT = 1 << 16, 2 << 16
 #: share of a regular iteration's rays that re-shoot the emitted power (module doc)
 DIRECT_SHARE = 0.05
 #: reflected shots carry power both ways along each line (kernels/stochastic.cl; module doc)
@@ -395,15 +398,32 @@ def solve(
     Ainv = np.where(A > 0, 1.0 / np.where(A > 0, A, 1.0), 0.0)[:, None]
     sh = Shooter(ctx, mesh, device_mesh, batch_rays=batch_rays, int64=int64)
     H_L = np.zeros((N, 3)) if H_lights is None else np.asarray(H_lights, np.float64)
+    # emitter light that reached an element by way of a non-diffuse surface (L S+ D) is not what the
+    # renderer's shadow rays recompute: it is booked with H_indirect (as the stored-F pass does,
+    # api.solve), from a second launch of the emitted shot's rays that keeps only those deposits
+    split_ext = bool(mesh.scene.features() & {"glossy", "specular"})
+
+    def emitted_shots(r, k):
+        """The emitted shot(s) of *r* rays: direct-like deposits, then (split_ext) those reached by
+        way of a non-diffuse surface."""
+        if not split_ext:
+            return [(E, r, seed, k, STREAM_EMITTED, False, None)]
+        return [(E, r, seed, k, STREAM_EMITTED | m, False, None) for m in (KEEP_DIRECT, KEEP_EXT)]
+
     t0 = time.perf_counter()
     it = 0  # the Philox key's iteration: one per shot
     P_area = float((A[:, None] * E).mean(1).sum())
     # the power the elements emit or reflect first from the non-area lights (module doc)
     P_e = P_area + float((A[:, None] * rho * H_L).mean(1).sum())
     # 1. incremental shooting
-    Hd_sum = sh.shoot(E, R, seed, it, STREAM_EMITTED) * Ainv * R if P_area > 0 else np.zeros((N, 3))
+    if P_area > 0:
+        got = sh.shoot_many(emitted_shots(R, it))
+        Hd_0, Hx_0 = got[0] * Ainv, (got[1] * Ainv if split_ext else 0.0)
+    else:
+        Hd_0, Hx_0 = np.zeros((N, 3)), 0.0
+    Hd_sum, Hx_sum = Hd_0 * R, Hx_0 * R
     Hd_rays = R
-    H_last = Hd_sum / R + H_L
+    H_last = (Hd_sum + Hx_sum) / R + H_L
     Hi = np.zeros((N, 3))
     shots = 0
     while P_e > 0:
@@ -418,7 +438,7 @@ def solve(
         r = math.ceil(R * max(min(frac, 1.0), INCREMENTAL_MIN_FRACTION))
         H_last = sh.shoot(dB, r, seed, it, STREAM_REFLECTED, bidirectional) * Ainv
         Hi += H_last
-    Hd_prev, Hi_prev = Hd_sum / Hd_rays + H_L, Hi
+    Hd_prev, Hi_prev = (Hd_sum + Hx_sum) / Hd_rays + H_L, Hi
     # 2. regular iterations, averaged
     S = np.zeros((N, 3))
     track = ErrorTracker(A)
@@ -436,19 +456,18 @@ def solve(
         R_e = R_e if P_area > 0 else 0  # only non-area lights: no emitted power to re-shoot
         it += 1
         beta = _cv_beta(reflected, A) if control_variate else None
-        Hd_k, Hi_k = sh.shoot_many(
-            [
-                (E, R_e, seed, it, STREAM_EMITTED, False, None),
-                (reflected, R - R_e, seed, it, STREAM_REFLECTED, bidirectional, beta),
-            ]
+        got = sh.shoot_many(
+            emitted_shots(R_e, it) + [(reflected, R - R_e, seed, it, STREAM_REFLECTED, bidirectional, beta)]
         )
-        Hd_k, Hi_k = Hd_k * Ainv, Hi_k * Ainv
+        Hd_k, Hi_k = got[0] * Ainv, got[-1] * Ainv
+        Hx_k = got[1] * Ainv if split_ext else 0.0
         Hd_sum += Hd_k * R_e
+        Hx_sum += Hx_k * R_e
         Hd_rays += R_e
         S += Hi_k
         track.add(luminance(Hi_k))
         M += 1
-        Hd_prev, Hi_prev = (Hd_k if direct_share is None else Hd_sum / Hd_rays) + H_L, Hi_k
+        Hd_prev, Hi_prev = (Hd_k + Hx_k if direct_share is None else (Hd_sum + Hx_sum) / Hd_rays) + H_L, Hi_k
         if M >= 2:
             rel, err, tau = track.estimate()
         residuals.append(err)
@@ -462,7 +481,7 @@ def solve(
     if P_e <= 0:
         stop, err = "no_emission", 0.0
     H_direct = Hd_sum / Hd_rays + H_L
-    H_indirect = S / M if M else Hi_prev
+    H_indirect = (S / M if M else Hi_prev) + Hx_sum / Hd_rays
     B = E + rho * (H_direct + H_indirect)
     seconds = time.perf_counter() - t0
     info = {

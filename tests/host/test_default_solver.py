@@ -1,9 +1,9 @@
 """Which solver a solve gets when none is named (radiosity.api.default_solver).
 
 Why: the stochastic pass is the default only where it carries everything the render methods
-expect from the first pass; a scene with glossy/specular materials gets the stored-F pass (the
-tests of those passes: test_glossy_room, test_extended_ff). Non-area lights go to the stochastic
-pass like area emitters (test_lights: it agrees with Jacobi under a point and a spot light).
+expect from the first pass, which is now every scene: glossy and specular materials (both passes
+split the light that came by way of them the same way; test_glossy_room and test_extended_ff test
+both) and non-area lights (test_lights: it agrees with Jacobi under a point and a spot light).
 """
 
 from __future__ import annotations
@@ -31,4 +31,5 @@ def test_default_solver_by_scene():
         ROOT / "scenes" / "cornell_glossy" / "scene.xml",  # rough plastic
         DATA / "scenes" / "glossy_room.xml",  # mirror, glossy floor, metal
     ):
-        assert default_solver(radiosity_cl.load_file(str(path))) == "jacobi", path
+        assert default_solver(radiosity_cl.load_file(str(path))) == "stochastic", path
+    assert default_solver(radiosity_cl.load_file(str(DATA / "render" / "lights_point.xml"))) == "stochastic"
