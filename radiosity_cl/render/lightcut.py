@@ -334,7 +334,12 @@ def render_groups(pixel, width):
     2 x 2 blocks and 64 points a cut take 1.7x the CPU time at the same relMSE), while at high spp
     a cut covers about a pixel, so that a pixel's share of a cut's noise keeps falling with spp and
     no cut's error spreads over several pixels (the gathered furnace's image mean at 64 spp:
-    standard error 0.074% with 64 points a cut, 0.126% with 128)."""
+    standard error 0.074% with 64 points a cut, 0.126% with 128).
+
+    A shared cut's stop test bounds the error of the group's total, not each point's: on the
+    Cornell box (40 x 40, 1 and 4 spp, against the full gather with the same rays) 47-73% of the
+    points are within the threshold, with ``confidence`` 0 or Z99 alike, against 90-99% (0) and
+    100% (Z99) with a cut per point."""
     s = samples_per_pixel(pixel)
     block = BLOCK
     while 2 * block <= BLOCK_MAX and (2 * block) ** 2 * s <= 2 * MAX_GROUP:
