@@ -332,10 +332,17 @@ def test_process_members_identical_and_a_killed_worker(ctx, split_ctx, cornell, 
         b, _ = split_ctx.render(cornell, **kw)
         assert a.tobytes() == b.tobytes()
 
+        killed = threading.Event()
+
         def kill_worker_0(device, k):
             if device == 0 and k == 1:
                 os.kill(pids[0][0], signal.SIGKILL)
                 time.sleep(0.2)
+                killed.set()
+            elif device == 1 and k >= 2:
+                # on a loaded machine device 1 could take every chunk before device 0 took its
+                # second: it waits for the kill (the render has a dozen chunks a pass)
+                killed.wait(60)
 
         pool.fault_hook = kill_worker_0
         with pytest.warns(P.DeviceFaultWarning, match="device '0: "):
