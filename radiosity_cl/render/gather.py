@@ -297,12 +297,9 @@ def _points_per_launch(n_elements, samples):
     return max(LOCAL, (2**31 // cost) // LOCAL * LOCAL)
 
 
-def gather_indirect(
-    ctx, solution, points, normals, seed=0, visibility_samples=1, near_factor=None, times=None
-):
-    """Indirect irradiance at host *points* (P, 3) with unit *normals* (P, 3): float32 (P, 3).
-    *times* (P,) in [0, 1]: each point's shutter time for its shadow rays (motion blur); default 0."""
-    _check_args(seed, visibility_samples, near_factor)
+def _check_receivers(points, normals, times):
+    """Receiver points (P, 3) float32, unit normals (P, 3) float64 and shutter times (P,) or None,
+    checked (one clear error each) for the gathers here and in render/lightcut.py."""
     points = np.asarray(points, np.float32).reshape(-1, 3)
     normals = np.asarray(normals, np.float64).reshape(-1, 3)
     if normals.shape != points.shape:
@@ -313,11 +310,21 @@ def gather_indirect(
     if len(length) and length.min() <= 0:
         raise RadiosityError(f"gather: receiver {int(np.argmin(length))} has a zero normal")
     normals = normals / length[:, None]
-    P = len(points)
     if times is not None:
         times = np.asarray(times, np.float32).reshape(-1)
-        if times.shape != (P,) or not np.all((times >= 0) & (times <= 1)):
-            raise RadiosityError(f"gather: times must be {P} values in [0, 1]")
+        if times.shape != (len(points),) or not np.all((times >= 0) & (times <= 1)):
+            raise RadiosityError(f"gather: times must be {len(points)} values in [0, 1]")
+    return points, normals, times
+
+
+def gather_indirect(
+    ctx, solution, points, normals, seed=0, visibility_samples=1, near_factor=None, times=None
+):
+    """Indirect irradiance at host *points* (P, 3) with unit *normals* (P, 3): float32 (P, 3).
+    *times* (P,) in [0, 1]: each point's shutter time for its shadow rays (motion blur); default 0."""
+    _check_args(seed, visibility_samples, near_factor)
+    points, normals, times = _check_receivers(points, normals, times)
+    P = len(points)
     out = np.zeros((P, 3), np.float32)
     if P == 0:
         return out

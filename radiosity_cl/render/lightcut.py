@@ -469,21 +469,8 @@ def gather_lightcut(
     max_group = MAX_GROUP if max_group is None else max_group
     if not (1 <= int(max_group) <= GROUP_CAPACITY):
         raise RadiosityError(f"gather: max_group must be in [1, {GROUP_CAPACITY}], got {max_group}")
-    points = np.asarray(points, np.float32).reshape(-1, 3)
-    normals = np.asarray(normals, np.float64).reshape(-1, 3)
-    if normals.shape != points.shape:
-        raise RadiosityError(f"gather: {len(points)} points but {len(normals)} normals")
-    if not (np.isfinite(points).all() and np.isfinite(normals).all()):
-        raise RadiosityError("gather: non-finite receiver point or normal")
-    length = np.linalg.norm(normals, axis=1)
-    if len(length) and length.min() <= 0:
-        raise RadiosityError(f"gather: receiver {int(np.argmin(length))} has a zero normal")
-    normals = normals / length[:, None]
+    points, normals, times = _gather._check_receivers(points, normals, times)
     P = len(points)
-    if times is not None:
-        times = np.asarray(times, np.float32).reshape(-1)
-        if times.shape != (P,) or not np.all((times >= 0) & (times <= 1)):
-            raise RadiosityError(f"gather: times must be {P} values in [0, 1]")
     perm = None
     tree = prepare_lightcut(ctx, solution) if P else None
     if groups is not None:  # a group's points must be consecutive: sort them so (stably)
