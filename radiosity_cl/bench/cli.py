@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 from ..errors import RadiosityError
+from ..radiosity import DEFAULT_SOLVER
 from ..render import methods as _methods
 from .report import DEFAULT_BUDGETS
 
@@ -128,7 +129,12 @@ def add_arguments(p):
         help="fixed Jacobi sweeps (default: sweep to the solver's tolerance, the same work for the "
         "same scene and seed)",
     )
-    p.add_argument("--solver", default="jacobi")
+    p.add_argument(
+        "--solver",
+        default=DEFAULT_SOLVER,
+        help=f"first-pass solver of the radiosity methods (default {DEFAULT_SOLVER}, the engine's: the bench "
+        "measures what a user gets; bench.json files made before 2026-12-20 used jacobi)",
+    )
     p.add_argument(
         "--repeat",
         type=int,

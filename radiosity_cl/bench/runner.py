@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..radiosity import DEFAULT_SOLVER
 from ..render import methods as _methods
 from . import metrics
 from .references import MitsubaPeer, Reference, find_reference_file, mitsuba_reference, scene_name
@@ -56,7 +57,7 @@ class BenchConfig:
     height: int = 64
     shadow_rays: int = 1
     rays_per_element: int | None = 256  # fixed work: None lets the engine pick K by a pilot pass
-    solver: str = "jacobi"
+    solver: str = DEFAULT_SOLVER
     repeat: int = 1
     seed: int = 0
     mitsuba_spp: list[int] = dataclasses.field(default_factory=lambda: [1, 4, 16, 64])
