@@ -203,6 +203,42 @@ def _worker_ping():
     return os.getpid(), len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
 
 
+def _worker_main(conn, spec, threads: int, cores):
+    """A worker process's loop: ``(function name, args)`` in, ``(True, result)`` or ``(False,
+    exception)`` out, on one pipe; None ends it. Why a pipe of its own rather than a
+    ProcessPoolExecutor: the member's thread sends and receives itself, where the executor hands
+    every call through a queue-management thread and a feeder thread (three thread wake-ups and
+    about 0.6 ms more per round trip, measured; the short rounds of stochastic Jacobi pay it each
+    time)."""
+    try:
+        _worker_init(spec, threads, cores)
+        ok = (True, None)
+    except Exception as exc:  # reported on the first call: the member then fails as a device
+        ok = (False, exc)
+    calls = {"run": _worker_run, "ping": _worker_ping}
+    while True:
+        try:
+            msg = conn.recv()
+        except (EOFError, OSError):
+            return  # the parent is gone
+        if msg is None:
+            return
+        name, args = msg
+        if not ok[0]:
+            reply = ok
+        else:
+            try:
+                reply = (True, calls[name](*args))
+            except Exception as exc:
+                reply = (False, exc)
+        try:
+            conn.send(reply)
+        except Exception as exc:  # an unpicklable result or exception: say what it was
+            conn.send(
+                (False, DeviceError(f"pool worker: cannot send the reply ({type(exc).__name__}: {exc})"))
+            )
+
+
 _PAYLOAD: list = [None, None]  # (job key, its pickle): the last job sent, pickled once for every worker
 _PAYLOAD_LOCK = threading.Lock()
 
@@ -215,8 +251,13 @@ def _payload(job: Job) -> bytes:
         return _PAYLOAD[1]
 
 
+class WorkerDied(DeviceError):
+    """A pool member's worker process ended (killed, crashed) while it had a chunk."""
+
+
 class _ProcessMember:
-    """A device in a worker process of its own (one core or more, pinned)."""
+    """A device in a worker process of its own (one core or more, pinned), spoken to over a pipe
+    by one thread at a time (``_lock``)."""
 
     kind = "process"
 
@@ -226,40 +267,94 @@ class _ProcessMember:
         where = f"cores {','.join(map(str, self.cores))}" if self.cores else "unpinned"
         self.name = f"{index}: {_device_name(device)} (process, {self.threads} thread(s), {where})"
         self._sent: set = set()
-        self._executor = None
+        self._proc = None
+        self._conn = None
+        self._lock = threading.Lock()
 
-    def _pool(self):
-        if self._executor is None:
-            self._executor = concurrent.futures.ProcessPoolExecutor(
-                1,
-                mp_context=multiprocessing.get_context("spawn"),
-                initializer=_worker_init,
-                initargs=(self.spec, self.threads, self.cores),
+    def _ensure(self):
+        if self._proc is None:
+            mp = multiprocessing.get_context("spawn")
+            mine, theirs = mp.Pipe()
+            proc = mp.Process(
+                target=_worker_main,
+                args=(theirs, self.spec, self.threads, self.cores),
+                name=f"radiosity-cl pool member {self.index}",
+                daemon=True,
             )
+            proc.start()
+            theirs.close()
+            self._proc, self._conn = proc, mine
             self._sent.clear()
-        return self._executor
+
+    def _call(self, name: str, *args, job: Job | None = None):
+        """The worker's reply to *name(*args)*; with *job*, the args start with the job's key and
+        its pickle (None where this worker has it)."""
+        with self._lock:
+            self._ensure()
+            if job is not None:
+                args = (job.key, None if job.key in self._sent else _payload(job), *args)
+            try:
+                self._conn.send((name, args))
+                ok, value = self._conn.recv()
+            except (EOFError, OSError) as exc:
+                code = self._drop()
+                raise WorkerDied(f"worker process ended (exit code {code}): {type(exc).__name__}") from exc
+            if job is not None and ok:
+                self._sent = {job.key}  # set up there (a failed call sends it again: harmless)
+        if not ok:
+            raise value
+        return value
+
+    def _drop(self):
+        """Forget a dead worker (a fresh one on the next call, after readmit); its exit code."""
+        proc, self._proc = self._proc, None
+        self._sent.clear()
+        if self._conn is not None:
+            self._conn.close()
+            self._conn = None
+        if proc is None:
+            return None
+        proc.join(1.0)
+        if proc.is_alive():
+            proc.kill()
+            proc.join(1.0)
+        return proc.exitcode
 
     def start(self):
         """Start the worker (its imports and device set-up) without waiting for it; the future's
         result is (pid, cores it may run on)."""
-        return self._pool().submit(_worker_ping)
+        fut = concurrent.futures.Future()
+
+        def ping():
+            try:
+                fut.set_result(self._call("ping"))
+            except BaseException as exc:  # the caller's result() raises it
+                fut.set_exception(exc)
+
+        with self._lock:
+            self._ensure()  # spawned from the caller's thread; its set-up overlaps the caller
+        threading.Thread(target=ping, daemon=True).start()
+        return fut
 
     def run(self, job: Job, chunk):
-        ex = self._pool()
-        payload = None if job.key in self._sent else _payload(job)
-        try:
-            result, rows = ex.submit(_worker_run, job.key, payload, chunk).result()
-        except concurrent.futures.process.BrokenProcessPool:
-            self._executor = None  # a fresh worker next time (after readmit)
-            raise
-        self._sent = {job.key}
-        recs = [LaunchRecord(name, None, gs, rays, secs) for name, gs, rays, secs in rows]
-        return result, recs
+        result, rows = self._call("run", chunk, job=job)
+        return result, [LaunchRecord(n, None, gs, rays, secs) for n, gs, rays, secs in rows]
 
     def close(self):
-        if self._executor is not None:
-            self._executor.shutdown(wait=True, cancel_futures=True)
-            self._executor = None
+        with self._lock:
+            if self._proc is None:
+                return
+            try:
+                self._conn.send(None)
+            except (OSError, ValueError):
+                pass
+            proc, self._proc = self._proc, None
+            self._conn.close()
+            self._conn = None
+        proc.join(5.0)
+        if proc.is_alive():
+            proc.kill()
+            proc.join(1.0)
 
 
 # }}}
@@ -320,6 +415,7 @@ class DevicePool:
                 spec = _root_spec(d)
                 self.members.append(_ProcessMember(i, d, spec, n, mine))
         self.fault_hook = None
+        self._threads: dict = {}  # member index -> its map thread (one ThreadPoolExecutor each)
         self._failed: set[int] = set()
         self._figures = {m.index: DeviceFigures(m.name, m.kind) for m in self.members}
 
@@ -378,9 +474,9 @@ class DevicePool:
 
         if not live():
             raise DeviceError(self._all_failed_message(job))
-        threads = [threading.Thread(target=work, args=(m,), daemon=True) for m in live()]
-        for t in threads:
-            t.start()
+        # each member's loop on its own thread, kept from map to map (a thread start costs about a
+        # millisecond on a busy machine, and stochastic Jacobi maps a few dozen short rounds)
+        threads = [self._thread(m).submit(work, m) for m in live()]
         warned = 0
         try:
             while True:
@@ -389,7 +485,7 @@ class DevicePool:
                         state["delivered"] < n
                         and not have[state["delivered"]]
                         and len(faults) == warned
-                        and any(t.is_alive() for t in threads)
+                        and not all(t.done() for t in threads)
                     ):
                         cond.wait(0.5)
                     new_faults = faults[warned:]
@@ -398,7 +494,7 @@ class DevicePool:
                     while state["delivered"] < n and have[state["delivered"]]:
                         ready.append(state["delivered"])
                         state["delivered"] += 1
-                    alive = any(t.is_alive() for t in threads)
+                    alive = not all(t.done() for t in threads)
                 for m, i, exc in new_faults:
                     msg = (
                         f"device {m.name!r} failed on chunk {i} of {job.name} ({type(exc).__name__}: "
@@ -413,18 +509,25 @@ class DevicePool:
                     break
                 if not alive and not ready and not new_faults:
                     with cond:
-                        if state["left"] and not any(t.is_alive() for t in threads):
+                        if state["left"] and all(t.done() for t in threads):
                             raise DeviceError(self._all_failed_message(job, faults))
         except BaseException:
             with cond:
                 state["stop"] = True
                 cond.notify_all()
-            for t in threads:
-                t.join()
+            concurrent.futures.wait(threads)
             raise
         for t in threads:
-            t.join()
+            t.result()  # a member loop's own error (not a device's: those are faults)
         return results
+
+    def _thread(self, m) -> concurrent.futures.ThreadPoolExecutor:
+        ex = self._threads.get(m.index)
+        if ex is None:
+            ex = self._threads[m.index] = concurrent.futures.ThreadPoolExecutor(
+                1, thread_name_prefix=f"radiosity-cl pool {m.index}"
+            )
+        return ex
 
     def _all_failed_message(self, job, faults=()):
         last = f": last error {type(faults[-1][2]).__name__}: {faults[-1][2]}" if faults else ""
@@ -464,6 +567,9 @@ class DevicePool:
         self._figures = {m.index: DeviceFigures(m.name, m.kind) for m in self.members}
 
     def close(self):
+        for ex in self._threads.values():
+            ex.shutdown(wait=False)
+        self._threads.clear()
         for m in self.members:
             m.close()
 

@@ -146,13 +146,14 @@ _FF_JOB: list = [None]
 
 
 class ShootJob(_pool.Job):
-    """Stochastic Jacobi's shots (radiosity/stochastic.py) for one element mesh: chunk
-    ``(shot, tables, first, nb)`` traces rays first..first+nb of the shot named *shot*, whose
-    *tables* are the source start and element, each element's shot record, the control variate's
-    environment term, the fixed-point gain g, bidirectional, the shot's rays, seed, iteration and
-    stream (``Shooter._plan``); its result is the signed fixed-point power each element received
-    (int64 (N, 3), two's complement). Integer sums: the host adds the chunks' results in any order
-    and gets the single device's total exactly."""
+    """Stochastic Jacobi's shots (radiosity/stochastic.py) for one element mesh. A chunk is a piece
+    of one round of shots: a tuple of segments ``(shot, tables, first, nb)``, each tracing rays
+    first..first+nb of the shot named *shot*, whose *tables* are the source start and element, each
+    element's shot record, the control variate's environment term, the fixed-point gain g,
+    bidirectional, the shot's rays, seed, iteration and stream (``Shooter._plan``). Its result: per
+    segment, the signed fixed-point power each element received (int64 (N, 3), two's complement).
+    Integer sums: the host adds the pieces' results in any order and gets the single device's total
+    exactly, however the round is cut."""
 
     name = "stochastic shots"
 
@@ -164,7 +165,7 @@ class ShootJob(_pool.Job):
     __setstate__ = FormFactorJob.__setstate__
 
     def weight(self, chunk) -> int:
-        return chunk[-1]
+        return sum(seg[-1] for seg in chunk)
 
     def setup(self, ctx):
         dm = device_mesh(ctx, self.mesh)
@@ -183,57 +184,87 @@ class ShootJob(_pool.Job):
         )
 
     def run(self, ctx, st, chunk):
-        shot, tables, first, nb = chunk
-        start, src, rec, env, g, bidirectional, _, seed, iteration, stream = tables
         q, n, dm = ctx.queue, self.mesh.n_elements, st["dm"]
-        if st["shot"] != shot:  # the shot's tables, once per shot on this device
-            cl.enqueue_copy(q, st["start"], start)
-            cl.enqueue_copy(q, st["elem"], src)
-            cl.enqueue_copy(q, st["shot_b"], rec)
-            st["shot"] = shot
-        cl.enqueue_fill_buffer(q, st["acc"], np.zeros(1, np.uint64), 0, 24 * n)
-        ctx.launch(
-            "stochastic_shoot",
-            st["kernel"],
-            (padded(nb),),
-            (LOCAL_SIZE,),
-            *dm.bvh.args,
-            *dm.ff_args,
-            dm.tri_element,
-            dm.tri_element_back,
-            st["start"],
-            st["elem"],
-            st["shot_b"],
-            cl.cltypes.make_float4(*(float(x) for x in env)),
-            np.float32(g),
-            np.int32(bool(bidirectional)),
-            np.int32(len(src)),
-            np.uint32(seed & 0xFFFFFFFF),
-            np.uint32(iteration),
-            np.uint32(stream),
-            np.uint32(first),
-            np.int32(nb),
-            st["acc"],
-            rays=nb,
-        )
-        out = np.empty((n, 3), np.int64)
-        cl.enqueue_copy(q, out, st["acc"])
-        return out
+        outs = []
+        # one in-order queue: each segment's copies, fill and launch are enqueued behind the last
+        # segment's read-back, and the host waits once for the piece
+        for shot, tables, first, nb in chunk:
+            start, src, rec, env, g, bidirectional, _, seed, iteration, stream = tables
+            if st["shot"] != shot:  # the shot's tables, once per shot on this device
+                cl.enqueue_copy(q, st["start"], start, is_blocking=False)
+                cl.enqueue_copy(q, st["elem"], src, is_blocking=False)
+                cl.enqueue_copy(q, st["shot_b"], rec, is_blocking=False)
+                st["shot"] = shot
+            cl.enqueue_fill_buffer(q, st["acc"], np.zeros(1, np.uint64), 0, 24 * n)
+            ctx.launch(
+                "stochastic_shoot",
+                st["kernel"],
+                (padded(nb),),
+                (LOCAL_SIZE,),
+                *dm.bvh.args,
+                *dm.ff_args,
+                dm.tri_element,
+                dm.tri_element_back,
+                st["start"],
+                st["elem"],
+                st["shot_b"],
+                cl.cltypes.make_float4(*(float(x) for x in env)),
+                np.float32(g),
+                np.int32(bool(bidirectional)),
+                np.int32(len(src)),
+                np.uint32(seed & 0xFFFFFFFF),
+                np.uint32(iteration),
+                np.uint32(stream),
+                np.uint32(first),
+                np.int32(nb),
+                st["acc"],
+                rays=nb,
+            )
+            out = np.empty((n, 3), np.int64)
+            cl.enqueue_copy(q, out, st["acc"], is_blocking=False)
+            outs.append(out)
+        q.finish()
+        return outs
 
 
 _SHOOT_JOBS: dict = {}
 _SHOTS = itertools.count()
-#: chunks per device and shot: fewer than the form factors' (a shot is 1e4-1e6 rays, and every
-#: chunk costs about a millisecond of the host's time to hand out and collect)
+#: a round's pieces per device, at most: more let a faster (or less loaded) device take more of
+#: the round, but every piece costs the host a round trip (about a millisecond) and the members
+#: wait for each other at the round's end, so a round that is little work goes out as one piece per
+#: device (the Cornell box at 1000 elements: 66k rays, about 40 ms on one core)
 SHOT_CHUNKS_PER_DEVICE = 2
-#: the fewest rays in a shot's chunk
-SHOT_MIN_RAYS = 1 << 13
+#: a round gets a second piece per device only where each piece then has at least this many rays
+SHOT_PIECE_RAYS = 1 << 17
+#: the fewest rays in a piece (a round of fewer goes out whole to one device)
+SHOT_MIN_RAYS = 1 << 11
+
+
+def round_pieces(sizes, devices: int) -> list[list[tuple[int, int, int]]]:
+    """The pieces of one round of shots of *sizes* rays on *devices* devices: each piece a list of
+    ``(shot index, first ray, rays)``, the shots' rays laid end to end and cut into about equal
+    ranges. How many pieces: *devices* (fewer where a piece would have under SHOT_MIN_RAYS rays),
+    up to SHOT_CHUNKS_PER_DEVICE per device where every piece keeps SHOT_PIECE_RAYS."""
+    total = int(sum(sizes))
+    if total <= 0:
+        return []
+    per = max(1, min(SHOT_CHUNKS_PER_DEVICE, total // max(devices * SHOT_PIECE_RAYS, 1)))
+    pieces = []
+    ends = np.cumsum([0, *sizes])
+    for a, b in _pool.chunk_ranges(total, devices * per, SHOT_MIN_RAYS):
+        segs = []
+        for k, n in enumerate(sizes):
+            lo, hi = max(a, int(ends[k])), min(b, int(ends[k]) + int(n))
+            if hi > lo:
+                segs.append((k, lo - int(ends[k]), hi - lo))
+        pieces.append(segs)
+    return pieces
 
 
 def shoot_many(shooter, shots):
     """The signed fixed-point power received per element (int64 (N, 3)) from each shot of
-    *shots* (``Shooter._plan``'s tables) traced over the pool of the shooter's context, the shots'
-    chunks in one round; None where it has one device."""
+    *shots* (``Shooter._plan``'s tables) traced over the pool of the shooter's context, the shots
+    in one round (:func:`round_pieces`); None where it has one device."""
     pool = _pool.of(shooter.ctx)
     if pool is None:
         return None
@@ -242,15 +273,15 @@ def shoot_many(shooter, shots):
         _SHOOT_JOBS.clear()  # one solve at a time holds its job
         job = _SHOOT_JOBS[id(shooter)] = (weakref.ref(shooter), ShootJob(shooter.mesh, shooter.int64))
     job = job[1]
-    chunks, owner = [], []
-    for k, (start, src, rec, env, g, bidirectional, n_rays, seed, iteration, stream) in enumerate(shots):
+    named = []
+    for start, src, rec, env, g, bidirectional, n_rays, seed, iteration, stream in shots:
         tables = (start, src.astype(np.int32), rec, np.asarray(env, np.float32), float(g))
         tables += (bool(bidirectional), int(n_rays), int(seed), int(iteration), int(stream))
-        shot = next(_SHOTS)  # names the tables: a device uploads them once per shot
-        for a, b in _pool.chunk_ranges(n_rays, SHOT_CHUNKS_PER_DEVICE * len(pool), SHOT_MIN_RAYS):
-            chunks.append((shot, tables, a, b - a))
-            owner.append(k)
+        named.append((next(_SHOTS), tables))  # the name: a device uploads the tables once per shot
+    pieces = round_pieces([t[6] for _, t in named], len(pool))
+    chunks = [tuple((named[k][0], named[k][1], a, nb) for k, a, nb in segs) for segs in pieces]
     totals = [np.zeros((shooter.mesh.n_elements, 3), np.int64) for _ in shots]
-    for k, part in zip(owner, pool.map(job, chunks)):
-        totals[k] += part  # two's complement: wraps as the device's sums do
+    for segs, parts in zip(pieces, pool.map(job, chunks)):
+        for (k, _, _), part in zip(segs, parts):
+            totals[k] += part  # two's complement: wraps as the device's sums do
     return totals

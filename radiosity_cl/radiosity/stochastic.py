@@ -140,17 +140,11 @@ class Shooter:
         self.ctx, self.mesh, self.dm = ctx, mesh, device_mesh
         self.batch_rays = int(batch_rays)
         self.int64 = int64_atomics(ctx) if int64 is None else bool(int64)
-        defines = {"RCL_INT64_ATOMICS": 1} if self.int64 else {}
-        self.program = ctx.program("stochastic.cl", scene=mesh.scene, defines=defines)
-        self.kernel = cl.Kernel(self.program, "stochastic_shoot")
         n = mesh.n_elements
         self.queues = list(getattr(ctx, "queues", None) or [ctx.queue])
-        mf = cl.mem_flags
-        self.acc = [cl.Buffer(ctx.cl, mf.READ_WRITE, max(24 * n, 24)) for _ in self.queues]
-        self.src_start = cl.Buffer(ctx.cl, mf.READ_ONLY, max(4 * n, 4))
-        self.src_elem = cl.Buffer(ctx.cl, mf.READ_ONLY, max(4 * n, 4))
-        self.shot_b = cl.Buffer(ctx.cl, mf.READ_ONLY, max(16 * n, 16))
         self.device_bytes = 24 * n * len(self.queues) + 24 * n
+        self.kernel = None  # the program and buffers of this context, made by the first _trace (a
+        # pool's members shoot with their own, radiosity/pooled.py, and this context needs none)
         self.area = np.asarray(mesh.area, np.float64)
         self.rays = 0
         self.seconds = 0.0
@@ -227,6 +221,15 @@ class Shooter:
         queues."""
         start, src, rec, env, g, bidirectional, n_rays, seed, iteration, stream = plan["tables"]
         n = self.mesh.n_elements
+        if self.kernel is None:
+            ctx, mf = self.ctx, cl.mem_flags
+            defines = {"RCL_INT64_ATOMICS": 1} if self.int64 else {}
+            self.program = ctx.program("stochastic.cl", scene=self.mesh.scene, defines=defines)
+            self.kernel = cl.Kernel(self.program, "stochastic_shoot")
+            self.acc = [cl.Buffer(ctx.cl, mf.READ_WRITE, max(24 * n, 24)) for _ in self.queues]
+            self.src_start = cl.Buffer(ctx.cl, mf.READ_ONLY, max(4 * n, 4))
+            self.src_elem = cl.Buffer(ctx.cl, mf.READ_ONLY, max(4 * n, 4))
+            self.shot_b = cl.Buffer(ctx.cl, mf.READ_ONLY, max(16 * n, 16))
         env_arg = cl.cltypes.make_float4(*(float(x) for x in env))
         q = self.queues[0]
         cl.enqueue_copy(q, self.src_start, start)

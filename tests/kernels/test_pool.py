@@ -139,6 +139,63 @@ def test_chunk_ranges_cover_once():
             assert all(b - a >= min(minimum, n) for a, b in r[:-1])
 
 
+def test_round_pieces_cover_every_shot_once(monkeypatch):
+    """A round's shots laid end to end and cut: every ray of every shot in exactly one piece, in
+    order; one piece per device for a small round, more only where each keeps SHOT_PIECE_RAYS,
+    none below SHOT_MIN_RAYS (a tiny round goes to one device)."""
+    monkeypatch.setattr(pooled, "SHOT_MIN_RAYS", 100)
+    monkeypatch.setattr(pooled, "SHOT_PIECE_RAYS", 1000)
+    cases = [
+        ([3300, 63000], 2, 4),
+        ([63000], 1, 2),
+        ([4100], 2, 4),
+        ([1900], 2, 2),
+        ([150], 2, 1),
+        ([50, 0, 40], 3, 1),
+    ]
+    cases += [([10, 20, 30, 40], 4, 1), ([500, 1500], 2, 2), ([5000, 5000], 2, 4), ([0], 2, 0)]
+    for sizes, devices, want in cases:
+        pieces = pooled.round_pieces(sizes, devices)
+        assert len(pieces) == want, (sizes, devices, pieces)
+        seen = [(k, a + i) for segs in pieces for k, a, nb in segs for i in range(nb)]
+        assert seen == [(k, i) for k, n in enumerate(sizes) for i in range(n)], (sizes, devices)
+        assert all(nb > 0 for segs in pieces for _, _, nb in segs)
+        if len(pieces) > 1:
+            assert all(sum(nb for _, _, nb in segs) >= 100 for segs in pieces[:-1])
+
+
+def test_stochastic_shots_survive_a_device_failure(ctx, split_ctx, tpool, monkeypatch):
+    """A device that fails a piece of a round: the piece re-runs on the other, the solution is one
+    device's bit for bit and every ray is counted once."""
+    from radiosity_cl.radiosity import stochastic
+    from radiosity_cl.radiosity.formfactors import DeviceMesh
+
+    ctx = _one_device(ctx)
+    mesh = build_elements(testscenes.cornell_like(), elements=200)
+    kw = {"rays_per_iteration": 30000, "seed": 5, "target_error": None, "max_iterations": 4}
+    a = stochastic.solve(ctx, mesh, DeviceMesh(ctx, mesh), **kw)
+
+    taken = collections.Counter()
+
+    def fail_device_1(device, k):  # k counts a device's chunks of one map (one round)
+        taken[device] += 1
+        if device == 0:
+            time.sleep(0.01)  # device 1 surely takes a piece of most rounds
+        elif taken[1] == 3:
+            raise RuntimeError("injected fault")
+
+    tpool.fault_hook = fail_device_1
+    monkeypatch.setattr(pooled, "SHOT_MIN_RAYS", 512)
+    with pytest.warns(P.DeviceFaultWarning, match="device '1: .*stochastic shots"):
+        b = stochastic.solve(split_ctx, mesh, DeviceMesh(split_ctx, mesh), **kw)
+    tpool.readmit()
+    for x, y in zip(a[:3], b[:3]):
+        np.testing.assert_array_equal(x, y)
+    figs = tpool.figures()
+    assert figs[1]["failures"] == 1 and figs[1]["chunks"] == 2  # 2 done, then no more
+    assert sum(f["rays"] for f in figs) == b[3]["rays"] == a[3]["rays"]
+
+
 # {{{ the engine on the pool against one device
 
 
@@ -331,6 +388,14 @@ def test_process_members_identical_and_a_killed_worker(ctx, split_ctx, cornell, 
         assert all(n == 1 for _, n in pids)  # each pinned to one core
         b, _ = split_ctx.render(cornell, **kw)
         assert a.tobytes() == b.tobytes()
+        # stochastic Jacobi's rounds (pieces of several shots, their tables pickled to the workers)
+        scene = testscenes.cornell_like()
+        mesh = build_elements(scene, elements=200)
+        skw = dict(mesh=mesh, seed=3, solver="stochastic", target_error=None, max_iterations=3)
+        sa, sb = ctx.solve(scene, **skw), split_ctx.solve(scene, **skw)
+        for name in ("B", "H_direct", "H_indirect"):
+            np.testing.assert_array_equal(getattr(sa, name), getattr(sb, name))
+        assert all(f["chunks"] > 0 for f in sb.stats["devices"])
 
         killed = threading.Event()
 
