@@ -209,7 +209,9 @@ class Shooter:
             env[:3] = -beta
         # the largest deposit (g |B_c| / q of a source, or g beta_c / q; it bounds the bidirectional
         # ones too) <= FIXED_MAX
-        top = np.maximum(np.abs(b[src]).max(1), float(np.abs(env).max()))
+        # (the channels' max column by column: numpy's reduction over a 3-wide axis is ~10x slower)
+        bs = np.abs(b[src])
+        top = np.maximum(np.maximum(np.maximum(bs[:, 0], bs[:, 1]), bs[:, 2]), float(np.abs(env).max()))
         carried = (1 << 32) / float(n_rays) * float((top / rec[src, 3]).max())
         scale = 2.0 ** math.floor(math.log2(FIXED_MAX / carried)) if carried > 0 else 1.0
         g = np.float32(scale * (1 << 32) / float(n_rays))
