@@ -24,8 +24,9 @@ machine does not inflate the way it inflates wall time):
     stochastic) with the element mesh given (meshing is host work that the pool does not split,
     measured apart once). jacobi: the stored-F pass, whose form factors the pool cuts into element
     ranges (pilot, form factors, reciprocity, Jacobi, error estimates, gathers), and inside it the
-    ray tracing (pilot + form-factor trace wall time); stochastic: every shot's rays cut into
-    chunks (a regular iteration's two shots in one round). The solutions of 1 and N devices are
+    ray tracing (pilot + form-factor trace wall time); stochastic: each round of shots (an
+    incremental shot, or a regular iteration's two) cut into one piece per device (two where a
+    round is large, radiosity/pooled.py ``round_pieces``). The solutions of 1 and N devices are
     compared bit for bit.
 Then the images of the configurations are compared bit for bit, and the consistency report
 renders the same image on each device alone (largest per-pixel difference and where).

@@ -39,9 +39,12 @@ the ``profile`` table), so nothing is lost or counted twice. ``fault_hook(device
 before each device's k-th chunk of a map (k from 0) and may raise to inject a fault in tests.
 
 Figures. Per device: chunks taken, busy seconds (wall time inside its chunks, transfers included),
-rays and rays/s, its share of the work (the job's ``weight`` of the chunks it ran: samples, rays),
-and failures: :meth:`DevicePool.figures` and :func:`format_figures` (the model is LuxCoreRender's
-console, one line per device with its rate and share).
+of them the seconds of the chunks' own work on the device's side (compute: busy - compute is the
+cost of handing chunks out and back), idle seconds (in the pool's maps but in none of its chunks:
+waiting for the other devices at a map's end), rays and rays/s, its share of the work (the job's
+``weight`` of the chunks it ran: samples, rays), and failures: :meth:`DevicePool.figures` and
+:func:`format_figures` (the model is LuxCoreRender's console, one line per device with its rate
+and share).
 """
 
 from __future__ import annotations
@@ -112,6 +115,12 @@ class DeviceFigures:
     rays: int = 0
     work: int = 0
     failures: int = 0
+    #: seconds inside the job's chunks on the device's side (its worker process: no transfers,
+    #: no round trip): busy_s - compute_s is what handing chunks out and back cost
+    compute_s: float = 0.0
+    #: seconds of the pool's maps this device spent in none of its chunks: waiting for the others
+    #: at a map's end (or for a chunk to fail elsewhere)
+    idle_s: float = 0.0
 
     def as_dict(self, total_work: int) -> dict:
         d = dataclasses.asdict(self)
@@ -148,13 +157,14 @@ class _ThreadMember:
             self._states[job.key] = job.setup(ctx)
         records = ctx.launcher.records
         n0 = len(records)
+        t0 = time.perf_counter()
         try:
             result = job.run(ctx, self._states[job.key], chunk)
             ctx.finish()
             done = records[n0:]
         finally:
             del records[n0:]
-        return result, done
+        return result, done, time.perf_counter() - t0
 
     def close(self):
         self._states.clear()
@@ -190,13 +200,14 @@ def _worker_run(key: str, payload: bytes | None, chunk):
     job, state = jobs[key]
     records = ctx.launcher.records
     n0 = len(records)
+    t0 = time.perf_counter()
     try:
         result = job.run(ctx, state, chunk)
         ctx.finish()
         rows = [(r.name, r.global_size, r.rays, r.seconds()) for r in records[n0:]]
     finally:
         del records[n0:]
-    return result, rows
+    return result, rows, time.perf_counter() - t0
 
 
 def _worker_ping():
@@ -337,8 +348,8 @@ class _ProcessMember:
         return fut
 
     def run(self, job: Job, chunk):
-        result, rows = self._call("run", chunk, job=job)
-        return result, [LaunchRecord(n, None, gs, rays, secs) for n, gs, rays, secs in rows]
+        result, rows, compute = self._call("run", chunk, job=job)
+        return result, [LaunchRecord(n, None, gs, rays, secs) for n, gs, rays, secs in rows], compute
 
     def close(self):
         with self._lock:
@@ -433,6 +444,8 @@ class DevicePool:
         state = dict(stop=False, delivered=0, left=n)
         faults = []  # (member, chunk index, exception), warned about from the main thread
         started = {m.index: 0 for m in self.members}
+        busy = {m.index: 0.0 for m in self.members}  # seconds in this map's chunks, per device
+        t_map = time.perf_counter()
 
         def live():
             return [m for m in self.members if m.index not in self._failed]
@@ -451,7 +464,7 @@ class DevicePool:
                 try:
                     if self.fault_hook is not None:
                         self.fault_hook(m.index, k)
-                    res, recs = m.run(job, chunks[i])
+                    res, recs, compute = m.run(job, chunks[i])
                 except Exception as exc:  # the device failed this chunk: another one re-runs it
                     with cond:
                         pending.appendleft(i)
@@ -467,6 +480,8 @@ class DevicePool:
                     f = self._figures[m.index]
                     f.chunks += 1
                     f.busy_s += dt
+                    f.compute_s += compute
+                    busy[m.index] += dt
                     f.rays += sum(int(r.rays) for r in recs)
                     f.work += int(job.weight(chunks[i]))
                     self.launcher.records.extend(recs)
@@ -476,7 +491,8 @@ class DevicePool:
             raise DeviceError(self._all_failed_message(job))
         # each member's loop on its own thread, kept from map to map (a thread start costs about a
         # millisecond on a busy machine, and stochastic Jacobi maps a few dozen short rounds)
-        threads = [self._thread(m).submit(work, m) for m in live()]
+        took = live()
+        threads = [self._thread(m).submit(work, m) for m in took]
         warned = 0
         try:
             while True:
@@ -519,6 +535,9 @@ class DevicePool:
             raise
         for t in threads:
             t.result()  # a member loop's own error (not a device's: those are faults)
+        dt = time.perf_counter() - t_map
+        for m in took:
+            self._figures[m.index].idle_s += max(dt - busy[m.index], 0.0)
         return results
 
     def _thread(self, m) -> concurrent.futures.ThreadPoolExecutor:
@@ -551,14 +570,14 @@ class DevicePool:
     def figures(self, since: list[dict] | None = None) -> list[dict]:
         """Per device (cumulative since :meth:`reset_figures`, or since the earlier result
         *since* of this call): device, kind, chunks, busy_s, rays, rays_per_s, work, share,
-        failures."""
+        failures, compute_s, idle_s (see :class:`DeviceFigures`)."""
         figs = [dataclasses.replace(self._figures[m.index]) for m in self.members]
         if since is not None:
             old = {r["device"]: r for r in since}
             for f in figs:
                 o = old.get(f.device)
                 if o is not None:
-                    for k in ("chunks", "busy_s", "rays", "work", "failures"):
+                    for k in ("chunks", "busy_s", "rays", "work", "failures", "compute_s", "idle_s"):
                         setattr(f, k, getattr(f, k) - o[k])
         total = sum(f.work for f in figs)
         return [f.as_dict(total) for f in figs]
@@ -687,13 +706,19 @@ def chunk_ranges(n: int, parts: int, minimum: int = 1) -> list[tuple[int, int]]:
 
 
 def format_figures(rows: list[dict]) -> str:
-    """The per-device table: device, kind, chunks, busy s, Mrays/s, share, failures."""
-    head = f"{'device':<60} {'kind':<7} {'chunks':>6} {'busy s':>8} {'Mrays/s':>8} {'share':>6} {'failed':>6}"
+    """The per-device table: device, kind, chunks, busy s, of it in the device's own work
+    (compute s), idle s (waiting for the others in a map), Mrays/s, share, failures."""
+    head = (
+        f"{'device':<60} {'kind':<7} {'chunks':>6} {'busy s':>8} {'compute':>8} {'idle s':>7} "
+        f"{'Mrays/s':>8} {'share':>6} {'failed':>6}"
+    )
     lines = [head, "-" * len(head)]
     for r in rows:
         mr = f"{r['rays_per_s'] / 1e6:8.2f}" if r.get("rays_per_s") else " " * 8
+        comp = f"{r['compute_s']:8.3f}" if "compute_s" in r else " " * 8
+        idle = f"{r['idle_s']:7.3f}" if "idle_s" in r else " " * 7
         lines.append(
-            f"{r['device'][:60]:<60} {r['kind']:<7} {r['chunks']:>6} {r['busy_s']:>8.3f} {mr} "
+            f"{r['device'][:60]:<60} {r['kind']:<7} {r['chunks']:>6} {r['busy_s']:>8.3f} {comp} {idle} {mr} "
             f"{r['share'] * 100:>5.1f}% {r['failures']:>6}"
         )
     return "\n".join(lines)

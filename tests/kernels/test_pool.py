@@ -76,11 +76,18 @@ def test_a_faster_device_takes_more_chunks(tpool):
 
     tpool.fault_hook = slow_first
     job = Squares()
+    t0 = time.perf_counter()
     tpool.map(job, range(40))
+    wall = time.perf_counter() - t0
     f0, f1 = tpool.figures()
     assert f0["chunks"] + f1["chunks"] == 40
     assert f1["chunks"] > 2 * f0["chunks"], (f0, f1)
     assert f0["busy_s"] >= 0.03 * f0["chunks"]
+    # the hook's sleep is handing out, not the chunk's own work; busy + idle is the map's time
+    assert f0["busy_s"] - f0["compute_s"] >= 0.03 * f0["chunks"] > 0
+    for f in (f0, f1):
+        assert 0 <= f["compute_s"] <= f["busy_s"] and f["idle_s"] >= 0
+        assert 0.8 * wall - 0.01 <= f["busy_s"] + f["idle_s"] <= wall
 
 
 def test_a_failed_chunk_runs_again_elsewhere_once(tpool):
