@@ -230,12 +230,14 @@ class ShootJob(_pool.Job):
 _SHOOT_JOBS: dict = {}
 _SHOTS = itertools.count()
 #: a round's pieces per device, at most: more let a faster (or less loaded) device take more of
-#: the round, but every piece costs the host a round trip (about a millisecond) and the members
-#: wait for each other at the round's end, so a round that is little work goes out as one piece per
-#: device (the Cornell box at 1000 elements: 66k rays, about 40 ms on one core)
+#: the round, but every piece costs a round trip (0.3-0.5 ms with an idle client, more on a busy
+#: machine) and the devices wait for each other at the round's end; two keep a device that another
+#: process preempts from holding the round up by half of it (measured on a loaded machine: one
+#: piece per device and round left the other device idle 0.16 s of a 0.6 s pass)
 SHOT_CHUNKS_PER_DEVICE = 2
 #: a round gets a second piece per device only where each piece then has at least this many rays
-SHOT_PIECE_RAYS = 1 << 17
+#: (about 10 ms of one core on the Cornell box: a round trip is a few percent of it)
+SHOT_PIECE_RAYS = 1 << 14
 #: the fewest rays in a piece (a round of fewer goes out whole to one device)
 SHOT_MIN_RAYS = 1 << 11
 
