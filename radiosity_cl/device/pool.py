@@ -39,9 +39,12 @@ the ``profile`` table), so nothing is lost or counted twice. ``fault_hook(device
 before each device's k-th chunk of a map (k from 0) and may raise to inject a fault in tests.
 
 Figures. Per device: chunks taken, busy seconds (wall time inside its chunks, transfers included),
-rays and rays/s, its share of the work (the job's ``weight`` of the chunks it ran: samples, rays),
-and failures: :meth:`DevicePool.figures` and :func:`format_figures` (the model is LuxCoreRender's
-console, one line per device with its rate and share).
+of them the seconds of the chunks' own work on the device's side (compute: busy - compute is the
+cost of handing chunks out and back), idle seconds (in the pool's maps but in none of its chunks:
+waiting for the other devices at a map's end), rays and rays/s, its share of the work (the job's
+``weight`` of the chunks it ran: samples, rays), and failures: :meth:`DevicePool.figures` and
+:func:`format_figures` (the model is LuxCoreRender's console, one line per device with its rate
+and share).
 """
 
 from __future__ import annotations
@@ -112,6 +115,12 @@ class DeviceFigures:
     rays: int = 0
     work: int = 0
     failures: int = 0
+    #: seconds inside the job's chunks on the device's side (its worker process: no transfers,
+    #: no round trip): busy_s - compute_s is what handing chunks out and back cost
+    compute_s: float = 0.0
+    #: seconds of the pool's maps this device spent in none of its chunks: waiting for the others
+    #: at a map's end (or for a chunk to fail elsewhere)
+    idle_s: float = 0.0
 
     def as_dict(self, total_work: int) -> dict:
         d = dataclasses.asdict(self)
@@ -148,13 +157,14 @@ class _ThreadMember:
             self._states[job.key] = job.setup(ctx)
         records = ctx.launcher.records
         n0 = len(records)
+        t0 = time.perf_counter()
         try:
             result = job.run(ctx, self._states[job.key], chunk)
             ctx.finish()
             done = records[n0:]
         finally:
             del records[n0:]
-        return result, done
+        return result, done, time.perf_counter() - t0
 
     def close(self):
         self._states.clear()
@@ -190,17 +200,54 @@ def _worker_run(key: str, payload: bytes | None, chunk):
     job, state = jobs[key]
     records = ctx.launcher.records
     n0 = len(records)
+    t0 = time.perf_counter()
     try:
         result = job.run(ctx, state, chunk)
         ctx.finish()
         rows = [(r.name, r.global_size, r.rays, r.seconds()) for r in records[n0:]]
     finally:
         del records[n0:]
-    return result, rows
+    return result, rows, time.perf_counter() - t0
 
 
 def _worker_ping():
     return os.getpid(), len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None
+
+
+def _worker_main(conn, spec, threads: int, cores):
+    """A worker process's loop: ``(function name, args)`` in, ``(True, result)`` or ``(False,
+    exception)`` out, on one pipe; None ends it. Why a pipe of its own rather than a
+    ProcessPoolExecutor: the member's thread sends and receives itself, where the executor hands
+    every call through a queue-management thread and a feeder thread (three thread wake-ups and
+    about 0.6 ms more per round trip, measured; the short rounds of stochastic Jacobi pay it each
+    time)."""
+    try:
+        _worker_init(spec, threads, cores)
+        ok = (True, None)
+    except Exception as exc:  # reported on the first call: the member then fails as a device
+        ok = (False, exc)
+    calls = {"run": _worker_run, "ping": _worker_ping}
+    while True:
+        try:
+            msg = conn.recv()
+        except (EOFError, OSError):
+            return  # the parent is gone
+        if msg is None:
+            return
+        name, args = msg
+        if not ok[0]:
+            reply = ok
+        else:
+            try:
+                reply = (True, calls[name](*args))
+            except Exception as exc:
+                reply = (False, exc)
+        try:
+            conn.send(reply)
+        except Exception as exc:  # an unpicklable result or exception: say what it was
+            conn.send(
+                (False, DeviceError(f"pool worker: cannot send the reply ({type(exc).__name__}: {exc})"))
+            )
 
 
 _PAYLOAD: list = [None, None]  # (job key, its pickle): the last job sent, pickled once for every worker
@@ -215,8 +262,13 @@ def _payload(job: Job) -> bytes:
         return _PAYLOAD[1]
 
 
+class WorkerDied(DeviceError):
+    """A pool member's worker process ended (killed, crashed) while it had a chunk."""
+
+
 class _ProcessMember:
-    """A device in a worker process of its own (one core or more, pinned)."""
+    """A device in a worker process of its own (one core or more, pinned), spoken to over a pipe
+    by one thread at a time (``_lock``)."""
 
     kind = "process"
 
@@ -226,40 +278,94 @@ class _ProcessMember:
         where = f"cores {','.join(map(str, self.cores))}" if self.cores else "unpinned"
         self.name = f"{index}: {_device_name(device)} (process, {self.threads} thread(s), {where})"
         self._sent: set = set()
-        self._executor = None
+        self._proc = None
+        self._conn = None
+        self._lock = threading.Lock()
 
-    def _pool(self):
-        if self._executor is None:
-            self._executor = concurrent.futures.ProcessPoolExecutor(
-                1,
-                mp_context=multiprocessing.get_context("spawn"),
-                initializer=_worker_init,
-                initargs=(self.spec, self.threads, self.cores),
+    def _ensure(self):
+        if self._proc is None:
+            mp = multiprocessing.get_context("spawn")
+            mine, theirs = mp.Pipe()
+            proc = mp.Process(
+                target=_worker_main,
+                args=(theirs, self.spec, self.threads, self.cores),
+                name=f"radiosity-cl pool member {self.index}",
+                daemon=True,
             )
+            proc.start()
+            theirs.close()
+            self._proc, self._conn = proc, mine
             self._sent.clear()
-        return self._executor
+
+    def _call(self, name: str, *args, job: Job | None = None):
+        """The worker's reply to *name(*args)*; with *job*, the args start with the job's key and
+        its pickle (None where this worker has it)."""
+        with self._lock:
+            self._ensure()
+            if job is not None:
+                args = (job.key, None if job.key in self._sent else _payload(job), *args)
+            try:
+                self._conn.send((name, args))
+                ok, value = self._conn.recv()
+            except (EOFError, OSError) as exc:
+                code = self._drop()
+                raise WorkerDied(f"worker process ended (exit code {code}): {type(exc).__name__}") from exc
+            if job is not None and ok:
+                self._sent = {job.key}  # set up there (a failed call sends it again: harmless)
+        if not ok:
+            raise value
+        return value
+
+    def _drop(self):
+        """Forget a dead worker (a fresh one on the next call, after readmit); its exit code."""
+        proc, self._proc = self._proc, None
+        self._sent.clear()
+        if self._conn is not None:
+            self._conn.close()
+            self._conn = None
+        if proc is None:
+            return None
+        proc.join(1.0)
+        if proc.is_alive():
+            proc.kill()
+            proc.join(1.0)
+        return proc.exitcode
 
     def start(self):
         """Start the worker (its imports and device set-up) without waiting for it; the future's
         result is (pid, cores it may run on)."""
-        return self._pool().submit(_worker_ping)
+        fut = concurrent.futures.Future()
+
+        def ping():
+            try:
+                fut.set_result(self._call("ping"))
+            except BaseException as exc:  # the caller's result() raises it
+                fut.set_exception(exc)
+
+        with self._lock:
+            self._ensure()  # spawned from the caller's thread; its set-up overlaps the caller
+        threading.Thread(target=ping, daemon=True).start()
+        return fut
 
     def run(self, job: Job, chunk):
-        ex = self._pool()
-        payload = None if job.key in self._sent else _payload(job)
-        try:
-            result, rows = ex.submit(_worker_run, job.key, payload, chunk).result()
-        except concurrent.futures.process.BrokenProcessPool:
-            self._executor = None  # a fresh worker next time (after readmit)
-            raise
-        self._sent = {job.key}
-        recs = [LaunchRecord(name, None, gs, rays, secs) for name, gs, rays, secs in rows]
-        return result, recs
+        result, rows, compute = self._call("run", chunk, job=job)
+        return result, [LaunchRecord(n, None, gs, rays, secs) for n, gs, rays, secs in rows], compute
 
     def close(self):
-        if self._executor is not None:
-            self._executor.shutdown(wait=True, cancel_futures=True)
-            self._executor = None
+        with self._lock:
+            if self._proc is None:
+                return
+            try:
+                self._conn.send(None)
+            except (OSError, ValueError):
+                pass
+            proc, self._proc = self._proc, None
+            self._conn.close()
+            self._conn = None
+        proc.join(5.0)
+        if proc.is_alive():
+            proc.kill()
+            proc.join(1.0)
 
 
 # }}}
@@ -320,6 +426,7 @@ class DevicePool:
                 spec = _root_spec(d)
                 self.members.append(_ProcessMember(i, d, spec, n, mine))
         self.fault_hook = None
+        self._threads: dict = {}  # member index -> its map thread (one ThreadPoolExecutor each)
         self._failed: set[int] = set()
         self._figures = {m.index: DeviceFigures(m.name, m.kind) for m in self.members}
 
@@ -337,6 +444,8 @@ class DevicePool:
         state = dict(stop=False, delivered=0, left=n)
         faults = []  # (member, chunk index, exception), warned about from the main thread
         started = {m.index: 0 for m in self.members}
+        busy = {m.index: 0.0 for m in self.members}  # seconds in this map's chunks, per device
+        t_map = time.perf_counter()
 
         def live():
             return [m for m in self.members if m.index not in self._failed]
@@ -355,7 +464,7 @@ class DevicePool:
                 try:
                     if self.fault_hook is not None:
                         self.fault_hook(m.index, k)
-                    res, recs = m.run(job, chunks[i])
+                    res, recs, compute = m.run(job, chunks[i])
                 except Exception as exc:  # the device failed this chunk: another one re-runs it
                     with cond:
                         pending.appendleft(i)
@@ -371,6 +480,8 @@ class DevicePool:
                     f = self._figures[m.index]
                     f.chunks += 1
                     f.busy_s += dt
+                    f.compute_s += compute
+                    busy[m.index] += dt
                     f.rays += sum(int(r.rays) for r in recs)
                     f.work += int(job.weight(chunks[i]))
                     self.launcher.records.extend(recs)
@@ -378,9 +489,10 @@ class DevicePool:
 
         if not live():
             raise DeviceError(self._all_failed_message(job))
-        threads = [threading.Thread(target=work, args=(m,), daemon=True) for m in live()]
-        for t in threads:
-            t.start()
+        # each member's loop on its own thread, kept from map to map (a thread start costs about a
+        # millisecond on a busy machine, and stochastic Jacobi maps a few dozen short rounds)
+        took = live()
+        threads = [self._thread(m).submit(work, m) for m in took]
         warned = 0
         try:
             while True:
@@ -389,7 +501,7 @@ class DevicePool:
                         state["delivered"] < n
                         and not have[state["delivered"]]
                         and len(faults) == warned
-                        and any(t.is_alive() for t in threads)
+                        and not all(t.done() for t in threads)
                     ):
                         cond.wait(0.5)
                     new_faults = faults[warned:]
@@ -398,7 +510,7 @@ class DevicePool:
                     while state["delivered"] < n and have[state["delivered"]]:
                         ready.append(state["delivered"])
                         state["delivered"] += 1
-                    alive = any(t.is_alive() for t in threads)
+                    alive = not all(t.done() for t in threads)
                 for m, i, exc in new_faults:
                     msg = (
                         f"device {m.name!r} failed on chunk {i} of {job.name} ({type(exc).__name__}: "
@@ -413,18 +525,28 @@ class DevicePool:
                     break
                 if not alive and not ready and not new_faults:
                     with cond:
-                        if state["left"] and not any(t.is_alive() for t in threads):
+                        if state["left"] and all(t.done() for t in threads):
                             raise DeviceError(self._all_failed_message(job, faults))
         except BaseException:
             with cond:
                 state["stop"] = True
                 cond.notify_all()
-            for t in threads:
-                t.join()
+            concurrent.futures.wait(threads)
             raise
         for t in threads:
-            t.join()
+            t.result()  # a member loop's own error (not a device's: those are faults)
+        dt = time.perf_counter() - t_map
+        for m in took:
+            self._figures[m.index].idle_s += max(dt - busy[m.index], 0.0)
         return results
+
+    def _thread(self, m) -> concurrent.futures.ThreadPoolExecutor:
+        ex = self._threads.get(m.index)
+        if ex is None:
+            ex = self._threads[m.index] = concurrent.futures.ThreadPoolExecutor(
+                1, thread_name_prefix=f"radiosity-cl pool {m.index}"
+            )
+        return ex
 
     def _all_failed_message(self, job, faults=()):
         last = f": last error {type(faults[-1][2]).__name__}: {faults[-1][2]}" if faults else ""
@@ -448,14 +570,14 @@ class DevicePool:
     def figures(self, since: list[dict] | None = None) -> list[dict]:
         """Per device (cumulative since :meth:`reset_figures`, or since the earlier result
         *since* of this call): device, kind, chunks, busy_s, rays, rays_per_s, work, share,
-        failures."""
+        failures, compute_s, idle_s (see :class:`DeviceFigures`)."""
         figs = [dataclasses.replace(self._figures[m.index]) for m in self.members]
         if since is not None:
             old = {r["device"]: r for r in since}
             for f in figs:
                 o = old.get(f.device)
                 if o is not None:
-                    for k in ("chunks", "busy_s", "rays", "work", "failures"):
+                    for k in ("chunks", "busy_s", "rays", "work", "failures", "compute_s", "idle_s"):
                         setattr(f, k, getattr(f, k) - o[k])
         total = sum(f.work for f in figs)
         return [f.as_dict(total) for f in figs]
@@ -464,6 +586,9 @@ class DevicePool:
         self._figures = {m.index: DeviceFigures(m.name, m.kind) for m in self.members}
 
     def close(self):
+        for ex in self._threads.values():
+            ex.shutdown(wait=False)
+        self._threads.clear()
         for m in self.members:
             m.close()
 
@@ -581,13 +706,19 @@ def chunk_ranges(n: int, parts: int, minimum: int = 1) -> list[tuple[int, int]]:
 
 
 def format_figures(rows: list[dict]) -> str:
-    """The per-device table: device, kind, chunks, busy s, Mrays/s, share, failures."""
-    head = f"{'device':<60} {'kind':<7} {'chunks':>6} {'busy s':>8} {'Mrays/s':>8} {'share':>6} {'failed':>6}"
+    """The per-device table: device, kind, chunks, busy s, of it in the device's own work
+    (compute s), idle s (waiting for the others in a map), Mrays/s, share, failures."""
+    head = (
+        f"{'device':<60} {'kind':<7} {'chunks':>6} {'busy s':>8} {'compute':>8} {'idle s':>7} "
+        f"{'Mrays/s':>8} {'share':>6} {'failed':>6}"
+    )
     lines = [head, "-" * len(head)]
     for r in rows:
         mr = f"{r['rays_per_s'] / 1e6:8.2f}" if r.get("rays_per_s") else " " * 8
+        comp = f"{r['compute_s']:8.3f}" if "compute_s" in r else " " * 8
+        idle = f"{r['idle_s']:7.3f}" if "idle_s" in r else " " * 7
         lines.append(
-            f"{r['device'][:60]:<60} {r['kind']:<7} {r['chunks']:>6} {r['busy_s']:>8.3f} {mr} "
+            f"{r['device'][:60]:<60} {r['kind']:<7} {r['chunks']:>6} {r['busy_s']:>8.3f} {comp} {idle} {mr} "
             f"{r['share'] * 100:>5.1f}% {r['failures']:>6}"
         )
     return "\n".join(lines)
