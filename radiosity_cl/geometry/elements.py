@@ -467,6 +467,7 @@ class _Prep:
         self.n_tris, self.area = [], []
         self.bin_frac = []  # cluster shapes: area fraction of each normal bin (see _cluster_bins)
         self._bins = {}
+        self._cluster_counts = {}
         self._scene = scene
         for sh in scene.shapes:
             self.sides.append(2 if twosided[sh.bsdf] else 1)
@@ -486,6 +487,20 @@ class _Prep:
         self.q_start = np.r_[0, np.cumsum([len(self.quad_lu[i]) for i in q])[:-1]].astype(np.int64)
         if not q:
             self.q_start = np.zeros(0, np.int64)
+
+    def cluster_count(self, si, n_cl):
+        """Elements cluster shape *si* makes when asked for *n_cl* clusters (the budget search
+        asks for the same counts many times)."""
+        key = (si, n_cl)
+        if key not in self._cluster_counts:
+            _, _, _, _, frac, _, xs = self.bins(si)
+            count = 0
+            for fb, x in zip(frac, xs):
+                nb = _bin_clusters(n_cl, fb)
+                v = np.minimum(x * nb, nb - 1).astype(np.int64)
+                count += 1 + int(np.count_nonzero(v[1:] != v[:-1]))
+            self._cluster_counts[key] = count
+        return self._cluster_counts[key]
 
     def bins(self, si):
         """Cluster shape *si*: (normal bin of each triangle, sorted by (bin, Morton code)), the
@@ -574,12 +589,7 @@ def _plan(prep: _Prep, a_target: float, exact_size: bool = False):
             if nt > CLUSTER_RATIO * max(n_target, 1.0):
                 n_cl = max(1, int(round(n_target + carry)))
                 plans.append(("cluster", n_cl))
-                _, _, _, _, frac, _, xs = prep.bins(si)
-                count = 0
-                for fb, x in zip(frac, xs):
-                    nb = _bin_clusters(n_cl, fb)
-                    v = np.minimum(x * nb, nb - 1).astype(np.int64)
-                    count += 1 + int(np.count_nonzero(v[1:] != v[:-1]))
+                count = prep.cluster_count(si, n_cl)
                 carry += n_target - count
             else:
                 # wanted n^2 = r, rounded in log space; the rounding error is carried over to

@@ -169,7 +169,7 @@ def _candidate_pairs(lo, hi, tri_shape):
     return np.minimum(ta, tb), np.maximum(ta, tb)
 
 
-def _traversal_order(lo, hi, a, b):
+def _traversal_order(lo, hi, a, b, with_order=False):
     """Sort pairs (a, b) (a < b) into the order in which :func:`_candidate_pairs` lists them.
 
     That order is a function of the leaves the two triangles lie in: each level of the descent
@@ -177,7 +177,8 @@ def _traversal_order(lo, hi, a, b):
     itself, 4 for two nodes), each group in the order of the parents, so a leaf pair's rank is
     its group at the deepest level, then at the level above, and so on up to the root (digits in
     base 7, the deepest most significant), and within a leaf pair the slots row-major. Returns
-    (a, b) sorted, or None when the key would not fit in 63 bits."""
+    (a, b) sorted (and the permutation, *with_order*), or None when the key would not fit in 63
+    bits."""
     from .elements import _morton  # noqa: PLC0415 (elements imports this module)
 
     LEAF = 4
@@ -201,21 +202,28 @@ def _traversal_order(lo, hi, a, b):
         key += g * 7 ** (depth - 1 - level)
     key = key * 16 + (sa % LEAF) * 4 + sb % LEAF
     o = np.argsort(key, kind="stable")
-    return a[o], b[o]
+    return (a[o], b[o], o) if with_order else (a[o], b[o])
 
 
 def _pairs(lo, hi, tri_shape, P, tol, cache):
-    """:func:`_candidate_pairs`, reusing the pairs of the previous call made with *cache*.
+    """:func:`_candidate_pairs`, reusing the pairs of the previous call made with *cache* (see
+    :func:`_pairs_with_origin`)."""
+    return _pairs_with_origin(lo, hi, tri_shape, P, tol, cache)[:2]
+
+
+def _pairs_with_origin(lo, hi, tri_shape, P, tol, cache):
+    """:func:`_candidate_pairs`, reusing the pairs of the previous call made with *cache*; and
+    per pair its index among that call's pairs (-1: searched for by this call).
 
     Between the budget's rebuilds (``elements.build_elements``) only some shapes are meshed anew
     (subdivided ones); clusters keep their triangles as they are. A shape whose triangles are
     exactly those of the previous call keeps its pairs with other such shapes; only pairs with
-    a triangle of a changed shape are searched for (the unchanged shapes' triangles given one
-    shape id, so that the descent prunes node pairs that hold only them). The merged pairs are
-    put in the order a full search gives (:func:`_traversal_order`), so the cut is the same."""
+    a triangle of a changed shape are searched for (:func:`_changed_pairs`). The merged pairs
+    are put in the order a full search gives (:func:`_traversal_order`), so the cut is the same."""
     T = len(lo)
     if cache is None or T < 2:
-        return _candidate_pairs(lo, hi, tri_shape)
+        a, b = _candidate_pairs(lo, hi, tri_shape)
+        return a, b, np.full(len(a), -1, np.int64)
     n_sh = int(tri_shape.max()) + 1
     by_shape = np.argsort(tri_shape, kind="stable")
     first = np.searchsorted(tri_shape[by_shape], np.arange(n_sh + 1))
@@ -232,7 +240,7 @@ def _pairs(lo, hi, tri_shape, P, tol, cache):
     res = None
     if stable.any():
         st = stable[tri_shape]
-        a1, b1 = _candidate_pairs(lo, hi, np.where(st, n_sh, tri_shape))
+        a1, b1 = _changed_pairs(lo, hi, np.where(st, n_sh, tri_shape), ~st)
         # the previous call's pairs between unchanged shapes, in this call's numbering
         ps_a, pl_a, ps_b, pl_b = prev["pairs"]
         keep = stable[ps_a] & stable[ps_b]
@@ -240,10 +248,14 @@ def _pairs(lo, hi, tri_shape, P, tol, cache):
         b0 = by_shape[first[ps_b[keep]] + pl_b[keep]]
         a = np.r_[np.minimum(a0, b0), a1]
         b = np.r_[np.maximum(a0, b0), b1]
-        res = _traversal_order(lo, hi, a, b)
+        origin = np.r_[np.flatnonzero(keep), np.full(len(a1), -1, np.int64)]
+        res = _traversal_order(lo, hi, a, b, with_order=True)
+        if res is not None:
+            res = (res[0], res[1], origin[res[2]])
     if res is None:
-        res = _candidate_pairs(lo, hi, tri_shape)
-    a, b = res
+        a, b = _candidate_pairs(lo, hi, tri_shape)
+        res = (a, b, np.full(len(a), -1, np.int64))
+    a, b, origin = res
     cache["pairs"] = {
         "n_shapes": n_sh,
         "first": first,
@@ -251,7 +263,103 @@ def _pairs(lo, hi, tri_shape, P, tol, cache):
         "tol": tol,
         "pairs": (tri_shape[a], local[a], tri_shape[b], local[b]),
     }
-    return a, b
+    return a, b, origin
+
+
+#: :func:`_changed_pairs` tests the changed triangles against all by brute force up to this many
+#: box tests (beyond, the descent)
+BRUTE_PAIR_TESTS = 50_000_000
+
+
+def _changed_pairs(lo, hi, sid, changed):
+    """Pairs (i, j), i < j, of triangles of different *sid* with overlapping boxes and at least
+    one of them *changed*, in no particular order: the pairs :func:`_candidate_pairs` finds
+    when every unchanged triangle has one and the same *sid*. A few changed triangles (a
+    re-meshed small shape among large clusters) are tested against all triangles directly,
+    without building a tree over all of them."""
+    c = np.flatnonzero(changed)
+    T = len(lo)
+    if len(c) * T > BRUTE_PAIR_TESTS:
+        return _candidate_pairs(lo, hi, sid)
+    out_a, out_b = [], []
+    rows = max(1, 4_000_000 // max(T, 1))
+    for s0 in range(0, len(c), rows):
+        ci = c[s0 : s0 + rows]
+        ok = sid[ci][:, None] != sid[None, :]
+        for k in range(3):
+            ok &= (lo[ci, k][:, None] <= hi[None, :, k]) & (lo[None, :, k] <= hi[ci, k][:, None])
+        # a pair of two changed triangles once, from the lower one
+        ok &= ~changed[None, :] | (np.arange(T)[None, :] > ci[:, None])
+        i, j = np.nonzero(ok)
+        i = ci[i]
+        out_a.append(np.minimum(i, j))
+        out_b.append(np.maximum(i, j))
+    if not out_a:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return np.concatenate(out_a).astype(np.int64), np.concatenate(out_b).astype(np.int64)
+
+
+def _member(x, keys):
+    """np.isin(x, keys) for int64 codes, by binary search in the sorted (few) *keys* instead of
+    a sort of all of *x*."""
+    k = np.unique(keys)
+    if len(k) == 0:
+        return np.zeros(x.shape, bool)
+    i = np.minimum(np.searchsorted(k, x), len(k) - 1)
+    return k[i] == x
+
+
+def _occurrences(x, keys):
+    """How often each of *keys* occurs in *x* (int64 codes)."""
+    k, inv = np.unique(keys, return_inverse=True)
+    if len(k) == 0:
+        return np.zeros(len(keys), np.int64)
+    i = np.minimum(np.searchsorted(k, x), len(k) - 1)
+    hit = k[i] == x
+    return np.bincount(i[hit], minlength=len(k))[inv.ravel()]
+
+
+def _pair_segments(Pa, Pb, tol):
+    """Per triangle pair (Pa[i], Pb[i]): whether they meet in a segment (Moeller 1997; see
+    :func:`contact_segments`) and its end points (zeros where not). Row by row."""
+    M = len(Pa)
+    ok_out, p0_out, p1_out = np.zeros(M, bool), np.zeros((M, 3)), np.zeros((M, 3))
+    if M == 0:
+        return ok_out, p0_out, p1_out
+    na, offa = _unit_normals(Pa)
+    nb, offb = _unit_normals(Pb)
+    db = np.einsum("mkc,mc->mk", Pb, na) - offa[:, None]
+    da = np.einsum("mkc,mc->mk", Pa, nb) - offb[:, None]
+    db = np.where(np.abs(db) < tol, 0.0, db)
+    da = np.where(np.abs(da) < tol, 0.0, da)
+
+    def straddles(d):
+        return ~((d > 0).all(1) | (d < 0).all(1)) & (d != 0).any(1)
+
+    ok = straddles(da) & straddles(db)
+    direction = np.cross(na, nb)
+    dn = np.linalg.norm(direction, axis=1)
+    ok &= dn > 1e-9
+    rows = np.flatnonzero(ok)
+    Pa, Pb, da, db = Pa[ok], Pb[ok], da[ok], db[ok]
+    direction = direction[ok] / dn[ok][:, None]
+    amin, amax, pamin, pamax = _plane_interval(Pa, da, direction)
+    bmin, bmax, pbmin, pbmax = _plane_interval(Pb, db, direction)
+    s0, s1 = np.maximum(amin, bmin), np.minimum(amax, bmax)
+    ok = s1 - s0 > tol
+    p0 = np.where((amin >= bmin)[:, None], pamin, pbmin)
+    p1 = np.where((amax <= bmax)[:, None], pamax, pbmax)
+    ok_out[rows] = ok
+    p0_out[rows], p1_out[rows] = p0, p1
+    return ok_out, p0_out, p1_out
+
+
+def _unit_normals(P):
+    """Unit normals of triangles P (M, 3, 3) and their planes' offsets n . P[:, 0] (row by row:
+    the same values for a row whatever other rows are computed with it)."""
+    n = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    return n, np.einsum("ij,ij->i", n, P[:, 0])
 
 
 def _plane_interval(P, d, direction):
@@ -282,35 +390,21 @@ def contact_segments(V, T, tri_shape, tol, cache=None, P=None):
     other (S,)), each segment listed once for each of the two triangles it lies in (``other``: the
     triangle it meets there). *cache*: see :func:`_pairs`; *P*: ``V[T]`` when at hand."""
     P = V[T] if P is None else P
-    lo, hi = P.min(1) - tol, P.max(1) + tol
-    a, b = _pairs(lo, hi, tri_shape, P, tol, cache)
-    if len(a) == 0:
-        return np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64)
-    n = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
-    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
-    off = np.einsum("ij,ij->i", n, P[:, 0])
-    Pa, Pb = P[a], P[b]
-    db = np.einsum("mkc,mc->mk", Pb, n[a]) - off[a][:, None]
-    da = np.einsum("mkc,mc->mk", Pa, n[b]) - off[b][:, None]
-    db = np.where(np.abs(db) < tol, 0.0, db)
-    da = np.where(np.abs(da) < tol, 0.0, da)
-
-    def straddles(d):
-        return ~((d > 0).all(1) | (d < 0).all(1)) & (d != 0).any(1)
-
-    ok = straddles(da) & straddles(db)
-    direction = np.cross(n[a], n[b])
-    dn = np.linalg.norm(direction, axis=1)
-    ok &= dn > 1e-9
-    a, b, Pa, Pb, da, db = a[ok], b[ok], Pa[ok], Pb[ok], da[ok], db[ok]
-    direction = direction[ok] / dn[ok][:, None]
-    amin, amax, pamin, pamax = _plane_interval(Pa, da, direction)
-    bmin, bmax, pbmin, pbmax = _plane_interval(Pb, db, direction)
-    s0, s1 = np.maximum(amin, bmin), np.minimum(amax, bmax)
-    ok = s1 - s0 > tol
-    p0 = np.where((amin >= bmin)[:, None], pamin, pbmin)[ok]
-    p1 = np.where((amax <= bmax)[:, None], pamax, pbmax)[ok]
-    a, b = a[ok], b[ok]
+    # per-corner min / max: the same values as P.min(1) / P.max(1), 10x faster on (T, 3, 3)
+    lo = np.minimum(np.minimum(P[:, 0], P[:, 1]), P[:, 2]) - tol
+    hi = np.maximum(np.maximum(P[:, 0], P[:, 1]), P[:, 2]) + tol
+    a, b, origin = _pairs_with_origin(lo, hi, tri_shape, P, tol, cache)
+    prev = None if cache is None else cache.pop("segments", None)
+    fresh = np.flatnonzero(origin < 0) if prev is not None else np.arange(len(a))
+    ok = np.zeros(len(a), bool)
+    p0, p1 = np.zeros((len(a), 3)), np.zeros((len(a), 3))
+    ok[fresh], p0[fresh], p1[fresh] = _pair_segments(P[a[fresh]], P[b[fresh]], tol)
+    if prev is not None:  # pairs of unchanged shapes: their segments as the previous call found
+        old = np.flatnonzero(origin >= 0)
+        ok[old], p0[old], p1[old] = prev[0][origin[old]], prev[1][origin[old]], prev[2][origin[old]]
+    if cache is not None:
+        cache["segments"] = (ok, p0, p1)  # aligned with cache["pairs"]
+    a, b, p0, p1 = a[ok], b[ok], p0[ok], p1[ok]
     return np.r_[a, b], np.r_[p0, p0], np.r_[p1, p1], np.r_[b, a]
 
 
@@ -498,11 +592,8 @@ def split_contacts(
     t_contacts = time.perf_counter() - t_start
     if len(seg_tri) == 0:
         return None
-    nrm = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
-    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
-
     # the chord line of each segment in its triangle's plane: m.x = c, m in the plane
-    m = np.cross(nrm[seg_tri], sp1 - sp0)
+    m = np.cross(_unit_normals(P[seg_tri])[0], sp1 - sp0)
     m /= np.maximum(np.linalg.norm(m, axis=1, keepdims=True), 1e-300)
     c = np.einsum("ij,ij->i", m, sp0)
     dv = np.einsum("skc,sc->sk", P[seg_tri], m) - c[:, None]
@@ -530,10 +621,12 @@ def split_contacts(
     # points where cutting chords cross triangle edges, and segment ends on edges (inserted in
     # both triangles of the edge): per undirected edge (lo, hi), parameters from lo
     # segment ends matter only on edges that two triangles share (there they bound a sharp part)
-    e_all = np.stack([np.minimum(T, np.roll(T, -1, 1)), np.maximum(T, np.roll(T, -1, 1))], -1).reshape(-1, 2)
-    code_all = e_all[:, 0] * nV + e_all[:, 1]
-    uc, ucount = np.unique(code_all, return_counts=True)
-    shared = ucount[np.searchsorted(uc, code_all)].reshape(-1, 3) > 1  # (T, 3) per edge k
+    T1 = np.roll(T, -1, 1)
+    code_all = (np.minimum(T, T1) * nV + np.maximum(T, T1)).ravel()  # undirected edge (t, k)
+    # (S, 3): edge k of a segment's triangle is shared with another triangle (its code occurs
+    # twice); counted only for the segments' triangles' edges, not sorted over the whole mesh
+    seg_codes = code_all.reshape(-1, 3)[seg_tri]
+    shared = _occurrences(code_all, seg_codes.ravel()).reshape(-1, 3) > 1
     ek_lo, ek_hi, ek_t = [], [], []
     for k in range(3):
         va, vb = T[seg_tri, k], T[seg_tri, (k + 1) % 3]
@@ -550,7 +643,7 @@ def split_contacts(
                 tt = np.einsum("ij,ij->i", end - pa, e) / L2
                 dist = np.linalg.norm(pa + tt[:, None] * e - end, axis=1)
                 L = np.sqrt(L2)
-                sel = (dist < tol) & (tt * L > tol) & ((1 - tt) * L > tol) & shared[seg_tri, k] & ~ignored
+                sel = (dist < tol) & (tt * L > tol) & ((1 - tt) * L > tol) & shared[:, k] & ~ignored
             lo_first = va < vb
             ek_lo.append(np.where(lo_first, va, vb)[sel])
             ek_hi.append(np.where(lo_first, vb, va)[sel])
@@ -574,7 +667,7 @@ def split_contacts(
     has_edge_pt = np.zeros(nT, bool)
     if edge_pts:
         ekeys = np.array(list(edge_pts), np.int64)
-        hit = np.isin(code_all, ekeys[:, 0] * nV + ekeys[:, 1])
+        hit = _member(code_all, ekeys[:, 0] * nV + ekeys[:, 1])
         work |= set((np.flatnonzero(hit) // 3).tolist())
         has_edge_pt = hit.reshape(-1, 3).any(1)
 
@@ -694,14 +787,16 @@ def split_contacts(
     # edges of every output triangle: (triangle, k) -> undirected code
     ea, eb = newT, np.roll(newT, -1, 1)
     ecode = np.minimum(ea, eb) * nV1 + np.maximum(ea, eb)  # (T', 3)
-    is_sharp = np.isin(ecode, sharp_codes)
+    is_sharp = _member(ecode, sharp_codes)
 
     # 3. vertex wedges: corner slots (t, k) of vertices on sharp edges, joined across non-sharp
     # edges of the same vertex
     sharp_v = np.unique(np.r_[sharp_codes // nV1, sharp_codes % nV1])
     copy_of = []
     if len(sharp_v):
-        on = np.isin(newT, sharp_v)  # (T', 3) corner slots concerned
+        on_v = np.zeros(nV1, bool)
+        on_v[sharp_v] = True
+        on = on_v[newT]  # (T', 3) corner slots concerned
         slot_t, slot_k = np.nonzero(on)
         S = len(slot_t)
         slot_index = np.full(newT.shape, -1, np.int64)
@@ -765,11 +860,21 @@ def split_contacts(
                 comp, tri_el[sel], np.asarray(cluster_element, bool), ecode[sel], is_sharp[sel], n_elements
             )
         label[sel] = comp + 1
-    # new element ids: (parent element, label) in order
-    key = tri_el * (nT1 + 1) + label
-    uk, inv = np.unique(key, return_inverse=True)
-    elem_parent = uk // (nT1 + 1)
-    new_tri_element = inv.ravel().astype(np.int64)
+    # new element ids: the pairs (parent element, label) in order. An untouched element keeps
+    # one (label 0); a touched one has all its triangles in *sel*, labelled from 1
+    n_new_of = (np.bincount(tri_el, minlength=n_elements) > 0).astype(np.int64)
+    if len(sel):
+        uk, inv = np.unique(tri_el[sel] * (nT1 + 1) + label[sel], return_inverse=True)
+        inv = inv.ravel()
+        par = uk // (nT1 + 1)
+        n_new_of[touched] = 0
+        n_new_of += np.bincount(par, minlength=n_elements)
+    offset = np.r_[0, np.cumsum(n_new_of)[:-1]]
+    new_tri_element = offset[tri_el]
+    if len(sel):
+        rank = np.arange(len(uk)) - np.searchsorted(par, par)  # label's rank within its parent
+        new_tri_element[sel] = offset[par[inv]] + rank[inv]
+    elem_parent = np.repeat(np.arange(n_elements), n_new_of)
     pieces = np.bincount(elem_parent, minlength=n_elements)
     elem_changed = pieces[elem_parent] > 1
     retri = np.zeros(n_elements, bool)
