@@ -545,6 +545,47 @@ def _cut_cells(t, tv, Pt, cells, segs, edge_pts, sp0, sp1, end_inside, tol):
     return tris_t
 
 
+def _cut_key(tv, Pt, segs, edge_pts, cuts, m, c, sp0, sp1, end_inside, tol):
+    """Everything :func:`_clip` and :func:`_cut_cells` read of triangle *tv*, its vertex ids
+    replaced by their order (a shape's vertices are renumbered between the budget's builds, in
+    the same order): equal keys, equal cuts. None for a triangle with a repeated vertex."""
+    a, b, c_ = tv
+    if a == b or b == c_ or c_ == a:
+        return None
+    edges = []
+    for k in range(3):
+        u, v = tv[k], tv[(k + 1) % 3]
+        edges.append((u < v, tuple(edge_pts.get((min(u, v), max(u, v)), ()))))
+    seg = tuple(
+        (cuts[s], tuple(m[s]), c[s], tuple(sp0[s]), tuple(sp1[s]), end_inside[0][s], end_inside[1][s])
+        for s in segs
+    )
+    return (tuple(Pt), tuple(edges), seg, tol)
+
+
+class _Renumber:
+    """Point keys of :func:`_cut_cells` for triangle *t0* (vertex ids *tv0*, segments *segs0*)
+    -> the same points of triangle *t* (*tv*, *segs*), cut alike (equal :func:`_cut_key`)."""
+
+    def __init__(self, t0, tv0, segs0, t, tv, segs):
+        self.t = t
+        self.v = dict(zip(tv0, tv))
+        self.s = dict(zip(segs0, segs))
+
+    def key(self, key):
+        kind = key[0]
+        if kind == "v":
+            return ("v", self.v[key[1]], key[2])
+        if kind == "e":
+            a, b = self.v[key[1]], self.v[key[2]]
+            return ("e", min(a, b), max(a, b), key[3])
+        if kind == "s":
+            return ("s", self.s[key[1]], key[2])
+        if kind == "i":
+            return ("i", self.t, key[2])
+        return ("c",) + tuple(self.key(k) for k in key[1:])
+
+
 def _common_edge(p, q):
     """The original edge (0, 1, 2) that both points lie on, or None. Corner k lies on edges k-1, k."""
     ep, eq = _edges_of(p), _edges_of(q)
@@ -707,26 +748,54 @@ def split_contacts(
     ml, cl = m.tolist(), c.tolist()
     sp0l, sp1l = sp0.tolist(), sp1.tolist()
     cutsl = cuts.tolist()
+    # a triangle cut before (a budget's earlier build) with the same inputs is cut the same way;
+    # its cut is kept as its distinct points (key, xyz, bary) and triangles of their indices
+    done = cache.setdefault("cells", {}) if cache is not None else {}
+    n_reused = 0
     for wi, t in enumerate(work):
         tv, Pt = Tl[wi], [tuple(x) for x in Pl[wi]]
         segs = segs_of.get(t, [])
-        cells = [[(("v", tv[k], k), Pt[k], _EYE[k], None) for k in range(3)]]
-        for s_ in segs:
-            if cutsl[s_]:
-                nxt = []
-                for cell in cells:
-                    nxt.extend(_clip(cell, ml[s_], cl[s_], tol))
-                cells = nxt
-        tris_t = _cut_cells(t, tv, Pt, cells, segs, edge_pts, sp0l, sp1l, end_inside, tol)
-        if len(cells) > 1:
+        key = _cut_key(tv, Pt, segs, edge_pts, cutsl, ml, cl, sp0l, sp1l, end_inside, tol)
+        got = done.get(key) if key is not None else None
+        if got is None:
+            cells = [[(("v", tv[k], k), Pt[k], _EYE[k], None) for k in range(3)]]
+            for s_ in segs:
+                if cutsl[s_]:
+                    nxt = []
+                    for cell in cells:
+                        nxt.extend(_clip(cell, ml[s_], cl[s_], tol))
+                    cells = nxt
+            tris_t = _cut_cells(t, tv, Pt, cells, segs, edge_pts, sp0l, sp1l, end_inside, tol)
+            index, pts, tri_idx = {}, [], []
+            for tri in tris_t:
+                row = []
+                for p in tri:
+                    i = index.get(p[0])
+                    if i is None:
+                        i = index[p[0]] = len(pts)
+                        pts.append(p)
+                    row.append(i)
+                tri_idx.append(row)
+            was_cut = len(cells) > 1
+            if key is not None:
+                done[key] = (pts, tri_idx, was_cut, t, tv, segs)
+        else:
+            pts, tri_idx, was_cut, t0, tv0, segs0 = got
+            if t0 != t or tv0 != tv or segs0 != segs:
+                ren = _Renumber(t0, tv0, segs0, t, tv, segs)
+                pts = [(ren.key(p[0]),) + tuple(p[1:]) for p in pts]
+            n_reused += 1
+        if was_cut:
             n_cut += 1
-        ids = [tuple(pid(p[0], t, p[2]) for p in tri) for tri in tris_t]
+        pt_ids = [pid(p[0], t, p[2]) for p in pts]
+        ids = [(pt_ids[i], pt_ids[j], pt_ids[k]) for i, j, k in tri_idx]
         out_tris[t] = ids
-        for tri, tri_ids in zip(tris_t, ids):
-            for k in range(3):
-                edge_t.append(t)
-                edge_ids.append((tri_ids[k], tri_ids[(k + 1) % 3]))
-                edge_pq.append((tri[k][1], tri[(k + 1) % 3][1]))
+        for i, j, k in tri_idx:
+            pi, pj, pk = pt_ids[i], pt_ids[j], pt_ids[k]
+            xi, xj, xk = pts[i][1], pts[j][1], pts[k][1]
+            edge_t.extend((t, t, t))
+            edge_ids.extend(((pi, pj), (pj, pk), (pk, pi)))
+            edge_pq.extend(((xi, xj), (xj, xk), (xk, xi)))
 
     t_loop = time.perf_counter() - t_loop
     if len(kept):
@@ -896,6 +965,7 @@ def split_contacts(
         tolerance=float(tol),
         seconds_contacts=t_contacts,
         seconds_cut_loop=t_loop,
+        triangles_cut_reused=n_reused,
         seconds=time.perf_counter() - t_start,
     )
     if not changed_tri.any() and len(copy_of) == 0 and len(elem_parent) == n_elements:
