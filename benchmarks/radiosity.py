@@ -14,7 +14,7 @@ same machine, because absolute times on a shared CPU mean little:
      box at about 1k, 4k and 16k elements, default rays per element (target error 5%).
 
     python benchmarks/radiosity.py [--elements 1000,4000,16000] [--repeat 3] [--json out.json]
-                                   [--sections rays,bandwidth,pass]
+                                   [--sections rays,bandwidth,pass,stochastic,bathroom]
     python benchmarks/radiosity.py --smoke   # all three sections at tiny sizes: seconds (the test suite)
 """
 
@@ -476,10 +476,27 @@ def bench_bathroom(ctx, solver="stochastic"):
     from radiosity_cl.geometry import raycast
 
     scene = _load_scene("bathroom")
+    load0 = os.getloadavg()[0]
     c0, t0 = time.process_time(), time.perf_counter()
     raycast.host_bvh(scene)
     t_bvh, c_bvh = time.perf_counter() - t0, time.process_time() - c0
-    sol = _timed_solve(ctx, scene, None, solver=solver, time_budget=t_bvh)  # mesh=None: the pass meshes
+    from radiosity_cl.radiosity import stochastic
+
+    mesh_cpu = []
+    build = api.build_elements
+
+    def timed_build(*a, **kw):  # the pass's meshing in CPU seconds (its timings are wall)
+        c = time.process_time()
+        try:
+            return build(*a, **kw)
+        finally:
+            mesh_cpu.append(time.process_time() - c)
+
+    api.build_elements = stochastic.build_elements = timed_build
+    try:
+        sol = _timed_solve(ctx, scene, None, solver=solver, time_budget=t_bvh)  # mesh=None: the pass meshes
+    finally:
+        api.build_elements = stochastic.build_elements = build
     s = sol.stats
     t = s["timings"]
     est = s["rel_error_indirect"]
@@ -492,6 +509,10 @@ def bench_bathroom(ctx, solver="stochastic"):
         elements=s["n_elements"],
         pass_s=t["total"],
         pass_cpu_s=s["cpu_seconds"],
+        meshing_cpu_s=sum(mesh_cpu),
+        builds=(s.get("element_rules") or {}).get("budget", {}).get("builds"),
+        load=(load0, os.getloadavg()[0]),
+        ratio_cpu=s["cpu_seconds"] / c_bvh,
         timings=t,
         est=est,
         target=target,
@@ -554,18 +575,25 @@ def _print_stochastic(out, ctx, a):
             flush=True,
         )
     if a.st_bathroom:
-        bt = out["stochastic_bathroom"] = bench_bathroom(ctx)
-        t = bt["timings"]
-        print(
-            f"\nbathroom ({bt['triangles']} triangles), whole {bt['solver']} pass at its defaults, the "
-            f"solve given one BVH build's time: {bt['pass_s']:.1f} s (cpu {bt['pass_cpu_s']:.1f}; meshing "
-            f"{t['meshing']:.1f}, BVH + upload {t['bvh_upload']:.1f}, solve {t['solve']:.1f}), "
-            f"{bt['elements']} elements, {bt['iterations']} iterations, {bt['rays']} rays, to "
-            f"{bt['est']:.2%} ({bt['stop']}); the scene's BVH build {bt['bvh_build_s']:.1f} s (cpu "
-            f"{bt['bvh_build_cpu_s']:.1f}): ratio {bt['ratio']:.2f}x (goal < 2x); the default target "
-            f"{bt['target']:.0%} would take about {bt['solve_s_for_target']:.0f} s of solve",
-            flush=True,
-        )
+        _print_bathroom(out, ctx, "stochastic_bathroom")
+
+
+def _print_bathroom(out, ctx, key="bathroom"):
+    bt = out[key] = bench_bathroom(ctx)
+    t = bt["timings"]
+    print(
+        f"\nbathroom ({bt['triangles']} triangles), whole {bt['solver']} pass at its defaults, the "
+        f"solve given one BVH build's time: {bt['pass_s']:.1f} s (cpu {bt['pass_cpu_s']:.1f}; meshing "
+        f"{t['meshing']:.1f} (cpu {bt['meshing_cpu_s']:.1f}, builds {bt['builds']}), BVH + upload "
+        f"{t['bvh_upload']:.1f}, solve {t['solve']:.1f}), "
+        f"{bt['elements']} elements, {bt['iterations']} iterations, {bt['rays']} rays, to "
+        f"{bt['est']:.2%} ({bt['stop']}); the scene's BVH build {bt['bvh_build_s']:.1f} s (cpu "
+        f"{bt['bvh_build_cpu_s']:.1f}): ratio {bt['ratio']:.2f}x wall, {bt['ratio_cpu']:.2f}x cpu "
+        "(goal < 2x); "
+        f"the default target {bt['target']:.0%} would take about {bt['solve_s_for_target']:.0f} s of solve; "
+        f"load average {bt['load'][0]:.1f} -> {bt['load'][1]:.1f}",
+        flush=True,
+    )
 
 
 def _load_scene(name):
@@ -590,7 +618,9 @@ def main(argv=None):
     ap.add_argument(
         "--sections",
         default="rays,bandwidth,pass",
-        help="comma-separated subset of rays,bandwidth,pass,stochastic (default the first three)",
+        help="comma-separated subset of rays,bandwidth,pass,stochastic,bathroom (default the first "
+        "three; bathroom: the bathroom's default pass against its BVH build alone, also the last part "
+        "of stochastic)",
     )
     ap.add_argument("--triad-mib", type=int, default=64, help="size of each of the triad's three arrays")
     ap.add_argument(
@@ -639,7 +669,7 @@ def main(argv=None):
     )
     out = {}
     sections = set(a.sections.split(","))
-    known = {"rays", "bandwidth", "pass", "stochastic"}
+    known = {"rays", "bandwidth", "pass", "stochastic", "bathroom"}
     if sections - known:
         ap.error(f"unknown section(s) {sorted(sections - known)}")
     print(f"# load average at start: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
@@ -651,6 +681,8 @@ def main(argv=None):
         _print_pass(out, ctx, scene, a)
     if "stochastic" in sections:
         _print_stochastic(out, ctx, a)
+    if "bathroom" in sections:
+        _print_bathroom(out, ctx)
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=2, default=float))
     return 0

@@ -47,6 +47,7 @@ budget's builds), then restricting the whole-mesh passes to the triangles near c
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 
 import numpy as np
@@ -123,11 +124,14 @@ def _candidate_pairs(lo, hi, tri_shape):
     nhi = np.empty((2 * n_leaves, 3))
     smin = np.empty(2 * n_leaves, np.int64)
     smax = np.empty(2 * n_leaves, np.int64)
-    nlo[n_leaves:] = slo.reshape(n_leaves, LEAF, 3).min(1)
-    nhi[n_leaves:] = shi.reshape(n_leaves, LEAF, 3).max(1)
     big = np.iinfo(np.int64).max
-    smin[n_leaves:] = np.where(ssh < 0, big, ssh).reshape(n_leaves, LEAF).min(1)
-    smax[n_leaves:] = ssh.reshape(n_leaves, LEAF).max(1)
+    # leaf bounds: min / max over the LEAF slots as elementwise ops on slices (exact, and many
+    # times faster than a reduction over a short middle axis)
+    nlo[n_leaves:] = functools.reduce(np.minimum, [slo[k::LEAF] for k in range(LEAF)])
+    nhi[n_leaves:] = functools.reduce(np.maximum, [shi[k::LEAF] for k in range(LEAF)])
+    ssh_min = np.where(ssh < 0, big, ssh)
+    smin[n_leaves:] = functools.reduce(np.minimum, [ssh_min[k::LEAF] for k in range(LEAF)])
+    smax[n_leaves:] = functools.reduce(np.maximum, [ssh[k::LEAF] for k in range(LEAF)])
     k = n_leaves
     while k > 1:
         h = k // 2
@@ -137,13 +141,16 @@ def _candidate_pairs(lo, hi, tri_shape):
         smin[h:k] = np.minimum(smin[c[0::2]], smin[c[1::2]])
         smax[h:k] = np.maximum(smax[c[0::2]], smax[c[1::2]])
         k = h
+    # one contiguous array per axis: gathers from them are faster than from a column
+    nloT, nhiT = nlo.T.copy(), nhi.T.copy()
+    sloT, shiT = slo.T.copy(), shi.T.copy()
     A, B = np.ones(1, np.int64), np.ones(1, np.int64)
     while True:
         sA = smin[A]
         keep = ~((sA == smax[A]) & (smin[B] == smax[B]) & (sA == smin[B]))
         A, B = A[keep], B[keep]
         for k in range(3):  # one axis at a time, on the survivors
-            keep = (nlo[A, k] <= nhi[B, k]) & (nlo[B, k] <= nhi[A, k])
+            keep = (nloT[k][A] <= nhiT[k][B]) & (nloT[k][B] <= nhiT[k][A])
             A, B = A[keep], B[keep]
         if len(A) == 0 or A[0] >= n_leaves:
             break
@@ -154,16 +161,24 @@ def _candidate_pairs(lo, hi, tri_shape):
     if len(A) == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
     pa, pb = A - n_leaves, B - n_leaves
-    ka, kb = np.meshgrid(np.arange(LEAF), np.arange(LEAF), indexing="ij")
-    ka, kb = ka.ravel(), kb.ravel()
-    # slot pairs of the leaf pairs, row-major; the cheap tests first, on slot-ordered arrays
-    # (empty slots have shape -1 and empty boxes, so they fail the box test)
-    sa = (pa[:, None] * LEAF + ka[None]).ravel()
-    sb = (pb[:, None] * LEAF + kb[None]).ravel()
-    ok = ((pa != pb)[:, None] | (ka[None] < kb[None])).ravel() & (ssh[sa] != ssh[sb])
+    # slot pairs of the leaf pairs, row-major (leaf pair, slot of a, slot of b); first the slots
+    # of a whose box meets b's leaf box (each slot of b lies in it: a necessary condition that
+    # keeps the order), then the exact tests on the slot pairs (empty slots have shape -1 and
+    # empty boxes, so they fail the box test)
+    sa = (pa[:, None] * LEAF + np.arange(LEAF)[None]).ravel()
+    nb_ = np.repeat(B, LEAF)
+    ok = np.ones(len(sa), bool)
+    for k in range(3):
+        ok &= (sloT[k][sa] <= nhiT[k][nb_]) & (nloT[k][nb_] <= shiT[k][sa])
+    sa, pb_ = sa[ok], np.repeat(pb, LEAF)[ok]
+    pa_ = sa // LEAF
+    ka = sa - pa_ * LEAF
+    sb = (pb_[:, None] * LEAF + np.arange(LEAF)[None]).ravel()
+    sa = np.repeat(sa, LEAF)
+    ok = ((pa_ != pb_)[:, None] | (ka[:, None] < np.arange(LEAF)[None])).ravel() & (ssh[sa] != ssh[sb])
     sa, sb = sa[ok], sb[ok]
     for k in range(3):
-        ok = (slo[sa, k] <= shi[sb, k]) & (slo[sb, k] <= shi[sa, k])
+        ok = (sloT[k][sa] <= shiT[k][sb]) & (sloT[k][sb] <= shiT[k][sa])
         sa, sb = sa[ok], sb[ok]
     ta, tb = tri_of_slot[sa], tri_of_slot[sb]
     return np.minimum(ta, tb), np.maximum(ta, tb)
@@ -817,11 +832,12 @@ def split_contacts(
         cnt = np.searchsorted(st_sorted, edge_t, "right") - lo_
         ei = np.repeat(np.arange(len(edge_t)), cnt)
         si = o[np.repeat(lo_ - np.cumsum(np.r_[0, cnt[:-1]]), cnt) + np.arange(cnt.sum())]
-        a_, b_ = sp0[si], sp1[si]
-        ok = np.ones(len(ei), bool)
-        for x in (pq[ei, 0], pq[ei, 1], pq[ei].mean(1)):
-            ok &= _dist_seg_v(x, a_, b_) < tol
-        sharp_edges = edge_ids[np.unique(ei[ok])]
+        # the three tests in turn, each on the survivors of the one before
+        for which in (0, 1, 2):
+            x = pq[ei, which] if which < 2 else pq[ei].mean(1)
+            ok = _dist_seg_v(x, sp0[si], sp1[si]) < tol
+            ei, si = ei[ok], si[ok]
+        sharp_edges = edge_ids[np.unique(ei)]
     else:
         sharp_edges = np.zeros((0, 2), np.int64)
 
