@@ -386,9 +386,9 @@ def build_elements(
     f = _fit_scale(prep, a_target, want, 0.0, 1.0)
     builds = []
     for _ in range(1 + MAX_REBUILDS):
-        m = _build_elements(scene, a_target * f, follow, cache, alb, prep)
-        total = _count_with_backs(m)
-        builds.append((abs(math.log(total / want)), len(builds), m, f, total))
+        steps = _build_steps(scene, a_target * f, follow, cache, alb, prep)
+        total = next(steps)  # the count; the rest of the build only for the one kept
+        builds.append((abs(math.log(total / want)), len(builds), steps, f, total))
         if abs(total / want - 1) <= BUDGET_AIM:
             break
         # what the build made beyond the prediction: the cut's pieces (they scale with the
@@ -397,18 +397,13 @@ def build_elements(
         f = _fit_scale(prep, a_target, want, extra, f)
         if any(abs(f / b[3] - 1) < 1e-9 for b in builds):
             break
-    _, _, mesh, _, _ = min(builds, key=lambda b: b[:2])
-    return _finish(mesh, dict(elements_asked=int(want), builds=[b[4] for b in builds]))
+    _, _, steps, _, _ = min(builds, key=lambda b: b[:2])
+    return _finish(_complete(steps), dict(elements_asked=int(want), builds=[b[4] for b in builds]))
 
 
 def _twosided(scene) -> np.ndarray:
     """Per BSDF: two-sided (its surfaces get one element per side)."""
     return np.array([bool(b.twosided) for b in scene.bsdfs], bool) if scene.bsdfs else np.zeros(1, bool)
-
-
-def _count_with_backs(m: ElementMesh) -> int:
-    """Element count of *m* once its back elements are added."""
-    return int(m.n_elements + _twosided(m.scene)[m.bsdf].sum())
 
 
 def _fit_scale(prep, a_target, want, extra, f_extra):
@@ -616,7 +611,7 @@ def _diffuse_albedos(scene: Scene) -> np.ndarray:
     return np.stack([np.asarray(b.diffuse_albedo(scene.textures), np.float32) for b in scene.bsdfs])
 
 
-def _build_elements(
+def _build_steps(
     scene: Scene,
     a_target: float,
     follow_contacts: bool,
@@ -763,15 +758,6 @@ def _build_elements(
         return np.einsum("vk,vkc->vc", w, a[src])
 
     verts = interp(scene.vertices).astype(np.float32)
-    normals = interp(scene.normals)
-    if normals is not None:
-        normals = (normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-30)).astype(
-            np.float32
-        )
-    uvs = interp(scene.uvs)
-    uvs = None if uvs is None else uvs.astype(np.float32)
-    vclose = interp(scene.vertices_close)
-    vclose = None if vclose is None else vclose.astype(np.float32)
     triangles = np.concatenate(new_tris).astype(np.int32)
     tri_cand = np.concatenate(tri_cand).astype(np.int64)
     tri_element = np.concatenate(tri_elem).astype(np.int32)
@@ -781,6 +767,7 @@ def _build_elements(
     corners = np.concatenate(el_corners).astype(np.int32)
     shape = np.concatenate(el_shape).astype(np.int32)
     split_stats = None
+    res = None
     if follow_contacts:
         res = split.split_contacts(
             verts,
@@ -792,6 +779,22 @@ def _build_elements(
             min_length=split.MIN_REL_LENGTH * math.sqrt(a_target),
             cache=cache,
         )
+    # the element count, back elements included: the budget search decides from it whether this
+    # build is the one kept, and only that one goes on from here
+    el_shape_cut = shape if res is None else shape[res.elem_parent]
+    bsdf_of_shape = np.array([s.bsdf for s in scene.shapes], np.int32)
+    yield int(len(el_shape_cut) + _twosided(scene)[bsdf_of_shape[el_shape_cut]].sum())
+
+    normals = interp(scene.normals)
+    if normals is not None:
+        normals = (normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-30)).astype(
+            np.float32
+        )
+    uvs = interp(scene.uvs)
+    uvs = None if uvs is None else uvs.astype(np.float32)
+    vclose = interp(scene.vertices_close)
+    vclose = None if vclose is None else vclose.astype(np.float32)
+    if follow_contacts:
         if res is not None:
             cut = _apply_split(
                 res, verts, normals, uvs, vclose, triangles, tri_shape, shapes_out, kind, corners, shape
@@ -887,6 +890,22 @@ def _build_elements(
     mesh.split_stats = split_stats
     mesh._tri_cand = tri_cand  # the source map is made for the build that is kept (_finish)
     return mesh
+
+
+def _build_elements(*args, **kwargs) -> ElementMesh:
+    """The element mesh at one target area (arguments of :func:`_build_steps`)."""
+    steps = _build_steps(*args, **kwargs)
+    next(steps)
+    return _complete(steps)
+
+
+def _complete(steps) -> ElementMesh:
+    """Run a :func:`_build_steps` generator that has given its count to its mesh."""
+    try:
+        next(steps)
+    except StopIteration as done:
+        return done.value
+    raise AssertionError("_build_steps yields once")
 
 
 def _quad_source_triangles(tris, quads):
