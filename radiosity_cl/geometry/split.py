@@ -297,16 +297,24 @@ def _changed_pairs(lo, hi, sid, changed):
     if len(c) * T > BRUTE_PAIR_TESTS:
         return _candidate_pairs(lo, hi, sid)
     out_a, out_b = [], []
-    rows = max(1, 4_000_000 // max(T, 1))
+    if len(c) == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    # only triangles whose boxes meet the changed triangles' bounding box can pair with them
+    near = np.ones(T, bool)
+    for k in range(3):
+        near &= (lo[:, k] <= hi[c, k].max()) & (hi[:, k] >= lo[c, k].min())
+    cand = np.flatnonzero(near)
+    clo, chi = lo[cand], hi[cand]
+    rows = max(1, 4_000_000 // max(len(cand), 1))
     for s0 in range(0, len(c), rows):
         ci = c[s0 : s0 + rows]
-        ok = sid[ci][:, None] != sid[None, :]
+        ok = sid[ci][:, None] != sid[cand][None, :]
         for k in range(3):
-            ok &= (lo[ci, k][:, None] <= hi[None, :, k]) & (lo[None, :, k] <= hi[ci, k][:, None])
+            ok &= (lo[ci, k][:, None] <= chi[None, :, k]) & (clo[None, :, k] <= hi[ci, k][:, None])
         # a pair of two changed triangles once, from the lower one
-        ok &= ~changed[None, :] | (np.arange(T)[None, :] > ci[:, None])
+        ok &= ~changed[cand][None, :] | (cand[None, :] > ci[:, None])
         i, j = np.nonzero(ok)
-        i = ci[i]
+        i, j = ci[i], cand[j]
         out_a.append(np.minimum(i, j))
         out_b.append(np.maximum(i, j))
     if not out_a:
