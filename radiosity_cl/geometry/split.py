@@ -650,7 +650,8 @@ def split_contacts(
         return None
     P = V[T]
     if tol is None:
-        diag = float(np.linalg.norm(P.max((0, 1)) - P.min((0, 1))))
+        corners = P.reshape(-1, 3)  # a reduction over rows: fast, and the same extremes
+        diag = float(np.linalg.norm(corners.max(0) - corners.min(0)))
         tol = REL_TOL * max(diag, 1e-30)
     seg_tri, sp0, sp1, seg_other = contact_segments(V, T, tri_shape, tol, cache, P=P)
     t_contacts = time.perf_counter() - t_start
@@ -761,7 +762,8 @@ def split_contacts(
         return point_id[key]
 
     out_tris = {}  # t -> list of (a, b, c) output triangles
-    edge_t, edge_ids, edge_pq = [], [], []  # every new triangle's edges, for the sharp test
+    # every new triangle's edges, for the sharp test: triangle, end ids and end points (flat)
+    edge_t, edge_ids, edge_pq = [], [], []
     n_cut = 0
     t_loop = time.perf_counter()
     # the per-triangle work is on a few points at a time: plain Python floats (tuples), which
@@ -800,10 +802,13 @@ def split_contacts(
                     row.append(i)
                 tri_idx.append(row)
             was_cut = len(cells) > 1
+            # the triangles' edges (k, k + 1) as point indices, and their end points, flat
+            ends = [x for i, j, k in tri_idx for x in (i, j, j, k, k, i)]
+            pq = [c_ for e in ends for c_ in pts[e][1]]
             if key is not None:
-                done[key] = (pts, tri_idx, was_cut, t, tv, segs)
+                done[key] = (pts, tri_idx, was_cut, t, tv, segs, ends, pq)
         else:
-            pts, tri_idx, was_cut, t0, tv0, segs0 = got
+            pts, tri_idx, was_cut, t0, tv0, segs0, ends, pq = got
             if t0 != t or tv0 != tv or segs0 != segs:
                 ren = _Renumber(t0, tv0, segs0, t, tv, segs)
                 pts = [(ren.key(p[0]),) + tuple(p[1:]) for p in pts]
@@ -811,14 +816,10 @@ def split_contacts(
         if was_cut:
             n_cut += 1
         pt_ids = [pid(p[0], t, p[2]) for p in pts]
-        ids = [(pt_ids[i], pt_ids[j], pt_ids[k]) for i, j, k in tri_idx]
-        out_tris[t] = ids
-        for i, j, k in tri_idx:
-            pi, pj, pk = pt_ids[i], pt_ids[j], pt_ids[k]
-            xi, xj, xk = pts[i][1], pts[j][1], pts[k][1]
-            edge_t.extend((t, t, t))
-            edge_ids.extend(((pi, pj), (pj, pk), (pk, pi)))
-            edge_pq.extend(((xi, xj), (xj, xk), (xk, xi)))
+        out_tris[t] = [(pt_ids[i], pt_ids[j], pt_ids[k]) for i, j, k in tri_idx]
+        edge_t.extend([t] * (3 * len(tri_idx)))
+        edge_ids.extend([pt_ids[e] for e in ends])
+        edge_pq.extend(pq)
 
     t_loop = time.perf_counter() - t_loop
     if len(kept):
@@ -832,8 +833,8 @@ def split_contacts(
     # ends and the midpoint within tol of it)
     if len(edge_t):
         edge_t = np.asarray(edge_t, np.int64)
-        edge_ids = np.asarray(edge_ids, np.int64)
-        pq = np.asarray(edge_pq, np.float64)  # (E, 2, 3)
+        edge_ids = np.asarray(edge_ids, np.int64).reshape(-1, 2)
+        pq = np.asarray(edge_pq, np.float64).reshape(-1, 2, 3)  # (E, 2, 3)
         o = np.argsort(seg_tri, kind="stable")
         st_sorted = seg_tri[o]
         lo_ = np.searchsorted(st_sorted, edge_t, "left")
