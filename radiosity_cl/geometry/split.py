@@ -161,25 +161,36 @@ def _candidate_pairs(lo, hi, tri_shape):
     if len(A) == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
     pa, pb = A - n_leaves, B - n_leaves
-    # slot pairs of the leaf pairs, row-major (leaf pair, slot of a, slot of b); first the slots
-    # of a whose box meets b's leaf box (each slot of b lies in it: a necessary condition that
-    # keeps the order), then the exact tests on the slot pairs (empty slots have shape -1 and
-    # empty boxes, so they fail the box test)
-    sa = (pa[:, None] * LEAF + np.arange(LEAF)[None]).ravel()
-    nb_ = np.repeat(B, LEAF)
-    ok = np.ones(len(sa), bool)
-    for k in range(3):
-        ok &= (sloT[k][sa] <= nhiT[k][nb_]) & (nloT[k][nb_] <= shiT[k][sa])
-    sa, pb_ = sa[ok], np.repeat(pb, LEAF)[ok]
-    pa_ = sa // LEAF
-    ka = sa - pa_ * LEAF
-    sb = (pb_[:, None] * LEAF + np.arange(LEAF)[None]).ravel()
-    sa = np.repeat(sa, LEAF)
-    ok = ((pa_ != pb_)[:, None] | (ka[:, None] < np.arange(LEAF)[None])).ravel() & (ssh[sa] != ssh[sb])
-    sa, sb = sa[ok], sb[ok]
-    for k in range(3):
-        ok = (sloT[k][sa] <= shiT[k][sb]) & (sloT[k][sb] <= shiT[k][sa])
+    # slot pairs of the leaf pairs, row-major (leaf pair, slot of a, slot of b), of the slots of
+    # a whose box meets b's leaf box and the slots of b whose box meets a's (necessary
+    # conditions, so the order is kept); then the exact tests on the slot pairs (empty slots
+    # have shape -1 and empty boxes, so they fail the box test). Leaves' slots are gathered as
+    # (LEAF, 3) blocks, in chunks of leaf pairs
+    SL, SH = slo.reshape(n_leaves, LEAF, 3), shi.reshape(n_leaves, LEAF, 3)
+    below = np.arange(LEAF)[:, None] < np.arange(LEAF)[None, :]  # ka < kb
+    out_a, out_b = [], []
+    chunk = 1 << 18
+    for c0 in range(0, len(pa), chunk):
+        ca, cb = pa[c0 : c0 + chunk], pb[c0 : c0 + chunk]
+        la, ha, lb, hb = SL[ca], SH[ca], SL[cb], SH[cb]  # (n, LEAF, 3)
+        nla, nha = nlo[ca + n_leaves][:, None], nhi[ca + n_leaves][:, None]  # (n, 1, 3)
+        nlb, nhb = nlo[cb + n_leaves][:, None], nhi[cb + n_leaves][:, None]
+        ma = (la <= nhb) & (nlb <= ha)
+        mb = (lb <= nha) & (nla <= hb)
+        ma = ma[..., 0] & ma[..., 1] & ma[..., 2]  # (n, LEAF): slot of a meets leaf b
+        mb = mb[..., 0] & mb[..., 1] & mb[..., 2]
+        m = ma[:, :, None] & mb[:, None, :]
+        m &= (ca != cb)[:, None, None] | below[None]
+        i, ka, kb = np.nonzero(m)
+        sa, sb = ca[i] * LEAF + ka, cb[i] * LEAF + kb
+        ok = ssh[sa] != ssh[sb]
         sa, sb = sa[ok], sb[ok]
+        for k in range(3):
+            ok = (sloT[k][sa] <= shiT[k][sb]) & (sloT[k][sb] <= shiT[k][sa])
+            sa, sb = sa[ok], sb[ok]
+        out_a.append(sa)
+        out_b.append(sb)
+    sa, sb = np.concatenate(out_a), np.concatenate(out_b)
     ta, tb = tri_of_slot[sa], tri_of_slot[sb]
     return np.minimum(ta, tb), np.maximum(ta, tb)
 
