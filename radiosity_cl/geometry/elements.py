@@ -935,7 +935,9 @@ def _source_barycentrics(V0, T0, V, T, cand):
     triangle then extend that triangle's linear map)."""
     P = np.asarray(V, np.float64)[np.asarray(T, np.int64)]  # (T', 3, 3)
     best, best_b, best_score = None, None, None
-    for j in range(cand.shape[1]):
+    # the scores decide between candidates: needed only where a triangle has a second one
+    more = [j for j in range(1, cand.shape[1]) if (cand[:, j] >= 0).any()]
+    for j in [0, *more]:
         rows = np.arange(len(cand)) if j == 0 else np.flatnonzero(cand[:, j] >= 0)
         c = cand[rows, j]
         S = np.asarray(V0, np.float64)[np.asarray(T0, np.int64)[c]]  # (R, 3, 3)
@@ -945,13 +947,13 @@ def _source_barycentrics(V0, T0, V, T, cand):
         d11 = np.einsum("ij,ij->i", e2, e2)
         den = d00 * d11 - d01 * d01
         den = np.where(np.abs(den) > 0, den, 1.0)
-        r = P[rows] - S[:, :1]
+        r = (P if j == 0 else P[rows]) - S[:, :1]
         d20 = np.einsum("ikj,ij->ik", r, e1)
         d21 = np.einsum("ikj,ij->ik", r, e2)
         v = (d11[:, None] * d20 - d01[:, None] * d21) / den[:, None]
         w = (d00[:, None] * d21 - d01[:, None] * d20) / den[:, None]
         b = np.stack([1 - v - w, v, w], -1)  # (T', 3 corners, 3)
-        score = b.mean(1).min(1)
+        score = b.mean(1).min(1) if more else None
         if best is None:
             best, best_b, best_score = c.copy(), b, score
         else:
