@@ -11,7 +11,8 @@ How (:func:`split_contacts`, called by ``elements.build_elements`` on the refine
 1. Contacts. Triangle pairs of DIFFERENT shapes whose bounding boxes (grown by ``tol``) overlap
    are found by descending an implicit BVH (Morton-sorted leaves) against itself, all numpy;
    between the budget's rebuilds only pairs with a triangle of a re-meshed shape are searched
-   for again (:func:`_pairs`). Each pair's intersection segment follows
+   for again (:func:`_pairs_with_origin`), and the other pairs keep their segments. Each pair's
+   intersection segment follows
    Moeller 1997: the two triangles' intervals on the line where their planes meet, overlapped.
    Vertices within ``tol`` of the other plane count as on it, so a wall standing exactly on a
    floor touches it along its base. Coplanar pairs (a rug on a floor) are skipped. Each of the
@@ -21,7 +22,10 @@ How (:func:`split_contacts`, called by ``elements.build_elements`` on the refine
    cells. Points where chords cross the triangle's edges are inserted in the neighbour across
    the edge too, and segment end points on the chords too, so the mesh stays conforming (no
    T-junctions inside a surface). Cells with more than 3 corners are fanned from a corner that
-   gives no degenerate triangle (else from their centroid).
+   gives no degenerate triangle (else from their centroid). A triangle cut by an earlier call
+   with the same cache, from the same inputs (corners, vertex order, segments, edge points:
+   :func:`_cut_key`), gets that cut again, renumbered (clusters keep their triangles between
+   the budget's rebuilds; stats ``triangles_cut_reused``).
 3. Sharp edges and vertices. An edge lying on a contact segment is SHARP. Every vertex on a sharp
    edge gets one copy per wedge of its triangle fan between sharp edges (an "edge split"): the
    two sides of a wall's base never share a vertex, so per-vertex averages do not cross it,
@@ -35,13 +39,14 @@ shape shorter in total than ``MIN_REL_LENGTH`` element sizes within an element a
 (stats ``segments_ignored``); coplanar overlaps are not cut; contacts inside one shape (a
 self-intersecting mesh) are not looked for.
 
-Cost (process CPU seconds of ``build_elements``, 2-core machine shared by ~8 jobs, default 1000
-elements): Cornell box 0.08-0.11 with the cut (0.03 without); office 2-5 (2 builds); bathroom
-(592k triangles, ~3.3k rebuilt per cut) ~27 (2 builds; 8.5 without the cut, 3.6 of it the BSDF
-albedos), of which per cut: contacts ~3.5 (the pair search ~1.6), the per-triangle loop ~2 (plain
-Python floats per point: numpy's per-call overhead on 3-vectors cost 10x more), whole-mesh numpy
-passes ~2. What to speed up next: the pair search (a source-level search shared by the
-budget's builds), then restricting the whole-mesh passes to the triangles near contacts.
+Cost (process CPU seconds of ``build_elements``, 2-core machine shared with other jobs, load 3-5,
+default 1000 elements): Cornell box 0.07-0.08 (two builds); office 2-3 (2 builds); bathroom (592k
+triangles, ~3.3k rebuilt per cut) ~15-20 (2 builds; the BSDF albedos ~3 of it), of which the cut of
+the first build ~8 (contacts ~4, the pair search ~2.3 of them; the per-triangle loop ~2: plain Python
+floats per point, numpy's per-call overhead on 3-vectors cost 10x more), of the second ~4.7 (its
+contacts and most of its cuts reused). What to speed up next: the first build's pair search and
+loop (a cut of the source triangles shared by the budget's builds), then the whole-mesh passes
+restricted to the triangles near contacts.
 """
 
 from __future__ import annotations
