@@ -386,9 +386,9 @@ def build_elements(
     f = _fit_scale(prep, a_target, want, 0.0, 1.0)
     builds = []
     for _ in range(1 + MAX_REBUILDS):
-        m = _build_elements(scene, a_target * f, follow, cache, alb, prep)
-        total = _count_with_backs(m)
-        builds.append((abs(math.log(total / want)), len(builds), m, f, total))
+        steps = _build_steps(scene, a_target * f, follow, cache, alb, prep)
+        total = next(steps)  # the count; the rest of the build only for the one kept
+        builds.append((abs(math.log(total / want)), len(builds), steps, f, total))
         if abs(total / want - 1) <= BUDGET_AIM:
             break
         # what the build made beyond the prediction: the cut's pieces (they scale with the
@@ -397,18 +397,13 @@ def build_elements(
         f = _fit_scale(prep, a_target, want, extra, f)
         if any(abs(f / b[3] - 1) < 1e-9 for b in builds):
             break
-    _, _, mesh, _, _ = min(builds, key=lambda b: b[:2])
-    return _finish(mesh, dict(elements_asked=int(want), builds=[b[4] for b in builds]))
+    _, _, steps, _, _ = min(builds, key=lambda b: b[:2])
+    return _finish(_complete(steps), dict(elements_asked=int(want), builds=[b[4] for b in builds]))
 
 
 def _twosided(scene) -> np.ndarray:
     """Per BSDF: two-sided (its surfaces get one element per side)."""
     return np.array([bool(b.twosided) for b in scene.bsdfs], bool) if scene.bsdfs else np.zeros(1, bool)
-
-
-def _count_with_backs(m: ElementMesh) -> int:
-    """Element count of *m* once its back elements are added."""
-    return int(m.n_elements + _twosided(m.scene)[m.bsdf].sum())
 
 
 def _fit_scale(prep, a_target, want, extra, f_extra):
@@ -467,6 +462,7 @@ class _Prep:
         self.n_tris, self.area = [], []
         self.bin_frac = []  # cluster shapes: area fraction of each normal bin (see _cluster_bins)
         self._bins = {}
+        self._cluster_counts = {}
         self._scene = scene
         for sh in scene.shapes:
             self.sides.append(2 if twosided[sh.bsdf] else 1)
@@ -486,6 +482,20 @@ class _Prep:
         self.q_start = np.r_[0, np.cumsum([len(self.quad_lu[i]) for i in q])[:-1]].astype(np.int64)
         if not q:
             self.q_start = np.zeros(0, np.int64)
+
+    def cluster_count(self, si, n_cl):
+        """Elements cluster shape *si* makes when asked for *n_cl* clusters (the budget search
+        asks for the same counts many times)."""
+        key = (si, n_cl)
+        if key not in self._cluster_counts:
+            _, _, _, _, frac, _, xs = self.bins(si)
+            count = 0
+            for fb, x in zip(frac, xs):
+                nb = _bin_clusters(n_cl, fb)
+                v = np.minimum(x * nb, nb - 1).astype(np.int64)
+                count += 1 + int(np.count_nonzero(v[1:] != v[:-1]))
+            self._cluster_counts[key] = count
+        return self._cluster_counts[key]
 
     def bins(self, si):
         """Cluster shape *si*: (normal bin of each triangle, sorted by (bin, Morton code)), the
@@ -574,12 +584,7 @@ def _plan(prep: _Prep, a_target: float, exact_size: bool = False):
             if nt > CLUSTER_RATIO * max(n_target, 1.0):
                 n_cl = max(1, int(round(n_target + carry)))
                 plans.append(("cluster", n_cl))
-                _, _, _, _, frac, _, xs = prep.bins(si)
-                count = 0
-                for fb, x in zip(frac, xs):
-                    nb = _bin_clusters(n_cl, fb)
-                    v = np.minimum(x * nb, nb - 1).astype(np.int64)
-                    count += 1 + int(np.count_nonzero(v[1:] != v[:-1]))
+                count = prep.cluster_count(si, n_cl)
                 carry += n_target - count
             else:
                 # wanted n^2 = r, rounded in log space; the rounding error is carried over to
@@ -606,7 +611,7 @@ def _diffuse_albedos(scene: Scene) -> np.ndarray:
     return np.stack([np.asarray(b.diffuse_albedo(scene.textures), np.float32) for b in scene.bsdfs])
 
 
-def _build_elements(
+def _build_steps(
     scene: Scene,
     a_target: float,
     follow_contacts: bool,
@@ -753,15 +758,6 @@ def _build_elements(
         return np.einsum("vk,vkc->vc", w, a[src])
 
     verts = interp(scene.vertices).astype(np.float32)
-    normals = interp(scene.normals)
-    if normals is not None:
-        normals = (normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-30)).astype(
-            np.float32
-        )
-    uvs = interp(scene.uvs)
-    uvs = None if uvs is None else uvs.astype(np.float32)
-    vclose = interp(scene.vertices_close)
-    vclose = None if vclose is None else vclose.astype(np.float32)
     triangles = np.concatenate(new_tris).astype(np.int32)
     tri_cand = np.concatenate(tri_cand).astype(np.int64)
     tri_element = np.concatenate(tri_elem).astype(np.int32)
@@ -771,6 +767,7 @@ def _build_elements(
     corners = np.concatenate(el_corners).astype(np.int32)
     shape = np.concatenate(el_shape).astype(np.int32)
     split_stats = None
+    res = None
     if follow_contacts:
         res = split.split_contacts(
             verts,
@@ -782,6 +779,22 @@ def _build_elements(
             min_length=split.MIN_REL_LENGTH * math.sqrt(a_target),
             cache=cache,
         )
+    # the element count, back elements included: the budget search decides from it whether this
+    # build is the one kept, and only that one goes on from here
+    el_shape_cut = shape if res is None else shape[res.elem_parent]
+    bsdf_of_shape = np.array([s.bsdf for s in scene.shapes], np.int32)
+    yield int(len(el_shape_cut) + _twosided(scene)[bsdf_of_shape[el_shape_cut]].sum())
+
+    normals = interp(scene.normals)
+    if normals is not None:
+        normals = (normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-30)).astype(
+            np.float32
+        )
+    uvs = interp(scene.uvs)
+    uvs = None if uvs is None else uvs.astype(np.float32)
+    vclose = interp(scene.vertices_close)
+    vclose = None if vclose is None else vclose.astype(np.float32)
+    if follow_contacts:
         if res is not None:
             cut = _apply_split(
                 res, verts, normals, uvs, vclose, triangles, tri_shape, shapes_out, kind, corners, shape
@@ -879,6 +892,22 @@ def _build_elements(
     return mesh
 
 
+def _build_elements(*args, **kwargs) -> ElementMesh:
+    """The element mesh at one target area (arguments of :func:`_build_steps`)."""
+    steps = _build_steps(*args, **kwargs)
+    next(steps)
+    return _complete(steps)
+
+
+def _complete(steps) -> ElementMesh:
+    """Run a :func:`_build_steps` generator that has given its count to its mesh."""
+    try:
+        next(steps)
+    except StopIteration as done:
+        return done.value
+    raise AssertionError("_build_steps yields once")
+
+
 def _quad_source_triangles(tris, quads):
     """(Q, 2): the shape's triangles (indices into *tris*) (a, b, c) and (a, c, d) of each quad
     (a, b, c, d), matched by vertex set (-1 where one was dropped)."""
@@ -906,7 +935,9 @@ def _source_barycentrics(V0, T0, V, T, cand):
     triangle then extend that triangle's linear map)."""
     P = np.asarray(V, np.float64)[np.asarray(T, np.int64)]  # (T', 3, 3)
     best, best_b, best_score = None, None, None
-    for j in range(cand.shape[1]):
+    # the scores decide between candidates: needed only where a triangle has a second one
+    more = [j for j in range(1, cand.shape[1]) if (cand[:, j] >= 0).any()]
+    for j in [0, *more]:
         rows = np.arange(len(cand)) if j == 0 else np.flatnonzero(cand[:, j] >= 0)
         c = cand[rows, j]
         S = np.asarray(V0, np.float64)[np.asarray(T0, np.int64)[c]]  # (R, 3, 3)
@@ -916,13 +947,13 @@ def _source_barycentrics(V0, T0, V, T, cand):
         d11 = np.einsum("ij,ij->i", e2, e2)
         den = d00 * d11 - d01 * d01
         den = np.where(np.abs(den) > 0, den, 1.0)
-        r = P[rows] - S[:, :1]
+        r = (P if j == 0 else P[rows]) - S[:, :1]
         d20 = np.einsum("ikj,ij->ik", r, e1)
         d21 = np.einsum("ikj,ij->ik", r, e2)
         v = (d11[:, None] * d20 - d01[:, None] * d21) / den[:, None]
         w = (d00[:, None] * d21 - d01[:, None] * d20) / den[:, None]
         b = np.stack([1 - v - w, v, w], -1)  # (T', 3 corners, 3)
-        score = b.mean(1).min(1)
+        score = b.mean(1).min(1) if more else None
         if best is None:
             best, best_b, best_score = c.copy(), b, score
         else:

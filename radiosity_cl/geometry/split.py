@@ -11,7 +11,8 @@ How (:func:`split_contacts`, called by ``elements.build_elements`` on the refine
 1. Contacts. Triangle pairs of DIFFERENT shapes whose bounding boxes (grown by ``tol``) overlap
    are found by descending an implicit BVH (Morton-sorted leaves) against itself, all numpy;
    between the budget's rebuilds only pairs with a triangle of a re-meshed shape are searched
-   for again (:func:`_pairs`). Each pair's intersection segment follows
+   for again (:func:`_pairs_with_origin`), and the other pairs keep their segments. Each pair's
+   intersection segment follows
    Moeller 1997: the two triangles' intervals on the line where their planes meet, overlapped.
    Vertices within ``tol`` of the other plane count as on it, so a wall standing exactly on a
    floor touches it along its base. Coplanar pairs (a rug on a floor) are skipped. Each of the
@@ -21,7 +22,10 @@ How (:func:`split_contacts`, called by ``elements.build_elements`` on the refine
    cells. Points where chords cross the triangle's edges are inserted in the neighbour across
    the edge too, and segment end points on the chords too, so the mesh stays conforming (no
    T-junctions inside a surface). Cells with more than 3 corners are fanned from a corner that
-   gives no degenerate triangle (else from their centroid).
+   gives no degenerate triangle (else from their centroid). A triangle cut by an earlier call
+   with the same cache, from the same inputs (corners, vertex order, segments, edge points:
+   :func:`_cut_key`), gets that cut again, renumbered (clusters keep their triangles between
+   the budget's rebuilds; stats ``triangles_cut_reused``).
 3. Sharp edges and vertices. An edge lying on a contact segment is SHARP. Every vertex on a sharp
    edge gets one copy per wedge of its triangle fan between sharp edges (an "edge split"): the
    two sides of a wall's base never share a vertex, so per-vertex averages do not cross it,
@@ -35,18 +39,20 @@ shape shorter in total than ``MIN_REL_LENGTH`` element sizes within an element a
 (stats ``segments_ignored``); coplanar overlaps are not cut; contacts inside one shape (a
 self-intersecting mesh) are not looked for.
 
-Cost (process CPU seconds of ``build_elements``, 2-core machine shared by ~8 jobs, default 1000
-elements): Cornell box 0.08-0.11 with the cut (0.03 without); office 2-5 (2 builds); bathroom
-(592k triangles, ~3.3k rebuilt per cut) ~27 (2 builds; 8.5 without the cut, 3.6 of it the BSDF
-albedos), of which per cut: contacts ~3.5 (the pair search ~1.6), the per-triangle loop ~2 (plain
-Python floats per point: numpy's per-call overhead on 3-vectors cost 10x more), whole-mesh numpy
-passes ~2. What to speed up next: the pair search (a source-level search shared by the
-budget's builds), then restricting the whole-mesh passes to the triangles near contacts.
+Cost (process CPU seconds of ``build_elements``, 2-core machine shared with other jobs, load 3-5,
+default 1000 elements): Cornell box 0.07-0.08 (two builds); office 2-3 (2 builds); bathroom (592k
+triangles, ~3.3k rebuilt per cut) ~15-20 (2 builds; the BSDF albedos ~3 of it), of which the cut of
+the first build ~8 (contacts ~4, the pair search ~2.3 of them; the per-triangle loop ~2: plain Python
+floats per point, numpy's per-call overhead on 3-vectors cost 10x more), of the second ~4.7 (its
+contacts and most of its cuts reused). What to speed up next: the first build's pair search and
+loop (a cut of the source triangles shared by the budget's builds), then the whole-mesh passes
+restricted to the triangles near contacts.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 
 import numpy as np
@@ -123,11 +129,14 @@ def _candidate_pairs(lo, hi, tri_shape):
     nhi = np.empty((2 * n_leaves, 3))
     smin = np.empty(2 * n_leaves, np.int64)
     smax = np.empty(2 * n_leaves, np.int64)
-    nlo[n_leaves:] = slo.reshape(n_leaves, LEAF, 3).min(1)
-    nhi[n_leaves:] = shi.reshape(n_leaves, LEAF, 3).max(1)
     big = np.iinfo(np.int64).max
-    smin[n_leaves:] = np.where(ssh < 0, big, ssh).reshape(n_leaves, LEAF).min(1)
-    smax[n_leaves:] = ssh.reshape(n_leaves, LEAF).max(1)
+    # leaf bounds: min / max over the LEAF slots as elementwise ops on slices (exact, and many
+    # times faster than a reduction over a short middle axis)
+    nlo[n_leaves:] = functools.reduce(np.minimum, [slo[k::LEAF] for k in range(LEAF)])
+    nhi[n_leaves:] = functools.reduce(np.maximum, [shi[k::LEAF] for k in range(LEAF)])
+    ssh_min = np.where(ssh < 0, big, ssh)
+    smin[n_leaves:] = functools.reduce(np.minimum, [ssh_min[k::LEAF] for k in range(LEAF)])
+    smax[n_leaves:] = functools.reduce(np.maximum, [ssh[k::LEAF] for k in range(LEAF)])
     k = n_leaves
     while k > 1:
         h = k // 2
@@ -137,13 +146,16 @@ def _candidate_pairs(lo, hi, tri_shape):
         smin[h:k] = np.minimum(smin[c[0::2]], smin[c[1::2]])
         smax[h:k] = np.maximum(smax[c[0::2]], smax[c[1::2]])
         k = h
+    # one contiguous array per axis: gathers from them are faster than from a column
+    nloT, nhiT = nlo.T.copy(), nhi.T.copy()
+    sloT, shiT = slo.T.copy(), shi.T.copy()
     A, B = np.ones(1, np.int64), np.ones(1, np.int64)
     while True:
         sA = smin[A]
         keep = ~((sA == smax[A]) & (smin[B] == smax[B]) & (sA == smin[B]))
         A, B = A[keep], B[keep]
         for k in range(3):  # one axis at a time, on the survivors
-            keep = (nlo[A, k] <= nhi[B, k]) & (nlo[B, k] <= nhi[A, k])
+            keep = (nloT[k][A] <= nhiT[k][B]) & (nloT[k][B] <= nhiT[k][A])
             A, B = A[keep], B[keep]
         if len(A) == 0 or A[0] >= n_leaves:
             break
@@ -154,22 +166,41 @@ def _candidate_pairs(lo, hi, tri_shape):
     if len(A) == 0:
         return np.zeros(0, np.int64), np.zeros(0, np.int64)
     pa, pb = A - n_leaves, B - n_leaves
-    ka, kb = np.meshgrid(np.arange(LEAF), np.arange(LEAF), indexing="ij")
-    ka, kb = ka.ravel(), kb.ravel()
-    # slot pairs of the leaf pairs, row-major; the cheap tests first, on slot-ordered arrays
-    # (empty slots have shape -1 and empty boxes, so they fail the box test)
-    sa = (pa[:, None] * LEAF + ka[None]).ravel()
-    sb = (pb[:, None] * LEAF + kb[None]).ravel()
-    ok = ((pa != pb)[:, None] | (ka[None] < kb[None])).ravel() & (ssh[sa] != ssh[sb])
-    sa, sb = sa[ok], sb[ok]
-    for k in range(3):
-        ok = (slo[sa, k] <= shi[sb, k]) & (slo[sb, k] <= shi[sa, k])
+    # slot pairs of the leaf pairs, row-major (leaf pair, slot of a, slot of b), of the slots of
+    # a whose box meets b's leaf box and the slots of b whose box meets a's (necessary
+    # conditions, so the order is kept); then the exact tests on the slot pairs (empty slots
+    # have shape -1 and empty boxes, so they fail the box test). Leaves' slots are gathered as
+    # (LEAF, 3) blocks, in chunks of leaf pairs
+    SL, SH = slo.reshape(n_leaves, LEAF, 3), shi.reshape(n_leaves, LEAF, 3)
+    below = np.arange(LEAF)[:, None] < np.arange(LEAF)[None, :]  # ka < kb
+    out_a, out_b = [], []
+    chunk = 1 << 18
+    for c0 in range(0, len(pa), chunk):
+        ca, cb = pa[c0 : c0 + chunk], pb[c0 : c0 + chunk]
+        la, ha, lb, hb = SL[ca], SH[ca], SL[cb], SH[cb]  # (n, LEAF, 3)
+        nla, nha = nlo[ca + n_leaves][:, None], nhi[ca + n_leaves][:, None]  # (n, 1, 3)
+        nlb, nhb = nlo[cb + n_leaves][:, None], nhi[cb + n_leaves][:, None]
+        ma = (la <= nhb) & (nlb <= ha)
+        mb = (lb <= nha) & (nla <= hb)
+        ma = ma[..., 0] & ma[..., 1] & ma[..., 2]  # (n, LEAF): slot of a meets leaf b
+        mb = mb[..., 0] & mb[..., 1] & mb[..., 2]
+        m = ma[:, :, None] & mb[:, None, :]
+        m &= (ca != cb)[:, None, None] | below[None]
+        i, ka, kb = np.nonzero(m)
+        sa, sb = ca[i] * LEAF + ka, cb[i] * LEAF + kb
+        ok = ssh[sa] != ssh[sb]
         sa, sb = sa[ok], sb[ok]
+        for k in range(3):
+            ok = (sloT[k][sa] <= shiT[k][sb]) & (sloT[k][sb] <= shiT[k][sa])
+            sa, sb = sa[ok], sb[ok]
+        out_a.append(sa)
+        out_b.append(sb)
+    sa, sb = np.concatenate(out_a), np.concatenate(out_b)
     ta, tb = tri_of_slot[sa], tri_of_slot[sb]
     return np.minimum(ta, tb), np.maximum(ta, tb)
 
 
-def _traversal_order(lo, hi, a, b):
+def _traversal_order(lo, hi, a, b, with_order=False):
     """Sort pairs (a, b) (a < b) into the order in which :func:`_candidate_pairs` lists them.
 
     That order is a function of the leaves the two triangles lie in: each level of the descent
@@ -177,7 +208,8 @@ def _traversal_order(lo, hi, a, b):
     itself, 4 for two nodes), each group in the order of the parents, so a leaf pair's rank is
     its group at the deepest level, then at the level above, and so on up to the root (digits in
     base 7, the deepest most significant), and within a leaf pair the slots row-major. Returns
-    (a, b) sorted, or None when the key would not fit in 63 bits."""
+    (a, b) sorted (and the permutation, *with_order*), or None when the key would not fit in 63
+    bits."""
     from .elements import _morton  # noqa: PLC0415 (elements imports this module)
 
     LEAF = 4
@@ -201,21 +233,28 @@ def _traversal_order(lo, hi, a, b):
         key += g * 7 ** (depth - 1 - level)
     key = key * 16 + (sa % LEAF) * 4 + sb % LEAF
     o = np.argsort(key, kind="stable")
-    return a[o], b[o]
+    return (a[o], b[o], o) if with_order else (a[o], b[o])
 
 
 def _pairs(lo, hi, tri_shape, P, tol, cache):
-    """:func:`_candidate_pairs`, reusing the pairs of the previous call made with *cache*.
+    """:func:`_candidate_pairs`, reusing the pairs of the previous call made with *cache* (see
+    :func:`_pairs_with_origin`)."""
+    return _pairs_with_origin(lo, hi, tri_shape, P, tol, cache)[:2]
+
+
+def _pairs_with_origin(lo, hi, tri_shape, P, tol, cache):
+    """:func:`_candidate_pairs`, reusing the pairs of the previous call made with *cache*; and
+    per pair its index among that call's pairs (-1: searched for by this call).
 
     Between the budget's rebuilds (``elements.build_elements``) only some shapes are meshed anew
     (subdivided ones); clusters keep their triangles as they are. A shape whose triangles are
     exactly those of the previous call keeps its pairs with other such shapes; only pairs with
-    a triangle of a changed shape are searched for (the unchanged shapes' triangles given one
-    shape id, so that the descent prunes node pairs that hold only them). The merged pairs are
-    put in the order a full search gives (:func:`_traversal_order`), so the cut is the same."""
+    a triangle of a changed shape are searched for (:func:`_changed_pairs`). The merged pairs
+    are put in the order a full search gives (:func:`_traversal_order`), so the cut is the same."""
     T = len(lo)
     if cache is None or T < 2:
-        return _candidate_pairs(lo, hi, tri_shape)
+        a, b = _candidate_pairs(lo, hi, tri_shape)
+        return a, b, np.full(len(a), -1, np.int64)
     n_sh = int(tri_shape.max()) + 1
     by_shape = np.argsort(tri_shape, kind="stable")
     first = np.searchsorted(tri_shape[by_shape], np.arange(n_sh + 1))
@@ -232,7 +271,7 @@ def _pairs(lo, hi, tri_shape, P, tol, cache):
     res = None
     if stable.any():
         st = stable[tri_shape]
-        a1, b1 = _candidate_pairs(lo, hi, np.where(st, n_sh, tri_shape))
+        a1, b1 = _changed_pairs(lo, hi, np.where(st, n_sh, tri_shape), ~st)
         # the previous call's pairs between unchanged shapes, in this call's numbering
         ps_a, pl_a, ps_b, pl_b = prev["pairs"]
         keep = stable[ps_a] & stable[ps_b]
@@ -240,10 +279,14 @@ def _pairs(lo, hi, tri_shape, P, tol, cache):
         b0 = by_shape[first[ps_b[keep]] + pl_b[keep]]
         a = np.r_[np.minimum(a0, b0), a1]
         b = np.r_[np.maximum(a0, b0), b1]
-        res = _traversal_order(lo, hi, a, b)
+        origin = np.r_[np.flatnonzero(keep), np.full(len(a1), -1, np.int64)]
+        res = _traversal_order(lo, hi, a, b, with_order=True)
+        if res is not None:
+            res = (res[0], res[1], origin[res[2]])
     if res is None:
-        res = _candidate_pairs(lo, hi, tri_shape)
-    a, b = res
+        a, b = _candidate_pairs(lo, hi, tri_shape)
+        res = (a, b, np.full(len(a), -1, np.int64))
+    a, b, origin = res
     cache["pairs"] = {
         "n_shapes": n_sh,
         "first": first,
@@ -251,7 +294,111 @@ def _pairs(lo, hi, tri_shape, P, tol, cache):
         "tol": tol,
         "pairs": (tri_shape[a], local[a], tri_shape[b], local[b]),
     }
-    return a, b
+    return a, b, origin
+
+
+#: :func:`_changed_pairs` tests the changed triangles against all by brute force up to this many
+#: box tests (beyond, the descent)
+BRUTE_PAIR_TESTS = 50_000_000
+
+
+def _changed_pairs(lo, hi, sid, changed):
+    """Pairs (i, j), i < j, of triangles of different *sid* with overlapping boxes and at least
+    one of them *changed*, in no particular order: the pairs :func:`_candidate_pairs` finds
+    when every unchanged triangle has one and the same *sid*. A few changed triangles (a
+    re-meshed small shape among large clusters) are tested against all triangles directly,
+    without building a tree over all of them."""
+    c = np.flatnonzero(changed)
+    T = len(lo)
+    if len(c) * T > BRUTE_PAIR_TESTS:
+        return _candidate_pairs(lo, hi, sid)
+    out_a, out_b = [], []
+    if len(c) == 0:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    # only triangles whose boxes meet the changed triangles' bounding box can pair with them
+    near = np.ones(T, bool)
+    for k in range(3):
+        near &= (lo[:, k] <= hi[c, k].max()) & (hi[:, k] >= lo[c, k].min())
+    cand = np.flatnonzero(near)
+    clo, chi = lo[cand], hi[cand]
+    rows = max(1, 4_000_000 // max(len(cand), 1))
+    for s0 in range(0, len(c), rows):
+        ci = c[s0 : s0 + rows]
+        ok = sid[ci][:, None] != sid[cand][None, :]
+        for k in range(3):
+            ok &= (lo[ci, k][:, None] <= chi[None, :, k]) & (clo[None, :, k] <= hi[ci, k][:, None])
+        # a pair of two changed triangles once, from the lower one
+        ok &= ~changed[cand][None, :] | (cand[None, :] > ci[:, None])
+        i, j = np.nonzero(ok)
+        i, j = ci[i], cand[j]
+        out_a.append(np.minimum(i, j))
+        out_b.append(np.maximum(i, j))
+    if not out_a:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    return np.concatenate(out_a).astype(np.int64), np.concatenate(out_b).astype(np.int64)
+
+
+def _member(x, keys):
+    """np.isin(x, keys) for int64 codes, by binary search in the sorted (few) *keys* instead of
+    a sort of all of *x*."""
+    k = np.unique(keys)
+    if len(k) == 0:
+        return np.zeros(x.shape, bool)
+    i = np.minimum(np.searchsorted(k, x), len(k) - 1)
+    return k[i] == x
+
+
+def _occurrences(x, keys):
+    """How often each of *keys* occurs in *x* (int64 codes)."""
+    k, inv = np.unique(keys, return_inverse=True)
+    if len(k) == 0:
+        return np.zeros(len(keys), np.int64)
+    i = np.minimum(np.searchsorted(k, x), len(k) - 1)
+    hit = k[i] == x
+    return np.bincount(i[hit], minlength=len(k))[inv.ravel()]
+
+
+def _pair_segments(Pa, Pb, tol):
+    """Per triangle pair (Pa[i], Pb[i]): whether they meet in a segment (Moeller 1997; see
+    :func:`contact_segments`) and its end points (zeros where not). Row by row."""
+    M = len(Pa)
+    ok_out, p0_out, p1_out = np.zeros(M, bool), np.zeros((M, 3)), np.zeros((M, 3))
+    if M == 0:
+        return ok_out, p0_out, p1_out
+    na, offa = _unit_normals(Pa)
+    nb, offb = _unit_normals(Pb)
+    db = np.einsum("mkc,mc->mk", Pb, na) - offa[:, None]
+    da = np.einsum("mkc,mc->mk", Pa, nb) - offb[:, None]
+    db = np.where(np.abs(db) < tol, 0.0, db)
+    da = np.where(np.abs(da) < tol, 0.0, da)
+
+    def straddles(d):
+        return ~((d > 0).all(1) | (d < 0).all(1)) & (d != 0).any(1)
+
+    ok = straddles(da) & straddles(db)
+    direction = np.cross(na, nb)
+    dn = np.linalg.norm(direction, axis=1)
+    ok &= dn > 1e-9
+    rows = np.flatnonzero(ok)
+    Pa, Pb, da, db = Pa[ok], Pb[ok], da[ok], db[ok]
+    direction = direction[ok] / dn[ok][:, None]
+    amin, amax, pamin, pamax = _plane_interval(Pa, da, direction)
+    bmin, bmax, pbmin, pbmax = _plane_interval(Pb, db, direction)
+    s0, s1 = np.maximum(amin, bmin), np.minimum(amax, bmax)
+    ok = s1 - s0 > tol
+    p0 = np.where((amin >= bmin)[:, None], pamin, pbmin)
+    p1 = np.where((amax <= bmax)[:, None], pamax, pbmax)
+    ok_out[rows] = ok
+    p0_out[rows], p1_out[rows] = p0, p1
+    return ok_out, p0_out, p1_out
+
+
+def _unit_normals(P):
+    """Unit normals of triangles P (M, 3, 3) and their planes' offsets n . P[:, 0] (row by row:
+    the same values for a row whatever other rows are computed with it)."""
+    n = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    return n, np.einsum("ij,ij->i", n, P[:, 0])
 
 
 def _plane_interval(P, d, direction):
@@ -282,35 +429,21 @@ def contact_segments(V, T, tri_shape, tol, cache=None, P=None):
     other (S,)), each segment listed once for each of the two triangles it lies in (``other``: the
     triangle it meets there). *cache*: see :func:`_pairs`; *P*: ``V[T]`` when at hand."""
     P = V[T] if P is None else P
-    lo, hi = P.min(1) - tol, P.max(1) + tol
-    a, b = _pairs(lo, hi, tri_shape, P, tol, cache)
-    if len(a) == 0:
-        return np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.int64)
-    n = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
-    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
-    off = np.einsum("ij,ij->i", n, P[:, 0])
-    Pa, Pb = P[a], P[b]
-    db = np.einsum("mkc,mc->mk", Pb, n[a]) - off[a][:, None]
-    da = np.einsum("mkc,mc->mk", Pa, n[b]) - off[b][:, None]
-    db = np.where(np.abs(db) < tol, 0.0, db)
-    da = np.where(np.abs(da) < tol, 0.0, da)
-
-    def straddles(d):
-        return ~((d > 0).all(1) | (d < 0).all(1)) & (d != 0).any(1)
-
-    ok = straddles(da) & straddles(db)
-    direction = np.cross(n[a], n[b])
-    dn = np.linalg.norm(direction, axis=1)
-    ok &= dn > 1e-9
-    a, b, Pa, Pb, da, db = a[ok], b[ok], Pa[ok], Pb[ok], da[ok], db[ok]
-    direction = direction[ok] / dn[ok][:, None]
-    amin, amax, pamin, pamax = _plane_interval(Pa, da, direction)
-    bmin, bmax, pbmin, pbmax = _plane_interval(Pb, db, direction)
-    s0, s1 = np.maximum(amin, bmin), np.minimum(amax, bmax)
-    ok = s1 - s0 > tol
-    p0 = np.where((amin >= bmin)[:, None], pamin, pbmin)[ok]
-    p1 = np.where((amax <= bmax)[:, None], pamax, pbmax)[ok]
-    a, b = a[ok], b[ok]
+    # per-corner min / max: the same values as P.min(1) / P.max(1), 10x faster on (T, 3, 3)
+    lo = np.minimum(np.minimum(P[:, 0], P[:, 1]), P[:, 2]) - tol
+    hi = np.maximum(np.maximum(P[:, 0], P[:, 1]), P[:, 2]) + tol
+    a, b, origin = _pairs_with_origin(lo, hi, tri_shape, P, tol, cache)
+    prev = None if cache is None else cache.pop("segments", None)
+    fresh = np.flatnonzero(origin < 0) if prev is not None else np.arange(len(a))
+    ok = np.zeros(len(a), bool)
+    p0, p1 = np.zeros((len(a), 3)), np.zeros((len(a), 3))
+    ok[fresh], p0[fresh], p1[fresh] = _pair_segments(P[a[fresh]], P[b[fresh]], tol)
+    if prev is not None:  # pairs of unchanged shapes: their segments as the previous call found
+        old = np.flatnonzero(origin >= 0)
+        ok[old], p0[old], p1[old] = prev[0][origin[old]], prev[1][origin[old]], prev[2][origin[old]]
+    if cache is not None:
+        cache["segments"] = (ok, p0, p1)  # aligned with cache["pairs"]
+    a, b, p0, p1 = a[ok], b[ok], p0[ok], p1[ok]
     return np.r_[a, b], np.r_[p0, p0], np.r_[p1, p1], np.r_[b, a]
 
 
@@ -451,6 +584,47 @@ def _cut_cells(t, tv, Pt, cells, segs, edge_pts, sp0, sp1, end_inside, tol):
     return tris_t
 
 
+def _cut_key(tv, Pt, segs, edge_pts, cuts, m, c, sp0, sp1, end_inside, tol):
+    """Everything :func:`_clip` and :func:`_cut_cells` read of triangle *tv*, its vertex ids
+    replaced by their order (a shape's vertices are renumbered between the budget's builds, in
+    the same order): equal keys, equal cuts. None for a triangle with a repeated vertex."""
+    a, b, c_ = tv
+    if a == b or b == c_ or c_ == a:
+        return None
+    edges = []
+    for k in range(3):
+        u, v = tv[k], tv[(k + 1) % 3]
+        edges.append((u < v, tuple(edge_pts.get((min(u, v), max(u, v)), ()))))
+    seg = tuple(
+        (cuts[s], tuple(m[s]), c[s], tuple(sp0[s]), tuple(sp1[s]), end_inside[0][s], end_inside[1][s])
+        for s in segs
+    )
+    return (tuple(Pt), tuple(edges), seg, tol)
+
+
+class _Renumber:
+    """Point keys of :func:`_cut_cells` for triangle *t0* (vertex ids *tv0*, segments *segs0*)
+    -> the same points of triangle *t* (*tv*, *segs*), cut alike (equal :func:`_cut_key`)."""
+
+    def __init__(self, t0, tv0, segs0, t, tv, segs):
+        self.t = t
+        self.v = dict(zip(tv0, tv))
+        self.s = dict(zip(segs0, segs))
+
+    def key(self, key):
+        kind = key[0]
+        if kind == "v":
+            return ("v", self.v[key[1]], key[2])
+        if kind == "e":
+            a, b = self.v[key[1]], self.v[key[2]]
+            return ("e", min(a, b), max(a, b), key[3])
+        if kind == "s":
+            return ("s", self.s[key[1]], key[2])
+        if kind == "i":
+            return ("i", self.t, key[2])
+        return ("c",) + tuple(self.key(k) for k in key[1:])
+
+
 def _common_edge(p, q):
     """The original edge (0, 1, 2) that both points lie on, or None. Corner k lies on edges k-1, k."""
     ep, eq = _edges_of(p), _edges_of(q)
@@ -492,17 +666,15 @@ def split_contacts(
         return None
     P = V[T]
     if tol is None:
-        diag = float(np.linalg.norm(P.max((0, 1)) - P.min((0, 1))))
+        corners = P.reshape(-1, 3)  # a reduction over rows: fast, and the same extremes
+        diag = float(np.linalg.norm(corners.max(0) - corners.min(0)))
         tol = REL_TOL * max(diag, 1e-30)
     seg_tri, sp0, sp1, seg_other = contact_segments(V, T, tri_shape, tol, cache, P=P)
     t_contacts = time.perf_counter() - t_start
     if len(seg_tri) == 0:
         return None
-    nrm = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
-    nrm /= np.maximum(np.linalg.norm(nrm, axis=1, keepdims=True), 1e-300)
-
     # the chord line of each segment in its triangle's plane: m.x = c, m in the plane
-    m = np.cross(nrm[seg_tri], sp1 - sp0)
+    m = np.cross(_unit_normals(P[seg_tri])[0], sp1 - sp0)
     m /= np.maximum(np.linalg.norm(m, axis=1, keepdims=True), 1e-300)
     c = np.einsum("ij,ij->i", m, sp0)
     dv = np.einsum("skc,sc->sk", P[seg_tri], m) - c[:, None]
@@ -530,10 +702,12 @@ def split_contacts(
     # points where cutting chords cross triangle edges, and segment ends on edges (inserted in
     # both triangles of the edge): per undirected edge (lo, hi), parameters from lo
     # segment ends matter only on edges that two triangles share (there they bound a sharp part)
-    e_all = np.stack([np.minimum(T, np.roll(T, -1, 1)), np.maximum(T, np.roll(T, -1, 1))], -1).reshape(-1, 2)
-    code_all = e_all[:, 0] * nV + e_all[:, 1]
-    uc, ucount = np.unique(code_all, return_counts=True)
-    shared = ucount[np.searchsorted(uc, code_all)].reshape(-1, 3) > 1  # (T, 3) per edge k
+    T1 = np.roll(T, -1, 1)
+    code_all = (np.minimum(T, T1) * nV + np.maximum(T, T1)).ravel()  # undirected edge (t, k)
+    # (S, 3): edge k of a segment's triangle is shared with another triangle (its code occurs
+    # twice); counted only for the segments' triangles' edges, not sorted over the whole mesh
+    seg_codes = code_all.reshape(-1, 3)[seg_tri]
+    shared = _occurrences(code_all, seg_codes.ravel()).reshape(-1, 3) > 1
     ek_lo, ek_hi, ek_t = [], [], []
     for k in range(3):
         va, vb = T[seg_tri, k], T[seg_tri, (k + 1) % 3]
@@ -550,7 +724,7 @@ def split_contacts(
                 tt = np.einsum("ij,ij->i", end - pa, e) / L2
                 dist = np.linalg.norm(pa + tt[:, None] * e - end, axis=1)
                 L = np.sqrt(L2)
-                sel = (dist < tol) & (tt * L > tol) & ((1 - tt) * L > tol) & shared[seg_tri, k] & ~ignored
+                sel = (dist < tol) & (tt * L > tol) & ((1 - tt) * L > tol) & shared[:, k] & ~ignored
             lo_first = va < vb
             ek_lo.append(np.where(lo_first, va, vb)[sel])
             ek_hi.append(np.where(lo_first, vb, va)[sel])
@@ -574,7 +748,7 @@ def split_contacts(
     has_edge_pt = np.zeros(nT, bool)
     if edge_pts:
         ekeys = np.array(list(edge_pts), np.int64)
-        hit = np.isin(code_all, ekeys[:, 0] * nV + ekeys[:, 1])
+        hit = _member(code_all, ekeys[:, 0] * nV + ekeys[:, 1])
         work |= set((np.flatnonzero(hit) // 3).tolist())
         has_edge_pt = hit.reshape(-1, 3).any(1)
 
@@ -604,7 +778,8 @@ def split_contacts(
         return point_id[key]
 
     out_tris = {}  # t -> list of (a, b, c) output triangles
-    edge_t, edge_ids, edge_pq = [], [], []  # every new triangle's edges, for the sharp test
+    # every new triangle's edges, for the sharp test: triangle, end ids and end points (flat)
+    edge_t, edge_ids, edge_pq = [], [], []
     n_cut = 0
     t_loop = time.perf_counter()
     # the per-triangle work is on a few points at a time: plain Python floats (tuples), which
@@ -614,26 +789,53 @@ def split_contacts(
     ml, cl = m.tolist(), c.tolist()
     sp0l, sp1l = sp0.tolist(), sp1.tolist()
     cutsl = cuts.tolist()
+    # a triangle cut before (a budget's earlier build) with the same inputs is cut the same way;
+    # its cut is kept as its distinct points (key, xyz, bary) and triangles of their indices
+    done = cache.setdefault("cells", {}) if cache is not None else {}
+    n_reused = 0
     for wi, t in enumerate(work):
         tv, Pt = Tl[wi], [tuple(x) for x in Pl[wi]]
         segs = segs_of.get(t, [])
-        cells = [[(("v", tv[k], k), Pt[k], _EYE[k], None) for k in range(3)]]
-        for s_ in segs:
-            if cutsl[s_]:
-                nxt = []
-                for cell in cells:
-                    nxt.extend(_clip(cell, ml[s_], cl[s_], tol))
-                cells = nxt
-        tris_t = _cut_cells(t, tv, Pt, cells, segs, edge_pts, sp0l, sp1l, end_inside, tol)
-        if len(cells) > 1:
+        key = _cut_key(tv, Pt, segs, edge_pts, cutsl, ml, cl, sp0l, sp1l, end_inside, tol)
+        got = done.get(key) if key is not None else None
+        if got is None:
+            cells = [[(("v", tv[k], k), Pt[k], _EYE[k], None) for k in range(3)]]
+            for s_ in segs:
+                if cutsl[s_]:
+                    nxt = []
+                    for cell in cells:
+                        nxt.extend(_clip(cell, ml[s_], cl[s_], tol))
+                    cells = nxt
+            tris_t = _cut_cells(t, tv, Pt, cells, segs, edge_pts, sp0l, sp1l, end_inside, tol)
+            index, pts, tri_idx = {}, [], []
+            for tri in tris_t:
+                row = []
+                for p in tri:
+                    i = index.get(p[0])
+                    if i is None:
+                        i = index[p[0]] = len(pts)
+                        pts.append(p)
+                    row.append(i)
+                tri_idx.append(row)
+            was_cut = len(cells) > 1
+            # the triangles' edges (k, k + 1) as point indices, and their end points, flat
+            ends = [x for i, j, k in tri_idx for x in (i, j, j, k, k, i)]
+            pq = [c_ for e in ends for c_ in pts[e][1]]
+            if key is not None:
+                done[key] = (pts, tri_idx, was_cut, t, tv, segs, ends, pq)
+        else:
+            pts, tri_idx, was_cut, t0, tv0, segs0, ends, pq = got
+            if t0 != t or tv0 != tv or segs0 != segs:
+                ren = _Renumber(t0, tv0, segs0, t, tv, segs)
+                pts = [(ren.key(p[0]),) + tuple(p[1:]) for p in pts]
+            n_reused += 1
+        if was_cut:
             n_cut += 1
-        ids = [tuple(pid(p[0], t, p[2]) for p in tri) for tri in tris_t]
-        out_tris[t] = ids
-        for tri, tri_ids in zip(tris_t, ids):
-            for k in range(3):
-                edge_t.append(t)
-                edge_ids.append((tri_ids[k], tri_ids[(k + 1) % 3]))
-                edge_pq.append((tri[k][1], tri[(k + 1) % 3][1]))
+        pt_ids = [pid(p[0], t, p[2]) for p in pts]
+        out_tris[t] = [(pt_ids[i], pt_ids[j], pt_ids[k]) for i, j, k in tri_idx]
+        edge_t.extend([t] * (3 * len(tri_idx)))
+        edge_ids.extend([pt_ids[e] for e in ends])
+        edge_pq.extend(pq)
 
     t_loop = time.perf_counter() - t_loop
     if len(kept):
@@ -647,19 +849,20 @@ def split_contacts(
     # ends and the midpoint within tol of it)
     if len(edge_t):
         edge_t = np.asarray(edge_t, np.int64)
-        edge_ids = np.asarray(edge_ids, np.int64)
-        pq = np.asarray(edge_pq, np.float64)  # (E, 2, 3)
+        edge_ids = np.asarray(edge_ids, np.int64).reshape(-1, 2)
+        pq = np.asarray(edge_pq, np.float64).reshape(-1, 2, 3)  # (E, 2, 3)
         o = np.argsort(seg_tri, kind="stable")
         st_sorted = seg_tri[o]
         lo_ = np.searchsorted(st_sorted, edge_t, "left")
         cnt = np.searchsorted(st_sorted, edge_t, "right") - lo_
         ei = np.repeat(np.arange(len(edge_t)), cnt)
         si = o[np.repeat(lo_ - np.cumsum(np.r_[0, cnt[:-1]]), cnt) + np.arange(cnt.sum())]
-        a_, b_ = sp0[si], sp1[si]
-        ok = np.ones(len(ei), bool)
-        for x in (pq[ei, 0], pq[ei, 1], pq[ei].mean(1)):
-            ok &= _dist_seg_v(x, a_, b_) < tol
-        sharp_edges = edge_ids[np.unique(ei[ok])]
+        # the three tests in turn, each on the survivors of the one before
+        for which in (0, 1, 2):
+            x = pq[ei, which] if which < 2 else pq[ei].mean(1)
+            ok = _dist_seg_v(x, sp0[si], sp1[si]) < tol
+            ei, si = ei[ok], si[ok]
+        sharp_edges = edge_ids[np.unique(ei)]
     else:
         sharp_edges = np.zeros((0, 2), np.int64)
 
@@ -694,14 +897,16 @@ def split_contacts(
     # edges of every output triangle: (triangle, k) -> undirected code
     ea, eb = newT, np.roll(newT, -1, 1)
     ecode = np.minimum(ea, eb) * nV1 + np.maximum(ea, eb)  # (T', 3)
-    is_sharp = np.isin(ecode, sharp_codes)
+    is_sharp = _member(ecode, sharp_codes)
 
     # 3. vertex wedges: corner slots (t, k) of vertices on sharp edges, joined across non-sharp
     # edges of the same vertex
     sharp_v = np.unique(np.r_[sharp_codes // nV1, sharp_codes % nV1])
     copy_of = []
     if len(sharp_v):
-        on = np.isin(newT, sharp_v)  # (T', 3) corner slots concerned
+        on_v = np.zeros(nV1, bool)
+        on_v[sharp_v] = True
+        on = on_v[newT]  # (T', 3) corner slots concerned
         slot_t, slot_k = np.nonzero(on)
         S = len(slot_t)
         slot_index = np.full(newT.shape, -1, np.int64)
@@ -765,11 +970,21 @@ def split_contacts(
                 comp, tri_el[sel], np.asarray(cluster_element, bool), ecode[sel], is_sharp[sel], n_elements
             )
         label[sel] = comp + 1
-    # new element ids: (parent element, label) in order
-    key = tri_el * (nT1 + 1) + label
-    uk, inv = np.unique(key, return_inverse=True)
-    elem_parent = uk // (nT1 + 1)
-    new_tri_element = inv.ravel().astype(np.int64)
+    # new element ids: the pairs (parent element, label) in order. An untouched element keeps
+    # one (label 0); a touched one has all its triangles in *sel*, labelled from 1
+    n_new_of = (np.bincount(tri_el, minlength=n_elements) > 0).astype(np.int64)
+    if len(sel):
+        uk, inv = np.unique(tri_el[sel] * (nT1 + 1) + label[sel], return_inverse=True)
+        inv = inv.ravel()
+        par = uk // (nT1 + 1)
+        n_new_of[touched] = 0
+        n_new_of += np.bincount(par, minlength=n_elements)
+    offset = np.r_[0, np.cumsum(n_new_of)[:-1]]
+    new_tri_element = offset[tri_el]
+    if len(sel):
+        rank = np.arange(len(uk)) - np.searchsorted(par, par)  # label's rank within its parent
+        new_tri_element[sel] = offset[par[inv]] + rank[inv]
+    elem_parent = np.repeat(np.arange(n_elements), n_new_of)
     pieces = np.bincount(elem_parent, minlength=n_elements)
     elem_changed = pieces[elem_parent] > 1
     retri = np.zeros(n_elements, bool)
@@ -791,6 +1006,7 @@ def split_contacts(
         tolerance=float(tol),
         seconds_contacts=t_contacts,
         seconds_cut_loop=t_loop,
+        triangles_cut_reused=n_reused,
         seconds=time.perf_counter() - t_start,
     )
     if not changed_tri.any() and len(copy_of) == 0 and len(elem_parent) == n_elements:
