@@ -10,7 +10,8 @@
  *                        (and the emission of an emitter it lands on, MIS-weighted against the shadow
  *                        rays) (Rushmeier 1988)
  *   RCL_METHOD_REICHERT  direct; writes the first diffuse hit so the host can add a/pi * gather
- *                        (Reichert 1992)
+ *                        (Reichert 1992), and one cosine secondary ray at each diffuse vertex for the
+ *                        light that reaches it by way of a non-diffuse surface (rushmeier's chain)
  *   RCL_METHOD_PATH      unbiased path tracer: NEE + BSDF sampling (power-heuristic MIS), RR
  * Direct light is never taken from the mesh; non-path methods trace only the non-diffuse lobes
  * onwards, so indirect diffuse light is counted exactly once.
@@ -537,32 +538,29 @@ STAGE void direct_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v
 /* {{{ indirect light: how each method takes the light that other surfaces reflect to v; returns
  * the lobes the path continues through. Methods other than path never continue through the
  * diffuse lobe, so indirect diffuse light is counted once, by their own term. */
-#if defined(RCL_METHOD_PATH)
-/* by continuing the path through every lobe */
-STAGE int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
-                         PathResult* res)
-{
-    return v->lobes;
-}
-#elif defined(RCL_METHOD_TWOPASS)
-/* a/pi * H_indirect interpolated from the radiosity mesh, at every diffuse vertex */
-STAGE int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
-                         PathResult* res)
-{
-    if ((v->lobes & LOBE_DIFFUSE) && (flags & FLAG_VTX_RAD)) {
-        float3 c = ps->T * diffuse_albedo(&v->m, v->mtab, v->rho, v->wi) * RCL_INV_PI
-                 * vertex_interp(SCENE_ARGS, &v->s, ps->dir);
-        ps->L += c;
-        aov_add_reflected(res, c, ps->depth, ps->first_lobe);
-    }
-    return v->lobes & ~LOBE_DIFFUSE;
-}
-#elif defined(RCL_METHOD_RUSHMEIER)
+/* reichert's secondary ray (indirect_light); the irradiance cache's camera kernel has none */
+#if defined(RCL_METHOD_REICHERT) && !defined(RCL_METHOD_IRRCACHE)
+#define RCL_REICHERT_CHAIN 1
+#endif
+
+#if defined(RCL_METHOD_RUSHMEIER) || defined(RCL_REICHERT_CHAIN)
 /* non-diffuse scatterings a secondary ray follows (two facing mirrors end here) */
-#define RUSHMEIER_CHAIN 8
+#define SECONDARY_CHAIN 8
+/* What a secondary ray takes at the first surface z it lands on (after a scattering it takes all
+ * of z's emission and (B - E)/pi, weight 1: the shadow rays reach emitters only straight):
+ * ALL: z's emission (MIS-weighted against the shadow rays), (B - E)/pi and, where it leaves the
+ *      scene, the infinite lights (rushmeier);
+ * REFLECTED: (B - E)/pi unless z is an emitter (reichert past its gather vertex: the shadow rays'
+ *      nee_reflected has an emitter's);
+ * NONE: nothing (reichert at its gather vertex: the shadow rays and the gather have it all). */
+#define CHAIN_FIRST_ALL 0
+#define CHAIN_FIRST_REFLECTED 1
+#define CHAIN_FIRST_NONE 2
+
 /* The secondary ray on from s2 through its delta/glossy lobes: false where it has none, the lobe
- * is black, or s2 is a thin pane (light through one is the shadow rays' alone). *w: the weight. */
-STAGE bool rushmeier_chain_step(SCENE_PARAMS, Surf* s2, float3* o, float3* d, float3* w, Rng* rng)
+ * is black, or s2 is a thin pane (light through one is the shadow rays' alone). *w: the weight,
+ * times the sampled lobe's share of s2's non-diffuse reflectance (its diffuse part is in B - E). */
+STAGE bool secondary_chain_step(SCENE_PARAMS, Surf* s2, float3* o, float3* d, float3* w, Rng* rng)
 {
     Material m2 = mats[s2->mat];
     int type = m2.info.x;
@@ -585,77 +583,116 @@ STAGE bool rushmeier_chain_step(SCENE_PARAMS, Surf* s2, float3* o, float3* d, fl
     return true;
 }
 
+/* One secondary ray from v ~ cos * BSDF over v's lobes `lobes`, and on through the delta/glossy
+ * lobes of what it lands on (the first pass's chains, element_hit.h: light reaching v by way of a
+ * mirror or a glossy surface, which the shadow rays, the gather and (B - E) at a non-diffuse
+ * surface do not carry), SECONDARY_CHAIN surfaces at most; `first` (CHAIN_FIRST_*) says what it
+ * takes at the first. */
+STAGE void secondary_ray(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, int lobes, int first,
+                         float time, Rng* rng, PathResult* res)
+{
+    float3 wol;
+    float pdf, eta;
+    int sampled;
+    float u1 = rng_1d(rng);
+    float2 u2 = rng_2d(rng);
+    float3 wgt = bsdf_sample(&v->m, v->mtab, v->rho, v->wi, u1, u2, lobes, &wol, &pdf, &sampled, &eta);
+    if (!(pdf > 0.0f) || !(wgt.x > 0.0f || wgt.y > 0.0f || wgt.z > 0.0f)) return;
+    float3 d2 = to_world_frame(wol, v->fs, v->ft, v->s.ns);
+    float3 o2 = offset_ray(v->s.p, dot(d2, v->s.ng) > 0.0f ? v->s.ng : -v->s.ng);
+    Hit h2;
+    for (int chain = 0; chain < SECONDARY_CHAIN; ++chain) {
+        res->rays += 1;
+        if (!bvh_intersect(BVH_ARGS, o2, d2, INFINITY, time, &h2)) {
+#ifdef RCL_HAS_LIGHTS
+            /* the infinite lights, MIS-weighted against the shadow rays as an emitter hit (on the
+             * straight secondary ray only: after a chain's scattering they are not added, a known
+             * gap) */
+            if (chain == 0 && first == CHAIN_FIRST_ALL) {
+                float3 c = ps->T * wgt * escaped_light(SCENE_ARGS, d2, light_receiver_p(v), light_receiver_n(v),
+                                                       pdf, ps->nl);
+                ps->L += c;
+                aov_add_light(res, c, ps->depth, ps->first_lobe);
+            }
+#endif
+            break;
+        }
+        Surf s2 = surf_at(SCENE_ARGS, &h2, time);
+        bool emitter = tri_emit[s2.prim].w > 0.0f;
+        /* an emitter's emitted part: MIS-weighted against the shadow rays (nee_bsdf), which
+         * cannot reach it through a chain */
+        if (emitter && (chain > 0 || first == CHAIN_FIRST_ALL)) {
+            float3 le2 = emitted(SCENE_ARGS, &s2, d2);
+            float w = 1.0f;
+            if (chain == 0) {
+                float3 rp = light_receiver_p(v), rn = light_receiver_n(v);
+                w = mis_power(pdf, (float)ps->nl * emitter_pdf(SCENE_ARGS, &s2, rp, rn, time));
+            }
+            float3 c = ps->T * wgt * le2 * w;
+            ps->L += c;
+            aov_add_light(res, c, ps->depth, ps->first_lobe);
+        }
+        /* its reflected part B - E is indirect light like any other surface's */
+        /* the back of a one-sided surface is black; a two-sided one has back elements */
+        bool take = chain > 0 || first == CHAIN_FIRST_ALL || (first == CHAIN_FIRST_REFLECTED && !emitter);
+        if (take && (dot(s2.ng, d2) < 0.0f || ((flags & FLAG_VTX_BACK) && mats[s2.mat].info.y))) {
+            float3 c = ps->T * wgt * vertex_interp(SCENE_ARGS, &s2, d2) * RCL_INV_PI;
+            ps->L += c;
+            aov_add_reflected(res, c, ps->depth, ps->first_lobe);
+        }
+        if (!secondary_chain_step(SCENE_ARGS, &s2, &o2, &d2, &wgt, rng)) break;
+    }
+}
+#endif
+
+#if defined(RCL_METHOD_PATH)
+/* by continuing the path through every lobe */
+STAGE int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
+                         PathResult* res)
+{
+    return v->lobes;
+}
+#elif defined(RCL_METHOD_TWOPASS)
+/* a/pi * H_indirect interpolated from the radiosity mesh, at every diffuse vertex */
+STAGE int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
+                         PathResult* res)
+{
+    if ((v->lobes & LOBE_DIFFUSE) && (flags & FLAG_VTX_RAD)) {
+        float3 c = ps->T * diffuse_albedo(&v->m, v->mtab, v->rho, v->wi) * RCL_INV_PI
+                 * vertex_interp(SCENE_ARGS, &v->s, ps->dir);
+        ps->L += c;
+        aov_add_reflected(res, c, ps->depth, ps->first_lobe);
+    }
+    return v->lobes & ~LOBE_DIFFUSE;
+}
+#elif defined(RCL_METHOD_RUSHMEIER)
 /* one secondary ray ~ cos * BRDF over the non-delta lobes; radiance (B - E)/pi where it lands, and
  * the emission of an emitter it lands on; the path goes on through the delta lobes only */
 STAGE int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
                          PathResult* res)
 {
-    if ((v->lobes & (LOBE_DIFFUSE | LOBE_GLOSSY)) && (flags & FLAG_VTX_RAD)) {
-        float3 wol;
-        float pdf, eta;
-        int sampled;
-        float u1 = rng_1d(rng);
-        float2 u2 = rng_2d(rng);
-        float3 wgt = bsdf_sample(&v->m, v->mtab, v->rho, v->wi, u1, u2, LOBE_DIFFUSE | LOBE_GLOSSY,
-                                 &wol, &pdf, &sampled, &eta);
-        if (pdf > 0.0f && (wgt.x > 0.0f || wgt.y > 0.0f || wgt.z > 0.0f)) {
-            float3 d2 = to_world_frame(wol, v->fs, v->ft, v->s.ns);
-            float3 o2 = offset_ray(v->s.p, dot(d2, v->s.ng) > 0.0f ? v->s.ng : -v->s.ng);
-            Hit h2;
-            /* the secondary ray, and on through the delta/glossy lobes of what it lands on (the
-             * first pass's chains, element_hit.h: light reaching v by way of a mirror or a glossy
-             * surface, which the shadow rays and (B - E) at a non-diffuse surface do not carry) */
-            for (int chain = 0; chain < RUSHMEIER_CHAIN; ++chain) {
-                res->rays += 1;
-                if (!bvh_intersect(BVH_ARGS, o2, d2, INFINITY, time, &h2)) {
-#ifdef RCL_HAS_LIGHTS
-                    /* the infinite lights, MIS-weighted against the shadow rays as an emitter hit
-                     * (on the straight secondary ray only: after a chain's scattering they are not
-                     * added, a known gap) */
-                    if (chain == 0) {
-                        float3 c = ps->T * wgt * escaped_light(SCENE_ARGS, d2, light_receiver_p(v),
-                                                                         light_receiver_n(v), pdf, ps->nl);
-                        ps->L += c;
-                        aov_add_light(res, c, ps->depth, ps->first_lobe);
-                    }
-#endif
-                    break;
-                }
-                Surf s2 = surf_at(SCENE_ARGS, &h2, time);
-                /* an emitter's emitted part: MIS-weighted against the shadow rays (nee_bsdf), which
-                 * cannot reach it through a chain */
-                if (tri_emit[s2.prim].w > 0.0f) {
-                    float3 le2 = emitted(SCENE_ARGS, &s2, d2);
-                    float w = 1.0f;
-                    if (chain == 0) {
-                        float3 rp = light_receiver_p(v), rn = light_receiver_n(v);
-                        w = mis_power(pdf, (float)ps->nl * emitter_pdf(SCENE_ARGS, &s2, rp, rn, time));
-                    }
-                    float3 c = ps->T * wgt * le2 * w;
-                    ps->L += c;
-                    aov_add_light(res, c, ps->depth, ps->first_lobe);
-                }
-                /* its reflected part B - E is indirect light like any other surface's */
-                /* the back of a one-sided surface is black; a two-sided one has back elements */
-                if (dot(s2.ng, d2) < 0.0f || ((flags & FLAG_VTX_BACK) && mats[s2.mat].info.y)) {
-                    float3 c = ps->T * wgt * vertex_interp(SCENE_ARGS, &s2, d2) * RCL_INV_PI;
-                    ps->L += c;
-                    aov_add_reflected(res, c, ps->depth, ps->first_lobe);
-                }
-                if (!rushmeier_chain_step(SCENE_ARGS, &s2, &o2, &d2, &wgt, rng)) break;
-            }
-        }
-    }
+    if ((v->lobes & (LOBE_DIFFUSE | LOBE_GLOSSY)) && (flags & FLAG_VTX_RAD))
+        secondary_ray(BVH_ARGS, SCENE_ARGS, ps, v, LOBE_DIFFUSE | LOBE_GLOSSY, CHAIN_FIRST_ALL, time, rng, res);
     return v->lobes & ~(LOBE_DIFFUSE | LOBE_GLOSSY);
 }
 #elif defined(RCL_METHOD_REICHERT)
-/* the path's first diffuse vertex is recorded for the host's gather (render/gather.py), which adds
- * a/pi * sum_j (B_j - E_j) F(x -> j) V(x, j) over the elements j there; gather_w.w = 1 sorts that
- * into the specular AOV */
+/* The path's first diffuse vertex is recorded for the host's gather (render/gather.py), which adds
+ * a/pi * sum_j (B_j - E_j) F(x -> j) V(x, j) over the non-emitter elements j seen straight from x
+ * (the emitters' B - E: nee_reflected); gather_w.w = 1 sorts that into the specular AOV. The path
+ * goes on through the glossy and delta lobes.
+ * Beside it (not in the irradiance cache's camera kernel, whose final gather stops at the first
+ * surface too) one secondary ray over the diffuse lobe carries the light that reaches x by way of a
+ * non-diffuse surface, L (D|S)* S D: at the surface z it lands on it takes nothing (z's emission is
+ * the shadow rays', z's B - E the gather's), goes on through z's delta/glossy lobes and takes
+ * emission and (B - E)/pi after them (secondary_ray). At a later diffuse vertex y (reached through
+ * x's glossy or delta lobes: one gather point a sample) the same ray takes z's (B - E)/pi too,
+ * unless z is an emitter (nee_reflected has it), the gather's part at y. */
 STAGE int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v, float time, Rng* rng,
                          PathResult* res)
 {
-    if ((v->lobes & LOBE_DIFFUSE) && res->gather_p.w == 0.0f) {
+    if (!(v->lobes & LOBE_DIFFUSE)) return v->lobes;
+    bool first = res->gather_p.w == 0.0f;
+    if (first) {
         /* geometric normal on the side the ray came from */
         float3 ng_in = dot(v->s.ng, ps->dir) < 0.0f ? v->s.ng : -v->s.ng;
         float3 wgt = ps->T * diffuse_albedo(&v->m, v->mtab, v->rho, v->wi) * RCL_INV_PI;
@@ -663,6 +700,11 @@ STAGE int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* 
         res->gather_n = (float4)(dot(v->s.ns, ng_in) >= 0.0f ? v->s.ns : -v->s.ns, 0.0f);
         res->gather_w = (float4)(wgt, aov_is_indirect(ps->depth, ps->first_lobe) ? 0.0f : 1.0f);
     }
+#ifdef RCL_REICHERT_CHAIN
+    if (flags & FLAG_VTX_RAD)
+        secondary_ray(BVH_ARGS, SCENE_ARGS, ps, v, LOBE_DIFFUSE, first ? CHAIN_FIRST_NONE : CHAIN_FIRST_REFLECTED,
+                      time, rng, res);
+#endif
     return v->lobes & ~LOBE_DIFFUSE;
 }
 #else
