@@ -538,8 +538,10 @@ STAGE void direct_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v
 /* {{{ indirect light: how each method takes the light that other surfaces reflect to v; returns
  * the lobes the path continues through. Methods other than path never continue through the
  * diffuse lobe, so indirect diffuse light is counted once, by their own term. */
-/* reichert's secondary ray (indirect_light); the irradiance cache's camera kernel has none */
-#if defined(RCL_METHOD_REICHERT) && !defined(RCL_METHOD_IRRCACHE)
+/* reichert's secondary ray (indirect_light): where the scene has a non-diffuse surface (elsewhere it
+ * would end at the first, taking nothing); the irradiance cache's camera kernel has none */
+#if defined(RCL_METHOD_REICHERT) && !defined(RCL_METHOD_IRRCACHE) && \
+    (defined(RCL_HAS_GLOSSY) || defined(RCL_HAS_SPECULAR))
 #define RCL_REICHERT_CHAIN 1
 #endif
 
