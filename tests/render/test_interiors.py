@@ -12,8 +12,8 @@ Tolerance: 4 standard errors of the combined render noise plus a bias allowance 
 mean, which the render seeds do not see: hence 2048 rays per element for the stored-F pass (at
 64x48: two-pass 0.4649, rushmeier 0.4713, path 0.4701 +- 0.0006; at the pilot's 527 rays, 0.4745
 and 0.4811) and a 1% target error for the stochastic pass (at its default 5%: 0.4679, 0.4755).
-`reichert` is not tested: its gather takes only the light that reaches the receiver straight from
-the elements (kernels/README.md, path classes), 14% darker on the office.
+`reichert` too: without its secondary ray (the light that reaches its gather point by way of a
+non-diffuse surface: kernels/README.md, path classes) it was 13% darker on the office.
 """
 
 from __future__ import annotations
@@ -67,7 +67,7 @@ def test_office_mean_matches_path(ctx, office, office_path, solver):
     ref, se_ref = office_path
     kw = dict(rays_per_element=2048) if solver == "jacobi" else dict(target_error=0.01)
     sol = rapi.solve(ctx, office, seed=0, solver=solver, **kw)
-    for method in ("two-pass", "rushmeier"):
+    for method in ("two-pass", "rushmeier", "reichert"):
         m = [
             float(
                 luminance(
