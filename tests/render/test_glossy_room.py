@@ -23,7 +23,9 @@ dropped (image mean -26%, 170 pixels over), the first surface's B - E taken at t
 (counted twice: +31%, 199 pixels). On the "coat" room (the floor a smooth plastic with a black base: what the
 camera sees there is the coat's mirror image of walls whose indirect light only the secondary ray
 of a later diffuse vertex carries, one gather point a sample) the secondary ray at the gather
-vertex only fails it (-11% of the image mean, within the mean test's allowance on the glossy room: -1.9%).
+vertex only puts 56 pixels over (-1.0% of the image mean, -1.9% on the glossy room: within the
+mean test's allowance). Over three more sets of 8 reichert seeds: 6-8 pixels over on the glossy
+room, 10-11 on the coat room.
 """
 
 from pathlib import Path
