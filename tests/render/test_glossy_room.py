@@ -20,11 +20,11 @@ anti-conservative where samples are few: measured exceedances at BIAS_PX = 5% (b
 were 15 / 7 / 4 at 8 x 16 / 32 / 64 spp, and 12 / 20 at 8 x 32 spp with a 2% / no allowance, so
 the bias of most pixels is under 2%. Planted bugs (checked when written, 8 x 32 spp): the new term
 dropped (image mean -26%, 170 pixels over), the first surface's B - E taken at the gather point too
-(counted twice: +31%, 199 pixels). On the "coat" room (the floor a smooth plastic with a black base: what the
-camera sees there is the coat's mirror image of walls whose indirect light only the secondary ray
-of a later diffuse vertex carries, one gather point a sample) the secondary ray at the gather
-vertex only puts 56 pixels over (-1.0% of the image mean, -1.9% on the glossy room: within the
-mean test's allowance). Over three more sets of 8 reichert seeds: 6-8 pixels over on the glossy
+(counted twice: +31%, 199 pixels). On the "coat" room (the floor a smooth plastic with a black
+base: what the camera sees there is the coat's mirror image of walls whose indirect light only the
+secondary ray of a later diffuse vertex carries, one gather point a sample) the secondary ray at
+the gather vertex only puts 56 pixels over (-1.0% of the image mean, -1.9% on the glossy room:
+within the mean test's allowance). Over three more sets of 8 reichert seeds: 6-8 pixels over on the glossy
 room, 10-11 on the coat room.
 """
 
