@@ -611,8 +611,8 @@ STAGE void secondary_ray(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* 
              * straight secondary ray only: after a chain's scattering they are not added, a known
              * gap) */
             if (chain == 0 && first == CHAIN_FIRST_ALL) {
-                float3 c = ps->T * wgt * escaped_light(SCENE_ARGS, d2, light_receiver_p(v), light_receiver_n(v),
-                                                       pdf, ps->nl);
+                float3 rp = light_receiver_p(v), rn = light_receiver_n(v);
+                float3 c = ps->T * wgt * escaped_light(SCENE_ARGS, d2, rp, rn, pdf, ps->nl);
                 ps->L += c;
                 aov_add_light(res, c, ps->depth, ps->first_lobe);
             }
@@ -674,7 +674,8 @@ STAGE int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* 
                          PathResult* res)
 {
     if ((v->lobes & (LOBE_DIFFUSE | LOBE_GLOSSY)) && (flags & FLAG_VTX_RAD))
-        secondary_ray(BVH_ARGS, SCENE_ARGS, ps, v, LOBE_DIFFUSE | LOBE_GLOSSY, CHAIN_FIRST_ALL, time, rng, res);
+        secondary_ray(BVH_ARGS, SCENE_ARGS, ps, v, LOBE_DIFFUSE | LOBE_GLOSSY, CHAIN_FIRST_ALL, time, rng,
+                      res);
     return v->lobes & ~(LOBE_DIFFUSE | LOBE_GLOSSY);
 }
 #elif defined(RCL_METHOD_REICHERT)
@@ -704,8 +705,8 @@ STAGE int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* 
     }
 #ifdef RCL_REICHERT_CHAIN
     if (flags & FLAG_VTX_RAD)
-        secondary_ray(BVH_ARGS, SCENE_ARGS, ps, v, LOBE_DIFFUSE, first ? CHAIN_FIRST_NONE : CHAIN_FIRST_REFLECTED,
-                      time, rng, res);
+        secondary_ray(BVH_ARGS, SCENE_ARGS, ps, v, LOBE_DIFFUSE,
+                      first ? CHAIN_FIRST_NONE : CHAIN_FIRST_REFLECTED, time, rng, res);
 #endif
     return v->lobes & ~LOBE_DIFFUSE;
 }
