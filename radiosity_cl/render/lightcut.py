@@ -10,9 +10,9 @@ cost one term and one shadow ray each; near elements are leaves and get Lambert'
 and the full gather's rays, as in :mod:`.gather`.
 
 Leaves. A quad or triangle element is one leaf (its polygon). A cluster element (many triangles of a
-fine mesh, radiosity_cl/geometry/elements.py) that is not flat (:data:`FLAT_TILT`, :data:`FLAT_HEIGHT`)
-is one leaf PER TRIANGLE, all with the element's B - E: its planar proxy rectangle is not where its
-light leaves from (the bathroom's blinds: tilted
+fine mesh, radiosity_cl/geometry/elements.py) that is not flat (:data:`FLAT_TILT`, :data:`FLAT_HEIGHT`:
+as set, every cluster) is one leaf PER TRIANGLE, all with the element's B - E: its planar proxy
+rectangle is not where its light leaves from (the bathroom's blinds: tilted
 slats whose proxy stands across the window-lit side, so receivers in its near field gathered light
 that the slats hide, and the rays to the proxy's points missed the slats). The full gather keeps the
 proxies; on scenes without cluster elements the leaves are the elements and their Philox keys are
@@ -67,9 +67,12 @@ LOCAL = 8
 CONE_MARGIN = 1e-3
 #: a cluster element whose triangles tilt from its mean normal by more than this (1 - cos) or lie further
 #: than FLAT_HEIGHT * sqrt(A) from its proxy's plane is gathered from as its triangles; flatter ones
-#: keep the proxy rectangle (as the full gather does: same light, far fewer leaves)
-FLAT_TILT = 0.02
-FLAT_HEIGHT = 0.05
+#: would keep the proxy rectangle, as the full gather does. Negative: every cluster is split, as a flat
+#: cluster's rectangle is not its triangles' footprint either: on the office (874 of 1012 elements
+#: clusters) reichert's image mean at 64x48 was 1.8% below `path` with 0.02 / 0.05 and is 0.7% above
+#: split, rendering no slower; the bathroom within its noise (-0.8%, -0.5%)
+FLAT_TILT = -1.0
+FLAT_HEIGHT = -1.0
 #: id space of the leaves of cluster elements' triangles (their visibility rays' Philox key)
 CLUSTER_KEY_BASE = 0x40000000
 
