@@ -9,6 +9,7 @@ enters (one record per method in ``methods.py``; the stages in kernels/render.cl
                  Greenberg 1987; Chen, Rushmeier, Miller, Turner 1991)
 - ``rushmeier``  direct + one cos*BRDF secondary ray returning (B - E)/pi where it lands (Rushmeier 1988)
 - ``reichert``   direct + rho/pi * the per-point gather over all elements (gather.py; Reichert 1992)
+                 + a secondary ray for light by way of non-diffuse surfaces
 - ``irradiance-cache``  direct + a final gather (many cosine rays reading (B - E)/pi where they
                  land) at sparse cache records, interpolated with their gradients (irrcache.py;
                  Ward, Rubinstein, Clear 1988; Ward, Heckbert 1992)

@@ -15,7 +15,8 @@ The methods, as kernels/render.cl implements them:
 - ``rushmeier``  direct + one cos*BRDF secondary ray returning (B - E)/pi where it lands
                  (Rushmeier 1988)
 - ``reichert``   direct + rho/pi * a per-point gather over every element (Reichert 1992), the
-                 gather a host-driven pass (:mod:`.gather`) after each render launch
+                 gather a host-driven pass (:mod:`.gather`) after each render launch, plus one
+                 secondary ray for the light that arrives by way of non-diffuse surfaces
 - ``irradiance-cache``  direct + a final gather at the first diffuse hit (many cosine rays reading
                  (B - E)/pi where they land) computed at sparse cache records and interpolated with
                  their gradients (Ward, Rubinstein and Clear 1988; Ward and Heckbert 1992); the
