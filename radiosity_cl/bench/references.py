@@ -58,12 +58,18 @@ def cache_root() -> Path:
 
 
 def scene_fingerprint(path, defines: dict | None = None) -> str:
-    """Hash of the XML text, the names and sizes of the files beside it, and the defines."""
+    """Hash of the XML text, the names and sizes of the files beside it, and the defines.
+
+    Hidden files and Python's byte-code caches are not the scene's data: a ``__pycache__`` that a
+    converter's import leaves beside the scene must not invalidate its cached references."""
     p = Path(path)
     h = hashlib.sha256(p.read_bytes())
     for f in sorted(p.parent.rglob("*")):
-        if f.is_file() and f != p and not f.name.startswith("."):
-            h.update(f"{f.relative_to(p.parent)}:{f.stat().st_size}".encode())
+        rel = f.relative_to(p.parent)
+        if any(part.startswith(".") or part == "__pycache__" for part in rel.parts):
+            continue
+        if f.is_file() and f != p:
+            h.update(f"{rel}:{f.stat().st_size}".encode())
     h.update(json.dumps(sorted((defines or {}).items())).encode())
     return h.hexdigest()[:16]
 

@@ -983,3 +983,21 @@ def test_bench_unreachable_scheduler_is_one_line_exit_2(tmp_path):
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "cannot reach the Dask scheduler" in lines[0], r.stderr
     assert not (tmp_path / "bench.json").exists()
+
+
+def test_scene_fingerprint_ignores_bytecode_caches_but_not_textures(tmp_path):
+    from radiosity_cl.bench.references import scene_fingerprint
+
+    xml = tmp_path / "scene.xml"
+    xml.write_text("<scene version='3.0.0'/>")
+    (tmp_path / "textures").mkdir()
+    (tmp_path / "textures" / "wood.png").write_bytes(b"x" * 10)
+    before = scene_fingerprint(xml)
+    # a converter imported by a test leaves byte code beside the scene: the scene is the same
+    (tmp_path / "__pycache__").mkdir()
+    (tmp_path / "__pycache__" / "convert.cpython-311.pyc").write_bytes(b"y" * 7)
+    (tmp_path / ".hidden").write_text("z")
+    assert scene_fingerprint(xml) == before
+    # a texture that changes size is a different scene
+    (tmp_path / "textures" / "wood.png").write_bytes(b"x" * 11)
+    assert scene_fingerprint(xml) != before
