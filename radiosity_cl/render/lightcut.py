@@ -66,13 +66,15 @@ LOCAL = 8
 #: cone half-angles are widened by this (radians) so that float32 normals stay inside them
 CONE_MARGIN = 1e-3
 #: a cluster element whose triangles tilt from its mean normal by more than this (1 - cos) or lie further
-#: than FLAT_HEIGHT * sqrt(A) from its proxy's plane is gathered from as its triangles; flatter ones
-#: would keep the proxy rectangle, as the full gather does. Negative: every cluster is split, as a flat
-#: cluster's rectangle is not its triangles' footprint either: on the office (874 of 1012 elements
-#: clusters) reichert's image mean at 64x48 was 1.8% below `path` with 0.02 / 0.05 and is 0.7% above
-#: split, rendering no slower; the bathroom within its noise (-0.8%, -0.5%)
-FLAT_TILT = -1.0
-FLAT_HEIGHT = -1.0
+#: than FLAT_HEIGHT * sqrt(A) from its proxy's plane is gathered from as its triangles; flatter ones keep
+#: the proxy rectangle, as the full gather does. The rectangle is not the triangles' footprint: on the
+#: office (874 of 1012 elements clusters) reichert's image mean at 64x48 is 1.8% below `path` with
+#: 0.02 / 0.05 and 0.7% above with every cluster split. Split everywhere, the bathroom (752k triangle
+#: leaves) makes fireflies: its cuts reach LC_MAX_CUT at 99% of the points, and the clusters of tiny
+#: triangles left unrefined beside a point are sampled at a representative point a millimetre away
+#: (64x64, 16 spp, 256 elements: relMSE 1133, a pixel at 475 against 0.2; with the rectangles 0.49)
+FLAT_TILT = 0.02
+FLAT_HEIGHT = 0.05
 #: id space of the leaves of cluster elements' triangles (their visibility rays' Philox key)
 CLUSTER_KEY_BASE = 0x40000000
 
