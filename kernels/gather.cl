@@ -22,10 +22,9 @@
  *   to stratified uniform points on the element, Philox keyed by (seed, point, element,
  *   sample). V is the kernel-weighted visible fraction sum w_s v_s / sum w_s, w_s =
  *   cos*cos/r^2 at the sample (exact when V is constant over the element; consistent).
- *   A cluster element (many triangles of a fine mesh, radiosity_cl/geometry/elements.py) is its
- *   planar proxy rectangle here, for F and for the ray targets alike: where the cluster is far
- *   from flat (the bathroom's blinds: tilted slats, B - E of their window-lit side) receivers
- *   in its near field gather light that its real triangles hide.
+ *   A cluster element (many triangles of a fine mesh, radiosity_cl/geometry/elements.py) arrives
+ *   as its triangles, each an element here with the cluster's W (render/gather.py build_leaves):
+ *   its planar proxy rectangle is not where its light leaves from.
  *
  * With RCL_LIGHTCUT it also holds lightcut_gather: the same sum through an error-bounded cut of a
  * tree over the elements (kernels/lightcut.h, radiosity_cl/render/lightcut.py), what the renderer's
@@ -185,6 +184,24 @@ float lambert_polygon_pi(float3 x, float3 n, float3 v0, float3 v1, float3 v2, fl
 #if RCL_GATHER_VISIBILITY
 inline float philox_unit(uint r) { return (float)(r >> 8) * (1.0f / 16777216.0f); }
 
+/* A uniform point on polygon v0..v3 from (u, v) uniform in [0, 1)^2: u picks the triangle (0,1,2)
+ * or (0,2,3) by area (split: the first's share of the polygon's area), then is reused inside it.
+ * The full gather's ray targets and the lightcut's representative points (lightcut.h lc_point_on). */
+inline float3 polygon_point(float3 v0, float3 v1, float3 v2, float3 v3, float split, float u, float v)
+{
+    float3 p1, p2;
+    if (u < split) {
+        u = u / split;
+        p1 = v1; p2 = v2;
+    } else {
+        u = (u - split) / (1.0f - split);
+        p1 = v2; p2 = v3;
+    }
+    u = fmin(u, 1.0f);
+    float su = sqrt(u);
+    return (1.0f - su) * v0 + (su * (1.0f - v)) * p1 + (su * v) * p2;
+}
+
 /* Kernel-weighted visible fraction of element (v0..v3, nj) from x, by S shadow rays to
  * stratified uniform points on the element. */
 float visible_fraction(BVH_PARAMS, float3 x, float3 n, float3 v0, float3 v1, float3 v2, float3 v3,
@@ -211,18 +228,7 @@ float visible_fraction(BVH_PARAMS, float3 x, float3 n, float3 v0, float3 v1, flo
             u = ((float)s + u1) / (float)samples;
             v = u2;
         }
-        /* u picks the triangle (0,1,2) or (0,2,3) by area, then is reused inside it */
-        float3 p1, p2;
-        if (u < split) {
-            u = u / split;
-            p1 = v1; p2 = v2;
-        } else {
-            u = (u - split) / (1.0f - split);
-            p1 = v2; p2 = v3;
-        }
-        u = fmin(u, 1.0f);
-        float su = sqrt(u);
-        float3 y = (1.0f - su) * v0 + (su * (1.0f - v)) * p1 + (su * v) * p2;
+        float3 y = polygon_point(v0, v1, v2, v3, split, u, v);
         float3 d = y - x;
         float d2 = dot(d, d);
         float w = dot(n, d) * -dot(nj, d);

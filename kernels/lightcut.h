@@ -178,18 +178,7 @@ inline float3 lc_point_on(float3 v0, float3 v1, float3 v2, float3 v3, float u, f
 {
     float a1 = length(cross(v1 - v0, v2 - v0));
     float a2 = length(cross(v2 - v0, v3 - v0));
-    float split = a1 / (a1 + a2);
-    float3 p1, p2;
-    if (u < split) {
-        u = u / split;
-        p1 = v1; p2 = v2;
-    } else {
-        u = (u - split) / (1.0f - split);
-        p1 = v2; p2 = v3;
-    }
-    u = fmin(u, 1.0f);
-    float su = sqrt(u);
-    return (1.0f - su) * v0 + (su * (1.0f - v)) * p1 + (su * v) * p2;
+    return polygon_point(v0, v1, v2, v3, a1 / (a1 + a2), u, v);
 }
 
 /* One cut entry. A cluster's representative point is re-drawn from (src, the group's first point)

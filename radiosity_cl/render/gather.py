@@ -20,6 +20,8 @@ What it computes, for receiver point x with unit normal n (on the side light arr
 - V is the visible fraction of the element by Monte Carlo shadow rays to stratified points on
   it (Philox keyed by (seed, point index, element index, sample)), weighted by the point kernel
   at the samples; ``visibility_samples=0`` means unoccluded (no rays at all).
+- The elements are the polygons of :func:`build_leaves`: a cluster element (many triangles of a fine
+  mesh) is its triangles, each with the element's B - E, not its planar proxy rectangle.
 - Emitters are left out (their direct light is the renderer's shadow-ray job; B - E removes the
   emitted part of everything else). The renderer adds ``rho / pi * H``.
 
@@ -90,12 +92,12 @@ NEAR_FACTOR_UNOCCLUDED = 2.0
 class GatherElements:
     """The packed, uploaded element set of one solution (see :func:`prepare_gather`)."""
 
-    n_elements: int  # elements kept (non-emitter, B - E != 0)
+    n_elements: int  # polygons packed (the leaves of build_leaves: kept elements, clusters split)
     n_tiles: int
-    element_ids: np.ndarray  # int32 (n,), index of each kept element in the solution
+    element_ids: np.ndarray  # int32 (n,), the solution's element each packed polygon belongs to
     soa: cl.Buffer  # float32 tiles, field-major (kernels/gather.cl)
-    poly: cl.Buffer  # float4 x 4 per kept element
-    ids: cl.Buffer  # int32 element ids
+    poly: cl.Buffer  # float4 x 4 per packed polygon
+    ids: cl.Buffer  # int32 Philox key of each polygon's rays (Leaves.key)
     scene: object  # the scene whose BVH answers the visibility rays
 
 
@@ -109,9 +111,38 @@ def _array(obj, name, shape, dtype=np.float32):
     return a.astype(dtype, copy=False)
 
 
-def pack_elements(solution):
-    """Host side of :func:`prepare_gather`: (soa float32 (T, FIELDS, TILE), poly float32 (n, 4, 4),
-    element ids int32 (n,)). Separate so tests can inspect the layout."""
+#: a cluster element (many triangles of a fine mesh, radiosity_cl/geometry/elements.py) whose triangles
+#: tilt from its mean normal by more than this (1 - cos) or lie further than FLAT_HEIGHT * sqrt(A) from
+#: its proxy's plane is gathered from as its triangles; flatter ones would keep the proxy rectangle.
+#: Negative: every cluster is split, as a flat cluster's rectangle is not its triangles' footprint
+#: either: on the office (874 of 1012 elements clusters) reichert's lightcut image mean at 64x48 was
+#: 1.8% below `path` with 0.02 / 0.05 and is 0.7% above split, rendering no slower; the bathroom
+#: within its noise (-0.8%, -0.5%)
+FLAT_TILT = -1.0
+FLAT_HEIGHT = -1.0
+#: id space of the leaves of cluster elements' triangles (their visibility rays' Philox key)
+CLUSTER_KEY_BASE = 0x40000000
+
+
+@dataclasses.dataclass
+class Leaves:
+    """Emitting polygons of a solution: corners (M, 4, 3) CCW from the front (a triangle repeats its
+    third), normal (M, 3), area (M,), W = B - E (M, 3) float64, key (M,) uint32, element (M,),
+    centroid (M, 3) float32."""
+
+    corners: np.ndarray
+    normal: np.ndarray
+    area: np.ndarray
+    W: np.ndarray
+    key: np.ndarray
+    element: np.ndarray
+    centroid: np.ndarray
+
+
+def _kept_elements(solution):
+    """The solution's arrays, checked (one clear error each), and the ids of the elements the gather
+    sums: non-emitters with B - E != 0 and a positive area. Returns (mesh arrays dict, ids int32,
+    poly float32 (len(ids), 4, 4): each kept element's corners)."""
     mesh = getattr(solution, "mesh", None)
     if mesh is None:
         raise SolutionError("gather: solution has no mesh")
@@ -134,20 +165,112 @@ def pack_elements(solution):
     W = B.astype(np.float64) - E
     keep = ~(emission > 0).any(axis=1) & (W != 0).any(axis=1) & (area > 0)
     ids = np.flatnonzero(keep).astype(np.int32)
-    m = len(ids)
-    n_tiles = max(1, -(-m // TILE))
-    soa = np.zeros((n_tiles * TILE, FIELDS), np.float32)
-    soa[:m, 0:3] = centroid[ids]
-    soa[:m, 3:6] = normal[ids]
-    soa[:m, 6] = area[ids]
-    soa[:m, 7:10] = W[ids]
-    soa = np.ascontiguousarray(soa.reshape(n_tiles, TILE, FIELDS).transpose(0, 2, 1))
     c = corners[ids].copy()
     tri = c[:, 3] < 0
     c[tri, 3] = c[tri, 2]
+    poly = np.zeros((max(len(ids), 1), 4, 4), np.float32)
+    poly[: len(ids), :, :3] = verts[c]
+    return dict(n=n, area=area, normal=normal, centroid=centroid, W=W), ids, poly
+
+
+def build_leaves(solution) -> Leaves:
+    """The gather's emitters, for the full gather and the lightcut alike: the kept elements, cluster
+    elements split into their triangles (:data:`FLAT_TILT`), all with their element's B - E. A
+    cluster's planar proxy rectangle is not where its light leaves from (the bathroom's blinds:
+    tilted slats whose proxy stands across the window-lit side, so receivers in its near field
+    gathered light that the slats hide, and the rays to the proxy's points missed the slats; the
+    office's flat clusters: 2-4% of the image dark). Keys: the element id for a whole element,
+    CLUSTER_KEY_BASE + i for the i-th triangle leaf, so the two gathers cast the same rays."""
+    return _leaves(solution, *_kept_elements(solution))
+
+
+def _leaves(solution, arr, ids, poly) -> Leaves:
+    mesh = solution.mesh
+    n = arr["n"]
+    W = np.asarray(solution.B, np.float64).reshape(n, 3) - np.asarray(solution.E, np.float64).reshape(n, 3)
+    kind = getattr(mesh, "kind", None)
+    cluster = np.zeros(n, bool) if kind is None else np.asarray(kind) == 2  # elements.KIND_CLUSTER
+    if cluster[ids].any() and getattr(mesh, "elem_tris", None) is None:
+        raise SolutionError("gather: cluster elements without elem_tris")
+    cl_ids = ids[cluster[ids]]
+    split = np.zeros(n, bool)
+    if len(cl_ids):
+        start = np.asarray(mesh.elem_tri_start, np.int64)
+        tris_of = np.asarray(mesh.elem_tris, np.int64)
+        counts = start[cl_ids + 1] - start[cl_ids]
+        cl_ids, counts = cl_ids[counts > 0], counts[counts > 0]
+        e_of = np.repeat(cl_ids, counts)
+        pos = np.repeat(start[cl_ids] - np.cumsum(counts) + counts, counts) + np.arange(counts.sum())
+        V = np.asarray(mesh.scene.vertices, np.float64)
+        tri = np.asarray(mesh.scene.triangles, np.int64)[tris_of[pos]]
+        front = np.asarray(getattr(mesh, "front_element", np.full(n, -1)))
+        back = front[e_of] >= 0  # a back element: the same triangles seen from the other side
+        tri[back] = tri[back][:, ::-1]
+        p = V[tri]  # (T, 3, 3)
+        cr = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+        a = 0.5 * np.linalg.norm(cr, axis=1)
+        tn = cr / np.maximum(2 * a[:, None], 1e-300)
+        # how far the cluster's triangles are from its proxy's plane: normals and heights
+        ne = np.asarray(mesh.normal, np.float64)[e_of]
+        tilt = 1 - np.einsum("ij,ij->i", tn, ne)
+        h = np.abs(np.einsum("tij,tj->ti", p - np.asarray(mesh.centroid, np.float64)[e_of][:, None], ne)).max(
+            1
+        )
+        seg = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        tilt_max = np.maximum.reduceat(np.where(a > 0, tilt, 0.0), seg)
+        h_max = np.maximum.reduceat(h, seg) / np.sqrt(np.asarray(mesh.area, np.float64)[cl_ids])
+        bent = (tilt_max > FLAT_TILT) | (h_max > FLAT_HEIGHT)
+        split[cl_ids[bent]] = True
+        keep = split[e_of] & (a > 0)
+        p, tn, a, e_of = p[keep], tn[keep], a[keep], e_of[keep]
+    whole = ids[~split[ids]]
+    sel = ~split[ids]
+    corners = [poly[: len(ids)][sel, :, :3].astype(np.float32)]
+    normal = [np.asarray(mesh.normal, np.float32)[whole]]
+    area = [np.asarray(mesh.area, np.float64)[whole]]
+    centroid = [arr["centroid"][whole]]
+    elem = [whole]
+    if split.any():
+        corners.append(np.concatenate([p, p[:, 2:3]], axis=1).astype(np.float32))
+        normal.append(tn.astype(np.float32))
+        area.append(a)
+        centroid.append(p.mean(axis=1).astype(np.float32))
+        elem.append(e_of)
+    elem = np.concatenate(elem).astype(np.int64)
+    n_whole = len(whole)
+    key = np.concatenate(
+        [whole.astype(np.uint32), CLUSTER_KEY_BASE + np.arange(len(elem) - n_whole, dtype=np.uint32)]
+    )
+    return Leaves(
+        corners=np.concatenate(corners),
+        normal=np.concatenate(normal),
+        area=np.concatenate(area),
+        W=W[elem],
+        key=key,
+        element=elem,
+        centroid=np.concatenate(centroid),
+    )
+
+
+def pack_elements(solution):
+    """Host side of :func:`prepare_gather`: (soa float32 (T, FIELDS, TILE), poly float32 (m, 4, 4),
+    the packed :class:`Leaves` (m of them: :func:`build_leaves`)). Separate so tests can inspect the
+    layout."""
+    kept = _kept_elements(solution)
+    arr = kept[0]
+    leaves = _leaves(solution, *kept)
+    m = len(leaves.key)
+    n_tiles = max(1, -(-m // TILE))
+    soa = np.zeros((n_tiles * TILE, FIELDS), np.float32)
+    soa[:m, 0:3] = leaves.centroid
+    soa[:m, 3:6] = leaves.normal
+    soa[:m, 6] = leaves.area
+    # B - E as the element's float32 B and E give it (the leaves' W takes them as given)
+    soa[:m, 7:10] = arr["W"][leaves.element]
+    soa = np.ascontiguousarray(soa.reshape(n_tiles, TILE, FIELDS).transpose(0, 2, 1))
     poly = np.zeros((max(m, 1), 4, 4), np.float32)
-    poly[:m, :, :3] = verts[c]
-    return soa, poly, ids
+    poly[:m, :, :3] = leaves.corners
+    return soa, poly, leaves
 
 
 def _fingerprint(solution) -> str:
@@ -176,16 +299,17 @@ def prepare_gather(ctx, solution) -> GatherElements:
 
 
 def _upload(ctx, solution) -> GatherElements:
-    soa, poly, ids = pack_elements(solution)
+    soa, poly, leaves = pack_elements(solution)
+    keys = leaves.key.astype(np.int32)
     mf = cl.mem_flags
     ro = mf.READ_ONLY | mf.COPY_HOST_PTR
     return GatherElements(
-        n_elements=len(ids),
+        n_elements=len(keys),
         n_tiles=soa.shape[0],
-        element_ids=ids,
+        element_ids=leaves.element.astype(np.int32),
         soa=cl.Buffer(ctx.cl, ro, hostbuf=soa),
         poly=cl.Buffer(ctx.cl, ro, hostbuf=poly),
-        ids=cl.Buffer(ctx.cl, ro, hostbuf=ids if len(ids) else np.zeros(1, np.int32)),
+        ids=cl.Buffer(ctx.cl, ro, hostbuf=keys if len(keys) else np.zeros(1, np.int32)),
         scene=solution.mesh.scene,
     )
 

@@ -9,14 +9,9 @@ bound is below ``threshold`` times the cut's total estimate (kernels/lightcut.h)
 cost one term and one shadow ray each; near elements are leaves and get Lambert's polygon formula
 and the full gather's rays, as in :mod:`.gather`.
 
-Leaves. A quad or triangle element is one leaf (its polygon). A cluster element (many triangles of a
-fine mesh, radiosity_cl/geometry/elements.py) that is not flat (:data:`FLAT_TILT`, :data:`FLAT_HEIGHT`:
-as set, every cluster) is one leaf PER TRIANGLE, all with the element's B - E: its planar proxy
-rectangle is not where its light leaves from (the bathroom's blinds: tilted
-slats whose proxy stands across the window-lit side, so receivers in its near field gathered light
-that the slats hide, and the rays to the proxy's points missed the slats). The full gather keeps the
-proxies; on scenes without cluster elements the leaves are the elements and their Philox keys are
-the element ids, so a cut refined to the leaves reproduces the full gather's rays.
+Leaves: the full gather's polygons (:func:`.gather.build_leaves`): a quad or triangle element is
+one leaf, a cluster element one leaf per triangle, all with the element's B - E, keyed as the full
+gather keys its rays, so a cut refined to the leaves reproduces the full gather's rays.
 
 Sharing (``groups``): points with the same group id, consecutive in the given order (a pixel's
 samples, as the renderer writes them), share one cut, found at the group's first point with bounds
@@ -44,9 +39,10 @@ import warnings
 import numpy as np
 import pyopencl as cl
 
-from ..errors import RadiosityError, SolutionError
+from ..errors import RadiosityError
 from ..geometry import raycast
 from . import gather as _gather
+from .gather import CLUSTER_KEY_BASE, FLAT_HEIGHT, FLAT_TILT, Leaves, build_leaves  # noqa: F401
 
 #: the relative error threshold of Walter et al. (2005): refine while a node's bound exceeds 2% of the total
 DEFAULT_THRESHOLD = 0.02
@@ -65,98 +61,6 @@ MAX_GROUP = 128
 LOCAL = 8
 #: cone half-angles are widened by this (radians) so that float32 normals stay inside them
 CONE_MARGIN = 1e-3
-#: a cluster element whose triangles tilt from its mean normal by more than this (1 - cos) or lie further
-#: than FLAT_HEIGHT * sqrt(A) from its proxy's plane is gathered from as its triangles; flatter ones
-#: would keep the proxy rectangle, as the full gather does. Negative: every cluster is split, as a flat
-#: cluster's rectangle is not its triangles' footprint either: on the office (874 of 1012 elements
-#: clusters) reichert's image mean at 64x48 was 1.8% below `path` with 0.02 / 0.05 and is 0.7% above
-#: split, rendering no slower; the bathroom within its noise (-0.8%, -0.5%)
-FLAT_TILT = -1.0
-FLAT_HEIGHT = -1.0
-#: id space of the leaves of cluster elements' triangles (their visibility rays' Philox key)
-CLUSTER_KEY_BASE = 0x40000000
-
-
-@dataclasses.dataclass
-class Leaves:
-    """Emitting polygons of a solution: corners (M, 4, 3) CCW from the front (a triangle repeats its
-    third), normal (M, 3), area (M,), W = B - E (M, 3) float64, key (M,) uint32, element (M,)."""
-
-    corners: np.ndarray
-    normal: np.ndarray
-    area: np.ndarray
-    W: np.ndarray
-    key: np.ndarray
-    element: np.ndarray
-
-
-def build_leaves(solution) -> Leaves:
-    """The gather's emitters: non-emitter elements with B - E != 0, cluster elements split into
-    their triangles (see the module docstring)."""
-    soa, poly, ids = _gather.pack_elements(solution)  # validates the solution's arrays
-    del soa
-    mesh = solution.mesh
-    n = len(np.asarray(mesh.area))
-    W = np.asarray(solution.B, np.float64).reshape(n, 3) - np.asarray(solution.E, np.float64).reshape(n, 3)
-    kind = getattr(mesh, "kind", None)
-    cluster = np.zeros(n, bool) if kind is None else np.asarray(kind) == 2  # elements.KIND_CLUSTER
-    if cluster[ids].any() and getattr(mesh, "elem_tris", None) is None:
-        raise SolutionError("gather: cluster elements without elem_tris")
-    cl_ids = ids[cluster[ids]]
-    split = np.zeros(n, bool)
-    if len(cl_ids):
-        start = np.asarray(mesh.elem_tri_start, np.int64)
-        tris_of = np.asarray(mesh.elem_tris, np.int64)
-        counts = start[cl_ids + 1] - start[cl_ids]
-        cl_ids, counts = cl_ids[counts > 0], counts[counts > 0]
-        e_of = np.repeat(cl_ids, counts)
-        pos = np.repeat(start[cl_ids] - np.cumsum(counts) + counts, counts) + np.arange(counts.sum())
-        V = np.asarray(mesh.scene.vertices, np.float64)
-        tri = np.asarray(mesh.scene.triangles, np.int64)[tris_of[pos]]
-        front = np.asarray(getattr(mesh, "front_element", np.full(n, -1)))
-        back = front[e_of] >= 0  # a back element: the same triangles seen from the other side
-        tri[back] = tri[back][:, ::-1]
-        p = V[tri]  # (T, 3, 3)
-        cr = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-        a = 0.5 * np.linalg.norm(cr, axis=1)
-        tn = cr / np.maximum(2 * a[:, None], 1e-300)
-        # how far the cluster's triangles are from its proxy's plane: normals and heights
-        ne = np.asarray(mesh.normal, np.float64)[e_of]
-        tilt = 1 - np.einsum("ij,ij->i", tn, ne)
-        h = np.abs(np.einsum("tij,tj->ti", p - np.asarray(mesh.centroid, np.float64)[e_of][:, None], ne)).max(
-            1
-        )
-        seg = np.concatenate([[0], np.cumsum(counts)[:-1]])
-        tilt_max = np.maximum.reduceat(np.where(a > 0, tilt, 0.0), seg)
-        h_max = np.maximum.reduceat(h, seg) / np.sqrt(np.asarray(mesh.area, np.float64)[cl_ids])
-        bent = (tilt_max > FLAT_TILT) | (h_max > FLAT_HEIGHT)
-        split[cl_ids[bent]] = True
-        keep = split[e_of] & (a > 0)
-        p, tn, a, e_of = p[keep], tn[keep], a[keep], e_of[keep]
-    whole = ids[~split[ids]]
-    sel = ~split[ids]
-    corners = [poly[: len(ids)][sel, :, :3].astype(np.float32)]
-    normal = [np.asarray(mesh.normal, np.float32)[whole]]
-    area = [np.asarray(mesh.area, np.float64)[whole]]
-    elem = [whole]
-    if split.any():
-        corners.append(np.concatenate([p, p[:, 2:3]], axis=1).astype(np.float32))
-        normal.append(tn.astype(np.float32))
-        area.append(a)
-        elem.append(e_of)
-    elem = np.concatenate(elem).astype(np.int64)
-    n_whole = len(whole)
-    key = np.concatenate(
-        [whole.astype(np.uint32), CLUSTER_KEY_BASE + np.arange(len(elem) - n_whole, dtype=np.uint32)]
-    )
-    return Leaves(
-        corners=np.concatenate(corners),
-        normal=np.concatenate(normal),
-        area=np.concatenate(area),
-        W=W[elem],
-        key=key,
-        element=elem,
-    )
 
 
 def _merge_cones(a1, t1, a2, t2):

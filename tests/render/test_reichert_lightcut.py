@@ -282,8 +282,10 @@ def test_bent_clusters_gather_from_their_triangles(ctx, rng):
     """Receivers in the near field of tilted slats that the element mesh clusters (B = 1 on every
     element, so the exact gather is the form factor to the slats' visible faces): the lightcut, whose
     leaves are the slats' triangles, matches a Monte Carlo integral over the real triangles with
-    visibility (area sampling, independent rays); the full gather, which sees each cluster as its flat
-    proxy rectangle (the bathroom's bright patch), is 19-25% off here (printed, asserted > 10%)."""
+    visibility (area sampling, independent rays), and so does the full gather, whose elements are the
+    same triangles (with each cluster's flat proxy rectangle, the bathroom's bright patch, it was
+    19-25% off here). Tolerance: 4 standard errors of the oracle and of the full gather's mean (its
+    spread over 4 seeds), plus 1% for the cut's own noise."""
     from radiosity_cl.geometry import raycast
 
     m = build_elements(blinds_scene(), elements=6)
@@ -325,18 +327,107 @@ def test_bent_clusters_gather_from_their_triangles(ctx, rng):
         vis = ~raycast.occluded(ctx, m.scene, np.repeat(org[None], M, 0), (y - org) * 0.999, np.ones(M))
         est[i], var[i] = (g * vis).mean(), (g * vis).var() / M
     se = np.sqrt(var.sum()) / P
-    full = gather.gather_indirect(ctx, sol, x, nrm, seed=3, visibility_samples=1).mean(1)
+    fulls = [
+        gather.gather_indirect(ctx, sol, x, nrm, seed=3 + k, visibility_samples=1).mean(1).mean()
+        for k in range(4)
+    ]
+    full, se_full = float(np.mean(fulls)), float(np.std(fulls, ddof=1) / 2)
     cut, st = lightcut.gather_lightcut(ctx, sol, x, nrm, seed=3)
     cut = cut.mean(1).astype(np.float64)
     print(
         f"{len(T)} triangles in {m.n_elements} clusters; oracle mean {est.mean():.4f} "
         f"(se {se / est.mean():.2%}); "
         f"lightcut / oracle {cut.mean() / est.mean():.4f} (cut {st['cut_mean']:.0f}), "
-        f"full gather (proxies) / oracle {full.mean() / est.mean():.4f}"
+        f"full gather / oracle {full / est.mean():.4f} (se {se_full / full:.2%})"
     )
     # the cut's own noise: its mean over 48 points, each with ~100 cluster terms, is well below 1%
     assert abs(cut.mean() - est.mean()) <= 4 * se + 0.01 * est.mean()
-    assert abs(full.mean() / est.mean() - 1) > 0.10
+    assert abs(full - est.mean()) <= 4 * np.hypot(se, se_full)
+
+
+def fine_closed_box(nq, size=2.0):
+    """A closed cube of side *size*, normals inwards, each face an nq x nq grid of quads split into
+    triangles: fine enough that the element mesh clusters them (elements.py)."""
+    from radiosity_cl.scene.scene import Scene
+
+    V, T = [], []
+    g = np.linspace(-size / 2, size / 2, nq + 1)
+    U, W = np.meshgrid(g, g, indexing="ij")
+    idx = np.arange((nq + 1) ** 2).reshape(nq + 1, nq + 1)
+    q = np.stack([idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]], -1).reshape(-1, 4)
+    tri = np.concatenate([q[:, [0, 1, 2]], q[:, [0, 2, 3]]])
+    for ax in range(3):
+        for sgn in (-1.0, 1.0):
+            P = np.zeros((nq + 1, nq + 1, 3))
+            P[..., ax], P[..., (ax + 1) % 3], P[..., (ax + 2) % 3] = sgn * size / 2, U, W
+            P = P.reshape(-1, 3)
+            t = (
+                tri
+                if np.cross(P[tri[0, 1]] - P[tri[0, 0]], P[tri[0, 2]] - P[tri[0, 0]])[ax] * sgn < 0
+                else tri[:, ::-1]
+            )
+            T.append(t + sum(len(v) for v in V))
+            V.append(P)
+    return Scene.from_triangles(np.concatenate(V), np.concatenate(T), reflectance=0.5, kind="obj")
+
+
+def unit_stand_in(m):
+    """A solution stand-in over element mesh *m* with B = 1 everywhere and nothing emitting."""
+    keys = (
+        "n_elements",
+        "area",
+        "normal",
+        "centroid",
+        "corners",
+        "scene",
+        "kind",
+        "elem_tri_start",
+        "elem_tris",
+    )
+    mesh = types.SimpleNamespace(**{k: getattr(m, k) for k in keys}, front_element=m.front_element)
+    mesh.emission = np.zeros((m.n_elements, 3), np.float32)
+    return types.SimpleNamespace(
+        mesh=mesh, B=np.ones((m.n_elements, 3), np.float32), E=np.zeros((m.n_elements, 3), np.float32)
+    )
+
+
+@pytest.mark.parametrize("nq,elements", [(12, 24), (16, 60)])
+def test_full_gather_over_a_clustered_closed_box_sums_to_one(ctx, rng, monkeypatch, nq, elements):
+    """A closed box is an enclosure: from any point on its inside sum_j F(x -> j) V(x, j) = 1, so the
+    gather of B = 1 is exactly 1 at every receiver. Here every element is a cluster of the faces'
+    triangles: the full gather, with the rays the renderer casts, must sum the triangles' form
+    factors (with each cluster's proxy rectangle it was 4-10% low on average, up to 48% at single
+    points: the office's dark walls). The cut refined to the leaves is the full gather, ray for ray;
+    the default cut with confidence Z99 is within its threshold at 99% of the receivers."""
+    m = build_elements(fine_closed_box(nq), elements=elements)
+    assert (m.kind == 2).all()
+    sol = unit_stand_in(m)
+    P = 300
+    ax, sgn = rng.integers(0, 3, P), rng.choice([-1.0, 1.0], P)
+    # off the box's edges by 1% of its side: the band where a float32 point fails the in-front
+    # tolerance against the adjacent face is not what this test is about
+    x = rng.uniform(-0.98, 0.98, (P, 3))
+    x[np.arange(P), ax] = sgn
+    n = np.zeros((P, 3))
+    n[np.arange(P), ax] = -sgn
+    H = gather.gather_indirect(ctx, sol, x, n, seed=11, visibility_samples=1).astype(np.float64)
+    err = H[:, 0] - 1
+    print(
+        f"{len(m.scene.triangles)} triangles in {m.n_elements} clusters: sum F V - 1 in "
+        f"[{err.min():+.2e}, {err.max():+.2e}], mean {err.mean():+.2e}"
+    )
+    # float32: ~2 ulp atan per edge, 3 edges per triangle, Kahan-summed over the tiles
+    assert np.abs(err).max() <= 2e-5, (err.min(), err.max())
+    monkeypatch.setattr(lightcut, "MAX_CUT", 4096)
+    cut0, st = lightcut.gather_lightcut(ctx, sol, x, n, seed=11, threshold=0.0)
+    monkeypatch.setattr(lightcut, "MAX_CUT", 512)
+    assert st["capped"] == 0
+    assert np.abs(cut0.astype(np.float64) - H).max() <= 2e-5
+    eps = lightcut.DEFAULT_THRESHOLD
+    cut, st = lightcut.gather_lightcut(ctx, sol, x, n, seed=11, threshold=eps, confidence=lightcut.Z99)
+    frac = float(np.mean(np.abs(cut[:, 0] - H[:, 0]) <= eps * H[:, 0]))
+    print(f"cut {st['cut_mean']:.0f} entries: within {eps} of the full gather at {frac:.1%}")
+    assert frac >= 0.99
 
 
 @pytest.mark.slow
