@@ -345,6 +345,36 @@ inline LcEntry lc_entry(BVH_PARAMS, LC_NODE_PARAMS, float3 x, float3 n, int c, i
     return e;
 }
 
+/* Cut entry e's term at (x, n) as a one-point cut sums it. A cluster: a representative leaf r drawn by
+ * power with a key of its own (the terms that chose the cut would carry its stopping rule's bias: a
+ * high draw stops the refinement early), and r's term as the full gather computes it, Lambert's
+ * formula times the visible fraction by r's own rays (Philox key: this point, r's key), scaled by
+ * Phi_k / Phi_r. Unbiased (P(r) = Phi_r / Phi_k), in [0, bound] (F_r / A_r is a mean of the kernel
+ * over r), and with the full gather's visibility samples: the cut's error against it is the
+ * clusters' sampling error alone, which the stopping rule bounds. A leaf: the full gather's term,
+ * taken from the entry where it was computed at this point (at_entry), else computed. Returns the
+ * term's mean channel (the caller multiplies by leaf_wp[e->rep]: one a * b + c, as FP contraction
+ * fuses it), *u its unoccluded part. */
+inline float lc_own_term(BVH_PARAMS, LC_NODE_PARAMS, LcEntry *e, bool at_entry, float3 x, float3 n,
+                         uint seed_lo, uint seed_hi, uint point, int samples, float time, int *rays, float *u)
+{
+    if (e->node < L) {
+        philox4x32_key_t key = {{seed_lo, seed_hi}};
+        philox4x32_ctr_t ctr = {{point ^ 0x80000000u, (uint)e->node, 1u, 0u}};
+        e->rep = lc_sample_leaf(LC_NODE_ARGS, e->node, ctr, key);
+    }
+    if (e->node < L || !at_entry) {
+        const float g = lc_leaf_g(LC_NODE_ARGS, x, n, e->rep);
+        e->g = fmax(g, 0.0f);
+        e->gv = g > 0.0f ? g * lc_leaf_v(BVH_ARGS, LC_NODE_ARGS, x, n, e->rep, seed_lo, seed_hi, point, samples,
+                                         time, rays)
+                         : 0.0f;
+    }
+    const float phi = nodes_lo[LC_N(e->node)].w;
+    *u = phi * e->g;
+    return phi * e->gv;
+}
+
 /* Node k's bound over the group: the largest of its points' bounds for a small group, else the bound
  * over the group's box and normal cone (gb). */
 typedef struct {
@@ -410,198 +440,233 @@ __kernel void lightcut_gather(BVH_PARAMS, LC_NODE_PARAMS,
     const int g = get_global_id(0);
     if (g >= n_groups)
         return;
-    const int p0 = group_start[LC_IX(g, n_groups, LC_ERR_LAUNCH)];
-    const int G = min(group_start[LC_IX(g + 1, n_groups + 1, LC_ERR_LAUNCH)] - p0, LC_MAX_GROUP);
-    const float3 x0 = points[LC_P(p0)].xyz, n0 = normals[LC_P(p0)].xyz;
-    const float t0 = time >= 0.0f ? time : points[LC_P(p0)].w;
-    const uint key0 = point_offset + (uint)p0;
-    LcGroupBox gb;
-    if (G > LC_POINTWISE) {                     /* the group's box and normal cone */
-        float3 sn = (float3)(0.0f);
-        gb.lo = gb.hi = x0;
-        for (int s = 0; s < G; ++s) {
-            float3 p = points[LC_P(p0 + s)].xyz;
-            gb.lo = fmin(gb.lo, p);
-            gb.hi = fmax(gb.hi, p);
-            sn += normals[LC_P(p0 + s)].xyz;
-        }
-        float len = length(sn);
-        gb.ax = len > 0.0f ? sn / len : n0;
-        gb.ct = len > 0.0f ? 1.0f : -1.0f;
-        for (int s = 0; s < G; ++s)
-            gb.ct = fmin(gb.ct, dot(normals[LC_P(p0 + s)].xyz, gb.ax));
-        /* widen by ~1e-3 rad for float32 rounding; a cone past 90 degrees bounds nothing usefully */
-        gb.ct = gb.ct > 0.0f ? gb.ct * 0.9999995f - 1e-3f * sqrt(fmax(1.0f - gb.ct * gb.ct, 0.0f)) : -1.0f;
-    }
+    const int q0 = group_start[LC_IX(g, n_groups, LC_ERR_LAUNCH)];
+    const int GQ = min(group_start[LC_IX(g + 1, n_groups + 1, LC_ERR_LAUNCH)] - q0, LC_MAX_GROUP);
     LcHeap h;
-    h.size = 0;
 #if LC_CHECK
     h.lc_err = lc_err;
 #endif
-    int rays = 0, capped = 0;
-    float total = 0.0f;
-    if (nodes_lo[1].w > 0.0f) {                  /* the root: a cluster, or the only leaf (L = 1) */
-        LcEntry e = lc_entry(BVH_ARGS, LC_NODE_ARGS, x0, n0, 1, 1, seed_lo, seed_hi, key0, samples, t0, &rays);
-        if (L > 1)
-            e.bound = lc_group_bound(LC_NODE_ARGS, points, normals, p0, G, &gb, 1);
-        lc_push(&h, e);
-        total += nodes_lo[LC_N(1)].w * e.gv;
-    }
-    /* Stop when every bound is below eps * total (Walter et al.) and, with z > 0, the cut's total error
-     * is below it with probability ~P(|N(0,1)| < z): a term in [0, b] with mean mu has variance
-     * <= mu b, mu estimated by the unoccluded term U, the terms independent: z^2 sum b U <= (eps total)^2.
-     * Only entries of positive bound are refined: a leaf's bound is 0 and it has no children. The
-     * running total is a sum of terms >= 0 kept by adding and subtracting them, so its rounding can
-     * leave it just below 0 where every remaining term is 0 (occluded): it is clamped, else
-     * "0 > eps * total" would pop a leaf and read nodes 2k, 2k + 1 past the end of the tree. */
-    float var = 0.0f;
-    bool fresh = false;
-    for (;;) {
-        const float lim = eps * fmax(total, 0.0f);
-        if (!(h.size > 0 && h.e[0].bound > 0.0f && (h.e[0].bound > lim || z * z * var > lim * lim))) {
-            if (fresh)
+    int rays = 0, capped = 0, cut_size = 0, n_leaf = 0;
+    bool redo[LC_MAX_GROUP];                    /* LC_POINT_TERMS: the points that need a cut of their own */
+    const int passes = LC_POINT_TERMS && GQ > 1 ? GQ : 0;
+    /* pass -1: the group's cut; pass s >= 0 (LC_POINT_TERMS): point s's own cut, where it needs one */
+    for (int pass = -1; pass < passes; ++pass) {
+        if (pass >= 0 && !redo[LC_G(pass)])
+            continue;
+        const int p0 = pass < 0 ? q0 : q0 + pass;
+        const int G = pass < 0 ? GQ : 1;
+        const float3 x0 = points[LC_P(p0)].xyz, n0 = normals[LC_P(p0)].xyz;
+        const float t0 = time >= 0.0f ? time : points[LC_P(p0)].w;
+        const uint key0 = point_offset + (uint)p0;
+        LcGroupBox gb;
+        if (G > LC_POINTWISE) {                     /* the group's box and normal cone */
+            float3 sn = (float3)(0.0f);
+            gb.lo = gb.hi = x0;
+            for (int s = 0; s < G; ++s) {
+                float3 p = points[LC_P(p0 + s)].xyz;
+                gb.lo = fmin(gb.lo, p);
+                gb.hi = fmax(gb.hi, p);
+                sn += normals[LC_P(p0 + s)].xyz;
+            }
+            float len = length(sn);
+            gb.ax = len > 0.0f ? sn / len : n0;
+            gb.ct = len > 0.0f ? 1.0f : -1.0f;
+            for (int s = 0; s < G; ++s)
+                gb.ct = fmin(gb.ct, dot(normals[LC_P(p0 + s)].xyz, gb.ax));
+            /* widen by ~1e-3 rad for float32 rounding; a cone past 90 degrees bounds nothing usefully */
+            gb.ct = gb.ct > 0.0f ? gb.ct * 0.9999995f - 1e-3f * sqrt(fmax(1.0f - gb.ct * gb.ct, 0.0f))
+                                 : -1.0f;
+        }
+        h.size = 0;
+        float total = 0.0f;
+        if (nodes_lo[1].w > 0.0f) {                  /* the root: a cluster, or the only leaf (L = 1) */
+            LcEntry e = lc_entry(BVH_ARGS, LC_NODE_ARGS, x0, n0, 1, 1, seed_lo, seed_hi, key0, samples, t0,
+                                 &rays);
+            if (L > 1)
+                e.bound = lc_group_bound(LC_NODE_ARGS, points, normals, p0, G, &gb, 1);
+            lc_push(&h, e);
+            total += nodes_lo[LC_N(1)].w * e.gv;
+        }
+        /* Stop when every bound is below eps * total (Walter et al.) and, with z > 0, the cut's total error
+         * is below it with probability ~P(|N(0,1)| < z): a term in [0, b] with mean mu has variance
+         * <= mu b, mu estimated by the unoccluded term U, the terms independent:
+         * z^2 sum b U <= (eps total)^2.
+         * Only entries of positive bound are refined: a leaf's bound is 0 and it has no children. The
+         * running total is a sum of terms >= 0 kept by adding and subtracting them, so its rounding can
+         * leave it just below 0 where every remaining term is 0 (occluded): it is clamped, else
+         * "0 > eps * total" would pop a leaf and read nodes 2k, 2k + 1 past the end of the tree. */
+        float var = 0.0f;
+        bool fresh = false;
+        for (;;) {
+            const float lim = eps * fmax(total, 0.0f);
+            if (!(h.size > 0 && h.e[0].bound > 0.0f && (h.e[0].bound > lim || z * z * var > lim * lim))) {
+                if (fresh)
+                    break;
+                /* the running sums keep what cancellation left of the early, far larger terms (a near
+                 * cluster's bound and estimate are orders of magnitude above the final ones): the stop
+                 * is decided on sums taken afresh over the cut */
+                total = 0.0f;
+                var = 0.0f;
+                for (int i = 0; i < h.size; ++i) {
+                    const LcEntry e = h.e[LC_H(i)];
+                    const float phi = nodes_lo[LC_N(e.node)].w;
+                    total += phi * e.gv;
+                    var += e.bound < INFINITY ? e.bound * phi * e.g : 0.0f;
+                }
+                fresh = true;
+                continue;
+            }
+            fresh = false;
+            if (h.size + 1 > LC_MAX_CUT) {
+                capped = 1;
                 break;
-            /* the running sums keep what cancellation left of the early, far larger terms (a near
-             * cluster's bound and estimate are orders of magnitude above the final ones): the stop
-             * is decided on sums taken afresh over the cut */
-            total = 0.0f;
-            var = 0.0f;
-            for (int i = 0; i < h.size; ++i) {
-                const LcEntry e = h.e[LC_H(i)];
-                const float phi = nodes_lo[LC_N(e.node)].w;
+            }
+            const LcEntry top = h.e[0];
+            total -= nodes_lo[LC_N(top.node)].w * top.gv;
+            var -= top.bound < INFINITY ? top.bound * nodes_lo[LC_N(top.node)].w * top.g : 0.0f;
+            h.size -= 1;
+            if (h.size > 0) {
+                h.e[0] = h.e[LC_H(h.size)];
+                lc_sift_down(&h, 0);
+            }
+            for (int c = 2 * top.node; c <= 2 * top.node + 1; ++c) {
+                const float phi = nodes_lo[LC_N(c)].w;
+                if (!(phi > 0.0f))
+                    continue;
+                LcEntry e;
+                if (c < L && lc_holds(c, L + top.rep)) {    /* keeps its parent's representative and ray */
+                    e = top;
+                    e.node = c;
+                } else {
+                    e = lc_entry(BVH_ARGS, LC_NODE_ARGS, x0, n0, c, c, seed_lo, seed_hi, key0, samples, t0,
+                                 &rays);
+                }
+                e.bound = c < L ? lc_group_bound(LC_NODE_ARGS, points, normals, p0, G, &gb, c) : 0.0f;
+                lc_push(&h, e);
                 total += phi * e.gv;
                 var += e.bound < INFINITY ? e.bound * phi * e.g : 0.0f;
             }
-            fresh = true;
-            continue;
+            var = fmax(var, 0.0f);
         }
-        fresh = false;
-        if (h.size + 1 > LC_MAX_CUT) {
-            capped = 1;
-            break;
-        }
-        const LcEntry top = h.e[0];
-        total -= nodes_lo[LC_N(top.node)].w * top.gv;
-        var -= top.bound < INFINITY ? top.bound * nodes_lo[LC_N(top.node)].w * top.g : 0.0f;
-        h.size -= 1;
-        if (h.size > 0) {
-            h.e[0] = h.e[LC_H(h.size)];
-            lc_sift_down(&h, 0);
-        }
-        for (int c = 2 * top.node; c <= 2 * top.node + 1; ++c) {
-            const float phi = nodes_lo[LC_N(c)].w;
-            if (!(phi > 0.0f))
-                continue;
-            LcEntry e;
-            if (c < L && lc_holds(c, L + top.rep)) {    /* keeps its parent's representative and ray */
-                e = top;
-                e.node = c;
-            } else {
-                e = lc_entry(BVH_ARGS, LC_NODE_ARGS, x0, n0, c, c, seed_lo, seed_hi, key0, samples, t0, &rays);
+        if (G == 1) {
+            /* the clusters' terms afresh, the leaves' as computed (lc_own_term) */
+            float3 sum = (float3)(0.0f);
+            float u;
+            for (int i = 0; i < h.size; ++i) {
+                LcEntry e = h.e[LC_H(i)];
+                sum += lc_own_term(BVH_ARGS, LC_NODE_ARGS, &e, true, x0, n0, seed_lo, seed_hi, key0, samples,
+                                   t0, &rays, &u)
+                       * leaf_wp[LC_S(e.rep)].xyz;
             }
-            e.bound = c < L ? lc_group_bound(LC_NODE_ARGS, points, normals, p0, G, &gb, c) : 0.0f;
-            lc_push(&h, e);
-            total += phi * e.gv;
-            var += e.bound < INFINITY ? e.bound * phi * e.g : 0.0f;
-        }
-        var = fmax(var, 0.0f);
-    }
-    if (G == 1) {
-        /* The clusters' terms afresh: a representative leaf r drawn by power with a key of its own (the
-         * terms that chose the cut would carry its stopping rule's bias: a high draw stops the
-         * refinement early), and r's term as the full gather computes it, Lambert's formula times
-         * the visible fraction by r's own rays (Philox key: this point, r's key), scaled by
-         * Phi_k / Phi_r. Unbiased (P(r) = Phi_r / Phi_k), in [0, bound] (F_r / A_r is a mean of the
-         * kernel over r), and with the full gather's visibility samples: the cut's error against it
-         * is the clusters' sampling error alone, which the stopping rule bounds. The leaves' terms
-         * are already the full gather's. */
-        float3 sum = (float3)(0.0f);
-        philox4x32_key_t key = {{seed_lo, seed_hi}};
-        for (int i = 0; i < h.size; ++i) {
-            LcEntry e = h.e[LC_H(i)];
-            if (e.node < L) {
-                philox4x32_ctr_t ctr = {{key0 ^ 0x80000000u, (uint)e.node, 1u, 0u}};
-                e.rep = lc_sample_leaf(LC_NODE_ARGS, e.node, ctr, key);
-                const float g = lc_leaf_g(LC_NODE_ARGS, x0, n0, e.rep);
-                e.gv = g > 0.0f ? g * lc_leaf_v(BVH_ARGS, LC_NODE_ARGS, x0, n0, e.rep, seed_lo, seed_hi, key0,
-                                                samples, t0, &rays)
-                                : 0.0f;
-            }
-            sum += (nodes_lo[LC_N(e.node)].w * e.gv) * leaf_wp[LC_S(e.rep)].xyz;
-        }
-        out[LC_P(p0)] = (float4)(sum, 0.0f);
-    } else {
-        philox4x32_key_t key = {{seed_lo, seed_hi}};
-        philox4x32_ctr_t ctr = {{key0, 0u, 3u, 0xfffffffeu}};
-        const int rot = (int)(philox4x32(ctr, key).v[0] % (uint)(G - 1));
-        /* an entry's unoccluded term at (x, n): Lambert's formula for a leaf nearer than LC_NEAR_FACTOR
-         * sqrt(A) (its centroid cj), else cos cos / (pi r^2) to the entry's uniform random point y,
-         * unbiased at any distance and a tenth of the cost */
-#define LC_TERM(x, n) (leaf && dot((x) - cj, (x) - cj) < far2 ? lc_leaf_g(LC_NODE_ARGS, x, n, e.rep) \
-                                                            : lc_point_g(LC_NODE_ARGS, x, n, e.rep, y))
-        float3 sum[LC_MAX_GROUP];
-        for (int s = 0; s < G; ++s)
-            sum[LC_G(s)] = (float3)(0.0f);
-        for (int i = 0; i < h.size; ++i) {
-            const LcEntry e = h.e[LC_H(i)];
-            const bool leaf = e.node >= L;
-            const float3 wv = nodes_lo[LC_N(e.node)].w * leaf_wp[LC_S(e.rep)].xyz;
-            float3 y = (float3)(0.0f);
-            lc_rep_point(LC_NODE_ARGS, e.src, seed_lo, seed_hi, key0, &y);   /* a leaf: a uniform point on it */
-            const float far2 = LC_NEAR_FACTOR * LC_NEAR_FACTOR * leaf_wp[LC_S(e.rep)].w;
-            const float3 cj = leaf ? 0.5f * (nodes_lo[LC_N(e.node)].xyz + nodes_hi[LC_N(e.node)].xyz)
-                                   : (float3)(0.0f);
-            sum[LC_G(0)] += e.gv * wv;
-            /* the second visibility test */
-            const int sa = 1 + (i + rot) % (G - 1);
-            const int pa = p0 + sa;
-            const float3 xa = points[LC_P(pa)].xyz, na = normals[LC_P(pa)].xyz;
-            const float ta = time >= 0.0f ? time : points[LC_P(pa)].w;
-            const uint ka = point_offset + (uint)pa;
-            float ga = LC_TERM(xa, na);
-            float va = 1.0f;
-            bool shared = false;
-            if (ga > 0.0f) {
-                va = leaf ? lc_leaf_v(BVH_ARGS, LC_NODE_ARGS, xa, na, e.rep, seed_lo, seed_hi, ka, samples, ta, &rays)
-                          : lc_point_v(BVH_ARGS, LC_NODE_ARGS, xa, na, e.rep, y, samples, ta, &rays);
-                sum[LC_G(sa)] += (ga * va) * wv;   /* its own test (before any sharing below) */
-                /* the first point's test counts only where its term was positive */
-                float g0 = e.gv > 0.0f ? 1.0f : LC_TERM(x0, n0);
-                shared = g0 > 0.0f && (e.vis == va) && (va == 0.0f || va == 1.0f);
-                /* a cluster whose whole contribution is within the cut's error threshold takes the two
-                 * tests' mean where they differ: an error below half its bound */
-                if (!shared && !leaf && g0 > 0.0f && e.bound <= eps * total) {
-                    shared = true;
-                    va = 0.5f * (va + e.vis);
-                }
-            }
-            for (int s = 1; s < G; ++s) {
-                if (s == sa)
-                    continue;
+            out[LC_P(p0)] = (float4)(sum, 0.0f);
+        } else if (LC_POINT_TERMS) {
+            /* every point of the group sums the shared cut's entries as a one-point cut does (its own
+             * representatives and rays): the cut's error at each point is then its clusters' sampling
+             * alone. The cut was chosen at the first point with the group's bounds; a point where the stop
+             * rule fails with its own bounds, total and variance (the first point's total can be far above
+             * its own: one lit, one in shadow) gets a cut of its own in a later pass */
+            for (int s = 0; s < G; ++s) {
                 const int p = p0 + s;
                 const float3 x = points[LC_P(p)].xyz, n = normals[LC_P(p)].xyz;
-                float gs = LC_TERM(x, n);
-                if (!(gs > 0.0f))
-                    continue;
-                float vs = va;
-                if (!shared) {
-                    const float ts = time >= 0.0f ? time : points[LC_P(p)].w;
-                    const uint kp = point_offset + (uint)p;
-                    vs = leaf ? lc_leaf_v(BVH_ARGS, LC_NODE_ARGS, x, n, e.rep, seed_lo, seed_hi, kp, samples, ts,
-                                          &rays)
-                              : lc_point_v(BVH_ARGS, LC_NODE_ARGS, x, n, e.rep, y, samples, ts, &rays);
+                const float ts = time >= 0.0f ? time : points[LC_P(p)].w;
+                const uint kp = point_offset + (uint)p;
+                float3 sum = (float3)(0.0f);
+                float tot = 0.0f, var_s = 0.0f, bmax = 0.0f;
+                for (int i = 0; i < h.size; ++i) {
+                    LcEntry e = h.e[LC_H(i)];
+                    float u;
+                    const float t = lc_own_term(BVH_ARGS, LC_NODE_ARGS, &e, s == 0, x, n, seed_lo, seed_hi,
+                                                kp, samples, ts, &rays, &u);
+                    sum += t * leaf_wp[LC_S(e.rep)].xyz;
+                    tot += t;
+                    if (e.node < L) {
+                        const int k = LC_N(e.node);
+                        const float b = lc_bound(x, n, nodes_lo[k], nodes_hi[k], nodes_ax[k]);
+                        bmax = fmax(bmax, b);
+                        var_s += b < INFINITY ? b * u : 0.0f;
+                    }
                 }
-                sum[LC_G(s)] += (gs * vs) * wv;
+                const float lim = eps * fmax(tot, 0.0f);
+                redo[LC_G(s)] = bmax > lim || z * z * var_s > lim * lim;
+                out[LC_P(p)] = (float4)(sum, 0.0f);
             }
+        } else {
+            philox4x32_key_t key = {{seed_lo, seed_hi}};
+            philox4x32_ctr_t ctr = {{key0, 0u, 3u, 0xfffffffeu}};
+            const int rot = (int)(philox4x32(ctr, key).v[0] % (uint)(G - 1));
+            /* an entry's unoccluded term at (x, n): Lambert's formula for a leaf nearer than LC_NEAR_FACTOR
+             * sqrt(A) (its centroid cj), else cos cos / (pi r^2) to the entry's uniform random point y,
+             * unbiased at any distance and a tenth of the cost */
+    #define LC_TERM(x, n) (leaf && dot((x) - cj, (x) - cj) < far2 ? lc_leaf_g(LC_NODE_ARGS, x, n, e.rep) \
+                                                                : lc_point_g(LC_NODE_ARGS, x, n, e.rep, y))
+            float3 sum[LC_MAX_GROUP];
+            for (int s = 0; s < G; ++s)
+                sum[LC_G(s)] = (float3)(0.0f);
+            for (int i = 0; i < h.size; ++i) {
+                const LcEntry e = h.e[LC_H(i)];
+                const bool leaf = e.node >= L;
+                const float3 wv = nodes_lo[LC_N(e.node)].w * leaf_wp[LC_S(e.rep)].xyz;
+                float3 y = (float3)(0.0f);
+                /* a leaf: a uniform point on it */
+                lc_rep_point(LC_NODE_ARGS, e.src, seed_lo, seed_hi, key0, &y);
+                const float far2 = LC_NEAR_FACTOR * LC_NEAR_FACTOR * leaf_wp[LC_S(e.rep)].w;
+                const float3 cj = leaf ? 0.5f * (nodes_lo[LC_N(e.node)].xyz + nodes_hi[LC_N(e.node)].xyz)
+                                       : (float3)(0.0f);
+                sum[LC_G(0)] += e.gv * wv;
+                /* the second visibility test */
+                const int sa = 1 + (i + rot) % (G - 1);
+                const int pa = p0 + sa;
+                const float3 xa = points[LC_P(pa)].xyz, na = normals[LC_P(pa)].xyz;
+                const float ta = time >= 0.0f ? time : points[LC_P(pa)].w;
+                const uint ka = point_offset + (uint)pa;
+                float ga = LC_TERM(xa, na);
+                float va = 1.0f;
+                bool shared = false;
+                if (ga > 0.0f) {
+                    va = leaf ? lc_leaf_v(BVH_ARGS, LC_NODE_ARGS, xa, na, e.rep, seed_lo, seed_hi, ka,
+                                          samples, ta, &rays)
+                              : lc_point_v(BVH_ARGS, LC_NODE_ARGS, xa, na, e.rep, y, samples, ta, &rays);
+                    sum[LC_G(sa)] += (ga * va) * wv;   /* its own test (before any sharing below) */
+                    /* the first point's test counts only where its term was positive */
+                    float g0 = e.gv > 0.0f ? 1.0f : LC_TERM(x0, n0);
+                    shared = g0 > 0.0f && (e.vis == va) && (va == 0.0f || va == 1.0f);
+                    /* a cluster whose whole contribution is within the cut's error threshold takes the two
+                     * tests' mean where they differ: an error below half its bound */
+                    if (!shared && !leaf && g0 > 0.0f && e.bound <= eps * total) {
+                        shared = true;
+                        va = 0.5f * (va + e.vis);
+                    }
+                }
+                for (int s = 1; s < G; ++s) {
+                    if (s == sa)
+                        continue;
+                    const int p = p0 + s;
+                    const float3 x = points[LC_P(p)].xyz, n = normals[LC_P(p)].xyz;
+                    float gs = LC_TERM(x, n);
+                    if (!(gs > 0.0f))
+                        continue;
+                    float vs = va;
+                    if (!shared) {
+                        const float ts = time >= 0.0f ? time : points[LC_P(p)].w;
+                        const uint kp = point_offset + (uint)p;
+                        vs = leaf ? lc_leaf_v(BVH_ARGS, LC_NODE_ARGS, x, n, e.rep, seed_lo, seed_hi, kp,
+                                              samples, ts, &rays)
+                                  : lc_point_v(BVH_ARGS, LC_NODE_ARGS, x, n, e.rep, y, samples, ts, &rays);
+                    }
+                    sum[LC_G(s)] += (gs * vs) * wv;
+                }
+            }
+            for (int s = 0; s < G; ++s)
+                out[LC_P(p0 + s)] = (float4)(sum[LC_G(s)], 0.0f);
+    #undef LC_TERM
         }
-        for (int s = 0; s < G; ++s)
-            out[LC_P(p0 + s)] = (float4)(sum[LC_G(s)], 0.0f);
-#undef LC_TERM
+        if (pass < 0) {
+            cut_size = h.size;
+            for (int i = 0; i < h.size; ++i)
+                n_leaf += h.e[LC_H(i)].node >= L;
+        }
     }
-    int n_leaf = 0;
-    for (int i = 0; i < h.size; ++i)
-        n_leaf += h.e[LC_H(i)].node >= L;
-    stats[LC_IX(g, n_groups, LC_ERR_LAUNCH)] = (int4)(h.size, rays, capped, n_leaf);
+    stats[LC_IX(g, n_groups, LC_ERR_LAUNCH)] = (int4)(cut_size, rays, capped, n_leaf);
 }
 #endif
 

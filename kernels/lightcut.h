@@ -37,6 +37,9 @@
 #ifndef LC_NEAR_FACTOR
 #define LC_NEAR_FACTOR 2.0f         /* a shared cut's leaves get Lambert's formula within this * sqrt(A) */
 #endif
+#ifndef LC_POINT_TERMS
+#define LC_POINT_TERMS 0            /* 1: every point of a shared cut sums its terms as a one-point cut */
+#endif
 #ifndef LC_POINTWISE
 #define LC_POINTWISE 16             /* groups up to this size are bounded point by point */
 #endif

@@ -329,6 +329,12 @@ class LightcutCheckError(RadiosityError):
     """An index out of range or a canary overwritten in the checking build (:data:`CHECK`)."""
 
 
+#: every point of a shared cut sums the cut's terms as a one-point cut does (its own representatives
+#: and rays, kernels/gather.cl LC_POINT_TERMS): the cut's error bound then holds at each point, not
+#: only for the group's first (measured in benchmarks/README.md, Lightcut)
+POINT_TERMS = False
+
+
 def program_defines(check=None):
     check = CHECK if check is None else check
     return _gather.program_defines(
@@ -337,6 +343,7 @@ def program_defines(check=None):
         LC_MAX_CUT=MAX_CUT,
         LC_MAX_GROUP=GROUP_CAPACITY,
         **({"LC_CHECK": 1} if check else {}),
+        **({"LC_POINT_TERMS": 1} if POINT_TERMS else {}),
     )
 
 

@@ -204,6 +204,53 @@ def test_cut_error_within_threshold_at_99_percent_of_pixels(ctx, monkeypatch, sa
     assert frac[lightcut.Z99] > frac[0.0]
 
 
+@pytest.mark.parametrize("samples", [0, 1])
+def test_shared_cut_error_within_threshold_at_99_percent_of_points(ctx, monkeypatch, samples):
+    """The renderer's shared cuts (a pixel block's points share one cut, lightcut.render_groups) with
+    every point summing the cut as a one-point cut does (lightcut.POINT_TERMS) and a cut of its own
+    where its own bounds fail the stop rule: against the full sum over the same leaves with the same
+    rays, within the threshold at 99% of the Cornell box's points with confidence Z99, as per-point
+    cuts are (test_cut_error_within_threshold_at_99_percent_of_pixels). The points are passed in the
+    order gather_lightcut sorts a grouped call into, as a point's Philox key is its index there.
+    Measured (40 x 40, 1 spp): 100% unoccluded and with rays; the shared evaluation (the first
+    point's visibility tests shared, the other points' terms by one point on each entry) 66% / 54%."""
+    scene, sol = cornell(ctx)
+    p, n, groups = gather_points(ctx, scene, sol, 40, 1)
+    tree = lightcut.prepare_lightcut(ctx, sol)
+    cg = lightcut.coherent_groups(tree, np.asarray(groups), p, n)
+    perm = np.argsort(cg, kind="stable")
+    p, n, cg = p[perm], n[perm], cg[perm]
+    monkeypatch.setattr(lightcut, "MAX_CUT", 2048)
+    ref, st = lightcut.gather_lightcut(ctx, sol, p, n, seed=5, threshold=0.0, visibility_samples=samples)
+    assert st["capped"] == 0
+    monkeypatch.setattr(lightcut, "MAX_CUT", 512)
+    ref = ref.mean(1)
+    lit = ref > 1e-3 * np.median(ref)
+    eps = lightcut.DEFAULT_THRESHOLD
+    frac = {}
+    for own in (False, True):
+        monkeypatch.setattr(lightcut, "POINT_TERMS", own)
+        cut, st = lightcut.gather_lightcut(
+            ctx,
+            sol,
+            p,
+            n,
+            seed=5,
+            threshold=eps,
+            confidence=lightcut.Z99,
+            visibility_samples=samples,
+            groups=cg,
+        )
+        assert st["group_mean"] > 4
+        rel = np.abs(cut.mean(1) - ref)[lit] / ref[lit]
+        frac[own] = float(np.mean(rel <= eps))
+        print(
+            f"point terms {own}: {st['group_mean']:.1f} points a cut, {st['rays'] / len(p):.0f} rays a point,"
+            f" |error| <= {eps} at {frac[own]:.2%} of {lit.sum()} points"
+        )
+    assert frac[True] >= 0.99
+
+
 @pytest.mark.parametrize("shared", [False, True], ids=["own-cut", "shared-cut"])
 def test_cut_estimate_is_unbiased(ctx, rng, shared):
     """Over independent seeds the cut's estimate at each point averages to the full gather (closed
