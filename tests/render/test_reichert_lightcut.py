@@ -477,6 +477,43 @@ def test_full_gather_over_a_clustered_closed_box_sums_to_one(ctx, rng, monkeypat
     assert frac >= 0.99
 
 
+@pytest.mark.parametrize("threshold", [None, lightcut.DEFAULT_THRESHOLD], ids=["full-gather", "lightcut"])
+def test_clustered_furnace_renders_its_closed_form(ctx, threshold):
+    """A furnace (closed box, every face emitting radiance 1 and reflecting rho = 0.9: every pixel is
+    1 / (1 - rho)) whose faces are fine triangle meshes that the element mesh clusters, rendered by
+    reichert with the emitters' reflected light moved into the gather (test_reichert_bias.gathered):
+    the gather carries 90% of every pixel. The full gather (--lightcut-threshold off) and the
+    lightcut must both render the closed form; tolerance and per-pixel check as
+    test_reichert_bias.test_furnace_matches_closed_form (Student t over K seeds, the solve's error
+    bound). With each cluster's proxy rectangle the full gather rendered 0.92 of it."""
+    from test_reichert_bias import SE_MAX, K, bias_tolerance, furnace_stats, gathered
+
+    from radiosity_cl.scene.scene import Scene
+    from scenes import furnace
+
+    rho = 0.9
+    box = fine_closed_box(12)
+    scene = Scene.from_triangles(
+        box.vertices, box.triangles, reflectance=rho, emission=np.ones(3, np.float32)
+    )
+    scene.camera = furnace(rho, 1.0, width=8, height=8).camera
+    sol = ctx.solve(scene, elements=24, seed=3, solver="jacobi")
+    assert (sol.mesh.kind == 2).all()
+    g = gathered(sol)
+    kw = dict(method="reichert", solution=g, spp=16, lightcut_threshold=threshold)
+    imgs = np.stack([api.render(ctx, scene, seed=s, **kw)[0] for s in range(K)])
+    st = furnace_stats(imgs, 1.0 / (1.0 - rho), bias_tolerance(sol))
+    print(
+        f"{threshold}: image mean {st['err']:+.4%} (se {st['se']:.4%}), per-pixel |t| > crit at "
+        f"{st['n_out']} of {imgs[0, ..., 0].size} (allowed {st['allow']})"
+    )
+    # the lightcut's noise at 16 spp: 0.17% (measured); the proxies' error was 8%
+    assert st["se"] <= 2 * SE_MAX["gathered"], st
+    assert st["mean_ok"], st
+    assert st["pix_ok"], st
+    assert abs(st["err"]) <= 0.01, st
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("samples", [0, 1])
 def test_cut_error_fraction_over_seeds(ctx, monkeypatch, samples):
