@@ -337,22 +337,7 @@ def test_bent_clusters_gather_from_their_triangles(ctx, rng):
 
     m = build_elements(blinds_scene(), elements=6)
     assert (m.kind == 2).all()
-    keys = (
-        "n_elements",
-        "area",
-        "normal",
-        "centroid",
-        "corners",
-        "scene",
-        "kind",
-        "elem_tri_start",
-        "elem_tris",
-    )
-    mesh = types.SimpleNamespace(**{k: getattr(m, k) for k in keys}, front_element=m.front_element)
-    mesh.emission = np.zeros((m.n_elements, 3), np.float32)
-    sol = types.SimpleNamespace(
-        mesh=mesh, B=np.ones((m.n_elements, 3), np.float32), E=np.zeros((m.n_elements, 3))
-    )
+    sol = unit_stand_in(m)
     P, M = 48, 2000
     x = np.stack([rng.uniform(-0.3, 0.3, P), np.full(P, 0.25), rng.uniform(0.1, 0.6, P)], 1)
     nrm = np.tile([0.0, -1.0, 0.0], (P, 1))
