@@ -420,9 +420,13 @@ __kernel void lightcut_bound_probe(LC_NODE_PARAMS, const __global float4 *points
  * (during the traversal) and at a second point of the group ((i + rot) mod (G - 1) + 1, rot random
  * per group); where the two agree every other point takes it, where they differ every point casts
  * its own rays. So the rays of a pixel fall with its samples (two per entry per group instead of one
- * per entry per point) while each point keeps its own geometry.
- * out[p].xyz = the gather at point p (as gather_visible's); stats[g] = (cut size, shadow rays,
- * 1 if the cut hit LC_MAX_CUT, its entries that are leaves). */
+ * per entry per point) while each point keeps its own geometry. The errors of these shared terms
+ * are not what the cut's bounds count, so the cut's error bound holds at the first point only; with
+ * LC_POINT_TERMS every point sums the cut as a one-point cut does (its own rays) and a point that
+ * fails the stop rule with its own bounds gets a cut of its own (a later pass), so it holds at
+ * every point, at about a one-point cut's rays (benchmarks/README.md, Lightcut).
+ * out[p].xyz = the gather at point p (as gather_visible's); stats[g] = (the group's cut size, shadow
+ * rays, 1 if a cut hit LC_MAX_CUT, the group's cut's entries that are leaves). */
 __kernel void lightcut_gather(BVH_PARAMS, LC_NODE_PARAMS,
                               const __global float4 *points,
                               const __global float4 *normals,
