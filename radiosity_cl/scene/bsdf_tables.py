@@ -31,7 +31,15 @@ def _fresnel_np(c, eta):
     with np.errstate(invalid="ignore", divide="ignore"):
         rs = (c - eta * ct) / (c + eta * ct)
         rp = (eta * c - ct) / (eta * c + ct)
-        return np.where(tir, 1.0, np.nan_to_num(0.5 * (rs * rs + rp * rp), nan=1.0))
+        r = 0.5 * (rs * rs + rp * rp)
+    # np.where(tir, 1, np.nan_to_num(r, nan=1)) without its passes over all of r: for c, ct >= 0 and
+    # eta > 0, |rs|, |rp| <= 1 and 0/0 needs ct = 0 (total internal reflection), so only a c < 0
+    # out of the domain makes r infinite or NaN
+    bad = ~np.isfinite(r)
+    if bad.any():
+        r[bad] = np.nan_to_num(r[bad], nan=1.0)
+    r[tir] = 1.0
+    return r
 
 
 def _smith_g1_np(ggx, alpha, vz, vdm):
@@ -44,66 +52,94 @@ def _smith_g1_np(ggx, alpha, vz, vdm):
     return np.where(vdm * vz > 0, g, 0.0)
 
 
+MU_CHUNK = 8  # incident directions evaluated together, as rows of (8, 18432) float64 arrays
+
+
 def _microfacet_albedo(mu, eta, alpha, ggx, transmit, n_theta=384, n_phi=48):
     """Directional albedo of a rough dielectric interface seen from cos *mu*: reflection
     R(mu) = int F D G / (4 mu) dw_o, or (transmit) the refracted part, E over visible normals of
     (1 - F) G1(wo) as Mitsuba's eval_transmittance. Midpoint quadrature over normals drawn from
     D(m) cos(m) (tan^2 warp), reweighted to the visible-normal density."""
+    return _microfacet_albedos(mu, alpha, ggx, [(eta, transmit)], n_theta, n_phi)[0]
+
+
+def _microfacet_albedos(mu, alpha, ggx, cases, n_theta=384, n_phi=48):
+    """:func:`_microfacet_albedo` for each (eta, transmit) of *cases* at one roughness: the
+    normals and their visible-normal weights depend on mu and alpha only, so they are computed
+    once for all cases. Vectorised over chunks of mu (rows of 2-D arrays): every element goes
+    through the same float64 operations as one mu at a time would, and each row's mean is the
+    same reduction, so the results are bit-identical to a loop over mu."""
+    mu = np.atleast_1d(np.asarray(mu, np.float64))
     u1 = (np.arange(n_theta) + 0.5) / n_theta
     phi = (np.arange(n_phi) + 0.5) / n_phi * 2 * np.pi
-    tan2 = -alpha * alpha * np.log(1 - u1)
-    ct = 1 / np.sqrt(1 + tan2)
-    st = np.sqrt(1 - ct * ct)
-    bx = (st[:, None] * np.cos(phi)[None, :]).ravel()
-    by = (st[:, None] * np.sin(phi)[None, :]).ravel()
-    bz = np.repeat(ct, n_phi)
-    out = []
-    for m in np.atleast_1d(mu):
-        wx, wz = np.sqrt(max(0.0, 1 - m * m)), m
+    if ggx:
+        grid = _ggx_grid(u1, phi)
+    else:
+        tan2 = -alpha * alpha * np.log(1 - u1)
+        ct = 1 / np.sqrt(1 + tan2)
+        st = np.sqrt(1 - ct * ct)
+        bx = (st[:, None] * np.cos(phi)[None, :]).ravel()
+        by = (st[:, None] * np.sin(phi)[None, :]).ravel()
+        bz = np.repeat(ct, n_phi)
+    out = np.empty((len(cases), len(mu)))
+    for a in range(0, len(mu), MU_CHUNK):
+        m = mu[a : a + MU_CHUNK, None]
+        wx, wz = np.sqrt(np.maximum(0.0, 1 - m * m)), m
         if ggx:  # GGX: visible normals directly (Heitz 2018), the tails converge slowly otherwise
-            hx, hy, hz = _ggx_visible_normals(alpha, wx, wz, u1, phi)
+            hx, hy, hz = _ggx_visible_normals(alpha, wx[:, 0], wz[:, 0], grid)
             d = wx * hx + wz * hz
             vis = np.where(d > 0, 1.0, 0.0)
         else:
             hx, hy, hz = bx, by, bz
             d = wx * hx + wz * hz  # wi . h
             vis = np.where(d > 0, _smith_g1_np(ggx, alpha, wz, d) * d / (m * hz), 0.0)  # VNDF / (D cos)
-        f = _fresnel_np(np.clip(d, 0, 1), eta)
-        if transmit:
-            eta_ti = 1.0 / eta
-            c_t2 = 1 - eta_ti * eta_ti * (1 - d * d)
-            c_t = -np.sqrt(np.maximum(c_t2, 0.0))
-            k = d * eta_ti + c_t
-            ox, oy, oz = hx * k - eta_ti * wx, hy * k, hz * k - eta_ti * wz
-            odm = ox * hx + oy * hy + oz * hz
-            g = _smith_g1_np(ggx, alpha, oz, odm) * (1 - f)
-            ok = (oz * wz < 0) & (c_t2 > 0)
-        else:
-            oz = 2 * d * hz - wz
-            g = _smith_g1_np(ggx, alpha, oz, d) * f
-            ok = oz > 0
-        out.append(np.where(ok, g * vis, 0.0).mean())
-    return np.array(out)
+        dc = np.clip(d, 0, 1)
+        for k, (eta, transmit) in enumerate(cases):
+            f = _fresnel_np(dc, eta)
+            if transmit:
+                eta_ti = 1.0 / eta
+                c_t2 = 1 - eta_ti * eta_ti * (1 - d * d)
+                c_t = -np.sqrt(np.maximum(c_t2, 0.0))
+                kk = d * eta_ti + c_t
+                ox, oy, oz = hx * kk - eta_ti * wx, hy * kk, hz * kk - eta_ti * wz
+                odm = ox * hx + oy * hy + oz * hz
+                g = _smith_g1_np(ggx, alpha, oz, odm) * (1 - f)
+                ok = (oz * wz < 0) & (c_t2 > 0)
+            else:
+                oz = 2 * d * hz - wz
+                g = _smith_g1_np(ggx, alpha, oz, d) * f
+                ok = oz > 0
+            out[k, a : a + len(m)] = np.where(ok, g * vis, 0.0).mean(axis=1)
+    return out
 
 
-def _ggx_visible_normals(alpha, wx, wz, u1, phi):
-    """Heitz (2018) visible-normal sampling of GGX for wi = (wx, 0, wz) on a (u1, phi) grid."""
-    vx, vz = alpha * wx, wz
-    ln = np.hypot(vx, vz)
-    vx, vz = vx / ln, vz / ln
-    t1 = np.array([0.0, 1.0, 0.0]) if vx > 0 else np.array([1.0, 0.0, 0.0])  # (-vy, vx, 0)/|.|
-    vh = np.array([vx, 0.0, vz])
-    t2 = np.cross(vh, t1)
+def _ggx_grid(u1, phi):
+    """The (u1, phi) grid's disc points of :func:`_ggx_visible_normals` (independent of wi)."""
     r = np.sqrt(u1)[:, None]
     p1 = (r * np.cos(phi)[None, :]).ravel()
     p2 = (r * np.sin(phi)[None, :]).ravel()
-    sw = 0.5 * (1 + vz)
-    p2 = (1 - sw) * np.sqrt(np.maximum(0, 1 - p1 * p1)) + sw * p2
+    return p1, p2, np.sqrt(np.maximum(0, 1 - p1 * p1))
+
+
+def _ggx_visible_normals(alpha, wx, wz, grid):
+    """Heitz (2018) visible-normal sampling of GGX for wi = (wx, 0, wz) (arrays of m directions)
+    on a (u1, phi) grid (:func:`_ggx_grid`): (m, n) arrays of the normals' components."""
+    vx, vz = alpha * wx, wz
+    ln = np.hypot(vx, vz)
+    vx, vz = vx / ln, vz / ln
+    t1 = np.where((vx > 0)[:, None], [0.0, 1.0, 0.0], [1.0, 0.0, 0.0])  # (-vy, vx, 0)/|.|
+    vh = np.stack([vx, np.zeros_like(vx), vz], 1)
+    t2 = np.cross(vh, t1)
+    p1, p2, q = grid
+    sw = (0.5 * (1 + vz))[:, None]
+    p2 = (1 - sw) * q + sw * p2
     p3 = np.sqrt(np.maximum(0, 1 - p1 * p1 - p2 * p2))
-    n = p1[:, None] * t1 + p2[:, None] * t2 + p3[:, None] * vh
-    h = np.stack([alpha * n[:, 0], alpha * n[:, 1], np.maximum(1e-6, n[:, 2])], 1)
-    h /= np.linalg.norm(h, axis=1, keepdims=True)
-    return h[:, 0], h[:, 1], h[:, 2]
+    n0, n1, n2 = (p1 * t1[:, j, None] + p2 * t2[:, j, None] + p3 * vh[:, j, None] for j in range(3))
+    hx, hy, hz = alpha * n0, alpha * n1, np.maximum(1e-6, n2)
+    # |h| bit for bit as np.linalg.norm(axis=-1) sums it, ((+0 + x^2) + y^2) + z^2, which is
+    # (x^2 + y^2) + z^2 for squares (never -0); without its strided reduction over an axis of 3
+    ln = np.sqrt((hx * hx + hy * hy) + hz * hz)
+    return hx / ln, hy / ln, hz / ln
 
 
 def microfacet_reflectance(mu, eta, alpha, ggx):
@@ -119,8 +155,8 @@ def rough_plastic_tables(eta, alpha, ggx):
     roughplastic precomputes them: t(mu_i) = eval_transmittance(mu_i), mu_i = max(1e-6, i / 63);
     internal = 2 mean(R_{1/eta}(mu_i) mu_i)."""
     mu = np.maximum(1e-6, np.arange(ROUGH_TABLE) / (ROUGH_TABLE - 1))
-    ext = microfacet_transmittance(mu, eta, alpha, ggx)
-    internal = 2 * np.mean(microfacet_reflectance(mu, 1 / eta, alpha, ggx) * mu)
+    ext, refl = _microfacet_albedos(mu, alpha, ggx, [(eta, True), (1 / eta, False)])
+    internal = 2 * np.mean(refl * mu)
     return ext.astype(np.float32), float(internal)
 
 
