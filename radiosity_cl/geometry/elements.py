@@ -296,6 +296,16 @@ def _cluster_proxies(cl, tri_element, tc, ta, normal, centroid, area):
     return np.stack([c - hu - hv, c + hu - hv, c + hu + hv, c - hu + hv], 1)
 
 
+def unique_ints(a) -> np.ndarray:
+    """``np.unique(a)`` for integer arrays (flattened, sorted, each value once), by a sort and a
+    comparison of neighbours: numpy's hash-based unique takes ~10x as long on the 1.8M vertex and
+    element keys of a 600k-triangle mesh as its SIMD sort does."""
+    s = np.sort(np.ravel(a))
+    if s.size == 0:
+        return s
+    return s[np.concatenate(([True], s[1:] != s[:-1]))]
+
+
 def _sides(scene) -> np.ndarray:
     """Per source triangle: 2 on two-sided surfaces (they get one element per side), else 1."""
     if not len(scene.shapes):
@@ -304,9 +314,9 @@ def _sides(scene) -> np.ndarray:
     return np.where(_twosided(scene)[bsdf_of_shape[scene.tri_shape]], 2.0, 1.0)
 
 
-def _target_area(scene, elements, element_size):
+def _target_area(scene, elements, element_size, tri_areas=None):
     """The target element area: ``element_size ** 2``, or the area of all element sides (two-sided
-    surfaces counted twice) over the element count."""
+    surfaces counted twice) over the element count (*tri_areas*: ``scene.tri_areas()``, if known)."""
     if element_size is not None:
         if not element_size > 0:
             raise RadiosityError(f"element size must be > 0 (got {element_size})")
@@ -314,7 +324,8 @@ def _target_area(scene, elements, element_size):
     n = DEFAULT_ELEMENTS if elements is None else elements
     if not n >= 1:
         raise RadiosityError(f"element count must be >= 1 (got {elements})")
-    total = float((scene.tri_areas().astype(np.float64) * _sides(scene)).sum())
+    ta = scene.tri_areas() if tri_areas is None else tri_areas
+    total = float((ta.astype(np.float64) * _sides(scene)).sum())
     if total <= 0:
         raise RadiosityError("the scene has no surface area to mesh")
     return total / float(n)
@@ -331,8 +342,8 @@ def estimate_element_count(
     """About how many elements :func:`build_elements` makes for this target (before building):
     total area / target area, plus the back sides of two-sided surfaces, at least one per
     source triangle. Used to refuse requests beyond memory before allocating anything."""
-    a_target = _target_area(scene, elements, element_size)
-    ta = scene.tri_areas().astype(np.float64)
+    ta = scene.tri_areas()  # float64
+    a_target = _target_area(scene, elements, element_size, ta)
     if len(ta) == 0:
         return 0
     n = float((ta / a_target * _sides(scene)).sum())
@@ -375,10 +386,11 @@ def build_elements(
     """
     if elements is not None and element_size is not None:
         raise RadiosityError("give an element count or an element size, not both")
-    a_target = _target_area(scene, elements, element_size)
+    ta = scene.tri_areas()  # float64; the target and the planner read it
+    a_target = _target_area(scene, elements, element_size, ta)
     follow = split.ENABLED if follow_contacts is None else bool(follow_contacts)
     cache = {}  # what the contact search can reuse between the builds below
-    prep = _Prep(scene)
+    prep = _Prep(scene, ta)
     alb = _diffuse_albedos(scene)
     if element_size is not None:
         return _finish(_build_elements(scene, a_target, follow, cache, alb, prep, exact_size=True), None)
@@ -452,10 +464,9 @@ class _Prep:
     """What the element counts of a scene depend on besides the target area, computed once per
     :func:`build_elements` call (the budget search evaluates many targets)."""
 
-    def __init__(self, scene: Scene):
+    def __init__(self, scene: Scene, tri_areas=None):
         V0 = scene.vertices.astype(np.float64)
-        ta = scene.tri_areas().astype(np.float64)
-        self.tri_areas = scene.tri_areas()
+        ta = self.tri_areas = scene.tri_areas() if tri_areas is None else tri_areas  # float64, read only
         twosided = _twosided(scene)
         self.sides = []  # 2 on two-sided surfaces (their elements get a back element)
         self.quad_lu, self.quad_lv = [], []  # per quad shape: the longer of each pair of edges
@@ -605,7 +616,7 @@ def _plan(prep: _Prep, a_target: float, exact_size: bool = False):
 
 def _diffuse_albedos(scene: Scene) -> np.ndarray:
     """(B, 3) float32: each BSDF's diffuse albedo. Computed once per :func:`build_elements`
-    and shared by its rebuilds: a plastic's tabulated microfacet albedo costs ~1.5 s."""
+    and shared by its rebuilds: a rough plastic's tabulated microfacet albedo costs ~0.4 s."""
     if not scene.bsdfs:
         return np.zeros((1, 3), np.float32)
     return np.stack([np.asarray(b.diffuse_albedo(scene.textures), np.float32) for b in scene.bsdfs])
@@ -678,7 +689,7 @@ def _build_steps(
             ne_total += ne
             sh_new = dataclasses.replace(sh, first_tri=first_tri, tri_count=len(t), quads=quads_new)
         elif plan is not None:
-            used = np.unique(tris)
+            used = unique_ints(tris)
             if plan[0] == "cluster":
                 # cluster: group the source triangles, keep them as they are
                 n_cl = plan[1]
@@ -1134,7 +1145,7 @@ def _inscribed_outlines(verts, triangles, tri_element, elems):
     u /= np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 1e-300)
     v = np.cross(n, u)
     # each piece's distinct vertices, in increasing index (pairs (piece, vertex) sorted)
-    key = np.unique(np.repeat(el, 3) * len(V) + tri.ravel())
+    key = unique_ints(np.repeat(el, 3) * len(V) + tri.ravel())
     pe, pv = key // len(V), key % len(V)
     start = np.searchsorted(pe, np.arange(M + 1))
     p = V[pv] - V[pv[start[np.minimum(pe, M - 1)]]]

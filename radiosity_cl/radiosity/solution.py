@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import SolutionError
-from ..geometry.elements import ElementMesh
+from ..geometry.elements import ElementMesh, unique_ints
 from ..output import atomic_path
 
 FORMAT_VERSION = 2  # 2: back elements of two-sided surfaces (tri_element_back, *_back vertex arrays)
@@ -49,7 +49,7 @@ def vertex_average(mesh: ElementMesh, values: np.ndarray, back: bool = False) ->
     if back:
         tri_el = np.where(mesh.tri_element_back >= 0, mesh.tri_element_back, mesh.tri_element)
     el = np.repeat(tri_el.astype(np.int64), 3)
-    key = np.unique(tri.ravel() * N + el)  # (vertex, element) pairs, each once
+    key = unique_ints(tri.ravel() * N + el)  # (vertex, element) pairs, each once, sorted
     v, e = key // N, key % N
     w = mesh.area.astype(np.float64)[e]
     wsum = np.bincount(v, w, V)
