@@ -50,18 +50,33 @@ class ElementLookup:
         return int(sum(a.nbytes for a in (self.tri_info, self.cell_start, self.cand, self.child)))
 
 
+def _dot3(x, y):
+    """Row dot products of (M, 3) arrays, bit for bit as ``(x * y).sum(1)`` sums them (without its
+    slow strided reduction over an axis of 3): numpy adds the three products in order to its
+    identity, ((+0 + p0) + p1) + p2, which equals ((p0 + p1) + p2) + 0.0 (they differ only in the
+    sign of a zero result: -0 + -0 + -0 is -0, +0 + -0 is +0)."""
+    return ((x[:, 0] * y[:, 0] + x[:, 1] * y[:, 1]) + x[:, 2] * y[:, 2]) + 0.0
+
+
+def _bary_map_rows(tv):
+    """Per triangle (M, 3, 3) the affine map to its barycentrics (b1, b2) = Q (p - a), as rows:
+    (a (M, 3), q1 (M, 3), q2 (M, 3), ok (M,)); ok False for degenerate triangles."""
+    a = tv[:, 0]
+    e1, e2 = tv[:, 1] - a, tv[:, 2] - a
+    d00, d01, d11 = _dot3(e1, e1), _dot3(e1, e2), _dot3(e2, e2)
+    det = d00 * d11 - d01 * d01
+    ok = det > 0
+    det = np.where(ok, det, 1.0)[:, None]
+    q1 = (d11[:, None] * e1 - d01[:, None] * e2) / det
+    q2 = (d00[:, None] * e2 - d01[:, None] * e1) / det
+    return a, q1, q2, ok
+
+
 def _bary_maps(tv):
     """Per triangle (M, 3, 3) the affine map to its barycentrics (b1, b2): (a (M, 3), Q (M, 2, 3),
     ok (M,)) with (b1, b2) = Q (p - a); ok False for degenerate triangles."""
-    a = tv[:, 0]
-    e = np.stack([tv[:, 1] - a, tv[:, 2] - a], 1)  # (M, 2, 3)
-    e1, e2 = e[:, 0], e[:, 1]
-    d00, d01, d11 = (e1 * e1).sum(1), (e1 * e2).sum(1), (e2 * e2).sum(1)
-    det = d00 * d11 - d01 * d01
-    ok = det > 0
-    det = np.where(ok, det, 1.0)
-    q = np.stack([(d11[:, None] * e1 - d01[:, None] * e2), (d00[:, None] * e2 - d01[:, None] * e1)], 1)
-    return a, q / det[:, None, None], ok
+    a, q1, q2, ok = _bary_map_rows(tv)
+    return a, np.stack([q1, q2], 1), ok
 
 
 def _quad_children(mesh, src, V, tri_src_shape_mask):
@@ -125,10 +140,11 @@ def build(mesh) -> ElementLookup:
     T = len(sc.triangles)
     # corners of every (child, parent) pair in the parent's barycentrics
     rtri = rs.triangles.astype(np.int64)[r_all]  # (M, 3)
-    a_p, q_p, ok = _bary_maps(src[sc.triangles.astype(np.int64)[s_all]])
-    d = V[rtri] - a_p[:, None, :]  # (M, 3 corners, 3)
-    b1 = (d * q_p[:, None, 0, :]).sum(-1)
-    b2 = (d * q_p[:, None, 1, :]).sum(-1)
+    a_p, q1, q2, ok = _bary_map_rows(src[sc.triangles.astype(np.int64)[s_all]])
+    b1, b2 = np.empty((len(r_all), 3)), np.empty((len(r_all), 3))
+    for j in range(3):  # corner j: d = its offset from the parent's first corner
+        d = V[rtri[:, j]] - a_p
+        b1[:, j], b2[:, j] = _dot3(d, q1), _dot3(d, q2)
     # degenerate source triangles get no children (a hit on one is taken as a miss)
     r_all, s_all, b1, b2 = r_all[ok], s_all[ok], b1[ok], b2[ok]
     # counter-clockwise in (b1, b2)
@@ -142,10 +158,14 @@ def build(mesh) -> ElementLookup:
     G = np.where(n_child > 0, np.minimum(np.ceil(np.sqrt(GRID_FILL * n_child)), MAX_GRID), 0).astype(np.int64)
     cell_base = np.r_[0, np.cumsum(G * G)]
     Gc = G[s_all]
-    lo_x = np.clip(np.floor((b1.min(1) - EPS) * Gc), 0, Gc - 1).astype(np.int64)
-    hi_x = np.clip(np.floor((b1.max(1) + EPS) * Gc), 0, Gc - 1).astype(np.int64)
-    lo_y = np.clip(np.floor((b2.min(1) - EPS) * Gc), 0, Gc - 1).astype(np.int64)
-    hi_y = np.clip(np.floor((b2.max(1) + EPS) * Gc), 0, Gc - 1).astype(np.int64)
+
+    def lo_hi(b):  # the corners' min and max (exact in any order), as grid cells
+        lo = np.minimum(np.minimum(b[:, 0], b[:, 1]), b[:, 2])
+        hi = np.maximum(np.maximum(b[:, 0], b[:, 1]), b[:, 2])
+        return tuple(np.clip(np.floor(x * Gc), 0, Gc - 1).astype(np.int64) for x in (lo - EPS, hi + EPS))
+
+    lo_x, hi_x = lo_hi(b1)
+    lo_y, hi_y = lo_hi(b2)
     nx, ny = hi_x - lo_x + 1, hi_y - lo_y + 1
     cnt = nx * ny
     entry = np.repeat(np.arange(len(r_all)), cnt)
