@@ -250,8 +250,40 @@ def _tri_grid(tris, n, first_id):
     return keys.reshape(-1, 4), src.reshape(-1, 4), w.reshape(-1, 4), cells
 
 
+def _col_min(p):
+    """``p.min(0)`` of an (M, C) array, a column at a time (numpy's reduction over axis 0 of a
+    narrow array is a call per row; the minimum does not depend on the order)."""
+    return np.array([p[:, k].min() for k in range(p.shape[1])], p.dtype)
+
+
+def _col_max(p):
+    """``p.max(0)``, a column at a time (see :func:`_col_min`)."""
+    return np.array([p[:, k].max() for k in range(p.shape[1])], p.dtype)
+
+
+def _corner_mean(p):
+    """``p.mean(1)`` of (M, 3, C) corners bit for bit, without its strided reduction: numpy adds
+    the three to its identity, ((+0 + p0) + p1) + p2, i.e. ((p0 + p1) + p2) + 0.0 (the two differ
+    only in the sign of a zero), then divides by 3."""
+    return (((p[:, 0] + p[:, 1]) + p[:, 2]) + 0.0) / 3
+
+
+def _norm_rows(x):
+    """``np.linalg.norm(x, axis=1)`` of (M, 3) rows bit for bit: ((+0 + x0^2) + x1^2) + x2^2 is
+    (x0^2 + x1^2) + x2^2 for squares (never -0)."""
+    return np.sqrt((x[:, 0] * x[:, 0] + x[:, 1] * x[:, 1]) + x[:, 2] * x[:, 2])
+
+
+def _tri_areas(vertices, triangles):
+    """``Scene.tri_areas()`` bit for bit (float64 (T,)), with its norm per component."""
+    v = np.asarray(vertices).astype(np.float64)
+    t = np.asarray(triangles)
+    a = v[t[:, 0]]
+    return 0.5 * _norm_rows(np.cross(v[t[:, 1]] - a, v[t[:, 2]] - a))
+
+
 def _morton(p):
-    lo, hi = p.min(0), p.max(0)
+    lo, hi = _col_min(p), _col_max(p)
     q = ((p - lo) / np.maximum(hi - lo, 1e-30) * 1023).astype(np.uint64)
 
     def spread(x):
@@ -324,7 +356,7 @@ def _target_area(scene, elements, element_size, tri_areas=None):
     n = DEFAULT_ELEMENTS if elements is None else elements
     if not n >= 1:
         raise RadiosityError(f"element count must be >= 1 (got {elements})")
-    ta = scene.tri_areas() if tri_areas is None else tri_areas
+    ta = _tri_areas(scene.vertices, scene.triangles) if tri_areas is None else tri_areas
     total = float((ta.astype(np.float64) * _sides(scene)).sum())
     if total <= 0:
         raise RadiosityError("the scene has no surface area to mesh")
@@ -342,7 +374,7 @@ def estimate_element_count(
     """About how many elements :func:`build_elements` makes for this target (before building):
     total area / target area, plus the back sides of two-sided surfaces, at least one per
     source triangle. Used to refuse requests beyond memory before allocating anything."""
-    ta = scene.tri_areas()  # float64
+    ta = _tri_areas(scene.vertices, scene.triangles)  # float64, = scene.tri_areas()
     a_target = _target_area(scene, elements, element_size, ta)
     if len(ta) == 0:
         return 0
@@ -386,7 +418,9 @@ def build_elements(
     """
     if elements is not None and element_size is not None:
         raise RadiosityError("give an element count or an element size, not both")
-    ta = scene.tri_areas()  # float64; the target and the planner read it
+    ta = _tri_areas(
+        scene.vertices, scene.triangles
+    )  # = scene.tri_areas(); the target and the planner read it
     a_target = _target_area(scene, elements, element_size, ta)
     follow = split.ENABLED if follow_contacts is None else bool(follow_contacts)
     cache = {}  # what the contact search can reuse between the builds below
@@ -466,7 +500,9 @@ class _Prep:
 
     def __init__(self, scene: Scene, tri_areas=None):
         V0 = scene.vertices.astype(np.float64)
-        ta = self.tri_areas = scene.tri_areas() if tri_areas is None else tri_areas  # float64, read only
+        if tri_areas is None:
+            tri_areas = _tri_areas(scene.vertices, scene.triangles)
+        ta = self.tri_areas = tri_areas  # float64, read only
         twosided = _twosided(scene)
         self.sides = []  # 2 on two-sided surfaces (their elements get a back element)
         self.quad_lu, self.quad_lv = [], []  # per quad shape: the longer of each pair of edges
@@ -521,7 +557,7 @@ class _Prep:
             ax = np.argmax(np.abs(nrm), 1)
             sign = np.take_along_axis(nrm, ax[:, None], 1)[:, 0] < 0
             bin_ = (ax * 2 + sign).astype(np.uint64)
-            code = (bin_ << np.uint64(32)) | _morton(p.mean(1))
+            code = (bin_ << np.uint64(32)) | _morton(_corner_mean(p))
             order = np.argsort(code, kind="stable")
             ar = self.tri_areas[sh.first_tri : sh.first_tri + sh.tri_count][order]
             bins_sorted = bin_[order].astype(np.int64)
@@ -834,11 +870,11 @@ def _build_steps(
     )
 
     # per-element geometry from the refined triangles (float64, then float32)
-    ta = refined.tri_areas()
     vv = verts.astype(np.float64)
     p = vv[triangles]
     tn = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])  # 2 * area * normal
-    tc = p.mean(1)
+    ta = 0.5 * _norm_rows(tn)  # = refined.tri_areas(), from the same cross products
+    tc = _corner_mean(p)
     N = ne_total
     area = np.bincount(tri_element, ta, N)
     nsum = np.stack([np.bincount(tri_element, tn[:, k], N) for k in range(3)], 1)

@@ -666,8 +666,10 @@ def split_contacts(
         return None
     P = V[T]
     if tol is None:
-        corners = P.reshape(-1, 3)  # a reduction over rows: fast, and the same extremes
-        diag = float(np.linalg.norm(corners.max(0) - corners.min(0)))
+        from .elements import _col_max, _col_min  # noqa: PLC0415 (elements imports this module)
+
+        corners = P.reshape(-1, 3)  # the extremes a column at a time (see _col_min)
+        diag = float(np.linalg.norm(_col_max(corners) - _col_min(corners)))
         tol = REL_TOL * max(diag, 1e-30)
     seg_tri, sp0, sp1, seg_other = contact_segments(V, T, tri_shape, tol, cache, P=P)
     t_contacts = time.perf_counter() - t_start

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from radiosity_cl.geometry import element_lookup
+from radiosity_cl.geometry import element_lookup, elements
 from radiosity_cl.geometry.elements import unique_ints
 
 SPECIAL = np.array([0.0, -0.0, 1.0, -1.0, 1e-300, -1e-300, 2.5, -3.75, np.inf, -np.inf])
@@ -58,3 +58,36 @@ def test_bary_map_rows_are_the_stacked_maps():
 def test_unique_ints_is_np_unique(a):
     got, want = unique_ints(a), np.unique(a)
     assert got.dtype == want.dtype and got.shape == want.shape and got.tobytes() == want.tobytes()
+
+
+def _specials(shape, seed):
+    rng = np.random.default_rng(seed)
+    x = rng.choice(SPECIAL[:8], shape)  # finite: zeros of both signs, tiny, ordinary
+    x.reshape(-1)[: x.size // 2] = rng.standard_normal(x.size // 2)
+    return x
+
+
+def test_corner_mean_is_numpys_mean_bit_for_bit():
+    p = _specials((30000, 3, 3), 7)
+    assert elements._corner_mean(p).tobytes() == p.mean(1).tobytes()
+    assert np.signbit(elements._corner_mean(np.full((1, 3, 1), -0.0)))[0, 0] == np.signbit(
+        np.full((1, 3, 1), -0.0).mean(1)
+    )[0, 0]
+
+
+def test_norm_rows_and_column_extremes_are_numpys():
+    x = _specials((30000, 3), 8)
+    assert elements._norm_rows(x).tobytes() == np.linalg.norm(x, axis=1).tobytes()
+    assert elements._col_min(x).tobytes() == x.min(0).tobytes()
+    assert elements._col_max(x).tobytes() == x.max(0).tobytes()
+
+
+def test_tri_areas_are_the_scenes():
+    from radiosity_cl.radiosity import testscenes
+
+    sc = testscenes.cornell_like()
+    assert elements._tri_areas(sc.vertices, sc.triangles).tobytes() == sc.tri_areas().tobytes()
+    rng = np.random.default_rng(9)
+    sc.vertices = rng.standard_normal((500, 3)).astype(np.float32)
+    sc.triangles = rng.integers(0, 500, (2000, 3)).astype(np.int32)
+    assert elements._tri_areas(sc.vertices, sc.triangles).tobytes() == sc.tri_areas().tobytes()
