@@ -70,9 +70,10 @@ def _specials(shape, seed):
 def test_corner_mean_is_numpys_mean_bit_for_bit():
     p = _specials((30000, 3, 3), 7)
     assert elements._corner_mean(p).tobytes() == p.mean(1).tobytes()
-    assert np.signbit(elements._corner_mean(np.full((1, 3, 1), -0.0)))[0, 0] == np.signbit(
-        np.full((1, 3, 1), -0.0).mean(1)
-    )[0, 0]
+    assert (
+        np.signbit(elements._corner_mean(np.full((1, 3, 1), -0.0)))[0, 0]
+        == np.signbit(np.full((1, 3, 1), -0.0).mean(1))[0, 0]
+    )
 
 
 def test_norm_rows_and_column_extremes_are_numpys():
