@@ -418,9 +418,8 @@ def build_elements(
     """
     if elements is not None and element_size is not None:
         raise RadiosityError("give an element count or an element size, not both")
-    ta = _tri_areas(
-        scene.vertices, scene.triangles
-    )  # = scene.tri_areas(); the target and the planner read it
+    # = scene.tri_areas(), once: the target and the planner read it
+    ta = _tri_areas(scene.vertices, scene.triangles)
     a_target = _target_area(scene, elements, element_size, ta)
     follow = split.ENABLED if follow_contacts is None else bool(follow_contacts)
     cache = {}  # what the contact search can reuse between the builds below
