@@ -745,7 +745,12 @@ def test_real_engine_tiny_cornell_bench(tmp_path, monkeypatch):
     dn = {"path+denoise"} if denoise.available()[0] else set()
     assert methods == {"direct", "two-pass", "path", "mitsuba-path"} | dn
     tp = [r for r in doc["rows"] if r["method"] == "two-pass"]
-    assert all(r["seconds"]["form_factors"] > 0 and r["seconds"]["solve"] > 0 and r["rays_per_s"] for r in tp)
+    # the bench's default first pass is the engine's: stochastic Jacobi, whose rays are timed in its
+    # solve (it has no form-factor phase)
+    from radiosity_cl.radiosity import DEFAULT_SOLVER
+
+    assert {r["params"]["solver"] for r in tp} == {DEFAULT_SOLVER} == {"stochastic"}
+    assert all(r["seconds"]["solve"] > 0 and r["rays_per_s"] for r in tp)
     assert {r["elements_actual"] is not None for r in tp} == {True}
     assert {r["reference"]["source"] for r in doc["rows"]} == {"mitsuba"}  # none at 16x16: made and cached
     for r in doc["rows"]:
