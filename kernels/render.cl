@@ -539,9 +539,9 @@ STAGE void direct_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* v
  * the lobes the path continues through. Methods other than path never continue through the
  * diffuse lobe, so indirect diffuse light is counted once, by their own term. */
 /* reichert's secondary ray (indirect_light): where the scene has a non-diffuse surface (elsewhere it
- * would end at the first, taking nothing); the irradiance cache's camera kernel has none */
-#if defined(RCL_METHOD_REICHERT) && !defined(RCL_METHOD_IRRCACHE) && \
-    (defined(RCL_HAS_GLOSSY) || defined(RCL_HAS_SPECULAR))
+ * would end at the first, taking nothing); the irradiance cache's camera kernel has it too (its final
+ * gather, like reichert's, takes B - E only where its rays land straight) */
+#if defined(RCL_METHOD_REICHERT) && (defined(RCL_HAS_GLOSSY) || defined(RCL_HAS_SPECULAR))
 #define RCL_REICHERT_CHAIN 1
 #endif
 
@@ -683,8 +683,8 @@ STAGE int indirect_light(BVH_PARAMS, SCENE_PARAMS, PathState* ps, const Vertex* 
  * a/pi * sum_j (B_j - E_j) F(x -> j) V(x, j) over the non-emitter elements j seen straight from x
  * (the emitters' B - E: nee_reflected); gather_w.w = 1 sorts that into the specular AOV. The path
  * goes on through the glossy and delta lobes.
- * Beside it (not in the irradiance cache's camera kernel, whose final gather stops at the first
- * surface too) one secondary ray over the diffuse lobe carries the light that reaches x by way of a
+ * Beside it (in the irradiance cache's camera kernel too: its final gather also stops at the first
+ * surface) one secondary ray over the diffuse lobe carries the light that reaches x by way of a
  * non-diffuse surface, L (D|S)* S D: at the surface z it lands on it takes nothing (z's emission is
  * the shadow rays', z's B - E the gather's), goes on through z's delta/glossy lobes and takes
  * emission and (B - E)/pi after them (secondary_ray). At a later diffuse vertex y (reached through

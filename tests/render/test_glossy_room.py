@@ -114,14 +114,14 @@ def test_radiosity_methods_match_path(ctx, room, path_mean, solver):
     ref, se_ref = path_mean
     sol = _solution(ctx, room, solver)
     got = {}
-    for method in ("two-pass", "rushmeier", "reichert"):
+    for method in ("two-pass", "rushmeier", "reichert", "irradiance-cache"):
         imgs = [render(ctx, room, method=method, spp=32, solution=sol, seed=s)[0].mean() for s in (1, 2)]
         m = float(np.mean(imgs))
         se = float(abs(imgs[0] - imgs[1]) / 2)  # sd of the mean of two
         got[method] = m
         tol = 4 * np.hypot(se_ref, se) + BIAS * ref
         assert abs(m - ref) <= tol, (method, m, ref, tol)
-    assert len(got) == 3
+    assert len(got) == 4
 
 
 def _luminance(x):
