@@ -189,7 +189,7 @@ class ShootJob(_pool.Job):
         # one in-order queue: each segment's copies, fill and launch are enqueued behind the last
         # segment's read-back, and the host waits once for the piece
         for shot, tables, first, nb in chunk:
-            start, src, rec, env, g, bidirectional, _, seed, iteration, stream = tables
+            start, src, rec = tables[:3]
             if st["shot"] != shot:  # the shot's tables, once per shot on this device
                 cl.enqueue_copy(q, st["start"], start, is_blocking=False)
                 cl.enqueue_copy(q, st["elem"], src, is_blocking=False)
@@ -201,23 +201,7 @@ class ShootJob(_pool.Job):
                 st["kernel"],
                 (padded(nb),),
                 (LOCAL_SIZE,),
-                *dm.bvh.args,
-                *dm.ff_args,
-                dm.tri_element,
-                dm.tri_element_back,
-                st["start"],
-                st["elem"],
-                st["shot_b"],
-                cl.cltypes.make_float4(*(float(x) for x in env)),
-                np.float32(g),
-                np.int32(bool(bidirectional)),
-                np.int32(len(src)),
-                np.uint32(seed & 0xFFFFFFFF),
-                np.uint32(iteration),
-                np.uint32(stream),
-                np.uint32(first),
-                np.int32(nb),
-                st["acc"],
+                *shoot_args(dm, (st["start"], st["elem"], st["shot_b"]), tables, first, nb, st["acc"]),
                 rays=nb,
             )
             out = np.empty((n, 3), np.int64)
@@ -261,6 +245,31 @@ def round_pieces(sizes, devices: int) -> list[list[tuple[int, int, int]]]:
                 segs.append((k, lo - int(ends[k]), hi - lo))
         pieces.append(segs)
     return pieces
+
+
+def shoot_args(dm, buffers, tables, first, nb, acc):
+    """``stochastic_shoot``'s arguments after its sizes (kernels/stochastic.cl), for rays
+    first..first+nb of a shot: *buffers* the device copies of the shot's (start, elem, shot_b)
+    tables, *tables* the shot's plan (``stochastic.Shooter._plan``), *acc* the
+    accumulator. One list for the single-context pass and the pool's members."""
+    _, src, _, env, g, bidirectional, _, seed, iteration, stream = tables
+    return (
+        *dm.bvh.args,
+        *dm.ff_args,
+        dm.tri_element,
+        dm.tri_element_back,
+        *buffers,
+        cl.cltypes.make_float4(*(float(x) for x in env)),
+        np.float32(g),
+        np.int32(bool(bidirectional)),
+        np.int32(len(src)),
+        np.uint32(seed & 0xFFFFFFFF),
+        np.uint32(iteration),
+        np.uint32(stream),
+        np.uint32(first),
+        np.int32(nb),
+        acc,
+    )
 
 
 def shoot_many(shooter, shots):

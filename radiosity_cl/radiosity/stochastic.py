@@ -221,7 +221,7 @@ class Shooter:
     def _trace(self, plan):
         """The shot's signed fixed-point power per element (int64 (N, 3)) on this context's
         queues."""
-        start, src, rec, env, g, bidirectional, n_rays, seed, iteration, stream = plan["tables"]
+        start, src, rec, _, _, _, n_rays, *_ = plan["tables"]
         n = self.mesh.n_elements
         if self.kernel is None:
             ctx, mf = self.ctx, cl.mem_flags
@@ -232,7 +232,7 @@ class Shooter:
             self.src_start = cl.Buffer(ctx.cl, mf.READ_ONLY, max(4 * n, 4))
             self.src_elem = cl.Buffer(ctx.cl, mf.READ_ONLY, max(4 * n, 4))
             self.shot_b = cl.Buffer(ctx.cl, mf.READ_ONLY, max(16 * n, 16))
-        env_arg = cl.cltypes.make_float4(*(float(x) for x in env))
+        buffers = (self.src_start, self.src_elem, self.shot_b)
         q = self.queues[0]
         cl.enqueue_copy(q, self.src_start, start)
         cl.enqueue_copy(q, self.src_elem, src.astype(np.int32))
@@ -250,23 +250,7 @@ class Shooter:
                 self.kernel,
                 (padded(nb),),
                 (LOCAL_SIZE,),
-                *dm.bvh.args,
-                *dm.ff_args,
-                dm.tri_element,
-                dm.tri_element_back,
-                self.src_start,
-                self.src_elem,
-                self.shot_b,
-                env_arg,
-                g,
-                np.int32(bool(bidirectional)),
-                np.int32(len(src)),
-                np.uint32(seed & 0xFFFFFFFF),
-                np.uint32(iteration),
-                np.uint32(stream),
-                np.uint32(first),
-                np.int32(nb),
-                self.acc[k],
+                *_pooled.shoot_args(dm, buffers, plan["tables"], first, nb, self.acc[k]),
                 queue=self.queues[k],
                 rays=nb,
             )
