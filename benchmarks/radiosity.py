@@ -596,6 +596,134 @@ def _print_bathroom(out, ctx, key="bathroom"):
     )
 
 
+def bench_importance(ctx, scene, elements, iterations, seeds, ref_factor=8, floors=(None, 0.1, 1.0)):
+    """View importance (stochastic.solve(view_importance=True)) against rays by power alone, on one
+    mesh: per mode and seed the error of H_indirect that the camera sees (weights rho x the element's
+    share of the image, from a camera pass with its own key and 4x the rays of the solver's),
+    relative RMS against a reference (power-driven, another key, *ref_factor* x the rays per
+    iteration and x the iterations). Efficiency = seconds x error^2 (lower is better; both include
+    the importance pass)."""
+    from radiosity_cl.radiosity import stochastic
+
+    mesh = build_elements(scene, elements=elements)
+    dm = DeviceMesh(ctx, mesh)
+    cam = scene.camera
+    W = stochastic.camera_importance(ctx, mesh, dm, cam, seed=0x7E57, pixels=4 * stochastic.VIEW_PIXELS)
+    w = mesh.rho.astype(np.float64).mean(1) * W
+    R = stochastic.default_rays_per_iteration(mesh.n_elements)
+    t0 = time.perf_counter()
+    ref = stochastic.solve(
+        ctx,
+        mesh,
+        dm,
+        rays_per_iteration=R * ref_factor,
+        seed=999,
+        target_error=None,
+        max_iterations=iterations * ref_factor,
+    )
+    ref_s = time.perf_counter() - t0
+    Hr = ref[2].astype(np.float64).mean(1)
+    den = float((w * Hr * Hr).sum())
+
+    def err(Hi):
+        d = Hi.astype(np.float64).mean(1) - Hr
+        return float(np.sqrt((w * d * d).sum() / den))
+
+    rows = []
+    saved = stochastic.VIEW_FLOOR
+    try:
+        for floor in floors:
+            for seed in seeds:
+                if floor is not None:
+                    stochastic.VIEW_FLOOR = floor
+                t0 = time.perf_counter()
+                _, _, Hi, info = stochastic.solve(
+                    ctx,
+                    mesh,
+                    dm,
+                    rays_per_iteration=R,
+                    seed=seed,
+                    target_error=None,
+                    max_iterations=iterations,
+                    camera=cam,
+                    view_importance=floor is not None,
+                )
+                sec = time.perf_counter() - t0
+                e = err(Hi)
+                rows.append(
+                    dict(
+                        floor=floor,
+                        seed=seed,
+                        seconds=sec,
+                        rays=info["rays"],
+                        err=e,
+                        est_view=info["rel_error_view"],
+                        est=info["rel_error_indirect"],
+                    )
+                )
+    finally:
+        stochastic.VIEW_FLOOR = saved
+    seen = float((W > 0).sum()) / max(mesh.n_elements, 1)
+    return dict(
+        elements=mesh.n_elements,
+        rays_per_iteration=R,
+        iterations=iterations,
+        rows=rows,
+        reference_s=ref_s,
+        seen_share=seen,
+        ref_factor=ref_factor,
+    )
+
+
+def _print_importance(out, ctx, a):
+    smoke = getattr(a, "smoke", False)
+    cases = a.vi_cases or ("cornell:200" if smoke else "cornell:1024,office:1024,bathroom:1024")
+    iters = 3 if smoke else a.vi_iterations
+    seeds = (1,) if smoke else tuple(range(1, a.vi_seeds + 1))
+    print(f"\n## 5. view importance against rays by power ({iters} regular iterations, seeds {list(seeds)})")
+    print(
+        "(error: RMS of H_indirect weighted by rho x each element's share of the image, relative, against "
+        "a power-driven reference of 8x the rays per iteration and 8x the iterations; efficiency = seconds "
+        "(or rays) x error^2, ratio = by-power's / this mode's: > 1 means this mode wins)"
+    )
+    print(
+        "| scene | elements | seen | mode | seconds | rays | error (mean over seeds) | est. view | "
+        "efficiency ratio (seconds) | (rays) |"
+    )
+    print("|---" * 10 + "|")
+    res = out["importance"] = []
+    for case in cases.split(","):
+        name, n = case.split(":")
+        scene = cornell() if name == "cornell" else _load_scene(name)
+        floors = (None, *(float(f) for f in a.vi_floors.split(",")))
+        r = bench_importance(ctx, scene, int(n), iters, seeds, ref_factor=2 if smoke else 8, floors=floors)
+        r["scene"] = name
+        res.append(r)
+        by = {}
+        for row in r["rows"]:
+            by.setdefault(row["floor"], []).append(row)
+        base = base_r = None
+        for floor, rr in by.items():
+            sec = float(np.mean([x["seconds"] for x in rr]))
+            rays = float(np.mean([x["rays"] for x in rr]))
+            e2 = float(np.mean([x["err"] ** 2 for x in rr]))
+            eff, eff_r = sec * e2, rays * e2
+            if floor is None:
+                base, base_r = eff, eff_r
+            ratio = base / eff if eff > 0 else float("nan")
+            ratio_r = base_r / eff_r if eff_r > 0 else float("nan")
+            mode = "power" if floor is None else f"view, floor {floor:g}"
+            ev = [x["est_view"] for x in rr if x["est_view"] is not None]
+            print(
+                f"| {name} | {r['elements']} | {r['seen_share']:.0%} | {mode} | {sec:.2f} | "
+                f"{int(rays)} | {np.sqrt(e2):.2%} | "
+                f"{(np.mean(ev) if ev else float('nan')):.2%} | {ratio:.2f}x | {ratio_r:.2f}x |",
+                flush=True,
+            )
+            for x in rr:
+                x["efficiency_ratio"], x["efficiency_ratio_rays"] = ratio, ratio_r
+
+
 def _load_scene(name):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -618,9 +746,9 @@ def main(argv=None):
     ap.add_argument(
         "--sections",
         default="rays,bandwidth,pass",
-        help="comma-separated subset of rays,bandwidth,pass,stochastic,bathroom (default the first "
-        "three; bathroom: the bathroom's default pass against its BVH build alone, also the last part "
-        "of stochastic)",
+        help="comma-separated subset of rays,bandwidth,pass,stochastic,bathroom,importance (default "
+        "the first three; bathroom: the bathroom's default pass against its BVH build alone, also the "
+        "last part of stochastic; importance: view importance against rays by power)",
     )
     ap.add_argument("--triad-mib", type=int, default=64, help="size of each of the triad's three arrays")
     ap.add_argument(
@@ -646,6 +774,10 @@ def main(argv=None):
         default=1_000_000,
         help="stochastic section: elements of the synthetic memory run (0: skip)",
     )
+    ap.add_argument("--vi-cases", default=None, help="importance section: scene:elements list")
+    ap.add_argument("--vi-iterations", type=int, default=12, help="importance section: regular iterations")
+    ap.add_argument("--vi-seeds", type=int, default=3, help="importance section: seeds per mode")
+    ap.add_argument("--vi-floors", default="0.3,1,3", help="importance section: VIEW_FLOOR values to run")
     ap.add_argument(
         "--st-bathroom",
         type=int,
@@ -669,7 +801,7 @@ def main(argv=None):
     )
     out = {}
     sections = set(a.sections.split(","))
-    known = {"rays", "bandwidth", "pass", "stochastic", "bathroom"}
+    known = {"rays", "bandwidth", "pass", "stochastic", "bathroom", "importance"}
     if sections - known:
         ap.error(f"unknown section(s) {sorted(sections - known)}")
     print(f"# load average at start: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
@@ -683,6 +815,8 @@ def main(argv=None):
         _print_stochastic(out, ctx, a)
     if "bathroom" in sections:
         _print_bathroom(out, ctx)
+    if "importance" in sections:
+        _print_importance(out, ctx, a)
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=2, default=float))
     return 0

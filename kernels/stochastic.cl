@@ -179,3 +179,26 @@ kernel void stochastic_shoot(BVH_PARAMS, FF_PARAMS, EH_PARAMS, global const int*
         }
     }
 }
+
+/* View importance's direct term (Smits, Arvo, Salesin 1992; Bekaert 1999, ch. 6): camera ray gid
+ * lands where a first-pass ray would (element_hit.h: the scene's BVH, the element lookup, the chain
+ * through mirror, glossy and dielectric lobes in RGB) and adds g x the mean of its throughput at each
+ * deposit, fixed point, to channel 0 of the element's accumulator: how much of the image each
+ * element's diffuse radiosity fills. Counter-based as stochastic_shoot: ray gid of (seed, iteration). */
+kernel void stochastic_view(BVH_PARAMS, FF_PARAMS, EH_PARAMS, global const int* ff_tri_element,
+                            global const int* ff_tri_element_back, global const float4* ray_org,
+                            global const float4* ray_dir, const float g, const uint seed,
+                            const uint iteration, const int n_rays, volatile global uint* acc)
+{
+    const int gid = get_global_id(0);
+    if (gid >= n_rays) return;
+    philox4x32_key_t key = {{seed, iteration}};
+    philox4x32_ctr_t c0 = {{(uint)gid, 0x56494557u, 0x534A4331u, 0u}};
+    EhRay st = eh_start(ray_org[gid].xyz, ray_dir[gid].xyz, key, c0);
+    while (st.alive) {
+        const int j = eh_next(BVH_ARGS, EH_ARGS, ff_tri_element, ff_tri_element_back, ff_tri_normal, &st, 0);
+        if (j < 0) break;
+        const float3 T = st.Td;
+        st_deposit(acc, 3 * j, st_fixed(g * ((T.x + T.y + T.z) * (1.0f / 3.0f))));
+    }
+}

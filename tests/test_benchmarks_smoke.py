@@ -141,3 +141,27 @@ def test_strict_runs_raise_on_a_broken_or_missing_script(tmp_path, monkeypatch):
     # not strict (the bench): recorded, the run goes on
     figs = dfg.run_scripts(scripts={"bad": ("bad.py", []), "nojson": ("nojson.py", [])})
     assert "_kernel" in figs["bad"]["error"] and "exit 0" in figs["nojson"]["error"]
+
+
+def test_radiosity_importance_section_smoke(tmp_path):
+    """benchmarks/radiosity.py's view-importance section (not among the device figures' sections)."""
+    js = tmp_path / "vi.json"
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "radiosity.py"), "--smoke", "--sections", "importance"]
+        + ["--json", str(js)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    import json
+
+    (res,) = json.loads(js.read_text())["importance"]
+    modes = {row["floor"] for row in res["rows"]}
+    assert None in modes and len(modes) >= 2
+    for row in res["rows"]:
+        assert np.isfinite(row["err"]) and row["err"] > 0 and row["rays"] > 0
+        mode = "power" if row["floor"] is None else f"view, floor {row['floor']:g}"
+        assert f"| {res['scene']} | {res['elements']} | " in r.stdout and f"| {mode} |" in r.stdout
+        assert f"{row['efficiency_ratio']:.2f}x | {row['efficiency_ratio_rays']:.2f}x |" in r.stdout

@@ -323,6 +323,7 @@ def solve(
     mesh=None,
     time_budget=None,
     adaptive=False,
+    view_importance=False,
 ) -> Solution:
     """Run the radiosity pass on *scene* and return a :class:`Solution`.
 
@@ -336,7 +337,8 @@ def solve(
     device => identical result). *adaptive*: solve first on a mesh of ``1 - ADAPTIVE_SHARE`` of
     the element count, refine where that solution varies most between neighbours
     (its reflected indirect light, ``geometry.refine``) up to the count, and solve on the
-    refined mesh.
+    refined mesh. *view_importance* (stochastic): rays where the scene's camera looks (Bekaert's
+    view importance, ``stochastic`` module doc).
     """
     solver = default_solver(scene) if solver is None else solver
     if solver not in SOLVERS:
@@ -362,7 +364,10 @@ def solve(
             target_error=target_error,
             time_budget=time_budget,
             max_iterations=max_iterations,
+            view_importance=view_importance,
         )
+    if view_importance:
+        raise RadiosityError(f"view importance needs the stochastic solver (solver {solver!r})")
     if time_budget is not None:
         raise RadiosityError(f"a time budget needs the stochastic solver (solver {solver!r} has none)")
     t_all = time.perf_counter()

@@ -55,6 +55,12 @@ def add_arguments(p):
         help="stochastic: stop the iterations before this many seconds of solve",
     )
     p.add_argument(
+        "--view-importance",
+        action="store_true",
+        help="stochastic: shoot rays by power x view importance, where the scene's camera looks "
+        "(Bekaert); the stop's estimated error is then weighted by the image",
+    )
+    p.add_argument(
         "--tolerance", type=float, default=None, help="Jacobi relative error bound to stop at (1e-4)"
     )
     p.add_argument(
@@ -84,6 +90,8 @@ def check_arguments(args):
             raise RadiosityError(f"--time must be > 0 seconds (got {args.time_budget})")
         if args.solver not in (None, "stochastic"):
             raise RadiosityError("--time needs --solver stochastic")
+    if getattr(args, "view_importance", False) and args.solver not in (None, "stochastic"):
+        raise RadiosityError("--view-importance needs --solver stochastic")
 
 
 def run(args) -> int:
@@ -124,6 +132,8 @@ def run(args) -> int:
         kw["shoot_fraction"] = args.shoot_fraction
     if args.time_budget is not None:
         kw["time_budget"] = args.time_budget
+    if args.view_importance:
+        kw["view_importance"] = True
     sol = api.solve(ctx, scene, **kw)
     sol.save(args.output)
     s = sol.stats

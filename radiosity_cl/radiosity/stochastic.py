@@ -46,8 +46,17 @@ Variance reduction, measured on the Cornell box at 1085 elements (rays x true er
 - sources picked by power plus a share by area (a defensive mixture, lambda x the mean power per
   area x the area): 1.02 at lambda 0.5, 1.06 at 2, 1.40 at 100 (by area alone), against 0.98 by
   power alone. Lost; not kept.
-- view importance (Bekaert's, rays where the camera looks): not built; the bench's error measure
-  has no camera.
+- *view_importance* (option, off by default; Smits, Arvo, Salesin 1992; Bekaert 1999, ch. 6): rays
+  where the camera looks. Before the shots, camera rays traced as first-pass rays (through mirrors,
+  glass and glossy lobes) give each element's share W_j of the image (:func:`camera_importance`),
+  and a few Jacobi shots of the adjoint equation on the same shooter give V_i, the share of the
+  image a unit of power shot from i reaches (:func:`_view_importance`); every shot then picks its
+  sources by power x (V + ``VIEW_FLOOR`` x the mean V), the floor keeping every element with
+  power to shoot sampled (no element's estimate is biased, seen or not). The kernel's weights are
+  the selection probabilities whatever they are, so nothing else changes. The stop's estimate is
+  then weighted by what the camera sees (rho x W: ``rel_error_view``). Measured by
+  ``benchmarks/radiosity.py --sections importance`` (the error of H_indirect weighted by the image,
+  against a reference 64x the rays): see benchmarks/README.md.
 
 Estimated error (stats ``rel_error_indirect``): per element the standard error of the mean of the
 luminance of its H_indirect iterates, ``s_j^2 / M`` times the integrated autocorrelation time
@@ -120,6 +129,17 @@ BIDIRECTIONAL = True
 CONTROL_VARIATE = False
 #: with a control variate, every element's selection weight is at least this x beta x its area
 CV_FLOOR = 0.1
+#: view importance (option, off by default; module doc): camera rays for its direct term (a film of
+#: about this many pixels with the camera's aspect, one jittered ray each)
+VIEW_PIXELS = 1 << 14
+#: Jacobi shots of the importance's propagation, each of this fraction of a regular iteration's rays
+VIEW_ITERATIONS, VIEW_RAY_FRACTION = 4, 0.25
+#: an element's selection weight is its power x (its importance + this x the mean importance): a
+#: defensive floor, so that no element with power to shoot goes unsampled (the estimate stays
+#: unbiased for every element, not only for what the camera sees)
+VIEW_FLOOR = 0.1
+#: the importance's own counter stream and its shots' Philox iterations (apart from the solve's)
+STREAM_VIEW, VIEW_ITERATION0 = 2, 1 << 30
 
 
 def default_rays_per_iteration(n_elements: int) -> int:
@@ -146,6 +166,8 @@ class Shooter:
         self.kernel = None  # the program and buffers of this context, made by the first _trace (a
         # pool's members shoot with their own, radiosity/pooled.py, and this context needs none)
         self.area = np.asarray(mesh.area, np.float64)
+        #: per-element factor of the selection weight (view importance), or None: by power alone
+        self.view_weight = None
         self.rays = 0
         self.seconds = 0.0
 
@@ -190,6 +212,8 @@ class Shooter:
             w = (np.abs(b).mean(1) + CV_FLOOR * float(beta.mean())) * self.area
         else:
             w = b.mean(1) * self.area
+        if self.view_weight is not None:
+            w = w * self.view_weight
         src = np.flatnonzero(w > 0)
         if len(src) == 0 or n_rays <= 0:
             return None
@@ -261,6 +285,102 @@ class Shooter:
             cl.enqueue_copy(qq, out, acc)
             total += out  # two's complement: wraps as the device's sums do
         return total
+
+
+def camera_rays(camera, pixels=VIEW_PIXELS, seed=0):
+    """One jittered ray per pixel of a film of about *pixels* pixels with *camera*'s aspect, in the
+    render frame: (origins, directions) float32 (n, 4) each (pinhole at the lens centre: a thin
+    lens's defocus moves the importance by less than its noise)."""
+    aspect = camera.width / camera.height
+    w = max(1, round(math.sqrt(pixels * aspect)))
+    h = max(1, round(pixels / w))
+    cam = camera.for_image(w, h)
+    rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0x56494557])
+    py, px = np.mgrid[0:h, 0:w]
+    jx, jy = rng.random((2, h, w))
+    o, d = cam.generate_ray((px + jx).ravel(), (py + jy).ravel())
+    n = d.shape[0]
+    org = np.zeros((n, 4), np.float32)
+    dirs = np.zeros((n, 4), np.float32)
+    org[:, :3] = np.broadcast_to(o, (n, 3))
+    dirs[:, :3] = d
+    return org, dirs
+
+
+def camera_importance(ctx, mesh, device_mesh, camera, seed=0, pixels=VIEW_PIXELS, int64=None):
+    """W (float64 (N,)): the share of the image whose first diffuse deposit is each element, from
+    :func:`camera_rays` traced as first-pass rays (kernels/stochastic.cl ``stochastic_view``:
+    through mirrors, glass and glossy lobes, weighted by the chain's throughput). Sums to the share
+    of the image that lands on diffuse surfaces."""
+    N = mesh.n_elements
+    org, dirs = camera_rays(camera, pixels, seed)
+    n = len(org)
+    int64 = int64_atomics(ctx) if int64 is None else bool(int64)
+    prog = ctx.program("stochastic.cl", scene=mesh.scene, defines={"RCL_INT64_ATOMICS": 1} if int64 else {})
+    kern = cl.Kernel(prog, "stochastic_view")
+    mf = cl.mem_flags
+    b_o = cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=org)
+    b_d = cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=dirs)
+    acc = cl.Buffer(ctx.cl, mf.READ_WRITE, max(24 * N, 24))
+    cl.enqueue_fill_buffer(ctx.queue, acc, np.zeros(1, np.uint64), 0, max(24 * N, 24))
+    g = float(VIEW_FIXED)
+    dm = device_mesh
+    ctx.launch(
+        "stochastic_view",
+        kern,
+        (padded(n),),
+        (LOCAL_SIZE,),
+        *dm.bvh.args,
+        *dm.ff_args,
+        dm.tri_element,
+        dm.tri_element_back,
+        b_o,
+        b_d,
+        np.float32(g),
+        np.uint32(seed & 0xFFFFFFFF),
+        np.uint32(VIEW_ITERATION0),
+        np.int32(n),
+        acc,
+        rays=n,
+    )
+    out = np.empty((N, 3), np.int64)
+    cl.enqueue_copy(ctx.queue, out, acc)
+    return out[:, 0].astype(np.float64) / (g * n)
+
+
+#: fixed-point scale of the camera pass's deposits (a chain's throughput of up to 2^15 fits an int)
+VIEW_FIXED = 1 << 16
+
+
+def _view_importance(sh, W, rho, rays, seed, iterations=VIEW_ITERATIONS):
+    """V (float64 (N,)): the share of the image that a unit of power shot from each element reaches,
+    by the adjoint of the radiosity equation (Smits, Arvo, Salesin 1992; Bekaert 1999, ch. 6),
+    ``V_i = sum_j F_ij rho_j (W_j / A_j + V_j)``: power arriving at j becomes j's radiosity
+    (rho_j / A_j of it per area), which the camera sees in W_j of the image and which j reflects on.
+    Estimated by *iterations* Jacobi shots of *rays* rays on the solve's own shooter *sh*:
+    shooting the radiosity X_j = rho_j (W_j / A_j + V_j) delivers ``sum_j F_ji A_j X_j = A_i V_i``
+    to i (reciprocity), with bidirectional lines."""
+    A = sh.area
+    Ainv = np.where(A > 0, 1.0 / np.where(A > 0, A, 1.0), 0.0)
+    r = np.asarray(rho, np.float64).mean(1)
+    direct = r * W * Ainv
+    V = np.zeros_like(direct)
+    for k in range(int(iterations)):
+        X = direct + r * V
+        got = sh.shoot(np.repeat(X[:, None], 3, 1), rays, seed, VIEW_ITERATION0 + 1 + k, STREAM_VIEW, True)
+        V = got.mean(1) * Ainv
+    return V
+
+
+def view_selection_weight(V, area, floor=None):
+    """The selection weight's factor per element: V + *floor* x the area-weighted mean of V (module
+    doc), or None where no element's power reaches the image (then power alone)."""
+    floor = VIEW_FLOOR if floor is None else float(floor)
+    A = np.asarray(area, np.float64)
+    mean = float((A * V).sum() / A.sum()) if A.sum() > 0 else 0.0
+    if not mean > 0:
+        return None
+    return V + floor * mean
 
 
 #: lags of the pooled autocorrelation of the iterates (the integrated autocorrelation time)
@@ -364,9 +484,13 @@ def solve(
     bidirectional=BIDIRECTIONAL,
     control_variate=CONTROL_VARIATE,
     H_lights=None,
+    camera=None,
+    view_importance=False,
 ):
     """Stochastic Jacobi on *mesh* (see the module doc); *H_lights*: the non-area lights' direct
-    irradiance per element (N, 3), or None. Returns ``(B, H_direct, H_indirect, info)``
+    irradiance per element (N, 3), or None; *view_importance*: rays by power x importance for
+    *camera* (module doc; the estimated error that stops the solve is then weighted by what the
+    camera sees, ``rel_error_view``). Returns ``(B, H_direct, H_indirect, info)``
     (float32 (N, 3) each); info has ``iterations`` (regular), ``incremental_shots``, ``rays``,
     ``rel_error_indirect``, ``rel_errors`` (per element), ``autocorrelation_time``, ``stop``
     (``target_error`` | ``time_budget`` | ``max_iterations``), ``device_bytes_per_element``,
@@ -400,6 +524,14 @@ def solve(
         return [(E, r, seed, k, STREAM_EMITTED | m, False, None) for m in (KEEP_DIRECT, KEEP_EXT)]
 
     t0 = time.perf_counter()
+    W = None
+    if view_importance:
+        if camera is None:
+            raise RadiosityError("view importance needs a camera (the scene has none)")
+        dmv = device_mesh if device_mesh is not None else DeviceMesh(ctx, mesh)
+        W = camera_importance(ctx, mesh, dmv, camera, seed=seed, int64=sh.int64)
+        V = _view_importance(sh, W, rho, max(1, round(R * VIEW_RAY_FRACTION)), seed)
+        sh.view_weight = view_selection_weight(V, A)
     it = 0  # the Philox key's iteration: one per shot
     P_area = float((A[:, None] * E).mean(1).sum())
     # the power the elements emit or reflect first from the non-area lights (module doc)
@@ -431,6 +563,10 @@ def solve(
     # 2. regular iterations, averaged
     S = np.zeros((N, 3))
     track = ErrorTracker(A)
+    # the error the camera sees: each element's H_indirect weighted by its share of the image x rho
+    view_w = None if W is None else rho.mean(1) * W
+    track_view = None if view_w is None or not (view_w > 0).any() else ErrorTracker(view_w)
+    err_view = float("inf")
     M = 0
     rel, err, tau = np.full(N, np.nan), float("inf"), 1.0
     residuals = []
@@ -455,13 +591,18 @@ def solve(
         Hd_rays += R_e
         S += Hi_k
         track.add(luminance(Hi_k))
+        if track_view is not None:
+            track_view.add(luminance(Hi_k))
         M += 1
         Hd_prev, Hi_prev = (Hd_k + Hx_k if direct_share is None else (Hd_sum + Hx_sum) / Hd_rays) + H_L, Hi_k
         if M >= 2:
             rel, err, tau = track.estimate()
+            if track_view is not None:
+                err_view = track_view.estimate()[1]
         residuals.append(err)
         now = time.perf_counter()
-        if M >= min_iterations and target_error is not None and err <= target_error:
+        err_stop = err if track_view is None else err_view
+        if M >= min_iterations and target_error is not None and err_stop <= target_error:
             stop = "target_error"
             break
         if time_budget is not None and M >= 2 and (now - t0) + (now - t_loop) / M > time_budget:
@@ -479,6 +620,8 @@ def solve(
         "rays": sh.rays,
         "rays_per_iteration": R,
         "rel_error_indirect": float(err),
+        "rel_error_view": None if track_view is None else float(err_view),
+        "view_importance": bool(view_importance),
         "rel_errors": rel,
         "autocorrelation_time": float(tau),
         "stop": stop,
@@ -504,6 +647,7 @@ def solve_scene(
     target_error=0.05,
     time_budget=None,
     max_iterations=DEFAULT_MAX_ITERATIONS,
+    view_importance=False,
 ):
     """``api.solve(..., solver="stochastic")``: mesh, device mesh, :func:`solve`, Solution (no pilot and
     no form factors: *rays_per_element* x elements is the rays per iteration)."""
@@ -552,6 +696,8 @@ def solve_scene(
         time_budget=time_budget,
         max_iterations=max_iterations,
         H_lights=H_lights,
+        camera=getattr(scene, "camera", None),
+        view_importance=view_importance,
     )
     timings["solve"] = time.perf_counter() - t0
     timings["trace"] = info["trace_seconds"]
