@@ -56,7 +56,10 @@ Variance reduction, measured on the Cornell box at 1085 elements (rays x true er
   the selection probabilities whatever they are, so nothing else changes. The stop's estimate is
   then weighted by what the camera sees (rho x W: ``rel_error_view``). Measured by
   ``benchmarks/radiosity.py --sections importance`` (the error of H_indirect weighted by the image,
-  against a reference 64x the rays): see benchmarks/README.md.
+  against a reference 64x the rays; rays x error^2, by power / by importance): Cornell box 0.93x,
+  office 1.38x (floor 1; 1.25x at 0.3, 1.04x at 3), bathroom 0.78x (its quarter in view is lit
+  through the unseen rest, and the importance's own noise adds to the selection's). Not the
+  default for that reason.
 
 Estimated error (stats ``rel_error_indirect``): per element the standard error of the mean of the
 luminance of its H_indirect iterates, ``s_j^2 / M`` times the integrated autocorrelation time
@@ -137,7 +140,7 @@ VIEW_ITERATIONS, VIEW_RAY_FRACTION = 4, 0.25
 #: an element's selection weight is its power x (its importance + this x the mean importance): a
 #: defensive floor, so that no element with power to shoot goes unsampled (the estimate stays
 #: unbiased for every element, not only for what the camera sees)
-VIEW_FLOOR = 0.1
+VIEW_FLOOR = 1.0
 #: the importance's own counter stream and its shots' Philox iterations (apart from the solve's)
 STREAM_VIEW, VIEW_ITERATION0 = 2, 1 << 30
 
