@@ -266,6 +266,15 @@ class WorkerDied(DeviceError):
     """A pool member's worker process ended (killed, crashed) while it had a chunk."""
 
 
+#: why a worker that dies before its first reply usually did: spawn runs the main module again in
+#: the worker, and a script that makes its multi-device context at top level starts a pool there
+START_UP_HINT = (
+    " before its first reply: if the caller is a script, it must make a multi-device Context under "
+    '`if __name__ == "__main__":` (the pool\'s workers are spawned processes, which import the main '
+    "module again; see the worker's own error above)"
+)
+
+
 class _ProcessMember:
     """A device in a worker process of its own (one core or more, pinned), spoken to over a pipe
     by one thread at a time (``_lock``)."""
@@ -280,6 +289,7 @@ class _ProcessMember:
         self._sent: set = set()
         self._proc = None
         self._conn = None
+        self._answered = False  # the current worker has replied once (it got through its start-up)
         self._lock = threading.Lock()
 
     def _ensure(self):
@@ -296,6 +306,7 @@ class _ProcessMember:
             theirs.close()
             self._proc, self._conn = proc, mine
             self._sent.clear()
+            self._answered = False
 
     def _call(self, name: str, *args, job: Job | None = None):
         """The worker's reply to *name(*args)*; with *job*, the args start with the job's key and
@@ -308,8 +319,13 @@ class _ProcessMember:
                 self._conn.send((name, args))
                 ok, value = self._conn.recv()
             except (EOFError, OSError) as exc:
+                started = self._answered
                 code = self._drop()
-                raise WorkerDied(f"worker process ended (exit code {code}): {type(exc).__name__}") from exc
+                hint = "" if started else START_UP_HINT
+                raise WorkerDied(
+                    f"worker process ended (exit code {code}): {type(exc).__name__}{hint}"
+                ) from exc
+            self._answered = True
             if job is not None and ok:
                 self._sent = {job.key}  # set up there (a failed call sends it again: harmless)
         if not ok:
