@@ -4,9 +4,10 @@ Why: every shape becomes a triangle mesh before the scene is assembled; this mod
 geometry that comes out of each plugin and the file formats' failure modes (numerics.md,
 "trimesh behaviour on bad inputs"): trimesh misreads relative OBJ indices, accepts ``f 0 1 2``,
 returns a PointCloud for points without faces, reads a truncated PLY silently short and raises
-a bare IndexError for out-of-range indices. So OBJ is parsed here (small, exact, with line
-numbers) and PLY goes through trimesh (``process=False``) behind a header check that bounds
-every count by the file size before anything is allocated.
+a bare IndexError for out-of-range indices, and its import alone costs ~1.5 s. So OBJ and PLY
+are parsed here with numpy (small, exact, with line numbers); PLY behind a header check that
+bounds every count by the file size before anything is allocated, giving the arrays trimesh
+(``process=False``) gives on the files it reads right (tests/host/test_ply_reader.py).
 
 Primitive conventions follow Mitsuba 3 (checked against it in tests/host/test_scene_mitsuba.py):
 rectangle [-1,1]^2 at z=0 facing +z, cube [-1,1]^3 (Mitsuba's 24-vertex layout), sphere of
@@ -449,6 +450,13 @@ _PLY_SIZES = {
 
 def ply_header(path: Path, data_size: int, head: bytes):
     """Parse and bound a PLY header. Returns (format, {element: (count, [props])}, header_bytes)."""
+    fmt, elements, header_len = _ply_header(path, data_size, head)
+    return fmt, {n: (c, [p[1] for p in props]) for n, (c, props) in elements.items()}, header_len
+
+
+def _ply_header(path: Path, data_size: int, head: bytes):
+    """:func:`ply_header` with each property as (kind, name, size, item size, [type names]), the
+    elements in file order."""
     end = head.find(b"end_header")
     if not head.startswith(b"ply") or end < 0:
         raise SceneError(path, "not a PLY file (no 'ply' magic or no 'end_header' in the first 64 KiB)")
@@ -487,9 +495,9 @@ def ply_header(path: Path, data_size: int, head: bytes):
             if len(parts) >= 5 and parts[1] == "list":
                 if parts[2] not in _PLY_SIZES or parts[3] not in _PLY_SIZES:
                     raise SceneError(path, f"unknown PLY type in {raw!r}", line=lineno)
-                current[1].append(("list", parts[4], _PLY_SIZES[parts[2]], _PLY_SIZES[parts[3]]))
+                current[1].append(("list", parts[4], _PLY_SIZES[parts[2]], _PLY_SIZES[parts[3]], parts[2:4]))
             elif len(parts) == 3 and parts[1] in _PLY_SIZES:
-                current[1].append(("scalar", parts[2], _PLY_SIZES[parts[1]], 0))
+                current[1].append(("scalar", parts[2], _PLY_SIZES[parts[1]], 0, parts[1:2]))
             else:
                 raise SceneError(path, f"bad property line {raw!r}", line=lineno)
         else:
@@ -506,7 +514,7 @@ def ply_header(path: Path, data_size: int, head: bytes):
                 per = 8  # "3 0 1 2\n"
         else:
             per = 0
-            for kind, _, a, b in props:
+            for kind, _, a, b, _ in props:
                 per += a if kind == "scalar" else a + (3 * b if name == "face" else 0)
         need += count * per
     if need > body:
@@ -516,7 +524,7 @@ def ply_header(path: Path, data_size: int, head: bytes):
             f"truncated PLY: the header claims {claims}, which needs at least {need} bytes, "
             f"but the file has {body} bytes after the header",
         )
-    return fmt, {n: (elements[n][0], [p[1] for p in elements[n][1]]) for n in order}, header_len
+    return fmt, {n: (elements[n][0], elements[n][1]) for n in order}, header_len
 
 
 def check_ascii_ply_faces(path: Path, elements: dict, header_len: int):
@@ -546,42 +554,264 @@ def check_ascii_ply_faces(path: Path, elements: dict, header_len: int):
             )
 
 
-def load_ply(path: Path) -> LocalMesh:
-    import trimesh  # noqa: PLC0415 (seconds to import; only PLY files need it)
+#: PLY scalar types as numpy type codes (byte order added per file)
+_PLY_NUMPY = {
+    "char": "i1",
+    "int8": "i1",
+    "uchar": "u1",
+    "uint8": "u1",
+    "short": "i2",
+    "int16": "i2",
+    "ushort": "u2",
+    "uint16": "u2",
+    "int": "i4",
+    "int32": "i4",
+    "uint": "u4",
+    "uint32": "u4",
+    "float": "f4",
+    "float32": "f4",
+    "double": "f8",
+    "float64": "f8",
+}
 
+#: per-vertex texture coordinate names, in the order they are looked for (trimesh's order)
+_PLY_UV_NAMES = (("texture_u", "texture_v"), ("u", "v"), ("s", "t"))
+
+#: names of the face element's index list (any other name works when it is the only property)
+_PLY_INDEX_NAMES = ("vertex_index", "vertex_indices")
+
+
+def _ply_binary(path, fmt, elements, data: memoryview):
+    """The elements of a binary PLY body: per element {property: values}; a scalar property's
+    values are an array (count,), a list property's a pair (list lengths (count,) int64, all
+    items flat)."""
+    bo = "<" if fmt == "binary_little_endian" else ">"
+    out, off = {}, 0
+    for name, (count, props) in elements.items():
+        if all(p[0] == "scalar" for p in props):
+            dt = np.dtype([(f"p{k}", bo + _PLY_NUMPY[p[4][0]]) for k, p in enumerate(props)])
+            if off + count * dt.itemsize > len(data):
+                raise SceneError(path, f"truncated PLY: the data ends inside the {name!r} element")
+            rec = np.frombuffer(data, dt, count, off)
+            off += count * dt.itemsize
+            out[name] = {p[1]: rec[f"p{k}"] for k, p in enumerate(props)}
+            continue
+        got, off = _ply_binary_lists(path, name, count, props, bo, data, off)
+        out[name] = got
+    return out
+
+
+def _ply_binary_lists(path, name, count, props, bo, data, off):
+    """An element with list properties, at byte *off*: (values as :func:`_ply_binary` gives,
+    the offset after it). Lists of one length throughout (all triangles, all quads) are read as
+    fixed records; others row by row."""
+    cols = {}
+    if count == 0:
+        for p in props:
+            cols[p[1]] = np.zeros(0) if p[0] == "scalar" else (np.zeros(0, np.int64), np.zeros(0, np.int64))
+        return cols, off
+    # the list lengths of the first row, then one record type for all rows with them
+    fields, pos = [], off
+    for k, p in enumerate(props):
+        if p[0] == "scalar":
+            fields.append((f"p{k}", bo + _PLY_NUMPY[p[4][0]]))
+            pos += p[2]
+            continue
+        cdt = np.dtype(bo + _PLY_NUMPY[p[4][0]])
+        if pos + cdt.itemsize > len(data):
+            raise SceneError(path, f"truncated PLY: the data ends inside the {name!r} element")
+        n = int(np.frombuffer(data, cdt, 1, pos)[0])
+        if n < 0:
+            raise SceneError(path, f"{name} 0: negative list length {n}")
+        fields.append((f"c{k}", cdt))
+        fields.append((f"p{k}", bo + _PLY_NUMPY[p[4][1]], (n,)))
+        pos += cdt.itemsize + n * p[3]
+    dt = np.dtype(fields)
+    if off + count * dt.itemsize <= len(data):
+        rec = np.frombuffer(data, dt, count, off)
+        uniform = all(
+            bool((rec[f"c{k}"] == dt[f"p{k}"].shape[0]).all()) for k, p in enumerate(props) if p[0] == "list"
+        )
+        if uniform:
+            for k, p in enumerate(props):
+                v = rec[f"p{k}"]
+                if p[0] == "scalar":
+                    cols[p[1]] = v
+                else:
+                    n = dt[f"p{k}"].shape[0]
+                    cols[p[1]] = (np.full(count, n, np.int64), v.reshape(-1))
+            return cols, off + count * dt.itemsize
+    # lists of different lengths (triangles and quads mixed): row by row
+    import struct  # noqa: PLC0415
+
+    vals = {p[1]: [] for p in props}
+    lens = {p[1]: [] for p in props if p[0] == "list"}
+    for row in range(count):
+        for p in props:
+            code = np.dtype(_PLY_NUMPY[p[4][0]]).char
+            try:
+                (v,) = struct.unpack_from(bo + code, data, off)
+                off += p[2]
+                if p[0] == "scalar":
+                    vals[p[1]].append(v)
+                    continue
+                if v < 0:
+                    raise SceneError(path, f"{name} {row}: negative list length {v}")
+                icode = np.dtype(_PLY_NUMPY[p[4][1]]).char
+                vals[p[1]].extend(struct.unpack_from(f"{bo}{v}{icode}", data, off))
+                lens[p[1]].append(v)
+                off += v * p[3]
+            except struct.error:
+                raise SceneError(path, f"truncated PLY: the data ends inside {name} {row}") from None
+    for p in props:
+        t = np.dtype(_PLY_NUMPY[p[4][0 if p[0] == "scalar" else 1]])
+        v = np.array(vals[p[1]], t)
+        cols[p[1]] = v if p[0] == "scalar" else (np.array(lens[p[1]], np.int64), v)
+    return cols, off
+
+
+def _ply_ascii(path, elements, header_lines: int, text: str):
+    """The elements of an ASCII PLY body (as :func:`_ply_binary` gives them): one line per
+    element, values parsed as float64 and cast to the property's type (what trimesh does)."""
+    lines = text.splitlines()
+    out, row0 = {}, 0
+    for name, (count, props) in elements.items():
+        rows = [ln.split() for ln in lines[row0 : row0 + count]]
+        if len(rows) < count:
+            what = {"vertex": "vertices", "face": "faces"}.get(name, f"{name} elements")
+            raise SceneError(
+                path, f"truncated PLY: the header claims {count} {what} but {len(rows)} were read"
+            )
+        cols = {}
+        if all(p[0] == "scalar" for p in props):
+            bad = [i for i, r in enumerate(rows) if len(r) != len(props)]
+            if bad:
+                i = bad[0]
+                raise SceneError(
+                    path,
+                    f"{name} {i}: expected {len(props)} values, the line holds {len(rows[i])}",
+                    line=header_lines + row0 + i + 1,
+                )
+            flat = _ascii_numbers(path, [t for r in rows for t in r], header_lines + row0 + 1)
+            table = flat.reshape(count, len(props))
+            for k, p in enumerate(props):
+                cols[p[1]] = table[:, k].astype(_PLY_NUMPY[p[4][0]])
+        else:
+            cols = _ply_ascii_lists(path, name, rows, props, header_lines + row0 + 1)
+        out[name] = cols
+        row0 += count
+    return out
+
+
+def _ascii_numbers(path, tokens, line):
+    try:
+        return np.array(tokens, np.float64)
+    except ValueError as exc:
+        raise SceneError(path, f"not a number in the PLY body ({exc})", line=line) from None
+
+
+def _ply_ascii_lists(path, name, rows, props, first_line):
+    vals = {p[1]: [] for p in props}
+    lens = {p[1]: [] for p in props if p[0] == "list"}
+    for i, r in enumerate(rows):
+        pos = 0
+        for p in props:
+            if p[0] == "scalar":
+                vals[p[1]].append(r[pos] if pos < len(r) else "x")
+                pos += 1
+                continue
+            n = r[pos] if pos < len(r) else ""
+            if not n.isdigit():
+                raise SceneError(
+                    path, f"{name} {i}: expected a list length, got {n[:40]!r}", line=first_line + i
+                )
+            n = int(n)
+            if pos + 1 + n > len(r):
+                raise SceneError(
+                    path,
+                    f"{name} {i}: the list length says {n} values but the line holds {len(r) - pos - 1}",
+                    line=first_line + i,
+                )
+            vals[p[1]].extend(r[pos + 1 : pos + 1 + n])
+            lens[p[1]].append(n)
+            pos += 1 + n
+    cols = {}
+    for p in props:
+        v = _ascii_numbers(path, vals[p[1]], first_line).astype(
+            _PLY_NUMPY[p[4][0 if p[0] == "scalar" else 1]]
+        )
+        cols[p[1]] = v if p[0] == "scalar" else (np.array(lens[p[1]], np.int64), v)
+    return cols
+
+
+def _ply_triangles(path, lens, flat):
+    """Triangles of faces given as list lengths and their indices, flat: triangles as they are,
+    quads split (0, 1, 2), (2, 3, 0), larger polygons fanned from their first corner; in
+    trimesh's order (the triangles, the quads' first halves, their second halves, the fans)."""
+    lens = np.asarray(lens, np.int64)
+    flat = np.asarray(flat, np.int64)
+    short = np.flatnonzero(lens < 3)
+    if len(short):
+        i = int(short[0])
+        raise SceneError(path, f"face {i} has {int(lens[i])} vertex indices (a face needs at least 3)")
+    if len(lens) and (lens == lens[0]).all() and lens[0] in (3, 4):
+        F = flat.reshape(len(lens), int(lens[0]))
+        return F if lens[0] == 3 else np.concatenate([F[:, [0, 1, 2]], F[:, [2, 3, 0]]])
+    start = np.r_[0, np.cumsum(lens)[:-1]]
+    tri = start[lens == 3][:, None] + np.arange(3)
+    quad = flat[start[lens == 4][:, None] + np.arange(4)]
+    big = np.flatnonzero(lens > 4)
+    fan_face = np.repeat(big, lens[big] - 2)  # one row per fan triangle
+    k = np.arange(len(fan_face)) - np.repeat(np.r_[0, np.cumsum(lens[big] - 2)[:-1]], lens[big] - 2)
+    s = start[fan_face]
+    fans = np.stack([flat[s], flat[s + 1 + k], flat[s + 2 + k]], 1)
+    parts = [flat[tri].reshape(-1, 3), quad[:, [0, 1, 2]], quad[:, [2, 3, 0]], fans]
+    return np.concatenate([x.reshape(-1, 3) for x in parts])
+
+
+def load_ply(path: Path) -> LocalMesh:
+    """A PLY mesh (binary either byte order, or ASCII): vertex x y z, optional nx ny nz, optional
+    texture coordinates (texture_u texture_v, u v or s t), faces as index lists of any integer
+    type (see :func:`_ply_triangles`). Read with numpy; the arrays are those trimesh's loader
+    (``process=False``) gives on the files it reads right (float32 values as float64, uvs 0 on
+    vertices no face uses)."""
     path = Path(path)
     try:
-        size = path.stat().st_size
         with open(path, "rb") as fh:
-            head = fh.read(MAX_PLY_HEADER)
+            raw = fh.read()
     except OSError as exc:
         raise SceneError(path, f"cannot read mesh file: {exc.strerror or exc}") from None
-    fmt, elements, header_len = ply_header(path, size, head)
+    head = raw[:MAX_PLY_HEADER]
+    fmt, elements, header_len = _ply_header(path, len(raw), head)
+    names = {n: (c, [p[1] for p in props]) for n, (c, props) in elements.items()}
     if fmt == "ascii":
-        check_ascii_ply_faces(path, elements, header_len)
+        check_ascii_ply_faces(path, names, header_len)
     if "vertex" not in elements:
         raise SceneError(path, "PLY file has no 'vertex' element")
-    nv, vprops = elements["vertex"]
+    nv, vprops = names["vertex"]
     nf = elements.get("face", (0, []))[0]
     if nv == 0 and nf == 0:
         raise SceneError(path, "the mesh yields no triangles (empty PLY: 0 vertices, 0 faces)")
     if nf == 0:
         raise SceneError(path, f"the mesh yields no triangles ({nv} vertices but no faces)")
-    try:
-        mesh = trimesh.load(str(path), file_type="ply", process=False, force=None)
-    except Exception as exc:  # trimesh raises many kinds; all mean "bad file"
-        raise SceneError(path, f"cannot read PLY: {type(exc).__name__}: {exc}") from None
-    faces = getattr(mesh, "faces", None)
-    if faces is None or len(faces) == 0:
-        raise SceneError(
-            path, f"the mesh yields no triangles ({len(getattr(mesh, 'vertices', []))} vertices but no faces)"
-        )
-    V = np.asarray(mesh.vertices, np.float64).reshape(-1, 3)
-    F = np.asarray(faces, np.int64).reshape(-1, 3)
-    if len(V) != nv:
-        raise SceneError(path, f"truncated PLY: the header claims {nv} vertices but {len(V)} were read")
-    if len(F) < nf:
-        raise SceneError(path, f"truncated PLY: the header claims {nf} faces but {len(F)} were read")
+    for axis in "xyz":
+        if axis not in vprops:
+            raise SceneError(path, f"the PLY vertex element has no {axis!r} property")
+    fprops = elements["face"][1]
+    lists = [p[1] for p in fprops if p[0] == "list"]
+    index = (
+        lists[0] if len(fprops) == 1 and lists else next((n for n in _PLY_INDEX_NAMES if n in lists), None)
+    )
+    if index is None:
+        raise SceneError(path, "the PLY face element has no vertex_indices list")
+    if fmt == "ascii":
+        text = raw[header_len:].decode("ascii", "replace")
+        body = _ply_ascii(path, elements, raw[:header_len].count(b"\n"), text)
+    else:
+        body = _ply_binary(path, fmt, elements, memoryview(raw)[header_len:])
+    vx = body["vertex"]
+    V = np.column_stack([vx[a] for a in "xyz"]).astype(np.float64)
+    F = _ply_triangles(path, *body["face"][index])
     check_finite_f32(path, V)
     bad = (F < 0) | (F >= len(V))
     if bad.any():
@@ -591,11 +821,15 @@ def load_ply(path: Path) -> LocalMesh:
         )
     normals = None
     if {"nx", "ny", "nz"} <= set(vprops):
-        normals = np.asarray(mesh.vertex_normals, np.float64).reshape(-1, 3)
+        normals = np.column_stack([vx[a] for a in ("nx", "ny", "nz")]).astype(np.float64)
     uvs = None
-    uv = getattr(getattr(mesh, "visual", None), "uv", None)
-    if uv is not None and len(uv) == len(V):
-        uvs = np.asarray(uv, np.float64).reshape(-1, 2)
+    for u, v in _PLY_UV_NAMES:
+        if u in vx and v in vx:
+            used = F.reshape(-1)
+            uvs = np.zeros((len(V), 2))
+            uvs[used, 0] = vx[u][used]
+            uvs[used, 1] = vx[v][used]
+            break
     return LocalMesh(V, F, normals, uvs, None, smooth=True)
 
 
