@@ -496,6 +496,7 @@ def _cut_cells(t, tv, Pt, cells, segs, edge_pts, sp0, sp1, end_inside, tol):
     edge points and segment ends that lie on a cell's sides inserted there, each cell fanned.
     Returns triangles of points (key, xyz, bary, edge)."""
     tol2 = tol * tol
+    box = 2 * tol
     # extra points on each cell's boundary: canonical edge points and segment ends
     extras = []
     ex_edge = ([], [], [])
@@ -517,12 +518,20 @@ def _cut_cells(t, tv, Pt, cells, segs, edge_pts, sp0, sp1, end_inside, tol):
             if end_inside[j][s]:
                 extras.append((("s", s, j), tuple(end), None, None))
     interior = []
+    in_edge = ([], [], [])  # interior points on each of t's edges (edge e not None)
+    # the extras on each of t's edges, as points
+    ex_pts = tuple([extras[i] for i in ex_edge[k]] for k in range(3))
 
     def first_near(pts, x):
+        x0_, x1_, x2_ = x
         for q in pts:
             y = q[1]
-            dx, dy, dz = y[0] - x[0], y[1] - x[1], y[2] - x[2]
-            if dx * dx + dy * dy + dz * dz < tol2:
+            dx = y[0] - x0_
+            dx *= dx
+            if dx >= tol2:  # the sum of squares would not be below tol2 either
+                continue
+            dy, dz = y[1] - x1_, y[2] - x2_
+            if dx + dy * dy + dz * dz < tol2:
                 return q
         return None
 
@@ -531,13 +540,15 @@ def _cut_cells(t, tv, Pt, cells, segs, edge_pts, sp0, sp1, end_inside, tol):
         if key is not None:
             return p
         if e is not None:
-            q = first_near([extras[i] for i in ex_edge[e]], x)
+            q = first_near(ex_pts[e], x)
             if q is not None:
                 return q
         q = first_near(interior, x)
         if q is not None:
             return q
         q = (("i", t, len(interior)), x, bary, e)
+        if e is not None:
+            in_edge[e].append(len(interior))
         interior.append(q)
         return q
 
@@ -554,17 +565,30 @@ def _cut_cells(t, tv, Pt, cells, segs, edge_pts, sp0, sp1, end_inside, tol):
             L2 = _dot(d, d)
             if L2 <= tol2:
                 continue
-            cand = extras + interior
+            n_ex, n_in = len(extras), len(interior)  # the candidates: extras, then interior
             sq = L2**0.5
             # a point on one of t's edges belongs only on a side along that edge, and a point
             # inside t only on a chord: in a sliver (width ~ tol) every point is within tol
             # of two edges, and a point put on both makes a ring that folds over itself
             side_edge = _common_edge(p, q)
+            # the candidates a side can take (the test below: y[3] == side_edge), in order
+            if side_edge is not None:
+                idx = ex_edge[side_edge] + [n_ex + j for j in in_edge[side_edge] if j < n_in]
+            else:
+                idx = range(n_ex + n_in)
             found = []
-            for i, y in enumerate(cand):
+            # a point within tol of the side lies in its bounding box grown by tol (2 tol: a
+            # margin for rounding), so the box rejects most candidates before the exact test
+            bx0, bx1 = min(x0[0], x1[0]) - box, max(x0[0], x1[0]) + box
+            by0, by1 = min(x0[1], x1[1]) - box, max(x0[1], x1[1]) + box
+            bz0, bz1 = min(x0[2], x1[2]) - box, max(x0[2], x1[2]) + box
+            for i in idx:
+                y = extras[i] if i < n_ex else interior[i - n_ex]
+                X = y[1]
+                if X[0] < bx0 or X[0] > bx1 or X[1] < by0 or X[1] > by1 or X[2] < bz0 or X[2] > bz1:
+                    continue
                 if y[0] == p[0] or y[0] == q[0] or y[3] != side_edge:
                     continue
-                X = y[1]
                 r0, r1, r2 = X[0] - x0[0], X[1] - x0[1], X[2] - x0[2]
                 uu = (r0 * d[0] + r1 * d[1] + r2 * d[2]) / L2
                 if not (uu * sq > tol and (1 - uu) * sq > tol):
@@ -574,7 +598,7 @@ def _cut_cells(t, tv, Pt, cells, segs, edge_pts, sp0, sp1, end_inside, tol):
                     found.append((uu, i))
             found.sort(key=lambda f: f[0])  # stable: equal parameters keep the candidates' order
             for _, i in found:
-                x = cand[i]
+                x = extras[i] if i < n_ex else interior[i - n_ex]
                 if x[2] is None:  # a segment end: interior point of t
                     x = canon((None, x[1], _bary(Pt, x[1]), None))
                 if ring[-1][0] != x[0]:
@@ -627,16 +651,19 @@ class _Renumber:
 
 def _common_edge(p, q):
     """The original edge (0, 1, 2) that both points lie on, or None. Corner k lies on edges k-1, k."""
-    ep, eq = _edges_of(p), _edges_of(q)
-    common = ep & eq
-    return next(iter(common)) if len(common) == 1 else None
+    return _EDGE_OF_BIT.get(_edge_bits(p) & _edge_bits(q))
 
 
-def _edges_of(p):
-    if isinstance(p[0], tuple) and p[0][0] == "v":
-        k = p[0][2]
-        return {k, (k + 2) % 3}
-    return set() if p[3] is None else {p[3]}
+#: the edges a corner lies on, as bits (corner k: edges k and k - 1); the edge of a single bit
+_CORNER_EDGE_BITS = (0b101, 0b011, 0b110)
+_EDGE_OF_BIT = {1: 0, 2: 1, 4: 2}
+
+
+def _edge_bits(p):
+    key = p[0]
+    if isinstance(key, tuple) and key[0] == "v":
+        return _CORNER_EDGE_BITS[key[2]]
+    return 0 if p[3] is None else 1 << p[3]
 
 
 # }}}
