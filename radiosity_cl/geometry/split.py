@@ -171,7 +171,9 @@ def _candidate_pairs(lo, hi, tri_shape):
     # conditions, so the order is kept); then the exact tests on the slot pairs (empty slots
     # have shape -1 and empty boxes, so they fail the box test). Leaves' slots are gathered as
     # (LEAF, 3) blocks, in chunks of leaf pairs
-    SL, SH = slo.reshape(n_leaves, LEAF, 3), shi.reshape(n_leaves, LEAF, 3)
+    # (the two necessary conditions on float32 copies, see _f32: half the memory traffic)
+    SL, SH = _f32(slo).reshape(n_leaves, LEAF, 3), _f32(shi).reshape(n_leaves, LEAF, 3)
+    nlo, nhi = _f32(nlo), _f32(nhi)
     below = np.arange(LEAF)[:, None] < np.arange(LEAF)[None, :]  # ka < kb
     out_a, out_b = [], []
     chunk = 1 << 18
@@ -198,6 +200,13 @@ def _candidate_pairs(lo, hi, tri_shape):
     sa, sb = np.concatenate(out_a), np.concatenate(out_b)
     ta, tb = tri_of_slot[sa], tri_of_slot[sb]
     return np.minimum(ta, tb), np.maximum(ta, tb)
+
+
+def _f32(x):
+    """float32 copies for a prefilter of ``<=`` tests on float64 values: rounding to nearest is
+    monotone, so a <= b implies f32(a) <= f32(b) (no pair that meets is lost; the exact tests
+    follow on the survivors)."""
+    return x.astype(np.float32)
 
 
 def _traversal_order(lo, hi, a, b, with_order=False):

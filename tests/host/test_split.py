@@ -254,6 +254,25 @@ def test_candidate_pairs_match_brute_force(seed):
     assert set(zip(a.tolist(), b.tolist())) == set(zip(i.tolist(), j.tolist()))
 
 
+def test_candidate_pairs_of_boxes_that_just_touch():
+    """Boxes that share a face exactly (hi of one == lo of the next, at values float32 cannot
+    hold) pair up; boxes one float64 ulp apart do not (the float32 prefilter sees them equal,
+    the exact test must part them). Brute force in float64 is the oracle."""
+    rng = np.random.default_rng(5)
+    n = 800
+    x = np.cumsum(rng.uniform(0.05, 0.3, n + 1)) + 0.1  # box k: [x_k, x_k+1] on the x axis
+    lo, hi = np.zeros((n, 3)), np.ones((n, 3))  # one row of boxes: the other axes overlap
+    lo[:, 0], hi[:, 0] = x[:-1], x[1:]
+    gap = rng.random(n) < 0.3  # these start one ulp after the previous box ends
+    lo[gap, 0] = np.nextafter(x[:-1][gap], np.inf)
+    shape = np.arange(n) % 5
+    a, b = split._candidate_pairs(lo, hi, shape)
+    ov = ((lo[:, None] <= hi[None]) & (lo[None] <= hi[:, None])).all(2) & (shape[:, None] != shape[None])
+    i, j = np.nonzero(np.triu(ov, 1))
+    assert (j == i + 1).all() and len(i) == n - 1 - gap[1:].sum()
+    assert set(zip(a.tolist(), b.tolist())) == set(zip(i.tolist(), j.tolist()))
+
+
 def test_cluster_parts_across_a_wall_are_separate():
     """A floor that is one cluster element, and apart from it two loose tiles (one per side):
     the cut gives one element per side of the wall (the loose tiles join one of them), not one
@@ -381,3 +400,21 @@ def test_sliver_cut_keeps_its_area(width_tol, x_wall):
     assert abs(areas(V2, floor).sum() - a0) < 1e-9 * a0
     P = V2[floor]
     assert (np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])[:, 2] > 0).all()
+
+
+def test_common_edge_of_every_pair_of_point_kinds():
+    """_common_edge against its definition on sets: corner k lies on edges k - 1 and k, an edge
+    point on its edge, an interior point on none; the common edge when exactly one is shared."""
+    pts = [(("v", 10 + k, k), None, None, None) for k in range(3)]
+    pts += [(("e", 1, 2, 0), None, None, e) for e in range(3)]
+    pts += [(None, None, None, e) for e in (0, 1, 2, None)]
+
+    def edges(p):
+        if isinstance(p[0], tuple) and p[0][0] == "v":
+            return {p[0][2], (p[0][2] + 2) % 3}
+        return set() if p[3] is None else {p[3]}
+
+    for p in pts:
+        for q in pts:
+            common = edges(p) & edges(q)
+            assert split._common_edge(p, q) == (next(iter(common)) if len(common) == 1 else None)
