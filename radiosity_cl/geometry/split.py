@@ -997,7 +997,10 @@ def split_contacts(
         loc[sel] = np.arange(len(sel))
         ti, ki = np.nonzero(~is_sharp[sel])
         codes = ecode[sel][ti, ki] * (n_elements + 1) + tri_el[sel][ti]  # same edge, same element
-        o = np.argsort(codes, kind="stable")
+        # any sort will do (twice as fast as a stable one on ~1M codes): the pairs of neighbours
+        # in a run of equal codes connect the same triangles whatever their order, and the
+        # components' labels depend only on which triangles are connected
+        o = np.argsort(codes)
         ti, codes = ti[o], codes[o]
         same = codes[1:] == codes[:-1]
         r, cc = ti[:-1][same], ti[1:][same]
