@@ -53,3 +53,42 @@ def test_source_checkout_finds_kernels():
         check=True,
     )
     assert Path(r.stdout.strip()) == ROOT / "kernels"
+
+
+#: import name -> distribution name, where they differ
+_DIST = {"PIL": "pillow", "OpenEXR": "OpenEXR", "Imath": "OpenEXR"}
+
+
+def test_module_level_imports_are_install_requires():
+    """Every third-party module the package imports at module level (so a plain install needs it) is
+    in setup.cfg's install_requires; optional peers must be imported inside the functions that use
+    them. (scipy was imported at module level by geometry/split.py and the solvers while only the test
+    extras listed it.)"""
+    import ast
+    import configparser
+    import re
+    import sys
+
+    cfg = configparser.ConfigParser()
+    cfg.read(ROOT / "setup.cfg")
+    reqs = {
+        re.split(r"[<>=!\[; ]", ln.strip(), maxsplit=1)[0].lower()
+        for ln in cfg["options"]["install_requires"].splitlines()
+        if ln.strip() and not ln.strip().startswith("#")
+    }
+    missing = {}
+    for path in sorted((ROOT / "radiosity_cl").rglob("*.py")):
+        tree = ast.parse(path.read_text(), str(path))
+        for node in tree.body:  # module level only (not inside functions or try blocks)
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names = [node.module]
+            for name in names:
+                top = name.split(".")[0]
+                if top in sys.stdlib_module_names or top in ("radiosity_cl", "__future__"):
+                    continue
+                if _DIST.get(top, top).lower() not in reqs:
+                    missing.setdefault(top, []).append(str(path.relative_to(ROOT)))
+    assert not missing, missing
