@@ -20,16 +20,25 @@ embreex runs alternate (best of --repeat each). "per CPU-s" rates divide by the 
 
     python benchmarks/rays.py [--rays 1000000] [--repeat 3] [--scenes cornell,bathroom] [--json out.json]
     python benchmarks/rays.py --smoke    # 4096 rays, Cornell box only, one repeat: seconds (the test suite)
+    python benchmarks/rays.py --compare 1eebbd0   # this builder against another commit's (no embreex)
+
+``--compare REV`` loads ``radiosity_cl/geometry/bvh.py`` as it is at git revision REV (its
+``build``), times both builds on the same input, traces the same rays through both trees (device
+kernels, interleaved) and counts the rays whose closest hits differ beyond ties (a different
+triangle at a different distance; shared edges hit at the same distance are ties).
 """
 
 from __future__ import annotations
 
 import argparse
 import concurrent.futures as cf
+import importlib.util
 import json
 import os
 import platform
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -166,14 +175,43 @@ def make_rays(ctx, scene, n, rng):
 # {{{ runners
 
 
-class DeviceRays:
-    """One ray set uploaded once; launches the raycast kernel directly (kernel time only)."""
+def reference_builder(rev):
+    """``radiosity_cl.geometry.bvh`` as it is at git revision *rev*, imported as a sibling
+    module (its relative imports resolve in this checkout)."""
+    src = subprocess.run(
+        ["git", "-C", str(ROOT), "show", f"{rev}:radiosity_cl/geometry/bvh.py"],
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout
+    path = Path(tempfile.mkdtemp()) / "bvh_ref.py"
+    path.write_text(src)
+    name = "radiosity_cl.geometry._bvh_ref"
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[name] = mod  # dataclasses look their module up while the file executes
+    spec.loader.exec_module(mod)
+    return mod
 
-    def __init__(self, ctx, scene, rays, kind):
+
+def use_tree(scene, wide):
+    """Make *wide* the scene's host BVH (device_bvh uploads it on first use)."""
+    key = (id(scene.vertices), id(scene.triangles), id(scene.vertices_close), len(scene.triangles))
+    raycast._HOST_BVH.set(scene, (key, wide))
+
+
+class DeviceRays:
+    """One ray set uploaded once; launches the raycast kernel directly (kernel time only).
+    ``stats=True``: the kernels built with -DBVH_STATS, whose hits carry node visits (u) and
+    packet tests (v) per ray (see :meth:`counts`)."""
+
+    def __init__(self, ctx, scene, rays, kind, stats=False):
         import pyopencl as cl
 
         self.ctx, self.n = ctx, len(rays[0])
         self.name = "occluded_rays" if kind == "shadow" else "intersect_rays"
+        if stats and kind == "shadow":
+            self.name = "occluded_stats"
         ro, rd = raycast._pack_rays(rays[0], rays[1], rays[2] if kind == "shadow" else None, None)
         mf = cl.mem_flags
         self.bufs = (
@@ -181,7 +219,8 @@ class DeviceRays:
             cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=rd),
             cl.Buffer(ctx.cl, mf.WRITE_ONLY, self.n * 16),
         )
-        self.kernel = ctx.kernel(ctx.program("raycast.cl", scene=scene), self.name)
+        defines = {"BVH_STATS": 1} if stats else None
+        self.kernel = ctx.kernel(ctx.program("raycast.cl", scene=scene, defines=defines), self.name)
         self.args = raycast.device_bvh(ctx, scene).args
 
     def run(self):
@@ -199,6 +238,16 @@ class DeviceRays:
         )
         ev.wait()
         return (ev.profile.end - ev.profile.start) * 1e-9, time.process_time() - c0
+
+    def counts(self):
+        """Mean node visits and packet tests per ray (a -DBVH_STATS instance, after run())."""
+        import pyopencl as cl
+
+        from radiosity_cl.device import layout
+
+        h = np.empty(self.n, layout.HIT)
+        cl.enqueue_copy(self.ctx.queue, h, self.bufs[2])
+        return float(h["u"].mean()), float(h["v"].mean())
 
 
 def run_api(ctx, scene, rays, kind):
@@ -244,6 +293,7 @@ def main(argv=None):
     ap.add_argument("--device", default=None)
     ap.add_argument("--threads", type=int, default=os.cpu_count())
     ap.add_argument("--json", default=None)
+    ap.add_argument("--compare", default=None, metavar="REV", help="also build and trace REV's BVH builder")
     ap.add_argument("--markdown", action="store_true", help="also print the results as a Markdown table")
     ap.add_argument(
         "--smoke",
@@ -272,10 +322,14 @@ def main(argv=None):
     )
     results = []
     pool = cf.ThreadPoolExecutor(args.threads)
+    ref = reference_builder(args.compare) if args.compare else None
     for name in args.scenes.split(","):
         t0 = time.perf_counter()
         scene, src = load_scene(name)
         t_load = time.perf_counter() - t0
+        if ref is not None:
+            results += compare_trees(ctx, scene, name, ref, args, rng)
+            continue
         wide = bvh_mod.build(scene.vertices, scene.triangles, scene.vertices_close)  # timed build
         t0 = time.perf_counter()
         es = embree_scene(scene)
@@ -331,10 +385,95 @@ def main(argv=None):
             )
     if args.json:
         Path(args.json).write_text(json.dumps(dict(info=info, results=results), indent=1))
-    if args.markdown:
+    if args.markdown and not args.compare:
         print()
         print(markdown_table(info, results))
     return 0
+
+
+def compare_trees(ctx, scene, name, ref, args, rng):
+    """Build times of both builders (alternating, best of --repeat) and Mrays/s of both trees
+    on the same rays; closest hits compared ray by ray."""
+    build = {"new": bvh_mod.build, "ref": ref.build}
+    times = {k: [] for k in build}
+    trees = {}
+    geo = (scene.vertices, scene.triangles, scene.vertices_close)
+    for _ in range(args.repeat):
+        for k, f in build.items():
+            t0 = time.perf_counter()
+            trees[k] = f(*geo, node_dtype=raycast.BVH_NODE8)
+            times[k].append(time.perf_counter() - t0)
+    load = os.getloadavg()[0]
+    print(f"\n## {name}: {len(scene.triangles)} triangles")
+    for k in build:
+        w = trees[k]
+        print(
+            f"{k}: build {min(times[k]):.2f} s (best of {args.repeat}; all "
+            f"{', '.join(f'{t:.2f}' for t in times[k])}), "
+            f"SAH {bvh_mod.sah_cost(w.binary):.2f}, {len(w.nodes)} wide nodes, {len(w.packets)} packets, "
+            f"depth {w.depth}, load {load:.1f}"
+        )
+    print(f"build speed-up {min(times['ref']) / min(times['new']):.2f}x")
+    use_tree(scene, trees["ref"])
+    rays = make_rays(ctx, scene, args.rays, rng)
+    rows = []
+    for kind in ("camera", "shadow", "cosine"):
+        r = rays[kind]
+        runners, hits = {}, {}
+        for k in build:
+            use_tree(scene, trees[k])
+            runners[k] = DeviceRays(ctx, scene, r, kind)
+            runners[k].run()  # warm-up
+            if kind == "shadow":
+                hits[k] = raycast.occluded(ctx, scene, r[0], r[1], r[2], frame="render")
+            else:
+                hits[k] = raycast.intersect(ctx, scene, r[0], r[1], frame="render")
+        visits = {}
+        for k in build:  # traversal work per ray: the same on a loaded machine as on a quiet one
+            use_tree(scene, trees[k])
+            st = DeviceRays(ctx, scene, r, kind, stats=True)
+            st.run()
+            visits[k] = st.counts()
+        best = {k: [] for k in build}
+        for _ in range(args.repeat):  # interleaved, so both trees see the same machine load
+            for k in build:
+                best[k].append(runners[k].run()[0])
+        if kind == "shadow":
+            differ = int((hits["new"] != hits["ref"]).sum())
+        else:
+            a, b = hits["new"], hits["ref"]
+            tie = np.isclose(a["t"], b["t"], rtol=1e-6, atol=0) | ((a["prim"] < 0) & (b["prim"] < 0))
+            differ = int(((a["prim"] != b["prim"]) & ~tie).sum())
+            ties = int(((a["prim"] != b["prim"]) & tie).sum())
+        n = len(r[0])
+        row = dict(
+            scene=name,
+            rays=kind,
+            n=n,
+            new_mrays=n / min(best["new"]) / 1e6,
+            ref_mrays=n / min(best["ref"]) / 1e6,
+            new_build_s=min(times["new"]),
+            ref_build_s=min(times["ref"]),
+            hits_differ=differ,
+            new_nodes_per_ray=visits["new"][0],
+            new_packets_per_ray=visits["new"][1],
+            ref_nodes_per_ray=visits["ref"][0],
+            ref_packets_per_ray=visits["ref"][1],
+            load_avg=os.getloadavg()[0],
+        )
+        rows.append(row)
+        print(
+            f"{kind:<8} Mrays/s new {row['new_mrays']:.3f} ref {row['ref_mrays']:.3f} "
+            f"(new/ref {row['new_mrays'] / row['ref_mrays']:.3f}); per ray nodes/packets "
+            f"new {visits['new'][0]:.2f}/{visits['new'][1]:.2f} "
+            f"ref {visits['ref'][0]:.2f}/{visits['ref'][1]:.2f}; "
+            f"hits differ {differ}"
+            + ("" if kind == "shadow" else f", ties {ties}")
+            + f" (load {row['load_avg']:.1f})",
+            flush=True,
+        )
+    use_tree(scene, trees["new"])
+    return rows
 
 
 def markdown_table(info, results):

@@ -35,7 +35,6 @@ motion v0.xyz, v1.xyz, v2.xyz at shutter close. Padding lanes have prim = -1.
 from __future__ import annotations
 
 import dataclasses
-import heapq
 import time
 
 import numpy as np
@@ -76,12 +75,14 @@ class WideBVH:
 def triangle_bounds(vertices, triangles, vertices_close=None):
     """float32 (T, 3) lo, hi of each triangle; with motion the union over open and close
     positions, widened by a few ulps because float lerp may round just outside that box."""
-    v = vertices[triangles]  # (T, 3, 3)
-    lo, hi = v.min(axis=1), v.max(axis=1)
+    corners = [vertices[triangles[:, i]] for i in range(3)]  # three (T, 3) gathers: no (T, 3, 3) reduce
     if vertices_close is not None:
-        vc = vertices_close[triangles]
-        lo = np.minimum(lo, vc.min(axis=1))
-        hi = np.maximum(hi, vc.max(axis=1))
+        corners += [vertices_close[triangles[:, i]] for i in range(3)]
+    lo, hi = corners[0].copy(), corners[0].copy()
+    for c in corners[1:]:
+        np.minimum(lo, c, out=lo)
+        np.maximum(hi, c, out=hi)
+    if vertices_close is not None:
         pad = (np.maximum(np.abs(lo), np.abs(hi)) * np.float32(4 * 2.0**-23)).astype(np.float32) + np.float32(
             1e-30
         )
@@ -111,10 +112,26 @@ def _area_c(lo, hi):
     return dx * dy + dy * dz + dz * dx
 
 
-def build_binary(lo, hi, max_leaf=8, bins=16, c_trav=2.0, c_tri=1.0, max_depth=64, split="sah"):
+def build_binary(
+    lo,
+    hi,
+    max_leaf=8,
+    bins=16,
+    c_trav=2.0,
+    c_tri=1.0,
+    max_depth=64,
+    split="sah",
+    weights=None,
+    segments=None,
+    axes="all",
+):
     """Binned-SAH binary BVH over boxes (lo, hi), built level by level (see module docstring).
     ``split="median"`` splits every node at the median of the input order instead (a reference
-    tree for tests)."""
+    tree for tests). ``weights`` (triangles per box, for clusters of triangles) replace the
+    count of boxes in the SAH cost and in the leaf size bound ``max_leaf``. ``segments`` (box
+    counts, the boxes grouped by segment in the input order) builds a forest: one tree per
+    segment, whose roots are nodes 0 .. len(segments)-1. ``axes="longest"`` bins each node
+    along the longest axis of its centroids' box only (Wald 2007), not along all three."""
     lo = np.ascontiguousarray(lo, np.float32)
     hi = np.ascontiguousarray(hi, np.float32)
     n = len(lo)
@@ -135,7 +152,9 @@ def build_binary(lo, hi, max_leaf=8, bins=16, c_trav=2.0, c_tri=1.0, max_depth=6
     data = np.concatenate([lo.T, hi.T, cent.T]).astype(np.float32)
     tri = np.arange(n, dtype=np.int64)  # active triangles, grouped by segment
     E = data  # their data, in the same order (moved with them)
-    seg_count = np.array([n], np.int64)
+    seg_count = np.array([n], np.int64) if segments is None else np.asarray(segments, np.int64)
+    W = None if weights is None else np.asarray(weights, np.float64)  # moved with `tri`
+    seg_w = seg_count if W is None else np.add.reduceat(W, np.cumsum(seg_count) - seg_count)
     node_base = 0
     depth = 0
     while len(seg_count):
@@ -157,15 +176,22 @@ def build_binary(lo, hi, max_leaf=8, bins=16, c_trav=2.0, c_tri=1.0, max_depth=6
         # fewer bins when the nodes of this level are small (the (bins, nodes) arrays would
         # otherwise outgrow the triangle arrays at the deep levels)
         nb = int(min(bins, max(4, 2 * np.ceil(len(tri) / k))))
-        scales = []
-        for a in range(3 if split == "sah" else 0):
-            ext = (chi[:, a] - clo[:, a]).astype(np.float64)
+        scales = np.zeros((3, k), np.float32)
+        if split == "sah" and axes == "longest":  # one pass along each node's longest centroid axis
+            passes = [np.argmax(chi - clo, axis=1)]
+        else:
+            passes = [np.full(k, a) for a in range(3 if split == "sah" else 0)]
+        for a in passes:
+            ar = np.arange(k)
+            ext = (chi[ar, a] - clo[ar, a]).astype(np.float64)
             scale = np.where(ext > 0, nb * (1 - 1e-6) / np.where(ext > 0, ext, 1), 0.0).astype(np.float32)
-            scales.append(scale)
-            b = ((E[6 + a] - clo[sid, a]) * scale[sid]).astype(np.int32)
+            scales[a, ar] = scale
+            coord = E[6 + a[0]] if len(passes) == 3 else E[6 + a[sid], np.arange(len(sid))]
+            b = ((coord - clo[ar, a][sid]) * scale[sid]).astype(np.int32)
             np.clip(b, 0, nb - 1, out=b)
             key = sid * np.int32(nb) + b  # node-major: the scatter stays local (grouped by node)
-            cnt = np.ascontiguousarray(np.bincount(key, minlength=k * nb).reshape(k, nb).T)
+            cnt = np.bincount(key, None if W is None else W, minlength=k * nb)
+            cnt = np.ascontiguousarray(cnt.reshape(k, nb).T)
             llo, lhi, rlo, rhi = [], [], [], []
             for c in range(3):
                 blo = np.full(k * nb, np.inf, np.float32)
@@ -179,7 +205,7 @@ def build_binary(lo, hi, max_leaf=8, bins=16, c_trav=2.0, c_tri=1.0, max_depth=6
                 rlo.append(_sweep(np.minimum, blo[::-1])[::-1][1:])
                 rhi.append(_sweep(np.maximum, bhi[::-1])[::-1][1:])
             lc = _sweep(np.add, cnt)[:-1]
-            rc = seg_count[None, :] - lc
+            rc = seg_w[None, :] - lc
             ok = (lc > 0) & (rc > 0)
             with np.errstate(invalid="ignore"):
                 cost = np.where(ok, _area_c(llo, lhi) * lc + _area_c(rlo, rhi) * rc, np.inf)
@@ -192,10 +218,10 @@ def build_binary(lo, hi, max_leaf=8, bins=16, c_trav=2.0, c_tri=1.0, max_depth=6
         parea = _area(nlo, nhi)
         with np.errstate(invalid="ignore", divide="ignore"):
             split_cost = c_trav + c_tri * best_cost / np.where(parea > 0, parea, 1.0)
-        leaf_cost = c_tri * seg_count
+        leaf_cost = c_tri * seg_w
         force_depth = depth >= max_depth - int(np.ceil(np.log2(max(n, 2)))) - 1
         no_split = ~np.isfinite(best_cost)
-        is_leaf = (seg_count <= 1) | ((seg_count <= max_leaf) & ((leaf_cost <= split_cost) | no_split))
+        is_leaf = (seg_count <= 1) | ((seg_w <= max_leaf) & ((leaf_cost <= split_cost) | no_split))
         median = ~is_leaf & (no_split | force_depth)
         is_split = ~is_leaf
         # record this level's nodes
@@ -223,7 +249,7 @@ def build_binary(lo, hi, max_leaf=8, bins=16, c_trav=2.0, c_tri=1.0, max_depth=6
         seg_first = starts_of(s_sid)
         if split == "sah":
             ax = best_axis[s_sid]
-            scale_sel = np.stack(scales)[ax, s_sid]
+            scale_sel = scales[ax, s_sid]
             # each element's centroid on its node's split axis: one gather, not three rows
             eb = ((E[6 + ax, s_idx] - clo[s_sid, ax]) * scale_sel).astype(np.int32)
             np.clip(eb, 0, nb - 1, out=eb)
@@ -249,6 +275,11 @@ def build_binary(lo, hi, max_leaf=8, bins=16, c_trav=2.0, c_tri=1.0, max_depth=6
         src[dest] = s_idx
         tri, E = tri[src], np.take(E, src, axis=1)  # one gather each (not a masked copy then a scatter)
         seg_count = new_count
+        if W is None:
+            seg_w = seg_count
+        else:
+            W = W[src]
+            seg_w = np.bincount(newseg, W[dest], minlength=2 * nsplit)
         node_base = child_base
         depth += 1
     lo_all = np.concatenate([lv[0] for lv in levels])
@@ -261,6 +292,145 @@ def build_binary(lo, hi, max_leaf=8, bins=16, c_trav=2.0, c_tri=1.0, max_depth=6
         np.concatenate([lv[4] for lv in levels]),
         order,
     )
+
+
+def _spread21(x):
+    """Bits 0..20 of *x* moved to bits 0, 3, 6, ..., 60 (uint64)."""
+    x = x.astype(np.uint64) & np.uint64(0x1FFFFF)
+    for shift, mask in (
+        (32, 0x1F00000000FFFF),
+        (16, 0x1F0000FF0000FF),
+        (8, 0x100F00F00F00F00F),
+        (4, 0x10C30C30C30C30C3),
+        (2, 0x1249249249249249),
+    ):
+        x = (x | (x << np.uint64(shift))) & np.uint64(mask)
+    return x
+
+
+def morton_codes(cent):
+    """63-bit Morton codes (21 bits per axis) of points (n, 3), quantised in the cube around
+    their bounding box (cubical cells split a room's walls and floor alike)."""
+    lo = cent.min(0).astype(np.float64)
+    ext = float((cent.max(0) - lo).max())
+    s = 2.0**21 / ext if ext > 0 else 0.0
+    q = np.clip(((cent - lo) * s).astype(np.int64), 0, 2**21 - 1)
+    one, two = np.uint64(1), np.uint64(2)
+    return (_spread21(q[:, 0]) << two) | (_spread21(q[:, 1]) << one) | _spread21(q[:, 2])
+
+
+def _bit_length(x):
+    """Bit length of uint64 values (0 for 0), exact: each 32-bit half is exact in float64."""
+    hi = (x >> np.uint64(32)).astype(np.float64)
+    lo = (x & np.uint64(0xFFFFFFFF)).astype(np.float64)
+    return np.where(hi > 0, 32 + np.frexp(hi)[1], np.frexp(lo)[1]).astype(np.int64)
+
+
+def build_hlbvh(
+    lo, hi, max_leaf=8, bins=16, c_trav=2.0, c_tri=1.0, cluster=64, big_depth=3, bottom_axes="longest", **sah
+):
+    """HLBVH (Pantaleoni & Luebke 2010; Garanzha et al. 2011): one Morton sort, clusters of at
+    most *cluster* triangles from the radix tree of the codes, a binned-SAH tree over the
+    clusters' boxes, then binned SAH again over the triangles of each of its leaves (see the
+    module docstring). Triangles wider than 2**-big_depth of the scene are clusters of one."""
+    lo = np.ascontiguousarray(lo, np.float32)
+    hi = np.ascontiguousarray(hi, np.float32)
+    n = len(lo)
+    if n <= 1:
+        return build_binary(lo, hi, max_leaf, bins, c_trav, c_tri, **sah)
+    cent = (lo + hi) * np.float32(0.5)
+    codes = morton_codes(cent)
+    if big_depth is not None:  # the top bit: big triangles sort after the others
+        ext = float((cent.max(0) - cent.min(0)).max())
+        big = (hi - lo).max(1) > ext * 2.0**-big_depth
+        codes |= big.astype(np.uint64) << np.uint64(63)
+    perm = np.argsort(codes, kind="stable")  # stable: equal codes keep the input order
+    codes = codes[perm]
+    start, end = radix_clusters(codes, cluster)
+    slo, shi = lo[perm], hi[perm]
+    clo = np.stack([np.minimum.reduceat(slo[:, a], start) for a in range(3)], 1)
+    chi = np.stack([np.maximum.reduceat(shi[:, a], start) for a in range(3)], 1)
+    size = end - start
+    top = build_binary(clo, chi, max_leaf, bins, c_trav, c_tri, weights=size, **sah)
+    # the triangles of each top leaf, leaf after leaf (breadth-first)
+    tleaf = np.flatnonzero(top.left < 0)
+    cl = top.order[_ranges(top.first[tleaf], top.count[tleaf])]
+    tris = perm[_ranges(start[cl], size[cl])]
+    per_leaf = np.add.reduceat(size[cl], np.cumsum(top.count[tleaf]) - top.count[tleaf])
+    bottom = build_binary(
+        lo[tris], hi[tris], max_leaf, bins, c_trav, c_tri, segments=per_leaf, axes=bottom_axes, **sah
+    )
+    bottom.order = tris[bottom.order]
+    return _join(top, tleaf, bottom)
+
+
+def radix_clusters(codes, cluster):
+    """Clusters of sorted codes: the nodes of their radix tree (Karras 2012's LBVH hierarchy)
+    that hold at most *cluster* codes under a parent with more, found top down one level at a
+    time (a range splits where its highest differing bit turns to 1: one ``searchsorted`` on
+    the sorted codes; a range of equal codes at its middle). Codes with the top bit set (big
+    triangles) split down to one code each. Returns (start, end) ranges, in code order."""
+    n = len(codes)
+    s, e = np.zeros(1, np.int64), np.full(1, n, np.int64)
+    done_s, done_e = [], []
+    top = np.uint64(63)
+    while len(s):
+        first, last = codes[s], codes[e - 1]
+        big = (first >> top) == 1
+        split = (e - s > 1) & (((first >> top) != (last >> top)) | big | (e - s > cluster))
+        done_s.append(s[~split])
+        done_e.append(e[~split])
+        ss, ee, first, last = s[split], e[split], first[split], last[split]
+        x = first ^ last
+        sh = np.maximum(_bit_length(x) - 1, 0).astype(np.uint64)
+        m = np.searchsorted(codes, (last >> sh) << sh)  # first code with the differing bit set
+        m = np.where(x == 0, (ss + ee) // 2, m)
+        s, e = np.stack([ss, m], 1).ravel(), np.stack([m, ee], 1).ravel()
+    s, e = np.concatenate(done_s), np.concatenate(done_e)
+    o = np.argsort(s)
+    return s[o], e[o]
+
+
+def _join(top, tleaf, bottom):
+    """One breadth-first BinaryBVH from the top tree and the forest below it (tree j of the
+    forest replaces top leaf tleaf[j])."""
+    nt = len(top.left)
+    nb = len(bottom.left)
+    # combined node ids: top nodes [0, nt), forest nodes nt + [0, nb)
+    redirect = np.arange(nt + nb)
+    redirect[tleaf] = nt + np.arange(len(tleaf))
+    c0 = np.concatenate([top.left, np.where(bottom.left >= 0, nt + bottom.left, -1)])
+    lo_all = np.concatenate([top.lo, bottom.lo])
+    hi_all = np.concatenate([top.hi, bottom.hi])
+    first = np.concatenate([np.zeros(nt, np.int64), bottom.first])
+    count = np.concatenate([np.zeros(nt, np.int64), bottom.count])
+    ids = redirect[:1]
+    out_ids, out_left = [], []
+    base = 0
+    while len(ids):
+        k = len(ids)
+        inn = c0[ids] >= 0
+        lf = np.full(k, -1, np.int64)
+        lf[inn] = base + k + 2 * np.arange(int(inn.sum()))
+        out_ids.append(ids)
+        out_left.append(lf)
+        base += k
+        kids = c0[ids[inn]]
+        ids = redirect[np.stack([kids, kids + 1], 1).ravel()]
+    ids = np.concatenate(out_ids)
+    new_left = np.concatenate(out_left)
+    cnt = count[ids]
+    new_first = np.cumsum(cnt) - cnt
+    order = bottom.order[_ranges(first[ids], cnt)]
+    return BinaryBVH(lo_all[ids], hi_all[ids], new_left, new_first, cnt, order)
+
+
+def _ranges(starts, counts):
+    """Concatenated aranges [s, s+c) for each pair (s, c)."""
+    counts = np.asarray(counts, np.int64)
+    total = int(counts.sum())
+    off = np.cumsum(counts) - counts
+    return np.repeat(np.asarray(starts, np.int64) - off, counts) + np.arange(total)
 
 
 def starts_of(sorted_ids):
@@ -276,87 +446,95 @@ def starts_of(sorted_ids):
 
 def collapse(binary: BinaryBVH, width=WIDTH):
     """Greedy collapse of the binary tree: each wide node takes a binary node and repeatedly
-    opens its internal child of largest surface area until it has *width* children.
-    Returns (children per wide node as lists of binary node ids, wide child index or -1)."""
-    neg_area = (-_area(binary.lo, binary.hi)).tolist()  # Python lists: scalar reads ~5x faster than numpy's
-    left = binary.left.tolist()
-    wide = []  # list of lists of binary node ids
-    queue = [0]
-    wide_of = {}  # binary node id -> wide node index (for internal children)
-    head = 0
-    while head < len(queue):
-        b = queue[head]
-        head += 1
-        if left[b] < 0:  # a leaf as root: one-child wide node
-            kids = [b]
-        else:
-            lb = left[b]
-            heap = [(neg_area[lb], lb), (neg_area[lb + 1], lb + 1)]
-            leaves = []
-            while heap and len(heap) + len(leaves) < width:
-                na, c = heapq.heappop(heap)
-                if left[c] < 0:
-                    leaves.append(c)
-                    continue
-                l = left[c]
-                heapq.heappush(heap, (neg_area[l], l))
-                heapq.heappush(heap, (neg_area[l + 1], l + 1))
-            kids = leaves + [c for _, c in heap]
-        wide.append(kids)
-        for c in kids:
-            if left[c] >= 0:
-                wide_of[c] = len(queue)
-                queue.append(c)
-    return wide, wide_of
+    opens its internal child of largest surface area until it has *width* children (ties: the
+    lowest lane). All wide nodes of one wide level open their children together.
+    Returns (binary node id per lane, (W, width), -1 for empty lanes; wide node of each binary
+    node that heads one, else -1)."""
+    area = _area(binary.lo, binary.hi)
+    left = binary.left
+    nb = len(left)
+    wide_index = np.full(nb, -1, np.int64)
+    wide_index[0] = 0
+    rows = []
+    level = np.zeros(1, np.int64)
+    base = 0
+    while len(level):
+        k = len(level)
+        lanes = np.full((k, width), -1, np.int64)
+        root_leaf = left[level] < 0  # a leaf as root: one-child wide node
+        lanes[:, 0] = np.where(root_leaf, level, left[level])
+        lanes[:, 1] = np.where(root_leaf, -1, left[level] + 1)
+        r = np.arange(k)
+        for j in range(2, width):
+            valid = lanes >= 0
+            inner = valid & (left[np.maximum(lanes, 0)] >= 0)
+            score = np.where(inner, area[np.maximum(lanes, 0)], -1.0)
+            best = np.argmax(score, axis=1)
+            has = inner[r, best]
+            if not has.any():
+                break
+            c = lanes[r[has], best[has]]
+            lanes[r[has], best[has]] = left[c]
+            lanes[r[has], j] = left[c] + 1
+        # lane order: leaves, then internal children by decreasing area, then empty lanes.
+        # Occlusion rays push internal children unsorted and pop the last first, so the
+        # smallest boxes are tried first (measured: 1% fewer node visits than the reverse
+        # order on the office's shadow rays, 10% fewer than by increasing area)
+        valid = lanes >= 0
+        inner = valid & (left[np.maximum(lanes, 0)] >= 0)
+        by_area = np.argsort(-area[np.maximum(lanes, 0)], axis=1, kind="stable")
+        cls = np.where(~valid, 2, np.where(inner, 1, 0))
+        by_cls = np.argsort(np.take_along_axis(cls, by_area, 1), axis=1, kind="stable")
+        lanes = np.take_along_axis(lanes, np.take_along_axis(by_area, by_cls, 1), axis=1)
+        rows.append(lanes)
+        flat = lanes.ravel()
+        kids = flat[(flat >= 0) & (left[np.maximum(flat, 0)] >= 0)]  # row-major: wide order
+        wide_index[kids] = base + k + np.arange(len(kids))
+        base += k
+        level = kids
+    return np.concatenate(rows), wide_index
 
 
-def pack(binary: BinaryBVH, wide, wide_of, vertices, triangles, vertices_close=None, node_dtype=None):
+def pack(binary: BinaryBVH, lanes, wide_index, vertices, triangles, vertices_close=None, node_dtype=None):
     """Flatten to device arrays: BVHNode8 records and 4-triangle SoA packets."""
     motion = vertices_close is not None
     nf4 = 19 if motion else 10
-    # packets in the order the wide nodes reference their leaves: one node's leaves sit together
-    sizes = np.fromiter((len(k) for k in wide), np.int64, len(wide))
-    kids = np.fromiter((c for k in wide for c in k), np.int64, int(sizes.sum()))
-    leaf_ids = kids[binary.count[kids] > 0]
-    npk = (binary.count[leaf_ids] + PACKET - 1) // PACKET
-    pk_start = np.concatenate([[0], np.cumsum(npk)[:-1]]).astype(np.int64)
+    nw = len(lanes)
+    valid = lanes >= 0
+    kids = lanes[valid]  # row-major: one node's leaves sit together in the packets
+    w_of, lane = np.nonzero(valid)
+    is_leaf = binary.count[kids] > 0
+    leaf_ids = kids[is_leaf]
+    leaf_count = binary.count[leaf_ids]
+    npk = (leaf_count + PACKET - 1) // PACKET
+    pk_start = np.cumsum(npk) - npk
     packet_of_leaf = np.full(len(binary.count), -1, np.int64)
     packet_of_leaf[leaf_ids] = pk_start
     total_pk = int(npk.sum())
-    packets = np.zeros((total_pk, nf4, 4), np.float32)
-    prim = np.full((total_pk, PACKET), -1, np.int32)
     # every triangle slot -> (packet, lane)
-    leaf_rep = np.repeat(leaf_ids, binary.count[leaf_ids])
-    firsts = binary.first[leaf_rep]
-    order_idx = np.concatenate([[0], np.cumsum(binary.count[leaf_ids])[:-1]])
-    local = np.arange(len(leaf_rep)) - np.repeat(order_idx, binary.count[leaf_ids])
-    slots = firsts + local
-    tri_ids = binary.order[slots]
-    pk = packet_of_leaf[leaf_rep] + local // PACKET
-    lane = local % PACKET
-    prim[pk, lane] = tri_ids.astype(np.int32)
-    v = vertices[triangles[tri_ids]]  # (m, 3 verts, 3 coords)
-    packets[pk, 0:9, lane] = v.reshape(-1, 9)
-    if motion:
-        vc = vertices_close[triangles[tri_ids]]
-        packets[pk, 10:19, lane] = vc.reshape(-1, 9)
-    packets[:, 9, :] = prim.view(np.float32)
+    local = np.arange(int(leaf_count.sum())) - np.repeat(np.cumsum(leaf_count) - leaf_count, leaf_count)
+    tri_ids = binary.order[np.repeat(binary.first[leaf_ids], leaf_count) + local]
+    slot = np.repeat(pk_start, leaf_count) * PACKET + local  # packet * PACKET + lane
+    prim = np.full(total_pk * PACKET, -1, np.int32)
+    prim[slot] = tri_ids
+    packets = np.zeros((nf4, 4 * total_pk), np.float32)  # field-major while filling: row scatters
+    tv = triangles[tri_ids]
+    for vi in range(3):
+        p = vertices[tv[:, vi]]
+        for c in range(3):
+            packets[3 * vi + c, slot] = p[:, c]
+            if motion:
+                packets[10 + 3 * vi + c, slot] = vertices_close[tv[:, vi], c]
+    packets[9] = prim.view(np.float32)
+    packets = np.ascontiguousarray(packets.reshape(nf4, total_pk, 4).transpose(1, 0, 2))
 
-    nodes = np.zeros(len(wide), dtype=node_dtype)
-    lo8 = np.full((len(wide), 3, WIDTH), np.inf, np.float32)
-    hi8 = np.full((len(wide), 3, WIDTH), -np.inf, np.float32)
-    child = np.full((len(wide), WIDTH), -1, np.int32)
-    count = np.zeros((len(wide), WIDTH), np.int32)
-    w_of = np.repeat(np.arange(len(wide)), sizes)
-    lane = np.arange(len(kids)) - np.repeat(np.cumsum(sizes) - sizes, sizes)
+    nodes = np.zeros(nw, dtype=node_dtype)
+    lo8 = np.full((nw, 3, WIDTH), np.inf, np.float32)
+    hi8 = np.full((nw, 3, WIDTH), -np.inf, np.float32)
+    child = np.full((nw, WIDTH), -1, np.int32)
+    count = np.zeros((nw, WIDTH), np.int32)
     lo8[w_of, :, lane] = binary.lo[kids]
     hi8[w_of, :, lane] = binary.hi[kids]
-    is_leaf = binary.count[kids] > 0
-    wide_index = np.full(len(binary.count), -1, np.int64)
-    if wide_of:
-        wide_index[np.fromiter(wide_of.keys(), np.int64, len(wide_of))] = np.fromiter(
-            wide_of.values(), np.int64, len(wide_of)
-        )
     child[w_of, lane] = np.where(is_leaf, packet_of_leaf[kids], wide_index[kids])
     count[w_of, lane] = np.where(is_leaf, (binary.count[kids] + PACKET - 1) // PACKET, 0)
     quantize_nodes(nodes, lo8, hi8)
@@ -441,8 +619,12 @@ def _wide_stats(nodes):
     return int(depth.max()), int(stack.max()) + WIDTH
 
 
-def build(vertices, triangles, vertices_close=None, max_leaf=8, bins=16, node_dtype=None, **sah) -> WideBVH:
-    """Build the device BVH of a triangle mesh (float32 vertices, int triangles)."""
+def build(
+    vertices, triangles, vertices_close=None, max_leaf=8, bins=16, node_dtype=None, builder="hlbvh", **sah
+) -> WideBVH:
+    """Build the device BVH of a triangle mesh (float32 vertices, int triangles). *builder*:
+    ``"hlbvh"`` (:func:`build_hlbvh`) or ``"sah"`` (:func:`build_binary` over all triangles:
+    the slower reference whose tree it matches in quality)."""
     if node_dtype is None:
         from .raycast import BVH_NODE8 as node_dtype  # noqa: PLC0415 (raycast imports this module)
     t0 = time.perf_counter()
@@ -466,9 +648,14 @@ def build(vertices, triangles, vertices_close=None, max_leaf=8, bins=16, node_dt
             vc is not None,
         )
     lo, hi = triangle_bounds(vertices, triangles, vc)
-    binary = build_binary(lo, hi, max_leaf=max_leaf, bins=bins, **sah)
-    wide, wide_of = collapse(binary)
-    nodes, packets = pack(binary, wide, wide_of, vertices, triangles, vc, node_dtype)
+    if builder == "hlbvh":
+        binary = build_hlbvh(lo, hi, max_leaf=max_leaf, bins=bins, **sah)
+    elif builder == "sah":
+        binary = build_binary(lo, hi, max_leaf=max_leaf, bins=bins, **sah)
+    else:
+        raise ValueError(f"unknown BVH builder {builder!r}")
+    lanes, wide_index = collapse(binary)
+    nodes, packets = pack(binary, lanes, wide_index, vertices, triangles, vc, node_dtype)
     depth, stack = _wide_stats(nodes)
     if stack > STACK_SIZE:
         raise RadiosityError(f"BVH too deep for the traversal stack ({stack} > {STACK_SIZE} entries)")
