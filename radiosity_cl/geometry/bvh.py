@@ -327,7 +327,17 @@ def _bit_length(x):
 
 
 def build_hlbvh(
-    lo, hi, max_leaf=8, bins=16, c_trav=2.0, c_tri=1.0, cluster=64, big_depth=3, bottom_axes="longest", **sah
+    lo,
+    hi,
+    max_leaf=8,
+    bins=16,
+    c_trav=2.0,
+    c_tri=1.0,
+    cluster=64,
+    big_depth=3,
+    bottom_axes="longest",
+    bottom_bins=8,
+    **sah,
 ):
     """HLBVH (Pantaleoni & Luebke 2010; Garanzha et al. 2011): one Morton sort, clusters of at
     most *cluster* triangles from the radix tree of the codes, a binned-SAH tree over the
@@ -358,7 +368,7 @@ def build_hlbvh(
     tris = perm[_ranges(start[cl], size[cl])]
     per_leaf = np.add.reduceat(size[cl], np.cumsum(top.count[tleaf]) - top.count[tleaf])
     bottom = build_binary(
-        lo[tris], hi[tris], max_leaf, bins, c_trav, c_tri, segments=per_leaf, axes=bottom_axes, **sah
+        lo[tris], hi[tris], max_leaf, bottom_bins, c_trav, c_tri, segments=per_leaf, axes=bottom_axes, **sah
     )
     bottom.order = tris[bottom.order]
     return _join(top, tleaf, bottom)

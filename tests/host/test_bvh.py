@@ -11,6 +11,7 @@ import pytest
 
 from radiosity_cl.geometry import bvh
 from radiosity_cl.geometry.raycast import BVH_NODE8
+from tests.bvh_scenes import bathroom_like
 
 
 def soup(rng, n, clustered=True):
@@ -171,3 +172,64 @@ def test_quantised_boxes_are_conservative_far_from_the_origin(rng):
     assert np.all(
         dhi[np.broadcast_to(valid[:, None], dhi.shape)] >= hi8[np.broadcast_to(valid[:, None], hi8.shape)]
     )
+
+
+def test_hlbvh_sah_cost_near_the_full_sah_builder():
+    """The default builder (HLBVH: Morton clusters, SAH over them and inside them) against binned
+    SAH over all triangles (the builder before it) on a bathroom-like room of 20k triangles
+    mixing 2 m panels with 1-20 mm fittings. Measured 2026-12-20 on seeds 0, 1, 2: cost ratios
+    1.009, 0.986, 0.953 (without the big triangles as clusters of one: 1.012, 1.081, 1.014)."""
+    v, f = bathroom_like(np.random.default_rng(1), fittings=40, per_fitting=500, panels=80)
+    lo, hi = bvh.triangle_bounds(v, f)
+    ratio = bvh.sah_cost(bvh.build_hlbvh(lo, hi)) / bvh.sah_cost(bvh.build_binary(lo, hi))
+    assert ratio < 1.03, ratio
+
+
+def test_build_is_deterministic():
+    """Same input, same tree (renders stay bit-identical run to run), also from copies of the
+    arrays and with motion."""
+    v, f = bathroom_like(np.random.default_rng(2), fittings=6, per_fitting=300)
+    vc = v + np.float32(0.01)
+    a = bvh.build(v, f)
+    b = bvh.build(v.copy(), f.copy())
+    for x, y in ((a, b), (bvh.build(v, f, vc), bvh.build(v.copy(), f.copy(), vc.copy()))):
+        assert x.nodes.tobytes() == y.nodes.tobytes()
+        assert x.packets.tobytes() == y.packets.tobytes()
+
+
+@pytest.mark.parametrize("builder", ["hlbvh", "sah"])
+def test_mixed_sizes_every_triangle_once_and_boxes_contain_them(builder):
+    """Huge walls, big panels and tiny fittings (the big ones become clusters of one): each
+    triangle in exactly one leaf, every decoded child box holds its subtree's triangles."""
+    v, f = bathroom_like(np.random.default_rng(3), fittings=8, per_fitting=300)
+    wide = bvh.build(v, f, builder=builder)
+    prims = wide.packets[:, 9, :].view(np.int32).ravel()
+    assert np.array_equal(np.sort(prims[prims >= 0]), np.arange(len(f)))
+    dlo, dhi, _ = bvh.node_boxes(wide.nodes)
+    tri_lo, tri_hi = v[f].min(1), v[f].max(1)
+    for w in range(len(wide.nodes)):
+        for j, tris in subtree_tris(wide, w).items():
+            assert np.all(tri_lo[tris] >= dlo[w, :, j]) and np.all(tri_hi[tris] <= dhi[w, :, j])
+    b = wide.binary
+    assert np.array_equal(np.sort(b.order), np.arange(len(f)))
+    internal = np.flatnonzero(b.count == 0)
+    for c in (b.left[internal], b.left[internal] + 1):
+        assert np.all(b.lo[c] >= b.lo[internal]) and np.all(b.hi[c] <= b.hi[internal])
+    assert np.all(b.left[internal] > internal), "breadth-first: children after their parent"
+
+
+def test_radix_clusters_partition_the_codes(rng):
+    """Clusters cover the sorted codes once, in order, each within the size bound and sharing
+    one Morton cell (prefix) unless all codes are equal; big codes (top bit) alone."""
+    codes = np.sort(
+        np.concatenate(
+            [rng.integers(0, 2**40, 3000, dtype=np.uint64), np.full(200, 12345, np.uint64)]
+        )
+    )
+    codes[-50:] |= np.uint64(1) << np.uint64(63)
+    codes = np.sort(codes)
+    s, e = bvh.radix_clusters(codes, 16)
+    assert s[0] == 0 and e[-1] == len(codes) and np.array_equal(s[1:], e[:-1])
+    assert np.all((e - s >= 1) & (e - s <= 16))
+    big = (codes[s] >> np.uint64(63)) == 1
+    assert np.all(e[big] - s[big] == 1) and big.sum() == 50

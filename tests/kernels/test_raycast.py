@@ -518,3 +518,28 @@ def test_motion_soup_matches_brute_force_at_each_time(ctx, rng):
         assert_same_hits(sub, t, prim, tall, dirs[sel], np.abs(vt).max() + np.abs(org).max())
     occ = raycast.occluded(ctx, scene, org, dirs, np.inf, time=times)
     assert np.array_equal(occ, hit["prim"] >= 0)
+
+
+@pytest.mark.parametrize("builder", ["hlbvh", "sah"])
+def test_mixed_sizes_match_brute_force(ctx, rng, builder, monkeypatch):
+    """A bathroom-like room (walls of metres, tiny fittings of millimetres, big panels through
+    it: tests/bvh_scenes.py) under both host builders: closest hits from inside the room, half
+    of the rays aimed at the fittings, equal brute force up to ties; occlusion agrees."""
+    from radiosity_cl.geometry import bvh
+    from tests.bvh_scenes import bathroom_like
+
+    build = bvh.build
+    monkeypatch.setattr(bvh, "build", lambda *a, **k: build(*a, builder=builder, **k))
+    v, f = bathroom_like(np.random.default_rng(4), fittings=6, per_fitting=300, panels=20)
+    scene = Scene.from_triangles(v, f.astype(np.int32))
+    m = 3000
+    org = rng.uniform([-1.9, 0.1, -1.4], [1.9, 2.4, 1.4], (m, 3)).astype(np.float32)
+    fit = v[f[12 + 40 :]].mean(1)  # triangle centroids of the fittings
+    aim = fit[rng.integers(len(fit), size=m)] + rng.normal(0, 0.002, (m, 3))
+    dirs = np.where(np.arange(m)[:, None] % 2 == 0, aim - org, rng.normal(size=(m, 3))).astype(np.float32)
+    hit = raycast.intersect(ctx, scene, org, dirs, frame="render")
+    t, prim, _, _, tall = brute_force(v, f, org, dirs)
+    assert (prim >= 12 + 40).sum() > m // 4, "the fittings are hit"
+    assert_same_hits(hit, t, prim, tall, dirs, np.abs(v).max() + np.abs(org).max())
+    occ = raycast.occluded(ctx, scene, org, dirs, np.float32(0.5), frame="render")
+    assert np.array_equal(occ, (t < 0.5) & (prim >= 0))
