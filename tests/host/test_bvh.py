@@ -222,9 +222,7 @@ def test_radix_clusters_partition_the_codes(rng):
     """Clusters cover the sorted codes once, in order, each within the size bound and sharing
     one Morton cell (prefix) unless all codes are equal; big codes (top bit) alone."""
     codes = np.sort(
-        np.concatenate(
-            [rng.integers(0, 2**40, 3000, dtype=np.uint64), np.full(200, 12345, np.uint64)]
-        )
+        np.concatenate([rng.integers(0, 2**40, 3000, dtype=np.uint64), np.full(200, 12345, np.uint64)])
     )
     codes[-50:] |= np.uint64(1) << np.uint64(63)
     codes = np.sort(codes)
