@@ -25,7 +25,9 @@ embreex runs alternate (best of --repeat each). "per CPU-s" rates divide by the 
 ``--compare REV`` loads ``radiosity_cl/geometry/bvh.py`` as it is at git revision REV (its
 ``build``), times both builds on the same input, traces the same rays through both trees (device
 kernels, interleaved) and counts the rays whose closest hits differ beyond ties (a different
-triangle at a different distance; shared edges hit at the same distance are ties).
+triangle at a distance more than 1e-5 relative away; shared edges and overlapping coplanar
+triangles are ties). It also counts node visits and packet tests per ray (kernels built with
+-DBVH_STATS): the traversal work, which machine load does not change.
 """
 
 from __future__ import annotations
@@ -442,7 +444,9 @@ def compare_trees(ctx, scene, name, ref, args, rng):
             differ = int((hits["new"] != hits["ref"]).sum())
         else:
             a, b = hits["new"], hits["ref"]
-            tie = np.isclose(a["t"], b["t"], rtol=1e-6, atol=0) | ((a["prim"] < 0) & (b["prim"] < 0))
+            # ties: shared edges, and overlapping coplanar triangles, whose float32 watertight
+            # distances differ in the last bits (the bathroom has some: 1e-6 apart)
+            tie = np.isclose(a["t"], b["t"], rtol=1e-5, atol=0) | ((a["prim"] < 0) & (b["prim"] < 0))
             differ = int(((a["prim"] != b["prim"]) & ~tie).sum())
             ties = int(((a["prim"] != b["prim"]) & tie).sum())
         n = len(r[0])

@@ -157,18 +157,19 @@ def build_binary(
     seg_w = seg_count if W is None else np.add.reduceat(W, np.cumsum(seg_count) - seg_count)
     node_base = 0
     depth = 0
+    boxes = None  # node boxes of the next level, when the split bins give them
     while len(seg_count):
         k = len(seg_count)
         starts = np.concatenate([[0], np.cumsum(seg_count)[:-1]])
         sid = np.repeat(np.arange(k, dtype=np.int32), seg_count)
-        red = (
-            [np.minimum.reduceat(E[r], starts) for r in (0, 1, 2)]
-            + [np.maximum.reduceat(E[r], starts) for r in (3, 4, 5)]
-            + [np.minimum.reduceat(E[r], starts) for r in (6, 7, 8)]
-            + [np.maximum.reduceat(E[r], starts) for r in (6, 7, 8)]
-        )
-        nlo, nhi = np.stack(red[0:3], 1), np.stack(red[3:6], 1)
-        clo, chi = np.stack(red[6:9], 1), np.stack(red[9:12], 1)
+        longest = split == "sah" and axes == "longest"
+        if boxes is None:  # the node boxes, unless the parents' chosen bins gave them
+            nlo = np.stack([np.minimum.reduceat(E[r], starts) for r in (0, 1, 2)], 1)
+            nhi = np.stack([np.maximum.reduceat(E[r], starts) for r in (3, 4, 5)], 1)
+        else:
+            nlo, nhi = boxes
+        clo = np.stack([np.minimum.reduceat(E[r], starts) for r in (6, 7, 8)], 1)
+        chi = np.stack([np.maximum.reduceat(E[r], starts) for r in (6, 7, 8)], 1)
         # binning of every node along every axis
         best_cost = np.full(k, np.inf)
         best_axis = np.zeros(k, np.int64)
@@ -177,7 +178,7 @@ def build_binary(
         # otherwise outgrow the triangle arrays at the deep levels)
         nb = int(min(bins, max(4, 2 * np.ceil(len(tri) / k))))
         scales = np.zeros((3, k), np.float32)
-        if split == "sah" and axes == "longest":  # one pass along each node's longest centroid axis
+        if longest:  # one pass along each node's longest centroid axis
             passes = [np.argmax(chi - clo, axis=1)]
         else:
             passes = [np.full(k, a) for a in range(3 if split == "sah" else 0)]
@@ -215,6 +216,9 @@ def build_binary(
             best_cost = np.where(better, cbest, best_cost)
             best_axis = np.where(better, a, best_axis)
             best_bin = np.where(better, i, best_bin)
+            if longest:  # the children's boxes: the sweeps at the chosen bin
+                child_lo = [np.stack([x[c][i, ar] for c in range(3)], 1) for x in (llo, rlo)]
+                child_hi = [np.stack([x[c][i, ar] for c in range(3)], 1) for x in (lhi, rhi)]
         parea = _area(nlo, nhi)
         with np.errstate(invalid="ignore", divide="ignore"):
             split_cost = c_trav + c_tri * best_cost / np.where(parea > 0, parea, 1.0)
@@ -245,8 +249,10 @@ def build_binary(
         if not esplit.any():
             break
         s_idx = np.flatnonzero(esplit)  # the split elements, in order
-        s_sid = sid[s_idx]
-        seg_first = starts_of(s_sid)
+        split_ids = np.flatnonzero(is_split)
+        split_n = seg_count[split_ids]
+        s_sid = np.repeat(split_ids, split_n)
+        seg_first = np.repeat(np.cumsum(split_n) - split_n, split_n)  # where each one's node starts
         if split == "sah":
             ax = best_axis[s_sid]
             scale_sel = scales[ax, s_sid]
@@ -275,6 +281,10 @@ def build_binary(
         src[dest] = s_idx
         tri, E = tri[src], np.take(E, src, axis=1)  # one gather each (not a masked copy then a scatter)
         seg_count = new_count
+        boxes = None
+        if longest and not med.any():  # (median splits do not follow the bins)
+            sp = np.flatnonzero(is_split)
+            boxes = tuple(np.stack([b2[0][sp], b2[1][sp]], 1).reshape(-1, 3) for b2 in (child_lo, child_hi))
         if W is None:
             seg_w = seg_count
         else:
