@@ -253,7 +253,9 @@ def build_binary(
         split_n = seg_count[split_ids]
         s_sid = np.repeat(split_ids, split_n)
         seg_first = np.repeat(np.cumsum(split_n) - split_n, split_n)  # where each one's node starts
-        if split == "sah":
+        if longest:  # one pass: its bins are the sides
+            side = (b[s_idx] > best_bin[s_sid]).astype(np.int64)
+        elif split == "sah":
             ax = best_axis[s_sid]
             scale_sel = scales[ax, s_sid]
             # each element's centroid on its node's split axis: one gather, not three rows
@@ -271,10 +273,9 @@ def build_binary(
         new_count = np.bincount(newseg, minlength=2 * nsplit)
         new_start = np.concatenate([[0], np.cumsum(new_count)[:-1]])
         # stable rank of each element inside its new segment (O(n), no sort)
-        cs1 = np.cumsum(side)  # right-side elements so far
-        before1 = np.where(seg_first > 0, cs1[np.maximum(seg_first - 1, 0)], 0)
-        right_rank = cs1 - 1 - before1
-        left_rank = (np.arange(len(side)) - seg_first) - (cs1 - before1 - side)
+        ex = np.cumsum(side) - side  # right-side elements before each one
+        right_rank = ex - ex[seg_first]  # ... in its node
+        left_rank = (np.arange(len(side)) - seg_first) - right_rank
         rank_in = np.where(side == 1, right_rank, left_rank)
         dest = new_start[newseg] + rank_in  # a move inside each node's range: cache-friendly
         src = np.empty_like(s_idx)  # the element that moves to each new position
@@ -356,7 +357,7 @@ def build_hlbvh(
     lo = np.ascontiguousarray(lo, np.float32)
     hi = np.ascontiguousarray(hi, np.float32)
     n = len(lo)
-    if n <= 1:
+    if n <= cluster:  # one cluster: the SAH build over all triangles is the same work
         return build_binary(lo, hi, max_leaf, bins, c_trav, c_tri, **sah)
     cent = (lo + hi) * np.float32(0.5)
     codes = morton_codes(cent)
