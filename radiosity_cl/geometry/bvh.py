@@ -112,6 +112,12 @@ def _area_c(lo, hi):
     return dx * dy + dy * dz + dz * dx
 
 
+def _area_c32(lo, hi):
+    """:func:`_area_c` in float32 (half the memory traffic; for small boxes)."""
+    dx, dy, dz = (np.maximum(h - l, np.float32(0)) for l, h in zip(lo, hi))
+    return dx * dy + dy * dz + dz * dx
+
+
 def build_binary(
     lo,
     hi,
@@ -209,7 +215,8 @@ def build_binary(
             rc = seg_w[None, :] - lc
             ok = (lc > 0) & (rc > 0)
             with np.errstate(invalid="ignore"):
-                cost = np.where(ok, _area_c(llo, lhi) * lc + _area_c(rlo, rhi) * rc, np.inf)
+                area = _area_c32 if longest else _area_c  # (float32: the bottom's small nodes)
+                cost = np.where(ok, area(llo, lhi) * lc + area(rlo, rhi) * rc, np.inf)
             i = np.argmin(cost, axis=0)
             cbest = cost[i, np.arange(k)]
             better = cbest < best_cost
