@@ -1,22 +1,37 @@
-"""Host-side BVH build with numpy: binned SAH, level by level, collapsed to 8-wide nodes.
+"""Host-side BVH build with numpy: HLBVH with binned SAH on top and below, collapsed to 8-wide nodes.
 
 Why this algorithm
-- **Binned SAH** (Wald 2007, 16 bins per axis) rather than an LBVH: an LBVH (Morton order) builds
-  faster, but Morton splits ignore triangle sizes, and scenes like the bathroom mix big walls with
-  tiny fittings, where the literature reports LBVH trees tracing markedly slower than SAH ones
-  (not measured here). The engine spends its time tracing rays, not building, and binned SAH is
-  within a few percent of full-sweep SAH quality.
+- **Binned SAH** (Wald 2007) decides every split that shapes the tree: an LBVH (Morton order
+  alone, Karras 2012) builds faster, but its splits ignore triangle sizes, and the bathroom
+  mixes walls of metres with fittings of millimetres. Measured here (benchmarks/README.md,
+  issue 15): Morton clusters of <= 16 under a radix-tree bottom took 10% more node visits per
+  camera ray and 13% more per shadow ray than binned SAH over all triangles.
+- **HLBVH** (Pantaleoni & Luebke 2010; Garanzha, Pantaleoni & McAllister 2011), because binned SAH
+  over all 592k triangles made ~30 level passes over all of them (7-8 s for the bathroom on a
+  quiet core, the largest fixed cost of a render). :func:`build_hlbvh`: one sort of 63-bit
+  Morton codes of the centroids; :func:`radix_clusters` cuts the sorted codes into clusters of
+  <= 64 triangles along their radix tree (one ``searchsorted`` per node, no data movement);
+  binned SAH over the ~17k cluster boxes (16 bins, 3 axes, cluster sizes as weights) builds the
+  top; binned SAH again over the triangles of each top leaf (a forest: all leaves in the same
+  passes, 8 bins along each node's longest centroid axis, the node boxes taken from the
+  parents' chosen bins) builds the bottom, ~5 passes instead of ~30. Triangles wider than 1/8
+  of the scene sort apart (the codes' top bit) and are clusters of one, so a wall never joins
+  a cluster of screws (as Vinkler et al. 2017's size bits; without it the SAH cost of a
+  generated bathroom rose 8%). Bathroom: SAH cost 34.6 against 33.9, node visits per ray
+  +5% (camera) to -2% (shadow) with 5-12% fewer packet tests; traced as fast (README).
+  ``build(builder="sah")`` keeps the single binned-SAH build over all triangles as reference.
 - **Level-synchronous**: a recursive per-node build would make one Python call per node
   (~10^5-10^6 for 600k triangles: minutes). Instead every node of one tree level is processed
   in the same numpy pass: bins of all nodes at once (1-D ``np.minimum.at`` on a key
   ``node*bins + bin``), prefix/suffix sweeps over the (nodes, bins) array, then a stable
   partition by ``2*node + side`` in O(n) with cumulative sums (the triangles' data moves with
-  them, so every pass streams memory). ~30 passes build the 592k-triangle bathroom in ~8 s on a
-  quiet core of this machine (longer when it is shared: see benchmarks/README.md).
+  them, so every pass streams memory). Stable partitions and a stable sort keep the build
+  deterministic: the same input gives the same tree (renders stay bit-identical run to run).
 - **8-wide nodes**: PoCL does not vectorise a kernel with an inner loop across work-items, so
   the SIMD of the traversal comes from testing the 8 children of a node with ``float8`` ops in
-  one work-item. The binary tree is collapsed greedily (expand the child with the largest
-  surface area until 8 children; Wald et al. 2008 / Ylitie et al. 2017 use the same idea).
+  one work-item. The binary tree is collapsed greedily (open the child with the largest
+  surface area until 8 children; Wald et al. 2008 / Ylitie et al. 2017 use the same idea), all
+  wide nodes of a level at once.
 - **Leaves as 4-triangle packets** (structure of arrays, ``float4`` per coordinate), tested
   with the watertight test on four triangles at once.
 
