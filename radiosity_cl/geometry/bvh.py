@@ -17,8 +17,10 @@ Why this algorithm
   parents' chosen bins) builds the bottom, ~5 passes instead of ~30. Triangles wider than 1/8
   of the scene sort apart (the codes' top bit) and are clusters of one, so a wall never joins
   a cluster of screws (as Vinkler et al. 2017's size bits; without it the SAH cost of a
-  generated bathroom rose 8%). Bathroom: SAH cost 34.6 against 33.9, node visits per ray
-  +5% (camera) to -2% (shadow) with 5-12% fewer packet tests; traced as fast (README).
+  generated bathroom rose from 0.99 to 1.08 of the full build's). Bathroom: SAH cost 34.6
+  against 33.9; node visits per ray +5% / -2% / +1.5% and packet tests -12% / +9% / -5%
+  (camera / shadow / cosine rays): the same traversal work (benchmarks/README.md); 2.2-3.4x
+  faster to build on a loaded machine.
   ``build(builder="sah")`` keeps the single binned-SAH build over all triangles as reference.
 - **Level-synchronous**: a recursive per-node build would make one Python call per node
   (~10^5-10^6 for 600k triangles: minutes). Instead every node of one tree level is processed

@@ -543,3 +543,26 @@ def test_mixed_sizes_match_brute_force(ctx, rng, builder, monkeypatch):
     assert_same_hits(hit, t, prim, tall, dirs, np.abs(v).max() + np.abs(org).max())
     occ = raycast.occluded(ctx, scene, org, dirs, np.float32(0.5), frame="render")
     assert np.array_equal(occ, (t < 0.5) & (prim >= 0))
+
+
+def test_rays_benchmark_compares_two_builders():
+    """benchmarks/rays.py --compare REV traces this builder's tree and REV's on the same rays:
+    against HEAD's own builder (identical trees) every closest hit agrees, visits too."""
+    import subprocess
+    import sys
+
+    from tests.conftest import ROOT
+
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / "rays.py"), "--smoke", "--compare", "HEAD"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    if r.returncode != 0 and "not a git repository" in r.stderr:
+        pytest.skip("not a git checkout")
+    assert r.returncode == 0, r.stderr[-3000:]
+    assert "build speed-up" in r.stdout
+    rows = [ln for ln in r.stdout.splitlines() if ln.split(" ")[0] in ("camera", "shadow", "cosine")]
+    assert len(rows) == 3 and all("hits differ 0" in ln for ln in rows), r.stdout
