@@ -563,13 +563,12 @@ def pack(binary: BinaryBVH, lanes, wide_index, vertices, triangles, vertices_clo
     prim = np.full(total_pk * PACKET, -1, np.int32)
     prim[slot] = tri_ids
     packets = np.zeros((nf4, 4 * total_pk), np.float32)  # field-major while filling: row scatters
-    tv = triangles[tri_ids]
-    for vi in range(3):
-        p = vertices[tv[:, vi]]
-        for c in range(3):
-            packets[3 * vi + c, slot] = p[:, c]
-            if motion:
-                packets[10 + 3 * vi + c, slot] = vertices_close[tv[:, vi], c]
+    tv = np.ascontiguousarray(triangles[tri_ids].T)  # component-major: contiguous 1-D gathers
+    for base, verts in ((0, vertices), (10, vertices_close)) if motion else ((0, vertices),):
+        vt = np.ascontiguousarray(verts.T)
+        for vi in range(3):
+            for c in range(3):
+                packets[base + 3 * vi + c, slot] = vt[c][tv[vi]]
     packets[9] = prim.view(np.float32)
     packets = np.ascontiguousarray(packets.reshape(nf4, total_pk, 4).transpose(1, 0, 2))
 
