@@ -193,7 +193,7 @@ def build_binary(
             nlo, nhi = boxes
         clo = np.stack([np.minimum.reduceat(E[r], starts) for r in (6, 7, 8)], 1)
         chi = np.stack([np.maximum.reduceat(E[r], starts) for r in (6, 7, 8)], 1)
-        # binning of every node along every axis
+        # binning of every node along every axis (or its longest one)
         best_cost = np.full(k, np.inf)
         best_axis = np.zeros(k, np.int64)
         best_bin = np.zeros(k, np.int64)
@@ -476,17 +476,6 @@ def _ranges(starts, counts):
     total = int(counts.sum())
     off = np.cumsum(counts) - counts
     return np.repeat(np.asarray(starts, np.int64) - off, counts) + np.arange(total)
-
-
-def starts_of(sorted_ids):
-    """For a grouped (non-decreasing) id array, the index where each element's group starts."""
-    n = len(sorted_ids)
-    if n == 0:
-        return np.zeros(0, np.int64)
-    change = np.ones(n, bool)
-    change[1:] = sorted_ids[1:] != sorted_ids[:-1]
-    idx = np.where(change, np.arange(n), 0)
-    return np.maximum.accumulate(idx)
 
 
 def collapse(binary: BinaryBVH, width=WIDTH):
