@@ -8,9 +8,7 @@
  * shared with the renderer and everything else that traces the scene); elements are pieces of the
  * scene's triangles, so the hit's source triangle and barycentrics (u, v) name the refined
  * triangle through a per-source-triangle grid over the barycentric square (host:
- * radiosity_cl/geometry/element_lookup.py): the cell of (u, v) lists the refined triangles that
- * may contain it (eh_child: their corners in the source triangle's barycentrics, counter-clockwise,
- * and their id as int bits).
+ * radiosity_cl/geometry/element_lookup.py; kernels/element_lookup.h, shared with the renderer).
  *
  * Continuation (Wallace, Cohen, Greenberg 1987; Sillion, Puech 1989): a ray arriving at a surface
  * whose material has a diffuse lobe deposits there (the irradiance that the element's diffuse
@@ -52,6 +50,7 @@
 
 #include "bvh.h"
 #include "materials.h"
+#include "element_lookup.h"
 
 #define EH_PARAMS \
     global const int2* eh_tri_info, global const int* eh_cell_start, global const int* eh_cand, \
@@ -69,38 +68,11 @@
 #define EH_SRC_EMITTER 0x40000000
 #define EH_SRC_MAT_MASK 0x3fffffff
 
-/* Signed distance-like measure of q inside the CCW triangle (p0, p1, p2): the least of the three
- * edge functions over the edge lengths (>= 0 inside). */
-inline float eh_inside(float2 q, float2 p0, float2 p1, float2 p2)
-{
-    const float2 e0 = p1 - p0, e1 = p2 - p1, e2 = p0 - p2;
-    const float f0 = (e0.x * (q.y - p0.y) - e0.y * (q.x - p0.x)) * rsqrt(dot(e0, e0));
-    const float f1 = (e1.x * (q.y - p1.y) - e1.y * (q.x - p1.x)) * rsqrt(dot(e1, e1));
-    const float f2 = (e2.x * (q.y - p2.y) - e2.y * (q.x - p2.x)) * rsqrt(dot(e2, e2));
-    return min(f0, min(f1, f2));
-}
-
 /* The refined triangle containing barycentrics (u, v) of source triangle prim; -1 where prim has
- * none (a degenerate triangle). */
+ * none (a degenerate triangle). The lookup is element_lookup.h's, the renderer's too. */
 inline int eh_refined_tri(EH_PARAMS, int prim, float u, float v)
 {
-    const int2 info = eh_tri_info[prim];
-    const int G = info.y;
-    if (G <= 0) return -1;
-    const int cx = clamp((int)(u * (float)G), 0, G - 1);
-    const int cy = clamp((int)(v * (float)G), 0, G - 1);
-    const int cell = info.x + cy * G + cx;
-    const float2 q = (float2)(u, v);
-    int best = -1;
-    float best_d = -INFINITY;
-    for (int k = eh_cell_start[cell], end = eh_cell_start[cell + 1]; k < end; ++k) {
-        const int pair = eh_cand[k];
-        const float4 a = eh_child[2 * pair], b = eh_child[2 * pair + 1];
-        const float d = eh_inside(q, a.xy, a.zw, b.xy);
-        if (d >= 0.0f) return as_int(b.z);
-        if (d > best_d) { best_d = d; best = as_int(b.z); }
-    }
-    return best;
+    return el_pair_tri(eh_child, el_lookup(eh_tri_info, eh_cell_start, eh_cand, eh_child, prim, u, v));
 }
 
 /* A first-pass ray and its chain through non-diffuse surfaces. */

@@ -33,12 +33,12 @@
 #include "camera.h"
 #include "materials.h"
 #include "interface.h"
+/* VTX_ROW, vertex_values_at: the radiosity mesh's values at a hit */
+#include "element_lookup.h"
 
 #define IRC_STRIDE 9
 /* most phi strata of a record (private rows of the previous theta ring); the host checks */
 #define IRC_MAX_N 96
-
-#define VTX_ROW(i, back) ((flags & FLAG_VTX_BACK) ? 2 * (i) + (back) : (i))
 
 /* (B - E)/pi seen along d at hit h (see the header). */
 inline float3 irc_landed(SCENE_PARAMS, const Hit* h, float3 d)
@@ -49,10 +49,7 @@ inline float3 irc_landed(SCENE_PARAMS, const Hit* h, float3 d)
     float3 ng = cross(b - a, c - a);
     int back = dot(ng, d) > 0.0f ? 1 : 0;
     if (back && !((flags & FLAG_VTX_BACK) && mats[t.w].info.y)) return (float3)(0.0f);
-    float b0 = 1.0f - h->u - h->v;
-    float3 v = b0 * vtx_rad[VTX_ROW(t.x, back)].xyz + h->u * vtx_rad[VTX_ROW(t.y, back)].xyz
-             + h->v * vtx_rad[VTX_ROW(t.z, back)].xyz;
-    return v * RCL_INV_PI;
+    return vertex_values_at(SCENE_ARGS, h->prim, h->u, h->v, back) * RCL_INV_PI;
 }
 
 /* New records i < n_new at the points q = pick[i] (points[stride q].xyz; points[stride q + 1].xyz

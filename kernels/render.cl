@@ -32,6 +32,9 @@
  * NCH (channels per sample), FLAG_* bits of flags, FILTER_* codes, SCENE_PARAMS/SCENE_ARGS,
  * RENDER_SAMPLES_PARAMS, FILM_GATHER_PARAMS. */
 #include "interface.h"
+/* the radiosity solution at a hit: the refined triangle by the element lookup, VTX_ROW,
+ * vertex_values_at */
+#include "element_lookup.h"
 
 /* irradiance-cache: Reichert's camera kernel (first diffuse hit recorded, the emitters' reflected
  * part by shadow rays); its host pass (radiosity_cl/render/irrcache.py, kernels/irrcache.cl) adds
@@ -39,9 +42,6 @@
 #if defined(RCL_METHOD_IRRCACHE) && !defined(RCL_METHOD_REICHERT)
 #define RCL_METHOD_REICHERT 1
 #endif
-
-/* Row of vertex i's radiosity value in vtx_rad, on the front (back = 0) or back (1) side. */
-#define VTX_ROW(i, back) ((flags & FLAG_VTX_BACK) ? 2 * (i) + (back) : (i))
 
 /* A surface point: everything shading needs. */
 typedef struct {
@@ -80,14 +80,12 @@ inline Surf surf_at(SCENE_PARAMS, const Hit* h, float time)
 
 /* Per-vertex radiosity quantity (H_indirect or B - E) interpolated at the hit, on the side the
  * ray *dir* arrives from (a two-sided surface has separate back elements: radiosity never leaks
- * through a thin two-sided wall). */
+ * through a thin two-sided wall): the values of the radiosity mesh's refined triangle there
+ * (element_lookup.h; the rays trace the scene's own triangles). */
 inline float3 vertex_interp(SCENE_PARAMS, const Surf* s, float3 dir)
 {
-    int4 t = tris[s->prim];
     int back = dot(s->ng, dir) > 0.0f ? 1 : 0;
-    float b0 = 1.0f - s->b1 - s->b2;
-    return b0 * vtx_rad[VTX_ROW(t.x, back)].xyz + s->b1 * vtx_rad[VTX_ROW(t.y, back)].xyz
-         + s->b2 * vtx_rad[VTX_ROW(t.z, back)].xyz;
+    return vertex_values_at(SCENE_ARGS, s->prim, s->b1, s->b2, back);
 }
 
 /* Diffuse reflectance at the point (bitmap texture, bilinear, repeat; Mitsuba's uv convention). */
@@ -252,10 +250,7 @@ inline float3 light_reflected(SCENE_PARAMS, float3 p, int tri, float time)
     if (!(den > 0.0f)) return (float3)(0.0f);
     float b1 = clamp((d11 * d20 - d01 * d21) / den, 0.0f, 1.0f);
     float b2 = clamp((d00 * d21 - d01 * d20) / den, 0.0f, 1.0f);
-    int4 t = tris[tri];
-    float3 v = (1.0f - b1 - b2) * vtx_rad[VTX_ROW(t.x, 0)].xyz + b1 * vtx_rad[VTX_ROW(t.y, 0)].xyz
-             + b2 * vtx_rad[VTX_ROW(t.z, 0)].xyz;
-    return v * RCL_INV_PI;
+    return vertex_values_at(SCENE_ARGS, tri, b1, b2, 0) * RCL_INV_PI;
 }
 
 /* Visibility of the segment x -> y: 1 (clear), 0 (blocked) or, with thin dielectrics in the
@@ -288,10 +283,8 @@ inline float3 transmittance(BVH_PARAMS, SCENE_PARAMS, float3 x, float3 ngx, floa
     }
     return (float3)(0.0f);
 #else
-    /* vis_nodes/vis_tris: the same surfaces as bvh_nodes, with fewer triangles where those are a
-     * radiosity mesh (render/api.py _visibility_bvh) */
     *rays += 1;
-    return bvh_occluded(vis_nodes, vis_tris, o, e - o, 1.0f, time) ? (float3)(0.0f) : (float3)(1.0f);
+    return bvh_occluded(BVH_ARGS, o, e - o, 1.0f, time) ? (float3)(0.0f) : (float3)(1.0f);
 #endif
 }
 
@@ -367,7 +360,9 @@ STAGE void record_first_hit(SCENE_PARAMS, const Surf* s, const Material* m, floa
 {
     res->normal = s->ns;
     res->depth = t;
-    res->element = (float)tri_element[s->prim];
+    float2 b;
+    int rt = scene_refined_tri(SCENE_ARGS, s->prim, s->b1, s->b2, &b);    /* its radiosity element */
+    res->element = rt >= 0 ? (float)tri_element[rt] : -1.0f;
     res->albedo = mat_rho(SCENE_ARGS, m, s);
 }
 

@@ -107,6 +107,10 @@ SCENE_FLAGS = Codes(
         # vtx_rad interleaves (front, back) per vertex: two-sided surfaces
         # have back elements (render.cl VTX_ROW)
         "vtx_back": 8,
+        # vtx_rad and tri_element belong to a radiosity mesh's refined triangles (el_tris), found
+        # from a hit on the scene's triangles by the element lookup (kernels/element_lookup.h);
+        # unset: they belong to the scene's own triangles
+        "lookup": 16,
     },
     "bits of SCENE_PARAMS' flags",
 )
@@ -263,7 +267,8 @@ SCENE = ArgList(
         "global const float4* light_nodes, global const ulong* light_bits, global const int* tri_light, "
         "global const float4* tex_data, global const int4* tex_info, "
         "global const float4* vtx_rad, global const int* tri_element, global const float* rough_tables, "
-        "const int flags, global const BVHNode8* vis_nodes, global const float4* vis_tris"
+        "const int flags, global const int4* el_tris, global const int2* el_tri_info, "
+        "global const int* el_cell_start, global const int* el_cand, global const float4* el_child"
     ),
     "scene buffers of the render kernels (render/buffers.py)",
 )

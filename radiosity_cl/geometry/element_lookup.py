@@ -16,6 +16,11 @@ nearest to inside of (a point on a shared edge, or rounded just outside every ch
 Children: a refined triangle lies in one source triangle (``mesh.tri_source``) except on the
 grids of rectangles and cubes, whose cells are cut along their own diagonals and may cross their
 quad's: those are children of every coplanar source triangle of their shape that they overlap.
+
+A loaded solution does not record its refined triangles' source triangles (``mesh.tri_source`` is
+None): :func:`cached` with a context finds them again (:func:`recover_tri_source`), by a short ray
+from each refined triangle's centroid onto the scene's BVH. The renderer uses the same table
+(``render/buffers.py``): :func:`cached` builds it once per mesh for the first pass and every render.
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ import time
 
 import numpy as np
 
+from ..device.scene_cache import IdentityWeakMap
 from ..errors import RadiosityError
 
 #: growth of the children's bounding boxes in barycentric units (rounding of the hit's u, v)
@@ -41,8 +47,9 @@ class ElementLookup:
     tri_info: np.ndarray  # int32 (T, 2): per source triangle (first cell, grid side G; 0 = no children)
     cell_start: np.ndarray  # int32 (C + 1,): candidates of cell c are cand[cell_start[c]:cell_start[c+1]]
     cand: np.ndarray  # int32: (child, parent) pair ids
-    child: np.ndarray  # float32 (M, 2, 4): per pair the child's corners (x0 y0 x1 y1) (x2 y2 tri 0), CCW,
-    #                    tri = the refined triangle's id (int32 bits)
+    child: np.ndarray  # float32 (M, 2, 4): per pair the child's corners (x0 y0 x1 y1) (x2 y2 tri flip), CCW,
+    #                    tri = the refined triangle's id, flip = 1 where the corners are its vertices
+    #                    0, 2, 1 (int32 bits; kernels/element_lookup.h)
     seconds: float = 0.0
 
     @property
@@ -115,18 +122,92 @@ def _quad_children(mesh, src, V, tri_src_shape_mask):
     return np.concatenate(out_r), np.concatenate(out_s)
 
 
-def build(mesh) -> ElementLookup:
-    """The lookup table of *mesh* (an :class:`~radiosity_cl.geometry.elements.ElementMesh`)."""
+#: mesh -> (key, ElementLookup): the host builds, shared by the first pass and the renderer
+_CACHE = IdentityWeakMap()
+
+
+def _key(mesh):
+    rs, sc = mesh.scene, mesh.source_scene
+    return (
+        id(rs.vertices),
+        id(rs.triangles),
+        id(mesh.tri_source),
+        id(sc),
+        id(sc.vertices),
+        id(sc.triangles),
+        len(rs.triangles),
+    )
+
+
+def cached(mesh, ctx=None) -> ElementLookup:
+    """:func:`build` once per *mesh* object while its arrays are the same objects; *ctx* (a context)
+    lets a mesh without ``tri_source`` (a loaded solution) find its source triangles."""
+    key = _key(mesh)
+    hit = _CACHE.get(mesh)
+    if hit is not None and hit[0] == key:
+        return hit[1]
+    lk = build(mesh, ctx)
+    _CACHE.set(mesh, (key, lk))
+    return lk
+
+
+def recover_tri_source(ctx, mesh) -> np.ndarray:
+    """int32 (T',): the source triangle each refined triangle of *mesh* lies in, as the element
+    builder records it: -1 on the shapes with quads (rectangles, cubes: their grids' cells may cross
+    the quads' diagonals, and :func:`build` finds their source triangles geometrically), else the
+    triangle of the same shape and orientation that a ray from just above the refined triangle's
+    centroid, along its reversed normal, hits on the scene's BVH (-1 where none: :func:`build` then
+    tests the shape's triangles one by one)."""
+    from . import raycast  # noqa: PLC0415 (raycast imports pyopencl)
+
+    sc, rs = mesh.source_scene, mesh.scene
+    T = len(rs.triangles)
+    out = np.full(T, -1, np.int32)
+    if T == 0:
+        return out
+    quad_shape = np.array([s.quads is not None for s in sc.shapes] or [False], bool)
+    rshape = np.asarray(rs.tri_shape, np.int64)
+    todo = np.flatnonzero(~quad_shape[rshape])
+    if len(todo) == 0:
+        return out
+    V = rs.vertices.astype(np.float64)
+    p = V[rs.triangles.astype(np.int64)[todo]]
+    c = p.mean(1)
+    n = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    ln = np.linalg.norm(n, axis=1)
+    ok = ln > 0
+    n = n / np.maximum(ln, 1e-300)[:, None]
+    # far enough above the plane for float32 rounding of the coordinates, close enough that no
+    # other surface fits in between (a fraction of the triangle's own size)
+    eps = np.maximum(1e-3 * np.sqrt(0.5 * ln), 4e-6 * np.abs(c).max(1) + 1e-7)
+    hit = raycast.intersect(ctx, sc, c + eps[:, None] * n, -n, tmax=3.0 * eps, frame="render")
+    prim = hit["prim"].astype(np.int64)
+    good = ok & (prim >= 0)
+    sn = sc.tri_normals()
+    same = np.zeros(len(todo), bool)
+    same[good] = (np.asarray(sc.tri_shape, np.int64)[prim[good]] == rshape[todo[good]]) & (
+        np.einsum("ij,ij->i", sn[prim[good]].astype(np.float64), n[good]) > 0.99
+    )
+    out[todo[same]] = prim[same]
+    return out
+
+
+def build(mesh, ctx=None) -> ElementLookup:
+    """The lookup table of *mesh* (an :class:`~radiosity_cl.geometry.elements.ElementMesh`); a mesh
+    without ``tri_source`` (a loaded solution) needs *ctx* (:func:`recover_tri_source`)."""
     t0 = time.perf_counter()
-    if mesh.tri_source is None:
-        raise RadiosityError(
-            "this element mesh does not record its source triangles (a loaded solution): build the "
-            "elements from the scene to run the radiosity pass"
-        )
+    ts = mesh.tri_source
+    if ts is None:
+        if ctx is None:
+            raise RadiosityError(
+                "this element mesh does not record its source triangles (a loaded solution): build "
+                "its element lookup with a context"
+            )
+        ts = recover_tri_source(ctx, mesh)
     sc, rs = mesh.source_scene, mesh.scene
     src = sc.vertices.astype(np.float64)
     V = rs.vertices.astype(np.float64)
-    ts = np.asarray(mesh.tri_source, np.int64)
+    ts = np.asarray(ts, np.int64)
     grid = ts < 0
     r_direct = np.flatnonzero(~grid)
     r_quad, s_quad = _quad_children(mesh, src, V, grid)
@@ -182,6 +263,7 @@ def build(mesh) -> ElementLookup:
     child[:, 0, 2], child[:, 0, 3] = b1[:, 1], b2[:, 1]
     child[:, 1, 0], child[:, 1, 1] = b1[:, 2], b2[:, 2]
     child.view(np.int32)[:, 1, 2] = r_all
+    child.view(np.int32)[:, 1, 3] = flip[order]
     tri_info = np.stack([cell_base[:-1], G], 1).astype(np.int32)
     if C >= 2**31 or len(entry) >= 2**31:
         raise RadiosityError("element lookup: more than 2^31 cells or entries")

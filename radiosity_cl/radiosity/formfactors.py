@@ -133,7 +133,7 @@ class DeviceMesh:
             buf(tn),
         )
         src = mesh.source_scene
-        self.lookup = element_lookup.build(mesh)
+        self.lookup = element_lookup.cached(mesh)  # the renderer reads the same table
         lk = self.lookup
         emits = np.array([bool(np.any(np.asarray(s.emission) > 0)) for s in src.shapes] or [False], bool)
         shape_mat = np.array([s.bsdf for s in src.shapes] or [0], np.int64)

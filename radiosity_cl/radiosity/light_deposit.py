@@ -78,7 +78,7 @@ def irradiance(ctx, mesh, seed=0, points=POINTS, directions=DIRECTIONS):
     lights = ordered_lights(src)
     if not lights:
         return None
-    sc = mesh.scene
+    sc = src  # the scene's own BVH answers visibility (the mesh only subdivides its surfaces)
     recs, env_data, env_cdf, _ = light_records(src, lights)
     rng = np.random.default_rng([int(seed), 0x11687])
     p, n = _sample_points(mesh, points, rng)

@@ -66,7 +66,7 @@ class FormFactorJob(_pool.Job):
     def __getstate__(self):
         d = dict(self.__dict__)
         d["_token"] = _pool.token(self.mesh)  # a worker that has the mesh keeps it (and its uploads)
-        d["_host_bvh"] = raycast.host_bvh(self.mesh.scene)
+        d["_host_bvh"] = raycast.host_bvh(self.mesh.source_scene)  # what DeviceMesh traces
         return d
 
     def __setstate__(self, d):
@@ -74,7 +74,7 @@ class FormFactorJob(_pool.Job):
         self.__dict__.update(d)
         self.mesh, new = _pool.received(tok, self.mesh)
         if new:
-            g = self.mesh.scene
+            g = self.mesh.source_scene
             key = (id(g.vertices), id(g.triangles), id(g.vertices_close), len(g.triangles))
             raycast._HOST_BVH.set(g, (key, wide))
 

@@ -146,29 +146,14 @@ def render(
                 f"the radiosity solution has non-finite (NaN/Inf) values in {vertex_key} "
                 f"({int(np.sum(~np.isfinite(vals)))} entries); re-run the radiosity pass"
             )
-    geo = scene
-    tri_element = None
-    vertex_values = vertex_values_back = None
-    if solution is not None:
-        geo = solution.mesh.scene  # its triangles carry the element ids; the camera is *scene*'s
-        tri_element = solution.mesh.tri_element
-        if vertex_key:
-            vertex_values = getattr(solution, vertex_key)
-            if getattr(solution.mesh, "n_back", 0):  # two-sided surfaces: their back elements
-                vertex_values_back = getattr(solution, vertex_key + "_back")
-
     t0 = time.perf_counter()
     with ctx.launcher.host_phase("render: BVH + scene upload"):
-        bvh = raycast.device_bvh(ctx, geo)
-        vis = _visibility_bvh(ctx, scene, geo, bvh)
-        sb = buffers.scene_buffers(
-            ctx,
-            geo,
-            vertex_values=vertex_values,
-            tri_element=tri_element,
-            vertex_values_back=vertex_values_back,
-            vis_bvh=vis,
-        )
+        # the rays trace the scene's own triangles (its BVH, the one the first pass and everything
+        # else tracing the scene share); the solution's values are read on its refined triangles,
+        # found from a hit by the element lookup (kernels/element_lookup.h)
+        bvh = raycast.device_bvh(ctx, scene)
+        elements = None if solution is None else buffers.render_elements(ctx, solution, vertex_key)
+        sb = buffers.scene_buffers(ctx, scene, elements=elements)
     phases["bvh_upload"] = time.perf_counter() - t0
 
     want_aovs = bool(aovs)
@@ -177,10 +162,7 @@ def render(
         defines["RCL_AOVS"] = 1
     if cam.shutter_close <= cam.shutter_open:
         defines["RCL_SHUTTER_CLOSED"] = 1
-    # the light tree is a property of the geometry traced (buffers.scene_buffers builds the emitter
-    # tables from geo's triangles): a radiosity mesh cuts the emitters into more triangles, past the
-    # tree's limit where the scene's own are within it, and then its tables are the power CDF
-    feats = (scene.features() - {"lighttree"}) | geo.features()
+    feats = scene.features()
 
     defines.update(feature_defines(feats))
     t0 = time.perf_counter()
@@ -213,8 +195,6 @@ def render(
     accum = np.zeros((npix * nch, 4), np.float32)
     b_accum = cl.Buffer(ctx.cl, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=accum)
     device_bytes = bvh.nbytes + sb.nbytes + n_items_max * (nch * 16 + 4) + accum.nbytes
-    if vis is not bvh:
-        device_bytes += vis.nbytes
     rays_total = 0
     nonfinite = 0
     gather_stats = {} if gather_pass else None
@@ -242,7 +222,7 @@ def render(
     pooled = tiles.pass_runner(
         ctx,
         rec,
-        geo,
+        scene,
         defines,
         camera,
         W,
@@ -254,9 +234,7 @@ def render(
         shadow_rays,
         (FILTERS[fname], fradius, fstddev),
         element="element" in aovs,
-        vertex_values=vertex_values,
-        tri_element=tri_element,
-        vertex_values_back=vertex_values_back,
+        elements=elements,
     )
     if pool is not None:
         _pool.attach(ctx, own_pool, close_old=False)
@@ -447,19 +425,6 @@ def _new_cache(ctx, feats, bvh, sb, cam, W, seed):
         eye=np.asarray(cam.to_world)[:3, 3],
         pixel_angle=pixel_angle,
     )
-
-
-def _visibility_bvh(ctx, scene, geo, bvh):
-    """The BVH the shadow rays trace: the unmeshed *scene*'s where the radiosity mesh *geo* has at
-    least twice its triangles. A mesh subdivides the scene's surfaces without moving them, so
-    visibility is the same (up to rounding at the mesh's new edges, far inside offset_ray's spawn
-    distance) and costs what the scene's triangles cost: the Cornell box's 32 against its 4k-element
-    mesh's 6.6k trace shadow rays 2.2x faster (benchmarks/rays.py's shadow rays, one process)."""
-    if geo is scene or len(geo.triangles) < 2 * len(scene.triangles):
-        return bvh
-    if "specular" in scene.features() | geo.features():  # shadow rays read materials by hit triangle
-        return bvh
-    return raycast.device_bvh(ctx, scene)
 
 
 def _check_memory(ctx, W, H, n_items, nch, reichert):

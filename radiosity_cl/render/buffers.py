@@ -18,8 +18,8 @@ import pyopencl as cl
 from ..color import luminance
 from ..device import interface, layout
 from ..device.interface import FILM_GATHER, RENDER_SAMPLES  # noqa: F401  (render/api.py's launches)
+from ..device.scene_cache import IdentityWeakMap
 from ..errors import RadiosityError
-from ..geometry import raycast
 from ..scene.bsdf_tables import (
     ROUGH_TABLE,
     _rough_cached,  # noqa: F401
@@ -63,8 +63,8 @@ AOV_NAMES = interface.AOV_NAMES
 #: film reconstruction filter codes (FILTER_*)
 FILTERS = interface.FILTERS
 
-FLAG_NORMALS, FLAG_UVS, FLAG_VTX_RAD, FLAG_VTX_BACK = (
-    interface.SCENE_FLAGS[k] for k in ("normals", "uvs", "vtx_rad", "vtx_back")
+FLAG_NORMALS, FLAG_UVS, FLAG_VTX_RAD, FLAG_VTX_BACK, FLAG_LOOKUP = (
+    interface.SCENE_FLAGS[k] for k in ("normals", "uvs", "vtx_rad", "vtx_back", "lookup")
 )
 
 
@@ -263,6 +263,8 @@ def _static_scene_buffers(ctx, scene):
     tris[:, :3] = scene.triangles
     tris[:, 3] = scene.tri_bsdf()
     geo["tris"] = buf(tris)
+    # no radiosity mesh: the scene's own triangles carry the per-vertex values (no lookup)
+    geo["el_tris"] = geo["tris"]
     geo["mats"] = buf(pack_materials(scene))
     feats = scene.features()
     if "lights" in feats or "lighttree" in feats:
@@ -292,21 +294,84 @@ def _static_scene_buffers(ctx, scene):
     return ctx.device_scene.put("scene_buffers", scene, key, out)
 
 
+@dataclasses.dataclass
+class RenderElements:
+    """What the render kernels read of a radiosity solution, as plain host arrays (they travel to a
+    device pool's members as they are): the refined triangles' vertex ids (T', 3), the element of
+    each refined triangle (T',), the per-vertex values (V', 3) (and their back side, or None), and
+    the element lookup from a hit on the scene's triangles to the refined triangle
+    (:class:`~radiosity_cl.geometry.element_lookup.ElementLookup`)."""
+
+    triangles: np.ndarray
+    tri_element: np.ndarray
+    vertex_values: np.ndarray | None
+    vertex_values_back: np.ndarray | None
+    lookup: object
+    n_vertices: int  # the refined mesh's vertices (V')
+
+
+#: solution -> (key, RenderElements)
+_ELEMENTS = IdentityWeakMap()
+
+
+def render_elements(ctx, solution, vertex_key) -> RenderElements:
+    """The :class:`RenderElements` of *solution* with the per-vertex values ``vertex_key`` (a
+    :class:`~radiosity_cl.radiosity.solution.Solution` attribute, or None: no values). The lookup is
+    built once per mesh (``element_lookup.cached``: the first pass's table; a loaded solution's is
+    found again with *ctx*)."""
+    from ..geometry import element_lookup  # noqa: PLC0415 (geometry.elements imports render code)
+
+    mesh = solution.mesh
+    vv = vb = None
+    if vertex_key:
+        vv = getattr(solution, vertex_key)
+        if getattr(mesh, "n_back", 0):  # two-sided surfaces: their back elements
+            vb = getattr(solution, vertex_key + "_back")
+    lookup = element_lookup.cached(mesh, ctx)
+    # one object per solution and values while they are the same arrays: a cluster sends it to its
+    # workers once (tiles.PassJob.parts names it by identity)
+    key = (vertex_key, id(vv), id(vb), id(mesh.tri_element), id(mesh.scene.triangles), id(lookup))
+    hit = _ELEMENTS.get(solution)
+    if hit is not None and hit[0] == key:
+        return hit[1]
+    out = RenderElements(
+        triangles=np.asarray(mesh.scene.triangles, np.int32),
+        tri_element=np.asarray(mesh.tri_element, np.int32),
+        vertex_values=vv,
+        vertex_values_back=vb,
+        lookup=lookup,
+        n_vertices=len(mesh.scene.vertices),
+    )
+    _ELEMENTS.set(solution, (key, out))
+    return out
+
+
 def scene_buffers(
-    ctx, scene, vertex_values=None, tri_element=None, vertex_values_back=None, vis_bvh=None
+    ctx, scene, vertex_values=None, tri_element=None, vertex_values_back=None, elements=None
 ) -> SceneBuffers:
     """Upload *scene* (and per-vertex radiosity values (V,3), per-triangle element ids).
 
     *vertex_values_back* (V,3): the values on the back side of two-sided surfaces (their back
     elements); when given, the two are interleaved per vertex (kernels/render.cl VTX_ROW). The
     scene's own arrays are uploaded once per (context, scene) (:func:`_static_scene_buffers`); the
-    per-solution values on every call. *vis_bvh*: a :class:`~radiosity_cl.geometry.raycast.DeviceBVH`
-    of the same surfaces that the shadow rays trace instead of *scene*'s (render/api.py passes the
-    unmeshed scene's, far smaller than a radiosity mesh's); *scene*'s own by default."""
+    per-solution values on every call. *elements*: a :class:`RenderElements` (a radiosity
+    solution's refined mesh, its values and element lookup) in place of the three: the kernels
+    trace *scene*'s triangles and find the refined triangle of a hit by the lookup."""
     static, total = _static_scene_buffers(ctx, scene)
     flags = static["flags"]
-    if vis_bvh is None:
-        vis_bvh = raycast.device_bvh(ctx, scene)
+    el_tris = static["el_tris"]
+    lk = None
+    V = len(scene.vertices)
+    if elements is not None:
+        if vertex_values is not None or tri_element is not None or vertex_values_back is not None:
+            raise RadiosityError("scene_buffers: pass the values in elements or apart, not both")
+        vertex_values, vertex_values_back = elements.vertex_values, elements.vertex_values_back
+        tri_element, lk = elements.tri_element, elements.lookup
+        if len(lk.tri_info) != len(scene.triangles):
+            raise RadiosityError(
+                f"element lookup of {len(lk.tri_info)} source triangles for a scene of {len(scene.triangles)}"
+            )
+        V = elements.n_vertices
 
     def buf(a):
         nonlocal total
@@ -314,7 +379,6 @@ def scene_buffers(
         total += nbytes
         return b
 
-    V = len(scene.vertices)
     if vertex_values is not None:
         vv = np.asarray(vertex_values, np.float32)
         if vv.shape != (V, 3):
@@ -333,12 +397,30 @@ def scene_buffers(
         tri_elem = buf(np.asarray(tri_element, np.int32))
     else:
         tri_elem = buf(np.arange(len(scene.triangles), dtype=np.int32))
+    if lk is not None:
+        flags |= FLAG_LOOKUP
+        t4 = np.zeros((len(elements.triangles), 4), np.int32)
+        t4[:, :3] = elements.triangles
+        el = dict(
+            el_tris=buf(t4),
+            el_tri_info=buf(lk.tri_info),
+            el_cell_start=buf(lk.cell_start),
+            el_cand=buf(lk.cand),
+            el_child=buf(lk.child.reshape(-1, 4)),
+        )
+    else:
+        el = dict(
+            el_tris=el_tris,
+            el_tri_info=buf(np.zeros((1, 2), np.int32)),
+            el_cell_start=buf(np.zeros(2, np.int32)),
+            el_cand=buf(np.zeros(1, np.int32)),
+            el_child=buf(np.zeros((2, 4), np.float32)),
+        )
     args = interface.SCENE.pack(
-        static,
+        {k: v for k, v in static.items() if k != "el_tris"},
         vtx_rad=vtx_rad,
         tri_element=tri_elem,
         flags=flags,
-        vis_nodes=vis_bvh.args[0],
-        vis_tris=vis_bvh.args[1],
+        **el,
     )
     return SceneBuffers(args, total, int(static["n_lights"]))

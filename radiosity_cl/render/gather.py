@@ -312,7 +312,7 @@ def _upload(ctx, solution) -> GatherElements:
         soa=cl.Buffer(ctx.cl, ro, hostbuf=soa),
         poly=cl.Buffer(ctx.cl, ro, hostbuf=poly),
         ids=cl.Buffer(ctx.cl, ro, hostbuf=keys if len(keys) else np.zeros(1, np.int32)),
-        scene=solution.mesh.scene,
+        scene=solution.mesh.source_scene,  # the scene's own BVH answers the visibility rays
     )
 
 

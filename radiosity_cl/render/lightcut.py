@@ -197,7 +197,7 @@ def _upload(ctx, solution) -> LightTree:
         L,
         L.bit_length() - 1,
         bufs,
-        solution.mesh.scene,
+        solution.mesh.source_scene,  # the scene's own BVH answers the visibility rays
         time.perf_counter() - t0,
         nodes,
         order,

@@ -63,12 +63,11 @@ class SceneData:
     once per scene and solution (:meth:`PassJob.parts`): a worker keeps the object, so its device
     copies (BVH, scene buffers) stay valid for the next render."""
 
-    def __init__(self, geo, vertex_values=None, tri_element=None, vertex_values_back=None):
-        self.geo, self.vertex_values, self.tri_element = geo, vertex_values, tri_element
-        self.vertex_values_back = vertex_values_back
+    def __init__(self, geo, elements=None):
+        self.geo, self.elements = geo, elements
 
     def arrays(self):
-        return self.geo, self.vertex_values, self.tri_element, self.vertex_values_back
+        return self.geo, self.elements
 
     def __getstate__(self):
         return _pool_state(self, "geo")
@@ -99,9 +98,7 @@ class PassJob(_pool.Job):
         max_depth,
         shadow_rays,
         film,
-        vertex_values=None,
-        tri_element=None,
-        vertex_values_back=None,
+        elements=None,
     ):
         super().__init__()
         self.method = method
@@ -109,8 +106,7 @@ class PassJob(_pool.Job):
         self.W, self.H, self.nch = int(W), int(H), int(nch)
         self.seed, self.strata, self.max_depth, self.shadow_rays = seed, strata, max_depth, shadow_rays
         self.film = film  # (filter code, radius, stddev)
-        self.vertex_values, self.tri_element = vertex_values, tri_element
-        self.vertex_values_back = vertex_values_back
+        self.elements = elements  # buffers.RenderElements: the solution's values, or None
 
     def __getstate__(self):
         if self.__dict__.get("_parted"):  # a cluster's light part: the scene data travel apart
@@ -124,7 +120,7 @@ class PassJob(_pool.Job):
         _set_pool_state(self, d, "geo")
 
     #: the read-only data a cluster sends to every worker once and keeps between renders
-    HEAVY = ("geo", "vertex_values", "tri_element", "vertex_values_back")
+    HEAVY = ("geo", "elements")
 
     def parts(self):
         """``(key, heavy, light)`` for a cluster: *heavy* the scene and radiosity values
@@ -154,13 +150,7 @@ class PassJob(_pool.Job):
 
     def setup(self, ctx):
         bvh = raycast.device_bvh(ctx, self.geo)
-        sb = buffers.scene_buffers(
-            ctx,
-            self.geo,
-            vertex_values=self.vertex_values,
-            tri_element=self.tri_element,
-            vertex_values_back=self.vertex_values_back,
-        )
+        sb = buffers.scene_buffers(ctx, self.geo, elements=self.elements)
         prog = ctx.program("render.cl", defines=self.defines)
         mf = cl.mem_flags
         return dict(
@@ -373,7 +363,8 @@ class PassRunner:
 def pass_runner(ctx, rec, geo, defines, camera, W, H, nch, seed, strata, max_depth, shadow_rays, film, **kw):
     """A :class:`PassRunner` for the render, or None where the render stays on one device (one
     device in *ctx*, or a method with a host-driven pass). *film*: (filter code, radius, stddev);
-    *kw*: ``element`` (the element AOV is wanted) and :class:`PassJob`'s radiosity values."""
+    *kw*: ``element`` (the element AOV is wanted) and :class:`PassJob`'s ``elements`` (the radiosity
+    solution's :class:`~.buffers.RenderElements`)."""
     if rec.extra_pass is not None:
         return None
     pool = _pool.of(ctx)

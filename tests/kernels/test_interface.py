@@ -20,7 +20,7 @@ from conftest import DATA
 
 import radiosity_cl
 from radiosity_cl.device import interface, programs
-from radiosity_cl.geometry import raycast  # also registers the BVHNode8 mirror
+from radiosity_cl.geometry import raycast  # noqa: F401  (registers the BVHNode8 mirror)
 from radiosity_cl.render import buffers  # also registers the Material and CameraData mirrors
 from radiosity_cl.scene.build import PLUGINS
 
@@ -284,8 +284,8 @@ def test_scene_buffers_hold_the_declared_element_types(ctx):
         "light_bits": 1,
         "tri_light": 1,
     }
-    wide = raycast.host_bvh(s)  # shadow rays trace the scene's own BVH unless told another
-    counts["vis_nodes"], counts["vis_tris"] = len(wide.nodes), wide.packets.size // 4
+    # no radiosity mesh: the values belong to the scene's triangles, the lookup is a placeholder
+    counts.update(el_tris=T, el_tri_info=1, el_cell_start=2, el_cand=1, el_child=2)
     assert interface.CONSTANTS[0][0] == "RCL_ROUGH_TABLE"
     values = dict(zip(interface.SCENE.names, sb.args))
     for p in interface.SCENE.params:

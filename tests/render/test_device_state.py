@@ -57,10 +57,12 @@ def test_solve_and_render_store_nothing_on_scene_or_solution(ctx):
     assert geo.camera is None, "a render gave the solution's scene a camera"
     assert _rcl(s, sol, sol.mesh, geo) == []
     assert {id(o): _attrs(o) for o in (s, sol, sol.mesh, geo)} == before
-    # the uploads are the context's: the BVH and scene buffers of both scenes, the light tree of sol
+    # the uploads are the context's: the BVH and scene buffers of the scene rendered, the BVH of the
+    # scene the first pass traced, the light tree of sol; nothing traces the refined triangles
     dev = ctx.device_scene
-    for scene in (s, geo):
-        assert dev.holds("bvh", scene) and dev.holds("scene_buffers", scene)
+    assert dev.holds("bvh", s) and dev.holds("scene_buffers", s)
+    assert dev.holds("bvh", sol.mesh.source_scene)
+    assert not dev.holds("bvh", geo) and not dev.holds("scene_buffers", geo)
     assert dev.holds("lightcut", sol)  # reichert gathers through the lightcut by default
     assert raycast.device_bvh(ctx, geo) is raycast.device_bvh(ctx, geo)
     first = buffers.scene_buffers(ctx, geo).args
