@@ -931,3 +931,18 @@ kernel void film_gather(FILM_GATHER_PARAMS)
 }
 
 /* }}} */
+
+/* The radiosity values (vertex_values_at) and element (tri_element of the refined triangle) at
+ * points q[i] = (scene triangle as int bits, u, v, back as int bits): tests of the element lookup
+ * against a ray cast over the refined triangles. out[i] = (values, element). */
+kernel void element_values_probe(SCENE_PARAMS, global const float4* q, const int n, global float4* out)
+{
+    int i = get_global_id(0);
+    if (i >= n) return;
+    float4 x = q[i];
+    int prim = as_int(x.x), back = as_int(x.w);
+    float2 b;
+    int rt = scene_refined_tri(SCENE_ARGS, prim, x.y, x.z, &b);
+    float3 v = vertex_values_at(SCENE_ARGS, prim, x.y, x.z, back);
+    out[i] = (float4)(v, rt >= 0 ? (float)tri_element[rt] : -1.0f);
+}

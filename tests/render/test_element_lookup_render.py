@@ -1,0 +1,196 @@
+"""The renderer reads the radiosity solution through the element lookup (kernels/element_lookup.h)
+on hits on the SCENE's triangles, and builds no BVH but the scene's.
+
+Oracles: (1) the refined triangle and its barycentrics that a ray cast over the REFINED triangles
+(a BVH over ``mesh.scene``, built here for the test only) finds for the same ray: the values
+interpolated there by numpy must equal the kernel's (vertex_values_at, element_values_probe) but
+where the point lies on an edge between two refined triangles; (2) a count of the host BVH builds
+of a render with its radiosity pass; (3) the same render from a solution saved and loaded (whose
+mesh does not record its source triangles) is the same image.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import pyopencl as cl
+import pytest
+
+import radiosity_cl
+from radiosity_cl.device.launch import LOCAL_SIZE, padded
+from radiosity_cl.geometry import bvh as _bvh
+from radiosity_cl.geometry import element_lookup, raycast
+from radiosity_cl.geometry.elements import build_elements
+from radiosity_cl.radiosity.solution import Solution
+from radiosity_cl.render import api, buffers
+
+SCENES_DIR = Path(__file__).resolve().parents[2] / "scenes"
+DATA = Path(__file__).resolve().parents[1] / "data"
+
+
+def _probe(ctx, scene, elements, prim, u, v, back):
+    sb = buffers.scene_buffers(ctx, scene, elements=elements)
+    prog = ctx.program("render.cl", defines={"RCL_METHOD_TWOPASS": 1})
+    q = np.zeros((len(prim), 4), np.float32)
+    q.view(np.int32)[:, 0] = prim
+    q[:, 1], q[:, 2] = u, v
+    q.view(np.int32)[:, 3] = back
+    mf = cl.mem_flags
+    bq = cl.Buffer(ctx.cl, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=q)
+    out = np.empty((len(prim), 4), np.float32)
+    bo = cl.Buffer(ctx.cl, mf.WRITE_ONLY, out.nbytes)
+    k = ctx.kernel(prog, "element_values_probe")
+    ctx.launch("probe", k, (padded(len(prim)),), (LOCAL_SIZE,), *sb.args, bq, np.int32(len(prim)), bo)
+    cl.enqueue_copy(ctx.queue, out, bo)
+    ctx.queue.finish()
+    return out
+
+
+def _edge_distance(V, p):
+    """Distance of points p (n, 3) to the nearest edge of triangles V (n, 3, 3) over the edge's length."""
+    d = np.full(len(p), np.inf)
+    for a, b in ((0, 1), (1, 2), (2, 0)):
+        e = V[:, b] - V[:, a]
+        t = np.clip(np.einsum("ij,ij->i", p - V[:, a], e) / np.einsum("ij,ij->i", e, e), 0, 1)
+        d = np.minimum(d, np.linalg.norm(p - (V[:, a] + t[:, None] * e), axis=1) / np.linalg.norm(e, axis=1))
+    return d
+
+
+@pytest.mark.parametrize("scene_name, elements", [("cornell_box", 3000), ("cornell_glossy", 1500)])
+def test_values_at_a_scene_hit_are_the_refined_triangles(ctx, scene_name, elements):
+    scene = radiosity_cl.load_file(str(SCENES_DIR / scene_name / "scene.xml"))
+    mesh = build_elements(scene, elements=elements)
+    assert mesh.split_stats is not None  # the boxes' contacts cut the floor's elements
+    rng = np.random.default_rng(7)
+    Vn = len(mesh.scene.vertices)
+    front, back = rng.uniform(1, 2, (Vn, 3)), rng.uniform(3, 4, (Vn, 3))
+    el = buffers.RenderElements(
+        triangles=mesh.scene.triangles,
+        tri_element=mesh.tri_element,
+        vertex_values=front,
+        vertex_values_back=back,
+        lookup=element_lookup.cached(mesh),
+        n_vertices=Vn,
+    )
+    n = 20_000
+    lo, hi = scene.vertices.min(0), scene.vertices.max(0)
+    org = (lo + (hi - lo) * rng.uniform(0.2, 0.8, (n, 3))).astype(np.float32)
+    d = rng.normal(size=(n, 3))
+    d = (d / np.linalg.norm(d, axis=1, keepdims=True)).astype(np.float32)
+    hs = raycast.intersect(ctx, scene, org, d, frame="render")
+    hr = raycast.intersect(ctx, mesh.scene, org, d, frame="render")
+    hit = (hs["prim"] >= 0) & (hr["prim"] >= 0) & np.isclose(hs["t"], hr["t"], rtol=1e-4, atol=1e-5)
+    assert hit.mean() > 0.5
+    side = rng.integers(0, 2, n).astype(np.int32)
+    got = _probe(ctx, scene, el, hs["prim"][hit], hs["u"][hit], hs["v"][hit], side[hit])
+    # numpy: the refined hit's own barycentrics, on the side asked for
+    rt = hr["prim"][hit]
+    tv = mesh.scene.triangles[rt].astype(np.int64)
+    b1, b2 = hr["u"][hit].astype(np.float64), hr["v"][hit].astype(np.float64)
+    vals = np.where(side[hit][:, None, None] == 1, back[tv], front[tv])
+    want = (1 - b1 - b2)[:, None] * vals[:, 0] + b1[:, None] * vals[:, 1] + b2[:, None] * vals[:, 2]
+    err = np.abs(got[:, :3] - want).max(1)
+    elem_ok = got[:, 3] == mesh.tri_element[rt]
+    # a refined edge: either triangle may be found; the values agree there where the vertices are
+    # shared, not across a contact cut's T-junction
+    V = mesh.scene.vertices.astype(np.float64)[tv]
+    p = org[hit].astype(np.float64) + hs["t"][hit][:, None] * d[hit]
+    on_edge = _edge_distance(V, p) < 1e-3
+    bad = ~on_edge & ((err > 2e-5 * 4) | ~elem_ok)
+    assert not bad.any(), (int(bad.sum()), float(err[~on_edge].max()))
+    assert (~on_edge).mean() > 0.9
+    assert (on_edge & ~elem_ok).sum() <= 2e-3 * hit.sum()
+
+
+def _count_builds(monkeypatch):
+    calls = []
+    real = _bvh.build
+
+    def counting(*a, **k):
+        calls.append(len(a[1]))
+        return real(*a, **k)
+
+    monkeypatch.setattr(_bvh, "build", counting)
+    return calls
+
+
+@pytest.mark.parametrize(
+    "method, kw",
+    [
+        ("two-pass", {}),
+        ("rushmeier", {}),
+        ("reichert", {}),
+        ("reichert", {"lightcut_threshold": None}),
+        ("irradiance-cache", {}),
+    ],
+)
+def test_render_with_its_radiosity_pass_builds_one_bvh(ctx, monkeypatch, method, kw):
+    """On-the-fly solve and render: the first pass, the render kernels, the gather's visibility
+    rays and the irradiance cache all trace the scene's one BVH (no build over refined triangles)."""
+    calls = _count_builds(monkeypatch)
+    s = radiosity_cl.load_file(str(SCENES_DIR / "cornell_box" / "scene.xml"))
+    img, aovs = api.render(
+        ctx,
+        s,
+        method=method,
+        spp=1,
+        width=12,
+        height=12,
+        elements=300,
+        seed=2,
+        aovs=("element",),
+        info=True,
+        **kw,
+    )
+    assert np.isfinite(img).all() and img.max() > 0
+    assert calls == [len(s.triangles)], calls
+    assert aovs["element"].max() >= 0
+
+
+def test_loaded_solution_renders_the_same(ctx, tmp_path, monkeypatch):
+    """``render --solution``: a saved and loaded solution (no tri_source: the lookup finds its
+    source triangles again) gives the image and element ids of the solution it was saved from."""
+    s = radiosity_cl.load_file(str(SCENES_DIR / "cornell_box" / "scene.xml"))
+    sol = ctx.solve(s, elements=400, seed=3, solver="jacobi")
+    assert sol.mesh.split_stats is not None
+    path = tmp_path / "sol.npz"
+    sol.save(path)
+    loaded = Solution.load(path, s)
+    assert loaded.mesh.tri_source is None
+    # the source triangles found again are the builder's (but on the rectangles' and cubes' grids,
+    # -1 for both: build() finds those geometrically)
+    rec = element_lookup.recover_tri_source(ctx, loaded.mesh)
+    np.testing.assert_array_equal(rec, sol.mesh.tri_source)
+    kw = dict(method="two-pass", spp=2, width=16, height=16, seed=4, aovs=("element", "indirect"))
+    a, aa = api.render(ctx, s, solution=sol, **kw)
+    calls = _count_builds(monkeypatch)
+    b, ab = api.render(ctx, s, solution=loaded, **kw)
+    assert calls == []  # the scene's BVH is the first pass's
+    np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(aa["element"], ab["element"])
+    np.testing.assert_array_equal(aa["indirect"], ab["indirect"])
+
+
+def test_render_cli_with_a_saved_solution(tmp_path):
+    from radiosity_cl import cli
+
+    scene = str(DATA / "render" / "cornell_small.xml")
+    sol = tmp_path / "s.npz"
+    assert cli.main(["solve", scene, "-o", str(sol), "--elements", "60"]) in (0, None)
+    out = tmp_path / "x.exr"
+    rc = cli.main(
+        [
+            "render",
+            scene,
+            "--solution",
+            str(sol),
+            "-o",
+            str(out),
+            "--width",
+            "8",
+            "--height",
+            "8",
+            "--spp",
+            "1",
+        ]
+    )
+    assert rc in (0, None) and out.is_file()
