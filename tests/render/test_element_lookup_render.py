@@ -9,6 +9,7 @@ of a render with its radiosity pass; (3) the same render from a solution saved a
 mesh does not record its source triangles) is the same image.
 """
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -194,3 +195,101 @@ def test_render_cli_with_a_saved_solution(tmp_path):
         ]
     )
     assert rc in (0, None) and out.is_file()
+
+
+def test_values_inside_every_child_office(ctx):
+    """A point well inside every (child, parent) pair of the office's table: the kernel's values are
+    numpy's interpolation at the barycentrics of the same 3D point in the refined triangle."""
+    scene = radiosity_cl.load_file(str(SCENES_DIR / "office" / "scene.xml"))
+    mesh = build_elements(scene, elements=1500)
+    lk = element_lookup.cached(mesh)
+    # each pair's parent: the source triangle whose cell lists it
+    parent = np.repeat(np.arange(len(lk.tri_info)), 0)
+    cells = np.repeat(np.arange(len(lk.cell_start) - 1), np.diff(lk.cell_start))
+    first_cell = lk.tri_info[:, 0]
+    has = lk.tri_info[:, 1] > 0
+    tri_of_cell = np.searchsorted(first_cell[has], cells, side="right") - 1
+    parent = np.full(len(lk.child), -1)
+    parent[lk.cand] = np.flatnonzero(has)[tri_of_cell]
+    assert (parent >= 0).all()
+    rng = np.random.default_rng(3)
+    w = rng.dirichlet((4, 4, 4), len(parent))
+    c = lk.child.astype(np.float64)
+    cx = np.stack([c[:, 0, 0], c[:, 0, 2], c[:, 1, 0]], 1)
+    cy = np.stack([c[:, 0, 1], c[:, 0, 3], c[:, 1, 1]], 1)
+    u, v = (w * cx).sum(1), (w * cy).sum(1)
+    Vn = len(mesh.scene.vertices)
+    vals = rng.uniform(1, 2, (Vn, 3))
+    el = buffers.RenderElements(
+        triangles=mesh.scene.triangles,
+        tri_element=mesh.tri_element,
+        vertex_values=vals,
+        vertex_values_back=None,
+        lookup=lk,
+        n_vertices=Vn,
+    )
+    got = _probe(ctx, scene, el, parent, u, v, np.zeros(len(u), np.int32))
+    S = scene.vertices.astype(np.float64)[scene.triangles[parent].astype(np.int64)]
+    p = (1 - u - v)[:, None] * S[:, 0] + u[:, None] * S[:, 1] + v[:, None] * S[:, 2]
+    rt = lk.child.view(np.int32)[:, 1, 2]
+    R = mesh.scene.vertices.astype(np.float64)[mesh.scene.triangles[rt].astype(np.int64)]
+    e1, e2, q = R[:, 1] - R[:, 0], R[:, 2] - R[:, 0], p - R[:, 0]
+    d00, d01, d11 = (np.einsum("ij,ij->i", a, b) for a, b in ((e1, e1), (e1, e2), (e2, e2)))
+    d20, d21 = np.einsum("ij,ij->i", q, e1), np.einsum("ij,ij->i", q, e2)
+    den = d00 * d11 - d01 * d01
+    b1, b2 = (d11 * d20 - d01 * d21) / den, (d00 * d21 - d01 * d20) / den
+    tv = mesh.scene.triangles[rt].astype(np.int64)
+    want = (
+        (1 - b1 - b2)[:, None] * vals[tv[:, 0]] + b1[:, None] * vals[tv[:, 1]] + b2[:, None] * vals[tv[:, 2]]
+    )
+    # children that overlap (a quad grid's cell in two source triangles) may be found for each
+    # other: compare where the kernel names this pair's element
+    same = got[:, 3] == mesh.tri_element[rt]
+    assert same.mean() > 0.99
+    # the point's barycentrics in the child come from float32 (u, v) and corners in the source
+    # triangle's barycentrics (~6e-8 absolute): a sliver child narrower than ~1e-4 there (a few of
+    # the office's large floor triangles' contact cuts) cannot resolve them, as the hit itself
+    # (float32 u, v) cannot: those are left out
+    ex = np.stack([cx[:, 1] - cx[:, 0], cx[:, 2] - cx[:, 1], cx[:, 0] - cx[:, 2]], 1)
+    ey = np.stack([cy[:, 1] - cy[:, 0], cy[:, 2] - cy[:, 1], cy[:, 0] - cy[:, 2]], 1)
+    det = np.abs(ex[:, 0] * -ey[:, 2] - ey[:, 0] * -ex[:, 2])
+    width = det / np.sqrt(ex**2 + ey**2).max(1)
+    # (their error grows as ~1e-8 / width): children wider than 1e-3 must all agree, those wider
+    # than 1e-4 but for a few
+    wide = width > 1e-3
+    assert wide.mean() > 0.95
+    err = np.abs(got[:, :3] - want).max(1)
+    assert err[same & wide].max() < 1e-4, err[same & wide].max()
+    assert np.mean(err[same & (width > 1e-4)] > 1e-4) < 1e-3
+
+
+def test_flipped_children_read_their_vertices_in_order(ctx):
+    """The table stores a child's corners counter-clockwise, with flip = 1 where that is its
+    vertices 0, 2, 1. Reversing the winding of some refined triangles (and flagging their children)
+    must not change the values anywhere (the real meshes' flipped children are a few slivers)."""
+    scene = radiosity_cl.load_file(str(SCENES_DIR / "cornell_box" / "scene.xml"))
+    mesh = build_elements(scene, elements=800)
+    lk = element_lookup.cached(mesh)
+    rng = np.random.default_rng(11)
+    Vn = len(mesh.scene.vertices)
+    vals = rng.uniform(1, 2, (Vn, 3))
+    tris = mesh.scene.triangles.copy()
+    rev = rng.random(len(tris)) < 0.5
+    tris[rev] = tris[rev][:, [0, 2, 1]]
+    child = lk.child.copy()
+    child.view(np.int32)[:, 1, 3] = rev[child.view(np.int32)[:, 1, 2]]
+    flipped = dataclasses.replace(lk, child=child)
+
+    def elements(t, table):
+        return buffers.RenderElements(t, mesh.tri_element, vals, None, table, Vn)
+
+    T = len(scene.triangles)
+    prim = rng.integers(0, T, 20_000)
+    u, v = rng.random(len(prim)), rng.random(len(prim))
+    out = u + v > 1
+    u[out], v[out] = 1 - u[out], 1 - v[out]
+    side = np.zeros(len(prim), np.int32)
+    a = _probe(ctx, scene, elements(mesh.scene.triangles, lk), prim, u, v, side)
+    b = _probe(ctx, scene, elements(tris, flipped), prim, u, v, side)
+    assert np.all(a[:, 3] == b[:, 3])
+    np.testing.assert_allclose(b[:, :3], a[:, :3], rtol=0, atol=2e-6)
