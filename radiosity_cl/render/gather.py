@@ -312,8 +312,16 @@ def _upload(ctx, solution) -> GatherElements:
         soa=cl.Buffer(ctx.cl, ro, hostbuf=soa),
         poly=cl.Buffer(ctx.cl, ro, hostbuf=poly),
         ids=cl.Buffer(ctx.cl, ro, hostbuf=keys if len(keys) else np.zeros(1, np.int32)),
-        scene=solution.mesh.source_scene,  # the scene's own BVH answers the visibility rays
+        scene=traced_scene(solution.mesh),
     )
+
+
+def traced_scene(mesh):
+    """The scene whose BVH answers the visibility rays: the mesh's source scene (its BVH the one
+    the first pass and the renderer trace; the refined triangles only subdivide its surfaces), or
+    the mesh's own where it has none (a stand-in mesh of plain geometry)."""
+    src = getattr(mesh, "source_scene", None)
+    return mesh.scene if src is None else src
 
 
 def _check_args(seed, visibility_samples, near_factor):

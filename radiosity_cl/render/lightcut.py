@@ -197,7 +197,7 @@ def _upload(ctx, solution) -> LightTree:
         L,
         L.bit_length() - 1,
         bufs,
-        solution.mesh.source_scene,  # the scene's own BVH answers the visibility rays
+        _gather.traced_scene(solution.mesh),  # its BVH answers the visibility rays
         time.perf_counter() - t0,
         nodes,
         order,
