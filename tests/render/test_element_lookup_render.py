@@ -128,6 +128,9 @@ def test_render_with_its_radiosity_pass_builds_one_bvh(ctx, monkeypatch, method,
     """On-the-fly solve and render: the first pass, the render kernels, the gather's visibility
     rays and the irradiance cache all trace the scene's one BVH (no build over refined triangles)."""
     calls = _count_builds(monkeypatch)
+    tables = []
+    real_table = element_lookup.build
+    monkeypatch.setattr(element_lookup, "build", lambda *a, **k: tables.append(1) or real_table(*a, **k))
     s = radiosity_cl.load_file(str(SCENES_DIR / "cornell_box" / "scene.xml"))
     img, aovs = api.render(
         ctx,
@@ -144,6 +147,7 @@ def test_render_with_its_radiosity_pass_builds_one_bvh(ctx, monkeypatch, method,
     )
     assert np.isfinite(img).all() and img.max() > 0
     assert calls == [len(s.triangles)], calls
+    assert len(tables) == 1  # the first pass's element lookup is the renderer's
     assert aovs["element"].max() >= 0
 
 
