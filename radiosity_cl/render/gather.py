@@ -50,7 +50,8 @@ The ``solution`` contract (see radiosity_cl/radiosity/solution.py): ``solution.m
 ``n_elements``, ``area (N,)``, ``normal (N,3)``, ``centroid (N,3)``, ``emission (N,3)``,
 ``corners (N,4)`` int32 into ``solution.mesh.scene.vertices`` (counter-clockwise, -1 as the 4th
 for triangles); ``solution.B``, ``solution.E`` (N,3). Visibility rays use the BVH of
-``solution.mesh.scene``.
+``solution.mesh.source_scene`` (the scene's own: the refined triangles only subdivide its
+surfaces), or of ``solution.mesh.scene`` where the mesh has no source scene (:func:`traced_scene`).
 """
 
 from __future__ import annotations
