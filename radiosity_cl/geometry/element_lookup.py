@@ -26,12 +26,15 @@ from each refined triangle's centroid onto the scene's BVH. The renderer uses th
 from __future__ import annotations
 
 import dataclasses
+import logging
 import time
 
 import numpy as np
 
 from ..device.scene_cache import IdentityWeakMap
 from ..errors import RadiosityError
+
+log = logging.getLogger(__name__)
 
 #: growth of the children's bounding boxes in barycentric units (rounding of the hit's u, v)
 EPS = 1e-5
@@ -151,13 +154,19 @@ def cached(mesh, ctx=None) -> ElementLookup:
     return lk
 
 
+#: recover_tri_source: a refined triangle that no ray placed (left out of the table)
+UNPLACED = -2
+
+
 def recover_tri_source(ctx, mesh) -> np.ndarray:
     """int32 (T',): the source triangle each refined triangle of *mesh* lies in, as the element
     builder records it: -1 on the shapes with quads (rectangles, cubes: their grids' cells may cross
     the quads' diagonals, and :func:`build` finds their source triangles geometrically), else the
     triangle of the same shape and orientation that a ray from just above the refined triangle's
-    centroid, along its reversed normal, hits on the scene's BVH (-1 where none: :func:`build` then
-    tests the shape's triangles one by one)."""
+    centroid, along its reversed normal, hits on the scene's BVH. Where that finds none (slivers
+    of contact cuts, whose computed normal is poor; coincident surfaces), rays from farther on
+    both sides take a hit on the same shape, parallel (either winding: the table's flip bit
+    covers it) and then any; :data:`UNPLACED` where none hits the shape."""
     from . import raycast  # noqa: PLC0415 (raycast imports pyopencl)
 
     sc, rs = mesh.source_scene, mesh.scene
@@ -189,6 +198,27 @@ def recover_tri_source(ctx, mesh) -> np.ndarray:
         np.einsum("ij,ij->i", sn[prim[good]].astype(np.float64), n[good]) > 0.99
     )
     out[todo[same]] = prim[same]
+    left = ~same
+    if left.any():
+        sh = np.asarray(sc.tri_shape, np.int64)
+        scale = max(float(np.ptp(rs.vertices, axis=0).max()), 1e-30)
+        far = np.maximum(30.0 * eps[left], 1e-5 * scale)
+        cl_, nl, want = c[left], n[left], rshape[todo[left]]
+        best = np.full(int(left.sum()), -1, np.int64)
+        score = np.zeros(len(best))  # 2: same shape and parallel, 1: same shape
+        for side in (1.0, -1.0):
+            h = raycast.intersect(
+                ctx, sc, cl_ + (side * far)[:, None] * nl, -side * nl, tmax=3.0 * far, frame="render"
+            )
+            pr = h["prim"].astype(np.int64)
+            hit = pr >= 0
+            s_new = np.zeros(len(best))
+            s_new[hit] = (sh[pr[hit]] == want[hit]) * (
+                1.0 + (np.abs(np.einsum("ij,ij->i", sn[pr[hit]].astype(np.float64), nl[hit])) > 0.9)
+            )
+            better = s_new > score
+            best[better], score[better] = pr[better], s_new[better]
+        out[todo[left]] = np.where(best >= 0, best, UNPLACED)
     return out
 
 
@@ -208,8 +238,16 @@ def build(mesh, ctx=None) -> ElementLookup:
     src = sc.vertices.astype(np.float64)
     V = rs.vertices.astype(np.float64)
     ts = np.asarray(ts, np.int64)
-    grid = ts < 0
-    r_direct = np.flatnonzero(~grid)
+    unplaced = ts == UNPLACED
+    if unplaced.any():  # a loaded solution's slivers that no ray placed: their hits take a neighbour
+        log.warning(
+            "element lookup: %d of %d refined triangles of the loaded solution lie in no source "
+            "triangle found; hits there read the nearest refined triangle",
+            int(unplaced.sum()),
+            len(ts),
+        )
+    grid = ts == -1
+    r_direct = np.flatnonzero(ts >= 0)
     r_quad, s_quad = _quad_children(mesh, src, V, grid)
     r_all = np.concatenate([r_direct, r_quad])
     s_all = np.concatenate([ts[r_direct], s_quad])
