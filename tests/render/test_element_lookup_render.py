@@ -297,3 +297,34 @@ def test_flipped_children_read_their_vertices_in_order(ctx):
     b = _probe(ctx, scene, elements(tris, flipped), prim, u, v, side)
     assert np.all(a[:, 3] == b[:, 3])
     np.testing.assert_allclose(b[:, :3], a[:, :3], rtol=0, atol=2e-6)
+
+
+def test_recovered_table_reads_like_the_builders_office(ctx):
+    """The office's contact cuts leave slivers whose normals are poor: the recovery's second rays
+    place all but a few, and a table from the recovered source triangles reads the values the
+    builder's table reads at random points of the scene's triangles (but at those few)."""
+    scene = radiosity_cl.load_file(str(SCENES_DIR / "office" / "scene.xml"))
+    mesh = build_elements(scene, elements=1500)
+    loaded = dataclasses.replace(mesh, tri_source=None)
+    rec = element_lookup.recover_tri_source(ctx, loaded)
+    assert np.mean(rec == mesh.tri_source) > 0.995
+    assert np.mean(rec == element_lookup.UNPLACED) < 5e-3
+    rng = np.random.default_rng(5)
+    Vn = len(mesh.scene.vertices)
+    vals = rng.uniform(1, 2, (Vn, 3))
+
+    def elements(m):
+        return buffers.RenderElements(
+            mesh.scene.triangles, mesh.tri_element, vals, None, element_lookup.build(m, ctx), Vn
+        )
+
+    prim = rng.integers(0, len(scene.triangles), 30_000)
+    u, v = rng.random(len(prim)), rng.random(len(prim))
+    out = u + v > 1
+    u[out], v[out] = 1 - u[out], 1 - v[out]
+    side = np.zeros(len(prim), np.int32)
+    a = _probe(ctx, scene, elements(mesh), prim, u, v, side)
+    b = _probe(ctx, scene, elements(loaded), prim, u, v, side)
+    same = a[:, 3] == b[:, 3]
+    assert same.mean() > 0.999
+    assert np.mean(np.abs(a[same, :3] - b[same, :3]).max(1) > 1e-5) < 1e-3
