@@ -50,7 +50,8 @@ The ``solution`` contract (see radiosity_cl/radiosity/solution.py): ``solution.m
 ``n_elements``, ``area (N,)``, ``normal (N,3)``, ``centroid (N,3)``, ``emission (N,3)``,
 ``corners (N,4)`` int32 into ``solution.mesh.scene.vertices`` (counter-clockwise, -1 as the 4th
 for triangles); ``solution.B``, ``solution.E`` (N,3). Visibility rays use the BVH of
-``solution.mesh.scene``.
+``solution.mesh.source_scene`` (the scene's own: the refined triangles only subdivide its
+surfaces), or of ``solution.mesh.scene`` where the mesh has no source scene (:func:`traced_scene`).
 """
 
 from __future__ import annotations
@@ -312,8 +313,16 @@ def _upload(ctx, solution) -> GatherElements:
         soa=cl.Buffer(ctx.cl, ro, hostbuf=soa),
         poly=cl.Buffer(ctx.cl, ro, hostbuf=poly),
         ids=cl.Buffer(ctx.cl, ro, hostbuf=keys if len(keys) else np.zeros(1, np.int32)),
-        scene=solution.mesh.scene,
+        scene=traced_scene(solution.mesh),
     )
+
+
+def traced_scene(mesh):
+    """The scene whose BVH answers the visibility rays: the mesh's source scene (its BVH the one
+    the first pass and the renderer trace; the refined triangles only subdivide its surfaces), or
+    the mesh's own where it has none (a stand-in mesh of plain geometry)."""
+    src = getattr(mesh, "source_scene", None)
+    return mesh.scene if src is None else src
 
 
 def _check_args(seed, visibility_samples, near_factor):
