@@ -89,3 +89,41 @@ def test_office_mean_matches_path(ctx, office, office_path, solver):
         got, se = float(np.mean(m)), abs(m[0] - m[1]) / 2
         tol = 4 * np.hypot(se_ref, se) + BIAS * ref
         assert abs(got - ref) <= tol, (solver, method, got, ref, tol)
+
+
+@pytest.fixture(scope="module")
+def bathroom():
+    import radiosity_cl
+
+    return radiosity_cl.load_file(str(ROOT / "scenes" / "bathroom" / "scene.xml"))
+
+
+def test_bathroom_mean_matches_path(ctx, bathroom):
+    """The bathroom (592k triangles: mirrors, rough plastics, glass) at 32x32, as the office above: the
+    three reconstructions against `path` at unbounded depth, 4 standard errors plus 2% of the mean.
+    Measured 2026-12-20 (path 2.5569 +- 0.0038, 4 x 256 spp; a 1% solve; 6 x 64 spp each): two-pass
+    +2.40% +- 0.17%, rushmeier +0.71% +- 0.27%, reichert -2.29% +- 0.95% (two-pass's mean is above the
+    issue's 2% by more than its noise; this bound, with its noise allowance, does not see that).
+    What it cannot catch: the indirect light is 15% of this image (path's AOVs: direct 1.773, indirect
+    0.394, specular 0.389), so two-pass's ambient scaled by 0.85 (planted) still passed; two-pass's own
+    indirect AOV is +6.8% +- 0.4% above path's there (the 1014-element mesh), rushmeier's -1.2% +- 0.7%."""
+    from radiosity_cl.color import luminance
+    from radiosity_cl.radiosity import api as rapi
+    from radiosity_cl.render.api import render
+
+    bw, bh = 32, 32
+
+    def mean(method, spp, seed, **kw):
+        img = render(
+            ctx, bathroom, method=method, spp=spp, width=bw, height=bh, max_depth=-1, seed=seed, **kw
+        )
+        return float(luminance(img[0]).mean())
+
+    m = [mean("path", 256, 100 + s) for s in range(4)]
+    ref, se_ref = float(np.mean(m)), float(np.std(m, ddof=1) / np.sqrt(len(m)))
+    sol = rapi.solve(ctx, bathroom, seed=0, target_error=0.01)
+    for method in ("two-pass", "rushmeier", "reichert"):
+        mm = [mean(method, 64, s, solution=sol) for s in range(1, 7)]
+        got, se = float(np.mean(mm)), float(np.std(mm, ddof=1) / np.sqrt(len(mm)))
+        tol = 4 * np.hypot(se_ref, se) + BIAS * ref
+        assert abs(got - ref) <= tol, (method, got, ref, tol)
