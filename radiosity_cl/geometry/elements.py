@@ -1,9 +1,9 @@
 """The radiosity element mesh: every surface cut into patches of a target size.
 
 Why: the radiosity pass solves for one radiosity value per element, so the element mesh fixes
-what the first pass can resolve. The renderer also needs the refined geometry (its BVH is built
-over ``mesh.scene`` when a solution is used, so a ray hit names its element directly) and
-per-vertex values for smooth interpolation, so vertices are shared within a surface and there
+what the first pass can resolve. The renderer also needs the refined geometry (a hit on the scene's
+own triangles finds its refined triangle, and so its element, through ``geometry.element_lookup``)
+and per-vertex values for smooth interpolation, so vertices are shared within a surface and there
 are no T-junctions inside a surface.
 
 How a shape is cut
