@@ -630,39 +630,34 @@ def bench_importance(ctx, scene, elements, iterations, seeds, ref_factor=8, floo
         return float(np.sqrt((w * d * d).sum() / den))
 
     rows = []
-    saved = stochastic.VIEW_FLOOR
-    try:
-        for floor in floors:
-            for seed in seeds:
-                if floor is not None:
-                    stochastic.VIEW_FLOOR = floor
-                t0 = time.perf_counter()
-                _, _, Hi, info = stochastic.solve(
-                    ctx,
-                    mesh,
-                    dm,
-                    rays_per_iteration=R,
+    for floor in floors:
+        for seed in seeds:
+            t0 = time.perf_counter()
+            _, _, Hi, info = stochastic.solve(
+                ctx,
+                mesh,
+                dm,
+                rays_per_iteration=R,
+                seed=seed,
+                target_error=None,
+                max_iterations=iterations,
+                camera=cam,
+                view_importance=floor is not None,
+                view_floor=floor,
+            )
+            sec = time.perf_counter() - t0
+            e = err(Hi)
+            rows.append(
+                dict(
+                    floor=floor,
                     seed=seed,
-                    target_error=None,
-                    max_iterations=iterations,
-                    camera=cam,
-                    view_importance=floor is not None,
+                    seconds=sec,
+                    rays=info["rays"],
+                    err=e,
+                    est_view=info["rel_error_view"],
+                    est=info["rel_error_indirect"],
                 )
-                sec = time.perf_counter() - t0
-                e = err(Hi)
-                rows.append(
-                    dict(
-                        floor=floor,
-                        seed=seed,
-                        seconds=sec,
-                        rays=info["rays"],
-                        err=e,
-                        est_view=info["rel_error_view"],
-                        est=info["rel_error_indirect"],
-                    )
-                )
-    finally:
-        stochastic.VIEW_FLOOR = saved
+            )
     seen = float((W > 0).sum()) / max(mesh.n_elements, 1)
     return dict(
         elements=mesh.n_elements,
@@ -692,10 +687,10 @@ def _print_importance(out, ctx, a):
     )
     print("|---" * 10 + "|")
     res = out["importance"] = []
+    floors = (None, *(float(f) for f in a.vi_floors.split(",")))
     for case in cases.split(","):
         name, n = case.split(":")
         scene = cornell() if name == "cornell" else _load_scene(name)
-        floors = (None, *(float(f) for f in a.vi_floors.split(",")))
         r = bench_importance(ctx, scene, int(n), iters, seeds, ref_factor=2 if smoke else 8, floors=floors)
         r["scene"] = name
         res.append(r)
@@ -777,7 +772,7 @@ def main(argv=None):
     ap.add_argument("--vi-cases", default=None, help="importance section: scene:elements list")
     ap.add_argument("--vi-iterations", type=int, default=12, help="importance section: regular iterations")
     ap.add_argument("--vi-seeds", type=int, default=3, help="importance section: seeds per mode")
-    ap.add_argument("--vi-floors", default="0.3,1,3", help="importance section: VIEW_FLOOR values to run")
+    ap.add_argument("--vi-floors", default="0.3,1,3", help="importance section: view floors to run")
     ap.add_argument(
         "--st-bathroom",
         type=int,

@@ -489,11 +489,13 @@ def solve(
     H_lights=None,
     camera=None,
     view_importance=False,
+    view_floor=None,
 ):
     """Stochastic Jacobi on *mesh* (see the module doc); *H_lights*: the non-area lights' direct
     irradiance per element (N, 3), or None; *view_importance*: rays by power x importance for
     *camera* (module doc; the estimated error that stops the solve is then weighted by what the
-    camera sees, ``rel_error_view``). Returns ``(B, H_direct, H_indirect, info)``
+    camera sees, ``rel_error_view``), *view_floor* its defensive floor (default ``VIEW_FLOOR``).
+    Returns ``(B, H_direct, H_indirect, info)``
     (float32 (N, 3) each); info has ``iterations`` (regular), ``incremental_shots``, ``rays``,
     ``rel_error_indirect``, ``rel_errors`` (per element), ``autocorrelation_time``, ``stop``
     (``target_error`` | ``time_budget`` | ``max_iterations``), ``device_bytes_per_element``,
@@ -534,7 +536,7 @@ def solve(
         dmv = device_mesh if device_mesh is not None else DeviceMesh(ctx, mesh)
         W = camera_importance(ctx, mesh, dmv, camera, seed=seed, int64=sh.int64)
         V = _view_importance(sh, W, rho, max(1, round(R * VIEW_RAY_FRACTION)), seed)
-        sh.view_weight = view_selection_weight(V, A)
+        sh.view_weight = view_selection_weight(V, A, view_floor)
     it = 0  # the Philox key's iteration: one per shot
     P_area = float((A[:, None] * E).mean(1).sum())
     # the power the elements emit or reflect first from the non-area lights (module doc)

@@ -73,13 +73,7 @@ def test_lookup_finds_the_refined_triangle(ctx, scene_name, elements):
     mesh = build_elements(scene, elements=elements)
     dm = DeviceMesh(ctx, mesh)
     rng = np.random.default_rng(5)
-    n = 20_000
-    lo, hi = scene.vertices.min(0), scene.vertices.max(0)
-    org = (lo + (hi - lo) * rng.uniform(0.2, 0.8, (n, 3))).astype(np.float32)
-    d = rng.normal(size=(n, 3))
-    d = (d / np.linalg.norm(d, axis=1, keepdims=True)).astype(np.float32)
-    hs = raycast.intersect(ctx, scene, org, d, frame="render")
-    hr = raycast.intersect(ctx, mesh.scene, org, d, frame="render")
+    org, d, hs, hr = hits_on_scene_and_mesh(ctx, scene, mesh, rng)
     hit = (hs["prim"] >= 0) & (hr["prim"] >= 0)
     assert hit.mean() > 0.5
     # the same surface point from both BVHs (the refined triangles lie in the source ones)
@@ -99,3 +93,18 @@ def test_lookup_finds_the_refined_triangle(ctx, scene_name, elements):
     near = np.minimum(_edge_distance(mesh, found[bad], p[bad]), _edge_distance(mesh, want[bad], p[bad]))
     assert np.all(near < 1e-3), (len(bad), near.max() if len(bad) else 0)
     assert len(bad) <= 2e-3 * hit.sum(), len(bad)
+
+
+def hits_on_scene_and_mesh(ctx, scene, mesh, rng, n=20_000):
+    """n random rays from the middle of *scene*'s box, in every direction (origins, directions), and
+    their closest hits on the scene's own triangles and on the element mesh's refined ones."""
+    lo, hi = scene.vertices.min(0), scene.vertices.max(0)
+    org = (lo + (hi - lo) * rng.uniform(0.2, 0.8, (n, 3))).astype(np.float32)
+    d = rng.normal(size=(n, 3))
+    d = (d / np.linalg.norm(d, axis=1, keepdims=True)).astype(np.float32)
+    return (
+        org,
+        d,
+        raycast.intersect(ctx, scene, org, d, frame="render"),
+        raycast.intersect(ctx, mesh.scene, org, d, frame="render"),
+    )

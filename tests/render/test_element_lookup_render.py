@@ -19,10 +19,11 @@ import pytest
 import radiosity_cl
 from radiosity_cl.device.launch import LOCAL_SIZE, padded
 from radiosity_cl.geometry import bvh as _bvh
-from radiosity_cl.geometry import element_lookup, raycast
+from radiosity_cl.geometry import element_lookup
 from radiosity_cl.geometry.elements import build_elements
 from radiosity_cl.radiosity.solution import Solution
 from radiosity_cl.render import api, buffers
+from tests.kernels.test_element_hit import hits_on_scene_and_mesh
 
 SCENES_DIR = Path(__file__).resolve().parents[2] / "scenes"
 DATA = Path(__file__).resolve().parents[1] / "data"
@@ -72,13 +73,8 @@ def test_values_at_a_scene_hit_are_the_refined_triangles(ctx, scene_name, elemen
         lookup=element_lookup.cached(mesh),
         n_vertices=Vn,
     )
-    n = 20_000
-    lo, hi = scene.vertices.min(0), scene.vertices.max(0)
-    org = (lo + (hi - lo) * rng.uniform(0.2, 0.8, (n, 3))).astype(np.float32)
-    d = rng.normal(size=(n, 3))
-    d = (d / np.linalg.norm(d, axis=1, keepdims=True)).astype(np.float32)
-    hs = raycast.intersect(ctx, scene, org, d, frame="render")
-    hr = raycast.intersect(ctx, mesh.scene, org, d, frame="render")
+    org, d, hs, hr = hits_on_scene_and_mesh(ctx, scene, mesh, rng)
+    n = len(org)
     hit = (hs["prim"] >= 0) & (hr["prim"] >= 0) & np.isclose(hs["t"], hr["t"], rtol=1e-4, atol=1e-5)
     assert hit.mean() > 0.5
     side = rng.integers(0, 2, n).astype(np.int32)
